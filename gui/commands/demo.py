@@ -1,0 +1,13 @@
+"""`catenary demo` (placeholder until its issue lands)."""
+
+from pipeline.errors import CatenaryError
+
+HELP = "(not built yet)"
+
+
+def add_arguments(parser):
+    pass
+
+
+def run(args):
+    raise CatenaryError("'catenary demo' is not built yet")

@@ -1,0 +1,13 @@
+"""`catenary detect` (placeholder until its issue lands)."""
+
+from pipeline.errors import CatenaryError
+
+HELP = "(not built yet)"
+
+
+def add_arguments(parser):
+    pass
+
+
+def run(args):
+    raise CatenaryError("'catenary detect' is not built yet")

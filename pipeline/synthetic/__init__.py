@@ -1,0 +1,1 @@
+"""Synthetic stereo power-line scenes with exact ground truth (issue: synthetic scenes)."""
