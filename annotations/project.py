@@ -1,0 +1,300 @@
+"""A project folder: calibration, footage, pairs, their truth and detection runs.
+
+Layout (paths in the project file are relative to the folder)::
+
+    PROJECT/
+      catenary-project.json            this module's file (format "catenary.project")
+      calibration.yml                  pipeline.calibration.save_calibration format
+      pairs/<id>_left.png, <id>_right.png   rectified + cropped pair images
+      truth/<id>.json, <id>_mask.png   strokes (source) and derived instance mask
+      synthetic/<id>_truth.npz, <id>_scene.json   generator-only exact truth
+      runs/<name>/                     detection runs (see annotations.runs)
+
+A :class:`Project` is immutable: ``add_pair``, ``set_truth`` and
+``with_run`` write their files and the project file atomically and return
+the new project. Unknown fields of the project file are kept.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import InputError
+from pipeline.fileio import atomic_write_image, atomic_write_json, read_image
+
+from .records import StrictReader, extra_fields, read_document, saving
+from .truth import Truth, load_truth, save_truth
+
+PROJECT_FORMAT = "catenary.project"
+PROJECT_VERSION = 1
+PROJECT_FILE = "catenary-project.json"
+CALIBRATION_FILE = "calibration.yml"
+SOURCE_KEYS = ("left_frame", "right_frame", "left_time", "right_time")
+_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+def check_name(name: str, what: str) -> str:
+    """Pair ids and run names become file names: letters, digits, ``_ . -``."""
+    if not isinstance(name, str) or not _ID.match(name):
+        raise InputError(f"{what} {name!r} must start with a letter or digit and contain only "
+                         "letters, digits, '_', '.' and '-'")
+    return name
+
+
+@dataclass(frozen=True)
+class PairEntry:
+    """One synchronised, rectified pair: its image files, where it came from and its truth file."""
+
+    id: str
+    left: str
+    right: str
+    rectified: bool = True
+    source: dict | None = None  # left_frame, right_frame, left_time, right_time (any may be null)
+    truth: str | None = None
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def to_json(self) -> dict:
+        return {"id": self.id, "left": self.left, "right": self.right, "rectified": self.rectified,
+                "source": self.source, "truth": self.truth, **self.extra}
+
+
+@dataclass(frozen=True)
+class RunEntry:
+    """A detection run: its folder and the parameters file it used."""
+
+    name: str
+    folder: str
+    parameters: str | None = None
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "folder": self.folder, "parameters": self.parameters, **self.extra}
+
+
+@dataclass(frozen=True)
+class Project:
+    """A project folder's contents as recorded in its project file."""
+
+    folder: Path
+    name: str
+    calibration_path: str | None = CALIBRATION_FILE
+    footage: dict | None = None
+    pairs: tuple[PairEntry, ...] = ()
+    runs: tuple[RunEntry, ...] = ()
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    # ------------------------------------------------------------------ paths and queries
+    @property
+    def file(self) -> Path:
+        return self.folder / PROJECT_FILE
+
+    def path(self, relative: str) -> Path:
+        """A path of the project file resolved against the folder."""
+        return self.folder / relative
+
+    @property
+    def pair_ids(self) -> tuple[str, ...]:
+        return tuple(p.id for p in self.pairs)
+
+    def pair(self, pair_id: str) -> PairEntry:
+        for entry in self.pairs:
+            if entry.id == pair_id:
+                return entry
+        raise InputError(f"project {self.name!r} ({self.folder}) has no pair {pair_id!r}")
+
+    def run(self, name: str) -> RunEntry:
+        for entry in self.runs:
+            if entry.name == name:
+                return entry
+        known = ", ".join(r.name for r in self.runs) or "none"
+        raise InputError(f"project {self.name!r} has no run {name!r} (runs: {known})")
+
+    def pairs_without_truth(self) -> tuple[str, ...]:
+        return tuple(p.id for p in self.pairs if p.truth is None or not self.path(p.truth).is_file())
+
+    def calibration(self):
+        """The rig's :class:`~pipeline.calibration.StereoCalibration`."""
+        if self.calibration_path is None:
+            raise InputError(f"project {self.name!r} ({self.folder}) has no calibration")
+        from pipeline.calibration import load_calibration
+
+        return load_calibration(self.path(self.calibration_path))
+
+    def load_pair(self, pair_id: str) -> tuple[np.ndarray, np.ndarray]:
+        """The pair's (left, right) RGB images."""
+        entry = self.pair(pair_id)
+        return read_image(self.path(entry.left)), read_image(self.path(entry.right))
+
+    def truth_path(self, pair_id: str) -> Path:
+        """Where the pair's truth is (or would be) stored."""
+        entry = self.pair(pair_id)
+        return self.path(entry.truth if entry.truth else f"truth/{pair_id}.json")
+
+    def load_truth(self, pair_id: str) -> Truth | None:
+        """The pair's truth, or None when it has none yet."""
+        entry = self.pair(pair_id)
+        if entry.truth is None:
+            return None
+        path = self.path(entry.truth)
+        if not path.is_file():
+            return None
+        truth = load_truth(path)
+        if truth.pair_id != pair_id:
+            raise InputError(f"{path}: the truth is for pair {truth.pair_id!r}, the project expects {pair_id!r}")
+        return truth
+
+    # ------------------------------------------------------------------ changes (write and return the new project)
+    def save(self) -> Path:
+        """Write the project file atomically; a failure leaves the previous file and raises InputError."""
+        return saving("project file", self.file, lambda: atomic_write_json(self.file, self.to_json()))
+
+    def add_pair(self, pair_id: str, left_rgb: np.ndarray, right_rgb: np.ndarray, source: dict | None = None,
+                 truth: Truth | None = None, rectified: bool = True) -> "Project":
+        """Write the pair's images (and truth) atomically, add it, save the project file."""
+        check_name(pair_id, "pair id")
+        if pair_id in self.pair_ids:
+            raise InputError(f"project {self.name!r} already has a pair {pair_id!r}")
+        for name, image in (("left", left_rgb), ("right", right_rgb)):
+            if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
+                raise InputError(f"pair {pair_id}: the {name} image must be a non-empty (H, W[, 3]) array")
+        if left_rgb.shape[:2] != right_rgb.shape[:2]:
+            raise InputError(f"pair {pair_id}: left {left_rgb.shape[:2]} and right {right_rgb.shape[:2]} "
+                             "images differ in size")
+        source = _check_source(source, f"pair {pair_id}")
+        left, right = f"pairs/{pair_id}_left.png", f"pairs/{pair_id}_right.png"
+        for rel, image in ((left, left_rgb), (right, right_rgb)):
+            target = self.path(rel)
+            saving("pair image", target, lambda target=target, image=image: atomic_write_image(target, image))
+        entry = PairEntry(pair_id, left, right, bool(rectified), source, None)
+        project = dataclasses.replace(self, pairs=self.pairs + (entry,))
+        if truth is not None:
+            return project.set_truth(pair_id, truth)
+        project.save()
+        return project
+
+    def set_truth(self, pair_id: str, truth: Truth) -> "Project":
+        """Save ``truth`` as the pair's truth file (+ mask), record it, save the project file."""
+        entry = self.pair(pair_id)
+        if truth.pair_id != pair_id:
+            raise InputError(f"the truth is for pair {truth.pair_id!r}, not {pair_id!r}")
+        rel = entry.truth or f"truth/{pair_id}.json"
+        save_truth(truth, self.path(rel))
+        if entry.truth == rel:
+            return self
+        new = dataclasses.replace(entry, truth=rel)
+        project = dataclasses.replace(self, pairs=tuple(new if p.id == pair_id else p for p in self.pairs))
+        project.save()
+        return project
+
+    def with_run(self, run: RunEntry) -> "Project":
+        """Record ``run`` (replacing a run of the same name) and save the project file."""
+        check_name(run.name, "run name")
+        runs = tuple(r for r in self.runs if r.name != run.name) + (run,)
+        project = dataclasses.replace(self, runs=runs)
+        project.save()
+        return project
+
+    def to_json(self) -> dict:
+        return {"format": PROJECT_FORMAT, "version": PROJECT_VERSION, "name": self.name,
+                "calibration": self.calibration_path, "footage": self.footage,
+                "pairs": [p.to_json() for p in self.pairs], "runs": [r.to_json() for r in self.runs],
+                **self.extra}
+
+
+def _check_source(source: dict | None, what: str) -> dict | None:
+    if source is None:
+        return None
+    if not isinstance(source, dict):
+        raise InputError(f"{what}: source must be a mapping of {', '.join(SOURCE_KEYS)}")
+    out = dict(source)
+    for key in SOURCE_KEYS:
+        value = out.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise InputError(f"{what}: source {key} must be a number or null, got {value!r}")
+    return out
+
+
+def create_project(folder: str | Path, name: str, calibration=None) -> Project:
+    """Start a project in ``folder`` (created; must not hold a project yet).
+
+    ``calibration`` (a :class:`~pipeline.calibration.StereoCalibration`) is
+    saved as ``calibration.yml``; None makes a project without one (monocular images).
+    """
+    folder = Path(folder)
+    if (folder / PROJECT_FILE).exists():
+        raise InputError(f"{folder} already holds a project ({PROJECT_FILE})")
+    if not isinstance(name, str) or not name.strip():
+        raise InputError("a project needs a name")
+    folder.mkdir(parents=True, exist_ok=True)
+    calibration_path = None
+    if calibration is not None:
+        from pipeline.calibration import save_calibration
+
+        target = folder / CALIBRATION_FILE
+        saving("calibration", target, lambda: save_calibration(calibration, target))
+        calibration_path = CALIBRATION_FILE
+    project = Project(folder.resolve(), name, calibration_path)
+    project.save()
+    return project
+
+
+def open_project(folder: str | Path) -> Project:
+    """Read a project (the folder or its project file) strictly: errors name file, field and problem."""
+    folder = Path(folder)
+    file = folder if folder.name == PROJECT_FILE or folder.is_file() else folder / PROJECT_FILE
+    if not file.is_file():
+        if not file.parent.exists():
+            raise InputError(f"{file.parent}: no such project folder")
+        raise InputError(f"{file.parent} is not a catenary project (no {PROJECT_FILE})")
+    reader, doc = read_document(file, PROJECT_FORMAT, PROJECT_VERSION, "project")
+    name = reader.get(doc, "name", "", reader.nonempty_string)
+    calibration = reader.get(doc, "calibration", "", reader.nonempty_string, optional=True)
+    footage = reader.get(doc, "footage", "", reader.obj, optional=True)
+    if footage is not None:
+        for key in ("left", "right"):
+            reader.get(footage, key, "footage", reader.nonempty_string, optional=True)
+    pairs: list[PairEntry] = []
+    for i, item in enumerate(reader.get(doc, "pairs", "", reader.array)):
+        pairs.append(_pair_from_json(reader, item, f"pairs[{i}]"))
+        if pairs[-1].id in {p.id for p in pairs[:-1]}:
+            raise reader.fail(f"pairs[{i}].id", f"pair id {pairs[-1].id!r} is used twice")
+    runs: list[RunEntry] = []
+    for i, item in enumerate(reader.get(doc, "runs", "", reader.array, optional=True, default=[])):
+        at = f"runs[{i}]"
+        item = reader.obj(item, at)
+        run_name = reader.get(item, "name", at, reader.nonempty_string)
+        _check_id(reader, run_name, f"{at}.name")
+        if run_name in {r.name for r in runs}:
+            raise reader.fail(f"{at}.name", f"run name {run_name!r} is used twice")
+        runs.append(RunEntry(run_name, reader.get(item, "folder", at, reader.nonempty_string),
+                             reader.get(item, "parameters", at, reader.nonempty_string, optional=True),
+                             extra_fields(item, ("name", "folder", "parameters"))))
+    extra = extra_fields(doc, ("format", "version", "name", "calibration", "footage", "pairs", "runs"))
+    return Project(file.parent.resolve(), name, calibration, footage, tuple(pairs), tuple(runs), extra)
+
+
+def _check_id(reader: StrictReader, value: str, where: str) -> None:
+    if not _ID.match(value):
+        raise reader.fail(where, f"{value!r} must contain only letters, digits, '_', '.' and '-'")
+
+
+def _pair_from_json(reader: StrictReader, item: Any, at: str) -> PairEntry:
+    item = reader.obj(item, at)
+    pair_id = reader.get(item, "id", at, reader.nonempty_string)
+    _check_id(reader, pair_id, f"{at}.id")
+    left = reader.get(item, "left", at, reader.nonempty_string)
+    right = reader.get(item, "right", at, reader.nonempty_string)
+    rectified = reader.get(item, "rectified", at, reader.boolean, optional=True, default=True)
+    source = reader.get(item, "source", at, reader.obj, optional=True)
+    if source is not None:
+        for key in SOURCE_KEYS:
+            reader.get(source, key, f"{at}.source", reader.number, optional=True)
+    truth = reader.get(item, "truth", at, reader.nonempty_string, optional=True)
+    return PairEntry(pair_id, left, right, rectified, source, truth,
+                     extra_fields(item, ("id", "left", "right", "rectified", "source", "truth")))
