@@ -1,0 +1,482 @@
+"""The Annotate pane: draw energy line truth as strokes on the left view.
+
+Tools: brush (B, size with ``[`` and ``]``), polyline (P: click vertices,
+double-click or Enter to finish, Esc to cancel), eraser (E: clears the lines
+under it) and select (S: click a line; drag pans). ``N`` starts a new line
+instance, ``Delete`` removes the selected one; each line has its own colour.
+``T`` shows the 5 px tolerance band the scores use. Every finished stroke
+is one undo step (Ctrl+Z / Ctrl+Shift+Z, per pair) and is saved at once.
+Middle-drag pans and the wheel zooms with every tool.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from annotations.truth import Stroke, Truth
+
+from .document import ProjectDocument
+from .image_view import ImagePanel, StereoImageView, pixel_to_item
+from .truth_layer import TruthLayer
+
+TOOLS = ("brush", "polyline", "eraser", "select")
+TOOL_KEYS = {"brush": "B", "polyline": "P", "eraser": "E", "select": "S"}
+TOOL_TIPS = {
+    "brush": "Brush: paint the selected line (B); [ and ] change the size",
+    "polyline": "Polyline: click vertices, double-click or Enter to finish, Esc to cancel (P)",
+    "eraser": "Eraser: clear the lines under the cursor (E)",
+    "select": "Select: click a line to select it; drag to pan (S)",
+}
+DEFAULT_WIDTHS = {"brush": 9.0, "polyline": 4.0, "eraser": 15.0}
+
+
+def _swatch(colour: str, size: int = 14) -> QtGui.QIcon:
+    pixmap = QtGui.QPixmap(size, size)
+    pixmap.fill(QtGui.QColor(colour))
+    return QtGui.QIcon(pixmap)
+
+
+class AnnotatePane(QtWidgets.QWidget):
+    """Truth editing on the current pair of a :class:`ProjectDocument`."""
+
+    message = QtCore.Signal(str)  # for the status bar
+
+    def __init__(self, document: ProjectDocument, parent: QtWidgets.QWidget | None = None):
+        super().__init__(parent)
+        self.document = document
+        self.view = StereoImageView(modes=("left", "both"))
+        self.view.opacity.setValue(80)
+        self.layer = TruthLayer(self.view.panel("left"))
+        self.view.mouse_handler = self
+        self.view.hovered.connect(self._hovered)
+        self.view.clicked.connect(self._clicked)
+        self.tool = "brush"
+        self.widths = dict(DEFAULT_WIDTHS)
+        self.active_line: int | None = None
+        self.pair_id: str | None = None
+        # live stroke state
+        self._stroke_kind: str | None = None
+        self._points: list[tuple[float, float]] = []
+        self._bases: dict[int, np.ndarray] = {}
+        self._pending_truth: Truth | None = None
+        self._line_ids: list[int] = []
+        self._live_box = None
+        # polyline rubber band and the brush outline
+        self._band_item = QtWidgets.QGraphicsPathItem(self.view.panel("left").highlight_root)
+        self._band_item.setZValue(20)
+        self._cursor = QtWidgets.QGraphicsEllipseItem(self.view.panel("left").highlight_root)
+        cursor_pen = QtGui.QPen(QtGui.QColor(255, 255, 255, 220), 0)
+        cursor_pen.setCosmetic(True)
+        self._cursor.setPen(cursor_pen)
+        self._cursor.setZValue(21)
+        self._cursor.hide()
+
+        self._build_controls()
+        layout = QtWidgets.QHBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(self.view, 1)
+        layout.addWidget(self.side)
+
+        document.projectOpened.connect(self._project_opened)
+        document.currentPairChanged.connect(self.show_pair)
+        document.truthChanged.connect(self._truth_changed)
+        document.saveStateChanged.connect(self._save_state)
+        self._set_tool("brush")
+
+    # ------------------------------------------------------------------ controls
+    def _build_controls(self) -> None:
+        self.side = QtWidgets.QWidget()
+        self.side.setFixedWidth(250)
+        side = QtWidgets.QVBoxLayout(self.side)
+        side.setContentsMargins(6, 6, 6, 6)
+
+        tools_box = QtWidgets.QGroupBox("Tool")
+        grid = QtWidgets.QGridLayout(tools_box)
+        self.tool_buttons: dict[str, QtWidgets.QToolButton] = {}
+        group = QtWidgets.QButtonGroup(self)
+        for k, tool in enumerate(TOOLS):
+            button = QtWidgets.QToolButton(text=f"{tool.capitalize()} ({TOOL_KEYS[tool]})", checkable=True)
+            button.setToolTip(TOOL_TIPS[tool])
+            button.setToolButtonStyle(QtCore.Qt.ToolButtonStyle.ToolButtonTextOnly)
+            button.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed)
+            button.clicked.connect(lambda _=False, t=tool: self._set_tool(t))
+            group.addButton(button)
+            grid.addWidget(button, k // 2, k % 2)
+            self.tool_buttons[tool] = button
+        self.width_label = QtWidgets.QLabel("Width")
+        self.width_spin = QtWidgets.QDoubleSpinBox(minimum=1.0, maximum=200.0, decimals=1, singleStep=1.0)
+        self.width_spin.setSuffix(" px")
+        self.width_spin.setToolTip("Stroke width in pixels of the image ([ smaller, ] larger)")
+        self.width_spin.valueChanged.connect(self._width_changed)
+        grid.addWidget(self.width_label, 2, 0)
+        grid.addWidget(self.width_spin, 2, 1)
+        side.addWidget(tools_box)
+
+        lines_box = QtWidgets.QGroupBox("Energy lines")
+        lines = QtWidgets.QVBoxLayout(lines_box)
+        self.line_list = QtWidgets.QListWidget()
+        self.line_list.setToolTip("The line instances of this pair; strokes go to the selected one")
+        self.line_list.currentItemChanged.connect(self._line_picked)
+        lines.addWidget(self.line_list, 1)
+        row = QtWidgets.QHBoxLayout()
+        self.new_button = QtWidgets.QPushButton("New (N)", toolTip="Start a new line instance (N)")
+        self.delete_button = QtWidgets.QPushButton("Delete", toolTip="Delete the selected line (Delete)")
+        self.colour_button = QtWidgets.QPushButton("Colour…", toolTip="Change the selected line's colour")
+        self.new_button.clicked.connect(self.new_line)
+        self.delete_button.clicked.connect(self.delete_line)
+        self.colour_button.clicked.connect(self._pick_colour)
+        for b in (self.new_button, self.delete_button, self.colour_button):
+            row.addWidget(b)
+        lines.addLayout(row)
+        side.addWidget(lines_box, 1)
+
+        self.band_check = QtWidgets.QCheckBox("Show 5 px tolerance band (T)")
+        self.band_check.setToolTip("The truth dilated by 5 px: detections must lie >= 90 % on it (chapter 4)")
+        self.band_check.toggled.connect(self.layer.set_band_visible)
+        side.addWidget(self.band_check)
+
+        history = QtWidgets.QHBoxLayout()
+        self.undo_button = QtWidgets.QPushButton("Undo", toolTip="Undo the last stroke of this pair (Ctrl+Z)")
+        self.redo_button = QtWidgets.QPushButton("Redo", toolTip="Redo (Ctrl+Shift+Z)")
+        self.save_button = QtWidgets.QPushButton("Save", toolTip="Save now (strokes are also saved as you draw) (Ctrl+S)")
+        self.undo_button.clicked.connect(self.undo)
+        self.redo_button.clicked.connect(self.redo)
+        self.save_button.clicked.connect(self.save)
+        for b in (self.undo_button, self.redo_button, self.save_button):
+            history.addWidget(b)
+        side.addLayout(history)
+        self.save_label = QtWidgets.QLabel()
+        self.save_label.setWordWrap(True)
+        side.addWidget(self.save_label)
+        hint = QtWidgets.QLabel("Wheel: zoom · middle-drag: pan · F: fit")
+        hint.setStyleSheet("color: gray")
+        side.addWidget(hint)
+
+        self.actions: dict[str, QtGui.QAction] = {}
+
+        def action(name: str, text: str, keys, slot) -> None:
+            act = QtGui.QAction(text, self)
+            act.setShortcuts([QtGui.QKeySequence(k) for k in (keys if isinstance(keys, (list, tuple)) else [keys])])
+            act.setShortcutContext(QtCore.Qt.ShortcutContext.WidgetWithChildrenShortcut)
+            act.triggered.connect(slot)
+            self.addAction(act)
+            self.actions[name] = act
+
+        for tool in TOOLS:
+            action(tool, f"{tool.capitalize()} tool", TOOL_KEYS[tool], lambda _=False, t=tool: self._set_tool(t))
+        action("smaller", "Smaller brush", "[", lambda: self.change_width(1 / 1.25))
+        action("larger", "Larger brush", "]", lambda: self.change_width(1.25))
+        action("new line", "New line instance", "N", self.new_line)
+        action("delete line", "Delete selected line", [QtGui.QKeySequence.StandardKey.Delete, "Backspace"],
+               self._delete_key)
+        action("band", "Show tolerance band", "T", self.band_check.toggle)
+        action("finish", "Finish polyline", ["Return", "Enter"], self.finish_polyline)
+        action("cancel", "Cancel polyline", "Escape", self.cancel_polyline)
+
+    # ------------------------------------------------------------------ tools
+    def _set_tool(self, tool: str) -> None:
+        if self._points and self.tool == "polyline" and tool != "polyline":
+            self.finish_polyline()
+        self.tool = tool
+        self.tool_buttons[tool].setChecked(True)
+        has_width = tool in self.widths
+        self.width_spin.setEnabled(has_width)
+        if has_width:
+            self.width_spin.blockSignals(True)
+            self.width_spin.setValue(self.widths[tool])
+            self.width_spin.blockSignals(False)
+        self.width_label.setText(f"{tool.capitalize()} width" if has_width else "Width")
+        self._cursor.setVisible(False)
+        self.view.viewport().setCursor(QtCore.Qt.CursorShape.ArrowCursor if tool == "select"
+                                       else QtCore.Qt.CursorShape.CrossCursor)
+        self.message.emit(TOOL_TIPS[tool])
+
+    def _width_changed(self, value: float) -> None:
+        if self.tool in self.widths:
+            self.widths[self.tool] = float(value)
+            self._update_band_item()
+
+    def change_width(self, factor: float) -> None:
+        if self.tool in self.widths:
+            value = self.widths[self.tool] * factor
+            value = max(1.0, min(200.0, math.floor(value) if factor < 1 else math.ceil(value)))
+            self.width_spin.setValue(value)
+
+    # ------------------------------------------------------------------ pair and truth
+    def _project_opened(self) -> None:
+        self.pair_id = None
+        self.active_line = None
+
+    def show_pair(self, pair_id: str) -> None:
+        self.cancel_polyline()
+        self.pair_id = pair_id
+        left, right = self.document.images(pair_id)
+        self.view.set_images(left, right)
+        truth = self.document.truth(pair_id)
+        self.active_line = truth.line_ids[-1] if truth.lines else None
+        self.layer.masks = {}
+        self.layer.show(truth, self.active_line)
+        self._fill_lines()
+        self._save_state(pair_id)
+
+    def _truth_changed(self, pair_id: str, region) -> None:
+        if pair_id != self.pair_id:
+            return
+        truth = self.document.truth(pair_id)
+        if truth is not self.layer.truth:
+            if self.active_line not in truth.line_ids:
+                self.active_line = truth.line_ids[-1] if truth.lines else None
+            self.layer.show(truth, self.active_line)
+        self._fill_lines()
+
+    def _fill_lines(self) -> None:
+        truth = self.layer.truth
+        self.line_list.blockSignals(True)
+        self.line_list.clear()
+        for line in truth.lines:
+            item = QtWidgets.QListWidgetItem(_swatch(line.color), f"Line {line.id}  ·  {len(line.strokes)} stroke(s)")
+            item.setData(QtCore.Qt.ItemDataRole.UserRole, line.id)
+            item.setToolTip(f"{line.label}, colour {line.color}")
+            self.line_list.addItem(item)
+            if line.id == self.active_line:
+                self.line_list.setCurrentItem(item)
+        self.line_list.blockSignals(False)
+        has = self.active_line is not None
+        self.delete_button.setEnabled(has)
+        self.colour_button.setEnabled(has)
+        history = self.document.history(self.pair_id)
+        self.undo_button.setEnabled(history.can_undo)
+        self.redo_button.setEnabled(history.can_redo)
+
+    def _line_picked(self, item: QtWidgets.QListWidgetItem | None, _previous=None) -> None:
+        if item is not None:
+            self.select_line(int(item.data(QtCore.Qt.ItemDataRole.UserRole)))
+
+    def select_line(self, line_id: int | None) -> None:
+        self.active_line = line_id
+        self.layer.set_selected(line_id)
+        for row in range(self.line_list.count()):
+            item = self.line_list.item(row)
+            if item.data(QtCore.Qt.ItemDataRole.UserRole) == line_id:
+                self.line_list.blockSignals(True)
+                self.line_list.setCurrentItem(item)
+                self.line_list.blockSignals(False)
+        self.delete_button.setEnabled(line_id is not None)
+        self.colour_button.setEnabled(line_id is not None)
+        self._update_band_item()
+
+    def new_line(self) -> None:
+        if self.pair_id is None:
+            return
+        truth = self.document.truth(self.pair_id).with_new_line()
+        self.active_line = truth.line_ids[-1]
+        self.document.edit(self.pair_id, truth)
+        self.layer.set_selected(self.active_line)
+        self.message.emit(f"New line {self.active_line}: strokes now go to it")
+
+    def delete_line(self) -> None:
+        if self.pair_id is None or self.active_line is None:
+            return
+        truth = self.document.truth(self.pair_id)
+        if self.active_line not in truth.line_ids:
+            return
+        deleted = self.active_line
+        self.active_line = None
+        self.document.edit(self.pair_id, truth.without_line(deleted))
+        self.message.emit(f"Deleted line {deleted} (Ctrl+Z brings it back)")
+
+    def _delete_key(self) -> None:
+        if self.tool == "polyline" and self._points:
+            self._points.pop()
+            self._update_band_item()
+        else:
+            self.delete_line()
+
+    def _pick_colour(self) -> None:
+        if self.pair_id is None or self.active_line is None:
+            return
+        truth = self.document.truth(self.pair_id)
+        colour = QtWidgets.QColorDialog.getColor(QtGui.QColor(truth.line(self.active_line).color), self,
+                                                 f"Colour of line {self.active_line}")
+        if colour.isValid():
+            self.document.edit(self.pair_id, truth.with_line_properties(self.active_line, color=colour.name()))
+
+    def undo(self) -> None:
+        if self.pair_id is not None:
+            self.cancel_polyline()
+            if not self.document.undo(self.pair_id):
+                self.message.emit("Nothing to undo on this pair")
+
+    def redo(self) -> None:
+        if self.pair_id is not None and not self.document.redo(self.pair_id):
+            self.message.emit("Nothing to redo on this pair")
+
+    def save(self) -> None:
+        failures = self.document.save_all()
+        if not failures:
+            self.message.emit("All annotations saved")
+
+    def _save_state(self, pair_id: str) -> None:
+        if pair_id != self.pair_id:
+            return
+        history = self.document.history(pair_id)
+        error = self.document.saver.errors.get(pair_id) if self.document.saver else None
+        if error:
+            self.save_label.setText(f"<span style='color:#e05050'>Not saved: {error}</span>")
+        elif history.dirty:
+            self.save_label.setText("Saving…")
+        else:
+            path = self.document.project.truth_path(pair_id) if history.current.lines else None
+            self.save_label.setText(f"Saved to {path.relative_to(self.document.folder)}" if path and path.exists()
+                                    else "No strokes yet")
+
+    # ------------------------------------------------------------------ mouse (MouseHandler)
+    def _stroke_lines(self, kind: str, x: float, y: float) -> tuple[Truth, list[int]]:
+        truth = self.document.truth(self.pair_id)
+        if kind == "erase":
+            return truth, list(truth.line_ids)
+        if self.active_line is None or self.active_line not in truth.line_ids:
+            truth = truth.with_new_line()
+            self.active_line = truth.line_ids[-1]
+        return truth, [self.active_line]
+
+    def press(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
+        if panel.name != "left" or self.pair_id is None or event.button() != QtCore.Qt.MouseButton.LeftButton:
+            return False
+        if self.tool == "select":
+            return False
+        if self.tool == "polyline":
+            if not self._points:
+                self._pending_truth, self._line_ids = self._stroke_lines("polyline", x, y)
+            if event.type() == QtCore.QEvent.Type.MouseButtonDblClick:
+                self.finish_polyline()
+            else:
+                self._points.append((x, y))
+                self._update_band_item(x, y)
+            return True
+        kind = "erase" if self.tool == "eraser" else "brush"
+        self._stroke_kind = kind
+        self._pending_truth, self._line_ids = self._stroke_lines(kind, x, y)
+        self._bases = self.layer.begin(self._pending_truth, self._line_ids)
+        self._points = [(x, y)]
+        self._live_box = self.layer.draw_stroke(self._line_ids, Stroke(kind, ((x, y),), self.widths[self.tool]))
+        return True
+
+    def move(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
+        if self._stroke_kind is None:
+            return self.tool == "polyline"
+        last = self._points[-1]
+        if math.hypot(x - last[0], y - last[1]) < 0.75:
+            return True
+        self._points.append((x, y))
+        self.layer.draw_stroke(self._line_ids, Stroke(self._stroke_kind, (last, (x, y)), self.widths[self.tool]))
+        self._move_cursor(x, y)
+        return True
+
+    def release(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
+        if self._stroke_kind is None:
+            return self.tool == "polyline"
+        kind, self._stroke_kind = self._stroke_kind, None
+        stroke = Stroke(kind, tuple(self._points), self.widths[self.tool])
+        self._points = []
+        self._commit(stroke)
+        return True
+
+    def hover(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> None:
+        if panel.name != "left":
+            self._cursor.hide()
+            return
+        self._move_cursor(x, y)
+        if self.tool == "polyline" and self._points:
+            self._update_band_item(x, y)
+
+    def _commit(self, stroke: Stroke) -> None:
+        truth = self._pending_truth
+        lines = self._line_ids
+        if stroke.kind == "erase":
+            lines = self.layer.lines_under(stroke, self._bases)
+        for line_id in lines:
+            truth = truth.with_stroke(line_id, stroke)
+        bases, self._bases = self._bases, {}
+        self._pending_truth = None
+        if stroke.kind == "erase" and not lines:
+            self.layer.commit(self.document.truth(self.pair_id), stroke, bases)
+            return
+        box = self.layer.commit(truth, stroke, bases)
+        self.document.edit(self.pair_id, truth, box)
+
+    # ------------------------------------------------------------------ polyline
+    def finish_polyline(self) -> None:
+        if self.tool != "polyline" or not self._points:
+            return
+        points = self._points
+        self._points = []
+        self._update_band_item()
+        stroke = Stroke("polyline", tuple(points), self.widths["polyline"])
+        self._bases = self.layer.begin(self._pending_truth, self._line_ids)
+        self._commit(stroke)
+
+    def cancel_polyline(self) -> None:
+        if self._points and self.tool == "polyline":
+            self._points = []
+            self._pending_truth = None
+            self._update_band_item()
+
+    def _update_band_item(self, x: float | None = None, y: float | None = None) -> None:
+        path = QtGui.QPainterPath()
+        points = list(self._points) if self.tool == "polyline" else []
+        if points and x is not None:
+            points.append((x, y))
+        if points:
+            path.moveTo(pixel_to_item(*points[0]))
+            for p in points[1:]:
+                path.lineTo(pixel_to_item(*p))
+        colour = QtGui.QColor(self._active_colour())
+        colour.setAlpha(170)
+        pen = QtGui.QPen(colour, self.widths["polyline"], QtCore.Qt.PenStyle.SolidLine,
+                         QtCore.Qt.PenCapStyle.RoundCap, QtCore.Qt.PenJoinStyle.RoundJoin)
+        self._band_item.setPen(pen)
+        self._band_item.setPath(path)
+
+    def _active_colour(self) -> str:
+        truth = self._pending_truth or self.layer.truth
+        if truth is not None and self.active_line in truth.line_ids:
+            return truth.line(self.active_line).color
+        from annotations.truth import line_color
+
+        return line_color(truth.next_line_id() if truth is not None else 1)
+
+    def _move_cursor(self, x: float, y: float) -> None:
+        if self.tool not in ("brush", "eraser"):
+            self._cursor.hide()
+            return
+        r = self.widths[self.tool] / 2
+        c = pixel_to_item(x, y)
+        self._cursor.setRect(c.x() - r, c.y() - r, 2 * r, 2 * r)
+        self._cursor.show()
+
+    # ------------------------------------------------------------------ select tool
+    def _clicked(self, view: str, x: float, y: float) -> None:
+        if self.tool != "select" or view != "left":
+            return
+        line_id = self.layer.line_at(x, y)
+        if line_id is not None:
+            self.select_line(line_id)
+            self.message.emit(f"Selected line {line_id}")
+        else:
+            self.message.emit("No line here (clicks pick the line within 5 px)")
+
+    def _hovered(self, view: str, x: float, y: float) -> None:
+        if not view:
+            self._cursor.hide()
+            self.view.info.setText("")
+            return
+        text = f"{view} ({x:.0f}, {y:.0f})"
+        if view == "left" and self.layer.instance is not None:
+            line_id = self.layer.line_at(x, y, radius=0)
+            if line_id:
+                text += f"  line {line_id}"
+        self.view.info.setText(text)

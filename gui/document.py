@@ -1,0 +1,324 @@
+"""The app's model: one open project, evented with Qt signals, over the pure annotations objects.
+
+Panes never talk to each other; they read :class:`ProjectDocument` and
+listen to its signals (napari-style model/view split). The truth of a pair
+is an immutable :class:`annotations.truth.Truth`; each edit pushes a new one
+on that pair's :class:`TruthHistory` (unlimited undo/redo, kept when
+switching pairs) and asks the :class:`TruthSaver` to write it atomically
+through :meth:`annotations.project.Project.set_truth` in a background
+thread, so a crash loses at most the stroke in progress. Pipeline results
+(:class:`pipeline.run.PipelineResult`) and their scores are kept per pair.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PySide6 import QtCore
+
+from annotations.project import Project, open_project
+from annotations.truth import Truth
+from pipeline.errors import InputError
+from pipeline.parameters import Parameters
+
+from .dialogs import plain_message
+
+
+class TruthHistory:
+    """Every state of one pair's truth, oldest first; ``index`` is the current one."""
+
+    def __init__(self, truth: Truth):
+        self.states: list[Truth] = [truth]
+        self.index = 0
+        self.saved: Truth = truth  # the state on disk
+
+    @property
+    def current(self) -> Truth:
+        return self.states[self.index]
+
+    @property
+    def can_undo(self) -> bool:
+        return self.index > 0
+
+    @property
+    def can_redo(self) -> bool:
+        return self.index < len(self.states) - 1
+
+    @property
+    def dirty(self) -> bool:
+        return self.saved is not self.current and self.saved != self.current
+
+    def push(self, truth: Truth) -> None:
+        del self.states[self.index + 1:]
+        self.states.append(truth)
+        self.index += 1
+
+    def undo(self) -> Truth:
+        if self.can_undo:
+            self.index -= 1
+        return self.current
+
+    def redo(self) -> Truth:
+        if self.can_redo:
+            self.index += 1
+        return self.current
+
+
+class TruthSaver(QtCore.QThread):
+    """Writes truth files one at a time, newest state per pair only, off the UI thread."""
+
+    saved = QtCore.Signal(str, object)        # pair id, the Truth now on disk
+    failed = QtCore.Signal(str, object, str)  # pair id, the Truth not saved, plain message
+
+    def __init__(self, project: Project):
+        super().__init__()
+        self._project = project
+        self._pending: OrderedDict[str, Truth] = OrderedDict()
+        self._busy = False
+        self._stop = False
+        self._cond = threading.Condition()
+        self.errors: dict[str, str] = {}
+
+    @property
+    def project(self) -> Project:
+        with self._cond:
+            return self._project
+
+    def request(self, pair_id: str, truth: Truth) -> None:
+        with self._cond:
+            self._pending[pair_id] = truth
+            self._pending.move_to_end(pair_id)
+            self._cond.notify_all()
+
+    def flush(self, timeout: float = 60.0) -> bool:
+        """Wait until every requested save is done (or failed); False on timeout."""
+        with self._cond:
+            return self._cond.wait_for(lambda: not self._pending and not self._busy, timeout)
+
+    def stop(self) -> None:
+        self.flush()
+        with self._cond:
+            self._stop = True
+            self._cond.notify_all()
+        self.wait()
+
+    def run(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._pending or self._stop)
+                if self._stop and not self._pending:
+                    return
+                pair_id, truth = self._pending.popitem(last=False)
+                project = self._project
+                self._busy = True
+            try:
+                project = project.set_truth(pair_id, truth)
+            except BaseException as exc:  # reported to the UI as a dialog
+                message = plain_message(exc)
+                with self._cond:
+                    self.errors[pair_id] = message
+                    self._busy = False
+                    self._cond.notify_all()
+                self.failed.emit(pair_id, truth, message)
+                continue
+            with self._cond:
+                self._project = project
+                self.errors.pop(pair_id, None)
+                self._busy = False
+                self._cond.notify_all()
+            self.saved.emit(pair_id, truth)
+
+
+class ProjectDocument(QtCore.QObject):
+    """The open project, its pairs' truth histories, pipeline results and scores."""
+
+    projectOpened = QtCore.Signal()
+    currentPairChanged = QtCore.Signal(str)
+    truthChanged = QtCore.Signal(str, object)   # pair id, changed region (x0, y0, x1, y1) or None = all
+    saveStateChanged = QtCore.Signal(str)       # pair id: saved / unsaved changed
+    saveFailed = QtCore.Signal(str, str)        # pair id, plain message
+    resultChanged = QtCore.Signal(str)          # pair id: a pipeline result arrived or was cleared
+    parametersChanged = QtCore.Signal(object)
+    statusChanged = QtCore.Signal(str)          # pair id: annotated / detected / errors changed
+
+    IMAGE_CACHE = 6
+
+    def __init__(self, parent: QtCore.QObject | None = None):
+        super().__init__(parent)
+        self.project: Project | None = None
+        self.current_pair: str | None = None
+        self.parameters = Parameters()
+        self.histories: dict[str, TruthHistory] = {}
+        self.results: dict[str, Any] = {}
+        self.run_errors: dict[str, str] = {}
+        self.scores: dict[str, Any] = {}
+        self._images: OrderedDict[str, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._calibration = None
+        self.saver: TruthSaver | None = None
+
+    # ------------------------------------------------------------------ project
+    def open(self, folder: str | Path) -> Project:
+        """Open a project folder (errors name the file and field); the previous one is saved first."""
+        project = open_project(folder)
+        self.close()
+        self.project = project
+        self.saver = TruthSaver(project)
+        self.saver.saved.connect(self._saved)
+        self.saver.failed.connect(self._save_failed)
+        self.saver.start()
+        self.projectOpened.emit()
+        if project.pair_ids:
+            self.set_current_pair(project.pair_ids[0])
+        return project
+
+    def close(self) -> None:
+        """Finish pending saves and forget the project (call :meth:`save_all` first to check errors)."""
+        if self.saver is not None:
+            self.saver.stop()
+            self.project = self.saver.project
+            self.saver = None
+        self.project = None
+        self.current_pair = None
+        self.histories.clear()
+        self.results.clear()
+        self.run_errors.clear()
+        self.scores.clear()
+        self._images.clear()
+        self._calibration = None
+
+    @property
+    def folder(self) -> Path | None:
+        return self.project.folder if self.project else None
+
+    @property
+    def pair_ids(self) -> tuple[str, ...]:
+        return self.project.pair_ids if self.project else ()
+
+    def calibration(self):
+        """The project's calibration (read once); raises InputError when it has none."""
+        if self._calibration is None:
+            if self.project is None:
+                raise InputError("no project is open")
+            self._calibration = self.project.calibration()
+        return self._calibration
+
+    # ------------------------------------------------------------------ pairs
+    def set_current_pair(self, pair_id: str) -> None:
+        if self.project is None or pair_id == self.current_pair:
+            return
+        self.project.pair(pair_id)
+        self.current_pair = pair_id
+        self.currentPairChanged.emit(pair_id)
+
+    def step_pair(self, step: int) -> None:
+        ids = self.pair_ids
+        if not ids:
+            return
+        index = ids.index(self.current_pair) if self.current_pair in ids else 0
+        self.set_current_pair(ids[(index + step) % len(ids)])
+
+    def images(self, pair_id: str) -> tuple[np.ndarray, np.ndarray]:
+        """The pair's (left, right) RGB images, cached for the last few pairs."""
+        if pair_id in self._images:
+            self._images.move_to_end(pair_id)
+            return self._images[pair_id]
+        if self.project is None:
+            raise InputError("no project is open")
+        images = self.project.load_pair(pair_id)
+        self._images[pair_id] = images
+        while len(self._images) > self.IMAGE_CACHE:
+            self._images.popitem(last=False)
+        return images
+
+    # ------------------------------------------------------------------ truth
+    def history(self, pair_id: str) -> TruthHistory:
+        """The pair's truth history, loaded from its truth file (or empty) on first use."""
+        history = self.histories.get(pair_id)
+        if history is None:
+            truth = self.project.load_truth(pair_id)
+            if truth is None:
+                left, _ = self.images(pair_id)
+                truth = Truth(pair_id, (left.shape[1], left.shape[0]))  # nothing to save until a stroke
+            history = TruthHistory(truth)
+            self.histories[pair_id] = history
+        return history
+
+    def truth(self, pair_id: str) -> Truth:
+        return self.history(pair_id).current
+
+    def edit(self, pair_id: str, truth: Truth, region: tuple[int, int, int, int] | None = None) -> None:
+        """Make ``truth`` the pair's new state (undoable) and autosave it."""
+        self.history(pair_id).push(truth)
+        self._changed(pair_id, region)
+
+    def undo(self, pair_id: str) -> bool:
+        history = self.history(pair_id)
+        if not history.can_undo:
+            return False
+        history.undo()
+        self._changed(pair_id, None)
+        return True
+
+    def redo(self, pair_id: str) -> bool:
+        history = self.history(pair_id)
+        if not history.can_redo:
+            return False
+        history.redo()
+        self._changed(pair_id, None)
+        return True
+
+    def _changed(self, pair_id: str, region) -> None:
+        self.scores.pop(pair_id, None)
+        self.truthChanged.emit(pair_id, region)
+        if self.saver is not None:
+            self.saver.request(pair_id, self.history(pair_id).current)
+        self.saveStateChanged.emit(pair_id)
+        self.statusChanged.emit(pair_id)
+
+    def dirty_pairs(self) -> list[str]:
+        return [p for p, h in self.histories.items() if h.dirty]
+
+    def save_all(self) -> dict[str, str]:
+        """Save every unsaved pair now and wait; returns the failures (pair id -> message)."""
+        if self.saver is None:
+            return {}
+        for pair_id in self.dirty_pairs():
+            self.saver.request(pair_id, self.histories[pair_id].current)
+        self.saver.flush()
+        QtCore.QCoreApplication.processEvents()
+        return {p: m for p, m in dict(self.saver.errors).items() if p in self.dirty_pairs()}
+
+    def _saved(self, pair_id: str, truth: Truth) -> None:
+        history = self.histories.get(pair_id)
+        if self.saver is None or history is None:
+            return  # a save finished after the project was closed
+        self.project = self.saver.project
+        history.saved = truth
+        self.saveStateChanged.emit(pair_id)
+
+    def _save_failed(self, pair_id: str, truth: Truth, message: str) -> None:
+        if self.saver is None or pair_id not in self.histories:
+            return
+        self.saveStateChanged.emit(pair_id)
+        self.saveFailed.emit(pair_id, message)
+
+    # ------------------------------------------------------------------ parameters and results
+    def set_parameters(self, params: Parameters) -> None:
+        if params != self.parameters:
+            self.parameters = params
+            self.parametersChanged.emit(params)
+
+    def set_result(self, pair_id: str, result: Any) -> None:
+        self.results[pair_id] = result
+        self.run_errors.pop(pair_id, None)
+        self.scores.pop(pair_id, None)
+        self.resultChanged.emit(pair_id)
+        self.statusChanged.emit(pair_id)
+
+    def set_run_error(self, pair_id: str, message: str) -> None:
+        self.run_errors[pair_id] = message
+        self.statusChanged.emit(pair_id)

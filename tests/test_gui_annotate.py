@@ -1,0 +1,141 @@
+"""Annotate pane: strokes from mouse events, undo, autosave, and the incremental overlay."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pytestqt")
+from PySide6 import QtCore  # noqa: E402
+
+from annotations.truth import Stroke, load_truth, mask_path, read_mask  # noqa: E402
+from gui.annotate_pane import AnnotatePane  # noqa: E402
+from gui.document import ProjectDocument  # noqa: E402
+from tests.gui_support import small_project  # noqa: E402
+
+pytestmark = pytest.mark.gui
+
+
+@pytest.fixture
+def pane(qtbot, tmp_path):
+    small_project(tmp_path / "project")
+    document = ProjectDocument()
+    pane = AnnotatePane(document)
+    qtbot.addWidget(pane)
+    pane.resize(900, 600)
+    pane.show()
+    qtbot.waitExposed(pane)
+    document.open(tmp_path / "project")
+    pane.view.fit()
+    qtbot.wait(20)
+    yield pane
+    document.close()
+
+
+def drag(qtbot, pane, points, button=QtCore.Qt.MouseButton.LeftButton):
+    viewport = pane.view.viewport()
+    qtbot.mousePress(viewport, button, pos=pane.view.pixel_to_widget(*points[0]))
+    for p in points[1:]:
+        qtbot.mouseMove(viewport, pos=pane.view.pixel_to_widget(*p))
+    qtbot.mouseRelease(viewport, button, pos=pane.view.pixel_to_widget(*points[-1]))
+
+
+def test_brush_stroke_from_mouse_events_changes_the_mask_and_undo_restores_it(qtbot, pane):
+    document = pane.document
+    pair = document.current_pair
+    before = document.truth(pair).instance_mask()
+    assert not before.any()
+    drag(qtbot, pane, [(20, 50), (60, 52), (100, 55)])
+    truth = document.truth(pair)
+    mask = truth.instance_mask()
+    assert len(truth.lines) == 1 and truth.lines[0].strokes[0].kind == "brush"
+    assert mask[52, 60] == truth.lines[0].id
+    assert mask[5, 5] == 0
+    np.testing.assert_array_equal(pane.layer.instance, mask)  # what is shown is the truth
+    document.undo(pair)
+    np.testing.assert_array_equal(document.truth(pair).instance_mask(), before)
+    np.testing.assert_array_equal(pane.layer.instance, before)
+    document.redo(pair)
+    np.testing.assert_array_equal(pane.layer.instance, mask)
+
+
+def test_autosave_file_appears_and_reloads_identically(qtbot, pane):
+    document = pane.document
+    pair = document.current_pair
+    path = document.project.truth_path(pair)
+    assert not path.exists()
+    drag(qtbot, pane, [(10, 10), (80, 30)])
+    assert document.saver.flush(10)
+    qtbot.waitUntil(lambda: not document.history(pair).dirty, timeout=5000)
+    assert path.is_file() and mask_path(path).is_file()
+    reloaded = load_truth(path)
+    assert reloaded == document.truth(pair)
+    np.testing.assert_array_equal(read_mask(mask_path(path)), document.truth(pair).instance_mask())
+    # the project file records it, so reopening the project finds it
+    from annotations.project import open_project
+
+    assert open_project(document.folder).load_truth(pair) == document.truth(pair)
+
+
+def test_undo_history_is_kept_per_pair_when_switching(qtbot, pane):
+    document = pane.document
+    first, second = document.pair_ids
+    drag(qtbot, pane, [(20, 20), (40, 20)])
+    document.set_current_pair(second)
+    drag(qtbot, pane, [(30, 80), (90, 80)])
+    drag(qtbot, pane, [(30, 90), (90, 90)])
+    document.set_current_pair(first)
+    assert document.history(first).can_undo and len(document.history(second).states) == 3
+    document.undo(first)
+    assert not document.truth(first).lines  # the first stroke made the line: undo removes both
+    assert len(document.truth(second).lines[0].strokes) == 2
+
+
+def test_incremental_overlay_equals_instance_mask(qtbot, pane):
+    """Brush, a second line over the first, polyline and eraser: shown pixels == Truth.instance_mask()."""
+    document = pane.document
+    pair = document.current_pair
+    drag(qtbot, pane, [(10, 40), (150, 44)])
+    pane.new_line()
+    drag(qtbot, pane, [(80, 5), (82, 110)])
+    pane._set_tool("polyline")
+    pane.widths["polyline"] = 3.0
+    viewport = pane.view.viewport()
+    for p in [(5, 100), (60, 95), (150, 100)]:
+        qtbot.mouseClick(viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(*p))
+    pane.finish_polyline()
+    pane._set_tool("eraser")
+    drag(qtbot, pane, [(70, 30), (95, 50)])
+    truth = document.truth(pair)
+    kinds = sorted({s.kind for line in truth.lines for s in line.strokes})
+    assert kinds == ["brush", "erase", "polyline"]
+    erased = [line.id for line in truth.lines if line.strokes[-1].kind == "erase"]
+    assert len(erased) == 2  # the eraser crossed both lines
+    np.testing.assert_array_equal(pane.layer.instance, truth.instance_mask())
+
+
+def test_select_tool_picks_the_line_and_delete_removes_it(qtbot, pane):
+    document = pane.document
+    pair = document.current_pair
+    drag(qtbot, pane, [(10, 20), (150, 20)])
+    pane.new_line()
+    drag(qtbot, pane, [(10, 90), (150, 90)])
+    first = document.truth(pair).line_ids[0]
+    pane._set_tool("select")
+    qtbot.mouseClick(pane.view.viewport(), QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(60, 22))
+    assert pane.active_line == first
+    pane.delete_line()
+    assert document.truth(pair).line_ids == (first + 1,)
+    assert not (pane.layer.instance == first).any()
+
+
+def test_brush_size_keys(qtbot, pane):
+    pane._set_tool("brush")
+    start = pane.widths["brush"]
+    pane.setFocus()
+    pane.actions["larger"].trigger()
+    assert pane.widths["brush"] > start
+    pane.actions["smaller"].trigger()
+    pane.actions["smaller"].trigger()
+    assert pane.widths["brush"] < start
+    assert pane.width_spin.value() == pane.widths["brush"]
