@@ -1,0 +1,250 @@
+"""Matching detected energy lines to the truth, as chapter 4 does (4.1, 4.2).
+
+The truth is dilated by 5 px (``tolerance_px``), the tolerance band. A
+detected line is a *correct detection* when at least 90 % (``min_on_truth``)
+of its pixels lie on the band; it is then a detection of the true line whose
+own band holds most of its pixels. Several correct detections of one true
+line count as one TP; a true line without a correct detection is an FN;
+every other detection is an FP.
+
+Also here: BSDS-style pixel precision / recall / F-measure with a distance
+tolerance (``max_dist`` = 0.0075 of the image diagonal), for comparison with
+the PLD-UAV benchmark.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, Mapping, Sequence
+
+import cv2
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import maximum_bipartite_matching
+from scipy.spatial import cKDTree
+
+from pipeline.errors import InputError
+from pipeline.lines import LineCandidate, frozen_array
+
+from .truth import DEFAULT_TOLERANCE_PX, Truth, lines_from_instance_mask, tolerance_band
+
+DEFAULT_MIN_ON_TRUTH = 0.9
+BSDS_MAX_DIST = 0.0075
+PIXEL_METHODS = ("bipartite", "distance")
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detected line as scoring sees it: its pixels (flat indices into the image) and origin.
+
+    ``source_ids`` are the 2D candidates it was made from (pipeline.lines.LineCandidate.source_ids).
+    """
+
+    id: int
+    pixels: np.ndarray
+    source_ids: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pixels", frozen_array(np.unique(np.asarray(self.pixels, np.int64).ravel())))
+        object.__setattr__(self, "source_ids", tuple(int(s) for s in (self.source_ids or (self.id,))))
+
+    def mask(self, shape: tuple[int, int]) -> np.ndarray:
+        out = np.zeros(shape[0] * shape[1], dtype=bool)
+        out[self.pixels] = True
+        return out.reshape(shape[:2])
+
+
+def detections_from_lines(lines: Iterable[LineCandidate], shape: tuple[int, int]) -> tuple[Detection, ...]:
+    """Detections from line candidates: their pixels are ``LineCandidate.mask(shape)``."""
+    return tuple(Detection(line.id, np.flatnonzero(line.mask(shape[:2])), tuple(line.source_ids)) for line in lines)
+
+
+def detections_from_masks(masks: Iterable[tuple[int, np.ndarray]]) -> tuple[Detection, ...]:
+    return tuple(Detection(int(k), np.flatnonzero(m)) for k, m in masks)
+
+
+def detections_from_instance_mask(mask: np.ndarray) -> tuple[Detection, ...]:
+    """One detection per non-zero id of an instance image (for example ``<name>_lines.png``)."""
+    return detections_from_masks(lines_from_instance_mask(mask))
+
+
+def truth_line_masks(truth: Truth | np.ndarray | Mapping[int, np.ndarray]) -> dict[int, np.ndarray]:
+    """The true lines as ``{id: bool mask}`` from a Truth, an instance mask or such a mapping."""
+    if isinstance(truth, Truth):
+        return truth.line_masks()
+    if isinstance(truth, np.ndarray):
+        return dict(lines_from_instance_mask(truth))
+    return {int(k): np.asarray(v, dtype=bool) for k, v in truth.items()}
+
+
+@dataclass(frozen=True)
+class DetectionMatch:
+    """How one detection lies on the truth."""
+
+    id: int
+    source_ids: tuple[int, ...]
+    n_pixels: int
+    on_truth: float  # fraction of its pixels on the tolerance band (all lines)
+    line_id: int | None  # the true line it is a correct detection of; None for an FP
+
+    @property
+    def correct(self) -> bool:
+        return self.line_id is not None
+
+
+@dataclass(frozen=True)
+class StageScore:
+    """Chapter 4's classification of one stage's detections on one image."""
+
+    stage: str
+    true_line_ids: tuple[int, ...]
+    matches: tuple[DetectionMatch, ...]
+    tolerance_px: int
+    min_on_truth: float
+
+    @property
+    def detected_line_ids(self) -> tuple[int, ...]:
+        return tuple(sorted({m.line_id for m in self.matches if m.line_id is not None}))
+
+    @property
+    def missed_line_ids(self) -> tuple[int, ...]:
+        found = set(self.detected_line_ids)
+        return tuple(k for k in self.true_line_ids if k not in found)
+
+    @property
+    def P(self) -> int:
+        return len(self.true_line_ids)
+
+    @property
+    def TP(self) -> int:
+        return len(self.detected_line_ids)
+
+    @property
+    def FN(self) -> int:
+        return self.P - self.TP
+
+    @property
+    def FP(self) -> int:
+        return sum(1 for m in self.matches if not m.correct)
+
+    @property
+    def false_positive_ids(self) -> tuple[int, ...]:
+        return tuple(m.id for m in self.matches if not m.correct)
+
+    def correct_ids(self, line_id: int | None = None) -> tuple[int, ...]:
+        """Ids of the correct detections (of ``line_id`` only, when given)."""
+        return tuple(m.id for m in self.matches if m.correct and (line_id is None or m.line_id == line_id))
+
+
+def score_stage(lines: Sequence[LineCandidate] | Sequence[Detection] | np.ndarray,
+                truth: Truth | np.ndarray | Mapping[int, np.ndarray],
+                tolerance_px: int = DEFAULT_TOLERANCE_PX, min_on_truth: float = DEFAULT_MIN_ON_TRUTH,
+                stage: str = "") -> StageScore:
+    """Classify ``lines`` (candidates, detections or an instance image) against ``truth`` (4.1).
+
+    ``truth`` is a :class:`Truth`, a 16-bit instance mask or ``{id: bool mask}``.
+    """
+    if not 0.0 < min_on_truth <= 1.0:
+        raise InputError(f"min_on_truth must lie in (0, 1], got {min_on_truth!r}")
+    masks = truth_line_masks(truth)
+    if not masks and not isinstance(truth, (np.ndarray, Truth)):
+        raise InputError("score_stage needs the truth's image size: pass a Truth or an instance mask")
+    shape = truth.shape if isinstance(truth, Truth) else (truth.shape if isinstance(truth, np.ndarray)
+                                                          else next(iter(masks.values())).shape)
+    masks = {k: m for k, m in masks.items() if m.any()}
+    if isinstance(lines, np.ndarray):
+        if lines.shape[:2] != tuple(shape[:2]):
+            raise InputError(f"detections are {lines.shape[1]}x{lines.shape[0]} px, the truth "
+                             f"{shape[1]}x{shape[0]} px")
+        detections = detections_from_instance_mask(lines)
+    else:
+        detections = tuple(d if isinstance(d, Detection) else detections_from_lines([d], shape)[0] for d in lines)
+    ids = tuple(sorted(masks))
+    bands = np.stack([tolerance_band(masks[k], tolerance_px).ravel() for k in ids]) if ids else np.zeros((0, 0), bool)
+    union = bands.any(axis=0) if ids else None
+    matches = []
+    for det in detections:
+        n = int(det.pixels.size)
+        if n == 0 or not ids:
+            matches.append(DetectionMatch(det.id, det.source_ids, n, 0.0, None))
+            continue
+        if det.pixels[-1] >= bands.shape[1]:
+            raise InputError(f"detection {det.id} has pixels outside the {shape[1]}x{shape[0]} image")
+        on = float(union[det.pixels].sum()) / n
+        line_id = None
+        if on >= min_on_truth - 1e-12:
+            per_line = bands[:, det.pixels].sum(axis=1)
+            line_id = ids[int(np.argmax(per_line))]
+        matches.append(DetectionMatch(det.id, det.source_ids, n, on, line_id))
+    return StageScore(stage, ids, tuple(matches), int(tolerance_px), float(min_on_truth))
+
+
+# ---------------------------------------------------------------------- pixel level (BSDS-style)
+@dataclass(frozen=True)
+class PixelScore:
+    """Pixel counts of a BSDS-style comparison: matched detected and true pixels within ``max_dist_px``."""
+
+    detected: int
+    matched_detected: int
+    truth: int
+    matched_truth: int
+    max_dist_px: float
+    method: str
+
+    @property
+    def precision(self) -> float:
+        return self.matched_detected / self.detected if self.detected else float("nan")
+
+    @property
+    def recall(self) -> float:
+        return self.matched_truth / self.truth if self.truth else float("nan")
+
+    @property
+    def f_measure(self) -> float:
+        return f_measure(self.precision, self.recall)
+
+
+def f_measure(precision: float, recall: float) -> float:
+    if not (np.isfinite(precision) and np.isfinite(recall)) or precision + recall == 0:
+        return float("nan") if not (np.isfinite(precision) and np.isfinite(recall)) else 0.0
+    return 2 * precision * recall / (precision + recall)
+
+
+def pixel_score(detected: np.ndarray, truth: np.ndarray, max_dist: float = BSDS_MAX_DIST,
+                method: str = "bipartite") -> PixelScore:
+    """Pixel precision and recall of a detection map against a truth map (bool or ids, same size).
+
+    ``max_dist`` is a fraction of the image diagonal (BSDS: 0.0075). ``method``:
+
+    - ``"bipartite"`` (BSDS correspondPixels-like): detected and true pixels are
+      matched one to one, only pairs closer than the tolerance may match, and the
+      matching has maximum size (Hopcroft-Karp, ``scipy.sparse.csgraph.maximum_bipartite_matching``
+      on the pairs within tolerance found with a k-d tree);
+    - ``"distance"``: a detected pixel is matched when a true pixel lies within the
+      tolerance and vice versa (distance transforms; thick detections are not penalised).
+    """
+    detected = np.asarray(detected) != 0
+    truth = np.asarray(truth) != 0
+    if detected.shape != truth.shape:
+        raise InputError(f"detection map {detected.shape[::-1]} and truth {truth.shape[::-1]} differ in size")
+    if method not in PIXEL_METHODS:
+        raise InputError(f"pixel matching method must be one of {', '.join(PIXEL_METHODS)}, got {method!r}")
+    radius = float(max_dist) * float(np.hypot(*truth.shape))
+    nd, nt = int(detected.sum()), int(truth.sum())
+    if nd == 0 or nt == 0:
+        return PixelScore(nd, 0, nt, 0, radius, method)
+    if method == "distance":
+        to_truth = cv2.distanceTransform((~truth).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        to_detected = cv2.distanceTransform((~detected).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        return PixelScore(nd, int((to_truth[detected] <= radius).sum()), nt,
+                          int((to_detected[truth] <= radius).sum()), radius, method)
+    dy, dx = np.nonzero(detected)
+    ty, tx = np.nonzero(truth)
+    tree_d = cKDTree(np.stack([dx, dy], axis=1))
+    tree_t = cKDTree(np.stack([tx, ty], axis=1))
+    pairs = tree_d.sparse_distance_matrix(tree_t, radius, output_type="coo_matrix")
+    # the coo output keeps pairs at distance 0 (the same pixel) as explicit entries
+    graph = csr_matrix((np.ones(pairs.nnz, np.int8), (pairs.row, pairs.col)), shape=(nd, nt))
+    match = maximum_bipartite_matching(graph, perm_type="column")
+    matched = int((match >= 0).sum())
+    return PixelScore(nd, matched, nt, matched, radius, method)
