@@ -1,21 +1,353 @@
-"""Merging energy line segments (3.2.6). PLACEHOLDER: passes lines through until the merging issue lands."""
+"""Merging energy line segments (3.2.6, Figure 90).
+
+Two candidates are segments of one energy line when, at their closest
+extremes,
+
+1. the directions of both borders' extremes agree (eq. 66, within
+   ``MaxExtremeDiff``),
+2. the lines linking the borders' closest extremes point the same way as
+   those extremes,
+3. one rotated parabola per border fitted to both segments passes the border
+   validation of 3.2.3.3 (MSE and first derivative), and
+4. the disparity along the centre curve across the gap is the one expected
+   from a second-degree fit of both segments' centre-curve disparities, or
+   larger (nearer: an occluder in front of the line).
+
+Pairs are tested until no pair merges; every tested pair that failed is
+kept as a :class:`~pipeline.lines.Rejection` with subject ``"pair"``
+(merging removes no line, so these never count as a stage losing one).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
-from .lines import LineCandidate, Rejection
+import numpy as np
+
+from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
+from .progress import report
+
+STAGE = "merging"
+END_NAMES = ("start", "end")
+
+
+# ---------------------------------------------------------------- curve fit
+def fit_rotated_parabola(points: np.ndarray, angle_step: float) -> BorderFit:
+    """Least-squares parabola ``v = a0 + a1 u + a2 u^2`` at the best rotation (3.2.3.1, eq. 36-45).
+
+    The points are rotated by every angle in ``[0, pi)`` with step
+    ``angle_step``; eq. 45 is solved for all rotations at once and the one
+    with the smallest residual (eq. 40) is kept.
+    """
+    xy = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(xy) < 3:
+        raise ValueError("a parabola needs at least 3 points")
+    angles = np.arange(0.0, np.pi, angle_step)
+    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    x, y = xy[:, 0][None, :], xy[:, 1][None, :]
+    u = x * c + y * s                                   # (A, N)
+    v = -x * s + y * c
+    mean = u.mean(axis=1, keepdims=True)
+    scale = np.maximum(u.std(axis=1, keepdims=True), 1e-9)
+    t = (u - mean) / scale                              # centred and scaled for conditioning
+    powers = np.stack([np.ones_like(t), t, t * t], axis=2)          # (A, N, 3)
+    normal = np.einsum("ank,anl->akl", powers, powers)              # X^T X per angle
+    rhs = np.einsum("ank,an->ak", powers, v)                        # X^T Y per angle
+    normal += np.eye(3)[None] * 1e-12
+    coef = np.linalg.solve(normal, rhs[..., None])[..., 0]          # (A, 3)
+    residual = v - np.einsum("ank,ak->an", powers, coef)
+    mse = np.mean(residual * residual, axis=1)
+    best = int(np.argmin(mse))
+    c0, c1, c2 = coef[best]
+    m, q = float(mean[best, 0]), 1.0 / float(scale[best, 0])
+    a2 = c2 * q * q
+    a1 = c1 * q - 2.0 * c2 * q * q * m
+    a0 = c0 - c1 * q * m + c2 * q * q * m * m
+    ub = u[best]
+    return BorderFit(angle=float(angles[best]), coefficients=(float(a0), float(a1), float(a2)),
+                     mse=float(mse[best]), u_range=(float(ub.min()), float(ub.max())))
+
+
+def border_fit_failure(fit: BorderFit, params: Parameters) -> tuple[str, float, float] | None:
+    """The 3.2.3.3 border validation: ``(test, measured, limit)`` of the first failed test, or None."""
+    if fit.mse > params.max_fit_mse:
+        return "fit MSE", fit.mse, params.max_fit_mse
+    slope = float(np.max(np.abs(fit.slope(np.array(fit.u_range)))))  # linear in u: extreme at an end
+    if slope >= params.max_border_slope:
+        return "fit first derivative", slope, params.max_border_slope
+    return None
+
+
+# ---------------------------------------------------------------- helpers
+def ordered_pairs(line: LineCandidate) -> np.ndarray:
+    """The line's matching border points sorted along B1's fitted curve (u of ``fit1``)."""
+    pairs = np.asarray(line.pairs, dtype=np.float64)
+    if len(pairs) < 2:
+        return pairs
+    u = line.fit1.to_rotated(pairs[:, 0:2])[:, 0]
+    return pairs[np.argsort(u, kind="stable")]
+
+
+def line_from_pairs(line_id: int, pairs: np.ndarray, border1: np.ndarray, border2: np.ndarray,
+                    fit1: BorderFit, fit2: BorderFit, source_ids: tuple[int, ...]) -> LineCandidate:
+    """A candidate whose centre curve (eq. 58) and pixel thickness follow from its pairs."""
+    pairs = np.asarray(pairs, dtype=np.float64).reshape(-1, 4)
+    centre = 0.5 * (pairs[:, 0:2] + pairs[:, 2:4])
+    thickness = np.linalg.norm(pairs[:, 0:2] - pairs[:, 2:4], axis=1)
+    return LineCandidate(id=int(line_id), border1=border1, border2=border2, fit1=fit1, fit2=fit2,
+                         pairs=pairs, centre=centre, thickness_px=thickness, source_ids=tuple(source_ids))
+
+
+def sample_map(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Values of ``image`` at the rounded ``(x, y)`` points; NaN outside the image."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    col = np.rint(xy[:, 0]).astype(np.int64)
+    row = np.rint(xy[:, 1]).astype(np.int64)
+    inside = (col >= 0) & (col < image.shape[1]) & (row >= 0) & (row < image.shape[0])
+    out = np.full(len(xy), np.nan, dtype=np.float64)
+    out[inside] = image[row[inside], col[inside]]
+    return out
+
+
+def angle_difference(a, b):
+    """Difference of two undirected directions (eq. 66 gives arctangents of slopes), in [0, pi/2]."""
+    d = np.mod(np.asarray(a) - np.asarray(b) + np.pi / 2, np.pi) - np.pi / 2
+    return np.abs(d)
+
+
+def end_direction(side: np.ndarray, end: int, inner_distance: float) -> float:
+    """Direction (eq. 66) from the point ``inner_distance`` px inside to the extreme of ordered ``side``."""
+    pts = side if end == 1 else side[::-1]
+    extreme = pts[-1]
+    dist = np.linalg.norm(pts - extreme, axis=1)
+    farther = np.nonzero(dist >= inner_distance)[0]
+    inner = pts[farther[-1]] if len(farther) else pts[0]
+    return float(np.arctan2(extreme[1] - inner[1], extreme[0] - inner[0]))
+
+
+@dataclass(frozen=True)
+class MergeRecord:
+    """One accepted merge and the values its tests measured (for overlays and reports).
+
+    ``links`` are the two border links ``(x_a, y_a, x_b, y_b)`` (yellow in
+    Figure 91); ``gap_points`` the centre curve sampled across the gap, where
+    ``gap_disparity`` was read and ``expected_disparity`` predicted (medians).
+    """
+
+    new_id: int
+    first_id: int
+    second_id: int
+    first_end: str
+    second_end: str
+    end_direction_diff: float
+    link_direction_diff: float
+    fit_mse: tuple[float, float]
+    gap_length_px: float
+    gap_disparity: float
+    expected_disparity: float
+    links: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    gap_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "links", frozen_array(self.links, np.float64).reshape(-1, 4))
+        object.__setattr__(self, "gap_points", frozen_array(self.gap_points, np.float64).reshape(-1, 2))
 
 
 @dataclass(frozen=True)
 class Merging:
-    """Lines after merging; ``merges`` lists the ids joined into each new line."""
+    """Lines after merging (3.2.6).
+
+    ``merges`` lists, for each merged output line, the ids of the input lines
+    joined into it (in order along the line); ``records`` every accepted merge
+    with its measurements (merged lines get new ids, ``source_ids`` keep the
+    2D candidates they came from); ``rejections`` every tested pair that
+    failed, with the test, measured value and limit.
+    """
 
     lines: tuple[LineCandidate, ...]
     merges: tuple[tuple[int, ...], ...] = ()
     rejections: tuple[Rejection, ...] = ()
+    records: tuple[MergeRecord, ...] = ()
+
+
+@dataclass(frozen=True)
+class _Ends:
+    """A line's ordered pairs and, per end, its extremes and border directions."""
+
+    pairs: np.ndarray
+    directions: np.ndarray  # (2 ends, 2 sides) eq. 66
+    extremes: np.ndarray    # (2 ends, 2 sides, 2)
+    centres: np.ndarray     # (2 ends, 2)
+
+
+def _ends(line: LineCandidate, inner: float) -> _Ends:
+    pairs = ordered_pairs(line)
+    sides = (pairs[:, 0:2], pairs[:, 2:4])
+    directions = np.array([[end_direction(sides[s], e, inner) for s in (0, 1)] for e in (0, 1)])
+    extremes = np.array([[sides[s][-1 if e else 0] for s in (0, 1)] for e in (0, 1)])
+    centres = extremes.mean(axis=1)
+    return _Ends(pairs, directions, extremes, centres)
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    merged: LineCandidate | None = None
+    record: MergeRecord | None = None
+    gap: float = 0.0
+    failure: Rejection | None = None
+
+
+def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_id: int,
+               disparity: np.ndarray, params: Parameters) -> _Outcome:
+    """Figure 90 for one pair: angle tests, joint fits, gap disparity; the merged line if all pass."""
+    dist = np.linalg.norm(ea_.centres[:, None, :] - eb_.centres[None, :, :], axis=2)
+    ea, eb = np.unravel_index(int(np.argmin(dist)), dist.shape)
+    A, B = ea_.extremes[ea], eb_.extremes[eb]                  # (2 sides, 2)
+    straight = np.linalg.norm(A[0] - B[0]) + np.linalg.norm(A[1] - B[1])
+    crossed = np.linalg.norm(A[0] - B[1]) + np.linalg.norm(A[1] - B[0])
+    swap = bool(crossed < straight)
+    match = (1, 0) if swap else (0, 1)                          # B's side matching A's side 0, 1
+    links = np.array([[*A[s], *B[match[s]]] for s in (0, 1)])
+    ends_detail = f"with line {b.id}; ends {END_NAMES[ea]}/{END_NAMES[eb]}"
+
+    def fail(test, measured, limit, pixels=None, detail=""):
+        pix = links.reshape(-1, 2) if pixels is None else pixels
+        return _Outcome(failure=Rejection(STAGE, "pair", a.id, test, float(measured), float(limit),
+                                          np.rint(pix).astype(np.int32),
+                                          ends_detail + (f"; {detail}" if detail else "")))
+
+    limit = params.max_extreme_diff
+    theta_a = ea_.directions[ea]
+    theta_b = eb_.directions[eb][list(match)]
+    end_diff = float(np.max(angle_difference(theta_a, theta_b)))
+    if end_diff > limit:
+        return fail("end direction difference", end_diff, limit)
+
+    link_vec = links[:, 2:4] - links[:, 0:2]
+    link_len = np.linalg.norm(link_vec, axis=1)
+    usable = link_len >= params.merge_min_link_length
+    link_diff = 0.0
+    if np.any(usable):
+        theta_link = np.arctan2(link_vec[usable, 1], link_vec[usable, 0])
+        link_diff = float(max(np.max(angle_difference(theta_link, theta_a[usable])),
+                              np.max(angle_difference(theta_link, theta_b[usable]))))
+        if link_diff > limit:
+            return fail("link direction difference", link_diff, limit)
+
+    # joint fit: a's pairs ending at its extreme, then b's starting at its extreme
+    pa = ea_.pairs if ea == 1 else ea_.pairs[::-1]
+    pb = eb_.pairs if eb == 0 else eb_.pairs[::-1]
+    b_borders = (b.border1, b.border2)
+    if swap:
+        pb = pb[:, [2, 3, 0, 1]]
+        b_borders = b_borders[::-1]
+    pairs = np.concatenate([pa, pb])
+    border1 = np.unique(np.concatenate([a.border1, b_borders[0]]), axis=0)
+    border2 = np.unique(np.concatenate([a.border2, b_borders[1]]), axis=0)
+    fits = []
+    for k, border in enumerate((border1, border2), start=1):
+        fit = fit_rotated_parabola(border, params.parabola_angle_step)
+        failure = border_fit_failure(fit, params)
+        if failure is not None:
+            return fail(f"joint border {k} {failure[0]}", failure[1], failure[2], pixels=border)
+        fits.append(fit)
+
+    # gap disparity against a second-degree fit of the centre-curve disparities
+    centre = 0.5 * (pairs[:, 0:2] + pairs[:, 2:4])
+    cfit = fit_rotated_parabola(centre, params.parabola_angle_step)
+    ua = cfit.to_rotated(0.5 * (pa[:, 0:2] + pa[:, 2:4]))[:, 0]
+    ub = cfit.to_rotated(0.5 * (pb[:, 0:2] + pb[:, 2:4]))[:, 0]
+    if ua.max() < ub.min():
+        lo, hi = ua.max(), ub.min()
+    elif ub.max() < ua.min():
+        lo, hi = ub.max(), ua.min()
+    else:
+        lo = hi = 0.0                                           # overlapping segments: no gap
+    gap_u = np.arange(lo + 1.0, hi, 1.0) if hi - lo > 1.0 else np.zeros(0)
+    gap_pts = cfit.from_rotated(np.stack([gap_u, cfit.v(gap_u)], axis=1)) if len(gap_u) else np.zeros((0, 2))
+    gap_disp = sample_map(disparity, gap_pts)
+    gap_ok = np.isfinite(gap_disp)
+    measured = expected = float("nan")
+    if len(gap_pts):
+        cu = cfit.to_rotated(centre)[:, 0]
+        cd = sample_map(disparity, centre)
+        valid = np.isfinite(cd)
+        if valid.sum() < 3:
+            return fail("centre-curve disparities", int(valid.sum()), 3, pixels=centre,
+                        detail="too few valid disparities on the segments to predict the gap")
+        if not np.any(gap_ok):
+            return fail("gap disparity minus expected", float("nan"), -params.merge_gap_disparity_tol,
+                        pixels=gap_pts, detail="no valid disparity in the gap")
+        poly = np.polynomial.Polynomial.fit(cu[valid], cd[valid], deg=2)
+        exp_gap = poly(gap_u[gap_ok])
+        diff = float(np.median(gap_disp[gap_ok] - exp_gap))
+        measured, expected = float(np.median(gap_disp[gap_ok])), float(np.median(exp_gap))
+        if diff < -params.merge_gap_disparity_tol:
+            return fail("gap disparity minus expected", diff, -params.merge_gap_disparity_tol, pixels=gap_pts,
+                        detail=f"gap {measured:.2f} px, expected {expected:.2f} px (farther than the line)")
+
+    merged = line_from_pairs(new_id, pairs, border1, border2, fits[0], fits[1],
+                             tuple(a.source_ids) + tuple(b.source_ids))
+    gap = float(max(hi - lo, 0.0))
+    record = MergeRecord(new_id=new_id, first_id=a.id, second_id=b.id, first_end=END_NAMES[ea],
+                         second_end=END_NAMES[eb], end_direction_diff=end_diff, link_direction_diff=link_diff,
+                         fit_mse=(fits[0].mse, fits[1].mse), gap_length_px=gap, gap_disparity=measured,
+                         expected_disparity=expected, links=links, gap_points=gap_pts)
+    return _Outcome(merged=merged, record=record, gap=gap)
 
 
 def merge_lines(lines, depth, features, preprocessed, params: Parameters, progress=None, cancel=None) -> Merging:
-    return Merging(lines=tuple(lines))
+    """Join segments of the same energy line until no pair merges (3.2.6, Figure 90).
+
+    Uses ``depth.disparity`` (NaN where invalid); ``features`` and
+    ``preprocessed`` are part of the stage interface but not needed here.
+    Each round tests every pair not tested before and merges the passing pair
+    with the shortest gap; the merged line replaces both and is tested again.
+    """
+    current = {line.id: line for line in lines}
+    members = {line.id: (line.id,) for line in lines}
+    used = [line.id for line in lines] + [s for line in lines for s in line.source_ids]
+    next_id = max(used, default=0) + 1
+    disparity = np.asarray(depth.disparity, dtype=np.float32)
+    inner = float(params.merge_inner_distance)
+    ends = {lid: _ends(line, inner) for lid, line in current.items() if len(line.pairs) >= 2}
+    tested: dict[tuple[int, int], _Outcome] = {}
+    rejections: list[Rejection] = []
+    records: list[MergeRecord] = []
+    report(progress, 0.0, "merging", cancel)
+    while True:
+        ids = sorted(ends)
+        todo = [(i, j) for n, i in enumerate(ids) for j in ids[n + 1:] if (i, j) not in tested]
+        for k, (i, j) in enumerate(todo):
+            outcome = _test_pair(current[i], current[j], ends[i], ends[j], next_id, disparity, params)
+            tested[(i, j)] = outcome
+            if outcome.failure is not None:
+                rejections.append(outcome.failure)
+            if k % 16 == 0:
+                report(progress, 0.9 * k / max(len(todo), 1), f"merging: pair {k + 1} of {len(todo)}", cancel)
+        passing = [(o.gap, key) for key, o in tested.items()
+                   if o.merged is not None and key[0] in ends and key[1] in ends]
+        if not passing:
+            break
+        _, (i, j) = min(passing)
+        outcome = tested[(i, j)]
+        merged = outcome.merged
+        if merged.id != next_id:  # tested in an earlier round: give it the next free id
+            merged = line_from_pairs(next_id, merged.pairs, merged.border1, merged.border2, merged.fit1,
+                                     merged.fit2, merged.source_ids)
+            outcome = _Outcome(merged, replace(outcome.record, new_id=next_id), outcome.gap)
+        records.append(outcome.record)
+        members[merged.id] = members.pop(i) + members.pop(j)
+        for lid in (i, j):
+            del current[lid], ends[lid]
+        current[merged.id] = merged
+        ends[merged.id] = _ends(merged, inner)
+        next_id += 1
+    report(progress, 1.0, "merging done", cancel)
+    input_ids = {line.id for line in lines}
+    kept = tuple(line for line in lines if line.id in current)
+    new = tuple(current[lid] for lid in sorted(current) if lid not in input_ids)
+    merges = tuple(members[line.id] for line in new)
+    return Merging(lines=kept + new, merges=merges, rejections=tuple(rejections), records=tuple(records))
+

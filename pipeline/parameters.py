@@ -86,6 +86,8 @@ class Parameters:
     # 3.2.6 merging
     max_extreme_diff: float = _p(math.pi / 18, "MaxExtremeDiff", "rad", "3.2.6 eq. 66, TABLE 7", "Largest difference between end directions (and the linking line) of two segments", 0.0, math.pi, stage=MERGE)
     merge_inner_distance: int = _p(40, "M", "px", "3.2.6 eq. 66", "Distance from an end to the inner point that gives the end's direction", 2, 10000, stage=MERGE)
+    merge_min_link_length: float = _p(3.0, "-", "px", "3.2.6 Fig. 91", "Links between extremes shorter than this have no reliable direction and skip the link-direction test", 0.0, 1000.0, stage=MERGE)
+    merge_gap_disparity_tol: float = _p(1.0, "-", "px", "3.2.6", "How much farther (smaller disparity) than expected the gap may be and still merge", 0.0, 1000.0, stage=MERGE)
 
     # 3.2.7 growing
     growth_window: int = _p(40, "M", "px", "3.2.7, TABLE 7", "Centre points used to predict growth: M = min(this, n/2)", 2, 10000, stage=GROW)
@@ -95,6 +97,7 @@ class Parameters:
     knn_neighbours: int = _p(10, "k", "-", "3.2.7.1", "Neighbours of the KNN classifier that scores two valid offsets", 1, 1000, stage=GROW)
     border_max_offset: int = _p(2, "-", "px", "3.2.7.2 Fig. 96", "Largest offset tried when extending a border (-1/0/+1 then -2/0/+2)", 0, 100, stage=GROW)
     max_growth_iterations: int = _p(200, "-", "-", "3.2.7", "Safety bound on growth rounds per line end", 1, 100000, stage=GROW)
+    knn_outside_offset: int = _p(2, "-", "px", "3.2.7.1 Fig. 95", "Extra offset beyond each border of the 'other' training points of the KNN (fuzzy border region)", 0, 100, stage=GROW)
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -1,0 +1,124 @@
+"""Hand-built scenes with exact truth for the merging and growing tests.
+
+A bright sky with dark energy lines of known centre curve, width and
+disparity, and optional occluders (nearer disparity). Edges come from
+cv2.Canny, the gradient magnitude from cv2.Sobel; the stage inputs are plain
+namespaces with the attribute names of the stage contract (DepthEstimate,
+FeatureExtraction, PreprocessedPair).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from pipeline.lines import LineCandidate
+from pipeline.merging import fit_rotated_parabola
+
+FOCAL_PX = 1000.0
+BASELINE_MM = 30.0
+SKY_DISPARITY = 4.0
+
+
+@dataclass
+class Curve:
+    """Centre curve y(x) over [x0, x1], drawn ``width`` px thick with ``disparity`` px."""
+
+    y: Callable[[np.ndarray], np.ndarray]
+    x0: float
+    x1: float
+    width: int = 8
+    disparity: float = 20.0
+    colour: tuple[int, int, int] = (55, 55, 60)
+
+    def points(self, x0=None, x1=None, step=0.25) -> np.ndarray:
+        x = np.arange(self.x0 if x0 is None else x0, (self.x1 if x1 is None else x1) + 1e-9, step)
+        return np.stack([x, self.y(x)], axis=1)
+
+    def normal(self, x: np.ndarray) -> np.ndarray:
+        dy = (self.y(x + 0.5) - self.y(x - 0.5))
+        t = np.stack([np.ones_like(x), dy], axis=1)
+        t /= np.linalg.norm(t, axis=1, keepdims=True)
+        return np.stack([-t[:, 1], t[:, 0]], axis=1)
+
+
+@dataclass
+class Scene:
+    rgb: np.ndarray
+    disparity: np.ndarray
+    masks: list[np.ndarray]
+    edge_map: np.ndarray
+    magnitude: np.ndarray
+    curves: list[Curve] = field(default_factory=list)
+
+    @property
+    def depth(self):
+        return SimpleNamespace(disparity=self.disparity, valid=np.isfinite(self.disparity),
+                               window=np.full(self.disparity.shape, 3, np.uint8),
+                               max_disparity=float(np.nanmax(self.disparity)))
+
+    @property
+    def features(self):
+        return SimpleNamespace(edge_map=self.edge_map, gradient_magnitude=self.magnitude)
+
+    @property
+    def preprocessed(self):
+        return SimpleNamespace(left_rgb=self.rgb, right_rgb=self.rgb, left_enhanced=self.magnitude,
+                               Q=None, focal_px=FOCAL_PX, baseline=BASELINE_MM, unit="mm")
+
+
+def render(curves: list[Curve], occluders: list[tuple[np.ndarray, float]] = (), size=(480, 240),
+           seed: int = 0) -> Scene:
+    """Draw ``curves`` then ``occluders`` (polygon (N, 2), disparity) over a sky; exact disparity per pixel."""
+    w, h = size
+    rng = np.random.default_rng(seed)
+    rows = np.linspace(0, 1, h)[:, None, None]
+    sky = np.array([150, 185, 235]) * (1 - 0.15 * rows) + np.zeros((1, w, 3))
+    rgb = np.clip(sky + rng.normal(0, 2.0, (h, w, 3)), 0, 255).astype(np.uint8)
+    disparity = np.full((h, w), SKY_DISPARITY, np.float32)
+    masks = []
+    for curve in curves:
+        mask = np.zeros((h, w), np.uint8)
+        pts = np.rint(curve.points() * 16).astype(np.int32)
+        cv2.polylines(mask, [pts], False, 1, thickness=curve.width, lineType=cv2.LINE_8, shift=4)
+        masks.append(mask.astype(bool))
+        rgb[mask.astype(bool)] = curve.colour
+        disparity[mask.astype(bool)] = curve.disparity
+    for polygon, disp in occluders:
+        mask = np.zeros((h, w), np.uint8)
+        cv2.fillPoly(mask, [np.rint(polygon).astype(np.int32)], 1)
+        rgb[mask.astype(bool)] = (95, 70, 45)
+        disparity[mask.astype(bool)] = disp
+        for m in masks:
+            m &= ~mask.astype(bool)
+    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    edge_map = cv2.Canny(gray, 40, 100) > 0
+    g = gray.astype(np.float32)
+    magnitude = cv2.magnitude(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
+    return Scene(rgb, disparity, masks, edge_map, magnitude, list(curves))
+
+
+def candidate(curve: Curve, x0: float, x1: float, line_id: int, flip: bool = False) -> LineCandidate:
+    """A candidate whose borders sit at +-width/2 about the true centre curve over [x0, x1]."""
+    x = np.arange(x0, x1 + 1e-9, 1.0)
+    centre = np.stack([x, curve.y(x)], axis=1)
+    n = curve.normal(x)
+    half = curve.width / 2.0
+    side1, side2 = centre + half * n, centre - half * n
+    if flip:
+        side1, side2 = side2, side1
+    border1 = np.unique(np.rint(side1).astype(np.int32), axis=0)
+    border2 = np.unique(np.rint(side2).astype(np.int32), axis=0)
+    fit1 = fit_rotated_parabola(border1, np.pi / 180)
+    fit2 = fit_rotated_parabola(border2, np.pi / 180)
+    pairs = np.concatenate([side1, side2], axis=1)
+    return LineCandidate(id=line_id, border1=border1, border2=border2, fit1=fit1, fit2=fit2, pairs=pairs,
+                         centre=0.5 * (side1 + side2), thickness_px=np.linalg.norm(side1 - side2, axis=1))
+
+
+def vertical_bar(x0: float, x1: float, height: int) -> np.ndarray:
+    return np.array([[x0, -1], [x1, -1], [x1, height + 1], [x0, height + 1]], dtype=np.float64)

@@ -1,0 +1,151 @@
+"""Merging (3.2.6) on hand-built scenes with exact truth (tests/line_scene.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from line_scene import Curve, candidate, render
+from pipeline.lines import BorderFit
+from pipeline.merging import Merging, fit_rotated_parabola, merge_lines
+from pipeline.parameters import Parameters
+
+PARAMS = Parameters()
+
+
+def sag(x):
+    return 100 + 0.0005 * (x - 240) ** 2
+
+
+LINE = Curve(y=sag, x0=-10, x1=490, width=8, disparity=20.0)
+BRANCH = np.array([[222, -1], [246, -1], [262, 241], [238, 241]], dtype=np.float64)  # crosses x ~ 232-256 at y 100
+
+
+def run(scene, lines, params=PARAMS) -> Merging:
+    return merge_lines(lines, scene.depth, scene.features, scene.preprocessed, params)
+
+
+def truth_band(scene, k=0):
+    import cv2
+    return cv2.dilate(scene.masks[k].astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
+
+
+def test_rotated_parabola_fit_recovers_a_known_curve():
+    angle = 0.7
+    truth = BorderFit(angle=angle, coefficients=(12.0, 0.3, 0.002), mse=0.0, u_range=(-100.0, 150.0))
+    pts = truth.points(step=2.0)
+    fit = fit_rotated_parabola(pts, np.pi / 360)
+    assert abs(fit.angle - angle) <= np.pi / 360
+    assert fit.mse < 0.05
+    assert np.max(np.abs(fit.to_rotated(pts)[:, 1] - fit.v(fit.to_rotated(pts)[:, 0]))) < 0.6
+
+
+def test_merges_a_line_split_by_an_occluding_branch():
+    scene = render([LINE], [(BRANCH, 40.0)])
+    a, b = candidate(LINE, 20, 226, 1), candidate(LINE, 262, 460, 2, flip=True)
+    result = run(scene, [a, b])
+
+    assert len(result.lines) == 1
+    merged = result.lines[0]
+    assert merged.id not in (1, 2)
+    assert sorted(merged.source_ids) == [1, 2]
+    assert result.merges == ((1, 2),)
+    record = result.records[0]
+    assert (record.first_id, record.second_id, record.new_id) == (1, 2, merged.id)
+    # the gap was seen nearer than the line (the branch) and accepted as an occluder
+    assert record.gap_disparity > record.expected_disparity + 10
+    assert abs(record.expected_disparity - LINE.disparity) < 0.5
+    assert 30 <= record.gap_length_px <= 40
+    # the merged line covers the true line across the gap, and only it
+    mask = merged.mask(scene.disparity.shape)
+    cols = np.arange(mask.shape[1])
+    span = (cols >= 20) & (cols <= 460)
+    true_line = scene.masks[0] & span[None, :]
+    assert mask[true_line].mean() > 0.9
+    assert truth_band(render([LINE]))[mask].mean() > 0.99    # the line as if the branch were not there
+    assert merged.fit1.mse <= PARAMS.max_fit_mse and merged.fit2.mse <= PARAMS.max_fit_mse
+    assert result.rejections == ()
+
+
+def test_does_not_merge_when_the_gap_is_farther_than_the_line():
+    left = Curve(y=sag, x0=-10, x1=226, width=8)
+    right = Curve(y=sag, x0=262, x1=490, width=8)
+    scene = render([left, right])                               # sky (disparity 4) seen through the gap
+    a, b = candidate(left, 20, 226, 1), candidate(right, 262, 460, 2)
+    result = run(scene, [a, b])
+
+    assert [line.id for line in result.lines] == [1, 2]
+    assert result.merges == ()
+    (rejection,) = result.rejections
+    assert rejection.test == "gap disparity minus expected"
+    assert rejection.subject == "pair" and rejection.subject_id == 1
+    assert rejection.measured == pytest.approx(4.0 - 20.0, abs=0.5)
+    assert rejection.limit == -PARAMS.merge_gap_disparity_tol
+    assert len(rejection.pixels) >= 30
+
+
+def test_merges_when_the_gap_shows_the_expected_disparity():
+    scene = render([LINE])                                      # the line is visible, 2D just missed it
+    result = run(scene, [candidate(LINE, 20, 226, 1), candidate(LINE, 262, 460, 2)])
+    assert len(result.lines) == 1
+    assert result.records[0].gap_disparity == pytest.approx(LINE.disparity)
+
+
+def test_does_not_merge_lines_with_different_directions():
+    steep = Curve(y=lambda x: 100 + 0.45 * (x - 236), x0=236, x1=470, width=8)
+    scene = render([LINE, steep])
+    a, c = candidate(LINE, 20, 226, 1), candidate(steep, 240, 400, 3)
+    result = run(scene, [a, c])
+
+    assert [line.id for line in result.lines] == [1, 3]
+    (rejection,) = result.rejections
+    assert rejection.test == "end direction difference"
+    assert rejection.measured > PARAMS.max_extreme_diff
+    assert rejection.measured == pytest.approx(np.arctan(0.45) - np.arctan(0.0005 * 2 * (205 - 240)), abs=0.06)
+
+
+def test_does_not_merge_parallel_lines_beside_each_other():
+    other = Curve(y=lambda x: sag(x) + 30, x0=-10, x1=490, width=8)
+    scene = render([LINE, other])
+    result = run(scene, [candidate(LINE, 20, 226, 1), candidate(other, 250, 460, 2)])
+    assert len(result.lines) == 2
+    assert result.rejections[0].test == "link direction difference"
+
+
+def test_does_not_merge_aligned_segments_that_one_curve_cannot_fit():
+    # same direction, link within 7.4 deg of it, but an 8 px step no parabola can fit (MSE about 2)
+    straight = Curve(y=lambda x: 100 + 0.02 * x, x0=-10, x1=490, width=8)
+    shifted = Curve(y=lambda x: 108 + 0.02 * x, x0=-10, x1=490, width=8)
+    scene = render([straight, shifted])
+    result = run(scene, [candidate(straight, 20, 200, 1), candidate(shifted, 262, 460, 2)])
+    assert len(result.lines) == 2
+    (rejection,) = result.rejections
+    assert rejection.test in ("joint border 1 fit MSE", "joint border 2 fit MSE")
+    assert rejection.measured > PARAMS.max_fit_mse
+
+
+def test_repeats_until_no_pair_merges():
+    scene = render([LINE], [(BRANCH, 40.0)])
+    pieces = [candidate(LINE, 20, 120, 7), candidate(LINE, 262, 460, 3), candidate(LINE, 135, 226, 5, flip=True)]
+    result = run(scene, pieces)
+    assert len(result.lines) == 1
+    assert sorted(result.lines[0].source_ids) == [3, 5, 7]
+    assert len(result.records) == 2
+    assert sorted(result.merges[0]) == [3, 5, 7]
+    # every id is new and traceable: the second merge consumed the first one's line
+    first, second = result.records
+    assert first.new_id in (second.first_id, second.second_id)
+    assert result.lines[0].id == second.new_id
+
+
+def test_pairs_are_tested_once_and_every_failure_is_recorded():
+    steep = Curve(y=lambda x: 60 + 0.8 * (x - 100), x0=100, x1=300, width=8)
+    scene = render([LINE, steep], [(BRANCH, 40.0)])
+    lines = [candidate(LINE, 20, 226, 1), candidate(LINE, 262, 460, 2), candidate(steep, 110, 200, 4)]
+    result = run(scene, lines)
+    assert len(result.lines) == 2
+    merged_id = result.records[0].new_id
+    tested = [frozenset((r.subject_id, int(r.detail.split(";")[0].split()[-1]))) for r in result.rejections]
+    # line 4 failed against both segments and then against their merged line, each pair once
+    assert sorted(map(sorted, tested)) == sorted(map(sorted, [{1, 4}, {2, 4}, {4, merged_id}]))
+    assert all(r.stage == "merging" and r.measured > r.limit for r in result.rejections)
