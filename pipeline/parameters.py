@@ -75,6 +75,7 @@ class Parameters:
     window_sizes: tuple[int, ...] = _p((3, 5, 7, 9), "window", "px", "3.2.4 eq. 50", "SAD window sizes, smallest first; pixels failing the left-right check move to the next", stage=DEPTH)
     median_passes: int = _p(5, "-", "passes", "3.2.4", "Times the 3x3 median filter is applied to the disparity map", 0, 100, stage=DEPTH)
     min_working_distance: float = _p(50.0, "Z_near", "cm", "3.2.4", "Nearest working distance; sets the maximum disparity f*B/Z_near", 0.1, 1e6, stage=DEPTH)
+    sgbm_block_size: int = _p(5, "blockSize", "px", "3.2.4 (comparison matcher)", "Block size of OpenCV StereoSGBM when it is the matcher (odd)", 1, 11, stage=DEPTH)
 
     # 3.2.5 3D energy line filtering
     w_min: float = _p(0.75, "Wmin", "cm", "eq. 56, TABLE 7", "Smallest real diameter of an energy line", 0.0, 1000.0, stage=FILT)
@@ -82,6 +83,7 @@ class Parameters:
     pixel_size: float = _p(1.0, "r", "px", "eq. 19, 60-61", "Disparity resolution used to widen the depth bounds", 0.0, 100.0, stage=FILT)
     min_depth_agreement: float = _p(0.75, "-", "fraction", "3.2.5.1", "Fraction of stereo depths that must lie within [Zlower, Zupper]", 0.0, 1.0, stage=FILT)
     min_thickness_agreement: float = _p(0.75, "-", "fraction", "3.2.5.2", "Fraction of border pairs whose 3D thickness must lie within [Wmin, Thd_upper]", 0.0, 1.0, stage=FILT)
+    centre_median_size: int = _p(5, "-", "points", "3.2.5.2", "Length of the 1D median filter over the centre-curve disparities (odd)", 1, 101, stage=FILT)
 
     # 3.2.6 merging
     max_extreme_diff: float = _p(math.pi / 18, "MaxExtremeDiff", "rad", "3.2.6 eq. 66, TABLE 7", "Largest difference between end directions (and the linking line) of two segments", 0.0, math.pi, stage=MERGE)
@@ -133,6 +135,9 @@ class Parameters:
             lo, hi = meta.get("minimum"), meta.get("maximum")
             if lo is not None and value < lo or hi is not None and value > hi:
                 raise ParameterError(f"{f.name} ({meta['symbol']}) must lie in [{lo}, {hi}] {meta['unit']}, got {value!r}")
+        for name in ("sgbm_block_size", "centre_median_size"):
+            if getattr(self, name) % 2 != 1:
+                raise ParameterError(f"{name} must be odd, got {getattr(self, name)!r}")
         if self.w_min >= self.w_max:
             raise ParameterError(f"w_min ({self.w_min} cm) must be smaller than w_max ({self.w_max} cm)")
         if self.min_offset >= self.max_offset:
