@@ -1,0 +1,225 @@
+"""3D energy line filtering (3.2.5): two tests that a 2D candidate really is an energy line.
+
+1. Expected against stereo depth (3.2.5.1): a line of real diameter between
+   Wmin and Wmax that is ``w`` pixels thick lies between ``Zmin = f Wmin / w``
+   and ``Zmax = f Wmax / w`` (eq. 54-57); those bounds are widened by the
+   depth resolution (eq. 19, 60-61) and the stereo depth read at the centre
+   between each pair of matching border pixels (eq. 58-59) must lie within
+   them for more than ``min_depth_agreement`` of the pairs.
+2. 3D thickness (3.2.5.2): both border pixels of a pair are re-projected with
+   the (1D median-filtered) disparity of the centre between them (eq. 62);
+   their distance must lie between Wmin and a per-pair upper threshold, the
+   smallest multiple of the distance between two neighbouring pixels at that
+   disparity that reaches Wmax (eq. 63-65), for more than
+   ``min_thickness_agreement`` of the pairs.
+
+A candidate is kept when it passes both. Lengths are converted explicitly:
+the calibration states its unit, the thresholds (TABLE 7) are in cm, and
+every measurement kept here is in cm.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from .calibration import length_in_cm
+from .lines import LineCandidate, Rejection, frozen_array
+from .parameters import Parameters
+
+STAGE = "3D filtering"
+DEPTH_TEST = "expected depth (eq. 54-61)"
+THICKNESS_TEST = "3D thickness (eq. 62-65)"
+
+
+@dataclass(frozen=True)
+class LineMeasurement3D:
+    """What 3D filtering measured on one candidate, per pair of matching border pixels (all lengths cm).
+
+    ``centre_px`` are eq. 58's rounded centres, ``z_stereo_cm`` eq. 59's
+    depth there, ``z_lower_cm``/``z_upper_cm`` eq. 60-61's bounds;
+    ``centre_disparity`` the median-filtered centre disparity (px) used by
+    eq. 62, ``thickness_cm`` the 3D distance between the two borders,
+    ``pixel_distance_cm`` eq. 63's minimum perceivable distance and
+    ``upper_threshold_cm`` eq. 64-65's Thd_upper; ``depth_passed`` and
+    ``thickness_passed`` say which pairs passed each test.
+    """
+
+    candidate_id: int
+    centre_px: np.ndarray
+    z_stereo_cm: np.ndarray
+    z_lower_cm: np.ndarray
+    z_upper_cm: np.ndarray
+    depth_passed: np.ndarray
+    depth_agreement: float
+    centre_disparity: np.ndarray
+    thickness_cm: np.ndarray
+    pixel_distance_cm: np.ndarray
+    upper_threshold_cm: np.ndarray
+    thickness_passed: np.ndarray
+    thickness_agreement: float
+    median_thickness_cm: float
+    kept: bool
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "centre_px", frozen_array(self.centre_px, np.int32).reshape(-1, 2))
+        for name in ("z_stereo_cm", "z_lower_cm", "z_upper_cm", "centre_disparity", "thickness_cm",
+                     "pixel_distance_cm", "upper_threshold_cm"):
+            object.__setattr__(self, name, frozen_array(getattr(self, name), np.float64).reshape(-1))
+        for name in ("depth_passed", "thickness_passed"):
+            object.__setattr__(self, name, frozen_array(getattr(self, name), bool).reshape(-1))
+
+
+@dataclass(frozen=True)
+class Filtering3D:
+    """The 3D filtering stage's result: the kept candidates, the removed ones and why, and all measurements."""
+
+    kept: tuple[LineCandidate, ...]
+    removed: tuple[LineCandidate, ...]
+    rejections: tuple[Rejection, ...]
+    measurements: tuple[LineMeasurement3D, ...]
+
+    def measurement(self, candidate_id: int) -> LineMeasurement3D:
+        for m in self.measurements:
+            if m.candidate_id == candidate_id:
+                return m
+        raise KeyError(candidate_id)
+
+
+def filter_3d(detection_2d, depth, preprocessed, params: Parameters) -> Filtering3D:
+    """Apply 3.2.5.1 and 3.2.5.2 to every 2D candidate of ``detection_2d`` (a ``Detection2D``)."""
+    kept, removed, rejections, measurements = [], [], [], []
+    for line in detection_2d.candidates:
+        m = measure_line(line, depth, preprocessed, params)
+        measurements.append(m)
+        failures = []
+        if not m.depth_agreement > params.min_depth_agreement:
+            z = m.z_stereo_cm[np.isfinite(m.z_stereo_cm)]
+            seen = f"median stereo depth {np.median(z) / 100:.3g} m" if z.size else "no stereo depth"
+            failures.append(Rejection(
+                STAGE, "candidate", line.id, DEPTH_TEST, m.depth_agreement, params.min_depth_agreement,
+                pixels=m.centre_px,
+                detail=f"{seen}; expected {_median(m.z_lower_cm) / 100:.3g}..{_median(m.z_upper_cm) / 100:.3g} m "
+                       f"for a {params.w_min:g}-{params.w_max:g} cm line {_median(line.thickness_px):.3g} px thick"))
+        if not m.thickness_agreement > params.min_thickness_agreement:
+            failures.append(Rejection(
+                STAGE, "candidate", line.id, THICKNESS_TEST, m.thickness_agreement, params.min_thickness_agreement,
+                pixels=m.centre_px,
+                detail=f"median 3D thickness {m.median_thickness_cm:.3g} cm; allowed {params.w_min:g} cm.."
+                       f"{_median(m.upper_threshold_cm):.3g} cm (median Thd_upper)"))
+        (removed if failures else kept).append(line)
+        rejections.extend(failures)
+    return Filtering3D(kept=tuple(kept), removed=tuple(removed), rejections=tuple(rejections),
+                       measurements=tuple(measurements))
+
+
+def measure_line(line: LineCandidate, depth, preprocessed, params: Parameters) -> LineMeasurement3D:
+    """Both tests' per-pair measurements of one candidate (eq. 54-65), in cm."""
+    cm = length_in_cm(1.0, depth.unit)
+    f = float(preprocessed.focal_px)
+    fb = f * float(preprocessed.baseline) * cm  # px * cm
+    r = params.pixel_size
+    pairs = line.pairs
+    centre = centre_pixels(line, depth.disparity.shape)
+
+    # 3.2.5.1: expected depth from the thickness in pixels (eq. 54, 56, 57), widened (eq. 60, 61)
+    w_px = np.asarray(line.thickness_px, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_min = np.where(w_px > 0, f * params.w_min / w_px, np.inf)
+        z_max = np.where(w_px > 0, f * params.w_max / w_px, np.inf)
+    z_stereo = depth.world_points[centre[:, 1], centre[:, 0], 2].astype(np.float64) * cm  # eq. 59
+    z_upper = z_max + depth_resolution(z_max, fb, r)
+    z_lower = z_min - depth_resolution(z_stereo, fb, r)
+    with np.errstate(invalid="ignore"):
+        in_depth = (z_stereo >= z_lower) & (z_stereo <= z_upper)
+
+    # 3.2.5.2: 3D thickness with the centre disparity (eq. 62) against eq. 63-65's thresholds
+    Q = np.asarray(preprocessed.Q, dtype=np.float64)
+    d_centre = centre_disparity(line, depth, params.centre_median_size)
+    thickness = pair_thickness_cm(pairs, d_centre, Q, cm)
+    step = pixel_distance_cm(pairs[:, 0:2], d_centre, Q, cm)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # K = ceil(Wmax / delta_dist) (eq. 65, a ratio that is whole up to rounding stays whole), Thd = K delta_dist
+        upper = np.ceil(params.w_max / step * (1.0 - 1e-9)) * step
+        in_thickness = (thickness >= params.w_min) & (thickness <= upper)
+    n = max(len(pairs), 1)
+    depth_agreement = float(np.count_nonzero(in_depth) / n)
+    thickness_agreement = float(np.count_nonzero(in_thickness) / n)
+    return LineMeasurement3D(
+        candidate_id=line.id, centre_px=centre, z_stereo_cm=z_stereo, z_lower_cm=z_lower, z_upper_cm=z_upper,
+        depth_passed=in_depth, depth_agreement=depth_agreement, centre_disparity=d_centre,
+        thickness_cm=thickness, pixel_distance_cm=step, upper_threshold_cm=upper, thickness_passed=in_thickness,
+        thickness_agreement=thickness_agreement, median_thickness_cm=_median(thickness),
+        kept=depth_agreement > params.min_depth_agreement and thickness_agreement > params.min_thickness_agreement)
+
+
+def depth_resolution(z, fb: float, r: float = 1.0):
+    """Eq. 19: ``R = r Z^2 / (f b - r Z)``, the depth step of ``r`` px of disparity at depth ``Z``.
+
+    ``fb`` is focal length times baseline in the unit of ``Z`` times px;
+    infinite where ``r Z >= f b`` (beyond the farthest measurable depth) and
+    NaN where ``Z`` is.
+    """
+    z = np.asarray(z, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denominator = fb - r * z
+        return np.where(denominator > 0, r * z * z / denominator, np.where(np.isnan(z), np.nan, np.inf))
+
+
+def centre_pixels(line: LineCandidate, shape) -> np.ndarray:
+    """Eq. 58: the rounded midpoints of the matching border pixels, clipped to the image ``(x, y)``."""
+    pairs = line.pairs
+    mid = np.floor((pairs[:, 0:2] + pairs[:, 2:4]) / 2.0 + 0.5).astype(np.int32)
+    mid[:, 0] = mid[:, 0].clip(0, shape[1] - 1)
+    mid[:, 1] = mid[:, 1].clip(0, shape[0] - 1)
+    return mid
+
+
+def centre_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
+    """Disparity at the centre points (eq. 58) along the line, 1D median-filtered over ``size`` points (3.2.5.2).
+
+    The filter ignores missing disparities; ends repeat the first and last values.
+    """
+    centre = centre_pixels(line, depth.disparity.shape)
+    d = depth.disparity[centre[:, 1], centre[:, 0]].astype(np.float64)
+    if size <= 1 or d.size == 0:
+        return d
+    half = size // 2
+    padded = np.pad(d, half, mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, size)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows stay NaN
+        return np.nanmedian(windows, axis=1)
+
+
+def reproject(Q: np.ndarray, xy: np.ndarray, disparity: np.ndarray) -> np.ndarray:
+    """Eq. 53/62 for points: ``Q [u v d 1]^T`` in Cartesian coordinates (NaN at infinity or behind)."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    d = np.asarray(disparity, dtype=np.float64).reshape(-1)
+    homogeneous = np.column_stack([xy, d, np.ones(len(d))]) @ np.asarray(Q, dtype=np.float64).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        points = homogeneous[:, :3] / homogeneous[:, 3:4]
+    points[~(points[:, 2] > 0)] = np.nan
+    return points
+
+
+def pair_thickness_cm(pairs: np.ndarray, d_centre: np.ndarray, Q: np.ndarray, cm_per_unit: float) -> np.ndarray:
+    """Eq. 62: distance between the two border pixels of each pair re-projected at the centre disparity, cm."""
+    p1 = reproject(Q, pairs[:, 0:2], d_centre)
+    p2 = reproject(Q, pairs[:, 2:4], d_centre)
+    return np.linalg.norm(p1 - p2, axis=1) * cm_per_unit
+
+
+def pixel_distance_cm(xy: np.ndarray, d: np.ndarray, Q: np.ndarray, cm_per_unit: float) -> np.ndarray:
+    """Eq. 63: distance between the points of pixels ``(u, v)`` and ``(u + 1, v)`` at disparity ``d``, cm."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    return np.linalg.norm(reproject(Q, xy, d) - reproject(Q, xy + [1.0, 0.0], d), axis=1) * cm_per_unit
+
+
+def _median(values) -> float:
+    values = np.asarray(values, dtype=np.float64)
+    values = values[np.isfinite(values)]
+    return float(np.median(values)) if values.size else math.nan

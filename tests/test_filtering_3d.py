@@ -1,0 +1,127 @@
+"""3D energy line filtering (3.2.5) on hand-made candidates over a known disparity map."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+from pipeline.calibration import StereoCalibration
+from pipeline.depth import DepthEstimate, world_points
+from pipeline.filtering_3d import (DEPTH_TEST, THICKNESS_TEST, depth_resolution, filter_3d, measure_line,
+                                   pair_thickness_cm)
+from pipeline.lines import BorderFit, LineCandidate
+from pipeline.parameters import Parameters
+
+W, H = 400, 300
+F = 1000.0  # px
+BACKGROUND_D, LINE_D = 5.0, 30.0  # px: 6 m and 1 m with a 30 mm baseline
+
+
+def horizontal_line(cid, y, thickness, x0=50, x1=350):
+    xs = np.arange(x0, x1 + 1)
+    b1 = np.column_stack([xs, np.full_like(xs, y)])
+    b2 = np.column_stack([xs, np.full_like(xs, y + thickness)])
+    fit1 = BorderFit(0.0, (float(y), 0.0, 0.0), 0.0, (float(x0), float(x1)))
+    fit2 = BorderFit(0.0, (float(y + thickness), 0.0, 0.0), 0.0, (float(x0), float(x1)))
+    pairs = np.column_stack([b1, b2]).astype(float)
+    return LineCandidate(id=cid, border1=b1, border2=b2, fit1=fit1, fit2=fit2, pairs=pairs,
+                         centre=(pairs[:, :2] + pairs[:, 2:]) / 2, thickness_px=np.full(len(xs), float(thickness)))
+
+
+def scene(unit="mm"):
+    baseline = {"mm": 30.0, "cm": 3.0, "m": 0.03}[unit]
+    cal = StereoCalibration.ideal((W, H), F, baseline, unit=unit)
+    disparity = np.full((H, W), BACKGROUND_D, np.float32)
+    disparity[95:116, :] = LINE_D  # a real 1 cm line 10 px thick at 1 m, rows 100..110
+    disparity[195:216, 50:170] = LINE_D  # 40 % of a candidate at 1 m, the rest over the background
+    depth = DepthEstimate(disparity=disparity, valid=np.ones((H, W), bool), window=np.full((H, W), 3, np.uint8),
+                          world_points=world_points(disparity, cal.Q), max_disparity=60, matcher="test",
+                          unit=unit, window_sizes=(3,), valid_fraction=(1.0,))
+    pre = types.SimpleNamespace(Q=cal.Q, focal_px=cal.focal_px, baseline=cal.baseline, unit=unit)
+    candidates = (horizontal_line(1, 100, 10),  # real line
+                  horizontal_line(2, 150, 10),  # 10 px edge at 6 m: 6 cm thick, expected at <= 2.1 m
+                  horizontal_line(3, 250, 3),  # 3 px at 6 m: 1.8 cm, plausible and kept
+                  horizontal_line(4, 200, 10))  # only 40 % of its pairs at the right depth
+    return types.SimpleNamespace(candidates=candidates, rejections=()), depth, pre
+
+
+def test_keeps_the_line_and_removes_what_is_not_one():
+    detection, depth, pre = scene()
+    result = filter_3d(detection, depth, pre, Parameters())
+    assert [c.id for c in result.kept] == [1, 3]
+    assert [c.id for c in result.removed] == [2, 4]
+    tests = {(r.subject_id, r.test) for r in result.rejections}
+    assert tests == {(2, DEPTH_TEST), (2, THICKNESS_TEST), (4, DEPTH_TEST), (4, THICKNESS_TEST)}
+    for r in result.rejections:
+        assert r.stage == "3D filtering" and r.limit == 0.75 and len(r.pixels) == 301
+    by_id = {r.subject_id: r for r in result.rejections if r.test == DEPTH_TEST}
+    assert by_id[2].measured == 0.0
+    assert by_id[4].measured == pytest.approx(120 / 301, abs=0.01)
+    assert "6 m" in by_id[2].detail
+
+
+def test_measurements_in_centimetres():
+    detection, depth, pre = scene()
+    params = Parameters()
+    m = measure_line(detection.candidates[0], depth, pre, params)
+    assert np.allclose(m.z_stereo_cm, 100.0)  # 1000 px * 3 cm / 30 px
+    assert np.allclose(m.z_lower_cm, 75.0 - depth_resolution(100.0, 3000.0))  # eq. 56, 61
+    assert np.allclose(m.z_upper_cm, 200.0 + depth_resolution(200.0, 3000.0))  # eq. 57, 60
+    assert np.allclose(m.thickness_cm, 1.0)  # 10 px at 1 m with f = 1000 px
+    assert np.allclose(m.pixel_distance_cm, 0.1)  # b / d
+    assert np.allclose(m.upper_threshold_cm, 2.0)  # K = ceil(2 / 0.1) = 20
+    assert m.depth_agreement == 1.0 and m.thickness_agreement == 1.0 and m.kept
+    assert m.median_thickness_cm == pytest.approx(1.0)
+    far = measure_line(detection.candidates[1], depth, pre, params)
+    assert np.allclose(far.thickness_cm, 6.0) and np.allclose(far.pixel_distance_cm, 0.6)
+    assert np.allclose(far.upper_threshold_cm, 2.4)  # K = ceil(2 / 0.6) = 4
+    assert not far.kept and not far.depth_passed.any() and not far.thickness_passed.any()
+
+
+@pytest.mark.parametrize("unit", ["cm", "m"])
+def test_units_are_converted_not_assumed(unit):
+    reference = filter_3d(*scene("mm"), Parameters())
+    other = filter_3d(*scene(unit), Parameters())
+    assert [c.id for c in other.kept] == [c.id for c in reference.kept]
+    for a, b in zip(reference.measurements, other.measurements):
+        assert np.allclose(a.z_stereo_cm, b.z_stereo_cm) and np.allclose(a.thickness_cm, b.thickness_cm)
+        assert np.allclose(a.upper_threshold_cm, b.upper_threshold_cm)
+
+
+def test_thresholds_follow_the_parameters():
+    detection, depth, pre = scene()
+    assert [c.id for c in filter_3d(detection, depth, pre, Parameters(w_min=1.2, w_max=3.0)).kept] == [3]
+    lenient = Parameters(min_depth_agreement=0.3, min_thickness_agreement=0.3)
+    assert [c.id for c in filter_3d(detection, depth, pre, lenient).kept] == [1, 3, 4]
+
+
+def test_missing_disparities_fail_and_the_centre_median_bridges_gaps():
+    detection, depth, pre = scene()
+    disparity = depth.disparity.copy()
+    disparity[100:111, 60:64] = np.nan  # a 4-point hole in the line's centre: 1D median of 5 fills it
+    disparity[100:111, 200:300] = np.nan  # a long one it cannot fill
+    holed = DepthEstimate(disparity=disparity, valid=depth.valid, window=depth.window,
+                          world_points=world_points(disparity, pre.Q), max_disparity=60, matcher="test",
+                          unit="mm", window_sizes=(3,), valid_fraction=(1.0,))
+    m = measure_line(detection.candidates[0], holed, pre, Parameters())
+    assert m.depth_agreement == pytest.approx((301 - 104) / 301, abs=1e-9)
+    assert np.isfinite(m.centre_disparity[10:14]).all()
+    assert np.isnan(m.centre_disparity[160:240]).all()
+    assert m.thickness_agreement < 0.75 and not m.kept
+
+
+def test_depth_resolution_is_one_disparity_step():
+    fb = 3000.0
+    for z in (50.0, 200.0, 1000.0):
+        assert z + depth_resolution(z, fb) == pytest.approx(fb / (fb / z - 1.0))  # eq. 19
+    assert depth_resolution(3000.0, fb) == np.inf
+    assert np.isnan(depth_resolution(np.nan, fb))
+
+
+def test_pair_thickness_is_eq_62():
+    cal = StereoCalibration.ideal((100, 100), 500.0, 30.0, unit="mm")
+    pairs = np.array([[10.0, 20.0, 10.0, 30.0], [50.0, 50.0, 56.0, 58.0]])
+    assert np.allclose(pair_thickness_cm(pairs, np.array([15.0, 30.0]), cal.Q, 0.1),
+                       [10 * 30.0 / 15.0 * 0.1, 10 * 30.0 / 30.0 * 0.1])
