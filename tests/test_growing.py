@@ -1,0 +1,121 @@
+"""Growing (3.2.7) on hand-built scenes with exact truth (tests/line_scene.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from line_scene import Curve, candidate, render, vertical_bar
+from pipeline.growing import Growing, grow_lines, width_weight
+from pipeline.parameters import Parameters
+
+PARAMS = Parameters()
+
+
+def sag(x):
+    return 100 + 0.0008 * (x - 240) ** 2
+
+
+def run(scene, lines, params=PARAMS) -> Growing:
+    return grow_lines(lines, scene.depth, scene.features, scene.preprocessed, params)
+
+
+def x_extent(line):
+    return float(line.centre[:, 0].min()), float(line.centre[:, 0].max())
+
+
+def stops(result):
+    return sorted(r.test for r in result.rejections)
+
+
+def test_width_weight_is_eq_71():
+    np.testing.assert_allclose(width_weight(8.0, [8.0, 8.9, 7.0, 10.0, 4.0]), [1, 1, 1, 0.25, 1 / 16])
+
+
+def test_grows_a_truncated_line_to_an_occluder_and_the_image_border():
+    curve = Curve(y=sag, x0=-10, x1=490, width=8)
+    # a trunk with the line's grey level on its left side (no edge there): only the disparity stops growth
+    scene = render([curve], [(vertical_bar(330, 400, 240), 40.0)])
+    result = run(scene, [candidate(curve, 120, 220, 1)])
+
+    (line,) = result.lines
+    lo, hi = x_extent(line)
+    assert abs(lo - 0) <= 10                     # true visible end: the image border
+    assert abs(hi - 329) <= 10 and hi <= 333     # true visible end: the occluder, not entered
+    assert stops(result) == ["catheter disparity", "catheter leaves the image"]
+    # the grown part follows the true curve and width
+    grown = (line.centre[:, 0] < 120) | (line.centre[:, 0] > 220)
+    err = np.abs(line.centre[grown, 1] - sag(line.centre[grown, 0]))
+    assert np.mean(err) < 0.75 and np.percentile(err, 95) < 2.0
+    assert np.median(line.thickness_px[grown]) == pytest.approx(8.0, abs=1.0)
+    # ids stay traceable
+    assert line.id != 1 and line.source_ids == (1,)
+    length = float(np.sum(np.linalg.norm(np.diff(line.centre, axis=0), axis=1)))
+    assert result.grown_px == ((line.id, pytest.approx(length - 100.0, abs=3)),)
+    (record,) = result.records
+    assert (record.line_id, record.new_id) == (1, line.id)
+    assert record.real_world_thickness == pytest.approx(8 * 30 / 20)          # B w / d, mm
+    assert len(record.added_pairs) == len(line.pairs) - 101
+
+
+def test_stops_at_an_edge_crossing_the_line():
+    curve = Curve(y=sag, x0=-10, x1=490, width=8)
+    # a bright pole at the line's own disparity: only its edges can stop the catheter
+    scene = render([curve], [(vertical_bar(300, 305, 240), 20.0)])
+    scene.rgb[:, 300:306] = 250
+    import cv2
+    gray = cv2.cvtColor(scene.rgb, cv2.COLOR_RGB2GRAY)
+    scene.edge_map = cv2.Canny(gray, 40, 100) > 0
+    result = run(scene, [candidate(curve, 120, 220, 1)])
+    _, hi = x_extent(result.lines[0])
+    assert 290 <= hi <= 300
+    assert "catheter edge crossings" in stops(result)
+
+
+def test_stops_at_the_true_end_of_a_line():
+    curve = Curve(y=sag, x0=60, x1=380, width=8)
+    scene = render([curve])
+    result = run(scene, [candidate(curve, 150, 250, 1)])
+    lo, hi = x_extent(result.lines[0])
+    assert abs(lo - 60) <= 10 and abs(hi - 380) <= 10
+    assert stops(result) == ["catheter edge crossings", "catheter edge crossings"]
+
+
+def test_stops_where_the_disparity_jumps():
+    # one dark line, but from x = 330 on it is 10 px nearer (another object): eq. 67-68 stops it
+    near = Curve(y=sag, x0=330, x1=490, width=8, disparity=30.0)
+    far = Curve(y=sag, x0=-10, x1=330, width=8)
+    scene = render([far, near])
+    result = run(scene, [candidate(far, 120, 220, 1)])
+    _, hi = x_extent(result.lines[0])
+    assert abs(hi - 330) <= 10 and hi <= 333
+    assert "catheter disparity" in stops(result)
+
+
+@pytest.mark.parametrize("bend", [+1, -1])
+def test_knn_picks_the_side_that_stays_on_the_line(bend):
+    """Both +3 and -3 pass the catheter tests (no edges, one disparity); the KNN must follow the bend."""
+    def y(x):
+        return 120 + bend * 0.3 * np.maximum(x - 200, 0)
+
+    curve = Curve(y=y, x0=40, x1=300, width=12)
+    scene = render([curve])
+    scene.edge_map = np.zeros_like(scene.edge_map)
+    scene.disparity[:] = 20.0
+    result = run(scene, [candidate(curve, 100, 200, 1)])
+    first = next(step for step in result.records[0].steps if step.catheter_path[:, 0].mean() > 200)
+    assert abs(first.catheter_offset) == 3
+    assert first.knn_line_fraction == pytest.approx(1.0)
+    end_y = first.catheter_path[-1, 1]
+    assert np.sign(end_y - 120) == bend
+
+
+def test_a_line_that_cannot_grow_keeps_its_id():
+    curve = Curve(y=sag, x0=-10, x1=490, width=8)
+    scene = render([curve])
+    line = candidate(curve, 0, 479, 4)                    # already spans the image
+    result = run(scene, [line])
+    assert result.lines[0] is line
+    assert result.grown_px == ((4, 0.0),)
+    assert stops(result) == ["catheter leaves the image"] * 2
+    assert all(r.subject == "line end" and r.subject_id == 4 for r in result.rejections)
