@@ -363,7 +363,6 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
         if not _same_direction(corners_left, corners_right):
             corners_right = corners_right[::-1].copy()
         used.append((lp, rp, corners_left, corners_right))
-    report(progress, 0.7, "calibrating the left camera", cancel)
 
     if not used:
         folder = left_paths[0].parent
@@ -373,6 +372,7 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     if len(used) < min_pairs:
         raise InputError(f"{left_paths[0].parent}: only {len(used)} of {n} pairs show the board ({board}) in both "
                          f"views, at least {min_pairs} are needed; skipped: " + "; ".join(skipped))
+    report(progress, 0.7, "calibrating the left camera", cancel)
 
     objects = [board.object_points() for _ in used]
     left_corners = [u[2] for u in used]
