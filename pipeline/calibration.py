@@ -27,7 +27,7 @@ import numpy as np
 from .errors import FileFormatError, InputError, ParameterError
 from .fileio import atomic_write_text, read_image
 from .lines import frozen_array
-from .progress import report, sub_progress
+from .progress import report
 
 LENGTH_UNITS_IN_CM = {"mm": 0.1, "cm": 1.0, "m": 100.0}
 """Centimetres per unit, for the units a calibration may state. ``"unit"`` means unknown."""
