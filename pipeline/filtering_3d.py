@@ -210,13 +210,15 @@ def pair_thickness_cm(pairs: np.ndarray, d_centre: np.ndarray, Q: np.ndarray, cm
     """Eq. 62: distance between the two border pixels of each pair re-projected at the centre disparity, cm."""
     p1 = reproject(Q, pairs[:, 0:2], d_centre)
     p2 = reproject(Q, pairs[:, 2:4], d_centre)
-    return np.linalg.norm(p1 - p2, axis=1) * cm_per_unit
+    with np.errstate(invalid="ignore"):
+        return np.linalg.norm(p1 - p2, axis=1) * cm_per_unit
 
 
 def pixel_distance_cm(xy: np.ndarray, d: np.ndarray, Q: np.ndarray, cm_per_unit: float) -> np.ndarray:
     """Eq. 63: distance between the points of pixels ``(u, v)`` and ``(u + 1, v)`` at disparity ``d``, cm."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    return np.linalg.norm(reproject(Q, xy, d) - reproject(Q, xy + [1.0, 0.0], d), axis=1) * cm_per_unit
+    with np.errstate(invalid="ignore"):
+        return np.linalg.norm(reproject(Q, xy, d) - reproject(Q, xy + [1.0, 0.0], d), axis=1) * cm_per_unit
 
 
 def _median(values) -> float:

@@ -1,0 +1,241 @@
+"""The method's outputs: final energy lines in 3D, the point cloud (Figure 101) and the lines JSON.
+
+An :class:`EnergyLine` is a line of the last stage (growing) with, per centre
+point, the centre disparity (1D median-filtered as in 3.2.5.2), its 3D point
+from Q (eq. 53) and depth, and for the whole line its estimated real
+diameter (median 3D thickness, eq. 62) and its nearest distance to the left
+camera. Lengths are converted from the calibration's unit: 3D points and
+depths in metres, diameters in centimetres. The depth colour map over the
+left view (Figure 100) is :func:`pipeline.overlays.depth_overlay`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .calibration import length_in_cm
+from .errors import FileFormatError, InputError
+from .fileio import atomic_write_json, read_json
+from .filtering_3d import centre_disparity, pair_thickness_cm, reproject
+from .lines import LineCandidate, frozen_array
+from .overlays import colormap, depth_range_m
+from .parameters import Parameters
+
+LINES_FORMAT = "catenary.lines"
+LINES_VERSION = 1
+
+
+@dataclass(frozen=True)
+class EnergyLine:
+    """A final energy line: its 2D geometry (``line``) and its 3D measurements.
+
+    ``disparity`` (px), ``xyz_m`` (left-camera coordinates, m) and ``depth_m``
+    have one value per centre point (NaN where the disparity gives no point);
+    ``diameter_cm`` is the median 3D thickness of the border pairs and
+    ``nearest_distance_m`` the smallest distance of a centre point to the
+    left camera.
+    """
+
+    line: LineCandidate
+    disparity: np.ndarray
+    xyz_m: np.ndarray
+    diameter_cm: float
+    nearest_distance_m: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "disparity", frozen_array(self.disparity, np.float64).reshape(-1))
+        object.__setattr__(self, "xyz_m", frozen_array(self.xyz_m, np.float64).reshape(-1, 3))
+
+    id = property(lambda self: self.line.id)
+    border1 = property(lambda self: self.line.border1)
+    border2 = property(lambda self: self.line.border2)
+    pairs = property(lambda self: self.line.pairs)
+    centre = property(lambda self: self.line.centre)
+    thickness_px = property(lambda self: self.line.thickness_px)
+    source_ids = property(lambda self: self.line.source_ids)
+
+    @property
+    def depth_m(self) -> np.ndarray:
+        return self.xyz_m[:, 2]
+
+
+def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[EnergyLine, ...]:
+    """The 3D measurements of the last stage's lines (see :class:`EnergyLine`)."""
+    cm = length_in_cm(1.0, depth.unit)
+    Q = np.asarray(preprocessed.Q, dtype=np.float64)
+    out = []
+    for line in lines:
+        d = centre_disparity(line, depth, params.centre_median_size)
+        xyz_m = reproject(Q, line.centre, d) * cm / 100.0
+        thickness = pair_thickness_cm(line.pairs, d, Q, cm)
+        out.append(EnergyLine(line=line, disparity=d, xyz_m=xyz_m, diameter_cm=_nan_median(thickness),
+                              nearest_distance_m=_nan_min(np.linalg.norm(xyz_m, axis=1))))
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------- point cloud
+def line_points(lines, preprocessed, depth_range: tuple[float, float] | None = None):
+    """Figure 101's cloud: every pixel between each pair of border pixels at the pair's centre disparity.
+
+    Returns ``(points (N, 3) in m, colours (N, 3) in 0..1)``, coloured by
+    depth like :func:`pipeline.overlays.depth_overlay` (nearest red).
+    """
+    Q = np.asarray(preprocessed.Q, dtype=np.float64)
+    lo, hi = depth_range or depth_range_m(lines)
+    points, colours = [], []
+    for line in lines:
+        pairs = np.asarray(line.pairs, np.float64)
+        ok = np.isfinite(line.disparity) & np.isfinite(line.depth_m)
+        if not ok.any():
+            continue
+        pairs, d = pairs[ok], line.disparity[ok]
+        steps = int(np.ceil(np.max(np.hypot(pairs[:, 2] - pairs[:, 0], pairs[:, 3] - pairs[:, 1]), initial=0))) + 1
+        t = np.linspace(0.0, 1.0, max(steps, 2))
+        xy = pairs[:, None, 0:2] + t[None, :, None] * (pairs[:, None, 2:4] - pairs[:, None, 0:2])
+        xyz = reproject(Q, xy.reshape(-1, 2), np.repeat(d, len(t)))
+        points.append(xyz)
+        colours.append(np.repeat(colormap(line.depth_m[ok], lo, hi, reverse=True), len(t), axis=0))
+    if not points:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    unit_to_m = length_in_cm(1.0, preprocessed.unit) / 100.0
+    xyz = np.concatenate(points) * unit_to_m
+    rgb = np.concatenate(colours).astype(np.float64) / 255.0
+    keep = np.isfinite(xyz).all(axis=1)
+    return xyz[keep], rgb[keep]
+
+
+def write_point_cloud(path: str | Path, points: np.ndarray, colours: np.ndarray) -> Path:
+    """Write a binary PLY with open3d, atomically (temporary file in the same folder, then rename)."""
+    import open3d as o3d
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cloud = o3d.geometry.PointCloud()
+    cloud.points = o3d.utility.Vector3dVector(np.asarray(points, np.float64).reshape(-1, 3))
+    cloud.colors = o3d.utility.Vector3dVector(np.asarray(colours, np.float64).reshape(-1, 3))
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".ply", dir=path.parent)
+    os.close(fd)
+    try:
+        if len(cloud.points):
+            ok = o3d.io.write_point_cloud(tmp, cloud, write_ascii=False)
+        else:  # open3d refuses to write an empty cloud; an empty PLY is still a valid answer
+            Path(tmp).write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty double x\nproperty double y\n"
+                                 "property double z\nproperty uchar red\nproperty uchar green\n"
+                                 "property uchar blue\nend_header\n", encoding="ascii")
+            ok = True
+        if not ok:
+            raise InputError(f"{path}: could not write the point cloud")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_point_cloud(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a PLY written by :func:`write_point_cloud`: ``(points, colours in 0..1)``."""
+    import open3d as o3d
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such point cloud file")
+    with path.open("rb") as handle:
+        if handle.read(3) != b"ply":
+            raise FileFormatError(path, "not a PLY file")
+    cloud = o3d.io.read_point_cloud(str(path), format="ply")
+    return np.asarray(cloud.points), np.asarray(cloud.colors)
+
+
+# --------------------------------------------------------------------------- lines JSON
+def _list(values) -> Any:
+    """Nested lists with NaN/inf as null (JSON has no NaN)."""
+    array = np.asarray(values, dtype=np.float64)
+    return [None if not math.isfinite(v) else round(float(v), 6) for v in array] if array.ndim == 1 \
+        else [_list(row) for row in array]
+
+
+def _number(value) -> float | None:
+    return round(float(value), 6) if value is not None and math.isfinite(value) else None
+
+
+def line_record(line) -> dict:
+    """One line of the lines JSON (an :class:`EnergyLine`, or a 2D :class:`LineCandidate` without 3D fields)."""
+    geometry = line.line if isinstance(line, EnergyLine) else line
+    record = {
+        "id": int(geometry.id), "source_ids": [int(i) for i in geometry.source_ids],
+        "length_px": _number(geometry.length_px),
+        "border1": geometry.border1.tolist(), "border2": geometry.border2.tolist(),
+        "pairs": _list(geometry.pairs), "centre": _list(geometry.centre),
+        "thickness_px": _list(geometry.thickness_px),
+    }
+    if isinstance(line, EnergyLine):
+        record.update({"disparity_px": _list(line.disparity), "xyz_m": _list(line.xyz_m),
+                       "depth_m": _list(line.depth_m), "diameter_cm": _number(line.diameter_cm),
+                       "nearest_distance_m": _number(line.nearest_distance_m)})
+    return record
+
+
+def lines_document(lines, image_size: tuple[int, int], stereo: bool, crop_offset=(0, 0),
+                   source: dict | None = None) -> dict:
+    """The versioned lines JSON (see the README): image size ``(W, H)`` of the left (or only) view."""
+    return {"format": LINES_FORMAT, "version": LINES_VERSION, "stereo": bool(stereo),
+            "image_size": [int(image_size[0]), int(image_size[1])],
+            "crop_offset": [int(crop_offset[0]), int(crop_offset[1])],
+            "units": {"image": "px", "disparity": "px", "xyz": "m", "depth": "m", "diameter": "cm",
+                      "nearest_distance": "m"},
+            "source": source or {}, "lines": [line_record(line) for line in lines]}
+
+
+def write_lines_json(path: str | Path, lines, image_size, stereo: bool, crop_offset=(0, 0),
+                     source: dict | None = None) -> Path:
+    return atomic_write_json(path, lines_document(lines, image_size, stereo, crop_offset, source))
+
+
+def read_lines_json(path: str | Path) -> dict:
+    """Read a lines JSON strictly: format, version and each line's required fields (unknown fields kept)."""
+    doc = read_json(path, "lines")
+    if not isinstance(doc, dict) or doc.get("format") != LINES_FORMAT:
+        raise FileFormatError(path, f"not a lines file (\"format\" must be \"{LINES_FORMAT}\")")
+    if doc.get("version") != LINES_VERSION:
+        raise FileFormatError(path, f"unsupported version {doc.get('version')!r} (this build reads {LINES_VERSION})",
+                              "version")
+    size = doc.get("image_size")
+    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)):
+        raise FileFormatError(path, "must be [width, height] in pixels", "image_size")
+    lines = doc.get("lines")
+    if not isinstance(lines, list):
+        raise FileFormatError(path, "must be a list", "lines")
+    required = ["id", "border1", "border2", "pairs", "centre", "thickness_px"]
+    if doc.get("stereo"):
+        required += ["disparity_px", "xyz_m", "depth_m", "diameter_cm", "nearest_distance_m"]
+    for k, line in enumerate(lines):
+        if not isinstance(line, dict):
+            raise FileFormatError(path, "must be an object", f"lines[{k}]")
+        missing = [name for name in required if name not in line]
+        if missing:
+            raise FileFormatError(path, f"missing field(s) {', '.join(missing)}", f"lines[{k}]")
+        for name in ("border1", "border2", "centre"):
+            value = line[name]
+            if not (isinstance(value, list) and all(isinstance(p, list) and len(p) == 2 for p in value)):
+                raise FileFormatError(path, "must be a list of [x, y] points", f"lines[{k}].{name}")
+    return doc
+
+
+def _nan_median(values) -> float:
+    values = np.asarray(values, np.float64)
+    values = values[np.isfinite(values)]
+    return float(np.median(values)) if values.size else math.nan
+
+
+def _nan_min(values) -> float:
+    values = np.asarray(values, np.float64)
+    values = values[np.isfinite(values)]
+    return float(values.min()) if values.size else math.nan
+

@@ -1,0 +1,149 @@
+"""The whole method on one pair (3.2.1-3.2.7), and its monocular 2D part.
+
+:func:`run_pipeline` chains the stages, times each one and returns every
+stage result in a frozen :class:`PipelineResult`, so a review can follow a
+line from the stage that found it to the stage that removed it
+(:meth:`PipelineResult.stage_lines`). :func:`run_mono` runs the 2D part on
+one image without rectification.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .calibration import StereoCalibration
+from .depth import DepthEstimate, estimate_depth
+from .detection_2d import Detection2D, detect_2d
+from .feature_extraction import FeatureExtraction, extract_features
+from .filtering_3d import Filtering3D, filter_3d
+from .growing import Growing, grow_lines
+from .lines import LineCandidate
+from .merging import Merging, merge_lines
+from .outputs import EnergyLine, energy_lines
+from .parameters import Parameters
+from .preprocessing import (PreprocessedImage, PreprocessedPair, Rectifier, preprocess_image,
+                            preprocess_pair)
+from .progress import report, sub_progress
+
+STAGES = ("pre-processing", "feature extraction", "2D detection", "depth", "3D filtering", "merging", "growing")
+"""The method's stages in order (3.2.1-3.2.7)."""
+
+LINE_STAGES = ("2D detection", "3D filtering", "merging", "growing")
+"""The stages whose output is a set of lines."""
+
+MONO_STAGES = ("pre-processing", "feature extraction", "2D detection")
+
+# share of the progress bar per stage (measured at 1080p, roughly)
+_WEIGHTS = {"pre-processing": 0.08, "feature extraction": 0.12, "2D detection": 0.2, "depth": 0.4,
+            "3D filtering": 0.04, "merging": 0.06, "growing": 0.08, "outputs": 0.02}
+
+
+@dataclass(frozen=True)
+class PipelineResult:
+    """Every stage's result for one pair, the final lines and the seconds each stage took.
+
+    ``timings`` maps each of :data:`STAGES` (and ``"outputs"``, ``"total"``) to seconds.
+    """
+
+    preprocessing: PreprocessedPair
+    features: FeatureExtraction
+    detection_2d: Detection2D
+    depth: DepthEstimate
+    filtering_3d: Filtering3D
+    merging: Merging
+    growing: Growing
+    lines: tuple[EnergyLine, ...]
+    timings: dict[str, float] = field(default_factory=dict)
+    params: Parameters = field(default_factory=Parameters)
+
+    def stage_lines(self) -> dict[str, tuple[LineCandidate, ...]]:
+        """The lines after each line stage, keyed by :data:`LINE_STAGES` in order."""
+        return {"2D detection": tuple(self.detection_2d.candidates),
+                "3D filtering": tuple(self.filtering_3d.kept),
+                "merging": tuple(self.merging.lines),
+                "growing": tuple(self.growing.lines)}
+
+
+@dataclass(frozen=True)
+class MonoResult:
+    """The 2D part of the method on one image: pre-processing, features, 2D detection, and timings."""
+
+    preprocessing: PreprocessedImage
+    features: FeatureExtraction
+    detection_2d: Detection2D
+    timings: dict[str, float] = field(default_factory=dict)
+    params: Parameters = field(default_factory=Parameters)
+
+    @property
+    def lines(self) -> tuple[LineCandidate, ...]:
+        return tuple(self.detection_2d.candidates)
+
+    def stage_lines(self) -> dict[str, tuple[LineCandidate, ...]]:
+        return {"2D detection": self.lines}
+
+
+class _Stages:
+    """Runs stages in order, timing each and mapping its progress onto its share of the bar."""
+
+    def __init__(self, names, progress, cancel):
+        self.names = names
+        total = sum(_WEIGHTS[n] for n in names)
+        self.starts, start = {}, 0.0
+        for name in names:
+            self.starts[name] = (start / total, (start + _WEIGHTS[name]) / total)
+            start += _WEIGHTS[name]
+        self.progress, self.cancel = progress, cancel
+        self.timings: dict[str, float] = {}
+        self.began = time.perf_counter()
+
+    def run(self, name, fn, *args, with_progress=False):
+        lo, hi = self.starts[name]
+        report(self.progress, lo, name, self.cancel)
+        began = time.perf_counter()
+        if with_progress:
+            out = fn(*args, progress=sub_progress(self.progress, lo, hi), cancel=self.cancel)
+        else:
+            out = fn(*args)
+        self.timings[name] = time.perf_counter() - began
+        report(self.progress, hi, name, self.cancel)
+        return out
+
+    def finish(self) -> dict[str, float]:
+        self.timings["total"] = time.perf_counter() - self.began
+        return dict(self.timings)
+
+
+def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: StereoCalibration,
+                 params: Parameters, rectified: bool = False, progress=None, cancel=None,
+                 rectifier: Rectifier | None = None) -> PipelineResult:
+    """Pre-processing to growing on one pair, then the final lines' 3D measurements.
+
+    ``rectified=True`` for pairs already rectified and cropped (a project's);
+    ``rectifier`` reuses the maps of an earlier call with the same calibration.
+    """
+    stages = _Stages(STAGES + ("outputs",), progress, cancel)
+    pre = stages.run("pre-processing", preprocess_pair, left_rgb, right_rgb, calibration, params,
+                     rectifier, rectified)
+    features = stages.run("feature extraction", extract_features, pre.left_enhanced, params)
+    detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
+    depth = stages.run("depth", estimate_depth, pre, params, with_progress=True)
+    filtering = stages.run("3D filtering", filter_3d, detection, depth, pre, params)
+    merging = stages.run("merging", merge_lines, filtering.kept, depth, features, pre, params, with_progress=True)
+    growing = stages.run("growing", grow_lines, merging.lines, depth, features, pre, params, with_progress=True)
+    lines = stages.run("outputs", energy_lines, growing.lines, depth, pre, params)
+    return PipelineResult(preprocessing=pre, features=features, detection_2d=detection, depth=depth,
+                          filtering_3d=filtering, merging=merging, growing=growing, lines=lines,
+                          timings=stages.finish(), params=params)
+
+
+def run_mono(rgb: np.ndarray, params: Parameters, progress=None, cancel=None) -> MonoResult:
+    """The 2D part of the method on one image (no rectification, no depth)."""
+    stages = _Stages(MONO_STAGES, progress, cancel)
+    pre = stages.run("pre-processing", preprocess_image, rgb, params)
+    features = stages.run("feature extraction", extract_features, pre.enhanced, params)
+    detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
+    return MonoResult(preprocessing=pre, features=features, detection_2d=detection, timings=stages.finish(),
+                      params=params)

@@ -1,0 +1,97 @@
+"""Outputs: final energy lines in 3D, the depth overlay (Figure 100), the PLY (Figure 101) and the lines JSON."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.errors import FileFormatError, InputError
+from pipeline.outputs import (EnergyLine, energy_lines, line_points, read_lines_json, read_point_cloud,
+                              write_lines_json, write_point_cloud)
+from pipeline.overlays import COLOUR_BAR_WIDTH, depth_overlay
+from pipeline.parameters import Parameters
+from test_filtering_3d import H, W, scene
+
+
+@pytest.fixture()
+def final_lines():
+    detection, depth, pre = scene()
+    return energy_lines(detection.candidates[:2], depth, pre, Parameters()), pre
+
+
+def test_energy_lines_measure_depth_diameter_and_distance(final_lines):
+    (near, far), pre = final_lines
+    assert isinstance(near, EnergyLine) and near.id == 1 and near.source_ids == (1,)
+    assert np.allclose(near.disparity, 30.0) and np.allclose(near.depth_m, 1.0)  # 1000 px * 30 mm / 30 px
+    assert near.diameter_cm == pytest.approx(1.0)  # 10 px at 1 m
+    x, y = near.centre[150]
+    cx, cy = -pre.Q[0, 3], -pre.Q[1, 3]
+    assert np.allclose(near.xyz_m[150], [(x - cx) / 1000.0, (y - cy) / 1000.0, 1.0])
+    assert near.nearest_distance_m == pytest.approx(np.linalg.norm(near.xyz_m, axis=1).min())
+    assert near.nearest_distance_m >= 1.0
+    assert np.allclose(far.depth_m, 6.0) and far.diameter_cm == pytest.approx(6.0)
+
+
+def test_ply_round_trip(final_lines, tmp_path):
+    lines, pre = final_lines
+    points, colours = line_points(lines, pre)
+    assert len(points) == 2 * 301 * 11  # every pixel between the borders, 10 px apart
+    assert np.allclose(points[:, 2][:301 * 11], 1.0) and np.allclose(points[:, 2][301 * 11:], 6.0)
+    assert (colours[0] != colours[-1]).any()  # coloured by depth
+    path = write_point_cloud(tmp_path / "lines.ply", points, colours)
+    back_points, back_colours = read_point_cloud(path)
+    assert np.allclose(back_points, points) and np.allclose(back_colours, colours, atol=1 / 255)
+    empty = write_point_cloud(tmp_path / "none.ply", np.zeros((0, 3)), np.zeros((0, 3)))
+    assert len(read_point_cloud(empty)[0]) == 0
+    (tmp_path / "bad.ply").write_text("not a cloud")
+    with pytest.raises(FileFormatError, match="not a PLY"):
+        read_point_cloud(tmp_path / "bad.ply")
+    with pytest.raises(InputError, match="no such"):
+        read_point_cloud(tmp_path / "missing.ply")
+
+
+def test_lines_json_round_trip_and_strict_reading(final_lines, tmp_path):
+    lines, _ = final_lines
+    path = write_lines_json(tmp_path / "lines.json", lines, (W, H), stereo=True, source={"pair": "p1"})
+    doc = read_lines_json(path)
+    assert doc["format"] == "catenary.lines" and doc["version"] == 1 and doc["image_size"] == [W, H]
+    assert doc["units"]["xyz"] == "m" and doc["units"]["diameter"] == "cm"
+    first = doc["lines"][0]
+    assert first["id"] == 1 and len(first["centre"]) == 301 and first["diameter_cm"] == pytest.approx(1.0)
+    assert np.allclose(first["xyz_m"], lines[0].xyz_m, atol=1e-6)
+    assert first["border1"] == lines[0].border1.tolist()
+    broken = json.loads(path.read_text())
+    del broken["lines"][1]["depth_m"]
+    (tmp_path / "broken.json").write_text(json.dumps(broken))
+    with pytest.raises(FileFormatError, match=r"lines\[1\].*depth_m"):
+        read_lines_json(tmp_path / "broken.json")
+    broken["version"] = 7
+    (tmp_path / "broken.json").write_text(json.dumps(broken))
+    with pytest.raises(FileFormatError, match="version"):
+        read_lines_json(tmp_path / "broken.json")
+
+
+def test_missing_depth_is_null_in_json(tmp_path):
+    detection, depth, pre = scene()
+    holed = depth.disparity.copy()
+    holed[:, 200:300] = np.nan
+    from pipeline.depth import DepthEstimate, world_points
+    depth = DepthEstimate(disparity=holed, valid=depth.valid, window=depth.window,
+                          world_points=world_points(holed, pre.Q), max_disparity=60, matcher="test", unit="mm",
+                          window_sizes=(3,), valid_fraction=(1.0,))
+    lines = energy_lines(detection.candidates[:1], depth, pre, Parameters())
+    doc = read_lines_json(write_lines_json(tmp_path / "l.json", lines, (W, H), stereo=True))
+    assert doc["lines"][0]["depth_m"][200] is None and doc["lines"][0]["depth_m"][0] == pytest.approx(1.0)
+
+
+def test_depth_overlay_colours_lines_and_adds_a_bar(final_lines):
+    lines, _ = final_lines
+    rgb = np.full((H, W, 3), 128, np.uint8)
+    out = depth_overlay(rgb, lines)
+    assert out.shape == (H, W + COLOUR_BAR_WIDTH, 3) and out.dtype == np.uint8
+    near_colour, far_colour = out[105, 200], out[155, 200]
+    assert near_colour[0] > near_colour[2] and far_colour[2] > far_colour[0]  # near red, far blue
+    assert (out[50, 200] == out[50, 201]).all()  # background untouched by lines
+    assert depth_overlay(rgb, ()).shape == out.shape
