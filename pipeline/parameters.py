@@ -59,6 +59,7 @@ class Parameters:
     min_cc_size: int = _p(20, "MinCCSize", "px", "3.2.2, TABLE 7", "Smallest connected component kept, before and after the direction cut", 1, 10_000_000, stage=FEAT)
     max_direction_change: float = _p(math.pi / 9, "MaxDirectionChange", "rad", "3.2.2 Fig. 77, TABLE 7", "Largest change of direction along a component before it is cut", 0.0, math.pi, stage=FEAT)
     tree_step: int = _p(7, "k", "vertices", "3.2.2 Fig. 76, TABLE 7", "Keep every k-th vertex of the pruned tree (discretised tree)", 2, 1000, stage=FEAT)
+    canny_gaussian_sigma: float = _p(math.sqrt(2.0), "sigma", "px", "3.2.2 (MATLAB 2015a edge 'canny' default)", "Standard deviation of the Gaussian that smooths G before the Sobel gradient and Canny; 0 = no smoothing", 0.0, 20.0, stage=FEAT)
 
     # 3.2.3 2D energy line detection
     parabola_angle_step: float = _p(math.pi / 180, "delta-alpha", "rad", "3.2.3.1", "Step of the rotations tried by the rotated parabola fit, over [0, pi)", 1e-4, math.pi / 2, stage=DET)

@@ -1,0 +1,391 @@
+"""2D energy line detection (3.2.3): pairs of smooth parallel borders in E_filtered.
+
+For every component B1 of the filtered edge map, largest first (FIGURE 82):
+
+1. fit a rotated parabola (3.2.3.1, :mod:`pipeline.curve_fit`) and validate
+   it as a border (3.2.3.3): MSE <= ``max_fit_mse`` and
+   ``|dv/du| < max_border_slope`` over the fitted interval;
+2. search the parallel border (3.2.3.2): from each B1 pixel, in order along
+   u, step along the normal of the fit (eq. 46-47) from ``min_offset`` to
+   ``max_offset`` and stop at the first pixel of E_filtered that does not
+   belong to B1 itself, also looking at the two neighbours that stop a
+   diagonal edge from slipping through. Both sides of B1 are searched (the
+   +-pi/2 of eq. 46); the side that gets further through the tests (then the
+   larger B2) is kept. Consecutive matches whose offsets differ by at most 1
+   form a cluster; neighbouring clusters are merged while a fit over both is
+   a valid border; the biggest cluster is B2 and must have at least
+   ``min_parallel_fraction`` of B1's pixels;
+3. fit and validate B2 as a border;
+4. validate the centre curve (midpoints of matched pixels): at most
+   ``max_centre_edge_fraction`` of its pixels are edge pixels of Canny's map
+   (other than the two borders' own pixels), and the mean absolute
+   difference of the borders' first derivatives (eq. 48, B2's derivative
+   taken in B1's rotated frame) is at most ``max_diff_curvature``.
+
+A pair that passes is an energy line candidate. A component whose pixels are
+mostly (>= half) B2 of a larger, already accepted candidate is not searched
+again as B1 (the same pair seen from its other border).
+
+Everything is vectorised over all components: the fits through moments, the
+normal search as (pixels, offsets) arrays, the clusters with run-length
+logic, and the sequential cluster merging in lock-step over all borders.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .curve_fit import fit_groups, fit_moments, group_frame, point_moments, rotation_angles, rotation_transform
+from .errors import InputError
+from .lines import BorderFit, LineCandidate, Rejection
+from .parameters import Parameters
+from .progress import report
+
+STAGE = "2D detection"
+TEST_B1_MSE = "B1 fit mean squared error (px^2)"
+TEST_B1_SLOPE = "B1 largest |dv/du|"
+TEST_PARALLEL = "parallel border size |B2|/|B1|"
+TEST_B2_MSE = "B2 fit mean squared error (px^2)"
+TEST_B2_SLOPE = "B2 largest |dv/du|"
+TEST_CENTRE_EDGES = "edge pixels on the centre curve (fraction)"
+TEST_DIFF = "mean |dB1 - dB2| (eq. 48)"
+TEST_DUPLICATE = "pixels already in B2 of a larger candidate (fraction)"
+
+# how far a (component, side) got: failed the parallel size, the B2 fit, the centre edges, eq. 48, or passed
+_FAIL_PARALLEL, _FAIL_B2, _FAIL_CENTRE, _FAIL_DIFF, _PASSED = range(5)
+_CHUNK = 65536
+
+
+@dataclass(frozen=True)
+class Detection2D:
+    """Result of 3.2.3.
+
+    ``candidates`` are the accepted border pairs (ids 1..n in the order
+    found, largest B1 first) and ``candidate_components`` the label of each
+    one's B1 in ``features.labels``; ``rejections``
+    one record per component that did not become a candidate, with the test
+    that stopped it (``subject_id`` = its label in ``features.labels``;
+    ``pixels`` = B1's pixels, followed by B2's when a pair was tested).
+    ``border_fits[label - 1]`` is every component's B1 fit, for drawing.
+    """
+
+    candidates: tuple[LineCandidate, ...]
+    rejections: tuple[Rejection, ...]
+    border_fits: tuple[BorderFit, ...]
+    image_shape: tuple[int, int]
+    candidate_components: tuple[int, ...] = ()
+
+    def rejection_of(self, label: int) -> Rejection | None:
+        for r in self.rejections:
+            if r.subject_id == label:
+                return r
+        return None
+
+
+def _normal_search(x, y, own, theta, side, labels_padded, pad, offsets):
+    """First edge pixel along the normal (eq. 47) with the diagonal guards; (index, x, y) or -1."""
+    m = len(x)
+    found = np.full(m, -1, np.int64)
+    mx = np.zeros(m, np.int64)
+    my = np.zeros(m, np.int64)
+    for start in range(0, m, _CHUNK):
+        part = slice(start, min(start + _CHUNK, m))
+        dx = side * np.cos(theta[part])
+        dy = side * np.sin(theta[part])
+        xs = x[part, None] + np.floor(dx[:, None] * offsets + 0.5).astype(np.int64)
+        ys = y[part, None] + np.floor(dy[:, None] * offsets + 0.5).astype(np.int64)
+        gx = xs - np.sign(dx).astype(np.int64)[:, None]
+        gy = ys - np.sign(dy).astype(np.int64)[:, None]
+        o = own[part, None]
+        hits = []
+        for cx, cy in ((xs, ys), (gx, ys), (xs, gy)):
+            lab = labels_padded[cy + pad, cx + pad]
+            hits.append((lab > 0) & (lab != o))
+        anyhit = hits[0] | hits[1] | hits[2]
+        got = anyhit.any(1)
+        first = np.argmax(anyhit, 1)
+        rows = np.nonzero(got)[0]
+        f = first[rows]
+        use_main = hits[0][rows, f]
+        use_g1 = ~use_main & hits[1][rows, f]
+        px = np.where(use_main, xs[rows, f], np.where(use_g1, gx[rows, f], xs[rows, f]))
+        py = np.where(use_main | use_g1, ys[rows, f], gy[rows, f])
+        found[start + rows] = f
+        mx[start + rows] = px
+        my[start + rows] = py
+    return found, mx, my
+
+
+def _merge_clusters(cluster_group, cluster_moments, first_xy, last_xy, frame, group_label, params, angles,
+                    transform, cancel):
+    """Merge neighbouring clusters while a fit over both is a valid border (3.2.3.2); returns run ids."""
+    n_clusters = len(cluster_group)
+    run = np.arange(n_clusters)
+    if n_clusters == 0:
+        return run
+    starts = np.nonzero(np.r_[True, cluster_group[1:] != cluster_group[:-1]])[0]
+    counts = np.diff(np.r_[starts, n_clusters])
+    current = cluster_moments[starts].copy()
+    run_first = first_xy[starts].copy()
+    centre = frame.centre[group_label[cluster_group[starts]]]
+    scale = frame.scale[group_label[cluster_group[starts]]]
+    for t in range(1, int(counts.max())):
+        if cancel is not None:
+            cancel.raise_if_cancelled()
+        active = np.nonzero(counts > t)[0]
+        c = starts[active] + t
+        union = current[active] + cluster_moments[c]
+        best, coef, residual = fit_moments(union, angles, transform)
+        sc = scale[active]
+        mse = residual * sc ** 2 / np.maximum(union[:, 0], 1.0)
+        a = angles[best]
+        cos, sin = np.cos(a), np.sin(a)
+        slope = []
+        for p in (run_first[active], last_xy[c]):
+            u = ((p[:, 0] - centre[active, 0]) * cos + (p[:, 1] - centre[active, 1]) * sin) / sc
+            slope.append(np.abs(coef[:, 1] + 2 * coef[:, 2] * u))
+        ok = (mse <= params.max_fit_mse) & (np.maximum(slope[0], slope[1]) < params.max_border_slope)
+        run[c[ok]] = run[c[ok] - 1]
+        current[active[ok]] = union[ok]
+        fresh = active[~ok]
+        current[fresh] = cluster_moments[c[~ok]]
+        run_first[fresh] = first_xy[c[~ok]]
+    return run
+
+
+def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detection2D:
+    """2D energy line detection of 3.2.3 on a :class:`~pipeline.feature_extraction.FeatureExtraction`."""
+    labels = np.asarray(features.labels)
+    if labels.ndim != 2:
+        raise InputError(f"2D detection needs a 2D label image, got shape {labels.shape}")
+    height, width = labels.shape
+    n_labels = int(labels.max(initial=0))
+    report(progress, 0.0, "fitting borders", cancel)
+    if n_labels == 0:
+        return Detection2D((), (), (), (height, width), ())
+    ys, xs = np.nonzero(labels)
+    comp = labels[ys, xs].astype(np.int64) - 1
+    xy = np.stack([xs, ys], 1).astype(np.float64)
+    angles = rotation_angles(params.parabola_angle_step)
+    transform = rotation_transform(angles)
+    fits1 = fit_groups(xy, comp, n_labels, params.parabola_angle_step)
+    size = fits1.count
+    mse_ok = fits1.mse <= params.max_fit_mse
+    slope_ok = fits1.max_abs_slope < params.max_border_slope
+    valid1 = mse_ok & slope_ok
+
+    # B1 pixels in order along the fitted curve (sorted by label, then u)
+    report(progress, 0.2, "searching parallel borders", cancel)
+    alpha = fits1.angle[comp]
+    u = xs * np.cos(alpha) + ys * np.sin(alpha)
+    order = np.lexsort((u, comp))
+    order = order[valid1[comp[order]]]
+    bx, by, bcomp, bu = xs[order].astype(np.int64), ys[order].astype(np.int64), comp[order], u[order]
+    a1, a2 = fits1.coefficients[bcomp, 1], fits1.coefficients[bcomp, 2]
+    theta = np.arctan(a1 + 2 * a2 * bu) + fits1.angle[bcomp] + np.pi / 2
+    offsets = np.arange(params.min_offset, params.max_offset + 1, dtype=np.float64)[None, :]
+    pad = params.max_offset + 2
+    labels_padded = np.pad(labels, pad)
+    own = bcomp + 1
+    m_b1 = len(bx)
+    # matches of both sides; group g = 2 * component + side index
+    g_list, b_list, off_list, mx_list, my_list = [], [], [], [], []
+    for side_index, side in enumerate((1.0, -1.0)):
+        found, mx, my = _normal_search(bx, by, own, theta, side, labels_padded, pad, offsets)
+        hit = np.nonzero(found >= 0)[0]
+        g_list.append(2 * bcomp[hit] + side_index)
+        b_list.append(hit)
+        off_list.append(found[hit])
+        mx_list.append(mx[hit])
+        my_list.append(my[hit])
+    g = np.concatenate(g_list)
+    b = np.concatenate(b_list)
+    off = np.concatenate(off_list)
+    mx = np.concatenate(mx_list)
+    my = np.concatenate(my_list)
+    srt = np.lexsort((b, g))
+    g, b, off, mx, my = g[srt], b[srt], off[srt], mx[srt], my[srt]
+    n_groups = 2 * n_labels
+    matched = np.bincount(g, minlength=n_groups)
+    group_size = size[np.arange(n_groups) // 2]
+    qualifies = matched >= params.min_parallel_fraction * group_size
+    keep = qualifies[g]
+    g, b, off, mx, my = g[keep], b[keep], off[keep], mx[keep], my[keep]
+
+    # clusters of consecutive matches with offsets within 1, merged while the union fits
+    report(progress, 0.45, "clustering parallel matches", cancel)
+    new_cluster = np.r_[True, (g[1:] != g[:-1]) | (np.abs(np.diff(off)) > 1)]
+    cluster = np.cumsum(new_cluster) - 1
+    n_clusters = int(cluster[-1]) + 1 if len(cluster) else 0
+    cluster_start = np.nonzero(new_cluster)[0]
+    cluster_end = np.r_[cluster_start[1:], len(g)] - 1
+    cluster_group = g[cluster_start]
+    frame1 = group_frame(xy, comp, n_labels)
+    match_xy = np.stack([mx, my], 1).astype(np.float64)
+    cmoments = point_moments(match_xy, cluster, n_clusters, frame1, frame_index=g // 2)
+    run = _merge_clusters(cluster_group, cmoments, match_xy[cluster_start], match_xy[cluster_end], frame1,
+                          np.arange(n_groups) // 2, params, angles, transform, cancel)
+    run_size = np.bincount(run[cluster], minlength=n_clusters)
+    # the biggest run of each group (first on ties)
+    run_of_cluster = run
+    run_group = cluster_group  # run ids are cluster ids of the run's first cluster
+    is_run = run_of_cluster == np.arange(n_clusters)
+    candidates_runs = np.nonzero(is_run)[0]
+    best_run = np.full(n_groups, -1, np.int64)
+    if len(candidates_runs):
+        o = np.lexsort((candidates_runs, -run_size[candidates_runs], run_group[candidates_runs]))
+        r = candidates_runs[o]
+        first = np.r_[True, run_group[r][1:] != run_group[r][:-1]]
+        best_run[run_group[r][first]] = r[first]
+    chosen = run[cluster] == best_run[g]
+    g, b, off, mx, my = g[chosen], b[chosen], off[chosen], mx[chosen], my[chosen]
+
+    # |B2| = distinct pixels of the chosen cluster
+    key = (g * height + my) * width + mx
+    ukey, uidx = np.unique(key, return_index=True)
+    ug = g[uidx]
+    b2_count = np.bincount(ug, minlength=n_groups)
+    ratio = b2_count / np.maximum(group_size, 1)
+    stage = np.full(n_groups, _FAIL_PARALLEL, np.int8)
+    pass_parallel = qualifies & (ratio >= params.min_parallel_fraction) & (b2_count >= 3)
+    stage[pass_parallel] = _FAIL_B2
+
+    # fit and validate B2
+    report(progress, 0.6, "validating parallel borders", cancel)
+    u_sel = pass_parallel[ug]
+    b2_groups = np.nonzero(pass_parallel)[0]
+    compact = np.full(n_groups, -1, np.int64)
+    compact[b2_groups] = np.arange(len(b2_groups))
+    b2_xy = np.stack([mx[uidx][u_sel], my[uidx][u_sel]], 1).astype(np.float64)
+    fits2 = fit_groups(b2_xy, compact[ug[u_sel]], len(b2_groups), params.parabola_angle_step)
+    b2_mse_ok = fits2.mse <= params.max_fit_mse
+    b2_slope_ok = fits2.max_abs_slope < params.max_border_slope
+    pass_b2 = np.zeros(n_groups, bool)
+    pass_b2[b2_groups] = b2_mse_ok & b2_slope_ok
+    stage[pass_b2] = _FAIL_CENTRE
+
+    # centre curve: edge pixels on it, and eq. 48
+    pairs_sel = pass_b2[g]
+    pg, pb, pmx, pmy = g[pairs_sel], b[pairs_sel], mx[pairs_sel], my[pairs_sel]
+    px1, py1 = bx[pb], by[pb]
+    cx = np.floor((px1 + pmx) / 2 + 0.5).astype(np.int64)
+    cy = np.floor((py1 + pmy) / 2 + 0.5).astype(np.int64)
+    ckey = (pg * height + cy) * width + cx
+    cuk, cui = np.unique(ckey, return_index=True)
+    cg, ccx, ccy = pg[cui], cx[cui], cy[cui]
+    on_edge = np.asarray(features.edge_map_initial)[ccy, ccx] & (labels[ccy, ccx] != cg // 2 + 1)
+    in_b2 = np.isin(cuk, ukey[pass_b2[ug]])
+    on_edge &= ~in_b2
+    centre_count = np.bincount(cg, minlength=n_groups)
+    centre_edges = np.bincount(cg, on_edge.astype(np.float64), minlength=n_groups)
+    centre_fraction = centre_edges / np.maximum(centre_count, 1)
+    pass_centre = pass_b2 & (centre_fraction <= params.max_centre_edge_fraction)
+    stage[pass_centre] = _FAIL_DIFF
+
+    comp_of_pair = pg // 2
+    c2 = compact[pg]
+    alpha1 = fits1.angle[comp_of_pair]
+    d1 = fits1.coefficients[comp_of_pair, 1] + 2 * fits1.coefficients[comp_of_pair, 2] * bu[pb]
+    alpha2 = fits2.angle[c2]
+    u2 = pmx * np.cos(alpha2) + pmy * np.sin(alpha2)
+    phi2 = alpha2 + np.arctan(fits2.coefficients[c2, 1] + 2 * fits2.coefficients[c2, 2] * u2)
+    d2 = np.tan(phi2 - alpha1)
+    diff = np.bincount(pg, np.abs(d1 - d2), minlength=n_groups) / np.maximum(np.bincount(pg, minlength=n_groups), 1)
+    pass_diff = pass_centre & (diff <= params.max_diff_curvature)
+    stage[pass_diff] = _PASSED
+
+    # per component: the side that got furthest, then the larger B2
+    report(progress, 0.8, "collecting candidates", cancel)
+    side_score = stage.astype(np.int64) * (4 * size.max() + 4) + b2_count
+    side_score = side_score.reshape(n_labels, 2)
+    best_side = np.argmax(side_score, axis=1)
+    best_group = 2 * np.arange(n_labels) + best_side
+
+    # slices per group of the final pairs and B2 pixels, and per component of B1 pixels
+    pair_start = np.searchsorted(g, np.arange(n_groups + 1))
+    comp_order = np.argsort(comp, kind="stable")
+    comp_start = np.searchsorted(comp[comp_order], np.arange(n_labels + 1))
+    b1_start = np.searchsorted(bcomp, np.arange(n_labels + 1))
+
+    def b1_pixels(c):
+        if valid1[c]:
+            return np.stack([bx[b1_start[c]:b1_start[c + 1]], by[b1_start[c]:b1_start[c + 1]]], 1)
+        sel = comp_order[comp_start[c]:comp_start[c + 1]]
+        return np.stack([xs[sel], ys[sel]], 1)
+
+    def b2_pixels(grp):
+        sl = slice(pair_start[grp], pair_start[grp + 1])
+        pts = np.stack([mx[sl], my[sl]], 1)
+        _, first_seen = np.unique(pts[:, 0] + pts[:, 1] * width, return_index=True)
+        return pts[np.sort(first_seen)]
+
+    border_fits = tuple(fits1.fit(c) for c in range(n_labels))
+    rejections: list[Rejection] = []
+    candidates: list[LineCandidate] = []
+    candidate_components: list[int] = []
+    used = np.zeros((height, width), bool)
+    for c in np.argsort(-size, kind="stable"):
+        c = int(c)
+        label = c + 1
+        if not valid1[c]:
+            if not mse_ok[c]:
+                rejections.append(Rejection(STAGE, "component", label, TEST_B1_MSE, float(fits1.mse[c]),
+                                            params.max_fit_mse, b1_pixels(c)))
+            else:
+                rejections.append(Rejection(STAGE, "component", label, TEST_B1_SLOPE,
+                                            float(fits1.max_abs_slope[c]), params.max_border_slope, b1_pixels(c)))
+            continue
+        grp = int(best_group[c])
+        side_name = "+" if grp % 2 == 0 else "-"
+        s = int(stage[grp])
+        pix1 = b1_pixels(c)
+        if s == _FAIL_PARALLEL:
+            if qualifies[grp]:
+                measured, note = float(ratio[grp]), f"biggest cluster on side {side_name}"
+            else:
+                measured = float(matched[grp] / size[c])
+                note = (f"only {int(matched[grp])} of {int(size[c])} B1 pixels found an edge on side "
+                        f"{side_name} (upper bound of |B2|)")
+            rejections.append(Rejection(STAGE, "component", label, TEST_PARALLEL, measured,
+                                        params.min_parallel_fraction, pix1, note))
+            continue
+        pix2 = b2_pixels(grp)
+        both = np.concatenate([pix1, pix2])
+        if s == _FAIL_B2:
+            k2 = int(compact[grp])
+            detail = f"B2 of {len(pix2)} px on side {side_name}"
+            if not b2_mse_ok[k2]:
+                rejections.append(Rejection(STAGE, "component", label, TEST_B2_MSE, float(fits2.mse[k2]),
+                                            params.max_fit_mse, both, detail))
+            else:
+                rejections.append(Rejection(STAGE, "component", label, TEST_B2_SLOPE,
+                                            float(fits2.max_abs_slope[k2]), params.max_border_slope, both, detail))
+            continue
+        if s == _FAIL_CENTRE:
+            rejections.append(Rejection(STAGE, "component", label, TEST_CENTRE_EDGES, float(centre_fraction[grp]),
+                                        params.max_centre_edge_fraction, both,
+                                        f"{int(centre_edges[grp])} of {int(centre_count[grp])} centre pixels"))
+            continue
+        if s == _FAIL_DIFF:
+            rejections.append(Rejection(STAGE, "component", label, TEST_DIFF, float(diff[grp]),
+                                        params.max_diff_curvature, both))
+            continue
+        already = float(used[pix1[:, 1], pix1[:, 0]].mean())
+        if already >= 0.5:
+            rejections.append(Rejection(STAGE, "component", label, TEST_DUPLICATE, already, 0.5, both,
+                                        "the same pair was found from its other border"))
+            continue
+        used[pix2[:, 1], pix2[:, 0]] = True
+        sl = slice(pair_start[grp], pair_start[grp + 1])
+        p1 = np.stack([bx[b[sl]], by[b[sl]]], 1).astype(np.float64)
+        p2 = np.stack([mx[sl], my[sl]], 1).astype(np.float64)
+        candidates.append(LineCandidate(
+            id=len(candidates) + 1, border1=pix1, border2=pix2, fit1=border_fits[c], fit2=fits2.fit(int(compact[grp])),
+            pairs=np.concatenate([p1, p2], 1), centre=(p1 + p2) / 2, thickness_px=np.linalg.norm(p2 - p1, axis=1),
+            source_ids=()))
+        candidate_components.append(label)
+    report(progress, 1.0, f"{len(candidates)} candidates", cancel)
+    return Detection2D(tuple(candidates), tuple(rejections), border_fits, (height, width),
+                       tuple(candidate_components))

@@ -1,0 +1,374 @@
+"""Feature extraction (3.2.2): the filtered edge map E_filtered of smooth edge components.
+
+Steps (FIGURE 73): Canny with p-tile thresholds on the enhanced intensity G
+(eq. 31-32); 8-connected components; drop components under MinCCSize; cut
+components where their direction changes sharply, using a depth-first tree
+per component (Figures 75-79); drop small components again.
+
+Canny and its thresholds (how x keeps its meaning)
+---------------------------------------------------
+As MATLAB's ``edge(G, 'canny')`` that the author used, G is first smoothed by
+a Gaussian (``canny_gaussian_sigma``, MATLAB's default sqrt(2)); the
+gradient is the 3x3 Sobel derivative of the smoothed G and its magnitude
+``|grad G| = sqrt(dx^2 + dy^2)`` is ``gradient_magnitude``. The p-tile
+threshold (eq. 31) is taken on a histogram of that magnitude with ``k`` equal
+bins over ``[0, max]``: ``threshold_high`` is the upper edge of the first bin
+where the cumulative count reaches ``x`` of the pixels, so at most ``1 - x``
+of the pixels have a larger magnitude; ``threshold_low = w * threshold_high``
+(eq. 32). The same derivatives, scaled to int16, go to
+``cv2.Canny(dx, dy, low, high, L2gradient=True)`` with the thresholds scaled
+alike: OpenCV then compares exactly this L2 magnitude with them, so "above
+the high threshold" means the same pixels in the histogram and in Canny
+(non-maximum suppression and hysteresis then thin them to edges).
+
+Direction cut (Figures 75-79)
+-----------------------------
+All components are grown into depth-first trees in one
+``scipy.sparse.csgraph.depth_first_order`` call (a virtual super-root joined
+to one root per component, an end pixel where there is one; diagonal
+neighbours are tried first, which follows staircase edges without detours).
+Leaves are removed (pruned tree). In the pruned tree's pre-order a chain of
+single-child vertices is a contiguous run, so the discretised tree (every
+k-th vertex from a chain's start) and the angle between the segments to the
+discrete father and to the son are computed for all chains at once. The
+first vertex per chain whose change of direction exceeds MaxDirectionChange
+is refined by shifting it up to k-1 vertices either way to the largest change
+(Figure 78); that pixel is the cut point and the chain restarts after it.
+At a bifurcation (a vertex with two or more children) the directions to
+every vertex k steps down each branch, and to the vertex k steps up, are
+compared; the two branches closest to 180 degrees are kept and the pixels
+joining the others to the vertex are cut (Figure 79). If even that pair
+bends more than MaxDirectionChange, every neighbour of the vertex is cut.
+The components after cutting are the pieces of the tree (so a cut always
+separates, even where two pieces still touch diagonally); pieces smaller
+than MinCCSize are dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components, depth_first_order
+
+from .errors import InputError
+from .lines import frozen_array
+from .parameters import Parameters
+
+#: Neighbour offsets (dy, dx): diagonals first, then the 4-neighbours.
+_NEIGHBOURS = ((-1, -1), (-1, 1), (1, -1), (1, 1), (-1, 0), (0, -1), (0, 1), (1, 0))
+#: Largest magnitude of an int16 derivative handed to Canny (dx^2 + dy^2 must fit an int32).
+_CANNY_SCALE_TARGET = 16000.0
+
+
+@dataclass(frozen=True)
+class FeatureExtraction:
+    """Result of 3.2.2, with every intermediate kept for review.
+
+    ``gradient_magnitude`` (float32) is the Sobel magnitude of the smoothed G,
+    in the units of ``threshold_high`` / ``threshold_low``.
+    ``edge_map_initial`` is Canny's edge map; ``removed_small_initial`` its
+    pixels in components under MinCCSize (red in Fig. 74c);
+    ``labels_initial`` the remaining components (1..n, int32).
+    ``cut_points`` (N, 2) ``(x, y)`` are the pixels removed by the direction
+    cut, ``cut_changes`` the direction change that caused each (rad; at a
+    bifurcation the kept pair's deviation from 180 degrees, NaN when no pair
+    of branches reached k vertices) and ``cut_at_bifurcation`` which rule cut
+    it. ``removed_small_cut`` are pixels of pieces under MinCCSize after the
+    cut; ``labels`` the final components (int32) and ``edge_map`` E_filtered.
+    """
+
+    gradient_magnitude: np.ndarray
+    threshold_high: float
+    threshold_low: float
+    smoothing_sigma: float
+    edge_map_initial: np.ndarray
+    removed_small_initial: np.ndarray
+    labels_initial: np.ndarray
+    cut_points: np.ndarray
+    cut_changes: np.ndarray
+    cut_at_bifurcation: np.ndarray
+    removed_small_cut: np.ndarray
+    labels: np.ndarray
+    edge_map: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.labels.shape
+
+    @property
+    def n_components(self) -> int:
+        return int(self.labels.max(initial=0))
+
+
+def p_tile_thresholds(magnitude: np.ndarray, nonedge_fraction: float, low_ratio: float,
+                      bins: int) -> tuple[float, float]:
+    """Canny thresholds by p-tile (eq. 31-32) on a gradient magnitude image."""
+    top = float(magnitude.max(initial=0.0))
+    if not top > 0:
+        return 0.0, 0.0
+    counts = cv2.calcHist([np.ascontiguousarray(magnitude, np.float32)], [0], None, [bins], [0.0, top]).ravel()
+    counts[-1] += np.count_nonzero(magnitude >= top)  # calcHist leaves out the upper end of the range
+    needed = nonedge_fraction * magnitude.size
+    t = int(np.searchsorted(np.cumsum(counts), needed, side="left")) + 1
+    high = min(t, bins) / bins * top
+    return high, low_ratio * high
+
+
+def canny_edges(enhanced: np.ndarray, params: Parameters):
+    """Gradient magnitude, p-tile thresholds and Canny's edge map of G (3.2.2)."""
+    g = np.asarray(enhanced, np.float32)
+    sigma = params.canny_gaussian_sigma
+    if sigma > 0:
+        g = cv2.GaussianBlur(g, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+    dx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    dy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    magnitude = cv2.magnitude(dx, dy)
+    high, low = p_tile_thresholds(magnitude, params.canny_nonedge_fraction, params.canny_low_ratio,
+                                  params.canny_histogram_bins)
+    top = float(max(np.abs(dx).max(initial=0.0), np.abs(dy).max(initial=0.0)))
+    if not top > 0:
+        return magnitude, high, low, np.zeros(g.shape, bool)
+    scale = _CANNY_SCALE_TARGET / top
+    dxi = np.rint(dx * scale).astype(np.int16)
+    dyi = np.rint(dy * scale).astype(np.int16)
+    edges = cv2.Canny(dxi, dyi, low * scale, high * scale, L2gradient=True) > 0
+    return magnitude, high, low, edges
+
+
+def size_filtered_components(edge_map: np.ndarray, min_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """8-connected components of ``edge_map`` with at least ``min_size`` pixels, relabelled 1..n."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(edge_map.astype(np.uint8), connectivity=8,
+                                                           ltype=cv2.CV_32S)
+    big = stats[:, cv2.CC_STAT_AREA] >= min_size
+    big[0] = False
+    relabel = np.zeros(n, np.int32)
+    relabel[big] = np.arange(1, int(big.sum()) + 1, dtype=np.int32)
+    return relabel[labels], edge_map & ~big[labels]
+
+
+def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Unsigned angle (0..pi) between direction vectors ``a`` and ``b`` (..., 2)."""
+    cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    dot = (a * b).sum(-1)
+    return np.abs(np.arctan2(cross, dot))
+
+
+@dataclass(frozen=True)
+class _Forest:
+    xy: np.ndarray  # (N, 2) float
+    parent: np.ndarray  # (N,) -1 at roots
+    pruned: np.ndarray  # (N,) bool: vertex of the pruned tree (has a child)
+    pruned_children: np.ndarray  # (N,) children in the pruned tree
+    preorder: np.ndarray  # pruned vertices in depth-first pre-order
+
+
+def _grow_forest(ys: np.ndarray, xs: np.ndarray, component: np.ndarray, shape) -> _Forest:
+    """Depth-first trees of all components at once (Figure 75), then their leaves removed (Figure 76b)."""
+    n = len(ys)
+    w = shape[1] + 2
+    index = np.full((shape[0] + 2) * w, -1, np.int32)
+    lin = (ys.astype(np.int64) + 1) * w + xs + 1
+    index[lin] = np.arange(n, dtype=np.int32)
+    neighbours = np.stack([index[lin + dy * w + dx] for dy, dx in _NEIGHBOURS], axis=1)
+    present = neighbours >= 0
+    degree = present.sum(1)
+    # one root per component: its first end pixel (one neighbour) if it has one
+    order = np.lexsort((np.arange(n), degree != 1, component))
+    first = np.r_[True, component[order][1:] != component[order][:-1]]
+    roots = order[first]
+    indices = np.concatenate([neighbours[present], roots])
+    indptr = np.concatenate([[0], np.cumsum(degree), [degree.sum() + len(roots)]])
+    graph = csr_matrix((np.ones(len(indices), np.float64), indices, indptr), shape=(n + 1, n + 1))
+    preorder, predecessors = depth_first_order(graph, n, directed=True, return_predecessors=True)
+    parent = predecessors[:n].astype(np.int64)
+    parent[parent == n] = -1
+    has_parent = parent >= 0
+    children = np.bincount(parent[has_parent], minlength=n)
+    pruned = children > 0
+    pruned_children = np.bincount(parent[pruned & has_parent], minlength=n)
+    preorder = preorder[1:]
+    preorder = preorder[pruned[preorder]]
+    return _Forest(np.stack([xs, ys], 1).astype(np.float64), parent, pruned, pruned_children, preorder)
+
+
+def _chain_cuts(forest: _Forest, k: int, max_change: float):
+    """Direction cuts along chains of the discretised tree (Figures 76c-78)."""
+    p = forest.preorder
+    xy = forest.xy[p]
+    link = (forest.parent[p[1:]] == p[:-1]) & (forest.pruned_children[p[:-1]] == 1)
+    starts = np.nonzero(np.r_[True, ~link])[0]
+    ends = np.r_[starts[1:], len(p)]
+    cuts, changes = [], []
+    start = starts.copy()
+    active = np.nonzero(ends - start > 2 * k)[0]
+    offsets = np.array([0] + [s * d for d in range(1, k) for s in (-1, 1)])
+    while active.size:
+        s, e = start[active], ends[active]
+        n_disc = (e - 1 - s) // k + 1
+        first_row = np.cumsum(n_disc) - n_disc
+        row = np.repeat(np.arange(len(active)), n_disc)
+        j = np.arange(int(n_disc.sum())) - first_row[row]
+        vertex = s[row] + k * j
+        # vertex t joins segments (t-1 -> t) and (t -> t+1): needs j >= 1 and a successor
+        inner = np.nonzero((j >= 1) & (j <= n_disc[row] - 2))[0]
+        change = _turn(xy[vertex[inner]] - xy[vertex[inner - 1]], xy[vertex[inner + 1]] - xy[vertex[inner]])
+        over = inner[change > max_change]
+        if not over.size:
+            break
+        hit_row, first_hit = np.unique(row[over], return_index=True)
+        centre = vertex[over[first_hit]]
+        chains = active[hit_row]
+        lo, hi = start[chains] + k, ends[chains] - 1 - k
+        candidate = centre[:, None] + offsets[None, :]
+        ok = (candidate >= lo[:, None]) & (candidate <= hi[:, None])
+        candidate = np.clip(candidate, lo[:, None], hi[:, None])
+        refined = _turn(xy[candidate] - xy[candidate - k], xy[candidate + k] - xy[candidate])
+        refined[~ok] = -1.0
+        best = np.argmax(refined, axis=1)
+        rows = np.arange(len(chains))
+        cut = candidate[rows, best]
+        cuts.append(p[cut])
+        changes.append(refined[rows, best])
+        start[chains] = cut + 1
+        active = chains[ends[chains] - start[chains] > 2 * k]
+    if not cuts:
+        return np.zeros(0, np.int64), np.zeros(0)
+    return np.concatenate(cuts), np.concatenate(changes)
+
+
+def _bifurcation_cuts(forest: _Forest, k: int, max_change: float):
+    """At each bifurcation keep the pair of branches closest to 180 degrees (Figure 79)."""
+    parent, npc = forest.parent, forest.pruned_children
+    n = len(parent)
+    bifurcation = npc >= 2
+    if not bifurcation.any():
+        return np.zeros(0, np.int64), np.zeros(0)
+    # ancestors 1..k in the pruned tree (the parent of a pruned vertex is pruned)
+    ancestor = np.arange(n)
+    farthest = np.arange(n)
+    branch_child = None
+    for step in range(1, k + 1):
+        ancestor = np.where(ancestor >= 0, parent[np.maximum(ancestor, 0)], -1)
+        farthest = np.where(ancestor >= 0, ancestor, farthest)
+        if step == k - 1:
+            branch_child = ancestor.copy()
+    # downward candidates: pruned vertices exactly k below a bifurcation, labelled by the branch's first child
+    down = np.nonzero(forest.pruned & (ancestor >= 0))[0]
+    down = down[bifurcation[ancestor[down]]]
+    source = ancestor[down]
+    branch = branch_child[down]
+    # upward candidate: the vertex k above (or the root), labelled by the parent
+    bif = np.nonzero(bifurcation)[0]
+    up = bif[parent[bif] >= 0]
+    source = np.concatenate([source, up])
+    branch = np.concatenate([branch, parent[up]])
+    target = np.concatenate([down, farthest[up]])
+    order = np.lexsort((branch, source))
+    source, branch, target = source[order], branch[order], target[order]
+    bif_of, first, count = np.unique(source, return_index=True, return_counts=True)
+    row = np.repeat(np.arange(len(bif_of)), count)
+    # every pair of candidates of the same bifurcation on different branches
+    reps = count[row]
+    i = np.repeat(np.arange(len(source)), reps)
+    j = first[row[i]] + (np.arange(len(i)) - np.repeat(np.cumsum(reps) - reps, reps))
+    pair = (i < j) & (branch[i] != branch[j])
+    i, j = i[pair], j[pair]
+    vec = forest.xy[target] - forest.xy[source]
+    dev = np.pi - _turn(vec[i], vec[j])
+    best_dev = np.full(len(bif_of), np.nan)
+    keep_w = np.full(len(bif_of), -1, np.int64)
+    keep_z = np.full(len(bif_of), -1, np.int64)
+    if len(i):
+        o = np.lexsort((dev, row[i]))
+        pr = row[i][o]
+        first_pair = o[np.r_[True, pr[1:] != pr[:-1]]]
+        r = row[i][first_pair]
+        best_dev[r] = dev[first_pair]
+        keep_w[r], keep_z[r] = branch[i][first_pair], branch[j][first_pair]
+    has_pair = keep_w >= 0
+    bent = has_pair & (best_dev > max_change)
+    # neighbours of each bifurcation in the pruned tree: its pruned children and its parent
+    child = np.nonzero(forest.pruned & (parent >= 0))[0]
+    child = child[bifurcation[parent[child]]]
+    nb_source = np.concatenate([parent[child], up])
+    nb = np.concatenate([child, parent[up]])
+    r = np.searchsorted(bif_of, nb_source)
+    known = r < len(bif_of)
+    known[known] = bif_of[r[known]] == nb_source[known]
+    # a root whose branches are all shorter than k has nothing to compare: it stays as it is
+    nb_source, nb, r = nb_source[known], nb[known], r[known]
+    off_pair = (nb != keep_w[r]) & (nb != keep_z[r])
+    # without a pair, keep the branches that reached k vertices (and the way up)
+    unreached = ~np.isin(nb_source * n + nb, source * n + branch)
+    cut = np.where(has_pair[r], bent[r] | off_pair, unreached)
+    return nb[cut], best_dev[r[cut]]
+
+
+def direction_cut(labels_initial: np.ndarray, params: Parameters):
+    """Cut components at sharp changes of direction (Figures 75-79); returns labels and cut records."""
+    ys, xs = np.nonzero(labels_initial)
+    shape = labels_initial.shape
+    if len(ys) == 0:
+        return np.zeros(shape, np.int32), np.zeros((0, 2), np.int32), np.zeros(0), np.zeros(0, bool), \
+            np.zeros(shape, bool)
+    component = labels_initial[ys, xs]
+    forest = _grow_forest(ys, xs, component, shape)
+    k, limit = params.tree_step, params.max_direction_change
+    chain_cut, chain_change = _chain_cuts(forest, k, limit)
+    bif_cut, bif_change = _bifurcation_cuts(forest, k, limit)
+    cut = np.concatenate([chain_cut, bif_cut])
+    change = np.concatenate([chain_change, bif_change])
+    at_bifurcation = np.r_[np.zeros(len(chain_cut), bool), np.ones(len(bif_cut), bool)]
+    cut, first = np.unique(cut, return_index=True)
+    change, at_bifurcation = change[first], at_bifurcation[first]
+    n = len(ys)
+    removed = np.zeros(n, bool)
+    removed[cut] = True
+    # the pieces: tree edges whose two ends both survive
+    child = np.nonzero((forest.parent >= 0) & ~removed)[0]
+    child = child[~removed[forest.parent[child]]]
+    graph = csr_matrix((np.ones(len(child)), (child, forest.parent[child])), shape=(n, n))
+    _, piece = connected_components(graph, directed=False)
+    size = np.bincount(piece[~removed], minlength=piece.max() + 1)
+    keep = ~removed & (size[piece] >= params.min_cc_size)
+    # relabel kept pieces 1..m in raster order of their first pixel
+    kept_pieces, first_pixel = np.unique(piece[keep], return_index=True)
+    rank = np.zeros(piece.max() + 1, np.int32)
+    rank[kept_pieces[np.argsort(first_pixel)]] = np.arange(1, len(kept_pieces) + 1, dtype=np.int32)
+    labels = np.zeros(shape, np.int32)
+    labels[ys[keep], xs[keep]] = rank[piece[keep]]
+    removed_small = np.zeros(shape, bool)
+    small = ~removed & ~keep
+    removed_small[ys[small], xs[small]] = True
+    cut_points = np.stack([xs[cut], ys[cut]], 1).astype(np.int32)
+    return labels, cut_points, change, at_bifurcation, removed_small
+
+
+def extract_features(enhanced: np.ndarray, params: Parameters) -> FeatureExtraction:
+    """Feature extraction of 3.2.2 on the enhanced intensity G (float, H x W)."""
+    g = np.asarray(enhanced)
+    if g.ndim != 2 or g.shape[0] < 3 or g.shape[1] < 3:
+        raise InputError(f"feature extraction needs a 2D intensity image of at least 3x3 pixels, got shape {g.shape}")
+    if not np.all(np.isfinite(g)):
+        raise InputError("feature extraction: the enhanced intensity image contains NaN or infinite values")
+    magnitude, high, low, edges = canny_edges(g, params)
+    labels_initial, removed_initial = size_filtered_components(edges, params.min_cc_size)
+    labels, cut_points, cut_changes, cut_at_bifurcation, removed_cut = direction_cut(labels_initial, params)
+    return FeatureExtraction(
+        gradient_magnitude=frozen_array(magnitude, np.float32),
+        threshold_high=float(high),
+        threshold_low=float(low),
+        smoothing_sigma=float(params.canny_gaussian_sigma),
+        edge_map_initial=frozen_array(edges, bool),
+        removed_small_initial=frozen_array(removed_initial, bool),
+        labels_initial=frozen_array(labels_initial, np.int32),
+        cut_points=frozen_array(cut_points, np.int32).reshape(-1, 2),
+        cut_changes=frozen_array(cut_changes, np.float64),
+        cut_at_bifurcation=frozen_array(cut_at_bifurcation, bool),
+        removed_small_cut=frozen_array(removed_cut, bool),
+        labels=frozen_array(labels, np.int32),
+        edge_map=frozen_array(labels > 0, bool),
+    )
