@@ -1,1 +1,12 @@
-"""Synthetic stereo power-line scenes with exact ground truth (issue: synthetic scenes)."""
+"""Synthetic stereo power-line scenes with exact ground truth (issue: synthetic scenes).
+
+:func:`generate_pair` renders one rectified pair of a random outdoor scene
+(energy lines as catenaries among trees, buildings, fences, poles and sky)
+with its truth: instance masks, dense disparity and depth, and the 3D
+polyline of every line.
+"""
+
+from .config import MAX_LINES, SceneConfig
+from .pair import SyntheticLine, SyntheticPair, generate_pair
+
+__all__ = ["MAX_LINES", "SceneConfig", "SyntheticLine", "SyntheticPair", "generate_pair"]
