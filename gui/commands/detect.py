@@ -1,13 +1,299 @@
-"""`catenary detect` (placeholder until its issue lands)."""
+"""`catenary detect`: run the method on a stereo pair, every pair of a project, or monocular images.
 
-from pipeline.errors import CatenaryError
+Forms::
 
-HELP = "(not built yet)"
+    catenary detect LEFT RIGHT --calib calib.yml --out DIR [--params FILE] [--rectified]
+    catenary detect --project DIR --all [--run NAME] [--workers N] [--params FILE]
+    catenary detect --mono IMAGE --out DIR            (2D detection only)
+    catenary detect --mono --images FOLDER --out DIR  [--workers N]
+
+A stereo pair writes one overlay per stage, the depth overlay (Figure 100),
+the point cloud (Figure 101), the lines JSON, the parameters used and a
+timing table; a project run also writes the run records `catenary evaluate`
+scores (annotations.runs).
+"""
+
+from __future__ import annotations
+
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+from pipeline.errors import InputError
+from pipeline.fileio import atomic_write_image, atomic_write_json, atomic_write_text, read_image
+from pipeline.parameters import Parameters
+from pipeline.progress import TerminalProgress, report
+
+HELP = "detect energy lines: one stereo pair, every pair of a project (--project), or single images (--mono)"
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+STAGE_OVERLAYS = ("00_preprocessing", "01_edges", "02_components", "03_candidates_2d", "04_disparity",
+                  "05_filtering_3d", "06_merged", "07_grown", "08_depth_overlay")
 
 
 def add_arguments(parser):
-    pass
+    parser.add_argument("images", metavar="IMAGE", nargs="*", type=Path,
+                        help="LEFT RIGHT of a stereo pair, or one IMAGE with --mono")
+    parser.add_argument("--calib", type=Path, help="calibration file of the rig (from 'catenary calibrate')")
+    parser.add_argument("--out", type=Path, help="output folder (created if missing)")
+    parser.add_argument("--params", type=Path, help="parameters file (TABLE 7 defaults otherwise)")
+    parser.add_argument("--rectified", action="store_true",
+                        help="LEFT and RIGHT are already rectified and cropped to the common ROI (as project pairs)")
+    project = parser.add_argument_group("project runs")
+    project.add_argument("--project", type=Path, help="project folder")
+    project.add_argument("--all", action="store_true", help="run every pair of the project")
+    project.add_argument("--pair", action="append", default=[], metavar="ID", help="run this pair (repeatable)")
+    project.add_argument("--run", default="default", help="run name: results in PROJECT/runs/NAME (default 'default')")
+    project.add_argument("--rerun", action="store_true", help="run pairs again that the run already has")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="pairs or images processed in parallel processes (default 1)")
+    mono = parser.add_argument_group("monocular images (2D detection only)")
+    mono.add_argument("--mono", action="store_true", help="2D detection on single images, no depth")
+    mono.add_argument("--images", dest="folder", type=Path, metavar="FOLDER", help="folder of images (with --mono)")
 
 
-def run(args):
-    raise CatenaryError("'catenary detect' is not built yet")
+# ----------------------------------------------------------------------------- writing results
+def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Path]:
+    """Every output of a stereo pair's :class:`pipeline.run.PipelineResult` into ``out``."""
+    from pipeline import overlays as ov
+    from pipeline.outputs import line_points, write_lines_json, write_point_cloud
+
+    pre = result.preprocessing
+    left = pre.left_rgb
+    images = {
+        "00_preprocessing": ov.preprocessing_overlay(pre),
+        "01_edges": ov.edges_overlay(left, result.features),
+        "02_components": ov.components_overlay(left, result.features),
+        "03_candidates_2d": ov.lines_overlay(left, result.detection_2d.candidates,
+                                             rejections=result.detection_2d.rejections,
+                                             title=f"2D detection: {len(result.detection_2d.candidates)} candidates, "
+                                                   f"{len(result.detection_2d.rejections)} components rejected"),
+        "04_disparity": ov.disparity_overlay(result.depth),
+        "05_filtering_3d": ov.filtering_overlay(left, result.filtering_3d),
+        "06_merged": ov.lines_overlay(left, result.merging.lines, distinct=True,
+                                      title=f"merging: {len(result.merging.lines)} lines, "
+                                            f"{len(result.merging.merges)} merges"),
+        "07_grown": ov.lines_overlay(left, result.growing.lines, distinct=True,
+                                     title=f"growing: {len(result.growing.lines)} lines"),
+        "08_depth_overlay": ov.depth_overlay(left, result.lines),
+    }
+    paths = [atomic_write_image(out / f"{name}.png", image) for name, image in images.items()]
+    points, colours = line_points(result.lines, pre)
+    paths.append(write_point_cloud(out / "lines.ply", points, colours))
+    h, w = left.shape[:2]
+    paths.append(write_lines_json(out / "lines.json", result.lines, (w, h), stereo=True,
+                                  crop_offset=pre.crop_offset, source=source))
+    paths.append(result.params.save(out / "parameters.json"))
+    paths.append(atomic_write_json(out / "timings.json", {"format": "catenary.timings", "version": 1,
+                                                          "seconds": result.timings}))
+    paths.append(atomic_write_text(out / "timings.txt", timing_table(result.timings)))
+    return paths
+
+
+def timing_table(timings: dict[str, float]) -> str:
+    """Seconds per stage and their share of the total, as a text table."""
+    total = timings.get("total") or sum(v for k, v in timings.items() if k != "total") or 1.0
+    lines = [f"{'stage':<20} {'seconds':>9} {'share':>6}", "-" * 37]
+    for name, seconds in timings.items():
+        if name != "total":
+            lines.append(f"{name:<20} {seconds:9.3f} {seconds / total:6.1%}")
+    lines += ["-" * 37, f"{'total':<20} {total:9.3f}"]
+    return "\n".join(lines) + "\n"
+
+
+def summary(result) -> str:
+    lines = result.lines
+    if not lines:
+        return "no energy lines detected"
+    near = min((line.nearest_distance_m for line in lines), default=float("nan"))
+    return f"{len(lines)} energy line(s); nearest {near:.2f} m from the camera"
+
+
+def write_mono_outputs(result, rgb, out: Path, name: str) -> list[Path]:
+    """``<name>_lines.png`` (16-bit ids), ``<name>_lines.json`` and ``<name>_overlay.png``."""
+    from pipeline import overlays as ov
+    from pipeline.lines import lines_to_instance_mask
+    from pipeline.outputs import write_lines_json
+
+    h, w = rgb.shape[:2]
+    lines = result.lines
+    overlay = ov.lines_overlay(rgb, lines, rejections=result.detection_2d.rejections, distinct=True,
+                               title=f"{name}: {len(lines)} line(s) (2D detection)")
+    return [atomic_write_image(out / f"{name}_lines.png", lines_to_instance_mask(lines, (h, w))),
+            write_lines_json(out / f"{name}_lines.json", lines, (w, h), stereo=False, source={"image": name}),
+            atomic_write_image(out / f"{name}_overlay.png", overlay)]
+
+
+# ----------------------------------------------------------------------------- the forms
+def _params(args) -> Parameters:
+    return Parameters.load(args.params) if args.params else Parameters()
+
+
+def _check_workers(args) -> int:
+    if args.workers < 1:
+        raise InputError(f"--workers must be at least 1, got {args.workers}")
+    return args.workers
+
+
+def run(args) -> int:
+    if args.project is not None:
+        return _run_project(args)
+    if args.mono:
+        return _run_mono(args)
+    return _run_pair(args)
+
+
+def _run_pair(args) -> int:
+    from pipeline.calibration import load_calibration
+    from pipeline.run import run_pipeline
+
+    if args.folder is not None:
+        raise InputError("--images FOLDER is for --mono; a stereo pair is given as LEFT RIGHT")
+    if len(args.images) != 2:
+        raise InputError(f"give LEFT and RIGHT images (got {len(args.images)} path(s)), "
+                         "or --project DIR --all, or --mono IMAGE")
+    if args.calib is None or args.out is None:
+        raise InputError("a stereo pair needs --calib FILE and --out DIR")
+    params = _params(args)
+    left, right = read_image(args.images[0]), read_image(args.images[1])
+    calibration = load_calibration(args.calib)
+    result = run_pipeline(left, right, calibration, params, rectified=args.rectified,
+                          progress=TerminalProgress("detect"))
+    paths = write_pair_outputs(result, args.out, {"left": str(args.images[0]), "right": str(args.images[1]),
+                                                  "calibration": str(args.calib)})
+    print(timing_table(result.timings), end="")
+    print(summary(result))
+    print(f"wrote {len(paths)} files to {args.out}")
+    return 0
+
+
+def _project_outputs(pair_id, result, run_folder):
+    write_pair_outputs(result, Path(run_folder) / pair_id, {"pair": pair_id})
+
+
+def _detect_project_pair(folder: str, pair_id: str, run_folder: str, params: Parameters):
+    """Worker process: one pair of a project, outputs written here; returns the result for the run record."""
+    from annotations.project import open_project
+    from pipeline.run import run_pipeline
+
+    project = open_project(folder)
+    left, right = project.load_pair(pair_id)
+    result = run_pipeline(left, right, project.calibration(), params, rectified=project.pair(pair_id).rectified)
+    _project_outputs(pair_id, result, run_folder)
+    return result
+
+
+class _ParallelDetector:
+    """A detector for :func:`annotations.runs.run_project` whose pairs run ahead in worker processes.
+
+    ``run_project`` asks for the pairs in ``todo`` order; each answer is the
+    matching worker's result (its outputs are already written by the worker).
+    """
+
+    def __init__(self, pool, project, todo, run_folder, params):
+        self.todo = list(todo)
+        self.futures = [pool.submit(_detect_project_pair, str(project.folder), pid, str(run_folder), params)
+                        for pid in self.todo]
+        self.next = 0
+
+    def __call__(self, left, right, calibration, params, rectified=True, progress=None, cancel=None):
+        future = self.futures[self.next]
+        self.next += 1
+        report(progress, 0.0, self.todo[self.next - 1], cancel)
+        return future.result()
+
+
+def _run_project(args) -> int:
+    from annotations.project import open_project
+    from annotations.runs import open_project_run, run_folder, run_project
+
+    if args.images or args.mono or args.folder is not None or args.calib is not None:
+        raise InputError("--project runs the project's own pairs with its calibration: "
+                         "do not give images, --mono or --calib")
+    if not args.all and not args.pair:
+        raise InputError("say which pairs: --all, or --pair ID (repeatable)")
+    if args.all and args.pair:
+        raise InputError("give --all or --pair, not both")
+    workers = _check_workers(args)
+    project = open_project(args.project)
+    params = _params(args) if args.params else None
+    pair_ids = list(project.pair_ids) if args.all else args.pair
+    if not pair_ids:
+        raise InputError(f"project {project.name!r} ({project.folder}) has no pairs")
+    folder = run_folder(project, args.run)
+    progress = TerminalProgress("detect")
+    if workers == 1:
+        record = run_project(project, args.run, params, pair_ids, rerun=args.rerun, progress=progress,
+                             on_pair=_project_outputs)
+    else:
+        existing = open_project_run(project, args.run)
+        keep = existing is not None and (params is None or existing.load_parameters() == params)
+        run_params = params or (existing.load_parameters() if existing is not None else Parameters())
+        done = set(existing.done()) if keep else set()
+        todo = [p for p in pair_ids if args.rerun or p not in done]
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            detector = _ParallelDetector(pool, project, todo, folder, run_params)
+            try:
+                record = run_project(project, args.run, params, pair_ids, rerun=args.rerun, progress=progress,
+                                     detector=detector)
+            except BaseException:
+                for future in detector.futures:
+                    future.cancel()
+                raise
+    failed = [p for p in record.pairs if p.status == "failed" and p.id in pair_ids]
+    print(f"run {args.run!r}: {len(record.done())} pair(s) done, {len(failed)} failed; results in {folder}")
+    for p in failed:
+        print(f"  {p.id}: {p.error}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _detect_image(path: str, out: str, params: Parameters) -> str:
+    """Worker: one monocular image; returns a one-line summary."""
+    from pipeline.run import run_mono
+
+    rgb = read_image(path)
+    result = run_mono(rgb, params)
+    write_mono_outputs(result, rgb, Path(out), Path(path).stem)
+    return f"{Path(path).name}: {len(result.lines)} line(s)"
+
+
+def _run_mono(args) -> int:
+    from pipeline.run import run_mono
+
+    if args.out is None:
+        raise InputError("--mono needs --out DIR")
+    if args.calib is not None or args.rectified:
+        raise InputError("--mono is 2D only: --calib and --rectified do not apply")
+    params = _params(args)
+    if args.folder is not None:
+        if args.images:
+            raise InputError("give one IMAGE or --images FOLDER, not both")
+        if not args.folder.is_dir():
+            raise InputError(f"{args.folder}: no such folder")
+        paths = sorted(p for p in args.folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not paths:
+            raise InputError(f"{args.folder}: no images ({', '.join(IMAGE_SUFFIXES)})")
+        workers = _check_workers(args)
+        progress = TerminalProgress("detect")
+        if workers == 1:
+            for i, path in enumerate(paths):
+                report(progress, i / len(paths), path.name)
+                print(_detect_image(str(path), str(args.out), params))
+        else:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+                futures = [pool.submit(_detect_image, str(p), str(args.out), params) for p in paths]
+                for i, future in enumerate(as_completed(futures), start=1):
+                    print(future.result())
+                    report(progress, i / len(paths), f"{i}/{len(paths)} images")
+        report(progress, 1.0, f"{len(paths)} images")
+        print(f"wrote {3 * len(paths)} files to {args.out}")
+        return 0
+    if len(args.images) != 1:
+        raise InputError(f"--mono takes one IMAGE (got {len(args.images)}) or --images FOLDER")
+    rgb = read_image(args.images[0])
+    result = run_mono(rgb, params, progress=TerminalProgress("detect"))
+    paths = write_mono_outputs(result, rgb, args.out, args.images[0].stem)
+    print(timing_table(result.timings), end="")
+    print(f"{len(result.lines)} line(s) (2D detection); wrote {len(paths)} files to {args.out}")
+    return 0
