@@ -69,7 +69,11 @@ class TruthHistory:
 
 
 class TruthSaver(QtCore.QThread):
-    """Writes truth files one at a time, newest state per pair only, off the UI thread."""
+    """Writes truth files one at a time, newest state per pair only, off the UI thread.
+
+    It is the app's one writer of the project file; :meth:`update_project` queues
+    other changes to it (such as the run entries a pipeline run added) behind the saves.
+    """
 
     saved = QtCore.Signal(str, object)        # pair id, the Truth now on disk
     failed = QtCore.Signal(str, object, str)  # pair id, the Truth not saved, plain message
@@ -94,6 +98,13 @@ class TruthSaver(QtCore.QThread):
             self._pending.move_to_end(pair_id)
             self._cond.notify_all()
 
+    def update_project(self, change) -> None:
+        """Queue ``change(project) -> project`` (it saves what it changes) after the pending saves."""
+        with self._cond:
+            key = f"project-change-{id(change)}"
+            self._pending[key] = change
+            self._cond.notify_all()
+
     def flush(self, timeout: float = 60.0) -> bool:
         """Wait until every requested save is done (or failed); False on timeout."""
         with self._cond:
@@ -115,6 +126,19 @@ class TruthSaver(QtCore.QThread):
                 pair_id, truth = self._pending.popitem(last=False)
                 project = self._project
                 self._busy = True
+            if callable(truth):
+                try:
+                    project = truth(project)
+                except BaseException as exc:  # reported like a failed save
+                    project, message = None, plain_message(exc)
+                with self._cond:
+                    if project is not None:
+                        self._project = project
+                    self._busy = False
+                    self._cond.notify_all()
+                if project is None:
+                    self.failed.emit("", None, message)
+                continue
             try:
                 project = project.set_truth(pair_id, truth)
             except BaseException as exc:  # reported to the UI as a dialog
@@ -142,6 +166,7 @@ class ProjectDocument(QtCore.QObject):
     saveStateChanged = QtCore.Signal(str)       # pair id: saved / unsaved changed
     saveFailed = QtCore.Signal(str, str)        # pair id, plain message
     resultChanged = QtCore.Signal(str)          # pair id: a pipeline result arrived or was cleared
+    scoresChanged = QtCore.Signal(str)          # pair id: its evaluation arrived or went stale
     parametersChanged = QtCore.Signal(object)
     statusChanged = QtCore.Signal(str)          # pair id: annotated / detected / errors changed
 
@@ -152,6 +177,7 @@ class ProjectDocument(QtCore.QObject):
         self.project: Project | None = None
         self.current_pair: str | None = None
         self.parameters = Parameters()
+        self.run_parameters: Parameters | None = None  # what the results were made with
         self.histories: dict[str, TruthHistory] = {}
         self.results: dict[str, Any] = {}
         self.run_errors: dict[str, str] = {}
@@ -184,6 +210,7 @@ class ProjectDocument(QtCore.QObject):
         self.project = None
         self.current_pair = None
         self.histories.clear()
+        self.run_parameters = None
         self.results.clear()
         self.run_errors.clear()
         self.scores.clear()
@@ -272,12 +299,20 @@ class ProjectDocument(QtCore.QObject):
         return True
 
     def _changed(self, pair_id: str, region) -> None:
-        self.scores.pop(pair_id, None)
+        if self.scores.pop(pair_id, None) is not None:
+            self.scoresChanged.emit(pair_id)
         self.truthChanged.emit(pair_id, region)
         if self.saver is not None:
             self.saver.request(pair_id, self.history(pair_id).current)
         self.saveStateChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)
+
+    def has_truth(self, pair_id: str) -> bool:
+        """Whether the pair is annotated: it has a truth file, or strokes made in this session."""
+        history = self.histories.get(pair_id)
+        if history is not None and history.current.lines:
+            return True
+        return self.project is not None and pair_id not in self.project.pairs_without_truth()
 
     def dirty_pairs(self) -> list[str]:
         return [p for p, h in self.histories.items() if h.dirty]
@@ -301,7 +336,10 @@ class ProjectDocument(QtCore.QObject):
         self.saveStateChanged.emit(pair_id)
 
     def _save_failed(self, pair_id: str, truth: Truth, message: str) -> None:
-        if self.saver is None or pair_id not in self.histories:
+        if self.saver is None or (pair_id and pair_id not in self.histories):
+            return
+        if not pair_id:
+            self.saveFailed.emit("", message)
             return
         self.saveStateChanged.emit(pair_id)
         self.saveFailed.emit(pair_id, message)
@@ -317,8 +355,28 @@ class ProjectDocument(QtCore.QObject):
         self.run_errors.pop(pair_id, None)
         self.scores.pop(pair_id, None)
         self.resultChanged.emit(pair_id)
+        self.scoresChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)
+
+    def clear_results(self) -> None:
+        for pair_id in list(self.results) + list(self.run_errors):
+            self.results.pop(pair_id, None)
+            self.run_errors.pop(pair_id, None)
+            self.scores.pop(pair_id, None)
+            self.resultChanged.emit(pair_id)
+            self.scoresChanged.emit(pair_id)
+            self.statusChanged.emit(pair_id)
 
     def set_run_error(self, pair_id: str, message: str) -> None:
         self.run_errors[pair_id] = message
+        self.results.pop(pair_id, None)
+        self.scores.pop(pair_id, None)
+        self.resultChanged.emit(pair_id)
+        self.scoresChanged.emit(pair_id)
+        self.statusChanged.emit(pair_id)
+
+    def set_scores(self, pair_id: str, evaluation: Any) -> None:
+        """The chapter-4 evaluation (:class:`annotations.metrics.PairEvaluation`) of the pair's result."""
+        self.scores[pair_id] = evaluation
+        self.scoresChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)
