@@ -1,13 +1,95 @@
-"""`catenary evaluate` (placeholder until its issue lands)."""
+"""`catenary evaluate`: score a project run (or a monocular run folder) as chapter 4 does and write the report."""
 
-from pipeline.errors import CatenaryError
+from __future__ import annotations
 
-HELP = "(not built yet)"
+import sys
+from pathlib import Path
+
+from pipeline.errors import InputError
+from pipeline.parameters import Parameters
+from pipeline.progress import TerminalProgress
+
+HELP = "score detections against the ground truth (chapter 4: TABLES 3, 5, 6) and write an HTML report"
 
 
 def add_arguments(parser):
-    pass
+    parser.add_argument("project", metavar="PROJECT", nargs="?", type=Path,
+                        help="project folder; pairs not yet run in --run are detected first")
+    parser.add_argument("--run", default="default", help="run name (folder runs/NAME; default 'default')")
+    parser.add_argument("--params", type=Path, help="parameters file for a new run (TABLE 7 defaults otherwise)")
+    parser.add_argument("--rerun", action="store_true", help="run the detector again on every pair of the run")
+    parser.add_argument("--no-detect", action="store_true",
+                        help="only score: pairs without a result in the run are an error")
+    parser.add_argument("--truth", choices=("project", "synthetic"), default="project",
+                        help="score against the project's annotated truth (default) or, for generated pairs, "
+                             "the generator's exact instance masks")
+    parser.add_argument("--skip-missing", action="store_true",
+                        help="skip (and list) pairs without ground truth or result instead of failing")
+    parser.add_argument("--tolerance", type=int, default=5, help="tolerance band: truth dilated by PX (default 5)")
+    parser.add_argument("--min-on-truth", type=float, default=0.9,
+                        help="fraction of a detection's pixels on the band for a correct detection (default 0.9)")
+    parser.add_argument("--max-dist", type=float, default=0.0075,
+                        help="pixel scores: tolerance as a fraction of the image diagonal (BSDS, default 0.0075)")
+    parser.add_argument("--pixel-matching", choices=("bipartite", "distance"), default="bipartite",
+                        help="pixel scores: one-to-one matching (BSDS-like, default) or nearest distance")
+    parser.add_argument("--out", type=Path, help="report folder (default PROJECT/runs/NAME/report, "
+                        "or PRED/report / ./catenary-mono-report with --mono)")
+    mono = parser.add_argument_group("monocular images (a `catenary detect --mono` folder or none)")
+    mono.add_argument("--mono", action="store_true", help="score single images instead of a project")
+    mono.add_argument("--images", type=Path, help="folder of images")
+    mono.add_argument("--gt", type=Path, help="folder of ground truth: NAME.mat (BSDS/PLD-UAV) or NAME.png masks")
+    mono.add_argument("--format", choices=("bsds", "mask"), default="bsds", help="ground-truth format (default bsds)")
+    mono.add_argument("--pred", type=Path, help="folder with NAME_lines.png (16-bit line ids); without it the 2D "
+                      "detector runs on the images")
 
 
-def run(args):
-    raise CatenaryError("'catenary evaluate' is not built yet")
+def _scoring(args) -> dict:
+    if args.tolerance < 0:
+        raise InputError(f"--tolerance must be >= 0 px, got {args.tolerance}")
+    if not 0 < args.min_on_truth <= 1:
+        raise InputError(f"--min-on-truth must lie in (0, 1], got {args.min_on_truth}")
+    if not args.max_dist > 0:
+        raise InputError(f"--max-dist must be positive, got {args.max_dist}")
+    return {"tolerance_px": args.tolerance, "min_on_truth": args.min_on_truth, "max_dist": args.max_dist,
+            "pixel_method": args.pixel_matching}
+
+
+def run(args) -> int:
+    from annotations.project import open_project
+    from annotations.report import format_summary, report_run, write_report
+    from annotations.runs import evaluate_mono, evaluate_run, mono_pair_source, open_project_run, run_project
+
+    scoring = _scoring(args)
+    params = Parameters.load(args.params) if args.params else None
+    if args.mono:
+        if args.project is not None:
+            raise InputError("--mono scores an image folder: give --images and --gt, not a PROJECT")
+        if args.images is None or args.gt is None:
+            raise InputError("--mono needs --images FOLDER and --gt FOLDER")
+        out = args.out or (args.pred / "report" if args.pred else Path("catenary-mono-report"))
+        evaluation = evaluate_mono(args.images, args.gt, args.format, args.pred, None if args.pred else out, params,
+                                   skip_missing=args.skip_missing, progress=TerminalProgress("score"), **scoring)
+        source = mono_pair_source(args.images, args.gt, args.format, args.pred or out)
+        page = write_report(evaluation, out, source, progress=TerminalProgress("report"))
+    else:
+        if args.project is None:
+            raise InputError("give a PROJECT folder (or --mono with --images and --gt)")
+        project = open_project(args.project)
+        missing = project.pairs_without_truth() if args.truth == "project" else ()
+        if missing and not args.skip_missing:
+            raise InputError(f"{project.folder}: pairs without ground truth: {', '.join(missing)} "
+                             "(annotate them in `catenary gui`, or pass --skip-missing)")
+        record = open_project_run(project, args.run)
+        todo = [p for p in project.pair_ids if p not in missing and (args.rerun or record is None
+                                                                     or p not in record.done())]
+        if (todo or params is not None) and not args.no_detect:
+            print(f"catenary evaluate: detecting on {len(todo)} pair(s) into run {args.run!r}", file=sys.stderr)
+            run_project(project, args.run, params, pair_ids=todo, rerun=args.rerun,
+                        progress=TerminalProgress("detect"))
+            project = open_project(project.folder)
+        evaluation = evaluate_run(project, args.run, skip_missing=args.skip_missing, truth_source=args.truth,
+                                  progress=TerminalProgress("score"), **scoring)
+        page = report_run(project, evaluation, args.run, args.out, progress=TerminalProgress("report"))
+    print(format_summary(evaluation))
+    print(f"report: {page}")
+    return 0

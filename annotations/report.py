@@ -1,0 +1,329 @@
+"""The evaluation report folder: chapter 4's tables, confusion matrices and per-pair pictures.
+
+Files (all written atomically)::
+
+    index.html                  the page to read: summaries, TABLE 6, per-image tables, confusion
+                                matrices, what lost each missed line, thumbnails
+    summary.json                format "catenary.evaluation": settings, per-stage sums and rates,
+                                TABLE 6, per-pair counts, line fates and false-positive traces
+    table3_2d_detection.csv     TABLE 3 layout: Image pair, P, TP, FP
+    table5_<stage>.csv          TABLE 5 layout for each later stage: Image pair, P, N, TP, FP, TN
+    per_image.csv               every stage of every image, with FN and pixel precision / recall / F
+    attribution.csv             each true line: detected in which stages, lost at which, why
+    false_positives.csv         each 2D false positive: stages survived, removed at, by which test
+    confusion.png               TABLE 4 confusion matrix of every stage side by side
+    confusion_<stage>.png       one stage's confusion matrix
+    thumbnails/<pair>_<stage>.png   the left image with TP lines green, FP red, missed (FN) truth blue
+"""
+
+from __future__ import annotations
+
+import csv
+import html
+import io
+import math
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from pipeline.fileio import atomic_write_image, atomic_write_json, atomic_write_text
+from pipeline.progress import report as report_progress
+
+from .matching import PixelScore
+from .metrics import PairEvaluation, PairRun, StageSummary
+from .records import saving
+from .runs import Evaluation, PairSource, stage_slug
+
+EVALUATION_FORMAT = "catenary.evaluation"
+EVALUATION_VERSION = 1
+TP_COLOUR = (0, 200, 0)
+FP_COLOUR = (230, 0, 0)
+FN_COLOUR = (0, 90, 255)
+THUMBNAIL_WIDTH = 480
+
+
+def _num(value: float | None) -> float | None:
+    return None if value is None or (isinstance(value, float) and not math.isfinite(value)) else value
+
+
+def _pixel_json(p: PixelScore | None) -> dict | None:
+    if p is None:
+        return None
+    return {"precision": _num(p.precision), "recall": _num(p.recall), "f_measure": _num(p.f_measure),
+            "detected_px": p.detected, "matched_detected_px": p.matched_detected, "truth_px": p.truth,
+            "matched_truth_px": p.matched_truth, "max_dist_px": p.max_dist_px, "method": p.method}
+
+
+def _summary_json(s: StageSummary) -> dict:
+    return {"stage": s.stage, "images": s.images, "P": s.P, "TP": s.TP, "FN": s.FN, "FP": s.FP, "N": s.N, "TN": s.TN,
+            "TPR": _num(s.TPR), "FPPI": _num(s.FPPI), "FPPEL": _num(s.FPPEL), "FPR": _num(s.FPR),
+            "accuracy": _num(s.accuracy), "pixel": _pixel_json(s.pixel)}
+
+
+def evaluation_json(evaluation: Evaluation) -> dict:
+    """The summary document (``summary.json``)."""
+    pairs = []
+    for e in evaluation.evaluations:
+        pairs.append({
+            "pair": e.pair_id,
+            "stages": [{"stage": c.stage, "P": c.P, "TP": c.TP, "FN": c.FN, "FP": c.FP, "N": c.N, "TN": c.TN,
+                        "removed_correct": c.removed_correct, "pixel": _pixel_json(p),
+                        "detections": [{"id": m.id, "source_ids": list(m.source_ids), "pixels": m.n_pixels,
+                                        "on_truth": m.on_truth, "line": m.line_id} for m in s.matches]}
+                       for c, p, s in zip(e.counts, e.pixels, e.scores)],
+            "lines": [{"id": f.line_id, "detected_in": list(f.detected_in), "lost_at": f.lost_at, "reason": f.reason,
+                       "tests": list(f.tests)} for f in e.line_fates],
+            "false_positives": [{"candidate": t.candidate_id, "on_truth": t.on_truth, "survived": list(t.survived),
+                                 "removed_at": t.removed_at, "removed_by": list(t.removed_by)}
+                                for t in e.false_positives]})
+    return {"format": EVALUATION_FORMAT, "version": EVALUATION_VERSION, "title": evaluation.title,
+            "settings": evaluation.settings, "stages": [_summary_json(s) for s in evaluation.summaries],
+            "table6": [{"stage": c.stage, "FPPI_2D": _num(c.fppi_first), "FPPI": _num(c.fppi),
+                        "FPPI_ratio": _num(c.fppi_ratio), "FPPEL_2D": _num(c.fppel_first), "FPPEL": _num(c.fppel),
+                        "FPPEL_ratio": _num(c.fppel_ratio)} for c in evaluation.comparisons],
+            "pairs": pairs, "skipped": [{"pair": p, "why": w} for p, w in evaluation.skipped]}
+
+
+def _csv(rows: Sequence[Sequence]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def _fmt(value, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def table_rows(evaluation: Evaluation, stage_index: int) -> list[list]:
+    """TABLE 3 (first stage) or TABLE 5 (later stages) rows, header first."""
+    if stage_index == 0:
+        rows = [["Image pair", "P", "TP", "FP"]]
+        rows += [[e.pair_id, c.P, c.TP, c.FP] for e in evaluation.evaluations for c in [e.counts[0]]]
+        return rows
+    rows = [["Image pair", "P", "N", "TP", "FP", "TN"]]
+    rows += [[e.pair_id, c.P, c.N, c.TP, c.FP, c.TN] for e in evaluation.evaluations for c in [e.counts[stage_index]]]
+    return rows
+
+
+def per_image_rows(evaluation: Evaluation) -> list[list]:
+    rows = [["Image pair", "stage", "P", "TP", "FN", "FP", "N", "TN", "pixel precision", "pixel recall", "pixel F"]]
+    for e in evaluation.evaluations:
+        for c, p in zip(e.counts, e.pixels):
+            rows.append([e.pair_id, c.stage, c.P, c.TP, c.FN, c.FP, _fmt(c.N), _fmt(c.TN), _fmt(p.precision, 4),
+                         _fmt(p.recall, 4), _fmt(p.f_measure, 4)])
+    return rows
+
+
+def format_summary(evaluation: Evaluation) -> str:
+    """The per-stage summary as a text table (what ``catenary evaluate`` and ``demo`` print)."""
+    head = ["stage", "images", "P", "TP", "FP", "N", "TN", "TPR", "FPPI", "FPPEL", "FPR", "accuracy", "pixel F"]
+    rows = [head]
+    for s in evaluation.summaries:
+        rows.append([s.stage, str(s.images), str(s.P), str(s.TP), str(s.FP), _fmt(s.N), _fmt(s.TN), _fmt(s.TPR),
+                     _fmt(s.FPPI, 2), _fmt(s.FPPEL, 2), _fmt(s.FPR), _fmt(s.accuracy), _fmt(s.pixel_f)])
+    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    lines = [evaluation.title]
+    for k, r in enumerate(rows):
+        lines.append("  ".join(v.ljust(widths[i]) if i == 0 else v.rjust(widths[i]) for i, v in enumerate(r)))
+        if k == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    if evaluation.skipped:
+        lines.append("skipped: " + ", ".join(f"{p} ({w})" for p, w in evaluation.skipped))
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- pictures
+def confusion_image(summary: StageSummary, size: int = 320) -> np.ndarray:
+    """TABLE 4's confusion matrix of one stage (RGB): real class in columns, classification in rows."""
+    cell = size // 2
+    top, left = 56, 120
+    img = np.full((top + 2 * cell + 10, left + 2 * cell + 10, 3), 255, np.uint8)
+    values = [[summary.TP, summary.FP], [summary.FN, summary.TN]]
+    finite = [v for row in values for v in row if v is not None]
+    peak = max(finite + [1])
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    cv2.putText(img, summary.stage, (8, 20), font, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+    for j, text in enumerate(("line present", "line absent")):
+        cv2.putText(img, text, (left + j * cell + 8, top - 10), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    for i, text in enumerate(("detected", "not detected")):
+        cv2.putText(img, text, (6, top + i * cell + cell // 2 + 5), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    names = [["TP", "FP"], ["FN", "TN"]]
+    for i in range(2):
+        for j in range(2):
+            v = values[i][j]
+            good = i == j
+            shade = 0.15 + 0.85 * (v / peak if v is not None else 0.0)
+            base = np.array((40, 160, 40) if good else (200, 50, 50), float)
+            colour = tuple(int(c) for c in 255 - shade * (255 - base)) if v is not None else (225, 225, 225)
+            y0, x0 = top + i * cell, left + j * cell
+            cv2.rectangle(img, (x0, y0), (x0 + cell - 2, y0 + cell - 2), colour, -1)
+            ink = (255, 255, 255) if shade > 0.6 and v is not None else (0, 0, 0)
+            cv2.putText(img, names[i][j], (x0 + 8, y0 + 22), font, 0.5, ink, 1, cv2.LINE_AA)
+            cv2.putText(img, "-" if v is None else str(v), (x0 + 10, y0 + cell // 2 + 12), font, 0.9, ink, 2,
+                        cv2.LINE_AA)
+    return img
+
+
+def overlay_image(rgb: np.ndarray, evaluation: PairEvaluation, stage_index: int, truth_masks: dict,
+                  run: PairRun) -> np.ndarray:
+    """``rgb`` with this stage's correct detections green, false ones red and missed truth lines blue."""
+    out = rgb.copy() if rgb.ndim == 3 else np.repeat(rgb[..., None], 3, axis=2)
+    shape = out.shape[:2]
+    score = evaluation.scores[stage_index]
+    colours = np.zeros_like(out)
+    painted = np.zeros(shape, bool)
+    for k in score.missed_line_ids:
+        m = truth_masks[k]
+        colours[m] = FN_COLOUR
+        painted |= m
+    for match, detection in zip(score.matches, run.stages[stage_index].detections):
+        m = detection.mask(shape)
+        colours[m] = TP_COLOUR if match.correct else FP_COLOUR
+        painted |= m
+    out[painted] = (0.35 * out[painted] + 0.65 * colours[painted]).astype(np.uint8)
+    h, w = shape
+    if w > THUMBNAIL_WIDTH:
+        out = cv2.resize(out, (THUMBNAIL_WIDTH, max(1, round(h * THUMBNAIL_WIDTH / w))), interpolation=cv2.INTER_AREA)
+    return out
+
+
+# ---------------------------------------------------------------------- writing
+def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSource | None = None,
+                 progress=None, cancel=None) -> Path:
+    """Write the report folder (see the module notes); returns the path of ``index.html``.
+
+    ``pair_source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)`` gives
+    what the thumbnails show (see annotations.runs); without it there are none.
+    """
+    folder = Path(folder)
+
+    def put(name: str, write):
+        target = folder / name
+        saving("report", target, lambda: write(target))
+
+    put("summary.json", lambda t: atomic_write_json(t, evaluation_json(evaluation)))
+    for i, s in enumerate(evaluation.summaries):
+        table = "table3" if i == 0 else "table5"
+        put(f"{table}_{stage_slug(s.stage)}.csv", lambda t, i=i: atomic_write_text(t, _csv(table_rows(evaluation, i))))
+    put("per_image.csv", lambda t: atomic_write_text(t, _csv(per_image_rows(evaluation))))
+    attribution = [["Image pair", "line", "detected in", "lost at", "reason"]]
+    attribution += [[e.pair_id, f.line_id, "; ".join(f.detected_in), f.lost_at or "", f.reason]
+                    for e in evaluation.evaluations for f in e.line_fates]
+    put("attribution.csv", lambda t: atomic_write_text(t, _csv(attribution)))
+    fps = [["Image pair", "candidate", "on truth", "survived", "removed at", "removed by"]]
+    fps += [[e.pair_id, t.candidate_id, f"{t.on_truth:.3f}", "; ".join(t.survived), t.removed_at or "",
+             "; ".join(t.removed_by)] for e in evaluation.evaluations for t in e.false_positives]
+    put("false_positives.csv", lambda t: atomic_write_text(t, _csv(fps)))
+    matrices = [confusion_image(s) for s in evaluation.summaries]
+    for s, m in zip(evaluation.summaries, matrices):
+        put(f"confusion_{stage_slug(s.stage)}.png", lambda t, m=m: atomic_write_image(t, m))
+    put("confusion.png", lambda t: atomic_write_image(t, np.concatenate(matrices, axis=1)))
+    thumbs: dict[str, list[str]] = {}
+    if pair_source is not None:
+        n = len(evaluation.evaluations)
+        for k, e in enumerate(evaluation.evaluations):
+            report_progress(progress, k / max(n, 1), f"{e.pair_id}: thumbnails", cancel)
+            rgb, truth, run = pair_source(e.pair_id)
+            names = []
+            for i, stage in enumerate(e.stages):
+                name = f"thumbnails/{e.pair_id}_{stage_slug(stage)}.png"
+                image = overlay_image(rgb, e, i, truth, run)
+                put(name, lambda t, image=image: atomic_write_image(t, image))
+                names.append(name)
+            thumbs[e.pair_id] = names
+    page = folder / "index.html"
+    saving("report", page, lambda: atomic_write_text(page, _html(evaluation, thumbs)))
+    report_progress(progress, 1.0, "report written", cancel)
+    return page
+
+
+def _table(rows: Sequence[Sequence], cls: str = "") -> str:
+    head, body = rows[0], rows[1:]
+    out = [f'<table class="{cls}"><thead><tr>' + "".join(f"<th>{html.escape(str(h))}</th>" for h in head)
+           + "</tr></thead><tbody>"]
+    for r in body:
+        out.append("<tr>" + "".join(f"<td>{html.escape(_fmt(v))}</td>" for v in r) + "</tr>")
+    return "".join(out) + "</tbody></table>"
+
+
+def _html(evaluation: Evaluation, thumbs: dict[str, list[str]]) -> str:
+    esc = html.escape
+    st = evaluation.settings
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{esc(evaluation.title)}</title><style>"
+             "body{font-family:sans-serif;margin:1.5em;max-width:1400px}table{border-collapse:collapse;margin:.5em 0}"
+             "th,td{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}"
+             "td:first-child,th:first-child{text-align:left}.thumbs img{width:320px;margin:2px}"
+             ".key span{padding:0 6px;color:#fff}</style></head><body>",
+             f"<h1>{esc(evaluation.title)}</h1>",
+             f"<p>Chapter 4 scoring: the truth dilated by {st['tolerance_px']} px is the tolerance band; a detected "
+             f"line is correct when at least {st['min_on_truth']:.0%} of its pixels lie on it; several correct "
+             "detections of one true line are one TP; a true line with no correct detection is an FN; every other "
+             "detection is an FP. After the first stage, TN are 2D detections that were false and were removed, "
+             f"N = TN + FP (eq. 78). Truth: {esc(str(st['truth']))}. Pixel scores: {esc(st['pixel_method'])} "
+             f"matching within {st['max_dist']} of the image diagonal (BSDS).</p>"]
+    summary = [["stage", "images", "P", "TP", "FN", "FP", "N", "TN", "TPR (eq. 73)", "FPPI (eq. 76)",
+                "FPPEL (eq. 77)", "FPR (eq. 79)", "accuracy (eq. 80)", "pixel P", "pixel R", "pixel F"]]
+    for s in evaluation.summaries:
+        p = s.pixel
+        summary.append([s.stage, s.images, s.P, s.TP, s.FN, s.FP, s.N, s.TN, s.TPR, s.FPPI, s.FPPEL, s.FPR,
+                        s.accuracy, p.precision if p else None, p.recall if p else None, s.pixel_f])
+    parts += ["<h2>Summary per stage</h2>", _table(summary)]
+    if evaluation.comparisons:
+        t6 = [["", "2D"] + [c.stage for c in evaluation.comparisons] + [f"2D / {c.stage}" for c in evaluation.comparisons]]
+        t6.append(["FPPI", evaluation.comparisons[0].fppi_first] + [c.fppi for c in evaluation.comparisons]
+                  + [c.fppi_ratio for c in evaluation.comparisons])
+        t6.append(["FPPEL", evaluation.comparisons[0].fppel_first] + [c.fppel for c in evaluation.comparisons]
+                  + [c.fppel_ratio for c in evaluation.comparisons])
+        parts += ["<h2>2D against later stages (TABLE 6)</h2>", _table(t6)]
+    parts += ["<h2>Confusion matrices (TABLE 4 layout)</h2>",
+              "".join(f"<img src='confusion_{stage_slug(s.stage)}.png' alt='{esc(s.stage)}'>"
+                      for s in evaluation.summaries)]
+    for i, s in enumerate(evaluation.summaries):
+        title = "TABLE 3 layout" if i == 0 else "TABLE 5 layout"
+        parts += [f"<h2>{esc(s.stage)} per image ({title})</h2>", _table(table_rows(evaluation, i))]
+    lost = [["Image pair", "line", "detected in", "lost at", "why"]]
+    lost += [[e.pair_id, f.line_id, ", ".join(f.detected_in) or "-", f.lost_at or "(detected)", f.reason]
+             for e in evaluation.evaluations for f in e.line_fates]
+    parts += ["<h2>What became of each true line</h2>", _table(lost)]
+    survived: dict[tuple, int] = {}
+    for e in evaluation.evaluations:
+        for t in e.false_positives:
+            key = (t.survived[-1] if t.survived else "-", t.removed_at or "(kept to the end)",
+                   ", ".join(t.removed_by) or "-")
+            survived[key] = survived.get(key, 0) + 1
+    fp_rows = [["last stage survived", "removed at", "removed by", "2D false positives"]]
+    fp_rows += [[*k, v] for k, v in sorted(survived.items(), key=lambda kv: -kv[1])]
+    parts += ["<h2>2D false positives: how far they got</h2>", _table(fp_rows),
+              "<p>Every one is listed in false_positives.csv.</p>"]
+    if evaluation.skipped:
+        parts.append("<p>Skipped: " + esc(", ".join(f"{p} ({w})" for p, w in evaluation.skipped)) + "</p>")
+    if thumbs:
+        parts += ["<h2>Pairs</h2><p class='key'><span style='background:#00c800'>TP</span> "
+                  "<span style='background:#e60000'>FP</span> <span style='background:#005aff'>FN (missed truth)"
+                  "</span></p>"]
+        for e in evaluation.evaluations:
+            counts = ", ".join(f"{c.stage}: TP {c.TP} FP {c.FP} FN {c.FN}" for c in e.counts)
+            parts.append(f"<h3>{esc(e.pair_id)}</h3><p>{esc(counts)}</p><div class='thumbs'>"
+                         + "".join(f"<figure style='display:inline-block;margin:2px'><img src='{esc(n)}'>"
+                                   f"<figcaption>{esc(stage)}</figcaption></figure>"
+                                   for n, stage in zip(thumbs.get(e.pair_id, []), e.stages)) + "</div>")
+    parts += ["<p>Files: summary.json, per_image.csv, table3_*.csv, table5_*.csv, attribution.csv, "
+              "false_positives.csv.</p></body></html>"]
+    return "\n".join(parts)
+
+
+def report_run(project, evaluation: Evaluation, name: str, folder: str | Path | None = None,
+               progress=None, cancel=None) -> Path:
+    """Write the report of a scored project run (default folder ``runs/<name>/report``); returns index.html."""
+    from .runs import project_pair_source, run_folder
+
+    target = Path(folder) if folder is not None else run_folder(project, name) / "report"
+    return write_report(evaluation, target, project_pair_source(project, name, evaluation.settings["truth"]),
+                        progress, cancel)

@@ -1,0 +1,597 @@
+"""Detection runs of a project and their scoring: what the CLI and the GUI both call.
+
+A run applies the detector with one parameter set to a project's pairs and
+keeps, per pair, what chapter 4's scoring needs: every stage's lines (their
+exact pixels and source candidates), every stage's Rejection records and
+feature extraction's maps for attribution. Layout::
+
+    runs/<name>/run.json                 format "catenary.run": parameters, stages, per-pair status
+    runs/<name>/parameters.json          pipeline.parameters format
+    runs/<name>/pairs/<id>.json          format "catenary.run-pair": lines and rejections per stage
+    runs/<name>/pairs/<id>.npz           their pixels + edge_map_initial, labels_initial, labels
+    runs/<name>/pairs/<id>_lines.png     16-bit ids of the last stage's lines (as `detect --mono` writes)
+    runs/<name>/pairs/<id>_<stage>.png   16-bit ids of each stage's lines, for viewing
+    runs/<name>/report/                  written by :func:`annotations.report.write_report`
+
+Main calls: :func:`run_project` (run pairs with progress / cancel, save as
+they finish), :func:`evaluate_run` (score a run against the project's truth),
+:func:`evaluate_mono` (score a monocular run folder against .mat or mask truth).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import io
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from pipeline.errors import Cancelled, CatenaryError, FileFormatError, InputError
+from pipeline.fileio import atomic_write_bytes, atomic_write_image, atomic_write_json, read_image
+from pipeline.lines import Rejection
+from pipeline.parameters import Parameters
+from pipeline.progress import report, sub_progress
+
+from .matching import (BSDS_MAX_DIST, DEFAULT_MIN_ON_TRUTH, Detection, detections_from_instance_mask,
+                       detections_from_lines, truth_line_masks)
+from .metrics import (Comparison, EdgeEvidence, PairEvaluation, PairRun, StageRecord, StageSummary, compare_stages,
+                      evaluate_pair, summarise)
+from .project import Project, RunEntry, check_name
+from .records import StrictReader, extra_fields, read_document, saving
+from .truth import DEFAULT_TOLERANCE_PX, Truth
+
+RUN_FORMAT = "catenary.run"
+RUN_VERSION = 1
+PAIR_FORMAT = "catenary.run-pair"
+PAIR_VERSION = 1
+RUN_FILE = "run.json"
+DEFAULT_RUN = "default"
+STAGE_RESULTS = {"2D detection": "detection_2d", "3D filtering": "filtering_3d", "merging": "merging",
+                 "growing": "growing"}
+"""Stage name (``PipelineResult.stage_lines()`` key) -> the PipelineResult field holding its rejections."""
+TRUTH_SOURCES = ("project", "synthetic")
+
+
+def stage_slug(stage: str) -> str:
+    return stage.lower().replace(" ", "_")
+
+
+# ---------------------------------------------------------------------- a pipeline result as a PairRun
+def pair_run_from_result(pair_id: str, result) -> PairRun:
+    """What scoring needs of a ``pipeline.run.PipelineResult`` (or ``run_mono``'s result)."""
+    features = result.features
+    shape = tuple(features.labels.shape[:2])
+    if hasattr(result, "stage_lines"):
+        stage_lines = result.stage_lines()
+    else:
+        stage_lines = {"2D detection": result.detection_2d.candidates}
+    stages = []
+    for name, lines in stage_lines.items():
+        stage_result = getattr(result, STAGE_RESULTS.get(name, ""), None)
+        stages.append(StageRecord(name, detections_from_lines(lines, shape),
+                                  tuple(getattr(stage_result, "rejections", ()) or ())))
+    evidence = EdgeEvidence(np.asarray(features.edge_map_initial, bool), np.asarray(features.labels_initial, np.int32),
+                            np.asarray(features.labels, np.int32))
+    return PairRun(pair_id, shape, tuple(stages), evidence)
+
+
+# ---------------------------------------------------------------------- pair files
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None) -> Path:
+    """Write a pair's run record (JSON + NPZ + instance PNGs) atomically into ``folder``; returns the JSON."""
+    folder = Path(folder)
+    check_name(run.pair_id, "pair id")
+    h, w = run.shape
+    arrays: dict[str, np.ndarray] = {}
+    stages = []
+    for i, record in enumerate(run.stages):
+        arrays[f"s{i}_line_pixels"] = (np.concatenate([d.pixels for d in record.detections])
+                                       if record.detections else np.zeros(0, np.int64)).astype(np.int64)
+        arrays[f"s{i}_rejection_pixels"] = (np.concatenate([r.pixels for r in record.rejections])
+                                            if record.rejections else np.zeros((0, 2), np.int32)).astype(np.int32)
+        stages.append({
+            "name": record.stage,
+            "lines": [{"id": d.id, "source_ids": list(d.source_ids), "pixels": int(d.pixels.size)}
+                      for d in record.detections],
+            "rejections": [{"stage": r.stage, "subject": r.subject, "subject_id": int(r.subject_id), "test": r.test,
+                            "measured": _finite(r.measured), "limit": _finite(r.limit), "detail": r.detail,
+                            "pixels": int(len(r.pixels))} for r in record.rejections]})
+    if run.evidence is not None:
+        arrays["edge_map_initial"] = np.asarray(run.evidence.edge_map_initial, bool)
+        arrays["labels_initial"] = np.asarray(run.evidence.labels_initial, np.int32)
+        arrays["labels"] = np.asarray(run.evidence.labels, np.int32)
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    npz = folder / f"{run.pair_id}.npz"
+    saving("run arrays", npz, lambda: atomic_write_bytes(npz, buffer.getvalue()))
+    for i, record in enumerate(run.stages):
+        png = folder / f"{run.pair_id}_{stage_slug(record.stage)}.png"
+        saving("stage lines image", png, lambda png=png, record=record: atomic_write_image(png, _instances(record, run.shape)))
+    if run.stages:
+        final = folder / f"{run.pair_id}_lines.png"
+        saving("lines image", final, lambda: atomic_write_image(final, _instances(run.stages[-1], run.shape)))
+    doc = {"format": PAIR_FORMAT, "version": PAIR_VERSION, "pair": run.pair_id, "image_size": [w, h],
+           "arrays": npz.name, "evidence": run.evidence is not None, "stages": stages, "timings": timings or {}}
+    path = folder / f"{run.pair_id}.json"
+    saving("run record", path, lambda: atomic_write_json(path, doc))
+    return path
+
+
+def _instances(record: StageRecord, shape: tuple[int, int]) -> np.ndarray:
+    """16-bit image: k = the k-th line of the stage (1-based); overlaps keep the later line."""
+    out = np.zeros(shape[0] * shape[1], np.uint16)
+    for k, d in enumerate(record.detections, start=1):
+        out[d.pixels] = min(k, 65535)
+    return out.reshape(shape)
+
+
+def load_pair_run(path: str | Path) -> PairRun:
+    """Read a pair's run record strictly (the JSON and its NPZ); errors name file, field and problem."""
+    path = Path(path)
+    reader, doc = read_document(path, PAIR_FORMAT, PAIR_VERSION, "run record")
+    pair = reader.get(doc, "pair", "", reader.nonempty_string)
+    size = reader.get(doc, "image_size", "", reader.array)
+    if len(size) != 2:
+        raise reader.fail("image_size", "must be [width, height]")
+    w, h = reader.integer(size[0], "image_size[0]"), reader.integer(size[1], "image_size[1]")
+    npz_path = path.parent / reader.get(doc, "arrays", "", reader.nonempty_string)
+    if not npz_path.is_file():
+        raise reader.fail("arrays", f"the arrays file {npz_path.name} is missing")
+    try:
+        with np.load(npz_path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (ValueError, OSError) as exc:
+        raise FileFormatError(npz_path, f"not a readable .npz file ({exc})") from None
+    npz = StrictReader(npz_path)
+    stages = []
+    for i, item in enumerate(reader.get(doc, "stages", "", reader.array)):
+        at = f"stages[{i}]"
+        item = reader.obj(item, at)
+        name = reader.get(item, "name", at, reader.nonempty_string)
+        pixels = _array(npz, arrays, f"s{i}_line_pixels", 1)
+        rpixels = _array(npz, arrays, f"s{i}_rejection_pixels", 2)
+        detections, start = [], 0
+        for j, line in enumerate(reader.get(item, "lines", at, reader.array)):
+            lat = f"{at}.lines[{j}]"
+            line = reader.obj(line, lat)
+            n = reader.get(line, "pixels", lat, reader.integer)
+            if n < 0 or start + n > len(pixels):
+                raise reader.fail(f"{lat}.pixels", f"{n} pixels do not fit the {len(pixels)} stored for the stage")
+            chunk = pixels[start:start + n]
+            if n and (chunk.min() < 0 or chunk.max() >= w * h):
+                raise reader.fail(f"{lat}.pixels", f"pixels lie outside the {w}x{h} image")
+            sources = tuple(reader.integer(s, f"{lat}.source_ids[{k}]")
+                            for k, s in enumerate(reader.get(line, "source_ids", lat, reader.array)))
+            detections.append(Detection(reader.get(line, "id", lat, reader.integer), chunk, sources))
+            start += n
+        if start != len(pixels):
+            raise reader.fail(f"{at}.lines", f"the lines hold {start} pixels, the arrays file {len(pixels)}")
+        rejections, start = [], 0
+        for j, rec in enumerate(reader.get(item, "rejections", at, reader.array)):
+            rat = f"{at}.rejections[{j}]"
+            rec = reader.obj(rec, rat)
+            n = reader.get(rec, "pixels", rat, reader.integer)
+            if n < 0 or start + n > len(rpixels):
+                raise reader.fail(f"{rat}.pixels", f"{n} pixels do not fit the {len(rpixels)} stored for the stage")
+            rejections.append(Rejection(
+                reader.get(rec, "stage", rat, reader.string), reader.get(rec, "subject", rat, reader.string),
+                reader.get(rec, "subject_id", rat, reader.integer), reader.get(rec, "test", rat, reader.string),
+                reader.get(rec, "measured", rat, reader.number, optional=True, default=math.nan),
+                reader.get(rec, "limit", rat, reader.number, optional=True, default=math.nan),
+                rpixels[start:start + n], reader.get(rec, "detail", rat, reader.string, optional=True, default="")))
+            start += n
+        if start != len(rpixels):
+            raise reader.fail(f"{at}.rejections", f"the records hold {start} pixels, the arrays file {len(rpixels)}")
+        stages.append(StageRecord(name, tuple(detections), tuple(rejections)))
+    evidence = None
+    if reader.get(doc, "evidence", "", reader.boolean, optional=True, default=False):
+        maps = [_array(npz, arrays, k, 2) for k in ("edge_map_initial", "labels_initial", "labels")]
+        for k, m in zip(("edge_map_initial", "labels_initial", "labels"), maps):
+            if m.shape != (h, w):
+                raise npz.fail(k, f"is {m.shape[1]}x{m.shape[0]}, the record says {w}x{h}")
+        evidence = EdgeEvidence(maps[0].astype(bool), maps[1].astype(np.int32), maps[2].astype(np.int32))
+    return PairRun(pair, (h, w), tuple(stages), evidence)
+
+
+def _array(reader: StrictReader, arrays: dict, key: str, ndim: int) -> np.ndarray:
+    if key not in arrays:
+        raise reader.fail(key, "missing")
+    value = arrays[key]
+    if value.ndim != ndim:
+        raise reader.fail(key, f"must have {ndim} dimension(s), has {value.ndim}")
+    return value
+
+
+# ---------------------------------------------------------------------- the run file
+@dataclass(frozen=True)
+class PairStatus:
+    id: str
+    status: str  # "done" or "failed"
+    record: str | None  # relative to the run folder
+    error: str | None = None
+    seconds: float = 0.0
+    timings: dict = field(default_factory=dict, compare=False)
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """A run folder's ``run.json``."""
+
+    folder: Path
+    name: str
+    parameters: str
+    stages: tuple[str, ...]
+    pairs: tuple[PairStatus, ...]
+    created: str = ""
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def status(self, pair_id: str) -> PairStatus | None:
+        for p in self.pairs:
+            if p.id == pair_id:
+                return p
+        return None
+
+    def done(self) -> tuple[str, ...]:
+        return tuple(p.id for p in self.pairs if p.status == "done")
+
+    def load_parameters(self) -> Parameters:
+        return Parameters.load(self.folder / self.parameters)
+
+    def load_pair(self, pair_id: str) -> PairRun:
+        status = self.status(pair_id)
+        if status is None or status.status != "done" or not status.record:
+            raise InputError(f"run {self.name!r} has no result for pair {pair_id!r}")
+        return load_pair_run(self.folder / status.record)
+
+    def save(self) -> Path:
+        doc = {"format": RUN_FORMAT, "version": RUN_VERSION, "name": self.name, "created": self.created,
+               "parameters": self.parameters, "stages": list(self.stages),
+               "pairs": [{"id": p.id, "status": p.status, "record": p.record, "error": p.error,
+                          "seconds": p.seconds, "timings": p.timings} for p in self.pairs], **self.extra}
+        path = self.folder / RUN_FILE
+        return saving("run file", path, lambda: atomic_write_json(path, doc))
+
+    def with_pair(self, status: PairStatus) -> "RunRecord":
+        return dataclasses.replace(self, pairs=tuple(p for p in self.pairs if p.id != status.id) + (status,))
+
+
+def open_run(folder: str | Path) -> RunRecord:
+    """Read a run folder's ``run.json`` strictly."""
+    folder = Path(folder)
+    path = folder / RUN_FILE
+    reader, doc = read_document(path, RUN_FORMAT, RUN_VERSION, "run")
+    pairs = []
+    for i, item in enumerate(reader.get(doc, "pairs", "", reader.array)):
+        at = f"pairs[{i}]"
+        item = reader.obj(item, at)
+        status = reader.get(item, "status", at, reader.string)
+        if status not in ("done", "failed"):
+            raise reader.fail(f"{at}.status", f"must be \"done\" or \"failed\", got {status!r}")
+        pairs.append(PairStatus(reader.get(item, "id", at, reader.nonempty_string), status,
+                                reader.get(item, "record", at, reader.nonempty_string, optional=True),
+                                reader.get(item, "error", at, reader.string, optional=True),
+                                reader.get(item, "seconds", at, reader.number, optional=True, default=0.0),
+                                reader.get(item, "timings", at, reader.obj, optional=True, default={})))
+    stages = tuple(reader.string(s, f"stages[{i}]") for i, s in enumerate(reader.get(doc, "stages", "", reader.array)))
+    return RunRecord(folder, reader.get(doc, "name", "", reader.nonempty_string),
+                     reader.get(doc, "parameters", "", reader.nonempty_string), stages, tuple(pairs),
+                     reader.get(doc, "created", "", reader.string, optional=True, default=""),
+                     extra_fields(doc, ("format", "version", "name", "created", "parameters", "stages", "pairs")))
+
+
+def run_folder(project: Project, name: str) -> Path:
+    check_name(name, "run name")
+    for entry in project.runs:
+        if entry.name == name:
+            return project.path(entry.folder)
+    return project.path(f"runs/{name}")
+
+
+def open_project_run(project: Project, name: str = DEFAULT_RUN) -> RunRecord | None:
+    """The project's run ``name``, or None when it was never started."""
+    folder = run_folder(project, name)
+    return open_run(folder) if (folder / RUN_FILE).is_file() else None
+
+
+# ---------------------------------------------------------------------- running
+Detector = Callable[..., Any]
+"""``detector(left_rgb, right_rgb, calibration, params, rectified=..., progress=..., cancel=...)``
+returning a PipelineResult (pipeline.run.run_pipeline's signature)."""
+
+
+def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | None = None,
+                pair_ids: Sequence[str] | None = None, rerun: bool = False, progress=None, cancel=None,
+                on_pair: Callable[[str, Any, Path], None] | None = None,
+                detector: Detector | None = None) -> RunRecord:
+    """Run the detector on the project's pairs and save each pair's record as it finishes.
+
+    ``params``: the parameter set (TABLE 7 defaults for a new run; an existing
+    run keeps its own and refuses a different set unless ``rerun``).
+    ``pair_ids``: the pairs to run (all by default); pairs already done are
+    skipped unless ``rerun``. A pair whose input is bad (a CatenaryError) is
+    recorded as failed and the run goes on; Cancelled stops after saving the
+    pairs done. ``on_pair(pair_id, result, run_folder)`` lets a caller write
+    more outputs of each pipeline result (``catenary detect --project``).
+    """
+    if detector is None:
+        from pipeline.run import run_pipeline as detector
+    folder = run_folder(project, name)
+    record = open_project_run(project, name)
+    if record is not None and params is not None and record.load_parameters() != params:
+        if not rerun:
+            raise InputError(f"run {name!r} was made with other parameters ({folder / record.parameters}); "
+                             "use another run name or rerun it")
+        record = None  # new parameters: every pair's old result is void
+    if record is None:
+        params = params or Parameters()
+        saving("parameters", folder / "parameters.json", lambda: params.save(folder / "parameters.json"))
+        record = RunRecord(folder, name, "parameters.json", (), (),
+                           _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
+        record.save()
+        rel = folder.relative_to(project.folder).as_posix()
+        project = project.with_run(RunEntry(name, rel, f"{rel}/parameters.json"))
+    params = record.load_parameters()
+    wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
+    for pid in wanted:
+        project.pair(pid)
+    todo = [p for p in wanted if rerun or p not in record.done()]
+    calibration = project.calibration() if todo else None
+    for i, pid in enumerate(todo):
+        report(progress, i / max(len(todo), 1), f"{pid}: detecting", cancel)
+        started = time.perf_counter()
+        try:
+            left, right = project.load_pair(pid)
+            result = detector(left, right, calibration, params, rectified=project.pair(pid).rectified,
+                              progress=sub_progress(progress, i / len(todo), (i + 1) / len(todo)), cancel=cancel)
+            timings = {k: float(v) for k, v in getattr(result, "timings", {}).items()}
+            pair_run = pair_run_from_result(pid, result)
+            path = save_pair_run(pair_run, folder / "pairs", timings)
+            stages = tuple(r.stage for r in pair_run.stages)
+            if stages != record.stages:
+                record = dataclasses.replace(record, stages=stages)
+            if on_pair is not None:
+                on_pair(pid, result, folder)
+            status = PairStatus(pid, "done", str(path.relative_to(folder)), None,
+                                time.perf_counter() - started, timings)
+        except Cancelled:
+            raise
+        except CatenaryError as exc:
+            status = PairStatus(pid, "failed", None, str(exc), time.perf_counter() - started)
+        record = record.with_pair(status)
+        record.save()
+    report(progress, 1.0, f"run {name}: {len(record.done())} pair(s) done", cancel)
+    return record
+
+
+# ---------------------------------------------------------------------- scoring
+@dataclass(frozen=True)
+class Evaluation:
+    """A scored run: per-image evaluations, per-stage summaries, TABLE 6 and the settings used."""
+
+    title: str
+    evaluations: tuple[PairEvaluation, ...]
+    summaries: tuple[StageSummary, ...]
+    comparisons: tuple[Comparison, ...]
+    settings: dict
+    skipped: tuple[tuple[str, str], ...] = ()  # (pair id, why)
+
+
+def score(title: str, items: Iterable[tuple[PairRun, Truth | np.ndarray]], tolerance_px: int = DEFAULT_TOLERANCE_PX,
+          min_on_truth: float = DEFAULT_MIN_ON_TRUTH, max_dist: float = BSDS_MAX_DIST, pixel_method: str = "bipartite",
+          truth_source: str = "project", skipped: Sequence[tuple[str, str]] = ()) -> Evaluation:
+    """Evaluate (run, truth) pairs and summarise them."""
+    evaluations = tuple(evaluate_pair(run, truth, tolerance_px, min_on_truth, max_dist, pixel_method)
+                        for run, truth in items)
+    if not evaluations:
+        raise InputError(f"{title}: no pair to score")
+    stages = evaluations[0].stages
+    odd = [e.pair_id for e in evaluations if e.stages != stages]
+    if odd:
+        raise InputError(f"{title}: pairs {', '.join(odd)} have other stages than {', '.join(stages)}")
+    summaries = summarise(evaluations)
+    settings = {"tolerance_px": int(tolerance_px), "min_on_truth": float(min_on_truth), "max_dist": float(max_dist),
+                "pixel_method": pixel_method, "truth": truth_source}
+    return Evaluation(title, evaluations, summaries, compare_stages(summaries), settings, tuple(skipped))
+
+
+def synthetic_truth(project: Project, pair_id: str) -> np.ndarray:
+    """The generator's exact left instance mask of a synthetic pair (``synthetic/<id>_truth.npz``)."""
+    path = project.path(f"synthetic/{pair_id}_truth.npz")
+    if not path.is_file():
+        raise InputError(f"{path}: no generator truth for pair {pair_id} (not a synthetic pair)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if "instance_left" not in data.files:
+                raise FileFormatError(path, "missing", "instance_left")
+            return np.asarray(data["instance_left"]).astype(np.uint16)
+    except (ValueError, OSError) as exc:
+        raise FileFormatError(path, f"not a readable .npz file ({exc})") from None
+
+
+PairSource = Callable[[str], tuple[np.ndarray, dict, PairRun]]
+"""``source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)``: what a report draws for a pair."""
+
+
+def _project_truth(project: Project, pair_id: str, truth_source: str) -> dict:
+    if truth_source == "synthetic":
+        return truth_line_masks(synthetic_truth(project, pair_id))
+    truth = project.load_truth(pair_id)
+    if truth is None:
+        raise InputError(f"pair {pair_id} has no ground truth")
+    return truth.line_masks()
+
+
+def project_pair_source(project: Project, name: str = DEFAULT_RUN, truth_source: str = "project") -> PairSource:
+    """The pair source of a project run, for :func:`annotations.report.write_report`."""
+    record = open_project_run(project, name)
+    if record is None:
+        raise InputError(f"project {project.name!r} has no run {name!r}")
+    return lambda pid: (project.load_pair(pid)[0], _project_truth(project, pid, truth_source), record.load_pair(pid))
+
+
+def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[str] | None = None,
+                 tolerance_px: int = DEFAULT_TOLERANCE_PX, min_on_truth: float = DEFAULT_MIN_ON_TRUTH,
+                 max_dist: float = BSDS_MAX_DIST, pixel_method: str = "bipartite", truth_source: str = "project",
+                 skip_missing: bool = False, progress=None, cancel=None) -> Evaluation:
+    """Score run ``name`` of ``project`` against the project's truth (or the generator's, ``truth_source="synthetic"``).
+
+    Pairs without truth, or without a result in the run, are an error that
+    lists them, unless ``skip_missing`` (then they are listed in ``skipped``).
+    """
+    if truth_source not in TRUTH_SOURCES:
+        raise InputError(f"truth source must be one of {', '.join(TRUTH_SOURCES)}, got {truth_source!r}")
+    record = open_project_run(project, name)
+    if record is None:
+        raise InputError(f"project {project.name!r} has no run {name!r} yet (run the detector first)")
+    wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
+    if truth_source == "project":
+        no_truth = [p for p in wanted if p in project.pairs_without_truth()]
+    else:
+        no_truth = [p for p in wanted if not project.path(f"synthetic/{p}_truth.npz").is_file()]
+    no_result = [p for p in wanted if p not in record.done()]
+    if (no_truth or no_result) and not skip_missing:
+        parts = []
+        if no_truth:
+            parts.append(f"pairs without ground truth: {', '.join(no_truth)}")
+        if no_result:
+            failed = [f"{p} ({record.status(p).error})" for p in no_result if record.status(p)]
+            missing = [p for p in no_result if not record.status(p)]
+            if failed:
+                parts.append(f"pairs the run failed on: {', '.join(failed)}")
+            if missing:
+                parts.append(f"pairs not run yet: {', '.join(missing)}")
+        raise InputError(f"cannot score run {name!r} of {project.folder}: " + "; ".join(parts))
+    skipped = [(p, "no ground truth") for p in no_truth] + [(p, "no result in the run") for p in no_result
+                                                             if p not in no_truth]
+    usable = [p for p in wanted if p not in no_truth and p not in no_result]
+    items = []
+    for i, pid in enumerate(usable):
+        report(progress, i / max(len(usable), 1), f"{pid}: scoring", cancel)
+        items.append((record.load_pair(pid), _project_truth(project, pid, truth_source)))
+    evaluation = score(f"{project.name} / run {name}", items, tolerance_px, min_on_truth, max_dist, pixel_method,
+                       truth_source, skipped)
+    report(progress, 1.0, "scored", cancel)
+    return evaluation
+
+
+# ---------------------------------------------------------------------- monocular
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
+
+
+def mono_images(folder: str | Path) -> dict[str, Path]:
+    """Images of a folder by name (file stem), sorted."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"{folder}: no such image folder")
+    images = {p.stem: p for p in sorted(folder.iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()}
+    if not images:
+        raise InputError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)})")
+    return images
+
+
+def mono_truth_path(gt_folder: Path, name: str, fmt: str) -> Path:
+    return gt_folder / (f"{name}.mat" if fmt == "bsds" else f"{name}.png")
+
+
+def load_mono_truth(path: Path, fmt: str) -> np.ndarray:
+    """16-bit instance ids of a monocular truth file: BSDS .mat boundaries or a mask PNG (binary: by components)."""
+    from .formats import import_bsds_mat, import_mask_png
+
+    truth = import_bsds_mat(path) if fmt == "bsds" else import_mask_png(path)
+    return truth.instance_mask()
+
+
+def mono_prediction(pred_folder: Path, name: str) -> PairRun:
+    """A monocular run's lines of one image: ``<name>_lines.png`` (16-bit ids, one detection per id)."""
+    path = pred_folder / f"{name}_lines.png"
+    image = read_image(path, "unchanged")
+    if image.ndim != 2:
+        raise FileFormatError(path, f"must be a one-channel instance image, has {image.shape[2]} channels")
+    return PairRun(name, image.shape, (StageRecord("2D detection", detections_from_instance_mask(image)),))
+
+
+def mono_pair_source(images_folder: str | Path, gt_folder: str | Path, fmt: str,
+                     pred_folder: str | Path) -> PairSource:
+    """The pair source of a monocular run folder (``<name>_lines.png`` or saved run records)."""
+    images = mono_images(images_folder)
+    pred, gt = Path(pred_folder), Path(gt_folder)
+
+    def source(name: str):
+        truth = truth_line_masks(load_mono_truth(mono_truth_path(gt, name, fmt), fmt))
+        return read_image(images[name]), truth, _mono_run(pred, name)
+    return source
+
+
+def _mono_run(pred: Path, name: str) -> PairRun:
+    record = pred / "pairs" / f"{name}.json"
+    return load_pair_run(record) if record.is_file() else mono_prediction(pred, name)
+
+
+def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "bsds",
+                  pred_folder: str | Path | None = None, out_folder: str | Path | None = None,
+                  params: Parameters | None = None, tolerance_px: int = DEFAULT_TOLERANCE_PX,
+                  min_on_truth: float = DEFAULT_MIN_ON_TRUTH, max_dist: float = BSDS_MAX_DIST,
+                  pixel_method: str = "bipartite", skip_missing: bool = False, progress=None,
+                  cancel=None) -> Evaluation:
+    """Score monocular detections of the images in ``images_folder`` against ``gt_folder``.
+
+    ``fmt``: ``"bsds"`` (``<name>.mat``, PLD-UAV) or ``"mask"`` (``<name>.png``).
+    With ``pred_folder`` the lines are read from there: ``pairs/<name>.json``
+    run records when present, else ``<name>_lines.png`` (16-bit ids, as
+    ``catenary detect --mono`` writes). Without it the 2D pipeline
+    (``pipeline.run.run_mono``) runs on each image and its records are saved
+    under ``out_folder/pairs/`` (which then serves as the prediction folder),
+    with feature maps and rejections, so attribution works.
+    """
+    if fmt not in ("bsds", "mask"):
+        raise InputError(f"truth format must be bsds or mask, got {fmt!r}")
+    images = mono_images(images_folder)
+    gt_folder = Path(gt_folder)
+    if not gt_folder.is_dir():
+        raise InputError(f"{gt_folder}: no such ground-truth folder")
+    if pred_folder is None and out_folder is None:
+        raise InputError("evaluate_mono needs a prediction folder or an output folder to run the detector into")
+    pred = Path(pred_folder) if pred_folder is not None else None
+    if pred is not None and not pred.is_dir():
+        raise InputError(f"{pred}: no such prediction folder")
+    no_truth = [n for n in images if not mono_truth_path(gt_folder, n, fmt).is_file()]
+    no_pred = [n for n in images if pred is not None and not (pred / f"{n}_lines.png").is_file()
+               and not (pred / "pairs" / f"{n}.json").is_file()]
+    if (no_truth or no_pred) and not skip_missing:
+        parts = []
+        if no_truth:
+            parts.append(f"images without ground truth in {gt_folder}: {', '.join(no_truth)}")
+        if no_pred:
+            parts.append(f"images without <name>_lines.png in {pred}: {', '.join(no_pred)}")
+        raise InputError("; ".join(parts))
+    names = [n for n in images if n not in no_truth and n not in no_pred]
+    run_mono = None
+    if pred is None:
+        from pipeline.run import run_mono
+        params = params or Parameters()
+        pred = Path(out_folder)
+        params.save(pred / "parameters.json")
+    items = []
+    for i, name in enumerate(names):
+        report(progress, i / max(len(names), 1), name, cancel)
+        truth = load_mono_truth(mono_truth_path(gt_folder, name, fmt), fmt)
+        if run_mono is not None:
+            check_name(name, "image name")
+            result = run_mono(read_image(images[name]), params,
+                              progress=sub_progress(progress, i / len(names), (i + 1) / len(names)), cancel=cancel)
+            save_pair_run(pair_run_from_result(name, result), pred / "pairs",
+                          {k: float(v) for k, v in getattr(result, "timings", {}).items()})
+        items.append((_mono_run(pred, name), truth))
+    skipped = [(n, "no ground truth") for n in no_truth] + [(n, "no prediction") for n in no_pred if n not in no_truth]
+    evaluation = score(f"monocular {Path(images_folder).name}", items, tolerance_px, min_on_truth, max_dist,
+                       pixel_method, fmt, skipped)
+    report(progress, 1.0, "scored", cancel)
+    return evaluation
