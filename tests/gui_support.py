@@ -29,3 +29,17 @@ def small_project(folder: Path, pairs: int = 2, size: tuple[int, int] = (160, 12
         left, right = striped_pair(k, size)
         project = project.add_pair(f"pair_{k:03d}", left, right)
     return project
+
+
+def synthetic_project(folder: Path, seeds=(2, 3), size: tuple[int, int] = (320, 240)):
+    """A stereo project of small synthetic pairs whose truth is the generator's exact instance mask."""
+    from annotations.truth import lines_from_instance_mask, truth_from_masks
+    from pipeline.synthetic import SceneConfig, generate_pair
+
+    pairs = [generate_pair(seed, SceneConfig(image_size=size)) for seed in seeds]
+    project = create_project(folder, "gui-synthetic", pairs[0].calibration)
+    for k, pair in enumerate(pairs):
+        pair_id = f"pair_{k:03d}"
+        truth = truth_from_masks(pair_id, lines_from_instance_mask(pair.instance_mask_left), size)
+        project = project.add_pair(pair_id, pair.left_rgb, pair.right_rgb, truth=truth)
+    return project
