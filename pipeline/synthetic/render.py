@@ -498,6 +498,7 @@ class Rect:
     object_id: int
     shader: Shader
     colour: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    mask: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None  # (u, v) -> bool, False = a hole
 
     @property
     def normal(self) -> np.ndarray:
@@ -511,17 +512,23 @@ class Rect:
 
 def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
     w, h = cam.size
-    corners = rect.corners()
-    uv, z = cam.project(corners)
-    if np.all(z <= NEAR_MM):
+    # clip the rectangle to the near plane, then bound its image
+    poly = cam.to_camera(rect.corners())
+    clipped = []
+    for i in range(4):
+        p, q = poly[i], poly[(i + 1) % 4]
+        if p[2] > NEAR_MM:
+            clipped.append(p)
+        if (p[2] > NEAR_MM) != (q[2] > NEAR_MM):
+            clipped.append(p + (NEAR_MM - p[2]) / (q[2] - p[2]) * (q - p))
+    if len(clipped) < 3:
         return
-    if np.all(z > NEAR_MM):
-        lo = np.floor(uv.min(axis=0)) - 1
-        hi = np.ceil(uv.max(axis=0)) + 2
-        x0, y0 = int(np.clip(lo[0], 0, w)), int(np.clip(lo[1], 0, h))
-        x1, y1 = int(np.clip(hi[0], 0, w)), int(np.clip(hi[1], 0, h))
-    else:
-        x0, y0, x1, y1 = 0, 0, w, h
+    clipped = np.array(clipped)
+    uv = clipped[:, :2] / clipped[:, 2:3] * np.diag(cam.K)[:2] + cam.K[:2, 2]
+    lo = np.floor(uv.min(axis=0)) - 1
+    hi = np.ceil(uv.max(axis=0)) + 2
+    x0, y0 = int(np.clip(lo[0], 0, w)), int(np.clip(lo[1], 0, h))
+    x1, y1 = int(np.clip(hi[0], 0, w)), int(np.clip(hi[1], 0, h))
     if x1 <= x0 or y1 <= y0:
         return
     if (x0, y0, x1, y1) == (0, 0, w, h):
@@ -540,6 +547,9 @@ def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
     u = np.float32(rel0 @ U) + t * (dx * U[0] + dy * U[1] + dz * U[2])
     v = np.float32(rel0 @ V) + t * (dx * V[0] + dy * V[1] + dz * V[2])
     ok &= (u >= 0) & (u <= rect.width) & (v >= 0) & (v <= rect.height)
+    if rect.mask is not None:
+        cand = np.flatnonzero(ok)
+        ok[cand] = rect.mask(u[cand].astype(np.float64), v[cand].astype(np.float64))
     zc = t * zf[pix]
     depth = frame.depth.reshape(-1)
     ok &= zc < depth[pix]

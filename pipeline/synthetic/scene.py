@@ -97,9 +97,13 @@ class ShadowMap:
     """Depth of the first occluder seen from the sun (orthographic), for cast shadows.
 
     Occluders are drawn far to near (painter's order) at their farthest depth
-    along the sun, so a surface never shadows itself; a lookup averages five
-    taps for a soft edge, like the sun's penumbra.
+    along the sun with their object id; a surface is shadowed by another
+    object in front of it, and by its own object only well in front (a
+    branch on the trunk, not a line's own next segment). A lookup averages
+    five taps for a soft edge, like the sun's penumbra.
     """
+
+    SELF_BIAS_MM = 400.0
 
     def __init__(self, sun: np.ndarray, region: np.ndarray, caps: Capsules, rects: list[Rect],
                  wires: list[Wire], size: int = 2048):
@@ -114,6 +118,7 @@ class ShadowMap:
         extent = max(float((uv.max(axis=0) - self.lo).max()), 1.0)
         self.texel = extent / (size - 1)
         self.map = np.full((size, size), np.inf, np.float32)
+        self.ids = np.zeros((size, size), np.int32)
         items = []
         if len(caps):
             da, db = -caps.a @ self.sun, -caps.b @ self.sun
@@ -121,26 +126,29 @@ class ShadowMap:
             pa, pb = self._tex(caps.a), self._tex(caps.b)
             thick = np.maximum(1, np.rint(2 * caps.r / self.texel)).astype(int)
             for k in range(len(caps)):
-                items.append((far[k], 0, (pa[k], pb[k], thick[k])))
+                items.append((far[k], int(caps.object_id[k]), 0, (pa[k], pb[k], thick[k])))
         for wire in wires:
             p = self._tex(wire.points)
             d = -wire.points @ self.sun
             for k in range(len(p) - 1):
-                items.append((max(d[k], d[k + 1]) + wire.radius, 0, (p[k], p[k + 1], 1)))
+                items.append((max(d[k], d[k + 1]) + wire.radius, wire.object_id, 0, (p[k], p[k + 1], 1)))
         for rect in rects:
             c = rect.corners()
-            items.append((float((-c @ self.sun).max()), 1, self._tex(c)))
+            items.append((float((-c @ self.sun).max()), rect.object_id, 1, self._tex(c)))
         items.sort(key=lambda it: -it[0])
         lim = 1 << 20
-        for depth, kind, geo in items:
+        for depth, oid, kind, geo in items:
             if kind == 0:
                 a, b, t = geo
                 if np.abs(a).max() > lim or np.abs(b).max() > lim:
                     continue
-                cv2.line(self.map, tuple(int(v) for v in a), tuple(int(v) for v in b), float(depth), int(t), cv2.LINE_8)
+                a, b = tuple(int(v) for v in a), tuple(int(v) for v in b)
+                cv2.line(self.map, a, b, float(depth), int(t), cv2.LINE_8)
+                cv2.line(self.ids, a, b, int(oid), int(t), cv2.LINE_8)
             else:
                 poly = np.clip(geo, -lim, lim).astype(np.int32)
                 cv2.fillConvexPoly(self.map, poly, float(depth))
+                cv2.fillConvexPoly(self.ids, poly, int(oid))
 
     def _uv(self, p: np.ndarray) -> np.ndarray:
         p = np.asarray(p, np.float64).reshape(-1, 3)
@@ -149,7 +157,7 @@ class ShadowMap:
     def _tex(self, p: np.ndarray) -> np.ndarray:
         return np.rint((self._uv(p) - self.lo) / self.texel)
 
-    def lit(self, points: np.ndarray) -> np.ndarray:
+    def lit(self, points: np.ndarray, object_id: np.ndarray | None = None) -> np.ndarray:
         """Fraction of the sun each point sees (1 = fully lit)."""
         if not len(points):
             return np.zeros(0, np.float32)
@@ -164,7 +172,12 @@ class ShadowMap:
             inside = (x >= 0) & (x < size) & (y >= 0) & (y < size)
             occ = np.full(len(points), np.inf, np.float32)
             occ[inside] = self.map[y[inside], x[inside]]
-            total += (occ >= d - bias).astype(np.float32)
+            limit = np.full(len(points), bias)
+            if object_id is not None:
+                same = np.zeros(len(points), bool)
+                same[inside] = self.ids[y[inside], x[inside]] == object_id[inside]
+                limit[same] = self.SELF_BIAS_MM
+            total += (occ >= d - limit).astype(np.float32)
         return total / 5.0
 
 
@@ -173,6 +186,17 @@ class ShadowMap:
 def _unit(v) -> np.ndarray:
     v = np.asarray(v, np.float64)
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _hash_unit(ints: np.ndarray, seed: int) -> np.ndarray:
+    from .textures import _hash
+    return _hash(np.asarray(ints), seed=seed)
+
+
+def _shift(hits: Hits, du: float) -> Hits:
+    tex = hits.texcoord.copy()
+    tex[:, 0] += du
+    return Hits(hits.pixel, hits.point, hits.normal, hits.view, hits.depth, hits.item, tex)
 
 
 def _world_to_camera(pitch: float, roll: float) -> np.ndarray:
@@ -304,10 +328,13 @@ class _Builder:
             alpha = rng.uniform(-1.2, 1.2)
         h = np.array([math.cos(alpha), math.sin(alpha), 0.0])
         m = np.array([-h[1], h[0], 0.0])
-        a = math.exp(rng.uniform(math.log(25_000), math.log(1_500_000)))
-        slope_max = 0.9 if self.kind == "sloped" else 0.35
-        slope = rng.uniform(-slope_max, slope_max)
-        left, right = rng.uniform(6_000, 40_000), rng.uniform(6_000, 40_000)
+        # a span between two poles: sag 1-6 % of its length (a = L / (8 sag)); on a slope the
+        # catenary's vertex lies outside the span, so the whole span climbs
+        span = rng.uniform(18_000, 70_000)
+        a = span / (8.0 * rng.uniform(0.01, 0.06))
+        shift = rng.uniform(-1.3, 1.3) if self.kind == "sloped" else rng.uniform(-0.3, 0.3)
+        s_start = (-0.5 + shift) * span
+        at = rng.uniform(0.1, 0.9) * span  # where along the span the line passes the chosen point
         diameter = rng.uniform(*cfg.line_diameter_mm)
         layout = rng.choice(["flat", "vertical", "mixed"])
         spacing = rng.uniform(250, 900) * (depth / 4000.0) ** 0.3
@@ -321,11 +348,11 @@ class _Builder:
             else:
                 off = m * c * spacing + np.array([0, 0, 1.0]) * rng.uniform(-0.3, 0.3) * spacing
             aj = a * rng.uniform(0.92, 1.08)
-            s0 = aj * math.asinh(slope)
+            s0 = s_start + at
             xj = x0 + off
             vertex = xj - s0 * h - np.array([0, 0, aj * (math.cosh(s0 / aj) - 1)])
             d = float(np.clip(diameter * rng.uniform(0.9, 1.1), *cfg.line_diameter_mm))
-            out.append(LineSpec(first + j + 1, d, aj, vertex, h.copy(), (s0 - left, s0 + right)))
+            out.append(LineSpec(first + j + 1, d, aj, vertex, h.copy(), (s_start, s_start + span)))
         return out
 
     # distractors -----------------------------------------------------------------------------
@@ -343,15 +370,7 @@ class _Builder:
         parts.append(tube(pts, radii, tone, oid, BARK))
         if level >= max_level or radius < 3.0:
             if leaves:
-                n = int(leaves * rng.uniform(0.6, 1.4))
-                c = pts[-1]
-                spread = max(length * 0.45, 150.0)
-                centres = c + rng.normal(0, spread, (n, 3)) * np.array([1, 1, 0.6])
-                hsv = np.stack([rng.uniform(0.19, 0.3, n), rng.uniform(0.45, 0.8, n), rng.uniform(0.25, 0.65, n)], 1)
-                rgb = np.array([cv2.cvtColor(np.uint8([[[int(h * 179), int(s * 255), int(v * 255)]]]), cv2.COLOR_HSV2RGB)[0, 0]
-                                for h, s, v in hsv], float)
-                parts.append(Capsules(centres, centres.copy(), rng.uniform(0.6, 1.4, n) * leaf_size, np.zeros(n),
-                                      srgb_to_linear(rgb), np.full(n, oid, np.int32), np.full(n, LEAF, np.int32)))
+                self._leaf_clumps(pts[-1], d, length, leaves, leaf_size, oid, parts)
             return
         children = int(rng.integers(2, 4))
         for _ in range(children):
@@ -362,6 +381,26 @@ class _Builder:
             self._branch(pts[k], nd, length * rng.uniform(0.55, 0.8), radii[k] * rng.uniform(0.55, 0.72),
                          level + 1, max_level, oid, leaves, leaf_size, parts)
 
+    def _leaf_clumps(self, tip, direction, length, leaves, leaf_size, oid, parts) -> None:
+        """Clumps of small leaves around a twig's tip; leaves deep inside a clump are darker (less sky)."""
+        rng = self.rng
+        for _ in range(int(rng.integers(1, 3))):
+            radius = rng.uniform(150, 380) * (0.6 + 0.4 * min(length / 1000.0, 1.5))
+            centre = tip + direction * rng.uniform(0, radius) + rng.normal(0, radius * 0.3, 3)
+            n = int(leaves * rng.uniform(0.7, 1.3))
+            offs = rng.normal(0, 1, (n, 3))
+            offs /= np.linalg.norm(offs, axis=1, keepdims=True)
+            depth = rng.random(n) ** (1 / 3)
+            offs *= (depth * radius)[:, None] * np.array([1.0, 1.0, 0.7])
+            hue = self.leaf_hue + rng.normal(0, 0.015, n)
+            sat = np.clip(self.leaf_sat + rng.normal(0, 0.08, n), 0.2, 0.95)
+            val = np.clip(rng.uniform(0.35, 0.7, n) * (0.45 + 0.55 * depth), 0.05, 1.0)
+            hsv = np.stack([hue * 179, sat * 255, val * 255], axis=1).clip(0, 255).astype(np.uint8)
+            rgb = cv2.cvtColor(hsv.reshape(-1, 1, 3), cv2.COLOR_HSV2RGB).reshape(-1, 3)
+            centres = centre + offs
+            parts.append(Capsules(centres, centres.copy(), rng.uniform(0.6, 1.3, n) * leaf_size, np.zeros(n),
+                                  srgb_to_linear(rgb), np.full(n, oid, np.int32), np.full(n, LEAF, np.int32)))
+
     def tree(self, crown: np.ndarray, ground_z: float) -> None:
         rng = self.rng
         dist = float(np.linalg.norm(crown))
@@ -371,8 +410,10 @@ class _Builder:
             crown = crown + np.array([0, 0, crown_r + 1000 - height])
             height = crown_r + 1000
         foliage = str(rng.choice(["bare", "sparse", "full"], p=[0.3, 0.35, 0.35]))
-        leaves = {"bare": 0, "sparse": 10, "full": 28}[foliage]
-        leaf_size = rng.uniform(20, 40)
+        leaves = {"bare": 0, "sparse": 30, "full": 90}[foliage]
+        leaf_size = rng.uniform(10, 18) if foliage == "sparse" else rng.uniform(12, 22)
+        self.leaf_hue = rng.uniform(0.2, 0.29)
+        self.leaf_sat = rng.uniform(0.45, 0.8)
         oid = self.new_id("tree", crown=crown.tolist(), crown_radius=crown_r, foliage=foliage)
         root = np.array([crown[0] + rng.normal(0, 300), crown[1] + rng.normal(0, 300), ground_z])
         trunk_len = max(height - 0.4 * crown_r, 800.0)
@@ -418,7 +459,7 @@ class _Builder:
         def facade(hits: Hits, colour, object_id, _seed=seed):
             u, v = hits.texcoord[:, 0], hits.texcoord[:, 1]
             if material == "brick":
-                alb = brick(u, v, noise, _seed)
+                alb = brick(u, v, noise, _seed, self.footprint(hits))
             else:
                 alb = plaster(u, v, noise, wall_rgb)
             # windows: glass that mirrors the sky, frames, sills
@@ -430,7 +471,7 @@ class _Builder:
                 & (np.abs(fu - win_w / 2) > frame_w / 2)
             sill = (fu > -60) & (fu < win_w + 60) & (fv > win_h) & (fv < win_h + 60) & (v < height - 600)
             alb = np.where((in_win & ~glass)[:, None] | sill[:, None], frame_rgb[None, :], alb)
-            out = shade(hits, alb, self.light, self.sun_lit(hits.point))
+            out = shade(hits, alb, self.light, self.sun_lit(hits.point, object_id))
             if glass.any():
                 refl = sky(hits.view[glass] * np.array([-1, -1, -1]) + 2 * hits.normal[glass] *
                            np.einsum("ij,ij->i", hits.view[glass], hits.normal[glass])[:, None],
@@ -458,7 +499,7 @@ class _Builder:
 
             def side(hits: Hits, colour, object_id):
                 alb = plaster(hits.texcoord[:, 0], hits.texcoord[:, 1], noise2, wall_rgb, 0.35)
-                return shade(hits, alb * 0.95, self.light, self.sun_lit(hits.point))
+                return shade(hits, alb * 0.95, self.light, self.sun_lit(hits.point, object_id))
 
             self.rects.append(Rect(side_origin, side_u, V, rng.uniform(6000, 15000), height, sid, side))
 
@@ -498,7 +539,7 @@ class _Builder:
             def picket(hits: Hits, colour, object_id):
                 grain = sample(noise, hits.texcoord[:, 0] / 2.0, hits.texcoord[:, 1] / 40.0)
                 alb = pick_rgb[None, :] * np.clip(1 + 0.2 * grain, 0.4, 1.5)[:, None]
-                return shade(hits, alb, self.light, self.sun_lit(hits.point))
+                return shade(hits, alb, self.light, self.sun_lit(hits.point, object_id))
 
             for x in np.arange(40, length - pw, gap):
                 self.rects.append(Rect(start + along * x + normal * 40, along, up, pw, height, oid, picket))
@@ -522,6 +563,57 @@ class _Builder:
             self.caps.append(tube(arm, 35.0, grey, oid, PAINT))
             self.caps.append(spheres(arm[-1:] - up * 80, 140.0, srgb_to_linear([200, 200, 195]), oid, INSULATOR))
 
+    def skyline(self) -> None:
+        """A ring of distant tree lines and rooftops (150-400 m) so the ground does not end at the sky."""
+        rng = self.rng
+        radius = rng.uniform(150_000, 400_000)
+        kind = str(rng.choice(["trees", "city", "mixed"]))
+        oid = self.new_id("skyline", style=kind, distance=radius)
+        sides = 12
+        side = 2 * radius * math.tan(math.pi / sides)
+        noise = self.noise
+        top = rng.uniform(8_000, 25_000)
+        seed = int(rng.integers(1 << 30))
+        tree_rgb = srgb_to_linear([55, 75, 45]) * rng.uniform(0.8, 1.2)
+        town_rgbs = srgb_to_linear(np.array([[150, 140, 125], [110, 105, 100], [165, 150, 130], [95, 90, 92],
+                                              [130, 110, 95]], float))
+
+        def height(u):
+            hills = top * (0.6 + 0.25 * sample(noise, u / 9000.0, np.full_like(u, 7.0)))
+            crowns = top * 0.12 * sample(noise, u / 1500.0 + 40.0, np.full_like(u, 19.0))
+            block = np.floor(u / 14_000.0)
+            roofs = top * (0.3 + 1.2 * _hash_unit(block, seed)) * (_hash_unit(block, seed + 1) < 0.6)
+            if kind == "trees":
+                return hills + crowns
+            if kind == "city":
+                return np.maximum(roofs, 0.25 * top + crowns * 0.3)
+            return np.maximum(hills + crowns, roofs)
+
+        def mask(u, v):
+            return v <= height(u)
+
+        def shader(hits, colour, object_id):
+            u, v = hits.texcoord[:, 0], hits.texcoord[:, 1]
+            block = np.floor(u / 14_000.0)
+            roofs = top * (0.3 + 1.2 * _hash_unit(block, seed)) * (_hash_unit(block, seed + 1) < 0.6)
+            is_town = (v <= roofs) if kind != "trees" else np.zeros(len(u), bool)
+            f = 1.0 + 0.25 * sample(noise, u / 700.0, v / 700.0)
+            town = town_rgbs[(_hash_unit(block, seed + 2) * len(town_rgbs)).astype(int)]
+            windows = (np.mod(u, 3000.0) < 1400.0) & (np.mod(v, 3000.0) > 1200.0) & (_hash_unit(block, seed + 3) < 0.7)
+            town = town * np.where(windows, 0.45, 1.0)[:, None]
+            alb = np.where(is_town[:, None], town, tree_rgb[None, :] * f[:, None])
+            return shade(hits, alb, self.light, None)
+
+        for k in range(sides):
+            a0 = 2 * math.pi * k / sides
+            mid = np.array([math.cos(a0), math.sin(a0), 0.0]) * radius
+            along = np.array([-math.sin(a0), math.cos(a0), 0.0])
+            origin = mid - along * side / 2 + np.array([0, 0, self.ground_z - 2000])
+            rect = Rect(origin, along, np.array([0, 0, 1.0]), side, 2.5 * top, oid, shader)
+            rect.mask = (lambda u, v, off=k * side: mask(u + off, v))
+            rect.shader = (lambda hits, c, o, off=k * side: shader(_shift(hits, off), c, o))
+            self.rects.append(rect)
+
     def ground_hit(self, tries: int = 30) -> np.ndarray | None:
         """A visible point of the ground within 3-30 m, if the view shows the ground."""
         for _ in range(tries):
@@ -535,8 +627,13 @@ class _Builder:
                 return p
         return None
 
-    def sun_lit(self, points: np.ndarray) -> np.ndarray:
-        lit = self.shadow.lit(points) if self.shadow is not None else np.ones(len(points), np.float32)
+    def footprint(self, hits: Hits) -> np.ndarray:
+        """Size of a pixel on the surface (mm): depth / f, stretched by the viewing angle."""
+        cos = np.abs(np.einsum("ij,ij->i", hits.normal, hits.view))
+        return hits.depth / self.K[0, 0] / np.maximum(cos, 0.15)
+
+    def sun_lit(self, points: np.ndarray, object_id=None) -> np.ndarray:
+        lit = self.shadow.lit(points, object_id) if self.shadow is not None else np.ones(len(points), np.float32)
         # illumination changes: slow cloud shadows drifting over the scene
         cs = sample(self.noise, points @ self.cloud_axes[0] / 4000.0, points @ self.cloud_axes[1] / 4000.0)
         return lit * np.clip(1.0 - self.cloud_shadow * np.clip(cs, 0, None), 0.25, 1.0)
@@ -562,7 +659,7 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
     ground_rgb = np.array([0.2, 0.18, 0.15])
     b.haze = np.array([0.72, 0.78, 0.86]) * rng.uniform(0.9, 1.05)
     b.light = Light(sun=sun, up=np.array([0, 0, 1.0]), sun_rgb=sun_rgb, sky_rgb=sky_rgb, ground_rgb=ground_rgb)
-    b.clouds = fractal_noise(rng, 512, 2.2)
+    b.clouds = fractal_noise(rng, 512, 3.0)
     b.cloud_cover = cover
     b.cloud_shadow = float(rng.uniform(0.0, 0.6) * cover)
     ca = rng.uniform(0, math.pi)
@@ -575,13 +672,14 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
 
     def ground_shader(hits: Hits, colour, object_id):
         alb = ground(hits.texcoord[:, 0], hits.texcoord[:, 1], noise, gkind)
-        return shade(hits, alb, b.light, b.sun_lit(hits.point))
+        return shade(hits, alb, b.light, b.sun_lit(hits.point, object_id))
 
     span = 1_500_000.0
     b.rects.append(Rect(np.array([-span, -span, b.ground_z]), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]),
                         2 * span, 2 * span, gid, ground_shader))
+    b.skyline()
     # poles at the ends of each line bundle's span
-    if lines and rng.random() < config.pole_probability:
+    if lines:
         groups: dict[tuple, list[LineSpec]] = {}
         for s in lines:
             groups.setdefault(tuple(np.round(s.direction, 6)), []).append(s)
@@ -623,8 +721,8 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
     R = b.Rw
     to_cam = lambda p: np.asarray(p, np.float64) @ R.T  # noqa: E731 - the camera is at the world origin
     caps_c = Capsules(to_cam(caps.a), to_cam(caps.b), caps.r, caps.s0, caps.colour, caps.object_id, caps.material)
-    rects_c = [Rect(to_cam(r.origin), to_cam(r.U), to_cam(r.V), r.width, r.height, r.object_id, r.shader, r.colour)
-               for r in b.rects]
+    rects_c = [Rect(to_cam(r.origin), to_cam(r.U), to_cam(r.V), r.width, r.height, r.object_id, r.shader, r.colour,
+                    r.mask) for r in b.rects]
     wires = []
     for s in lines:
         s.points = to_cam(s.points)
@@ -665,26 +763,26 @@ def _capsule_shaders(b: _Builder) -> dict:
 
     def bark_shader(hits, colour, object_id):
         f = 1.0 + 0.35 * sample(noise, hits.texcoord[:, 1] / 4.0 + 13.0, hits.texcoord[:, 0] / 30.0)
-        return shade(hits, colour * np.clip(f, 0.25, 1.7)[:, None], b.light, b.sun_lit(hits.point))
+        return shade(hits, colour * np.clip(f, 0.25, 1.7)[:, None], b.light, b.sun_lit(hits.point, object_id))
 
     def leaf_shader(hits, colour, object_id):
         f = 1.0 + 0.25 * sample(fine, hits.point[:, 0] / 6.0, hits.point[:, 1] / 6.0 + hits.point[:, 2] / 9.0)
-        return shade(hits, colour * np.clip(f, 0.4, 1.5)[:, None], b.light, b.sun_lit(hits.point),
+        return shade(hits, colour * np.clip(f, 0.4, 1.5)[:, None], b.light, b.sun_lit(hits.point, object_id),
                      specular=0.08, shininess=12)
 
     def wood_shader(hits, colour, object_id):
         f = 1.0 + 0.22 * sample(noise, hits.texcoord[:, 1] / 2.0, hits.texcoord[:, 0] / 40.0)
-        return shade(hits, colour * np.clip(f, 0.3, 1.6)[:, None], b.light, b.sun_lit(hits.point))
+        return shade(hits, colour * np.clip(f, 0.3, 1.6)[:, None], b.light, b.sun_lit(hits.point, object_id))
 
     def metal_shader(hits, colour, object_id):
         f = 1.0 + 0.08 * sample(fine, hits.texcoord[:, 0] / 20.0, hits.texcoord[:, 1] / 5.0)
-        return shade(hits, colour * f[:, None], b.light, b.sun_lit(hits.point), specular=0.5, shininess=40)
+        return shade(hits, colour * f[:, None], b.light, b.sun_lit(hits.point, object_id), specular=0.5, shininess=40)
 
     def paint_shader(hits, colour, object_id):
-        return shade(hits, colour, b.light, b.sun_lit(hits.point), specular=0.2, shininess=25)
+        return shade(hits, colour, b.light, b.sun_lit(hits.point, object_id), specular=0.2, shininess=25)
 
     def insulator_shader(hits, colour, object_id):
-        return shade(hits, colour, b.light, b.sun_lit(hits.point), specular=0.8, shininess=60)
+        return shade(hits, colour, b.light, b.sun_lit(hits.point, object_id), specular=0.8, shininess=60)
 
     return {BARK: bark_shader, LEAF: leaf_shader, WOOD: wood_shader, METAL: metal_shader,
             PAINT: paint_shader, INSULATOR: insulator_shader}
@@ -699,7 +797,7 @@ def _wire_shader(b: _Builder, rng: np.random.Generator):
 
     def wire_shader(hits, colour, object_id):
         return shade(hits, np.broadcast_to(albedo * tint, (len(hits.pixel), 3)), b.light,
-                     b.sun_lit(hits.point), specular=spec, shininess=shine)
+                     b.sun_lit(hits.point, object_id), specular=spec, shininess=shine)
 
     wire_shader.kind = kind
     return wire_shader

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -30,6 +32,7 @@ class CameraResponse:
                 "noise_sigma": self.noise_sigma, "jpeg_quality": self.jpeg_quality}
 
 
+@functools.lru_cache(maxsize=8)
 def _vignette(size: tuple[int, int], strength: float) -> np.ndarray:
     w, h = size
     y = (np.arange(h, dtype=np.float32) - (h - 1) / 2) / (0.5 * np.hypot(w, h))
@@ -56,9 +59,9 @@ def photograph(radiance: np.ndarray, response: CameraResponse, rng: np.random.Ge
     """Expose, blur, add noise, tone-map, quantise and compress one view (RGB uint8)."""
     h, w = radiance.shape[:2]
     gains = np.asarray(response.white_balance, np.float32) * np.float32(response.exposure)
-    img = radiance.astype(np.float32) * gains[None, None, :]
+    img = radiance * gains[None, None, :]
     if response.vignetting:
-        img *= _vignette((w, h), response.vignetting)[:, :, None]
+        img *= _vignette((w, h), float(response.vignetting))[:, :, None]
     if response.blur_sigma > 0:
         img = cv2.GaussianBlur(img, (0, 0), response.blur_sigma)
     idx = np.clip(img * np.float32((_LUT_SIZE - 1) / _LUT_TOP), 0, _LUT_SIZE - 1).astype(np.uint16)

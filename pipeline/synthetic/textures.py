@@ -91,22 +91,38 @@ def srgb_to_linear(rgb) -> np.ndarray:
 
 # -- surface patterns (inputs in mm on the surface) -------------------------------------------
 
-def brick(u: np.ndarray, v: np.ndarray, noise: np.ndarray, seed: int, brick_w: float = 215.0,
-          brick_h: float = 65.0, mortar: float = 10.0, base=(150, 70, 50), mortar_rgb=(175, 170, 160)) -> np.ndarray:
-    """Running-bond brickwork with mortar joints; every brick its own shade."""
-    row = np.floor(v / (brick_h + mortar))
-    shift = (row % 2) * 0.5 * (brick_w + mortar)
-    col = np.floor((u + shift) / (brick_w + mortar))
-    fu = (u + shift) - col * (brick_w + mortar)
-    fv = v - row * (brick_h + mortar)
-    joint = (fu < mortar) | (fv < mortar)
-    tone = _hash(row, col, seed=seed)
+def _pulse_cover(x: np.ndarray, period: float, width: float, footprint: np.ndarray) -> np.ndarray:
+    """Fraction of the interval ``x +- footprint / 2`` covered by pulses ``[k period, k period + width)``.
+
+    The box-filtered pattern: joints narrower than a pixel fade to their
+    average instead of aliasing into moire.
+    """
+    def integral(t):
+        return np.floor(t / period) * width + np.minimum(np.mod(t, period), width)
+
+    fw = np.maximum(footprint, 1e-3)
+    return (integral(x + fw / 2) - integral(x - fw / 2)) / fw
+
+
+def brick(u: np.ndarray, v: np.ndarray, noise: np.ndarray, seed: int, footprint: np.ndarray,
+          brick_w: float = 215.0, brick_h: float = 65.0, mortar: float = 10.0, base=(150, 70, 50),
+          mortar_rgb=(175, 170, 160)) -> np.ndarray:
+    """Running-bond brickwork with mortar joints; every brick its own shade; filtered by the pixel ``footprint`` (mm)."""
+    pu, pv = brick_w + mortar, brick_h + mortar
+    row = np.floor(v / pv)
+    shift = (row % 2) * 0.5 * pu
+    col = np.floor((u + shift) / pu)
+    joint_v = _pulse_cover(v, pv, mortar, footprint)
+    joint_u = _pulse_cover(u + shift, pu, mortar, footprint)
+    joint = 1.0 - (1.0 - joint_u) * (1.0 - joint_v)
+    fade = np.clip((footprint - 15.0) / 60.0, 0.0, 1.0)
+    tone = _hash(row, col, seed=seed) * (1 - fade) + 0.5 * fade
     grain = sample(noise, u / 9.0, v / 9.0)
     base = srgb_to_linear(base)
     brick_rgb = base[None, :] * (0.65 + 0.7 * tone)[:, None] * (1.0 + 0.12 * grain)[:, None]
-    brick_rgb[:, 0] *= 1.0 + 0.15 * (_hash(row, col, seed=seed + 1) - 0.5)
+    brick_rgb[:, 0] *= 1.0 + 0.15 * (_hash(row, col, seed=seed + 1) - 0.5) * (1 - fade)
     m = srgb_to_linear(mortar_rgb)[None, :] * (1.0 + 0.1 * grain)[:, None]
-    return np.where(joint[:, None], m, brick_rgb)
+    return m * joint[:, None] + brick_rgb * (1.0 - joint[:, None])
 
 
 def plaster(u: np.ndarray, v: np.ndarray, noise: np.ndarray, rgb, stains: float = 0.25) -> np.ndarray:
@@ -119,16 +135,30 @@ def plaster(u: np.ndarray, v: np.ndarray, noise: np.ndarray, rgb, stains: float 
 
 
 def ground(u: np.ndarray, v: np.ndarray, noise: np.ndarray, kind: str) -> np.ndarray:
-    """Grass (mottled greens and earth) or asphalt (grey grain with patches)."""
-    fine = sample(noise, u / 8.0, v / 8.0)
-    coarse = sample(noise, u / 300.0 + 5.0, v / 300.0 + 9.0)
+    """Grass (mottled greens, dry patches and earth) or asphalt (grey grain, patches, cracks).
+
+    Octaves are sampled along rotated axes at unrelated scales, so the tiling of the noise never shows.
+    """
+    r1 = 0.8 * u + 0.6 * v
+    r2 = -0.6 * u + 0.8 * v
+    blades = sample(noise, u / 3.1, v / 3.1)
+    fine = sample(noise, r1 / 17.0 + 3.0, r2 / 17.0 + 8.0)
+    mid = sample(noise, r2 / 130.0 + 51.0, r1 / 130.0 + 23.0)
+    coarse = sample(noise, u / 1100.0 + 5.0, v / 1100.0 + 9.0)
     if kind == "grass":
-        g = srgb_to_linear((70, 105, 45))[None, :]
-        e = srgb_to_linear((110, 95, 70))[None, :]
-        mix = np.clip(0.5 + 0.4 * coarse, 0, 1)[:, None]
-        return (g * mix + e * (1 - mix)) * (1.0 + 0.25 * fine)[:, None]
-    a = srgb_to_linear((95, 95, 98))[None, :]
-    return a * np.clip(1.0 + 0.18 * fine + 0.12 * coarse, 0.4, 1.6)[:, None]
+        g = srgb_to_linear((78, 100, 52))[None, :]
+        dry = srgb_to_linear((130, 125, 80))[None, :]
+        e = srgb_to_linear((105, 90, 70))[None, :]
+        wet = np.clip(0.55 + 0.3 * coarse + 0.2 * mid, 0, 1)[:, None]
+        bare = np.clip((mid + 0.6 * fine - 1.4) / 0.6, 0, 1)[:, None]
+        col = g * wet + dry * (1 - wet)
+        col = col * (1 - bare) + e * bare
+        return col * np.clip(1.0 + 0.28 * blades + 0.12 * fine, 0.4, 1.7)[:, None]
+    a = srgb_to_linear((92, 92, 95))[None, :]
+    patch = np.where(mid > 0.9, 0.82, 1.0)
+    crack = np.exp(-np.abs(sample(noise, r1 / 400.0 + 7.0, r2 / 400.0) * 40.0))
+    f = (1.0 + 0.16 * blades + 0.08 * fine + 0.1 * coarse) * patch * (1.0 - 0.45 * crack)
+    return a * np.clip(f, 0.3, 1.6)[:, None]
 
 
 def sky(directions: np.ndarray, light: Light, clouds: np.ndarray, cover: float, haze) -> np.ndarray:
@@ -151,15 +181,20 @@ def sky(directions: np.ndarray, light: Light, clouds: np.ndarray, cover: float, 
         side = np.cross(light.up, np.array([0.3, 0.1, 0.95]))
         side /= np.linalg.norm(side)
         fwd = np.cross(light.up, side)
-        e = np.maximum(up, 0.04)
+        e = np.maximum(up, 0.03) + 0.15
         cu = (directions @ side) / e
         cv = (directions @ fwd) / e
-        n1 = sample(clouds, cu * 60.0, cv * 60.0)
-        n2 = sample(clouds, cu * 170.0 + 91.0, cv * 170.0 + 17.0)
-        density = n1 + 0.45 * n2
-        threshold = 1.6 - 2.6 * cover
-        c = np.clip((density - threshold) / 0.9, 0.0, 1.0) * np.clip((up - 0.0) / 0.12, 0.0, 1.0)
-        dark = np.clip(1.0 - 0.35 * np.clip(density - threshold - 0.6, 0.0, 1.5), 0.5, 1.0)
-        cloud_rgb = np.array([0.92, 0.93, 0.95])[None, :] * dark[:, None] * (0.75 + 0.35 * glow[:, None])
+        big = sample(clouds, cu * 45.0, cv * 45.0)
+        detail = sample(clouds, cu * 160.0 + 91.0, cv * 160.0 + 17.0)
+        density = big + 0.3 * detail
+        threshold = 1.4 - 2.4 * cover
+        c = np.clip((density - threshold) / 0.7, 0.0, 1.0) ** 0.8
+        c *= np.clip(up / 0.08, 0.0, 1.0)
+        # thick cores are grey underneath, edges and the side facing the sun are bright
+        core = np.clip((density - threshold - 0.5) / 1.2, 0.0, 1.0)
+        shade_ = 1.0 - (0.18 + 0.25 * cover) * core
+        cloud_rgb = np.array([0.95, 0.95, 0.96])[None, :] * shade_[:, None] + 0.25 * glow[:, None] * light.sun_rgb[None, :]
+        overcast = np.clip((cover - 0.65) / 0.35, 0.0, 1.0)
+        c = np.maximum(c, overcast * 0.85)
         base = base * (1 - c[:, None]) + cloud_rgb * c[:, None]
     return base.astype(np.float32)
