@@ -185,4 +185,5 @@ def test_pixel_score_bipartite_and_distance():
     assert b.precision == pytest.approx(1 / 3) and b.recall == pytest.approx(1.0)
     d = pixel_score(thick, truth, md, "distance")
     assert d.precision == pytest.approx(1.0) and d.recall == pytest.approx(1.0)
-    assert math.isnan(pixel_score(np.zeros_like(truth), truth).precision)
+    empty = pixel_score(np.zeros_like(truth), truth)
+    assert math.isnan(empty.precision) and empty.recall == 0 and empty.f_measure == 0.0

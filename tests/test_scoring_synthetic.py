@@ -44,19 +44,23 @@ def _recount(stage_lines: dict, instance: np.ndarray):
     return rows
 
 
-@pytest.mark.slow
-def test_report_numbers_equal_a_recount_from_the_generator_truth(tmp_path):
-    config = SceneConfig(image_size=(480, 360))
-    pairs = {f"pair_{s:03d}": generate_pair(s, config) for s in SEEDS}
+def synthetic_project(folder, pairs):
+    """A project of generated pairs: truth = the exact left instance masks, plus synthetic/<id>_truth.npz."""
     first = next(iter(pairs.values()))
-    project = create_project(tmp_path / "synthetic", "synthetic", first.calibration)
+    project = create_project(folder, "synthetic", first.calibration)
     for pid, pair in pairs.items():
         truth = truth_from_masks(pid, lines_from_instance_mask(pair.instance_mask_left))
         project = project.add_pair(pid, pair.left_rgb, pair.right_rgb, truth=truth)
-        npz = project.path(f"synthetic/{pid}_truth.npz")
         buffer = io.BytesIO()
         np.savez_compressed(buffer, instance_left=pair.instance_mask_left)
-        atomic_write_bytes(npz, buffer.getvalue())
+        atomic_write_bytes(project.path(f"synthetic/{pid}_truth.npz"), buffer.getvalue())
+    return project
+
+
+@pytest.mark.slow
+def test_report_numbers_equal_a_recount_from_the_generator_truth(tmp_path):
+    pairs = {f"pair_{s:03d}": generate_pair(s, SceneConfig(image_size=(480, 360))) for s in SEEDS}
+    project = synthetic_project(tmp_path / "synthetic", pairs)
     results = {}
     run_project(project, on_pair=lambda pid, result, folder: results.__setitem__(pid, result))
     project = open_project(project.folder)
@@ -87,3 +91,21 @@ def test_report_numbers_equal_a_recount_from_the_generator_truth(tmp_path):
     # scoring against the generator's npz directly gives the same numbers as the project truth built from it
     exact = evaluate_run(project, truth_source="synthetic")
     assert [e.counts for e in exact.evaluations] == [e.counts for e in evaluation.evaluations]
+
+
+def test_demo_detects_scores_and_reports_the_sample_project(tmp_path, monkeypatch, capsys):
+    """`catenary demo` on a stand-in sample project (the real one is built by annotations.sample)."""
+    import sys
+    from types import SimpleNamespace
+
+    from gui.cli import main
+
+    project = synthetic_project(tmp_path / "sample", {"pair_000": generate_pair(5, SceneConfig(image_size=(400, 300)))})
+    monkeypatch.setitem(sys.modules, "annotations.sample",
+                        SimpleNamespace(ensure_sample_project=lambda progress=None: project.folder))
+    assert main(["demo"]) == 0
+    out = capsys.readouterr().out
+    page = project.folder / "runs" / "default" / "report" / "index.html"
+    assert f"report: {page}" in out and page.is_file()
+    assert "2D detection" in out.splitlines()[3] and "growing" in out
+    assert open_project(project.folder).run("default").folder == "runs/default"
