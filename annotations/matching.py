@@ -200,7 +200,11 @@ class PixelScore:
         return self.matched_truth / self.truth if self.truth else float("nan")
 
     @property
-    def f_measure(precision: float, recall: float) -> float:
+    def f_measure(self) -> float:
+        return f_measure(self.precision, self.recall)
+
+
+def f_measure(precision: float, recall: float) -> float:
     """Harmonic mean; 0 when either is 0 (also when the other is undefined), NaN when neither is known."""
     if precision == 0 or recall == 0:
         return 0.0
