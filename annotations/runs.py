@@ -66,12 +66,8 @@ def pair_run_from_result(pair_id: str, result) -> PairRun:
     """What scoring needs of a ``pipeline.run.PipelineResult`` (or ``run_mono``'s result)."""
     features = result.features
     shape = tuple(features.labels.shape[:2])
-    if hasattr(result, "stage_lines"):
-        stage_lines = result.stage_lines()
-    else:
-        stage_lines = {"2D detection": result.detection_2d.candidates}
     stages = []
-    for name, lines in stage_lines.items():
+    for name, lines in result.stage_lines().items():
         stage_result = getattr(result, STAGE_RESULTS.get(name, ""), None)
         stages.append(StageRecord(name, detections_from_lines(lines, shape),
                                   tuple(getattr(stage_result, "rejections", ()) or ())))
@@ -219,6 +215,7 @@ class PairStatus:
     error: str | None = None
     seconds: float = 0.0
     timings: dict = field(default_factory=dict, compare=False)
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -255,7 +252,7 @@ class RunRecord:
         doc = {"format": RUN_FORMAT, "version": RUN_VERSION, "name": self.name, "created": self.created,
                "parameters": self.parameters, "stages": list(self.stages),
                "pairs": [{"id": p.id, "status": p.status, "record": p.record, "error": p.error,
-                          "seconds": p.seconds, "timings": p.timings} for p in self.pairs], **self.extra}
+                          "seconds": p.seconds, "timings": p.timings, **p.extra} for p in self.pairs], **self.extra}
         path = self.folder / RUN_FILE
         return saving("run file", path, lambda: atomic_write_json(path, doc))
 
@@ -279,7 +276,8 @@ def open_run(folder: str | Path) -> RunRecord:
                                 reader.get(item, "record", at, reader.nonempty_string, optional=True),
                                 reader.get(item, "error", at, reader.string, optional=True),
                                 reader.get(item, "seconds", at, reader.number, optional=True, default=0.0),
-                                reader.get(item, "timings", at, reader.obj, optional=True, default={})))
+                                reader.get(item, "timings", at, reader.obj, optional=True, default={}),
+                                extra_fields(item, ("id", "status", "record", "error", "seconds", "timings"))))
     stages = tuple(reader.string(s, f"stages[{i}]") for i, s in enumerate(reader.get(doc, "stages", "", reader.array)))
     return RunRecord(folder, reader.get(doc, "name", "", reader.nonempty_string),
                      reader.get(doc, "parameters", "", reader.nonempty_string), stages, tuple(pairs),
@@ -578,7 +576,7 @@ def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "
         from pipeline.run import run_mono
         params = params or Parameters()
         pred = Path(out_folder)
-        params.save(pred / "parameters.json")
+        saving("parameters", pred / "parameters.json", lambda: params.save(pred / "parameters.json"))
     items = []
     for i, name in enumerate(names):
         report(progress, i / max(len(names), 1), name, cancel)

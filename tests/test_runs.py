@@ -149,3 +149,20 @@ def test_report_without_thumbnails(tmp_path):
     assert page.is_file() and not (tmp_path / "rep" / "thumbnails").exists()
     rgb, truth, run = project_pair_source(open_project(project.folder))("pair_000")
     assert rgb.shape == SHAPE + (3,) and sorted(truth) == [1, 2] and run.pair_id == "pair_000"
+
+
+def test_run_file_is_read_strictly_and_keeps_unknown_fields(tmp_path):
+    project = _project(tmp_path, n=2)
+    run_project(project, pair_ids=["pair_000"], detector=FakeDetector())
+    path = project.folder / "runs" / "default" / "run.json"
+    doc = json.loads(path.read_text())
+    doc["host"] = "rig-pc"
+    doc["pairs"][0]["gpu"] = False
+    path.write_text(json.dumps(doc))
+    run_project(open_project(project.folder), detector=FakeDetector())
+    again = json.loads(path.read_text())
+    assert again["host"] == "rig-pc" and again["pairs"][0]["gpu"] is False and len(again["pairs"]) == 2
+    again["pairs"][1]["status"] = "maybe"
+    path.write_text(json.dumps(again))
+    with pytest.raises(FileFormatError, match=r"run\.json: pairs\[1\]\.status: must be \"done\" or \"failed\""):
+        open_project_run(open_project(project.folder))
