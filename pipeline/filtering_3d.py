@@ -21,7 +21,6 @@ every measurement kept here is in cm.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,10 +90,10 @@ class Filtering3D:
 
 def filter_3d(detection_2d, depth, preprocessed, params: Parameters) -> Filtering3D:
     """Apply 3.2.5.1 and 3.2.5.2 to every 2D candidate of ``detection_2d`` (a ``Detection2D``)."""
-    kept, removed, rejections, measurements = [], [], [], []
-    for line in detection_2d.candidates:
-        m = measure_line(line, depth, preprocessed, params)
-        measurements.append(m)
+    candidates = tuple(detection_2d.candidates)
+    measurements = measure_lines(candidates, depth, preprocessed, params)
+    kept, removed, rejections = [], [], []
+    for line, m in zip(candidates, measurements):
         failures = []
         if not m.depth_agreement > params.min_depth_agreement:
             z = m.z_stereo_cm[np.isfinite(m.z_stereo_cm)]
@@ -113,20 +112,30 @@ def filter_3d(detection_2d, depth, preprocessed, params: Parameters) -> Filterin
         (removed if failures else kept).append(line)
         rejections.extend(failures)
     return Filtering3D(kept=tuple(kept), removed=tuple(removed), rejections=tuple(rejections),
-                       measurements=tuple(measurements))
+                       measurements=measurements)
 
 
 def measure_line(line: LineCandidate, depth, preprocessed, params: Parameters) -> LineMeasurement3D:
     """Both tests' per-pair measurements of one candidate (eq. 54-65), in cm."""
+    return measure_lines((line,), depth, preprocessed, params)[0]
+
+
+def measure_lines(lines, depth, preprocessed, params: Parameters) -> tuple[LineMeasurement3D, ...]:
+    """:func:`measure_line` for many candidates at once (their pairs are processed as one array)."""
+    lines = tuple(lines)
+    if not lines:
+        return ()
     cm = length_in_cm(1.0, depth.unit)
     f = float(preprocessed.focal_px)
     fb = f * float(preprocessed.baseline) * cm  # px * cm
     r = params.pixel_size
-    pairs = line.pairs
-    centre = centre_pixels(line, depth.disparity.shape)
+    Q = np.asarray(preprocessed.Q, dtype=np.float64)
+    counts = np.array([len(line.pairs) for line in lines])
+    pairs = np.concatenate([line.pairs for line in lines]).reshape(-1, 4)
+    centre = _centre_pixels(pairs, depth.disparity.shape)
 
     # 3.2.5.1: expected depth from the thickness in pixels (eq. 54, 56, 57), widened (eq. 60, 61)
-    w_px = np.asarray(line.thickness_px, dtype=np.float64)
+    w_px = np.concatenate([line.thickness_px for line in lines]).astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         z_min = np.where(w_px > 0, f * params.w_min / w_px, np.inf)
         z_max = np.where(w_px > 0, f * params.w_max / w_px, np.inf)
@@ -137,23 +146,53 @@ def measure_line(line: LineCandidate, depth, preprocessed, params: Parameters) -
         in_depth = (z_stereo >= z_lower) & (z_stereo <= z_upper)
 
     # 3.2.5.2: 3D thickness with the centre disparity (eq. 62) against eq. 63-65's thresholds
-    Q = np.asarray(preprocessed.Q, dtype=np.float64)
-    d_centre = centre_disparity(line, depth, params.centre_median_size)
+    d_raw = depth.disparity[centre[:, 1], centre[:, 0]].astype(np.float64)
+    d_centre = running_nanmedian(d_raw, counts, params.centre_median_size)
     thickness = pair_thickness_cm(pairs, d_centre, Q, cm)
     step = pixel_distance_cm(pairs[:, 0:2], d_centre, Q, cm)
     with np.errstate(divide="ignore", invalid="ignore"):
         # K = ceil(Wmax / delta_dist) (eq. 65, a ratio that is whole up to rounding stays whole), Thd = K delta_dist
         upper = np.ceil(params.w_max / step * (1.0 - 1e-9)) * step
         in_thickness = (thickness >= params.w_min) & (thickness <= upper)
-    n = max(len(pairs), 1)
-    depth_agreement = float(np.count_nonzero(in_depth) / n)
-    thickness_agreement = float(np.count_nonzero(in_thickness) / n)
-    return LineMeasurement3D(
-        candidate_id=line.id, centre_px=centre, z_stereo_cm=z_stereo, z_lower_cm=z_lower, z_upper_cm=z_upper,
-        depth_passed=in_depth, depth_agreement=depth_agreement, centre_disparity=d_centre,
-        thickness_cm=thickness, pixel_distance_cm=step, upper_threshold_cm=upper, thickness_passed=in_thickness,
-        thickness_agreement=thickness_agreement, median_thickness_cm=_median(thickness),
-        kept=depth_agreement > params.min_depth_agreement and thickness_agreement > params.min_thickness_agreement)
+
+    out = []
+    bounds = np.concatenate([[0], np.cumsum(counts)])
+    for line, a, b in zip(lines, bounds[:-1], bounds[1:]):
+        n = max(b - a, 1)
+        depth_agreement = float(np.count_nonzero(in_depth[a:b]) / n)
+        thickness_agreement = float(np.count_nonzero(in_thickness[a:b]) / n)
+        out.append(LineMeasurement3D(
+            candidate_id=line.id, centre_px=centre[a:b], z_stereo_cm=z_stereo[a:b], z_lower_cm=z_lower[a:b],
+            z_upper_cm=z_upper[a:b], depth_passed=in_depth[a:b], depth_agreement=depth_agreement,
+            centre_disparity=d_centre[a:b], thickness_cm=thickness[a:b], pixel_distance_cm=step[a:b],
+            upper_threshold_cm=upper[a:b], thickness_passed=in_thickness[a:b],
+            thickness_agreement=thickness_agreement, median_thickness_cm=_median(thickness[a:b]),
+            kept=depth_agreement > params.min_depth_agreement
+            and thickness_agreement > params.min_thickness_agreement))
+    return tuple(out)
+
+
+def running_nanmedian(values: np.ndarray, counts, size: int) -> np.ndarray:
+    """1D median over ``size`` points along each of consecutive curves of ``counts`` points.
+
+    Missing values (NaN) are ignored; windows repeat a curve's first and last
+    values at its ends; a window without any value gives NaN.
+    """
+    values = np.asarray(values, np.float64)
+    if size <= 1 or values.size == 0:
+        return values.copy()
+    counts = np.asarray(counts, np.int64)
+    ends = np.cumsum(counts)
+    first = np.repeat(ends - counts, counts)
+    last = np.repeat(ends - 1, counts)
+    half = size // 2
+    index = np.arange(values.size)[:, None] + np.arange(-half, half + 1)[None, :]
+    windows = np.sort(values[np.clip(index, first[:, None], last[:, None])], axis=1)  # NaN sort last
+    n = np.count_nonzero(~np.isnan(windows), axis=1)
+    rows = np.arange(values.size)
+    median = (windows[rows, np.maximum(n - 1, 0) // 2] + windows[rows, n // 2]) / 2.0
+    median[n == 0] = np.nan
+    return median
 
 
 def depth_resolution(z, fb: float, r: float = 1.0):
@@ -171,7 +210,10 @@ def depth_resolution(z, fb: float, r: float = 1.0):
 
 def centre_pixels(line: LineCandidate, shape) -> np.ndarray:
     """Eq. 58: the rounded midpoints of the matching border pixels, clipped to the image ``(x, y)``."""
-    pairs = line.pairs
+    return _centre_pixels(line.pairs, shape)
+
+
+def _centre_pixels(pairs: np.ndarray, shape) -> np.ndarray:
     mid = np.floor((pairs[:, 0:2] + pairs[:, 2:4]) / 2.0 + 0.5).astype(np.int32)
     mid[:, 0] = mid[:, 0].clip(0, shape[1] - 1)
     mid[:, 1] = mid[:, 1].clip(0, shape[0] - 1)
@@ -185,14 +227,7 @@ def centre_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
     """
     centre = centre_pixels(line, depth.disparity.shape)
     d = depth.disparity[centre[:, 1], centre[:, 0]].astype(np.float64)
-    if size <= 1 or d.size == 0:
-        return d
-    half = size // 2
-    padded = np.pad(d, half, mode="edge")
-    windows = np.lib.stride_tricks.sliding_window_view(padded, size)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows stay NaN
-        return np.nanmedian(windows, axis=1)
+    return running_nanmedian(d, [len(d)], size)
 
 
 def reproject(Q: np.ndarray, xy: np.ndarray, disparity: np.ndarray) -> np.ndarray:

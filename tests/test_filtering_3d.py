@@ -10,7 +10,7 @@ import pytest
 from pipeline.calibration import StereoCalibration
 from pipeline.depth import DepthEstimate, world_points
 from pipeline.filtering_3d import (DEPTH_TEST, THICKNESS_TEST, depth_resolution, filter_3d, measure_line,
-                                   pair_thickness_cm)
+                                   pair_thickness_cm, running_nanmedian)
 from pipeline.lines import BorderFit, LineCandidate
 from pipeline.parameters import Parameters
 
@@ -125,3 +125,22 @@ def test_pair_thickness_is_eq_62():
     pairs = np.array([[10.0, 20.0, 10.0, 30.0], [50.0, 50.0, 56.0, 58.0]])
     assert np.allclose(pair_thickness_cm(pairs, np.array([15.0, 30.0]), cal.Q, 0.1),
                        [10 * 30.0 / 15.0 * 0.1, 10 * 30.0 / 30.0 * 0.1])
+
+
+def test_running_median_matches_a_loop_per_curve():
+    rng = np.random.default_rng(5)
+    counts = [1, 2, 7, 30]
+    values = rng.normal(size=sum(counts))
+    values[rng.random(values.size) < 0.3] = np.nan
+    values[3:6] = np.nan  # a window of the 7-point curve with nothing in it
+    got = running_nanmedian(values, counts, 5)
+    start = 0
+    for n in counts:
+        curve = values[start:start + n]
+        padded = np.pad(curve, 2, mode="edge")
+        for i in range(n):
+            window = padded[i:i + 5]
+            expected = np.nanmedian(window) if np.isfinite(window).any() else np.nan
+            assert np.isclose(got[start + i], expected, equal_nan=True), (n, i)
+        start += n
+    assert np.array_equal(running_nanmedian(values, counts, 1), values, equal_nan=True)
