@@ -31,6 +31,7 @@ from .truth import DEFAULT_TOLERANCE_PX, Truth, lines_from_instance_mask, tolera
 DEFAULT_MIN_ON_TRUTH = 0.9
 BSDS_MAX_DIST = 0.0075
 PIXEL_METHODS = ("bipartite", "distance")
+BIPARTITE_NEIGHBOURS = 32
 
 
 @dataclass(frozen=True)
@@ -142,15 +143,18 @@ def score_stage(lines: Sequence[LineCandidate] | Sequence[Detection] | np.ndarra
                 stage: str = "") -> StageScore:
     """Classify ``lines`` (candidates, detections or an instance image) against ``truth`` (4.1).
 
-    ``truth`` is a :class:`Truth`, a 16-bit instance mask or ``{id: bool mask}``.
+    ``truth`` is a :class:`Truth`, a 16-bit instance mask or ``{id: bool mask}``;
+    true lines without pixels are not counted.
     """
     if not 0.0 < min_on_truth <= 1.0:
         raise InputError(f"min_on_truth must lie in (0, 1], got {min_on_truth!r}")
     masks = truth_line_masks(truth)
-    if not masks and not isinstance(truth, (np.ndarray, Truth)):
+    if isinstance(truth, (Truth, np.ndarray)):
+        shape = tuple(truth.shape[:2])
+    elif masks:
+        shape = next(iter(masks.values())).shape[:2]
+    else:
         raise InputError("score_stage needs the truth's image size: pass a Truth or an instance mask")
-    shape = truth.shape if isinstance(truth, Truth) else (truth.shape if isinstance(truth, np.ndarray)
-                                                          else next(iter(masks.values())).shape)
     masks = {k: m for k, m in masks.items() if m.any()}
     if isinstance(lines, np.ndarray):
         if lines.shape[:2] != tuple(shape[:2]):
@@ -213,6 +217,11 @@ def f_measure(precision: float, recall: float) -> float:
     return 2 * precision * recall / (precision + recall)
 
 
+def _distance_to(mask: np.ndarray) -> np.ndarray:
+    """Euclidean distance of every pixel to the nearest pixel of ``mask``."""
+    return cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+
+
 def pixel_score(detected: np.ndarray, truth: np.ndarray, max_dist: float = BSDS_MAX_DIST,
                 method: str = "bipartite") -> PixelScore:
     """Pixel precision and recall of a detection map against a truth map (bool or ids, same size).
@@ -221,8 +230,9 @@ def pixel_score(detected: np.ndarray, truth: np.ndarray, max_dist: float = BSDS_
 
     - ``"bipartite"`` (BSDS correspondPixels-like): detected and true pixels are
       matched one to one, only pairs closer than the tolerance may match, and the
-      matching has maximum size (Hopcroft-Karp, ``scipy.sparse.csgraph.maximum_bipartite_matching``
-      on the pairs within tolerance found with a k-d tree);
+      matching has maximum size (Hopcroft-Karp, ``scipy.sparse.csgraph.maximum_bipartite_matching``)
+      over each true pixel's 32 nearest detected pixels within the tolerance (a k-d tree query;
+      exact unless a true pixel has more than 32 candidates and they all end up taken);
     - ``"distance"``: a detected pixel is matched when a true pixel lies within the
       tolerance and vice versa (distance transforms; thick detections are not penalised).
     """
@@ -237,17 +247,22 @@ def pixel_score(detected: np.ndarray, truth: np.ndarray, max_dist: float = BSDS_
     if nd == 0 or nt == 0:
         return PixelScore(nd, 0, nt, 0, radius, method)
     if method == "distance":
-        to_truth = cv2.distanceTransform((~truth).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        to_detected = cv2.distanceTransform((~detected).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        return PixelScore(nd, int((to_truth[detected] <= radius).sum()), nt,
-                          int((to_detected[truth] <= radius).sum()), radius, method)
-    dy, dx = np.nonzero(detected)
-    ty, tx = np.nonzero(truth)
-    tree_d = cKDTree(np.stack([dx, dy], axis=1))
-    tree_t = cKDTree(np.stack([tx, ty], axis=1))
-    pairs = tree_d.sparse_distance_matrix(tree_t, radius, output_type="coo_matrix")
-    # the coo output keeps pairs at distance 0 (the same pixel) as explicit entries
-    graph = csr_matrix((np.ones(pairs.nnz, np.int8), (pairs.row, pairs.col)), shape=(nd, nt))
+        return PixelScore(nd, int((_distance_to(truth)[detected] <= radius).sum()), nt,
+                          int((_distance_to(detected)[truth] <= radius).sum()), radius, method)
+    # only pixels within the tolerance of the other map can match; each true pixel may match
+    # one of its BIPARTITE_NEIGHBOURS nearest detected pixels within the tolerance
+    near_truth = _distance_to(truth) <= radius
+    dy, dx = np.nonzero(detected & near_truth)
+    ty, tx = np.nonzero(truth & (_distance_to(detected) <= radius))
+    if dy.size == 0 or ty.size == 0:
+        return PixelScore(nd, 0, nt, 0, radius, method)
+    k = min(BIPARTITE_NEIGHBOURS, dy.size)
+    dist, index = cKDTree(np.stack([dx, dy], axis=1)).query(np.stack([tx, ty], axis=1), k=k,
+                                                             distance_upper_bound=radius + 1e-9)
+    dist, index = dist.reshape(len(tx), k), index.reshape(len(tx), k)
+    ok = np.isfinite(dist)
+    cols = np.broadcast_to(np.arange(len(tx))[:, None], ok.shape)[ok]
+    graph = csr_matrix((np.ones(int(ok.sum()), np.int8), (index[ok], cols)), shape=(dy.size, ty.size))
     match = maximum_bipartite_matching(graph, perm_type="column")
     matched = int((match >= 0).sum())
     return PixelScore(nd, matched, nt, matched, radius, method)

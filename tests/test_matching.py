@@ -187,3 +187,24 @@ def test_pixel_score_bipartite_and_distance():
     assert d.precision == pytest.approx(1.0) and d.recall == pytest.approx(1.0)
     empty = pixel_score(np.zeros_like(truth), truth)
     assert math.isnan(empty.precision) and empty.recall == 0 and empty.f_measure == 0.0
+
+
+def test_bipartite_pixel_matching_equals_a_full_maximum_matching():
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(7)
+    truth = np.zeros((60, 80), bool)
+    truth[18:25, 5:75] = True  # thick truth, thin and sparse detections: not every true pixel can match
+    truth[40, 10:70] = True
+    detected = (rng.random((60, 80)) > 0.93)
+    detected[27, 5:75] = True
+    md = 3.0 / np.hypot(60, 80)
+    got = pixel_score(detected, truth, md)
+    d = np.argwhere(detected)[:, ::-1]
+    t = np.argwhere(truth)[:, ::-1]
+    pairs = cKDTree(d).sparse_distance_matrix(cKDTree(t), 3.0, output_type="coo_matrix")
+    full = csr_matrix((np.ones(pairs.nnz), (pairs.row, pairs.col)), shape=(len(d), len(t)))
+    expected = int((maximum_bipartite_matching(full, perm_type="column") >= 0).sum())
+    assert got.matched_detected == got.matched_truth == expected and 0 < expected < len(t)
