@@ -28,11 +28,10 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.lines import Rejection
 
-from .matching import (BSDS_MAX_DIST, DEFAULT_MIN_ON_TRUTH, Detection, PixelScore, StageScore, f_measure,
+from .matching import (BSDS_MAX_DIST, DEFAULT_MIN_ON_TRUTH, Detection, PixelScore, StageScore,
                        pixel_score, score_stage, truth_line_masks)
 from .truth import DEFAULT_TOLERANCE_PX, Truth, tolerance_band
 
-FIRST_STAGE = "2D detection"
 ATTRIBUTION_OVERLAP = 0.5
 """A component, rejected subject or candidate "lies on" a true line when this fraction of its pixels is on its band."""
 
