@@ -334,8 +334,9 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
         record = RunRecord(folder, name, "parameters.json", (), (),
                            _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
         record.save()
+    if name not in {r.name for r in project.runs}:
         rel = folder.relative_to(project.folder).as_posix()
-        project = project.with_run(RunEntry(name, rel, f"{rel}/parameters.json"))
+        project = project.with_run(RunEntry(name, rel, f"{rel}/{record.parameters}"))
     params = record.load_parameters()
     wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
     for pid in wanted:
@@ -357,7 +358,7 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
                 record = dataclasses.replace(record, stages=stages)
             if on_pair is not None:
                 on_pair(pid, result, folder)
-            status = PairStatus(pid, "done", str(path.relative_to(folder)), None,
+            status = PairStatus(pid, "done", path.relative_to(folder).as_posix(), None,
                                 time.perf_counter() - started, timings)
         except Cancelled:
             raise
