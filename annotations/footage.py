@@ -1,0 +1,536 @@
+"""Footage: the two raw streams of a rig, indexed for frame-exact random access (3.1, FIGURE 62).
+
+The dissertation's authors synced their cameras by stepping each recording
+forwards and backwards frame by frame. That needs every frame by its index,
+and the same pixels whichever way one arrives at it. Container seeking alone
+does not guarantee this (seeks land on keyframes, some containers report
+wrong positions), so opening a stream makes one sequential indexing pass
+that records, for every frame:
+
+- its timestamp where the container has one (``CAP_PROP_POS_MSEC``),
+- a fingerprint of its decoded pixels (every fourth pixel, hashed),
+- its motion energy: the mean absolute grey-level difference to the frames
+  1..``MOTION_LAGS`` before it, on a small blurred thumbnail.
+
+Random access then decodes sequentially when moving forwards, keeps a small
+LRU cache of decoded frames, and seeks otherwise; every decoded frame is
+checked against its fingerprint, and a seek that lands elsewhere is
+corrected by decoding forward from an earlier point (ultimately from the
+start, which reproduces the indexing pass exactly). Image-sequence folders
+(one image per frame, natural sort order) are streams too.
+
+Frames are RGB ``uint8`` ``(H, W, 3)``, returned read-only (they are shared
+with the cache).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import math
+import os
+import re
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from pipeline.errors import FileFormatError, InputError
+from pipeline.fileio import atomic_write_bytes, read_image
+from pipeline.progress import CancelToken, ProgressCallback, report
+
+MOTION_LAGS = 6
+"""Lags (in frames) of the motion energy kept per frame; a drop of up to MOTION_LAGS - 1 frames can be sized."""
+
+THUMBNAIL_WIDTH = 64
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".pgm", ".ppm")
+INDEX_FORMAT = "catenary.footage-index"
+INDEX_VERSION = 1
+DEFAULT_CACHE_BYTES = 256 * 1024 * 1024
+
+
+def _natural_key(path: Path) -> list:
+    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", path.name)]
+
+
+def fingerprint(frame: np.ndarray) -> int:
+    """64-bit hash of every fourth pixel of a decoded frame (rows and columns)."""
+    sample = np.ascontiguousarray(frame[::4, ::4])
+    return int.from_bytes(hashlib.blake2b(sample.tobytes(), digest_size=8).digest(), "little")
+
+
+def _thumbnail(rgb: np.ndarray) -> np.ndarray:
+    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    h, w = grey.shape
+    tw = min(THUMBNAIL_WIDTH, w)
+    th = max(1, int(round(h * tw / w)))
+    small = cv2.resize(grey, (tw, th), interpolation=cv2.INTER_AREA).astype(np.float32)
+    return cv2.GaussianBlur(small, (3, 3), 0)
+
+
+@dataclass(frozen=True)
+class StreamIndex:
+    """What the indexing pass measured of one stream.
+
+    ``motion[k, m - 1]`` is the motion energy between frame ``k`` and frame
+    ``k - m`` (mean absolute grey difference on the thumbnail, grey levels),
+    NaN where ``k < m``. ``timestamps`` are seconds from the container, or
+    None when it has none (image sequences). ``declared_frame_count`` is what
+    the container claims; fewer decodable frames means the file is truncated.
+    """
+
+    path: Path
+    kind: str  # "video" or "images"
+    frame_count: int
+    frame_size: tuple[int, int]  # (width, height)
+    fps: float  # nominal frame rate from the container; NaN if unknown
+    timestamps: Optional[np.ndarray]
+    fingerprints: np.ndarray  # (N,) uint64
+    motion: np.ndarray  # (N, MOTION_LAGS) float32
+    declared_frame_count: Optional[int] = None
+    truncated: bool = False
+    files: tuple[Path, ...] = ()
+    file_size: int = 0
+    file_mtime_ns: int = 0
+
+    @property
+    def motion_energy(self) -> np.ndarray:
+        """Frame-to-frame motion energy (lag 1); element 0 is NaN."""
+        return self.motion[:, 0]
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    def time_of(self, frame: int) -> Optional[float]:
+        """Timestamp of ``frame`` in seconds: the container's, else index / fps, else None."""
+        if self.timestamps is not None:
+            return float(self.timestamps[frame])
+        if math.isfinite(self.fps) and self.fps > 0:
+            return frame / self.fps
+        return None
+
+
+class _MotionAccumulator:
+    """Motion energy at lags 1..MOTION_LAGS while frames stream past."""
+
+    def __init__(self) -> None:
+        self.recent: list[np.ndarray] = []
+        self.rows: list[np.ndarray] = []
+
+    def add(self, rgb: np.ndarray) -> None:
+        thumb = _thumbnail(rgb)
+        row = np.full(MOTION_LAGS, np.nan, dtype=np.float32)
+        for m, previous in enumerate(reversed(self.recent), start=1):
+            if previous.shape == thumb.shape:
+                row[m - 1] = float(cv2.absdiff(thumb, previous).mean())
+        self.rows.append(row)
+        self.recent.append(thumb)
+        if len(self.recent) > MOTION_LAGS:
+            self.recent.pop(0)
+
+    def array(self) -> np.ndarray:
+        if not self.rows:
+            return np.zeros((0, MOTION_LAGS), dtype=np.float32)
+        return np.vstack(self.rows).astype(np.float32)
+
+
+def _open_capture(path: Path) -> cv2.VideoCapture:
+    capture = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    if not capture.isOpened():
+        capture.release()
+        capture = cv2.VideoCapture(str(path))
+    if not capture.isOpened():
+        raise InputError(f"{path}: cannot be opened as a video (not a video file, damaged, "
+                         "or a codec this OpenCV build cannot decode)")
+    return capture
+
+
+def _usable_timestamps(stamps: np.ndarray) -> Optional[np.ndarray]:
+    """The container's timestamps in seconds, or None when they carry no timing (all zero, not increasing)."""
+    if stamps.size < 2 or not np.all(np.isfinite(stamps)):
+        return None
+    if np.all(stamps == stamps[0]) or np.any(np.diff(stamps) <= 0):
+        return None
+    return stamps
+
+
+def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
+                cancel: Optional[CancelToken] = None, allow_truncated: bool = False) -> StreamIndex:
+    """Decode a video once, sequentially, and measure every frame (see the module doc).
+
+    Raises :class:`InputError` if the file is missing, cannot be opened,
+    holds no decodable frame, or is truncated (decodes to fewer frames than
+    the container declares) unless ``allow_truncated``; then the frames that
+    decode are kept, less the last one, which may be incomplete.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such video file")
+    stat = path.stat()
+    if stat.st_size == 0:
+        raise InputError(f"{path}: the file is empty")
+    capture = _open_capture(path)
+    try:
+        declared = int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        fps = float(capture.get(cv2.CAP_PROP_FPS) or float("nan"))
+        if not (math.isfinite(fps) and 0 < fps < 10000):
+            fps = float("nan")
+        motion = _MotionAccumulator()
+        prints: list[int] = []
+        stamps: list[float] = []
+        size: Optional[tuple[int, int]] = None
+        expected = max(declared, 1)
+        while True:
+            ok, frame = capture.read()
+            if not ok or frame is None:
+                break
+            rgb = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+            this_size = (rgb.shape[1], rgb.shape[0])
+            if size is None:
+                size = this_size
+            elif this_size != size:
+                raise FileFormatError(path, f"frame size changes from {size[0]}x{size[1]} to "
+                                      f"{this_size[0]}x{this_size[1]}", f"frame {len(prints)}")
+            stamps.append(float(capture.get(cv2.CAP_PROP_POS_MSEC)) / 1000.0)
+            prints.append(fingerprint(rgb))
+            motion.add(rgb)
+            n = len(prints)
+            if n % 10 == 0:
+                report(progress, min(n / expected, 0.99), f"indexing {path.name}: frame {n}", cancel)
+    finally:
+        capture.release()
+    count = len(prints)
+    if count == 0:
+        raise InputError(f"{path}: no frame could be decoded (damaged file or unsupported codec)")
+    missing = declared - count
+    truncated = missing > max(2, int(0.002 * declared))
+    if truncated:
+        if not allow_truncated:
+            raise InputError(f"{path}: truncated or damaged: the container declares {declared} frames "
+                             f"but only {count} decode (the file is cut short?)")
+        count = max(1, count - 1)
+    report(progress, 1.0, f"indexed {path.name}: {count} frames", cancel)
+    return StreamIndex(
+        path=path, kind="video", frame_count=count, frame_size=size, fps=fps,
+        timestamps=_usable_timestamps(np.asarray(stamps[:count], dtype=np.float64)),
+        fingerprints=np.asarray(prints[:count], dtype=np.uint64), motion=motion.array()[:count],
+        declared_frame_count=declared or None, truncated=truncated,
+        file_size=stat.st_size, file_mtime_ns=stat.st_mtime_ns)
+
+
+def image_sequence_files(folder: str | Path) -> tuple[Path, ...]:
+    """The images of a folder in natural order (frame2 before frame10)."""
+    folder = Path(folder)
+    files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS
+             and not p.name.startswith(".")]
+    return tuple(sorted(files, key=_natural_key))
+
+
+def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None,
+                 cancel: Optional[CancelToken] = None) -> StreamIndex:
+    """Index a folder of images as a stream (one image per frame, natural order, no timestamps)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"{folder}: no such folder")
+    files = image_sequence_files(folder)
+    if not files:
+        raise InputError(f"{folder}: no images ({', '.join(IMAGE_EXTENSIONS)}) in the folder")
+    motion = _MotionAccumulator()
+    prints: list[int] = []
+    size: Optional[tuple[int, int]] = None
+    for k, file in enumerate(files):
+        rgb = read_image(file)
+        this_size = (rgb.shape[1], rgb.shape[0])
+        if size is None:
+            size = this_size
+        elif this_size != size:
+            raise FileFormatError(file, f"is {this_size[0]}x{this_size[1]} but the sequence's first image "
+                                  f"is {size[0]}x{size[1]}")
+        prints.append(fingerprint(rgb))
+        motion.add(rgb)
+        if k % 5 == 0:
+            report(progress, k / len(files), f"indexing {folder.name}: image {k + 1}/{len(files)}", cancel)
+    report(progress, 1.0, f"indexed {folder.name}: {len(files)} images", cancel)
+    return StreamIndex(path=folder, kind="images", frame_count=len(files), frame_size=size,
+                       fps=float("nan"), timestamps=None,
+                       fingerprints=np.asarray(prints, dtype=np.uint64), motion=motion.array(),
+                       declared_frame_count=len(files), files=files)
+
+
+def index_stream(path: str | Path, progress: Optional[ProgressCallback] = None,
+                 cancel: Optional[CancelToken] = None, allow_truncated: bool = False) -> StreamIndex:
+    """Index a video file or an image-sequence folder."""
+    path = Path(path)
+    if path.is_dir():
+        return index_images(path, progress, cancel)
+    return index_video(path, progress, cancel, allow_truncated)
+
+
+# -- index cache -----------------------------------------------------------------------------------
+
+def index_cache_path(cache_dir: str | Path, source: str | Path) -> Path:
+    """Where the index of ``source`` is cached in ``cache_dir`` (name + hash of the absolute path)."""
+    source = Path(source).resolve()
+    digest = hashlib.blake2b(str(source).encode("utf-8"), digest_size=6).hexdigest()
+    return Path(cache_dir) / f"{source.name}.{digest}.index.npz"
+
+
+def save_index(index: StreamIndex, path: str | Path) -> Path:
+    """Write an index to a ``.npz`` file atomically (for video streams; reopening skips the pass)."""
+    buffer = io.BytesIO()
+    header = {"format": INDEX_FORMAT, "version": INDEX_VERSION, "motion_lags": MOTION_LAGS,
+              "thumbnail_width": THUMBNAIL_WIDTH}
+    np.savez(buffer, header=np.array(repr(header)), path=np.array(str(index.path.resolve())),
+             kind=np.array(index.kind), frame_size=np.array(index.frame_size), fps=np.array(index.fps),
+             timestamps=index.timestamps if index.timestamps is not None else np.zeros(0),
+             has_timestamps=np.array(index.timestamps is not None),
+             fingerprints=index.fingerprints, motion=index.motion,
+             declared=np.array(index.declared_frame_count or 0), truncated=np.array(index.truncated),
+             file_size=np.array(index.file_size), file_mtime_ns=np.array(index.file_mtime_ns))
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+def load_index(path: str | Path, source: str | Path) -> Optional[StreamIndex]:
+    """The cached index of video ``source``, or None when absent, stale or unreadable."""
+    path, source = Path(path), Path(source)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            header = str(data["header"])
+            expected = {"format": INDEX_FORMAT, "version": INDEX_VERSION, "motion_lags": MOTION_LAGS,
+                        "thumbnail_width": THUMBNAIL_WIDTH}
+            stat = source.stat()
+            if (header != repr(expected) or str(data["path"]) != str(source.resolve())
+                    or int(data["file_size"]) != stat.st_size or int(data["file_mtime_ns"]) != stat.st_mtime_ns):
+                return None
+            declared = int(data["declared"])
+            return StreamIndex(
+                path=source, kind=str(data["kind"]), frame_count=int(data["fingerprints"].size),
+                frame_size=tuple(int(v) for v in data["frame_size"]), fps=float(data["fps"]),
+                timestamps=np.array(data["timestamps"]) if bool(data["has_timestamps"]) else None,
+                fingerprints=np.array(data["fingerprints"], dtype=np.uint64),
+                motion=np.array(data["motion"], dtype=np.float32),
+                declared_frame_count=declared or None, truncated=bool(data["truncated"]),
+                file_size=stat.st_size, file_mtime_ns=stat.st_mtime_ns)
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+# -- random access ---------------------------------------------------------------------------------
+
+@dataclass
+class AccessStats:
+    """How frames were obtained (for tests and the benchmark)."""
+
+    cache_hits: int = 0
+    decoded: int = 0
+    seeks: int = 0
+    corrected_seeks: int = 0
+    restarts: int = 0
+
+
+class FootageStream:
+    """Frame-exact random access to one indexed stream (thread-safe).
+
+    ``frame(i)`` returns the same pixels as the ``i``-th frame of the indexing
+    pass, whatever was read before; ``prefetch`` fills the cache around a
+    position (the GUI calls it from a worker so that stepping back is a cache hit).
+    """
+
+    def __init__(self, index: StreamIndex, cache_bytes: int = DEFAULT_CACHE_BYTES,
+                 backward_chunk: int = 12) -> None:
+        self.index = index
+        self.cache_bytes = int(cache_bytes)
+        self.backward_chunk = int(backward_chunk)
+        self.stats = AccessStats()
+        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._cached_bytes = 0
+        self._lock = threading.RLock()
+        self._capture: Optional[cv2.VideoCapture] = None
+        self._next = 0  # index of the frame the capture's next read returns
+
+    # public -----------------------------------------------------------------------------------
+    @property
+    def frame_count(self) -> int:
+        return self.index.frame_count
+
+    @property
+    def path(self) -> Path:
+        return self.index.path
+
+    def frame(self, i: int) -> np.ndarray:
+        """Frame ``i`` as read-only RGB ``uint8``."""
+        i = int(i)
+        if not 0 <= i < self.index.frame_count:
+            raise InputError(f"{self.index.name}: frame {i} is outside 0..{self.index.frame_count - 1}")
+        with self._lock:
+            cached = self._cache.get(i)
+            if cached is not None:
+                self._cache.move_to_end(i)
+                self.stats.cache_hits += 1
+                return cached
+            if self.index.kind == "images":
+                return self._remember(i, read_image(self.index.files[i]))
+            return self._decode_video(i)
+
+    def prefetch(self, centre: int, before: int, after: int = 0,
+                 cancel: Optional[CancelToken] = None) -> None:
+        """Decode frames ``centre - before .. centre + after`` into the cache (cheapest order)."""
+        lo = max(0, int(centre) - int(before))
+        hi = min(self.index.frame_count - 1, int(centre) + int(after))
+        for k in range(lo, hi + 1):
+            if cancel is not None and cancel.cancelled:
+                return
+            with self._lock:
+                if k not in self._cache:
+                    self.frame(k)
+
+    def is_cached(self, i: int) -> bool:
+        with self._lock:
+            return int(i) in self._cache
+
+    def close(self) -> None:
+        with self._lock:
+            if self._capture is not None:
+                self._capture.release()
+                self._capture = None
+            self._cache.clear()
+            self._cached_bytes = 0
+
+    def __enter__(self) -> "FootageStream":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # internals --------------------------------------------------------------------------------
+    def _remember(self, i: int, rgb: np.ndarray) -> np.ndarray:
+        rgb = np.ascontiguousarray(rgb)
+        rgb.setflags(write=False)
+        if i in self._cache:
+            return self._cache[i]
+        self._cache[i] = rgb
+        self._cached_bytes += rgb.nbytes
+        while self._cached_bytes > self.cache_bytes and len(self._cache) > 2:
+            _, old = self._cache.popitem(last=False)
+            self._cached_bytes -= old.nbytes
+        return rgb
+
+    def _ensure_capture(self) -> cv2.VideoCapture:
+        if self._capture is None:
+            self._capture = _open_capture(self.index.path)
+            self._next = 0
+        return self._capture
+
+    def _read_next(self) -> Optional[np.ndarray]:
+        """Decode the frame at ``self._next``; None when the decoder does not deliver it."""
+        ok, frame = self._ensure_capture().read()
+        if not ok or frame is None:
+            return None
+        self.stats.decoded += 1
+        return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+
+    def _forward_to(self, target: int) -> Optional[np.ndarray]:
+        """Decode from ``self._next`` to ``target``, checking fingerprints; None on a mismatch."""
+        prints = self.index.fingerprints
+        while self._next <= target:
+            k = self._next
+            rgb = self._read_next()
+            if rgb is None or fingerprint(rgb) != int(prints[k]):
+                self._next = -1  # position unknown
+                return None
+            self._next = k + 1
+            if k == target:
+                return self._remember(k, rgb)
+            if target - k <= self.backward_chunk:
+                self._remember(k, rgb)  # frames just before the target: stepping back hits the cache
+        return None
+
+    def _seek(self, start: int) -> bool:
+        """Position the capture so the next read is frame ``start``; verified by fingerprint."""
+        capture = self._ensure_capture()
+        self.stats.seeks += 1
+        if start == 0:
+            return self._restart()
+        capture.set(cv2.CAP_PROP_POS_FRAMES, float(start))
+        rgb = self._read_next()
+        if rgb is None:
+            return False
+        got = fingerprint(rgb)
+        prints = self.index.fingerprints
+        if got == int(prints[start]):
+            self._remember(start, rgb)
+            self._next = start + 1
+            return True
+        # landed elsewhere: find where, near the target
+        lo, hi = max(0, start - 512), min(self.index.frame_count, start + 512)
+        hits = np.flatnonzero(prints[lo:hi] == np.uint64(got)) + lo
+        before = hits[hits <= start]
+        if before.size:
+            self.stats.corrected_seeks += 1
+            self._next = int(before[-1]) + 1
+            return True
+        self._next = -1
+        return False
+
+    def _restart(self) -> bool:
+        self.stats.restarts += 1
+        if self._capture is not None:
+            self._capture.release()
+            self._capture = None
+        self._ensure_capture()
+        return True
+
+    def _decode_video(self, i: int) -> np.ndarray:
+        # sequential when the target is a little ahead
+        if 0 <= self._next <= i <= self._next + 48:
+            got = self._forward_to(i)
+            if got is not None:
+                return got
+        # seek to a bit before the target (stepping back then hits the cache), verify, and
+        # fall back further until decoding from the start, which reproduces the indexing pass
+        back = self.backward_chunk if (self._next < 0 or i < self._next) else 0
+        while True:
+            start = max(0, i - back)
+            if self._seek(start):
+                got = self._cache.get(i) if self._next > i else self._forward_to(i)
+                if got is not None:
+                    return got
+            if start == 0:
+                break
+            back = max(16, back * 4)
+        raise InputError(f"{self.index.name}: frame {i} does not decode to the same pixels as when the "
+                         "file was indexed (the file changed, or the decoder is not deterministic)")
+
+
+def open_stream(path: str | Path, progress: Optional[ProgressCallback] = None,
+                cancel: Optional[CancelToken] = None, allow_truncated: bool = False,
+                index_cache_dir: str | Path | None = None,
+                cache_bytes: int = DEFAULT_CACHE_BYTES) -> FootageStream:
+    """Index ``path`` (video file or image folder) and open it for random access.
+
+    With ``index_cache_dir`` a video's index is saved there and reused while
+    the file's size and modification time are unchanged.
+    """
+    path = Path(path)
+    index = None
+    cache_file = None
+    if index_cache_dir is not None and path.is_file():
+        cache_file = index_cache_path(index_cache_dir, path)
+        index = load_index(cache_file, path)
+        if index is not None and index.truncated and not allow_truncated:
+            index = None  # re-index to raise the truncation error
+    if index is None:
+        index = index_stream(path, progress, cancel, allow_truncated)
+        if cache_file is not None and index.kind == "video":
+            try:
+                save_index(index, cache_file)
+            except OSError:
+                pass  # a read-only project folder only loses the cache
+    else:
+        report(progress, 1.0, f"{path.name}: index loaded", cancel)
+    return FootageStream(index, cache_bytes=cache_bytes)
