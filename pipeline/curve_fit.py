@@ -30,8 +30,8 @@ MONOMIALS: tuple[tuple[int, int], ...] = tuple((i, d - i) for d in range(5) for 
 _MONOMIAL_INDEX = {m: n for n, m in enumerate(MONOMIALS)}
 #: Power sums of the centred points needed by eq. 44 and eq. 40: (p, q) means ``sum u^p v^q``.
 #: (``sum u`` and ``sum v`` vanish for centred points, ``sum 1`` is the count.)
-_POWER_SUMS = ((2, 0), (3, 0), (4, 0), (1, 1), (2, 1), (0, 2))
-_CHUNK_ROWS = 256
+_POWER_SUMS = ((2, 0), (3, 0), (4, 0), (1, 1), (2, 1))
+_CHUNK_ROWS = 128
 
 
 def rotation_angles(angle_step: float) -> np.ndarray:
@@ -59,50 +59,79 @@ def rotation_transform(angles: np.ndarray) -> tuple[tuple[tuple[int, np.ndarray]
     return tuple(out)
 
 
+def _shift_table():
+    """Terms of the binomial shift of moments to the centroid: target, source, x and y exponents, weight."""
+    rows = []
+    for t, (i, j) in enumerate(MONOMIALS):
+        for a in range(i + 1):
+            for b in range(j + 1):
+                rows.append((t, _MONOMIAL_INDEX[(a, b)], i - a, j - b, comb(i, a) * comb(j, b)))
+    table = np.array(rows, dtype=np.float64)
+    starts = np.nonzero(np.r_[True, table[1:, 0] != table[:-1, 0]])[0]
+    return (table[:, 1].astype(np.int64), table[:, 2].astype(np.int64), table[:, 3].astype(np.int64),
+            table[:, 4], starts)
+
+
+_SHIFT = _shift_table()
+_DEGREE = np.array([i + j for i, j in MONOMIALS], dtype=np.float64)
+
+
 def _centred_moments(moments: np.ndarray):
     """Shift moments to the points' centroid and scale them to unit RMS radius.
 
     Returns ``(centred moments, centroid (G, 2), radius (G,))`` in the input's coordinates.
     """
+    source, ex, ey, weight, starts = _SHIFT
     n = np.maximum(moments[:, 0], 1e-300)
     mx, my = moments[:, _MONOMIAL_INDEX[(1, 0)]] / n, moments[:, _MONOMIAL_INDEX[(0, 1)]] / n
-    powx = [np.ones_like(mx), -mx, mx * mx, -mx ** 3, mx ** 4]
-    powy = [np.ones_like(my), -my, my * my, -my ** 3, my ** 4]
-    centred = np.zeros_like(moments)
-    for t, (i, j) in enumerate(MONOMIALS):
-        for a in range(i + 1):
-            for b in range(j + 1):
-                centred[:, t] += comb(i, a) * comb(j, b) * powx[i - a] * powy[j - b] * moments[:, _MONOMIAL_INDEX[(a, b)]]
+    powx = np.cumprod(np.column_stack([np.ones_like(mx)] + [-mx] * 4), axis=1)
+    powy = np.cumprod(np.column_stack([np.ones_like(my)] + [-my] * 4), axis=1)
+    terms = weight * powx[:, ex] * powy[:, ey] * moments[:, source]
+    centred = np.add.reduceat(terms, starts, axis=1)
     radius = np.sqrt(np.maximum(centred[:, _MONOMIAL_INDEX[(2, 0)]] + centred[:, _MONOMIAL_INDEX[(0, 2)]], 0) / n)
     radius[~(radius > 1e-12)] = 1.0
-    for t, (i, j) in enumerate(MONOMIALS):
-        centred[:, t] /= radius ** (i + j)
+    centred /= radius[:, None] ** _DEGREE
     return centred, np.stack([mx, my], 1), radius
 
 
-def _residuals(moments: np.ndarray, transform):
-    """Residual (eq. 40) at every angle of centred, unit-radius moments, and the pieces to solve eq. 45."""
+def _power_sums(moments: np.ndarray, transform, per_row: bool = False) -> list[np.ndarray]:
+    """The power sums at every angle (G, A), or at one angle per row (G,) when ``per_row``."""
     sums = []
     for terms in transform:
         total = None
         for m, weight in terms:
-            term = moments[:, m, None] * weight[None, :]
+            term = moments[:, m] * weight if per_row else moments[:, m, None] * weight[None, :]
             total = term if total is None else np.add(total, term, out=total)
         sums.append(total)
-    s2, s3, s4, t1, t2, v2 = sums
-    n = moments[:, 0, None]
-    # normal equations [[n, 0, s2], [0, s2, s3], [s2, s3, s4]] a = [0, t1, t2] (sum u = sum v = 0)
-    c11 = n * s4 - s2 * s2
-    c12 = -n * s3
-    c22 = n * s2
-    det = s2 * c11 - n * s3 * s3
-    q = c11 * t1 * t1
-    q += 2 * c12 * t1 * t2
-    q += c22 * t2 * t2
-    ok = det > 1e-10 * np.maximum(n, 1.0) ** 3
-    with np.errstate(divide="ignore", invalid="ignore"):
-        residual = np.where(ok, np.maximum(v2 - q / det, 0.0), np.inf)
-    return residual, (s2, s3, t1, t2, c11, c12, c22, det)
+    return sums
+
+
+def _solve(moments: np.ndarray, sums, spread: np.ndarray):
+    """Eq. 45 and eq. 40 for centred, unit-radius moments (sum u = sum v = 0).
+
+    Solved in the orthogonal basis ``1, u, u^2 - (S3/S2) u - S2/n`` of the
+    normal equations (eq. 44): the residual is
+    ``D / S2 - T2'^2 / S4'``, where ``D = sum u^2 sum v^2 - (sum u v)^2`` is
+    the determinant of the points' scatter matrix, the same at every angle
+    (``spread``, computed once in double precision). This form has no
+    cancellation for (nearly) straight borders, so the scan over the angles
+    can run in single precision.
+    """
+    s2, s3, s4, t1, t2 = sums
+    n = moments[:, 0] if s2.ndim == 1 else moments[:, 0, None]
+    d = spread if s2.ndim == 1 else spread[:, None]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        alpha = s3 / s2
+        t2p = t2 - alpha * t1
+        s4p = s4 - alpha * s3 - s2 * s2 / n
+        ok = (s2 > 1e-6 * n) & (s4p > 1e-4 * s4)
+        residual = np.where(ok, np.maximum(d / s2 - t2p * t2p / s4p, 0.0), np.inf)
+        if s2.ndim == 2:
+            return residual, None
+        c1, c2 = t1 / s2, t2p / s4p
+        a = np.stack([-c2 * s2 / n, c1 - c2 * alpha, c2], 1)
+    a[~ok] = 0.0
+    return residual, a
 
 
 @dataclass(frozen=True)
@@ -118,7 +147,7 @@ def group_frame(xy: np.ndarray, group: np.ndarray, n_groups: int) -> MomentFrame
     xy = np.asarray(xy, np.float64)
     count = np.maximum(np.bincount(group, minlength=n_groups), 1)
     centre = np.stack([np.bincount(group, xy[:, 0], n_groups), np.bincount(group, xy[:, 1], n_groups)], 1)
-    centre /= count[:, None]
+    centre = centre.astype(np.float64) / count[:, None]
     d = xy - centre[group]
     scale = np.sqrt(np.bincount(group, (d * d).sum(1), n_groups) / count)
     scale[~(scale > 1e-9)] = 1.0
@@ -135,8 +164,10 @@ def point_moments(xy: np.ndarray, group: np.ndarray, n_groups: int, frame: Momen
     idx = group if frame_index is None else frame_index
     xs = (xy[:, 0] - frame.centre[idx, 0]) / frame.scale[idx]
     ys = (xy[:, 1] - frame.centre[idx, 1]) / frame.scale[idx]
-    xp = [np.ones_like(xs), xs, xs * xs, xs ** 3, xs ** 4]
-    yp = [np.ones_like(ys), ys, ys * ys, ys ** 3, ys ** 4]
+    xp = [np.ones_like(xs), xs, xs * xs]
+    xp += [xp[2] * xs, xp[2] * xp[2]]
+    yp = [np.ones_like(ys), ys, ys * ys]
+    yp += [yp[2] * ys, yp[2] * yp[2]]
     out = np.empty((n_groups, len(MONOMIALS)))
     for n, (i, j) in enumerate(MONOMIALS):
         out[:, n] = np.bincount(group, xp[i] * yp[j], n_groups)
@@ -149,28 +180,27 @@ def fit_moments(moments: np.ndarray, angles: np.ndarray, transform=None):
     ``moments`` (G, 15) are raw moments in any frame (for example from
     :func:`point_moments`). Returns ``(angle_index, coefficients (G, 3),
     residual (G,))`` in that same frame; the residual is eq. 40 (infinite
-    when the normal equations are singular at every angle).
+    when the normal equations are singular at every angle). The scan over
+    the angles runs in single precision, the solution at the best angle is
+    recomputed in double precision.
     """
     moments = np.atleast_2d(np.asarray(moments, np.float64))
     if transform is None:
         transform = rotation_transform(angles)
+    single = tuple(tuple((m, w.astype(np.float32)) for m, w in terms) for terms in transform)
     centred, centroid, radius = _centred_moments(moments)
+    centred32 = centred.astype(np.float32)
+    i20, i11, i02 = _MONOMIAL_INDEX[(2, 0)], _MONOMIAL_INDEX[(1, 1)], _MONOMIAL_INDEX[(0, 2)]
+    spread = np.maximum(centred[:, i20] * centred[:, i02] - centred[:, i11] ** 2, 0.0)
+    spread32 = spread.astype(np.float32)
     g = len(moments)
     best = np.zeros(g, np.int64)
-    coefficients = np.zeros((g, 3))
-    residual = np.zeros(g)
     for start in range(0, g, _CHUNK_ROWS):
         part = slice(start, min(start + _CHUNK_ROWS, g))
-        res, (s2, s3, t1, t2, c11, c12, c22, det) = _residuals(centred[part], transform)
-        k = np.argmin(res, axis=1)
-        rows = np.arange(len(k))
-        best[part] = k
-        residual[part] = res[rows, k]
-        s2, s3, t1, t2 = s2[rows, k], s3[rows, k], t1[rows, k], t2[rows, k]
-        c11, c12, c22, det = c11[rows, k], c12[rows, k], c22[rows, k], det[rows, k]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            coefficients[part] = np.stack([(s2 * s3 * t1 - s2 * s2 * t2) / det, (c11 * t1 + c12 * t2) / det,
-                                           (c12 * t1 + c22 * t2) / det], 1)
+        residual, _ = _solve(centred32[part], _power_sums(centred32[part], single), spread32[part])
+        best[part] = np.argmin(residual, axis=1)
+    at_best = tuple(tuple((m, w[best]) for m, w in terms) for terms in transform)
+    residual, coefficients = _solve(centred, _power_sums(centred, at_best, per_row=True), spread)
     coefficients = to_image_coefficients(coefficients, angles[best], MomentFrame(centroid, radius))
     return best, coefficients, residual * radius ** 2
 

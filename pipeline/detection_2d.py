@@ -33,13 +33,13 @@ logic, and the sequential cluster merging in lock-step over all borders.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .curve_fit import fit_groups, fit_moments, group_frame, point_moments, rotation_angles, rotation_transform
 from .errors import InputError
-from .lines import BorderFit, LineCandidate, Rejection
+from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
 from .progress import report
 
@@ -55,7 +55,7 @@ TEST_DUPLICATE = "pixels already in B2 of a larger candidate (fraction)"
 
 # how far a (component, side) got: failed the parallel size, the B2 fit, the centre edges, eq. 48, or passed
 _FAIL_PARALLEL, _FAIL_B2, _FAIL_CENTRE, _FAIL_DIFF, _PASSED = range(5)
-_CHUNK = 65536
+_OFFSET_BLOCK = 5
 
 
 @dataclass(frozen=True)
@@ -68,14 +68,25 @@ class Detection2D:
     one record per component that did not become a candidate, with the test
     that stopped it (``subject_id`` = its label in ``features.labels``;
     ``pixels`` = B1's pixels, followed by B2's when a pair was tested).
-    ``border_fits[label - 1]`` is every component's B1 fit, for drawing.
+    Every component's B1 fit is kept (``fit_*[label - 1]``, for drawing;
+    :meth:`border_fit` gives it as a :class:`~pipeline.lines.BorderFit`).
     """
 
     candidates: tuple[LineCandidate, ...]
     rejections: tuple[Rejection, ...]
-    border_fits: tuple[BorderFit, ...]
     image_shape: tuple[int, int]
     candidate_components: tuple[int, ...] = ()
+    fit_angle: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    fit_coefficients: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    fit_mse: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    fit_u_range: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    fit_max_abs_slope: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def border_fit(self, label: int) -> BorderFit:
+        """The rotated parabola fitted to component ``label`` as B1 (3.2.3.1)."""
+        k = label - 1
+        return BorderFit(float(self.fit_angle[k]), tuple(float(a) for a in self.fit_coefficients[k]),
+                         float(self.fit_mse[k]), (float(self.fit_u_range[k, 0]), float(self.fit_u_range[k, 1])))
 
     def rejection_of(self, label: int) -> Rejection | None:
         for r in self.rejections:
@@ -84,37 +95,55 @@ class Detection2D:
         return None
 
 
-def _normal_search(x, y, own, theta, side, labels_padded, pad, offsets):
-    """First edge pixel along the normal (eq. 47) with the diagonal guards; (index, x, y) or -1."""
+def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pad, offsets):
+    """First edge pixel along the normal (eq. 47), with the two diagonal guards (3.2.3.2).
+
+    ``edge_flat`` / ``label_flat`` are E_filtered and the labels padded by
+    ``pad`` and flattened (rows of ``row_length``). Edge pixels of B1 itself
+    (label ``own``) do not count. Offsets are tried in blocks; only pixels
+    without a match go on to the next block. Returns the offset index of
+    the match (-1: none) and its pixel.
+    """
     m = len(x)
     found = np.full(m, -1, np.int64)
     mx = np.zeros(m, np.int64)
     my = np.zeros(m, np.int64)
-    for start in range(0, m, _CHUNK):
-        part = slice(start, min(start + _CHUNK, m))
-        dx = side * np.cos(theta[part])
-        dy = side * np.sin(theta[part])
-        xs = x[part, None] + np.floor(dx[:, None] * offsets + 0.5).astype(np.int64)
-        ys = y[part, None] + np.floor(dy[:, None] * offsets + 0.5).astype(np.int64)
-        gx = xs - np.sign(dx).astype(np.int64)[:, None]
-        gy = ys - np.sign(dy).astype(np.int64)[:, None]
-        o = own[part, None]
+    dx_all = side * np.cos(theta)
+    dy_all = side * np.sin(theta)
+    sx_all = np.sign(dx_all).astype(np.int64)
+    sy_all = np.sign(dy_all).astype(np.int64) * row_length
+    base_all = (y + pad) * row_length + x + pad
+    remaining = np.arange(m)
+    n_off = offsets.shape[1]
+    for lo in range(0, n_off, _OFFSET_BLOCK):
+        if not len(remaining):
+            break
+        block = offsets[:, lo:lo + _OFFSET_BLOCK]
+        r = remaining
+        ox = np.floor(dx_all[r, None] * block + 0.5).astype(np.int64)
+        oy = np.floor(dy_all[r, None] * block + 0.5).astype(np.int64)
+        main = base_all[r, None] + oy * row_length + ox
+        guards = (main - sx_all[r, None], main - sy_all[r, None])
         hits = []
-        for cx, cy in ((xs, ys), (gx, ys), (xs, gy)):
-            lab = labels_padded[cy + pad, cx + pad]
-            hits.append((lab > 0) & (lab != o))
+        for where in (main,) + guards:
+            e = edge_flat[where]
+            i, j = np.nonzero(e)
+            mine = label_flat[where[i, j]] == own[r[i]]
+            e[i[mine], j[mine]] = False
+            hits.append(e)
         anyhit = hits[0] | hits[1] | hits[2]
-        got = anyhit.any(1)
-        first = np.argmax(anyhit, 1)
-        rows = np.nonzero(got)[0]
-        f = first[rows]
-        use_main = hits[0][rows, f]
-        use_g1 = ~use_main & hits[1][rows, f]
-        px = np.where(use_main, xs[rows, f], np.where(use_g1, gx[rows, f], xs[rows, f]))
-        py = np.where(use_main | use_g1, ys[rows, f], gy[rows, f])
-        found[start + rows] = f
-        mx[start + rows] = px
-        my[start + rows] = py
+        got = np.nonzero(anyhit.any(1))[0]
+        first = np.argmax(anyhit[got], 1)
+        use_main = hits[0][got, first]
+        use_g1 = ~use_main & hits[1][got, first]
+        px = x[r[got]] + ox[got, first] - np.where(use_g1, sx_all[r[got]], 0)
+        py = y[r[got]] + oy[got, first] - np.where(~use_main & ~use_g1, np.sign(dy_all[r[got]]).astype(np.int64), 0)
+        found[r[got]] = lo + first
+        mx[r[got]] = px
+        my[r[got]] = py
+        keep = np.ones(len(r), bool)
+        keep[got] = False
+        remaining = r[keep]
     return found, mx, my
 
 
@@ -164,7 +193,7 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     n_labels = int(labels.max(initial=0))
     report(progress, 0.0, "fitting borders", cancel)
     if n_labels == 0:
-        return Detection2D((), (), (), (height, width), ())
+        return Detection2D((), (), (height, width))
     ys, xs = np.nonzero(labels)
     comp = labels[ys, xs].astype(np.int64) - 1
     xy = np.stack([xs, ys], 1).astype(np.float64)
@@ -180,20 +209,23 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     report(progress, 0.2, "searching parallel borders", cancel)
     alpha = fits1.angle[comp]
     u = xs * np.cos(alpha) + ys * np.sin(alpha)
-    order = np.lexsort((u, comp))
-    order = order[valid1[comp[order]]]
+    order_all = np.lexsort((u, comp))
+    all_start = np.searchsorted(comp[order_all], np.arange(n_labels + 1))
+    order = order_all[valid1[comp[order_all]]]
     bx, by, bcomp, bu = xs[order].astype(np.int64), ys[order].astype(np.int64), comp[order], u[order]
     a1, a2 = fits1.coefficients[bcomp, 1], fits1.coefficients[bcomp, 2]
     theta = np.arctan(a1 + 2 * a2 * bu) + fits1.angle[bcomp] + np.pi / 2
     offsets = np.arange(params.min_offset, params.max_offset + 1, dtype=np.float64)[None, :]
     pad = params.max_offset + 2
     labels_padded = np.pad(labels, pad)
+    row_length = labels_padded.shape[1]
+    label_flat = labels_padded.ravel()
+    edge_flat = label_flat > 0
     own = bcomp + 1
-    m_b1 = len(bx)
     # matches of both sides; group g = 2 * component + side index
     g_list, b_list, off_list, mx_list, my_list = [], [], [], [], []
     for side_index, side in enumerate((1.0, -1.0)):
-        found, mx, my = _normal_search(bx, by, own, theta, side, labels_padded, pad, offsets)
+        found, mx, my = _normal_search(bx, by, own, theta, side, edge_flat, label_flat, row_length, pad, offsets)
         hit = np.nonzero(found >= 0)[0]
         g_list.append(2 * bcomp[hit] + side_index)
         b_list.append(hit)
@@ -216,11 +248,11 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
 
     # clusters of consecutive matches with offsets within 1, merged while the union fits
     report(progress, 0.45, "clustering parallel matches", cancel)
-    new_cluster = np.r_[True, (g[1:] != g[:-1]) | (np.abs(np.diff(off)) > 1)]
+    new_cluster = np.r_[True, (g[1:] != g[:-1]) | (np.abs(np.diff(off)) > 1)][:len(g)]
     cluster = np.cumsum(new_cluster) - 1
     n_clusters = int(cluster[-1]) + 1 if len(cluster) else 0
     cluster_start = np.nonzero(new_cluster)[0]
-    cluster_end = np.r_[cluster_start[1:], len(g)] - 1
+    cluster_end = np.r_[cluster_start[1:], len(g)][:len(cluster_start)] - 1
     cluster_group = g[cluster_start]
     frame1 = group_frame(xy, comp, n_labels)
     match_xy = np.stack([mx, my], 1).astype(np.float64)
@@ -303,25 +335,13 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     best_side = np.argmax(side_score, axis=1)
     best_group = 2 * np.arange(n_labels) + best_side
 
-    # slices per group of the final pairs and B2 pixels, and per component of B1 pixels
+    # B1 pixels of each component (in order along u), B2 pixels of each group (distinct, in B1 order)
+    all_xy = np.stack([xs[order_all], ys[order_all]], 1)
+    b1_of = np.split(all_xy, all_start[1:-1])
     pair_start = np.searchsorted(g, np.arange(n_groups + 1))
-    comp_order = np.argsort(comp, kind="stable")
-    comp_start = np.searchsorted(comp[comp_order], np.arange(n_labels + 1))
-    b1_start = np.searchsorted(bcomp, np.arange(n_labels + 1))
+    first_seen = np.sort(uidx)
+    b2_of = np.split(np.stack([mx[first_seen], my[first_seen]], 1), np.searchsorted(g[first_seen], np.arange(1, n_groups)))
 
-    def b1_pixels(c):
-        if valid1[c]:
-            return np.stack([bx[b1_start[c]:b1_start[c + 1]], by[b1_start[c]:b1_start[c + 1]]], 1)
-        sel = comp_order[comp_start[c]:comp_start[c + 1]]
-        return np.stack([xs[sel], ys[sel]], 1)
-
-    def b2_pixels(grp):
-        sl = slice(pair_start[grp], pair_start[grp + 1])
-        pts = np.stack([mx[sl], my[sl]], 1)
-        _, first_seen = np.unique(pts[:, 0] + pts[:, 1] * width, return_index=True)
-        return pts[np.sort(first_seen)]
-
-    border_fits = tuple(fits1.fit(c) for c in range(n_labels))
     rejections: list[Rejection] = []
     candidates: list[LineCandidate] = []
     candidate_components: list[int] = []
@@ -332,15 +352,15 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
         if not valid1[c]:
             if not mse_ok[c]:
                 rejections.append(Rejection(STAGE, "component", label, TEST_B1_MSE, float(fits1.mse[c]),
-                                            params.max_fit_mse, b1_pixels(c)))
+                                            params.max_fit_mse, b1_of[c]))
             else:
                 rejections.append(Rejection(STAGE, "component", label, TEST_B1_SLOPE,
-                                            float(fits1.max_abs_slope[c]), params.max_border_slope, b1_pixels(c)))
+                                            float(fits1.max_abs_slope[c]), params.max_border_slope, b1_of[c]))
             continue
         grp = int(best_group[c])
         side_name = "+" if grp % 2 == 0 else "-"
         s = int(stage[grp])
-        pix1 = b1_pixels(c)
+        pix1 = b1_of[c]
         if s == _FAIL_PARALLEL:
             if qualifies[grp]:
                 measured, note = float(ratio[grp]), f"biggest cluster on side {side_name}"
@@ -351,7 +371,7 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
             rejections.append(Rejection(STAGE, "component", label, TEST_PARALLEL, measured,
                                         params.min_parallel_fraction, pix1, note))
             continue
-        pix2 = b2_pixels(grp)
+        pix2 = b2_of[grp]
         both = np.concatenate([pix1, pix2])
         if s == _FAIL_B2:
             k2 = int(compact[grp])
@@ -382,10 +402,11 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
         p1 = np.stack([bx[b[sl]], by[b[sl]]], 1).astype(np.float64)
         p2 = np.stack([mx[sl], my[sl]], 1).astype(np.float64)
         candidates.append(LineCandidate(
-            id=len(candidates) + 1, border1=pix1, border2=pix2, fit1=border_fits[c], fit2=fits2.fit(int(compact[grp])),
+            id=len(candidates) + 1, border1=pix1, border2=pix2, fit1=fits1.fit(c), fit2=fits2.fit(int(compact[grp])),
             pairs=np.concatenate([p1, p2], 1), centre=(p1 + p2) / 2, thickness_px=np.linalg.norm(p2 - p1, axis=1),
             source_ids=()))
         candidate_components.append(label)
     report(progress, 1.0, f"{len(candidates)} candidates", cancel)
-    return Detection2D(tuple(candidates), tuple(rejections), border_fits, (height, width),
-                       tuple(candidate_components))
+    return Detection2D(tuple(candidates), tuple(rejections), (height, width), tuple(candidate_components),
+                       frozen_array(fits1.angle), frozen_array(fits1.coefficients), frozen_array(fits1.mse),
+                       frozen_array(fits1.u_range), frozen_array(fits1.max_abs_slope))

@@ -23,10 +23,16 @@ the high threshold" means the same pixels in the histogram and in Canny
 
 Direction cut (Figures 75-79)
 -----------------------------
-All components are grown into depth-first trees in one
-``scipy.sparse.csgraph.depth_first_order`` call (a virtual super-root joined
-to one root per component, an end pixel where there is one; diagonal
-neighbours are tried first, which follows staircase edges without detours).
+Figure 75 grows a tree over each component in which every pixel's father is
+the pixel that discovered it (it is marked when pushed). All components are
+grown at once with ``scipy.sparse.csgraph.breadth_first_order`` from a
+virtual super-root joined to one root per component (an end pixel where
+there is one): a discovery tree too, so along a thin edge it is the edge's
+path with the odd staircase pixel as a leaf, exactly what the pruning
+expects. (The predecessor tree of a true depth-first search,
+``depth_first_order``, instead walks into staircase side pixels and leaves
+two-pixel spurs that survive the single pruning, cutting smooth arcs.) A
+depth-first pass over the tree gives its pre-order.
 Leaves are removed (pruned tree). In the pruned tree's pre-order a chain of
 single-child vertices is a contiguous run, so the discretised tree (every
 k-th vertex from a chain's start) and the angle between the segments to the
@@ -51,10 +57,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components, depth_first_order
+from scipy.sparse.csgraph import breadth_first_order, connected_components, depth_first_order
 
 from .errors import InputError
-from .lines import frozen_array
 from .parameters import Parameters
 
 #: Neighbour offsets (dy, dx): diagonals first, then the 4-neighbours.
@@ -139,14 +144,31 @@ def canny_edges(enhanced: np.ndarray, params: Parameters):
 
 
 def size_filtered_components(edge_map: np.ndarray, min_size: int) -> tuple[np.ndarray, np.ndarray]:
-    """8-connected components of ``edge_map`` with at least ``min_size`` pixels, relabelled 1..n."""
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(edge_map.astype(np.uint8), connectivity=8,
+    """8-connected components of ``edge_map`` with at least ``min_size`` pixels, relabelled 1..n.
+
+    Returns the labels and the mask of the pixels in smaller components.
+    """
+    edge_map = np.asarray(edge_map, bool)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(edge_map.view(np.uint8), connectivity=8,
                                                            ltype=cv2.CV_32S)
     big = stats[:, cv2.CC_STAT_AREA] >= min_size
     big[0] = False
     relabel = np.zeros(n, np.int32)
     relabel[big] = np.arange(1, int(big.sum()) + 1, dtype=np.int32)
-    return relabel[labels], edge_map & ~big[labels]
+    ys, xs = np.nonzero(edge_map)
+    lab = labels[ys, xs]
+    keep = big[lab]
+    out = np.zeros(edge_map.shape, np.int32)
+    out[ys[keep], xs[keep]] = relabel[lab[keep]]
+    removed = np.zeros(edge_map.shape, bool)
+    removed[ys[~keep], xs[~keep]] = True
+    return out, removed
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    """Mark an array this module just made (no other reference) read-only, without a copy."""
+    array.flags.writeable = False
+    return array
 
 
 def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -166,7 +188,7 @@ class _Forest:
 
 
 def _grow_forest(ys: np.ndarray, xs: np.ndarray, component: np.ndarray, shape) -> _Forest:
-    """Depth-first trees of all components at once (Figure 75), then their leaves removed (Figure 76b)."""
+    """Discovery trees of all components at once (Figure 75), then their leaves removed (Figure 76b)."""
     n = len(ys)
     w = shape[1] + 2
     index = np.full((shape[0] + 2) * w, -1, np.int32)
@@ -182,9 +204,14 @@ def _grow_forest(ys: np.ndarray, xs: np.ndarray, component: np.ndarray, shape) -
     indices = np.concatenate([neighbours[present], roots])
     indptr = np.concatenate([[0], np.cumsum(degree), [degree.sum() + len(roots)]])
     graph = csr_matrix((np.ones(len(indices), np.float64), indices, indptr), shape=(n + 1, n + 1))
-    preorder, predecessors = depth_first_order(graph, n, directed=True, return_predecessors=True)
+    _, predecessors = breadth_first_order(graph, n, directed=True, return_predecessors=True)
     parent = predecessors[:n].astype(np.int64)
     parent[parent == n] = -1
+    # pre-order of the discovery tree: depth-first over its parent -> child edges
+    child = np.nonzero(parent >= 0)[0]
+    tree = csr_matrix((np.ones(len(child) + len(roots)), (np.r_[parent[child], np.full(len(roots), n)],
+                                                           np.r_[child, roots])), shape=(n + 1, n + 1))
+    preorder = depth_first_order(tree, n, directed=True, return_predecessors=False)
     has_parent = parent >= 0
     children = np.bincount(parent[has_parent], minlength=n)
     pruned = children > 0
@@ -347,6 +374,33 @@ def direction_cut(labels_initial: np.ndarray, params: Parameters):
     return labels, cut_points, change, at_bifurcation, removed_small
 
 
+def features_from_edge_map(edge_map: np.ndarray, params: Parameters, gradient_magnitude: np.ndarray | None = None,
+                           threshold_high: float = 0.0, threshold_low: float = 0.0) -> FeatureExtraction:
+    """The steps of 3.2.2 after Canny on a given edge map: components, size filter, direction cut, size filter."""
+    edges = np.array(edge_map, dtype=bool)
+    if edges.ndim != 2:
+        raise InputError(f"feature extraction needs a 2D edge map, got shape {edges.shape}")
+    if gradient_magnitude is None:
+        gradient_magnitude = np.zeros(edges.shape, np.float32)
+    labels_initial, removed_initial = size_filtered_components(edges, params.min_cc_size)
+    labels, cut_points, cut_changes, cut_at_bifurcation, removed_cut = direction_cut(labels_initial, params)
+    return FeatureExtraction(
+        gradient_magnitude=_frozen(np.asarray(gradient_magnitude, np.float32)),
+        threshold_high=float(threshold_high),
+        threshold_low=float(threshold_low),
+        smoothing_sigma=float(params.canny_gaussian_sigma),
+        edge_map_initial=_frozen(edges),
+        removed_small_initial=_frozen(removed_initial),
+        labels_initial=_frozen(labels_initial),
+        cut_points=_frozen(cut_points.reshape(-1, 2)),
+        cut_changes=_frozen(np.asarray(cut_changes, np.float64)),
+        cut_at_bifurcation=_frozen(np.asarray(cut_at_bifurcation, bool)),
+        removed_small_cut=_frozen(removed_cut),
+        labels=_frozen(labels),
+        edge_map=_frozen(labels > 0),
+    )
+
+
 def extract_features(enhanced: np.ndarray, params: Parameters) -> FeatureExtraction:
     """Feature extraction of 3.2.2 on the enhanced intensity G (float, H x W)."""
     g = np.asarray(enhanced)
@@ -355,20 +409,4 @@ def extract_features(enhanced: np.ndarray, params: Parameters) -> FeatureExtract
     if not np.all(np.isfinite(g)):
         raise InputError("feature extraction: the enhanced intensity image contains NaN or infinite values")
     magnitude, high, low, edges = canny_edges(g, params)
-    labels_initial, removed_initial = size_filtered_components(edges, params.min_cc_size)
-    labels, cut_points, cut_changes, cut_at_bifurcation, removed_cut = direction_cut(labels_initial, params)
-    return FeatureExtraction(
-        gradient_magnitude=frozen_array(magnitude, np.float32),
-        threshold_high=float(high),
-        threshold_low=float(low),
-        smoothing_sigma=float(params.canny_gaussian_sigma),
-        edge_map_initial=frozen_array(edges, bool),
-        removed_small_initial=frozen_array(removed_initial, bool),
-        labels_initial=frozen_array(labels_initial, np.int32),
-        cut_points=frozen_array(cut_points, np.int32).reshape(-1, 2),
-        cut_changes=frozen_array(cut_changes, np.float64),
-        cut_at_bifurcation=frozen_array(cut_at_bifurcation, bool),
-        removed_small_cut=frozen_array(removed_cut, bool),
-        labels=frozen_array(labels, np.int32),
-        edge_map=frozen_array(labels > 0, bool),
-    )
+    return features_from_edge_map(edges, params, magnitude, high, low)

@@ -1,0 +1,253 @@
+"""2D energy line detection (3.2.3): rotated parabola fit, parallel borders, validation, and the rate on scenes."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline import detection_2d as d2
+from pipeline.curve_fit import fit_groups, fit_rotated_parabola
+from pipeline.detection_2d import detect_2d
+from pipeline.errors import Cancelled
+from pipeline.feature_extraction import extract_features, features_from_edge_map
+from pipeline.lines import BorderFit
+from pipeline.parameters import Parameters
+from pipeline.progress import CancelToken
+
+P = Parameters()
+SHAPE = (200, 360)
+
+
+def curve_edges(points, shape=SHAPE):
+    img = np.zeros(shape, np.uint8)
+    cv2.polylines(img, [np.round(np.asarray(points)).astype(np.int32)], False, 1, 1)
+    return img > 0
+
+
+def parallel_curves(gap, shape=SHAPE, slope=0.0):
+    """A gently curved border and its copy ``gap`` px below (along y), as edge maps."""
+    x = np.arange(30, 330, 0.5)
+    y = 70 + 0.0015 * (x - 180) ** 2 + slope * (x - 30)
+    top = np.stack([x, y], 1)
+    bottom = np.stack([x, 70 + 0.0015 * (x - 180) ** 2 + gap], 1)
+    return curve_edges(top, shape), curve_edges(bottom, shape)
+
+
+# --------------------------------------------------------------------------- curve fit
+@pytest.mark.parametrize("seed", range(8))
+def test_parabola_fit_recovers_a_rotated_shifted_parabola(seed):
+    rng = np.random.default_rng(seed)
+    step = P.parabola_angle_step
+    angle = rng.uniform(0, math.pi)
+    half = rng.uniform(100, 250)
+    a2 = rng.uniform(40, 80) * rng.choice([-1, 1]) / half ** 2  # 40-80 px of sag over the half length
+    vertex_u = rng.uniform(-0.5, 0.5) * half  # vertex inside the arc, anywhere along it
+    truth = BorderFit(angle, (rng.uniform(-50, 50), -2 * a2 * vertex_u, a2), 0.0, (-half, half))
+    u = rng.uniform(-half, half, 1000)
+    noise = 0.3
+    uv = np.stack([u, truth.v(u) + rng.normal(0, noise, len(u))], 1)
+    shift = rng.uniform(200, 800, 2)
+    xy = truth.from_rotated(uv) + shift
+    fit = fit_rotated_parabola(xy, step)
+    # v = a0 + a1 u + a2 u^2 at alpha is the same family as at alpha + pi: compare mod pi
+    assert abs((fit.angle - angle + math.pi / 2) % math.pi - math.pi / 2) <= step + 1e-9
+    # the fitted curve lies within 0.5 px of the true one over the fitted interval
+    back = truth.to_rotated(fit.points(1.0) - shift)
+    inside = np.abs(back[:, 0]) < half
+    assert inside.sum() > half
+    assert np.abs(back[inside, 1] - truth.v(back[inside, 0])).max() < 0.5
+    assert fit.mse == pytest.approx(noise ** 2, rel=0.3)
+
+
+def test_fit_keeps_the_rotation_with_the_smallest_least_squares_residual():
+    """Against a plain lstsq at every rotation (eq. 40-45), on a weakly curved arc whose best angle is not the true one."""
+    rng = np.random.default_rng(245)
+    pts = np.stack([np.linspace(0, 300, 500), 0.0004 * np.linspace(-150, 150, 500) ** 2], 1)
+    pts = pts @ np.array([[0.6, 0.8], [-0.8, 0.6]]) + rng.normal(0, 0.5, pts.shape)
+    residuals = []
+    for a in np.arange(180) * P.parabola_angle_step:
+        c, s = math.cos(a), math.sin(a)
+        u, v = pts[:, 0] * c + pts[:, 1] * s, -pts[:, 0] * s + pts[:, 1] * c
+        residuals.append(np.linalg.lstsq(np.stack([np.ones_like(u), u, u * u], 1), v, rcond=None)[1][0])
+    fit = fit_rotated_parabola(pts, P.parabola_angle_step)
+    assert fit.angle == pytest.approx(np.argmin(residuals) * P.parabola_angle_step)
+    assert fit.mse == pytest.approx(min(residuals) / len(pts), rel=1e-6)
+
+
+def test_fit_of_many_sets_at_once_matches_one_by_one():
+    rng = np.random.default_rng(3)
+    sets = [rng.normal(size=(40, 2)) * [30, 3] + rng.uniform(0, 500, 2) for _ in range(5)]
+    xy = np.concatenate(sets)
+    group = np.repeat(np.arange(5), 40)
+    many = fit_groups(xy, group, 5, P.parabola_angle_step)
+    for g, pts in enumerate(sets):
+        one = fit_rotated_parabola(pts, P.parabola_angle_step)
+        assert many.angle[g] == pytest.approx(one.angle)
+        assert many.mse[g] == pytest.approx(one.mse, rel=1e-6)
+
+
+def test_a_long_straight_staircase_is_fitted_along_itself():
+    t = np.arange(0, 1500)
+    for angle in (0.3, 1.0, 2.4):
+        xy = np.stack([np.round(t * math.cos(angle)), np.round(t * math.sin(angle))], 1)
+        fit = fit_rotated_parabola(xy, P.parabola_angle_step)
+        assert abs((fit.angle - angle + math.pi / 2) % math.pi - math.pi / 2) < math.radians(2)
+        assert fit.mse < 0.2
+
+
+# --------------------------------------------------------------------------- parallel borders
+def test_parallel_border_search_finds_two_curves_6px_apart():
+    top, bottom = parallel_curves(6)
+    det = detect_2d(features_from_edge_map(top | bottom, P), P)
+    assert len(det.candidates) == 1
+    line = det.candidates[0]
+    assert np.median(line.thickness_px) == pytest.approx(6, abs=0.6)
+    assert len(line.pairs) >= 0.9 * min(len(line.border1), len(line.border2))
+    # the centre curve runs midway
+    c = line.centre
+    expected = 70 + 0.0015 * (c[:, 0] - 180) ** 2 + 3
+    assert np.abs(c[:, 1] - expected).max() <= 1.5
+    # the other border is not reported again as its own candidate
+    assert any(r.test == d2.TEST_DUPLICATE for r in det.rejections)
+    assert det.candidate_components and det.border_fit(det.candidate_components[0]).mse <= 1
+
+
+def test_parallel_border_search_on_an_image_of_a_dark_band():
+    img = np.full(SHAPE, 210, np.float32)
+    x = np.arange(20, 340)
+    pts = np.stack([x, 90 + 0.001 * (x - 180) ** 2], 1)
+    cv2.polylines(img, [np.round(pts).astype(np.int32)], False, 50, 5)
+    img += np.random.default_rng(0).normal(0, 1.5, img.shape).astype(np.float32)
+    det = detect_2d(extract_features(img, P), P)
+    assert len(det.candidates) == 1
+    assert 4 <= np.median(det.candidates[0].thickness_px) <= 8
+
+
+def test_curves_with_edges_between_them_are_rejected():
+    top, bottom = parallel_curves(6)
+    specks = np.zeros(SHAPE, bool)
+    xs = np.arange(40, 320, 6)
+    ys = np.round(70 + 0.0015 * (xs - 180) ** 2 + 3).astype(int)
+    specks[ys, xs] = True  # too small for E_filtered, but edges of Canny's map
+    features = features_from_edge_map(top | bottom | specks, P)
+    assert not np.asarray(features.edge_map)[ys, xs].any()
+    det = detect_2d(features, P)
+    assert det.candidates == ()
+    centre = [r for r in det.rejections if r.test == d2.TEST_CENTRE_EDGES]
+    assert centre and all(r.measured > P.max_centre_edge_fraction for r in centre)
+    # without the specks the same pair is a candidate
+    assert len(detect_2d(features_from_edge_map(top | bottom, P), P).candidates) == 1
+
+
+def test_a_dashed_edge_between_the_curves_breaks_the_pair():
+    top, bottom = parallel_curves(8)
+    dashes = np.zeros(SHAPE, bool)
+    for x0 in range(40, 320, 60):
+        x = np.arange(x0, x0 + 28, 0.5)
+        dashes |= curve_edges(np.stack([x, 70 + 0.0015 * (x - 180) ** 2 + 4], 1))
+    det = detect_2d(features_from_edge_map(top | bottom | dashes, P), P)
+    assert not any(np.median(c.thickness_px) > 6 for c in det.candidates)
+
+
+def test_borders_whose_slopes_differ_fail_eq_48():
+    x = np.arange(30, 92, 0.5)
+    b1 = curve_edges(np.stack([x, np.full_like(x, 100.0)], 1))
+    b2 = curve_edges(np.stack([x, 102 + 0.28 * (x - 30)], 1))
+    det = detect_2d(features_from_edge_map(b1 | b2, P), P)
+    assert det.candidates == ()
+    diff = [r for r in det.rejections if r.test == d2.TEST_DIFF]
+    assert diff and diff[0].measured == pytest.approx(0.28, abs=0.04)
+    lenient = P.replace(max_diff_curvature=0.35)
+    assert len(detect_2d(features_from_edge_map(b1 | b2, lenient), lenient).candidates) == 1
+
+
+def test_border_validation_rejects_rough_and_steep_components():
+    rough = np.zeros(SHAPE, bool)
+    x = np.arange(20, 200)
+    rough[np.round(60 + 4 * np.sign(np.sin(x / 3.0))).astype(int), x] = True
+    rough = cv2.dilate(rough.astype(np.uint8), np.ones((1, 2), np.uint8)) > 0
+    t = np.linspace(-1, 1, 200)
+    steep = curve_edges(np.stack([250 + 60 * t, 120 + 70 * t ** 2], 1))
+    labels = np.zeros(SHAPE, np.int32)
+    labels[rough] = 1
+    labels[steep] = 2
+    features = features_from_edge_map(rough | steep, P)
+    # feed the components as they are (no direction cut) to test the border validation alone
+    features = type(features)(**{**features.__dict__, "labels": labels, "edge_map": labels > 0})
+    det = detect_2d(features, P)
+    tests = {r.subject_id: r for r in det.rejections}
+    assert tests[1].test == d2.TEST_B1_MSE and tests[1].measured > P.max_fit_mse
+    assert tests[2].test == d2.TEST_B1_SLOPE and tests[2].measured >= P.max_border_slope
+
+
+def test_every_component_is_a_candidate_or_a_rejection_with_a_reason():
+    img = np.full((240, 320), 200, np.float32)
+    rng = np.random.default_rng(2)
+    for _ in range(25):
+        p = rng.uniform(0, 320, (2, 2)).astype(np.int32)
+        cv2.line(img, tuple(map(int, p[0])), tuple(map(int, p[1])), float(rng.uniform(0, 255)), int(rng.integers(1, 7)))
+    features = extract_features(img, P)
+    det = detect_2d(features, P)
+    seen = [r.subject_id for r in det.rejections] + list(det.candidate_components)
+    assert sorted(seen) == list(range(1, features.n_components + 1))
+    for r in det.rejections:
+        assert r.stage == "2D detection" and r.subject == "component" and len(r.pixels) > 0
+        assert np.isfinite(r.measured) and r.describe()
+
+
+def test_progress_and_cancel():
+    top, bottom = parallel_curves(6)
+    features = features_from_edge_map(top | bottom, P)
+    seen = []
+    detect_2d(features, P, progress=lambda f, m: seen.append(f))
+    assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen)
+    token = CancelToken()
+    token.cancel()
+    with pytest.raises(Cancelled):
+        detect_2d(features, P, cancel=token)
+
+
+def test_empty_edge_map():
+    det = detect_2d(features_from_edge_map(np.zeros(SHAPE, bool), P), P)
+    assert det.candidates == () and det.rejections == ()
+
+
+# --------------------------------------------------------------------------- generated scenes
+def true_positive_rate(candidates, instances, tolerance_px=5, min_on_truth=0.9):
+    """Chapter 4: a detection is correct when >= 90 % of its pixels lie on the truth dilated 5 px;
+    several detections on one true line count once. Returns (lines found, lines, false positives)."""
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * tolerance_px + 1, 2 * tolerance_px + 1))
+    ids = [int(i) for i in np.unique(instances) if i]
+    bands = {i: cv2.dilate((instances == i).astype(np.uint8), disc) > 0 for i in ids}
+    union = np.zeros(instances.shape, bool)
+    for band in bands.values():
+        union |= band
+    found, false_positives = set(), 0
+    for line in candidates:
+        mask = line.mask(instances.shape)
+        if union[mask].mean() < min_on_truth:
+            false_positives += 1
+            continue
+        found.add(max(ids, key=lambda i: np.count_nonzero(bands[i] & mask)))
+    return len(found), len(ids), false_positives
+
+
+@pytest.mark.slow
+def test_2d_true_positive_rate_on_generated_scenes():
+    from pipeline.preprocessing import preprocess_image
+    from pipeline.synthetic import SceneConfig, generate_pair
+
+    config = SceneConfig(image_size=(960, 540))
+    found = total = 0
+    for seed in range(10):
+        pair = generate_pair(100 + seed, config)
+        pre = preprocess_image(np.asarray(pair.left_rgb), P)
+        det = detect_2d(extract_features(pre.enhanced, P), P)
+        f, t, _ = true_positive_rate(det.candidates, np.asarray(pair.instance_mask_left))
+        found += f
+        total += t
+    assert total >= 10
+    assert found / total >= 0.95, f"2D TPR {found}/{total}"
