@@ -13,7 +13,9 @@ Attribution (:class:`LineFate`, :class:`FalsePositiveTrace`): for each true
 line the stage that lost it and why (no edge pixels, components below
 MinCCSize, cut apart, which 2D test, which 3D test...), read from the
 feature extraction labels and the stages' Rejection records; for each 2D
-false positive the stages it survived and the test that removed it.
+false positive the stages it survived and the test that removed it; and
+(:class:`MadeFalse`) the later-stage false positives a stage made out of
+segments that were correct before it.
 """
 
 from __future__ import annotations
@@ -110,6 +112,17 @@ class FalsePositiveTrace:
 
 
 @dataclass(frozen=True)
+class MadeFalse:
+    """A false positive of a later stage built from segments that were correct before it
+    (merged with false segments, or grown off the truth)."""
+
+    stage: str
+    line_id: int
+    source_ids: tuple[int, ...]
+    on_truth: float
+
+
+@dataclass(frozen=True)
 class PairEvaluation:
     pair_id: str
     scores: tuple[StageScore, ...]
@@ -117,6 +130,7 @@ class PairEvaluation:
     pixels: tuple[PixelScore, ...]
     line_fates: tuple[LineFate, ...]
     false_positives: tuple[FalsePositiveTrace, ...]
+    made_false: tuple[MadeFalse, ...] = ()
 
     @property
     def stages(self) -> tuple[str, ...]:
@@ -159,7 +173,12 @@ def evaluate_pair(run: PairRun, truth: Truth | np.ndarray | Mapping[int, np.ndar
     fates = tuple(_line_fate(k, masks[k], run, scores, tolerance_px, min_on_truth) for k in sorted(masks)
                   if masks[k].any())
     traces = tuple(_false_positive_trace(m, run) for m in first.matches if not m.correct)
-    return PairEvaluation(run.pair_id, scores, tuple(counts), pixels, fates, traces)
+    made_false = []
+    for before, after in zip(scores, scores[1:]):
+        correct_sources = {s for m in before.matches if m.correct for s in m.source_ids}
+        made_false += [MadeFalse(after.stage, m.id, m.source_ids, m.on_truth) for m in after.matches
+                       if not m.correct and correct_sources & set(m.source_ids)]
+    return PairEvaluation(run.pair_id, scores, tuple(counts), pixels, fates, traces, tuple(made_false))
 
 
 def _present_sources(record: StageRecord) -> set[int]:

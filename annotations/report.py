@@ -11,6 +11,7 @@ Files (all written atomically)::
     per_image.csv               every stage of every image, with FN and pixel precision / recall / F
     attribution.csv             each true line: detected in which stages, lost at which, why
     false_positives.csv         each 2D false positive: stages survived, removed at, by which test
+    made_false.csv              later-stage false positives made from segments that were correct before
     confusion.png               TABLE 4 confusion matrix of every stage side by side
     confusion_<stage>.png       one stage's confusion matrix
     thumbnails/<pair>_<stage>.png   the left image with TP lines green, FP red, missed (FN) truth blue
@@ -77,7 +78,9 @@ def evaluation_json(evaluation: Evaluation) -> dict:
                        "tests": list(f.tests)} for f in e.line_fates],
             "false_positives": [{"candidate": t.candidate_id, "on_truth": t.on_truth, "survived": list(t.survived),
                                  "removed_at": t.removed_at, "removed_by": list(t.removed_by)}
-                                for t in e.false_positives]})
+                                for t in e.false_positives],
+            "made_false": [{"stage": m.stage, "line": m.line_id, "source_ids": list(m.source_ids),
+                            "on_truth": m.on_truth} for m in e.made_false]})
     return {"format": EVALUATION_FORMAT, "version": EVALUATION_VERSION, "title": evaluation.title,
             "settings": evaluation.settings, "stages": [_summary_json(s) for s in evaluation.summaries],
             "table6": [{"stage": c.stage, "FPPI_2D": _num(c.fppi_first), "FPPI": _num(c.fppi),
@@ -221,6 +224,10 @@ def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSo
     fps += [[e.pair_id, t.candidate_id, f"{t.on_truth:.3f}", "; ".join(t.survived), t.removed_at or "",
              "; ".join(t.removed_by)] for e in evaluation.evaluations for t in e.false_positives]
     put("false_positives.csv", lambda t: atomic_write_text(t, _csv(fps)))
+    made = [["Image pair", "stage", "line", "source candidates", "on truth"]]
+    made += [[e.pair_id, m.stage, m.line_id, " ".join(map(str, m.source_ids)), f"{m.on_truth:.3f}"]
+             for e in evaluation.evaluations for m in e.made_false]
+    put("made_false.csv", lambda t: atomic_write_text(t, _csv(made)))
     matrices = [confusion_image(s) for s in evaluation.summaries]
     for s, m in zip(evaluation.summaries, matrices):
         put(f"confusion_{stage_slug(s.stage)}.png", lambda t, m=m: atomic_write_image(t, m))
@@ -302,6 +309,13 @@ def _html(evaluation: Evaluation, thumbs: dict[str, list[str]]) -> str:
     fp_rows += [[*k, v] for k, v in sorted(survived.items(), key=lambda kv: -kv[1])]
     parts += ["<h2>2D false positives: how far they got</h2>", _table(fp_rows),
               "<p>Every one is listed in false_positives.csv.</p>"]
+    made = [["Image pair", "stage", "line", "source candidates", "on truth"]]
+    made += [[e.pair_id, m.stage, m.line_id, " ".join(map(str, m.source_ids)), m.on_truth]
+             for e in evaluation.evaluations for m in e.made_false]
+    if len(made) > 1:
+        parts += ["<h2>False positives a later stage made from correct segments</h2>",
+                  "<p>Merged with false segments or grown off the truth until fewer than "
+                  f"{st['min_on_truth']:.0%} of their pixels lay on it.</p>", _table(made)]
     if evaluation.skipped:
         parts.append("<p>Skipped: " + esc(", ".join(f"{p} ({w})" for p, w in evaluation.skipped)) + "</p>")
     if thumbs:
@@ -315,7 +329,7 @@ def _html(evaluation: Evaluation, thumbs: dict[str, list[str]]) -> str:
                                    f"<figcaption>{esc(stage)}</figcaption></figure>"
                                    for n, stage in zip(thumbs.get(e.pair_id, []), e.stages)) + "</div>")
     parts += ["<p>Files: summary.json, per_image.csv, table3_*.csv, table5_*.csv, attribution.csv, "
-              "false_positives.csv.</p></body></html>"]
+              "false_positives.csv, made_false.csv.</p></body></html>"]
     return "\n".join(parts)
 
 

@@ -102,6 +102,7 @@ def test_tn_fpr_and_accuracy_after_removal():
     fates = {f.line_id: f for f in ev.line_fates}
     assert fates[1].lost_at == "merging" and fates[1].detected_in == ("2D detection", "3D filtering")
     assert "merging changed its segments" in fates[1].reason
+    assert [(m.stage, m.line_id, m.source_ids) for m in ev.made_false] == [("merging", 10, (1, 2))]
     traces = {t.candidate_id: t for t in ev.false_positives}
     assert traces[3].survived == ("2D detection",) and traces[3].removed_at == "3D filtering"
     assert traces[3].removed_by == ("depth agreement",)

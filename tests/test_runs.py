@@ -99,6 +99,8 @@ def test_run_project_scores_and_reports(tmp_path):
     assert thumb[45, 20, 0] > 100 and thumb[45, 20, 1] < 60  # FP red
     assert thumb[30, 100, 2] > 100 and thumb[30, 100, 0] < 60  # missed line 2 blue
     assert (folder / "confusion.png").is_file() and (folder / "attribution.csv").is_file()
+    assert list(csv.reader((folder / "made_false.csv").open())) == [["Image pair", "stage", "line", "source candidates",
+                                                                     "on truth"]]
 
 
 def _read_rgb(path):
