@@ -1,13 +1,49 @@
-"""`catenary synth` (placeholder until its issue lands)."""
+"""`catenary synth`: write a project of synthetic stereo pairs with exact truth (and footage, boards)."""
 
-from pipeline.errors import CatenaryError
+from __future__ import annotations
 
-HELP = "(not built yet)"
+import re
+import sys
+
+from pipeline.errors import ParameterError
+
+HELP = "write a project of synthetic stereo pairs with exact ground truth (optionally footage and boards)"
 
 
-def add_arguments(parser):
-    pass
+def _size(text: str) -> tuple[int, int]:
+    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not match:
+        raise ParameterError(f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 1920x1080")
+    return int(match.group(1)), int(match.group(2))
 
 
-def run(args):
-    raise CatenaryError("'catenary synth' is not built yet")
+def add_arguments(parser) -> None:
+    parser.add_argument("--pairs", type=int, default=12, help="number of pairs (pair k uses seed S+k; default 12)")
+    parser.add_argument("--seed", type=int, default=0, help="first seed S (default 0)")
+    parser.add_argument("--out", required=True, help="empty or new folder to write the project into")
+    parser.add_argument("--footage", action="store_true",
+                        help="add unsynchronised raw footage (footage/left.avi, right.avi, sync_truth.json)")
+    parser.add_argument("--boards", action="store_true",
+                        help="add chessboard pairs through the raw rig (boards/left01.png ..., boards.json)")
+    parser.add_argument("--size", default="1920x1080",
+                        help="pair image size WIDTHxHEIGHT; the focal length scales with the width (default 1920x1080)")
+    parser.add_argument("--view", default="any", choices=("any", "below", "oblique", "horizontal", "sloped"),
+                        help="viewing angle of the scenes (default any: a mix)")
+    parser.add_argument("--name", default="synthetic", help="project name (default synthetic)")
+
+
+def run(args) -> int:
+    from annotations.sample import write_synthetic_project
+    from pipeline.progress import TerminalProgress
+    from pipeline.synthetic import SceneConfig
+
+    if args.pairs < 1:
+        raise ParameterError(f"--pairs {args.pairs}: must be at least 1")
+    if args.seed < 0:
+        raise ParameterError(f"--seed {args.seed}: must be a non-negative whole number")
+    config = SceneConfig(image_size=_size(args.size), view=args.view)
+    seeds = range(args.seed, args.seed + args.pairs)
+    folder = write_synthetic_project(args.out, seeds, config, footage=args.footage, boards=args.boards,
+                                     progress=TerminalProgress("synth"), name=args.name)
+    print(f"wrote {args.pairs} synthetic pair(s) to {folder}", file=sys.stderr)
+    return 0

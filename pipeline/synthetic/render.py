@@ -543,16 +543,20 @@ def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
     dn = dx * n[0] + dy * n[1] + dz * n[2]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.float32(-(rel0 @ n)) / dn
-    ok = np.isfinite(t) & (t > 0)
+    depth = frame.depth.reshape(-1)
+    # nearer than what is drawn already (rejects most pixels of a panel behind others at once)
+    with np.errstate(invalid="ignore"):
+        keep = np.flatnonzero((t > 0) & (t * zf[pix] < depth[pix]))
+    if not len(keep):
+        return
+    pix, dx, dy, dz, dn, t = pix[keep], dx[keep], dy[keep], dz[keep], dn[keep], t[keep]
     u = np.float32(rel0 @ U) + t * (dx * U[0] + dy * U[1] + dz * U[2])
     v = np.float32(rel0 @ V) + t * (dx * V[0] + dy * V[1] + dz * V[2])
-    ok &= (u >= 0) & (u <= rect.width) & (v >= 0) & (v <= rect.height)
+    ok = (u >= 0) & (u <= rect.width) & (v >= 0) & (v <= rect.height)
     if rect.mask is not None:
         cand = np.flatnonzero(ok)
         ok[cand] = rect.mask(u[cand].astype(np.float64), v[cand].astype(np.float64))
     zc = t * zf[pix]
-    depth = frame.depth.reshape(-1)
-    ok &= zc < depth[pix]
     if not ok.any():
         return
     sel = np.flatnonzero(ok)

@@ -84,6 +84,8 @@ class Scene:
         """
         key = (cam.K.tobytes(), cam.R.tobytes(), tuple(cam.size))
         if key not in self._sky:
+            if len(self._sky) >= 4:
+                self._sky.clear()  # footage: a new orientation every frame
             w, h = cam.size
             sw, sh = max(w // 4, 2), max(h // 4, 2)
             ys, xs = np.mgrid[0:sh, 0:sw]
@@ -149,6 +151,7 @@ class ShadowMap:
                 poly = np.clip(geo, -lim, lim).astype(np.int32)
                 cv2.fillConvexPoly(self.map, poly, float(depth))
                 cv2.fillConvexPoly(self.ids, poly, int(oid))
+        self.ids_f = self.ids.astype(np.float32)  # object ids are small: exact in float32
 
     def _uv(self, p: np.ndarray) -> np.ndarray:
         p = np.asarray(p, np.float64).reshape(-1, 3)
@@ -159,26 +162,33 @@ class ShadowMap:
 
     def lit(self, points: np.ndarray, object_id: np.ndarray | None = None) -> np.ndarray:
         """Fraction of the sun each point sees (1 = fully lit)."""
-        if not len(points):
+        n = len(points)
+        if not n:
             return np.zeros(0, np.float32)
-        t = (self._uv(points) - self.lo) / self.texel
-        d = -points @ self.sun
-        bias = 3.0 * self.texel + 15.0
-        size = self.map.shape[0]
-        total = np.zeros(len(points), np.float32)
+        t = ((self._uv(points) - self.lo) / self.texel).astype(np.float32)
+        d = (-points @ self.sun).astype(np.float32)
+        bias = np.float32(3.0 * self.texel + 15.0)
+        width = 4096
+        rows = -(-n // width)
+        pad = rows * width - n
+
+        def grid(v):
+            return np.concatenate([v, np.zeros(pad, np.float32)]).reshape(rows, width)
+
+        x, y = grid(t[:, 0]), grid(t[:, 1])
+        same_id = None if object_id is None else np.asarray(object_id, np.float32)
+        total = np.zeros(n, np.float32)
         for dx, dy in ((0, 0), (0.9, 0.4), (-0.4, 0.9), (-0.9, -0.4), (0.4, -0.9)):
-            x = np.rint(t[:, 0] + dx).astype(np.int64)
-            y = np.rint(t[:, 1] + dy).astype(np.int64)
-            inside = (x >= 0) & (x < size) & (y >= 0) & (y < size)
-            occ = np.full(len(points), np.inf, np.float32)
-            occ[inside] = self.map[y[inside], x[inside]]
-            limit = np.full(len(points), bias)
-            if object_id is not None:
-                same = np.zeros(len(points), bool)
-                same[inside] = self.ids[y[inside], x[inside]] == object_id[inside]
-                limit[same] = self.SELF_BIAS_MM
-            total += (occ >= d - limit).astype(np.float32)
-        return total / 5.0
+            mx, my = x + np.float32(dx), y + np.float32(dy)
+            occ = cv2.remap(self.map, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                            borderValue=float("inf")).reshape(-1)[:n]
+            limit = np.full(n, bias, np.float32)
+            if same_id is not None:
+                ids = cv2.remap(self.ids_f, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                                borderValue=-1.0).reshape(-1)[:n]
+                limit[ids == same_id] = np.float32(self.SELF_BIAS_MM)
+            total += occ >= d - limit
+        return total / np.float32(5.0)
 
 
 # -- geometry helpers ---------------------------------------------------------------------------
@@ -541,8 +551,14 @@ class _Builder:
                 alb = pick_rgb[None, :] * np.clip(1 + 0.2 * grain, 0.4, 1.5)[:, None]
                 return shade(hits, alb, self.light, self.sun_lit(hits.point, object_id))
 
-            for x in np.arange(40, length - pw, gap):
-                self.rects.append(Rect(start + along * x + normal * 40, along, up, pw, height, oid, picket))
+            def pickets(u, v):
+                # the boards with pointed tops, the gaps between them cut out of one plane
+                f = np.mod(u, gap)
+                tip = height - 0.5 * pw * np.abs(2 * f / pw - 1)
+                return (f < pw) & (v <= tip)
+
+            self.rects.append(Rect(start + along * 40 + normal * 40, along, up, length - 80, height, oid, picket,
+                                   mask=pickets))
 
     def pole(self, base: np.ndarray, top_z: float, kind: str, arm_dir: np.ndarray | None = None) -> None:
         up = np.array([0, 0, 1.0])

@@ -1,0 +1,282 @@
+"""Unsynchronised stereo footage through the raw rig, with a chronometer filmed in both views (3.1).
+
+The rig moves slowly along the lines. The left stream is the reference
+clock: left frame ``i`` is exposed at ``i / fps``. The right camera starts
+``offset`` frames early and its clock runs ``clock_ratio`` times faster, so
+its frame slots satisfy ``c_R = offset + clock_ratio * c_L`` on
+drop-corrected clocks (the sync model of ``annotations/sync.py``); some
+slots are dropped, as the method's camera did. A chronometer held in front
+of the rig shows each frame's exposure time in milliseconds, as the
+authors filmed one to check their sync. The truth lists, for every right
+frame, the left frame exposed nearest in time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import InputError, ParameterError
+from ..fileio import atomic_write_json
+from ..progress import report
+from .config import SceneConfig
+from .render import Hits, Rect
+from .rig import DistortedView, RawRig
+from .scene import build_scene
+from .sensor import CameraResponse, photograph
+from .textures import shade
+
+SYNC_TRUTH_FORMAT = "catenary.sync-truth"
+CODECS = {"MJPG": ".avi", "FFV1": ".avi"}
+
+
+@dataclass(frozen=True)
+class FootageConfig:
+    """What the two streams show and how they go out of step."""
+
+    image_size: tuple[int, int] = (960, 540)
+    duration_s: float = 10.0
+    fps: float = 25.0
+    offset_frames: int = 7  # right slots before the left stream's first frame
+    clock_ratio: float = 1.0008  # right slots per left frame
+    drops: int = 3
+    drop_length: tuple[int, int] = (1, 2)
+    speed_mm_s: float = 350.0  # the rig's motion along the lines
+    codec: str = "MJPG"  # MJPG (small, lossy) or FFV1 (lossless); both .avi, read back frame-exactly
+    trees: tuple[int, int] = (0, 2)
+
+    def __post_init__(self) -> None:
+        w, h = self.image_size
+        if not (64 <= w <= 4096 and 64 <= h <= 4096):
+            raise ParameterError(f"image_size = {self.image_size!r}: width and height must lie within [64, 4096]")
+        if not (0.2 <= self.duration_s <= 600):
+            raise ParameterError(f"duration_s = {self.duration_s!r}: must lie within [0.2, 600] s")
+        if not (1 <= self.fps <= 240):
+            raise ParameterError(f"fps = {self.fps!r}: must lie within [1, 240]")
+        if not (isinstance(self.offset_frames, int) and 0 <= self.offset_frames < self.frame_count // 2):
+            raise ParameterError(f"offset_frames = {self.offset_frames!r}: must be a whole number within "
+                                 f"[0, {self.frame_count // 2 - 1}]")
+        if not (0.9 <= self.clock_ratio <= 1.1):
+            raise ParameterError(f"clock_ratio = {self.clock_ratio!r}: must lie within [0.9, 1.1]")
+        lo, hi = self.drop_length
+        if not (isinstance(self.drops, int) and self.drops >= 0 and 1 <= lo <= hi <= 10):
+            raise ParameterError(f"drops = {self.drops!r}, drop_length = {self.drop_length!r}: "
+                                 "need drops >= 0 and 1 <= min <= max <= 10")
+        if self.drops * (hi + 8) > self.frame_count:
+            raise ParameterError(f"drops = {self.drops!r}: too many for {self.frame_count} frames")
+        if self.codec not in CODECS:
+            raise ParameterError(f"codec = {self.codec!r}: must be one of {', '.join(CODECS)}")
+
+    @property
+    def frame_count(self) -> int:
+        return int(round(self.duration_s * self.fps))
+
+
+@dataclass(frozen=True)
+class SyncTruth:
+    """Slot of every right frame, the left frame it matches (None before/after the left stream) and the times."""
+
+    right_slots: tuple[int, ...]
+    right_to_left: tuple[int | None, ...]
+    left_times: tuple[float, ...]  # s, what the chronometer shows
+    right_times: tuple[float, ...]
+    dropped_slots: tuple[int, ...]
+
+    def to_dict(self, config: FootageConfig, chronometer_start: float) -> dict:
+        drops = []
+        for s in self.dropped_slots:
+            if drops and drops[-1]["first_slot"] + drops[-1]["length"] == s:
+                drops[-1]["length"] += 1
+            else:
+                after = int(np.searchsorted(self.right_slots, s)) - 1
+                drops.append({"after_right_frame": after, "first_slot": int(s), "length": 1})
+        return {
+            "format": SYNC_TRUTH_FORMAT, "version": 1, "fps": config.fps,
+            "model": "c_R = offset + clock_ratio * c_L on drop-corrected clocks; left frame i exposed at "
+                     "i / fps, right slot s at (s - offset) / (clock_ratio * fps)",
+            "offset_frames": config.offset_frames, "clock_ratio": config.clock_ratio,
+            "left_frames": len(self.left_times), "right_frames": len(self.right_slots),
+            "chronometer_start_s": chronometer_start,
+            "drops": drops,
+            "left": [{"frame": i, "time_s": t} for i, t in enumerate(self.left_times)],
+            "right": [{"frame": j, "slot": int(s), "time_s": t, "left_frame": m}
+                      for j, (s, t, m) in enumerate(zip(self.right_slots, self.right_times, self.right_to_left))],
+        }
+
+
+def sync_schedule(config: FootageConfig, rng: np.random.Generator, chronometer_start: float) -> SyncTruth:
+    """Which right slots are written, what each frame's exposure time is and which left frame it matches."""
+    n = config.frame_count
+    slots = np.arange(n)
+    dropped: list[int] = []
+    if config.drops:
+        # drops well apart, away from the ends
+        cuts = np.sort(rng.choice(np.arange(1, config.drops * 4 + 1), config.drops, replace=False))
+        starts = (10 + cuts * (n - 20) // (config.drops * 4 + 1)).astype(int)
+        for s in starts:
+            length = int(rng.integers(config.drop_length[0], config.drop_length[1] + 1))
+            dropped.extend(range(int(s), int(s) + length))
+    kept = np.setdiff1d(slots, dropped)
+    left_times = chronometer_start + np.arange(n) / config.fps
+    right_exposure = (kept - config.offset_frames) / config.clock_ratio  # in left frame periods
+    right_times = chronometer_start + right_exposure / config.fps
+    match = np.rint(right_exposure).astype(int)
+    right_to_left = tuple(int(m) if 0 <= m < n else None for m in match)
+    ms = lambda v: tuple(round(float(x), 6) for x in v)  # noqa: E731
+    return SyncTruth(tuple(int(s) for s in kept), right_to_left, ms(left_times), ms(right_times),
+                     tuple(int(s) for s in dropped))
+
+
+def _chronometer_texture(seconds: float, size=(480, 150)) -> np.ndarray:
+    """An LED stopwatch face showing ``seconds`` to the millisecond (linear RGB float32)."""
+    w, h = size
+    img = np.full((h, w, 3), 12, np.uint8)
+    cv2.rectangle(img, (4, 4), (w - 5, h - 5), (70, 70, 75), 3)
+    ms = int(round(seconds * 1000.0))
+    text = f"{ms // 60000:02d}:{(ms // 1000) % 60:02d}.{ms % 1000:03d}"
+    scale = 2.1 * w / 480
+    (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_DUPLEX, scale, 4)
+    cv2.putText(img, text, ((w - tw) // 2, (h + th) // 2), cv2.FONT_HERSHEY_DUPLEX, scale, (255, 60, 40), 4, cv2.LINE_AA)
+    return ((img.astype(np.float32) / 255.0) ** 2.2).astype(np.float32)
+
+
+class _Chronometer:
+    """A rectangle attached to the rig, 0.45 m ahead, in the lower middle of both views."""
+
+    def __init__(self, light, width_mm: float = 120.0):
+        self.light = light
+        self.texture = _chronometer_texture(0.0)
+        self.width = width_mm
+        self.height = width_mm * self.texture.shape[0] / self.texture.shape[1]
+
+    def shader(self, hits: Hits, colour, object_id) -> np.ndarray:
+        th, tw = self.texture.shape[:2]
+        x = (hits.texcoord[:, 0] / self.width * tw).astype(np.float32).reshape(-1, 1)
+        # v runs up the rectangle, the bitmap's rows run down
+        y = ((1.0 - hits.texcoord[:, 1] / self.height) * th).astype(np.float32).reshape(-1, 1)
+        emitted = cv2.remap(self.texture, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)
+        lit = shade(hits, np.full((len(x), 3), 0.05), self.light)
+        return (emitted * 1.4 + lit).astype(np.float32)
+
+    def rect(self, R_rig: np.ndarray, C_rig: np.ndarray, baseline: float) -> Rect:
+        """Its pose for a rig pose (left camera rotation world->camera and centre)."""
+        centre_rig = np.array([baseline / 2.0, 95.0, 450.0])  # between the cameras, below the axes
+        origin_rig = centre_rig - np.array([self.width / 2, -self.height / 2, 0.0])
+        to_world = R_rig.T
+        return Rect(C_rig + to_world @ origin_rig, to_world @ np.array([1.0, 0, 0]), to_world @ np.array([0, -1.0, 0]),
+                    self.width, self.height, 99, self.shader)
+
+
+def _rig_pose(t: float, direction: np.ndarray, speed: float, phase: np.ndarray):
+    """Left camera rotation (world->camera) and centre at time t: steady motion plus a slow sway."""
+    C = direction * speed * t + 12.0 * np.array([math.sin(0.9 * t + phase[0]), math.sin(1.3 * t + phase[1]), 0.0])
+    angles = np.radians([0.4 * math.sin(0.7 * t + phase[2]), 0.5 * math.sin(0.5 * t + phase[3]),
+                         0.3 * math.sin(0.8 * t + phase[4])])
+    return cv2.Rodrigues(angles)[0], C
+
+
+def _writer(path: Path, codec: str, fps: float, size: tuple[int, int]) -> cv2.VideoWriter:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), float(fps), tuple(size))
+    if not writer.isOpened():
+        raise InputError(f"{path}: cannot write {codec} video here (folder not writable or codec missing)")
+    return writer
+
+
+def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = FootageConfig(), seed: int = 0,
+                  progress=None, cancel=None) -> dict:
+    """Render and write ``left.avi``, ``right.avi`` and ``sync_truth.json`` into ``folder``.
+
+    Videos are written to temporary names and renamed when complete, so a
+    cancelled or failed run leaves no half file under the final name.
+    Returns the truth document.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rig = rig.scaled(config.image_size)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xF007]))
+    fx = rig.K1[0, 0]
+    scene_config = SceneConfig(image_size=config.image_size, focal_px=fx, cx=rig.K1[0, 2], cy=rig.K1[1, 2],
+                               baseline_mm=rig.baseline, line_count=(2, 4), trees=config.trees,
+                               view=str(rng.choice(["oblique", "horizontal", "below"])),
+                               jpeg_quality=0, exposure_difference=0.0, white_balance_difference=0.0)
+    scene = build_scene(rng, scene_config)
+    direction = np.array(scene.description["lines"][0]["direction"]) if scene.description["lines"] else np.array([1.0, 0, 0])
+    phase = rng.uniform(0, 2 * math.pi, 5)
+    chronometer = _Chronometer(scene.light)
+    start = float(rng.uniform(5.0, 3000.0))
+    truth = sync_schedule(config, rng, start)
+    # an ideal canvas of about the raw image's pixel count: the barrel lens squeezes its margins anyway
+    views = {v: DistortedView(rig, v, scale=0.85) for v in ("left", "right")}
+    exposure = None
+    responses = {}
+    ext = CODECS[config.codec]
+    tmp = {v: folder / f".{v}.partial{ext}" for v in views}
+    final = {v: folder / f"{v}{ext}" for v in views}
+    writers = {v: _writer(tmp[v], config.codec, config.fps, config.image_size) for v in views}
+    schedule = {"left": [(i, t) for i, t in enumerate(truth.left_times)],
+                "right": [(j, t) for j, t in enumerate(truth.right_times)]}
+    total = len(schedule["left"]) + len(schedule["right"])
+    done = 0
+    try:
+        for view in ("left", "right"):
+            noise_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xF007, 1 if view == "right" else 0]))
+            for _, shown in schedule[view]:
+                report(progress, done / total, f"{view} frame {done + 1}/{total}", cancel)
+                t = shown - start
+                R_rig, C_rig = _rig_pose(t, direction, config.speed_mm_s, phase)
+                Rv, Cv = rig.camera_pose(view)
+                R_cam = Rv @ R_rig
+                C_cam = C_rig + R_rig.T @ Cv
+                chronometer.texture = _chronometer_texture(shown)
+                scene.rects.append(chronometer.rect(R_rig, C_rig, rig.baseline))
+                try:
+                    frame = scene.render(views[view].ideal_camera(R_cam, C_cam))
+                finally:
+                    scene.rects.pop()
+                radiance = views[view].distort(frame.colour)
+                if exposure is None:
+                    lum = radiance[::4, ::4] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+                    exposure = 0.85 / max(float(np.percentile(lum, 96)), 1e-3)
+                    responses["left"] = CameraResponse(exposure=exposure, blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=0)
+                    responses["right"] = CameraResponse(exposure=exposure * float(rng.uniform(0.92, 1.08)),
+                                                        white_balance=tuple(float(v) for v in 1 + rng.uniform(-0.04, 0.04, 3)),
+                                                        blur_sigma=0.6, noise_sigma=2.2, jpeg_quality=0)
+                rgb = photograph(radiance, responses[view], noise_rng)
+                writers[view].write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+                done += 1
+        for w in writers.values():
+            w.release()
+        for v in views:
+            tmp[v].replace(final[v])
+    finally:
+        for w in writers.values():
+            w.release()
+        for p in tmp.values():
+            if p.exists():
+                p.unlink()
+    document = truth.to_dict(config, start)
+    document["rig"] = rig.to_dict()
+    document["codec"] = config.codec
+    document["files"] = {"left": final["left"].name, "right": final["right"].name}
+    atomic_write_json(folder / "sync_truth.json", document)
+    report(progress, 1.0, "footage written", cancel)
+    return document
+
+
+def read_frames(path: str | Path) -> list[np.ndarray]:
+    """Every frame of a video, in order, as RGB (for checks and tests)."""
+    capture = cv2.VideoCapture(str(path))
+    if not capture.isOpened():
+        raise InputError(f"{path}: not a readable video")
+    frames = []
+    while True:
+        ok, frame = capture.read()
+        if not ok:
+            break
+        frames.append(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
+    capture.release()
+    return frames
