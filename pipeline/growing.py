@@ -120,23 +120,55 @@ def straight_fit(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return start, direction, normal
 
 
-def fan_predictions(start, direction, normal, length: int, offsets: np.ndarray) -> np.ndarray:
-    """``length`` points predicted 1 px apart, each prediction's lateral offset growing linearly to its value.
+def fan_predictions(start, direction, normal, length: int, offsets: np.ndarray, fan_length: int | None = None) -> np.ndarray:
+    """``length`` points predicted 1 px apart, each prediction's lateral offset growing linearly (Figure 93 / 96).
 
-    Figure 93 / 96: prediction ``c`` is ``start + t d + (offsets[c] t / length) n``,
-    ``t = 1..length``; shape ``(len(offsets), length, 2)``.
+    Prediction ``c`` is ``start + t d + (offsets[c] t / fan_length) n``,
+    ``t = 1..length``: the offset is reached ``fan_length`` px out (default
+    ``length``), so a shortened prediction keeps the directions of the full
+    one; shape ``(len(offsets), length, 2)``.
     """
+    fan_length = length if fan_length is None else fan_length
     t = np.arange(1, length + 1, dtype=np.float64)
-    lateral = np.asarray(offsets, dtype=np.float64)[:, None] * (t / length)[None, :]
+    lateral = np.asarray(offsets, dtype=np.float64)[:, None] * (t / fan_length)[None, :]
     return start + t[None, :, None] * direction + lateral[..., None] * normal
 
 
-def edge_crossings(edge_map: np.ndarray, start: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Edge pixels crossed by the segments from ``start`` to each of ``ends``, and whether each stays inside.
+def edge_directions(edge_map: np.ndarray, col: np.ndarray, row: np.ndarray, radius: int = 2):
+    """Local direction of the edge through each given edge pixel: principal axis of the edge pixels around it.
+
+    Returns the angle (rad, undirected) and whether the edge pixels there
+    have a clear direction (an isolated pixel or a blob has none).
+    """
+    h, w = edge_map.shape
+    d = np.arange(-radius, radius + 1)
+    dy, dx = np.meshgrid(d, d, indexing="ij")
+    dx, dy = dx.ravel(), dy.ravel()
+    cc, rr = col[:, None] + dx[None], row[:, None] + dy[None]
+    ok = (cc >= 0) & (cc < w) & (rr >= 0) & (rr < h)
+    weight = np.zeros(cc.shape)
+    weight[ok] = edge_map[rr[ok], cc[ok]]
+    n = weight.sum(axis=1)
+    mx, my = (weight * dx).sum(axis=1) / n, (weight * dy).sum(axis=1) / n
+    cxx = (weight * dx * dx).sum(axis=1) / n - mx * mx
+    cyy = (weight * dy * dy).sum(axis=1) / n - my * my
+    cxy = (weight * dx * dy).sum(axis=1) / n - mx * my
+    angle = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
+    spread = np.sqrt((cxx - cyy) ** 2 + 4 * cxy ** 2)                  # eigenvalue difference
+    clear = (n >= 3) & (spread > 0.5 * (cxx + cyy))
+    return angle, clear
+
+
+def edge_crossings(edge_map: np.ndarray, start: np.ndarray, ends: np.ndarray,
+                   parallel_angle: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Edge pixels that block the segments from ``start`` to each of ``ends``, and whether each stays inside.
 
     The segments are sampled every half pixel; a diagonal step between two
     samples counts as a crossing when both pixels beside it are edges (an
-    8-connected edge passed through its corner).
+    8-connected edge passed through its corner). An edge pixel whose edge
+    runs within ``parallel_angle`` of the segment does not block it: the
+    centre of a line may hold an edge along it (the shading of a round
+    conductor) as long as it "does not block the path" (3.2.7.1).
     """
     h, w = edge_map.shape
     lengths = np.linalg.norm(ends - start, axis=1)
@@ -153,7 +185,30 @@ def edge_crossings(edge_map: np.ndarray, start: np.ndarray, ends: np.ndarray) ->
     c0, r0 = np.clip(c0, 0, w - 1), np.clip(r0, 0, h - 1)
     diagonal = (np.abs(col - c0) == 1) & (np.abs(row - r0) == 1)
     corner = diagonal & edge_map[r0, col] & edge_map[row, c0]
-    return hits.sum(axis=1) + corner.sum(axis=1), inside
+    if parallel_angle > 0 and np.any(hits):
+        c, r = np.nonzero(hits)
+        angle, clear = edge_directions(edge_map, col[c, r], row[c, r])
+        seg = np.arctan2(ends[c, 1] - start[1], ends[c, 0] - start[0])
+        diff = np.abs(np.mod(angle - seg + np.pi / 2, np.pi) - np.pi / 2)
+        hits[c[clear & (diff <= parallel_angle)], r[clear & (diff <= parallel_angle)]] = False
+    # a pixel visited by several consecutive samples counts once
+    first = np.concatenate([np.ones((len(ends), 1), bool), (col[:, 1:] != col[:, :-1]) | (row[:, 1:] != row[:, :-1])], axis=1)
+    return (hits & first).sum(axis=1) + corner.sum(axis=1), inside
+
+
+def bilinear(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Bilinear samples of ``image`` at ``(x, y)`` (NaN outside), so sub-pixel border offsets are told apart."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    h, w = image.shape
+    x, y = xy[:, 0], xy[:, 1]
+    inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
+    x0 = np.clip(np.floor(x), 0, w - 2).astype(np.int64)
+    y0 = np.clip(np.floor(y), 0, h - 2).astype(np.int64)
+    fx, fy = np.clip(x - x0, 0, 1), np.clip(y - y0, 0, 1)
+    top = image[y0, x0] * (1 - fx) + image[y0, x0 + 1] * fx
+    bottom = image[y0 + 1, x0] * (1 - fx) + image[y0 + 1, x0 + 1] * fx
+    out = top * (1 - fy) + bottom * fy
+    return np.where(inside, out, np.nan)
 
 
 def width_weight(predicted: float, measured: np.ndarray) -> np.ndarray:
@@ -240,16 +295,19 @@ def _knn_order(scene: _Scene, window: np.ndarray, centre: np.ndarray, normal: np
     return order, counts
 
 
-def _extend_borders(scene: _Scene, window: np.ndarray, length: int, catheter: np.ndarray, cdir: np.ndarray,
-                    w_pred: float, params: Parameters):
-    """Best pair of border predictions (3.2.7.2, eq. 71-72) that keeps each border on its side of ``catheter``."""
+def _extend_borders(scene: _Scene, window: np.ndarray, length: int, fan_length: int, catheter: np.ndarray,
+                    cdir: np.ndarray, w_pred: float, params: Parameters):
+    """Best pair of border predictions (3.2.7.2, eq. 71-72) that keeps each border on its side of ``catheter``.
+
+    Returns ``(pairs, offsets, width, score)``, or the reason no pair qualifies.
+    """
     offsets = np.arange(-params.border_max_offset, params.border_max_offset + 1)
     centre_ext = 0.5 * (window[-1, 0:2] + window[-1, 2:4])
     preds, mags, sides_ok = [], [], []
     for side in (window[:, 0:2], window[:, 2:4]):
         start, direction, normal = straight_fit(side)
-        pred = fan_predictions(start, direction, normal, length, offsets)     # (O, L, 2)
-        g = sample_map(scene.magnitude, pred.reshape(-1, 2)).reshape(pred.shape[:2])
+        pred = fan_predictions(start, direction, normal, length, offsets, fan_length)     # (O, L, 2)
+        g = bilinear(scene.magnitude, pred.reshape(-1, 2)).reshape(pred.shape[:2])
         inside = np.all(np.isfinite(g), axis=1)
         g = median_filter(np.nan_to_num(g), size=(1, MAGNITUDE_MEDIAN), mode="nearest")
         ref = np.sign(_cross(cdir, side[-1] - centre_ext))
@@ -261,7 +319,8 @@ def _extend_borders(scene: _Scene, window: np.ndarray, length: int, catheter: np
     score = width_weight(w_pred, widths) * (mags[0][:, None] + mags[1][None, :])
     allowed = sides_ok[0][:, None] & sides_ok[1][None, :]
     if not np.any(allowed):
-        return None
+        inside_both = np.isfinite(mags[0])[:, None] & np.isfinite(mags[1])[None, :]
+        return "borders cross the centre curve" if np.any(inside_both) else "borders leave the image"
     score = np.where(allowed, score, -np.inf)
     i, j = np.unravel_index(int(np.argmax(score)), score.shape)
     new_pairs = np.concatenate([preds[0][i], preds[1][j]], axis=1)
@@ -277,9 +336,11 @@ def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, refe
     """One catheter + border extension at ``end`` with window ``M``: a GrowthStep and new pairs, or _Blocked.
 
     The previous disparities of eq. 67 come from the iteration's original
-    window (``reference_size`` centre points); a reduced ``M`` shortens the
-    fits and the prediction only, so creeping up to an occluder cannot turn
-    the occluder's own disparity into the reference.
+    window (``reference_size`` centre points) and the offsets keep the
+    angles of its full-length prediction; a reduced ``M`` shortens the fits
+    and the prediction only, so creeping up to an occluder cannot turn the
+    occluder's own disparity into the reference, nor can short predictions
+    turn the line sharply.
     """
     window = pairs[-window_size:] if end == 1 else pairs[:window_size][::-1]     # extreme last
     reference = pairs[-reference_size:] if end == 1 else pairs[:reference_size][::-1]
@@ -288,7 +349,8 @@ def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, refe
     start, direction, normal = straight_fit(centre)
     ks = np.arange(params.catheter_max_offset, 0, -1)
     offsets = np.concatenate([np.stack([ks, -ks], axis=1).reshape(-1), [0]])   # +k, -k, ..., 0
-    paths = fan_predictions(start, direction, normal, length, offsets)
+    fan_length = max(reference_size // 2, length)              # offsets keep the full prediction's angles
+    paths = fan_predictions(start, direction, normal, length, offsets, fan_length)
     straight = paths[-1]
 
     d_centre = sample_map(scene.disparity, 0.5 * (reference[:, 0:2] + reference[:, 2:4]))
@@ -301,14 +363,14 @@ def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, refe
     lo = d_n - delta - params.growth_disparity_tol
     hi = d_n + delta + params.growth_disparity_tol                              # eq. 68
 
-    crossings, inside = edge_crossings(scene.edge_map, start, paths[:, -1])
+    crossings, inside = edge_crossings(scene.edge_map, start, paths[:, -1], params.catheter_parallel_angle)
     d_path = sample_map(scene.disparity, paths.reshape(-1, 2)).reshape(paths.shape[:2])
     d_ext, has_d = _medians(d_path)
     d_far, has_far = _medians(d_path[:, length // 2:])
     in_range = has_d & has_far & (d_ext >= lo) & (d_ext <= hi) & (d_far >= lo) & (d_far <= hi)
     valid = inside & (crossings == 0) & in_range
 
-    chosen_any = False
+    border_failure = ""
     for k in range(params.catheter_max_offset, -1, -1):
         idx = [c for c in range(len(offsets)) if abs(offsets[c]) == k and valid[c]]
         if not idx:
@@ -319,11 +381,11 @@ def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, refe
             fractions = {idx[o]: counts[o] for o in range(2)}
             idx = [idx[o] for o in order]
         for c in idx:
-            chosen_any = True
             z_ext = scene.focal_px * scene.baseline / d_ext[c] if d_ext[c] > 0 else np.nan
             w_pred = rwt * scene.focal_px / z_ext                                   # eq. 70
-            ext = _extend_borders(scene, window, length, paths[c], direction, w_pred, params)
-            if ext is None:
+            ext = _extend_borders(scene, window, length, fan_length, paths[c], direction, w_pred, params)
+            if isinstance(ext, str):
+                border_failure = border_failure or ext
                 continue
             new_pairs, border_offsets, width, score = ext
             new_centre = 0.5 * (new_pairs[:, 0:2] + new_pairs[:, 2:4])
@@ -334,8 +396,8 @@ def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, refe
                               border_offsets=border_offsets, width_predicted=float(w_pred),
                               width_measured=width, score=score, catheter_path=paths[c])
             return step, new_pairs
-    if chosen_any:
-        return _Blocked("borders cross the centre curve", 1, 0, straight, window_size)
+    if border_failure:
+        return _Blocked(border_failure, 1, 0, straight, window_size)
     if not inside[-1]:
         return _Blocked("catheter leaves the image", 1, 0, straight, window_size)
     if crossings[-1] > 0:

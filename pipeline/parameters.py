@@ -101,6 +101,7 @@ class Parameters:
     border_max_offset: int = _p(2, "-", "px", "3.2.7.2 Fig. 96", "Largest offset tried when extending a border (-1/0/+1 then -2/0/+2)", 0, 100, stage=GROW)
     max_growth_iterations: int = _p(200, "-", "-", "3.2.7", "Safety bound on growth rounds per line end", 1, 100000, stage=GROW)
     knn_outside_offset: int = _p(2, "-", "px", "3.2.7.1 Fig. 95", "Extra offset beyond each border of the 'other' training points of the KNN (fuzzy border region)", 0, 100, stage=GROW)
+    catheter_parallel_angle: float = _p(math.pi / 9, "-", "rad", "3.2.7.1", "Edges on the catheter's path running within this angle of it (along the line, e.g. a round conductor's shading) do not block it; 0 = every edge pixel blocks", 0.0, math.pi / 2, stage=GROW)
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -122,3 +122,61 @@ def candidate(curve: Curve, x0: float, x1: float, line_id: int, flip: bool = Fal
 
 def vertical_bar(x0: float, x1: float, height: int) -> np.ndarray:
     return np.array([[x0, -1], [x1, -1], [x1, height + 1], [x0, height + 1]], dtype=np.float64)
+
+
+def candidate_from_polyline(points: np.ndarray, diameter_px: np.ndarray, line_id: int) -> LineCandidate:
+    """A candidate along a true polyline (e.g. a generated line's ``points_left``), resampled every pixel."""
+    points = np.asarray(points, dtype=np.float64)
+    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(step)])
+    t = np.arange(0.0, s[-1] + 1e-9, 1.0)
+    centre = np.stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])], axis=1)
+    half = 0.5 * np.interp(t, s, diameter_px)
+    tangent = np.gradient(centre, axis=0)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+    side1, side2 = centre + half[:, None] * normal, centre - half[:, None] * normal
+    border1 = np.unique(np.rint(side1).astype(np.int32), axis=0)
+    border2 = np.unique(np.rint(side2).astype(np.int32), axis=0)
+    return LineCandidate(id=line_id, border1=border1, border2=border2,
+                         fit1=fit_rotated_parabola(border1, np.pi / 180), fit2=fit_rotated_parabola(border2, np.pi / 180),
+                         pairs=np.concatenate([side1, side2], axis=1), centre=centre,
+                         thickness_px=np.linalg.norm(side1 - side2, axis=1))
+
+
+def resample(points: np.ndarray, step: float = 1.0) -> np.ndarray:
+    """A polyline resampled every ``step`` px of arc length."""
+    points = np.asarray(points, dtype=np.float64)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    t = np.arange(0.0, s[-1] + 1e-9, step)
+    return np.stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])], axis=1)
+
+
+def visible_ends(instance_mask: np.ndarray, line_id: int, polyline: np.ndarray, diameter_px: np.ndarray,
+                 start: int, stop: int):
+    """True visible ends around samples ``start..stop`` of the 1 px resampled ``polyline``.
+
+    A sample is visible when at least half the line's width is on line
+    ``line_id`` in the instance mask along the normal there (searched
+    1.5 px beyond the width, as the generator's polyline and its rasterised
+    mask may differ by a pixel). Walks outward from both ends of the range
+    while the samples are visible; returns the two end points ``(x, y)``.
+    """
+    h, w = instance_mask.shape
+    tangent = np.gradient(polyline, axis=0)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+    reach = 0.5 * np.asarray(diameter_px) + 1.5
+    t = np.linspace(-1.0, 1.0, 21)
+    pts = polyline[:, None, :] + (t[None, :] * reach[:, None])[..., None] * normal[:, None, :]
+    col, row = np.rint(pts[..., 0]).astype(int), np.rint(pts[..., 1]).astype(int)
+    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    on = np.zeros(col.shape, bool)
+    on[inside] = instance_mask[row[inside], col[inside]] == line_id
+    seen = on.mean(axis=1) * 2 * reach >= 0.5 * np.asarray(diameter_px)
+    lo, hi = start, stop
+    while lo > 0 and seen[lo - 1]:
+        lo -= 1
+    while hi < len(polyline) - 1 and seen[hi + 1]:
+        hi += 1
+    return polyline[lo], polyline[hi]

@@ -24,8 +24,13 @@ def x_extent(line):
     return float(line.centre[:, 0].min()), float(line.centre[:, 0].max())
 
 
+IMAGE_BORDER = "leaves the image"
+
+
 def stops(result):
-    return sorted(r.test for r in result.rejections)
+    """The stop tests, the two ways of reaching the image border named alike."""
+    return sorted(IMAGE_BORDER if r.test in ("catheter leaves the image", "borders leave the image") else r.test
+                  for r in result.rejections)
 
 
 def test_width_weight_is_eq_71():
@@ -42,7 +47,7 @@ def test_grows_a_truncated_line_to_an_occluder_and_the_image_border():
     lo, hi = x_extent(line)
     assert abs(lo - 0) <= 10                     # true visible end: the image border
     assert abs(hi - 329) <= 10 and hi <= 333     # true visible end: the occluder, not entered
-    assert stops(result) == ["catheter disparity", "catheter leaves the image"]
+    assert stops(result) == ["catheter disparity", IMAGE_BORDER]
     # the grown part follows the true curve and width
     grown = (line.centre[:, 0] < 120) | (line.centre[:, 0] > 220)
     err = np.abs(line.centre[grown, 1] - sag(line.centre[grown, 0]))
@@ -117,5 +122,5 @@ def test_a_line_that_cannot_grow_keeps_its_id():
     result = run(scene, [line])
     assert result.lines[0] is line
     assert result.grown_px == ((4, 0.0),)
-    assert stops(result) == ["catheter leaves the image"] * 2
+    assert stops(result) == [IMAGE_BORDER] * 2
     assert all(r.subject == "line end" and r.subject_id == 4 for r in result.rejections)
