@@ -234,6 +234,14 @@ class AnnotatePane(QtWidgets.QWidget):
 
     def _fill_lines(self) -> None:
         truth = self.layer.truth
+        shown = [self.line_list.item(r).data(QtCore.Qt.ItemDataRole.UserRole) for r in range(self.line_list.count())]
+        if shown == list(truth.line_ids):  # same lines: only the stroke counts and colours change
+            for row, line in enumerate(truth.lines):
+                item = self.line_list.item(row)
+                item.setText(f"Line {line.id}  ·  {len(line.strokes)} stroke(s)")
+                item.setIcon(_swatch(line.color))
+            self._update_buttons()
+            return
         self.line_list.blockSignals(True)
         self.line_list.clear()
         for line in truth.lines:
@@ -244,6 +252,9 @@ class AnnotatePane(QtWidgets.QWidget):
             if line.id == self.active_line:
                 self.line_list.setCurrentItem(item)
         self.line_list.blockSignals(False)
+        self._update_buttons()
+
+    def _update_buttons(self) -> None:
         has = self.active_line is not None
         self.delete_button.setEnabled(has)
         self.colour_button.setEnabled(has)

@@ -6,7 +6,8 @@ is an immutable :class:`annotations.truth.Truth`; each edit pushes a new one
 on that pair's :class:`TruthHistory` (unlimited undo/redo, kept when
 switching pairs) and asks the :class:`TruthSaver` to write it atomically
 through :meth:`annotations.project.Project.set_truth` in a background
-thread, so a crash loses at most the stroke in progress. Pipeline results
+thread (30 ms after the stroke, once its overlay is painted), so a crash
+loses at most the stroke in progress. Pipeline results
 (:class:`pipeline.run.PipelineResult`) and their scores are kept per pair.
 """
 
@@ -171,6 +172,8 @@ class ProjectDocument(QtCore.QObject):
     statusChanged = QtCore.Signal(str)          # pair id: annotated / detected / errors changed
 
     IMAGE_CACHE = 6
+    AUTOSAVE_DELAY_MS = 30
+    """Autosave a stroke this long after it ends, so the saver thread starts after the overlay is painted."""
 
     def __init__(self, parent: QtCore.QObject | None = None):
         super().__init__(parent)
@@ -185,6 +188,11 @@ class ProjectDocument(QtCore.QObject):
         self._images: OrderedDict[str, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._calibration = None
         self.saver: TruthSaver | None = None
+        self._to_save: set[str] = set()
+        self._autosave = QtCore.QTimer(self)
+        self._autosave.setSingleShot(True)
+        self._autosave.setInterval(self.AUTOSAVE_DELAY_MS)
+        self._autosave.timeout.connect(self._request_saves)
 
     # ------------------------------------------------------------------ project
     def open(self, folder: str | Path) -> Project:
@@ -203,6 +211,8 @@ class ProjectDocument(QtCore.QObject):
 
     def close(self) -> None:
         """Finish pending saves and forget the project (call :meth:`save_all` first to check errors)."""
+        self._autosave.stop()
+        self._request_saves()
         if self.saver is not None:
             self.saver.stop()
             self.project = self.saver.project
@@ -302,10 +312,17 @@ class ProjectDocument(QtCore.QObject):
         if self.scores.pop(pair_id, None) is not None:
             self.scoresChanged.emit(pair_id)
         self.truthChanged.emit(pair_id, region)
-        if self.saver is not None:
-            self.saver.request(pair_id, self.history(pair_id).current)
+        self._to_save.add(pair_id)
+        self._autosave.start()
         self.saveStateChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)
+
+    def _request_saves(self) -> None:
+        if self.saver is not None:
+            for pair_id in sorted(self._to_save):
+                if pair_id in self.histories:
+                    self.saver.request(pair_id, self.histories[pair_id].current)
+        self._to_save.clear()
 
     def has_truth(self, pair_id: str) -> bool:
         """Whether the pair is annotated: it has a truth file, or strokes made in this session."""
@@ -321,6 +338,8 @@ class ProjectDocument(QtCore.QObject):
         """Save every unsaved pair now and wait; returns the failures (pair id -> message)."""
         if self.saver is None:
             return {}
+        self._autosave.stop()
+        self._to_save.clear()
         for pair_id in self.dirty_pairs():
             self.saver.request(pair_id, self.histories[pair_id].current)
         self.saver.flush()

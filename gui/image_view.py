@@ -34,7 +34,7 @@ def item_to_pixel(point: QtCore.QPointF) -> tuple[float, float]:
 class TiledRaster:
     """An RGBA uint8 overlay drawn as tiles, children of ``parent``; change a region, re-render its tiles."""
 
-    TILE = 512
+    TILE = 256
 
     def __init__(self, parent: QtWidgets.QGraphicsItem, z: float):
         self.root = QtWidgets.QGraphicsRectItem(parent)

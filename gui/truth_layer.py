@@ -60,6 +60,7 @@ class TruthLayer:
         self.selected: int | None = None
         self.band_visible = False
         self._lut = np.zeros((1, 4), np.uint8)
+        self._lut_changed = False
 
     # ------------------------------------------------------------------ whole updates
     def show(self, truth: Truth, selected: int | None = None) -> None:
@@ -145,12 +146,18 @@ class TruthLayer:
         return [line_id for line_id, base in bases.items() if np.any(base[y0:y1, x0:x1][shape != 0])]
 
     def refresh(self, box: Box) -> None:
-        self._compose(box)
+        """Recompose ``box`` and re-render its overlay tiles, unless its pixels did not change."""
         x0, y0, x1, y1 = box
         if x1 <= x0 or y1 <= y0:
             return
-        self.rgba[y0:y1, x0:x1] = np.take(self._lut, self.instance[y0:y1, x0:x1], axis=0)
+        before = self.instance[y0:y1, x0:x1].copy()
+        self._compose(box)
+        crop = self.instance[y0:y1, x0:x1]
+        if np.array_equal(before, crop) and not self._lut_changed:
+            return  # e.g. a committed stroke the live preview already showed exactly
+        self.rgba[y0:y1, x0:x1] = np.take(self._lut, crop, axis=0)
         self.panel.rasters[TRUTH_LAYER].update_region(x0, y0, x1, y1)
+        self._lut_changed = False
         if self.band_visible:
             self.update_band()
 
@@ -169,6 +176,7 @@ class TruthLayer:
         for line in self.truth.lines:
             alpha = 255 if self.selected in (None, line.id) else 150
             lut[line.id] = (*_rgb(line.color), alpha)
+        self._lut_changed = self._lut.shape != lut.shape or not np.array_equal(self._lut, lut)
         self._lut = lut
 
     def line_at(self, x: float, y: float, radius: int = 5) -> int | None:
