@@ -53,6 +53,10 @@ INDEX_VERSION = 1
 DEFAULT_CACHE_BYTES = 256 * 1024 * 1024
 
 
+class TruncatedVideoError(InputError):
+    """The video decodes to fewer frames than its container declares (reopen with ``allow_truncated``)."""
+
+
 def _natural_key(path: Path) -> list:
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", path.name)]
 
@@ -211,8 +215,8 @@ def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
     truncated = missing > max(2, int(0.002 * declared))
     if truncated:
         if not allow_truncated:
-            raise InputError(f"{path}: truncated or damaged: the container declares {declared} frames "
-                             f"but only {count} decode (the file is cut short?)")
+            raise TruncatedVideoError(f"{path}: truncated or damaged: the container declares {declared} "
+                                      f"frames but only {count} decode (the file is cut short?)")
         count = max(1, count - 1)
     report(progress, 1.0, f"indexed {path.name}: {count} frames", cancel)
     return StreamIndex(

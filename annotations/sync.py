@@ -822,8 +822,9 @@ def export_pairs(project, left: FootageStream, right: FootageStream, matches: Se
                                            left_name=f"{left.index.name} frame {match.left}",
                                            right_name=f"{right.index.name} frame {match.right}")
         source = {"left_frame": match.left, "right_frame": match.right,
-                  "left_time": left.index.time_of(match.left), "right_time": right.index.time_of(match.right),
-                  "sync_residual": round(match.residual, 4)}
+                  "left_time": left.index.time_of(match.left), "right_time": right.index.time_of(match.right)}
+        if math.isfinite(match.residual):
+            source["sync_residual"] = round(match.residual, 4)
         project = project.add_pair(pair_id, l_rect, r_rect, source=source)
         added.append(pair_id)
     if not cancelled:

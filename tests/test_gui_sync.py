@@ -1,0 +1,271 @@
+"""The Sync pane (gui/sync_pane.py), offscreen: shortcuts step the streams, anchors fit the model,
+the export runs in its worker, clicks measure, errors become dialogs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from PySide6 import QtCore, QtWidgets
+
+import gui.sync_pane as sync_pane
+from annotations.project import create_project, open_project
+from gui.sync_pane import SyncPane
+from pipeline.calibration import StereoCalibration
+from sync_footage import write_test_footage
+
+pytestmark = pytest.mark.gui
+Key = QtCore.Qt.Key
+Shift = QtCore.Qt.KeyboardModifier.ShiftModifier
+
+
+@pytest.fixture(scope="module")
+def footage(tmp_path_factory):
+    return write_test_footage(tmp_path_factory.mktemp("gui_footage"), left_count=120, offset=5,
+                              right_drops=((40, 1), (80, 2)))
+
+
+@pytest.fixture
+def errors(monkeypatch):
+    shown = []
+    monkeypatch.setattr(sync_pane, "show_error", lambda parent, title, message: shown.append((title, str(message))))
+    return shown
+
+
+def _open(qtbot, pane: SyncPane, footage=None) -> SyncPane:
+    qtbot.addWidget(pane)
+    pane.resize(1200, 800)
+    if footage is not None:
+        with qtbot.waitSignal(pane.footageOpened, timeout=30000):
+            pane.show()
+            pane.open_footage(footage.left, footage.right)
+    else:
+        pane.show()
+    qtbot.waitExposed(pane)
+    pane.activateWindow()
+    pane.view.setFocus()
+    qtbot.wait(10)
+    return pane
+
+
+@pytest.fixture
+def pane(qtbot, footage, errors, tmp_path, monkeypatch):
+    monkeypatch.setenv("CATENARY_CACHE", str(tmp_path / "cache"))
+    pane = _open(qtbot, SyncPane(), footage)
+    yield pane
+    pane.shutdown()
+
+
+def _shown(pane, view="left") -> np.ndarray:
+    return np.array(pane.view.images[view].image, copy=True)
+
+
+def _key(qtbot, pane, key, modifier=QtCore.Qt.KeyboardModifier.NoModifier):
+    qtbot.keyClick(pane.view, key, modifier)
+
+
+def test_shortcuts_step_each_stream_and_change_the_image(qtbot, pane):
+    assert (pane.i, pane.j) == (0, 0)
+    first = _shown(pane)
+    _key(qtbot, pane, Key.Key_D)
+    assert pane.i == 1 and pane.spins["left"].value() == 1
+    assert not np.array_equal(_shown(pane), first)
+    _key(qtbot, pane, Key.Key_D, Shift)
+    assert pane.i == 11
+    _key(qtbot, pane, Key.Key_A, Shift)
+    _key(qtbot, pane, Key.Key_A)
+    assert pane.i == 0 and np.array_equal(_shown(pane), first)  # back where we started, same pixels
+    right_first = _shown(pane, "right")
+    _key(qtbot, pane, Key.Key_L)
+    _key(qtbot, pane, Key.Key_L, Shift)
+    assert (pane.i, pane.j) == (0, 11)
+    assert not np.array_equal(_shown(pane, "right"), right_first)
+    _key(qtbot, pane, Key.Key_J, Shift)
+    _key(qtbot, pane, Key.Key_J)
+    assert pane.j == 0 and np.array_equal(_shown(pane, "right"), right_first)
+    _key(qtbot, pane, Key.Key_Right)
+    _key(qtbot, pane, Key.Key_Right)
+    assert (pane.i, pane.j) == (2, 2)
+    _key(qtbot, pane, Key.Key_Left)
+    assert (pane.i, pane.j) == (1, 1)
+    assert "frame 1 /" in pane.view.titles["left"].text
+
+
+def test_lock_keeps_the_offset_and_jump_goes_to_a_frame(qtbot, pane):
+    pane.set_frames(3, 8, follow=False)
+    _key(qtbot, pane, Key.Key_K)
+    assert pane.lock_check.isChecked()
+    _key(qtbot, pane, Key.Key_D, Shift)
+    assert (pane.i, pane.j) == (13, 18)
+    _key(qtbot, pane, Key.Key_J)
+    assert (pane.i, pane.j) == (12, 17)
+    _key(qtbot, pane, Key.Key_K)
+    pane.spins["left"].setValue(50)  # what typing a number and Enter does
+    assert (pane.i, pane.j) == (50, 17)
+    _key(qtbot, pane, Key.Key_G)
+    assert pane.spins["left"].hasFocus()
+
+
+def test_stepping_back_and_forth_in_the_pane_shows_identical_frames(qtbot, pane):
+    seen = {}
+    for n in range(12):
+        seen[pane.i] = _shown(pane)
+        pane.step("left", 1)
+    for n in range(12):
+        pane.step("left", -1)
+        assert np.array_equal(_shown(pane), seen[pane.i])
+
+
+def test_marking_anchors_fits_the_model(qtbot, pane, footage):
+    l2r = footage.left_to_right()
+    pane.set_frames(0, l2r[0], follow=False)
+    _key(qtbot, pane, Key.Key_M)
+    assert pane.model is not None and len(pane.model.anchors) == 1
+    assert pane.model_panel.table.rowCount() == 1
+    last = max(l2r)
+    pane.set_frames(last, l2r[last], follow=False)
+    _key(qtbot, pane, Key.Key_M)
+    model = pane.model
+    assert len(model.anchors) == 2 and pane.model_panel.table.rowCount() == 2
+    assert {(d.stream, d.after, d.size) for d in model.drops} >= {("right", a, n) for a, n in footage.right_drops}
+    assert "drops" in pane.model_panel.summary.text()
+    assert len(pane.model_panel._drop_lines) == len(model.drops)
+    pane.set_frames(60, 0, follow=False)
+    _key(qtbot, pane, Key.Key_P)  # go to the model's match
+    assert pane.j == l2r[60]
+    assert "these frames match" in pane.info.text()
+    pane.follow_check.setChecked(True)
+    pane.step("left", 10)
+    assert pane.j == l2r[70]
+    pane.model_panel.table.selectRow(0)
+    pane.model_panel.delete_button.click()
+    assert len(pane.model.anchors) == 1
+
+
+def test_a_crossing_anchor_is_refused_with_a_dialog(qtbot, pane, errors):
+    pane.set_frames(50, 60, follow=False)
+    pane.mark_anchor()
+    pane.set_frames(80, 20, follow=False)
+    pane.mark_anchor()
+    assert errors and "cross" in errors[-1][1]
+    assert len(pane.state.anchors) == 1 and pane.model is not None
+
+
+def test_offset_suggestion_is_plotted_and_applied(qtbot, pane, footage):
+    assert pane.suggestion is not None and abs(pane.suggestion.offset - footage.offset) <= 1
+    _key(qtbot, pane, Key.Key_O)
+    qtbot.waitUntil(lambda: not pane.offset_slot.busy, timeout=20000)
+    panel = pane.offset_panel
+    x, y = panel.corr_curve.getData()
+    assert x is not None and len(x) > 10 and panel.peak_line.value() == pane.suggestion.offset
+    assert len(panel.left_curve.getData()[0]) > 100
+    pane.set_frames(20, 0, follow=False)
+    panel.apply_button.click()
+    assert pane.j == 20 + pane.suggestion.offset
+
+
+def test_overlays_and_layout_cycle(qtbot, pane):
+    for layout in ("blend", "difference", "anaglyph"):
+        _key(qtbot, pane, Key.Key_B)
+        assert sync_pane.LAYOUTS[pane.layout_combo.currentIndex()] == layout
+        assert not pane.view.boxes["right"].isVisible()
+        assert pane.view.images["left"].image.shape[2] == 3
+    _key(qtbot, pane, Key.Key_B)
+    assert pane.view.boxes["right"].isVisible()
+    _key(qtbot, pane, Key.Key_R)
+    assert not pane.guides_check.isChecked()
+
+
+def _click(qtbot, pane, view, x, y):
+    box = pane.view.boxes[view]
+    scene = box.mapViewToScene(QtCore.QPointF(x + 0.5, y + 0.5))
+    pos = pane.view.mapFromScene(scene)
+    qtbot.mouseClick(pane.view.viewport(), QtCore.Qt.MouseButton.LeftButton, pos=pos)
+
+
+def test_clicks_measure_row_difference_disparity_and_depth(qtbot, tmp_path, footage, errors, monkeypatch):
+    monkeypatch.setenv("CATENARY_CACHE", str(tmp_path / "cache"))
+    calibration = StereoCalibration.ideal((320, 180), focal_px=300.0, baseline=30.0)  # mm
+    pane = _open(qtbot, SyncPane(calibration=calibration), footage)
+    _key(qtbot, pane, Key.Key_V)
+    assert pane.rectified()
+    _click(qtbot, pane, "left", 100, 60)
+    assert pane.points["left"] is not None and "right view" in pane.measure.text()
+    _click(qtbot, pane, "right", 90, 61)
+    m = pane.measurement()
+    assert m["row_difference"] == pytest.approx(-1, abs=0.3)
+    assert m["disparity"] == pytest.approx(10, abs=0.3)
+    assert m["depth"] == pytest.approx(300.0 * 30.0 / m["disparity"], rel=1e-6)
+    assert f"depth {m['depth'] / 1000:.2f} m" in pane.measure.text()  # mm -> m
+    _key(qtbot, pane, Key.Key_Escape)
+    assert pane.points == {"left": None, "right": None}
+    pane.shutdown()
+
+
+def test_export_through_the_worker_writes_pairs_and_the_sync_file(qtbot, tmp_path, footage, errors):
+    calibration = StereoCalibration.ideal((320, 180), focal_px=300.0, baseline=30.0)
+    project = create_project(tmp_path / "project", "gui sync", calibration)
+    pane = _open(qtbot, SyncPane(project), footage)
+    l2r = footage.left_to_right()
+    for i in (0, max(l2r)):
+        pane.set_frames(i, l2r[i], follow=False)
+        pane.mark_anchor()
+    dialog = pane.export_dialog()
+    assert dialog.every.isChecked()
+    dialog.step.setValue(20)
+    dialog.start_export()
+    qtbot.waitUntil(lambda: dialog.result is not None, timeout=30000)
+    result = dialog.result
+    assert not result.cancelled and len(result.added) == len(pane.model.synchronised(20))
+    reopened = open_project(tmp_path / "project")
+    assert reopened.pair_ids == result.added
+    for pair_id in result.added:
+        source = reopened.pair(pair_id).source
+        assert source["right_frame"] == l2r[source["left_frame"]]
+    dialog.close()
+    pane.shutdown()
+    doc = json.loads((tmp_path / "project" / "footage" / "sync.json").read_text())
+    assert [(a["left"], a["right"]) for a in doc["anchors"]] == [(0, l2r[0]), (max(l2r), l2r[max(l2r)])]
+    assert not errors
+
+
+def test_reopening_the_project_restores_anchors_and_position(qtbot, tmp_path, footage, errors):
+    project = create_project(tmp_path / "project", "gui sync", None)
+    pane = _open(qtbot, SyncPane(project), footage)
+    pane.set_frames(0, 5, follow=False)
+    pane.mark_anchor()
+    pane.set_frames(30, 34, follow=False)
+    pane.shutdown()
+    again = SyncPane(open_project(tmp_path / "project"))
+    qtbot.addWidget(again)
+    with qtbot.waitSignal(again.footageOpened, timeout=30000):
+        again.show()
+    assert (again.i, again.j) == (30, 34) and [(a.left, a.right) for a in again.state.anchors] == [(0, 5)]
+    assert again.mode_combo.model().item(1).isEnabled() is False  # no calibration: raw only
+    again.shutdown()
+
+
+def test_unreadable_footage_shows_a_dialog(qtbot, tmp_path, errors):
+    bad = tmp_path / "bad.avi"
+    bad.write_bytes(b"this is not a video" * 100)
+    pane = _open(qtbot, SyncPane())
+    pane.open_footage(bad, bad)
+    qtbot.waitUntil(lambda: not pane.open_slot.busy and bool(errors), timeout=20000)
+    assert "bad.avi" in errors[-1][1] and "Traceback" not in errors[-1][1]
+    assert pane.left is None and "could not be opened" in pane.info.text()
+
+
+def test_truncated_footage_asks_before_opening_what_decodes(qtbot, tmp_path, footage, errors, monkeypatch):
+    cut = tmp_path / "cut.avi"
+    data = footage.right.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    asked = []
+    monkeypatch.setattr(QtWidgets.QMessageBox, "question",
+                        lambda *args, **kwargs: asked.append(args[2]) or QtWidgets.QMessageBox.StandardButton.Yes)
+    pane = _open(qtbot, SyncPane())
+    with qtbot.waitSignal(pane.footageOpened, timeout=30000):
+        pane.open_footage(footage.left, cut)
+    assert asked and "truncated" in asked[0]
+    assert 0 < pane.right.frame_count < 125
+    pane.shutdown()
