@@ -8,7 +8,10 @@ pixels passing the left-right consistency check (eq. 52) become valid; the
 rest are recomputed with the next window, and so on. Pixels that never pass
 keep the disparity of the largest window (the method re-projects every
 pixel). A 3x3 median filter is then applied five times, and eq. 53 gives the
-world points of every pixel from Q.
+world points of every pixel from Q. One addition: unless
+``Parameters.exposure_compensation`` is ``"none"``, the right view's colour
+channels are first scaled to the left view's means (:func:`exposure_gains`),
+since SAD is not robust to cameras that expose differently.
 
 Implementation: the cost of one disparity ``d`` over the whole image is one
 ``cv2.absdiff`` per colour plane; the same cost array, box-filtered once per
@@ -59,7 +62,8 @@ class DepthEstimate:
     ``world_points`` are eq. 53's ``(X, Y, Z)`` per pixel in the calibration's
     length unit ``unit`` (NaN where the point is at infinity or behind the rig).
     ``valid_fraction`` holds, per window of ``window_sizes``, the fraction of
-    all pixels that became valid there.
+    all pixels that became valid there; ``right_gains`` the per-channel gains
+    applied to the right view before matching (:func:`exposure_gains`).
     """
 
     disparity: np.ndarray
@@ -71,6 +75,7 @@ class DepthEstimate:
     unit: str
     window_sizes: tuple[int, ...]
     valid_fraction: tuple[float, ...]
+    right_gains: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "disparity", frozen_array(self.disparity, np.float32))
@@ -120,6 +125,10 @@ def estimate_depth(preprocessed, params: Parameters, progress=None, cancel=None)
     Q = np.asarray(preprocessed.Q, dtype=np.float64)
     dmax = max_disparity_for(Q, preprocessed.unit, params.min_working_distance, w)
     report(progress, 0.0, f"depth: {params.matcher}, disparities 0..{dmax}", cancel)
+    gains = (1.0, 1.0, 1.0)
+    if params.exposure_compensation == "gain":
+        gains = exposure_gains(left, right)
+        right = cv2.multiply(right, gains + (0.0,))
     if params.matcher == "sgbm":
         disparity, valid, window, fractions = _sgbm(left, right, dmax, params.sgbm_block_size)
         windows = (params.sgbm_block_size,)
@@ -132,7 +141,19 @@ def estimate_depth(preprocessed, params: Parameters, progress=None, cancel=None)
     report(progress, 1.0, "depth: done", cancel)
     return DepthEstimate(disparity=disparity, valid=valid, window=window, world_points=world,
                          max_disparity=dmax, matcher=params.matcher, unit=preprocessed.unit,
-                         window_sizes=windows, valid_fraction=fractions)
+                         window_sizes=windows, valid_fraction=fractions, right_gains=gains)
+
+
+def exposure_gains(left: np.ndarray, right: np.ndarray) -> tuple[float, float, float]:
+    """Per colour channel, the mean of the left view over the mean of the right view.
+
+    SAD (eq. 49) compares intensities: when the cameras expose differently a
+    smooth sky matches best at a wrong disparity, consistently in both maps.
+    Both views show the same scene but for a strip at most ``max_disparity``
+    wide at their sides, so whole-view means compare the same things.
+    """
+    lm, rm = cv2.mean(left)[:3], cv2.mean(right)[:3]
+    return tuple(float(a / b) if b > 0 else 1.0 for a, b in zip(lm, rm))
 
 
 def world_points(disparity: np.ndarray, Q: np.ndarray) -> np.ndarray:

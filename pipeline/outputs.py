@@ -1,10 +1,13 @@
 """The method's outputs: final energy lines in 3D, the point cloud (Figure 101) and the lines JSON.
 
 An :class:`EnergyLine` is a line of the last stage (growing) with, per centre
-point, the centre disparity (1D median-filtered as in 3.2.5.2), its 3D point
-from Q (eq. 53) and depth, and for the whole line its estimated real
-diameter (median 3D thickness, eq. 62) and its nearest distance to the left
-camera. Lengths are converted from the calibration's unit: 3D points and
+point, its disparity, its 3D point from Q (eq. 53) and depth, and for the
+whole line its estimated real diameter (median 3D thickness, eq. 62) and its
+nearest distance to the left camera. The disparity along the centre curve
+takes the pixels that passed the left-right check (eq. 52), bridges the
+others by interpolating along the curve (a line is continuous in 3D; where no
+pixel passed it keeps the matcher's values) and is then 1D median-filtered
+as in 3.2.5.2. Lengths are converted from the calibration's unit: 3D points and
 depths in metres, diameters in centimetres. The depth colour map over the
 left view (Figure 100) is :func:`pipeline.overlays.depth_overlay`.
 """
@@ -23,7 +26,7 @@ import numpy as np
 from .calibration import length_in_cm
 from .errors import FileFormatError, InputError
 from .fileio import atomic_write_json, read_json
-from .filtering_3d import centre_disparity, pair_thickness_cm, reproject
+from .filtering_3d import centre_pixels, pair_thickness_cm, reproject, running_nanmedian
 from .lines import LineCandidate, frozen_array
 from .overlays import colormap, depth_range_m
 from .parameters import Parameters
@@ -72,12 +75,23 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
     Q = np.asarray(preprocessed.Q, dtype=np.float64)
     out = []
     for line in lines:
-        d = centre_disparity(line, depth, params.centre_median_size)
+        d = line_disparity(line, depth, params.centre_median_size)
         xyz_m = reproject(Q, line.centre, d) * cm / 100.0
         thickness = pair_thickness_cm(line.pairs, d, Q, cm)
         out.append(EnergyLine(line=line, disparity=d, xyz_m=xyz_m, diameter_cm=_nan_median(thickness),
                               nearest_distance_m=_nan_min(np.linalg.norm(xyz_m, axis=1))))
     return tuple(out)
+
+
+def line_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
+    """Disparity along the centre curve from its pixels that passed eq. 52, gaps interpolated, median-filtered."""
+    centre = centre_pixels(line, depth.disparity.shape)
+    d = depth.disparity[centre[:, 1], centre[:, 0]].astype(np.float64)
+    trusted = depth.valid[centre[:, 1], centre[:, 0]] & np.isfinite(d)
+    if trusted.any() and not trusted.all():
+        index = np.arange(len(d))
+        d = np.interp(index, index[trusted], d[trusted])
+    return running_nanmedian(d, [len(d)], size)
 
 
 # --------------------------------------------------------------------------- point cloud

@@ -23,6 +23,7 @@ PARAMETERS_FORMAT = "catenary.parameters"
 PARAMETERS_VERSION = 1
 
 MATCHERS = ("variable_window_sad", "sgbm")
+EXPOSURE_COMPENSATIONS = ("gain", "none")
 
 
 def _p(default: Any, symbol: str, unit: str, source: str, description: str,
@@ -77,6 +78,7 @@ class Parameters:
     median_passes: int = _p(5, "-", "passes", "3.2.4", "Times the 3x3 median filter is applied to the disparity map", 0, 100, stage=DEPTH)
     min_working_distance: float = _p(50.0, "Z_near", "cm", "3.2.4", "Nearest working distance; sets the maximum disparity f*B/Z_near", 0.1, 1e6, stage=DEPTH)
     sgbm_block_size: int = _p(5, "blockSize", "px", "3.2.4 (comparison matcher)", "Block size of OpenCV StereoSGBM when it is the matcher (odd)", 1, 11, stage=DEPTH)
+    exposure_compensation: str = _p("gain", "-", "-", "3.2.4 (addition)", "Before matching, scale each colour channel of the right view so its mean over the overlap equals the left's (for cameras that expose on their own); 'none' matches the views as they are", choices=EXPOSURE_COMPENSATIONS, stage=DEPTH)
 
     # 3.2.5 3D energy line filtering
     w_min: float = _p(0.75, "Wmin", "cm", "eq. 56, TABLE 7", "Smallest real diameter of an energy line", 0.0, 1000.0, stage=FILT)

@@ -9,7 +9,9 @@ one image without rectification.
 
 from __future__ import annotations
 
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +19,7 @@ import numpy as np
 from .calibration import StereoCalibration
 from .depth import DepthEstimate, estimate_depth
 from .detection_2d import Detection2D, detect_2d
+from .errors import Cancelled
 from .feature_extraction import FeatureExtraction, extract_features
 from .filtering_3d import Filtering3D, filter_3d
 from .growing import Growing, grow_lines
@@ -26,7 +29,7 @@ from .outputs import EnergyLine, energy_lines
 from .parameters import Parameters
 from .preprocessing import (PreprocessedImage, PreprocessedPair, Rectifier, preprocess_image,
                             preprocess_pair)
-from .progress import report, sub_progress
+from .progress import CancelToken, report
 
 STAGES = ("pre-processing", "feature extraction", "2D detection", "depth", "3D filtering", "merging", "growing")
 """The method's stages in order (3.2.1-3.2.7)."""
@@ -85,35 +88,59 @@ class MonoResult:
         return {"2D detection": self.lines}
 
 
+class _EitherCancel:
+    """Cancelled when the user's token or the pipeline's own one is (a stage in a thread stops either way)."""
+
+    def __init__(self, user: CancelToken | None):
+        self.user, self.own = user, CancelToken()
+
+    @property
+    def cancelled(self) -> bool:
+        return self.own.cancelled or (self.user is not None and self.user.cancelled)
+
+    def raise_if_cancelled(self) -> None:
+        if self.cancelled:
+            raise Cancelled()
+
+
 class _Stages:
-    """Runs stages in order, timing each and mapping its progress onto its share of the bar."""
+    """Runs stages, timing each and adding its progress, weighted by its share, to one monotone bar.
+
+    Stages may run in two threads at once (depth beside feature extraction and
+    2D detection); the bar then adds both.
+    """
 
     def __init__(self, names, progress, cancel):
-        self.names = names
         total = sum(_WEIGHTS[n] for n in names)
-        self.starts, start = {}, 0.0
-        for name in names:
-            self.starts[name] = (start / total, (start + _WEIGHTS[name]) / total)
-            start += _WEIGHTS[name]
+        self.weights = {n: _WEIGHTS[n] / total for n in names}
+        self.done = dict.fromkeys(names, 0.0)
         self.progress, self.cancel = progress, cancel
         self.timings: dict[str, float] = {}
+        self.lock = threading.Lock()
         self.began = time.perf_counter()
 
+    def _report(self, name, fraction, message):
+        with self.lock:
+            self.done[name] = max(self.done[name], min(max(float(fraction), 0.0), 1.0))
+            overall = sum(self.weights[n] * f for n, f in self.done.items())
+        report(self.progress, overall, message, self.cancel)
+
     def run(self, name, fn, *args, with_progress=False):
-        lo, hi = self.starts[name]
-        report(self.progress, lo, name, self.cancel)
+        self._report(name, 0.0, name)
         began = time.perf_counter()
         if with_progress:
-            out = fn(*args, progress=sub_progress(self.progress, lo, hi), cancel=self.cancel)
+            out = fn(*args, progress=lambda f, msg: self._report(name, f, msg), cancel=self.cancel)
         else:
             out = fn(*args)
         self.timings[name] = time.perf_counter() - began
-        report(self.progress, hi, name, self.cancel)
+        self._report(name, 1.0, f"{name} done")
         return out
 
     def finish(self) -> dict[str, float]:
-        self.timings["total"] = time.perf_counter() - self.began
-        return dict(self.timings)
+        """Seconds per stage in stage order, then ``"total"`` (wall time)."""
+        ordered = {name: self.timings[name] for name in self.weights if name in self.timings}
+        ordered["total"] = time.perf_counter() - self.began
+        return ordered
 
 
 def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: StereoCalibration,
@@ -123,13 +150,23 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: Stere
 
     ``rectified=True`` for pairs already rectified and cropped (a project's);
     ``rectifier`` reuses the maps of an earlier call with the same calibration.
+    Depth needs only the pre-processed pair, so it runs in a second thread
+    while feature extraction and 2D detection run (``timings`` holds each
+    stage's own seconds; ``"total"`` is the wall time).
     """
-    stages = _Stages(STAGES + ("outputs",), progress, cancel)
+    stop = _EitherCancel(cancel)
+    stages = _Stages(STAGES + ("outputs",), progress, stop)
     pre = stages.run("pre-processing", preprocess_pair, left_rgb, right_rgb, calibration, params,
                      rectifier, rectified)
-    features = stages.run("feature extraction", extract_features, pre.left_enhanced, params)
-    detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
-    depth = stages.run("depth", estimate_depth, pre, params, with_progress=True)
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="catenary-depth") as pool:
+        depth_job = pool.submit(stages.run, "depth", estimate_depth, pre, params, with_progress=True)
+        try:
+            features = stages.run("feature extraction", extract_features, pre.left_enhanced, params)
+            detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
+        except BaseException:
+            stop.own.cancel()  # stop the depth thread before leaving
+            raise
+        depth = depth_job.result()
     filtering = stages.run("3D filtering", filter_3d, detection, depth, pre, params)
     merging = stages.run("merging", merge_lines, filtering.kept, depth, features, pre, params, with_progress=True)
     growing = stages.run("growing", grow_lines, merging.lines, depth, features, pre, params, with_progress=True)

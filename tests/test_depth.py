@@ -190,3 +190,20 @@ def test_bad_input_is_an_input_error():
     left = np.zeros((48, 64, 3), np.uint8)
     with pytest.raises(InputError, match="differ in size"):
         estimate_depth(pair_for(left, np.zeros((48, 60, 3), np.uint8), cal), Parameters())
+
+
+def test_exposure_compensation_recovers_a_smooth_sky():
+    """A sky brightening to the right, seen 12 % brighter by the right camera: SAD alone finds a wrong disparity."""
+    h, w = 120, 240
+    sky = np.tile(np.linspace(80, 200, w)[None, :, None], (h, 1, 3))
+    left = np.round(sky).astype(np.uint8)  # at infinity: disparity 0
+    right = np.round(sky * 1.12).astype(np.uint8)
+    cal = StereoCalibration.ideal((w, h), 400.0, 30.0, unit="mm")
+    pair = pair_for(left, right, cal)
+    raw = estimate_depth(pair, Parameters(exposure_compensation="none"))
+    fixed = estimate_depth(pair, Parameters())
+    assert raw.right_gains == (1.0, 1.0, 1.0)
+    assert fixed.right_gains == pytest.approx((1 / 1.12,) * 3, rel=0.01)
+    inner = (slice(10, -10), slice(40, -40))
+    assert (raw.disparity[inner] <= 1).mean() < 0.2
+    assert (fixed.disparity[inner] <= 1).mean() > 0.95

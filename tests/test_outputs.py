@@ -73,17 +73,26 @@ def test_lines_json_round_trip_and_strict_reading(final_lines, tmp_path):
         read_lines_json(tmp_path / "broken.json")
 
 
-def test_missing_depth_is_null_in_json(tmp_path):
+def test_gaps_are_bridged_and_missing_depth_is_null_in_json(tmp_path):
+    from pipeline.depth import DepthEstimate, world_points
+
     detection, depth, pre = scene()
     holed = depth.disparity.copy()
-    holed[:, 200:300] = np.nan
-    from pipeline.depth import DepthEstimate, world_points
-    depth = DepthEstimate(disparity=holed, valid=depth.valid, window=depth.window,
+    holed[:, 200:300] = np.nan  # no disparity over a third of the real line: bridged along the curve
+    valid = depth.valid.copy()
+    valid[:, 100:140] = False  # failed the left-right check: not trusted, bridged too
+    holed[95:116, 100:140] = 3.0
+    holed[145:166, :] = np.nan  # nothing at all on the far candidate: no depth
+    depth = DepthEstimate(disparity=holed, valid=valid, window=depth.window,
                           world_points=world_points(holed, pre.Q), max_disparity=60, matcher="test", unit="mm",
                           window_sizes=(3,), valid_fraction=(1.0,))
-    lines = energy_lines(detection.candidates[:1], depth, pre, Parameters())
+    lines = energy_lines(detection.candidates[:2], depth, pre, Parameters())
+    assert np.allclose(lines[0].depth_m, 1.0)
+    assert np.isnan(lines[1].depth_m).all() and np.isnan(lines[1].diameter_cm)
     doc = read_lines_json(write_lines_json(tmp_path / "l.json", lines, (W, H), stereo=True))
-    assert doc["lines"][0]["depth_m"][200] is None and doc["lines"][0]["depth_m"][0] == pytest.approx(1.0)
+    assert doc["lines"][0]["depth_m"][200] == pytest.approx(1.0)
+    assert doc["lines"][1]["depth_m"][0] is None and doc["lines"][1]["diameter_cm"] is None
+    assert doc["lines"][1]["nearest_distance_m"] is None
 
 
 def test_depth_overlay_colours_lines_and_adds_a_bar(final_lines):
