@@ -110,6 +110,21 @@ def sample_map(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return out
 
 
+def robust_quadratic(u: np.ndarray, d: np.ndarray, floor: float) -> np.polynomial.Polynomial:
+    """Second-degree fit of ``d(u)`` refitted without points beyond 3 robust sigmas (at least ``floor``).
+
+    The expected gap disparity (3.2.6) must not follow a few wrong
+    matches on the segments' centre curves.
+    """
+    poly = np.polynomial.Polynomial.fit(u, d, deg=2)
+    residual = d - poly(u)
+    sigma = 1.4826 * np.median(np.abs(residual - np.median(residual)))
+    keep = np.abs(residual) <= max(3.0 * sigma, floor)
+    if 3 <= keep.sum() < len(u):
+        poly = np.polynomial.Polynomial.fit(u[keep], d[keep], deg=2)
+    return poly
+
+
 def angle_difference(a, b):
     """Difference of two undirected directions (eq. 66 gives arctangents of slopes), in [0, pi/2]."""
     d = np.mod(np.asarray(a) - np.asarray(b) + np.pi / 2, np.pi) - np.pi / 2
@@ -253,11 +268,13 @@ def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_i
             return fail(f"joint border {k} {failure[0]}", failure[1], failure[2], pixels=border)
         fits.append(fit)
 
-    # gap disparity against a second-degree fit of the centre-curve disparities
+    # gap disparity against a second-degree fit of the centre-curve disparities; the centre curve is
+    # parametrised by u of the validated joint fit of border 1 (|dv/du| < max_border_slope there)
+    frame = fits[0]
     centre = 0.5 * (pairs[:, 0:2] + pairs[:, 2:4])
-    cfit = fit_rotated_parabola(centre, params.parabola_angle_step)
-    ua = cfit.to_rotated(0.5 * (pa[:, 0:2] + pa[:, 2:4]))[:, 0]
-    ub = cfit.to_rotated(0.5 * (pb[:, 0:2] + pb[:, 2:4]))[:, 0]
+    cuv = frame.to_rotated(centre)
+    ua = frame.to_rotated(0.5 * (pa[:, 0:2] + pa[:, 2:4]))[:, 0]
+    ub = frame.to_rotated(0.5 * (pb[:, 0:2] + pb[:, 2:4]))[:, 0]
     if ua.max() < ub.min():
         lo, hi = ua.max(), ub.min()
     elif ub.max() < ua.min():
@@ -265,12 +282,14 @@ def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_i
     else:
         lo = hi = 0.0                                           # overlapping segments: no gap
     gap_u = np.arange(lo + 1.0, hi, 1.0) if hi - lo > 1.0 else np.zeros(0)
-    gap_pts = cfit.from_rotated(np.stack([gap_u, cfit.v(gap_u)], axis=1)) if len(gap_u) else np.zeros((0, 2))
+    gap_pts = np.zeros((0, 2))
+    if len(gap_u):
+        centre_v = np.polynomial.Polynomial.fit(cuv[:, 0], cuv[:, 1], deg=2)
+        gap_pts = frame.from_rotated(np.stack([gap_u, centre_v(gap_u)], axis=1))
     gap_disp = sample_map(disparity, gap_pts)
     gap_ok = np.isfinite(gap_disp)
     measured = expected = float("nan")
     if len(gap_pts):
-        cu = cfit.to_rotated(centre)[:, 0]
         cd = sample_map(disparity, centre)
         valid = np.isfinite(cd)
         if valid.sum() < 3:
@@ -279,7 +298,7 @@ def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_i
         if not np.any(gap_ok):
             return fail("gap disparity minus expected", float("nan"), -params.merge_gap_disparity_tol,
                         pixels=gap_pts, detail="no valid disparity in the gap")
-        poly = np.polynomial.Polynomial.fit(cu[valid], cd[valid], deg=2)
+        poly = robust_quadratic(cuv[valid, 0], cd[valid], params.merge_gap_disparity_tol)
         exp_gap = poly(gap_u[gap_ok])
         diff = float(np.median(gap_disp[gap_ok] - exp_gap))
         measured, expected = float(np.median(gap_disp[gap_ok])), float(np.median(exp_gap))

@@ -152,15 +152,12 @@ def resample(points: np.ndarray, step: float = 1.0) -> np.ndarray:
     return np.stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])], axis=1)
 
 
-def visible_ends(instance_mask: np.ndarray, line_id: int, polyline: np.ndarray, diameter_px: np.ndarray,
-                 start: int, stop: int):
-    """True visible ends around samples ``start..stop`` of the 1 px resampled ``polyline``.
+def visible_samples(instance_mask: np.ndarray, line_id: int, polyline: np.ndarray, diameter_px: np.ndarray):
+    """Which samples of a 1 px resampled ``polyline`` show at least half the line's width.
 
-    A sample is visible when at least half the line's width is on line
-    ``line_id`` in the instance mask along the normal there (searched
-    1.5 px beyond the width, as the generator's polyline and its rasterised
-    mask may differ by a pixel). Walks outward from both ends of the range
-    while the samples are visible; returns the two end points ``(x, y)``.
+    The width is read on line ``line_id`` of the instance mask along the
+    normal, searched 1.5 px beyond it, as the generator's polyline and its
+    rasterised mask may differ by a pixel.
     """
     h, w = instance_mask.shape
     tangent = np.gradient(polyline, axis=0)
@@ -173,7 +170,60 @@ def visible_ends(instance_mask: np.ndarray, line_id: int, polyline: np.ndarray, 
     inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
     on = np.zeros(col.shape, bool)
     on[inside] = instance_mask[row[inside], col[inside]] == line_id
-    seen = on.mean(axis=1) * 2 * reach >= 0.5 * np.asarray(diameter_px)
+    return on.mean(axis=1) * 2 * reach >= 0.5 * np.asarray(diameter_px)
+
+
+def visible_runs(seen: np.ndarray, min_length: int) -> list[tuple[int, int]]:
+    """``(first, last)`` sample of every run of visible samples at least ``min_length`` long."""
+    edges = np.diff(np.concatenate([[0], seen.astype(int), [0]]))
+    starts, stops = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0] - 1
+    return [(int(a), int(b)) for a, b in zip(starts, stops) if b - a + 1 >= min_length]
+
+
+@dataclass
+class GeneratedLine:
+    """One generated line in the left view: in-image centre polyline every pixel, its width, what is visible."""
+
+    id: int
+    polyline: np.ndarray
+    diameter_px: np.ndarray
+    seen: np.ndarray
+
+
+def generated_scene(seed: int, config, stereo: bool = False):
+    """A generated pair through the real pre-processing and feature extraction.
+
+    Returns ``(pair, preprocessed, features, depths, lines)``; ``depths`` maps
+    ``"exact"`` to the generator's disparity and, with ``stereo=True``,
+    ``"stereo"`` to the matcher's (pipeline.depth).
+    """
+    from pipeline.feature_extraction import extract_features
+    from pipeline.parameters import Parameters
+    from pipeline.preprocessing import preprocess_pair
+    from pipeline.synthetic import generate_pair
+
+    params = Parameters()
+    pair = generate_pair(seed, config)
+    pre = preprocess_pair(pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True)
+    features = extract_features(pre.left_enhanced, params)
+    depths = {"exact": SimpleNamespace(disparity=pair.disparity_left, max_disparity=float(pair.disparity_left.max()))}
+    if stereo:
+        from pipeline.depth import estimate_depth
+        depths["stereo"] = estimate_depth(pre, params)
+    h, w = pair.instance_mask_left.shape
+    lines = []
+    for line in pair.lines:
+        poly = resample(line.points_left)
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line.points_left, axis=0), axis=1))])
+        dia = np.interp(np.arange(len(poly)), arc, line.diameter_px)
+        inside = (poly[:, 0] >= 0) & (poly[:, 0] <= w - 1) & (poly[:, 1] >= 0) & (poly[:, 1] <= h - 1)
+        poly, dia = poly[inside], dia[inside]
+        lines.append(GeneratedLine(line.id, poly, dia, visible_samples(pair.instance_mask_left, line.id, poly, dia)))
+    return pair, pre, features, depths, lines
+
+
+def visible_ends(seen: np.ndarray, polyline: np.ndarray, start: int, stop: int):
+    """The true visible ends around samples ``start..stop``: walk outward while the samples are visible."""
     lo, hi = start, stop
     while lo > 0 and seen[lo - 1]:
         lo -= 1

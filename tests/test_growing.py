@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -124,3 +126,68 @@ def test_a_line_that_cannot_grow_keeps_its_id():
     assert result.grown_px == ((4, 0.0),)
     assert stops(result) == [IMAGE_BORDER] * 2
     assert all(r.subject == "line end" and r.subject_id == 4 for r in result.rejections)
+
+
+# ---------------------------------------------------------------- generated scenes
+# lines of 15-20 mm at 1.5-3 m seen with f = 1000 px: 5-13 px thick, in front of trees, walls and poles
+GROWTH_SCENES = dict(image_size=(640, 360), focal_px=1000.0, line_count=(1, 1), line_diameter_mm=(15.0, 20.0),
+                     line_distance_mm=(1500.0, 3000.0), view="oblique", trees=(2, 4), pole_probability=0.9)
+
+
+@functools.lru_cache(maxsize=None)
+def grow_generated(seed):
+    """Truncate the longest visible run of a generated line to its middle fifth and grow it back.
+
+    Returns, per disparity (exact, stereo): the distances of the grown ends
+    to the true visible ends, the share of the grown line on the truth's 5 px
+    band and the length grown; None when the line has no long visible run.
+    """
+    import cv2
+    from line_scene import candidate_from_polyline, generated_scene, visible_ends, visible_runs
+    from pipeline.synthetic import SceneConfig
+
+    pair, pre, features, depths, lines = generated_scene(seed, SceneConfig(**GROWTH_SCENES), stereo=True)
+    line = lines[0]
+    runs = visible_runs(line.seen, 100)
+    if not runs:
+        return None
+    r0, r1 = max(runs, key=lambda r: r[1] - r[0])
+    a, b = r0 + (r1 - r0) * 2 // 5, r0 + (r1 - r0) * 3 // 5
+    cand = candidate_from_polyline(line.polyline[a:b + 1], line.diameter_px[a:b + 1], 1)
+    band = cv2.dilate((pair.instance_mask_left == line.id).astype(np.uint8),
+                      cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (11, 11))) > 0
+    truth_ends = visible_ends(line.seen, line.polyline, a, b)
+    out = {}
+    for name, depth in depths.items():
+        grown = grow_lines([cand], depth, features, pre, PARAMS).lines[0]
+        ends = grown.centre[[0, -1]]
+        reached = [float(np.min(np.linalg.norm(ends - e, axis=1))) for e in truth_ends]
+        out[name] = (reached, float(band[grown.mask(band.shape)].mean()), grown.length_px - cand.length_px)
+    return out
+
+
+@pytest.mark.slow
+def test_growing_reaches_the_true_visible_ends_on_generated_scenes():
+    """With exact disparity: >= 75 % of truncated ends grow back to within 10 px of the truth (measured 88 %)."""
+    reached, on_band = [], []
+    for seed in range(6):
+        case = grow_generated(seed)
+        if case is not None:
+            reached += case["exact"][0]
+            on_band.append(case["exact"][1])
+    assert len(reached) >= 8
+    assert np.mean(np.array(reached) <= 10) >= 0.75, np.round(reached, 1)
+    assert min(on_band) >= 0.95, on_band           # the grown lines stay on the true line (5 px band)
+
+
+@pytest.mark.slow
+def test_growing_on_generated_scenes_with_stereo_disparity_does_not_leave_the_line():
+    """With the stereo matcher's disparity lines grow less far (measured 44 % of ends), but stay on the line."""
+    on_band, grown = [], []
+    for seed in range(6):
+        case = grow_generated(seed)
+        if case is not None:
+            on_band.append(case["stereo"][1])
+            grown.append(case["stereo"][2])
+    assert np.median(grown) > 50, grown
+    assert min(on_band) >= 0.85 and np.median(on_band) >= 0.97, on_band

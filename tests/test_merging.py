@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -149,3 +151,59 @@ def test_pairs_are_tested_once_and_every_failure_is_recorded():
     # line 4 failed against both segments and then against their merged line, each pair once
     assert sorted(map(sorted, tested)) == sorted(map(sorted, [{1, 4}, {2, 4}, {4, merged_id}]))
     assert all(r.stage == "merging" and r.measured > r.limit for r in result.rejections)
+
+
+# ---------------------------------------------------------------- generated scenes
+# lines of 15-20 mm at 3-6 m seen with f = 1500 px among many trees: often split by trunks, branches, leaves
+SPLIT_SCENES = dict(image_size=(640, 360), focal_px=1500.0, line_count=(1, 1), line_diameter_mm=(15.0, 20.0),
+                    line_distance_mm=(3000.0, 6000.0), view="oblique", trees=(3, 6), pole_probability=0.9)
+
+
+def split_pieces(seed, config, min_length=60, trim=3):
+    """Candidates made from the visible runs of each generated line, trimmed by ``trim`` px at both ends."""
+    from line_scene import candidate_from_polyline, generated_scene, visible_runs
+    from pipeline.synthetic import SceneConfig
+
+    pair, pre, features, depths, lines = generated_scene(seed, SceneConfig(**config), stereo=True)
+    pieces = []
+    for line in lines:
+        runs = [(a + trim, b - trim) for a, b in visible_runs(line.seen, min_length)]
+        pieces.append([candidate_from_polyline(line.polyline[a:b + 1], line.diameter_px[a:b + 1], 0)
+                       for a, b in runs])
+    return pre, features, depths, pieces
+
+
+@pytest.mark.slow
+def test_merges_lines_split_by_occluders_in_generated_scenes():
+    """Every pair of neighbouring visible pieces of a generated line merges (measured 24/24 exact, 23/24 stereo)."""
+    joined = {"exact": [], "stereo": []}
+    for seed in (0, 3, 9, 10):
+        pre, features, depths, pieces = split_pieces(seed, SPLIT_SCENES)
+        runs = pieces[0]
+        for first, second in zip(runs[:-1], runs[1:]):
+            a = dataclasses.replace(first, id=1, source_ids=(1,))
+            b = dataclasses.replace(second, id=2, source_ids=(2,))
+            for name, depth in depths.items():
+                result = merge_lines([a, b], depth, features, pre, PARAMS)
+                joined[name].append(len(result.lines) == 1)
+    assert len(joined["exact"]) >= 3
+    assert all(joined["exact"]), joined
+    assert np.mean(joined["stereo"]) >= 0.75, joined
+
+
+@pytest.mark.slow
+def test_does_not_merge_pieces_of_different_generated_lines():
+    """Two wires of one span run side by side: their pieces never merge with each other."""
+    config = dict(SPLIT_SCENES, line_count=(2, 2), trees=(0, 2))
+    tested = 0
+    for seed in range(4):
+        pre, features, depths, pieces = split_pieces(seed, config, min_length=80)
+        if not (pieces[0] and pieces[1]):
+            continue
+        a = dataclasses.replace(max(pieces[0], key=lambda c: len(c.pairs)), id=1, source_ids=(1,))
+        b = dataclasses.replace(max(pieces[1], key=lambda c: len(c.pairs)), id=2, source_ids=(2,))
+        for depth in depths.values():
+            result = merge_lines([a, b], depth, features, pre, PARAMS)
+            assert len(result.lines) == 2 and len(result.rejections) == 1
+            tested += 1
+    assert tested >= 4
