@@ -34,7 +34,8 @@ from scipy.ndimage import median_filter
 from sklearn.neighbors import KNeighborsClassifier
 
 from .lines import LineCandidate, Rejection, frozen_array
-from .merging import fit_rotated_parabola, line_from_pairs, ordered_pairs, sample_map
+from .curve_fit import fit_rotated_parabola
+from .merging import line_from_pairs, ordered_pairs, sample_map
 from .parameters import Parameters
 from .progress import report
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .curve_fit import fit_rotated_parabola
 from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
 from .progress import report
@@ -32,43 +33,7 @@ STAGE = "merging"
 END_NAMES = ("start", "end")
 
 
-# ---------------------------------------------------------------- curve fit
-def fit_rotated_parabola(points: np.ndarray, angle_step: float) -> BorderFit:
-    """Least-squares parabola ``v = a0 + a1 u + a2 u^2`` at the best rotation (3.2.3.1, eq. 36-45).
-
-    The points are rotated by every angle in ``[0, pi)`` with step
-    ``angle_step``; eq. 45 is solved for all rotations at once and the one
-    with the smallest residual (eq. 40) is kept.
-    """
-    xy = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(xy) < 3:
-        raise ValueError("a parabola needs at least 3 points")
-    angles = np.arange(0.0, np.pi, angle_step)
-    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
-    x, y = xy[:, 0][None, :], xy[:, 1][None, :]
-    u = x * c + y * s                                   # (A, N)
-    v = -x * s + y * c
-    mean = u.mean(axis=1, keepdims=True)
-    scale = np.maximum(u.std(axis=1, keepdims=True), 1e-9)
-    t = (u - mean) / scale                              # centred and scaled for conditioning
-    powers = np.stack([np.ones_like(t), t, t * t], axis=2)          # (A, N, 3)
-    normal = np.einsum("ank,anl->akl", powers, powers)              # X^T X per angle
-    rhs = np.einsum("ank,an->ak", powers, v)                        # X^T Y per angle
-    normal += np.eye(3)[None] * 1e-12
-    coef = np.linalg.solve(normal, rhs[..., None])[..., 0]          # (A, 3)
-    residual = v - np.einsum("ank,ak->an", powers, coef)
-    mse = np.mean(residual * residual, axis=1)
-    best = int(np.argmin(mse))
-    c0, c1, c2 = coef[best]
-    m, q = float(mean[best, 0]), 1.0 / float(scale[best, 0])
-    a2 = c2 * q * q
-    a1 = c1 * q - 2.0 * c2 * q * q * m
-    a0 = c0 - c1 * q * m + c2 * q * q * m * m
-    ub = u[best]
-    return BorderFit(angle=float(angles[best]), coefficients=(float(a0), float(a1), float(a2)),
-                     mse=float(mse[best]), u_range=(float(ub.min()), float(ub.max())))
-
-
+# ---------------------------------------------------------------- validation
 def border_fit_failure(fit: BorderFit, params: Parameters) -> tuple[str, float, float] | None:
     """The 3.2.3.3 border validation: ``(test, measured, limit)`` of the first failed test, or None."""
     if fit.mse > params.max_fit_mse:

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from pipeline.lines import LineCandidate
-from pipeline.merging import fit_rotated_parabola
+from pipeline.curve_fit import fit_rotated_parabola
 
 FOCAL_PX = 1000.0
 BASELINE_MM = 30.0

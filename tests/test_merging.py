@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from line_scene import Curve, candidate, render
-from pipeline.lines import BorderFit
-from pipeline.merging import Merging, fit_rotated_parabola, merge_lines
+from pipeline.merging import Merging, merge_lines
 from pipeline.parameters import Parameters
 
 PARAMS = Parameters()
@@ -30,16 +29,6 @@ def run(scene, lines, params=PARAMS) -> Merging:
 def truth_band(scene, k=0):
     import cv2
     return cv2.dilate(scene.masks[k].astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
-
-
-def test_rotated_parabola_fit_recovers_a_known_curve():
-    angle = 0.7
-    truth = BorderFit(angle=angle, coefficients=(12.0, 0.3, 0.002), mse=0.0, u_range=(-100.0, 150.0))
-    pts = truth.points(step=2.0)
-    fit = fit_rotated_parabola(pts, np.pi / 360)
-    assert abs(fit.angle - angle) <= np.pi / 360
-    assert fit.mse < 0.05
-    assert np.max(np.abs(fit.to_rotated(pts)[:, 1] - fit.v(fit.to_rotated(pts)[:, 0]))) < 0.6
 
 
 def test_merges_a_line_split_by_an_occluding_branch():
