@@ -39,13 +39,23 @@ def rotation_angles(angle_step: float) -> np.ndarray:
     return np.arange(int(np.ceil(np.pi / angle_step - 1e-9)), dtype=np.float64) * angle_step
 
 
-def rotation_transform(angles: np.ndarray) -> tuple[tuple[tuple[int, np.ndarray], ...], ...]:
-    """For each power sum, the monomials it needs and their weights at every angle.
+@dataclass(frozen=True)
+class RotationTable:
+    """The rotations tried and, per power sum, the monomials it needs with their weights at every angle."""
+
+    angles: np.ndarray
+    terms: tuple[tuple[tuple[int, np.ndarray], ...], ...]  # double precision
+    terms32: tuple[tuple[tuple[int, np.ndarray], ...], ...]  # single precision, for the scan
+
+
+def rotation_transform(angles: np.ndarray) -> RotationTable:
+    """Weights of the power sums at every angle.
 
     With ``u = c x + s y`` and ``v = -s x + c y``,
     ``u^p v^q = sum_ij C(p,i) C(q,j) c^i s^(p-i) (-s)^j c^(q-j) x^(i+j) y^(p+q-i-j)``;
     only monomials of degree p + q occur.
     """
+    angles = np.asarray(angles, np.float64)
     c, s = np.cos(angles), np.sin(angles)
     out = []
     for p, q in _POWER_SUMS:
@@ -56,7 +66,8 @@ def rotation_transform(angles: np.ndarray) -> tuple[tuple[tuple[int, np.ndarray]
                 m = _MONOMIAL_INDEX[(i + j, p + q - i - j)]
                 terms[m] = terms.get(m, 0.0) + coefficient
         out.append(tuple(terms.items()))
-    return tuple(out)
+    single = tuple(tuple((m, w.astype(np.float32)) for m, w in terms) for terms in out)
+    return RotationTable(angles, tuple(out), single)
 
 
 def _shift_table():
@@ -115,7 +126,9 @@ def _solve(moments: np.ndarray, sums, spread: np.ndarray):
     the determinant of the points' scatter matrix, the same at every angle
     (``spread``, computed once in double precision). This form has no
     cancellation for (nearly) straight borders, so the scan over the angles
-    can run in single precision.
+    can run in single precision. ``sums`` are (G,) at one angle per set or
+    (G, A) at every angle. Returns the residual and the pieces that
+    :func:`_coefficients` turns into ``a0, a1, a2``.
     """
     s2, s3, s4, t1, t2 = sums
     n = moments[:, 0] if s2.ndim == 1 else moments[:, 0, None]
@@ -124,14 +137,21 @@ def _solve(moments: np.ndarray, sums, spread: np.ndarray):
         alpha = s3 / s2
         t2p = t2 - alpha * t1
         s4p = s4 - alpha * s3 - s2 * s2 / n
-        ok = (s2 > 1e-6 * n) & (s4p > 1e-4 * s4)
+        # rotations across which the set spreads less than a tenth of its radius along u are not fitted
+        # (the sums there are mostly cancellation; no border is fitted best that way round)
+        ok = (s2 > 1e-2 * n) & (s4p > 1e-2 * s4)
         residual = np.where(ok, np.maximum(d / s2 - t2p * t2p / s4p, 0.0), np.inf)
-        if s2.ndim == 2:
-            return residual, None
+    return residual, (ok, np.broadcast_to(n, s2.shape), s2, t1, alpha, t2p, s4p)
+
+
+def _coefficients(pieces) -> np.ndarray:
+    """``a0, a1, a2`` (G, 3) from :func:`_solve`'s pieces at one angle per set (zero where singular)."""
+    ok, n, s2, t1, alpha, t2p, s4p = pieces
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         c1, c2 = t1 / s2, t2p / s4p
-        a = np.stack([-c2 * s2 / n, c1 - c2 * alpha, c2], 1)
+        a = np.stack([-c2 * s2 / n, c1 - c2 * alpha, c2], 1).astype(np.float64)
     a[~ok] = 0.0
-    return residual, a
+    return a
 
 
 @dataclass(frozen=True)
@@ -174,34 +194,52 @@ def point_moments(xy: np.ndarray, group: np.ndarray, n_groups: int, frame: Momen
     return out
 
 
-def fit_moments(moments: np.ndarray, angles: np.ndarray, transform=None):
-    """Least squares (eq. 45) at every angle; returns the best angle per set.
+def _scan(centred: np.ndarray, spread: np.ndarray, terms) -> tuple[np.ndarray, np.ndarray]:
+    """Best rotation (index) and its residual for each set, scanning every rotation in chunks."""
+    g = len(centred)
+    best = np.zeros(g, np.int64)
+    value = np.zeros(g)
+    for start in range(0, g, _CHUNK_ROWS):
+        part = slice(start, min(start + _CHUNK_ROWS, g))
+        res, pieces = _solve(centred[part], _power_sums(centred[part], terms), spread[part])
+        low = res.min(axis=1, keepdims=True)
+        # (near) ties, as for an exactly straight row of pixels, go to the rotation along the points
+        tied = res <= low * (1 + 1e-6) + 1e-9 * centred[part, :1]
+        k = np.argmax(np.where(tied, pieces[2], -np.inf), axis=1)
+        best[part] = k
+        value[part] = res[np.arange(len(k)), k]
+    return best, value
+
+
+def fit_moments(moments: np.ndarray, table: RotationTable):
+    """Least squares (eq. 45) at every rotation of ``table``; returns the best rotation per set.
 
     ``moments`` (G, 15) are raw moments in any frame (for example from
     :func:`point_moments`). Returns ``(angle_index, coefficients (G, 3),
     residual (G,))`` in that same frame; the residual is eq. 40 (infinite
     when the normal equations are singular at every angle). The scan over
-    the angles runs in single precision, the solution at the best angle is
-    recomputed in double precision.
+    the rotations runs in single precision and the solution at the best one
+    is recomputed in double precision; a set whose double-precision residual
+    there disagrees with the scan is scanned again in double precision.
     """
     moments = np.atleast_2d(np.asarray(moments, np.float64))
-    if transform is None:
-        transform = rotation_transform(angles)
-    single = tuple(tuple((m, w.astype(np.float32)) for m, w in terms) for terms in transform)
     centred, centroid, radius = _centred_moments(moments)
-    centred32 = centred.astype(np.float32)
     i20, i11, i02 = _MONOMIAL_INDEX[(2, 0)], _MONOMIAL_INDEX[(1, 1)], _MONOMIAL_INDEX[(0, 2)]
     spread = np.maximum(centred[:, i20] * centred[:, i02] - centred[:, i11] ** 2, 0.0)
-    spread32 = spread.astype(np.float32)
-    g = len(moments)
-    best = np.zeros(g, np.int64)
-    for start in range(0, g, _CHUNK_ROWS):
-        part = slice(start, min(start + _CHUNK_ROWS, g))
-        residual, _ = _solve(centred32[part], _power_sums(centred32[part], single), spread32[part])
-        best[part] = np.argmin(residual, axis=1)
-    at_best = tuple(tuple((m, w[best]) for m, w in terms) for terms in transform)
-    residual, coefficients = _solve(centred, _power_sums(centred, at_best, per_row=True), spread)
-    coefficients = to_image_coefficients(coefficients, angles[best], MomentFrame(centroid, radius))
+    best, scanned = _scan(centred.astype(np.float32), spread.astype(np.float32), table.terms32)
+
+    def solve_at(rows, k):
+        at = tuple(tuple((m, w[k]) for m, w in terms) for terms in table.terms)
+        res, pieces = _solve(centred[rows], _power_sums(centred[rows], at, per_row=True), spread[rows])
+        return res, _coefficients(pieces)
+
+    everything = np.arange(len(moments))
+    residual, coefficients = solve_at(everything, best)
+    doubtful = np.nonzero(~(residual <= 1.01 * scanned + 1e-9 * moments[:, 0]) & np.isfinite(scanned))[0]
+    if len(doubtful):
+        best[doubtful], _ = _scan(centred[doubtful], spread[doubtful], table.terms)
+        residual[doubtful], coefficients[doubtful] = solve_at(doubtful, best[doubtful])
+    coefficients = to_image_coefficients(coefficients, table.angles[best], MomentFrame(centroid, radius))
     return best, coefficients, residual * radius ** 2
 
 
@@ -241,8 +279,8 @@ def fit_groups(xy: np.ndarray, group: np.ndarray, n_groups: int, angle_step: flo
     """Fit a rotated parabola to each group of points (3.2.3.1), all rotations at once."""
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
     group = np.asarray(group, np.int64)
-    angles = rotation_angles(angle_step)
-    transform = rotation_transform(angles)
+    table = rotation_transform(rotation_angles(angle_step))
+    angles = table.angles
     frame = group_frame(xy, group, n_groups)
     moments = point_moments(xy, group, n_groups, frame)
     best = np.zeros(n_groups, np.int64)
@@ -250,7 +288,7 @@ def fit_groups(xy: np.ndarray, group: np.ndarray, n_groups: int, angle_step: flo
     residual = np.zeros(n_groups)
     for start in range(0, n_groups, chunk):
         part = slice(start, min(start + chunk, n_groups))
-        best[part], coefficients[part], residual[part] = fit_moments(moments[part], angles, transform)
+        best[part], coefficients[part], residual[part] = fit_moments(moments[part], table)
     angle = angles[best]
     count = np.bincount(group, minlength=n_groups)
     mse = residual * frame.scale ** 2 / np.maximum(count, 1)

@@ -22,9 +22,12 @@ For every component B1 of the filtered edge map, largest first (FIGURE 82):
    difference of the borders' first derivatives (eq. 48, B2's derivative
    taken in B1's rotated frame) is at most ``max_diff_curvature``.
 
-A pair that passes is an energy line candidate. A component whose pixels are
-mostly (>= half) B2 of a larger, already accepted candidate is not searched
-again as B1 (the same pair seen from its other border).
+A pair that passes is an energy line candidate. The text does not say what
+happens when the B2 of a candidate is later taken as B1 itself; here a pair
+whose B2 lies mostly (>= half of the matches) on the B1 of a larger, already
+accepted candidate, and whose B1 lies mostly (>= half) within 1 px of that
+candidate's B2, is that candidate seen from its other border and is recorded
+as a duplicate rather than a second candidate.
 
 Everything is vectorised over all components: the fits through moments, the
 normal search as (pixels, offsets) arrays, the clusters with run-length
@@ -51,7 +54,7 @@ TEST_B2_MSE = "B2 fit mean squared error (px^2)"
 TEST_B2_SLOPE = "B2 largest |dv/du|"
 TEST_CENTRE_EDGES = "edge pixels on the centre curve (fraction)"
 TEST_DIFF = "mean |dB1 - dB2| (eq. 48)"
-TEST_DUPLICATE = "pixels already in B2 of a larger candidate (fraction)"
+TEST_DUPLICATE = "pixels within 1 px of B2 of the larger candidate it pairs with (fraction)"
 
 # how far a (component, side) got: failed the parallel size, the B2 fit, the centre edges, eq. 48, or passed
 _FAIL_PARALLEL, _FAIL_B2, _FAIL_CENTRE, _FAIL_DIFF, _PASSED = range(5)
@@ -99,10 +102,11 @@ def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pa
     """First edge pixel along the normal (eq. 47), with the two diagonal guards (3.2.3.2).
 
     ``edge_flat`` / ``label_flat`` are E_filtered and the labels padded by
-    ``pad`` and flattened (rows of ``row_length``). Edge pixels of B1 itself
-    (label ``own``) do not count. Offsets are tried in blocks; only pixels
-    without a match go on to the next block. Returns the offset index of
-    the match (-1: none) and its pixel.
+    ``pad`` and flattened (rows of ``row_length``). At each offset the pixel
+    on the normal, then ``(X - sign(cos), Y)`` and ``(X, Y - sign(sin))``
+    are looked at; edge pixels of B1 itself (label ``own``) do not count.
+    Offsets are tried in blocks; only pixels without a match go on to the
+    next block. Returns the offset index of the match (-1: none) and its pixel.
     """
     m = len(x)
     found = np.full(m, -1, np.int64)
@@ -111,11 +115,10 @@ def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pa
     dx_all = side * np.cos(theta)
     dy_all = side * np.sin(theta)
     sx_all = np.sign(dx_all).astype(np.int64)
-    sy_all = np.sign(dy_all).astype(np.int64) * row_length
+    sy_all = np.sign(dy_all).astype(np.int64)
     base_all = (y + pad) * row_length + x + pad
     remaining = np.arange(m)
-    n_off = offsets.shape[1]
-    for lo in range(0, n_off, _OFFSET_BLOCK):
+    for lo in range(0, offsets.shape[1], _OFFSET_BLOCK):
         if not len(remaining):
             break
         block = offsets[:, lo:lo + _OFFSET_BLOCK]
@@ -123,32 +126,40 @@ def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pa
         ox = np.floor(dx_all[r, None] * block + 0.5).astype(np.int64)
         oy = np.floor(dy_all[r, None] * block + 0.5).astype(np.int64)
         main = base_all[r, None] + oy * row_length + ox
-        guards = (main - sx_all[r, None], main - sy_all[r, None])
-        hits = []
-        for where in (main,) + guards:
-            e = edge_flat[where]
-            i, j = np.nonzero(e)
-            mine = label_flat[where[i, j]] == own[r[i]]
-            e[i[mine], j[mine]] = False
-            hits.append(e)
-        anyhit = hits[0] | hits[1] | hits[2]
-        got = np.nonzero(anyhit.any(1))[0]
-        first = np.argmax(anyhit[got], 1)
-        use_main = hits[0][got, first]
-        use_g1 = ~use_main & hits[1][got, first]
-        px = x[r[got]] + ox[got, first] - np.where(use_g1, sx_all[r[got]], 0)
-        py = y[r[got]] + oy[got, first] - np.where(~use_main & ~use_g1, np.sign(dy_all[r[got]]).astype(np.int64), 0)
-        found[r[got]] = lo + first
-        mx[r[got]] = px
-        my[r[got]] = py
+        guard1 = main - sx_all[r, None]
+        guard2 = main - (sy_all[r] * row_length)[:, None]
+        hits = (edge_flat[main], edge_flat[guard1], edge_flat[guard2])
+        places = (main, guard1, guard2)
+
+        def first_hit(rows):
+            h = hits[0][rows] | hits[1][rows] | hits[2][rows]
+            f = np.argmax(h, 1)
+            w = np.where(hits[0][rows, f], 0, np.where(hits[1][rows, f], 1, 2))
+            return h.any(1), f, w, np.choose(w, [p[rows, f] for p in places])
+
+        rows = np.nonzero((hits[0] | hits[1] | hits[2]).any(1))[0]
+        _, first, which, where = first_hit(rows)
+        valid = np.ones(len(rows), bool)
+        mine = np.nonzero(label_flat[where] == own[r[rows]])[0]
+        while len(mine):  # the first edge met is B1 itself: drop it and look on in these rows
+            for k in range(3):
+                sel = mine[which[mine] == k]
+                hits[k][rows[sel], first[sel]] = False
+            has, first[mine], which[mine], where[mine] = first_hit(rows[mine])
+            valid[mine[~has]] = False
+            mine = mine[has & (label_flat[where[mine]] == own[r[rows[mine]]])]
+        rows, first, which = rows[valid], first[valid], which[valid]
+        rg = r[rows]
+        found[rg] = lo + first
+        mx[rg] = x[rg] + ox[rows, first] - np.where(which == 1, sx_all[rg], 0)
+        my[rg] = y[rg] + oy[rows, first] - np.where(which == 2, sy_all[rg], 0)
         keep = np.ones(len(r), bool)
-        keep[got] = False
+        keep[rows] = False
         remaining = r[keep]
     return found, mx, my
 
 
-def _merge_clusters(cluster_group, cluster_moments, first_xy, last_xy, frame, group_label, params, angles,
-                    transform, cancel):
+def _merge_clusters(cluster_group, cluster_moments, first_xy, last_xy, frame, group_label, params, table, cancel):
     """Merge neighbouring clusters while a fit over both is a valid border (3.2.3.2); returns run ids."""
     n_clusters = len(cluster_group)
     run = np.arange(n_clusters)
@@ -166,10 +177,10 @@ def _merge_clusters(cluster_group, cluster_moments, first_xy, last_xy, frame, gr
         active = np.nonzero(counts > t)[0]
         c = starts[active] + t
         union = current[active] + cluster_moments[c]
-        best, coef, residual = fit_moments(union, angles, transform)
+        best, coef, residual = fit_moments(union, table)
         sc = scale[active]
         mse = residual * sc ** 2 / np.maximum(union[:, 0], 1.0)
-        a = angles[best]
+        a = table.angles[best]
         cos, sin = np.cos(a), np.sin(a)
         slope = []
         for p in (run_first[active], last_xy[c]):
@@ -197,8 +208,7 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     ys, xs = np.nonzero(labels)
     comp = labels[ys, xs].astype(np.int64) - 1
     xy = np.stack([xs, ys], 1).astype(np.float64)
-    angles = rotation_angles(params.parabola_angle_step)
-    transform = rotation_transform(angles)
+    table = rotation_transform(rotation_angles(params.parabola_angle_step))
     fits1 = fit_groups(xy, comp, n_labels, params.parabola_angle_step)
     size = fits1.count
     mse_ok = fits1.mse <= params.max_fit_mse
@@ -258,7 +268,7 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     match_xy = np.stack([mx, my], 1).astype(np.float64)
     cmoments = point_moments(match_xy, cluster, n_clusters, frame1, frame_index=g // 2)
     run = _merge_clusters(cluster_group, cmoments, match_xy[cluster_start], match_xy[cluster_end], frame1,
-                          np.arange(n_groups) // 2, params, angles, transform, cancel)
+                          np.arange(n_groups) // 2, params, table, cancel)
     run_size = np.bincount(run[cluster], minlength=n_clusters)
     # the biggest run of each group (first on ties)
     run_of_cluster = run
@@ -274,14 +284,15 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     chosen = run[cluster] == best_run[g]
     g, b, off, mx, my = g[chosen], b[chosen], off[chosen], mx[chosen], my[chosen]
 
-    # |B2| = distinct pixels of the chosen cluster
+    # |B2| = the matches in the chosen cluster (one per B1 pixel; a B2 pixel may match two B1 pixels
+    # where B1 is a 4-connected staircase and B2 a diagonal one); B2's pixels are the distinct ones
+    b2_count = np.bincount(g, minlength=n_groups)
+    ratio = b2_count / np.maximum(group_size, 1)
     key = (g * height + my) * width + mx
     ukey, uidx = np.unique(key, return_index=True)
     ug = g[uidx]
-    b2_count = np.bincount(ug, minlength=n_groups)
-    ratio = b2_count / np.maximum(group_size, 1)
     stage = np.full(n_groups, _FAIL_PARALLEL, np.int8)
-    pass_parallel = qualifies & (ratio >= params.min_parallel_fraction) & (b2_count >= 3)
+    pass_parallel = qualifies & (ratio >= params.min_parallel_fraction) & (np.bincount(ug, minlength=n_groups) >= 3)
     stage[pass_parallel] = _FAIL_B2
 
     # fit and validate B2
@@ -308,8 +319,10 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     cuk, cui = np.unique(ckey, return_index=True)
     cg, ccx, ccy = pg[cui], cx[cui], cy[cui]
     on_edge = np.asarray(features.edge_map_initial)[ccy, ccx] & (labels[ccy, ccx] != cg // 2 + 1)
-    in_b2 = np.isin(cuk, ukey[pass_b2[ug]])
-    on_edge &= ~in_b2
+    b2_keys = ukey[pass_b2[ug]]  # sorted: a subset of np.unique's output
+    at = np.minimum(np.searchsorted(b2_keys, cuk), max(len(b2_keys) - 1, 0))
+    if len(b2_keys):
+        on_edge &= b2_keys[at] != cuk
     centre_count = np.bincount(cg, minlength=n_groups)
     centre_edges = np.bincount(cg, on_edge.astype(np.float64), minlength=n_groups)
     centre_fraction = centre_edges / np.maximum(centre_count, 1)
@@ -336,16 +349,29 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     best_group = 2 * np.arange(n_labels) + best_side
 
     # B1 pixels of each component (in order along u), B2 pixels of each group (distinct, in B1 order)
-    all_xy = np.stack([xs[order_all], ys[order_all]], 1)
-    b1_of = np.split(all_xy, all_start[1:-1])
+    all_xy = np.stack([xs[order_all], ys[order_all]], 1).astype(np.int32)
+    b1_of = [all_xy[a:e] for a, e in zip(all_start[:-1].tolist(), all_start[1:].tolist())]
     pair_start = np.searchsorted(g, np.arange(n_groups + 1))
     first_seen = np.sort(uidx)
-    b2_of = np.split(np.stack([mx[first_seen], my[first_seen]], 1), np.searchsorted(g[first_seen], np.arange(1, n_groups)))
+    b2_xy = np.stack([mx[first_seen], my[first_seen]], 1).astype(np.int32)
+    b2_start = np.searchsorted(g[first_seen], np.arange(n_groups + 1)).tolist()
+    b2_of = [b2_xy[a:e] for a, e in zip(b2_start[:-1], b2_start[1:])]
 
     rejections: list[Rejection] = []
     candidates: list[LineCandidate] = []
     candidate_components: list[int] = []
-    used = np.zeros((height, width), bool)
+    # the component most of each group's B2 lies on, and its share of the matches
+    pair_label = labels[my, mx].astype(np.int64)
+    pl_key, pl_count = np.unique(g * (n_labels + 1) + pair_label, return_counts=True)
+    pl_group, pl_label = np.divmod(pl_key, n_labels + 1)
+    o = np.lexsort((-pl_count, pl_group))
+    top = o[np.r_[True, pl_group[o][1:] != pl_group[o][:-1]]] if len(o) else o
+    b2_label = np.zeros(n_groups, np.int64)
+    b2_share = np.zeros(n_groups)
+    b2_label[pl_group[top]] = pl_label[top]
+    b2_share[pl_group[top]] = pl_count[top] / np.maximum(b2_count[pl_group[top]], 1)
+    candidate_of: dict[int, int] = {}  # B1 label -> candidate id
+    b2_owner = np.zeros((height + 2, width + 2), np.int32)  # candidate whose B2 is within 1 px (padded by 1)
     for c in np.argsort(-size, kind="stable"):
         c = int(c)
         label = c + 1
@@ -392,12 +418,18 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
             rejections.append(Rejection(STAGE, "component", label, TEST_DIFF, float(diff[grp]),
                                         params.max_diff_curvature, both))
             continue
-        already = float(used[pix1[:, 1], pix1[:, 0]].mean())
-        if already >= 0.5:
-            rejections.append(Rejection(STAGE, "component", label, TEST_DUPLICATE, already, 0.5, both,
-                                        "the same pair was found from its other border"))
-            continue
-        used[pix2[:, 1], pix2[:, 0]] = True
+        earlier = candidate_of.get(int(b2_label[grp])) if b2_share[grp] >= 0.5 else None
+        if earlier is not None:
+            covered = float(np.mean(b2_owner[pix1[:, 1] + 1, pix1[:, 0] + 1] == earlier))
+            if covered >= 0.5:
+                rejections.append(Rejection(STAGE, "component", label, TEST_DUPLICATE, covered, 0.5, both,
+                                            f"the pair of candidate {earlier} seen from its other border"))
+                continue
+        cid = len(candidates) + 1
+        candidate_of[label] = cid
+        for dy in (0, 1, 2):
+            for dx in (0, 1, 2):
+                b2_owner[pix2[:, 1] + dy, pix2[:, 0] + dx] = cid
         sl = slice(pair_start[grp], pair_start[grp + 1])
         p1 = np.stack([bx[b[sl]], by[b[sl]]], 1).astype(np.float64)
         p2 = np.stack([mx[sl], my[sl]], 1).astype(np.float64)

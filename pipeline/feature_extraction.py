@@ -196,21 +196,30 @@ def _grow_forest(ys: np.ndarray, xs: np.ndarray, component: np.ndarray, shape) -
     index[lin] = np.arange(n, dtype=np.int32)
     neighbours = np.stack([index[lin + dy * w + dx] for dy, dx in _NEIGHBOURS], axis=1)
     present = neighbours >= 0
-    degree = present.sum(1)
-    # one root per component: its first end pixel (one neighbour) if it has one
-    order = np.lexsort((np.arange(n), degree != 1, component))
-    first = np.r_[True, component[order][1:] != component[order][:-1]]
-    roots = order[first]
-    indices = np.concatenate([neighbours[present], roots])
-    indptr = np.concatenate([[0], np.cumsum(degree), [degree.sum() + len(roots)]])
+    degree = np.count_nonzero(present, axis=1)
+    # one root per component: its first end pixel (one neighbour) if it has one, else its first pixel
+    n_comp = int(component.max()) + 1
+    pixel = np.arange(n, dtype=np.int64)
+    first_pixel = np.full(n_comp, n, np.int64)
+    np.minimum.at(first_pixel, component, pixel)
+    ends = np.nonzero(degree == 1)[0]
+    first_end = np.full(n_comp, n, np.int64)
+    np.minimum.at(first_end, component[ends], ends)
+    roots = np.where(first_end < n, first_end, first_pixel)
+    roots = roots[roots < n]
+    indices = np.concatenate([neighbours[present], roots.astype(np.int32)])
+    indptr = np.concatenate([[0], np.cumsum(degree), [degree.sum() + len(roots)]]).astype(np.int32)
     graph = csr_matrix((np.ones(len(indices), np.float64), indices, indptr), shape=(n + 1, n + 1))
     _, predecessors = breadth_first_order(graph, n, directed=True, return_predecessors=True)
     parent = predecessors[:n].astype(np.int64)
     parent[parent == n] = -1
     # pre-order of the discovery tree: depth-first over its parent -> child edges
-    child = np.nonzero(parent >= 0)[0]
-    tree = csr_matrix((np.ones(len(child) + len(roots)), (np.r_[parent[child], np.full(len(roots), n)],
-                                                           np.r_[child, roots])), shape=(n + 1, n + 1))
+    up = np.where(parent >= 0, parent, n)
+    up[roots] = n
+    kids = np.argsort(up, kind="stable")
+    kids = kids[up[kids] <= n]
+    tree_ptr = np.concatenate([[0], np.cumsum(np.bincount(up, minlength=n + 1))]).astype(np.int32)
+    tree = csr_matrix((np.ones(len(kids)), kids.astype(np.int32), tree_ptr), shape=(n + 1, n + 1))
     preorder = depth_first_order(tree, n, directed=True, return_predecessors=False)
     has_parent = parent >= 0
     children = np.bincount(parent[has_parent], minlength=n)

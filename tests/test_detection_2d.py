@@ -62,19 +62,33 @@ def test_parabola_fit_recovers_a_rotated_shifted_parabola(seed):
     assert fit.mse == pytest.approx(noise ** 2, rel=0.3)
 
 
-def test_fit_keeps_the_rotation_with_the_smallest_least_squares_residual():
-    """Against a plain lstsq at every rotation (eq. 40-45), on a weakly curved arc whose best angle is not the true one."""
-    rng = np.random.default_rng(245)
-    pts = np.stack([np.linspace(0, 300, 500), 0.0004 * np.linspace(-150, 150, 500) ** 2], 1)
-    pts = pts @ np.array([[0.6, 0.8], [-0.8, 0.6]]) + rng.normal(0, 0.5, pts.shape)
+def _arc(curvature, angle, length, noise, seed):
+    rng = np.random.default_rng(seed)
+    t = np.linspace(-length / 2, length / 2, int(length * 1.3))
+    pts = np.stack([t, curvature * t ** 2], 1) @ np.array([[math.cos(angle), math.sin(angle)],
+                                                           [-math.sin(angle), math.cos(angle)]])
+    return pts + rng.normal(0, noise, pts.shape) + 1000
+
+
+@pytest.mark.parametrize("curvature, angle, length, noise", [
+    (0.0004, 0.93, 300, 0.5),  # weakly curved: the best rotation is not the true one
+    (0.0, math.pi / 4, 700, 0.3),  # long and straight, diagonal
+    (0.0, 1.55, 900, 0.3),  # long and straight, near vertical
+    (0.002, 2.8, 400, 0.3),
+    (0.0, 0.2, 60, 2.0),  # short and rough
+])
+def test_fit_keeps_the_rotation_with_the_smallest_least_squares_residual(curvature, angle, length, noise):
+    """Against a plain lstsq at every rotation (eq. 40-45)."""
+    pts = _arc(curvature, angle, length, noise, 245)
     residuals = []
     for a in np.arange(180) * P.parabola_angle_step:
         c, s = math.cos(a), math.sin(a)
         u, v = pts[:, 0] * c + pts[:, 1] * s, -pts[:, 0] * s + pts[:, 1] * c
         residuals.append(np.linalg.lstsq(np.stack([np.ones_like(u), u, u * u], 1), v, rcond=None)[1][0])
     fit = fit_rotated_parabola(pts, P.parabola_angle_step)
-    assert fit.angle == pytest.approx(np.argmin(residuals) * P.parabola_angle_step)
     assert fit.mse == pytest.approx(min(residuals) / len(pts), rel=1e-6)
+    k = round(fit.angle / P.parabola_angle_step)
+    assert residuals[k] == pytest.approx(min(residuals), rel=1e-6)
 
 
 def test_fit_of_many_sets_at_once_matches_one_by_one():
@@ -91,7 +105,7 @@ def test_fit_of_many_sets_at_once_matches_one_by_one():
 
 def test_a_long_straight_staircase_is_fitted_along_itself():
     t = np.arange(0, 1500)
-    for angle in (0.3, 1.0, 2.4):
+    for angle in (0.3, math.pi / 4, 1.0, 1.5, 2.4):
         xy = np.stack([np.round(t * math.cos(angle)), np.round(t * math.sin(angle))], 1)
         fit = fit_rotated_parabola(xy, P.parabola_angle_step)
         assert abs((fit.angle - angle + math.pi / 2) % math.pi - math.pi / 2) < math.radians(2)
