@@ -1,0 +1,359 @@
+"""Speed: per-stage and total pipeline time on generated 1080p pairs against OpenCV StereoSGBM.
+
+Sections (rows for ``catenary bench``):
+
+- ``speed: 1080p pipeline vs StereoSGBM``: per stage, the median seconds
+  of ``pipeline.run.run_pipeline`` on each generated pair (fixed seeds),
+  and StereoSGBM (numDisparities 64, blockSize 5, MODE_SGBM) on the same
+  pairs. Pipeline and SGBM runs alternate within each round, so both see
+  the same machine load; the ratio pipeline / SGBM is what to compare
+  across machines (product target: at or below 1.0; the dissertation took
+  about 100 s a pair).
+- ``speed: scale``: total time at 0.5x, 1x and 2x the pixel count of one
+  scene (same seed; the rig's focal length, and so the disparity range,
+  scales with the width), SGBM on the same views, and peak memory: the
+  peak RSS (``VmHWM``) of a child process running the pipeline once, and
+  at 1x the peak of Python/numpy allocations during one run in this
+  process (``tracemalloc``, OpenCV's internal buffers not included).
+  ``speed: scale, linearity`` gives the exponent k of time ~ pixels^k
+  (least squares on log-log) of the pipeline, its depth stage and SGBM
+  (the same-run reference), with a verdict (linear for k in 0.85..1.15).
+- ``speed: batch``: ``catenary detect --project DIR --all`` on a project of
+  generated pairs with 1 and 2 worker processes, wall time and speed-up.
+
+Medians of ``CATENARY_BENCH_REPEATS`` runs (default 5) after one warm-up.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import REPO, peak_memory_mb, skipped  # noqa: E402
+
+SECTION = "speed: 1080p pipeline vs StereoSGBM"
+SCALE_SECTION = "speed: scale"
+LINEARITY_SECTION = "speed: scale, linearity"
+BATCH_SECTION = "speed: batch"
+
+SEEDS = (101, 102)
+"""Generated 1080p pairs timed (fixed so runs compare)."""
+SCALE_SEED = SEEDS[0]
+SCALES = (0.5, 1.0, 2.0)
+"""Pixel-count factors of the 1920x1080 pair."""
+BATCH_SEEDS = (201, 202, 203, 204)
+BATCH_WORKERS = (1, 2)
+SGBM = dict(numDisparities=64, blockSize=5, mode="MODE_SGBM")
+LINEAR_EXPONENT = (0.85, 1.15)
+"""time ~ pixels^k counts as linear when k lies in this range."""
+TARGET_RATIO = 1.0
+
+
+def repeats() -> int:
+    """Timed runs per measurement (env ``CATENARY_BENCH_REPEATS``, default 5)."""
+    return max(1, int(os.environ.get("CATENARY_BENCH_REPEATS", "5")))
+
+
+def batch_repeats() -> int:
+    """Timed batch runs per worker count (env ``CATENARY_BENCH_BATCH_REPEATS``, default 1: each run is a whole project)."""
+    return max(1, int(os.environ.get("CATENARY_BENCH_BATCH_REPEATS", "1")))
+
+
+def sgbm_matcher():
+    import cv2
+
+    block = SGBM["blockSize"]
+    return cv2.StereoSGBM_create(minDisparity=0, numDisparities=SGBM["numDisparities"], blockSize=block,
+                                 P1=8 * 3 * block * block, P2=32 * 3 * block * block,
+                                 mode=getattr(cv2, "STEREO_SGBM_" + SGBM["mode"]))
+
+
+def scaled_size(factor: float) -> tuple[int, int]:
+    """(width, height) of 1920x1080 with ``factor`` times its pixels (aspect kept)."""
+    s = math.sqrt(factor)
+    return int(round(1920 * s)), int(round(1080 * s))
+
+
+def _pair(seed: int, size=(1920, 1080)):
+    from pipeline.synthetic import SceneConfig, generate_pair
+
+    return generate_pair(seed, SceneConfig(image_size=size))
+
+
+def time_pairs(pairs, rounds: int, warmup: int = 1):
+    """Pipeline timings and SGBM times per pair, alternating within each round.
+
+    Returns ``{seed: {"stages": [timings dict per run], "sgbm": [s per run], "dmax": int}}``.
+    """
+    from pipeline.parameters import Parameters
+    from pipeline.run import run_pipeline
+
+    params = Parameters()
+    matcher = sgbm_matcher()
+    out = {seed: {"stages": [], "sgbm": [], "dmax": 0} for seed in pairs}
+    for r in range(warmup + rounds):
+        for seed, pair in pairs.items():
+            result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True)
+            start = time.perf_counter()
+            matcher.compute(pair.left_rgb, pair.right_rgb)
+            sgbm = time.perf_counter() - start
+            out[seed]["dmax"] = int(result.depth.max_disparity)
+            if r >= warmup:
+                out[seed]["stages"].append(dict(result.timings))
+                out[seed]["sgbm"].append(sgbm)
+    return out
+
+
+def _median_stage(runs: list[dict], stage: str) -> float:
+    return statistics.median(t.get(stage, math.nan) for t in runs)
+
+
+def speed_rows(timed: dict, stages: tuple[str, ...]) -> list[dict]:
+    seeds = list(timed)
+    totals = {s: _median_stage(timed[s]["stages"], "total") for s in seeds}
+    sgbm = {s: statistics.median(timed[s]["sgbm"]) for s in seeds}
+    mean_total = statistics.mean(totals.values())
+    rows = []
+    for stage in stages + ("outputs", "total"):
+        per = {s: _median_stage(timed[s]["stages"], stage) for s in seeds}
+        mean = statistics.mean(per.values())
+        row = {"section": SECTION, "item": stage}
+        row.update({f"seed {s} s": per[s] for s in seeds})
+        row["mean s"] = mean
+        row["share"] = f"{mean / mean_total:.0%}"
+        rows.append(row)
+    row = {"section": SECTION, "item": "StereoSGBM (64 disp, block 5, MODE_SGBM)"}
+    row.update({f"seed {s} s": sgbm[s] for s in seeds})
+    row["mean s"] = statistics.mean(sgbm.values())
+    rows.append(row)
+    ratio = {s: totals[s] / sgbm[s] for s in seeds}
+    overall = sum(totals.values()) / sum(sgbm.values())
+    row = {"section": SECTION, "item": "ratio pipeline / SGBM"}
+    row.update({f"seed {s} s": ratio[s] for s in seeds})
+    row["mean s"] = overall
+    row["share"] = "meets target <= 1.0" if overall <= TARGET_RATIO else "above target 1.0"
+    rows.append(row)
+    runs = len(timed[seeds[0]]["sgbm"])
+    rows.append({"section": SECTION, "item": "runs per pair (after 1 warm-up)",
+                 **{f"seed {s} s": runs for s in seeds},
+                 "share": f"max disparity {', '.join(str(timed[s]['dmax']) for s in seeds)} px; dissertation ~100 s/pair"})
+    return rows
+
+
+def exponent(pixels, times) -> float:
+    """k of time ~ pixels^k by least squares on log-log."""
+    x, y = np.log(np.asarray(pixels, float)), np.log(np.asarray(times, float))
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def verdict(k: float) -> str:
+    lo, hi = LINEAR_EXPONENT
+    if lo <= k <= hi:
+        return "linear"
+    return "superlinear" if k > hi else "sublinear"
+
+
+# ----------------------------------------------------------------------------- memory (child process)
+def _save_pair(pair, folder: Path) -> None:
+    np.save(folder / "left.npy", pair.left_rgb)
+    np.save(folder / "right.npy", pair.right_rgb)
+    c = pair.calibration
+    (folder / "rig.json").write_text(json.dumps({
+        "size": list(c.image_size), "focal": c.focal_px, "baseline": c.baseline, "unit": c.unit,
+        "cx": float(-c.Q[0, 3]), "cy": float(-c.Q[1, 3])}))
+
+
+def _status_kib(field: str) -> int | None:
+    """A ``VmRSS``/``VmHWM`` figure of this process in KiB (Linux ``/proc/self/status``), None elsewhere."""
+    try:
+        text = Path("/proc/self/status").read_text()
+    except OSError:
+        return None
+    match = re.search(rf"^{field}:\s+(\d+) kB", text, re.M)
+    return int(match.group(1)) if match else None
+
+
+def _reset_peak_rss() -> bool:
+    """Reset the kernel's peak-RSS mark (``VmHWM``) to the current RSS (Linux >= 4.0)."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
+def _memory_child(folder: str) -> None:
+    """Run in a fresh interpreter: the peak RSS of one pipeline run.
+
+    ``ru_maxrss`` is kept across fork and exec (it starts at the parent's
+    RSS), so the peak is read from ``VmHWM``, reset just before the run;
+    ``ru_maxrss`` is the fallback where ``/proc`` is absent.
+    """
+    import resource
+
+    from pipeline.calibration import StereoCalibration
+    from pipeline.parameters import Parameters
+    from pipeline.run import run_pipeline
+
+    folder = Path(folder)
+    left, right = np.load(folder / "left.npy"), np.load(folder / "right.npy")
+    rig = json.loads((folder / "rig.json").read_text())
+    calib = StereoCalibration.ideal(tuple(rig["size"]), rig["focal"], rig["baseline"], rig["cx"], rig["cy"],
+                                    rig["unit"])
+    before = _status_kib("VmRSS")
+    if before is None or not _reset_peak_rss():
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    run_pipeline(left, right, calib, Parameters(), rectified=True)
+    peak = _status_kib("VmHWM") or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(json.dumps({"rss_before_kib": before, "rss_peak_kib": peak}))
+
+
+def child_memory(pair) -> dict:
+    """Peak memory of one pipeline run on ``pair`` in a child process (see :func:`_memory_child`)."""
+    with tempfile.TemporaryDirectory(prefix="catenary-bench-") as tmp:
+        _save_pair(pair, Path(tmp))
+        done = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--memory-child", tmp],
+                              capture_output=True, text=True, cwd=str(REPO))
+    if done.returncode != 0:
+        raise RuntimeError(f"memory child failed: {done.stderr.strip()[-500:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def scale_rows(base_pair, base_timed: dict) -> list[dict]:
+    """Total time, SGBM time and peak memory of one scene at each of :data:`SCALES`.
+
+    1x reuses the main section's timings of that pair; the other sizes run
+    without a warm-up (the process is warm by then).
+    """
+    from pipeline.parameters import Parameters
+    from pipeline.run import run_pipeline
+
+    measured = []
+    for factor in SCALES:
+        size = scaled_size(factor)
+        if factor == 1.0:
+            pair, timed = base_pair, base_timed
+            traced = peak_memory_mb(lambda: run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration,
+                                                         Parameters(), rectified=True))
+        else:
+            pair = _pair(SCALE_SEED, size)
+            timed = time_pairs({SCALE_SEED: pair}, repeats(), warmup=0)[SCALE_SEED]
+            traced = None
+        measured.append((factor, size, timed, child_memory(pair), traced))
+    pixels = [size[0] * size[1] for _, size, *_ in measured]
+    totals = [_median_stage(m[2]["stages"], "total") for m in measured]
+    depth = [_median_stage(m[2]["stages"], "depth") for m in measured]
+    sgbm = [statistics.median(m[2]["sgbm"]) for m in measured]
+    base = SCALES.index(1.0)
+    rows = []
+    for i, (factor, size, timed, memory, traced) in enumerate(measured):
+        rows.append({"section": SCALE_SECTION, "scale": f"{factor:g}x", "size": f"{size[0]}x{size[1]}",
+                     "max disparity": timed["dmax"], "total s": totals[i],
+                     "per pixel vs 1x": (totals[i] / pixels[i]) / (totals[base] / pixels[base]),
+                     "depth s": depth[i], "SGBM s": sgbm[i], "ratio": totals[i] / sgbm[i],
+                     "peak RSS MiB": memory["rss_peak_kib"] / 1024.0,
+                     "RSS growth MiB": (memory["rss_peak_kib"] - memory["rss_before_kib"]) / 1024.0,
+                     "tracemalloc peak MiB": traced, "runs": len(timed["sgbm"])})
+    for quantity, times in (("pipeline total", totals), ("depth stage", depth), ("StereoSGBM (same run)", sgbm)):
+        k = exponent(pixels, times)
+        rows.append({"section": LINEARITY_SECTION, "time of": quantity, "k in time ~ pixels^k": k,
+                     "verdict": verdict(k)})
+    return rows
+
+
+# ----------------------------------------------------------------------------- batch
+def _detect_options() -> tuple[str | None, str]:
+    """The detect command's worker option (None when it has none) and its help text."""
+    done = subprocess.run([sys.executable, "-m", "gui.cli", "detect", "--help"], capture_output=True, text=True,
+                          cwd=str(REPO))
+    text = done.stdout if done.returncode == 0 else ""
+    for option in ("--workers", "--jobs", "--processes", "-j"):
+        if re.search(rf"(^|[\s,\[]){re.escape(option)}\b", text):
+            return option, text
+    return None, text
+
+
+def _write_project(folder: Path, seeds) -> None:
+    try:
+        from annotations.sample import write_synthetic_project
+    except ImportError:
+        write_synthetic_project = None
+    if write_synthetic_project is not None:
+        from pipeline.synthetic import SceneConfig
+
+        write_synthetic_project(folder, list(seeds), SceneConfig())
+        return
+    from annotations.project import create_project
+
+    project = None
+    for seed in seeds:
+        pair = _pair(seed)
+        if project is None:
+            project = create_project(folder, "bench", pair.calibration)
+        project = project.add_pair(f"pair_{seed}", pair.left_rgb, pair.right_rgb)
+    project.save()
+
+
+def batch_rows() -> list[dict]:
+    option, text = _detect_options()
+    if "--all" not in text or "--project" not in text:
+        return skipped(BATCH_SECTION, "`catenary detect --project DIR --all` is not built yet in this checkout")
+    if option is None:
+        return skipped(BATCH_SECTION, "`catenary detect` has no worker-count option (--workers/--jobs) yet")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="catenary-bench-batch-") as tmp:
+        source = Path(tmp) / "source"
+        _write_project(source, BATCH_SEEDS)
+        times = {}
+        for workers in BATCH_WORKERS:
+            runs = []
+            for r in range(batch_repeats()):
+                project = Path(tmp) / f"w{workers}_{r}"
+                shutil.copytree(source, project)
+                start = time.perf_counter()
+                done = subprocess.run([sys.executable, "-m", "gui.cli", "detect", "--project", str(project), "--all",
+                                       option, str(workers)], capture_output=True, text=True, cwd=str(REPO))
+                runs.append(time.perf_counter() - start)
+                if done.returncode != 0:
+                    return skipped(BATCH_SECTION, f"`catenary detect --project --all {option} {workers}` failed "
+                                   f"(exit {done.returncode}): {done.stderr.strip().splitlines()[-1:]}")
+                shutil.rmtree(project, ignore_errors=True)
+            times[workers] = statistics.median(runs)
+        for workers in BATCH_WORKERS:
+            rows.append({"section": BATCH_SECTION, "workers": workers, "pairs": len(BATCH_SEEDS),
+                         "wall s": times[workers], "s per pair": times[workers] / len(BATCH_SEEDS),
+                         "speed-up vs 1": times[BATCH_WORKERS[0]] / times[workers],
+                         "runs": batch_repeats()})
+    return rows
+
+
+# ----------------------------------------------------------------------------- entry
+def run() -> list[dict]:
+    try:
+        from pipeline.run import STAGES, run_pipeline  # noqa: F401
+        from pipeline.synthetic import generate_pair  # noqa: F401
+    except ImportError as exc:
+        return (skipped(SECTION, f"needs pipeline.run.run_pipeline and pipeline.synthetic.generate_pair: {exc}")
+                + skipped(SCALE_SECTION, "needs the pipeline") + batch_rows())
+    pairs = {seed: _pair(seed) for seed in SEEDS}
+    timed = time_pairs(pairs, repeats())
+    rows = speed_rows(timed, tuple(STAGES))
+    rows += scale_rows(pairs[SCALE_SEED], timed[SCALE_SEED])
+    rows += batch_rows()
+    return rows
+
+
+if __name__ == "__main__" and len(sys.argv) == 3 and sys.argv[1] == "--memory-child":
+    _memory_child(sys.argv[2])

@@ -1,0 +1,146 @@
+"""Stereo accuracy: bad-1 and bad-2 on the four Middlebury pairs for the method's matcher and OpenCV's.
+
+For each pair of ``../shared/data/middlebury/{tsukuba,venus,teddy,cones}``
+(truth disparity = groundtruth.png / scale of info.txt line 1, 0 = unknown;
+its line 2 is the largest disparity) and each matcher, bad-n is the
+fraction of non-occluded pixels (nonocc.png == 255) with known truth whose
+disparity is off by more than n px; a pixel without a disparity counts as
+bad, and ``density`` is the fraction of those pixels that have one. Times
+are medians of ``CATENARY_BENCH_REPEATS`` runs (default 5) after a warm-up.
+
+Matchers:
+
+- the method's (3.2.4): ``pipeline.depth.estimate_depth`` with
+  ``matcher="variable_window_sad"`` (TABLE 7 windows 3..9, left-right check,
+  5 median passes), on a rig whose nearest working distance gives exactly
+  the pair's largest disparity;
+- OpenCV StereoBM on the grey views (blockSize 9, numDisparities the
+  largest disparity rounded up to 16, its default pre-filter, uniqueness 10,
+  speckle window 100 / range 2, disp12MaxDiff 1);
+- OpenCV StereoSGBM on the RGB views (blockSize 5, MODE_SGBM,
+  P1 = 8*3*25, P2 = 32*3*25, same numDisparities and post-filters).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import median_time, shared, skipped  # noqa: E402
+
+SECTION = "stereo: Middlebury bad-n on non-occluded pixels"
+PAIRS = ("tsukuba", "venus", "teddy", "cones")
+BM_BLOCK = 9
+SGBM_BLOCK = 5
+
+
+def repeats() -> int:
+    return max(1, int(os.environ.get("CATENARY_BENCH_REPEATS", "5")))
+
+
+def load_pair(folder: Path):
+    """Views (RGB), truth disparity (float32, 0 unknown), the scored mask and the largest disparity."""
+    from pipeline.fileio import read_image
+
+    lines = (folder / "info.txt").read_text().split()
+    scale, max_disp = float(lines[0]), int(float(lines[1]))
+    left, right = read_image(folder / "imL.png"), read_image(folder / "imR.png")
+    truth = read_image(folder / "groundtruth.png", "grey").astype(np.float32) / scale
+    nonocc = read_image(folder / "nonocc.png", "grey") == 255
+    return left, right, truth, nonocc & (truth > 0), max_disp
+
+
+def bad_rates(disparity: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> tuple[float, float, float]:
+    """(bad-1, bad-2, density) over ``mask``; NaN disparities count as bad."""
+    error = np.abs(disparity.astype(np.float32) - truth)[mask]
+    has = np.isfinite(error)
+    error = np.where(has, error, np.inf)
+    return float((error > 1).mean()), float((error > 2).mean()), float(has.mean())
+
+
+def method_matcher(left, right, max_disp):
+    """``estimate_depth`` with the method's matcher on a rig with nearest-distance disparity ``max_disp``."""
+    from pipeline.calibration import StereoCalibration
+    from pipeline.depth import estimate_depth
+    from pipeline.parameters import Parameters
+    from pipeline.preprocessing import PreprocessedPair
+
+    params = Parameters(matcher="variable_window_sad")
+    h, w = left.shape[:2]
+    focal = 1000.0  # px; baseline in mm so that f * B / Z_near = max_disp at Z_near = min_working_distance
+    baseline = max_disp * params.min_working_distance * 10.0 / focal
+    calib = StereoCalibration.ideal((w, h), focal, baseline, unit="mm")
+    zeros = np.zeros((h, w), np.float32)
+    pre = PreprocessedPair(left_rgb=left, right_rgb=right, left_enhanced=zeros, right_enhanced=zeros,
+                           Q=calib.Q, focal_px=calib.focal_px, baseline=calib.baseline, unit=calib.unit,
+                           crop_offset=(0, 0))
+
+    def compute():
+        estimate = estimate_depth(pre, params)
+        if estimate.max_disparity != max_disp:
+            raise RuntimeError(f"the rig gave {estimate.max_disparity} disparities, wanted {max_disp}")
+        return estimate.disparity
+    return compute
+
+
+def opencv_matchers(left, right, max_disp):
+    import cv2
+
+    ndisp = 16 * math.ceil((max_disp + 1) / 16)
+    common = dict(disp12MaxDiff=1, uniquenessRatio=10, speckleWindowSize=100, speckleRange=2)
+    bm = cv2.StereoBM_create(numDisparities=ndisp, blockSize=BM_BLOCK)
+    for name, value in common.items():
+        getattr(bm, "set" + name[0].upper() + name[1:])(value)
+    sgbm = cv2.StereoSGBM_create(minDisparity=0, numDisparities=ndisp, blockSize=SGBM_BLOCK,
+                                 P1=8 * 3 * SGBM_BLOCK ** 2, P2=32 * 3 * SGBM_BLOCK ** 2,
+                                 mode=cv2.STEREO_SGBM_MODE_SGBM, **common)
+    grey_l, grey_r = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY), cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
+
+    def as_disparity(raw):
+        d = raw.astype(np.float32) / 16.0
+        d[raw < 0] = np.nan  # OpenCV marks pixels without a disparity below minDisparity
+        return d
+    return {f"OpenCV StereoBM (block {BM_BLOCK})": lambda: as_disparity(bm.compute(grey_l, grey_r)),
+            f"OpenCV StereoSGBM (block {SGBM_BLOCK})": lambda: as_disparity(sgbm.compute(left, right))}
+
+
+def data_root() -> Path | None:
+    return shared("middlebury")
+
+
+def run() -> list[dict]:
+    root = data_root()
+    if root is None:
+        return skipped(SECTION, "Middlebury data absent (../shared/data/middlebury/)")
+    missing = [p for p in PAIRS if not (root / p / "groundtruth.png").is_file()]
+    try:
+        import pipeline.depth  # noqa: F401
+    except ImportError as exc:
+        return skipped(SECTION, f"needs pipeline.depth.estimate_depth: {exc}")
+    rows = []
+    totals: dict[str, list[tuple[float, float, float]]] = {}
+    for name in PAIRS:
+        if name in missing:
+            rows.append({"section": SECTION, "pair": name, "matcher": "", "skipped": "pair absent"})
+            continue
+        left, right, truth, mask, max_disp = load_pair(root / name)
+        matchers = {"method (variable-window SAD, 3.2.4)": method_matcher(left, right, max_disp)}
+        matchers.update(opencv_matchers(left, right, max_disp))
+        for matcher, compute in matchers.items():
+            disparity = compute()
+            seconds, _ = median_time(compute, repeats=repeats(), warmup=0)  # compute() above warmed up
+            bad1, bad2, density = bad_rates(disparity, truth, mask)
+            totals.setdefault(matcher, []).append((bad1, bad2, density, seconds))
+            rows.append({"section": SECTION, "pair": name, "matcher": matcher, "bad-1 %": 100 * bad1,
+                         "bad-2 %": 100 * bad2, "density %": 100 * density, "median s": seconds,
+                         "size": f"{left.shape[1]}x{left.shape[0]}", "disparities": max_disp + 1})
+    for matcher, values in totals.items():
+        b1, b2, dens, secs = (float(np.mean(v)) for v in zip(*values))
+        rows.append({"section": SECTION, "pair": f"mean of {len(values)}", "matcher": matcher, "bad-1 %": 100 * b1,
+                     "bad-2 %": 100 * b2, "density %": 100 * dens, "median s": secs})
+    return rows

@@ -1,0 +1,100 @@
+"""`catenary bench`: module discovery, table formatting, and a tiny benchmark run end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gui.commands.bench import BENCH_DIR, _load, format_table
+
+OWN_MODULES = ("calibration", "detection", "pldm", "speed", "stereo")
+
+
+def _catenary(*args, env=None):
+    return subprocess.run([sys.executable, "-m", "gui.cli", *args], capture_output=True, text=True,
+                          env={**os.environ, **(env or {})})
+
+
+def test_bench_list_names_every_module():
+    done = _catenary("bench", "--list")
+    assert done.returncode == 0, done.stderr
+    names = done.stdout.split()
+    assert names == sorted(names)
+    for name in OWN_MODULES:
+        assert name in names
+    assert "common" not in names  # helpers are not benchmarks
+
+
+def test_unknown_benchmark_is_a_one_line_error():
+    done = _catenary("bench", "--only", "no_such_bench")
+    assert done.returncode == 2
+    assert done.stderr.strip().count("\n") == 0
+    assert "no such benchmark: no_such_bench" in done.stderr
+
+
+def test_format_table_groups_sections_and_formats_cells():
+    rows = [{"section": "a", "item": "x", "s": 1.234567, "n": 3},
+            {"section": "b", "skipped": "data absent"},
+            {"section": "a", "item": "y", "s": None, "extra": 0.000123456}]
+    lines = format_table(rows).splitlines()
+    assert lines[0] == "== a"
+    assert lines[1].split() == ["item", "s", "n", "extra"]  # columns in first-seen order
+    assert set(lines[2].replace(" ", "")) == {"-"}
+    assert lines[3].split() == ["x", "1.235", "3"]
+    assert lines[4].split() == ["y", "0.0001235"]  # None is an empty cell
+    assert lines[6:10] == ["== b", "skipped", "-" * len("data absent"), "data absent"]
+
+
+def test_stereo_module_on_the_repo_middlebury_pairs(test_data, monkeypatch):
+    module = _load(BENCH_DIR / "bench_stereo.py")
+    monkeypatch.setenv("CATENARY_BENCH_REPEATS", "1")
+    monkeypatch.setattr(module, "data_root", lambda: test_data / "middlebury")
+    monkeypatch.setattr(module, "PAIRS", ("cones",))
+    rows = module.run()
+    cones = [r for r in rows if r["pair"] == "cones"]
+    assert [r["matcher"].split()[0] for r in cones] == ["method", "OpenCV", "OpenCV"]
+    for r in cones:
+        assert 0 < r["bad-2 %"] <= r["bad-1 %"] < 60
+        assert r["median s"] > 0 and r["disparities"] == 60
+    assert cones[0]["density %"] == 100  # the method gives every pixel a disparity
+    assert cones[0]["bad-2 %"] < 25  # cones: the matcher's bad-2 is about 9.5 %
+    table = format_table(rows)
+    assert table.startswith("== stereo: Middlebury bad-n on non-occluded pixels\npair")
+    assert "mean of 1" in table
+
+
+def test_bad_rates_count_missing_disparities_as_bad():
+    module = _load(BENCH_DIR / "bench_stereo.py")
+    truth = np.full((2, 4), 10.0, np.float32)
+    disparity = np.array([[10, 11.5, 12.5, np.nan], [10, 10, 10, 10]], np.float32)
+    mask = np.ones((2, 4), bool)
+    mask[1, 3] = False
+    bad1, bad2, density = module.bad_rates(disparity, truth, mask)
+    assert (bad1, bad2) == pytest.approx((3 / 7, 2 / 7))
+    assert density == pytest.approx(6 / 7)
+
+
+def test_speed_scaling_verdict():
+    module = _load(BENCH_DIR / "bench_speed.py")
+    w, h = module.scaled_size(2.0)
+    assert w * h / (1920 * 1080) == pytest.approx(2.0, rel=1e-3)
+    pixels = np.array([1e6, 2e6, 4e6])
+    assert module.exponent(pixels, 3e-6 * pixels) == pytest.approx(1.0)
+    assert module.verdict(module.exponent(pixels, 1e-9 * pixels ** 1.5)) == "superlinear"
+    assert module.verdict(module.exponent(pixels, 0.5 + 0 * pixels)) == "sublinear"
+
+
+def test_bench_command_writes_the_rows_as_json(tmp_path):
+    out = tmp_path / "bench.json"
+    done = _catenary("bench", "--only", "stereo", "--out", str(out), env={"CATENARY_BENCH_REPEATS": "1"})
+    assert done.returncode == 0, done.stderr
+    doc = json.loads(out.read_text())
+    assert doc["format"] == "catenary.bench" and doc["version"] == 1
+    sections = {r["section"] for r in doc["rows"]}
+    assert sections == {"stereo: Middlebury bad-n on non-occluded pixels"}
+    assert "== stereo: Middlebury" in done.stdout
