@@ -146,6 +146,7 @@ def run(args) -> int:
 
 def _run_pair(args) -> int:
     from pipeline.calibration import load_calibration
+    from pipeline.preprocessing import check_pair
     from pipeline.run import run_pipeline
 
     if args.folder is not None:
@@ -158,6 +159,11 @@ def _run_pair(args) -> int:
     params = _params(args)
     left, right = read_image(args.images[0]), read_image(args.images[1])
     calibration = load_calibration(args.calib)
+    if args.rectified:
+        size, what = calibration.rectified_size, f"the common ROI of {args.calib} (rectified, cropped size)"
+    else:
+        size, what = calibration.image_size, f"the image size of {args.calib}"
+    check_pair(left, right, size, str(args.images[0]), str(args.images[1]), expected=what)
     result = run_pipeline(left, right, calibration, params, rectified=args.rectified,
                           progress=TerminalProgress("detect"))
     paths = write_pair_outputs(result, args.out, {"left": str(args.images[0]), "right": str(args.images[1]),
