@@ -46,7 +46,7 @@ from pipeline.progress import CancelToken, ProgressCallback, report
 MOTION_LAGS = 6
 """Lags (in frames) of the motion energy kept per frame; a drop of up to MOTION_LAGS - 1 frames can be sized."""
 
-THUMBNAIL_WIDTH = 64
+THUMBNAIL_WIDTH = 160
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".pgm", ".ppm")
 INDEX_FORMAT = "catenary.footage-index"
 INDEX_VERSION = 1

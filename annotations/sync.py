@@ -54,7 +54,9 @@ class SyncSettings:
     """Thresholds of drop detection and fitting (tool settings, not TABLE 7 parameters)."""
 
     timestamp_gap_factor: float = 1.5  # a frame interval > this x the median one is a gap
-    spike_ratio: float = 1.3  # motion energy / its local median that makes a drop candidate
+    spike_ratio: float = 1.3  # motion energy / its local median that makes a drop candidate ...
+    spike_z: float = 5.0  # ... or this many robust spreads above it, when the motion is steady ...
+    min_spike_ratio: float = 1.08  # ... and at least this ratio
     spike_window: int = 2  # neighbours on each side whose median is the local motion energy
     min_motion: float = 0.3  # grey levels: below it the scene is too still to see drops
     align_window: int = 10  # frames of motion compared on each side of a candidate
@@ -163,6 +165,19 @@ def spike_ratios(energy: np.ndarray, window: int = 2) -> np.ndarray:
             warnings.simplefilter("ignore", RuntimeWarning)
             median = np.nanmedian(neighbours, axis=1)
         out = e / np.maximum(median, 1e-9)
+    return out
+
+
+def spike_scores(ratios: np.ndarray, window: int = 51) -> np.ndarray:
+    """How unusual each spike ratio is: log ratio over its running robust spread (steady motion: large)."""
+    dev = np.log(np.asarray(ratios, dtype=np.float64))
+    valid = np.isfinite(dev)
+    out = np.full(dev.size, np.nan)
+    if valid.sum() < 5:
+        return out
+    filled = np.interp(np.arange(dev.size), np.flatnonzero(valid), dev[valid])
+    spread = 1.4826 * ndimage.median_filter(np.abs(filled), size=window, mode="nearest")
+    out[valid] = dev[valid] / np.maximum(spread[valid], 1e-3)
     return out
 
 
@@ -283,11 +298,14 @@ def detect_drops(left: StreamIndex, right: StreamIndex, mapping: _Mapping,
             continue
         energy = index.motion_energy
         ratios = spike_ratios(energy, settings.spike_window)
+        z = spike_scores(ratios)
         known = {d.after + 1 for d in drops if d.stream == stream}
         gain = gain_rl if stream == "right" else -gain_rl
         to_other = mapping.right_of if stream == "left" else mapping.left_of
         found: list[tuple[Drop, MotionCandidate]] = []
-        for k in np.flatnonzero(np.nan_to_num(ratios) >= settings.spike_ratio):
+        spiky = (np.nan_to_num(ratios) >= settings.spike_ratio) | (
+            (np.nan_to_num(z) >= settings.spike_z) & (np.nan_to_num(ratios) >= settings.min_spike_ratio))
+        for k in np.flatnonzero(spiky):
             k = int(k)
             if energy[k] < settings.min_motion or any(abs(k - g) <= 1 for g in known):
                 continue
@@ -328,7 +346,8 @@ class OffsetSuggestion:
     ``correlation[k]`` is the Pearson correlation at ``lags[k]`` (NaN where the
     signals overlap by fewer than ``min_overlap`` frames). ``left_signal`` and
     ``right_signal`` are the normalised motion energies on the streams' clocks
-    (NaN in gaps), to plot; ``raw_offset`` is the peak before drop correction.
+    (NaN in gaps), to plot; ``raw_offset`` is the peak before drop correction;
+    ``runner_up`` is the highest other local maximum of the correlation.
     """
 
     offset: int
@@ -343,8 +362,13 @@ class OffsetSuggestion:
 
     @property
     def confident(self) -> bool:
-        """The peak stands out: clearly higher than any correlation more than 2 frames away."""
-        return bool(np.isfinite(self.peak) and self.peak > 0.2 and self.peak - self.runner_up > 0.1)
+        """The peak stands out: a strong correlation, clearly above any more than 2 frames away.
+
+        On footage whose motion is steady (nothing in the motion energy to align) the
+        peak is weak (about 0.2-0.35 on the generator's footage) and this is False: set
+        the offset by eye, e.g. on a chronometer filmed by both cameras.
+        """
+        return bool(np.isfinite(self.peak) and self.peak >= 0.5 and self.peak - self.runner_up >= 0.15)
 
 
 def motion_signal(index: StreamIndex, drops: Sequence[Drop] = (), stream: str = "left",
@@ -398,12 +422,17 @@ def correlate_signals(left: np.ndarray, right: np.ndarray, max_lag: Optional[int
 
 
 def _peak(lags: np.ndarray, r: np.ndarray) -> tuple[int, float, float]:
+    """The best lag, its correlation, and the best other local maximum (the runner-up peak)."""
     if not np.any(np.isfinite(r)):
         raise InputError("the two streams share too few frames with motion to correlate them "
                          "(streams too short or scenes without motion): set the offset by hand")
     k = int(np.nanargmax(r))
-    far = np.abs(lags - lags[k]) > 2
-    runner = float(np.nanmax(r[far])) if np.any(far & np.isfinite(r)) else -1.0
+    filled = np.where(np.isfinite(r), r, -np.inf)
+    inner = np.arange(1, r.size - 1)
+    maxima = inner[(filled[inner] >= filled[inner - 1]) & (filled[inner] >= filled[inner + 1])
+                   & np.isfinite(filled[inner])]
+    others = maxima[maxima != k]
+    runner = float(filled[others].max()) if others.size else -1.0
     return int(lags[k]), float(r[k]), runner
 
 

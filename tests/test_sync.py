@@ -104,7 +104,7 @@ def test_one_anchor_gives_the_offset_with_the_nominal_drift(footage):
 
 def test_anchor_residual_jumps_flag_drops_motion_cannot_see(footage):
     truth, left, right = footage
-    blind = SyncSettings(spike_ratio=1e9)  # no motion candidates at all
+    blind = SyncSettings(spike_ratio=1e9, spike_z=1e9)  # no motion candidates at all
     l2r = truth.left_to_right()
     anchors = [Anchor(i, l2r[i]) for i in (0, 40, 100, 170, 240)]
     model = fit_sync(anchors, left.index, right.index, settings=blind)
