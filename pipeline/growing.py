@@ -285,13 +285,13 @@ def _knn_order(scene: _Scene, window: np.ndarray, centre: np.ndarray, normal: np
     train, labels = train[keep], labels[keep]
     if len(np.unique(labels)) < 2:
         return [0, 1], [float("nan"), float("nan")]
-    knn = KNeighborsClassifier(n_neighbors=min(params.knn_neighbours, len(train)), metric="euclidean")
+    knn = KNeighborsClassifier(n_neighbors=min(params.knn_neighbours, len(train)), metric="euclidean",
+                               algorithm="kd_tree")
     knn.fit(train, labels)
-    counts, probs = [], []
-    for path in paths:
-        proba = knn.predict_proba(scene.features(path, d_n))[:, list(knn.classes_).index(1)]
-        counts.append(float(np.mean(proba > 0.5)))
-        probs.append(float(np.sum(proba)))
+    proba = knn.predict_proba(scene.features(np.concatenate(paths), d_n))[:, list(knn.classes_).index(1)]
+    split = np.cumsum([len(p) for p in paths])[:-1]
+    counts = [float(np.mean(part > 0.5)) for part in np.split(proba, split)]
+    probs = [float(np.sum(part)) for part in np.split(proba, split)]
     order = sorted(range(len(paths)), key=lambda c: (-counts[c], -probs[c]))
     return order, counts
 
@@ -332,8 +332,20 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[0] * b[..., 1] - a[1] * b[..., 0]
 
 
-def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, reference_size: int, rwt: float,
-              params: Parameters):
+def _disparity_range(scene: _Scene, pairs: np.ndarray, end: int, reference_size: int, params: Parameters):
+    """``(d_n, lower, upper)`` of eq. 67-68 from the last ``M`` centre points, or why there is none."""
+    reference = pairs[-reference_size:] if end == 1 else pairs[:reference_size][::-1]   # extreme last
+    d_centre = sample_map(scene.disparity, 0.5 * (reference[:, 0:2] + reference[:, 2:4]))
+    half = reference_size // 2
+    (d_prev, d_n), has = _medians(np.stack([d_centre[:half], d_centre[half:2 * half]]))
+    if not np.all(has):
+        return _Blocked("centre disparity", float(np.sum(np.isfinite(d_centre))), 1, reference[:, 0:2], reference_size)
+    delta = abs(d_n - d_prev)                                                   # eq. 67
+    return float(d_n), float(d_n - delta - params.growth_disparity_tol), float(d_n + delta + params.growth_disparity_tol)
+
+
+def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, reference_size: int,
+              disparity_range: tuple[float, float, float], rwt: float, params: Parameters):
     """One catheter + border extension at ``end`` with window ``M``: a GrowthStep and new pairs, or _Blocked.
 
     The previous disparities of eq. 67 come from the iteration's original
@@ -344,7 +356,6 @@ def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, refe
     turn the line sharply.
     """
     window = pairs[-window_size:] if end == 1 else pairs[:window_size][::-1]     # extreme last
-    reference = pairs[-reference_size:] if end == 1 else pairs[:reference_size][::-1]
     centre = 0.5 * (window[:, 0:2] + window[:, 2:4])
     length = window_size // 2
     start, direction, normal = straight_fit(centre)
@@ -354,16 +365,7 @@ def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, refe
     paths = fan_predictions(start, direction, normal, length, offsets, fan_length)
     straight = paths[-1]
 
-    d_centre = sample_map(scene.disparity, 0.5 * (reference[:, 0:2] + reference[:, 2:4]))
-    half = reference_size // 2
-    inner, outer = d_centre[:half], d_centre[half:]
-    if not (np.any(np.isfinite(inner)) and np.any(np.isfinite(outer))):
-        return _Blocked("centre disparity", float(np.sum(np.isfinite(d_centre))), 1, straight, window_size)
-    d_prev, d_n = float(np.nanmedian(inner)), float(np.nanmedian(outer))
-    delta = abs(d_n - d_prev)                                                   # eq. 67
-    lo = d_n - delta - params.growth_disparity_tol
-    hi = d_n + delta + params.growth_disparity_tol                              # eq. 68
-
+    d_n, lo, hi = disparity_range
     crossings, inside = edge_crossings(scene.edge_map, start, paths[:, -1], params.catheter_parallel_angle)
     d_path = sample_map(scene.disparity, paths.reshape(-1, 2)).reshape(paths.shape[:2])
     d_ext, has_d = _medians(d_path)
@@ -410,11 +412,13 @@ def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, refe
 
 
 def _medians(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Row medians over finite values, and which rows had any."""
-    has = np.any(np.isfinite(values), axis=1)
-    med = np.full(len(values), np.nan)
-    med[has] = np.nanmedian(values[has], axis=1)
-    return med, has
+    """Row medians over finite values, and which rows had any (NaN sorts last)."""
+    values = np.sort(np.where(np.isfinite(values), values, np.nan), axis=1)
+    n = np.sum(np.isfinite(values), axis=1)
+    rows = np.arange(len(values))
+    lo, hi = values[rows, np.maximum(n - 1, 0) // 2], values[rows, np.maximum(n, 1) // 2 - (n == 0)]
+    med = np.where(n > 0, 0.5 * (lo + hi), np.nan)
+    return med, n > 0
 
 
 def _grow_one(scene: _Scene, line: LineCandidate, params: Parameters, cancel):
@@ -434,8 +438,11 @@ def _grow_one(scene: _Scene, line: LineCandidate, params: Parameters, cancel):
                 cancel.raise_if_cancelled()
             reference_size = window_size = min(params.growth_window, len(pairs) // 2)
             outcome: _Blocked | tuple | None = None
+            disparity_range = _disparity_range(scene, pairs, end, reference_size, params) if window_size >= 2 else None
+            if isinstance(disparity_range, _Blocked):
+                outcome, window_size = disparity_range, 0
             while window_size >= 2:
-                outcome = _try_step(scene, pairs, end, window_size, reference_size, rwt, params)
+                outcome = _try_step(scene, pairs, end, window_size, reference_size, disparity_range, rwt, params)
                 if not isinstance(outcome, _Blocked):
                     break
                 window_size -= params.growth_window_step
