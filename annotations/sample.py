@@ -90,7 +90,7 @@ def _check_output(folder: Path) -> None:
         probe.close()
     except OSError as exc:
         raise InputError(f"output folder {folder}: cannot write there ({exc.strerror or exc})") from None
-    if any(p.name != _COMPLETE for p in folder.iterdir()):
+    if any(folder.iterdir()):
         raise InputError(f"output folder {folder}: not empty; a synthetic project is written into an empty folder")
 
 

@@ -151,11 +151,12 @@ def test_lines_leave_the_image_and_hide_behind_branches():
 
 @pytest.mark.slow
 def test_full_size_pair_renders_quickly():
-    start = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     pair = generate_pair(11)
-    seconds = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     assert pair.left_rgb.shape == (1080, 1920, 3)
     assert pair.calibration.focal_px == pytest.approx(491.25)
     assert pair.calibration.baseline_cm == pytest.approx(3.0)
-    # 3 s on an idle 2-core machine; a loaded shared one gets slack
-    assert seconds < 12.0, f"a 1080p pair took {seconds:.1f} s"
+    # about 2 s of CPU on this 2-core machine (under 3 s wall when it is not shared); the wall clock
+    # of a machine shared by other jobs says little, the CPU time spent does
+    assert cpu < 8.0, f"a 1080p pair took {cpu:.1f} s of CPU ({wall:.1f} s wall)"

@@ -14,6 +14,8 @@ frame, the left frame exposed nearest in time.
 from __future__ import annotations
 
 import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -145,30 +147,31 @@ def _chronometer_texture(seconds: float, size=(480, 150)) -> np.ndarray:
 
 
 class _Chronometer:
-    """A rectangle attached to the rig, 0.45 m ahead, in the lower middle of both views."""
+    """A stopwatch display held by the rig 0.45 m ahead, in the lower middle of both views."""
 
     def __init__(self, light, width_mm: float = 120.0):
         self.light = light
-        self.texture = _chronometer_texture(0.0)
+        th, tw = _chronometer_texture(0.0).shape[:2]
         self.width = width_mm
-        self.height = width_mm * self.texture.shape[0] / self.texture.shape[1]
+        self.height = width_mm * th / tw
 
-    def shader(self, hits: Hits, colour, object_id) -> np.ndarray:
-        th, tw = self.texture.shape[:2]
-        x = (hits.texcoord[:, 0] / self.width * tw).astype(np.float32).reshape(-1, 1)
-        # v runs up the rectangle, the bitmap's rows run down
-        y = ((1.0 - hits.texcoord[:, 1] / self.height) * th).astype(np.float32).reshape(-1, 1)
-        emitted = cv2.remap(self.texture, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)
-        lit = shade(hits, np.full((len(x), 3), 0.05), self.light)
-        return (emitted * 1.4 + lit).astype(np.float32)
+    def rect(self, R_rig: np.ndarray, C_rig: np.ndarray, baseline: float, shown: float) -> Rect:
+        """The display showing ``shown`` seconds, for a rig pose (left camera rotation world->camera, centre)."""
+        texture = _chronometer_texture(shown)
+        th, tw = texture.shape[:2]
 
-    def rect(self, R_rig: np.ndarray, C_rig: np.ndarray, baseline: float) -> Rect:
-        """Its pose for a rig pose (left camera rotation world->camera and centre)."""
-        centre_rig = np.array([baseline / 2.0, 95.0, 450.0])  # between the cameras, below the axes
+        def shader(hits: Hits, colour, object_id) -> np.ndarray:
+            x = (hits.texcoord[:, 0] / self.width * tw).astype(np.float32).reshape(-1, 1)
+            # v runs up the rectangle, the bitmap's rows run down
+            y = ((1.0 - hits.texcoord[:, 1] / self.height) * th).astype(np.float32).reshape(-1, 1)
+            emitted = cv2.remap(texture, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)
+            return (emitted * 1.4 + shade(hits, np.full((len(x), 3), 0.05), self.light)).astype(np.float32)
+
+        centre_rig = np.array([baseline / 2.0, 95.0, 450.0])  # between the cameras, below their axes
         origin_rig = centre_rig - np.array([self.width / 2, -self.height / 2, 0.0])
         to_world = R_rig.T
         return Rect(C_rig + to_world @ origin_rig, to_world @ np.array([1.0, 0, 0]), to_world @ np.array([0, -1.0, 0]),
-                    self.width, self.height, 99, self.shader)
+                    self.width, self.height, 99, shader)
 
 
 def _rig_pose(t: float, direction: np.ndarray, speed: float, phase: np.ndarray):
@@ -211,50 +214,52 @@ def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = Foota
     truth = sync_schedule(config, rng, start)
     # an ideal canvas of about the raw image's pixel count: the barrel lens squeezes its margins anyway
     views = {v: DistortedView(rig, v, scale=0.85) for v in ("left", "right")}
-    exposure = None
-    responses = {}
     ext = CODECS[config.codec]
     tmp = {v: folder / f".{v}.partial{ext}" for v in views}
     final = {v: folder / f"{v}{ext}" for v in views}
-    writers = {v: _writer(tmp[v], config.codec, config.fps, config.image_size) for v in views}
-    schedule = {"left": [(i, t) for i, t in enumerate(truth.left_times)],
-                "right": [(j, t) for j, t in enumerate(truth.right_times)]}
-    total = len(schedule["left"]) + len(schedule["right"])
-    done = 0
+    times = {"left": truth.left_times, "right": truth.right_times}
+
+    def radiance(view: str, shown: float) -> np.ndarray:
+        """The raw camera's image of the scene at the moment the chronometer shows ``shown``."""
+        R_rig, C_rig = _rig_pose(shown - start, direction, config.speed_mm_s, phase)
+        Rv, Cv = rig.camera_pose(view)
+        camera = views[view].ideal_camera(Rv @ R_rig, C_rig + R_rig.T @ Cv)
+        frame = scene.render(camera, extra=[chronometer.rect(R_rig, C_rig, rig.baseline, shown)])
+        return views[view].distort(frame.colour)
+
+    first = radiance("left", truth.left_times[0])
+    lum = first[::4, ::4] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    exposure = 0.85 / max(float(np.percentile(lum, 96)), 1e-3)
+    responses = {"left": CameraResponse(exposure=exposure, blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=0),
+                 "right": CameraResponse(exposure=exposure * float(rng.uniform(0.92, 1.08)),
+                                         white_balance=tuple(float(v) for v in 1 + rng.uniform(-0.04, 0.04, 3)),
+                                         blur_sigma=0.6, noise_sigma=2.2, jpeg_quality=0)}
+    total = len(times["left"]) + len(times["right"])
+    done = [0]
+    lock = threading.Lock()
+
+    def stream(view: str) -> None:
+        """Render and write one stream (the two run on their own threads)."""
+        noise_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xF007, 1 if view == "right" else 0]))
+        writer = _writer(tmp[view], config.codec, config.fps, config.image_size)
+        try:
+            for shown in times[view]:
+                with lock:
+                    report(progress, done[0] / total, f"{view} frame {done[0] + 1}/{total}", cancel)
+                rgb = photograph(radiance(view, shown), responses[view], noise_rng)
+                writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+                with lock:
+                    done[0] += 1
+        finally:
+            writer.release()
+
     try:
-        for view in ("left", "right"):
-            noise_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xF007, 1 if view == "right" else 0]))
-            for _, shown in schedule[view]:
-                report(progress, done / total, f"{view} frame {done + 1}/{total}", cancel)
-                t = shown - start
-                R_rig, C_rig = _rig_pose(t, direction, config.speed_mm_s, phase)
-                Rv, Cv = rig.camera_pose(view)
-                R_cam = Rv @ R_rig
-                C_cam = C_rig + R_rig.T @ Cv
-                chronometer.texture = _chronometer_texture(shown)
-                scene.rects.append(chronometer.rect(R_rig, C_rig, rig.baseline))
-                try:
-                    frame = scene.render(views[view].ideal_camera(R_cam, C_cam))
-                finally:
-                    scene.rects.pop()
-                radiance = views[view].distort(frame.colour)
-                if exposure is None:
-                    lum = radiance[::4, ::4] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
-                    exposure = 0.85 / max(float(np.percentile(lum, 96)), 1e-3)
-                    responses["left"] = CameraResponse(exposure=exposure, blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=0)
-                    responses["right"] = CameraResponse(exposure=exposure * float(rng.uniform(0.92, 1.08)),
-                                                        white_balance=tuple(float(v) for v in 1 + rng.uniform(-0.04, 0.04, 3)),
-                                                        blur_sigma=0.6, noise_sigma=2.2, jpeg_quality=0)
-                rgb = photograph(radiance, responses[view], noise_rng)
-                writers[view].write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-                done += 1
-        for w in writers.values():
-            w.release()
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            for job in [pool.submit(stream, v) for v in views]:
+                job.result()
         for v in views:
             tmp[v].replace(final[v])
     finally:
-        for w in writers.values():
-            w.release()
         for p in tmp.values():
             if p.exists():
                 p.unlink()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,19 +115,19 @@ def generate_pair(seed: int, config: SceneConfig = SceneConfig(), progress=None,
         from ..errors import ParameterError
         raise ParameterError(f"seed = {seed!r}: must be a non-negative whole number")
     start = time.perf_counter()
-    scene_seq, photo_seq = np.random.SeedSequence([int(seed), 0xCA7E]).spawn(2)
+    scene_seq, photo_seq, left_seq, right_seq = np.random.SeedSequence([int(seed), 0xCA7E]).spawn(4)
     scene_rng = np.random.default_rng(scene_seq)
-    photo_rng = np.random.default_rng(photo_seq)
     report(progress, 0.0, "building the scene", cancel)
     scene = build_scene(scene_rng, config)
-    report(progress, 0.2, "rendering the left view", cancel)
-    left = scene.render(scene.left)
-    report(progress, 0.55, "rendering the right view", cancel)
-    right = scene.render(scene.right)
+    report(progress, 0.2, "rendering both views", cancel)
+    # the views are independent: render them on two threads (numpy and OpenCV release the GIL)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        left, right = pool.map(scene.render, (scene.left, scene.right))
     report(progress, 0.9, "photographing", cancel)
-    resp_l, resp_r = _responses(photo_rng, config, left.colour)
-    left_rgb = photograph(left.colour, resp_l, photo_rng)
-    right_rgb = photograph(right.colour, resp_r, photo_rng)
+    resp_l, resp_r = _responses(np.random.default_rng(photo_seq), config, left.colour)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        left_rgb, right_rgb = pool.map(photograph, (left.colour, right.colour), (resp_l, resp_r),
+                                       (np.random.default_rng(left_seq), np.random.default_rng(right_seq)))
     f, b = config.focal, config.baseline_mm
     cx, cy = config.principal_point
     calib = StereoCalibration.ideal(config.image_size, f, b, cx, cy, unit="mm")

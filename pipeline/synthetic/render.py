@@ -531,27 +531,26 @@ def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
     x1, y1 = int(np.clip(hi[0], 0, w)), int(np.clip(hi[1], 0, h))
     if x1 <= x0 or y1 <= y0:
         return
-    if (x0, y0, x1, y1) == (0, 0, w, h):
-        pix = np.arange(w * h)
-    else:
-        pix = (np.arange(y0, y1)[:, None] * w + np.arange(x0, x1)[None, :]).reshape(-1)
     dirs, zf = cam.pixel_rays()
-    dx, dy, dz = dirs[0][pix], dirs[1][pix], dirs[2][pix]
+    box = (slice(y0, y1), slice(x0, x1))
+    dx, dy, dz = (c.reshape(h, w)[box] for c in dirs)
     n = rect.normal
     U, V = np.asarray(rect.U, float), np.asarray(rect.V, float)
     rel0 = cam.C - np.asarray(rect.origin, np.float64)  # camera centre relative to the rectangle's origin
-    dn = dx * n[0] + dy * n[1] + dz * n[2]
+    U32, V32 = U.astype(np.float32), V.astype(np.float32)
+    dn = dx * np.float32(n[0]) + dy * np.float32(n[1]) + dz * np.float32(n[2])
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.float32(-(rel0 @ n)) / dn
-    depth = frame.depth.reshape(-1)
-    # nearer than what is drawn already (rejects most pixels of a panel behind others at once)
-    with np.errstate(invalid="ignore"):
-        keep = np.flatnonzero((t > 0) & (t * zf[pix] < depth[pix]))
-    if not len(keep):
+        # in front, and nearer than what is drawn already (most pixels of a panel behind others go at once)
+        front = (t > 0) & (t * zf.reshape(h, w)[box] < frame.depth[box])
+    rows, cols = np.nonzero(front)
+    if not len(rows):
         return
-    pix, dx, dy, dz, dn, t = pix[keep], dx[keep], dy[keep], dz[keep], dn[keep], t[keep]
-    u = np.float32(rel0 @ U) + t * (dx * U[0] + dy * U[1] + dz * U[2])
-    v = np.float32(rel0 @ V) + t * (dx * V[0] + dy * V[1] + dz * V[2])
+    pix = (rows + y0) * w + (cols + x0)
+    dx, dy, dz, dn, t = dx[rows, cols], dy[rows, cols], dz[rows, cols], dn[rows, cols], t[rows, cols]
+    depth = frame.depth.reshape(-1)
+    u = np.float32(rel0 @ U) + t * (dx * U32[0] + dy * U32[1] + dz * U32[2])
+    v = np.float32(rel0 @ V) + t * (dx * V32[0] + dy * V32[1] + dz * V32[2])
     ok = (u >= 0) & (u <= rect.width) & (v >= 0) & (v <= rect.height)
     if rect.mask is not None:
         cand = np.flatnonzero(ok)

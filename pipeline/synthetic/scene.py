@@ -57,10 +57,10 @@ class Scene:
     description: dict
     _sky: dict = field(default_factory=dict)
 
-    def render(self, cam: Camera) -> Frame:
-        """Radiance, depth, object ids and energy-line ids seen by ``cam``."""
+    def render(self, cam: Camera, extra: list[Rect] = ()) -> Frame:
+        """Radiance, depth, object ids and energy-line ids seen by ``cam`` (``extra``: rectangles of this view only)."""
         frame = Frame.empty(cam.size)
-        for rect in self.rects:
+        for rect in list(self.rects) + list(extra):
             render_rect(frame, cam, rect)
         render_capsules(frame, cam, self.capsules, self.shaders)
         for wire, shader in zip(self.wires, self.wire_shaders):
@@ -83,16 +83,18 @@ class Scene:
         It depends on the direction only, so the views of a rectified pair share it (zero disparity).
         """
         key = (cam.K.tobytes(), cam.R.tobytes(), tuple(cam.size))
-        if key not in self._sky:
-            if len(self._sky) >= 4:
-                self._sky.clear()  # footage: a new orientation every frame
+        image = self._sky.get(key)
+        if image is None:
             w, h = cam.size
             sw, sh = max(w // 4, 2), max(h // 4, 2)
             ys, xs = np.mgrid[0:sh, 0:sw]
             d, _ = cam.rays((xs.reshape(-1) + 0.5) * (w / sw) - 0.5, (ys.reshape(-1) + 0.5) * (h / sh) - 0.5)
             small = sky(d, self.light, self.clouds, self.cloud_cover, self.haze).reshape(sh, sw, 3)
-            self._sky[key] = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
-        return self._sky[key]
+            image = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+            if len(self._sky) >= 4:
+                self._sky.clear()  # footage: a new orientation every frame
+            self._sky[key] = image
+        return image
 
 
 class ShadowMap:
