@@ -11,7 +11,10 @@
    their distance must lie between Wmin and a per-pair upper threshold, the
    smallest multiple of the distance between two neighbouring pixels at that
    disparity that reaches Wmax (eq. 63-65), for more than
-   ``min_thickness_agreement`` of the pairs.
+   ``min_thickness_agreement`` of the pairs. The neighbours are taken along
+   the pair's own direction by default (``Parameters.thickness_step``): a
+   diagonal pair's length moves in steps of sqrt 2 px, so eq. 63's horizontal
+   neighbour would make the threshold too tight for it.
 
 A candidate is kept when it passes both. Lengths are converted explicitly:
 the calibration states its unit, the thresholds (TABLE 7) are in cm, and
@@ -149,11 +152,13 @@ def measure_lines(lines, depth, preprocessed, params: Parameters) -> tuple[LineM
     d_raw = depth.disparity[centre[:, 1], centre[:, 0]].astype(np.float64)
     d_centre = running_nanmedian(d_raw, counts, params.centre_median_size)
     thickness = pair_thickness_cm(pairs, d_centre, Q, cm)
-    step = pixel_distance_cm(pairs[:, 0:2], d_centre, Q, cm)
+    grid = grid_steps(pairs) if params.thickness_step == "pair" else None
+    step = pixel_distance_cm(pairs[:, 0:2], d_centre, Q, cm, grid)
     with np.errstate(divide="ignore", invalid="ignore"):
         # K = ceil(Wmax / delta_dist) (eq. 65, a ratio that is whole up to rounding stays whole), Thd = K delta_dist
         upper = np.ceil(params.w_max / step * (1.0 - 1e-9)) * step
-        in_thickness = (thickness >= params.w_min) & (thickness <= upper)
+        # a length of exactly K grid steps is at the threshold: compare with a rounding margin
+        in_thickness = (thickness >= params.w_min) & (thickness <= upper * (1.0 + 1e-9))
 
     out = []
     bounds = np.concatenate([[0], np.cumsum(counts)])
@@ -249,11 +254,31 @@ def pair_thickness_cm(pairs: np.ndarray, d_centre: np.ndarray, Q: np.ndarray, cm
         return np.linalg.norm(p1 - p2, axis=1) * cm_per_unit
 
 
-def pixel_distance_cm(xy: np.ndarray, d: np.ndarray, Q: np.ndarray, cm_per_unit: float) -> np.ndarray:
-    """Eq. 63: distance between the points of pixels ``(u, v)`` and ``(u + 1, v)`` at disparity ``d``, cm."""
+def pixel_distance_cm(xy: np.ndarray, d: np.ndarray, Q: np.ndarray, cm_per_unit: float,
+                      step: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 63: distance between the points of pixels ``(u, v)`` and ``(u, v) + step`` at disparity ``d``, cm.
+
+    ``step`` defaults to eq. 63's ``(1, 0)``; :func:`grid_steps` gives the
+    step of the pixel grid along each pair's own direction.
+    """
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    step = np.array([[1.0, 0.0]]) if step is None else np.asarray(step, np.float64).reshape(-1, 2)
     with np.errstate(invalid="ignore"):
-        return np.linalg.norm(reproject(Q, xy, d) - reproject(Q, xy + [1.0, 0.0], d), axis=1) * cm_per_unit
+        return np.linalg.norm(reproject(Q, xy, d) - reproject(Q, xy + step, d), axis=1) * cm_per_unit
+
+
+def grid_steps(pairs: np.ndarray) -> np.ndarray:
+    """Per pair, the pixel-grid step along the direction from its B1 to its B2 pixel.
+
+    Matching pixels are found at rounded offsets along the normal (Fig. 87),
+    so a pair's length moves in steps of this vector: ``(1, 0)`` or ``(0, 1)``
+    for horizontal and vertical pairs (eq. 63's neighbour), ``(1, 1)`` (a
+    step of sqrt 2 px) at 45 degrees.
+    """
+    pairs = np.asarray(pairs, np.float64).reshape(-1, 4)
+    delta = np.abs(pairs[:, 2:4] - pairs[:, 0:2])
+    longest = delta.max(axis=1, keepdims=True)
+    return np.where(longest > 0, delta / np.where(longest > 0, longest, 1.0), [[1.0, 0.0]])
 
 
 def _median(values) -> float:

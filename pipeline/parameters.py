@@ -24,6 +24,7 @@ PARAMETERS_VERSION = 1
 
 MATCHERS = ("variable_window_sad", "sgbm")
 EXPOSURE_COMPENSATIONS = ("gain", "none")
+THICKNESS_STEPS = ("pair", "horizontal")
 
 
 def _p(default: Any, symbol: str, unit: str, source: str, description: str,
@@ -87,6 +88,7 @@ class Parameters:
     min_depth_agreement: float = _p(0.75, "-", "fraction", "3.2.5.1", "Fraction of stereo depths that must lie within [Zlower, Zupper]", 0.0, 1.0, stage=FILT)
     min_thickness_agreement: float = _p(0.75, "-", "fraction", "3.2.5.2", "Fraction of border pairs whose 3D thickness must lie within [Wmin, Thd_upper]", 0.0, 1.0, stage=FILT)
     centre_median_size: int = _p(5, "-", "points", "3.2.5.2", "Length of the 1D median filter over the centre-curve disparities (odd)", 1, 101, stage=FILT)
+    thickness_step: str = _p("pair", "-", "-", "eq. 63 (reading)", "Pixel step of eq. 63's minimum perceivable distance: the grid step along each border pair's direction (sqrt 2 px at 45 degrees, the step its length moves by) or eq. 63's literal horizontal neighbour", choices=THICKNESS_STEPS, stage=FILT)
 
     # 3.2.6 merging
     max_extreme_diff: float = _p(math.pi / 18, "MaxExtremeDiff", "rad", "3.2.6 eq. 66, TABLE 7", "Largest difference between end directions (and the linking line) of two segments", 0.0, math.pi, stage=MERGE)

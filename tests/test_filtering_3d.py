@@ -9,8 +9,8 @@ import pytest
 
 from pipeline.calibration import StereoCalibration
 from pipeline.depth import DepthEstimate, world_points
-from pipeline.filtering_3d import (DEPTH_TEST, THICKNESS_TEST, depth_resolution, filter_3d, measure_line,
-                                   pair_thickness_cm, running_nanmedian)
+from pipeline.filtering_3d import (DEPTH_TEST, THICKNESS_TEST, depth_resolution, filter_3d, grid_steps,
+                                   measure_line, pair_thickness_cm, pixel_distance_cm, running_nanmedian)
 from pipeline.lines import BorderFit, LineCandidate
 from pipeline.parameters import Parameters
 
@@ -144,3 +144,43 @@ def test_running_median_matches_a_loop_per_curve():
             assert np.isclose(got[start + i], expected, equal_nan=True), (n, i)
         start += n
     assert np.array_equal(running_nanmedian(values, counts, 1), values, equal_nan=True)
+
+
+def test_the_perceivable_distance_follows_the_pair_direction():
+    pairs = np.array([[10.0, 10.0, 20.0, 10.0], [10.0, 10.0, 10.0, 16.0], [10.0, 10.0, 13.0, 13.0],
+                      [10.0, 10.0, 12.0, 16.0], [5.0, 5.0, 5.0, 5.0]])
+    assert np.allclose(grid_steps(pairs), [[1, 0], [0, 1], [1, 1], [1 / 3, 1], [1, 0]])
+    cal = StereoCalibration.ideal((100, 100), 500.0, 30.0, unit="mm")
+    d = np.full(len(pairs), 10.0)
+    horizontal = pixel_distance_cm(pairs[:, :2], d, cal.Q, 0.1)
+    along = pixel_distance_cm(pairs[:, :2], d, cal.Q, 0.1, grid_steps(pairs))
+    assert np.allclose(horizontal, 0.3)  # b / d = 3 cm / 10
+    assert np.allclose(along, 0.3 * np.array([1, 1, np.sqrt(2), np.hypot(1 / 3, 1), 1]))
+
+
+def test_a_diagonal_pair_is_measured_in_its_own_pixel_steps():
+    """A pair at 45 degrees, 6 px apart in x and y: its length moves in diagonal steps (Fig. 87 rounds offsets).
+
+    At 2.59 m six diagonal steps are 2.2 cm, the first length the grid can
+    give at or above Wmax = 2 cm; eq. 63's horizontal neighbour would put
+    the threshold at 8 horizontal steps (2.07 cm) and reject every pair.
+    """
+    detection, depth, pre = scene()
+    xs = np.arange(60, 240)
+    b1 = np.column_stack([xs, xs - 40])
+    b2 = b1 + [6, -6]
+    pairs = np.column_stack([b1, b2]).astype(float)
+    fit = BorderFit(np.pi / 4, (0.0, 0.0, 0.0), 0.0, (0.0, 1.0))
+    line = LineCandidate(id=9, border1=b1, border2=b2, fit1=fit, fit2=fit, pairs=pairs,
+                         centre=(pairs[:, :2] + pairs[:, 2:]) / 2, thickness_px=np.full(len(xs), np.hypot(6, 6)))
+    z_cm = (2.2 / 6) * F / np.sqrt(2)
+    disparity = np.full((H, W), F * 3.0 / z_cm, np.float32)
+    flat = DepthEstimate(disparity=disparity, valid=depth.valid, window=depth.window,
+                         world_points=world_points(disparity, pre.Q), max_disparity=60, matcher="test",
+                         unit="mm", window_sizes=(3,), valid_fraction=(1.0,))
+    along = measure_line(line, flat, pre, Parameters())
+    literal = measure_line(line, flat, pre, Parameters(thickness_step="horizontal"))
+    assert np.allclose(along.thickness_cm, 2.2, rtol=1e-5) and np.allclose(literal.thickness_cm, 2.2, rtol=1e-5)
+    assert np.allclose(along.upper_threshold_cm, 2.2, rtol=1e-5)
+    assert np.allclose(literal.upper_threshold_cm, 8 * z_cm / F, rtol=1e-5)
+    assert along.thickness_agreement == 1.0 and literal.thickness_agreement == 0.0
