@@ -30,12 +30,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import sklearn
 from scipy.ndimage import median_filter
 from sklearn.neighbors import KNeighborsClassifier
 
 from .lines import LineCandidate, Rejection, frozen_array
-from .curve_fit import fit_rotated_parabola
-from .merging import line_from_pairs, ordered_pairs, sample_map
+from .merging import fit_borders, line_from_pairs, ordered_pairs, sample_map
 from .parameters import Parameters
 from .progress import report
 
@@ -285,10 +285,13 @@ def _knn_order(scene: _Scene, window: np.ndarray, centre: np.ndarray, normal: np
     train, labels = train[keep], labels[keep]
     if len(np.unique(labels)) < 2:
         return [0, 1], [float("nan"), float("nan")]
-    knn = KNeighborsClassifier(n_neighbors=min(params.knn_neighbours, len(train)), metric="euclidean",
-                               algorithm="kd_tree")
-    knn.fit(train, labels)
-    proba = knn.predict_proba(scene.features(np.concatenate(paths), d_n))[:, list(knn.classes_).index(1)]
+    test = scene.features(np.concatenate(paths), d_n)
+    # tiny, finite arrays: skip scikit-learn's input checks, which cost more than the classification
+    with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+        knn = KNeighborsClassifier(n_neighbors=min(params.knn_neighbours, len(train)), metric="euclidean",
+                                   algorithm="kd_tree")
+        knn.fit(train, labels)
+        proba = knn.predict_proba(test)[:, list(knn.classes_).index(1)]
     split = np.cumsum([len(p) for p in paths])[:-1]
     counts = [float(np.mean(part > 0.5)) for part in np.split(proba, split)]
     probs = [float(np.sum(part)) for part in np.split(proba, split)]
@@ -494,8 +497,7 @@ def grow_lines(lines, depth, features, preprocessed, params: Parameters, progres
             new_pts = np.concatenate(added)
             border1 = np.unique(np.concatenate([line.border1, np.rint(new_pts[:, 0:2])]).astype(np.int32), axis=0)
             border2 = np.unique(np.concatenate([line.border2, np.rint(new_pts[:, 2:4])]).astype(np.int32), axis=0)
-            fit1 = fit_rotated_parabola(border1, params.parabola_angle_step)
-            fit2 = fit_rotated_parabola(border2, params.parabola_angle_step)
+            fit1, fit2 = fit_borders(border1, border2, params.parabola_angle_step)
             result = line_from_pairs(next_id, pairs, border1, border2, fit1, fit2, tuple(line.source_ids))
             next_id += 1
         else:

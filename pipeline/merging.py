@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .curve_fit import fit_rotated_parabola
+from .curve_fit import fit_groups
 from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
 from .progress import report
@@ -34,6 +34,14 @@ END_NAMES = ("start", "end")
 
 
 # ---------------------------------------------------------------- validation
+def fit_borders(border1: np.ndarray, border2: np.ndarray, angle_step: float) -> tuple[BorderFit, BorderFit]:
+    """Rotated parabola fits (3.2.3.1) of two borders in one pass of :func:`pipeline.curve_fit.fit_groups`."""
+    xy = np.concatenate([border1, border2]).astype(np.float64)
+    group = np.repeat([0, 1], [len(border1), len(border2)])
+    fits = fit_groups(xy, group, 2, angle_step)
+    return fits.fit(0), fits.fit(1)
+
+
 def border_fit_failure(fit: BorderFit, params: Parameters) -> tuple[str, float, float] | None:
     """The 3.2.3.3 border validation: ``(test, measured, limit)`` of the first failed test, or None."""
     if fit.mse > params.max_fit_mse:
@@ -225,13 +233,11 @@ def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_i
     pairs = np.concatenate([pa, pb])
     border1 = np.unique(np.concatenate([a.border1, b_borders[0]]), axis=0)
     border2 = np.unique(np.concatenate([a.border2, b_borders[1]]), axis=0)
-    fits = []
-    for k, border in enumerate((border1, border2), start=1):
-        fit = fit_rotated_parabola(border, params.parabola_angle_step)
+    fits = fit_borders(border1, border2, params.parabola_angle_step)
+    for k, (fit, border) in enumerate(zip(fits, (border1, border2)), start=1):
         failure = border_fit_failure(fit, params)
         if failure is not None:
             return fail(f"joint border {k} {failure[0]}", failure[1], failure[2], pixels=border)
-        fits.append(fit)
 
     # gap disparity against a second-degree fit of the centre-curve disparities; the centre curve is
     # parametrised by u of the validated joint fit of border 1 (|dv/du| < max_border_slope there)
