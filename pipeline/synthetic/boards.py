@@ -9,6 +9,7 @@ are sub-pixel exact before the sensor adds blur and noise.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from ..fileio import atomic_write_image, atomic_write_json
 from ..progress import report
 from .rig import DistortedView, RawRig
 from .sensor import CameraResponse, photograph
-from .textures import _pulse_cover, fractal_noise, sample
+from .textures import pulse_cover, fractal_noise, sample
 
 BOARDS_FORMAT = "catenary.synthetic-boards"
 MIN_SQUARE_PX = 24.0  # OpenCV's corner refiner looks 11 px either side of a corner
@@ -150,8 +151,8 @@ def render_board_view(view: DistortedView, Rv: np.ndarray, Cv: np.ndarray, Rb: n
     fx = np.abs(np.gradient(bx, axis=1)) + np.abs(np.gradient(bx, axis=0))
     fy = np.abs(np.gradient(by, axis=1)) + np.abs(np.gradient(by, axis=0))
     s = config.square_mm
-    cu = _pulse_cover(bx + s, 2 * s, s, fx)  # fraction in odd columns of squares
-    cv = _pulse_cover(by + s, 2 * s, s, fy)
+    cu = pulse_cover(bx + s, 2 * s, s, fx)  # fraction in odd columns of squares
+    cv = pulse_cover(by + s, 2 * s, s, fy)
     dark = cu * (1 - cv) + cv * (1 - cu)
     inside_sq = (bx > -s) & (bx < config.columns * s) & (by > -s) & (by < config.rows * s)
     lo, hi = config.outline[0], config.outline[2]
@@ -182,15 +183,19 @@ def render_boards(rig: RawRig, config: BoardConfig = BoardConfig(), seed: int = 
     for k, (Rb, origin) in enumerate(poses):
         report(progress, k / len(poses), f"board pair {k + 1}/{len(poses)}", cancel)
         light = (rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15), rng.uniform(0.85, 1.1))
-        pair = []
-        for view in ("left", "right"):
+        exposure = {"left": 1.0, "right": float(rng.uniform(0.93, 1.07))}
+
+        def view_image(view: str, k=k, Rb=Rb, origin=origin, light=light, exposure=exposure) -> np.ndarray:
             Rv, Cv = rig.camera_pose(view)
             radiance = render_board_view(views[view], Rv, Cv, Rb, origin, config, backdrop, light)
-            resp = CameraResponse(exposure=1.0 if view == "left" else float(rng.uniform(0.93, 1.07)),
-                                  blur_sigma=config.blur_sigma, noise_sigma=config.noise_sigma, jpeg_quality=0,
-                                  vignetting=0.2)
-            pair.append(photograph(radiance, resp, rng))
-        out.append((pair[0], pair[1], {"rotation": Rb.tolist(), "origin_mm": origin.tolist()}))
+            resp = CameraResponse(exposure=exposure[view], blur_sigma=config.blur_sigma,
+                                  noise_sigma=config.noise_sigma, jpeg_quality=0, vignetting=0.2)
+            noise = np.random.default_rng(np.random.SeedSequence([int(seed), 0xB0A2D, k, view == "right"]))
+            return photograph(radiance, resp, noise)
+
+        with ThreadPoolExecutor(max_workers=2) as pool:  # the views are independent
+            left, right = pool.map(view_image, ("left", "right"))
+        out.append((left, right, {"rotation": Rb.tolist(), "origin_mm": origin.tolist()}))
     report(progress, 1.0, "boards rendered", cancel)
     return out
 

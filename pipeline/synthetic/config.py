@@ -136,13 +136,3 @@ class SceneConfig:
         """JSON-able form (tuples as lists)."""
         return {f.name: (list(v) if isinstance(v, tuple) else v)
                 for f in dataclasses.fields(self) for v in [getattr(self, f.name)]}
-
-    @classmethod
-    def from_dict(cls, data: dict, where: str = "scene config") -> "SceneConfig":
-        """Build from :meth:`to_dict` output; unknown keys are refused with their name."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ParameterError(f"{where}: unknown field(s) {', '.join(unknown)}")
-        values = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}
-        return cls(**values)

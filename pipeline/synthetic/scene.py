@@ -18,7 +18,7 @@ import numpy as np
 
 from .config import SceneConfig
 from .render import Camera, Capsules, Frame, Hits, Rect, Wire, render_capsules, render_rect, render_wire, spheres, tube
-from .textures import Light, brick, fractal_noise, ground, plaster, sample, shade, sky, srgb_to_linear
+from .textures import Light, hash_unit, brick, fractal_noise, ground, plaster, sample, shade, sky, srgb_to_linear
 
 BARK, LEAF, WOOD, METAL, PAINT, INSULATOR = 1, 2, 3, 4, 5, 6
 FIRST_OBJECT_ID = 100
@@ -198,11 +198,6 @@ class ShadowMap:
 def _unit(v) -> np.ndarray:
     v = np.asarray(v, np.float64)
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def _hash_unit(ints: np.ndarray, seed: int) -> np.ndarray:
-    from .textures import _hash
-    return _hash(np.asarray(ints), seed=seed)
 
 
 def _shift(hits: Hits, du: float) -> Hits:
@@ -600,7 +595,7 @@ class _Builder:
             hills = top * (0.6 + 0.25 * sample(noise, u / 9000.0, np.full_like(u, 7.0)))
             crowns = top * 0.12 * sample(noise, u / 1500.0 + 40.0, np.full_like(u, 19.0))
             block = np.floor(u / 14_000.0)
-            roofs = top * (0.3 + 1.2 * _hash_unit(block, seed)) * (_hash_unit(block, seed + 1) < 0.6)
+            roofs = top * (0.3 + 1.2 * hash_unit(block, seed)) * (hash_unit(block, seed + 1) < 0.6)
             if kind == "trees":
                 return hills + crowns
             if kind == "city":
@@ -613,11 +608,11 @@ class _Builder:
         def shader(hits, colour, object_id):
             u, v = hits.texcoord[:, 0], hits.texcoord[:, 1]
             block = np.floor(u / 14_000.0)
-            roofs = top * (0.3 + 1.2 * _hash_unit(block, seed)) * (_hash_unit(block, seed + 1) < 0.6)
+            roofs = top * (0.3 + 1.2 * hash_unit(block, seed)) * (hash_unit(block, seed + 1) < 0.6)
             is_town = (v <= roofs) if kind != "trees" else np.zeros(len(u), bool)
             f = 1.0 + 0.25 * sample(noise, u / 700.0, v / 700.0)
-            town = town_rgbs[(_hash_unit(block, seed + 2) * len(town_rgbs)).astype(int)]
-            windows = (np.mod(u, 3000.0) < 1400.0) & (np.mod(v, 3000.0) > 1200.0) & (_hash_unit(block, seed + 3) < 0.7)
+            town = town_rgbs[(hash_unit(block, seed + 2) * len(town_rgbs)).astype(int)]
+            windows = (np.mod(u, 3000.0) < 1400.0) & (np.mod(v, 3000.0) > 1200.0) & (hash_unit(block, seed + 3) < 0.7)
             town = town * np.where(windows, 0.45, 1.0)[:, None]
             alb = np.where(is_town[:, None], town, tree_rgb[None, :] * f[:, None])
             return shade(hits, alb, self.light, None)

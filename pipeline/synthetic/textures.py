@@ -43,7 +43,7 @@ def sample(texture: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return out.reshape((rows * width,) + texture.shape[2:])[:n]
 
 
-def _hash(*ints: np.ndarray, seed: int = 0) -> np.ndarray:
+def hash_unit(*ints: np.ndarray, seed: int = 0) -> np.ndarray:
     """Deterministic pseudo-random value in [0, 1) per integer tuple (for bricks, planks, tiles)."""
     h = np.full(np.shape(ints[0]), (seed * 0x9E3779B1 + 0x85EBCA6B) & 0xFFFFFFFF, np.uint64)
     for v in ints:
@@ -91,7 +91,7 @@ def srgb_to_linear(rgb) -> np.ndarray:
 
 # -- surface patterns (inputs in mm on the surface) -------------------------------------------
 
-def _pulse_cover(x: np.ndarray, period: float, width: float, footprint: np.ndarray) -> np.ndarray:
+def pulse_cover(x: np.ndarray, period: float, width: float, footprint: np.ndarray) -> np.ndarray:
     """Fraction of the interval ``x +- footprint / 2`` covered by pulses ``[k period, k period + width)``.
 
     The box-filtered pattern: joints narrower than a pixel fade to their
@@ -112,15 +112,15 @@ def brick(u: np.ndarray, v: np.ndarray, noise: np.ndarray, seed: int, footprint:
     row = np.floor(v / pv)
     shift = (row % 2) * 0.5 * pu
     col = np.floor((u + shift) / pu)
-    joint_v = _pulse_cover(v, pv, mortar, footprint)
-    joint_u = _pulse_cover(u + shift, pu, mortar, footprint)
+    joint_v = pulse_cover(v, pv, mortar, footprint)
+    joint_u = pulse_cover(u + shift, pu, mortar, footprint)
     joint = 1.0 - (1.0 - joint_u) * (1.0 - joint_v)
     fade = np.clip((footprint - 15.0) / 60.0, 0.0, 1.0)
-    tone = _hash(row, col, seed=seed) * (1 - fade) + 0.5 * fade
+    tone = hash_unit(row, col, seed=seed) * (1 - fade) + 0.5 * fade
     grain = sample(noise, u / 9.0, v / 9.0)
     base = srgb_to_linear(base)
     brick_rgb = base[None, :] * (0.65 + 0.7 * tone)[:, None] * (1.0 + 0.12 * grain)[:, None]
-    brick_rgb[:, 0] *= 1.0 + 0.15 * (_hash(row, col, seed=seed + 1) - 0.5) * (1 - fade)
+    brick_rgb[:, 0] *= 1.0 + 0.15 * (hash_unit(row, col, seed=seed + 1) - 0.5) * (1 - fade)
     m = srgb_to_linear(mortar_rgb)[None, :] * (1.0 + 0.1 * grain)[:, None]
     return m * joint[:, None] + brick_rgb * (1.0 - joint[:, None])
 
