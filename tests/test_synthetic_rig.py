@@ -60,12 +60,12 @@ def test_sync_schedule_follows_the_model():
 
 
 def test_footage_reads_back_frame_exactly_with_its_truth(tmp_path):
-    config = FootageConfig(image_size=(320, 180), duration_s=1.6, offset_frames=3, drops=2, drop_length=(1, 2))
+    config = FootageConfig(image_size=(256, 144), duration_s=1.2, offset_frames=3, drops=2, drop_length=(1, 2))
     doc = write_footage(tmp_path, RawRig.default(), config, seed=5)
     left, right = read_frames(tmp_path / "left.avi"), read_frames(tmp_path / "right.avi")
-    assert len(left) == doc["left_frames"] == 40
-    assert len(right) == doc["right_frames"] == len(doc["right"]) == 40 - sum(d["length"] for d in doc["drops"])
-    assert left[0].shape == (180, 320, 3)
+    assert len(left) == doc["left_frames"] == 30
+    assert len(right) == doc["right_frames"] == len(doc["right"]) == 30 - sum(d["length"] for d in doc["drops"])
+    assert left[0].shape == (144, 256, 3)
     # frame-accurate: a second read and random access give the same pixels
     again = read_frames(tmp_path / "right.avi")
     assert all(np.array_equal(a, b) for a, b in zip(right, again))
@@ -76,7 +76,7 @@ def test_footage_reads_back_frame_exactly_with_its_truth(tmp_path):
     assert ok and np.array_equal(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB), right[17])
     # the rig moves: consecutive frames differ, far frames differ more
     d1 = np.abs(left[1].astype(int) - left[0].astype(int)).mean()
-    d20 = np.abs(left[20].astype(int) - left[0].astype(int)).mean()
+    d20 = np.abs(left[25].astype(int) - left[0].astype(int)).mean()
     assert 0 < d1 < d20
     # truth: every right frame names its slot, time and the left frame nearest in time
     for entry in doc["right"]:
