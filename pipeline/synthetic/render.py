@@ -3,9 +3,12 @@
 Every pixel's colour comes from the first surface its centre ray meets, so
 both views of a pair see the same 3D scene with occlusion decided by depth
 (a z-buffer). Tubes (branches, poles, bars, energy lines) are chains of
-capsules, cylinders with round ends, intersected exactly. For each capsule
-the pixels of its projected bounding box form (pixel, capsule) pairs that
-are intersected at once; ``numpy.minimum.at`` keeps the nearest hit. Energy
+capsules, cylinders with round ends, intersected exactly. Capsules outside
+the view frustum are culled; for the others, the pixels inside a bound of
+their image (a 2D stadium, enumerated row by row) form (pixel, capsule)
+pairs that are intersected at once, and ``numpy.minimum.at`` keeps the
+nearest hit. Rectangles (walls, ground, pickets with holes) are
+intersected over the bounds of their near-clipped image. Energy
 lines are composited last with their exact pixel coverage, so a line
 thinner than a pixel still shows as a faint curve, as in real photographs.
 
