@@ -8,7 +8,7 @@ wrong positions), so opening a stream makes one sequential indexing pass
 that records, for every frame:
 
 - its timestamp where the container has one (``CAP_PROP_POS_MSEC``),
-- a fingerprint of its decoded pixels (every fourth pixel, hashed),
+- a fingerprint of its decoded pixels (every eighth pixel, hashed),
 - its motion energy: the mean absolute grey-level difference to the frames
   1..``MOTION_LAGS`` before it, on a small blurred thumbnail.
 
@@ -28,11 +28,10 @@ from __future__ import annotations
 import hashlib
 import io
 import math
-import os
 import re
 import threading
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -49,7 +48,7 @@ MOTION_LAGS = 6
 THUMBNAIL_WIDTH = 160
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".pgm", ".ppm")
 INDEX_FORMAT = "catenary.footage-index"
-INDEX_VERSION = 1
+INDEX_VERSION = 2
 DEFAULT_CACHE_BYTES = 256 * 1024 * 1024
 
 
@@ -62,8 +61,8 @@ def _natural_key(path: Path) -> list:
 
 
 def fingerprint(frame: np.ndarray) -> int:
-    """64-bit hash of every fourth pixel of a decoded frame (rows and columns)."""
-    sample = np.ascontiguousarray(frame[::4, ::4])
+    """64-bit hash of every eighth pixel of a decoded frame (rows and columns): which frame it is."""
+    sample = np.ascontiguousarray(frame[::8, ::8])
     return int.from_bytes(hashlib.blake2b(sample.tobytes(), digest_size=8).digest(), "little")
 
 

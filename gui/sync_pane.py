@@ -26,6 +26,7 @@ import dataclasses
 import math
 import os
 import sys
+import threading
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any, Optional
@@ -41,6 +42,7 @@ from annotations.sync import (SYNC_FILE, Anchor, Match, OffsetSuggestion, SyncMo
                               suggest_offset)
 from pipeline.calibration import LENGTH_UNITS_IN_CM, StereoCalibration
 from pipeline.errors import CatenaryError, InputError
+from pipeline.progress import CancelToken
 
 from .dialogs import plain_message, show_error
 from .workers import Worker, WorkerSlot
@@ -272,7 +274,7 @@ class StreamViews(pg.GraphicsLayoutWidget):
                 line.setVisible(visible)
 
     def _rebuild_guides(self) -> None:
-        pen = pg.mkPen((255, 220, 0, 90), width=1)
+        pen = pg.mkPen((255, 220, 0, 120), width=1)
         for view, box in self.boxes.items():
             for line in self.guides[view]:
                 box.removeItem(line)
@@ -376,12 +378,14 @@ class ModelPanel(QtWidgets.QWidget):
         self.plot.setLabel("left", "residual (frames)")
         self.plot.showGrid(x=True, y=True, alpha=0.2)
         self.plot.setYRange(-1.2, 1.2)
-        self.plot.addLegend(offset=(6, 4), labelTextSize="8pt")
         self.plot.getPlotItem().setMenuEnabled(False)
-        self.curve = self.plot.plot([], [], pen=pg.mkPen((90, 90, 90), width=1), name="proposal residual")
-        self.anchor_dots = pg.ScatterPlotItem(size=9, brush=pg.mkBrush(30, 120, 220), pen=None, name="anchors")
-        self.outlier_dots = pg.ScatterPlotItem(size=11, symbol="x", brush=pg.mkBrush(220, 40, 40), pen=None,
-                                               name="outlier anchors")
+        self.plot.setToolTip("Grey: each left frame's proposed right frame minus where the model puts it "
+                             "(beyond ±0.5: its right frame was dropped). Blue dots: anchors, red crosses: "
+                             "outlier anchors. Vertical lines: dropped frames (orange right, purple left; "
+                             "hover for why).")
+        self.curve = self.plot.plot([], [], pen=pg.mkPen((90, 90, 90), width=1))
+        self.anchor_dots = pg.ScatterPlotItem(size=9, brush=pg.mkBrush(30, 120, 220), pen=None)
+        self.outlier_dots = pg.ScatterPlotItem(size=11, symbol="x", brush=pg.mkBrush(220, 40, 40), pen=None)
         self.plot.addItem(self.anchor_dots)
         self.plot.addItem(self.outlier_dots)
         self.current = pg.InfiniteLine(angle=90, pen=pg.mkPen((0, 0, 0, 120), style=QtCore.Qt.PenStyle.DashLine))
@@ -440,7 +444,7 @@ class ModelPanel(QtWidgets.QWidget):
                             f"({d.source}): {d.detail}")
             self.plot.addItem(line)
             self._drop_lines.append(line)
-        lines = [model.summary()]
+        lines = [model.summary() + "  (grey: proposal residual · dots: anchors · lines: drops)"]
         dropped = model.dropped_left_frames()
         if dropped:
             shown = ", ".join(str(i) for i in dropped[:8]) + (" …" if len(dropped) > 8 else "")
@@ -743,7 +747,9 @@ class SyncPane(QtWidgets.QWidget):
     pairsExported = QtCore.Signal(object)
 
     SAVE_DELAY_MS = 600
-    RECTIFIED_CACHE = 8
+    DISPLAY_CACHE_BYTES = 128 * 1024 * 1024
+    PREFETCH_DELAY_MS = 200
+    PREFETCH_FRAMES = 12  # decoded behind the current frames while idle, so stepping back is a cache hit
 
     def __init__(self, source: Any = None, left: str | Path | None = None, right: str | Path | None = None,
                  calibration: StereoCalibration | str | Path | None = None,
@@ -765,6 +771,7 @@ class SyncPane(QtWidgets.QWidget):
         self.sync_path: Optional[Path] = None
         self._pending_open: Optional[tuple[Path, Path]] = None
         self._display_cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
+        self._display_bytes = 0
         self.open_slot = WorkerSlot(self)
         self.open_slot.busyChanged.connect(self._opening)
         self.offset_slot = WorkerSlot(self)
@@ -772,6 +779,16 @@ class SyncPane(QtWidgets.QWidget):
         self._save_timer.setSingleShot(True)
         self._save_timer.setInterval(self.SAVE_DELAY_MS)
         self._save_timer.timeout.connect(self.save_state)
+        self._plot_timer = QtCore.QTimer(self)
+        self._plot_timer.setSingleShot(True)
+        self._plot_timer.setInterval(150)
+        self._plot_timer.timeout.connect(lambda: self.model_panel.set_current(self.i))
+        self._prefetch_timer = QtCore.QTimer(self)
+        self._prefetch_timer.setSingleShot(True)
+        self._prefetch_timer.setInterval(self.PREFETCH_DELAY_MS)
+        self._prefetch_timer.timeout.connect(self._prefetch)
+        self._prefetch_cancel: Optional[CancelToken] = None
+        self._prefetch_thread: Optional[threading.Thread] = None
         self._build()
         self._build_actions()
         self._set_enabled(False)
@@ -850,7 +867,8 @@ class SyncPane(QtWidgets.QWidget):
             spin.setKeyboardTracking(False)
             spin.setToolTip(f"{view} frame: type a number and Enter to jump (G{'' if view == 'left' else ' with Shift'})")
             spin.valueChanged.connect(lambda value, v=view: self.jump(v, value))
-            spin.setMinimumWidth(80)
+            spin.setMinimumWidth(70)
+            spin.setMaximumWidth(90)
             row.addWidget(spin)
             for n in (1, 10):
                 row.addWidget(self._step_button(view, n, f"Shift+{keys[1]}" if n == 10 else keys[1]))
@@ -1071,7 +1089,7 @@ class SyncPane(QtWidgets.QWidget):
     def _set_calibration(self, calibration: StereoCalibration) -> None:
         self.calibration = calibration
         self.display = DisplayRectifier(calibration)
-        self._display_cache.clear()
+        self._clear_display_cache()
 
     def showEvent(self, event) -> None:
         super().showEvent(event)
@@ -1129,7 +1147,7 @@ class SyncPane(QtWidgets.QWidget):
     def _footage_opened(self, left: FootageStream, right: FootageStream,
                         suggestion: Optional[OffsetSuggestion]) -> None:
         self.left, self.right = left, right
-        self._display_cache.clear()
+        self._clear_display_cache()
         folder = self.project.folder if self.project is not None else None
         state = self._read_state() if self.sync_path is not None else None
         refs = (footage_reference(left.path, folder), footage_reference(right.path, folder))
@@ -1156,6 +1174,7 @@ class SyncPane(QtWidgets.QWidget):
                           f"{right.path.name} ({right.frame_count} frames) indexed")
 
     def close_footage(self) -> None:
+        self._stop_prefetch(wait=True)
         if self._save_timer.isActive():
             self._save_timer.stop()
             self.save_state()
@@ -1164,7 +1183,7 @@ class SyncPane(QtWidgets.QWidget):
                 stream.close()
         self.left = self.right = None
         self.state = self.model = self.suggestion = None
-        self._display_cache.clear()
+        self._clear_display_cache()
         self.view.clear_images()
         self.points = {"left": None, "right": None}
         self.view.set_points(self.points)
@@ -1213,10 +1232,37 @@ class SyncPane(QtWidgets.QWidget):
                 spin.setValue(value)
                 spin.blockSignals(False)
         self.refresh()
-        self.model_panel.set_current(i)
+        self._plot_timer.start()  # the plots follow the current frame, coalesced while stepping fast
+        self._stop_prefetch()
+        self._prefetch_timer.start()
         self.framesChanged.emit(i, j)
         if save:
             self._save_timer.start()
+
+    def _prefetch(self) -> None:
+        """Decode the frames just before the current ones in a background thread (streams are thread-safe)."""
+        if self.left is None:
+            return
+        token = CancelToken()
+        jobs = [(self.left, self.i), (self.right, self.j)]
+
+        def work() -> None:
+            for stream, centre in jobs:
+                try:
+                    stream.prefetch(centre, self.PREFETCH_FRAMES, 1, cancel=token)
+                except CatenaryError:
+                    return  # shown when the person gets there
+
+        self._prefetch_cancel = token
+        self._prefetch_thread = threading.Thread(target=work, name="sync-prefetch", daemon=True)
+        self._prefetch_thread.start()
+
+    def _stop_prefetch(self, wait: bool = False) -> None:
+        self._prefetch_timer.stop()
+        if self._prefetch_cancel is not None:
+            self._prefetch_cancel.cancel()
+        if wait and self._prefetch_thread is not None:
+            self._prefetch_thread.join(5.0)
 
     def _focus_spin(self, view: str) -> None:
         self.spins[view].setFocus()
@@ -1263,9 +1309,15 @@ class SyncPane(QtWidgets.QWidget):
         else:
             image = raw
         self._display_cache[key] = image
-        while len(self._display_cache) > self.RECTIFIED_CACHE:
-            self._display_cache.popitem(last=False)
+        self._display_bytes += image.nbytes
+        while self._display_bytes > self.DISPLAY_CACHE_BYTES and len(self._display_cache) > 2:
+            _, old = self._display_cache.popitem(last=False)
+            self._display_bytes -= old.nbytes
         return image
+
+    def _clear_display_cache(self) -> None:
+        self._display_cache.clear()
+        self._display_bytes = 0
 
     def _full_size(self, view: str) -> tuple[int, int]:
         if self.rectified():
@@ -1551,6 +1603,7 @@ class SyncPane(QtWidgets.QWidget):
 
     def shutdown(self) -> None:
         """Stop workers and save the sync state (the main window calls this on close)."""
+        self._stop_prefetch(wait=True)
         for slot in (self.open_slot, self.offset_slot):
             slot.cancel()
             slot.wait()

@@ -269,3 +269,45 @@ def test_truncated_footage_asks_before_opening_what_decodes(qtbot, tmp_path, foo
     assert asked and "truncated" in asked[0]
     assert 0 < pane.right.frame_count < 125
     pane.shutdown()
+
+
+@pytest.mark.slow
+def test_in_the_main_window_footage_opens_on_first_show_and_exports_reach_the_pair_browser(
+        qtbot, tmp_path, footage, errors, monkeypatch):
+    import dataclasses
+    import shutil
+
+    from gui.app import MainWindow
+
+    monkeypatch.setenv("CATENARY_SETTINGS", str(tmp_path / "settings.ini"))
+    calibration = StereoCalibration.ideal((320, 180), focal_px=300.0, baseline=30.0)
+    project = create_project(tmp_path / "project", "app sync", calibration)
+    (tmp_path / "project" / "footage").mkdir()
+    for view, path in (("left", footage.left), ("right", footage.right)):
+        shutil.copy(path, tmp_path / "project" / "footage" / f"{view}.avi")
+    dataclasses.replace(project, footage={"left": "footage/left.avi", "right": "footage/right.avi"}).save()
+    window = MainWindow()
+    qtbot.addWidget(window)
+    window.show()
+    assert window.open_project(tmp_path / "project")
+    pane = window.sync_pane
+    assert isinstance(pane, SyncPane) and pane.left is None  # not indexed until the pane is shown
+    with qtbot.waitSignal(pane.footageOpened, timeout=30000):
+        window.tabs.setCurrentWidget(pane)
+    assert pane.rectified() is False and pane.mode_combo.model().item(1).isEnabled()
+    l2r = footage.left_to_right()
+    for i in (0, max(l2r)):
+        pane.set_frames(i, l2r[i], follow=False)
+        pane.mark_anchor()
+    dialog = pane.export_dialog()
+    dialog.step.setValue(30)
+    dialog.start_export()
+    qtbot.waitUntil(lambda: dialog.result is not None, timeout=30000)
+    added = dialog.result.added
+    assert added and set(added) <= set(window.document.pair_ids)
+    assert window.browser.tree.topLevelItemCount() == len(window.document.pair_ids)
+    assert set(open_project(tmp_path / "project").pair_ids) == set(added)
+    dialog.close()
+    window.document.saver.flush()
+    assert not errors
+    window.close()

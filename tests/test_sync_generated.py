@@ -8,7 +8,6 @@ because rendering it takes most of this module's time.
 
 from __future__ import annotations
 
-import json
 
 import numpy as np
 import pytest
