@@ -37,3 +37,8 @@ def test_image_round_trip_keeps_rgb_order(tmp_path):
     fileio.atomic_write_image(tmp_path / "x.png", img)
     back = fileio.read_image(tmp_path / "x.png")
     assert back.shape == (4, 5, 3) and back[0, 0, 0] == 200 and back[0, 0, 2] == 0
+
+
+def test_atomic_write_honours_the_umask(tmp_path):
+    target = fileio.atomic_write_text(tmp_path / "t.txt", "x")
+    assert target.stat().st_mode & 0o777 == 0o666 & ~fileio._UMASK
