@@ -256,8 +256,14 @@ class GroupFits:
     frame: MomentFrame  # centre and scale of each set's moments
 
     def fit(self, g: int) -> BorderFit:
-        return BorderFit(angle=float(self.angle[g]), coefficients=tuple(float(a) for a in self.coefficients[g]),
-                         mse=float(self.mse[g]), u_range=(float(self.u_range[g, 0]), float(self.u_range[g, 1])))
+        return self.fit_list([g])[0]
+
+    def fit_list(self, indices) -> list[BorderFit]:
+        """:class:`~pipeline.lines.BorderFit` objects of the sets ``indices``."""
+        idx = np.asarray(indices, np.int64)
+        return [BorderFit(angle=a, coefficients=tuple(c), mse=m, u_range=tuple(r)) for a, c, m, r in zip(
+            self.angle[idx].tolist(), self.coefficients[idx].tolist(), self.mse[idx].tolist(),
+            self.u_range[idx].tolist())]
 
     def valid(self, max_mse: float, max_slope: float) -> np.ndarray:
         """Border validation of 3.2.3.3: MSE <= max_mse and |slope| < max_slope over the interval."""

@@ -114,17 +114,18 @@ def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pa
     my = np.zeros(m, np.int64)
     dx_all = side * np.cos(theta)
     dy_all = side * np.sin(theta)
-    sx_all = np.sign(dx_all).astype(np.int64)
-    sy_all = np.sign(dy_all).astype(np.int64)
-    base_all = (y + pad) * row_length + x + pad
+    sx_all = np.sign(dx_all).astype(np.int32)
+    sy_all = np.sign(dy_all).astype(np.int32)
+    base_all = ((y + pad) * row_length + x + pad).astype(np.int32)
+    row_length = np.int32(row_length)
     remaining = np.arange(m)
     for lo in range(0, offsets.shape[1], _OFFSET_BLOCK):
         if not len(remaining):
             break
         block = offsets[:, lo:lo + _OFFSET_BLOCK]
         r = remaining
-        ox = np.floor(dx_all[r, None] * block + 0.5).astype(np.int64)
-        oy = np.floor(dy_all[r, None] * block + 0.5).astype(np.int64)
+        ox = np.floor(dx_all[r, None] * block + 0.5).astype(np.int32)
+        oy = np.floor(dy_all[r, None] * block + 0.5).astype(np.int32)
         main = base_all[r, None] + oy * row_length + ox
         guard1 = main - sx_all[r, None]
         guard2 = main - (sy_all[r] * row_length)[:, None]
@@ -357,9 +358,16 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     b2_start = np.searchsorted(g[first_seen], np.arange(n_groups + 1)).tolist()
     b2_of = [b2_xy[a:e] for a, e in zip(b2_start[:-1], b2_start[1:])]
 
+    all_pairs = np.stack([bx[b], by[b], mx, my], 1).astype(np.float64)
+    all_centre = (all_pairs[:, :2] + all_pairs[:, 2:]) / 2
+    all_thickness = np.hypot(all_pairs[:, 2] - all_pairs[:, 0], all_pairs[:, 3] - all_pairs[:, 1])
     rejections: list[Rejection] = []
     candidates: list[LineCandidate] = []
     candidate_components: list[int] = []
+    # the fits of the pairs that passed every test, as BorderFit objects
+    passed = np.nonzero(stage[best_group] == _PASSED)[0]
+    fit1_of = dict(zip(passed.tolist(), fits1.fit_list(passed)))
+    fit2_of = dict(zip(passed.tolist(), fits2.fit_list(compact[best_group[passed]])))
     # the component most of each group's B2 lies on, and its share of the matches
     pair_label = labels[my, mx].astype(np.int64)
     pl_key, pl_count = np.unique(g * (n_labels + 1) + pair_label, return_counts=True)
@@ -372,27 +380,35 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     b2_share[pl_group[top]] = pl_count[top] / np.maximum(b2_count[pl_group[top]], 1)
     candidate_of: dict[int, int] = {}  # B1 label -> candidate id
     b2_owner = np.zeros((height + 2, width + 2), np.int32)  # candidate whose B2 is within 1 px (padded by 1)
-    for c in np.argsort(-size, kind="stable"):
-        c = int(c)
+    # scalars as Python lists: the loop below touches each component once
+    valid1_l, mse_ok_l, mse1_l, slope1_l = valid1.tolist(), mse_ok.tolist(), fits1.mse.tolist(), \
+        fits1.max_abs_slope.tolist()
+    group_l, stage_l, qualifies_l, ratio_l = best_group.tolist(), stage.tolist(), qualifies.tolist(), ratio.tolist()
+    matched_l, size_l, compact_l = matched.tolist(), size.tolist(), compact.tolist()
+    mse2_l, slope2_l, mse2_ok_l = fits2.mse.tolist(), fits2.max_abs_slope.tolist(), b2_mse_ok.tolist()
+    centre_l, centre_edges_l, centre_count_l = centre_fraction.tolist(), centre_edges.tolist(), centre_count.tolist()
+    diff_l, b2_label_l, b2_share_l = diff.tolist(), b2_label.tolist(), b2_share.tolist()
+    ring_y, ring_x = np.divmod(np.arange(9), 3)
+    for c in np.argsort(-size, kind="stable").tolist():
         label = c + 1
-        if not valid1[c]:
-            if not mse_ok[c]:
-                rejections.append(Rejection(STAGE, "component", label, TEST_B1_MSE, float(fits1.mse[c]),
-                                            params.max_fit_mse, b1_of[c]))
+        if not valid1_l[c]:
+            if not mse_ok_l[c]:
+                rejections.append(Rejection(STAGE, "component", label, TEST_B1_MSE, mse1_l[c], params.max_fit_mse,
+                                            b1_of[c]))
             else:
-                rejections.append(Rejection(STAGE, "component", label, TEST_B1_SLOPE,
-                                            float(fits1.max_abs_slope[c]), params.max_border_slope, b1_of[c]))
+                rejections.append(Rejection(STAGE, "component", label, TEST_B1_SLOPE, slope1_l[c],
+                                            params.max_border_slope, b1_of[c]))
             continue
-        grp = int(best_group[c])
+        grp = group_l[c]
         side_name = "+" if grp % 2 == 0 else "-"
-        s = int(stage[grp])
+        s = stage_l[grp]
         pix1 = b1_of[c]
         if s == _FAIL_PARALLEL:
-            if qualifies[grp]:
-                measured, note = float(ratio[grp]), f"biggest cluster on side {side_name}"
+            if qualifies_l[grp]:
+                measured, note = ratio_l[grp], f"biggest cluster on side {side_name}"
             else:
-                measured = float(matched[grp] / size[c])
-                note = (f"only {int(matched[grp])} of {int(size[c])} B1 pixels found an edge on side "
+                measured = matched_l[grp] / size_l[c]
+                note = (f"only {matched_l[grp]} of {size_l[c]} B1 pixels found an edge on side "
                         f"{side_name} (upper bound of |B2|)")
             rejections.append(Rejection(STAGE, "component", label, TEST_PARALLEL, measured,
                                         params.min_parallel_fraction, pix1, note))
@@ -400,25 +416,25 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
         pix2 = b2_of[grp]
         both = np.concatenate([pix1, pix2])
         if s == _FAIL_B2:
-            k2 = int(compact[grp])
+            k2 = compact_l[grp]
             detail = f"B2 of {len(pix2)} px on side {side_name}"
-            if not b2_mse_ok[k2]:
-                rejections.append(Rejection(STAGE, "component", label, TEST_B2_MSE, float(fits2.mse[k2]),
-                                            params.max_fit_mse, both, detail))
+            if not mse2_ok_l[k2]:
+                rejections.append(Rejection(STAGE, "component", label, TEST_B2_MSE, mse2_l[k2], params.max_fit_mse,
+                                            both, detail))
             else:
-                rejections.append(Rejection(STAGE, "component", label, TEST_B2_SLOPE,
-                                            float(fits2.max_abs_slope[k2]), params.max_border_slope, both, detail))
+                rejections.append(Rejection(STAGE, "component", label, TEST_B2_SLOPE, slope2_l[k2],
+                                            params.max_border_slope, both, detail))
             continue
         if s == _FAIL_CENTRE:
-            rejections.append(Rejection(STAGE, "component", label, TEST_CENTRE_EDGES, float(centre_fraction[grp]),
+            rejections.append(Rejection(STAGE, "component", label, TEST_CENTRE_EDGES, centre_l[grp],
                                         params.max_centre_edge_fraction, both,
-                                        f"{int(centre_edges[grp])} of {int(centre_count[grp])} centre pixels"))
+                                        f"{int(centre_edges_l[grp])} of {centre_count_l[grp]} centre pixels"))
             continue
         if s == _FAIL_DIFF:
-            rejections.append(Rejection(STAGE, "component", label, TEST_DIFF, float(diff[grp]),
-                                        params.max_diff_curvature, both))
+            rejections.append(Rejection(STAGE, "component", label, TEST_DIFF, diff_l[grp], params.max_diff_curvature,
+                                        both))
             continue
-        earlier = candidate_of.get(int(b2_label[grp])) if b2_share[grp] >= 0.5 else None
+        earlier = candidate_of.get(b2_label_l[grp]) if b2_share_l[grp] >= 0.5 else None
         if earlier is not None:
             covered = float(np.mean(b2_owner[pix1[:, 1] + 1, pix1[:, 0] + 1] == earlier))
             if covered >= 0.5:
@@ -427,16 +443,11 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
                 continue
         cid = len(candidates) + 1
         candidate_of[label] = cid
-        for dy in (0, 1, 2):
-            for dx in (0, 1, 2):
-                b2_owner[pix2[:, 1] + dy, pix2[:, 0] + dx] = cid
+        b2_owner[pix2[:, 1, None] + ring_y, pix2[:, 0, None] + ring_x] = cid
         sl = slice(pair_start[grp], pair_start[grp + 1])
-        p1 = np.stack([bx[b[sl]], by[b[sl]]], 1).astype(np.float64)
-        p2 = np.stack([mx[sl], my[sl]], 1).astype(np.float64)
         candidates.append(LineCandidate(
-            id=len(candidates) + 1, border1=pix1, border2=pix2, fit1=fits1.fit(c), fit2=fits2.fit(int(compact[grp])),
-            pairs=np.concatenate([p1, p2], 1), centre=(p1 + p2) / 2, thickness_px=np.linalg.norm(p2 - p1, axis=1),
-            source_ids=()))
+            id=cid, border1=pix1, border2=pix2, fit1=fit1_of[c], fit2=fit2_of[c],
+            pairs=all_pairs[sl], centre=all_centre[sl], thickness_px=all_thickness[sl], source_ids=()))
         candidate_components.append(label)
     report(progress, 1.0, f"{len(candidates)} candidates", cancel)
     return Detection2D(tuple(candidates), tuple(rejections), (height, width), tuple(candidate_components),

@@ -133,12 +133,12 @@ def canny_edges(enhanced: np.ndarray, params: Parameters):
     magnitude = cv2.magnitude(dx, dy)
     high, low = p_tile_thresholds(magnitude, params.canny_nonedge_fraction, params.canny_low_ratio,
                                   params.canny_histogram_bins)
-    top = float(max(np.abs(dx).max(initial=0.0), np.abs(dy).max(initial=0.0)))
+    top = max(max(abs(v) for v in cv2.minMaxLoc(d)[:2]) for d in (dx, dy))
     if not top > 0:
         return magnitude, high, low, np.zeros(g.shape, bool)
     scale = _CANNY_SCALE_TARGET / top
-    dxi = np.rint(dx * scale).astype(np.int16)
-    dyi = np.rint(dy * scale).astype(np.int16)
+    dxi = np.rint(np.multiply(dx, scale, out=dx), out=dx).astype(np.int16)
+    dyi = np.rint(np.multiply(dy, scale, out=dy), out=dy).astype(np.int16)
     edges = cv2.Canny(dxi, dyi, low * scale, high * scale, L2gradient=True) > 0
     return magnitude, high, low, edges
 
