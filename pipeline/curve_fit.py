@@ -41,11 +41,17 @@ def rotation_angles(angle_step: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class RotationTable:
-    """The rotations tried and, per power sum, the monomials it needs with their weights at every angle."""
+    """The rotations tried and the weights that turn moments into the power sums at each of them.
+
+    Power sum ``k`` at angle ``a`` is ``sum_t moments[:, monomial[t]] * weights[t, a]`` over its
+    terms ``t`` in ``starts[k]:starts[k + 1]``.
+    """
 
     angles: np.ndarray
-    terms: tuple[tuple[tuple[int, np.ndarray], ...], ...]  # double precision
-    terms32: tuple[tuple[tuple[int, np.ndarray], ...], ...]  # single precision, for the scan
+    monomial: np.ndarray  # (T,) monomial of each term
+    starts: np.ndarray  # (5,) first term of each power sum
+    weights: np.ndarray  # (T, A) double precision
+    weights32: np.ndarray  # (T, A) single precision, for the scan
 
 
 def rotation_transform(angles: np.ndarray) -> RotationTable:
@@ -57,7 +63,7 @@ def rotation_transform(angles: np.ndarray) -> RotationTable:
     """
     angles = np.asarray(angles, np.float64)
     c, s = np.cos(angles), np.sin(angles)
-    out = []
+    monomial, weights, starts = [], [], []
     for p, q in _POWER_SUMS:
         terms: dict[int, np.ndarray] = {}
         for i in range(p + 1):
@@ -65,9 +71,11 @@ def rotation_transform(angles: np.ndarray) -> RotationTable:
                 coefficient = comb(p, i) * comb(q, j) * c ** i * s ** (p - i) * (-s) ** j * c ** (q - j)
                 m = _MONOMIAL_INDEX[(i + j, p + q - i - j)]
                 terms[m] = terms.get(m, 0.0) + coefficient
-        out.append(tuple(terms.items()))
-    single = tuple(tuple((m, w.astype(np.float32)) for m, w in terms) for terms in out)
-    return RotationTable(angles, tuple(out), single)
+        starts.append(len(monomial))
+        monomial += list(terms)
+        weights += list(terms.values())
+    weights = np.array(weights)
+    return RotationTable(angles, np.array(monomial), np.array(starts), weights, weights.astype(np.float32))
 
 
 def _shift_table():
@@ -105,16 +113,20 @@ def _centred_moments(moments: np.ndarray):
     return centred, np.stack([mx, my], 1), radius
 
 
-def _power_sums(moments: np.ndarray, transform, per_row: bool = False) -> list[np.ndarray]:
-    """The power sums at every angle (G, A), or at one angle per row (G,) when ``per_row``."""
-    sums = []
-    for terms in transform:
-        total = None
-        for m, weight in terms:
-            term = moments[:, m] * weight if per_row else moments[:, m, None] * weight[None, :]
-            total = term if total is None else np.add(total, term, out=total)
-        sums.append(total)
-    return sums
+def _power_sums(moments: np.ndarray, table: RotationTable, single: bool = False,
+                at: np.ndarray | None = None) -> np.ndarray:
+    """The five power sums (G, 5, A) at every angle of ``table``, or (G, 5) at angle ``at[g]`` of each set."""
+    weights = table.weights32 if single else table.weights
+    picked = moments[:, table.monomial]
+    if at is not None:
+        return np.add.reduceat(picked * weights[:, at].T, table.starts, axis=1)
+    out = np.empty((len(moments), len(table.starts), weights.shape[1]), weights.dtype)
+    ends = np.r_[table.starts[1:], len(table.monomial)]
+    for k, (lo, hi) in enumerate(zip(table.starts.tolist(), ends.tolist())):
+        np.multiply(picked[:, lo, None], weights[lo], out=out[:, k])
+        for t in range(lo + 1, hi):
+            out[:, k] += picked[:, t, None] * weights[t]
+    return out
 
 
 def _solve(moments: np.ndarray, sums, spread: np.ndarray):
@@ -130,7 +142,7 @@ def _solve(moments: np.ndarray, sums, spread: np.ndarray):
     (G, A) at every angle. Returns the residual and the pieces that
     :func:`_coefficients` turns into ``a0, a1, a2``.
     """
-    s2, s3, s4, t1, t2 = sums
+    s2, s3, s4, t1, t2 = (sums[:, k] for k in range(5))
     n = moments[:, 0] if s2.ndim == 1 else moments[:, 0, None]
     d = spread if s2.ndim == 1 else spread[:, None]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -194,14 +206,14 @@ def point_moments(xy: np.ndarray, group: np.ndarray, n_groups: int, frame: Momen
     return out
 
 
-def _scan(centred: np.ndarray, spread: np.ndarray, terms) -> tuple[np.ndarray, np.ndarray]:
+def _scan(centred: np.ndarray, spread: np.ndarray, table: RotationTable, single: bool):
     """Best rotation (index) and its residual for each set, scanning every rotation in chunks."""
     g = len(centred)
     best = np.zeros(g, np.int64)
     value = np.zeros(g)
     for start in range(0, g, _CHUNK_ROWS):
         part = slice(start, min(start + _CHUNK_ROWS, g))
-        res, pieces = _solve(centred[part], _power_sums(centred[part], terms), spread[part])
+        res, pieces = _solve(centred[part], _power_sums(centred[part], table, single), spread[part])
         low = res.min(axis=1, keepdims=True)
         # (near) ties, as for an exactly straight row of pixels, go to the rotation along the points
         tied = res <= low * (1 + 1e-6) + 1e-9 * centred[part, :1]
@@ -226,18 +238,17 @@ def fit_moments(moments: np.ndarray, table: RotationTable):
     centred, centroid, radius = _centred_moments(moments)
     i20, i11, i02 = _MONOMIAL_INDEX[(2, 0)], _MONOMIAL_INDEX[(1, 1)], _MONOMIAL_INDEX[(0, 2)]
     spread = np.maximum(centred[:, i20] * centred[:, i02] - centred[:, i11] ** 2, 0.0)
-    best, scanned = _scan(centred.astype(np.float32), spread.astype(np.float32), table.terms32)
+    best, scanned = _scan(centred.astype(np.float32), spread.astype(np.float32), table, True)
 
     def solve_at(rows, k):
-        at = tuple(tuple((m, w[k]) for m, w in terms) for terms in table.terms)
-        res, pieces = _solve(centred[rows], _power_sums(centred[rows], at, per_row=True), spread[rows])
+        res, pieces = _solve(centred[rows], _power_sums(centred[rows], table, at=k), spread[rows])
         return res, _coefficients(pieces)
 
     everything = np.arange(len(moments))
     residual, coefficients = solve_at(everything, best)
     doubtful = np.nonzero(~(residual <= 1.01 * scanned + 1e-9 * moments[:, 0]) & np.isfinite(scanned))[0]
     if len(doubtful):
-        best[doubtful], _ = _scan(centred[doubtful], spread[doubtful], table.terms)
+        best[doubtful], _ = _scan(centred[doubtful], spread[doubtful], table, False)
         residual[doubtful], coefficients[doubtful] = solve_at(doubtful, best[doubtful])
     coefficients = to_image_coefficients(coefficients, table.angles[best], MomentFrame(centroid, radius))
     return best, coefficients, residual * radius ** 2
