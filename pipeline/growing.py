@@ -20,7 +20,8 @@ Each line grows at its two extremes in turn. One step at an extreme:
 
 When no prediction passes, ``M`` is reduced by ``growth_window_step`` and
 the step is retried; at ``M < 2`` the extreme stops growing. A line stops
-when both extremes have stopped. Each stop is kept as a
+when both extremes have stopped. Lines shorter than ``growth_min_length``
+do not grow (too few centre points to predict from). Each stop is kept as a
 :class:`~pipeline.lines.Rejection` with subject ``"line end"`` naming the
 test that blocked it (growing removes no line).
 """
@@ -300,7 +301,7 @@ def _knn_order(scene: _Scene, window: np.ndarray, centre: np.ndarray, normal: np
 
 
 def _extend_borders(scene: _Scene, window: np.ndarray, length: int, fan_length: int, catheter: np.ndarray,
-                    cdir: np.ndarray, w_pred: float, params: Parameters):
+                    cdir: np.ndarray, w_pred: float, min_magnitude: float, params: Parameters):
     """Best pair of border predictions (3.2.7.2, eq. 71-72) that keeps each border on its side of ``catheter``.
 
     Returns ``(pairs, offsets, width, score)``, or the reason no pair qualifies.
@@ -325,6 +326,9 @@ def _extend_borders(scene: _Scene, window: np.ndarray, length: int, fan_length: 
     if not np.any(allowed):
         inside_both = np.isfinite(mags[0])[:, None] & np.isfinite(mags[1])[None, :]
         return "borders cross the centre curve" if np.any(inside_both) else "borders leave the image"
+    allowed &= 0.5 * (mags[0][:, None] + mags[1][None, :]) >= min_magnitude
+    if not np.any(allowed):
+        return "border magnitude"
     score = np.where(allowed, score, -np.inf)
     i, j = np.unravel_index(int(np.argmax(score)), score.shape)
     new_pairs = np.concatenate([preds[0][i], preds[1][j]], axis=1)
@@ -348,7 +352,7 @@ def _disparity_range(scene: _Scene, pairs: np.ndarray, end: int, reference_size:
 
 
 def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, reference_size: int,
-              disparity_range: tuple[float, float, float], rwt: float, params: Parameters):
+              disparity_range: tuple[float, float, float], rwt: float, min_magnitude: float, params: Parameters):
     """One catheter + border extension at ``end`` with window ``M``: a GrowthStep and new pairs, or _Blocked.
 
     The previous disparities of eq. 67 come from the iteration's original
@@ -389,7 +393,8 @@ def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, refe
         for c in idx:
             z_ext = scene.focal_px * scene.baseline / d_ext[c] if d_ext[c] > 0 else np.nan
             w_pred = rwt * scene.focal_px / z_ext                                   # eq. 70
-            ext = _extend_borders(scene, window, length, fan_length, paths[c], direction, w_pred, params)
+            ext = _extend_borders(scene, window, length, fan_length, paths[c], direction, w_pred, min_magnitude,
+                                  params)
             if isinstance(ext, str):
                 border_failure = border_failure or ext
                 continue
@@ -428,11 +433,17 @@ def _grow_one(scene: _Scene, line: LineCandidate, params: Parameters, cancel):
     """Alternate the extremes of one line until both stop; returns pairs, RWT, steps, added pairs, stops."""
     pairs = ordered_pairs(line)
     rwt = real_world_thickness(pairs, scene.disparity, scene.focal_px, scene.baseline)
+    # the line's own borders set how strong an extended border must be
+    own = bilinear(scene.magnitude, np.concatenate([pairs[:, 0:2], pairs[:, 2:4]]))
+    min_magnitude = params.growth_min_border_magnitude * float(np.nanmedian(own)) if np.any(np.isfinite(own)) else 0.0
     steps: list[GrowthStep] = []
     added: list[np.ndarray] = []
     stops: list[_Blocked | None] = [None, None]
     iterations = [0, 0]
     active = [True, True]
+    if line.length_px < params.growth_min_length:
+        stop = _Blocked("line length", line.length_px, params.growth_min_length, pairs[:, 0:2], 0)
+        return pairs, rwt, steps, added, [stop, stop]
     while any(active):
         for end in (0, 1):
             if not active[end]:
@@ -445,7 +456,8 @@ def _grow_one(scene: _Scene, line: LineCandidate, params: Parameters, cancel):
             if isinstance(disparity_range, _Blocked):
                 outcome, window_size = disparity_range, 0
             while window_size >= 2:
-                outcome = _try_step(scene, pairs, end, window_size, reference_size, disparity_range, rwt, params)
+                outcome = _try_step(scene, pairs, end, window_size, reference_size, disparity_range, rwt,
+                                    min_magnitude, params)
                 if not isinstance(outcome, _Blocked):
                     break
                 window_size -= params.growth_window_step

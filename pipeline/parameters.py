@@ -106,6 +106,8 @@ class Parameters:
     max_growth_iterations: int = _p(200, "-", "-", "3.2.7", "Safety bound on growth rounds per line end", 1, 100000, stage=GROW)
     knn_outside_offset: int = _p(2, "-", "px", "3.2.7.1 Fig. 95", "Extra offset beyond each border of the 'other' training points of the KNN (fuzzy border region)", 0, 100, stage=GROW)
     catheter_parallel_angle: float = _p(math.pi / 9, "-", "rad", "3.2.7.1", "Edges on the catheter's path running within this angle of it (along the line, e.g. a round conductor's shading) do not block it; 0 = every edge pixel blocks", 0.0, math.pi / 2, stage=GROW)
+    growth_min_border_magnitude: float = _p(0.3, "-", "fraction", "3.2.7.2", "Extended borders need a mean gradient magnitude of at least this fraction of the median on the line's own borders (no borders, no line); 0 = off", 0.0, 10.0, stage=GROW)
+    growth_min_length: float = _p(40.0, "-", "px", "3.2.7", "Lines shorter than this do not grow: too few centre points to predict from (M = min(40, n/2))", 0.0, 100000.0, stage=GROW)
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

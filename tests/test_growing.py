@@ -103,18 +103,22 @@ def test_stops_where_the_disparity_jumps():
 def test_knn_picks_the_side_that_stays_on_the_line(bend):
     """Both +3 and -3 pass the catheter tests (no edges, one disparity); the KNN must follow the bend."""
     def y(x):
-        return 120 + bend * 0.3 * np.maximum(x - 200, 0)
+        return 120 + bend * 0.1 * np.maximum(x - 200, 0)
 
-    curve = Curve(y=y, x0=40, x1=300, width=12)
+    curve = Curve(y=y, x0=40, x1=300, width=8)
     scene = render([curve])
     scene.edge_map = np.zeros_like(scene.edge_map)
     scene.disparity[:] = 20.0
     result = run(scene, [candidate(curve, 100, 200, 1)])
     first = next(step for step in result.records[0].steps if step.catheter_path[:, 0].mean() > 200)
-    assert abs(first.catheter_offset) == 3
+    assert abs(first.catheter_offset) == 3 and first.window == 40
     assert first.knn_line_fraction == pytest.approx(1.0)
     end_y = first.catheter_path[-1, 1]
     assert np.sign(end_y - 120) == bend
+    # and the line follows the bend
+    grown = result.lines[0]
+    far = grown.centre[grown.centre[:, 0] > 220]
+    assert len(far) > 40 and np.max(np.abs(far[:, 1] - y(far[:, 0]))) < 1.5
 
 
 def test_a_line_that_cannot_grow_keeps_its_id():
@@ -126,6 +130,31 @@ def test_a_line_that_cannot_grow_keeps_its_id():
     assert result.grown_px == ((4, 0.0),)
     assert stops(result) == [IMAGE_BORDER] * 2
     assert all(r.subject == "line end" and r.subject_id == 4 for r in result.rejections)
+
+
+def test_a_line_shorter_than_the_minimum_does_not_grow():
+    curve = Curve(y=sag, x0=-10, x1=490, width=8)
+    scene = render([curve])
+    line = candidate(curve, 200, 230, 3)
+    result = run(scene, [line])
+    assert result.lines[0] is line
+    assert stops(result) == ["line length"] * 2
+    assert result.rejections[0].limit == PARAMS.growth_min_length
+    assert len(run(scene, [line], PARAMS.replace(growth_min_length=20.0)).lines[0].pairs) > 300
+
+
+def test_stops_where_the_borders_vanish():
+    """No edges and one disparity everywhere: only the border magnitude (3.2.7.2) can tell where the line ends."""
+    curve = Curve(y=sag, x0=60, x1=380, width=8)
+    scene = render([curve])
+    scene.edge_map = np.zeros_like(scene.edge_map)
+    scene.disparity[:] = 20.0
+    result = run(scene, [candidate(curve, 150, 250, 1)])
+    lo, hi = x_extent(result.lines[0])
+    assert abs(lo - 60) <= 10 and abs(hi - 380) <= 10
+    assert stops(result) == ["border magnitude"] * 2
+    unguarded = run(scene, [candidate(curve, 150, 250, 1)], PARAMS.replace(growth_min_border_magnitude=0.0))
+    assert x_extent(unguarded.lines[0])[1] > 400                # without it the line runs on into the sky
 
 
 # ---------------------------------------------------------------- generated scenes
@@ -182,7 +211,7 @@ def test_growing_reaches_the_true_visible_ends_on_generated_scenes():
 
 @pytest.mark.slow
 def test_growing_on_generated_scenes_with_stereo_disparity_does_not_leave_the_line():
-    """With the stereo matcher's disparity lines grow less far (measured 44 % of ends), but stay on the line."""
+    """With the stereo matcher's disparity lines grow less far (measured 50 % of ends), but stay on the line."""
     on_band, grown = [], []
     for seed in range(6):
         case = grow_generated(seed)
