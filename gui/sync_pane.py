@@ -214,7 +214,8 @@ class StreamViews(pg.GraphicsLayoutWidget):
         self.image_size: dict[str, tuple[int, int]] = {}
         self._factor = 1
         self.scene().sigMouseClicked.connect(self._mouse_clicked)
-        self.boxes["left"].sigRangeChanged.connect(self._range_changed)
+        for box in self.boxes.values():
+            box.sigRangeChanged.connect(self._range_changed)
 
     # -- content ---------------------------------------------------------------------------------
     def set_images(self, images: dict[str, np.ndarray], sizes: dict[str, tuple[int, int]]) -> None:
@@ -253,7 +254,12 @@ class StreamViews(pg.GraphicsLayoutWidget):
         self.titles["left"].setVisible(left_shown)
         self.ci.layout.setColumnStretchFactor(0, 1 if left_shown else 0)
         self.ci.layout.setColumnStretchFactor(1, 1 if right_shown else 0)
+        # a hidden view must not drive the shown one's range through the link
+        linked = left_shown and right_shown
+        self.boxes["right"].setXLink(self.boxes["left"] if linked else None)
+        self.boxes["right"].setYLink(self.boxes["left"] if linked else None)
         self._rebuild_guides()
+        QtCore.QTimer.singleShot(0, self.fit)
 
     def set_mode(self, mode: str) -> None:
         """The main window's 1/2/3 keys: left only, right only, both."""
@@ -262,10 +268,9 @@ class StreamViews(pg.GraphicsLayoutWidget):
 
     def fit(self) -> None:
         for view, box in self.boxes.items():
-            if view in self.image_size:
+            if view in self.image_size and box.isVisible():
                 w, h = self.image_size[view]
                 box.setRange(QtCore.QRectF(0, 0, w, h), padding=0.01)
-                break
 
     def set_guides_visible(self, visible: bool) -> None:
         self.guides_visible = visible
@@ -311,7 +316,7 @@ class StreamViews(pg.GraphicsLayoutWidget):
     # -- scale -----------------------------------------------------------------------------------
     def display_factor(self) -> int:
         """Power-of-two decimation so that the shown image has about one pixel per screen pixel."""
-        box = self.boxes["left"]
+        box = self.boxes["left"] if self.boxes["left"].isVisible() else self.boxes["right"]
         if not self.image_size or box.width() <= 0:
             return 1
         (x0, x1), _ = box.viewRange()
@@ -414,7 +419,8 @@ class ModelPanel(QtWidgets.QWidget):
             if model is not None:
                 k = model.anchors.index(a) if a in model.anchors else -1
                 if k >= 0:
-                    residual = f"{model.residuals[k]:+.2f}" + ("  outlier" if k in model.outliers else "")
+                    residual = f"{round(float(model.residuals[k]), 2) + 0.0:+.2f}" + (
+                        "  outlier" if k in model.outliers else "")
             for col, text in enumerate((str(a.left), str(a.right), residual)):
                 item = QtWidgets.QTableWidgetItem(text)
                 item.setTextAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
@@ -429,7 +435,8 @@ class ModelPanel(QtWidgets.QWidget):
             self.summary.setText(error or "No anchors yet: step both streams to the same moment and press M.")
             return
         matches = model.propose_all()
-        self.curve.setData([m.left for m in matches], [m.residual for m in matches])
+        self.curve.setData([m.left for m in matches],
+                           [m.residual if m.status != "outside" else np.nan for m in matches], connect="finite")
         used = [k for k in range(len(model.anchors)) if k not in model.outliers]
         self.anchor_dots.setData([model.anchors[k].left for k in used], [model.residuals[k] for k in used])
         self.outlier_dots.setData([model.anchors[k].left for k in model.outliers],
@@ -498,7 +505,8 @@ class OffsetPanel(QtWidgets.QWidget):
             plot.setLabel("left", left)
             plot.showGrid(x=True, y=True, alpha=0.2)
             plot.getPlotItem().setMenuEnabled(False)
-        self.signals.addLegend(offset=(6, 4), labelTextSize="8pt")
+            plot.getAxis("left").enableAutoSIPrefix(False)
+        self.signals.addLegend(offset=(-6, 4), labelTextSize="8pt", brush=(255, 255, 255, 210))
         self.left_curve = self.signals.plot([], [], pen=pg.mkPen(LEFT_COLOUR, width=1.5), name="left")
         self.right_curve = self.signals.plot([], [], pen=pg.mkPen(RIGHT_COLOUR, width=1.5),
                                              name="right, shifted by the offset")
@@ -818,7 +826,7 @@ class SyncPane(QtWidgets.QWidget):
         self.mode_combo = QtWidgets.QComboBox()
         self.mode_combo.addItems(["Raw", "Rectified"])
         self.mode_combo.setToolTip("Raw frames, or undistorted and rectified with the calibration (V)")
-        self.mode_combo.currentIndexChanged.connect(self.refresh)
+        self.mode_combo.currentIndexChanged.connect(self._mode_changed)
         self.layout_combo = QtWidgets.QComboBox()
         self.layout_combo.addItems([name.capitalize() for name in LAYOUTS])
         self.layout_combo.setToolTip("Side by side, or both views overlaid (B). In an overlay, click sets the "
@@ -983,7 +991,7 @@ class SyncPane(QtWidgets.QWidget):
         action("mark anchor", "M", self.mark_anchor)
         action("delete anchor", [QtGui.QKeySequence.StandardKey.Delete, "Backspace"], self._delete_selected)
         action("suggest offset", "O", self.suggest)
-        action("raw/rectified", "V", lambda: self.mode_combo.setCurrentIndex(1 - self.mode_combo.currentIndex()))
+        action("raw/rectified", "V", self.toggle_rectified)
         action("layout", "B", lambda: self.layout_combo.setCurrentIndex(
             (self.layout_combo.currentIndex() + 1) % len(LAYOUTS)))
         action("guides", "R", self.guides_check.toggle)
@@ -1264,6 +1272,17 @@ class SyncPane(QtWidgets.QWidget):
         if wait and self._prefetch_thread is not None:
             self._prefetch_thread.join(5.0)
 
+    def toggle_rectified(self) -> None:
+        """V: raw <-> rectified; says why when the calibration cannot rectify this footage."""
+        if self.left is None:
+            return
+        why = self._rectification_usable()
+        if why is not None:
+            self.measure.setText(f"Rectified display unavailable: {why}.")
+            self.message.emit(f"Sync: rectified display unavailable: {why}")
+            return
+        self.mode_combo.setCurrentIndex(1 - self.mode_combo.currentIndex())
+
     def _focus_spin(self, view: str) -> None:
         self.spins[view].setFocus()
         self.spins[view].selectAll()
@@ -1346,6 +1365,11 @@ class SyncPane(QtWidgets.QWidget):
         self._update_texts()
         self.view.set_points(self.points)
 
+    def _mode_changed(self) -> None:
+        self.points = {"left": None, "right": None}  # raw and rectified pixels differ: measure again
+        self.refresh()
+        self._update_measure()
+
     def _layout_changed(self) -> None:
         layout = LAYOUTS[self.layout_combo.currentIndex()]
         self.blend_slider.setVisible(layout == "blend")
@@ -1377,10 +1401,10 @@ class SyncPane(QtWidgets.QWidget):
             m = self.model.propose(self.i)
             if m.status == "matched":
                 agree = "✓ these frames match" if m.right == self.j else f"model says right {m.right}"
-                parts.append(f"{agree} (residual {m.residual:+.2f} frames)")
+                parts.append(f"{agree} (residual {round(m.residual, 2) + 0.0:+.2f} frames)")
             elif m.status == "dropped":
                 parts.append(f"the right frame of this moment was dropped (nearest right {m.right}, "
-                             f"{m.residual:+.2f} frames away)")
+                             f"{round(m.residual, 2) + 0.0:+.2f} frames away)")
             else:
                 parts.append("the right stream does not cover this moment")
         else:
