@@ -274,67 +274,53 @@ def scale_rows(base_pair, base_timed: dict) -> list[dict]:
 
 
 # ----------------------------------------------------------------------------- batch
-def _detect_options() -> tuple[str | None, str]:
-    """The detect command's worker option (None when it has none) and its help text."""
+def _detect_help() -> str:
     done = subprocess.run([sys.executable, "-m", "gui.cli", "detect", "--help"], capture_output=True, text=True,
                           cwd=str(REPO))
-    text = done.stdout if done.returncode == 0 else ""
-    for option in ("--workers", "--jobs", "--processes", "-j"):
-        if re.search(rf"(^|[\s,\[]){re.escape(option)}\b", text):
-            return option, text
-    return None, text
+    return done.stdout if done.returncode == 0 else ""
 
 
-def _write_project(folder: Path, seeds) -> None:
-    try:
-        from annotations.sample import write_synthetic_project
-    except ImportError:
-        write_synthetic_project = None
-    if write_synthetic_project is not None:
-        from pipeline.synthetic import SceneConfig
+def _children_cpu() -> float:
+    import resource
 
-        write_synthetic_project(folder, list(seeds), SceneConfig())
-        return
-    from annotations.project import create_project
-
-    project = None
-    for seed in seeds:
-        pair = _pair(seed)
-        if project is None:
-            project = create_project(folder, "bench", pair.calibration)
-        project = project.add_pair(f"pair_{seed}", pair.left_rgb, pair.right_rgb)
-    project.save()
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def batch_rows() -> list[dict]:
-    option, text = _detect_options()
-    if "--all" not in text or "--project" not in text:
-        return skipped(BATCH_SECTION, "`catenary detect --project DIR --all` is not built yet in this checkout")
-    if option is None:
-        return skipped(BATCH_SECTION, "`catenary detect` has no worker-count option (--workers/--jobs) yet")
+    try:
+        from annotations.sample import write_synthetic_project
+        from pipeline.synthetic import SceneConfig
+    except ImportError as exc:
+        return skipped(BATCH_SECTION, f"needs annotations.sample.write_synthetic_project: {exc}")
+    text = _detect_help()
+    if not all(option in text for option in ("--project", "--all", "--workers")):
+        return skipped(BATCH_SECTION, "`catenary detect --project DIR --all --workers N` is not built yet")
     rows = []
     with tempfile.TemporaryDirectory(prefix="catenary-bench-batch-") as tmp:
         source = Path(tmp) / "source"
-        _write_project(source, BATCH_SEEDS)
-        times = {}
+        write_synthetic_project(source, BATCH_SEEDS, SceneConfig(), name="bench")
+        times, cpu = {}, {}
         for workers in BATCH_WORKERS:
             runs = []
             for r in range(batch_repeats()):
                 project = Path(tmp) / f"w{workers}_{r}"
                 shutil.copytree(source, project)
-                start = time.perf_counter()
+                start, cpu_start = time.perf_counter(), _children_cpu()
                 done = subprocess.run([sys.executable, "-m", "gui.cli", "detect", "--project", str(project), "--all",
-                                       option, str(workers)], capture_output=True, text=True, cwd=str(REPO))
-                runs.append(time.perf_counter() - start)
+                                       "--workers", str(workers)], capture_output=True, text=True, cwd=str(REPO))
+                runs.append((time.perf_counter() - start, _children_cpu() - cpu_start))
                 if done.returncode != 0:
-                    return skipped(BATCH_SECTION, f"`catenary detect --project --all {option} {workers}` failed "
+                    return skipped(BATCH_SECTION, f"`catenary detect --project --all --workers {workers}` failed "
                                    f"(exit {done.returncode}): {done.stderr.strip().splitlines()[-1:]}")
                 shutil.rmtree(project, ignore_errors=True)
-            times[workers] = statistics.median(runs)
+            times[workers] = statistics.median(t for t, _ in runs)
+            cpu[workers] = statistics.median(c for _, c in runs)
         for workers in BATCH_WORKERS:
             rows.append({"section": BATCH_SECTION, "workers": workers, "pairs": len(BATCH_SEEDS),
                          "wall s": times[workers], "s per pair": times[workers] / len(BATCH_SEEDS),
                          "speed-up vs 1": times[BATCH_WORKERS[0]] / times[workers],
+                         "CPU s (all processes)": cpu[workers], "CPU / wall": cpu[workers] / times[workers],
                          "runs": batch_repeats()})
     return rows
 
