@@ -95,24 +95,28 @@ def _pair(seed: int, size=(1920, 1080)):
 def time_pairs(pairs, rounds: int, warmup: int = 1):
     """Pipeline timings and SGBM times per pair, alternating within each round.
 
-    Returns ``{seed: {"stages": [timings dict per run], "sgbm": [s per run], "dmax": int}}``.
+    Returns ``{seed: {"stages": [timings dict per run], "sgbm": [s per run], "cpu": [pipeline CPU s per run],
+    "sgbm_cpu": [...], "dmax": int}}`` (CPU: this process's, all threads).
     """
     from pipeline.parameters import Parameters
     from pipeline.run import run_pipeline
 
     params = Parameters()
     matcher = sgbm_matcher()
-    out = {seed: {"stages": [], "sgbm": [], "dmax": 0} for seed in pairs}
+    out = {seed: {"stages": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "dmax": 0} for seed in pairs}
     for r in range(warmup + rounds):
         for seed, pair in pairs.items():
+            cpu = time.process_time()
             result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True)
-            start = time.perf_counter()
+            cpu = time.process_time() - cpu
+            start, sgbm_cpu = time.perf_counter(), time.process_time()
             matcher.compute(pair.left_rgb, pair.right_rgb)
-            sgbm = time.perf_counter() - start
+            sgbm, sgbm_cpu = time.perf_counter() - start, time.process_time() - sgbm_cpu
             out[seed]["dmax"] = int(result.depth.max_disparity)
             if r >= warmup:
                 out[seed]["stages"].append(dict(result.timings))
-                out[seed]["sgbm"].append(sgbm)
+                for key, value in (("sgbm", sgbm), ("cpu", cpu), ("sgbm_cpu", sgbm_cpu)):
+                    out[seed][key].append(value)
     return out
 
 
@@ -121,34 +125,31 @@ def _median_stage(runs: list[dict], stage: str) -> float:
 
 
 def speed_rows(timed: dict, stages: tuple[str, ...]) -> list[dict]:
+    """One row per stage (median seconds per pair), SGBM, their ratio, CPU times and their ratio."""
     seeds = list(timed)
+    med = {key: {s: statistics.median(timed[s][key]) for s in seeds} for key in ("sgbm", "cpu", "sgbm_cpu")}
     totals = {s: _median_stage(timed[s]["stages"], "total") for s in seeds}
-    sgbm = {s: statistics.median(timed[s]["sgbm"]) for s in seeds}
     mean_total = statistics.mean(totals.values())
+
+    def row(item, values, mean=None, note=""):
+        return {"section": SECTION, "item": item, **{f"seed {s}": values[s] for s in seeds},
+                "mean": statistics.mean(values.values()) if mean is None else mean, "note": note}
+
     rows = []
     for stage in stages + ("outputs", "total"):
         per = {s: _median_stage(timed[s]["stages"], stage) for s in seeds}
-        mean = statistics.mean(per.values())
-        row = {"section": SECTION, "item": stage}
-        row.update({f"seed {s} s": per[s] for s in seeds})
-        row["mean s"] = mean
-        row["share"] = f"{mean / mean_total:.0%}"
-        rows.append(row)
-    row = {"section": SECTION, "item": "StereoSGBM (64 disp, block 5, MODE_SGBM)"}
-    row.update({f"seed {s} s": sgbm[s] for s in seeds})
-    row["mean s"] = statistics.mean(sgbm.values())
-    rows.append(row)
-    ratio = {s: totals[s] / sgbm[s] for s in seeds}
-    overall = sum(totals.values()) / sum(sgbm.values())
-    row = {"section": SECTION, "item": "ratio pipeline / SGBM"}
-    row.update({f"seed {s} s": ratio[s] for s in seeds})
-    row["mean s"] = overall
-    row["share"] = "meets target <= 1.0" if overall <= TARGET_RATIO else "above target 1.0"
-    rows.append(row)
-    runs = len(timed[seeds[0]]["sgbm"])
-    rows.append({"section": SECTION, "item": "runs per pair (after 1 warm-up)",
-                 **{f"seed {s} s": runs for s in seeds},
-                 "share": f"max disparity {', '.join(str(timed[s]['dmax']) for s in seeds)} px; dissertation ~100 s/pair"})
+        rows.append(row(f"{stage} s", per, note=f"{statistics.mean(per.values()) / mean_total:.0%} of total"))
+    rows.append(row("StereoSGBM s (64 disp, block 5, MODE_SGBM)", med["sgbm"]))
+    overall = sum(totals.values()) / sum(med["sgbm"].values())
+    rows.append(row("ratio pipeline / SGBM", {s: totals[s] / med["sgbm"][s] for s in seeds}, overall,
+                    "meets the target <= 1.0" if overall <= TARGET_RATIO else "above the target 1.0"))
+    rows.append(row("pipeline CPU s (all threads)", med["cpu"]))
+    rows.append(row("StereoSGBM CPU s", med["sgbm_cpu"]))
+    rows.append(row("ratio pipeline / SGBM, CPU time", {s: med["cpu"][s] / med["sgbm_cpu"][s] for s in seeds},
+                    sum(med["cpu"].values()) / sum(med["sgbm_cpu"].values()), "less sensitive to machine load"))
+    rows.append(row("max disparity px", {s: timed[s]["dmax"] for s in seeds},
+                    note=f"medians of {len(timed[seeds[0]]['sgbm'])} runs after 1 warm-up; "
+                         "dissertation: about 100 s a pair"))
     return rows
 
 
