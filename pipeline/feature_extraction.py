@@ -131,11 +131,13 @@ def canny_edges(enhanced: np.ndarray, params: Parameters):
     dx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
     dy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
     magnitude = cv2.magnitude(dx, dy)
+    top = max(max(abs(v) for v in cv2.minMaxLoc(d)[:2]) for d in (dx, dy))
+    level = max(abs(v) for v in cv2.minMaxLoc(g)[:2])
+    if not top > 1e-5 * max(level, 1.0):  # flat: what is left is rounding in the smoothing
+        magnitude[:] = 0
+        return magnitude, 0.0, 0.0, np.zeros(g.shape, bool)
     high, low = p_tile_thresholds(magnitude, params.canny_nonedge_fraction, params.canny_low_ratio,
                                   params.canny_histogram_bins)
-    top = max(max(abs(v) for v in cv2.minMaxLoc(d)[:2]) for d in (dx, dy))
-    if not top > 0:
-        return magnitude, high, low, np.zeros(g.shape, bool)
     scale = _CANNY_SCALE_TARGET / top
     dxi = np.rint(np.multiply(dx, scale, out=dx), out=dx).astype(np.int16)
     dyi = np.rint(np.multiply(dy, scale, out=dy), out=dy).astype(np.int16)

@@ -167,3 +167,13 @@ def test_result_is_read_only():
     fe = extract_features(textured_image(), P)
     with pytest.raises(ValueError):
         np.asarray(fe.labels)[0, 0] = 5
+
+
+def test_a_flat_image_has_no_edges_and_no_smoothing_is_allowed():
+    fe = extract_features(np.full((50, 60), 7.0, np.float32), P)
+    assert fe.threshold_high == 0 and not np.asarray(fe.edge_map_initial).any() and fe.n_components == 0
+    sharp = Parameters(canny_gaussian_sigma=0.0)
+    img = np.zeros((60, 80), np.float32)
+    img[:, 40:] = 100
+    fe = extract_features(img, sharp)
+    assert fe.smoothing_sigma == 0 and np.asarray(fe.edge_map_initial)[:, 38:42].any(axis=1).all()
