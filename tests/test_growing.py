@@ -220,3 +220,20 @@ def test_growing_on_generated_scenes_with_stereo_disparity_does_not_leave_the_li
             grown.append(case["stereo"][2])
     assert np.median(grown) > 50, grown
     assert min(on_band) >= 0.85 and np.median(on_band) >= 0.97, on_band
+
+
+def test_no_lines_and_cancel():
+    from pipeline.errors import Cancelled
+    from pipeline.progress import CancelToken
+
+    curve = Curve(y=sag, x0=-10, x1=490, width=8)
+    scene = render([curve])
+    assert run(scene, []) == Growing(lines=())
+    seen = []
+    lines = [candidate(curve, 120, 220, 1), candidate(curve, 300, 400, 2)]
+    grow_lines(lines, scene.depth, scene.features, scene.preprocessed, PARAMS, progress=lambda f, m: seen.append(f))
+    assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen)
+    token = CancelToken()
+    token.cancel()
+    with pytest.raises(Cancelled):
+        grow_lines(lines, scene.depth, scene.features, scene.preprocessed, PARAMS, cancel=token)
