@@ -382,10 +382,15 @@ class FootageStream:
 
     def prefetch(self, centre: int, before: int, after: int = 0,
                  cancel: Optional[CancelToken] = None) -> None:
-        """Decode frames ``centre - before .. centre + after`` into the cache (cheapest order)."""
-        lo = max(0, int(centre) - int(before))
-        hi = min(self.index.frame_count - 1, int(centre) + int(after))
-        for k in range(lo, hi + 1):
+        """Decode frames ``centre - before .. centre + after`` into the cache.
+
+        The frames ahead come first (the decoder is usually just there), then those behind
+        in increasing order (one seek, then forward).
+        """
+        centre = int(centre)
+        lo = max(0, centre - int(before))
+        hi = min(self.index.frame_count - 1, centre + int(after))
+        for k in list(range(centre + 1, hi + 1)) + list(range(lo, min(centre, hi) + 1)):
             if cancel is not None and cancel.cancelled:
                 return
             with self._lock:
@@ -438,10 +443,21 @@ class FootageStream:
         return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
 
     def _forward_to(self, target: int) -> Optional[np.ndarray]:
-        """Decode from ``self._next`` to ``target``, checking fingerprints; None on a mismatch."""
+        """Decode from ``self._next`` to ``target``, checking fingerprints; None on a mismatch.
+
+        Frames far before the target are only grabbed (decoded, not converted): the
+        target's own fingerprint then checks that the position was right.
+        """
         prints = self.index.fingerprints
         while self._next <= target:
             k = self._next
+            if target - k > self.backward_chunk:
+                if not self._ensure_capture().grab():
+                    self._next = -1
+                    return None
+                self.stats.decoded += 1
+                self._next = k + 1
+                continue
             rgb = self._read_next()
             if rgb is None or fingerprint(rgb) != int(prints[k]):
                 self._next = -1  # position unknown

@@ -758,6 +758,7 @@ class SyncPane(QtWidgets.QWidget):
     DISPLAY_CACHE_BYTES = 128 * 1024 * 1024
     PREFETCH_DELAY_MS = 200
     PREFETCH_FRAMES = 12  # decoded behind the current frames while idle, so stepping back is a cache hit
+    PREFETCH_AHEAD = 4  # and ahead, so stepping on at a person's pace is one too
 
     def __init__(self, source: Any = None, left: str | Path | None = None, right: str | Path | None = None,
                  calibration: StereoCalibration | str | Path | None = None,
@@ -1257,7 +1258,7 @@ class SyncPane(QtWidgets.QWidget):
         def work() -> None:
             for stream, centre in jobs:
                 try:
-                    stream.prefetch(centre, self.PREFETCH_FRAMES, 1, cancel=token)
+                    stream.prefetch(centre, self.PREFETCH_FRAMES, self.PREFETCH_AHEAD, cancel=token)
                 except CatenaryError:
                     return  # shown when the person gets there
 

@@ -179,3 +179,15 @@ def test_index_cache_is_reused_until_the_file_changes(video, tmp_path, monkeypat
     copy = tmp_path / f"copy{path.suffix}"
     copy.write_bytes(path.read_bytes())
     assert footage.load_index(footage.index_cache_path(tmp_path, path), copy) is None  # other file: stale
+
+
+def test_prefetch_fills_the_cache_around_a_frame(video):
+    path, reference = video
+    stream = open_stream(path)
+    stream.frame(50)
+    stream.prefetch(50, before=12, after=3)
+    assert all(stream.is_cached(k) for k in range(38, 54))
+    hits = stream.stats.cache_hits
+    for k in range(53, 37, -1):
+        assert np.array_equal(stream.frame(k), reference[k])
+    assert stream.stats.cache_hits - hits == 16

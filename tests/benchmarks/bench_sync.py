@@ -11,7 +11,8 @@ seeks (verified) and decodes the frames before it, and later ones hit the cache;
 "after a pause" gives the pane the idle time in which it decodes the 12 frames
 before the current ones in the background.
 The export row is the rectify + PNG write per pair of pipeline.preprocessing's
-Rectifier, for comparison.
+Rectifier, for comparison. Each row also gives the process's CPU time per step:
+on a loaded machine the wall time grows, the CPU time barely.
 """
 
 from __future__ import annotations
@@ -32,10 +33,12 @@ SIZE = (1920, 1080)
 FRAMES = 48
 
 
-def _stats(times: list[float]) -> dict:
-    ms = sorted(t * 1000.0 for t in times)
+def _stats(times: list[tuple[float, float]]) -> dict:
+    """Wall time (what the person waits) and the process's CPU time (the work, whatever the machine's load)."""
+    ms = sorted(t[0] * 1000.0 for t in times)
+    cpu = sorted(t[1] * 1000.0 for t in times)
     return {"median ms": statistics.median(ms), "p95 ms": ms[min(len(ms) - 1, int(round(0.95 * (len(ms) - 1))))],
-            "max ms": ms[-1], "samples": len(ms)}
+            "max ms": ms[-1], "cpu median ms": statistics.median(cpu), "samples": len(ms)}
 
 
 def _meets(stats: dict) -> str:
@@ -44,12 +47,12 @@ def _meets(stats: dict) -> str:
     return "yes" if stats["p95 ms"] <= TARGET_MS else "median yes, p95 no"
 
 
-def _painted(app, pane, action) -> float:
-    start = time.perf_counter()
+def _painted(app, pane, action) -> tuple[float, float]:
+    start, cpu = time.perf_counter(), time.process_time()
     action()
     app.processEvents()
     pane.view.viewport().repaint()
-    return time.perf_counter() - start
+    return time.perf_counter() - start, time.process_time() - cpu
 
 
 def _calibration():
@@ -142,11 +145,11 @@ def run() -> list[dict]:
         left, right = open_stream(footage.left), open_stream(footage.right)
         times = []
         for k in range(5):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             a, b = rectifier.rectify(np.asarray(left.frame(k)), np.asarray(right.frame(k)))
             atomic_write_image(Path(tmp) / f"l{k}.png", a)
             atomic_write_image(Path(tmp) / f"r{k}.png", b)
-            times.append(time.perf_counter() - start)
+            times.append((time.perf_counter() - start, time.process_time() - cpu))
         rows.append({"section": SECTION, "item": "export one pair: decode, Rectifier.rectify, 2 PNG writes",
                      "image": f"{SIZE[0]}x{SIZE[1]}", **_stats(times)})
     return rows
