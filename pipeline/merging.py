@@ -147,7 +147,7 @@ class Merging:
     """Lines after merging (3.2.6).
 
     ``merges`` lists, for each merged output line, the ids of the input lines
-    joined into it (in order along the line); ``records`` every accepted merge
+    joined into it (in the order they were joined); ``records`` every accepted merge
     with its measurements (merged lines get new ids, ``source_ids`` keep the
     2D candidates they came from); ``rejections`` every tested pair that
     failed, with the test, measured value and limit.
@@ -306,16 +306,20 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
     rejections: list[Rejection] = []
     records: list[MergeRecord] = []
     report(progress, 0.0, "merging", cancel)
+    n = len(ends)
+    expected_tests = max(n * (n - 1) // 2, 1)    # the first round; each merge adds up to n - 2 more
+    done = 0.0
     while True:
         ids = sorted(ends)
-        todo = [(i, j) for n, i in enumerate(ids) for j in ids[n + 1:] if (i, j) not in tested]
+        todo = [(i, j) for m, i in enumerate(ids) for j in ids[m + 1:] if (i, j) not in tested]
         for k, (i, j) in enumerate(todo):
             outcome = _test_pair(current[i], current[j], ends[i], ends[j], next_id, disparity, params)
             tested[(i, j)] = outcome
             if outcome.failure is not None:
                 rejections.append(outcome.failure)
             if k % 16 == 0:
-                report(progress, 0.9 * k / max(len(todo), 1), f"merging: pair {k + 1} of {len(todo)}", cancel)
+                done = max(done, min(0.95, len(tested) / (expected_tests + len(records) * n)))
+                report(progress, done, f"merging: {len(tested)} pairs tested, {len(records)} merged", cancel)
         passing = [(o.gap, key) for key, o in tested.items()
                    if o.merged is not None and key[0] in ends and key[1] in ends]
         if not passing:

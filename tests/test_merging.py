@@ -206,9 +206,10 @@ def test_no_lines_and_cancel():
     empty = run(scene, [])
     assert empty.lines == () and empty.merges == () and empty.rejections == ()
     seen = []
-    run_lines = [candidate(LINE, 20, 226, 1), candidate(LINE, 262, 460, 2)]
-    merge_lines(run_lines, scene.depth, scene.features, scene.preprocessed, PARAMS,
-                progress=lambda f, m: seen.append(f))
+    run_lines = [candidate(LINE, x, x + 45, k) for k, x in enumerate(range(20, 420, 52), start=1)]
+    result = merge_lines(run_lines, scene.depth, scene.features, scene.preprocessed, PARAMS,
+                         progress=lambda f, m: seen.append(f))
+    assert len(result.lines) == 1 and len(result.records) == 7   # eight rounds of tests
     assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen)
     token = CancelToken()
     token.cancel()
