@@ -7,9 +7,12 @@ Each line grows at its two extremes in turn. One step at an extreme:
    prediction is fanned out by lateral offsets growing linearly to ``+-k``
    (Figure 93), ``k`` from ``catheter_max_offset`` down to 0. A prediction is
    valid when it stays in the image, crosses no edge pixel and its median
-   disparity lies in the range of eq. 67-68 (here the median of its far
-   half too, so a step reaching into an occluder that is not yet half of
-   it cannot widen the next range through eq. 67). When both ``+k`` and ``-k`` are
+   disparity lies in the range of eq. 67-68. Two readings of the text:
+   edges running along the path (within ``catheter_parallel_angle``, e.g.
+   the shading of a round conductor) do not block it ("or if it does, it
+   does not block the path"); and the median of the prediction's far half
+   must lie in the range too, so a step reaching into an occluder cannot
+   widen the next range through eq. 67. When both ``+k`` and ``-k`` are
    valid, a KNN classifier trained on the line's own pixels near the
    extreme (Figure 95, TABLE 2) picks the one with more energy line pixels.
 2. Border extension (3.2.7.2): each border is predicted the same way with
@@ -17,6 +20,8 @@ Each line grows at its two extremes in turn. One step at an extreme:
    predictions that keeps to its side of the catheter path is scored by its
    median-filtered gradient magnitude weighted by how well its width matches
    the width predicted from the line's real world thickness (eq. 69-72).
+   Pairs whose mean magnitude is under ``growth_min_border_magnitude`` times
+   the median on the line's own borders are not borders (the line ended).
 
 When no prediction passes, ``M`` is reduced by ``growth_window_step`` and
 the step is retried; at ``M < 2`` the extreme stops growing. A line stops
@@ -518,9 +523,10 @@ def grow_lines(lines, depth, features, preprocessed, params: Parameters, progres
         grown_px.append((result.id, per_end[0] + per_end[1]))
         for e, stop in enumerate(stops):
             if stop is not None:
+                tried = f" (smallest M tried {stop.window})" if stop.window else ""
                 rejections.append(Rejection(STAGE, "line end", result.id, stop.test, float(stop.measured),
                                             float(stop.limit), np.rint(stop.pixels).astype(np.int32),
-                                            f"{END_NAMES[e]} of the line stopped (smallest M tried {stop.window})"))
+                                            f"{END_NAMES[e]} of the line stopped{tried}"))
         records.append(GrowthRecord(
             line_id=line.id, new_id=result.id, grown_px=per_end, real_world_thickness=rwt, steps=tuple(steps),
             added_pairs=np.concatenate(added) if added else np.zeros((0, 4))))
