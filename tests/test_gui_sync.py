@@ -271,7 +271,6 @@ def test_truncated_footage_asks_before_opening_what_decodes(qtbot, tmp_path, foo
     pane.shutdown()
 
 
-@pytest.mark.slow
 def test_in_the_main_window_footage_opens_on_first_show_and_exports_reach_the_pair_browser(
         qtbot, tmp_path, footage, errors, monkeypatch):
     import dataclasses
