@@ -741,7 +741,8 @@ class SyncState:
                "anchors": [{"left": a.left, "right": a.right} for a in self.anchors],
                "position": {"left": self.left_frame, "right": self.right_frame}}
         if model is not None:  # derived, for readers; rebuilt from the anchors on load
-            doc["model"] = {"offset": model.offset, "drift": model.drift, "rms": model.rms,
+            doc["model"] = {"offset": model.offset, "drift": model.drift,
+                            "rms": model.rms if math.isfinite(model.rms) else None,
                             "drops": [{"stream": d.stream, "after": d.after, "size": d.size, "source": d.source}
                                       for d in model.drops]}
         for key, value in self.extra.items():
