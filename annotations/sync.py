@@ -16,7 +16,10 @@ person confirmed. Dropped frames are found from
   whose size, compared with the other stream's motion energy at lags 1..5 at
   the same moment, says how many frames are missing (a jerk of the rig shows
   in both streams and is not a drop);
-- jumps in the anchors' residuals (a drop the motion did not reveal).
+- the anchors: between two anchors close enough in time that the clocks
+  cannot drift half a frame apart, the number of frames missing is known, and
+  farther apart a jump in the residuals shows it; either corrects the sizes the
+  motion proposed, or adds a drop the motion did not reveal.
 
 The model proposes the right frame of any left frame, with its residual in
 frames; a left frame whose right frame was dropped gets none. An initial
