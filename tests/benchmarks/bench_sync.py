@@ -119,8 +119,9 @@ def run() -> list[dict]:
         cold.set_frames(40, 40, follow=False)
         for stream in (cold.left, cold.right):
             stream.close()
-        pause = time.perf_counter() + 1.5  # a person looking at the frames: the pane prefetches behind them
-        while time.perf_counter() < pause:
+        pause = time.perf_counter() + 20  # a person looking at the frames: the pane prefetches behind them
+        wanted = range(40 - cold.PREFETCH_FRAMES, 41)
+        while time.perf_counter() < pause and not all(s.is_cached(k) for s in (cold.left, cold.right) for k in wanted):
             app.processEvents()
             time.sleep(0.01)
         cases["left -1 after a pause (prefetched while idle)"] = [
