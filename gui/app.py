@@ -26,10 +26,7 @@ from .document import ProjectDocument
 from .pair_browser import PairBrowser
 from .pipeline_pane import PipelinePane
 from .review_pane import ReviewPane
-try:
-    from .sync_pane import SyncPane
-except ModuleNotFoundError:  # TEMPORARY until issue 8's pane lands
-    SyncPane = None
+from .sync_pane import SyncPane
 from .view3d_pane import View3DPane
 
 APP_NAME = "Catenary"
@@ -54,7 +51,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.setWindowTitle(APP_NAME)
         self.resize(1500, 920)
 
-        self.sync_pane = SyncPane(self.document) if SyncPane else QtWidgets.QLabel("Sync pane (issue 8)")
+        self.sync_pane = SyncPane(self.document)
         self.annotate_pane = AnnotatePane(self.document)
         self.pipeline_pane = PipelinePane(self.document)
         self.review_pane = ReviewPane(self.document)
@@ -270,6 +267,9 @@ class MainWindow(QtWidgets.QMainWindow):
                 + "\n\nThe strokes are still here; fix the cause (disk full, permissions) and save again (Ctrl+S).")
 
     def _save_failed(self, pair_id: str, message: str) -> None:
+        if not pair_id:  # a change to the project file itself
+            show_error(self, "Project file not saved", f"{message}\n\nThe annotations are not affected.")
+            return
         if pair_id in self._failures_shown:
             return
         self._failures_shown.add(pair_id)

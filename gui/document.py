@@ -162,6 +162,7 @@ class ProjectDocument(QtCore.QObject):
     """The open project, its pairs' truth histories, pipeline results and scores."""
 
     projectOpened = QtCore.Signal()
+    pairsAdded = QtCore.Signal(object)          # ids of pairs added to the open project (Sync export)
     currentPairChanged = QtCore.Signal(str)
     truthChanged = QtCore.Signal(str, object)   # pair id, changed region (x0, y0, x1, y1) or None = all
     saveStateChanged = QtCore.Signal(str)       # pair id: saved / unsaved changed
@@ -226,6 +227,13 @@ class ProjectDocument(QtCore.QObject):
         self.scores.clear()
         self._images.clear()
         self._calibration = None
+
+    def pairs_added(self, project: Project, added) -> None:
+        """The saver's project gained pairs (the Sync pane exported them): show them, keep everything else."""
+        self.project = project
+        self.pairsAdded.emit(tuple(added))
+        if self.current_pair is None and project.pair_ids:
+            self.set_current_pair(project.pair_ids[0])
 
     @property
     def folder(self) -> Path | None:
@@ -360,6 +368,8 @@ class ProjectDocument(QtCore.QObject):
         if not pair_id:
             self.saveFailed.emit("", message)
             return
+        if pair_id not in self.saver.errors:
+            return  # a later save of this pair succeeded
         self.saveStateChanged.emit(pair_id)
         self.saveFailed.emit(pair_id, message)
 

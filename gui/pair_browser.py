@@ -35,6 +35,7 @@ class PairBrowser(QtWidgets.QWidget):
         layout.addWidget(self.summary)
         self._items: dict[str, QtWidgets.QTreeWidgetItem] = {}
         document.projectOpened.connect(self.rebuild)
+        document.pairsAdded.connect(lambda _ids: (self.rebuild(), self._select(document.current_pair or "")))
         document.currentPairChanged.connect(self._select)
         document.statusChanged.connect(self.update_pair)
         document.saveStateChanged.connect(self.update_pair)

@@ -14,16 +14,19 @@ from __future__ import annotations
 import html
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from annotations.metrics import compare_stages, evaluate_pair, summarise
-from annotations.runs import pair_run_from_result
+from annotations.report import report_run
+from annotations.runs import DEFAULT_RUN, evaluate_run, pair_run_from_result, run_folder
 from annotations.truth import tolerance_band
-from pipeline.errors import CatenaryError
+from pipeline.errors import Cancelled, CatenaryError
+from pipeline.progress import sub_progress
 
-from .dialogs import show_error
+from .dialogs import run_with_progress, show_error
 from .document import ProjectDocument
 from .image_view import StereoImageView
 from .workers import Worker, WorkerSlot
@@ -527,10 +530,43 @@ class ReviewPane(QtWidgets.QWidget):
         worker.failed.connect(lambda message: show_error(self, "Cannot score", message))
         self.slot.start(worker)
 
-    def export_report_dialog(self) -> None:
-        from .reports import export_report_dialog
+    def export_report(self, folder: Path | None = None) -> Path:
+        """Score the project's run and write its report exactly as ``catenary evaluate`` does (blocking)."""
+        project = self.document.saver.project if self.document.saver else self.document.project
+        evaluation = evaluate_run(project, DEFAULT_RUN, skip_missing=True)
+        return report_run(project, evaluation, DEFAULT_RUN, folder)
 
-        export_report_dialog(self, self.document)
+    def export_report_dialog(self) -> None:
+        """Pick a folder (default ``runs/default/report``) and write the report in a worker."""
+        doc = self.document
+        if doc.project is None or not doc.results:
+            show_error(self, "No report yet", "Run the pipeline first (Pipeline > Run on all pairs).")
+            return
+        if doc.save_all():
+            show_error(self, "Cannot write the report", "Save the annotations first (File > Save annotations).")
+            return
+        start = run_folder(doc.project, DEFAULT_RUN) / "report"
+        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Report folder", str(start.parent))
+        if not folder:
+            return
+        target = Path(folder) / "report" if Path(folder) == start.parent else Path(folder)
+        project = doc.saver.project
+
+        def write(progress=None, cancel=None):
+            evaluation = evaluate_run(project, DEFAULT_RUN, skip_missing=True, cancel=cancel,
+                                      progress=sub_progress(progress, 0.0, 0.3))
+            return report_run(project, evaluation, DEFAULT_RUN, target, cancel=cancel,
+                              progress=sub_progress(progress, 0.3, 1.0))
+
+        try:
+            page = run_with_progress(self, "Writing the report…", write)
+        except Cancelled:
+            return
+        except CatenaryError as exc:
+            show_error(self, "Cannot write the report", exc)
+            return
+        self.message.emit(f"Report written: {page}")
+        QtGui.QDesktopServices.openUrl(QtCore.QUrl.fromLocalFile(str(page)))
 
 
 def mask_rgba(mask: np.ndarray, rgb: tuple[int, int, int], alpha: int = 255,

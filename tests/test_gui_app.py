@@ -90,6 +90,7 @@ def test_a_failing_save_shows_the_dialog_and_keeps_the_old_file(qtbot, window, t
     def no_space(src, dst):
         raise OSError(28, "No space left on device")
 
+    real_replace = os.replace
     monkeypatch.setattr(os, "replace", no_space)
     stroke(qtbot, window, [(20, 80), (120, 85)])
     qtbot.waitUntil(lambda: any(kind == "critical" for kind, _, _ in recorded), timeout=5000)
@@ -103,7 +104,7 @@ def test_a_failing_save_shows_the_dialog_and_keeps_the_old_file(qtbot, window, t
     window.close()
     assert any(kind == "warning" for kind, _, _ in recorded)
     assert window.isVisible()
-    monkeypatch.undo()
+    monkeypatch.setattr(os, "replace", real_replace)
     window.close()
     assert not window.isVisible()
     assert len(load_truth(path).lines[0].strokes) == 2  # saved on close once the disk works again
@@ -148,7 +149,7 @@ def test_run_through_the_worker_fills_every_stage_overlay(qtbot, window, stereo_
     assert pane.shown.hover("left", float(target[0]), float(target[1]))
 
 
-def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, recorded):
+def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, recorded, tmp_path):
     assert window.open_project(stereo_folder)
     run_all(qtbot, window)
     document = window.document
@@ -173,6 +174,13 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
     for s, disk in zip(summarise(list(expected.values())), on_disk.summaries):
         assert (s.P, s.TP, s.FP, s.FN, s.N, s.TN) == (disk.P, disk.TP, disk.FP, disk.FN, disk.N, disk.TN)
         assert shown[("Total", s.stage)] == [text(v) for v in (s.P, s.N, s.TP, s.FP, s.FN, s.TN)]
+    # the exported report is catenary evaluate's: same totals
+    import json
+
+    page = review.export_report(tmp_path / "report")
+    summary = json.loads((page.parent / "summary.json").read_text())
+    assert page.name == "index.html" and summary
+    assert str(sum(s.FP for s in on_disk.summaries[:1])) in (page.read_text())
     # every FP / FN of the error list is one of annotations' and picking one centres the view on it
     fps = sum(c.FP for e in expected.values() for c in e.counts)
     fns = sum(c.FN for e in expected.values() for c in e.counts)
