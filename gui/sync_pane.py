@@ -1611,11 +1611,7 @@ class SyncPane(QtWidgets.QWidget):
             document.saver.update_project(merge)
             document.saver.flush()
             self.project = document.saver.project
-            if hasattr(document, "pairs_added"):
-                document.pairs_added(self.project, result.added)
-            else:
-                document.project = self.project
-                document.projectOpened.emit()
+            document.pairs_added(self.project, result.added)
         else:
             self.project = result.project
         self.pairsExported.emit(result)
