@@ -47,8 +47,12 @@ def paint(canvas: np.ndarray, mask: np.ndarray, colour, alpha: float = 1.0) -> n
 
 
 def put_text(canvas: np.ndarray, text: str, origin=(8, 22), scale: float = 0.55, colour=TEXT_RGB) -> np.ndarray:
-    """Text with a dark outline, readable on any background (in place)."""
-    cv2.putText(canvas, text, origin, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
+    """Text on a dark box, readable on any background (in place)."""
+    (w, h), baseline = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    x, y = origin
+    y0, y1 = max(y - h - 3, 0), min(y + baseline + 1, canvas.shape[0])
+    x0, x1 = max(x - 3, 0), min(x + w + 3, canvas.shape[1])
+    canvas[y0:y1, x0:x1] = (canvas[y0:y1, x0:x1] * 0.35).astype(np.uint8)
     cv2.putText(canvas, text, origin, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
     return canvas
 
@@ -109,8 +113,11 @@ def components_overlay(rgb: np.ndarray, features) -> np.ndarray:
     colours = label_colours(int(labels.max(initial=0)))
     mask = labels > 0
     out[mask] = colours[labels[mask]]
-    for x, y in np.asarray(features.cut_points, np.int64).reshape(-1, 2):
-        cv2.circle(out, (int(x), int(y)), 3, CUT_RGB, 1)
+    cuts = np.zeros(labels.shape, np.uint8)
+    xy = np.asarray(features.cut_points, np.int64).reshape(-1, 2)
+    inside = (xy[:, 0] >= 0) & (xy[:, 0] < cuts.shape[1]) & (xy[:, 1] >= 0) & (xy[:, 1] < cuts.shape[0])
+    cuts[xy[inside, 1], xy[inside, 0]] = 1
+    paint(out, cv2.dilate(cuts, np.ones((3, 3), np.uint8)) > 0, CUT_RGB)
     return put_text(out, f"components: {int(labels.max(initial=0))}, cut points: {len(features.cut_points)}")
 
 
