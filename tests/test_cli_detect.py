@@ -58,6 +58,7 @@ def test_detect_pair_writes_every_output(pair_files, tmp_path):
     assert "energy line(s)" in done.stdout
 
 
+@pytest.mark.slow
 def test_bad_input_is_one_line_and_exit_2(pair_files, tmp_path):
     folder, _ = pair_files
     cases = [
