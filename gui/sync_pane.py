@@ -1172,6 +1172,7 @@ class SyncPane(QtWidgets.QWidget):
             spin.blockSignals(False)
         self.suggestion = suggestion
         self.offset_panel.show_suggestion(suggestion, "The streams share too little motion to suggest an offset.")
+        self.model_panel.plot.setXRange(0, max(1, left.frame_count - 1), padding=0.01)
         self._set_enabled(True)
         self._refit()
         i = min(self.state.left_frame, left.frame_count - 1)
