@@ -145,6 +145,44 @@ def lines_overlay(rgb: np.ndarray, kept, removed=(), rejections=(), title: str =
     return put_text(out, title or f"{len(kept)} kept, {len(removed)} removed")
 
 
+LINK_RGB = (255, 230, 40)
+GAP_NEARER_RGB = (40, 220, 255)
+CATHETER_RGB = (255, 150, 30)
+
+
+def _points(out: np.ndarray, xy: np.ndarray, colour, radius: int = 1) -> None:
+    for x, y in np.round(np.asarray(xy, np.float64).reshape(-1, 2)).astype(int):
+        cv2.circle(out, (int(x), int(y)), radius, colour, -1)
+
+
+def merging_overlay(rgb: np.ndarray, merging) -> np.ndarray:
+    """3.2.6: merged lines one colour each, the links between joined ends yellow (Figure 91).
+
+    Gap centre points are green where the gap's disparity was as expected, cyan
+    where it was nearer (an occluder in front of the line).
+    """
+    out = lines_overlay(rgb, merging.lines, distinct=True)
+    for record in getattr(merging, "records", ()):
+        for x1, y1, x2, y2 in record.links:
+            cv2.line(out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), LINK_RGB, 2)
+        nearer = record.gap_disparity > record.expected_disparity + 0.5
+        _points(out, record.gap_points, GAP_NEARER_RGB if nearer else KEPT_RGB)
+    return put_text(out, f"merging: {len(merging.lines)} lines, {len(merging.merges)} merges "
+                         "(links yellow, gap cyan where an occluder is nearer)")
+
+
+def growing_overlay(rgb: np.ndarray, growing) -> np.ndarray:
+    """3.2.7: lines one colour each, the grown parts white, the accepted catheter predictions orange."""
+    out = lines_overlay(rgb, growing.lines, distinct=True)
+    for record in getattr(growing, "records", ()):
+        for x1, y1, x2, y2 in record.added_pairs:
+            cv2.line(out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), TEXT_RGB, 1)
+        _points(out, record.catheter_points, CATHETER_RGB)
+    total = sum(px for _, px in growing.grown_px)
+    return put_text(out, f"growing: {len(growing.lines)} lines, {total:.0f} px grown "
+                         "(grown parts white, catheter orange)")
+
+
 def disparity_overlay(depth) -> np.ndarray:
     """The disparity map (3.2.4) in colour (0..max disparity), pixels failing the left-right check grey."""
     d = np.asarray(depth.disparity, np.float64)

@@ -71,11 +71,8 @@ def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Pa
                                                    f"{len(result.detection_2d.rejections)} components rejected"),
         "04_disparity": ov.disparity_overlay(result.depth),
         "05_filtering_3d": ov.filtering_overlay(left, result.filtering_3d),
-        "06_merged": ov.lines_overlay(left, result.merging.lines, distinct=True,
-                                      title=f"merging: {len(result.merging.lines)} lines, "
-                                            f"{len(result.merging.merges)} merges"),
-        "07_grown": ov.lines_overlay(left, result.growing.lines, distinct=True,
-                                     title=f"growing: {len(result.growing.lines)} lines"),
+        "06_merged": ov.merging_overlay(left, result.merging),
+        "07_grown": ov.growing_overlay(left, result.growing),
         "08_depth_overlay": ov.depth_overlay(left, result.lines),
     }
     paths = [atomic_write_image(out / f"{name}.png", image) for name, image in images.items()]
