@@ -36,9 +36,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import sklearn
 from scipy.ndimage import median_filter
-from sklearn.neighbors import KNeighborsClassifier
+from sklearn.neighbors import KDTree
 
 from .lines import LineCandidate, Rejection, frozen_array
 from .merging import fit_borders, line_from_pairs, ordered_pairs, sample_map
@@ -48,6 +47,8 @@ from .progress import report
 STAGE = "growing"
 END_NAMES = ("start", "end")
 MAGNITUDE_MEDIAN = 3
+KNN_LEAF_SIZE = 30
+"""Leaf size of the KNN's k-d tree (scikit-learn's KNeighborsClassifier default)."""
 """Length of the 1D median filter applied to the gradient magnitudes along a predicted border (3.2.7.2)."""
 
 
@@ -292,12 +293,12 @@ def _knn_order(scene: _Scene, window: np.ndarray, centre: np.ndarray, normal: np
     if len(np.unique(labels)) < 2:
         return [0, 1], [float("nan"), float("nan")]
     test = scene.features(np.concatenate(paths), d_n)
-    # tiny, finite arrays: skip scikit-learn's input checks, which cost more than the classification
-    with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
-        knn = KNeighborsClassifier(n_neighbors=min(params.knn_neighbours, len(train)), metric="euclidean",
-                                   algorithm="kd_tree")
-        knn.fit(train, labels)
-        proba = knn.predict_proba(test)[:, list(knn.classes_).index(1)]
+    # the tree and query KNeighborsClassifier(algorithm="kd_tree", metric="euclidean") runs, without its
+    # per-call input checks and thread pool (which cost more than the classification): predict_proba with
+    # uniform weights is the share of the k nearest labelled energy line
+    k = min(params.knn_neighbours, len(train))
+    nearest = KDTree(train, leaf_size=KNN_LEAF_SIZE, metric="euclidean").query(test, k=k, return_distance=False)
+    proba = np.count_nonzero(labels[nearest] == 1, axis=1) / k
     split = np.cumsum([len(p) for p in paths])[:-1]
     counts = [float(np.mean(part > 0.5)) for part in np.split(proba, split)]
     probs = [float(np.sum(part)) for part in np.split(proba, split)]
