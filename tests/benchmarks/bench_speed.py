@@ -16,8 +16,10 @@ Sections (rows for ``catenary bench``):
   at 1x the peak of Python/numpy allocations during one run in this
   process (``tracemalloc``, OpenCV's internal buffers not included).
   ``speed: scale, linearity`` gives the exponent k of time ~ pixels^k
-  (least squares on log-log) of the pipeline, its depth stage and SGBM
-  (the same-run reference), with a verdict (linear for k in 0.85..1.15).
+  (least squares on log-log) of the pipeline, each stage and SGBM (the
+  same-run reference), with a verdict (linear for k in 0.85..1.15); the
+  number of 2D candidates at each size shows how much of it is content
+  (more edge components pass the fixed MinCCSize at higher resolution).
 - ``speed: batch``: ``catenary detect --project DIR --all`` on a project of
   generated pairs with 1 and 2 worker processes, wall time and speed-up.
 
@@ -96,14 +98,14 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
     """Pipeline timings and SGBM times per pair, alternating within each round.
 
     Returns ``{seed: {"stages": [timings dict per run], "sgbm": [s per run], "cpu": [pipeline CPU s per run],
-    "sgbm_cpu": [...], "dmax": int}}`` (CPU: this process's, all threads).
+    "sgbm_cpu": [...], "dmax": int, "candidates": 2D candidates}}`` (CPU: this process's, all threads).
     """
     from pipeline.parameters import Parameters
     from pipeline.run import run_pipeline
 
     params = Parameters()
     matcher = sgbm_matcher()
-    out = {seed: {"stages": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "dmax": 0} for seed in pairs}
+    out = {seed: {"stages": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "dmax": 0, "candidates": 0} for seed in pairs}
     for r in range(warmup + rounds):
         for seed, pair in pairs.items():
             cpu = time.process_time()
@@ -113,6 +115,7 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
             matcher.compute(pair.left_rgb, pair.right_rgb)
             sgbm, sgbm_cpu = time.perf_counter() - start, time.process_time() - sgbm_cpu
             out[seed]["dmax"] = int(result.depth.max_disparity)
+            out[seed]["candidates"] = len(result.detection_2d.candidates)
             if r >= warmup:
                 out[seed]["stages"].append(dict(result.timings))
                 for key, value in (("sgbm", sgbm), ("cpu", cpu), ("sgbm_cpu", sgbm_cpu)):
@@ -232,7 +235,7 @@ def child_memory(pair) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def scale_rows(base_pair, base_timed: dict) -> list[dict]:
+def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dict]:
     """Total time, SGBM time and peak memory of one scene at each of :data:`SCALES`.
 
     1x reuses the main section's timings of that pair; the other sizes run
@@ -254,20 +257,24 @@ def scale_rows(base_pair, base_timed: dict) -> list[dict]:
             traced = None
         measured.append((factor, size, timed, child_memory(pair), traced))
     pixels = [size[0] * size[1] for _, size, *_ in measured]
-    totals = [_median_stage(m[2]["stages"], "total") for m in measured]
-    depth = [_median_stage(m[2]["stages"], "depth") for m in measured]
+    per_stage = {stage: [_median_stage(m[2]["stages"], stage) for m in measured] for stage in stages + ("total",)}
+    totals, depth = per_stage["total"], per_stage["depth"]
     sgbm = [statistics.median(m[2]["sgbm"]) for m in measured]
     base = SCALES.index(1.0)
     rows = []
     for i, (factor, size, timed, memory, traced) in enumerate(measured):
         rows.append({"section": SCALE_SECTION, "scale": f"{factor:g}x", "size": f"{size[0]}x{size[1]}",
-                     "max disparity": timed["dmax"], "total s": totals[i],
+                     "max disparity": timed["dmax"], "2D candidates": timed["candidates"], "total s": totals[i],
                      "per pixel vs 1x": (totals[i] / pixels[i]) / (totals[base] / pixels[base]),
                      "depth s": depth[i], "SGBM s": sgbm[i], "ratio": totals[i] / sgbm[i],
                      "peak RSS MiB": memory["rss_peak_kib"] / 1024.0,
                      "RSS growth MiB": (memory["rss_peak_kib"] - memory["rss_before_kib"]) / 1024.0,
                      "tracemalloc peak MiB": traced, "runs": len(timed["sgbm"])})
-    for quantity, times in (("pipeline total", totals), ("depth stage", depth), ("StereoSGBM (same run)", sgbm)):
+    measures = [("pipeline total", totals)] + [(stage, per_stage[stage]) for stage in stages] + [
+        ("StereoSGBM (same run)", sgbm)]
+    for quantity, times in measures:
+        if min(times) <= 0:
+            continue
         k = exponent(pixels, times)
         rows.append({"section": LINEARITY_SECTION, "time of": quantity, "k in time ~ pixels^k": k,
                      "verdict": verdict(k)})
@@ -337,7 +344,7 @@ def run() -> list[dict]:
     pairs = {seed: _pair(seed) for seed in SEEDS}
     timed = time_pairs(pairs, repeats())
     rows = speed_rows(timed, tuple(STAGES))
-    rows += scale_rows(pairs[SCALE_SEED], timed[SCALE_SEED])
+    rows += scale_rows(pairs[SCALE_SEED], timed[SCALE_SEED], tuple(STAGES))
     rows += batch_rows()
     return rows
 
