@@ -36,20 +36,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import median_filter
 from sklearn.neighbors import KDTree
 
 from .lines import LineCandidate, Rejection, frozen_array
-from .merging import fit_borders, line_from_pairs, ordered_pairs, sample_map
+from .merging import fit_borders, line_from_pairs, ordered_pairs, sample_map, unique_points
 from .parameters import Parameters
 from .progress import report
 
 STAGE = "growing"
 END_NAMES = ("start", "end")
-MAGNITUDE_MEDIAN = 3
 KNN_LEAF_SIZE = 30
 """Leaf size of the KNN's k-d tree (scikit-learn's KNeighborsClassifier default)."""
-"""Length of the 1D median filter applied to the gradient magnitudes along a predicted border (3.2.7.2)."""
 
 
 @dataclass(frozen=True)
@@ -186,11 +183,11 @@ def edge_crossings(edge_map: np.ndarray, start: np.ndarray, ends: np.ndarray,
     col = np.rint(pts[..., 0]).astype(np.int64)
     row = np.rint(pts[..., 1]).astype(np.int64)
     inside = np.all((col >= 0) & (col < w) & (row >= 0) & (row < h), axis=1)
-    col, row = np.clip(col, 0, w - 1), np.clip(row, 0, h - 1)
+    col, row = np.minimum(np.maximum(col, 0), w - 1), np.minimum(np.maximum(row, 0), h - 1)
     hits = edge_map[row, col]
     c0 = np.concatenate([np.full((len(ends), 1), int(np.rint(start[0]))), col[:, :-1]], axis=1)
     r0 = np.concatenate([np.full((len(ends), 1), int(np.rint(start[1]))), row[:, :-1]], axis=1)
-    c0, r0 = np.clip(c0, 0, w - 1), np.clip(r0, 0, h - 1)
+    c0, r0 = np.minimum(np.maximum(c0, 0), w - 1), np.minimum(np.maximum(r0, 0), h - 1)
     diagonal = (np.abs(col - c0) == 1) & (np.abs(row - r0) == 1)
     corner = diagonal & edge_map[r0, col] & edge_map[row, c0]
     if parallel_angle > 0 and np.any(hits):
@@ -210,13 +207,25 @@ def bilinear(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
     h, w = image.shape
     x, y = xy[:, 0], xy[:, 1]
     inside = (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
-    x0 = np.clip(np.floor(x), 0, w - 2).astype(np.int64)
-    y0 = np.clip(np.floor(y), 0, h - 2).astype(np.int64)
-    fx, fy = np.clip(x - x0, 0, 1), np.clip(y - y0, 0, 1)
+    x0 = np.minimum(np.maximum(np.floor(x), 0), w - 2).astype(np.int64)
+    y0 = np.minimum(np.maximum(np.floor(y), 0), h - 2).astype(np.int64)
+    fx, fy = np.minimum(np.maximum(x - x0, 0), 1), np.minimum(np.maximum(y - y0, 0), 1)
     top = image[y0, x0] * (1 - fx) + image[y0, x0 + 1] * fx
     bottom = image[y0 + 1, x0] * (1 - fx) + image[y0 + 1, x0 + 1] * fx
     out = top * (1 - fy) + bottom * fy
     return np.where(inside, out, np.nan)
+
+
+def median_of_three(values: np.ndarray) -> np.ndarray:
+    """Row-wise 3-sample median filter, edges repeated (the median filter along a predicted border, 3.2.7.2).
+
+    What ``scipy.ndimage.median_filter(values, size=(1, 3), mode="nearest")``
+    returns, as three min/max operations: the filter's per-call setup cost
+    more than the filtering of these short rows.
+    """
+    before = np.concatenate([values[:, :1], values[:, :-1]], axis=1)
+    after = np.concatenate([values[:, 1:], values[:, -1:]], axis=1)
+    return np.maximum(np.minimum(before, values), np.minimum(np.maximum(before, values), after))
 
 
 def width_weight(predicted: float, measured: np.ndarray) -> np.ndarray:
@@ -253,8 +262,8 @@ class _Scene:
     def features(self, xy: np.ndarray, fill_disparity: float) -> np.ndarray:
         """KNN features of 3.2.7.1 (column, row, R, G, B, disparity), each scaled to 0..1."""
         h, w = self.disparity.shape
-        col = np.clip(np.rint(xy[:, 0]).astype(np.int64), 0, w - 1)
-        row = np.clip(np.rint(xy[:, 1]).astype(np.int64), 0, h - 1)
+        col = np.minimum(np.maximum(np.rint(xy[:, 0]).astype(np.int64), 0), w - 1)
+        row = np.minimum(np.maximum(np.rint(xy[:, 1]).astype(np.int64), 0), h - 1)
         d = self.disparity[row, col].astype(np.float64)
         d = np.where(np.isfinite(d), d, fill_disparity)
         rgb = self.rgb[row, col].astype(np.float64) / 255.0
@@ -286,7 +295,7 @@ def _knn_order(scene: _Scene, window: np.ndarray, centre: np.ndarray, normal: np
         outward.append(side + params.knn_outside_offset * vec / np.maximum(norm, 1e-9))
     line_pts = np.concatenate([centre, centre + normal, centre - normal])
     other_pts = np.concatenate(outward)
-    train = np.concatenate([scene.features(line_pts, np.nan), scene.features(other_pts, np.nan)])
+    train = scene.features(np.concatenate([line_pts, other_pts]), np.nan)
     labels = np.concatenate([np.ones(len(line_pts), int), np.zeros(len(other_pts), int)])
     keep = np.all(np.isfinite(train), axis=1)
     train, labels = train[keep], labels[keep]
@@ -320,7 +329,7 @@ def _extend_borders(scene: _Scene, window: np.ndarray, length: int, fan_length: 
         pred = fan_predictions(start, direction, normal, length, offsets, fan_length)     # (O, L, 2)
         g = bilinear(scene.magnitude, pred.reshape(-1, 2)).reshape(pred.shape[:2])
         inside = np.all(np.isfinite(g), axis=1)
-        g = median_filter(np.nan_to_num(g), size=(1, MAGNITUDE_MEDIAN), mode="nearest")
+        g = median_of_three(np.where(np.isnan(g), 0.0, g))
         ref = np.sign(_cross(cdir, side[-1] - centre_ext))
         lateral = _cross(cdir, pred - catheter[None])                        # (O, L)
         preds.append(pred)
@@ -513,8 +522,8 @@ def grow_lines(lines, depth, features, preprocessed, params: Parameters, progres
         per_end = tuple(float(sum(s.length_px for s in steps if s.end == END_NAMES[e])) for e in (0, 1))
         if steps:
             new_pts = np.concatenate(added)
-            border1 = np.unique(np.concatenate([line.border1, np.rint(new_pts[:, 0:2])]).astype(np.int32), axis=0)
-            border2 = np.unique(np.concatenate([line.border2, np.rint(new_pts[:, 2:4])]).astype(np.int32), axis=0)
+            border1 = unique_points(np.concatenate([line.border1, np.rint(new_pts[:, 0:2])]).astype(np.int32))
+            border2 = unique_points(np.concatenate([line.border2, np.rint(new_pts[:, 2:4])]).astype(np.int32))
             fit1, fit2 = fit_borders(border1, border2, params.parabola_angle_step)
             result = line_from_pairs(next_id, pairs, border1, border2, fit1, fit2, tuple(line.source_ids))
             next_id += 1

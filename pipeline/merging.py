@@ -72,6 +72,22 @@ def line_from_pairs(line_id: int, pairs: np.ndarray, border1: np.ndarray, border
                          pairs=pairs, centre=centre, thickness_px=thickness, source_ids=tuple(source_ids))
 
 
+def unique_points(points: np.ndarray) -> np.ndarray:
+    """``np.unique(points, axis=0)`` of integer ``(N, 2)`` points (sorted by x, then y), via one 1D key.
+
+    ``np.unique`` with ``axis=0`` sorts a structured view, many times slower
+    on the thousands of border pixels a joint fit gathers.
+    """
+    points = np.asarray(points)
+    if len(points) == 0:
+        return np.unique(points, axis=0)
+    wide = points.astype(np.int64)
+    low = wide.min(axis=0)
+    span = int(wide[:, 1].max() - low[1]) + 1
+    key = np.unique((wide[:, 0] - low[0]) * span + (wide[:, 1] - low[1]))
+    return np.stack([key // span + low[0], key % span + low[1]], axis=1).astype(points.dtype)
+
+
 def sample_map(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """Values of ``image`` at the rounded ``(x, y)`` points; NaN outside the image."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -231,8 +247,8 @@ def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_i
         pb = pb[:, [2, 3, 0, 1]]
         b_borders = b_borders[::-1]
     pairs = np.concatenate([pa, pb])
-    border1 = np.unique(np.concatenate([a.border1, b_borders[0]]), axis=0)
-    border2 = np.unique(np.concatenate([a.border2, b_borders[1]]), axis=0)
+    border1 = unique_points(np.concatenate([a.border1, b_borders[0]]))
+    border2 = unique_points(np.concatenate([a.border2, b_borders[1]]))
     fits = fit_borders(border1, border2, params.parabola_angle_step)
     for k, (fit, border) in enumerate(zip(fits, (border1, border2)), start=1):
         failure = border_fit_failure(fit, params)
