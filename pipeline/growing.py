@@ -153,11 +153,13 @@ def edge_directions(edge_map: np.ndarray, col: np.ndarray, row: np.ndarray, radi
     ok = (cc >= 0) & (cc < w) & (rr >= 0) & (rr < h)
     weight = np.zeros(cc.shape)
     weight[ok] = edge_map[rr[ok], cc[ok]]
-    n = weight.sum(axis=1)
-    mx, my = (weight * dx).sum(axis=1) / n, (weight * dy).sum(axis=1) / n
-    cxx = (weight * dx * dx).sum(axis=1) / n - mx * mx
-    cyy = (weight * dy * dy).sum(axis=1) / n - my * my
-    cxy = (weight * dx * dy).sum(axis=1) / n - mx * my
+    # the weighted moment sums in one product (sums of small integers: exact in any order)
+    sums = weight @ np.stack([np.ones(len(dx)), dx, dy, dx * dx, dy * dy, dx * dy], axis=1).astype(np.float64)
+    n = sums[:, 0]
+    mx, my = sums[:, 1] / n, sums[:, 2] / n
+    cxx = sums[:, 3] / n - mx * mx
+    cyy = sums[:, 4] / n - my * my
+    cxy = sums[:, 5] / n - mx * my
     angle = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
     spread = np.sqrt((cxx - cyy) ** 2 + 4 * cxy ** 2)                  # eigenvalue difference
     clear = (n >= 3) & (spread > 0.5 * (cxx + cyy))
@@ -299,7 +301,7 @@ def _knn_order(scene: _Scene, window: np.ndarray, centre: np.ndarray, normal: np
     labels = np.concatenate([np.ones(len(line_pts), int), np.zeros(len(other_pts), int)])
     keep = np.all(np.isfinite(train), axis=1)
     train, labels = train[keep], labels[keep]
-    if len(np.unique(labels)) < 2:
+    if labels.all() or not labels.any():
         return [0, 1], [float("nan"), float("nan")]
     test = scene.features(np.concatenate(paths), d_n)
     # the tree and query KNeighborsClassifier(algorithm="kd_tree", metric="euclidean") runs, without its
@@ -308,34 +310,59 @@ def _knn_order(scene: _Scene, window: np.ndarray, centre: np.ndarray, normal: np
     k = min(params.knn_neighbours, len(train))
     nearest = KDTree(train, leaf_size=KNN_LEAF_SIZE, metric="euclidean").query(test, k=k, return_distance=False)
     proba = np.count_nonzero(labels[nearest] == 1, axis=1) / k
-    split = np.cumsum([len(p) for p in paths])[:-1]
-    counts = [float(np.mean(part > 0.5)) for part in np.split(proba, split)]
-    probs = [float(np.sum(part)) for part in np.split(proba, split)]
+    split = np.cumsum([0] + [len(p) for p in paths])
+    parts = [proba[split[c]:split[c + 1]] for c in range(len(paths))]
+    counts = [float(np.mean(part > 0.5)) for part in parts]
+    probs = [float(np.sum(part)) for part in parts]
     order = sorted(range(len(paths)), key=lambda c: (-counts[c], -probs[c]))
     return order, counts
 
 
-def _extend_borders(scene: _Scene, window: np.ndarray, length: int, fan_length: int, catheter: np.ndarray,
-                    cdir: np.ndarray, w_pred: float, min_magnitude: float, params: Parameters):
-    """Best pair of border predictions (3.2.7.2, eq. 71-72) that keeps each border on its side of ``catheter``.
+@dataclass(frozen=True)
+class _BorderPredictions:
+    """Both borders' fanned predictions at one window (3.2.7.2), shared by every catheter prediction tried."""
 
-    Returns ``(pairs, offsets, width, score)``, or the reason no pair qualifies.
-    """
+    offsets: np.ndarray
+    preds: tuple[np.ndarray, np.ndarray]       # (O, L, 2) per border
+    mags: tuple[np.ndarray, np.ndarray]        # mean median-filtered magnitude per offset, -inf if outside
+    inside: tuple[np.ndarray, np.ndarray]
+    extremes: tuple[np.ndarray, np.ndarray]    # each border's last window point
+    centre_ext: np.ndarray                     # centre of the window's last pair
+    widths: np.ndarray                         # (O1, O2) mean width of each pair of predictions
+
+
+def _border_predictions(scene: _Scene, window: np.ndarray, length: int, fan_length: int,
+                        params: Parameters) -> _BorderPredictions:
+    """Each border predicted with offsets ``-k..k`` (Figure 96) and its gradient magnitudes along them."""
     offsets = np.arange(-params.border_max_offset, params.border_max_offset + 1)
-    centre_ext = 0.5 * (window[-1, 0:2] + window[-1, 2:4])
-    preds, mags, sides_ok = [], [], []
+    preds, mags, insides, extremes = [], [], [], []
     for side in (window[:, 0:2], window[:, 2:4]):
         start, direction, normal = straight_fit(side)
         pred = fan_predictions(start, direction, normal, length, offsets, fan_length)     # (O, L, 2)
         g = bilinear(scene.magnitude, pred.reshape(-1, 2)).reshape(pred.shape[:2])
         inside = np.all(np.isfinite(g), axis=1)
         g = median_of_three(np.where(np.isnan(g), 0.0, g))
-        ref = np.sign(_cross(cdir, side[-1] - centre_ext))
-        lateral = _cross(cdir, pred - catheter[None])                        # (O, L)
         preds.append(pred)
         mags.append(np.where(inside, g.mean(axis=1), -np.inf))
-        sides_ok.append(inside & np.all(lateral * ref > 0, axis=1) & (ref != 0))
+        insides.append(inside)
+        extremes.append(side[-1])
     widths = np.linalg.norm(preds[0][:, None] - preds[1][None, :], axis=3).mean(axis=2)   # (O1, O2)
+    return _BorderPredictions(offsets, tuple(preds), tuple(mags), tuple(insides), tuple(extremes),
+                              0.5 * (window[-1, 0:2] + window[-1, 2:4]), widths)
+
+
+def _extend_borders(borders: _BorderPredictions, catheter: np.ndarray, cdir: np.ndarray, w_pred: float,
+                    min_magnitude: float):
+    """Best pair of border predictions (3.2.7.2, eq. 71-72) that keeps each border on its side of ``catheter``.
+
+    Returns ``(pairs, offsets, width, score)``, or the reason no pair qualifies.
+    """
+    offsets, preds, mags, widths = borders.offsets, borders.preds, borders.mags, borders.widths
+    sides_ok = []
+    for pred, inside, extreme in zip(preds, borders.inside, borders.extremes):
+        ref = np.sign(_cross(cdir, extreme - borders.centre_ext))
+        lateral = _cross(cdir, pred - catheter[None])                        # (O, L)
+        sides_ok.append(inside & np.all(lateral * ref > 0, axis=1) & (ref != 0))
     score = width_weight(w_pred, widths) * (mags[0][:, None] + mags[1][None, :])
     allowed = sides_ok[0][:, None] & sides_ok[1][None, :]
     if not np.any(allowed):
@@ -396,6 +423,7 @@ def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, refe
     valid = inside & (crossings == 0) & in_range
 
     border_failure = ""
+    borders = None
     for k in range(params.catheter_max_offset, -1, -1):
         idx = [c for c in range(len(offsets)) if abs(offsets[c]) == k and valid[c]]
         if not idx:
@@ -408,8 +436,9 @@ def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, refe
         for c in idx:
             z_ext = scene.focal_px * scene.baseline / d_ext[c] if d_ext[c] > 0 else np.nan
             w_pred = rwt * scene.focal_px / z_ext                                   # eq. 70
-            ext = _extend_borders(scene, window, length, fan_length, paths[c], direction, w_pred, min_magnitude,
-                                  params)
+            if borders is None:
+                borders = _border_predictions(scene, window, length, fan_length, params)
+            ext = _extend_borders(borders, paths[c], direction, w_pred, min_magnitude)
             if isinstance(ext, str):
                 border_failure = border_failure or ext
                 continue
