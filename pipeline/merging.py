@@ -303,6 +303,64 @@ def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_i
     return _Outcome(merged=merged, record=record, gap=gap)
 
 
+SCREEN_MARGIN = 1e-9
+"""Screened values this close to a limit or a tie are left to the full test of :func:`_test_pair`."""
+
+
+def _screen_directions(todo: list[tuple[int, int]], ends: dict[int, _Ends],
+                       params: Parameters) -> dict[tuple[int, int], tuple[str, float, np.ndarray, str]]:
+    """The end and link direction tests of :func:`_test_pair` on all ``todo`` pairs at once.
+
+    Returns ``(test, measured, links, ends_detail)`` of each pair that
+    certainly fails one of them, so only the others reach the joint fits;
+    a pair whose values lie within :data:`SCREEN_MARGIN` of a limit or of a
+    tie in choosing its ends is not screened.
+    """
+    if not todo:
+        return {}
+    ii = [i for i, _ in todo]
+    jj = [j for _, j in todo]
+    centres_a = np.stack([ends[i].centres for i in ii])                 # (P, 2 ends, 2)
+    centres_b = np.stack([ends[j].centres for j in jj])
+    dist = np.linalg.norm(centres_a[:, :, None, :] - centres_b[:, None, :, :], axis=3).reshape(len(todo), 4)
+    best = np.argmin(dist, axis=1)
+    rows = np.arange(len(todo))
+    ordered = np.sort(dist, axis=1)
+    clear = ordered[:, 1] - ordered[:, 0] > SCREEN_MARGIN
+    ea, eb = best // 2, best % 2
+    A = np.stack([ends[i].extremes for i in ii])[rows, ea]              # (P, 2 sides, 2)
+    B = np.stack([ends[j].extremes for j in jj])[rows, eb]
+    straight = np.linalg.norm(A[:, 0] - B[:, 0], axis=1) + np.linalg.norm(A[:, 1] - B[:, 1], axis=1)
+    crossed = np.linalg.norm(A[:, 0] - B[:, 1], axis=1) + np.linalg.norm(A[:, 1] - B[:, 0], axis=1)
+    clear &= np.abs(crossed - straight) > SCREEN_MARGIN
+    swap = crossed < straight
+    match = np.where(swap[:, None], [1, 0], [0, 1])
+    B = B[rows[:, None], match]
+    links = np.concatenate([A, B], axis=2)                              # (P, 2 sides, 4)
+    theta_a = np.stack([ends[i].directions for i in ii])[rows, ea]      # (P, 2)
+    theta_b = np.stack([ends[j].directions for j in jj])[rows, eb][rows[:, None], match]
+    limit = params.max_extreme_diff
+    end_diff = np.max(angle_difference(theta_a, theta_b), axis=1)
+    clear &= np.abs(end_diff - limit) > SCREEN_MARGIN
+    link_vec = links[..., 2:4] - links[..., 0:2]
+    link_len = np.linalg.norm(link_vec, axis=2)
+    usable = link_len >= params.merge_min_link_length
+    clear_links = np.all(np.abs(link_len - params.merge_min_link_length) > SCREEN_MARGIN, axis=1)
+    theta_link = np.arctan2(link_vec[..., 1], link_vec[..., 0])
+    per_side = np.maximum(angle_difference(theta_link, theta_a), angle_difference(theta_link, theta_b))
+    link_diff = np.max(np.where(usable, per_side, -np.inf), axis=1)
+    end_fails = clear & (end_diff > limit)
+    link_fails = clear & ~end_fails & clear_links & (link_diff > limit) & (np.abs(link_diff - limit) > SCREEN_MARGIN)
+    out = {}
+    for p in np.nonzero(end_fails | link_fails)[0]:
+        detail = f"with line {todo[p][1]}; ends {END_NAMES[ea[p]]}/{END_NAMES[eb[p]]}"
+        if end_fails[p]:
+            out[todo[p]] = ("end direction difference", float(end_diff[p]), links[p], detail)
+        else:
+            out[todo[p]] = ("link direction difference", float(link_diff[p]), links[p], detail)
+    return out
+
+
 def merge_lines(lines, depth, features, preprocessed, params: Parameters, progress=None, cancel=None) -> Merging:
     """Join segments of the same energy line until no pair merges (3.2.6, Figure 90).
 
@@ -328,8 +386,14 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
     while True:
         ids = sorted(ends)
         todo = [(i, j) for m, i in enumerate(ids) for j in ids[m + 1:] if (i, j) not in tested]
+        screened = _screen_directions(todo, ends, params)
         for k, (i, j) in enumerate(todo):
-            outcome = _test_pair(current[i], current[j], ends[i], ends[j], next_id, disparity, params)
+            if (i, j) in screened:
+                test, measured, links, detail = screened[(i, j)]
+                outcome = _Outcome(failure=Rejection(STAGE, "pair", i, test, measured, params.max_extreme_diff,
+                                                     np.rint(links.reshape(-1, 2)).astype(np.int32), detail))
+            else:
+                outcome = _test_pair(current[i], current[j], ends[i], ends[j], next_id, disparity, params)
             tested[(i, j)] = outcome
             if outcome.failure is not None:
                 rejections.append(outcome.failure)
