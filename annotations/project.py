@@ -4,10 +4,12 @@ Layout (paths in the project file are relative to the folder)::
 
     PROJECT/
       catenary-project.json            this module's file (format "catenary.project")
-      calibration.yml                  pipeline.calibration.save_calibration format
+      calibration.yml                  pipeline.calibration_io.save_calibration format
       pairs/<id>_left.png, <id>_right.png   rectified + cropped pair images
       truth/<id>.json, <id>_mask.png   strokes (source) and derived instance mask
       synthetic/<id>_truth.npz, <id>_scene.json   generator-only exact truth
+      footage/                         optional raw streams; the project file's "footage" entry names
+                                       "left", "right" and optionally their own "calibration"
       runs/<name>/                     detection runs (see annotations.runs)
 
 A :class:`Project` is immutable: ``add_pair``, ``set_truth`` and
@@ -122,9 +124,19 @@ class Project:
         """The rig's :class:`~pipeline.calibration.StereoCalibration`."""
         if self.calibration_path is None:
             raise InputError(f"project {self.name!r} ({self.folder}) has no calibration")
-        from pipeline.calibration import load_calibration
+        from pipeline.calibration_io import load_calibration
 
         return load_calibration(self.path(self.calibration_path))
+
+    def footage_calibration(self):
+        """The calibration that rectifies the footage's frames: the footage's own ``calibration``
+        (the raw rig at the footage's size) when the project records one, else :meth:`calibration`."""
+        path = (self.footage or {}).get("calibration")
+        if path is None:
+            return self.calibration()
+        from pipeline.calibration_io import load_calibration
+
+        return load_calibration(self.path(path))
 
     def load_pair(self, pair_id: str) -> tuple[np.ndarray, np.ndarray]:
         """The pair's (left, right) RGB images."""
@@ -234,7 +246,7 @@ def create_project(folder: str | Path, name: str, calibration=None) -> Project:
     folder.mkdir(parents=True, exist_ok=True)
     calibration_path = None
     if calibration is not None:
-        from pipeline.calibration import save_calibration
+        from pipeline.calibration_io import save_calibration
 
         target = folder / CALIBRATION_FILE
         saving("calibration", target, lambda: save_calibration(calibration, target))
@@ -257,7 +269,7 @@ def open_project(folder: str | Path) -> Project:
     calibration = reader.get(doc, "calibration", "", reader.nonempty_string, optional=True)
     footage = reader.get(doc, "footage", "", reader.obj, optional=True)
     if footage is not None:
-        for key in ("left", "right"):
+        for key in ("left", "right", "calibration"):
             reader.get(footage, key, "footage", reader.nonempty_string, optional=True)
     pairs: list[PairEntry] = []
     for i, item in enumerate(reader.get(doc, "pairs", "", reader.array)):

@@ -104,7 +104,8 @@ def write_synthetic_project(folder: str | Path, seeds: Sequence[int], config: Sc
     ``synthetic/pair_NNN_truth.npz`` (instance_left, instance_right uint16;
     disparity_left float32 px, 0 for the sky; depth_left, depth_right float32 mm,
     inf for the sky) and ``synthetic/pair_NNN_scene.json``. With ``footage``:
-    ``footage/left.avi``, ``right.avi`` and ``sync_truth.json``; with ``boards``:
+    ``footage/left.avi``, ``right.avi``, ``sync_truth.json`` and ``calibration.yml`` (the raw
+    rig's calibration at the footage's size, recorded as the footage's ``calibration``); with ``boards``:
     ``boards/leftNN.png``, ``rightNN.png`` and ``boards.json`` (the raw rig's truth).
     """
     folder = Path(folder)
@@ -145,8 +146,9 @@ def write_synthetic_project(folder: str | Path, seeds: Sequence[int], config: Sc
     if footage:
         doc = write_footage(folder / "footage", rig, footage_config, rig_seed,
                             sub_progress(progress, *spans["footage"]), cancel)
-        project = dataclasses.replace(project, footage={"left": f"footage/{doc['files']['left']}",
-                                                        "right": f"footage/{doc['files']['right']}"})
+        project = dataclasses.replace(project, footage={
+            "left": f"footage/{doc['files']['left']}", "right": f"footage/{doc['files']['right']}",
+            "calibration": f"footage/{doc['files']['calibration']}"})
         project.save()
     report(progress, 1.0, "project written", cancel)
     return folder

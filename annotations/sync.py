@@ -818,7 +818,8 @@ def export_pairs(project, left: FootageStream, right: FootageStream, matches: Se
     """Write each matched (left, right) frame pair rectified and cropped into ``project``.
 
     ``rectifier`` defaults to a :class:`pipeline.preprocessing.Rectifier` of the
-    project's calibration. Each pair's source records both frame indices and
+    project's footage calibration (``Project.footage_calibration``: the footage's own
+    when recorded, else the project's). Each pair's source records both frame indices and
     timestamps. Pairs already in the project are skipped, as are unmatched
     frames. Cancelling stops between pairs; the pairs written so far stay in
     the (saved) project and ``cancelled`` is True.
@@ -826,7 +827,7 @@ def export_pairs(project, left: FootageStream, right: FootageStream, matches: Se
     from pipeline.preprocessing import Rectifier
 
     if rectifier is None:
-        rectifier = Rectifier(project.calibration())
+        rectifier = Rectifier(project.footage_calibration())
     w, h = rectifier.image_size
     for stream in (left, right):
         fw, fh = stream.index.frame_size

@@ -121,25 +121,6 @@ def write_test_footage(folder: Path, left_count: int = 250, offset: int = 7, clo
                         left_drops=gaps(left_slots), offset=offset, clock_ratio=clock_ratio)
 
 
-def rig_calibration(rig: dict):
-    """The StereoCalibration a perfect calibration of the generator's raw rig gives (its truth, rectified).
-
-    ``rig`` is the ``"rig"`` entry of ``sync_truth.json`` (K1 D1 K2 D2 R T in mm, image_size).
-    """
-    from pipeline.calibration import StereoCalibration, essential_fundamental, intersect_rois
-
-    K1, K2 = np.array(rig["K1"]), np.array(rig["K2"])
-    D1, D2 = np.array(rig["D1"]).reshape(1, -1), np.array(rig["D2"]).reshape(1, -1)
-    R, T = np.array(rig["R"]), np.array(rig["T"]).reshape(3, 1)
-    size = tuple(int(v) for v in rig["image_size"])
-    R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(K1, D1, K2, D2, size, R, T,
-                                                      flags=cv2.CALIB_ZERO_DISPARITY, alpha=-1)
-    E, F = essential_fundamental(K1, K2, R, T)
-    return StereoCalibration(image_size=size, K1=K1, D1=D1, K2=K2, D2=D2, R=R, T=T, R1=R1, R2=R2, P1=P1, P2=P2,
-                             Q=Q, roi1=tuple(roi1), roi2=tuple(roi2), common_roi=intersect_rois(roi1, roi2),
-                             unit="mm", E=E, F=F)
-
-
 def generator_truth(doc: dict) -> dict[int, int]:
     """Left frame -> its true right frame, from the generator's ``sync_truth.json``."""
     out: dict[int, int] = {}

@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.calibration import (BoardSpec, StereoCalibration, calibrate, calibration_yaml, intersect_rois,
-                                  load_calibration, save_calibration, valid_roi)
+from pipeline.calibration import BoardSpec, StereoCalibration, calibrate, intersect_rois, valid_roi
+from pipeline.calibration_io import calibration_yaml, load_calibration, save_calibration
 from pipeline.errors import Cancelled, FileFormatError, InputError, ParameterError
 from pipeline.progress import CancelToken
 

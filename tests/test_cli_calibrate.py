@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from gui.cli import main
-from pipeline.calibration import load_calibration
+from pipeline.calibration_io import load_calibration
 from pipeline.fileio import read_image
 
 IDS = ("02", "05", "08", "11", "14", "17", "20", "23")

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from pipeline.calibration import save_calibration
+from pipeline.calibration_io import save_calibration
 from pipeline.fileio import atomic_write_image, read_image
 from pipeline.outputs import read_lines_json, read_point_cloud
 from pipeline.synthetic import SceneConfig, generate_pair

@@ -125,8 +125,6 @@ def test_missing_project(tmp_path):
 
 
 def test_calibration_is_saved_and_loaded(tmp_path):
-    if not hasattr(calibration_module, "save_calibration"):
-        pytest.skip("calibration files (pipeline.calibration.save_calibration) are not in this build yet")
     calib = calibration_module.StereoCalibration.ideal((16, 12), 20.0, 30.0)
     project = create_project(tmp_path / "p", "c", calib)
     back = open_project(project.folder).calibration()

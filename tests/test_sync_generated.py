@@ -1,35 +1,40 @@
-"""The sync model on the synthetic generator's footage (pipeline/synthetic/footage.py).
+"""The sync model on the synthetic generator's footage (pipeline/synthetic/footage.py), in a synthetic project.
 
 That footage is rendered through the raw rig (lens distortion, rotated cameras) with
-a chronometer in view; the rig moves slowly and steadily, so motion energy changes
-little from frame to frame apart from the dropped frames. Kept small (320x180, 3 s)
-because rendering it takes most of this module's time.
+a chronometer in view; the rig moves steadily along the lines and shakes a little
+(the same shake in both views), which gives motion energy its timing. The project
+records the raw rig's calibration at the footage's size as the footage's own, so
+its pairs export rectified from its footage. Kept small (320x180, 3 s) because
+rendering takes most of this module's time.
 """
 
 from __future__ import annotations
-
 
 import numpy as np
 import pytest
 
 from annotations.footage import open_stream
-from annotations.project import create_project, open_project
+from annotations.project import open_project
+from annotations.sample import write_synthetic_project
 from annotations.sync import Anchor, export_pairs, fit_sync, suggest_offset
+from pipeline.fileio import read_json
 from pipeline.preprocessing import Rectifier
-from sync_footage import generator_truth, rig_calibration
+from pipeline.synthetic import SceneConfig
+from pipeline.synthetic.footage import FootageConfig
+from pipeline.synthetic.rig import RawRig
+from sync_footage import generator_truth
 
 pytestmark = pytest.mark.slow
+SIZE = (320, 180)
 
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
-    from pipeline.synthetic.footage import FootageConfig, write_footage
-    from pipeline.synthetic.rig import RawRig
-
-    folder = tmp_path_factory.mktemp("generated")
-    config = FootageConfig(image_size=(320, 180), duration_s=3.0)
-    doc = write_footage(folder, RawRig.default(), config, seed=3)
-    left, right = open_stream(folder / doc["files"]["left"]), open_stream(folder / doc["files"]["right"])
+    folder = write_synthetic_project(tmp_path_factory.mktemp("generated") / "project", [3], SceneConfig(image_size=SIZE),
+                                     footage=True, footage_config=FootageConfig(image_size=SIZE, duration_s=3.0))
+    project = open_project(folder)
+    doc = read_json(folder / "footage" / "sync_truth.json", "sync truth")
+    left, right = (open_stream(project.path(project.footage[v])) for v in ("left", "right"))
     return doc, left, right
 
 
@@ -51,23 +56,41 @@ def test_end_anchors_find_every_drop_of_the_generated_footage(generated):
     assert correct / left.frame_count >= 0.98
 
 
-def test_offset_suggestion_says_when_motion_cannot_tell(generated):
-    """Steady motion carries little timing: the suggestion may fail here, but never confidently."""
+def test_suggested_offset_is_the_true_one(generated):
+    """The rig's shake gives motion energy structure: the suggestion finds the true offset."""
     doc, left, right = generated
     s = suggest_offset(left.index, right.index)
-    if s.confident:
-        assert abs(s.offset - doc["offset_frames"]) <= 1, (s.offset, s.peak, s.runner_up)
+    assert abs(s.offset - doc["offset_frames"]) <= 1, (s.offset, s.peak, s.runner_up)
+    assert s.confident, (s.peak, s.runner_up)
 
 
-def test_exported_generated_pairs_are_rectified_true_matches(generated, tmp_path):
+def test_project_records_the_footage_calibration_at_the_footage_size(generated, tmp_path):
+    doc, left, _ = generated
+    project = open_project(left.path.parent.parent)
+    assert project.footage["calibration"] == "footage/calibration.yml"
+    footage_calibration = project.footage_calibration()
+    assert footage_calibration.image_size == SIZE == tuple(left.index.frame_size)
+    want = RawRig.from_dict(doc["rig"]).calibration()
+    for name in ("K1", "D1", "K2", "D2", "R", "T", "P1", "P2", "Q"):
+        assert np.allclose(getattr(footage_calibration, name), getattr(want, name)), name
+    assert footage_calibration.common_roi == want.common_roi
+    # the project's own calibration stays the ideal rig of its pairs
+    assert project.calibration().image_size == SIZE and np.allclose(project.calibration().D1, 0)
+
+
+def test_the_project_exports_rectified_true_matches_from_its_own_footage(generated, tmp_path):
+    import shutil
+
     doc, left, right = generated
     model, l2r = _model(generated)
-    calibration = rig_calibration(doc["rig"])
-    project = create_project(tmp_path / "project", "generated", calibration)
+    folder = tmp_path / "copy"
+    shutil.copytree(left.path.parent.parent, folder)
+    project = open_project(folder)  # the generated project, footage and all, without a rectifier given
     result = export_pairs(project, left, right, model.synchronised(step=15))
     assert len(result.added) >= 4
+    calibration = RawRig.from_dict(doc["rig"]).calibration()
     rectifier = Rectifier(calibration)
-    project = open_project(tmp_path / "project")
+    project = open_project(folder)
     for pair_id in result.added:
         source = project.pair(pair_id).source
         i, j = source["left_frame"], source["right_frame"]
@@ -81,3 +104,22 @@ def test_exported_generated_pairs_are_rectified_true_matches(generated, tmp_path
     for pair_id in result.added:
         source = project.pair(pair_id).source
         assert abs(times[source["right_frame"]] - doc["left"][source["left_frame"]]["time_s"]) <= 0.5 / doc["fps"]
+
+
+def test_the_sync_pane_rectifies_the_project_footage_with_its_calibration(generated, qtbot):
+    from gui.sync_pane import SyncPane
+
+    doc, left, _ = generated
+    project = open_project(left.path.parent.parent)
+    pane = SyncPane(project)
+    qtbot.addWidget(pane)
+    try:
+        with qtbot.waitSignal(pane.footageOpened, timeout=60000):
+            pane.show()
+        assert pane.calibration is not None and pane.calibration.image_size == SIZE
+        assert np.allclose(pane.calibration.K1, RawRig.from_dict(doc["rig"]).calibration().K1)
+        assert pane._rectification_usable() is None
+        pane.mode_combo.setCurrentIndex(1)
+        assert pane.rectified()
+    finally:
+        pane.shutdown()

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from pipeline.calibration_io import load_calibration
 from pipeline.errors import ParameterError
 from pipeline.synthetic.boards import BoardConfig, write_boards
 from pipeline.synthetic.footage import FootageConfig, read_frames, sync_schedule, write_footage
@@ -82,7 +83,11 @@ def test_footage_reads_back_frame_exactly_with_its_truth(tmp_path):
     for entry in doc["right"]:
         if entry["left_frame"] is not None:
             assert abs(doc["left"][entry["left_frame"]]["time_s"] - entry["time_s"]) <= 0.5 / config.fps + 1e-6
-    assert doc["files"] == {"left": "left.avi", "right": "right.avi"}
+    assert doc["files"] == {"left": "left.avi", "right": "right.avi", "calibration": "calibration.yml"}
+    # the raw rig's calibration at the footage's size rectifies these frames
+    calibration = load_calibration(tmp_path / "calibration.yml")
+    assert calibration.image_size == (256, 144)
+    assert np.allclose(calibration.K1, RawRig.default().scaled((256, 144)).K1) and np.allclose(calibration.D1.ravel(), RawRig.default().D1)
     assert not list(tmp_path.glob(".*partial*")), "temporary video files are renamed or removed"
 
 

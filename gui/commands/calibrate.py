@@ -7,7 +7,8 @@ import re
 import sys
 from pathlib import Path
 
-from pipeline.calibration import DEFAULT_ALPHA, MIN_PAIRS, BoardSpec, StereoCalibration, calibrate, save_calibration
+from pipeline.calibration import DEFAULT_ALPHA, MIN_PAIRS, BoardSpec, StereoCalibration, calibrate
+from pipeline.calibration_io import save_calibration
 from pipeline.errors import InputError
 from pipeline.progress import TerminalProgress
 

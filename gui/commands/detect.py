@@ -142,7 +142,7 @@ def run(args) -> int:
 
 
 def _run_pair(args) -> int:
-    from pipeline.calibration import load_calibration
+    from pipeline.calibration_io import load_calibration
     from pipeline.preprocessing import check_pair
     from pipeline.run import run_pipeline
 

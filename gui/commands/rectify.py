@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.calibration import load_calibration
+from pipeline.calibration_io import load_calibration
 from pipeline.fileio import atomic_write_image, read_image
 from pipeline.preprocessing import Rectifier, check_pair
 

@@ -8,7 +8,7 @@ polyline of every line.
 
 from .config import MAX_LINES, SceneConfig
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 """Bumped whenever the same seed renders differently, so cached sample projects are regenerated."""
 from .pair import SyntheticLine, SyntheticPair, generate_pair
 

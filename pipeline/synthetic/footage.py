@@ -1,6 +1,6 @@
 """Unsynchronised stereo footage through the raw rig, with a chronometer filmed in both views (3.1).
 
-The rig moves slowly along the lines. The left stream is the reference
+The rig moves slowly along the lines and shakes a little (both cameras alike). The left stream is the reference
 clock: left frame ``i`` is exposed at ``i / fps``. The right camera starts
 ``offset`` frames early and its clock runs ``clock_ratio`` times faster, so
 its frame slots satisfy ``c_R = offset + clock_ratio * c_L`` on
@@ -21,7 +21,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
+from ..calibration_io import save_calibration
 from ..errors import InputError, ParameterError
 from ..fileio import atomic_write_json
 from ..progress import report
@@ -34,6 +36,7 @@ from .textures import shade
 
 SYNC_TRUTH_FORMAT = "catenary.sync-truth"
 CODECS = {"MJPG": ".avi", "FFV1": ".avi"}
+FOOTAGE_CALIBRATION = "calibration.yml"
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,7 @@ class FootageConfig:
     drops: int = 3
     drop_length: tuple[int, int] = (1, 2)
     speed_mm_s: float = 350.0  # the rig's motion along the lines
+    shake_deg: float = 0.1  # the rig's random shake (rotation s.d. per axis, smoothed over ~3 frames), both cameras alike
     codec: str = "MJPG"  # MJPG (small, lossy) or FFV1 (lossless); both .avi, read back frame-exactly
     trees: tuple[int, int] = (0, 2)
 
@@ -70,6 +74,8 @@ class FootageConfig:
                                  "need drops >= 0 and 1 <= min <= max <= 10")
         if self.drops * (hi + 8) > self.frame_count:
             raise ParameterError(f"drops = {self.drops!r}: too many for {self.frame_count} frames")
+        if not (0.0 <= self.shake_deg <= 5.0):
+            raise ParameterError(f"shake_deg = {self.shake_deg!r}: must lie within [0, 5] degrees")
         if self.codec not in CODECS:
             raise ParameterError(f"codec = {self.codec!r}: must be one of {', '.join(CODECS)}")
 
@@ -174,11 +180,33 @@ class _Chronometer:
                     self.width, self.height, 99, shader)
 
 
-def _rig_pose(t: float, direction: np.ndarray, speed: float, phase: np.ndarray):
-    """Left camera rotation (world->camera) and centre at time t: steady motion plus a slow sway."""
+class _Shake:
+    """The rig's hand-held shake: seeded white noise per frame period, smoothed over a few frames.
+
+    It is a function of time, so both cameras (and either stream's exposure
+    times) see the same shake; its changing speed gives the streams' motion
+    energy the structure that carries their timing (3.1), while a dropped
+    frame still shows as about twice a frame's motion.
+    """
+
+    SMOOTHING_FRAMES = 3.0  # s.d. of the Gaussian that smooths the per-frame noise
+
+    def __init__(self, rng: np.random.Generator, config: FootageConfig):
+        period = 1.0 / config.fps
+        self.times = np.arange(-2.0, config.duration_s + 2.0 + period, period)
+        noise = ndimage.gaussian_filter1d(rng.normal(0.0, 1.0, (len(self.times), 3)), self.SMOOTHING_FRAMES, axis=0)
+        noise /= max(float(noise.std()), 1e-12)
+        self.angles = np.radians(config.shake_deg * noise)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return np.array([np.interp(t, self.times, self.angles[:, k]) for k in range(3)])
+
+
+def _rig_pose(t: float, direction: np.ndarray, speed: float, phase: np.ndarray, shake: _Shake):
+    """Left camera rotation (world->camera) and centre at time t: steady motion, a slow sway and the shake."""
     C = direction * speed * t + 12.0 * np.array([math.sin(0.9 * t + phase[0]), math.sin(1.3 * t + phase[1]), 0.0])
     angles = np.radians([0.4 * math.sin(0.7 * t + phase[2]), 0.5 * math.sin(0.5 * t + phase[3]),
-                         0.3 * math.sin(0.8 * t + phase[4])])
+                         0.3 * math.sin(0.8 * t + phase[4])]) + shake(t)
     return cv2.Rodrigues(angles)[0], C
 
 
@@ -191,7 +219,10 @@ def _writer(path: Path, codec: str, fps: float, size: tuple[int, int]) -> cv2.Vi
 
 def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = FootageConfig(), seed: int = 0,
                   progress=None, cancel=None) -> dict:
-    """Render and write ``left.avi``, ``right.avi`` and ``sync_truth.json`` into ``folder``.
+    """Render and write ``left.avi``, ``right.avi``, ``sync_truth.json`` and ``calibration.yml`` into ``folder``.
+
+    ``calibration.yml`` is the raw rig's true calibration at the footage's size
+    (:meth:`RawRig.calibration`): what rectifies these frames.
 
     Videos are written to temporary names and renamed when complete, so a
     cancelled or failed run leaves no half file under the final name.
@@ -209,6 +240,7 @@ def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = Foota
     scene = build_scene(rng, scene_config)
     direction = np.array(scene.description["lines"][0]["direction"]) if scene.description["lines"] else np.array([1.0, 0, 0])
     phase = rng.uniform(0, 2 * math.pi, 5)
+    shake = _Shake(np.random.default_rng(np.random.SeedSequence([int(seed), 0xF007, 2])), config)
     chronometer = _Chronometer(scene.light)
     start = float(rng.uniform(5.0, 3000.0))
     truth = sync_schedule(config, rng, start)
@@ -221,7 +253,7 @@ def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = Foota
 
     def radiance(view: str, shown: float) -> np.ndarray:
         """The raw camera's image of the scene at the moment the chronometer shows ``shown``."""
-        R_rig, C_rig = _rig_pose(shown - start, direction, config.speed_mm_s, phase)
+        R_rig, C_rig = _rig_pose(shown - start, direction, config.speed_mm_s, phase, shake)
         Rv, Cv = rig.camera_pose(view)
         camera = views[view].ideal_camera(Rv @ R_rig, C_rig + R_rig.T @ Cv)
         frame = scene.render(camera, extra=[chronometer.rect(R_rig, C_rig, rig.baseline, shown)])
@@ -266,7 +298,8 @@ def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = Foota
     document = truth.to_dict(config, start)
     document["rig"] = rig.to_dict()
     document["codec"] = config.codec
-    document["files"] = {"left": final["left"].name, "right": final["right"].name}
+    save_calibration(rig.calibration(), folder / FOOTAGE_CALIBRATION)
+    document["files"] = {"left": final["left"].name, "right": final["right"].name, "calibration": FOOTAGE_CALIBRATION}
     atomic_write_json(folder / "sync_truth.json", document)
     report(progress, 1.0, "footage written", cancel)
     return document

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..calibration import StereoCalibration, essential_fundamental, intersect_rois
 from ..errors import ParameterError
 from .render import Camera
 
@@ -75,6 +76,25 @@ class RawRig:
 
     def intrinsics(self, view: str) -> tuple[np.ndarray, np.ndarray]:
         return (self.K1, self.D1) if view == "left" else (self.K2, self.D2)
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> "RawRig":
+        """The rig of :meth:`to_dict` (as recorded in ``sync_truth.json`` and ``boards.json``)."""
+        return cls(tuple(doc["image_size"]), doc["K1"], doc["D1"], doc["K2"], doc["D2"], doc["R"], doc["T"])
+
+    def calibration(self) -> StereoCalibration:
+        """The :class:`~pipeline.calibration.StereoCalibration` a perfect calibration of this rig gives.
+
+        Its true K, D, R, T at :attr:`image_size`, rectified by ``cv2.stereoRectify``
+        (zero disparity at infinity, ``alpha = -1``) as :func:`pipeline.calibration.calibrate` does.
+        """
+        D1, D2, T = self.D1.reshape(1, -1), self.D2.reshape(1, -1), self.T.reshape(3, 1)
+        R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(self.K1, D1, self.K2, D2, self.image_size, self.R, T,
+                                                          flags=cv2.CALIB_ZERO_DISPARITY, alpha=-1)
+        E, F = essential_fundamental(self.K1, self.K2, self.R, T)
+        return StereoCalibration(image_size=self.image_size, K1=self.K1, D1=D1, K2=self.K2, D2=D2, R=self.R, T=T,
+                                 R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, roi1=tuple(roi1), roi2=tuple(roi2),
+                                 common_roi=intersect_rois(roi1, roi2), unit="mm", E=E, F=F)
 
     def to_dict(self) -> dict:
         return {"image_size": list(self.image_size), "K1": self.K1.tolist(), "D1": self.D1.tolist(),

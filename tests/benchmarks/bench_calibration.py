@@ -109,7 +109,8 @@ def run() -> list[dict]:
     if root is None:
         return skipped(SECTION, "stereo calibration data absent (../shared/data/stereo-calibration/)")
     try:
-        from pipeline.calibration import BoardSpec, calibrate, load_calibration
+        from pipeline.calibration import BoardSpec, calibrate
+        from pipeline.calibration_io import load_calibration
     except ImportError as exc:
         return skipped(SECTION, f"needs pipeline.calibration.calibrate: {exc}")
     left = sorted(root.glob("left*.jpg"))

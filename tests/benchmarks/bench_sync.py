@@ -57,9 +57,8 @@ def _painted(app, pane, action) -> tuple[float, float]:
 
 def _calibration():
     from pipeline.synthetic.rig import RawRig
-    from sync_footage import rig_calibration
 
-    return rig_calibration(RawRig.default(SIZE).to_dict())
+    return RawRig.default(SIZE).calibration()
 
 
 def run() -> list[dict]:
