@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from PySide6 import QtCore, QtWidgets
 
+import gui.sync_display as sync_display
+import gui.sync_export as sync_export
 import gui.sync_pane as sync_pane
 from annotations.project import create_project, open_project
 from gui.sync_pane import SyncPane
@@ -29,7 +31,8 @@ def footage(tmp_path_factory):
 @pytest.fixture
 def errors(monkeypatch):
     shown = []
-    monkeypatch.setattr(sync_pane, "show_error", lambda parent, title, message: shown.append((title, str(message))))
+    for module in (sync_pane, sync_display, sync_export):
+        monkeypatch.setattr(module, "show_error", lambda parent, title, message: shown.append((title, str(message))))
     return shown
 
 
