@@ -98,3 +98,17 @@ def test_bench_command_writes_the_rows_as_json(tmp_path):
     sections = {r["section"] for r in doc["rows"]}
     assert sections == {"stereo: Middlebury bad-n on non-occluded pixels"}
     assert "== stereo: Middlebury" in done.stdout
+
+
+def test_a_failing_module_becomes_a_row_and_the_others_still_run(tmp_path, monkeypatch):
+    import argparse
+
+    from gui.commands import bench
+
+    (tmp_path / "bench_broken.py").write_text("def run():\n    raise RuntimeError('boom')\n")
+    (tmp_path / "bench_fine.py").write_text("def run():\n    return [{'section': 'fine', 'value': 1.0}]\n")
+    monkeypatch.setattr(bench, "BENCH_DIR", tmp_path)
+    out = tmp_path / "rows.json"
+    assert bench.run(argparse.Namespace(list=False, only=None, out=out)) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert rows == [{"section": "broken", "failed": "RuntimeError: boom"}, {"section": "fine", "value": 1.0}]

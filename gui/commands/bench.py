@@ -87,7 +87,10 @@ def run(args) -> int:
         name = path.stem.removeprefix("bench_")
         print(f"bench: running {name} ...", file=sys.stderr, flush=True)
         started = time.perf_counter()
-        module_rows = _load(path).run()
+        try:
+            module_rows = _load(path).run()
+        except Exception as exc:  # one broken module must not lose the other sections
+            module_rows = [{"section": name, "failed": f"{type(exc).__name__}: {exc}"}]
         print(f"bench: {name} took {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True)
         print(format_table(module_rows), flush=True)
         rows += module_rows
