@@ -16,6 +16,32 @@
    diagonal pair's length moves in steps of sqrt 2 px, so eq. 63's horizontal
    neighbour would make the threshold too tight for it.
 
+Edge-pixel offset (``Parameters.border_offset``, delta_w px). Eq. 54-57 and
+64 treat the distance between a pair's border pixels as the line's width,
+but Canny marks the pixels on the boundary of a dark line, so that
+distance is about the real width plus one pixel, and each border also
+rounds to the grid (+-0.5 px). The measured distance of a 1-2 px line
+therefore stops shrinking at about 3 px: at Z = 5 m (f = 491 px, one pixel
+~1 cm) eq. 57 expects such a line nearer than 3.9 m and eq. 64-65 allow
+2.1 cm while its borders measure 3.2 cm, and every line beyond ~3.3 m was
+rejected. Both upper bounds are therefore formed for a real width of
+``w - delta_w`` px: ``Zmax = f Wmax / (w - delta_w)`` (infinite when
+``w <= delta_w``) and ``Thd_upper = max(K delta_dist, Wmax + delta_w
+delta_dist)``, the borders of a real Wmax line measured delta_w grid steps
+further apart (never below eq. 64-65's literal threshold). The lower
+bounds stay as published: the offset only makes the measured width larger
+than the real one, so ``Zmin = f Wmin / w`` and ``Wmin`` remain safe lower
+limits (eq. 56, and 3.2.5.2's worst-case argument). ``delta_w = 0`` is the
+literal reading. The default, 1.25 px (one pixel of offset and a quarter of
+rounding), keeps 15 instead of 14 of the 19 lines of the generated 1080p
+bench pairs (seeds 301-308): the near part of a 2 cm line at 1.8 m, 6.3 px
+between its borders for 5.3 px of real width, was outside eq. 57's Zmax.
+Four 1.8-2 cm lines at 5.1-5.9 m (2.3-2.7 px wide, borders 3.16 px apart,
+stereo disparities of 3 and 2 px for a true 2.75) are still lost: thin clutter
+at 5-7 m measures exactly the same, and the offsets that keep them (>= 1.5 px)
+let through more than a fifth of the 2D false positives of tests/test_pipeline.py's
+scenes; 2 px (both borders rounding outwards) lets through a third.
+
 A candidate is kept when it passes both. Lengths are converted explicitly:
 the calibration states its unit, the thresholds (TABLE 7) are in cm, and
 every measurement kept here is in cm.
@@ -42,11 +68,13 @@ class LineMeasurement3D:
     """What 3D filtering measured on one candidate, per pair of matching border pixels (all lengths cm).
 
     ``centre_px`` are eq. 58's rounded centres, ``z_stereo_cm`` eq. 59's
-    depth there, ``z_lower_cm``/``z_upper_cm`` eq. 60-61's bounds;
+    depth there, ``z_lower_cm``/``z_upper_cm`` eq. 60-61's bounds (the upper
+    one for a real width ``border_offset`` px under the border distance);
     ``centre_disparity`` the median-filtered centre disparity (px) used by
     eq. 62, ``thickness_cm`` the 3D distance between the two borders,
     ``pixel_distance_cm`` eq. 63's minimum perceivable distance and
-    ``upper_threshold_cm`` eq. 64-65's Thd_upper; ``depth_passed`` and
+    ``upper_threshold_cm`` eq. 64-65's Thd_upper (at least Wmax plus
+    ``border_offset`` pixel distances); ``depth_passed`` and
     ``thickness_passed`` say which pairs passed each test.
     """
 
@@ -141,7 +169,8 @@ def measure_lines(lines, depth, preprocessed, params: Parameters) -> tuple[LineM
     w_px = np.concatenate([line.thickness_px for line in lines]).astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         z_min = np.where(w_px > 0, f * params.w_min / w_px, np.inf)
-        z_max = np.where(w_px > 0, f * params.w_max / w_px, np.inf)
+        w_real = w_px - params.border_offset  # the narrowest real width w_px px of border distance can come from
+        z_max = np.where(w_real > 0, f * params.w_max / w_real, np.inf)
     z_stereo = depth.world_points[centre[:, 1], centre[:, 0], 2].astype(np.float64) * cm  # eq. 59
     z_upper = z_max + depth_resolution(z_max, fb, r)
     z_lower = z_min - depth_resolution(z_stereo, fb, r)
@@ -156,7 +185,9 @@ def measure_lines(lines, depth, preprocessed, params: Parameters) -> tuple[LineM
     step = pixel_distance_cm(pairs[:, 0:2], d_centre, Q, cm, grid)
     with np.errstate(divide="ignore", invalid="ignore"):
         # K = ceil(Wmax / delta_dist) (eq. 65, a ratio that is whole up to rounding stays whole), Thd = K delta_dist
-        upper = np.ceil(params.w_max / step * (1.0 - 1e-9)) * step
+        # the borders of a real Wmax line lie delta_w grid steps further apart (never below eq. 64's K delta_dist)
+        upper = np.maximum(np.ceil(params.w_max / step * (1.0 - 1e-9)) * step,
+                           params.w_max + params.border_offset * step)
         # a length of exactly K grid steps is at the threshold: compare with a rounding margin
         in_thickness = (thickness >= params.w_min) & (thickness <= upper * (1.0 + 1e-9))
 

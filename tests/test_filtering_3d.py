@@ -64,7 +64,7 @@ def test_keeps_the_line_and_removes_what_is_not_one():
 
 def test_measurements_in_centimetres():
     detection, depth, pre = scene()
-    params = Parameters()
+    params = Parameters(border_offset=0.0)  # the literal eq. 57 and 64
     m = measure_line(detection.candidates[0], depth, pre, params)
     assert np.allclose(m.z_stereo_cm, 100.0)  # 1000 px * 3 cm / 30 px
     assert np.allclose(m.z_lower_cm, 75.0 - depth_resolution(100.0, 3000.0))  # eq. 56, 61
@@ -78,6 +78,38 @@ def test_measurements_in_centimetres():
     assert np.allclose(far.thickness_cm, 6.0) and np.allclose(far.pixel_distance_cm, 0.6)
     assert np.allclose(far.upper_threshold_cm, 2.4)  # K = ceil(2 / 0.6) = 4
     assert not far.kept and not far.depth_passed.any() and not far.thickness_passed.any()
+    offset = measure_line(detection.candidates[0], depth, pre, Parameters(border_offset=1.25))
+    assert np.allclose(offset.z_upper_cm, 1000 * 2.0 / 8.75 + depth_resolution(1000 * 2.0 / 8.75, 3000.0))
+    assert np.allclose(offset.z_lower_cm, m.z_lower_cm)  # lower bounds as published
+    assert np.allclose(offset.upper_threshold_cm, 2.0 + 1.25 * 0.1)  # above K delta_dist = 2.0
+
+
+def test_a_far_thin_line_is_kept_despite_its_edge_pixel_offset():
+    """A real 2 cm line at 10 m (f = 1000 px): 2 px wide, its Canny borders 3 px apart.
+
+    Literally, 3 px expect it nearer than 6.7 m + R = 8.6 m (eq. 57, 60) and
+    the 3 cm between its borders exceed Thd_upper = 2 x 1 cm (eq. 64-65): both
+    tests reject it. With the border offset (1.25 px) it is expected up to
+    11.4 m and allowed 2 + 1.25 x 1 cm, and kept; the 10 px wide false edge at
+    6 m (6 cm) is still removed.
+    """
+    detection, depth, pre = scene()
+    d_far = F * 3.0 / 1000.0  # 10 m with b = 3 cm
+    disparity = depth.disparity.copy()
+    disparity[40:80, :] = d_far
+    far = DepthEstimate(disparity=disparity, valid=depth.valid, window=depth.window,
+                        world_points=world_points(disparity, pre.Q), max_disparity=60, matcher="test",
+                        unit="mm", window_sizes=(3,), valid_fraction=(1.0,))
+    thin = types.SimpleNamespace(candidates=(horizontal_line(7, 58, 3), detection.candidates[1]), rejections=())
+    literal = filter_3d(thin, far, pre, Parameters(border_offset=0.0))
+    assert [c.id for c in literal.kept] == [] and {r.test for r in literal.rejections if r.subject_id == 7} == {
+        DEPTH_TEST, THICKNESS_TEST}
+    result = filter_3d(thin, far, pre, Parameters())
+    assert [c.id for c in result.kept] == [7] and [c.id for c in result.removed] == [2]
+    m = result.measurement(7)
+    assert np.allclose(m.z_stereo_cm, 1000.0) and np.allclose(m.thickness_cm, 3.0)
+    assert np.allclose(m.upper_threshold_cm, 3.25) and np.allclose(m.z_upper_cm[0], 1000 * 2.0 / 1.75
+                                                                     + depth_resolution(1000 * 2.0 / 1.75, 3000.0))
 
 
 @pytest.mark.parametrize("unit", ["cm", "m"])
@@ -178,8 +210,8 @@ def test_a_diagonal_pair_is_measured_in_its_own_pixel_steps():
     flat = DepthEstimate(disparity=disparity, valid=depth.valid, window=depth.window,
                          world_points=world_points(disparity, pre.Q), max_disparity=60, matcher="test",
                          unit="mm", window_sizes=(3,), valid_fraction=(1.0,))
-    along = measure_line(line, flat, pre, Parameters())
-    literal = measure_line(line, flat, pre, Parameters(thickness_step="horizontal"))
+    along = measure_line(line, flat, pre, Parameters(border_offset=0.0))
+    literal = measure_line(line, flat, pre, Parameters(thickness_step="horizontal", border_offset=0.0))
     assert np.allclose(along.thickness_cm, 2.2, rtol=1e-5) and np.allclose(literal.thickness_cm, 2.2, rtol=1e-5)
     assert np.allclose(along.upper_threshold_cm, 2.2, rtol=1e-5)
     assert np.allclose(literal.upper_threshold_cm, 8 * z_cm / F, rtol=1e-5)
