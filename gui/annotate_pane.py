@@ -85,6 +85,7 @@ class AnnotatePane(QtWidgets.QWidget):
         document.truthChanged.connect(self._truth_changed)
         document.saveStateChanged.connect(self._save_state)
         self._set_tool("brush")
+        self.side.setEnabled(False)  # until a pair is shown
 
     # ------------------------------------------------------------------ controls
     def _build_controls(self) -> None:
@@ -209,6 +210,7 @@ class AnnotatePane(QtWidgets.QWidget):
     def _project_opened(self) -> None:
         self.pair_id = None
         self.active_line = None
+        self.side.setEnabled(False)
 
     def show_pair(self, pair_id: str) -> None:
         self.cancel_polyline()
@@ -221,6 +223,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self.layer.show(truth, self.active_line)
         self._fill_lines()
         self._save_state(pair_id)
+        self.side.setEnabled(True)
 
     def _truth_changed(self, pair_id: str, region) -> None:
         if pair_id != self.pair_id:

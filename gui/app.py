@@ -75,6 +75,8 @@ class MainWindow(QtWidgets.QMainWindow):
 
         self.pair_label = QtWidgets.QLabel()
         self.save_label = QtWidgets.QLabel()
+        for label in (self.pair_label, self.save_label):
+            label.setContentsMargins(8, 0, 8, 0)
         self.statusBar().addPermanentWidget(self.save_label)
         self.statusBar().addPermanentWidget(self.pair_label)
         for pane in self.panes():
@@ -107,6 +109,8 @@ class MainWindow(QtWidgets.QMainWindow):
     def _build_menus(self) -> None:
         bar = self.menuBar()
         file = bar.addMenu("&File")
+        self._action(file, "&New project…", self.new_project_dialog, QtGui.QKeySequence.StandardKey.New,
+                     "Make a project folder from a calibration file (then add pairs in the Sync pane)")
         self._action(file, "&Open project…", self.open_project_dialog, QtGui.QKeySequence.StandardKey.Open,
                      "Open a project folder (the one holding catenary-project.json)")
         self.recent_menu = file.addMenu("Open &recent")
@@ -191,6 +195,29 @@ class MainWindow(QtWidgets.QMainWindow):
         folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Open a Catenary project folder", start)
         if folder:
             self.open_project(folder)
+
+    def new_project(self, folder: str | Path, calibration_file: str | Path | None) -> bool:
+        """Create a project in ``folder`` with the rig's calibration (or none) and open it."""
+        from annotations.project import create_project
+        from pipeline.calibration_io import load_calibration
+
+        try:
+            calibration = load_calibration(calibration_file) if calibration_file else None
+            create_project(folder, Path(folder).name, calibration)
+        except Exception as exc:  # a bad calibration or an unwritable folder is shown, never raised
+            show_error(self, "Cannot make the project", exc)
+            return False
+        return self.open_project(folder)
+
+    def new_project_dialog(self) -> None:
+        start = str(self.document.folder.parent if self.document.folder else Path.home())
+        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "New project: pick or make an empty folder", start)
+        if not folder:
+            return
+        calibration, _ = QtWidgets.QFileDialog.getOpenFileName(
+            self, "The rig's calibration file (Cancel: none, monocular images only)", folder,
+            "Calibration (*.yml *.yaml *.xml);;All files (*)")
+        self.new_project(folder, calibration or None)
 
     def open_sample(self) -> bool:
         """Open the built-in sample project, generating it first (with a progress dialog)."""

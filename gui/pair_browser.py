@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from pipeline.errors import CatenaryError
+
 from .document import ProjectDocument
 
 COLUMNS = ("Pair", "Truth", "Detected", "Errors")
@@ -34,6 +36,7 @@ class PairBrowser(QtWidgets.QWidget):
         layout.addWidget(self.tree, 1)
         layout.addWidget(self.summary)
         self._items: dict[str, QtWidgets.QTreeWidgetItem] = {}
+        self._file_counts: dict[str, int | str | None] = {}
         document.projectOpened.connect(self.rebuild)
         document.pairsAdded.connect(lambda _ids: (self.rebuild(), self._select(document.current_pair or "")))
         document.currentPairChanged.connect(self._select)
@@ -41,6 +44,7 @@ class PairBrowser(QtWidgets.QWidget):
         document.saveStateChanged.connect(self.update_pair)
 
     def rebuild(self) -> None:
+        self._file_counts.clear()
         self.tree.blockSignals(True)
         self.tree.clear()
         self._items.clear()
@@ -83,9 +87,7 @@ class PairBrowser(QtWidgets.QWidget):
             else:
                 item.setToolTip(1, "")
         else:
-            entry = document.project.pair(pair_id)
-            has = entry.truth is not None and document.project.path(entry.truth).is_file()
-            text = "yes" if has else "none"
+            text = self._truth_text(pair_id)
         item.setText(1, text)
         if pair_id in document.run_errors:
             item.setText(2, "failed")
@@ -108,6 +110,20 @@ class PairBrowser(QtWidgets.QWidget):
         else:
             item.setText(3, "—")
         self._summary()
+
+    def _truth_text(self, pair_id: str) -> str:
+        """Lines in the pair's truth file (read once; the document's history takes over when edited)."""
+        if pair_id not in self._file_counts:
+            try:
+                truth = self.document.project.load_truth(pair_id)
+            except CatenaryError as exc:
+                self._file_counts[pair_id] = f"⚠ {exc}"
+            else:
+                self._file_counts[pair_id] = None if truth is None else len(truth.lines)
+        n = self._file_counts[pair_id]
+        if isinstance(n, str):
+            return "⚠ unreadable"
+        return "none" if not n else f"{n} line{'s' if n != 1 else ''}"
 
     def _summary(self) -> None:
         doc = self.document

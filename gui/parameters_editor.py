@@ -65,7 +65,10 @@ class ParametersEditor(QtWidgets.QWidget):
         self._units: dict[str, QtWidgets.QLabel] = {}
         self.source_path: Path | None = None
 
+        title = QtWidgets.QLabel("<b>Parameters</b> (TABLE 7)")
         buttons = QtWidgets.QHBoxLayout()
+        buttons.addWidget(title)
+        buttons.addStretch(1)
         self.load_button = QtWidgets.QPushButton("Load…", toolTip="Load a parameters file (JSON)")
         self.save_button = QtWidgets.QPushButton("Save…", toolTip="Save these parameters to a file")
         self.reset_button = QtWidgets.QPushButton("Defaults", toolTip="Reset every value to TABLE 7")
@@ -88,6 +91,7 @@ class ParametersEditor(QtWidgets.QWidget):
                 box = QtWidgets.QGroupBox(stage[0].upper() + stage[1:])
                 form = QtWidgets.QFormLayout(box)
                 form.setFieldGrowthPolicy(QtWidgets.QFormLayout.FieldGrowthPolicy.AllNonFixedFieldsGrow)
+                form.setRowWrapPolicy(QtWidgets.QFormLayout.RowWrapPolicy.WrapLongRows)
                 form.setLabelAlignment(QtCore.Qt.AlignmentFlag.AlignLeft)
                 body_layout.addWidget(box)
                 groups[stage] = form
@@ -120,11 +124,13 @@ class ParametersEditor(QtWidgets.QWidget):
             editor.editingFinished.connect(lambda n=f.name, e=editor: self._edited_sizes(n, e.text()))
         elif f.type in ("int", int):
             editor = QtWidgets.QSpinBox()
+            editor.setMinimumWidth(90)
             editor.setRange(int(meta.get("minimum") or 0), int(min(meta.get("maximum") or 2**31 - 1, 2**31 - 1)))
             editor.setKeyboardTracking(False)
             editor.valueChanged.connect(lambda v, n=f.name: self._edited(n, int(v)))
         else:
             editor = QtWidgets.QDoubleSpinBox()
+            editor.setMinimumWidth(90)
             decimals = 5 if meta["unit"] == "rad" else 4
             editor.setDecimals(decimals)
             editor.setRange(float(meta.get("minimum") if meta.get("minimum") is not None else -1e9),
@@ -137,7 +143,7 @@ class ParametersEditor(QtWidgets.QWidget):
         label = QtWidgets.QLabel(_title(f.name) + (f"  ({symbol})" if symbol else ""))
         label.setToolTip(tip)
         unit = QtWidgets.QLabel()
-        unit.setMinimumWidth(64)
+        unit.setMinimumWidth(40)
         unit.setToolTip(tip)
         row = QtWidgets.QHBoxLayout()
         row.setContentsMargins(0, 0, 0, 0)

@@ -87,6 +87,7 @@ class PipelinePane(QtWidgets.QWidget):
         self.progress.setRange(0, 1000)
         self.progress.setTextVisible(False)
         self.progress.setMaximumWidth(220)
+        self.progress.setVisible(False)
         self.progress_label = QtWidgets.QLabel("Not run yet: press Run.")
         top = QtWidgets.QHBoxLayout()
         for w in (self.run_button, self.run_all_button, self.cancel_button, self.progress):
@@ -123,7 +124,7 @@ class PipelinePane(QtWidgets.QWidget):
         self.stage_list.header().setSectionResizeMode(1, QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
         self.stage_list.setWordWrap(True)
         for k, view in enumerate(self.views):
-            item = QtWidgets.QTreeWidgetItem([f"{k + 1}. {view.title}", ""])
+            item = QtWidgets.QTreeWidgetItem([f"{k + 1}. {view.short}", ""])
             item.setToolTip(0, view.title)
             self.stage_list.addTopLevelItem(item)
         self.stage_list.currentItemChanged.connect(lambda *_: self.show_stage())
@@ -134,7 +135,7 @@ class PipelinePane(QtWidgets.QWidget):
         right_layout.addWidget(QtWidgets.QLabel("<b>Stages</b> (click to show; times of the last run)"))
         right_layout.addWidget(self.stage_list, 1)
         right_layout.addWidget(self.total_label)
-        right.setMinimumWidth(280)
+        right.setMinimumWidth(300)
 
         splitter = QtWidgets.QSplitter()
         splitter.addWidget(self.editor)
@@ -150,9 +151,11 @@ class PipelinePane(QtWidgets.QWidget):
         document.resultChanged.connect(self._result_changed)
         document.projectOpened.connect(self._project_opened)
         self.stage_list.setCurrentItem(self.stage_list.topLevelItem(len(self.views) - 1))
+        self._busy(False)
 
     # ------------------------------------------------------------------ runs
     def _project_opened(self) -> None:
+        self._busy(self.slot.busy)
         self.pair_id = None
         self.progress.setValue(0)
         self.progress_label.setText("Not run yet: press Run.")
@@ -222,13 +225,19 @@ class PipelinePane(QtWidgets.QWidget):
         self.slot.wait()
 
     def _busy(self, busy: bool) -> None:
-        self.run_button.setEnabled(not busy)
-        self.run_all_button.setEnabled(not busy)
+        self.progress.setVisible(busy)
+        idle = not busy and self.document.project is not None
+        self.run_button.setEnabled(idle)
+        self.run_all_button.setEnabled(idle)
         self.cancel_button.setEnabled(busy)
         self.editor.setEnabled(not busy)
 
     def _progress(self, fraction: float, message: str) -> None:
         self.progress.setValue(int(fraction * 1000))
+        n = len(self._wanted)
+        if n and not message.startswith(tuple(self._wanted)):
+            k = min(int(fraction * n), n - 1)
+            message = f"{self._wanted[k]} ({k + 1}/{n}): {message}" if n > 1 else f"{self._wanted[0]}: {message}"
         self.progress_label.setText(message)
 
     def _finished(self, text: str, record) -> None:
@@ -304,10 +313,15 @@ class PipelinePane(QtWidgets.QWidget):
 
     def _update_times(self, result) -> None:
         timings = dict(getattr(result, "timings", {}) or {}) if result is not None else {}
+        previous = None
         for k, view in enumerate(self.views):
             t = timings.get(view.stage)
-            self.stage_list.topLevelItem(k).setText(1, f"{t:.2f} s" if t is not None else "")
-        total = sum(float(v) for v in timings.values()) if timings else None
+            same = view.stage == previous  # views of one stage share its time: show it once
+            previous = view.stage
+            item = self.stage_list.topLevelItem(k)
+            item.setText(1, "" if t is None else ("〃" if same else f"{t:.2f} s"))
+            item.setToolTip(1, f"{view.stage}: {t:.3f} s" if t is not None else "")
+        total = timings.get("total")
         self.total_label.setText(f"Total {total:.2f} s for this pair." if total is not None else "")
 
     def _hovered(self, view: str, x: float, y: float) -> None:

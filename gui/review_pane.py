@@ -23,6 +23,7 @@ from annotations.metrics import compare_stages, evaluate_pair, summarise
 from annotations.report import report_run
 from annotations.runs import DEFAULT_RUN, evaluate_run, pair_run_from_result, run_folder
 from annotations.truth import tolerance_band
+from pipeline.lines import lines_to_instance_mask
 from pipeline.errors import Cancelled, CatenaryError
 from pipeline.progress import sub_progress
 
@@ -62,55 +63,62 @@ class ErrorItem:
 
 
 class ConfusionGrid(QtWidgets.QWidget):
-    """One 2x2 confusion matrix per stage (truth rows, detection columns), cells coloured by count."""
+    """One 2x2 confusion matrix per stage (truth rows, detection columns), cells coloured by count,
+    with the stage's TPR, FPR and accuracy (eq. 73, 79, 80) under it."""
 
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
         self.summaries = ()
-        self.setMinimumHeight(150)
+        self.setMinimumHeight(170)
 
     def set_summaries(self, summaries) -> None:
         self.summaries = tuple(summaries)
         self.update()
 
     def sizeHint(self) -> QtCore.QSize:
-        return QtCore.QSize(180 * max(len(self.summaries), 1), 160)
+        return QtCore.QSize(170 * max(len(self.summaries), 1), 190)
 
     def paintEvent(self, event: QtGui.QPaintEvent) -> None:
         painter = QtGui.QPainter(self)
-        painter.setRenderHint(QtGui.QPainter.RenderHint.Antialiasing)
         text_colour = self.palette().color(QtGui.QPalette.ColorRole.WindowText)
+        painter.setPen(text_colour)
         if not self.summaries:
-            painter.setPen(text_colour)
             painter.drawText(self.rect(), QtCore.Qt.AlignmentFlag.AlignCenter,
                              "Run on all pairs (with truth) to see the confusion matrices")
             return
+        fm = painter.fontMetrics()
+        line = fm.height()
         n = len(self.summaries)
         width = self.width() / n
-        cell = max(min((width - 70) / 2, (self.height() - 50) / 2), 20)
+        label_w = fm.horizontalAdvance("true line") + 8
+        cell = max(min((width - label_w - 10) / 2, (self.height() - 4 * line - 8) / 2), 24)
         top_count = max(max(s.TP, s.FP, s.FN, s.TN or 0) for s in self.summaries) or 1
+        centre = QtCore.Qt.AlignmentFlag.AlignCenter
+        right = QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
         for k, s in enumerate(self.summaries):
-            x0 = k * width + 62
-            painter.setPen(text_colour)
-            painter.drawText(QtCore.QRectF(k * width, 0, width, 18), QtCore.Qt.AlignmentFlag.AlignCenter,
-                             f"{s.stage}")
-            painter.drawText(QtCore.QRectF(x0, 18, cell, 14), QtCore.Qt.AlignmentFlag.AlignCenter, "line")
-            painter.drawText(QtCore.QRectF(x0 + cell, 18, cell, 14), QtCore.Qt.AlignmentFlag.AlignCenter, "not line")
-            painter.drawText(QtCore.QRectF(k * width, 34, 58, cell), QtCore.Qt.AlignmentFlag.AlignRight
-                             | QtCore.Qt.AlignmentFlag.AlignVCenter, "true line")
-            painter.drawText(QtCore.QRectF(k * width, 34 + cell, 58, cell), QtCore.Qt.AlignmentFlag.AlignRight
-                             | QtCore.Qt.AlignmentFlag.AlignVCenter, "no line")
+            left = k * width
+            x0 = left + label_w
+            bold = painter.font()
+            bold.setBold(True)
+            painter.setFont(bold)
+            painter.drawText(QtCore.QRectF(left, 0, width, line), centre, s.stage)
+            bold.setBold(False)
+            painter.setFont(bold)
+            y0 = 2 * line + 2
+            painter.drawText(QtCore.QRectF(x0, line, cell, line), centre, "line")
+            painter.drawText(QtCore.QRectF(x0 + cell, line, cell, line), centre, "no line")
+            painter.drawText(QtCore.QRectF(left, y0, label_w - 4, cell), right, "true line")
+            painter.drawText(QtCore.QRectF(left, y0 + cell, label_w - 4, cell), right, "no line")
             cells = (("TP", s.TP, True), ("FN", s.FN, False), ("FP", s.FP, False), ("TN", s.TN, True))
             for j, (name, value, good) in enumerate(cells):
-                rect = QtCore.QRectF(x0 + (j % 2) * cell, 34 + (j // 2) * cell, cell - 3, cell - 3)
-                strength = 0.0 if value is None else min(1.0, 0.25 + 0.75 * value / top_count) if value else 0.08
-                base = QtGui.QColor(60, 170, 80) if good else QtGui.QColor(210, 60, 60)
-                colour = QtGui.QColor(base)
-                colour.setAlphaF(strength if value is not None else 0.05)
+                rect = QtCore.QRectF(x0 + (j % 2) * cell, y0 + (j // 2) * cell, cell - 3, cell - 3)
+                colour = QtGui.QColor(60, 170, 80) if good else QtGui.QColor(210, 60, 60)
+                colour.setAlphaF(0.05 if value is None else (0.25 + 0.75 * value / top_count) if value else 0.08)
                 painter.fillRect(rect, colour)
-                painter.setPen(QtGui.QPen(text_colour, 1))
                 painter.drawRect(rect)
-                painter.drawText(rect, QtCore.Qt.AlignmentFlag.AlignCenter, f"{name}\n{_num(value)}")
+                painter.drawText(rect, centre, f"{name}\n{_num(value)}")
+            rates = f"TPR {_pct(s.TPR)} · FPR {_pct(s.FPR)} · acc. {_pct(s.accuracy)}"
+            painter.drawText(QtCore.QRectF(left, y0 + 2 * cell + 2, width, line), centre, rates)
         painter.end()
 
 
@@ -158,16 +166,18 @@ class ReviewPane(QtWidgets.QWidget):
         self.table.horizontalHeader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
         self.table.itemSelectionChanged.connect(self._table_picked)
         self.table.setToolTip("Per image and stage, as chapter 4 counts them (TABLES 3 and 5); totals at the bottom")
+        for table in (self.table,):
+            table.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
+        self.table.horizontalHeader().setStretchLastSection(True)
 
         self.grid = ConfusionGrid()
         self.table6 = QtWidgets.QTableWidget(0, 0)
         self.table6.verticalHeader().setVisible(True)
         self.table6.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
+        self.table6.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
+        self.table6.horizontalHeader().setStretchLastSection(True)
         self.table6.setToolTip("TABLE 6: false positives per image (FPPI, eq. 76) and per detected energy line "
                                "(FPPEL, eq. 77); the ratio is 2D / later stage")
-        self.rates = QtWidgets.QTableWidget(0, 0)
-        self.rates.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
-        self.rates.setToolTip("Rates over all scored images: TPR (eq. 73), FPR (eq. 79), accuracy (eq. 80)")
 
         self.errors = QtWidgets.QTreeWidget()
         self.errors.setHeaderLabels(["Pair", "Stage", "Kind", "Id", "What happened"])
@@ -192,16 +202,9 @@ class ReviewPane(QtWidgets.QWidget):
         left_layout.addWidget(self.table, 3)
         left_layout.addWidget(QtWidgets.QLabel("<b>Confusion matrix per stage</b> (all scored images)"))
         left_layout.addWidget(self.grid, 2)
-        bottom = QtWidgets.QHBoxLayout()
-        t6 = QtWidgets.QVBoxLayout()
-        t6.addWidget(QtWidgets.QLabel("<b>TABLE 6 comparison</b>"))
-        t6.addWidget(self.table6)
-        rates = QtWidgets.QVBoxLayout()
-        rates.addWidget(QtWidgets.QLabel("<b>Rates</b>"))
-        rates.addWidget(self.rates)
-        bottom.addLayout(t6, 1)
-        bottom.addLayout(rates, 1)
-        left_layout.addLayout(bottom, 2)
+        left_layout.addWidget(QtWidgets.QLabel("<b>TABLE 6 comparison</b>: false positives per image and per "
+                                               "detected energy line, and how many times fewer than 2D"))
+        left_layout.addWidget(self.table6, 2)
 
         right = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical)
         right.addWidget(self.errors)
@@ -226,6 +229,7 @@ class ReviewPane(QtWidgets.QWidget):
         document.projectOpened.connect(self.refresh)
         document.currentPairChanged.connect(self._pair_changed)
         self._dirty = True
+        self._pick: tuple[str | None, np.ndarray, list] = (None, np.zeros((0, 0), np.int32), [])
 
     # ------------------------------------------------------------------ data
     def evaluations(self) -> list:
@@ -264,7 +268,6 @@ class ReviewPane(QtWidgets.QWidget):
         self._fill_table(evaluations, summaries)
         self.grid.set_summaries([s for s in summaries if self.stage_choice() in (None, s.stage)])
         self._fill_table6(summaries)
-        self._fill_rates(summaries)
         self._build_items(evaluations)
         self._fill_errors()
         stale = [p for p in self.document.results if p not in self.document.scores]
@@ -276,6 +279,8 @@ class ReviewPane(QtWidgets.QWidget):
             text = "No run yet: use Pipeline > Run on all pairs (Shift+F5)."
         self.status.setText(text)
         self.rescore_button.setEnabled(bool(stale))
+        if self.isVisible() and self.document.current_pair:
+            self._draw_pair(self.document.current_pair)
 
     def _fill_table(self, evaluations, summaries) -> None:
         choice = self.stage_choice()
@@ -306,44 +311,25 @@ class ReviewPane(QtWidgets.QWidget):
                 self.table.setItem(r, col, item)
 
     def _fill_table6(self, summaries) -> None:
-        comparisons = compare_stages(summaries) if summaries else ()
-        first = summaries[0].stage if summaries else "2D"
-        headers = [first]
-        for c in comparisons:
-            headers += [c.stage, f"{first} / {c.stage}"]
-        headers += ["paper 2D", "paper 3D", "paper 2D/3D"]
-        self.table6.setColumnCount(len(headers))
-        self.table6.setHorizontalHeaderLabels(headers)
-        self.table6.setRowCount(2)
-        self.table6.setVerticalHeaderLabels(["FPPI", "FPPEL"])
-        for row, name in enumerate(("FPPI", "FPPEL")):
-            values = [getattr(summaries[0], name) if summaries else None]
-            for c in comparisons:
-                values += [c.fppi if name == "FPPI" else c.fppel, c.fppi_ratio if name == "FPPI" else c.fppel_ratio]
-            values += list(PAPER_TABLE6[name])
-            for col, value in enumerate(values):
+        """TABLE 6 as rows: each stage's FPPI and FPPEL and the 2D / stage ratios, then the dissertation's."""
+        comparisons = {c.stage: c for c in (compare_stages(summaries) if summaries else ())}
+        rows = [(s.stage, s.FPPI, s.FPPEL, comparisons[s.stage].fppi_ratio if s.stage in comparisons else None,
+                 comparisons[s.stage].fppel_ratio if s.stage in comparisons else None) for s in summaries]
+        paper = PAPER_TABLE6
+        rows += [("dissertation 2D", paper["FPPI"][0], paper["FPPEL"][0], None, None),
+                 ("dissertation 3D", paper["FPPI"][1], paper["FPPEL"][1], paper["FPPI"][2], paper["FPPEL"][2])]
+        self.table6.setColumnCount(4)
+        self.table6.setHorizontalHeaderLabels(["FPPI", "FPPEL", "FPPI 2D/stage", "FPPEL 2D/stage"])
+        self.table6.setRowCount(len(rows))
+        self.table6.setVerticalHeaderLabels([r[0] for r in rows])
+        for r, row in enumerate(rows):
+            for c, value in enumerate(row[1:]):
                 item = QtWidgets.QTableWidgetItem(_num(value))
                 item.setTextAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
-                if col >= len(values) - 3:
+                if row[0].startswith("dissertation"):
                     item.setForeground(QtGui.QBrush(QtGui.QColor("gray")))
-                self.table6.setItem(row, col, item)
+                self.table6.setItem(r, c, item)
         self.table6.resizeColumnsToContents()
-
-    def _fill_rates(self, summaries) -> None:
-        names = ("TPR", "FPR", "accuracy", "FPPI", "FPPEL")
-        self.rates.setColumnCount(len(names))
-        self.rates.setHorizontalHeaderLabels(list(names))
-        self.rates.setRowCount(len(summaries))
-        self.rates.setVerticalHeaderLabels([s.stage for s in summaries])
-        for r, s in enumerate(summaries):
-            for col, name in enumerate(names):
-                value = getattr(s, name)
-                text = _num(value) if name in ("FPPI", "FPPEL") else (
-                    "—" if value is None or math.isnan(value) else f"{value:.1%}")
-                item = QtWidgets.QTableWidgetItem(text)
-                item.setTextAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
-                self.rates.setItem(r, col, item)
-        self.rates.resizeColumnsToContents()
 
     # ------------------------------------------------------------------ errors
     def _build_items(self, evaluations) -> None:
@@ -381,8 +367,9 @@ class ReviewPane(QtWidgets.QWidget):
     def visible_items(self) -> list[ErrorItem]:
         stage = self.stage_choice()
         kind = self.kind_filter.currentText()
-        kinds = ("FP", "FN") if kind == "FP and FN" else (kind,)
-        return [i for i in self.items if i.kind in kinds and stage in (None, i.stage)]
+        kinds = ("FN", "FP") if kind == "FP and FN" else (kind,)
+        return sorted((i for i in self.items if i.kind in kinds and stage in (None, i.stage)),
+                      key=lambda i: kinds.index(i.kind))
 
     def _fill_errors(self) -> None:
         self.errors.blockSignals(True)
@@ -439,7 +426,10 @@ class ReviewPane(QtWidgets.QWidget):
             self._draw_pair(self.document.current_pair)
 
     def _draw_pair(self, pair_id: str) -> None:
-        """The image with the truth band (faint), this stage's FPs and FNs, and the selected item."""
+        """The image with the truth band (faint), the shown stage's FPs, FNs (and TPs), and the selected item.
+
+        Also builds the index image that a click on the image looks up.
+        """
         try:
             left, _ = self.document.images(pair_id)
         except CatenaryError as exc:
@@ -455,57 +445,55 @@ class ReviewPane(QtWidgets.QWidget):
             mask_rgba(tolerance_band(truth.instance_mask()), (255, 255, 255), 60, out=rgba)
         result = self.document.results.get(pair_id)
         stage = self.stage_choice() or (self.selected.stage if self.selected else None)
-        items = [i for i in self.items if i.pair_id == pair_id and (stage is None or i.stage == stage)]
+        items = [i for i in self.visible_items() if i.pair_id == pair_id]
         if stage is None and items:
-            stage = items[-1].stage  # the last stage when no stage is chosen
-            items = [i for i in items if i.stage == stage]
+            stage = self.stages()[-1]  # the last stage when none is chosen
+        items = [i for i in items if i.stage == stage]
+        self._pick = (pair_id, np.zeros(shape, np.int32), items)
         if result is not None and stage is not None:
             lines = {line.id: line for line in result.stage_lines().get(stage, ())}
             masks = truth.line_masks()
-            for item in items:
-                if item.kind in ("FP", "TP") and item.ident in lines:
-                    mask_rgba(lines[item.ident].mask(shape), FP_RGB if item.kind == "FP" else TP_RGB, 200, out=rgba)
-                elif item.kind == "FN" and item.ident in masks:
+            pick = self._pick[1]
+            for kind, rgb in (("TP", TP_RGB), ("FP", FP_RGB)):
+                chosen = [(k, i) for k, i in enumerate(items) if i.kind == kind and i.ident in lines]
+                instance = lines_to_instance_mask([lines[i.ident] for _, i in chosen], shape)
+                mask_rgba(instance > 0, rgb, 200, out=rgba)
+                for n, (k, _) in enumerate(chosen, start=1):
+                    pick[instance == n] = k + 1
+            for k, item in enumerate(items):
+                if item.kind == "FN" and item.ident in masks:
                     mask_rgba(masks[item.ident], FN_RGB, 200, out=rgba)
+                    pick[tolerance_band(masks[item.ident], 3)] = k + 1
         panel.set_raster("review", rgba, z=10)
         sel = self.selected
         if sel is not None and sel.pair_id == pair_id and result is not None:
-            lines = {line.id: line for line in result.stage_lines().get(sel.stage, ())}
-            if sel.kind in ("FP", "TP") and sel.ident in lines:
-                mask = lines[sel.ident].mask(shape)
+            line = next((l for l in result.stage_lines().get(sel.stage, ()) if l.id == sel.ident), None)
+            if sel.kind in ("FP", "TP") and line is not None:
+                mask = line.mask(shape)
             else:
                 mask = truth.line_masks().get(sel.ident, np.zeros(shape, bool))
             outline = tolerance_band(mask, 3) & ~mask
             panel.set_raster("selected", mask_rgba(outline, (255, 255, 0), 255), z=20, highlight=True)
-        self.view.info.setText(f"{pair_id}: {stage or 'no scores'} — red FP, blue FN, green TP, white band = truth ±5 px")
+        self.view.info.setText(f"{pair_id}, {stage or 'not scored'}: red FP, blue FN, white = truth ±5 px. "
+                               "Click one to explain it.")
 
     def _image_clicked(self, view: str, x: float, y: float) -> None:
-        """Pick the FP / FN (or TP) of the shown stage under the click."""
-        pair_id = self.document.current_pair
-        result = self.document.results.get(pair_id)
-        if result is None:
+        """Pick the listed FP / FN (or TP) of the shown stage under the click (within 6 px)."""
+        pair_id, pick, items = self._pick
+        if pair_id != self.document.current_pair or not items:
             return
-        stage = self.stage_choice() or (self.selected.stage if self.selected else None)
-        candidates = [i for i in self.visible_items() if i.pair_id == pair_id and stage in (None, i.stage)]
         xi, yi = int(round(x)), int(round(y))
-        shape = self.document.images(pair_id)[0].shape[:2]
-        truth_masks = self.document.truth(pair_id).line_masks()
-        best = None
-        for item in candidates:
-            if item.kind == "FN":
-                mask = truth_masks.get(item.ident)
-            else:
-                line = next((l for l in result.stage_lines().get(item.stage, ()) if l.id == item.ident), None)
-                mask = line.mask(shape) if line is not None else None
-            if mask is not None and mask[max(yi - 6, 0):yi + 7, max(xi - 6, 0):xi + 7].any():
-                best = item
-                break
-        if best is None:
-            self.message.emit("No error of the listed kind here")
+        crop = pick[max(yi - 6, 0):yi + 7, max(xi - 6, 0):xi + 7]
+        ys, xs = np.nonzero(crop)
+        if not len(ys):
+            self.message.emit("No listed error here")
             return
+        cy, cx = yi - max(yi - 6, 0), xi - max(xi - 6, 0)
+        k = int(np.argmin((ys - cy) ** 2 + (xs - cx) ** 2))
+        item = items[int(crop[ys[k], xs[k]]) - 1]
         rows = self.visible_items()
-        index = rows.index(best)
-        self.errors.setCurrentItem(self.errors.topLevelItem(index))
+        if item in rows:
+            self.errors.setCurrentItem(self.errors.topLevelItem(rows.index(item)))
 
     # ------------------------------------------------------------------ actions
     def rescore(self) -> None:
@@ -578,6 +566,10 @@ def mask_rgba(mask: np.ndarray, rgb: tuple[int, int, int], alpha: int = 255,
     return out
 
 
+def _pct(value) -> str:
+    return "—" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.0%}"
+
+
 def _extent(points: np.ndarray) -> tuple[tuple[float, float], float]:
     points = np.asarray(points, np.float64).reshape(-1, 2)
     if not len(points):
@@ -593,20 +585,21 @@ def _plain(text: str) -> str:
 
 
 def _fp_text(match, stage: str, traces) -> str:
-    """Where a false positive came from and what it survived (annotations' FalsePositiveTrace)."""
-    parts = [f"only {match.on_truth:.0%} of its {match.n_pixels} px lie on the truth band (needs 90 %)"]
+    """Where a false positive came from, what it survived and what removed it (FalsePositiveTrace)."""
+    on = f"{match.on_truth:.0%} of its {match.n_pixels} px on the truth band (a TP needs 90 %)"
     sources = [traces[s] for s in match.source_ids if s in traces]
-    if sources:
-        survived = list(dict.fromkeys(st for t in sources for st in t.survived))
-        ids = ", ".join(str(t.candidate_id) for t in sources)
-        parts.append(f"introduced by 2D detection as candidate {ids}; survived {', '.join(survived) or 'no stage'}")
-        removed = [t for t in sources if t.removed_at]
-        for t in removed:
+    if not sources:
+        made = ", ".join(map(str, match.source_ids))
+        return f"made by {stage} from candidates {made}, which were correct before it; {on}"
+    parts = []
+    for t in sources:
+        survived = ", ".join(t.survived) or "no stage"
+        if t.removed_at:
             tests = f" ({', '.join(t.removed_by)})" if t.removed_by else ""
-            parts.append(f"candidate {t.candidate_id} removed later by {t.removed_at}{tests}")
-    else:
-        parts.append(f"introduced at {stage} (made from candidates {', '.join(map(str, match.source_ids))})")
-    return "; ".join(parts)
+            parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, removed by {t.removed_at}{tests}")
+        else:
+            parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, survived {survived}")
+    return "; ".join(parts) + f"; {on}"
 
 
 def _fn_text(fate, stage: str) -> str:

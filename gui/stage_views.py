@@ -114,6 +114,7 @@ class StageView:
     """One entry of the stage selector; :meth:`show` draws it on the panels from the result."""
 
     title = ""
+    short = ""  # its name in the stage selector
     stage = ""  # its key in PipelineResult.timings
 
     def show(self, left: ImagePanel, right: ImagePanel, result) -> Shown:
@@ -121,7 +122,7 @@ class StageView:
 
 
 class PreprocessingView(StageView):
-    title, stage = "Pre-processing: enhanced lightness G", "pre-processing"
+    title, short, stage = "Pre-processing: enhanced lightness G", "Pre-processing: enhanced G", "pre-processing"
 
     def show(self, left, right, result):
         pre = result.preprocessing
@@ -138,7 +139,7 @@ class PreprocessingView(StageView):
 
 
 class EdgesView(StageView):
-    title, stage = "Feature extraction: edges and thresholds", "feature extraction"
+    title, short, stage = "Feature extraction: edges and thresholds", "Features: edges, thresholds", "feature extraction"
 
     def show(self, left, right, result):
         f = result.features
@@ -171,6 +172,7 @@ class ComponentsView(StageView):
         self.after_cut = after_cut
         self.title = ("Feature extraction: components after the direction cut" if after_cut else
                       "Feature extraction: components before the direction cut")
+        self.short = "Features: components after cut" if after_cut else "Features: components before cut"
 
     def show(self, left, right, result):
         f = result.features
@@ -211,9 +213,9 @@ class ComponentsView(StageView):
 class LinesView(StageView):
     """A line stage's picture (kept green or one colour per line, removed red) with reasons on hover."""
 
-    def __init__(self, title, stage, kept_of, removed_of=None, rejections_of=None, explain="", distinct=False,
-                 previous_of=None):
-        self.title, self.stage = title, stage
+    def __init__(self, title, short, stage, kept_of, removed_of=None, rejections_of=None, explain="",
+                 distinct=False, previous_of=None, noun="line"):
+        self.title, self.short, self.stage, self.noun = title, short, stage, noun
         self._kept_of, self._removed_of, self._rejections_of = kept_of, removed_of, rejections_of
         self._previous_of = previous_of  # the lines before this stage: pixels it added are highlighted
         self.explain, self.distinct = explain, distinct
@@ -248,7 +250,7 @@ class LinesView(StageView):
             left.set_raster(GROWN_LAYER, rgba, z=11)
             added = f", <span style='color:#ffffff'>■</span> {int(new.sum())} px added by growing"
         others = len([r for r in rejections if r.subject != "candidate"])
-        parts = [f"{len(kept)} line(s)" + (" kept <span style='color:#3cdc5a'>■</span>" if not self.distinct else "")
+        parts = [f"{len(kept)} {self.noun}(s)" + (" kept <span style='color:#3cdc5a'>■</span>" if not self.distinct else "")
                  + added]
         if removed:
             parts.append(f"{len(removed)} removed <span style='color:#f03c3c'>■</span>")
@@ -259,7 +261,7 @@ class LinesView(StageView):
 
 
 class DisparityView(StageView):
-    title, stage = "Depth: disparity map", "depth"
+    title, short, stage = "Depth: disparity map", "Depth: disparity", "depth"
 
     def show(self, left, right, result):
         d = result.depth
@@ -286,7 +288,7 @@ class DisparityView(StageView):
 class FinalLinesView(StageView):
     """Figure 100: the final energy lines coloured by depth (nearest red), with the colour bar."""
 
-    title, stage = "Final lines: depth", "outputs"
+    title, short, stage = "Final lines: depth", "Final lines: depth", "outputs"
 
     def show(self, left, right, result):
         lines = tuple(result.lines)
@@ -313,16 +315,16 @@ def stage_views() -> list[StageView]:
         EdgesView(),
         ComponentsView(after_cut=False),
         ComponentsView(after_cut=True),
-        LinesView("2D detection: candidates and rejections", "2D detection",
+        LinesView("2D detection: candidates and rejections", "2D detection: candidates", "2D detection",
                   lambda r: r.detection_2d.candidates, None, lambda r: r.detection_2d.rejections,
-                  "Components that failed a 3.2.3 test are dark red."),
+                  "Components that failed a 3.2.3 test are dark red.", noun="candidate"),
         DisparityView(),
-        LinesView("3D filtering: kept and removed", "3D filtering",
+        LinesView("3D filtering: kept and removed", "3D filtering: kept, removed", "3D filtering",
                   lambda r: r.filtering_3d.kept, lambda r: r.filtering_3d.removed, lambda r: r.filtering_3d.rejections,
-                  "Tests of 3.2.5: expected depth and 3D thickness."),
-        LinesView("Merging: merged lines", "merging", lambda r: r.merging.lines, None,
+                  "Tests of 3.2.5: expected depth and 3D thickness.", noun="candidate"),
+        LinesView("Merging: merged lines", "Merging: merged lines", "merging", lambda r: r.merging.lines, None,
                   lambda r: r.merging.rejections, "One colour per line (3.2.6).", distinct=True),
-        LinesView("Growing: grown lines", "growing", lambda r: r.growing.lines, None,
+        LinesView("Growing: grown lines", "Growing: grown lines", "growing", lambda r: r.growing.lines, None,
                   lambda r: r.growing.rejections, "One colour per line (3.2.7).", distinct=True,
                   previous_of=lambda r: r.merging.lines),
         FinalLinesView(),

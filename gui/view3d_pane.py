@@ -66,7 +66,7 @@ class GLCloud(QtWidgets.QWidget):
         self.grid.setSize(20, 20)
         self.grid.setSpacing(1, 1)
         self.widget.addItem(self.grid)
-        self.scatter = gl.GLScatterPlotItem(pos=np.zeros((0, 3)), size=3.0, pxMode=True)
+        self.scatter = gl.GLScatterPlotItem(pos=np.zeros((0, 3)), size=3.0, pxMode=True, glOptions="translucent")
         self.widget.addItem(self.scatter)
         self.cameras: list = []
         layout = QtWidgets.QVBoxLayout(self)
@@ -79,14 +79,21 @@ class GLCloud(QtWidgets.QWidget):
         self.scatter.setData(pos=pos, color=rgba)
         for item in self.cameras:
             self.widget.removeItem(item)
-        self.cameras = [self._camera(0.0, (1.0, 1.0, 1.0, 1.0)), self._camera(baseline_m, (0.6, 0.6, 0.6, 1.0))]
+        gl = self.gl
+        self.cameras = [self._camera(0.0, (1.0, 1.0, 1.0, 1.0)), self._camera(baseline_m, (0.6, 0.6, 0.6, 1.0)),
+                        gl.GLTextItem(pos=(0.0, 0.0, 0.25), text="left camera", color=(255, 255, 255, 255))]
         for item in self.cameras:
             self.widget.addItem(item)
         if len(pos):
-            centre = pos.mean(axis=0)
-            extent = float(np.max(np.ptp(pos, axis=0))) if len(pos) > 1 else 1.0
-            self.widget.opts["center"] = QtGui.QVector3D(*(centre / 2))
-            self.widget.setCameraPosition(distance=max(extent, float(np.linalg.norm(centre))) * 1.6 + 1.0)
+            far = np.percentile(pos, 95, axis=0)
+            near = np.percentile(pos, 5, axis=0)
+            centre = (np.minimum(near, 0.0) + np.maximum(far, 0.0)) / 2  # the cloud and the cameras
+            extent = float(np.max(np.maximum(far, 0.0) - np.minimum(near, 0.0)))
+            size = max(2.0, float(np.ceil(extent * 1.2)))
+            self.grid.setSize(size * 2, size * 2)
+            self.grid.setSpacing(*(max(0.25, round(size / 20, 2)),) * 2)
+            self.widget.opts["center"] = QtGui.QVector3D(*centre)
+            self.widget.setCameraPosition(distance=extent * 1.5 + 0.5)
 
     def _camera(self, x: float, colour) -> object:
         """A small pyramid at the camera centre looking along +y (display), for scale."""

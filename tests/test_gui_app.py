@@ -140,7 +140,7 @@ def test_run_through_the_worker_fills_every_stage_overlay(qtbot, window, stereo_
         assert np.any(raster.rgba[..., :3] != left), view.title  # it drew something over the image
         assert pane.shown is not None and pane.shown.legend, view.title
         assert "Cannot draw" not in pane.legend.text(), pane.legend.text()
-        assert pane.stage_list.topLevelItem(row).text(1).endswith(" s"), view.title  # its time
+        assert pane.stage_list.topLevelItem(row).toolTip(1).endswith(" s"), view.title  # its stage's time
     # hovering a 2D rejection or candidate explains it
     pane.stage_list.setCurrentItem(pane.stage_list.topLevelItem(4))
     result = document.results[document.current_pair]
@@ -193,6 +193,27 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
         centre = review.view.panel("left").viewbox.viewRect().center()
         assert abs(centre.x() - 0.5 - item.centre[0]) < 2 and abs(centre.y() - 0.5 - item.centre[1]) < 2
         assert item.stage in review.detail.text()
+    # clicking an error on the image selects it in the list and explains it
+    fn = next((i for i in items if i.kind == "FN"), None) or items[0]
+    review.stage_filter.setCurrentText(fn.stage)
+    document.set_current_pair(fn.pair_id)
+    review._draw_pair(fn.pair_id)
+    if fn.kind == "FN":
+        ys, xs = np.nonzero(document.truth(fn.pair_id).line_masks()[fn.ident])
+    else:
+        line = next(l for l in document.results[fn.pair_id].stage_lines()[fn.stage] if l.id == fn.ident)
+        ys, xs = np.nonzero(line.mask(document.images(fn.pair_id)[0].shape[:2]))
+    review.selected = None
+    review._image_clicked("left", float(xs[len(xs) // 2]), float(ys[len(ys) // 2]))
+    assert review.selected is not None and review.selected.pair_id == fn.pair_id
+    assert review.selected.kind == fn.kind and review.selected.stage == fn.stage
+
+
+def test_new_project_from_a_calibration_file(window, tmp_path, stereo_folder, recorded):
+    assert window.new_project(tmp_path / "mine", stereo_folder / "calibration.yml")
+    assert window.document.project.name == "mine" and window.document.calibration().unit == "mm"
+    assert not window.new_project(tmp_path / "mine", stereo_folder / "calibration.yml")  # already a project
+    assert recorded[-1][1] == "Cannot make the project" and "already holds a project" in recorded[-1][2]
 
 
 def test_recent_projects_and_window_state_are_remembered(qtbot, tmp_path):
@@ -209,3 +230,17 @@ def test_recent_projects_and_window_state_are_remembered(qtbot, tmp_path):
     assert second.tabs.currentIndex() == 3
     assert second._recent()[0] == str((tmp_path / "project").resolve())
     assert any(str(tmp_path / "project") in a.text() for a in second.recent_menu.actions())
+
+
+def test_cancel_stops_the_run_and_the_ui_stays_usable(qtbot, window, stereo_folder, recorded):
+    assert window.open_project(stereo_folder)
+    pane = window.pipeline_pane
+    window.tabs.setCurrentWidget(pane)
+    assert pane.run_all()
+    pane.cancel()
+    qtbot.waitUntil(lambda: not pane.slot.busy, timeout=60_000)
+    qtbot.wait(50)
+    assert pane.progress_label.text() == "Run cancelled."
+    assert len(window.document.results) < len(window.document.pair_ids)
+    assert pane.run_button.isEnabled() and not pane.cancel_button.isEnabled()
+    assert not [r for r in recorded if r[0] == "critical"]
