@@ -180,17 +180,17 @@ def overlay_image(rgb: np.ndarray, evaluation: PairEvaluation, stage_index: int,
     out = rgb.copy() if rgb.ndim == 3 else np.repeat(rgb[..., None], 3, axis=2)
     shape = out.shape[:2]
     score = evaluation.scores[stage_index]
-    colours = np.zeros_like(out)
-    painted = np.zeros(shape, bool)
+    flat = out.reshape(-1, 3)
+    colours = np.zeros_like(flat)
+    painted = np.zeros(flat.shape[0], bool)
     for k in score.missed_line_ids:
-        m = truth_masks[k]
+        m = truth_masks[k].ravel()
         colours[m] = FN_COLOUR
         painted |= m
     for match, detection in zip(score.matches, run.stages[stage_index].detections):
-        m = detection.mask(shape)
-        colours[m] = TP_COLOUR if match.correct else FP_COLOUR
-        painted |= m
-    out[painted] = (0.35 * out[painted] + 0.65 * colours[painted]).astype(np.uint8)
+        colours[detection.pixels] = TP_COLOUR if match.correct else FP_COLOUR
+        painted[detection.pixels] = True
+    flat[painted] = (0.35 * flat[painted] + 0.65 * colours[painted]).astype(np.uint8)
     h, w = shape
     if w > THUMBNAIL_WIDTH:
         out = cv2.resize(out, (THUMBNAIL_WIDTH, max(1, round(h * THUMBNAIL_WIDTH / w))), interpolation=cv2.INTER_AREA)
