@@ -176,24 +176,29 @@ def confusion_image(summary: StageSummary, size: int = 320) -> np.ndarray:
 
 def overlay_image(rgb: np.ndarray, evaluation: PairEvaluation, stage_index: int, truth_masks: dict,
                   run: PairRun) -> np.ndarray:
-    """``rgb`` with this stage's correct detections green, false ones red and missed truth lines blue."""
+    """``rgb`` with this stage's correct detections green, false ones red and missed truth lines blue.
+
+    Images wider than THUMBNAIL_WIDTH are reduced to it; the marks are widened
+    by the reduction factor first so that thin lines stay visible.
+    """
     out = rgb.copy() if rgb.ndim == 3 else np.repeat(rgb[..., None], 3, axis=2)
-    shape = out.shape[:2]
+    h, w = out.shape[:2]
     score = evaluation.scores[stage_index]
-    flat = out.reshape(-1, 3)
-    colours = np.zeros_like(flat)
-    painted = np.zeros(flat.shape[0], bool)
+    kind = np.zeros(h * w, np.uint8)  # 0 nothing, 1 missed truth, 2 false, 3 correct (drawn in this order)
     for k in score.missed_line_ids:
-        m = truth_masks[k].ravel()
-        colours[m] = FN_COLOUR
-        painted |= m
+        kind[truth_masks[k].ravel()] = 1
     for match, detection in zip(score.matches, run.stages[stage_index].detections):
-        colours[detection.pixels] = TP_COLOUR if match.correct else FP_COLOUR
-        painted[detection.pixels] = True
-    flat[painted] = (0.35 * flat[painted] + 0.65 * colours[painted]).astype(np.uint8)
-    h, w = shape
-    if w > THUMBNAIL_WIDTH:
-        out = cv2.resize(out, (THUMBNAIL_WIDTH, max(1, round(h * THUMBNAIL_WIDTH / w))), interpolation=cv2.INTER_AREA)
+        kind[detection.pixels] = np.maximum(kind[detection.pixels], 3 if match.correct else 2)
+    kind = kind.reshape(h, w)
+    scale = w / THUMBNAIL_WIDTH
+    if scale > 1:
+        size = int(np.ceil(scale))
+        kind = cv2.dilate(kind, np.ones((size, size), np.uint8))  # max keeps the drawing order
+    for value, colour in ((1, FN_COLOUR), (2, FP_COLOUR), (3, TP_COLOUR)):
+        m = kind == value
+        out[m] = (0.35 * out[m] + 0.65 * np.array(colour)).astype(np.uint8)
+    if scale > 1:
+        out = cv2.resize(out, (THUMBNAIL_WIDTH, max(1, round(h / scale))), interpolation=cv2.INTER_AREA)
     return out
 
 
