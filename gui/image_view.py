@@ -56,7 +56,11 @@ class TiledRaster:
         self.update_region(0, 0, rgba.shape[1], rgba.shape[0])
 
     def update_region(self, x0: int, y0: int, x1: int, y1: int) -> int:
-        """Re-render the tiles meeting columns [x0, x1) and rows [y0, y1); returns how many."""
+        """Re-render the tiles meeting columns [x0, x1) and rows [y0, y1); returns how many.
+
+        Each tile holds one extra column and row of its neighbours' pixels, so no seam of the
+        image below shows between tiles at fractional zoom.
+        """
         if self.rgba is None:
             return 0
         h, w = self.rgba.shape[:2]
@@ -66,9 +70,9 @@ class TiledRaster:
         if x1 <= x0 or y1 <= y0:
             return 0
         count = 0
-        for ty in range(y0 // t, (y1 - 1) // t + 1):
-            for tx in range(x0 // t, (x1 - 1) // t + 1):
-                block = self.rgba[ty * t:(ty + 1) * t, tx * t:(tx + 1) * t]
+        for ty in range(max(y0 - 1, 0) // t, (y1 - 1) // t + 1):
+            for tx in range(max(x0 - 1, 0) // t, (x1 - 1) // t + 1):
+                block = self.rgba[ty * t:(ty + 1) * t + 1, tx * t:(tx + 1) * t + 1]
                 tile = self._tiles.get((ty, tx))
                 if tile is None:
                     tile = pg.ImageItem(axisOrder="row-major")

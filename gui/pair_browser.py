@@ -31,6 +31,7 @@ class PairBrowser(QtWidgets.QWidget):
         self.tree.headerItem().setToolTip(3, "False positives and false negatives of the last stage")
         self.summary = QtWidgets.QLabel()
         self.summary.setWordWrap(True)
+        self.setMinimumWidth(250)
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(2, 2, 2, 2)
         layout.addWidget(self.tree, 1)

@@ -319,7 +319,7 @@ class PipelinePane(QtWidgets.QWidget):
             same = view.stage == previous  # views of one stage share its time: show it once
             previous = view.stage
             item = self.stage_list.topLevelItem(k)
-            item.setText(1, "" if t is None else ("〃" if same else f"{t:.2f} s"))
+            item.setText(1, "" if t is None else ("same" if same else f"{t:.2f} s"))
             item.setToolTip(1, f"{view.stage}: {t:.3f} s" if t is not None else "")
         total = timings.get("total")
         self.total_label.setText(f"Total {total:.2f} s for this pair." if total is not None else "")

@@ -45,7 +45,7 @@ def _num(value) -> str:
     if value is None:
         return "—"
     if isinstance(value, float):
-        return "—" if math.isnan(value) else f"{value:.3g}"
+        return "—" if math.isnan(value) else f"{value:.4g}"
     return str(value)
 
 
@@ -69,7 +69,7 @@ class ConfusionGrid(QtWidgets.QWidget):
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
         self.summaries = ()
-        self.setMinimumHeight(170)
+        self.setMinimumHeight(200)
 
     def set_summaries(self, summaries) -> None:
         self.summaries = tuple(summaries)
@@ -91,7 +91,7 @@ class ConfusionGrid(QtWidgets.QWidget):
         n = len(self.summaries)
         width = self.width() / n
         label_w = fm.horizontalAdvance("true line") + 8
-        cell = max(min((width - label_w - 10) / 2, (self.height() - 4 * line - 8) / 2), 24)
+        cell = max(min((width - label_w - 10) / 2, (self.height() - 5 * line - 8) / 2), 24)
         top_count = max(max(s.TP, s.FP, s.FN, s.TN or 0) for s in self.summaries) or 1
         centre = QtCore.Qt.AlignmentFlag.AlignCenter
         right = QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
@@ -117,8 +117,8 @@ class ConfusionGrid(QtWidgets.QWidget):
                 painter.fillRect(rect, colour)
                 painter.drawRect(rect)
                 painter.drawText(rect, centre, f"{name}\n{_num(value)}")
-            rates = f"TPR {_pct(s.TPR)} · FPR {_pct(s.FPR)} · acc. {_pct(s.accuracy)}"
-            painter.drawText(QtCore.QRectF(left, y0 + 2 * cell + 2, width, line), centre, rates)
+            rates = f"TPR {_pct(s.TPR)} · FPR {_pct(s.FPR)}\naccuracy {_pct(s.accuracy)}"
+            painter.drawText(QtCore.QRectF(left, y0 + 2 * cell + 2, width, 2 * line), centre, rates)
         painter.end()
 
 
@@ -168,14 +168,14 @@ class ReviewPane(QtWidgets.QWidget):
         self.table.setToolTip("Per image and stage, as chapter 4 counts them (TABLES 3 and 5); totals at the bottom")
         for table in (self.table,):
             table.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
-        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table.horizontalHeader().setSectionResizeMode(1, QtWidgets.QHeaderView.ResizeMode.Stretch)
 
         self.grid = ConfusionGrid()
         self.table6 = QtWidgets.QTableWidget(0, 0)
         self.table6.verticalHeader().setVisible(True)
         self.table6.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
         self.table6.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
-        self.table6.horizontalHeader().setStretchLastSection(True)
+        self.table6.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed)
         self.table6.setToolTip("TABLE 6: false positives per image (FPPI, eq. 76) and per detected energy line "
                                "(FPPEL, eq. 77); the ratio is 2D / later stage")
 
@@ -204,7 +204,7 @@ class ReviewPane(QtWidgets.QWidget):
         left_layout.addWidget(self.grid, 2)
         left_layout.addWidget(QtWidgets.QLabel("<b>TABLE 6 comparison</b>: false positives per image and per "
                                                "detected energy line, and how many times fewer than 2D"))
-        left_layout.addWidget(self.table6, 2)
+        left_layout.addWidget(self.table6)
 
         right = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical)
         right.addWidget(self.errors)
@@ -330,6 +330,8 @@ class ReviewPane(QtWidgets.QWidget):
                     item.setForeground(QtGui.QBrush(QtGui.QColor("gray")))
                 self.table6.setItem(r, c, item)
         self.table6.resizeColumnsToContents()
+        self.table6.setFixedHeight(self.table6.horizontalHeader().height() + 4
+                                   + sum(self.table6.rowHeight(r) for r in range(len(rows))))
 
     # ------------------------------------------------------------------ errors
     def _build_items(self, evaluations) -> None:
