@@ -9,18 +9,24 @@ every other detection is an FP.
 
 Also here: BSDS-style pixel precision / recall / F-measure with a distance
 tolerance (``max_dist`` = 0.0075 of the image diagonal), for comparison with
-the PLD-UAV benchmark.
+the PLD-UAV benchmark. The ``"bsds"`` method compares boundary maps as the
+BSDS boundary benchmark does: each map is reduced to the outline of its
+regions (a detected line's region becomes its two borders and end caps, the
+form of PLD-UAV's truth, which outlines each wire) and thinned to 1 px
+(:func:`thin_mask`, MATLAB's ``bwmorph(map, 'thin', Inf)`` that the benchmark
+applies to the detection map) before the one-to-one matching.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Iterable, Mapping, Sequence
 
 import cv2
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import maximum_bipartite_matching
+from scipy.sparse.csgraph import maximum_flow
 from scipy.spatial import cKDTree
 
 from pipeline.errors import InputError
@@ -30,7 +36,7 @@ from .truth import DEFAULT_TOLERANCE_PX, Truth, lines_from_instance_mask, tolera
 
 DEFAULT_MIN_ON_TRUTH = 0.9
 BSDS_MAX_DIST = 0.0075
-PIXEL_METHODS = ("bipartite", "distance")
+PIXEL_METHODS = ("bipartite", "distance", "bsds")
 BIPARTITE_NEIGHBOURS = 32
 
 
@@ -230,11 +236,19 @@ def pixel_score(detected: np.ndarray, truth: np.ndarray, max_dist: float = BSDS_
 
     - ``"bipartite"`` (BSDS correspondPixels-like): detected and true pixels are
       matched one to one, only pairs closer than the tolerance may match, and the
-      matching has maximum size (Hopcroft-Karp, ``scipy.sparse.csgraph.maximum_bipartite_matching``)
-      over each true pixel's 32 nearest detected pixels within the tolerance (a k-d tree query;
+      matching has maximum size (:func:`maximum_matching_size`) over each true
+      pixel's 32 nearest detected pixels within the tolerance (a k-d tree query;
       exact unless a true pixel has more than 32 candidates and they all end up taken);
     - ``"distance"``: a detected pixel is matched when a true pixel lies within the
-      tolerance and vice versa (distance transforms; thick detections are not penalised).
+      tolerance and vice versa (distance transforms; thick detections are not penalised);
+    - ``"bsds"``: the BSDS boundary benchmark's comparison: both maps reduced to
+      their boundaries (:func:`boundary_map`: pixels with a 4-neighbour outside the
+      map) and thinned to 1 px (:func:`thin_mask`), then ``"bipartite"``; counts are
+      pixels of those boundary maps. The benchmark thins the detection map so every
+      method is scored at "standard thickness"; its (and PLD-UAV's) truth is a 1-px
+      boundary already, which both steps leave as it is. A filled line region
+      becomes its two borders, what PLD-UAV's truth draws of a wire; a region at most
+      2 px wide becomes its centre line.
     """
     detected = np.asarray(detected) != 0
     truth = np.asarray(truth) != 0
@@ -242,6 +256,9 @@ def pixel_score(detected: np.ndarray, truth: np.ndarray, max_dist: float = BSDS_
         raise InputError(f"detection map {detected.shape[::-1]} and truth {truth.shape[::-1]} differ in size")
     if method not in PIXEL_METHODS:
         raise InputError(f"pixel matching method must be one of {', '.join(PIXEL_METHODS)}, got {method!r}")
+    if method == "bsds":
+        score = pixel_score(thin_mask(boundary_map(detected)), thin_mask(boundary_map(truth)), max_dist, "bipartite")
+        return dataclasses.replace(score, method=method)
     radius = float(max_dist) * float(np.hypot(*truth.shape))
     nd, nt = int(detected.sum()), int(truth.sum())
     if nd == 0 or nt == 0:
@@ -262,7 +279,76 @@ def pixel_score(detected: np.ndarray, truth: np.ndarray, max_dist: float = BSDS_
     dist, index = dist.reshape(len(tx), k), index.reshape(len(tx), k)
     ok = np.isfinite(dist)
     cols = np.broadcast_to(np.arange(len(tx))[:, None], ok.shape)[ok]
-    graph = csr_matrix((np.ones(int(ok.sum()), np.int8), (index[ok], cols)), shape=(dy.size, ty.size))
-    match = maximum_bipartite_matching(graph, perm_type="column")
-    matched = int((match >= 0).sum())
+    matched = maximum_matching_size(index[ok], cols, dy.size, ty.size)
     return PixelScore(nd, matched, nt, matched, radius, method)
+
+
+def maximum_matching_size(rows: np.ndarray, cols: np.ndarray, n_rows: int, n_cols: int) -> int:
+    """Size of a maximum one-to-one matching over the allowed pairs ``(rows[i], cols[i])``.
+
+    The maximum flow of the unit-capacity network source -> rows -> cols -> sink
+    (``scipy.sparse.csgraph.maximum_flow``, Dinic): hundredths of a second on
+    the boundary maps of real photographs, where ``maximum_bipartite_matching``
+    (Hopcroft-Karp) took minutes on some of them.
+    """
+    rows, cols = np.asarray(rows, np.int64), np.asarray(cols, np.int64)
+    if rows.size == 0:
+        return 0
+    n = n_rows + n_cols + 2
+    source, sink = n - 2, n - 1
+    tail = np.concatenate([np.full(n_rows, source), rows, n_rows + np.arange(n_cols)])
+    head = np.concatenate([np.arange(n_rows), n_rows + cols, np.full(n_cols, sink)])
+    network = csr_matrix((np.ones(len(tail), np.int32), (tail, head)), shape=(n, n))
+    return int(maximum_flow(network, source, sink, method="dinic").flow_value)
+
+
+# ---------------------------------------------------------------------- boundary maps (BSDS)
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+
+
+def boundary_map(mask: np.ndarray) -> np.ndarray:
+    """The pixels of ``mask`` with a 4-neighbour outside it (outside the image counts as outside), as bool."""
+    m = (np.asarray(mask) != 0).astype(np.uint8)
+    inner = cv2.erode(m, _CROSS, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return m > inner
+
+
+def _thinning_tables() -> tuple[np.ndarray, np.ndarray]:
+    """Deletion look-up tables of the two sub-iterations of Lam, Lee and Suen's thinning (1992, p. 879).
+
+    The index is the 8-neighbourhood code ``sum 2^(i-1) x_i`` with ``x1`` the east
+    neighbour and ``x2..x8`` counter-clockwise from it. A pixel goes when G1
+    (crossing number X_H = 1), G2 (2 <= min(n1, n2) <= 3) and G3 (first
+    sub-iteration) or G3' (second) hold, as in MATLAB's ``bwmorph(..., 'thin')``.
+    """
+    code = np.arange(256)
+    x = [None] + [((code >> (i - 1)) & 1).astype(bool) for i in range(1, 9)]
+    x.append(x[1])  # x9 = x1
+    crossing = sum((~x[2 * i - 1] & (x[2 * i] | x[2 * i + 1])).astype(int) for i in range(1, 5))
+    n1 = sum((x[2 * k - 1] | x[2 * k]).astype(int) for k in range(1, 5))
+    n2 = sum((x[2 * k] | x[2 * k + 1]).astype(int) for k in range(1, 5))
+    g12 = (crossing == 1) & (np.minimum(n1, n2) >= 2) & (np.minimum(n1, n2) <= 3)
+    g3 = ~((x[2] | x[3] | ~x[8]) & x[1])
+    g3p = ~((x[6] | x[7] | ~x[4]) & x[5])
+    return g12 & g3, g12 & g3p
+
+
+_THIN_TABLES = _thinning_tables()
+_NEIGHBOUR_CODE = np.array([[8, 4, 2], [16, 0, 1], [32, 64, 128]], np.float32)
+
+
+def thin_mask(mask: np.ndarray) -> np.ndarray:
+    """Thin a binary map to 1-px wide, 8-connected curves (``bwmorph(mask, 'thin', Inf)``), as bool."""
+    out = (np.asarray(mask) != 0).astype(np.uint8)
+    if out.ndim != 2:
+        raise InputError(f"thinning needs a 2D map, got shape {out.shape}")
+    changed = True
+    while changed:
+        changed = False
+        for table in _THIN_TABLES:
+            code = cv2.filter2D(out, cv2.CV_16S, _NEIGHBOUR_CODE, borderType=cv2.BORDER_CONSTANT)
+            delete = (out == 1) & table[code]
+            if delete.any():
+                out[delete] = 0
+                changed = True
+    return out.astype(bool)
