@@ -43,6 +43,12 @@ TP_COLOUR = (0, 200, 0)
 FP_COLOUR = (230, 0, 0)
 FN_COLOUR = (0, 90, 255)
 THUMBNAIL_WIDTH = 480
+PIXEL_METHOD_NOTES = {
+    "bipartite": ": detected and true line pixels matched one to one",
+    "bsds": ": the boundaries of the detected lines (their borders) and of the truth, thinned to 1 px as the "
+            "BSDS boundary benchmark thins, matched one to one; pixel counts are boundary pixels",
+    "distance": ": a pixel is matched when the other map has a pixel within the tolerance",
+}
 
 
 def _num(value: float | None) -> float | None:
@@ -279,7 +285,8 @@ def _html(evaluation: Evaluation, thumbs: dict[str, list[str]]) -> str:
              "detections of one true line are one TP; a true line with no correct detection is an FN; every other "
              "detection is an FP. After the first stage, TN are 2D detections that were false and were removed, "
              f"N = TN + FP (eq. 78). Truth: {esc(str(st['truth']))}. Pixel scores: {esc(st['pixel_method'])} "
-             f"matching within {st['max_dist']} of the image diagonal (BSDS).</p>"]
+             f"matching within {st['max_dist']} of the image diagonal (BSDS)"
+             f"{esc(PIXEL_METHOD_NOTES.get(st['pixel_method'], ''))}.</p>"]
     summary = [["stage", "images", "P", "TP", "FN", "FP", "N", "TN", "TPR (eq. 73)", "FPPI (eq. 76)",
                 "FPPEL (eq. 77)", "FPR (eq. 79)", "accuracy (eq. 80)", "pixel P", "pixel R", "pixel F"]]
     for s in evaluation.summaries:

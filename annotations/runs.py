@@ -485,15 +485,46 @@ def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[s
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 
 
+MONO_OUTPUT_SUFFIXES = ("_lines", "_overlay")
+"""``catenary detect --mono`` writes ``<name>_lines.png`` and ``<name>_overlay.png`` beside ``<name>_lines.json``."""
+
+
+def is_mono_output(path: Path) -> bool:
+    """Whether ``path`` is an image ``catenary detect --mono`` wrote (its ``<name>_lines.json`` is beside it)."""
+    for suffix in MONO_OUTPUT_SUFFIXES:
+        if path.suffix.lower() == ".png" and path.stem.endswith(suffix):
+            return (path.parent / f"{path.stem[:-len(suffix)]}_lines.json").is_file()
+    return False
+
+
 def mono_images(folder: str | Path) -> dict[str, Path]:
-    """Images of a folder by name (file stem), sorted."""
+    """Images of a folder by name (file stem), sorted; ``catenary detect --mono`` outputs are not images."""
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{folder}: no such image folder")
-    images = {p.stem: p for p in sorted(folder.iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()}
+    files = [p for p in sorted(folder.iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()]
+    images: dict[str, Path] = {}
+    outputs = 0
+    for path in files:
+        if is_mono_output(path):
+            outputs += 1
+        elif path.stem in images:
+            raise InputError(f"{folder}: {images[path.stem].name} and {path.name} have the same name; "
+                             "results and ground truth are matched by name, keep one of them")
+        else:
+            images[path.stem] = path
     if not images:
+        if outputs:
+            raise InputError(f"{folder} holds `catenary detect --mono` results but no images: give the "
+                             "photographs' folder as --images and this one as --pred")
         raise InputError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)})")
     return images
+
+
+def _names(names: Sequence[str], limit: int = 8) -> str:
+    """A list of names for a message: the first ``limit`` and how many more."""
+    shown = ", ".join(names[:limit])
+    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
 
 
 def mono_truth_path(gt_folder: Path, name: str, fmt: str) -> Path:
@@ -527,6 +558,12 @@ def mono_pair_source(images_folder: str | Path, gt_folder: str | Path, fmt: str,
         truth = truth_line_masks(load_mono_truth(mono_truth_path(gt, name, fmt), fmt))
         return read_image(images[name]), truth, _mono_run(pred, name)
     return source
+
+
+def _check_truth_size(path: Path, truth: np.ndarray, shape: tuple[int, int], what: str) -> None:
+    if tuple(truth.shape[:2]) != tuple(shape[:2]):
+        raise InputError(f"{path}: the ground truth is {truth.shape[1]}x{truth.shape[0]} px, {what} "
+                         f"{shape[1]}x{shape[0]} px (the ground truth of another image?)")
 
 
 def _mono_run(pred: Path, name: str) -> PairRun:
@@ -567,10 +604,15 @@ def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "
     if (no_truth or no_pred) and not skip_missing:
         parts = []
         if no_truth:
-            parts.append(f"images without ground truth in {gt_folder}: {', '.join(no_truth)}")
+            wanted = mono_truth_path(gt_folder, "NAME", fmt).name
+            parts.append(f"images without ground truth in {gt_folder} (expected {wanted} for image NAME): "
+                         f"{_names(no_truth)}")
+            if len(no_truth) == len(images):
+                found = sorted(p.name for p in gt_folder.iterdir() if p.is_file())
+                parts[-1] += (f"; the folder holds {_names(found, 4)}" if found else "; the folder is empty")
         if no_pred:
-            parts.append(f"images without <name>_lines.png in {pred}: {', '.join(no_pred)}")
-        raise InputError("; ".join(parts))
+            parts.append(f"images without <name>_lines.png in {pred}: {_names(no_pred)}")
+        raise InputError("; ".join(parts) + " (or pass --skip-missing)")
     names = [n for n in images if n not in no_truth and n not in no_pred]
     run_mono = None
     if pred is None:
@@ -581,14 +623,19 @@ def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "
     items = []
     for i, name in enumerate(names):
         report(progress, i / max(len(names), 1), name, cancel)
-        truth = load_mono_truth(mono_truth_path(gt_folder, name, fmt), fmt)
+        truth_path = mono_truth_path(gt_folder, name, fmt)
+        truth = load_mono_truth(truth_path, fmt)
         if run_mono is not None:
             check_name(name, "image name")
-            result = run_mono(read_image(images[name]), params,
+            rgb = read_image(images[name])
+            _check_truth_size(truth_path, truth, rgb.shape[:2], images[name].name)
+            result = run_mono(rgb, params,
                               progress=sub_progress(progress, i / len(names), (i + 1) / len(names)), cancel=cancel)
             save_pair_run(pair_run_from_result(name, result), pred / "pairs",
                           {k: float(v) for k, v in getattr(result, "timings", {}).items()})
-        items.append((_mono_run(pred, name), truth))
+        run = _mono_run(pred, name)
+        _check_truth_size(truth_path, truth, run.shape, f"the lines of {name} in {pred}")
+        items.append((run, truth))
     skipped = [(n, "no ground truth") for n in no_truth] + [(n, "no prediction") for n in no_pred if n not in no_truth]
     evaluation = score(f"monocular {Path(images_folder).name}", items, tolerance_px, min_on_truth, max_dist,
                        pixel_method, fmt, skipped)

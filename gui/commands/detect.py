@@ -16,6 +16,7 @@ scores (annotations.runs).
 from __future__ import annotations
 
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
@@ -27,7 +28,6 @@ from pipeline.progress import TerminalProgress, report
 
 HELP = "detect energy lines: one stereo pair, every pair of a project (--project), or single images (--mono)"
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 STAGE_OVERLAYS = ("00_preprocessing", "01_edges", "02_components", "03_candidates_2d", "04_disparity",
                   "05_filtering_3d", "06_merged", "07_grown", "08_depth_overlay")
 
@@ -272,13 +272,12 @@ def _run_mono(args) -> int:
     if args.folder is not None:
         if args.images:
             raise InputError("give one IMAGE or --images FOLDER, not both")
-        if not args.folder.is_dir():
-            raise InputError(f"{args.folder}: no such folder")
-        paths = sorted(p for p in args.folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        if not paths:
-            raise InputError(f"{args.folder}: no images ({', '.join(IMAGE_SUFFIXES)})")
+        from annotations.runs import mono_images
+
+        paths = list(mono_images(args.folder).values())  # not the outputs of an earlier run into this folder
         workers = _check_workers(args)
         progress = TerminalProgress("detect")
+        started = time.perf_counter()
         if workers == 1:
             for i, path in enumerate(paths):
                 report(progress, i / len(paths), path.name)
@@ -290,7 +289,9 @@ def _run_mono(args) -> int:
                     print(future.result())
                     report(progress, i / len(paths), f"{i}/{len(paths)} images")
         report(progress, 1.0, f"{len(paths)} images")
-        print(f"wrote {3 * len(paths)} files to {args.out}")
+        seconds = time.perf_counter() - started
+        print(f"wrote {3 * len(paths)} files to {args.out}; {len(paths)} images in {seconds:.1f} s "
+              f"({seconds / len(paths):.2f} s per image, {workers} worker(s))")
         return 0
     if len(args.images) != 1:
         raise InputError(f"--mono takes one IMAGE (got {len(args.images)}) or --images FOLDER")

@@ -30,8 +30,11 @@ def add_arguments(parser):
                         help="fraction of a detection's pixels on the band for a correct detection (default 0.9)")
     parser.add_argument("--max-dist", type=float, default=0.0075,
                         help="pixel scores: tolerance as a fraction of the image diagonal (BSDS, default 0.0075)")
-    parser.add_argument("--pixel-matching", choices=("bipartite", "distance"), default="bipartite",
-                        help="pixel scores: one-to-one matching (BSDS-like, default) or nearest distance")
+    parser.add_argument("--pixel-matching", choices=("bipartite", "distance", "bsds"), default=None,
+                        help="pixel scores: one-to-one matching of the line pixels as they are ('bipartite', "
+                             "default for projects), one to one between the boundaries of detections and truth "
+                             "thinned to 1 px as the BSDS boundary benchmark does ('bsds', default with --mono), "
+                             "or nearest distance ('distance')")
     parser.add_argument("--out", type=Path, help="report folder (default PROJECT/runs/NAME/report, "
                         "or PRED/report / ./catenary-mono-report with --mono)")
     mono = parser.add_argument_group("monocular images (a `catenary detect --mono` folder or none)")
@@ -50,8 +53,9 @@ def _scoring(args) -> dict:
         raise InputError(f"--min-on-truth must lie in (0, 1], got {args.min_on_truth}")
     if not args.max_dist > 0:
         raise InputError(f"--max-dist must be positive, got {args.max_dist}")
+    method = args.pixel_matching or ("bsds" if args.mono else "bipartite")
     return {"tolerance_px": args.tolerance, "min_on_truth": args.min_on_truth, "max_dist": args.max_dist,
-            "pixel_method": args.pixel_matching}
+            "pixel_method": method}
 
 
 def run(args) -> int:
@@ -66,6 +70,9 @@ def run(args) -> int:
             raise InputError("--mono scores an image folder: give --images and --gt, not a PROJECT")
         if args.images is None or args.gt is None:
             raise InputError("--mono needs --images FOLDER and --gt FOLDER")
+        if args.pred is not None and params is not None:
+            raise InputError("--params applies when evaluate runs the detector itself; the lines in --pred "
+                             "were made with the parameters given to `catenary detect --mono`")
         out = args.out or (args.pred / "report" if args.pred else Path("catenary-mono-report"))
         evaluation = evaluate_mono(args.images, args.gt, args.format, args.pred, None if args.pred else out, params,
                                    skip_missing=args.skip_missing, progress=TerminalProgress("score"), **scoring)
