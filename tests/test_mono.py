@@ -187,6 +187,7 @@ def test_thin_lines_preset_loads_and_changes_only_its_documented_fields(catenary
     done = catenary("detect", "--mono", test_data / "pldm" / "images" / "109.jpg", "--out", tmp_path,
                     "--params", PRESET)
     assert done.returncode == 0, done.stderr
+    assert Parameters.load(tmp_path / "parameters.json") == preset  # the run records what it used
 
 
 # ---------------------------------------------------------------------- detect --mono outputs and errors

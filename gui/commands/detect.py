@@ -7,6 +7,9 @@ Forms::
     catenary detect --mono IMAGE --out DIR            (2D detection only)
     catenary detect --mono --images FOLDER --out DIR  [--workers N]
 
+Monocular runs write ``<name>_lines.png`` (16-bit line ids), ``<name>_lines.json``,
+``<name>_overlay.png`` per image and the ``parameters.json`` used.
+
 A stereo pair writes one overlay per stage, the depth overlay (Figure 100),
 the point cloud (Figure 101), the lines JSON, the parameters used and a
 timing table; a project run also writes the run records `catenary evaluate`
@@ -290,14 +293,15 @@ def _run_mono(args) -> int:
                     report(progress, i / len(paths), f"{i}/{len(paths)} images")
         report(progress, 1.0, f"{len(paths)} images")
         seconds = time.perf_counter() - started
-        print(f"wrote {3 * len(paths)} files to {args.out}; {len(paths)} images in {seconds:.1f} s "
+        params.save(args.out / "parameters.json")
+        print(f"wrote {3 * len(paths) + 1} files to {args.out}; {len(paths)} images in {seconds:.1f} s "
               f"({seconds / len(paths):.2f} s per image, {workers} worker(s))")
         return 0
     if len(args.images) != 1:
         raise InputError(f"--mono takes one IMAGE (got {len(args.images)}) or --images FOLDER")
     rgb = read_image(args.images[0])
     result = run_mono(rgb, params, progress=TerminalProgress("detect"))
-    paths = write_mono_outputs(result, rgb, args.out, args.images[0].stem)
+    paths = write_mono_outputs(result, rgb, args.out, args.images[0].stem) + [params.save(args.out / "parameters.json")]
     print(timing_table(result.timings), end="")
     print(f"{len(result.lines)} line(s) (2D detection); wrote {len(paths)} files to {args.out}")
     return 0
