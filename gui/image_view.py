@@ -36,7 +36,8 @@ class TiledRaster:
 
     TILE = 256
 
-    def __init__(self, parent: QtWidgets.QGraphicsItem, z: float):
+    def __init__(self, parent: QtWidgets.QGraphicsItem, z: float, tile: int = TILE):
+        self.tile = tile
         self.root = QtWidgets.QGraphicsRectItem(parent)
         self.root.setPen(QtGui.QPen(QtCore.Qt.PenStyle.NoPen))
         self.root.setZValue(z)
@@ -64,7 +65,7 @@ class TiledRaster:
         if self.rgba is None:
             return 0
         h, w = self.rgba.shape[:2]
-        t = self.TILE
+        t = self.tile
         x0, y0 = max(int(x0), 0), max(int(y0), 0)
         x1, y1 = min(int(np.ceil(x1)), w), min(int(np.ceil(y1)), h)
         if x1 <= x0 or y1 <= y0:
@@ -126,14 +127,20 @@ class ImagePanel:
         self.image_item.setImage(image, levels=levels, autoLevels=False)
 
     # ------------------------------------------------------------------ overlays
-    def set_raster(self, name: str, rgba: np.ndarray, z: float = 0.0, highlight: bool = False) -> TiledRaster:
-        """Show an RGBA overlay called ``name`` (replacing one of that name)."""
+    def set_raster(self, name: str, rgba: np.ndarray, z: float = 0.0, highlight: bool = False,
+                   tiled: bool = True) -> TiledRaster:
+        """Show an RGBA overlay called ``name`` (replacing one of that name).
+
+        ``tiled=False`` for a picture that is only ever replaced whole: one image item, so its
+        pixels are drawn once (tiles overlap by a pixel, which shows when the overlays are faded).
+        """
         raster = self.rasters.get(name)
         parent = self.highlight_root if highlight else self.overlay_root
-        if raster is None or raster.root.parentItem() is not parent:
+        tile = TiledRaster.TILE if tiled else max(rgba.shape[:2])
+        if raster is None or raster.root.parentItem() is not parent or raster.tile != tile:
             if raster is not None:
                 raster.remove()
-            raster = TiledRaster(parent, z)
+            raster = TiledRaster(parent, z, tile)
             self.rasters[name] = raster
         raster.root.setZValue(z)
         raster.set(rgba)
@@ -262,10 +269,12 @@ class StereoImageView(QtWidgets.QWidget):
         self.opacity.valueChanged.connect(self._apply_opacity)
         self.toolbar.addWidget(self.opacity_label)
         self.toolbar.addWidget(self.opacity)
-        self.toolbar.addStretch(1)
         self.info = QtWidgets.QLabel()
         self.info.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
-        self.toolbar.addWidget(self.info)
+        # long texts are clipped rather than widening the window
+        self.info.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
+        self.info.setAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
+        self.toolbar.addWidget(self.info, 1)
 
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)

@@ -124,13 +124,11 @@ class ParametersEditor(QtWidgets.QWidget):
             editor.editingFinished.connect(lambda n=f.name, e=editor: self._edited_sizes(n, e.text()))
         elif f.type in ("int", int):
             editor = QtWidgets.QSpinBox()
-            editor.setMinimumWidth(90)
             editor.setRange(int(meta.get("minimum") or 0), int(min(meta.get("maximum") or 2**31 - 1, 2**31 - 1)))
             editor.setKeyboardTracking(False)
             editor.valueChanged.connect(lambda v, n=f.name: self._edited(n, int(v)))
         else:
             editor = QtWidgets.QDoubleSpinBox()
-            editor.setMinimumWidth(90)
             decimals = 5 if meta["unit"] == "rad" else 4
             editor.setDecimals(decimals)
             editor.setRange(float(meta.get("minimum") if meta.get("minimum") is not None else -1e9),
@@ -147,7 +145,8 @@ class ParametersEditor(QtWidgets.QWidget):
         unit.setToolTip(tip)
         row = QtWidgets.QHBoxLayout()
         row.setContentsMargins(0, 0, 0, 0)
-        editor.setMaximumWidth(200)
+        if not isinstance(editor, QtWidgets.QLineEdit):
+            editor.setFixedWidth(200 if isinstance(editor, QtWidgets.QComboBox) else 120)
         row.addWidget(editor)
         row.addWidget(unit)
         row.addStretch(1)

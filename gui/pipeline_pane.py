@@ -89,6 +89,7 @@ class PipelinePane(QtWidgets.QWidget):
         self.progress.setMaximumWidth(220)
         self.progress.setVisible(False)
         self.progress_label = QtWidgets.QLabel("Not run yet: press Run.")
+        self.progress_label.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
         top = QtWidgets.QHBoxLayout()
         for w in (self.run_button, self.run_all_button, self.cancel_button, self.progress):
             top.addWidget(w)

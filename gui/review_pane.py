@@ -70,13 +70,14 @@ class ConfusionGrid(QtWidgets.QWidget):
         super().__init__(parent)
         self.summaries = ()
         self.setMinimumHeight(200)
+        self.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed)
 
     def set_summaries(self, summaries) -> None:
         self.summaries = tuple(summaries)
         self.update()
 
     def sizeHint(self) -> QtCore.QSize:
-        return QtCore.QSize(170 * max(len(self.summaries), 1), 190)
+        return QtCore.QSize(170 * max(len(self.summaries), 1), 210)
 
     def paintEvent(self, event: QtGui.QPaintEvent) -> None:
         painter = QtGui.QPainter(self)
@@ -106,7 +107,7 @@ class ConfusionGrid(QtWidgets.QWidget):
             painter.setFont(bold)
             y0 = 2 * line + 2
             painter.drawText(QtCore.QRectF(x0, line, cell, line), centre, "line")
-            painter.drawText(QtCore.QRectF(x0 + cell, line, cell, line), centre, "no line")
+            painter.drawText(QtCore.QRectF(x0 + cell, line, cell, line), centre, "none")
             painter.drawText(QtCore.QRectF(left, y0, label_w - 4, cell), right, "true line")
             painter.drawText(QtCore.QRectF(left, y0 + cell, label_w - 4, cell), right, "no line")
             cells = (("TP", s.TP, True), ("FN", s.FN, False), ("FP", s.FP, False), ("TN", s.TN, True))
@@ -149,6 +150,7 @@ class ReviewPane(QtWidgets.QWidget):
                                                    toolTip="Write the evaluation report (as catenary evaluate does)")
         self.export_button.clicked.connect(self.export_report_dialog)
         self.status = QtWidgets.QLabel()
+        self.status.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
         top = QtWidgets.QHBoxLayout()
         top.addWidget(QtWidgets.QLabel("Stage"))
         top.addWidget(self.stage_filter)
@@ -201,9 +203,11 @@ class ReviewPane(QtWidgets.QWidget):
         left_layout.addWidget(QtWidgets.QLabel("<b>Per image</b>"))
         left_layout.addWidget(self.table, 3)
         left_layout.addWidget(QtWidgets.QLabel("<b>Confusion matrix per stage</b> (all scored images)"))
-        left_layout.addWidget(self.grid, 2)
-        left_layout.addWidget(QtWidgets.QLabel("<b>TABLE 6 comparison</b>: false positives per image and per "
-                                               "detected energy line, and how many times fewer than 2D"))
+        left_layout.addWidget(self.grid)
+        table6_label = QtWidgets.QLabel("<b>TABLE 6 comparison</b>: false positives per image and per detected "
+                                        "energy line, and how many times fewer than 2D")
+        table6_label.setWordWrap(True)
+        left_layout.addWidget(table6_label)
         left_layout.addWidget(self.table6)
 
         right = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical)
@@ -466,7 +470,7 @@ class ReviewPane(QtWidgets.QWidget):
                 if item.kind == "FN" and item.ident in masks:
                     mask_rgba(masks[item.ident], FN_RGB, 200, out=rgba)
                     pick[tolerance_band(masks[item.ident], 3)] = k + 1
-        panel.set_raster("review", rgba, z=10)
+        panel.set_raster("review", rgba, z=10, tiled=False)
         sel = self.selected
         if sel is not None and sel.pair_id == pair_id and result is not None:
             line = next((l for l in result.stage_lines().get(sel.stage, ()) if l.id == sel.ident), None)
@@ -475,7 +479,7 @@ class ReviewPane(QtWidgets.QWidget):
             else:
                 mask = truth.line_masks().get(sel.ident, np.zeros(shape, bool))
             outline = tolerance_band(mask, 3) & ~mask
-            panel.set_raster("selected", mask_rgba(outline, (255, 255, 0), 255), z=20, highlight=True)
+            panel.set_raster("selected", mask_rgba(outline, (255, 255, 0), 255), z=20, highlight=True, tiled=False)
         self.view.info.setText(f"{pair_id}, {stage or 'not scored'}: red FP, blue FN, white = truth ±5 px. "
                                "Click one to explain it.")
 

@@ -95,7 +95,7 @@ def _layer(panel: ImagePanel, picture: np.ndarray) -> None:
     h, w = panel.shape
     rgb = np.asarray(picture, np.uint8)[:h, :w]
     rgba = np.concatenate([rgb, np.full((h, w, 1), 255, np.uint8)], axis=2)
-    panel.set_raster(STAGE_LAYER, rgba, z=10)
+    panel.set_raster(STAGE_LAYER, rgba, z=10, tiled=False)
 
 
 def _bar(lo: float, hi: float, reverse: bool = False) -> np.ndarray:
@@ -247,7 +247,7 @@ class LinesView(StageView):
             new = (instance > 0) & ~before
             rgba = np.zeros(shape + (4,), np.uint8)
             rgba[new] = (255, 255, 255, 255)
-            left.set_raster(GROWN_LAYER, rgba, z=11)
+            left.set_raster(GROWN_LAYER, rgba, z=11, tiled=False)
             added = f", <span style='color:#ffffff'>■</span> {int(new.sum())} px added by growing"
         others = len([r for r in rejections if r.subject != "candidate"])
         parts = [f"{len(kept)} {self.noun}(s)" + (" kept <span style='color:#3cdc5a'>■</span>" if not self.distinct else "")

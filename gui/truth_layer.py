@@ -101,7 +101,7 @@ class TruthLayer:
         band = tolerance_band(self.instance)
         rgba = np.zeros(band.shape + (4,), np.uint8)
         rgba[band] = BAND_RGBA
-        self.panel.set_raster(BAND_LAYER, rgba, z=5)
+        self.panel.set_raster(BAND_LAYER, rgba, z=5, tiled=False)
 
     # ------------------------------------------------------------------ local updates
     def begin(self, truth: Truth, line_ids: list[int]) -> dict[int, np.ndarray]:

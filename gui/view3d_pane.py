@@ -21,9 +21,11 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from pipeline.errors import CatenaryError
 from pipeline.outputs import line_points, write_point_cloud
+from pipeline.overlays import colormap, depth_range_m
 
 from .dialogs import show_error
 from .document import ProjectDocument
+from .image_view import ColourBar
 
 
 def opengl_available() -> bool:
@@ -79,9 +81,7 @@ class GLCloud(QtWidgets.QWidget):
         self.scatter.setData(pos=pos, color=rgba)
         for item in self.cameras:
             self.widget.removeItem(item)
-        gl = self.gl
-        self.cameras = [self._camera(0.0, (1.0, 1.0, 1.0, 1.0)), self._camera(baseline_m, (0.6, 0.6, 0.6, 1.0)),
-                        gl.GLTextItem(pos=(0.0, 0.0, 0.25), text="left camera", color=(255, 255, 255, 255))]
+        self.cameras = [self._camera(0.0, (1.0, 1.0, 1.0, 1.0)), self._camera(baseline_m, (0.6, 0.6, 0.6, 1.0))]
         for item in self.cameras:
             self.widget.addItem(item)
         if len(pos):
@@ -172,15 +172,19 @@ class View3DPane(QtWidgets.QWidget):
         self.open3d_button.clicked.connect(self.open_in_open3d)
         self.info = QtWidgets.QLabel()
         self.info.setWordWrap(True)
+        self.info.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
         top = QtWidgets.QHBoxLayout()
         top.addWidget(self.export_button)
         top.addWidget(self.open3d_button)
         top.addWidget(self.info, 1)
         self.holder = QtWidgets.QVBoxLayout()
+        self.colour_bar = ColourBar()
+        self.colour_bar.set_scale(None)
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(4, 4, 4, 4)
         layout.addLayout(top)
         layout.addLayout(self.holder, 1)
+        layout.addWidget(self.colour_bar)
         document.currentPairChanged.connect(lambda _: self.refresh())
         document.resultChanged.connect(lambda pair_id: self.refresh() if pair_id == document.current_pair else None)
 
@@ -200,12 +204,15 @@ class View3DPane(QtWidgets.QWidget):
         if result is None:
             self.points, self.colours = np.zeros((0, 3)), np.zeros((0, 3))
             self.info.setText("No result for this pair yet: run the pipeline on it (F5).")
+            self.colour_bar.set_scale(None)
         else:
-            self.points, self.colours = line_points(result.lines, result.preprocessing)
-            depth = self.points[:, 2] if len(self.points) else np.zeros(0)
-            self.info.setText(f"{pair_id}: {len(result.lines)} energy line(s), {len(self.points)} points"
-                              + (f", depth {depth.min():.2f} to {depth.max():.2f} m (nearest red)." if len(depth) else ".")
+            lo, hi = depth_range_m(result.lines)
+            self.points, self.colours = line_points(result.lines, result.preprocessing, (lo, hi))
+            self.info.setText(f"{pair_id}: {len(result.lines)} energy line(s), {len(self.points)} points (Figure 101)."
+                              " The white pyramid is the left camera, the grey one the right."
                               + " Drag to rotate, wheel to zoom." * isinstance(self.cloud, GLCloud))
+            self.colour_bar.set_scale(colormap(np.linspace(lo, hi, 256), lo, hi, reverse=True), lo, hi,
+                                      "depth (m), as in the Final lines view")
         self.export_button.setEnabled(len(self.points) > 0)
         self.open3d_button.setEnabled(len(self.points) > 0)
         if self.cloud is not None:
