@@ -257,9 +257,14 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     keep = qualifies[g]
     g, b, off, mx, my = g[keep], b[keep], off[keep], mx[keep], my[keep]
 
-    # clusters of consecutive matches with offsets within 1, merged while the union fits
+    # clusters of consecutive matches whose offsets differ by at most 1 px, merged while the union
+    # fits. The offset is measured as the distance B1 -> match: along a diagonal normal the search
+    # reaches only diagonal pixels, so consecutive offset indices can be sqrt(2) px apart and one
+    # pixel step of the border changes the index by 2 (a 45 degree line would fall apart into
+    # one-match clusters). A step of up to one diagonal pixel (sqrt 2) keeps the cluster.
     report(progress, 0.45, "clustering parallel matches", cancel)
-    new_cluster = np.r_[True, (g[1:] != g[:-1]) | (np.abs(np.diff(off)) > 1)][:len(g)]
+    distance = np.hypot(mx - bx[b], my - by[b])
+    new_cluster = np.r_[True, (g[1:] != g[:-1]) | (np.abs(np.diff(distance)) > 1.5)][:len(g)]
     cluster = np.cumsum(new_cluster) - 1
     n_clusters = int(cluster[-1]) + 1 if len(cluster) else 0
     cluster_start = np.nonzero(new_cluster)[0]

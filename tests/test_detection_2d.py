@@ -265,3 +265,20 @@ def test_2d_true_positive_rate_on_generated_scenes():
         total += t
     assert total >= 10
     assert found / total >= 0.95, f"2D TPR {found}/{total}"
+
+
+@pytest.mark.parametrize("angle_deg", [45, 135, 30])
+@pytest.mark.parametrize("width", [5, 7])
+def test_diagonal_dark_lines_are_found(angle_deg, width):
+    """At 45 degrees the normal search reaches only diagonal pixels: offsets 3 and 5 are one step apart."""
+    h, w = 360, 540
+    img = np.full((h, w), 150, np.float32) + np.random.default_rng(1).normal(0, 6, (h, w)).astype(np.float32)
+    c, s = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
+    p0 = (int(w / 2 - 400 * c), int(h / 2 - 400 * s))
+    p1 = (int(w / 2 + 400 * c), int(h / 2 + 400 * s))
+    cv2.line(img, p0, p1, 60, width)
+    truth = np.zeros((h, w), np.uint8)
+    cv2.line(truth, p0, p1, 1, width + 10)
+    det = detect_2d(extract_features(img, P), P)
+    on_truth = [cand for cand in det.candidates if truth[cand.mask((h, w))].mean() >= 0.9]
+    assert on_truth, [r.describe() for r in det.rejections if len(r.pixels) > 300]
