@@ -47,15 +47,6 @@ def show_error(parent: QtWidgets.QWidget | None, title: str, message: str | Base
     QtWidgets.QMessageBox.critical(parent, title, text)
 
 
-def guarded(parent: QtWidgets.QWidget | None, title: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[bool, Any]:
-    """Call ``fn``; on failure show ``title`` with a plain message. Returns ``(ok, result)``."""
-    try:
-        return True, fn(*args, **kwargs)
-    except Exception as exc:  # every failure is shown, none reaches the user as a traceback
-        show_error(parent, title, exc)
-        return False, None
-
-
 def run_with_progress(parent: QtWidgets.QWidget | None, title: str, fn: Callable[..., Any], *args: Any,
                       **kwargs: Any) -> Any:
     """Run ``fn(progress=, cancel=)`` in a worker behind a modal progress dialog; re-raise its error.

@@ -175,15 +175,6 @@ class ImagePanel:
             if name not in keep:
                 self.remove(name)
 
-    def layer_names(self) -> list[str]:
-        return sorted(set(self.rasters) | set(self.groups))
-
-    def set_layer_visible(self, name: str, visible: bool) -> None:
-        if name in self.rasters:
-            self.rasters[name].set_visible(visible)
-        if name in self.groups:
-            self.groups[name].setVisible(visible)
-
     def set_opacity(self, opacity: float) -> None:
         self.overlay_root.setOpacity(opacity)
 
@@ -440,30 +431,3 @@ class ColourBar(QtWidgets.QWidget):
             tx = min(max(x - width / 2, bar.left()), bar.right() - width)
             painter.drawText(QtCore.QPointF(tx, bar.bottom() + 4 + fm.ascent()), text)
         painter.end()
-
-
-def label_colours(count: int, seed: int = 7) -> np.ndarray:
-    """``count`` distinct bright RGB colours (for components and instances; index 0 unused)."""
-    rng = np.random.default_rng(seed)
-    hues = (np.arange(count) * 0.618033988749895 + rng.random()) % 1.0
-    colours = np.zeros((count, 3), np.uint8)
-    for k, hue in enumerate(hues):
-        colour = QtGui.QColor.fromHsvF(float(hue), 0.85, 1.0)
-        colours[k] = (colour.red(), colour.green(), colour.blue())
-    return colours
-
-
-def curve_item(points: np.ndarray, colour: str | QtGui.QColor, width: float = 1.5,
-               style: QtCore.Qt.PenStyle = QtCore.Qt.PenStyle.SolidLine) -> pg.PlotCurveItem:
-    """A polyline through pixel-centre ``points`` (N, 2) in (x, y) order, in image item coordinates."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2) + 0.5
-    pen = pg.mkPen(colour, width=width, style=style)
-    pen.setCosmetic(True)
-    return pg.PlotCurveItem(pts[:, 0], pts[:, 1], pen=pen, antialias=False)
-
-
-def scatter_item(points: np.ndarray, colour: str, size: float = 8.0, symbol: str = "x") -> pg.ScatterPlotItem:
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2) + 0.5
-    return pg.ScatterPlotItem(pts[:, 0], pts[:, 1], size=size, symbol=symbol,
-                              pen=pg.mkPen(colour, width=2), brush=pg.mkBrush(colour))
-

@@ -35,14 +35,6 @@ def stroke_box(stroke: Stroke, shape: tuple[int, int]) -> Box:
     return max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
 
 
-def union(a: Box | None, b: Box | None) -> Box | None:
-    if a is None:
-        return b
-    if b is None:
-        return a
-    return min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])
-
-
 def _rgb(colour: str) -> tuple[int, int, int]:
     c = QtGui.QColor(colour)
     return c.red(), c.green(), c.blue()

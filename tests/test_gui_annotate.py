@@ -8,7 +8,7 @@ import pytest
 pytest.importorskip("pytestqt")
 from PySide6 import QtCore  # noqa: E402
 
-from annotations.truth import Stroke, load_truth, mask_path, read_mask  # noqa: E402
+from annotations.truth import load_truth, mask_path, read_mask  # noqa: E402
 from gui.annotate_pane import AnnotatePane  # noqa: E402
 from gui.document import ProjectDocument  # noqa: E402
 from tests.gui_support import small_project  # noqa: E402
