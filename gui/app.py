@@ -414,6 +414,7 @@ def main(argv: list[str] | None = None) -> int:
     sys.excepthook = _excepthook(window_ref)
     window.show()
     opened = window.open_project(project) if project else window.open_sample()
-    if not opened and project:
-        window.statusBar().showMessage("Open a project with File > Open project… (Ctrl+O)")
+    if not opened:
+        window.statusBar().showMessage("No project open: File > Open project… (Ctrl+O), New project… (Ctrl+N) "
+                                       "or Open the sample project")
     return app.exec()
