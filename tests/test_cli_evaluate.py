@@ -15,19 +15,6 @@ from pipeline.calibration import StereoCalibration
 from pipeline.fileio import atomic_write_image
 
 
-@pytest.fixture
-def _catenary(capsys):
-    """Run the CLI in this process (its imports are paid once); returns code, stdout, stderr like subprocess."""
-    from gui.cli import main
-
-    def call(*args):
-        capsys.readouterr()
-        code = main([str(a) for a in args])
-        out, err = capsys.readouterr()
-        return subprocess.CompletedProcess(args, code, out, err)
-    return call
-
-
 def _one_line_error(done, text):
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
@@ -42,26 +29,26 @@ def _project(tmp_path, truth=True):
     return project
 
 
-def test_errors_are_one_line_with_exit_code_2(tmp_path, _catenary):
-    _one_line_error(_catenary("evaluate", tmp_path / "nope"), "no such project folder")
-    _one_line_error(_catenary("evaluate"), "give a PROJECT folder")
-    _one_line_error(_catenary("evaluate", "--mono", "--images", tmp_path), "--mono needs --images FOLDER and --gt")
+def test_errors_are_one_line_with_exit_code_2(tmp_path, cli):
+    _one_line_error(cli("evaluate", tmp_path / "nope"), "no such project folder")
+    _one_line_error(cli("evaluate"), "give a PROJECT folder")
+    _one_line_error(cli("evaluate", "--mono", "--images", tmp_path), "--mono needs --images FOLDER and --gt")
     _project(tmp_path, truth=False)
-    _one_line_error(_catenary("evaluate", tmp_path / "proj"), "pairs without ground truth: pair_000, pair_001")
+    _one_line_error(cli("evaluate", tmp_path / "proj"), "pairs without ground truth: pair_000, pair_001")
 
 
-def test_scores_a_run_and_writes_the_report(tmp_path, _catenary):
+def test_scores_a_run_and_writes_the_report(tmp_path, cli):
     project = _project(tmp_path)
-    _one_line_error(_catenary("evaluate", project.folder, "--no-detect"), "has no run 'default' yet")
+    _one_line_error(cli("evaluate", project.folder, "--no-detect"), "has no run 'default' yet")
     run_project(project, "r1", detector=FakeDetector())
-    done = _catenary("evaluate", project.folder, "--run", "r1", "--no-detect")
+    done = cli("evaluate", project.folder, "--run", "r1", "--no-detect")
     assert done.returncode == 0, done.stderr
     assert "2D detection" in done.stdout and "3D filtering" in done.stdout
     report = project.folder / "runs" / "r1" / "report" / "index.html"
     assert f"report: {report}" in done.stdout and report.is_file()
     summary = json.loads((report.parent / "summary.json").read_text())
     assert [s["TP"] for s in summary["stages"]] == [2, 2, 2, 2] and summary["stages"][0]["FP"] == 6
-    done = _catenary("evaluate", project.folder, "--run", "r1", "--no-detect", "--tolerance", "-1")
+    done = cli("evaluate", project.folder, "--run", "r1", "--no-detect", "--tolerance", "-1")
     _one_line_error(done, "--tolerance must be >= 0 px")
 
 
@@ -72,10 +59,10 @@ def _perfect_predictions(test_data, folder):
         atomic_write_image(folder / f"{name}_lines.png", truth.instance_mask())
 
 
-def test_mono_scores_a_prediction_folder(test_data, tmp_path, _catenary):
+def test_mono_scores_a_prediction_folder(test_data, tmp_path, cli):
     pred = tmp_path / "pred"
     _perfect_predictions(test_data, pred)
-    done = _catenary("evaluate", "--mono", "--images", test_data / "pldm" / "images", "--gt", test_data / "pldm" / "gt",
+    done = cli("evaluate", "--mono", "--images", test_data / "pldm" / "images", "--gt", test_data / "pldm" / "gt",
                      "--pred", pred)
     assert done.returncode == 0, done.stderr
     summary = json.loads((pred / "report" / "summary.json").read_text())
@@ -83,10 +70,10 @@ def test_mono_scores_a_prediction_folder(test_data, tmp_path, _catenary):
     assert (stage["P"], stage["TP"], stage["FP"]) == (6, 6, 0) and stage["pixel"]["f_measure"] == 1.0
     assert (pred / "report" / "thumbnails" / "12_2d_detection.png").is_file()
     (pred / "109_lines.png").unlink()
-    done = _catenary("evaluate", "--mono", "--images", test_data / "pldm" / "images", "--gt", test_data / "pldm" / "gt",
+    done = cli("evaluate", "--mono", "--images", test_data / "pldm" / "images", "--gt", test_data / "pldm" / "gt",
                      "--pred", pred)
     _one_line_error(done, "images without <name>_lines.png in")
-    done = _catenary("evaluate", "--mono", "--images", test_data / "pldm" / "images", "--gt", test_data / "pldm" / "gt",
+    done = cli("evaluate", "--mono", "--images", test_data / "pldm" / "images", "--gt", test_data / "pldm" / "gt",
                      "--format", "mask", "--pred", pred)
     _one_line_error(done, "images without ground truth in")
 

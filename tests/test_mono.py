@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import subprocess
 from pathlib import Path
 
 import cv2
@@ -25,19 +24,6 @@ from pipeline.parameters import Parameters
 PRESET = Path(__file__).resolve().parent.parent / "resources" / "presets" / "pldm-thin-lines.json"
 PRESET_FIELDS = {"min_cc_size": 25, "max_diff_curvature": 0.1}
 """What the preset changes from TABLE 7 (the preset file documents why)."""
-
-
-@pytest.fixture
-def catenary(capsys):
-    """The CLI in this process; returns code, stdout, stderr like subprocess."""
-    from gui.cli import main
-
-    def call(*args):
-        capsys.readouterr()
-        code = main([str(a) for a in args])
-        out, err = capsys.readouterr()
-        return subprocess.CompletedProcess(args, code, out, err)
-    return call
 
 
 def _raw_boundaries(path: Path) -> np.ndarray:
@@ -146,14 +132,14 @@ def _by_hand(ids: np.ndarray, raw: np.ndarray, tolerance: int = 5, min_on: float
             "pixel_recall": matched / len(t_xy)}
 
 
-def test_evaluate_output_matches_scores_recomputed_by_hand(test_data, tmp_path, catenary):
+def test_evaluate_output_matches_scores_recomputed_by_hand(test_data, tmp_path, cli):
     images = tmp_path / "images"
     images.mkdir()
     shutil.copy(test_data / "pldm" / "images" / "104.jpg", images)
     pred = tmp_path / "pred"
-    done = catenary("detect", "--mono", "--images", images, "--out", pred)
+    done = cli("detect", "--mono", "--images", images, "--out", pred)
     assert done.returncode == 0, done.stderr
-    done = catenary("evaluate", "--mono", "--images", images, "--gt", test_data / "pldm" / "gt", "--pred", pred)
+    done = cli("evaluate", "--mono", "--images", images, "--gt", test_data / "pldm" / "gt", "--pred", pred)
     assert done.returncode == 0, done.stderr
     summary = json.loads((pred / "report" / "summary.json").read_text())
     assert summary["settings"] == {"tolerance_px": 5, "min_on_truth": 0.9, "max_dist": 0.0075,
@@ -175,7 +161,7 @@ def test_evaluate_output_matches_scores_recomputed_by_hand(test_data, tmp_path, 
 
 
 # ---------------------------------------------------------------------- the preset
-def test_thin_lines_preset_loads_and_changes_only_its_documented_fields(catenary, test_data, tmp_path):
+def test_thin_lines_preset_loads_and_changes_only_its_documented_fields(cli, test_data, tmp_path):
     doc = json.loads(PRESET.read_text())
     preset = Parameters.load(PRESET)
     defaults = Parameters()
@@ -184,15 +170,15 @@ def test_thin_lines_preset_loads_and_changes_only_its_documented_fields(catenary
     assert {k: getattr(preset, k) for k in PRESET_FIELDS} == PRESET_FIELDS
     assert all(len(why) > 40 for why in doc["changes"].values())  # each change says why
     assert (defaults.min_cc_size, defaults.max_diff_curvature) == (20, 0.2)  # TABLE 7 stays the default
-    done = catenary("detect", "--mono", test_data / "pldm" / "images" / "109.jpg", "--out", tmp_path,
+    done = cli("detect", "--mono", test_data / "pldm" / "images" / "109.jpg", "--out", tmp_path,
                     "--params", PRESET)
     assert done.returncode == 0, done.stderr
     assert Parameters.load(tmp_path / "parameters.json") == preset  # the run records what it used
 
 
 # ---------------------------------------------------------------------- detect --mono outputs and errors
-def test_detect_mono_writes_line_ids_lines_json_and_overlay(test_data, tmp_path, catenary):
-    done = catenary("detect", "--mono", test_data / "pldm" / "images" / "12.jpg", "--out", tmp_path)
+def test_detect_mono_writes_line_ids_lines_json_and_overlay(test_data, tmp_path, cli):
+    done = cli("detect", "--mono", test_data / "pldm" / "images" / "12.jpg", "--out", tmp_path)
     assert done.returncode == 0, done.stderr
     ids = read_image(tmp_path / "12_lines.png", "unchanged")
     assert ids.dtype == np.uint16 and ids.shape == (540, 360)
@@ -212,7 +198,7 @@ def _one_line_error(done, text):
     assert "Traceback" not in done.stderr
 
 
-def test_evaluate_mono_errors_name_the_missing_or_mismatched_truth(test_data, tmp_path, catenary):
+def test_evaluate_mono_errors_name_the_missing_or_mismatched_truth(test_data, tmp_path, cli):
     images, gt = tmp_path / "images", tmp_path / "gt"
     images.mkdir()
     gt.mkdir()
@@ -220,13 +206,13 @@ def test_evaluate_mono_errors_name_the_missing_or_mismatched_truth(test_data, tm
         shutil.copy(test_data / "pldm" / "images" / f"{name}.jpg", images)
         shutil.copy(test_data / "pldm" / "gt" / f"{name}.mat", gt / f"gt_{name}.mat")  # other names
     args = ("evaluate", "--mono", "--images", images, "--out", tmp_path / "report")
-    _one_line_error(catenary(*args, "--gt", gt), "expected NAME.mat for image NAME): 104, 109; the folder holds "
+    _one_line_error(cli(*args, "--gt", gt), "expected NAME.mat for image NAME): 104, 109; the folder holds "
                                                  "gt_104.mat, gt_109.mat")
     (gt / "gt_104.mat").rename(gt / "109.mat")  # 104's truth (540x360) under 109's name (a 360x540 image)
     (gt / "gt_109.mat").rename(gt / "104.mat")
-    _one_line_error(catenary(*args, "--gt", gt), f"{gt / '104.mat'}: the ground truth is 360x540 px, 104.jpg 540x360 px")
+    _one_line_error(cli(*args, "--gt", gt), f"{gt / '104.mat'}: the ground truth is 360x540 px, 104.jpg 540x360 px")
     pred = tmp_path / "pred"
-    assert catenary("detect", "--mono", "--images", images, "--out", pred).returncode == 0
-    _one_line_error(catenary("evaluate", "--mono", "--images", pred, "--gt", gt),
+    assert cli("detect", "--mono", "--images", images, "--out", pred).returncode == 0
+    _one_line_error(cli("evaluate", "--mono", "--images", pred, "--gt", gt),
                     "holds `catenary detect --mono` results but no images: give the photographs' folder as "
                     "--images and this one as --pred")
