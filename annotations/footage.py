@@ -10,7 +10,12 @@ that records, for every frame:
 - its timestamp where the container has one (``CAP_PROP_POS_MSEC``),
 - a fingerprint of its decoded pixels (every eighth pixel, hashed),
 - its motion energy: the mean absolute grey-level difference to the frames
-  1..``MOTION_LAGS`` before it, on a small blurred thumbnail.
+  1..``MOTION_LAGS`` before it, on a small blurred thumbnail;
+- its image shift: the global translation from the frame before it (phase
+  correlation on a ``SHIFT_WIDTH`` px grey thumbnail, in full-frame pixels). The
+  rig's shake and motion move both views alike, so the two streams' shifts are
+  the same time signal whatever the disparity and exposure (what the sync
+  alignment of :mod:`annotations.sync_alignment` compares).
 
 Random access then decodes sequentially when moving forwards, keeps a small
 LRU cache of decoded frames, and seeks otherwise; every decoded frame is
@@ -46,9 +51,10 @@ MOTION_LAGS = 6
 """Lags (in frames) of the motion energy kept per frame; a drop of up to MOTION_LAGS - 1 frames can be sized."""
 
 THUMBNAIL_WIDTH = 160
+SHIFT_WIDTH = 480
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".pgm", ".ppm")
 INDEX_FORMAT = "catenary.footage-index"
-INDEX_VERSION = 2
+INDEX_VERSION = 3
 DEFAULT_CACHE_BYTES = 256 * 1024 * 1024
 
 
@@ -75,6 +81,13 @@ def _thumbnail(rgb: np.ndarray) -> np.ndarray:
     return cv2.GaussianBlur(small, (3, 3), 0)
 
 
+def _grey_at(rgb: np.ndarray, width: int) -> np.ndarray:
+    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    h, w = grey.shape
+    tw = min(width, w)
+    return cv2.resize(grey, (tw, max(1, int(round(h * tw / w)))), interpolation=cv2.INTER_AREA).astype(np.float32)
+
+
 @dataclass(frozen=True)
 class StreamIndex:
     """What the indexing pass measured of one stream.
@@ -82,7 +95,8 @@ class StreamIndex:
     ``motion[k, m - 1]`` is the motion energy between frame ``k`` and frame
     ``k - m`` (mean absolute grey difference on the thumbnail, grey levels),
     NaN where ``k < m``. ``timestamps`` are seconds from the container, or
-    None when it has none (image sequences). ``declared_frame_count`` is what
+    None when it has none (image sequences); ``timestamps_synthetic`` says they
+    are only index / fps (a constant-rate container: drops cannot show in them). ``declared_frame_count`` is what
     the container claims; fewer decodable frames means the file is truncated.
     """
 
@@ -94,11 +108,13 @@ class StreamIndex:
     timestamps: Optional[np.ndarray]
     fingerprints: np.ndarray  # (N,) uint64
     motion: np.ndarray  # (N, MOTION_LAGS) float32
+    shifts: np.ndarray  # (N, 2) float32: (dx, dy) from the frame before, full-frame pixels; NaN for frame 0
     declared_frame_count: Optional[int] = None
     truncated: bool = False
     files: tuple[Path, ...] = ()
     file_size: int = 0
     file_mtime_ns: int = 0
+    timestamps_synthetic: bool = False  # the container's timestamps are index / fps (constant rate)
 
     @property
     def motion_energy(self) -> np.ndarray:
@@ -124,8 +140,20 @@ class _MotionAccumulator:
     def __init__(self) -> None:
         self.recent: list[np.ndarray] = []
         self.rows: list[np.ndarray] = []
+        self.shifts: list[tuple[float, float]] = []
+        self._previous: Optional[np.ndarray] = None
+        self._window: Optional[np.ndarray] = None
 
     def add(self, rgb: np.ndarray) -> None:
+        grey = _grey_at(rgb, SHIFT_WIDTH)
+        if self._previous is None or self._previous.shape != grey.shape:
+            self.shifts.append((math.nan, math.nan))
+            self._window = cv2.createHanningWindow(grey.shape[::-1], cv2.CV_32F)
+        else:
+            (dx, dy), _ = cv2.phaseCorrelate(self._previous, grey, self._window)
+            scale = rgb.shape[1] / grey.shape[1]
+            self.shifts.append((dx * scale, dy * scale))
+        self._previous = grey
         thumb = _thumbnail(rgb)
         row = np.full(MOTION_LAGS, np.nan, dtype=np.float32)
         for m, previous in enumerate(reversed(self.recent), start=1):
@@ -140,6 +168,9 @@ class _MotionAccumulator:
         if not self.rows:
             return np.zeros((0, MOTION_LAGS), dtype=np.float32)
         return np.vstack(self.rows).astype(np.float32)
+
+    def shift_array(self) -> np.ndarray:
+        return np.asarray(self.shifts, dtype=np.float32).reshape(-1, 2)
 
 
 def _open_capture(path: Path) -> cv2.VideoCapture:
@@ -160,6 +191,13 @@ def _usable_timestamps(stamps: np.ndarray) -> Optional[np.ndarray]:
     if np.all(stamps == stamps[0]) or np.any(np.diff(stamps) <= 0):
         return None
     return stamps
+
+
+def synthetic_timestamps(stamps: Optional[np.ndarray], fps: float) -> bool:
+    """True when the timestamps are just index / fps (to 0.1 ms): a constant-rate container's, not measured."""
+    if stamps is None or not (math.isfinite(fps) and fps > 0):
+        return False
+    return bool(np.all(np.abs(stamps - stamps[0] - np.arange(stamps.size) / fps) < 1e-4))
 
 
 def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
@@ -218,12 +256,13 @@ def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
                                       f"frames but only {count} decode (the file is cut short?)")
         count = max(1, count - 1)
     report(progress, 1.0, f"indexed {path.name}: {count} frames", cancel)
+    timestamps = _usable_timestamps(np.asarray(stamps[:count], dtype=np.float64))
     return StreamIndex(
-        path=path, kind="video", frame_count=count, frame_size=size, fps=fps,
-        timestamps=_usable_timestamps(np.asarray(stamps[:count], dtype=np.float64)),
+        path=path, kind="video", frame_count=count, frame_size=size, fps=fps, timestamps=timestamps,
         fingerprints=np.asarray(prints[:count], dtype=np.uint64), motion=motion.array()[:count],
-        declared_frame_count=declared or None, truncated=truncated,
-        file_size=stat.st_size, file_mtime_ns=stat.st_mtime_ns)
+        shifts=motion.shift_array()[:count], declared_frame_count=declared or None, truncated=truncated,
+        file_size=stat.st_size, file_mtime_ns=stat.st_mtime_ns,
+        timestamps_synthetic=synthetic_timestamps(timestamps, fps))
 
 
 def image_sequence_files(folder: str | Path) -> tuple[Path, ...]:
@@ -262,7 +301,7 @@ def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None
     return StreamIndex(path=folder, kind="images", frame_count=len(files), frame_size=size,
                        fps=float("nan"), timestamps=None,
                        fingerprints=np.asarray(prints, dtype=np.uint64), motion=motion.array(),
-                       declared_frame_count=len(files), files=files)
+                       shifts=motion.shift_array(), declared_frame_count=len(files), files=files)
 
 
 def index_stream(path: str | Path, progress: Optional[ProgressCallback] = None,
@@ -287,12 +326,13 @@ def save_index(index: StreamIndex, path: str | Path) -> Path:
     """Write an index to a ``.npz`` file atomically (for video streams; reopening skips the pass)."""
     buffer = io.BytesIO()
     header = {"format": INDEX_FORMAT, "version": INDEX_VERSION, "motion_lags": MOTION_LAGS,
-              "thumbnail_width": THUMBNAIL_WIDTH}
+              "thumbnail_width": THUMBNAIL_WIDTH, "shift_width": SHIFT_WIDTH}
     np.savez(buffer, header=np.array(repr(header)), path=np.array(str(index.path.resolve())),
              kind=np.array(index.kind), frame_size=np.array(index.frame_size), fps=np.array(index.fps),
              timestamps=index.timestamps if index.timestamps is not None else np.zeros(0),
              has_timestamps=np.array(index.timestamps is not None),
-             fingerprints=index.fingerprints, motion=index.motion,
+             fingerprints=index.fingerprints, motion=index.motion, shifts=index.shifts,
+             timestamps_synthetic=np.array(index.timestamps_synthetic),
              declared=np.array(index.declared_frame_count or 0), truncated=np.array(index.truncated),
              file_size=np.array(index.file_size), file_mtime_ns=np.array(index.file_mtime_ns))
     return atomic_write_bytes(path, buffer.getvalue())
@@ -305,7 +345,7 @@ def load_index(path: str | Path, source: str | Path) -> Optional[StreamIndex]:
         with np.load(path, allow_pickle=False) as data:
             header = str(data["header"])
             expected = {"format": INDEX_FORMAT, "version": INDEX_VERSION, "motion_lags": MOTION_LAGS,
-                        "thumbnail_width": THUMBNAIL_WIDTH}
+                        "thumbnail_width": THUMBNAIL_WIDTH, "shift_width": SHIFT_WIDTH}
             stat = source.stat()
             if (header != repr(expected) or str(data["path"]) != str(source.resolve())
                     or int(data["file_size"]) != stat.st_size or int(data["file_mtime_ns"]) != stat.st_mtime_ns):
@@ -317,8 +357,10 @@ def load_index(path: str | Path, source: str | Path) -> Optional[StreamIndex]:
                 timestamps=np.array(data["timestamps"]) if bool(data["has_timestamps"]) else None,
                 fingerprints=np.array(data["fingerprints"], dtype=np.uint64),
                 motion=np.array(data["motion"], dtype=np.float32),
+                shifts=np.array(data["shifts"], dtype=np.float32).reshape(-1, 2),
                 declared_frame_count=declared or None, truncated=bool(data["truncated"]),
-                file_size=stat.st_size, file_mtime_ns=stat.st_mtime_ns)
+                file_size=stat.st_size, file_mtime_ns=stat.st_mtime_ns,
+                timestamps_synthetic=bool(data["timestamps_synthetic"]))
     except (OSError, KeyError, ValueError):
         return None
 

@@ -14,7 +14,7 @@ from pipeline.calibration import LENGTH_UNITS_IN_CM
 from pipeline.errors import CatenaryError
 
 from .dialogs import show_error
-from .sync_plots import ModelPanel, OffsetPanel
+from .sync_plots import ModelPanel
 from .sync_views import GUIDE_SPACING, LAYOUTS, StreamViews, compose
 
 KEYS = (
@@ -26,7 +26,8 @@ KEYS = (
     ("Shift+P", "follow the sync model (right = proposed match)"),
     ("P", "right stream to the model's match of the left frame"),
     ("M", "mark the current frames as an anchor"),
-    ("O", "suggest the offset from motion energy"),
+    ("O", "next unsure stretch of the proposal"),
+    ("Ctrl+Z / Ctrl+Shift+Z", "undo / redo an anchor change"),
     ("V", "raw / rectified"),
     ("B", "next layout: side by side, blend, difference, anaglyph"),
     ("R", "row guides on / off"),
@@ -100,6 +101,7 @@ class SyncPaneDisplay:
             spin.setKeyboardTracking(False)
             spin.setToolTip(f"{view} frame: type a number and Enter to jump (G{'' if view == 'left' else ' with Shift'})")
             spin.valueChanged.connect(lambda value, v=view: self.jump(v, value))
+            spin.editingFinished.connect(self._spin_done)
             spin.setMinimumWidth(70)
             spin.setMaximumWidth(90)
             row.addWidget(spin)
@@ -154,12 +156,9 @@ class SyncPaneDisplay:
         self.model_panel = ModelPanel()
         self.model_panel.goTo.connect(lambda i, j: self.set_frames(i, j, follow=False))
         self.model_panel.deleteAnchor.connect(self.delete_anchor)
-        self.offset_panel = OffsetPanel()
-        self.offset_panel.apply.connect(self.apply_offset)
-        self.offset_panel.compute.connect(self.suggest)
+        self.model_panel.unsureClicked.connect(lambda i: self.set_frames(i, None))
         self.tabs = QtWidgets.QTabWidget()
         self.tabs.addTab(self.model_panel, "Sync model")
-        self.tabs.addTab(self.offset_panel, "Suggested offset")
 
         top = QtWidgets.QWidget()
         top_layout = QtWidgets.QVBoxLayout(top)
@@ -215,7 +214,9 @@ class SyncPaneDisplay:
         action("match", "P", self.go_to_match)
         action("mark anchor", "M", self.mark_anchor)
         action("delete anchor", [QtGui.QKeySequence.StandardKey.Delete, "Backspace"], self._delete_selected)
-        action("suggest offset", "O", self.suggest)
+        action("next unsure", "O", self.next_unsure)
+        action("undo", QtGui.QKeySequence.StandardKey.Undo, self.undo)
+        action("redo", [QtGui.QKeySequence.StandardKey.Redo, "Ctrl+Shift+Z"], self.redo)
         action("raw/rectified", "V", self.toggle_rectified)
         action("layout", "B", lambda: self.layout_combo.setCurrentIndex(
             (self.layout_combo.currentIndex() + 1) % len(LAYOUTS)))
@@ -353,15 +354,18 @@ class SyncPaneDisplay:
         if self.model is not None:
             m = self.model.propose(self.i)
             if m.status == "matched":
-                agree = "✓ these frames match" if m.right == self.j else f"model says right {m.right}"
-                parts.append(f"{agree} (residual {round(m.residual, 2) + 0.0:+.2f} frames)")
+                agree = "✓ these frames match" if m.right == self.j else f"the images say right {m.right}"
+                parts.append(f"{agree} (margin {m.margin:.1f})" if m.margin < 1e5 else f"{agree} (anchor)")
+            elif m.status == "unsure":
+                parts.append(f"? unsure: best guess right {m.right} (margin {m.margin:.1f}, not clear): "
+                             "check the frames and mark an anchor (M) if they match")
             elif m.status == "dropped":
                 parts.append(f"the right frame of this moment was dropped (nearest right {m.right}, "
                              f"{round(m.residual, 2) + 0.0:+.2f} frames away)")
             else:
                 parts.append("the right stream does not cover this moment")
         else:
-            parts.append("no sync model yet (mark an anchor with M)")
+            parts.append("no sync proposal yet")
         if any(a.left == self.i and a.right == self.j for a in (self.state.anchors if self.state else ())):
             parts.append("anchor")
         self.info.setText(" · ".join(parts))

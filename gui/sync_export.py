@@ -6,7 +6,8 @@ from typing import TYPE_CHECKING
 
 from PySide6 import QtWidgets
 
-from annotations.sync import Match, export_pairs
+from annotations.sync_export import export_pairs
+from annotations.sync_model import Match
 from pipeline.errors import CatenaryError, InputError
 
 from .dialogs import show_error
@@ -87,7 +88,8 @@ class ExportDialog(QtWidgets.QDialog):
         if self.current.isChecked():  # the person's choice; the model's residual when it agrees
             m = pane.model.propose(pane.i) if pane.model is not None else None
             residual = m.residual if m is not None and m.right == pane.j else float("nan")
-            return [Match(pane.i, pane.j, residual, "matched")]
+            margin = m.margin if m is not None and m.right == pane.j else float("nan")
+            return [Match(pane.i, pane.j, residual, "matched", margin)]
         model = pane.model
         if self.every.isChecked():
             if self.stop.value() < self.start.value():

@@ -10,7 +10,7 @@ from typing import Optional
 from PySide6 import QtWidgets
 
 from annotations.footage import FootageStream, TruncatedVideoError, open_stream
-from annotations.sync import OffsetSuggestion, suggest_offset
+from annotations.sync_model import SyncModel, fit_sync
 from pipeline.errors import InputError
 
 
@@ -25,17 +25,18 @@ def index_cache_dir(project_folder: Optional[Path]) -> Path:
 
 @dataclasses.dataclass(frozen=True)
 class OpenedFootage:
-    """What :func:`open_pair` returns: both streams and the offset suggestion, or why a file is truncated."""
+    """What :func:`open_pair` returns: both streams and the images' proposal, or why a file is truncated."""
 
     left: Optional[FootageStream] = None
     right: Optional[FootageStream] = None
-    suggestion: Optional[OffsetSuggestion] = None
+    proposal: Optional[SyncModel] = None
+    proposal_error: str = ""
     truncated: str = ""  # the truncation message: ask before opening what decodes
 
 
 def open_pair(left: Path, right: Path, cache_dir: Optional[Path], allow_truncated: bool = False,
               progress=None, cancel=None) -> OpenedFootage:
-    """Index both streams (worker side) and suggest an offset."""
+    """Index both streams (worker side) and propose the frame matches from the images (no anchors)."""
     from pipeline.progress import sub_progress
 
     streams = []
@@ -47,13 +48,12 @@ def open_pair(left: Path, right: Path, cache_dir: Optional[Path], allow_truncate
             for stream in streams:
                 stream.close()
             return OpenedFootage(truncated=str(exc))
-    if progress is not None:
-        progress(0.95, "suggesting the offset")
     try:
-        suggestion = suggest_offset(streams[0].index, streams[1].index)
-    except InputError:
-        suggestion = None
-    return OpenedFootage(streams[0], streams[1], suggestion)
+        proposal = fit_sync((), streams[0].index, streams[1].index,
+                            progress=sub_progress(progress, 0.94, 1.0), cancel=cancel)
+    except InputError as exc:
+        return OpenedFootage(streams[0], streams[1], None, str(exc))
+    return OpenedFootage(streams[0], streams[1], proposal)
 
 
 class OpenFootageDialog(QtWidgets.QDialog):

@@ -3,8 +3,9 @@
 The dissertation's tool (3.1) stepped each recording frame by frame, undistorted
 and rectified, until a person saw the two frames match. This pane does that over
 :mod:`annotations.footage` (frame-exact indexed streams) and
-:mod:`annotations.sync` (anchors, sync model, dropped frames, offset
-suggestion, export): every number it shows comes from them.
+:mod:`annotations.sync_model` (the images' proposal through the anchors, drops,
+margins), :mod:`annotations.sync` (the sync file) and :mod:`annotations.sync_export`:
+every number it shows comes from them.
 
 - Views: left and right side by side with row guides (raw, or undistorted and
   rectified with the calibration), or overlaid (blend, difference, anaglyph).
@@ -12,16 +13,17 @@ suggestion, export): every number it shows comes from them.
   error), the disparity and the depth are shown.
 - Stepping: left A/D, right J/L (Shift: 10 frames), both arrows, jump to a frame,
   lock the streams at their offset, or follow the sync model.
-- Anchors (M) fit the model; its residuals and dropped frames are plotted;
-  the suggested offset (O) plots both motion signals and their correlation.
+- On opening, the images propose every left frame's right frame with a margin
+  (:mod:`annotations.sync_alignment`); anchors (M) constrain the proposal, with
+  undo and redo (Ctrl+Z, Ctrl+Shift+Z). The offset per frame, the drops and the
+  unsure stretches are plotted and listed; O goes to the next unsure stretch.
 - Export (Ctrl+E) writes rectified, cropped pairs into the project in a worker.
 
 ``python -m gui.sync_pane LEFT RIGHT [--calib FILE] [--project DIR]`` runs it alone.
 
 Modules: this one wires the pane (project, footage, stepping, anchors, export);
 :mod:`gui.sync_display` builds its widgets and draws, :mod:`gui.sync_views` holds
-the stream views and display rectifier, :mod:`gui.sync_plots` the model and offset
-plots, :mod:`gui.sync_export` the export dialog, :mod:`gui.sync_open` the opening of footage.
+the stream views and display rectifier, :mod:`gui.sync_plots` the model plot, :mod:`gui.sync_export` the export dialog, :mod:`gui.sync_open` the opening of footage.
 """
 
 from __future__ import annotations
@@ -38,8 +40,8 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from annotations.footage import FootageStream
-from annotations.sync import (SYNC_FILE, Anchor, OffsetSuggestion, SyncModel, SyncState, fit_sync, footage_reference,
-                              load_sync, resolve_footage, save_sync, suggest_offset)
+from annotations.sync import SYNC_FILE, SyncState, footage_reference, load_sync, resolve_footage, save_sync
+from annotations.sync_model import Anchor, SyncModel, fit_sync
 from pipeline.calibration import StereoCalibration
 from pipeline.errors import CatenaryError, InputError
 from pipeline.progress import CancelToken
@@ -53,7 +55,7 @@ from .workers import Worker, WorkerSlot
 
 
 class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
-    """Footage synchronisation: views, stepping, anchors, model, offset suggestion, export.
+    """Footage synchronisation: views, stepping, anchors, proposal and model, export.
 
     ``source`` is the main window's project document (its ``project`` is used and
     followed), an :class:`annotations.project.Project`, a project folder, or None;
@@ -87,7 +89,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self.state: Optional[SyncState] = None
         self.model: Optional[SyncModel] = None
         self.model_error = ""
-        self.suggestion: Optional[OffsetSuggestion] = None
+        self._undo: list[tuple[tuple[Anchor, ...], str]] = []
+        self._redo: list[tuple[tuple[Anchor, ...], str]] = []
         self.i = self.j = 0
         self.points: dict[str, Optional[tuple[float, float]]] = {"left": None, "right": None}
         self.sync_path: Optional[Path] = None
@@ -96,7 +99,6 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self._display_bytes = 0
         self.open_slot = WorkerSlot(self)
         self.open_slot.busyChanged.connect(self._opening)
-        self.offset_slot = WorkerSlot(self)
         self._save_timer = QtCore.QTimer(self)
         self._save_timer.setSingleShot(True)
         self._save_timer.setInterval(self.SAVE_DELAY_MS)
@@ -244,10 +246,10 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             if answer == QtWidgets.QMessageBox.StandardButton.Yes:
                 QtCore.QTimer.singleShot(0, lambda: self.open_footage(left, right, allow_truncated=True))
             return
-        self._footage_opened(result.left, result.right, result.suggestion)
+        self._footage_opened(result.left, result.right, result.proposal, result.proposal_error)
 
     def _footage_opened(self, left: FootageStream, right: FootageStream,
-                        suggestion: Optional[OffsetSuggestion]) -> None:
+                        proposal: Optional[SyncModel], proposal_error: str = "") -> None:
         self.left, self.right = left, right
         self._clear_display_cache()
         folder = self.project.folder if self.project is not None else None
@@ -263,11 +265,13 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             spin.blockSignals(True)
             spin.setMaximum(stream.frame_count - 1)
             spin.blockSignals(False)
-        self.suggestion = suggestion
-        self.offset_panel.show_suggestion(suggestion, "The streams share too little motion to suggest an offset.")
+        self._undo, self._redo = [], []
         self.model_panel.plot.setXRange(0, max(1, left.frame_count - 1), padding=0.01)
         self._set_enabled(True)
-        self._refit()
+        if self.state.anchors or proposal is None:
+            self._refit()
+        else:
+            self._show_model(proposal, proposal_error)
         i = min(self.state.left_frame, left.frame_count - 1)
         j = min(self.state.right_frame, right.frame_count - 1)
         self.set_frames(i, j, follow=False, save=False)
@@ -285,13 +289,12 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             if stream is not None:
                 stream.close()
         self.left = self.right = None
-        self.state = self.model = self.suggestion = None
+        self.state = self.model = None
         self._clear_display_cache()
         self.view.clear_images()
         self.points = {"left": None, "right": None}
         self.view.set_points(self.points)
         self.model_panel.show_model((), None)
-        self.offset_panel.show_suggestion(None)
         self._set_enabled(False)
 
     # ------------------------------------------------------------------ stepping
@@ -382,6 +385,11 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self.spins[view].setFocus()
         self.spins[view].selectAll()
 
+    def _spin_done(self) -> None:
+        """Enter in a frame box: the view takes the focus back, so that A/D and J/L step again."""
+        if any(spin.hasFocus() for spin in self.spins.values()):
+            self.view.setFocus()
+
     def _lock_toggled(self, on: bool) -> None:
         if on and self.follow_check.isChecked():
             self.follow_check.setChecked(False)
@@ -397,32 +405,77 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             return
         self.set_frames(self.i, self.model.propose(self.i).right, follow=False)
 
-    def apply_offset(self, offset: int) -> None:
-        if self.left is not None:
-            self.set_frames(self.i, self.i + offset, follow=False)
+    def next_unsure(self) -> None:
+        """O: go to the next unsure stretch after the current left frame (wrapping), right at its best guess."""
+        if self.model is None:
+            return
+        stretches = self.model.unsure_stretches()
+        if not stretches:
+            self.message.emit("Sync: no unsure stretch: every match is clear")
+            return
+        after = [s for s in stretches if s[0] > self.i]
+        first = (after or stretches)[0][0]
+        self.set_frames(first, self.model.propose(first).right, follow=False)
+        self.message.emit(f"Sync: unsure stretch at left {first}")
 
     # ------------------------------------------------------------------ anchors and model
     def mark_anchor(self) -> None:
         if self.state is None:
             return
         anchor = Anchor(self.i, self.j)
-        previous = self.state
-        self.state = self.state.with_anchor(anchor)
-        if not self._refit(show=True):
-            self.state = previous
-            self._refit()
+        before = next((a for a in self.state.anchors if a.left == anchor.left), None)
+        if before == anchor:
             return
-        self.message.emit(f"Sync: anchor left {self.i} = right {self.j}")
-        self._save_timer.start()
-        self._update_texts()
+        what = (f"moved anchor at left {anchor.left} from right {before.right} to {anchor.right}" if before
+                else f"added anchor left {anchor.left} = right {anchor.right}")
+        self._change_anchors(self.state.with_anchor(anchor).anchors, what, show=True)
 
     def delete_anchor(self, anchor: Anchor) -> None:
         if self.state is None:
             return
-        self.state = self.state.without_anchor(anchor)
-        self._refit()
+        self._change_anchors(self.state.without_anchor(anchor).anchors,
+                             f"removed anchor left {anchor.left} = right {anchor.right}")
+
+    def _change_anchors(self, anchors: tuple[Anchor, ...], what: str, show: bool = False,
+                        record: bool = True) -> bool:
+        """Set the anchors and refit; on failure restore them. Recorded for undo unless ``record`` is False."""
+        previous = self.state.anchors
+        self.state = dataclasses.replace(self.state, anchors=anchors)
+        if not self._refit(show=show):
+            self.state = dataclasses.replace(self.state, anchors=previous)
+            self._refit()
+            return False
+        if record:
+            self._undo.append((previous, what))
+            self._redo.clear()
+        self.message.emit(f"Sync: {what}")
         self._save_timer.start()
         self._update_texts()
+        return True
+
+    def undo(self) -> None:
+        """Ctrl+Z: undo the last anchor change and say what was undone."""
+        if self.state is None or not self._undo:
+            self.message.emit("Sync: nothing to undo")
+            return
+        anchors, what = self._undo.pop()
+        current = self.state.anchors
+        if self._change_anchors(anchors, f"undone: {what}", record=False):
+            self._redo.append((current, what))
+
+    def redo(self) -> None:
+        """Ctrl+Shift+Z: redo the last undone anchor change."""
+        if self.state is None or not self._redo:
+            self.message.emit("Sync: nothing to redo")
+            return
+        anchors, what = self._redo.pop()
+        current = self.state.anchors
+        if self._change_anchors(anchors, f"redone: {what}", record=False):
+            self._undo.append((current, what))
+
+    def shortcuts(self) -> list[tuple[str, str]]:
+        """(keys, what they do) of this pane, for the main window's F1 list."""
+        return list(KEYS)
 
     def _delete_selected(self) -> None:
         anchor = self.model_panel.selected_anchor()
@@ -430,45 +483,29 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             self.delete_anchor(anchor)
 
     def _refit(self, show: bool = False) -> bool:
-        """Fit the model to the anchors; False (and a dialog when ``show``) if they cannot be fitted."""
-        self.model, self.model_error = None, ""
+        """Align the streams through the anchors; False (and a dialog when ``show``) if they cannot be used."""
         anchors = self.state.anchors if self.state else ()
-        ok = True
-        if anchors and self.left is not None:
+        model, error = None, ""
+        if self.left is not None:
             try:
-                self.model = fit_sync(anchors, self.left.index, self.right.index)
+                model = fit_sync(anchors, self.left.index, self.right.index)
             except CatenaryError as exc:
-                self.model_error = str(exc)
-                ok = False
+                error = str(exc)
                 if show:
                     show_error(self, "This anchor cannot be used", exc)
-        self.model_panel.show_model(anchors, self.model, self.model_error)
+        self._show_model(model, error)
+        return model is not None or self.left is None
+
+    def _show_model(self, model: Optional[SyncModel], error: str = "") -> None:
+        self.model, self.model_error = model, error
+        self.model_panel.show_model(self.state.anchors if self.state else (), model, error)
         self.model_panel.set_current(self.i)
-        has_model = self.model is not None
+        has_model = model is not None
         self.match_button.setEnabled(has_model)
         self.follow_check.setEnabled(has_model)
         if not has_model:
             self.follow_check.setChecked(False)
         self.modelChanged.emit()
-        return ok
-
-    def suggest(self) -> None:
-        """Recompute the offset suggestion (worker) and show its plot."""
-        if self.left is None or self.offset_slot.busy:
-            return
-        self.tabs.setCurrentWidget(self.offset_panel)
-
-        def work(left, right, progress=None, cancel=None):
-            return suggest_offset(left, right)
-
-        worker = Worker(work, self.left.index, self.right.index, label="offset")
-        worker.succeeded.connect(self._suggested)
-        worker.failed.connect(lambda message: self.offset_panel.show_suggestion(None, message))
-        self.offset_slot.start(worker)
-
-    def _suggested(self, suggestion: OffsetSuggestion) -> None:
-        self.suggestion = suggestion
-        self.offset_panel.show_suggestion(suggestion)
 
     # ------------------------------------------------------------------ saving
     def save_state(self) -> None:
@@ -551,9 +588,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
     def shutdown(self) -> None:
         """Stop workers and save the sync state (the main window calls this on close)."""
         self._stop_prefetch(wait=True)
-        for slot in (self.open_slot, self.offset_slot):
-            slot.cancel()
-            slot.wait()
+        self.open_slot.cancel()
+        self.open_slot.wait()
         if self._save_timer.isActive():
             self._save_timer.stop()
         self.save_state()
@@ -575,7 +611,6 @@ def main(argv: Optional[list[str]] = None) -> int:
     parser.add_argument("--frames", nargs=2, type=int, metavar=("LEFT", "RIGHT"), help="start at these frames")
     parser.add_argument("--rectified", action="store_true", help="start with the rectified display")
     parser.add_argument("--layout", choices=LAYOUTS, default="side by side")
-    parser.add_argument("--tab", choices=("model", "offset"), default="model")
     parser.add_argument("--click", nargs=4, type=float, metavar=("XL", "YL", "XR", "YR"),
                         help="clicked points (for screenshots)")
     parser.add_argument("--anchors", nargs="*", default=[], metavar="LEFT:RIGHT", help="anchors to mark")
@@ -615,7 +650,6 @@ def main(argv: Optional[list[str]] = None) -> int:
         if args.click:
             pane.points = {"left": (args.click[0], args.click[1]), "right": (args.click[2], args.click[3])}
             pane.refresh()
-        pane.tabs.setCurrentIndex(0 if args.tab == "model" else 1)
         if args.screenshot:
             QtCore.QTimer.singleShot(600, lambda: (window.grab().save(args.screenshot), app.quit()))
 

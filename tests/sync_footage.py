@@ -128,3 +128,32 @@ def generator_truth(doc: dict) -> dict[int, int]:
         if item["left_frame"] is not None:
             out.setdefault(int(item["left_frame"]), int(item["frame"]))
     return out
+
+
+def generated_case(seed: int, size: tuple[int, int] = (320, 180), frames: int = 300,
+                   moving: bool | None = None):
+    """A random case of the generator (pipeline/synthetic/footage.py) within the sync targets.
+
+    Offset -30..+30 frames, clock drift up to 1 part in 1000 either way, 0-5 drops of
+    1-3 frames in each stream; a still scene (the rig only shakes) for even seeds and
+    a moving one (1.5 m/s along the lines) for odd ones unless ``moving`` says. The
+    shake is 0.1 degrees at 1920 px wide, scaled so that it moves small test frames
+    by as many pixels per frame as it moves 1080p ones by 1920 / width.
+    """
+    from pipeline.synthetic.footage import FootageConfig
+
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5EC]))
+    moving = bool(seed % 2) if moving is None else moving
+    return FootageConfig(image_size=size, duration_s=frames / 25.0, offset_frames=int(rng.integers(-30, 31)),
+                         clock_ratio=float(1.0 + rng.uniform(-1e-3, 1e-3)), drops=int(rng.integers(0, 6)),
+                         left_drops=int(rng.integers(0, 6)), drop_length=(1, 3),
+                         speed_mm_s=1500.0 if moving else 0.0, shake_deg=0.1 * 1920 / size[0], trees=(0, 2))
+
+
+def write_generated(folder: Path, seed: int, **kwargs) -> dict:
+    """Render :func:`generated_case` ``seed`` into ``folder``; returns the truth document."""
+    from pipeline.synthetic.footage import write_footage
+    from pipeline.synthetic.rig import RawRig
+
+    config = generated_case(seed, **kwargs)
+    return write_footage(folder, RawRig.default(config.image_size), config, seed=seed)

@@ -155,17 +155,78 @@ def test_a_crossing_anchor_is_refused_with_a_dialog(qtbot, pane, errors):
     assert len(pane.state.anchors) == 1 and pane.model is not None
 
 
-def test_offset_suggestion_is_plotted_and_applied(qtbot, pane, footage):
-    assert pane.suggestion is not None and abs(pane.suggestion.offset - footage.offset) <= 1
-    _key(qtbot, pane, Key.Key_O)
-    qtbot.waitUntil(lambda: not pane.offset_slot.busy, timeout=20000)
-    panel = pane.offset_panel
-    x, y = panel.corr_curve.getData()
-    assert x is not None and len(x) > 10 and panel.peak_line.value() == pane.suggestion.offset
-    assert len(panel.left_curve.getData()[0]) > 100
-    pane.set_frames(20, 0, follow=False)
-    panel.apply_button.click()
-    assert pane.j == 20 + pane.suggestion.offset
+def test_the_images_propose_matches_on_opening_and_the_check_mark_is_never_wrong(qtbot, pane, footage):
+    """No anchor yet: the proposal is there; "these frames match" shows only on a clear, true match."""
+    l2r = footage.left_to_right()
+    model = pane.model
+    assert model is not None and not model.anchors
+    right = sum(model.propose(i).proposed and model.propose(i).right == l2r.get(i) for i in range(model.left_count))
+    assert right / model.left_count >= 0.9
+    for i in range(0, model.left_count, 3):
+        m = model.propose(i)
+        pane.set_frames(i, m.right, follow=False)
+        if "these frames match" in pane.info.text():
+            assert l2r.get(i) == pane.j, (i, pane.j, pane.info.text())
+    panel = pane.model_panel
+    assert panel.unsure_list.count() == len(model.unsure_stretches()) == len(panel._regions)
+    assert len(panel.sure_dots.data) == sum(m.matched for m in model.propose_all())
+    if model.unsure_stretches():
+        pane.set_frames(0, 0, follow=False)
+        _key(qtbot, pane, Key.Key_O)
+        first = [s for s in model.unsure_stretches() if s[0] > 0] or model.unsure_stretches()
+        assert pane.i == first[0][0]
+
+
+def test_anchor_changes_undo_and_redo_and_say_what(qtbot, pane, footage):
+    messages = []
+    pane.message.connect(messages.append)
+    l2r = footage.left_to_right()
+    pane.set_frames(10, l2r[10], follow=False)
+    _key(qtbot, pane, Key.Key_M)
+    pane.set_frames(100, l2r[100] + 1, follow=False)
+    _key(qtbot, pane, Key.Key_M)
+    pane.set_frames(100, l2r[100], follow=False)
+    _key(qtbot, pane, Key.Key_M)  # moves the anchor at left 100
+    assert pane.state.anchors == (sync_pane.Anchor(10, l2r[10]), sync_pane.Anchor(100, l2r[100]))
+    assert "moved anchor at left 100" in messages[-1]
+    _key(qtbot, pane, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    assert pane.state.anchors[-1] == sync_pane.Anchor(100, l2r[100] + 1)
+    assert messages[-1].startswith("Sync: undone: moved anchor at left 100")
+    _key(qtbot, pane, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    _key(qtbot, pane, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    assert pane.state.anchors == () and "undone: added anchor left 10" in messages[-1]
+    assert pane.model is not None and not pane.model.anchors  # back to the images' proposal
+    _key(qtbot, pane, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier | Shift)
+    assert pane.state.anchors == (sync_pane.Anchor(10, l2r[10]),) and "redone" in messages[-1]
+    table = pane.model_panel.table
+    table.selectionModel().select(table.model().index(0, 0), QtCore.QItemSelectionModel.SelectionFlag.ClearAndSelect
+                                  | QtCore.QItemSelectionModel.SelectionFlag.Rows)
+    pane.model_panel.delete_button.click()
+    assert pane.state.anchors == (), (messages, pane.model_panel.table.selectionModel().selectedRows())
+    _key(qtbot, pane, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    assert pane.state.anchors == (sync_pane.Anchor(10, l2r[10]),) and "removed anchor" in messages[-1]
+    saved = json.loads(pane.sync_path.read_text()) if pane.sync_path else None
+    assert saved is None or isinstance(saved["anchors"], list)
+
+
+def test_after_g_the_frame_box_gives_the_keys_back(qtbot, pane):
+    _key(qtbot, pane, Key.Key_G)
+    spin = pane.spins["left"]
+    assert spin.hasFocus()
+    qtbot.keyClicks(spin.lineEdit(), "42")
+    qtbot.keyClick(spin.lineEdit(), Key.Key_Return)
+    assert pane.i == 42 and not spin.hasFocus()
+    _key(qtbot, pane, Key.Key_D)
+    assert pane.i == 43
+
+
+def test_the_pane_lists_its_shortcuts(pane):
+    rows = pane.shortcuts()
+    keys = {k for k, _ in rows}
+    assert {"A / D", "M", "Ctrl+Z / Ctrl+Shift+Z", "O"} <= keys
+    assert all(isinstance(k, str) and isinstance(what, str) and what for k, what in rows)
+    for name in ("undo", "redo", "next unsure", "mark anchor"):
+        assert pane.actions[name].shortcuts(), name
 
 
 def test_overlays_and_layout_cycle(qtbot, pane):

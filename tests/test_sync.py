@@ -1,4 +1,4 @@
-"""Sync model, dropped frames, offset suggestion, sync state file and export (annotations.sync).
+"""The images' alignment and sync model, dropped frames, the sync state file and export (annotations.sync*).
 
 The footage (tests/sync_footage.py) mirrors the synthetic generator's recipe: the right
 stream is 7 frames ahead, its clock runs 1.0008 times the left's, and it drops 1, 2 and
@@ -8,14 +8,16 @@ stream is 7 frames ahead, its clock runs 1.0008 times the left's, and it drops 1
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from annotations.footage import StreamIndex, open_stream
+from annotations.footage import StreamIndex, open_stream, synthetic_timestamps
 from annotations.project import create_project, open_project
-from annotations.sync import (Anchor, Match, SyncSettings, SyncState, export_pairs, fit_sync, load_sync,
-                              save_sync, suggest_offset, timestamp_drops)
+from annotations.sync import SyncState, load_sync, save_sync
+from annotations.sync_export import export_pairs
+from annotations.sync_model import Anchor, Match, fit_sync
 from pipeline.calibration import StereoCalibration
 from pipeline.errors import FileFormatError, InputError
 from pipeline.progress import CancelToken
@@ -43,15 +45,15 @@ def _end_anchors(truth) -> list[Anchor]:
 
 
 def _match_rate(model, truth) -> float:
-    """Share of left frames whose proposal is right: the true right frame, or 'dropped' when it has none."""
+    """Share of left frames whose proposal (sure or not) is right: the true right frame, or none when it has none."""
     l2r = truth.left_to_right()
     right = 0
     for i in range(model.left_count):
         m = model.propose(i)
         if i in l2r:
-            right += m.matched and m.right == l2r[i]
+            right += m.proposed and m.right == l2r[i]
         else:
-            right += not m.matched
+            right += not m.proposed
     return right / model.left_count
 
 
@@ -63,90 +65,88 @@ def _true_drops(truth) -> set[tuple[str, int, int]]:
     return {("right", a, n) for a, n in truth.right_drops} | {("left", a, n) for a, n in truth.left_drops}
 
 
-def test_suggested_offset_is_the_true_one(footage):
-    truth, left, right = footage
-    s = suggest_offset(left.index, right.index)
-    assert abs(s.offset - truth.offset) <= 1, (s.offset, s.raw_offset)
-    assert s.confident
-    # what the plot shows: both signals, the correlation over the lags, its peak at the offset
-    assert s.left_signal.size >= left.frame_count and s.right_signal.size >= right.frame_count
-    assert s.lags.shape == s.correlation.shape
-    assert s.lags[np.nanargmax(s.correlation)] == s.offset
-
-
-def test_suggested_offset_with_drops_in_both_streams(footage_with_left_drop):
-    truth, left, right = footage_with_left_drop
-    s = suggest_offset(left.index, right.index)
-    assert abs(s.offset - truth.offset) <= 1, (s.offset, s.raw_offset)
+def _wrong_and_sure(model, truth) -> list[int]:
+    l2r = truth.left_to_right()
+    return [i for i in range(model.left_count) if model.propose(i).matched and model.propose(i).right != l2r.get(i)]
 
 
 @pytest.mark.parametrize("case", ["footage", "footage_with_left_drop"])
-def test_end_anchors_give_the_true_matches_and_flag_every_drop(case, request):
+def test_the_images_alone_give_the_true_matches_and_never_a_sure_wrong_one(case, request):
+    truth, left, right = request.getfixturevalue(case)
+    model = fit_sync([], left.index, right.index)
+    assert _match_rate(model, truth) >= 0.98
+    assert not _wrong_and_sure(model, truth)
+    assert abs(model.offset - truth.offset) < 1.0
+
+
+@pytest.mark.parametrize("case", ["footage", "footage_with_left_drop"])
+def test_end_anchors_give_every_true_match_and_flag_every_drop(case, request):
     truth, left, right = request.getfixturevalue(case)
     model = fit_sync(_end_anchors(truth), left.index, right.index)
-    assert _match_rate(model, truth) >= 0.98
+    assert _match_rate(model, truth) == 1.0
     assert _true_drops(truth) <= _flagged(model), model.drops
-    assert not model.warnings
-    # every left frame whose right frame was dropped is flagged as such
     l2r = truth.left_to_right()
     inside = range(min(l2r), max(l2r) + 1)
     assert {i for i in inside if i not in l2r} == set(model.dropped_left_frames())
 
 
-def test_one_anchor_gives_the_offset_with_the_nominal_drift(footage):
-    truth, left, right = footage
-    anchor = _end_anchors(truth)[0]
-    model = fit_sync([anchor], left.index, right.index)
-    assert model.drift == 1.0
-    assert model.propose(anchor.left).right == anchor.right
-    assert model.propose(40).right == truth.left_to_right()[40]
-
-
-def test_anchor_residual_jumps_flag_drops_motion_cannot_see(footage):
-    truth, left, right = footage
-    blind = SyncSettings(spike_ratio=1e9, spike_z=1e9)  # no motion candidates at all
-    l2r = truth.left_to_right()
-    anchors = [Anchor(i, l2r[i]) for i in (0, 40, 100, 170, 240)]
-    model = fit_sync(anchors, left.index, right.index, settings=blind)
-    jumps = [d for d in model.drops if d.source == "anchors"]
-    assert sum(d.size for d in jumps) == 4 and all(d.stream == "right" for d in jumps)
-    assert len(jumps) == 3
-    assert np.abs(model.residuals).max() < 0.5
-    # each drop is placed between the anchors that bracket the true one
-    for (after, _), d in zip(sorted(truth.right_drops), sorted(jumps, key=lambda d: d.after)):
-        lo = max(a.right for a in anchors if a.right <= after)
-        hi = min(a.right for a in anchors if a.right > after)
-        assert lo <= d.after < hi
-
-
-def test_a_wrong_anchor_is_flagged_not_followed(footage):
+def test_the_path_passes_through_the_anchors(footage):
     truth, left, right = footage
     l2r = truth.left_to_right()
     anchors = [Anchor(i, l2r[i]) for i in (0, 30, 90, 160, 240)]
-    anchors[2] = Anchor(90, l2r[90] + 3)
+    anchors[2] = Anchor(90, l2r[90] + 3)  # a wrong one: the path bends to it
     model = fit_sync(anchors, left.index, right.index)
-    assert model.outliers == (2,)
-    assert any("disagrees" in w for w in model.warnings)
-    assert _match_rate(model, truth) >= 0.98
+    assert all(model.propose(a.left).right == a.right for a in anchors)
+    assert model.propose(90).margin > 1e5  # an anchor is certain by definition
+    good = fit_sync([a for k, a in enumerate(anchors) if k != 2], left.index, right.index)
+    assert _match_rate(good, truth) == 1.0
 
 
 def test_bad_anchor_sets_are_refused(footage):
     _, left, right = footage
-    with pytest.raises(InputError, match="at least one anchor"):
-        fit_sync([], left.index, right.index)
     with pytest.raises(InputError, match="outside the footage"):
         fit_sync([Anchor(0, 9999)], left.index, right.index)
     with pytest.raises(InputError, match="cross"):
         fit_sync([Anchor(10, 50), Anchor(60, 20)], left.index, right.index)
+    with pytest.raises(InputError, match="share a right frame"):
+        fit_sync([Anchor(10, 50), Anchor(60, 50)], left.index, right.index)
 
 
-def test_timestamp_gaps_are_drops():
-    stamps = np.array([0, 40, 80, 200, 240, 280, 360], dtype=float) / 1000.0
-    index = StreamIndex(path=__import__("pathlib").Path("x.mp4"), kind="video", frame_count=7,
-                        frame_size=(4, 4), fps=25.0, timestamps=stamps,
-                        fingerprints=np.zeros(7, np.uint64), motion=np.full((7, 6), np.nan, np.float32))
-    drops = timestamp_drops(index, "left")
-    assert [(d.after, d.size, d.source) for d in drops] == [(2, 2, "timestamps"), (5, 1, "timestamps")]
+def _signal_index(shifts: np.ndarray, timestamps=None, fps: float = 25.0) -> StreamIndex:
+    n = shifts.shape[0]
+    energy = np.hypot(shifts[:, 0], shifts[:, 1])[:, None].repeat(6, axis=1).astype(np.float32)
+    return StreamIndex(path=Path("x.mp4"), kind="video", frame_count=n, frame_size=(64, 36), fps=fps,
+                       timestamps=timestamps, fingerprints=np.zeros(n, np.uint64), motion=energy,
+                       shifts=shifts.astype(np.float32), timestamps_synthetic=synthetic_timestamps(timestamps, fps))
+
+
+def _shake(n: int, rng) -> np.ndarray:
+    from scipy import ndimage
+
+    return ndimage.gaussian_filter1d(rng.normal(0, 1, (n, 2)), 1.5, axis=0)
+
+
+def test_measured_timestamps_fix_a_drop_the_images_cannot_show():
+    """A still stretch hides a right drop; variable-rate timestamps show it, constant-rate ones are synthetic."""
+    rng = np.random.default_rng(3)
+    n = 160
+    slots = np.delete(np.arange(n + 4), [80, 81])[:n]  # right slots 80, 81 dropped
+    base = _shake(n + 4, rng)
+    base[60:110] = 0.0  # the rig stands still around the drop
+    left = _signal_index(base[:n] + rng.normal(0, 0.05, (n, 2)))
+    right_shifts = np.diff(np.concatenate([[[0, 0]], np.cumsum(base, axis=0)[slots]]), axis=0)
+    right_shifts = right_shifts + rng.normal(0, 0.05, (n, 2))
+    truth = {int(s): k for k, s in enumerate(slots) if s < n}
+    constant = _signal_index(right_shifts, timestamps=np.arange(n) / 25.0)
+    assert constant.timestamps_synthetic
+    blind = fit_sync([], left, constant)
+    assert not any(blind.propose(i).matched and blind.propose(i).right != truth.get(i) for i in range(n))
+    assert any(not blind.propose(i).matched for i in range(70, 100))  # the still stretch is unsure
+    measured = _signal_index(right_shifts, timestamps=slots / 25.0)
+    assert not measured.timestamps_synthetic
+    model = fit_sync([], left, measured)
+    assert ("right", 79, 2) in _flagged(model)
+    assert all(model.propose(i).right == truth[i] for i in range(n) if i in truth and i < 150)
 
 
 def test_sync_state_round_trip_keeps_unknown_fields(tmp_path, footage):
@@ -193,7 +193,7 @@ def test_exported_pairs_are_the_true_matches(tmp_path, footage):
     truth, left, right = footage
     model = fit_sync(_end_anchors(truth), left.index, right.index)
     matches = model.synchronised(step=25)
-    assert len(matches) >= 9
+    assert len(matches) >= 7 and all(m.matched for m in matches)  # clear matches only
     progress = []
     result = export_pairs(_project(tmp_path), left, right, matches, progress=lambda f, m: progress.append(f))
     assert not result.cancelled and len(result.added) == len(matches)

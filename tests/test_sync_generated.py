@@ -16,7 +16,8 @@ import pytest
 from annotations.footage import open_stream
 from annotations.project import open_project
 from annotations.sample import write_synthetic_project
-from annotations.sync import Anchor, export_pairs, fit_sync, suggest_offset
+from annotations.sync_export import export_pairs
+from annotations.sync_model import Anchor, fit_sync
 from pipeline.fileio import read_json
 from pipeline.preprocessing import Rectifier
 from pipeline.synthetic import SceneConfig
@@ -51,17 +52,19 @@ def test_end_anchors_find_every_drop_of_the_generated_footage(generated):
     true_drops = {("right", d["after_right_frame"], d["length"]) for d in doc["drops"]}
     assert len(true_drops) == 3
     assert true_drops <= {(d.stream, d.after, d.size) for d in model.drops}
-    correct = sum((i in l2r and m.matched and m.right == l2r[i]) or (i not in l2r and not m.matched)
+    correct = sum((i in l2r and m.proposed and m.right == l2r[i]) or (i not in l2r and not m.proposed)
                   for i, m in enumerate(model.propose_all()))
     assert correct / left.frame_count >= 0.98
+    assert not [m for m in model.propose_all() if m.matched and m.right != l2r.get(m.left)]
 
 
-def test_suggested_offset_is_the_true_one(generated):
-    """The rig's shake gives motion energy structure: the suggestion finds the true offset."""
+def test_the_images_alone_find_the_true_offset(generated):
+    """The rig's shake moves both views alike: without anchors the proposal has the true offset."""
     doc, left, right = generated
-    s = suggest_offset(left.index, right.index)
-    assert abs(s.offset - doc["offset_frames"]) <= 1, (s.offset, s.peak, s.runner_up)
-    assert s.confident, (s.peak, s.runner_up)
+    model = fit_sync([], left.index, right.index)
+    assert abs(model.offset - doc["offset_frames"]) < 1.0, model.summary()
+    l2r = generator_truth(doc)
+    assert not [m for m in model.propose_all() if m.matched and m.right != l2r.get(m.left)]
 
 
 def test_project_records_the_footage_calibration_at_the_footage_size(generated, tmp_path):

@@ -1,11 +1,12 @@
 """Unsynchronised stereo footage through the raw rig, with a chronometer filmed in both views (3.1).
 
-The rig moves slowly along the lines and shakes a little (both cameras alike). The left stream is the reference
-clock: left frame ``i`` is exposed at ``i / fps``. The right camera starts
-``offset`` frames early and its clock runs ``clock_ratio`` times faster, so
-its frame slots satisfy ``c_R = offset + clock_ratio * c_L`` on
-drop-corrected clocks (the sync model of ``annotations/sync.py``); some
-slots are dropped, as the method's camera did. A chronometer held in front
+The rig moves along the lines (``speed_mm_s``; 0: a still scene) and shakes a
+little (both cameras alike). The left camera is the reference clock: its slot
+``i`` is exposed at ``i / fps``. The right camera starts ``offset`` frames
+early (late when negative) and its clock runs ``clock_ratio`` times faster, so
+its slots satisfy ``c_R = offset + clock_ratio * c_L`` on drop-corrected clocks
+(``annotations/sync_model.py``); some slots of either camera are dropped, as the
+method's camera did (``drops`` right, ``left_drops`` left). A chronometer held in front
 of the rig shows each frame's exposure time in milliseconds, as the
 authors filmed one to check their sync. The truth lists, for every right
 frame, the left frame exposed nearest in time.
@@ -46,10 +47,11 @@ class FootageConfig:
     image_size: tuple[int, int] = (960, 540)
     duration_s: float = 10.0
     fps: float = 25.0
-    offset_frames: int = 7  # right slots before the left stream's first frame
+    offset_frames: int = 7  # right slots before the left stream's first frame (negative: after it)
     clock_ratio: float = 1.0008  # right slots per left frame
-    drops: int = 3
+    drops: int = 3  # dropped runs in the right stream
     drop_length: tuple[int, int] = (1, 2)
+    left_drops: int = 0  # dropped runs in the left stream
     speed_mm_s: float = 350.0  # the rig's motion along the lines
     shake_deg: float = 0.1  # the rig's random shake (rotation s.d. per axis, smoothed over ~3 frames), both cameras alike
     codec: str = "MJPG"  # MJPG (small, lossy) or FFV1 (lossless); both .avi, read back frame-exactly
@@ -63,17 +65,23 @@ class FootageConfig:
             raise ParameterError(f"duration_s = {self.duration_s!r}: must lie within [0.2, 600] s")
         if not (1 <= self.fps <= 240):
             raise ParameterError(f"fps = {self.fps!r}: must lie within [1, 240]")
-        if not (isinstance(self.offset_frames, int) and 0 <= self.offset_frames < self.frame_count // 2):
+        limit = self.frame_count // 2 - 1
+        if not (isinstance(self.offset_frames, int) and abs(self.offset_frames) <= limit):
             raise ParameterError(f"offset_frames = {self.offset_frames!r}: must be a whole number within "
-                                 f"[0, {self.frame_count // 2 - 1}]")
+                                 f"[{-limit}, {limit}]")
         if not (0.9 <= self.clock_ratio <= 1.1):
             raise ParameterError(f"clock_ratio = {self.clock_ratio!r}: must lie within [0.9, 1.1]")
         lo, hi = self.drop_length
         if not (isinstance(self.drops, int) and self.drops >= 0 and 1 <= lo <= hi <= 10):
             raise ParameterError(f"drops = {self.drops!r}, drop_length = {self.drop_length!r}: "
                                  "need drops >= 0 and 1 <= min <= max <= 10")
-        if self.drops * (hi + 8) > self.frame_count:
-            raise ParameterError(f"drops = {self.drops!r}: too many for {self.frame_count} frames")
+        if not (isinstance(self.left_drops, int) and self.left_drops >= 0):
+            raise ParameterError(f"left_drops = {self.left_drops!r}: must be a whole number >= 0")
+        for name in ("drops", "left_drops"):
+            if getattr(self, name) * (hi + 8) > self.frame_count:
+                raise ParameterError(f"{name} = {getattr(self, name)!r}: too many for {self.frame_count} frames")
+        if not (0.0 <= self.speed_mm_s <= 20000.0):
+            raise ParameterError(f"speed_mm_s = {self.speed_mm_s!r}: must lie within [0, 20000] mm/s")
         if not (0.0 <= self.shake_deg <= 5.0):
             raise ParameterError(f"shake_deg = {self.shake_deg!r}: must lie within [0, 5] degrees")
         if self.codec not in CODECS:
@@ -86,22 +94,29 @@ class FootageConfig:
 
 @dataclass(frozen=True)
 class SyncTruth:
-    """Slot of every right frame, the left frame it matches (None before/after the left stream) and the times."""
+    """Slot of every frame, the left frame each right frame matches (None: outside the left stream or dropped)
+    and the times."""
 
     right_slots: tuple[int, ...]
     right_to_left: tuple[int | None, ...]
     left_times: tuple[float, ...]  # s, what the chronometer shows
     right_times: tuple[float, ...]
     dropped_slots: tuple[int, ...]
+    left_slots: tuple[int, ...] = ()
+    left_dropped_slots: tuple[int, ...] = ()
 
     def to_dict(self, config: FootageConfig, chronometer_start: float) -> dict:
-        drops = []
-        for s in self.dropped_slots:
-            if drops and drops[-1]["first_slot"] + drops[-1]["length"] == s:
-                drops[-1]["length"] += 1
-            else:
-                after = int(np.searchsorted(self.right_slots, s)) - 1
-                drops.append({"after_right_frame": after, "first_slot": int(s), "length": 1})
+        def runs(dropped, slots, key):
+            out = []
+            for s in dropped:
+                if out and out[-1]["first_slot"] + out[-1]["length"] == s:
+                    out[-1]["length"] += 1
+                else:
+                    out.append({key: int(np.searchsorted(slots, s)) - 1, "first_slot": int(s), "length": 1})
+            return out
+
+        drops = runs(self.dropped_slots, self.right_slots, "after_right_frame")
+        left_drops = runs(self.left_dropped_slots, self.left_slots, "after_left_frame")
         return {
             "format": SYNC_TRUTH_FORMAT, "version": 1, "fps": config.fps,
             "model": "c_R = offset + clock_ratio * c_L on drop-corrected clocks; left frame i exposed at "
@@ -109,7 +124,7 @@ class SyncTruth:
             "offset_frames": config.offset_frames, "clock_ratio": config.clock_ratio,
             "left_frames": len(self.left_times), "right_frames": len(self.right_slots),
             "chronometer_start_s": chronometer_start,
-            "drops": drops,
+            "drops": drops, "left_drops": left_drops,
             "left": [{"frame": i, "time_s": t} for i, t in enumerate(self.left_times)],
             "right": [{"frame": j, "slot": int(s), "time_s": t, "left_frame": m}
                       for j, (s, t, m) in enumerate(zip(self.right_slots, self.right_times, self.right_to_left))],
@@ -119,24 +134,32 @@ class SyncTruth:
 def sync_schedule(config: FootageConfig, rng: np.random.Generator, chronometer_start: float) -> SyncTruth:
     """Which right slots are written, what each frame's exposure time is and which left frame it matches."""
     n = config.frame_count
-    slots = np.arange(n)
-    dropped: list[int] = []
-    if config.drops:
-        # drops well apart, away from the ends
-        cuts = np.sort(rng.choice(np.arange(1, config.drops * 4 + 1), config.drops, replace=False))
-        starts = (10 + cuts * (n - 20) // (config.drops * 4 + 1)).astype(int)
-        for s in starts:
-            length = int(rng.integers(config.drop_length[0], config.drop_length[1] + 1))
-            dropped.extend(range(int(s), int(s) + length))
-    kept = np.setdiff1d(slots, dropped)
-    left_times = chronometer_start + np.arange(n) / config.fps
+
+    def dropped_slots(count: int) -> list[int]:
+        """Runs of dropped slots, well apart and away from the ends."""
+        dropped: list[int] = []
+        if count:
+            cuts = np.sort(rng.choice(np.arange(1, count * 4 + 1), count, replace=False))
+            starts = (10 + cuts * (n - 20) // (count * 4 + 1)).astype(int)
+            for s in starts:
+                length = int(rng.integers(config.drop_length[0], config.drop_length[1] + 1))
+                dropped.extend(range(int(s), int(s) + length))
+        return dropped
+
+    dropped = dropped_slots(config.drops)
+    left_dropped = dropped_slots(config.left_drops)
+    kept = np.setdiff1d(np.arange(n), dropped)
+    left_kept = np.setdiff1d(np.arange(n), left_dropped)
+    left_index = {int(s): k for k, s in enumerate(left_kept)}
+    left_times = chronometer_start + left_kept / config.fps
     right_exposure = (kept - config.offset_frames) / config.clock_ratio  # in left frame periods
     right_times = chronometer_start + right_exposure / config.fps
     match = np.rint(right_exposure).astype(int)
-    right_to_left = tuple(int(m) if 0 <= m < n else None for m in match)
+    right_to_left = tuple(left_index.get(int(m)) for m in match)
     ms = lambda v: tuple(round(float(x), 6) for x in v)  # noqa: E731
     return SyncTruth(tuple(int(s) for s in kept), right_to_left, ms(left_times), ms(right_times),
-                     tuple(int(s) for s in dropped))
+                     tuple(int(s) for s in dropped), tuple(int(s) for s in left_kept),
+                     tuple(int(s) for s in left_dropped))
 
 
 def _chronometer_texture(seconds: float, size=(480, 150)) -> np.ndarray:

@@ -1,0 +1,413 @@
+"""Frame-to-frame alignment of two streams from their images: a monotonic path with drops (3.1).
+
+Simultaneous frames of the rig's two cameras (30 mm apart) see the same shake and
+the same motion: the global image shift from one frame to the next (phase
+correlation, :mod:`annotations.footage`) is the same time signal in both streams,
+whatever the disparity and the exposure. Left frame ``i`` and right frame ``j``
+are scored by how much likelier their shifts are under "same moment" than under
+"unrelated moments" (a Gaussian log-likelihood ratio, each component clipped), with the log
+motion energy (its deviation from the running median) as a third component.
+
+The alignment is the monotonic path through the (i, j) grid of the highest total
+score (dynamic programming): consecutive left frames match consecutive right
+frames, and a step may skip up to ``max_drop`` frames of either stream (a drop,
+or a clock drift crossing half a frame), at a cost ``drop_penalty``. The offset
+``j - i`` thus varies slowly. The path may start or end away from the streams'
+first and last frames at a cost. Anchors (matches a person confirmed) are
+frames the path must pass through. Container timestamps that are measured (not
+index / fps) fix the drops they show: a step must skip exactly the frames a
+timestamp gap says are missing.
+
+Each left frame's *margin* is the best total score minus the best total of any
+path that does not give it the same right frame (max-marginals, from a forward
+and a backward pass): how much better the proposal is than the next candidate,
+in log-likelihood units. An alternative one frame off needs two extra steps,
+so the margin counts ``2 * drop_penalty`` of prior belief on top of the
+images' evidence; a match is *sure* only when its margin exceeds that by
+``sure_evidence``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+from scipy import ndimage
+
+from pipeline.errors import InputError
+from pipeline.progress import CancelToken, ProgressCallback, report
+
+from .footage import StreamIndex
+
+NEG = -1e18
+
+
+@dataclass(frozen=True)
+class AlignSettings:
+    """Search range, drop prior and confidence of the alignment (tool settings, not TABLE 7 parameters)."""
+
+    max_offset: int = 60  # |right - left| searched where no anchor bounds it, frames
+    max_drop: int = 5  # most frames one step may skip in one stream
+    drop_penalty: float = 4.0  # score cost of a drop (log prior odds of a drop at a given frame)
+    end_penalty: float = 4.0  # cost of the path starting or ending away from the streams' ends
+    clip: float = 1.5  # each component's log-likelihood ratio is clipped to +-clip (robust to outliers)
+    sure_evidence: float = 2.0  # margin beyond 2 * drop_penalty that makes a match sure
+    noise_fraction: float = 0.3  # first guess of the same-moment spread, as a fraction of the signal's
+    energy_window: int = 25  # running median removed from the log motion energy, frames
+    noise_floor: float = 0.05  # grey levels added before taking logs
+
+    def __post_init__(self) -> None:
+        for name in ("max_offset", "max_drop"):
+            if int(getattr(self, name)) < 1:
+                raise InputError(f"{name} = {getattr(self, name)!r}: must be at least 1")
+        for name in ("drop_penalty", "end_penalty", "clip", "sure_evidence", "noise_fraction"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"{name} = {getattr(self, name)!r}: must be positive")
+
+    @property
+    def sure_margin(self) -> float:
+        return 2.0 * self.drop_penalty + self.sure_evidence
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """The best path and each left frame's margin.
+
+    ``right[i]`` is left frame i's right frame on the path (-1: none, its right frame
+    is missing or outside the right stream); ``margin[i]`` the max-marginal margin of
+    that choice; ``sure[i]`` whether it is clear. ``offsets`` are the band's
+    ``j - i`` values and ``scores[i, k]`` the per-frame score of ``(i, i + offsets[k])``
+    (``NEG`` outside the right stream), kept for plots.
+    """
+
+    right: np.ndarray  # (N_L,) int
+    margin: np.ndarray  # (N_L,) float
+    sure: np.ndarray  # (N_L,) bool
+    total: float
+    offsets: np.ndarray
+    scores: np.ndarray
+    right_count: int
+    settings: AlignSettings
+
+    @property
+    def left_count(self) -> int:
+        return int(self.right.size)
+
+    def unsure_stretches(self) -> list[tuple[int, int]]:
+        """Runs ``(first, last)`` of left frames whose proposal is not sure (matched or not)."""
+        out: list[tuple[int, int]] = []
+        for i in np.flatnonzero(~self.sure):
+            if out and out[-1][1] == i - 1:
+                out[-1] = (out[-1][0], int(i))
+            else:
+                out.append((int(i), int(i)))
+        return out
+
+
+# ----------------------------------------------------------------------------------- signals
+@dataclass(frozen=True)
+class StreamSignal:
+    """One stream's per-frame signal: image shifts, their running sum, log motion energy at each lag.
+
+    ``energy[k, m - 1]`` is the log motion energy between frames k - m and k minus
+    the stream's running median of the lag-1 one (so that exposure and noise
+    levels of the two cameras cancel); NaN where unknown.
+    """
+
+    shifts: np.ndarray  # (N, 2)
+    cumulative: np.ndarray  # (N + 1, 2): cumulative[k + 1] = sum of shifts[0..k] (frame 0's counted as 0)
+    energy: np.ndarray  # (N, MOTION_LAGS)
+
+    @property
+    def frame_count(self) -> int:
+        return int(self.shifts.shape[0])
+
+    def over(self, frames: np.ndarray, steps: int) -> np.ndarray:
+        """``(len(frames), 3)``: shift from frame k - steps to k, and the log energy at that lag."""
+        k = np.asarray(frames)
+        out = np.full((k.size, 3), np.nan)
+        ok = k - steps >= 0
+        out[ok, :2] = self.cumulative[k[ok] + 1] - self.cumulative[k[ok] + 1 - steps]
+        if steps <= self.energy.shape[1]:
+            out[ok, 2] = self.energy[k[ok], steps - 1]
+        return out
+
+
+def stream_signal(index: StreamIndex, settings: AlignSettings = AlignSettings()) -> StreamSignal:
+    """The shifts and detrended log motion energies of an indexed stream."""
+    shifts = np.asarray(index.shifts, dtype=np.float64).reshape(-1, 2)
+    energy = np.log(index.motion.astype(np.float64) + settings.noise_floor)
+    lag1 = energy[:, 0]
+    valid = np.isfinite(lag1)
+    if valid.sum() >= 3:
+        filled = np.interp(np.arange(lag1.size), np.flatnonzero(valid), lag1[valid])
+        energy = energy - ndimage.median_filter(filled, size=settings.energy_window, mode="nearest")[:, None]
+    cumulative = np.vstack([np.zeros((1, 2)), np.cumsum(np.nan_to_num(shifts), axis=0)])
+    return StreamSignal(shifts, cumulative, energy)
+
+
+def _spread(x: np.ndarray) -> np.ndarray:
+    """Robust standard deviation of each column (MAD), ignoring NaN."""
+    med = np.nanmedian(x, axis=0)
+    return 1.4826 * np.nanmedian(np.abs(x - med), axis=0)
+
+
+def _band(n_left: int, n_right: int, anchors: Sequence[tuple[int, int]], settings: AlignSettings) -> np.ndarray:
+    """The offsets ``j - i`` searched: around the anchors (their spread plus drops and drift), else +-max_offset."""
+    if anchors:
+        d = [b - a for a, b in anchors]
+        extent = max(n_left, n_right)
+        slack = settings.max_drop * 4 + int(math.ceil(0.0015 * extent)) + 2
+        lo, hi = min(d) - slack, max(d) + slack
+    else:
+        lo, hi = -settings.max_offset, settings.max_offset
+    lo, hi = max(lo, -(n_left - 1)), min(hi, n_right - 1)
+    return np.arange(lo, hi + 1)
+
+
+class _Scorer:
+    """Log-likelihood ratio "same moment" vs "unrelated moments" of (left i, right i + offset), clipped.
+
+    A step that skips ``a`` left frames (right frames missing) compares right frame
+    j's shift and energy with the left stream's over ``a + 1`` frames, which the
+    right camera's interval spanned; one that skips ``b`` right frames the other
+    way round. ``noise`` is the per-component spread of the difference of two
+    simultaneous frames' signals; unrelated frames differ by both streams' spreads.
+    """
+
+    def __init__(self, left: StreamSignal, right: StreamSignal, offsets: np.ndarray, noise: np.ndarray,
+                 settings: AlignSettings):
+        self.left, self.right, self.offsets, self.settings = left, right, offsets, settings
+        base_l, base_r = left.over(np.arange(left.frame_count), 1), right.over(np.arange(right.frame_count), 1)
+        spread_r = np.sqrt(_spread(base_l) ** 2 + _spread(base_r) ** 2)
+        spread_r = np.where(np.isfinite(spread_r), spread_r, 1.0)
+        self.m2 = np.maximum(noise, 1e-6) ** 2
+        self.r2 = np.maximum(spread_r, np.maximum(noise, 1e-6) * 1.01) ** 2
+
+    def matrix(self, skip_left: int = 0, skip_right: int = 0) -> np.ndarray:
+        """Scores ``(N_L, len(offsets))`` of every left frame against each band column, entered by a step
+        with these skips (NEG outside the right stream)."""
+        n, m = self.left.frame_count, self.right.frame_count
+        a = self.left.over(np.arange(n), 1 + skip_left)
+        b = self.right.over(np.arange(m), 1 + skip_right)
+        out = np.full((n, self.offsets.size), NEG, dtype=np.float64)
+        clip = self.settings.clip
+        half_log = 0.5 * np.log(self.r2 / self.m2)
+        weight = 0.5 / self.r2 - 0.5 / self.m2
+        for lo in range(0, n, 2048):  # chunks of rows bound the memory of long footage
+            rows = np.arange(lo, min(n, lo + 2048))
+            j = rows[:, None] + self.offsets[None, :]
+            ok = (j >= 0) & (j < m)
+            diff = a[rows][:, None, :] - b[np.clip(j, 0, m - 1)]
+            llr = np.clip(np.nan_to_num(diff ** 2 * weight + half_log, nan=0.0), -clip, clip).sum(axis=2)
+            out[rows] = np.where(ok, llr, NEG)
+        return out
+
+
+def _shifted(a: np.ndarray, s: int) -> np.ndarray:
+    """``out[k] = a[k + s]`` (NEG where that is outside)."""
+    out = np.full_like(a, NEG)
+    if s >= 0:
+        if s < a.size:
+            out[:a.size - s] = a[s:]
+    elif -s < a.size:
+        out[-s:] = a[:a.size + s]
+    return out
+
+
+class _Grid:
+    """The band, its scorer and the constraints shared by the forward and backward passes."""
+
+    def __init__(self, scorer: _Scorer, n_right: int, anchors: Sequence[tuple[int, int]],
+                 gaps: dict[str, np.ndarray], settings: AlignSettings):
+        self.scorer, self.offsets, self.settings = scorer, scorer.offsets, settings
+        self.normal = scorer.matrix()
+        self.entered = {(a, 0): scorer.matrix(a, 0) for a in range(1, settings.max_drop + 1)}
+        self.entered.update({(0, b): scorer.matrix(0, b) for b in range(1, settings.max_drop + 1)})
+        self.entered[(0, 0)] = self.normal
+        n = self.normal.shape[0]
+        self.n, self.m = n, n_right
+        rows = np.arange(n)[:, None]
+        j = rows + self.offsets[None, :]
+        self.j = j
+        self.allowed = (j >= 0) & (j < n_right)
+        self.anchor_rows = sorted(a for a, _ in anchors)
+        for a, b in anchors:
+            self.allowed[a] &= j[a] == b
+        first = self.anchor_rows[0] if anchors else n - 1
+        last = self.anchor_rows[-1] if anchors else 0
+        first_j = min(b for _, b in anchors) if anchors else n_right - 1
+        last_j = max(b for _, b in anchors) if anchors else 0
+        self.start = np.where((rows == 0) | (j == 0), 0.0, -settings.end_penalty)
+        self.start[(rows > first) | (j > first_j) | ~self.allowed] = NEG
+        self.end = np.where((rows == n - 1) | (j == n_right - 1), 0.0, -settings.end_penalty)
+        self.end[(rows < last) | (j < last_j) | ~self.allowed] = NEG
+        # measured timestamps: gap[k] frames missing after frame k (-1 everywhere: no timestamps)
+        self.gap_left, self.gap_right = gaps["left"], gaps["right"]
+        self.prev_anchor = np.full(n, -1)
+        self.next_anchor = np.full(n, n)
+        for a in self.anchor_rows:
+            self.prev_anchor[a + 1:] = np.maximum(self.prev_anchor[a + 1:], a)
+            self.next_anchor[:a] = np.minimum(self.next_anchor[:a], a)
+        K = settings.max_drop
+        self.steps_in = [(1, 0, 0)] + [(1 + a, a, 0) for a in range(1, K + 1)] + [(1, 0, b) for b in range(1, K + 1)]
+
+    def edge(self, i_to: int, rows_back: int, skip_left: int, skip_right: int) -> np.ndarray:
+        """Cost plus score of entering each column of row ``i_to`` by this step (target's columns)."""
+        i_from = i_to - rows_back
+        cost = -self.settings.drop_penalty if (skip_left or skip_right) else 0.0
+        if self.gap_left[0] < 0 and self.gap_right[0] < 0:
+            return cost + self.entered[(skip_left, skip_right)][i_to]
+        cost = np.full(self.offsets.size, cost)
+        if self.gap_left[0] >= 0 and self.gap_left[i_from] != skip_right:
+            cost[:] = NEG  # the left timestamps say how many left frames are missing here
+        if self.gap_right[0] >= 0:
+            j_from = self.j[i_to] - 1 - skip_right
+            ok = (j_from >= 0) & (j_from < self.m)
+            want = np.full(self.offsets.size, -2)
+            want[ok] = self.gap_right[j_from[ok]]
+            cost[want != skip_left] = NEG
+        return cost + self.entered[(skip_left, skip_right)][i_to]
+
+    def step_allowed(self, i_to: int, rows_back: int) -> bool:
+        """A step must not skip an anchor's left frame."""
+        return i_to - rows_back >= 0 and self.prev_anchor[i_to] < i_to - rows_back + 1
+
+
+def _forward(g: _Grid, cancel: Optional[CancelToken], progress, span: tuple[float, float]):
+    """Best score of a path ending at each (i, k), and its back-pointer (previous row, previous column)."""
+    n, width = g.n, g.offsets.size
+    F = np.full((n, width), NEG)
+    back = np.full((n, width, 2), -1, dtype=np.int64)
+    cols = np.arange(width)
+    for i in range(n):
+        if i % 200 == 0:
+            report(progress, span[0] + (span[1] - span[0]) * i / max(1, n), "aligning the streams", cancel)
+        best = g.start[i] + g.normal[i]
+        arg_row, arg_col = np.full(width, -1), np.full(width, -1)
+        for rows_back, sl, sr in g.steps_in:
+            if not g.step_allowed(i, rows_back):
+                continue
+            shift = sl - sr
+            value = _shifted(F[i - rows_back], shift) + g.edge(i, rows_back, sl, sr)
+            better = value > best
+            best = np.where(better, value, best)
+            arg_row = np.where(better, i - rows_back, arg_row)
+            arg_col = np.where(better, cols + shift, arg_col)
+        F[i] = np.where(g.allowed[i] & (best > NEG / 2), best, NEG)
+        back[i, :, 0], back[i, :, 1] = arg_row, arg_col
+    return F, back
+
+
+def _backward(g: _Grid) -> np.ndarray:
+    """Best score of the rest of a path from each (i, k) to its end, not counting (i, k) itself."""
+    n = g.n
+    B = np.full((n, g.offsets.size), NEG)
+    for i in range(n - 1, -1, -1):
+        best = g.end[i].copy()
+        for rows_back, sl, sr in g.steps_in:
+            nxt = i + rows_back
+            if nxt >= n or not g.step_allowed(nxt, rows_back):
+                continue
+            value = _shifted(B[nxt] + g.edge(nxt, rows_back, sl, sr), sr - sl)
+            best = np.maximum(best, value)
+        B[i] = np.where(g.allowed[i] & (best > NEG / 2), best, NEG)
+    return B
+
+
+def _skip_best(g: _Grid, F: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """For each left row, the best total of a path that leaves it unmatched."""
+    n, K = g.n, g.settings.max_drop
+    ends = np.max(F + g.end, axis=1)
+    starts = np.max(B + g.start + g.normal, axis=1)
+    prefix = np.maximum.accumulate(np.concatenate([[NEG], ends[:-1]]))  # a path ending before row i
+    suffix = np.maximum.accumulate(np.concatenate([starts[1:], [NEG]])[::-1])[::-1]  # one starting after it
+    out = np.maximum(prefix, suffix)
+    for a in range(1, K + 1):
+        for i1 in range(1 + a, n):
+            if not g.step_allowed(i1, 1 + a):
+                continue
+            value = float(np.max(F[i1 - 1 - a] + _shifted(B[i1] + g.edge(i1, 1 + a, a, 0), -a)))
+            out[i1 - a:i1] = np.maximum(out[i1 - a:i1], value)
+    return out
+
+
+def _path(F: np.ndarray, back: np.ndarray, g: _Grid) -> tuple[np.ndarray, float]:
+    right = np.full(g.n, -1, dtype=np.int64)
+    ends = F + g.end
+    flat = int(np.argmax(ends))
+    total = float(ends.flat[flat])
+    if total <= NEG / 2:
+        raise InputError("the anchors cannot all lie on one alignment (too far apart for the drops and "
+                         "drift allowed, or crossing): check them")
+    i, k = divmod(flat, F.shape[1])
+    while i >= 0 and k >= 0:
+        right[i] = int(g.j[i, k])
+        i, k = (int(v) for v in back[i, k])
+    return right, total
+
+
+def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple[int, int]] = (),
+                  settings: AlignSettings = AlignSettings(), progress: Optional[ProgressCallback] = None,
+                  cancel: Optional[CancelToken] = None) -> Alignment:
+    """The best monotonic alignment of the streams through ``anchors``, with each left frame's margin.
+
+    The same-moment noise is unknown at first: a first pass assumes
+    ``noise_fraction`` of the signal's spread, the second uses the spread of the
+    differences along the first pass's sure matches.
+    """
+    anchors = sorted((int(a), int(b)) for a, b in anchors)
+    sl, sr = stream_signal(left, settings), stream_signal(right, settings)
+    offsets = _band(left.frame_count, right.frame_count, anchors, settings)
+    gaps = {"left": _timestamp_gaps(left), "right": _timestamp_gaps(right)}
+    base_l, base_r = sl.over(np.arange(sl.frame_count), 1), sr.over(np.arange(sr.frame_count), 1)
+    spread = np.sqrt((_spread(base_l) ** 2 + _spread(base_r) ** 2) / 2.0)
+    spread = np.where(np.isfinite(spread), spread, 1.0)
+    noise = spread * settings.noise_fraction * math.sqrt(2.0)
+    result = None
+    for attempt in range(2):
+        span = (0.5 * attempt, 0.5 * attempt + 0.4)
+        g = _Grid(_Scorer(sl, sr, offsets, noise, settings), right.frame_count, anchors, gaps, settings)
+        F, back = _forward(g, cancel, progress, span)
+        B = _backward(g)
+        path, total = _path(F, back, g)
+        T = np.where((F > NEG / 2) & (B > NEG / 2), F + B, NEG)
+        skip = _skip_best(g, F, B)
+        margin = np.zeros(g.n)
+        for i in range(g.n):
+            if path[i] >= 0:
+                k = int(path[i] - i - offsets[0])
+                others = np.delete(T[i], k)
+                alt = max(float(others.max()) if others.size else NEG, float(skip[i]))
+                margin[i] = T[i, k] - alt
+            else:
+                margin[i] = total - float(T[i].max())
+        margin = np.minimum(margin, 1e6)
+        sure = margin >= settings.sure_margin
+        result = Alignment(path, margin, sure, total, offsets, g.normal, right.frame_count, settings)
+        matched = np.flatnonzero((path >= 0) & sure)
+        if attempt == 0 and matched.size >= 20:
+            diff = base_l[matched] - base_r[path[matched]]
+            estimate = np.sqrt(np.nanmedian(diff ** 2, axis=0) / 0.4549)  # median of chi2(1) = 0.4549
+            if np.all(np.isfinite(estimate)):
+                noise = np.maximum(estimate, 1e-3 * spread)
+        else:
+            break
+    report(progress, 1.0, "aligned", cancel)
+    return result
+
+
+def _timestamp_gaps(index: StreamIndex) -> np.ndarray:
+    """Frames missing after each frame by the container's measured timestamps; all -1 when there are none."""
+    n = index.frame_count
+    if index.timestamps is None or index.timestamps_synthetic or n < 3:
+        return np.full(n, -1)
+    dt = np.diff(index.timestamps)
+    nominal = float(np.median(dt))
+    if nominal <= 0:
+        return np.full(n, -1)
+    gaps = np.zeros(n, dtype=np.int64)
+    gaps[:-1] = np.maximum(0, np.rint(dt / nominal).astype(np.int64) - 1)
+    return gaps
