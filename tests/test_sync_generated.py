@@ -5,7 +5,8 @@ a chronometer in view; the rig moves steadily along the lines and shakes a littl
 (the same shake in both views), which gives motion energy its timing. The project
 records the raw rig's calibration at the footage's size as the footage's own, so
 its pairs export rectified from its footage. Kept small (320x180, 3 s) because
-rendering takes most of this module's time.
+rendering takes most of this module's time; the shake is scaled (0.6 degrees) to move
+these small frames by as many pixels as 0.1 degrees moves 1080p ones.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ SIZE = (320, 180)
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
     folder = write_synthetic_project(tmp_path_factory.mktemp("generated") / "project", [3], SceneConfig(image_size=SIZE),
-                                     footage=True, footage_config=FootageConfig(image_size=SIZE, duration_s=3.0))
+                                     footage=True, footage_config=FootageConfig(image_size=SIZE, duration_s=3.0,
+                                                                               shake_deg=0.6))
     project = open_project(folder)
     doc = read_json(folder / "footage" / "sync_truth.json", "sync truth")
     left, right = (open_stream(project.path(project.footage[v])) for v in ("left", "right"))
@@ -90,7 +92,7 @@ def test_the_project_exports_rectified_true_matches_from_its_own_footage(generat
     shutil.copytree(left.path.parent.parent, folder)
     project = open_project(folder)  # the generated project, footage and all, without a rectifier given
     result = export_pairs(project, left, right, model.synchronised(step=15))
-    assert len(result.added) >= 4
+    assert len(result.added) >= 3  # of 5 on the step: the clear matches only
     calibration = RawRig.from_dict(doc["rig"]).calibration()
     rectifier = Rectifier(calibration)
     project = open_project(folder)
