@@ -11,8 +11,10 @@ that records, for every frame:
 - a fingerprint of its decoded pixels (every eighth pixel, hashed),
 - its motion energy: the mean absolute grey-level difference to the frames
   1..``MOTION_LAGS`` before it, on a small blurred thumbnail;
-- its image shift: the global translation from the frame before it (phase
-  correlation on a ``SHIFT_WIDTH`` px grey thumbnail, in full-frame pixels). The
+- its image shifts: the translation of the left and of the right half of the
+  image from the frame before it (phase correlation on a ``SHIFT_WIDTH`` px grey
+  thumbnail, in full-frame pixels; their mean is the pan and tilt, their
+  difference shows the roll). The
   rig's shake and motion move both views alike, so the two streams' shifts are
   the same time signal whatever the disparity and exposure (what the sync
   alignment of :mod:`annotations.sync_alignment` compares).
@@ -54,7 +56,7 @@ THUMBNAIL_WIDTH = 160
 SHIFT_WIDTH = 480
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".pgm", ".ppm")
 INDEX_FORMAT = "catenary.footage-index"
-INDEX_VERSION = 3
+INDEX_VERSION = 4
 DEFAULT_CACHE_BYTES = 256 * 1024 * 1024
 
 
@@ -108,7 +110,8 @@ class StreamIndex:
     timestamps: Optional[np.ndarray]
     fingerprints: np.ndarray  # (N,) uint64
     motion: np.ndarray  # (N, MOTION_LAGS) float32
-    shifts: np.ndarray  # (N, 2) float32: (dx, dy) from the frame before, full-frame pixels; NaN for frame 0
+    shifts: np.ndarray  # (N, 4) float32: (dx, dy) of the left and the right half from the frame before,
+    # full-frame pixels; NaN for frame 0
     declared_frame_count: Optional[int] = None
     truncated: bool = False
     files: tuple[Path, ...] = ()
@@ -140,19 +143,23 @@ class _MotionAccumulator:
     def __init__(self) -> None:
         self.recent: list[np.ndarray] = []
         self.rows: list[np.ndarray] = []
-        self.shifts: list[tuple[float, float]] = []
+        self.shifts: list[tuple[float, ...]] = []
         self._previous: Optional[np.ndarray] = None
         self._window: Optional[np.ndarray] = None
 
     def add(self, rgb: np.ndarray) -> None:
         grey = _grey_at(rgb, SHIFT_WIDTH)
+        half = grey.shape[1] // 2
         if self._previous is None or self._previous.shape != grey.shape:
-            self.shifts.append((math.nan, math.nan))
-            self._window = cv2.createHanningWindow(grey.shape[::-1], cv2.CV_32F)
+            self.shifts.append((math.nan,) * 4)
+            self._window = cv2.createHanningWindow((half, grey.shape[0]), cv2.CV_32F)
         else:
-            (dx, dy), _ = cv2.phaseCorrelate(self._previous, grey, self._window)
             scale = rgb.shape[1] / grey.shape[1]
-            self.shifts.append((dx * scale, dy * scale))
+            row = []
+            for part in (slice(0, half), slice(grey.shape[1] - half, grey.shape[1])):
+                (dx, dy), _ = cv2.phaseCorrelate(self._previous[:, part], grey[:, part], self._window)
+                row += [dx * scale, dy * scale]
+            self.shifts.append(tuple(row))
         self._previous = grey
         thumb = _thumbnail(rgb)
         row = np.full(MOTION_LAGS, np.nan, dtype=np.float32)
@@ -170,7 +177,7 @@ class _MotionAccumulator:
         return np.vstack(self.rows).astype(np.float32)
 
     def shift_array(self) -> np.ndarray:
-        return np.asarray(self.shifts, dtype=np.float32).reshape(-1, 2)
+        return np.asarray(self.shifts, dtype=np.float32).reshape(-1, 4)
 
 
 def _open_capture(path: Path) -> cv2.VideoCapture:
@@ -357,7 +364,7 @@ def load_index(path: str | Path, source: str | Path) -> Optional[StreamIndex]:
                 timestamps=np.array(data["timestamps"]) if bool(data["has_timestamps"]) else None,
                 fingerprints=np.array(data["fingerprints"], dtype=np.uint64),
                 motion=np.array(data["motion"], dtype=np.float32),
-                shifts=np.array(data["shifts"], dtype=np.float32).reshape(-1, 2),
+                shifts=np.array(data["shifts"], dtype=np.float32).reshape(-1, 4),
                 declared_frame_count=declared or None, truncated=bool(data["truncated"]),
                 file_size=stat.st_size, file_mtime_ns=stat.st_mtime_ns,
                 timestamps_synthetic=bool(data["timestamps_synthetic"]))

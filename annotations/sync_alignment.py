@@ -1,8 +1,9 @@
 """Frame-to-frame alignment of two streams from their images: a monotonic path with drops (3.1).
 
 Simultaneous frames of the rig's two cameras (30 mm apart) see the same shake and
-the same motion: the global image shift from one frame to the next (phase
-correlation, :mod:`annotations.footage`) is the same time signal in both streams,
+the same motion: the image shifts from one frame to the next (pan, tilt and roll
+from the two image halves' phase correlation, :mod:`annotations.footage`) are the
+same time signal in both streams,
 whatever the disparity and the exposure. Left frame ``i`` and right frame ``j``
 are scored by how much likelier their shifts are under "same moment" than under
 "unrelated moments" (a Gaussian log-likelihood ratio, each component clipped), with the log
@@ -52,7 +53,7 @@ class AlignSettings:
     max_drop: int = 5  # most frames one step may skip in one stream
     drop_penalty: float = 4.0  # score cost of a drop (log prior odds of a drop at a given frame)
     end_penalty: float = 4.0  # cost of the path starting or ending away from the streams' ends
-    clip: float = 1.5  # each component's log-likelihood ratio is clipped to +-clip (robust to outliers)
+    clip: float = 2.5  # each component's log-likelihood ratio is clipped to +-clip (robust to outliers)
     sure_evidence: float = 2.0  # margin beyond 2 * drop_penalty that makes a match sure
     noise_fraction: float = 0.3  # first guess of the same-moment spread, as a fraction of the signal's
     energy_window: int = 25  # running median removed from the log motion energy, frames
@@ -116,8 +117,8 @@ class StreamSignal:
     levels of the two cameras cancel); NaN where unknown.
     """
 
-    shifts: np.ndarray  # (N, 2)
-    cumulative: np.ndarray  # (N + 1, 2): cumulative[k + 1] = sum of shifts[0..k] (frame 0's counted as 0)
+    shifts: np.ndarray  # (N, 3): pan, tilt and roll shift (px) from the frame before
+    cumulative: np.ndarray  # (N + 1, 3): cumulative[k + 1] = sum of shifts[0..k] (frame 0's counted as 0)
     energy: np.ndarray  # (N, MOTION_LAGS)
 
     @property
@@ -125,26 +126,28 @@ class StreamSignal:
         return int(self.shifts.shape[0])
 
     def over(self, frames: np.ndarray, steps: int) -> np.ndarray:
-        """``(len(frames), 3)``: shift from frame k - steps to k, and the log energy at that lag."""
+        """``(len(frames), 4)``: shifts from frame k - steps to k, and the log energy at that lag."""
         k = np.asarray(frames)
-        out = np.full((k.size, 3), np.nan)
+        out = np.full((k.size, 4), np.nan)
         ok = k - steps >= 0
-        out[ok, :2] = self.cumulative[k[ok] + 1] - self.cumulative[k[ok] + 1 - steps]
+        out[ok, :3] = self.cumulative[k[ok] + 1] - self.cumulative[k[ok] + 1 - steps]
         if steps <= self.energy.shape[1]:
-            out[ok, 2] = self.energy[k[ok], steps - 1]
+            out[ok, 3] = self.energy[k[ok], steps - 1]
         return out
 
 
 def stream_signal(index: StreamIndex, settings: AlignSettings = AlignSettings()) -> StreamSignal:
     """The shifts and detrended log motion energies of an indexed stream."""
-    shifts = np.asarray(index.shifts, dtype=np.float64).reshape(-1, 2)
+    halves = np.asarray(index.shifts, dtype=np.float64).reshape(-1, 4)
+    shifts = np.column_stack([(halves[:, 0] + halves[:, 2]) / 2, (halves[:, 1] + halves[:, 3]) / 2,
+                              halves[:, 3] - halves[:, 1]])
     energy = np.log(index.motion.astype(np.float64) + settings.noise_floor)
     lag1 = energy[:, 0]
     valid = np.isfinite(lag1)
     if valid.sum() >= 3:
         filled = np.interp(np.arange(lag1.size), np.flatnonzero(valid), lag1[valid])
         energy = energy - ndimage.median_filter(filled, size=settings.energy_window, mode="nearest")[:, None]
-    cumulative = np.vstack([np.zeros((1, 2)), np.cumsum(np.nan_to_num(shifts), axis=0)])
+    cumulative = np.vstack([np.zeros((1, 3)), np.cumsum(np.nan_to_num(shifts), axis=0)])
     return StreamSignal(shifts, cumulative, energy)
 
 

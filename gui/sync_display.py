@@ -102,14 +102,15 @@ class SyncPaneDisplay:
             spin.setToolTip(f"{view} frame: type a number and Enter to jump (G{'' if view == 'left' else ' with Shift'})")
             spin.valueChanged.connect(lambda value, v=view: self.jump(v, value))
             spin.editingFinished.connect(self._spin_done)
-            spin.setMinimumWidth(70)
+            spin.setMinimumWidth(64)
             spin.setMaximumWidth(90)
             row.addWidget(spin)
             for n in (1, 10):
                 row.addWidget(self._step_button(view, n, f"Shift+{keys[1]}" if n == 10 else keys[1]))
             label = QtWidgets.QLabel("")
-            label.setMinimumWidth(150)
-            row.addWidget(label)
+            label.setMinimumWidth(40)  # elided by the layout on narrow screens (1280 px wide must fit)
+            label.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
+            row.addWidget(label, 1)
             self.spins[view], self.time_labels[view] = spin, label
             steps.addWidget(box, 1)
             if view == "left":
