@@ -12,7 +12,7 @@ from annotations.sync_model import Anchor, SyncModel
 
 
 class ModelPanel(QtWidgets.QWidget):
-    """Anchors table, model summary, and the residuals / dropped frames plot."""
+    """Anchors table, unsure stretches, model summary, and the offset / margins / drops plot."""
 
     goTo = QtCore.Signal(int, int)
     deleteAnchor = QtCore.Signal(object)
@@ -21,7 +21,7 @@ class ModelPanel(QtWidgets.QWidget):
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
         self.table = QtWidgets.QTableWidget(0, 3)
-        self.table.setHorizontalHeaderLabels(["Left", "Right", "Residual"])
+        self.table.setHorizontalHeaderLabels(["Left", "Right", "Offset"])
         self.table.verticalHeader().setVisible(False)
         self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
         self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
@@ -79,10 +79,7 @@ class ModelPanel(QtWidgets.QWidget):
         self._anchors = anchors
         self.table.setRowCount(len(anchors))
         for row, a in enumerate(anchors):
-            residual = ""
-            if model is not None and a in model.anchors:
-                residual = f"{round(float(model.residuals[model.anchors.index(a)]), 2) + 0.0:+.2f}"
-            for col, text in enumerate((str(a.left), str(a.right), residual)):
+            for col, text in enumerate((str(a.left), str(a.right), f"{a.right - a.left:+d}")):
                 item = QtWidgets.QTableWidgetItem(text)
                 item.setTextAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
                 self.table.setItem(row, col, item)

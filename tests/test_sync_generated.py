@@ -128,3 +128,45 @@ def test_the_sync_pane_rectifies_the_project_footage_with_its_calibration(genera
         assert pane.rectified()
     finally:
         pane.shutdown()
+
+
+def _scored(model, l2r) -> tuple[float, list[int]]:
+    matches = model.propose_all()
+    share = sum((m.right if m.proposed else None) == l2r.get(m.left) for m in matches) / len(matches)
+    return share, [m.left for m in matches if m.matched and m.right != l2r.get(m.left)]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_generated_cases_still_and_moving(seed, tmp_path):
+    """Random offset, drift and drops in both streams (tests/sync_footage.generated_case), 160 frames.
+
+    Seed 0 is a still scene (only the shake), seed 1 a moving one. The bench runs more seeds.
+    """
+    from sync_footage import generated_case, write_generated
+
+    doc = write_generated(tmp_path / "footage", seed, frames=160)
+    config = generated_case(seed, frames=160)
+    assert (config.speed_mm_s > 0) == bool(seed % 2)
+    l2r = generator_truth(doc)
+    left, right = (open_stream(tmp_path / "footage" / f"{v}.avi") for v in ("left", "right"))
+    share, wrong_sure = _scored(fit_sync([], left.index, right.index), l2r)
+    assert share >= 0.95 and not wrong_sure, (share, wrong_sure)
+    ends = [Anchor(min(l2r), l2r[min(l2r)]), Anchor(max(l2r), l2r[max(l2r)])]
+    share, wrong_sure = _scored(fit_sync(ends, left.index, right.index), l2r)
+    assert share >= 0.98 and not wrong_sure, (share, wrong_sure)
+
+
+def test_the_built_in_sample_footage_with_three_anchors_is_all_right():
+    """The issue's check: anchors 0:7, 60:63, 140:142 on the sample's footage give every true match."""
+    from annotations.sample import sample_folder
+
+    footage = sample_folder() / "footage"
+    if not (footage / "sync_truth.json").is_file():
+        pytest.skip(f"the built-in sample is not generated here ({footage}): run 'catenary demo' once")
+    l2r = generator_truth(read_json(footage / "sync_truth.json", "sync truth"))
+    left, right = (open_stream(footage / f"{v}.avi") for v in ("left", "right"))
+    share, wrong_sure = _scored(fit_sync([Anchor(0, 7), Anchor(60, 63), Anchor(140, 142)], left.index, right.index),
+                                l2r)
+    assert share == 1.0 and not wrong_sure
+    share, wrong_sure = _scored(fit_sync([], left.index, right.index), l2r)
+    assert share >= 0.95 and not wrong_sure

@@ -1,4 +1,22 @@
-"""Sync pane latency: one step of the streams with the rectified 1080p display (target 50 ms).
+"""Sync: the pane's stepping latency, the proposal's speed, and its accuracy over many generated seeds.
+
+Proposal speed ("Sync proposal"): two 300-frame 1920x1080 MJPG streams
+(tests/sync_footage.py's panning scene, 7 frames apart, 3 right drops) are indexed
+(decode, fingerprints, motion energy, image shifts), then aligned without anchors
+and with end anchors (annotations.sync_model.fit_sync); target: under 10 s.
+
+Accuracy ("Sync accuracy"): seeds of tests/sync_footage.generated_case (the
+synthetic generator: offsets -30..+30, drift up to 1/1000, 0-5 drops of 1-3
+frames in each stream, still scenes for even seeds, moving ones for odd) at
+320x180, 300 frames, without anchors and with anchors on the first and last true
+matches: share of left frames given their true right frame (or none when it has
+none) and the number of wrong matches shown as sure (must be 0). Targets: >= 98 %
+without anchors, 100 % with end anchors. Renders are cached in
+``$CATENARY_CACHE/bench-sync`` (a seed takes about a minute of CPU);
+``CATENARY_BENCH_SYNC_SEEDS`` (default ``0-5``) picks the seeds. The built-in
+sample's footage with anchors 0:7, 60:63, 140:142 is scored too when it exists.
+
+Pane latency: one step of the streams with the rectified 1080p display (target 50 ms).
 
 The Sync pane (gui/sync_pane.py) shows two 1920x1080 MJPG streams rendered
 through a distorted, rotated rig, undistorted and rectified, side by side in a
@@ -61,7 +79,7 @@ def _calibration():
     return RawRig.default(SIZE).calibration()
 
 
-def run() -> list[dict]:
+def latency_rows() -> list[dict]:
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
     from PySide6 import QtWidgets
 
@@ -153,6 +171,114 @@ def run() -> list[dict]:
         rows.append({"section": SECTION, "item": "export one pair: decode, Rectifier.rectify, 2 PNG writes",
                      "image": f"{SIZE[0]}x{SIZE[1]}", **_stats(times)})
     return rows
+
+
+def _score(model, l2r: dict) -> tuple[float, int, int]:
+    """(share of left frames right, wrong matches shown as sure, sure matches)."""
+    matches = model.propose_all()
+    right = sum((m.right if m.proposed else None) == l2r.get(m.left) for m in matches)
+    wrong_sure = sum(m.matched and m.right != l2r.get(m.left) for m in matches)
+    return right / len(matches), wrong_sure, sum(m.matched for m in matches)
+
+
+def proposal_rows() -> list[dict]:
+    """Indexing vs proposal time for 2 x 300 frames at 1080p."""
+    from annotations.footage import open_stream
+    from annotations.sync_model import Anchor, fit_sync
+    from sync_footage import write_test_footage
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        truth = write_test_footage(Path(tmp), left_count=300, offset=7, right_drops=((60, 1), (131, 2), (230, 1)),
+                                   size=SIZE)
+        start, cpu = time.perf_counter(), time.process_time()
+        left, right = open_stream(truth.left), open_stream(truth.right)
+        index = (time.perf_counter() - start, time.process_time() - cpu)
+        l2r = truth.left_to_right()
+        ends = [Anchor(min(l2r), l2r[min(l2r)]), Anchor(max(l2r), l2r[max(l2r)])]
+        rows.append({"section": "Sync proposal", "item": "index both streams (decode, motion, shifts)",
+                     "frames": f"{left.frame_count} + {right.frame_count}", "image": f"{SIZE[0]}x{SIZE[1]}",
+                     "wall s": round(index[0], 2), "cpu s": round(index[1], 2)})
+        for name, anchors in (("no anchors", []), ("end anchors", ends)):
+            start, cpu = time.perf_counter(), time.process_time()
+            model = fit_sync(anchors, left.index, right.index)
+            wall, used = time.perf_counter() - start, time.process_time() - cpu
+            share, wrong_sure, _ = _score(model, l2r)
+            rows.append({"section": "Sync proposal", "item": f"proposal, {name}", "image": f"{SIZE[0]}x{SIZE[1]}",
+                         "wall s": round(wall, 2), "cpu s": round(used, 2),
+                         "vs indexing": f"{wall / index[0]:.2f}x", "correct %": round(100 * share, 1),
+                         "wrong shown sure": wrong_sure, "target s": 10.0,
+                         "meets": "yes" if index[0] + wall <= 10.0 else ("proposal yes" if wall <= 10 else "no")})
+    return rows
+
+
+def _seeds() -> list[int]:
+    text = os.environ.get("CATENARY_BENCH_SYNC_SEEDS", "0-5")
+    out = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += list(range(int(lo), int(hi or lo) + 1))
+    return out
+
+
+def accuracy_rows() -> list[dict]:
+    """Share of true matches and sure wrong matches over generated seeds, and on the built-in sample."""
+    import json
+
+    from annotations.footage import open_stream
+    from annotations.sync_model import Anchor, fit_sync
+    from sync_footage import generated_case, generator_truth, write_generated
+
+    cache = Path(os.environ.get("CATENARY_CACHE") or Path.home() / ".cache" / "catenary") / "bench-sync"
+    rows = []
+    totals = {"no anchors": [], "end anchors": []}
+    for seed in _seeds():
+        folder = cache / f"seed-{seed}-320x180"
+        if not (folder / "sync_truth.json").is_file():
+            write_generated(folder, seed)
+        doc = json.loads((folder / "sync_truth.json").read_text())
+        l2r = generator_truth(doc)
+        left, right = open_stream(folder / "left.avi"), open_stream(folder / "right.avi")
+        config = generated_case(seed)
+        ends = [Anchor(min(l2r), l2r[min(l2r)]), Anchor(max(l2r), l2r[max(l2r)])]
+        for name, anchors in (("no anchors", []), ("end anchors", ends)):
+            share, wrong_sure, sure = _score(fit_sync(anchors, left.index, right.index), l2r)
+            totals[name].append((share, wrong_sure))
+            rows.append({"section": "Sync accuracy", "item": f"seed {seed}, {name}",
+                         "scene": "moving" if config.speed_mm_s else "still", "offset": config.offset_frames,
+                         "drift": f"{config.clock_ratio - 1:+.5f}",
+                         "drops R/L": f"{config.drops}/{config.left_drops}",
+                         "correct %": round(100 * share, 1), "sure %": round(100 * sure / left.frame_count, 1),
+                         "wrong shown sure": wrong_sure})
+        left.close()
+        right.close()
+    for name, target in (("no anchors", 98.0), ("end anchors", 100.0)):
+        if totals[name]:
+            shares = [s for s, _ in totals[name]]
+            rows.append({"section": "Sync accuracy", "item": f"all seeds, {name}",
+                         "correct %": round(100 * statistics.mean(shares), 1),
+                         "worst seed %": round(100 * min(shares), 1),
+                         "wrong shown sure": sum(w for _, w in totals[name]), "target %": target,
+                         "meets": "yes" if min(shares) * 100 >= target and not sum(w for _, w in totals[name])
+                         else "no"})
+    from annotations.sample import sample_folder
+
+    footage = sample_folder() / "footage"
+    if (footage / "sync_truth.json").is_file():
+        l2r = generator_truth(json.loads((footage / "sync_truth.json").read_text()))
+        left, right = open_stream(footage / "left.avi"), open_stream(footage / "right.avi")
+        for name, anchors in (("no anchors", []), ("anchors 0:7 60:63 140:142",
+                                                   [Anchor(0, 7), Anchor(60, 63), Anchor(140, 142)])):
+            share, wrong_sure, sure = _score(fit_sync(anchors, left.index, right.index), l2r)
+            rows.append({"section": "Sync accuracy", "item": f"built-in sample, {name}",
+                         "correct %": round(100 * share, 1), "sure %": round(100 * sure / left.frame_count, 1),
+                         "wrong shown sure": wrong_sure,
+                         "target %": 100.0 if anchors else None})
+    return rows
+
+
+def run() -> list[dict]:
+    return proposal_rows() + accuracy_rows() + latency_rows()
 
 
 if __name__ == "__main__":
