@@ -54,7 +54,7 @@ class AlignSettings:
     drop_penalty: float = 4.0  # score cost of a drop (log prior odds of a drop at a given frame)
     end_penalty: float = 4.0  # cost of the path starting or ending away from the streams' ends
     clip: float = 1.5  # each component's log-likelihood ratio is clipped to +-clip (robust to outliers)
-    sure_evidence: float = 2.0  # margin beyond 2 * drop_penalty that makes a match sure
+    sure_evidence: float = 3.0  # margin beyond 2 * drop_penalty that makes a match sure
     noise_fraction: float = 0.3  # first guess of the same-moment spread, as a fraction of the signal's
     energy_window: int = 25  # running median removed from the log motion energy, frames
     noise_floor: float = 0.05  # grey levels added before taking logs
