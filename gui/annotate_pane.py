@@ -17,7 +17,9 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from annotations.truth import Stroke, Truth
+from pipeline.errors import CatenaryError
 
+from .dialogs import plain_message
 from .document import ProjectDocument
 from .image_view import ImagePanel, StereoImageView, pixel_to_item
 from .truth_layer import TruthLayer
@@ -57,6 +59,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self.widths = dict(DEFAULT_WIDTHS)
         self.active_line: int | None = None
         self.pair_id: str | None = None
+        self.drawable = False  # the shown pair's images and truth were read: strokes may be drawn
         # live stroke state
         self._stroke_kind: str | None = None
         self._points: list[tuple[float, float]] = []
@@ -209,15 +212,30 @@ class AnnotatePane(QtWidgets.QWidget):
     # ------------------------------------------------------------------ pair and truth
     def _project_opened(self) -> None:
         self.pair_id = None
+        self.drawable = False
         self.active_line = None
         self.side.setEnabled(False)
 
     def show_pair(self, pair_id: str) -> None:
+        """Show the pair's left view and truth; a pair that cannot be read shows why, and drawing is off."""
         self.cancel_polyline()
+        self._stroke_kind, self._pending_truth, self._bases = None, None, {}
         self.pair_id = pair_id
-        left, right = self.document.images(pair_id)
+        try:
+            left, right = self.document.images(pair_id)
+            truth = self.document.truth(pair_id)
+        except CatenaryError as exc:
+            self.drawable = False
+            self.active_line = None
+            self.layer.clear()
+            self.line_list.clear()
+            self.view.set_placeholder(f"Pair {pair_id} cannot be shown, so drawing is off for it:\n\n"
+                                      f"{plain_message(exc)}\n\nRestore the file, or pick another pair.")
+            self.save_label.setText("")
+            self.side.setEnabled(False)
+            return
+        self.drawable = True
         self.view.set_images(left, right)
-        truth = self.document.truth(pair_id)
         self.active_line = truth.line_ids[-1] if truth.lines else None
         self.layer.masks = {}
         self.layer.show(truth, self.active_line)
@@ -226,7 +244,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self.side.setEnabled(True)
 
     def _truth_changed(self, pair_id: str, region) -> None:
-        if pair_id != self.pair_id:
+        if pair_id != self.pair_id or not self.drawable:
             return
         truth = self.document.truth(pair_id)
         if truth is not self.layer.truth:
@@ -283,7 +301,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self._update_band_item()
 
     def new_line(self) -> None:
-        if self.pair_id is None:
+        if not self.drawable:
             return
         truth = self.document.truth(self.pair_id).with_new_line()
         self.active_line = truth.line_ids[-1]
@@ -292,7 +310,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self.message.emit(f"New line {self.active_line}: strokes now go to it")
 
     def delete_line(self) -> None:
-        if self.pair_id is None or self.active_line is None:
+        if not self.drawable or self.active_line is None:
             return
         truth = self.document.truth(self.pair_id)
         if self.active_line not in truth.line_ids:
@@ -310,7 +328,7 @@ class AnnotatePane(QtWidgets.QWidget):
             self.delete_line()
 
     def _pick_colour(self) -> None:
-        if self.pair_id is None or self.active_line is None:
+        if not self.drawable or self.active_line is None:
             return
         truth = self.document.truth(self.pair_id)
         colour = QtWidgets.QColorDialog.getColor(QtGui.QColor(truth.line(self.active_line).color), self,
@@ -319,13 +337,13 @@ class AnnotatePane(QtWidgets.QWidget):
             self.document.edit(self.pair_id, truth.with_line_properties(self.active_line, color=colour.name()))
 
     def undo(self) -> None:
-        if self.pair_id is not None:
+        if self.drawable:
             self.cancel_polyline()
             if not self.document.undo(self.pair_id):
                 self.message.emit("Nothing to undo on this pair")
 
     def redo(self) -> None:
-        if self.pair_id is not None and not self.document.redo(self.pair_id):
+        if self.drawable and not self.document.redo(self.pair_id):
             self.message.emit("Nothing to redo on this pair")
 
     def save(self) -> None:
@@ -334,7 +352,7 @@ class AnnotatePane(QtWidgets.QWidget):
             self.message.emit("All annotations saved")
 
     def _save_state(self, pair_id: str) -> None:
-        if pair_id != self.pair_id:
+        if pair_id != self.pair_id or not self.drawable:
             return
         history = self.document.history(pair_id)
         error = self.document.saver.errors.get(pair_id) if self.document.saver else None
@@ -358,7 +376,8 @@ class AnnotatePane(QtWidgets.QWidget):
         return truth, [self.active_line]
 
     def press(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
-        if panel.name != "left" or self.pair_id is None or event.button() != QtCore.Qt.MouseButton.LeftButton:
+        if (panel.name != "left" or self.pair_id is None or not self.drawable
+                or event.button() != QtCore.Qt.MouseButton.LeftButton):
             return False
         if self.tool == "select":
             return False

@@ -87,6 +87,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.document.projectOpened.connect(self._project_opened)
         self.document.currentPairChanged.connect(self._pair_changed)
         self.document.saveFailed.connect(self._save_failed)
+        self.document.pairUnreadable.connect(lambda pair, text: show_error(self, f"Cannot show pair {pair}", text))
         self.document.saveStateChanged.connect(self._save_state)
         self._build_menus()
         self._restore()

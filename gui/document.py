@@ -23,7 +23,7 @@ from PySide6 import QtCore
 
 from annotations.project import Project, open_project
 from annotations.truth import Truth
-from pipeline.errors import InputError
+from pipeline.errors import CatenaryError, InputError
 from pipeline.parameters import Parameters
 
 from .dialogs import plain_message
@@ -171,6 +171,7 @@ class ProjectDocument(QtCore.QObject):
     scoresChanged = QtCore.Signal(str)          # pair id: its evaluation arrived or went stale
     parametersChanged = QtCore.Signal(object)
     statusChanged = QtCore.Signal(str)          # pair id: annotated / detected / errors changed
+    pairUnreadable = QtCore.Signal(str, str)    # pair id, plain message: its images or truth cannot be read
 
     IMAGE_CACHE = 6
     AUTOSAVE_DELAY_MS = 30
@@ -186,6 +187,7 @@ class ProjectDocument(QtCore.QObject):
         self.results: dict[str, Any] = {}
         self.run_errors: dict[str, str] = {}
         self.scores: dict[str, Any] = {}
+        self.read_errors: dict[str, str] = {}  # pair id -> why its images or truth cannot be read
         self._images: OrderedDict[str, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._calibration = None
         self.saver: TruthSaver | None = None
@@ -225,6 +227,7 @@ class ProjectDocument(QtCore.QObject):
         self.results.clear()
         self.run_errors.clear()
         self.scores.clear()
+        self.read_errors.clear()
         self._images.clear()
         self._calibration = None
 
@@ -253,11 +256,20 @@ class ProjectDocument(QtCore.QObject):
 
     # ------------------------------------------------------------------ pairs
     def set_current_pair(self, pair_id: str) -> None:
+        """Make ``pair_id`` current; when its images or truth cannot be read the panes show a
+        placeholder (see :attr:`read_errors`) and :attr:`pairUnreadable` carries the one message."""
         if self.project is None or pair_id == self.current_pair:
             return
         self.project.pair(pair_id)
         self.current_pair = pair_id
+        try:
+            self.images(pair_id)
+            self.history(pair_id)
+        except CatenaryError:
+            pass  # recorded in read_errors by images() / history()
         self.currentPairChanged.emit(pair_id)
+        if pair_id in self.read_errors:
+            self.pairUnreadable.emit(pair_id, self.read_errors[pair_id])
 
     def step_pair(self, step: int) -> None:
         ids = self.pair_ids
@@ -273,7 +285,12 @@ class ProjectDocument(QtCore.QObject):
             return self._images[pair_id]
         if self.project is None:
             raise InputError("no project is open")
-        images = self.project.load_pair(pair_id)
+        try:
+            images = self.project.load_pair(pair_id)
+        except CatenaryError as exc:
+            self.read_errors[pair_id] = plain_message(exc)
+            raise
+        self.read_errors.pop(pair_id, None)
         self._images[pair_id] = images
         while len(self._images) > self.IMAGE_CACHE:
             self._images.popitem(last=False)
@@ -284,7 +301,11 @@ class ProjectDocument(QtCore.QObject):
         """The pair's truth history, loaded from its truth file (or empty) on first use."""
         history = self.histories.get(pair_id)
         if history is None:
-            truth = self.project.load_truth(pair_id)
+            try:
+                truth = self.project.load_truth(pair_id)
+            except CatenaryError as exc:
+                self.read_errors[pair_id] = plain_message(exc)
+                raise
             if truth is None:
                 left, _ = self.images(pair_id)
                 truth = Truth(pair_id, (left.shape[1], left.shape[0]))  # nothing to save until a stroke
@@ -297,6 +318,9 @@ class ProjectDocument(QtCore.QObject):
 
     def edit(self, pair_id: str, truth: Truth, region: tuple[int, int, int, int] | None = None) -> None:
         """Make ``truth`` the pair's new state (undoable) and autosave it."""
+        if pair_id in self.read_errors:
+            raise InputError(f"pair {pair_id} cannot be read, so its truth is not changed: "
+                             f"{self.read_errors[pair_id]}")
         self.history(pair_id).push(truth)
         self._changed(pair_id, region)
 

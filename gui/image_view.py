@@ -267,11 +267,22 @@ class StereoImageView(QtWidgets.QWidget):
         self.info.setAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
         self.toolbar.addWidget(self.info, 1)
 
+        # shown instead of the images when a pair cannot be read (set_placeholder)
+        self.placeholder = QtWidgets.QLabel()
+        self.placeholder.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
+        self.placeholder.setWordWrap(True)
+        self.placeholder.setStyleSheet("background: #202124; color: #f0b0a0; font-size: 15px; padding: 40px")
+        self.stack = QtWidgets.QStackedWidget()
+        self.stack.addWidget(self.graphics)
+        self.stack.addWidget(self.placeholder)
+        self.stack.setFocusProxy(self.graphics)
+        self.setFocusProxy(self.graphics)
+
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.setSpacing(0)
         layout.addLayout(self.toolbar)
-        layout.addWidget(self.graphics, 1)
+        layout.addWidget(self.stack, 1)
 
         self.graphics.viewport().installEventFilter(self)
         self.graphics.viewport().setMouseTracking(True)
@@ -292,10 +303,24 @@ class StereoImageView(QtWidgets.QWidget):
     def set_images(self, left: np.ndarray | None, right: np.ndarray | None = None,
                    levels: tuple[float, float] = (0, 255), fit: bool = False) -> None:
         old = self.panels["left"].shape
+        if left is not None:
+            self.stack.setCurrentWidget(self.graphics)
         self.panels["left"].set_image(left, levels)
         self.panels["right"].set_image(right, levels)
         if fit or old != self.panels["left"].shape:
             self.fit()
+
+    def set_placeholder(self, text: str) -> None:
+        """Show ``text`` instead of the images (a pair that cannot be read); clicks then do nothing."""
+        for panel in self.panels.values():
+            panel.clear_layers()
+            panel.set_image(None)
+        self.placeholder.setText(text)
+        self.stack.setCurrentWidget(self.placeholder)
+
+    @property
+    def showing_placeholder(self) -> bool:
+        return self.stack.currentWidget() is self.placeholder
 
     def set_mode(self, mode: str) -> None:
         if mode not in self._modes or mode == self.mode:

@@ -265,9 +265,8 @@ class PipelinePane(QtWidgets.QWidget):
         self.pair_id = pair_id
         try:
             left, right = self.document.images(pair_id)
-        except CatenaryError as exc:
-            show_error(self, "Cannot read the pair", exc)
-            return
+        except CatenaryError as exc:  # the document's pairUnreadable signal gives the one dialog
+            return self.view.set_placeholder(f"Pair {pair_id} cannot be shown: {plain_message(exc)}")
         self.view.set_images(left, right)
         self.show_stage()
 
@@ -281,7 +280,7 @@ class PipelinePane(QtWidgets.QWidget):
 
     def show_stage(self) -> None:
         """Draw the selected stage's overlay of the current pair's result."""
-        if self.pair_id is None:
+        if self.pair_id is None or self.pair_id in self.document.read_errors:
             return
         result = self.document.results.get(self.pair_id)
         self._update_times(result)

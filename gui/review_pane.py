@@ -438,9 +438,8 @@ class ReviewPane(QtWidgets.QWidget):
         """
         try:
             left, _ = self.document.images(pair_id)
-        except CatenaryError as exc:
-            show_error(self, "Cannot read the pair", exc)
-            return
+        except CatenaryError as exc:  # the document's pairUnreadable signal gives the one dialog
+            return self.view.set_placeholder(f"Pair {pair_id} cannot be shown: {exc}")
         self.view.set_images(left)
         panel = self.view.panel("left")
         panel.clear_layers()

@@ -74,6 +74,12 @@ class TruthLayer:
         self.panel.set_raster(TRUTH_LAYER, self.rgba, z=10)
         self.update_band()
 
+    def clear(self) -> None:
+        """Show no truth (the pair could not be read)."""
+        self.truth, self.instance, self.rgba, self.masks, self.selected = None, None, None, {}, None
+        self.panel.remove(TRUTH_LAYER)
+        self.panel.remove(BAND_LAYER)
+
     def set_selected(self, line_id: int | None) -> None:
         if line_id != self.selected and self.truth is not None:
             self.selected = line_id

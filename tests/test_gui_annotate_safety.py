@@ -1,0 +1,90 @@
+"""Annotating cannot lose or misplace work (issue 16): unreadable pairs, undo scope, focus, empty lines."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("pytestqt")
+from PySide6 import QtCore, QtWidgets  # noqa: E402
+
+from gui.app import MainWindow  # noqa: E402
+from tests.gui_support import small_project  # noqa: E402
+
+pytestmark = pytest.mark.gui
+
+
+@pytest.fixture
+def recorded(monkeypatch):
+    """Error boxes recorded instead of shown: (title, text)."""
+    calls = []
+
+    def box(parent, title, text, *args, **kwargs):
+        calls.append((title, text))
+        return QtWidgets.QMessageBox.StandardButton.Ok
+
+    monkeypatch.setattr(QtWidgets.QMessageBox, "critical", box)
+    monkeypatch.setattr(QtWidgets.QMessageBox, "warning", box)
+    return calls
+
+
+@pytest.fixture
+def window(qtbot, tmp_path, recorded):
+    settings = QtCore.QSettings(str(tmp_path / "settings.ini"), QtCore.QSettings.Format.IniFormat)
+    window = MainWindow(settings)
+    qtbot.addWidget(window)
+    window.resize(1280, 720)
+    window.show()
+    qtbot.waitExposed(window)
+    yield window
+    window.document.close()
+
+
+def drag(qtbot, pane, points):
+    viewport = pane.view.viewport()
+    button = QtCore.Qt.MouseButton.LeftButton
+    qtbot.mousePress(viewport, button, pos=pane.view.pixel_to_widget(*points[0]))
+    for p in points[1:]:
+        qtbot.mouseMove(viewport, pos=pane.view.pixel_to_widget(*p))
+    qtbot.mouseRelease(viewport, button, pos=pane.view.pixel_to_widget(*points[-1]))
+
+
+def open_annotating(qtbot, window, folder):
+    assert window.open_project(folder)
+    pane = window.annotate_pane
+    window.tabs.setCurrentWidget(pane)
+    qtbot.wait(30)
+    pane.view.fit()
+    qtbot.wait(10)
+    return pane
+
+
+def test_an_unreadable_pair_shows_a_placeholder_one_message_and_takes_no_strokes(qtbot, window, tmp_path,
+                                                                                  recorded):
+    folder = tmp_path / "project"
+    small_project(folder, pairs=3)
+    (folder / "pairs" / "pair_001_left.png").unlink()
+    document = window.document
+    pane = open_annotating(qtbot, window, folder)
+    drag(qtbot, pane, [(20, 30), (120, 32)])
+    first = document.truth("pair_000")
+    assert len(first.lines) == 1
+    document.step_pair(1)
+    qtbot.wait(30)
+    assert document.current_pair == "pair_001"
+    assert len(recorded) == 1 and "pair_001" in recorded[0][0] and "pair_001_left.png" in recorded[0][1]
+    assert pane.view.showing_placeholder and "pair_001_left.png" in pane.view.placeholder.text()
+    assert pane.view.panel("left").shape is None  # pair_000's image is not left on show
+    assert window.pipeline_pane.view.showing_placeholder
+    drag(qtbot, pane, [(20, 60), (120, 62)])
+    pane.new_line()
+    window.undo()
+    assert document.save_all() == {}
+    assert not document.project.truth_path("pair_001").exists()
+    assert "pair_001" not in document.histories
+    assert document.truth("pair_000") == first
+    assert len(recorded) == 1  # still the one message
+    document.step_pair(1)
+    qtbot.wait(30)
+    assert not pane.view.showing_placeholder and pane.view.panel("left").shape == (120, 160)
+    drag(qtbot, pane, [(20, 60), (120, 62)])
+    assert len(document.truth("pair_002").lines) == 1
