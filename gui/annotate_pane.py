@@ -254,26 +254,45 @@ class AnnotatePane(QtWidgets.QWidget):
         self._fill_lines()
 
     def _fill_lines(self) -> None:
+        """One row per line, then the "new line" row (id 0) the next stroke starts when it is selected."""
         truth = self.layer.truth
-        shown = [self.line_list.item(r).data(QtCore.Qt.ItemDataRole.UserRole) for r in range(self.line_list.count())]
-        if shown == list(truth.line_ids):  # same lines: only the stroke counts and colours change
+        role = QtCore.Qt.ItemDataRole.UserRole
+        shown = [self.line_list.item(r).data(role) for r in range(self.line_list.count())]
+        if shown == list(truth.line_ids) + [0]:  # same lines: only the stroke counts and colours change
             for row, line in enumerate(truth.lines):
                 item = self.line_list.item(row)
                 item.setText(f"Line {line.id}  ·  {len(line.strokes)} stroke(s)")
                 item.setIcon(_swatch(line.color))
+            self._select_row(self.active_line)
             self._update_buttons()
             return
         self.line_list.blockSignals(True)
         self.line_list.clear()
         for line in truth.lines:
             item = QtWidgets.QListWidgetItem(_swatch(line.color), f"Line {line.id}  ·  {len(line.strokes)} stroke(s)")
-            item.setData(QtCore.Qt.ItemDataRole.UserRole, line.id)
+            item.setData(role, line.id)
             item.setToolTip(f"{line.label}, colour {line.color}")
             self.line_list.addItem(item)
-            if line.id == self.active_line:
-                self.line_list.setCurrentItem(item)
+        item = QtWidgets.QListWidgetItem(f"+ new line {truth.next_line_id()} (N)")
+        item.setData(role, 0)
+        item.setToolTip("Select to start a new line with the next stroke; it is saved once it has one")
+        item.setForeground(QtGui.QColor("gray"))
+        self.line_list.addItem(item)
         self.line_list.blockSignals(False)
+        self._select_row(self.active_line)
         self._update_buttons()
+
+    def _select_row(self, line_id: int | None) -> None:
+        role = QtCore.Qt.ItemDataRole.UserRole
+        for row in range(self.line_list.count()):
+            item = self.line_list.item(row)
+            if item.data(role) == (line_id or 0):
+                self.line_list.blockSignals(True)
+                self.line_list.setCurrentItem(item)
+                self.line_list.blockSignals(False)
+        last = self.line_list.item(self.line_list.count() - 1)
+        if last is not None and last.data(role) == 0 and self.layer.truth is not None:
+            last.setText(f"+ new line {self.layer.truth.next_line_id()} (N)")
 
     def _update_buttons(self) -> None:
         has = self.active_line is not None
@@ -285,29 +304,23 @@ class AnnotatePane(QtWidgets.QWidget):
 
     def _line_picked(self, item: QtWidgets.QListWidgetItem | None, _previous=None) -> None:
         if item is not None:
-            self.select_line(int(item.data(QtCore.Qt.ItemDataRole.UserRole)))
+            self.select_line(int(item.data(QtCore.Qt.ItemDataRole.UserRole)) or None)
 
     def select_line(self, line_id: int | None) -> None:
+        """Strokes go to ``line_id``; None: the next stroke starts a new line."""
         self.active_line = line_id
         self.layer.set_selected(line_id)
-        for row in range(self.line_list.count()):
-            item = self.line_list.item(row)
-            if item.data(QtCore.Qt.ItemDataRole.UserRole) == line_id:
-                self.line_list.blockSignals(True)
-                self.line_list.setCurrentItem(item)
-                self.line_list.blockSignals(False)
+        self._select_row(line_id)
         self.delete_button.setEnabled(line_id is not None)
         self.colour_button.setEnabled(line_id is not None)
         self._update_band_item()
 
     def new_line(self) -> None:
+        """The next stroke starts a new line (an empty line is never made, so never saved)."""
         if not self.drawable:
             return
-        truth = self.document.truth(self.pair_id).with_new_line()
-        self.active_line = truth.line_ids[-1]
-        self.document.edit(self.pair_id, truth)
-        self.layer.set_selected(self.active_line)
-        self.message.emit(f"New line {self.active_line}: strokes now go to it")
+        self.select_line(None)
+        self.message.emit(f"New line {self.layer.truth.next_line_id()}: the next stroke starts it")
 
     def delete_line(self) -> None:
         if not self.drawable or self.active_line is None:
@@ -317,7 +330,7 @@ class AnnotatePane(QtWidgets.QWidget):
             return
         deleted = self.active_line
         self.active_line = None
-        self.document.edit(self.pair_id, truth.without_line(deleted))
+        self.document.edit(self.pair_id, truth.without_line(deleted), label=f"deleting line {deleted}")
         self.message.emit(f"Deleted line {deleted} (Ctrl+Z brings it back)")
 
     def _delete_key(self) -> None:
@@ -334,17 +347,25 @@ class AnnotatePane(QtWidgets.QWidget):
         colour = QtWidgets.QColorDialog.getColor(QtGui.QColor(truth.line(self.active_line).color), self,
                                                  f"Colour of line {self.active_line}")
         if colour.isValid():
-            self.document.edit(self.pair_id, truth.with_line_properties(self.active_line, color=colour.name()))
+            self.document.edit(self.pair_id, truth.with_line_properties(self.active_line, color=colour.name()),
+                               label=f"colour of line {self.active_line}")
 
     def undo(self) -> None:
-        if self.drawable:
-            self.cancel_polyline()
-            if not self.document.undo(self.pair_id):
-                self.message.emit("Nothing to undo on this pair")
+        """Undo the shown pair's last change and say what it was."""
+        if not self.drawable:
+            self.message.emit("Nothing to undo: this pair cannot be shown")
+            return
+        self.cancel_polyline()
+        label = self.document.undo(self.pair_id)
+        self.message.emit(f"Undid {label} on {self.pair_id} (Ctrl+Shift+Z redoes it)" if label
+                          else f"Nothing to undo on {self.pair_id}")
 
     def redo(self) -> None:
-        if self.drawable and not self.document.redo(self.pair_id):
-            self.message.emit("Nothing to redo on this pair")
+        if not self.drawable:
+            self.message.emit("Nothing to redo: this pair cannot be shown")
+            return
+        label = self.document.redo(self.pair_id)
+        self.message.emit(f"Redid {label} on {self.pair_id}" if label else f"Nothing to redo on {self.pair_id}")
 
     def save(self) -> None:
         failures = self.document.save_all()
@@ -439,7 +460,9 @@ class AnnotatePane(QtWidgets.QWidget):
             self.layer.commit(self.document.truth(self.pair_id), stroke, bases)
             return
         box = self.layer.commit(truth, stroke, bases)
-        self.document.edit(self.pair_id, truth, box)
+        names = {"brush": "brush stroke", "polyline": "polyline", "erase": "eraser stroke"}
+        where = f"line {lines[0]}" if len(lines) == 1 else "lines " + ", ".join(map(str, lines))
+        self.document.edit(self.pair_id, truth, box, label=f"{names[stroke.kind]} on {where}")
 
     # ------------------------------------------------------------------ polyline
     def finish_polyline(self) -> None:

@@ -275,10 +275,18 @@ class MainWindow(QtWidgets.QMainWindow):
 
     # ------------------------------------------------------------------ saving
     def undo(self) -> None:
-        self.annotate_pane.undo()
+        self._in_pane("undo")
 
     def redo(self) -> None:
-        self.annotate_pane.redo()
+        self._in_pane("redo")
+
+    def _in_pane(self, name: str) -> None:
+        """Undo and redo act on the pane on show only; a pane without a history says so."""
+        pane = self.tabs.currentWidget()
+        if hasattr(pane, name):
+            return getattr(pane, name)()
+        self.statusBar().showMessage(f"Nothing to {name} in the {self.tabs.tabText(self.tabs.currentIndex())} pane",
+                                     6000)
 
     def save_annotations(self) -> bool:
         failures = self.document.save_all()

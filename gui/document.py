@@ -30,10 +30,14 @@ from .dialogs import plain_message
 
 
 class TruthHistory:
-    """Every state of one pair's truth, oldest first; ``index`` is the current one."""
+    """Every state of one pair's truth, oldest first; ``index`` is the current one.
+
+    ``labels[k]`` says what change made ``states[k]`` (for "Undid brush stroke on line 2").
+    """
 
     def __init__(self, truth: Truth):
         self.states: list[Truth] = [truth]
+        self.labels: list[str] = ["opening the pair"]
         self.index = 0
         self.saved: Truth = truth  # the state on disk
 
@@ -53,20 +57,26 @@ class TruthHistory:
     def dirty(self) -> bool:
         return self.saved is not self.current and self.saved != self.current
 
-    def push(self, truth: Truth) -> None:
+    def push(self, truth: Truth, label: str = "change") -> None:
         del self.states[self.index + 1:]
+        del self.labels[self.index + 1:]
         self.states.append(truth)
+        self.labels.append(label)
         self.index += 1
 
-    def undo(self) -> Truth:
-        if self.can_undo:
-            self.index -= 1
-        return self.current
+    def undo(self) -> str | None:
+        """Step back; the label of the change undone, or None when there is none."""
+        if not self.can_undo:
+            return None
+        self.index -= 1
+        return self.labels[self.index + 1]
 
-    def redo(self) -> Truth:
-        if self.can_redo:
-            self.index += 1
-        return self.current
+    def redo(self) -> str | None:
+        """Step forward; the label of the change redone, or None when there is none."""
+        if not self.can_redo:
+            return None
+        self.index += 1
+        return self.labels[self.index]
 
 
 class TruthSaver(QtCore.QThread):
@@ -316,29 +326,28 @@ class ProjectDocument(QtCore.QObject):
     def truth(self, pair_id: str) -> Truth:
         return self.history(pair_id).current
 
-    def edit(self, pair_id: str, truth: Truth, region: tuple[int, int, int, int] | None = None) -> None:
-        """Make ``truth`` the pair's new state (undoable) and autosave it."""
+    def edit(self, pair_id: str, truth: Truth, region: tuple[int, int, int, int] | None = None,
+             label: str = "change") -> None:
+        """Make ``truth`` the pair's new state (one undo step, called ``label``) and autosave it."""
         if pair_id in self.read_errors:
             raise InputError(f"pair {pair_id} cannot be read, so its truth is not changed: "
                              f"{self.read_errors[pair_id]}")
-        self.history(pair_id).push(truth)
+        self.history(pair_id).push(truth, label)
         self._changed(pair_id, region)
 
-    def undo(self, pair_id: str) -> bool:
-        history = self.history(pair_id)
-        if not history.can_undo:
-            return False
-        history.undo()
-        self._changed(pair_id, None)
-        return True
+    def undo(self, pair_id: str) -> str | None:
+        """Undo the pair's last change; returns its label, or None when there is nothing to undo."""
+        label = self.history(pair_id).undo()
+        if label is not None:
+            self._changed(pair_id, None)
+        return label
 
-    def redo(self, pair_id: str) -> bool:
-        history = self.history(pair_id)
-        if not history.can_redo:
-            return False
-        history.redo()
-        self._changed(pair_id, None)
-        return True
+    def redo(self, pair_id: str) -> str | None:
+        """Redo the change undone last; returns its label, or None when there is nothing to redo."""
+        label = self.history(pair_id).redo()
+        if label is not None:
+            self._changed(pair_id, None)
+        return label
 
     def _changed(self, pair_id: str, region) -> None:
         if self.scores.pop(pair_id, None) is not None:

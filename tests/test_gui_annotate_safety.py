@@ -88,3 +88,47 @@ def test_an_unreadable_pair_shows_a_placeholder_one_message_and_takes_no_strokes
     assert not pane.view.showing_placeholder and pane.view.panel("left").shape == (120, 160)
     drag(qtbot, pane, [(20, 60), (120, 62)])
     assert len(document.truth("pair_002").lines) == 1
+
+
+def test_undo_acts_on_the_pane_on_show_and_says_what_it_undid(qtbot, window, tmp_path):
+    folder = tmp_path / "project"
+    small_project(folder, pairs=2)
+    document = window.document
+    pane = open_annotating(qtbot, window, folder)
+    drag(qtbot, pane, [(20, 30), (120, 32)])
+    truth = document.truth("pair_000")
+    window.tabs.setCurrentWidget(window.pipeline_pane)
+    qtbot.wait(20)
+    window.pipeline_pane.stage_list.setFocus()
+    qtbot.keyClick(window.pipeline_pane.stage_list, QtCore.Qt.Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    assert document.truth("pair_000") == truth  # not undone from the Pipeline pane
+    assert "Nothing to undo in the Pipeline pane" in window.statusBar().currentMessage()
+    window.tabs.setCurrentWidget(pane)
+    qtbot.wait(20)
+    qtbot.keyClick(pane.view.viewport(), QtCore.Qt.Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    assert not document.truth("pair_000").lines
+    assert window.statusBar().currentMessage().startswith("Undid brush stroke on line 1 on pair_000")
+    qtbot.keyClick(pane.view.viewport(), QtCore.Qt.Key.Key_Z,
+                   QtCore.Qt.KeyboardModifier.ControlModifier | QtCore.Qt.KeyboardModifier.ShiftModifier)
+    assert document.truth("pair_000") == truth
+    assert window.statusBar().currentMessage() == "Redid brush stroke on line 1 on pair_000"
+
+
+def test_undoing_the_stroke_of_a_new_line_saves_no_empty_line(qtbot, window, tmp_path):
+    from annotations.truth import load_truth
+
+    folder = tmp_path / "project"
+    small_project(folder, pairs=2)
+    document = window.document
+    pane = open_annotating(qtbot, window, folder)
+    drag(qtbot, pane, [(20, 30), (120, 32)])
+    drag(qtbot, pane, [(20, 40), (120, 42)])
+    qtbot.keyClick(pane.view.viewport(), QtCore.Qt.Key.Key_N)
+    drag(qtbot, pane, [(20, 80), (120, 82)])
+    assert document.truth("pair_000").line_ids == (1, 2)
+    pane.undo()
+    assert document.save_all() == {}
+    saved = load_truth(document.project.truth_path("pair_000"))
+    assert [len(line.strokes) for line in saved.lines] == [2]
+    rows = [pane.line_list.item(r).text() for r in range(pane.line_list.count())]
+    assert not any("0 stroke" in row for row in rows)
