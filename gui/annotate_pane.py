@@ -53,6 +53,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self.view.opacity.setValue(80)
         self.layer = TruthLayer(self.view.panel("left"))
         self.view.mouse_handler = self
+        self.view.focus_scope = self
         self.view.hovered.connect(self._hovered)
         self.view.clicked.connect(self._clicked)
         self.tool = "brush"
@@ -208,6 +209,16 @@ class AnnotatePane(QtWidgets.QWidget):
             value = self.widths[self.tool] * factor
             value = max(1.0, min(200.0, math.floor(value) if factor < 1 else math.ceil(value)))
             self.width_spin.setValue(value)
+
+    def showEvent(self, event: QtGui.QShowEvent) -> None:
+        """The image view takes the keyboard focus with the pane, so B, N, [ ... work at once."""
+        super().showEvent(event)
+        QtCore.QTimer.singleShot(0, self._take_focus)
+
+    def _take_focus(self) -> None:
+        focus = QtWidgets.QApplication.focusWidget()
+        if self.isVisible() and (focus is None or not self.isAncestorOf(focus)):
+            self.view.viewport().setFocus(QtCore.Qt.FocusReason.OtherFocusReason)
 
     # ------------------------------------------------------------------ pair and truth
     def _project_opened(self) -> None:
@@ -400,6 +411,9 @@ class AnnotatePane(QtWidgets.QWidget):
         if (panel.name != "left" or self.pair_id is None or not self.drawable
                 or event.button() != QtCore.Qt.MouseButton.LeftButton):
             return False
+        if self.view.focus_click():
+            self.message.emit("That click gave the image the keyboard focus; click again to draw")
+            return True
         if self.tool == "select":
             return False
         if self.tool == "polyline":

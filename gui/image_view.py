@@ -286,6 +286,11 @@ class StereoImageView(QtWidgets.QWidget):
 
         self.graphics.viewport().installEventFilter(self)
         self.graphics.viewport().setMouseTracking(True)
+        # a pane that draws sets focus_scope to itself: see focus_click()
+        self.focus_scope: QtWidgets.QWidget | None = None
+        self._focus_moved = False  # the focus came from outside focus_scope with the button down
+        self._press_focused = False
+        QtWidgets.QApplication.instance().focusChanged.connect(self._focus_changed)
         self.mode = ""
         self.set_mode(self._modes[0])
         self._apply_opacity(self.opacity.value())
@@ -351,7 +356,22 @@ class StereoImageView(QtWidgets.QWidget):
         scene = self.panels[view].pixel_to_scene(x, y)
         return self.graphics.mapFromScene(scene)
 
+    def focus_click(self) -> bool:
+        """Whether the mouse press being handled is the one that just gave the view the keyboard focus
+        from outside :attr:`focus_scope` (another pane, the pair list, another window): such a click
+        only focuses, it does not draw."""
+        return self._press_focused
+
     # ------------------------------------------------------------------ internals
+    def _focus_changed(self, old: QtWidgets.QWidget | None, new: QtWidgets.QWidget | None) -> None:
+        scope = self.focus_scope
+        if scope is None or new not in (self.graphics, self.graphics.viewport()):
+            return
+        if not QtWidgets.QApplication.mouseButtons() & QtCore.Qt.MouseButton.LeftButton:
+            return  # focus given by the keyboard or the program, not by this click
+        if old is None or not (old is scope or scope.isAncestorOf(old)):
+            self._focus_moved = True  # Qt moves the focus before it delivers the press
+
     def _apply_opacity(self, value: int) -> None:
         for panel in self.panels.values():
             panel.set_opacity(value / 100.0)
@@ -374,6 +394,7 @@ class StereoImageView(QtWidgets.QWidget):
         scene_pos = self.graphics.mapToScene(event.position().toPoint())
         handler = self.mouse_handler
         if kind in (QtCore.QEvent.Type.MouseButtonPress, QtCore.QEvent.Type.MouseButtonDblClick):
+            self._press_focused, self._focus_moved = self._focus_moved, False
             panel = self._panel_at(scene_pos)
             if panel is None or panel.shape is None:
                 return False

@@ -132,3 +132,26 @@ def test_undoing_the_stroke_of_a_new_line_saves_no_empty_line(qtbot, window, tmp
     assert [len(line.strokes) for line in saved.lines] == [2]
     rows = [pane.line_list.item(r).text() for r in range(pane.line_list.count())]
     assert not any("0 stroke" in row for row in rows)
+
+
+def test_keys_work_after_opening_and_a_focusing_click_does_not_paint(qtbot, window, tmp_path):
+    folder = tmp_path / "project"
+    small_project(folder, pairs=2)
+    document = window.document
+    assert window.open_project(folder)
+    pane = window.annotate_pane
+    qtbot.wait(30)
+    focus = QtWidgets.QApplication.focusWidget()
+    assert focus is not None and pane.isAncestorOf(focus)
+    qtbot.keyClick(focus, QtCore.Qt.Key.Key_P)
+    assert pane.tool == "polyline"
+    qtbot.keyClick(focus, QtCore.Qt.Key.Key_B)
+    assert pane.tool == "brush"
+    pane.view.fit()
+    window.browser.setFocus()  # the pair list, outside the pane, has the keys
+    qtbot.wait(10)
+    drag(qtbot, pane, [(20, 30), (120, 32)])
+    assert not document.truth("pair_000").lines  # that click only moved the focus to the image
+    assert pane.isAncestorOf(QtWidgets.QApplication.focusWidget())
+    drag(qtbot, pane, [(20, 30), (120, 32)])
+    assert len(document.truth("pair_000").lines) == 1
