@@ -1,4 +1,4 @@
-"""Import and export of ground truth: LabelMe JSON, mask PNGs and BSDS / PLD-UAV ``.mat`` files.
+"""Import and export of ground truth: LabelMe JSON, mask PNGs, BSDS / PLD-UAV ``.mat``, COCO JSON.
 
 - LabelMe JSON (version 5 layout): ``linestrip``/``line``/``point`` shapes are
   strokes whose width is the shape's ``"width"`` key (LabelMe keeps unknown
@@ -9,6 +9,9 @@
   image (one non-zero value) is split into instances by 8-connected components.
 - BSDS ``.mat`` (PLD-UAV's ground truth): ``groundTruth{annotator}.Boundaries``,
   a 0/1 uint8 mask, split into instances by 8-connected components.
+
+- COCO instance JSON (export of a whole project; import too): one annotation per line, its
+  segmentation the outline polygons of the line's band (uncompressed RLE where it has a hole).
 
 Regions import as exact 1-px run strokes (:func:`annotations.truth.truth_from_masks`),
 so every import keeps its pixels exactly. Writers are atomic.
@@ -313,3 +316,158 @@ def import_truth(path: str | Path, pair_id: str | None = None, default_width: fl
         return import_bsds_mat(path, pair_id)
     raise InputError(f"{path}: cannot import truth from {suffix or 'a file without extension'} "
                      "(use LabelMe .json, mask .png or BSDS .mat)")
+
+
+# ---------------------------------------------------------------------- COCO instance JSON
+COCO_UPSAMPLE = 4
+"""Outlines are traced on the mask enlarged this much, so a polygon runs 1 / (2 * COCO_UPSAMPLE) px inside
+the pixel edges of its band: every point-in-polygon rasteriser gives back exactly the band's pixels."""
+
+
+def _coco_polygons(component: np.ndarray) -> list[list[float]] | None:
+    """Outline polygons (COCO's pixel-edge coordinates) of one 8-connected component; None if it has holes."""
+    s = COCO_UPSAMPLE
+    big = cv2.resize(component.astype(np.uint8), None, fx=s, fy=s, interpolation=cv2.INTER_NEAREST)
+    contours, hierarchy = cv2.findContours(big, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if len(contours) != 1 or (hierarchy is not None and (hierarchy[0][:, 3] >= 0).any()):
+        return None
+    points = (contours[0].reshape(-1, 2).astype(np.float64) + 0.5) / s
+    if len(points) < 3:
+        return None
+    return [[round(float(v), 4) for v in points.ravel()]]
+
+
+def _rle_counts(mask: np.ndarray) -> list[int]:
+    """COCO's uncompressed RLE: run lengths in column-major order, starting with a run of zeros."""
+    flat = np.asarray(mask, bool).ravel(order="F").astype(np.int8)
+    edges = np.concatenate([[0], np.flatnonzero(np.diff(flat)) + 1, [flat.size]])
+    counts = np.diff(edges).tolist()
+    return ([0] if flat.size and flat[0] else []) + [int(c) for c in counts]
+
+
+def truths_to_coco(items, categories: tuple[str, ...] | None = None) -> dict:
+    """A COCO instance-segmentation document of ``items`` (``(Truth, image file name)`` pairs).
+
+    Each line is one annotation whose segmentation is the outline polygons of its band (its mask:
+    the strokes drawn with their widths), or uncompressed RLE where a component has a hole;
+    ``attributes.line_id`` keeps the line's id. Categories are the lines' labels.
+    """
+    items = list(items)
+    labels = list(categories or sorted({line.label for truth, _ in items for line in truth.lines}))
+    category = {label: k + 1 for k, label in enumerate(labels)}
+    images, annotations = [], []
+    for image_id, (truth, file_name) in enumerate(items, start=1):
+        w, h = truth.image_size
+        images.append({"id": image_id, "file_name": file_name, "width": w, "height": h})
+        for line in truth.lines:
+            mask = line.mask(truth.shape)
+            if not mask.any():
+                continue
+            polygons: list | None = []
+            for _, comp in split_components(mask):
+                outline = _coco_polygons(comp)
+                if outline is None:
+                    polygons = None
+                    break
+                polygons.extend(outline)
+            ys, xs = np.nonzero(mask)
+            x0, y0 = int(xs.min()), int(ys.min())
+            annotations.append({
+                "id": len(annotations) + 1, "image_id": image_id, "category_id": category[line.label],
+                "segmentation": polygons if polygons is not None else {"size": [h, w], "counts": _rle_counts(mask)},
+                "area": int(mask.sum()), "bbox": [x0, y0, int(xs.max()) - x0 + 1, int(ys.max()) - y0 + 1],
+                "iscrowd": 0, "attributes": {"line_id": line.id, "color": line.color}})
+    return {"info": {"description": "Catenary energy line truth", "version": "1.0"}, "licenses": [],
+            "images": images, "annotations": annotations,
+            "categories": [{"id": k, "name": label, "supercategory": "energy line"} for label, k in category.items()]}
+
+
+def export_coco(items, path: str | Path) -> Path:
+    """Write :func:`truths_to_coco` atomically."""
+    path = Path(path)
+    doc = truths_to_coco(items)
+    return saving("COCO file", path, lambda: atomic_write_json(path, doc))
+
+
+def _polygon_mask(polygon: list[float], shape: tuple[int, int]) -> np.ndarray:
+    """Pixels whose centres lie inside ``polygon`` (pixel-edge coordinates; even-odd rule)."""
+    pts = np.asarray(polygon, np.float64).reshape(-1, 2)
+    h, w = shape
+    x0, y0 = max(int(np.floor(pts[:, 0].min())), 0), max(int(np.floor(pts[:, 1].min())), 0)
+    x1, y1 = min(int(np.ceil(pts[:, 0].max())), w), min(int(np.ceil(pts[:, 1].max())), h)
+    out = np.zeros(shape, bool)
+    if x1 <= x0 or y1 <= y0:
+        return out
+    cx, cy = np.meshgrid(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5)
+    inside = np.zeros(cx.shape, bool)
+    a, b = pts, np.roll(pts, -1, axis=0)
+    for (ax, ay), (bx, by) in zip(a, b):
+        crosses = (ay > cy) != (by > cy)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_at = ax + (cy - ay) * (bx - ax) / (by - ay)
+        inside ^= crosses & (cx < x_at)
+    out[y0:y1, x0:x1] = inside
+    return out
+
+
+def _rle_mask(counts: list[int], shape: tuple[int, int]) -> np.ndarray:
+    values = np.zeros(len(counts), bool)
+    values[1::2] = True
+    flat = np.repeat(values, np.asarray(counts, np.int64))
+    if flat.size != shape[0] * shape[1]:
+        raise InputError(f"the RLE counts cover {flat.size} pixels, the image has {shape[0] * shape[1]}")
+    return flat.reshape(shape, order="F")
+
+
+def import_coco(path: str | Path) -> dict[str, Truth]:
+    """Truth per image of a COCO instance JSON (polygons or uncompressed RLE), keyed by pair id
+    (the file name's stem without ``_left``); lines keep ``attributes.line_id`` when it is unique."""
+    path = Path(path)
+    doc = read_json(path, "COCO")
+    reader = StrictReader(path)
+    reader.obj(doc, "")
+    names = {}
+    for c in reader.get(doc, "categories", "", reader.array, optional=True, default=[]):
+        c = reader.obj(c, "categories[]")
+        names[reader.get(c, "id", "categories[]", reader.integer)] = reader.get(c, "name", "categories[]",
+                                                                                  reader.string)
+    images = {}
+    for i, item in enumerate(reader.get(doc, "images", "", reader.array)):
+        at = f"images[{i}]"
+        item = reader.obj(item, at)
+        images[reader.get(item, "id", at, reader.integer)] = (
+            reader.get(item, "file_name", at, reader.nonempty_string),
+            (reader.get(item, "height", at, reader.integer), reader.get(item, "width", at, reader.integer)))
+    lines: dict[int, list[tuple[int | None, str, np.ndarray]]] = {k: [] for k in images}
+    for i, item in enumerate(reader.get(doc, "annotations", "", reader.array)):
+        at = f"annotations[{i}]"
+        item = reader.obj(item, at)
+        image_id = reader.get(item, "image_id", at, reader.integer)
+        if image_id not in images:
+            raise reader.fail(f"{at}.image_id", f"no image has id {image_id}")
+        shape = images[image_id][1]
+        seg = item.get("segmentation")
+        if isinstance(seg, list):
+            mask = np.zeros(shape, bool)
+            for k, polygon in enumerate(seg):
+                if not isinstance(polygon, list) or len(polygon) < 6 or len(polygon) % 2:
+                    raise reader.fail(f"{at}.segmentation[{k}]", "a polygon needs x, y pairs of at least 3 points")
+                mask |= _polygon_mask([reader.number(v, f"{at}.segmentation[{k}]") for v in polygon], shape)
+        elif isinstance(seg, dict) and isinstance(seg.get("counts"), list):
+            mask = _rle_mask([reader.integer(v, f"{at}.segmentation.counts") for v in seg["counts"]], shape)
+        else:
+            raise reader.fail(f"{at}.segmentation", "must be polygons or uncompressed RLE ({'counts': [...]})")
+        attributes = item.get("attributes") if isinstance(item.get("attributes"), dict) else {}
+        line_id = attributes.get("line_id")
+        category = names.get(item.get("category_id"), DEFAULT_LABEL)
+        lines[image_id].append((line_id if isinstance(line_id, int) else None, category, mask))
+    out = {}
+    for image_id, (file_name, shape) in images.items():
+        found = lines[image_id]
+        ids = [k for k, _, _ in found]
+        keep = all(isinstance(k, int) and 1 <= k <= 65535 for k in ids) and len(set(ids)) == len(ids)
+        instances = [LineInstance(ids[n] if keep else n + 1, tuple(run_strokes(mask)), label)
+                     for n, (_, label, mask) in enumerate(found) if mask.any()]
+        pair_id = _stem_pair_id(file_name, path)
+        out[pair_id] = Truth(pair_id, (shape[1], shape[0]), tuple(instances))
+    return out

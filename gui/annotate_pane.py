@@ -16,11 +16,14 @@ import math
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from annotations.preannotate import with_detections
 from annotations.truth import Stroke, Truth
 from pipeline.errors import CatenaryError
 
 from .dialogs import plain_message
+from .detections_panel import DetectionsPanel
 from .document import ProjectDocument
+from .import_export import AnnotationFiles
 from .image_view import ImagePanel, StereoImageView, pixel_to_item
 from .truth_layer import TruthLayer
 
@@ -88,6 +91,9 @@ class AnnotatePane(QtWidgets.QWidget):
         document.currentPairChanged.connect(self.show_pair)
         document.truthChanged.connect(self._truth_changed)
         document.saveStateChanged.connect(self._save_state)
+        document.resultChanged.connect(self.detections.result_changed)
+        document.truthChanged.connect(lambda pair_id, _: self.detections.truth_changed(pair_id))
+        self.files = AnnotationFiles(self)  # the Annotations menu (populate_menu)
         self._set_tool("brush")
         self.side.setEnabled(False)  # until a pair is shown
 
@@ -120,8 +126,9 @@ class AnnotatePane(QtWidgets.QWidget):
         grid.addWidget(self.width_spin, 2, 1)
         side.addWidget(tools_box)
 
-        lines_box = QtWidgets.QGroupBox("Energy lines")
+        lines_box = QtWidgets.QWidget()
         lines = QtWidgets.QVBoxLayout(lines_box)
+        lines.setContentsMargins(4, 4, 4, 4)
         self.line_list = QtWidgets.QListWidget()
         self.line_list.setToolTip("The line instances of this pair; strokes go to the selected one")
         self.line_list.currentItemChanged.connect(self._line_picked)
@@ -136,7 +143,15 @@ class AnnotatePane(QtWidgets.QWidget):
         for b in (self.new_button, self.delete_button, self.colour_button):
             row.addWidget(b)
         lines.addLayout(row)
-        side.addWidget(lines_box, 1)
+        self.detections = DetectionsPanel(self.document, self.view.panel("left"))
+        self.detections.accepted.connect(self.accept_detections)
+        self.detections.message.connect(self.message)
+        self.side_tabs = QtWidgets.QTabWidget()
+        self.side_tabs.setDocumentMode(True)
+        self.side_tabs.addTab(lines_box, "Lines")
+        self.side_tabs.addTab(self.detections, "Detections")
+        self.side_tabs.setTabToolTip(1, "The run result's lines of this pair: accept them as truth")
+        side.addWidget(self.side_tabs, 1)
 
         self.band_check = QtWidgets.QCheckBox("Show 5 px tolerance band (T)")
         self.band_check.setToolTip("The truth dilated by 5 px: detections must lie >= 90 % on it (chapter 4)")
@@ -180,6 +195,7 @@ class AnnotatePane(QtWidgets.QWidget):
         action("band", "Show tolerance band", "T", self.band_check.toggle)
         action("finish", "Finish polyline", ["Return", "Enter"], self.finish_polyline)
         action("cancel", "Cancel polyline", "Escape", self.cancel_polyline)
+        action("accept", "Accept checked detections as truth", "A", self.detections.accept)
 
     # ------------------------------------------------------------------ tools
     def _set_tool(self, tool: str) -> None:
@@ -244,6 +260,7 @@ class AnnotatePane(QtWidgets.QWidget):
                                       f"{plain_message(exc)}\n\nRestore the file, or pick another pair.")
             self.save_label.setText("")
             self.side.setEnabled(False)
+            self.detections.set_pair(None)
             return
         self.drawable = True
         self.view.set_images(left, right)
@@ -253,6 +270,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self._fill_lines()
         self._save_state(pair_id)
         self.side.setEnabled(True)
+        self.detections.set_pair(pair_id)
 
     def _truth_changed(self, pair_id: str, region) -> None:
         if pair_id != self.pair_id or not self.drawable:
@@ -377,6 +395,27 @@ class AnnotatePane(QtWidgets.QWidget):
             return
         label = self.document.redo(self.pair_id)
         self.message.emit(f"Redid {label} on {self.pair_id}" if label else f"Nothing to redo on {self.pair_id}")
+
+    def accept_detections(self, detections) -> None:
+        """Detected lines (annotations.matching.Detection) become truth lines: one undo step."""
+        if not self.drawable:
+            return
+        truth = self.document.truth(self.pair_id)
+        if self.detections.shape != truth.shape:
+            h, w = self.detections.shape
+            self.message.emit(f"The result is {w}x{h} px, the pair {truth.image_size[0]}x{truth.image_size[1]} px: "
+                              "its lines cannot be accepted")
+            return
+        new, added = with_detections(truth, detections)
+        known = len(detections) - len(added)
+        if not added:
+            self.message.emit(f"The {known} checked line(s) are already on the truth")
+            return
+        self.active_line = new.line_ids[-1]
+        self.document.edit(self.pair_id, new, label=f"accepting {len(added)} detected line(s)")
+        self.detections._check_all(False)
+        self.message.emit(f"Accepted {len(added)} detected line(s) as truth (Ctrl+Z undoes)"
+                          + (f"; {known} already on the truth" if known else ""))
 
     def save(self) -> None:
         failures = self.document.save_all()
@@ -530,7 +569,9 @@ class AnnotatePane(QtWidgets.QWidget):
 
     # ------------------------------------------------------------------ select tool
     def _clicked(self, view: str, x: float, y: float) -> None:
-        if self.tool != "select" or view != "left":
+        if self.tool != "select" or view != "left" or not self.drawable:
+            return
+        if self.detections.toggle_at(x, y):
             return
         line_id = self.layer.line_at(x, y)
         if line_id is not None:

@@ -23,6 +23,7 @@ from pipeline.errors import Cancelled, CatenaryError
 from .annotate_pane import AnnotatePane
 from .dialogs import plain_message, run_with_progress, show_error
 from .document import ProjectDocument
+from .import_export import save_view_dialog
 from .pair_browser import PairBrowser
 from .pipeline_pane import PipelinePane
 from .review_pane import ReviewPane
@@ -126,6 +127,7 @@ class MainWindow(QtWidgets.QMainWindow):
                      tip="Write the evaluation report of the last run (as catenary evaluate does)")
         self._action(file, "Export P&LY…", self.view3d_pane.export_ply_dialog,
                      tip="Write the detected lines' 3D points as a PLY point cloud")
+        self.annotate_pane.files.populate_menu(file.addMenu("&Annotations"))
         file.addSeparator()
         self._action(file, "&Quit", self.close, QtGui.QKeySequence.StandardKey.Quit)
 
@@ -152,6 +154,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self._action(view, "&Previous pair", lambda: self.document.step_pair(-1), "PgUp")
         self._action(view, "&Next pair", lambda: self.document.step_pair(1), "PgDown")
         view.addAction(self.browser_dock.toggleViewAction())
+        self._action(view, "Save view as &image…", lambda: save_view_dialog(self, getattr(self.tabs.currentWidget(),
+                                                                                          "view", None)))
 
         run = bar.addMenu("&Pipeline")
         self._action(run, "Run on &this pair", self._run_pair, "F5", "Run every stage on the current pair")
