@@ -26,14 +26,17 @@ from .document import ProjectDocument
 from .import_export import AnnotationFiles
 from .image_view import ImagePanel, StereoImageView, pixel_to_item
 from .truth_layer import TruthLayer
+from .vertex_editor import VertexEditor
 
-TOOLS = ("brush", "polyline", "eraser", "select")
-TOOL_KEYS = {"brush": "B", "polyline": "P", "eraser": "E", "select": "S"}
+TOOLS = ("brush", "polyline", "eraser", "select", "edit")
+TOOL_KEYS = {"brush": "B", "polyline": "P", "eraser": "E", "select": "S", "edit": "V"}
 TOOL_TIPS = {
     "brush": "Brush: paint the selected line (B); [ and ] change the size",
     "polyline": "Polyline: click vertices, double-click or Enter to finish, Esc to cancel (P)",
     "eraser": "Eraser: clear the lines under the cursor (E)",
     "select": "Select: click a line to select it; drag to pan (S)",
+    "edit": "Edit: click a stroke, drag its vertices, press on it to insert one, Delete removes one; "
+            "the width box sets its width (V)",
 }
 DEFAULT_WIDTHS = {"brush": 9.0, "polyline": 4.0, "eraser": 15.0}
 
@@ -81,6 +84,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self._cursor.setZValue(21)
         self._cursor.hide()
 
+        self.editor = VertexEditor(self, self.view.panel("left"))
         self._build_controls()
         layout = QtWidgets.QHBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -122,8 +126,8 @@ class AnnotatePane(QtWidgets.QWidget):
         self.width_spin.setSuffix(" px")
         self.width_spin.setToolTip("Stroke width in pixels of the image ([ smaller, ] larger)")
         self.width_spin.valueChanged.connect(self._width_changed)
-        grid.addWidget(self.width_label, 2, 0)
-        grid.addWidget(self.width_spin, 2, 1)
+        grid.addWidget(self.width_label, 3, 0)
+        grid.addWidget(self.width_spin, 3, 1)
         side.addWidget(tools_box)
 
         lines_box = QtWidgets.QWidget()
@@ -203,26 +207,37 @@ class AnnotatePane(QtWidgets.QWidget):
             self.finish_polyline()
         self.tool = tool
         self.tool_buttons[tool].setChecked(True)
-        has_width = tool in self.widths
-        self.width_spin.setEnabled(has_width)
-        if has_width:
-            self.width_spin.blockSignals(True)
-            self.width_spin.setValue(self.widths[tool])
-            self.width_spin.blockSignals(False)
-        self.width_label.setText(f"{tool.capitalize()} width" if has_width else "Width")
+        if tool != "edit":
+            self.editor.clear()
+        self._show_width()
         self._cursor.setVisible(False)
         self.view.viewport().setCursor(QtCore.Qt.CursorShape.ArrowCursor if tool == "select"
                                        else QtCore.Qt.CursorShape.CrossCursor)
         self.message.emit(TOOL_TIPS[tool])
 
+    def _show_width(self) -> None:
+        """The width box shows the tool's width, or the picked stroke's with the Edit tool."""
+        tool = self.tool
+        value = self.editor.width if tool == "edit" and self.editor.active else self.widths.get(tool)
+        self.width_spin.setEnabled(value is not None)
+        if value is not None:
+            self.width_spin.blockSignals(True)
+            self.width_spin.setValue(value)
+            self.width_spin.blockSignals(False)
+        self.width_label.setText("Stroke width" if tool == "edit" else
+                                 f"{tool.capitalize()} width" if value is not None else "Width")
+
     def _width_changed(self, value: float) -> None:
-        if self.tool in self.widths:
+        if self.tool == "edit":
+            self.editor.set_width(float(value))
+        elif self.tool in self.widths:
             self.widths[self.tool] = float(value)
             self._update_band_item()
 
     def change_width(self, factor: float) -> None:
-        if self.tool in self.widths:
-            value = self.widths[self.tool] * factor
+        current = self.editor.width if self.tool == "edit" and self.editor.active else self.widths.get(self.tool)
+        if current is not None:
+            value = current * factor
             value = max(1.0, min(200.0, math.floor(value) if factor < 1 else math.ceil(value)))
             self.width_spin.setValue(value)
 
@@ -247,6 +262,7 @@ class AnnotatePane(QtWidgets.QWidget):
         """Show the pair's left view and truth; a pair that cannot be read shows why, and drawing is off."""
         self.cancel_polyline()
         self._stroke_kind, self._pending_truth, self._bases = None, None, {}
+        self.editor.clear()
         self.pair_id = pair_id
         try:
             left, right = self.document.images(pair_id)
@@ -280,6 +296,8 @@ class AnnotatePane(QtWidgets.QWidget):
             if self.active_line not in truth.line_ids:
                 self.active_line = truth.line_ids[-1] if truth.lines else None
             self.layer.show(truth, self.active_line)
+        self.editor.sync(truth)
+        self._show_width()
         self._fill_lines()
 
     def _fill_lines(self) -> None:
@@ -363,7 +381,10 @@ class AnnotatePane(QtWidgets.QWidget):
         self.message.emit(f"Deleted line {deleted} (Ctrl+Z brings it back)")
 
     def _delete_key(self) -> None:
-        if self.tool == "polyline" and self._points:
+        if self.tool == "edit" and self.editor.active:
+            if not self.editor.delete_vertex():
+                self.message.emit("A stroke keeps at least one vertex (delete the line with the Select tool)")
+        elif self.tool == "polyline" and self._points:
             self._points.pop()
             self._update_band_item()
         else:
@@ -455,6 +476,12 @@ class AnnotatePane(QtWidgets.QWidget):
             return True
         if self.tool == "select":
             return False
+        if self.tool == "edit":
+            self.editor.press(self.document.truth(self.pair_id), x, y)
+            if self.editor.active:
+                self.select_line(self.editor.line_id)
+            self._show_width()
+            return True
         if self.tool == "polyline":
             if not self._points:
                 self._pending_truth, self._line_ids = self._stroke_lines("polyline", x, y)
@@ -473,6 +500,9 @@ class AnnotatePane(QtWidgets.QWidget):
         return True
 
     def move(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
+        if self.tool == "edit":
+            self.editor.move(x, y)
+            return True
         if self._stroke_kind is None:
             return self.tool == "polyline"
         last = self._points[-1]
@@ -484,6 +514,9 @@ class AnnotatePane(QtWidgets.QWidget):
         return True
 
     def release(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
+        if self.tool == "edit":
+            self.editor.release()
+            return True
         if self._stroke_kind is None:
             return self.tool == "polyline"
         kind, self._stroke_kind = self._stroke_kind, None

@@ -139,3 +139,47 @@ def test_brush_size_keys(qtbot, pane):
     pane.actions["smaller"].trigger()
     assert pane.widths["brush"] < start
     assert pane.width_spin.value() == pane.widths["brush"]
+
+
+def test_edit_tool_moves_inserts_and_deletes_vertices_and_sets_the_width(qtbot, pane):
+    document = pane.document
+    pair = document.current_pair
+    pane._set_tool("polyline")
+    pane.widths["polyline"] = 3.0
+    viewport = pane.view.viewport()
+    for p in [(20, 60), (80, 60), (140, 60)]:
+        qtbot.mouseClick(viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(*p))
+    pane.finish_polyline()
+    drawn = document.truth(pair).lines[0].strokes[0]
+    assert len(drawn.points) == 3
+    steps = len(document.history(pair).states)
+    qtbot.keyClick(viewport, QtCore.Qt.Key.Key_V)
+    assert pane.tool == "edit"
+    # pick the stroke, then drag its middle vertex 30 px down
+    middle = drawn.points[1]
+    qtbot.mouseClick(viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(50, 60))
+    assert pane.editor.line_id == 1 and pane.editor.index == 0
+    drag(qtbot, pane, [middle, (middle[0], middle[1] + 15), (middle[0], middle[1] + 30)])
+    moved = document.truth(pair).lines[0].strokes[0]
+    assert len(moved.points) == 3 and abs(moved.points[1][1] - (middle[1] + 30)) < 1.0
+    assert pane.layer.instance[int(round(middle[1] + 30)), int(round(middle[0]))] == 1  # the mask follows
+    assert pane.layer.instance[int(round(middle[1])), int(round(middle[0]))] == 0
+    # press on the first segment between vertices: a vertex is inserted there and dragged up
+    a, b = moved.points[0], moved.points[1]
+    on = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2)
+    drag(qtbot, pane, [on, (on[0], on[1] - 10)])
+    inserted = document.truth(pair).lines[0].strokes[0]
+    assert len(inserted.points) == 4 and abs(inserted.points[1][1] - (on[1] - 10)) < 1.0
+    # Delete removes the vertex picked last; the width box sets the stroke's width
+    qtbot.keyClick(viewport, QtCore.Qt.Key.Key_Delete)
+    assert document.truth(pair).lines[0].strokes[0].points == moved.points
+    pane.width_spin.setValue(7.0)
+    assert document.truth(pair).lines[0].strokes[0].width == 7.0
+    np.testing.assert_array_equal(pane.layer.instance, document.truth(pair).instance_mask())
+    # four edits, four undo steps, back to the stroke as drawn
+    assert len(document.history(pair).states) == steps + 4
+    for _ in range(4):
+        pane.undo()
+    assert document.truth(pair).lines[0].strokes[0] == drawn
+    labels = document.history(pair).labels[steps:]
+    assert [label.split(" ")[0] for label in labels] == ["moving", "inserting", "deleting", "width"]
