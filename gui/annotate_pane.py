@@ -4,7 +4,8 @@ Tools: brush (B, size with ``[`` and ``]``), polyline (P: click vertices,
 double-click or Enter to finish, Esc to cancel), eraser (E: clears the lines
 under it) and select (S: click a line; drag pans). ``N`` starts a new line
 instance, ``Delete`` removes the selected one; each line has its own colour.
-``T`` shows the 5 px tolerance band the scores use. Every finished stroke
+``T`` shows the 5 px tolerance band the scores use. Tabs: Lines, Detections (accept a run's lines
+as truth), Display (layer list; contrast limits and gamma). Every finished stroke
 is one undo step (Ctrl+Z / Ctrl+Shift+Z, per pair) and is saved at once.
 Middle-drag pans and the wheel zooms with every tool.
 """
@@ -21,11 +22,13 @@ from annotations.truth import Stroke, Truth
 from pipeline.errors import CatenaryError
 
 from .dialogs import plain_message
-from .detections_panel import DetectionsPanel
+from .detections_panel import DETECTION_LAYER, DetectionsPanel
+from .display_controls import DisplayControls
 from .document import ProjectDocument
 from .import_export import AnnotationFiles
 from .image_view import ImagePanel, StereoImageView, pixel_to_item
-from .truth_layer import TruthLayer
+from .layers_panel import LayersPanel
+from .truth_layer import BAND_COLOUR, BAND_LAYER, TRUTH_LAYER, TruthLayer
 from .vertex_editor import VertexEditor
 
 TOOLS = ("brush", "polyline", "eraser", "select", "edit")
@@ -155,12 +158,31 @@ class AnnotatePane(QtWidgets.QWidget):
         self.side_tabs.addTab(lines_box, "Lines")
         self.side_tabs.addTab(self.detections, "Detections")
         self.side_tabs.setTabToolTip(1, "The run result's lines of this pair: accept them as truth")
+        display = QtWidgets.QWidget()
+        display_layout = QtWidgets.QVBoxLayout(display)
+        display_layout.setContentsMargins(4, 4, 4, 4)
+        display_layout.addWidget(QtWidgets.QLabel("<b>Layers</b>"))
+        left = self.view.panel("left")
+        self.layers = LayersPanel()
+        self.layers.add_layer(TRUTH_LAYER, "Truth", True, lambda v: left.set_layer_visible(TRUTH_LAYER, v),
+                              tip="The annotated lines, each in its colour")
+        self.layers.add_layer(BAND_LAYER, "Tolerance band, 5 px (T)", False, self.layer.set_band_visible,
+                              BAND_COLOUR, "The truth dilated by 5 px: detections must lie >= 90 % on it (chapter 4)")
+        self.layers.add_layer(DETECTION_LAYER, "Detections (run result)", True,
+                              lambda v: left.set_layer_visible(DETECTION_LAYER, v), "#00dcff",
+                              "The lines of the Detections tab's stage")
+        self.layers.setMaximumHeight(self.layers.sizeHintForRow(0) * 3 + 8)
+        display_layout.addWidget(self.layers)
+        display_layout.addWidget(QtWidgets.QLabel("<b>Image</b> (display only)"))
+        self.display = DisplayControls()
+        self.display.source = lambda: self.view.images[0]
+        self.view.display_transform = self.display.transform
+        self.display.changed.connect(self.view.redisplay)
+        display_layout.addWidget(self.display)
+        display_layout.addStretch(1)
+        self.side_tabs.addTab(display, "Display")
+        self.side_tabs.setTabToolTip(2, "Show or hide layers; contrast limits and gamma of the image")
         side.addWidget(self.side_tabs, 1)
-
-        self.band_check = QtWidgets.QCheckBox("Show 5 px tolerance band (T)")
-        self.band_check.setToolTip("The truth dilated by 5 px: detections must lie >= 90 % on it (chapter 4)")
-        self.band_check.toggled.connect(self.layer.set_band_visible)
-        side.addWidget(self.band_check)
 
         history = QtWidgets.QHBoxLayout()
         self.undo_button = QtWidgets.QPushButton("Undo", toolTip="Undo the last stroke of this pair (Ctrl+Z)")
@@ -196,7 +218,8 @@ class AnnotatePane(QtWidgets.QWidget):
         action("new line", "New line instance", "N", self.new_line)
         action("delete line", "Delete selected line", [QtGui.QKeySequence.StandardKey.Delete, "Backspace"],
                self._delete_key)
-        action("band", "Show tolerance band", "T", self.band_check.toggle)
+        action("band", "Show tolerance band", "T",
+               lambda: self.layers.set_visible(BAND_LAYER, not self.layers.is_visible(BAND_LAYER)))
         action("finish", "Finish polyline", ["Return", "Enter"], self.finish_polyline)
         action("cancel", "Cancel polyline", "Escape", self.cancel_polyline)
         action("accept", "Accept checked detections as truth", "A", self.detections.accept)

@@ -1,7 +1,7 @@
 """The Annotate pane's Detections tab: the current pair's run result, shown and accepted as truth.
 
 The lines of one stage of the pair's result (a run from the Pipeline pane) are drawn under the
-truth; checked ones are yellow. Check them in the list, or click them with the Select tool, and
+truth in cyan, checked ones yellow (the Display tab's layer list hides them). Check them in the list, or click them with the Select tool, and
 *Accept as truth* turns them into polyline strokes (:mod:`annotations.preannotate`) in one undo step.
 """
 
@@ -45,10 +45,6 @@ class DetectionsPanel(QtWidgets.QWidget):
         self.stage_box.currentTextChanged.connect(lambda _: self.refresh())
         row.addWidget(self.stage_box, 1)
         layout.addLayout(row)
-        self.show_check = QtWidgets.QCheckBox("Show on the image", checked=True)
-        self.show_check.setToolTip("Draw the detected lines under the truth (cyan; checked ones yellow)")
-        self.show_check.toggled.connect(lambda _: self._draw())
-        layout.addWidget(self.show_check)
         self.list = QtWidgets.QListWidget()
         self.list.setToolTip("Check the lines to accept; with the Select tool a click on one checks it")
         self.list.itemChanged.connect(lambda _: self._draw())
@@ -164,7 +160,7 @@ class DetectionsPanel(QtWidgets.QWidget):
 
     def toggle_at(self, x: float, y: float, radius: int = 4) -> bool:
         """Check or uncheck the shown detection nearest pixel ``(x, y)`` within ``radius``; False if none."""
-        if self._index is None or not self.show_check.isChecked() or not self.isVisible():
+        if self._index is None or DETECTION_LAYER in self.panel.hidden or not self.isVisible():
             return False
         h, w = self._index.shape
         xi, yi = int(round(x)), int(round(y))
@@ -191,7 +187,7 @@ class DetectionsPanel(QtWidgets.QWidget):
 
     # ------------------------------------------------------------------ overlay
     def _draw(self) -> None:
-        if self._index is None or not self.show_check.isChecked() or self.panel.shape != self.shape:
+        if self._index is None or self.panel.shape != self.shape:
             self.panel.remove(DETECTION_LAYER)
             return
         lut = np.zeros((len(self.detections) + 1, 4), np.uint8)

@@ -114,6 +114,7 @@ class ImagePanel:
         self.highlight_root.setZValue(2)
         self.rasters: dict[str, TiledRaster] = {}
         self.groups: dict[str, QtWidgets.QGraphicsRectItem] = {}
+        self.hidden: set[str] = set()  # layers the user hid (a layer list); they stay hidden when redrawn
         self.shape: tuple[int, int] | None = None
 
     # ------------------------------------------------------------------ base image
@@ -143,6 +144,7 @@ class ImagePanel:
             raster = TiledRaster(parent, z, tile)
             self.rasters[name] = raster
         raster.root.setZValue(z)
+        raster.set_visible(name not in self.hidden)
         raster.set(rgba)
         return raster
 
@@ -155,8 +157,17 @@ class ImagePanel:
         group.setZValue(z)
         for item in items:
             item.setParentItem(group)
+        group.setVisible(name not in self.hidden)
         self.groups[name] = group
         return group
+
+    def set_layer_visible(self, name: str, visible: bool) -> None:
+        """Show or hide the layer ``name`` (now and whenever it is drawn again)."""
+        (self.hidden.discard if visible else self.hidden.add)(name)
+        if name in self.rasters:
+            self.rasters[name].set_visible(visible)
+        if name in self.groups:
+            self.groups[name].setVisible(visible)
 
     def remove(self, name: str) -> None:
         raster = self.rasters.pop(name, None)
@@ -231,6 +242,9 @@ class StereoImageView(QtWidgets.QWidget):
         self.panels["right"].viewbox.setXLink(self.panels["left"].viewbox)
         self.panels["right"].viewbox.setYLink(self.panels["left"].viewbox)
         self.mouse_handler: MouseHandler | None = None
+        # image -> image as shown (contrast limits, gamma: gui.display_controls); None shows it as it is
+        self.display_transform = None
+        self.images: tuple = (None, None, (0, 255))  # the raw images last given to set_images
         self._press_panel: ImagePanel | None = None
         self._press_pos: QtCore.QPointF | None = None
 
@@ -307,13 +321,20 @@ class StereoImageView(QtWidgets.QWidget):
 
     def set_images(self, left: np.ndarray | None, right: np.ndarray | None = None,
                    levels: tuple[float, float] = (0, 255), fit: bool = False) -> None:
+        """Show the pair's images, through :attr:`display_transform` when one is set."""
         old = self.panels["left"].shape
         if left is not None:
             self.stack.setCurrentWidget(self.graphics)
-        self.panels["left"].set_image(left, levels)
-        self.panels["right"].set_image(right, levels)
+        self.images = (left, right, levels)
+        shown = self.display_transform or (lambda image: image)
+        self.panels["left"].set_image(None if left is None else shown(left), levels)
+        self.panels["right"].set_image(None if right is None else shown(right), levels)
         if fit or old != self.panels["left"].shape:
             self.fit()
+
+    def redisplay(self) -> None:
+        """Show the images again (the display transform changed)."""
+        self.set_images(*self.images)
 
     def set_placeholder(self, text: str) -> None:
         """Show ``text`` instead of the images (a pair that cannot be read); clicks then do nothing."""

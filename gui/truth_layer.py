@@ -11,6 +11,7 @@ bounding box is recomposed and re-rendered. The composition follows
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from PySide6 import QtGui
 
@@ -22,7 +23,11 @@ Box = tuple[int, int, int, int]  # x0, y0, x1, y1 (exclusive)
 
 TRUTH_LAYER = "truth"
 BAND_LAYER = "tolerance band"
-BAND_RGBA = (255, 255, 255, 90)
+BAND_COLOUR = "#ff1fc8"
+BAND_FILL_RGBA = (255, 31, 200, 80)
+BAND_EDGE_RGBA = (255, 31, 200, 235)
+"""Magenta, filled faintly with a strong 1 px edge: it stands out on pale sky, foliage and dark lines alike
+(white at alpha 90 differed from a pale sky by ~5 levels)."""
 
 
 def stroke_box(stroke: Stroke, shape: tuple[int, int]) -> Box:
@@ -98,7 +103,8 @@ class TruthLayer:
             return
         band = tolerance_band(self.instance)
         rgba = np.zeros(band.shape + (4,), np.uint8)
-        rgba[band] = BAND_RGBA
+        rgba[band] = BAND_FILL_RGBA
+        rgba[band & (cv2.erode(band.view(np.uint8), np.ones((3, 3), np.uint8)) == 0)] = BAND_EDGE_RGBA
         self.panel.set_raster(BAND_LAYER, rgba, z=5, tiled=False)
 
     # ------------------------------------------------------------------ local updates

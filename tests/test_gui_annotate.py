@@ -183,3 +183,60 @@ def test_edit_tool_moves_inserts_and_deletes_vertices_and_sets_the_width(qtbot, 
     assert document.truth(pair).lines[0].strokes[0] == drawn
     labels = document.history(pair).labels[steps:]
     assert [label.split(" ")[0] for label in labels] == ["moving", "inserting", "deleting", "width"]
+
+
+def test_tolerance_band_stands_out_on_pale_sky(qtbot, pane):
+    """Composited at the pane's overlay opacity over a pale sky, the band differs by >= 40 levels."""
+    from gui.truth_layer import BAND_LAYER
+
+    drag(qtbot, pane, [(20, 60), (140, 60)])
+    qtbot.keyClick(pane.view.viewport(), QtCore.Qt.Key.Key_T)
+    assert pane.layers.is_visible(BAND_LAYER)
+    rgba = pane.view.panel("left").rasters[BAND_LAYER].rgba.astype(np.float64)
+    sky = np.array([232.0, 238.0, 247.0])
+    alpha = rgba[..., 3:] / 255 * pane.view.opacity.value() / 100
+    shown = rgba[..., :3] * alpha + sky * (1 - alpha)
+    band = rgba[..., 3] > 0
+    fill = band & (rgba[..., 3] < 200)
+    assert fill.any() and (band & ~fill).any()
+    assert np.abs(shown[fill] - sky).max(axis=1).min() >= 40
+    assert np.abs(shown[band & ~fill] - sky).max(axis=1).min() >= 120  # the 1 px edge
+
+
+def test_layer_list_hides_truth_and_band_and_keeps_them_hidden_when_redrawn(qtbot, pane):
+    from gui.truth_layer import BAND_LAYER, TRUTH_LAYER
+
+    left = pane.view.panel("left")
+    drag(qtbot, pane, [(20, 60), (140, 60)])
+    pane.layers.set_visible(TRUTH_LAYER, False)
+    assert not left.rasters[TRUTH_LAYER].root.isVisible()
+    drag(qtbot, pane, [(20, 90), (140, 90)])  # a new stroke redraws the truth: it stays hidden
+    pane.document.undo(pane.document.current_pair)
+    assert not left.rasters[TRUTH_LAYER].root.isVisible()
+    pane.layers.set_visible(BAND_LAYER, True)
+    assert left.rasters[BAND_LAYER].root.isVisible() and pane.layer.band_visible
+    pane.actions["band"].trigger()
+    assert BAND_LAYER not in left.rasters and not pane.layers.is_visible(BAND_LAYER)
+    pane.layers.set_visible(TRUTH_LAYER, True)
+    assert left.rasters[TRUTH_LAYER].root.isVisible()
+
+
+def test_contrast_limits_and_gamma_change_only_the_shown_image(qtbot, pane):
+    document = pane.document
+    pair = document.current_pair
+    raw = document.images(pair)[0].copy()
+    item = pane.view.panel("left").image_item
+    np.testing.assert_array_equal(item.image, raw)
+    pane.display.set_values(100, 200, 2.0)
+    expected = np.round(255 * np.clip((raw.astype(np.float64) - 100) / 100, 0, 1) ** 0.5)
+    assert np.abs(item.image.astype(np.float64) - expected).max() <= 1
+    np.testing.assert_array_equal(document.images(pair)[0], raw)  # the pixels themselves are kept
+    document.step_pair(1)  # the next pair is shown the same way
+    other = document.images(document.current_pair)[0]
+    assert np.abs(item.image.astype(np.float64)
+                  - np.round(255 * np.clip((other - 100.0) / 100, 0, 1) ** 0.5)).max() <= 1
+    pane.display.auto()
+    low, high = np.percentile(other[::4, ::4].mean(axis=2), (0.5, 99.5))
+    assert (pane.display.low, pane.display.high) == (int(np.floor(low)), int(np.ceil(high)))
+    pane.display.reset_button.click()
+    np.testing.assert_array_equal(item.image, other)
