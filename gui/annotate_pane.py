@@ -304,7 +304,6 @@ class AnnotatePane(QtWidgets.QWidget):
         self.drawable = True
         self.view.set_images(left, right)
         self.active_line = truth.line_ids[-1] if truth.lines else None
-        self.layer.masks = {}
         self.layer.show(truth, self.active_line)
         self._fill_lines()
         self._save_state(pair_id)

@@ -11,6 +11,8 @@ bounding box is recomposed and re-rendered. The composition follows
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import cv2
 import numpy as np
 from PySide6 import QtGui
@@ -48,11 +50,15 @@ def _rgb(colour: str) -> tuple[int, int, int]:
 class TruthLayer:
     """Per-line masks of the shown truth and its RGBA overlay on one panel."""
 
+    CACHED_PAIRS = 5
+    """Other pairs whose line masks are kept, so going back to one does not re-rasterise its strokes."""
+
     def __init__(self, panel: ImagePanel):
         self.panel = panel
         self.truth: Truth | None = None
         self.instance: np.ndarray | None = None       # uint16, equals truth.instance_mask()
         self.masks: dict[int, tuple[LineInstance, np.ndarray]] = {}  # line id -> (line, uint8 mask)
+        self._cache: OrderedDict[str, dict] = OrderedDict()  # pair id -> its masks, least recent first
         self.rgba: np.ndarray | None = None
         self.selected: int | None = None
         self.band_visible = False
@@ -61,13 +67,17 @@ class TruthLayer:
 
     # ------------------------------------------------------------------ whole updates
     def show(self, truth: Truth, selected: int | None = None) -> None:
-        """Show ``truth``, reusing the masks of lines that did not change."""
+        """Show ``truth``, reusing the masks of lines that did not change (kept for the last few pairs)."""
+        if self.truth is not None and self.truth.pair_id != truth.pair_id:
+            masks = self._cache.pop(truth.pair_id, {})
+            self._keep(self.truth.pair_id, self.masks)
+            self.masks = masks
         self.truth = truth
         self.selected = selected
         masks = {}
         for line in truth.lines:
             known = self.masks.get(line.id)
-            if known is not None and known[0] == line:
+            if known is not None and known[0] == line and known[1].shape == truth.shape:
                 masks[line.id] = known
             else:
                 masks[line.id] = (line, line.mask(truth.shape).astype(np.uint8))
@@ -79,8 +89,16 @@ class TruthLayer:
         self.panel.set_raster(TRUTH_LAYER, self.rgba, z=10)
         self.update_band()
 
+    def _keep(self, pair_id: str, masks: dict) -> None:
+        self._cache[pair_id] = masks
+        self._cache.move_to_end(pair_id)
+        while len(self._cache) > self.CACHED_PAIRS:
+            self._cache.popitem(last=False)
+
     def clear(self) -> None:
         """Show no truth (the pair could not be read)."""
+        if self.truth is not None:
+            self._keep(self.truth.pair_id, self.masks)
         self.truth, self.instance, self.rgba, self.masks, self.selected = None, None, None, {}, None
         self.panel.remove(TRUTH_LAYER)
         self.panel.remove(BAND_LAYER)

@@ -96,7 +96,9 @@ class VertexEditor:
 
     def sync(self, truth: Truth | None) -> None:
         """Follow the truth after undo/redo or other edits: keep the pick if that stroke still exists."""
-        if not self.active or truth is None:
+        if not self.active:
+            return None
+        if truth is None:
             return self.clear()
         if self.line_id not in truth.line_ids or self.index >= len(truth.line(self.line_id).strokes):
             return self.clear()
@@ -106,9 +108,11 @@ class VertexEditor:
         self._draw()
 
     def clear(self) -> None:
+        shown = bool(self.points)
         self.line_id = self.index = self.vertex = self._drag = None
         self.points = []
-        self._draw()
+        if shown:
+            self._draw()
 
     # ------------------------------------------------------------------ mouse
     def press(self, truth: Truth, x: float, y: float) -> None:

@@ -1,4 +1,5 @@
-"""GUI latency: a brush stroke to the updated overlay on 1080p (target 16 ms), panning 1080p and 4K.
+"""GUI latency: a brush stroke to the updated overlay on 1080p (target 16 ms), switching pairs in the
+Annotate pane (first visit 300 ms, cached 200 ms), panning 1080p and 4K.
 
 The Annotate pane is driven with real mouse events on the view's viewport
 (offscreen Qt platform unless one is set); each timing runs from sending the
@@ -181,6 +182,47 @@ def _pan_latency(size: tuple[int, int], frames: int = 30) -> dict:
     return _stats(times)
 
 
+def _switch_latency(size: tuple[int, int], pairs: int = 6, rounds: int = 3) -> tuple[dict, dict]:
+    """PgDn in the Annotate pane (1080p pairs with truth): first visit (images read) and cached pairs."""
+    import numpy as np
+    from PySide6 import QtWidgets
+
+    from annotations.project import create_project
+    from gui.annotate_pane import AnnotatePane
+    from gui.document import ProjectDocument
+
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
+    with tempfile.TemporaryDirectory() as tmp:
+        w, h = size
+        rng = np.random.default_rng(0)
+        project = create_project(Path(tmp) / "project", "bench")
+        for k in range(pairs):
+            rgb = rng.integers(120, 240, (h, w, 3), dtype=np.uint8)
+            from annotations.truth import Truth
+
+            project = project.add_pair(f"pair_{k:03d}", rgb, rgb,
+                                       truth=_prefilled(Truth(f"pair_{k:03d}", (w, h)), lines=4, strokes=30))
+        document = ProjectDocument()
+        document.IMAGE_CACHE = pairs
+        pane = AnnotatePane(document)
+        pane.resize(1600, 1000)
+        pane.show()
+        document.open(Path(tmp) / "project")
+        app.processEvents()
+        first, cached = [], []
+        for r in range(rounds + 1):
+            for _ in range(pairs):
+                start = time.perf_counter()
+                document.step_pair(1)
+                app.processEvents()
+                (first if r == 0 else cached).append(time.perf_counter() - start)
+        document.close()
+        pane.close()
+        pane.deleteLater()
+        app.processEvents()
+    return _stats(first[:-1]), _stats(cached)
+
+
 def run() -> list[dict]:
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
     import pyqtgraph as pg
@@ -194,6 +236,11 @@ def run() -> list[dict]:
                      "meets": _meets(stats)})
     rows.append({"section": SECTION, "item": "for comparison: full re-rasterise (Truth.instance_mask)",
                  "image": "1920x1080", "median ms": full * 1000.0, "samples": 1})
+    new, cached = _switch_latency((1920, 1080))
+    for item, stats, target in (("next pair (PgDn) -> Annotate pane shown, first visit", new, 300.0),
+                                ("next pair (PgDn) -> Annotate pane shown, cached pair", cached, 200.0)):
+        rows.append({"section": SECTION, "item": item, "image": "1920x1080", **stats, "target ms": target,
+                     "meets": "yes" if stats["median ms"] <= target else "no"})
     for size in ((1920, 1080), (3840, 2160)):
         stats = _pan_latency(size)
         rows.append({"section": SECTION, "item": "pan one step -> painted (zoomed 2x, one overlay)",
