@@ -374,12 +374,14 @@ def truths_to_coco(items, categories: tuple[str, ...] | None = None) -> dict:
             x0, y0 = int(xs.min()), int(ys.min())
             annotations.append({
                 "id": len(annotations) + 1, "image_id": image_id, "category_id": category[line.label],
-                "segmentation": polygons if polygons is not None else {"size": [h, w], "counts": _rle_counts(mask)},
+                "segmentation": polygons if polygons is not None
+                else {"size": [h, w], "counts": _rle_counts(mask)},
                 "area": int(mask.sum()), "bbox": [x0, y0, int(xs.max()) - x0 + 1, int(ys.max()) - y0 + 1],
                 "iscrowd": 0, "attributes": {"line_id": line.id, "color": line.color}})
     return {"info": {"description": "Catenary energy line truth", "version": "1.0"}, "licenses": [],
             "images": images, "annotations": annotations,
-            "categories": [{"id": k, "name": label, "supercategory": "energy line"} for label, k in category.items()]}
+            "categories": [{"id": k, "name": label, "supercategory": "energy line"}
+                           for label, k in category.items()]}
 
 
 def export_coco(items, path: str | Path) -> Path:
@@ -451,12 +453,14 @@ def import_coco(path: str | Path) -> dict[str, Truth]:
             mask = np.zeros(shape, bool)
             for k, polygon in enumerate(seg):
                 if not isinstance(polygon, list) or len(polygon) < 6 or len(polygon) % 2:
-                    raise reader.fail(f"{at}.segmentation[{k}]", "a polygon needs x, y pairs of at least 3 points")
+                    raise reader.fail(f"{at}.segmentation[{k}]",
+                                      "a polygon needs x, y pairs of at least 3 points")
                 mask |= _polygon_mask([reader.number(v, f"{at}.segmentation[{k}]") for v in polygon], shape)
         elif isinstance(seg, dict) and isinstance(seg.get("counts"), list):
             mask = _rle_mask([reader.integer(v, f"{at}.segmentation.counts") for v in seg["counts"]], shape)
         else:
-            raise reader.fail(f"{at}.segmentation", "must be polygons or uncompressed RLE ({'counts': [...]})")
+            raise reader.fail(f"{at}.segmentation",
+                              "must be polygons or uncompressed RLE ({'counts': [...]})")
         attributes = item.get("attributes") if isinstance(item.get("attributes"), dict) else {}
         line_id = attributes.get("line_id")
         category = names.get(item.get("category_id"), DEFAULT_LABEL)

@@ -76,7 +76,8 @@ def with_detections(truth: Truth, detections: Sequence[Detection],
         if det.pixels.size == 0 or on_truth(det, band):
             continue
         if det.pixels[-1] >= truth.shape[0] * truth.shape[1]:
-            raise InputError(f"detection {det.id} lies outside the {truth.image_size[0]}x{truth.image_size[1]} image")
+            w, h = truth.image_size
+            raise InputError(f"detection {det.id} lies outside the {w}x{h} image")
         line = LineInstance(truth.next_line_id(), (centre_stroke(det.pixels, truth.shape),))
         truth = truth.with_line(line)
         band |= tolerance_band(line.mask(truth.shape), tolerance_px)

@@ -167,7 +167,8 @@ class AnnotatePane(QtWidgets.QWidget):
         self.layers.add_layer(TRUTH_LAYER, "Truth", True, lambda v: left.set_layer_visible(TRUTH_LAYER, v),
                               tip="The annotated lines, each in its colour")
         self.layers.add_layer(BAND_LAYER, "Tolerance band, 5 px (T)", False, self.layer.set_band_visible,
-                              BAND_COLOUR, "The truth dilated by 5 px: detections must lie >= 90 % on it (chapter 4)")
+                              BAND_COLOUR,
+                              "The truth dilated by 5 px: detections must lie >= 90 % on it (chapter 4)")
         self.layers.add_layer(DETECTION_LAYER, "Detections (run result)", True,
                               lambda v: left.set_layer_visible(DETECTION_LAYER, v), "#00dcff",
                               "The lines of the Detections tab's stage")
@@ -258,7 +259,8 @@ class AnnotatePane(QtWidgets.QWidget):
             self._update_band_item()
 
     def change_width(self, factor: float) -> None:
-        current = self.editor.width if self.tool == "edit" and self.editor.active else self.widths.get(self.tool)
+        editing = self.tool == "edit" and self.editor.active
+        current = self.editor.width if editing else self.widths.get(self.tool)
         if current is not None:
             value = current * factor
             value = max(1.0, min(200.0, math.floor(value) if factor < 1 else math.ceil(value)))
@@ -419,8 +421,8 @@ class AnnotatePane(QtWidgets.QWidget):
         colour = QtWidgets.QColorDialog.getColor(QtGui.QColor(truth.line(self.active_line).color), self,
                                                  f"Colour of line {self.active_line}")
         if colour.isValid():
-            self.document.edit(self.pair_id, truth.with_line_properties(self.active_line, color=colour.name()),
-                               label=f"colour of line {self.active_line}")
+            new = truth.with_line_properties(self.active_line, color=colour.name())
+            self.document.edit(self.pair_id, new, label=f"colour of line {self.active_line}")
 
     def undo(self) -> None:
         """Undo the shown pair's last change and say what it was."""
@@ -437,7 +439,8 @@ class AnnotatePane(QtWidgets.QWidget):
             self.message.emit("Nothing to redo: this pair cannot be shown")
             return
         label = self.document.redo(self.pair_id)
-        self.message.emit(f"Redid {label} on {self.pair_id}" if label else f"Nothing to redo on {self.pair_id}")
+        self.message.emit(f"Redid {label} on {self.pair_id}" if label
+                          else f"Nothing to redo on {self.pair_id}")
 
     def accept_detections(self, detections) -> None:
         """Detected lines (annotations.matching.Detection) become truth lines: one undo step."""
@@ -445,9 +448,8 @@ class AnnotatePane(QtWidgets.QWidget):
             return
         truth = self.document.truth(self.pair_id)
         if self.detections.shape != truth.shape:
-            h, w = self.detections.shape
-            self.message.emit(f"The result is {w}x{h} px, the pair {truth.image_size[0]}x{truth.image_size[1]} px: "
-                              "its lines cannot be accepted")
+            (h, w), (pw, ph) = self.detections.shape, truth.image_size
+            self.message.emit(f"The result is {w}x{h} px, the pair {pw}x{ph} px: cannot accept its lines")
             return
         new, added = with_detections(truth, detections)
         known = len(detections) - len(added)

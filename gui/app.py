@@ -88,7 +88,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.document.projectOpened.connect(self._project_opened)
         self.document.currentPairChanged.connect(self._pair_changed)
         self.document.saveFailed.connect(self._save_failed)
-        self.document.pairUnreadable.connect(lambda pair, text: show_error(self, f"Cannot show pair {pair}", text))
+        self.document.pairUnreadable.connect(lambda pair, text: show_error(self, f"Cannot show pair {pair}",
+                                                                           text))
         self.document.saveStateChanged.connect(self._save_state)
         self._build_menus()
         self._restore()
@@ -154,8 +155,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self._action(view, "&Previous pair", lambda: self.document.step_pair(-1), "PgUp")
         self._action(view, "&Next pair", lambda: self.document.step_pair(1), "PgDown")
         view.addAction(self.browser_dock.toggleViewAction())
-        self._action(view, "Save view as &image…", lambda: save_view_dialog(self, getattr(self.tabs.currentWidget(),
-                                                                                          "view", None)))
+        self._action(view, "Save view as &image…",
+                     lambda: save_view_dialog(self, getattr(self.tabs.currentWidget(), "view", None)))
 
         run = bar.addMenu("&Pipeline")
         self._action(run, "Run on &this pair", self._run_pair, "F5", "Run every stage on the current pair")
@@ -289,8 +290,8 @@ class MainWindow(QtWidgets.QMainWindow):
         pane = self.tabs.currentWidget()
         if hasattr(pane, name):
             return getattr(pane, name)()
-        self.statusBar().showMessage(f"Nothing to {name} in the {self.tabs.tabText(self.tabs.currentIndex())} pane",
-                                     6000)
+        tab = self.tabs.tabText(self.tabs.currentIndex())
+        self.statusBar().showMessage(f"Nothing to {name} in the {tab} pane", 6000)
 
     def save_annotations(self) -> bool:
         failures = self.document.save_all()

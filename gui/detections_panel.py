@@ -1,8 +1,9 @@
 """The Annotate pane's Detections tab: the current pair's run result, shown and accepted as truth.
 
 The lines of one stage of the pair's result (a run from the Pipeline pane) are drawn under the
-truth in cyan, checked ones yellow (the Display tab's layer list hides them). Check them in the list, or click them with the Select tool, and
-*Accept as truth* turns them into polyline strokes (:mod:`annotations.preannotate`) in one undo step.
+truth in cyan, checked ones yellow (the Display tab's layer list hides them). Check them in the
+list, or click them with the Select tool, and *Accept as truth* turns them into polyline strokes
+(:mod:`annotations.preannotate`) in one undo step.
 """
 
 from __future__ import annotations
@@ -50,7 +51,8 @@ class DetectionsPanel(QtWidgets.QWidget):
         self.list.itemChanged.connect(lambda _: self._draw())
         layout.addWidget(self.list, 1)
         buttons = QtWidgets.QHBoxLayout()
-        self.new_button = QtWidgets.QPushButton("Check new", toolTip="Check every line not already on the truth")
+        self.new_button = QtWidgets.QPushButton("Check new",
+                                                toolTip="Check every line not already on the truth")
         self.none_button = QtWidgets.QPushButton("None", toolTip="Uncheck all")
         self.new_button.clicked.connect(self.check_new)
         self.none_button.clicked.connect(lambda: self._check_all(False))
@@ -58,7 +60,8 @@ class DetectionsPanel(QtWidgets.QWidget):
         buttons.addWidget(self.none_button)
         layout.addLayout(buttons)
         self.accept_button = QtWidgets.QPushButton("Accept as truth (A)")
-        self.accept_button.setToolTip("Turn the checked lines into truth lines (polyline strokes), one undo step")
+        self.accept_button.setToolTip("Turn the checked lines into truth lines (polyline strokes): "
+                                      "one undo step")
         self.accept_button.clicked.connect(self.accept)
         layout.addWidget(self.accept_button)
         self.status = QtWidgets.QLabel(wordWrap=True)

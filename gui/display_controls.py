@@ -36,8 +36,8 @@ class DisplayControls(QtWidgets.QWidget):
         form.setContentsMargins(4, 4, 4, 4)
         self.low_slider = self._slider(0, 254, 0, "Pixel value shown black (contrast limit)")
         self.high_slider = self._slider(1, 255, 255, "Pixel value shown white (contrast limit)")
-        self.gamma_slider = self._slider(-100, 100, 0, "Gamma: right brightens the mid-tones, left darkens them")
-        self.low_label, self.high_label, self.gamma_label = QtWidgets.QLabel(), QtWidgets.QLabel(), QtWidgets.QLabel()
+        self.gamma_slider = self._slider(-100, 100, 0, "Gamma: right brightens the mid-tones, left darkens")
+        self.low_label, self.high_label, self.gamma_label = (QtWidgets.QLabel() for _ in range(3))
         for text, slider, label in (("Black", self.low_slider, self.low_label),
                                     ("White", self.high_slider, self.high_label),
                                     ("Gamma", self.gamma_slider, self.gamma_label)):

@@ -84,7 +84,8 @@ class AnnotationFiles(QtCore.QObject):
         add("Import &COCO truth into the project…", self.import_coco_dialog,
             "Read a COCO instance .json; its images are matched to pairs by name")
         menu.addSeparator()
-        add("&Export this pair's truth…", self.export_pair_dialog, "Write this pair's truth as LabelMe, mask or .mat")
+        add("&Export this pair's truth…", self.export_pair_dialog,
+            "Write this pair's truth as LabelMe, mask or .mat")
         add("Export all truth as C&OCO JSON…", self.export_coco_dialog,
             "Every annotated pair in one COCO instance file (segmentation polygons of each line's band)")
         add("Export all truth to a &folder…", self.export_folder_dialog,
@@ -187,7 +188,8 @@ class AnnotationFiles(QtCore.QObject):
             except CatenaryError as exc:
                 failed[pair_id] = str(exc)
         if failed:
-            show_error(self.pane, "Some pairs not imported", "\n".join(f"{p}: {m}" for p, m in failed.items()))
+            show_error(self.pane, "Some pairs not imported",
+                       "\n".join(f"{p}: {m}" for p, m in failed.items()))
         self.pane.message.emit(f"Imported {sum(done.values())} line(s) into {len(done)} pair(s) from "
                                f"{Path(path).name}")
         return done
@@ -209,7 +211,8 @@ class AnnotationFiles(QtCore.QObject):
             ";;".join(PAIR_FORMATS))
         if not path:
             return
-        fmt = PAIR_FORMATS.get(chosen) or {v: k for k, v in SUFFIX.items()}.get(Path(path).suffix.lower(), "labelme")
+        by_suffix = {v: k for k, v in SUFFIX.items()}
+        fmt = PAIR_FORMATS.get(chosen) or by_suffix.get(Path(path).suffix.lower(), "labelme")
         try:
             written = export_pair(self.document.truth(pair_id), path, fmt)
         except CatenaryError as exc:
@@ -258,15 +261,15 @@ class AnnotationFiles(QtCore.QObject):
 
         def work(progress=None, cancel=None):
             folder.mkdir(parents=True, exist_ok=True)
-            return [export_pair(t, folder / f"{t.pair_id}{SUFFIX[fmt]}", fmt) for t in self._collect(pairs, progress,
-                                                                                                   cancel)]
+            truths = self._collect(pairs, progress, cancel)
+            return [export_pair(t, folder / f"{t.pair_id}{SUFFIX[fmt]}", fmt) for t in truths]
         return self._run("Exporting truth…", work, lambda w: f"Wrote {len(w)} file(s) to {folder}")
 
     def export_folder_dialog(self) -> None:
         if not self._ready():
             return
-        name, ok = QtWidgets.QInputDialog.getItem(self.pane, "Export all truth", "Format", list(PAIR_FORMATS), 0,
-                                                  False)
+        name, ok = QtWidgets.QInputDialog.getItem(self.pane, "Export all truth", "Format",
+                                                  list(PAIR_FORMATS), 0, False)
         if not ok:
             return
         folder = QtWidgets.QFileDialog.getExistingDirectory(self.pane, "Export all truth into", self._start())
@@ -299,8 +302,9 @@ class AnnotationFiles(QtCore.QObject):
         return names
 
     def preannotate(self, run_name: str, stage: str | None = None, include_annotated: bool = False):
-        """Truth from the run's detected lines (the last line stage unless ``stage``) for the project's pairs;
-        each changed pair gets one undo step. Returns the :class:`PreAnnotation`, None when cancelled/failed."""
+        """Truth from the run's detected lines (the last line stage unless ``stage``) for the project's
+        pairs; each changed pair gets one undo step. Returns the :class:`PreAnnotation` (None when
+        cancelled or failed)."""
         project = self.document.project
         try:
             record = open_project_run(project, run_name)
@@ -321,8 +325,8 @@ class AnnotationFiles(QtCore.QObject):
             return image.shape[1], image.shape[0]
 
         try:
-            made = run_with_progress(self.pane, f"Pre-annotating from run {run_name}…", preannotate, record, stage,
-                                     pairs, truth_of, image_size, include_annotated)
+            made = run_with_progress(self.pane, f"Pre-annotating from run {run_name}…", preannotate, record,
+                                     stage, pairs, truth_of, image_size, include_annotated)
         except Cancelled:
             self.pane.message.emit("Pre-annotation cancelled: no pair changed")
             return None
@@ -332,7 +336,8 @@ class AnnotationFiles(QtCore.QObject):
         for pair_id, truth in made.truths.items():
             self.document.edit(pair_id, truth, label=f"pre-annotation from run {run_name}")
         skipped = len(made.skipped)
-        self.pane.message.emit(f"Pre-annotated {len(made.truths)} pair(s) with {sum(made.added.values())} line(s) "
+        lines = sum(made.added.values())
+        self.pane.message.emit(f"Pre-annotated {len(made.truths)} pair(s) with {lines} line(s) "
                                f"from run {run_name} ({stage}); {skipped} skipped")
         return made
 
@@ -341,7 +346,8 @@ class AnnotationFiles(QtCore.QObject):
             return
         names = self.run_names()
         if not names:
-            show_error(self.pane, "No run yet", "Run the pipeline on the pairs first (Pipeline > Run on all pairs).")
+            show_error(self.pane, "No run yet",
+                       "Run the pipeline on the pairs first (Pipeline > Run on all pairs).")
             return
         dialog = QtWidgets.QDialog(self.pane)
         dialog.setWindowTitle("Pre-annotate from a run")

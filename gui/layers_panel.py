@@ -43,7 +43,9 @@ class LayersPanel(QtWidgets.QListWidget):
 
     def set_visible(self, key: str, visible: bool) -> None:
         """Tick or untick a row (calls its toggle when that changes it)."""
-        self.item_for(key).setCheckState(QtCore.Qt.CheckState.Checked if visible else QtCore.Qt.CheckState.Unchecked)
+        state = QtCore.Qt.CheckState.Checked if visible else QtCore.Qt.CheckState.Unchecked
+        self.item_for(key).setCheckState(state)
 
     def _changed(self, item: QtWidgets.QListWidgetItem) -> None:
-        self._toggles[item.data(QtCore.Qt.ItemDataRole.UserRole)](item.checkState() == QtCore.Qt.CheckState.Checked)
+        visible = item.checkState() == QtCore.Qt.CheckState.Checked
+        self._toggles[item.data(QtCore.Qt.ItemDataRole.UserRole)](visible)

@@ -24,7 +24,7 @@ PICK_PX = 7    # how near (screen px) a press must be to a handle or the stroke
 
 
 def segment_distance(points: np.ndarray, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
-    """Distance from ``(x, y)`` to each segment of ``points`` and where along it (0..1) the nearest point is."""
+    """Distance from ``(x, y)`` to each segment of ``points`` and the place (0..1) of the nearest point."""
     p = np.asarray(points, np.float64).reshape(-1, 2)
     if len(p) == 1:
         return np.array([math.hypot(x - p[0, 0], y - p[0, 1])]), np.zeros(1)
@@ -56,7 +56,8 @@ class VertexEditor:
         self.path_item.setPen(pen)
         self.path_item.setZValue(22)
         self.handles = pg.ScatterPlotItem(size=HANDLE_PX, symbol="s", pxMode=True,
-                                          pen=pg.mkPen("#202124", width=1), brush=pg.mkBrush(255, 255, 255, 230))
+                                          pen=pg.mkPen("#202124", width=1),
+                                          brush=pg.mkBrush(255, 255, 255, 230))
         self.handles.setParentItem(panel.highlight_root)
         self.handles.setZValue(23)
 

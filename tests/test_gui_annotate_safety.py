@@ -100,7 +100,8 @@ def test_undo_acts_on_the_pane_on_show_and_says_what_it_undid(qtbot, window, tmp
     window.tabs.setCurrentWidget(window.pipeline_pane)
     qtbot.wait(20)
     window.pipeline_pane.stage_list.setFocus()
-    qtbot.keyClick(window.pipeline_pane.stage_list, QtCore.Qt.Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    ctrl = QtCore.Qt.KeyboardModifier.ControlModifier
+    qtbot.keyClick(window.pipeline_pane.stage_list, QtCore.Qt.Key.Key_Z, ctrl)
     assert document.truth("pair_000") == truth  # not undone from the Pipeline pane
     assert "Nothing to undo in the Pipeline pane" in window.statusBar().currentMessage()
     window.tabs.setCurrentWidget(pane)

@@ -52,7 +52,8 @@ def test_import_into_the_pair_then_export_all_as_coco_and_masks(qtbot, window, t
     assert document.truth("pair_000").line_ids == (1, 2)
     np.testing.assert_array_equal(document.truth("pair_000").instance_mask(), drawn("x", 20).instance_mask())
     # a second import into an annotated pair asks; Add keeps the lines there
-    window.annotate_pane.files.import_pair(export_labelme(drawn("x", 50), tmp_path / "second.json"), mode="add")
+    second = export_labelme(drawn("x", 50), tmp_path / "second.json")
+    window.annotate_pane.files.import_pair(second, mode="add")
     assert document.truth("pair_000").line_ids == (1, 2, 3, 4)
     document.set_current_pair("pair_002")
     window.annotate_pane.files.import_pair(labelme)
