@@ -12,9 +12,17 @@ Layout (paths in the project file are relative to the folder)::
                                        "left", "right" and optionally their own "calibration"
       runs/<name>/                     detection runs (see annotations.runs)
 
-A :class:`Project` is immutable: ``add_pair``, ``set_truth`` and
-``with_run`` write their files and the project file atomically and return
-the new project. Unknown fields of the project file are kept.
+A :class:`Project` is an immutable value; :class:`ProjectStore` loads,
+locks, merges and saves it (annotations.store), so concurrent writers (two
+CLI runs, the app's saver) never drop each other's pairs or runs.
+``add_pair``, ``set_truth`` and ``with_run`` write their files, save through
+the store and return the merged project. Unknown fields are kept.
+
+Every path the project file names stays inside the folder: absolute paths,
+``..`` and symbolic links that lead out are refused when the file is read.
+Only pairs added with :meth:`Project.add_external_pair` (``"external": true``)
+and footage marked ``"external": true`` may name files elsewhere; they are
+only ever read.
 """
 
 from __future__ import annotations
@@ -22,15 +30,16 @@ from __future__ import annotations
 import dataclasses
 import re
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PureWindowsPath
 from typing import Any
 
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.fileio import atomic_write_image, atomic_write_json, read_image
+from pipeline.fileio import atomic_write_image, read_image
 
 from .records import StrictReader, extra_fields, read_document, saving
+from .store import merged_save
 from .truth import Truth, load_truth, save_truth
 
 PROJECT_FORMAT = "catenary.project"
@@ -49,6 +58,27 @@ def check_name(name: str, what: str) -> str:
     return name
 
 
+def _leaves(value: str) -> str | None:
+    """Why a relative path of a project file would lead out of the folder by its text, or None."""
+    windows = PureWindowsPath(value)
+    if value.startswith(("/", "\\")) or windows.is_absolute() or windows.drive:
+        return "is an absolute path"
+    if ".." in windows.parts:
+        return "climbs out with '..'"
+    return None
+
+
+def inside_folder(folder: Path, value: str) -> Path:
+    """``folder / value`` resolved (links followed); InputError when it lies outside ``folder``."""
+    why = _leaves(value)
+    target = (folder / value).resolve()
+    if why is None and not target.is_relative_to(folder.resolve()):
+        why = f"is a link to {target}"
+    if why is not None:
+        raise InputError(f"{value!r} leaves the project folder {folder} ({why})")
+    return target
+
+
 @dataclass(frozen=True)
 class PairEntry:
     """One synchronised, rectified pair: its image files, where it came from and its truth file."""
@@ -60,10 +90,12 @@ class PairEntry:
     source: dict | None = None  # left_frame, right_frame, left_time, right_time (any may be null)
     truth: str | None = None
     extra: dict = field(default_factory=dict, compare=False, repr=False)
+    external: bool = False  # images outside the project folder (absolute paths), added explicitly, read only
 
     def to_json(self) -> dict:
-        return {"id": self.id, "left": self.left, "right": self.right, "rectified": self.rectified,
-                "source": self.source, "truth": self.truth, **self.extra}
+        doc = {"id": self.id, "left": self.left, "right": self.right, "rectified": self.rectified,
+               "source": self.source, "truth": self.truth, **self.extra}
+        return {**doc, "external": True} if self.external else doc
 
 
 @dataclass(frozen=True)
@@ -90,6 +122,8 @@ class Project:
     pairs: tuple[PairEntry, ...] = ()
     runs: tuple[RunEntry, ...] = ()
     extra: dict = field(default_factory=dict, compare=False, repr=False)
+    base: dict | None = field(default=None, compare=False, repr=False)
+    """The project file as this value last read or wrote it: what a save merges against."""
 
     # ------------------------------------------------------------------ paths and queries
     @property
@@ -97,8 +131,15 @@ class Project:
         return self.folder / PROJECT_FILE
 
     def path(self, relative: str) -> Path:
-        """A path of the project file resolved against the folder."""
-        return self.folder / relative
+        """A path of the project file resolved against the folder; InputError when it leads out of it."""
+        return inside_folder(self.folder, relative)
+
+    def pair_image_paths(self, pair_id: str) -> tuple[Path, Path]:
+        """The (left, right) image files of a pair: inside the folder, or where an external pair names them."""
+        entry = self.pair(pair_id)
+        if entry.external:
+            return Path(entry.left), Path(entry.right)
+        return self.path(entry.left), self.path(entry.right)
 
     @property
     def pair_ids(self) -> tuple[str, ...]:
@@ -140,8 +181,8 @@ class Project:
 
     def load_pair(self, pair_id: str) -> tuple[np.ndarray, np.ndarray]:
         """The pair's (left, right) RGB images."""
-        entry = self.pair(pair_id)
-        return read_image(self.path(entry.left)), read_image(self.path(entry.right))
+        left, right = self.pair_image_paths(pair_id)
+        return read_image(left), read_image(right)
 
     def truth_path(self, pair_id: str) -> Path:
         """Where the pair's truth is (or would be) stored."""
@@ -163,8 +204,13 @@ class Project:
 
     # ------------------------------------------------------------------ changes (write and return the new project)
     def save(self) -> Path:
-        """Write the project file atomically; a failure leaves the previous file and raises InputError."""
-        return saving("project file", self.file, lambda: atomic_write_json(self.file, self.to_json()))
+        """Merge this value into the project file under its lock (see :class:`ProjectStore`)."""
+        ProjectStore(self.folder).save(self)
+        return self.file
+
+    def saved(self) -> "Project":
+        """:meth:`save` and return the project as written (with what other writers added)."""
+        return ProjectStore(self.folder).save(self)
 
     def add_pair(self, pair_id: str, left_rgb: np.ndarray, right_rgb: np.ndarray, source: dict | None = None,
                  truth: Truth | None = None, rectified: bool = True) -> "Project":
@@ -187,8 +233,22 @@ class Project:
         project = dataclasses.replace(self, pairs=self.pairs + (entry,))
         if truth is not None:
             return project.set_truth(pair_id, truth)
-        project.save()
-        return project
+        return project.saved()
+
+    def add_external_pair(self, pair_id: str, left: str | Path, right: str | Path, rectified: bool = True,
+                          source: dict | None = None) -> "Project":
+        """Add a pair whose images stay where they are (outside the folder); they are read, never written."""
+        check_name(pair_id, "pair id")
+        if pair_id in self.pair_ids:
+            raise InputError(f"project {self.name!r} already has a pair {pair_id!r}")
+        paths = [Path(p).resolve() for p in (left, right)]
+        images = [read_image(p) for p in paths]
+        if images[0].shape[:2] != images[1].shape[:2]:
+            raise InputError(f"pair {pair_id}: {paths[0]} {images[0].shape[:2]} and {paths[1]} "
+                             f"{images[1].shape[:2]} differ in size")
+        entry = PairEntry(pair_id, str(paths[0]), str(paths[1]), bool(rectified),
+                          _check_source(source, f"pair {pair_id}"), None, external=True)
+        return dataclasses.replace(self, pairs=self.pairs + (entry,)).saved()
 
     def set_truth(self, pair_id: str, truth: Truth) -> "Project":
         """Save ``truth`` as the pair's truth file (+ mask), record it, save the project file."""
@@ -196,27 +256,69 @@ class Project:
         if truth.pair_id != pair_id:
             raise InputError(f"the truth is for pair {truth.pair_id!r}, not {pair_id!r}")
         rel = entry.truth or f"truth/{pair_id}.json"
-        save_truth(truth, self.path(rel))
+        save_truth(truth, self.path(rel))  # path() refuses a truth file outside the folder
         if entry.truth == rel:
             return self
         new = dataclasses.replace(entry, truth=rel)
-        project = dataclasses.replace(self, pairs=tuple(new if p.id == pair_id else p for p in self.pairs))
-        project.save()
-        return project
+        return dataclasses.replace(self, pairs=tuple(new if p.id == pair_id else p for p in self.pairs)).saved()
 
     def with_run(self, run: RunEntry) -> "Project":
         """Record ``run`` (replacing a run of the same name) and save the project file."""
         check_name(run.name, "run name")
+        for value in (run.folder, run.parameters):
+            if value is not None:
+                self.path(value)
         runs = tuple(r for r in self.runs if r.name != run.name) + (run,)
-        project = dataclasses.replace(self, runs=runs)
-        project.save()
-        return project
+        return dataclasses.replace(self, runs=runs).saved()
 
     def to_json(self) -> dict:
         return {"format": PROJECT_FORMAT, "version": PROJECT_VERSION, "name": self.name,
                 "calibration": self.calibration_path, "footage": self.footage,
                 "pairs": [p.to_json() for p in self.pairs], "runs": [r.to_json() for r in self.runs],
                 **self.extra}
+
+
+class ProjectStore:
+    """Loads, locks, merges and saves one folder's project file; :class:`Project` stays a plain value.
+
+    :meth:`save` merges three ways under the file's lock (annotations.store):
+    pairs by id and runs by name, so a writer never drops what it did not change.
+    """
+
+    KEYED = {"pairs": "id", "runs": "name"}
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder).resolve()
+        self.file = self.folder / PROJECT_FILE
+
+    def load(self) -> Project:
+        return open_project(self.folder)
+
+    def _read(self) -> dict:
+        return _project_from_doc(*_read_project_doc(self.file), self.folder).to_json()
+
+    def save(self, project: Project) -> Project:
+        """Write ``project`` merged with the file on disk; returns the merged project."""
+        doc = saving("project file", self.file,
+                     lambda: merged_save(self.file, project.base, project.to_json(), self._read, self.KEYED,
+                                         "project file"))
+        return _project_from_doc(StrictReader(self.file), doc, self.folder)
+
+    def changed(self, project: Project) -> bool:
+        """Whether the file on disk differs from what ``project`` last read or wrote."""
+        try:
+            return self._read() != project.base
+        except (OSError, InputError):
+            return False  # being replaced right now, or damaged: the next save reports it
+
+    def refresh(self, project: Project) -> Project:
+        """``project`` with the changes other writers saved since its base; its own unsaved changes kept."""
+        from .store import merge_documents
+
+        theirs = self._read()
+        doc = merge_documents(project.base, project.to_json(), theirs, self.KEYED)
+        merged = _project_from_doc(StrictReader(self.file), doc, self.folder)
+        return dataclasses.replace(merged, base=theirs)
 
 
 def _check_source(source: dict | None, what: str) -> dict | None:
@@ -251,9 +353,7 @@ def create_project(folder: str | Path, name: str, calibration=None) -> Project:
         target = folder / CALIBRATION_FILE
         saving("calibration", target, lambda: save_calibration(calibration, target))
         calibration_path = CALIBRATION_FILE
-    project = Project(folder.resolve(), name, calibration_path)
-    project.save()
-    return project
+    return Project(folder.resolve(), name, calibration_path).saved()
 
 
 def open_project(folder: str | Path) -> Project:
@@ -264,16 +364,37 @@ def open_project(folder: str | Path) -> Project:
         if not file.parent.exists():
             raise InputError(f"{file.parent}: no such project folder")
         raise InputError(f"{file.parent} is not a catenary project (no {PROJECT_FILE})")
-    reader, doc = read_document(file, PROJECT_FORMAT, PROJECT_VERSION, "project")
+    return _project_from_doc(*_read_project_doc(file), file.parent.resolve())
+
+
+def _read_project_doc(file: Path) -> tuple[StrictReader, dict]:
+    return read_document(file, PROJECT_FORMAT, PROJECT_VERSION, "project")
+
+
+def _path_field(reader: StrictReader, folder: Path, value: str | None, where: str) -> None:
+    if value is not None:
+        try:
+            inside_folder(folder, value)
+        except InputError:
+            raise reader.fail(where, f"{value!r} leaves the project folder ({_leaves(value) or 'a link out'}); "
+                                     "every path must stay inside it") from None
+
+
+def _project_from_doc(reader: StrictReader, doc: dict, folder: Path) -> Project:
+    """Check a project document (every field, every path inside ``folder``) and build the value."""
     name = reader.get(doc, "name", "", reader.nonempty_string)
     calibration = reader.get(doc, "calibration", "", reader.nonempty_string, optional=True)
+    _path_field(reader, folder, calibration, "calibration")
     footage = reader.get(doc, "footage", "", reader.obj, optional=True)
     if footage is not None:
+        external = reader.get(footage, "external", "footage", reader.boolean, optional=True, default=False)
         for key in ("left", "right", "calibration"):
-            reader.get(footage, key, "footage", reader.nonempty_string, optional=True)
+            value = reader.get(footage, key, "footage", reader.nonempty_string, optional=True)
+            if key == "calibration" or not external:
+                _path_field(reader, folder, value, f"footage.{key}")
     pairs: list[PairEntry] = []
     for i, item in enumerate(reader.get(doc, "pairs", "", reader.array)):
-        pairs.append(_pair_from_json(reader, item, f"pairs[{i}]"))
+        pairs.append(_pair_from_json(reader, item, f"pairs[{i}]", folder))
         if pairs[-1].id in {p.id for p in pairs[:-1]}:
             raise reader.fail(f"pairs[{i}].id", f"pair id {pairs[-1].id!r} is used twice")
     runs: list[RunEntry] = []
@@ -284,11 +405,14 @@ def open_project(folder: str | Path) -> Project:
         _check_id(reader, run_name, f"{at}.name")
         if run_name in {r.name for r in runs}:
             raise reader.fail(f"{at}.name", f"run name {run_name!r} is used twice")
-        runs.append(RunEntry(run_name, reader.get(item, "folder", at, reader.nonempty_string),
-                             reader.get(item, "parameters", at, reader.nonempty_string, optional=True),
-                             extra_fields(item, ("name", "folder", "parameters"))))
+        run_folder = reader.get(item, "folder", at, reader.nonempty_string)
+        parameters = reader.get(item, "parameters", at, reader.nonempty_string, optional=True)
+        _path_field(reader, folder, run_folder, f"{at}.folder")
+        _path_field(reader, folder, parameters, f"{at}.parameters")
+        runs.append(RunEntry(run_name, run_folder, parameters, extra_fields(item, ("name", "folder", "parameters"))))
     extra = extra_fields(doc, ("format", "version", "name", "calibration", "footage", "pairs", "runs"))
-    return Project(file.parent.resolve(), name, calibration, footage, tuple(pairs), tuple(runs), extra)
+    project = Project(folder, name, calibration, footage, tuple(pairs), tuple(runs), extra)
+    return dataclasses.replace(project, base=project.to_json())
 
 
 def _check_id(reader: StrictReader, value: str, where: str) -> None:
@@ -296,7 +420,7 @@ def _check_id(reader: StrictReader, value: str, where: str) -> None:
         raise reader.fail(where, f"{value!r} must contain only letters, digits, '_', '.' and '-'")
 
 
-def _pair_from_json(reader: StrictReader, item: Any, at: str) -> PairEntry:
+def _pair_from_json(reader: StrictReader, item: Any, at: str, folder: Path) -> PairEntry:
     item = reader.obj(item, at)
     pair_id = reader.get(item, "id", at, reader.nonempty_string)
     _check_id(reader, pair_id, f"{at}.id")
@@ -308,5 +432,13 @@ def _pair_from_json(reader: StrictReader, item: Any, at: str) -> PairEntry:
         for key in SOURCE_KEYS:
             reader.get(source, key, f"{at}.source", reader.number, optional=True)
     truth = reader.get(item, "truth", at, reader.nonempty_string, optional=True)
+    external = reader.get(item, "external", at, reader.boolean, optional=True, default=False)
+    for key, value in (("left", left), ("right", right)):
+        if not external:
+            _path_field(reader, folder, value, f"{at}.{key}")
+        elif not Path(value).is_absolute():
+            raise reader.fail(f"{at}.{key}", f"an external pair names its images by absolute path, got {value!r}")
+    _path_field(reader, folder, truth, f"{at}.truth")
     return PairEntry(pair_id, left, right, rectified, source, truth,
-                     extra_fields(item, ("id", "left", "right", "rectified", "source", "truth")))
+                     extra_fields(item, ("id", "left", "right", "rectified", "source", "truth", "external")),
+                     external)

@@ -7,9 +7,12 @@ crash or a failed write leaves the previous file intact.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +37,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
+        fsync_folder(path.parent)
     except BaseException:
         try:
             os.unlink(tmp)
@@ -41,6 +45,90 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
             pass
         raise
     return path
+
+
+def fsync_folder(folder: str | Path) -> None:
+    """Make a rename in ``folder`` durable (POSIX); a no-op where folders cannot be opened (Windows)."""
+    if sys.platform == "win32":
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+STALE_TEMP_SECONDS = 600.0
+"""A ``.<name>.*.tmp`` file older than this is left over from a killed write (a live write takes well under)."""
+
+
+def remove_stale_temps(folder: str | Path, recursive: bool = True, age_s: float = STALE_TEMP_SECONDS) -> int:
+    """Delete the temporary files of writes that were killed before their rename; returns how many."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return 0
+    now, removed = time.time(), 0
+    for tmp in (folder.rglob(".*.tmp") if recursive else folder.glob(".*.tmp")):
+        try:
+            if tmp.is_file() and not tmp.is_symlink() and now - tmp.stat().st_mtime > age_s:
+                tmp.unlink()
+                removed += 1
+        except OSError:
+            pass  # gone already, or not ours to delete
+    return removed
+
+
+@contextlib.contextmanager
+def file_lock(path: str | Path, timeout_s: float = 120.0, what: str = "file"):
+    """Hold an exclusive lock on ``path`` (created if missing) across processes and threads.
+
+    ``fcntl.flock`` on POSIX, ``msvcrt.locking`` on Windows: the operating system
+    frees the lock when its holder dies, so a killed writer never leaves it held.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_UMASK)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while not _try_lock(fd):
+            if time.monotonic() > deadline:
+                raise InputError(f"{path}: another catenary process has held the lock on this {what} "
+                                 f"for {timeout_s:.0f} s; try again when it is done")
+            time.sleep(0.01)
+        try:
+            yield path
+        finally:
+            _unlock(fd)
+    finally:
+        os.close(fd)
+
+
+if sys.platform == "win32":
+    import msvcrt
+
+    def _try_lock(fd: int) -> bool:
+        try:
+            os.lseek(fd, 0, os.SEEK_SET)
+            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+            return True
+        except OSError:
+            return False
+
+    def _unlock(fd: int) -> None:
+        os.lseek(fd, 0, os.SEEK_SET)
+        msvcrt.locking(fd, msvcrt.LK_UNLCK, 1)
+else:
+    import fcntl
+
+    def _try_lock(fd: int) -> bool:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except BlockingIOError:
+            return False
+
+    def _unlock(fd: int) -> None:
+        fcntl.flock(fd, fcntl.LOCK_UN)
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
