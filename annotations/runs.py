@@ -32,7 +32,8 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 from pipeline.errors import Cancelled, CatenaryError, FileFormatError, InputError
-from pipeline.fileio import atomic_write_bytes, atomic_write_image, atomic_write_json, read_image
+from pipeline.fileio import (atomic_write_bytes, atomic_write_image, atomic_write_json, file_lock, read_image,
+                             remove_stale_temps)
 from pipeline.lines import Rejection
 from pipeline.parameters import Parameters
 from pipeline.progress import report, sub_progress
@@ -43,6 +44,7 @@ from .metrics import (Comparison, EdgeEvidence, PairEvaluation, PairRun, StageRe
                       evaluate_pair, summarise)
 from .project import Project, RunEntry, check_name
 from .records import StrictReader, extra_fields, read_document, saving
+from .store import lock_path, merged_save
 from .truth import DEFAULT_TOLERANCE_PX, Truth
 
 RUN_FORMAT = "catenary.run"
@@ -229,6 +231,8 @@ class RunRecord:
     pairs: tuple[PairStatus, ...]
     created: str = ""
     extra: dict = field(default_factory=dict, compare=False, repr=False)
+    base: dict | None = field(default=None, compare=False, repr=False)
+    """``run.json`` as this value last read or wrote it: what a save merges against (annotations.store)."""
 
     def status(self, pair_id: str) -> PairStatus | None:
         for p in self.pairs:
@@ -248,13 +252,24 @@ class RunRecord:
             raise InputError(f"run {self.name!r} has no result for pair {pair_id!r}")
         return load_pair_run(self.folder / status.record)
 
+    def to_json(self) -> dict:
+        return {"format": RUN_FORMAT, "version": RUN_VERSION, "name": self.name, "created": self.created,
+                "parameters": self.parameters, "stages": list(self.stages),
+                "pairs": [{"id": p.id, "status": p.status, "record": p.record, "error": p.error,
+                           "seconds": p.seconds, "timings": p.timings, **p.extra} for p in self.pairs],
+                **self.extra}
+
     def save(self) -> Path:
-        doc = {"format": RUN_FORMAT, "version": RUN_VERSION, "name": self.name, "created": self.created,
-               "parameters": self.parameters, "stages": list(self.stages),
-               "pairs": [{"id": p.id, "status": p.status, "record": p.record, "error": p.error,
-                          "seconds": p.seconds, "timings": p.timings, **p.extra} for p in self.pairs], **self.extra}
+        """Merge into ``run.json`` under its lock: pairs other writers recorded meanwhile are kept."""
+        self.saved()
+        return self.folder / RUN_FILE
+
+    def saved(self) -> "RunRecord":
+        """:meth:`save` and return the record as written (with the pairs other processes added)."""
         path = self.folder / RUN_FILE
-        return saving("run file", path, lambda: atomic_write_json(path, doc))
+        doc = saving("run file", path, lambda: merged_save(
+            path, self.base, self.to_json(), lambda: open_run(self.folder).to_json(), {"pairs": "id"}, "run"))
+        return _run_from_doc(StrictReader(path), doc, self.folder)
 
     def with_pair(self, status: PairStatus) -> "RunRecord":
         return dataclasses.replace(self, pairs=tuple(p for p in self.pairs if p.id != status.id) + (status,))
@@ -263,8 +278,10 @@ class RunRecord:
 def open_run(folder: str | Path) -> RunRecord:
     """Read a run folder's ``run.json`` strictly."""
     folder = Path(folder)
-    path = folder / RUN_FILE
-    reader, doc = read_document(path, RUN_FORMAT, RUN_VERSION, "run")
+    return _run_from_doc(*read_document(folder / RUN_FILE, RUN_FORMAT, RUN_VERSION, "run"), folder)
+
+
+def _run_from_doc(reader: StrictReader, doc: dict, folder: Path) -> RunRecord:
     pairs = []
     for i, item in enumerate(reader.get(doc, "pairs", "", reader.array)):
         at = f"pairs[{i}]"
@@ -279,10 +296,11 @@ def open_run(folder: str | Path) -> RunRecord:
                                 reader.get(item, "timings", at, reader.obj, optional=True, default={}),
                                 extra_fields(item, ("id", "status", "record", "error", "seconds", "timings"))))
     stages = tuple(reader.string(s, f"stages[{i}]") for i, s in enumerate(reader.get(doc, "stages", "", reader.array)))
-    return RunRecord(folder, reader.get(doc, "name", "", reader.nonempty_string),
-                     reader.get(doc, "parameters", "", reader.nonempty_string), stages, tuple(pairs),
-                     reader.get(doc, "created", "", reader.string, optional=True, default=""),
-                     extra_fields(doc, ("format", "version", "name", "created", "parameters", "stages", "pairs")))
+    record = RunRecord(folder, reader.get(doc, "name", "", reader.nonempty_string),
+                       reader.get(doc, "parameters", "", reader.nonempty_string), stages, tuple(pairs),
+                       reader.get(doc, "created", "", reader.string, optional=True, default=""),
+                       extra_fields(doc, ("format", "version", "name", "created", "parameters", "stages", "pairs")))
+    return dataclasses.replace(record, base=record.to_json())
 
 
 def run_folder(project: Project, name: str) -> Path:
@@ -322,18 +340,20 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
     if detector is None:
         from pipeline.run import run_pipeline as detector
     folder = run_folder(project, name)
-    record = open_project_run(project, name)
-    if record is not None and params is not None and record.load_parameters() != params:
-        if not rerun:
-            raise InputError(f"run {name!r} was made with other parameters ({folder / record.parameters}); "
-                             "use another run name or rerun it")
-        record = None  # new parameters: every pair's old result is void
-    if record is None:
-        params = params or Parameters()
-        saving("parameters", folder / "parameters.json", lambda: params.save(folder / "parameters.json"))
-        record = RunRecord(folder, name, "parameters.json", (), (),
-                           _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
-        record.save()
+    remove_stale_temps(folder)
+    with file_lock(lock_path(folder / RUN_FILE), what="run"):  # one process starts a run, others join it
+        record = open_project_run(project, name)
+        old = record.base if record is not None else None
+        if record is not None and params is not None and record.load_parameters() != params:
+            if not rerun:
+                raise InputError(f"run {name!r} was made with other parameters ({folder / record.parameters}); "
+                                 "use another run name or rerun it")
+            record = None  # new parameters: every pair's old result is void
+        if record is None:
+            params = params or Parameters()
+            saving("parameters", folder / "parameters.json", lambda: params.save(folder / "parameters.json"))
+            record = RunRecord(folder, name, "parameters.json", (), (),
+                               _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), base=old).saved()
     if name not in {r.name for r in project.runs}:
         rel = folder.relative_to(project.folder).as_posix()
         project = project.with_run(RunEntry(name, rel, f"{rel}/{record.parameters}"))
@@ -364,8 +384,7 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
             raise
         except CatenaryError as exc:
             status = PairStatus(pid, "failed", None, str(exc), time.perf_counter() - started)
-        record = record.with_pair(status)
-        record.save()
+        record = record.with_pair(status).saved()
     report(progress, 1.0, f"run {name}: {len(record.done())} pair(s) done", cancel)
     return record
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from PySide6 import QtCore
 
-from annotations.project import Project, open_project
+from annotations.project import Project, ProjectStore, open_project
 from annotations.truth import Truth
 from pipeline.errors import InputError
 from pipeline.parameters import Parameters
@@ -194,6 +194,8 @@ class ProjectDocument(QtCore.QObject):
         self._autosave.setSingleShot(True)
         self._autosave.setInterval(self.AUTOSAVE_DELAY_MS)
         self._autosave.timeout.connect(self._request_saves)
+        self._disk_watch = QtCore.QFileSystemWatcher(self)  # another process saving the project file
+        self._disk_watch.directoryChanged.connect(self._merge_disk_changes)
 
     # ------------------------------------------------------------------ project
     def open(self, folder: str | Path) -> Project:
@@ -205,6 +207,7 @@ class ProjectDocument(QtCore.QObject):
         self.saver.saved.connect(self._saved)
         self.saver.failed.connect(self._save_failed)
         self.saver.start()
+        self._disk_watch.addPath(str(project.folder))
         self.projectOpened.emit()
         if project.pair_ids:
             self.set_current_pair(project.pair_ids[0])
@@ -214,6 +217,8 @@ class ProjectDocument(QtCore.QObject):
         """Finish pending saves and forget the project (call :meth:`save_all` first to check errors)."""
         self._autosave.stop()
         self._request_saves()
+        if self._disk_watch.directories():
+            self._disk_watch.removePaths(self._disk_watch.directories())
         if self.saver is not None:
             self.saver.stop()
             self.project = self.saver.project
@@ -234,6 +239,15 @@ class ProjectDocument(QtCore.QObject):
         self.pairsAdded.emit(tuple(added))
         if self.current_pair is None and project.pair_ids:
             self.set_current_pair(project.pair_ids[0])
+
+    def _merge_disk_changes(self, _folder: str = "") -> None:
+        """The project file changed on disk: merge it into the saver's project (ProjectStore.refresh)."""
+        if self.saver is None or not ProjectStore(self.folder).changed(self.saver.project):
+            return
+        self.saver.update_project(lambda project: ProjectStore(project.folder).refresh(project))
+        self.saver.flush()
+        added = [p for p in self.saver.project.pair_ids if p not in self.pair_ids]
+        self.pairs_added(self.saver.project, added)
 
     @property
     def folder(self) -> Path | None:

@@ -12,6 +12,7 @@ import json
 import os
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (temp file, fsync, ``os.replace``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
     try:
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; users expect their umask
         with os.fdopen(fd, "wb") as handle:
@@ -58,24 +59,45 @@ def fsync_folder(folder: str | Path) -> None:
         os.close(fd)
 
 
-STALE_TEMP_SECONDS = 600.0
-"""A ``.<name>.*.tmp`` file older than this is left over from a killed write (a live write takes well under)."""
+STALE_TEMP_SECONDS = 3600.0
+"""A temporary file this old is left over from a killed write even when its writer's pid is in use again."""
+
+
+def _writer_alive(tmp: Path) -> bool:
+    """Whether the process that made ``.<name>.<pid>.<random>.tmp`` still runs (POSIX; elsewhere: assume so)."""
+    parts = tmp.name[:-len(".tmp")].rsplit(".", 2)
+    if sys.platform == "win32" or len(parts) != 3 or not parts[1].isdigit():
+        return True
+    pid = int(parts[1])
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
 
 
 def remove_stale_temps(folder: str | Path, recursive: bool = True, age_s: float = STALE_TEMP_SECONDS) -> int:
-    """Delete the temporary files of writes that were killed before their rename; returns how many."""
+    """Delete the temporary files of writes killed before their rename (their writer is gone); returns how many."""
     folder = Path(folder)
     if not folder.is_dir():
         return 0
     now, removed = time.time(), 0
     for tmp in (folder.rglob(".*.tmp") if recursive else folder.glob(".*.tmp")):
         try:
-            if tmp.is_file() and not tmp.is_symlink() and now - tmp.stat().st_mtime > age_s:
+            if tmp.is_file() and not tmp.is_symlink() and (not _writer_alive(tmp)
+                                                           or now - tmp.stat().st_mtime > age_s):
                 tmp.unlink()
                 removed += 1
         except OSError:
             pass  # gone already, or not ours to delete
     return removed
+
+
+_HELD = threading.local()
 
 
 @contextlib.contextmanager
@@ -84,9 +106,15 @@ def file_lock(path: str | Path, timeout_s: float = 120.0, what: str = "file"):
 
     ``fcntl.flock`` on POSIX, ``msvcrt.locking`` on Windows: the operating system
     frees the lock when its holder dies, so a killed writer never leaves it held.
+    Re-entrant within a thread.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    key = str(path.resolve())
+    held = _HELD.__dict__.setdefault("paths", set())
+    if key in held:  # this thread holds it already (a save inside a locked read-modify-write)
+        yield path
+        return
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_UMASK)
     deadline = time.monotonic() + timeout_s
     try:
@@ -95,9 +123,11 @@ def file_lock(path: str | Path, timeout_s: float = 120.0, what: str = "file"):
                 raise InputError(f"{path}: another catenary process has held the lock on this {what} "
                                  f"for {timeout_s:.0f} s; try again when it is done")
             time.sleep(0.01)
+        held.add(key)
         try:
             yield path
         finally:
+            held.discard(key)
             _unlock(fd)
     finally:
         os.close(fd)
