@@ -25,6 +25,8 @@ import datetime as _dt
 import io
 import math
 import time
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
@@ -57,6 +59,10 @@ STAGE_RESULTS = {"2D detection": "detection_2d", "3D filtering": "filtering_3d",
                  "growing": "growing"}
 """Stage name (``PipelineResult.stage_lines()`` key) -> the PipelineResult field holding its rejections."""
 TRUTH_SOURCES = ("project", "synthetic")
+
+
+NPZ_ERRORS = (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
+"""What numpy raises for a truncated or damaged .npz (a write killed before atomic saving, a bad copy)."""
 
 
 def stage_slug(stage: str) -> str:
@@ -146,7 +152,7 @@ def load_pair_run(path: str | Path) -> PairRun:
     try:
         with np.load(npz_path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except (ValueError, OSError) as exc:
+    except NPZ_ERRORS as exc:
         raise FileFormatError(npz_path, f"not a readable .npz file ({exc})") from None
     npz = StrictReader(npz_path)
     stages = []
@@ -430,7 +436,7 @@ def synthetic_truth(project: Project, pair_id: str) -> np.ndarray:
             if "instance_left" not in data.files:
                 raise FileFormatError(path, "missing", "instance_left")
             return np.asarray(data["instance_left"]).astype(np.uint16)
-    except (ValueError, OSError) as exc:
+    except NPZ_ERRORS as exc:
         raise FileFormatError(path, f"not a readable .npz file ({exc})") from None
 
 

@@ -4,7 +4,7 @@ The strokes file (``truth/<pair_id>.json``) is the source; the 16-bit
 instance mask (``truth/<pair_id>_mask.png``, 0 background, k = line k) is
 derived from it and can be rebuilt. Strokes rasterise in order: a
 ``polyline`` or ``brush`` stroke covers every pixel whose centre lies within
-``width / 2`` of its centre polyline (a round pen: round caps and joins,
+``width / 2`` of its centre polyline, clipped to the image (a round pen: round caps and joins,
 exactly ``width`` wide; ``cv2.polylines`` would draw ``2*floor(t/2)+1`` px for
 thickness t); an ``erase`` stroke clears the same shape from its own line only.
 Every editing method returns a new object, so the GUI's undo keeps old ones.
@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.fileio import atomic_write_image, atomic_write_json, read_image
+from pipeline.fileio import atomic_write_image, atomic_write_json, check_image_size, read_image
 
 from .records import StrictReader, extra_fields, read_document, saving
 
@@ -32,6 +32,8 @@ TRUTH_VERSION = 1
 STROKE_KINDS = ("brush", "polyline", "erase")
 DEFAULT_LABEL = "energy line"
 DEFAULT_TOLERANCE_PX = 5
+MAX_TOLERANCE_PX = 100
+"""Widest tolerance band (chapter 4 uses 5 px); the disc kernel grows with its square."""
 MAX_LINE_ID = 65535  # ids are stored in a 16-bit mask
 
 PALETTE = ("#e6194b", "#3cb44b", "#ffe119", "#4363d8", "#f58231", "#911eb4", "#46f0f0", "#f032e6",
@@ -59,6 +61,22 @@ def _draw_capsule(canvas: np.ndarray, p: np.ndarray, q: np.ndarray, radius: floa
     t = np.clip((x * d[0] + y * d[1]) / length2, 0.0, 1.0) if length2 > 0 else 0.0
     inside = (x - t * d[0]) ** 2 + (y - t * d[1]) ** 2 <= radius * radius + 1e-9
     canvas[y0:y1 + 1, x0:x1 + 1][inside] = value
+
+
+def _clip_segment(p: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """The part of segment p-q inside the box lo..hi (Liang-Barsky), or None when it misses the box."""
+    d = q - p
+    t0, t1 = 0.0, 1.0
+    for axis in range(2):
+        if d[axis] == 0:
+            if not lo[axis] <= p[axis] <= hi[axis]:
+                return None
+            continue
+        a, b = (lo[axis] - p[axis]) / d[axis], (hi[axis] - p[axis]) / d[axis]
+        t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
+        if t0 > t1:
+            return None
+    return p + t0 * d, p + t1 * d
 
 
 def line_color(line_id: int) -> str:
@@ -101,7 +119,13 @@ class Stroke:
         radius = self.width / 2.0
         pts = self.points_array()
         starts, ends = (pts[:-1], pts[1:]) if len(pts) > 1 else (pts, pts)
+        h, w = canvas.shape[:2]
+        lo, hi = np.array([-radius - 1.0, -radius - 1.0]), np.array([w + radius, h + radius])
         for p, q in zip(starts, ends):
+            clipped = _clip_segment(p, q, lo, hi)  # a point far outside costs nothing
+            if clipped is None:
+                continue
+            p, q = clipped
             n = max(1, int(np.ceil(np.hypot(*(q - p)) / _PIECE_PX)))
             for k in range(n):  # long segments in short pieces keep each window small
                 _draw_capsule(canvas, p + (q - p) * (k / n), p + (q - p) * ((k + 1) / n), radius, value)
@@ -154,8 +178,7 @@ class Truth:
 
     def __post_init__(self) -> None:
         w, h = (int(v) for v in self.image_size)
-        if w < 1 or h < 1:
-            raise InputError(f"truth image size must be positive, got {self.image_size!r}")
+        check_image_size(w, h, f"truth of {self.pair_id}")
         object.__setattr__(self, "image_size", (w, h))
         object.__setattr__(self, "lines", tuple(self.lines))
         ids = [line.id for line in self.lines]
@@ -236,8 +259,8 @@ def tolerance_band(mask: np.ndarray, radius_px: int = DEFAULT_TOLERANCE_PX) -> n
     """
     mask = np.asarray(mask) != 0
     radius = int(radius_px)
-    if radius < 0:
-        raise InputError(f"the tolerance radius must be >= 0 px, got {radius_px!r}")
+    if not 0 <= radius <= MAX_TOLERANCE_PX:
+        raise InputError(f"the tolerance radius must lie in 0..{MAX_TOLERANCE_PX} px, got {radius_px!r}")
     if radius == 0:
         return mask.copy()
     return cv2.dilate(mask.astype(np.uint8), disc_kernel(radius)).astype(bool)
@@ -307,8 +330,10 @@ def truth_from_json(reader: StrictReader, doc: dict) -> Truth:
         raise reader.fail("image_size", "must be [width, height]")
     w = reader.integer(size[0], "image_size[0]")
     h = reader.integer(size[1], "image_size[1]")
-    if w < 1 or h < 1:
-        raise reader.fail("image_size", f"must be positive, got {size}")
+    try:
+        check_image_size(w, h, "the truth's image")
+    except InputError as exc:
+        raise reader.fail("image_size", str(exc)) from None
     lines = []
     seen: set[int] = set()
     for i, item in enumerate(reader.get(doc, "lines", "", reader.array)):

@@ -25,6 +25,56 @@ from .errors import FileFormatError, InputError
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
+MAX_IMAGE_PIXELS = 40_000_000
+"""Largest image read or made (40 MP, e.g. 7680x4320 or 8000x5000): the pipeline needs ~100 bytes a pixel."""
+MAX_IMAGE_SIDE = 16384
+
+
+def check_image_size(width: int, height: int, what: str) -> None:
+    """Refuse an image size outside 1..MAX_IMAGE_SIDE a side or above MAX_IMAGE_PIXELS, before allocating."""
+    if width < 1 or height < 1:
+        raise InputError(f"{what}: the image size must be positive, got {width}x{height}")
+    if width > MAX_IMAGE_SIDE or height > MAX_IMAGE_SIDE or width * height > MAX_IMAGE_PIXELS:
+        raise InputError(f"{what}: {width}x{height} px is larger than catenary handles (at most "
+                         f"{MAX_IMAGE_SIDE} px a side and {MAX_IMAGE_PIXELS / 1e6:.0f} MP); scale it down first")
+
+
+def image_header_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a PNG, JPEG, BMP or TIFF header without decoding; None for other formats."""
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if data[:2] == b"BM" and len(data) >= 26:
+        return (abs(int.from_bytes(data[18:22], "little", signed=True)),
+                abs(int.from_bytes(data[22:26], "little", signed=True)))
+    if data[:2] == b"\xff\xd8":
+        i = 2
+        while i + 9 < len(data):
+            if data[i] != 0xFF:
+                return None
+            marker = data[i + 1]
+            if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7 or marker == 0xFF:
+                i += 1 if marker == 0xFF else 2
+                continue
+            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):  # a start-of-frame segment
+                return int.from_bytes(data[i + 7:i + 9], "big"), int.from_bytes(data[i + 5:i + 7], "big")
+            i += 2 + int.from_bytes(data[i + 2:i + 4], "big")
+        return None
+    if data[:4] in (b"II*\x00", b"MM\x00*") and len(data) >= 8:
+        order = "little" if data[:2] == b"II" else "big"
+        ifd = int.from_bytes(data[4:8], order)
+        if ifd + 2 > len(data):
+            return None
+        size = {}
+        for k in range(int.from_bytes(data[ifd:ifd + 2], order)):
+            entry = data[ifd + 2 + 12 * k:ifd + 14 + 12 * k]
+            if len(entry) < 12:
+                break
+            tag, kind = int.from_bytes(entry[0:2], order), int.from_bytes(entry[2:4], order)
+            if tag in (256, 257):
+                size[tag] = int.from_bytes(entry[8:10] if kind == 3 else entry[8:12], order)
+        return (size[256], size[257]) if len(size) == 2 else None
+    return None
+
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (temp file, fsync, ``os.replace``)."""
@@ -194,6 +244,39 @@ def read_json(path: str | Path, kind: str) -> Any:
         raise FileFormatError(path, f"not a text file ({exc.reason})") from None
     except json.JSONDecodeError as exc:
         raise FileFormatError(path, f"not valid JSON: {exc.msg}", f"line {exc.lineno} column {exc.colno}") from None
+    except RecursionError:
+        raise FileFormatError(path, "nested too deeply to be a catenary file (not valid input)") from None
+
+
+_STDERR_LOCK = threading.Lock()
+
+
+def _decode(data: np.ndarray, flags: int, path: Path) -> np.ndarray | None:
+    """``cv2.imdecode``; a JPEG whose decoder warns (corrupt data it decodes anyway) is refused.
+
+    libjpeg only prints its warnings ("Corrupt JPEG data: ...") on the process's
+    stderr, so for JPEGs that descriptor is caught while decoding.
+    """
+    if data[:2].tobytes() != b"\xff\xd8":
+        return cv2.imdecode(data, flags)
+    with _STDERR_LOCK, tempfile.TemporaryFile() as caught:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        os.dup2(caught.fileno(), 2)
+        try:
+            image = cv2.imdecode(data, flags)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        caught.seek(0)
+        warnings = [line for line in caught.read().decode("utf-8", "replace").splitlines() if line.strip()]
+    corrupt = [w for w in warnings if "JPEG" in w or "jpeg" in w]
+    if corrupt:
+        raise InputError(f"{path}: corrupt JPEG data, the decoder says: {corrupt[0].strip()} "
+                         "(the picture would be partly garbage; re-export or re-copy the file)")
+    if warnings:  # someone else's output while we held the descriptor: pass it on
+        sys.stderr.write("\n".join(warnings) + "\n")
+    return image
 
 
 def read_image(path: str | Path, mode: str = "rgb") -> np.ndarray:
@@ -206,9 +289,13 @@ def read_image(path: str | Path, mode: str = "rgb") -> np.ndarray:
         raise InputError(f"{path}: no such image file")
     flags = {"rgb": cv2.IMREAD_COLOR, "grey": cv2.IMREAD_GRAYSCALE, "unchanged": cv2.IMREAD_UNCHANGED}[mode]
     data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, flags) if data.size else None
+    size = image_header_size(data[:65536].tobytes())
+    if size is not None:
+        check_image_size(*size, str(path))
+    image = _decode(data, flags, path) if data.size else None
     if image is None:
         raise InputError(f"{path}: not a readable image (corrupt or unsupported format)")
+    check_image_size(image.shape[1], image.shape[0], str(path))
     if mode == "rgb":
         image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
     return image

@@ -49,7 +49,7 @@ def test_scores_a_run_and_writes_the_report(tmp_path, cli):
     summary = json.loads((report.parent / "summary.json").read_text())
     assert [s["TP"] for s in summary["stages"]] == [2, 2, 2, 2] and summary["stages"][0]["FP"] == 6
     done = cli("evaluate", project.folder, "--run", "r1", "--no-detect", "--tolerance", "-1")
-    _one_line_error(done, "--tolerance must be >= 0 px")
+    _one_line_error(done, "--tolerance must lie in 0..100 px")
 
 
 def _perfect_predictions(test_data, folder):

@@ -31,6 +31,7 @@ from pipeline.progress import TerminalProgress, report
 
 HELP = "detect energy lines: one stereo pair, every pair of a project (--project), or single images (--mono)"
 
+MAX_WORKERS = 64
 STAGE_OVERLAYS = ("00_preprocessing", "01_edges", "02_components", "03_candidates_2d", "04_disparity",
                   "05_filtering_3d", "06_merged", "07_grown", "08_depth_overlay")
 
@@ -131,8 +132,8 @@ def _params(args) -> Parameters:
 
 
 def _check_workers(args) -> int:
-    if args.workers < 1:
-        raise InputError(f"--workers must be at least 1, got {args.workers}")
+    if not 1 <= args.workers <= MAX_WORKERS:
+        raise InputError(f"--workers must lie in 1..{MAX_WORKERS}, got {args.workers}")
     return args.workers
 
 

@@ -47,12 +47,14 @@ def add_arguments(parser):
 
 
 def _scoring(args) -> dict:
-    if args.tolerance < 0:
-        raise InputError(f"--tolerance must be >= 0 px, got {args.tolerance}")
+    from annotations.truth import MAX_TOLERANCE_PX
+
+    if not 0 <= args.tolerance <= MAX_TOLERANCE_PX:
+        raise InputError(f"--tolerance must lie in 0..{MAX_TOLERANCE_PX} px, got {args.tolerance}")
     if not 0 < args.min_on_truth <= 1:
         raise InputError(f"--min-on-truth must lie in (0, 1], got {args.min_on_truth}")
-    if not args.max_dist > 0:
-        raise InputError(f"--max-dist must be positive, got {args.max_dist}")
+    if not 0 < args.max_dist <= 1:
+        raise InputError(f"--max-dist is a fraction of the image diagonal in (0, 1], got {args.max_dist}")
     method = args.pixel_matching or ("bsds" if args.mono else "bipartite")
     return {"tolerance_px": args.tolerance, "min_on_truth": args.min_on_truth, "max_dist": args.max_dist,
             "pixel_method": method}

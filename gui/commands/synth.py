@@ -6,7 +6,9 @@ import re
 import sys
 
 from pipeline.errors import ParameterError
+from pipeline.fileio import check_image_size
 
+MAX_PAIRS = 10_000
 HELP = "write a project of synthetic stereo pairs with exact ground truth (optionally footage and boards)"
 
 
@@ -37,11 +39,13 @@ def run(args) -> int:
     from pipeline.progress import TerminalProgress
     from pipeline.synthetic import SceneConfig
 
-    if args.pairs < 1:
-        raise ParameterError(f"--pairs {args.pairs}: must be at least 1")
+    if not 1 <= args.pairs <= MAX_PAIRS:
+        raise ParameterError(f"--pairs {args.pairs}: must lie in 1..{MAX_PAIRS}")
     if args.seed < 0:
         raise ParameterError(f"--seed {args.seed}: must be a non-negative whole number")
-    config = SceneConfig(image_size=_size(args.size), view=args.view)
+    size = _size(args.size)
+    check_image_size(*size, f"--size {args.size}")
+    config = SceneConfig(image_size=size, view=args.view)
     seeds = range(args.seed, args.seed + args.pairs)
     folder = write_synthetic_project(args.out, seeds, config, footage=args.footage, boards=args.boards,
                                      progress=TerminalProgress("synth"), name=args.name)
