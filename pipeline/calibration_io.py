@@ -326,4 +326,48 @@ def load_calibration(path: str | Path, extrinsics_path: str | Path | None = None
         if main.has(key):
             values[key] = main.strings(key)
     values["extra"] = {key: main.python(key) for key in main.keys if key not in _KNOWN_KEYS}
+    _check_consistent(values, main.path, extrinsics.path if extrinsics is not None else main.path)
     return StereoCalibration(**values)
+
+
+CONSISTENCY_TOLERANCE = 0.01
+"""Relative disagreement allowed between matrices that state the same focal length or baseline."""
+
+
+def _check_consistent(values: dict, path: Path, extrinsics: Path) -> None:
+    """Refuse matrices that cannot describe one rig: depth (3.2.4, Z = f B / d) would be silently wrong.
+
+    Focal lengths of M1, M2, P1, P2 must be positive; P1, P2 and Q[2, 3] must
+    state one rectified focal length; |T|, 1/|Q[3, 2]| and P2's f*B one baseline.
+    ``extrinsics``: the file holding R T R1 R2 P1 P2 Q (``path`` itself for catenary's files).
+    """
+    for key, name in (("M1", "K1"), ("M2", "K2"), ("P1", "P1"), ("P2", "P2")):
+        m, where = values[name], path if key.startswith("M") else extrinsics
+        if not np.all(np.isfinite(m)):
+            raise FileFormatError(where, "must hold finite numbers", key)
+        if not (m[0, 0] > 0 and m[1, 1] > 0):
+            raise FileFormatError(where, f"the focal lengths fx={m[0, 0]:g}, fy={m[1, 1]:g} must be positive", key)
+    for key in ("T", "Q", "R", "R1", "R2"):
+        if not np.all(np.isfinite(values[key])):
+            raise FileFormatError(extrinsics, "must hold finite numbers", key)
+    path = extrinsics
+
+    def differ(a: float, b: float) -> bool:
+        return abs(a - b) > CONSISTENCY_TOLERANCE * max(abs(a), abs(b))
+
+    f1, f2, q = values["P1"], values["P2"], values["Q"]
+    if differ(f1[0, 0], f2[0, 0]):
+        raise FileFormatError(path, f"P1's focal length {f1[0, 0]:g} px and P2's {f2[0, 0]:g} px differ "
+                                    "(a rectified pair shares one)", "P2")
+    if differ(f1[0, 0], q[2, 3]):
+        raise FileFormatError(path, f"Q[2, 3] = {q[2, 3]:g} px contradicts P1's focal length {f1[0, 0]:g} px", "Q")
+    if q[3, 2] == 0:
+        raise FileFormatError(path, "Q[3, 2] (-1 / baseline) is 0: no depth can be computed", "Q")
+    baseline_q, baseline_t = 1.0 / abs(q[3, 2]), float(np.linalg.norm(values["T"]))
+    if differ(baseline_q, baseline_t):
+        raise FileFormatError(path, f"T (baseline {baseline_t:g}) contradicts Q (baseline 1/|Q[3, 2]| = "
+                                    f"{baseline_q:g}): the two files of a calibration mixed up?", "T")
+    baseline_p = max(abs(f2[0, 3]), abs(f2[1, 3])) / f2[0, 0]
+    if differ(baseline_p, baseline_t):
+        raise FileFormatError(path, f"P2's translation (baseline {baseline_p:g}) contradicts T (baseline "
+                                    f"{baseline_t:g})", "P2")

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.calibration_io import load_calibration
+from pipeline.errors import InputError
 from pipeline.fileio import atomic_write_image, read_image
 from pipeline.preprocessing import Rectifier, check_pair
 
@@ -37,6 +38,15 @@ def side_by_side(left: np.ndarray, right: np.ndarray, spacing: int = LINE_SPACIN
     return image
 
 
+def output_names(left: Path, right: Path) -> tuple[str, str, str]:
+    """Rectified left, right and side-by-side file names; images of one name (cam0/f01, cam1/f01) get the side."""
+    if left.stem == right.stem:
+        stem = left.stem
+        return f"{stem}_left_rectified.png", f"{stem}_right_rectified.png", f"{stem}_side_by_side.png"
+    return (f"{left.stem}_rectified.png", f"{right.stem}_rectified.png",
+            f"{left.stem}_{right.stem}_side_by_side.png")
+
+
 def run(args) -> int:
     left = read_image(args.left)
     right = read_image(args.right)
@@ -47,11 +57,13 @@ def run(args) -> int:
     rectifier = Rectifier(calib)
     left_rect, right_rect = rectifier.rectify(left, right, left_name=str(args.left), right_name=str(args.right))
     out = args.out
-    paths = [
-        atomic_write_image(out / f"{args.left.stem}_rectified.png", left_rect),
-        atomic_write_image(out / f"{args.right.stem}_rectified.png", right_rect),
-        atomic_write_image(out / f"{args.left.stem}_{args.right.stem}_side_by_side.png", side_by_side(left_rect, right_rect)),
-    ]
+    names = output_names(args.left, args.right)
+    inputs = {args.left.resolve(), args.right.resolve()}
+    for name in names:
+        if (out / name).resolve() in inputs:
+            raise InputError(f"{out / name}: the output would overwrite an input image; give another --out")
+    paths = [atomic_write_image(out / names[0], left_rect), atomic_write_image(out / names[1], right_rect),
+             atomic_write_image(out / names[2], side_by_side(left_rect, right_rect))]
     x, y = rectifier.crop_offset
     w, h = rectifier.output_size
     print(f"rectified and cropped to the common ROI: {w}x{h} at x={x} y={y} of the rectified image")
