@@ -1,6 +1,8 @@
 """The evaluation report folder: chapter 4's tables, confusion matrices and per-pair pictures.
 
-Files (all written atomically)::
+The report is written into a temporary folder beside its place and swapped
+in whole when complete, so a killed ``evaluate`` never leaves a page mixing
+two runs (the earlier report stays until the new one is ready). Files::
 
     index.html                  the page to read: summaries, TABLE 6, per-image tables, confusion
                                 matrices, what lost each missed line, thumbnails
@@ -23,13 +25,17 @@ import csv
 import html
 import io
 import math
+import os
+import re
+import shutil
 from pathlib import Path
 from typing import Sequence
 
 import cv2
 import numpy as np
 
-from pipeline.fileio import atomic_write_image, atomic_write_json, atomic_write_text
+from pipeline.fileio import (atomic_write_image, atomic_write_json, atomic_write_text, fsync_folder,
+                             remove_stale_temps, temp_file_for)
 from pipeline.progress import report as report_progress
 
 from .matching import PixelScore
@@ -216,8 +222,43 @@ def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSo
     ``pair_source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)`` gives
     what the thumbnails show (see annotations.runs); without it there are none.
     """
-    folder = Path(folder)
+    final = Path(folder)
+    remove_stale_temps(final.parent, recursive=False)  # the temporary folders of killed reports
+    if final.is_dir():
+        remove_stale_temps(final, recursive=False)
+    folder = Path(saving("report", final, lambda: temp_file_for(final, ".tmp", folder=True)))
+    try:
+        _write_files(evaluation, folder, pair_source, progress, cancel)
+        saving("report", final, lambda: _swap_in(folder, final))
+    finally:
+        if folder.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+    report_progress(progress, 1.0, "report written", cancel)
+    return final / "index.html"
 
+
+REPORT_ENTRY = re.compile(r"^(index\.html|summary\.json|table[35]_.+\.csv|per_image\.csv|attribution\.csv|"
+                          r"false_positives\.csv|made_false\.csv|confusion(_.+)?\.png|thumbnails)$")
+"""What a report folder holds; anything else in it (a monocular run's records) is left alone."""
+
+
+def _swap_in(new: Path, final: Path) -> None:
+    """Put the complete report folder ``new`` in place of ``final``'s report, index.html last."""
+    if not final.exists():
+        os.replace(new, final)
+        fsync_folder(final.parent)
+        return
+    old = Path(temp_file_for(final / "old", ".tmp", folder=True))
+    ours = sorted((e for e in final.iterdir() if REPORT_ENTRY.match(e.name)), key=lambda e: e.name != "index.html")
+    for entry in ours:  # the old page goes first: no index.html ever points at a mix
+        os.replace(entry, old / entry.name)
+    for entry in sorted(new.iterdir(), key=lambda e: e.name == "index.html"):
+        os.replace(entry, final / entry.name)
+    fsync_folder(final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _write_files(evaluation: Evaluation, folder: Path, pair_source: PairSource | None, progress, cancel) -> None:
     def put(name: str, write):
         target = folder / name
         saving("report", target, lambda: write(target))
@@ -258,8 +299,6 @@ def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSo
             thumbs[e.pair_id] = names
     page = folder / "index.html"
     saving("report", page, lambda: atomic_write_text(page, _html(evaluation, thumbs)))
-    report_progress(progress, 1.0, "report written", cancel)
-    return page
 
 
 def _table(rows: Sequence[Sequence], cls: str = "") -> str:

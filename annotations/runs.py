@@ -346,7 +346,7 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
     if detector is None:
         from pipeline.run import run_pipeline as detector
     folder = run_folder(project, name)
-    remove_stale_temps(folder)
+    remove_stale_temps(project.folder)  # what writes killed before their rename left (pairs, truth, runs)
     with file_lock(lock_path(folder / RUN_FILE), what="run"):  # one process starts a run, others join it
         record = open_project_run(project, name)
         old = record.base if record is not None else None

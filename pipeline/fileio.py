@@ -10,10 +10,14 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
+import shutil
+import socket
 import sys
 import tempfile
 import threading
 import time
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -76,19 +80,44 @@ def image_header_size(data: bytes) -> tuple[int, int] | None:
     return None
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (temp file, fsync, ``os.replace``)."""
-    path = Path(path)
+def _writer_tag() -> str:
+    """``<pid>-<host hash>``: which process on which machine made a temporary file."""
+    host = zlib.crc32(socket.gethostname().encode("utf-8", "replace")) & 0xFFFFFF
+    return f"{os.getpid()}-{host:06x}"
+
+
+def temp_file_for(path: Path, suffix: str = ".tmp", folder: bool = False) -> str:
+    """A new ``.<name>.<pid>-<host>.<random><suffix>`` file (or folder) beside ``path``, for an atomic write.
+
+    :func:`remove_stale_temps` recognises the name and deletes it once its writer is gone.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
+    prefix = f".{path.name}.{_writer_tag()}."
+    if folder:
+        return tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=path.parent)
+    os.close(fd)
+    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; users expect their umask
+    return tmp
+
+
+def commit_temp(tmp: str | Path, path: str | Path) -> Path:
+    """Flush ``tmp`` to disk, rename it over ``path`` and make the rename durable (fsync of the folder)."""
+    with open(tmp, "rb+") as handle:
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+    fsync_folder(Path(path).parent)
+    return Path(path)
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (temp file, fsync, ``os.replace``, fsync of the folder)."""
+    path = Path(path)
+    tmp = temp_file_for(path)
     try:
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; users expect their umask
-        with os.fdopen(fd, "wb") as handle:
+        with open(tmp, "wb") as handle:
             handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-        fsync_folder(path.parent)
+        commit_temp(tmp, path)
     except BaseException:
         try:
             os.unlink(tmp)
@@ -110,40 +139,52 @@ def fsync_folder(folder: str | Path) -> None:
 
 
 STALE_TEMP_SECONDS = 3600.0
-"""A temporary file this old is left over from a killed write even when its writer's pid is in use again."""
+"""A temporary file this old is left over from a killed write even when its writer's pid is in use again
+(or it was made on another machine sharing the folder)."""
 
 
-def _writer_alive(tmp: Path) -> bool:
-    """Whether the process that made ``.<name>.<pid>.<random>.tmp`` still runs (POSIX; elsewhere: assume so)."""
-    parts = tmp.name[:-len(".tmp")].rsplit(".", 2)
-    if sys.platform == "win32" or len(parts) != 3 or not parts[1].isdigit():
-        return True
-    pid = int(parts[1])
+_TEMP_NAME = re.compile(r"^\.(?P<target>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{6})\.[^.]+\.tmp(\.[A-Za-z0-9]+)?$")
+
+
+def _writer_gone(tmp: Path) -> bool:
+    """Whether the process that made ``tmp`` (see :func:`temp_file_for`) has ended; unknown counts as alive."""
+    match = _TEMP_NAME.match(tmp.name)
+    if sys.platform == "win32" or match is None or match["host"] != _writer_tag().split("-")[1]:
+        return False
+    pid = int(match["pid"])
     if pid == os.getpid():
-        return True
+        return False
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
-        return False
-    except OSError:
         return True
-    return True
+    except OSError:
+        return False
+    return False
 
 
 def remove_stale_temps(folder: str | Path, recursive: bool = True, age_s: float = STALE_TEMP_SECONDS) -> int:
-    """Delete the temporary files of writes killed before their rename (their writer is gone); returns how many."""
+    """Delete the temporary files and folders of writes killed before their rename; returns how many.
+
+    One is stale when the process that made it has ended (same machine), or it is older than ``age_s``.
+    """
     folder = Path(folder)
     if not folder.is_dir():
         return 0
     now, removed = time.time(), 0
-    for tmp in (folder.rglob(".*.tmp") if recursive else folder.glob(".*.tmp")):
+    for tmp in sorted(folder.rglob(".*.tmp*") if recursive else folder.glob(".*.tmp*")):
         try:
-            if tmp.is_file() and not tmp.is_symlink() and (not _writer_alive(tmp)
-                                                           or now - tmp.stat().st_mtime > age_s):
+            if tmp.is_symlink() or not (_TEMP_NAME.match(tmp.name) or tmp.name.endswith(".tmp")):
+                continue
+            if not _writer_gone(tmp) and now - tmp.stat().st_mtime <= age_s:
+                continue
+            if tmp.is_dir():
+                shutil.rmtree(tmp)
+            else:
                 tmp.unlink()
-                removed += 1
+            removed += 1
         except OSError:
-            pass  # gone already, or not ours to delete
+            pass  # gone already (inside a folder removed before), or not ours to delete
     return removed
 
 

@@ -15,8 +15,6 @@ left view (Figure 100) is :func:`pipeline.overlays.depth_overlay`.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,7 +23,7 @@ import numpy as np
 
 from .calibration import length_in_cm
 from .errors import FileFormatError, InputError
-from .fileio import atomic_write_json, read_json
+from .fileio import atomic_write_json, commit_temp, read_json, temp_file_for
 from .filtering_3d import centre_pixels, pair_thickness_cm, reproject, running_nanmedian
 from .lines import LineCandidate, frozen_array
 from .overlays import colormap, depth_range_m
@@ -134,8 +132,7 @@ def write_point_cloud(path: str | Path, points: np.ndarray, colours: np.ndarray)
     cloud = o3d.geometry.PointCloud()
     cloud.points = o3d.utility.Vector3dVector(np.asarray(points, np.float64).reshape(-1, 3))
     cloud.colors = o3d.utility.Vector3dVector(np.asarray(colours, np.float64).reshape(-1, 3))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".ply", dir=path.parent)
-    os.close(fd)
+    tmp = temp_file_for(path, ".tmp.ply")  # open3d writes by extension
     try:
         if len(cloud.points):
             ok = o3d.io.write_point_cloud(tmp, cloud, write_ascii=False)
@@ -146,7 +143,7 @@ def write_point_cloud(path: str | Path, points: np.ndarray, colours: np.ndarray)
             ok = True
         if not ok:
             raise InputError(f"{path}: could not write the point cloud")
-        os.replace(tmp, path)
+        commit_temp(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
