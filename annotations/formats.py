@@ -265,7 +265,8 @@ def read_bsds_mat(path: str | Path, annotator: int = 0) -> np.ndarray:
         raise InputError(f"{path}: no such .mat file")
     try:
         doc = scipy.io.loadmat(str(path))
-    except (ValueError, TypeError, OSError, NotImplementedError, scipy.io.matlab.MatReadError) as exc:
+    except (ValueError, TypeError, OSError, IndexError, NotImplementedError,
+            scipy.io.matlab.MatReadError) as exc:  # a text file named .mat, a short or damaged one
         raise FileFormatError(path, f"not a readable MATLAB .mat file ({exc})") from None
     if "groundTruth" not in doc:
         raise FileFormatError(path, "no groundTruth variable (not a BSDS ground-truth file)", "groundTruth")

@@ -1,0 +1,411 @@
+"""Issue 17: bad inputs against every command, as a hostile or careless user gives them.
+
+Each row: what is wrong, the command line, the exit code and words the one-line
+message must contain. Exit 2 is bad input; 1 a project run with failed pairs;
+0 an input that is handled (clipped, renamed) rather than refused. Every
+command runs in this process through the ``cli`` fixture (conftest).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import struct
+import time
+import zlib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from scoring_scene import SHAPE, FakeDetector, two_line_truth
+
+from annotations.project import PROJECT_FILE, create_project, open_project
+from annotations.runs import run_project
+from pipeline.calibration import StereoCalibration
+from pipeline.calibration_io import save_calibration
+from pipeline.parameters import Parameters
+
+
+def _png_header(width: int, height: int) -> bytes:
+    """A PNG declaring ``width`` x ``height`` (its pixel data is a few rows only: the header is what counts)."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\x00" * (width + 1) * 4))
+            + chunk(b"IEND", b""))
+
+
+def _corrupt_jpeg(shape=SHAPE) -> bytes:
+    """Ten flipped bytes half-way into the scan: libjpeg decodes it anyway, with a warning on stderr."""
+    rng = np.random.default_rng(0)
+    image = cv2.GaussianBlur(rng.integers(0, 255, shape + (3,), dtype=np.uint8), (9, 9), 3)
+    data = bytearray(cv2.imencode(".jpg", image)[1].tobytes())
+    for i in range(len(data) // 2, len(data) // 2 + 10):
+        data[i] ^= 0xFF
+    return bytes(data)
+
+
+def _calibration(**changes) -> StereoCalibration:
+    import dataclasses
+
+    calib = StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0)
+    matrices = {}
+    for key, (row, col, value) in changes.items():
+        m = np.array(getattr(calib, key))
+        m[row, col] = value
+        matrices[key] = m
+    return dataclasses.replace(calib, **matrices)
+
+
+@pytest.fixture(scope="module")
+def assets(tmp_path_factory) -> Path:
+    """Files shared by the rows (read only): images, calibrations, parameters, a scored project."""
+    a = tmp_path_factory.mktemp("assets")
+    rng = np.random.default_rng(1)
+    image = rng.integers(0, 255, SHAPE + (3,), dtype=np.uint8)
+    cv2.imwrite(str(a / "left.png"), image)
+    cv2.imwrite(str(a / "right.png"), image)
+    cv2.imwrite(str(a / "small.png"), image[:20, :30])
+    (a / "cam0").mkdir()
+    (a / "cam1").mkdir()
+    cv2.imwrite(str(a / "cam0" / "f01.png"), image)
+    cv2.imwrite(str(a / "cam1" / "f01.png"), image)
+    (a / "corrupt.jpg").write_bytes(_corrupt_jpeg())
+    (a / "huge.png").write_bytes(_png_header(20000, 20000))
+    (a / "wide.png").write_bytes(_png_header(100000, 10))
+    (a / "text.png").write_text("not an image\n")
+    (a / "empty.png").write_bytes(b"")
+    (a / "text.mat").write_text("MATLAB? no, a text file\n")
+    (a / "long_text.mat").write_text("MATLAB? no, a longer text file.\n" * 20)
+    (a / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    (a / "broken.json").write_text('{"format": "catenary.parameters", ')
+    (a / "binary.json").write_bytes(b"\xff\xfe\x00garbage")
+    Parameters().save(a / "params.json")
+    doc = json.loads((a / "params.json").read_text())
+    doc["parameters"]["min_cc_size"] = -5
+    (a / "bad_value.json").write_text(json.dumps(doc))
+    doc["version"] = 99
+    (a / "newer.json").write_text(json.dumps(doc))
+    save_calibration(_calibration(), a / "calib.yml")
+    save_calibration(_calibration(P1=(0, 0, 0.0)), a / "focal0.yml")
+    save_calibration(_calibration(T=(0, 0, -60.0)), a / "t_vs_q.yml")
+    save_calibration(_calibration(Q=(3, 2, 0.0)), a / "q_zero.yml")
+    save_calibration(_calibration(P2=(0, 0, 150.0)), a / "p2_focal.yml")
+    save_calibration(_calibration(Q=(2, 3, 50.0)), a / "q_focal.yml")
+    save_calibration(_calibration(K1=(0, 0, float("nan"))), a / "nan.yml")
+    (a / "garbage.yml").write_text("%YAML:1.0\n---\nM1: [1, 2\n")
+    text = (a / "calib.yml").read_text()
+    (a / "no_q.yml").write_text("\n".join(line for line in text.splitlines() if not line.startswith("Q:")))
+    project = create_project(a / "proj", "bad inputs", _calibration())
+    for i in range(2):
+        left = np.full(SHAPE + (3,), i, np.uint8)
+        project = project.add_pair(f"pair_{i:03d}", left, left, truth=two_line_truth(f"pair_{i:03d}"))
+    run_project(project, "r1", detector=FakeDetector())
+    (a / "proj" / "synthetic").mkdir()
+    np.savez_compressed(a / "proj" / "synthetic" / "pair_000_truth.npz",
+                        instance_left=np.zeros(SHAPE, np.uint16))
+    np.savez_compressed(a / "proj" / "synthetic" / "pair_001_truth.npz",
+                        instance_left=np.zeros(SHAPE, np.uint16))
+    (a / "images").mkdir()
+    cv2.imwrite(str(a / "images" / "img1.png"), image)
+    (a / "gt").mkdir()
+    shutil.copy(a / "text.mat", a / "gt" / "img1.mat")
+    (a / "gt_long").mkdir()
+    shutil.copy(a / "long_text.mat", a / "gt_long" / "img1.mat")
+    (a / "empty_dir").mkdir()
+    return a
+
+
+class World:
+    """One row's view: the shared assets, a fresh copy of the project, a scratch folder."""
+
+    def __init__(self, assets: Path, tmp: Path):
+        self.a = assets
+        self.tmp = tmp
+        self.proj = tmp / "proj"
+        shutil.copytree(assets / "proj", self.proj, symlinks=True)
+
+    def edit(self, relative: str, change) -> Path:
+        """Change a JSON file of the project copy: ``change(doc)`` in place."""
+        path = self.proj / relative
+        doc = json.loads(path.read_text())
+        change(doc)
+        path.write_text(json.dumps(doc))
+        return self.proj
+
+    def truncate(self, relative: str, keep: int = 40) -> Path:
+        path = self.proj / relative
+        path.write_bytes(path.read_bytes()[:keep])
+        return self.proj
+
+    def write(self, relative: str, data: bytes | str) -> Path:
+        path = self.proj / relative
+        path.write_bytes(data if isinstance(data, bytes) else data.encode())
+        return self.proj
+
+    def out(self) -> Path:
+        return self.tmp / "out"
+
+
+def _truth_point(doc, point):
+    doc["lines"][0]["strokes"][0]["points"].append(point)
+
+
+def _pair(doc, **fields):
+    doc["pairs"][0].update(fields)
+
+
+ROWS = [
+    # ---------------------------------------------------------------- calibrate
+    ("calibrate: no files match", lambda w: ["calibrate", w.tmp / "none*.png", w.tmp / "none*.png",
+                                             "--board", "9x6", "--square", "25", "--out", w.out() / "c.yml"],
+     2, ["no files match"]),
+    ("calibrate: board not WxH", lambda w: ["calibrate", w.a / "left.png", w.a / "right.png", "--board", "nine",
+                                            "--square", "25", "--out", w.out() / "c.yml"], 2, ["board"]),
+    ("calibrate: board 1x1", lambda w: ["calibrate", w.a / "left.png", w.a / "right.png", "--board", "1x1",
+                                        "--square", "25", "--out", w.out() / "c.yml"], 2, [">= 2"]),
+    ("calibrate: square 0", lambda w: ["calibrate", w.a / "left.png", w.a / "right.png", "--board", "9x6",
+                                       "--square", "0", "--out", w.out() / "c.yml"], 2, ["square size"]),
+    ("calibrate: square -3", lambda w: ["calibrate", w.a / "left.png", w.a / "right.png", "--board", "9x6",
+                                        "--square", "-3", "--out", w.out() / "c.yml"], 2, ["square size"]),
+    ("calibrate: text files as images", lambda w: ["calibrate", w.a / "text.png", w.a / "text.png", "--board",
+                                                   "9x6", "--square", "25", "--out", w.out() / "c.yml"],
+     2, ["text.png", "not a readable image"]),
+    ("calibrate: 20000x20000 board image", lambda w: ["calibrate", w.a / "huge.png", w.a / "huge.png", "--board",
+                                                      "9x6", "--square", "25", "--out", w.out() / "c.yml"],
+     2, ["20000x20000", "larger than"]),
+    # ---------------------------------------------------------------- rectify
+    ("rectify: left missing", lambda w: ["rectify", w.tmp / "nope.png", w.a / "right.png", "--calib",
+                                         w.a / "calib.yml", "--out", w.out()], 2, ["nope.png", "no such image"]),
+    ("rectify: text named .png", lambda w: ["rectify", w.a / "text.png", w.a / "right.png", "--calib",
+                                            w.a / "calib.yml", "--out", w.out()], 2, ["not a readable image"]),
+    ("rectify: empty file", lambda w: ["rectify", w.a / "empty.png", w.a / "right.png", "--calib",
+                                       w.a / "calib.yml", "--out", w.out()], 2, ["empty.png"]),
+    ("rectify: corrupt JPEG", lambda w: ["rectify", w.a / "corrupt.jpg", w.a / "corrupt.jpg", "--calib",
+                                         w.a / "calib.yml", "--out", w.out()], 2, ["corrupt JPEG data"]),
+    ("rectify: 20000x20000 PNG", lambda w: ["rectify", w.a / "huge.png", w.a / "huge.png", "--calib",
+                                            w.a / "calib.yml", "--out", w.out()], 2, ["20000x20000", "40 MP"]),
+    ("rectify: 100000 px wide PNG", lambda w: ["rectify", w.a / "wide.png", w.a / "wide.png", "--calib",
+                                               w.a / "calib.yml", "--out", w.out()], 2, ["16384 px a side"]),
+    ("rectify: sizes differ", lambda w: ["rectify", w.a / "left.png", w.a / "small.png", "--calib",
+                                         w.a / "calib.yml", "--out", w.out()], 2, ["small.png"]),
+    ("rectify: calibration missing", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
+                                                w.tmp / "none.yml", "--out", w.out()], 2, ["none.yml"]),
+    ("rectify: calibration not YAML", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
+                                                 w.a / "garbage.yml", "--out", w.out()], 2, ["garbage.yml"]),
+    ("rectify: calibration without Q", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
+                                                  w.a / "no_q.yml", "--out", w.out()], 2, ["'Q'"]),
+    ("rectify: P1 focal 0", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
+                                       w.a / "focal0.yml", "--out", w.out()], 2, ["P1", "must be positive"]),
+    ("rectify: T contradicts Q", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
+                                            w.a / "t_vs_q.yml", "--out", w.out()], 2, ["T (baseline 60)",
+                                                                                       "contradicts Q"]),
+    ("rectify: Q[3,2] = 0", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
+                                       w.a / "q_zero.yml", "--out", w.out()], 2, ["Q[3, 2]", "no depth"]),
+    ("rectify: P2 focal differs", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
+                                             w.a / "p2_focal.yml", "--out", w.out()], 2, ["P2", "differ"]),
+    ("rectify: Q focal contradicts P1", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
+                                                   w.a / "q_focal.yml", "--out", w.out()], 2, ["Q[2, 3]"]),
+    ("rectify: NaN in M1", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
+                                      w.a / "nan.yml", "--out", w.out()], 2, ["M1", "finite"]),
+    ("rectify: cam0/f01 cam1/f01 keep both", lambda w: ["rectify", w.a / "cam0" / "f01.png",
+                                                        w.a / "cam1" / "f01.png", "--calib", w.a / "calib.yml",
+                                                        "--out", w.out()],
+     0, ["f01_left_rectified.png", "f01_right_rectified.png"]),
+    ("rectify: output over an input", lambda w: ["rectify", _copy(w, "left.png", "in/b_rectified.png"),
+                                                 _copy(w, "right.png", "in/b.png"),
+                                                 "--calib", w.a / "calib.yml", "--out", w.tmp / "in"],
+     2, ["b_rectified.png", "overwrite an input"]),
+    # ---------------------------------------------------------------- synth
+    ("synth: --pairs 1e20", lambda w: ["synth", "--pairs", "1e20", "--out", w.out()], 2, ["invalid int"]),
+    ("synth: --pairs 10^20", lambda w: ["synth", "--pairs", str(10 ** 20), "--out", w.out()], 2, ["1..10000"]),
+    ("synth: --pairs 0", lambda w: ["synth", "--pairs", "0", "--out", w.out()], 2, ["1..10000"]),
+    ("synth: --size 100000x100000", lambda w: ["synth", "--size", "100000x100000", "--out", w.out()],
+     2, ["larger than"]),
+    ("synth: --size 0x10", lambda w: ["synth", "--size", "0x10", "--out", w.out()], 2, ["must be positive"]),
+    ("synth: --size abc", lambda w: ["synth", "--size", "abc", "--out", w.out()], 2, ["WIDTHxHEIGHT"]),
+    ("synth: --seed -1", lambda w: ["synth", "--seed", "-1", "--out", w.out()], 2, ["--seed"]),
+    # ---------------------------------------------------------------- detect: one pair, monocular
+    ("detect: one image", lambda w: ["detect", w.a / "left.png", "--calib", w.a / "calib.yml", "--out", w.out()],
+     2, ["LEFT and RIGHT"]),
+    ("detect: no --calib", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--out", w.out()],
+     2, ["--calib"]),
+    ("detect: corrupt JPEG", lambda w: ["detect", w.a / "corrupt.jpg", w.a / "right.png", "--calib",
+                                        w.a / "calib.yml", "--out", w.out()], 2, ["corrupt JPEG data"]),
+    ("detect: 20000x20000 PNG", lambda w: ["detect", w.a / "huge.png", w.a / "huge.png", "--calib",
+                                           w.a / "calib.yml", "--out", w.out()], 2, ["20000x20000"]),
+    ("detect: P1 focal 0", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
+                                      w.a / "focal0.yml", "--out", w.out()], 2, ["focal lengths"]),
+    ("detect: T contradicts Q", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
+                                           w.a / "t_vs_q.yml", "--out", w.out()], 2, ["contradicts Q"]),
+    ("detect: pair not the calibration's size", lambda w: ["detect", w.a / "small.png", w.a / "small.png",
+                                                           "--calib", w.a / "calib.yml", "--out", w.out()],
+     2, ["small.png"]),
+    ("detect: params 100000 deep", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
+                                              w.a / "calib.yml", "--out", w.out(), "--params", w.a / "deep.json"],
+     2, ["deep.json", "nested too deeply"]),
+    ("detect: params not JSON", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
+                                           w.a / "calib.yml", "--out", w.out(), "--params", w.a / "broken.json"],
+     2, ["broken.json", "not valid JSON"]),
+    ("detect: params binary", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
+                                         w.a / "calib.yml", "--out", w.out(), "--params", w.a / "binary.json"],
+     2, ["not a text file"]),
+    ("detect: params value out of range", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
+                                                     w.a / "calib.yml", "--out", w.out(), "--params",
+                                                     w.a / "bad_value.json"], 2, ["min_cc_size"]),
+    ("detect: params newer version", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
+                                                w.a / "calib.yml", "--out", w.out(), "--params",
+                                                w.a / "newer.json"], 2, ["version"]),
+    ("detect --mono: 20000x20000 PNG", lambda w: ["detect", "--mono", w.a / "huge.png", "--out", w.out()],
+     2, ["20000x20000", "larger than"]),
+    ("detect --mono: text named .png", lambda w: ["detect", "--mono", w.a / "text.png", "--out", w.out()],
+     2, ["not a readable image"]),
+    ("detect --mono: corrupt JPEG", lambda w: ["detect", "--mono", w.a / "corrupt.jpg", "--out", w.out()],
+     2, ["corrupt JPEG data"]),
+    ("detect --mono: no --out", lambda w: ["detect", "--mono", w.a / "left.png"], 2, ["--out"]),
+    ("detect --mono: empty folder", lambda w: ["detect", "--mono", "--images", w.a / "empty_dir", "--out",
+                                               w.out()], 2, ["no images"]),
+    ("detect --mono: --workers 0", lambda w: ["detect", "--mono", "--images", w.a / "images", "--out", w.out(),
+                                              "--workers", "0"], 2, ["--workers", "1..64"]),
+    ("detect --mono: --workers 100000", lambda w: ["detect", "--mono", "--images", w.a / "images", "--out",
+                                                   w.out(), "--workers", "100000"], 2, ["1..64"]),
+    # ---------------------------------------------------------------- detect --project
+    ("detect --project: no folder", lambda w: ["detect", "--project", w.tmp / "none", "--all"],
+     2, ["no such project folder"]),
+    ("detect --project: not a project", lambda w: ["detect", "--project", w.a / "empty_dir", "--all"],
+     2, ["not a catenary project"]),
+    ("detect --project: project file 100000 deep", lambda w: ["detect", "--project", w.write(
+        PROJECT_FILE, "[" * 100_000 + "]" * 100_000), "--all"], 2, ["nested too deeply"]),
+    ("detect --project: project file cut short", lambda w: ["detect", "--project", w.truncate(PROJECT_FILE),
+                                                            "--all"], 2, ["not valid JSON"]),
+    ("detect --project: project file newer", lambda w: ["detect", "--project", w.edit(
+        PROJECT_FILE, lambda d: d.update(version=7)), "--all"], 2, ["newer than this build"]),
+    ("detect --project: runs[0].folder ../victim", lambda w: ["detect", "--project", w.edit(
+        PROJECT_FILE, lambda d: d["runs"][0].update(folder="../victim")), "--all", "--run", "r1"],
+     2, ["runs[0].folder: '../victim' leaves the project folder"]),
+    ("detect --project: absolute pair image", lambda w: ["detect", "--project", w.edit(
+        PROJECT_FILE, lambda d: _pair(d, left="/etc/passwd")), "--all"], 2, ["pairs[0].left", "absolute"]),
+    ("detect --project: truth ../", lambda w: ["detect", "--project", w.edit(
+        PROJECT_FILE, lambda d: _pair(d, truth="../victim/notes.json")), "--all"], 2, ["pairs[0].truth", ".."]),
+    ("detect --project: pair id twice", lambda w: ["detect", "--project", w.edit(
+        PROJECT_FILE, lambda d: d["pairs"].append(dict(d["pairs"][0]))), "--all"], 2, ["used twice"]),
+    ("detect --project: unknown pair", lambda w: ["detect", "--project", w.proj, "--pair", "nope"],
+     2, ["no pair 'nope'"]),
+    ("detect --project: which pairs?", lambda w: ["detect", "--project", w.proj], 2, ["--all"]),
+    ("detect --project: run name ../x", lambda w: ["detect", "--project", w.proj, "--all", "--run", "../x"],
+     2, ["run name '../x'"]),
+    ("detect --project: run.json cut short", lambda w: ["detect", "--project", w.truncate("runs/r1/run.json"),
+                                                        "--all", "--run", "r1"], 2, ["run.json", "not valid JSON"]),
+    ("detect --project: pair image missing -> pair failed", lambda w: [
+        "detect", "--project", _unlink(w, "pairs/pair_000_left.png"), "--pair", "pair_000", "--run", "new"],
+     1, ["pair_000", "no such image file"]),
+    ("detect --project: corrupt JPEG pair -> pair failed", lambda w: [
+        "detect", "--project", w.write("pairs/pair_000_left.png", _corrupt_jpeg(SHAPE)), "--pair", "pair_000",
+        "--run", "new"], 1, ["pair_000", "corrupt JPEG data"]),
+    ("detect --project: --workers 0", lambda w: ["detect", "--project", w.proj, "--all", "--workers", "0"],
+     2, ["1..64"]),
+    # ---------------------------------------------------------------- evaluate
+    ("evaluate: --tolerance 100000", lambda w: ["evaluate", w.proj, "--run", "r1", "--tolerance", "100000"],
+     2, ["--tolerance", "0..100"]),
+    ("evaluate: --tolerance -1", lambda w: ["evaluate", w.proj, "--run", "r1", "--tolerance", "-1"],
+     2, ["--tolerance"]),
+    ("evaluate: --max-dist 5", lambda w: ["evaluate", w.proj, "--run", "r1", "--max-dist", "5"],
+     2, ["--max-dist"]),
+    ("evaluate: --max-dist 0", lambda w: ["evaluate", w.proj, "--run", "r1", "--max-dist", "0"],
+     2, ["--max-dist"]),
+    ("evaluate: --min-on-truth 2", lambda w: ["evaluate", w.proj, "--run", "r1", "--min-on-truth", "2"],
+     2, ["--min-on-truth"]),
+    ("evaluate: truth image_size 200000^2", lambda w: ["evaluate", w.edit(
+        "truth/pair_000.json", lambda d: d.update(image_size=[200000, 200000])), "--run", "r1", "--no-detect"],
+     2, ["image_size", "larger than"]),
+    ("evaluate: truth point at 1e12 is clipped", lambda w: ["evaluate", w.edit(
+        "truth/pair_000.json", lambda d: _truth_point(d, [1e12, 1e12])), "--run", "r1", "--no-detect"],
+     0, ["report:"]),
+    ("evaluate: truth 100000 deep", lambda w: ["evaluate", w.write(
+        "truth/pair_000.json", "[" * 100_000 + "]" * 100_000), "--run", "r1", "--no-detect"],
+     2, ["pair_000.json", "nested too deeply"]),
+    ("evaluate: truth stroke width 0", lambda w: ["evaluate", w.edit(
+        "truth/pair_000.json", lambda d: d["lines"][0]["strokes"][0].update(width=0)), "--run", "r1",
+        "--no-detect"], 2, ["width", "positive"]),
+    ("evaluate: truth of another pair", lambda w: ["evaluate", w.edit(
+        "truth/pair_000.json", lambda d: d.update(pair="pair_001")), "--run", "r1", "--no-detect"],
+     2, ["for pair 'pair_001'"]),
+    ("evaluate: truncated .npz run record", lambda w: ["evaluate", w.truncate("runs/r1/pairs/pair_000.npz", 200),
+                                                       "--run", "r1", "--no-detect"], 2, ["not a readable .npz"]),
+    ("evaluate: .npz run record is text", lambda w: ["evaluate", w.write("runs/r1/pairs/pair_000.npz", "hello"),
+                                                     "--run", "r1", "--no-detect"], 2, ["pair_000.npz"]),
+    ("evaluate: run record pixels out of range", lambda w: ["evaluate", w.edit(
+        "runs/r1/pairs/pair_000.json", lambda d: d.update(image_size=[2, 2])), "--run", "r1", "--no-detect"],
+     2, ["outside the 2x2 image"]),
+    ("evaluate: run.json status bogus", lambda w: ["evaluate", w.edit(
+        "runs/r1/run.json", lambda d: d["pairs"][0].update(status="great")), "--run", "r1", "--no-detect"],
+     2, ["status", "great"]),
+    ("evaluate: truncated synthetic truth", lambda w: ["evaluate", w.truncate(
+        "synthetic/pair_000_truth.npz", 100), "--run", "r1", "--no-detect", "--truth", "synthetic"],
+     2, ["pair_000_truth.npz", "not a readable .npz"]),
+    ("evaluate: synthetic truth missing", lambda w: ["evaluate", _unlink(w, "synthetic/pair_001_truth.npz"),
+                                                     "--run", "r1", "--no-detect", "--truth", "synthetic"],
+     2, ["pairs without ground truth: pair_001"]),
+    ("evaluate: no such run", lambda w: ["evaluate", w.proj, "--run", "nope", "--no-detect"],
+     2, ["no run 'nope'"]),
+    ("evaluate: run folder leaves", lambda w: ["evaluate", w.edit(
+        PROJECT_FILE, lambda d: d["runs"][0].update(folder="/tmp")), "--run", "r1"],
+     2, ["runs[0].folder", "absolute"]),
+    ("evaluate --mono: text file named .mat", lambda w: ["evaluate", "--mono", "--images", w.a / "images",
+                                                         "--gt", w.a / "gt", "--out", w.out()],
+     2, ["img1.mat", "not a readable MATLAB .mat file"]),
+    ("evaluate --mono: long text file named .mat", lambda w: ["evaluate", "--mono", "--images", w.a / "images",
+                                                              "--gt", w.a / "gt_long", "--out", w.out()],
+     2, ["img1.mat", "not a readable MATLAB .mat file"]),
+    ("evaluate --mono: no --gt", lambda w: ["evaluate", "--mono", "--images", w.a / "images"], 2, ["--gt"]),
+    ("evaluate --mono: gt folder missing", lambda w: ["evaluate", "--mono", "--images", w.a / "images", "--gt",
+                                                      w.tmp / "none", "--out", w.out()], 2, ["ground-truth folder"]),
+    ("evaluate --mono: empty image folder", lambda w: ["evaluate", "--mono", "--images", w.a / "empty_dir",
+                                                       "--gt", w.a / "gt"], 2, ["no images"]),
+    # ---------------------------------------------------------------- usage
+    ("no command", lambda w: [], 2, []),
+]
+
+
+def _copy(w: World, source: str, target: str) -> Path:
+    path = w.tmp / target
+    path.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy(w.a / source, path)
+    return path
+
+
+def _unlink(w: World, relative: str) -> Path:
+    (w.proj / relative).unlink()
+    return w.proj
+
+
+def test_the_table_is_big_enough():
+    assert len(ROWS) >= 60 and len({r[0] for r in ROWS}) == len(ROWS)
+
+
+@pytest.mark.parametrize("name,args,code,words", ROWS, ids=[r[0] for r in ROWS])
+def test_bad_input(assets, tmp_path, cli, capsys, name, args, code, words):
+    w = World(assets, tmp_path)
+    argv = args(w)
+    started = time.perf_counter()
+    result = cli(*argv)
+    seconds = time.perf_counter() - started
+    message = result.stderr + result.stdout
+    assert result.returncode == code, message
+    assert seconds < 60, f"{name}: {seconds:.0f} s"
+    for word in words:
+        assert word in message, message
+    if code == 2 and argv:
+        lines = result.stderr.strip().splitlines()  # progress lines or argparse's usage may come first
+        assert [line for line in lines if "error" in line] == [lines[-1]], result.stderr
+    assert "Traceback" not in message and "internal error" not in message
+    if name.startswith("detect --project: runs[0].folder"):
+        assert not (tmp_path / "victim").exists()
+    if name.startswith("rectify: cam0"):
+        assert (w.out() / "f01_left_rectified.png").is_file() and (w.out() / "f01_right_rectified.png").is_file()
+
+
+def test_project_still_opens_after_the_refusals(assets):
+    """The rows ran on copies; the shared project itself is unchanged and valid."""
+    assert open_project(assets / "proj").pair_ids == ("pair_000", "pair_001")
