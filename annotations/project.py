@@ -135,7 +135,7 @@ class Project:
         return inside_folder(self.folder, relative)
 
     def pair_image_paths(self, pair_id: str) -> tuple[Path, Path]:
-        """The (left, right) image files of a pair: inside the folder, or where an external pair names them."""
+        """The (left, right) image files of a pair: inside the folder, or where an external pair names them"""
         entry = self.pair(pair_id)
         if entry.external:
             return Path(entry.left), Path(entry.right)
@@ -260,7 +260,8 @@ class Project:
         if entry.truth == rel:
             return self
         new = dataclasses.replace(entry, truth=rel)
-        return dataclasses.replace(self, pairs=tuple(new if p.id == pair_id else p for p in self.pairs)).saved()
+        pairs = tuple(new if p.id == pair_id else p for p in self.pairs)
+        return dataclasses.replace(self, pairs=pairs).saved()
 
     def with_run(self, run: RunEntry) -> "Project":
         """Record ``run`` (replacing a run of the same name) and save the project file."""
@@ -376,7 +377,8 @@ def _path_field(reader: StrictReader, folder: Path, value: str | None, where: st
         try:
             inside_folder(folder, value)
         except InputError:
-            raise reader.fail(where, f"{value!r} leaves the project folder ({_leaves(value) or 'a link out'}); "
+            why = _leaves(value) or "a link out"
+            raise reader.fail(where, f"{value!r} leaves the project folder ({why}); "
                                      "every path must stay inside it") from None
 
 
@@ -409,7 +411,8 @@ def _project_from_doc(reader: StrictReader, doc: dict, folder: Path) -> Project:
         parameters = reader.get(item, "parameters", at, reader.nonempty_string, optional=True)
         _path_field(reader, folder, run_folder, f"{at}.folder")
         _path_field(reader, folder, parameters, f"{at}.parameters")
-        runs.append(RunEntry(run_name, run_folder, parameters, extra_fields(item, ("name", "folder", "parameters"))))
+        runs.append(RunEntry(run_name, run_folder, parameters,
+                             extra_fields(item, ("name", "folder", "parameters"))))
     extra = extra_fields(doc, ("format", "version", "name", "calibration", "footage", "pairs", "runs"))
     project = Project(folder, name, calibration, footage, tuple(pairs), tuple(runs), extra)
     return dataclasses.replace(project, base=project.to_json())
@@ -437,7 +440,8 @@ def _pair_from_json(reader: StrictReader, item: Any, at: str, folder: Path) -> P
         if not external:
             _path_field(reader, folder, value, f"{at}.{key}")
         elif not Path(value).is_absolute():
-            raise reader.fail(f"{at}.{key}", f"an external pair names its images by absolute path, got {value!r}")
+            raise reader.fail(f"{at}.{key}", f"an external pair names its images by absolute path, "
+                                             f"got {value!r}")
     _path_field(reader, folder, truth, f"{at}.truth")
     return PairEntry(pair_id, left, right, rectified, source, truth,
                      extra_fields(item, ("id", "left", "right", "rectified", "source", "truth", "external")),

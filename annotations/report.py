@@ -249,7 +249,8 @@ def _swap_in(new: Path, final: Path) -> None:
         fsync_folder(final.parent)
         return
     old = Path(temp_file_for(final / "old", ".tmp", folder=True))
-    ours = sorted((e for e in final.iterdir() if REPORT_ENTRY.match(e.name)), key=lambda e: e.name != "index.html")
+    ours = sorted((e for e in final.iterdir() if REPORT_ENTRY.match(e.name)),
+                  key=lambda e: e.name != "index.html")
     for entry in ours:  # the old page goes first: no index.html ever points at a mix
         os.replace(entry, old / entry.name)
     for entry in sorted(new.iterdir(), key=lambda e: e.name == "index.html"):
@@ -258,7 +259,8 @@ def _swap_in(new: Path, final: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def _write_files(evaluation: Evaluation, folder: Path, pair_source: PairSource | None, progress, cancel) -> None:
+def _write_files(evaluation: Evaluation, folder: Path, pair_source: PairSource | None, progress,
+                 cancel) -> None:
     def put(name: str, write):
         target = folder / name
         saving("report", target, lambda: write(target))

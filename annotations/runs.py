@@ -305,7 +305,8 @@ def _run_from_doc(reader: StrictReader, doc: dict, folder: Path) -> RunRecord:
     record = RunRecord(folder, reader.get(doc, "name", "", reader.nonempty_string),
                        reader.get(doc, "parameters", "", reader.nonempty_string), stages, tuple(pairs),
                        reader.get(doc, "created", "", reader.string, optional=True, default=""),
-                       extra_fields(doc, ("format", "version", "name", "created", "parameters", "stages", "pairs")))
+                       extra_fields(doc, ("format", "version", "name", "created", "parameters", "stages",
+                                          "pairs")))
     return dataclasses.replace(record, base=record.to_json())
 
 
@@ -352,14 +353,15 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
         old = record.base if record is not None else None
         if record is not None and params is not None and record.load_parameters() != params:
             if not rerun:
-                raise InputError(f"run {name!r} was made with other parameters ({folder / record.parameters}); "
+                raise InputError(f"run {name!r} was made with other parameters "
+                                 f"({folder / record.parameters}); "
                                  "use another run name or rerun it")
             record = None  # new parameters: every pair's old result is void
         if record is None:
             params = params or Parameters()
             saving("parameters", folder / "parameters.json", lambda: params.save(folder / "parameters.json"))
-            record = RunRecord(folder, name, "parameters.json", (), (),
-                               _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), base=old).saved()
+            created = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+            record = RunRecord(folder, name, "parameters.json", (), (), created, base=old).saved()
     if name not in {r.name for r in project.runs}:
         rel = folder.relative_to(project.folder).as_posix()
         project = project.with_run(RunEntry(name, rel, f"{rel}/{record.parameters}"))

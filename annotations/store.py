@@ -34,7 +34,8 @@ def merge_documents(base: dict | None, ours: dict, theirs: dict | None, keyed: d
     out: dict[str, Any] = {}
     for key in list(theirs) + [k for k in ours if k not in theirs]:
         if key in keyed:
-            out[key] = _merge_entries(base.get(key) or [], ours.get(key) or [], theirs.get(key) or [], keyed[key])
+            out[key] = _merge_entries(base.get(key) or [], ours.get(key) or [], theirs.get(key) or [],
+                                      keyed[key])
             continue
         mine, before, disk = ours.get(key, _MISSING), base.get(key, _MISSING), theirs.get(key, _MISSING)
         value = mine if mine != before else disk
@@ -64,7 +65,7 @@ def lock_path(file: str | Path) -> Path:
 
 def merged_save(file: Path, base: dict | None, ours: dict, read_theirs, keyed: dict[str, str],
                 what: str) -> dict:
-    """Under ``file``'s lock: ``read_theirs()`` (None when absent), merge, write atomically; returns the doc."""
+    """Under ``file``'s lock: ``read_theirs()`` (None when absent), merge, write atomically; returns it."""
     with file_lock(lock_path(file), what=what):
         theirs = read_theirs() if file.is_file() else None
         doc = merge_documents(base, ours, theirs, keyed)

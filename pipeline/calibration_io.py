@@ -346,7 +346,8 @@ def _check_consistent(values: dict, path: Path, extrinsics: Path) -> None:
         if not np.all(np.isfinite(m)):
             raise FileFormatError(where, "must hold finite numbers", key)
         if not (m[0, 0] > 0 and m[1, 1] > 0):
-            raise FileFormatError(where, f"the focal lengths fx={m[0, 0]:g}, fy={m[1, 1]:g} must be positive", key)
+            raise FileFormatError(where, f"the focal lengths fx={m[0, 0]:g}, fy={m[1, 1]:g} must be positive",
+                                  key)
     for key in ("T", "Q", "R", "R1", "R2"):
         if not np.all(np.isfinite(values[key])):
             raise FileFormatError(extrinsics, "must hold finite numbers", key)
@@ -360,7 +361,8 @@ def _check_consistent(values: dict, path: Path, extrinsics: Path) -> None:
         raise FileFormatError(path, f"P1's focal length {f1[0, 0]:g} px and P2's {f2[0, 0]:g} px differ "
                                     "(a rectified pair shares one)", "P2")
     if differ(f1[0, 0], q[2, 3]):
-        raise FileFormatError(path, f"Q[2, 3] = {q[2, 3]:g} px contradicts P1's focal length {f1[0, 0]:g} px", "Q")
+        raise FileFormatError(path, f"Q[2, 3] = {q[2, 3]:g} px contradicts P1's focal length {f1[0, 0]:g} px",
+                              "Q")
     if q[3, 2] == 0:
         raise FileFormatError(path, "Q[3, 2] (-1 / baseline) is 0: no depth can be computed", "Q")
     baseline_q, baseline_t = 1.0 / abs(q[3, 2]), float(np.linalg.norm(values["T"]))

@@ -40,7 +40,8 @@ def check_image_size(width: int, height: int, what: str) -> None:
         raise InputError(f"{what}: the image size must be positive, got {width}x{height}")
     if width > MAX_IMAGE_SIDE or height > MAX_IMAGE_SIDE or width * height > MAX_IMAGE_PIXELS:
         raise InputError(f"{what}: {width}x{height} px is larger than catenary handles (at most "
-                         f"{MAX_IMAGE_SIDE} px a side and {MAX_IMAGE_PIXELS / 1e6:.0f} MP); scale it down first")
+                         f"{MAX_IMAGE_SIDE} px a side and {MAX_IMAGE_PIXELS / 1e6:.0f} MP); "
+                         "scale it down first")
 
 
 def image_header_size(data: bytes) -> tuple[int, int] | None:
@@ -143,11 +144,12 @@ STALE_TEMP_SECONDS = 3600.0
 (or it was made on another machine sharing the folder)."""
 
 
-_TEMP_NAME = re.compile(r"^\.(?P<target>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{6})\.[^.]+\.tmp(\.[A-Za-z0-9]+)?$")
+_TEMP_NAME = re.compile(r"^\.(?P<target>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{6})\.[^.]+"
+                        r"\.tmp(\.[A-Za-z0-9]+)?$")
 
 
 def _writer_gone(tmp: Path) -> bool:
-    """Whether the process that made ``tmp`` (see :func:`temp_file_for`) has ended; unknown counts as alive."""
+    """Whether the process that made ``tmp`` (:func:`temp_file_for`) has ended; unknown counts as alive."""
     match = _TEMP_NAME.match(tmp.name)
     if sys.platform == "win32" or match is None or match["host"] != _writer_tag().split("-")[1]:
         return False

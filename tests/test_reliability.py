@@ -9,6 +9,7 @@ command runs in this process through the ``cli`` fixture (conftest).
 from __future__ import annotations
 
 import json
+import shlex
 import shutil
 import struct
 import time
@@ -28,12 +29,13 @@ from pipeline.parameters import Parameters
 
 
 def _png_header(width: int, height: int) -> bytes:
-    """A PNG declaring ``width`` x ``height`` (its pixel data is a few rows only: the header is what counts)."""
+    """A PNG declaring ``width`` x ``height``: a few rows of pixel data, the header is what counts."""
     def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+        crc = struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+        return struct.pack(">I", len(data)) + kind + data + crc
     ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\x00" * (width + 1) * 4))
-            + chunk(b"IEND", b""))
+    rows = zlib.compress(b"\x00" * (width + 1) * 4)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", rows) + chunk(b"IEND", b"")
 
 
 def _corrupt_jpeg(shape=SHAPE) -> bytes:
@@ -149,6 +151,7 @@ class World:
 
 
 def _truth_point(doc, point):
+    """Append ``point`` to the first stroke of a truth document."""
     doc["lines"][0]["strokes"][0]["points"].append(point)
 
 
@@ -156,215 +159,189 @@ def _pair(doc, **fields):
     doc["pairs"][0].update(fields)
 
 
-ROWS = [
+PAIR = "{a}/left.png {a}/right.png --calib {a}/calib.yml --out {out}"
+CALIBRATE = "calibrate {a}/left.png {a}/right.png --board 9x6 --square 25 --out {out}/c.yml"
+R1 = "--run r1 --no-detect"
+MONO = "evaluate --mono --images {a}/images"
+T0 = "truth/pair_000.json"
+P0 = "runs/r1/pairs/pair_000"
+
+ROWS = [  # (what is wrong, setup of the project copy or None, command, exit code, words of the message)
     # ---------------------------------------------------------------- calibrate
-    ("calibrate: no files match", lambda w: ["calibrate", w.tmp / "none*.png", w.tmp / "none*.png",
-                                             "--board", "9x6", "--square", "25", "--out", w.out() / "c.yml"],
-     2, ["no files match"]),
-    ("calibrate: board not WxH", lambda w: ["calibrate", w.a / "left.png", w.a / "right.png", "--board", "nine",
-                                            "--square", "25", "--out", w.out() / "c.yml"], 2, ["board"]),
-    ("calibrate: board 1x1", lambda w: ["calibrate", w.a / "left.png", w.a / "right.png", "--board", "1x1",
-                                        "--square", "25", "--out", w.out() / "c.yml"], 2, [">= 2"]),
-    ("calibrate: square 0", lambda w: ["calibrate", w.a / "left.png", w.a / "right.png", "--board", "9x6",
-                                       "--square", "0", "--out", w.out() / "c.yml"], 2, ["square size"]),
-    ("calibrate: square -3", lambda w: ["calibrate", w.a / "left.png", w.a / "right.png", "--board", "9x6",
-                                        "--square", "-3", "--out", w.out() / "c.yml"], 2, ["square size"]),
-    ("calibrate: text files as images", lambda w: ["calibrate", w.a / "text.png", w.a / "text.png", "--board",
-                                                   "9x6", "--square", "25", "--out", w.out() / "c.yml"],
+    ("calibrate: no files match", None, "calibrate '{t}/none*.png' '{t}/none*.png' --board 9x6 --square 25 "
+     "--out {out}/c.yml", 2, ["no files match"]),
+    ("calibrate: board not WxH", None, CALIBRATE.replace("9x6", "nine"), 2, ["board"]),
+    ("calibrate: board 1x1", None, CALIBRATE.replace("9x6", "1x1"), 2, [">= 2"]),
+    ("calibrate: square 0", None, CALIBRATE.replace("25", "0"), 2, ["square size"]),
+    ("calibrate: square -3", None, CALIBRATE.replace("25", "-3"), 2, ["square size"]),
+    ("calibrate: text files as images", None, CALIBRATE.replace("left", "text").replace("right", "text"),
      2, ["text.png", "not a readable image"]),
-    ("calibrate: 20000x20000 board image", lambda w: ["calibrate", w.a / "huge.png", w.a / "huge.png", "--board",
-                                                      "9x6", "--square", "25", "--out", w.out() / "c.yml"],
+    ("calibrate: 20000x20000 board image", None, CALIBRATE.replace("left", "huge").replace("right", "huge"),
      2, ["20000x20000", "larger than"]),
     # ---------------------------------------------------------------- rectify
-    ("rectify: left missing", lambda w: ["rectify", w.tmp / "nope.png", w.a / "right.png", "--calib",
-                                         w.a / "calib.yml", "--out", w.out()], 2, ["nope.png", "no such image"]),
-    ("rectify: text named .png", lambda w: ["rectify", w.a / "text.png", w.a / "right.png", "--calib",
-                                            w.a / "calib.yml", "--out", w.out()], 2, ["not a readable image"]),
-    ("rectify: empty file", lambda w: ["rectify", w.a / "empty.png", w.a / "right.png", "--calib",
-                                       w.a / "calib.yml", "--out", w.out()], 2, ["empty.png"]),
-    ("rectify: corrupt JPEG", lambda w: ["rectify", w.a / "corrupt.jpg", w.a / "corrupt.jpg", "--calib",
-                                         w.a / "calib.yml", "--out", w.out()], 2, ["corrupt JPEG data"]),
-    ("rectify: 20000x20000 PNG", lambda w: ["rectify", w.a / "huge.png", w.a / "huge.png", "--calib",
-                                            w.a / "calib.yml", "--out", w.out()], 2, ["20000x20000", "40 MP"]),
-    ("rectify: 100000 px wide PNG", lambda w: ["rectify", w.a / "wide.png", w.a / "wide.png", "--calib",
-                                               w.a / "calib.yml", "--out", w.out()], 2, ["16384 px a side"]),
-    ("rectify: sizes differ", lambda w: ["rectify", w.a / "left.png", w.a / "small.png", "--calib",
-                                         w.a / "calib.yml", "--out", w.out()], 2, ["small.png"]),
-    ("rectify: calibration missing", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
-                                                w.tmp / "none.yml", "--out", w.out()], 2, ["none.yml"]),
-    ("rectify: calibration not YAML", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
-                                                 w.a / "garbage.yml", "--out", w.out()], 2, ["garbage.yml"]),
-    ("rectify: calibration without Q", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
-                                                  w.a / "no_q.yml", "--out", w.out()], 2, ["'Q'"]),
-    ("rectify: P1 focal 0", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
-                                       w.a / "focal0.yml", "--out", w.out()], 2, ["P1", "must be positive"]),
-    ("rectify: T contradicts Q", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
-                                            w.a / "t_vs_q.yml", "--out", w.out()], 2, ["T (baseline 60)",
-                                                                                       "contradicts Q"]),
-    ("rectify: Q[3,2] = 0", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
-                                       w.a / "q_zero.yml", "--out", w.out()], 2, ["Q[3, 2]", "no depth"]),
-    ("rectify: P2 focal differs", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
-                                             w.a / "p2_focal.yml", "--out", w.out()], 2, ["P2", "differ"]),
-    ("rectify: Q focal contradicts P1", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
-                                                   w.a / "q_focal.yml", "--out", w.out()], 2, ["Q[2, 3]"]),
-    ("rectify: NaN in M1", lambda w: ["rectify", w.a / "left.png", w.a / "right.png", "--calib",
-                                      w.a / "nan.yml", "--out", w.out()], 2, ["M1", "finite"]),
-    ("rectify: cam0/f01 cam1/f01 keep both", lambda w: ["rectify", w.a / "cam0" / "f01.png",
-                                                        w.a / "cam1" / "f01.png", "--calib", w.a / "calib.yml",
-                                                        "--out", w.out()],
-     0, ["f01_left_rectified.png", "f01_right_rectified.png"]),
-    ("rectify: output over an input", lambda w: ["rectify", _copy(w, "left.png", "in/b_rectified.png"),
-                                                 _copy(w, "right.png", "in/b.png"),
-                                                 "--calib", w.a / "calib.yml", "--out", w.tmp / "in"],
+    ("rectify: left missing", None, "rectify {t}/nope.png {a}/right.png --calib {a}/calib.yml --out {out}",
+     2, ["nope.png", "no such image"]),
+    ("rectify: text named .png", None, "rectify " + PAIR.replace("left", "text"), 2,
+     ["not a readable image"]),
+    ("rectify: empty file", None, "rectify " + PAIR.replace("left", "empty"), 2, ["empty.png"]),
+    ("rectify: corrupt JPEG", None, "rectify " + PAIR.replace("left.png", "corrupt.jpg"),
+     2, ["corrupt JPEG data"]),
+    ("rectify: 20000x20000 PNG", None, "rectify " + PAIR.replace("left", "huge"), 2, ["20000x20000",
+     "40 MP"]),
+    ("rectify: 100000 px wide PNG", None, "rectify " + PAIR.replace("left", "wide"), 2, ["16384 px a side"]),
+    ("rectify: sizes differ", None, "rectify " + PAIR.replace("right", "small"), 2, ["small.png"]),
+    ("rectify: calibration missing", None, "rectify " + PAIR.replace("{a}/calib", "{t}/none"), 2,
+     ["none.yml"]),
+    ("rectify: calibration not YAML", None, "rectify " + PAIR.replace("calib.yml", "garbage.yml"),
+     2, ["garbage.yml"]),
+    ("rectify: calibration without Q", None, "rectify " + PAIR.replace("calib.yml", "no_q.yml"), 2, ["'Q'"]),
+    ("rectify: P1 focal 0", None, "rectify " + PAIR.replace("calib.yml", "focal0.yml"),
+     2, ["P1", "must be positive"]),
+    ("rectify: T contradicts Q", None, "rectify " + PAIR.replace("calib.yml", "t_vs_q.yml"),
+     2, ["T (baseline 60)", "contradicts Q"]),
+    ("rectify: Q[3,2] = 0", None, "rectify " + PAIR.replace("calib.yml", "q_zero.yml"), 2, ["Q[3, 2]",
+     "no depth"]),
+    ("rectify: P2 focal differs", None, "rectify " + PAIR.replace("calib.yml", "p2_focal.yml"), 2, ["P2",
+     "differ"]),
+    ("rectify: Q focal contradicts P1", None, "rectify " + PAIR.replace("calib.yml", "q_focal.yml"),
+     2, ["Q[2, 3]"]),
+    ("rectify: NaN in M1", None, "rectify " + PAIR.replace("calib.yml", "nan.yml"), 2, ["M1", "finite"]),
+    ("rectify: cam0/f01 cam1/f01 keep both", None, "rectify " + PAIR.replace("left", "cam0/f01").replace(
+        "right", "cam1/f01"), 0, ["f01_left_rectified.png", "f01_right_rectified.png"]),
+    ("rectify: output over an input", lambda w: (_copy(w, "left.png", "in/b_rectified.png"),
+                                                 _copy(w, "right.png", "in/b.png")),
+     "rectify {t}/in/b_rectified.png {t}/in/b.png --calib {a}/calib.yml --out {t}/in",
      2, ["b_rectified.png", "overwrite an input"]),
     # ---------------------------------------------------------------- synth
-    ("synth: --pairs 1e20", lambda w: ["synth", "--pairs", "1e20", "--out", w.out()], 2, ["invalid int"]),
-    ("synth: --pairs 10^20", lambda w: ["synth", "--pairs", str(10 ** 20), "--out", w.out()], 2, ["1..10000"]),
-    ("synth: --pairs 0", lambda w: ["synth", "--pairs", "0", "--out", w.out()], 2, ["1..10000"]),
-    ("synth: --size 100000x100000", lambda w: ["synth", "--size", "100000x100000", "--out", w.out()],
-     2, ["larger than"]),
-    ("synth: --size 0x10", lambda w: ["synth", "--size", "0x10", "--out", w.out()], 2, ["must be positive"]),
-    ("synth: --size abc", lambda w: ["synth", "--size", "abc", "--out", w.out()], 2, ["WIDTHxHEIGHT"]),
-    ("synth: --seed -1", lambda w: ["synth", "--seed", "-1", "--out", w.out()], 2, ["--seed"]),
+    ("synth: --pairs 1e20", None, "synth --pairs 1e20 --out {out}", 2, ["invalid int"]),
+    ("synth: --pairs 10^20", None, f"synth --pairs {10 ** 20} --out {{out}}", 2, ["1..10000"]),
+    ("synth: --pairs 0", None, "synth --pairs 0 --out {out}", 2, ["1..10000"]),
+    ("synth: --size 100000x100000", None, "synth --size 100000x100000 --out {out}", 2, ["larger than"]),
+    ("synth: --size 0x10", None, "synth --size 0x10 --out {out}", 2, ["must be positive"]),
+    ("synth: --size abc", None, "synth --size abc --out {out}", 2, ["WIDTHxHEIGHT"]),
+    ("synth: --seed -1", None, "synth --seed -1 --out {out}", 2, ["--seed"]),
     # ---------------------------------------------------------------- detect: one pair, monocular
-    ("detect: one image", lambda w: ["detect", w.a / "left.png", "--calib", w.a / "calib.yml", "--out", w.out()],
-     2, ["LEFT and RIGHT"]),
-    ("detect: no --calib", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--out", w.out()],
-     2, ["--calib"]),
-    ("detect: corrupt JPEG", lambda w: ["detect", w.a / "corrupt.jpg", w.a / "right.png", "--calib",
-                                        w.a / "calib.yml", "--out", w.out()], 2, ["corrupt JPEG data"]),
-    ("detect: 20000x20000 PNG", lambda w: ["detect", w.a / "huge.png", w.a / "huge.png", "--calib",
-                                           w.a / "calib.yml", "--out", w.out()], 2, ["20000x20000"]),
-    ("detect: P1 focal 0", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
-                                      w.a / "focal0.yml", "--out", w.out()], 2, ["focal lengths"]),
-    ("detect: T contradicts Q", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
-                                           w.a / "t_vs_q.yml", "--out", w.out()], 2, ["contradicts Q"]),
-    ("detect: pair not the calibration's size", lambda w: ["detect", w.a / "small.png", w.a / "small.png",
-                                                           "--calib", w.a / "calib.yml", "--out", w.out()],
-     2, ["small.png"]),
-    ("detect: params 100000 deep", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
-                                              w.a / "calib.yml", "--out", w.out(), "--params", w.a / "deep.json"],
+    ("detect: one image", None, "detect {a}/left.png --calib {a}/calib.yml --out {out}", 2,
+     ["LEFT and RIGHT"]),
+    ("detect: no --calib", None, "detect {a}/left.png {a}/right.png --out {out}", 2, ["--calib"]),
+    ("detect: corrupt JPEG", None, "detect " + PAIR.replace("left.png", "corrupt.jpg"), 2,
+     ["corrupt JPEG data"]),
+    ("detect: 20000x20000 PNG", None, "detect " + PAIR.replace("left", "huge"), 2, ["20000x20000"]),
+    ("detect: P1 focal 0", None, "detect " + PAIR.replace("calib.yml", "focal0.yml"), 2, ["focal lengths"]),
+    ("detect: T contradicts Q", None, "detect " + PAIR.replace("calib.yml", "t_vs_q.yml"), 2,
+     ["contradicts Q"]),
+    ("detect: pair not the calibration's size", None,
+     "detect " + PAIR.replace("left", "small").replace("right", "small"), 2, ["small.png"]),
+    ("detect: params 100000 deep", None, "detect " + PAIR + " --params {a}/deep.json",
      2, ["deep.json", "nested too deeply"]),
-    ("detect: params not JSON", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
-                                           w.a / "calib.yml", "--out", w.out(), "--params", w.a / "broken.json"],
+    ("detect: params not JSON", None, "detect " + PAIR + " --params {a}/broken.json",
      2, ["broken.json", "not valid JSON"]),
-    ("detect: params binary", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
-                                         w.a / "calib.yml", "--out", w.out(), "--params", w.a / "binary.json"],
-     2, ["not a text file"]),
-    ("detect: params value out of range", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
-                                                     w.a / "calib.yml", "--out", w.out(), "--params",
-                                                     w.a / "bad_value.json"], 2, ["min_cc_size"]),
-    ("detect: params newer version", lambda w: ["detect", w.a / "left.png", w.a / "right.png", "--calib",
-                                                w.a / "calib.yml", "--out", w.out(), "--params",
-                                                w.a / "newer.json"], 2, ["version"]),
-    ("detect --mono: 20000x20000 PNG", lambda w: ["detect", "--mono", w.a / "huge.png", "--out", w.out()],
+    ("detect: params binary", None, "detect " + PAIR + " --params {a}/binary.json", 2, ["not a text file"]),
+    ("detect: params value out of range", None, "detect " + PAIR + " --params {a}/bad_value.json",
+     2, ["min_cc_size"]),
+    ("detect: params newer version", None, "detect " + PAIR + " --params {a}/newer.json", 2, ["version"]),
+    ("detect --mono: 20000x20000 PNG", None, "detect --mono {a}/huge.png --out {out}",
      2, ["20000x20000", "larger than"]),
-    ("detect --mono: text named .png", lambda w: ["detect", "--mono", w.a / "text.png", "--out", w.out()],
-     2, ["not a readable image"]),
-    ("detect --mono: corrupt JPEG", lambda w: ["detect", "--mono", w.a / "corrupt.jpg", "--out", w.out()],
-     2, ["corrupt JPEG data"]),
-    ("detect --mono: no --out", lambda w: ["detect", "--mono", w.a / "left.png"], 2, ["--out"]),
-    ("detect --mono: empty folder", lambda w: ["detect", "--mono", "--images", w.a / "empty_dir", "--out",
-                                               w.out()], 2, ["no images"]),
-    ("detect --mono: --workers 0", lambda w: ["detect", "--mono", "--images", w.a / "images", "--out", w.out(),
-                                              "--workers", "0"], 2, ["--workers", "1..64"]),
-    ("detect --mono: --workers 100000", lambda w: ["detect", "--mono", "--images", w.a / "images", "--out",
-                                                   w.out(), "--workers", "100000"], 2, ["1..64"]),
-    # ---------------------------------------------------------------- detect --project
-    ("detect --project: no folder", lambda w: ["detect", "--project", w.tmp / "none", "--all"],
-     2, ["no such project folder"]),
-    ("detect --project: not a project", lambda w: ["detect", "--project", w.a / "empty_dir", "--all"],
-     2, ["not a catenary project"]),
-    ("detect --project: project file 100000 deep", lambda w: ["detect", "--project", w.write(
-        PROJECT_FILE, "[" * 100_000 + "]" * 100_000), "--all"], 2, ["nested too deeply"]),
-    ("detect --project: project file cut short", lambda w: ["detect", "--project", w.truncate(PROJECT_FILE),
-                                                            "--all"], 2, ["not valid JSON"]),
-    ("detect --project: project file newer", lambda w: ["detect", "--project", w.edit(
-        PROJECT_FILE, lambda d: d.update(version=7)), "--all"], 2, ["newer than this build"]),
-    ("detect --project: runs[0].folder ../victim", lambda w: ["detect", "--project", w.edit(
-        PROJECT_FILE, lambda d: d["runs"][0].update(folder="../victim")), "--all", "--run", "r1"],
-     2, ["runs[0].folder: '../victim' leaves the project folder"]),
-    ("detect --project: absolute pair image", lambda w: ["detect", "--project", w.edit(
-        PROJECT_FILE, lambda d: _pair(d, left="/etc/passwd")), "--all"], 2, ["pairs[0].left", "absolute"]),
-    ("detect --project: truth ../", lambda w: ["detect", "--project", w.edit(
-        PROJECT_FILE, lambda d: _pair(d, truth="../victim/notes.json")), "--all"], 2, ["pairs[0].truth", ".."]),
-    ("detect --project: pair id twice", lambda w: ["detect", "--project", w.edit(
-        PROJECT_FILE, lambda d: d["pairs"].append(dict(d["pairs"][0]))), "--all"], 2, ["used twice"]),
-    ("detect --project: unknown pair", lambda w: ["detect", "--project", w.proj, "--pair", "nope"],
-     2, ["no pair 'nope'"]),
-    ("detect --project: which pairs?", lambda w: ["detect", "--project", w.proj], 2, ["--all"]),
-    ("detect --project: run name ../x", lambda w: ["detect", "--project", w.proj, "--all", "--run", "../x"],
-     2, ["run name '../x'"]),
-    ("detect --project: run.json cut short", lambda w: ["detect", "--project", w.truncate("runs/r1/run.json"),
-                                                        "--all", "--run", "r1"], 2, ["run.json", "not valid JSON"]),
-    ("detect --project: pair image missing -> pair failed", lambda w: [
-        "detect", "--project", _unlink(w, "pairs/pair_000_left.png"), "--pair", "pair_000", "--run", "new"],
-     1, ["pair_000", "no such image file"]),
-    ("detect --project: corrupt JPEG pair -> pair failed", lambda w: [
-        "detect", "--project", w.write("pairs/pair_000_left.png", _corrupt_jpeg(SHAPE)), "--pair", "pair_000",
-        "--run", "new"], 1, ["pair_000", "corrupt JPEG data"]),
-    ("detect --project: --workers 0", lambda w: ["detect", "--project", w.proj, "--all", "--workers", "0"],
+    ("detect --mono: text named .png", None, "detect --mono {a}/text.png --out {out}", 2,
+     ["not a readable image"]),
+    ("detect --mono: corrupt JPEG", None, "detect --mono {a}/corrupt.jpg --out {out}", 2,
+     ["corrupt JPEG data"]),
+    ("detect --mono: no --out", None, "detect --mono {a}/left.png", 2, ["--out"]),
+    ("detect --mono: empty folder", None, "detect --mono --images {a}/empty_dir --out {out}", 2,
+     ["no images"]),
+    ("detect --mono: --workers 0", None, "detect --mono --images {a}/images --out {out} --workers 0",
+     2, ["--workers", "1..64"]),
+    ("detect --mono: --workers 100000", None,
+     "detect --mono --images {a}/images --out {out} --workers 100000",
      2, ["1..64"]),
+    # ---------------------------------------------------------------- detect --project
+    ("detect --project: no folder", None, "detect --project {t}/none --all", 2, ["no such project folder"]),
+    ("detect --project: not a project", None, "detect --project {a}/empty_dir --all", 2,
+     ["not a catenary project"]),
+    ("detect --project: project file 100000 deep", lambda w: w.write(PROJECT_FILE,
+     "[" * 100_000 + "]" * 100_000),
+     "detect --project {p} --all", 2, ["nested too deeply"]),
+    ("detect --project: project file cut short", lambda w: w.truncate(PROJECT_FILE),
+     "detect --project {p} --all",
+     2, ["not valid JSON"]),
+    ("detect --project: project file newer", lambda w: w.edit(PROJECT_FILE, lambda d: d.update(version=7)),
+     "detect --project {p} --all", 2, ["newer than this build"]),
+    ("detect --project: runs[0].folder ../victim",
+     lambda w: w.edit(PROJECT_FILE, lambda d: d["runs"][0].update(folder="../victim")),
+     "detect --project {p} --all --run r1", 2, ["runs[0].folder: '../victim' leaves the project folder"]),
+    ("detect --project: absolute pair image", lambda w: w.edit(PROJECT_FILE, lambda d: _pair(d,
+     left="/etc/passwd")),
+     "detect --project {p} --all", 2, ["pairs[0].left", "absolute"]),
+    ("detect --project: truth ../", lambda w: w.edit(PROJECT_FILE, lambda d: _pair(d,
+     truth="../victim/n.json")),
+     "detect --project {p} --all", 2, ["pairs[0].truth", ".."]),
+    ("detect --project: pair id twice",
+     lambda w: w.edit(PROJECT_FILE, lambda d: d["pairs"].append(dict(d["pairs"][0]))),
+     "detect --project {p} --all", 2, ["used twice"]),
+    ("detect --project: unknown pair", None, "detect --project {p} --pair nope", 2, ["no pair 'nope'"]),
+    ("detect --project: which pairs?", None, "detect --project {p}", 2, ["--all"]),
+    ("detect --project: run name ../x", None, "detect --project {p} --all --run ../x", 2,
+     ["run name '../x'"]),
+    ("detect --project: run.json cut short", lambda w: w.truncate("runs/r1/run.json"),
+     "detect --project {p} --all --run r1", 2, ["run.json", "not valid JSON"]),
+    ("detect --project: pair image missing -> pair failed",
+     lambda w: (w.proj / "pairs/pair_000_left.png").unlink(),
+     "detect --project {p} --pair pair_000 --run new", 1, ["pair_000", "no such image file"]),
+    ("detect --project: corrupt JPEG pair -> pair failed",
+     lambda w: w.write("pairs/pair_000_left.png", _corrupt_jpeg()),
+     "detect --project {p} --pair pair_000 --run new", 1, ["pair_000", "corrupt JPEG data"]),
+    ("detect --project: --workers 0", None, "detect --project {p} --all --workers 0", 2, ["1..64"]),
     # ---------------------------------------------------------------- evaluate
-    ("evaluate: --tolerance 100000", lambda w: ["evaluate", w.proj, "--run", "r1", "--tolerance", "100000"],
-     2, ["--tolerance", "0..100"]),
-    ("evaluate: --tolerance -1", lambda w: ["evaluate", w.proj, "--run", "r1", "--tolerance", "-1"],
-     2, ["--tolerance"]),
-    ("evaluate: --max-dist 5", lambda w: ["evaluate", w.proj, "--run", "r1", "--max-dist", "5"],
-     2, ["--max-dist"]),
-    ("evaluate: --max-dist 0", lambda w: ["evaluate", w.proj, "--run", "r1", "--max-dist", "0"],
-     2, ["--max-dist"]),
-    ("evaluate: --min-on-truth 2", lambda w: ["evaluate", w.proj, "--run", "r1", "--min-on-truth", "2"],
-     2, ["--min-on-truth"]),
-    ("evaluate: truth image_size 200000^2", lambda w: ["evaluate", w.edit(
-        "truth/pair_000.json", lambda d: d.update(image_size=[200000, 200000])), "--run", "r1", "--no-detect"],
-     2, ["image_size", "larger than"]),
-    ("evaluate: truth point at 1e12 is clipped", lambda w: ["evaluate", w.edit(
-        "truth/pair_000.json", lambda d: _truth_point(d, [1e12, 1e12])), "--run", "r1", "--no-detect"],
-     0, ["report:"]),
-    ("evaluate: truth 100000 deep", lambda w: ["evaluate", w.write(
-        "truth/pair_000.json", "[" * 100_000 + "]" * 100_000), "--run", "r1", "--no-detect"],
+    ("evaluate: --tolerance 100000", None, "evaluate {p} --run r1 --tolerance 100000", 2, ["--tolerance",
+     "0..100"]),
+    ("evaluate: --tolerance -1", None, "evaluate {p} --run r1 --tolerance -1", 2, ["--tolerance"]),
+    ("evaluate: --max-dist 5", None, "evaluate {p} --run r1 --max-dist 5", 2, ["--max-dist"]),
+    ("evaluate: --max-dist 0", None, "evaluate {p} --run r1 --max-dist 0", 2, ["--max-dist"]),
+    ("evaluate: --min-on-truth 2", None, "evaluate {p} --run r1 --min-on-truth 2", 2, ["--min-on-truth"]),
+    ("evaluate: truth image_size 200000^2", lambda w: w.edit(T0, lambda d: d.update(image_size=[200000,
+     200000])),
+     "evaluate {p} " + R1, 2, ["image_size", "larger than"]),
+    ("evaluate: truth point at 1e12 is clipped", lambda w: w.edit(T0, lambda d: _truth_point(d, [1e12,
+     1e12])),
+     "evaluate {p} " + R1, 0, ["report:"]),
+    ("evaluate: truth 100000 deep", lambda w: w.write(T0, "[" * 100_000 + "]" * 100_000),
+     "evaluate {p} " + R1,
      2, ["pair_000.json", "nested too deeply"]),
-    ("evaluate: truth stroke width 0", lambda w: ["evaluate", w.edit(
-        "truth/pair_000.json", lambda d: d["lines"][0]["strokes"][0].update(width=0)), "--run", "r1",
-        "--no-detect"], 2, ["width", "positive"]),
-    ("evaluate: truth of another pair", lambda w: ["evaluate", w.edit(
-        "truth/pair_000.json", lambda d: d.update(pair="pair_001")), "--run", "r1", "--no-detect"],
-     2, ["for pair 'pair_001'"]),
-    ("evaluate: truncated .npz run record", lambda w: ["evaluate", w.truncate("runs/r1/pairs/pair_000.npz", 200),
-                                                       "--run", "r1", "--no-detect"], 2, ["not a readable .npz"]),
-    ("evaluate: .npz run record is text", lambda w: ["evaluate", w.write("runs/r1/pairs/pair_000.npz", "hello"),
-                                                     "--run", "r1", "--no-detect"], 2, ["pair_000.npz"]),
-    ("evaluate: run record pixels out of range", lambda w: ["evaluate", w.edit(
-        "runs/r1/pairs/pair_000.json", lambda d: d.update(image_size=[2, 2])), "--run", "r1", "--no-detect"],
-     2, ["outside the 2x2 image"]),
-    ("evaluate: run.json status bogus", lambda w: ["evaluate", w.edit(
-        "runs/r1/run.json", lambda d: d["pairs"][0].update(status="great")), "--run", "r1", "--no-detect"],
+    ("evaluate: truth stroke width 0",
+     lambda w: w.edit(T0, lambda d: d["lines"][0]["strokes"][0].update(width=0)), "evaluate {p} " + R1,
+     2, ["width", "positive"]),
+    ("evaluate: truth of another pair", lambda w: w.edit(T0, lambda d: d.update(pair="pair_001")),
+     "evaluate {p} " + R1, 2, ["for pair 'pair_001'"]),
+    ("evaluate: truncated .npz run record", lambda w: w.truncate(P0 + ".npz", 200), "evaluate {p} " + R1,
+     2, ["not a readable .npz"]),
+    ("evaluate: .npz run record is text", lambda w: w.write(P0 + ".npz", "hello"), "evaluate {p} " + R1,
+     2, ["pair_000.npz"]),
+    ("evaluate: run record pixels out of range", lambda w: w.edit(P0 + ".json",
+     lambda d: d.update(image_size=[2, 2])),
+     "evaluate {p} " + R1, 2, ["outside the 2x2 image"]),
+    ("evaluate: run.json status bogus",
+     lambda w: w.edit("runs/r1/run.json", lambda d: d["pairs"][0].update(status="great")),
+     "evaluate {p} " + R1,
      2, ["status", "great"]),
-    ("evaluate: truncated synthetic truth", lambda w: ["evaluate", w.truncate(
-        "synthetic/pair_000_truth.npz", 100), "--run", "r1", "--no-detect", "--truth", "synthetic"],
-     2, ["pair_000_truth.npz", "not a readable .npz"]),
-    ("evaluate: synthetic truth missing", lambda w: ["evaluate", _unlink(w, "synthetic/pair_001_truth.npz"),
-                                                     "--run", "r1", "--no-detect", "--truth", "synthetic"],
-     2, ["pairs without ground truth: pair_001"]),
-    ("evaluate: no such run", lambda w: ["evaluate", w.proj, "--run", "nope", "--no-detect"],
-     2, ["no run 'nope'"]),
-    ("evaluate: run folder leaves", lambda w: ["evaluate", w.edit(
-        PROJECT_FILE, lambda d: d["runs"][0].update(folder="/tmp")), "--run", "r1"],
-     2, ["runs[0].folder", "absolute"]),
-    ("evaluate --mono: text file named .mat", lambda w: ["evaluate", "--mono", "--images", w.a / "images",
-                                                         "--gt", w.a / "gt", "--out", w.out()],
+    ("evaluate: truncated synthetic truth", lambda w: w.truncate("synthetic/pair_000_truth.npz", 100),
+     "evaluate {p} --truth synthetic " + R1, 2, ["pair_000_truth.npz", "not a readable .npz"]),
+    ("evaluate: synthetic truth missing", lambda w: (w.proj / "synthetic/pair_001_truth.npz").unlink(),
+     "evaluate {p} --truth synthetic " + R1, 2, ["pairs without ground truth: pair_001"]),
+    ("evaluate: no such run", None, "evaluate {p} --run nope --no-detect", 2, ["no run 'nope'"]),
+    ("evaluate: run folder leaves", lambda w: w.edit(PROJECT_FILE,
+     lambda d: d["runs"][0].update(folder="/tmp")),
+     "evaluate {p} --run r1", 2, ["runs[0].folder", "absolute"]),
+    ("evaluate --mono: text file named .mat", None, MONO + " --gt {a}/gt --out {out}",
      2, ["img1.mat", "not a readable MATLAB .mat file"]),
-    ("evaluate --mono: long text file named .mat", lambda w: ["evaluate", "--mono", "--images", w.a / "images",
-                                                              "--gt", w.a / "gt_long", "--out", w.out()],
+    ("evaluate --mono: long text file named .mat", None, MONO + " --gt {a}/gt_long --out {out}",
      2, ["img1.mat", "not a readable MATLAB .mat file"]),
-    ("evaluate --mono: no --gt", lambda w: ["evaluate", "--mono", "--images", w.a / "images"], 2, ["--gt"]),
-    ("evaluate --mono: gt folder missing", lambda w: ["evaluate", "--mono", "--images", w.a / "images", "--gt",
-                                                      w.tmp / "none", "--out", w.out()], 2, ["ground-truth folder"]),
-    ("evaluate --mono: empty image folder", lambda w: ["evaluate", "--mono", "--images", w.a / "empty_dir",
-                                                       "--gt", w.a / "gt"], 2, ["no images"]),
+    ("evaluate --mono: no --gt", None, MONO, 2, ["--gt"]),
+    ("evaluate --mono: gt folder missing", None, MONO + " --gt {t}/none --out {out}", 2,
+     ["ground-truth folder"]),
+    ("evaluate --mono: empty image folder", None, "evaluate --mono --images {a}/empty_dir --gt {a}/gt",
+     2, ["no images"]),
     # ---------------------------------------------------------------- usage
-    ("no command", lambda w: [], 2, []),
+    ("no command", None, "", 2, []),
 ]
 
 
@@ -375,19 +352,16 @@ def _copy(w: World, source: str, target: str) -> Path:
     return path
 
 
-def _unlink(w: World, relative: str) -> Path:
-    (w.proj / relative).unlink()
-    return w.proj
-
-
 def test_the_table_is_big_enough():
     assert len(ROWS) >= 60 and len({r[0] for r in ROWS}) == len(ROWS)
 
 
-@pytest.mark.parametrize("name,args,code,words", ROWS, ids=[r[0] for r in ROWS])
-def test_bad_input(assets, tmp_path, cli, capsys, name, args, code, words):
+@pytest.mark.parametrize("name,setup,command,code,words", ROWS, ids=[r[0] for r in ROWS])
+def test_bad_input(assets, tmp_path, cli, name, setup, command, code, words):
     w = World(assets, tmp_path)
-    argv = args(w)
+    if setup is not None:
+        setup(w)
+    argv = shlex.split(command.format(a=assets, p=w.proj, t=tmp_path, out=w.out()))
     started = time.perf_counter()
     result = cli(*argv)
     seconds = time.perf_counter() - started
@@ -403,7 +377,7 @@ def test_bad_input(assets, tmp_path, cli, capsys, name, args, code, words):
     if name.startswith("detect --project: runs[0].folder"):
         assert not (tmp_path / "victim").exists()
     if name.startswith("rectify: cam0"):
-        assert (w.out() / "f01_left_rectified.png").is_file() and (w.out() / "f01_right_rectified.png").is_file()
+        assert all((w.out() / f"f01_{side}_rectified.png").is_file() for side in ("left", "right"))
 
 
 def test_project_still_opens_after_the_refusals(assets):

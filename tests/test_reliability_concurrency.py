@@ -66,7 +66,8 @@ def test_app_value_saved_late_keeps_a_run_the_cli_added(tmp_path):
     old = _project(tmp_path / "proj", 2)
     run_project(open_project(old.folder), "cli", detector=FakeDetector())
     saved = old.set_truth("pair_000", two_line_truth("pair_000"))
-    assert [r.name for r in saved.runs] == ["cli"] and [r.name for r in open_project(old.folder).runs] == ["cli"]
+    assert [r.name for r in saved.runs] == ["cli"]
+    assert [r.name for r in open_project(old.folder).runs] == ["cli"]
     assert open_project(old.folder).pair("pair_000").truth == "truth/pair_000.json"
 
 
@@ -86,7 +87,8 @@ def test_refresh_merges_disk_changes_keeping_unsaved_ones(tmp_path):
 @pytest.mark.parametrize("base,ours,theirs,expected", [
     ({"l": [{"k": 1}]}, {"l": [{"k": 1}, {"k": 2}]}, {"l": [{"k": 1}, {"k": 3}]}, [1, 3, 2]),  # both add
     ({"l": [{"k": 1}, {"k": 2}]}, {"l": [{"k": 1}, {"k": 2}]}, {"l": [{"k": 2}]}, [2]),  # theirs removed 1
-    ({"l": [{"k": 1}, {"k": 2}]}, {"l": [{"k": 2}]}, {"l": [{"k": 1}, {"k": 2}, {"k": 3}]}, [2, 3]),  # ours removed 1
+    ({"l": [{"k": 1}, {"k": 2}]}, {"l": [{"k": 2}]}, {"l": [{"k": 1}, {"k": 2}, {"k": 3}]},
+     [2, 3]),  # ours removed 1
     (None, {"l": [{"k": 2}]}, {"l": [{"k": 1}]}, [1, 2]),  # a writer that never read the file drops nothing
 ])
 def test_merge_entries(base, ours, theirs, expected):
@@ -123,13 +125,14 @@ def test_app_notices_the_project_changed_on_disk(qtbot, tmp_path):
 
 @pytest.mark.slow
 def test_two_cli_detects_on_disjoint_pairs_record_all(tmp_path, cli):
-    """`catenary detect --project P --pair X --run s` twice at once, as the issue ran it (3 of 6 pairs were kept)."""
+    """Two `catenary detect --project P --pair X --run s` at once, as in the issue (3 of 6 pairs kept)"""
     import subprocess
     import sys
 
     assert cli("synth", "--pairs", 4, "--size", "320x180", "--out", tmp_path / "p").returncode == 0
     command = [sys.executable, "-m", "gui.cli", "detect", "--project", str(tmp_path / "p"), "--run", "s"]
-    runs = [subprocess.Popen(command + ["--pair", a, "--pair", b], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    runs = [subprocess.Popen(command + ["--pair", a, "--pair", b], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
             for a, b in (("pair_000", "pair_002"), ("pair_001", "pair_003"))]
     assert [r.wait(300) for r in runs] == [0, 0]
     record = open_project_run(open_project(tmp_path / "p"), "s")

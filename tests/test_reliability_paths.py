@@ -17,7 +17,8 @@ def _project(tmp_path):
     rng = np.random.default_rng(0)
     project = create_project(tmp_path / "proj", "paths")
     project = project.add_pair("p1", *(rng.integers(0, 255, (12, 16, 3), dtype=np.uint8) for _ in range(2)))
-    project.set_truth("p1", Truth("p1", (16, 12)).with_new_line().with_stroke(1, Stroke("brush", ((2, 2),), 3)))
+    truth = Truth("p1", (16, 12)).with_new_line().with_stroke(1, Stroke("brush", ((2, 2),), 3))
+    project.set_truth("p1", truth)
     victim = tmp_path / "victim"
     victim.mkdir()
     (victim / "notes.json").write_text("precious\n")
@@ -71,7 +72,7 @@ def test_each_path_field_refuses_to_leave(tmp_path, cli, field, where, kind):
 
 
 def test_run_folder_escape_does_not_touch_victim(tmp_path, cli):
-    """The issue's reproducer: runs[].folder '../victim' made `detect --project` overwrite victim/parameters.json."""
+    """The issue's case: runs[].folder '../victim' made `detect --project` overwrite victim's parameters"""
     folder, victim = _project(tmp_path)
     _edit(folder, lambda doc: doc.update(runs=[{"name": "r1", "folder": "../victim", "parameters": None}]))
     result = cli("detect", "--project", folder, "--all", "--run", "r1")
@@ -118,7 +119,8 @@ def test_external_pair_is_explicit_and_read_only(tmp_path):
     project = open_project(folder).add_external_pair("ext", victim / "l.png", victim / "r.png")
     back = open_project(folder)
     assert back.pair("ext").external and back.load_pair("ext")[0].shape == (10, 14, 3)
-    back.set_truth("ext", Truth("ext", (14, 10)).with_new_line().with_stroke(1, Stroke("brush", ((3, 3),), 2)))
+    truth = Truth("ext", (14, 10)).with_new_line().with_stroke(1, Stroke("brush", ((3, 3),), 2))
+    back.set_truth("ext", truth)
     assert (folder / "truth" / "ext.json").is_file() and project.pair("ext").truth is None
     assert {p.name: p.read_bytes() for p in victim.iterdir()} == before
     # without the explicit flag the same paths are refused

@@ -39,7 +39,7 @@ def side_by_side(left: np.ndarray, right: np.ndarray, spacing: int = LINE_SPACIN
 
 
 def output_names(left: Path, right: Path) -> tuple[str, str, str]:
-    """Rectified left, right and side-by-side file names; images of one name (cam0/f01, cam1/f01) get the side."""
+    """Rectified left, right and side-by-side file names; inputs of one name (cam0/f01, cam1/f01) get sides."""
     if left.stem == right.stem:
         stem = left.stem
         return f"{stem}_left_rectified.png", f"{stem}_right_rectified.png", f"{stem}_side_by_side.png"
