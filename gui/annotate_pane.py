@@ -128,6 +128,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self.width_spin = QtWidgets.QDoubleSpinBox(minimum=1.0, maximum=200.0, decimals=1, singleStep=1.0)
         self.width_spin.setSuffix(" px")
         self.width_spin.setToolTip("Stroke width in pixels of the image ([ smaller, ] larger)")
+        self.width_spin.setKeyboardTracking(False)  # typing "12" is one change (one undo step), not 1 then 12
         self.width_spin.valueChanged.connect(self._width_changed)
         grid.addWidget(self.width_label, 3, 0)
         grid.addWidget(self.width_spin, 3, 1)

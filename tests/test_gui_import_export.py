@@ -82,3 +82,17 @@ def test_a_truth_of_another_size_is_refused_with_one_message(qtbot, window, tmp_
     assert not window.annotate_pane.files.import_pair(other)
     assert len(window.errors) == 1 and "320x240" in window.errors[0][1]
     assert not window.document.truth("pair_000").lines
+
+
+def test_save_view_as_image_writes_what_the_view_shows(qtbot, window, tmp_path, monkeypatch):
+    from PySide6 import QtGui
+
+    path = tmp_path / "view.png"
+    monkeypatch.setattr(QtWidgets.QFileDialog, "getSaveFileName", lambda *a, **k: (str(path), ""))
+    window.tabs.setCurrentWidget(window.annotate_pane)
+    view_menu = next(a.menu() for a in window.menuBar().actions() if a.text() == "&View")
+    next(a for a in view_menu.actions() if a.text().startswith("Save view as")).trigger()
+    image = QtGui.QImage(str(path))
+    graphics = window.annotate_pane.view.graphics
+    assert (image.width(), image.height()) == (graphics.width(), graphics.height())
+    assert len({image.pixel(x, image.height() // 2) for x in range(0, image.width(), 7)}) > 3  # not blank
