@@ -78,11 +78,25 @@ def with_detections(truth: Truth, detections: Sequence[Detection],
         if det.pixels[-1] >= truth.shape[0] * truth.shape[1]:
             w, h = truth.image_size
             raise InputError(f"detection {det.id} lies outside the {w}x{h} image")
-        line = LineInstance(truth.next_line_id(), (centre_stroke(det.pixels, truth.shape),))
-        truth = truth.with_line(line)
-        band |= tolerance_band(line.mask(truth.shape), tolerance_px)
+        stroke = centre_stroke(det.pixels, truth.shape)
+        truth = truth.with_line(LineInstance(truth.next_line_id(), (stroke,)))
+        _add_band(band, stroke, tolerance_px)
         added.append(det.id)
     return truth, tuple(added)
+
+
+def _add_band(band: np.ndarray, stroke: Stroke, radius: int) -> None:
+    """OR the tolerance band of ``stroke`` into ``band``, working in the stroke's box only."""
+    h, w = band.shape
+    pts = stroke.points_array()
+    pad = stroke.width / 2 + radius + 2
+    x0, y0 = (max(int(np.floor(v)), 0) for v in pts.min(axis=0) - pad)
+    x1, y1 = min(int(np.ceil(pts[:, 0].max() + pad)) + 1, w), min(int(np.ceil(pts[:, 1].max() + pad)) + 1, h)
+    if x1 <= x0 or y1 <= y0:
+        return
+    canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    Stroke(stroke.kind, tuple((x - x0, y - y0) for x, y in stroke.points), stroke.width).draw(canvas, 1)
+    band[y0:y1, x0:x1] |= tolerance_band(canvas, radius)
 
 
 def result_stages(result) -> tuple[str, ...]:
