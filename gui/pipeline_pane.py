@@ -280,7 +280,7 @@ class PipelinePane(QtWidgets.QWidget):
 
     def show_stage(self) -> None:
         """Draw the selected stage's overlay of the current pair's result."""
-        if self.pair_id is None or self.pair_id in self.document.read_errors:
+        if self.pair_id is None or self.view.showing_placeholder:
             return
         result = self.document.results.get(self.pair_id)
         self._update_times(result)

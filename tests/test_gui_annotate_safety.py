@@ -156,3 +156,24 @@ def test_keys_work_after_opening_and_a_focusing_click_does_not_paint(qtbot, wind
     assert pane.isAncestorOf(QtWidgets.QApplication.focusWidget())
     drag(qtbot, pane, [(20, 30), (120, 32)])
     assert len(document.truth("pair_000").lines) == 1
+
+
+def test_a_broken_truth_file_gives_one_message_and_keeps_the_file(qtbot, window, tmp_path, recorded):
+    folder = tmp_path / "project"
+    project = small_project(folder, pairs=2)
+    from annotations.truth import Stroke, Truth
+
+    truth = Truth("pair_001", (160, 120)).with_new_line().with_stroke(1, Stroke("brush", ((5, 5), (50, 5)), 3.0))
+    project.set_truth("pair_001", truth)
+    path = project.truth_path("pair_001")
+    path.write_text(path.read_text()[:-20])  # cut short, as by a crash of another program
+    broken = path.read_bytes()
+    pane = open_annotating(qtbot, window, folder)
+    window.document.step_pair(1)
+    qtbot.wait(30)
+    assert len(recorded) == 1 and "pair_001.json" in recorded[0][1]
+    assert pane.view.showing_placeholder
+    assert not window.pipeline_pane.view.showing_placeholder  # its images are fine
+    drag(qtbot, pane, [(20, 60), (120, 62)])
+    assert window.document.save_all() == {}
+    assert path.read_bytes() == broken  # never overwritten
