@@ -4,7 +4,8 @@ Tools: brush (B, size with ``[`` and ``]``), polyline (P: click vertices,
 double-click or Enter to finish, Esc to cancel), eraser (E: clears the lines
 under it) and select (S: click a line; drag pans). ``N`` starts a new line
 instance, ``Delete`` removes the selected one; each line has its own colour.
-``T`` shows the 5 px tolerance band the scores use. Every finished stroke
+``T`` shows the 5 px tolerance band the scores use. Tabs: Lines, Detections (accept a run's lines
+as truth), Display (layer list; contrast limits and gamma). Every finished stroke
 is one undo step (Ctrl+Z / Ctrl+Shift+Z, per pair) and is saved at once.
 Middle-drag pans and the wheel zooms with every tool.
 """
@@ -16,19 +17,29 @@ import math
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from annotations.preannotate import with_detections
 from annotations.truth import Stroke, Truth
+from pipeline.errors import CatenaryError
 
+from .dialogs import plain_message
+from .detections_panel import DETECTION_LAYER, DetectionsPanel
+from .display_controls import DisplayControls
 from .document import ProjectDocument
+from .import_export import AnnotationFiles
 from .image_view import ImagePanel, StereoImageView, pixel_to_item
-from .truth_layer import TruthLayer
+from .layers_panel import LayersPanel
+from .truth_layer import BAND_COLOUR, BAND_LAYER, TRUTH_LAYER, TruthLayer
+from .vertex_editor import VertexEditor
 
-TOOLS = ("brush", "polyline", "eraser", "select")
-TOOL_KEYS = {"brush": "B", "polyline": "P", "eraser": "E", "select": "S"}
+TOOLS = ("brush", "polyline", "eraser", "select", "edit")
+TOOL_KEYS = {"brush": "B", "polyline": "P", "eraser": "E", "select": "S", "edit": "V"}
 TOOL_TIPS = {
     "brush": "Brush: paint the selected line (B); [ and ] change the size",
     "polyline": "Polyline: click vertices, double-click or Enter to finish, Esc to cancel (P)",
     "eraser": "Eraser: clear the lines under the cursor (E)",
     "select": "Select: click a line to select it; drag to pan (S)",
+    "edit": "Edit: click a stroke, drag its vertices, press on it to insert one, Delete removes one; "
+            "the width box sets its width (V)",
 }
 DEFAULT_WIDTHS = {"brush": 9.0, "polyline": 4.0, "eraser": 15.0}
 
@@ -51,12 +62,14 @@ class AnnotatePane(QtWidgets.QWidget):
         self.view.opacity.setValue(80)
         self.layer = TruthLayer(self.view.panel("left"))
         self.view.mouse_handler = self
+        self.view.focus_scope = self
         self.view.hovered.connect(self._hovered)
         self.view.clicked.connect(self._clicked)
         self.tool = "brush"
         self.widths = dict(DEFAULT_WIDTHS)
         self.active_line: int | None = None
         self.pair_id: str | None = None
+        self.drawable = False  # the shown pair's images and truth were read: strokes may be drawn
         # live stroke state
         self._stroke_kind: str | None = None
         self._points: list[tuple[float, float]] = []
@@ -74,6 +87,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self._cursor.setZValue(21)
         self._cursor.hide()
 
+        self.editor = VertexEditor(self, self.view.panel("left"))
         self._build_controls()
         layout = QtWidgets.QHBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -84,6 +98,9 @@ class AnnotatePane(QtWidgets.QWidget):
         document.currentPairChanged.connect(self.show_pair)
         document.truthChanged.connect(self._truth_changed)
         document.saveStateChanged.connect(self._save_state)
+        document.resultChanged.connect(self.detections.result_changed)
+        document.truthChanged.connect(lambda pair_id, _: self.detections.truth_changed(pair_id))
+        self.files = AnnotationFiles(self)  # the Annotations menu (populate_menu)
         self._set_tool("brush")
         self.side.setEnabled(False)  # until a pair is shown
 
@@ -111,13 +128,15 @@ class AnnotatePane(QtWidgets.QWidget):
         self.width_spin = QtWidgets.QDoubleSpinBox(minimum=1.0, maximum=200.0, decimals=1, singleStep=1.0)
         self.width_spin.setSuffix(" px")
         self.width_spin.setToolTip("Stroke width in pixels of the image ([ smaller, ] larger)")
+        self.width_spin.setKeyboardTracking(False)  # typing "12" is one change (one undo step), not 1 then 12
         self.width_spin.valueChanged.connect(self._width_changed)
-        grid.addWidget(self.width_label, 2, 0)
-        grid.addWidget(self.width_spin, 2, 1)
+        grid.addWidget(self.width_label, 3, 0)
+        grid.addWidget(self.width_spin, 3, 1)
         side.addWidget(tools_box)
 
-        lines_box = QtWidgets.QGroupBox("Energy lines")
+        lines_box = QtWidgets.QWidget()
         lines = QtWidgets.QVBoxLayout(lines_box)
+        lines.setContentsMargins(4, 4, 4, 4)
         self.line_list = QtWidgets.QListWidget()
         self.line_list.setToolTip("The line instances of this pair; strokes go to the selected one")
         self.line_list.currentItemChanged.connect(self._line_picked)
@@ -132,12 +151,40 @@ class AnnotatePane(QtWidgets.QWidget):
         for b in (self.new_button, self.delete_button, self.colour_button):
             row.addWidget(b)
         lines.addLayout(row)
-        side.addWidget(lines_box, 1)
-
-        self.band_check = QtWidgets.QCheckBox("Show 5 px tolerance band (T)")
-        self.band_check.setToolTip("The truth dilated by 5 px: detections must lie >= 90 % on it (chapter 4)")
-        self.band_check.toggled.connect(self.layer.set_band_visible)
-        side.addWidget(self.band_check)
+        self.detections = DetectionsPanel(self.document, self.view.panel("left"))
+        self.detections.accepted.connect(self.accept_detections)
+        self.detections.message.connect(self.message)
+        self.side_tabs = QtWidgets.QTabWidget()
+        self.side_tabs.setDocumentMode(True)
+        self.side_tabs.addTab(lines_box, "Lines")
+        self.side_tabs.addTab(self.detections, "Detections")
+        self.side_tabs.setTabToolTip(1, "The run result's lines of this pair: accept them as truth")
+        display = QtWidgets.QWidget()
+        display_layout = QtWidgets.QVBoxLayout(display)
+        display_layout.setContentsMargins(4, 4, 4, 4)
+        display_layout.addWidget(QtWidgets.QLabel("<b>Layers</b>"))
+        left = self.view.panel("left")
+        self.layers = LayersPanel()
+        self.layers.add_layer(TRUTH_LAYER, "Truth", True, lambda v: left.set_layer_visible(TRUTH_LAYER, v),
+                              tip="The annotated lines, each in its colour")
+        self.layers.add_layer(BAND_LAYER, "Tolerance band, 5 px (T)", False, self.layer.set_band_visible,
+                              BAND_COLOUR,
+                              "The truth dilated by 5 px: detections must lie >= 90 % on it (chapter 4)")
+        self.layers.add_layer(DETECTION_LAYER, "Detections (run result)", True,
+                              lambda v: left.set_layer_visible(DETECTION_LAYER, v), "#00dcff",
+                              "The lines of the Detections tab's stage")
+        self.layers.setMaximumHeight(self.layers.sizeHintForRow(0) * 3 + 8)
+        display_layout.addWidget(self.layers)
+        display_layout.addWidget(QtWidgets.QLabel("<b>Image</b> (display only)"))
+        self.display = DisplayControls()
+        self.display.source = lambda: self.view.images[0]
+        self.view.display_transform = self.display.transform
+        self.display.changed.connect(self.view.redisplay)
+        display_layout.addWidget(self.display)
+        display_layout.addStretch(1)
+        self.side_tabs.addTab(display, "Display")
+        self.side_tabs.setTabToolTip(2, "Show or hide layers; contrast limits and gamma of the image")
+        side.addWidget(self.side_tabs, 1)
 
         history = QtWidgets.QHBoxLayout()
         self.undo_button = QtWidgets.QPushButton("Undo", toolTip="Undo the last stroke of this pair (Ctrl+Z)")
@@ -173,9 +220,11 @@ class AnnotatePane(QtWidgets.QWidget):
         action("new line", "New line instance", "N", self.new_line)
         action("delete line", "Delete selected line", [QtGui.QKeySequence.StandardKey.Delete, "Backspace"],
                self._delete_key)
-        action("band", "Show tolerance band", "T", self.band_check.toggle)
+        action("band", "Show tolerance band", "T",
+               lambda: self.layers.set_visible(BAND_LAYER, not self.layers.is_visible(BAND_LAYER)))
         action("finish", "Finish polyline", ["Return", "Enter"], self.finish_polyline)
         action("cancel", "Cancel polyline", "Escape", self.cancel_polyline)
+        action("accept", "Accept checked detections as truth", "A", self.detections.accept)
 
     # ------------------------------------------------------------------ tools
     def _set_tool(self, tool: str) -> None:
@@ -183,79 +232,139 @@ class AnnotatePane(QtWidgets.QWidget):
             self.finish_polyline()
         self.tool = tool
         self.tool_buttons[tool].setChecked(True)
-        has_width = tool in self.widths
-        self.width_spin.setEnabled(has_width)
-        if has_width:
-            self.width_spin.blockSignals(True)
-            self.width_spin.setValue(self.widths[tool])
-            self.width_spin.blockSignals(False)
-        self.width_label.setText(f"{tool.capitalize()} width" if has_width else "Width")
+        if tool != "edit":
+            self.editor.clear()
+        self._show_width()
         self._cursor.setVisible(False)
         self.view.viewport().setCursor(QtCore.Qt.CursorShape.ArrowCursor if tool == "select"
                                        else QtCore.Qt.CursorShape.CrossCursor)
         self.message.emit(TOOL_TIPS[tool])
 
+    def _show_width(self) -> None:
+        """The width box shows the tool's width, or the picked stroke's with the Edit tool."""
+        tool = self.tool
+        value = self.editor.width if tool == "edit" and self.editor.active else self.widths.get(tool)
+        self.width_spin.setEnabled(value is not None)
+        if value is not None:
+            self.width_spin.blockSignals(True)
+            self.width_spin.setValue(value)
+            self.width_spin.blockSignals(False)
+        self.width_label.setText("Stroke width" if tool == "edit" else
+                                 f"{tool.capitalize()} width" if value is not None else "Width")
+
     def _width_changed(self, value: float) -> None:
-        if self.tool in self.widths:
+        if self.tool == "edit":
+            self.editor.set_width(float(value))
+        elif self.tool in self.widths:
             self.widths[self.tool] = float(value)
             self._update_band_item()
 
     def change_width(self, factor: float) -> None:
-        if self.tool in self.widths:
-            value = self.widths[self.tool] * factor
+        editing = self.tool == "edit" and self.editor.active
+        current = self.editor.width if editing else self.widths.get(self.tool)
+        if current is not None:
+            value = current * factor
             value = max(1.0, min(200.0, math.floor(value) if factor < 1 else math.ceil(value)))
             self.width_spin.setValue(value)
+
+    def showEvent(self, event: QtGui.QShowEvent) -> None:
+        """The image view takes the keyboard focus with the pane, so B, N, [ ... work at once."""
+        super().showEvent(event)
+        QtCore.QTimer.singleShot(0, self._take_focus)
+
+    def _take_focus(self) -> None:
+        focus = QtWidgets.QApplication.focusWidget()
+        if self.isVisible() and (focus is None or not self.isAncestorOf(focus)):
+            self.view.viewport().setFocus(QtCore.Qt.FocusReason.OtherFocusReason)
 
     # ------------------------------------------------------------------ pair and truth
     def _project_opened(self) -> None:
         self.pair_id = None
+        self.drawable = False
         self.active_line = None
         self.side.setEnabled(False)
 
     def show_pair(self, pair_id: str) -> None:
+        """Show the pair's left view and truth; a pair that cannot be read shows why, and drawing is off."""
         self.cancel_polyline()
+        self._stroke_kind, self._pending_truth, self._bases = None, None, {}
+        self.editor.clear()
         self.pair_id = pair_id
-        left, right = self.document.images(pair_id)
+        try:
+            left, right = self.document.images(pair_id)
+            truth = self.document.truth(pair_id)
+        except CatenaryError as exc:
+            self.drawable = False
+            self.active_line = None
+            self.layer.clear()
+            self.line_list.clear()
+            self.view.set_placeholder(f"Pair {pair_id} cannot be shown, so drawing is off for it:\n\n"
+                                      f"{plain_message(exc)}\n\nRestore the file, or pick another pair.")
+            self.save_label.setText("")
+            self.side.setEnabled(False)
+            self.detections.set_pair(None)
+            return
+        self.drawable = True
         self.view.set_images(left, right)
-        truth = self.document.truth(pair_id)
         self.active_line = truth.line_ids[-1] if truth.lines else None
-        self.layer.masks = {}
         self.layer.show(truth, self.active_line)
         self._fill_lines()
         self._save_state(pair_id)
         self.side.setEnabled(True)
+        self.detections.set_pair(pair_id)
 
     def _truth_changed(self, pair_id: str, region) -> None:
-        if pair_id != self.pair_id:
+        if pair_id != self.pair_id or not self.drawable:
             return
         truth = self.document.truth(pair_id)
         if truth is not self.layer.truth:
             if self.active_line not in truth.line_ids:
                 self.active_line = truth.line_ids[-1] if truth.lines else None
             self.layer.show(truth, self.active_line)
+        self.editor.sync(truth)
+        self._show_width()
         self._fill_lines()
 
     def _fill_lines(self) -> None:
+        """One row per line, then the "new line" row (id 0) the next stroke starts when it is selected."""
         truth = self.layer.truth
-        shown = [self.line_list.item(r).data(QtCore.Qt.ItemDataRole.UserRole) for r in range(self.line_list.count())]
-        if shown == list(truth.line_ids):  # same lines: only the stroke counts and colours change
+        role = QtCore.Qt.ItemDataRole.UserRole
+        shown = [self.line_list.item(r).data(role) for r in range(self.line_list.count())]
+        if shown == list(truth.line_ids) + [0]:  # same lines: only the stroke counts and colours change
             for row, line in enumerate(truth.lines):
                 item = self.line_list.item(row)
                 item.setText(f"Line {line.id}  ·  {len(line.strokes)} stroke(s)")
                 item.setIcon(_swatch(line.color))
+            self._select_row(self.active_line)
             self._update_buttons()
             return
         self.line_list.blockSignals(True)
         self.line_list.clear()
         for line in truth.lines:
             item = QtWidgets.QListWidgetItem(_swatch(line.color), f"Line {line.id}  ·  {len(line.strokes)} stroke(s)")
-            item.setData(QtCore.Qt.ItemDataRole.UserRole, line.id)
+            item.setData(role, line.id)
             item.setToolTip(f"{line.label}, colour {line.color}")
             self.line_list.addItem(item)
-            if line.id == self.active_line:
-                self.line_list.setCurrentItem(item)
+        item = QtWidgets.QListWidgetItem(f"+ new line {truth.next_line_id()} (N)")
+        item.setData(role, 0)
+        item.setToolTip("Select to start a new line with the next stroke; it is saved once it has one")
+        item.setForeground(QtGui.QColor("gray"))
+        self.line_list.addItem(item)
         self.line_list.blockSignals(False)
+        self._select_row(self.active_line)
         self._update_buttons()
+
+    def _select_row(self, line_id: int | None) -> None:
+        role = QtCore.Qt.ItemDataRole.UserRole
+        for row in range(self.line_list.count()):
+            item = self.line_list.item(row)
+            if item.data(role) == (line_id or 0):
+                self.line_list.blockSignals(True)
+                self.line_list.setCurrentItem(item)
+                self.line_list.blockSignals(False)
+        last = self.line_list.item(self.line_list.count() - 1)
+        if last is not None and last.data(role) == 0 and self.layer.truth is not None:
+            last.setText(f"+ new line {self.layer.truth.next_line_id()} (N)")
 
     def _update_buttons(self) -> None:
         has = self.active_line is not None
@@ -267,66 +376,92 @@ class AnnotatePane(QtWidgets.QWidget):
 
     def _line_picked(self, item: QtWidgets.QListWidgetItem | None, _previous=None) -> None:
         if item is not None:
-            self.select_line(int(item.data(QtCore.Qt.ItemDataRole.UserRole)))
+            self.select_line(int(item.data(QtCore.Qt.ItemDataRole.UserRole)) or None)
 
     def select_line(self, line_id: int | None) -> None:
+        """Strokes go to ``line_id``; None: the next stroke starts a new line."""
         self.active_line = line_id
         self.layer.set_selected(line_id)
-        for row in range(self.line_list.count()):
-            item = self.line_list.item(row)
-            if item.data(QtCore.Qt.ItemDataRole.UserRole) == line_id:
-                self.line_list.blockSignals(True)
-                self.line_list.setCurrentItem(item)
-                self.line_list.blockSignals(False)
+        self._select_row(line_id)
         self.delete_button.setEnabled(line_id is not None)
         self.colour_button.setEnabled(line_id is not None)
         self._update_band_item()
 
     def new_line(self) -> None:
-        if self.pair_id is None:
+        """The next stroke starts a new line (an empty line is never made, so never saved)."""
+        if not self.drawable:
             return
-        truth = self.document.truth(self.pair_id).with_new_line()
-        self.active_line = truth.line_ids[-1]
-        self.document.edit(self.pair_id, truth)
-        self.layer.set_selected(self.active_line)
-        self.message.emit(f"New line {self.active_line}: strokes now go to it")
+        self.select_line(None)
+        self.message.emit(f"New line {self.layer.truth.next_line_id()}: the next stroke starts it")
 
     def delete_line(self) -> None:
-        if self.pair_id is None or self.active_line is None:
+        if not self.drawable or self.active_line is None:
             return
         truth = self.document.truth(self.pair_id)
         if self.active_line not in truth.line_ids:
             return
         deleted = self.active_line
         self.active_line = None
-        self.document.edit(self.pair_id, truth.without_line(deleted))
+        self.document.edit(self.pair_id, truth.without_line(deleted), label=f"deleting line {deleted}")
         self.message.emit(f"Deleted line {deleted} (Ctrl+Z brings it back)")
 
     def _delete_key(self) -> None:
-        if self.tool == "polyline" and self._points:
+        if self.tool == "edit" and self.editor.active:
+            if not self.editor.delete_vertex():
+                self.message.emit("A stroke keeps at least one vertex (delete the line with the Select tool)")
+        elif self.tool == "polyline" and self._points:
             self._points.pop()
             self._update_band_item()
         else:
             self.delete_line()
 
     def _pick_colour(self) -> None:
-        if self.pair_id is None or self.active_line is None:
+        if not self.drawable or self.active_line is None:
             return
         truth = self.document.truth(self.pair_id)
         colour = QtWidgets.QColorDialog.getColor(QtGui.QColor(truth.line(self.active_line).color), self,
                                                  f"Colour of line {self.active_line}")
         if colour.isValid():
-            self.document.edit(self.pair_id, truth.with_line_properties(self.active_line, color=colour.name()))
+            new = truth.with_line_properties(self.active_line, color=colour.name())
+            self.document.edit(self.pair_id, new, label=f"colour of line {self.active_line}")
 
     def undo(self) -> None:
-        if self.pair_id is not None:
-            self.cancel_polyline()
-            if not self.document.undo(self.pair_id):
-                self.message.emit("Nothing to undo on this pair")
+        """Undo the shown pair's last change and say what it was."""
+        if not self.drawable:
+            self.message.emit("Nothing to undo: this pair cannot be shown")
+            return
+        self.cancel_polyline()
+        label = self.document.undo(self.pair_id)
+        self.message.emit(f"Undid {label} on {self.pair_id} (Ctrl+Shift+Z redoes it)" if label
+                          else f"Nothing to undo on {self.pair_id}")
 
     def redo(self) -> None:
-        if self.pair_id is not None and not self.document.redo(self.pair_id):
-            self.message.emit("Nothing to redo on this pair")
+        if not self.drawable:
+            self.message.emit("Nothing to redo: this pair cannot be shown")
+            return
+        label = self.document.redo(self.pair_id)
+        self.message.emit(f"Redid {label} on {self.pair_id}" if label
+                          else f"Nothing to redo on {self.pair_id}")
+
+    def accept_detections(self, detections) -> None:
+        """Detected lines (annotations.matching.Detection) become truth lines: one undo step."""
+        if not self.drawable:
+            return
+        truth = self.document.truth(self.pair_id)
+        if self.detections.shape != truth.shape:
+            (h, w), (pw, ph) = self.detections.shape, truth.image_size
+            self.message.emit(f"The result is {w}x{h} px, the pair {pw}x{ph} px: cannot accept its lines")
+            return
+        new, added = with_detections(truth, detections)
+        known = len(detections) - len(added)
+        if not added:
+            self.message.emit(f"The {known} checked line(s) are already on the truth")
+            return
+        self.active_line = new.line_ids[-1]
+        self.document.edit(self.pair_id, new, label=f"accepting {len(added)} detected line(s)")
+        self.detections._check_all(False)
+        self.message.emit(f"Accepted {len(added)} detected line(s) as truth (Ctrl+Z undoes)"
+                          + (f"; {known} already on the truth" if known else ""))
 
     def save(self) -> None:
         failures = self.document.save_all()
@@ -334,7 +469,7 @@ class AnnotatePane(QtWidgets.QWidget):
             self.message.emit("All annotations saved")
 
     def _save_state(self, pair_id: str) -> None:
-        if pair_id != self.pair_id:
+        if pair_id != self.pair_id or not self.drawable:
             return
         history = self.document.history(pair_id)
         error = self.document.saver.errors.get(pair_id) if self.document.saver else None
@@ -358,10 +493,20 @@ class AnnotatePane(QtWidgets.QWidget):
         return truth, [self.active_line]
 
     def press(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
-        if panel.name != "left" or self.pair_id is None or event.button() != QtCore.Qt.MouseButton.LeftButton:
+        if (panel.name != "left" or self.pair_id is None or not self.drawable
+                or event.button() != QtCore.Qt.MouseButton.LeftButton):
             return False
+        if self.view.focus_click():
+            self.message.emit("That click gave the image the keyboard focus; click again to draw")
+            return True
         if self.tool == "select":
             return False
+        if self.tool == "edit":
+            self.editor.press(self.document.truth(self.pair_id), x, y)
+            if self.editor.active:
+                self.select_line(self.editor.line_id)
+            self._show_width()
+            return True
         if self.tool == "polyline":
             if not self._points:
                 self._pending_truth, self._line_ids = self._stroke_lines("polyline", x, y)
@@ -380,6 +525,9 @@ class AnnotatePane(QtWidgets.QWidget):
         return True
 
     def move(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
+        if self.tool == "edit":
+            self.editor.move(x, y)
+            return True
         if self._stroke_kind is None:
             return self.tool == "polyline"
         last = self._points[-1]
@@ -391,6 +539,9 @@ class AnnotatePane(QtWidgets.QWidget):
         return True
 
     def release(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
+        if self.tool == "edit":
+            self.editor.release()
+            return True
         if self._stroke_kind is None:
             return self.tool == "polyline"
         kind, self._stroke_kind = self._stroke_kind, None
@@ -420,7 +571,9 @@ class AnnotatePane(QtWidgets.QWidget):
             self.layer.commit(self.document.truth(self.pair_id), stroke, bases)
             return
         box = self.layer.commit(truth, stroke, bases)
-        self.document.edit(self.pair_id, truth, box)
+        names = {"brush": "brush stroke", "polyline": "polyline", "erase": "eraser stroke"}
+        where = f"line {lines[0]}" if len(lines) == 1 else "lines " + ", ".join(map(str, lines))
+        self.document.edit(self.pair_id, truth, box, label=f"{names[stroke.kind]} on {where}")
 
     # ------------------------------------------------------------------ polyline
     def finish_polyline(self) -> None:
@@ -474,7 +627,9 @@ class AnnotatePane(QtWidgets.QWidget):
 
     # ------------------------------------------------------------------ select tool
     def _clicked(self, view: str, x: float, y: float) -> None:
-        if self.tool != "select" or view != "left":
+        if self.tool != "select" or view != "left" or not self.drawable:
+            return
+        if self.detections.toggle_at(x, y):
             return
         line_id = self.layer.line_at(x, y)
         if line_id is not None:

@@ -114,6 +114,7 @@ class ImagePanel:
         self.highlight_root.setZValue(2)
         self.rasters: dict[str, TiledRaster] = {}
         self.groups: dict[str, QtWidgets.QGraphicsRectItem] = {}
+        self.hidden: set[str] = set()  # layers the user hid (a layer list); they stay hidden when redrawn
         self.shape: tuple[int, int] | None = None
 
     # ------------------------------------------------------------------ base image
@@ -143,6 +144,7 @@ class ImagePanel:
             raster = TiledRaster(parent, z, tile)
             self.rasters[name] = raster
         raster.root.setZValue(z)
+        raster.set_visible(name not in self.hidden)
         raster.set(rgba)
         return raster
 
@@ -155,8 +157,17 @@ class ImagePanel:
         group.setZValue(z)
         for item in items:
             item.setParentItem(group)
+        group.setVisible(name not in self.hidden)
         self.groups[name] = group
         return group
+
+    def set_layer_visible(self, name: str, visible: bool) -> None:
+        """Show or hide the layer ``name`` (now and whenever it is drawn again)."""
+        (self.hidden.discard if visible else self.hidden.add)(name)
+        if name in self.rasters:
+            self.rasters[name].set_visible(visible)
+        if name in self.groups:
+            self.groups[name].setVisible(visible)
 
     def remove(self, name: str) -> None:
         raster = self.rasters.pop(name, None)
@@ -231,6 +242,9 @@ class StereoImageView(QtWidgets.QWidget):
         self.panels["right"].viewbox.setXLink(self.panels["left"].viewbox)
         self.panels["right"].viewbox.setYLink(self.panels["left"].viewbox)
         self.mouse_handler: MouseHandler | None = None
+        # image -> image as shown (contrast limits, gamma: gui.display_controls); None shows it as it is
+        self.display_transform = None
+        self.images: tuple = (None, None, (0, 255))  # the raw images last given to set_images
         self._press_panel: ImagePanel | None = None
         self._press_pos: QtCore.QPointF | None = None
 
@@ -267,14 +281,30 @@ class StereoImageView(QtWidgets.QWidget):
         self.info.setAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
         self.toolbar.addWidget(self.info, 1)
 
+        # shown instead of the images when a pair cannot be read (set_placeholder)
+        self.placeholder = QtWidgets.QLabel()
+        self.placeholder.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
+        self.placeholder.setWordWrap(True)
+        self.placeholder.setStyleSheet("background: #202124; color: #f0b0a0; font-size: 15px; padding: 40px")
+        self.stack = QtWidgets.QStackedWidget()
+        self.stack.addWidget(self.graphics)
+        self.stack.addWidget(self.placeholder)
+        self.stack.setFocusProxy(self.graphics)
+        self.setFocusProxy(self.graphics)
+
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.setSpacing(0)
         layout.addLayout(self.toolbar)
-        layout.addWidget(self.graphics, 1)
+        layout.addWidget(self.stack, 1)
 
         self.graphics.viewport().installEventFilter(self)
         self.graphics.viewport().setMouseTracking(True)
+        # a pane that draws sets focus_scope to itself: see focus_click()
+        self.focus_scope: QtWidgets.QWidget | None = None
+        self._focus_moved = False  # the focus came from outside focus_scope with the button down
+        self._press_focused = False
+        QtWidgets.QApplication.instance().focusChanged.connect(self._focus_changed)
         self.mode = ""
         self.set_mode(self._modes[0])
         self._apply_opacity(self.opacity.value())
@@ -291,11 +321,32 @@ class StereoImageView(QtWidgets.QWidget):
 
     def set_images(self, left: np.ndarray | None, right: np.ndarray | None = None,
                    levels: tuple[float, float] = (0, 255), fit: bool = False) -> None:
+        """Show the pair's images, through :attr:`display_transform` when one is set."""
         old = self.panels["left"].shape
-        self.panels["left"].set_image(left, levels)
-        self.panels["right"].set_image(right, levels)
+        if left is not None:
+            self.stack.setCurrentWidget(self.graphics)
+        self.images = (left, right, levels)
+        shown = self.display_transform or (lambda image: image)
+        self.panels["left"].set_image(None if left is None else shown(left), levels)
+        self.panels["right"].set_image(None if right is None else shown(right), levels)
         if fit or old != self.panels["left"].shape:
             self.fit()
+
+    def redisplay(self) -> None:
+        """Show the images again (the display transform changed)."""
+        self.set_images(*self.images)
+
+    def set_placeholder(self, text: str) -> None:
+        """Show ``text`` instead of the images (a pair that cannot be read); clicks then do nothing."""
+        for panel in self.panels.values():
+            panel.clear_layers()
+            panel.set_image(None)
+        self.placeholder.setText(text)
+        self.stack.setCurrentWidget(self.placeholder)
+
+    @property
+    def showing_placeholder(self) -> bool:
+        return self.stack.currentWidget() is self.placeholder
 
     def set_mode(self, mode: str) -> None:
         if mode not in self._modes or mode == self.mode:
@@ -326,7 +377,22 @@ class StereoImageView(QtWidgets.QWidget):
         scene = self.panels[view].pixel_to_scene(x, y)
         return self.graphics.mapFromScene(scene)
 
+    def focus_click(self) -> bool:
+        """Whether the mouse press being handled is the one that just gave the view the keyboard focus
+        from outside :attr:`focus_scope` (another pane, the pair list, another window): such a click
+        only focuses, it does not draw."""
+        return self._press_focused
+
     # ------------------------------------------------------------------ internals
+    def _focus_changed(self, old: QtWidgets.QWidget | None, new: QtWidgets.QWidget | None) -> None:
+        scope = self.focus_scope
+        if scope is None or new not in (self.graphics, self.graphics.viewport()):
+            return
+        if not QtWidgets.QApplication.mouseButtons() & QtCore.Qt.MouseButton.LeftButton:
+            return  # focus given by the keyboard or the program, not by this click
+        if old is None or not (old is scope or scope.isAncestorOf(old)):
+            self._focus_moved = True  # Qt moves the focus before it delivers the press
+
     def _apply_opacity(self, value: int) -> None:
         for panel in self.panels.values():
             panel.set_opacity(value / 100.0)
@@ -349,6 +415,7 @@ class StereoImageView(QtWidgets.QWidget):
         scene_pos = self.graphics.mapToScene(event.position().toPoint())
         handler = self.mouse_handler
         if kind in (QtCore.QEvent.Type.MouseButtonPress, QtCore.QEvent.Type.MouseButtonDblClick):
+            self._press_focused, self._focus_moved = self._focus_moved, False
             panel = self._panel_at(scene_pos)
             if panel is None or panel.shape is None:
                 return False
