@@ -216,8 +216,9 @@ class SyncPaneDisplay:
         action("mark anchor", "M", self.mark_anchor)
         action("delete anchor", [QtGui.QKeySequence.StandardKey.Delete, "Backspace"], self._delete_selected)
         action("next unsure", "O", self.next_unsure)
-        action("undo", QtGui.QKeySequence.StandardKey.Undo, self.undo)
-        action("redo", [QtGui.QKeySequence.StandardKey.Redo, "Ctrl+Shift+Z"], self.redo)
+        if self.document is None:  # in the main window its Edit menu's undo / redo call the pane's
+            action("undo", QtGui.QKeySequence.StandardKey.Undo, self.undo)
+            action("redo", [QtGui.QKeySequence.StandardKey.Redo, "Ctrl+Shift+Z"], self.redo)
         action("raw/rectified", "V", self.toggle_rectified)
         action("layout", "B", lambda: self.layout_combo.setCurrentIndex(
             (self.layout_combo.currentIndex() + 1) % len(LAYOUTS)))

@@ -275,6 +275,12 @@ def test_export_through_the_worker_writes_pairs_and_the_sync_file(qtbot, tmp_pat
     for i in (0, max(l2r)):
         pane.set_frames(i, l2r[i], follow=False)
         pane.mark_anchor()
+    # Ctrl+Z in the window (its Edit menu) undoes the Sync pane's last anchor, the redo restores it
+    pane.view.setFocus()
+    qtbot.keyClick(pane.view, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    assert len(pane.state.anchors) == 1
+    qtbot.keyClick(pane.view, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier | Shift)
+    assert len(pane.state.anchors) == 2
     dialog = pane.export_dialog()
     assert dialog.every.isChecked()
     dialog.step.setValue(20)
@@ -362,6 +368,12 @@ def test_in_the_main_window_footage_opens_on_first_show_and_exports_reach_the_pa
     for i in (0, max(l2r)):
         pane.set_frames(i, l2r[i], follow=False)
         pane.mark_anchor()
+    # Ctrl+Z in the window (its Edit menu) undoes the Sync pane's last anchor, the redo restores it
+    pane.view.setFocus()
+    qtbot.keyClick(pane.view, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    assert len(pane.state.anchors) == 1
+    qtbot.keyClick(pane.view, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier | Shift)
+    assert len(pane.state.anchors) == 2
     dialog = pane.export_dialog()
     dialog.step.setValue(30)
     dialog.start_export()
