@@ -146,9 +146,11 @@ def test_measured_timestamps_fix_a_drop_the_images_cannot_show():
     blind = fit_sync([], left, constant)
     assert not any(blind.propose(i).matched and blind.propose(i).right != truth.get(i) for i in range(n))
     assert any(not blind.propose(i).matched for i in range(70, 100))  # the still stretch is unsure
+    assert any("right file's timestamps are synthetic" in w for w in blind.warnings)  # the UI says so
     measured = _signal_index(right_shifts, timestamps=slots / 25.0)
     assert not measured.timestamps_synthetic
     model = fit_sync([], left, measured)
+    assert any("right file's measured timestamps" in w for w in model.warnings)
     assert ("right", 79, 2) in _flagged(model)
     assert all(model.propose(i).right == truth[i] for i in range(n) if i in truth and i < 150)
 

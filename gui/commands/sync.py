@@ -80,8 +80,6 @@ def _project(out: Path, calibration, calib_path: Path):
 
 
 def run(args) -> int:
-    import sys
-
     from annotations.footage import open_stream
     from annotations.sync import SYNC_FILE, SyncState, footage_reference, save_sync
     from annotations.sync_export import export_pairs
@@ -107,10 +105,6 @@ def run(args) -> int:
             w, h = stream.index.frame_size
             raise InputError(f"{stream.path}: frames are {w}x{h} but {args.calib} is for "
                              f"{calibration.image_size[0]}x{calibration.image_size[1]} images")
-    for stream in (left, right):
-        if stream.index.timestamps_synthetic:
-            print(f"catenary sync: {stream.path.name}: the container's timestamps are synthetic (frame / fps): "
-                  "drops are found from the images alone", file=sys.stderr)
     model = fit_sync(anchors, left.index, right.index, progress=TerminalProgress("align"))
     state = SyncState(footage_reference(left.path, project.folder), footage_reference(right.path, project.folder),
                       model.anchors)
