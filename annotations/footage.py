@@ -87,7 +87,8 @@ def _grey_at(rgb: np.ndarray, width: int) -> np.ndarray:
     grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
     h, w = grey.shape
     tw = min(width, w)
-    return cv2.resize(grey, (tw, max(1, int(round(h * tw / w)))), interpolation=cv2.INTER_AREA).astype(np.float32)
+    small = cv2.resize(grey, (tw, max(1, int(round(h * tw / w)))), interpolation=cv2.INTER_AREA)
+    return small.astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -201,7 +202,7 @@ def _usable_timestamps(stamps: np.ndarray) -> Optional[np.ndarray]:
 
 
 def synthetic_timestamps(stamps: Optional[np.ndarray], fps: float) -> bool:
-    """True when the timestamps are just index / fps (to 0.1 ms): a constant-rate container's, not measured."""
+    """True when the timestamps are index / fps (to 0.1 ms): a constant-rate container's, not measured."""
     if stamps is None or not (math.isfinite(fps) and fps > 0):
         return False
     return bool(np.all(np.abs(stamps - stamps[0] - np.arange(stamps.size) / fps) < 1e-4))

@@ -157,8 +157,9 @@ def _spread(x: np.ndarray) -> np.ndarray:
     return 1.4826 * np.nanmedian(np.abs(x - med), axis=0)
 
 
-def _band(n_left: int, n_right: int, anchors: Sequence[tuple[int, int]], settings: AlignSettings) -> np.ndarray:
-    """The offsets ``j - i`` searched: around the anchors (their spread plus drops and drift), else +-max_offset."""
+def _band(n_left: int, n_right: int, anchors: Sequence[tuple[int, int]],
+          settings: AlignSettings) -> np.ndarray:
+    """The offsets ``j - i`` searched: around the anchors (spread, drops, drift), else +-max_offset."""
     if anchors:
         d = [b - a for a, b in anchors]
         extent = max(n_left, n_right)
@@ -183,7 +184,8 @@ class _Scorer:
     def __init__(self, left: StreamSignal, right: StreamSignal, offsets: np.ndarray, noise: np.ndarray,
                  settings: AlignSettings):
         self.left, self.right, self.offsets, self.settings = left, right, offsets, settings
-        base_l, base_r = left.over(np.arange(left.frame_count), 1), right.over(np.arange(right.frame_count), 1)
+        base_l = left.over(np.arange(left.frame_count), 1)
+        base_r = right.over(np.arange(right.frame_count), 1)
         spread_r = np.sqrt(_spread(base_l) ** 2 + _spread(base_r) ** 2)
         spread_r = np.where(np.isfinite(spread_r), spread_r, 1.0)
         self.m2 = np.maximum(noise, 1e-6) ** 2
@@ -255,7 +257,8 @@ class _Grid:
             self.prev_anchor[a + 1:] = np.maximum(self.prev_anchor[a + 1:], a)
             self.next_anchor[:a] = np.minimum(self.next_anchor[:a], a)
         K = settings.max_drop
-        self.steps_in = [(1, 0, 0)] + [(1 + a, a, 0) for a in range(1, K + 1)] + [(1, 0, b) for b in range(1, K + 1)]
+        self.steps_in = ([(1, 0, 0)] + [(1 + a, a, 0) for a in range(1, K + 1)]
+                         + [(1, 0, b) for b in range(1, K + 1)])
 
     def edge(self, i_to: int, rows_back: int, skip_left: int, skip_right: int) -> np.ndarray:
         """Cost plus score of entering each column of row ``i_to`` by this step (target's columns)."""

@@ -1,4 +1,4 @@
-"""Export of synchronised pairs: rectified, cropped frame pairs written into a project with provenance (3.1)."""
+"""Export of synchronised pairs: rectified, cropped frame pairs written into a project (3.1)."""
 
 from __future__ import annotations
 

@@ -25,9 +25,6 @@ from pipeline.progress import CancelToken, ProgressCallback
 from .footage import StreamIndex
 from .sync_alignment import AlignSettings, Alignment, align_streams
 
-STREAMS = ("left", "right")
-
-
 @dataclass(frozen=True)
 class Anchor:
     """A (left frame, right frame) match a person confirmed."""
@@ -145,7 +142,8 @@ class SyncModel:
         if step < 1:
             raise InputError(f"the export step must be at least 1 frame, got {step}")
         stop = self.left_count - 1 if stop is None else min(int(stop), self.left_count - 1)
-        return [m for m in (self.propose(i) for i in range(max(0, int(start)), stop + 1, int(step))) if m.matched]
+        frames = range(max(0, int(start)), stop + 1, int(step))
+        return [m for m in (self.propose(i) for i in frames) if m.matched]
 
     def dropped_left_frames(self) -> list[int]:
         """Left frames whose right frame was dropped."""
@@ -154,7 +152,8 @@ class SyncModel:
     def unsure_stretches(self) -> list[tuple[int, int]]:
         """Runs (first, last) of left frames inside the right stream whose match is not clear."""
         inside = {m.left for m in self.propose_all() if m.status != "outside"}
-        return [(a, b) for a, b in self.alignment.unsure_stretches() if any(i in inside for i in range(a, b + 1))]
+        return [(a, b) for a, b in self.alignment.unsure_stretches()
+                if any(i in inside for i in range(a, b + 1))]
 
     def matches_json(self) -> list[dict]:
         """Every left frame's proposal, for files and the CLI."""
@@ -245,5 +244,6 @@ def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
     if sure.size < 0.5 * left.frame_count:
         warnings.append(f"only {sure.size} of {left.frame_count} left frames are clearly matched: the images "
                         "carry little timing here (still scene?); add anchors in the unsure stretches")
-    return SyncModel(alignment, anchors, tuple(sorted(drops, key=lambda d: (d.stream, d.after))), offset, drift,
+    drops = tuple(sorted(drops, key=lambda d: (d.stream, d.after)))
+    return SyncModel(alignment, anchors, drops, offset, drift,
                      cl, cr, residuals, tuple(warnings))

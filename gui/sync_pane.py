@@ -23,7 +23,8 @@ every number it shows comes from them.
 
 Modules: this one wires the pane (project, footage, stepping, anchors, export);
 :mod:`gui.sync_display` builds its widgets and draws, :mod:`gui.sync_views` holds
-the stream views and display rectifier, :mod:`gui.sync_plots` the model plot, :mod:`gui.sync_export` the export dialog, :mod:`gui.sync_open` the opening of footage.
+the stream views and display rectifier, :mod:`gui.sync_plots` the model plot,
+:mod:`gui.sync_export` the export dialog, :mod:`gui.sync_open` the opening of footage.
 """
 
 from __future__ import annotations
@@ -406,7 +407,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self.set_frames(self.i, self.model.propose(self.i).right, follow=False)
 
     def next_unsure(self) -> None:
-        """O: go to the next unsure stretch after the current left frame (wrapping), right at its best guess."""
+        """O: go to the next unsure stretch after the current left frame (wrapping), at its best guess."""
         if self.model is None:
             return
         stretches = self.model.unsure_stretches()
@@ -438,7 +439,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
 
     def _change_anchors(self, anchors: tuple[Anchor, ...], what: str, show: bool = False,
                         record: bool = True) -> bool:
-        """Set the anchors and refit; on failure restore them. Recorded for undo unless ``record`` is False."""
+        """Set the anchors and refit; on failure restore them. Kept for undo unless ``record`` is False."""
         previous = self.state.anchors
         self.state = dataclasses.replace(self.state, anchors=anchors)
         if not self._refit(show=show):
@@ -483,7 +484,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             self.delete_anchor(anchor)
 
     def _refit(self, show: bool = False) -> bool:
-        """Align the streams through the anchors; False (and a dialog when ``show``) if they cannot be used."""
+        """Align the streams through the anchors; False (a dialog when ``show``) if they cannot be used."""
         anchors = self.state.anchors if self.state else ()
         model, error = None, ""
         if self.left is not None:

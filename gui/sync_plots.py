@@ -1,4 +1,4 @@
-"""The Sync pane's plot of the sync model: offset per left frame, margins, unsure stretches, anchors, drops (3.1)."""
+"""The Sync pane's sync model plot: offset per left frame, unsure stretches, anchors, drops (3.1)."""
 
 from __future__ import annotations
 
@@ -40,8 +40,9 @@ class ModelPanel(QtWidgets.QWidget):
         self.plot.setLabel("left", "right − left (frames)")
         self.plot.showGrid(x=True, y=True, alpha=0.2)
         self.plot.getPlotItem().setMenuEnabled(False)
-        self.plot.setToolTip("Black: each left frame's proposed offset (right − left), green dots where the match "
-                             "is clear. Red bands: unsure stretches (add an anchor there). Blue dots: anchors. "
+        self.plot.setToolTip("Black: each left frame's proposed offset (right − left), green dots where "
+                             "the match is clear. Red bands: unsure stretches (add an anchor there). "
+                             "Blue dots: anchors. "
                              "Vertical lines: dropped frames (orange right, purple left; hover for why).")
         self.curve = self.plot.plot([], [], pen=pg.mkPen((60, 60, 60), width=1))
         self.sure_dots = pg.ScatterPlotItem(size=4, brush=pg.mkBrush(40, 160, 60), pen=None)
@@ -50,7 +51,8 @@ class ModelPanel(QtWidgets.QWidget):
         self.plot.addItem(self.anchor_dots)
         self._regions: list[pg.LinearRegionItem] = []
         self.unsure_list = QtWidgets.QListWidget()
-        self.unsure_list.setToolTip("Unsure stretches: the images do not say clearly which right frame matches. "
+        self.unsure_list.setToolTip("Unsure stretches: the images do not say clearly which right frame "
+                                    "matches. "
                                     "Click one to go there, check the frames and mark an anchor (M).")
         self.unsure_list.itemClicked.connect(lambda item: self.unsureClicked.emit(int(item.data(
             QtCore.Qt.ItemDataRole.UserRole))))
@@ -106,7 +108,8 @@ class ModelPanel(QtWidgets.QWidget):
             self.plot.addItem(region)
             self._regions.append(region)
             text = f"left {first}" if first == last else f"left {first}–{last}"
-            item = QtWidgets.QListWidgetItem(f"{text} ({last - first + 1} frame{'s' if last > first else ''})")
+            count = last - first + 1
+            item = QtWidgets.QListWidgetItem(f"{text} ({count} frame{'s' if count > 1 else ''})")
             item.setData(QtCore.Qt.ItemDataRole.UserRole, first)
             self.unsure_list.addItem(item)
         for d in model.drops:
@@ -115,7 +118,8 @@ class ModelPanel(QtWidgets.QWidget):
             line = pg.InfiniteLine(pos=at, angle=90, pen=pg.mkPen(colour, width=2),
                                    label=f"{d.stream[0].upper()}−{d.size}",
                                    labelOpts={"position": 0.92, "color": colour, "fill": (255, 255, 255, 200)})
-            line.setToolTip(f"{d.size} {d.stream} frame(s) dropped after {d.stream} frame {d.after}: {d.detail}")
+            line.setToolTip(f"{d.size} {d.stream} frame(s) dropped after {d.stream} frame {d.after}: "
+                            f"{d.detail}")
             self.plot.addItem(line)
             self._drop_lines.append(line)
         lines = [model.summary()]

@@ -15,8 +15,8 @@ from sync_footage import write_test_footage
 @pytest.fixture(scope="module")
 def footage(tmp_path_factory):
     folder = tmp_path_factory.mktemp("cli_footage")
-    truth = write_test_footage(folder, left_count=150, offset=-4, right_drops=((50, 2),), left_drops=((100, 1),),
-                               seed=2)
+    truth = write_test_footage(folder, left_count=150, offset=-4, right_drops=((50, 2),),
+                               left_drops=((100, 1),), seed=2)
     calib = save_calibration(StereoCalibration.ideal((320, 180), focal_px=300.0, baseline=30.0),
                              folder / "calibration.yml")
     return truth, calib
@@ -27,7 +27,8 @@ def test_sync_matches_and_exports_clear_pairs_with_provenance(cli, footage, tmp_
     anchors = tmp_path / "anchors.txt"
     anchors.write_text(f"# first and last\n{min(l2r)}:{l2r[min(l2r)]}\n{max(l2r)} {l2r[max(l2r)]}\n")
     out = tmp_path / "project"
-    done = cli("sync", truth.left, truth.right, "--calib", calib, "--anchors", anchors, "--out", out, "--step", 30)
+    done = cli("sync", truth.left, truth.right, "--calib", calib, "--anchors", anchors, "--out", out,
+               "--step", 30)
     assert done.returncode == 0, done.stderr
     assert "align" in done.stderr and "index left" in done.stderr  # progress on stderr
     doc = json.loads((out / "footage" / "sync_matches.json").read_text())
@@ -43,7 +44,8 @@ def test_sync_matches_and_exports_clear_pairs_with_provenance(cli, footage, tmp_
         source = project.pair(pair_id).source
         assert source["right_frame"] == l2r[source["left_frame"]] and source["sync_status"] == "matched"
     state = load_sync(out / "footage" / "sync.json")
-    assert [(a.left, a.right) for a in state.anchors] == [(min(l2r), l2r[min(l2r)]), (max(l2r), l2r[max(l2r)])]
+    ends = [(min(l2r), l2r[min(l2r)]), (max(l2r), l2r[max(l2r)])]
+    assert [(a.left, a.right) for a in state.anchors] == ends
     # the pane's file gives the same anchors back to the CLI
     again = cli("sync", truth.left, truth.right, "--calib", calib, "--anchors", out / "footage" / "sync.json",
                 "--out", out, "--no-export", "--json", tmp_path / "m.json")
@@ -58,11 +60,13 @@ def test_bad_anchor_files_are_one_line_errors(cli, footage, tmp_path, content, m
     truth, calib = footage
     anchors = tmp_path / "anchors.txt"
     anchors.write_text(content)
-    done = cli("sync", truth.left, truth.right, "--calib", calib, "--anchors", anchors, "--out", tmp_path / "p")
+    done = cli("sync", truth.left, truth.right, "--calib", calib, "--anchors", anchors,
+               "--out", tmp_path / "p")
     assert done.returncode == 2 and message in done.stderr and len(done.stderr.strip().splitlines()) == 1
 
 def test_a_calibration_of_another_size_is_refused(cli, footage, tmp_path):
     truth, _ = footage
-    calib = save_calibration(StereoCalibration.ideal((640, 360), focal_px=300.0, baseline=30.0), tmp_path / "c.yml")
+    other = StereoCalibration.ideal((640, 360), focal_px=300.0, baseline=30.0)
+    calib = save_calibration(other, tmp_path / "c.yml")
     done = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "p")
     assert done.returncode == 2 and "is for 640x360" in done.stderr.splitlines()[-1]

@@ -1,4 +1,4 @@
-"""`catenary sync`: index two raw streams, match their frames from the images, export synchronised pairs (3.1).
+"""`catenary sync`: index two raw streams, match their frames from the images, export pairs (3.1).
 
 The same code as the Sync pane: :func:`annotations.footage.open_stream` indexes,
 :func:`annotations.sync_model.fit_sync` aligns through the anchors, and
@@ -55,7 +55,8 @@ def read_anchors(path: Path):
         except (json.JSONDecodeError, AttributeError):
             is_sync = False
         if not is_sync:
-            raise InputError(f"{path}: a JSON anchors file must be a Sync pane sync.json (format {SYNC_FORMAT!r})")
+            raise InputError(f"{path}: a JSON anchors file must be a Sync pane sync.json "
+                             f"(format {SYNC_FORMAT!r})")
         return load_sync(path).anchors
     anchors = []
     for number, line in enumerate(text.splitlines(), start=1):
@@ -106,8 +107,8 @@ def run(args) -> int:
             raise InputError(f"{stream.path}: frames are {w}x{h} but {args.calib} is for "
                              f"{calibration.image_size[0]}x{calibration.image_size[1]} images")
     model = fit_sync(anchors, left.index, right.index, progress=TerminalProgress("align"))
-    state = SyncState(footage_reference(left.path, project.folder), footage_reference(right.path, project.folder),
-                      model.anchors)
+    refs = (footage_reference(stream.path, project.folder) for stream in (left, right))
+    state = SyncState(*refs, model.anchors)
     save_sync(state, project.folder / SYNC_FILE, model)
     added: tuple[str, ...] = ()
     if not args.no_export:
@@ -118,7 +119,8 @@ def run(args) -> int:
            "anchors": [{"left": a.left, "right": a.right} for a in model.anchors],
            "summary": model.summary(), "offset": model.offset, "drift": model.drift,
            "sure_margin": model.alignment.settings.sure_margin,
-           "drops": [{"stream": d.stream, "after": d.after, "size": d.size, "detail": d.detail} for d in model.drops],
+           "drops": [{"stream": d.stream, "after": d.after, "size": d.size, "detail": d.detail}
+                     for d in model.drops],
            "unsure": [{"first": a, "last": b} for a, b in model.unsure_stretches()],
            "warnings": list(model.warnings), "exported": list(added), "matches": model.matches_json()}
     out_json = args.json or project.folder / "footage" / "sync_matches.json"
