@@ -235,12 +235,17 @@ def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
         if abs(r) > 1.5:
             warnings.append(f"anchor (left {a.left}, right {a.right}) is {r:+.1f} frames off the rest of the "
                             "alignment: check it")
-    for name, index in (("left", left), ("right", right)):
-        if index.timestamps_synthetic:
-            warnings.append(f"the {name} file's timestamps are synthetic (frame / fps, a constant-rate "
-                            "container): drops are found from the images alone")
-        elif index.timestamps is not None:
-            warnings.append(f"the {name} file's measured timestamps fix the drops they show")
+    synthetic = [name for name, index in (("left", left), ("right", right)) if index.timestamps_synthetic]
+    measured = [name for name, index in (("left", left), ("right", right))
+                if index.timestamps is not None and not index.timestamps_synthetic]
+    if synthetic:
+        noun = "files'" if len(synthetic) > 1 else "file's"
+        warnings.append(f"the {' and '.join(synthetic)} {noun} timestamps are "
+                        "synthetic (frame / fps): drops are found from the images alone")
+    if measured:
+        noun = "files'" if len(measured) > 1 else "file's"
+        warnings.append(f"the {' and '.join(measured)} {noun} measured "
+                        "timestamps fix the drops they show")
     if sure.size < 0.5 * left.frame_count:
         warnings.append(f"only {sure.size} of {left.frame_count} left frames are clearly matched: the images "
                         "carry little timing here (still scene?); add anchors in the unsure stretches")
