@@ -488,12 +488,15 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         anchors = self.state.anchors if self.state else ()
         model, error = None, ""
         if self.left is not None:
+            QtWidgets.QApplication.setOverrideCursor(QtCore.Qt.CursorShape.WaitCursor)
             try:
                 model = fit_sync(anchors, self.left.index, self.right.index)
             except CatenaryError as exc:
                 error = str(exc)
-                if show:
-                    show_error(self, "This anchor cannot be used", exc)
+            finally:
+                QtWidgets.QApplication.restoreOverrideCursor()
+            if error and show:
+                show_error(self, "This anchor cannot be used", error)
         self._show_model(model, error)
         return model is not None or self.left is None
 
