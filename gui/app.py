@@ -26,6 +26,7 @@ from .document import ProjectDocument
 from .pair_browser import PairBrowser
 from .pipeline_pane import PipelinePane
 from .review_pane import ReviewPane
+from .run_selector import RunLoader
 from .sync_pane import SyncPane
 from .view3d_pane import View3DPane
 
@@ -82,6 +83,7 @@ class MainWindow(QtWidgets.QMainWindow):
         for pane in self.panes():
             if hasattr(pane, "message"):
                 pane.message.connect(lambda text: self.statusBar().showMessage(text, 6000))
+        RunLoader.of(self.document).message.connect(lambda text: self.statusBar().showMessage(text, 6000))
 
         self._failures_shown: set[str] = set()
         self.document.projectOpened.connect(self._project_opened)

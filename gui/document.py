@@ -22,6 +22,7 @@ import numpy as np
 from PySide6 import QtCore
 
 from annotations.project import Project, open_project
+from annotations.runs import DEFAULT_RUN, pair_run_from_result
 from annotations.truth import Truth
 from pipeline.errors import InputError
 from pipeline.parameters import Parameters
@@ -171,6 +172,7 @@ class ProjectDocument(QtCore.QObject):
     scoresChanged = QtCore.Signal(str)          # pair id: its evaluation arrived or went stale
     parametersChanged = QtCore.Signal(object)
     statusChanged = QtCore.Signal(str)          # pair id: annotated / detected / errors changed
+    runChanged = QtCore.Signal(str)             # the run shown changed (its name); gui.run_selector
 
     IMAGE_CACHE = 6
     AUTOSAVE_DELAY_MS = 30
@@ -184,6 +186,8 @@ class ProjectDocument(QtCore.QObject):
         self.run_parameters: Parameters | None = None  # what the results were made with
         self.histories: dict[str, TruthHistory] = {}
         self.results: dict[str, Any] = {}
+        self.run_name = DEFAULT_RUN  # the run the results, records and scores belong to
+        self.records: dict[str, Any] = {}  # its PairRun per pair (stored, or made this session)
         self.run_errors: dict[str, str] = {}
         self.scores: dict[str, Any] = {}
         self._images: OrderedDict[str, tuple[np.ndarray, np.ndarray]] = OrderedDict()
@@ -223,6 +227,8 @@ class ProjectDocument(QtCore.QObject):
         self.histories.clear()
         self.run_parameters = None
         self.results.clear()
+        self.records.clear()
+        self.run_name = DEFAULT_RUN
         self.run_errors.clear()
         self.scores.clear()
         self._images.clear()
@@ -379,8 +385,12 @@ class ProjectDocument(QtCore.QObject):
             self.parameters = params
             self.parametersChanged.emit(params)
 
-    def set_result(self, pair_id: str, result: Any) -> None:
+    def set_result(self, pair_id: str, result: Any, record: Any = None) -> None:
+        """A pipeline result of the current run; ``record`` its PairRun (made from it when None)."""
+        if record is None:
+            record = pair_run_from_result(pair_id, result)
         self.results[pair_id] = result
+        self.records[pair_id] = record
         self.run_errors.pop(pair_id, None)
         self.scores.pop(pair_id, None)
         self.resultChanged.emit(pair_id)
@@ -388,8 +398,9 @@ class ProjectDocument(QtCore.QObject):
         self.statusChanged.emit(pair_id)
 
     def clear_results(self) -> None:
-        for pair_id in list(self.results) + list(self.run_errors):
+        for pair_id in list(self.results) + list(self.run_errors) + list(self.records):
             self.results.pop(pair_id, None)
+            self.records.pop(pair_id, None)
             self.run_errors.pop(pair_id, None)
             self.scores.pop(pair_id, None)
             self.resultChanged.emit(pair_id)
@@ -399,10 +410,25 @@ class ProjectDocument(QtCore.QObject):
     def set_run_error(self, pair_id: str, message: str) -> None:
         self.run_errors[pair_id] = message
         self.results.pop(pair_id, None)
+        self.records.pop(pair_id, None)
         self.scores.pop(pair_id, None)
         self.resultChanged.emit(pair_id)
         self.scoresChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)
+
+    def set_run(self, name: str, parameters: Parameters | None, records: dict, scores: dict,
+                errors: dict) -> None:
+        """Show run ``name``: its stored records, their scores and failures replace the results shown."""
+        self.run_name = name
+        self.run_parameters = parameters
+        changed = {*self.results, *self.records, *self.run_errors, *self.scores, *records, *errors}
+        self.results.clear()
+        self.records, self.scores, self.run_errors = dict(records), dict(scores), dict(errors)
+        self.runChanged.emit(name)
+        for pair_id in [p for p in self.pair_ids if p in changed]:
+            self.resultChanged.emit(pair_id)
+            self.scoresChanged.emit(pair_id)
+            self.statusChanged.emit(pair_id)
 
     def set_scores(self, pair_id: str, evaluation: Any) -> None:
         """The chapter-4 evaluation (:class:`annotations.metrics.PairEvaluation`) of the pair's result."""

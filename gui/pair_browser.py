@@ -27,7 +27,7 @@ class PairBrowser(QtWidgets.QWidget):
         self.tree.header().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
         self.tree.currentItemChanged.connect(self._picked)
         self.tree.headerItem().setToolTip(1, "Annotated energy lines (saved, or unsaved changes)")
-        self.tree.headerItem().setToolTip(2, "Energy lines the last run found on this pair")
+        self.tree.headerItem().setToolTip(2, "Energy lines the run shown (Run selector) found on this pair")
         self.tree.headerItem().setToolTip(3, "False positives and false negatives of the last stage")
         self.summary = QtWidgets.QLabel()
         self.summary.setWordWrap(True)
@@ -43,6 +43,7 @@ class PairBrowser(QtWidgets.QWidget):
         document.currentPairChanged.connect(self._select)
         document.statusChanged.connect(self.update_pair)
         document.saveStateChanged.connect(self.update_pair)
+        document.runChanged.connect(lambda _name: self._summary())
 
     def rebuild(self) -> None:
         self._file_counts.clear()
@@ -94,8 +95,9 @@ class PairBrowser(QtWidgets.QWidget):
             item.setText(2, "failed")
             item.setToolTip(2, document.run_errors[pair_id])
             item.setForeground(2, QtGui.QBrush(QtGui.QColor("#e05050")))
-        elif pair_id in document.results:
-            lines = len(document.results[pair_id].lines)
+        elif pair_id in document.records:
+            stages = document.records[pair_id].stages
+            lines = len(stages[-1].detections) if stages else 0
             item.setText(2, f"{lines} line{'s' if lines != 1 else ''}")
             item.setToolTip(2, "")
             item.setForeground(2, self.palette().text())
@@ -129,5 +131,6 @@ class PairBrowser(QtWidgets.QWidget):
     def _summary(self) -> None:
         doc = self.document
         n = len(doc.pair_ids)
-        detected = sum(1 for p in doc.pair_ids if p in doc.results)
-        self.summary.setText(f"{n} pair(s), {detected} detected. PgUp/PgDn: previous/next pair.")
+        detected = sum(1 for p in doc.pair_ids if p in doc.records)
+        self.summary.setText(f"{n} pair(s), {detected} detected in run {doc.run_name}. "
+                             "PgUp/PgDn: previous/next pair.")

@@ -17,42 +17,50 @@ from PySide6 import QtCore, QtWidgets
 
 from annotations.metrics import evaluate_pair
 from annotations.project import open_project
-from annotations.runs import DEFAULT_RUN, pair_run_from_result, run_project
-from pipeline.errors import CatenaryError
+from annotations.run_catalog import check_new_run, run_for
+from annotations.runs import open_project_run, pair_run_from_result, run_project
+from pipeline.errors import CatenaryError, InputError
 
 from .dialogs import plain_message, show_error
 from .document import ProjectDocument
 from .image_view import ColourBar, StereoImageView
 from .parameters_editor import ParametersEditor
+from .run_selector import RunLoader, RunSelector
 from .stage_views import Shown, stage_views
 from .workers import Worker, WorkerSlot
 
 
-def run_and_score(project, pair_ids, params, truths, on_pair, progress=None, cancel=None):
-    """The project's run :data:`DEFAULT_RUN` on ``pair_ids`` (worker thread), as ``catenary detect`` makes it.
+def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=None, cancel=None):
+    """Run ``name`` of the project on ``pair_ids`` (worker thread), as ``catenary detect --run NAME``.
 
     :func:`annotations.runs.run_project` saves each pair's record under
-    ``runs/default`` (so ``catenary evaluate`` scores the same run);
-    ``on_pair(pair_id, result, evaluation)`` hands each result to the UI with its
-    chapter-4 evaluation against ``truths[pair_id]`` when the pair has truth.
+    ``runs/NAME`` (so ``catenary evaluate`` scores the same run) and keeps the
+    run's other pairs: the caller picks ``name`` with
+    :func:`annotations.run_catalog.run_for`, so ``params`` are the run's own.
+    ``on_pair(pair_id, result, record, evaluation)`` hands each result to the UI
+    with its PairRun and chapter-4 evaluation against ``truths[pair_id]`` when the pair has truth.
     """
+    existing = open_project_run(project, name)
+    if existing is not None and existing.load_parameters() != params:
+        raise InputError(f"run {name!r} was made with other parameters; its results are kept")
 
     def done(pair_id, result, folder):
         truth = truths.get(pair_id)
-        evaluation = evaluate_pair(pair_run_from_result(pair_id, result), truth) if truth is not None else None
-        on_pair(pair_id, result, evaluation)
+        record = pair_run_from_result(pair_id, result)
+        evaluation = evaluate_pair(record, truth) if truth is not None else None
+        on_pair(pair_id, result, record, evaluation)
 
-    return run_project(project, DEFAULT_RUN, params, pair_ids, rerun=True, progress=progress, cancel=cancel,
+    return run_project(project, name, params, pair_ids, rerun=True, progress=progress, cancel=cancel,
                        on_pair=done)
 
 
 class RunWorker(Worker):
     """:func:`run_and_score` in a thread; each pair's outcome arrives as :attr:`pairDone` when it is known."""
 
-    pairDone = QtCore.Signal(str, object, object)  # pair id, PipelineResult, PairEvaluation or None
+    pairDone = QtCore.Signal(str, object, object, object)  # id, PipelineResult, PairRun, PairEvaluation|None
 
-    def __init__(self, project, pair_ids, params, truths):
-        super().__init__(run_and_score, project, pair_ids, params, truths)
+    def __init__(self, project, name, pair_ids, params, truths):
+        super().__init__(run_and_score, project, name, pair_ids, params, truths)
         self.kwargs["on_pair"] = self.pairDone.emit
 
 
@@ -68,6 +76,8 @@ class PipelinePane(QtWidgets.QWidget):
         self.slot = WorkerSlot(self)
         self.slot.busyChanged.connect(self._busy)
         self.pair_id: str | None = None
+        self._stale = False  # the pair or its result changed while the pane was hidden
+        self._reload = False
         self.shown: Shown | None = None
         self._wanted: list[str] = []
 
@@ -90,10 +100,13 @@ class PipelinePane(QtWidgets.QWidget):
         self.progress.setVisible(False)
         self.progress_label = QtWidgets.QLabel("Not run yet: press Run.")
         self.progress_label.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
+        self.run_selector = RunSelector(document)
         top = QtWidgets.QHBoxLayout()
         for w in (self.run_button, self.run_all_button, self.cancel_button, self.progress):
             top.addWidget(w)
         top.addWidget(self.progress_label, 1)
+        runs = QtWidgets.QHBoxLayout()
+        runs.addWidget(self.run_selector, 1)
 
         self.view = StereoImageView()
         self.view.hovered.connect(self._hovered)
@@ -112,6 +125,7 @@ class PipelinePane(QtWidgets.QWidget):
         centre_layout = QtWidgets.QVBoxLayout(centre)
         centre_layout.setContentsMargins(0, 0, 0, 0)
         centre_layout.addLayout(top)
+        centre_layout.addLayout(runs)
         centre_layout.addWidget(self.view, 1)
         centre_layout.addWidget(self.legend)
         centre_layout.addWidget(self.colour_bar)
@@ -151,6 +165,7 @@ class PipelinePane(QtWidgets.QWidget):
         document.currentPairChanged.connect(self.show_pair)
         document.resultChanged.connect(self._result_changed)
         document.projectOpened.connect(self._project_opened)
+        document.runChanged.connect(self._run_changed)
         self.stage_list.setCurrentItem(self.stage_list.topLevelItem(len(self.views) - 1))
         self._busy(False)
 
@@ -160,6 +175,15 @@ class PipelinePane(QtWidgets.QWidget):
         self.pair_id = None
         self.progress.setValue(0)
         self.progress_label.setText("Not run yet: press Run.")
+
+    def _run_changed(self, name: str) -> None:
+        """Another run is shown: edit its parameters (so Run adds to it) and draw its result."""
+        params = self.document.run_parameters
+        if params is not None and not self.slot.busy and params != self.document.parameters:
+            self.editor.set_parameters(params)
+        self._stale = True
+        if self.isVisible():
+            self.show_stage()
 
     def _start(self, pair_ids: list[str]) -> bool:
         doc = self.document
@@ -178,13 +202,19 @@ class PipelinePane(QtWidgets.QWidget):
             show_error(self, "Cannot run the pipeline", "Save the annotations first (File > Save annotations).")
             return False
         params = doc.parameters
-        if doc.results and doc.run_parameters != params:
-            doc.clear_results()  # results of other parameters belong to a run this one replaces
+        project = doc.saver.project
+        name = self._run_name(project, params)
+        if name is None:
+            return False
+        if name != doc.run_name:  # another run: the one shown keeps its results on disk
+            doc.set_run(name, params, {}, {}, {})
         doc.run_parameters = params
-        worker = RunWorker(doc.saver.project, list(pair_ids), params, truths)
+        record = open_project_run(project, name)
+        self._reload = record is not None and bool(set(record.done()) - set(pair_ids) - set(doc.records))
+        worker = RunWorker(project, name, list(pair_ids), params, truths)
         worker.pairDone.connect(self._pair_done)
         worker.progressed.connect(self._progress)
-        worker.failed.connect(lambda message: show_error(self, "The run failed", message))
+        worker.failed.connect(self._failed)
         worker.cancelled.connect(lambda: self._finished("Run cancelled.", None))
         worker.succeeded.connect(lambda record: self._finished("Done.", record))
         worker.finished.connect(self._keep_run_entry)
@@ -193,6 +223,28 @@ class PipelinePane(QtWidgets.QWidget):
         self.progress_label.setText("Starting…")
         self.slot.start(worker)
         return True
+
+    def _run_name(self, project, params) -> str | None:
+        """The run these parameters go to: the one shown while its parameters are these, else a new
+        named run (asked, with a suggested name) so no run loses its results (None: the user cancelled)."""
+        choice = run_for(project, self.document.run_name, params)
+        if not choice.new:
+            if choice.reason:
+                self.message.emit(f"Results go to run {choice.name}: {choice.reason}")
+            return choice.name
+        while True:
+            name, ok = QtWidgets.QInputDialog.getText(
+                self, "A new run", f"{choice.reason[0].upper()}{choice.reason[1:]}.\nIts results are kept; "
+                "these parameters make a new run (runs/NAME). Name of the new run:",
+                QtWidgets.QLineEdit.EchoMode.Normal, choice.name)
+            if not ok:
+                return None
+            try:
+                check_new_run(project, name.strip(), params)
+            except CatenaryError as exc:
+                show_error(self, "Pick another run name", exc)
+                continue
+            return name.strip()
 
     def _keep_run_entry(self) -> None:
         """The run wrote the project file from its own copy: keep its run entries, the saver's pairs."""
@@ -254,25 +306,43 @@ class PipelinePane(QtWidgets.QWidget):
             show_error(self, "Some pairs failed", "\n".join(f"{p}: {m}" for p, m in failures.items()))
         self.progress_label.setText(text)
         self.message.emit(text)
+        loader = RunLoader.of(self.document)
+        loader.refresh()
+        if record is not None and self._reload:
+            loader.load(record.name)  # the run had other pairs done before: show them too
 
-    def _pair_done(self, pair_id: str, result, evaluation) -> None:
-        self.document.set_result(pair_id, result)
+    def _failed(self, message: str) -> None:
+        """The run stopped on an unexpected error: the pair it was on says so (not "press Run")."""
+        stopped = next((p for p in self._wanted if p not in self.document.results), None)
+        if stopped is not None:
+            self.document.set_run_error(stopped, f"the run stopped here: {message}")
+        text = "The run stopped with an error."
+        self.progress_label.setText(text)
+        self.message.emit(text)
+        RunLoader.of(self.document).refresh()
+        show_error(self, "The run failed", message)
+
+    def _pair_done(self, pair_id: str, result, record, evaluation) -> None:
+        self.document.set_result(pair_id, result, record)
         if evaluation is not None:
             self.document.set_scores(pair_id, evaluation)
 
     # ------------------------------------------------------------------ showing
     def show_pair(self, pair_id: str) -> None:
         self.pair_id = pair_id
-        try:
-            left, right = self.document.images(pair_id)
-        except CatenaryError as exc:
-            show_error(self, "Cannot read the pair", exc)
-            return
-        self.view.set_images(left, right)
-        self.show_stage()
+        self._stale = True
+        if self.isVisible():
+            self.show_stage()
 
     def _result_changed(self, pair_id: str) -> None:
         if pair_id == self.pair_id:
+            self._stale = True
+            if self.isVisible():
+                self.show_stage()
+
+    def showEvent(self, event) -> None:
+        super().showEvent(event)
+        if self._stale and self.pair_id is not None:
             self.show_stage()
 
     def current_view(self):
@@ -280,40 +350,63 @@ class PipelinePane(QtWidgets.QWidget):
         return self.views[self.stage_list.indexOfTopLevelItem(item)] if item is not None else self.views[-1]
 
     def show_stage(self) -> None:
-        """Draw the selected stage's overlay of the current pair's result."""
+        """Draw the selected stage's overlay of the current pair: from this session's result, else the
+        run's stored record; the hover text of the stage shown before is cleared."""
         if self.pair_id is None:
             return
-        result = self.document.results.get(self.pair_id)
-        self._update_times(result)
+        self._stale = False
+        self.hover_label.setText("")
+        self.view.graphics.setToolTip("")
+        doc = self.document
+        result = doc.results.get(self.pair_id)
+        record = doc.records.get(self.pair_id)
+        self._update_times(result, record)
         left, right = self.view.panel("left"), self.view.panel("right")
-        for panel in (left, right):
-            panel.clear_layers()
-        images = self.document.images(self.pair_id)
-        view = self.current_view()
-        if result is None:
-            self.view.set_images(*images)
-            error = self.document.run_errors.get(self.pair_id)
-            self.legend.setText(f"<span style='color:#e05050'>The last run failed on this pair: {error}</span>"
-                                if error else "No result for this pair yet: press <b>Run on this pair</b> (F5).")
-            self.colour_bar.set_scale(None)
+        try:
+            images = doc.images(self.pair_id)
+        except CatenaryError as exc:
             self.shown = None
+            self.legend.setText(f"<span style='color:#e05050'>Cannot read this pair's images: "
+                                f"{html.escape(plain_message(exc))}</span>")
             return
         self.view.set_images(*images)
+        for panel in (left, right):
+            panel.clear_layers()
+        view = self.current_view()
+        self.colour_bar.set_scale(None)
+        self.shown = None
+        error = doc.run_errors.get(self.pair_id)
+        if result is None and record is None:
+            name = html.escape(doc.run_name)
+            self.legend.setText(f"<span style='color:#e05050'>Run {name} failed on this pair: "
+                                f"{html.escape(error)}</span> Fix the cause and run it again (F5)."
+                                if error else f"Run {name} has no result for this pair yet: press "
+                                "<b>Run on this pair</b> (F5).")
+            return
         try:
-            self.shown = view.show(left, right, result)
+            self.shown = view.show(left, right, result) if result is not None else view.show_record(
+                left, images[0], record)
         except Exception as exc:  # a result this view cannot draw is reported, not raised
             self.shown = None
             self.legend.setText(f"<span style='color:#e05050'>Cannot draw {view.title}: "
                                 f"{html.escape(plain_message(exc))}</span>")
             return
+        if self.shown is None:
+            self.legend.setText(f"<b>{view.title}.</b> Not kept in the stored records of run "
+                                f"{html.escape(doc.run_name)}: run this pair (F5) to see it, "
+                                "or pick a line stage.")
+            return
         self.legend.setText(f"<b>{view.title}.</b> {self.shown.legend}")
         if self.shown.colour_bar is not None:
             self.colour_bar.set_scale(*self.shown.colour_bar)
-        else:
-            self.colour_bar.set_scale(None)
 
-    def _update_times(self, result) -> None:
+    def _update_times(self, result, record=None) -> None:
         timings = dict(getattr(result, "timings", {}) or {}) if result is not None else {}
+        if result is None and record is not None:  # the stored run's times (run.json)
+            stored = RunLoader.of(self.document).record
+            same = stored is not None and stored.name == self.document.run_name
+            status = stored.status(self.pair_id) if same else None
+            timings = dict(status.timings) if status is not None else {}
         previous = None
         for k, view in enumerate(self.views):
             t = timings.get(view.stage)

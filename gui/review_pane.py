@@ -1,35 +1,41 @@
-"""The Review pane: chapter-4 scores of the last run, per image and in total, and every error.
+"""The Review pane: chapter-4 scores of the run shown, per image and in total, and every error.
 
 All numbers come from :mod:`annotations.metrics` (the same functions as
 ``catenary evaluate``): the per-image table (P, N, TP, FP, FN, TN per
 stage), the totals, a confusion matrix per stage as a coloured grid and
 TABLE 6 (FPPI and FPPEL of 2D against later stages, with the dissertation's
-figures). The error list holds every FP and FN; picking one (or clicking it
-on the image) centres the view on it, draws it over the image and says at
-which stage it was introduced or lost and why. Filters by stage and kind.
+figures). The error list (:mod:`gui.review_list`, model/view) holds every
+FP and FN of the run's stored records with the words of
+:mod:`annotations.explanations`; it sorts by any column and filters by pair,
+stage, kind, size, score and review mark. Picking one (or clicking it on the
+image) centres the view on it, draws it and says at which stage it was
+introduced or lost and why; R / I mark it reviewed / ignored
+(``runs/NAME/review.json``), J / K go to the next / previous error.
 """
 
 from __future__ import annotations
 
 import html
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from annotations.explanations import KIND_WORDS, ErrorItem, pair_items
 from annotations.metrics import compare_stages, evaluate_pair, summarise
 from annotations.report import report_run
-from annotations.runs import DEFAULT_RUN, evaluate_run, pair_run_from_result, run_folder
+from annotations.review_marks import load_marks, save_marks
+from annotations.runs import evaluate_run, run_folder
 from annotations.truth import tolerance_band
-from pipeline.lines import lines_to_instance_mask
 from pipeline.errors import Cancelled, CatenaryError
 from pipeline.progress import sub_progress
 
 from .dialogs import run_with_progress, show_error
 from .document import ProjectDocument
 from .image_view import StereoImageView
+from .review_list import MARK_FILTERS, ErrorFilter, ErrorModel
+from .run_selector import RunSelector
 from .workers import Worker, WorkerSlot
 
 COUNT_COLUMNS = ("P", "N", "TP", "FP", "FN", "TN")
@@ -47,19 +53,6 @@ def _num(value) -> str:
     if isinstance(value, float):
         return "—" if math.isnan(value) else f"{value:.4g}"
     return str(value)
-
-
-@dataclass(frozen=True)
-class ErrorItem:
-    """One FP, FN or TP of one stage on one pair, with what explains it."""
-
-    pair_id: str
-    stage: str
-    kind: str
-    ident: int  # detection id (FP, TP) or true line id (FN)
-    text: str
-    centre: tuple[float, float]
-    span: float
 
 
 class ConfusionGrid(QtWidgets.QWidget):
@@ -124,7 +117,7 @@ class ConfusionGrid(QtWidgets.QWidget):
 
 
 class ReviewPane(QtWidgets.QWidget):
-    """Scores and errors of the last run over the project's pairs."""
+    """Scores and errors of the run shown over the project's pairs."""
 
     message = QtCore.Signal(str)
 
@@ -134,15 +127,34 @@ class ReviewPane(QtWidgets.QWidget):
         self.items: list[ErrorItem] = []
         self.selected: ErrorItem | None = None
         self.slot = WorkerSlot(self)
+        self.marks: dict[tuple, str] = {}
+        self._marks_run: tuple | None = None  # (project folder, run name) the marks belong to
 
+        self.run_selector = RunSelector(document)
         self.stage_filter = QtWidgets.QComboBox()
         self.stage_filter.addItem("All stages")
         self.stage_filter.setToolTip("Show the rows and errors of one stage only")
         self.kind_filter = QtWidgets.QComboBox()
         self.kind_filter.addItems(list(KINDS))
-        self.kind_filter.setToolTip("Which kind of result to list")
+        self.kind_filter.setToolTip("Which kind of result to list and draw")
+        self.pair_filter = QtWidgets.QComboBox()
+        self.pair_filter.addItem("All pairs")
+        self.pair_filter.setToolTip("List the errors of one pair only")
+        self.size_filter = QtWidgets.QSpinBox(suffix=" px", maximum=10_000_000, singleStep=50)
+        self.size_filter.setPrefix("≥ ")
+        self.size_filter.setToolTip("List only errors at least this many pixels large (detection or line)")
+        self.score_filter = QtWidgets.QDoubleSpinBox(decimals=2, maximum=1.0, singleStep=0.05, minimum=-0.01)
+        self.score_filter.setSpecialValueText("any score")
+        self.score_filter.setValue(-0.01)
+        self.score_filter.setToolTip("List only detections whose verification score is at least this")
+        self.mark_filter = QtWidgets.QComboBox()
+        self.mark_filter.addItems(list(MARK_FILTERS))
+        self.mark_filter.setToolTip("Filter by review mark (R: reviewed, I: ignored)")
         self.stage_filter.currentIndexChanged.connect(self.refresh)
-        self.kind_filter.currentIndexChanged.connect(self._fill_errors)
+        for combo in (self.kind_filter, self.pair_filter, self.mark_filter):
+            combo.currentIndexChanged.connect(self._filter_changed)
+        self.size_filter.valueChanged.connect(self._filter_changed)
+        self.score_filter.valueChanged.connect(self._filter_changed)
         self.rescore_button = QtWidgets.QPushButton("Score again", toolTip="Score the results against the current "
                                                     "truth (after annotating)")
         self.rescore_button.clicked.connect(self.rescore)
@@ -152,10 +164,7 @@ class ReviewPane(QtWidgets.QWidget):
         self.status = QtWidgets.QLabel()
         self.status.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
         top = QtWidgets.QHBoxLayout()
-        top.addWidget(QtWidgets.QLabel("Stage"))
-        top.addWidget(self.stage_filter)
-        top.addWidget(QtWidgets.QLabel("Show"))
-        top.addWidget(self.kind_filter)
+        top.addWidget(self.run_selector, 2)
         top.addWidget(self.rescore_button)
         top.addWidget(self.export_button)
         top.addWidget(self.status, 1)
@@ -168,8 +177,7 @@ class ReviewPane(QtWidgets.QWidget):
         self.table.horizontalHeader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
         self.table.itemSelectionChanged.connect(self._table_picked)
         self.table.setToolTip("Per image and stage, as chapter 4 counts them (TABLES 3 and 5); totals at the bottom")
-        for table in (self.table,):
-            table.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
+        self.table.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
         self.table.horizontalHeader().setSectionResizeMode(1, QtWidgets.QHeaderView.ResizeMode.Stretch)
 
         self.grid = ConfusionGrid()
@@ -181,20 +189,54 @@ class ReviewPane(QtWidgets.QWidget):
         self.table6.setToolTip("TABLE 6: false positives per image (FPPI, eq. 76) and per detected energy line "
                                "(FPPEL, eq. 77); the ratio is 2D / later stage")
 
-        self.errors = QtWidgets.QTreeWidget()
-        self.errors.setHeaderLabels(["Pair", "Stage", "Kind", "Id", "What happened"])
-        self.errors.setRootIsDecorated(False)
+        self.model = ErrorModel(self)
+        self.proxy = ErrorFilter(self)
+        self.proxy.setSourceModel(self.model)
+        self.errors = QtWidgets.QTableView()
+        self.errors.setModel(self.proxy)
+        self.errors.setSortingEnabled(True)
+        self.errors.sortByColumn(-1, QtCore.Qt.SortOrder.AscendingOrder)
+        self.errors.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
+        self.errors.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.ExtendedSelection)
         self.errors.setAlternatingRowColors(True)
-        self.errors.header().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
-        self.errors.header().setStretchLastSection(True)
-        self.errors.currentItemChanged.connect(self._error_picked)
+        self.errors.setWordWrap(False)
+        self.errors.verticalHeader().setVisible(False)
+        self.errors.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 4)
+        self.errors.horizontalHeader().setStretchLastSection(True)
+        self.errors.selectionModel().currentRowChanged.connect(self._error_picked)
+        self.errors.setToolTip("Every FP and FN: click a header to sort; R reviewed, I ignored, "
+                               "J / K next / previous error")
+        self.shown_label = QtWidgets.QLabel()
+        filters = QtWidgets.QGridLayout()
+        filters.setContentsMargins(0, 0, 0, 0)
+        for k, (label, widget) in enumerate((("Stage", self.stage_filter), ("Show", self.kind_filter),
+                                             ("Pair", self.pair_filter), ("Size", self.size_filter),
+                                             ("Score", self.score_filter), ("Mark", self.mark_filter))):
+            filters.addWidget(QtWidgets.QLabel(label), k // 3, 2 * (k % 3))
+            filters.addWidget(widget, k // 3, 2 * (k % 3) + 1)
+        mark_row = QtWidgets.QHBoxLayout()
+        for text, tip, slot in (("Reviewed (R)", "Mark the selected rows reviewed",
+                                 lambda: self.mark("reviewed")),
+                                ("Ignore (I)", "Mark the selected rows ignored", lambda: self.mark("ignored")),
+                                ("Unmark", "Clear the selected rows' marks", lambda: self.mark(None)),
+                                ("◀ Previous (K)", "The previous error of the list", lambda: self.step(-1)),
+                                ("Next (J) ▶", "The next error of the list", lambda: self.step(1))):
+            button = QtWidgets.QPushButton(text, toolTip=tip)
+            button.clicked.connect(slot)
+            mark_row.addWidget(button)
+        mark_row.addWidget(self.shown_label, 1)
+        for key, slot in (("R", lambda: self.mark("reviewed")), ("I", lambda: self.mark("ignored")),
+                          ("J", lambda: self.step(1)), ("K", lambda: self.step(-1))):
+            shortcut = QtGui.QShortcut(QtGui.QKeySequence(key), self)
+            shortcut.setContext(QtCore.Qt.ShortcutContext.WidgetWithChildrenShortcut)
+            shortcut.activated.connect(slot)
 
         self.view = StereoImageView(modes=("left",))
         self.view.clicked.connect(self._image_clicked)
         self.detail = QtWidgets.QLabel("Pick an error in the list, or click one on the image.")
         self.detail.setWordWrap(True)
         self.detail.setTextFormat(QtCore.Qt.TextFormat.RichText)
-        self.detail.setMinimumHeight(60)
+        self.detail.setMinimumHeight(48)
         self.detail.setAlignment(QtCore.Qt.AlignmentFlag.AlignTop | QtCore.Qt.AlignmentFlag.AlignLeft)
 
         left = QtWidgets.QWidget()
@@ -209,21 +251,33 @@ class ReviewPane(QtWidgets.QWidget):
         table6_label.setWordWrap(True)
         left_layout.addWidget(table6_label)
         left_layout.addWidget(self.table6)
+        left_scroll = QtWidgets.QScrollArea()
+        left_scroll.setWidget(left)
+        left_scroll.setWidgetResizable(True)
+        left_scroll.setFrameShape(QtWidgets.QFrame.Shape.NoFrame)
+        left_scroll.setMinimumWidth(200)
 
+        errors_box = QtWidgets.QWidget()
+        errors_layout = QtWidgets.QVBoxLayout(errors_box)
+        errors_layout.setContentsMargins(0, 0, 0, 0)
+        errors_layout.addLayout(filters)
+        errors_layout.addLayout(mark_row)
+        errors_layout.addWidget(self.errors, 1)
         right = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical)
-        right.addWidget(self.errors)
+        right.addWidget(errors_box)
         image = QtWidgets.QWidget()
         image_layout = QtWidgets.QVBoxLayout(image)
         image_layout.setContentsMargins(0, 0, 0, 0)
         image_layout.addWidget(self.view, 1)
         image_layout.addWidget(self.detail)
         right.addWidget(image)
-        right.setSizes([260, 600])
+        right.setSizes([300, 560])
 
         splitter = QtWidgets.QSplitter()
-        splitter.addWidget(left)
+        splitter.addWidget(left_scroll)
         splitter.addWidget(right)
-        splitter.setSizes([620, 800])
+        splitter.setSizes([560, 860])
+        splitter.setChildrenCollapsible(True)
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(4, 4, 4, 4)
         layout.addLayout(top)
@@ -231,9 +285,17 @@ class ReviewPane(QtWidgets.QWidget):
 
         document.scoresChanged.connect(self._scores_changed)
         document.projectOpened.connect(self.refresh)
+        document.runChanged.connect(lambda _name: self._scores_changed(""))
         document.currentPairChanged.connect(self._pair_changed)
         self._dirty = True
         self._pick: tuple[str | None, np.ndarray, list] = (None, np.zeros((0, 0), np.int32), [])
+        self._truth_cache: dict[str, tuple] = {}
+
+    def shortcuts(self) -> list[tuple[str, str]]:
+        """This pane's keys, for Help > Keyboard shortcuts."""
+        return [("J / K", "next / previous error of the list"),
+                ("R / I", "mark the selected errors reviewed / ignored"),
+                ("Up / Down", "move in the error list"), ("Click a header", "sort the error list")]
 
     # ------------------------------------------------------------------ data
     def evaluations(self) -> list:
@@ -249,7 +311,11 @@ class ReviewPane(QtWidgets.QWidget):
     def _scores_changed(self, pair_id: str) -> None:
         self._dirty = True
         if self.isVisible():
-            QtCore.QTimer.singleShot(0, self.refresh)
+            QtCore.QTimer.singleShot(0, self._refresh_if_dirty)
+
+    def _refresh_if_dirty(self) -> None:
+        if self._dirty:
+            self.refresh()
 
     def activated(self) -> None:
         if self._dirty:
@@ -258,6 +324,7 @@ class ReviewPane(QtWidgets.QWidget):
     def refresh(self) -> None:
         """Rebuild the tables, the grid and the error list from the document's evaluations."""
         self._dirty = False
+        doc = self.document
         stages = self.stages()
         choice = self.stage_choice()
         self.stage_filter.blockSignals(True)
@@ -267,24 +334,33 @@ class ReviewPane(QtWidgets.QWidget):
             if choice in stages:
                 self.stage_filter.setCurrentText(choice)
         self.stage_filter.blockSignals(False)
+        pair = self.pair_filter.currentText()
+        self.pair_filter.blockSignals(True)
+        if tuple(self.pair_filter.itemText(i) for i in range(1, self.pair_filter.count())) != doc.pair_ids:
+            self.pair_filter.clear()
+            self.pair_filter.addItems(["All pairs", *doc.pair_ids])
+            if pair in doc.pair_ids:
+                self.pair_filter.setCurrentText(pair)
+        self.pair_filter.blockSignals(False)
         evaluations = self.evaluations()
         summaries = summarise(evaluations) if evaluations else ()
         self._fill_table(evaluations, summaries)
         self.grid.set_summaries([s for s in summaries if self.stage_choice() in (None, s.stage)])
         self._fill_table6(summaries)
+        self._load_marks()
         self._build_items(evaluations)
         self._fill_errors()
-        stale = [p for p in self.document.results if p not in self.document.scores]
-        scored = len(evaluations)
-        text = f"{scored} pair(s) scored"
+        stale = [p for p in doc.records if p not in doc.scores]
+        text = f"Run {doc.run_name}: {len(evaluations)} pair(s) scored"
         if stale:
             text += f"; {len(stale)} with results not scored (no truth, or the truth changed: Score again)"
-        if not self.document.results:
-            text = "No run yet: use Pipeline > Run on all pairs (Shift+F5)."
+        if not doc.records:
+            text = (f"Run {doc.run_name} has no results yet: use Pipeline > Run on all pairs (Shift+F5), "
+                    "or pick another run.")
         self.status.setText(text)
-        self.rescore_button.setEnabled(bool(stale))
-        if self.isVisible() and self.document.current_pair:
-            self._draw_pair(self.document.current_pair)
+        self.rescore_button.setEnabled(any(doc.has_truth(p) for p in stale) if doc.project else False)
+        if self.isVisible() and doc.current_pair:
+            self._draw_pair(doc.current_pair)
 
     def _fill_table(self, evaluations, summaries) -> None:
         choice = self.stage_choice()
@@ -337,66 +413,102 @@ class ReviewPane(QtWidgets.QWidget):
         self.table6.setFixedHeight(self.table6.horizontalHeader().height() + 4
                                    + sum(self.table6.rowHeight(r) for r in range(len(rows))))
 
+    # ------------------------------------------------------------------ marks
+    def _marks_folder(self) -> Path | None:
+        doc = self.document
+        return run_folder(doc.project, doc.run_name) if doc.project is not None else None
+
+    def _load_marks(self) -> None:
+        folder = self._marks_folder()
+        key = (str(folder), self.document.run_name)
+        if key == self._marks_run:
+            return
+        self._marks_run = key
+        try:
+            self.marks = load_marks(folder) if folder is not None else {}
+        except CatenaryError as exc:
+            self.marks = {}
+            show_error(self, "Review marks not read", f"{exc}\n\nThe marks start empty; the file is kept "
+                       "until a mark is saved.")
+
+    def mark(self, mark: str | None) -> None:
+        """Mark the selected rows ``reviewed`` or ``ignored`` (None: unmark) and save the run's marks."""
+        rows = sorted({self.proxy.mapToSource(i).row() for i in self.errors.selectionModel().selectedRows()})
+        folder = self._marks_folder()
+        if not rows or folder is None:
+            return
+        for row in rows:
+            self.model.set_mark(row, mark)
+        try:
+            save_marks(folder, self.marks)
+        except CatenaryError as exc:
+            show_error(self, "Review marks not saved", exc)
+            return
+        self.message.emit(f"{len(rows)} row(s) {mark or 'unmarked'}")
+        if self.proxy.mark != MARK_FILTERS[0]:
+            self._filter_changed()
+
+    def step(self, direction: int) -> None:
+        """Select the next (1) or previous (-1) row of the list."""
+        n = self.proxy.rowCount()
+        if not n:
+            return
+        current = self.errors.currentIndex()
+        row = (current.row() + direction) % n if current.isValid() else (0 if direction > 0 else n - 1)
+        self.errors.setCurrentIndex(self.proxy.index(row, 0))
+        self.errors.selectRow(row)
+
     # ------------------------------------------------------------------ errors
     def _build_items(self, evaluations) -> None:
         """Every FP, FN and TP of every scored pair and stage, with its explanation from annotations."""
         items: list[ErrorItem] = []
         for evaluation in evaluations:
-            pair_id = evaluation.pair_id
-            result = self.document.results.get(pair_id)
-            if result is None:
-                continue
-            lines_by_stage = result.stage_lines()
-            truth_masks = self.document.truth(pair_id).line_masks()
-            fates = {f.line_id: f for f in evaluation.line_fates}
-            traces = {t.candidate_id: t for t in evaluation.false_positives}
-            for score in evaluation.scores:
-                lines = {line.id: line for line in lines_by_stage.get(score.stage, ())}
-                for m in score.matches:
-                    line = lines.get(m.id)
-                    centre, span = _extent(line.centre if line is not None else np.zeros((0, 2)))
-                    if m.correct:
-                        items.append(ErrorItem(pair_id, score.stage, "TP", m.id,
-                                               f"lies {m.on_truth:.0%} on true line {m.line_id}", centre, span))
-                        continue
-                    items.append(ErrorItem(pair_id, score.stage, "FP", m.id,
-                                           _fp_text(m, score.stage, traces), centre, span))
-                for line_id in score.missed_line_ids:
-                    mask = truth_masks.get(line_id)
-                    ys, xs = np.nonzero(mask) if mask is not None else (np.zeros(0), np.zeros(0))
-                    centre, span = _extent(np.stack([xs, ys], axis=1) if len(xs) else np.zeros((0, 2)))
-                    fate = fates.get(line_id)
-                    items.append(ErrorItem(pair_id, score.stage, "FN", line_id, _fn_text(fate, score.stage),
-                                           centre, span))
+            record = self.document.records.get(evaluation.pair_id)
+            if record is not None:
+                items += pair_items(evaluation, record, self._truth(evaluation.pair_id)[0])
         self.items = items
+        self.model.set_items(items, self.marks)
+
+    def _truth(self, pair_id: str) -> tuple[dict, np.ndarray, np.ndarray]:
+        """The pair's true line masks, their tolerance band and instance mask, cached per truth state."""
+        truth = self.document.truth(pair_id)
+        cached = self._truth_cache.get(pair_id)
+        if cached is None or cached[0] is not truth:
+            masks = truth.line_masks()
+            instance = truth.instance_mask()
+            band = tolerance_band(instance) if truth.lines else np.zeros(instance.shape, bool)
+            cached = (truth, masks, band, instance)
+            self._truth_cache[pair_id] = cached
+        return cached[1], cached[2], cached[3]
+
+    def kinds(self) -> tuple[str, ...]:
+        kind = self.kind_filter.currentText()
+        return ("FN", "FP") if kind == "FP and FN" else (kind,)
+
+    def _filter_changed(self) -> None:
+        self._fill_errors()
+        if self.isVisible() and self.document.current_pair:
+            self._draw_pair(self.document.current_pair)
 
     def visible_items(self) -> list[ErrorItem]:
-        stage = self.stage_choice()
-        kind = self.kind_filter.currentText()
-        kinds = ("FN", "FP") if kind == "FP and FN" else (kind,)
-        return sorted((i for i in self.items if i.kind in kinds and stage in (None, i.stage)),
-                      key=lambda i: kinds.index(i.kind))
+        return self.proxy.items()
 
     def _fill_errors(self) -> None:
-        self.errors.blockSignals(True)
-        self.errors.clear()
-        colours = {"FP": QtGui.QColor("#e05050"), "FN": QtGui.QColor("#4a90e2"), "TP": QtGui.QColor("#40b040")}
-        for k, item in enumerate(self.visible_items()):
-            row = QtWidgets.QTreeWidgetItem([item.pair_id, item.stage, item.kind, str(item.ident),
-                                             _plain(item.text)])
-            row.setData(0, QtCore.Qt.ItemDataRole.UserRole, k)
-            row.setForeground(2, QtGui.QBrush(colours[item.kind]))
-            row.setToolTip(4, item.text)
-            self.errors.addTopLevelItem(row)
-        self.errors.blockSignals(False)
-        shown = self.errors.topLevelItemCount()
-        self.errors.headerItem().setText(4, f"What happened ({shown} shown)")
+        pair = self.pair_filter.currentText() if self.pair_filter.currentIndex() > 0 else None
+        score = self.score_filter.value()
+        self.proxy.configure(stage=self.stage_choice(), kinds=self.kinds(), pair=pair,
+                             min_size=self.size_filter.value(), min_score=None if score < 0 else score,
+                             mark=self.mark_filter.currentText())
+        has_scores = "Score" in self.model.columns
+        self.score_filter.setEnabled(has_scores)
+        self.shown_label.setText(f"{self.proxy.rowCount()} of {len(self.items)} shown")
+        header = self.errors.horizontalHeader()
+        for c, name in enumerate(self.model.columns[:-1]):
+            header.setSectionResizeMode(c, QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
 
-    def _error_picked(self, row: QtWidgets.QTreeWidgetItem | None, _previous=None) -> None:
-        if row is None:
-            return
-        item = self.visible_items()[int(row.data(0, QtCore.Qt.ItemDataRole.UserRole))]
-        self.show_item(item)
+    def _error_picked(self, current: QtCore.QModelIndex, _previous=None) -> None:
+        if current.isValid():
+            self.show_item(self.proxy.item(current.row()))
 
     def _table_picked(self) -> None:
         rows = self.table.selectedItems()
@@ -415,10 +527,11 @@ class ReviewPane(QtWidgets.QWidget):
         if item.span > 0:
             self.view.centre_on(item.centre[0], item.centre[1], span=max(item.span * 1.4, 80))
         colour = {"FP": "#ff4646", "FN": "#4696ff", "TP": "#46dc5a"}[item.kind]
-        what = {"FP": "false positive (detection off the truth)", "FN": "false negative (missed true line)",
-                "TP": "true positive"}[item.kind]
-        self.detail.setText(f"<b style='color:{colour}'>{item.kind} {item.ident}</b> on {html.escape(item.pair_id)}, "
-                            f"{html.escape(item.stage)}: {what}.<br>{item.text}")
+        mark = self.marks.get(item.key)
+        self.detail.setText(f"<b style='color:{colour}'>{item.kind} {item.ident}</b> on "
+                            f"{html.escape(item.pair_id)}, "
+                            f"{html.escape(item.stage)}: {KIND_WORDS[item.kind]}, {item.size} px"
+                            f"{f' ({mark})' if mark else ''}.<br>{item.text}")
 
     def _pair_changed(self, pair_id: str) -> None:
         if self.selected is not None and self.selected.pair_id != pair_id:
@@ -428,59 +541,67 @@ class ReviewPane(QtWidgets.QWidget):
 
     def showEvent(self, event: QtGui.QShowEvent) -> None:
         super().showEvent(event)
-        if self.document.current_pair:
+        if self._dirty:
+            self.refresh()
+        elif self.document.current_pair:
             self._draw_pair(self.document.current_pair)
 
     def _draw_pair(self, pair_id: str) -> None:
-        """The image with the truth band (faint), the shown stage's FPs, FNs (and TPs), and the selected item.
+        """The image with the truth band (faint), the listed kinds of the shown stage, and the selected item.
 
+        Only the kinds the list shows are drawn (Show: FN draws no false positive).
         Also builds the index image that a click on the image looks up.
         """
         try:
             left, _ = self.document.images(pair_id)
         except CatenaryError as exc:
-            show_error(self, "Cannot read the pair", exc)
+            self.view.set_images(None)
+            self.view.info.setText(f"Cannot read {pair_id}: {exc}")
             return
         self.view.set_images(left)
         panel = self.view.panel("left")
         panel.clear_layers()
-        truth = self.document.truth(pair_id)
+        masks, band, _ = self._truth(pair_id)
         shape = left.shape[:2]
         rgba = np.zeros(shape + (4,), np.uint8)
-        if truth.lines:
-            mask_rgba(tolerance_band(truth.instance_mask()), (255, 255, 255), 60, out=rgba)
-        result = self.document.results.get(pair_id)
+        rgba[band] = (255, 255, 255, 60)
+        record = self.document.records.get(pair_id)
         stage = self.stage_choice() or (self.selected.stage if self.selected else None)
-        items = [i for i in self.visible_items() if i.pair_id == pair_id]
-        if stage is None and items:
-            stage = self.stages()[-1]  # the last stage when none is chosen
-        items = [i for i in items if i.stage == stage]
-        self._pick = (pair_id, np.zeros(shape, np.int32), items)
-        if result is not None and stage is not None:
-            lines = {line.id: line for line in result.stage_lines().get(stage, ())}
-            masks = truth.line_masks()
-            pick = self._pick[1]
-            for kind, rgb in (("TP", TP_RGB), ("FP", FP_RGB)):
-                chosen = [(k, i) for k, i in enumerate(items) if i.kind == kind and i.ident in lines]
-                instance = lines_to_instance_mask([lines[i.ident] for _, i in chosen], shape)
-                mask_rgba(instance > 0, rgb, 200, out=rgba)
-                for n, (k, _) in enumerate(chosen, start=1):
-                    pick[instance == n] = k + 1
+        stages = self.stages()
+        if stage is None and stages:
+            stage = stages[-1]  # the last stage when none is chosen
+        kinds = self.kinds()
+        items = [i for i in self.items if i.pair_id == pair_id and i.stage == stage and i.kind in kinds]
+        pick = np.zeros(shape, np.int32)
+        self._pick = (pair_id, pick, items)
+        flat_rgba, flat_pick = rgba.reshape(-1, 4), pick.reshape(-1)
+        if record is not None and stage is not None:
+            detections = {d.id: d for r in record.stages if r.stage == stage for d in r.detections}
+            colours = {"TP": TP_RGB, "FP": FP_RGB}
+            for k, item in enumerate(items):
+                if item.kind in colours and item.ident in detections:
+                    pixels = detections[item.ident].pixels
+                    flat_rgba[pixels] = (*colours[item.kind], 200)
+                    flat_pick[pixels] = k + 1
             for k, item in enumerate(items):
                 if item.kind == "FN" and item.ident in masks:
-                    mask_rgba(masks[item.ident], FN_RGB, 200, out=rgba)
-                    pick[tolerance_band(masks[item.ident], 3)] = k + 1
+                    rgba[masks[item.ident]] = (*FN_RGB, 200)
+                    _box_band(masks[item.ident], pick, k + 1, 3)
         panel.set_raster("review", rgba, z=10, tiled=False)
         sel = self.selected
-        if sel is not None and sel.pair_id == pair_id and result is not None:
-            line = next((l for l in result.stage_lines().get(sel.stage, ()) if l.id == sel.ident), None)
-            if sel.kind in ("FP", "TP") and line is not None:
-                mask = line.mask(shape)
+        if sel is not None and sel.pair_id == pair_id and record is not None:
+            if sel.kind in ("FP", "TP"):
+                d = next((d for r in record.stages if r.stage == sel.stage for d in r.detections
+                          if d.id == sel.ident), None)
+                mask = d.mask(shape) if d is not None else np.zeros(shape, bool)
             else:
-                mask = truth.line_masks().get(sel.ident, np.zeros(shape, bool))
-            outline = tolerance_band(mask, 3) & ~mask
-            panel.set_raster("selected", mask_rgba(outline, (255, 255, 0), 255), z=20, highlight=True, tiled=False)
-        self.view.info.setText(f"{pair_id}, {stage or 'not scored'}: red FP, blue FN, white = truth ±5 px. "
+                mask = masks.get(sel.ident, np.zeros(shape, bool))
+            outline = np.zeros(shape, np.int32)
+            _box_band(mask, outline, 1, 3)
+            panel.set_raster("selected", mask_rgba((outline > 0) & ~mask, (255, 255, 0), 255), z=20,
+                             highlight=True, tiled=False)
+        shown = " and ".join({"FP": "red FP", "FN": "blue FN", "TP": "green TP"}[k] for k in kinds)
+        self.view.info.setText(f"{pair_id}, {stage or 'not scored'}: {shown}, white = truth ±5 px. "
                                "Click one to explain it.")
 
     def _image_clicked(self, view: str, x: float, y: float) -> None:
@@ -499,24 +620,29 @@ class ReviewPane(QtWidgets.QWidget):
         item = items[int(crop[ys[k], xs[k]]) - 1]
         rows = self.visible_items()
         if item in rows:
-            self.errors.setCurrentItem(self.errors.topLevelItem(rows.index(item)))
+            row = rows.index(item)
+            self.errors.setCurrentIndex(self.proxy.index(row, 0))
+            self.errors.selectRow(row)
+        else:
+            self.show_item(item)
 
     # ------------------------------------------------------------------ actions
     def rescore(self) -> None:
         """Score the results whose truth changed since the run, in a worker."""
         doc = self.document
-        todo = {p: (doc.results[p], doc.truth(p)) for p in doc.results if p not in doc.scores and doc.has_truth(p)}
+        todo = {p: (doc.records[p], doc.truth(p)) for p in doc.records
+                if p not in doc.scores and doc.has_truth(p)}
         if not todo or self.slot.busy:
             return
 
         def score_all(progress=None, cancel=None):
             out = {}
-            for k, (pair_id, (result, truth)) in enumerate(todo.items()):
+            for k, (pair_id, (record, truth)) in enumerate(todo.items()):
                 if progress:
                     progress(k / len(todo), f"scoring {pair_id}")
                 if cancel is not None:
                     cancel.raise_if_cancelled()
-                out[pair_id] = evaluate_pair(pair_run_from_result(pair_id, result), truth)
+                out[pair_id] = evaluate_pair(record, truth)
             return out
 
         worker = Worker(score_all)
@@ -525,21 +651,24 @@ class ReviewPane(QtWidgets.QWidget):
         self.slot.start(worker)
 
     def export_report(self, folder: Path | None = None) -> Path:
-        """Score the project's run and write its report exactly as ``catenary evaluate`` does (blocking)."""
+        """Score the run shown and write its report exactly as ``catenary evaluate`` does (blocking)."""
         project = self.document.saver.project if self.document.saver else self.document.project
-        evaluation = evaluate_run(project, DEFAULT_RUN, skip_missing=True)
-        return report_run(project, evaluation, DEFAULT_RUN, folder)
+        name = self.document.run_name
+        evaluation = evaluate_run(project, name, skip_missing=True)
+        return report_run(project, evaluation, name, folder)
 
     def export_report_dialog(self) -> None:
-        """Pick a folder (default ``runs/default/report``) and write the report in a worker."""
+        """Pick a folder (default ``runs/NAME/report``) and write the run's report in a worker."""
         doc = self.document
-        if doc.project is None or not doc.results:
-            show_error(self, "No report yet", "Run the pipeline first (Pipeline > Run on all pairs).")
+        if doc.project is None or not doc.records:
+            show_error(self, "No report yet", f"Run {doc.run_name} has no results: run the pipeline first "
+                       "(Pipeline > Run on all pairs) or pick a run that has.")
             return
         if doc.save_all():
             show_error(self, "Cannot write the report", "Save the annotations first (File > Save annotations).")
             return
-        start = run_folder(doc.project, DEFAULT_RUN) / "report"
+        name = doc.run_name
+        start = run_folder(doc.project, name) / "report"
         folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Report folder", str(start.parent))
         if not folder:
             return
@@ -547,19 +676,22 @@ class ReviewPane(QtWidgets.QWidget):
         project = doc.saver.project
 
         def write(progress=None, cancel=None):
-            evaluation = evaluate_run(project, DEFAULT_RUN, skip_missing=True, cancel=cancel,
+            evaluation = evaluate_run(project, name, skip_missing=True, cancel=cancel,
                                       progress=sub_progress(progress, 0.0, 0.3))
-            return report_run(project, evaluation, DEFAULT_RUN, target, cancel=cancel,
+            return report_run(project, evaluation, name, target, cancel=cancel,
                               progress=sub_progress(progress, 0.3, 1.0))
 
         try:
             page = run_with_progress(self, "Writing the report…", write)
         except Cancelled:
+            self.status.setText("Report not written (cancelled).")
             return
         except CatenaryError as exc:
             show_error(self, "Cannot write the report", exc)
             return
-        self.message.emit(f"Report written: {page}")
+        text = f"Report of run {name} written: {page}"
+        self.status.setText(text)
+        self.message.emit(text)
         QtGui.QDesktopServices.openUrl(QtCore.QUrl.fromLocalFile(str(page)))
 
 
@@ -576,41 +708,13 @@ def _pct(value) -> str:
     return "—" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.0%}"
 
 
-def _extent(points: np.ndarray) -> tuple[tuple[float, float], float]:
-    points = np.asarray(points, np.float64).reshape(-1, 2)
-    if not len(points):
-        return (0.0, 0.0), 0.0
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    return (float((lo[0] + hi[0]) / 2), float((lo[1] + hi[1]) / 2)), float(max(hi - lo))
-
-
-def _plain(text: str) -> str:
-    import re
-
-    return html.unescape(re.sub(r"<[^>]+>", " ", text)).replace("  ", " ").strip()
-
-
-def _fp_text(match, stage: str, traces) -> str:
-    """Where a false positive came from, what it survived and what removed it (FalsePositiveTrace)."""
-    on = f"{match.on_truth:.0%} of its {match.n_pixels} px on the truth band (a TP needs 90 %)"
-    sources = [traces[s] for s in match.source_ids if s in traces]
-    if not sources:
-        made = ", ".join(map(str, match.source_ids))
-        return f"made by {stage} from candidates {made}, which were correct before it; {on}"
-    parts = []
-    for t in sources:
-        survived = ", ".join(t.survived) or "no stage"
-        if t.removed_at:
-            tests = f" ({', '.join(t.removed_by)})" if t.removed_by else ""
-            parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, removed by {t.removed_at}{tests}")
-        else:
-            parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, survived {survived}")
-    return "; ".join(parts) + f"; {on}"
-
-
-def _fn_text(fate, stage: str) -> str:
-    if fate is None:
-        return f"not found by {stage}"
-    found = f"detected in {', '.join(fate.detected_in)}; " if fate.detected_in else ""
-    where = f"lost at {fate.lost_at}" if fate.lost_at else "detected at the end"
-    return f"{found}{where}: {html.escape(fate.reason)}"
+def _box_band(mask: np.ndarray, out: np.ndarray, value: int, radius: int) -> None:
+    """Set ``out`` to ``value`` on the ``radius`` px band of ``mask``, dilating only its bounding box."""
+    ys, xs = np.nonzero(mask)
+    if not len(ys):
+        return
+    h, w = mask.shape
+    y0, y1 = max(ys.min() - radius, 0), min(ys.max() + radius + 1, h)
+    x0, x1 = max(xs.min() - radius, 0), min(xs.max() + radius + 1, w)
+    band = tolerance_band(mask[y0:y1, x0:x1], radius)
+    out[y0:y1, x0:x1][band] = value

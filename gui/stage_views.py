@@ -120,6 +120,10 @@ class StageView:
     def show(self, left: ImagePanel, right: ImagePanel, result) -> Shown:
         raise NotImplementedError
 
+    def show_record(self, left: ImagePanel, rgb: np.ndarray, record) -> Shown | None:
+        """Draw from a stored run record (:class:`annotations.metrics.PairRun`); None: not stored there."""
+        return None
+
 
 class PreprocessingView(StageView):
     title, short, stage = "Pre-processing: enhanced lightness G", "Pre-processing: enhanced G", "pre-processing"
@@ -200,6 +204,28 @@ class ComponentsView(StageView):
                 text = f"component {int(labels[at])}: {int(sizes[int(labels[at])])} px"
             return text
 
+        return Shown(self._legend(f, labels, cut), hover=hover)
+
+    def show_record(self, left, rgb, record):
+        """The stored components (the record keeps labels before and after the cut, not the cut points)."""
+        if record.evidence is None:
+            return None
+        labels = np.asarray(record.evidence.labels if self.after_cut else record.evidence.labels_initial)
+        shown = types.SimpleNamespace(labels=labels, cut_points=np.zeros((0, 2)))
+        _layer(left, overlays.components_overlay(rgb, shown))
+        sizes = np.bincount(labels.ravel().astype(np.int64))
+
+        def hover(view, x, y):
+            at = _pixel(labels, x, y) if view == "left" else None
+            if not at or not labels[at]:
+                return ""
+            return f"component {int(labels[at])}: {int(sizes[int(labels[at])])} px"
+
+        when = "after" if self.after_cut else "before"
+        return Shown(f"{int(labels.max(initial=0))} components of at least MinCCSize px {when} the direction "
+                     "cut, from the stored run record.", hover=hover)
+
+    def _legend(self, f, labels, cut) -> str:
         n = int(labels.max(initial=0))
         if self.after_cut:
             legend = (f"{n} components after cutting at {len(cut)} cut points "
@@ -207,7 +233,7 @@ class ComponentsView(StageView):
                       f"MinCCSize removed ({int(np.count_nonzero(f.removed_small_cut))} px).")
         else:
             legend = f"{n} components of at least MinCCSize px, before the direction cut (Fig. 74-77)."
-        return Shown(legend, hover=hover)
+        return legend
 
 
 class LinesView(StageView):
@@ -257,6 +283,35 @@ class LinesView(StageView):
         if others:
             parts.append(f"{others} components rejected <span style='color:#963232'>■</span>")
         legend = ", ".join(parts) + ". " + (self.explain + " " if self.explain else "") + "Hover for the test and values."
+        return Shown(legend, hover=lambda view, x, y: index.lookup(x, y) if view == "left" else "")
+
+    def show_record(self, left, rgb, record):
+        """The stage's stored lines (pixels) and what it removed (Rejection records with pixels)."""
+        stage = next((r for r in record.stages if r.stage == self.stage), None)
+        if stage is None:
+            return None
+        shape = left.shape
+        out = overlays.dimmed(rgb)
+        index = HoverIndex(shape)
+        for r in stage.rejections:
+            px = np.asarray(r.pixels).reshape(-1, 2)
+            inside = (px[:, 0] >= 0) & (px[:, 0] < shape[1]) & (px[:, 1] >= 0) & (px[:, 1] < shape[0])
+            out[px[inside, 1], px[inside, 0]] = (150, 50, 50)
+            index.add_pixels(px[inside], rejection_text(r))
+        colours = overlays.label_colours(len(stage.detections))
+        for k, d in enumerate(stage.detections, start=1):
+            mask = d.mask(shape)
+            out[mask] = tuple(int(c) for c in colours[k]) if self.distinct else overlays.KEPT_RGB
+            sources = ("" if d.source_ids == (d.id,)
+                       else f", made of 2D candidates {', '.join(map(str, d.source_ids))}")
+            index.add_mask(mask, f"<b>{self.noun.capitalize()} {d.id}</b>: {d.pixels.size} px{sources}")
+        _layer(left, out)
+        removed = len(stage.rejections)
+        legend = (f"{len(stage.detections)} {self.noun}(s)" + (", " if removed else "")
+                  + (f"{removed} removed or rejected <span style='color:#963232'>■</span>"
+                     if removed else "")
+                  + ". From the stored run record (pixels and rejections); run this pair (F5) for borders "
+                  "and measurements. Hover for the test and values.")
         return Shown(legend, hover=lambda view, x, y: index.lookup(x, y) if view == "left" else "")
 
 

@@ -187,7 +187,7 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
     items = review.visible_items()
     assert len([i for i in items if i.kind == "FP"]) == fps and len([i for i in items if i.kind == "FN"]) == fns
     if items:
-        review.errors.setCurrentItem(review.errors.topLevelItem(0))
+        review.errors.setCurrentIndex(review.proxy.index(0, 0))
         item = review.selected
         assert item is not None and document.current_pair == item.pair_id
         centre = review.view.panel("left").viewbox.viewRect().center()
@@ -201,7 +201,7 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
     if fn.kind == "FN":
         ys, xs = np.nonzero(document.truth(fn.pair_id).line_masks()[fn.ident])
     else:
-        line = next(l for l in document.results[fn.pair_id].stage_lines()[fn.stage] if l.id == fn.ident)
+        line = next(d for d in document.records[fn.pair_id].stage(fn.stage).detections if d.id == fn.ident)
         ys, xs = np.nonzero(line.mask(document.images(fn.pair_id)[0].shape[:2]))
     review.selected = None
     review._image_clicked("left", float(xs[len(xs) // 2]), float(ys[len(ys) // 2]))

@@ -1,0 +1,142 @@
+"""Runs in the app: a run is never overwritten by other parameters, and runs on disk are shown at once."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+pytest.importorskip("pytestqt")
+from PySide6 import QtCore, QtWidgets  # noqa: E402
+
+from annotations.runs import open_project_run, run_project  # noqa: E402
+from annotations.project import open_project  # noqa: E402
+from gui.app import MainWindow  # noqa: E402
+from gui.run_selector import RunLoader  # noqa: E402
+from gui.stage_views import STAGE_LAYER  # noqa: E402
+from tests.gui_support import synthetic_project  # noqa: E402
+
+pytestmark = pytest.mark.gui
+
+
+@pytest.fixture(scope="module")
+def run_folder(tmp_path_factory):
+    """A two-pair synthetic project with a finished run 'default' (TABLE 7 defaults)."""
+    folder = tmp_path_factory.mktemp("runs") / "project"
+    project = synthetic_project(folder)
+    record = run_project(project, "default")
+    assert len(record.done()) == 2
+    return folder
+
+
+@pytest.fixture
+def project_copy(run_folder, tmp_path):
+    target = tmp_path / "project"
+    shutil.copytree(run_folder, target)
+    return target
+
+
+@pytest.fixture
+def window(qtbot, tmp_path, monkeypatch):
+    calls = []
+    for kind in ("critical", "warning", "information"):
+        monkeypatch.setattr(QtWidgets.QMessageBox, kind,
+                            lambda parent, title, text, *a, k=kind, **kw: calls.append((k, title, text))
+                            or QtWidgets.QMessageBox.StandardButton.Ok)
+    settings = QtCore.QSettings(str(tmp_path / "settings.ini"), QtCore.QSettings.Format.IniFormat)
+    window = MainWindow(settings)
+    window.dialogs = calls
+    qtbot.addWidget(window)
+    window.resize(1400, 900)
+    window.show()
+    qtbot.waitExposed(window)
+    yield window
+    RunLoader.of(window.document).wait()
+    window.document.close()
+
+
+def open_and_wait(qtbot, window, folder):
+    assert window.open_project(folder)
+    loader = RunLoader.of(window.document)
+    qtbot.waitUntil(lambda: not loader.busy and loader.pending is None, timeout=60_000)
+    qtbot.wait(20)
+
+
+def test_opening_a_project_shows_its_finished_run(qtbot, window, project_copy):
+    """Defect 3: a complete runs/default shows its detections, scores, stage pictures and report at once."""
+    open_and_wait(qtbot, window, project_copy)
+    doc = window.document
+    assert doc.run_name == "default"
+    assert set(doc.records) == set(doc.pair_ids) and set(doc.scores) == set(doc.pair_ids)
+    record = open_project_run(open_project(project_copy), "default")
+    for pair_id in doc.pair_ids:
+        stored = record.load_pair(pair_id)
+        item = window.browser._items[pair_id]
+        n = len(stored.stages[-1].detections)
+        assert item.text(2) == f"{n} line{'s' if n != 1 else ''}"
+        last = doc.scores[pair_id].counts[-1]
+        assert item.text(3) == f"FP {last.FP} · FN {last.FN}"
+    assert "default" in window.pipeline_pane.run_selector.combo.currentText()
+    assert "2/2 pairs" in window.pipeline_pane.run_selector.combo.currentText()
+    # the Pipeline pane draws the stored lines of a line stage over the image
+    pane = window.pipeline_pane
+    window.tabs.setCurrentWidget(pane)
+    views = [v.short for v in pane.views]
+    pane.stage_list.setCurrentItem(pane.stage_list.topLevelItem(views.index("2D detection: candidates")))
+    assert pane.shown is not None and "stored run record" in pane.legend.text()
+    assert pane.view.panel("left").rasters.get(STAGE_LAYER) is not None
+    assert pane.stage_list.topLevelItem(views.index("2D detection: candidates")).toolTip(1).endswith(" s")
+    # Review lists the run's errors; Export report writes it
+    review = window.review_pane
+    window.tabs.setCurrentWidget(review)
+    review.refresh()
+    assert "No run yet" not in review.status.text() and "2 pair(s) scored" in review.status.text()
+    fps = sum(c.FP for e in doc.scores.values() for c in e.counts)
+    assert len([i for i in review.items if i.kind == "FP"]) == fps
+    page = review.export_report(project_copy / "report")
+    assert page.is_file()
+    assert not [c for c in window.dialogs if c[0] == "critical"], window.dialogs
+
+
+def test_other_parameters_make_a_new_run_and_keep_the_old(qtbot, window, project_copy, monkeypatch):
+    """Defect 2: a one-pair run with changed parameters asks for a new run name; the old run keeps
+    its pairs."""
+    asked = []
+
+    def get_text(parent, title, label, echo, text):
+        asked.append((title, label, text))
+        return text, True
+
+    monkeypatch.setattr(QtWidgets.QInputDialog, "getText", get_text)
+    open_and_wait(qtbot, window, project_copy)
+    doc, pane = window.document, window.pipeline_pane
+    params = doc.parameters.replace(canny_low_ratio=0.35)
+    pane.editor.set_parameters(params)
+    assert doc.parameters == params
+    window.tabs.setCurrentWidget(pane)
+    assert pane.run_current()
+    qtbot.waitUntil(lambda: not pane.slot.busy, timeout=120_000)
+    qtbot.wait(50)
+    assert len(asked) == 1 and asked[0][2] == "run-2" and "other parameters" in asked[0][1]
+    project = open_project(project_copy)
+    assert len(open_project_run(project, "default").done()) == 2  # untouched
+    new = open_project_run(project, "run-2")
+    assert new.done() == (doc.current_pair,) and new.load_parameters() == params
+    assert doc.run_name == "run-2" and set(doc.records) == {doc.current_pair}
+    names = [pane.run_selector.combo.itemData(i) for i in range(pane.run_selector.combo.count())]
+    assert names == ["default", "run-2"]
+    # the same parameters again: no question, the pair is added to run-2
+    doc.step_pair(1)
+    assert pane.run_current()
+    qtbot.waitUntil(lambda: not pane.slot.busy, timeout=120_000)
+    qtbot.wait(50)
+    assert len(asked) == 1
+    assert set(open_project_run(open_project(project_copy), "run-2").done()) == set(doc.pair_ids)
+    # picking the old run shows it again, with its parameters
+    pane.run_selector._picked(names.index("default"))
+    loader = RunLoader.of(doc)
+    qtbot.waitUntil(lambda: not loader.busy and loader.pending is None, timeout=60_000)
+    qtbot.wait(20)
+    assert doc.run_name == "default" and set(doc.records) == set(doc.pair_ids)
+    assert doc.parameters == open_project_run(project, "default").load_parameters()
+    assert not [c for c in window.dialogs if c[0] == "critical"], window.dialogs
