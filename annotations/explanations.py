@@ -78,18 +78,14 @@ def tp_text(match) -> str:
     return f"lies {match.on_truth:.0%} on true line {match.line_id}"
 
 
-def extent(points_xy: np.ndarray) -> tuple[tuple[float, float], float]:
-    """Centre of the bounding box of (x, y) points and its larger side."""
-    points = np.asarray(points_xy, np.float64).reshape(-1, 2)
-    if not len(points):
+def _flat_extent(pixels: np.ndarray, width: int) -> tuple[tuple[float, float], float]:
+    """Centre and larger side of the bounding box of sorted flat pixel indices (rows are monotonic)."""
+    if not len(pixels):
         return (0.0, 0.0), 0.0
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    return (float((lo[0] + hi[0]) / 2), float((lo[1] + hi[1]) / 2)), float(max(hi - lo))
-
-
-def _flat_xy(pixels: np.ndarray, width: int) -> np.ndarray:
-    pixels = np.asarray(pixels, np.int64)
-    return np.stack([pixels % width, pixels // width], axis=1)
+    ys = pixels // width
+    xs = pixels - ys * width
+    x0, x1, y0, y1 = int(xs.min()), int(xs.max()), int(ys[0]), int(ys[-1])
+    return ((x0 + x1) / 2, (y0 + y1) / 2), float(max(x1 - x0, y1 - y0))
 
 
 def pair_items(evaluation: PairEvaluation, run: PairRun,
@@ -99,17 +95,18 @@ def pair_items(evaluation: PairEvaluation, run: PairRun,
     width = run.shape[1]
     fates = {f.line_id: f for f in evaluation.line_fates}
     traces = {t.candidate_id: t for t in evaluation.false_positives}
+    missed = {k for score in evaluation.scores for k in score.missed_line_ids}
     truth_extent = {}
-    for line_id, mask in truth_masks.items():
-        ys, xs = np.nonzero(mask)
-        truth_extent[line_id] = (*extent(np.stack([xs, ys], axis=1)), len(xs))
+    for line_id in missed & set(truth_masks):
+        flat = np.flatnonzero(truth_masks[line_id])
+        truth_extent[line_id] = (*_flat_extent(flat, width), len(flat))
     records = {r.stage: r for r in run.stages}
     for score in evaluation.scores:
         record = records.get(score.stage)
         detections = {d.id: d for d in record.detections} if record is not None else {}
         for m in score.matches:
             d = detections.get(m.id)
-            centre, span = extent(_flat_xy(d.pixels, width)) if d is not None else ((0.0, 0.0), 0.0)
+            centre, span = _flat_extent(d.pixels, width) if d is not None else ((0.0, 0.0), 0.0)
             value = getattr(d, "score", None)
             kind, text = ("TP", tp_text(m)) if m.correct else ("FP", fp_text(m, score.stage, traces))
             items.append(ErrorItem(evaluation.pair_id, score.stage, kind, m.id, text, centre, span,

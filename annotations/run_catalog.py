@@ -14,6 +14,7 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 from pipeline.errors import CatenaryError, InputError
 from pipeline.parameters import Parameters, parameter_fields
@@ -173,11 +174,15 @@ class LoadedRun:
 
 
 def load_run_results(project: Project, name: str, truths: dict[str, Truth] | None = None,
-                     progress=None, cancel=None) -> LoadedRun:
+                     first: Sequence[str] = (), on_pair=None, pixel_method: str = "bipartite",
+                     pair_ids: Sequence[str] | None = None, progress=None, cancel=None) -> LoadedRun:
     """Read run ``name``'s pair records and score them (chapter 4) against ``truths`` or the truth files.
 
-    A pair whose record cannot be read is listed in ``errors`` with the reason;
-    pairs without truth have a record and no evaluation.
+    Only ``pair_ids`` when given (all done pairs otherwise); pairs in ``first`` are read first;
+    ``on_pair(pair_id, record, evaluation, error)`` hears each pair as it is done (record None
+    with the error when it cannot be read; evaluation None without truth). ``pixel_method``: that of
+    :func:`annotations.metrics.evaluate_pair` (``"distance"`` is ten times faster
+    than the BSDS matching when the pixel figures are not shown).
     """
     record = open_project_run(project, name)
     if record is None:
@@ -185,7 +190,8 @@ def load_run_results(project: Project, name: str, truths: dict[str, Truth] | Non
     params = record.load_parameters()
     errors = {p.id: p.error or "failed" for p in record.pairs
               if p.status == "failed" and p.id in project.pair_ids}
-    done = [p for p in project.pair_ids if p in record.done()]
+    done = [p for p in project.pair_ids if p in record.done() and (pair_ids is None or p in pair_ids)]
+    done = [p for p in first if p in done] + [p for p in done if p not in first]
     records, evaluations = {}, {}
     for i, pid in enumerate(done):
         report(progress, i / max(len(done), 1), f"{pid}: reading run {name}", cancel)
@@ -193,14 +199,18 @@ def load_run_results(project: Project, name: str, truths: dict[str, Truth] | Non
             run = record.load_pair(pid)
         except CatenaryError as exc:
             errors[pid] = f"its stored result cannot be read: {exc}"
+            if on_pair is not None:
+                on_pair(pid, None, None, errors[pid])
             continue
         records[pid] = run
         try:
             truth = truths[pid] if truths is not None and pid in truths else project.load_truth(pid)
         except CatenaryError:
-            continue  # an unreadable truth file: the Annotate pane reports it; no score
+            truth = None  # an unreadable truth file: the Annotate pane reports it; no score
         if truth is not None and truth.lines:
-            evaluations[pid] = evaluate_pair(run, truth)
+            evaluations[pid] = evaluate_pair(run, truth, pixel_method=pixel_method)
+        if on_pair is not None:
+            on_pair(pid, run, evaluations.get(pid), None)
     report(progress, 1.0, f"run {name}: {len(records)} pair(s) read", cancel)
     return LoadedRun(name, record, params, records, evaluations, errors)
 

@@ -430,6 +430,16 @@ class ProjectDocument(QtCore.QObject):
             self.scoresChanged.emit(pair_id)
             self.statusChanged.emit(pair_id)
 
+    def set_record(self, pair_id: str, record: Any, evaluation: Any = None) -> None:
+        """A stored record of the run shown (and its evaluation, when the pair has truth)."""
+        self.records[pair_id] = record
+        self.run_errors.pop(pair_id, None)
+        if evaluation is not None:
+            self.scores[pair_id] = evaluation
+        self.resultChanged.emit(pair_id)
+        self.scoresChanged.emit(pair_id)
+        self.statusChanged.emit(pair_id)
+
     def set_scores(self, pair_id: str, evaluation: Any) -> None:
         """The chapter-4 evaluation (:class:`annotations.metrics.PairEvaluation`) of the pair's result."""
         self.scores[pair_id] = evaluation

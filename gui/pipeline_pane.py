@@ -77,7 +77,7 @@ class PipelinePane(QtWidgets.QWidget):
         self.slot.busyChanged.connect(self._busy)
         self.pair_id: str | None = None
         self._stale = False  # the pair or its result changed while the pane was hidden
-        self._reload = False
+        self._reload: list[str] = []  # pairs the run had before that the app does not show yet
         self.shown: Shown | None = None
         self._wanted: list[str] = []
 
@@ -210,7 +210,7 @@ class PipelinePane(QtWidgets.QWidget):
             doc.set_run(name, params, {}, {}, {})
         doc.run_parameters = params
         record = open_project_run(project, name)
-        self._reload = record is not None and bool(set(record.done()) - set(pair_ids) - set(doc.records))
+        self._reload = sorted(set(record.done()) - set(pair_ids) - set(doc.records)) if record else []
         worker = RunWorker(project, name, list(pair_ids), params, truths)
         worker.pairDone.connect(self._pair_done)
         worker.progressed.connect(self._progress)
@@ -309,7 +309,7 @@ class PipelinePane(QtWidgets.QWidget):
         loader = RunLoader.of(self.document)
         loader.refresh()
         if record is not None and self._reload:
-            loader.load(record.name)  # the run had other pairs done before: show them too
+            loader.load(record.name, self._reload)  # the run had other pairs done before: show them too
 
     def _failed(self, message: str) -> None:
         """The run stopped on an unexpected error: the pair it was on says so (not "press Run")."""

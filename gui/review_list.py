@@ -162,9 +162,7 @@ class ErrorFilter(QtCore.QSortFilterProxyModel):
 
     def sort(self, column: int, order=QtCore.Qt.SortOrder.AscendingOrder) -> None:
         """Sort the model (fast, in Python); the proxy keeps its order and only filters."""
-        self.beginFilterChange()
-        self.sourceModel().sort(column, order)
-        self.endFilterChange(QtCore.QSortFilterProxyModel.Direction.Rows)
+        self.sourceModel().sort(column, order)  # its layoutChanged makes the proxy filter the new order
 
     def item(self, row: int) -> ErrorItem:
         return self.sourceModel().items[self.mapToSource(self.index(row, 0)).row()]

@@ -174,7 +174,6 @@ class ReviewPane(QtWidgets.QWidget):
         self.table.verticalHeader().setVisible(False)
         self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
         self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
-        self.table.horizontalHeader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
         self.table.itemSelectionChanged.connect(self._table_picked)
         self.table.setToolTip("Per image and stage, as chapter 4 counts them (TABLES 3 and 5); totals at the bottom")
         self.table.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
@@ -290,6 +289,9 @@ class ReviewPane(QtWidgets.QWidget):
         self._dirty = True
         self._pick: tuple[str | None, np.ndarray, list] = (None, np.zeros((0, 0), np.int32), [])
         self._truth_cache: dict[str, tuple] = {}
+        self._columns: tuple[str, ...] = ()
+        self._drawing_pick = False
+        self._drawn_selection: tuple | None = None
 
     def shortcuts(self) -> list[tuple[str, str]]:
         """This pane's keys, for Help > Keyboard shortcuts."""
@@ -363,6 +365,17 @@ class ReviewPane(QtWidgets.QWidget):
             self._draw_pair(doc.current_pair)
 
     def _fill_table(self, evaluations, summaries) -> None:
+        self.table.setUpdatesEnabled(False)
+        header = self.table.horizontalHeader()
+        header.setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.Interactive)
+        try:
+            self._fill_table_rows(evaluations, summaries)
+        finally:
+            self.table.resizeColumnsToContents()
+            header.setSectionResizeMode(1, QtWidgets.QHeaderView.ResizeMode.Stretch)
+            self.table.setUpdatesEnabled(True)
+
+    def _fill_table_rows(self, evaluations, summaries) -> None:
         choice = self.stage_choice()
         rows = [(e.pair_id, c) for e in evaluations for c in e.counts if choice in (None, c.stage)]
         totals = [s for s in summaries if choice in (None, s.stage)]
@@ -469,15 +482,23 @@ class ReviewPane(QtWidgets.QWidget):
         self.items = items
         self.model.set_items(items, self.marks)
 
-    def _truth(self, pair_id: str) -> tuple[dict, np.ndarray, np.ndarray]:
-        """The pair's true line masks, their tolerance band and instance mask, cached per truth state."""
+    def _truth(self, pair_id: str) -> tuple[dict, np.ndarray, dict]:
+        """The pair's true line masks, their tolerance band and each line's bounding box
+        ``(y0, y1, x0, x1)``, cached per truth state (a pick then draws without rasterising)."""
         truth = self.document.truth(pair_id)
         cached = self._truth_cache.get(pair_id)
         if cached is None or cached[0] is not truth:
             masks = truth.line_masks()
-            instance = truth.instance_mask()
-            band = tolerance_band(instance) if truth.lines else np.zeros(instance.shape, bool)
-            cached = (truth, masks, band, instance)
+            band = np.zeros(truth.shape, bool)
+            for mask in masks.values():
+                band |= mask
+            band = tolerance_band(band) if masks else band
+            boxes = {}
+            for line_id, mask in masks.items():
+                rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+                if len(rows):
+                    boxes[line_id] = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
+            cached = (truth, masks, band, boxes)
             self._truth_cache[pair_id] = cached
         return cached[1], cached[2], cached[3]
 
@@ -499,12 +520,15 @@ class ReviewPane(QtWidgets.QWidget):
         self.proxy.configure(stage=self.stage_choice(), kinds=self.kinds(), pair=pair,
                              min_size=self.size_filter.value(), min_score=None if score < 0 else score,
                              mark=self.mark_filter.currentText())
-        has_scores = "Score" in self.model.columns
-        self.score_filter.setEnabled(has_scores)
+        self.score_filter.setEnabled("Score" in self.model.columns)
         self.shown_label.setText(f"{self.proxy.rowCount()} of {len(self.items)} shown")
-        header = self.errors.horizontalHeader()
-        for c, name in enumerate(self.model.columns[:-1]):
-            header.setSectionResizeMode(c, QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
+        if self._columns != self.model.columns:  # widths from the font (measuring 8,000 rows takes seconds)
+            self._columns = self.model.columns
+            fm = self.errors.fontMetrics()
+            samples = {"Pair": "pair_000000", "Stage": "3D filtering", "Kind": "Kind", "Id": "00000",
+                       "Size (px)": "Size (px)", "Score": "0.000", "Mark": "reviewed"}
+            for c, name in enumerate(self.model.columns[:-1]):
+                self.errors.setColumnWidth(c, fm.horizontalAdvance(samples.get(name, name)) + 18)
 
     def _error_picked(self, current: QtCore.QModelIndex, _previous=None) -> None:
         if current.isValid():
@@ -520,10 +544,16 @@ class ReviewPane(QtWidgets.QWidget):
             self.document.set_current_pair(pair_id)
 
     def show_item(self, item: ErrorItem) -> None:
-        """Switch to the item's pair, centre on it, draw it and explain it."""
+        """Switch to the item's pair, centre on it, draw it (once) and explain it."""
         self.selected = item
-        self.document.set_current_pair(item.pair_id)
-        self._draw_pair(item.pair_id)
+        if item.pair_id != self.document.current_pair:
+            self._drawing_pick = True  # the pair change draws it
+            try:
+                self.document.set_current_pair(item.pair_id)
+            finally:
+                self._drawing_pick = False
+        if self._pick[0] != item.pair_id or self._drawn_selection != item.key:
+            self._draw_pair(item.pair_id)
         if item.span > 0:
             self.view.centre_on(item.centre[0], item.centre[1], span=max(item.span * 1.4, 80))
         colour = {"FP": "#ff4646", "FN": "#4696ff", "TP": "#46dc5a"}[item.kind]
@@ -534,7 +564,7 @@ class ReviewPane(QtWidgets.QWidget):
                             f"{f' ({mark})' if mark else ''}.<br>{item.text}")
 
     def _pair_changed(self, pair_id: str) -> None:
-        if self.selected is not None and self.selected.pair_id != pair_id:
+        if self.selected is not None and self.selected.pair_id != pair_id and not self._drawing_pick:
             self.selected = None
         if self.isVisible():
             self._draw_pair(pair_id)
@@ -561,7 +591,7 @@ class ReviewPane(QtWidgets.QWidget):
         self.view.set_images(left)
         panel = self.view.panel("left")
         panel.clear_layers()
-        masks, band, _ = self._truth(pair_id)
+        masks, band, boxes = self._truth(pair_id)
         shape = left.shape[:2]
         rgba = np.zeros(shape + (4,), np.uint8)
         rgba[band] = (255, 255, 255, 60)
@@ -575,31 +605,36 @@ class ReviewPane(QtWidgets.QWidget):
         pick = np.zeros(shape, np.int32)
         self._pick = (pair_id, pick, items)
         flat_rgba, flat_pick = rgba.reshape(-1, 4), pick.reshape(-1)
-        if record is not None and stage is not None:
-            detections = {d.id: d for r in record.stages if r.stage == stage for d in r.detections}
-            colours = {"TP": TP_RGB, "FP": FP_RGB}
-            for k, item in enumerate(items):
-                if item.kind in colours and item.ident in detections:
-                    pixels = detections[item.ident].pixels
-                    flat_rgba[pixels] = (*colours[item.kind], 200)
-                    flat_pick[pixels] = k + 1
-            for k, item in enumerate(items):
-                if item.kind == "FN" and item.ident in masks:
-                    rgba[masks[item.ident]] = (*FN_RGB, 200)
-                    _box_band(masks[item.ident], pick, k + 1, 3)
+        detections = {d.id: d for r in (record.stages if record is not None else ()) if r.stage == stage
+                      for d in r.detections}
+        colours = {"TP": TP_RGB, "FP": FP_RGB}
+        for k, item in enumerate(items):
+            if item.kind in colours and item.ident in detections:
+                pixels = detections[item.ident].pixels
+                flat_rgba[pixels] = (*colours[item.kind], 200)
+                flat_pick[pixels] = k + 1
+            elif item.kind == "FN" and item.ident in boxes:
+                y0, y1, x0, x1 = _grown(boxes[item.ident], 3, shape)
+                crop = masks[item.ident][y0:y1, x0:x1]
+                rgba[y0:y1, x0:x1][crop] = (*FN_RGB, 200)
+                pick[y0:y1, x0:x1][tolerance_band(crop, 3)] = k + 1
         panel.set_raster("review", rgba, z=10, tiled=False)
         sel = self.selected
-        if sel is not None and sel.pair_id == pair_id and record is not None:
+        self._drawn_selection = None
+        if sel is not None and sel.pair_id == pair_id:
+            outline = np.zeros(shape + (4,), np.uint8)
             if sel.kind in ("FP", "TP"):
-                d = next((d for r in record.stages if r.stage == sel.stage for d in r.detections
-                          if d.id == sel.ident), None)
-                mask = d.mask(shape) if d is not None else np.zeros(shape, bool)
+                d = next((d for r in (record.stages if record is not None else ()) if r.stage == sel.stage
+                          for d in r.detections if d.id == sel.ident), None)
+                mask, box = (d.mask(shape), _flat_box(d.pixels, shape[1])) if d is not None else (None, None)
             else:
-                mask = masks.get(sel.ident, np.zeros(shape, bool))
-            outline = np.zeros(shape, np.int32)
-            _box_band(mask, outline, 1, 3)
-            panel.set_raster("selected", mask_rgba((outline > 0) & ~mask, (255, 255, 0), 255), z=20,
-                             highlight=True, tiled=False)
+                mask, box = masks.get(sel.ident), boxes.get(sel.ident)
+            if mask is not None and box is not None:
+                y0, y1, x0, x1 = _grown(box, 4, shape)
+                crop = mask[y0:y1, x0:x1]
+                outline[y0:y1, x0:x1][tolerance_band(crop, 3) & ~crop] = (255, 255, 0, 255)
+            panel.set_raster("selected", outline, z=20, highlight=True, tiled=False)
+            self._drawn_selection = sel.key
         shown = " and ".join({"FP": "red FP", "FN": "blue FN", "TP": "green TP"}[k] for k in kinds)
         self.view.info.setText(f"{pair_id}, {stage or 'not scored'}: {shown}, white = truth ±5 px. "
                                "Click one to explain it.")
@@ -695,26 +730,18 @@ class ReviewPane(QtWidgets.QWidget):
         QtGui.QDesktopServices.openUrl(QtCore.QUrl.fromLocalFile(str(page)))
 
 
-def mask_rgba(mask: np.ndarray, rgb: tuple[int, int, int], alpha: int = 255,
-              out: np.ndarray | None = None) -> np.ndarray:
-    """Paint ``mask`` with ``rgb`` into the RGBA image ``out`` (a new transparent one when None)."""
-    if out is None:
-        out = np.zeros(mask.shape + (4,), np.uint8)
-    out[mask] = (*rgb, alpha)
-    return out
-
-
 def _pct(value) -> str:
     return "—" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.0%}"
 
 
-def _box_band(mask: np.ndarray, out: np.ndarray, value: int, radius: int) -> None:
-    """Set ``out`` to ``value`` on the ``radius`` px band of ``mask``, dilating only its bounding box."""
-    ys, xs = np.nonzero(mask)
-    if not len(ys):
-        return
-    h, w = mask.shape
-    y0, y1 = max(ys.min() - radius, 0), min(ys.max() + radius + 1, h)
-    x0, x1 = max(xs.min() - radius, 0), min(xs.max() + radius + 1, w)
-    band = tolerance_band(mask[y0:y1, x0:x1], radius)
-    out[y0:y1, x0:x1][band] = value
+def _grown(box: tuple[int, int, int, int], by: int, shape: tuple[int, int]) -> tuple[int, int, int, int]:
+    y0, y1, x0, x1 = box
+    return max(y0 - by, 0), min(y1 + by, shape[0]), max(x0 - by, 0), min(x1 + by, shape[1])
+
+
+def _flat_box(pixels: np.ndarray, width: int) -> tuple[int, int, int, int] | None:
+    """Bounding box ``(y0, y1, x0, x1)`` of sorted flat pixel indices."""
+    if not len(pixels):
+        return None
+    ys, xs = pixels // width, pixels % width
+    return int(ys[0]), int(ys[-1]) + 1, int(xs.min()), int(xs.max()) + 1

@@ -16,11 +16,26 @@ import weakref
 from PySide6 import QtCore, QtWidgets
 
 from annotations.run_catalog import RunInfo, latest_run, load_run_results, project_runs
-from pipeline.errors import CatenaryError
+from annotations.runs import open_project_run
+from pipeline.errors import CatenaryError, InputError
 
 from .dialogs import show_error
 from .document import ProjectDocument
 from .workers import Worker, WorkerSlot
+
+
+class PairStream(Worker):
+    """:func:`load_run_results` in a thread; each pair arrives as :attr:`pairLoaded` when read and scored.
+
+    Pixel figures use the fast ``"distance"`` matching: the app shows counts and rates, and
+    Export report scores the run again exactly as ``catenary evaluate`` does."""
+
+    pairLoaded = QtCore.Signal(str, object, object, object)  # pair id, PairRun or None, evaluation, error
+
+    def __init__(self, project, name, truths, first, pair_ids=None):
+        super().__init__(load_run_results, project, name, truths, first, pixel_method="distance",
+                         pair_ids=pair_ids)
+        self.kwargs["on_pair"] = self.pairLoaded.emit
 
 
 class RunLoader(QtCore.QObject):
@@ -67,10 +82,16 @@ class RunLoader(QtCore.QObject):
         project = self._project()
         latest = latest_run(project) if project is not None else None
         if latest is not None:
-            self.load(latest.name)
+            try:
+                self.load(latest.name)
+            except CatenaryError as exc:
+                self.message.emit(f"Run {latest.name} not shown: {exc}")
 
-    def load(self, name: str) -> bool:
-        """Read and score run ``name`` in a worker; the document shows it when done."""
+    def load(self, name: str, pair_ids=None) -> bool:
+        """Show run ``name``: its parameters and failures at once, each pair's record and scores as a
+        worker reads them (the current pair first); raises CatenaryError when run.json is unreadable.
+
+        ``pair_ids``: add only these pairs of the run shown (the others stay as they are)."""
         doc = self.document
         project = self._project()
         if project is None:
@@ -78,23 +99,42 @@ class RunLoader(QtCore.QObject):
         if self.slot.busy:
             self.slot.cancel()
             self.slot.wait()
+        record = open_project_run(project, name)
+        if record is None:
+            raise InputError(f"project {project.name!r} has no run {name!r}")
+        params = record.load_parameters()
+        self._generation += 1
+        self.record = record
+        if pair_ids is None or name != doc.run_name:
+            pair_ids = None
+            doc.set_run(name, params, {}, {}, {p.id: p.error or "failed" for p in record.pairs
+                                               if p.status == "failed"})
         truths = {p: h.current for p, h in doc.histories.items()}  # this session's strokes, saved or not
-        worker = Worker(load_run_results, project, name, truths)
+        first = [doc.current_pair] if doc.current_pair else []
+        worker = PairStream(project, name, truths, first, pair_ids)
+        generation = self._generation
+        worker.pairLoaded.connect(lambda *args: self._pair_loaded(generation, *args))
+        worker.succeeded.connect(lambda loaded: self._loaded(loaded, generation))
+        worker.failed.connect(self._failed)
+        worker.cancelled.connect(lambda: setattr(self, "pending", None))
+        worker.progressed.connect(lambda _f, text: self.message.emit(text))
         self.pending = name
         self.last_error = None
-        worker.succeeded.connect(lambda loaded, g=self._generation: self._loaded(loaded, g))
-        worker.failed.connect(self._failed)
-        worker.progressed.connect(lambda _f, text: self.message.emit(text))
         self.slot.start(worker)
         return True
+
+    def _pair_loaded(self, generation: int, pair_id: str, record, evaluation, error) -> None:
+        if generation != self._generation or self.document.project is None:
+            return  # another run or project is shown now
+        if record is None:
+            self.document.set_run_error(pair_id, error)
+        else:
+            self.document.set_record(pair_id, record, evaluation)
 
     def _loaded(self, loaded, generation: int) -> None:
         if generation != self._generation or self.document.project is None:
             return  # the project was closed or another one opened meanwhile
         self.pending = None
-        self.record = loaded.record
-        self.document.set_run(loaded.name, loaded.parameters, loaded.records, loaded.evaluations,
-                              loaded.errors)
         self.runsChanged.emit()
         failed = f", {len(loaded.errors)} failed" if loaded.errors else ""
         self.message.emit(f"Showing run {loaded.name}: {len(loaded.records)} pair(s) detected, "

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import shutil
 
+import numpy as np
+
 import pytest
 
 pytest.importorskip("pytestqt")
@@ -140,3 +142,117 @@ def test_other_parameters_make_a_new_run_and_keep_the_old(qtbot, window, project
     assert doc.run_name == "default" and set(doc.records) == set(doc.pair_ids)
     assert doc.parameters == open_project_run(project, "default").load_parameters()
     assert not [c for c in window.dialogs if c[0] == "critical"], window.dialogs
+
+
+def review_ready(qtbot, window, folder):
+    open_and_wait(qtbot, window, folder)
+    review = window.review_pane
+    window.tabs.setCurrentWidget(review)
+    review.refresh()
+    return review
+
+
+def test_review_list_sorts_filters_and_keeps_marks(qtbot, window, project_copy):
+    """The error list: sort by any column, filter by pair / size / mark, R marks saved in
+    runs/NAME/review.json, J / K step through the errors and the view follows to their pair."""
+    from annotations.review_marks import load_marks
+
+    review = review_ready(qtbot, window, project_copy)
+    doc = window.document
+    rows = review.visible_items()
+    assert len(rows) == sum(c.FP + c.FN for e in doc.scores.values() for c in e.counts) > 3
+    columns = review.model.columns
+    review.errors.sortByColumn(columns.index("Size (px)"), QtCore.Qt.SortOrder.DescendingOrder)
+    sizes = [i.size for i in review.visible_items()]
+    assert sizes == sorted(sizes, reverse=True) and len(sizes) == len(rows)
+    review.errors.sortByColumn(columns.index("Pair"), QtCore.Qt.SortOrder.AscendingOrder)
+    pairs = [i.pair_id for i in review.visible_items()]
+    assert pairs == sorted(pairs)
+    # filters: one pair, then a least size
+    other = doc.pair_ids[1]
+    review.pair_filter.setCurrentText(other)
+    assert {i.pair_id for i in review.visible_items()} == {other}
+    assert len(review.visible_items()) == len([i for i in rows if i.pair_id == other])
+    review.pair_filter.setCurrentIndex(0)
+    cut = sorted(sizes)[len(sizes) // 2]
+    review.size_filter.setValue(cut)
+    assert len(review.visible_items()) == len([i for i in rows if i.size >= cut])
+    review.size_filter.setValue(0)
+    # J steps to the next error, its pair becomes current and the view is centred on it
+    review.errors.setFocus()
+    review.step(1)
+    first = review.selected
+    assert first is not None and doc.current_pair == first.pair_id
+    qtbot.keyClick(review.errors, QtCore.Qt.Key.Key_J)
+    assert review.selected is not None and review.selected != first
+    qtbot.keyClick(review.errors, QtCore.Qt.Key.Key_K)
+    assert review.selected == first
+    # R marks the selected rows reviewed, saved atomically in the run folder, read back strictly
+    qtbot.keyClick(review.errors, QtCore.Qt.Key.Key_R)
+    marks = load_marks(project_copy / "runs" / "default")
+    assert marks == {first.key: "reviewed"}
+    review.mark_filter.setCurrentText("Not reviewed")
+    assert first not in review.visible_items() and len(review.visible_items()) == len(rows) - 1
+    review.mark_filter.setCurrentText("Reviewed")
+    assert review.visible_items() == [first]
+    # another window on the same project shows the mark
+    review.mark_filter.setCurrentIndex(0)
+    window.document.close()
+    second = review_ready(qtbot, window, project_copy)
+    assert second.marks == {first.key: "reviewed"}
+
+
+def test_show_fn_draws_no_false_positive(qtbot, window, project_copy):
+    """Defect 7: after Show: FN the image keeps no red false positive of the previous filter."""
+    from gui.review_pane import FP_RGB
+
+    review = review_ready(qtbot, window, project_copy)
+    doc = window.document
+    fp = next(i for i in review.visible_items() if i.kind == "FP")
+    doc.set_current_pair(fp.pair_id)
+    review.stage_filter.setCurrentText(fp.stage)
+
+    def red() -> int:
+        rgba = review.view.panel("left").rasters["review"].rgba
+        return int(np.all(rgba[..., :3] == FP_RGB, axis=2).sum())
+
+    review._draw_pair(fp.pair_id)
+    assert red() > 0
+    review.kind_filter.setCurrentText("FN")
+    assert red() == 0
+    assert all(i.kind == "FN" for i in review.visible_items())
+
+
+def test_export_status_and_hover_and_failed_legend(qtbot, window, project_copy, monkeypatch, tmp_path):
+    """Defect 7: the status says the report was written; a stage change clears the old hover text;
+    a pair the run stopped on says it failed (not "press Run")."""
+    from PySide6 import QtGui
+
+    import pipeline.run
+
+    review = review_ready(qtbot, window, project_copy)
+    monkeypatch.setattr(QtWidgets.QFileDialog, "getExistingDirectory", lambda *a, **k: str(tmp_path / "out"))
+    monkeypatch.setattr(QtGui.QDesktopServices, "openUrl", lambda *a: True)
+    review.export_report_dialog()
+    assert "written" in review.status.text() and (tmp_path / "out" / "index.html").is_file()
+    pane = window.pipeline_pane
+    window.tabs.setCurrentWidget(pane)
+    doc = window.document
+    record = doc.records[doc.current_pair]
+    pane.stage_list.setCurrentItem(pane.stage_list.topLevelItem(4))  # 2D detection
+    d = record.stage("2D detection").detections[0]
+    y, x = divmod(int(d.pixels[0]), record.shape[1])
+    pane._hovered("left", float(x), float(y))
+    assert pane.hover_label.text()
+    pane.stage_list.setCurrentItem(pane.stage_list.topLevelItem(3))
+    assert pane.hover_label.text() == ""
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("a bug in a stage")
+
+    monkeypatch.setattr(pipeline.run, "run_pipeline", broken)
+    assert pane.run_current()
+    qtbot.waitUntil(lambda: not pane.slot.busy, timeout=60_000)
+    qtbot.wait(50)
+    assert "failed" in pane.legend.text() and "press" not in pane.legend.text(), pane.legend.text()
+    assert [c for c in window.dialogs if c[1] == "The run failed"]
