@@ -21,6 +21,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 from pipeline.errors import Cancelled, CatenaryError
 
 from .annotate_pane import AnnotatePane
+from .compare_pane import ComparePane
 from .dialogs import plain_message, run_with_progress, show_error
 from .document import ProjectDocument
 from .pair_browser import PairBrowser
@@ -32,7 +33,9 @@ from .view3d_pane import View3DPane
 
 APP_NAME = "Catenary"
 MAX_RECENT = 8
-PANES = ("Sync", "Annotate", "Pipeline", "Review", "3D")
+PANES = ("Sync", "Annotate", "Pipeline", "Review", "3D", "Compare")
+NO_PAIR_LIST = ("Sync", "3D", "Compare")
+"""Panes where the Pairs panel does nothing: it is hidden there."""
 
 
 def make_settings() -> QtCore.QSettings:
@@ -57,6 +60,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.pipeline_pane = PipelinePane(self.document)
         self.review_pane = ReviewPane(self.document)
         self.view3d_pane = View3DPane(self.document)
+        self.compare_pane = ComparePane(self.document)
         self.tabs = QtWidgets.QTabWidget()
         self.tabs.setDocumentMode(True)
         for name, pane in zip(PANES, self.panes()):
@@ -86,6 +90,7 @@ class MainWindow(QtWidgets.QMainWindow):
         RunLoader.of(self.document).message.connect(lambda text: self.statusBar().showMessage(text, 6000))
 
         self._failures_shown: set[str] = set()
+        self._pairs_hidden = False  # hidden by _pairs_panel_for, not by the user
         self.document.projectOpened.connect(self._project_opened)
         self.document.currentPairChanged.connect(self._pair_changed)
         self.document.saveFailed.connect(self._save_failed)
@@ -94,7 +99,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self._restore()
 
     def panes(self) -> tuple[QtWidgets.QWidget, ...]:
-        return (self.sync_pane, self.annotate_pane, self.pipeline_pane, self.review_pane, self.view3d_pane)
+        return (self.sync_pane, self.annotate_pane, self.pipeline_pane, self.review_pane, self.view3d_pane,
+                self.compare_pane)
 
     # ------------------------------------------------------------------ menus
     def _action(self, menu: QtWidgets.QMenu, text: str, slot, keys=None, tip: str = "") -> QtGui.QAction:
@@ -354,6 +360,8 @@ class MainWindow(QtWidgets.QMainWindow):
         for pane in self.panes():
             if hasattr(pane, "shutdown"):
                 pane.shutdown()
+        if self._pairs_hidden:  # remember the user's choice, not the pane's
+            self.browser_dock.show()
         self.settings.setValue("window/geometry", self.saveGeometry())
         self.settings.setValue("window/state", self.saveState())
         self.settings.setValue("window/pane", self.tabs.currentIndex())
@@ -363,6 +371,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _tab_changed(self, index: int) -> None:
         pane = self.tabs.widget(index)
+        self._pairs_panel_for(pane)
         if hasattr(pane, "activated"):
             pane.activated()
         view = getattr(pane, "view", None)
@@ -370,17 +379,45 @@ class MainWindow(QtWidgets.QMainWindow):
             view.viewport().setFocus()
 
     # ------------------------------------------------------------------ help
+    def shortcut_sections(self) -> list[tuple[str, list[tuple[str, str]]]]:
+        """Help > Keyboard shortcuts: the window's keys, then each pane's own (its ``shortcuts()``)."""
+        window = [("Ctrl+O / Ctrl+N", "open / make a project"), ("Ctrl+S", "save annotations"),
+                  ("Ctrl+Z / Ctrl+Shift+Z", "undo / redo"),
+                  (f"Ctrl+1 … Ctrl+{len(PANES)}", ", ".join(PANES) + " pane"),
+                  ("PgUp / PgDn", "previous / next pair"), ("F", "fit the image"),
+                  ("1 / 2 / 3", "left / right / both views"),
+                  ("Wheel, middle-drag", "zoom, pan (left-drag pans outside the drawing tools)"),
+                  ("F5 / Shift+F5", "run on this pair / all pairs"), ("Ctrl+.", "cancel the run"),
+                  ("F1", "this list")]
+        annotate = [("B / P / E / S", "brush, polyline, eraser, select"), ("[ / ]", "smaller / larger brush"),
+                    ("N", "new line instance"), ("Delete", "delete the selected line"),
+                    ("T", "tolerance band"),
+                    ("Enter / Esc", "finish / cancel a polyline")]
+        sections = [("Everywhere", window)]
+        for name, pane in zip(PANES, self.panes()):
+            rows = list(pane.shortcuts()) if hasattr(pane, "shortcuts") else []
+            if pane is self.annotate_pane and not rows:
+                rows = annotate
+            if rows:
+                sections.append((f"{name} pane", rows))
+        return sections
+
     def show_shortcuts(self) -> None:
-        rows = [("Ctrl+O", "open a project"), ("Ctrl+S", "save annotations"), ("Ctrl+Z / Ctrl+Shift+Z", "undo / redo"),
-                ("Ctrl+1 … Ctrl+5", "Sync, Annotate, Pipeline, Review, 3D"), ("PgUp / PgDn", "previous / next pair"),
-                ("F", "fit the image"), ("1 / 2 / 3", "left / right / both views"),
-                ("Wheel, middle-drag", "zoom, pan (left-drag pans outside the drawing tools)"),
-                ("B / P / E / S", "brush, polyline, eraser, select"), ("[ / ]", "smaller / larger brush"),
-                ("N", "new line instance"), ("Delete", "delete the selected line"), ("T", "tolerance band"),
-                ("Enter / Esc", "finish / cancel a polyline"), ("F5 / Shift+F5", "run on this pair / all pairs"),
-                ("Ctrl+.", "cancel the run")]
-        text = "<table>" + "".join(f"<tr><td><b>{k}</b>&nbsp;&nbsp;</td><td>{v}</td></tr>" for k, v in rows) + "</table>"
-        QtWidgets.QMessageBox.information(self, "Keyboard shortcuts", text)
+        parts = []
+        for title, rows in self.shortcut_sections():
+            parts.append(f"<tr><td colspan=2><br><b><u>{title}</u></b></td></tr>")
+            parts += [f"<tr><td><b>{k}</b>&nbsp;&nbsp;</td><td>{v}</td></tr>" for k, v in rows]
+        QtWidgets.QMessageBox.information(self, "Keyboard shortcuts", "<table>" + "".join(parts) + "</table>")
+
+    def _pairs_panel_for(self, pane: QtWidgets.QWidget) -> None:
+        """Hide the Pairs panel on panes where it does nothing; bring it back (unless the user closed it)."""
+        wanted = self.tabs.tabText(self.tabs.indexOf(pane)) not in NO_PAIR_LIST
+        if not wanted and self.browser_dock.isVisible():
+            self._pairs_hidden = True
+            self.browser_dock.hide()
+        elif wanted and self._pairs_hidden:
+            self._pairs_hidden = False
+            self.browser_dock.show()
 
     def show_about(self) -> None:
         QtWidgets.QMessageBox.about(

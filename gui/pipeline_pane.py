@@ -82,7 +82,7 @@ class PipelinePane(QtWidgets.QWidget):
         self._wanted: list[str] = []
 
         self.editor = ParametersEditor(parameters=document.parameters)
-        self.editor.setMinimumWidth(330)
+        self.editor.setMinimumWidth(250)
         self.editor.parametersChanged.connect(document.set_parameters)
 
         self.run_button = QtWidgets.QPushButton("Run on this pair", toolTip="Run every stage on the current pair (F5)")
@@ -150,7 +150,7 @@ class PipelinePane(QtWidgets.QWidget):
         right_layout.addWidget(QtWidgets.QLabel("<b>Stages</b> (click to show; times of the last run)"))
         right_layout.addWidget(self.stage_list, 1)
         right_layout.addWidget(self.total_label)
-        right.setMinimumWidth(300)
+        right.setMinimumWidth(190)
 
         splitter = QtWidgets.QSplitter()
         splitter.addWidget(self.editor)

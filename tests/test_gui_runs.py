@@ -14,6 +14,7 @@ from PySide6 import QtCore, QtWidgets  # noqa: E402
 from annotations.runs import open_project_run, run_project  # noqa: E402
 from annotations.project import open_project  # noqa: E402
 from gui.app import MainWindow  # noqa: E402
+from pipeline.parameters import Parameters  # noqa: E402
 from gui.run_selector import RunLoader  # noqa: E402
 from gui.stage_views import STAGE_LAYER  # noqa: E402
 from tests.gui_support import synthetic_project  # noqa: E402
@@ -256,3 +257,65 @@ def test_export_status_and_hover_and_failed_legend(qtbot, window, project_copy, 
     qtbot.wait(50)
     assert "failed" in pane.legend.text() and "press" not in pane.legend.text(), pane.legend.text()
     assert [c for c in window.dialogs if c[1] == "The run failed"]
+
+
+def test_compare_pane_shows_both_runs(qtbot, window, project_copy):
+    """Compare: per-stage figures of run A and B, the changed lines, both overlays of a pair."""
+    from annotations.run_compare import compare_runs
+
+    project = open_project(project_copy)
+    run_project(project, "sparse", Parameters().replace(canny_nonedge_fraction=0.97))
+    open_and_wait(qtbot, window, project_copy)
+    pane = window.compare_pane
+    window.tabs.setCurrentWidget(pane)
+    assert not window.browser_dock.isVisible()  # the Pairs panel does nothing here
+    assert [pane.run_a.itemData(i) for i in range(pane.run_a.count())] == ["default", "sparse"]
+    assert pane.run_a.currentData() == "default" and pane.run_b.currentData() == "sparse"
+    assert pane.compare()
+    qtbot.waitUntil(lambda: pane.comparison is not None, timeout=120_000)
+    expected = compare_runs(open_project(project_copy), "default", "sparse")
+    stages = [pane.table.item(r, 0).text() for r in range(pane.table.rowCount())]
+    assert stages == list(expected.stages)
+    header = [pane.table.horizontalHeaderItem(c).text() for c in range(pane.table.columnCount())]
+    for r, stage in enumerate(stages):
+        for run in "AB":
+            s = expected.summary(run, stage)
+            assert pane.table.item(r, header.index(f"FP {run}")).text() == str(s.FP)
+            assert pane.table.item(r, header.index(f"TP {run}")).text() == str(s.TP)
+    assert pane.changes.rowCount() == len(expected.changes)
+    assert pane.deltas.rowCount() == len(expected.pairs)
+    pane.show_pair(expected.pairs[0])
+    for view, name in (("left", "default"), ("right", "sparse")):
+        rgba = pane.view.panel(view).rasters["compare"].rgba
+        record = open_project_run(open_project(project_copy), name).load_pair(expected.pairs[0])
+        drawn = np.flatnonzero(rgba[..., 3].ravel() == 220)
+        pixels = [d.pixels for d in record.stages[-1].detections] or [np.zeros(0, int)]
+        want = np.unique(np.concatenate(pixels))
+        assert np.array_equal(drawn, want), view
+    window.tabs.setCurrentWidget(window.review_pane)
+    assert window.browser_dock.isVisible()
+
+
+def test_help_lists_every_panes_shortcuts_and_the_window_fits_1280x720(qtbot, window, project_copy):
+    """F1 lists the keys of each pane that has some (from its shortcuts()); the panes fit 1280x720."""
+    open_and_wait(qtbot, window, project_copy)
+    sections = dict(window.shortcut_sections())
+    assert ("J / K", "next / previous error of the list") in sections["Review pane"]
+    assert "Annotate pane" in sections and "Everywhere" in sections
+    for name, pane in zip(("Sync", "Annotate", "Pipeline", "Review", "3D", "Compare"), window.panes()):
+        if hasattr(pane, "shortcuts"):
+            assert sections[f"{name} pane"] == list(pane.shortcuts())
+    window.tabs.setCurrentWidget(window.sync_pane)
+    assert not window.browser_dock.isVisible()
+    window.tabs.setCurrentWidget(window.view3d_pane)
+    assert not window.browser_dock.isVisible()
+    window.tabs.setCurrentWidget(window.annotate_pane)
+    assert window.browser_dock.isVisible()
+    dock = window.browser_dock.minimumSizeHint().width()
+    for pane in (window.pipeline_pane, window.review_pane, window.compare_pane, window.view3d_pane):
+        hint = pane.minimumSizeHint()
+        assert hint.width() + dock <= 1280 - 16 and hint.height() <= 720 - 120, (type(pane).__name__, hint)
+    if window.sync_pane.minimumSizeHint().width() + dock > 1280 - 16:
+        pytest.xfail("the Sync pane's own minimum width is issue 18's (helper Y)")
+    hint = window.minimumSizeHint()
+    assert hint.width() <= 1280 and hint.height() <= 720
