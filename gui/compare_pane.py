@@ -56,8 +56,9 @@ class ComparePane(QtWidgets.QWidget):
 
         self.run_a = QtWidgets.QComboBox(toolTip="Run A (the reference)")
         self.run_b = QtWidgets.QComboBox(toolTip="Run B (compared with A)")
+        adjust = QtWidgets.QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon
         for combo in (self.run_a, self.run_b):
-            combo.setSizeAdjustPolicy(QtWidgets.QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLength)
+            combo.setSizeAdjustPolicy(adjust)
             combo.setMinimumContentsLength(14)
         self.compare_button = QtWidgets.QPushButton(
             "Compare", toolTip="Score both runs on the pairs both have done and compare them")
