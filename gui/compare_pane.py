@@ -126,6 +126,10 @@ class ComparePane(QtWidgets.QWidget):
         document.projectOpened.connect(self._opened)
         self._fill_runs()
 
+    def shutdown(self) -> None:
+        self.slot.cancel()
+        self.slot.wait()
+
     def shortcuts(self) -> list[tuple[str, str]]:
         return [("Up / Down", "next / previous changed line or pair (both runs' lines shown)")]
 

@@ -182,6 +182,8 @@ class PipelinePane(QtWidgets.QWidget):
         if params is not None and not self.slot.busy and params != self.document.parameters:
             self.editor.set_parameters(params)
         self._stale = True
+        if not self.slot.busy:
+            self.progress_label.setText(f"Showing run {name} (results in runs/{name}).")
         if self.isVisible():
             self.show_stage()
 

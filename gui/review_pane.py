@@ -35,7 +35,7 @@ from .dialogs import run_with_progress, show_error
 from .document import ProjectDocument
 from .image_view import StereoImageView
 from .review_list import MARK_FILTERS, ErrorFilter, ErrorModel
-from .run_selector import RunSelector
+from .run_selector import RunLoader, RunSelector
 from .workers import Worker, WorkerSlot
 
 COUNT_COLUMNS = ("P", "N", "TP", "FP", "FN", "TN")
@@ -292,6 +292,12 @@ class ReviewPane(QtWidgets.QWidget):
         self._columns: tuple[str, ...] = ()
         self._drawing_pick = False
         self._drawn_selection: tuple | None = None
+
+    def shutdown(self) -> None:
+        """Closing: stop scoring and the run being read."""
+        for slot in (self.slot, RunLoader.of(self.document).slot):
+            slot.cancel()
+            slot.wait()
 
     def shortcuts(self) -> list[tuple[str, str]]:
         """This pane's keys, for Help > Keyboard shortcuts."""
