@@ -397,16 +397,6 @@ class ProjectDocument(QtCore.QObject):
         self.scoresChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)
 
-    def clear_results(self) -> None:
-        for pair_id in list(self.results) + list(self.run_errors) + list(self.records):
-            self.results.pop(pair_id, None)
-            self.records.pop(pair_id, None)
-            self.run_errors.pop(pair_id, None)
-            self.scores.pop(pair_id, None)
-            self.resultChanged.emit(pair_id)
-            self.scoresChanged.emit(pair_id)
-            self.statusChanged.emit(pair_id)
-
     def set_run_error(self, pair_id: str, message: str) -> None:
         self.run_errors[pair_id] = message
         self.results.pop(pair_id, None)
