@@ -28,7 +28,8 @@ class ErrorItem:
     """One FP, FN or TP of one stage on one pair, with what explains it.
 
     ``ident``: the detection id (FP, TP) or the true line id (FN); ``size``: its
-    pixels; ``score``: the detection's verification score when the run has one.
+    pixels; ``score``: the detection's verification score when the run records one
+    (``Detection.score`` or ``StageRecord.scores[id]``), else None.
     """
 
     pair_id: str
@@ -104,10 +105,12 @@ def pair_items(evaluation: PairEvaluation, run: PairRun,
     for score in evaluation.scores:
         record = records.get(score.stage)
         detections = {d.id: d for d in record.detections} if record is not None else {}
+        scores = getattr(record, "scores", None) or {}  # verification scores by line id, when recorded
         for m in score.matches:
             d = detections.get(m.id)
             centre, span = _flat_extent(d.pixels, width) if d is not None else ((0.0, 0.0), 0.0)
-            value = getattr(d, "score", None)
+            value = getattr(d, "score", None) if d is not None else None
+            value = scores.get(m.id) if value is None else value
             kind, text = ("TP", tp_text(m)) if m.correct else ("FP", fp_text(m, score.stage, traces))
             items.append(ErrorItem(evaluation.pair_id, score.stage, kind, m.id, text, centre, span,
                                    m.n_pixels, None if value is None else float(value)))

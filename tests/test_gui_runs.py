@@ -319,3 +319,22 @@ def test_help_lists_every_panes_shortcuts_and_the_window_fits_1280x720(qtbot, wi
         pytest.xfail("the Sync pane's own minimum width is issue 18's (helper Y)")
     hint = window.minimumSizeHint()
     assert hint.width() <= 1280 and hint.height() <= 720
+
+
+def test_the_score_column_shows_and_filters_when_items_carry_scores(qtbot):
+    from annotations.explanations import ErrorItem
+    from gui.review_list import ErrorFilter, ErrorModel
+
+    model, proxy = ErrorModel(), ErrorFilter()
+    proxy.setSourceModel(model)
+    plain = [ErrorItem("p", "growing", "FP", k, "why", (0.0, 0.0), 0.0, 10 * k) for k in range(1, 5)]
+    model.set_items(plain, {})
+    assert "Score" not in model.columns
+    scored = [ErrorItem("p", "growing", "FP", k, "why", (0.0, 0.0), 0.0, 10 * k, k / 4) for k in range(1, 5)]
+    model.set_items(scored, {})
+    assert "Score" in model.columns
+    proxy.configure(min_score=0.5)
+    assert [i.ident for i in proxy.items()] == [2, 3, 4]
+    proxy.sort(model.columns.index("Score"), QtCore.Qt.SortOrder.DescendingOrder)
+    assert [i.ident for i in proxy.items()] == [4, 3, 2]
+    assert proxy.index(0, model.columns.index("Score")).data() == "1.000"

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -21,6 +22,13 @@ from pipeline.parameters import Parameters
 from tests.gui_support import synthetic_project
 
 OTHER = Parameters().replace(canny_nonedge_fraction=0.97)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Scored(StageRecord):
+    """A stage record that carries verification scores by line id."""
+
+    scores: dict | None = None
 
 
 @pytest.fixture(scope="module")
@@ -140,3 +148,15 @@ def test_review_marks_round_trip_and_strict_reading(tmp_path):
     with pytest.raises(InputError, match="reviewed, ignored"):
         save_marks(tmp_path, {("p", "s", "FP", 1): "seen"})
     assert parameters_summary(Parameters()) == "TABLE 7 defaults"
+
+
+def test_a_score_column_appears_when_the_records_carry_scores():
+    """Verification scores (helper V's stage) reach the review items through StageRecord.scores."""
+    shape, masks = _scene()
+    run = _run("p", shape, [Detection(1, np.flatnonzero(masks[1])), Detection(7, np.flatnonzero(masks[2]))])
+    evaluation = evaluate_pair(run, masks)
+    assert all(i.score is None for i in pair_items(evaluation, run, masks))
+    stages = tuple(_Scored(r.stage, r.detections, r.rejections, {1: 0.25, 7: 0.9}) for r in run.stages)
+    scored = dataclasses.replace(run, stages=stages)
+    items = {i.ident: i.score for i in pair_items(evaluation, scored, masks) if i.kind == "TP"}
+    assert items == {1: 0.25, 7: 0.9}
