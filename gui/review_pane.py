@@ -291,6 +291,8 @@ class ReviewPane(QtWidgets.QWidget):
         self._truth_cache: dict[str, tuple] = {}
         self._columns: tuple[str, ...] = ()
         self._drawing_pick = False
+        self._refresh_timer = QtCore.QTimer(self, singleShot=True, interval=250)
+        self._refresh_timer.timeout.connect(self._refresh_if_dirty)
         self._drawn_selection: tuple | None = None
 
     def shutdown(self) -> None:
@@ -317,9 +319,10 @@ class ReviewPane(QtWidgets.QWidget):
         return None if self.stage_filter.currentIndex() <= 0 else self.stage_filter.currentText()
 
     def _scores_changed(self, pair_id: str) -> None:
+        """Scores arrive pair by pair while a run loads: refresh once they pause (250 ms)."""
         self._dirty = True
         if self.isVisible():
-            QtCore.QTimer.singleShot(0, self._refresh_if_dirty)
+            self._refresh_timer.start()
 
     def _refresh_if_dirty(self) -> None:
         if self._dirty:
