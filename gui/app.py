@@ -24,6 +24,7 @@ from .annotate_pane import AnnotatePane
 from .compare_pane import ComparePane
 from .dialogs import plain_message, run_with_progress, show_error
 from .document import ProjectDocument
+from .import_export import save_view_dialog
 from .pair_browser import PairBrowser
 from .pipeline_pane import PipelinePane
 from .review_pane import ReviewPane
@@ -94,6 +95,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.document.projectOpened.connect(self._project_opened)
         self.document.currentPairChanged.connect(self._pair_changed)
         self.document.saveFailed.connect(self._save_failed)
+        self.document.pairUnreadable.connect(lambda pair, text: show_error(self, f"Cannot show pair {pair}",
+                                                                           text))
         self.document.saveStateChanged.connect(self._save_state)
         self._build_menus()
         self._restore()
@@ -133,6 +136,7 @@ class MainWindow(QtWidgets.QMainWindow):
                      tip="Write the evaluation report of the last run (as catenary evaluate does)")
         self._action(file, "Export P&LY…", self.view3d_pane.export_ply_dialog,
                      tip="Write the detected lines' 3D points as a PLY point cloud")
+        self.annotate_pane.files.populate_menu(file.addMenu("&Annotations"))
         file.addSeparator()
         self._action(file, "&Quit", self.close, QtGui.QKeySequence.StandardKey.Quit)
 
@@ -159,6 +163,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self._action(view, "&Previous pair", lambda: self.document.step_pair(-1), "PgUp")
         self._action(view, "&Next pair", lambda: self.document.step_pair(1), "PgDown")
         view.addAction(self.browser_dock.toggleViewAction())
+        self._action(view, "Save view as &image…",
+                     lambda: save_view_dialog(self, getattr(self.tabs.currentWidget(), "view", None)))
 
         run = bar.addMenu("&Pipeline")
         self._action(run, "Run on &this pair", self._run_pair, "F5", "Run every stage on the current pair")
@@ -282,10 +288,18 @@ class MainWindow(QtWidgets.QMainWindow):
 
     # ------------------------------------------------------------------ saving
     def undo(self) -> None:
-        self.annotate_pane.undo()
+        self._in_pane("undo")
 
     def redo(self) -> None:
-        self.annotate_pane.redo()
+        self._in_pane("redo")
+
+    def _in_pane(self, name: str) -> None:
+        """Undo and redo act on the pane on show only; a pane without a history says so."""
+        pane = self.tabs.currentWidget()
+        if hasattr(pane, name):
+            return getattr(pane, name)()
+        tab = self.tabs.tabText(self.tabs.currentIndex())
+        self.statusBar().showMessage(f"Nothing to {name} in the {tab} pane", 6000)
 
     def save_annotations(self) -> bool:
         failures = self.document.save_all()

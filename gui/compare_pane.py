@@ -257,8 +257,10 @@ class ComparePane(QtWidgets.QWidget):
             show_error(self, "Cannot show the pair", exc)
             return
         self.view.set_images(left, left)
-        truth = self.document.truth(pair_id)
-        masks = truth.line_masks()
+        try:
+            masks = self.document.truth(pair_id).line_masks()
+        except CatenaryError:  # an unreadable truth file: said once by the document
+            masks = {}
         shape = left.shape[:2]
         for view, record, rgb in (("left", records[0], A_RGB), ("right", records[1], B_RGB)):
             panel = self.view.panel(view)

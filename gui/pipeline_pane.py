@@ -366,10 +366,10 @@ class PipelinePane(QtWidgets.QWidget):
         left, right = self.view.panel("left"), self.view.panel("right")
         try:
             images = doc.images(self.pair_id)
-        except CatenaryError as exc:
+        except CatenaryError as exc:  # the document's pairUnreadable signal gives the one dialog
             self.shown = None
-            self.legend.setText(f"<span style='color:#e05050'>Cannot read this pair's images: "
-                                f"{html.escape(plain_message(exc))}</span>")
+            self.legend.setText("")
+            self.view.set_placeholder(f"Pair {self.pair_id} cannot be shown: {plain_message(exc)}")
             return
         self.view.set_images(*images)
         for panel in (left, right):

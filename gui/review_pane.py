@@ -593,14 +593,16 @@ class ReviewPane(QtWidgets.QWidget):
         """
         try:
             left, _ = self.document.images(pair_id)
-        except CatenaryError as exc:
-            self.view.set_images(None)
-            self.view.info.setText(f"Cannot read {pair_id}: {exc}")
-            return
+        except CatenaryError as exc:  # the document's pairUnreadable signal gives the one dialog
+            self._pick = (None, np.zeros((0, 0), np.int32), [])
+            return self.view.set_placeholder(f"Pair {pair_id} cannot be shown: {exc}")
         self.view.set_images(left)
         panel = self.view.panel("left")
         panel.clear_layers()
-        masks, band, boxes = self._truth(pair_id)
+        try:
+            masks, band, boxes = self._truth(pair_id)
+        except CatenaryError:  # an unreadable truth file: said once by the document; draw the detections
+            masks, band, boxes = {}, np.zeros(left.shape[:2], bool), {}
         shape = left.shape[:2]
         rgba = np.zeros(shape + (4,), np.uint8)
         rgba[band] = (255, 255, 255, 60)

@@ -139,3 +139,104 @@ def test_brush_size_keys(qtbot, pane):
     pane.actions["smaller"].trigger()
     assert pane.widths["brush"] < start
     assert pane.width_spin.value() == pane.widths["brush"]
+
+
+def test_edit_tool_moves_inserts_and_deletes_vertices_and_sets_the_width(qtbot, pane):
+    document = pane.document
+    pair = document.current_pair
+    pane._set_tool("polyline")
+    pane.widths["polyline"] = 3.0
+    viewport = pane.view.viewport()
+    for p in [(20, 60), (80, 60), (140, 60)]:
+        qtbot.mouseClick(viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(*p))
+    pane.finish_polyline()
+    drawn = document.truth(pair).lines[0].strokes[0]
+    assert len(drawn.points) == 3
+    steps = len(document.history(pair).states)
+    qtbot.keyClick(viewport, QtCore.Qt.Key.Key_V)
+    assert pane.tool == "edit"
+    # pick the stroke, then drag its middle vertex 30 px down
+    middle = drawn.points[1]
+    qtbot.mouseClick(viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(50, 60))
+    assert pane.editor.line_id == 1 and pane.editor.index == 0
+    drag(qtbot, pane, [middle, (middle[0], middle[1] + 15), (middle[0], middle[1] + 30)])
+    moved = document.truth(pair).lines[0].strokes[0]
+    assert len(moved.points) == 3 and abs(moved.points[1][1] - (middle[1] + 30)) < 1.0
+    assert pane.layer.instance[int(round(middle[1] + 30)), int(round(middle[0]))] == 1  # the mask follows
+    assert pane.layer.instance[int(round(middle[1])), int(round(middle[0]))] == 0
+    # press on the first segment between vertices: a vertex is inserted there and dragged up
+    a, b = moved.points[0], moved.points[1]
+    on = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2)
+    drag(qtbot, pane, [on, (on[0], on[1] - 10)])
+    inserted = document.truth(pair).lines[0].strokes[0]
+    assert len(inserted.points) == 4 and abs(inserted.points[1][1] - (on[1] - 10)) < 1.0
+    # Delete removes the vertex picked last; the width box sets the stroke's width
+    qtbot.keyClick(viewport, QtCore.Qt.Key.Key_Delete)
+    assert document.truth(pair).lines[0].strokes[0].points == moved.points
+    pane.width_spin.setValue(7.0)
+    assert document.truth(pair).lines[0].strokes[0].width == 7.0
+    np.testing.assert_array_equal(pane.layer.instance, document.truth(pair).instance_mask())
+    # four edits, four undo steps, back to the stroke as drawn
+    assert len(document.history(pair).states) == steps + 4
+    for _ in range(4):
+        pane.undo()
+    assert document.truth(pair).lines[0].strokes[0] == drawn
+    labels = document.history(pair).labels[steps:]
+    assert [label.split(" ")[0] for label in labels] == ["moving", "inserting", "deleting", "width"]
+
+
+def test_tolerance_band_stands_out_on_pale_sky(qtbot, pane):
+    """Composited at the pane's overlay opacity over a pale sky, the band differs by >= 40 levels."""
+    from gui.truth_layer import BAND_LAYER
+
+    drag(qtbot, pane, [(20, 60), (140, 60)])
+    qtbot.keyClick(pane.view.viewport(), QtCore.Qt.Key.Key_T)
+    assert pane.layers.is_visible(BAND_LAYER)
+    rgba = pane.view.panel("left").rasters[BAND_LAYER].rgba.astype(np.float64)
+    sky = np.array([232.0, 238.0, 247.0])
+    alpha = rgba[..., 3:] / 255 * pane.view.opacity.value() / 100
+    shown = rgba[..., :3] * alpha + sky * (1 - alpha)
+    band = rgba[..., 3] > 0
+    fill = band & (rgba[..., 3] < 200)
+    assert fill.any() and (band & ~fill).any()
+    assert np.abs(shown[fill] - sky).max(axis=1).min() >= 40
+    assert np.abs(shown[band & ~fill] - sky).max(axis=1).min() >= 120  # the 1 px edge
+
+
+def test_layer_list_hides_truth_and_band_and_keeps_them_hidden_when_redrawn(qtbot, pane):
+    from gui.truth_layer import BAND_LAYER, TRUTH_LAYER
+
+    left = pane.view.panel("left")
+    drag(qtbot, pane, [(20, 60), (140, 60)])
+    pane.layers.set_visible(TRUTH_LAYER, False)
+    assert not left.rasters[TRUTH_LAYER].root.isVisible()
+    drag(qtbot, pane, [(20, 90), (140, 90)])  # a new stroke redraws the truth: it stays hidden
+    pane.document.undo(pane.document.current_pair)
+    assert not left.rasters[TRUTH_LAYER].root.isVisible()
+    pane.layers.set_visible(BAND_LAYER, True)
+    assert left.rasters[BAND_LAYER].root.isVisible() and pane.layer.band_visible
+    pane.actions["band"].trigger()
+    assert BAND_LAYER not in left.rasters and not pane.layers.is_visible(BAND_LAYER)
+    pane.layers.set_visible(TRUTH_LAYER, True)
+    assert left.rasters[TRUTH_LAYER].root.isVisible()
+
+
+def test_contrast_limits_and_gamma_change_only_the_shown_image(qtbot, pane):
+    document = pane.document
+    pair = document.current_pair
+    raw = document.images(pair)[0].copy()
+    item = pane.view.panel("left").image_item
+    np.testing.assert_array_equal(item.image, raw)
+    pane.display.set_values(100, 200, 2.0)
+    expected = np.round(255 * np.clip((raw.astype(np.float64) - 100) / 100, 0, 1) ** 0.5)
+    assert np.abs(item.image.astype(np.float64) - expected).max() <= 1
+    np.testing.assert_array_equal(document.images(pair)[0], raw)  # the pixels themselves are kept
+    document.step_pair(1)  # the next pair is shown the same way
+    other = document.images(document.current_pair)[0]
+    assert np.abs(item.image.astype(np.float64)
+                  - np.round(255 * np.clip((other - 100.0) / 100, 0, 1) ** 0.5)).max() <= 1
+    pane.display.auto()
+    low, high = np.percentile(other[::4, ::4].mean(axis=2), (0.5, 99.5))
+    assert (pane.display.low, pane.display.high) == (int(np.floor(low)), int(np.ceil(high)))
+    pane.display.reset_button.click()
+    np.testing.assert_array_equal(item.image, other)
