@@ -333,6 +333,11 @@ class PipelinePane(QtWidgets.QWidget):
     def show_pair(self, pair_id: str) -> None:
         self.pair_id = pair_id
         self._stale = True
+        try:
+            self.document.images(pair_id)  # cached by the document's pair change
+        except CatenaryError as exc:  # the document's pairUnreadable signal gives the one dialog
+            self.view.set_placeholder(f"Pair {pair_id} cannot be shown: {plain_message(exc)}")
+            return
         if self.isVisible():
             self.show_stage()
 
