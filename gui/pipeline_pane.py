@@ -157,7 +157,7 @@ class PipelinePane(QtWidgets.QWidget):
         splitter.addWidget(centre)
         splitter.addWidget(right)
         splitter.setStretchFactor(1, 1)
-        splitter.setSizes([340, 900, 300])
+        splitter.setSizes([290, 1000, 240])  # the image gets the room on a 1280 px screen
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(splitter)
