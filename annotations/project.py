@@ -69,11 +69,21 @@ def _leaves(value: str) -> str | None:
 
 
 def inside_folder(folder: Path, value: str) -> Path:
-    """``folder / value`` resolved (links followed); InputError when it lies outside ``folder``."""
+    """``folder / value``; InputError when it leads outside ``folder`` (absolute, ``..``, or through a link).
+
+    Only the components below ``folder`` are looked at (one ``lstat`` each); a link among them is followed.
+    """
     why = _leaves(value)
-    target = (folder / value).resolve()
-    if why is None and not target.is_relative_to(folder.resolve()):
-        why = f"is a link to {target}"
+    target = folder / value
+    if why is None:
+        current = folder
+        for part in PureWindowsPath(value).parts:
+            current = current / part
+            if current.is_symlink():
+                real = target.resolve()
+                if not real.is_relative_to(folder.resolve()):
+                    why = f"is a link to {real}"
+                break
     if why is not None:
         raise InputError(f"{value!r} leaves the project folder {folder} ({why})")
     return target
@@ -159,7 +169,8 @@ class Project:
         raise InputError(f"project {self.name!r} has no run {name!r} (runs: {known})")
 
     def pairs_without_truth(self) -> tuple[str, ...]:
-        return tuple(p.id for p in self.pairs if p.truth is None or not self.path(p.truth).is_file())
+        """Pairs with no truth file (their truth paths were checked when read or recorded)."""
+        return tuple(p.id for p in self.pairs if p.truth is None or not (self.folder / p.truth).is_file())
 
     def calibration(self):
         """The rig's :class:`~pipeline.calibration.StereoCalibration`."""

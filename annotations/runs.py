@@ -479,7 +479,8 @@ def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[s
         raise InputError(f"project {project.name!r} has no run {name!r} yet (run the detector first)")
     wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
     if truth_source == "project":
-        no_truth = [p for p in wanted if p in project.pairs_without_truth()]
+        without = set(project.pairs_without_truth())
+        no_truth = [p for p in wanted if p in without]
     else:
         no_truth = [p for p in wanted if not project.path(f"synthetic/{p}_truth.npz").is_file()]
     no_result = [p for p in wanted if p not in record.done()]
