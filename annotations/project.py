@@ -28,9 +28,10 @@ only ever read.
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 from dataclasses import dataclass, field
-from pathlib import Path, PureWindowsPath
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -58,12 +59,14 @@ def check_name(name: str, what: str) -> str:
     return name
 
 
+_PARTS = re.compile(r"[\\/]+")
+
+
 def _leaves(value: str) -> str | None:
     """Why a relative path of a project file would lead out of the folder by its text, or None."""
-    windows = PureWindowsPath(value)
-    if value.startswith(("/", "\\")) or windows.is_absolute() or windows.drive:
+    if value.startswith(("/", "\\")) or re.match(r"^[A-Za-z]:", value):
         return "is an absolute path"
-    if ".." in windows.parts:
+    if ".." in _PARTS.split(value):
         return "climbs out with '..'"
     return None
 
@@ -74,19 +77,18 @@ def inside_folder(folder: Path, value: str) -> Path:
     Only the components below ``folder`` are looked at (one ``lstat`` each); a link among them is followed.
     """
     why = _leaves(value)
-    target = folder / value
     if why is None:
-        current = folder
-        for part in PureWindowsPath(value).parts:
-            current = current / part
-            if current.is_symlink():
-                real = target.resolve()
+        current = str(folder)
+        for part in _PARTS.split(value):
+            current = os.path.join(current, part)
+            if os.path.islink(current):
+                real = (folder / value).resolve()
                 if not real.is_relative_to(folder.resolve()):
                     why = f"is a link to {real}"
                 break
     if why is not None:
         raise InputError(f"{value!r} leaves the project folder {folder} ({why})")
-    return target
+    return folder / value
 
 
 @dataclass(frozen=True)
@@ -306,15 +308,23 @@ class ProjectStore:
     def load(self) -> Project:
         return open_project(self.folder)
 
+    def _reader(self) -> StrictReader:
+        """Merges read fields strictly but leave paths to :meth:`Project.path`, which checks every use."""
+        reader = StrictReader(self.file)
+        reader.check_paths = False
+        return reader
+
     def _read(self) -> dict:
-        return _project_from_doc(*_read_project_doc(self.file), self.folder).to_json()
+        reader, doc = _read_project_doc(self.file)
+        reader.check_paths = False
+        return _project_from_doc(reader, doc, self.folder).to_json()
 
     def save(self, project: Project) -> Project:
         """Write ``project`` merged with the file on disk; returns the merged project."""
         doc = saving("project file", self.file,
                      lambda: merged_save(self.file, project.base, project.to_json(), self._read, self.KEYED,
                                          "project file"))
-        return _project_from_doc(StrictReader(self.file), doc, self.folder)
+        return _project_from_doc(self._reader(), doc, self.folder)
 
     def changed(self, project: Project) -> bool:
         """Whether the file on disk differs from what ``project`` last read or wrote."""
@@ -329,7 +339,7 @@ class ProjectStore:
 
         theirs = self._read()
         doc = merge_documents(project.base, project.to_json(), theirs, self.KEYED)
-        merged = _project_from_doc(StrictReader(self.file), doc, self.folder)
+        merged = _project_from_doc(self._reader(), doc, self.folder)
         return dataclasses.replace(merged, base=theirs)
 
 
@@ -384,7 +394,7 @@ def _read_project_doc(file: Path) -> tuple[StrictReader, dict]:
 
 
 def _path_field(reader: StrictReader, folder: Path, value: str | None, where: str) -> None:
-    if value is not None:
+    if value is not None and reader.check_paths:
         try:
             inside_folder(folder, value)
         except InputError:
@@ -450,7 +460,7 @@ def _pair_from_json(reader: StrictReader, item: Any, at: str, folder: Path) -> P
     for key, value in (("left", left), ("right", right)):
         if not external:
             _path_field(reader, folder, value, f"{at}.{key}")
-        elif not Path(value).is_absolute():
+        elif reader.check_paths and not Path(value).is_absolute():
             raise reader.fail(f"{at}.{key}", f"an external pair names its images by absolute path, "
                                              f"got {value!r}")
     _path_field(reader, folder, truth, f"{at}.truth")

@@ -19,6 +19,9 @@ from pipeline.fileio import read_json
 class StrictReader:
     """Field access on one parsed file; every failure names the file and the field."""
 
+    check_paths = True
+    """Whether paths a file names are checked to stay inside its folder (annotations.project)."""
+
     def __init__(self, path: str | Path):
         self.path = Path(path)
 
