@@ -44,7 +44,7 @@ from .matching import (BSDS_MAX_DIST, DEFAULT_MIN_ON_TRUTH, Detection, detection
                        detections_from_lines, truth_line_masks)
 from .metrics import (Comparison, EdgeEvidence, PairEvaluation, PairRun, StageRecord, StageSummary, compare_stages,
                       evaluate_pair, summarise)
-from .project import Project, RunEntry, check_name
+from .project import Project, RunEntry, check_name, inside_folder
 from .records import StrictReader, extra_fields, read_document, saving
 from .store import lock_path, merged_save
 from .truth import DEFAULT_TOLERANCE_PX, Truth
@@ -146,7 +146,10 @@ def load_pair_run(path: str | Path) -> PairRun:
     if len(size) != 2:
         raise reader.fail("image_size", "must be [width, height]")
     w, h = reader.integer(size[0], "image_size[0]"), reader.integer(size[1], "image_size[1]")
-    npz_path = path.parent / reader.get(doc, "arrays", "", reader.nonempty_string)
+    arrays_name = reader.get(doc, "arrays", "", reader.nonempty_string)
+    if Path(arrays_name).name != arrays_name:
+        raise reader.fail("arrays", f"must be a file name beside the record, got {arrays_name!r}")
+    npz_path = path.parent / arrays_name
     if not npz_path.is_file():
         raise reader.fail("arrays", f"the arrays file {npz_path.name} is missing")
     try:
@@ -287,6 +290,16 @@ def open_run(folder: str | Path) -> RunRecord:
     return _run_from_doc(*read_document(folder / RUN_FILE, RUN_FORMAT, RUN_VERSION, "run"), folder)
 
 
+def _inside_run(reader: StrictReader, folder: Path, value: str | None, where: str) -> str | None:
+    """A path of run.json must stay inside the run folder (as a project file's paths stay in the project)."""
+    if value is not None:
+        try:
+            inside_folder(folder, value)
+        except InputError:
+            raise reader.fail(where, f"{value!r} leaves the run folder; every path must stay inside it") from None
+    return value
+
+
 def _run_from_doc(reader: StrictReader, doc: dict, folder: Path) -> RunRecord:
     pairs = []
     for i, item in enumerate(reader.get(doc, "pairs", "", reader.array)):
@@ -296,14 +309,16 @@ def _run_from_doc(reader: StrictReader, doc: dict, folder: Path) -> RunRecord:
         if status not in ("done", "failed"):
             raise reader.fail(f"{at}.status", f"must be \"done\" or \"failed\", got {status!r}")
         pairs.append(PairStatus(reader.get(item, "id", at, reader.nonempty_string), status,
-                                reader.get(item, "record", at, reader.nonempty_string, optional=True),
+                                _inside_run(reader, folder, reader.get(item, "record", at, reader.nonempty_string,
+                                                                       optional=True), f"{at}.record"),
                                 reader.get(item, "error", at, reader.string, optional=True),
                                 reader.get(item, "seconds", at, reader.number, optional=True, default=0.0),
                                 reader.get(item, "timings", at, reader.obj, optional=True, default={}),
                                 extra_fields(item, ("id", "status", "record", "error", "seconds", "timings"))))
     stages = tuple(reader.string(s, f"stages[{i}]") for i, s in enumerate(reader.get(doc, "stages", "", reader.array)))
     record = RunRecord(folder, reader.get(doc, "name", "", reader.nonempty_string),
-                       reader.get(doc, "parameters", "", reader.nonempty_string), stages, tuple(pairs),
+                       _inside_run(reader, folder, reader.get(doc, "parameters", "", reader.nonempty_string),
+                                   "parameters"), stages, tuple(pairs),
                        reader.get(doc, "created", "", reader.string, optional=True, default=""),
                        extra_fields(doc, ("format", "version", "name", "created", "parameters", "stages",
                                           "pairs")))

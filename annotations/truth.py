@@ -118,6 +118,8 @@ class Stroke:
         """Set every pixel within ``width / 2`` of the centre polyline to ``value`` (in place)."""
         radius = self.width / 2.0
         pts = self.points_array()
+        if len(pts) > 1:  # a point repeated (a brush held still) draws nothing new
+            pts = pts[np.r_[True, np.any(np.diff(pts, axis=0) != 0, axis=1)]]
         starts, ends = (pts[:-1], pts[1:]) if len(pts) > 1 else (pts, pts)
         h, w = canvas.shape[:2]
         lo, hi = np.array([-radius - 1.0, -radius - 1.0]), np.array([w + radius, h + radius])

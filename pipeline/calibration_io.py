@@ -18,7 +18,7 @@ import numpy as np
 from .calibration import (LENGTH_UNITS_IN_CM, StereoCalibration, essential_fundamental, intersect_rois,
                           valid_roi)
 from .errors import FileFormatError, InputError
-from .fileio import atomic_write_text
+from .fileio import atomic_write_text, check_image_size
 
 CALIBRATION_FORMAT = "catenary.calibration"
 CALIBRATION_VERSION = 1
@@ -284,6 +284,10 @@ def load_calibration(path: str | Path, extrinsics_path: str | Path | None = None
     else:
         raise FileFormatError(main.path, "missing key 'image_size' (width, height of the raw images); files of "
                               "OpenCV's stereo_calib sample do not store it: give the image size", "image_size")
+    try:
+        check_image_size(size[0], size[1], "the calibrated images")
+    except InputError as exc:  # the rectification maps would be this large
+        raise FileFormatError(main.path, str(exc), "image_size") from None
     values["image_size"] = size
 
     rois = {}

@@ -289,6 +289,8 @@ def read_json(path: str | Path, kind: str) -> Any:
         raise FileFormatError(path, f"not valid JSON: {exc.msg}", f"line {exc.lineno} column {exc.colno}") from None
     except RecursionError:
         raise FileFormatError(path, "nested too deeply to be a catenary file (not valid input)") from None
+    except ValueError as exc:  # e.g. a number of more than 4300 digits
+        raise FileFormatError(path, f"not valid input ({exc})") from None
 
 
 _STDERR_LOCK = threading.Lock()

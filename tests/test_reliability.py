@@ -8,6 +8,7 @@ command runs in this process through the ``cli`` fixture (conftest).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shlex
 import shutil
@@ -49,8 +50,6 @@ def _corrupt_jpeg(shape=SHAPE) -> bytes:
 
 
 def _calibration(**changes) -> StereoCalibration:
-    import dataclasses
-
     calib = StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0)
     matrices = {}
     for key, (row, col, value) in changes.items():
@@ -96,6 +95,7 @@ def assets(tmp_path_factory) -> Path:
     save_calibration(_calibration(P2=(0, 0, 150.0)), a / "p2_focal.yml")
     save_calibration(_calibration(Q=(2, 3, 50.0)), a / "q_focal.yml")
     save_calibration(_calibration(K1=(0, 0, float("nan"))), a / "nan.yml")
+    save_calibration(dataclasses.replace(_calibration(), image_size=(100000, 100000)), a / "big_size.yml")
     (a / "garbage.yml").write_text("%YAML:1.0\n---\nM1: [1, 2\n")
     text = (a / "calib.yml").read_text()
     (a / "no_q.yml").write_text("\n".join(line for line in text.splitlines() if not line.startswith("Q:")))
@@ -205,6 +205,9 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
      "differ"]),
     ("rectify: Q focal contradicts P1", None, "rectify " + PAIR.replace("calib.yml", "q_focal.yml"),
      2, ["Q[2, 3]"]),
+    ("rectify: calibrated images 100000^2", None, "rectify " + PAIR.replace("calib.yml", "big_size.yml"),
+     2, ["image_size", "larger than"]),
+    ("rectify: --out is a file", lambda w: (w.tmp / "out").write_text("x"), "rectify " + PAIR, 2, ["out"]),
     ("rectify: NaN in M1", None, "rectify " + PAIR.replace("calib.yml", "nan.yml"), 2, ["M1", "finite"]),
     ("rectify: cam0/f01 cam1/f01 keep both", None, "rectify " + PAIR.replace("left", "cam0/f01").replace(
         "right", "cam1/f01"), 0, ["f01_left_rectified.png", "f01_right_rectified.png"]),
@@ -307,6 +310,14 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("evaluate: truth 100000 deep", lambda w: w.write(T0, "[" * 100_000 + "]" * 100_000),
      "evaluate {p} " + R1,
      2, ["pair_000.json", "nested too deeply"]),
+    ("evaluate: truth number of 5000 digits",
+     lambda w: w.write(T0, (w.proj / T0).read_text().replace('"width": 1.0', '"width": ' + "9" * 5000, 1)),
+     "evaluate {p} " + R1, 2, ["pair_000.json", "4300 digits"]),
+    ("evaluate: truth of another size", lambda w: w.edit(T0, lambda d: d.update(image_size=[60, 25])),
+     "evaluate {p} " + R1, 2, ["60x25", "120x50"]),
+    ("evaluate: a brush held still 200000 points",
+     lambda w: w.edit(T0, lambda d: d["lines"][0]["strokes"][0].update(points=[[5, 10]] * 200_000)),
+     "evaluate {p} " + R1, 0, ["report:"]),
     ("evaluate: truth stroke width 0",
      lambda w: w.edit(T0, lambda d: d["lines"][0]["strokes"][0].update(width=0)), "evaluate {p} " + R1,
      2, ["width", "positive"]),
@@ -319,6 +330,15 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("evaluate: run record pixels out of range", lambda w: w.edit(P0 + ".json",
      lambda d: d.update(image_size=[2, 2])),
      "evaluate {p} " + R1, 2, ["outside the 2x2 image"]),
+    ("evaluate: run.json record leaves the run",
+     lambda w: w.edit("runs/r1/run.json", lambda d: d["pairs"][0].update(record="../../../../etc/passwd")),
+     "evaluate {p} " + R1, 2, ["pairs[0].record", "leaves the run folder"]),
+    ("evaluate: run.json parameters leave the run",
+     lambda w: w.edit("runs/r1/run.json", lambda d: d.update(parameters="/etc/passwd")),
+     "evaluate {p} " + R1, 2, ["parameters", "leaves the run folder"]),
+    ("evaluate: run record arrays elsewhere",
+     lambda w: w.edit(P0 + ".json", lambda d: d.update(arrays="../../../../etc/passwd")),
+     "evaluate {p} " + R1, 2, ["arrays", "must be a file name"]),
     ("evaluate: run.json status bogus",
      lambda w: w.edit("runs/r1/run.json", lambda d: d["pairs"][0].update(status="great")),
      "evaluate {p} " + R1,
