@@ -19,7 +19,8 @@ CLI runs, the app's saver) never drop each other's pairs or runs.
 the store and return the merged project. Unknown fields are kept.
 
 Every path the project file names stays inside the folder: absolute paths,
-``..`` and symbolic links that lead out are refused when the file is read.
+``..`` and symbolic links that lead out are refused when the file is opened
+and wherever a path is used (:meth:`Project.path`).
 Only pairs added with :meth:`Project.add_external_pair` (``"external": true``)
 and footage marked ``"external": true`` may name files elsewhere; they are
 only ever read.
