@@ -360,7 +360,10 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
      ["ground-truth folder"]),
     ("evaluate --mono: empty image folder", None, "evaluate --mono --images {a}/empty_dir --gt {a}/gt",
      2, ["no images"]),
-    # ---------------------------------------------------------------- usage
+    # ---------------------------------------------------------------- gui, bench, usage
+    ("gui: no such project", None, "gui {t}/none", 2, ["no such project folder"]),
+    ("bench: unknown module", None, "bench --only nope --out {out}/b.json", 2, ["no such benchmark: nope"]),
+    ("unknown command", None, "sync", 2, ["invalid choice"]),
     ("no command", None, "", 2, []),
 ]
 
