@@ -116,6 +116,12 @@ def assets(tmp_path_factory) -> Path:
     (a / "gt_long").mkdir()
     shutil.copy(a / "long_text.mat", a / "gt_long" / "img1.mat")
     (a / "empty_dir").mkdir()
+    pictures = (("gt_small", np.zeros((20, 20), np.uint8)), ("gt_mask", np.zeros(SHAPE, np.uint8)),
+                ("pred_rgb", image))
+    for folder, picture in pictures:
+        (a / folder).mkdir()
+        cv2.imwrite(str(a / folder / ("img1_lines.png" if folder == "pred_rgb" else "img1.png")), picture)
+    shutil.copy(Path(__file__).parent / "data/stereo-calibration/intrinsics.yml", a / "intrinsics.yml")
     return a
 
 
@@ -174,6 +180,9 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("calibrate: board 1x1", None, CALIBRATE.replace("9x6", "1x1"), 2, [">= 2"]),
     ("calibrate: square 0", None, CALIBRATE.replace("25", "0"), 2, ["square size"]),
     ("calibrate: square -3", None, CALIBRATE.replace("25", "-3"), 2, ["square size"]),
+    ("calibrate: --alpha 5", None, CALIBRATE + " --alpha 5", 2, ["alpha must be -1 or lie in [0, 1]"]),
+    ("calibrate: --unit furlong", None, CALIBRATE + " --unit furlong", 2, ["invalid choice: 'furlong'"]),
+    ("calibrate: no board in the pictures", None, CALIBRATE, 2, ["was found in none of the 1 pairs"]),
     ("calibrate: text files as images", None, CALIBRATE.replace("left", "text").replace("right", "text"),
      2, ["text.png", "not a readable image"]),
     ("calibrate: 20000x20000 board image", None, CALIBRATE.replace("left", "huge").replace("right", "huge"),
@@ -195,6 +204,8 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("rectify: calibration not YAML", None, "rectify " + PAIR.replace("calib.yml", "garbage.yml"),
      2, ["garbage.yml"]),
     ("rectify: calibration without Q", None, "rectify " + PAIR.replace("calib.yml", "no_q.yml"), 2, ["'Q'"]),
+    ("rectify: stereo_calib intrinsics without extrinsics", None,
+     "rectify {a}/left.png {a}/right.png --calib {a}/intrinsics.yml --out {out}", 2, ["missing key 'R'"]),
     ("rectify: P1 focal 0", None, "rectify " + PAIR.replace("calib.yml", "focal0.yml"),
      2, ["P1", "must be positive"]),
     ("rectify: T contradicts Q", None, "rectify " + PAIR.replace("calib.yml", "t_vs_q.yml"),
@@ -222,6 +233,9 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("synth: --size 100000x100000", None, "synth --size 100000x100000 --out {out}", 2, ["larger than"]),
     ("synth: --size 0x10", None, "synth --size 0x10 --out {out}", 2, ["must be positive"]),
     ("synth: --size abc", None, "synth --size abc --out {out}", 2, ["WIDTHxHEIGHT"]),
+    ("synth: --view up", None, "synth --view up --out {out}", 2, ["invalid choice: 'up'"]),
+    ("synth: --out is a file", lambda w: (w.tmp / "out").write_text("x"),
+     "synth --pairs 1 --size 64x48 --out {out}", 2, ["cannot write there"]),
     ("synth: --seed -1", None, "synth --seed -1 --out {out}", 2, ["--seed"]),
     # ---------------------------------------------------------------- detect: one pair, monocular
     ("detect: one image", None, "detect {a}/left.png --calib {a}/calib.yml --out {out}", 2,
@@ -293,6 +307,8 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("detect --project: corrupt JPEG pair -> pair failed",
      lambda w: w.write("pairs/pair_000_left.png", _corrupt_jpeg()),
      "detect --project {p} --pair pair_000 --run new", 1, ["pair_000", "corrupt JPEG data"]),
+    ("detect --project: with --calib", None, "detect --project {p} --all --calib {a}/calib.yml",
+     2, ["do not give images, --mono or --calib"]),
     ("detect --project: --workers 0", None, "detect --project {p} --all --workers 0", 2, ["1..64"]),
     # ---------------------------------------------------------------- evaluate
     ("evaluate: --tolerance 100000", None, "evaluate {p} --run r1 --tolerance 100000", 2, ["--tolerance",
@@ -355,6 +371,12 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
      2, ["img1.mat", "not a readable MATLAB .mat file"]),
     ("evaluate --mono: long text file named .mat", None, MONO + " --gt {a}/gt_long --out {out}",
      2, ["img1.mat", "not a readable MATLAB .mat file"]),
+    ("evaluate --mono: mask truth of another size", None,
+     "evaluate --mono --images {a}/images --gt {a}/gt_small --format mask --out {out}",
+     2, ["20x20", "120x50"]),
+    ("evaluate --mono: RGB lines image", None,
+     "evaluate --mono --images {a}/images --gt {a}/gt_mask --format mask --pred {a}/pred_rgb",
+     2, ["img1_lines.png", "one-channel instance image"]),
     ("evaluate --mono: no --gt", None, MONO, 2, ["--gt"]),
     ("evaluate --mono: gt folder missing", None, MONO + " --gt {t}/none --out {out}", 2,
      ["ground-truth folder"]),
