@@ -148,6 +148,10 @@ _TEMP_NAME = re.compile(r"^\.(?P<target>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{6})\
                         r"\.tmp(\.[A-Za-z0-9]+)?$")
 
 
+_OLD_TEMP_NAME = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")
+"""``.<name>.<random>.tmp`` of earlier versions (no writer recorded: removed by age only)."""
+
+
 def _writer_gone(tmp: Path) -> bool:
     """Whether the process that made ``tmp`` (:func:`temp_file_for`) has ended; unknown counts as alive."""
     match = _TEMP_NAME.match(tmp.name)
@@ -176,8 +180,8 @@ def remove_stale_temps(folder: str | Path, recursive: bool = True, age_s: float 
     now, removed = time.time(), 0
     for tmp in sorted(folder.rglob(".*.tmp*") if recursive else folder.glob(".*.tmp*")):
         try:
-            if tmp.is_symlink() or not (_TEMP_NAME.match(tmp.name) or tmp.name.endswith(".tmp")):
-                continue
+            if tmp.is_symlink() or not (_TEMP_NAME.match(tmp.name) or _OLD_TEMP_NAME.match(tmp.name)):
+                continue  # not a name catenary makes: a user's file
             if not _writer_gone(tmp) and now - tmp.stat().st_mtime <= age_s:
                 continue
             if tmp.is_dir():

@@ -428,3 +428,26 @@ def test_bad_input(assets, tmp_path, cli, name, setup, command, code, words):
 def test_project_still_opens_after_the_refusals(assets):
     """The rows ran on copies; the shared project itself is unchanged and valid."""
     assert open_project(assets / "proj").pair_ids == ("pair_000", "pair_001")
+
+
+def test_stale_temporary_files_go_and_nothing_else(tmp_path):
+    """Temporaries of killed writes are removed at the next run; a user's look-alike files stay."""
+    import os
+    import subprocess
+    import sys
+
+    from pipeline.fileio import remove_stale_temps, temp_file_for
+
+    code = ("from pathlib import Path; from pipeline.fileio import temp_file_for; "
+            f"temp_file_for(Path({str(tmp_path)!r}) / 'a.json')")
+    subprocess.run([sys.executable, "-c", code], check=True)  # its writer has exited: stale
+    live = Path(temp_file_for(tmp_path / "b.json"))  # this process is alive: kept
+    hour_ago = time.time() - 7200
+    # another machine's, a user's, an earlier version's, a user's (all an hour old): removed?
+    names = {".c.json.1-abcdef.x1.tmp": True, ".notes.tmp": False, ".d.json.k3j_x9aa.tmp": True,
+             "e.tmp": False}
+    for name in names:
+        (tmp_path / name).write_text("x")
+        os.utime(tmp_path / name, (hour_ago, hour_ago))
+    assert remove_stale_temps(tmp_path) == 1 + sum(names.values())
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, ".notes.tmp", "e.tmp"])
