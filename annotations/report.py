@@ -24,6 +24,7 @@ from __future__ import annotations
 import csv
 import html
 import io
+import json
 import math
 import os
 import re
@@ -34,6 +35,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from pipeline.errors import InputError
 from pipeline.fileio import (atomic_write_image, atomic_write_json, atomic_write_text, fsync_folder,
                              remove_stale_temps, temp_file_for)
 from pipeline.progress import report as report_progress
@@ -223,6 +225,7 @@ def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSo
     what the thumbnails show (see annotations.runs); without it there are none.
     """
     final = Path(folder)
+    _check_replaceable(final)
     remove_stale_temps(final.parent, recursive=False)  # the temporary folders of killed reports
     if final.is_dir():
         remove_stale_temps(final, recursive=False)
@@ -240,6 +243,23 @@ def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSo
 REPORT_ENTRY = re.compile(r"^(index\.html|summary\.json|table[35]_.+\.csv|per_image\.csv|attribution\.csv|"
                           r"false_positives\.csv|made_false\.csv|confusion(_.+)?\.png|thumbnails)$")
 """What a report folder holds; anything else in it (a monocular run's records) is left alone."""
+
+
+def _check_replaceable(final: Path) -> None:
+    """Refuse a folder with files of a report's names that is not a catenary report: never replace them."""
+    if not final.is_dir():
+        return
+    clashes = sorted(e.name for e in final.iterdir() if REPORT_ENTRY.match(e.name))
+    if not clashes:
+        return
+    try:
+        is_report = json.loads((final / "summary.json").read_text(encoding="utf-8")).get("format") \
+            == EVALUATION_FORMAT
+    except (OSError, ValueError, AttributeError):
+        is_report = False
+    if not is_report:
+        raise InputError(f"{final} holds {', '.join(clashes[:4])} but is not a catenary report folder; "
+                         "give a new or empty folder (or an earlier report) for the report")
 
 
 def _swap_in(new: Path, final: Path) -> None:

@@ -367,6 +367,10 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("evaluate: run folder leaves", lambda w: w.edit(PROJECT_FILE,
      lambda d: d["runs"][0].update(folder="/tmp")),
      "evaluate {p} --run r1", 2, ["runs[0].folder", "absolute"]),
+    ("evaluate: --out holding someone's index.html",
+     lambda w: (w.out().mkdir(), (w.out() / "index.html").write_text("my page"),
+                (w.out() / "thumbnails").mkdir()),
+     "evaluate {p} --run r1 --no-detect --out {out}", 2, ["index.html, thumbnails", "not a catenary report"]),
     ("evaluate --mono: text file named .mat", None, MONO + " --gt {a}/gt --out {out}",
      2, ["img1.mat", "not a readable MATLAB .mat file"]),
     ("evaluate --mono: long text file named .mat", None, MONO + " --gt {a}/gt_long --out {out}",
@@ -421,6 +425,8 @@ def test_bad_input(assets, tmp_path, cli, name, setup, command, code, words):
     assert "Traceback" not in message and "internal error" not in message
     if name.startswith("detect --project: runs[0].folder"):
         assert not (tmp_path / "victim").exists()
+    if name.startswith("evaluate: --out holding"):
+        assert (w.out() / "index.html").read_text() == "my page" and (w.out() / "thumbnails").is_dir()
     if name.startswith("rectify: cam0"):
         assert all((w.out() / f"f01_{side}_rectified.png").is_file() for side in ("left", "right"))
 
