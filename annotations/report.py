@@ -263,17 +263,22 @@ def _check_replaceable(final: Path) -> None:
 
 
 def _swap_in(new: Path, final: Path) -> None:
-    """Put the complete report folder ``new`` in place of ``final``'s report, index.html last."""
+    """Put the complete report folder ``new`` in place of ``final``'s report.
+
+    The old index.html goes first and the new one comes last, so no page ever
+    shows a mix; summary.json is replaced in one rename, so the folder always
+    reads as a report (:func:`_check_replaceable`) even when a kill stops this.
+    """
     if not final.exists():
         os.replace(new, final)
         fsync_folder(final.parent)
         return
     old = Path(temp_file_for(final / "old", ".tmp", folder=True))
-    ours = sorted((e for e in final.iterdir() if REPORT_ENTRY.match(e.name)),
+    ours = sorted((e for e in final.iterdir() if REPORT_ENTRY.match(e.name) and e.name != "summary.json"),
                   key=lambda e: e.name != "index.html")
-    for entry in ours:  # the old page goes first: no index.html ever points at a mix
+    for entry in ours:
         os.replace(entry, old / entry.name)
-    for entry in sorted(new.iterdir(), key=lambda e: e.name == "index.html"):
+    for entry in sorted(new.iterdir(), key=lambda e: (e.name != "summary.json", e.name == "index.html")):
         os.replace(entry, final / entry.name)
     fsync_folder(final)
     shutil.rmtree(old, ignore_errors=True)
