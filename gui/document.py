@@ -23,17 +23,21 @@ from PySide6 import QtCore
 
 from annotations.project import Project, ProjectStore, open_project
 from annotations.truth import Truth
-from pipeline.errors import InputError
+from pipeline.errors import CatenaryError, InputError
 from pipeline.parameters import Parameters
 
 from .dialogs import plain_message
 
 
 class TruthHistory:
-    """Every state of one pair's truth, oldest first; ``index`` is the current one."""
+    """Every state of one pair's truth, oldest first; ``index`` is the current one.
+
+    ``labels[k]`` says what change made ``states[k]`` (for "Undid brush stroke on line 2").
+    """
 
     def __init__(self, truth: Truth):
         self.states: list[Truth] = [truth]
+        self.labels: list[str] = ["opening the pair"]
         self.index = 0
         self.saved: Truth = truth  # the state on disk
 
@@ -53,20 +57,26 @@ class TruthHistory:
     def dirty(self) -> bool:
         return self.saved is not self.current and self.saved != self.current
 
-    def push(self, truth: Truth) -> None:
+    def push(self, truth: Truth, label: str = "change") -> None:
         del self.states[self.index + 1:]
+        del self.labels[self.index + 1:]
         self.states.append(truth)
+        self.labels.append(label)
         self.index += 1
 
-    def undo(self) -> Truth:
-        if self.can_undo:
-            self.index -= 1
-        return self.current
+    def undo(self) -> str | None:
+        """Step back; the label of the change undone, or None when there is none."""
+        if not self.can_undo:
+            return None
+        self.index -= 1
+        return self.labels[self.index + 1]
 
-    def redo(self) -> Truth:
-        if self.can_redo:
-            self.index += 1
-        return self.current
+    def redo(self) -> str | None:
+        """Step forward; the label of the change redone, or None when there is none."""
+        if not self.can_redo:
+            return None
+        self.index += 1
+        return self.labels[self.index]
 
 
 class TruthSaver(QtCore.QThread):
@@ -171,6 +181,7 @@ class ProjectDocument(QtCore.QObject):
     scoresChanged = QtCore.Signal(str)          # pair id: its evaluation arrived or went stale
     parametersChanged = QtCore.Signal(object)
     statusChanged = QtCore.Signal(str)          # pair id: annotated / detected / errors changed
+    pairUnreadable = QtCore.Signal(str, str)    # pair id, plain message: its images or truth cannot be read
 
     IMAGE_CACHE = 6
     AUTOSAVE_DELAY_MS = 30
@@ -186,6 +197,7 @@ class ProjectDocument(QtCore.QObject):
         self.results: dict[str, Any] = {}
         self.run_errors: dict[str, str] = {}
         self.scores: dict[str, Any] = {}
+        self.read_errors: dict[str, str] = {}  # pair id -> why its images or truth cannot be read
         self._images: OrderedDict[str, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._calibration = None
         self.saver: TruthSaver | None = None
@@ -230,6 +242,7 @@ class ProjectDocument(QtCore.QObject):
         self.results.clear()
         self.run_errors.clear()
         self.scores.clear()
+        self.read_errors.clear()
         self._images.clear()
         self._calibration = None
 
@@ -267,11 +280,20 @@ class ProjectDocument(QtCore.QObject):
 
     # ------------------------------------------------------------------ pairs
     def set_current_pair(self, pair_id: str) -> None:
+        """Make ``pair_id`` current; when its images or truth cannot be read the panes show a
+        placeholder (see :attr:`read_errors`) and :attr:`pairUnreadable` carries the one message."""
         if self.project is None or pair_id == self.current_pair:
             return
         self.project.pair(pair_id)
         self.current_pair = pair_id
+        try:
+            self.images(pair_id)
+            self.history(pair_id)
+        except CatenaryError:
+            pass  # recorded in read_errors by images() / history()
         self.currentPairChanged.emit(pair_id)
+        if pair_id in self.read_errors:
+            self.pairUnreadable.emit(pair_id, self.read_errors[pair_id])
 
     def step_pair(self, step: int) -> None:
         ids = self.pair_ids
@@ -287,7 +309,12 @@ class ProjectDocument(QtCore.QObject):
             return self._images[pair_id]
         if self.project is None:
             raise InputError("no project is open")
-        images = self.project.load_pair(pair_id)
+        try:
+            images = self.project.load_pair(pair_id)
+        except CatenaryError as exc:
+            self.read_errors[pair_id] = plain_message(exc)
+            raise
+        self.read_errors.pop(pair_id, None)
         self._images[pair_id] = images
         while len(self._images) > self.IMAGE_CACHE:
             self._images.popitem(last=False)
@@ -298,7 +325,11 @@ class ProjectDocument(QtCore.QObject):
         """The pair's truth history, loaded from its truth file (or empty) on first use."""
         history = self.histories.get(pair_id)
         if history is None:
-            truth = self.project.load_truth(pair_id)
+            try:
+                truth = self.project.load_truth(pair_id)
+            except CatenaryError as exc:
+                self.read_errors[pair_id] = plain_message(exc)
+                raise
             if truth is None:
                 left, _ = self.images(pair_id)
                 truth = Truth(pair_id, (left.shape[1], left.shape[0]))  # nothing to save until a stroke
@@ -309,26 +340,28 @@ class ProjectDocument(QtCore.QObject):
     def truth(self, pair_id: str) -> Truth:
         return self.history(pair_id).current
 
-    def edit(self, pair_id: str, truth: Truth, region: tuple[int, int, int, int] | None = None) -> None:
-        """Make ``truth`` the pair's new state (undoable) and autosave it."""
-        self.history(pair_id).push(truth)
+    def edit(self, pair_id: str, truth: Truth, region: tuple[int, int, int, int] | None = None,
+             label: str = "change") -> None:
+        """Make ``truth`` the pair's new state (one undo step, called ``label``) and autosave it."""
+        if pair_id in self.read_errors:
+            raise InputError(f"pair {pair_id} cannot be read, so its truth is not changed: "
+                             f"{self.read_errors[pair_id]}")
+        self.history(pair_id).push(truth, label)
         self._changed(pair_id, region)
 
-    def undo(self, pair_id: str) -> bool:
-        history = self.history(pair_id)
-        if not history.can_undo:
-            return False
-        history.undo()
-        self._changed(pair_id, None)
-        return True
+    def undo(self, pair_id: str) -> str | None:
+        """Undo the pair's last change; returns its label, or None when there is nothing to undo."""
+        label = self.history(pair_id).undo()
+        if label is not None:
+            self._changed(pair_id, None)
+        return label
 
-    def redo(self, pair_id: str) -> bool:
-        history = self.history(pair_id)
-        if not history.can_redo:
-            return False
-        history.redo()
-        self._changed(pair_id, None)
-        return True
+    def redo(self, pair_id: str) -> str | None:
+        """Redo the change undone last; returns its label, or None when there is nothing to redo."""
+        label = self.history(pair_id).redo()
+        if label is not None:
+            self._changed(pair_id, None)
+        return label
 
     def _changed(self, pair_id: str, region) -> None:
         if self.scores.pop(pair_id, None) is not None:
