@@ -315,8 +315,7 @@ def test_help_lists_every_panes_shortcuts_and_the_window_fits_1280x720(qtbot, wi
     for pane in (window.pipeline_pane, window.review_pane, window.compare_pane, window.view3d_pane):
         hint = pane.minimumSizeHint()
         assert hint.width() + dock <= 1280 - 16 and hint.height() <= 720 - 120, (type(pane).__name__, hint)
-    if window.sync_pane.minimumSizeHint().width() + dock > 1280 - 16:
-        pytest.xfail("the Sync pane's own minimum width is issue 18's (helper Y)")
+    assert window.sync_pane.minimumSizeHint().width() <= 1280 - 16  # the Pairs panel is hidden there
     hint = window.minimumSizeHint()
     assert hint.width() <= 1280 and hint.height() <= 720
 
