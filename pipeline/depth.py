@@ -47,6 +47,8 @@ STRIP_ROWS = 64
 """Rows of one strip of the matcher: small enough that a strip's buffers stay in cache."""
 
 _RGB_SAD_MAX = 3 * 255
+_NO_COST = np.iinfo(np.uint16).max
+"""A neighbour cost that does not exist (the winner is 0 or the largest disparity, or at the image side)."""
 _FLOAT32_EXACT = 1 << 24
 
 
@@ -135,7 +137,7 @@ def estimate_depth(preprocessed, params: Parameters, progress=None, cancel=None)
     else:
         windows = tuple(params.window_sizes)
         disparity, valid, window, fractions = _variable_window_sad(
-            left, right, dmax, windows, params.median_passes, progress, cancel)
+            left, right, dmax, windows, params.median_passes, progress, cancel, subpixel=params.subpixel)
     report(progress, 0.95, "depth: world points (eq. 53)", cancel)
     world = world_points(disparity, Q)
     report(progress, 1.0, "depth: done", cancel)
@@ -169,11 +171,15 @@ def world_points(disparity: np.ndarray, Q: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- SAD matcher
-def _variable_window_sad(left, right, dmax, windows, median_passes, progress, cancel, threads=None):
+def _variable_window_sad(left, right, dmax, windows, median_passes, progress, cancel, threads=None,
+                         subpixel="none"):
     """The method's matcher (Figure 85): per window the left/right maps and eq. 52, then the median filter.
 
     Strips of rows run on a thread pool; the left-right check is row-local
     (rectified views), so each strip finishes its pixels before it returns.
+    Unless ``subpixel`` is ``"none"`` each winner is refined from its
+    neighbours' costs (:func:`match_strip`), the map is float and the median
+    filter runs on the float values.
     """
     h, w = left.shape[:2]
     windows = tuple(int(s) for s in windows)
@@ -181,9 +187,10 @@ def _variable_window_sad(left, right, dmax, windows, median_passes, progress, ca
     if _RGB_SAD_MAX * max(windows) ** 2 * key_scale >= _FLOAT32_EXACT:
         raise InputError(f"window {max(windows)} with {dmax + 1} disparities exceeds the matcher's exact cost range")
     map_type = np.uint8 if dmax < 256 else np.uint16
+    refine = subpixel != "none"
     planes_l = [np.ascontiguousarray(left[..., c], dtype=np.uint16) for c in range(3)]
     planes_r = [np.ascontiguousarray(right[..., c], dtype=np.uint16) for c in range(3)]
-    disparity = np.empty((h, w), map_type)
+    disparity = np.empty((h, w), np.float32 if refine else map_type)
     valid = np.empty((h, w), bool)
     window = np.empty((h, w), np.uint8)
     counts = np.zeros(len(windows), np.int64)
@@ -191,7 +198,7 @@ def _variable_window_sad(left, right, dmax, windows, median_passes, progress, ca
 
     def run(strip):
         y0, y1 = strip
-        maps = match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type, cancel)
+        maps = match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type, cancel, subpixel)
         d, ok, size, new = combine_windows(maps, windows)
         disparity[y0:y1], valid[y0:y1], window[y0:y1] = d, ok, size
         return new
@@ -212,22 +219,45 @@ def _variable_window_sad(left, right, dmax, windows, median_passes, progress, ca
     return disparity.astype(np.float32), valid, window, tuple(float(c) / (h * w) for c in counts)
 
 
+def subpixel_offset(below, best, above, fit: str) -> np.ndarray:
+    """Sub-pixel position of a cost minimum from the costs at ``d - 1``, ``d`` and ``d + 1``.
+
+    ``"parabola"``: the vertex of the parabola through the three costs,
+    ``(c- - c+) / (2 (c- - 2 c0 + c+))``; ``"equiangular"`` (Shimizu and
+    Okutomi 2001, for the V-shaped minima of SAD): two lines of opposite
+    slopes through them, ``(c- - c+) / (2 max(c- - c0, c+ - c0))``. A missing
+    neighbour (:data:`_NO_COST`) or three equal costs give 0; a winner whose neighbour
+    costs less (the median filter may leave one) moves half a pixel towards
+    it. Offsets lie in -0.5..0.5 px.
+    """
+    lo, c0, hi = (np.asarray(a, np.float32) for a in (below, best, above))
+    known = (np.asarray(below) != _NO_COST) & (np.asarray(above) != _NO_COST)
+    if fit == "parabola":
+        scale = 2.0 * (lo - 2.0 * c0 + hi)
+    else:
+        scale = 2.0 * np.maximum(lo - c0, hi - c0)
+    ok = known & (scale > 0)
+    offset = np.where(ok, (lo - hi) / np.where(ok, scale, 1.0), 0.0)
+    return np.clip(offset, -0.5, 0.5).astype(np.float32)
+
+
 def combine_windows(maps, windows):
     """Figure 85's loop over windows for some rows: a pixel takes the first window that passes eq. 52.
 
-    ``maps`` holds one ``(left, right)`` pair of disparity maps per window.
-    Pixels that pass at no window keep the largest window's disparity.
-    Returns the disparity, the valid mask, the window per pixel and the
-    number of pixels that became valid at each window.
+    ``maps`` holds one ``(left, right, offset)`` triple per window (offset:
+    the left winner's sub-pixel refinement). Pixels that pass at no window
+    keep the largest window's disparity. Returns the disparity (float32,
+    winner plus offset), the valid mask, the window per pixel and the number
+    of pixels that became valid at each window.
     """
-    disparity = maps[0][0].copy()
+    disparity = maps[0][0] + maps[0][2]
     valid = np.zeros(disparity.shape, bool)
     window = np.full(disparity.shape, windows[0], np.uint8)
     new_counts = np.zeros(len(windows), np.int64)
-    for i, (size, (dl, dr)) in enumerate(zip(windows, maps)):
+    for i, (size, (dl, dr, offset)) in enumerate(zip(windows, maps)):
         todo = ~valid
         if i:
-            np.copyto(disparity, dl, where=todo)
+            np.copyto(disparity, dl + offset, where=todo)
             window[todo] = size
         passed = left_right_consistent(dl, dr) & todo
         new_counts[i] = np.count_nonzero(passed)
@@ -245,12 +275,17 @@ def left_right_consistent(dl: np.ndarray, dr: np.ndarray) -> np.ndarray:
     return inside & (dr.ravel()[flat] == dl)
 
 
-def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=np.uint8, cancel=None):
+def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=np.uint8, cancel=None,
+                subpixel="none"):
     """Left and right disparity maps of rows ``y0:y1`` for each window (eq. 49-51, winner takes all).
 
     ``planes_l``/``planes_r`` are the views' colour planes (uint16). Returns
-    one ``(left, right)`` pair of ``(y1 - y0, W)`` maps per window; ties go
-    to the smaller disparity.
+    one ``(left, right, offset)`` triple of ``(y1 - y0, W)`` maps per window;
+    ties go to the smaller disparity. ``offset`` (float32, -0.5..0.5 px)
+    refines the left winner by :func:`subpixel_offset` from the window sums
+    at its two neighbours (zeros for ``subpixel="none"``): the sweep keeps
+    every window sum of the strip (one copy per window and disparity) and
+    reads the winner's neighbours once it is known.
     """
     h, w = planes_l[0].shape
     halo = max(windows) // 2
@@ -264,6 +299,8 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
     key = np.empty((ye - ys, w), np.float32)
     best_l = [np.full((rows, w), np.inf, np.float32) for _ in windows]
     best_r = [np.full((rows, w), np.inf, np.float32) for _ in windows]
+    refine = subpixel != "none"
+    sums = [np.full((dmax + 1, rows, w), _NO_COST, np.uint16) for _ in windows] if refine else []
     for d in range(dmax + 1):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
@@ -281,9 +318,22 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
             cv2.min(left_view, core, dst=left_view)  # left pixel x = column + d
             right_view = best_r[i][:, :n]
             cv2.min(right_view, core, dst=right_view)  # eq. 51: right pixel x = column
+            if refine:
+                sums[i][d, :, d:] = b[top:top + rows]  # left pixel x's sum at d
     mask = key_scale - 1
-    return [((bl.astype(np.int32) & mask).astype(map_type), (br.astype(np.int32) & mask).astype(map_type))
-            for bl, br in zip(best_l, best_r)]
+    out = []
+    for i, (bl, br) in enumerate(zip(best_l, best_r)):
+        keys = bl.astype(np.int32)
+        winner = keys & mask
+        offset = np.zeros((rows, w), np.float32)
+        if refine:
+            at = np.arange(rows * w, dtype=np.int32).reshape(rows, w)
+            below = np.take(sums[i], np.maximum(winner - 1, 0) * (rows * w) + at)
+            above = np.take(sums[i], np.minimum(winner + 1, dmax) * (rows * w) + at)
+            offset = subpixel_offset(np.where(winner > 0, below, _NO_COST), keys // key_scale,
+                                     np.where(winner < dmax, above, _NO_COST), subpixel)
+        out.append((winner.astype(map_type), (br.astype(np.int32) & mask).astype(map_type), offset))
+    return out
 
 
 # ----------------------------------------------------------------------------- SGBM

@@ -23,6 +23,7 @@ PARAMETERS_FORMAT = "catenary.parameters"
 PARAMETERS_VERSION = 1
 
 MATCHERS = ("variable_window_sad", "sgbm")
+SUBPIXEL_FITS = ("equiangular", "parabola", "none")
 EXPOSURE_COMPENSATIONS = ("gain", "none")
 THICKNESS_STEPS = ("pair", "horizontal")
 
@@ -80,6 +81,10 @@ class Parameters:
     min_working_distance: float = _p(50.0, "Z_near", "cm", "3.2.4", "Nearest working distance; sets the maximum disparity f*B/Z_near", 0.1, 1e6, stage=DEPTH)
     sgbm_block_size: int = _p(5, "blockSize", "px", "3.2.4 (comparison matcher)", "Block size of OpenCV StereoSGBM when it is the matcher (odd)", 1, 11, stage=DEPTH)
     exposure_compensation: str = _p("gain", "-", "-", "3.2.4 (addition)", "Before matching, scale each colour channel of the right view so its mean over the overlap equals the left's (for cameras that expose on their own); 'none' matches the views as they are", choices=EXPOSURE_COMPENSATIONS, stage=DEPTH)
+    subpixel: str = _p("equiangular", "-", "-", "3.2.4 (addition)",
+                       "Sub-pixel refinement of the SAD winner from its neighbours' costs: equiangular "
+                       "(V-shaped, suits SAD), parabola, or none (whole pixels, the literal method); "
+                       "StereoSGBM refines on its own", choices=SUBPIXEL_FITS, stage=DEPTH)
 
     # 3.2.5 3D energy line filtering
     w_min: float = _p(0.75, "Wmin", "cm", "eq. 56, TABLE 7", "Smallest real diameter of an energy line", 0.0, 1000.0, stage=FILT)

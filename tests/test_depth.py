@@ -13,7 +13,7 @@ import pytest
 
 from pipeline.calibration import StereoCalibration
 from pipeline.depth import (combine_windows, estimate_depth, left_right_consistent, match_strip,
-                            max_disparity_for, world_points)
+                            max_disparity_for, subpixel_offset, world_points)
 from pipeline.errors import Cancelled, InputError
 from pipeline.fileio import read_image
 from pipeline.parameters import Parameters
@@ -96,8 +96,8 @@ def test_sad_maps_equal_an_argmin_over_a_cost_volume(test_data):
     h, w = left.shape[:2]
     dmax, windows = 40, (3, 5, 9)
     planes = [[np.ascontiguousarray(img[..., c], dtype=np.uint16) for c in range(3)] for img in (left, right)]
-    top = match_strip(planes[0], planes[1], 0, 37, dmax, windows, 64)
-    bottom = match_strip(planes[0], planes[1], 37, h, dmax, windows, 64)
+    top = match_strip(planes[0], planes[1], 0, 37, dmax, windows, 64, subpixel="parabola")
+    bottom = match_strip(planes[0], planes[1], 37, h, dmax, windows, 64, subpixel="parabola")
     lf, rf = left.astype(np.int64), right.astype(np.int64)
     for i, size in enumerate(windows):
         vol_l = np.full((dmax + 1, h, w), np.inf)
@@ -109,6 +109,16 @@ def test_sad_maps_equal_an_argmin_over_a_cost_volume(test_data):
             vol_r[d][:, :w - d] = total  # eq. 51
         assert np.array_equal(np.vstack([top[i][0], bottom[i][0]]), vol_l.argmin(axis=0))
         assert np.array_equal(np.vstack([top[i][1], bottom[i][1]]), vol_r.argmin(axis=0))
+        # the sub-pixel offset comes from the volume's costs around the left winner
+        best = vol_l.argmin(axis=0)
+        rows, cols = np.indices(best.shape)
+        inner = (best > 0) & (best < dmax) & np.isfinite(vol_l[np.minimum(best + 1, dmax), rows, cols])
+        lo = np.where(inner, vol_l[np.maximum(best - 1, 0), rows, cols], 65535)
+        hi = np.where(inner, vol_l[np.minimum(best + 1, dmax), rows, cols], 65535)
+        expected = subpixel_offset(lo, vol_l[best, rows, cols], hi, "parabola")
+        offset = np.vstack([top[i][2], bottom[i][2]])
+        assert np.abs(offset).max() <= 0.5 and np.count_nonzero(offset) > offset.size // 2
+        np.testing.assert_allclose(offset, expected, atol=1e-6)
 
 
 def test_left_right_check_and_window_choice():
@@ -118,9 +128,10 @@ def test_left_right_check_and_window_choice():
     assert left_right_consistent(dl, dr).tolist() == [[True, False, False, True, False]]
     second_l = np.array([[3, 1, 2, 4, 4]], np.uint8)
     second_r = np.array([[2, 1, 1, 0, 0]], np.uint8)
-    d, ok, size, new = combine_windows([(dl, dr), (second_l, second_r)], (3, 5))
+    offsets = np.zeros(dl.shape, np.float32), np.full(dl.shape, 0.25, np.float32)
+    d, ok, size, new = combine_windows([(dl, dr, offsets[0]), (second_l, second_r, offsets[1])], (3, 5))
     # the second window retries x=1, 2, 4: only x=2 passes (second_r[0] = 2); x=1 and x=4 keep its disparity
-    assert d.tolist() == [[0, 1, 2, 2, 4]]
+    assert d.tolist() == [[0, 1.25, 2.25, 2, 4.25]]
     assert ok.tolist() == [[True, False, True, True, False]]
     assert size.tolist() == [[3, 5, 5, 3, 5]]
     assert new.tolist() == [2, 1]
@@ -159,9 +170,12 @@ def test_shifted_texture_gives_its_disparity_and_depth():
     est = estimate_depth(pair_for(left, right, cal), Parameters(min_working_distance=50.0))
     assert est.max_disparity == 24
     inner = (slice(10, -10), slice(40, -10))
-    assert (est.disparity[inner] == 12).mean() > 0.99
+    # sub-pixel refinement moves whole-pixel winners by at most 0.5 px; block edges make the costs at 11 and
+    # 13 unequal, so the V-fit leans towards the cheaper side by up to ~0.36 px here
+    assert (np.abs(est.disparity[inner] - 12) < 0.5).mean() > 0.99
+    assert np.median(np.abs(est.disparity[inner] - 12)) < 0.1
     assert est.valid[inner].mean() > 0.99
-    assert np.nanmedian(est.depth[inner]) == pytest.approx(400.0 * 30.0 / 12.0)
+    assert np.nanmedian(est.depth[inner]) == pytest.approx(400.0 * 30.0 / 12.0, rel=0.01)
     assert est.unit == "mm"
 
 
@@ -207,3 +221,32 @@ def test_exposure_compensation_recovers_a_smooth_sky():
     inner = (slice(10, -10), slice(40, -40))
     assert (raw.disparity[inner] <= 1).mean() < 0.2
     assert (fixed.disparity[inner] <= 1).mean() > 0.95
+
+
+def textured_pair(shift: float, size=(200, 260), seed=5):
+    """A smooth random texture and the same texture ``shift`` px to the left in the right view (cubic)."""
+    rng = np.random.default_rng(seed)
+    h, w = size
+    texture = cv2.GaussianBlur(rng.uniform(0, 255, (h, w + 40, 3)).astype(np.float32), (0, 0), 1.5)
+    left = texture[:, 20:20 + w]
+    moved = cv2.warpAffine(texture, np.float32([[1, 0, -shift], [0, 1, 0]]), (w + 40, h), flags=cv2.INTER_CUBIC)
+    as_u8 = lambda a: np.clip(a, 0, 255).round().astype(np.uint8)  # noqa: E731
+    return as_u8(left), as_u8(moved[:, 20:20 + w])
+
+
+@pytest.mark.parametrize("shift", [3.25, 5.5, 7.8, 10.4])
+def test_subpixel_recovers_a_fractional_shift(shift):
+    left, right = textured_pair(shift)
+    h, w = left.shape[:2]
+    pair = pair_for(left, right, StereoCalibration.ideal((w, h), 1000.0, 8.0, unit="mm"))  # dmax 16
+    inner = (slice(10, -10), slice(30, -10))
+    whole = estimate_depth(pair, Parameters(subpixel="none")).disparity[inner]
+    assert np.median(np.abs(whole - shift)) >= min(shift % 1, 1 - shift % 1) - 1e-6  # whole pixels only
+    errors = {}
+    for fit in ("equiangular", "parabola"):
+        errors[fit] = np.abs(estimate_depth(pair, Parameters(subpixel=fit)).disparity[inner] - shift)
+        assert np.median(errors[fit]) < 0.1, fit
+        assert np.percentile(errors[fit], 90) < 0.15, fit
+    # OpenCV StereoSGBM refines to 1/16 px on its own, but its estimates lock towards whole pixels
+    sgbm = estimate_depth(pair, Parameters(matcher="sgbm")).disparity[inner]
+    assert np.median(errors["equiangular"]) < np.nanmedian(np.abs(sgbm - shift))
