@@ -2,14 +2,17 @@
 
 An :class:`EnergyLine` is a line of the last stage (growing) with, per centre
 point, its disparity, its 3D point from Q (eq. 53) and depth, and for the
-whole line its estimated real diameter (median 3D thickness, eq. 62) and its
-nearest distance to the left camera. The disparity along the centre curve
+whole line its estimated real diameter (median 3D thickness, eq. 62), its
+3D model (:mod:`pipeline.line_model`: the cable's plane and parabola, the
+nearest distance to the left camera with its 95 % interval, and flags when
+the depth is unreliable). The measured disparity along the centre curve
 takes the pixels that passed the left-right check (eq. 52), bridges the
-others by interpolating along the curve (a line is continuous in 3D; where no
-pixel passed it keeps the matcher's values) and is then 1D median-filtered
-as in 3.2.5.2. Lengths are converted from the calibration's unit: 3D points and
-depths in metres, diameters in centimetres. The depth colour map over the
-left view (Figure 100) is :func:`pipeline.overlays.depth_overlay`.
+others by interpolating along the curve (where no pixel passed it keeps the
+matcher's values) and is 1D median-filtered as in 3.2.5.2; where the model
+exists, the line's disparity is the model's (gaps filled, noise smoothed).
+Lengths are converted from the calibration's unit: 3D points and depths in
+metres, diameters in centimetres. The depth colour map over the left view
+(Figure 100) is :func:`pipeline.overlays.depth_overlay`.
 """
 
 from __future__ import annotations
@@ -27,23 +30,27 @@ from .calibration import length_in_cm
 from .errors import FileFormatError, InputError
 from .fileio import atomic_write_json, read_json
 from .filtering_3d import centre_pixels, pair_thickness_cm, reproject, running_nanmedian
+from .line_model import LineModel, fit_line_model
 from .lines import LineCandidate, frozen_array
 from .overlays import colormap, depth_range_m
 from .parameters import Parameters
 
 LINES_FORMAT = "catenary.lines"
-LINES_VERSION = 1
+LINES_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
 
 @dataclass(frozen=True)
 class EnergyLine:
-    """A final energy line: its 2D geometry (``line``) and its 3D measurements.
+    """A final energy line: its 2D geometry (``line``), its 3D measurements and its 3D model.
 
-    ``disparity`` (px), ``xyz_m`` (left-camera coordinates, m) and ``depth_m``
-    have one value per centre point (NaN where the disparity gives no point);
+    ``measured_disparity`` (px) is sampled along the centre curve;
+    ``disparity`` (px), ``xyz_m`` (left-camera coordinates, m) and
+    ``depth_m`` follow the ``model`` where there is one (else the measured
+    values), one value per centre point (NaN where there is no point);
     ``diameter_cm`` is the median 3D thickness of the border pairs and
-    ``nearest_distance_m`` the smallest distance of a centre point to the
-    left camera.
+    ``nearest_distance_m`` the smallest distance of the model (or of a
+    centre point) to the left camera.
     """
 
     line: LineCandidate
@@ -51,10 +58,14 @@ class EnergyLine:
     xyz_m: np.ndarray
     diameter_cm: float
     nearest_distance_m: float
+    model: LineModel | None = None
+    measured_disparity: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "disparity", frozen_array(self.disparity, np.float64).reshape(-1))
         object.__setattr__(self, "xyz_m", frozen_array(self.xyz_m, np.float64).reshape(-1, 3))
+        measured = self.disparity if self.measured_disparity is None else self.measured_disparity
+        object.__setattr__(self, "measured_disparity", frozen_array(measured, np.float64).reshape(-1))
 
     id = property(lambda self: self.line.id)
     border1 = property(lambda self: self.line.border1)
@@ -68,19 +79,53 @@ class EnergyLine:
     def depth_m(self) -> np.ndarray:
         return self.xyz_m[:, 2]
 
+    @property
+    def flags(self) -> tuple[str, ...]:
+        """Why the depth is unreliable (empty when it is trusted; a line without model says so)."""
+        if self.model is None:
+            return ("no 3D model: too few points with a disparity",)
+        return self.model.flags
+
+    @property
+    def nearest_interval_m(self) -> tuple[float, float]:
+        """95 % interval of the nearest distance (m); unbounded without a model."""
+        return self.model.nearest_interval_m if self.model is not None else (0.0, math.inf)
+
+    def label(self) -> str:
+        """The depth overlay's text: ``"2.31 m +- 0.08"``, or a range for a flagged line."""
+        if self.model is not None:
+            return self.model.label()
+        return f"{self.nearest_distance_m:.2f} m ?" if math.isfinite(self.nearest_distance_m) else "no depth"
+
 
 def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[EnergyLine, ...]:
-    """The 3D measurements of the last stage's lines (see :class:`EnergyLine`)."""
+    """The 3D measurements and models of the last stage's lines (see :class:`EnergyLine`)."""
     cm = length_in_cm(1.0, depth.unit)
     Q = np.asarray(preprocessed.Q, dtype=np.float64)
+    f = float(preprocessed.focal_px)
     out = []
     for line in lines:
-        d = line_disparity(line, depth, params.centre_median_size)
+        measured = line_disparity(line, depth, params.centre_median_size)
+        centre = centre_pixels(line, depth.disparity.shape)
+        trusted = depth.valid[centre[:, 1], centre[:, 0]] & np.isfinite(depth.disparity[centre[:, 1], centre[:, 0]])
+        model = fit_line_model(line.centre, measured, trusted, Q, cm / 100.0, params, depth.matcher,
+                               expected_range_m(line, f, params))
+        d = model.fitted_disparity if model is not None else measured
         xyz_m = reproject(Q, line.centre, d) * cm / 100.0
         thickness = pair_thickness_cm(line.pairs, d, Q, cm)
+        nearest = model.nearest_m if model is not None else _nan_min(np.linalg.norm(xyz_m, axis=1))
         out.append(EnergyLine(line=line, disparity=d, xyz_m=xyz_m, diameter_cm=_nan_median(thickness),
-                              nearest_distance_m=_nan_min(np.linalg.norm(xyz_m, axis=1))))
+                              nearest_distance_m=nearest, model=model, measured_disparity=measured))
     return tuple(out)
+
+
+def expected_range_m(line: LineCandidate, focal_px: float, params: Parameters) -> tuple[float, float]:
+    """Eq. 54-57's depth range from the line's median width in pixels: ``f Wmin / w`` to ``f Wmax / (w - dw)``."""
+    w = _nan_median(line.thickness_px)
+    if not w > 0:
+        return 0.0, math.inf
+    real = w - params.border_offset
+    return focal_px * params.w_min / w / 100.0, (focal_px * params.w_max / real / 100.0 if real > 0 else math.inf)
 
 
 def line_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
@@ -123,6 +168,29 @@ def line_points(lines, preprocessed, depth_range: tuple[float, float] | None = N
     rgb = np.concatenate(colours).astype(np.float64) / 255.0
     keep = np.isfinite(xyz).all(axis=1)
     return xyz[keep], rgb[keep]
+
+
+def curve_points(lines, spacing_m: float = 0.01):
+    """The lines' fitted 3D models as points every ``spacing_m`` (for the PLY): ``(points, colours 0..1)``.
+
+    Trusted curves are white, flagged ones (depth unreliable) magenta.
+    """
+    points, colours = [], []
+    for line in lines:
+        model = getattr(line, "model", None)
+        if model is None:
+            continue
+        count = int(np.clip(np.ceil((model.s_range_m[1] - model.s_range_m[0]) / spacing_m), 2, 100_000))
+        xyz = model.points(count)
+        points.append(xyz)
+        colours.append(np.tile(CURVE_FLAGGED if model.flags else CURVE_TRUSTED, (len(xyz), 1)))
+    if not points:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    return np.concatenate(points), np.concatenate(colours)
+
+
+CURVE_TRUSTED = (1.0, 1.0, 1.0)
+CURVE_FLAGGED = (1.0, 0.0, 1.0)
 
 
 def write_point_cloud(path: str | Path, points: np.ndarray, colours: np.ndarray) -> Path:
@@ -190,10 +258,27 @@ def line_record(line) -> dict:
         "thickness_px": _list(geometry.thickness_px),
     }
     if isinstance(line, EnergyLine):
-        record.update({"disparity_px": _list(line.disparity), "xyz_m": _list(line.xyz_m),
-                       "depth_m": _list(line.depth_m), "diameter_cm": _number(line.diameter_cm),
-                       "nearest_distance_m": _number(line.nearest_distance_m)})
+        lo, hi = line.nearest_interval_m
+        model = line.model
+        record.update({"disparity_px": _list(line.disparity), "measured_disparity_px": _list(line.measured_disparity),
+                       "xyz_m": _list(line.xyz_m), "depth_m": _list(line.depth_m),
+                       "depth_sigma_m": _list(model.point_sigma_m if model else np.full(len(line.disparity), np.nan)),
+                       "diameter_cm": _number(line.diameter_cm),
+                       "nearest_distance_m": _number(line.nearest_distance_m),
+                       "nearest_interval_m": [_number(lo), _number(hi)],
+                       "depth_reliable": not line.flags, "flags": list(line.flags),
+                       "model": None if model is None else model_record(model)})
     return record
+
+
+def model_record(model: LineModel) -> dict:
+    """A :class:`pipeline.line_model.LineModel` for the lines JSON (version 2)."""
+    return {"plane_disparity_px": _list(model.plane), "plane_frame_px": _list(model.frame),
+            "origin_m": _list(model.origin_m), "axis_m": _list(model.axis_m), "across_m": _list(model.across_m),
+            "curve_m": _list(model.curve), "s_range_m": _list(model.s_range_m), "sag_m": _number(model.sag_m),
+            "disparity_residual_px": _number(model.disparity_residual_px),
+            "curve_residual_m": _number(model.curve_residual_m), "support": _number(model.support),
+            "nearest_sigma_px": _number(model.nearest_sigma_px)}
 
 
 def lines_document(lines, image_size: tuple[int, int], stereo: bool, crop_offset=(0, 0),
@@ -203,7 +288,7 @@ def lines_document(lines, image_size: tuple[int, int], stereo: bool, crop_offset
             "image_size": [int(image_size[0]), int(image_size[1])],
             "crop_offset": [int(crop_offset[0]), int(crop_offset[1])],
             "units": {"image": "px", "disparity": "px", "xyz": "m", "depth": "m", "diameter": "cm",
-                      "nearest_distance": "m"},
+                      "nearest_distance": "m", "depth_sigma": "m", "model": "m (plane: px)"},
             "source": source or {}, "lines": [line_record(line) for line in lines]}
 
 
@@ -217,9 +302,9 @@ def read_lines_json(path: str | Path) -> dict:
     doc = read_json(path, "lines")
     if not isinstance(doc, dict) or doc.get("format") != LINES_FORMAT:
         raise FileFormatError(path, f"not a lines file (\"format\" must be \"{LINES_FORMAT}\")")
-    if doc.get("version") != LINES_VERSION:
-        raise FileFormatError(path, f"unsupported version {doc.get('version')!r} (this build reads {LINES_VERSION})",
-                              "version")
+    if doc.get("version") not in READABLE_VERSIONS:
+        raise FileFormatError(path, f"unsupported version {doc.get('version')!r} (this build reads "
+                              f"{', '.join(map(str, READABLE_VERSIONS))})", "version")
     size = doc.get("image_size")
     if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)):
         raise FileFormatError(path, "must be [width, height] in pixels", "image_size")
@@ -229,6 +314,8 @@ def read_lines_json(path: str | Path) -> dict:
     required = ["id", "border1", "border2", "pairs", "centre", "thickness_px"]
     if doc.get("stereo"):
         required += ["disparity_px", "xyz_m", "depth_m", "diameter_cm", "nearest_distance_m"]
+        if doc["version"] >= 2:
+            required += ["nearest_interval_m", "depth_reliable", "flags", "model", "depth_sigma_m"]
     for k, line in enumerate(lines):
         if not isinstance(line, dict):
             raise FileFormatError(path, "must be an object", f"lines[{k}]")

@@ -19,6 +19,7 @@ EDGE_RGB = (255, 230, 40)
 CUT_RGB = (255, 64, 255)
 INVALID_RGB = (90, 90, 90)
 TEXT_RGB = (255, 255, 255)
+FLAGGED_RGB = (255, 165, 0)
 COLOUR_BAR_WIDTH = 110
 
 
@@ -214,11 +215,26 @@ def depth_range_m(lines) -> tuple[float, float]:
     return lo, hi
 
 
+def _depth_label(canvas: np.ndarray, line) -> None:
+    """Write ``line.label()`` beside the line's centre point nearest to the camera (in place)."""
+    if not len(line.centre):
+        return
+    distance = np.linalg.norm(np.asarray(line.xyz_m, np.float64), axis=1)
+    k = int(np.nanargmin(distance)) if np.isfinite(distance).any() else len(line.centre) // 2
+    x, y = np.asarray(line.centre[k], np.float64)
+    h, w = canvas.shape[:2]
+    origin = (int(np.clip(x + 8, 4, max(w - 150, 4))), int(np.clip(y - 8, 18, h - 6)))
+    put_text(canvas, line.label(), origin, 0.5, FLAGGED_RGB if line.flags else TEXT_RGB)
+
+
 def depth_overlay(rgb: np.ndarray, lines, depth_range: tuple[float, float] | None = None) -> np.ndarray:
     """Figure 100: each final line coloured by the depth of its points over the left view, colour bar in metres.
 
     ``lines`` are :class:`pipeline.outputs.EnergyLine`; each pair of border
     pixels is drawn in the colour of its centre point's depth (nearest red).
+    Each line is labelled at its nearest point with its nearest distance and
+    95 % half-width (``"2.31 m +- 0.08"``), or its range with a "?" in
+    orange when its depth is flagged unreliable (:mod:`pipeline.line_model`).
     """
     out = dimmed(rgb, 0.7)
     lo, hi = depth_range or depth_range_m(lines)
@@ -228,6 +244,8 @@ def depth_overlay(rgb: np.ndarray, lines, depth_range: tuple[float, float] | Non
         for (x1, y1, x2, y2), colour, gap in zip(line.pairs, colours, missing):
             c = INVALID_RGB if gap else tuple(int(v) for v in colour)
             cv2.line(out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), c, 2)
+    for line in lines:
+        _depth_label(out, line)
     text = f"{len(lines)} energy line(s), depth {lo:.2f}..{hi:.2f} m" if lines else "no energy lines"
     put_text(out, text)
     return with_colour_bar(out, lo, hi, "depth (m)", reverse=True, fmt="{:.2f}")

@@ -95,6 +95,13 @@ class Parameters:
     centre_median_size: int = _p(5, "-", "points", "3.2.5.2", "Length of the 1D median filter over the centre-curve disparities (odd)", 1, 101, stage=FILT)
     thickness_step: str = _p("pair", "-", "-", "eq. 63 (reading)", "Pixel step of eq. 63's minimum perceivable distance: the grid step along each border pair's direction (sqrt 2 px at 45 degrees, the step its length moves by) or eq. 63's literal horizontal neighbour", choices=THICKNESS_STEPS, stage=FILT)
     border_offset: float = _p(1.25, "delta_w", "px", "eq. 54-57, 64-65 (reading)", "Pixels by which the distance between a pair's edge pixels may exceed the line's real width: Canny marks the pixels on both boundaries of a dark line (about w + 1 px) and each border rounds to the grid; Zmax (eq. 57) uses w - delta_w px and Thd_upper (eq. 64) is at least Wmax + delta_w pixel distances. 0 is the literal reading", 0.0, 10.0, stage=FILT)
+    epipolar_angle_limit: float = _p(math.radians(5.0), "-", "rad", "3.2.5 (addition: ill-posed depth)",
+                                     "A line whose direction stays within this angle of the epipolar (image "
+                                     "horizontal) direction over most of its length is flagged 'depth "
+                                     "unreliable'", 0.0, math.pi / 2, stage=FILT)
+    min_disparity_support: float = _p(0.5, "-", "fraction", "3.2.5 (addition: ill-posed depth)",
+                                      "Smallest fraction of a line's centre points whose disparity passed the "
+                                      "left-right check (eq. 52) before its depth is trusted", 0.0, 1.0, stage=FILT)
 
     # 3.2.6 merging
     max_extreme_diff: float = _p(math.pi / 18, "MaxExtremeDiff", "rad", "3.2.6 eq. 66, TABLE 7", "Largest difference between end directions (and the linking line) of two segments", 0.0, math.pi, stage=MERGE)

@@ -56,7 +56,7 @@ def test_lines_json_round_trip_and_strict_reading(final_lines, tmp_path):
     lines, _ = final_lines
     path = write_lines_json(tmp_path / "lines.json", lines, (W, H), stereo=True, source={"pair": "p1"})
     doc = read_lines_json(path)
-    assert doc["format"] == "catenary.lines" and doc["version"] == 1 and doc["image_size"] == [W, H]
+    assert doc["format"] == "catenary.lines" and doc["version"] == 2 and doc["image_size"] == [W, H]
     assert doc["units"]["xyz"] == "m" and doc["units"]["diameter"] == "cm"
     first = doc["lines"][0]
     assert first["id"] == 1 and len(first["centre"]) == 301 and first["diameter_cm"] == pytest.approx(1.0)
@@ -67,6 +67,18 @@ def test_lines_json_round_trip_and_strict_reading(final_lines, tmp_path):
     (tmp_path / "broken.json").write_text(json.dumps(broken))
     with pytest.raises(FileFormatError, match=r"lines\[1\].*depth_m"):
         read_lines_json(tmp_path / "broken.json")
+    # version 1 (before the 3D models) is still read; version 2 needs the model fields
+    version_1 = json.loads(path.read_text())
+    version_1["version"] = 1
+    for record in version_1["lines"]:
+        for name in ("nearest_interval_m", "depth_reliable", "flags", "model", "depth_sigma_m"):
+            del record[name]
+    (tmp_path / "v1.json").write_text(json.dumps(version_1))
+    assert read_lines_json(tmp_path / "v1.json")["lines"][0]["diameter_cm"] == pytest.approx(1.0)
+    version_1["version"] = 2
+    (tmp_path / "v1.json").write_text(json.dumps(version_1))
+    with pytest.raises(FileFormatError, match=r"lines\[0\].*nearest_interval_m"):
+        read_lines_json(tmp_path / "v1.json")
     broken["version"] = 7
     (tmp_path / "broken.json").write_text(json.dumps(broken))
     with pytest.raises(FileFormatError, match="version"):

@@ -60,7 +60,10 @@ def add_arguments(parser):
 def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Path]:
     """Every output of a stereo pair's :class:`pipeline.run.PipelineResult` into ``out``."""
     from pipeline import overlays as ov
-    from pipeline.outputs import line_points, write_lines_json, write_point_cloud
+    import numpy as np
+
+    from pipeline.disparity_io import write_kitti_png, write_pfm
+    from pipeline.outputs import curve_points, line_points, write_lines_json, write_point_cloud
 
     pre = result.preprocessing
     left = pre.left_rgb
@@ -80,7 +83,11 @@ def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Pa
     }
     paths = [atomic_write_image(out / f"{name}.png", image) for name, image in images.items()]
     points, colours = line_points(result.lines, pre)
-    paths.append(write_point_cloud(out / "lines.ply", points, colours))
+    curve, curve_colours = curve_points(result.lines)  # the fitted 3D models, white (magenta: unreliable)
+    paths.append(write_point_cloud(out / "lines.ply", np.concatenate([points, curve]),
+                                   np.concatenate([colours, curve_colours])))
+    paths.append(write_pfm(out / "disparity.pfm", result.depth.disparity))
+    paths.append(write_kitti_png(out / "disparity_kitti.png", result.depth.disparity))
     h, w = left.shape[:2]
     paths.append(write_lines_json(out / "lines.json", result.lines, (w, h), stereo=True,
                                   crop_offset=pre.crop_offset, source=source))

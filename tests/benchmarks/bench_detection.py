@@ -16,6 +16,15 @@ true depth of the nearest pixel of the true line it was matched to (within
 ``MATCH_PX``). Reported: median and 90th percentile of |error|, relative
 error, and |error| as a fraction of the depth resolution at the true depth,
 eq. 19 ``R = r Z^2 / (f b - r Z)`` with r = ``Parameters.pixel_size`` (1 px).
+
+Per line (final lines, correct detections): the nearest distance of the
+line's model against the true nearest distance of the same centre points
+(their true 3D points), its relative error, whether the 95 % interval holds
+the truth (coverage; target 93-97 %), the interval's width, and how many
+lines are flagged ill-posed; lines within 5 degrees of horizontal must be
+flagged or inside their interval. ``CATENARY_BENCH_SUBPIXEL`` (default the
+parameters' own, ``equiangular``; ``none`` for whole pixels) sets the
+matcher's sub-pixel fit, so the two can be compared.
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ from common import skipped  # noqa: E402
 
 SECTION = "detection: generated pairs, chapter-4 rates per stage"
 DEPTH_SECTION = "detection: depth of correctly detected line points"
+LINE_SECTION = "detection: nearest distance of correctly detected final lines"
 SEEDS = tuple(range(301, 309))
 """Generated 1080p pairs scored (fixed so runs compare)."""
 MATCH_PX = 3.0
@@ -99,6 +109,61 @@ def line_depth_errors(lines, score, pair, params) -> dict[str, np.ndarray]:
     return {"error": error, "z": z, "R": resolution, "missing": np.array([missing])}
 
 
+def line_distance_records(lines, score, pair) -> list[dict]:
+    """Per correct final line: true and model nearest distance (m), interval, flags, near-horizontal or not."""
+    from scipy.spatial import cKDTree
+
+    from pipeline.line_model import epipolar_share
+
+    matched = {m.id: m.line_id for m in score.matches if m.line_id is not None}
+    f = pair.calibration.focal_px
+    cx, cy = -pair.calibration.Q[0, 3], -pair.calibration.Q[1, 3]
+    ys, xs = np.nonzero(pair.instance_mask_left > 0)
+    out = []
+    for line in lines:
+        line_id = matched.get(line.id)
+        if line_id is None:
+            continue
+        own = pair.instance_mask_left[ys, xs] == line_id
+        tree = cKDTree(np.column_stack([xs[own], ys[own]]))
+        dist, idx = tree.query(np.asarray(line.centre, float), distance_upper_bound=MATCH_PX)
+        near = np.isfinite(dist)
+        if not near.any():
+            continue
+        px, py = xs[own][idx[near]], ys[own][idx[near]]
+        z = pair.depth_left[py, px].astype(np.float64) / 1000.0
+        xyz = np.column_stack([(px - cx) * z / f, (py - cy) * z / f, z])
+        lo, hi = line.nearest_interval_m
+        truth = float(np.linalg.norm(xyz, axis=1).min())
+        out.append({"truth": truth, "estimate": line.nearest_distance_m, "lo": lo, "hi": hi,
+                    "flagged": bool(line.flags),
+                    "horizontal": epipolar_share(line.centre, np.radians(5.0)) > 0.5})
+    return out
+
+
+def line_rows(records: list[dict], subpixel: str) -> list[dict]:
+    rows = []
+    for name, sel in (("all", lambda r: True), ("trusted", lambda r: not r["flagged"]),
+                      ("flagged", lambda r: r["flagged"])):
+        part = [r for r in records if sel(r)]
+        row = {"section": LINE_SECTION, "sub-pixel": subpixel, "lines": name, "count": len(part)}
+        if part:
+            truth = np.array([r["truth"] for r in part])
+            est = np.array([r["estimate"] for r in part], float)
+            lo, hi = np.array([r["lo"] for r in part]), np.array([r["hi"] for r in part])
+            inside = (truth >= lo) & (truth <= hi)
+            row.update({"median |err|/d %": float(np.nanmedian(np.abs(est - truth) / truth) * 100),
+                        "coverage %": float(inside.mean() * 100),
+                        "median width/d %": float(np.median((hi - lo) / truth) * 100)})
+        rows.append(row)
+    horizontal = [r for r in records if r["horizontal"]]
+    rows.append({"section": LINE_SECTION, "sub-pixel": subpixel, "lines": "within 5 deg of horizontal",
+                 "count": len(horizontal),
+                 "flagged or inside %": float(np.mean([r["flagged"] or r["lo"] <= r["truth"] <= r["hi"]
+                                                       for r in horizontal]) * 100) if horizontal else None})
+    return rows
+
+
 def depth_rows(collected: dict[str, list[dict]]) -> list[dict]:
     rows = []
     for stage, parts in collected.items():
@@ -133,6 +198,8 @@ def run() -> list[dict]:
     except ImportError as exc:
         return skipped(SECTION, f"needs pipeline.run, pipeline.synthetic and annotations.runs: {exc}")
     params = Parameters()
+    subpixel = os.environ.get("CATENARY_BENCH_SUBPIXEL", params.subpixel)
+    params = params.replace(subpixel=subpixel)
     items, kept = [], []
     started = time.perf_counter()
     for seed in seeds():
@@ -149,8 +216,13 @@ def run() -> list[dict]:
     rows = rate_rows(evaluation)
     rows[0]["s per pair (render + run)"] = seconds / len(items)
     collected: dict[str, list[dict]] = {}
+    records: list[dict] = []
     for (pair, stage_lines), pe in zip(kept, evaluation.evaluations):
         for stage, lines in stage_lines.items():
             stage_score = pe.scores[pe.stages.index(stage)]
             collected.setdefault(stage, []).append(line_depth_errors(lines, stage_score, pair, params))
-    return rows + depth_rows(collected)
+        records += line_distance_records(stage_lines["growing"], pe.scores[pe.stages.index("growing")], pair)
+    depth = depth_rows(collected)
+    for row in depth:
+        row["sub-pixel"] = subpixel
+    return rows + depth + line_rows(records, subpixel)
