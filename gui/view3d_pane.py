@@ -2,7 +2,12 @@
 
 Points and colours are :func:`pipeline.outputs.line_points` of the current
 pair's final lines (metres, left-camera coordinates: x right, y down, z
-forward; drawn with up as up). Where an OpenGL context can be made the cloud
+forward; drawn with up as up). Each line's fitted 3D model
+(:mod:`pipeline.line_model`) is drawn over it as a curve, white, with its
+95 % depth band as two thin curves moved along the viewing rays; lines whose
+depth is flagged unreliable are magenta (dashed in the projections), and
+the list under the view gives each line's distance ("2.31 m +- 0.08", a
+range for flagged ones, with the reason). Where an OpenGL context can be made the cloud
 is a rotatable :class:`pyqtgraph.opengl.GLViewWidget`; elsewhere (software
 rendering, remote sessions) a top view (x-z) and a side view (z-height).
 Export PLY writes :func:`pipeline.outputs.write_point_cloud`; "Open in Open3D"
@@ -20,7 +25,7 @@ import pyqtgraph as pg
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from pipeline.errors import CatenaryError
-from pipeline.outputs import line_points, write_point_cloud
+from pipeline.outputs import curve_points, line_points, write_point_cloud
 from pipeline.overlays import colormap, depth_range_m
 
 from .dialogs import show_error
@@ -47,6 +52,32 @@ def opengl_available() -> bool:
     return bool(ok)
 
 
+TRUSTED_RGBA = (1.0, 1.0, 1.0, 1.0)
+FLAGGED_RGBA = (1.0, 0.25, 1.0, 1.0)
+BAND_ALPHA = 0.45
+
+
+def model_curves(lines, count: int = 120) -> list[dict]:
+    """Per line with a 3D model: its curve (m), the near and far edges of its 95 % band, flagged or not.
+
+    The band moves each model point along its viewing ray by the interval's
+    share of the nearest distance (``Z = f B / d``: depth errors lie along
+    the rays); an unbounded far edge is left out.
+    """
+    out = []
+    for line in lines:
+        model = getattr(line, "model", None)
+        if model is None:
+            continue
+        curve = model.points(count)
+        lo, hi = model.nearest_interval_m
+        near = curve * (lo / model.nearest_m)
+        far = curve * (hi / model.nearest_m) if np.isfinite(hi) else None
+        out.append({"id": line.id, "curve": curve, "near": near, "far": far, "flagged": bool(model.flags),
+                    "label": model.label(), "flags": model.flags})
+    return out
+
+
 def display_xyz(points: np.ndarray) -> np.ndarray:
     """Camera coordinates (x right, y down, z forward) to display ones (x right, y forward, z up)."""
     points = np.asarray(points, np.float64).reshape(-1, 3)
@@ -71,18 +102,29 @@ class GLCloud(QtWidgets.QWidget):
         self.scatter = gl.GLScatterPlotItem(pos=np.zeros((0, 3)), size=3.0, pxMode=True, glOptions="translucent")
         self.widget.addItem(self.scatter)
         self.cameras: list = []
+        self.curves: list = []
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self.widget)
 
-    def set_cloud(self, points: np.ndarray, colours: np.ndarray, baseline_m: float) -> None:
+    def set_cloud(self, points: np.ndarray, colours: np.ndarray, baseline_m: float,
+                  curves: list[dict] = ()) -> None:
         pos = display_xyz(points)
         rgba = np.concatenate([colours, np.ones((len(colours), 1))], axis=1) if len(colours) else np.zeros((0, 4))
         self.scatter.setData(pos=pos, color=rgba)
-        for item in self.cameras:
+        for item in self.cameras + self.curves:
             self.widget.removeItem(item)
         self.cameras = [self._camera(0.0, (1.0, 1.0, 1.0, 1.0)), self._camera(baseline_m, (0.6, 0.6, 0.6, 1.0))]
-        for item in self.cameras:
+        self.curves = []
+        for c in curves:
+            colour = FLAGGED_RGBA if c["flagged"] else TRUSTED_RGBA
+            self.curves.append(self.gl.GLLinePlotItem(pos=display_xyz(c["curve"]), color=colour, width=3,
+                                                      antialias=True))
+            for edge in (c["near"], c["far"]):
+                if edge is not None:
+                    self.curves.append(self.gl.GLLinePlotItem(pos=display_xyz(edge), color=colour[:3] + (BAND_ALPHA,),
+                                                              width=1, antialias=True, glOptions="translucent"))
+        for item in self.cameras + self.curves:
             self.widget.addItem(item)
         if len(pos):
             far = np.percentile(pos, 95, axis=0)
@@ -130,6 +172,7 @@ class ProjectionCloud(QtWidgets.QWidget):
         self.top.addItem(self.top_cameras)
         self.side.addItem(self.side_points)
         self.side.addItem(self.side_cameras)
+        self.curve_items: list = []
         self.note = QtWidgets.QLabel("No OpenGL here: two projections instead of the rotatable view. "
                                      "Triangles mark the cameras.")
         self.note.setStyleSheet("color: gray")
@@ -141,11 +184,27 @@ class ProjectionCloud(QtWidgets.QWidget):
         layout.addLayout(row, 1)
         layout.addWidget(self.note)
 
-    def set_cloud(self, points: np.ndarray, colours: np.ndarray, baseline_m: float) -> None:
+    def set_cloud(self, points: np.ndarray, colours: np.ndarray, baseline_m: float,
+                  curves: list[dict] = ()) -> None:
         pos = display_xyz(points)
         brushes = [pg.mkBrush(*(np.asarray(c) * 255).astype(int)) for c in colours]
         self.top_points.setData(pos[:, 0], pos[:, 1], brush=brushes)
         self.side_points.setData(pos[:, 1], pos[:, 2], brush=brushes)
+        for plot, item in self.curve_items:
+            plot.removeItem(item)
+        self.curve_items = []
+        for c in curves:
+            colour = tuple(int(v * 255) for v in (FLAGGED_RGBA if c["flagged"] else TRUSTED_RGBA)[:3])
+            style = QtCore.Qt.PenStyle.DashLine if c["flagged"] else QtCore.Qt.PenStyle.SolidLine
+            for key, width, alpha in (("curve", 2.5, 255), ("near", 1.0, 140), ("far", 1.0, 140)):
+                if c[key] is None:
+                    continue
+                xyz = display_xyz(c[key])
+                pen = pg.mkPen(colour + (alpha,), width=width, style=style)
+                for plot, (a, b) in ((self.top, (0, 1)), (self.side, (1, 2))):
+                    item = pg.PlotDataItem(xyz[:, a], xyz[:, b], pen=pen)
+                    plot.addItem(item)
+                    self.curve_items.append((plot, item))
         self.top_cameras.setData([0.0, baseline_m], [0.0, 0.0])
         self.side_cameras.setData([0.0], [0.0])
         for plot in (self.top, self.side):
@@ -180,11 +239,16 @@ class View3DPane(QtWidgets.QWidget):
         self.holder = QtWidgets.QVBoxLayout()
         self.colour_bar = ColourBar()
         self.colour_bar.set_scale(None)
+        self.distances = QtWidgets.QLabel()
+        self.distances.setWordWrap(True)
+        self.distances.setTextFormat(QtCore.Qt.TextFormat.RichText)
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(4, 4, 4, 4)
         layout.addLayout(top)
         layout.addLayout(self.holder, 1)
+        layout.addWidget(self.distances)
         layout.addWidget(self.colour_bar)
+        self.curves: list[dict] = []
         document.currentPairChanged.connect(lambda _: self.refresh())
         document.resultChanged.connect(lambda pair_id: self.refresh() if pair_id == document.current_pair else None)
 
@@ -203,20 +267,23 @@ class View3DPane(QtWidgets.QWidget):
         result = self.document.results.get(pair_id) if pair_id else None
         if result is None:
             self.points, self.colours = np.zeros((0, 3)), np.zeros((0, 3))
+            self.curves = []
             self.info.setText("No result for this pair yet: run the pipeline on it (F5).")
             self.colour_bar.set_scale(None)
         else:
             lo, hi = depth_range_m(result.lines)
             self.points, self.colours = line_points(result.lines, result.preprocessing, (lo, hi))
+            self.curves = model_curves(result.lines)
             self.info.setText(f"{pair_id}: {len(result.lines)} energy line(s), {len(self.points)} points (Figure 101)."
                               " The white pyramid is the left camera, the grey one the right."
                               + " Drag to rotate, wheel to zoom." * isinstance(self.cloud, GLCloud))
             self.colour_bar.set_scale(colormap(np.linspace(lo, hi, 256), lo, hi, reverse=True), lo, hi,
                                       "depth (m), as in the Final lines view")
+        self.distances.setText(distance_list(self.curves))
         self.export_button.setEnabled(len(self.points) > 0)
         self.open3d_button.setEnabled(len(self.points) > 0)
         if self.cloud is not None:
-            self.cloud.set_cloud(self.points, self.colours, self._baseline_m(result))
+            self.cloud.set_cloud(self.points, self.colours, self._baseline_m(result), self.curves)
 
     @staticmethod
     def _baseline_m(result) -> float:
@@ -231,7 +298,11 @@ class View3DPane(QtWidgets.QWidget):
             return 0.0
 
     def export_ply(self, path: str | Path) -> Path:
-        return write_point_cloud(path, self.points, self.colours)
+        """The cloud and the fitted curves (:func:`pipeline.outputs.curve_points`), as the CLI writes them."""
+        result = self.document.results.get(self.document.current_pair) if self.document.current_pair else None
+        curve, curve_colours = curve_points(result.lines if result is not None else ())
+        return write_point_cloud(path, np.concatenate([self.points, curve]),
+                                 np.concatenate([self.colours, curve_colours]))
 
     def export_ply_dialog(self) -> None:
         if not len(self.points):
@@ -276,7 +347,27 @@ class View3DPane(QtWidgets.QWidget):
                        "\n\nThe PLY file can still be exported and opened in any point cloud viewer.")
 
     def shutdown(self) -> None:
+        """End Open3D viewers still open (the app is closing): ask them to stop, then kill any that linger."""
         for process in list(self._processes):
             process.finished.disconnect()
             process.errorOccurred.disconnect()
+            if process.state() != QtCore.QProcess.ProcessState.NotRunning:
+                process.terminate()
+                if not process.waitForFinished(2000):
+                    process.kill()
+                    process.waitForFinished(1000)
         self._processes.clear()
+
+
+def distance_list(curves: list[dict]) -> str:
+    """The lines' distances as rich text: trusted ones plain, flagged ones magenta with their reasons."""
+    if not curves:
+        return ""
+    items = []
+    for c in curves:
+        if c["flagged"]:
+            items.append(f"<span style='color:#ff40ff'>line {c['id']}: {c['label']} "
+                         f"(depth unreliable: {'; '.join(c['flags'])})</span>")
+        else:
+            items.append(f"line {c['id']}: {c['label']}")
+    return "Nearest distance, 95 % interval: " + " &nbsp;·&nbsp; ".join(items)

@@ -215,16 +215,28 @@ def depth_range_m(lines) -> tuple[float, float]:
     return lo, hi
 
 
-def _depth_label(canvas: np.ndarray, line) -> None:
-    """Write ``line.label()`` beside the line's centre point nearest to the camera (in place)."""
+def _depth_label(canvas: np.ndarray, line, placed: list) -> None:
+    """Write ``line.label()`` beside the line's centre point nearest to the camera (in place).
+
+    ``placed`` holds the boxes of earlier labels: a label that would cover
+    one moves down below it.
+    """
     if not len(line.centre):
         return
     distance = np.linalg.norm(np.asarray(line.xyz_m, np.float64), axis=1)
     k = int(np.nanargmin(distance)) if np.isfinite(distance).any() else len(line.centre) // 2
     x, y = np.asarray(line.centre[k], np.float64)
     h, w = canvas.shape[:2]
-    origin = (int(np.clip(x + 8, 4, max(w - 150, 4))), int(np.clip(y - 8, 18, h - 6)))
-    put_text(canvas, line.label(), origin, 0.5, FLAGGED_RGB if line.flags else TEXT_RGB)
+    text = line.label()
+    (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)
+    x0, y0 = int(np.clip(x + 8, 4, max(w - tw - 6, 4))), int(np.clip(y - 8, th + 4, h - 6))
+    for _ in range(len(placed)):
+        hit = [b for b in placed if x0 < b[2] and b[0] < x0 + tw and y0 - th < b[3] and b[1] < y0 + 4]
+        if not hit:
+            break
+        y0 = min(max(b[3] for b in hit) + th + 6, h - 6)
+    placed.append((x0, y0 - th, x0 + tw, y0 + 4))
+    put_text(canvas, text, (x0, y0), 0.5, FLAGGED_RGB if line.flags else TEXT_RGB)
 
 
 def depth_overlay(rgb: np.ndarray, lines, depth_range: tuple[float, float] | None = None) -> np.ndarray:
@@ -244,8 +256,9 @@ def depth_overlay(rgb: np.ndarray, lines, depth_range: tuple[float, float] | Non
         for (x1, y1, x2, y2), colour, gap in zip(line.pairs, colours, missing):
             c = INVALID_RGB if gap else tuple(int(v) for v in colour)
             cv2.line(out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), c, 2)
+    placed: list[tuple[int, int, int, int]] = []
     for line in lines:
-        _depth_label(out, line)
+        _depth_label(out, line, placed)
     text = f"{len(lines)} energy line(s), depth {lo:.2f}..{hi:.2f} m" if lines else "no energy lines"
     put_text(out, text)
     return with_colour_bar(out, lo, hi, "depth (m)", reverse=True, fmt="{:.2f}")

@@ -116,3 +116,21 @@ def test_depth_overlay_colours_lines_and_adds_a_bar(final_lines):
     assert near_colour[0] > near_colour[2] and far_colour[2] > far_colour[0]  # near red, far blue
     assert (out[50, 200] == out[50, 201]).all()  # background untouched by lines
     assert depth_overlay(rgb, ()).shape == out.shape
+
+
+def test_horizontal_lines_are_flagged_and_labelled_with_a_range(final_lines, tmp_path):
+    """The scene's lines are horizontal (the epipolar direction): a range with '?' in orange, flagged in JSON."""
+    from pipeline.overlays import FLAGGED_RGB
+
+    lines, _ = final_lines
+    near = lines[0]
+    assert near.flags and "epipolar" in near.flags[0]
+    lo, hi = near.nearest_interval_m
+    assert lo <= near.nearest_distance_m <= hi
+    assert near.label().endswith("m ?")
+    out = depth_overlay(np.full((H, W, 3), 128, np.uint8), lines)
+    assert np.all(out[..., :3] == FLAGGED_RGB, axis=-1).any()  # the flagged labels' text colour
+    record = read_lines_json(write_lines_json(tmp_path / "l.json", lines, (W, H), stereo=True))["lines"][0]
+    assert record["depth_reliable"] is False and "epipolar" in record["flags"][0]
+    assert record["nearest_interval_m"][0] == pytest.approx(lo, abs=1e-6)
+    assert record["model"]["support"] == 1.0 and len(record["depth_sigma_m"]) == len(near.centre)
