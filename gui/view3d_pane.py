@@ -7,7 +7,8 @@ forward; drawn with up as up). Each line's fitted 3D model
 95 % depth band as two thin curves moved along the viewing rays; lines whose
 depth is flagged unreliable are magenta (dashed in the projections), and
 the list under the view gives each line's distance ("2.31 m +- 0.08", a
-range for flagged ones, with the reason). Where an OpenGL context can be made the cloud
+range for flagged ones, with the reason) and, in generated projects, its
+error against the true depth. Where an OpenGL context can be made the cloud
 is a rotatable :class:`pyqtgraph.opengl.GLViewWidget`; elsewhere (software
 rendering, remote sessions) a top view (x-z) and a side view (z-height).
 Export PLY writes :func:`pipeline.outputs.write_point_cloud`; "Open in Open3D"
@@ -274,6 +275,7 @@ class View3DPane(QtWidgets.QWidget):
             lo, hi = depth_range_m(result.lines)
             self.points, self.colours = line_points(result.lines, result.preprocessing, (lo, hi))
             self.curves = model_curves(result.lines)
+            self._add_truth(pair_id, result)
             self.info.setText(f"{pair_id}: {len(result.lines)} energy line(s), {len(self.points)} points (Figure 101)."
                               " The white pyramid is the left camera, the grey one the right."
                               + " Drag to rotate, wheel to zoom." * isinstance(self.cloud, GLCloud))
@@ -284,6 +286,22 @@ class View3DPane(QtWidgets.QWidget):
         self.open3d_button.setEnabled(len(self.points) > 0)
         if self.cloud is not None:
             self.cloud.set_cloud(self.points, self.colours, self._baseline_m(result), self.curves)
+
+    def _add_truth(self, pair_id: str, result) -> None:
+        """In generated projects (true depth known), each curve's depth error (:mod:`annotations.depth_errors`)."""
+        from annotations.depth_errors import line_depth_errors, truth_depth
+
+        try:
+            truth = truth_depth(self.document.folder, pair_id) if self.document.folder else None
+        except CatenaryError as exc:
+            self.message.emit(f"No depth errors: {exc}")
+            return
+        if truth is None:
+            return
+        errors = {e.line_id: e for e in line_depth_errors(result.lines, *truth, result.preprocessing.Q)}
+        for c in self.curves:
+            if c["id"] in errors:
+                c["truth"] = errors[c["id"]].describe()
 
     @staticmethod
     def _baseline_m(result) -> float:
@@ -365,9 +383,10 @@ def distance_list(curves: list[dict]) -> str:
         return ""
     items = []
     for c in curves:
+        truth = f" [{c['truth']}]" if c.get("truth") else ""
         if c["flagged"]:
-            items.append(f"<span style='color:#ff40ff'>line {c['id']}: {c['label']} "
+            items.append(f"<span style='color:#ff40ff'>line {c['id']}: {c['label']}{truth} "
                          f"(depth unreliable: {'; '.join(c['flags'])})</span>")
         else:
-            items.append(f"line {c['id']}: {c['label']}")
+            items.append(f"line {c['id']}: {c['label']}{truth}")
     return "Nearest distance, 95 % interval: " + " &nbsp;·&nbsp; ".join(items)

@@ -110,34 +110,18 @@ def line_depth_errors(lines, score, pair, params) -> dict[str, np.ndarray]:
 
 
 def line_distance_records(lines, score, pair) -> list[dict]:
-    """Per correct final line: true and model nearest distance (m), interval, flags, near-horizontal or not."""
-    from scipy.spatial import cKDTree
-
+    """Per correct final line (:func:`annotations.depth_errors.line_depth_errors`): distances, interval, flags."""
+    from annotations.depth_errors import line_depth_errors
     from pipeline.line_model import epipolar_share
 
-    matched = {m.id: m.line_id for m in score.matches if m.line_id is not None}
-    f = pair.calibration.focal_px
-    cx, cy = -pair.calibration.Q[0, 3], -pair.calibration.Q[1, 3]
-    ys, xs = np.nonzero(pair.instance_mask_left > 0)
+    correct = {m.id for m in score.matches if m.line_id is not None}
+    by_id = {line.id: line for line in lines}
     out = []
-    for line in lines:
-        line_id = matched.get(line.id)
-        if line_id is None:
-            continue
-        own = pair.instance_mask_left[ys, xs] == line_id
-        tree = cKDTree(np.column_stack([xs[own], ys[own]]))
-        dist, idx = tree.query(np.asarray(line.centre, float), distance_upper_bound=MATCH_PX)
-        near = np.isfinite(dist)
-        if not near.any():
-            continue
-        px, py = xs[own][idx[near]], ys[own][idx[near]]
-        z = pair.depth_left[py, px].astype(np.float64) / 1000.0
-        xyz = np.column_stack([(px - cx) * z / f, (py - cy) * z / f, z])
-        lo, hi = line.nearest_interval_m
-        truth = float(np.linalg.norm(xyz, axis=1).min())
-        out.append({"truth": truth, "estimate": line.nearest_distance_m, "lo": lo, "hi": hi,
-                    "flagged": bool(line.flags),
-                    "horizontal": epipolar_share(line.centre, np.radians(5.0)) > 0.5})
+    for e in line_depth_errors([line for line in lines if line.id in correct], pair.instance_mask_left,
+                               pair.depth_left, pair.calibration.Q, MATCH_PX):
+        out.append({"truth": e.true_nearest_m, "estimate": e.nearest_m, "lo": e.interval_m[0],
+                    "hi": e.interval_m[1], "flagged": e.flagged,
+                    "horizontal": epipolar_share(by_id[e.line_id].centre, np.radians(5.0)) > 0.5})
     return out
 
 

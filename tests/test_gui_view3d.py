@@ -1,0 +1,85 @@
+"""The 3D pane: fitted curves and their distances, depth errors in generated projects, Open3D viewers closed.
+
+A one-pair generated project (640x360, seed 4) is run through the
+pipeline; its true depth (synthetic/pair_000_truth.npz) gives each line's
+depth error, which the pane lists beside the model's distance.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+from PySide6 import QtCore
+
+from annotations.depth_errors import line_depth_errors, truth_depth
+from annotations.sample import write_synthetic_project
+from gui.document import ProjectDocument
+from gui.view3d_pane import View3DPane, model_curves
+from pipeline.fileio import read_image
+from pipeline.parameters import Parameters
+from pipeline.run import run_pipeline
+from pipeline.synthetic import SceneConfig
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    folder = write_synthetic_project(tmp_path_factory.mktemp("p") / "project", [4], SceneConfig(image_size=(640, 360)))
+    document = ProjectDocument()
+    project = document.open(folder)
+    left = read_image(folder / "pairs" / "pair_000_left.png")
+    right = read_image(folder / "pairs" / "pair_000_right.png")
+    result = run_pipeline(left, right, project.calibration(), Parameters(), rectified=True)
+    yield folder, document, result
+    document.close()
+
+
+def test_depth_errors_of_a_generated_pair(generated):
+    folder, _, result = generated
+    instance, depth = truth_depth(folder, "pair_000")
+    errors = line_depth_errors(result.lines, instance, depth, result.preprocessing.Q)
+    assert errors, "the pair's lines lie on true lines"
+    print("\n" + "\n".join(f"line {e.line_id}: {e.nearest_m:.2f} m {e.describe()}" for e in errors))
+    # the nearest distance's error and the points' median error tell the same story (seed 4 at 640x360:
+    # a line at 6.7 m, under 1 px of disparity, measured at 0.6 m and not flagged: a known failure)
+    for e in errors:
+        assert abs(abs(e.relative_error) - e.point_error) < 0.1
+    for e in errors:
+        assert e.describe().startswith(f"truth {e.true_nearest_m:.2f} m, error {e.relative_error:+.1%}")
+        assert e.describe().endswith("outside its interval") != e.inside
+    assert truth_depth(folder, "no_such_pair") is None
+
+
+@pytest.mark.slow
+def test_pane_lists_curves_distances_and_errors(qtbot, generated):
+    _, document, result = generated
+    document.set_current_pair("pair_000")
+    document.set_result("pair_000", result)
+    pane = View3DPane(document)
+    qtbot.addWidget(pane)
+    pane.show()
+    qtbot.waitExposed(pane)
+    curves = model_curves(result.lines)
+    assert len(pane.curves) == len(curves) == sum(line.model is not None for line in result.lines)
+    text = pane.distances.text()
+    for c in pane.curves:
+        assert f"line {c['id']}: {c['label']}" in text
+        assert (c["near"][:, 2] <= c["curve"][:, 2] + 1e-9).all()  # the band's near edge is nearer
+    assert "truth" in text
+
+
+def test_closing_ends_open3d_viewers(qtbot, tmp_path):
+    """A viewer still open when the app closes is ended (here a stand-in process that would run a minute)."""
+    document = ProjectDocument()
+    pane = View3DPane(document)
+    qtbot.addWidget(pane)
+    process = QtCore.QProcess(pane)
+    process.finished.connect(lambda *_: None)
+    process.errorOccurred.connect(lambda *_: None)
+    pane._processes.append(process)
+    process.start(sys.executable, ["-c", "import time; time.sleep(60)"])
+    assert process.waitForStarted(10_000)
+    pane.shutdown()
+    assert process.state() == QtCore.QProcess.ProcessState.NotRunning
+    assert pane._processes == []
