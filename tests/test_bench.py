@@ -57,7 +57,7 @@ def test_stereo_module_on_the_repo_middlebury_pairs(test_data, monkeypatch):
     monkeypatch.setattr(module, "PAIRS", ("cones",))
     rows = module.run()
     cones = [r for r in rows if r["pair"] == "cones"]
-    assert [r["matcher"].split()[0] for r in cones] == ["method", "OpenCV", "OpenCV"]
+    assert [r["matcher"].split()[0] for r in cones] == ["method", "method,", "OpenCV", "OpenCV"]  # sub-pixel, whole
     for r in cones:
         assert 0 < r["bad-2 %"] <= r["bad-1 %"] < 60
         assert r["median s"] > 0 and r["disparities"] == 60

@@ -49,6 +49,9 @@ def test_detect_pair_writes_every_output(pair_files, tmp_path):
     assert doc["stereo"] and doc["image_size"] == [480, 270] and doc["lines"]
     points, colours = read_point_cloud(out / "lines.ply")
     assert len(points) > 100 and colours.shape == points.shape
+    from pipeline.disparity_io import read_kitti_png, read_pfm
+    pfm, kitti = read_pfm(out / "disparity.pfm"), read_kitti_png(out / "disparity_kitti.png")
+    assert pfm.shape == (270, 480) and np.nanmax(np.abs(pfm - kitti)[pfm > 0]) <= 0.5 / 256 + 1e-6
     assert 0.3 < np.median(points[:, 2]) < 10.0  # metres
     timings = json.loads((out / "timings.json").read_text())["seconds"]
     assert {"depth", "3D filtering", "growing", "total"} <= set(timings)

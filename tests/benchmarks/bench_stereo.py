@@ -12,8 +12,11 @@ Matchers:
 
 - the method's (3.2.4): ``pipeline.depth.estimate_depth`` with
   ``matcher="variable_window_sad"`` (TABLE 7 windows 3..9, left-right check,
-  5 median passes), on a rig whose nearest working distance gives exactly
-  the pair's largest disparity;
+  5 median passes, the default equiangular sub-pixel fit; and once with
+  whole pixels, ``subpixel="none"``), on a rig whose nearest working
+  distance gives exactly the pair's largest disparity. Tsukuba's truth is
+  whole pixels, so a sub-pixel estimate one step off counts in bad-1 where
+  a whole-pixel one does not;
 - OpenCV StereoBM on the grey views (blockSize 9, numDisparities the
   largest disparity rounded up to 16, its default pre-filter, uniqueness 10,
   speckle window 100 / range 2, disp12MaxDiff 1);
@@ -63,14 +66,14 @@ def bad_rates(disparity: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> tup
     return float((error > 1).mean()), float((error > 2).mean()), float(has.mean())
 
 
-def method_matcher(left, right, max_disp):
+def method_matcher(left, right, max_disp, subpixel: str = "equiangular"):
     """``estimate_depth`` with the method's matcher on a rig with nearest-distance disparity ``max_disp``."""
     from pipeline.calibration import StereoCalibration
     from pipeline.depth import estimate_depth
     from pipeline.parameters import Parameters
     from pipeline.preprocessing import PreprocessedPair
 
-    params = Parameters(matcher="variable_window_sad")
+    params = Parameters(matcher="variable_window_sad", subpixel=subpixel)
     h, w = left.shape[:2]
     focal = 1000.0  # px; baseline in mm so that f * B / Z_near = max_disp at Z_near = min_working_distance
     baseline = max_disp * params.min_working_distance * 10.0 / focal
@@ -129,7 +132,8 @@ def run() -> list[dict]:
             rows.append({"section": SECTION, "pair": name, "matcher": "", "skipped": "pair absent"})
             continue
         left, right, truth, mask, max_disp = load_pair(root / name)
-        matchers = {"method (variable-window SAD, 3.2.4)": method_matcher(left, right, max_disp)}
+        matchers = {"method (variable-window SAD, 3.2.4)": method_matcher(left, right, max_disp),
+                    "method, whole pixels (subpixel none)": method_matcher(left, right, max_disp, "none")}
         matchers.update(opencv_matchers(left, right, max_disp))
         for matcher, compute in matchers.items():
             disparity = compute()
