@@ -123,8 +123,9 @@ class GLCloud(QtWidgets.QWidget):
                                                       antialias=True))
             for edge in (c["near"], c["far"]):
                 if edge is not None:
-                    self.curves.append(self.gl.GLLinePlotItem(pos=display_xyz(edge), color=colour[:3] + (BAND_ALPHA,),
-                                                              width=1, antialias=True, glOptions="translucent"))
+                    self.curves.append(self.gl.GLLinePlotItem(
+                        pos=display_xyz(edge), color=colour[:3] + (BAND_ALPHA,), width=1, antialias=True,
+                        glOptions="translucent"))
         for item in self.cameras + self.curves:
             self.widget.addItem(item)
         if len(pos):
@@ -288,7 +289,7 @@ class View3DPane(QtWidgets.QWidget):
             self.cloud.set_cloud(self.points, self.colours, self._baseline_m(result), self.curves)
 
     def _add_truth(self, pair_id: str, result) -> None:
-        """In generated projects (true depth known), each curve's depth error (:mod:`annotations.depth_errors`)."""
+        """In generated projects (true depth known), each curve's error (:mod:`annotations.depth_errors`)."""
         from annotations.depth_errors import line_depth_errors, truth_depth
 
         try:

@@ -48,7 +48,7 @@ from .filtering_3d import reproject
 from .lines import frozen_array
 
 MATCHER_SIGMA_PX = {"variable_window_sad": 0.25, "sgbm": 0.3}
-"""Robust spread (1.4826 MAD) of the disparity error at line centre points, by matcher, in px (sub-pixel on)."""
+"""Robust spread (1.4826 MAD) of the disparity error at line centre points by matcher, px (sub-pixel on)."""
 LINE_SIGMA_PX = 0.12
 """Disparity error a whole line shares (px), calibrated so that the 95 % interval covers 95 % of lines."""
 INTERVAL_K = 1.96
@@ -142,7 +142,8 @@ def epipolar_share(centre: np.ndarray, limit_rad: float) -> float:
     return float(length[angle <= limit_rad].sum() / length.sum())
 
 
-def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params, matcher: str = "variable_window_sad",
+def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
+                   matcher: str = "variable_window_sad",
                    expected_range_m: tuple[float, float] | None = None) -> LineModel | None:
     """Fit the model of one line from its centre points ``(N, 2)`` and their disparities (px).
 
@@ -186,7 +187,8 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params, matc
 
     # 3. the nearest point and the uncertainty (Z = f B / d: Z and the distance scale as 1/d)
     samples = np.linspace(*s_range, SAMPLES)
-    model_points = origin + samples[:, None] * axis + (h0 + h1 * samples + h2 * samples ** 2)[:, None] * across
+    heights = h0 + h1 * samples + h2 * samples ** 2
+    model_points = origin + samples[:, None] * axis + heights[:, None] * across
     distances = np.linalg.norm(model_points, axis=1)
     nearest = float(distances.min())
     # the disparity of the model's nearest point, from the centre point nearest to it

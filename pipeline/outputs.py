@@ -105,7 +105,8 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
     for line in lines:
         measured = line_disparity(line, depth, params.centre_median_size)
         centre = centre_pixels(line, depth.disparity.shape)
-        trusted = depth.valid[centre[:, 1], centre[:, 0]] & np.isfinite(depth.disparity[centre[:, 1], centre[:, 0]])
+        rows, cols = centre[:, 1], centre[:, 0]
+        trusted = depth.valid[rows, cols] & np.isfinite(depth.disparity[rows, cols])
         model = fit_line_model(line.centre, measured, trusted, Q, cm / 100.0, params, depth.matcher,
                                expected_range_m(line, f, params))
         d = model.fitted_disparity if model is not None else measured
@@ -118,12 +119,13 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
 
 
 def expected_range_m(line: LineCandidate, focal_px: float, params: Parameters) -> tuple[float, float]:
-    """Eq. 54-57's depth range from the line's median width in pixels: ``f Wmin / w`` to ``f Wmax / (w - dw)``."""
+    """Eq. 54-57's depth range (m) from the median width ``w`` (px): ``f Wmin / w`` to ``f Wmax / (w - dw)``."""
     w = _nan_median(line.thickness_px)
     if not w > 0:
         return 0.0, math.inf
     real = w - params.border_offset
-    return focal_px * params.w_min / w / 100.0, (focal_px * params.w_max / real / 100.0 if real > 0 else math.inf)
+    far = focal_px * params.w_max / real / 100.0 if real > 0 else math.inf
+    return focal_px * params.w_min / w / 100.0, far
 
 
 def line_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
@@ -257,9 +259,11 @@ def line_record(line) -> dict:
     if isinstance(line, EnergyLine):
         lo, hi = line.nearest_interval_m
         model = line.model
-        record.update({"disparity_px": _list(line.disparity), "measured_disparity_px": _list(line.measured_disparity),
+        sigma = model.point_sigma_m if model else np.full(len(line.disparity), np.nan)
+        record.update({"disparity_px": _list(line.disparity),
+                       "measured_disparity_px": _list(line.measured_disparity),
                        "xyz_m": _list(line.xyz_m), "depth_m": _list(line.depth_m),
-                       "depth_sigma_m": _list(model.point_sigma_m if model else np.full(len(line.disparity), np.nan)),
+                       "depth_sigma_m": _list(sigma),
                        "diameter_cm": _number(line.diameter_cm),
                        "nearest_distance_m": _number(line.nearest_distance_m),
                        "nearest_interval_m": [_number(lo), _number(hi)],
@@ -271,7 +275,8 @@ def line_record(line) -> dict:
 def model_record(model: LineModel) -> dict:
     """A :class:`pipeline.line_model.LineModel` for the lines JSON (version 2)."""
     return {"plane_disparity_px": _list(model.plane), "plane_frame_px": _list(model.frame),
-            "origin_m": _list(model.origin_m), "axis_m": _list(model.axis_m), "across_m": _list(model.across_m),
+            "origin_m": _list(model.origin_m), "axis_m": _list(model.axis_m),
+            "across_m": _list(model.across_m),
             "curve_m": _list(model.curve), "s_range_m": _list(model.s_range_m), "sag_m": _number(model.sag_m),
             "disparity_residual_px": _number(model.disparity_residual_px),
             "curve_residual_m": _number(model.curve_residual_m), "support": _number(model.support),

@@ -100,8 +100,9 @@ class Parameters:
                                      "horizontal) direction over most of its length is flagged 'depth "
                                      "unreliable'", 0.0, math.pi / 2, stage=FILT)
     min_disparity_support: float = _p(0.5, "-", "fraction", "3.2.5 (addition: ill-posed depth)",
-                                      "Smallest fraction of a line's centre points whose disparity passed the "
-                                      "left-right check (eq. 52) before its depth is trusted", 0.0, 1.0, stage=FILT)
+                                      "Smallest fraction of a line's centre points whose disparity "
+                                      "passed the left-right check (eq. 52) before its depth is trusted",
+                                      0.0, 1.0, stage=FILT)
 
     # 3.2.6 merging
     max_extreme_diff: float = _p(math.pi / 18, "MaxExtremeDiff", "rad", "3.2.6 eq. 66, TABLE 7", "Largest difference between end directions (and the linking line) of two segments", 0.0, math.pi, stage=MERGE)

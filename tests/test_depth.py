@@ -229,7 +229,8 @@ def textured_pair(shift: float, size=(200, 260), seed=5):
     h, w = size
     texture = cv2.GaussianBlur(rng.uniform(0, 255, (h, w + 40, 3)).astype(np.float32), (0, 0), 1.5)
     left = texture[:, 20:20 + w]
-    moved = cv2.warpAffine(texture, np.float32([[1, 0, -shift], [0, 1, 0]]), (w + 40, h), flags=cv2.INTER_CUBIC)
+    shifted = np.float32([[1, 0, -shift], [0, 1, 0]])
+    moved = cv2.warpAffine(texture, shifted, (w + 40, h), flags=cv2.INTER_CUBIC)
     as_u8 = lambda a: np.clip(a, 0, 255).round().astype(np.uint8)  # noqa: E731
     return as_u8(left), as_u8(moved[:, 20:20 + w])
 

@@ -25,7 +25,8 @@ from pipeline.synthetic import SceneConfig
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
-    folder = write_synthetic_project(tmp_path_factory.mktemp("p") / "project", [4], SceneConfig(image_size=(640, 360)))
+    folder = write_synthetic_project(tmp_path_factory.mktemp("p") / "project", [4],
+                                     SceneConfig(image_size=(640, 360)))
     document = ProjectDocument()
     project = document.open(folder)
     left = read_image(folder / "pairs" / "pair_000_left.png")

@@ -101,7 +101,7 @@ def test_weak_disparity_support_is_flagged_and_too_little_gives_no_model():
 
 
 def _true_centre_curves(pair, step_px=1.0):
-    """Each visible run of each generated line: centre pixels every ``step_px`` and their true 3D points (mm)."""
+    """Each visible run of each generated line: centre pixels every ``step_px``, their true 3D points (mm)."""
     for line in pair.lines:
         for run in line.visible_runs():
             xy, xyz = line.points_left[run], line.polyline[run]
@@ -133,8 +133,9 @@ def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
             centre, xyz, px = centre[seen], xyz[seen], px[seen]
             if len(centre) < 10:
                 continue
-            model = fit_line_model(centre, depth.disparity[px[:, 1], px[:, 0]], depth.valid[px[:, 1], px[:, 0]],
-                                   pre.Q, 0.001, params)
+            rows, cols = px[:, 1], px[:, 0]
+            model = fit_line_model(centre, depth.disparity[rows, cols], depth.valid[rows, cols], pre.Q, 0.001,
+                                   params)
             if model is None or model.flags:
                 continue
             truth = float(np.linalg.norm(xyz, axis=1).min()) / 1000.0

@@ -119,7 +119,7 @@ def test_depth_overlay_colours_lines_and_adds_a_bar(final_lines):
 
 
 def test_horizontal_lines_are_flagged_and_labelled_with_a_range(final_lines, tmp_path):
-    """The scene's lines are horizontal (the epipolar direction): a range with '?' in orange, flagged in JSON."""
+    """The scene's lines are horizontal (epipolar direction): a range with '?' in orange, flagged in JSON."""
     from pipeline.overlays import FLAGGED_RGB
 
     lines, _ = final_lines

@@ -110,7 +110,7 @@ def line_depth_errors(lines, score, pair, params) -> dict[str, np.ndarray]:
 
 
 def line_distance_records(lines, score, pair) -> list[dict]:
-    """Per correct final line (:func:`annotations.depth_errors.line_depth_errors`): distances, interval, flags."""
+    """Per correct final line (:func:`annotations.depth_errors.line_depth_errors`): distances, flags."""
     from annotations.depth_errors import line_depth_errors
     from pipeline.line_model import epipolar_share
 
