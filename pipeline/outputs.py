@@ -119,7 +119,7 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
 
 
 def expected_range_m(line: LineCandidate, focal_px: float, params: Parameters) -> tuple[float, float]:
-    """Eq. 54-57's depth range (m) from the median width ``w`` (px): ``f Wmin / w`` to ``f Wmax / (w - dw)``."""
+    """Eq. 54-57's depth range (m) from the median width w (px): f Wmin / w to f Wmax / (w - dw)."""
     w = _nan_median(line.thickness_px)
     if not w > 0:
         return 0.0, math.inf
