@@ -103,3 +103,23 @@ def line_depth_errors(lines, instance_left: np.ndarray, depth_left_mm: np.ndarra
                                   interval_m=tuple(float(v) for v in line.nearest_interval_m),
                                   point_error=point_error, flagged=bool(line.flags)))
     return tuple(out)
+
+
+def depth_error_note(folder: str | Path | None, pair_id: str, result) -> str:
+    """One sentence for the Review pane: each final line's depth error, or "" without true depth or result."""
+    pre = getattr(result, "preprocessing", None)
+    lines = [line for line in getattr(result, "lines", ()) if hasattr(line, "nearest_interval_m")]
+    if folder is None or pre is None or not lines:
+        return ""
+    try:
+        truth = truth_depth(folder, pair_id)
+    except FileFormatError as exc:
+        return f" Depth errors unavailable: {exc}."
+    if truth is None:
+        return ""
+    errors = line_depth_errors(lines, *truth, pre.Q)
+    if not errors:
+        return " No final line lies on a true line."
+    parts = [f"line {e.line_id} {e.relative_error:+.1%}" + ("" if e.inside else " (outside its interval)")
+             for e in errors]
+    return " Nearest distance vs true depth: " + ", ".join(parts) + "."

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from annotations.depth_errors import depth_error_note
 from annotations.metrics import compare_stages, evaluate_pair, summarise
 from annotations.report import report_run
 from annotations.runs import DEFAULT_RUN, evaluate_run, pair_run_from_result, run_folder
@@ -480,7 +481,8 @@ class ReviewPane(QtWidgets.QWidget):
             outline = tolerance_band(mask, 3) & ~mask
             panel.set_raster("selected", mask_rgba(outline, (255, 255, 0), 255), z=20, highlight=True, tiled=False)
         self.view.info.setText(f"{pair_id}, {stage or 'not scored'}: red FP, blue FN, white = truth ±5 px. "
-                               "Click one to explain it.")
+                               "Click one to explain it."
+                               + depth_error_note(self.document.folder, pair_id, result))
 
     def _image_clicked(self, view: str, x: float, y: float) -> None:
         """Pick the listed FP / FN (or TP) of the shown stage under the click (within 6 px)."""

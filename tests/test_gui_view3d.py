@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from PySide6 import QtCore
 
-from annotations.depth_errors import line_depth_errors, truth_depth
+from annotations.depth_errors import depth_error_note, line_depth_errors, truth_depth
 from annotations.sample import write_synthetic_project
 from gui.document import ProjectDocument
 from gui.view3d_pane import View3DPane, model_curves
@@ -50,6 +50,9 @@ def test_depth_errors_of_a_generated_pair(generated):
         assert e.describe().startswith(f"truth {e.true_nearest_m:.2f} m, error {e.relative_error:+.1%}")
         assert e.describe().endswith("outside its interval") != e.inside
     assert truth_depth(folder, "no_such_pair") is None
+    note = depth_error_note(folder, "pair_000", result)  # the Review pane's sentence
+    assert note.startswith(" Nearest distance vs true depth: ") and f"line {errors[0].line_id} " in note
+    assert depth_error_note(folder, "no_such_pair", result) == "" == depth_error_note(None, "pair_000", result)
 
 
 @pytest.mark.slow
