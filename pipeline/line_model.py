@@ -31,9 +31,8 @@ stays within ``Parameters.epipolar_angle_limit`` of the epipolar (image
 horizontal) direction over most of its length (a horizontal line matches
 equally well at every shift along itself), or when too few of its centre
 points have a disparity that passed the left-right check (eq. 52). A
-flagged line's distance is a range: its interval, or, when that is
-unbounded, the range 3D filtering expects from its width in pixels
-(eq. 54-57).
+flagged line's distance is a range: its interval widened to include the
+range 3D filtering expects from its width in pixels (eq. 54-57).
 """
 
 from __future__ import annotations
@@ -219,8 +218,9 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     if not math.isfinite(hi):
         flags.append(UNBOUNDED)
     interval = (float(lo), float(hi))
-    if flags and expected_range_m is not None and not math.isfinite(hi):
-        interval = (float(min(lo, expected_range_m[0])), float(expected_range_m[1]))
+    if flags and expected_range_m is not None:  # never narrower than what the width alone allows
+        ray = nearest / float(model_points[int(distances.argmin()), 2])  # depth to distance at that point
+        interval = (float(min(lo, expected_range_m[0] * ray)), float(max(hi, expected_range_m[1] * ray)))
     return LineModel(plane=plane, frame=frame, origin_m=origin, axis_m=axis, across_m=across,
                      curve=tuple(float(v) for v in curve), s_range_m=s_range,
                      disparity_residual_px=float(residual_px), curve_residual_m=float(curve_residual),

@@ -84,6 +84,11 @@ def test_a_horizontal_line_is_flagged_and_shown_as_a_range():
     model = fit_line_model(centre, d, trusted, RIG.Q, 0.001, params)
     assert model.ill_posed and "epipolar direction" in model.flags[0]
     assert model.label().endswith("m ?") and "-" in model.label()
+    # its range is never narrower than the one its width in pixels allows (eq. 54-57)
+    wide = fit_line_model(centre, d, trusted, RIG.Q, 0.001, params, expected_range_m=(2.0, 9.0))
+    ray = math.hypot(800.0, 4000.0) / 4000.0  # depth to distance at its nearest point (x = 0)
+    assert wide.nearest_interval_m == pytest.approx((2.0 * ray, 9.0 * ray), rel=1e-3)
+    assert wide.label() == f"{2.0 * ray:.2g}-{9.0 * ray:.2g} m ?"
     # a steep line of the same cable is trusted
     steep = points[:, [1, 0, 2]]
     centre, d, trusted = observe(steep, 0.25, seed=1)
