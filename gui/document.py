@@ -22,6 +22,7 @@ import numpy as np
 from PySide6 import QtCore
 
 from annotations.project import Project, ProjectStore, open_project
+from annotations.runs import DEFAULT_RUN, pair_run_from_result
 from annotations.truth import Truth
 from pipeline.errors import CatenaryError, InputError
 from pipeline.parameters import Parameters
@@ -181,6 +182,7 @@ class ProjectDocument(QtCore.QObject):
     scoresChanged = QtCore.Signal(str)          # pair id: its evaluation arrived or went stale
     parametersChanged = QtCore.Signal(object)
     statusChanged = QtCore.Signal(str)          # pair id: annotated / detected / errors changed
+    runChanged = QtCore.Signal(str)             # the run shown changed (its name); gui.run_selector
     pairUnreadable = QtCore.Signal(str, str)    # pair id, plain message: its images or truth cannot be read
 
     IMAGE_CACHE = 6
@@ -195,6 +197,8 @@ class ProjectDocument(QtCore.QObject):
         self.run_parameters: Parameters | None = None  # what the results were made with
         self.histories: dict[str, TruthHistory] = {}
         self.results: dict[str, Any] = {}
+        self.run_name = DEFAULT_RUN  # the run the results, records and scores belong to
+        self.records: dict[str, Any] = {}  # its PairRun per pair (stored, or made this session)
         self.run_errors: dict[str, str] = {}
         self.scores: dict[str, Any] = {}
         self.read_errors: dict[str, str] = {}  # pair id -> why its images or truth cannot be read
@@ -240,6 +244,8 @@ class ProjectDocument(QtCore.QObject):
         self.histories.clear()
         self.run_parameters = None
         self.results.clear()
+        self.records.clear()
+        self.run_name = DEFAULT_RUN
         self.run_errors.clear()
         self.scores.clear()
         self.read_errors.clear()
@@ -426,27 +432,47 @@ class ProjectDocument(QtCore.QObject):
             self.parameters = params
             self.parametersChanged.emit(params)
 
-    def set_result(self, pair_id: str, result: Any) -> None:
+    def set_result(self, pair_id: str, result: Any, record: Any = None) -> None:
+        """A pipeline result of the current run; ``record`` its PairRun (made from it when None)."""
+        if record is None:
+            record = pair_run_from_result(pair_id, result)
         self.results[pair_id] = result
+        self.records[pair_id] = record
         self.run_errors.pop(pair_id, None)
         self.scores.pop(pair_id, None)
         self.resultChanged.emit(pair_id)
         self.scoresChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)
 
-    def clear_results(self) -> None:
-        for pair_id in list(self.results) + list(self.run_errors):
-            self.results.pop(pair_id, None)
-            self.run_errors.pop(pair_id, None)
-            self.scores.pop(pair_id, None)
+    def set_run_error(self, pair_id: str, message: str) -> None:
+        self.run_errors[pair_id] = message
+        self.results.pop(pair_id, None)
+        self.records.pop(pair_id, None)
+        self.scores.pop(pair_id, None)
+        self.resultChanged.emit(pair_id)
+        self.scoresChanged.emit(pair_id)
+        self.statusChanged.emit(pair_id)
+
+    def set_run(self, name: str, parameters: Parameters | None, records: dict, scores: dict,
+                errors: dict) -> None:
+        """Show run ``name``: its stored records, their scores and failures replace the results shown."""
+        self.run_name = name
+        self.run_parameters = parameters
+        changed = {*self.results, *self.records, *self.run_errors, *self.scores, *records, *errors}
+        self.results.clear()
+        self.records, self.scores, self.run_errors = dict(records), dict(scores), dict(errors)
+        self.runChanged.emit(name)
+        for pair_id in [p for p in self.pair_ids if p in changed]:
             self.resultChanged.emit(pair_id)
             self.scoresChanged.emit(pair_id)
             self.statusChanged.emit(pair_id)
 
-    def set_run_error(self, pair_id: str, message: str) -> None:
-        self.run_errors[pair_id] = message
-        self.results.pop(pair_id, None)
-        self.scores.pop(pair_id, None)
+    def set_record(self, pair_id: str, record: Any, evaluation: Any = None) -> None:
+        """A stored record of the run shown (and its evaluation, when the pair has truth)."""
+        self.records[pair_id] = record
+        self.run_errors.pop(pair_id, None)
+        if evaluation is not None:
+            self.scores[pair_id] = evaluation
         self.resultChanged.emit(pair_id)
         self.scoresChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)
