@@ -23,6 +23,7 @@ PARAMETERS_FORMAT = "catenary.parameters"
 PARAMETERS_VERSION = 1
 
 MATCHERS = ("variable_window_sad", "sgbm")
+SUBPIXEL_FITS = ("equiangular", "parabola", "none")
 EXPOSURE_COMPENSATIONS = ("gain", "none")
 THICKNESS_STEPS = ("pair", "horizontal")
 
@@ -80,6 +81,10 @@ class Parameters:
     min_working_distance: float = _p(50.0, "Z_near", "cm", "3.2.4", "Nearest working distance; sets the maximum disparity f*B/Z_near", 0.1, 1e6, stage=DEPTH)
     sgbm_block_size: int = _p(5, "blockSize", "px", "3.2.4 (comparison matcher)", "Block size of OpenCV StereoSGBM when it is the matcher (odd)", 1, 11, stage=DEPTH)
     exposure_compensation: str = _p("gain", "-", "-", "3.2.4 (addition)", "Before matching, scale each colour channel of the right view so its mean over the overlap equals the left's (for cameras that expose on their own); 'none' matches the views as they are", choices=EXPOSURE_COMPENSATIONS, stage=DEPTH)
+    subpixel: str = _p("equiangular", "-", "-", "3.2.4 (addition)",
+                       "Sub-pixel refinement of the SAD winner from its neighbours' costs: equiangular "
+                       "(V-shaped, suits SAD), parabola, or none (whole pixels, the literal method); "
+                       "StereoSGBM refines on its own", choices=SUBPIXEL_FITS, stage=DEPTH)
 
     # 3.2.5 3D energy line filtering
     w_min: float = _p(0.75, "Wmin", "cm", "eq. 56, TABLE 7", "Smallest real diameter of an energy line", 0.0, 1000.0, stage=FILT)
@@ -90,6 +95,14 @@ class Parameters:
     centre_median_size: int = _p(5, "-", "points", "3.2.5.2", "Length of the 1D median filter over the centre-curve disparities (odd)", 1, 101, stage=FILT)
     thickness_step: str = _p("pair", "-", "-", "eq. 63 (reading)", "Pixel step of eq. 63's minimum perceivable distance: the grid step along each border pair's direction (sqrt 2 px at 45 degrees, the step its length moves by) or eq. 63's literal horizontal neighbour", choices=THICKNESS_STEPS, stage=FILT)
     border_offset: float = _p(1.25, "delta_w", "px", "eq. 54-57, 64-65 (reading)", "Pixels by which the distance between a pair's edge pixels may exceed the line's real width: Canny marks the pixels on both boundaries of a dark line (about w + 1 px) and each border rounds to the grid; Zmax (eq. 57) uses w - delta_w px and Thd_upper (eq. 64) is at least Wmax + delta_w pixel distances. 0 is the literal reading", 0.0, 10.0, stage=FILT)
+    epipolar_angle_limit: float = _p(math.radians(5.0), "-", "rad", "3.2.5 (addition: ill-posed depth)",
+                                     "A line whose direction stays within this angle of the epipolar (image "
+                                     "horizontal) direction over most of its length is flagged 'depth "
+                                     "unreliable'", 0.0, math.pi / 2, stage=FILT)
+    min_disparity_support: float = _p(0.5, "-", "fraction", "3.2.5 (addition: ill-posed depth)",
+                                      "Smallest fraction of a line's centre points whose disparity "
+                                      "passed the left-right check (eq. 52) before its depth is trusted",
+                                      0.0, 1.0, stage=FILT)
 
     # 3.2.6 merging
     max_extreme_diff: float = _p(math.pi / 18, "MaxExtremeDiff", "rad", "3.2.6 eq. 66, TABLE 7", "Largest difference between end directions (and the linking line) of two segments", 0.0, math.pi, stage=MERGE)
