@@ -389,7 +389,7 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     # ---------------------------------------------------------------- gui, bench, usage
     ("gui: no such project", None, "gui {t}/none", 2, ["no such project folder"]),
     ("bench: unknown module", None, "bench --only nope --out {out}/b.json", 2, ["no such benchmark: nope"]),
-    ("unknown command", None, "sync", 2, ["invalid choice"]),
+    ("unknown command", None, "synchronise", 2, ["invalid choice"]),
     ("no command", None, "", 2, []),
 ]
 

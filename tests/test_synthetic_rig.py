@@ -100,7 +100,7 @@ def test_same_seed_same_footage_bytes(tmp_path):
 
 
 @pytest.mark.parametrize("make, words", [
-    (lambda: FootageConfig(offset_frames=-1), ["offset_frames", "-1"]),
+    (lambda: FootageConfig(offset_frames=10**6), ["offset_frames", "1000000"]),
     (lambda: FootageConfig(clock_ratio=2.0), ["clock_ratio", "2.0"]),
     (lambda: FootageConfig(codec="H264"), ["codec", "H264"]),
     (lambda: BoardConfig(square_mm=-2.0), ["square_mm", "-2.0"]),
