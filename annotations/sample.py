@@ -29,6 +29,7 @@ import numpy as np
 from pipeline.calibration import StereoCalibration
 from pipeline.errors import FileFormatError, InputError, ParameterError
 from pipeline.fileio import atomic_write_bytes, atomic_write_json, read_json
+from pipeline.locations import cache_dir, resource
 from pipeline.progress import report, sub_progress
 from pipeline.synthetic import GENERATOR_VERSION, SceneConfig, SyntheticPair, generate_pair
 from pipeline.synthetic.boards import BoardConfig, write_boards
@@ -39,7 +40,7 @@ from .project import create_project
 from .truth import LineInstance, Stroke, Truth
 
 RECIPE_FORMAT = "catenary.sample-recipe"
-RECIPE_PATH = Path(__file__).resolve().parent.parent / "resources" / "sample_project.json"
+RECIPE_PATH = resource("sample_project.json")
 PIECE_PX = 16.0  # truth strokes are cut into pieces of about this length, each with its own width
 _COMPLETE = ".complete"
 
@@ -194,10 +195,9 @@ def load_recipe(path: str | Path = RECIPE_PATH) -> dict:
 
 
 def sample_folder(recipe_path: str | Path = RECIPE_PATH) -> Path:
-    """``$CATENARY_CACHE`` (or ``~/.cache/catenary``) ``/sample-<hash of recipe and generator>``."""
+    """:func:`pipeline.locations.cache_dir` ``/sample-<hash of recipe and generator>``."""
     digest = hashlib.sha256(Path(recipe_path).read_bytes() + f"generator {GENERATOR_VERSION}".encode()).hexdigest()
-    base = os.environ.get("CATENARY_CACHE") or str(Path.home() / ".cache" / "catenary")
-    return Path(base) / f"sample-{digest[:12]}"
+    return cache_dir() / f"sample-{digest[:12]}"
 
 
 def ensure_sample_project(progress=None, cancel=None, recipe_path: str | Path = RECIPE_PATH) -> Path:

@@ -13,6 +13,7 @@ import traceback
 from pathlib import Path
 
 from pipeline.errors import CatenaryError
+from pipeline.locations import crash_log
 from gui.commands import COMMAND_NAMES
 
 
@@ -31,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _crash_log(exc: BaseException) -> Path:
-    log = Path.home() / ".cache" / "catenary" / "crash.log"
+    log = crash_log()
     try:
         log.parent.mkdir(parents=True, exist_ok=True)
         with log.open("a", encoding="utf-8") as handle:

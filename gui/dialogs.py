@@ -14,18 +14,18 @@ from typing import Any, Callable
 from PySide6 import QtCore, QtWidgets
 
 from pipeline.errors import CatenaryError
-
-CRASH_LOG = Path.home() / ".cache" / "catenary" / "crash.log"
+from pipeline.locations import crash_log
 
 
 def _log(exc: BaseException) -> Path:
+    log = crash_log()
     try:
-        CRASH_LOG.parent.mkdir(parents=True, exist_ok=True)
-        with CRASH_LOG.open("a", encoding="utf-8") as handle:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        with log.open("a", encoding="utf-8") as handle:
             handle.write("".join(traceback.format_exception(exc)) + "\n")
     except OSError:
         pass
-    return CRASH_LOG
+    return log
 
 
 def plain_message(exc: BaseException) -> str:

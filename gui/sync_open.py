@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import os
 from pathlib import Path
 from typing import Optional
 
@@ -12,6 +11,7 @@ from PySide6 import QtWidgets
 from annotations.footage import FootageStream, TruncatedVideoError, open_stream
 from annotations.sync import OffsetSuggestion, suggest_offset
 from pipeline.errors import InputError
+from pipeline import locations
 
 
 
@@ -19,8 +19,7 @@ def index_cache_dir(project_folder: Optional[Path]) -> Path:
     """Where stream indexes are cached: in the project's footage folder, else the user cache."""
     if project_folder is not None:
         return Path(project_folder) / "footage" / "index"
-    base = os.environ.get("CATENARY_CACHE")
-    return (Path(base) if base else Path.home() / ".cache" / "catenary") / "footage-index"
+    return locations.cache_dir() / "footage-index"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -18,10 +18,11 @@ from scipy.sparse.csgraph import maximum_bipartite_matching
 from annotations.matching import boundary_map, pixel_score, thin_mask
 from annotations.runs import load_mono_truth
 from pipeline.fileio import read_image
+from pipeline.locations import resource
 from pipeline.outputs import read_lines_json
 from pipeline.parameters import Parameters
 
-PRESET = Path(__file__).resolve().parent.parent / "resources" / "presets" / "pldm-thin-lines.json"
+PRESET = resource("presets", "pldm-thin-lines.json")
 PRESET_FIELDS = {"min_cc_size": 25, "max_diff_curvature": 0.1}
 """What the preset changes from TABLE 7 (the preset file documents why)."""
 

@@ -19,7 +19,8 @@ from pipeline.errors import InputError
 from pipeline.fileio import atomic_write_json
 
 HELP = "measure speed and accuracy against references (prints a table, writes JSON)"
-BENCH_DIR = Path(__file__).resolve().parents[2] / "tests" / "benchmarks"
+CHECKOUT = Path(__file__).resolve().parents[2]
+BENCH_DIR = CHECKOUT / "tests" / "benchmarks"
 
 
 def add_arguments(parser):
@@ -31,8 +32,9 @@ def add_arguments(parser):
 
 
 def _modules():
-    if not BENCH_DIR.is_dir():
-        raise InputError(f"{BENCH_DIR}: benchmarks are part of a source checkout; none found here")
+    if not ((CHECKOUT / "pyproject.toml").is_file() and BENCH_DIR.is_dir()):
+        raise InputError(f"benchmarks need a source checkout of catenary (tests/benchmarks/ beside gui/); "
+                         f"this copy is installed in {CHECKOUT}")
     return sorted(BENCH_DIR.glob("bench_*.py"))
 
 
