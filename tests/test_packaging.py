@@ -124,6 +124,16 @@ def test_installed_copy_reads_recipe_and_preset_from_package_data(installed):
 
 
 @pytest.mark.slow
+def test_wheel_ships_every_file_of_resources(installed):
+    *_, wheel = installed
+    with zipfile.ZipFile(wheel) as archive:
+        shipped = {n for n in archive.namelist() if n.startswith("catenary_resources/")}
+    files = {p.relative_to(REPO / "resources").as_posix() for p in (REPO / "resources").rglob("*")
+             if p.is_file() and "__pycache__" not in p.parts}
+    assert len(files) >= 3 and shipped == {f"catenary_resources/{f}" for f in files}
+
+
+@pytest.mark.slow
 def test_installed_bench_says_it_needs_a_checkout(installed):
     _, catenary, elsewhere, _ = installed
     done = _run([catenary, "bench", "--list"], cwd=elsewhere)
@@ -146,8 +156,9 @@ def test_top_level_names_do_not_clash_with_the_dependency_set(installed):
     """Every installed distribution's RECORD: only catenary provides its four top-level names."""
     python, _, elsewhere, wheel = installed
     with zipfile.ZipFile(wheel) as archive:
-        shipped = {n.split("/")[0] for n in archive.namelist()}
-    assert {n for n in shipped if not n.endswith(".dist-info")} == PACKAGES
+        shipped = set(archive.namelist())
+    top = {n.split("/")[0] for n in shipped}
+    assert {n for n in top if not n.endswith(".dist-info")} == PACKAGES
     done = _run([python, "-c", _TOP_LEVEL], cwd=elsewhere)
     assert done.returncode == 0, done.stderr[-3000:]
     got = json.loads(done.stdout)
