@@ -9,6 +9,7 @@ the checkout.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -28,14 +29,14 @@ _CHECK = r"""
 import json, sys
 from pathlib import Path
 import annotations, gui, pipeline
-from annotations.sample import RECIPE_PATH, load_recipe
+from annotations.sample import RECIPE_PATH, load_recipe, sample_folder
 from pipeline.locations import resource
 from pipeline.parameters import Parameters
 recipe = load_recipe(RECIPE_PATH)
 preset = Parameters.load(resource("presets", "pldm-thin-lines.json"))
 print(json.dumps({
     "modules": [m.__file__ for m in (annotations, gui, pipeline)],
-    "recipe_path": str(RECIPE_PATH), "seeds": recipe["seeds"],
+    "recipe_path": str(RECIPE_PATH), "seeds": recipe["seeds"], "sample_folder": str(sample_folder()),
     "preset_changes": sorted(k for k, v in preset.to_dict().items() if v != Parameters().to_dict()[k]),
     "sys_path": sys.path,
 }))
@@ -69,6 +70,11 @@ def _run(args, cwd, **kw):
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
     """(venv python, venv catenary, a folder outside the checkout): the wheel installed into a fresh venv."""
+    import setuptools
+
+    if tuple(int(p) for p in setuptools.__version__.split(".")[:2]) < (70, 1):
+        pytest.fail(f"setuptools {setuptools.__version__} cannot build the wheel offline: the test extra "
+                    "needs >= 70.1 (bash bootstrap.sh setup reinstalls)")
     root = tmp_path_factory.mktemp("packaging")
     source = root / "source"  # a clean copy: no stale build/ folder, nothing written into the checkout
     source.mkdir()
@@ -111,9 +117,14 @@ def test_installed_commands_help(installed):
 def test_installed_copy_reads_recipe_and_preset_from_package_data(installed):
     python, _, elsewhere, _ = installed
     venv = python.parent.parent
-    done = _run([python, "-c", _CHECK], cwd=elsewhere)
+    from annotations.sample import sample_folder
+
+    env = {**os.environ, "CATENARY_CACHE": str(elsewhere / "cache")}
+    done = _run([python, "-c", _CHECK], cwd=elsewhere, env=env)
     assert done.returncode == 0, done.stderr[-3000:]
     got = json.loads(done.stdout)
+    # the same recipe bytes: an installed copy finds the sample project a checkout generated
+    assert got["sample_folder"] == str(elsewhere / "cache" / sample_folder().name)
     assert all(Path(m).is_relative_to(venv) for m in got["modules"]), got["modules"]
     assert Path(got["recipe_path"]).is_relative_to(venv)
     assert Path(got["recipe_path"]).parent.name == "catenary_resources"
