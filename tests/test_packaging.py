@@ -135,6 +135,24 @@ def test_installed_copy_reads_recipe_and_preset_from_package_data(installed):
 
 
 @pytest.mark.slow
+def test_installed_detect_with_the_installed_preset_gives_the_checkouts_lines(installed, cli, tmp_path):
+    python, catenary, elsewhere, _ = installed
+    image = REPO / "tests" / "data" / "pldm" / "images" / "109.jpg"
+    preset = _run([python, "-c", "from pipeline.locations import resource; "
+                   "print(resource('presets', 'pldm-thin-lines.json'))"], cwd=elsewhere).stdout.strip()
+    assert Path(preset).is_relative_to(python.parent.parent)
+    done = _run([catenary, "detect", "--mono", image, "--params", preset, "--out", elsewhere / "out"],
+                cwd=elsewhere)
+    assert done.returncode == 0, done.stderr[-3000:]
+    here = cli("detect", "--mono", image, "--params", REPO / "resources" / "presets" / "pldm-thin-lines.json",
+               "--out", tmp_path)
+    assert here.returncode == 0, here.stderr
+    installed_lines = json.loads((elsewhere / "out" / "109_lines.json").read_text())
+    assert installed_lines == json.loads((tmp_path / "109_lines.json").read_text())
+    assert installed_lines["lines"]
+
+
+@pytest.mark.slow
 def test_wheel_ships_every_file_of_resources(installed):
     *_, wheel = installed
     with zipfile.ZipFile(wheel) as archive:
