@@ -163,6 +163,18 @@ def test_wheel_ships_every_file_of_resources(installed):
 
 
 @pytest.mark.slow
+def test_wheel_ships_every_module_of_the_packages(installed):
+    """A new sub-package (say gui/qt/) must be added to ``packages`` in pyproject.toml, or it is left out."""
+    *_, wheel = installed
+    with zipfile.ZipFile(wheel) as archive:
+        shipped = {n for n in archive.namelist()
+                   if n.endswith(".py") and not n.startswith("catenary_resources/")}
+    modules = {p.relative_to(REPO).as_posix() for folder in ("annotations", "gui", "pipeline")
+               for p in (REPO / folder).rglob("*.py") if "__pycache__" not in p.parts}
+    assert len(modules) > 50 and shipped == modules, sorted(shipped ^ modules)
+
+
+@pytest.mark.slow
 def test_installed_bench_says_it_needs_a_checkout(installed):
     _, catenary, elsewhere, _ = installed
     done = _run([catenary, "bench", "--list"], cwd=elsewhere)
