@@ -69,7 +69,7 @@ def _run(args, cwd, **kw):
 
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
-    """(venv python, venv catenary, a folder outside the checkout): the wheel installed into a fresh venv."""
+    """(python, catenary, a folder outside the checkout, the wheel): the wheel installed in a fresh venv."""
     import setuptools
 
     if tuple(int(p) for p in setuptools.__version__.split(".")[:2]) < (70, 1):
