@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from annotations.depth_errors import depth_error_note
 from annotations.explanations import KIND_WORDS, ErrorItem, pair_items
 from annotations.metrics import compare_stages, evaluate_pair, summarise
 from annotations.report import report_run
@@ -648,7 +649,9 @@ class ReviewPane(QtWidgets.QWidget):
             self._drawn_selection = sel.key
         shown = " and ".join({"FP": "red FP", "FN": "blue FN", "TP": "green TP"}[k] for k in kinds)
         self.view.info.setText(f"{pair_id}, {stage or 'not scored'}: {shown}, white = truth ±5 px. "
-                               "Click one to explain it.")
+                               "Click one to explain it."
+                               + depth_error_note(self.document.folder, pair_id,
+                                                  self.document.results.get(pair_id)))
 
     def _image_clicked(self, view: str, x: float, y: float) -> None:
         """Pick the listed FP / FN (or TP) of the shown stage under the click (within 6 px)."""
