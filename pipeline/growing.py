@@ -36,7 +36,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from sklearn.neighbors import KDTree
 
 from .lines import LineCandidate, Rejection, frozen_array
 from .merging import fit_borders, line_from_pairs, ordered_pairs, sample_map, unique_points
@@ -45,8 +44,6 @@ from .progress import report
 
 STAGE = "growing"
 END_NAMES = ("start", "end")
-KNN_LEAF_SIZE = 30
-"""Leaf size of the KNN's k-d tree (scikit-learn's KNeighborsClassifier default)."""
 
 
 @dataclass(frozen=True)
@@ -108,35 +105,38 @@ class Growing:
     records: tuple[GrowthRecord, ...] = ()
 
 
-# ---------------------------------------------------------------- geometry
-def straight_fit(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Total least-squares line through ordered points (extreme last).
+# ---------------------------------------------------------------- geometry, batched over tries
+def straight_fits(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Total least-squares lines through ordered point sets ``(B, M, 2)``, extreme last.
 
-    Returns the extreme projected on the line, the unit direction pointing
-    out of the extreme, and the unit normal (direction rotated by +90 deg).
+    Returns per set the extreme projected on the line, the unit direction
+    pointing out of the extreme and the unit normal (direction rotated by
+    +90 deg), each ``(B, 2)``. One batched SVD: each set gives the same bits
+    as a fit of its own.
     """
-    mean = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - mean, full_matrices=False)
-    direction = vt[0]
-    if np.dot(points[-1] - points[0], direction) < 0:
-        direction = -direction
-    normal = np.array([-direction[1], direction[0]])
-    start = mean + np.dot(points[-1] - mean, direction) * direction
+    mean = points.mean(axis=1)
+    _, _, vt = np.linalg.svd(points - mean[:, None], full_matrices=False)
+    direction = vt[:, 0]
+    outward = np.sum((points[:, -1] - points[:, 0]) * direction, axis=1)
+    direction = np.where(outward[:, None] < 0, -direction, direction)
+    normal = np.stack([-direction[:, 1], direction[:, 0]], axis=1)
+    start = mean + np.sum((points[:, -1] - mean) * direction, axis=1)[:, None] * direction
     return start, direction, normal
 
 
-def fan_predictions(start, direction, normal, length: int, offsets: np.ndarray, fan_length: int | None = None) -> np.ndarray:
-    """``length`` points predicted 1 px apart, each prediction's lateral offset growing linearly (Figure 93 / 96).
+def fan_predictions(start, direction, normal, length: int, offsets: np.ndarray, fan_length) -> np.ndarray:
+    """``length`` points predicted 1 px apart per set, lateral offsets growing linearly (Figure 93 / 96).
 
-    Prediction ``c`` is ``start + t d + (offsets[c] t / fan_length) n``,
-    ``t = 1..length``: the offset is reached ``fan_length`` px out (default
-    ``length``), so a shortened prediction keeps the directions of the full
-    one; shape ``(len(offsets), length, 2)``.
+    Prediction ``c`` of set ``b`` is ``start + t d + (offsets[c] t / fan_length[b]) n``,
+    ``t = 1..length``: the offset is reached ``fan_length`` px out, so a
+    shortened prediction keeps the directions of the full one; shape
+    ``(B, len(offsets), length, 2)`` for ``start``, ``direction``, ``normal`` of shape ``(B, 2)``.
     """
-    fan_length = length if fan_length is None else fan_length
     t = np.arange(1, length + 1, dtype=np.float64)
-    lateral = np.asarray(offsets, dtype=np.float64)[:, None] * (t / fan_length)[None, :]
-    return start + t[None, :, None] * direction + lateral[..., None] * normal
+    fan = np.asarray(fan_length, dtype=np.float64).reshape(-1, 1)
+    lateral = np.asarray(offsets, dtype=np.float64)[None, :, None] * (t[None, :] / fan)[:, None, :]
+    return (start[:, None, None] + t[None, None, :, None] * direction[:, None, None]
+            + lateral[..., None] * normal[:, None, None])
 
 
 def edge_directions(edge_map: np.ndarray, col: np.ndarray, row: np.ndarray, radius: int = 2):
@@ -168,39 +168,46 @@ def edge_directions(edge_map: np.ndarray, col: np.ndarray, row: np.ndarray, radi
 
 def edge_crossings(edge_map: np.ndarray, start: np.ndarray, ends: np.ndarray,
                    parallel_angle: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Edge pixels that block the segments from ``start`` to each of ``ends``, and whether each stays inside.
+    """Edge pixels blocking the segments from ``start[b]`` to each ``ends[b, c]``, and whether each stays inside.
 
-    The segments are sampled every half pixel; a diagonal step between two
-    samples counts as a crossing when both pixels beside it are edges (an
-    8-connected edge passed through its corner). An edge pixel whose edge
-    runs within ``parallel_angle`` of the segment does not block it: the
-    centre of a line may hold an edge along it (the shading of a round
-    conductor) as long as it "does not block the path" (3.2.7.1).
+    ``start`` is ``(B, 2)``, ``ends`` ``(B, C, 2)``; returns two ``(B, C)``
+    arrays. The segments of set ``b`` are sampled every half pixel of its
+    longest one; a diagonal step between two samples counts as a crossing
+    when both pixels beside it are edges (an 8-connected edge passed through
+    its corner). An edge pixel whose edge runs within ``parallel_angle`` of
+    the segment does not block it: the centre of a line may hold an edge
+    along it (the shading of a round conductor) as long as it "does not
+    block the path" (3.2.7.1).
     """
     h, w = edge_map.shape
-    lengths = np.linalg.norm(ends - start, axis=1)
-    n = max(int(np.ceil(2 * lengths.max())), 1)
-    f = np.arange(1, n + 1, dtype=np.float64) / n
-    pts = start + f[None, :, None] * (ends - start)[:, None, :]          # (C, n, 2)
+    delta = ends - start[:, None]
+    lengths = np.linalg.norm(delta, axis=2)
+    n = np.maximum(np.ceil(2 * lengths.max(axis=1)).astype(np.int64), 1)              # samples per set
+    f = np.arange(1, int(n.max()) + 1, dtype=np.float64)[None, :] / n[:, None]          # (B, N)
+    sampled = (np.arange(f.shape[1])[None, :] < n[:, None])[:, None, :]                # (B, 1, N)
+    pts = start[:, None, None] + f[:, None, :, None] * delta[:, :, None, :]             # (B, C, N, 2)
     col = np.rint(pts[..., 0]).astype(np.int64)
     row = np.rint(pts[..., 1]).astype(np.int64)
-    inside = np.all((col >= 0) & (col < w) & (row >= 0) & (row < h), axis=1)
+    inside = np.all((col >= 0) & (col < w) & (row >= 0) & (row < h) | ~sampled, axis=2)
     col, row = np.minimum(np.maximum(col, 0), w - 1), np.minimum(np.maximum(row, 0), h - 1)
-    hits = edge_map[row, col]
-    c0 = np.concatenate([np.full((len(ends), 1), int(np.rint(start[0]))), col[:, :-1]], axis=1)
-    r0 = np.concatenate([np.full((len(ends), 1), int(np.rint(start[1]))), row[:, :-1]], axis=1)
-    c0, r0 = np.minimum(np.maximum(c0, 0), w - 1), np.minimum(np.maximum(r0, 0), h - 1)
-    diagonal = (np.abs(col - c0) == 1) & (np.abs(row - r0) == 1)
+    hits = edge_map[row, col] & sampled
+    first_col = np.broadcast_to(np.rint(start[:, 0]).astype(np.int64)[:, None, None], col.shape[:2] + (1,))
+    first_row = np.broadcast_to(np.rint(start[:, 1]).astype(np.int64)[:, None, None], col.shape[:2] + (1,))
+    c0 = np.minimum(np.maximum(np.concatenate([first_col, col[..., :-1]], axis=2), 0), w - 1)
+    r0 = np.minimum(np.maximum(np.concatenate([first_row, row[..., :-1]], axis=2), 0), h - 1)
+    diagonal = (np.abs(col - c0) == 1) & (np.abs(row - r0) == 1) & sampled
     corner = diagonal & edge_map[r0, col] & edge_map[row, c0]
     if parallel_angle > 0 and np.any(hits):
-        c, r = np.nonzero(hits)
-        angle, clear = edge_directions(edge_map, col[c, r], row[c, r])
-        seg = np.arctan2(ends[c, 1] - start[1], ends[c, 0] - start[0])
+        b, c, s = np.nonzero(hits)
+        angle, clear = edge_directions(edge_map, col[b, c, s], row[b, c, s])
+        seg = np.arctan2(ends[b, c, 1] - start[b, 1], ends[b, c, 0] - start[b, 0])
         diff = np.abs(np.mod(angle - seg + np.pi / 2, np.pi) - np.pi / 2)
-        hits[c[clear & (diff <= parallel_angle)], r[clear & (diff <= parallel_angle)]] = False
+        along = clear & (diff <= parallel_angle)
+        hits[b[along], c[along], s[along]] = False
     # a pixel visited by several consecutive samples counts once
-    first = np.concatenate([np.ones((len(ends), 1), bool), (col[:, 1:] != col[:, :-1]) | (row[:, 1:] != row[:, :-1])], axis=1)
-    return (hits & first).sum(axis=1) + corner.sum(axis=1), inside
+    first = np.concatenate([np.ones(col.shape[:2] + (1,), bool),
+                            (col[..., 1:] != col[..., :-1]) | (row[..., 1:] != row[..., :-1])], axis=2)
+    return (hits & first).sum(axis=2) + corner.sum(axis=2), inside
 
 
 def bilinear(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -219,14 +226,14 @@ def bilinear(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 def median_of_three(values: np.ndarray) -> np.ndarray:
-    """Row-wise 3-sample median filter, edges repeated (the median filter along a predicted border, 3.2.7.2).
+    """3-sample median filter along the last axis, edges repeated (the median filter along a predicted border, 3.2.7.2).
 
-    What ``scipy.ndimage.median_filter(values, size=(1, 3), mode="nearest")``
-    returns, as three min/max operations: the filter's per-call setup cost
-    more than the filtering of these short rows.
+    What ``scipy.ndimage.median_filter`` with size 3 along that axis and
+    ``mode="nearest"`` returns, as three min/max operations: the filter's
+    per-call setup cost more than the filtering of these short rows.
     """
-    before = np.concatenate([values[:, :1], values[:, :-1]], axis=1)
-    after = np.concatenate([values[:, 1:], values[:, -1:]], axis=1)
+    before = np.concatenate([values[..., :1], values[..., :-1]], axis=-1)
+    after = np.concatenate([values[..., 1:], values[..., -1:]], axis=-1)
     return np.maximum(np.minimum(before, values), np.minimum(np.maximum(before, values), after))
 
 
@@ -250,7 +257,7 @@ def real_world_thickness(line_pairs: np.ndarray, disparity: np.ndarray, focal_px
     return float(np.median(z * width[ok] / focal_px))
 
 
-# ---------------------------------------------------------------- one step
+# ---------------------------------------------------------------- one step, batched
 @dataclass
 class _Scene:
     disparity: np.ndarray
@@ -281,106 +288,6 @@ class _Blocked:
     window: int
 
 
-def _knn_order(scene: _Scene, window: np.ndarray, centre: np.ndarray, normal: np.ndarray,
-               paths: list[np.ndarray], d_n: float, params: Parameters) -> tuple[list[int], list[float]]:
-    """Rank two valid catheter predictions by the pixels a KNN calls energy line (Figure 95, TABLE 2).
-
-    Training: the last ``M`` centre points and their +-1 px lateral shifts
-    (energy line), and points ``knn_outside_offset`` px beyond each border
-    (other).
-    """
-    side1, side2 = window[:, 0:2], window[:, 2:4]
-    outward = []
-    for side in (side1, side2):
-        vec = side - centre
-        norm = np.linalg.norm(vec, axis=1, keepdims=True)
-        outward.append(side + params.knn_outside_offset * vec / np.maximum(norm, 1e-9))
-    line_pts = np.concatenate([centre, centre + normal, centre - normal])
-    other_pts = np.concatenate(outward)
-    train = scene.features(np.concatenate([line_pts, other_pts]), np.nan)
-    labels = np.concatenate([np.ones(len(line_pts), int), np.zeros(len(other_pts), int)])
-    keep = np.all(np.isfinite(train), axis=1)
-    train, labels = train[keep], labels[keep]
-    if labels.all() or not labels.any():
-        return [0, 1], [float("nan"), float("nan")]
-    test = scene.features(np.concatenate(paths), d_n)
-    # the tree and query KNeighborsClassifier(algorithm="kd_tree", metric="euclidean") runs, without its
-    # per-call input checks and thread pool (which cost more than the classification): predict_proba with
-    # uniform weights is the share of the k nearest labelled energy line
-    k = min(params.knn_neighbours, len(train))
-    nearest = KDTree(train, leaf_size=KNN_LEAF_SIZE, metric="euclidean").query(test, k=k, return_distance=False)
-    proba = np.count_nonzero(labels[nearest] == 1, axis=1) / k
-    split = np.cumsum([0] + [len(p) for p in paths])
-    parts = [proba[split[c]:split[c + 1]] for c in range(len(paths))]
-    counts = [float(np.mean(part > 0.5)) for part in parts]
-    probs = [float(np.sum(part)) for part in parts]
-    order = sorted(range(len(paths)), key=lambda c: (-counts[c], -probs[c]))
-    return order, counts
-
-
-@dataclass(frozen=True)
-class _BorderPredictions:
-    """Both borders' fanned predictions at one window (3.2.7.2), shared by every catheter prediction tried."""
-
-    offsets: np.ndarray
-    preds: tuple[np.ndarray, np.ndarray]       # (O, L, 2) per border
-    mags: tuple[np.ndarray, np.ndarray]        # mean median-filtered magnitude per offset, -inf if outside
-    inside: tuple[np.ndarray, np.ndarray]
-    extremes: tuple[np.ndarray, np.ndarray]    # each border's last window point
-    centre_ext: np.ndarray                     # centre of the window's last pair
-    widths: np.ndarray                         # (O1, O2) mean width of each pair of predictions
-
-
-def _border_predictions(scene: _Scene, window: np.ndarray, length: int, fan_length: int,
-                        params: Parameters) -> _BorderPredictions:
-    """Each border predicted with offsets ``-k..k`` (Figure 96) and its gradient magnitudes along them."""
-    offsets = np.arange(-params.border_max_offset, params.border_max_offset + 1)
-    preds, mags, insides, extremes = [], [], [], []
-    for side in (window[:, 0:2], window[:, 2:4]):
-        start, direction, normal = straight_fit(side)
-        pred = fan_predictions(start, direction, normal, length, offsets, fan_length)     # (O, L, 2)
-        g = bilinear(scene.magnitude, pred.reshape(-1, 2)).reshape(pred.shape[:2])
-        inside = np.all(np.isfinite(g), axis=1)
-        g = median_of_three(np.where(np.isnan(g), 0.0, g))
-        preds.append(pred)
-        mags.append(np.where(inside, g.mean(axis=1), -np.inf))
-        insides.append(inside)
-        extremes.append(side[-1])
-    widths = np.linalg.norm(preds[0][:, None] - preds[1][None, :], axis=3).mean(axis=2)   # (O1, O2)
-    return _BorderPredictions(offsets, tuple(preds), tuple(mags), tuple(insides), tuple(extremes),
-                              0.5 * (window[-1, 0:2] + window[-1, 2:4]), widths)
-
-
-def _extend_borders(borders: _BorderPredictions, catheter: np.ndarray, cdir: np.ndarray, w_pred: float,
-                    min_magnitude: float):
-    """Best pair of border predictions (3.2.7.2, eq. 71-72) that keeps each border on its side of ``catheter``.
-
-    Returns ``(pairs, offsets, width, score)``, or the reason no pair qualifies.
-    """
-    offsets, preds, mags, widths = borders.offsets, borders.preds, borders.mags, borders.widths
-    sides_ok = []
-    for pred, inside, extreme in zip(preds, borders.inside, borders.extremes):
-        ref = np.sign(_cross(cdir, extreme - borders.centre_ext))
-        lateral = _cross(cdir, pred - catheter[None])                        # (O, L)
-        sides_ok.append(inside & np.all(lateral * ref > 0, axis=1) & (ref != 0))
-    score = width_weight(w_pred, widths) * (mags[0][:, None] + mags[1][None, :])
-    allowed = sides_ok[0][:, None] & sides_ok[1][None, :]
-    if not np.any(allowed):
-        inside_both = np.isfinite(mags[0])[:, None] & np.isfinite(mags[1])[None, :]
-        return "borders cross the centre curve" if np.any(inside_both) else "borders leave the image"
-    allowed &= 0.5 * (mags[0][:, None] + mags[1][None, :]) >= min_magnitude
-    if not np.any(allowed):
-        return "border magnitude"
-    score = np.where(allowed, score, -np.inf)
-    i, j = np.unravel_index(int(np.argmax(score)), score.shape)
-    new_pairs = np.concatenate([preds[0][i], preds[1][j]], axis=1)
-    return new_pairs, (int(offsets[i]), int(offsets[j])), float(widths[i, j]), float(score[i, j])
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return a[0] * b[..., 1] - a[1] * b[..., 0]
-
-
 def _disparity_range(scene: _Scene, pairs: np.ndarray, end: int, reference_size: int, params: Parameters):
     """``(d_n, lower, upper)`` of eq. 67-68 from the last ``M`` centre points, or why there is none."""
     reference = pairs[-reference_size:] if end == 1 else pairs[:reference_size][::-1]   # extreme last
@@ -393,136 +300,384 @@ def _disparity_range(scene: _Scene, pairs: np.ndarray, end: int, reference_size:
     return float(d_n), float(d_n - delta - params.growth_disparity_tol), float(d_n + delta + params.growth_disparity_tol)
 
 
-def _try_step(scene: _Scene, pairs: np.ndarray, end: int, window_size: int, reference_size: int,
-              disparity_range: tuple[float, float, float], rwt: float, min_magnitude: float, params: Parameters):
-    """One catheter + border extension at ``end`` with window ``M``: a GrowthStep and new pairs, or _Blocked.
+BORDER_FAILURES = ("", "borders cross the centre curve", "borders leave the image", "border magnitude")
+"""Why a border extension failed, by code (0: it did not)."""
 
-    The previous disparities of eq. 67 come from the iteration's original
-    window (``reference_size`` centre points) and the offsets keep the
-    angles of its full-length prediction; a reduced ``M`` shortens the fits
-    and the prediction only, so creeping up to an occluder cannot turn the
-    occluder's own disparity into the reference, nor can short predictions
-    turn the line sharply.
+
+def catheter_offsets(max_offset: int) -> np.ndarray:
+    """Lateral offsets of the catheter predictions in the order they are tried: ``+k, -k, ..., +1, -1, 0``."""
+    ks = np.arange(max_offset, 0, -1)
+    return np.concatenate([np.stack([ks, -ks], axis=1).reshape(-1), [0]]).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class _Tries:
+    """Every try of one growth round (3.2.7.1-3.2.7.2); arrays indexed by try ``b``.
+
+    Try ``b`` fits the last ``sizes[b]`` pairs (``windows[b]``, extreme
+    last) and predicts ``lengths[b]`` points; per-point arrays are padded
+    to the longest prediction (``paths`` with far-away points). Catheter
+    prediction ``c`` is valid when ``valid[b, c]``; its border extension
+    failed with ``code[b, c]`` (0: it did not; see :data:`BORDER_FAILURES`),
+    and when it did not, borders ``pick[b, c]`` (offset indices) won with
+    ``score[b, c]``.
     """
-    window = pairs[-window_size:] if end == 1 else pairs[:window_size][::-1]     # extreme last
-    centre = 0.5 * (window[:, 0:2] + window[:, 2:4])
-    length = window_size // 2
-    start, direction, normal = straight_fit(centre)
-    ks = np.arange(params.catheter_max_offset, 0, -1)
-    offsets = np.concatenate([np.stack([ks, -ks], axis=1).reshape(-1), [0]])   # +k, -k, ..., 0
-    fan_length = max(reference_size // 2, length)              # offsets keep the full prediction's angles
-    paths = fan_predictions(start, direction, normal, length, offsets, fan_length)
-    straight = paths[-1]
 
-    d_n, lo, hi = disparity_range
-    crossings, inside = edge_crossings(scene.edge_map, start, paths[:, -1], params.catheter_parallel_angle)
-    d_path = sample_map(scene.disparity, paths.reshape(-1, 2)).reshape(paths.shape[:2])
+    windows: list[np.ndarray]  # (M, 4) per try
+    sizes: np.ndarray         # (B,) M
+    lengths: np.ndarray       # (B,) M // 2
+    normal: np.ndarray        # (B, 2) of the centre fit
+    paths: np.ndarray         # (B, C, L, 2)
+    inside: np.ndarray        # (B, C)
+    crossings: np.ndarray     # (B, C)
+    d_ext: np.ndarray         # (B, C) median disparity of each prediction
+    d_far: np.ndarray         # (B, C) of its far half
+    has_far: np.ndarray       # (B, C)
+    ranges: np.ndarray        # (B, 3) d_n, lower, upper of eq. 67-68
+    valid: np.ndarray         # (B, C)
+    border_preds: tuple[np.ndarray, np.ndarray]   # (B, O, L, 2) per border
+    widths: np.ndarray        # (B, O, O)
+    w_pred: np.ndarray        # (B, C) eq. 70
+    code: np.ndarray          # (B, C)
+    pick: np.ndarray          # (B, C, 2)
+    score: np.ndarray         # (B, C)
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.valid & (self.code == 0)
+
+    def centre(self, b: int) -> np.ndarray:
+        window = self.windows[b]
+        return 0.5 * (window[:, 0:2] + window[:, 2:4])
+
+
+_FAR = -1e6
+"""Where padded prediction points lie: outside any image, so every map reads NaN there."""
+
+
+def _fits_by_size(stacks: list[np.ndarray], column: slice):
+    """:func:`straight_fits` of one column pair of each window stack (one batched SVD per window size)."""
+    fits = [straight_fits(0.5 * (s[..., 0:2] + s[..., 2:4]) if column is None else s[..., column]) for s in stacks]
+    return tuple(np.concatenate([f[k] for f in fits]) for k in range(3))
+
+
+def _mean_by_size(values: np.ndarray, lengths: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndarray:
+    """Means over the first ``lengths[b]`` entries of the last axis, one reduction per window size (exact)."""
+    out = np.empty(values.shape[:-1])
+    for lo, hi in bounds:
+        out[lo:hi] = values[lo:hi, ..., :lengths[lo]].mean(axis=-1)
+    return out
+
+
+def _evaluate_tries(scene: _Scene, stacks: list[np.ndarray], reference_sizes: np.ndarray, ranges: np.ndarray,
+                    rwt: np.ndarray, min_magnitude: np.ndarray, params: Parameters) -> _Tries:
+    """The catheter (3.2.7.1) and the border extension (3.2.7.2, eq. 69-72) of every prediction of every try.
+
+    ``stacks`` hold the tries' windows, one ``(G, M, 4)`` array per window
+    size (descending); per-try arrays follow that order. The previous
+    disparities of eq. 67 (``ranges``) come from each iteration's original
+    window (``reference_sizes``) and the offsets keep the angles of its
+    full-length prediction: a reduced ``M`` shortens the fits and the
+    prediction only, so creeping up to an occluder cannot turn the
+    occluder's own disparity into the reference, nor can short predictions
+    turn the line sharply. Fits and means run per window size, everything
+    else once on arrays padded to the longest prediction: each try gets
+    the bits it would get alone.
+    """
+    sizes = np.concatenate([np.full(len(s), s.shape[1]) for s in stacks])
+    bounds = np.cumsum([0] + [len(s) for s in stacks])
+    bounds = list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
+    lengths = sizes // 2
+    n_tries, longest = len(sizes), int(lengths.max())
+    padded = np.arange(longest)[None, :] >= lengths[:, None]                             # (B, L)
+    last = (lengths - 1)[:, None, None, None]
+    start, direction, normal = _fits_by_size(stacks, None)
+    offsets = catheter_offsets(params.catheter_max_offset)
+    fan_length = np.maximum(reference_sizes // 2, lengths)   # offsets keep the full prediction's angles
+    paths = fan_predictions(start, direction, normal, longest, offsets, fan_length)        # (B, C, L, 2)
+    paths[np.broadcast_to(padded[:, None], paths.shape[:3])] = _FAR
+    ends = np.take_along_axis(paths, np.broadcast_to(last, (n_tries, len(offsets), 1, 2)), axis=2)[:, :, 0]
+    crossings, inside = edge_crossings(scene.edge_map, start, ends, params.catheter_parallel_angle)
+    d_path = sample_map(scene.disparity, paths.reshape(-1, 2)).reshape(paths.shape[:3])
     d_ext, has_d = _medians(d_path)
-    d_far, has_far = _medians(d_path[:, length // 2:])
+    near_half = np.arange(longest)[None, None, :] < (lengths // 2)[:, None, None]
+    d_far, has_far = _medians(np.where(near_half, np.nan, d_path))
+    lo, hi = ranges[:, 1:2], ranges[:, 2:3]
     in_range = has_d & has_far & (d_ext >= lo) & (d_ext <= hi) & (d_far >= lo) & (d_far <= hi)
     valid = inside & (crossings == 0) & in_range
 
-    border_failure = ""
-    borders = None
-    for k in range(params.catheter_max_offset, -1, -1):
-        idx = [c for c in range(len(offsets)) if abs(offsets[c]) == k and valid[c]]
-        if not idx:
+    # each border predicted with offsets -k..k (Figure 96) and its gradient magnitudes along them
+    b_offsets = np.arange(-params.border_max_offset, params.border_max_offset + 1)
+    extreme = np.concatenate([s[:, -1] for s in stacks])                                  # (B, 4)
+    centre_ext = 0.5 * (extreme[:, 0:2] + extreme[:, 2:4])
+    preds, mags, sides_ok = [], [], []
+    for k, column in enumerate((slice(0, 2), slice(2, 4))):
+        pred = fan_predictions(*_fits_by_size(stacks, column), longest, b_offsets, fan_length)   # (B, O, L, 2)
+        pred[np.broadcast_to(padded[:, None], pred.shape[:3])] = _FAR
+        g = bilinear(scene.magnitude, pred.reshape(-1, 2)).reshape(pred.shape[:3])
+        inside_b = np.all(np.isfinite(g) | padded[:, None], axis=2)
+        g = np.where(np.isnan(g), 0.0, g)
+        g = np.where(padded[:, None], np.take_along_axis(g, last[..., 0], axis=2), g)  # the filter repeats the end
+        preds.append(pred)
+        mags.append(np.where(inside_b, _mean_by_size(median_of_three(g), lengths, bounds), -np.inf))
+        # a border prediction must keep to its side of the catheter path
+        ref = np.sign(_cross(direction, extreme[:, column] - centre_ext))                    # (B,)
+        lateral = _cross(direction[:, None, None, None], pred[:, None] - paths[:, :, None])  # (B, C, O, L)
+        sides_ok.append(inside_b[:, None] & np.all((lateral * ref[:, None, None, None] > 0) | padded[:, None, None],
+                                                   axis=3) & (ref != 0)[:, None, None])
+    widths = _mean_by_size(np.linalg.norm(preds[0][:, :, None] - preds[1][:, None], axis=4), lengths, bounds)
+
+    # eq. 70-72 for every catheter prediction
+    fb = scene.focal_px * scene.baseline
+    positive = d_ext > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_ext = np.where(positive, fb / np.where(positive, d_ext, 1.0), np.nan)
+        w_pred = rwt[:, None] * scene.focal_px / z_ext                                      # (B, C)
+    sq = (w_pred[..., None, None] - widths[:, None]) ** 2
+    weight = np.where(np.isfinite(w_pred)[..., None, None],
+                      np.where(sq <= 1.0, 1.0, 1.0 / np.maximum(sq, 1e-12)), 1.0)          # eq. 71
+    total = mags[0][:, :, None] + mags[1][:, None, :]                                       # (B, O, O)
+    score = weight * total[:, None]
+    allowed = sides_ok[0][..., :, None] & sides_ok[1][..., None, :]                        # (B, C, O, O)
+    inside_both = np.any(np.isfinite(mags[0])[:, :, None] & np.isfinite(mags[1])[:, None, :], axis=(1, 2))
+    strong = allowed & (0.5 * total[:, None] >= min_magnitude[:, None, None, None])
+    code = np.where(np.any(allowed, axis=(2, 3)), np.where(np.any(strong, axis=(2, 3)), 0, 3),
+                    np.where(inside_both[:, None], 1, 2))
+    best = np.argmax(np.where(strong, score, -np.inf).reshape(score.shape[:2] + (-1,)), axis=2)
+    pick = np.stack(np.divmod(best, len(b_offsets)), axis=2)
+    best_score = np.take_along_axis(score.reshape(score.shape[:2] + (-1,)), best[..., None], axis=2)[..., 0]
+    windows = [w for s in stacks for w in s]
+    return _Tries(windows, sizes, lengths, normal, paths, inside, crossings, d_ext, d_far, has_far, ranges, valid,
+                  tuple(preds), widths, w_pred, code, pick, best_score)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def _knn_orders(scene: _Scene, jobs: list[tuple[_Tries, int, list[int]]], params: Parameters):
+    """Rank two valid catheter predictions of each job by the pixels a KNN calls energy line (Figure 95, TABLE 2).
+
+    A job is a try and its two predictions at one offset level. Training:
+    the last ``M`` centre points and their +-1 px lateral shifts (energy
+    line), and points ``knn_outside_offset`` px beyond each border (other).
+    ``KNeighborsClassifier(metric="euclidean")`` with uniform weights, by
+    brute force over all jobs at once: ``predict_proba`` is the share of the
+    ``k`` nearest labelled energy line (squared distances summed feature by
+    feature, as scikit-learn's trees do; equally distant neighbours go by
+    training order). Returns per job ``(order, line fractions)``.
+    """
+    out: list = [None] * len(jobs)
+    trains, labels, tests, lengths, pending = [], [], [], [], []
+    for n, (tries, b, idx) in enumerate(jobs):
+        window, centre, normal = tries.windows[b], tries.centre(b), tries.normal[b]
+        outward = []
+        for side in (window[:, 0:2], window[:, 2:4]):
+            vec = side - centre
+            norm = np.linalg.norm(vec, axis=1, keepdims=True)
+            outward.append(side + params.knn_outside_offset * vec / np.maximum(norm, 1e-9))
+        line_pts = np.concatenate([centre, centre + normal, centre - normal])
+        other_pts = np.concatenate(outward)
+        train = scene.features(np.concatenate([line_pts, other_pts]), np.nan)
+        label = np.concatenate([np.ones(len(line_pts), int), np.zeros(len(other_pts), int)])
+        keep = np.all(np.isfinite(train), axis=1)
+        train, label = train[keep], label[keep]
+        if label.all() or not label.any():
+            out[n] = ([0, 1], [float("nan"), float("nan")])
             continue
-        fractions = {c: float("nan") for c in idx}
-        if len(idx) == 2:
-            order, counts = _knn_order(scene, window, centre, normal, [paths[c] for c in idx], d_n, params)
-            fractions = {idx[o]: counts[o] for o in range(2)}
-            idx = [idx[o] for o in order]
-        for c in idx:
-            z_ext = scene.focal_px * scene.baseline / d_ext[c] if d_ext[c] > 0 else np.nan
-            w_pred = rwt * scene.focal_px / z_ext                                   # eq. 70
-            if borders is None:
-                borders = _border_predictions(scene, window, length, fan_length, params)
-            ext = _extend_borders(borders, paths[c], direction, w_pred, min_magnitude)
-            if isinstance(ext, str):
-                border_failure = border_failure or ext
-                continue
-            new_pairs, border_offsets, width, score = ext
-            new_centre = 0.5 * (new_pairs[:, 0:2] + new_pairs[:, 2:4])
-            grown = float(np.sum(np.linalg.norm(np.diff(np.concatenate([centre[-1:], new_centre]), axis=0), axis=1)))
-            step = GrowthStep(end=END_NAMES[end], window=window_size, length_px=grown,
-                              catheter_offset=int(offsets[c]), knn_line_fraction=fractions[c],
-                              disparity=float(d_ext[c]), disparity_range=(float(lo), float(hi)),
-                              border_offsets=border_offsets, width_predicted=float(w_pred),
-                              width_measured=width, score=score, catheter_path=paths[c])
-            return step, new_pairs
-    if border_failure:
-        return _Blocked(border_failure, 1, 0, straight, window_size)
-    if not inside[-1]:
-        return _Blocked("catheter leaves the image", 1, 0, straight, window_size)
-    if crossings[-1] > 0:
-        return _Blocked("catheter edge crossings", float(crossings[-1]), 0, straight, window_size)
-    if not has_far[-1]:
-        return _Blocked("catheter disparity", float("nan"), lo, straight, window_size)
-    worst = d_ext[-1] if not lo <= d_ext[-1] <= hi else d_far[-1]
-    return _Blocked("catheter disparity", float(worst), float(lo if worst < lo else hi), straight, window_size)
+        paths = [tries.paths[b, c, :tries.lengths[b]] for c in idx]
+        trains.append(train)
+        labels.append(label)
+        tests.append(scene.features(np.concatenate(paths), tries.ranges[b, 0]))
+        lengths.append([len(p) for p in paths])
+        pending.append(n)
+    if not pending:
+        return out
+    n_train = np.array([len(t) for t in trains])
+    x = np.full((len(pending), int(n_train.max()), 6), np.nan)
+    y = np.zeros(x.shape[:2], int)
+    q = np.full((len(pending), max(len(t) for t in tests), 6), np.nan)
+    for j, (train, label, test) in enumerate(zip(trains, labels, tests)):
+        x[j, :len(train)], y[j, :len(label)], q[j, :len(test)] = train, label, test
+    squared = np.zeros((len(pending), q.shape[1], x.shape[1]))
+    for f in range(6):
+        delta = q[:, :, None, f] - x[:, None, :, f]
+        squared += delta * delta
+    squared = np.where(np.isnan(squared), np.inf, squared)
+    nearest = np.argsort(squared, axis=2, kind="stable")
+    k = np.minimum(params.knn_neighbours, n_train)
+    among = np.arange(x.shape[1])[None, None, :] < k[:, None, None]
+    line_votes = np.count_nonzero(np.take_along_axis(np.broadcast_to(y[:, None], squared.shape), nearest, 2)
+                                  & among, axis=2)
+    proba = line_votes / k[:, None]
+    for j, n in enumerate(pending):
+        split = np.cumsum([0] + lengths[j])
+        parts = [proba[j, split[c]:split[c + 1]] for c in range(len(lengths[j]))]
+        counts = [float(np.mean(part > 0.5)) for part in parts]
+        probs = [float(np.sum(part)) for part in parts]
+        out[n] = (sorted(range(len(parts)), key=lambda c: (-counts[c], -probs[c])), counts)
+    return out
 
 
 def _medians(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Row medians over finite values, and which rows had any (NaN sorts last)."""
-    values = np.sort(np.where(np.isfinite(values), values, np.nan), axis=1)
-    n = np.sum(np.isfinite(values), axis=1)
-    rows = np.arange(len(values))
-    lo, hi = values[rows, np.maximum(n - 1, 0) // 2], values[rows, np.maximum(n, 1) // 2 - (n == 0)]
+    """Medians along the last axis over finite values, and which rows had any (NaN sorts last)."""
+    values = np.sort(np.where(np.isfinite(values), values, np.nan), axis=-1)
+    n = np.sum(np.isfinite(values), axis=-1)
+    lo = np.take_along_axis(values, (np.maximum(n - 1, 0) // 2)[..., None], axis=-1)[..., 0]
+    hi = np.take_along_axis(values, (np.maximum(n, 1) // 2 - (n == 0))[..., None], axis=-1)[..., 0]
     med = np.where(n > 0, 0.5 * (lo + hi), np.nan)
     return med, n > 0
 
 
-def _grow_one(scene: _Scene, line: LineCandidate, params: Parameters, cancel):
-    """Alternate the extremes of one line until both stop; returns pairs, RWT, steps, added pairs, stops."""
+@dataclass
+class _LineGrowth:
+    """One line while it grows: its ordered pairs, what each extreme did and whether it still grows."""
+
+    line: LineCandidate
+    pairs: np.ndarray
+    rwt: float
+    min_magnitude: float
+    steps: list[GrowthStep] = field(default_factory=list)
+    added: list[np.ndarray] = field(default_factory=list)
+    stops: list[_Blocked | None] = field(default_factory=lambda: [None, None])
+    iterations: list[int] = field(default_factory=lambda: [0, 0])
+    active: list[bool] = field(default_factory=lambda: [True, True])
+
+    def apply(self, end: int, outcome, params: Parameters) -> None:
+        """Take one step's outcome at ``end``: a stop (``_Blocked``, or None: too few centre points) or new pairs."""
+        if outcome is None:
+            outcome = _Blocked("centre points", len(self.pairs), 4, self.pairs[:, 0:2], 0)
+        if isinstance(outcome, _Blocked):
+            self.stops[end], self.active[end] = outcome, False
+            return
+        step, new_pairs = outcome
+        self.pairs = np.concatenate([self.pairs, new_pairs]) if end == 1 else np.concatenate([new_pairs[::-1],
+                                                                                                self.pairs])
+        self.steps.append(step)
+        self.added.append(new_pairs)
+        self.iterations[end] += 1
+        if self.iterations[end] >= params.max_growth_iterations:
+            self.stops[end] = _Blocked("growth iterations", self.iterations[end], params.max_growth_iterations,
+                                       new_pairs[:, 0:2], step.window)
+            self.active[end] = False
+
+
+def _start_growth(scene: _Scene, line: LineCandidate, params: Parameters) -> _LineGrowth:
+    """A line's growth state: RWT (eq. 69), the border strength its extensions need; short lines stop at once."""
     pairs = ordered_pairs(line)
     rwt = real_world_thickness(pairs, scene.disparity, scene.focal_px, scene.baseline)
     # the line's own borders set how strong an extended border must be
     own = bilinear(scene.magnitude, np.concatenate([pairs[:, 0:2], pairs[:, 2:4]]))
     min_magnitude = params.growth_min_border_magnitude * float(np.nanmedian(own)) if np.any(np.isfinite(own)) else 0.0
-    steps: list[GrowthStep] = []
-    added: list[np.ndarray] = []
-    stops: list[_Blocked | None] = [None, None]
-    iterations = [0, 0]
-    active = [True, True]
+    state = _LineGrowth(line, pairs, rwt, min_magnitude)
     if line.length_px < params.growth_min_length:
         stop = _Blocked("line length", line.length_px, params.growth_min_length, pairs[:, 0:2], 0)
-        return pairs, rwt, steps, added, [stop, stop]
-    while any(active):
-        for end in (0, 1):
-            if not active[end]:
-                continue
-            if cancel is not None:
-                cancel.raise_if_cancelled()
-            reference_size = window_size = min(params.growth_window, len(pairs) // 2)
-            outcome: _Blocked | tuple | None = None
-            disparity_range = _disparity_range(scene, pairs, end, reference_size, params) if window_size >= 2 else None
-            if isinstance(disparity_range, _Blocked):
-                outcome, window_size = disparity_range, 0
-            while window_size >= 2:
-                outcome = _try_step(scene, pairs, end, window_size, reference_size, disparity_range, rwt,
-                                    min_magnitude, params)
-                if not isinstance(outcome, _Blocked):
-                    break
-                window_size -= params.growth_window_step
-            if outcome is None:
-                stops[end] = _Blocked("centre points", len(pairs), 4, pairs[:, 0:2], 0)
-                active[end] = False
-                continue
-            if isinstance(outcome, _Blocked):
-                stops[end] = outcome
-                active[end] = False
-                continue
-            step, new_pairs = outcome
-            pairs = np.concatenate([pairs, new_pairs]) if end == 1 else np.concatenate([new_pairs[::-1], pairs])
-            steps.append(step)
-            added.append(new_pairs)
-            iterations[end] += 1
-            if iterations[end] >= params.max_growth_iterations:
-                stops[end] = _Blocked("growth iterations", iterations[end], params.max_growth_iterations,
-                                      new_pairs[:, 0:2], step.window)
-                active[end] = False
-    return pairs, rwt, steps, added, stops
+        state.stops, state.active = [stop, stop], [False, False]
+    return state
+
+
+def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parameters) -> list:
+    """One growth step at ``end`` of each of ``lines`` (3.2.7.1-3.2.7.2), all lines at once.
+
+    A line tries ``M = min(growth_window, n/2)`` and, while blocked,
+    ``M - growth_window_step`` and so on down to 2; the step is the first
+    try that passes. Every line's first try is evaluated in one batch, then
+    every remaining try of the lines it blocked in a second one (each try
+    gives what it would alone); the KNN runs only where it decides the
+    result. Returns per line the step and new pairs, a ``_Blocked`` (the
+    last try's reason) or None (too few centre points).
+    """
+    outcomes: list = [None] * len(lines)
+    first_tries, retries = {}, {}                      # M -> [(line, reference size)]
+    for n, state in enumerate(lines):
+        reference_size = min(params.growth_window, len(state.pairs) // 2)
+        if reference_size < 2:
+            continue
+        outcomes[n] = _disparity_range(scene, state.pairs, end, reference_size, params)
+        if not isinstance(outcomes[n], _Blocked):
+            first_tries.setdefault(reference_size, []).append((n, reference_size))
+    per_line: dict[int, list[tuple[_Tries, int, bool]]] = {}   # line -> (tries, row, passed), M descending
+
+    def evaluate(tries):
+        order = sorted(tries, reverse=True)
+        members = [m for size in order for m in tries[size]]
+        stacks = [np.stack([lines[n].pairs[-size:] if end == 1 else lines[n].pairs[:size][::-1]
+                            for n, _ in tries[size]]) for size in order]
+        batch = _evaluate_tries(scene, stacks, np.array([r for _, r in members]),
+                                np.array([outcomes[n] for n, _ in members], dtype=np.float64),
+                                np.array([lines[n].rwt for n, _ in members], dtype=np.float64),
+                                np.array([lines[n].min_magnitude for n, _ in members], dtype=np.float64), params)
+        for b, (n, passed) in enumerate(zip([n for n, _ in members], np.any(batch.ok, axis=1).tolist())):
+            per_line.setdefault(n, []).append((batch, b, passed))
+
+    if first_tries:
+        evaluate(first_tries)
+    for n, [(batch, b, passed)] in per_line.items():
+        reference_size = int(batch.sizes[b])
+        for size in range(reference_size - params.growth_window_step, 1, -params.growth_window_step):
+            if not passed:
+                retries.setdefault(size, []).append((n, reference_size))
+    if retries:
+        evaluate(retries)
+    offsets = catheter_offsets(params.catheter_max_offset)
+    level = np.abs(offsets)
+    decided = []                                     # (line, try, passed, predictions at its level)
+    jobs, job_of = [], {}
+    for n, candidates in per_line.items():
+        batch, b, success = next((c for c in candidates if c[2]), candidates[-1])
+        first = int(np.argmax(batch.ok[b] if success else batch.valid[b]))
+        at_level = [c for c in np.nonzero(level == level[first])[0].tolist() if batch.valid[b, c]]
+        needed = len(at_level) == 2 and (success or batch.code[b, at_level[0]] != batch.code[b, at_level[1]])
+        if needed:
+            job_of[n] = len(jobs)
+            jobs.append((batch, b, at_level))
+        decided.append((n, batch, b, success, at_level))
+    ranked = _knn_orders(scene, jobs, params)
+    for n, batch, b, success, at_level in decided:
+        order, fractions = ([0, 1], [float("nan")] * 2) if n not in job_of else ranked[job_of[n]]
+        visit = [at_level[o] for o in order] if len(at_level) == 2 else at_level
+        if success:
+            c = next(c for c in visit if batch.ok[b, c])
+            fraction = fractions[at_level.index(c)] if n in job_of else float("nan")
+            outcomes[n] = _accepted_step(batch, b, c, end, fraction, params)
+        else:
+            outcomes[n] = _blocked_try(batch, b, visit)
+    return outcomes
+
+
+def _accepted_step(batch: _Tries, b: int, c: int, end: int, fraction: float, params: Parameters):
+    """The GrowthStep of catheter prediction ``c`` of try ``b`` and the pairs its border extension adds."""
+    i, j = batch.pick[b, c]
+    length = batch.lengths[b]
+    new_pairs = np.concatenate([batch.border_preds[0][b, i, :length], batch.border_preds[1][b, j, :length]], axis=1)
+    new_centre = 0.5 * (new_pairs[:, 0:2] + new_pairs[:, 2:4])
+    grown = float(np.sum(np.linalg.norm(np.diff(np.concatenate([batch.centre(b)[-1:], new_centre]), axis=0), axis=1)))
+    b_offsets = np.arange(-params.border_max_offset, params.border_max_offset + 1)
+    _, lo, hi = batch.ranges[b]
+    step = GrowthStep(end=END_NAMES[end], window=int(batch.sizes[b]), length_px=grown,
+                      catheter_offset=int(catheter_offsets(params.catheter_max_offset)[c]),
+                      knn_line_fraction=fraction, disparity=float(batch.d_ext[b, c]),
+                      disparity_range=(float(lo), float(hi)), border_offsets=(int(b_offsets[i]), int(b_offsets[j])),
+                      width_predicted=float(batch.w_pred[b, c]), width_measured=float(batch.widths[b, i, j]),
+                      score=float(batch.score[b, c]), catheter_path=batch.paths[b, c, :length])
+    return step, new_pairs
+
+
+def _blocked_try(batch: _Tries, b: int, visit: list[int]) -> _Blocked:
+    """Why try ``b`` failed: the first border extension failure in the order tried, else the straight catheter's."""
+    straight, size = batch.paths[b, -1, :batch.lengths[b]], int(batch.sizes[b])
+    if visit:
+        return _Blocked(BORDER_FAILURES[int(batch.code[b, visit[0]])], 1, 0, straight, size)
+    _, lo, hi = batch.ranges[b]
+    if not batch.inside[b, -1]:
+        return _Blocked("catheter leaves the image", 1, 0, straight, size)
+    if batch.crossings[b, -1] > 0:
+        return _Blocked("catheter edge crossings", float(batch.crossings[b, -1]), 0, straight, size)
+    if not batch.has_far[b, -1]:
+        return _Blocked("catheter disparity", float("nan"), lo, straight, size)
+    d_ext, d_far = batch.d_ext[b, -1], batch.d_far[b, -1]
+    worst = d_ext if not lo <= d_ext <= hi else d_far
+    return _Blocked("catheter disparity", float(worst), float(lo if worst < lo else hi), straight, size)
 
 
 def grow_lines(lines, depth, features, preprocessed, params: Parameters, progress=None, cancel=None) -> Growing:
@@ -530,7 +685,10 @@ def grow_lines(lines, depth, features, preprocessed, params: Parameters, progres
 
     Needs ``depth.disparity`` (NaN invalid) and ``depth.max_disparity``,
     ``features.edge_map`` and ``features.gradient_magnitude``, and
-    ``preprocessed.left_rgb``, ``focal_px`` and ``baseline``.
+    ``preprocessed.left_rgb``, ``focal_px`` and ``baseline``. Lines grow
+    independently; each round takes one step at the start of every growing
+    line, then one at the end (:func:`_grow_step`), as growing one line at a
+    time would.
     """
     lines = tuple(lines)
     disparity = np.asarray(depth.disparity, dtype=np.float32)
@@ -539,35 +697,45 @@ def grow_lines(lines, depth, features, preprocessed, params: Parameters, progres
                    magnitude=np.asarray(features.gradient_magnitude, dtype=np.float32),
                    rgb=np.asarray(preprocessed.left_rgb), focal_px=float(preprocessed.focal_px),
                    baseline=float(preprocessed.baseline), max_disparity=max(max_d, 1e-6))
+    states = [_start_growth(scene, line, params) for line in lines]
+    ends = max(2 * len(states), 1)
+    while True:
+        for end in (0, 1):
+            growing = [s for s in states if s.active[end]]
+            stopped = sum(not a for s in states for a in s.active)
+            report(progress, stopped / ends, f"growing: {ends - stopped} line ends still growing", cancel)
+            for state, outcome in zip(growing, _grow_step(scene, growing, end, params)):
+                state.apply(end, outcome, params)
+        if not any(a for s in states for a in s.active):
+            break
     used = [line.id for line in lines] + [s for line in lines for s in line.source_ids]
     next_id = max(used, default=0) + 1
     out: list[LineCandidate] = []
     grown_px: list[tuple[int, float]] = []
     rejections: list[Rejection] = []
     records: list[GrowthRecord] = []
-    for n, line in enumerate(lines):
-        report(progress, n / max(len(lines), 1), f"growing line {n + 1} of {len(lines)}", cancel)
-        pairs, rwt, steps, added, stops = _grow_one(scene, line, params, cancel)
+    for line, state in zip(lines, states):
+        steps, added = state.steps, state.added
         per_end = tuple(float(sum(s.length_px for s in steps if s.end == END_NAMES[e])) for e in (0, 1))
         if steps:
             new_pts = np.concatenate(added)
             border1 = unique_points(np.concatenate([line.border1, np.rint(new_pts[:, 0:2])]).astype(np.int32))
             border2 = unique_points(np.concatenate([line.border2, np.rint(new_pts[:, 2:4])]).astype(np.int32))
             fit1, fit2 = fit_borders(border1, border2, params.parabola_angle_step)
-            result = line_from_pairs(next_id, pairs, border1, border2, fit1, fit2, tuple(line.source_ids))
+            result = line_from_pairs(next_id, state.pairs, border1, border2, fit1, fit2, tuple(line.source_ids))
             next_id += 1
         else:
             result = line
         out.append(result)
         grown_px.append((result.id, per_end[0] + per_end[1]))
-        for e, stop in enumerate(stops):
+        for e, stop in enumerate(state.stops):
             if stop is not None:
                 tried = f" (smallest M tried {stop.window})" if stop.window else ""
                 rejections.append(Rejection(STAGE, "line end", result.id, stop.test, float(stop.measured),
                                             float(stop.limit), np.rint(stop.pixels).astype(np.int32),
                                             f"{END_NAMES[e]} of the line stopped{tried}"))
         records.append(GrowthRecord(
-            line_id=line.id, new_id=result.id, grown_px=per_end, real_world_thickness=rwt, steps=tuple(steps),
+            line_id=line.id, new_id=result.id, grown_px=per_end, real_world_thickness=state.rwt, steps=tuple(steps),
             added_pairs=np.concatenate(added) if added else np.zeros((0, 4))))
     report(progress, 1.0, "growing done", cancel)
     return Growing(lines=tuple(out), grown_px=tuple(grown_px), rejections=tuple(rejections), records=tuple(records))
