@@ -19,6 +19,7 @@ clusters without touching their points again.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from math import comb
 
 import numpy as np
@@ -76,6 +77,19 @@ def rotation_transform(angles: np.ndarray) -> RotationTable:
         weights += list(terms.values())
     weights = np.array(weights)
     return RotationTable(angles, np.array(monomial), np.array(starts), weights, weights.astype(np.float32))
+
+
+@lru_cache(maxsize=8)
+def rotation_table(angle_step: float) -> RotationTable:
+    """:func:`rotation_transform` of :func:`rotation_angles`, built once per step (read-only arrays).
+
+    Building it costs more than fitting a few thousand points, and merging
+    and growing fit once per tested pair.
+    """
+    table = rotation_transform(rotation_angles(angle_step))
+    for array in (table.angles, table.monomial, table.starts, table.weights, table.weights32):
+        array.flags.writeable = False
+    return table
 
 
 def _shift_table():
@@ -296,7 +310,7 @@ def fit_groups(xy: np.ndarray, group: np.ndarray, n_groups: int, angle_step: flo
     """Fit a rotated parabola to each group of points (3.2.3.1), all rotations at once."""
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
     group = np.asarray(group, np.int64)
-    table = rotation_transform(rotation_angles(angle_step))
+    table = rotation_table(angle_step)
     angles = table.angles
     frame = group_frame(xy, group, n_groups)
     moments = point_moments(xy, group, n_groups, frame)

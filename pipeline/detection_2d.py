@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .curve_fit import fit_groups, fit_moments, group_frame, point_moments, rotation_angles, rotation_transform
+from .curve_fit import fit_groups, fit_moments, group_frame, point_moments, rotation_table
 from .errors import InputError
 from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
@@ -209,7 +209,7 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     ys, xs = np.nonzero(labels)
     comp = labels[ys, xs].astype(np.int64) - 1
     xy = np.stack([xs, ys], 1).astype(np.float64)
-    table = rotation_transform(rotation_angles(params.parabola_angle_step))
+    table = rotation_table(params.parabola_angle_step)
     fits1 = fit_groups(xy, comp, n_labels, params.parabola_angle_step)
     size = fits1.count
     mse_ok = fits1.mse <= params.max_fit_mse

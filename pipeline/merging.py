@@ -202,9 +202,35 @@ class _Outcome:
     failure: Rejection | None = None
 
 
-def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_id: int,
-               disparity: np.ndarray, params: Parameters) -> _Outcome:
-    """Figure 90 for one pair: angle tests, joint fits, gap disparity; the merged line if all pass."""
+@dataclass(frozen=True)
+class _Joint:
+    """A pair that passed the angle tests, ready for its joint border fits (3.2.6)."""
+
+    a: LineCandidate
+    b: LineCandidate
+    ends: tuple[int, int]
+    links: np.ndarray
+    end_diff: float
+    link_diff: float
+    pa: np.ndarray           # a's pairs ending at its extreme
+    pb: np.ndarray           # then b's, starting at its extreme (sides matched to a's)
+    border1: np.ndarray
+    border2: np.ndarray
+
+
+def _failure(a_id: int, b_id: int, ends, links, test, measured, limit, pixels=None, detail="") -> _Outcome:
+    pix = links.reshape(-1, 2) if pixels is None else pixels
+    ends_detail = f"with line {b_id}; ends {END_NAMES[ends[0]]}/{END_NAMES[ends[1]]}"
+    return _Outcome(failure=Rejection(STAGE, "pair", a_id, test, float(measured), float(limit),
+                                      np.rint(pix).astype(np.int32), ends_detail + (f"; {detail}" if detail else "")))
+
+
+def _angle_tests(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, params: Parameters):
+    """Figure 90 up to the joint fits for one pair: the closest ends, eq. 66 and the link directions.
+
+    Returns the failed pair's :class:`_Outcome` or a :class:`_Joint` with the
+    borders to fit.
+    """
     dist = np.linalg.norm(ea_.centres[:, None, :] - eb_.centres[None, :, :], axis=2)
     ea, eb = np.unravel_index(int(np.argmin(dist)), dist.shape)
     A, B = ea_.extremes[ea], eb_.extremes[eb]                  # (2 sides, 2)
@@ -213,20 +239,14 @@ def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_i
     swap = bool(crossed < straight)
     match = (1, 0) if swap else (0, 1)                          # B's side matching A's side 0, 1
     links = np.array([[*A[s], *B[match[s]]] for s in (0, 1)])
-    ends_detail = f"with line {b.id}; ends {END_NAMES[ea]}/{END_NAMES[eb]}"
-
-    def fail(test, measured, limit, pixels=None, detail=""):
-        pix = links.reshape(-1, 2) if pixels is None else pixels
-        return _Outcome(failure=Rejection(STAGE, "pair", a.id, test, float(measured), float(limit),
-                                          np.rint(pix).astype(np.int32),
-                                          ends_detail + (f"; {detail}" if detail else "")))
+    ends = (int(ea), int(eb))
 
     limit = params.max_extreme_diff
     theta_a = ea_.directions[ea]
     theta_b = eb_.directions[eb][list(match)]
     end_diff = float(np.max(angle_difference(theta_a, theta_b)))
     if end_diff > limit:
-        return fail("end direction difference", end_diff, limit)
+        return _failure(a.id, b.id, ends, links, "end direction difference", end_diff, limit)
 
     link_vec = links[:, 2:4] - links[:, 0:2]
     link_len = np.linalg.norm(link_vec, axis=1)
@@ -237,7 +257,7 @@ def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_i
         link_diff = float(max(np.max(angle_difference(theta_link, theta_a[usable])),
                               np.max(angle_difference(theta_link, theta_b[usable]))))
         if link_diff > limit:
-            return fail("link direction difference", link_diff, limit)
+            return _failure(a.id, b.id, ends, links, "link direction difference", link_diff, limit)
 
     # joint fit: a's pairs ending at its extreme, then b's starting at its extreme
     pa = ea_.pairs if ea == 1 else ea_.pairs[::-1]
@@ -246,17 +266,39 @@ def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_i
     if swap:
         pb = pb[:, [2, 3, 0, 1]]
         b_borders = b_borders[::-1]
-    pairs = np.concatenate([pa, pb])
     border1 = unique_points(np.concatenate([a.border1, b_borders[0]]))
     border2 = unique_points(np.concatenate([a.border2, b_borders[1]]))
-    fits = fit_borders(border1, border2, params.parabola_angle_step)
-    for k, (fit, border) in enumerate(zip(fits, (border1, border2)), start=1):
+    return _Joint(a, b, ends, links, end_diff, link_diff, pa, pb, border1, border2)
+
+
+def _joint_fits(joints: list[_Joint], angle_step: float) -> list[tuple[BorderFit, BorderFit]]:
+    """Both joint border fits of every pair in one pass of :func:`fit_groups` (each set fits as it would alone)."""
+    if not joints:
+        return []
+    borders = [border for joint in joints for border in (joint.border1, joint.border2)]
+    group = np.repeat(np.arange(len(borders)), [len(border) for border in borders])
+    fits = fit_groups(np.concatenate(borders).astype(np.float64), group, len(borders), angle_step)
+    listed = fits.fit_list(range(len(borders)))
+    return list(zip(listed[0::2], listed[1::2]))
+
+
+def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, disparity: np.ndarray,
+              params: Parameters) -> _Outcome:
+    """Figure 90 after the angle tests: border validation of the joint fits, gap disparity; the merged line."""
+    a, b, links = joint.a, joint.b, joint.links
+
+    def fail(test, measured, limit, pixels=None, detail=""):
+        return _failure(a.id, b.id, joint.ends, links, test, measured, limit, pixels, detail)
+
+    for k, (fit, border) in enumerate(zip(fits, (joint.border1, joint.border2)), start=1):
         failure = border_fit_failure(fit, params)
         if failure is not None:
             return fail(f"joint border {k} {failure[0]}", failure[1], failure[2], pixels=border)
 
     # gap disparity against a second-degree fit of the centre-curve disparities; the centre curve is
     # parametrised by u of the validated joint fit of border 1 (|dv/du| < max_border_slope there)
+    pa, pb = joint.pa, joint.pb
+    pairs = np.concatenate([pa, pb])
     frame = fits[0]
     centre = 0.5 * (pairs[:, 0:2] + pairs[:, 2:4])
     cuv = frame.to_rotated(centre)
@@ -293,13 +335,14 @@ def _test_pair(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, new_i
             return fail("gap disparity minus expected", diff, -params.merge_gap_disparity_tol, pixels=gap_pts,
                         detail=f"gap {measured:.2f} px, expected {expected:.2f} px (farther than the line)")
 
-    merged = line_from_pairs(new_id, pairs, border1, border2, fits[0], fits[1],
+    merged = line_from_pairs(new_id, pairs, joint.border1, joint.border2, fits[0], fits[1],
                              tuple(a.source_ids) + tuple(b.source_ids))
     gap = float(max(hi - lo, 0.0))
-    record = MergeRecord(new_id=new_id, first_id=a.id, second_id=b.id, first_end=END_NAMES[ea],
-                         second_end=END_NAMES[eb], end_direction_diff=end_diff, link_direction_diff=link_diff,
-                         fit_mse=(fits[0].mse, fits[1].mse), gap_length_px=gap, gap_disparity=measured,
-                         expected_disparity=expected, links=links, gap_points=gap_pts)
+    record = MergeRecord(new_id=new_id, first_id=a.id, second_id=b.id, first_end=END_NAMES[joint.ends[0]],
+                         second_end=END_NAMES[joint.ends[1]], end_direction_diff=joint.end_diff,
+                         link_direction_diff=joint.link_diff, fit_mse=(fits[0].mse, fits[1].mse),
+                         gap_length_px=gap, gap_disparity=measured, expected_disparity=expected, links=links,
+                         gap_points=gap_pts)
     return _Outcome(merged=merged, record=record, gap=gap)
 
 
@@ -377,35 +420,46 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
     inner = float(params.merge_inner_distance)
     ends = {lid: _ends(line, inner) for lid, line in current.items() if len(line.pairs) >= 2}
     tested: dict[tuple[int, int], _Outcome] = {}
+    passing: dict[tuple[int, int], _Outcome] = {}     # tested pairs that merge, both lines still current
     rejections: list[Rejection] = []
     records: list[MergeRecord] = []
     report(progress, 0.0, "merging", cancel)
     n = len(ends)
     expected_tests = max(n * (n - 1) // 2, 1)    # the first round; each merge adds up to n - 2 more
-    done = 0.0
+    ids = sorted(ends)
+    todo = [(i, j) for m, i in enumerate(ids) for j in ids[m + 1:]]
+    fraction = 0.0
     while True:
-        ids = sorted(ends)
-        todo = [(i, j) for m, i in enumerate(ids) for j in ids[m + 1:] if (i, j) not in tested]
         screened = _screen_directions(todo, ends, params)
+        outcomes: list[_Outcome | None] = [None] * len(todo)
+        joints: list[tuple[int, _Joint]] = []
         for k, (i, j) in enumerate(todo):
             if (i, j) in screened:
                 test, measured, links, detail = screened[(i, j)]
-                outcome = _Outcome(failure=Rejection(STAGE, "pair", i, test, measured, params.max_extreme_diff,
-                                                     np.rint(links.reshape(-1, 2)).astype(np.int32), detail))
+                outcomes[k] = _Outcome(failure=Rejection(STAGE, "pair", i, test, measured, params.max_extreme_diff,
+                                                         np.rint(links.reshape(-1, 2)).astype(np.int32), detail))
+                continue
+            tested_angles = _angle_tests(current[i], current[j], ends[i], ends[j], params)
+            if isinstance(tested_angles, _Outcome):
+                outcomes[k] = tested_angles
             else:
-                outcome = _test_pair(current[i], current[j], ends[i], ends[j], next_id, disparity, params)
-            tested[(i, j)] = outcome
+                joints.append((k, tested_angles))
+        for done, ((k, joint), fits) in enumerate(zip(joints, _joint_fits([j for _, j in joints],
+                                                                            params.parabola_angle_step))):
+            outcomes[k] = _gap_test(joint, fits, next_id, disparity, params)
+            if done % 16 == 0:
+                fraction = max(fraction, min(0.95, (len(tested) + k) / (expected_tests + len(records) * n)))
+                report(progress, fraction, f"merging: {len(tested) + k} pairs tested, {len(records)} merged", cancel)
+        for key, outcome in zip(todo, outcomes):
+            tested[key] = outcome
             if outcome.failure is not None:
                 rejections.append(outcome.failure)
-            if k % 16 == 0:
-                done = max(done, min(0.95, len(tested) / (expected_tests + len(records) * n)))
-                report(progress, done, f"merging: {len(tested)} pairs tested, {len(records)} merged", cancel)
-        passing = [(o.gap, key) for key, o in tested.items()
-                   if o.merged is not None and key[0] in ends and key[1] in ends]
+            elif outcome.merged is not None:
+                passing[key] = outcome
         if not passing:
             break
-        _, (i, j) = min(passing)
-        outcome = tested[(i, j)]
+        _, (i, j) = min((o.gap, key) for key, o in passing.items())
+        outcome = passing[(i, j)]
         merged = outcome.merged
         if merged.id != next_id:  # tested in an earlier round: give it the next free id
             merged = line_from_pairs(next_id, merged.pairs, merged.border1, merged.border2, merged.fit1,
@@ -415,9 +469,12 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
         members[merged.id] = members.pop(i) + members.pop(j)
         for lid in (i, j):
             del current[lid], ends[lid]
+        passing = {key: o for key, o in passing.items() if not {i, j} & set(key)}
         current[merged.id] = merged
         ends[merged.id] = _ends(merged, inner)
         next_id += 1
+        # every other pair was tested in an earlier round: only the new line's are new
+        todo = [(lid, merged.id) for lid in sorted(ends) if lid != merged.id]
     report(progress, 1.0, "merging done", cancel)
     input_ids = {line.id for line in lines}
     kept = tuple(line for line in lines if line.id in current)
