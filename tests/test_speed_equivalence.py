@@ -1,0 +1,104 @@
+"""The batched growing and merging give what one line / one pair at a time gives (issue 15).
+
+Growing evaluates every line's tries in one batch per round and merging fits
+every pair of a round in one pass; these tests compare against the
+unbatched computation on scenes with exact truth (tests/line_scene.py).
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from line_scene import Curve, candidate, render, vertical_bar
+from pipeline.growing import _Scene, _knn_orders, grow_lines
+from pipeline.merging import _joint_fits, fit_borders
+from pipeline.parameters import Parameters
+
+PARAMS = Parameters()
+
+
+def _sag(x):
+    return 70 + 0.0008 * (x - 240) ** 2
+
+
+def _rise(x):
+    return 190 - 0.12 * x
+
+
+def _step_fields(step):
+    return (step.end, step.window, step.length_px, step.catheter_offset, step.knn_line_fraction, step.disparity,
+            step.disparity_range, step.border_offsets, step.width_predicted, step.width_measured, step.score)
+
+
+def test_growing_several_lines_at_once_equals_growing_each_alone():
+    """Lines of different lengths (so different windows M) and stops, grown together and one by one."""
+    sag = Curve(y=_sag, x0=-10, x1=490, width=8)
+    rise = Curve(y=_rise, x0=-10, x1=490, width=6, disparity=26.0)
+    scene = render([sag, rise], [(vertical_bar(330, 345, 240), 40.0)])
+    lines = [candidate(sag, 120, 220, 1), candidate(rise, 60, 110, 2), candidate(rise, 380, 460, 3),
+             candidate(sag, 400, 425, 4)]                     # the last one is too short to grow
+    together = grow_lines(lines, scene.depth, scene.features, scene.preprocessed, PARAMS)
+    assert sum(len(r.steps) for r in together.records) > 20
+    assert len({step.window for r in together.records for step in r.steps}) >= 2
+    for k, line in enumerate(lines):
+        alone = grow_lines([line], scene.depth, scene.features, scene.preprocessed, PARAMS)
+        mine, ref = together.records[k], alone.records[0]
+        np.testing.assert_array_equal(together.lines[k].pairs, alone.lines[0].pairs)
+        np.testing.assert_array_equal(mine.added_pairs, ref.added_pairs)
+        np.testing.assert_equal([_step_fields(s) for s in mine.steps], [_step_fields(s) for s in ref.steps])
+        stops = [(r.test, r.measured, r.limit, r.pixels.tolist(), r.detail) for r in together.rejections
+                 if r.subject_id == together.lines[k].id]
+        assert stops == [(r.test, r.measured, r.limit, r.pixels.tolist(), r.detail) for r in alone.rejections]
+
+
+def test_joint_fits_of_a_round_equal_each_pair_fitted_alone():
+    rng = np.random.default_rng(3)
+    joints = []
+    for _ in range(5):
+        x = np.arange(rng.integers(40, 300))
+        y1 = np.rint(50 + 0.2 * x + 0.001 * x * x + rng.normal(0, 0.4, len(x)))
+        b1 = np.stack([x, y1], 1).astype(np.int32)
+        b2 = np.stack([x, y1 + 7], 1).astype(np.int32)
+        joints.append(SimpleNamespace(border1=b1, border2=b2))
+    for joint, fits in zip(joints, _joint_fits(joints, PARAMS.parabola_angle_step)):
+        assert fits == fit_borders(joint.border1, joint.border2, PARAMS.parabola_angle_step)
+
+
+def test_batched_knn_ranks_as_scikit_learns_classifier():
+    """The brute-force KNN of growing against KNeighborsClassifier(kd_tree) on tries across a bend."""
+    from sklearn.neighbors import KNeighborsClassifier
+
+    curve = Curve(y=lambda x: 120 + 0.15 * np.maximum(x - 200, 0), x0=40, x1=300, width=8)
+    s = render([curve])
+    scene = _Scene(disparity=s.disparity.astype(np.float32), edge_map=s.edge_map, magnitude=s.magnitude,
+                   rgb=s.rgb, focal_px=1000.0, baseline=30.0, max_disparity=float(np.nanmax(s.disparity)))
+    line = candidate(curve, 100, 215, 1)
+    windows, paths, normals = [], [], []
+    for stop in (150, 190, 205, 215):           # windows ending before, at and past the bend
+        pairs = line.pairs[(line.centre[:, 0] <= stop)][-40:]
+        centre = 0.5 * (pairs[:, 0:2] + pairs[:, 2:4])
+        direction = centre[-1] - centre[0]
+        direction /= np.linalg.norm(direction)
+        normal = np.array([-direction[1], direction[0]])
+        t = np.arange(1, 21)[:, None]
+        windows.append(pairs)
+        normals.append(normal)
+        paths.append([centre[-1] + t * direction + k * (t / 20) * normal for k in (8, -8)])
+    tries = SimpleNamespace(windows=windows, centre=lambda b: 0.5 * (windows[b][:, 0:2] + windows[b][:, 2:4]),
+                            normal=np.array(normals), paths=np.array(paths), lengths=np.full(4, 20),
+                            ranges=np.full((4, 3), 20.0))
+    ranked = _knn_orders(scene, [(tries, b, [0, 1]) for b in range(4)], PARAMS)
+    for b in range(4):
+        window, centre, normal = windows[b], tries.centre(b), normals[b]
+        outside = [side + PARAMS.knn_outside_offset * (side - centre) / np.linalg.norm(side - centre, axis=1)[:, None]
+                   for side in (window[:, 0:2], window[:, 2:4])]
+        train = scene.features(np.concatenate([centre, centre + normal, centre - normal] + outside), np.nan)
+        labels = np.repeat([1, 0], [3 * len(centre), 2 * len(centre)])
+        knn = KNeighborsClassifier(PARAMS.knn_neighbours, algorithm="kd_tree").fit(train, labels)
+        proba = [knn.predict_proba(scene.features(p, 20.0))[:, 1] for p in paths[b]]
+        counts = [float(np.mean(p > 0.5)) for p in proba]
+        order = sorted(range(2), key=lambda c: (-counts[c], -float(np.sum(proba[c]))))
+        assert ranked[b] == (order, counts)
+    assert len({tuple(r[1]) for r in ranked}) == 4        # the tries differ: the comparison is not trivial
