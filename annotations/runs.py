@@ -121,6 +121,15 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
     return path
 
 
+@dataclass(frozen=True)
+class SavedPairRun:
+    """A pair's record already saved by :func:`save_pair_run` elsewhere (a worker process of annotations.executor)."""
+
+    path: Path
+    stages: tuple[str, ...]
+    timings: dict
+
+
 def _instances(record: StageRecord, shape: tuple[int, int]) -> np.ndarray:
     """16-bit image: k = the k-th line of the stage (1-based); overlaps keep the later line."""
     out = np.zeros(shape[0] * shape[1], np.uint16)
@@ -318,6 +327,10 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
     recorded as failed and the run goes on; Cancelled stops after saving the
     pairs done. ``on_pair(pair_id, result, run_folder)`` lets a caller write
     more outputs of each pipeline result (``catenary detect --project``).
+    A ``detector`` with ``by_pair_id`` true is called with the pair id
+    instead of the images and may return a :class:`SavedPairRun` instead of
+    a result (annotations.executor's worker processes read and save the
+    pair themselves).
     """
     if detector is None:
         from pipeline.run import run_pipeline as detector
@@ -347,13 +360,20 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
         report(progress, i / max(len(todo), 1), f"{pid}: detecting", cancel)
         started = time.perf_counter()
         try:
-            left, right = project.load_pair(pid)
-            result = detector(left, right, calibration, params, rectified=project.pair(pid).rectified,
-                              progress=sub_progress(progress, i / len(todo), (i + 1) / len(todo)), cancel=cancel)
-            timings = {k: float(v) for k, v in getattr(result, "timings", {}).items()}
-            pair_run = pair_run_from_result(pid, result)
-            path = save_pair_run(pair_run, folder / "pairs", timings)
-            stages = tuple(r.stage for r in pair_run.stages)
+            pair_progress = sub_progress(progress, i / len(todo), (i + 1) / len(todo))
+            if getattr(detector, "by_pair_id", False):  # annotations.executor: a worker reads the pair itself
+                result = detector(pid, progress=pair_progress, cancel=cancel)
+            else:
+                left, right = project.load_pair(pid)
+                result = detector(left, right, calibration, params, rectified=project.pair(pid).rectified,
+                                  progress=pair_progress, cancel=cancel)
+            if isinstance(result, SavedPairRun):
+                path, stages, timings = result.path, result.stages, result.timings
+            else:
+                timings = {k: float(v) for k, v in getattr(result, "timings", {}).items()}
+                pair_run = pair_run_from_result(pid, result)
+                path = save_pair_run(pair_run, folder / "pairs", timings)
+                stages = tuple(r.stage for r in pair_run.stages)
             if stages != record.stages:
                 record = dataclasses.replace(record, stages=stages)
             if on_pair is not None:

@@ -27,6 +27,10 @@ class FileFormatError(CatenaryError):
         location = f"{self.path}" + (f": {where}" if where else "")
         super().__init__(f"{location}: {problem}")
 
+    def __reduce__(self):
+        """Pickle by the constructor's arguments (a worker process raises it in its parent)."""
+        return type(self), (self.path, self.problem, self.where)
+
 
 class Cancelled(CatenaryError):
     """Long work stopped because the user asked for it."""

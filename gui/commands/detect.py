@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
+from concurrent.futures import as_completed
 from pathlib import Path
 
 from pipeline.errors import InputError
@@ -178,41 +177,10 @@ def _project_outputs(pair_id, result, run_folder):
     write_pair_outputs(result, Path(run_folder) / pair_id, {"pair": pair_id})
 
 
-def _detect_project_pair(folder: str, pair_id: str, run_folder: str, params: Parameters):
-    """Worker process: one pair of a project, outputs written here; returns the result for the run record."""
-    from annotations.project import open_project
-    from pipeline.run import run_pipeline
-
-    project = open_project(folder)
-    left, right = project.load_pair(pair_id)
-    result = run_pipeline(left, right, project.calibration(), params, rectified=project.pair(pair_id).rectified)
-    _project_outputs(pair_id, result, run_folder)
-    return result
-
-
-class _ParallelDetector:
-    """A detector for :func:`annotations.runs.run_project` whose pairs run ahead in worker processes.
-
-    ``run_project`` asks for the pairs in ``todo`` order; each answer is the
-    matching worker's result (its outputs are already written by the worker).
-    """
-
-    def __init__(self, pool, project, todo, run_folder, params):
-        self.todo = list(todo)
-        self.futures = [pool.submit(_detect_project_pair, str(project.folder), pid, str(run_folder), params)
-                        for pid in self.todo]
-        self.next = 0
-
-    def __call__(self, left, right, calibration, params, rectified=True, progress=None, cancel=None):
-        future = self.futures[self.next]
-        self.next += 1
-        report(progress, 0.0, self.todo[self.next - 1], cancel)
-        return future.result()
-
-
 def _run_project(args) -> int:
+    from annotations.executor import BatchUsage, run_project_parallel
     from annotations.project import open_project
-    from annotations.runs import open_project_run, run_folder, run_project
+    from annotations.runs import run_folder
 
     if args.images or args.mono or args.folder is not None or args.calib is not None:
         raise InputError("--project runs the project's own pairs with its calibration: "
@@ -228,27 +196,13 @@ def _run_project(args) -> int:
     if not pair_ids:
         raise InputError(f"project {project.name!r} ({project.folder}) has no pairs")
     folder = run_folder(project, args.run)
-    progress = TerminalProgress("detect")
-    if workers == 1:
-        record = run_project(project, args.run, params, pair_ids, rerun=args.rerun, progress=progress,
-                             on_pair=_project_outputs)
-    else:
-        existing = open_project_run(project, args.run)
-        keep = existing is not None and (params is None or existing.load_parameters() == params)
-        run_params = params or (existing.load_parameters() if existing is not None else Parameters())
-        done = set(existing.done()) if keep else set()
-        todo = [p for p in pair_ids if args.rerun or p not in done]
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            detector = _ParallelDetector(pool, project, todo, folder, run_params)
-            try:
-                record = run_project(project, args.run, params, pair_ids, rerun=args.rerun, progress=progress,
-                                     detector=detector)
-            except BaseException:
-                for future in detector.futures:
-                    future.cancel()
-                raise
+    usage = BatchUsage()
+    record = run_project_parallel(project, args.run, params, pair_ids, workers=workers, rerun=args.rerun,
+                                  progress=TerminalProgress("detect"), worker_outputs=_project_outputs, usage=usage)
     failed = [p for p in record.pairs if p.status == "failed" and p.id in pair_ids]
     print(f"run {args.run!r}: {len(record.done())} pair(s) done, {len(failed)} failed; results in {folder}")
+    print(f"{usage.wall_s:.1f} s wall, {usage.cpu_s:.1f} s CPU ({usage.cpu_per_wall:.2f} CPU s per wall s, "
+          f"{workers} worker(s))")
     for p in failed:
         print(f"  {p.id}: {p.error}", file=sys.stderr)
     return 1 if failed else 0
@@ -286,7 +240,9 @@ def _run_mono(args) -> int:
                 report(progress, i / len(paths), path.name)
                 print(_detect_image(str(path), str(args.out), params))
         else:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            from annotations.executor import worker_pool
+
+            with worker_pool(workers) as pool:
                 futures = [pool.submit(_detect_image, str(p), str(args.out), params) for p in paths]
                 for i, future in enumerate(as_completed(futures), start=1):
                     print(future.result())

@@ -1,0 +1,111 @@
+"""Project runs in worker processes (annotations.executor): same records as a serial run; workers die with their parent."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from annotations.executor import BatchUsage, default_workers, run_project_parallel
+from pipeline.synthetic import SceneConfig, generate_pair
+
+SMALL = SceneConfig(image_size=(480, 270), focal_px=491.25, line_distance_mm=(800.0, 2500.0),
+                    line_diameter_mm=(9.0, 18.0))
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _project(folder: Path, seeds):
+    from annotations.project import create_project
+
+    pairs = [generate_pair(seed, SMALL) for seed in seeds]
+    project = create_project(folder, "executor-test", pairs[0].calibration)
+    for k, pair in enumerate(pairs):
+        project = project.add_pair(f"pair_{k:03d}", pair.left_rgb, pair.right_rgb)
+    return project
+
+
+def _pair_records(folder: Path) -> dict:
+    """Each pair's record file without its timings (they differ from run to run)."""
+    out = {}
+    for path in sorted((folder / "pairs").glob("*.json")):
+        doc = json.loads(path.read_text())
+        doc.pop("timings", None)
+        out[path.name] = doc
+    return out
+
+
+def test_default_workers():
+    assert default_workers(1) == 1
+    assert 1 <= default_workers(100) == min(os.cpu_count() or 1, 100)
+
+
+@pytest.mark.slow
+def test_parallel_run_records_what_a_serial_run_records(tmp_path):
+    """Three pairs, one with a corrupt image: the same records, the bad pair failed in both, CPU time reported."""
+    from annotations.project import open_project
+    from annotations.runs import open_project_run, run_project
+
+    project = _project(tmp_path / "proj", (5, 6, 7))
+    project.path(project.pair("pair_001").left).write_bytes(b"not a PNG")
+    run_project(project, "serial")
+    usage = BatchUsage()
+    record = run_project_parallel(open_project(project.folder), "parallel", workers=2, usage=usage)
+    serial = open_project_run(open_project(project.folder), "serial")
+    assert [(p.id, p.status) for p in record.pairs] == [(p.id, p.status) for p in serial.pairs]
+    assert [p.status for p in record.pairs] == ["done", "failed", "done"]
+    assert record.pairs[1].error == serial.pairs[1].error and "pair_001" in record.pairs[1].error
+    assert _pair_records(record.folder) == _pair_records(serial.folder) and len(_pair_records(record.folder)) == 2
+    assert usage.wall_s > 0 and usage.cpu_s > 0          # the workers' CPU time is counted once they ended
+    # a second call finds both good pairs done and detects nothing
+    again = run_project_parallel(open_project(project.folder), "parallel", workers=2)
+    assert again.done() == record.done()
+
+
+_PARENT = textwrap.dedent("""
+    import sys, time
+    from annotations.executor import worker_pool
+    pool = worker_pool(2)
+    futures = [pool.submit(time.sleep, 120) for _ in range(2)]
+    while len(pool._processes) < 2:
+        time.sleep(0.05)
+    print(" ".join(str(pid) for pid in pool._processes), flush=True)
+    time.sleep(120)
+""")
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie no PID 1 reaps counts as gone)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads process states from /proc")
+def test_workers_exit_when_their_parent_is_killed():
+    parent = subprocess.Popen([sys.executable, "-c", _PARENT], stdout=subprocess.PIPE, text=True, cwd=str(REPO))
+    workers: list[int] = []
+    try:
+        workers = [int(pid) for pid in parent.stdout.readline().split()]
+        assert len(workers) == 2 and all(_alive(pid) for pid in workers)
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait(10)
+        deadline = time.monotonic() + 10
+        while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(pid) for pid in workers), "workers outlived their parent"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        for pid in workers:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
