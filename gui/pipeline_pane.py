@@ -17,7 +17,8 @@ from PySide6 import QtCore, QtWidgets
 
 from annotations.metrics import evaluate_pair
 from annotations.project import open_project
-from annotations.runs import DEFAULT_RUN, pair_run_from_result, run_project
+from annotations.executor import default_workers, run_project_parallel
+from annotations.runs import DEFAULT_RUN, pair_run_from_result
 from pipeline.errors import CatenaryError
 
 from .dialogs import plain_message, show_error
@@ -31,7 +32,8 @@ from .workers import Worker, WorkerSlot
 def run_and_score(project, pair_ids, params, truths, on_pair, progress=None, cancel=None):
     """The project's run :data:`DEFAULT_RUN` on ``pair_ids`` (worker thread), as ``catenary detect`` makes it.
 
-    :func:`annotations.runs.run_project` saves each pair's record under
+    :func:`annotations.runs.run_project` (pairs in worker processes, one per core:
+    annotations.executor) saves each pair's record under
     ``runs/default`` (so ``catenary evaluate`` scores the same run);
     ``on_pair(pair_id, result, evaluation)`` hands each result to the UI with its
     chapter-4 evaluation against ``truths[pair_id]`` when the pair has truth.
@@ -42,8 +44,8 @@ def run_and_score(project, pair_ids, params, truths, on_pair, progress=None, can
         evaluation = evaluate_pair(pair_run_from_result(pair_id, result), truth) if truth is not None else None
         on_pair(pair_id, result, evaluation)
 
-    return run_project(project, DEFAULT_RUN, params, pair_ids, rerun=True, progress=progress, cancel=cancel,
-                       on_pair=done)
+    return run_project_parallel(project, DEFAULT_RUN, params, pair_ids, workers=default_workers(len(pair_ids)),
+                                rerun=True, progress=progress, cancel=cancel, on_pair=done)
 
 
 class RunWorker(Worker):
