@@ -89,6 +89,29 @@ def test_speed_scaling_verdict():
     assert module.verdict(module.exponent(pixels, 0.5 + 0 * pixels)) == "sublinear"
 
 
+def test_speed_targets_one_line_each_met_or_not():
+    module = _load(BENCH_DIR / "bench_speed.py")
+    rows = [{"section": module.SECTION, "item": "ratio pipeline / SGBM, CPU time", "mean": 0.8},
+            {"section": module.SECTION, "item": "ratio pipeline / SGBM", "mean": 1.3},
+            {"section": module.SECTION, "item": "depth s", "mean": 0.3},
+            {"section": module.SECTION, "item": "growing s", "mean": 0.05},
+            {"section": module.LINEARITY_SECTION, "time of": "growing", "k in time ~ pixels^k": 1.1},
+            {"section": module.LINEARITY_SECTION, "time of": "merging", "k in time ~ pixels^k": 1.6},
+            {"section": module.LINEARITY_SECTION, "time of": "StereoSGBM (same run)", "k in time ~ pixels^k": 1.0},
+            {"section": module.SCALE_SECTION, "scale": "1x", "peak RSS MiB": 280.0},
+            {"section": module.SCALE_SECTION, "scale": "4K", "peak RSS MiB": 900.0},
+            {"section": module.BATCH_SECTION, "workers": 2, "speed-up vs 1": 1.5, "CPU / wall": 1.9}]
+    targets = {r["target"]: r for r in module.target_rows(rows, ("depth", "growing"))}
+    assert {t: r["verdict"] for t, r in targets.items()} == {
+        "pipeline / SGBM, CPU time": "met", "pipeline / SGBM, wall time": "not met",
+        "slowest stage, wall s at 1080p": "not met", "k of growing (time ~ pixels^k)": "met",
+        "k of merging (time ~ pixels^k)": "not met", "peak RSS at 1080p, MiB": "met", "peak RSS at 4K, MiB": "",
+        "2 workers over 1 on a batch, speed-up": "not met"}
+    assert targets["slowest stage, wall s at 1080p"]["measured"] == 0.3
+    assert "depth" in targets["slowest stage, wall s at 1080p"]["note"]
+    assert "1.90 CPU s per wall s" in targets["2 workers over 1 on a batch, speed-up"]["note"]
+
+
 def test_bench_command_writes_the_rows_as_json(tmp_path):
     out = tmp_path / "bench.json"
     done = _catenary("bench", "--only", "stereo", "--out", str(out), env={"CATENARY_BENCH_REPEATS": "1"})

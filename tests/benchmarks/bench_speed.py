@@ -21,7 +21,14 @@ Sections (rows for ``catenary bench``):
   number of 2D candidates at each size shows how much of it is content
   (more edge components pass the fixed MinCCSize at higher resolution).
 - ``speed: batch``: ``catenary detect --project DIR --all`` on a project of
-  generated pairs with 1 and 2 worker processes, wall time and speed-up.
+  generated pairs with 1 and 2 worker processes, wall time, speed-up and
+  CPU seconds per wall second (on a busy machine the speed-up shows the
+  machine; CPU per wall shows how many cores the run got).
+- ``speed: targets``: one line per target of issue 15 with the measured
+  value and "met" / "not met": pipeline / SGBM by CPU and by wall time
+  (<= 1.0), the stretch pipeline / SGBM_3WAY (CPU) and slowest stage
+  (< 0.1 s wall), the exponent k of every stage and the total (<= 1.15),
+  peak RSS at 1080p (< 300 MiB; 4K reported), 2 workers' speed-up (>= 1.8).
 
 Medians of ``CATENARY_BENCH_REPEATS`` runs (default 5) after one warm-up.
 """
@@ -49,6 +56,7 @@ SECTION = "speed: 1080p pipeline vs StereoSGBM"
 SCALE_SECTION = "speed: scale"
 LINEARITY_SECTION = "speed: scale, linearity"
 BATCH_SECTION = "speed: batch"
+TARGET_SECTION = "speed: targets"
 
 SEEDS = (101, 102)
 """Generated 1080p pairs timed (fixed so runs compare)."""
@@ -61,6 +69,13 @@ SGBM = dict(numDisparities=64, blockSize=5, mode="MODE_SGBM")
 LINEAR_EXPONENT = (0.85, 1.15)
 """time ~ pixels^k counts as linear when k lies in this range."""
 TARGET_RATIO = 1.0
+TARGET_EXPONENT = 1.15
+TARGET_STAGE_S = 0.1
+"""Stretch: wall seconds per stage at 1080p."""
+TARGET_PEAK_MIB = 300.0
+TARGET_SPEEDUP = 1.8
+"""2 workers over 1 on a batch (an idle 2-core machine)."""
+SIZE_4K = (3840, 2160)
 
 
 def repeats() -> int:
@@ -73,13 +88,13 @@ def batch_repeats() -> int:
     return max(1, int(os.environ.get("CATENARY_BENCH_BATCH_REPEATS", "1")))
 
 
-def sgbm_matcher():
+def sgbm_matcher(mode: str = SGBM["mode"]):
     import cv2
 
     block = SGBM["blockSize"]
     return cv2.StereoSGBM_create(minDisparity=0, numDisparities=SGBM["numDisparities"], blockSize=block,
                                  P1=8 * 3 * block * block, P2=32 * 3 * block * block,
-                                 mode=getattr(cv2, "STEREO_SGBM_" + SGBM["mode"]))
+                                 mode=getattr(cv2, "STEREO_SGBM_" + mode))
 
 
 def scaled_size(factor: float) -> tuple[int, int]:
@@ -98,14 +113,16 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
     """Pipeline timings and SGBM times per pair, alternating within each round.
 
     Returns ``{seed: {"stages": [timings dict per run], "sgbm": [s per run], "cpu": [pipeline CPU s per run],
-    "sgbm_cpu": [...], "dmax": int, "candidates": 2D candidates}}`` (CPU: this process's, all threads).
+    "sgbm_cpu": [...], "sgbm3_cpu": [SGBM_3WAY CPU s], "dmax": int, "candidates": 2D candidates}}``
+    (CPU: this process's, all threads).
     """
     from pipeline.parameters import Parameters
     from pipeline.run import run_pipeline
 
     params = Parameters()
-    matcher = sgbm_matcher()
-    out = {seed: {"stages": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "dmax": 0, "candidates": 0} for seed in pairs}
+    matcher, three_way = sgbm_matcher(), sgbm_matcher("MODE_SGBM_3WAY")
+    out = {seed: {"stages": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "sgbm3_cpu": [], "dmax": 0, "candidates": 0}
+           for seed in pairs}
     for r in range(warmup + rounds):
         for seed, pair in pairs.items():
             cpu = time.process_time()
@@ -114,11 +131,14 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
             start, sgbm_cpu = time.perf_counter(), time.process_time()
             matcher.compute(pair.left_rgb, pair.right_rgb)
             sgbm, sgbm_cpu = time.perf_counter() - start, time.process_time() - sgbm_cpu
+            sgbm3_cpu = time.process_time()
+            three_way.compute(pair.left_rgb, pair.right_rgb)
+            sgbm3_cpu = time.process_time() - sgbm3_cpu
             out[seed]["dmax"] = int(result.depth.max_disparity)
             out[seed]["candidates"] = len(result.detection_2d.candidates)
             if r >= warmup:
                 out[seed]["stages"].append(dict(result.timings))
-                for key, value in (("sgbm", sgbm), ("cpu", cpu), ("sgbm_cpu", sgbm_cpu)):
+                for key, value in (("sgbm", sgbm), ("cpu", cpu), ("sgbm_cpu", sgbm_cpu), ("sgbm3_cpu", sgbm3_cpu)):
                     out[seed][key].append(value)
     return out
 
@@ -130,7 +150,8 @@ def _median_stage(runs: list[dict], stage: str) -> float:
 def speed_rows(timed: dict, stages: tuple[str, ...]) -> list[dict]:
     """One row per stage (median seconds per pair), SGBM, their ratio, CPU times and their ratio."""
     seeds = list(timed)
-    med = {key: {s: statistics.median(timed[s][key]) for s in seeds} for key in ("sgbm", "cpu", "sgbm_cpu")}
+    med = {key: {s: statistics.median(timed[s][key]) for s in seeds}
+           for key in ("sgbm", "cpu", "sgbm_cpu", "sgbm3_cpu")}
     totals = {s: _median_stage(timed[s]["stages"], "total") for s in seeds}
     mean_total = statistics.mean(totals.values())
 
@@ -150,6 +171,9 @@ def speed_rows(timed: dict, stages: tuple[str, ...]) -> list[dict]:
     rows.append(row("StereoSGBM CPU s", med["sgbm_cpu"]))
     rows.append(row("ratio pipeline / SGBM, CPU time", {s: med["cpu"][s] / med["sgbm_cpu"][s] for s in seeds},
                     sum(med["cpu"].values()) / sum(med["sgbm_cpu"].values()), "less sensitive to machine load"))
+    rows.append(row("StereoSGBM_3WAY CPU s", med["sgbm3_cpu"]))
+    rows.append(row("ratio pipeline / SGBM_3WAY, CPU time", {s: med["cpu"][s] / med["sgbm3_cpu"][s] for s in seeds},
+                    sum(med["cpu"].values()) / sum(med["sgbm3_cpu"].values())))
     rows.append(row("max disparity px", {s: timed[s]["dmax"] for s in seeds},
                     note=f"medians of {len(timed[seeds[0]]['sgbm'])} runs after 1 warm-up; "
                          "dissertation: about 100 s a pair"))
@@ -281,6 +305,14 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
     return rows
 
 
+def memory_4k_rows() -> list[dict]:
+    """Peak RSS of one pipeline run on a generated 4K pair (child process; reported, no target)."""
+    memory = child_memory(_pair(SCALE_SEED, SIZE_4K))
+    return [{"section": SCALE_SECTION, "scale": "4K", "size": f"{SIZE_4K[0]}x{SIZE_4K[1]}",
+             "peak RSS MiB": memory["rss_peak_kib"] / 1024.0,
+             "RSS growth MiB": (memory["rss_peak_kib"] - memory["rss_before_kib"]) / 1024.0, "runs": 1}]
+
+
 # ----------------------------------------------------------------------------- batch
 def _detect_help() -> str:
     done = subprocess.run([sys.executable, "-m", "gui.cli", "detect", "--help"], capture_output=True, text=True,
@@ -333,6 +365,53 @@ def batch_rows() -> list[dict]:
     return rows
 
 
+# ----------------------------------------------------------------------------- targets
+def target_rows(rows: list[dict], stages: tuple[str, ...]) -> list[dict]:
+    """One row per target of issue 15: the measured value (from ``rows``), the limit and "met" / "not met".
+
+    Targets whose measurement is missing (a skipped section) get no row.
+    """
+    out = []
+
+    def find(section, **match):
+        return next((r for r in rows if r.get("section") == section
+                     and all(r.get(k) == v for k, v in match.items())), None)
+
+    def add(target, value, limit, met, note=""):
+        verdict = "" if met is None else ("met" if met else "not met")
+        out.append({"section": TARGET_SECTION, "target": target, "measured": value, "limit": limit,
+                    "verdict": verdict, "note": note})
+
+    for item, target, note in (("ratio pipeline / SGBM, CPU time", "pipeline / SGBM, CPU time", ""),
+                               ("ratio pipeline / SGBM", "pipeline / SGBM, wall time", "the machine's load shows"),
+                               ("ratio pipeline / SGBM_3WAY, CPU time", "pipeline / SGBM_3WAY, CPU time", "stretch")):
+        row = find(SECTION, item=item)
+        if row is not None:
+            add(target, row["mean"], f"<= {TARGET_RATIO:g}", row["mean"] <= TARGET_RATIO, note)
+    stage_s = {stage: row["mean"] for stage in stages if (row := find(SECTION, item=f"{stage} s")) is not None}
+    if stage_s:
+        slowest = max(stage_s, key=stage_s.get)
+        add("slowest stage, wall s at 1080p", stage_s[slowest], f"< {TARGET_STAGE_S:g}",
+            stage_s[slowest] < TARGET_STAGE_S, f"stretch; {slowest}")
+    for row in rows:
+        if row.get("section") == LINEARITY_SECTION and not row["time of"].startswith("StereoSGBM"):
+            k = row["k in time ~ pixels^k"]
+            add(f"k of {row['time of']} (time ~ pixels^k)", k, f"<= {TARGET_EXPONENT:g}", k <= TARGET_EXPONENT,
+                "0.5x / 1x / 2x pixels")
+    row = find(SCALE_SECTION, scale="1x")
+    if row is not None:
+        mib = row["peak RSS MiB"]
+        add("peak RSS at 1080p, MiB", mib, f"< {TARGET_PEAK_MIB:g}", mib < TARGET_PEAK_MIB)
+    row = find(SCALE_SECTION, scale="4K")
+    if row is not None:
+        add("peak RSS at 4K, MiB", row["peak RSS MiB"], "", None, "reported, no target")
+    row = find(BATCH_SECTION, workers=2)
+    if row is not None:
+        add("2 workers over 1 on a batch, speed-up", row["speed-up vs 1"], f">= {TARGET_SPEEDUP:g}",
+            row["speed-up vs 1"] >= TARGET_SPEEDUP, f"{row['CPU / wall']:.2f} CPU s per wall s (idle 2 cores: 2)")
+    return out
+
+
 # ----------------------------------------------------------------------------- entry
 def run() -> list[dict]:
     try:
@@ -345,8 +424,9 @@ def run() -> list[dict]:
     timed = time_pairs(pairs, repeats())
     rows = speed_rows(timed, tuple(STAGES))
     rows += scale_rows(pairs[SCALE_SEED], timed[SCALE_SEED], tuple(STAGES))
+    rows += memory_4k_rows()
     rows += batch_rows()
-    return rows
+    return rows + target_rows(rows, tuple(STAGES))
 
 
 if __name__ == "__main__" and len(sys.argv) == 3 and sys.argv[1] == "--memory-child":
