@@ -288,16 +288,19 @@ class _Blocked:
     window: int
 
 
-def _disparity_range(scene: _Scene, pairs: np.ndarray, end: int, reference_size: int, params: Parameters):
-    """``(d_n, lower, upper)`` of eq. 67-68 from the last ``M`` centre points, or why there is none."""
-    reference = pairs[-reference_size:] if end == 1 else pairs[:reference_size][::-1]   # extreme last
-    d_centre = sample_map(scene.disparity, 0.5 * (reference[:, 0:2] + reference[:, 2:4]))
-    half = reference_size // 2
-    (d_prev, d_n), has = _medians(np.stack([d_centre[:half], d_centre[half:2 * half]]))
-    if not np.all(has):
-        return _Blocked("centre disparity", float(np.sum(np.isfinite(d_centre))), 1, reference[:, 0:2], reference_size)
-    delta = abs(d_n - d_prev)                                                   # eq. 67
-    return float(d_n), float(d_n - delta - params.growth_disparity_tol), float(d_n + delta + params.growth_disparity_tol)
+def _disparity_ranges(scene: _Scene, references: np.ndarray, params: Parameters) -> list:
+    """``(d_n, lower, upper)`` of eq. 67-68 from each set's last ``M`` pairs ``(G, M, 4)``, or why there is none."""
+    size = references.shape[1]
+    d_centre = sample_map(scene.disparity, 0.5 * (references[..., 0:2] + references[..., 2:4])).reshape(-1, size)
+    half = size // 2
+    medians, has = _medians(np.stack([d_centre[:, :half], d_centre[:, half:2 * half]], axis=1))
+    d_prev, d_n = medians[:, 0], medians[:, 1]
+    delta = np.abs(d_n - d_prev)                                                # eq. 67
+    lower, upper = d_n - delta - params.growth_disparity_tol, d_n + delta + params.growth_disparity_tol
+    found = np.all(has, axis=1)
+    return [(float(d_n[g]), float(lower[g]), float(upper[g])) if found[g] else
+            _Blocked("centre disparity", float(np.sum(np.isfinite(d_centre[g]))), 1, references[g, :, 0:2], size)
+            for g in range(len(references))]
 
 
 BORDER_FAILURES = ("", "borders cross the centre curve", "borders leave the image", "border magnitude")
@@ -467,55 +470,62 @@ def _knn_orders(scene: _Scene, jobs: list[tuple[_Tries, int, list[int]]], params
     feature, as scikit-learn's trees do; equally distant neighbours go by
     training order). Returns per job ``(order, line fractions)``.
     """
-    out: list = [None] * len(jobs)
-    trains, labels, tests, lengths, pending = [], [], [], [], []
-    for n, (tries, b, idx) in enumerate(jobs):
-        window, centre, normal = tries.windows[b], tries.centre(b), tries.normal[b]
-        outward = []
-        for side in (window[:, 0:2], window[:, 2:4]):
-            vec = side - centre
-            norm = np.linalg.norm(vec, axis=1, keepdims=True)
-            outward.append(side + params.knn_outside_offset * vec / np.maximum(norm, 1e-9))
-        line_pts = np.concatenate([centre, centre + normal, centre - normal])
-        other_pts = np.concatenate(outward)
-        train = scene.features(np.concatenate([line_pts, other_pts]), np.nan)
-        label = np.concatenate([np.ones(len(line_pts), int), np.zeros(len(other_pts), int)])
-        keep = np.all(np.isfinite(train), axis=1)
-        train, label = train[keep], label[keep]
-        if label.all() or not label.any():
-            out[n] = ([0, 1], [float("nan"), float("nan")])
-            continue
-        paths = [tries.paths[b, c, :tries.lengths[b]] for c in idx]
-        trains.append(train)
-        labels.append(label)
-        tests.append(scene.features(np.concatenate(paths), tries.ranges[b, 0]))
-        lengths.append([len(p) for p in paths])
-        pending.append(n)
-    if not pending:
-        return out
-    n_train = np.array([len(t) for t in trains])
-    x = np.full((len(pending), int(n_train.max()), 6), np.nan)
-    y = np.zeros(x.shape[:2], int)
-    q = np.full((len(pending), max(len(t) for t in tests), 6), np.nan)
-    for j, (train, label, test) in enumerate(zip(trains, labels, tests)):
-        x[j, :len(train)], y[j, :len(label)], q[j, :len(test)] = train, label, test
-    squared = np.zeros((len(pending), q.shape[1], x.shape[1]))
+    if not jobs:
+        return []
+    windows = [tries.windows[b] for tries, b, _ in jobs]
+    sizes = np.array([len(w) for w in windows])
+    every = np.concatenate(windows)                                        # (S, 4), the jobs' windows in turn
+    centre = 0.5 * (every[:, 0:2] + every[:, 2:4])
+    normal = np.repeat(np.stack([tries.normal[b] for tries, b, _ in jobs]), sizes, axis=0)
+    kinds = [centre, centre + normal, centre - normal]                     # energy line
+    for side in (every[:, 0:2], every[:, 2:4]):                            # other
+        vec = side - centre
+        norm = np.linalg.norm(vec, axis=1, keepdims=True)
+        kinds.append(side + params.knn_outside_offset * vec / np.maximum(norm, 1e-9))
+    # each job's training points: its centre points, shifted ones, then both outer sides (5 M rows)
+    n_jobs, total = len(jobs), len(every)
+    job = np.repeat(np.arange(n_jobs), 5 * sizes)
+    within = np.arange(len(job)) - np.repeat(np.cumsum(5 * sizes) - 5 * sizes, 5 * sizes)
+    kind, row = within // sizes[job], within % sizes[job]
+    train = scene.features(np.concatenate(kinds)[kind * total + (np.cumsum(sizes) - sizes)[job] + row], np.nan)
+    keep = np.all(np.isfinite(train), axis=1)
+    line = kind < 3
+    n_line = np.bincount(job[keep & line], minlength=n_jobs)
+    n_train = np.bincount(job[keep], minlength=n_jobs)
+    slot = np.cumsum(keep) - 1 - np.repeat(np.cumsum(n_train) - n_train, 5 * sizes)   # position among kept
+    x = np.full((n_jobs, int(n_train.max()), 6), np.nan)
+    y = np.zeros(x.shape[:2], bool)
+    x[job[keep], slot[keep]] = train[keep]
+    y[job[keep], slot[keep]] = line[keep]
+    paths = [[tries.paths[b, c, :tries.lengths[b]] for c in idx] for tries, b, idx in jobs]
+    lengths = np.array([[len(p) for p in pair] for pair in paths])         # (J, 2)
+    n_test = lengths.sum(axis=1)
+    fill = np.repeat([tries.ranges[b, 0] for tries, b, _ in jobs], n_test)
+    test = scene.features(np.concatenate([p for pair in paths for p in pair]), fill)
+    test_job = np.repeat(np.arange(n_jobs), n_test)
+    q = np.full((n_jobs, int(n_test.max()), 6), np.nan)
+    q[test_job, np.arange(len(test_job)) - np.repeat(np.cumsum(n_test) - n_test, n_test)] = test
+    squared = np.zeros((n_jobs, q.shape[1], x.shape[1]))
     for f in range(6):
         delta = q[:, :, None, f] - x[:, None, :, f]
         squared += delta * delta
     squared = np.where(np.isnan(squared), np.inf, squared)
     nearest = np.argsort(squared, axis=2, kind="stable")
-    k = np.minimum(params.knn_neighbours, n_train)
+    k = np.minimum(params.knn_neighbours, np.maximum(n_train, 1))
     among = np.arange(x.shape[1])[None, None, :] < k[:, None, None]
     line_votes = np.count_nonzero(np.take_along_axis(np.broadcast_to(y[:, None], squared.shape), nearest, 2)
                                   & among, axis=2)
     proba = line_votes / k[:, None]
-    for j, n in enumerate(pending):
-        split = np.cumsum([0] + lengths[j])
+    out = []
+    for j in range(n_jobs):
+        if n_line[j] in (0, n_train[j]):             # one class only: no ranking
+            out.append(([0, 1], [float("nan"), float("nan")]))
+            continue
+        split = np.cumsum([0, *lengths[j]])
         parts = [proba[j, split[c]:split[c + 1]] for c in range(len(lengths[j]))]
         counts = [float(np.mean(part > 0.5)) for part in parts]
         probs = [float(np.sum(part)) for part in parts]
-        out[n] = (sorted(range(len(parts)), key=lambda c: (-counts[c], -probs[c])), counts)
+        out.append((sorted(range(len(parts)), key=lambda c: (-counts[c], -probs[c])), counts))
     return out
 
 
@@ -589,20 +599,28 @@ def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parame
     """
     outcomes: list = [None] * len(lines)
     first_tries, retries = {}, {}                      # M -> [(line, reference size)]
+    by_size: dict[int, list[int]] = {}
     for n, state in enumerate(lines):
         reference_size = min(params.growth_window, len(state.pairs) // 2)
-        if reference_size < 2:
-            continue
-        outcomes[n] = _disparity_range(scene, state.pairs, end, reference_size, params)
-        if not isinstance(outcomes[n], _Blocked):
-            first_tries.setdefault(reference_size, []).append((n, reference_size))
+        if reference_size >= 2:
+            by_size.setdefault(reference_size, []).append(n)
+
+    def window(n: int, size: int) -> np.ndarray:
+        """The last ``size`` pairs at ``end``, extreme last."""
+        return lines[n].pairs[-size:] if end == 1 else lines[n].pairs[:size][::-1]
+
+    for size, members in by_size.items():
+        for n, outcome in zip(members, _disparity_ranges(scene, np.stack([window(n, size) for n in members]),
+                                                         params)):
+            outcomes[n] = outcome
+            if not isinstance(outcome, _Blocked):
+                first_tries.setdefault(size, []).append((n, size))
     per_line: dict[int, list[tuple[_Tries, int, bool]]] = {}   # line -> (tries, row, passed), M descending
 
     def evaluate(tries):
         order = sorted(tries, reverse=True)
         members = [m for size in order for m in tries[size]]
-        stacks = [np.stack([lines[n].pairs[-size:] if end == 1 else lines[n].pairs[:size][::-1]
-                            for n, _ in tries[size]]) for size in order]
+        stacks = [np.stack([window(n, size) for n, _ in tries[size]]) for size in order]
         batch = _evaluate_tries(scene, stacks, np.array([r for _, r in members]),
                                 np.array([outcomes[n] for n, _ in members], dtype=np.float64),
                                 np.array([lines[n].rwt for n, _ in members], dtype=np.float64),
