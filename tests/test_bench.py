@@ -97,7 +97,8 @@ def test_speed_targets_one_line_each_met_or_not():
             {"section": module.SECTION, "item": "growing s", "mean": 0.05},
             {"section": module.LINEARITY_SECTION, "time of": "growing", "k in time ~ pixels^k": 1.1},
             {"section": module.LINEARITY_SECTION, "time of": "merging", "k in time ~ pixels^k": 1.6},
-            {"section": module.LINEARITY_SECTION, "time of": "StereoSGBM (same run)", "k in time ~ pixels^k": 1.0},
+            {"section": module.LINEARITY_SECTION, "time of": "pipeline total, wall", "k in time ~ pixels^k": 1.4},
+            {"section": module.LINEARITY_SECTION, "time of": "StereoSGBM, CPU (same run)", "k in time ~ pixels^k": 1.0},
             {"section": module.SCALE_SECTION, "scale": "1x", "peak RSS MiB": 280.0},
             {"section": module.SCALE_SECTION, "scale": "4K", "peak RSS MiB": 900.0},
             {"section": module.BATCH_SECTION, "workers": 2, "speed-up vs 1": 1.5, "CPU / wall": 1.9}]

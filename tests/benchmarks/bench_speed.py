@@ -259,11 +259,49 @@ def child_memory(pair) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def stage_cpu_seconds(pair) -> dict[str, float]:
+    """CPU seconds of each stage (all threads), the stages run one after another as run_pipeline chains them.
+
+    On a shared machine a stage's wall time measures the machine; its CPU
+    time, what the stage costs. run_pipeline overlaps depth with feature
+    extraction and 2D detection, so the stages are called here one by one.
+    """
+    from pipeline.depth import estimate_depth
+    from pipeline.detection_2d import detect_2d
+    from pipeline.feature_extraction import extract_features
+    from pipeline.filtering_3d import filter_3d
+    from pipeline.growing import grow_lines
+    from pipeline.merging import merge_lines
+    from pipeline.parameters import Parameters
+    from pipeline.preprocessing import preprocess_pair
+
+    params, out = Parameters(), {}
+
+    def timed(stage, fn, *args):
+        start = time.process_time()
+        value = fn(*args)
+        out[stage] = time.process_time() - start
+        return value
+
+    pre = timed("pre-processing", preprocess_pair, pair.left_rgb, pair.right_rgb, pair.calibration, params, None,
+                True)
+    features = timed("feature extraction", extract_features, pre.left_enhanced, params)
+    detection = timed("2D detection", detect_2d, features, params)
+    depth = timed("depth", estimate_depth, pre, params)
+    filtering = timed("3D filtering", filter_3d, detection, depth, pre, params)
+    merging = timed("merging", merge_lines, filtering.kept, depth, features, pre, params)
+    timed("growing", grow_lines, merging.lines, depth, features, pre, params)
+    out["total"] = sum(out.values())
+    return out
+
+
 def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dict]:
-    """Total time, SGBM time and peak memory of one scene at each of :data:`SCALES`.
+    """Total time, SGBM time and peak memory of one scene at each of :data:`SCALES`, and the exponents k.
 
     1x reuses the main section's timings of that pair; the other sizes run
-    without a warm-up (the process is warm by then).
+    without a warm-up (the process is warm by then). The exponents come
+    from CPU times (:func:`stage_cpu_seconds`; SGBM's and the whole
+    pipeline's CPU time in the same run) and, for the total, wall time too.
     """
     from pipeline.parameters import Parameters
     from pipeline.run import run_pipeline
@@ -279,14 +317,14 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
             pair = _pair(SCALE_SEED, size)
             timed = time_pairs({SCALE_SEED: pair}, repeats(), warmup=0)[SCALE_SEED]
             traced = None
-        measured.append((factor, size, timed, child_memory(pair), traced))
+        measured.append((factor, size, timed, child_memory(pair), traced, stage_cpu_seconds(pair)))
     pixels = [size[0] * size[1] for _, size, *_ in measured]
     per_stage = {stage: [_median_stage(m[2]["stages"], stage) for m in measured] for stage in stages + ("total",)}
     totals, depth = per_stage["total"], per_stage["depth"]
     sgbm = [statistics.median(m[2]["sgbm"]) for m in measured]
     base = SCALES.index(1.0)
     rows = []
-    for i, (factor, size, timed, memory, traced) in enumerate(measured):
+    for i, (factor, size, timed, memory, traced, _) in enumerate(measured):
         rows.append({"section": SCALE_SECTION, "scale": f"{factor:g}x", "size": f"{size[0]}x{size[1]}",
                      "max disparity": timed["dmax"], "2D candidates": timed["candidates"], "total s": totals[i],
                      "per pixel vs 1x": (totals[i] / pixels[i]) / (totals[base] / pixels[base]),
@@ -294,10 +332,12 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
                      "peak RSS MiB": memory["rss_peak_kib"] / 1024.0,
                      "RSS growth MiB": (memory["rss_peak_kib"] - memory["rss_before_kib"]) / 1024.0,
                      "tracemalloc peak MiB": traced, "runs": len(timed["sgbm"])})
-    measures = [("pipeline total", totals)] + [(stage, per_stage[stage]) for stage in stages] + [
-        ("StereoSGBM (same run)", sgbm)]
+    cpu = {stage: [m[5].get(stage, math.nan) for m in measured] for stage in stages + ("total",)}
+    measures = ([("pipeline total, CPU", cpu["total"]), ("pipeline total, wall", totals)]
+                + [(f"{stage}, CPU", cpu[stage]) for stage in stages]
+                + [("StereoSGBM, CPU (same run)", [statistics.median(m[2]["sgbm_cpu"]) for m in measured])])
     for quantity, times in measures:
-        if min(times) <= 0:
+        if not min(times) > 0:
             continue
         k = exponent(pixels, times)
         rows.append({"section": LINEARITY_SECTION, "time of": quantity, "k in time ~ pixels^k": k,
@@ -394,7 +434,8 @@ def target_rows(rows: list[dict], stages: tuple[str, ...]) -> list[dict]:
         add("slowest stage, wall s at 1080p", stage_s[slowest], f"< {TARGET_STAGE_S:g}",
             stage_s[slowest] < TARGET_STAGE_S, f"stretch; {slowest}")
     for row in rows:
-        if row.get("section") == LINEARITY_SECTION and not row["time of"].startswith("StereoSGBM"):
+        if (row.get("section") == LINEARITY_SECTION and not row["time of"].startswith("StereoSGBM")
+                and not row["time of"].endswith("wall")):
             k = row["k in time ~ pixels^k"]
             add(f"k of {row['time of']} (time ~ pixels^k)", k, f"<= {TARGET_EXPONENT:g}", k <= TARGET_EXPONENT,
                 "0.5x / 1x / 2x pixels")
