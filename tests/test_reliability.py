@@ -8,6 +8,7 @@ command runs in this process through the ``cli`` fixture (conftest).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shlex
 import shutil
@@ -49,8 +50,6 @@ def _corrupt_jpeg(shape=SHAPE) -> bytes:
 
 
 def _calibration(**changes) -> StereoCalibration:
-    import dataclasses
-
     calib = StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0)
     matrices = {}
     for key, (row, col, value) in changes.items():
@@ -96,6 +95,7 @@ def assets(tmp_path_factory) -> Path:
     save_calibration(_calibration(P2=(0, 0, 150.0)), a / "p2_focal.yml")
     save_calibration(_calibration(Q=(2, 3, 50.0)), a / "q_focal.yml")
     save_calibration(_calibration(K1=(0, 0, float("nan"))), a / "nan.yml")
+    save_calibration(dataclasses.replace(_calibration(), image_size=(100000, 100000)), a / "big_size.yml")
     (a / "garbage.yml").write_text("%YAML:1.0\n---\nM1: [1, 2\n")
     text = (a / "calib.yml").read_text()
     (a / "no_q.yml").write_text("\n".join(line for line in text.splitlines() if not line.startswith("Q:")))
@@ -116,6 +116,12 @@ def assets(tmp_path_factory) -> Path:
     (a / "gt_long").mkdir()
     shutil.copy(a / "long_text.mat", a / "gt_long" / "img1.mat")
     (a / "empty_dir").mkdir()
+    pictures = (("gt_small", np.zeros((20, 20), np.uint8)), ("gt_mask", np.zeros(SHAPE, np.uint8)),
+                ("pred_rgb", image))
+    for folder, picture in pictures:
+        (a / folder).mkdir()
+        cv2.imwrite(str(a / folder / ("img1_lines.png" if folder == "pred_rgb" else "img1.png")), picture)
+    shutil.copy(Path(__file__).parent / "data/stereo-calibration/intrinsics.yml", a / "intrinsics.yml")
     return a
 
 
@@ -174,6 +180,9 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("calibrate: board 1x1", None, CALIBRATE.replace("9x6", "1x1"), 2, [">= 2"]),
     ("calibrate: square 0", None, CALIBRATE.replace("25", "0"), 2, ["square size"]),
     ("calibrate: square -3", None, CALIBRATE.replace("25", "-3"), 2, ["square size"]),
+    ("calibrate: --alpha 5", None, CALIBRATE + " --alpha 5", 2, ["alpha must be -1 or lie in [0, 1]"]),
+    ("calibrate: --unit furlong", None, CALIBRATE + " --unit furlong", 2, ["invalid choice: 'furlong'"]),
+    ("calibrate: no board in the pictures", None, CALIBRATE, 2, ["was found in none of the 1 pairs"]),
     ("calibrate: text files as images", None, CALIBRATE.replace("left", "text").replace("right", "text"),
      2, ["text.png", "not a readable image"]),
     ("calibrate: 20000x20000 board image", None, CALIBRATE.replace("left", "huge").replace("right", "huge"),
@@ -195,6 +204,8 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("rectify: calibration not YAML", None, "rectify " + PAIR.replace("calib.yml", "garbage.yml"),
      2, ["garbage.yml"]),
     ("rectify: calibration without Q", None, "rectify " + PAIR.replace("calib.yml", "no_q.yml"), 2, ["'Q'"]),
+    ("rectify: stereo_calib intrinsics without extrinsics", None,
+     "rectify {a}/left.png {a}/right.png --calib {a}/intrinsics.yml --out {out}", 2, ["missing key 'R'"]),
     ("rectify: P1 focal 0", None, "rectify " + PAIR.replace("calib.yml", "focal0.yml"),
      2, ["P1", "must be positive"]),
     ("rectify: T contradicts Q", None, "rectify " + PAIR.replace("calib.yml", "t_vs_q.yml"),
@@ -205,6 +216,9 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
      "differ"]),
     ("rectify: Q focal contradicts P1", None, "rectify " + PAIR.replace("calib.yml", "q_focal.yml"),
      2, ["Q[2, 3]"]),
+    ("rectify: calibrated images 100000^2", None, "rectify " + PAIR.replace("calib.yml", "big_size.yml"),
+     2, ["image_size", "larger than"]),
+    ("rectify: --out is a file", lambda w: (w.tmp / "out").write_text("x"), "rectify " + PAIR, 2, ["out"]),
     ("rectify: NaN in M1", None, "rectify " + PAIR.replace("calib.yml", "nan.yml"), 2, ["M1", "finite"]),
     ("rectify: cam0/f01 cam1/f01 keep both", None, "rectify " + PAIR.replace("left", "cam0/f01").replace(
         "right", "cam1/f01"), 0, ["f01_left_rectified.png", "f01_right_rectified.png"]),
@@ -219,6 +233,9 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("synth: --size 100000x100000", None, "synth --size 100000x100000 --out {out}", 2, ["larger than"]),
     ("synth: --size 0x10", None, "synth --size 0x10 --out {out}", 2, ["must be positive"]),
     ("synth: --size abc", None, "synth --size abc --out {out}", 2, ["WIDTHxHEIGHT"]),
+    ("synth: --view up", None, "synth --view up --out {out}", 2, ["invalid choice: 'up'"]),
+    ("synth: --out is a file", lambda w: (w.tmp / "out").write_text("x"),
+     "synth --pairs 1 --size 64x48 --out {out}", 2, ["cannot write there"]),
     ("synth: --seed -1", None, "synth --seed -1 --out {out}", 2, ["--seed"]),
     # ---------------------------------------------------------------- detect: one pair, monocular
     ("detect: one image", None, "detect {a}/left.png --calib {a}/calib.yml --out {out}", 2,
@@ -290,6 +307,8 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("detect --project: corrupt JPEG pair -> pair failed",
      lambda w: w.write("pairs/pair_000_left.png", _corrupt_jpeg()),
      "detect --project {p} --pair pair_000 --run new", 1, ["pair_000", "corrupt JPEG data"]),
+    ("detect --project: with --calib", None, "detect --project {p} --all --calib {a}/calib.yml",
+     2, ["do not give images, --mono or --calib"]),
     ("detect --project: --workers 0", None, "detect --project {p} --all --workers 0", 2, ["1..64"]),
     # ---------------------------------------------------------------- evaluate
     ("evaluate: --tolerance 100000", None, "evaluate {p} --run r1 --tolerance 100000", 2, ["--tolerance",
@@ -307,6 +326,14 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("evaluate: truth 100000 deep", lambda w: w.write(T0, "[" * 100_000 + "]" * 100_000),
      "evaluate {p} " + R1,
      2, ["pair_000.json", "nested too deeply"]),
+    ("evaluate: truth number of 5000 digits",
+     lambda w: w.write(T0, (w.proj / T0).read_text().replace('"width": 1.0', '"width": ' + "9" * 5000, 1)),
+     "evaluate {p} " + R1, 2, ["pair_000.json", "4300 digits"]),
+    ("evaluate: truth of another size", lambda w: w.edit(T0, lambda d: d.update(image_size=[60, 25])),
+     "evaluate {p} " + R1, 2, ["60x25", "120x50"]),
+    ("evaluate: a brush held still 200000 points",
+     lambda w: w.edit(T0, lambda d: d["lines"][0]["strokes"][0].update(points=[[5, 10]] * 200_000)),
+     "evaluate {p} " + R1, 0, ["report:"]),
     ("evaluate: truth stroke width 0",
      lambda w: w.edit(T0, lambda d: d["lines"][0]["strokes"][0].update(width=0)), "evaluate {p} " + R1,
      2, ["width", "positive"]),
@@ -319,6 +346,15 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("evaluate: run record pixels out of range", lambda w: w.edit(P0 + ".json",
      lambda d: d.update(image_size=[2, 2])),
      "evaluate {p} " + R1, 2, ["outside the 2x2 image"]),
+    ("evaluate: run.json record leaves the run",
+     lambda w: w.edit("runs/r1/run.json", lambda d: d["pairs"][0].update(record="../../../../etc/passwd")),
+     "evaluate {p} " + R1, 2, ["pairs[0].record", "leaves the run folder"]),
+    ("evaluate: run.json parameters leave the run",
+     lambda w: w.edit("runs/r1/run.json", lambda d: d.update(parameters="/etc/passwd")),
+     "evaluate {p} " + R1, 2, ["parameters", "leaves the run folder"]),
+    ("evaluate: run record arrays elsewhere",
+     lambda w: w.edit(P0 + ".json", lambda d: d.update(arrays="../../../../etc/passwd")),
+     "evaluate {p} " + R1, 2, ["arrays", "must be a file name"]),
     ("evaluate: run.json status bogus",
      lambda w: w.edit("runs/r1/run.json", lambda d: d["pairs"][0].update(status="great")),
      "evaluate {p} " + R1,
@@ -331,16 +367,29 @@ ROWS = [  # (what is wrong, setup of the project copy or None, command, exit cod
     ("evaluate: run folder leaves", lambda w: w.edit(PROJECT_FILE,
      lambda d: d["runs"][0].update(folder="/tmp")),
      "evaluate {p} --run r1", 2, ["runs[0].folder", "absolute"]),
+    ("evaluate: --out holding someone's index.html",
+     lambda w: (w.out().mkdir(), (w.out() / "index.html").write_text("my page"),
+                (w.out() / "thumbnails").mkdir()),
+     "evaluate {p} --run r1 --no-detect --out {out}", 2, ["index.html, thumbnails", "not a catenary report"]),
     ("evaluate --mono: text file named .mat", None, MONO + " --gt {a}/gt --out {out}",
      2, ["img1.mat", "not a readable MATLAB .mat file"]),
     ("evaluate --mono: long text file named .mat", None, MONO + " --gt {a}/gt_long --out {out}",
      2, ["img1.mat", "not a readable MATLAB .mat file"]),
+    ("evaluate --mono: mask truth of another size", None,
+     "evaluate --mono --images {a}/images --gt {a}/gt_small --format mask --out {out}",
+     2, ["20x20", "120x50"]),
+    ("evaluate --mono: RGB lines image", None,
+     "evaluate --mono --images {a}/images --gt {a}/gt_mask --format mask --pred {a}/pred_rgb",
+     2, ["img1_lines.png", "one-channel instance image"]),
     ("evaluate --mono: no --gt", None, MONO, 2, ["--gt"]),
     ("evaluate --mono: gt folder missing", None, MONO + " --gt {t}/none --out {out}", 2,
      ["ground-truth folder"]),
     ("evaluate --mono: empty image folder", None, "evaluate --mono --images {a}/empty_dir --gt {a}/gt",
      2, ["no images"]),
-    # ---------------------------------------------------------------- usage
+    # ---------------------------------------------------------------- gui, bench, usage
+    ("gui: no such project", None, "gui {t}/none", 2, ["no such project folder"]),
+    ("bench: unknown module", None, "bench --only nope --out {out}/b.json", 2, ["no such benchmark: nope"]),
+    ("unknown command", None, "sync", 2, ["invalid choice"]),
     ("no command", None, "", 2, []),
 ]
 
@@ -376,6 +425,8 @@ def test_bad_input(assets, tmp_path, cli, name, setup, command, code, words):
     assert "Traceback" not in message and "internal error" not in message
     if name.startswith("detect --project: runs[0].folder"):
         assert not (tmp_path / "victim").exists()
+    if name.startswith("evaluate: --out holding"):
+        assert (w.out() / "index.html").read_text() == "my page" and (w.out() / "thumbnails").is_dir()
     if name.startswith("rectify: cam0"):
         assert all((w.out() / f"f01_{side}_rectified.png").is_file() for side in ("left", "right"))
 
@@ -383,3 +434,26 @@ def test_bad_input(assets, tmp_path, cli, name, setup, command, code, words):
 def test_project_still_opens_after_the_refusals(assets):
     """The rows ran on copies; the shared project itself is unchanged and valid."""
     assert open_project(assets / "proj").pair_ids == ("pair_000", "pair_001")
+
+
+def test_stale_temporary_files_go_and_nothing_else(tmp_path):
+    """Temporaries of killed writes are removed at the next run; a user's look-alike files stay."""
+    import os
+    import subprocess
+    import sys
+
+    from pipeline.fileio import remove_stale_temps, temp_file_for
+
+    code = ("from pathlib import Path; from pipeline.fileio import temp_file_for; "
+            f"temp_file_for(Path({str(tmp_path)!r}) / 'a.json')")
+    subprocess.run([sys.executable, "-c", code], check=True)  # its writer has exited: stale
+    live = Path(temp_file_for(tmp_path / "b.json"))  # this process is alive: kept
+    hour_ago = time.time() - 7200
+    # another machine's, a user's, an earlier version's, a user's (all an hour old): removed?
+    names = {".c.json.1-abcdef.x1.tmp": True, ".notes.tmp": False, ".d.json.k3j_x9aa.tmp": True,
+             "e.tmp": False}
+    for name in names:
+        (tmp_path / name).write_text("x")
+        os.utime(tmp_path / name, (hour_ago, hour_ago))
+    assert remove_stale_temps(tmp_path) == 1 + sum(names.values())
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, ".notes.tmp", "e.tmp"])
