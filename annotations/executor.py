@@ -1,4 +1,4 @@
-"""Project runs with pairs detected in worker processes (issue 15): ``catenary detect --workers N``, the app's Run all.
+"""Project runs with pairs detected in worker processes (issue 15): ``detect --workers N``, the app's Run all.
 
 :func:`run_project_parallel` is :func:`annotations.runs.run_project` (same
 records, same parameter rules, same order of run.json updates) with the
@@ -45,8 +45,8 @@ def default_workers(pairs: int) -> int:
 
 def worker_pool(workers: int) -> ProcessPoolExecutor:
     """``workers`` spawned processes that end when this process ends, however it ends."""
-    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_watch_parent,
-                               initargs=(os.getpid(),))
+    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                               initializer=_watch_parent, initargs=(os.getpid(),))
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -68,7 +68,8 @@ def _detect_pair(folder: str, pair_id: str, run_dir: str, params: Parameters, sa
 
     project = open_project(folder)
     left, right = project.load_pair(pair_id)
-    result = run_pipeline(left, right, project.calibration(), params, rectified=project.pair(pair_id).rectified)
+    rectified = project.pair(pair_id).rectified
+    result = run_pipeline(left, right, project.calibration(), params, rectified=rectified)
     if worker_outputs is not None:
         worker_outputs(pair_id, result, Path(run_dir))
     if not save:
@@ -137,8 +138,8 @@ def run_project_parallel(project: Project, name: str = DEFAULT_RUN, params: Para
             detector = _WorkerDetector(lambda pid: pool.submit(_detect_pair, str(project.folder), pid, folder,
                                                                run_params, on_pair is None, worker_outputs))
             detector.submit(todo)
-            record = run_project(project, name, params, pair_ids, rerun=rerun, progress=progress, cancel=cancel,
-                                 on_pair=on_pair, detector=detector)
+            record = run_project(project, name, params, pair_ids, rerun=rerun, progress=progress,
+                                 cancel=cancel, on_pair=on_pair, detector=detector)
         except BaseException:
             _terminate(pool)
             raise
@@ -150,7 +151,7 @@ def run_project_parallel(project: Project, name: str = DEFAULT_RUN, params: Para
 
 
 class _WorkerDetector:
-    """What :func:`annotations.runs.run_project` calls per pair: waits for that pair's worker (cancel: at once).
+    """What :func:`annotations.runs.run_project` calls per pair: waits for its worker (cancel: at once).
 
     The pairs run_project will ask for are submitted ahead (:meth:`submit`);
     one it asks for anyway is submitted then.
@@ -180,7 +181,7 @@ class _WorkerDetector:
 
 
 def _terminate(pool: ProcessPoolExecutor) -> None:
-    """Stop a pool now: queued pairs dropped, running ones killed (a pipeline run has no safe point to stop at)."""
+    """Stop a pool now: queued pairs dropped, running ones killed (a pipeline run has no point to stop at)."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:

@@ -131,7 +131,7 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
 
 @dataclass(frozen=True)
 class SavedPairRun:
-    """A pair's record already saved by :func:`save_pair_run` elsewhere (a worker process of annotations.executor)."""
+    """A pair's record already saved by :func:`save_pair_run` elsewhere (an annotations.executor worker)."""
 
     path: Path
     stages: tuple[str, ...]

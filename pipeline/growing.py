@@ -168,7 +168,7 @@ def edge_directions(edge_map: np.ndarray, col: np.ndarray, row: np.ndarray, radi
 
 def edge_crossings(edge_map: np.ndarray, start: np.ndarray, ends: np.ndarray,
                    parallel_angle: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Edge pixels blocking the segments from ``start[b]`` to each ``ends[b, c]``, and whether each stays inside.
+    """Edge pixels blocking the segments from ``start[b]`` to each ``ends[b, c]``; whether each stays inside.
 
     ``start`` is ``(B, 2)``, ``ends`` ``(B, C, 2)``; returns two ``(B, C)``
     arrays. The segments of set ``b`` are sampled every half pixel of its
@@ -226,7 +226,7 @@ def bilinear(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 def median_of_three(values: np.ndarray) -> np.ndarray:
-    """3-sample median filter along the last axis, edges repeated (the median filter along a predicted border, 3.2.7.2).
+    """3-sample median filter along the last axis, edges repeated (along a predicted border, 3.2.7.2).
 
     What ``scipy.ndimage.median_filter`` with size 3 along that axis and
     ``mode="nearest"`` returns, as three min/max operations: the filter's
@@ -289,9 +289,10 @@ class _Blocked:
 
 
 def _disparity_ranges(scene: _Scene, references: np.ndarray, params: Parameters) -> list:
-    """``(d_n, lower, upper)`` of eq. 67-68 from each set's last ``M`` pairs ``(G, M, 4)``, or why there is none."""
+    """``(d_n, lower, upper)`` of eq. 67-68 from each set's last ``M`` pairs ``(G, M, 4)``, or why none."""
     size = references.shape[1]
-    d_centre = sample_map(scene.disparity, 0.5 * (references[..., 0:2] + references[..., 2:4])).reshape(-1, size)
+    centres = 0.5 * (references[..., 0:2] + references[..., 2:4])
+    d_centre = sample_map(scene.disparity, centres).reshape(-1, size)
     half = size // 2
     medians, has = _medians(np.stack([d_centre[:, :half], d_centre[:, half:2 * half]], axis=1))
     d_prev, d_n = medians[:, 0], medians[:, 1]
@@ -299,7 +300,8 @@ def _disparity_ranges(scene: _Scene, references: np.ndarray, params: Parameters)
     lower, upper = d_n - delta - params.growth_disparity_tol, d_n + delta + params.growth_disparity_tol
     found = np.all(has, axis=1)
     return [(float(d_n[g]), float(lower[g]), float(upper[g])) if found[g] else
-            _Blocked("centre disparity", float(np.sum(np.isfinite(d_centre[g]))), 1, references[g, :, 0:2], size)
+            _Blocked("centre disparity", float(np.sum(np.isfinite(d_centre[g]))), 1, references[g, :, 0:2],
+                     size)
             for g in range(len(references))]
 
 
@@ -360,7 +362,8 @@ _FAR = -1e6
 
 def _fits_by_size(stacks: list[np.ndarray], column: slice):
     """:func:`straight_fits` of one column pair of each window stack (one batched SVD per window size)."""
-    fits = [straight_fits(0.5 * (s[..., 0:2] + s[..., 2:4]) if column is None else s[..., column]) for s in stacks]
+    fits = [straight_fits(0.5 * (s[..., 0:2] + s[..., 2:4]) if column is None else s[..., column])
+            for s in stacks]
     return tuple(np.concatenate([f[k] for f in fits]) for k in range(3))
 
 
@@ -415,19 +418,19 @@ def _evaluate_tries(scene: _Scene, stacks: list[np.ndarray], reference_sizes: np
     centre_ext = 0.5 * (extreme[:, 0:2] + extreme[:, 2:4])
     preds, mags, sides_ok = [], [], []
     for k, column in enumerate((slice(0, 2), slice(2, 4))):
-        pred = fan_predictions(*_fits_by_size(stacks, column), longest, b_offsets, fan_length)   # (B, O, L, 2)
+        pred = fan_predictions(*_fits_by_size(stacks, column), longest, b_offsets, fan_length)  # (B, O, L, 2)
         pred[np.broadcast_to(padded[:, None], pred.shape[:3])] = _FAR
         g = bilinear(scene.magnitude, pred.reshape(-1, 2)).reshape(pred.shape[:3])
         inside_b = np.all(np.isfinite(g) | padded[:, None], axis=2)
         g = np.where(np.isnan(g), 0.0, g)
-        g = np.where(padded[:, None], np.take_along_axis(g, last[..., 0], axis=2), g)  # the filter repeats the end
+        g = np.where(padded[:, None], np.take_along_axis(g, last[..., 0], axis=2), g)  # the end repeats
         preds.append(pred)
         mags.append(np.where(inside_b, _mean_by_size(median_of_three(g), lengths, bounds), -np.inf))
         # a border prediction must keep to its side of the catheter path
         ref = np.sign(_cross(direction, extreme[:, column] - centre_ext))                    # (B,)
         lateral = _cross(direction[:, None, None, None], pred[:, None] - paths[:, :, None])  # (B, C, O, L)
-        sides_ok.append(inside_b[:, None] & np.all((lateral * ref[:, None, None, None] > 0) | padded[:, None, None],
-                                                   axis=3) & (ref != 0)[:, None, None])
+        own_side = (lateral * ref[:, None, None, None] > 0) | padded[:, None, None]
+        sides_ok.append(inside_b[:, None] & np.all(own_side, axis=3) & (ref != 0)[:, None, None])
     widths = _mean_by_size(np.linalg.norm(preds[0][:, :, None] - preds[1][:, None], axis=4), lengths, bounds)
 
     # eq. 70-72 for every catheter prediction
@@ -450,8 +453,8 @@ def _evaluate_tries(scene: _Scene, stacks: list[np.ndarray], reference_sizes: np
     pick = np.stack(np.divmod(best, len(b_offsets)), axis=2)
     best_score = np.take_along_axis(score.reshape(score.shape[:2] + (-1,)), best[..., None], axis=2)[..., 0]
     windows = [w for s in stacks for w in s]
-    return _Tries(windows, sizes, lengths, normal, paths, inside, crossings, d_ext, d_far, has_far, ranges, valid,
-                  tuple(preds), widths, w_pred, code, pick, best_score)
+    return _Tries(windows, sizes, lengths, normal, paths, inside, crossings, d_ext, d_far, has_far, ranges,
+                  valid, tuple(preds), widths, w_pred, code, pick, best_score)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -459,7 +462,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _knn_orders(scene: _Scene, jobs: list[tuple[_Tries, int, list[int]]], params: Parameters):
-    """Rank two valid catheter predictions of each job by the pixels a KNN calls energy line (Figure 95, TABLE 2).
+    """Rank two valid catheter predictions of each job by their pixels a KNN calls line (Fig. 95, TABLE 2).
 
     A job is a try and its two predictions at one offset level. Training:
     the last ``M`` centre points and their +-1 px lateral shifts (energy
@@ -487,7 +490,8 @@ def _knn_orders(scene: _Scene, jobs: list[tuple[_Tries, int, list[int]]], params
     job = np.repeat(np.arange(n_jobs), 5 * sizes)
     within = np.arange(len(job)) - np.repeat(np.cumsum(5 * sizes) - 5 * sizes, 5 * sizes)
     kind, row = within // sizes[job], within % sizes[job]
-    train = scene.features(np.concatenate(kinds)[kind * total + (np.cumsum(sizes) - sizes)[job] + row], np.nan)
+    source = kind * total + (np.cumsum(sizes) - sizes)[job] + row
+    train = scene.features(np.concatenate(kinds)[source], np.nan)
     keep = np.all(np.isfinite(train), axis=1)
     line = kind < 3
     n_line = np.bincount(job[keep & line], minlength=n_jobs)
@@ -554,7 +558,7 @@ class _LineGrowth:
     active: list[bool] = field(default_factory=lambda: [True, True])
 
     def apply(self, end: int, outcome, params: Parameters) -> None:
-        """Take one step's outcome at ``end``: a stop (``_Blocked``, or None: too few centre points) or new pairs."""
+        """Take one step's outcome at ``end``: a stop (``_Blocked``; None: too few centre points) or pairs."""
         if outcome is None:
             outcome = _Blocked("centre points", len(self.pairs), 4, self.pairs[:, 0:2], 0)
         if isinstance(outcome, _Blocked):
@@ -567,18 +571,19 @@ class _LineGrowth:
         self.added.append(new_pairs)
         self.iterations[end] += 1
         if self.iterations[end] >= params.max_growth_iterations:
-            self.stops[end] = _Blocked("growth iterations", self.iterations[end], params.max_growth_iterations,
-                                       new_pairs[:, 0:2], step.window)
+            self.stops[end] = _Blocked("growth iterations", self.iterations[end],
+                                       params.max_growth_iterations, new_pairs[:, 0:2], step.window)
             self.active[end] = False
 
 
 def _start_growth(scene: _Scene, line: LineCandidate, params: Parameters) -> _LineGrowth:
-    """A line's growth state: RWT (eq. 69), the border strength its extensions need; short lines stop at once."""
+    """A line's growth state: RWT (eq. 69), the border strength extensions need; short lines stop at once."""
     pairs = ordered_pairs(line)
     rwt = real_world_thickness(pairs, scene.disparity, scene.focal_px, scene.baseline)
     # the line's own borders set how strong an extended border must be
     own = bilinear(scene.magnitude, np.concatenate([pairs[:, 0:2], pairs[:, 2:4]]))
-    min_magnitude = params.growth_min_border_magnitude * float(np.nanmedian(own)) if np.any(np.isfinite(own)) else 0.0
+    min_magnitude = (params.growth_min_border_magnitude * float(np.nanmedian(own)) if np.any(np.isfinite(own))
+                     else 0.0)
     state = _LineGrowth(line, pairs, rwt, min_magnitude)
     if line.length_px < params.growth_min_length:
         stop = _Blocked("line length", line.length_px, params.growth_min_length, pairs[:, 0:2], 0)
@@ -624,7 +629,8 @@ def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parame
         batch = _evaluate_tries(scene, stacks, np.array([r for _, r in members]),
                                 np.array([outcomes[n] for n, _ in members], dtype=np.float64),
                                 np.array([lines[n].rwt for n, _ in members], dtype=np.float64),
-                                np.array([lines[n].min_magnitude for n, _ in members], dtype=np.float64), params)
+                                np.array([lines[n].min_magnitude for n, _ in members], dtype=np.float64),
+                                params)
         for b, (n, passed) in enumerate(zip([n for n, _ in members], np.any(batch.ok, axis=1).tolist())):
             per_line.setdefault(n, []).append((batch, b, passed))
 
@@ -667,22 +673,25 @@ def _accepted_step(batch: _Tries, b: int, c: int, end: int, fraction: float, par
     """The GrowthStep of catheter prediction ``c`` of try ``b`` and the pairs its border extension adds."""
     i, j = batch.pick[b, c]
     length = batch.lengths[b]
-    new_pairs = np.concatenate([batch.border_preds[0][b, i, :length], batch.border_preds[1][b, j, :length]], axis=1)
+    new_pairs = np.concatenate([batch.border_preds[0][b, i, :length], batch.border_preds[1][b, j, :length]],
+                               axis=1)
     new_centre = 0.5 * (new_pairs[:, 0:2] + new_pairs[:, 2:4])
-    grown = float(np.sum(np.linalg.norm(np.diff(np.concatenate([batch.centre(b)[-1:], new_centre]), axis=0), axis=1)))
+    steps = np.diff(np.concatenate([batch.centre(b)[-1:], new_centre]), axis=0)
+    grown = float(np.sum(np.linalg.norm(steps, axis=1)))
     b_offsets = np.arange(-params.border_max_offset, params.border_max_offset + 1)
     _, lo, hi = batch.ranges[b]
     step = GrowthStep(end=END_NAMES[end], window=int(batch.sizes[b]), length_px=grown,
                       catheter_offset=int(catheter_offsets(params.catheter_max_offset)[c]),
                       knn_line_fraction=fraction, disparity=float(batch.d_ext[b, c]),
-                      disparity_range=(float(lo), float(hi)), border_offsets=(int(b_offsets[i]), int(b_offsets[j])),
+                      disparity_range=(float(lo), float(hi)),
+                      border_offsets=(int(b_offsets[i]), int(b_offsets[j])),
                       width_predicted=float(batch.w_pred[b, c]), width_measured=float(batch.widths[b, i, j]),
                       score=float(batch.score[b, c]), catheter_path=batch.paths[b, c, :length])
     return step, new_pairs
 
 
 def _blocked_try(batch: _Tries, b: int, visit: list[int]) -> _Blocked:
-    """Why try ``b`` failed: the first border extension failure in the order tried, else the straight catheter's."""
+    """Why try ``b`` failed: the first border extension failure in the order tried, else the catheter's."""
     straight, size = batch.paths[b, -1, :batch.lengths[b]], int(batch.sizes[b])
     if visit:
         return _Blocked(BORDER_FAILURES[int(batch.code[b, visit[0]])], 1, 0, straight, size)
@@ -740,7 +749,8 @@ def grow_lines(lines, depth, features, preprocessed, params: Parameters, progres
             border1 = unique_points(np.concatenate([line.border1, np.rint(new_pts[:, 0:2])]).astype(np.int32))
             border2 = unique_points(np.concatenate([line.border2, np.rint(new_pts[:, 2:4])]).astype(np.int32))
             fit1, fit2 = fit_borders(border1, border2, params.parabola_angle_step)
-            result = line_from_pairs(next_id, state.pairs, border1, border2, fit1, fit2, tuple(line.source_ids))
+            result = line_from_pairs(next_id, state.pairs, border1, border2, fit1, fit2,
+                                     tuple(line.source_ids))
             next_id += 1
         else:
             result = line
@@ -753,7 +763,8 @@ def grow_lines(lines, depth, features, preprocessed, params: Parameters, progres
                                             float(stop.limit), np.rint(stop.pixels).astype(np.int32),
                                             f"{END_NAMES[e]} of the line stopped{tried}"))
         records.append(GrowthRecord(
-            line_id=line.id, new_id=result.id, grown_px=per_end, real_world_thickness=state.rwt, steps=tuple(steps),
+            line_id=line.id, new_id=result.id, grown_px=per_end, real_world_thickness=state.rwt,
+            steps=tuple(steps),
             added_pairs=np.concatenate(added) if added else np.zeros((0, 4))))
     report(progress, 1.0, "growing done", cancel)
     return Growing(lines=tuple(out), grown_px=tuple(grown_px), rejections=tuple(rejections), records=tuple(records))

@@ -221,8 +221,9 @@ class _Joint:
 def _failure(a_id: int, b_id: int, ends, links, test, measured, limit, pixels=None, detail="") -> _Outcome:
     pix = links.reshape(-1, 2) if pixels is None else pixels
     ends_detail = f"with line {b_id}; ends {END_NAMES[ends[0]]}/{END_NAMES[ends[1]]}"
+    detail = ends_detail + (f"; {detail}" if detail else "")
     return _Outcome(failure=Rejection(STAGE, "pair", a_id, test, float(measured), float(limit),
-                                      np.rint(pix).astype(np.int32), ends_detail + (f"; {detail}" if detail else "")))
+                                      np.rint(pix).astype(np.int32), detail))
 
 
 def _angle_tests(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, params: Parameters):
@@ -272,7 +273,7 @@ def _angle_tests(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, par
 
 
 def _joint_fits(joints: list[_Joint], angle_step: float) -> list[tuple[BorderFit, BorderFit]]:
-    """Both joint border fits of every pair in one pass of :func:`fit_groups` (each set fits as it would alone)."""
+    """Both joint border fits of every pair in one :func:`fit_groups` pass (each fits as it would alone)."""
     if not joints:
         return []
     borders = [border for joint in joints for border in (joint.border1, joint.border2)]
@@ -284,7 +285,7 @@ def _joint_fits(joints: list[_Joint], angle_step: float) -> list[tuple[BorderFit
 
 def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, disparity: np.ndarray,
               params: Parameters) -> _Outcome:
-    """Figure 90 after the angle tests: border validation of the joint fits, gap disparity; the merged line."""
+    """Figure 90 after the angle tests: joint border validation, gap disparity; the merged line if passed."""
     a, b, links = joint.a, joint.b, joint.links
 
     def fail(test, measured, limit, pixels=None, detail=""):
@@ -436,8 +437,9 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
         for k, (i, j) in enumerate(todo):
             if (i, j) in screened:
                 test, measured, links, detail = screened[(i, j)]
-                outcomes[k] = _Outcome(failure=Rejection(STAGE, "pair", i, test, measured, params.max_extreme_diff,
-                                                         np.rint(links.reshape(-1, 2)).astype(np.int32), detail))
+                pixels = np.rint(links.reshape(-1, 2)).astype(np.int32)
+                outcomes[k] = _Outcome(failure=Rejection(STAGE, "pair", i, test, measured,
+                                                         params.max_extreme_diff, pixels, detail))
                 continue
             tested_angles = _angle_tests(current[i], current[j], ends[i], ends[j], params)
             if isinstance(tested_angles, _Outcome):
@@ -449,7 +451,8 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
             outcomes[k] = _gap_test(joint, fits, next_id, disparity, params)
             if done % 16 == 0:
                 fraction = max(fraction, min(0.95, (len(tested) + k) / (expected_tests + len(records) * n)))
-                report(progress, fraction, f"merging: {len(tested) + k} pairs tested, {len(records)} merged", cancel)
+                report(progress, fraction, f"merging: {len(tested) + k} pairs tested, {len(records)} merged",
+                       cancel)
         for key, outcome in zip(todo, outcomes):
             tested[key] = outcome
             if outcome.failure is not None:

@@ -1,4 +1,4 @@
-"""Project runs in worker processes (annotations.executor): same records as a serial run; workers die with their parent."""
+"""Project runs in worker processes (annotations.executor): a serial run's records; workers die with it."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def test_default_workers():
 
 @pytest.mark.slow
 def test_parallel_run_records_what_a_serial_run_records(tmp_path):
-    """Three pairs, one with a corrupt image: the same records, the bad pair failed in both, CPU time reported."""
+    """Three pairs, one with a corrupt image: same records, the bad pair failed in both, CPU time counted."""
     from annotations.project import open_project
     from annotations.runs import open_project_run, run_project
 
@@ -61,7 +61,8 @@ def test_parallel_run_records_what_a_serial_run_records(tmp_path):
     assert [(p.id, p.status) for p in record.pairs] == [(p.id, p.status) for p in serial.pairs]
     assert [p.status for p in record.pairs] == ["done", "failed", "done"]
     assert record.pairs[1].error == serial.pairs[1].error and "pair_001" in record.pairs[1].error
-    assert _pair_records(record.folder) == _pair_records(serial.folder) and len(_pair_records(record.folder)) == 2
+    assert _pair_records(record.folder) == _pair_records(serial.folder)
+    assert len(_pair_records(record.folder)) == 2
     assert usage.wall_s > 0 and usage.cpu_s > 0          # the workers' CPU time is counted once they ended
     # a second call finds both good pairs done and detects nothing
     again = run_project_parallel(open_project(project.folder), "parallel", workers=2)
@@ -92,7 +93,8 @@ def _alive(pid: int) -> bool:
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads process states from /proc")
 def test_workers_exit_when_their_parent_is_killed():
-    parent = subprocess.Popen([sys.executable, "-c", _PARENT], stdout=subprocess.PIPE, text=True, cwd=str(REPO))
+    parent = subprocess.Popen([sys.executable, "-c", _PARENT], stdout=subprocess.PIPE, text=True,
+                              cwd=str(REPO))
     workers: list[int] = []
     try:
         workers = [int(pid) for pid in parent.stdout.readline().split()]

@@ -28,8 +28,9 @@ def _rise(x):
 
 
 def _step_fields(step):
-    return (step.end, step.window, step.length_px, step.catheter_offset, step.knn_line_fraction, step.disparity,
-            step.disparity_range, step.border_offsets, step.width_predicted, step.width_measured, step.score)
+    return (step.end, step.window, step.length_px, step.catheter_offset, step.knn_line_fraction,
+            step.disparity, step.disparity_range, step.border_offsets, step.width_predicted,
+            step.width_measured, step.score)
 
 
 def test_growing_several_lines_at_once_equals_growing_each_alone():
@@ -92,8 +93,10 @@ def test_batched_knn_ranks_as_scikit_learns_classifier():
     ranked = _knn_orders(scene, [(tries, b, [0, 1]) for b in range(4)], PARAMS)
     for b in range(4):
         window, centre, normal = windows[b], tries.centre(b), normals[b]
-        outside = [side + PARAMS.knn_outside_offset * (side - centre) / np.linalg.norm(side - centre, axis=1)[:, None]
-                   for side in (window[:, 0:2], window[:, 2:4])]
+        sides = (window[:, 0:2], window[:, 2:4])
+        offset = PARAMS.knn_outside_offset
+        outside = [side + offset * (side - centre) / np.linalg.norm(side - centre, axis=1)[:, None]
+                   for side in sides]
         train = scene.features(np.concatenate([centre, centre + normal, centre - normal] + outside), np.nan)
         labels = np.repeat([1, 0], [3 * len(centre), 2 * len(centre)])
         knn = KNeighborsClassifier(PARAMS.knn_neighbours, algorithm="kd_tree").fit(train, labels)

@@ -199,7 +199,8 @@ def _run_project(args) -> int:
     folder = run_folder(project, args.run)
     usage = BatchUsage()
     record = run_project_parallel(project, args.run, params, pair_ids, workers=workers, rerun=args.rerun,
-                                  progress=TerminalProgress("detect"), worker_outputs=_project_outputs, usage=usage)
+                                  progress=TerminalProgress("detect"), worker_outputs=_project_outputs,
+                                  usage=usage)
     failed = [p for p in record.pairs if p.status == "failed" and p.id in pair_ids]
     print(f"run {args.run!r}: {len(record.done())} pair(s) done, {len(failed)} failed; results in {folder}")
     print(f"{usage.wall_s:.1f} s wall, {usage.cpu_s:.1f} s CPU ({usage.cpu_per_wall:.2f} CPU s per wall s, "

@@ -121,8 +121,8 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
 
     params = Parameters()
     matcher, three_way = sgbm_matcher(), sgbm_matcher("MODE_SGBM_3WAY")
-    out = {seed: {"stages": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "sgbm3_cpu": [], "dmax": 0, "candidates": 0}
-           for seed in pairs}
+    out = {seed: {"stages": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "sgbm3_cpu": [], "dmax": 0,
+                  "candidates": 0} for seed in pairs}
     for r in range(warmup + rounds):
         for seed, pair in pairs.items():
             cpu = time.process_time()
@@ -138,7 +138,8 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
             out[seed]["candidates"] = len(result.detection_2d.candidates)
             if r >= warmup:
                 out[seed]["stages"].append(dict(result.timings))
-                for key, value in (("sgbm", sgbm), ("cpu", cpu), ("sgbm_cpu", sgbm_cpu), ("sgbm3_cpu", sgbm3_cpu)):
+                for key, value in (("sgbm", sgbm), ("cpu", cpu), ("sgbm_cpu", sgbm_cpu),
+                                   ("sgbm3_cpu", sgbm3_cpu)):
                     out[seed][key].append(value)
     return out
 
@@ -172,7 +173,8 @@ def speed_rows(timed: dict, stages: tuple[str, ...]) -> list[dict]:
     rows.append(row("ratio pipeline / SGBM, CPU time", {s: med["cpu"][s] / med["sgbm_cpu"][s] for s in seeds},
                     sum(med["cpu"].values()) / sum(med["sgbm_cpu"].values()), "less sensitive to machine load"))
     rows.append(row("StereoSGBM_3WAY CPU s", med["sgbm3_cpu"]))
-    rows.append(row("ratio pipeline / SGBM_3WAY, CPU time", {s: med["cpu"][s] / med["sgbm3_cpu"][s] for s in seeds},
+    rows.append(row("ratio pipeline / SGBM_3WAY, CPU time",
+                    {s: med["cpu"][s] / med["sgbm3_cpu"][s] for s in seeds},
                     sum(med["cpu"].values()) / sum(med["sgbm3_cpu"].values())))
     rows.append(row("max disparity px", {s: timed[s]["dmax"] for s in seeds},
                     note=f"medians of {len(timed[seeds[0]]['sgbm'])} runs after 1 warm-up; "
@@ -283,8 +285,8 @@ def stage_cpu_seconds(pair) -> dict[str, float]:
         out[stage] = time.process_time() - start
         return value
 
-    pre = timed("pre-processing", preprocess_pair, pair.left_rgb, pair.right_rgb, pair.calibration, params, None,
-                True)
+    pre = timed("pre-processing", preprocess_pair, pair.left_rgb, pair.right_rgb, pair.calibration, params,
+                None, True)
     features = timed("feature extraction", extract_features, pre.left_enhanced, params)
     detection = timed("2D detection", detect_2d, features, params)
     depth = timed("depth", estimate_depth, pre, params)
@@ -422,13 +424,15 @@ def target_rows(rows: list[dict], stages: tuple[str, ...]) -> list[dict]:
         out.append({"section": TARGET_SECTION, "target": target, "measured": value, "limit": limit,
                     "verdict": verdict, "note": note})
 
-    for item, target, note in (("ratio pipeline / SGBM, CPU time", "pipeline / SGBM, CPU time", ""),
-                               ("ratio pipeline / SGBM", "pipeline / SGBM, wall time", "the machine's load shows"),
-                               ("ratio pipeline / SGBM_3WAY, CPU time", "pipeline / SGBM_3WAY, CPU time", "stretch")):
+    for item, target, note in (
+            ("ratio pipeline / SGBM, CPU time", "pipeline / SGBM, CPU time", ""),
+            ("ratio pipeline / SGBM", "pipeline / SGBM, wall time", "the machine's load shows"),
+            ("ratio pipeline / SGBM_3WAY, CPU time", "pipeline / SGBM_3WAY, CPU time", "stretch")):
         row = find(SECTION, item=item)
         if row is not None:
             add(target, row["mean"], f"<= {TARGET_RATIO:g}", row["mean"] <= TARGET_RATIO, note)
-    stage_s = {stage: row["mean"] for stage in stages if (row := find(SECTION, item=f"{stage} s")) is not None}
+    stage_s = {stage: row["mean"] for stage in stages
+               if (row := find(SECTION, item=f"{stage} s")) is not None}
     if stage_s:
         slowest = max(stage_s, key=stage_s.get)
         add("slowest stage, wall s at 1080p", stage_s[slowest], f"< {TARGET_STAGE_S:g}",
@@ -437,8 +441,8 @@ def target_rows(rows: list[dict], stages: tuple[str, ...]) -> list[dict]:
         if (row.get("section") == LINEARITY_SECTION and not row["time of"].startswith("StereoSGBM")
                 and not row["time of"].endswith("wall")):
             k = row["k in time ~ pixels^k"]
-            add(f"k of {row['time of']} (time ~ pixels^k)", k, f"<= {TARGET_EXPONENT:g}", k <= TARGET_EXPONENT,
-                "0.5x / 1x / 2x pixels")
+            add(f"k of {row['time of']} (time ~ pixels^k)", k, f"<= {TARGET_EXPONENT:g}",
+                k <= TARGET_EXPONENT, "0.5x / 1x / 2x pixels")
     row = find(SCALE_SECTION, scale="1x")
     if row is not None:
         mib = row["peak RSS MiB"]
@@ -449,7 +453,8 @@ def target_rows(rows: list[dict], stages: tuple[str, ...]) -> list[dict]:
     row = find(BATCH_SECTION, workers=2)
     if row is not None:
         add("2 workers over 1 on a batch, speed-up", row["speed-up vs 1"], f">= {TARGET_SPEEDUP:g}",
-            row["speed-up vs 1"] >= TARGET_SPEEDUP, f"{row['CPU / wall']:.2f} CPU s per wall s (idle 2 cores: 2)")
+            row["speed-up vs 1"] >= TARGET_SPEEDUP,
+            f"{row['CPU / wall']:.2f} CPU s per wall s (idle 2 cores: 2)")
     return out
 
 
