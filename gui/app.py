@@ -54,7 +54,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.settings = settings or make_settings()
         self.document = ProjectDocument(self)
         self.setWindowTitle(APP_NAME)
-        self.resize(1500, 920)
+        screen = QtGui.QGuiApplication.primaryScreen()
+        room = screen.availableGeometry().size() if screen is not None else QtCore.QSize(1500, 920)
+        self.resize(min(1500, room.width()), min(920, room.height()))  # a 1280x720 screen shows it whole
 
         self.sync_pane = SyncPane(self.document)
         self.annotate_pane = AnnotatePane(self.document)

@@ -244,3 +244,15 @@ def test_cancel_stops_the_run_and_the_ui_stays_usable(qtbot, window, stereo_fold
     assert len(window.document.results) < len(window.document.pair_ids)
     assert pane.run_button.isEnabled() and not pane.cancel_button.isEnabled()
     assert not [r for r in recorded if r[0] == "critical"]
+
+
+def test_a_new_window_opens_no_larger_than_the_screen(qtbot, tmp_path):
+    """The first window (no remembered geometry) fits the screen's free area, e.g. 1280x720."""
+    from PySide6 import QtGui
+
+    settings = QtCore.QSettings(str(tmp_path / "settings.ini"), QtCore.QSettings.Format.IniFormat)
+    window = MainWindow(settings)
+    qtbot.addWidget(window)
+    room = QtGui.QGuiApplication.primaryScreen().availableGeometry().size()
+    assert window.width() <= room.width() and window.height() <= room.height()
+    window.document.close()
