@@ -46,27 +46,46 @@ _COMPLETE = ".complete"
 
 def truth_strokes(pair: SyntheticPair, pair_id: str) -> Truth:
     """Truth of a synthetic pair as annotations would draw it: every visible run of each line as
-    polyline pieces of about 16 px, each as wide as the line's projected diameter there (at least 1 px)."""
+    polyline pieces of about 16 px, each as wide as the line's projected diameter there (at least 1 px).
+
+    Each line's runs visible in the right view are its ``right_strokes`` (stereo truth): the same
+    vertices at ``x - f B / Z`` (the rectified rig's exact projection, eq. 53).
+    """
     h, w = pair.instance_mask_left.shape
+    fb = pair.calibration.focal_px * pair.calibration.baseline
     lines = []
     for line in pair.lines:
-        strokes = []
-        for run in line.visible_runs():
-            pts = line.points_left[run]
-            widths = np.maximum(line.diameter_px[run], 1.0)
-            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-            piece = np.floor(arc / PIECE_PX).astype(int)
-            starts = np.concatenate([[0], np.flatnonzero(np.diff(piece)) + 1])
-            ends = np.concatenate([starts[1:], [len(pts)]])
-            for start, end in zip(starts, ends):
-                seg = slice(start, min(end + 1, len(pts)))  # each piece ends where the next begins
-                if seg.stop - seg.start < 2:
-                    continue
-                points = tuple((round(float(x), 3), round(float(y), 3)) for x, y in pts[seg])
-                strokes.append(Stroke("polyline", points, round(float(widths[seg].mean()), 3)))
+        widths = np.maximum(line.diameter_px, 1.0)
+        with np.errstate(divide="ignore"):
+            right = line.points_left - np.column_stack([fb / line.polyline[:, 2], np.zeros(len(widths))])
+        strokes = [s for run in line.visible_runs() for s in _pieces(line.points_left[run], widths[run])]
+        right_strokes = [s for run in _runs_of(line.visibility_right & (line.polyline[:, 2] > 0))
+                         for s in _pieces(right[run], widths[run])]
         if strokes:
-            lines.append(LineInstance(line.id, tuple(strokes)))
+            lines.append(LineInstance(line.id, tuple(strokes), right_strokes=tuple(right_strokes)))
     return Truth(pair_id, (w, h), tuple(lines))
+
+
+def _runs_of(flags: np.ndarray) -> list[np.ndarray]:
+    """Index arrays of the maximal runs (>= 2 long) of True in ``flags``."""
+    idx = np.flatnonzero(flags)
+    return [run for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1) if len(run) >= 2]
+
+
+def _pieces(pts: np.ndarray, widths: np.ndarray) -> list[Stroke]:
+    """A run of vertices as polyline pieces of about :data:`PIECE_PX`, each ending where the next begins."""
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    piece = np.floor(arc / PIECE_PX).astype(int)
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(piece)) + 1])
+    ends = np.concatenate([starts[1:], [len(pts)]])
+    strokes = []
+    for start, end in zip(starts, ends):
+        seg = slice(start, min(end + 1, len(pts)))
+        if seg.stop - seg.start < 2:
+            continue
+        points = tuple((round(float(x), 3), round(float(y), 3)) for x, y in pts[seg])
+        strokes.append(Stroke("polyline", points, round(float(widths[seg].mean()), 3)))
+    return strokes
 
 
 def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:

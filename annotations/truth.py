@@ -1,5 +1,9 @@
 """Ground truth of one pair: energy line instances drawn as strokes on the left view.
 
+Since format version 2 a line may also hold ``right_strokes``: the same line
+marked in the right rectified view (stereo truth, :mod:`annotations.stereo_truth`);
+version 1 files, which have none, still read.
+
 The strokes file (``truth/<pair_id>.json``) is the source; the 16-bit
 instance mask (``truth/<pair_id>_mask.png``, 0 background, k = line k) is
 derived from it and can be rebuilt. Strokes rasterise in order: a
@@ -28,7 +32,8 @@ from pipeline.fileio import atomic_write_image, atomic_write_json, check_image_s
 from .records import StrictReader, extra_fields, read_document, saving
 
 TRUTH_FORMAT = "catenary.truth"
-TRUTH_VERSION = 1
+TRUTH_VERSION = 2
+"""2 added each line's optional ``right_strokes`` (stereo truth); version 1 files still read."""
 STROKE_KINDS = ("brush", "polyline", "erase")
 DEFAULT_LABEL = "energy line"
 DEFAULT_TOLERANCE_PX = 5
@@ -138,19 +143,24 @@ class Stroke:
 
 @dataclass(frozen=True)
 class LineInstance:
-    """One annotated energy line: an id (its value in the instance mask) and its strokes in order."""
+    """One annotated energy line: an id (its value in the instance mask) and its strokes in order.
+
+    ``right_strokes`` mark the same line in the right rectified view (empty: left view only).
+    """
 
     id: int
     strokes: tuple[Stroke, ...] = ()
     label: str = DEFAULT_LABEL
     color: str = ""
     extra: dict = field(default_factory=dict, compare=False, repr=False)
+    right_strokes: tuple[Stroke, ...] = ()
 
     def __post_init__(self) -> None:
         if isinstance(self.id, bool) or not isinstance(self.id, (int, np.integer)) or not 1 <= self.id <= MAX_LINE_ID:
             raise InputError(f"a line id must be a whole number in 1..{MAX_LINE_ID}, got {self.id!r}")
         object.__setattr__(self, "id", int(self.id))
         object.__setattr__(self, "strokes", tuple(self.strokes))
+        object.__setattr__(self, "right_strokes", tuple(self.right_strokes))
         if not self.color:
             object.__setattr__(self, "color", line_color(self.id))
         elif not _valid_color(self.color):
@@ -158,14 +168,26 @@ class LineInstance:
 
     def mask(self, shape: tuple[int, int]) -> np.ndarray:
         """The line's pixels (bool ``shape``): its strokes drawn in order, erase strokes clearing."""
-        canvas = np.zeros(shape[:2], dtype=np.uint8)
-        for stroke in self.strokes:
-            stroke.draw(canvas, 0 if stroke.kind == "erase" else 1)
-        return canvas.astype(bool)
+        return _strokes_mask(self.strokes, shape)
+
+    def right_mask(self, shape: tuple[int, int]) -> np.ndarray:
+        """The line's pixels in the right view (bool ``shape``), from :attr:`right_strokes`."""
+        return _strokes_mask(self.right_strokes, shape)
 
     def to_json(self) -> dict:
-        return {"id": self.id, "label": self.label, "color": self.color,
-                "strokes": [s.to_json() for s in self.strokes], **self.extra}
+        out = {"id": self.id, "label": self.label, "color": self.color,
+               "strokes": [s.to_json() for s in self.strokes], **self.extra}
+        if self.right_strokes:
+            out["right_strokes"] = [s.to_json() for s in self.right_strokes]
+        return out
+
+
+def _strokes_mask(strokes: Iterable[Stroke], shape: tuple[int, int]) -> np.ndarray:
+    """Strokes drawn in order on a blank ``shape`` canvas, erase strokes clearing (bool)."""
+    canvas = np.zeros(shape[:2], dtype=np.uint8)
+    for stroke in strokes:
+        stroke.draw(canvas, 0 if stroke.kind == "erase" else 1)
+    return canvas.astype(bool)
 
 
 @dataclass(frozen=True)
@@ -238,6 +260,21 @@ class Truth:
     def without_last_stroke(self, line_id: int) -> "Truth":
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, strokes=line.strokes[:-1]))
+
+    def with_right_stroke(self, line_id: int, stroke: Stroke) -> "Truth":
+        """A copy with ``stroke`` added to the line's right-view strokes (stereo truth)."""
+        line = self.line(line_id)
+        return self.with_line(dataclasses.replace(line, right_strokes=line.right_strokes + (stroke,)))
+
+    def with_right_strokes(self, line_id: int, strokes: Iterable[Stroke]) -> "Truth":
+        """A copy whose line ``line_id`` has exactly ``strokes`` in the right view (empty clears them)."""
+        line = self.line(line_id)
+        return self.with_line(dataclasses.replace(line, right_strokes=tuple(strokes)))
+
+    @property
+    def has_stereo(self) -> bool:
+        """Whether any line is marked in the right view too."""
+        return any(line.right_strokes for line in self.lines)
 
     def without_line(self, line_id: int) -> "Truth":
         self.line(line_id)
@@ -359,7 +396,10 @@ def _line_from_json(reader: StrictReader, item: Any, at: str) -> LineInstance:
         raise reader.fail(f"{at}.color", f"must look like #rrggbb, got {color!r}")
     strokes = tuple(_stroke_from_json(reader, s, f"{at}.strokes[{j}]")
                     for j, s in enumerate(reader.get(item, "strokes", at, reader.array)))
-    return LineInstance(line_id, strokes, label, color, extra_fields(item, ("id", "label", "color", "strokes")))
+    right = reader.get(item, "right_strokes", at, reader.array, optional=True, default=[])
+    right_strokes = tuple(_stroke_from_json(reader, s, f"{at}.right_strokes[{j}]") for j, s in enumerate(right))
+    return LineInstance(line_id, strokes, label, color,
+                        extra_fields(item, ("id", "label", "color", "strokes", "right_strokes")), right_strokes)
 
 
 def _stroke_from_json(reader: StrictReader, item: Any, at: str) -> Stroke:

@@ -120,7 +120,7 @@ GOOD = {"format": "catenary.truth", "version": 1, "pair": "p", "view": "left", "
 
 @pytest.mark.parametrize("change, where, problem", [
     (lambda d: d.update(format="catenary.project"), "format", "not a catenary.truth file"),
-    (lambda d: d.update(version=2), "version", "newer than this build"),
+    (lambda d: d.update(version=3), "version", "newer than this build"),
     (lambda d: d.pop("pair"), "pair", "missing"),
     (lambda d: d.update(image_size=[10]), "image_size", r"\[width, height\]"),
     (lambda d: d["lines"][0].update(id="one"), r"lines\[0\]\.id", "whole number"),
