@@ -218,11 +218,12 @@ def overlay_image(rgb: np.ndarray, evaluation: PairEvaluation, stage_index: int,
 
 # ---------------------------------------------------------------------- writing
 def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSource | None = None,
-                 progress=None, cancel=None) -> Path:
+                 progress=None, cancel=None, extras=()) -> Path:
     """Write the report folder (see the module notes); returns the path of ``index.html``.
 
     ``pair_source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)`` gives
     what the thumbnails show (see annotations.runs); without it there are none.
+    ``extras``: more ``(name, write(target))`` files (the depth scoring's tables).
     """
     final = Path(folder)
     _check_replaceable(final)
@@ -232,6 +233,8 @@ def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSo
     folder = Path(saving("report", final, lambda: temp_file_for(final, ".tmp", folder=True)))
     try:
         _write_files(evaluation, folder, pair_source, progress, cancel)
+        for name, write in extras:
+            saving("report", folder / name, lambda write=write, name=name: write(folder / name))
         saving("report", final, lambda: _swap_in(folder, final))
     finally:
         if folder.exists():
@@ -241,7 +244,8 @@ def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSo
 
 
 REPORT_ENTRY = re.compile(r"^(index\.html|summary\.json|table[35]_.+\.csv|per_image\.csv|attribution\.csv|"
-                          r"false_positives\.csv|made_false\.csv|confusion(_.+)?\.png|thumbnails)$")
+                          r"false_positives\.csv|made_false\.csv|confusion(_.+)?\.png|thumbnails|"
+                          r"depth_(lines|pairs)\.csv)$")
 """What a report folder holds; anything else in it (a monocular run's records) is left alone."""
 
 
@@ -412,10 +416,10 @@ def _html(evaluation: Evaluation, thumbs: dict[str, list[str]]) -> str:
 
 
 def report_run(project, evaluation: Evaluation, name: str, folder: str | Path | None = None,
-               progress=None, cancel=None) -> Path:
+               progress=None, cancel=None, extras=()) -> Path:
     """Write the report of a scored project run (default folder ``runs/<name>/report``); returns index.html."""
     from .runs import project_pair_source, run_folder
 
     target = Path(folder) if folder is not None else run_folder(project, name) / "report"
     return write_report(evaluation, target, project_pair_source(project, name, evaluation.settings["truth"]),
-                        progress, cancel)
+                        progress, cancel, extras)

@@ -61,11 +61,13 @@ def _scoring(args) -> dict:
 
 
 def run(args) -> int:
+    from annotations.depth_scoring import depth_errors, format_depth_summary, report_extras, write_pair_lines
     from annotations.project import open_project
     from annotations.report import format_summary, report_run, write_report
     from annotations.runs import evaluate_mono, evaluate_run, mono_pair_source, open_project_run, run_project
 
     scoring = _scoring(args)
+    depth_text = ""
     params = Parameters.load(args.params) if args.params else None
     if args.mono:
         if args.project is not None:
@@ -94,11 +96,16 @@ def run(args) -> int:
         if (todo or params is not None) and not args.no_detect:
             print(f"catenary evaluate: detecting on {len(todo)} pair(s) into run {args.run!r}", file=sys.stderr)
             run_project(project, args.run, params, pair_ids=todo, rerun=args.rerun,
-                        progress=TerminalProgress("detect"))
+                        progress=TerminalProgress("detect"), on_pair=write_pair_lines)
             project = open_project(project.folder)
         evaluation = evaluate_run(project, args.run, skip_missing=args.skip_missing, truth_source=args.truth,
                                   progress=TerminalProgress("score"), **scoring)
-        page = report_run(project, evaluation, args.run, args.out, progress=TerminalProgress("report"))
+        depth, depth_skipped = depth_errors(project, args.run, evaluation)
+        page = report_run(project, evaluation, args.run, args.out, progress=TerminalProgress("report"),
+                          extras=report_extras(depth))
+        depth_text = format_depth_summary(depth, depth_skipped)
     print(format_summary(evaluation))
+    if depth_text:
+        print(depth_text)
     print(f"report: {page}")
     return 0

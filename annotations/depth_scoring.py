@@ -1,0 +1,153 @@
+"""Depth error of correct detections against stereo truth (issue 21).
+
+For each pair whose truth marks lines in both views (:mod:`annotations.stereo_truth`)
+and whose run holds the detector's ``<run>/<pair>/lines.json``, every final-stage
+detection that chapter 4 counts correct (it lies on truth line ``k``) is compared
+point by point: each detected centre point with a finite depth takes the true
+depth of the nearest *measurable* centre-line point of line ``k`` within the
+tolerance band (5 px). Per line: median and 90th percentile of ``|error|`` (m)
+and the median relative error ``|error| / true depth``; per pair the same over
+all its points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.calibration import length_in_cm
+from pipeline.depth import max_disparity_for
+from pipeline.errors import CatenaryError
+from pipeline.fileio import atomic_write_text
+
+from .stereo_truth import stereo_line
+
+LINES_FILE = "lines.json"
+
+
+@dataclass(frozen=True)
+class LineDepthError:
+    """One correct detection's depth error against its truth line's stereo depth."""
+
+    pair_id: str
+    detection_id: int
+    line_id: int
+    true_depth_m: np.ndarray  # (n,) per compared point
+    error_m: np.ndarray  # (n,) detected minus true
+
+    @property
+    def points(self) -> int:
+        return len(self.error_m)
+
+    def stats(self) -> dict:
+        return _stats(self.error_m, self.true_depth_m)
+
+
+def _stats(error: np.ndarray, true: np.ndarray) -> dict:
+    a = np.abs(error)
+    if not len(a):
+        return {"points": 0, "median_m": None, "p90_m": None, "relative": None, "distance_m": None}
+    return {"points": int(len(a)), "median_m": float(np.median(a)), "p90_m": float(np.percentile(a, 90)),
+            "relative": float(np.median(a / true)), "distance_m": float(np.median(true))}
+
+
+def write_pair_lines(pair_id: str, result, run_folder) -> Path:
+    """``on_pair`` hook of :func:`annotations.runs.run_project`: the pair's lines JSON (with depth)."""
+    from pipeline.outputs import write_lines_json
+
+    pre = result.preprocessing
+    h, w = pre.left_rgb.shape[:2]
+    return write_lines_json(Path(run_folder) / pair_id / LINES_FILE, result.lines, (w, h), stereo=True,
+                            crop_offset=pre.crop_offset, source={"pair": pair_id})
+
+
+def depth_errors(project, run_name: str, evaluation, tolerance_px: float = 5.0) -> tuple[list, list]:
+    """``(errors, skipped)``: a :class:`LineDepthError` per correct final-stage detection on pairs with
+    stereo truth, and ``(pair id, why)`` for pairs with stereo truth that could not be compared."""
+    from pipeline.outputs import read_lines_json
+
+    from .runs import run_folder
+
+    calibration = project.calibration()
+    Q = calibration.cropped_Q()  # what the detector used on the stored, rectified pairs
+    to_m = length_in_cm(1.0, calibration.unit) / 100.0
+    errors, skipped = [], []
+    for e in evaluation.evaluations:
+        truth = project.load_truth(e.pair_id)
+        if truth is None or not truth.has_stereo:
+            continue
+        path = run_folder(project, run_name) / e.pair_id / LINES_FILE
+        try:
+            doc = read_lines_json(path)
+        except CatenaryError as exc:
+            skipped.append((e.pair_id, f"no readable {LINES_FILE} in the run ({exc})"))
+            continue
+        if not project.pair(e.pair_id).rectified:
+            skipped.append((e.pair_id, "the pair is not a rectified pair as stored (depth truth needs one)"))
+            continue
+        dmax = max_disparity_for(Q, calibration.unit, 1.0, truth.image_size[0])
+        truths = {line.id: stereo_line(line, Q, dmax) for line in truth.lines if line.right_strokes}
+        detected = {int(line["id"]): line for line in doc["lines"]}
+        for match in e.scores[-1].matches:
+            sl = truths.get(match.line_id) if match.correct else None
+            if sl is None or match.id not in detected or not sl.measurable.any():
+                continue
+            line = detected[match.id]
+            centre = np.asarray(line["centre"], np.float64).reshape(-1, 2)
+            depth = np.array([np.nan if v is None else v for v in line["depth_m"]], np.float64)
+            ref, ref_z = sl.points_left[sl.measurable], sl.depth[sl.measurable] * to_m
+            dist = np.linalg.norm(centre[:, None, :] - ref[None], axis=2)
+            nearest = np.argmin(dist, axis=1)
+            use = np.isfinite(depth) & (dist[np.arange(len(centre)), nearest] <= tolerance_px)
+            true = ref_z[nearest[use]]
+            errors.append(LineDepthError(e.pair_id, match.id, match.line_id, true, depth[use] - true))
+    return errors, skipped
+
+
+def line_rows(errors) -> list[list]:
+    """The per-line table: pair, detection, truth line, points, median, p90 (m), relative, distance (m)."""
+    rows = [["Image pair", "detection", "truth line", "points", "median |error| m", "p90 |error| m",
+             "median relative", "median distance m"]]
+    for err in errors:
+        s = err.stats()
+        rows.append([err.pair_id, err.detection_id, err.line_id, s["points"], _f(s["median_m"]),
+                     _f(s["p90_m"]), _f(s["relative"]), _f(s["distance_m"])])
+    return rows
+
+
+def pair_rows(errors) -> list[list]:
+    """The per-pair table: every compared point of the pair's correct detections together."""
+    rows = [["Image pair", "lines", "points", "median |error| m", "p90 |error| m", "median relative"]]
+    for pair_id in dict.fromkeys(err.pair_id for err in errors):
+        mine = [err for err in errors if err.pair_id == pair_id]
+        s = _stats(np.concatenate([m.error_m for m in mine]), np.concatenate([m.true_depth_m for m in mine]))
+        rows.append([pair_id, len(mine), s["points"], _f(s["median_m"]), _f(s["p90_m"]), _f(s["relative"])])
+    return rows
+
+
+def _f(value) -> str:
+    return "" if value is None else f"{value:.4f}"
+
+
+def _csv(rows) -> str:
+    return "".join(",".join(str(v) for v in row) + "\n" for row in rows)
+
+
+def report_extras(errors) -> list[tuple[str, object]]:
+    """The depth scoring's report files: ``(name, write(target))`` pairs for ``write_report``."""
+    if not errors:
+        return []
+    return [("depth_lines.csv", lambda t: atomic_write_text(t, _csv(line_rows(errors)))),
+            ("depth_pairs.csv", lambda t: atomic_write_text(t, _csv(pair_rows(errors))))]
+
+
+def format_depth_summary(errors, skipped) -> str:
+    """A few lines for the terminal: per line median / p90 / relative depth error."""
+    out = [f"depth error against stereo truth ({len(errors)} correct detection(s)):"] if errors else []
+    for row in line_rows(errors)[1:]:
+        out.append(f"  {row[0]} detection {row[1]} on line {row[2]}: {row[3]} points, median {row[4]} m, "
+                   f"p90 {row[5]} m, relative {row[6]}")
+    out += [f"  {pid}: depth not scored: {why}" for pid, why in skipped]
+    return "\n".join(out)
