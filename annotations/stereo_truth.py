@@ -39,6 +39,7 @@ STEP_PENALTY = 0.1
 """Cost (in 1 - correlation) of a 1 px disparity step between neighbouring curve points."""
 """Half-window (points, ~px) of the smoothing of proposed disparities along the curve."""
 _CHUNK = 128
+_REMAP_ROWS = 32000
 
 
 def centre_polylines(strokes) -> list[np.ndarray]:
@@ -138,9 +139,10 @@ def propose_right(points: np.ndarray, left: np.ndarray, right: np.ndarray, max_d
     D = int(max_disparity) + 1
     disparities = np.arange(D, dtype=np.float32)
     scores = np.empty((len(pts), D), dtype=np.float32)
-    for start in range(0, len(pts), _CHUNK):
+    chunk = max(1, min(_CHUNK, _REMAP_ROWS // samples.shape[1]))  # cv2.remap maps stay < 32767 rows
+    for start in range(0, len(pts), chunk):
         report(progress, start / max(len(pts), 1), "matching the stroke in the right view", cancel)
-        s = samples[start:start + _CHUNK]  # (C, P, 2)
+        s = samples[start:start + chunk]  # (C, P, 2)
         lp = cv2.remap(grey_l, s[..., 0], s[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         mx = (s[..., 0].reshape(-1, 1) - disparities[None, :]).astype(np.float32)  # (C*P, D)
         my = np.repeat(s[..., 1].reshape(-1, 1), D, axis=1).astype(np.float32)
@@ -150,7 +152,7 @@ def propose_right(points: np.ndarray, left: np.ndarray, right: np.ndarray, max_d
         rz = rp - np.einsum("p,cpd->cd", weight, rp)[:, None, :]
         num = np.einsum("cp,cpd->cd", lz * weight, rz)
         den = np.sqrt((lz * lz * weight).sum(axis=1)[:, None] * np.einsum("p,cpd->cd", weight, rz * rz)) + 1e-6
-        scores[start:start + _CHUNK] = num / den
+        scores[start:start + chunk] = num / den
     crossing = crosses_rows(pts, min_angle_deg)
     best = _smooth_path(np.where(crossing[:, None], 1.0 - scores, 0.0))
     rows = np.arange(len(pts))

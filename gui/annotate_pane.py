@@ -28,6 +28,7 @@ from .document import ProjectDocument
 from .import_export import AnnotationFiles
 from .image_view import ImagePanel, StereoImageView, pixel_to_item
 from .layers_panel import LayersPanel
+from .stereo_annotate import RightView
 from .truth_layer import BAND_COLOUR, BAND_LAYER, TRUTH_LAYER, TruthLayer
 from .vertex_editor import VertexEditor
 
@@ -151,6 +152,12 @@ class AnnotatePane(QtWidgets.QWidget):
         for b in (self.new_button, self.delete_button, self.colour_button):
             row.addWidget(b)
         lines.addLayout(row)
+        self.right_view = RightView(self)  # stereo truth: the selected line in the right view
+        stereo = QtWidgets.QHBoxLayout()
+        for b in self.right_view.widgets():
+            stereo.addWidget(b)
+        lines.addLayout(stereo)
+        lines.addWidget(self.right_view.status)
         self.detections = DetectionsPanel(self.document, self.view.panel("left"))
         self.detections.accepted.connect(self.accept_detections)
         self.detections.message.connect(self.message)
@@ -311,6 +318,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self._fill_lines()
         self._save_state(pair_id)
         self.side.setEnabled(True)
+        self.right_view.refresh()
         self.detections.set_pair(pair_id)
 
     def _truth_changed(self, pair_id: str, region) -> None:
@@ -324,6 +332,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self.editor.sync(truth)
         self._show_width()
         self._fill_lines()
+        self.right_view.refresh()
 
     def _fill_lines(self) -> None:
         """One row per line, then the "new line" row (id 0) the next stroke starts when it is selected."""
@@ -386,6 +395,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self.delete_button.setEnabled(line_id is not None)
         self.colour_button.setEnabled(line_id is not None)
         self._update_band_item()
+        self.right_view.refresh()
 
     def new_line(self) -> None:
         """The next stroke starts a new line (an empty line is never made, so never saved)."""
@@ -493,6 +503,9 @@ class AnnotatePane(QtWidgets.QWidget):
         return truth, [self.active_line]
 
     def press(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
+        if (panel.name == "right" and self.pair_id is not None and self.drawable
+                and event.button() == QtCore.Qt.MouseButton.LeftButton and self.tool != "select"):
+            return self.right_view.press(x, y)
         if (panel.name != "left" or self.pair_id is None or not self.drawable
                 or event.button() != QtCore.Qt.MouseButton.LeftButton):
             return False
@@ -525,6 +538,8 @@ class AnnotatePane(QtWidgets.QWidget):
         return True
 
     def move(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
+        if panel.name == "right":
+            return self.right_view.move(x, y)
         if self.tool == "edit":
             self.editor.move(x, y)
             return True
@@ -539,6 +554,8 @@ class AnnotatePane(QtWidgets.QWidget):
         return True
 
     def release(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
+        if panel.name == "right":
+            return self.right_view.release()
         if self.tool == "edit":
             self.editor.release()
             return True

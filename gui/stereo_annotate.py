@@ -1,0 +1,181 @@
+"""The Annotate pane's right view: the selected line's right-view strokes (stereo truth, issue 21).
+
+"Propose right view" matches the selected line's left strokes along their rows
+in the right view (:func:`annotations.stereo_truth.propose_right`) in a worker
+thread and makes the result the line's right strokes: one undo step, so Undo
+rejects it. "Clear right view" removes them (one undo step); brush strokes drawn
+in the right panel (view "Both") add to them, so a bad proposal is redrawn.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from annotations.stereo_truth import propose_right
+from annotations.truth import LineInstance, Stroke
+from pipeline.errors import CatenaryError
+from pipeline.progress import sub_progress
+
+from .workers import Worker, WorkerSlot
+
+
+def chains(strokes) -> list[tuple[np.ndarray, float]]:
+    """Non-erase strokes joined where one ends within 1 px of where the next begins: ``(points, width)``.
+
+    One long curve per wire gives the proposal's plane fit the whole span to work with.
+    """
+    out: list[tuple[np.ndarray, float]] = []
+    for stroke in (s for s in strokes if s.kind != "erase"):
+        pts = stroke.points_array()
+        if out and np.hypot(*(out[-1][0][-1] - pts[0])) <= 1.0:
+            out[-1] = (np.vstack([out[-1][0], pts[1:]]), max(out[-1][1], stroke.width))
+        else:
+            out.append((pts, stroke.width))
+    return out
+
+
+def propose_line(line: LineInstance, left, right, max_disparity: int, progress=None, cancel=None):
+    """Right-view strokes proposed for ``line``: one per chain of its left strokes (a tuple)."""
+    parts = chains(line.strokes)
+    out = []
+    for k, (points, width) in enumerate(parts):
+        proposal = propose_right(points, left, right, max_disparity, width,
+                                 progress=sub_progress(progress, k / len(parts), (k + 1) / len(parts)),
+                                 cancel=cancel)
+        out.append(proposal.stroke(width))
+    return tuple(out)
+
+
+class RightView(QtCore.QObject):
+    """Draws the selected line's right strokes in the right panel and runs the proposal."""
+
+    def __init__(self, pane):
+        super().__init__(pane)
+        self.pane = pane
+        self.panel = pane.view.panel("right")
+        self.item = QtWidgets.QGraphicsPathItem(self.panel.highlight_root)
+        self.item.setZValue(15)
+        self.slot = WorkerSlot(self)
+        self.slot.busyChanged.connect(self._busy)
+        self._points: list[tuple[float, float]] = []
+        self.propose_button = QtWidgets.QPushButton(
+            "Propose right view", toolTip="Find the selected line in the right view along the same rows "
+                                          "(stereo truth: gives its true depth); Undo rejects it")
+        self.clear_button = QtWidgets.QPushButton("Clear right", toolTip="Remove the selected line's "
+                                                                         "right-view strokes")
+        self.cancel_button = QtWidgets.QPushButton("Cancel", toolTip="Stop the proposal")
+        self.cancel_button.hide()
+        self.propose_button.clicked.connect(self.propose)
+        self.clear_button.clicked.connect(self.clear)
+        self.cancel_button.clicked.connect(self.slot.cancel)
+        self.status = QtWidgets.QLabel(wordWrap=True)
+
+    def widgets(self) -> list[QtWidgets.QWidget]:
+        return [self.propose_button, self.clear_button, self.cancel_button]
+
+    # ------------------------------------------------------------------ drawing
+    def refresh(self) -> None:
+        """Show the selected line's right strokes (in its colour) and say how many points they have."""
+        truth, line_id = self.pane.layer.truth, self.pane.active_line
+        path = QtGui.QPainterPath()
+        line = truth.line(line_id) if truth is not None and line_id in truth.line_ids else None
+        width = 1.0
+        for stroke in (line.right_strokes if line is not None else ()):
+            pts = stroke.points
+            path.moveTo(*pts[0])
+            for x, y in pts[1:]:
+                path.lineTo(x, y)
+            width = stroke.width
+        pen = QtGui.QPen(QtGui.QColor(line.color if line is not None else "#ffffff"), max(width, 1.0))
+        pen.setCapStyle(QtCore.Qt.PenCapStyle.RoundCap)
+        self.item.setPen(pen)
+        self.item.setPath(path)
+        has_left = line is not None and any(s.kind != "erase" for s in line.strokes)
+        self.propose_button.setEnabled(has_left and not self.slot.busy)
+        self.clear_button.setEnabled(line is not None and bool(line.right_strokes) and not self.slot.busy)
+        if line is None:
+            self.status.setText("")
+        else:
+            n = sum(len(s.points) for s in line.right_strokes)
+            self.status.setText(f"Right view: {len(line.right_strokes)} stroke(s), {n} points" if n
+                                else "Right view: not marked")
+
+    # ------------------------------------------------------------------ actions
+    def propose(self) -> None:
+        pane = self.pane
+        if pane.pair_id is None or pane.active_line is None or self.slot.busy:
+            return
+        try:
+            from pipeline.depth import max_disparity_for
+            from pipeline.parameters import Parameters
+
+            left, right = pane.document.images(pane.pair_id)
+            calibration = pane.document.project.calibration()
+            dmax = max_disparity_for(calibration.cropped_Q(), calibration.unit,
+                                     Parameters().min_working_distance, left.shape[1])
+        except CatenaryError as exc:
+            QtWidgets.QMessageBox.warning(pane, "Propose right view", str(exc))
+            return
+        pair_id, line = pane.pair_id, pane.document.truth(pane.pair_id).line(pane.active_line)
+        worker = Worker(propose_line, line, left, right, dmax, label="propose right view")
+        worker.progressed.connect(lambda f, m: pane.message.emit(f"{m} ({f:.0%})"))
+        worker.succeeded.connect(lambda strokes: self._proposed(pair_id, line.id, strokes))
+        worker.failed.connect(lambda text: QtWidgets.QMessageBox.warning(pane, "Propose right view", text))
+        worker.cancelled.connect(lambda: pane.message.emit("Right-view proposal cancelled"))
+        self.slot.start(worker)
+
+    def _proposed(self, pair_id: str, line_id: int, strokes) -> None:
+        pane = self.pane
+        truth = pane.document.truth(pair_id)
+        if line_id not in truth.line_ids:
+            return  # the line was deleted meanwhile
+        pane.document.edit(pair_id, truth.with_right_strokes(line_id, strokes), None,
+                           label=f"proposed right view of line {line_id}")
+        if pane.view.mode != "both":
+            pane.view.set_mode("both")
+        pane.message.emit(f"Line {line_id} proposed in the right view: Ctrl+Z rejects it, "
+                          "or clear it and brush it in the right view")
+
+    def clear(self) -> None:
+        pane = self.pane
+        if pane.pair_id is None or pane.active_line is None:
+            return
+        truth = pane.document.truth(pane.pair_id)
+        pane.document.edit(pane.pair_id, truth.with_right_strokes(pane.active_line, ()), None,
+                           label=f"cleared right view of line {pane.active_line}")
+
+    def _busy(self, busy: bool) -> None:
+        self.cancel_button.setVisible(busy)
+        self.refresh()
+
+    # ------------------------------------------------------------------ brushing in the right view
+    def press(self, x: float, y: float) -> bool:
+        if self.pane.active_line is None or self.pane.tool != "brush":
+            self.pane.message.emit("Select a line and the brush to mark it in the right view")
+            return True
+        self._points = [(x, y)]
+        return True
+
+    def move(self, x: float, y: float) -> bool:
+        """Draw the live stroke; False when no stroke is being drawn (the view pans as usual)."""
+        if not self._points:
+            return False
+        self._points.append((x, y))
+        path = self.item.path()
+        path.moveTo(*self._points[-2])
+        path.lineTo(x, y)
+        self.item.setPath(path)
+        return True
+
+    def release(self) -> bool:
+        if not self._points:
+            return False
+        points, self._points = self._points, []
+        pane = self.pane
+        truth = pane.document.truth(pane.pair_id)
+        if pane.active_line in truth.line_ids:
+            stroke = Stroke("brush", tuple(points), pane.widths["brush"])
+            pane.document.edit(pane.pair_id, truth.with_right_stroke(pane.active_line, stroke), None,
+                               label=f"right-view brush stroke on line {pane.active_line}")
+        return True

@@ -1,0 +1,86 @@
+"""Annotate pane, stereo truth: "Propose right view" for the selected line, undo, right-view brushing."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pytestqt")
+from PySide6 import QtCore  # noqa: E402
+
+from annotations.sample import write_synthetic_project  # noqa: E402
+from annotations.stereo_truth import centre_polylines, crosses_rows, distance_to_polylines, resample  # noqa: E402
+from gui.annotate_pane import AnnotatePane  # noqa: E402
+from gui.document import ProjectDocument  # noqa: E402
+from gui.stereo_annotate import chains  # noqa: E402
+from pipeline.synthetic import SceneConfig  # noqa: E402
+
+pytestmark = pytest.mark.gui
+
+
+@pytest.fixture
+def pane(qtbot, tmp_path):
+    write_synthetic_project(tmp_path / "project", [1], SceneConfig(image_size=(960, 540)))
+    document = ProjectDocument()
+    pane = AnnotatePane(document)
+    qtbot.addWidget(pane)
+    pane.resize(1400, 700)
+    pane.show()
+    qtbot.waitExposed(pane)
+    document.open(tmp_path / "project")
+    pane.view.fit()
+    qtbot.wait(20)
+    yield pane
+    document.close()
+
+
+def test_propose_right_view_lands_on_the_true_line_and_undo_rejects_it(qtbot, pane):
+    document, pair = pane.document, pane.document.current_pair
+    exact = document.truth(pair)
+    line_id = exact.lines[0].id
+    true_right = centre_polylines(exact.line(line_id).right_strokes)
+    document.edit(pair, exact.with_right_strokes(line_id, ()), None, label="clear")  # as a user starts
+    pane.select_line(line_id)
+    assert pane.right_view.status.text() == "Right view: not marked"
+    assert pane.right_view.propose_button.isEnabled()
+    qtbot.mouseClick(pane.right_view.propose_button, QtCore.Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: document.truth(pair).line(line_id).right_strokes != (), timeout=60000)
+    proposed = document.truth(pair).line(line_id)
+    points = np.concatenate([s.points_array() for s in proposed.right_strokes])
+    left = np.concatenate([resample(points) for points, _ in chains(proposed.strokes)])
+    steep = crosses_rows(left, 10.0)
+    assert len(points) == len(left) and len(proposed.right_strokes) == len(chains(proposed.strokes))
+    assert np.mean(distance_to_polylines(points[steep], true_right) <= 0.5) >= 0.95
+    assert pane.view.mode == "both" and "stroke(s)" in pane.right_view.status.text()
+    assert not pane.right_view.item.path().isEmpty()  # shown in the right panel
+    if os.environ.get("CATENARY_SCREENSHOTS"):
+        pane.grab().save(os.path.join(os.environ["CATENARY_SCREENSHOTS"], "stereo_propose.png"))
+    document.undo(pair)
+    assert document.truth(pair).line(line_id).right_strokes == ()
+    assert pane.right_view.item.path().isEmpty()
+
+
+def test_right_view_brush_adds_a_right_stroke_of_the_selected_line(qtbot, pane):
+    document, pair = pane.document, pane.document.current_pair
+    truth = document.truth(pair)
+    line_id = truth.lines[0].id
+    before = len(truth.line(line_id).right_strokes)
+    pane.select_line(line_id)
+    pane.view.set_mode("both")
+    qtbot.wait(20)
+    right = pane.view.panel("right")
+    viewport = pane.view.viewport()
+
+    def at(x, y):
+        return pane.view.graphics.mapFromScene(right.image_item.mapToScene(QtCore.QPointF(x, y)))
+
+    qtbot.mousePress(viewport, QtCore.Qt.MouseButton.LeftButton, pos=at(100, 100))
+    qtbot.mouseMove(viewport, pos=at(120, 140))
+    qtbot.mouseRelease(viewport, QtCore.Qt.MouseButton.LeftButton, pos=at(140, 180))
+    after = document.truth(pair).line(line_id)
+    assert len(after.right_strokes) == before + 1 and after.right_strokes[-1].kind == "brush"
+    assert after.strokes == truth.line(line_id).strokes  # the left view is untouched
+    document.undo(pair)
+    assert len(document.truth(pair).line(line_id).right_strokes) == before
