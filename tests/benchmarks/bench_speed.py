@@ -21,7 +21,14 @@ Sections (rows for ``catenary bench``):
   number of 2D candidates at each size shows how much of it is content
   (more edge components pass the fixed MinCCSize at higher resolution).
 - ``speed: batch``: ``catenary detect --project DIR --all`` on a project of
-  generated pairs with 1 and 2 worker processes, wall time and speed-up.
+  generated pairs with 1 and 2 worker processes, wall time, speed-up and
+  CPU seconds per wall second (on a busy machine the speed-up shows the
+  machine; CPU per wall shows how many cores the run got).
+- ``speed: targets``: one line per target of issue 15 with the measured
+  value and "met" / "not met": pipeline / SGBM by CPU and by wall time
+  (<= 1.0), the stretch pipeline / SGBM_3WAY (CPU) and slowest stage
+  (< 0.1 s wall), the exponent k of every stage and the total (<= 1.15),
+  peak RSS at 1080p (< 300 MiB; 4K reported), 2 workers' speed-up (>= 1.8).
 
 Medians of ``CATENARY_BENCH_REPEATS`` runs (default 5) after one warm-up.
 """
@@ -49,6 +56,7 @@ SECTION = "speed: 1080p pipeline vs StereoSGBM"
 SCALE_SECTION = "speed: scale"
 LINEARITY_SECTION = "speed: scale, linearity"
 BATCH_SECTION = "speed: batch"
+TARGET_SECTION = "speed: targets"
 
 SEEDS = (101, 102)
 """Generated 1080p pairs timed (fixed so runs compare)."""
@@ -61,6 +69,13 @@ SGBM = dict(numDisparities=64, blockSize=5, mode="MODE_SGBM")
 LINEAR_EXPONENT = (0.85, 1.15)
 """time ~ pixels^k counts as linear when k lies in this range."""
 TARGET_RATIO = 1.0
+TARGET_EXPONENT = 1.15
+TARGET_STAGE_S = 0.1
+"""Stretch: wall seconds per stage at 1080p."""
+TARGET_PEAK_MIB = 300.0
+TARGET_SPEEDUP = 1.8
+"""2 workers over 1 on a batch (an idle 2-core machine)."""
+SIZE_4K = (3840, 2160)
 
 
 def repeats() -> int:
@@ -73,13 +88,13 @@ def batch_repeats() -> int:
     return max(1, int(os.environ.get("CATENARY_BENCH_BATCH_REPEATS", "1")))
 
 
-def sgbm_matcher():
+def sgbm_matcher(mode: str = SGBM["mode"]):
     import cv2
 
     block = SGBM["blockSize"]
     return cv2.StereoSGBM_create(minDisparity=0, numDisparities=SGBM["numDisparities"], blockSize=block,
                                  P1=8 * 3 * block * block, P2=32 * 3 * block * block,
-                                 mode=getattr(cv2, "STEREO_SGBM_" + SGBM["mode"]))
+                                 mode=getattr(cv2, "STEREO_SGBM_" + mode))
 
 
 def scaled_size(factor: float) -> tuple[int, int]:
@@ -98,14 +113,16 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
     """Pipeline timings and SGBM times per pair, alternating within each round.
 
     Returns ``{seed: {"stages": [timings dict per run], "sgbm": [s per run], "cpu": [pipeline CPU s per run],
-    "sgbm_cpu": [...], "dmax": int, "candidates": 2D candidates}}`` (CPU: this process's, all threads).
+    "sgbm_cpu": [...], "sgbm3_cpu": [SGBM_3WAY CPU s], "dmax": int, "candidates": 2D candidates}}``
+    (CPU: this process's, all threads).
     """
     from pipeline.parameters import Parameters
     from pipeline.run import run_pipeline
 
     params = Parameters()
-    matcher = sgbm_matcher()
-    out = {seed: {"stages": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "dmax": 0, "candidates": 0} for seed in pairs}
+    matcher, three_way = sgbm_matcher(), sgbm_matcher("MODE_SGBM_3WAY")
+    out = {seed: {"stages": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "sgbm3_cpu": [], "dmax": 0,
+                  "candidates": 0} for seed in pairs}
     for r in range(warmup + rounds):
         for seed, pair in pairs.items():
             cpu = time.process_time()
@@ -114,11 +131,15 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
             start, sgbm_cpu = time.perf_counter(), time.process_time()
             matcher.compute(pair.left_rgb, pair.right_rgb)
             sgbm, sgbm_cpu = time.perf_counter() - start, time.process_time() - sgbm_cpu
+            sgbm3_cpu = time.process_time()
+            three_way.compute(pair.left_rgb, pair.right_rgb)
+            sgbm3_cpu = time.process_time() - sgbm3_cpu
             out[seed]["dmax"] = int(result.depth.max_disparity)
             out[seed]["candidates"] = len(result.detection_2d.candidates)
             if r >= warmup:
                 out[seed]["stages"].append(dict(result.timings))
-                for key, value in (("sgbm", sgbm), ("cpu", cpu), ("sgbm_cpu", sgbm_cpu)):
+                for key, value in (("sgbm", sgbm), ("cpu", cpu), ("sgbm_cpu", sgbm_cpu),
+                                   ("sgbm3_cpu", sgbm3_cpu)):
                     out[seed][key].append(value)
     return out
 
@@ -130,7 +151,8 @@ def _median_stage(runs: list[dict], stage: str) -> float:
 def speed_rows(timed: dict, stages: tuple[str, ...]) -> list[dict]:
     """One row per stage (median seconds per pair), SGBM, their ratio, CPU times and their ratio."""
     seeds = list(timed)
-    med = {key: {s: statistics.median(timed[s][key]) for s in seeds} for key in ("sgbm", "cpu", "sgbm_cpu")}
+    med = {key: {s: statistics.median(timed[s][key]) for s in seeds}
+           for key in ("sgbm", "cpu", "sgbm_cpu", "sgbm3_cpu")}
     totals = {s: _median_stage(timed[s]["stages"], "total") for s in seeds}
     mean_total = statistics.mean(totals.values())
 
@@ -150,6 +172,10 @@ def speed_rows(timed: dict, stages: tuple[str, ...]) -> list[dict]:
     rows.append(row("StereoSGBM CPU s", med["sgbm_cpu"]))
     rows.append(row("ratio pipeline / SGBM, CPU time", {s: med["cpu"][s] / med["sgbm_cpu"][s] for s in seeds},
                     sum(med["cpu"].values()) / sum(med["sgbm_cpu"].values()), "less sensitive to machine load"))
+    rows.append(row("StereoSGBM_3WAY CPU s", med["sgbm3_cpu"]))
+    rows.append(row("ratio pipeline / SGBM_3WAY, CPU time",
+                    {s: med["cpu"][s] / med["sgbm3_cpu"][s] for s in seeds},
+                    sum(med["cpu"].values()) / sum(med["sgbm3_cpu"].values())))
     rows.append(row("max disparity px", {s: timed[s]["dmax"] for s in seeds},
                     note=f"medians of {len(timed[seeds[0]]['sgbm'])} runs after 1 warm-up; "
                          "dissertation: about 100 s a pair"))
@@ -235,11 +261,49 @@ def child_memory(pair) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def stage_cpu_seconds(pair) -> dict[str, float]:
+    """CPU seconds of each stage (all threads), the stages run one after another as run_pipeline chains them.
+
+    On a shared machine a stage's wall time measures the machine; its CPU
+    time, what the stage costs. run_pipeline overlaps depth with feature
+    extraction and 2D detection, so the stages are called here one by one.
+    """
+    from pipeline.depth import estimate_depth
+    from pipeline.detection_2d import detect_2d
+    from pipeline.feature_extraction import extract_features
+    from pipeline.filtering_3d import filter_3d
+    from pipeline.growing import grow_lines
+    from pipeline.merging import merge_lines
+    from pipeline.parameters import Parameters
+    from pipeline.preprocessing import preprocess_pair
+
+    params, out = Parameters(), {}
+
+    def timed(stage, fn, *args):
+        start = time.process_time()
+        value = fn(*args)
+        out[stage] = time.process_time() - start
+        return value
+
+    pre = timed("pre-processing", preprocess_pair, pair.left_rgb, pair.right_rgb, pair.calibration, params,
+                None, True)
+    features = timed("feature extraction", extract_features, pre.left_enhanced, params)
+    detection = timed("2D detection", detect_2d, features, params)
+    depth = timed("depth", estimate_depth, pre, params)
+    filtering = timed("3D filtering", filter_3d, detection, depth, pre, params)
+    merging = timed("merging", merge_lines, filtering.kept, depth, features, pre, params)
+    timed("growing", grow_lines, merging.lines, depth, features, pre, params)
+    out["total"] = sum(out.values())
+    return out
+
+
 def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dict]:
-    """Total time, SGBM time and peak memory of one scene at each of :data:`SCALES`.
+    """Total time, SGBM time and peak memory of one scene at each of :data:`SCALES`, and the exponents k.
 
     1x reuses the main section's timings of that pair; the other sizes run
-    without a warm-up (the process is warm by then).
+    without a warm-up (the process is warm by then). The exponents come
+    from CPU times (:func:`stage_cpu_seconds`; SGBM's and the whole
+    pipeline's CPU time in the same run) and, for the total, wall time too.
     """
     from pipeline.parameters import Parameters
     from pipeline.run import run_pipeline
@@ -255,14 +319,14 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
             pair = _pair(SCALE_SEED, size)
             timed = time_pairs({SCALE_SEED: pair}, repeats(), warmup=0)[SCALE_SEED]
             traced = None
-        measured.append((factor, size, timed, child_memory(pair), traced))
+        measured.append((factor, size, timed, child_memory(pair), traced, stage_cpu_seconds(pair)))
     pixels = [size[0] * size[1] for _, size, *_ in measured]
     per_stage = {stage: [_median_stage(m[2]["stages"], stage) for m in measured] for stage in stages + ("total",)}
     totals, depth = per_stage["total"], per_stage["depth"]
     sgbm = [statistics.median(m[2]["sgbm"]) for m in measured]
     base = SCALES.index(1.0)
     rows = []
-    for i, (factor, size, timed, memory, traced) in enumerate(measured):
+    for i, (factor, size, timed, memory, traced, _) in enumerate(measured):
         rows.append({"section": SCALE_SECTION, "scale": f"{factor:g}x", "size": f"{size[0]}x{size[1]}",
                      "max disparity": timed["dmax"], "2D candidates": timed["candidates"], "total s": totals[i],
                      "per pixel vs 1x": (totals[i] / pixels[i]) / (totals[base] / pixels[base]),
@@ -270,15 +334,25 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
                      "peak RSS MiB": memory["rss_peak_kib"] / 1024.0,
                      "RSS growth MiB": (memory["rss_peak_kib"] - memory["rss_before_kib"]) / 1024.0,
                      "tracemalloc peak MiB": traced, "runs": len(timed["sgbm"])})
-    measures = [("pipeline total", totals)] + [(stage, per_stage[stage]) for stage in stages] + [
-        ("StereoSGBM (same run)", sgbm)]
+    cpu = {stage: [m[5].get(stage, math.nan) for m in measured] for stage in stages + ("total",)}
+    measures = ([("pipeline total, CPU", cpu["total"]), ("pipeline total, wall", totals)]
+                + [(f"{stage}, CPU", cpu[stage]) for stage in stages]
+                + [("StereoSGBM, CPU (same run)", [statistics.median(m[2]["sgbm_cpu"]) for m in measured])])
     for quantity, times in measures:
-        if min(times) <= 0:
+        if not min(times) > 0:
             continue
         k = exponent(pixels, times)
         rows.append({"section": LINEARITY_SECTION, "time of": quantity, "k in time ~ pixels^k": k,
                      "verdict": verdict(k)})
     return rows
+
+
+def memory_4k_rows() -> list[dict]:
+    """Peak RSS of one pipeline run on a generated 4K pair (child process; reported, no target)."""
+    memory = child_memory(_pair(SCALE_SEED, SIZE_4K))
+    return [{"section": SCALE_SECTION, "scale": "4K", "size": f"{SIZE_4K[0]}x{SIZE_4K[1]}",
+             "peak RSS MiB": memory["rss_peak_kib"] / 1024.0,
+             "RSS growth MiB": (memory["rss_peak_kib"] - memory["rss_before_kib"]) / 1024.0, "runs": 1}]
 
 
 # ----------------------------------------------------------------------------- batch
@@ -333,6 +407,57 @@ def batch_rows() -> list[dict]:
     return rows
 
 
+# ----------------------------------------------------------------------------- targets
+def target_rows(rows: list[dict], stages: tuple[str, ...]) -> list[dict]:
+    """One row per target of issue 15: the measured value (from ``rows``), the limit and "met" / "not met".
+
+    Targets whose measurement is missing (a skipped section) get no row.
+    """
+    out = []
+
+    def find(section, **match):
+        return next((r for r in rows if r.get("section") == section
+                     and all(r.get(k) == v for k, v in match.items())), None)
+
+    def add(target, value, limit, met, note=""):
+        verdict = "" if met is None else ("met" if met else "not met")
+        out.append({"section": TARGET_SECTION, "target": target, "measured": value, "limit": limit,
+                    "verdict": verdict, "note": note})
+
+    for item, target, note in (
+            ("ratio pipeline / SGBM, CPU time", "pipeline / SGBM, CPU time", ""),
+            ("ratio pipeline / SGBM", "pipeline / SGBM, wall time", "the machine's load shows"),
+            ("ratio pipeline / SGBM_3WAY, CPU time", "pipeline / SGBM_3WAY, CPU time", "stretch")):
+        row = find(SECTION, item=item)
+        if row is not None:
+            add(target, row["mean"], f"<= {TARGET_RATIO:g}", row["mean"] <= TARGET_RATIO, note)
+    stage_s = {stage: row["mean"] for stage in stages
+               if (row := find(SECTION, item=f"{stage} s")) is not None}
+    if stage_s:
+        slowest = max(stage_s, key=stage_s.get)
+        add("slowest stage, wall s at 1080p", stage_s[slowest], f"< {TARGET_STAGE_S:g}",
+            stage_s[slowest] < TARGET_STAGE_S, f"stretch; {slowest}")
+    for row in rows:
+        if (row.get("section") == LINEARITY_SECTION and not row["time of"].startswith("StereoSGBM")
+                and not row["time of"].endswith("wall")):
+            k = row["k in time ~ pixels^k"]
+            add(f"k of {row['time of']} (time ~ pixels^k)", k, f"<= {TARGET_EXPONENT:g}",
+                k <= TARGET_EXPONENT, "0.5x / 1x / 2x pixels")
+    row = find(SCALE_SECTION, scale="1x")
+    if row is not None:
+        mib = row["peak RSS MiB"]
+        add("peak RSS at 1080p, MiB", mib, f"< {TARGET_PEAK_MIB:g}", mib < TARGET_PEAK_MIB)
+    row = find(SCALE_SECTION, scale="4K")
+    if row is not None:
+        add("peak RSS at 4K, MiB", row["peak RSS MiB"], "", None, "reported, no target")
+    row = find(BATCH_SECTION, workers=2)
+    if row is not None:
+        add("2 workers over 1 on a batch, speed-up", row["speed-up vs 1"], f">= {TARGET_SPEEDUP:g}",
+            row["speed-up vs 1"] >= TARGET_SPEEDUP,
+            f"{row['CPU / wall']:.2f} CPU s per wall s (idle 2 cores: 2)")
+    return out
+
+
 # ----------------------------------------------------------------------------- entry
 def run() -> list[dict]:
     try:
@@ -345,8 +470,9 @@ def run() -> list[dict]:
     timed = time_pairs(pairs, repeats())
     rows = speed_rows(timed, tuple(STAGES))
     rows += scale_rows(pairs[SCALE_SEED], timed[SCALE_SEED], tuple(STAGES))
+    rows += memory_4k_rows()
     rows += batch_rows()
-    return rows
+    return rows + target_rows(rows, tuple(STAGES))
 
 
 if __name__ == "__main__" and len(sys.argv) == 3 and sys.argv[1] == "--memory-child":
