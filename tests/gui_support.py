@@ -43,3 +43,18 @@ def synthetic_project(folder: Path, seeds=(2, 3), size: tuple[int, int] = (320, 
         truth = truth_from_masks(pair_id, lines_from_instance_mask(pair.instance_mask_left), size)
         project = project.add_pair(pair_id, pair.left_rgb, pair.right_rgb, truth=truth)
     return project
+
+
+def shown_annotate_pane(qtbot, folder: Path, size: tuple[int, int]):
+    """An Annotate pane on a new document, shown at ``size`` (width, height) with the project at ``folder`` open."""
+    from gui.annotate_pane import AnnotatePane
+    from gui.document import ProjectDocument
+
+    document = ProjectDocument()
+    pane = AnnotatePane(document)
+    qtbot.addWidget(pane)
+    pane.resize(*size)
+    pane.show()
+    qtbot.waitExposed(pane)
+    document.open(folder)
+    return pane

@@ -9,9 +9,7 @@ pytest.importorskip("pytestqt")
 from PySide6 import QtCore  # noqa: E402
 
 from annotations.truth import load_truth, mask_path, read_mask  # noqa: E402
-from gui.annotate_pane import AnnotatePane  # noqa: E402
-from gui.document import ProjectDocument  # noqa: E402
-from tests.gui_support import small_project  # noqa: E402
+from tests.gui_support import shown_annotate_pane, small_project  # noqa: E402
 
 pytestmark = pytest.mark.gui
 
@@ -19,17 +17,11 @@ pytestmark = pytest.mark.gui
 @pytest.fixture
 def pane(qtbot, tmp_path):
     small_project(tmp_path / "project")
-    document = ProjectDocument()
-    pane = AnnotatePane(document)
-    qtbot.addWidget(pane)
-    pane.resize(900, 600)
-    pane.show()
-    qtbot.waitExposed(pane)
-    document.open(tmp_path / "project")
+    pane = shown_annotate_pane(qtbot, tmp_path / "project", (900, 600))
     pane.view.fit()
     qtbot.wait(20)
     yield pane
-    document.close()
+    pane.document.close()
 
 
 def drag(qtbot, pane, points, button=QtCore.Qt.MouseButton.LeftButton):

@@ -13,9 +13,7 @@ from PySide6 import QtCore  # noqa: E402
 from annotations.matching import detections_from_lines, score_stage  # noqa: E402
 from annotations.project import open_project  # noqa: E402
 from annotations.runs import open_project_run, run_project  # noqa: E402
-from gui.annotate_pane import AnnotatePane  # noqa: E402
-from gui.document import ProjectDocument  # noqa: E402
-from tests.gui_support import synthetic_project  # noqa: E402
+from tests.gui_support import shown_annotate_pane, synthetic_project  # noqa: E402
 
 pytestmark = pytest.mark.gui
 
@@ -37,15 +35,9 @@ def pane(qtbot, tmp_path, ran):
     truth = open_project(folder).truth_path("pair_001")
     for path in (truth, truth.with_name("pair_001_mask.png")):
         path.unlink(missing_ok=True)  # pair_001 is not annotated yet
-    document = ProjectDocument()
-    pane = AnnotatePane(document)
-    qtbot.addWidget(pane)
-    pane.resize(1000, 700)
-    pane.show()
-    qtbot.waitExposed(pane)
-    document.open(folder)
+    pane = shown_annotate_pane(qtbot, folder, (1000, 700))
     yield pane
-    document.close()
+    pane.document.close()
 
 
 def test_checked_detections_become_truth_lines_in_one_undo_step(qtbot, pane, ran):

@@ -13,10 +13,9 @@ from PySide6 import QtCore  # noqa: E402
 from annotations.sample import write_synthetic_project  # noqa: E402
 from annotations.stereo_truth import (centre_polylines, crosses_rows, distance_to_polylines,  # noqa: E402
                                       resample)
-from gui.annotate_pane import AnnotatePane  # noqa: E402
-from gui.document import ProjectDocument  # noqa: E402
 from gui.stereo_annotate import chains  # noqa: E402
 from pipeline.synthetic import SceneConfig  # noqa: E402
+from tests.gui_support import shown_annotate_pane  # noqa: E402
 
 pytestmark = pytest.mark.gui
 
@@ -24,17 +23,11 @@ pytestmark = pytest.mark.gui
 @pytest.fixture
 def pane(qtbot, tmp_path):
     write_synthetic_project(tmp_path / "project", [1], SceneConfig(image_size=(960, 540)))
-    document = ProjectDocument()
-    pane = AnnotatePane(document)
-    qtbot.addWidget(pane)
-    pane.resize(1400, 700)
-    pane.show()
-    qtbot.waitExposed(pane)
-    document.open(tmp_path / "project")
+    pane = shown_annotate_pane(qtbot, tmp_path / "project", (1400, 700))
     pane.view.fit()
     qtbot.wait(20)
     yield pane
-    document.close()
+    pane.document.close()
 
 
 def test_propose_right_view_lands_on_the_true_line_and_undo_rejects_it(qtbot, pane):
