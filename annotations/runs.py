@@ -51,7 +51,8 @@ PAIR_FORMAT = "catenary.run-pair"
 PAIR_VERSION = 1
 RUN_FILE = "run.json"
 DEFAULT_RUN = "default"
-STAGE_RESULTS = {"2D detection": "detection_2d", "3D filtering": "filtering_3d", "merging": "merging",
+STAGE_RESULTS = {"2D detection": "detection_2d", "2D verification": "verification_2d",
+                 "3D filtering": "filtering_3d", "3D verification": "verification_3d", "merging": "merging",
                  "growing": "growing"}
 """Stage name (``PipelineResult.stage_lines()`` key) -> the PipelineResult field holding its rejections."""
 TRUTH_SOURCES = ("project", "synthetic")

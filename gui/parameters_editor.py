@@ -122,6 +122,10 @@ class ParametersEditor(QtWidgets.QWidget):
             editor = QtWidgets.QLineEdit()
             editor.setPlaceholderText("odd sizes, e.g. 3, 5, 7, 9")
             editor.editingFinished.connect(lambda n=f.name, e=editor: self._edited_sizes(n, e.text()))
+        elif f.type in ("str", str):
+            editor = QtWidgets.QLineEdit()
+            editor.setPlaceholderText("(default)")
+            editor.editingFinished.connect(lambda n=f.name, e=editor: self._edited(n, e.text().strip()))
         elif f.type in ("int", int):
             editor = QtWidgets.QSpinBox()
             editor.setRange(int(meta.get("minimum") or 0), int(min(meta.get("maximum") or 2**31 - 1, 2**31 - 1)))
@@ -165,7 +169,7 @@ class ParametersEditor(QtWidgets.QWidget):
             if isinstance(editor, QtWidgets.QComboBox):
                 editor.setCurrentText(str(value))
             elif isinstance(editor, QtWidgets.QLineEdit):
-                editor.setText(", ".join(str(v) for v in value))
+                editor.setText(value if isinstance(value, str) else ", ".join(str(v) for v in value))
             else:
                 editor.setValue(value)
         finally:

@@ -25,6 +25,7 @@ PARAMETERS_VERSION = 1
 MATCHERS = ("variable_window_sad", "sgbm")
 EXPOSURE_COMPENSATIONS = ("gain", "none")
 THICKNESS_STEPS = ("pair", "horizontal")
+VERIFICATION_MODES = ("on", "off")
 
 
 def _p(default: Any, symbol: str, unit: str, source: str, description: str,
@@ -44,6 +45,7 @@ DEPTH = "depth"
 FILT = "3D filtering"
 MERGE = "merging"
 GROW = "growing"
+VERIFY = "verification"
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,12 @@ class Parameters:
     growth_min_border_magnitude: float = _p(0.3, "-", "fraction", "3.2.7.2", "Extended borders need a mean gradient magnitude of at least this fraction of the median on the line's own borders (no borders, no line); 0 = off", 0.0, 10.0, stage=GROW)
     growth_min_length: float = _p(40.0, "-", "px", "3.2.7", "Lines shorter than this do not grow: too few centre points to predict from (M = min(40, n/2))", 0.0, 100000.0, stage=GROW)
 
+    # verification (an addition: pipeline/verification.py)
+    verification: str = _p("on", "-", "-", "verification (addition)", "Score every candidate after 2D detection and after 3D filtering with a classifier trained on ground truth (catenary train) and remove those under the threshold; 'off' is the method as published", choices=VERIFICATION_MODES, stage=VERIFY)
+    verification_model: str = _p("", "-", "path", "verification (addition)", "The .skops model file (its .card.json beside it); empty = the model shipped in resources/models", stage=VERIFY)
+    verification_min_score_2d: float = _p(-1.0, "-", "probability", "verification (addition)", "Candidates scoring under this after 2D detection are removed; -1 = the threshold in the model's card", -1.0, 1.0, stage=VERIFY)
+    verification_min_score_3d: float = _p(-1.0, "-", "probability", "verification (addition)", "Candidates scoring under this after 3D filtering are removed; -1 = the threshold in the model's card", -1.0, 1.0, stage=VERIFY)
+
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
@@ -123,6 +131,10 @@ class Parameters:
                     raise ParameterError(f"window_sizes must be a non-empty list of odd positive integers, got {value!r}")
                 if list(value) != sorted(set(value)):
                     raise ParameterError(f"window_sizes must be strictly increasing, got {value!r}")
+                continue
+            if f.type in ("str", str) and not meta.get("choices"):
+                if not isinstance(value, str):
+                    raise ParameterError(f"{f.name} must be text, got {value!r}")
                 continue
             if meta.get("choices"):
                 if value not in meta["choices"]:

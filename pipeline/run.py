@@ -30,18 +30,21 @@ from .parameters import Parameters
 from .preprocessing import (PreprocessedImage, PreprocessedPair, Rectifier, preprocess_image,
                             preprocess_pair)
 from .progress import CancelToken, report
+from .verification import Verification, replace_candidates, verify_2d, verify_3d
 
-STAGES = ("pre-processing", "feature extraction", "2D detection", "depth", "3D filtering", "merging", "growing")
-"""The method's stages in order (3.2.1-3.2.7)."""
+STAGES = ("pre-processing", "feature extraction", "2D detection", "2D verification", "depth", "3D filtering",
+          "3D verification", "merging", "growing")
+"""The method's stages in order (3.2.1-3.2.7, with the verification stages after 3.2.3 and 3.2.5)."""
 
-LINE_STAGES = ("2D detection", "3D filtering", "merging", "growing")
+LINE_STAGES = ("2D detection", "2D verification", "3D filtering", "3D verification", "merging", "growing")
 """The stages whose output is a set of lines."""
 
-MONO_STAGES = ("pre-processing", "feature extraction", "2D detection")
+MONO_STAGES = ("pre-processing", "feature extraction", "2D detection", "2D verification")
 
 # share of the progress bar per stage (measured at 1080p, roughly)
-_WEIGHTS = {"pre-processing": 0.08, "feature extraction": 0.12, "2D detection": 0.2, "depth": 0.4,
-            "3D filtering": 0.04, "merging": 0.06, "growing": 0.08, "outputs": 0.02}
+_WEIGHTS = {"pre-processing": 0.08, "feature extraction": 0.12, "2D detection": 0.2, "2D verification": 0.02,
+            "depth": 0.4, "3D filtering": 0.04, "3D verification": 0.01, "merging": 0.06, "growing": 0.08,
+            "outputs": 0.02}
 
 
 @dataclass(frozen=True)
@@ -54,8 +57,10 @@ class PipelineResult:
     preprocessing: PreprocessedPair
     features: FeatureExtraction
     detection_2d: Detection2D
+    verification_2d: Verification
     depth: DepthEstimate
     filtering_3d: Filtering3D
+    verification_3d: Verification
     merging: Merging
     growing: Growing
     lines: tuple[EnergyLine, ...]
@@ -65,27 +70,30 @@ class PipelineResult:
     def stage_lines(self) -> dict[str, tuple[LineCandidate, ...]]:
         """The lines after each line stage, keyed by :data:`LINE_STAGES` in order."""
         return {"2D detection": tuple(self.detection_2d.candidates),
+                "2D verification": tuple(self.verification_2d.kept),
                 "3D filtering": tuple(self.filtering_3d.kept),
+                "3D verification": tuple(self.verification_3d.kept),
                 "merging": tuple(self.merging.lines),
                 "growing": tuple(self.growing.lines)}
 
 
 @dataclass(frozen=True)
 class MonoResult:
-    """The 2D part of the method on one image: pre-processing, features, 2D detection, and timings."""
+    """The 2D part of the method on one image: pre-processing, features, 2D detection and its verification."""
 
     preprocessing: PreprocessedImage
     features: FeatureExtraction
     detection_2d: Detection2D
+    verification_2d: Verification
     timings: dict[str, float] = field(default_factory=dict)
     params: Parameters = field(default_factory=Parameters)
 
     @property
     def lines(self) -> tuple[LineCandidate, ...]:
-        return tuple(self.detection_2d.candidates)
+        return tuple(self.verification_2d.kept)
 
     def stage_lines(self) -> dict[str, tuple[LineCandidate, ...]]:
-        return {"2D detection": self.lines}
+        return {"2D detection": tuple(self.detection_2d.candidates), "2D verification": self.lines}
 
 
 class _EitherCancel:
@@ -163,16 +171,23 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: Stere
         try:
             features = stages.run("feature extraction", extract_features, pre.left_enhanced, params)
             detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
+            verified_2d = stages.run("2D verification", verify_2d, detection.candidates, features, pre.left_rgb,
+                                     params)
         except BaseException:
             stop.own.cancel()  # stop the depth thread before leaving
             raise
         depth = depth_job.result()
-    filtering = stages.run("3D filtering", filter_3d, detection, depth, pre, params)
-    merging = stages.run("merging", merge_lines, filtering.kept, depth, features, pre, params, with_progress=True)
+    filtering = stages.run("3D filtering", filter_3d, replace_candidates(detection, verified_2d.kept), depth, pre,
+                           params)
+    verified_3d = stages.run("3D verification", verify_3d, filtering, depth, verified_2d, features, pre.left_rgb,
+                             params)
+    merging = stages.run("merging", merge_lines, verified_3d.kept, depth, features, pre, params,
+                         with_progress=True)
     growing = stages.run("growing", grow_lines, merging.lines, depth, features, pre, params, with_progress=True)
     lines = stages.run("outputs", energy_lines, growing.lines, depth, pre, params)
-    return PipelineResult(preprocessing=pre, features=features, detection_2d=detection, depth=depth,
-                          filtering_3d=filtering, merging=merging, growing=growing, lines=lines,
+    return PipelineResult(preprocessing=pre, features=features, detection_2d=detection,
+                          verification_2d=verified_2d, depth=depth, filtering_3d=filtering,
+                          verification_3d=verified_3d, merging=merging, growing=growing, lines=lines,
                           timings=stages.finish(), params=params)
 
 
@@ -182,5 +197,6 @@ def run_mono(rgb: np.ndarray, params: Parameters, progress=None, cancel=None) ->
     pre = stages.run("pre-processing", preprocess_image, rgb, params)
     features = stages.run("feature extraction", extract_features, pre.enhanced, params)
     detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
-    return MonoResult(preprocessing=pre, features=features, detection_2d=detection, timings=stages.finish(),
-                      params=params)
+    verified = stages.run("2D verification", verify_2d, detection.candidates, features, pre.rgb, params)
+    return MonoResult(preprocessing=pre, features=features, detection_2d=detection, verification_2d=verified,
+                      timings=stages.finish(), params=params)

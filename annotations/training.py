@@ -1,0 +1,301 @@
+"""Training the verification stage on a project's ground truth (``catenary train``).
+
+Each candidate of each image is labelled by chapter 4's rule (4.1): positive
+when at least 90 % of its pixels lie on the 5 px tolerance band of the
+truth (:func:`annotations.matching.score_stage`). The pipeline runs with
+verification off, so every 2D candidate is an example for the 2D classifier
+and every candidate 3D filtering keeps one for the 3D classifier.
+
+Figures are cross-validated by image (``GroupKFold``: one image's
+candidates never sit in two folds). The classifier is scikit-learn's
+``HistGradientBoostingClassifier`` with sigmoid calibration on out-of-fold
+predictions (``CalibratedClassifierCV``, the same image folds), so a score
+is a probability. The threshold of each stage is the highest one whose
+out-of-fold scores keep ``min_line_recall`` of the true lines that had a
+correct candidate (each keeps at least one) and ``min_length_recall`` of the
+correct candidates' length (so merging still has the pieces).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from pipeline.errors import Cancelled, InputError
+from pipeline.parameters import Parameters
+from pipeline.progress import report, sub_progress
+from pipeline.verification import KINDS, VerificationModel, library_versions
+from pipeline.verification_features import FEATURES_2D, FEATURES_3D, ImageCues, features_2d, features_3d
+
+from .matching import score_stage
+
+MIN_LINE_RECALL = 0.99
+MIN_LENGTH_RECALL = 0.95
+FOLDS = 5
+_HGB = {"max_iter": 60, "learning_rate": 0.15, "max_leaf_nodes": 15, "min_samples_leaf": 20,
+        "l2_regularization": 1.0, "random_state": 0}
+
+
+@dataclass(frozen=True)
+class ImageExamples:
+    """The labelled candidates of one image, for one stage each (2D, and 3D when stereo)."""
+
+    image_id: str
+    source: str
+    size: tuple[int, int]  # width, height
+    true_lines: int
+    features: dict = field(default_factory=dict)  # kind -> (n, F) array
+    labels: dict = field(default_factory=dict)  # kind -> (n,) bool
+    line_ids: dict = field(default_factory=dict)  # kind -> (n,) true line id, 0 for a false candidate
+    lengths: dict = field(default_factory=dict)  # kind -> (n,) centre-curve length px
+
+
+def _labelled(kind, candidates, matrix, truth, out):
+    score = score_stage(candidates, truth)
+    out.features[kind] = np.asarray(matrix, np.float64)
+    out.labels[kind] = np.array([m.correct for m in score.matches], bool)
+    out.line_ids[kind] = np.array([m.line_id or 0 for m in score.matches], np.int64)
+    out.lengths[kind] = np.array([c.length_px for c in candidates], np.float64)
+
+
+def examples_from_result(image_id: str, source: str, result, truth: np.ndarray, params: Parameters) -> ImageExamples:
+    """Labelled examples of one ``run_pipeline`` / ``run_mono`` result against an instance mask ``truth``."""
+    features = result.features
+    pre = result.preprocessing
+    rgb = getattr(pre, "left_rgb", None)
+    rgb = pre.rgb if rgb is None else rgb
+    truth = np.asarray(truth)
+    if truth.shape[:2] != features.labels.shape[:2]:
+        raise InputError(f"{image_id}: the truth is {truth.shape[1]}x{truth.shape[0]} px, the image "
+                         f"{features.labels.shape[1]}x{features.labels.shape[0]} px")
+    height, width = truth.shape[:2]
+    out = ImageExamples(image_id, source, (width, height), int(len(np.unique(truth[truth > 0]))))
+    cues = ImageCues(rgb, features)
+    candidates = tuple(result.detection_2d.candidates)
+    x2 = features_2d(candidates, cues)
+    _labelled("2D", candidates, x2, truth, out)
+    filtering = getattr(result, "filtering_3d", None)
+    if filtering is not None:
+        kept = tuple(filtering.kept)
+        row = {c.id: k for k, c in enumerate(candidates)}
+        measurements = [filtering.measurement(c.id) for c in kept]
+        x3 = features_3d(kept, measurements, result.depth, cues, params,
+                         x2[np.array([row[c.id] for c in kept], np.int64)])
+        _labelled("3D", kept, x3, truth, out)
+    return out
+
+
+def training_parameters(params: Parameters | None) -> Parameters:
+    """The parameters examples are collected with: the given ones with verification off."""
+    return (params or Parameters()).replace(verification="off")
+
+
+def collect_project(project, params: Parameters | None = None, pair_ids: Sequence[str] | None = None,
+                    truth_source: str = "project", progress=None, cancel=None) -> list[ImageExamples]:
+    """Run the pipeline (verification off) on every pair of ``project`` with truth and label its candidates."""
+    from pipeline.run import run_pipeline
+
+    from .runs import synthetic_truth
+
+    params = training_parameters(params)
+    wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
+    if truth_source == "project":
+        wanted = [p for p in wanted if project.load_truth(p) is not None]
+    if not wanted:
+        raise InputError(f"project {project.name!r} has no pair with ground truth to train on")
+    calibration = project.calibration()
+    out = []
+    for i, pid in enumerate(wanted):
+        report(progress, i / len(wanted), f"{project.name}/{pid}: running the detector", cancel)
+        left, right = project.load_pair(pid)
+        result = run_pipeline(left, right, calibration, params, rectified=project.pair(pid).rectified,
+                              progress=sub_progress(progress, i / len(wanted), (i + 1) / len(wanted)),
+                              cancel=cancel)
+        truth = (synthetic_truth(project, pid) if truth_source == "synthetic"
+                 else project.load_truth(pid).instance_mask())
+        out.append(examples_from_result(f"{project.name}/{pid}", str(project.folder), result, truth, params))
+    return out
+
+
+def collect_mono(images_folder, gt_folder, fmt: str = "bsds", params: Parameters | None = None, progress=None,
+                 cancel=None) -> list[ImageExamples]:
+    """Run the 2D pipeline on every image with truth in ``gt_folder`` and label its candidates (2D only)."""
+    from pipeline.fileio import read_image
+    from pipeline.run import run_mono
+
+    from .runs import load_mono_truth, mono_images, mono_truth_path
+
+    params = training_parameters(params)
+    images = mono_images(images_folder)
+    gt = Path(gt_folder)
+    names = [n for n in images if mono_truth_path(gt, n, fmt).is_file()]
+    if not names:
+        raise InputError(f"{gt}: no ground truth for any image of {images_folder}")
+    out = []
+    for i, name in enumerate(names):
+        report(progress, i / len(names), f"{name}: running the 2D detector", cancel)
+        result = run_mono(read_image(images[name]), params, cancel=cancel)
+        truth = load_mono_truth(mono_truth_path(gt, name, fmt), fmt)
+        out.append(examples_from_result(name, str(images_folder), result, truth, params))
+    return out
+
+
+# ---------------------------------------------------------------------------------- training
+@dataclass(frozen=True)
+class StageFigures:
+    """Cross-validated figures of one classifier at its chosen threshold (out-of-fold scores)."""
+
+    kind: str
+    images: int
+    candidates: int
+    positives: int
+    threshold: float
+    line_recall: float  # true lines with a correct candidate that keep one
+    length_recall: float  # share of the correct candidates' length kept
+    false_kept: float  # false candidates kept per image
+    false_before: float  # false candidates per image before verification
+    auc: float
+    log_loss: float
+
+    def line(self) -> str:
+        return (f"{self.kind}: {self.images} images, {self.candidates} candidates ({self.positives} correct); "
+                f"threshold {self.threshold:.3f}: keeps {100 * self.line_recall:.1f} % of the lines, "
+                f"{100 * self.length_recall:.1f} % of the correct length; false candidates per image "
+                f"{self.false_before:.1f} -> {self.false_kept:.2f}; ROC AUC {self.auc:.3f}")
+
+
+def _stack(examples, kind):
+    rows = [(k, e) for k, e in enumerate(examples) if kind in e.features and len(e.labels[kind])]
+    if not rows:
+        return None
+    x = np.concatenate([e.features[kind] for _, e in rows])
+    y = np.concatenate([e.labels[kind] for _, e in rows])
+    groups = np.concatenate([np.full(len(e.labels[kind]), k) for k, e in rows])
+    lines = np.concatenate([e.line_ids[kind] for _, e in rows])
+    lengths = np.concatenate([e.lengths[kind] for _, e in rows])
+    return x, y, groups, lines, lengths, len(rows)
+
+
+def _classifier():
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    return HistGradientBoostingClassifier(**_HGB)
+
+
+def _splits(y, groups, folds):
+    from sklearn.model_selection import GroupKFold
+
+    n = min(folds, len(np.unique(groups)))
+    if n < 2:
+        raise InputError("training needs at least two images with candidates (folds are by image)")
+    return list(GroupKFold(n_splits=n).split(np.zeros(len(y)), y, groups))
+
+
+def choose_threshold(scores, y, groups, lines, lengths, min_line_recall=MIN_LINE_RECALL,
+                     min_length_recall=MIN_LENGTH_RECALL) -> float:
+    """The highest threshold keeping ``min_line_recall`` of the true lines and ``min_length_recall`` of
+    the correct length (out-of-fold ``scores``); 0 when no positive exists."""
+    pos = np.nonzero(y)[0]
+    if not len(pos):
+        return 0.0
+    # a line is kept at threshold t when its best candidate scores >= t
+    key = groups[pos] * (int(lines.max()) + 1) + lines[pos]
+    _, inverse = np.unique(key, return_inverse=True)
+    best = np.full(inverse.max() + 1, -np.inf)
+    np.maximum.at(best, inverse, scores[pos])
+    line_t = np.quantile(best, 1.0 - min_line_recall, method="lower")
+    order = np.argsort(-scores[pos])
+    cum = np.cumsum(lengths[pos][order]) / max(lengths[pos].sum(), 1e-9)
+    length_t = scores[pos][order][min(np.searchsorted(cum, min_length_recall), len(pos) - 1)]
+    return float(min(line_t, length_t))
+
+
+def _figures(kind, scores, threshold, y, groups, lines, lengths, n_images) -> StageFigures:
+    from sklearn.metrics import log_loss, roc_auc_score
+
+    keep = scores >= threshold
+    pos = y.astype(bool)
+    key = groups * (int(lines.max(initial=0)) + 1) + lines
+    true_lines = np.unique(key[pos])
+    kept_lines = np.unique(key[pos & keep])
+    auc = float(roc_auc_score(y, scores)) if 0 < pos.sum() < len(y) else float("nan")
+    return StageFigures(
+        kind, n_images, len(y), int(pos.sum()), float(threshold),
+        len(kept_lines) / max(len(true_lines), 1),
+        float(lengths[pos & keep].sum() / max(lengths[pos].sum(), 1e-9)),
+        float(np.count_nonzero(~pos & keep) / n_images), float(np.count_nonzero(~pos) / n_images), auc,
+        float(log_loss(y, np.clip(scores, 1e-6, 1 - 1e-6), labels=[0, 1])))
+
+
+def train_stage(kind, examples, folds=FOLDS, min_line_recall=MIN_LINE_RECALL, min_length_recall=MIN_LENGTH_RECALL,
+                progress=None, cancel=None):
+    """Cross-validate, choose the threshold and fit one stage's calibrated classifier; (classifier, figures)."""
+    from sklearn.calibration import CalibratedClassifierCV
+
+    stacked = _stack(examples, kind)
+    if stacked is None:
+        raise InputError(f"no {kind} candidates to train on")
+    x, y, groups, lines, lengths, n_images = stacked
+    if y.all() or not y.any():
+        raise InputError(f"{kind}: the candidates are all {'correct' if y.all() else 'false'}; "
+                         "training needs both (paint the truth of more pairs)")
+    splits = _splits(y, groups, folds)
+    model = CalibratedClassifierCV(_classifier(), method="sigmoid", cv=splits, ensemble=False)
+    report(progress, 0.0, f"{kind}: fitting on {len(y)} candidates of {n_images} images", cancel)
+    model.fit(x, y)
+    # out-of-fold calibrated scores: the fold models' raw scores through the final calibrator
+    oof = np.zeros(len(y))
+    for k, (train, test) in enumerate(splits):
+        report(progress, (k + 1) / (len(splits) + 1), f"{kind}: cross-validation fold {k + 1} of {len(splits)}",
+               cancel)
+        if y[train].all() or not y[train].any():
+            oof[test] = y[train].mean()
+            continue
+        raw = _classifier().fit(x[train], y[train]).predict_proba(x[test])[:, 1]
+        oof[test] = model.calibrated_classifiers_[0].calibrators[0].predict(raw)
+    threshold = choose_threshold(oof, y, groups, lines, lengths, min_line_recall, min_length_recall)
+    report(progress, 1.0, f"{kind}: done", cancel)
+    return model, _figures(kind, oof, threshold, y, groups, lines, lengths, n_images)
+
+
+def train(examples: Sequence[ImageExamples], folds: int = FOLDS, min_line_recall: float = MIN_LINE_RECALL,
+          min_length_recall: float = MIN_LENGTH_RECALL, sources: Sequence[str] = (), progress=None,
+          cancel=None) -> tuple[VerificationModel, list[StageFigures]]:
+    """Both stages' classifiers from labelled ``examples`` (only the 2D one without stereo pairs)."""
+    from threadpoolctl import threadpool_limits
+
+    examples = list(examples)
+    started = time.perf_counter()
+    classifiers, thresholds, figures = {}, {}, []
+    stereo = [e for e in examples if "3D" in e.features]
+    kinds = [k for k in KINDS if k == "2D" or stereo]  # monocular images alone train the 2D classifier only
+    for i, kind in enumerate(kinds):
+        if cancel is not None and cancel.cancelled:
+            raise Cancelled()
+        with threadpool_limits(1, user_api="openmp"):  # OpenMP threads spin on a busy machine (10x slower)
+            clf, fig = train_stage(kind, examples, folds, min_line_recall, min_length_recall,
+                                   sub_progress(progress, i / len(kinds), (i + 1) / len(kinds)), cancel)
+        classifiers[kind], thresholds[kind] = clf, fig.threshold
+        figures.append(fig)
+    card = {
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "model": {"classifier": "sklearn HistGradientBoostingClassifier", "settings": dict(_HGB),
+                  "calibration": "sigmoid on out-of-fold predictions (CalibratedClassifierCV, folds by image)"},
+        "training": {"images": len(examples), "stereo_pairs": len(stereo), "sources": sorted(set(sources)),
+                     "sizes": sorted({f"{e.size[0]}x{e.size[1]}" for e in examples}),
+                     "labels": "chapter 4: correct when >= 90 % of its pixels lie on the 5 px band of the truth",
+                     "seconds": None},
+        "feature_definitions": {"2D": dict(FEATURES_2D), "3D": dict(FEATURES_3D)},
+        "threshold_rule": (f"highest threshold whose out-of-fold scores keep {100 * min_line_recall:g} % of the "
+                           f"true lines with a correct candidate and {100 * min_length_recall:g} % of the "
+                           f"correct candidates' length ({folds}-fold cross-validation grouped by image)"),
+        "cross_validation": {f.kind: {k: v for k, v in f.__dict__.items() if k != "kind"} for f in figures},
+        "library_versions": library_versions(),
+    }
+    card["training"]["seconds"] = round(time.perf_counter() - started, 2)
+    return VerificationModel(classifiers, thresholds, card), figures

@@ -1,0 +1,78 @@
+"""`catenary train`: train the verification stage on projects' (and single images') ground truth."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from pipeline.errors import InputError
+from pipeline.parameters import Parameters
+from pipeline.progress import TerminalProgress
+
+HELP = "train the verification stage's classifiers on ground truth and write a model (.skops + model card)"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("projects", metavar="PROJECT", nargs="*", type=Path,
+                        help="project folders; every pair with ground truth is an example")
+    parser.add_argument("--out", required=True, type=Path, help="model file to write (NAME.skops; the model card "
+                        "NAME.card.json is written beside it)")
+    parser.add_argument("--truth", choices=("project", "synthetic"), default="project",
+                        help="label with the project's painted truth (default) or, for generated projects, the "
+                             "generator's exact masks")
+    parser.add_argument("--params", type=Path, help="parameters file the detector runs with (TABLE 7 defaults "
+                        "otherwise; verification is always off while collecting)")
+    parser.add_argument("--folds", type=int, default=5, help="cross-validation folds, by image (default 5)")
+    parser.add_argument("--min-line-recall", type=float, default=0.99,
+                        help="threshold rule: keep this share of the true lines (default 0.99)")
+    parser.add_argument("--min-length-recall", type=float, default=0.95,
+                        help="threshold rule: keep this share of the correct candidates' length (default 0.95)")
+    mono = parser.add_argument_group("single images (2D features only)")
+    mono.add_argument("--mono", action="store_true", help="also train on single images")
+    mono.add_argument("--images", type=Path, help="folder of images")
+    mono.add_argument("--gt", type=Path, help="folder of ground truth: NAME.mat (BSDS/PLD-UAV) or NAME.png masks")
+    mono.add_argument("--format", choices=("bsds", "mask"), default="bsds", help="ground-truth format (default bsds)")
+
+
+def run(args) -> int:
+    from annotations.project import open_project
+    from annotations.training import collect_mono, collect_project, train
+    from pipeline.progress import sub_progress
+    from pipeline.verification import card_path, save_model
+
+    if not args.projects and not args.mono:
+        raise InputError("give at least one PROJECT, or --mono --images DIR --gt DIR")
+    if args.mono and (args.images is None or args.gt is None):
+        raise InputError("--mono needs --images DIR and --gt DIR")
+    if args.out.suffix != ".skops":
+        raise InputError(f"--out {args.out}: the model file must end in .skops")
+    if args.folds < 2:
+        raise InputError(f"--folds {args.folds}: need at least 2")
+    for name in ("min_line_recall", "min_length_recall"):
+        if not 0 < getattr(args, name) <= 1:
+            raise InputError(f"--{name.replace('_', '-')} must lie in (0, 1], got {getattr(args, name)}")
+    params = Parameters.load(args.params) if args.params else Parameters()
+    projects = [open_project(p) for p in args.projects]
+    progress = TerminalProgress("train")
+    sources = len(projects) + int(args.mono) + 1
+    started = time.perf_counter()
+    examples, names = [], []
+    for i, project in enumerate(projects):
+        examples += collect_project(project, params, truth_source=args.truth,
+                                    progress=sub_progress(progress, i / sources, (i + 1) / sources))
+        names.append(str(project.folder))
+    if args.mono:
+        examples += collect_mono(args.images, args.gt, args.format, params,
+                                 progress=sub_progress(progress, len(projects) / sources, (sources - 1) / sources))
+        names.append(str(args.images))
+    collected = time.perf_counter() - started
+    model, figures = train(examples, args.folds, args.min_line_recall, args.min_length_recall, names,
+                           progress=sub_progress(progress, (sources - 1) / sources, 1.0))
+    save_model(model, args.out)
+    print(f"{len(examples)} images: detector {collected:.1f} s, training {model.card['training']['seconds']:.1f} s")
+    print(f"cross-validated by image ({args.folds} folds), out-of-fold scores at the chosen thresholds:")
+    for figure in figures:
+        print("  " + figure.line())
+    print(f"wrote {args.out} and {card_path(args.out)}", file=sys.stderr)
+    return 0

@@ -1,0 +1,275 @@
+"""Verification (an addition to 3.2.3 and 3.2.5): a learned classifier scores every candidate.
+
+After 2D detection every candidate is scored from its 2D features, and after
+3D filtering every kept candidate again from its 2D and stereo features
+(:mod:`pipeline.verification_features`). A candidate whose score (the
+classifier's calibrated probability that it is an energy line) is under the
+stage's threshold is removed with a :class:`~pipeline.lines.Rejection`
+(test ``"verification"``, the score, the threshold). The classifiers are
+trained on ground truth by :mod:`annotations.training` (``catenary train``).
+
+A model is two files: ``NAME.skops`` (the classifiers, written with
+``skops.io``, which loads only allow-listed types: never a pickle) and
+``NAME.card.json``, its model card: format and version, the library
+versions and feature list it was trained with, the SHA-256 of the
+``.skops`` file, the thresholds and how they were chosen, the training data
+and the cross-validated figures. :func:`load_model` refuses a model whose
+card does not match this build or whose ``.skops`` file is not the one the
+card describes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FileFormatError
+from .fileio import atomic_write_bytes, atomic_write_json
+from .lines import LineCandidate, Rejection, frozen_array
+from .verification_features import (FEATURES_VERSION, NAMES_2D, NAMES_3D, ImageCues, features_2d,
+                                    features_3d)
+
+STAGE_2D = "2D verification"
+STAGE_3D = "3D verification"
+TEST = "verification"
+MODEL_FORMAT = "catenary.verification-model"
+MODEL_VERSION = 1
+SHIPPED_MODEL = Path(__file__).resolve().parent.parent / "resources" / "models" / "verification.skops"
+"""The default model, trained by the command in the README (section "Verification")."""
+KINDS = ("2D", "3D")
+_TRUSTED_PREFIXES = ("sklearn.", "numpy.", "builtins.", "scipy.")
+_FORBIDDEN = ("builtins.eval", "builtins.exec", "builtins.open", "builtins.getattr", "builtins.__import__",
+              "builtins.compile")
+
+
+@dataclass(frozen=True)
+class VerificationModel:
+    """The two classifiers (``"2D"``, ``"3D"``) with their thresholds and model card."""
+
+    classifiers: dict
+    thresholds: dict
+    card: dict = field(default_factory=dict)
+    path: Path | None = None
+
+    def score(self, kind: str, features: np.ndarray) -> np.ndarray:
+        """Calibrated probability of being an energy line for each row of ``features``."""
+        from threadpoolctl import threadpool_limits
+
+        features = np.asarray(features, np.float64)
+        if not len(features):
+            return np.zeros(0)
+        with threadpool_limits(1, user_api="openmp"):  # a few hundred rows: threads cost more than they save
+            return self.classifiers[kind].predict_proba(features)[:, 1]
+
+
+@dataclass(frozen=True)
+class Verification:
+    """One verification stage's result: kept and removed candidates, every candidate's score and features.
+
+    ``ids``, ``scores`` and the rows of ``features`` follow the input
+    candidates' order; ``threshold`` is the score a candidate needed.
+    :meth:`kept_at` re-partitions at another threshold without scoring again.
+    ``enabled`` is False when verification is off (everything kept, scores 1).
+    """
+
+    stage: str
+    kept: tuple[LineCandidate, ...]
+    removed: tuple[LineCandidate, ...]
+    rejections: tuple[Rejection, ...]
+    ids: np.ndarray
+    scores: np.ndarray
+    features: np.ndarray
+    threshold: float
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "ids", frozen_array(self.ids, np.int64).reshape(-1))
+        object.__setattr__(self, "scores", frozen_array(self.scores, np.float64).reshape(-1))
+        object.__setattr__(self, "features", frozen_array(self.features, np.float64))
+
+    def score_of(self, candidate_id: int) -> float:
+        hit = np.nonzero(self.ids == candidate_id)[0]
+        return float(self.scores[hit[0]]) if len(hit) else float("nan")
+
+    def kept_at(self, threshold: float) -> np.ndarray:
+        """Ids of the candidates that a threshold of ``threshold`` would keep."""
+        return self.ids[self.scores >= threshold] if self.enabled else self.ids.copy()
+
+
+# ---------------------------------------------------------------------------------- the stages
+def verify_2d(candidates, features, rgb, params, model: VerificationModel | None = None) -> Verification:
+    """Score 2D detection's candidates from their 2D features and remove those under the threshold."""
+    candidates = tuple(candidates)
+    cues = ImageCues(rgb, features)
+    matrix = features_2d(candidates, cues) if params.verification == "on" else np.zeros((len(candidates), 0))
+    return _decide(STAGE_2D, "2D", candidates, matrix, params, model, cues)
+
+
+def verify_3d(filtering, depth, verification_2d: Verification, features, rgb, params,
+              model: VerificationModel | None = None) -> Verification:
+    """Score the candidates 3D filtering kept from their 2D and stereo features (3.2.5) and remove the weak."""
+    kept = tuple(filtering.kept)
+    if params.verification != "on":
+        return _decide(STAGE_3D, "3D", kept, np.zeros((len(kept), 0)), params, model, None)
+    row = {int(i): k for k, i in enumerate(verification_2d.ids)}
+    cues = ImageCues(rgb, features)
+    base = None
+    if verification_2d.features.shape[1] == len(NAMES_2D) and all(c.id in row for c in kept):
+        base = verification_2d.features[[row[c.id] for c in kept]].reshape(len(kept), len(NAMES_2D))
+    measurements = [filtering.measurement(c.id) for c in kept]
+    matrix = features_3d(kept, measurements, depth, cues, params, base)
+    return _decide(STAGE_3D, "3D", kept, matrix, params, model, cues)
+
+
+def _decide(stage, kind, candidates, matrix, params, model, cues) -> Verification:
+    ids = np.array([c.id for c in candidates], np.int64)
+    if params.verification != "on":
+        return Verification(stage, candidates, (), (), ids, np.ones(len(ids)), matrix, 0.0, enabled=False)
+    model = model if model is not None else load_model(params.verification_model or SHIPPED_MODEL)
+    if kind not in model.classifiers:  # a model trained on monocular images only has no 3D classifier
+        return Verification(stage, candidates, (), (), ids, np.ones(len(ids)), matrix, 0.0, enabled=False)
+    limit = params.verification_min_score_2d if kind == "2D" else params.verification_min_score_3d
+    threshold = float(model.thresholds[kind]) if limit < 0 else float(limit)
+    scores = model.score(kind, matrix)
+    kept, removed, rejections = [], [], []
+    for candidate, s in zip(candidates, scores.tolist()):
+        if s >= threshold:
+            kept.append(candidate)
+            continue
+        removed.append(candidate)
+        rejections.append(Rejection(stage, "candidate", candidate.id, TEST, s, threshold,
+                                    np.rint(candidate.centre).astype(np.int32),
+                                    f"removed by verification, score {s:.2f} < {threshold:.2f}"))
+    return Verification(stage, tuple(kept), tuple(removed), tuple(rejections), ids, scores, matrix, threshold)
+
+
+# ---------------------------------------------------------------------------------- model files
+def card_path(path: str | Path) -> Path:
+    """The model card beside a ``.skops`` model file."""
+    path = Path(path)
+    return path.with_name(path.name.removesuffix(".skops") + ".card.json")
+
+
+def library_versions() -> dict:
+    import sklearn
+    import skops
+
+    return {"scikit-learn": sklearn.__version__, "skops": skops.__version__, "numpy": np.__version__,
+            "features": FEATURES_VERSION}
+
+
+def save_model(model: VerificationModel, path: str | Path) -> Path:
+    """Write ``path`` (``.skops``) and its card; the card records the file's SHA-256 and this build's versions."""
+    import skops.io as sio
+
+    path = Path(path)
+    if path.suffix != ".skops":
+        raise FileFormatError(path, "a verification model file must end in .skops")
+    blob = sio.dumps({kind: model.classifiers[kind] for kind in KINDS if kind in model.classifiers})
+    card = dict(model.card)
+    card.update({"format": MODEL_FORMAT, "version": MODEL_VERSION, "versions": library_versions(),
+                 "features": {"2D": list(NAMES_2D), "3D": list(NAMES_3D)},
+                 "thresholds": {k: float(model.thresholds[k]) for k in KINDS if k in model.classifiers},
+                 "sha256": hashlib.sha256(blob).hexdigest(), "model_file": path.name})
+    atomic_write_bytes(path, blob)
+    atomic_write_json(card_path(path), card)
+    return path
+
+
+_cache: dict = {}
+_cache_lock = threading.Lock()
+
+
+def load_model(path: str | Path) -> VerificationModel:
+    """Read a model and its card, refusing one that does not match this build or its card (cached by mtime)."""
+    path = Path(path)
+    try:
+        stamp = (path.stat().st_mtime_ns, card_path(path).stat().st_mtime_ns)
+    except OSError:
+        missing = path if not path.is_file() else card_path(path)
+        raise FileFormatError(missing, "verification model file not found (train one with catenary train, "
+                                       "or set verification to off)") from None
+    key = str(path.resolve())
+    with _cache_lock:
+        if key in _cache and _cache[key][0] == stamp:
+            return _cache[key][1]
+    model = _read_model(path)
+    with _cache_lock:
+        _cache[key] = (stamp, model)
+    return model
+
+
+def _read_model(path: Path) -> VerificationModel:
+    import skops.io as sio
+
+    card_file = card_path(path)
+    try:
+        card = json.loads(card_file.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FileFormatError(card_file, f"unreadable model card: {exc}") from None
+    if not isinstance(card, dict) or card.get("format") != MODEL_FORMAT:
+        raise FileFormatError(card_file, f"not a verification model card (\"format\" must be \"{MODEL_FORMAT}\")")
+    if card.get("version") != MODEL_VERSION:
+        raise FileFormatError(card_file, f"unsupported model version {card.get('version')!r} "
+                                         f"(this build reads {MODEL_VERSION}); retrain with catenary train",
+                              "version")
+    here = library_versions()
+    versions = card.get("versions") if isinstance(card.get("versions"), dict) else {}
+    if versions.get("features") != here["features"] or card.get("features") != {"2D": list(NAMES_2D),
+                                                                                 "3D": list(NAMES_3D)}:
+        raise FileFormatError(card_file, f"trained on features version {versions.get('features')!r}, this build "
+                                         f"computes version {here['features']}; retrain with catenary train",
+                              "features")
+    if _minor(versions.get("scikit-learn")) != _minor(here["scikit-learn"]):
+        raise FileFormatError(card_file, f"trained with scikit-learn {versions.get('scikit-learn')}, this build "
+                                         f"has {here['scikit-learn']}; retrain with catenary train", "versions")
+    blob = path.read_bytes()
+    if hashlib.sha256(blob).hexdigest() != card.get("sha256"):
+        raise FileFormatError(path, "does not match its model card (SHA-256 differs): the file was changed "
+                                    "or belongs to another card; refusing to load it")
+    thresholds = card.get("thresholds")
+    if not isinstance(thresholds, dict) or "2D" not in thresholds or not set(thresholds) <= set(KINDS) or not all(
+            isinstance(v, (int, float)) and 0.0 <= v <= 1.0 for v in thresholds.values()):
+        raise FileFormatError(card_file, "thresholds must give a number in [0, 1] for 2D (and 3D)", "thresholds")
+    try:
+        untrusted = sio.get_untrusted_types(data=blob)
+        bad = [t for t in untrusted if not t.startswith(_TRUSTED_PREFIXES) or t in _FORBIDDEN]
+        if bad:
+            raise FileFormatError(path, f"holds types a verification model never needs: {', '.join(bad[:5])}")
+        classifiers = sio.loads(blob, trusted=untrusted)
+    except FileFormatError:
+        raise
+    except Exception as exc:  # skops raises many kinds on a damaged file
+        raise FileFormatError(path, f"unreadable verification model: {exc}") from None
+    if not isinstance(classifiers, dict) or set(classifiers) != set(thresholds):
+        raise FileFormatError(path, f"must hold the classifiers its card lists ({', '.join(sorted(thresholds))})")
+    return VerificationModel(classifiers, {k: float(v) for k, v in thresholds.items()}, card, path)
+
+
+def _minor(version) -> tuple:
+    parts = str(version).split(".")
+    return tuple(parts[:2])
+
+
+def model_summary(model: VerificationModel) -> str:
+    """One line about a model for logs and the GUI."""
+    card = model.card
+    data = card.get("training", {})
+    limits = ", ".join(f"{k} {v:.2f}" for k, v in model.thresholds.items())
+    return (f"{model.path.name if model.path else 'model'}: thresholds {limits}; "
+            f"trained on {data.get('images', '?')} images")
+
+
+def replace_candidates(detection, candidates):
+    """``detection`` (a Detection2D) with only ``candidates`` kept, for the stages after verification."""
+    keep = {c.id for c in candidates}
+    components = tuple(label for c, label in zip(detection.candidates, detection.candidate_components)
+                       if c.id in keep)
+    return dataclasses.replace(detection, candidates=tuple(c for c in detection.candidates if c.id in keep),
+                               candidate_components=components)
