@@ -4,7 +4,7 @@ Each candidate of each image is labelled by chapter 4's rule (4.1): positive
 when at least 90 % of its pixels lie on the 5 px tolerance band of the
 truth (:func:`annotations.matching.score_stage`). The pipeline runs with
 verification off, so every 2D candidate is an example for the 2D classifier
-and every candidate 3D filtering keeps one for the 3D classifier.
+and, with 3D filtering's measurements of it, for the 3D classifier.
 
 Figures are cross-validated by image (``GroupKFold``: one image's
 candidates never sit in two folds). The classifier is scikit-learn's
@@ -80,13 +80,10 @@ def examples_from_result(image_id: str, source: str, result, truth: np.ndarray, 
     x2 = features_2d(candidates, cues)
     _labelled("2D", candidates, x2, truth, out)
     filtering = getattr(result, "filtering_3d", None)
-    if filtering is not None:
-        kept = tuple(filtering.kept)
-        row = {c.id: k for k, c in enumerate(candidates)}
-        measurements = [filtering.measurement(c.id) for c in kept]
-        x3 = features_3d(kept, measurements, result.depth, cues, params,
-                         x2[np.array([row[c.id] for c in kept], np.int64)])
-        _labelled("3D", kept, x3, truth, out)
+    if filtering is not None:  # 3D verification decides on every candidate 3D filtering measured
+        measurements = [filtering.measurement(c.id) for c in candidates]
+        x3 = features_3d(candidates, measurements, result.depth, cues, params, x2)
+        _labelled("3D", candidates, x3, truth, out)
     return out
 
 

@@ -25,6 +25,7 @@ from .document import ProjectDocument
 from .image_view import ColourBar, StereoImageView
 from .parameters_editor import ParametersEditor
 from .stage_views import Shown, stage_views
+from .verification_panel import ThresholdSlider, apply_threshold, with_verification
 from .workers import Worker, WorkerSlot
 
 
@@ -64,7 +65,8 @@ class PipelinePane(QtWidgets.QWidget):
     def __init__(self, document: ProjectDocument, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
         self.document = document
-        self.views = stage_views()
+        self.threshold_slider = ThresholdSlider()
+        self.views = with_verification(stage_views(), self.threshold_slider)
         self.slot = WorkerSlot(self)
         self.slot.busyChanged.connect(self._busy)
         self.pair_id: str | None = None
@@ -115,6 +117,10 @@ class PipelinePane(QtWidgets.QWidget):
         centre_layout.addWidget(self.view, 1)
         centre_layout.addWidget(self.legend)
         centre_layout.addWidget(self.colour_bar)
+        centre_layout.addWidget(self.threshold_slider)
+        self.threshold_slider.thresholdChanged.connect(lambda _: self.show_stage())
+        self.threshold_slider.applyRequested.connect(
+            lambda value: apply_threshold(self.document, self.current_view(), value))
         centre_layout.addWidget(self.hover_label)
 
         self.stage_list = QtWidgets.QTreeWidget()
@@ -290,6 +296,7 @@ class PipelinePane(QtWidgets.QWidget):
             panel.clear_layers()
         images = self.document.images(self.pair_id)
         view = self.current_view()
+        self.threshold_slider.setVisible(False)
         if result is None:
             self.view.set_images(*images)
             error = self.document.run_errors.get(self.pair_id)

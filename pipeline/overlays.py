@@ -231,3 +231,20 @@ def depth_overlay(rgb: np.ndarray, lines, depth_range: tuple[float, float] | Non
     text = f"{len(lines)} energy line(s), depth {lo:.2f}..{hi:.2f} m" if lines else "no energy lines"
     put_text(out, text)
     return with_colour_bar(out, lo, hi, "depth (m)", reverse=True, fmt="{:.2f}")
+
+
+def verification_overlay(rgb: np.ndarray, verification, threshold: float | None = None) -> np.ndarray:
+    """Verification: every candidate coloured by its score (0 blue .. 1 red), removed ones (under
+    ``threshold``, the stage's own by default) thin, kept ones thick, with the colour bar."""
+    out = dimmed(rgb)
+    threshold = verification.threshold if threshold is None else threshold
+    candidates = tuple(verification.kept) + tuple(verification.removed)
+    score = dict(zip(verification.ids.tolist(), verification.scores.tolist()))
+    for line in sorted(candidates, key=lambda c: score.get(c.id, 0.0)):
+        s = score.get(line.id, 1.0)
+        colour = tuple(int(v) for v in colormap(np.array([s]), 0.0, 1.0)[0])
+        width = 3 if s >= threshold or not verification.enabled else 1
+        cv2.polylines(out, [np.round(line.centre).astype(np.int32)], False, colour, width)
+    kept = int(np.count_nonzero(verification.scores >= threshold)) if verification.enabled else len(candidates)
+    put_text(out, f"{verification.stage}: {kept} of {len(candidates)} kept at score >= {threshold:.2f}")
+    return with_colour_bar(out, 0.0, 1.0, "score")

@@ -113,18 +113,25 @@ def verify_2d(candidates, features, rgb, params, model: VerificationModel | None
 
 def verify_3d(filtering, depth, verification_2d: Verification, features, rgb, params,
               model: VerificationModel | None = None) -> Verification:
-    """Score the candidates 3D filtering kept from their 2D and stereo features (3.2.5) and remove the weak."""
-    kept = tuple(filtering.kept)
+    """Score the candidates 2D verification kept from their 2D features and 3D filtering's measurements (3.2.5).
+
+    With verification on, 3D filtering's two tests are features here rather than
+    a verdict: a candidate it removed is kept when the 3D classifier scores it
+    over the threshold (a line whose stereo depth is off in a few places),
+    and one it kept is removed when the score is under. Off, this stage
+    passes 3D filtering's kept candidates through.
+    """
     if params.verification != "on":
+        kept = tuple(filtering.kept)
         return _decide(STAGE_3D, "3D", kept, np.zeros((len(kept), 0)), params, model, None)
+    measured = {m.candidate_id for m in filtering.measurements}
+    candidates = tuple(c for c in verification_2d.kept if c.id in measured)
     row = {int(i): k for k, i in enumerate(verification_2d.ids)}
     cues = ImageCues(rgb, features)
-    base = None
-    if verification_2d.features.shape[1] == len(NAMES_2D) and all(c.id in row for c in kept):
-        base = verification_2d.features[[row[c.id] for c in kept]].reshape(len(kept), len(NAMES_2D))
-    measurements = [filtering.measurement(c.id) for c in kept]
-    matrix = features_3d(kept, measurements, depth, cues, params, base)
-    return _decide(STAGE_3D, "3D", kept, matrix, params, model, cues)
+    base = verification_2d.features[np.array([row[c.id] for c in candidates], np.int64)]
+    measurements = [filtering.measurement(c.id) for c in candidates]
+    matrix = features_3d(candidates, measurements, depth, cues, params, base)
+    return _decide(STAGE_3D, "3D", candidates, matrix, params, model, cues)
 
 
 def _decide(stage, kind, candidates, matrix, params, model, cues) -> Verification:
@@ -147,6 +154,49 @@ def _decide(stage, kind, candidates, matrix, params, model, cues) -> Verificatio
                                     np.rint(candidate.centre).astype(np.int32),
                                     f"removed by verification, score {s:.2f} < {threshold:.2f}"))
     return Verification(stage, tuple(kept), tuple(removed), tuple(rejections), ids, scores, matrix, threshold)
+
+
+GUARD_TEST = "verification of the grown line"
+
+
+def guard_growth(merging, growing, features, rgb, params, model: VerificationModel | None = None):
+    """Undo growing (3.2.7) where it made a line the 2D classifier no longer believes.
+
+    A grown line is scored with the 2D features of its whole new extent; when
+    its score is under the 2D threshold and under the score of the line it
+    grew from, the growth (usually into clutter or along another object's
+    edge, which makes a correct line a false one) is undone and recorded as a
+    rejection of the line's growth. Returns ``growing`` with those lines
+    replaced by the merged ones.
+    """
+    if params.verification != "on" or not growing.records:
+        return growing
+    model = model if model is not None else load_model(params.verification_model or SHIPPED_MODEL)
+    before = {line.id: line for line in merging.lines}
+    grown = [(k, r) for k, r in enumerate(growing.records) if r.new_id != r.line_id and r.line_id in before]
+    if not grown:
+        return growing
+    cues = ImageCues(rgb, features)
+    new_lines = [growing.lines[k] for k, _ in grown]
+    old_lines = [before[r.line_id] for _, r in grown]
+    scores = model.score("2D", features_2d(new_lines + old_lines, cues))
+    limit = params.verification_min_score_2d
+    threshold = float(model.thresholds["2D"]) if limit < 0 else float(limit)
+    lines, grown_px, rejections = list(growing.lines), dict(growing.grown_px), list(growing.rejections)
+    for j, (k, record) in enumerate(grown):
+        new, old = float(scores[j]), float(scores[len(grown) + j])
+        if new < min(threshold, old):
+            lines[k] = old_lines[j]
+            grown_px.pop(record.new_id, None)
+            grown_px[record.line_id] = 0.0
+            rejections.append(Rejection("growing", "line", record.line_id, GUARD_TEST, new, min(threshold, old),
+                                        np.rint(new_lines[j].centre).astype(np.int32),
+                                        f"growth undone: the grown line scores {new:.2f}, the line before "
+                                        f"growing {old:.2f} (threshold {threshold:.2f})"))
+    order = [line.id for line in lines]
+    return dataclasses.replace(growing, lines=tuple(lines),
+                               grown_px=tuple((i, grown_px.get(i, 0.0)) for i in order),
+                               rejections=tuple(rejections))
 
 
 # ---------------------------------------------------------------------------------- model files
