@@ -30,10 +30,10 @@ from .parameters import Parameters
 from .preprocessing import (PreprocessedImage, PreprocessedPair, Rectifier, preprocess_image,
                             preprocess_pair)
 from .progress import CancelToken, report
-from .verification import Verification, replace_candidates, verify_2d, verify_3d
+from .verification import Verification, guard_growth, replace_candidates, verify_2d, verify_3d
 
 STAGES = ("pre-processing", "feature extraction", "2D detection", "2D verification", "depth", "3D filtering",
-          "3D verification", "merging", "growing")
+          "3D verification", "merging", "growing", "growth guard")
 """The method's stages in order (3.2.1-3.2.7, with the verification stages after 3.2.3 and 3.2.5)."""
 
 LINE_STAGES = ("2D detection", "2D verification", "3D filtering", "3D verification", "merging", "growing")
@@ -44,7 +44,7 @@ MONO_STAGES = ("pre-processing", "feature extraction", "2D detection", "2D verif
 # share of the progress bar per stage (measured at 1080p, roughly)
 _WEIGHTS = {"pre-processing": 0.08, "feature extraction": 0.12, "2D detection": 0.2, "2D verification": 0.02,
             "depth": 0.4, "3D filtering": 0.04, "3D verification": 0.01, "merging": 0.06, "growing": 0.08,
-            "outputs": 0.02}
+            "growth guard": 0.01, "outputs": 0.02}
 
 
 @dataclass(frozen=True)
@@ -184,6 +184,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: Stere
     merging = stages.run("merging", merge_lines, verified_3d.kept, depth, features, pre, params,
                          with_progress=True)
     growing = stages.run("growing", grow_lines, merging.lines, depth, features, pre, params, with_progress=True)
+    growing = stages.run("growth guard", guard_growth, merging, growing, features, pre.left_rgb, params)
     lines = stages.run("outputs", energy_lines, growing.lines, depth, pre, params)
     return PipelineResult(preprocessing=pre, features=features, detection_2d=detection,
                           verification_2d=verified_2d, depth=depth, filtering_3d=filtering,

@@ -36,7 +36,9 @@ def runs():
     out = []
     for seed in SEEDS:
         pair = generate_pair(seed, WORKING_RANGE)
-        result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True)
+        # the method's own stages: 3D filtering sees every 2D candidate (tests/test_verification.py: verification)
+        result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(verification="off"),
+                              rectified=True)
         out.append((pair, result))
     return out
 
