@@ -27,6 +27,7 @@ from .pair_browser import PairBrowser
 from .pipeline_pane import PipelinePane
 from .review_pane import ReviewPane
 from .sync_pane import SyncPane
+from .train_dialog import open_train_dialog
 from .view3d_pane import View3DPane
 
 APP_NAME = "Catenary"
@@ -157,6 +158,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self._action(run, "Run on &all pairs", self._run_all, "Shift+F5", "Run every stage on every pair and score it")
         self._action(run, "&Cancel run", self.pipeline_pane.cancel, "Ctrl+.")
         run.addSeparator()
+        self._action(run, "T&rain verification...", lambda: open_train_dialog(self), tip="Train the verification "
+                     "stage on this project's ground truth, then re-run")
         self._action(run, "&Reset parameters to TABLE 7", self.pipeline_pane.editor.reset)
 
         help_menu = bar.addMenu("&Help")
