@@ -21,19 +21,24 @@ from typing import Any
 import numpy as np
 from PySide6 import QtCore
 
-from annotations.project import Project, open_project
+from annotations.project import Project, ProjectStore, open_project
+from annotations.runs import DEFAULT_RUN, pair_run_from_result
 from annotations.truth import Truth
-from pipeline.errors import InputError
+from pipeline.errors import CatenaryError, InputError
 from pipeline.parameters import Parameters
 
 from .dialogs import plain_message
 
 
 class TruthHistory:
-    """Every state of one pair's truth, oldest first; ``index`` is the current one."""
+    """Every state of one pair's truth, oldest first; ``index`` is the current one.
+
+    ``labels[k]`` says what change made ``states[k]`` (for "Undid brush stroke on line 2").
+    """
 
     def __init__(self, truth: Truth):
         self.states: list[Truth] = [truth]
+        self.labels: list[str] = ["opening the pair"]
         self.index = 0
         self.saved: Truth = truth  # the state on disk
 
@@ -53,20 +58,26 @@ class TruthHistory:
     def dirty(self) -> bool:
         return self.saved is not self.current and self.saved != self.current
 
-    def push(self, truth: Truth) -> None:
+    def push(self, truth: Truth, label: str = "change") -> None:
         del self.states[self.index + 1:]
+        del self.labels[self.index + 1:]
         self.states.append(truth)
+        self.labels.append(label)
         self.index += 1
 
-    def undo(self) -> Truth:
-        if self.can_undo:
-            self.index -= 1
-        return self.current
+    def undo(self) -> str | None:
+        """Step back; the label of the change undone, or None when there is none."""
+        if not self.can_undo:
+            return None
+        self.index -= 1
+        return self.labels[self.index + 1]
 
-    def redo(self) -> Truth:
-        if self.can_redo:
-            self.index += 1
-        return self.current
+    def redo(self) -> str | None:
+        """Step forward; the label of the change redone, or None when there is none."""
+        if not self.can_redo:
+            return None
+        self.index += 1
+        return self.labels[self.index]
 
 
 class TruthSaver(QtCore.QThread):
@@ -171,6 +182,8 @@ class ProjectDocument(QtCore.QObject):
     scoresChanged = QtCore.Signal(str)          # pair id: its evaluation arrived or went stale
     parametersChanged = QtCore.Signal(object)
     statusChanged = QtCore.Signal(str)          # pair id: annotated / detected / errors changed
+    runChanged = QtCore.Signal(str)             # the run shown changed (its name); gui.run_selector
+    pairUnreadable = QtCore.Signal(str, str)    # pair id, plain message: its images or truth cannot be read
 
     IMAGE_CACHE = 6
     AUTOSAVE_DELAY_MS = 30
@@ -184,8 +197,11 @@ class ProjectDocument(QtCore.QObject):
         self.run_parameters: Parameters | None = None  # what the results were made with
         self.histories: dict[str, TruthHistory] = {}
         self.results: dict[str, Any] = {}
+        self.run_name = DEFAULT_RUN  # the run the results, records and scores belong to
+        self.records: dict[str, Any] = {}  # its PairRun per pair (stored, or made this session)
         self.run_errors: dict[str, str] = {}
         self.scores: dict[str, Any] = {}
+        self.read_errors: dict[str, str] = {}  # pair id -> why its images or truth cannot be read
         self._images: OrderedDict[str, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._calibration = None
         self.saver: TruthSaver | None = None
@@ -194,6 +210,8 @@ class ProjectDocument(QtCore.QObject):
         self._autosave.setSingleShot(True)
         self._autosave.setInterval(self.AUTOSAVE_DELAY_MS)
         self._autosave.timeout.connect(self._request_saves)
+        self._disk_watch = QtCore.QFileSystemWatcher(self)  # another process saving the project file
+        self._disk_watch.directoryChanged.connect(self._merge_disk_changes)
 
     # ------------------------------------------------------------------ project
     def open(self, folder: str | Path) -> Project:
@@ -205,6 +223,7 @@ class ProjectDocument(QtCore.QObject):
         self.saver.saved.connect(self._saved)
         self.saver.failed.connect(self._save_failed)
         self.saver.start()
+        self._disk_watch.addPath(str(project.folder))
         self.projectOpened.emit()
         if project.pair_ids:
             self.set_current_pair(project.pair_ids[0])
@@ -214,6 +233,8 @@ class ProjectDocument(QtCore.QObject):
         """Finish pending saves and forget the project (call :meth:`save_all` first to check errors)."""
         self._autosave.stop()
         self._request_saves()
+        if self._disk_watch.directories():
+            self._disk_watch.removePaths(self._disk_watch.directories())
         if self.saver is not None:
             self.saver.stop()
             self.project = self.saver.project
@@ -223,8 +244,11 @@ class ProjectDocument(QtCore.QObject):
         self.histories.clear()
         self.run_parameters = None
         self.results.clear()
+        self.records.clear()
+        self.run_name = DEFAULT_RUN
         self.run_errors.clear()
         self.scores.clear()
+        self.read_errors.clear()
         self._images.clear()
         self._calibration = None
 
@@ -234,6 +258,15 @@ class ProjectDocument(QtCore.QObject):
         self.pairsAdded.emit(tuple(added))
         if self.current_pair is None and project.pair_ids:
             self.set_current_pair(project.pair_ids[0])
+
+    def _merge_disk_changes(self, _folder: str = "") -> None:
+        """The project file changed on disk: merge it into the saver's project (ProjectStore.refresh)."""
+        if self.saver is None or not ProjectStore(self.folder).changed(self.saver.project):
+            return
+        self.saver.update_project(lambda project: ProjectStore(project.folder).refresh(project))
+        self.saver.flush()
+        added = [p for p in self.saver.project.pair_ids if p not in self.pair_ids]
+        self.pairs_added(self.saver.project, added)
 
     @property
     def folder(self) -> Path | None:
@@ -253,11 +286,20 @@ class ProjectDocument(QtCore.QObject):
 
     # ------------------------------------------------------------------ pairs
     def set_current_pair(self, pair_id: str) -> None:
+        """Make ``pair_id`` current; when its images or truth cannot be read the panes show a
+        placeholder (see :attr:`read_errors`) and :attr:`pairUnreadable` carries the one message."""
         if self.project is None or pair_id == self.current_pair:
             return
         self.project.pair(pair_id)
         self.current_pair = pair_id
+        try:
+            self.images(pair_id)
+            self.history(pair_id)
+        except CatenaryError:
+            pass  # recorded in read_errors by images() / history()
         self.currentPairChanged.emit(pair_id)
+        if pair_id in self.read_errors:
+            self.pairUnreadable.emit(pair_id, self.read_errors[pair_id])
 
     def step_pair(self, step: int) -> None:
         ids = self.pair_ids
@@ -273,7 +315,12 @@ class ProjectDocument(QtCore.QObject):
             return self._images[pair_id]
         if self.project is None:
             raise InputError("no project is open")
-        images = self.project.load_pair(pair_id)
+        try:
+            images = self.project.load_pair(pair_id)
+        except CatenaryError as exc:
+            self.read_errors[pair_id] = plain_message(exc)
+            raise
+        self.read_errors.pop(pair_id, None)
         self._images[pair_id] = images
         while len(self._images) > self.IMAGE_CACHE:
             self._images.popitem(last=False)
@@ -284,7 +331,11 @@ class ProjectDocument(QtCore.QObject):
         """The pair's truth history, loaded from its truth file (or empty) on first use."""
         history = self.histories.get(pair_id)
         if history is None:
-            truth = self.project.load_truth(pair_id)
+            try:
+                truth = self.project.load_truth(pair_id)
+            except CatenaryError as exc:
+                self.read_errors[pair_id] = plain_message(exc)
+                raise
             if truth is None:
                 left, _ = self.images(pair_id)
                 truth = Truth(pair_id, (left.shape[1], left.shape[0]))  # nothing to save until a stroke
@@ -295,26 +346,28 @@ class ProjectDocument(QtCore.QObject):
     def truth(self, pair_id: str) -> Truth:
         return self.history(pair_id).current
 
-    def edit(self, pair_id: str, truth: Truth, region: tuple[int, int, int, int] | None = None) -> None:
-        """Make ``truth`` the pair's new state (undoable) and autosave it."""
-        self.history(pair_id).push(truth)
+    def edit(self, pair_id: str, truth: Truth, region: tuple[int, int, int, int] | None = None,
+             label: str = "change") -> None:
+        """Make ``truth`` the pair's new state (one undo step, called ``label``) and autosave it."""
+        if pair_id in self.read_errors:
+            raise InputError(f"pair {pair_id} cannot be read, so its truth is not changed: "
+                             f"{self.read_errors[pair_id]}")
+        self.history(pair_id).push(truth, label)
         self._changed(pair_id, region)
 
-    def undo(self, pair_id: str) -> bool:
-        history = self.history(pair_id)
-        if not history.can_undo:
-            return False
-        history.undo()
-        self._changed(pair_id, None)
-        return True
+    def undo(self, pair_id: str) -> str | None:
+        """Undo the pair's last change; returns its label, or None when there is nothing to undo."""
+        label = self.history(pair_id).undo()
+        if label is not None:
+            self._changed(pair_id, None)
+        return label
 
-    def redo(self, pair_id: str) -> bool:
-        history = self.history(pair_id)
-        if not history.can_redo:
-            return False
-        history.redo()
-        self._changed(pair_id, None)
-        return True
+    def redo(self, pair_id: str) -> str | None:
+        """Redo the change undone last; returns its label, or None when there is nothing to redo."""
+        label = self.history(pair_id).redo()
+        if label is not None:
+            self._changed(pair_id, None)
+        return label
 
     def _changed(self, pair_id: str, region) -> None:
         if self.scores.pop(pair_id, None) is not None:
@@ -379,27 +432,47 @@ class ProjectDocument(QtCore.QObject):
             self.parameters = params
             self.parametersChanged.emit(params)
 
-    def set_result(self, pair_id: str, result: Any) -> None:
+    def set_result(self, pair_id: str, result: Any, record: Any = None) -> None:
+        """A pipeline result of the current run; ``record`` its PairRun (made from it when None)."""
+        if record is None:
+            record = pair_run_from_result(pair_id, result)
         self.results[pair_id] = result
+        self.records[pair_id] = record
         self.run_errors.pop(pair_id, None)
         self.scores.pop(pair_id, None)
         self.resultChanged.emit(pair_id)
         self.scoresChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)
 
-    def clear_results(self) -> None:
-        for pair_id in list(self.results) + list(self.run_errors):
-            self.results.pop(pair_id, None)
-            self.run_errors.pop(pair_id, None)
-            self.scores.pop(pair_id, None)
+    def set_run_error(self, pair_id: str, message: str) -> None:
+        self.run_errors[pair_id] = message
+        self.results.pop(pair_id, None)
+        self.records.pop(pair_id, None)
+        self.scores.pop(pair_id, None)
+        self.resultChanged.emit(pair_id)
+        self.scoresChanged.emit(pair_id)
+        self.statusChanged.emit(pair_id)
+
+    def set_run(self, name: str, parameters: Parameters | None, records: dict, scores: dict,
+                errors: dict) -> None:
+        """Show run ``name``: its stored records, their scores and failures replace the results shown."""
+        self.run_name = name
+        self.run_parameters = parameters
+        changed = {*self.results, *self.records, *self.run_errors, *self.scores, *records, *errors}
+        self.results.clear()
+        self.records, self.scores, self.run_errors = dict(records), dict(scores), dict(errors)
+        self.runChanged.emit(name)
+        for pair_id in [p for p in self.pair_ids if p in changed]:
             self.resultChanged.emit(pair_id)
             self.scoresChanged.emit(pair_id)
             self.statusChanged.emit(pair_id)
 
-    def set_run_error(self, pair_id: str, message: str) -> None:
-        self.run_errors[pair_id] = message
-        self.results.pop(pair_id, None)
-        self.scores.pop(pair_id, None)
+    def set_record(self, pair_id: str, record: Any, evaluation: Any = None) -> None:
+        """A stored record of the run shown (and its evaluation, when the pair has truth)."""
+        self.records[pair_id] = record
+        self.run_errors.pop(pair_id, None)
+        if evaluation is not None:
+            self.scores[pair_id] = evaluation
         self.resultChanged.emit(pair_id)
         self.scoresChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)

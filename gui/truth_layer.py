@@ -11,6 +11,9 @@ bounding box is recomposed and re-rendered. The composition follows
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
+import cv2
 import numpy as np
 from PySide6 import QtGui
 
@@ -22,7 +25,11 @@ Box = tuple[int, int, int, int]  # x0, y0, x1, y1 (exclusive)
 
 TRUTH_LAYER = "truth"
 BAND_LAYER = "tolerance band"
-BAND_RGBA = (255, 255, 255, 90)
+BAND_COLOUR = "#ff1fc8"
+BAND_FILL_RGBA = (255, 31, 200, 80)
+BAND_EDGE_RGBA = (255, 31, 200, 235)
+"""Magenta, filled faintly with a strong 1 px edge: it stands out on pale sky, foliage and dark lines alike
+(white at alpha 90 differed from a pale sky by ~5 levels)."""
 
 
 def stroke_box(stroke: Stroke, shape: tuple[int, int]) -> Box:
@@ -43,11 +50,15 @@ def _rgb(colour: str) -> tuple[int, int, int]:
 class TruthLayer:
     """Per-line masks of the shown truth and its RGBA overlay on one panel."""
 
+    CACHED_PAIRS = 5
+    """Other pairs whose line masks are kept, so going back to one does not re-rasterise its strokes."""
+
     def __init__(self, panel: ImagePanel):
         self.panel = panel
         self.truth: Truth | None = None
         self.instance: np.ndarray | None = None       # uint16, equals truth.instance_mask()
         self.masks: dict[int, tuple[LineInstance, np.ndarray]] = {}  # line id -> (line, uint8 mask)
+        self._cache: OrderedDict[str, dict] = OrderedDict()  # pair id -> its masks, least recent first
         self.rgba: np.ndarray | None = None
         self.selected: int | None = None
         self.band_visible = False
@@ -56,13 +67,17 @@ class TruthLayer:
 
     # ------------------------------------------------------------------ whole updates
     def show(self, truth: Truth, selected: int | None = None) -> None:
-        """Show ``truth``, reusing the masks of lines that did not change."""
+        """Show ``truth``, reusing the masks of lines that did not change (kept for the last few pairs)."""
+        if self.truth is not None and self.truth.pair_id != truth.pair_id:
+            masks = self._cache.pop(truth.pair_id, {})
+            self._keep(self.truth.pair_id, self.masks)
+            self.masks = masks
         self.truth = truth
         self.selected = selected
         masks = {}
         for line in truth.lines:
             known = self.masks.get(line.id)
-            if known is not None and known[0] == line:
+            if known is not None and known[0] == line and known[1].shape == truth.shape:
                 masks[line.id] = known
             else:
                 masks[line.id] = (line, line.mask(truth.shape).astype(np.uint8))
@@ -73,6 +88,20 @@ class TruthLayer:
         self.rgba = np.take(self._lut, self.instance, axis=0)
         self.panel.set_raster(TRUTH_LAYER, self.rgba, z=10)
         self.update_band()
+
+    def _keep(self, pair_id: str, masks: dict) -> None:
+        self._cache[pair_id] = masks
+        self._cache.move_to_end(pair_id)
+        while len(self._cache) > self.CACHED_PAIRS:
+            self._cache.popitem(last=False)
+
+    def clear(self) -> None:
+        """Show no truth (the pair could not be read)."""
+        if self.truth is not None:
+            self._keep(self.truth.pair_id, self.masks)
+        self.truth, self.instance, self.rgba, self.masks, self.selected = None, None, None, {}, None
+        self.panel.remove(TRUTH_LAYER)
+        self.panel.remove(BAND_LAYER)
 
     def set_selected(self, line_id: int | None) -> None:
         if line_id != self.selected and self.truth is not None:
@@ -92,7 +121,8 @@ class TruthLayer:
             return
         band = tolerance_band(self.instance)
         rgba = np.zeros(band.shape + (4,), np.uint8)
-        rgba[band] = BAND_RGBA
+        rgba[band] = BAND_FILL_RGBA
+        rgba[band & (cv2.erode(band.view(np.uint8), np.ones((3, 3), np.uint8)) == 0)] = BAND_EDGE_RGBA
         self.panel.set_raster(BAND_LAYER, rgba, z=5, tiled=False)
 
     # ------------------------------------------------------------------ local updates
