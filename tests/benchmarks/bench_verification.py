@@ -5,7 +5,8 @@
    the full pipeline with the defaults (verification on, shipped model) and
    with ``resources/presets/dissertation.json``; chapter-4 TPR, FPPI and
    pixel F (distance matching) after every line stage.
-2. PLDM (50 real photographs, ``--mono``), 5-fold cross-validation by image:
+2. PLDM (50 real photographs, ``--mono``; ``../shared/data/pldm`` or
+   ``$CATENARY_SHARED_DATA/pldm``), 5-fold cross-validation by image:
    a 2D model is trained on 40 images' candidates (``annotations.training``)
    and scores the other 10; per-line TPR, FPPI and BSDS pixel F of 2D
    detection, of 2D verification, and of OpenCV's LSD (segments of at least
@@ -52,6 +53,12 @@ def generated() -> tuple[list[dict], float]:
     presets = {"defaults": Parameters(),
                "dissertation preset": Parameters.load(REPO / "resources" / "presets" / "dissertation.json")}
     rows, share = [], []
+    from pipeline.verification import SHIPPED_MODEL, load_model
+
+    started = time.perf_counter()
+    load_model(SHIPPED_MODEL)  # once per process: not part of a pair's time
+    rows.append({"section": SECTION, "data": "time", "stage": "loading the shipped model (once per process)",
+                 "seconds": time.perf_counter() - started})
     for label, params in presets.items():
         items = []
         for seed in _pairs():
@@ -96,8 +103,9 @@ def pldm() -> tuple[list[dict], float]:
     from pipeline.parameters import Parameters
     from pipeline.run import run_mono
 
-    root = shared("pldm")
-    if root is None:
+    root = shared("pldm") or (Path(os.environ["CATENARY_SHARED_DATA"]) / "pldm"
+                              if os.environ.get("CATENARY_SHARED_DATA") else None)
+    if root is None or not root.is_dir():
         return skipped(SECTION, "PLDM data absent (../shared/data/pldm)"), float("nan")
     params = Parameters(verification="off")
     names, results, truths, examples, lsd = [], [], [], [], []
