@@ -131,6 +131,8 @@ class _Stages:
         with self.lock:
             self.done[name] = max(self.done[name], min(max(float(fraction), 0.0), 1.0))
             overall = sum(self.weights[n] * f for n, f in self.done.items())
+            if all(f >= 1.0 for f in self.done.values()):
+                overall = 1.0  # the weighted sum can round to just under 1
         report(self.progress, overall, message, self.cancel)
 
     def run(self, name, fn, *args, with_progress=False):

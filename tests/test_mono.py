@@ -137,7 +137,9 @@ def test_evaluate_output_matches_scores_recomputed_by_hand(test_data, tmp_path, 
     images.mkdir()
     shutil.copy(test_data / "pldm" / "images" / "104.jpg", images)
     pred = tmp_path / "pred"
-    done = cli("detect", "--mono", "--images", images, "--out", pred)
+    # verification off: the method's own false pieces beside the wire exercise the FP count
+    params = Parameters(verification="off").save(tmp_path / "off.json")
+    done = cli("detect", "--mono", "--images", images, "--out", pred, "--params", params)
     assert done.returncode == 0, done.stderr
     done = cli("evaluate", "--mono", "--images", images, "--gt", test_data / "pldm" / "gt", "--pred", pred)
     assert done.returncode == 0, done.stderr
