@@ -32,7 +32,7 @@ FEATURES_2D: tuple[tuple[str, str], ...] = (
     ("parallel_fraction", "matched pairs / B1 pixels (|B2|/|B1|, 3.2.3.2)"),
     ("border_balance", "smaller / larger of |B1| and |B2|"),
     ("direction_diff", "median |sin| of the angle between the two borders' tangents (eq. 48)"),
-    ("ridge", "median contrast of the inside against the darker... lighter of its two sides, best polarity / "
+    ("ridge", "median contrast of the inside against the nearer of its two sides, in the line's polarity / "
               "image contrast (a wire on sky > 0, a step edge ~ 0)"),
     ("step", "median |left side - right side| / image contrast (an object's edge)"),
     ("same_sign", "fraction of pairs whose inside is darker (or lighter) than both sides, best polarity"),

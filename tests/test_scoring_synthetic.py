@@ -80,7 +80,7 @@ def test_report_numbers_equal_a_recount_from_the_generator_truth(tmp_path):
                     totals[(want["stage"], k)] = totals.get((want["stage"], k), 0) + v
         assert {k: int(table3[pid][k]) for k in ("P", "TP", "FP")} == {k: expected[0][k] for k in ("P", "TP", "FP")}
         assert {k: int(table5[pid][k]) for k in ("P", "N", "TP", "FP", "TN")} == \
-               {k: expected[1][k] for k in ("P", "N", "TP", "FP", "TN")}
+               {k: next(e for e in expected if e["stage"] == "3D filtering")[k] for k in ("P", "N", "TP", "FP", "TN")}
     for stage in summary["stages"]:
         tp, p, fp = (totals[(stage["stage"], k)] for k in ("TP", "P", "FP"))
         assert stage["TPR"] == pytest.approx(tp / p) and stage["FPPI"] == pytest.approx(fp / len(SEEDS))
