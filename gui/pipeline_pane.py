@@ -17,8 +17,9 @@ from PySide6 import QtCore, QtWidgets
 
 from annotations.metrics import evaluate_pair
 from annotations.project import open_project
+from annotations.executor import default_workers, run_project_parallel
 from annotations.run_catalog import check_new_run, run_for
-from annotations.runs import open_project_run, pair_run_from_result, run_project
+from annotations.runs import open_project_run, pair_run_from_result
 from pipeline.errors import CatenaryError, InputError
 
 from .dialogs import plain_message, show_error
@@ -34,7 +35,8 @@ from .workers import Worker, WorkerSlot
 def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=None, cancel=None):
     """Run ``name`` of the project on ``pair_ids`` (worker thread), as ``catenary detect --run NAME``.
 
-    :func:`annotations.runs.run_project` saves each pair's record under
+    :func:`annotations.runs.run_project` (pairs in worker processes, one per core:
+    annotations.executor) saves each pair's record under
     ``runs/NAME`` (so ``catenary evaluate`` scores the same run) and keeps the
     run's other pairs: the caller picks ``name`` with
     :func:`annotations.run_catalog.run_for`, so ``params`` are the run's own.
@@ -51,8 +53,8 @@ def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=Non
         evaluation = evaluate_pair(record, truth) if truth is not None else None
         on_pair(pair_id, result, record, evaluation)
 
-    return run_project(project, name, params, pair_ids, rerun=True, progress=progress, cancel=cancel,
-                       on_pair=done)
+    return run_project_parallel(project, name, params, pair_ids, workers=default_workers(len(pair_ids)),
+                                rerun=True, progress=progress, cancel=cancel, on_pair=done)
 
 
 class RunWorker(Worker):
