@@ -32,6 +32,7 @@ import numpy as np
 from .errors import FileFormatError
 from .fileio import atomic_write_bytes, atomic_write_json
 from .lines import LineCandidate, Rejection, frozen_array
+from .locations import resource
 from .verification_features import (FEATURES_VERSION, NAMES_2D, NAMES_3D, ImageCues, features_2d,
                                     features_3d)
 
@@ -40,7 +41,7 @@ STAGE_3D = "3D verification"
 TEST = "verification"
 MODEL_FORMAT = "catenary.verification-model"
 MODEL_VERSION = 1
-SHIPPED_MODEL = Path(__file__).resolve().parent.parent / "resources" / "models" / "verification.skops"
+SHIPPED_MODEL = resource("models", "verification.skops")
 """The default model, trained by the command in the README (section "Verification")."""
 KINDS = ("2D", "3D")
 _TRUSTED_PREFIXES = ("sklearn.", "numpy.", "builtins.", "scipy.")
