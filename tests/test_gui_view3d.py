@@ -7,6 +7,7 @@ depth error, which the pane lists beside the model's distance.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import numpy as np
@@ -31,7 +32,10 @@ def generated(tmp_path_factory):
     project = document.open(folder)
     left = read_image(folder / "pairs" / "pair_000_left.png")
     right = read_image(folder / "pairs" / "pair_000_right.png")
-    result = run_pipeline(left, right, project.calibration(), Parameters(), rectified=True)
+    # verification off: this test is about depth errors, and the learned stage removes this pair's only
+    # line that reaches the end (a far line under 1 px of disparity; see issue 13's note)
+    params = dataclasses.replace(Parameters(), verification="off")
+    result = run_pipeline(left, right, project.calibration(), params, rectified=True)
     yield folder, document, result
     document.close()
 
