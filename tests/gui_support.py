@@ -58,3 +58,19 @@ def shown_annotate_pane(qtbot, folder: Path, size: tuple[int, int]):
     qtbot.waitExposed(pane)
     document.open(folder)
     return pane
+
+
+def shown_main_window(qtbot, folder: Path, size: tuple[int, int] | None = None):
+    """The main window with its settings in ``folder/settings.ini``, shown (at ``size`` if given)."""
+    from PySide6 import QtCore
+
+    from gui.app import MainWindow
+
+    settings = QtCore.QSettings(str(folder / "settings.ini"), QtCore.QSettings.Format.IniFormat)
+    window = MainWindow(settings)
+    qtbot.addWidget(window)
+    if size is not None:
+        window.resize(*size)
+    window.show()
+    qtbot.waitExposed(window)
+    return window

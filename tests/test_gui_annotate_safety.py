@@ -7,8 +7,7 @@ import pytest
 pytest.importorskip("pytestqt")
 from PySide6 import QtCore, QtWidgets  # noqa: E402
 
-from gui.app import MainWindow  # noqa: E402
-from tests.gui_support import small_project  # noqa: E402
+from tests.gui_support import shown_main_window, small_project  # noqa: E402
 
 pytestmark = pytest.mark.gui
 
@@ -29,12 +28,7 @@ def recorded(monkeypatch):
 
 @pytest.fixture
 def window(qtbot, tmp_path, recorded):
-    settings = QtCore.QSettings(str(tmp_path / "settings.ini"), QtCore.QSettings.Format.IniFormat)
-    window = MainWindow(settings)
-    qtbot.addWidget(window)
-    window.resize(1280, 720)
-    window.show()
-    qtbot.waitExposed(window)
+    window = shown_main_window(qtbot, tmp_path, (1280, 720))
     yield window
     window.document.close()
 

@@ -15,19 +15,14 @@ from annotations.runs import evaluate_run, pair_run_from_result  # noqa: E402
 from annotations.truth import load_truth  # noqa: E402
 from gui.app import MainWindow  # noqa: E402
 from gui.stage_views import STAGE_LAYER  # noqa: E402
-from tests.gui_support import small_project, synthetic_project  # noqa: E402
+from tests.gui_support import shown_main_window, small_project, synthetic_project  # noqa: E402
 
 pytestmark = pytest.mark.gui
 
 
 @pytest.fixture
 def window(qtbot, tmp_path):
-    settings = QtCore.QSettings(str(tmp_path / "settings.ini"), QtCore.QSettings.Format.IniFormat)
-    window = MainWindow(settings)
-    qtbot.addWidget(window)
-    window.resize(1400, 900)
-    window.show()
-    qtbot.waitExposed(window)
+    window = shown_main_window(qtbot, tmp_path, (1400, 900))
     yield window
     window.document.close()
 

@@ -6,12 +6,11 @@ import numpy as np
 import pytest
 
 pytest.importorskip("pytestqt")
-from PySide6 import QtCore, QtWidgets  # noqa: E402
+from PySide6 import QtWidgets  # noqa: E402
 
 from annotations.formats import export_labelme, import_coco, import_mask_png  # noqa: E402
 from annotations.truth import Stroke, Truth  # noqa: E402
-from gui.app import MainWindow  # noqa: E402
-from tests.gui_support import small_project  # noqa: E402
+from tests.gui_support import shown_main_window, small_project  # noqa: E402
 
 pytestmark = pytest.mark.gui
 
@@ -20,12 +19,8 @@ pytestmark = pytest.mark.gui
 def window(qtbot, tmp_path, monkeypatch):
     errors = []
     monkeypatch.setattr(QtWidgets.QMessageBox, "critical", lambda *a, **k: errors.append(a[1:3]))
-    settings = QtCore.QSettings(str(tmp_path / "settings.ini"), QtCore.QSettings.Format.IniFormat)
-    window = MainWindow(settings)
+    window = shown_main_window(qtbot, tmp_path)
     window.errors = errors
-    qtbot.addWidget(window)
-    window.show()
-    qtbot.waitExposed(window)
     small_project(tmp_path / "project", pairs=3)
     assert window.open_project(tmp_path / "project")
     yield window

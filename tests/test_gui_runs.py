@@ -13,11 +13,10 @@ from PySide6 import QtCore, QtWidgets  # noqa: E402
 
 from annotations.runs import open_project_run, run_project  # noqa: E402
 from annotations.project import open_project  # noqa: E402
-from gui.app import MainWindow  # noqa: E402
 from pipeline.parameters import Parameters  # noqa: E402
 from gui.run_selector import RunLoader  # noqa: E402
 from gui.stage_views import STAGE_LAYER  # noqa: E402
-from tests.gui_support import synthetic_project  # noqa: E402
+from tests.gui_support import shown_main_window, synthetic_project  # noqa: E402
 
 pytestmark = pytest.mark.gui
 
@@ -46,13 +45,8 @@ def window(qtbot, tmp_path, monkeypatch):
         monkeypatch.setattr(QtWidgets.QMessageBox, kind,
                             lambda parent, title, text, *a, k=kind, **kw: calls.append((k, title, text))
                             or QtWidgets.QMessageBox.StandardButton.Ok)
-    settings = QtCore.QSettings(str(tmp_path / "settings.ini"), QtCore.QSettings.Format.IniFormat)
-    window = MainWindow(settings)
+    window = shown_main_window(qtbot, tmp_path, (1400, 900))
     window.dialogs = calls
-    qtbot.addWidget(window)
-    window.resize(1400, 900)
-    window.show()
-    qtbot.waitExposed(window)
     yield window
     RunLoader.of(window.document).wait()
     window.document.close()

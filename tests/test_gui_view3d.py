@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-import numpy as np
 import pytest
 from PySide6 import QtCore
 

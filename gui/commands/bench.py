@@ -9,7 +9,6 @@ A module whose data is absent returns a row with a ``skipped`` message.
 from __future__ import annotations
 
 import importlib.util
-import json
 import platform
 import sys
 import time
