@@ -74,17 +74,8 @@ def fingerprint(frame: np.ndarray) -> int:
     return int.from_bytes(hashlib.blake2b(sample.tobytes(), digest_size=8).digest(), "little")
 
 
-def _thumbnail(rgb: np.ndarray) -> np.ndarray:
-    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-    h, w = grey.shape
-    tw = min(THUMBNAIL_WIDTH, w)
-    th = max(1, int(round(h * tw / w)))
-    small = cv2.resize(grey, (tw, th), interpolation=cv2.INTER_AREA).astype(np.float32)
-    return cv2.GaussianBlur(small, (3, 3), 0)
-
-
-def _grey_at(rgb: np.ndarray, width: int) -> np.ndarray:
-    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+def _shrunk(grey: np.ndarray, width: int) -> np.ndarray:
+    """A grey frame resized (area averaging) to ``width`` columns at most, as float32."""
     h, w = grey.shape
     tw = min(width, w)
     small = cv2.resize(grey, (tw, max(1, int(round(h * tw / w)))), interpolation=cv2.INTER_AREA)
@@ -149,7 +140,8 @@ class _MotionAccumulator:
         self._window: Optional[np.ndarray] = None
 
     def add(self, rgb: np.ndarray) -> None:
-        grey = _grey_at(rgb, SHIFT_WIDTH)
+        full_grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        grey = _shrunk(full_grey, SHIFT_WIDTH)
         half = grey.shape[1] // 2
         if self._previous is None or self._previous.shape != grey.shape:
             self.shifts.append((math.nan,) * 4)
@@ -162,7 +154,7 @@ class _MotionAccumulator:
                 row += [dx * scale, dy * scale]
             self.shifts.append(tuple(row))
         self._previous = grey
-        thumb = _thumbnail(rgb)
+        thumb = cv2.GaussianBlur(_shrunk(full_grey, THUMBNAIL_WIDTH), (3, 3), 0)
         row = np.full(MOTION_LAGS, np.nan, dtype=np.float32)
         for m, previous in enumerate(reversed(self.recent), start=1):
             if previous.shape == thumb.shape:
