@@ -237,12 +237,13 @@ def median_of_three(values: np.ndarray) -> np.ndarray:
     return np.maximum(np.minimum(before, values), np.minimum(np.maximum(before, values), after))
 
 
-def width_weight(predicted: float, measured: np.ndarray) -> np.ndarray:
-    """K of eq. 71: 1 while the squared width error is at most 1 px^2, else its inverse."""
-    sq = (predicted - np.asarray(measured, dtype=np.float64)) ** 2
-    if not np.isfinite(predicted):
-        return np.ones_like(sq)
-    return np.where(sq <= 1.0, 1.0, 1.0 / np.maximum(sq, 1e-12))
+def width_weight(predicted, measured) -> np.ndarray:
+    """K of eq. 71: 1 while the squared width error is at most 1 px^2, else its inverse (1 where no width
+    is predicted); ``predicted`` and ``measured`` broadcast."""
+    predicted = np.asarray(predicted, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        sq = (predicted - np.asarray(measured, dtype=np.float64)) ** 2
+        return np.where(np.isfinite(predicted), np.where(sq <= 1.0, 1.0, 1.0 / np.maximum(sq, 1e-12)), 1.0)
 
 
 def real_world_thickness(line_pairs: np.ndarray, disparity: np.ndarray, focal_px: float, baseline: float) -> float:
@@ -439,9 +440,7 @@ def _evaluate_tries(scene: _Scene, stacks: list[np.ndarray], reference_sizes: np
     with np.errstate(divide="ignore", invalid="ignore"):
         z_ext = np.where(positive, fb / np.where(positive, d_ext, 1.0), np.nan)
         w_pred = rwt[:, None] * scene.focal_px / z_ext                                      # (B, C)
-    sq = (w_pred[..., None, None] - widths[:, None]) ** 2
-    weight = np.where(np.isfinite(w_pred)[..., None, None],
-                      np.where(sq <= 1.0, 1.0, 1.0 / np.maximum(sq, 1e-12)), 1.0)          # eq. 71
+    weight = width_weight(w_pred[..., None, None], widths[:, None])                          # eq. 71
     total = mags[0][:, :, None] + mags[1][:, None, :]                                       # (B, O, O)
     score = weight * total[:, None]
     allowed = sides_ok[0][..., :, None] & sides_ok[1][..., None, :]                        # (B, C, O, O)
