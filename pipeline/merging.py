@@ -420,7 +420,7 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
     disparity = np.asarray(depth.disparity, dtype=np.float32)
     inner = float(params.merge_inner_distance)
     ends = {lid: _ends(line, inner) for lid, line in current.items() if len(line.pairs) >= 2}
-    tested: dict[tuple[int, int], _Outcome] = {}
+    n_tested = 0                                      # pairs tested in earlier rounds (progress only)
     passing: dict[tuple[int, int], _Outcome] = {}     # tested pairs that merge, both lines still current
     rejections: list[Rejection] = []
     records: list[MergeRecord] = []
@@ -450,11 +450,11 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
                                                                             params.parabola_angle_step))):
             outcomes[k] = _gap_test(joint, fits, next_id, disparity, params)
             if done % 16 == 0:
-                fraction = max(fraction, min(0.95, (len(tested) + k) / (expected_tests + len(records) * n)))
-                report(progress, fraction, f"merging: {len(tested) + k} pairs tested, {len(records)} merged",
+                fraction = max(fraction, min(0.95, (n_tested + k) / (expected_tests + len(records) * n)))
+                report(progress, fraction, f"merging: {n_tested + k} pairs tested, {len(records)} merged",
                        cancel)
+        n_tested += len(todo)
         for key, outcome in zip(todo, outcomes):
-            tested[key] = outcome
             if outcome.failure is not None:
                 rejections.append(outcome.failure)
             elif outcome.merged is not None:
