@@ -107,9 +107,11 @@ class Verification:
 def verify_2d(candidates, features, rgb, params, model: VerificationModel | None = None) -> Verification:
     """Score 2D detection's candidates from their 2D features and remove those under the threshold."""
     candidates = tuple(candidates)
-    cues = ImageCues(rgb, features)
-    matrix = features_2d(candidates, cues) if params.verification == "on" else np.zeros((len(candidates), 0))
-    return _decide(STAGE_2D, "2D", candidates, matrix, params, model, cues)
+    if params.verification == "on":
+        matrix = features_2d(candidates, ImageCues(rgb, features))
+    else:
+        matrix = np.zeros((len(candidates), 0))
+    return _decide(STAGE_2D, "2D", candidates, matrix, params, model)
 
 
 def verify_3d(filtering, depth, verification_2d: Verification, features, rgb, params,
@@ -124,26 +126,36 @@ def verify_3d(filtering, depth, verification_2d: Verification, features, rgb, pa
     """
     if params.verification != "on":
         kept = tuple(filtering.kept)
-        return _decide(STAGE_3D, "3D", kept, np.zeros((len(kept), 0)), params, model, None)
-    measured = {m.candidate_id for m in filtering.measurements}
+        return _decide(STAGE_3D, "3D", kept, np.zeros((len(kept), 0)), params, model)
+    measured = {m.candidate_id: m for m in filtering.measurements}
     candidates = tuple(c for c in verification_2d.kept if c.id in measured)
     row = {int(i): k for k, i in enumerate(verification_2d.ids)}
     cues = ImageCues(rgb, features)
     base = verification_2d.features[np.array([row[c.id] for c in candidates], np.int64)]
-    measurements = [filtering.measurement(c.id) for c in candidates]
+    measurements = [measured[c.id] for c in candidates]
     matrix = features_3d(candidates, measurements, depth, cues, params, base)
-    return _decide(STAGE_3D, "3D", candidates, matrix, params, model, cues)
+    return _decide(STAGE_3D, "3D", candidates, matrix, params, model)
 
 
-def _decide(stage, kind, candidates, matrix, params, model, cues) -> Verification:
+def _model(params, model: VerificationModel | None) -> VerificationModel:
+    """The model given, else the parameters' ``verification_model``, else the shipped one."""
+    return model if model is not None else load_model(params.verification_model or SHIPPED_MODEL)
+
+
+def _threshold(model: VerificationModel, params, kind: str) -> float:
+    """The parameters' minimum score for ``kind`` ("2D" or "3D"), or the model's own when that is negative."""
+    limit = params.verification_min_score_2d if kind == "2D" else params.verification_min_score_3d
+    return float(model.thresholds[kind]) if limit < 0 else float(limit)
+
+
+def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
     ids = np.array([c.id for c in candidates], np.int64)
     if params.verification != "on":
         return Verification(stage, candidates, (), (), ids, np.ones(len(ids)), matrix, 0.0, enabled=False)
-    model = model if model is not None else load_model(params.verification_model or SHIPPED_MODEL)
+    model = _model(params, model)
     if kind not in model.classifiers:  # a model trained on monocular images only has no 3D classifier
         return Verification(stage, candidates, (), (), ids, np.ones(len(ids)), matrix, 0.0, enabled=False)
-    limit = params.verification_min_score_2d if kind == "2D" else params.verification_min_score_3d
-    threshold = float(model.thresholds[kind]) if limit < 0 else float(limit)
+    threshold = _threshold(model, params, kind)
     scores = model.score(kind, matrix)
     kept, removed, rejections = [], [], []
     for candidate, s in zip(candidates, scores.tolist()):
@@ -172,7 +184,7 @@ def guard_growth(merging, growing, features, rgb, params, model: VerificationMod
     """
     if params.verification != "on" or not growing.records:
         return growing
-    model = model if model is not None else load_model(params.verification_model or SHIPPED_MODEL)
+    model = _model(params, model)
     before = {line.id: line for line in merging.lines}
     grown = [(k, r) for k, r in enumerate(growing.records) if r.new_id != r.line_id and r.line_id in before]
     if not grown:
@@ -181,8 +193,7 @@ def guard_growth(merging, growing, features, rgb, params, model: VerificationMod
     new_lines = [growing.lines[k] for k, _ in grown]
     old_lines = [before[r.line_id] for _, r in grown]
     scores = model.score("2D", features_2d(new_lines + old_lines, cues))
-    limit = params.verification_min_score_2d
-    threshold = float(model.thresholds["2D"]) if limit < 0 else float(limit)
+    threshold = _threshold(model, params, "2D")
     lines, grown_px, rejections = list(growing.lines), dict(growing.grown_px), list(growing.rejections)
     for j, (k, record) in enumerate(grown):
         new, old = float(scores[j]), float(scores[len(grown) + j])
@@ -306,15 +317,6 @@ def _read_model(path: Path) -> VerificationModel:
 def _minor(version) -> tuple:
     parts = str(version).split(".")
     return tuple(parts[:2])
-
-
-def model_summary(model: VerificationModel) -> str:
-    """One line about a model for logs and the GUI."""
-    card = model.card
-    data = card.get("training", {})
-    limits = ", ".join(f"{k} {v:.2f}" for k, v in model.thresholds.items())
-    return (f"{model.path.name if model.path else 'model'}: thresholds {limits}; "
-            f"trained on {data.get('images', '?')} images")
 
 
 def replace_candidates(detection, candidates):
