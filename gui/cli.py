@@ -9,11 +9,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-import traceback
-from pathlib import Path
 
 from pipeline.errors import CatenaryError
-from pipeline.locations import crash_log
+from pipeline.locations import append_crash_log
 from gui.commands import COMMAND_NAMES
 
 
@@ -29,17 +27,6 @@ def build_parser() -> argparse.ArgumentParser:
         module.add_arguments(command)
         command.set_defaults(_run=module.run)
     return parser
-
-
-def _crash_log(exc: BaseException) -> Path:
-    log = crash_log()
-    try:
-        log.parent.mkdir(parents=True, exist_ok=True)
-        with log.open("a", encoding="utf-8") as handle:
-            handle.write("".join(traceback.format_exception(exc)) + "\n")
-    except OSError:
-        pass
-    return log
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"catenary {args.command}: error{where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except Exception as exc:  # a bug: one line for the user, the traceback in the log
-        log = _crash_log(exc)
+        log = append_crash_log(exc)
         print(f"catenary {args.command}: internal error: {type(exc).__name__}: {exc} "
               f"(details in {log})", file=sys.stderr)
         return 3

@@ -7,25 +7,12 @@ traceback, and the message says where.
 
 from __future__ import annotations
 
-import traceback
-from pathlib import Path
 from typing import Any, Callable
 
 from PySide6 import QtCore, QtWidgets
 
 from pipeline.errors import CatenaryError
-from pipeline.locations import crash_log
-
-
-def _log(exc: BaseException) -> Path:
-    log = crash_log()
-    try:
-        log.parent.mkdir(parents=True, exist_ok=True)
-        with log.open("a", encoding="utf-8") as handle:
-            handle.write("".join(traceback.format_exception(exc)) + "\n")
-    except OSError:
-        pass
-    return log
+from pipeline.locations import append_crash_log
 
 
 def plain_message(exc: BaseException) -> str:
@@ -37,7 +24,7 @@ def plain_message(exc: BaseException) -> str:
     if isinstance(exc, OSError):
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         return f"{where}{exc.strerror or exc}"
-    log = _log(exc)
+    log = append_crash_log(exc)
     return f"Internal error ({type(exc).__name__}: {exc}). Details were written to {log}."
 
 

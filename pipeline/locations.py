@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.resources
 import os
+import traceback
 from pathlib import Path
 
 import platformdirs
@@ -42,3 +43,15 @@ def cache_dir() -> Path:
 def crash_log() -> Path:
     """The file unexpected failures append their traceback to: ``crash.log`` in :func:`cache_dir`."""
     return cache_dir() / "crash.log"
+
+
+def append_crash_log(exc: BaseException) -> Path:
+    """Append ``exc``'s traceback to :func:`crash_log` (a failure to write is ignored) and return its path."""
+    log = crash_log()
+    try:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        with log.open("a", encoding="utf-8") as handle:
+            handle.write("".join(traceback.format_exception(exc)) + "\n")
+    except OSError:
+        pass
+    return log
