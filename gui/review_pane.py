@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import html
 import math
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -121,6 +122,8 @@ class ReviewPane(QtWidgets.QWidget):
     """Scores and errors of the run shown over the project's pairs."""
 
     message = QtCore.Signal(str)
+    TRUTH_CACHE = 16
+    """Pairs whose truth masks, band and boxes are kept for picking (full-size masks: bounded memory)."""
 
     def __init__(self, document: ProjectDocument, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
@@ -289,7 +292,7 @@ class ReviewPane(QtWidgets.QWidget):
         document.currentPairChanged.connect(self._pair_changed)
         self._dirty = True
         self._pick: tuple[str | None, np.ndarray, list] = (None, np.zeros((0, 0), np.int32), [])
-        self._truth_cache: dict[str, tuple] = {}
+        self._truth_cache: OrderedDict[str, tuple] = OrderedDict()  # the last TRUTH_CACHE pairs
         self._columns: tuple[str, ...] = ()
         self._drawing_pick = False
         self._refresh_timer = QtCore.QTimer(self, singleShot=True, interval=250)
@@ -510,6 +513,9 @@ class ReviewPane(QtWidgets.QWidget):
                     boxes[line_id] = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
             cached = (truth, masks, band, boxes)
             self._truth_cache[pair_id] = cached
+            while len(self._truth_cache) > self.TRUTH_CACHE:
+                self._truth_cache.popitem(last=False)
+        self._truth_cache.move_to_end(pair_id)
         return cached[1], cached[2], cached[3]
 
     def kinds(self) -> tuple[str, ...]:
