@@ -269,9 +269,9 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self._undo, self._redo = [], []
         self.model_panel.plot.setXRange(0, max(1, left.frame_count - 1), padding=0.01)
         self._set_enabled(True)
-        if self.state.anchors or proposal is None:
+        if self.state.anchors:
             self._refit()
-        else:
+        else:  # the opening worker already aligned the streams without anchors (or said why it cannot)
             self._show_model(proposal, proposal_error)
         i = min(self.state.left_frame, left.frame_count - 1)
         j = min(self.state.right_frame, right.frame_count - 1)
