@@ -211,7 +211,7 @@ class ProjectDocument(QtCore.QObject):
         self._autosave.setInterval(self.AUTOSAVE_DELAY_MS)
         self._autosave.timeout.connect(self._request_saves)
         self._disk_watch = QtCore.QFileSystemWatcher(self)  # another process saving the project file
-        self._disk_watch.directoryChanged.connect(self._merge_disk_changes)
+        self._disk_watch.directoryChanged.connect(self.merge_disk_changes)
 
     # ------------------------------------------------------------------ project
     def open(self, folder: str | Path) -> Project:
@@ -259,8 +259,8 @@ class ProjectDocument(QtCore.QObject):
         if self.current_pair is None and project.pair_ids:
             self.set_current_pair(project.pair_ids[0])
 
-    def _merge_disk_changes(self, _folder: str = "") -> None:
-        """The project file changed on disk: merge it into the saver's project (ProjectStore.refresh)."""
+    def merge_disk_changes(self, _folder: str = "") -> None:
+        """The project file changed on disk (a watcher, or a run that wrote it): merge it into the saver's project (ProjectStore.refresh)."""
         if self.saver is None or not ProjectStore(self.folder).changed(self.saver.project):
             return
         self.saver.update_project(lambda project: ProjectStore(project.folder).refresh(project))

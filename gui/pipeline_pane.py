@@ -10,13 +10,11 @@ stays live, progress is shown and Cancel stops at the next report.
 
 from __future__ import annotations
 
-import dataclasses
 import html
 
 from PySide6 import QtCore, QtWidgets
 
 from annotations.metrics import evaluate_pair
-from annotations.project import open_project
 from annotations.executor import default_workers, run_project_parallel
 from annotations.run_catalog import check_new_run, run_for
 from annotations.runs import open_project_run, pair_run_from_result
@@ -227,7 +225,7 @@ class PipelinePane(QtWidgets.QWidget):
         worker.failed.connect(self._failed)
         worker.cancelled.connect(lambda: self._finished("Run cancelled.", None))
         worker.succeeded.connect(lambda record: self._finished("Done.", record))
-        worker.finished.connect(self._keep_run_entry)
+        worker.finished.connect(self.document.merge_disk_changes)
         self._wanted = list(pair_ids)
         self.progress.setValue(0)
         self.progress_label.setText("Starting…")
@@ -255,22 +253,6 @@ class PipelinePane(QtWidgets.QWidget):
                 show_error(self, "Pick another run name", exc)
                 continue
             return name.strip()
-
-    def _keep_run_entry(self) -> None:
-        """The run wrote the project file from its own copy: keep its run entries, the saver's pairs."""
-        folder = self.document.folder
-        if self.document.saver is None or folder is None:
-            return
-
-        def merge(project):
-            runs = open_project(folder).runs
-            if runs == project.runs:
-                return project
-            project = dataclasses.replace(project, runs=runs)
-            project.save()
-            return project
-
-        self.document.saver.update_project(merge)
 
     def run_current(self) -> bool:
         return self._start([self.document.current_pair] if self.document.current_pair else [])
