@@ -30,8 +30,7 @@ from typing import Any, Callable, Sequence
 from pipeline.parameters import Parameters
 
 from .project import Project
-from .runs import (DEFAULT_RUN, RunRecord, SavedPairRun, open_project_run, pair_run_from_result, run_folder,
-                   run_project, save_pair_run)
+from .runs import DEFAULT_RUN, RunRecord, open_project_run, run_folder, run_project, save_result
 
 PARENT_POLL_S = 0.5
 """How often a worker checks that its parent process is still alive (seconds)."""
@@ -74,10 +73,7 @@ def _detect_pair(folder: str, pair_id: str, run_dir: str, params: Parameters, sa
         worker_outputs(pair_id, result, Path(run_dir))
     if not save:
         return result
-    timings = {k: float(v) for k, v in result.timings.items()}
-    pair_run = pair_run_from_result(pair_id, result)
-    path = save_pair_run(pair_run, Path(run_dir) / "pairs", timings)
-    return SavedPairRun(path, tuple(r.stage for r in pair_run.stages), timings)
+    return save_result(pair_id, result, Path(run_dir))
 
 
 @dataclass
@@ -102,8 +98,9 @@ def _cpu_seconds() -> float:
 def _pending(project: Project, name: str, params: Parameters | None, pair_ids: Sequence[str], rerun: bool):
     """The pairs :func:`run_project` will detect, in its order, and the parameters it will use."""
     existing = open_project_run(project, name)
-    keep = existing is not None and (params is None or existing.load_parameters() == params)
-    run_params = params or (existing.load_parameters() if existing is not None else Parameters())
+    existing_params = existing.load_parameters() if existing is not None else None
+    keep = existing is not None and (params is None or existing_params == params)
+    run_params = params or existing_params or Parameters()
     done = set(existing.done()) if keep else set()
     return [p for p in pair_ids if rerun or p not in done], run_params
 

@@ -139,6 +139,14 @@ class SavedPairRun:
     timings: dict
 
 
+def save_result(pair_id: str, result, run_dir: Path) -> SavedPairRun:
+    """Save a pipeline result's record under ``run_dir/pairs`` with its stage timings."""
+    timings = {k: float(v) for k, v in getattr(result, "timings", {}).items()}
+    pair_run = pair_run_from_result(pair_id, result)
+    path = save_pair_run(pair_run, run_dir / "pairs", timings)
+    return SavedPairRun(path, tuple(r.stage for r in pair_run.stages), timings)
+
+
 def _instances(record: StageRecord, shape: tuple[int, int]) -> np.ndarray:
     """16-bit image: k = the k-th line of the stage (1-based); overlaps keep the later line."""
     out = np.zeros(shape[0] * shape[1], np.uint16)
@@ -411,13 +419,8 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
                 left, right = project.load_pair(pid)
                 result = detector(left, right, calibration, params, rectified=project.pair(pid).rectified,
                                   progress=pair_progress, cancel=cancel)
-            if isinstance(result, SavedPairRun):
-                path, stages, timings = result.path, result.stages, result.timings
-            else:
-                timings = {k: float(v) for k, v in getattr(result, "timings", {}).items()}
-                pair_run = pair_run_from_result(pid, result)
-                path = save_pair_run(pair_run, folder / "pairs", timings)
-                stages = tuple(r.stage for r in pair_run.stages)
+            saved = result if isinstance(result, SavedPairRun) else save_result(pid, result, folder)
+            path, stages, timings = saved.path, saved.stages, saved.timings
             if stages != record.stages:
                 record = dataclasses.replace(record, stages=stages)
             if on_pair is not None:
