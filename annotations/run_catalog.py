@@ -106,17 +106,17 @@ def latest_run(project: Project) -> RunInfo | None:
     return usable[-1] if usable else None
 
 
-def run_with_parameters(project: Project, params: Parameters) -> str | None:
-    """The name of a run made with exactly ``params``, or None."""
-    for info in reversed(project_runs(project)):
+def run_with_parameters(runs: Sequence[RunInfo], params: Parameters) -> str | None:
+    """The name of the newest of ``runs`` (:func:`project_runs`) made with exactly ``params``, or None."""
+    for info in reversed(runs):
         if info.error is None and info.parameters == params:
             return info.name
     return None
 
 
-def suggest_run_name(project: Project, params: Parameters) -> str:
-    """A free run name for ``params``: ``run-<n>`` after the highest number in use."""
-    names = {r.name for r in project_runs(project)} | {r.name for r in project.runs}
+def suggest_run_name(project: Project, runs: Sequence[RunInfo]) -> str:
+    """A free run name: ``run-<n>`` after the highest number in use (``runs`` from :func:`project_runs`)."""
+    names = {r.name for r in runs} | {r.name for r in project.runs}
     numbers = [int(m.group(1)) for n in names if (m := re.fullmatch(r"run-(\d+)", n))]
     k = max(numbers, default=1) + 1
     while f"run-{k}" in names:
@@ -143,12 +143,13 @@ def run_for(project: Project, current: str | None, params: Parameters) -> RunCho
     info = _info(current, folder)
     if info.error is None and info.parameters == params:
         return RunChoice(current, False)
-    other = run_with_parameters(project, params)
+    runs = project_runs(project)
+    other = run_with_parameters(runs, params)
     if other is not None:
         return RunChoice(other, False, f"run {other!r} was made with these parameters")
     why = (f"run {current!r} cannot be read ({info.error})" if info.error else
            f"run {current!r} was made with other parameters ({info.summary})")
-    return RunChoice(suggest_run_name(project, params), True, why)
+    return RunChoice(suggest_run_name(project, runs), True, why)
 
 
 def check_new_run(project: Project, name: str, params: Parameters) -> None:
