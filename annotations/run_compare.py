@@ -12,7 +12,7 @@ are counted per pair (:class:`PairDelta`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Mapping, Sequence
 
 from pipeline.errors import InputError
@@ -124,8 +124,8 @@ def compare_runs(project: Project, name_a: str, name_b: str, pair_ids: Sequence[
         records[name] = record
     wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
     without_truth = set(project.pairs_without_truth())
-    common = [p for p in wanted if p not in without_truth
-              and all(p in r.done() for r in records.values())]
+    done = [set(r.done()) for r in records.values()]
+    common = [p for p in wanted if p not in without_truth and all(p in d for d in done)]
     if not common:
         raise InputError(f"runs {name_a!r} and {name_b!r} have no pair with ground truth done by both")
     evaluations: dict[str, dict[str, PairEvaluation]] = {name_a: {}, name_b: {}}
@@ -139,5 +139,4 @@ def compare_runs(project: Project, name_a: str, name_b: str, pair_ids: Sequence[
     out = compare_evaluations(name_a, evaluations[name_a], name_b, evaluations[name_b])
     skipped = tuple((p, "no ground truth" if p in without_truth else "not done by both runs")
                     for p in wanted if p not in common)
-    return RunComparison(out.name_a, out.name_b, out.pairs, out.summaries_a, out.summaries_b, out.changes,
-                         out.deltas, skipped)
+    return replace(out, skipped=skipped)
