@@ -167,10 +167,7 @@ def measure_lines(lines, depth, preprocessed, params: Parameters) -> tuple[LineM
 
     # 3.2.5.1: expected depth from the thickness in pixels (eq. 54, 56, 57), widened (eq. 60, 61)
     w_px = np.concatenate([line.thickness_px for line in lines]).astype(np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        z_min = np.where(w_px > 0, f * params.w_min / w_px, np.inf)
-        w_real = w_px - params.border_offset  # the narrowest real width w_px px of border distance can come from
-        z_max = np.where(w_real > 0, f * params.w_max / w_real, np.inf)
+    z_min, z_max = expected_depth(w_px, f, params)
     z_stereo = depth.world_points[centre[:, 1], centre[:, 0], 2].astype(np.float64) * cm  # eq. 59
     z_upper = z_max + depth_resolution(z_max, fb, r)
     z_lower = z_min - depth_resolution(z_stereo, fb, r)
@@ -206,6 +203,17 @@ def measure_lines(lines, depth, preprocessed, params: Parameters) -> tuple[LineM
             kept=depth_agreement > params.min_depth_agreement
             and thickness_agreement > params.min_thickness_agreement))
     return tuple(out)
+
+
+def expected_depth(w_px, focal_px: float, params: Parameters) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 54, 56, 57: the depth range (in W's unit, cm) a line w_px px thick can lie at,
+    f Wmin / w to f Wmax / (w - border_offset); inf where a width is not positive."""
+    w_px = np.asarray(w_px, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_min = np.where(w_px > 0, focal_px * params.w_min / w_px, np.inf)
+        w_real = w_px - params.border_offset  # the narrowest real width w_px px of border distance can come from
+        z_max = np.where(w_real > 0, focal_px * params.w_max / w_real, np.inf)
+    return z_min, z_max
 
 
 def running_nanmedian(values: np.ndarray, counts, size: int) -> np.ndarray:

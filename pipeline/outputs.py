@@ -27,7 +27,7 @@ import numpy as np
 from .calibration import length_in_cm
 from .errors import FileFormatError, InputError
 from .fileio import atomic_write_json, commit_temp, read_json, temp_file_for
-from .filtering_3d import centre_pixels, pair_thickness_cm, reproject, running_nanmedian
+from .filtering_3d import centre_pixels, expected_depth, pair_thickness_cm, reproject, running_nanmedian
 from .line_model import LineModel, fit_line_model
 from .lines import LineCandidate, frozen_array
 from .overlays import colormap, depth_range_m
@@ -123,9 +123,8 @@ def expected_range_m(line: LineCandidate, focal_px: float, params: Parameters) -
     w = _nan_median(line.thickness_px)
     if not w > 0:
         return 0.0, math.inf
-    real = w - params.border_offset
-    far = focal_px * params.w_max / real / 100.0 if real > 0 else math.inf
-    return focal_px * params.w_min / w / 100.0, far
+    near_cm, far_cm = expected_depth(w, focal_px, params)
+    return float(near_cm) / 100.0, float(far_cm) / 100.0
 
 
 def line_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
