@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Set up Catenary on a fresh Debian machine and run a job:
 #   bash bootstrap.sh demo   -> the main job on the built-in sample project
-#   bash bootstrap.sh test   -> the whole test suite
+#   bash bootstrap.sh test   -> ruff, mypy, then the whole test suite
 #   bash bootstrap.sh setup  -> only set up
 # Installs the system libraries it needs with apt-get when run as root, or
 # prints the exact command to run; creates .venv and installs the project.
@@ -65,12 +65,22 @@ case "$job" in
   demo)  exec .venv/bin/catenary demo "$@" ;;
   gui)   exec .venv/bin/catenary gui "$@" ;;
   test)
+    # Lint, format and type gates first (configured in pyproject.toml [tool.ruff], [tool.mypy]);
+    # the tests run either way, and the command fails if any gate or test failed.
     export QT_QPA_PLATFORM=offscreen
+    failed=()
     set +e
+    .venv/bin/ruff check . || failed+=("ruff check")
+    .venv/bin/ruff format --check . || failed+=("ruff format --check")
+    .venv/bin/mypy || failed+=(mypy)
     .venv/bin/python -m pytest "$@"
     rc=$?
     set -e
     if [ $rc -eq 5 ]; then echo "bootstrap: pytest collected no tests: failing" >&2; exit 1; fi
+    if [ ${#failed[@]} -gt 0 ]; then
+      echo "bootstrap: failed: ${failed[*]} (see above)" >&2
+      exit 1
+    fi
     exit $rc ;;
   *) echo "usage: bash bootstrap.sh [setup|demo|test|gui] [args...]" >&2; exit 2 ;;
 esac
