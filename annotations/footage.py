@@ -40,7 +40,6 @@ import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import cv2
 import numpy as np
@@ -99,12 +98,12 @@ class StreamIndex:
     frame_count: int
     frame_size: tuple[int, int]  # (width, height)
     fps: float  # nominal frame rate from the container; NaN if unknown
-    timestamps: Optional[np.ndarray]
+    timestamps: np.ndarray | None
     fingerprints: np.ndarray  # (N,) uint64
     motion: np.ndarray  # (N, MOTION_LAGS) float32
     shifts: np.ndarray  # (N, 4) float32: (dx, dy) of the left and the right half from the frame before,
     # full-frame pixels; NaN for frame 0
-    declared_frame_count: Optional[int] = None
+    declared_frame_count: int | None = None
     truncated: bool = False
     files: tuple[Path, ...] = ()
     file_size: int = 0
@@ -120,7 +119,7 @@ class StreamIndex:
     def name(self) -> str:
         return self.path.name
 
-    def time_of(self, frame: int) -> Optional[float]:
+    def time_of(self, frame: int) -> float | None:
         """Timestamp of ``frame`` in seconds: the container's, else index / fps, else None."""
         if self.timestamps is not None:
             return float(self.timestamps[frame])
@@ -136,8 +135,8 @@ class _MotionAccumulator:
         self.recent: list[np.ndarray] = []
         self.rows: list[np.ndarray] = []
         self.shifts: list[tuple[float, ...]] = []
-        self._previous: Optional[np.ndarray] = None
-        self._window: Optional[np.ndarray] = None
+        self._previous: np.ndarray | None = None
+        self._window: np.ndarray | None = None
 
     def add(self, rgb: np.ndarray) -> None:
         full_grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
@@ -184,7 +183,7 @@ def _open_capture(path: Path) -> cv2.VideoCapture:
     return capture
 
 
-def _usable_timestamps(stamps: np.ndarray) -> Optional[np.ndarray]:
+def _usable_timestamps(stamps: np.ndarray) -> np.ndarray | None:
     """The container's timestamps in seconds, or None when they carry no timing (all zero, not increasing)."""
     if stamps.size < 2 or not np.all(np.isfinite(stamps)):
         return None
@@ -193,15 +192,15 @@ def _usable_timestamps(stamps: np.ndarray) -> Optional[np.ndarray]:
     return stamps
 
 
-def synthetic_timestamps(stamps: Optional[np.ndarray], fps: float) -> bool:
+def synthetic_timestamps(stamps: np.ndarray | None, fps: float) -> bool:
     """True when the timestamps are index / fps (to 0.1 ms): a constant-rate container's, not measured."""
     if stamps is None or not (math.isfinite(fps) and fps > 0):
         return False
     return bool(np.all(np.abs(stamps - stamps[0] - np.arange(stamps.size) / fps) < 1e-4))
 
 
-def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
-                cancel: Optional[CancelToken] = None, allow_truncated: bool = False) -> StreamIndex:
+def index_video(path: str | Path, progress: ProgressCallback | None = None,
+                cancel: CancelToken | None = None, allow_truncated: bool = False) -> StreamIndex:
     """Decode a video once, sequentially, and measure every frame (see the module doc).
 
     Raises :class:`InputError` if the file is missing, cannot be opened,
@@ -224,7 +223,7 @@ def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
         motion = _MotionAccumulator()
         prints: list[int] = []
         stamps: list[float] = []
-        size: Optional[tuple[int, int]] = None
+        size: tuple[int, int] | None = None
         expected = max(declared, 1)
         while True:
             ok, frame = capture.read()
@@ -273,8 +272,8 @@ def image_sequence_files(folder: str | Path) -> tuple[Path, ...]:
     return tuple(sorted(files, key=_natural_key))
 
 
-def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None,
-                 cancel: Optional[CancelToken] = None) -> StreamIndex:
+def index_images(folder: str | Path, progress: ProgressCallback | None = None,
+                 cancel: CancelToken | None = None) -> StreamIndex:
     """Index a folder of images as a stream (one image per frame, natural order, no timestamps)."""
     folder = Path(folder)
     if not folder.is_dir():
@@ -284,7 +283,7 @@ def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None
         raise InputError(f"{folder}: no images ({', '.join(IMAGE_EXTENSIONS)}) in the folder")
     motion = _MotionAccumulator()
     prints: list[int] = []
-    size: Optional[tuple[int, int]] = None
+    size: tuple[int, int] | None = None
     for k, file in enumerate(files):
         rgb = read_image(file)
         this_size = (rgb.shape[1], rgb.shape[0])
@@ -304,8 +303,8 @@ def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None
                        shifts=motion.shift_array(), declared_frame_count=len(files), files=files)
 
 
-def index_stream(path: str | Path, progress: Optional[ProgressCallback] = None,
-                 cancel: Optional[CancelToken] = None, allow_truncated: bool = False) -> StreamIndex:
+def index_stream(path: str | Path, progress: ProgressCallback | None = None,
+                 cancel: CancelToken | None = None, allow_truncated: bool = False) -> StreamIndex:
     """Index a video file or an image-sequence folder."""
     path = Path(path)
     if path.is_dir():
@@ -338,7 +337,7 @@ def save_index(index: StreamIndex, path: str | Path) -> Path:
     return atomic_write_bytes(path, buffer.getvalue())
 
 
-def load_index(path: str | Path, source: str | Path) -> Optional[StreamIndex]:
+def load_index(path: str | Path, source: str | Path) -> StreamIndex | None:
     """The cached index of video ``source``, or None when absent, stale or unreadable."""
     path, source = Path(path), Path(source)
     try:
@@ -395,7 +394,7 @@ class FootageStream:
         self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
         self._cached_bytes = 0
         self._lock = threading.RLock()
-        self._capture: Optional[cv2.VideoCapture] = None
+        self._capture: cv2.VideoCapture | None = None
         self._next = 0  # index of the frame the capture's next read returns
 
     # public -----------------------------------------------------------------------------------
@@ -423,7 +422,7 @@ class FootageStream:
             return self._decode_video(i)
 
     def prefetch(self, centre: int, before: int, after: int = 0,
-                 cancel: Optional[CancelToken] = None) -> None:
+                 cancel: CancelToken | None = None) -> None:
         """Decode frames ``centre - before .. centre + after`` into the cache.
 
         The frames ahead come first (the decoder is usually just there), then those behind
@@ -451,7 +450,7 @@ class FootageStream:
             self._cache.clear()
             self._cached_bytes = 0
 
-    def __enter__(self) -> "FootageStream":
+    def __enter__(self) -> FootageStream:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -476,7 +475,7 @@ class FootageStream:
             self._next = 0
         return self._capture
 
-    def _read_next(self) -> Optional[np.ndarray]:
+    def _read_next(self) -> np.ndarray | None:
         """Decode the frame at ``self._next``; None when the decoder does not deliver it."""
         ok, frame = self._ensure_capture().read()
         if not ok or frame is None:
@@ -484,7 +483,7 @@ class FootageStream:
         self.stats.decoded += 1
         return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
 
-    def _forward_to(self, target: int) -> Optional[np.ndarray]:
+    def _forward_to(self, target: int) -> np.ndarray | None:
         """Decode from ``self._next`` to ``target``, checking fingerprints; None on a mismatch.
 
         Frames far before the target are only grabbed (decoded, not converted): the
@@ -568,8 +567,8 @@ class FootageStream:
                          "file was indexed (the file changed, or the decoder is not deterministic)")
 
 
-def open_stream(path: str | Path, progress: Optional[ProgressCallback] = None,
-                cancel: Optional[CancelToken] = None, allow_truncated: bool = False,
+def open_stream(path: str | Path, progress: ProgressCallback | None = None,
+                cancel: CancelToken | None = None, allow_truncated: bool = False,
                 index_cache_dir: str | Path | None = None,
                 cache_bytes: int = DEFAULT_CACHE_BYTES) -> FootageStream:
     """Index ``path`` (video file or image folder) and open it for random access.

@@ -12,7 +12,7 @@ overlapping candidates or pre-annotating an annotated pair add no duplicates.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import cv2
 import numpy as np

@@ -222,12 +222,12 @@ class Project:
         ProjectStore(self.folder).save(self)
         return self.file
 
-    def saved(self) -> "Project":
+    def saved(self) -> Project:
         """:meth:`save` and return the project as written (with what other writers added)."""
         return ProjectStore(self.folder).save(self)
 
     def add_pair(self, pair_id: str, left_rgb: np.ndarray, right_rgb: np.ndarray, source: dict | None = None,
-                 truth: Truth | None = None, rectified: bool = True) -> "Project":
+                 truth: Truth | None = None, rectified: bool = True) -> Project:
         """Write the pair's images (and truth) atomically, add it, save the project file."""
         check_name(pair_id, "pair id")
         if pair_id in self.pair_ids:
@@ -250,7 +250,7 @@ class Project:
         return project.saved()
 
     def add_external_pair(self, pair_id: str, left: str | Path, right: str | Path, rectified: bool = True,
-                          source: dict | None = None) -> "Project":
+                          source: dict | None = None) -> Project:
         """Add a pair whose images stay where they are (outside the folder); they are read, never written."""
         check_name(pair_id, "pair id")
         if pair_id in self.pair_ids:
@@ -264,7 +264,7 @@ class Project:
                           _check_source(source, f"pair {pair_id}"), None, external=True)
         return dataclasses.replace(self, pairs=self.pairs + (entry,)).saved()
 
-    def set_truth(self, pair_id: str, truth: Truth) -> "Project":
+    def set_truth(self, pair_id: str, truth: Truth) -> Project:
         """Save ``truth`` as the pair's truth file (+ mask), record it, save the project file."""
         entry = self.pair(pair_id)
         if truth.pair_id != pair_id:
@@ -277,7 +277,7 @@ class Project:
         pairs = tuple(new if p.id == pair_id else p for p in self.pairs)
         return dataclasses.replace(self, pairs=pairs).saved()
 
-    def with_run(self, run: RunEntry) -> "Project":
+    def with_run(self, run: RunEntry) -> Project:
         """Record ``run`` (replacing a run of the same name) and save the project file."""
         check_name(run.name, "run name")
         for value in (run.folder, run.parameters):

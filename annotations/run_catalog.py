@@ -14,7 +14,7 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from collections.abc import Sequence
 
 from pipeline.errors import CatenaryError, InputError
 from pipeline.parameters import Parameters, parameter_fields

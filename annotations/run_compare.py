@@ -13,7 +13,7 @@ are counted per pair (:class:`PairDelta`).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 from pipeline.errors import InputError
 from pipeline.progress import report

@@ -29,7 +29,8 @@ import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -291,14 +292,14 @@ class RunRecord:
         self.saved()
         return self.folder / RUN_FILE
 
-    def saved(self) -> "RunRecord":
+    def saved(self) -> RunRecord:
         """:meth:`save` and return the record as written (with the pairs other processes added)."""
         path = self.folder / RUN_FILE
         doc = saving("run file", path, lambda: merged_save(
             path, self.base, self.to_json(), lambda: open_run(self.folder).to_json(), {"pairs": "id"}, "run"))
         return _run_from_doc(StrictReader(path), doc, self.folder)
 
-    def with_pair(self, status: PairStatus) -> "RunRecord":
+    def with_pair(self, status: PairStatus) -> RunRecord:
         return dataclasses.replace(self, pairs=tuple(p for p in self.pairs if p.id != status.id) + (status,))
 
 
@@ -397,7 +398,7 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
         if record is None:
             params = params or Parameters()
             saving("parameters", folder / "parameters.json", lambda: params.save(folder / "parameters.json"))
-            created = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+            created = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
             record = RunRecord(folder, name, "parameters.json", (), (), created, base=old).saved()
     if name not in {r.name for r in project.runs}:
         rel = folder.relative_to(project.folder).as_posix()

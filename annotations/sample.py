@@ -22,7 +22,7 @@ import shutil
 import tempfile
 import zipfile
 from pathlib import Path
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

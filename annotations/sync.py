@@ -11,7 +11,6 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 from pipeline.fileio import atomic_write_json
 
@@ -35,15 +34,15 @@ class SyncState:
     right_frame: int = 0
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
-    def with_anchor(self, anchor: Anchor) -> "SyncState":
+    def with_anchor(self, anchor: Anchor) -> SyncState:
         """Add an anchor (replacing one on the same left frame), kept sorted by left frame."""
         kept = [a for a in self.anchors if a.left != anchor.left]
         return dataclasses.replace(self, anchors=tuple(sorted(kept + [anchor], key=lambda a: a.left)))
 
-    def without_anchor(self, anchor: Anchor) -> "SyncState":
+    def without_anchor(self, anchor: Anchor) -> SyncState:
         return dataclasses.replace(self, anchors=tuple(a for a in self.anchors if a != anchor))
 
-    def to_json(self, model: Optional[SyncModel] = None) -> dict:
+    def to_json(self, model: SyncModel | None = None) -> dict:
         doc = {"format": SYNC_FORMAT, "version": SYNC_VERSION, "left": self.left, "right": self.right,
                "anchors": [{"left": a.left, "right": a.right} for a in self.anchors],
                "position": {"left": self.left_frame, "right": self.right_frame}}
@@ -58,7 +57,7 @@ class SyncState:
         return doc
 
 
-def save_sync(state: SyncState, path: str | Path, model: Optional[SyncModel] = None) -> Path:
+def save_sync(state: SyncState, path: str | Path, model: SyncModel | None = None) -> Path:
     """Write the sync state atomically (a failure keeps the previous file and raises InputError)."""
     path = Path(path)
     return saving("sync state", path, lambda: atomic_write_json(path, state.to_json(model)))
@@ -84,7 +83,7 @@ def load_sync(path: str | Path) -> SyncState:
     return SyncState(left, right, tuple(sorted(anchors, key=lambda a: a.left)), lf, rf, extra)
 
 
-def footage_reference(path: str | Path, project_folder: Optional[str | Path]) -> str:
+def footage_reference(path: str | Path, project_folder: str | Path | None) -> str:
     """How sync.json names a footage file: relative to the project folder when inside it."""
     path = Path(path).resolve()
     if project_folder is not None:
@@ -95,7 +94,7 @@ def footage_reference(path: str | Path, project_folder: Optional[str | Path]) ->
     return str(path)
 
 
-def resolve_footage(reference: str, project_folder: Optional[str | Path]) -> Path:
+def resolve_footage(reference: str, project_folder: str | Path | None) -> Path:
     p = Path(reference)
     if not p.is_absolute() and project_folder is not None:
         p = Path(project_folder) / p

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy import ndimage
@@ -282,7 +282,7 @@ class _Grid:
         return i_to - rows_back >= 0 and self.prev_anchor[i_to] < i_to - rows_back + 1
 
 
-def _forward(g: _Grid, cancel: Optional[CancelToken], progress, span: tuple[float, float]):
+def _forward(g: _Grid, cancel: CancelToken | None, progress, span: tuple[float, float]):
     """Best score of a path ending at each (i, k), and its back-pointer (previous row, previous column)."""
     n, width = g.n, g.offsets.size
     F = np.full((n, width), NEG)
@@ -356,8 +356,8 @@ def _path(F: np.ndarray, back: np.ndarray, g: _Grid) -> tuple[np.ndarray, float]
 
 
 def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple[int, int]] = (),
-                  settings: AlignSettings = AlignSettings(), progress: Optional[ProgressCallback] = None,
-                  cancel: Optional[CancelToken] = None) -> Alignment:
+                  settings: AlignSettings = AlignSettings(), progress: ProgressCallback | None = None,
+                  cancel: CancelToken | None = None) -> Alignment:
     """The best monotonic alignment of the streams through ``anchors``, with each left frame's margin.
 
     The same-moment noise is unknown at first: a first pass assumes

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -30,8 +30,8 @@ def pair_id_for(match: Match, prefix: str = "frame_") -> str:
 
 
 def export_pairs(project, left: FootageStream, right: FootageStream, matches: Sequence[Match],
-                 rectifier=None, prefix: str = "frame_", progress: Optional[ProgressCallback] = None,
-                 cancel: Optional[CancelToken] = None) -> ExportResult:
+                 rectifier=None, prefix: str = "frame_", progress: ProgressCallback | None = None,
+                 cancel: CancelToken | None = None) -> ExportResult:
     """Write each matched (left, right) frame pair rectified and cropped into ``project``.
 
     ``rectifier`` defaults to a :class:`pipeline.preprocessing.Rectifier` of the

@@ -15,7 +15,7 @@ the anchors a person confirmed, and reads from the path:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -137,7 +137,7 @@ class SyncModel:
         rights = self.alignment.right[matched]
         return int(matched[int(np.argmin(np.abs(rights - int(right))))])
 
-    def synchronised(self, step: int = 1, start: int = 0, stop: Optional[int] = None) -> list[Match]:
+    def synchronised(self, step: int = 1, start: int = 0, stop: int | None = None) -> list[Match]:
         """Every ``step``-th left frame in ``start..stop`` (inclusive) with a clear match."""
         if step < 1:
             raise InputError(f"the export step must be at least 1 frame, got {step}")
@@ -212,8 +212,8 @@ def _check_anchors(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIn
 
 
 def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
-             settings: AlignSettings = AlignSettings(), progress: Optional[ProgressCallback] = None,
-             cancel: Optional[CancelToken] = None) -> SyncModel:
+             settings: AlignSettings = AlignSettings(), progress: ProgressCallback | None = None,
+             cancel: CancelToken | None = None) -> SyncModel:
     """Align the streams through ``anchors`` (none: the images alone) and build the model."""
     anchors = _check_anchors(anchors, left, right)
     alignment = align_streams(left, right, [(a.left, a.right) for a in anchors], settings, progress, cancel)

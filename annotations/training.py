@@ -22,7 +22,7 @@ import datetime as _dt
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -280,7 +280,7 @@ def train(examples: Sequence[ImageExamples], folds: int = FOLDS, min_line_recall
         classifiers[kind], thresholds[kind] = clf, fig.threshold
         figures.append(fig)
     card = {
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "model": {"classifier": "sklearn HistGradientBoostingClassifier", "settings": dict(_HGB),
                   "calibration": "sigmoid on out-of-fold predictions (CalibratedClassifierCV, folds by image)"},
         "training": {"images": len(examples), "stereo_pairs": len(stereo), "sources": sorted(set(sources)),

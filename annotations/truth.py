@@ -21,7 +21,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
+from collections.abc import Iterable
 
 import cv2
 import numpy as np
@@ -242,31 +243,31 @@ class Truth:
         return out
 
     # ------------------------------------------------------------------ edits (pure)
-    def with_new_line(self, label: str = DEFAULT_LABEL, color: str = "") -> "Truth":
+    def with_new_line(self, label: str = DEFAULT_LABEL, color: str = "") -> Truth:
         """A copy with one more, empty line (id :meth:`next_line_id`, last in :attr:`lines`)."""
         new = LineInstance(self.next_line_id(), (), label, color)
         return dataclasses.replace(self, lines=self.lines + (new,))
 
-    def with_line(self, line: LineInstance) -> "Truth":
+    def with_line(self, line: LineInstance) -> Truth:
         """A copy with ``line`` replacing the line of the same id, or appended."""
         if line.id in self.line_ids:
             return dataclasses.replace(self, lines=tuple(line if l.id == line.id else l for l in self.lines))
         return dataclasses.replace(self, lines=self.lines + (line,))
 
-    def with_stroke(self, line_id: int, stroke: Stroke) -> "Truth":
+    def with_stroke(self, line_id: int, stroke: Stroke) -> Truth:
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, strokes=line.strokes + (stroke,)))
 
-    def without_last_stroke(self, line_id: int) -> "Truth":
+    def without_last_stroke(self, line_id: int) -> Truth:
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, strokes=line.strokes[:-1]))
 
-    def with_right_stroke(self, line_id: int, stroke: Stroke) -> "Truth":
+    def with_right_stroke(self, line_id: int, stroke: Stroke) -> Truth:
         """A copy with ``stroke`` added to the line's right-view strokes (stereo truth)."""
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, right_strokes=line.right_strokes + (stroke,)))
 
-    def with_right_strokes(self, line_id: int, strokes: Iterable[Stroke]) -> "Truth":
+    def with_right_strokes(self, line_id: int, strokes: Iterable[Stroke]) -> Truth:
         """A copy whose line ``line_id`` has exactly ``strokes`` in the right view (empty clears them)."""
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, right_strokes=tuple(strokes)))
@@ -276,11 +277,11 @@ class Truth:
         """Whether any line is marked in the right view too."""
         return any(line.right_strokes for line in self.lines)
 
-    def without_line(self, line_id: int) -> "Truth":
+    def without_line(self, line_id: int) -> Truth:
         self.line(line_id)
         return dataclasses.replace(self, lines=tuple(l for l in self.lines if l.id != line_id))
 
-    def with_line_properties(self, line_id: int, label: str | None = None, color: str | None = None) -> "Truth":
+    def with_line_properties(self, line_id: int, label: str | None = None, color: str | None = None) -> Truth:
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, label=line.label if label is None else label,
                                                   color=line.color if color is None else color))

@@ -44,10 +44,10 @@ class RunLoader(QtCore.QObject):
     busyChanged = QtCore.Signal(bool)
     runsChanged = QtCore.Signal()  # the project's list of runs may have changed
     message = QtCore.Signal(str)
-    _loaders: "weakref.WeakKeyDictionary[ProjectDocument, RunLoader]" = weakref.WeakKeyDictionary()
+    _loaders: weakref.WeakKeyDictionary[ProjectDocument, RunLoader] = weakref.WeakKeyDictionary()
 
     @classmethod
-    def of(cls, document: ProjectDocument) -> "RunLoader":
+    def of(cls, document: ProjectDocument) -> RunLoader:
         loader = cls._loaders.get(document)
         if loader is None:
             loader = cls._loaders[document] = cls(document)

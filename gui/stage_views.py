@@ -15,7 +15,7 @@ import html
 import math
 import types
 from dataclasses import dataclass, field
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

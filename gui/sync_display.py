@@ -4,7 +4,7 @@ the texts and the measurement of clicked features (a mixin of :class:`gui.sync_p
 from __future__ import annotations
 
 import math
-from typing import Any, Optional
+from typing import Any
 
 import cv2
 import numpy as np
@@ -250,7 +250,7 @@ class SyncPaneDisplay:
         if usable is not None and self.mode_combo.currentIndex() == 1:
             self.mode_combo.setCurrentIndex(0)
 
-    def _rectification_usable(self) -> Optional[str]:
+    def _rectification_usable(self) -> str | None:
         """None when rectified display is possible, else why not."""
         if self.calibration is None:
             return "No calibration: open a project with one, or start with --calib"
@@ -384,7 +384,7 @@ class SyncPaneDisplay:
         self.view.set_points(self.points)
         self._update_measure()
 
-    def measurement(self) -> Optional[dict]:
+    def measurement(self) -> dict | None:
         """Row difference, disparity and depth of the clicked pair of points (rectified coordinates)."""
         pl, pr = self.points["left"], self.points["right"]
         if pl is None or pr is None:

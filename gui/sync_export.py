@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 class ExportDialog(QtWidgets.QDialog):
     """Which frames to export, then the export in a worker with progress and cancel."""
 
-    def __init__(self, pane: "SyncPane"):
+    def __init__(self, pane: SyncPane):
         super().__init__(pane)
         self.pane = pane
         self.setWindowTitle("Export synchronised pairs")

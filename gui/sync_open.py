@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Optional
 
 from PySide6 import QtWidgets
 
@@ -15,7 +14,7 @@ from pipeline import locations
 
 
 
-def index_cache_dir(project_folder: Optional[Path]) -> Path:
+def index_cache_dir(project_folder: Path | None) -> Path:
     """Where stream indexes are cached: in the project's footage folder, else the user cache."""
     if project_folder is not None:
         return Path(project_folder) / "footage" / "index"
@@ -26,14 +25,14 @@ def index_cache_dir(project_folder: Optional[Path]) -> Path:
 class OpenedFootage:
     """What :func:`open_pair` returns: both streams and the images' proposal, or why a file is truncated."""
 
-    left: Optional[FootageStream] = None
-    right: Optional[FootageStream] = None
-    proposal: Optional[SyncModel] = None
+    left: FootageStream | None = None
+    right: FootageStream | None = None
+    proposal: SyncModel | None = None
     proposal_error: str = ""
     truncated: str = ""  # the truncation message: ask before opening what decodes
 
 
-def open_pair(left: Path, right: Path, cache_dir: Optional[Path], allow_truncated: bool = False,
+def open_pair(left: Path, right: Path, cache_dir: Path | None, allow_truncated: bool = False,
               progress=None, cancel=None) -> OpenedFootage:
     """Index both streams (worker side) and propose the frame matches from the images (no anchors)."""
     from pipeline.progress import sub_progress
@@ -58,7 +57,7 @@ def open_pair(left: Path, right: Path, cache_dir: Optional[Path], allow_truncate
 class OpenFootageDialog(QtWidgets.QDialog):
     """Pick the left and right streams: video files or image-sequence folders."""
 
-    def __init__(self, parent: QtWidgets.QWidget | None, start: Optional[Path] = None):
+    def __init__(self, parent: QtWidgets.QWidget | None, start: Path | None = None):
         super().__init__(parent)
         self.setWindowTitle("Open footage")
         self.setMinimumWidth(560)

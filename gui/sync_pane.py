@@ -35,7 +35,7 @@ import sys
 import threading
 from collections import OrderedDict
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
@@ -83,19 +83,19 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self.document = source if hasattr(source, "projectOpened") else None
         self.project = None
         self._own_calibration = calibration
-        self.calibration: Optional[StereoCalibration] = None
-        self.display: Optional[DisplayRectifier] = None
-        self.left: Optional[FootageStream] = None
-        self.right: Optional[FootageStream] = None
-        self.state: Optional[SyncState] = None
-        self.model: Optional[SyncModel] = None
+        self.calibration: StereoCalibration | None = None
+        self.display: DisplayRectifier | None = None
+        self.left: FootageStream | None = None
+        self.right: FootageStream | None = None
+        self.state: SyncState | None = None
+        self.model: SyncModel | None = None
         self.model_error = ""
         self._undo: list[tuple[tuple[Anchor, ...], str]] = []
         self._redo: list[tuple[tuple[Anchor, ...], str]] = []
         self.i = self.j = 0
-        self.points: dict[str, Optional[tuple[float, float]]] = {"left": None, "right": None}
-        self.sync_path: Optional[Path] = None
-        self._pending_open: Optional[tuple[Path, Path]] = None
+        self.points: dict[str, tuple[float, float] | None] = {"left": None, "right": None}
+        self.sync_path: Path | None = None
+        self._pending_open: tuple[Path, Path] | None = None
         self._display_cache: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._display_bytes = 0
         self.open_slot = WorkerSlot(self)
@@ -112,8 +112,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self._prefetch_timer.setSingleShot(True)
         self._prefetch_timer.setInterval(self.PREFETCH_DELAY_MS)
         self._prefetch_timer.timeout.connect(self._prefetch)
-        self._prefetch_cancel: Optional[CancelToken] = None
-        self._prefetch_thread: Optional[threading.Thread] = None
+        self._prefetch_cancel: CancelToken | None = None
+        self._prefetch_thread: threading.Thread | None = None
         self._build()
         self._build_actions()
         self._set_enabled(False)
@@ -168,7 +168,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             self.info.setText(f"Project {project.name!r} has no footage yet: open two streams to sync "
                               "(video files or image folders).")
 
-    def _read_state(self) -> Optional[SyncState]:
+    def _read_state(self) -> SyncState | None:
         if self.sync_path is None or not self.sync_path.is_file():
             return None
         try:
@@ -212,7 +212,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
                 return
             self.open_footage(left, right)
 
-    def open_footage(self, left: Path, right: Path, allow_truncated: bool = False) -> Optional[Worker]:
+    def open_footage(self, left: Path, right: Path, allow_truncated: bool = False) -> Worker | None:
         """Index both streams in a worker (progress bar, cancel); the views fill when done."""
         running = self.open_slot.worker
         if self.open_slot.busy and (running.result is not None or running.error is not None):
@@ -250,7 +250,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self._footage_opened(result.left, result.right, result.proposal, result.proposal_error)
 
     def _footage_opened(self, left: FootageStream, right: FootageStream,
-                        proposal: Optional[SyncModel], proposal_error: str = "") -> None:
+                        proposal: SyncModel | None, proposal_error: str = "") -> None:
         self.left, self.right = left, right
         self._clear_display_cache()
         folder = self.project.folder if self.project is not None else None
@@ -323,7 +323,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             else:
                 self.set_frames(None, value, follow=False)
 
-    def set_frames(self, i: Optional[int], j: Optional[int], follow: bool = True, save: bool = True) -> None:
+    def set_frames(self, i: int | None, j: int | None, follow: bool = True, save: bool = True) -> None:
         """Show left frame ``i`` and right frame ``j`` (None keeps one; clamped to the streams)."""
         if self.left is None:
             return
@@ -500,7 +500,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self._show_model(model, error)
         return model is not None or self.left is None
 
-    def _show_model(self, model: Optional[SyncModel], error: str = "") -> None:
+    def _show_model(self, model: SyncModel | None, error: str = "") -> None:
         self.model, self.model_error = model, error
         self.model_panel.show_model(self.state.anchors if self.state else (), model, error)
         self.model_panel.set_current(self.i)
@@ -522,7 +522,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             show_error(self, "The sync state was not saved", exc)
 
     # ------------------------------------------------------------------ export
-    def export_dialog(self) -> Optional[ExportDialog]:
+    def export_dialog(self) -> ExportDialog | None:
         if self.left is None:
             return None
         dialog = ExportDialog(self)
@@ -604,7 +604,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
 
 
 # ----------------------------------------------------------------------------------- standalone
-def main(argv: Optional[list[str]] = None) -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m gui.sync_pane",
                                      description="The Catenary sync pane on its own: step two streams, mark "
                                                  "anchors, export synchronised pairs.")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Optional
 
 import numpy as np
 import pyqtgraph as pg
@@ -77,7 +76,7 @@ class ModelPanel(QtWidgets.QWidget):
         self.unsure_list.setMaximumWidth(260)
         self._anchors: tuple[Anchor, ...] = ()
 
-    def show_model(self, anchors: tuple[Anchor, ...], model: Optional[SyncModel], error: str = "") -> None:
+    def show_model(self, anchors: tuple[Anchor, ...], model: SyncModel | None, error: str = "") -> None:
         self._anchors = anchors
         self.table.setRowCount(len(anchors))
         for row, a in enumerate(anchors):
@@ -131,7 +130,7 @@ class ModelPanel(QtWidgets.QWidget):
     def set_current(self, left: int) -> None:
         self.current.setPos(left)
 
-    def selected_anchor(self) -> Optional[Anchor]:
+    def selected_anchor(self) -> Anchor | None:
         rows = self.table.selectionModel().selectedRows()
         if not rows:
             return None

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from typing import Optional
 
 import cv2
 import numpy as np
@@ -117,7 +116,7 @@ class StreamViews(pg.GraphicsLayoutWidget):
             self.boxes[view].addItem(echo)
             self.echoes[view] = echo
         self.layout_name = "side by side"
-        self.single: Optional[str] = None  # "left"/"right": show one stream only
+        self.single: str | None = None  # "left"/"right": show one stream only
         self.guides_visible = True
         self.image_size: dict[str, tuple[int, int]] = {}
         self._factor = 1
@@ -202,7 +201,7 @@ class StreamViews(pg.GraphicsLayoutWidget):
                 box.addItem(line)
                 self.guides[view].append(line)
 
-    def set_points(self, points: dict[str, Optional[tuple[float, float]]]) -> None:
+    def set_points(self, points: dict[str, tuple[float, float] | None]) -> None:
         """Show the clicked points; in side by side each view also gets the other's row as a dashed line."""
         overlay = self.layout_name != "side by side"
         for view in ("left", "right"):

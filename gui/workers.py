@@ -9,7 +9,8 @@ plain messages (:func:`gui.dialogs.plain_message`), never tracebacks.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 from PySide6 import QtCore
 

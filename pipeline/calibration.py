@@ -18,7 +18,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
@@ -76,7 +76,7 @@ class BoardSpec:
             raise ParameterError(f"board unit must be one of mm, cm, m or unit, got {self.unit!r}")
 
     @classmethod
-    def parse(cls, text: str, square_size: float = 1.0, unit: str = "unit") -> "BoardSpec":
+    def parse(cls, text: str, square_size: float = 1.0, unit: str = "unit") -> BoardSpec:
         """``"9x6"`` (inner corners, columns x rows) -> BoardSpec."""
         match = re.fullmatch(r"\s*(\d+)\s*[xX*]\s*(\d+)\s*", str(text))
         if not match:
@@ -211,7 +211,7 @@ class StereoCalibration:
 
     @classmethod
     def ideal(cls, image_size: tuple[int, int], focal_px: float, baseline: float,
-              cx: float | None = None, cy: float | None = None, unit: str = "mm") -> "StereoCalibration":
+              cx: float | None = None, cy: float | None = None, unit: str = "mm") -> StereoCalibration:
         """An already rectified parallel rig with no distortion (TABLE 7's Q is one such rig).
 
         Rectifying with it is the identity, the common ROI is the whole image.

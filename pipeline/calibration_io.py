@@ -60,9 +60,7 @@ def _write_value(fs: cv2.FileStorage, name: str, value: Any) -> None:
         for item in value:
             _write_value(fs, "", item)
         fs.endWriteStruct()
-    elif isinstance(value, bool):
-        fs.write(name, int(value))
-    elif isinstance(value, (int, np.integer)):
+    elif isinstance(value, bool) or isinstance(value, (int, np.integer)):
         fs.write(name, int(value))
     elif isinstance(value, (float, np.floating)):
         fs.write(name, float(value))

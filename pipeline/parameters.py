@@ -184,7 +184,7 @@ class Parameters:
         return data
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str | Path = "<parameters>") -> "Parameters":
+    def from_dict(cls, data: dict[str, Any], source: str | Path = "<parameters>") -> Parameters:
         """Build from a mapping; unknown names are an error that names them."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
@@ -201,7 +201,7 @@ class Parameters:
                                         "parameters": self.to_dict()})
 
     @classmethod
-    def load(cls, path: str | Path) -> "Parameters":
+    def load(cls, path: str | Path) -> Parameters:
         """Read a parameters file; missing keys take their TABLE 7 defaults."""
         doc = read_json(path, "parameters")
         if not isinstance(doc, dict) or doc.get("format") != PARAMETERS_FORMAT:
@@ -214,7 +214,7 @@ class Parameters:
             raise FileFormatError(path, "must be an object", "parameters")
         return cls.from_dict(body, path)
 
-    def replace(self, **changes: Any) -> "Parameters":
+    def replace(self, **changes: Any) -> Parameters:
         return dataclasses.replace(self, **changes)
 
 

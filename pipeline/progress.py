@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from typing import Callable, Optional
+from collections.abc import Callable
 
 from .errors import Cancelled
 
@@ -36,8 +36,8 @@ class CancelToken:
             raise Cancelled()
 
 
-def report(progress: Optional[ProgressCallback], fraction: float, message: str = "",
-           cancel: Optional[CancelToken] = None) -> None:
+def report(progress: ProgressCallback | None, fraction: float, message: str = "",
+           cancel: CancelToken | None = None) -> None:
     """Report ``fraction`` done and stop with :class:`Cancelled` if asked to."""
     if cancel is not None:
         cancel.raise_if_cancelled()
@@ -45,7 +45,7 @@ def report(progress: Optional[ProgressCallback], fraction: float, message: str =
         progress(min(max(float(fraction), 0.0), 1.0), message)
 
 
-def sub_progress(progress: Optional[ProgressCallback], start: float, end: float) -> Optional[ProgressCallback]:
+def sub_progress(progress: ProgressCallback | None, start: float, end: float) -> ProgressCallback | None:
     """Map a nested task's [0, 1] onto [start, end] of the outer one."""
     if progress is None:
         return None

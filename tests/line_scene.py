@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from types import SimpleNamespace
-from typing import Callable
+from collections.abc import Callable
 
 import cv2
 import numpy as np

@@ -163,7 +163,7 @@ GROWTH_SCENES = dict(image_size=(640, 360), focal_px=1000.0, line_count=(1, 1), 
                      line_distance_mm=(1500.0, 3000.0), view="oblique", trees=(2, 4), pole_probability=0.9)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def grow_generated(seed):
     """Truncate the longest visible run of a generated line to its middle fifth and grow it back.
 

@@ -68,7 +68,7 @@ def test_checked_detections_become_truth_lines_in_one_undo_step(qtbot, pane, ran
     assert len(document.history("pair_001").states) == steps + 1
     # scored against the accepted truth the run's lines are all correct, and they cover it
     score = score_stage(detections, truth)
-    assert score.TP == len(detections) and score.FP == 0
+    assert len(detections) == score.TP and score.FP == 0
     union = np.zeros(truth.shape, bool).ravel()
     for d in detections:
         union[d.pixels] = True

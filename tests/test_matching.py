@@ -51,7 +51,7 @@ def test_ninety_percent_rule(on, expected_tp):
     pixels = np.concatenate([_flat(14, np.arange(5, 5 + on)), _flat(21, np.arange(5, 5 + 100 - on))])
     s = score_stage([Detection(7, pixels)], _truth_two_lines())
     assert s.matches[0].n_pixels == 100 and s.matches[0].on_truth == pytest.approx(on / 100)
-    assert (s.TP, s.FP) == (expected_tp, 1 - expected_tp)
+    assert (expected_tp, 1 - expected_tp) == (s.TP, s.FP)
 
 
 def test_band_radius_is_a_parameter():
@@ -95,7 +95,7 @@ def test_tn_fpr_and_accuracy_after_removal():
     assert (three.P, three.TP, three.FP, three.TN, three.N) == (2, 1, 1, 3, 4)
     assert three.removed_correct == 0
     s = summarise([ev])
-    assert s[1].FPR == pytest.approx(1 / 4) and s[1].accuracy == pytest.approx((1 + 3) / (2 + 4))
+    assert pytest.approx(1 / 4) == s[1].FPR and s[1].accuracy == pytest.approx((1 + 3) / (2 + 4))
     assert math.isnan(s[0].FPR) and s[0].FPPI == 4 and s[0].FPPEL == 4 and s[0].TPR == 0.5
     # merging joined the true segment with a false one: the merged line is no longer >= 90 % on the truth
     assert (merging.TP, merging.FP, merging.TN) == (0, 1, 3)
@@ -159,7 +159,7 @@ def test_table_3_and_table_5_figures_of_the_dissertation():
           (3, 3, 126), (3, 3, 186), (3, 3, 216), (3, 3, 181), (3, 3, 160), (3, 3, 162), (3, 3, 150), (3, 3, 212),
           (2, 1, 236)]
     s2 = summarise_counts([StageCounts(str(i), "2D detection", p, tp, p - tp, fp) for i, (p, tp, fp) in enumerate(t3)])
-    assert s2.TPR == pytest.approx(67 / 70) and round(s2.FPPI, 1) == 152.6 and round(s2.FPPEL, 1) == 57.0
+    assert pytest.approx(67 / 70) == s2.TPR and round(s2.FPPI, 1) == 152.6 and round(s2.FPPEL, 1) == 57.0
     t5 = [(3, 121, 3, 4, 118), (3, 135, 3, 18, 132), (3, 135, 3, 19, 132), (2, 279, 1, 5, 278), (3, 79, 3, 5, 76),
           (3, 99, 3, 16, 96), (2, 237, 2, 11, 235), (2, 236, 2, 5, 234), (3, 28, 3, 8, 25), (3, 54, 3, 7, 51),
           (2, 190, 2, 16, 188), (3, 99, 3, 41, 96), (3, 124, 2, 23, 122), (3, 155, 2, 30, 153), (3, 84, 3, 42, 81),

@@ -76,7 +76,7 @@ def test_run_project_scores_and_reports(tmp_path):
     s2, s3 = evaluation.summaries[:2]
     assert (s2.P, s2.TP, s2.FP, s2.images) == (6, 3, 9, 3)
     assert (s3.TP, s3.FP, s3.TN, s3.N) == (3, 3, 6, 9)
-    assert s3.FPR == pytest.approx(3 / 9) and s2.FPPI == 3 and s2.FPPEL == 3
+    assert pytest.approx(3 / 9) == s3.FPR and s2.FPPI == 3 and s2.FPPEL == 3
     fate = {f.line_id: f for f in evaluation.evaluations[0].line_fates}
     assert fate[1].lost_at is None and "cut apart" in fate[2].reason
     page = report_run(project, evaluation, "r1")

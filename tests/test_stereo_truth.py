@@ -68,7 +68,7 @@ def test_generated_right_strokes_follow_the_exact_right_mask(pairs):
             mask = pair.instance_mask_right == line.id
             for y in range(mask.shape[0]):
                 xs = np.flatnonzero(mask[y])
-                if 0 < len(xs) and xs[-1] - xs[0] <= 3:  # a thin run: the line crosses this row steeply
+                if len(xs) > 0 and xs[-1] - xs[0] <= 3:  # a thin run: the line crosses this row steeply
                     cross = st._row_crossings(polylines, float(y))
                     if len(cross):
                         offsets.append(np.min(np.abs(cross - xs.mean())))

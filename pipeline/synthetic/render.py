@@ -20,7 +20,7 @@ pair: x right, y down, z forward); a camera has intrinsics ``K``, rotation
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -101,7 +101,7 @@ class Frame:
     instance: np.ndarray
 
     @classmethod
-    def empty(cls, size: tuple[int, int]) -> "Frame":
+    def empty(cls, size: tuple[int, int]) -> Frame:
         w, h = size
         return cls(colour=np.zeros((h, w, 3), np.float32), depth=np.full((h, w), np.inf, np.float32),
                    object_id=np.zeros((h, w), np.int32), instance=np.zeros((h, w), np.uint16))
@@ -135,7 +135,7 @@ class Capsules:
     material: np.ndarray  # (M,) int index into the shader table
 
     @classmethod
-    def concat(cls, parts: list["Capsules"]) -> "Capsules":
+    def concat(cls, parts: list[Capsules]) -> Capsules:
         parts = [p for p in parts if len(p.r)]
         if not parts:
             z3 = np.zeros((0, 3))
@@ -282,7 +282,7 @@ def _stadium_pairs(p, q, rho, ok, size, budget: int = _PAIR_BUDGET):
         start = stop
 
 
-def _intersect(cam: Camera, pix: np.ndarray, geo: "_CapsuleGeometry", item: np.ndarray):
+def _intersect(cam: Camera, pix: np.ndarray, geo: _CapsuleGeometry, item: np.ndarray):
     """Exact first hit of the rays of pixels ``pix`` with capsules ``item`` (float32, NaN = miss).
 
     Returns ray directions, ``t``, the axial coordinate ``s`` of the hit (0
@@ -339,7 +339,7 @@ class _CapsuleGeometry:
     r: np.ndarray
 
     @classmethod
-    def of(cls, cam: Camera, a: np.ndarray, b: np.ndarray, r: np.ndarray) -> "_CapsuleGeometry":
+    def of(cls, cam: Camera, a: np.ndarray, b: np.ndarray, r: np.ndarray) -> _CapsuleGeometry:
         ab = b - a
         length = np.linalg.norm(ab, axis=1)
         u = np.where((length > 0)[:, None], ab / np.maximum(length, 1e-12)[:, None], [0.0, -1.0, 0.0])

@@ -43,7 +43,7 @@ class RawRig:
             raise ParameterError(f"rig baseline T = {self.T.tolist()!r}: the cameras must be apart")
 
     @classmethod
-    def default(cls, image_size: tuple[int, int] = (1920, 1080), baseline_mm: float = 30.0) -> "RawRig":
+    def default(cls, image_size: tuple[int, int] = (1920, 1080), baseline_mm: float = 30.0) -> RawRig:
         """A small rig like the method's: 30 mm baseline, barrel distortion, cameras off by about a degree."""
         if not baseline_mm > 0:
             raise ParameterError(f"baseline_mm = {baseline_mm!r}: must be a positive length in mm")
@@ -57,7 +57,7 @@ class RawRig:
         T = np.array([-baseline_mm, 0.18, -0.25])
         return cls((w, h), K1, D1, K2, D2, R, T)
 
-    def scaled(self, image_size: tuple[int, int]) -> "RawRig":
+    def scaled(self, image_size: tuple[int, int]) -> RawRig:
         """The same rig with its sensor read out at another resolution (intrinsics scaled)."""
         sx = image_size[0] / self.image_size[0]
         sy = image_size[1] / self.image_size[1]
@@ -78,7 +78,7 @@ class RawRig:
         return (self.K1, self.D1) if view == "left" else (self.K2, self.D2)
 
     @classmethod
-    def from_dict(cls, doc: dict) -> "RawRig":
+    def from_dict(cls, doc: dict) -> RawRig:
         """The rig of :meth:`to_dict` (as recorded in ``sync_truth.json`` and ``boards.json``)."""
         return cls(tuple(doc["image_size"]), doc["K1"], doc["D1"], doc["K2"], doc["D2"], doc["R"], doc["T"])
 

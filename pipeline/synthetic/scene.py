@@ -53,7 +53,7 @@ class Scene:
     clouds: np.ndarray
     cloud_cover: float
     haze: np.ndarray
-    shadow: "ShadowMap | None"
+    shadow: ShadowMap | None
     description: dict
     _sky: dict = field(default_factory=dict)
 
