@@ -32,6 +32,7 @@ with the cache).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import math
@@ -587,10 +588,8 @@ def open_stream(path: str | Path, progress: ProgressCallback | None = None,
     if index is None:
         index = index_stream(path, progress, cancel, allow_truncated)
         if cache_file is not None and index.kind == "video":
-            try:
+            with contextlib.suppress(OSError):  # a read-only project folder only loses the cache
                 save_index(index, cache_file)
-            except OSError:
-                pass  # a read-only project folder only loses the cache
     else:
         report(progress, 1.0, f"{path.name}: index loaded", cancel)
     return FootageStream(index, cache_bytes=cache_bytes)

@@ -404,7 +404,7 @@ def _polygon_mask(polygon: list[float], shape: tuple[int, int]) -> np.ndarray:
     cx, cy = np.meshgrid(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5)
     inside = np.zeros(cx.shape, bool)
     a, b = pts, np.roll(pts, -1, axis=0)
-    for (ax, ay), (bx, by) in zip(a, b):
+    for (ax, ay), (bx, by) in zip(a, b, strict=True):
         crosses = (ay > cy) != (by > cy)
         with np.errstate(divide="ignore", invalid="ignore"):
             x_at = ax + (cy - ay) * (bx - ax) / (by - ay)

@@ -20,6 +20,7 @@ segments that were correct before it.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import Counter
 from dataclasses import dataclass
@@ -151,7 +152,7 @@ def evaluate_pair(run: PairRun, truth: Truth | np.ndarray | Mapping[int, np.ndar
         raise InputError(f"pair {run.pair_id}: the run has no stages to score")
     masks = truth_line_masks(truth)
     shape = tuple(run.shape)
-    for k, m in masks.items():
+    for m in masks.values():
         if m.shape != shape:
             raise InputError(f"pair {run.pair_id}: the truth is {m.shape[1]}x{m.shape[0]} px, "
                              f"the run's images {shape[1]}x{shape[0]} px")
@@ -161,7 +162,7 @@ def evaluate_pair(run: PairRun, truth: Truth | np.ndarray | Mapping[int, np.ndar
     first_fp = set(first.false_positive_ids)
     first_correct = set(first.correct_ids())
     counts = [StageCounts(run.pair_id, first.stage, first.P, first.TP, first.FN, first.FP)]
-    for record, score in zip(run.stages[1:], scores[1:]):
+    for record, score in zip(run.stages[1:], scores[1:], strict=True):
         present = _present_sources(record)
         tn = len(first_fp - present)
         counts.append(StageCounts(run.pair_id, score.stage, score.P, score.TP, score.FN, score.FP,
@@ -174,7 +175,7 @@ def evaluate_pair(run: PairRun, truth: Truth | np.ndarray | Mapping[int, np.ndar
                   if masks[k].any())
     traces = tuple(_false_positive_trace(m, run) for m in first.matches if not m.correct)
     made_false = []
-    for before, after in zip(scores, scores[1:]):
+    for before, after in itertools.pairwise(scores):
         correct_sources = {s for m in before.matches if m.correct for s in m.source_ids}
         made_false += [MadeFalse(after.stage, m.id, m.source_ids, m.on_truth) for m in after.matches
                        if not m.correct and correct_sources & set(m.source_ids)]
@@ -222,7 +223,7 @@ def _line_fate(line_id: int, mask: np.ndarray, run: PairRun, scores: Sequence[St
     # never a correct 2D detection: look for the earliest evidence of it
     band = tolerance_band(mask, tolerance_px).ravel()
     first_stage = run.stages[0]
-    near = [(float(band[d.pixels].mean()), m.on_truth) for d, m in zip(first_stage.detections, scores[0].matches)
+    near = [(float(band[d.pixels].mean()), m.on_truth) for d, m in zip(first_stage.detections, scores[0].matches, strict=True)
             if d.pixels.size and band[d.pixels].mean() >= ATTRIBUTION_OVERLAP]
     rejected: Counter = Counter()
     width = run.shape[1]

@@ -87,7 +87,7 @@ def evaluation_json(evaluation: Evaluation) -> dict:
                         "removed_correct": c.removed_correct, "pixel": _pixel_json(p),
                         "detections": [{"id": m.id, "source_ids": list(m.source_ids), "pixels": m.n_pixels,
                                         "on_truth": m.on_truth, "line": m.line_id} for m in s.matches]}
-                       for c, p, s in zip(e.counts, e.pixels, e.scores)],
+                       for c, p, s in zip(e.counts, e.pixels, e.scores, strict=True)],
             "lines": [{"id": f.line_id, "detected_in": list(f.detected_in), "lost_at": f.lost_at, "reason": f.reason,
                        "tests": list(f.tests)} for f in e.line_fates],
             "false_positives": [{"candidate": t.candidate_id, "on_truth": t.on_truth, "survived": list(t.survived),
@@ -132,7 +132,7 @@ def table_rows(evaluation: Evaluation, stage_index: int) -> list[list]:
 def per_image_rows(evaluation: Evaluation) -> list[list]:
     rows = [["Image pair", "stage", "P", "TP", "FN", "FP", "N", "TN", "pixel precision", "pixel recall", "pixel F"]]
     for e in evaluation.evaluations:
-        for c, p in zip(e.counts, e.pixels):
+        for c, p in zip(e.counts, e.pixels, strict=True):
             rows.append([e.pair_id, c.stage, c.P, c.TP, c.FN, c.FP, _fmt(c.N), _fmt(c.TN), _fmt(p.precision, 4),
                          _fmt(p.recall, 4), _fmt(p.f_measure, 4)])
     return rows
@@ -201,7 +201,7 @@ def overlay_image(rgb: np.ndarray, evaluation: PairEvaluation, stage_index: int,
     kind = np.zeros(h * w, np.uint8)  # 0 nothing, 1 missed truth, 2 false, 3 correct (drawn in this order)
     for k in score.missed_line_ids:
         kind[truth_masks[k].ravel()] = 1
-    for match, detection in zip(score.matches, run.stages[stage_index].detections):
+    for match, detection in zip(score.matches, run.stages[stage_index].detections, strict=True):
         kind[detection.pixels] = np.maximum(kind[detection.pixels], 3 if match.correct else 2)
     kind = kind.reshape(h, w)
     scale = w / THUMBNAIL_WIDTH
@@ -312,7 +312,7 @@ def _write_files(evaluation: Evaluation, folder: Path, pair_source: PairSource |
              for e in evaluation.evaluations for m in e.made_false]
     put("made_false.csv", lambda t: atomic_write_text(t, _csv(made)))
     matrices = [confusion_image(s) for s in evaluation.summaries]
-    for s, m in zip(evaluation.summaries, matrices):
+    for s, m in zip(evaluation.summaries, matrices, strict=True):
         put(f"confusion_{stage_slug(s.stage)}.png", lambda t, m=m: atomic_write_image(t, m))
     put("confusion.png", lambda t: atomic_write_image(t, np.concatenate(matrices, axis=1)))
     thumbs: dict[str, list[str]] = {}
@@ -409,7 +409,7 @@ def _html(evaluation: Evaluation, thumbs: dict[str, list[str]]) -> str:
             parts.append(f"<h3>{esc(e.pair_id)}</h3><p>{esc(counts)}</p><div class='thumbs'>"
                          + "".join(f"<figure style='display:inline-block;margin:2px'><img src='{esc(n)}'>"
                                    f"<figcaption>{esc(stage)}</figcaption></figure>"
-                                   for n, stage in zip(thumbs.get(e.pair_id, []), e.stages)) + "</div>")
+                                   for n, stage in zip(thumbs.get(e.pair_id, []), e.stages, strict=False)) + "</div>")
     parts += ["<p>Files: summary.json, per_image.csv, table3_*.csv, table5_*.csv, attribution.csv, "
               "false_positives.csv, made_false.csv.</p></body></html>"]
     return "\n".join(parts)

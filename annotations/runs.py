@@ -118,7 +118,7 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
     np.savez_compressed(buffer, **arrays)
     npz = folder / f"{run.pair_id}.npz"
     saving("run arrays", npz, lambda: atomic_write_bytes(npz, buffer.getvalue()))
-    for i, record in enumerate(run.stages):
+    for record in run.stages:
         png = folder / f"{run.pair_id}_{stage_slug(record.stage)}.png"
         saving("stage lines image", png, lambda png=png, record=record: atomic_write_image(png, _instances(record, run.shape)))
     if run.stages:
@@ -220,7 +220,7 @@ def load_pair_run(path: str | Path) -> PairRun:
     evidence = None
     if reader.get(doc, "evidence", "", reader.boolean, optional=True, default=False):
         maps = [_array(npz, arrays, k, 2) for k in ("edge_map_initial", "labels_initial", "labels")]
-        for k, m in zip(("edge_map_initial", "labels_initial", "labels"), maps):
+        for k, m in zip(("edge_map_initial", "labels_initial", "labels"), maps, strict=True):
             if m.shape != (h, w):
                 raise npz.fail(k, f"is {m.shape[1]}x{m.shape[0]}, the record says {w}x{h}")
         evidence = EdgeEvidence(maps[0].astype(bool), maps[1].astype(np.int32), maps[2].astype(np.int32))

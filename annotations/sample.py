@@ -80,7 +80,7 @@ def _pieces(pts: np.ndarray, widths: np.ndarray) -> list[Stroke]:
     starts = np.concatenate([[0], np.flatnonzero(np.diff(piece)) + 1])
     ends = np.concatenate([starts[1:], [len(pts)]])
     strokes = []
-    for start, end in zip(starts, ends):
+    for start, end in zip(starts, ends, strict=True):
         seg = slice(start, min(end + 1, len(pts)))
         if seg.stop - seg.start < 2:
             continue
@@ -106,8 +106,8 @@ def _check_output(folder: Path) -> None:
     """Refuse a folder that cannot be written or already holds files (a project must start empty)."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        probe = tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test-", delete=True)
-        probe.close()
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test-", delete=True):
+            pass
     except OSError as exc:
         raise InputError(f"output folder {folder}: cannot write there ({exc.strerror or exc})") from None
     if any(folder.iterdir()):

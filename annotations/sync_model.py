@@ -179,7 +179,7 @@ def _drops(alignment: Alignment, anchors: Sequence[Anchor]) -> list[Drop]:
     matched = np.flatnonzero(path >= 0)
     out = []
     anchored = {a.left for a in anchors}
-    for i0, i1 in zip(matched[:-1], matched[1:]):
+    for i0, i1 in zip(matched[:-1], matched[1:], strict=True):
         skip_left, skip_right = int(i1 - i0 - 1), int(path[i1] - path[i0] - 1)
         if not (skip_left or skip_right):
             continue
@@ -206,7 +206,7 @@ def _check_anchors(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIn
         raise InputError("two anchors share a left frame: delete one of them")
     if len({a.right for a in anchors}) < len(anchors):
         raise InputError("two anchors share a right frame: delete one of them")
-    if any(b.right <= a.right for a, b in zip(anchors[:-1], anchors[1:])):
+    if any(b.right <= a.right for a, b in zip(anchors[:-1], anchors[1:], strict=True)):
         raise InputError("the anchors cross: a later left frame is matched to an earlier right frame")
     return anchors
 
@@ -231,7 +231,7 @@ def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
         warnings.append("no left frame has a right frame: check the footage and anchors")
     offset, drift = float(offset), float(drift)
     residuals = np.array([cr[a.right] - (offset + drift * cl[a.left]) for a in anchors], dtype=float)
-    for a, r in zip(anchors, residuals):
+    for a, r in zip(anchors, residuals, strict=True):
         if abs(r) > 1.5:
             warnings.append(f"anchor (left {a.left}, right {a.right}) is {r:+.1f} frames off the rest of the "
                             "alignment: check it")

@@ -129,7 +129,7 @@ class Stroke:
         starts, ends = (pts[:-1], pts[1:]) if len(pts) > 1 else (pts, pts)
         h, w = canvas.shape[:2]
         lo, hi = np.array([-radius - 1.0, -radius - 1.0]), np.array([w + radius, h + radius])
-        for p, q in zip(starts, ends):
+        for p, q in zip(starts, ends, strict=True):
             clipped = _clip_segment(p, q, lo, hi)  # a point far outside costs nothing
             if clipped is None:
                 continue
@@ -251,7 +251,7 @@ class Truth:
     def with_line(self, line: LineInstance) -> Truth:
         """A copy with ``line`` replacing the line of the same id, or appended."""
         if line.id in self.line_ids:
-            return dataclasses.replace(self, lines=tuple(line if l.id == line.id else l for l in self.lines))
+            return dataclasses.replace(self, lines=tuple(line if old.id == line.id else old for old in self.lines))
         return dataclasses.replace(self, lines=self.lines + (line,))
 
     def with_stroke(self, line_id: int, stroke: Stroke) -> Truth:
@@ -279,7 +279,7 @@ class Truth:
 
     def without_line(self, line_id: int) -> Truth:
         self.line(line_id)
-        return dataclasses.replace(self, lines=tuple(l for l in self.lines if l.id != line_id))
+        return dataclasses.replace(self, lines=tuple(kept for kept in self.lines if kept.id != line_id))
 
     def with_line_properties(self, line_id: int, label: str | None = None, color: str | None = None) -> Truth:
         line = self.line(line_id)
@@ -453,4 +453,4 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int, int]]:
     change = np.diff(padded, axis=1)
     starts = np.argwhere(change == 1)
     ends = np.argwhere(change == -1)
-    return [(int(r), int(a), int(b) - 1) for (r, a), (_, b) in zip(starts, ends)]
+    return [(int(r), int(a), int(b) - 1) for (r, a), (_, b) in zip(starts, ends, strict=True)]

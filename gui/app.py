@@ -10,6 +10,7 @@ and refuses to drop unsaved work without asking.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import traceback
@@ -67,7 +68,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.compare_pane = ComparePane(self.document)
         self.tabs = QtWidgets.QTabWidget()
         self.tabs.setDocumentMode(True)
-        for name, pane in zip(PANES, self.panes()):
+        for name, pane in zip(PANES, self.panes(), strict=True):
             self.tabs.addTab(pane, name)
         self.tabs.setCurrentIndex(1)
         self.tabs.currentChanged.connect(self._tab_changed)
@@ -413,7 +414,7 @@ class MainWindow(QtWidgets.QMainWindow):
                     ("T", "tolerance band"),
                     ("Enter / Esc", "finish / cancel a polyline")]
         sections = [("Everywhere", window)]
-        for name, pane in zip(PANES, self.panes()):
+        for name, pane in zip(PANES, self.panes(), strict=True):
             rows = list(pane.shortcuts()) if hasattr(pane, "shortcuts") else []
             if pane is self.annotate_pane and not rows:
                 rows = annotate
@@ -452,10 +453,8 @@ def _excepthook(window_ref: list) -> callable:
             return
         traceback.print_exception(kind, exc, tb)
         parent = window_ref[0] if window_ref else None
-        try:
+        with contextlib.suppress(Exception):  # never let the hook itself fail
             show_error(parent, "Something went wrong", plain_message(exc))
-        except Exception:  # never let the hook itself fail
-            pass
     return hook
 
 

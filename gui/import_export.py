@@ -57,9 +57,8 @@ def save_view_dialog(parent: QtWidgets.QWidget, view) -> None:
         return
     path, _ = QtWidgets.QFileDialog.getSaveFileName(parent, "Save view as image", "view.png",
                                                     "PNG image (*.png);;JPEG image (*.jpg)")
-    if path:
-        if not view.graphics.grab().save(path):
-            show_error(parent, "Cannot save the view", f"{path}: could not write the image")
+    if path and not view.graphics.grab().save(path):
+        show_error(parent, "Cannot save the view", f"{path}: could not write the image")
 
 
 class AnnotationFiles(QtCore.QObject):

@@ -366,7 +366,7 @@ class PipelinePane(QtWidgets.QWidget):
             self.legend.setText("")
             self.view.set_placeholder(f"Pair {self.pair_id} cannot be shown: {plain_message(exc)}")
             return
-        same = all(shown is given for shown, given in zip(self.view.images[:2], images[:2]))
+        same = all(shown is given for shown, given in zip(self.view.images[:2], images[:2], strict=False))
         if self.view.showing_placeholder or not same:
             self.view.set_images(*images)  # not again for a new stage or threshold of the same pair
         for panel in (left, right):

@@ -332,7 +332,7 @@ class DisparityView(StageView):
             return (f"disparity {_fmt(float(disparity[at]))} px from the {int(d.window[at])} px window, {state}; "
                     f"Z = {_fmt(float(depth[at]))} {d.unit}")
 
-        valid = ", ".join(f"{w} px: {v:.0%}" for w, v in zip(d.window_sizes, d.valid_fraction))
+        valid = ", ".join(f"{w} px: {v:.0%}" for w, v in zip(d.window_sizes, d.valid_fraction, strict=True))
         return Shown(f"Disparity of the left view ({d.matcher}, 0 to {d.max_disparity} px); "
                      f"<span style='color:#5a5a5a'>■</span> pixels that failed the left-right check. "
                      f"Valid per window: {valid}.",

@@ -99,7 +99,8 @@ class ExportDialog(QtWidgets.QDialog):
         try:
             frames = sorted({int(t) for t in text.split(",") if t.strip()})
         except ValueError:
-            raise InputError(f"the frames list {self.frames.text()!r} must be whole numbers separated by commas")
+            raise InputError(f"the frames list {self.frames.text()!r} must be whole numbers "
+                             "separated by commas") from None
         if not frames:
             raise InputError("list the left frames to export, e.g. 12, 40, 97")
         for f in frames:

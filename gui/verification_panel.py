@@ -89,7 +89,7 @@ class VerificationView(StageView):
         rgb = result.preprocessing.left_rgb if hasattr(result.preprocessing, "left_rgb") else result.preprocessing.rgb
         _layer(left, overlays.verification_overlay(rgb, verification, threshold))
         index = HoverIndex(left.shape)
-        score = dict(zip(verification.ids.tolist(), verification.scores.tolist()))
+        score = dict(zip(verification.ids.tolist(), verification.scores.tolist(), strict=True))
         for line in tuple(verification.kept) + tuple(verification.removed):
             s = score.get(line.id, float("nan"))
             verdict = "kept" if s >= threshold else "removed"
@@ -113,7 +113,7 @@ def verification_views(slider: ThresholdSlider) -> list[VerificationView]:
 def with_verification(views: list[StageView], slider: ThresholdSlider) -> list[StageView]:
     """``views`` with the 2D verification entry after 2D detection's and the 3D one after 3D filtering's."""
     out = list(views)
-    for view, after in zip(verification_views(slider), ("2D detection", "3D filtering")):
+    for view, after in zip(verification_views(slider), ("2D detection", "3D filtering"), strict=True):
         at = max((k for k, v in enumerate(out) if v.stage == after), default=len(out) - 1)
         out.insert(at + 1, view)
     return out

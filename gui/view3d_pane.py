@@ -147,7 +147,7 @@ class GLCloud(QtWidgets.QWidget):
         segments = []
         for c in corners:
             segments += [apex, c]
-        for a, b in zip(corners, corners[1:] + corners[:1]):
+        for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
             segments += [a, b]
         return self.gl.GLLinePlotItem(pos=np.array(segments), color=colour, width=2, mode="lines")
 

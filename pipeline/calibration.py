@@ -339,7 +339,7 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     used: list[tuple[Path, Path, np.ndarray, np.ndarray]] = []
     skipped: list[str] = []
     n = len(left_paths)
-    for i, (lp, rp) in enumerate(zip(left_paths, right_paths)):
+    for i, (lp, rp) in enumerate(zip(left_paths, right_paths, strict=True)):
         report(progress, 0.7 * i / n, f"finding the board in {lp.name}", cancel)
         views = []
         for path in (lp, rp):
@@ -401,7 +401,7 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     E, F = essential_fundamental(K1, K2, R, T)
 
     pair_errors, squared = [], []
-    for obj, cl, cr, rvec, tvec in zip(objects, left_corners, right_corners, rvecs, tvecs):
+    for obj, cl, cr, rvec, tvec in zip(objects, left_corners, right_corners, rvecs, tvecs, strict=True):
         rvec, tvec = np.asarray(rvec).reshape(3, 1), np.asarray(tvec).reshape(3, 1)
         r_right = cv2.Rodrigues(R @ cv2.Rodrigues(rvec)[0])[0]
         d2 = np.concatenate([((_project(obj, rvec, tvec, K1, D1) - cl) ** 2).sum(1),
@@ -418,7 +418,7 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
         raise InputError(f"{left_paths[0].parent}: the rectified views do not overlap (ROIs {tuple(roi1)} and "
                          f"{tuple(roi2)}): the calibration is unusable")
     pair_epipolar, all_rows = [], []
-    for cl, cr in zip(left_corners, right_corners):
+    for cl, cr in zip(left_corners, right_corners, strict=True):
         rows = np.abs(cv2.undistortPoints(cl.reshape(-1, 1, 2), K1, D1, R=R1, P=P1, criteria=_SOLVER_CRITERIA)[:, 0, 1]
                       - cv2.undistortPoints(cr.reshape(-1, 1, 2), K2, D2, R=R2, P=P2, criteria=_SOLVER_CRITERIA)[:, 0, 1])
         all_rows.append(rows)

@@ -60,7 +60,7 @@ def _write_value(fs: cv2.FileStorage, name: str, value: Any) -> None:
         for item in value:
             _write_value(fs, "", item)
         fs.endWriteStruct()
-    elif isinstance(value, bool) or isinstance(value, (int, np.integer)):
+    elif isinstance(value, (bool, int, np.integer)):
         fs.write(name, int(value))
     elif isinstance(value, (float, np.floating)):
         fs.write(name, float(value))
@@ -227,7 +227,8 @@ def _node_to_python(node: cv2.FileNode) -> Any:
             matrix = None
         if matrix is not None:
             return np.asarray(matrix)
-        return {key: _node_to_python(node.getNode(key)) for key in node.keys()}
+        # a cv2.FileNode is not a mapping: keys() is its only way to list them
+        return {key: _node_to_python(node.getNode(key)) for key in node.keys()}  # noqa: SIM118
     if node.isSeq():
         return [_node_to_python(node.at(i)) for i in range(node.size())]
     if node.isInt():

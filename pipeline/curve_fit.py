@@ -136,7 +136,7 @@ def _power_sums(moments: np.ndarray, table: RotationTable, single: bool = False,
         return np.add.reduceat(picked * weights[:, at].T, table.starts, axis=1)
     out = np.empty((len(moments), len(table.starts), weights.shape[1]), weights.dtype)
     ends = np.r_[table.starts[1:], len(table.monomial)]
-    for k, (lo, hi) in enumerate(zip(table.starts.tolist(), ends.tolist())):
+    for k, (lo, hi) in enumerate(zip(table.starts.tolist(), ends.tolist(), strict=True)):
         np.multiply(picked[:, lo, None], weights[lo], out=out[:, k])
         for t in range(lo + 1, hi):
             out[:, k] += picked[:, t, None] * weights[t]
@@ -288,7 +288,7 @@ class GroupFits:
         idx = np.asarray(indices, np.int64)
         return [BorderFit(angle=a, coefficients=tuple(c), mse=m, u_range=tuple(r)) for a, c, m, r in zip(
             self.angle[idx].tolist(), self.coefficients[idx].tolist(), self.mse[idx].tolist(),
-            self.u_range[idx].tolist())]
+            self.u_range[idx].tolist(), strict=True)]
 
     def valid(self, max_mse: float, max_slope: float) -> np.ndarray:
         """Border validation of 3.2.3.3: MSE <= max_mse and |slope| < max_slope over the interval."""

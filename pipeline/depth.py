@@ -155,7 +155,7 @@ def exposure_gains(left: np.ndarray, right: np.ndarray) -> tuple[float, float, f
     wide at their sides, so whole-view means compare the same things.
     """
     lm, rm = cv2.mean(left)[:3], cv2.mean(right)[:3]
-    return tuple(float(a / b) if b > 0 else 1.0 for a, b in zip(lm, rm))
+    return tuple(float(a / b) if b > 0 else 1.0 for a, b in zip(lm, rm, strict=True))
 
 
 def world_points(disparity: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -232,10 +232,7 @@ def subpixel_offset(below, best, above, fit: str) -> np.ndarray:
     """
     lo, c0, hi = (np.asarray(a, np.float32) for a in (below, best, above))
     known = (np.asarray(below) != _NO_COST) & (np.asarray(above) != _NO_COST)
-    if fit == "parabola":
-        scale = 2.0 * (lo - 2.0 * c0 + hi)
-    else:
-        scale = 2.0 * np.maximum(lo - c0, hi - c0)
+    scale = 2.0 * (lo - 2.0 * c0 + hi) if fit == "parabola" else 2.0 * np.maximum(lo - c0, hi - c0)
     ok = known & (scale > 0)
     offset = np.where(ok, (lo - hi) / np.where(ok, scale, 1.0), 0.0)
     return np.clip(offset, -0.5, 0.5).astype(np.float32)
@@ -254,7 +251,7 @@ def combine_windows(maps, windows):
     valid = np.zeros(disparity.shape, bool)
     window = np.full(disparity.shape, windows[0], np.uint8)
     new_counts = np.zeros(len(windows), np.int64)
-    for i, (size, (dl, dr, offset)) in enumerate(zip(windows, maps)):
+    for i, (size, (dl, dr, offset)) in enumerate(zip(windows, maps, strict=True)):
         todo = ~valid
         if i:
             np.copyto(disparity, dl + offset, where=todo)
@@ -322,7 +319,7 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
                 sums[i][d, :, d:] = b[top:top + rows]  # left pixel x's sum at d
     mask = key_scale - 1
     out = []
-    for i, (bl, br) in enumerate(zip(best_l, best_r)):
+    for i, (bl, br) in enumerate(zip(best_l, best_r, strict=True)):
         keys = bl.astype(np.int32)
         winner = keys & mask
         offset = np.zeros((rows, w), np.float32)

@@ -132,7 +132,7 @@ def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pa
         hits = (edge_flat[main], edge_flat[guard1], edge_flat[guard2])
         places = (main, guard1, guard2)
 
-        def first_hit(rows):
+        def first_hit(rows, hits=hits, places=places):
             h = hits[0][rows] | hits[1][rows] | hits[2][rows]
             f = np.argmax(h, 1)
             w = np.where(hits[0][rows, f], 0, np.where(hits[1][rows, f], 1, 2))
@@ -356,12 +356,12 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
 
     # B1 pixels of each component (in order along u), B2 pixels of each group (distinct, in B1 order)
     all_xy = np.stack([xs[order_all], ys[order_all]], 1).astype(np.int32)
-    b1_of = [all_xy[a:e] for a, e in zip(all_start[:-1].tolist(), all_start[1:].tolist())]
+    b1_of = [all_xy[a:e] for a, e in zip(all_start[:-1].tolist(), all_start[1:].tolist(), strict=True)]
     pair_start = np.searchsorted(g, np.arange(n_groups + 1))
     first_seen = np.sort(uidx)
     b2_xy = np.stack([mx[first_seen], my[first_seen]], 1).astype(np.int32)
     b2_start = np.searchsorted(g[first_seen], np.arange(n_groups + 1)).tolist()
-    b2_of = [b2_xy[a:e] for a, e in zip(b2_start[:-1], b2_start[1:])]
+    b2_of = [b2_xy[a:e] for a, e in zip(b2_start[:-1], b2_start[1:], strict=True)]
 
     all_pairs = np.stack([bx[b], by[b], mx, my], 1).astype(np.float64)
     all_centre = (all_pairs[:, :2] + all_pairs[:, 2:]) / 2
@@ -371,8 +371,8 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     candidate_components: list[int] = []
     # the fits of the pairs that passed every test, as BorderFit objects
     passed = np.nonzero(stage[best_group] == _PASSED)[0]
-    fit1_of = dict(zip(passed.tolist(), fits1.fit_list(passed)))
-    fit2_of = dict(zip(passed.tolist(), fits2.fit_list(compact[best_group[passed]])))
+    fit1_of = dict(zip(passed.tolist(), fits1.fit_list(passed), strict=True))
+    fit2_of = dict(zip(passed.tolist(), fits2.fit_list(compact[best_group[passed]]), strict=True))
     # the component most of each group's B2 lies on, and its share of the matches
     pair_label = labels[my, mx].astype(np.int64)
     pl_key, pl_count = np.unique(g * (n_labels + 1) + pair_label, return_counts=True)

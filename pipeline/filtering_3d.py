@@ -124,7 +124,7 @@ def filter_3d(detection_2d, depth, preprocessed, params: Parameters) -> Filterin
     candidates = tuple(detection_2d.candidates)
     measurements = measure_lines(candidates, depth, preprocessed, params)
     kept, removed, rejections = [], [], []
-    for line, m in zip(candidates, measurements):
+    for line, m in zip(candidates, measurements, strict=True):
         failures = []
         if not m.depth_agreement > params.min_depth_agreement:
             z = m.z_stereo_cm[np.isfinite(m.z_stereo_cm)]
@@ -190,7 +190,7 @@ def measure_lines(lines, depth, preprocessed, params: Parameters) -> tuple[LineM
 
     out = []
     bounds = np.concatenate([[0], np.cumsum(counts)])
-    for line, a, b in zip(lines, bounds[:-1], bounds[1:]):
+    for line, a, b in zip(lines, bounds[:-1], bounds[1:], strict=True):
         n = max(b - a, 1)
         depth_agreement = float(np.count_nonzero(in_depth[a:b]) / n)
         thickness_agreement = float(np.count_nonzero(in_thickness[a:b]) / n)

@@ -393,7 +393,7 @@ def _evaluate_tries(scene: _Scene, stacks: list[np.ndarray], reference_sizes: np
     """
     sizes = np.concatenate([np.full(len(s), s.shape[1]) for s in stacks])
     bounds = np.cumsum([0] + [len(s) for s in stacks])
-    bounds = list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
+    bounds = list(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True))
     lengths = sizes // 2
     n_tries, longest = len(sizes), int(lengths.max())
     padded = np.arange(longest)[None, :] >= lengths[:, None]                             # (B, L)
@@ -418,7 +418,7 @@ def _evaluate_tries(scene: _Scene, stacks: list[np.ndarray], reference_sizes: np
     extreme = np.concatenate([s[:, -1] for s in stacks])                                  # (B, 4)
     centre_ext = 0.5 * (extreme[:, 0:2] + extreme[:, 2:4])
     preds, mags, sides_ok = [], [], []
-    for k, column in enumerate((slice(0, 2), slice(2, 4))):
+    for column in (slice(0, 2), slice(2, 4)):
         pred = fan_predictions(*_fits_by_size(stacks, column), longest, b_offsets, fan_length)  # (B, O, L, 2)
         pred[np.broadcast_to(padded[:, None], pred.shape[:3])] = _FAR
         g = bilinear(scene.magnitude, pred.reshape(-1, 2)).reshape(pred.shape[:3])
@@ -615,7 +615,7 @@ def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parame
 
     for size, members in by_size.items():
         for n, outcome in zip(members, _disparity_ranges(scene, np.stack([window(n, size) for n in members]),
-                                                         params)):
+                                                         params), strict=True):
             outcomes[n] = outcome
             if not isinstance(outcome, _Blocked):
                 first_tries.setdefault(size, []).append((n, size))
@@ -630,7 +630,7 @@ def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parame
                                 np.array([lines[n].rwt for n, _ in members], dtype=np.float64),
                                 np.array([lines[n].min_magnitude for n, _ in members], dtype=np.float64),
                                 params)
-        for b, (n, passed) in enumerate(zip([n for n, _ in members], np.any(batch.ok, axis=1).tolist())):
+        for b, (n, passed) in enumerate(zip([n for n, _ in members], np.any(batch.ok, axis=1).tolist(), strict=True)):
             per_line.setdefault(n, []).append((batch, b, passed))
 
     if first_tries:
@@ -730,7 +730,7 @@ def grow_lines(lines, depth, features, preprocessed, params: Parameters, progres
             growing = [s for s in states if s.active[end]]
             stopped = sum(not a for s in states for a in s.active)
             report(progress, stopped / ends, f"growing: {ends - stopped} line ends still growing", cancel)
-            for state, outcome in zip(growing, _grow_step(scene, growing, end, params)):
+            for state, outcome in zip(growing, _grow_step(scene, growing, end, params), strict=True):
                 state.apply(end, outcome, params)
         if not any(a for s in states for a in s.active):
             break
@@ -740,7 +740,7 @@ def grow_lines(lines, depth, features, preprocessed, params: Parameters, progres
     grown_px: list[tuple[int, float]] = []
     rejections: list[Rejection] = []
     records: list[GrowthRecord] = []
-    for line, state in zip(lines, states):
+    for line, state in zip(lines, states, strict=True):
         steps, added = state.steps, state.added
         per_end = tuple(float(sum(s.length_px for s in steps if s.end == END_NAMES[e])) for e in (0, 1))
         if steps:

@@ -280,7 +280,7 @@ def _joint_fits(joints: list[_Joint], angle_step: float) -> list[tuple[BorderFit
     group = np.repeat(np.arange(len(borders)), [len(border) for border in borders])
     fits = fit_groups(np.concatenate(borders).astype(np.float64), group, len(borders), angle_step)
     listed = fits.fit_list(range(len(borders)))
-    return list(zip(listed[0::2], listed[1::2]))
+    return list(zip(listed[0::2], listed[1::2], strict=True))
 
 
 def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, disparity: np.ndarray,
@@ -291,7 +291,7 @@ def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, dis
     def fail(test, measured, limit, pixels=None, detail=""):
         return _failure(a.id, b.id, joint.ends, links, test, measured, limit, pixels, detail)
 
-    for k, (fit, border) in enumerate(zip(fits, (joint.border1, joint.border2)), start=1):
+    for k, (fit, border) in enumerate(zip(fits, (joint.border1, joint.border2), strict=True), start=1):
         failure = border_fit_failure(fit, params)
         if failure is not None:
             return fail(f"joint border {k} {failure[0]}", failure[1], failure[2], pixels=border)
@@ -447,14 +447,14 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
             else:
                 joints.append((k, tested_angles))
         for done, ((k, joint), fits) in enumerate(zip(joints, _joint_fits([j for _, j in joints],
-                                                                            params.parabola_angle_step))):
+                                                                            params.parabola_angle_step), strict=True)):
             outcomes[k] = _gap_test(joint, fits, next_id, disparity, params)
             if done % 16 == 0:
                 fraction = max(fraction, min(0.95, (n_tested + k) / (expected_tests + len(records) * n)))
                 report(progress, fraction, f"merging: {n_tested + k} pairs tested, {len(records)} merged",
                        cancel)
         n_tested += len(todo)
-        for key, outcome in zip(todo, outcomes):
+        for key, outcome in zip(todo, outcomes, strict=True):
             if outcome.failure is not None:
                 rejections.append(outcome.failure)
             elif outcome.merged is not None:

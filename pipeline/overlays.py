@@ -253,7 +253,7 @@ def depth_overlay(rgb: np.ndarray, lines, depth_range: tuple[float, float] | Non
     for line in lines:
         colours = colormap(line.depth_m, lo, hi, reverse=True)
         missing = ~np.isfinite(np.asarray(line.depth_m, np.float64))
-        for (x1, y1, x2, y2), colour, gap in zip(line.pairs, colours, missing):
+        for (x1, y1, x2, y2), colour, gap in zip(line.pairs, colours, missing, strict=True):
             c = INVALID_RGB if gap else tuple(int(v) for v in colour)
             cv2.line(out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), c, 2)
     placed: list[tuple[int, int, int, int]] = []
@@ -270,7 +270,7 @@ def verification_overlay(rgb: np.ndarray, verification, threshold: float | None 
     out = dimmed(rgb)
     threshold = verification.threshold if threshold is None else threshold
     candidates = tuple(verification.kept) + tuple(verification.removed)
-    score = dict(zip(verification.ids.tolist(), verification.scores.tolist()))
+    score = dict(zip(verification.ids.tolist(), verification.scores.tolist(), strict=True))
     for line in sorted(candidates, key=lambda c: score.get(c.id, 0.0)):
         s = score.get(line.id, 1.0)
         colour = tuple(int(v) for v in colormap(np.array([s]), 0.0, 1.0)[0])

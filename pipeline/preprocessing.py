@@ -77,7 +77,7 @@ class Rectifier:
         check_pair(left, right, self.image_size, left_name, right_name)
         x, y, w, h = self.roi
         out = []
-        for image, (map1, map2) in zip((left, right), self._maps):
+        for image, (map1, map2) in zip((left, right), self._maps, strict=True):
             rectified = cv2.remap(image, map1, map2, self.interpolation, borderMode=cv2.BORDER_CONSTANT)
             out.append(rectified[y:y + h, x:x + w] if crop else rectified)
         return out[0], out[1]

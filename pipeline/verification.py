@@ -158,7 +158,7 @@ def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
     threshold = _threshold(model, params, kind)
     scores = model.score(kind, matrix)
     kept, removed, rejections = [], [], []
-    for candidate, s in zip(candidates, scores.tolist()):
+    for candidate, s in zip(candidates, scores.tolist(), strict=True):
         if s >= threshold:
             kept.append(candidate)
             continue
@@ -322,7 +322,7 @@ def _minor(version) -> tuple:
 def replace_candidates(detection, candidates):
     """``detection`` (a Detection2D) with only ``candidates`` kept, for the stages after verification."""
     keep = {c.id for c in candidates}
-    components = tuple(label for c, label in zip(detection.candidates, detection.candidate_components)
+    components = tuple(label for c, label in zip(detection.candidates, detection.candidate_components, strict=True)
                        if c.id in keep)
     return dataclasses.replace(detection, candidates=tuple(c for c in detection.candidates if c.id in keep),
                                candidate_components=components)

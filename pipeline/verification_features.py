@@ -244,7 +244,7 @@ def _tangent_sin(lines, pairs, counts) -> np.ndarray:
     """Per pair, sin of the angle between B1's and B2's fitted tangents there (eq. 46, 48)."""
     fits = [(line.fit1, line.fit2) for line in lines]
     angles = []
-    for (fit1, fit2), k in zip(fits, counts.tolist()):
+    for (fit1, fit2), k in zip(fits, counts.tolist(), strict=True):
         angles.append(np.array([[fit1.angle, *fit1.coefficients, fit2.angle, *fit2.coefficients]]).repeat(k, 0))
     params = np.concatenate(angles)
     phis = []

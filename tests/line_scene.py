@@ -177,7 +177,7 @@ def visible_runs(seen: np.ndarray, min_length: int) -> list[tuple[int, int]]:
     """``(first, last)`` sample of every run of visible samples at least ``min_length`` long."""
     edges = np.diff(np.concatenate([[0], seen.astype(int), [0]]))
     starts, stops = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0] - 1
-    return [(int(a), int(b)) for a, b in zip(starts, stops) if b - a + 1 >= min_length]
+    return [(int(a), int(b)) for a, b in zip(starts, stops, strict=True) if b - a + 1 >= min_length]
 
 
 @dataclass

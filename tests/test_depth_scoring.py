@@ -31,7 +31,7 @@ def evaluated(tmp_path_factory):
 def _exact_depth_m(pair, line_id: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact camera Z (m) of the generator's 3D polyline at the nearest of its projected points, and that
     point's image distance: the recount's truth, independent of the stereo strokes."""
-    line = next(l for l in pair.lines if l.id == line_id)
+    line = next(candidate for candidate in pair.lines if candidate.id == line_id)
     ok = line.visibility & line.visibility_right
     # dense samples of the projected polyline with their Z, by linear interpolation of the vertices
     t = np.linspace(0, 1, 9)[:-1]

@@ -60,7 +60,7 @@ def test_canny_compares_the_same_magnitude_as_the_histogram():
     heights = np.geomspace(2, 300, 12)
     columns = 310 + 24 * np.arange(len(heights))
     level = 0.0
-    for c, step in zip(columns, heights):
+    for c, step in zip(columns, heights, strict=True):
         level += step
         img[:, c:] = level
     img[:, 300:] -= level / 2

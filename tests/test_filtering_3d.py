@@ -117,7 +117,7 @@ def test_units_are_converted_not_assumed(unit):
     reference = filter_3d(*scene("mm"), Parameters())
     other = filter_3d(*scene(unit), Parameters())
     assert [c.id for c in other.kept] == [c.id for c in reference.kept]
-    for a, b in zip(reference.measurements, other.measurements):
+    for a, b in zip(reference.measurements, other.measurements, strict=True):
         assert np.allclose(a.z_stereo_cm, b.z_stereo_cm) and np.allclose(a.thickness_cm, b.thickness_cm)
         assert np.allclose(a.upper_threshold_cm, b.upper_threshold_cm)
 

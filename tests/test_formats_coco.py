@@ -28,7 +28,7 @@ def test_coco_export_reads_back_to_the_same_line_pixels(tmp_path):
     first = [a for a in doc["annotations"] if a["image_id"] == 1]
     kinds = [type(a["segmentation"]).__name__ for a in first]
     assert kinds == ["list", "dict", "list"] and len(first[2]["segmentation"]) == 2
-    for a, line in zip(first, truths[0].lines):
+    for a, line in zip(first, truths[0].lines, strict=True):
         mask = line.mask(truths[0].shape)
         assert a["area"] == mask.sum()
         ys, xs = np.nonzero(mask)

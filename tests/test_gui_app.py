@@ -166,7 +166,7 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
             assert shown[(pair_id, c.stage)] == [text(v) for v in (c.P, c.N, c.TP, c.FP, c.FN, c.TN)]
     # totals are annotations' summaries, and the same as `catenary evaluate` on the run the GUI saved
     on_disk = evaluate_run(document.project)
-    for s, disk in zip(summarise(list(expected.values())), on_disk.summaries):
+    for s, disk in zip(summarise(list(expected.values())), on_disk.summaries, strict=True):
         assert (s.P, s.TP, s.FP, s.FN, s.N, s.TN) == (disk.P, disk.TP, disk.FP, disk.FN, disk.N, disk.TN)
         assert shown[("Total", s.stage)] == [text(v) for v in (s.P, s.N, s.TP, s.FP, s.FN, s.TN)]
     # the exported report is catenary evaluate's: same totals

@@ -296,7 +296,7 @@ def test_help_lists_every_panes_shortcuts_and_the_window_fits_1280x720(qtbot, wi
     sections = dict(window.shortcut_sections())
     assert ("J / K", "next / previous error of the list") in sections["Review pane"]
     assert "Annotate pane" in sections and "Everywhere" in sections
-    for name, pane in zip(("Sync", "Annotate", "Pipeline", "Review", "3D", "Compare"), window.panes()):
+    for name, pane in zip(("Sync", "Annotate", "Pipeline", "Review", "3D", "Compare"), window.panes(), strict=True):
         if hasattr(pane, "shortcuts"):
             assert sections[f"{name} pane"] == list(pane.shortcuts())
     window.tabs.setCurrentWidget(window.sync_pane)

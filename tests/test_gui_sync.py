@@ -112,10 +112,10 @@ def test_lock_keeps_the_offset_and_jump_goes_to_a_frame(qtbot, pane):
 
 def test_stepping_back_and_forth_in_the_pane_shows_identical_frames(qtbot, pane):
     seen = {}
-    for n in range(12):
+    for _ in range(12):
         seen[pane.i] = _shown(pane)
         pane.step("left", 1)
-    for n in range(12):
+    for _ in range(12):
         pane.step("left", -1)
         assert np.array_equal(_shown(pane), seen[pane.i])
 

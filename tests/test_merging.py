@@ -169,7 +169,7 @@ def test_merges_lines_split_by_occluders_in_generated_scenes():
     for seed in (0, 3, 9, 10):
         pre, features, depths, pieces = split_pieces(seed, SPLIT_SCENES)
         runs = pieces[0]
-        for first, second in zip(runs[:-1], runs[1:]):
+        for first, second in zip(runs[:-1], runs[1:], strict=True):
             a = dataclasses.replace(first, id=1, source_ids=(1,))
             b = dataclasses.replace(second, id=2, source_ids=(2,))
             for name, depth in depths.items():

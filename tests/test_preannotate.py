@@ -40,7 +40,7 @@ def test_detections_already_on_the_truth_are_not_added_again():
     first, second = sagging_line(3, 30.0, 60), sagging_line(4, 10.0, 170)
     truth = Truth("p", (SHAPE[1], SHAPE[0]))
     x = np.arange(10, 311, 10.0)
-    drawn = tuple(zip(x, 60 + 30.0 * ((x - 160) / 150) ** 2))  # the first line, drawn by hand
+    drawn = tuple(zip(x, 60 + 30.0 * ((x - 160) / 150) ** 2, strict=True))  # the first line, drawn by hand
     truth = truth.with_line(LineInstance(1, (Stroke("brush", drawn, 5.0),)))
     detections = [Detection(5, np.flatnonzero(first)), Detection(6, np.flatnonzero(second))]
     on = score_stage(detections, truth)

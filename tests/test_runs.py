@@ -31,13 +31,13 @@ def test_pair_record_round_trip_is_exact(tmp_path):
     run = pair_run_from_result("pair_000", fake_result())
     back = load_pair_run(save_pair_run(run, tmp_path))
     assert back.shape == run.shape and [s.stage for s in back.stages] == [s.stage for s in run.stages]
-    for a, b in zip(run.stages, back.stages):
+    for a, b in zip(run.stages, back.stages, strict=True):
         assert [d.id for d in a.detections] == [d.id for d in b.detections]
         assert all(np.array_equal(x.pixels, y.pixels) and x.source_ids == y.source_ids
-                   for x, y in zip(a.detections, b.detections))
+                   for x, y in zip(a.detections, b.detections, strict=True))
         assert [(r.test, r.subject_id, r.measured) for r in a.rejections] == \
                [(r.test, r.subject_id, r.measured) for r in b.rejections]
-        assert all(np.array_equal(x.pixels, y.pixels) for x, y in zip(a.rejections, b.rejections))
+        assert all(np.array_equal(x.pixels, y.pixels) for x, y in zip(a.rejections, b.rejections, strict=True))
     assert np.array_equal(back.evidence.labels_initial, run.evidence.labels_initial)
     truth = two_line_truth()
     assert evaluate_pair(back, truth) == evaluate_pair(run, truth)

@@ -73,7 +73,7 @@ def test_report_numbers_equal_a_recount_from_the_generator_truth(tmp_path):
     for pid, pair in pairs.items():
         expected = _recount(results[pid].stage_lines(), pair.instance_mask_left)
         reported = next(p for p in summary["pairs"] if p["pair"] == pid)["stages"]
-        for want, got in zip(expected, reported):
+        for want, got in zip(expected, reported, strict=True):
             assert {k: got[k] for k in want} == want, (pid, want["stage"])
             for k, v in want.items():
                 if k != "stage":

@@ -63,7 +63,7 @@ def test_joint_fits_of_a_round_equal_each_pair_fitted_alone():
         b1 = np.stack([x, y1], 1).astype(np.int32)
         b2 = np.stack([x, y1 + 7], 1).astype(np.int32)
         joints.append(SimpleNamespace(border1=b1, border2=b2))
-    for joint, fits in zip(joints, _joint_fits(joints, PARAMS.parabola_angle_step)):
+    for joint, fits in zip(joints, _joint_fits(joints, PARAMS.parabola_angle_step), strict=True):
         assert fits == fit_borders(joint.border1, joint.border2, PARAMS.parabola_angle_step)
 
 

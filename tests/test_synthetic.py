@@ -93,7 +93,7 @@ def test_wire_thickness_in_pixels_is_f_w_over_z():
             disk = np.zeros((2 * radius + 1, 2 * radius + 1), np.uint8)
             cv2.circle(disk, (radius, radius), radius, 1, -1)
             counts = cv2.filter2D(mask.astype(np.float32), -1, disk.astype(np.float32), borderType=cv2.BORDER_CONSTANT)
-            for (x, y), seen, dpx in zip(line.points_left, line.visibility, line.diameter_px):
+            for (x, y), seen, dpx in zip(line.points_left, line.visibility, line.diameter_px, strict=True):
                 xi, yi = int(round(x)), int(round(y))
                 if not seen or not (radius <= xi < 640 - radius and radius <= yi < 360 - radius) or dpx < 1.5:
                     continue

@@ -49,7 +49,7 @@ def test_sync_schedule_follows_the_model():
     assert len(truth.dropped_slots) >= 3 and len(slots) == 250 - len(truth.dropped_slots)
     gaps = np.diff(slots)
     assert (gaps >= 1).all() and (gaps > 1).sum() == 3 and gaps.max() <= 3  # 3 drops of 1-2 frames
-    for s, m, t in zip(slots, truth.right_to_left, truth.right_times):
+    for s, m, t in zip(slots, truth.right_to_left, truth.right_times, strict=True):
         exposure = (s - 7) / 1.0008
         if m is None:
             assert exposure < -0.5 or exposure > 249.5
@@ -69,7 +69,7 @@ def test_footage_reads_back_frame_exactly_with_its_truth(tmp_path):
     assert left[0].shape == (144, 256, 3)
     # frame-accurate: a second read and random access give the same pixels
     again = read_frames(tmp_path / "right.avi")
-    assert all(np.array_equal(a, b) for a, b in zip(right, again))
+    assert all(np.array_equal(a, b) for a, b in zip(right, again, strict=True))
     capture = cv2.VideoCapture(str(tmp_path / "right.avi"))
     capture.set(cv2.CAP_PROP_POS_FRAMES, 17)
     ok, frame = capture.read()

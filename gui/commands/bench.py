@@ -64,7 +64,7 @@ def format_table(rows: list[dict]) -> str:
         widths = [max(len(line[i]) for line in table) for i in range(len(columns))]
         out.append(f"== {section}")
         for i, line in enumerate(table):
-            out.append("  ".join(v.ljust(w) for v, w in zip(line, widths)).rstrip())
+            out.append("  ".join(v.ljust(w) for v, w in zip(line, widths, strict=True)).rstrip())
             if i == 0:
                 out.append("  ".join("-" * w for w in widths))
         out.append("")

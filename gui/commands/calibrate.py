@@ -69,7 +69,7 @@ def quality_table(calib: StereoCalibration) -> str:
         f"{'pair':<36}{'left px':>9}{'right px':>9}{'stereo px':>10}{'epipolar px':>12}",
     ]
     for name, el, er, es, ee in zip(calib.used_pairs, calib.left_view_errors, calib.right_view_errors,
-                                    calib.pair_errors, calib.pair_epipolar_errors):
+                                    calib.pair_errors, calib.pair_epipolar_errors, strict=True):
         lines.append(f"{name:<36}{el:>9.4f}{er:>9.4f}{es:>10.4f}{ee:>12.4f}")
     for skipped in calib.skipped_pairs:
         lines.append(f"skipped {skipped}")

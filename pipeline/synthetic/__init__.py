@@ -7,9 +7,9 @@ polyline of every line.
 """
 
 from .config import MAX_LINES, SceneConfig
+from .pair import SyntheticLine, SyntheticPair, generate_pair
 
 GENERATOR_VERSION = 2
 """Bumped whenever the same seed renders differently, so cached sample projects are regenerated."""
-from .pair import SyntheticLine, SyntheticPair, generate_pair
 
 __all__ = ["GENERATOR_VERSION", "MAX_LINES", "SceneConfig", "SyntheticLine", "SyntheticPair", "generate_pair"]

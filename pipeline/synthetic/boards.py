@@ -217,6 +217,6 @@ def write_boards(folder: str | Path, rig: RawRig, config: BoardConfig = BoardCon
         "board": {"columns": config.columns, "rows": config.rows, "square_size": config.square_mm, "unit": "mm",
                   "pattern": f"{config.columns}x{config.rows} inner corners"},
         "rig": rig.to_dict(),
-        "pairs": [{"left": lp.name, "right": rp.name, **pose} for (lp, rp), (_, _, pose) in zip(paths, pairs)],
+        "pairs": [{"left": lp.name, "right": rp.name, **pose} for (lp, rp), (_, _, pose) in zip(paths, pairs, strict=True)],
     })
     return paths

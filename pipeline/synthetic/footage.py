@@ -127,7 +127,7 @@ class SyncTruth:
             "drops": drops, "left_drops": left_drops,
             "left": [{"frame": i, "time_s": t} for i, t in enumerate(self.left_times)],
             "right": [{"frame": j, "slot": int(s), "time_s": t, "left_frame": m}
-                      for j, (s, t, m) in enumerate(zip(self.right_slots, self.right_times, self.right_to_left))],
+                      for j, (s, t, m) in enumerate(zip(self.right_slots, self.right_times, self.right_to_left, strict=True))],
         }
 
 

@@ -460,7 +460,7 @@ def render_wire(frame: Frame, cam: Camera, wire: Wire, shader: Shader) -> None:
                         item[keep], np.stack([d[0][keep], d[1][keep], d[2][keep]], axis=1)))
     if not records:
         return
-    pix, z, core, hitk, tt, s, sk, item, d = (np.concatenate(v) for v in zip(*records))
+    pix, z, core, hitk, tt, s, sk, item, d = (np.concatenate(v) for v in zip(*records, strict=True))
     win = zbest[pix] == z
     pix, first = np.unique(pix[win], return_index=True)
     z, core, hitk, tt, s, sk, item, d = (v[win][first] for v in (z, core, hitk, tt, s, sk, item, d))

@@ -63,7 +63,7 @@ class Scene:
         for rect in list(self.rects) + list(extra):
             render_rect(frame, cam, rect)
         render_capsules(frame, cam, self.capsules, self.shaders)
-        for wire, shader in zip(self.wires, self.wire_shaders):
+        for wire, shader in zip(self.wires, self.wire_shaders, strict=True):
             render_wire(frame, cam, wire, shader)
         open_sky = ~np.isfinite(frame.depth)
         if open_sky.any():
@@ -248,10 +248,7 @@ class _Builder:
         deg = math.radians
         pitch = {"below": rng.uniform(45, 85), "oblique": rng.uniform(15, 45),
                  "horizontal": rng.uniform(-8, 15), "sloped": rng.uniform(10, 60)}[kind]
-        if kind == "sloped":
-            roll = rng.choice([-1, 1]) * rng.uniform(15, 35)
-        else:
-            roll = rng.uniform(-8, 8)
+        roll = rng.choice([-1, 1]) * rng.uniform(15, 35) if kind == "sloped" else rng.uniform(-8, 8)
         self.kind = kind
         self.pitch, self.roll = deg(pitch), deg(roll)
         self.Rw = _world_to_camera(self.pitch, self.roll)  # world -> left camera
@@ -303,7 +300,7 @@ class _Builder:
         if n == 0:
             return []
         dmin, dmax = cfg.line_distance_mm
-        for attempt in range(80):
+        for _attempt in range(80):
             bundles = [n] if (n < 2 or rng.random() < 0.75) else [n - n // 2, n // 2]
             lines: list[LineSpec] = []
             for count in bundles:

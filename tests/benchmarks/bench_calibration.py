@@ -42,7 +42,7 @@ def board_corners(left_paths, right_paths, board):
     from pipeline.fileio import read_image
 
     pairs = []
-    for lp, rp in zip(left_paths, right_paths):
+    for lp, rp in zip(left_paths, right_paths, strict=True):
         cl, cr = (find_board(read_image(p, "grey"), board) for p in (lp, rp))
         if cl is None or cr is None:
             continue
@@ -91,7 +91,7 @@ def reference_rms(calib, pairs, board) -> tuple[float, float, float, float]:
     baselines = [np.linalg.norm(tr.reshape(3) - calib.R @ tl.reshape(3)) for ((_, tl), (_, tr)) in poses]
     square = float(np.linalg.norm(calib.T) / np.median(baselines))
     sq = {"left": [], "right": [], "stereo": []}
-    for (cl, cr), ((rl, tl), (rr, tr)) in zip(pairs, poses):
+    for (cl, cr), ((rl, tl), (rr, tr)) in zip(pairs, poses, strict=True):
         left = cv2.projectPoints(obj, rl, tl, calib.K1, calib.D1)[0].reshape(-1, 2)
         right = cv2.projectPoints(obj, rr, tr, calib.K2, calib.D2)[0].reshape(-1, 2)
         sq["left"].append(((left - cl) ** 2).sum(1))

@@ -201,7 +201,7 @@ def run() -> list[dict]:
     rows[0]["s per pair (render + run)"] = seconds / len(items)
     collected: dict[str, list[dict]] = {}
     records: list[dict] = []
-    for (pair, stage_lines), pe in zip(kept, evaluation.evaluations):
+    for (pair, stage_lines), pe in zip(kept, evaluation.evaluations, strict=True):
         for stage, lines in stage_lines.items():
             stage_score = pe.scores[pe.stages.index(stage)]
             collected.setdefault(stage, []).append(line_depth_errors(lines, stage_score, pair, params))

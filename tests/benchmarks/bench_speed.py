@@ -313,7 +313,7 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
         size = scaled_size(factor)
         if factor == 1.0:
             pair, timed = base_pair, base_timed
-            traced = peak_memory_mb(lambda: run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration,
+            traced = peak_memory_mb(lambda pair=pair: run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration,
                                                          Parameters(), rectified=True))
         else:
             pair = _pair(SCALE_SEED, size)

@@ -144,7 +144,7 @@ def run() -> list[dict]:
                          "bad-2 %": 100 * bad2, "density %": 100 * density, "median s": seconds,
                          "size": f"{left.shape[1]}x{left.shape[0]}", "disparities": max_disp + 1})
     for matcher, values in totals.items():
-        b1, b2, dens, secs = (float(np.mean(v)) for v in zip(*values))
+        b1, b2, dens, secs = (float(np.mean(v)) for v in zip(*values, strict=True))
         rows.append({"section": SECTION, "pair": f"mean of {len(values)}", "matcher": matcher, "bad-1 %": 100 * b1,
                      "bad-2 %": 100 * b2, "density %": 100 * dens, "median s": secs})
     return rows

@@ -130,9 +130,9 @@ def pldm() -> tuple[list[dict], float]:
         for i in test_idx:
             scores = model.score("2D", examples[i].features["2D"])
             ids = [c.id for c in results[i].detection_2d.candidates]
-            kept[i] = {c for c, s in zip(ids, scores) if s >= model.thresholds["2D"]}
+            kept[i] = {c for c, s in zip(ids, scores, strict=True) if s >= model.thresholds["2D"]}
     items = []
-    for i, (name, result, truth) in enumerate(zip(names, results, truths)):
+    for i, (name, result, truth) in enumerate(zip(names, results, truths, strict=True)):
         shape = truth.shape
         cands = result.detection_2d.candidates
         stages = (StageRecord("2D detection", detections_from_lines(cands, shape)),
