@@ -88,19 +88,21 @@ def line_depth_errors(lines, instance_left: np.ndarray, depth_left_mm: np.ndarra
         near = np.isfinite(dist)
         if near.sum() < 0.5 * len(centre):
             continue
-        px, py = xs[idx[near]], ys[idx[near]]
+        hit = np.asarray(idx)[near]
+        px, py = xs[hit], ys[hit]
         z = depth_left_mm[py, px] / 1000.0
         xyz = np.column_stack([(px - cx) * z / f, (py - cy) * z / f, z])
         finite = np.isfinite(z)
         if not finite.any():
             continue
         estimate = np.asarray(line.depth_m, np.float64)[near]
+        lo_m, hi_m = line.nearest_interval_m
         with np.errstate(invalid="ignore"):
             point_error = float(np.nanmedian(np.abs(estimate[finite] - z[finite]) / z[finite]))
         out.append(LineDepthError(line_id=int(line.id),
                                   true_nearest_m=float(np.linalg.norm(xyz[finite], axis=1).min()),
                                   nearest_m=float(line.nearest_distance_m),
-                                  interval_m=tuple(float(v) for v in line.nearest_interval_m),
+                                  interval_m=(float(lo_m), float(hi_m)),
                                   point_error=point_error, flagged=bool(line.flags)))
     return tuple(out)
 

@@ -119,7 +119,7 @@ def line_rows(errors) -> list[list]:
 
 def pair_rows(errors) -> list[list]:
     """The per-pair table: every compared point of the pair's correct detections together."""
-    rows = [["Image pair", "lines", "points", "median |error| m", "p90 |error| m", "median relative"]]
+    rows: list[list] = [["Image pair", "lines", "points", "median |error| m", "p90 |error| m", "median relative"]]
     for pair_id in dict.fromkeys(err.pair_id for err in errors):
         mine = [err for err in errors if err.pair_id == pair_id]
         s = _stats(np.concatenate([m.error_m for m in mine]), np.concatenate([m.true_depth_m for m in mine]))

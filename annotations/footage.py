@@ -148,11 +148,11 @@ class _MotionAccumulator:
             self._window = cv2.createHanningWindow((half, grey.shape[0]), cv2.CV_32F)
         else:
             scale = rgb.shape[1] / grey.shape[1]
-            row = []
+            shift = []
             for part in (slice(0, half), slice(grey.shape[1] - half, grey.shape[1])):
                 (dx, dy), _ = cv2.phaseCorrelate(self._previous[:, part], grey[:, part], self._window)
-                row += [dx * scale, dy * scale]
-            self.shifts.append(tuple(row))
+                shift += [dx * scale, dy * scale]
+            self.shifts.append(tuple(shift))
         self._previous = grey
         thumb = cv2.GaussianBlur(_shrunk(full_grey, THUMBNAIL_WIDTH), (3, 3), 0)
         row = np.full(MOTION_LAGS, np.nan, dtype=np.float32)
@@ -248,6 +248,7 @@ def index_video(path: str | Path, progress: ProgressCallback | None = None,
     count = len(prints)
     if count == 0:
         raise InputError(f"{path}: no frame could be decoded (damaged file or unsupported codec)")
+    assert size is not None  # set by the first decoded frame
     missing = declared - count
     truncated = missing > max(2, int(0.002 * declared))
     if truncated:
@@ -298,6 +299,7 @@ def index_images(folder: str | Path, progress: ProgressCallback | None = None,
         if k % 5 == 0:
             report(progress, k / len(files), f"indexing {folder.name}: image {k + 1}/{len(files)}", cancel)
     report(progress, 1.0, f"indexed {folder.name}: {len(files)} images", cancel)
+    assert size is not None  # set by the first of the (non-empty) files
     return StreamIndex(path=folder, kind="images", frame_count=len(files), frame_size=size,
                        fps=float("nan"), timestamps=None,
                        fingerprints=np.asarray(prints, dtype=np.uint64), motion=motion.array(),
@@ -353,7 +355,7 @@ def load_index(path: str | Path, source: str | Path) -> StreamIndex | None:
             declared = int(data["declared"])
             return StreamIndex(
                 path=source, kind=str(data["kind"]), frame_count=int(data["fingerprints"].size),
-                frame_size=tuple(int(v) for v in data["frame_size"]), fps=float(data["fps"]),
+                frame_size=(int(data["frame_size"][0]), int(data["frame_size"][1])), fps=float(data["fps"]),
                 timestamps=np.array(data["timestamps"]) if bool(data["has_timestamps"]) else None,
                 fingerprints=np.array(data["fingerprints"], dtype=np.uint64),
                 motion=np.array(data["motion"], dtype=np.float32),

@@ -302,7 +302,7 @@ def export_bsds_mat(truth: Truth, path: str | Path) -> Path:
     cells = np.empty((1, 1), dtype=object)
     cells[0, 0] = {"Boundaries": (truth.instance_mask() != 0).astype(np.uint8)}
     buffer = io.BytesIO()
-    scipy.io.savemat(buffer, {"groundTruth": cells})
+    scipy.io.savemat(buffer, {"groundTruth": cells})  # type: ignore[arg-type]  # file objects: see its docs
     return saving(".mat file", path, lambda: atomic_write_bytes(path, buffer.getvalue()))
 
 
@@ -356,7 +356,8 @@ def truths_to_coco(items, categories: tuple[str, ...] | None = None) -> dict:
     items = list(items)
     labels = list(categories or sorted({line.label for truth, _ in items for line in truth.lines}))
     category = {label: k + 1 for k, label in enumerate(labels)}
-    images, annotations = [], []
+    images: list[dict[str, Any]] = []
+    annotations: list[dict[str, Any]] = []
     for image_id, (truth, file_name) in enumerate(items, start=1):
         w, h = truth.image_size
         images.append({"id": image_id, "file_name": file_name, "width": w, "height": h})
@@ -364,13 +365,15 @@ def truths_to_coco(items, categories: tuple[str, ...] | None = None) -> dict:
             mask = line.mask(truth.shape)
             if not mask.any():
                 continue
-            polygons: list | None = []
+            polygons: list | None = None
+            outlines: list = []
             for _, comp in split_components(mask):
                 outline = _coco_polygons(comp)
                 if outline is None:
-                    polygons = None
                     break
-                polygons.extend(outline)
+                outlines.extend(outline)
+            else:
+                polygons = outlines
             ys, xs = np.nonzero(mask)
             x0, y0 = int(xs.min()), int(ys.min())
             annotations.append({
@@ -462,15 +465,17 @@ def import_coco(path: str | Path) -> dict[str, Truth]:
         else:
             raise reader.fail(f"{at}.segmentation",
                               "must be polygons or uncompressed RLE ({'counts': [...]})")
-        attributes = item.get("attributes") if isinstance(item.get("attributes"), dict) else {}
+        attributes = item.get("attributes")
+        if not isinstance(attributes, dict):
+            attributes = {}
         line_id = attributes.get("line_id")
         category = names.get(item.get("category_id"), DEFAULT_LABEL)
         lines[image_id].append((line_id if isinstance(line_id, int) else None, category, mask))
     out = {}
     for image_id, (file_name, shape) in images.items():
         found = lines[image_id]
-        ids = [k for k, _, _ in found]
-        keep = all(isinstance(k, int) and 1 <= k <= 65535 for k in ids) and len(set(ids)) == len(ids)
+        ids = [k for k, _, _ in found if isinstance(k, int)]
+        keep = len(ids) == len(found) and all(1 <= k <= 65535 for k in ids) and len(set(ids)) == len(ids)
         instances = [LineInstance(ids[n] if keep else n + 1, tuple(run_strokes(mask)), label)
                      for n, (_, label, mask) in enumerate(found) if mask.any()]
         pair_id = _stem_pair_id(file_name, path)

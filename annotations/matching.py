@@ -25,7 +25,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import cv2
 import numpy as np
-from scipy.sparse import csr_matrix
+from scipy.sparse import csr_array
 from scipy.sparse.csgraph import maximum_flow
 from scipy.spatial import cKDTree
 
@@ -171,7 +171,7 @@ def score_stage(lines: Sequence[LineCandidate] | Sequence[Detection] | np.ndarra
         detections = tuple(d if isinstance(d, Detection) else detections_from_lines([d], shape)[0] for d in lines)
     ids = tuple(sorted(masks))
     bands = np.stack([tolerance_band(masks[k], tolerance_px).ravel() for k in ids]) if ids else np.zeros((0, 0), bool)
-    union = bands.any(axis=0) if ids else None
+    union = np.any(bands, axis=0)  # (empty without truth lines: never read then)
     matches = []
     for det in detections:
         n = int(det.pixels.size)
@@ -276,7 +276,7 @@ def pixel_score(detected: np.ndarray, truth: np.ndarray, max_dist: float = BSDS_
     k = min(BIPARTITE_NEIGHBOURS, dy.size)
     dist, index = cKDTree(np.stack([dx, dy], axis=1)).query(np.stack([tx, ty], axis=1), k=k,
                                                              distance_upper_bound=radius + 1e-9)
-    dist, index = dist.reshape(len(tx), k), index.reshape(len(tx), k)
+    dist, index = np.reshape(dist, (len(tx), k)), np.reshape(index, (len(tx), k))
     ok = np.isfinite(dist)
     cols = np.broadcast_to(np.arange(len(tx))[:, None], ok.shape)[ok]
     matched = maximum_matching_size(index[ok], cols, dy.size, ty.size)
@@ -298,7 +298,7 @@ def maximum_matching_size(rows: np.ndarray, cols: np.ndarray, n_rows: int, n_col
     source, sink = n - 2, n - 1
     tail = np.concatenate([np.full(n_rows, source), rows, n_rows + np.arange(n_cols)])
     head = np.concatenate([np.arange(n_rows), n_rows + cols, np.full(n_cols, sink)])
-    network = csr_matrix((np.ones(len(tail), np.int32), (tail, head)), shape=(n, n))
+    network = csr_array((np.ones(len(tail), np.int32), (tail, head)), shape=(n, n))
     return int(maximum_flow(network, source, sink, method="dinic").flow_value)
 
 
@@ -322,8 +322,8 @@ def _thinning_tables() -> tuple[np.ndarray, np.ndarray]:
     sub-iteration) or G3' (second) hold, as in MATLAB's ``bwmorph(..., 'thin')``.
     """
     code = np.arange(256)
-    x = [None] + [((code >> (i - 1)) & 1).astype(bool) for i in range(1, 9)]
-    x.append(x[1])  # x9 = x1
+    x = {i: ((code >> (i - 1)) & 1).astype(bool) for i in range(1, 9)}
+    x[9] = x[1]  # x9 = x1
     crossing = sum((~x[2 * i - 1] & (x[2 * i] | x[2 * i + 1])).astype(int) for i in range(1, 5))
     n1 = sum((x[2 * k - 1] | x[2 * k]).astype(int) for k in range(1, 5))
     n2 = sum((x[2 * k] | x[2 * k + 1]).astype(int) for k in range(1, 5))

@@ -151,7 +151,7 @@ def evaluate_pair(run: PairRun, truth: Truth | np.ndarray | Mapping[int, np.ndar
     if not run.stages:
         raise InputError(f"pair {run.pair_id}: the run has no stages to score")
     masks = truth_line_masks(truth)
-    shape = tuple(run.shape)
+    shape = (int(run.shape[0]), int(run.shape[1]))
     for m in masks.values():
         if m.shape != shape:
             raise InputError(f"pair {run.pair_id}: the truth is {m.shape[1]}x{m.shape[0]} px, "
@@ -275,7 +275,8 @@ def _components_on(labels: np.ndarray, band: np.ndarray) -> bool:
 def _false_positive_trace(match, run: PairRun) -> FalsePositiveTrace:
     candidate = match.id
     survived = []
-    removed_at, removed_by = None, ()
+    removed_at: str | None = None
+    removed_by: tuple[str, ...] = ()
     for i, record in enumerate(run.stages):
         if candidate in _present_sources(record):
             survived.append(record.stage)
@@ -319,7 +320,7 @@ class StageSummary:
 
     @property
     def accuracy(self) -> float:
-        return _ratio(self.TP + self.TN, self.P + self.N) if self.N is not None else math.nan
+        return _ratio(self.TP + self.TN, self.P + self.N) if self.N is not None and self.TN is not None else math.nan
 
     @property
     def pixel_f(self) -> float:
@@ -351,11 +352,12 @@ def summarise_counts(rows: Sequence[StageCounts], pixel: PixelScore | None = Non
     stages = {r.stage for r in rows}
     if len(stages) != 1:
         raise InputError(f"rows of several stages cannot be summed together: {sorted(stages)}")
-    later = all(r.N is not None for r in rows)
+    ns = [r.N for r in rows if r.N is not None]
+    tns = [r.TN for r in rows if r.TN is not None]
+    later = len(ns) == len(tns) == len(rows)
     return StageSummary(rows[0].stage, len(rows), sum(r.P for r in rows), sum(r.TP for r in rows),
                         sum(r.FN for r in rows), sum(r.FP for r in rows),
-                        sum(r.N for r in rows) if later else None,
-                        sum(r.TN for r in rows) if later else None, pixel)
+                        sum(ns) if later else None, sum(tns) if later else None, pixel)
 
 
 @dataclass(frozen=True)

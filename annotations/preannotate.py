@@ -44,11 +44,11 @@ def centre_stroke(pixels: np.ndarray, shape: tuple[int, int]) -> Stroke:
     lo, hi = float(u.min()), float(u.max())
     pieces = max(1, int(np.ceil((hi - lo + 1) / PIECE_PX)))
     index = np.minimum(((u - lo) / (hi - lo + 1) * pieces).astype(int), pieces - 1)
-    centres = []
+    piece_centres = []
     for k in np.unique(index):
         vk = v[index == k]
-        centres.append((float(u[index == k].mean()), (float(vk.min()) + float(vk.max())) / 2))
-    centres = np.array(centres)
+        piece_centres.append((float(u[index == k].mean()), (float(vk.min()) + float(vk.max())) / 2))
+    centres = np.array(piece_centres)
     centres[0, 0], centres[-1, 0] = lo, hi
     length = float(np.hypot(*np.diff(centres, axis=0).T).sum()) if len(centres) > 1 else 1.0
     width = float(max(1.0, len(pts) / max(length, 1.0)))  # pixels per pixel of length

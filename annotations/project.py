@@ -29,6 +29,7 @@ only ever read.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import re
 from dataclasses import dataclass, field
@@ -242,7 +243,7 @@ class Project:
         left, right = f"pairs/{pair_id}_left.png", f"pairs/{pair_id}_right.png"
         for rel, image in ((left, left_rgb), (right, right_rgb)):
             target = self.path(rel)
-            saving("pair image", target, lambda target=target, image=image: atomic_write_image(target, image))
+            saving("pair image", target, functools.partial(atomic_write_image, target, image))
         entry = PairEntry(pair_id, left, right, bool(rectified), source, None)
         project = dataclasses.replace(self, pairs=self.pairs + (entry,))
         if truth is not None:

@@ -132,6 +132,7 @@ def compare_runs(project: Project, name_a: str, name_b: str, pair_ids: Sequence[
     steps = 2 * len(common)
     for i, pid in enumerate(common):
         truth = project.load_truth(pid)
+        assert truth is not None  # common holds pairs with truth only
         for j, name in enumerate((name_a, name_b)):
             report(progress, (2 * i + j) / steps, f"{pid}: scoring run {name}", cancel)
             evaluations[name][pid] = evaluate_pair(records[name].load_pair(pid), truth)

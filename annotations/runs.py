@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import functools
 import io
 import math
 import time
@@ -29,8 +30,8 @@ import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-from collections.abc import Callable, Iterable, Sequence
+from typing import Any, TypeVar
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -115,12 +116,12 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
         arrays["labels_initial"] = np.asarray(run.evidence.labels_initial, np.int32)
         arrays["labels"] = np.asarray(run.evidence.labels, np.int32)
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **arrays)
+    np.savez_compressed(buffer, allow_pickle=False, **arrays)
     npz = folder / f"{run.pair_id}.npz"
     saving("run arrays", npz, lambda: atomic_write_bytes(npz, buffer.getvalue()))
     for record in run.stages:
         png = folder / f"{run.pair_id}_{stage_slug(record.stage)}.png"
-        saving("stage lines image", png, lambda png=png, record=record: atomic_write_image(png, _instances(record, run.shape)))
+        saving("stage lines image", png, functools.partial(atomic_write_image, png, _instances(record, run.shape)))
     if run.stages:
         final = folder / f"{run.pair_id}_lines.png"
         saving("lines image", final, lambda: atomic_write_image(final, _instances(run.stages[-1], run.shape)))
@@ -309,7 +310,10 @@ def open_run(folder: str | Path) -> RunRecord:
     return _run_from_doc(*read_document(folder / RUN_FILE, RUN_FORMAT, RUN_VERSION, "run"), folder)
 
 
-def _inside_run(reader: StrictReader, folder: Path, value: str | None, where: str) -> str | None:
+_RunPath = TypeVar("_RunPath", str, None)  # a required path stays a str, an optional one may be None
+
+
+def _inside_run(reader: StrictReader, folder: Path, value: _RunPath, where: str) -> _RunPath:
     """A path of run.json must stay inside the run folder (as a project file's paths stay in the project)."""
     if value is not None:
         try:
@@ -383,7 +387,10 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
     pair themselves).
     """
     if detector is None:
-        from pipeline.run import run_pipeline as detector
+        from pipeline.run import run_pipeline
+        detect: Detector = run_pipeline
+    else:
+        detect = detector
     folder = run_folder(project, name)
     remove_stale_temps(project.folder)  # what writes killed before their rename left (pairs, truth, runs)
     with file_lock(lock_path(folder / RUN_FILE), what="run"):  # one process starts a run, others join it
@@ -396,8 +403,8 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
                                  "use another run name or rerun it")
             record = None  # new parameters: every pair's old result is void
         if record is None:
-            params = params or Parameters()
-            saving("parameters", folder / "parameters.json", lambda: params.save(folder / "parameters.json"))
+            chosen = params or Parameters()
+            saving("parameters", folder / "parameters.json", lambda: chosen.save(folder / "parameters.json"))
             created = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
             record = RunRecord(folder, name, "parameters.json", (), (), created, base=old).saved()
     if name not in {r.name for r in project.runs}:
@@ -414,11 +421,11 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
         started = time.perf_counter()
         try:
             pair_progress = sub_progress(progress, i / len(todo), (i + 1) / len(todo))
-            if getattr(detector, "by_pair_id", False):  # annotations.executor: a worker reads the pair itself
-                result = detector(pid, progress=pair_progress, cancel=cancel)
+            if getattr(detect, "by_pair_id", False):  # annotations.executor: a worker reads the pair itself
+                result = detect(pid, progress=pair_progress, cancel=cancel)
             else:
                 left, right = project.load_pair(pid)
-                result = detector(left, right, calibration, params, rectified=project.pair(pid).rectified,
+                result = detect(left, right, calibration, params, rectified=project.pair(pid).rectified,
                                   progress=pair_progress, cancel=cancel)
             saved = result if isinstance(result, SavedPairRun) else save_result(pid, result, folder)
             path, stages, timings = saved.path, saved.stages, saved.timings
@@ -450,7 +457,7 @@ class Evaluation:
     skipped: tuple[tuple[str, str], ...] = ()  # (pair id, why)
 
 
-def score(title: str, items: Iterable[tuple[PairRun, Truth | np.ndarray]], tolerance_px: int = DEFAULT_TOLERANCE_PX,
+def score(title: str, items: Iterable[tuple[PairRun, Truth | np.ndarray | Mapping[int, np.ndarray]]], tolerance_px: int = DEFAULT_TOLERANCE_PX,
           min_on_truth: float = DEFAULT_MIN_ON_TRUTH, max_dist: float = BSDS_MAX_DIST, pixel_method: str = "bipartite",
           truth_source: str = "project", skipped: Sequence[tuple[str, str]] = ()) -> Evaluation:
     """Evaluate (run, truth) pairs and summarise them."""
@@ -486,7 +493,7 @@ PairSource = Callable[[str], tuple[np.ndarray, dict, PairRun]]
 """``source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)``: what a report draws for a pair."""
 
 
-def _project_truth(project: Project, pair_id: str, truth_source: str) -> dict:
+def _project_truth(project: Project, pair_id: str, truth_source: str) -> dict[int, np.ndarray]:
     if truth_source == "synthetic":
         return truth_line_masks(synthetic_truth(project, pair_id))
     truth = project.load_truth(pair_id)
@@ -529,7 +536,7 @@ def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[s
         if no_truth:
             parts.append(f"pairs without ground truth: {', '.join(no_truth)}")
         if no_result:
-            failed = [f"{p} ({record.status(p).error})" for p in no_result if record.status(p)]
+            failed = [f"{p} ({status.error})" for p in no_result if (status := record.status(p))]
             missing = [p for p in no_result if not record.status(p)]
             if failed:
                 parts.append(f"pairs the run failed on: {', '.join(failed)}")
@@ -682,10 +689,12 @@ def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "
             parts.append(f"images without <name>_lines.png in {pred}: {_names(no_pred)}")
         raise InputError("; ".join(parts) + " (or pass --skip-missing)")
     names = [n for n in images if n not in no_truth and n not in no_pred]
-    run_mono = None
+    detect: Detector | None = None
     if pred is None:
         from pipeline.run import run_mono
+        detect = run_mono
         params = params or Parameters()
+        assert out_folder is not None  # checked above
         pred = Path(out_folder)
         saving("parameters", pred / "parameters.json", lambda: params.save(pred / "parameters.json"))
     items = []
@@ -693,12 +702,12 @@ def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "
         report(progress, i / max(len(names), 1), name, cancel)
         truth_path = mono_truth_path(gt_folder, name, fmt)
         truth = load_mono_truth(truth_path, fmt)
-        if run_mono is not None:
+        if detect is not None:
             check_name(name, "image name")
             rgb = read_image(images[name])
             _check_truth_size(truth_path, truth, rgb.shape[:2], images[name].name)
-            result = run_mono(rgb, params,
-                              progress=sub_progress(progress, i / len(names), (i + 1) / len(names)), cancel=cancel)
+            result = detect(rgb, params,
+                            progress=sub_progress(progress, i / len(names), (i + 1) / len(names)), cancel=cancel)
             save_pair_run(pair_run_from_result(name, result), pred / "pairs",
                           {k: float(v) for k, v in getattr(result, "timings", {}).items()})
         run = _mono_run(pred, name)

@@ -265,8 +265,8 @@ def _row_crossings(polylines: list[np.ndarray], y: float) -> np.ndarray:
             xs.append(p[hit, 0] + u * (q[hit, 0] - p[hit, 0]))
     if not xs:
         return np.zeros(0)
-    xs = np.sort(np.concatenate(xs))
-    return xs[np.r_[True, np.diff(xs) > 1e-6]]
+    found = np.sort(np.concatenate(xs))
+    return found[np.r_[True, np.diff(found) > 1e-6]]
 
 
 def world_points(points: np.ndarray, disparity: np.ndarray, Q: np.ndarray) -> np.ndarray:

@@ -263,10 +263,10 @@ class _Grid:
     def edge(self, i_to: int, rows_back: int, skip_left: int, skip_right: int) -> np.ndarray:
         """Cost plus score of entering each column of row ``i_to`` by this step (target's columns)."""
         i_from = i_to - rows_back
-        cost = -self.settings.drop_penalty if (skip_left or skip_right) else 0.0
+        penalty = -self.settings.drop_penalty if (skip_left or skip_right) else 0.0
         if self.gap_left[0] < 0 and self.gap_right[0] < 0:
-            return cost + self.entered[(skip_left, skip_right)][i_to]
-        cost = np.full(self.offsets.size, cost)
+            return penalty + self.entered[(skip_left, skip_right)][i_to]
+        cost = np.full(self.offsets.size, penalty)
         if self.gap_left[0] >= 0 and self.gap_left[i_from] != skip_right:
             cost[:] = NEG  # the left timestamps say how many left frames are missing here
         if self.gap_right[0] >= 0:
@@ -402,6 +402,7 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
         else:
             break
     report(progress, 1.0, "aligned", cancel)
+    assert result is not None  # the first attempt sets it
     return result
 
 

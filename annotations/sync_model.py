@@ -249,6 +249,5 @@ def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
     if sure.size < 0.5 * left.frame_count:
         warnings.append(f"only {sure.size} of {left.frame_count} left frames are clearly matched: the images "
                         "carry little timing here (still scene?); add anchors in the unsure stretches")
-    drops = tuple(sorted(drops, key=lambda d: (d.stream, d.after)))
-    return SyncModel(alignment, anchors, drops, offset, drift,
+    return SyncModel(alignment, anchors, tuple(sorted(drops, key=lambda d: (d.stream, d.after))), offset, drift,
                      cl, cr, residuals, tuple(warnings))

@@ -22,6 +22,7 @@ import datetime as _dt
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 from collections.abc import Sequence
 
 import numpy as np
@@ -279,7 +280,7 @@ def train(examples: Sequence[ImageExamples], folds: int = FOLDS, min_line_recall
                                    sub_progress(progress, i / len(kinds), (i + 1) / len(kinds)), cancel)
         classifiers[kind], thresholds[kind] = clf, fig.threshold
         figures.append(fig)
-    card = {
+    card: dict[str, Any] = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "model": {"classifier": "sklearn HistGradientBoostingClassifier", "settings": dict(_HGB),
                   "calibration": "sigmoid on out-of-fold predictions (CalibratedClassifierCV, folds by image)"},

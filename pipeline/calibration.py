@@ -235,6 +235,12 @@ class StereoCalibration:
                    rms_left=0.0, rms_right=0.0, rms_stereo=0.0, epipolar_error=0.0)
 
 
+def as_roi(r: Sequence[int]) -> tuple[int, int, int, int]:
+    """An (x, y, w, h) rectangle as OpenCV returns it, as four ints."""
+    x, y, w, h = (int(v) for v in r)
+    return x, y, w, h
+
+
 def intersect_rois(a: Sequence[int], b: Sequence[int]) -> tuple[int, int, int, int]:
     """Intersection of two (x, y, w, h) rectangles; (0, 0, 0, 0) when they do not overlap."""
     x0, y0 = max(a[0], b[0]), max(a[1], b[1])
@@ -322,13 +328,13 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     and zero distortion. The stereo RMS and per-pair errors reported are then
     recomputed with the full model (``projectPoints`` of the raw corners).
     """
-    left_paths = [Path(p) for p in left_paths]
-    right_paths = [Path(p) for p in right_paths]
-    if not left_paths or not right_paths:
+    lefts = [Path(p) for p in left_paths]
+    rights = [Path(p) for p in right_paths]
+    if not lefts or not rights:
         raise InputError("no calibration images given (both the left and the right list must be non-empty)")
-    if len(left_paths) != len(right_paths):
-        raise InputError(f"{len(left_paths)} left images but {len(right_paths)} right images: pairs need one of each "
-                         f"(first left {left_paths[0]}, first right {right_paths[0]})")
+    if len(lefts) != len(rights):
+        raise InputError(f"{len(lefts)} left images but {len(rights)} right images: pairs need one of each "
+                         f"(first left {lefts[0]}, first right {rights[0]})")
     if isinstance(min_pairs, bool) or not isinstance(min_pairs, int) or min_pairs < 1:
         raise ParameterError(f"min_pairs must be a whole number >= 1, got {min_pairs!r}")
     if not isinstance(alpha, (int, float)) or not (alpha == -1 or 0 <= alpha <= 1):
@@ -338,8 +344,8 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     size_source: Path | None = None
     used: list[tuple[Path, Path, np.ndarray, np.ndarray]] = []
     skipped: list[str] = []
-    n = len(left_paths)
-    for i, (lp, rp) in enumerate(zip(left_paths, right_paths, strict=True)):
+    n = len(lefts)
+    for i, (lp, rp) in enumerate(zip(lefts, rights, strict=True)):
         report(progress, 0.7 * i / n, f"finding the board in {lp.name}", cancel)
         views = []
         for path in (lp, rp):
@@ -362,13 +368,14 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
         used.append((lp, rp, corners_left, corners_right))
 
     if not used:
-        folder = left_paths[0].parent
+        folder = lefts[0].parent
         raise InputError(f"{folder}: the board ({board}) was found in none of the {n} pairs "
-                         f"(first pair {_pair_name(left_paths[0], right_paths[0])}); check --board: "
+                         f"(first pair {_pair_name(lefts[0], rights[0])}); check --board: "
                          "it counts inner corners, e.g. a board of 10x7 squares has 9x6")
     if len(used) < min_pairs:
-        raise InputError(f"{left_paths[0].parent}: only {len(used)} of {n} pairs show the board ({board}) in both "
+        raise InputError(f"{lefts[0].parent}: only {len(used)} of {n} pairs show the board ({board}) in both "
                          f"views, at least {min_pairs} are needed; skipped: " + "; ".join(skipped))
+    assert size is not None  # set by the first image read
     report(progress, 0.7, "calibrating the left camera", cancel)
 
     objects = [board.object_points() for _ in used]
@@ -378,10 +385,11 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     cams = []
     for k, corners in enumerate((left_corners, right_corners)):
         try:
-            rms, K, D, rvecs, tvecs, _, _, view_errors = cv2.calibrateCameraExtended(
+            # the stubs miss that None outputs (camera matrix, distortion) are allocated
+            rms, K, D, rvecs, tvecs, _, _, view_errors = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
                 objects, corners, size, None, None, flags=flags, criteria=_SOLVER_CRITERIA)
         except cv2.error as exc:
-            raise InputError(f"{left_paths[0].parent}: calibrateCamera failed for the "
+            raise InputError(f"{lefts[0].parent}: calibrateCamera failed for the "
                              f"{'left' if k == 0 else 'right'} camera ({exc.err})") from None
         cams.append((float(rms), K, D.reshape(1, -1), view_errors.ravel()))
         report(progress, 0.8 + 0.05 * k, "calibrating the right camera" if k == 0 else "stereo calibration", cancel)
@@ -393,10 +401,11 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
                    for c in right_corners]
     zero = np.zeros((1, 5))
     try:
-        stereo = cv2.stereoCalibrateExtended(objects, ideal_left, ideal_right, K1, zero, K2, zero, size, None, None,
+        stereo = cv2.stereoCalibrateExtended(  # type: ignore[call-overload]  # None outputs: as above
+            objects, ideal_left, ideal_right, K1, zero, K2, zero, size, None, None,
                                              flags=cv2.CALIB_FIX_INTRINSIC, criteria=_SOLVER_CRITERIA)
     except cv2.error as exc:
-        raise InputError(f"{left_paths[0].parent}: stereoCalibrate failed ({exc.err})") from None
+        raise InputError(f"{lefts[0].parent}: stereoCalibrate failed ({exc.err})") from None
     R, T, rvecs, tvecs = stereo[5], stereo[6].reshape(3, 1), stereo[9], stereo[10]
     E, F = essential_fundamental(K1, K2, R, T)
 
@@ -415,7 +424,7 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
                                                       alpha=float(alpha))
     common = intersect_rois(roi1, roi2)
     if common[2] == 0 or common[3] == 0:
-        raise InputError(f"{left_paths[0].parent}: the rectified views do not overlap (ROIs {tuple(roi1)} and "
+        raise InputError(f"{lefts[0].parent}: the rectified views do not overlap (ROIs {tuple(roi1)} and "
                          f"{tuple(roi2)}): the calibration is unusable")
     pair_epipolar, all_rows = [], []
     for cl, cr in zip(left_corners, right_corners, strict=True):
@@ -426,7 +435,7 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     report(progress, 1.0, "calibrated", cancel)
     return StereoCalibration(
         image_size=size, K1=K1, D1=D1, K2=K2, D2=D2, R=R, T=T, R1=R1, R2=R2, P1=P1, P2=P2, Q=Q,
-        roi1=tuple(roi1), roi2=tuple(roi2), common_roi=common, unit=board.unit, E=E, F=F,
+        roi1=as_roi(roi1), roi2=as_roi(roi2), common_roi=common, unit=board.unit, E=E, F=F,
         rms_left=rms_left, rms_right=rms_right, rms_stereo=rms_stereo,
         epipolar_error=float(np.concatenate(all_rows).mean()), pair_errors=tuple(pair_errors),
         used_pairs=tuple(_pair_name(u[0], u[1]) for u in used), skipped_pairs=tuple(skipped),

@@ -277,7 +277,8 @@ def load_calibration(path: str | Path, extrinsics_path: str | Path | None = None
         values["E"], values["F"] = essential_fundamental(values["K1"], values["K2"], values["R"], values["T"])
 
     if main.has("image_size"):
-        size = main.integers("image_size", 2, 1)
+        width, height = main.integers("image_size", 2, 1)
+        size = (width, height)
     elif image_size is not None:
         size = (int(image_size[0]), int(image_size[1]))
     else:

@@ -64,7 +64,9 @@ def rotation_transform(angles: np.ndarray) -> RotationTable:
     """
     angles = np.asarray(angles, np.float64)
     c, s = np.cos(angles), np.sin(angles)
-    monomial, weights, starts = [], [], []
+    monomial: list[int] = []
+    weights: list[np.ndarray] = []
+    starts: list[int] = []
     for p, q in _POWER_SUMS:
         terms: dict[int, np.ndarray] = {}
         for i in range(p + 1):
@@ -75,8 +77,8 @@ def rotation_transform(angles: np.ndarray) -> RotationTable:
         starts.append(len(monomial))
         monomial += list(terms)
         weights += list(terms.values())
-    weights = np.array(weights)
-    return RotationTable(angles, np.array(monomial), np.array(starts), weights, weights.astype(np.float32))
+    table = np.array(weights)
+    return RotationTable(angles, np.array(monomial), np.array(starts), table, table.astype(np.float32))
 
 
 @lru_cache(maxsize=8)
@@ -192,8 +194,8 @@ def group_frame(xy: np.ndarray, group: np.ndarray, n_groups: int) -> MomentFrame
     """Centroid and RMS radius of each group's points (scale 1 for degenerate groups)."""
     xy = np.asarray(xy, np.float64)
     count = np.maximum(np.bincount(group, minlength=n_groups), 1)
-    centre = np.stack([np.bincount(group, xy[:, 0], n_groups), np.bincount(group, xy[:, 1], n_groups)], 1)
-    centre = centre.astype(np.float64) / count[:, None]
+    sums = np.stack([np.bincount(group, xy[:, 0], n_groups), np.bincount(group, xy[:, 1], n_groups)], 1)
+    centre = sums.astype(np.float64) / count[:, None]
     d = xy - centre[group]
     scale = np.sqrt(np.bincount(group, (d * d).sum(1), n_groups) / count)
     scale[~(scale > 1e-9)] = 1.0

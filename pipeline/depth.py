@@ -133,7 +133,7 @@ def estimate_depth(preprocessed, params: Parameters, progress=None, cancel=None)
         right = cv2.multiply(right, gains + (0.0,))
     if params.matcher == "sgbm":
         disparity, valid, window, fractions = _sgbm(left, right, dmax, params.sgbm_block_size)
-        windows = (params.sgbm_block_size,)
+        windows: tuple[int, ...] = (params.sgbm_block_size,)
     else:
         windows = tuple(params.window_sizes)
         disparity, valid, window, fractions = _variable_window_sad(
@@ -155,7 +155,8 @@ def exposure_gains(left: np.ndarray, right: np.ndarray) -> tuple[float, float, f
     wide at their sides, so whole-view means compare the same things.
     """
     lm, rm = cv2.mean(left)[:3], cv2.mean(right)[:3]
-    return tuple(float(a / b) if b > 0 else 1.0 for a, b in zip(lm, rm, strict=True))
+    red, green, blue = (float(a / b) if b > 0 else 1.0 for a, b in zip(lm, rm, strict=True))
+    return red, green, blue
 
 
 def world_points(disparity: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -337,7 +338,7 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
 def _sgbm(left, right, dmax, block):
     """OpenCV StereoSGBM (MODE_SGBM, its own left-right check and speckle filter) for comparison."""
     ndisp = 16 * math.ceil((dmax + 1) / 16)
-    matcher = cv2.StereoSGBM_create(minDisparity=0, numDisparities=ndisp, blockSize=block,
+    matcher = cv2.StereoSGBM.create(minDisparity=0, numDisparities=ndisp, blockSize=block,
                                     P1=8 * 3 * block * block, P2=32 * 3 * block * block,
                                     disp12MaxDiff=1, uniquenessRatio=10, speckleWindowSize=100,
                                     speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM)

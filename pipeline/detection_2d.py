@@ -88,7 +88,8 @@ class Detection2D:
     def border_fit(self, label: int) -> BorderFit:
         """The rotated parabola fitted to component ``label`` as B1 (3.2.3.1)."""
         k = label - 1
-        return BorderFit(float(self.fit_angle[k]), tuple(float(a) for a in self.fit_coefficients[k]),
+        c0, c1, c2 = (float(a) for a in self.fit_coefficients[k])
+        return BorderFit(float(self.fit_angle[k]), (c0, c1, c2),
                          float(self.fit_mse[k]), (float(self.fit_u_range[k, 0]), float(self.fit_u_range[k, 1])))
 
     def rejection_of(self, label: int) -> Rejection | None:

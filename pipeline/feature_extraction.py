@@ -124,7 +124,7 @@ def p_tile_thresholds(magnitude: np.ndarray, nonedge_fraction: float, low_ratio:
 
 def canny_edges(enhanced: np.ndarray, params: Parameters):
     """Gradient magnitude, p-tile thresholds and Canny's edge map of G (3.2.2)."""
-    g = np.asarray(enhanced, np.float32)
+    g: np.ndarray = np.asarray(enhanced, np.float32)
     sigma = params.canny_gaussian_sigma
     if sigma > 0:
         g = cv2.GaussianBlur(g, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
@@ -287,7 +287,7 @@ def _bifurcation_cuts(forest: _Forest, k: int, max_change: float):
     # ancestors 1..k in the pruned tree (the parent of a pruned vertex is pruned)
     ancestor = np.arange(n)
     farthest = np.arange(n)
-    branch_child = None
+    branch_child = ancestor  # the vertex k - 1 above (itself for k = 1); set in the loop for k >= 2
     for step in range(1, k + 1):
         ancestor = np.where(ancestor >= 0, parent[np.maximum(ancestor, 0)], -1)
         farthest = np.where(ancestor >= 0, ancestor, farthest)

@@ -19,7 +19,7 @@ import threading
 import time
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -65,7 +65,7 @@ def image_header_size(data: bytes) -> tuple[int, int] | None:
             i += 2 + int.from_bytes(data[i + 2:i + 4], "big")
         return None
     if data[:4] in (b"II*\x00", b"MM\x00*") and len(data) >= 8:
-        order = "little" if data[:2] == b"II" else "big"
+        order: Literal["little", "big"] = "little" if data[:2] == b"II" else "big"
         ifd = int.from_bytes(data[4:8], order)
         if ifd + 2 > len(data):
             return None

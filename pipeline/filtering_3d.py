@@ -123,7 +123,9 @@ def filter_3d(detection_2d, depth, preprocessed, params: Parameters) -> Filterin
     """Apply 3.2.5.1 and 3.2.5.2 to every 2D candidate of ``detection_2d`` (a ``Detection2D``)."""
     candidates = tuple(detection_2d.candidates)
     measurements = measure_lines(candidates, depth, preprocessed, params)
-    kept, removed, rejections = [], [], []
+    kept: list[LineCandidate] = []
+    removed: list[LineCandidate] = []
+    rejections: list[Rejection] = []
     for line, m in zip(candidates, measurements, strict=True):
         failures = []
         if not m.depth_agreement > params.min_depth_agreement:

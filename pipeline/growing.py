@@ -147,8 +147,7 @@ def edge_directions(edge_map: np.ndarray, col: np.ndarray, row: np.ndarray, radi
     """
     h, w = edge_map.shape
     d = np.arange(-radius, radius + 1)
-    dy, dx = np.meshgrid(d, d, indexing="ij")
-    dx, dy = dx.ravel(), dy.ravel()
+    dy, dx = (g.ravel() for g in np.meshgrid(d, d, indexing="ij"))
     cc, rr = col[:, None] + dx[None], row[:, None] + dy[None]
     ok = (cc >= 0) & (cc < w) & (rr >= 0) & (rr < h)
     weight = np.zeros(cc.shape)
@@ -269,7 +268,7 @@ class _Scene:
     baseline: float
     max_disparity: float
 
-    def features(self, xy: np.ndarray, fill_disparity: float) -> np.ndarray:
+    def features(self, xy: np.ndarray, fill_disparity: float | np.ndarray) -> np.ndarray:
         """KNN features of 3.2.7.1 (column, row, R, G, B, disparity), each scaled to 0..1."""
         h, w = self.disparity.shape
         col = np.minimum(np.maximum(np.rint(xy[:, 0]).astype(np.int64), 0), w - 1)
@@ -361,11 +360,12 @@ _FAR = -1e6
 """Where padded prediction points lie: outside any image, so every map reads NaN there."""
 
 
-def _fits_by_size(stacks: list[np.ndarray], column: slice):
+def _fits_by_size(stacks: list[np.ndarray], column: slice | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`straight_fits` of one column pair of each window stack (one batched SVD per window size)."""
     fits = [straight_fits(0.5 * (s[..., 0:2] + s[..., 2:4]) if column is None else s[..., column])
             for s in stacks]
-    return tuple(np.concatenate([f[k] for f in fits]) for k in range(3))
+    start, direction, normal = (np.concatenate([f[k] for f in fits]) for k in range(3))
+    return start, direction, normal
 
 
 def _mean_by_size(values: np.ndarray, lengths: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndarray:
@@ -392,8 +392,8 @@ def _evaluate_tries(scene: _Scene, stacks: list[np.ndarray], reference_sizes: np
     the bits it would get alone.
     """
     sizes = np.concatenate([np.full(len(s), s.shape[1]) for s in stacks])
-    bounds = np.cumsum([0] + [len(s) for s in stacks])
-    bounds = list(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True))
+    cuts = np.cumsum([0] + [len(s) for s in stacks])
+    bounds = list(zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True))
     lengths = sizes // 2
     n_tries, longest = len(sizes), int(lengths.max())
     padded = np.arange(longest)[None, :] >= lengths[:, None]                             # (B, L)
@@ -453,7 +453,7 @@ def _evaluate_tries(scene: _Scene, stacks: list[np.ndarray], reference_sizes: np
     best_score = np.take_along_axis(score.reshape(score.shape[:2] + (-1,)), best[..., None], axis=2)[..., 0]
     windows = [w for s in stacks for w in s]
     return _Tries(windows, sizes, lengths, normal, paths, inside, crossings, d_ext, d_far, has_far, ranges,
-                  valid, tuple(preds), widths, w_pred, code, pick, best_score)
+                  valid, (preds[0], preds[1]), widths, w_pred, code, pick, best_score)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -602,7 +602,8 @@ def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parame
     last try's reason) or None (too few centre points).
     """
     outcomes: list = [None] * len(lines)
-    first_tries, retries = {}, {}                      # M -> [(line, reference size)]
+    first_tries: dict[int, list[tuple[int, int]]] = {}  # M -> [(line, reference size)]
+    retries: dict[int, list[tuple[int, int]]] = {}
     by_size: dict[int, list[int]] = {}
     for n, state in enumerate(lines):
         reference_size = min(params.growth_window, len(state.pairs) // 2)
@@ -645,7 +646,8 @@ def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parame
     offsets = catheter_offsets(params.catheter_max_offset)
     level = np.abs(offsets)
     decided = []                                     # (line, try, passed, predictions at its level)
-    jobs, job_of = [], {}
+    jobs: list[tuple[_Tries, int, list[int]]] = []
+    job_of: dict[int, int] = {}
     for n, candidates in per_line.items():
         batch, b, success = next((c for c in candidates if c[2]), candidates[-1])
         first = int(np.argmax(batch.ok[b] if success else batch.valid[b]))
@@ -742,7 +744,8 @@ def grow_lines(lines, depth, features, preprocessed, params: Parameters, progres
     records: list[GrowthRecord] = []
     for line, state in zip(lines, states, strict=True):
         steps, added = state.steps, state.added
-        per_end = tuple(float(sum(s.length_px for s in steps if s.end == END_NAMES[e])) for e in (0, 1))
+        first, second = (float(sum(s.length_px for s in steps if s.end == END_NAMES[e])) for e in (0, 1))
+        per_end = (first, second)
         if steps:
             new_pts = np.concatenate(added)
             border1 = unique_points(np.concatenate([line.border1, np.rint(new_pts[:, 0:2])]).astype(np.int32))

@@ -169,7 +169,8 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     columns = [np.ones_like(s), s, n] if bend >= MIN_BEND_PX else [np.ones_like(s), s]
     A = np.column_stack(columns)
     coeffs, residual_px, cov = _robust_linear(A[ok], d[ok], sigma_px)
-    plane = tuple(float(v) for v in coeffs) + (0.0,) * (3 - len(coeffs))
+    padded = [float(v) for v in coeffs] + [0.0] * (3 - len(coeffs))
+    plane = (padded[0], padded[1], padded[2])
     fitted = A @ coeffs
     if not np.all(fitted > 0):  # the plane passes behind the rig somewhere: keep the sampled values there
         fitted = np.where(fitted > 0, fitted, np.where(np.isfinite(d) & (d > 0), d, np.nan))
@@ -185,7 +186,7 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     sag = abs(h2) * span * span / 4.0  # the parabola's largest distance from its chord
 
     # 3. the nearest point and the uncertainty (Z = f B / d: Z and the distance scale as 1/d)
-    samples = np.linspace(*s_range, SAMPLES)
+    samples = np.linspace(s_range[0], s_range[1], SAMPLES)
     heights = h0 + h1 * samples + h2 * samples ** 2
     model_points = origin + samples[:, None] * axis + heights[:, None] * across
     distances = np.linalg.norm(model_points, axis=1)
@@ -222,7 +223,7 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
         ray = nearest / float(model_points[int(distances.argmin()), 2])  # depth to distance at that point
         interval = (float(min(lo, expected_range_m[0] * ray)), float(max(hi, expected_range_m[1] * ray)))
     return LineModel(plane=plane, frame=frame, origin_m=origin, axis_m=axis, across_m=across,
-                     curve=tuple(float(v) for v in curve), s_range_m=s_range,
+                     curve=(float(h0), float(h1), float(h2)), s_range_m=s_range,
                      disparity_residual_px=float(residual_px), curve_residual_m=float(curve_residual),
                      support=support, sag_m=float(sag), fitted_disparity=fitted, point_sigma_m=point_sigma,
                      nearest_m=nearest, nearest_interval_m=interval, nearest_sigma_px=line_sigma,
@@ -256,7 +257,10 @@ def _robust_linear(A: np.ndarray, y: np.ndarray, sigma: float):
     scale[scale == 0] = 1.0
     As = A / scale
     start = np.linalg.lstsq(As, y, rcond=None)[0]
-    fit = least_squares(lambda x: As @ x - y, start, loss="soft_l1", f_scale=sigma, method="trf")
+    def residuals(x: np.ndarray) -> np.ndarray:
+        return As @ x - y
+
+    fit = least_squares(residuals, start, loss="soft_l1", f_scale=sigma, method="trf")
     r = As @ fit.x - y
     weights = 1.0 / np.sqrt(1.0 + (r / sigma) ** 2)  # soft-L1's IRLS weight
     mad = 1.4826 * float(np.median(np.abs(r - np.median(r))))
@@ -275,7 +279,10 @@ def _plane_curve(xyz: np.ndarray):
     s = (xyz - mean) @ axis
     h = (xyz - mean) @ across
     start = np.polyfit(s, h, 2)[::-1] if len(s) >= 3 else np.array([0.0, 0.0, 0.0])
-    fit = least_squares(lambda c: c[0] + c[1] * s + c[2] * s * s - h, start, loss="soft_l1", f_scale=0.01)
+    def residuals(c: np.ndarray) -> np.ndarray:
+        return c[0] + c[1] * s + c[2] * s * s - h
+
+    fit = least_squares(residuals, start, loss="soft_l1", f_scale=0.01)
     r = fit.x[0] + fit.x[1] * s + fit.x[2] * s * s - h
     residual = 1.4826 * float(np.median(np.abs(r - np.median(r))))
     return mean, axis, across, tuple(fit.x), (float(s.min()), float(s.max())), residual

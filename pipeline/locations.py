@@ -31,6 +31,8 @@ def resource(*parts: str) -> Path:
         root = importlib.resources.files(RESOURCES_PACKAGE)
     except ModuleNotFoundError:
         root = _CHECKOUT_RESOURCES
+    if not isinstance(root, Path):  # a zip import, which the paragraph above rules out
+        raise RuntimeError(f"{RESOURCES_PACKAGE} is not installed as files ({root})")
     return Path(root, *parts)
 
 

@@ -414,7 +414,7 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
     with the shortest gap; the merged line replaces both and is tested again.
     """
     current = {line.id: line for line in lines}
-    members = {line.id: (line.id,) for line in lines}
+    members: dict[int, tuple[int, ...]] = {line.id: (line.id,) for line in lines}
     used = [line.id for line in lines] + [s for line in lines for s in line.source_ids]
     next_id = max(used, default=0) + 1
     disparity = np.asarray(depth.disparity, dtype=np.float32)
@@ -455,6 +455,7 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
                        cancel)
         n_tested += len(todo)
         for key, outcome in zip(todo, outcomes, strict=True):
+            assert outcome is not None  # every pair got one above
             if outcome.failure is not None:
                 rejections.append(outcome.failure)
             elif outcome.merged is not None:
@@ -463,12 +464,13 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
             break
         _, (i, j) = min((o.gap, key) for key, o in passing.items())
         outcome = passing[(i, j)]
-        merged = outcome.merged
+        merged, record = outcome.merged, outcome.record
+        assert merged is not None and record is not None  # passing holds merges only
         if merged.id != next_id:  # tested in an earlier round: give it the next free id
             merged = line_from_pairs(next_id, merged.pairs, merged.border1, merged.border2, merged.fit1,
                                      merged.fit2, merged.source_ids)
-            outcome = _Outcome(merged, replace(outcome.record, new_id=next_id), outcome.gap)
-        records.append(outcome.record)
+            record = replace(record, new_id=next_id)
+        records.append(record)
         members[merged.id] = members.pop(i) + members.pop(j)
         for lid in (i, j):
             del current[lid], ends[lid]

@@ -204,7 +204,7 @@ def write_point_cloud(path: str | Path, points: np.ndarray, colours: np.ndarray)
     tmp = temp_file_for(path, ".tmp.ply")  # open3d writes by extension
     try:
         if len(cloud.points):
-            ok = o3d.io.write_point_cloud(tmp, cloud, write_ascii=False)
+            ok = o3d.io.write_point_cloud(Path(tmp), cloud, write_ascii=False)
         else:  # open3d refuses to write an empty cloud; an empty PLY is still a valid answer
             Path(tmp).write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty double x\nproperty double y\n"
                                  "property double z\nproperty uchar red\nproperty uchar green\n"
@@ -229,7 +229,7 @@ def read_point_cloud(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     with path.open("rb") as handle:
         if handle.read(3) != b"ply":
             raise FileFormatError(path, "not a PLY file")
-    cloud = o3d.io.read_point_cloud(str(path), format="ply")
+    cloud = o3d.io.read_point_cloud(path, format="ply")
     return np.asarray(cloud.points), np.asarray(cloud.colors)
 
 

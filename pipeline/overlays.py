@@ -114,7 +114,7 @@ def components_overlay(rgb: np.ndarray, features) -> np.ndarray:
     colours = label_colours(int(labels.max(initial=0)))
     mask = labels > 0
     out[mask] = colours[labels[mask]]
-    cuts = np.zeros(labels.shape, np.uint8)
+    cuts = np.zeros_like(labels, np.uint8)
     xy = np.asarray(features.cut_points, np.int64).reshape(-1, 2)
     inside = (xy[:, 0] >= 0) & (xy[:, 0] < cuts.shape[1]) & (xy[:, 1] >= 0) & (xy[:, 1] < cuts.shape[0])
     cuts[xy[inside, 1], xy[inside, 0]] = 1

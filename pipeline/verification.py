@@ -282,7 +282,9 @@ def _read_model(path: Path) -> VerificationModel:
                                          f"(this build reads {MODEL_VERSION}); retrain with catenary train",
                               "version")
     here = library_versions()
-    versions = card.get("versions") if isinstance(card.get("versions"), dict) else {}
+    versions = card.get("versions")
+    if not isinstance(versions, dict):
+        versions = {}
     if versions.get("features") != here["features"] or card.get("features") != {"2D": list(NAMES_2D),
                                                                                  "3D": list(NAMES_3D)}:
         raise FileFormatError(card_file, f"trained on features version {versions.get('features')!r}, this build "

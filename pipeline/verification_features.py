@@ -177,7 +177,7 @@ def features_2d(lines, cues: ImageCues) -> np.ndarray:
     step[np.r_[0, np.cumsum([len(line.centre) for line in lines])[:-1]]] = 0.0  # no step between lines
     length = np.bincount(np.repeat(np.arange(n), [len(line.centre) for line in lines]), step, minlength=n)
     w_med = _median(w, owner, n)
-    f = dict.fromkeys(NAMES_2D, 0.0)
+    f: dict[str, float | np.ndarray] = dict.fromkeys(NAMES_2D, 0.0)
     f["length"] = length / cues.diagonal
     f["elongation"] = length / np.maximum(w_med, 1e-6)
     f["width"] = w_med / cues.diagonal

@@ -32,7 +32,7 @@ from .config import SceneConfig
 from .render import Hits, Rect
 from .rig import DistortedView, RawRig
 from .scene import build_scene
-from .sensor import CameraResponse, photograph
+from .sensor import CameraResponse, photograph, rgb
 from .textures import shade
 
 SYNC_TRUTH_FORMAT = "catenary.sync-truth"
@@ -107,7 +107,7 @@ class SyncTruth:
 
     def to_dict(self, config: FootageConfig, chronometer_start: float) -> dict:
         def runs(dropped, slots, key):
-            out = []
+            out: list[dict[str, int]] = []
             for s in dropped:
                 if out and out[-1]["first_slot"] + out[-1]["length"] == s:
                     out[-1]["length"] += 1
@@ -234,7 +234,7 @@ def _rig_pose(t: float, direction: np.ndarray, speed: float, phase: np.ndarray, 
 
 
 def _writer(path: Path, codec: str, fps: float, size: tuple[int, int]) -> cv2.VideoWriter:
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), float(fps), tuple(size))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*codec), float(fps), tuple(size))
     if not writer.isOpened():
         raise InputError(f"{path}: cannot write {codec} video here (folder not writable or codec missing)")
     return writer
@@ -287,7 +287,7 @@ def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = Foota
     exposure = 0.85 / max(float(np.percentile(lum, 96)), 1e-3)
     responses = {"left": CameraResponse(exposure=exposure, blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=0),
                  "right": CameraResponse(exposure=exposure * float(rng.uniform(0.92, 1.08)),
-                                         white_balance=tuple(float(v) for v in 1 + rng.uniform(-0.04, 0.04, 3)),
+                                         white_balance=rgb(1 + rng.uniform(-0.04, 0.04, 3)),
                                          blur_sigma=0.6, noise_sigma=2.2, jpeg_quality=0)}
     total = len(times["left"]) + len(times["right"])
     done = [0]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -13,7 +14,7 @@ from ..lines import frozen_array
 from ..progress import report
 from .config import SceneConfig
 from .scene import build_scene
-from .sensor import CameraResponse, photograph
+from .sensor import CameraResponse, photograph, rgb
 
 FORMAT = "catenary.synthetic-scene"
 VERSION = 1
@@ -87,10 +88,10 @@ def _responses(rng: np.random.Generator, config: SceneConfig, radiance: np.ndarr
     exposure = 0.85 / max(key, 1e-3) * rng.uniform(0.85, 1.12)
     wb = 1.0 + rng.uniform(-0.03, 0.03, 3)
     ed, wd = config.exposure_difference, config.white_balance_difference
-    common = dict(blur_sigma=config.blur_sigma, noise_sigma=config.noise_sigma, jpeg_quality=config.jpeg_quality)
-    left = CameraResponse(exposure=float(exposure), white_balance=tuple(float(v) for v in wb), **common)
-    right = CameraResponse(exposure=float(exposure * (1.0 + rng.uniform(-ed, ed))),
-                           white_balance=tuple(float(v * (1.0 + rng.uniform(-wd, wd))) for v in wb), **common)
+    left = CameraResponse(exposure=float(exposure), white_balance=rgb(wb), blur_sigma=config.blur_sigma,
+                          noise_sigma=config.noise_sigma, jpeg_quality=config.jpeg_quality)
+    right = dataclasses.replace(left, exposure=float(exposure * (1.0 + rng.uniform(-ed, ed))),
+                                white_balance=rgb(v * (1.0 + rng.uniform(-wd, wd)) for v in wb))
     return left, right
 
 

@@ -73,9 +73,9 @@ class Camera:
             inv = 1.0 / np.sqrt(x * x + y * y + 1.0)
             cam = (np.broadcast_to(x, (h, w)) * inv, np.broadcast_to(y, (h, w)) * inv, inv)
             r = self.R.astype(np.float32)
-            world = tuple(np.ascontiguousarray((cam[0] * r[0, j] + cam[1] * r[1, j] + cam[2] * r[2, j]).reshape(-1))
+            wx, wy, wz = (np.ascontiguousarray((cam[0] * r[0, j] + cam[1] * r[1, j] + cam[2] * r[2, j]).reshape(-1))
                           for j in range(3))
-            cached = (world, np.ascontiguousarray(inv.reshape(-1)))
+            cached = ((wx, wy, wz), np.ascontiguousarray(inv.reshape(-1)))
             if len(_RAY_CACHE) > 8:
                 _RAY_CACHE.clear()
             _RAY_CACHE[key] = cached
@@ -526,8 +526,8 @@ def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
             clipped.append(p + (NEAR_MM - p[2]) / (q[2] - p[2]) * (q - p))
     if len(clipped) < 3:
         return
-    clipped = np.array(clipped)
-    uv = clipped[:, :2] / clipped[:, 2:3] * np.diag(cam.K)[:2] + cam.K[:2, 2]
+    near = np.array(clipped)
+    uv = near[:, :2] / near[:, 2:3] * np.diag(cam.K)[:2] + cam.K[:2, 2]
     lo = np.floor(uv.min(axis=0)) - 1
     hi = np.ceil(uv.max(axis=0)) + 2
     x0, y0 = int(np.clip(lo[0], 0, w)), int(np.clip(lo[1], 0, h))

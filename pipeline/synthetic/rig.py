@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..calibration import StereoCalibration, essential_fundamental, intersect_rois
+from ..calibration import StereoCalibration, as_roi, essential_fundamental, intersect_rois
 from ..errors import ParameterError
 from .render import Camera
 
@@ -51,8 +51,8 @@ class RawRig:
         s = w / 1920.0
         K1 = np.array([[1000.0 * s, 0, 955.0 * s], [0, 1002.0 * s, 548.0 * h / 1080], [0, 0, 1]])
         K2 = np.array([[1004.0 * s, 0, 970.0 * s], [0, 1005.5 * s, 541.0 * h / 1080], [0, 0, 1]])
-        D1 = [-0.11, 0.045, 0.0006, -0.0004, -0.003, 0.06, 0.012, 0.0]
-        D2 = [-0.105, 0.04, -0.0003, 0.0005, -0.002, 0.055, 0.01, 0.0]
+        D1 = np.array([-0.11, 0.045, 0.0006, -0.0004, -0.003, 0.06, 0.012, 0.0])
+        D2 = np.array([-0.105, 0.04, -0.0003, 0.0005, -0.002, 0.055, 0.01, 0.0])
         R = cv2.Rodrigues(np.radians([0.35, -0.6, 0.25]))[0]
         T = np.array([-baseline_mm, 0.18, -0.25])
         return cls((w, h), K1, D1, K2, D2, R, T)
@@ -93,7 +93,7 @@ class RawRig:
                                                           flags=cv2.CALIB_ZERO_DISPARITY, alpha=-1)
         E, F = essential_fundamental(self.K1, self.K2, self.R, T)
         return StereoCalibration(image_size=self.image_size, K1=self.K1, D1=D1, K2=self.K2, D2=D2, R=self.R, T=T,
-                                 R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, roi1=tuple(roi1), roi2=tuple(roi2),
+                                 R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, roi1=as_roi(roi1), roi2=as_roi(roi2),
                                  common_roi=intersect_rois(roi1, roi2), unit="mm", E=E, F=F)
 
     def to_dict(self) -> dict:

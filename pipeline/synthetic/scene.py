@@ -11,13 +11,15 @@ line is a catenary ``z = a (cosh(s / a) - 1)`` in its vertical plane
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
 
 from .config import SceneConfig
-from .render import Camera, Capsules, Frame, Hits, Rect, Wire, render_capsules, render_rect, render_wire, spheres, tube
+from .render import Camera, Capsules, Frame, Hits, Rect, Shader, Wire, render_capsules, render_rect, render_wire, spheres, tube
 from .textures import Light, hash_unit, brick, fractal_noise, ground, plaster, sample, shade, sky, srgb_to_linear
 
 BARK, LEAF, WOOD, METAL, PAINT, INSULATOR = 1, 2, 3, 4, 5, 6
@@ -49,7 +51,7 @@ class Scene:
     rects: list[Rect]
     wires: list[Wire]
     shaders: dict
-    wire_shaders: list
+    wire_shaders: list[WireShader]
     clouds: np.ndarray
     cloud_cover: float
     haze: np.ndarray
@@ -57,7 +59,7 @@ class Scene:
     description: dict
     _sky: dict = field(default_factory=dict)
 
-    def render(self, cam: Camera, extra: list[Rect] = ()) -> Frame:
+    def render(self, cam: Camera, extra: Sequence[Rect] = ()) -> Frame:
         """Radiance, depth, object ids and energy-line ids seen by ``cam`` (``extra``: rectangles of this view only)."""
         frame = Frame.empty(cam.size)
         for rect in list(self.rects) + list(extra):
@@ -123,7 +125,7 @@ class ShadowMap:
         self.texel = extent / (size - 1)
         self.map = np.full((size, size), np.inf, np.float32)
         self.ids = np.zeros((size, size), np.int32)
-        items = []
+        items: list[tuple[float, int, int, Any]] = []  # (depth, object id, kind, footprint)
         if len(caps):
             da, db = -caps.a @ self.sun, -caps.b @ self.sun
             far = np.maximum(da, db) + caps.r
@@ -222,8 +224,29 @@ def _catenary_points(spec: LineSpec, s: np.ndarray) -> np.ndarray:
             + (spec.a * (np.cosh(s / spec.a) - 1.0))[:, None] * up[None, :])
 
 
+@dataclass(frozen=True)
+class WireShader:
+    """A conductor's shader and its material (``kind``, written into the truth file)."""
+
+    kind: str
+    shader: Shader
+
+    def __call__(self, hits: Hits, colour: np.ndarray, object_id: np.ndarray) -> np.ndarray:
+        return self.shader(hits, colour, object_id)
+
+
 class _Builder:
     """Builds one random scene; ``rng`` drives every choice (same seed, same scene)."""
+
+    # the scene's ground and light, set by build_scene before any shader runs
+    ground_z: float
+    haze: np.ndarray
+    light: Light
+    clouds: np.ndarray
+    cloud_cover: float
+    cloud_shadow: float
+    cloud_axes: tuple[np.ndarray, np.ndarray]
+    shadow: ShadowMap | None
 
     def __init__(self, rng: np.random.Generator, config: SceneConfig):
         self.rng = rng
@@ -363,12 +386,12 @@ class _Builder:
     def _branch(self, start, direction, length, radius, level, max_level, oid, leaves, leaf_size, parts):
         rng = self.rng
         nseg = 3 + max_level - level
-        pts = [np.asarray(start, float)]
+        path = [np.asarray(start, float)]
         d = _unit(direction)
         for _ in range(nseg):
             d = _unit(d + rng.normal(0, 0.18, 3) + np.array([0, 0, 0.08]))
-            pts.append(pts[-1] + d * length / nseg)
-        pts = np.array(pts)
+            path.append(path[-1] + d * length / nseg)
+        pts = np.array(path)
         radii = np.linspace(radius, radius * 0.6, len(pts))
         tone = srgb_to_linear(np.array([95, 80, 65]) * rng.uniform(0.75, 1.15))
         parts.append(tube(pts, radii, tone, oid, BARK))
@@ -621,7 +644,11 @@ class _Builder:
             origin = mid - along * side / 2 + np.array([0, 0, self.ground_z - 2000])
             rect = Rect(origin, along, np.array([0, 0, 1.0]), side, 2.5 * top, oid, shader)
             rect.mask = (lambda u, v, off=k * side: mask(u + off, v))
-            rect.shader = (lambda hits, c, o, off=k * side: shader(_shift(hits, off), c, o))
+
+            def shifted(hits: Hits, c: np.ndarray, o: np.ndarray, off: float = k * side) -> np.ndarray:
+                return shader(_shift(hits, off), c, o)
+
+            rect.shader = shifted
             self.rects.append(rect)
 
     def ground_hit(self, tries: int = 30) -> np.ndarray | None:
@@ -798,7 +825,7 @@ def _capsule_shaders(b: _Builder) -> dict:
             PAINT: paint_shader, INSULATOR: insulator_shader}
 
 
-def _wire_shader(b: _Builder, rng: np.random.Generator):
+def _wire_shader(b: _Builder, rng: np.random.Generator) -> WireShader:
     """Bare aluminium (bright, glinting) or insulated black conductor."""
     kind = str(rng.choice(["aluminium", "black", "weathered"], p=[0.45, 0.35, 0.2]))
     albedo, spec, shine = {"aluminium": (0.42, 0.7, 35.0), "black": (0.035, 0.3, 18.0),
@@ -809,5 +836,4 @@ def _wire_shader(b: _Builder, rng: np.random.Generator):
         return shade(hits, np.broadcast_to(albedo * tint, (len(hits.pixel), 3)), b.light,
                      b.sun_lit(hits.point, object_id), specular=spec, shininess=shine)
 
-    wire_shader.kind = kind
-    return wire_shader
+    return WireShader(kind, wire_shader)

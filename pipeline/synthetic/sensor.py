@@ -7,12 +7,19 @@ sensor with shot and read noise, an sRGB tone curve and JPEG compression.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import functools
 
 import cv2
 import numpy as np
+
+
+def rgb(values: Iterable[float]) -> tuple[float, float, float]:
+    """Three per-channel values (white balance gains) as a tuple of floats."""
+    r, g, b = (float(v) for v in values)
+    return r, g, b
 
 
 @dataclass(frozen=True)
@@ -74,5 +81,7 @@ def photograph(radiance: np.ndarray, response: CameraResponse, rng: np.random.Ge
     if response.jpeg_quality:
         ok, buf = cv2.imencode(".jpg", cv2.cvtColor(out, cv2.COLOR_RGB2BGR),
                                [cv2.IMWRITE_JPEG_QUALITY, int(response.jpeg_quality)])
-        out = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        assert decoded is not None  # the JPEG just encoded
+        out = cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB)
     return out

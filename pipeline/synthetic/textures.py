@@ -43,7 +43,7 @@ def sample(texture: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return out.reshape((rows * width,) + texture.shape[2:])[:n]
 
 
-def hash_unit(*ints: np.ndarray, seed: int = 0) -> np.ndarray:
+def hash_unit(*ints: np.ndarray | int, seed: int = 0) -> np.ndarray:
     """Deterministic pseudo-random value in [0, 1) per integer tuple (for bricks, planks, tiles)."""
     h = np.full(np.shape(ints[0]), (seed * 0x9E3779B1 + 0x85EBCA6B) & 0xFFFFFFFF, np.uint64)
     for v in ints:
