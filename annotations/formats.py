@@ -213,7 +213,8 @@ def export_labelme(truth: Truth, path: str | Path, image_path: str | None = None
 
 # ---------------------------------------------------------------------- mask PNGs
 def masks_from_image(mask: np.ndarray, binary: bool | None = None) -> list[tuple[int, np.ndarray]]:
-    """Instances of a mask image: ids, or 8-connected components when it is binary (auto when None)."""
+    """Instances of a mask image: ids, or 8-connected components when it is binary (auto when
+    None)."""
     mask = np.asarray(mask)
     values = np.unique(mask[mask != 0])
     if binary is None:
@@ -290,14 +291,16 @@ def read_bsds_mat(path: str | Path, annotator: int = 0) -> np.ndarray:
 
 
 def import_bsds_mat(path: str | Path, pair_id: str | None = None, annotator: int = 0) -> Truth:
-    """Truth from a BSDS/PLD-UAV ``.mat``: its boundary pixels, instances by 8-connected components."""
+    """Truth from a BSDS/PLD-UAV ``.mat``: its boundary pixels, instances by 8-connected
+    components."""
     path = Path(path)
     mask = read_bsds_mat(path, annotator)
     return _truth_from(pair_id or path.stem, split_components(mask), mask.shape)
 
 
 def export_bsds_mat(truth: Truth, path: str | Path) -> Path:
-    """Write the truth as a BSDS ground-truth ``.mat`` (one annotator, 0/1 uint8 Boundaries), atomically."""
+    """Write the truth as a BSDS ground-truth ``.mat`` (one annotator, 0/1 uint8 Boundaries),
+    atomically."""
     path = Path(path)
     cells = np.empty((1, 1), dtype=object)
     cells[0, 0] = {"Boundaries": (truth.instance_mask() != 0).astype(np.uint8)}
@@ -321,12 +324,14 @@ def import_truth(path: str | Path, pair_id: str | None = None, default_width: fl
 
 # ---------------------------------------------------------------------- COCO instance JSON
 COCO_UPSAMPLE = 4
-"""Outlines are traced on the mask enlarged this much, so a polygon runs 1 / (2 * COCO_UPSAMPLE) px inside
-the pixel edges of its band: every point-in-polygon rasteriser gives back exactly the band's pixels."""
+"""Outlines are traced on the mask enlarged this much, so a polygon runs 1 / (2 * COCO_UPSAMPLE) px
+inside the pixel edges of its band: every point-in-polygon rasteriser gives back exactly the band's
+pixels."""
 
 
 def _coco_polygons(component: np.ndarray) -> list[list[float]] | None:
-    """Outline polygons (COCO's pixel-edge coordinates) of one 8-connected component; None if it has holes."""
+    """Outline polygons (COCO's pixel-edge coordinates) of one 8-connected component; None if it has
+    holes."""
     s = COCO_UPSAMPLE
     big = cv2.resize(component.astype(np.uint8), None, fx=s, fy=s, interpolation=cv2.INTER_NEAREST)
     contours, hierarchy = cv2.findContours(big, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
@@ -427,7 +432,8 @@ def _rle_mask(counts: list[int], shape: tuple[int, int]) -> np.ndarray:
 
 def import_coco(path: str | Path) -> dict[str, Truth]:
     """Truth per image of a COCO instance JSON (polygons or uncompressed RLE), keyed by pair id
-    (the file name's stem without ``_left``); lines keep ``attributes.line_id`` when it is unique."""
+    (the file name's stem without ``_left``); lines keep ``attributes.line_id`` when it is
+    unique."""
     path = Path(path)
     doc = read_json(path, "COCO")
     reader = StrictReader(path)

@@ -192,7 +192,8 @@ def score_stage(lines: Sequence[LineCandidate] | Sequence[Detection] | np.ndarra
 # ---------------------------------------------------------------------- pixel level (BSDS-style)
 @dataclass(frozen=True)
 class PixelScore:
-    """Pixel counts of a BSDS-style comparison: matched detected and true pixels within ``max_dist_px``."""
+    """Pixel counts of a BSDS-style comparison: matched detected and true pixels within
+    ``max_dist_px``."""
 
     detected: int
     matched_detected: int
@@ -215,7 +216,8 @@ class PixelScore:
 
 
 def f_measure(precision: float, recall: float) -> float:
-    """Harmonic mean; 0 when either is 0 (also when the other is undefined), NaN when neither is known."""
+    """Harmonic mean; 0 when either is 0 (also when the other is undefined), NaN when neither is
+    known."""
     if precision == 0 or recall == 0:
         return 0.0
     if not (np.isfinite(precision) and np.isfinite(recall)):
@@ -307,14 +309,16 @@ _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
 
 def boundary_map(mask: np.ndarray) -> np.ndarray:
-    """The pixels of ``mask`` with a 4-neighbour outside it (outside the image counts as outside), as bool."""
+    """The pixels of ``mask`` with a 4-neighbour outside it (outside the image counts as outside),
+    as bool."""
     m = (np.asarray(mask) != 0).astype(np.uint8)
     inner = cv2.erode(m, _CROSS, borderType=cv2.BORDER_CONSTANT, borderValue=0)
     return m > inner
 
 
 def _thinning_tables() -> tuple[np.ndarray, np.ndarray]:
-    """Deletion look-up tables of the two sub-iterations of Lam, Lee and Suen's thinning (1992, p. 879).
+    """Deletion look-up tables of the two sub-iterations of Lam, Lee and Suen's thinning (1992, p.
+    879).
 
     The index is the 8-neighbourhood code ``sum 2^(i-1) x_i`` with ``x1`` the east
     neighbour and ``x2..x8`` counter-clockwise from it. A pixel goes when G1
@@ -338,7 +342,8 @@ _NEIGHBOUR_CODE = np.array([[8, 4, 2], [16, 0, 1], [32, 64, 128]], np.float32)
 
 
 def thin_mask(mask: np.ndarray) -> np.ndarray:
-    """Thin a binary map to 1-px wide, 8-connected curves (``bwmorph(mask, 'thin', Inf)``), as bool."""
+    """Thin a binary map to 1-px wide, 8-connected curves (``bwmorph(mask, 'thin', Inf)``), as
+    bool."""
     out = (np.asarray(mask) != 0).astype(np.uint8)
     if out.ndim != 2:
         raise InputError(f"thinning needs a 2D map, got shape {out.shape}")

@@ -61,7 +61,8 @@ def centre_stroke(pixels: np.ndarray, shape: tuple[int, int]) -> Stroke:
 
 
 def on_truth(detection: Detection, band: np.ndarray, min_on_truth: float = DEFAULT_MIN_ON_TRUTH) -> bool:
-    """Chapter 4's correct detection: at least ``min_on_truth`` of its pixels on the tolerance ``band``."""
+    """Chapter 4's correct detection: at least ``min_on_truth`` of its pixels on the tolerance
+    ``band``."""
     n = detection.pixels.size
     return n > 0 and float(band.ravel()[detection.pixels].sum()) / n >= min_on_truth - 1e-12
 
@@ -122,7 +123,8 @@ def result_detections(result, stage: str) -> tuple[tuple[Detection, ...], tuple[
 
 @dataclass(frozen=True)
 class PreAnnotation:
-    """What :func:`preannotate` made: the new truth of each changed pair and why others were skipped."""
+    """What :func:`preannotate` made: the new truth of each changed pair and why others were
+    skipped."""
 
     truths: dict[str, Truth] = field(default_factory=dict)
     added: dict[str, int] = field(default_factory=dict)      # pair id -> lines added
@@ -134,7 +136,8 @@ def preannotate(run, stage: str, pair_ids: Sequence[str], truth_of: Callable[[st
                 progress=None, cancel=None) -> PreAnnotation:
     """Truth from a run (:class:`annotations.runs.RunRecord`) for ``pair_ids``.
 
-    ``truth_of(pair_id)`` is the pair's current truth (None: none yet); a pair with lines is skipped unless
+    ``truth_of(pair_id)`` is the pair's current truth (None: none yet); a pair with lines is skipped
+    unless
     ``include_annotated`` (then only detections not on its truth are added). ``image_size(pair_id)``
     (width, height) must equal the run's, else the pair is skipped (its detections would land
     elsewhere). Reports progress per pair; a cancelled ``cancel`` token stops it with Cancelled.

@@ -74,9 +74,11 @@ def _leaves(value: str) -> str | None:
 
 
 def inside_folder(folder: Path, value: str) -> Path:
-    """``folder / value``; InputError when it leads outside ``folder`` (absolute, ``..``, or through a link).
+    """``folder / value``; InputError when it leads outside ``folder`` (absolute, ``..``, or through
+    a link).
 
-    Only the components below ``folder`` are looked at (one ``lstat`` each); a link among them is followed.
+    Only the components below ``folder`` are looked at (one ``lstat`` each); a link among them is
+    followed.
     """
     why = _leaves(value)
     if why is None:
@@ -145,11 +147,13 @@ class Project:
         return self.folder / PROJECT_FILE
 
     def path(self, relative: str) -> Path:
-        """A path of the project file resolved against the folder; InputError when it leads out of it."""
+        """A path of the project file resolved against the folder; InputError when it leads out of
+        it."""
         return inside_folder(self.folder, relative)
 
     def pair_image_paths(self, pair_id: str) -> tuple[Path, Path]:
-        """The (left, right) image files of a pair: inside the folder, or where an external pair names them"""
+        """The (left, right) image files of a pair: inside the folder, or where an external pair
+        names them"""
         entry = self.pair(pair_id)
         if entry.external:
             return Path(entry.left), Path(entry.right)
@@ -186,7 +190,8 @@ class Project:
 
     def footage_calibration(self):
         """The calibration that rectifies the footage's frames: the footage's own ``calibration``
-        (the raw rig at the footage's size) when the project records one, else :meth:`calibration`."""
+        (the raw rig at the footage's size) when the project records one, else
+        :meth:`calibration`."""
         path = (self.footage or {}).get("calibration")
         if path is None:
             return self.calibration()
@@ -217,7 +222,7 @@ class Project:
             raise InputError(f"{path}: the truth is for pair {truth.pair_id!r}, the project expects {pair_id!r}")
         return truth
 
-    # ------------------------------------------------------------------ changes (write and return the new project)
+    # --------------------------------------------------- changes (write and return the new project)
     def save(self) -> Path:
         """Merge this value into the project file under its lock (see :class:`ProjectStore`)."""
         ProjectStore(self.folder).save(self)
@@ -252,7 +257,8 @@ class Project:
 
     def add_external_pair(self, pair_id: str, left: str | Path, right: str | Path, rectified: bool = True,
                           source: dict | None = None) -> Project:
-        """Add a pair whose images stay where they are (outside the folder); they are read, never written."""
+        """Add a pair whose images stay where they are (outside the folder); they are read, never
+        written."""
         check_name(pair_id, "pair id")
         if pair_id in self.pair_ids:
             raise InputError(f"project {self.name!r} already has a pair {pair_id!r}")
@@ -295,7 +301,8 @@ class Project:
 
 
 class ProjectStore:
-    """Loads, locks, merges and saves one folder's project file; :class:`Project` stays a plain value.
+    """Loads, locks, merges and saves one folder's project file; :class:`Project` stays a plain
+    value.
 
     :meth:`save` merges three ways under the file's lock (annotations.store):
     pairs by id and runs by name, so a writer never drops what it did not change.
@@ -311,7 +318,8 @@ class ProjectStore:
         return open_project(self.folder)
 
     def _reader(self) -> StrictReader:
-        """Merges read fields strictly but leave paths to :meth:`Project.path`, which checks every use."""
+        """Merges read fields strictly but leave paths to :meth:`Project.path`, which checks every
+        use."""
         reader = StrictReader(self.file)
         reader.check_paths = False
         return reader
@@ -336,7 +344,8 @@ class ProjectStore:
             return False  # being replaced right now, or damaged: the next save reports it
 
     def refresh(self, project: Project) -> Project:
-        """``project`` with the changes other writers saved since its base; its own unsaved changes kept."""
+        """``project`` with the changes other writers saved since its base; its own unsaved changes
+        kept."""
         from .store import merge_documents
 
         theirs = self._read()
@@ -381,7 +390,8 @@ def create_project(folder: str | Path, name: str, calibration=None) -> Project:
 
 
 def open_project(folder: str | Path) -> Project:
-    """Read a project (the folder or its project file) strictly: errors name file, field and problem."""
+    """Read a project (the folder or its project file) strictly: errors name file, field and
+    problem."""
     folder = Path(folder)
     file = folder if folder.name == PROJECT_FILE or folder.is_file() else folder / PROJECT_FILE
     if not file.is_file():

@@ -36,7 +36,8 @@ class StrictReader:
 
     def get(self, obj: dict, key: str, where: str, check: Callable[[Any, str], Any],
             optional: bool = False, default: Any = None) -> Any:
-        """``check(obj[key])``; a missing key is an error unless ``optional``; null passes when optional."""
+        """``check(obj[key])``; a missing key is an error unless ``optional``; null passes when
+        optional."""
         at = f"{where}.{key}" if where else key
         if key not in obj:
             if optional:
@@ -123,7 +124,8 @@ def read_document(path: str | Path, fmt: str, version: int, kind: str) -> tuple[
 
 
 def saving(kind: str, path: str | Path, write: Callable[[], Any]) -> Any:
-    """Run ``write``; a failed save becomes an :class:`InputError` naming the file (the old file stays)."""
+    """Run ``write``; a failed save becomes an :class:`InputError` naming the file (the old file
+    stays)."""
     try:
         return write()
     except OSError as exc:

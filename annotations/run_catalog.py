@@ -60,7 +60,8 @@ def _value(value) -> str:
 
 
 def parameters_summary(params: Parameters, base: Parameters | None = None, limit: int = 4) -> str:
-    """The fields of ``params`` that differ from ``base`` (TABLE 7 defaults), by symbol: ``x=0.8, w=0.3``."""
+    """The fields of ``params`` that differ from ``base`` (TABLE 7 defaults), by symbol: ``x=0.8,
+    w=0.3``."""
     base = base or Parameters()
     changed = [f"{f.metadata.get('symbol') or f.name}={_value(getattr(params, f.name))}"
                for f in parameter_fields() if getattr(params, f.name) != getattr(base, f.name)]
@@ -107,7 +108,8 @@ def latest_run(project: Project) -> RunInfo | None:
 
 
 def run_with_parameters(runs: Sequence[RunInfo], params: Parameters) -> str | None:
-    """The name of the newest of ``runs`` (:func:`project_runs`) made with exactly ``params``, or None."""
+    """The name of the newest of ``runs`` (:func:`project_runs`) made with exactly ``params``, or
+    None."""
     for info in reversed(runs):
         if info.error is None and info.parameters == params:
             return info.name
@@ -115,7 +117,8 @@ def run_with_parameters(runs: Sequence[RunInfo], params: Parameters) -> str | No
 
 
 def suggest_run_name(project: Project, runs: Sequence[RunInfo]) -> str:
-    """A free run name: ``run-<n>`` after the highest number in use (``runs`` from :func:`project_runs`)."""
+    """A free run name: ``run-<n>`` after the highest number in use (``runs`` from
+    :func:`project_runs`)."""
     names = {r.name for r in runs} | {r.name for r in project.runs}
     numbers = [int(m.group(1)) for n in names if (m := re.fullmatch(r"run-(\d+)", n))]
     k = max(numbers, default=1) + 1
@@ -126,7 +129,8 @@ def suggest_run_name(project: Project, runs: Sequence[RunInfo]) -> str:
 
 @dataclass(frozen=True)
 class RunChoice:
-    """Where a run with given parameters goes: ``name``, and whether that needs asking (a new run)."""
+    """Where a run with given parameters goes: ``name``, and whether that needs asking (a new
+    run)."""
 
     name: str
     new: bool
@@ -134,8 +138,8 @@ class RunChoice:
 
 
 def run_for(project: Project, current: str | None, params: Parameters) -> RunChoice:
-    """Keep adding to ``current`` while its parameters are ``params``; otherwise a run made with them,
-    or a new one (``new``: ask the user for its name, :func:`suggest_run_name` suggested)."""
+    """Keep adding to ``current`` while its parameters are ``params``; otherwise a run made with
+    them, or a new one (``new``: ask the user for its name, :func:`suggest_run_name` suggested)."""
     current = current or DEFAULT_RUN
     folder = run_folder(project, current)
     if not (folder / RUN_FILE).is_file():
@@ -164,7 +168,8 @@ def check_new_run(project: Project, name: str, params: Parameters) -> None:
 
 @dataclass(frozen=True)
 class LoadedRun:
-    """A run's stored results: records and scores of the pairs it has done, and why others failed."""
+    """A run's stored results: records and scores of the pairs it has done, and why others
+    failed."""
 
     name: str
     record: RunRecord
@@ -177,7 +182,8 @@ class LoadedRun:
 def load_run_results(project: Project, name: str, truths: dict[str, Truth] | None = None,
                      first: Sequence[str] = (), on_pair=None, pixel_method: str = "bipartite",
                      pair_ids: Sequence[str] | None = None, progress=None, cancel=None) -> LoadedRun:
-    """Read run ``name``'s pair records and score them (chapter 4) against ``truths`` or the truth files.
+    """Read run ``name``'s pair records and score them (chapter 4) against ``truths`` or the truth
+    files.
 
     Only ``pair_ids`` when given (all done pairs otherwise); pairs in ``first`` are read first;
     ``on_pair(pair_id, record, evaluation, error)`` hears each pair as it is done (record None

@@ -1,4 +1,5 @@
-"""Two runs of a project side by side: per-stage chapter-4 figures and the true lines whose fate changed.
+"""Two runs of a project side by side: per-stage chapter-4 figures and the true lines whose fate
+changed.
 
 Both runs are scored against the same truth on the pairs both have done
 (:func:`compare_runs`); :func:`compare_evaluations` does the comparison on
@@ -112,8 +113,8 @@ def compare_evaluations(name_a: str, a: Mapping[str, PairEvaluation], name_b: st
 
 def compare_runs(project: Project, name_a: str, name_b: str, pair_ids: Sequence[str] | None = None,
                  progress=None, cancel=None) -> RunComparison:
-    """Score runs ``name_a`` and ``name_b`` of ``project`` on the pairs both have done and with truth;
-    compare them."""
+    """Score runs ``name_a`` and ``name_b`` of ``project`` on the pairs both have done and with
+    truth; compare them."""
     if name_a == name_b:
         raise InputError(f"compare two different runs (both are {name_a!r})")
     records = {}

@@ -47,7 +47,8 @@ _COMPLETE = ".complete"
 
 def truth_strokes(pair: SyntheticPair, pair_id: str) -> Truth:
     """Truth of a synthetic pair as annotations would draw it: every visible run of each line as
-    polyline pieces of about 16 px, each as wide as the line's projected diameter there (at least 1 px).
+    polyline pieces of about 16 px, each as wide as the line's projected diameter there (at least 1
+    px).
 
     Each line's runs visible in the right view are its ``right_strokes`` (stereo truth): the same
     vertices at ``x - f B / Z`` (the rectified rig's exact projection, eq. 53).
@@ -74,7 +75,8 @@ def _runs_of(flags: np.ndarray) -> list[np.ndarray]:
 
 
 def _pieces(pts: np.ndarray, widths: np.ndarray) -> list[Stroke]:
-    """A run of vertices as polyline pieces of about :data:`PIECE_PX`, each ending where the next begins."""
+    """A run of vertices as polyline pieces of about :data:`PIECE_PX`, each ending where the next
+    begins."""
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
     piece = np.floor(arc / PIECE_PX).astype(int)
     starts = np.concatenate([[0], np.flatnonzero(np.diff(piece)) + 1])
@@ -103,7 +105,8 @@ def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
 
 
 def _check_output(folder: Path) -> None:
-    """Refuse a folder that cannot be written or already holds files (a project must start empty)."""
+    """Refuse a folder that cannot be written or already holds files (a project must start
+    empty)."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test-", delete=True):
@@ -111,7 +114,7 @@ def _check_output(folder: Path) -> None:
     except OSError as exc:
         raise InputError(f"output folder {folder}: cannot write there ({exc.strerror or exc})") from None
     if any(folder.iterdir()):
-        raise InputError(f"output folder {folder}: not empty; a synthetic project is written into an empty folder")
+        raise InputError(f"output folder {folder}: not empty; a synthetic " "project is written into an empty folder")
 
 
 def write_synthetic_project(folder: str | Path, seeds: Sequence[int], config: SceneConfig = SceneConfig(),
@@ -125,7 +128,8 @@ def write_synthetic_project(folder: str | Path, seeds: Sequence[int], config: Sc
     disparity_left float32 px, 0 for the sky; depth_left, depth_right float32 mm,
     inf for the sky) and ``synthetic/pair_NNN_scene.json``. With ``footage``:
     ``footage/left.avi``, ``right.avi``, ``sync_truth.json`` and ``calibration.yml`` (the raw
-    rig's calibration at the footage's size, recorded as the footage's ``calibration``); with ``boards``:
+    rig's calibration at the footage's size, recorded as the footage's ``calibration``); with
+    ``boards``:
     ``boards/leftNN.png``, ``rightNN.png`` and ``boards.json`` (the raw rig's truth).
     """
     folder = Path(folder)
@@ -220,7 +224,8 @@ def sample_folder(recipe_path: str | Path = RECIPE_PATH) -> Path:
 
 
 def ensure_sample_project(progress=None, cancel=None, recipe_path: str | Path = RECIPE_PATH) -> Path:
-    """The sample project's folder, generated from the recipe on first use (later calls return at once).
+    """The sample project's folder, generated from the recipe on first use (later calls return at
+    once).
 
     It is written into a temporary sibling folder and renamed when complete,
     so an interrupted generation never leaves a half project under the name.

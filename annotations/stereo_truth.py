@@ -32,7 +32,8 @@ DEFAULT_MIN_ANGLE_DEG = 5.0
 STEP_PX = 1.0
 """Arc-length spacing of the centre-line points."""
 SIGMA_PX = 1.0
-"""Gaussian weight across the wire (px; at least half the stroke width): the wire, not the background."""
+"""Gaussian weight across the wire (px; at least half the stroke width): the wire, not the
+background."""
 ALONG_PX = 3.0
 SMOOTH_PX = 7
 STEP_PENALTY = 0.1
@@ -170,7 +171,8 @@ def propose_right(points: np.ndarray, left: np.ndarray, right: np.ndarray, max_d
 
 
 def _plane_fit(pts: np.ndarray, disparity: np.ndarray, good: np.ndarray, passes: int = 4) -> np.ndarray | None:
-    """Disparity ``a x + b y + c`` fitted robustly to the matched points, or None when it does not hold.
+    """Disparity ``a x + b y + c`` fitted robustly to the matched points, or None when it does not
+    hold.
 
     A wire hangs in a vertical plane and the disparity ``f B / Z`` of a
     plane's points is affine in the image coordinates (``1 / Z`` is, eq. 53),
@@ -252,7 +254,8 @@ class StereoLine:
 
 
 def _row_crossings(polylines: list[np.ndarray], y: float) -> np.ndarray:
-    """The columns where the polylines cross row ``y`` (segments with a y-span containing it), deduplicated."""
+    """The columns where the polylines cross row ``y`` (segments with a y-span containing it),
+    deduplicated."""
     xs = []
     for line in polylines:
         if len(line) < 2:
@@ -270,7 +273,8 @@ def _row_crossings(polylines: list[np.ndarray], y: float) -> np.ndarray:
 
 
 def world_points(points: np.ndarray, disparity: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """Eq. 53: ``Q [x y d 1]^T`` in Cartesian coordinates per point; NaN where ``d <= 0`` or unknown."""
+    """Eq. 53: ``Q [x y d 1]^T`` in Cartesian coordinates per point; NaN where ``d <= 0`` or
+    unknown."""
     Q = np.asarray(Q, dtype=np.float64)
     h = np.column_stack([points, disparity, np.ones(len(points))]) @ Q.T
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -22,7 +22,8 @@ _MISSING = object()
 
 
 def merge_documents(base: dict | None, ours: dict, theirs: dict | None, keyed: dict[str, str]) -> dict:
-    """Three-way merge of JSON objects; ``keyed`` names the lists merged entry by entry (list -> key field).
+    """Three-way merge of JSON objects; ``keyed`` names the lists merged entry by entry (list -> key
+    field).
 
     A top-level field or a keyed entry that ``ours`` changed relative to
     ``base`` (added, edited or removed) comes from ``ours``; every other one
@@ -58,14 +59,16 @@ def _merge_entries(base: list, ours: list, theirs: list, key: str) -> list:
 
 
 def lock_path(file: str | Path) -> Path:
-    """The lock file guarding ``file``: ``.<name>.lock`` beside it (never deleted: deleting races)."""
+    """The lock file guarding ``file``: ``.<name>.lock`` beside it (never deleted: deleting
+    races)."""
     file = Path(file)
     return file.with_name(f".{file.stem}.lock")
 
 
 def merged_save(file: Path, base: dict | None, ours: dict, read_theirs, keyed: dict[str, str],
                 what: str) -> dict:
-    """Under ``file``'s lock: ``read_theirs()`` (None when absent), merge, write atomically; returns it."""
+    """Under ``file``'s lock: ``read_theirs()`` (None when absent), merge, write atomically; returns
+    it."""
     with file_lock(lock_path(file), what=what):
         theirs = read_theirs() if file.is_file() else None
         doc = merge_documents(base, ours, theirs, keyed)

@@ -1,4 +1,5 @@
-"""The sync state of a project: ``footage/sync.json`` keeps the footage, the anchors and the position (3.1).
+"""The sync state of a project: ``footage/sync.json`` keeps the footage, the anchors and the
+position (3.1).
 
 The model itself is rebuilt from the anchors and the images
 (:mod:`annotations.sync_model`, :mod:`annotations.sync_alignment`); the file
@@ -22,7 +23,7 @@ SYNC_VERSION = 1
 SYNC_FILE = "footage/sync.json"
 
 
-# ----------------------------------------------------------------------------------- sync state file
+# ---------------------------------------------------------------------------------- sync state file
 @dataclass(frozen=True)
 class SyncState:
     """What ``footage/sync.json`` keeps: the footage, the anchors and where the person was."""

@@ -1,4 +1,5 @@
-"""The sync model: each left frame's right frame from the images' alignment, through the anchors (3.1).
+"""The sync model: each left frame's right frame from the images' alignment, through the anchors
+(3.1).
 
 :func:`fit_sync` aligns the two streams (:mod:`annotations.sync_alignment`) through
 the anchors a person confirmed, and reads from the path:

@@ -52,7 +52,8 @@ _PIECE_PX = 64.0
 
 
 def _draw_capsule(canvas: np.ndarray, p: np.ndarray, q: np.ndarray, radius: float, value: int) -> None:
-    """Pixels whose centre lies within ``radius`` of the segment p-q (a capsule), set to ``value``."""
+    """Pixels whose centre lies within ``radius`` of the segment p-q (a capsule), set to
+    ``value``."""
     h, w = canvas.shape[:2]
     x0 = max(int(np.floor(min(p[0], q[0]) - radius)), 0)
     x1 = min(int(np.ceil(max(p[0], q[0]) + radius)), w - 1)
@@ -70,7 +71,8 @@ def _draw_capsule(canvas: np.ndarray, p: np.ndarray, q: np.ndarray, radius: floa
 
 
 def _clip_segment(p: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-    """The part of segment p-q inside the box lo..hi (Liang-Barsky), or None when it misses the box."""
+    """The part of segment p-q inside the box lo..hi (Liang-Barsky), or None when it misses the
+    box."""
     d = q - p
     t0, t1 = 0.0, 1.0
     for axis in range(2):
@@ -168,7 +170,8 @@ class LineInstance:
             raise InputError(f"a line colour must look like #rrggbb, got {self.color!r}")
 
     def mask(self, shape: tuple[int, int]) -> np.ndarray:
-        """The line's pixels (bool ``shape``): its strokes drawn in order, erase strokes clearing."""
+        """The line's pixels (bool ``shape``): its strokes drawn in order, erase strokes
+        clearing."""
         return _strokes_mask(self.strokes, shape)
 
     def right_mask(self, shape: tuple[int, int]) -> np.ndarray:
@@ -268,7 +271,8 @@ class Truth:
         return self.with_line(dataclasses.replace(line, right_strokes=line.right_strokes + (stroke,)))
 
     def with_right_strokes(self, line_id: int, strokes: Iterable[Stroke]) -> Truth:
-        """A copy whose line ``line_id`` has exactly ``strokes`` in the right view (empty clears them)."""
+        """A copy whose line ``line_id`` has exactly ``strokes`` in the right view (empty clears
+        them)."""
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, right_strokes=tuple(strokes)))
 
@@ -437,7 +441,8 @@ def truth_from_masks(pair_id: str, masks: Iterable[tuple[int, np.ndarray]], imag
 
 
 def run_strokes(mask: np.ndarray) -> list[Stroke]:
-    """1-px polyline strokes covering exactly the pixels of ``mask``: its runs along rows or columns."""
+    """1-px polyline strokes covering exactly the pixels of ``mask``: its runs along rows or
+    columns."""
     mask = np.asarray(mask, dtype=bool)
     row_runs = _runs(mask)
     col_runs = _runs(mask.T)

@@ -39,8 +39,8 @@ TOOL_TIPS = {
     "polyline": "Polyline: click vertices, double-click or Enter to finish, Esc to cancel (P)",
     "eraser": "Eraser: clear the lines under the cursor (E)",
     "select": "Select: click a line to select it; drag to pan (S)",
-    "edit": "Edit: click a stroke, drag its vertices, press on it to insert one, Delete removes one; "
-            "the width box sets its width (V)",
+    "edit": "Edit: click a stroke, drag its vertices, press on it to insert "
+            "one, Delete removes one; the width box sets its width (V)",
 }
 DEFAULT_WIDTHS = {"brush": 9.0, "polyline": 4.0, "eraser": 15.0}
 
@@ -292,7 +292,8 @@ class AnnotatePane(QtWidgets.QWidget):
         self.side.setEnabled(False)
 
     def show_pair(self, pair_id: str) -> None:
-        """Show the pair's left view and truth; a pair that cannot be read shows why, and drawing is off."""
+        """Show the pair's left view and truth; a pair that cannot be read shows why, and drawing is
+        off."""
         self.cancel_polyline()
         self._stroke_kind, self._pending_truth, self._bases = None, None, {}
         self.editor.clear()
@@ -335,7 +336,8 @@ class AnnotatePane(QtWidgets.QWidget):
         self.right_view.refresh()
 
     def _fill_lines(self) -> None:
-        """One row per line, then the "new line" row (id 0) the next stroke starts when it is selected."""
+        """One row per line, then the "new line" row (id 0) the next stroke starts when it is
+        selected."""
         truth = self.layer.truth
         role = QtCore.Qt.ItemDataRole.UserRole
         shown = [self.line_list.item(r).data(role) for r in range(self.line_list.count())]

@@ -246,7 +246,8 @@ class ComparePane(QtWidgets.QWidget):
         return self._records[key]
 
     def show_pair(self, pair_id: str, line_id: int | None = None) -> None:
-        """The pair's left image twice: run A's last-stage lines on the left, run B's on the right."""
+        """The pair's left image twice: run A's last-stage lines on the left, run B's on the
+        right."""
         comparison = self.comparison
         if comparison is None:
             return

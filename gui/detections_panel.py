@@ -23,7 +23,8 @@ CHECKED_RGBA = (255, 230, 0, 230)
 
 
 class DetectionsPanel(QtWidgets.QWidget):
-    """Lists the detected lines of the shown pair's result; emits :attr:`accepted` with the checked ones."""
+    """Lists the detected lines of the shown pair's result; emits :attr:`accepted` with the checked
+    ones."""
 
     accepted = QtCore.Signal(object)  # tuple of Detection
     message = QtCore.Signal(str)
@@ -162,7 +163,8 @@ class DetectionsPanel(QtWidgets.QWidget):
         self._check_all(True, only_new=True)
 
     def toggle_at(self, x: float, y: float, radius: int = 4) -> bool:
-        """Check or uncheck the shown detection nearest pixel ``(x, y)`` within ``radius``; False if none."""
+        """Check or uncheck the shown detection nearest pixel ``(x, y)`` within ``radius``; False if
+        none."""
         if self._index is None or DETECTION_LAYER in self.panel.hidden or not self.isVisible():
             return False
         h, w = self._index.shape

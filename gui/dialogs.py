@@ -37,7 +37,8 @@ def show_error(parent: QtWidgets.QWidget | None, title: str, message: str | Base
 
 def run_with_progress(parent: QtWidgets.QWidget | None, title: str, fn: Callable[..., Any], *args: Any,
                       **kwargs: Any) -> Any:
-    """Run ``fn(progress=, cancel=)`` in a worker behind a modal progress dialog; re-raise its error.
+    """Run ``fn(progress=, cancel=)`` in a worker behind a modal progress dialog; re-raise its
+    error.
 
     Returns the result; raises :class:`pipeline.errors.Cancelled` when the user cancels
     and :class:`pipeline.errors.CatenaryError` with the plain message when it fails.

@@ -1,9 +1,9 @@
 """Image display controls: contrast limits and gamma, as napari's (the pixels are never changed).
 
-The image is shown as ``255 * clip((v - low) / (high - low), 0, 1) ** (1 / gamma)`` through a 256-entry
-lookup table (``cv2.LUT``, about a millisecond at 1080p); at the defaults (0, 255, 1) the image is
-shown as it is, at no cost. *Auto* sets the limits to the 0.5th and 99.5th percentiles of the shown
-image, which brings out lines against a washed-out sky.
+The image is shown as ``255 * clip((v - low) / (high - low), 0, 1) ** (1 / gamma)`` through a
+256-entry lookup table (``cv2.LUT``, about a millisecond at 1080p); at the defaults (0, 255, 1) the
+image is shown as it is, at no cost. *Auto* sets the limits to the 0.5th and 99.5th percentiles of
+the shown image, which brings out lines against a washed-out sky.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ def display_lut(low: float, high: float, gamma: float) -> np.ndarray:
 
 
 class DisplayControls(QtWidgets.QWidget):
-    """Sliders for the contrast limits and gamma of an image view; :meth:`transform` applies them."""
+    """Sliders for the contrast limits and gamma of an image view; :meth:`transform` applies
+    them."""
 
     changed = QtCore.Signal()
 

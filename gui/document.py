@@ -111,7 +111,8 @@ class TruthSaver(QtCore.QThread):
             self._cond.notify_all()
 
     def update_project(self, change) -> None:
-        """Queue ``change(project) -> project`` (it saves what it changes) after the pending saves."""
+        """Queue ``change(project) -> project`` (it saves what it changes) after the pending
+        saves."""
         with self._cond:
             key = f"project-change-{id(change)}"
             self._pending[key] = change
@@ -187,7 +188,8 @@ class ProjectDocument(QtCore.QObject):
 
     IMAGE_CACHE = 6
     AUTOSAVE_DELAY_MS = 30
-    """Autosave a stroke this long after it ends, so the saver thread starts after the overlay is painted."""
+    """Autosave a stroke this long after it ends, so the saver thread starts after the overlay is
+    painted."""
 
     def __init__(self, parent: QtCore.QObject | None = None):
         super().__init__(parent)
@@ -215,7 +217,8 @@ class ProjectDocument(QtCore.QObject):
 
     # ------------------------------------------------------------------ project
     def open(self, folder: str | Path) -> Project:
-        """Open a project folder (errors name the file and field); the previous one is saved first."""
+        """Open a project folder (errors name the file and field); the previous one is saved
+        first."""
         project = open_project(folder)
         self.close()
         self.project = project
@@ -230,7 +233,8 @@ class ProjectDocument(QtCore.QObject):
         return project
 
     def close(self) -> None:
-        """Finish pending saves and forget the project (call :meth:`save_all` first to check errors)."""
+        """Finish pending saves and forget the project (call :meth:`save_all` first to check
+        errors)."""
         self._autosave.stop()
         self._request_saves()
         if self._disk_watch.directories():
@@ -253,14 +257,16 @@ class ProjectDocument(QtCore.QObject):
         self._calibration = None
 
     def pairs_added(self, project: Project, added) -> None:
-        """The saver's project gained pairs (the Sync pane exported them): show them, keep everything else."""
+        """The saver's project gained pairs (the Sync pane exported them): show them, keep
+        everything else."""
         self.project = project
         self.pairsAdded.emit(tuple(added))
         if self.current_pair is None and project.pair_ids:
             self.set_current_pair(project.pair_ids[0])
 
     def merge_disk_changes(self, _folder: str = "") -> None:
-        """The project file changed on disk (a watcher, or a run that wrote it): merge it into the saver's project (ProjectStore.refresh)."""
+        """The project file changed on disk (a watcher, or a run that wrote it): merge it into the
+        saver's project (ProjectStore.refresh)."""
         if self.saver is None or not ProjectStore(self.folder).changed(self.saver.project):
             return
         self.saver.update_project(lambda project: ProjectStore(project.folder).refresh(project))
@@ -455,7 +461,8 @@ class ProjectDocument(QtCore.QObject):
 
     def set_run(self, name: str, parameters: Parameters | None, records: dict, scores: dict,
                 errors: dict) -> None:
-        """Show run ``name``: its stored records, their scores and failures replace the results shown."""
+        """Show run ``name``: its stored records, their scores and failures replace the results
+        shown."""
         self.run_name = name
         self.run_parameters = parameters
         changed = {*self.results, *self.records, *self.run_errors, *self.scores, *records, *errors}
@@ -478,7 +485,8 @@ class ProjectDocument(QtCore.QObject):
         self.statusChanged.emit(pair_id)
 
     def set_scores(self, pair_id: str, evaluation: Any) -> None:
-        """The chapter-4 evaluation (:class:`annotations.metrics.PairEvaluation`) of the pair's result."""
+        """The chapter-4 evaluation (:class:`annotations.metrics.PairEvaluation`) of the pair's
+        result."""
         self.scores[pair_id] = evaluation
         self.scoresChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)

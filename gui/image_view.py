@@ -33,7 +33,8 @@ def item_to_pixel(point: QtCore.QPointF) -> tuple[float, float]:
 
 
 class TiledRaster:
-    """An RGBA uint8 overlay drawn as tiles, children of ``parent``; change a region, re-render its tiles."""
+    """An RGBA uint8 overlay drawn as tiles, children of ``parent``; change a region, re-render its
+    tiles."""
 
     TILE = 256
 
@@ -46,7 +47,8 @@ class TiledRaster:
         self._tiles: dict[tuple[int, int], pg.ImageItem] = {}
 
     def set(self, rgba: np.ndarray) -> None:
-        """Show ``rgba`` (H, W, 4) uint8; the array is kept and may be changed then :meth:`update_region`."""
+        """Show ``rgba`` (H, W, 4) uint8; the array is kept and may be changed then
+        :meth:`update_region`."""
         rgba = np.ascontiguousarray(rgba, dtype=np.uint8)
         if self.rgba is None or self.rgba.shape != rgba.shape:
             for tile in self._tiles.values():
@@ -215,7 +217,8 @@ class ImagePanel:
 
 
 class MouseHandler(Protocol):
-    """What a pane plugs into the view to draw with the mouse (return True when the event is used)."""
+    """What a pane plugs into the view to draw with the mouse (return True when the event is
+    used)."""
 
     def press(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool: ...
     def move(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool: ...
@@ -223,7 +226,8 @@ class MouseHandler(Protocol):
 
 
 class StereoImageView(QtWidgets.QWidget):
-    """Left, right or both views of a pair with shared zoom, a fit button and an overlay opacity slider."""
+    """Left, right or both views of a pair with shared zoom, a fit button and an overlay opacity
+    slider."""
 
     hovered = QtCore.Signal(str, float, float)   # view name, pixel x, y (NaN when leaving the image)
     clicked = QtCore.Signal(str, float, float)   # a left click that no mouse handler used
@@ -243,7 +247,8 @@ class StereoImageView(QtWidgets.QWidget):
         self.panels["right"].viewbox.setXLink(self.panels["left"].viewbox)
         self.panels["right"].viewbox.setYLink(self.panels["left"].viewbox)
         self.mouse_handler: MouseHandler | None = None
-        # image -> image as shown (contrast limits, gamma: gui.display_controls); None shows it as it is
+        # image -> image as shown (contrast limits, gamma: gui.display_controls); None shows it as
+        # it is
         self.display_transform = None
         self.images: tuple = (None, None, (0, 255))  # the raw images last given to set_images
         self._press_panel: ImagePanel | None = None
@@ -338,7 +343,8 @@ class StereoImageView(QtWidgets.QWidget):
         self.set_images(*self.images)
 
     def set_placeholder(self, text: str) -> None:
-        """Show ``text`` instead of the images (a pair that cannot be read); clicks then do nothing."""
+        """Show ``text`` instead of the images (a pair that cannot be read); clicks then do
+        nothing."""
         for panel in self.panels.values():
             panel.clear_layers()
             panel.set_image(None)
@@ -379,9 +385,9 @@ class StereoImageView(QtWidgets.QWidget):
         return self.graphics.mapFromScene(scene)
 
     def focus_click(self) -> bool:
-        """Whether the mouse press being handled is the one that just gave the view the keyboard focus
-        from outside :attr:`focus_scope` (another pane, the pair list, another window): such a click
-        only focuses, it does not draw."""
+        """Whether the mouse press being handled is the one that just gave the view the keyboard
+        focus from outside :attr:`focus_scope` (another pane, the pair list, another window): such a
+        click only focuses, it does not draw."""
         return self._press_focused
 
     # ------------------------------------------------------------------ internals

@@ -1,11 +1,12 @@
-"""The Annotations menu: import and export truth (:mod:`annotations.formats`), pre-annotate from a run.
+"""The Annotations menu: import and export truth (:mod:`annotations.formats`), pre-annotate from a
+run.
 
-Import into the current pair: LabelMe ``.json``, mask ``.png``, BSDS ``.mat``; into every pair of the
-project: a COCO instance ``.json``. Export the current pair in those three formats, or every annotated
-pair as one COCO file or one file per pair. *Pre-annotate from a run* turns a run's detected lines into
-truth for the pairs without truth (:func:`annotations.preannotate.preannotate`). Every change to a
-pair's truth is one undo step of that pair and is saved like a stroke; long work runs in a worker with
-a progress dialog and Cancel.
+Import into the current pair: LabelMe ``.json``, mask ``.png``, BSDS ``.mat``; into every pair of
+the project: a COCO instance ``.json``. Export the current pair in those three formats, or every
+annotated pair as one COCO file or one file per pair. *Pre-annotate from a run* turns a run's
+detected lines into truth for the pairs without truth (:func:`annotations.preannotate.preannotate`).
+Every change to a pair's truth is one undo step of that pair and is saved like a stroke; long work
+runs in a worker with a progress dialog and Cancel.
 """
 
 from __future__ import annotations
@@ -86,7 +87,7 @@ class AnnotationFiles(QtCore.QObject):
         add("&Export this pair's truth…", self.export_pair_dialog,
             "Write this pair's truth as LabelMe, mask or .mat")
         add("Export all truth as C&OCO JSON…", self.export_coco_dialog,
-            "Every annotated pair in one COCO instance file (segmentation polygons of each line's band)")
+            "Every annotated pair in one COCO instance file " "(segmentation polygons of each line's band)")
         add("Export all truth to a &folder…", self.export_folder_dialog,
             "One LabelMe, mask or .mat file per annotated pair")
         menu.addSeparator()
@@ -101,7 +102,8 @@ class AnnotationFiles(QtCore.QObject):
         return True
 
     def _truth_of(self, pair_id: str) -> Truth | None:
-        """The pair's current truth (with unsaved strokes) when it was opened, else its file (or None)."""
+        """The pair's current truth (with unsaved strokes) when it was opened, else its file (or
+        None)."""
         history = self.document.histories.get(pair_id)
         if history is not None:
             return history.current
@@ -133,7 +135,8 @@ class AnnotationFiles(QtCore.QObject):
 
     # ------------------------------------------------------------------ import
     def import_pair(self, path: str | Path, mode: str | None = None) -> bool:
-        """Import ``path`` into the current pair (``mode`` replace/add; None: ask when it has lines)."""
+        """Import ``path`` into the current pair (``mode`` replace/add; None: ask when it has
+        lines)."""
         pair_id = self.document.current_pair
         if not self._ready() or pair_id is None or pair_id in self.document.read_errors:
             self.pane.message.emit("No pair to import into")
@@ -161,7 +164,8 @@ class AnnotationFiles(QtCore.QObject):
                 self.import_pair(path)
 
     def import_coco(self, path: str | Path, mode: str | None = None) -> dict[str, int] | None:
-        """Import a COCO file into the pairs named by its images; returns lines imported per pair."""
+        """Import a COCO file into the pairs named by its images; returns lines imported per
+        pair."""
         if not self._ready():
             return None
         try:
@@ -301,9 +305,9 @@ class AnnotationFiles(QtCore.QObject):
         return names
 
     def preannotate(self, run_name: str, stage: str | None = None, include_annotated: bool = False):
-        """Truth from the run's detected lines (the last line stage unless ``stage``) for the project's
-        pairs; each changed pair gets one undo step. Returns the :class:`PreAnnotation` (None when
-        cancelled or failed)."""
+        """Truth from the run's detected lines (the last line stage unless ``stage``) for the
+        project's pairs; each changed pair gets one undo step. Returns the :class:`PreAnnotation`
+        (None when cancelled or failed)."""
         project = self.document.project
         try:
             record = open_project_run(project, run_name)

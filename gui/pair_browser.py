@@ -115,7 +115,8 @@ class PairBrowser(QtWidgets.QWidget):
         self._summary()
 
     def _truth_text(self, pair_id: str) -> str:
-        """Lines in the pair's truth file (read once; the document's history takes over when edited)."""
+        """Lines in the pair's truth file (read once; the document's history takes over when
+        edited)."""
         if pair_id not in self._file_counts:
             try:
                 truth = self.document.project.load_truth(pair_id)

@@ -32,7 +32,8 @@ def _title(name: str) -> str:
 
 
 def field_tooltip(f: dataclasses.Field) -> str:
-    """Rich-text tooltip: symbol, description, unit, source in the dissertation, range and default."""
+    """Rich-text tooltip: symbol, description, unit, source in the dissertation, range and
+    default."""
     meta = f.metadata
     default = getattr(DEFAULTS, f.name)
     rows = [f"<b>{html.escape(meta['symbol'])}</b> &mdash; {html.escape(meta['description'])}",

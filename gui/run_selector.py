@@ -25,7 +25,8 @@ from .workers import Worker, WorkerSlot
 
 
 class PairStream(Worker):
-    """:func:`load_run_results` in a thread; each pair arrives as :attr:`pairLoaded` when read and scored.
+    """:func:`load_run_results` in a thread; each pair arrives as :attr:`pairLoaded` when read and
+    scored.
 
     Pixel figures use the fast ``"distance"`` matching: the app shows counts and rates, and
     Export report scores the run again exactly as ``catenary evaluate`` does."""
@@ -88,8 +89,9 @@ class RunLoader(QtCore.QObject):
                 self.message.emit(f"Run {latest.name} not shown: {exc}")
 
     def load(self, name: str, pair_ids=None) -> bool:
-        """Show run ``name``: its parameters and failures at once, each pair's record and scores as a
-        worker reads them (the current pair first); raises CatenaryError when run.json is unreadable.
+        """Show run ``name``: its parameters and failures at once, each pair's record and scores as
+        a worker reads them (the current pair first); raises CatenaryError when run.json is
+        unreadable.
 
         ``pair_ids``: add only these pairs of the run shown (the others stay as they are)."""
         doc = self.document

@@ -1,4 +1,5 @@
-"""What the Pipeline pane shows for each stage: the shared stage pictures plus legends and hover texts.
+"""What the Pipeline pane shows for each stage: the shared stage pictures plus legends and hover
+texts.
 
 The pictures are :mod:`pipeline.overlays`' (the same the CLI writes and the
 report embeds), drawn from the stage result objects; here they become one
@@ -38,7 +39,8 @@ class Shown:
 
 
 class HoverIndex:
-    """An int32 image of 1-based indices into ``texts``; a lookup takes the nearest entry within a radius."""
+    """An int32 image of 1-based indices into ``texts``; a lookup takes the nearest entry within a
+    radius."""
 
     def __init__(self, shape: tuple[int, int]):
         self.index = np.zeros(shape, np.int32)
@@ -86,12 +88,14 @@ def candidate_text(line: LineCandidate, title: str = "Candidate") -> str:
     thick = float(np.median(line.thickness_px)) if len(line.thickness_px) else float("nan")
     sources = ("" if tuple(line.source_ids) == (line.id,)
                else f"<br>made of 2D candidates {', '.join(map(str, line.source_ids))}")
-    return (f"<b>{title} {line.id}</b>: length {line.length_px:.0f} px, median thickness {_fmt(thick)} px, "
-            f"border fit MSE {_fmt(line.fit1.mse)} / {_fmt(line.fit2.mse)} px²{sources}")
+    return (f"<b>{title} {line.id}</b>: length {line.length_px:.0f} px, "
+            f"median thickness {_fmt(thick)} px, border fit MSE "
+            f"{_fmt(line.fit1.mse)} / {_fmt(line.fit2.mse)} px²{sources}")
 
 
 def _layer(panel: ImagePanel, picture: np.ndarray) -> None:
-    """A stage picture (RGB, maybe wider than the image because of a colour bar) as the stage layer."""
+    """A stage picture (RGB, maybe wider than the image because of a colour bar) as the stage
+    layer."""
     h, w = panel.shape
     rgb = np.asarray(picture, np.uint8)[:h, :w]
     rgba = np.concatenate([rgb, np.full((h, w, 1), 255, np.uint8)], axis=2)
@@ -121,7 +125,8 @@ class StageView:
         raise NotImplementedError
 
     def show_record(self, left: ImagePanel, rgb: np.ndarray, record) -> Shown | None:
-        """Draw from a stored run record (:class:`annotations.metrics.PairRun`); None: not stored there."""
+        """Draw from a stored run record (:class:`annotations.metrics.PairRun`); None: not stored
+        there."""
         return None
 
 
@@ -138,8 +143,8 @@ class PreprocessingView(StageView):
             return f"G = {float(g[at]):.1f} (L* = {float(pre.left_lightness[at]):.1f})" if (
                 at and pre.left_lightness is not None) else (f"G = {float(g[at]):.1f}" if at else "")
 
-        return Shown("The enhanced lightness G of the left view (eq. 28-30, gains A and B), stretched for display: "
-                     "energy lines should stand out from the sky.", hover=hover)
+        return Shown("The enhanced lightness G of the left view (eq. 28-30, gains A and B), "
+                     "stretched for display: energy lines should stand out from the sky.", hover=hover)
 
 
 class EdgesView(StageView):
@@ -192,8 +197,9 @@ class ComponentsView(StageView):
                 change = changes[k] if k < len(changes) else float("nan")
                 rule = "at a bifurcation" if k < len(f.cut_at_bifurcation) and f.cut_at_bifurcation[k] else "on a chain"
                 degrees = math.degrees(change) if np.isfinite(change) else float("nan")
-                index.add_pixels(point[None], f"<b>Cut point</b> {rule}: direction change {_fmt(degrees)}° "
-                                              f"(MaxDirectionChange {_fmt(math.degrees(result.params.max_direction_change))}°)")
+                index.add_pixels(point[None], f"<b>Cut point</b> {rule}: direction change "
+                                              f"{_fmt(degrees)}° (MaxDirectionChange "
+                                              f"{_fmt(math.degrees(result.params.max_direction_change))}°)")
 
         def hover(view, x, y):
             if view != "left":
@@ -207,7 +213,8 @@ class ComponentsView(StageView):
         return Shown(self._legend(f, labels, cut), hover=hover)
 
     def show_record(self, left, rgb, record):
-        """The stored components (the record keeps labels before and after the cut, not the cut points)."""
+        """The stored components (the record keeps labels before and after the cut, not the cut
+        points)."""
         if record.evidence is None:
             return None
         labels = np.asarray(record.evidence.labels if self.after_cut else record.evidence.labels_initial)
@@ -222,22 +229,23 @@ class ComponentsView(StageView):
             return f"component {int(labels[at])}: {int(sizes[int(labels[at])])} px"
 
         when = "after" if self.after_cut else "before"
-        return Shown(f"{int(labels.max(initial=0))} components of at least MinCCSize px {when} the direction "
-                     "cut, from the stored run record.", hover=hover)
+        return Shown(f"{int(labels.max(initial=0))} components of at least MinCCSize "
+                     f"px {when} the direction cut, from the stored run record.", hover=hover)
 
     def _legend(self, f, labels, cut) -> str:
         n = int(labels.max(initial=0))
         if self.after_cut:
-            legend = (f"{n} components after cutting at {len(cut)} cut points "
-                      f"(<span style='color:#ff40ff'>○</span>, hover for the direction change); pieces below "
-                      f"MinCCSize removed ({int(np.count_nonzero(f.removed_small_cut))} px).")
+            legend = (f"{n} components after cutting at {len(cut)} cut points (<span "
+                      "style='color:#ff40ff'>○</span>, hover for the direction change); pieces "
+                      f"below MinCCSize removed ({int(np.count_nonzero(f.removed_small_cut))} px).")
         else:
             legend = f"{n} components of at least MinCCSize px, before the direction cut (Fig. 74-77)."
         return legend
 
 
 class LinesView(StageView):
-    """A line stage's picture (kept green or one colour per line, removed red) with reasons on hover."""
+    """A line stage's picture (kept green or one colour per line, removed red) with reasons on
+    hover."""
 
     def __init__(self, title, short, stage, kept_of, removed_of=None, rejections_of=None, explain="",
                  distinct=False, previous_of=None, noun="line"):
@@ -310,8 +318,8 @@ class LinesView(StageView):
         legend = (f"{len(stage.detections)} {self.noun}(s)" + (", " if removed else "")
                   + (f"{removed} removed or rejected <span style='color:#963232'>■</span>"
                      if removed else "")
-                  + ". From the stored run record (pixels and rejections); run this pair (F5) for borders "
-                  "and measurements. Hover for the test and values.")
+                  + ". From the stored run record (pixels and rejections); run this pair "
+                    "(F5) for borders and measurements. Hover for the test and values.")
         return Shown(legend, hover=lambda view, x, y: index.lookup(x, y) if view == "left" else "")
 
 
@@ -329,8 +337,8 @@ class DisparityView(StageView):
             if not at:
                 return ""
             state = "valid (passed the left-right check)" if d.valid[at] else "invalid (failed the left-right check)"
-            return (f"disparity {_fmt(float(disparity[at]))} px from the {int(d.window[at])} px window, {state}; "
-                    f"Z = {_fmt(float(depth[at]))} {d.unit}")
+            return (f"disparity {_fmt(float(disparity[at]))} px from the {int(d.window[at])} "
+                    f"px window, {state}; Z = {_fmt(float(depth[at]))} {d.unit}")
 
         valid = ", ".join(f"{w} px: {v:.0%}" for w, v in zip(d.window_sizes, d.valid_fraction, strict=True))
         return Shown(f"Disparity of the left view ({d.matcher}, 0 to {d.max_disparity} px); "

@@ -21,7 +21,8 @@ from .workers import Worker, WorkerSlot
 
 
 def chains(strokes) -> list[tuple[np.ndarray, float]]:
-    """Non-erase strokes joined where one ends within 1 px of where the next begins: ``(points, width)``.
+    """Non-erase strokes joined where one ends within 1 px of where the next begins: ``(points,
+    width)``.
 
     One long curve per wire gives the proposal's plane fit the whole span to work with.
     """
@@ -76,7 +77,8 @@ class RightView(QtCore.QObject):
 
     # ------------------------------------------------------------------ drawing
     def refresh(self) -> None:
-        """Show the selected line's right strokes (in its colour) and say how many points they have."""
+        """Show the selected line's right strokes (in its colour) and say how many points they
+        have."""
         truth, line_id = self.pane.layer.truth, self.pane.active_line
         path = QtGui.QPainterPath()
         line = truth.line(line_id) if truth is not None and line_id in truth.line_ids else None

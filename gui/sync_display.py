@@ -37,7 +37,8 @@ KEYS = (
 
 
 class SyncPaneDisplay:
-    """Widgets, actions, display and measurement of the Sync pane (see :class:`gui.sync_pane.SyncPane`)."""
+    """Widgets, actions, display and measurement of the Sync pane (see
+    :class:`gui.sync_pane.SyncPane`)."""
 
     # ------------------------------------------------------------------ building
     def _build(self) -> None:
@@ -99,7 +100,7 @@ class SyncPaneDisplay:
                 row.addWidget(self._step_button(view, n, f"Shift+{keys[0]}" if n == -10 else keys[0]))
             spin = QtWidgets.QSpinBox(minimum=0, maximum=0)
             spin.setKeyboardTracking(False)
-            spin.setToolTip(f"{view} frame: type a number and Enter to jump (G{'' if view == 'left' else ' with Shift'})")
+            spin.setToolTip(f"{view} frame: type a number and Enter to jump " f"(G{'' if view == 'left' else ' with Shift'})")
             spin.valueChanged.connect(lambda value, v=view: self.jump(v, value))
             spin.editingFinished.connect(self._spin_done)
             spin.setMinimumWidth(64)
@@ -259,7 +260,7 @@ class SyncPaneDisplay:
             for stream in (self.left, self.right):
                 if tuple(stream.index.frame_size) != tuple(size):
                     w, h = stream.index.frame_size
-                    return f"The footage is {w}x{h} but the calibration is for {size[0]}x{size[1]} images"
+                    return (f"The footage is {w}x{h} but the calibration is " f"for {size[0]}x{size[1]} images")
         return None
 
     # ------------------------------------------------------------------ display
@@ -385,7 +386,8 @@ class SyncPaneDisplay:
         self._update_measure()
 
     def measurement(self) -> dict | None:
-        """Row difference, disparity and depth of the clicked pair of points (rectified coordinates)."""
+        """Row difference, disparity and depth of the clicked pair of points (rectified
+        coordinates)."""
         pl, pr = self.points["left"], self.points["right"]
         if pl is None or pr is None:
             return None
@@ -413,9 +415,9 @@ class SyncPaneDisplay:
         if m is None:
             which = [v for v in ("left", "right") if self.points[v] is None]
             if len(which) == 2:
-                text = ("Click a feature in the left view and the same feature in the right view to measure "
-                        "the row difference, disparity and depth." if self.view.layout_name == "side by side"
-                        else "Click a feature for the left point and Shift+click it for the right point.")
+                text = ("Click a feature in the left view and the same feature in the "
+                        "right view to measure the row difference, disparity and depth." if self.view.layout_name == "side by side"
+                        else "Click a feature for the left point and " "Shift+click it for the right point.")
             else:
                 text = f"Now click the same feature in the {which[0]} view."
             self.measure.setText(text)

@@ -1,4 +1,5 @@
-"""The Sync pane's export: the dialog that writes synchronised, rectified pairs into the project in a worker."""
+"""The Sync pane's export: the dialog that writes synchronised, rectified pairs into the project in
+a worker."""
 
 from __future__ import annotations
 

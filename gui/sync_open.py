@@ -1,4 +1,5 @@
-"""Opening footage for the Sync pane: the stream index cache, the opening worker and the open dialog."""
+"""Opening footage for the Sync pane: the stream index cache, the opening worker and the open
+dialog."""
 
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ def index_cache_dir(project_folder: Path | None) -> Path:
 
 @dataclasses.dataclass(frozen=True)
 class OpenedFootage:
-    """What :func:`open_pair` returns: both streams and the images' proposal, or why a file is truncated."""
+    """What :func:`open_pair` returns: both streams and the images' proposal, or why a file is
+    truncated."""
 
     left: FootageStream | None = None
     right: FootageStream | None = None
@@ -34,7 +36,8 @@ class OpenedFootage:
 
 def open_pair(left: Path, right: Path, cache_dir: Path | None, allow_truncated: bool = False,
               progress=None, cancel=None) -> OpenedFootage:
-    """Index both streams (worker side) and propose the frame matches from the images (no anchors)."""
+    """Index both streams (worker side) and propose the frame matches from the images (no
+    anchors)."""
     from pipeline.progress import sub_progress
 
     streams = []

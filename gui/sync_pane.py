@@ -1,4 +1,5 @@
-"""The Sync pane: step two raw streams independently, mark anchors, fit the sync model, export pairs.
+"""The Sync pane: step two raw streams independently, mark anchors, fit the sync model, export
+pairs.
 
 The dissertation's tool (3.1) stepped each recording frame by frame, undistorted
 and rectified, until a person saw the two frames match. This pane does that over
@@ -347,7 +348,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             self._save_timer.start()
 
     def _prefetch(self) -> None:
-        """Decode the frames just before the current ones in a background thread (streams are thread-safe)."""
+        """Decode the frames just before the current ones in a background thread (streams are
+        thread-safe)."""
         if self.left is None:
             return
         token = CancelToken()
@@ -407,7 +409,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self.set_frames(self.i, self.model.propose(self.i).right, follow=False)
 
     def next_unsure(self) -> None:
-        """O: go to the next unsure stretch after the current left frame (wrapping), at its best guess."""
+        """O: go to the next unsure stretch after the current left frame (wrapping), at its best
+        guess."""
         if self.model is None:
             return
         stretches = self.model.unsure_stretches()
@@ -439,7 +442,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
 
     def _change_anchors(self, anchors: tuple[Anchor, ...], what: str, show: bool = False,
                         record: bool = True) -> bool:
-        """Set the anchors and refit; on failure restore them. Kept for undo unless ``record`` is False."""
+        """Set the anchors and refit; on failure restore them. Kept for undo unless ``record`` is
+        False."""
         previous = self.state.anchors
         self.state = dataclasses.replace(self.state, anchors=anchors)
         if not self._refit(show=show):
@@ -484,7 +488,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             self.delete_anchor(anchor)
 
     def _refit(self, show: bool = False) -> bool:
-        """Align the streams through the anchors; False (a dialog when ``show``) if they cannot be used."""
+        """Align the streams through the anchors; False (a dialog when ``show``) if they cannot be
+        used."""
         anchors = self.state.anchors if self.state else ()
         model, error = None, ""
         if self.left is not None:
@@ -562,7 +567,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         return project
 
     def exported(self, result) -> None:
-        """An export finished: keep the project it produced (through the document's saver in the app)."""
+        """An export finished: keep the project it produced (through the document's saver in the
+        app)."""
         document = self.document
         if document is not None and getattr(document, "saver", None) is not None:
             added = {p.id: p for p in result.project.pairs if p.id in result.added}

@@ -1,4 +1,5 @@
-"""The Sync pane's sync model plot: offset per left frame, unsure stretches, anchors, drops (3.1)."""
+"""The Sync pane's sync model plot: offset per left frame, unsure stretches, anchors, drops
+(3.1)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The Sync pane's stream views: display rectification, layouts and the two linked image views (3.1)."""
+"""The Sync pane's stream views: display rectification, layouts and the two linked image views
+(3.1)."""
 
 from __future__ import annotations
 
@@ -53,7 +54,8 @@ class DisplayRectifier:
         return cv2.remap(raw, map1, map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
     def to_rectified(self, view: str, x: float, y: float) -> tuple[float, float]:
-        """A raw pixel to the cropped rectified image's pixel (for measuring clicks on raw frames)."""
+        """A raw pixel to the cropped rectified image's pixel (for measuring clicks on raw
+        frames)."""
         c = self.calibration
         K, D, R, P = (c.K1, c.D1, c.R1, c.P1) if view == "left" else (c.K2, c.D2, c.R2, c.P2)
         p = cv2.undistortPoints(np.array([[[x, y]]], dtype=np.float64), K, D, R=R, P=P).reshape(2)
@@ -202,7 +204,8 @@ class StreamViews(pg.GraphicsLayoutWidget):
                 self.guides[view].append(line)
 
     def set_points(self, points: dict[str, tuple[float, float] | None]) -> None:
-        """Show the clicked points; in side by side each view also gets the other's row as a dashed line."""
+        """Show the clicked points; in side by side each view also gets the other's row as a dashed
+        line."""
         overlay = self.layout_name != "side by side"
         for view in ("left", "right"):
             self.markers[view].clear()

@@ -1,4 +1,5 @@
-"""Pipeline > Train...: train the verification stage on the open project's ground truth, in a worker.
+"""Pipeline > Train...: train the verification stage on the open project's ground truth, in a
+worker.
 
 The detector runs (verification off) on every pair with painted truth, the
 classifiers are trained and cross-validated by pair
@@ -97,7 +98,8 @@ class TrainDialog(QtWidgets.QDialog):
 
 
 def open_train_dialog(window) -> None:
-    """Pipeline > Train...: needs an open project; re-runs all pairs when the user takes the model."""
+    """Pipeline > Train...: needs an open project; re-runs all pairs when the user takes the
+    model."""
     if window.document.project is None:
         QtWidgets.QMessageBox.information(window, "Train verification", "Open a project with painted truth first.")
         return

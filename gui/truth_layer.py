@@ -28,8 +28,8 @@ BAND_LAYER = "tolerance band"
 BAND_COLOUR = "#ff1fc8"
 BAND_FILL_RGBA = (255, 31, 200, 80)
 BAND_EDGE_RGBA = (255, 31, 200, 235)
-"""Magenta, filled faintly with a strong 1 px edge: it stands out on pale sky, foliage and dark lines alike
-(white at alpha 90 differed from a pale sky by ~5 levels)."""
+"""Magenta, filled faintly with a strong 1 px edge: it stands out on pale sky, foliage and dark
+lines alike (white at alpha 90 differed from a pale sky by ~5 levels)."""
 
 
 def stroke_box(stroke: Stroke, shape: tuple[int, int]) -> Box:
@@ -51,7 +51,8 @@ class TruthLayer:
     """Per-line masks of the shown truth and its RGBA overlay on one panel."""
 
     CACHED_PAIRS = 5
-    """Other pairs whose line masks are kept, so going back to one does not re-rasterise its strokes."""
+    """Other pairs whose line masks are kept, so going back to one does not re-rasterise its
+    strokes."""
 
     def __init__(self, panel: ImagePanel):
         self.panel = panel
@@ -67,7 +68,8 @@ class TruthLayer:
 
     # ------------------------------------------------------------------ whole updates
     def show(self, truth: Truth, selected: int | None = None) -> None:
-        """Show ``truth``, reusing the masks of lines that did not change (kept for the last few pairs)."""
+        """Show ``truth``, reusing the masks of lines that did not change (kept for the last few
+        pairs)."""
         if self.truth is not None and self.truth.pair_id != truth.pair_id:
             masks = self._cache.pop(truth.pair_id, {})
             self._keep(self.truth.pair_id, self.masks)
@@ -137,7 +139,8 @@ class TruthLayer:
         return {line_id: self.masks[line_id][1].copy() for line_id in line_ids}
 
     def draw_stroke(self, line_ids: list[int], stroke: Stroke) -> Box:
-        """Draw ``stroke`` into the lines' masks and refresh its box (live feedback while dragging)."""
+        """Draw ``stroke`` into the lines' masks and refresh its box (live feedback while
+        dragging)."""
         for line_id in line_ids:
             stroke.draw(self.masks[line_id][1], 0 if stroke.kind == "erase" else 1)
         box = stroke_box(stroke, self.instance.shape)
@@ -145,8 +148,8 @@ class TruthLayer:
         return box
 
     def commit(self, truth: Truth, stroke: Stroke, bases: dict[int, np.ndarray]) -> Box:
-        """``truth`` is the shown truth with ``stroke`` added to the lines of ``bases``: draw it exactly
-        (``Stroke.draw`` of the whole stroke on each base mask) and refresh its box."""
+        """``truth`` is the shown truth with ``stroke`` added to the lines of ``bases``: draw it
+        exactly (``Stroke.draw`` of the whole stroke on each base mask) and refresh its box."""
         self.truth = truth
         for line_id, base in bases.items():
             if line_id in truth.line_ids:

@@ -1,4 +1,5 @@
-"""The verification stages in the Pipeline pane: candidates coloured by score and a threshold slider.
+"""The verification stages in the Pipeline pane: candidates coloured by score and a threshold
+slider.
 
 The slider re-partitions the scores the run already computed
 (:meth:`pipeline.verification.Verification.kept_at`): moving it redraws at
@@ -19,7 +20,8 @@ from .stage_views import HoverIndex, Shown, StageView, _bar, _layer
 
 
 class ThresholdSlider(QtWidgets.QWidget):
-    """A 0..1 threshold slider with its value; ``thresholdChanged(float)`` while it moves, -1 = the stage's own."""
+    """A 0..1 threshold slider with its value; ``thresholdChanged(float)`` while it moves, -1 = the
+    stage's own."""
 
     thresholdChanged = QtCore.Signal(float)
     applyRequested = QtCore.Signal(float)
@@ -47,7 +49,8 @@ class ThresholdSlider(QtWidgets.QWidget):
         self.apply_button.clicked.connect(lambda: self.applyRequested.emit(self.slider.value() / 100))
 
     def show_stage(self, threshold: float) -> None:
-        """Show the slider for a stage whose own threshold is ``threshold`` (kept while overridden)."""
+        """Show the slider for a stage whose own threshold is ``threshold`` (kept while
+        overridden)."""
         self.setVisible(True)
         value = self.override if self.override is not None else threshold
         self.slider.blockSignals(True)
@@ -111,7 +114,8 @@ def verification_views(slider: ThresholdSlider) -> list[VerificationView]:
 
 
 def with_verification(views: list[StageView], slider: ThresholdSlider) -> list[StageView]:
-    """``views`` with the 2D verification entry after 2D detection's and the 3D one after 3D filtering's."""
+    """``views`` with the 2D verification entry after 2D detection's and the 3D one after 3D
+    filtering's."""
     out = list(views)
     for view, after in zip(verification_views(slider), ("2D detection", "3D filtering"), strict=True):
         at = max((k for k, v in enumerate(out) if v.stage == after), default=len(out) - 1)

@@ -1,4 +1,5 @@
-"""The Annotate pane's Edit tool (V): move, insert and delete the vertices of a stroke, change its width.
+"""The Annotate pane's Edit tool (V): move, insert and delete the vertices of a stroke, change its
+width.
 
 Click a line to pick its stroke nearest the click (brush or polyline; handles show its vertices).
 Drag a handle to move that vertex; press on the stroke between two vertices to insert one there (and
@@ -24,7 +25,8 @@ PICK_PX = 7    # how near (screen px) a press must be to a handle or the stroke
 
 
 def segment_distance(points: np.ndarray, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
-    """Distance from ``(x, y)`` to each segment of ``points`` and the place (0..1) of the nearest point."""
+    """Distance from ``(x, y)`` to each segment of ``points`` and the place (0..1) of the nearest
+    point."""
     p = np.asarray(points, np.float64).reshape(-1, 2)
     if len(p) == 1:
         return np.array([math.hypot(x - p[0, 0], y - p[0, 1])]), np.zeros(1)
@@ -72,7 +74,8 @@ class VertexEditor:
         return float(size[0]) if size and size[0] > 0 else 1.0
 
     def pick(self, truth: Truth, x: float, y: float) -> bool:
-        """Pick the stroke (not an erase stroke) nearest ``(x, y)`` of the line there; False when none."""
+        """Pick the stroke (not an erase stroke) nearest ``(x, y)`` of the line there; False when
+        none."""
         reach = PICK_PX * self._screen_px()
         best = None
         for line in truth.lines:
@@ -96,7 +99,8 @@ class VertexEditor:
         self._draw()
 
     def sync(self, truth: Truth | None) -> None:
-        """Follow the truth after undo/redo or other edits: keep the pick if that stroke still exists."""
+        """Follow the truth after undo/redo or other edits: keep the pick if that stroke still
+        exists."""
         if not self.active:
             return None
         if truth is None:

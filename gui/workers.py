@@ -1,4 +1,5 @@
-"""Long work off the UI thread: a worker runs a pipeline/annotations function with progress and cancel.
+"""Long work off the UI thread: a worker runs a pipeline/annotations function with progress and
+cancel.
 
 The function is called as ``fn(*args, progress=..., cancel=..., **kwargs)``
 in a ``QThread``; progress reaches the UI through queued signals at most

@@ -51,7 +51,8 @@ def length_in_cm(value: float, unit: str) -> float:
 # --------------------------------------------------------------------------- board
 @dataclass(frozen=True)
 class BoardSpec:
-    """Chessboard geometry: inner corners per row (``columns``) and per column (``rows``), square side.
+    """Chessboard geometry: inner corners per row (``columns``) and per column (``rows``), square
+    side.
 
     The paper's board has 10x7 squares, i.e. 9x6 inner corners, with 3.4 mm squares
     (3.2.1.1); its 3D points are ``(k * square, l * square, 0)``.
@@ -104,7 +105,8 @@ class BoardSpec:
 
 
 def find_board(grey: np.ndarray, board: BoardSpec) -> np.ndarray | None:
-    """Corners of ``board`` in a grey image, refined to sub-pixel, as (N, 2) float32; None if not found."""
+    """Corners of ``board`` in a grey image, refined to sub-pixel, as (N, 2) float32; None if not
+    found."""
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     found, corners = cv2.findChessboardCorners(grey, board.pattern_size, flags=flags)
     if not found or corners is None:
@@ -117,7 +119,8 @@ def find_board(grey: np.ndarray, board: BoardSpec) -> np.ndarray | None:
 # --------------------------------------------------------------------------- record
 @dataclass(frozen=True)
 class StereoCalibration:
-    """One rig's calibration; matrices follow OpenCV's conventions and names (K = M in its files)."""
+    """One rig's calibration; matrices follow OpenCV's conventions and names (K = M in its
+    files)."""
 
     image_size: tuple[int, int]  # (width, height) of the raw images
     K1: np.ndarray
@@ -192,7 +195,8 @@ class StereoCalibration:
 
     @property
     def right_is_left_of_left(self) -> bool:
-        """True when the 'right' camera sits left of the 'left' one (T_x > 0): disparities come out negative."""
+        """True when the 'right' camera sits left of the 'left' one (T_x > 0): disparities come out
+        negative."""
         return float(self.T[0, 0]) > 0
 
     def cropped_Q(self, offset: tuple[int, int] | None = None) -> np.ndarray:
@@ -292,7 +296,8 @@ def _pair_name(left: Path, right: Path) -> str:
 
 
 def _same_direction(left: np.ndarray, right: np.ndarray) -> bool:
-    """findChessboardCorners may number a board from the opposite corner in one view; compare grid axes."""
+    """findChessboardCorners may number a board from the opposite corner in one view; compare grid
+    axes."""
     return float(np.dot(left[-1] - left[0], right[-1] - right[0])) >= 0
 
 
@@ -354,8 +359,8 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
             if size is None:
                 size, size_source = shape, path
             elif shape != size:
-                raise InputError(f"{path}: image is {shape[0]}x{shape[1]} but {size_source} is {size[0]}x{size[1]}: "
-                                 "all calibration images must have one size")
+                raise InputError(f"{path}: image is {shape[0]}x{shape[1]} but {size_source} is "
+                                 f"{size[0]}x{size[1]}: all calibration images must have one size")
             views.append(find_board(grey, board))
         corners_left, corners_right = views
         if corners_left is None or corners_right is None:

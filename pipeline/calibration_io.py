@@ -69,7 +69,8 @@ def _write_value(fs: cv2.FileStorage, name: str, value: Any) -> None:
 
 
 def calibration_yaml(calib: StereoCalibration) -> str:
-    """The calibration as OpenCV FileStorage YAML text (the format :func:`save_calibration` writes)."""
+    """The calibration as OpenCV FileStorage YAML text (the format :func:`save_calibration`
+    writes)."""
     fs = cv2.FileStorage("calibration.yml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
     _write_value(fs, "format", CALIBRATION_FORMAT)
     _write_value(fs, "version", CALIBRATION_VERSION)
@@ -242,7 +243,8 @@ def _node_to_python(node: cv2.FileNode) -> Any:
 
 def load_calibration(path: str | Path, extrinsics_path: str | Path | None = None,
                      image_size: tuple[int, int] | None = None) -> StereoCalibration:
-    """Read a calibration written by :func:`save_calibration` or by OpenCV's ``stereo_calib`` sample.
+    """Read a calibration written by :func:`save_calibration` or by OpenCV's ``stereo_calib``
+    sample.
 
     With ``extrinsics_path``, ``path`` is the sample's ``intrinsics.yml`` (M1 D1 M2 D2)
     and ``extrinsics_path`` its ``extrinsics.yml`` (R T R1 R2 P1 P2 Q). Those files
@@ -339,7 +341,8 @@ CONSISTENCY_TOLERANCE = 0.01
 
 
 def _check_consistent(values: dict, path: Path, extrinsics: Path) -> None:
-    """Refuse matrices that cannot describe one rig: depth (3.2.4, Z = f B / d) would be silently wrong.
+    """Refuse matrices that cannot describe one rig: depth (3.2.4, Z = f B / d) would be silently
+    wrong.
 
     Focal lengths of M1, M2, P1, P2 must be positive; P1, P2 and Q[2, 3] must
     state one rectified focal length; |T|, 1/|Q[3, 2]| and P2's f*B one baseline.

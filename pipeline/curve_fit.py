@@ -1,4 +1,5 @@
-"""The rotated parabola fit of 3.2.3.1 (eq. 36-45), vectorised over every rotation and many point sets.
+"""The rotated parabola fit of 3.2.3.1 (eq. 36-45), vectorised over every rotation and many point
+sets.
 
 The method rotates a border's points through angles in [0, pi) in discrete
 steps, fits ``v = a0 + a1 u + a2 u^2`` by least squares at each rotation
@@ -83,7 +84,8 @@ def rotation_transform(angles: np.ndarray) -> RotationTable:
 
 @lru_cache(maxsize=8)
 def rotation_table(angle_step: float) -> RotationTable:
-    """:func:`rotation_transform` of :func:`rotation_angles`, built once per step (read-only arrays).
+    """:func:`rotation_transform` of :func:`rotation_angles`, built once per step (read-only
+    arrays).
 
     Building it costs more than fitting a few thousand points, and merging
     and growing fit once per tested pair.
@@ -95,7 +97,8 @@ def rotation_table(angle_step: float) -> RotationTable:
 
 
 def _shift_table():
-    """Terms of the binomial shift of moments to the centroid: target, source, x and y exponents, weight."""
+    """Terms of the binomial shift of moments to the centroid: target, source, x and y exponents,
+    weight."""
     rows = []
     for t, (i, j) in enumerate(MONOMIALS):
         for a in range(i + 1):
@@ -131,7 +134,8 @@ def _centred_moments(moments: np.ndarray):
 
 def _power_sums(moments: np.ndarray, table: RotationTable, single: bool = False,
                 at: np.ndarray | None = None) -> np.ndarray:
-    """The five power sums (G, 5, A) at every angle of ``table``, or (G, 5) at angle ``at[g]`` of each set."""
+    """The five power sums (G, 5, A) at every angle of ``table``, or (G, 5) at angle ``at[g]`` of
+    each set."""
     weights = table.weights32 if single else table.weights
     picked = moments[:, table.monomial]
     if at is not None:
@@ -165,15 +169,16 @@ def _solve(moments: np.ndarray, sums, spread: np.ndarray):
         alpha = s3 / s2
         t2p = t2 - alpha * t1
         s4p = s4 - alpha * s3 - s2 * s2 / n
-        # rotations across which the set spreads less than a tenth of its radius along u are not fitted
-        # (the sums there are mostly cancellation; no border is fitted best that way round)
+        # rotations across which the set spreads less than a tenth of its radius along u are not
+        # fitted (the sums there are mostly cancellation; no border is fitted best that way round)
         ok = (s2 > 1e-2 * n) & (s4p > 1e-2 * s4)
         residual = np.where(ok, np.maximum(d / s2 - t2p * t2p / s4p, 0.0), np.inf)
     return residual, (ok, np.broadcast_to(n, s2.shape), s2, t1, alpha, t2p, s4p)
 
 
 def _coefficients(pieces) -> np.ndarray:
-    """``a0, a1, a2`` (G, 3) from :func:`_solve`'s pieces at one angle per set (zero where singular)."""
+    """``a0, a1, a2`` (G, 3) from :func:`_solve`'s pieces at one angle per set (zero where
+    singular)."""
     ok, n, s2, t1, alpha, t2p, s4p = pieces
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         c1, c2 = t1 / s2, t2p / s4p
@@ -293,7 +298,8 @@ class GroupFits:
             self.u_range[idx].tolist(), strict=True)]
 
     def valid(self, max_mse: float, max_slope: float) -> np.ndarray:
-        """Border validation of 3.2.3.3: MSE <= max_mse and |slope| < max_slope over the interval."""
+        """Border validation of 3.2.3.3: MSE <= max_mse and |slope| < max_slope over the
+        interval."""
         return (self.mse <= max_mse) & (self.max_abs_slope < max_slope)
 
 

@@ -57,7 +57,8 @@ def read_pfm(path: str | Path) -> np.ndarray:
 
 
 def write_kitti_png(path: str | Path, disparity) -> Path:
-    """Write a disparity map as KITTI's uint16 PNG (``d * 256``, 0 = none); NaN and d <= 0 are none."""
+    """Write a disparity map as KITTI's uint16 PNG (``d * 256``, 0 = none); NaN and d <= 0 are
+    none."""
     d = _map(disparity)
     has = np.isfinite(d) & (d > 0)
     if has.any() and float(d[has].max()) > KITTI_MAX:

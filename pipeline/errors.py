@@ -18,7 +18,8 @@ class ParameterError(CatenaryError, ValueError):
 
 
 class FileFormatError(CatenaryError):
-    """A file that exists but is not what it should be: says which file, where, and what is wrong."""
+    """A file that exists but is not what it should be: says which file, where, and what is
+    wrong."""
 
     def __init__(self, path: str | Path, problem: str, where: str | None = None):
         self.path = Path(path)

@@ -1,4 +1,5 @@
-"""A 3D model per energy line, its uncertainty and when its depth cannot be trusted (3.2.4, 3.2.5 additions).
+"""A 3D model per energy line, its uncertainty and when its depth cannot be trusted (3.2.4, 3.2.5
+additions).
 
 A hanging cable lies in a plane, and the disparity of the points of a plane
 is affine in the image, ``d = a + b u + c v`` (eq. 53 solved for ``d`` with
@@ -47,16 +48,20 @@ from .filtering_3d import reproject
 from .lines import frozen_array
 
 MATCHER_SIGMA_PX = {"variable_window_sad": 0.25, "sgbm": 0.3}
-"""Robust spread (1.4826 MAD) of the disparity error at line centre points by matcher, px (sub-pixel on)."""
+"""Robust spread (1.4826 MAD) of the disparity error at line centre points by matcher, px (sub-pixel
+on)."""
 LINE_SIGMA_PX = 0.12
-"""Disparity error a whole line shares (px), calibrated so that the 95 % interval covers 95 % of lines."""
+"""Disparity error a whole line shares (px), calibrated so that the 95 % interval covers 95 % of
+lines."""
 INTERVAL_K = 1.96
 """Standard deviations of the 95 % interval (normal)."""
 CORRELATION_PX = 9.0
-"""Centre points share their disparity errors over about this many points (calibrated with LINE_SIGMA_PX):
-the fit counts one independent error per this many, and a shorter line has one error in all."""
+"""Centre points share their disparity errors over about this many points (calibrated with
+LINE_SIGMA_PX): the fit counts one independent error per this many, and a shorter line has one error
+in all."""
 MAX_RESIDUAL_PX = 0.75
-"""A robust disparity residual above this (3 matcher sigmas) flags the line: its points do not agree."""
+"""A robust disparity residual above this (3 matcher sigmas) flags the line: its points do not
+agree."""
 MIN_BEND_PX = 4.0
 """A curve must bend this far (px) across its chord before the plane's tilt across it is fitted."""
 MIN_POINTS = 8
@@ -67,7 +72,7 @@ SAMPLES = 400
 EPIPOLAR = "within {angle:g} deg of the epipolar direction over {share:.0%} of its length"
 WEAK = "only {share:.0%} of its points have a disparity that passed the left-right check"
 NO_MODEL = "no 3D model: {count} points with a disparity"
-SCATTERED = "its disparities scatter by {residual:.2f} px around the model (a wrong match, or not one cable)"
+SCATTERED = ("its disparities scatter by {residual:.2f} px " "around the model (a wrong match, or not one cable)")
 UNBOUNDED = "its disparity interval reaches zero (no upper distance)"
 
 
@@ -121,7 +126,8 @@ class LineModel:
         return self.origin_m + s[:, None] * self.axis_m + (h0 + h1 * s + h2 * s * s)[:, None] * self.across_m
 
     def label(self) -> str:
-        """``"2.31 m +- 0.08"`` for a trusted line, ``"1.9-3.4 m ?"`` (its range) for a flagged one."""
+        """``"2.31 m +- 0.08"`` for a trusted line, ``"1.9-3.4 m ?"`` (its range) for a flagged
+        one."""
         lo, hi = self.nearest_interval_m
         if self.flags:
             return f"{lo:.2g}-{hi:.2g} m ?" if math.isfinite(hi) else f">= {lo:.2g} m ?"
@@ -129,7 +135,8 @@ class LineModel:
 
 
 def epipolar_share(centre: np.ndarray, limit_rad: float) -> float:
-    """Fraction of the centre curve's length whose direction is within ``limit_rad`` of image horizontal."""
+    """Fraction of the centre curve's length whose direction is within ``limit_rad`` of image
+    horizontal."""
     centre = np.asarray(centre, np.float64).reshape(-1, 2)
     if len(centre) < 2:
         return 0.0
@@ -247,7 +254,8 @@ def _to_frame(xy: np.ndarray, frame) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _robust_linear(A: np.ndarray, y: np.ndarray, sigma: float):
-    """Soft-L1 least squares of ``A x = y`` at scale ``sigma``: ``x``, robust RMS residual, ``(J^T W J)^-1``.
+    """Soft-L1 least squares of ``A x = y`` at scale ``sigma``: ``x``, robust RMS residual, ``(J^T W
+    J)^-1``.
 
     Columns are scaled to unit RMS for the solver; the covariance is that
     of the unscaled parameters per unit residual variance, from the
@@ -270,7 +278,8 @@ def _robust_linear(A: np.ndarray, y: np.ndarray, sigma: float):
 
 
 def _plane_curve(xyz: np.ndarray):
-    """The curve's plane frame (origin, chord axis, across) and the robust parabola ``h(s)`` in it."""
+    """The curve's plane frame (origin, chord axis, across) and the robust parabola ``h(s)`` in
+    it."""
     mean = xyz.mean(axis=0)
     _, _, vt = np.linalg.svd(xyz - mean, full_matrices=False)
     axis, across = vt[0], vt[1]

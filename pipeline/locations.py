@@ -20,7 +20,8 @@ _CHECKOUT_RESOURCES = Path(__file__).resolve().parent.parent / "resources"
 
 
 def resource(*parts: str) -> Path:
-    """The shipped file ``resources/<parts...>``, e.g. ``resource("presets", "pldm-thin-lines.json")``.
+    """The shipped file ``resources/<parts...>``, e.g. ``resource("presets",
+    "pldm-thin-lines.json")``.
 
     Catenary is always installed as files (its Qt and Open3D dependencies cannot
     run from a zip), so the package data is a plain path. A checkout used
@@ -43,12 +44,14 @@ def cache_dir() -> Path:
 
 
 def crash_log() -> Path:
-    """The file unexpected failures append their traceback to: ``crash.log`` in :func:`cache_dir`."""
+    """The file unexpected failures append their traceback to: ``crash.log`` in
+    :func:`cache_dir`."""
     return cache_dir() / "crash.log"
 
 
 def append_crash_log(exc: BaseException) -> Path:
-    """Append ``exc``'s traceback to :func:`crash_log` (a failure to write is ignored) and return its path."""
+    """Append ``exc``'s traceback to :func:`crash_log` (a failure to write is ignored) and return
+    its path."""
     log = crash_log()
     try:
         log.parent.mkdir(parents=True, exist_ok=True)

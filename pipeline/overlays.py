@@ -1,4 +1,5 @@
-"""Overlay images of every stage, drawn only from the stage result objects (pure numpy/cv2, RGB uint8).
+"""Overlay images of every stage, drawn only from the stage result objects (pure numpy/cv2, RGB
+uint8).
 
 The CLI writes them as PNGs, the report embeds them and the GUI can show the
 same pictures, so all three draw the same things. Colours: kept is green,
@@ -59,7 +60,8 @@ def put_text(canvas: np.ndarray, text: str, origin=(8, 22), scale: float = 0.55,
 
 
 def colormap(values: np.ndarray, lo: float, hi: float, reverse: bool = False) -> np.ndarray:
-    """TURBO colours (RGB uint8, shape ``values.shape + (3,)``) for ``values`` scaled from ``lo`` to ``hi``."""
+    """TURBO colours (RGB uint8, shape ``values.shape + (3,)``) for ``values`` scaled from ``lo`` to
+    ``hi``."""
     values = np.asarray(values, np.float64)
     span = hi - lo if hi > lo else 1.0
     t = np.clip((values - lo) / span, 0.0, 1.0)
@@ -72,7 +74,8 @@ def colormap(values: np.ndarray, lo: float, hi: float, reverse: bool = False) ->
 
 def with_colour_bar(image: np.ndarray, lo: float, hi: float, title: str, reverse: bool = False,
                     ticks: int = 5, fmt: str = "{:.3g}") -> np.ndarray:
-    """``image`` with a vertical colour bar on its right: ``lo`` at the top, ``hi`` at the bottom."""
+    """``image`` with a vertical colour bar on its right: ``lo`` at the top, ``hi`` at the
+    bottom."""
     h = image.shape[0]
     bar = np.full((h, COLOUR_BAR_WIDTH, 3), 30, np.uint8)
     top, bottom = 34, max(h - 12, 40)
@@ -173,7 +176,8 @@ def merging_overlay(rgb: np.ndarray, merging) -> np.ndarray:
 
 
 def growing_overlay(rgb: np.ndarray, growing) -> np.ndarray:
-    """3.2.7: lines one colour each, the grown parts white, the accepted catheter predictions orange."""
+    """3.2.7: lines one colour each, the grown parts white, the accepted catheter predictions
+    orange."""
     out = lines_overlay(rgb, growing.lines, distinct=True)
     for record in getattr(growing, "records", ()):
         for x1, y1, x2, y2 in record.added_pairs:
@@ -185,7 +189,8 @@ def growing_overlay(rgb: np.ndarray, growing) -> np.ndarray:
 
 
 def disparity_overlay(depth) -> np.ndarray:
-    """The disparity map (3.2.4) in colour (0..max disparity), pixels failing the left-right check grey."""
+    """The disparity map (3.2.4) in colour (0..max disparity), pixels failing the left-right check
+    grey."""
     d = np.asarray(depth.disparity, np.float64)
     out = colormap(d, 0.0, float(max(depth.max_disparity, 1)))
     invalid = ~np.asarray(depth.valid) | ~np.isfinite(d)
@@ -201,7 +206,8 @@ def filtering_overlay(rgb: np.ndarray, filtering_3d) -> np.ndarray:
 
 
 def depth_range_m(lines) -> tuple[float, float]:
-    """The colour range of depths (m): 2nd to 98th percentile of the lines' points, (0, 1) when there is none.
+    """The colour range of depths (m): 2nd to 98th percentile of the lines' points, (0, 1) when
+    there is none.
 
     Percentiles keep a few wrong disparities from flattening every colour.
     """
@@ -240,7 +246,8 @@ def _depth_label(canvas: np.ndarray, line, placed: list) -> None:
 
 
 def depth_overlay(rgb: np.ndarray, lines, depth_range: tuple[float, float] | None = None) -> np.ndarray:
-    """Figure 100: each final line coloured by the depth of its points over the left view, colour bar in metres.
+    """Figure 100: each final line coloured by the depth of its points over the left view, colour
+    bar in metres.
 
     ``lines`` are :class:`pipeline.outputs.EnergyLine`; each pair of border
     pixels is drawn in the colour of its centre point's depth (nearest red).

@@ -26,7 +26,8 @@ _NEIGHBOUR_HALF = ((0, 1), (1, -1), (1, 0), (1, 1))
 def check_pair(left: np.ndarray, right: np.ndarray, image_size: tuple[int, int] | None = None,
                left_name: str = "left image", right_name: str = "right image",
                expected: str = "the calibration's image size") -> None:
-    """Raise :class:`InputError` naming the image when the two views differ in size or from ``image_size``."""
+    """Raise :class:`InputError` naming the image when the two views differ in size or from
+    ``image_size``."""
     for image, name in ((left, left_name), (right, right_name)):
         if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
             raise InputError(f"{name}: not an image array (got {type(image).__name__} "
@@ -41,7 +42,8 @@ def check_pair(left: np.ndarray, right: np.ndarray, image_size: tuple[int, int] 
 
 
 def same_rectification(a: StereoCalibration, b: StereoCalibration) -> bool:
-    """True when two calibrations give the same maps and crop (same sizes, K, D, R1/R2, P1/P2, common ROI)."""
+    """True when two calibrations give the same maps and crop (same sizes, K, D, R1/R2, P1/P2,
+    common ROI)."""
     if a is b:
         return True
     if a.image_size != b.image_size or a.common_roi != b.common_roi:
@@ -50,7 +52,8 @@ def same_rectification(a: StereoCalibration, b: StereoCalibration) -> bool:
 
 
 class Rectifier:
-    """Undistortion + rectification maps of one calibration (3.2.1.3), and the common-ROI crop (3.2.1.4).
+    """Undistortion + rectification maps of one calibration (3.2.1.3), and the common-ROI crop
+    (3.2.1.4).
 
     ``initUndistortRectifyMap`` runs once here (fixed-point CV_16SC2 maps, as the
     stereo_calib sample uses); :meth:`rectify` only calls ``remap`` and slices.
@@ -73,7 +76,8 @@ class Rectifier:
 
     def rectify(self, left: np.ndarray, right: np.ndarray, crop: bool = True,
                 left_name: str = "left image", right_name: str = "right image") -> tuple[np.ndarray, np.ndarray]:
-        """Remap a raw pair (RGB or grey) and crop it to the common ROI (``crop=False``: full rectified views)."""
+        """Remap a raw pair (RGB or grey) and crop it to the common ROI (``crop=False``: full
+        rectified views)."""
         check_pair(left, right, self.image_size, left_name, right_name)
         x, y, w, h = self.roi
         out = []

@@ -54,7 +54,8 @@ def sub_progress(progress: ProgressCallback | None, start: float, end: float) ->
 
 
 class TerminalProgress:
-    """A progress bar on stderr for the CLI; silent when stderr is not a terminal except for milestones."""
+    """A progress bar on stderr for the CLI; silent when stderr is not a terminal except for
+    milestones."""
 
     def __init__(self, label: str, stream=None, width: int = 30) -> None:
         self.label = label

@@ -30,7 +30,8 @@ def shared_data() -> Path:
 
 @pytest.fixture
 def cli(capsys):
-    """Run ``catenary`` in this process (its imports are paid once); returns code, stdout, stderr like subprocess."""
+    """Run ``catenary`` in this process (its imports are paid once); returns code, stdout, stderr
+    like subprocess."""
     from gui.cli import main
 
     def call(*args):

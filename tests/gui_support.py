@@ -32,7 +32,8 @@ def small_project(folder: Path, pairs: int = 2, size: tuple[int, int] = (160, 12
 
 
 def synthetic_project(folder: Path, seeds=(2, 3), size: tuple[int, int] = (320, 240)):
-    """A stereo project of small synthetic pairs whose truth is the generator's exact instance mask."""
+    """A stereo project of small synthetic pairs whose truth is the generator's exact instance
+    mask."""
     from annotations.truth import lines_from_instance_mask, truth_from_masks
     from pipeline.synthetic import SceneConfig, generate_pair
 
@@ -46,7 +47,8 @@ def synthetic_project(folder: Path, seeds=(2, 3), size: tuple[int, int] = (320, 
 
 
 def shown_annotate_pane(qtbot, folder: Path, size: tuple[int, int]):
-    """An Annotate pane on a new document, shown at ``size`` (width, height) with the project at ``folder`` open."""
+    """An Annotate pane on a new document, shown at ``size`` (width, height) with the project at
+    ``folder`` open."""
     from gui.annotate_pane import AnnotatePane
     from gui.document import ProjectDocument
 
@@ -61,7 +63,8 @@ def shown_annotate_pane(qtbot, folder: Path, size: tuple[int, int]):
 
 
 def shown_main_window(qtbot, folder: Path, size: tuple[int, int] | None = None):
-    """The main window with its settings in ``folder/settings.ini``, shown (at ``size`` if given)."""
+    """The main window with its settings in ``folder/settings.ini``, shown (at ``size`` if
+    given)."""
     from PySide6 import QtCore
 
     from gui.app import MainWindow

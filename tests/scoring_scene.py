@@ -1,4 +1,5 @@
-"""Hand-made scenes with known chapter-4 answers, and a stand-in detector returning them as a PipelineResult would."""
+"""Hand-made scenes with known chapter-4 answers, and a stand-in detector returning them as a
+PipelineResult would."""
 
 from __future__ import annotations
 
@@ -31,7 +32,8 @@ def candidate(cid: int, row: int, x0: int, x1: int, sources=()) -> LineCandidate
 
 
 def fake_result(seed: int = 0):
-    """2D: candidate 1 on line 1, 2..4 false; 3D removes 3 and 4 (depth agreement); merging and growing keep all.
+    """2D: candidate 1 on line 1, 2..4 false; 3D removes 3 and 4 (depth agreement); merging and
+    growing keep all.
 
     Line 2 has edges only in a cut-apart component, so attribution must say "cut apart".
     """

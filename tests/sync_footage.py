@@ -52,7 +52,8 @@ _PHASES = (0.3, 2.1, 4.0, 1.2, 5.5)
 
 
 def pan_position(t: float) -> float:
-    """Horizontal pan in pixels at time t (left frame periods); speed 5 px/frame +- incommensurate sines."""
+    """Horizontal pan in pixels at time t (left frame periods); speed 5 px/frame +- incommensurate
+    sines."""
     x = 5.0 * t
     for period, amplitude, phase in zip(_PERIODS, _AMPLITUDES, _PHASES, strict=True):
         w = 2 * math.pi / period

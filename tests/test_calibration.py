@@ -1,4 +1,5 @@
-"""Stereo calibration (3.2.1.1-3.2.1.4) on real chessboard pairs, the calibration file, and bad input."""
+"""Stereo calibration (3.2.1.1-3.2.1.4) on real chessboard pairs, the calibration file, and bad
+input."""
 
 from __future__ import annotations
 
@@ -79,7 +80,8 @@ def test_standard_model_is_selectable(subset_folder, author):
 
 
 def test_stereo_rms_is_recomputed_with_the_full_distortion_model(subset_calibration, subset_folder):
-    """Guards the OpenCV 5.1 workaround: the reported RMS is the full-model reprojection error of the raw corners."""
+    """Guards the OpenCV 5.1 workaround: the reported RMS is the full-model reprojection error of
+    the raw corners."""
     c = subset_calibration
     obj = BOARD.object_points()
     grey = cv2.imread(str(subset_folder / "left02.jpg"), cv2.IMREAD_GRAYSCALE)
@@ -91,7 +93,8 @@ def test_stereo_rms_is_recomputed_with_the_full_distortion_model(subset_calibrat
     ok, rvec, tvec = cv2.solvePnP(obj, corners, c.K1, c.D1)
     projected = cv2.projectPoints(obj, rvec, tvec, c.K1, c.D1)[0].reshape(-1, 2)
     assert np.sqrt(((projected - corners) ** 2).sum(1).mean()) < 0.3
-    # Truncating D1 to 5 coefficients (what OpenCV 5.1's stereoCalibrate does) must make it clearly worse.
+    # Truncating D1 to 5 coefficients (what OpenCV 5.1's stereoCalibrate does) must make it clearly
+    # worse.
     truncated = cv2.projectPoints(obj, rvec, tvec, c.K1, c.D1[:, :5])[0].reshape(-1, 2)
     assert np.sqrt(((truncated - corners) ** 2).sum(1).mean()) > 1.0
 
@@ -221,12 +224,12 @@ def test_missing_key_in_the_extrinsics_file_names_that_file(subset_folder, tmp_p
 
 
 @pytest.mark.parametrize("replacement, words", [
-    ("Q: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1., 0., 0., 0., 1., 0., 0., 0., 1. ]\n",
+    ("Q: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n " "  data: [ 1., 0., 0., 0., 1., 0., 0., 0., 1. ]\n",
      ["Q", "4x4", "3x3"]),
     ("Q: 3\n", ["Q", "opencv-matrix"]),
     ("Q: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ 1., 2. ]\n", ["Q", "malformed"]),
-    ("Q: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 0., .nan,"
-     " 0., 0., 1., 0. ]\n", ["Q", "non-finite"]),
+    ("Q: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ 1., "
+     "0., 0., 0., 0., 1., 0., 0., 0., 0., 0., .nan, 0., 0., 1., 0. ]\n", ["Q", "non-finite"]),
 ])
 def test_malformed_key_is_named(subset_calibration, tmp_path, replacement, words):
     path = tmp_path / "calib.yml"

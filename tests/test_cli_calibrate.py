@@ -1,4 +1,5 @@
-"""`catenary calibrate` and `catenary rectify`: outputs on real boards, and one-line errors (exit 2) on bad input."""
+"""`catenary calibrate` and `catenary rectify`: outputs on real boards, and one-line errors (exit 2)
+on bad input."""
 
 from __future__ import annotations
 
@@ -31,7 +32,8 @@ def calib_file(boards, tmp_path_factory) -> Path:
 
 
 def _error_line(capsys) -> str:
-    """The one error line on stderr; lines before it may only be progress milestones ("calibrating: 40% ...")."""
+    """The one error line on stderr; lines before it may only be progress milestones ("calibrating:
+    40% ...")."""
     err = capsys.readouterr().err.strip().splitlines()
     assert err and all(line.startswith("calibrating: ") for line in err[:-1]), err
     assert "Traceback" not in "\n".join(err)

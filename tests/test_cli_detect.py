@@ -1,4 +1,5 @@
-"""`catenary detect` end to end: outputs of a pair, of a project run and of monocular images; bad input."""
+"""`catenary detect` end to end: outputs of a pair, of a project run and of monocular images; bad
+input."""
 
 from __future__ import annotations
 

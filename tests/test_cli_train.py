@@ -1,4 +1,5 @@
-"""`catenary train`: a generated project in, a model and its card out; bad input is one line, exit 2."""
+"""`catenary train`: a generated project in, a model and its card out; bad input is one line, exit
+2."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Depth estimation (3.2.4): the variable-window SAD matcher, the left-right check, Q, and StereoSGBM.
+"""Depth estimation (3.2.4): the variable-window SAD matcher, the left-right check, Q, and
+StereoSGBM.
 
 Accuracy is measured on Middlebury teddy and cones (tests/data/middlebury,
 see its README): bad-n is the fraction of non-occluded pixels with known
@@ -130,7 +131,8 @@ def test_left_right_check_and_window_choice():
     second_r = np.array([[2, 1, 1, 0, 0]], np.uint8)
     offsets = np.zeros(dl.shape, np.float32), np.full(dl.shape, 0.25, np.float32)
     d, ok, size, new = combine_windows([(dl, dr, offsets[0]), (second_l, second_r, offsets[1])], (3, 5))
-    # the second window retries x=1, 2, 4: only x=2 passes (second_r[0] = 2); x=1 and x=4 keep its disparity
+    # the second window retries x=1, 2, 4: only x=2 passes (second_r[0] = 2); x=1 and x=4 keep its
+    # disparity
     assert d.tolist() == [[0, 1.25, 2.25, 2, 4.25]]
     assert ok.tolist() == [[True, False, True, True, False]]
     assert size.tolist() == [[3, 5, 5, 3, 5]]
@@ -170,8 +172,8 @@ def test_shifted_texture_gives_its_disparity_and_depth():
     est = estimate_depth(pair_for(left, right, cal), Parameters(min_working_distance=50.0))
     assert est.max_disparity == 24
     inner = (slice(10, -10), slice(40, -10))
-    # sub-pixel refinement moves whole-pixel winners by at most 0.5 px; block edges make the costs at 11 and
-    # 13 unequal, so the V-fit leans towards the cheaper side by up to ~0.36 px here
+    # sub-pixel refinement moves whole-pixel winners by at most 0.5 px; block edges make the costs
+    # at 11 and 13 unequal, so the V-fit leans towards the cheaper side by up to ~0.36 px here
     assert (np.abs(est.disparity[inner] - 12) < 0.5).mean() > 0.99
     assert np.median(np.abs(est.disparity[inner] - 12)) < 0.1
     assert est.valid[inner].mean() > 0.99
@@ -207,7 +209,8 @@ def test_bad_input_is_an_input_error():
 
 
 def test_exposure_compensation_recovers_a_smooth_sky():
-    """A sky brightening to the right, seen 12 % brighter by the right camera: SAD alone finds a wrong disparity."""
+    """A sky brightening to the right, seen 12 % brighter by the right camera: SAD alone finds a
+    wrong disparity."""
     h, w = 120, 240
     sky = np.tile(np.linspace(80, 200, w)[None, :, None], (h, 1, 3))
     left = np.round(sky).astype(np.uint8)  # at infinity: disparity 0
@@ -224,7 +227,8 @@ def test_exposure_compensation_recovers_a_smooth_sky():
 
 
 def textured_pair(shift: float, size=(200, 260), seed=5):
-    """A smooth random texture and the same texture ``shift`` px to the left in the right view (cubic)."""
+    """A smooth random texture and the same texture ``shift`` px to the left in the right view
+    (cubic)."""
     rng = np.random.default_rng(seed)
     h, w = size
     texture = cv2.GaussianBlur(rng.uniform(0, 255, (h, w + 40, 3)).astype(np.float32), (0, 0), 1.5)

@@ -1,4 +1,5 @@
-"""2D energy line detection (3.2.3): rotated parabola fit, parallel borders, validation, and the rate on scenes."""
+"""2D energy line detection (3.2.3): rotated parabola fit, parallel borders, validation, and the
+rate on scenes."""
 
 from __future__ import annotations
 
@@ -232,7 +233,8 @@ def test_empty_edge_map():
 # --------------------------------------------------------------------------- generated scenes
 def true_positive_rate(candidates, instances, tolerance_px=5, min_on_truth=0.9):
     """Chapter 4: a detection is correct when >= 90 % of its pixels lie on the truth dilated 5 px;
-    several detections on one true line count once. Returns (lines found, lines, false positives)."""
+    several detections on one true line count once. Returns (lines found, lines, false
+    positives)."""
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * tolerance_px + 1, 2 * tolerance_px + 1))
     ids = [int(i) for i in np.unique(instances) if i]
     bands = {i: cv2.dilate((instances == i).astype(np.uint8), disc) > 0 for i in ids}
@@ -270,7 +272,8 @@ def test_2d_true_positive_rate_on_generated_scenes():
 @pytest.mark.parametrize("angle_deg", [45, 135, 30])
 @pytest.mark.parametrize("width", [5, 7])
 def test_diagonal_dark_lines_are_found(angle_deg, width):
-    """At 45 degrees the normal search reaches only diagonal pixels: offsets 3 and 5 are one step apart."""
+    """At 45 degrees the normal search reaches only diagonal pixels: offsets 3 and 5 are one step
+    apart."""
     h, w = 360, 540
     img = np.full((h, w), 150, np.float32) + np.random.default_rng(1).normal(0, 6, (h, w)).astype(np.float32)
     c, s = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))

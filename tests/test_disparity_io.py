@@ -1,4 +1,5 @@
-"""Disparity map files: PFM (Middlebury) and KITTI's 16-bit PNG round trips, conventions and bad files."""
+"""Disparity map files: PFM (Middlebury) and KITTI's 16-bit PNG round trips, conventions and bad
+files."""
 
 from __future__ import annotations
 

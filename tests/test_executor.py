@@ -1,4 +1,5 @@
-"""Project runs in worker processes (annotations.executor): a serial run's records; workers die with it."""
+"""Project runs in worker processes (annotations.executor): a serial run's records; workers die with
+it."""
 
 from __future__ import annotations
 
@@ -48,7 +49,8 @@ def test_default_workers():
 
 @pytest.mark.slow
 def test_parallel_run_records_what_a_serial_run_records(tmp_path):
-    """Three pairs, one with a corrupt image: same records, the bad pair failed in both, CPU time counted."""
+    """Three pairs, one with a corrupt image: same records, the bad pair failed in both, CPU time
+    counted."""
     from annotations.project import open_project
     from annotations.runs import open_project_run, run_project
 

@@ -68,7 +68,8 @@ def test_cold_backward_stepping_from_the_end(video):
 
 
 class _WrongSeeks:
-    """A capture whose frame seeks land ``miss`` frames away from the target (as with bad keyframe seeks)."""
+    """A capture whose frame seeks land ``miss`` frames away from the target (as with bad keyframe
+    seeks)."""
 
     def __init__(self, capture, miss: int):
         self.capture, self.miss = capture, miss

@@ -41,7 +41,8 @@ def test_width_weight_is_eq_71():
 
 def test_grows_a_truncated_line_to_an_occluder_and_the_image_border():
     curve = Curve(y=sag, x0=-10, x1=490, width=8)
-    # a trunk with the line's grey level on its left side (no edge there): only the disparity stops growth
+    # a trunk with the line's grey level on its left side (no edge there): only the disparity stops
+    # growth
     scene = render([curve], [(vertical_bar(330, 400, 240), 40.0)])
     result = run(scene, [candidate(curve, 120, 220, 1)])
 
@@ -101,7 +102,8 @@ def test_stops_where_the_disparity_jumps():
 
 @pytest.mark.parametrize("bend", [+1, -1])
 def test_knn_picks_the_side_that_stays_on_the_line(bend):
-    """Both +3 and -3 pass the catheter tests (no edges, one disparity); the KNN must follow the bend."""
+    """Both +3 and -3 pass the catheter tests (no edges, one disparity); the KNN must follow the
+    bend."""
     def y(x):
         return 120 + bend * 0.1 * np.maximum(x - 200, 0)
 
@@ -144,7 +146,8 @@ def test_a_line_shorter_than_the_minimum_does_not_grow():
 
 
 def test_stops_where_the_borders_vanish():
-    """No edges and one disparity everywhere: only the border magnitude (3.2.7.2) can tell where the line ends."""
+    """No edges and one disparity everywhere: only the border magnitude (3.2.7.2) can tell where the
+    line ends."""
     curve = Curve(y=sag, x0=60, x1=380, width=8)
     scene = render([curve])
     scene.edge_map = np.zeros_like(scene.edge_map)
@@ -158,7 +161,8 @@ def test_stops_where_the_borders_vanish():
 
 
 # ---------------------------------------------------------------- generated scenes
-# lines of 15-20 mm at 1.5-3 m seen with f = 1000 px: 5-13 px thick, in front of trees, walls and poles
+# lines of 15-20 mm at 1.5-3 m seen with f = 1000 px: 5-13 px thick, in front of trees, walls and
+# poles
 GROWTH_SCENES = dict(image_size=(640, 360), focal_px=1000.0, line_count=(1, 1), line_diameter_mm=(15.0, 20.0),
                      line_distance_mm=(1500.0, 3000.0), view="oblique", trees=(2, 4), pole_probability=0.9)
 
@@ -197,7 +201,8 @@ def grow_generated(seed):
 
 @pytest.mark.slow
 def test_growing_reaches_the_true_visible_ends_on_generated_scenes():
-    """With exact disparity: >= 75 % of truncated ends grow back to within 10 px of the truth (measured 88 %)."""
+    """With exact disparity: >= 75 % of truncated ends grow back to within 10 px of the truth
+    (measured 88 %)."""
     reached, on_band = [], []
     for seed in range(6):
         case = grow_generated(seed)
@@ -211,7 +216,8 @@ def test_growing_reaches_the_true_visible_ends_on_generated_scenes():
 
 @pytest.mark.slow
 def test_growing_on_generated_scenes_with_stereo_disparity_does_not_leave_the_line():
-    """With the stereo matcher's disparity lines grow less far (measured 50 % of ends), but stay on the line."""
+    """With the stereo matcher's disparity lines grow less far (measured 50 % of ends), but stay on
+    the line."""
     on_band, grown = [], []
     for seed in range(6):
         case = grow_generated(seed)

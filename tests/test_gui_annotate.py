@@ -84,7 +84,8 @@ def test_undo_history_is_kept_per_pair_when_switching(qtbot, pane):
 
 
 def test_incremental_overlay_equals_instance_mask(qtbot, pane):
-    """Brush, a second line over the first, polyline and eraser: shown pixels == Truth.instance_mask()."""
+    """Brush, a second line over the first, polyline and eraser: shown pixels ==
+    Truth.instance_mask()."""
     document = pane.document
     pair = document.current_pair
     drag(qtbot, pane, [(10, 40), (150, 44)])
@@ -178,7 +179,8 @@ def test_edit_tool_moves_inserts_and_deletes_vertices_and_sets_the_width(qtbot, 
 
 
 def test_tolerance_band_stands_out_on_pale_sky(qtbot, pane):
-    """Composited at the pane's overlay opacity over a pale sky, the band differs by >= 40 levels."""
+    """Composited at the pane's overlay opacity over a pale sky, the band differs by >= 40
+    levels."""
     from gui.truth_layer import BAND_LAYER
 
     drag(qtbot, pane, [(20, 60), (140, 60)])

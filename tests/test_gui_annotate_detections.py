@@ -1,4 +1,5 @@
-"""Accepting detected lines as truth in the Annotate pane, and pre-annotating a project from a run."""
+"""Accepting detected lines as truth in the Annotate pane, and pre-annotating a project from a
+run."""
 
 from __future__ import annotations
 
@@ -98,7 +99,8 @@ def test_preannotate_fills_pairs_without_truth_and_adds_only_new_lines_on_reques
     assert document.truth("pair_000") == before
     assert document.save_all() == {}
     assert open_project(document.folder).load_truth("pair_001") == document.truth("pair_001")
-    # with annotated pairs included, pair_000 gains lines for the 2D detections that miss its truth only
+    # with annotated pairs included, pair_000 gains lines for the 2D detections that miss its truth
+    # only
     result = ran[1]["pair_000"]
     detections = detections_from_lines(result.detection_2d.candidates, before.shape)
     false_positives = score_stage(detections, before).FP

@@ -1,4 +1,5 @@
-"""Annotating cannot lose or misplace work (issue 16): unreadable pairs, undo scope, focus, empty lines."""
+"""Annotating cannot lose or misplace work (issue 16): unreadable pairs, undo scope, focus, empty
+lines."""
 
 from __future__ import annotations
 

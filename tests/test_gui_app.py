@@ -164,7 +164,8 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
     for pair_id, evaluation in expected.items():
         for c in evaluation.counts:
             assert shown[(pair_id, c.stage)] == [text(v) for v in (c.P, c.N, c.TP, c.FP, c.FN, c.TN)]
-    # totals are annotations' summaries, and the same as `catenary evaluate` on the run the GUI saved
+    # totals are annotations' summaries, and the same as `catenary evaluate` on the run the GUI
+    # saved
     on_disk = evaluate_run(document.project)
     for s, disk in zip(summarise(list(expected.values())), on_disk.summaries, strict=True):
         assert (s.P, s.TP, s.FP, s.FN, s.N, s.TN) == (disk.P, disk.TP, disk.FP, disk.FN, disk.N, disk.TN)

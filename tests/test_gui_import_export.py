@@ -1,4 +1,5 @@
-"""File > Annotations: import into a pair, export every pair as COCO and per-pair files, from the menu."""
+"""File > Annotations: import into a pair, export every pair as COCO and per-pair files, from the
+menu."""
 
 from __future__ import annotations
 

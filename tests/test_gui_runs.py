@@ -1,4 +1,5 @@
-"""Runs in the app: a run is never overwritten by other parameters, and runs on disk are shown at once."""
+"""Runs in the app: a run is never overwritten by other parameters, and runs on disk are shown at
+once."""
 
 from __future__ import annotations
 
@@ -60,7 +61,8 @@ def open_and_wait(qtbot, window, folder):
 
 
 def test_opening_a_project_shows_its_finished_run(qtbot, window, project_copy):
-    """Defect 3: a complete runs/default shows its detections, scores, stage pictures and report at once."""
+    """Defect 3: a complete runs/default shows its detections, scores, stage pictures and report at
+    once."""
     open_and_wait(qtbot, window, project_copy)
     doc = window.document
     assert doc.run_name == "default"
@@ -291,7 +293,8 @@ def test_compare_pane_shows_both_runs(qtbot, window, project_copy):
 
 
 def test_help_lists_every_panes_shortcuts_and_the_window_fits_1280x720(qtbot, window, project_copy):
-    """F1 lists the keys of each pane that has some (from its shortcuts()); the panes fit 1280x720."""
+    """F1 lists the keys of each pane that has some (from its shortcuts()); the panes fit
+    1280x720."""
     open_and_wait(qtbot, window, project_copy)
     sections = dict(window.shortcut_sections())
     assert ("J / K", "next / previous error of the list") in sections["Review pane"]

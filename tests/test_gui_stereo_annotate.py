@@ -1,4 +1,5 @@
-"""Annotate pane, stereo truth: "Propose right view" for the selected line, undo, right-view brushing."""
+"""Annotate pane, stereo truth: "Propose right view" for the selected line, undo, right-view
+brushing."""
 
 from __future__ import annotations
 

@@ -156,7 +156,8 @@ def test_a_crossing_anchor_is_refused_with_a_dialog(qtbot, pane, errors):
 
 
 def test_the_images_propose_matches_on_opening_and_the_check_mark_is_never_wrong(qtbot, pane, footage):
-    """No anchor yet: the proposal is there; "these frames match" shows only on a clear, true match."""
+    """No anchor yet: the proposal is there; "these frames match" shows only on a clear, true
+    match."""
     l2r = footage.left_to_right()
     model = pane.model
     assert model is not None and not model.anchors

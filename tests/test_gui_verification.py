@@ -1,4 +1,5 @@
-"""The verification stage view: candidates coloured by score; the slider re-partitions without re-running."""
+"""The verification stage view: candidates coloured by score; the slider re-partitions without
+re-running."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The 3D model per line (pipeline.line_model): a cable's sag and nearest distance, ill-posed flags, labels.
+"""The 3D model per line (pipeline.line_model): a cable's sag and nearest distance, ill-posed flags,
+labels.
 
 Cables are exact catenaries in a tilted vertical plane seen by TABLE 7's
 rig (f = 491.25 px, B = 30 mm); their disparities get the matcher's
@@ -22,7 +23,8 @@ RIG = StereoCalibration.ideal((1920, 1080), F, B, unit="mm")
 
 
 def catenary(start_mm, end_mm, sag_mm, count=600):
-    """Points of a catenary hanging between two points (mm) with ``sag_mm`` below the chord's midpoint."""
+    """Points of a catenary hanging between two points (mm) with ``sag_mm`` below the chord's
+    midpoint."""
     start, end = np.asarray(start_mm, float), np.asarray(end_mm, float)
     t = np.linspace(-1.0, 1.0, count)
     # the chord, then y (down in the camera frame, gravity here) by a catenary with the sag at t = 0
@@ -58,7 +60,8 @@ def test_a_synthetic_cable_gives_its_sag_and_nearest_distance():
     assert model.nearest_m == pytest.approx(true_nearest, rel=0.02)
     lo, hi = model.nearest_interval_m
     assert lo < true_nearest < hi and hi - lo < 0.25 * true_nearest  # calibrated for correlated errors
-    # the fitted curve lies on the cable: model points within 1.5 % of their depth of the true catenary
+    # the fitted curve lies on the cable: model points within 1.5 % of their depth of the true
+    # catenary
     curve = model.points(200) * 1000.0
     gaps = np.min(np.linalg.norm(curve[:, None, :] - points[None, ::3, :], axis=2), axis=1)
     assert np.percentile(gaps / curve[:, 2], 95) < 0.015
@@ -106,7 +109,8 @@ def test_weak_disparity_support_is_flagged_and_too_little_gives_no_model():
 
 
 def _true_centre_curves(pair, step_px=1.0):
-    """Each visible run of each generated line: centre pixels every ``step_px``, their true 3D points (mm)."""
+    """Each visible run of each generated line: centre pixels every ``step_px``, their true 3D
+    points (mm)."""
     for line in pair.lines:
         for run in line.visible_runs():
             xy, xyz = line.points_left[run], line.polyline[run]
@@ -118,9 +122,9 @@ def _true_centre_curves(pair, step_px=1.0):
 
 @pytest.mark.slow
 def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
-    """Generated 640x360 scenes (seeds 601-620, not the calibration's 501-530), the matcher's own disparities
-    along each true centre curve: the model's interval must hold the true nearest distance of 93-97 % of the
-    trusted lines."""
+    """Generated 640x360 scenes (seeds 601-620, not the calibration's 501-530), the matcher's own
+    disparities along each true centre curve: the model's interval must hold the true nearest
+    distance of 93-97 % of the trusted lines."""
     from pipeline.depth import estimate_depth
     from pipeline.preprocessing import preprocess_pair
     from pipeline.synthetic import SceneConfig, generate_pair
@@ -148,6 +152,6 @@ def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
             inside.append(lo <= truth <= hi)
             widths.append((hi - lo) / truth)
     coverage = float(np.mean(inside))
-    print(f"\n{len(inside)} trusted lines: coverage {coverage:.1%}, median width {np.median(widths):.1%}")
+    print(f"\n{len(inside)} trusted lines: coverage " f"{coverage:.1%}, median width {np.median(widths):.1%}")
     assert len(inside) >= 40
     assert 0.93 <= coverage <= 0.97

@@ -47,7 +47,8 @@ def test_two_true_lines_three_detections_two_on_line_one():
 
 @pytest.mark.parametrize("on, expected_tp", [(89, 0), (90, 1), (91, 1)])
 def test_ninety_percent_rule(on, expected_tp):
-    # 100 pixels: `on` on row 14 (4 px from line 1: inside its 5 px band), the rest on row 21 (outside both bands)
+    # 100 pixels: `on` on row 14 (4 px from line 1: inside its 5 px band), the rest on row 21
+    # (outside both bands)
     pixels = np.concatenate([_flat(14, np.arange(5, 5 + on)), _flat(21, np.arange(5, 5 + 100 - on))])
     s = score_stage([Detection(7, pixels)], _truth_two_lines())
     assert s.matches[0].n_pixels == 100 and s.matches[0].on_truth == pytest.approx(on / 100)
@@ -75,7 +76,8 @@ def test_instance_image_detections():
 
 
 def _three_stage_run(evidence=None, extra_2d_rejections=()):
-    """2D: candidates 1 (on line 1), 2..5 false. 3D keeps 1 and 2. Merging joins them into line 10."""
+    """2D: candidates 1 (on line 1), 2..5 false. 3D keeps 1 and 2. Merging joins them into line
+    10."""
     c = {1: _candidate(1, 10, 10, 60), 2: _candidate(2, 45, 10, 40), 3: _candidate(3, 45, 60, 90),
          4: _candidate(4, 20, 10, 40), 5: _candidate(5, 20, 60, 100)}
     shape = SHAPE
@@ -97,7 +99,8 @@ def test_tn_fpr_and_accuracy_after_removal():
     s = summarise([ev])
     assert pytest.approx(1 / 4) == s[1].FPR and s[1].accuracy == pytest.approx((1 + 3) / (2 + 4))
     assert math.isnan(s[0].FPR) and s[0].FPPI == 4 and s[0].FPPEL == 4 and s[0].TPR == 0.5
-    # merging joined the true segment with a false one: the merged line is no longer >= 90 % on the truth
+    # merging joined the true segment with a false one: the merged line is no longer >= 90 % on the
+    # truth
     assert (merging.TP, merging.FP, merging.TN) == (0, 1, 3)
     fates = {f.line_id: f for f in ev.line_fates}
     assert fates[1].lost_at == "merging" and fates[1].detected_in == ("2D detection", "3D filtering")

@@ -143,13 +143,15 @@ def test_pairs_are_tested_once_and_every_failure_is_recorded():
 
 
 # ---------------------------------------------------------------- generated scenes
-# lines of 15-20 mm at 3-6 m seen with f = 1500 px among many trees: often split by trunks, branches, leaves
+# lines of 15-20 mm at 3-6 m seen with f = 1500 px among many trees: often split by trunks,
+# branches, leaves
 SPLIT_SCENES = dict(image_size=(640, 360), focal_px=1500.0, line_count=(1, 1), line_diameter_mm=(15.0, 20.0),
                     line_distance_mm=(3000.0, 6000.0), view="oblique", trees=(3, 6), pole_probability=0.9)
 
 
 def split_pieces(seed, config, min_length=60, trim=3):
-    """Candidates made from the visible runs of each generated line, trimmed by ``trim`` px at both ends."""
+    """Candidates made from the visible runs of each generated line, trimmed by ``trim`` px at both
+    ends."""
     from line_scene import candidate_from_polyline, generated_scene, visible_runs
     from pipeline.synthetic import SceneConfig
 
@@ -164,7 +166,8 @@ def split_pieces(seed, config, min_length=60, trim=3):
 
 @pytest.mark.slow
 def test_merges_lines_split_by_occluders_in_generated_scenes():
-    """Every pair of neighbouring visible pieces of a generated line merges (measured 24/24 on 40 scenes, exact and stereo)."""
+    """Every pair of neighbouring visible pieces of a generated line merges (measured 24/24 on 40
+    scenes, exact and stereo)."""
     joined = {"exact": [], "stereo": []}
     for seed in (0, 3, 9, 10):
         pre, features, depths, pieces = split_pieces(seed, SPLIT_SCENES)

@@ -1,5 +1,6 @@
-"""Monocular detection and scoring on PLD-UAV data (issue 10): the .mat truth, its instances, the chapter-4
-and BSDS scores recomputed by hand on a real PLDM photograph, the thin-lines preset, `detect --mono` outputs."""
+"""Monocular detection and scoring on PLD-UAV data (issue 10): the .mat truth, its instances, the
+chapter-4 and BSDS scores recomputed by hand on a real PLDM photograph, the thin-lines preset,
+`detect --mono` outputs."""
 
 from __future__ import annotations
 
@@ -105,9 +106,10 @@ def test_bsds_scores_a_filled_wire_by_its_borders_against_an_outlined_truth():
     assert pixel_score(outline, outline, method="bsds").f_measure == 1.0
 
 
-# ---------------------------------------------------------------------- scores by hand on one photograph
+# ----------------------------------------------------------------- scores by hand on one photograph
 def _by_hand(ids: np.ndarray, raw: np.ndarray, tolerance: int = 5, min_on: float = 0.9, max_dist: float = 0.0075):
-    """Chapter 4 and BSDS pixel scores written out plainly, from the lines image and the raw .mat mask."""
+    """Chapter 4 and BSDS pixel scores written out plainly, from the lines image and the raw .mat
+    mask."""
     n, truth_labels = cv2.connectedComponents(raw.astype(np.uint8), connectivity=8)
     bands = [cv2.dilate((truth_labels == k).astype(np.uint8), _disc(tolerance)).astype(bool) for k in range(1, n)]
     union = np.any(bands, axis=0)
@@ -118,7 +120,8 @@ def _by_hand(ids: np.ndarray, raw: np.ndarray, tolerance: int = 5, min_on: float
             found.add(int(np.argmax([band[pixels].sum() for band in bands])))
         else:
             fp += 1
-    # BSDS: boundary maps (pixels with a 4-neighbour outside), thinned, matched one to one within the tolerance
+    # BSDS: boundary maps (pixels with a 4-neighbour outside), thinned, matched one to one within
+    # the tolerance
     def outline(m):
         p = np.pad(m, 1)
         inner = p[1:-1, 1:-1] & p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
@@ -179,7 +182,7 @@ def test_thin_lines_preset_loads_and_changes_only_its_documented_fields(cli, tes
     assert Parameters.load(tmp_path / "parameters.json") == preset  # the run records what it used
 
 
-# ---------------------------------------------------------------------- detect --mono outputs and errors
+# ----------------------------------------------------------------- detect --mono outputs and errors
 def test_detect_mono_writes_line_ids_lines_json_and_overlay(test_data, tmp_path, cli):
     done = cli("detect", "--mono", test_data / "pldm" / "images" / "12.jpg", "--out", tmp_path)
     assert done.returncode == 0, done.stderr

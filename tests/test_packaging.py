@@ -1,4 +1,5 @@
-"""A non-editable install works without the checkout; cache and crash-log locations honour $CATENARY_CACHE.
+"""A non-editable install works without the checkout; cache and crash-log locations honour
+$CATENARY_CACHE.
 
 The slow tests build the wheel from a copy of the package folders, install it
 into a fresh venv outside the checkout that reuses this venv's dependencies
@@ -69,7 +70,8 @@ def _run(args, cwd, **kw):
 
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
-    """(python, catenary, a folder outside the checkout, the wheel): the wheel installed in a fresh venv."""
+    """(python, catenary, a folder outside the checkout, the wheel): the wheel installed in a fresh
+    venv."""
     import setuptools
 
     if tuple(int(p) for p in setuptools.__version__.split(".")[:2]) < (70, 1):
@@ -164,7 +166,8 @@ def test_wheel_ships_every_file_of_resources(installed):
 
 @pytest.mark.slow
 def test_wheel_ships_every_module_of_the_packages(installed):
-    """A new sub-package (say gui/qt/) must be added to ``packages`` in pyproject.toml, or it is left out."""
+    """A new sub-package (say gui/qt/) must be added to ``packages`` in pyproject.toml, or it is
+    left out."""
     *_, wheel = installed
     with zipfile.ZipFile(wheel) as archive:
         shipped = {n for n in archive.namelist()

@@ -1,4 +1,5 @@
-"""The whole method on generated scenes (pipeline.synthetic): 3D filtering, stereo depth, empty and noise pairs.
+"""The whole method on generated scenes (pipeline.synthetic): 3D filtering, stereo depth, empty and
+noise pairs.
 
 Scenes use TABLE 7's rig (f = 491.25 px, B = 30 mm) on a 640x360 crop of its
 1920x1080 sensor, so pixels and disparities are the rig's. Lines are drawn
@@ -36,7 +37,8 @@ def runs():
     out = []
     for seed in SEEDS:
         pair = generate_pair(seed, WORKING_RANGE)
-        # the method's own stages: 3D filtering sees every 2D candidate (tests/test_verification.py: verification)
+        # the method's own stages: 3D filtering sees every 2D candidate (tests/test_verification.py:
+        # verification)
         result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(verification="off"),
                               rectified=True)
         out.append((pair, result))
@@ -64,7 +66,8 @@ def test_3d_filtering_divides_false_positives_and_keeps_the_lines(runs):
 
 @pytest.mark.slow
 def test_stereo_depth_of_detected_lines_is_within_the_depth_resolution(runs):
-    """Eq. 19 with r = 1 px, at every centre point of every final line that is a correct detection."""
+    """Eq. 19 with r = 1 px, at every centre point of every final line that is a correct
+    detection."""
     within = []
     for pair, result in runs:
         truth = pair.instance_mask_left

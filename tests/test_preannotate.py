@@ -1,4 +1,5 @@
-"""Detections as truth: a detected line becomes one polyline stroke that scores as that line (4.1)."""
+"""Detections as truth: a detected line becomes one polyline stroke that scores as that line
+(4.1)."""
 
 from __future__ import annotations
 

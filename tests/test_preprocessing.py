@@ -1,4 +1,5 @@
-"""Pre-processing (3.2.1.3-3.2.1.6): rectification + crop, L*a*b* lightness, Yang's enhancement (eq. 28-30)."""
+"""Pre-processing (3.2.1.3-3.2.1.6): rectification + crop, L*a*b* lightness, Yang's enhancement (eq.
+28-30)."""
 
 from __future__ import annotations
 

@@ -30,7 +30,8 @@ from pipeline.parameters import Parameters
 
 
 def _png_header(width: int, height: int) -> bytes:
-    """A PNG declaring ``width`` x ``height``: a few rows of pixel data, the header is what counts."""
+    """A PNG declaring ``width`` x ``height``: a few rows of pixel data, the header is what
+    counts."""
     def chunk(kind: bytes, data: bytes) -> bytes:
         crc = struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
         return struct.pack(">I", len(data)) + kind + data + crc
@@ -40,7 +41,8 @@ def _png_header(width: int, height: int) -> bytes:
 
 
 def _corrupt_jpeg(shape=SHAPE) -> bytes:
-    """Ten flipped bytes half-way into the scan: libjpeg decodes it anyway, with a warning on stderr."""
+    """Ten flipped bytes half-way into the scan: libjpeg decodes it anyway, with a warning on
+    stderr."""
     rng = np.random.default_rng(0)
     image = cv2.GaussianBlur(rng.integers(0, 255, shape + (3,), dtype=np.uint8), (9, 9), 3)
     data = bytearray(cv2.imencode(".jpg", image)[1].tobytes())

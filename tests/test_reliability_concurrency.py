@@ -1,4 +1,5 @@
-"""Issue 17, concurrency: writers of one project file and one run record never lose each other's work."""
+"""Issue 17, concurrency: writers of one project file and one run record never lose each other's
+work."""
 
 from __future__ import annotations
 
@@ -62,7 +63,8 @@ def test_two_runs_and_a_project_writer_lose_nothing(tmp_path):
 
 
 def test_app_value_saved_late_keeps_a_run_the_cli_added(tmp_path):
-    """The issue's case: the app holds an old project, the CLI adds a run, the app saves a stroke."""
+    """The issue's case: the app holds an old project, the CLI adds a run, the app saves a
+    stroke."""
     old = _project(tmp_path / "proj", 2)
     run_project(open_project(old.folder), "cli", detector=FakeDetector())
     saved = old.set_truth("pair_000", two_line_truth("pair_000"))
@@ -125,7 +127,8 @@ def test_app_notices_the_project_changed_on_disk(qtbot, tmp_path):
 
 @pytest.mark.slow
 def test_two_cli_detects_on_disjoint_pairs_record_all(tmp_path, cli):
-    """Two `catenary detect --project P --pair X --run s` at once, as in the issue (3 of 6 pairs kept)"""
+    """Two `catenary detect --project P --pair X --run s` at once, as in the issue (3 of 6 pairs
+    kept)"""
     import subprocess
     import sys
 

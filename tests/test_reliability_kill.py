@@ -1,4 +1,5 @@
-"""Issue 17, crash hygiene: kill -9 a project run and an evaluate at several moments, rerun, compare.
+"""Issue 17, crash hygiene: kill -9 a project run and an evaluate at several moments, rerun,
+compare.
 
 After every kill the files on disk must be valid (the project, run.json, every
 pair record it lists, a report page whose files all exist); after a rerun the
@@ -58,7 +59,8 @@ def _pair_records(folder: Path, run: str) -> dict:
 
 
 def _check_report(report: Path) -> dict | None:
-    """A report folder is either absent, or complete: its page's pictures all exist and summary.json reads."""
+    """A report folder is either absent, or complete: its page's pictures all exist and summary.json
+    reads."""
     page = report / "index.html"
     if not page.is_file():
         return None

@@ -72,7 +72,8 @@ def test_each_path_field_refuses_to_leave(tmp_path, cli, field, where, kind):
 
 
 def test_run_folder_escape_does_not_touch_victim(tmp_path, cli):
-    """The issue's case: runs[].folder '../victim' made `detect --project` overwrite victim's parameters"""
+    """The issue's case: runs[].folder '../victim' made `detect --project` overwrite victim's
+    parameters"""
     folder, victim = _project(tmp_path)
     _edit(folder, lambda doc: doc.update(runs=[{"name": "r1", "folder": "../victim", "parameters": None}]))
     result = cli("detect", "--project", folder, "--all", "--run", "r1")
@@ -82,7 +83,8 @@ def test_run_folder_escape_does_not_touch_victim(tmp_path, cli):
 
 
 def test_runs_folder_linked_out_is_refused_at_write(tmp_path):
-    """A `runs` link out of the folder: a new run (not in the project file yet) is refused before writing."""
+    """A `runs` link out of the folder: a new run (not in the project file yet) is refused before
+    writing."""
     from annotations.runs import run_project
 
     folder, victim = _project(tmp_path)

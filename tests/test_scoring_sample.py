@@ -1,4 +1,5 @@
-"""A project written by the synthetic writer scores the same from its truth strokes as from the exact masks."""
+"""A project written by the synthetic writer scores the same from its truth strokes as from the
+exact masks."""
 
 import pytest
 

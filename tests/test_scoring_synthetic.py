@@ -1,4 +1,5 @@
-"""On generated scenes the report's numbers equal those recomputed from the generator's exact truth."""
+"""On generated scenes the report's numbers equal those recomputed from the generator's exact
+truth."""
 
 import csv
 import io
@@ -19,7 +20,8 @@ SEEDS = (3, 11)
 
 
 def _recount(stage_lines: dict, instance: np.ndarray):
-    """Chapter 4's counts written out again from scratch: Euclidean bands, >= 90 %, TN from source ids."""
+    """Chapter 4's counts written out again from scratch: Euclidean bands, >= 90 %, TN from source
+    ids."""
     shape = instance.shape
     bands = {k: cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= 5
              for k, m in lines_from_instance_mask(instance)}
@@ -45,7 +47,8 @@ def _recount(stage_lines: dict, instance: np.ndarray):
 
 
 def synthetic_project(folder, pairs):
-    """A project of generated pairs: truth = the exact left instance masks, plus synthetic/<id>_truth.npz."""
+    """A project of generated pairs: truth = the exact left instance masks, plus
+    synthetic/<id>_truth.npz."""
     first = next(iter(pairs.values()))
     project = create_project(folder, "synthetic", first.calibration)
     for pid, pair in pairs.items():
@@ -88,13 +91,15 @@ def test_report_numbers_equal_a_recount_from_the_generator_truth(tmp_path):
             n, tn = totals[(stage["stage"], "N")], totals[(stage["stage"], "TN")]
             assert stage["N"] == n and stage["FPR"] == (pytest.approx(fp / n) if n else None)
             assert stage["accuracy"] == pytest.approx((tp + tn) / (p + n))
-    # scoring against the generator's npz directly gives the same numbers as the project truth built from it
+    # scoring against the generator's npz directly gives the same numbers as the project truth built
+    # from it
     exact = evaluate_run(project, truth_source="synthetic")
     assert [e.counts for e in exact.evaluations] == [e.counts for e in evaluation.evaluations]
 
 
 def test_demo_detects_scores_and_reports_the_sample_project(tmp_path, monkeypatch, capsys):
-    """`catenary demo` on a stand-in sample project (the real one is built by annotations.sample)."""
+    """`catenary demo` on a stand-in sample project (the real one is built by
+    annotations.sample)."""
     import sys
     from types import SimpleNamespace
 

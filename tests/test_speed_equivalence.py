@@ -34,7 +34,8 @@ def _step_fields(step):
 
 
 def test_growing_several_lines_at_once_equals_growing_each_alone():
-    """Lines of different lengths (so different windows M) and stops, grown together and one by one."""
+    """Lines of different lengths (so different windows M) and stops, grown together and one by
+    one."""
     sag = Curve(y=_sag, x0=-10, x1=490, width=8)
     rise = Curve(y=_rise, x0=-10, x1=490, width=6, disparity=26.0)
     scene = render([sag, rise], [(vertical_bar(330, 345, 240), 40.0)])
@@ -68,7 +69,8 @@ def test_joint_fits_of_a_round_equal_each_pair_fitted_alone():
 
 
 def test_batched_knn_ranks_as_scikit_learns_classifier():
-    """The brute-force KNN of growing against KNeighborsClassifier(kd_tree) on tries across a bend."""
+    """The brute-force KNN of growing against KNeighborsClassifier(kd_tree) on tries across a
+    bend."""
     from sklearn.neighbors import KNeighborsClassifier
 
     curve = Curve(y=lambda x: 120 + 0.15 * np.maximum(x - 200, 0), x0=40, x1=300, width=8)

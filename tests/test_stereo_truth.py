@@ -59,7 +59,8 @@ def test_a_bad_right_stroke_names_its_field(tmp_path):
 
 # ---------------------------------------------------------------------- generated truth
 def test_generated_right_strokes_follow_the_exact_right_mask(pairs):
-    """The right strokes' row crossings sit on the centre of the right instance mask's thin row runs."""
+    """The right strokes' row crossings sit on the centre of the right instance mask's thin row
+    runs."""
     offsets = []
     for pair in pairs:
         truth = truth_strokes(pair, "p")
@@ -78,7 +79,8 @@ def test_generated_right_strokes_follow_the_exact_right_mask(pairs):
 
 
 def test_depth_from_stereo_strokes_is_within_the_eq19_resolution(pairs):
-    """Target: >= 95 % of measurable points within one disparity step (eq. 19) of the exact depth."""
+    """Target: >= 95 % of measurable points within one disparity step (eq. 19) of the exact
+    depth."""
     within, measured = 0, 0
     for pair in pairs:
         calib = pair.calibration
@@ -114,7 +116,8 @@ def test_near_horizontal_stretches_are_not_measurable():
 
 # ---------------------------------------------------------------------- proposals
 def test_proposed_right_strokes_land_on_the_true_right_centre_line(pairs):
-    """Target: >= 95 % of points of lines not near horizontal within 0.5 px of the right centre line."""
+    """Target: >= 95 % of points of lines not near horizontal within 0.5 px of the right centre
+    line."""
     distances = []
     for pair in pairs:
         truth = truth_strokes(pair, "p")

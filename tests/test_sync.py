@@ -1,4 +1,5 @@
-"""The images' alignment and sync model, dropped frames, the sync state file and export (annotations.sync*).
+"""The images' alignment and sync model, dropped frames, the sync state file and export
+(annotations.sync*).
 
 The footage (tests/sync_footage.py) mirrors the synthetic generator's recipe: the right
 stream is 7 frames ahead, its clock runs 1.0008 times the left's, and it drops 1, 2 and
@@ -45,7 +46,8 @@ def _end_anchors(truth) -> list[Anchor]:
 
 
 def _match_rate(model, truth) -> float:
-    """Share of left frames whose proposal (sure or not) is right: the true right frame, or none when it has none."""
+    """Share of left frames whose proposal (sure or not) is right: the true right frame, or none
+    when it has none."""
     l2r = truth.left_to_right()
     right = 0
     for i in range(model.left_count):
@@ -131,7 +133,8 @@ def _shake(n: int, rng) -> np.ndarray:
 
 
 def test_measured_timestamps_fix_a_drop_the_images_cannot_show():
-    """A still stretch hides a right drop; variable-rate timestamps show it, constant-rate ones are synthetic."""
+    """A still stretch hides a right drop; variable-rate timestamps show it, constant-rate ones are
+    synthetic."""
     rng = np.random.default_rng(3)
     n = 160
     slots = np.delete(np.arange(n + 4), [80, 81])[:n]  # right slots 80, 81 dropped

@@ -1,4 +1,5 @@
-"""`catenary sync` (gui/commands/sync.py): headless matching and export on footage with known truth."""
+"""`catenary sync` (gui/commands/sync.py): headless matching and export on footage with known
+truth."""
 
 from __future__ import annotations
 

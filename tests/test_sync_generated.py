@@ -1,4 +1,5 @@
-"""The sync model on the synthetic generator's footage (pipeline/synthetic/footage.py), in a synthetic project.
+"""The sync model on the synthetic generator's footage (pipeline/synthetic/footage.py), in a
+synthetic project.
 
 That footage is rendered through the raw rig (lens distortion, rotated cameras) with
 a chronometer in view; the rig moves steadily along the lines and shakes a little
@@ -138,7 +139,8 @@ def _scored(model, l2r) -> tuple[float, list[int]]:
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_generated_cases_still_and_moving(seed, tmp_path):
-    """Random offset, drift and drops in both streams (tests/sync_footage.generated_case), 160 frames.
+    """Random offset, drift and drops in both streams (tests/sync_footage.generated_case), 160
+    frames.
 
     Seed 0 is a still scene (only the shake), seed 1 a moving one. The bench runs more seeds.
     """
@@ -159,7 +161,8 @@ def test_generated_cases_still_and_moving(seed, tmp_path):
 
 
 def test_the_built_in_sample_footage_with_three_anchors_is_all_right():
-    """The issue's check: anchors 0:7, 60:63, 140:142 on the sample's footage give every true match."""
+    """The issue's check: anchors 0:7, 60:63, 140:142 on the sample's footage give every true
+    match."""
     from annotations.sample import sample_folder
 
     footage = sample_folder() / "footage"

@@ -16,7 +16,8 @@ SMALL = dict(image_size=(640, 360))
 
 
 def _warp_error(pair, scale: float) -> tuple[float, int]:
-    """Mean |left - right warped by scale * disparity| on textured, non-occluded pixels away from depth edges."""
+    """Mean |left - right warped by scale * disparity| on textured, non-occluded pixels away from
+    depth edges."""
     h, w = pair.disparity_left.shape
     xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     match = xs - pair.disparity_left
@@ -136,7 +137,8 @@ def test_impossible_parameters_are_refused_by_name_and_value(kwargs, words):
 
 
 def test_lines_leave_the_image_and_hide_behind_branches():
-    """Across scenes some lines run out of the frame and some are occluded by distractors in front."""
+    """Across scenes some lines run out of the frame and some are occluded by distractors in
+    front."""
     config = SceneConfig(image_size=(320, 180), trees=(2, 3))
     leaves_image = occluded = 0
     for seed in range(6):

@@ -1,4 +1,5 @@
-"""Synthetic projects on disk: layout, truth strokes against the exact truth, same bytes, the sample, the CLI."""
+"""Synthetic projects on disk: layout, truth strokes against the exact truth, same bytes, the
+sample, the CLI."""
 
 from __future__ import annotations
 

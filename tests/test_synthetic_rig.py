@@ -1,4 +1,5 @@
-"""The raw rig: boards that calibrate back to it, footage that reads back frame-exactly with its sync truth."""
+"""The raw rig: boards that calibrate back to it, footage that reads back frame-exactly with its
+sync truth."""
 
 from __future__ import annotations
 
@@ -56,7 +57,8 @@ def test_sync_schedule_follows_the_model():
         else:
             assert abs(m - exposure) <= 0.5
             assert abs(truth.left_times[m] - t) <= 0.5 / 25 + 1e-9
-    # the first left frames have no right frame before the offset is used up: right frame 7 is left frame 0
+    # the first left frames have no right frame before the offset is used up: right frame 7 is left
+    # frame 0
     assert truth.right_to_left[7] == 0
 
 

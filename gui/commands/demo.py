@@ -6,7 +6,7 @@ import sys
 
 from pipeline.progress import TerminalProgress
 
-HELP = "run the detector on the built-in sample project, score it (chapter 4) and write the HTML report"
+HELP = ("run the detector on the built-in sample project, " "score it (chapter 4) and write the HTML report")
 
 
 def add_arguments(parser):

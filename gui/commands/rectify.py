@@ -1,4 +1,5 @@
-"""`catenary rectify`: undistort, rectify and crop one raw pair (3.2.1.3-3.2.1.4) for a visual check."""
+"""`catenary rectify`: undistort, rectify and crop one raw pair (3.2.1.3-3.2.1.4) for a visual
+check."""
 
 from __future__ import annotations
 
@@ -29,7 +30,8 @@ def add_arguments(parser):
 
 
 def side_by_side(left: np.ndarray, right: np.ndarray, spacing: int = LINE_SPACING) -> np.ndarray:
-    """Left and right next to each other with horizontal lines every ``spacing`` rows (rows must line up)."""
+    """Left and right next to each other with horizontal lines every ``spacing`` rows (rows must
+    line up)."""
     image = np.concatenate([left, right], axis=1)
     if image.ndim == 2:
         image = np.repeat(image[:, :, None], 3, axis=2)
@@ -39,7 +41,8 @@ def side_by_side(left: np.ndarray, right: np.ndarray, spacing: int = LINE_SPACIN
 
 
 def output_names(left: Path, right: Path) -> tuple[str, str, str]:
-    """Rectified left, right and side-by-side file names; inputs of one name (cam0/f01, cam1/f01) get sides."""
+    """Rectified left, right and side-by-side file names; inputs of one name (cam0/f01, cam1/f01)
+    get sides."""
     if left.stem == right.stem:
         stem = left.stem
         return f"{stem}_left_rectified.png", f"{stem}_right_rectified.png", f"{stem}_side_by_side.png"

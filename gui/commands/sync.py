@@ -16,8 +16,8 @@ from pathlib import Path
 
 from pipeline.errors import InputError
 
-HELP = ("match the frames of two unsynchronised streams from their images (anchors optional) and export "
-        "synchronised, rectified pairs into a project")
+HELP = ("match the frames of two unsynchronised streams from their images (anchors "
+        "optional) and export synchronised, rectified pairs into a project")
 MATCHES_FORMAT = "catenary.sync-matches"
 
 
@@ -39,7 +39,8 @@ def add_arguments(parser):
 
 
 def read_anchors(path: Path):
-    """Anchors from a Sync pane ``sync.json`` or a ``LEFT:RIGHT`` text file; errors name the line."""
+    """Anchors from a Sync pane ``sync.json`` or a ``LEFT:RIGHT`` text file; errors name the
+    line."""
     from annotations.sync import SYNC_FORMAT, load_sync
     from annotations.sync_model import Anchor
 

@@ -1,4 +1,5 @@
-"""`catenary synth`: write a project of synthetic stereo pairs with exact truth (and footage, boards)."""
+"""`catenary synth`: write a project of synthetic stereo pairs with exact truth (and footage,
+boards)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pipeline.errors import ParameterError
 from pipeline.fileio import check_image_size
 
 MAX_PAIRS = 10_000
-HELP = "write a project of synthetic stereo pairs with exact ground truth (optionally footage and boards)"
+HELP = ("write a project of synthetic stereo pairs with " "exact ground truth (optionally footage and boards)")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -28,7 +29,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--boards", action="store_true",
                         help="add chessboard pairs through the raw rig (boards/left01.png ..., boards.json)")
     parser.add_argument("--size", default="1920x1080",
-                        help="pair image size WIDTHxHEIGHT; the focal length scales with the width (default 1920x1080)")
+                        help="pair image size WIDTHxHEIGHT; the focal length " "scales with the width (default 1920x1080)")
     parser.add_argument("--view", default="any", choices=("any", "below", "oblique", "horizontal", "sloped"),
                         help="viewing angle of the scenes (default any: a mix)")
     parser.add_argument("--name", default="synthetic", help="project name (default synthetic)")

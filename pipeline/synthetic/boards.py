@@ -60,7 +60,7 @@ class BoardConfig:
         if not 0 <= self.max_tilt_deg <= 70:
             raise ParameterError(f"max_tilt_deg = {self.max_tilt_deg!r}: must lie within [0, 70]")
         if not 0 <= self.noise_sigma <= 50 or not 0 <= self.blur_sigma <= 10:
-            raise ParameterError(f"noise_sigma = {self.noise_sigma!r} / blur_sigma = {self.blur_sigma!r}: out of range")
+            raise ParameterError(f"noise_sigma = {self.noise_sigma!r} / blur_sigma " f"= {self.blur_sigma!r}: out of range")
 
     @property
     def outline(self) -> np.ndarray:
@@ -173,7 +173,8 @@ def render_board_view(view: DistortedView, Rv: np.ndarray, Cv: np.ndarray, Rb: n
 
 
 def render_boards(rig: RawRig, config: BoardConfig = BoardConfig(), seed: int = 0, progress=None, cancel=None):
-    """``config.pairs`` raw board pairs: list of (left_rgb, right_rgb, pose dict), at ``config.image_size``."""
+    """``config.pairs`` raw board pairs: list of (left_rgb, right_rgb, pose dict), at
+    ``config.image_size``."""
     rig = rig.scaled(config.image_size)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xB0A2D]))
     poses = board_poses(rig, config, rng)
@@ -202,7 +203,8 @@ def render_boards(rig: RawRig, config: BoardConfig = BoardConfig(), seed: int = 
 
 def write_boards(folder: str | Path, rig: RawRig, config: BoardConfig = BoardConfig(), seed: int = 0,
                  progress=None, cancel=None) -> list[tuple[Path, Path]]:
-    """Write ``left01.png``/``right01.png``... and ``boards.json`` (board, rig truth, poses) into ``folder``."""
+    """Write ``left01.png``/``right01.png``... and ``boards.json`` (board, rig truth, poses) into
+    ``folder``."""
     folder = Path(folder)
     pairs = render_boards(rig, config, seed, progress, cancel)
     rig = rig.scaled(config.image_size)

@@ -94,8 +94,8 @@ class FootageConfig:
 
 @dataclass(frozen=True)
 class SyncTruth:
-    """Slot of every frame, the left frame each right frame matches (None: outside the left stream or dropped)
-    and the times."""
+    """Slot of every frame, the left frame each right frame matches (None: outside the left stream
+    or dropped) and the times."""
 
     right_slots: tuple[int, ...]
     right_to_left: tuple[int | None, ...]
@@ -119,8 +119,8 @@ class SyncTruth:
         left_drops = runs(self.left_dropped_slots, self.left_slots, "after_left_frame")
         return {
             "format": SYNC_TRUTH_FORMAT, "version": 1, "fps": config.fps,
-            "model": "c_R = offset + clock_ratio * c_L on drop-corrected clocks; left frame i exposed at "
-                     "i / fps, right slot s at (s - offset) / (clock_ratio * fps)",
+            "model": "c_R = offset + clock_ratio * c_L on drop-corrected clocks; left frame i "
+                     "exposed at i / fps, right slot s at (s - offset) / (clock_ratio * fps)",
             "offset_frames": config.offset_frames, "clock_ratio": config.clock_ratio,
             "left_frames": len(self.left_times), "right_frames": len(self.right_slots),
             "chronometer_start_s": chronometer_start,
@@ -132,7 +132,8 @@ class SyncTruth:
 
 
 def sync_schedule(config: FootageConfig, rng: np.random.Generator, chronometer_start: float) -> SyncTruth:
-    """Which right slots are written, what each frame's exposure time is and which left frame it matches."""
+    """Which right slots are written, what each frame's exposure time is and which left frame it
+    matches."""
     n = config.frame_count
 
     def dropped_slots(count: int) -> list[int]:
@@ -185,7 +186,8 @@ class _Chronometer:
         self.height = width_mm * th / tw
 
     def rect(self, R_rig: np.ndarray, C_rig: np.ndarray, baseline: float, shown: float) -> Rect:
-        """The display showing ``shown`` seconds, for a rig pose (left camera rotation world->camera, centre)."""
+        """The display showing ``shown`` seconds, for a rig pose (left camera rotation
+        world->camera, centre)."""
         texture = _chronometer_texture(shown)
         th, tw = texture.shape[:2]
 
@@ -226,7 +228,8 @@ class _Shake:
 
 
 def _rig_pose(t: float, direction: np.ndarray, speed: float, phase: np.ndarray, shake: _Shake):
-    """Left camera rotation (world->camera) and centre at time t: steady motion, a slow sway and the shake."""
+    """Left camera rotation (world->camera) and centre at time t: steady motion, a slow sway and the
+    shake."""
     C = direction * speed * t + 12.0 * np.array([math.sin(0.9 * t + phase[0]), math.sin(1.3 * t + phase[1]), 0.0])
     angles = np.radians([0.4 * math.sin(0.7 * t + phase[2]), 0.5 * math.sin(0.5 * t + phase[3]),
                          0.3 * math.sin(0.8 * t + phase[4])]) + shake(t)
@@ -242,7 +245,8 @@ def _writer(path: Path, codec: str, fps: float, size: tuple[int, int]) -> cv2.Vi
 
 def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = FootageConfig(), seed: int = 0,
                   progress=None, cancel=None) -> dict:
-    """Render and write ``left.avi``, ``right.avi``, ``sync_truth.json`` and ``calibration.yml`` into ``folder``.
+    """Render and write ``left.avi``, ``right.avi``, ``sync_truth.json`` and ``calibration.yml``
+    into ``folder``.
 
     ``calibration.yml`` is the raw rig's true calibration at the footage's size
     (:meth:`RawRig.calibration`): what rectifies these frames.
@@ -267,7 +271,8 @@ def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = Foota
     chronometer = _Chronometer(scene.light)
     start = float(rng.uniform(5.0, 3000.0))
     truth = sync_schedule(config, rng, start)
-    # an ideal canvas of about the raw image's pixel count: the barrel lens squeezes its margins anyway
+    # an ideal canvas of about the raw image's pixel count: the barrel lens squeezes its margins
+    # anyway
     views = {v: DistortedView(rig, v, scale=0.85) for v in ("left", "right")}
     ext = CODECS[config.codec]
     tmp = {v: folder / f".{v}.partial{ext}" for v in views}

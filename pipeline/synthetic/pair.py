@@ -1,4 +1,5 @@
-"""One rectified synthetic stereo pair with exact ground truth (the unit the detector is scored on)."""
+"""One rectified synthetic stereo pair with exact ground truth (the unit the detector is scored
+on)."""
 
 from __future__ import annotations
 

@@ -59,7 +59,8 @@ class Camera:
         return uv, z
 
     def pixel_rays(self) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-        """Unit world directions of every pixel centre (x, y, z components, flat float32) and their camera z.
+        """Unit world directions of every pixel centre (x, y, z components, flat float32) and their
+        camera z.
 
         Cameras with the same intrinsics and rotation (both views of a rectified pair) share them.
         """
@@ -124,7 +125,8 @@ class Hits:
 
 @dataclass
 class Capsules:
-    """Chains of capsules: segment ``a -> b`` with radius ``r``; ``s0`` the distance along the tube at ``a``."""
+    """Chains of capsules: segment ``a -> b`` with radius ``r``; ``s0`` the distance along the tube
+    at ``a``."""
 
     a: np.ndarray
     b: np.ndarray
@@ -363,7 +365,8 @@ def _hit_frame(cam: Camera, a, u, s, t, d):
 
 
 def render_capsules(frame: Frame, cam: Camera, caps: Capsules, shaders: dict[int, Shader]) -> None:
-    """Ray-cast capsules into ``frame`` with a z-buffer; colour the winners with their material's shader."""
+    """Ray-cast capsules into ``frame`` with a z-buffer; colour the winners with their material's
+    shader."""
     if not len(caps):
         return
     depth = frame.depth.reshape(-1)
@@ -472,7 +475,8 @@ def render_wire(frame: Frame, cam: Camera, wire: Wire, shader: Shader) -> None:
     d = d.astype(np.float64)
     ab = b[item] - a[item]
     uu = ab / np.maximum(np.linalg.norm(ab, axis=1), 1e-12)[:, None]
-    # on the surface where the centre ray hits; beyond the silhouette the closest approach gives the edge
+    # on the surface where the centre ray hits; beyond the silhouette the closest approach gives the
+    # edge
     point, normal = _hit_frame(cam, a[item], uu, np.where(hitk, s, sk).astype(np.float64), tt.astype(np.float64),
                                d)
     hits = Hits(pixel=pix, point=point, normal=normal, view=-d, depth=z, item=item,
@@ -544,7 +548,8 @@ def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
     dn = dx * np.float32(n[0]) + dy * np.float32(n[1]) + dz * np.float32(n[2])
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.float32(-(rel0 @ n)) / dn
-        # in front, and nearer than what is drawn already (most pixels of a panel behind others go at once)
+        # in front, and nearer than what is drawn already (most pixels of a panel behind others go
+        # at once)
         front = (t > 0) & (t * zf.reshape(h, w)[box] < frame.depth[box])
     rows, cols = np.nonzero(front)
     if not len(rows):

@@ -22,7 +22,8 @@ _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-
 
 @dataclass(frozen=True)
 class RawRig:
-    """Intrinsics ``K1 K2`` (3x3), distortion ``D1 D2`` (8), ``R`` (3x3), ``T`` (3, mm) for ``image_size``."""
+    """Intrinsics ``K1 K2`` (3x3), distortion ``D1 D2`` (8), ``R`` (3x3), ``T`` (3, mm) for
+    ``image_size``."""
 
     image_size: tuple[int, int]
     K1: np.ndarray
@@ -44,7 +45,8 @@ class RawRig:
 
     @classmethod
     def default(cls, image_size: tuple[int, int] = (1920, 1080), baseline_mm: float = 30.0) -> RawRig:
-        """A small rig like the method's: 30 mm baseline, barrel distortion, cameras off by about a degree."""
+        """A small rig like the method's: 30 mm baseline, barrel distortion, cameras off by about a
+        degree."""
         if not baseline_mm > 0:
             raise ParameterError(f"baseline_mm = {baseline_mm!r}: must be a positive length in mm")
         w, h = image_size
@@ -83,7 +85,8 @@ class RawRig:
         return cls(tuple(doc["image_size"]), doc["K1"], doc["D1"], doc["K2"], doc["D2"], doc["R"], doc["T"])
 
     def calibration(self) -> StereoCalibration:
-        """The :class:`~pipeline.calibration.StereoCalibration` a perfect calibration of this rig gives.
+        """The :class:`~pipeline.calibration.StereoCalibration` a perfect calibration of this rig
+        gives.
 
         Its true K, D, R, T at :attr:`image_size`, rectified by ``cv2.stereoRectify``
         (zero disparity at infinity, ``alpha = -1``) as :func:`pipeline.calibration.calibrate` does.
@@ -104,7 +107,8 @@ class RawRig:
 
 
 class DistortedView:
-    """One raw camera: where each raw pixel's ray goes, and the ideal pinhole canvas that covers them.
+    """One raw camera: where each raw pixel's ray goes, and the ideal pinhole canvas that covers
+    them.
 
     ``ideal`` is a distortion-free camera with the same focal lengths and a
     canvas large enough to hold every raw pixel's undistorted position (its
@@ -137,5 +141,6 @@ class DistortedView:
         return Camera(self.ideal_K, self.ideal_size, R, C)
 
     def distort(self, image: np.ndarray, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
-        """Resample an image of :meth:`ideal_camera` into this raw camera (lens distortion applied)."""
+        """Resample an image of :meth:`ideal_camera` into this raw camera (lens distortion
+        applied)."""
         return cv2.remap(image, self.map_x, self.map_y, interpolation, borderMode=cv2.BORDER_REPLICATE)

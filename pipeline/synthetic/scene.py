@@ -60,7 +60,8 @@ class Scene:
     _sky: dict = field(default_factory=dict)
 
     def render(self, cam: Camera, extra: Sequence[Rect] = ()) -> Frame:
-        """Radiance, depth, object ids and energy-line ids seen by ``cam`` (``extra``: rectangles of this view only)."""
+        """Radiance, depth, object ids and energy-line ids seen by ``cam`` (``extra``: rectangles of
+        this view only)."""
         frame = Frame.empty(cam.size)
         for rect in list(self.rects) + list(extra):
             render_rect(frame, cam, rect)
@@ -82,7 +83,8 @@ class Scene:
     def sky_image(self, cam: Camera) -> np.ndarray:
         """The sky over the whole image, computed on a 4x coarser grid (it is smooth) and resized.
 
-        It depends on the direction only, so the views of a rectified pair share it (zero disparity).
+        It depends on the direction only, so the views of a rectified pair share it (zero
+        disparity).
         """
         key = (cam.K.tobytes(), cam.R.tobytes(), tuple(cam.size))
         image = self._sky.get(key)
@@ -409,7 +411,8 @@ class _Builder:
                          level + 1, max_level, oid, leaves, leaf_size, parts)
 
     def _leaf_clumps(self, tip, direction, length, leaves, leaf_size, oid, parts) -> None:
-        """Clumps of small leaves around a twig's tip; leaves deep inside a clump are darker (less sky)."""
+        """Clumps of small leaves around a twig's tip; leaves deep inside a clump are darker (less
+        sky)."""
         rng = self.rng
         for _ in range(int(rng.integers(1, 3))):
             radius = rng.uniform(150, 380) * (0.6 + 0.4 * min(length / 1000.0, 1.5))
@@ -597,7 +600,8 @@ class _Builder:
             self.caps.append(spheres(arm[-1:] - up * 80, 140.0, srgb_to_linear([200, 200, 195]), oid, INSULATOR))
 
     def skyline(self) -> None:
-        """A ring of distant tree lines and rooftops (150-400 m) so the ground does not end at the sky."""
+        """A ring of distant tree lines and rooftops (150-400 m) so the ground does not end at the
+        sky."""
         rng = self.rng
         radius = rng.uniform(150_000, 400_000)
         kind = str(rng.choice(["trees", "city", "mixed"]))

@@ -17,7 +17,8 @@ from .render import Hits
 
 
 def fractal_noise(rng: np.random.Generator, size: int = 256, beta: float = 2.0) -> np.ndarray:
-    """Tileable 1/f^beta noise (float32, mean 0, standard deviation 1) made in the Fourier domain."""
+    """Tileable 1/f^beta noise (float32, mean 0, standard deviation 1) made in the Fourier
+    domain."""
     fy = np.fft.fftfreq(size)[:, None]
     fx = np.fft.fftfreq(size)[None, :]
     f = np.sqrt(fx * fx + fy * fy)
@@ -65,7 +66,8 @@ class Light:
 
 def shade(hits: Hits, albedo: np.ndarray, light: Light, shadow: np.ndarray | None = None,
           specular: float = 0.0, shininess: float = 20.0, occlusion: np.ndarray | None = None) -> np.ndarray:
-    """Lambert + Blinn-Phong under the sun (``shadow`` 1 = lit), sky and ground light; linear RGB."""
+    """Lambert + Blinn-Phong under the sun (``shadow`` 1 = lit), sky and ground light; linear
+    RGB."""
     n = hits.normal
     ndl = np.clip(n @ light.sun, 0.0, None)
     lit = ndl if shadow is None else ndl * shadow
@@ -92,7 +94,8 @@ def srgb_to_linear(rgb) -> np.ndarray:
 # -- surface patterns (inputs in mm on the surface) -------------------------------------------
 
 def pulse_cover(x: np.ndarray, period: float, width: float, footprint: np.ndarray) -> np.ndarray:
-    """Fraction of the interval ``x +- footprint / 2`` covered by pulses ``[k period, k period + width)``.
+    """Fraction of the interval ``x +- footprint / 2`` covered by pulses ``[k period, k period +
+    width)``.
 
     The box-filtered pattern: joints narrower than a pixel fade to their
     average instead of aliasing into moire.
@@ -107,7 +110,8 @@ def pulse_cover(x: np.ndarray, period: float, width: float, footprint: np.ndarra
 def brick(u: np.ndarray, v: np.ndarray, noise: np.ndarray, seed: int, footprint: np.ndarray,
           brick_w: float = 215.0, brick_h: float = 65.0, mortar: float = 10.0, base=(150, 70, 50),
           mortar_rgb=(175, 170, 160)) -> np.ndarray:
-    """Running-bond brickwork with mortar joints; every brick its own shade; filtered by the pixel ``footprint`` (mm)."""
+    """Running-bond brickwork with mortar joints; every brick its own shade; filtered by the pixel
+    ``footprint`` (mm)."""
     pu, pv = brick_w + mortar, brick_h + mortar
     row = np.floor(v / pv)
     shift = (row % 2) * 0.5 * pu
@@ -137,7 +141,8 @@ def plaster(u: np.ndarray, v: np.ndarray, noise: np.ndarray, rgb, stains: float 
 def ground(u: np.ndarray, v: np.ndarray, noise: np.ndarray, kind: str) -> np.ndarray:
     """Grass (mottled greens, dry patches and earth) or asphalt (grey grain, patches, cracks).
 
-    Octaves are sampled along rotated axes at unrelated scales, so the tiling of the noise never shows.
+    Octaves are sampled along rotated axes at unrelated scales, so the tiling of the noise never
+    shows.
     """
     r1 = 0.8 * u + 0.6 * v
     r2 = -0.6 * u + 0.8 * v

@@ -75,7 +75,8 @@ def epipolar_errors(calib, pairs) -> dict:
 
 
 def reference_rms(calib, pairs, board) -> tuple[float, float, float, float]:
-    """Per-camera RMS with solvePnP poses, stereo RMS with the left pose moved by R, T, and the square size.
+    """Per-camera RMS with solvePnP poses, stereo RMS with the left pose moved by R, T, and the
+    square size.
 
     The files' T is in the author's unit, the board's squares are 1 unit
     here: the square size in the author's unit is |T| over the median length
@@ -125,7 +126,7 @@ def run() -> list[dict]:
         calib = calibrate(left, right, board, rational=rational)
         seconds = time.perf_counter() - start
         epi = epipolar_errors(calib, pairs)
-        rows.append({"section": SECTION, "calibration": f"calibrate, {'rational (eq. 23)' if rational else 'standard (eq. 22)'}",
+        rows.append({"section": SECTION, "calibration": "calibrate, " f"{'rational (eq. 23)' if rational else 'standard (eq. 22)'}",
                      "pairs used": f"{len(calib.used_pairs)}/{len(left)}", "RMS left px": calib.rms_left,
                      "RMS right px": calib.rms_right, "RMS stereo px": calib.rms_stereo,
                      "epipolar rectified px": calib.epipolar_error, "worst pair px": max(calib.pair_epipolar_errors),

@@ -1,4 +1,5 @@
-"""Detection on generated 1080p pairs with exact truth: chapter 4's rates per stage and the lines' depth error.
+"""Detection on generated 1080p pairs with exact truth: chapter 4's rates per stage and the lines'
+depth error.
 
 Each pair (fixed seeds, ``pipeline.synthetic.generate_pair`` with the
 default scene config) runs through ``pipeline.run.run_pipeline``; every
@@ -47,8 +48,8 @@ SEEDS = tuple(range(301, 309))
 MATCH_PX = 3.0
 """A centre point is compared with the nearest true-line pixel within this distance."""
 PIXEL_METHOD = "distance"
-"""Pixel F-measure matching here: the one-to-one ("bipartite") matching takes ~10 s per stage on a 1080p
-pair with hundreds of 2D detections; the PLDM bench reports the bipartite one."""
+"""Pixel F-measure matching here: the one-to-one ("bipartite") matching takes ~10 s per stage on a
+1080p pair with hundreds of 2D detections; the PLDM bench reports the bipartite one."""
 DEPTH_BINS_M = ((0.0, 2.0), (2.0, 5.0), (5.0, float("inf")))
 
 
@@ -110,7 +111,8 @@ def line_depth_errors(lines, score, pair, params) -> dict[str, np.ndarray]:
 
 
 def line_distance_records(lines, score, pair) -> list[dict]:
-    """Per correct final line (:func:`annotations.depth_errors.line_depth_errors`): distances, flags."""
+    """Per correct final line (:func:`annotations.depth_errors.line_depth_errors`): distances,
+    flags."""
     from annotations.depth_errors import line_depth_errors
     from pipeline.line_model import epipolar_share
 

@@ -1,4 +1,5 @@
-"""GUI latency: a brush stroke to the updated overlay on 1080p (target 16 ms), switching pairs in the
+"""GUI latency: a brush stroke to the updated overlay on 1080p (target 16 ms), switching pairs in
+the
 Annotate pane (first visit 300 ms, cached 200 ms), panning 1080p and 4K.
 
 The Annotate pane is driven with real mouse events on the view's viewport
@@ -33,7 +34,8 @@ def _stats(times: list[float]) -> dict:
 
 
 def _meets(stats: dict) -> str:
-    """Judged on the median (a shared, loaded machine makes the tail noisy); the p95 is shown too."""
+    """Judged on the median (a shared, loaded machine makes the tail noisy); the p95 is shown
+    too."""
     if stats["median ms"] > TARGET_MS:
         return "no"
     return "yes" if stats["p95 ms"] <= TARGET_MS else "median yes, p95 no"
@@ -71,7 +73,8 @@ class _PaintCounter:
 
 
 def _handled(app, viewport, event, counter, times: list[float], need_paint: bool = True) -> None:
-    """Send ``event`` and let the loop paint; keep the time (only when it painted, if ``need_paint``)."""
+    """Send ``event`` and let the loop paint; keep the time (only when it painted, if
+    ``need_paint``)."""
     from PySide6 import QtWidgets
 
     before = counter.count
@@ -183,7 +186,8 @@ def _pan_latency(size: tuple[int, int], frames: int = 30) -> dict:
 
 
 def _switch_latency(size: tuple[int, int], pairs: int = 6, rounds: int = 3) -> tuple[dict, dict]:
-    """PgDn in the Annotate pane (1080p pairs with truth): first visit (images read) and cached pairs."""
+    """PgDn in the Annotate pane (1080p pairs with truth): first visit (images read) and cached
+    pairs."""
     import numpy as np
     from PySide6 import QtWidgets
 

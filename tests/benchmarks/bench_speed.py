@@ -84,7 +84,8 @@ def repeats() -> int:
 
 
 def batch_repeats() -> int:
-    """Timed batch runs per worker count (env ``CATENARY_BENCH_BATCH_REPEATS``, default 1: each run is a whole project)."""
+    """Timed batch runs per worker count (env ``CATENARY_BENCH_BATCH_REPEATS``, default 1: each run
+    is a whole project)."""
     return max(1, int(os.environ.get("CATENARY_BENCH_BATCH_REPEATS", "1")))
 
 
@@ -112,7 +113,8 @@ def _pair(seed: int, size=(1920, 1080)):
 def time_pairs(pairs, rounds: int, warmup: int = 1):
     """Pipeline timings and SGBM times per pair, alternating within each round.
 
-    Returns ``{seed: {"stages": [timings dict per run], "sgbm": [s per run], "cpu": [pipeline CPU s per run],
+    Returns ``{seed: {"stages": [timings dict per run], "sgbm": [s per run], "cpu": [pipeline CPU s
+    per run],
     "sgbm_cpu": [...], "sgbm3_cpu": [SGBM_3WAY CPU s], "dmax": int, "candidates": 2D candidates}}``
     (CPU: this process's, all threads).
     """
@@ -195,7 +197,7 @@ def verdict(k: float) -> str:
     return "superlinear" if k > hi else "sublinear"
 
 
-# ----------------------------------------------------------------------------- memory (child process)
+# --------------------------------------------------------------------------- memory (child process)
 def _save_pair(pair, folder: Path) -> None:
     np.save(folder / "left.npy", pair.left_rgb)
     np.save(folder / "right.npy", pair.right_rgb)
@@ -206,7 +208,8 @@ def _save_pair(pair, folder: Path) -> None:
 
 
 def _status_kib(field: str) -> int | None:
-    """A ``VmRSS``/``VmHWM`` figure of this process in KiB (Linux ``/proc/self/status``), None elsewhere."""
+    """A ``VmRSS``/``VmHWM`` figure of this process in KiB (Linux ``/proc/self/status``), None
+    elsewhere."""
     try:
         text = Path("/proc/self/status").read_text()
     except OSError:
@@ -251,7 +254,8 @@ def _memory_child(folder: str) -> None:
 
 
 def child_memory(pair) -> dict:
-    """Peak memory of one pipeline run on ``pair`` in a child process (see :func:`_memory_child`)."""
+    """Peak memory of one pipeline run on ``pair`` in a child process (see
+    :func:`_memory_child`)."""
     with tempfile.TemporaryDirectory(prefix="catenary-bench-") as tmp:
         _save_pair(pair, Path(tmp))
         done = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--memory-child", tmp],
@@ -262,7 +266,8 @@ def child_memory(pair) -> dict:
 
 
 def stage_cpu_seconds(pair) -> dict[str, float]:
-    """CPU seconds of each stage (all threads), the stages run one after another as run_pipeline chains them.
+    """CPU seconds of each stage (all threads), the stages run one after another as run_pipeline
+    chains them.
 
     On a shared machine a stage's wall time measures the machine; its CPU
     time, what the stage costs. run_pipeline overlaps depth with feature
@@ -298,7 +303,8 @@ def stage_cpu_seconds(pair) -> dict[str, float]:
 
 
 def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dict]:
-    """Total time, SGBM time and peak memory of one scene at each of :data:`SCALES`, and the exponents k.
+    """Total time, SGBM time and peak memory of one scene at each of :data:`SCALES`, and the
+    exponents k.
 
     1x reuses the main section's timings of that pair; the other sizes run
     without a warm-up (the process is warm by then). The exponents come
@@ -409,7 +415,8 @@ def batch_rows() -> list[dict]:
 
 # ----------------------------------------------------------------------------- targets
 def target_rows(rows: list[dict], stages: tuple[str, ...]) -> list[dict]:
-    """One row per target of issue 15: the measured value (from ``rows``), the limit and "met" / "not met".
+    """One row per target of issue 15: the measured value (from ``rows``), the limit and "met" /
+    "not met".
 
     Targets whose measurement is missing (a skipped section) get no row.
     """

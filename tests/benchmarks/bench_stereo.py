@@ -1,4 +1,5 @@
-"""Stereo accuracy: bad-1 and bad-2 on the four Middlebury pairs for the method's matcher and OpenCV's.
+"""Stereo accuracy: bad-1 and bad-2 on the four Middlebury pairs for the method's matcher and
+OpenCV's.
 
 For each pair of ``../shared/data/middlebury/{tsukuba,venus,teddy,cones}``
 (truth disparity = groundtruth.png / scale of info.txt line 1, 0 = unknown;
@@ -47,7 +48,8 @@ def repeats() -> int:
 
 
 def load_pair(folder: Path):
-    """Views (RGB), truth disparity (float32, 0 unknown), the scored mask and the largest disparity."""
+    """Views (RGB), truth disparity (float32, 0 unknown), the scored mask and the largest
+    disparity."""
     from pipeline.fileio import read_image
 
     lines = (folder / "info.txt").read_text().split()
@@ -67,7 +69,8 @@ def bad_rates(disparity: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> tup
 
 
 def method_matcher(left, right, max_disp, subpixel: str = "equiangular"):
-    """``estimate_depth`` with the method's matcher on a rig with nearest-distance disparity ``max_disp``."""
+    """``estimate_depth`` with the method's matcher on a rig with nearest-distance disparity
+    ``max_disp``."""
     from pipeline.calibration import StereoCalibration
     from pipeline.depth import estimate_depth
     from pipeline.parameters import Parameters

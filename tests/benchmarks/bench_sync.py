@@ -1,4 +1,5 @@
-"""Sync: the pane's stepping latency, the proposal's speed, and its accuracy over many generated seeds.
+"""Sync: the pane's stepping latency, the proposal's speed, and its accuracy over many generated
+seeds.
 
 Proposal speed ("Sync proposal"): two 300-frame 1920x1080 MJPG streams
 (tests/sync_footage.py's panning scene, 7 frames apart, 3 right drops) are indexed
@@ -52,7 +53,8 @@ FRAMES = 48
 
 
 def _stats(times: list[tuple[float, float]]) -> dict:
-    """Wall time (what the person waits) and the process's CPU time (the work, whatever the machine's load)."""
+    """Wall time (what the person waits) and the process's CPU time (the work, whatever the
+    machine's load)."""
     ms = sorted(t[0] * 1000.0 for t in times)
     cpu = sorted(t[1] * 1000.0 for t in times)
     return {"median ms": statistics.median(ms), "p95 ms": ms[min(len(ms) - 1, int(round(0.95 * (len(ms) - 1))))],
@@ -222,7 +224,8 @@ def _seeds() -> list[int]:
 
 
 def accuracy_rows() -> list[dict]:
-    """Share of true matches and sure wrong matches over generated seeds, and on the built-in sample."""
+    """Share of true matches and sure wrong matches over generated seeds, and on the built-in
+    sample."""
     import json
 
     from annotations.footage import open_stream

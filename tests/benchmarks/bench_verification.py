@@ -1,4 +1,5 @@
-"""Verification: precision on data the shipped model never saw, its share of the time, training time.
+"""Verification: precision on data the shipped model never saw, its share of the time, training
+time.
 
 1. Generated 1080p pairs with seeds never used in training or tuning (the
    shipped model was trained on seeds 1000-1599 and tuned on 2000-2599):
