@@ -78,7 +78,8 @@ case "$job" in
     set -e
     if [ $rc -eq 5 ]; then echo "bootstrap: pytest collected no tests: failing" >&2; exit 1; fi
     if [ ${#failed[@]} -gt 0 ]; then
-      echo "bootstrap: failed: ${failed[*]} (see above)" >&2
+      printf -v names '%s, ' "${failed[@]}"
+      echo "bootstrap: failed: ${names%, } (see above)" >&2
       exit 1
     fi
     exit $rc ;;
