@@ -8,8 +8,9 @@ Layout (paths in the project file are relative to the folder)::
       pairs/<id>_left.png, <id>_right.png   rectified + cropped pair images
       truth/<id>.json, <id>_mask.png   strokes (source) and derived instance mask
       synthetic/<id>_truth.npz, <id>_scene.json   generator-only exact truth
-      footage/                         optional raw streams; the project file's "footage" entry names
-                                       "left", "right" and optionally their own "calibration"
+      footage/                         optional raw streams; the project file's "footage"
+                                       entry names "left", "right" and optionally their own
+                                       "calibration"
       runs/<name>/                     detection runs (see annotations.runs)
 
 A :class:`Project` is an immutable value; :class:`ProjectStore` loads,

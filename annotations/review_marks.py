@@ -3,7 +3,8 @@
 Format ``catenary.review-marks`` version 1::
 
     {"format": "catenary.review-marks", "version": 1,
-     "marks": [{"pair": "pair_000", "stage": "growing", "kind": "FP", "id": 12, "mark": "reviewed"}, ...]}
+     "marks": [{"pair": "pair_000", "stage": "growing", "kind": "FP", "id": 12,
+                "mark": "reviewed"}, ...]}
 
 A mark is ``reviewed`` (seen, the verdict stands) or ``ignored`` (seen, not
 worth acting on, e.g. a truth gap). Keys are (pair, stage, kind, id) of

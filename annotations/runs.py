@@ -9,7 +9,7 @@ feature extraction's maps for attribution. Layout::
     runs/<name>/parameters.json          pipeline.parameters format
     runs/<name>/pairs/<id>.json          format "catenary.run-pair": lines and rejections per stage
     runs/<name>/pairs/<id>.npz           their pixels + edge_map_initial, labels_initial, labels
-    runs/<name>/pairs/<id>_lines.png     16-bit ids of the last stage's lines (as `detect --mono` writes)
+    runs/<name>/pairs/<id>_lines.png     16-bit ids of the last stage's lines (as `detect --mono`)
     runs/<name>/pairs/<id>_<stage>.png   16-bit ids of each stage's lines, for viewing
     runs/<name>/report/                  written by :func:`annotations.report.write_report`
 

@@ -272,7 +272,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self._set_enabled(True)
         if self.state.anchors:
             self._refit()
-        else:  # the opening worker already aligned the streams without anchors (or said why it cannot)
+        else:
+            # the opening worker already aligned the streams without anchors (or said why it cannot)
             self._show_model(proposal, proposal_error)
         i = min(self.state.left_frame, left.frame_count - 1)
         j = min(self.state.right_frame, right.frame_count - 1)
@@ -340,7 +341,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
                 spin.setValue(value)
                 spin.blockSignals(False)
         self.refresh()
-        self._plot_timer.start()  # the plots follow the current frame, coalesced while stepping fast
+        # the plots follow the current frame, coalesced while stepping fast
+        self._plot_timer.start()
         self._stop_prefetch()
         self._prefetch_timer.start()
         self.framesChanged.emit(i, j)

@@ -24,7 +24,8 @@ CALIBRATION_FORMAT = "catenary.calibration"
 CALIBRATION_VERSION = 1
 
 # --------------------------------------------------------------------------- files
-_MATRIX_KEYS = {  # key in the file -> (field, shape or None for a distortion vector, what it is, stereo_calib file)
+# key in the file -> (field, shape or None for a distortion vector, what it is, stereo_calib file)
+_MATRIX_KEYS = {
     "M1": ("K1", (3, 3), "camera matrix of the left camera", "intrinsics"),
     "D1": ("D1", None, "distortion coefficients of the left camera", "intrinsics"),
     "M2": ("K2", (3, 3), "camera matrix of the right camera", "intrinsics"),

@@ -37,8 +37,11 @@ recipe = load_recipe(RECIPE_PATH)
 preset = Parameters.load(resource("presets", "pldm-thin-lines.json"))
 print(json.dumps({
     "modules": [m.__file__ for m in (annotations, gui, pipeline)],
-    "recipe_path": str(RECIPE_PATH), "seeds": recipe["seeds"], "sample_folder": str(sample_folder()),
-    "preset_changes": sorted(k for k, v in preset.to_dict().items() if v != Parameters().to_dict()[k]),
+    "recipe_path": str(RECIPE_PATH),
+    "seeds": recipe["seeds"],
+    "sample_folder": str(sample_folder()),
+    "preset_changes": sorted(k for k, v in preset.to_dict().items()
+                             if v != Parameters().to_dict()[k]),
     "sys_path": sys.path,
 }))
 """

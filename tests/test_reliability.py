@@ -174,7 +174,8 @@ MONO = "evaluate --mono --images {a}/images"
 T0 = "truth/pair_000.json"
 P0 = "runs/r1/pairs/pair_000"
 
-ROWS = [  # (what is wrong, setup of the project copy or None, command, exit code, words of the message)
+# (what is wrong, setup of the project copy or None, command, exit code, words of the message)
+ROWS = [
     # ---------------------------------------------------------------- calibrate
     ("calibrate: no files match", None, "calibrate '{t}/none*.png' '{t}/none*.png' --board 9x6 --square 25 "
      "--out {out}/c.yml", 2, ["no files match"]),

@@ -44,7 +44,7 @@ def model_file(trained, tmp_path):
     return save_model(trained[0], tmp_path / "m.skops")
 
 
-def test_a_model_trained_on_a_few_pairs_removes_most_false_candidates_of_other_pairs_and_keeps_the_lines(
+def test_a_model_trained_on_a_few_pairs_removes_most_false_candidates_elsewhere_and_keeps_the_lines(
         runs, trained):
     model, figures = trained
     assert [f.kind for f in figures] == ["2D", "3D"]

@@ -53,7 +53,8 @@ class FootageConfig:
     drop_length: tuple[int, int] = (1, 2)
     left_drops: int = 0  # dropped runs in the left stream
     speed_mm_s: float = 350.0  # the rig's motion along the lines
-    shake_deg: float = 0.1  # the rig's random shake (rotation s.d. per axis, smoothed over ~3 frames), both cameras alike
+    # the rig's random shake (rotation s.d. per axis, smoothed over ~3 frames), both cameras alike
+    shake_deg: float = 0.1
     codec: str = "MJPG"  # MJPG (small, lossy) or FFV1 (lossless); both .avi, read back frame-exactly
     trees: tuple[int, int] = (0, 2)
 

@@ -78,7 +78,8 @@ def method_matcher(left, right, max_disp, subpixel: str = "equiangular"):
 
     params = Parameters(matcher="variable_window_sad", subpixel=subpixel)
     h, w = left.shape[:2]
-    focal = 1000.0  # px; baseline in mm so that f * B / Z_near = max_disp at Z_near = min_working_distance
+    # px; baseline in mm so that f * B / Z_near = max_disp at Z_near = min_working_distance
+    focal = 1000.0
     baseline = max_disp * params.min_working_distance * 10.0 / focal
     calib = StereoCalibration.ideal((w, h), focal, baseline, unit="mm")
     zeros = np.zeros((h, w), np.float32)
