@@ -1,18 +1,23 @@
-"""Project runs with pairs detected in worker processes (issue 15): ``detect --workers N``, the app's Run all.
+"""Where per-pair work runs (issues 15, 20): ``detect --workers N``, ``--scheduler``/``--cluster``, the app's Run all.
 
 :func:`run_project_parallel` is :func:`annotations.runs.run_project` (same
 records, same parameter rules, same order of run.json updates) with the
-pairs' pipelines running ahead in ``workers`` processes. Workers are
-``spawn``-ed (no copy of the caller's threads or Qt state) and each one
-watches its parent: when the parent is gone, even killed with SIGKILL, the
-worker exits within :data:`PARENT_POLL_S` instead of staying behind with
-its few hundred MB. Cancelling (the token, Ctrl+C, an error) terminates the
-workers at once.
+pairs' pipelines running ahead on an executor: by default a
+:class:`LocalExecutor` of ``workers`` processes, or an
+:class:`annotations.cluster.DaskExecutor` (a Dask cluster). Both offer
+``submit(fn, *args)``, ``result(future, timeout)``, ``worker_cancel()`` (the
+token a task polls), ``stop()`` (drop queued work, stop running work) and
+``close()``. Local workers are ``spawn``-ed (no copy of the caller's threads
+or Qt state) and each one watches its parent: when the parent is gone, even
+killed with SIGKILL, the worker exits within :data:`PARENT_POLL_S` instead of
+staying behind with its few hundred MB. Cancelling (the token, Ctrl+C, an
+error) stops the workers at once.
 
 Without ``on_pair`` the workers also save each pair's record
-(:func:`annotations.runs.save_pair_run`) and write ``worker_outputs``, so
+(:func:`annotations.runs.save_result`) and write ``worker_outputs``, so
 only small answers cross between processes; with it (the app, which shows
 every result) each worker returns its whole :class:`pipeline.run.PipelineResult`.
+The client alone writes ``run.json`` (under its lock).
 """
 
 from __future__ import annotations
@@ -25,9 +30,12 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
 
+from pipeline.errors import InputError
 from pipeline.parameters import Parameters
+from pipeline.progress import report
 
 from .project import Project
 from .runs import DEFAULT_RUN, RunRecord, open_project_run, run_folder, run_project, save_result
@@ -59,16 +67,90 @@ def _watch_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="catenary-parent-watch", daemon=True).start()
 
 
+class Executor(Protocol):
+    """What runs the per-pair tasks: :class:`LocalExecutor` or :class:`annotations.cluster.DaskExecutor`."""
+
+    @property
+    def workers(self) -> int: ...
+
+    @property
+    def where(self) -> str: ...
+
+    def submit(self, fn: Callable, *args) -> Any: ...
+
+    def result(self, future: Any, timeout: float) -> Any: ...
+
+    def worker_cancel(self) -> Any: ...
+
+    def stop(self) -> None: ...
+
+    def worker_cpu_seconds(self) -> float: ...
+
+    def close(self) -> None: ...
+
+
+class LocalExecutor:
+    """``workers`` spawned processes on this machine that end with it (the default executor)."""
+
+    def __init__(self, workers: int):
+        self.workers = workers
+        self.where = f"{workers} local worker process(es)"
+        self.pool = worker_pool(workers)
+
+    def submit(self, fn: Callable, *args) -> Any:
+        return self.pool.submit(fn, *args)
+
+    def result(self, future, timeout: float) -> Any:
+        return future.result(timeout=timeout)
+
+    def worker_cancel(self) -> None:
+        """None: :meth:`stop` kills the processes (a pipeline run has no point to stop at)."""
+
+    def stop(self) -> None:
+        _terminate(self.pool)
+
+    def worker_cpu_seconds(self) -> float:
+        """CPU seconds of the live worker processes (Linux /proc; 0 elsewhere, where they count in this
+        process's children times once :meth:`close` ended them)."""
+        ticks = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+        total = 0.0
+        for process in list((getattr(self.pool, "_processes", None) or {}).values()):
+            try:
+                fields = Path(f"/proc/{process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue
+            total += (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (proc(5) fields 14, 15)
+        return total
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True)
+
+
+def open_executor(scheduler: str | None = None, cluster: str | None = None) -> Executor | None:
+    """A Dask executor for ``--scheduler ADDRESS`` or ``--cluster local:N``; None for neither (local workers)."""
+    from .cluster import DaskExecutor, check_scheduler, local_cluster_size
+
+    if scheduler is not None and cluster is not None:
+        raise InputError("give --scheduler or --cluster, not both")
+    if scheduler is not None:
+        return DaskExecutor(address=check_scheduler(scheduler))
+    if cluster is not None:
+        return DaskExecutor(local=local_cluster_size(cluster))
+    return None
+
+
 def _detect_pair(folder: str, pair_id: str, run_dir: str, params: Parameters, save: bool,
-                 worker_outputs: Callable[[str, Any, Path], None] | None):
-    """Worker process: one pair's pipeline; its record saved here (``save``) or the whole result returned."""
-    from .project import open_project
+                 worker_outputs: Callable[[str, Any, Path], None] | None, cancel=None):
+    """Worker: one pair's pipeline; its record saved here (``save``) or the whole result returned."""
     from pipeline.run import run_pipeline
+
+    from .project import open_project
 
     project = open_project(folder)
     left, right = project.load_pair(pair_id)
     rectified = project.pair(pair_id).rectified
-    result = run_pipeline(left, right, project.calibration(), params, rectified=rectified)
+    result = run_pipeline(left, right, project.calibration(), params, rectified=rectified,
+                          cancel=cancel.bind() if cancel is not None else None)
     if worker_outputs is not None:
         worker_outputs(pair_id, result, Path(run_dir))
     if not save:
@@ -109,18 +191,20 @@ def run_project_parallel(project: Project, name: str = DEFAULT_RUN, params: Para
                          pair_ids: Sequence[str] | None = None, workers: int = 2, rerun: bool = False,
                          progress=None, cancel=None, on_pair: Callable[[str, Any, Path], None] | None = None,
                          worker_outputs: Callable[[str, Any, Path], None] | None = None,
-                         usage: BatchUsage | None = None) -> RunRecord:
-    """:func:`annotations.runs.run_project` with the pairs detected in ``workers`` worker processes.
+                         usage: BatchUsage | None = None, executor: Executor | None = None) -> RunRecord:
+    """:func:`annotations.runs.run_project` with the pairs detected on ``executor`` (``workers`` local processes).
 
     ``on_pair(pair_id, result, run_folder)`` runs here with each pair's whole
     result; ``worker_outputs`` (a module-level function: it is pickled) runs
     in the worker. ``usage`` receives the batch's wall and CPU seconds.
-    With ``workers`` 1 everything runs in this process.
+    Without ``executor`` and with ``workers`` 1 everything runs in this
+    process; a given executor is stopped on cancel, not closed.
     """
     started, cpu = time.perf_counter(), _cpu_seconds()
+    worker_cpu = executor.worker_cpu_seconds() if executor is not None else 0.0
     pair_ids = list(project.pair_ids) if pair_ids is None else list(pair_ids)
     try:
-        if workers <= 1:
+        if executor is None and workers <= 1:
             def both(pid, result, folder):
                 for call in (worker_outputs, on_pair):
                     if call is not None:
@@ -130,35 +214,59 @@ def run_project_parallel(project: Project, name: str = DEFAULT_RUN, params: Para
                                on_pair=both if (worker_outputs or on_pair) else None)
         todo, run_params = _pending(project, name, params, pair_ids, rerun)
         folder = str(run_folder(project, name))
-        pool = worker_pool(min(workers, max(len(todo), 1)))
+        own = executor is None
+        runner: Executor = LocalExecutor(min(workers, max(len(todo), 1))) if executor is None else executor
+        monotone = _Monotone(progress)
         try:
-            detector = _WorkerDetector(lambda pid: pool.submit(_detect_pair, str(project.folder), pid, folder,
-                                                               run_params, on_pair is None, worker_outputs))
+            token = runner.worker_cancel()
+            detector = _WorkerDetector(runner, lambda pid: runner.submit(
+                _detect_pair, str(project.folder), pid, folder, run_params, on_pair is None, worker_outputs,
+                token), len(todo), monotone)
             detector.submit(todo)
-            record = run_project(project, name, params, pair_ids, rerun=rerun, progress=progress,
+            record = run_project(project, name, params, pair_ids, rerun=rerun, progress=monotone,
                                  cancel=cancel, on_pair=on_pair, detector=detector)
         except BaseException:
-            _terminate(pool)
+            runner.stop()
             raise
-        pool.shutdown(wait=True)
+        finally:
+            if own:
+                runner.close()
         return record
     finally:
         if usage is not None:
-            usage.wall_s, usage.cpu_s = time.perf_counter() - started, _cpu_seconds() - cpu
+            usage.wall_s = time.perf_counter() - started
+            usage.cpu_s = _cpu_seconds() - cpu
+            if executor is not None:
+                usage.cpu_s += executor.worker_cpu_seconds() - worker_cpu
+
+
+class _Monotone:
+    """A progress callback that never goes back (pairs finish out of order on several workers)."""
+
+    def __init__(self, progress):
+        self.progress, self.fraction = progress, 0.0
+
+    def __call__(self, fraction: float, message: str) -> None:
+        self.fraction = max(self.fraction, fraction)
+        if self.progress is not None:
+            self.progress(self.fraction, message)
 
 
 class _WorkerDetector:
     """What :func:`annotations.runs.run_project` calls per pair: waits for its worker (cancel: at once).
 
     The pairs run_project will ask for are submitted ahead (:meth:`submit`);
-    one it asks for anyway is submitted then.
+    one it asks for anyway is submitted then. While it waits, the share of
+    the batch done on every worker goes to ``progress``.
     """
 
     by_pair_id = True
 
-    def __init__(self, submit_one: Callable[[str], Any]):
-        self.submit_one = submit_one
+    def __init__(self, executor: Executor, submit_one: Callable[[str], Any], total: int, progress=None):
+        self.executor, self.submit_one = executor, submit_one
+        self.total, self.progress = max(total, 1), progress
         self.futures: dict[str, Any] = {}
+        self.taken = self.reported = 0
 
     def submit(self, pair_ids: Sequence[str]) -> None:
         for pid in pair_ids:
@@ -168,13 +276,39 @@ class _WorkerDetector:
         if pair_id not in self.futures:
             self.submit([pair_id])
         future = self.futures.pop(pair_id)
-        while True:
-            if cancel is not None:
-                cancel.raise_if_cancelled()
-            try:
-                return future.result(timeout=_WAIT_S)
-            except FutureTimeout:
-                continue
+        try:
+            while True:
+                if cancel is not None:
+                    cancel.raise_if_cancelled()
+                try:
+                    return self.executor.result(future, _WAIT_S)
+                except FutureTimeout:
+                    done = self.taken + sum(f.done() for f in self.futures.values())
+                    if done != self.reported:
+                        self.reported = done
+                        report(self.progress, done / self.total,
+                               f"{pair_id}: running ({done}/{self.total} pairs done, {self.executor.where})")
+        finally:
+            self.taken += 1
+
+
+def map_ordered(executor: Executor, fn: Callable, tasks: dict[str, tuple], progress=None,
+                cancel=None) -> dict[str, Any]:
+    """``fn(*args, worker_cancel)`` of every task on ``executor``, answers by key in the tasks' order.
+
+    Progress counts the tasks finished on every worker; cancel or an error
+    stops them all.
+    """
+    monotone = _Monotone(progress)
+    token = executor.worker_cancel()
+    detector = _WorkerDetector(executor, lambda key: executor.submit(fn, *tasks[key], token), len(tasks),
+                               monotone)
+    try:
+        detector.submit(list(tasks))
+        return {key: detector(key, cancel=cancel) for key in tasks}
+    except BaseException:
+        executor.stop()
+        raise
 
 
 def _terminate(pool: ProcessPoolExecutor) -> None:

@@ -93,30 +93,52 @@ def training_parameters(params: Parameters | None) -> Parameters:
 
 
 def collect_project(project, params: Parameters | None = None, pair_ids: Sequence[str] | None = None,
-                    truth_source: str = "project", progress=None, cancel=None) -> list[ImageExamples]:
-    """Run the pipeline (verification off) on every pair of ``project`` with truth and label its candidates."""
-    from pipeline.run import run_pipeline
+                    truth_source: str = "project", progress=None, cancel=None,
+                    executor=None) -> list[ImageExamples]:
+    """Run the pipeline (verification off) on every pair of ``project`` with truth and label its candidates.
 
-    from .runs import synthetic_truth
-
+    With an ``executor`` (annotations.executor) the pairs run on its workers.
+    """
     params = training_parameters(params)
     wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
     if truth_source == "project":
         wanted = [p for p in wanted if project.load_truth(p) is not None]
     if not wanted:
         raise InputError(f"project {project.name!r} has no pair with ground truth to train on")
+    if executor is not None:
+        from .executor import map_ordered
+
+        tasks = {pid: (str(project.folder), pid, params, truth_source) for pid in wanted}
+        return list(map_ordered(executor, _pair_task, tasks, progress, cancel).values())
     calibration = project.calibration()
     out = []
     for i, pid in enumerate(wanted):
         report(progress, i / len(wanted), f"{project.name}/{pid}: running the detector", cancel)
-        left, right = project.load_pair(pid)
-        result = run_pipeline(left, right, calibration, params, rectified=project.pair(pid).rectified,
-                              progress=sub_progress(progress, i / len(wanted), (i + 1) / len(wanted)),
-                              cancel=cancel)
-        truth = (synthetic_truth(project, pid) if truth_source == "synthetic"
-                 else project.load_truth(pid).instance_mask())
-        out.append(examples_from_result(f"{project.name}/{pid}", str(project.folder), result, truth, params))
+        out.append(_pair_examples(project, pid, params, truth_source, calibration,
+                                  sub_progress(progress, i / len(wanted), (i + 1) / len(wanted)), cancel))
     return out
+
+
+def _pair_examples(project, pid, params, truth_source, calibration, progress=None, cancel=None):
+    from pipeline.run import run_pipeline
+
+    from .runs import synthetic_truth
+
+    left, right = project.load_pair(pid)
+    result = run_pipeline(left, right, calibration, params, rectified=project.pair(pid).rectified,
+                          progress=progress, cancel=cancel)
+    truth = (synthetic_truth(project, pid) if truth_source == "synthetic"
+             else project.load_truth(pid).instance_mask())
+    return examples_from_result(f"{project.name}/{pid}", str(project.folder), result, truth, params)
+
+
+def _pair_task(folder: str, pid: str, params: Parameters, truth_source: str, cancel=None) -> ImageExamples:
+    """A worker's task: one pair's labelled candidates (the worker opens the project itself)."""
+    from .project import open_project
+
+    project = open_project(folder)
+    return _pair_examples(project, pid, params, truth_source, project.calibration(),
+                          cancel=cancel.bind() if cancel is not None else None)
 
 
 def collect_mono(images_folder, gt_folder, fmt: str = "bsds", params: Parameters | None = None, progress=None,

@@ -3,7 +3,7 @@
 Forms::
 
     catenary detect LEFT RIGHT --calib calib.yml --out DIR [--params FILE] [--rectified]
-    catenary detect --project DIR --all [--run NAME] [--workers N] [--params FILE]
+    catenary detect --project DIR --all [--run NAME] [--workers N | --scheduler ADDR | --cluster local:N]
     catenary detect --mono IMAGE --out DIR            (2D detection only)
     catenary detect --mono --images FOLDER --out DIR  [--workers N]
 
@@ -28,6 +28,8 @@ from pipeline.fileio import atomic_write_image, atomic_write_json, atomic_write_
 from pipeline.parameters import Parameters
 from pipeline.progress import TerminalProgress, report
 
+from . import executor_options
+
 HELP = "detect energy lines: one stereo pair, every pair of a project (--project), or single images (--mono)"
 
 MAX_WORKERS = 64
@@ -51,6 +53,7 @@ def add_arguments(parser):
     project.add_argument("--rerun", action="store_true", help="run pairs again that the run already has")
     parser.add_argument("--workers", type=int, default=1,
                         help="pairs or images processed in parallel processes (default 1)")
+    executor_options.add_arguments(parser)
     mono = parser.add_argument_group("monocular images (2D detection only)")
     mono.add_argument("--mono", action="store_true", help="2D detection on single images, no depth")
     mono.add_argument("--images", dest="folder", type=Path, metavar="FOLDER", help="folder of images (with --mono)")
@@ -146,6 +149,8 @@ def _check_workers(args) -> int:
 def run(args) -> int:
     if args.project is not None:
         return _run_project(args)
+    if args.scheduler or args.cluster:
+        raise InputError("--scheduler and --cluster run a project's pairs: give --project DIR")
     if args.mono:
         return _run_mono(args)
     return _run_pair(args)
@@ -205,13 +210,15 @@ def _run_project(args) -> int:
         raise InputError(f"project {project.name!r} ({project.folder}) has no pairs")
     folder = run_folder(project, args.run)
     usage = BatchUsage()
-    record = run_project_parallel(project, args.run, params, pair_ids, workers=workers, rerun=args.rerun,
-                                  progress=TerminalProgress("detect"), worker_outputs=_project_outputs,
-                                  usage=usage)
+    with executor_options.executor(args) as runner:
+        where = runner.where if runner is not None else f"{workers} worker(s)"
+        record = run_project_parallel(project, args.run, params, pair_ids, workers=workers, rerun=args.rerun,
+                                      progress=TerminalProgress("detect"), worker_outputs=_project_outputs,
+                                      usage=usage, executor=runner)
     failed = [p for p in record.pairs if p.status == "failed" and p.id in pair_ids]
     print(f"run {args.run!r}: {len(record.done())} pair(s) done, {len(failed)} failed; results in {folder}")
     print(f"{usage.wall_s:.1f} s wall, {usage.cpu_s:.1f} s CPU ({usage.cpu_per_wall:.2f} CPU s per wall s, "
-          f"{workers} worker(s))")
+          f"{where})")
     for p in failed:
         print(f"  {p.id}: {p.error}", file=sys.stderr)
     return 1 if failed else 0

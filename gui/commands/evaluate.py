@@ -9,6 +9,8 @@ from pipeline.errors import InputError
 from pipeline.parameters import Parameters
 from pipeline.progress import TerminalProgress
 
+from . import executor_options
+
 HELP = "score detections against the ground truth (chapter 4: TABLES 3, 5, 6) and write an HTML report"
 
 
@@ -18,6 +20,9 @@ def add_arguments(parser):
     parser.add_argument("--run", default="default", help="run name (folder runs/NAME; default 'default')")
     parser.add_argument("--params", type=Path, help="parameters file for a new run (TABLE 7 defaults otherwise)")
     parser.add_argument("--rerun", action="store_true", help="run the detector again on every pair of the run")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="pairs detected in parallel local processes (default 1)")
+    executor_options.add_arguments(parser)
     parser.add_argument("--no-detect", action="store_true",
                         help="only score: pairs without a result in the run are an error")
     parser.add_argument("--truth", choices=("project", "synthetic"), default="project",
@@ -64,9 +69,14 @@ def run(args) -> int:
     from annotations.depth_scoring import depth_errors, format_depth_summary, report_extras, write_pair_lines
     from annotations.project import open_project
     from annotations.report import format_summary, report_run, write_report
-    from annotations.runs import evaluate_mono, evaluate_run, mono_pair_source, open_project_run, run_project
+    from annotations.executor import run_project_parallel
+    from annotations.runs import evaluate_mono, evaluate_run, mono_pair_source, open_project_run
 
     scoring = _scoring(args)
+    if not 1 <= args.workers <= 64:
+        raise InputError(f"--workers must lie in 1..64, got {args.workers}")
+    if args.mono and (args.scheduler or args.cluster or args.workers != 1):
+        raise InputError("--workers, --scheduler and --cluster detect a project's pairs, not --mono images")
     depth_text = ""
     params = Parameters.load(args.params) if args.params else None
     if args.mono:
@@ -95,8 +105,10 @@ def run(args) -> int:
                                                                      or p not in record.done())]
         if (todo or params is not None) and not args.no_detect:
             print(f"catenary evaluate: detecting on {len(todo)} pair(s) into run {args.run!r}", file=sys.stderr)
-            run_project(project, args.run, params, pair_ids=todo, rerun=args.rerun,
-                        progress=TerminalProgress("detect"), on_pair=write_pair_lines)
+            with executor_options.executor(args) as runner:
+                run_project_parallel(project, args.run, params, pair_ids=todo, rerun=args.rerun,
+                                     workers=args.workers, executor=runner, progress=TerminalProgress("detect"),
+                                     worker_outputs=write_pair_lines)
             project = open_project(project.folder)
         evaluation = evaluate_run(project, args.run, skip_missing=args.skip_missing, truth_source=args.truth,
                                   progress=TerminalProgress("score"), **scoring)

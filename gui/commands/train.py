@@ -10,6 +10,8 @@ from pipeline.errors import InputError
 from pipeline.parameters import Parameters
 from pipeline.progress import TerminalProgress
 
+from . import executor_options
+
 HELP = "train the verification stage's classifiers on ground truth and write a model (.skops + model card)"
 
 
@@ -28,6 +30,9 @@ def add_arguments(parser) -> None:
                         help="threshold rule: keep this share of the true lines (default 0.99)")
     parser.add_argument("--min-length-recall", type=float, default=0.95,
                         help="threshold rule: keep this share of the correct candidates' length (default 0.95)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="pairs run in parallel local processes while collecting (default 1)")
+    executor_options.add_arguments(parser)
     mono = parser.add_argument_group("single images (2D features only)")
     mono.add_argument("--mono", action="store_true", help="also train on single images")
     mono.add_argument("--images", type=Path, help="folder of images")
@@ -47,6 +52,8 @@ def run(args) -> int:
         raise InputError("--mono needs --images DIR and --gt DIR")
     if args.out.suffix != ".skops":
         raise InputError(f"--out {args.out}: the model file must end in .skops")
+    if not 1 <= args.workers <= 64:
+        raise InputError(f"--workers must lie in 1..64, got {args.workers}")
     if args.folds < 2:
         raise InputError(f"--folds {args.folds}: need at least 2")
     for name in ("min_line_recall", "min_length_recall"):
@@ -58,10 +65,11 @@ def run(args) -> int:
     sources = len(projects) + int(args.mono) + 1
     started = time.perf_counter()
     examples, names = [], []
-    for i, project in enumerate(projects):
-        examples += collect_project(project, params, truth_source=args.truth,
-                                    progress=sub_progress(progress, i / sources, (i + 1) / sources))
-        names.append(str(project.folder))
+    with executor_options.executor(args, local=True) as runner:
+        for i, project in enumerate(projects):
+            examples += collect_project(project, params, truth_source=args.truth, executor=runner,
+                                        progress=sub_progress(progress, i / sources, (i + 1) / sources))
+            names.append(str(project.folder))
     if args.mono:
         examples += collect_mono(args.images, args.gt, args.format, params,
                                  progress=sub_progress(progress, len(projects) / sources, (sources - 1) / sources))

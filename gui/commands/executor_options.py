@@ -1,0 +1,43 @@
+"""Where per-pair work runs, for `detect --project`, `evaluate` and `train` (annotations.executor, issue 20).
+
+Local worker processes by default (``--workers N``); a Dask cluster with
+``--scheduler tcp://HOST:8786`` (running ``dask scheduler`` / ``dask worker``)
+or ``--cluster local:N`` (a LocalCluster of N processes on this machine).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from pipeline.errors import InputError
+
+
+def add_arguments(parser) -> None:
+    group = parser.add_argument_group("distributed runs (optional extra catenary[cluster])")
+    group.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run the pairs on the Dask cluster of this scheduler (tcp://HOST:8786); every worker "
+                            "must see the project folder at the same path")
+    group.add_argument("--cluster", metavar="local:N",
+                       help="run the pairs on a Dask LocalCluster of N worker processes on this machine")
+
+
+@contextmanager
+def executor(args, local: bool = False) -> Iterator:
+    """The Dask executor ``args`` ask for (closed afterwards), or None: local workers (``--workers``).
+
+    ``local``: ``--workers N`` above 1 gives a LocalExecutor of N processes instead of None.
+    """
+    from annotations.executor import LocalExecutor, open_executor
+
+    workers = getattr(args, "workers", 1)
+    if (args.scheduler or args.cluster) and workers != 1:
+        raise InputError("--workers is for local worker processes; a Dask cluster has its own workers")
+    runner = open_executor(args.scheduler, args.cluster)
+    if runner is None and local and workers > 1:
+        runner = LocalExecutor(workers)
+    try:
+        yield runner
+    finally:
+        if runner is not None:
+            runner.close()
