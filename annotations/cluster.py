@@ -115,7 +115,8 @@ class DaskExecutor:
         self.cluster = None
         if local is not None:
             self.cluster = distributed.LocalCluster(n_workers=local, threads_per_worker=1, processes=True,
-                                                    dashboard_address=None, silence_logs=logging.ERROR)
+                                                    dashboard_address="127.0.0.1:0",
+                                                    silence_logs=logging.ERROR)
             address = self.cluster.scheduler_address
         try:
             self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)

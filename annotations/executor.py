@@ -27,10 +27,11 @@ import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
+from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol
 
 from pipeline.errors import InputError
@@ -137,6 +138,16 @@ def open_executor(scheduler: str | None = None, cluster: str | None = None) -> E
     if cluster is not None:
         return DaskExecutor(local=local_cluster_size(cluster))
     return None
+
+
+@contextmanager
+def closing_executor(executor: Executor | None) -> Iterator[Executor | None]:
+    """``executor`` (None: local workers of the call) for a ``with`` block that closes it afterwards."""
+    try:
+        yield executor
+    finally:
+        if executor is not None:
+            executor.close()
 
 
 def _detect_pair(folder: str, pair_id: str, run_dir: str, params: Parameters, save: bool,

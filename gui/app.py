@@ -21,6 +21,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 from pipeline.errors import Cancelled, CatenaryError
 
 from .annotate_pane import AnnotatePane
+from .cluster_settings import edit_cluster, load_setting
 from .compare_pane import ComparePane
 from .dialogs import plain_message, run_with_progress, show_error
 from .document import ProjectDocument
@@ -173,6 +174,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self._action(run, "Run on &this pair", self._run_pair, "F5", "Run every stage on the current pair")
         self._action(run, "Run on &all pairs", self._run_all, "Shift+F5", "Run every stage on every pair and score it")
         self._action(run, "&Cancel run", self.pipeline_pane.cancel, "Ctrl+.")
+        self._action(run, "Run on a c&luster...", lambda: edit_cluster(self),
+                     tip="Where Run on all pairs runs: a Dask cluster, or this machine")
+        load_setting(self)
         run.addSeparator()
         self._action(run, "T&rain verification...", lambda: open_train_dialog(self), tip="Train the verification "
                      "stage on this project's ground truth, then re-run")

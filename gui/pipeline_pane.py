@@ -15,11 +15,12 @@ import html
 from PySide6 import QtCore, QtWidgets
 
 from annotations.metrics import evaluate_pair
-from annotations.executor import default_workers, run_project_parallel
+from annotations.executor import closing_executor, default_workers, run_project_parallel
 from annotations.run_catalog import check_new_run, run_for
 from annotations.runs import open_project_run, pair_run_from_result
 from pipeline.errors import CatenaryError, InputError
 
+from .cluster_settings import open_spec
 from .dialogs import plain_message, show_error
 from .document import ProjectDocument
 from .image_view import ColourBar, StereoImageView
@@ -30,7 +31,7 @@ from .verification_panel import ThresholdSlider, apply_threshold, with_verificat
 from .workers import Worker, WorkerSlot
 
 
-def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=None, cancel=None):
+def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=None, cancel=None, executor_spec=""):
     """Run ``name`` of the project on ``pair_ids`` (worker thread), as ``catenary detect --run NAME``.
 
     :func:`annotations.runs.run_project` (pairs in worker processes, one per core:
@@ -40,6 +41,7 @@ def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=Non
     :func:`annotations.run_catalog.run_for`, so ``params`` are the run's own.
     ``on_pair(pair_id, result, record, evaluation)`` hands each result to the UI
     with its PairRun and chapter-4 evaluation against ``truths[pair_id]`` when the pair has truth.
+    ``executor_spec``: a Dask cluster to run on (gui.cluster_settings; empty: local processes).
     """
     existing = open_project_run(project, name)
     if existing is not None and existing.load_parameters() != params:
@@ -51,8 +53,9 @@ def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=Non
         evaluation = evaluate_pair(record, truth) if truth is not None else None
         on_pair(pair_id, result, record, evaluation)
 
-    return run_project_parallel(project, name, params, pair_ids, workers=default_workers(len(pair_ids)),
-                                rerun=True, progress=progress, cancel=cancel, on_pair=done)
+    with closing_executor(open_spec(executor_spec)) as executor:
+        return run_project_parallel(project, name, params, pair_ids, workers=default_workers(len(pair_ids)),
+                                    rerun=True, progress=progress, cancel=cancel, on_pair=done, executor=executor)
 
 
 class RunWorker(Worker):
@@ -60,8 +63,8 @@ class RunWorker(Worker):
 
     pairDone = QtCore.Signal(str, object, object, object)  # id, PipelineResult, PairRun, PairEvaluation|None
 
-    def __init__(self, project, name, pair_ids, params, truths):
-        super().__init__(run_and_score, project, name, pair_ids, params, truths)
+    def __init__(self, project, name, pair_ids, params, truths, executor_spec=""):
+        super().__init__(run_and_score, project, name, pair_ids, params, truths, executor_spec=executor_spec)
         self.kwargs["on_pair"] = self.pairDone.emit
 
 
@@ -76,6 +79,7 @@ class PipelinePane(QtWidgets.QWidget):
         self.threshold_slider = ThresholdSlider()
         self.views = with_verification(stage_views(), self.threshold_slider)
         self.slot = WorkerSlot(self)
+        self.executor_spec = ""  # where runs go: gui.cluster_settings (empty: local worker processes)
         self.slot.busyChanged.connect(self._busy)
         self.pair_id: str | None = None
         self._stale = False  # the pair or its result changed while the pane was hidden
@@ -219,7 +223,7 @@ class PipelinePane(QtWidgets.QWidget):
         doc.run_parameters = params
         record = open_project_run(project, name)
         self._reload = sorted(set(record.done()) - set(pair_ids) - set(doc.records)) if record else []
-        worker = RunWorker(project, name, list(pair_ids), params, truths)
+        worker = RunWorker(project, name, list(pair_ids), params, truths, self.executor_spec)
         worker.pairDone.connect(self._pair_done)
         worker.progressed.connect(self._progress)
         worker.failed.connect(self._failed)

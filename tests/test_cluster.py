@@ -82,7 +82,7 @@ def test_missing_extra_is_one_clear_error(monkeypatch):
 
 def test_unreachable_scheduler_is_an_input_error(monkeypatch):
     pytest.importorskip("distributed")
-    import annotations.cluster as cluster
+    from annotations import cluster
 
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 1.0)
     with pytest.raises(InputError, match="cannot reach a Dask scheduler"):
@@ -108,7 +108,7 @@ def cluster():
     distributed = pytest.importorskip("distributed")
     import logging
 
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
                                   silence_logs=logging.ERROR) as local:
         yield local
 
@@ -162,7 +162,7 @@ def test_a_worker_killed_mid_run_has_its_pairs_retried(serial_run, cluster):
             record=run_project_parallel(fresh, "killed", executor=executor)))
         runner.start()
         busy = _wait(lambda: len(_busy_workers(client)) == 2 and _busy_workers(client), 120, "both workers busy")
-        victim = sorted(busy)[0]
+        victim = min(busy)
         pid = client.run(os.getpid, workers=[victim])[victim]
         os.kill(pid, signal.SIGKILL)
         runner.join(600)
@@ -175,7 +175,8 @@ def test_a_worker_killed_mid_run_has_its_pairs_retried(serial_run, cluster):
 @pytest.mark.slow
 def test_cancel_stops_every_worker(serial_run, cluster):
     """Cancelled while both workers compute: the call raises, no task runs afterwards, no record is added."""
-    from annotations.cluster import DaskExecutor, _worker_cpu_seconds as _cpu
+    from annotations.cluster import DaskExecutor
+    from annotations.cluster import _worker_cpu_seconds as _cpu
     from annotations.executor import run_project_parallel
     from annotations.runs import open_project_run
 

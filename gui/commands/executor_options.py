@@ -7,9 +7,6 @@ or ``--cluster local:N`` (a LocalCluster of N processes on this machine).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager
-
 from pipeline.errors import InputError
 
 
@@ -22,13 +19,12 @@ def add_arguments(parser) -> None:
                        help="run the pairs on a Dask LocalCluster of N worker processes on this machine")
 
 
-@contextmanager
-def executor(args, local: bool = False) -> Iterator:
-    """The Dask executor ``args`` ask for (closed afterwards), or None: local workers (``--workers``).
+def executor(args, local: bool = False):
+    """A ``with`` block's Dask executor ``args`` ask for (closed afterwards), or None: local workers.
 
     ``local``: ``--workers N`` above 1 gives a LocalExecutor of N processes instead of None.
     """
-    from annotations.executor import LocalExecutor, open_executor
+    from annotations.executor import LocalExecutor, closing_executor, open_executor
 
     workers = getattr(args, "workers", 1)
     if (args.scheduler or args.cluster) and workers != 1:
@@ -36,8 +32,4 @@ def executor(args, local: bool = False) -> Iterator:
     runner = open_executor(args.scheduler, args.cluster)
     if runner is None and local and workers > 1:
         runner = LocalExecutor(workers)
-    try:
-        yield runner
-    finally:
-        if runner is not None:
-            runner.close()
+    return closing_executor(runner)

@@ -1,0 +1,105 @@
+"""Project runs on a Dask cluster against local worker processes, on the same batch (issue 20).
+
+One tiny generated project (``CATENARY_BENCH_CLUSTER_PAIRS`` pairs, default 8,
+320x180) is run with 1 local worker (this process), 2 local worker processes
+(annotations.executor.LocalExecutor) and a 2-worker Dask ``LocalCluster``
+(annotations.cluster.DaskExecutor). Each executor first runs a warm-up batch of
+one pair per worker (a fresh process pays its imports on its first pair), then
+the timed batch. Reported: pairs per second, CPU seconds per wall second (this
+process and the workers), and the Dask overhead per pair: the 2-worker
+cluster's wall time per pair minus the 2 local processes', as a share of the
+local processes' time per pair (target under 5 %). Medians of
+``CATENARY_BENCH_REPEATS`` timed batches (default 1). The machine's other load
+moves every number: compare within one run.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import skipped
+
+SECTION = "Cluster executor"
+SIZE = (320, 180)
+OVERHEAD_TARGET_PCT = 5.0
+
+
+def _pairs() -> int:
+    return max(2, int(os.environ.get("CATENARY_BENCH_CLUSTER_PAIRS", "8")))
+
+
+def _repeats() -> int:
+    return max(1, int(os.environ.get("CATENARY_BENCH_REPEATS", "1")))
+
+
+def _project(folder: Path, count: int):
+    from annotations.project import create_project
+    from pipeline.synthetic import SceneConfig, generate_pair
+
+    config = SceneConfig(image_size=SIZE, focal_px=327.5, line_distance_mm=(800.0, 2500.0),
+                         line_diameter_mm=(9.0, 18.0))
+    pairs = [generate_pair(100 + k, config) for k in range(count)]
+    project = create_project(folder, "bench-cluster", pairs[0].calibration)
+    for k, pair in enumerate(pairs):
+        project = project.add_pair(f"pair_{k:03d}", pair.left_rgb, pair.right_rgb)
+    return project
+
+
+def _batch(project, name: str, executor, pair_ids, workers: int = 1):
+    """One run of ``pair_ids`` into run ``name``: (wall s, CPU s) of this process and the workers."""
+    from annotations.executor import BatchUsage, run_project_parallel
+    from annotations.project import open_project
+
+    usage = BatchUsage()
+    record = run_project_parallel(open_project(project.folder), name, pair_ids=pair_ids, workers=workers,
+                                  executor=executor, usage=usage)
+    if len([p for p in record.pairs if p.status == "done"]) != len(pair_ids):
+        raise RuntimeError(f"run {name}: not every pair was detected")
+    return usage.wall_s, usage.cpu_s
+
+
+def _measure(project, label: str, executor, workers: int, pair_ids) -> dict:
+    warm = pair_ids[:max(1, workers)]
+    _batch(project, f"{label}-warm", executor, warm, workers)
+    runs = [_batch(project, f"{label}-{r}", executor, pair_ids, workers) for r in range(_repeats())]
+    wall = statistics.median(w for w, _ in runs)
+    cpu = statistics.median(c for _, c in runs)
+    return {"section": SECTION, "executor": label, "workers": workers, "pairs": len(pair_ids),
+            "wall s": wall, "pairs / s": len(pair_ids) / wall, "CPU / wall": cpu / wall,
+            "worker s per pair": wall * workers / len(pair_ids)}
+
+
+def run() -> list[dict]:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return skipped(SECTION, "dask[distributed] is not installed (pip install 'catenary[cluster]')")
+    from annotations.cluster import DaskExecutor
+    from annotations.executor import LocalExecutor
+
+    with tempfile.TemporaryDirectory(prefix="catenary-bench-cluster-") as tmp:
+        project = _project(Path(tmp) / "proj", _pairs())
+        pair_ids = list(project.pair_ids)
+        rows = [_measure(project, "1 local worker (this process)", None, 1, pair_ids)]
+        local = LocalExecutor(2)
+        try:
+            rows.append(_measure(project, "2 local worker processes", local, 2, pair_ids))
+        finally:
+            local.close()
+        with DaskExecutor(local=2) as dask:
+            rows.append(_measure(project, "Dask LocalCluster, 2 workers", dask, 2, pair_ids))
+    local_s, dask_s = rows[1]["worker s per pair"], rows[2]["worker s per pair"]
+    rows[2]["Dask overhead %"] = 100.0 * (dask_s - local_s) / local_s
+    rows[2]["target %"] = OVERHEAD_TARGET_PCT
+    return rows
+
+
+if __name__ == "__main__":
+    for row in run():
+        print(row)
