@@ -1,4 +1,4 @@
-"""Per-pair work on a Dask distributed cluster (issue 20): ``--scheduler tcp://HOST:8786``, ``--cluster local:N``.
+"""Per-pair work on a Dask distributed cluster (issue 20): ``--scheduler``, ``--cluster local:N``.
 
 :class:`DaskExecutor` is the :class:`annotations.executor.LocalExecutor`
 interface over a ``distributed.Client``: the same worker functions run on the
@@ -47,7 +47,8 @@ def _distributed():
 def check_scheduler(address: str) -> str:
     """``address`` when it reads as a scheduler address (``tcp://HOST:8786``), else InputError."""
     if not _SCHEDULER.fullmatch(address):
-        raise InputError(f"--scheduler {address!r}: give the Dask scheduler's address, e.g. tcp://HOST:8786")
+        raise InputError(f"--scheduler {address!r}: give the Dask scheduler's address, "
+                         "e.g. tcp://HOST:8786")
     return address
 
 
@@ -55,12 +56,13 @@ def local_cluster_size(spec: str) -> int:
     """N of ``local:N`` (a LocalCluster of N worker processes), else InputError."""
     match = _LOCAL.fullmatch(spec)
     if match is None or not 1 <= int(match.group(1)) <= MAX_LOCAL_WORKERS:
-        raise InputError(f"--cluster {spec!r}: give local:N with N worker processes in 1..{MAX_LOCAL_WORKERS}")
+        raise InputError(f"--cluster {spec!r}: give local:N with N worker processes "
+                         f"in 1..{MAX_LOCAL_WORKERS}")
     return int(match.group(1))
 
 
 class ClusterCancel:
-    """The pipeline's cancel token inside a task: set when the client cancels the batch (a ``distributed.Event``).
+    """The pipeline's cancel token in a task: set when the client cancels (a ``distributed.Event``).
 
     The scheduler is asked at most every :data:`CANCEL_POLL_S` (depth checks the
     token once per disparity); the event is bound in the task's own thread, the
@@ -106,32 +108,31 @@ def _worker_cpu_seconds() -> float:
 
 
 class DaskExecutor:
-    """Tasks on a Dask cluster: an existing scheduler (``address``) or a LocalCluster of ``local`` processes."""
+    """Tasks on a Dask cluster: an existing scheduler (``address``) or a ``local`` LocalCluster."""
 
     def __init__(self, address: str | None = None, local: int | None = None):
         if (address is None) == (local is None):
-            raise InputError("give a scheduler address or a local cluster size, not both or neither")
+            raise InputError("give a scheduler address or a local cluster size (one of them)")
         distributed = _distributed()
         self.cluster = None
         if local is not None:
-            self.cluster = distributed.LocalCluster(n_workers=local, threads_per_worker=1, processes=True,
-                                                    dashboard_address="127.0.0.1:0",
-                                                    silence_logs=logging.ERROR)
+            self.cluster = distributed.LocalCluster(
+                n_workers=local, threads_per_worker=1, processes=True,
+                dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
             address = self.cluster.scheduler_address
         try:
-            self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+            self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S,
+                                             set_as_default=False)
             self.client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:
             self._close_cluster()
-            raise InputError(f"cannot reach a Dask scheduler with workers at {address}: {exc}") from None
+            raise InputError(f"cannot reach a Dask scheduler with workers at {address}: {exc}") \
+                from None
         self.address = address
-        self.where = f"Dask workers at {address}"
+        workers = len(self.client.scheduler_info(n_workers=-1)["workers"])
+        self.where = f"{workers} Dask worker(s) at {address}"
         self._event = self._new_event()
         self._futures: set = set()  # submitted, answer not taken yet: what stop() cancels
-
-    @property
-    def workers(self) -> int:
-        return max(1, len(self.client.scheduler_info(n_workers=-1)["workers"]))
 
     def _new_event(self):
         event = _distributed().Event(f"catenary-cancel-{uuid.uuid4().hex}", client=self.client)
@@ -147,7 +148,7 @@ class DaskExecutor:
         return ClusterCancel(self._event.name)
 
     def result(self, future, timeout: float):
-        """The task's answer; TimeoutError while it runs; a pair that killed its workers is a CatenaryError."""
+        """The task's answer; TimeoutError while it runs; CatenaryError if it killed its workers."""
         distributed = _distributed()
         try:
             answer = future.result(timeout=timeout)
@@ -157,7 +158,8 @@ class DaskExecutor:
             raise Cancelled() from None
         except distributed.KilledWorker:
             self._futures.discard(future)
-            raise CatenaryError("every Dask worker that ran it died (allowed-failures reached)") from None
+            raise CatenaryError("every Dask worker that ran it died (allowed-failures reached)") \
+                from None
         except BaseException:
             self._futures.discard(future)
             raise
@@ -165,7 +167,7 @@ class DaskExecutor:
         return answer
 
     def stop(self) -> None:
-        """Cancel every task of this batch: queued ones dropped, running ones stop at their next check."""
+        """Cancel the batch's tasks: queued ones dropped, running ones stop at their next check."""
         self._event.set()
         if self._futures:
             self.client.cancel(list(self._futures), force=True)

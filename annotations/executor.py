@@ -1,4 +1,4 @@
-"""Where per-pair work runs (issues 15, 20): ``detect --workers N``, ``--scheduler``/``--cluster``, the app's Run all.
+"""Where per-pair work runs (issues 15, 20): ``--workers``, ``--scheduler``, ``--cluster``, Run all.
 
 :func:`run_project_parallel` is :func:`annotations.runs.run_project` (same
 records, same parameter rules, same order of run.json updates) with the
@@ -69,10 +69,7 @@ def _watch_parent(parent_pid: int) -> None:
 
 
 class Executor(Protocol):
-    """What runs the per-pair tasks: :class:`LocalExecutor` or :class:`annotations.cluster.DaskExecutor`."""
-
-    @property
-    def workers(self) -> int: ...
+    """What runs per-pair tasks: :class:`LocalExecutor` or :class:`.cluster.DaskExecutor`."""
 
     @property
     def where(self) -> str: ...
@@ -94,7 +91,6 @@ class LocalExecutor:
     """``workers`` spawned processes on this machine that end with it (the default executor)."""
 
     def __init__(self, workers: int):
-        self.workers = workers
         self.where = f"{workers} local worker process(es)"
         self.pool = worker_pool(workers)
 
@@ -111,8 +107,8 @@ class LocalExecutor:
         _terminate(self.pool)
 
     def worker_cpu_seconds(self) -> float:
-        """CPU seconds of the live worker processes (Linux /proc; 0 elsewhere, where they count in this
-        process's children times once :meth:`close` ended them)."""
+        """CPU seconds of the live worker processes (Linux /proc; 0 elsewhere: they count in
+        this process's children times once :meth:`close` ended them)."""
         ticks = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
         total = 0.0
         for process in list((getattr(self.pool, "_processes", None) or {}).values()):
@@ -120,7 +116,7 @@ class LocalExecutor:
                 fields = Path(f"/proc/{process.pid}/stat").read_text().rsplit(")", 1)[1].split()
             except (OSError, IndexError):
                 continue
-            total += (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (proc(5) fields 14, 15)
+            total += (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (proc(5): 14, 15)
         return total
 
     def close(self) -> None:
@@ -128,7 +124,7 @@ class LocalExecutor:
 
 
 def open_executor(scheduler: str | None = None, cluster: str | None = None) -> Executor | None:
-    """A Dask executor for ``--scheduler ADDRESS`` or ``--cluster local:N``; None for neither (local workers)."""
+    """A Dask executor for ``--scheduler ADDRESS`` or ``--cluster local:N``; None: local workers."""
     from .cluster import DaskExecutor, check_scheduler, local_cluster_size
 
     if scheduler is not None and cluster is not None:
@@ -142,7 +138,7 @@ def open_executor(scheduler: str | None = None, cluster: str | None = None) -> E
 
 @contextmanager
 def closing_executor(executor: Executor | None) -> Iterator[Executor | None]:
-    """``executor`` (None: local workers of the call) for a ``with`` block that closes it afterwards."""
+    """``executor`` (None: the call's local workers) for a ``with`` block that closes it after."""
     try:
         yield executor
     finally:
@@ -152,7 +148,7 @@ def closing_executor(executor: Executor | None) -> Iterator[Executor | None]:
 
 def _detect_pair(folder: str, pair_id: str, run_dir: str, params: Parameters, save: bool,
                  worker_outputs: Callable[[str, Any, Path], None] | None, cancel=None):
-    """Worker: one pair's pipeline; its record saved here (``save``) or the whole result returned."""
+    """Worker: one pair's pipeline; its record saved here (``save``) or the result returned."""
     from pipeline.run import run_pipeline
 
     from .project import open_project
@@ -202,14 +198,15 @@ def run_project_parallel(project: Project, name: str = DEFAULT_RUN, params: Para
                          pair_ids: Sequence[str] | None = None, workers: int = 2, rerun: bool = False,
                          progress=None, cancel=None, on_pair: Callable[[str, Any, Path], None] | None = None,
                          worker_outputs: Callable[[str, Any, Path], None] | None = None,
-                         usage: BatchUsage | None = None, executor: Executor | None = None) -> RunRecord:
-    """:func:`annotations.runs.run_project` with the pairs detected on ``executor`` (``workers`` local processes).
+                         usage: BatchUsage | None = None,
+                         executor: Executor | None = None) -> RunRecord:
+    """:func:`annotations.runs.run_project` with the pairs detected on ``executor``.
 
     ``on_pair(pair_id, result, run_folder)`` runs here with each pair's whole
     result; ``worker_outputs`` (a module-level function: it is pickled) runs
     in the worker. ``usage`` receives the batch's wall and CPU seconds.
-    Without ``executor`` and with ``workers`` 1 everything runs in this
-    process; a given executor is stopped on cancel, not closed.
+    Without ``executor`` the pairs run on ``workers`` local processes (1: in
+    this process); a given executor is stopped on cancel, not closed.
     """
     started, cpu = time.perf_counter(), _cpu_seconds()
     worker_cpu = executor.worker_cpu_seconds() if executor is not None else 0.0
@@ -226,13 +223,14 @@ def run_project_parallel(project: Project, name: str = DEFAULT_RUN, params: Para
         todo, run_params = _pending(project, name, params, pair_ids, rerun)
         folder = str(run_folder(project, name))
         own = executor is None
-        runner: Executor = LocalExecutor(min(workers, max(len(todo), 1))) if executor is None else executor
+        runner: Executor = (LocalExecutor(min(workers, max(len(todo), 1))) if executor is None
+                            else executor)
         monotone = _Monotone(progress)
         try:
             token = runner.worker_cancel()
             detector = _WorkerDetector(runner, lambda pid: runner.submit(
-                _detect_pair, str(project.folder), pid, folder, run_params, on_pair is None, worker_outputs,
-                token), len(todo), monotone)
+                _detect_pair, str(project.folder), pid, folder, run_params, on_pair is None,
+                worker_outputs, token), len(todo), monotone)
             detector.submit(todo)
             record = run_project(project, name, params, pair_ids, rerun=rerun, progress=monotone,
                                  cancel=cancel, on_pair=on_pair, detector=detector)
@@ -273,7 +271,8 @@ class _WorkerDetector:
 
     by_pair_id = True
 
-    def __init__(self, executor: Executor, submit_one: Callable[[str], Any], total: int, progress=None):
+    def __init__(self, executor: Executor, submit_one: Callable[[str], Any], total: int,
+                 progress=None):
         self.executor, self.submit_one = executor, submit_one
         self.total, self.progress = max(total, 1), progress
         self.futures: dict[str, Any] = {}
@@ -297,23 +296,23 @@ class _WorkerDetector:
                     done = self.taken + sum(f.done() for f in self.futures.values())
                     if done != self.reported:
                         self.reported = done
-                        report(self.progress, done / self.total,
-                               f"{pair_id}: running ({done}/{self.total} pairs done, {self.executor.where})")
+                        report(self.progress, done / self.total, f"{pair_id}: running ({done}/"
+                               f"{self.total} pairs done, {self.executor.where})")
         finally:
             self.taken += 1
 
 
 def map_ordered(executor: Executor, fn: Callable, tasks: dict[str, tuple], progress=None,
                 cancel=None) -> dict[str, Any]:
-    """``fn(*args, worker_cancel)`` of every task on ``executor``, answers by key in the tasks' order.
+    """``fn(*args, worker_cancel)`` of each task on ``executor``: answers by key, in task order.
 
     Progress counts the tasks finished on every worker; cancel or an error
     stops them all.
     """
     monotone = _Monotone(progress)
     token = executor.worker_cancel()
-    detector = _WorkerDetector(executor, lambda key: executor.submit(fn, *tasks[key], token), len(tasks),
-                               monotone)
+    detector = _WorkerDetector(executor, lambda key: executor.submit(fn, *tasks[key], token),
+                               len(tasks), monotone)
     try:
         detector.submit(list(tasks))
         return {key: detector(key, cancel=cancel) for key in tasks}

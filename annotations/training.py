@@ -95,9 +95,8 @@ def training_parameters(params: Parameters | None) -> Parameters:
 def collect_project(project, params: Parameters | None = None, pair_ids: Sequence[str] | None = None,
                     truth_source: str = "project", progress=None, cancel=None,
                     executor=None) -> list[ImageExamples]:
-    """Run the pipeline (verification off) on every pair of ``project`` with truth and label its candidates.
-
-    With an ``executor`` (annotations.executor) the pairs run on its workers.
+    """Run the pipeline (verification off) on every pair of ``project`` with truth and label its
+    candidates; with an ``executor`` (annotations.executor) the pairs run on its workers.
     """
     params = training_parameters(params)
     wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
@@ -114,8 +113,9 @@ def collect_project(project, params: Parameters | None = None, pair_ids: Sequenc
     out = []
     for i, pid in enumerate(wanted):
         report(progress, i / len(wanted), f"{project.name}/{pid}: running the detector", cancel)
-        out.append(_pair_examples(project, pid, params, truth_source, calibration,
-                                  sub_progress(progress, i / len(wanted), (i + 1) / len(wanted)), cancel))
+        pair_progress = sub_progress(progress, i / len(wanted), (i + 1) / len(wanted))
+        out.append(_pair_examples(project, pid, params, truth_source, calibration, pair_progress,
+                                  cancel))
     return out
 
 
@@ -132,7 +132,8 @@ def _pair_examples(project, pid, params, truth_source, calibration, progress=Non
     return examples_from_result(f"{project.name}/{pid}", str(project.folder), result, truth, params)
 
 
-def _pair_task(folder: str, pid: str, params: Parameters, truth_source: str, cancel=None) -> ImageExamples:
+def _pair_task(folder: str, pid: str, params: Parameters, truth_source: str,
+               cancel=None) -> ImageExamples:
     """A worker's task: one pair's labelled candidates (the worker opens the project itself)."""
     from .project import open_project
 

@@ -1,4 +1,4 @@
-"""Pipeline > Run on a cluster…: where Run on all pairs runs its pairs (issue 20; annotations.executor).
+"""Pipeline > Run on a cluster…: where Run on all pairs runs its pairs (issue 20).
 
 Empty: this machine's worker processes, one per core (the default). ``tcp://HOST:8786``:
 the Dask scheduler of a cluster whose workers see the project folder at the same path;
@@ -32,7 +32,9 @@ def open_spec(spec: str):
     """The executor of a checked ``spec`` (None: local worker processes)."""
     if not spec:
         return None
-    return open_executor(cluster=spec) if spec.startswith("local:") else open_executor(scheduler=spec)
+    if spec.startswith("local:"):
+        return open_executor(cluster=spec)
+    return open_executor(scheduler=spec)
 
 
 class ClusterDialog(QtWidgets.QDialog):
@@ -45,9 +47,10 @@ class ClusterDialog(QtWidgets.QDialog):
         self.field.setMinimumWidth(320)
         text = QtWidgets.QLabel(
             "Where <b>Run on all pairs</b> detects the pairs.<br>"
-            "<tt>tcp://HOST:8786</tt>: a Dask scheduler (<tt>dask scheduler</tt>, then <tt>dask worker "
-            "tcp://HOST:8786</tt> on each machine); every worker must see this project folder at the "
-            "same path.<br><tt>local:N</tt>: a Dask cluster of N processes on this machine.<br>"
+            "<tt>tcp://HOST:8786</tt>: a Dask scheduler (<tt>dask scheduler</tt>, then "
+            "<tt>dask worker tcp://HOST:8786</tt> on each machine); every worker must see "
+            "this project folder at the same path.<br>"
+            "<tt>local:N</tt>: a Dask cluster of N processes on this machine.<br>"
             "Empty: worker processes here, one per core.")
         text.setWordWrap(True)
         buttons = QtWidgets.QDialogButtonBox(QtWidgets.QDialogButtonBox.StandardButton.Ok
@@ -81,6 +84,7 @@ def edit_cluster(window) -> None:
 def load_setting(window) -> None:
     """The cluster kept in the settings (ignored when it no longer reads as one)."""
     try:
-        window.pipeline_pane.executor_spec = check_spec(str(window.settings.value(SETTING, "") or ""))
+        spec = str(window.settings.value(SETTING, "") or "")
+        window.pipeline_pane.executor_spec = check_spec(spec)
     except CatenaryError:
         window.pipeline_pane.executor_spec = ""

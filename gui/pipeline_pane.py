@@ -31,7 +31,8 @@ from .verification_panel import ThresholdSlider, apply_threshold, with_verificat
 from .workers import Worker, WorkerSlot
 
 
-def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=None, cancel=None, executor_spec=""):
+def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=None, cancel=None,
+                  executor_spec=""):
     """Run ``name`` of the project on ``pair_ids`` (worker thread), as ``catenary detect --run NAME``.
 
     :func:`annotations.runs.run_project` (pairs in worker processes, one per core:
@@ -54,8 +55,10 @@ def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=Non
         on_pair(pair_id, result, record, evaluation)
 
     with closing_executor(open_spec(executor_spec)) as executor:
-        return run_project_parallel(project, name, params, pair_ids, workers=default_workers(len(pair_ids)),
-                                    rerun=True, progress=progress, cancel=cancel, on_pair=done, executor=executor)
+        return run_project_parallel(project, name, params, pair_ids,
+                                    workers=default_workers(len(pair_ids)), rerun=True,
+                                    progress=progress, cancel=cancel, on_pair=done,
+                                    executor=executor)
 
 
 class RunWorker(Worker):
@@ -64,7 +67,8 @@ class RunWorker(Worker):
     pairDone = QtCore.Signal(str, object, object, object)  # id, PipelineResult, PairRun, PairEvaluation|None
 
     def __init__(self, project, name, pair_ids, params, truths, executor_spec=""):
-        super().__init__(run_and_score, project, name, pair_ids, params, truths, executor_spec=executor_spec)
+        super().__init__(run_and_score, project, name, pair_ids, params, truths,
+                         executor_spec=executor_spec)
         self.kwargs["on_pair"] = self.pairDone.emit
 
 
@@ -79,7 +83,7 @@ class PipelinePane(QtWidgets.QWidget):
         self.threshold_slider = ThresholdSlider()
         self.views = with_verification(stage_views(), self.threshold_slider)
         self.slot = WorkerSlot(self)
-        self.executor_spec = ""  # where runs go: gui.cluster_settings (empty: local worker processes)
+        self.executor_spec = ""  # where runs go (gui.cluster_settings; empty: local processes)
         self.slot.busyChanged.connect(self._busy)
         self.pair_id: str | None = None
         self._stale = False  # the pair or its result changed while the pane was hidden

@@ -1,4 +1,4 @@
-"""Project runs on a Dask cluster (annotations.cluster, issue 20): a local run's records; dead workers; cancel."""
+"""Project runs on a Dask cluster (issue 20): local records, dead workers, cancel."""
 
 from __future__ import annotations
 
@@ -64,7 +64,8 @@ def test_bad_cluster_options_are_one_line_and_exit_2(cli, tmp_path, args, messag
 
 
 def test_cluster_options_need_a_project(cli, tmp_path):
-    done = cli("detect", "--mono", tmp_path / "x.png", "--out", tmp_path / "out", "--cluster", "local:2")
+    done = cli("detect", "--mono", tmp_path / "x.png", "--out", tmp_path / "out",
+               "--cluster", "local:2")
     assert done.returncode == 2 and "give --project DIR" in done.stderr
 
 
@@ -89,10 +90,10 @@ def test_unreachable_scheduler_is_an_input_error(monkeypatch):
         cluster.DaskExecutor(address="tcp://127.0.0.1:9")
 
 
-# ---------------------------------------------------------------------- on a LocalCluster of 2 processes
+# ------------------------------------------------------------- on a LocalCluster of 2 processes
 @pytest.fixture(scope="module")
 def serial_run(tmp_path_factory):
-    """A project (one pair's image corrupt) and its run in this process: what a cluster run must record."""
+    """A project (one pair's image corrupt) and its run in this process: what a cluster records."""
     from annotations.runs import run_project
 
     project = _project(tmp_path_factory.mktemp("cluster") / "proj")
@@ -104,11 +105,12 @@ def serial_run(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def cluster():
-    """A LocalCluster of 2 single-threaded worker processes, reached by address as a remote one would be."""
+    """A LocalCluster of 2 single-threaded worker processes, reached by address as a remote one."""
     distributed = pytest.importorskip("distributed")
     import logging
 
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address="127.0.0.1:0",
                                   silence_logs=logging.ERROR) as local:
         yield local
 
@@ -121,9 +123,10 @@ def _fresh(project, name):
 
 @pytest.mark.slow
 def test_cluster_run_records_what_a_local_run_records(cli, serial_run):
-    """`detect --project --cluster local:2`: the same run.json statuses and byte-identical records."""
+    """`detect --project --cluster local:2`: the same run.json statuses, byte-identical records."""
     project, serial = serial_run
-    done = cli("detect", "--project", project.folder, "--all", "--run", "dask", "--cluster", "local:2")
+    done = cli("detect", "--project", project.folder, "--all", "--run", "dask",
+               "--cluster", "local:2")
     assert done.returncode == 1, done.stderr  # the corrupt pair failed, as in the serial run
     assert "Dask workers at tcp://" in done.stdout
     folder = project.folder / "runs" / "dask"
@@ -131,6 +134,10 @@ def test_cluster_run_records_what_a_local_run_records(cli, serial_run):
     assert _records(folder) == _records(serial)
     assert len([n for n in _records(folder) if n.endswith(".json")]) == len(SEEDS) - 1
     assert (folder / "pair_000" / "lines.json").is_file()  # worker_outputs ran on the workers
+
+
+def _names(folder: Path) -> list:
+    return sorted(p.name for p in folder.iterdir()) if folder.is_dir() else []
 
 
 def _busy_workers(client) -> dict:
@@ -161,7 +168,8 @@ def test_a_worker_killed_mid_run_has_its_pairs_retried(serial_run, cluster):
         runner = threading.Thread(target=lambda: out.update(
             record=run_project_parallel(fresh, "killed", executor=executor)))
         runner.start()
-        busy = _wait(lambda: len(_busy_workers(client)) == 2 and _busy_workers(client), 120, "both workers busy")
+        busy = _wait(lambda: len(_busy_workers(client)) == 2 and _busy_workers(client), 120,
+                     "both workers busy")
         victim = min(busy)
         pid = client.run(os.getpid, workers=[victim])[victim]
         os.kill(pid, signal.SIGKILL)
@@ -174,7 +182,7 @@ def test_a_worker_killed_mid_run_has_its_pairs_retried(serial_run, cluster):
 
 @pytest.mark.slow
 def test_cancel_stops_every_worker(serial_run, cluster):
-    """Cancelled while both workers compute: the call raises, no task runs afterwards, no record is added."""
+    """Cancelled while both workers compute: it raises, no task runs after, no record is added."""
     from annotations.cluster import DaskExecutor
     from annotations.cluster import _worker_cpu_seconds as _cpu
     from annotations.executor import run_project_parallel
@@ -200,12 +208,12 @@ def test_cancel_stops_every_worker(serial_run, cluster):
         runner.join(30)
         assert not runner.is_alive() and out.get("cancelled")
         _wait(lambda: not _busy_workers(client), 10, "the scheduler to drop every task")
-        time.sleep(3.0)  # running tasks see the cancel event within CANCEL_POLL_S at their next check
-        files = sorted(p.name for p in (folder / "pairs").iterdir()) if (folder / "pairs").is_dir() else []
+        time.sleep(3.0)  # running tasks see the cancel event within CANCEL_POLL_S, next check
+        files = _names(folder / "pairs")
         cpu = sum(client.run(_cpu).values())
         time.sleep(3.0)
         idle = sum(client.run(_cpu).values()) - cpu
-        after = sorted(p.name for p in (folder / "pairs").iterdir()) if (folder / "pairs").is_dir() else []
+        after = _names(folder / "pairs")
     assert idle < 0.5, f"the workers used {idle:.2f} CPU s in 3 s after the cancel"
     assert after == files
     record = open_project_run(_fresh(project, "cancelled")[0], "cancelled")

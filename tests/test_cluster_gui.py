@@ -1,4 +1,4 @@
-"""Pipeline > Run on a cluster… (gui.cluster_settings): the field, its check, the setting, Run all on a cluster."""
+"""Pipeline > Run on a cluster… (gui.cluster_settings): field, check, setting, Run all on it."""
 
 from __future__ import annotations
 

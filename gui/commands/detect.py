@@ -3,7 +3,8 @@
 Forms::
 
     catenary detect LEFT RIGHT --calib calib.yml --out DIR [--params FILE] [--rectified]
-    catenary detect --project DIR --all [--run NAME] [--workers N | --scheduler ADDR | --cluster local:N]
+    catenary detect --project DIR --all [--run NAME] [--params FILE]
+                    [--workers N | --scheduler tcp://HOST:8786 | --cluster local:N]
     catenary detect --mono IMAGE --out DIR            (2D detection only)
     catenary detect --mono --images FOLDER --out DIR  [--workers N]
 
@@ -212,9 +213,10 @@ def _run_project(args) -> int:
     usage = BatchUsage()
     with executor_options.executor(args) as runner:
         where = runner.where if runner is not None else f"{workers} worker(s)"
-        record = run_project_parallel(project, args.run, params, pair_ids, workers=workers, rerun=args.rerun,
-                                      progress=TerminalProgress("detect"), worker_outputs=_project_outputs,
-                                      usage=usage, executor=runner)
+        record = run_project_parallel(project, args.run, params, pair_ids, workers=workers,
+                                      rerun=args.rerun, progress=TerminalProgress("detect"),
+                                      worker_outputs=_project_outputs, usage=usage,
+                                      executor=runner)
     failed = [p for p in record.pairs if p.status == "failed" and p.id in pair_ids]
     print(f"run {args.run!r}: {len(record.done())} pair(s) done, {len(failed)} failed; results in {folder}")
     print(f"{usage.wall_s:.1f} s wall, {usage.cpu_s:.1f} s CPU ({usage.cpu_per_wall:.2f} CPU s per wall s, "

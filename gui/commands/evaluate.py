@@ -67,16 +67,17 @@ def _scoring(args) -> dict:
 
 def run(args) -> int:
     from annotations.depth_scoring import depth_errors, format_depth_summary, report_extras, write_pair_lines
+    from annotations.executor import run_project_parallel
     from annotations.project import open_project
     from annotations.report import format_summary, report_run, write_report
-    from annotations.executor import run_project_parallel
     from annotations.runs import evaluate_mono, evaluate_run, mono_pair_source, open_project_run
 
     scoring = _scoring(args)
     if not 1 <= args.workers <= 64:
         raise InputError(f"--workers must lie in 1..64, got {args.workers}")
     if args.mono and (args.scheduler or args.cluster or args.workers != 1):
-        raise InputError("--workers, --scheduler and --cluster detect a project's pairs, not --mono images")
+        raise InputError("--workers, --scheduler and --cluster detect a project's pairs, "
+                         "not --mono images")
     depth_text = ""
     params = Parameters.load(args.params) if args.params else None
     if args.mono:
@@ -107,7 +108,8 @@ def run(args) -> int:
             print(f"catenary evaluate: detecting on {len(todo)} pair(s) into run {args.run!r}", file=sys.stderr)
             with executor_options.executor(args) as runner:
                 run_project_parallel(project, args.run, params, pair_ids=todo, rerun=args.rerun,
-                                     workers=args.workers, executor=runner, progress=TerminalProgress("detect"),
+                                     workers=args.workers, executor=runner,
+                                     progress=TerminalProgress("detect"),
                                      worker_outputs=write_pair_lines)
             project = open_project(project.folder)
         evaluation = evaluate_run(project, args.run, skip_missing=args.skip_missing, truth_source=args.truth,

@@ -1,4 +1,4 @@
-"""Where per-pair work runs, for `detect --project`, `evaluate` and `train` (annotations.executor, issue 20).
+"""Where per-pair work runs for `detect --project`, `evaluate` and `train` (issue 20).
 
 Local worker processes by default (``--workers N``); a Dask cluster with
 ``--scheduler tcp://HOST:8786`` (running ``dask scheduler`` / ``dask worker``)
@@ -13,22 +13,23 @@ from pipeline.errors import InputError
 def add_arguments(parser) -> None:
     group = parser.add_argument_group("distributed runs (optional extra catenary[cluster])")
     group.add_argument("--scheduler", metavar="ADDRESS",
-                       help="run the pairs on the Dask cluster of this scheduler (tcp://HOST:8786); every worker "
-                            "must see the project folder at the same path")
+                       help="run the pairs on the Dask cluster of this scheduler "
+                            "(tcp://HOST:8786); every worker must see the project folder "
+                            "at the same path")
     group.add_argument("--cluster", metavar="local:N",
-                       help="run the pairs on a Dask LocalCluster of N worker processes on this machine")
+                       help="run the pairs on a Dask LocalCluster of N worker processes here")
 
 
 def executor(args, local: bool = False):
-    """A ``with`` block's Dask executor ``args`` ask for (closed afterwards), or None: local workers.
+    """For a ``with`` block: the Dask executor ``args`` ask for (closed after), or None.
 
-    ``local``: ``--workers N`` above 1 gives a LocalExecutor of N processes instead of None.
+    ``local``: ``--workers N`` above 1 gives a LocalExecutor of N processes, not None.
     """
     from annotations.executor import LocalExecutor, closing_executor, open_executor
 
     workers = getattr(args, "workers", 1)
     if (args.scheduler or args.cluster) and workers != 1:
-        raise InputError("--workers is for local worker processes; a Dask cluster has its own workers")
+        raise InputError("--workers is for local worker processes; a Dask cluster has its own")
     runner = open_executor(args.scheduler, args.cluster)
     if runner is None and local and workers > 1:
         runner = LocalExecutor(workers)

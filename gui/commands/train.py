@@ -67,8 +67,9 @@ def run(args) -> int:
     examples, names = [], []
     with executor_options.executor(args, local=True) as runner:
         for i, project in enumerate(projects):
-            examples += collect_project(project, params, truth_source=args.truth, executor=runner,
-                                        progress=sub_progress(progress, i / sources, (i + 1) / sources))
+            part = sub_progress(progress, i / sources, (i + 1) / sources)
+            examples += collect_project(project, params, truth_source=args.truth,
+                                        executor=runner, progress=part)
             names.append(str(project.folder))
     if args.mono:
         examples += collect_mono(args.images, args.gt, args.format, params,

@@ -52,13 +52,13 @@ def _project(folder: Path, count: int):
 
 
 def _batch(project, name: str, executor, pair_ids, workers: int = 1):
-    """One run of ``pair_ids`` into run ``name``: (wall s, CPU s) of this process and the workers."""
+    """One run of ``pair_ids`` into run ``name``: (wall s, CPU s of this process and workers)."""
     from annotations.executor import BatchUsage, run_project_parallel
     from annotations.project import open_project
 
     usage = BatchUsage()
-    record = run_project_parallel(open_project(project.folder), name, pair_ids=pair_ids, workers=workers,
-                                  executor=executor, usage=usage)
+    record = run_project_parallel(open_project(project.folder), name, pair_ids=pair_ids,
+                                  workers=workers, executor=executor, usage=usage)
     if len([p for p in record.pairs if p.status == "done"]) != len(pair_ids):
         raise RuntimeError(f"run {name}: not every pair was detected")
     return usage.wall_s, usage.cpu_s
@@ -79,7 +79,8 @@ def run() -> list[dict]:
     try:
         import distributed  # noqa: F401
     except ImportError:
-        return skipped(SECTION, "dask[distributed] is not installed (pip install 'catenary[cluster]')")
+        return skipped(SECTION, "dask[distributed] is not installed "
+                                "(pip install 'catenary[cluster]')")
     from annotations.cluster import DaskExecutor
     from annotations.executor import LocalExecutor
 
