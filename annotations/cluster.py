@@ -19,9 +19,10 @@ from __future__ import annotations
 
 import logging
 import re
-import time
+import threading
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any, Self
 
 from pipeline.errors import Cancelled, CatenaryError, InputError
@@ -29,7 +30,7 @@ from pipeline.errors import Cancelled, CatenaryError, InputError
 MAX_LOCAL_WORKERS = 64
 CONNECT_TIMEOUT_S = 10.0
 CANCEL_POLL_S = 0.5
-"""How often a task asks the scheduler whether its batch was cancelled (seconds)."""
+"""How long a task's watcher waits on the scheduler's cancel event per call (seconds)."""
 _SCHEDULER = re.compile(r"(tcp|tls|ws|wss)://[^\s/:]+(:\d+)?")
 _LOCAL = re.compile(r"local:(\d+)")
 EXTRA_MISSING = ("the cluster executor needs the optional extra: pip install 'catenary[cluster]' "
@@ -64,16 +65,14 @@ def local_cluster_size(spec: str) -> int:
 class ClusterCancel:
     """The pipeline's cancel token in a task: set when the client cancels (a ``distributed.Event``).
 
-    The scheduler is asked at most every :data:`CANCEL_POLL_S` (depth checks the
-    token once per disparity); the event is bound in the task's own thread, the
-    pipeline's depth thread then reads it through the bound object.
+    While :meth:`watching` runs, a thread of the task waits on the scheduler's
+    event, so the pipeline's checks (depth checks once per disparity) read a
+    local flag and never wait for the network.
     """
 
     def __init__(self, name: str):
         self.name = name
-        self._event: Any = None
-        self._checked = 0.0
-        self._set = False
+        self._flag = threading.Event()
 
     def __getstate__(self) -> dict:
         return {"name": self.name}
@@ -81,18 +80,28 @@ class ClusterCancel:
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["name"])
 
-    def bind(self) -> ClusterCancel:
-        """Attach to the event in the task's thread (where the worker's client is known)."""
-        self._event = _distributed().Event(self.name)
-        return self
+    @contextmanager
+    def watching(self) -> Iterator[ClusterCancel]:
+        """In the task's thread (where the worker's client is known): watch the event meanwhile."""
+        distributed = _distributed()
+        event = distributed.Event(self.name, client=distributed.get_client())
+        done = threading.Event()
+
+        def watch() -> None:
+            while not done.is_set():
+                if event.wait(timeout=CANCEL_POLL_S):
+                    self._flag.set()
+                    return
+
+        threading.Thread(target=watch, name="catenary-cancel-watch", daemon=True).start()
+        try:
+            yield self
+        finally:
+            done.set()
 
     @property
     def cancelled(self) -> bool:
-        now = time.monotonic()
-        if not self._set and self._event is not None and now - self._checked >= CANCEL_POLL_S:
-            self._checked = now
-            self._set = bool(self._event.is_set())
-        return self._set
+        return self._flag.is_set()
 
     def raise_if_cancelled(self) -> None:
         if self.cancelled:
@@ -118,7 +127,7 @@ class DaskExecutor:
         if local is not None:
             self.cluster = distributed.LocalCluster(
                 n_workers=local, threads_per_worker=1, processes=True,
-                dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+                dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)
             address = self.cluster.scheduler_address
         try:
             self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S,
@@ -138,6 +147,15 @@ class DaskExecutor:
         event = _distributed().Event(f"catenary-cancel-{uuid.uuid4().hex}", client=self.client)
         event.clear()
         return event
+
+    def require_folder(self, folder: str) -> None:
+        """InputError naming the workers that do not see ``folder`` (not shared at the same path)."""
+        import os.path
+
+        blind = sorted(w for w, seen in self.client.run(os.path.isdir, folder).items() if not seen)
+        if blind:
+            raise InputError(f"Dask worker(s) {', '.join(blind)} do not see {folder}: share the "
+                             "project folder at the same path on every machine")
 
     def submit(self, fn: Callable, *args) -> Any:
         future = self.client.submit(fn, *args, pure=False)

@@ -27,7 +27,7 @@ import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -74,6 +74,8 @@ class Executor(Protocol):
     @property
     def where(self) -> str: ...
 
+    def require_folder(self, folder: str) -> None: ...
+
     def submit(self, fn: Callable, *args) -> Any: ...
 
     def result(self, future: Any, timeout: float) -> Any: ...
@@ -93,6 +95,9 @@ class LocalExecutor:
     def __init__(self, workers: int):
         self.where = f"{workers} local worker process(es)"
         self.pool = worker_pool(workers)
+
+    def require_folder(self, folder: str) -> None:
+        """Nothing to check: the workers run on this machine."""
 
     def submit(self, fn: Callable, *args) -> Any:
         return self.pool.submit(fn, *args)
@@ -146,6 +151,11 @@ def closing_executor(executor: Executor | None) -> Iterator[Executor | None]:
             executor.close()
 
 
+def task_cancel(cancel) -> AbstractContextManager:
+    """In a task: its ``worker_cancel()`` token, watched while the block runs (None: no token)."""
+    return cancel.watching() if cancel is not None else nullcontext()
+
+
 def _detect_pair(folder: str, pair_id: str, run_dir: str, params: Parameters, save: bool,
                  worker_outputs: Callable[[str, Any, Path], None] | None, cancel=None):
     """Worker: one pair's pipeline; its record saved here (``save``) or the result returned."""
@@ -156,8 +166,9 @@ def _detect_pair(folder: str, pair_id: str, run_dir: str, params: Parameters, sa
     project = open_project(folder)
     left, right = project.load_pair(pair_id)
     rectified = project.pair(pair_id).rectified
-    result = run_pipeline(left, right, project.calibration(), params, rectified=rectified,
-                          cancel=cancel.bind() if cancel is not None else None)
+    with task_cancel(cancel) as token:
+        result = run_pipeline(left, right, project.calibration(), params, rectified=rectified,
+                              cancel=token)
     if worker_outputs is not None:
         worker_outputs(pair_id, result, Path(run_dir))
     if not save:
@@ -227,6 +238,7 @@ def run_project_parallel(project: Project, name: str = DEFAULT_RUN, params: Para
                             else executor)
         monotone = _Monotone(progress)
         try:
+            runner.require_folder(str(project.folder))
             token = runner.worker_cancel()
             detector = _WorkerDetector(runner, lambda pid: runner.submit(
                 _detect_pair, str(project.folder), pid, folder, run_params, on_pair is None,

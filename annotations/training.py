@@ -107,6 +107,7 @@ def collect_project(project, params: Parameters | None = None, pair_ids: Sequenc
     if executor is not None:
         from .executor import map_ordered
 
+        executor.require_folder(str(project.folder))
         tasks = {pid: (str(project.folder), pid, params, truth_source) for pid in wanted}
         return list(map_ordered(executor, _pair_task, tasks, progress, cancel).values())
     calibration = project.calibration()
@@ -135,11 +136,13 @@ def _pair_examples(project, pid, params, truth_source, calibration, progress=Non
 def _pair_task(folder: str, pid: str, params: Parameters, truth_source: str,
                cancel=None) -> ImageExamples:
     """A worker's task: one pair's labelled candidates (the worker opens the project itself)."""
+    from .executor import task_cancel
     from .project import open_project
 
     project = open_project(folder)
-    return _pair_examples(project, pid, params, truth_source, project.calibration(),
-                          cancel=cancel.bind() if cancel is not None else None)
+    with task_cancel(cancel) as token:
+        return _pair_examples(project, pid, params, truth_source, project.calibration(),
+                              cancel=token)
 
 
 def collect_mono(images_folder, gt_folder, fmt: str = "bsds", params: Parameters | None = None, progress=None,

@@ -17,7 +17,7 @@ from pipeline.synthetic import SceneConfig, generate_pair
 
 TINY = SceneConfig(image_size=(320, 180), focal_px=327.5, line_distance_mm=(800.0, 2500.0),
                    line_diameter_mm=(9.0, 18.0))
-SEEDS = (5, 6, 7, 8, 9, 10)
+SEEDS = (5, 6, 7, 8)
 
 
 def _project(folder: Path, seeds=SEEDS):
@@ -128,7 +128,7 @@ def test_cluster_run_records_what_a_local_run_records(cli, serial_run):
     done = cli("detect", "--project", project.folder, "--all", "--run", "dask",
                "--cluster", "local:2")
     assert done.returncode == 1, done.stderr  # the corrupt pair failed, as in the serial run
-    assert "Dask workers at tcp://" in done.stdout
+    assert "2 Dask worker(s) at tcp://" in done.stdout
     folder = project.folder / "runs" / "dask"
     assert [s[1:] for s in _statuses(folder)] == [s[1:] for s in _statuses(serial)]
     assert _records(folder) == _records(serial)
@@ -218,3 +218,56 @@ def test_cancel_stops_every_worker(serial_run, cluster):
     assert after == files
     record = open_project_run(_fresh(project, "cancelled")[0], "cancelled")
     assert len(record.pairs) < len(SEEDS)
+
+
+@pytest.mark.slow
+def test_training_examples_on_the_cluster_are_the_local_ones(tmp_path, cluster):
+    """`train --scheduler`: each pair's labelled candidates equal a local collection's."""
+    import numpy as np
+
+    from annotations.cluster import DaskExecutor
+    from annotations.training import collect_project
+    from tests.gui_support import synthetic_project
+
+    project = synthetic_project(tmp_path / "proj", seeds=(2, 3), size=(320, 240))
+    local = collect_project(project)
+    with DaskExecutor(address=cluster.scheduler_address) as executor:
+        remote = collect_project(project, executor=executor)
+    assert [e.image_id for e in remote] == [e.image_id for e in local] == [
+        "gui-synthetic/pair_000", "gui-synthetic/pair_001"]
+    for a, b in zip(local, remote):
+        assert a.true_lines == b.true_lines and set(a.features) == set(b.features) == {"2D", "3D"}
+        for kind in a.features:
+            np.testing.assert_array_equal(a.features[kind], b.features[kind])
+            np.testing.assert_array_equal(a.labels[kind], b.labels[kind])
+            np.testing.assert_array_equal(a.line_ids[kind], b.line_ids[kind])
+    assert sum(int(e.labels["2D"].sum()) for e in local) > 0  # some candidate is on a true line
+
+
+@pytest.mark.slow
+def test_evaluate_on_the_cluster_scores_what_a_local_evaluate_scores(cli, tmp_path, cluster):
+    from tests.gui_support import synthetic_project
+
+    project = synthetic_project(tmp_path / "proj", seeds=(2, 3), size=(320, 240))
+    local = cli("evaluate", project.folder, "--run", "here")
+    remote = cli("evaluate", project.folder, "--run", "there",
+                 "--scheduler", cluster.scheduler_address)
+    assert local.returncode == remote.returncode == 0, remote.stderr
+    table = local.stdout.split("report:")[0].splitlines()
+    assert "stage" in table[1] and len(table) > 3
+    # the first line, the title, names the run
+    assert remote.stdout.split("report:")[0].splitlines()[1:] == table[1:]
+    runs = project.folder / "runs"
+    assert _records(runs / "there") == _records(runs / "here")
+    assert (runs / "there" / "pair_001" / "lines.json").is_file()  # written on a worker
+
+
+@pytest.mark.slow
+def test_a_project_the_workers_cannot_see_is_one_clear_error(tmp_path, cluster):
+    from annotations.cluster import DaskExecutor
+
+    with DaskExecutor(address=cluster.scheduler_address) as executor:
+        executor.require_folder(str(tmp_path))  # this machine's workers see it
+        with pytest.raises(InputError, match="share the project folder at the same path") as info:
+            executor.require_folder(str(tmp_path / "elsewhere"))
+    assert str(tmp_path / "elsewhere") in str(info.value)

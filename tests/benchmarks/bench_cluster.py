@@ -1,14 +1,18 @@
 """Project runs on a Dask cluster against local worker processes, on the same batch (issue 20).
 
-One tiny generated project (``CATENARY_BENCH_CLUSTER_PAIRS`` pairs, default 8,
-320x180) is run with 1 local worker (this process), 2 local worker processes
+One small generated project (``CATENARY_BENCH_CLUSTER_PAIRS`` pairs, default 8,
+480x270) is run with 1 local worker (this process), 2 local worker processes
 (annotations.executor.LocalExecutor) and a 2-worker Dask ``LocalCluster``
 (annotations.cluster.DaskExecutor). Each executor first runs a warm-up batch of
 one pair per worker (a fresh process pays its imports on its first pair), then
 the timed batch. Reported: pairs per second, CPU seconds per wall second (this
-process and the workers), and the Dask overhead per pair: the 2-worker
-cluster's wall time per pair minus the 2 local processes', as a share of the
-local processes' time per pair (target under 5 %). Medians of
+process and the workers), and per pair the worker time outside the pipeline
+(wall x workers / pairs minus the pipeline's own mean ``total`` seconds: reading
+the pair, saving its record, the executor's scheduling and transfers, idle
+workers at the end). The Dask overhead per pair is the cluster's outside time
+minus the 2 local processes', as a share of the cluster's mean pipeline time
+per pair (target under 5 %); the pipeline's own time, measured in the same
+batch, takes the machine's other load out of the comparison. Medians of
 ``CATENARY_BENCH_REPEATS`` timed batches (default 1). The machine's other load
 moves every number: compare within one run.
 """
@@ -26,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import skipped
 
 SECTION = "Cluster executor"
-SIZE = (320, 180)
+SIZE = (480, 270)
 OVERHEAD_TARGET_PCT = 5.0
 
 
@@ -42,7 +46,7 @@ def _project(folder: Path, count: int):
     from annotations.project import create_project
     from pipeline.synthetic import SceneConfig, generate_pair
 
-    config = SceneConfig(image_size=SIZE, focal_px=327.5, line_distance_mm=(800.0, 2500.0),
+    config = SceneConfig(image_size=SIZE, focal_px=491.25, line_distance_mm=(800.0, 2500.0),
                          line_diameter_mm=(9.0, 18.0))
     pairs = [generate_pair(100 + k, config) for k in range(count)]
     project = create_project(folder, "bench-cluster", pairs[0].calibration)
@@ -52,27 +56,32 @@ def _project(folder: Path, count: int):
 
 
 def _batch(project, name: str, executor, pair_ids, workers: int = 1):
-    """One run of ``pair_ids`` into run ``name``: (wall s, CPU s of this process and workers)."""
+    """One run of ``pair_ids`` into run ``name``: wall s, CPU s (this process and the workers) and
+    the pipeline's mean seconds per pair."""
     from annotations.executor import BatchUsage, run_project_parallel
     from annotations.project import open_project
 
     usage = BatchUsage()
     record = run_project_parallel(open_project(project.folder), name, pair_ids=pair_ids,
                                   workers=workers, executor=executor, usage=usage)
-    if len([p for p in record.pairs if p.status == "done"]) != len(pair_ids):
+    done = [p for p in record.pairs if p.status == "done"]
+    if len(done) != len(pair_ids):
         raise RuntimeError(f"run {name}: not every pair was detected")
-    return usage.wall_s, usage.cpu_s
+    return usage.wall_s, usage.cpu_s, statistics.mean(p.timings["total"] for p in done)
 
 
-def _measure(project, label: str, executor, workers: int, pair_ids) -> dict:
+def _measure(project, key: str, label: str, executor, workers: int, pair_ids) -> dict:
     warm = pair_ids[:max(1, workers)]
-    _batch(project, f"{label}-warm", executor, warm, workers)
-    runs = [_batch(project, f"{label}-{r}", executor, pair_ids, workers) for r in range(_repeats())]
-    wall = statistics.median(w for w, _ in runs)
-    cpu = statistics.median(c for _, c in runs)
+    _batch(project, f"{key}-warm", executor, warm, workers)
+    runs = [_batch(project, f"{key}-{r}", executor, pair_ids, workers) for r in range(_repeats())]
+    wall = statistics.median(w for w, _, _ in runs)
+    cpu = statistics.median(c for _, c, _ in runs)
+    pipeline = statistics.median(t for _, _, t in runs)
+    per_pair = wall * workers / len(pair_ids)
     return {"section": SECTION, "executor": label, "workers": workers, "pairs": len(pair_ids),
             "wall s": wall, "pairs / s": len(pair_ids) / wall, "CPU / wall": cpu / wall,
-            "worker s per pair": wall * workers / len(pair_ids)}
+            "worker s per pair": per_pair, "pipeline s per pair": pipeline,
+            "outside s per pair": per_pair - pipeline}
 
 
 def run() -> list[dict]:
@@ -87,16 +96,17 @@ def run() -> list[dict]:
     with tempfile.TemporaryDirectory(prefix="catenary-bench-cluster-") as tmp:
         project = _project(Path(tmp) / "proj", _pairs())
         pair_ids = list(project.pair_ids)
-        rows = [_measure(project, "1 local worker (this process)", None, 1, pair_ids)]
+        rows = [_measure(project, "local1", "1 local worker (this process)", None, 1, pair_ids)]
         local = LocalExecutor(2)
         try:
-            rows.append(_measure(project, "2 local worker processes", local, 2, pair_ids))
+            rows.append(_measure(project, "local2", "2 local worker processes", local, 2, pair_ids))
         finally:
             local.close()
         with DaskExecutor(local=2) as dask:
-            rows.append(_measure(project, "Dask LocalCluster, 2 workers", dask, 2, pair_ids))
-    local_s, dask_s = rows[1]["worker s per pair"], rows[2]["worker s per pair"]
-    rows[2]["Dask overhead %"] = 100.0 * (dask_s - local_s) / local_s
+            rows.append(_measure(project, "dask2", "Dask LocalCluster, 2 workers", dask, 2,
+                                 pair_ids))
+    extra = rows[2]["outside s per pair"] - rows[1]["outside s per pair"]
+    rows[2]["Dask overhead %"] = 100.0 * extra / rows[2]["pipeline s per pair"]
     rows[2]["target %"] = OVERHEAD_TARGET_PCT
     return rows
 
