@@ -31,6 +31,14 @@ MAX_LOCAL_WORKERS = 64
 CONNECT_TIMEOUT_S = 10.0
 CANCEL_POLL_S = 0.5
 """How long a task's watcher waits on the scheduler's cancel event per call (seconds)."""
+LOCAL_CLUSTER_CONFIG = {
+    # Dask's MALLOC_TRIM_THRESHOLD_=65536 for worker processes made a pair's pipeline ~1.6x slower
+    # (0.85 s against 0.55 s warm, 320x180): None leaves it unset
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # no statistical profiler sampling the pipeline's thread every 10 ms (nobody reads it)
+    "distributed.worker.profile.enabled": False,
+}
+"""Dask settings of the LocalCluster ``--cluster local:N`` starts (README: the same for workers)."""
 _SCHEDULER = re.compile(r"(tcp|tls|ws|wss)://[^\s/:]+(:\d+)?")
 _LOCAL = re.compile(r"local:(\d+)")
 EXTRA_MISSING = ("the cluster executor needs the optional extra: pip install 'catenary[cluster]' "
@@ -78,7 +86,8 @@ class ClusterCancel:
         return {"name": self.name}
 
     def __setstate__(self, state: dict) -> None:
-        self.__init__(state["name"])
+        self.name = state["name"]
+        self._flag = threading.Event()
 
     @contextmanager
     def watching(self) -> Iterator[ClusterCancel]:
@@ -125,9 +134,12 @@ class DaskExecutor:
         distributed = _distributed()
         self.cluster = None
         if local is not None:
-            self.cluster = distributed.LocalCluster(
-                n_workers=local, threads_per_worker=1, processes=True,
-                dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)
+            import dask
+
+            with dask.config.set(LOCAL_CLUSTER_CONFIG):
+                self.cluster = distributed.LocalCluster(
+                    n_workers=local, threads_per_worker=1, processes=True,
+                    dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)
             address = self.cluster.scheduler_address
         try:
             self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S,
@@ -149,7 +161,7 @@ class DaskExecutor:
         return event
 
     def require_folder(self, folder: str) -> None:
-        """InputError naming the workers that do not see ``folder`` (not shared at the same path)."""
+        """InputError naming the workers that do not see ``folder`` (not shared at that path)."""
         import os.path
 
         blind = sorted(w for w, seen in self.client.run(os.path.isdir, folder).items() if not seen)

@@ -201,7 +201,7 @@ def _pending(project: Project, name: str, params: Parameters | None, pair_ids: S
     existing_params = existing.load_parameters() if existing is not None else None
     keep = existing is not None and (params is None or existing_params == params)
     run_params = params or existing_params or Parameters()
-    done = set(existing.done()) if keep else set()
+    done = set(existing.done()) if keep and existing is not None else set()
     return [p for p in pair_ids if rerun or p not in done], run_params
 
 

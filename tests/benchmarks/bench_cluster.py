@@ -9,12 +9,15 @@ the timed batch. Reported: pairs per second, CPU seconds per wall second (this
 process and the workers), and per pair the worker time outside the pipeline
 (wall x workers / pairs minus the pipeline's own mean ``total`` seconds: reading
 the pair, saving its record, the executor's scheduling and transfers, idle
-workers at the end). The Dask overhead per pair is the cluster's outside time
-minus the 2 local processes', as a share of the cluster's mean pipeline time
-per pair (target under 5 %); the pipeline's own time, measured in the same
-batch, takes the machine's other load out of the comparison. Medians of
-``CATENARY_BENCH_REPEATS`` timed batches (default 1). The machine's other load
-moves every number: compare within one run.
+workers at the end), as a share of the pipeline time measured in the same batch
+(the machine's other load slows both alike). The Dask overhead per pair is
+(target under 5 %): the cluster's outside share minus the 2 local processes'
+("batch"), and the round trip of an empty task (submit to answer, one at a time,
+``EMPTY_TASKS`` of them) on the cluster minus on the local processes, as a share
+of the cluster's pipeline time per pair ("empty task": an upper bound, since a
+batch submits its pairs ahead). Medians of ``CATENARY_BENCH_REPEATS`` timed
+batches (default 1). The machine's other load moves every number: compare
+within one run.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import os
 import statistics
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -32,6 +36,7 @@ from common import skipped
 SECTION = "Cluster executor"
 SIZE = (480, 270)
 OVERHEAD_TARGET_PCT = 5.0
+EMPTY_TASKS = 20
 
 
 def _pairs() -> int:
@@ -70,6 +75,22 @@ def _batch(project, name: str, executor, pair_ids, workers: int = 1):
     return usage.wall_s, usage.cpu_s, statistics.mean(p.timings["total"] for p in done)
 
 
+def _round_trip_s(executor) -> float:
+    """Median seconds from submitting an empty task to holding its answer, one task at a time."""
+    times = []
+    for _ in range(EMPTY_TASKS):
+        started = time.perf_counter()
+        future = executor.submit(os.getpid)
+        while True:
+            try:
+                executor.result(future, 0.2)
+                break
+            except TimeoutError:
+                continue
+        times.append(time.perf_counter() - started)
+    return statistics.median(times)
+
+
 def _measure(project, key: str, label: str, executor, workers: int, pair_ids) -> dict:
     warm = pair_ids[:max(1, workers)]
     _batch(project, f"{key}-warm", executor, warm, workers)
@@ -78,10 +99,13 @@ def _measure(project, key: str, label: str, executor, workers: int, pair_ids) ->
     cpu = statistics.median(c for _, c, _ in runs)
     pipeline = statistics.median(t for _, _, t in runs)
     per_pair = wall * workers / len(pair_ids)
-    return {"section": SECTION, "executor": label, "workers": workers, "pairs": len(pair_ids),
-            "wall s": wall, "pairs / s": len(pair_ids) / wall, "CPU / wall": cpu / wall,
-            "worker s per pair": per_pair, "pipeline s per pair": pipeline,
-            "outside s per pair": per_pair - pipeline}
+    row = {"section": SECTION, "executor": label, "workers": workers, "pairs": len(pair_ids),
+           "wall s": wall, "pairs / s": len(pair_ids) / wall, "CPU / wall": cpu / wall,
+           "worker s per pair": per_pair, "pipeline s per pair": pipeline,
+           "outside % of pipeline": 100.0 * (per_pair - pipeline) / pipeline}
+    if executor is not None:
+        row["empty task ms"] = 1000.0 * _round_trip_s(executor)
+    return row
 
 
 def run() -> list[dict]:
@@ -105,9 +129,12 @@ def run() -> list[dict]:
         with DaskExecutor(local=2) as dask:
             rows.append(_measure(project, "dask2", "Dask LocalCluster, 2 workers", dask, 2,
                                  pair_ids))
-    extra = rows[2]["outside s per pair"] - rows[1]["outside s per pair"]
-    rows[2]["Dask overhead %"] = 100.0 * extra / rows[2]["pipeline s per pair"]
-    rows[2]["target %"] = OVERHEAD_TARGET_PCT
+    pool, cluster = rows[1], rows[2]
+    cluster["Dask overhead % (batch)"] = (cluster["outside % of pipeline"]
+                                          - pool["outside % of pipeline"])
+    extra_s = (cluster["empty task ms"] - pool["empty task ms"]) / 1000.0
+    cluster["Dask overhead % (empty task)"] = 100.0 * extra_s / cluster["pipeline s per pair"]
+    cluster["target %"] = OVERHEAD_TARGET_PCT
     return rows
 
 
