@@ -12,7 +12,7 @@ overlapping candidates or pre-annotating an annotated pair add no duplicates.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -44,11 +44,11 @@ def centre_stroke(pixels: np.ndarray, shape: tuple[int, int]) -> Stroke:
     lo, hi = float(u.min()), float(u.max())
     pieces = max(1, int(np.ceil((hi - lo + 1) / PIECE_PX)))
     index = np.minimum(((u - lo) / (hi - lo + 1) * pieces).astype(int), pieces - 1)
-    centres = []
+    piece_centres = []
     for k in np.unique(index):
         vk = v[index == k]
-        centres.append((float(u[index == k].mean()), (float(vk.min()) + float(vk.max())) / 2))
-    centres = np.array(centres)
+        piece_centres.append((float(u[index == k].mean()), (float(vk.min()) + float(vk.max())) / 2))
+    centres = np.array(piece_centres)
     centres[0, 0], centres[-1, 0] = lo, hi
     length = float(np.hypot(*np.diff(centres, axis=0).T).sum()) if len(centres) > 1 else 1.0
     width = float(max(1.0, len(pts) / max(length, 1.0)))  # pixels per pixel of length
@@ -61,7 +61,8 @@ def centre_stroke(pixels: np.ndarray, shape: tuple[int, int]) -> Stroke:
 
 
 def on_truth(detection: Detection, band: np.ndarray, min_on_truth: float = DEFAULT_MIN_ON_TRUTH) -> bool:
-    """Chapter 4's correct detection: at least ``min_on_truth`` of its pixels on the tolerance ``band``."""
+    """Chapter 4's correct detection: at least ``min_on_truth`` of its pixels on the tolerance
+    ``band``."""
     n = detection.pixels.size
     return n > 0 and float(band.ravel()[detection.pixels].sum()) / n >= min_on_truth - 1e-12
 
@@ -122,7 +123,8 @@ def result_detections(result, stage: str) -> tuple[tuple[Detection, ...], tuple[
 
 @dataclass(frozen=True)
 class PreAnnotation:
-    """What :func:`preannotate` made: the new truth of each changed pair and why others were skipped."""
+    """What :func:`preannotate` made: the new truth of each changed pair and why others were
+    skipped."""
 
     truths: dict[str, Truth] = field(default_factory=dict)
     added: dict[str, int] = field(default_factory=dict)      # pair id -> lines added
@@ -134,7 +136,8 @@ def preannotate(run, stage: str, pair_ids: Sequence[str], truth_of: Callable[[st
                 progress=None, cancel=None) -> PreAnnotation:
     """Truth from a run (:class:`annotations.runs.RunRecord`) for ``pair_ids``.
 
-    ``truth_of(pair_id)`` is the pair's current truth (None: none yet); a pair with lines is skipped unless
+    ``truth_of(pair_id)`` is the pair's current truth (None: none yet); a pair with lines is skipped
+    unless
     ``include_annotated`` (then only detections not on its truth are added). ``image_size(pair_id)``
     (width, height) must equal the run's, else the pair is skipped (its detections would land
     elsewhere). Reports progress per pair; a cancelled ``cancel`` token stops it with Cancelled.

@@ -1,4 +1,5 @@
-"""The sync model: each left frame's right frame from the images' alignment, through the anchors (3.1).
+"""The sync model: each left frame's right frame from the images' alignment, through the anchors
+(3.1).
 
 :func:`fit_sync` aligns the two streams (:mod:`annotations.sync_alignment`) through
 the anchors a person confirmed, and reads from the path:
@@ -15,7 +16,7 @@ the anchors a person confirmed, and reads from the path:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -137,7 +138,7 @@ class SyncModel:
         rights = self.alignment.right[matched]
         return int(matched[int(np.argmin(np.abs(rights - int(right))))])
 
-    def synchronised(self, step: int = 1, start: int = 0, stop: Optional[int] = None) -> list[Match]:
+    def synchronised(self, step: int = 1, start: int = 0, stop: int | None = None) -> list[Match]:
         """Every ``step``-th left frame in ``start..stop`` (inclusive) with a clear match."""
         if step < 1:
             raise InputError(f"the export step must be at least 1 frame, got {step}")
@@ -179,7 +180,7 @@ def _drops(alignment: Alignment, anchors: Sequence[Anchor]) -> list[Drop]:
     matched = np.flatnonzero(path >= 0)
     out = []
     anchored = {a.left for a in anchors}
-    for i0, i1 in zip(matched[:-1], matched[1:]):
+    for i0, i1 in zip(matched[:-1], matched[1:], strict=True):
         skip_left, skip_right = int(i1 - i0 - 1), int(path[i1] - path[i0] - 1)
         if not (skip_left or skip_right):
             continue
@@ -206,14 +207,14 @@ def _check_anchors(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIn
         raise InputError("two anchors share a left frame: delete one of them")
     if len({a.right for a in anchors}) < len(anchors):
         raise InputError("two anchors share a right frame: delete one of them")
-    if any(b.right <= a.right for a, b in zip(anchors[:-1], anchors[1:])):
+    if any(b.right <= a.right for a, b in zip(anchors[:-1], anchors[1:], strict=True)):
         raise InputError("the anchors cross: a later left frame is matched to an earlier right frame")
     return anchors
 
 
 def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
-             settings: AlignSettings = AlignSettings(), progress: Optional[ProgressCallback] = None,
-             cancel: Optional[CancelToken] = None) -> SyncModel:
+             settings: AlignSettings = AlignSettings(), progress: ProgressCallback | None = None,
+             cancel: CancelToken | None = None) -> SyncModel:
     """Align the streams through ``anchors`` (none: the images alone) and build the model."""
     anchors = _check_anchors(anchors, left, right)
     alignment = align_streams(left, right, [(a.left, a.right) for a in anchors], settings, progress, cancel)
@@ -231,7 +232,7 @@ def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
         warnings.append("no left frame has a right frame: check the footage and anchors")
     offset, drift = float(offset), float(drift)
     residuals = np.array([cr[a.right] - (offset + drift * cl[a.left]) for a in anchors], dtype=float)
-    for a, r in zip(anchors, residuals):
+    for a, r in zip(anchors, residuals, strict=True):
         if abs(r) > 1.5:
             warnings.append(f"anchor (left {a.left}, right {a.right}) is {r:+.1f} frames off the rest of the "
                             "alignment: check it")
@@ -249,6 +250,5 @@ def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
     if sure.size < 0.5 * left.frame_count:
         warnings.append(f"only {sure.size} of {left.frame_count} left frames are clearly matched: the images "
                         "carry little timing here (still scene?); add anchors in the unsure stretches")
-    drops = tuple(sorted(drops, key=lambda d: (d.stream, d.after)))
-    return SyncModel(alignment, anchors, drops, offset, drift,
+    return SyncModel(alignment, anchors, tuple(sorted(drops, key=lambda d: (d.stream, d.after))), offset, drift,
                      cl, cr, residuals, tuple(warnings))

@@ -1,8 +1,8 @@
-"""The Sync pane's sync model plot: offset per left frame, unsure stretches, anchors, drops (3.1)."""
+"""The Sync pane's sync model plot: offset per left frame, unsure stretches, anchors, drops
+(3.1)."""
 
 from __future__ import annotations
 
-from typing import Optional
 
 import numpy as np
 import pyqtgraph as pg
@@ -77,7 +77,7 @@ class ModelPanel(QtWidgets.QWidget):
         self.unsure_list.setMaximumWidth(260)
         self._anchors: tuple[Anchor, ...] = ()
 
-    def show_model(self, anchors: tuple[Anchor, ...], model: Optional[SyncModel], error: str = "") -> None:
+    def show_model(self, anchors: tuple[Anchor, ...], model: SyncModel | None, error: str = "") -> None:
         self._anchors = anchors
         self.table.setRowCount(len(anchors))
         for row, a in enumerate(anchors):
@@ -131,7 +131,7 @@ class ModelPanel(QtWidgets.QWidget):
     def set_current(self, left: int) -> None:
         self.current.setPos(left)
 
-    def selected_anchor(self) -> Optional[Anchor]:
+    def selected_anchor(self) -> Anchor | None:
         rows = self.table.selectionModel().selectedRows()
         if not rows:
             return None

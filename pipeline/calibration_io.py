@@ -24,7 +24,8 @@ CALIBRATION_FORMAT = "catenary.calibration"
 CALIBRATION_VERSION = 1
 
 # --------------------------------------------------------------------------- files
-_MATRIX_KEYS = {  # key in the file -> (field, shape or None for a distortion vector, what it is, stereo_calib file)
+# key in the file -> (field, shape or None for a distortion vector, what it is, stereo_calib file)
+_MATRIX_KEYS = {
     "M1": ("K1", (3, 3), "camera matrix of the left camera", "intrinsics"),
     "D1": ("D1", None, "distortion coefficients of the left camera", "intrinsics"),
     "M2": ("K2", (3, 3), "camera matrix of the right camera", "intrinsics"),
@@ -60,9 +61,7 @@ def _write_value(fs: cv2.FileStorage, name: str, value: Any) -> None:
         for item in value:
             _write_value(fs, "", item)
         fs.endWriteStruct()
-    elif isinstance(value, bool):
-        fs.write(name, int(value))
-    elif isinstance(value, (int, np.integer)):
+    elif isinstance(value, (bool, int, np.integer)):
         fs.write(name, int(value))
     elif isinstance(value, (float, np.floating)):
         fs.write(name, float(value))
@@ -71,7 +70,8 @@ def _write_value(fs: cv2.FileStorage, name: str, value: Any) -> None:
 
 
 def calibration_yaml(calib: StereoCalibration) -> str:
-    """The calibration as OpenCV FileStorage YAML text (the format :func:`save_calibration` writes)."""
+    """The calibration as OpenCV FileStorage YAML text (the format :func:`save_calibration`
+    writes)."""
     fs = cv2.FileStorage("calibration.yml", cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
     _write_value(fs, "format", CALIBRATION_FORMAT)
     _write_value(fs, "version", CALIBRATION_VERSION)
@@ -229,7 +229,8 @@ def _node_to_python(node: cv2.FileNode) -> Any:
             matrix = None
         if matrix is not None:
             return np.asarray(matrix)
-        return {key: _node_to_python(node.getNode(key)) for key in node.keys()}
+        # a cv2.FileNode is not a mapping: keys() is its only way to list them
+        return {key: _node_to_python(node.getNode(key)) for key in node.keys()}  # noqa: SIM118
     if node.isSeq():
         return [_node_to_python(node.at(i)) for i in range(node.size())]
     if node.isInt():
@@ -243,7 +244,8 @@ def _node_to_python(node: cv2.FileNode) -> Any:
 
 def load_calibration(path: str | Path, extrinsics_path: str | Path | None = None,
                      image_size: tuple[int, int] | None = None) -> StereoCalibration:
-    """Read a calibration written by :func:`save_calibration` or by OpenCV's ``stereo_calib`` sample.
+    """Read a calibration written by :func:`save_calibration` or by OpenCV's ``stereo_calib``
+    sample.
 
     With ``extrinsics_path``, ``path`` is the sample's ``intrinsics.yml`` (M1 D1 M2 D2)
     and ``extrinsics_path`` its ``extrinsics.yml`` (R T R1 R2 P1 P2 Q). Those files
@@ -278,7 +280,8 @@ def load_calibration(path: str | Path, extrinsics_path: str | Path | None = None
         values["E"], values["F"] = essential_fundamental(values["K1"], values["K2"], values["R"], values["T"])
 
     if main.has("image_size"):
-        size = main.integers("image_size", 2, 1)
+        width, height = main.integers("image_size", 2, 1)
+        size = (width, height)
     elif image_size is not None:
         size = (int(image_size[0]), int(image_size[1]))
     else:
@@ -339,7 +342,8 @@ CONSISTENCY_TOLERANCE = 0.01
 
 
 def _check_consistent(values: dict, path: Path, extrinsics: Path) -> None:
-    """Refuse matrices that cannot describe one rig: depth (3.2.4, Z = f B / d) would be silently wrong.
+    """Refuse matrices that cannot describe one rig: depth (3.2.4, Z = f B / d) would be silently
+    wrong.
 
     Focal lengths of M1, M2, P1, P2 must be positive; P1, P2 and Q[2, 3] must
     state one rectified focal length; |T|, 1/|Q[3, 2]| and P2's f*B one baseline.

@@ -1,4 +1,5 @@
-"""A non-editable install works without the checkout; cache and crash-log locations honour $CATENARY_CACHE.
+"""A non-editable install works without the checkout; cache and crash-log locations honour
+$CATENARY_CACHE.
 
 The slow tests build the wheel from a copy of the package folders, install it
 into a fresh venv outside the checkout that reuses this venv's dependencies
@@ -36,8 +37,11 @@ recipe = load_recipe(RECIPE_PATH)
 preset = Parameters.load(resource("presets", "pldm-thin-lines.json"))
 print(json.dumps({
     "modules": [m.__file__ for m in (annotations, gui, pipeline)],
-    "recipe_path": str(RECIPE_PATH), "seeds": recipe["seeds"], "sample_folder": str(sample_folder()),
-    "preset_changes": sorted(k for k, v in preset.to_dict().items() if v != Parameters().to_dict()[k]),
+    "recipe_path": str(RECIPE_PATH),
+    "seeds": recipe["seeds"],
+    "sample_folder": str(sample_folder()),
+    "preset_changes": sorted(k for k, v in preset.to_dict().items()
+                             if v != Parameters().to_dict()[k]),
     "sys_path": sys.path,
 }))
 """
@@ -69,7 +73,8 @@ def _run(args, cwd, **kw):
 
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
-    """(python, catenary, a folder outside the checkout, the wheel): the wheel installed in a fresh venv."""
+    """(python, catenary, a folder outside the checkout, the wheel): the wheel installed in a fresh
+    venv."""
     import setuptools
 
     if tuple(int(p) for p in setuptools.__version__.split(".")[:2]) < (70, 1):
@@ -164,7 +169,8 @@ def test_wheel_ships_every_file_of_resources(installed):
 
 @pytest.mark.slow
 def test_wheel_ships_every_module_of_the_packages(installed):
-    """A new sub-package (say gui/qt/) must be added to ``packages`` in pyproject.toml, or it is left out."""
+    """A new sub-package (say gui/qt/) must be added to ``packages`` in pyproject.toml, or it is
+    left out."""
     *_, wheel = installed
     with zipfile.ZipFile(wheel) as archive:
         shipped = {n for n in archive.namelist()

@@ -32,7 +32,7 @@ from .config import SceneConfig
 from .render import Hits, Rect
 from .rig import DistortedView, RawRig
 from .scene import build_scene
-from .sensor import CameraResponse, photograph
+from .sensor import CameraResponse, photograph, rgb
 from .textures import shade
 
 SYNC_TRUTH_FORMAT = "catenary.sync-truth"
@@ -53,7 +53,8 @@ class FootageConfig:
     drop_length: tuple[int, int] = (1, 2)
     left_drops: int = 0  # dropped runs in the left stream
     speed_mm_s: float = 350.0  # the rig's motion along the lines
-    shake_deg: float = 0.1  # the rig's random shake (rotation s.d. per axis, smoothed over ~3 frames), both cameras alike
+    # the rig's random shake (rotation s.d. per axis, smoothed over ~3 frames), both cameras alike
+    shake_deg: float = 0.1
     codec: str = "MJPG"  # MJPG (small, lossy) or FFV1 (lossless); both .avi, read back frame-exactly
     trees: tuple[int, int] = (0, 2)
 
@@ -94,8 +95,8 @@ class FootageConfig:
 
 @dataclass(frozen=True)
 class SyncTruth:
-    """Slot of every frame, the left frame each right frame matches (None: outside the left stream or dropped)
-    and the times."""
+    """Slot of every frame, the left frame each right frame matches (None: outside the left stream
+    or dropped) and the times."""
 
     right_slots: tuple[int, ...]
     right_to_left: tuple[int | None, ...]
@@ -107,7 +108,7 @@ class SyncTruth:
 
     def to_dict(self, config: FootageConfig, chronometer_start: float) -> dict:
         def runs(dropped, slots, key):
-            out = []
+            out: list[dict[str, int]] = []
             for s in dropped:
                 if out and out[-1]["first_slot"] + out[-1]["length"] == s:
                     out[-1]["length"] += 1
@@ -119,20 +120,21 @@ class SyncTruth:
         left_drops = runs(self.left_dropped_slots, self.left_slots, "after_left_frame")
         return {
             "format": SYNC_TRUTH_FORMAT, "version": 1, "fps": config.fps,
-            "model": "c_R = offset + clock_ratio * c_L on drop-corrected clocks; left frame i exposed at "
-                     "i / fps, right slot s at (s - offset) / (clock_ratio * fps)",
+            "model": "c_R = offset + clock_ratio * c_L on drop-corrected clocks; left frame i "
+                     "exposed at i / fps, right slot s at (s - offset) / (clock_ratio * fps)",
             "offset_frames": config.offset_frames, "clock_ratio": config.clock_ratio,
             "left_frames": len(self.left_times), "right_frames": len(self.right_slots),
             "chronometer_start_s": chronometer_start,
             "drops": drops, "left_drops": left_drops,
             "left": [{"frame": i, "time_s": t} for i, t in enumerate(self.left_times)],
             "right": [{"frame": j, "slot": int(s), "time_s": t, "left_frame": m}
-                      for j, (s, t, m) in enumerate(zip(self.right_slots, self.right_times, self.right_to_left))],
+                      for j, (s, t, m) in enumerate(zip(self.right_slots, self.right_times, self.right_to_left, strict=True))],
         }
 
 
 def sync_schedule(config: FootageConfig, rng: np.random.Generator, chronometer_start: float) -> SyncTruth:
-    """Which right slots are written, what each frame's exposure time is and which left frame it matches."""
+    """Which right slots are written, what each frame's exposure time is and which left frame it
+    matches."""
     n = config.frame_count
 
     def dropped_slots(count: int) -> list[int]:
@@ -185,7 +187,8 @@ class _Chronometer:
         self.height = width_mm * th / tw
 
     def rect(self, R_rig: np.ndarray, C_rig: np.ndarray, baseline: float, shown: float) -> Rect:
-        """The display showing ``shown`` seconds, for a rig pose (left camera rotation world->camera, centre)."""
+        """The display showing ``shown`` seconds, for a rig pose (left camera rotation
+        world->camera, centre)."""
         texture = _chronometer_texture(shown)
         th, tw = texture.shape[:2]
 
@@ -226,7 +229,8 @@ class _Shake:
 
 
 def _rig_pose(t: float, direction: np.ndarray, speed: float, phase: np.ndarray, shake: _Shake):
-    """Left camera rotation (world->camera) and centre at time t: steady motion, a slow sway and the shake."""
+    """Left camera rotation (world->camera) and centre at time t: steady motion, a slow sway and the
+    shake."""
     C = direction * speed * t + 12.0 * np.array([math.sin(0.9 * t + phase[0]), math.sin(1.3 * t + phase[1]), 0.0])
     angles = np.radians([0.4 * math.sin(0.7 * t + phase[2]), 0.5 * math.sin(0.5 * t + phase[3]),
                          0.3 * math.sin(0.8 * t + phase[4])]) + shake(t)
@@ -234,7 +238,7 @@ def _rig_pose(t: float, direction: np.ndarray, speed: float, phase: np.ndarray, 
 
 
 def _writer(path: Path, codec: str, fps: float, size: tuple[int, int]) -> cv2.VideoWriter:
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), float(fps), tuple(size))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*codec), float(fps), tuple(size))
     if not writer.isOpened():
         raise InputError(f"{path}: cannot write {codec} video here (folder not writable or codec missing)")
     return writer
@@ -242,7 +246,8 @@ def _writer(path: Path, codec: str, fps: float, size: tuple[int, int]) -> cv2.Vi
 
 def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = FootageConfig(), seed: int = 0,
                   progress=None, cancel=None) -> dict:
-    """Render and write ``left.avi``, ``right.avi``, ``sync_truth.json`` and ``calibration.yml`` into ``folder``.
+    """Render and write ``left.avi``, ``right.avi``, ``sync_truth.json`` and ``calibration.yml``
+    into ``folder``.
 
     ``calibration.yml`` is the raw rig's true calibration at the footage's size
     (:meth:`RawRig.calibration`): what rectifies these frames.
@@ -267,7 +272,8 @@ def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = Foota
     chronometer = _Chronometer(scene.light)
     start = float(rng.uniform(5.0, 3000.0))
     truth = sync_schedule(config, rng, start)
-    # an ideal canvas of about the raw image's pixel count: the barrel lens squeezes its margins anyway
+    # an ideal canvas of about the raw image's pixel count: the barrel lens squeezes its margins
+    # anyway
     views = {v: DistortedView(rig, v, scale=0.85) for v in ("left", "right")}
     ext = CODECS[config.codec]
     tmp = {v: folder / f".{v}.partial{ext}" for v in views}
@@ -287,7 +293,7 @@ def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = Foota
     exposure = 0.85 / max(float(np.percentile(lum, 96)), 1e-3)
     responses = {"left": CameraResponse(exposure=exposure, blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=0),
                  "right": CameraResponse(exposure=exposure * float(rng.uniform(0.92, 1.08)),
-                                         white_balance=tuple(float(v) for v in 1 + rng.uniform(-0.04, 0.04, 3)),
+                                         white_balance=rgb(1 + rng.uniform(-0.04, 0.04, 3)),
                                          blur_sigma=0.6, noise_sigma=2.2, jpeg_quality=0)}
     total = len(times["left"]) + len(times["right"])
     done = [0]

@@ -20,7 +20,7 @@ pair: x right, y down, z forward); a camera has intrinsics ``K``, rotation
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -59,7 +59,8 @@ class Camera:
         return uv, z
 
     def pixel_rays(self) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-        """Unit world directions of every pixel centre (x, y, z components, flat float32) and their camera z.
+        """Unit world directions of every pixel centre (x, y, z components, flat float32) and their
+        camera z.
 
         Cameras with the same intrinsics and rotation (both views of a rectified pair) share them.
         """
@@ -73,9 +74,9 @@ class Camera:
             inv = 1.0 / np.sqrt(x * x + y * y + 1.0)
             cam = (np.broadcast_to(x, (h, w)) * inv, np.broadcast_to(y, (h, w)) * inv, inv)
             r = self.R.astype(np.float32)
-            world = tuple(np.ascontiguousarray((cam[0] * r[0, j] + cam[1] * r[1, j] + cam[2] * r[2, j]).reshape(-1))
+            wx, wy, wz = (np.ascontiguousarray((cam[0] * r[0, j] + cam[1] * r[1, j] + cam[2] * r[2, j]).reshape(-1))
                           for j in range(3))
-            cached = (world, np.ascontiguousarray(inv.reshape(-1)))
+            cached = ((wx, wy, wz), np.ascontiguousarray(inv.reshape(-1)))
             if len(_RAY_CACHE) > 8:
                 _RAY_CACHE.clear()
             _RAY_CACHE[key] = cached
@@ -101,7 +102,7 @@ class Frame:
     instance: np.ndarray
 
     @classmethod
-    def empty(cls, size: tuple[int, int]) -> "Frame":
+    def empty(cls, size: tuple[int, int]) -> Frame:
         w, h = size
         return cls(colour=np.zeros((h, w, 3), np.float32), depth=np.full((h, w), np.inf, np.float32),
                    object_id=np.zeros((h, w), np.int32), instance=np.zeros((h, w), np.uint16))
@@ -124,7 +125,8 @@ class Hits:
 
 @dataclass
 class Capsules:
-    """Chains of capsules: segment ``a -> b`` with radius ``r``; ``s0`` the distance along the tube at ``a``."""
+    """Chains of capsules: segment ``a -> b`` with radius ``r``; ``s0`` the distance along the tube
+    at ``a``."""
 
     a: np.ndarray
     b: np.ndarray
@@ -135,7 +137,7 @@ class Capsules:
     material: np.ndarray  # (M,) int index into the shader table
 
     @classmethod
-    def concat(cls, parts: list["Capsules"]) -> "Capsules":
+    def concat(cls, parts: list[Capsules]) -> Capsules:
         parts = [p for p in parts if len(p.r)]
         if not parts:
             z3 = np.zeros((0, 3))
@@ -282,7 +284,7 @@ def _stadium_pairs(p, q, rho, ok, size, budget: int = _PAIR_BUDGET):
         start = stop
 
 
-def _intersect(cam: Camera, pix: np.ndarray, geo: "_CapsuleGeometry", item: np.ndarray):
+def _intersect(cam: Camera, pix: np.ndarray, geo: _CapsuleGeometry, item: np.ndarray):
     """Exact first hit of the rays of pixels ``pix`` with capsules ``item`` (float32, NaN = miss).
 
     Returns ray directions, ``t``, the axial coordinate ``s`` of the hit (0
@@ -339,7 +341,7 @@ class _CapsuleGeometry:
     r: np.ndarray
 
     @classmethod
-    def of(cls, cam: Camera, a: np.ndarray, b: np.ndarray, r: np.ndarray) -> "_CapsuleGeometry":
+    def of(cls, cam: Camera, a: np.ndarray, b: np.ndarray, r: np.ndarray) -> _CapsuleGeometry:
         ab = b - a
         length = np.linalg.norm(ab, axis=1)
         u = np.where((length > 0)[:, None], ab / np.maximum(length, 1e-12)[:, None], [0.0, -1.0, 0.0])
@@ -363,7 +365,8 @@ def _hit_frame(cam: Camera, a, u, s, t, d):
 
 
 def render_capsules(frame: Frame, cam: Camera, caps: Capsules, shaders: dict[int, Shader]) -> None:
-    """Ray-cast capsules into ``frame`` with a z-buffer; colour the winners with their material's shader."""
+    """Ray-cast capsules into ``frame`` with a z-buffer; colour the winners with their material's
+    shader."""
     if not len(caps):
         return
     depth = frame.depth.reshape(-1)
@@ -460,7 +463,7 @@ def render_wire(frame: Frame, cam: Camera, wire: Wire, shader: Shader) -> None:
                         item[keep], np.stack([d[0][keep], d[1][keep], d[2][keep]], axis=1)))
     if not records:
         return
-    pix, z, core, hitk, tt, s, sk, item, d = (np.concatenate(v) for v in zip(*records))
+    pix, z, core, hitk, tt, s, sk, item, d = (np.concatenate(v) for v in zip(*records, strict=True))
     win = zbest[pix] == z
     pix, first = np.unique(pix[win], return_index=True)
     z, core, hitk, tt, s, sk, item, d = (v[win][first] for v in (z, core, hitk, tt, s, sk, item, d))
@@ -472,7 +475,8 @@ def render_wire(frame: Frame, cam: Camera, wire: Wire, shader: Shader) -> None:
     d = d.astype(np.float64)
     ab = b[item] - a[item]
     uu = ab / np.maximum(np.linalg.norm(ab, axis=1), 1e-12)[:, None]
-    # on the surface where the centre ray hits; beyond the silhouette the closest approach gives the edge
+    # on the surface where the centre ray hits; beyond the silhouette the closest approach gives the
+    # edge
     point, normal = _hit_frame(cam, a[item], uu, np.where(hitk, s, sk).astype(np.float64), tt.astype(np.float64),
                                d)
     hits = Hits(pixel=pix, point=point, normal=normal, view=-d, depth=z, item=item,
@@ -526,8 +530,8 @@ def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
             clipped.append(p + (NEAR_MM - p[2]) / (q[2] - p[2]) * (q - p))
     if len(clipped) < 3:
         return
-    clipped = np.array(clipped)
-    uv = clipped[:, :2] / clipped[:, 2:3] * np.diag(cam.K)[:2] + cam.K[:2, 2]
+    near = np.array(clipped)
+    uv = near[:, :2] / near[:, 2:3] * np.diag(cam.K)[:2] + cam.K[:2, 2]
     lo = np.floor(uv.min(axis=0)) - 1
     hi = np.ceil(uv.max(axis=0)) + 2
     x0, y0 = int(np.clip(lo[0], 0, w)), int(np.clip(lo[1], 0, h))
@@ -544,7 +548,8 @@ def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
     dn = dx * np.float32(n[0]) + dy * np.float32(n[1]) + dz * np.float32(n[2])
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.float32(-(rel0 @ n)) / dn
-        # in front, and nearer than what is drawn already (most pixels of a panel behind others go at once)
+        # in front, and nearer than what is drawn already (most pixels of a panel behind others go
+        # at once)
         front = (t > 0) & (t * zf.reshape(h, w)[box] < frame.depth[box])
     rows, cols = np.nonzero(front)
     if not len(rows):
