@@ -25,13 +25,13 @@ from __future__ import annotations
 import os
 import threading
 import time
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol
 
 from pipeline.errors import InputError
@@ -47,7 +47,7 @@ _WAIT_S = 0.2
 
 
 def default_workers(pairs: int) -> int:
-    """Worker processes for ``pairs`` pairs: one per CPU core, no more than pairs (1: run in this process)."""
+    """Worker processes for ``pairs`` pairs: one per CPU core, at most pairs (1: this process)."""
     return max(1, min(os.cpu_count() or 1, pairs))
 
 
@@ -58,7 +58,7 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
 
 
 def _watch_parent(parent_pid: int) -> None:
-    """Worker initializer: a daemon thread ends this process when the parent is no longer its parent."""
+    """Worker initializer: a daemon thread ends this process when its parent is no longer it."""
 
     def watch() -> None:
         while os.getppid() == parent_pid:
@@ -178,8 +178,8 @@ def _detect_pair(folder: str, pair_id: str, run_dir: str, params: Parameters, sa
 
 @dataclass
 class BatchUsage:
-    """Wall and CPU seconds of a batch (this process and its finished workers): CPU per wall second shows
-    how many cores it kept busy, whatever else the machine was doing."""
+    """Wall and CPU seconds of a batch (this process and its workers): CPU per wall second
+    shows how many cores it kept busy, whatever else the machine was doing."""
 
     wall_s: float = 0.0
     cpu_s: float = 0.0
@@ -195,7 +195,8 @@ def _cpu_seconds() -> float:
     return times.user + times.system + times.children_user + times.children_system
 
 
-def _pending(project: Project, name: str, params: Parameters | None, pair_ids: Sequence[str], rerun: bool):
+def _pending(project: Project, name: str, params: Parameters | None, pair_ids: Sequence[str],
+             rerun: bool):
     """The pairs :func:`run_project` will detect, in its order, and the parameters it will use."""
     existing = open_project_run(project, name)
     existing_params = existing.load_parameters() if existing is not None else None
@@ -205,9 +206,10 @@ def _pending(project: Project, name: str, params: Parameters | None, pair_ids: S
     return [p for p in pair_ids if rerun or p not in done], run_params
 
 
-def run_project_parallel(project: Project, name: str = DEFAULT_RUN, params: Parameters | None = None,
-                         pair_ids: Sequence[str] | None = None, workers: int = 2, rerun: bool = False,
-                         progress=None, cancel=None, on_pair: Callable[[str, Any, Path], None] | None = None,
+def run_project_parallel(project: Project, name: str = DEFAULT_RUN,
+                         params: Parameters | None = None, pair_ids: Sequence[str] | None = None,
+                         workers: int = 2, rerun: bool = False, progress=None, cancel=None,
+                         on_pair: Callable[[str, Any, Path], None] | None = None,
                          worker_outputs: Callable[[str, Any, Path], None] | None = None,
                          usage: BatchUsage | None = None,
                          executor: Executor | None = None) -> RunRecord:
@@ -229,8 +231,8 @@ def run_project_parallel(project: Project, name: str = DEFAULT_RUN, params: Para
                     if call is not None:
                         call(pid, result, folder)
 
-            return run_project(project, name, params, pair_ids, rerun=rerun, progress=progress, cancel=cancel,
-                               on_pair=both if (worker_outputs or on_pair) else None)
+            return run_project(project, name, params, pair_ids, rerun=rerun, progress=progress,
+                               cancel=cancel, on_pair=both if (worker_outputs or on_pair) else None)
         todo, run_params = _pending(project, name, params, pair_ids, rerun)
         folder = str(run_folder(project, name))
         own = executor is None
@@ -274,7 +276,7 @@ class _Monotone:
 
 
 class _WorkerDetector:
-    """What :func:`annotations.runs.run_project` calls per pair: waits for its worker (cancel: at once).
+    """What :func:`annotations.runs.run_project` calls per pair: waits for its worker (or cancel).
 
     The pairs run_project will ask for are submitted ahead (:meth:`submit`);
     one it asks for anyway is submitted then. While it waits, the share of
@@ -334,7 +336,7 @@ def map_ordered(executor: Executor, fn: Callable, tasks: dict[str, tuple], progr
 
 
 def _terminate(pool: ProcessPoolExecutor) -> None:
-    """Stop a pool now: queued pairs dropped, running ones killed (a pipeline run has no point to stop at)."""
+    """Stop a pool now: queued pairs dropped, running ones killed (a pipeline has no stop point)."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:

@@ -235,7 +235,7 @@ def test_training_examples_on_the_cluster_are_the_local_ones(tmp_path, cluster):
         remote = collect_project(project, executor=executor)
     assert [e.image_id for e in remote] == [e.image_id for e in local] == [
         "gui-synthetic/pair_000", "gui-synthetic/pair_001"]
-    for a, b in zip(local, remote):
+    for a, b in zip(local, remote, strict=True):
         assert a.true_lines == b.true_lines and set(a.features) == set(b.features) == {"2D", "3D"}
         for kind in a.features:
             np.testing.assert_array_equal(a.features[kind], b.features[kind])
