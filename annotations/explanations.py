@@ -17,6 +17,8 @@ from typing import Mapping
 
 import numpy as np
 
+from pipeline.verification import TEST
+
 from .metrics import PairEvaluation, PairRun
 
 KIND_WORDS = {"FP": "false positive (detection off the truth)", "FN": "false negative (missed true line)",
@@ -29,7 +31,8 @@ class ErrorItem:
 
     ``ident``: the detection id (FP, TP) or the true line id (FN); ``size``: its
     pixels; ``score``: the detection's verification score when the run records one
-    (``Detection.score`` or ``StageRecord.scores[id]``), else None.
+    (``StageRecord.scores``); for a line verification removed (FN), the best
+    score of its removed candidates; else None.
     """
 
     pair_id: str
@@ -47,9 +50,26 @@ class ErrorItem:
         return (self.pair_id, self.stage, self.kind, self.ident)
 
 
-def fp_text(match, stage: str, traces: Mapping) -> str:
+def verification_rejections(run: PairRun, stage: str, candidate_ids) -> list:
+    """The verification Rejections of ``stage`` on these candidates (``measured`` = score, ``limit`` = threshold)."""
+    ids = set(candidate_ids)
+    return [r for s in run.stages if s.stage == stage for r in s.rejections
+            if r.test == TEST and r.subject == "candidate" and r.subject_id in ids]
+
+
+def _removal_words(rejections) -> str:
+    """``"removed by verification, score 0.12 < 0.40"`` (the lowest-scored when several)."""
+    worst = min(rejections, key=lambda r: r.measured)
+    return f"removed by verification, score {worst.measured:.2f} < {worst.limit:.2f}"
+
+
+def fp_text(match, stage: str, traces: Mapping, run: PairRun | None = None, score: float | None = None,
+            threshold: float | None = None) -> str:
     """Where a false positive came from, what it survived and what removed it (FalsePositiveTrace)."""
     on = f"{match.on_truth:.0%} of its {match.n_pixels} px on the truth band (a TP needs 90 %)"
+    if score is not None:
+        limit = f" (threshold {threshold:.2f})" if threshold is not None else ""
+        on += f"; verification score {score:.2f}{limit}"
     sources = [traces[s] for s in match.source_ids if s in traces]
     if not sources:
         made = ", ".join(map(str, match.source_ids))
@@ -57,7 +77,11 @@ def fp_text(match, stage: str, traces: Mapping) -> str:
     parts = []
     for t in sources:
         survived = ", ".join(t.survived) or "no stage"
-        if t.removed_at:
+        verified = verification_rejections(run, t.removed_at, (t.candidate_id,)) if run and t.removed_at else []
+        if verified:
+            parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, "
+                         f"{html.escape(_removal_words(verified))} at {t.removed_at}")
+        elif t.removed_at:
             tests = f" ({', '.join(t.removed_by)})" if t.removed_by else ""
             parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, "
                          f"removed by {t.removed_at}{tests}")
@@ -66,13 +90,26 @@ def fp_text(match, stage: str, traces: Mapping) -> str:
     return "; ".join(parts) + f"; {on}"
 
 
-def fn_text(fate, stage: str) -> str:
-    """Where a true line was lost and why (LineFate)."""
+def fn_text(fate, stage: str, verified=()) -> str:
+    """Where a true line was lost and why (LineFate); ``verified``: the verification Rejections that lost it."""
     if fate is None:
         return f"not found by {stage}"
     found = f"detected in {', '.join(fate.detected_in)}; " if fate.detected_in else ""
     where = f"lost at {fate.lost_at}" if fate.lost_at else "detected at the end"
-    return f"{found}{where}: {html.escape(fate.reason)}"
+    reason = _removal_words(verified) if verified else fate.reason
+    return f"{found}{where}: {html.escape(reason)}"
+
+
+def _lost_to_verification(evaluation: PairEvaluation, run: PairRun, fate) -> list:
+    """The verification Rejections that removed the candidates a true line was detected by, if that lost it."""
+    if fate is None or fate.lost_at is None or TEST not in fate.tests:
+        return []
+    stages = [s.stage for s in evaluation.scores]
+    before = stages.index(fate.lost_at) - 1 if fate.lost_at in stages else -1
+    if before < 0:
+        return []
+    sources = {s for m in evaluation.scores[before].matches if m.line_id == fate.line_id for s in m.source_ids}
+    return verification_rejections(run, fate.lost_at, sources)
 
 
 def tp_text(match) -> str:
@@ -102,20 +139,25 @@ def pair_items(evaluation: PairEvaluation, run: PairRun,
         flat = np.flatnonzero(truth_masks[line_id])
         truth_extent[line_id] = (*_flat_extent(flat, width), len(flat))
     records = {r.stage: r for r in run.stages}
+    lost = {line_id: _lost_to_verification(evaluation, run, fates.get(line_id)) for line_id in missed}
     for score in evaluation.scores:
         record = records.get(score.stage)
         detections = {d.id: d for d in record.detections} if record is not None else {}
-        scores = getattr(record, "scores", None) or {}  # verification scores by line id, when recorded
+        scores = record.scores if record is not None else {}
+        threshold = record.threshold if record is not None else None
         for m in score.matches:
             d = detections.get(m.id)
             centre, span = _flat_extent(d.pixels, width) if d is not None else ((0.0, 0.0), 0.0)
-            value = getattr(d, "score", None) if d is not None else None
-            value = scores.get(m.id) if value is None else value
-            kind, text = ("TP", tp_text(m)) if m.correct else ("FP", fp_text(m, score.stage, traces))
+            value = scores.get(m.id)
+            kind, text = ("TP", tp_text(m)) if m.correct else \
+                ("FP", fp_text(m, score.stage, traces, run, value, threshold))
             items.append(ErrorItem(evaluation.pair_id, score.stage, kind, m.id, text, centre, span,
-                                   m.n_pixels, None if value is None else float(value)))
+                                   m.n_pixels, value))
         for line_id in score.missed_line_ids:
             centre, span, size = truth_extent.get(line_id, ((0.0, 0.0), 0.0, 0))
+            verified = lost.get(line_id, [])
+            best = max((r.measured for r in verified), default=None)
             items.append(ErrorItem(evaluation.pair_id, score.stage, "FN", line_id,
-                                   fn_text(fates.get(line_id), score.stage), centre, span, size))
+                                   fn_text(fates.get(line_id), score.stage, verified), centre, span, size,
+                                   best))
     return items

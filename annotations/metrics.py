@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -41,11 +41,18 @@ ATTRIBUTION_OVERLAP = 0.5
 # ---------------------------------------------------------------------- what a run kept of one pair
 @dataclass(frozen=True)
 class StageRecord:
-    """One stage's lines on one pair and what the stage removed (its Rejection records)."""
+    """One stage's lines on one pair and what the stage removed (its Rejection records).
+
+    ``scores``: each line's verification score by line id (when the run was
+    verified; :func:`annotations.runs.stage_scores`), ``threshold`` the score
+    the deciding verification stage required.
+    """
 
     stage: str
     detections: tuple[Detection, ...]
     rejections: tuple[Rejection, ...] = ()
+    scores: Mapping[int, float] = field(default_factory=dict)
+    threshold: float | None = None
 
 
 @dataclass(frozen=True)

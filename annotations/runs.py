@@ -52,7 +52,8 @@ from .truth import DEFAULT_TOLERANCE_PX, Truth
 RUN_FORMAT = "catenary.run"
 RUN_VERSION = 1
 PAIR_FORMAT = "catenary.run-pair"
-PAIR_VERSION = 1
+PAIR_VERSION = 2
+"""2: lines may carry their verification ``score``, stages the ``threshold`` it was held to (1 still read)."""
 RUN_FILE = "run.json"
 DEFAULT_RUN = "default"
 STAGE_RESULTS = {"2D detection": "detection_2d", "2D verification": "verification_2d",
@@ -76,13 +77,43 @@ def pair_run_from_result(pair_id: str, result) -> PairRun:
     features = result.features
     shape = tuple(features.labels.shape[:2])
     stages = []
+    scored = stage_scores(result)
     for name, lines in result.stage_lines().items():
         stage_result = getattr(result, STAGE_RESULTS.get(name, ""), None)
+        scores, threshold = scored.get(name, ({}, None))
         stages.append(StageRecord(name, detections_from_lines(lines, shape),
-                                  tuple(getattr(stage_result, "rejections", ()) or ())))
+                                  tuple(getattr(stage_result, "rejections", ()) or ()), scores, threshold))
     evidence = EdgeEvidence(np.asarray(features.edge_map_initial, bool), np.asarray(features.labels_initial, np.int32),
                             np.asarray(features.labels, np.int32))
     return PairRun(pair_id, shape, tuple(stages), evidence)
+
+
+def stage_scores(result) -> dict[str, tuple[dict[int, float], float]]:
+    """Each stage's lines' verification scores and the threshold that applied (issue 13).
+
+    Lines up to 2D verification carry 2D verification's score; 3D filtering's
+    and later ones 3D verification's (2D's when the model has no 3D
+    classifier). A merged or grown line takes the lowest score of the
+    candidates it was made from (its weakest part). Empty when verification
+    was off.
+    """
+    tables = []
+    for kind in ("verification_2d", "verification_3d"):
+        v = getattr(result, kind, None)
+        if v is not None and v.enabled:
+            tables.append((dict(zip(v.ids.tolist(), v.scores.tolist())), float(v.threshold)))
+    if not tables:
+        return {}
+    out = {}
+    for name, lines in result.stage_lines().items():
+        table, threshold = tables[0] if name in ("2D detection", "2D verification") else tables[-1]
+        scores = {}
+        for line in lines:
+            known = [table[s] for s in (line.source_ids or (line.id,)) if s in table]
+            if known:
+                scores[int(line.id)] = float(min(known))
+        out[name] = (scores, threshold)
+    return out
 
 
 # ---------------------------------------------------------------------- pair files
@@ -105,7 +136,9 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
         stages.append({
             "name": record.stage,
             "lines": [{"id": d.id, "source_ids": list(d.source_ids), "pixels": int(d.pixels.size)}
+                      | ({"score": record.scores[d.id]} if d.id in record.scores else {})
                       for d in record.detections],
+            **({"threshold": record.threshold} if record.threshold is not None else {}),
             "rejections": [{"stage": r.stage, "subject": r.subject, "subject_id": int(r.subject_id), "test": r.test,
                             "measured": _finite(r.measured), "limit": _finite(r.limit), "detail": r.detail,
                             "pixels": int(len(r.pixels))} for r in record.rejections]})
@@ -183,7 +216,8 @@ def load_pair_run(path: str | Path) -> PairRun:
         name = reader.get(item, "name", at, reader.nonempty_string)
         pixels = _array(npz, arrays, f"s{i}_line_pixels", 1)
         rpixels = _array(npz, arrays, f"s{i}_rejection_pixels", 2)
-        detections, start = [], 0
+        detections, scores, start = [], {}, 0
+        threshold = reader.get(item, "threshold", at, lambda v, w: _fraction(reader, v, w), optional=True)
         for j, line in enumerate(reader.get(item, "lines", at, reader.array)):
             lat = f"{at}.lines[{j}]"
             line = reader.obj(line, lat)
@@ -196,6 +230,9 @@ def load_pair_run(path: str | Path) -> PairRun:
             sources = tuple(reader.integer(s, f"{lat}.source_ids[{k}]")
                             for k, s in enumerate(reader.get(line, "source_ids", lat, reader.array)))
             detections.append(Detection(reader.get(line, "id", lat, reader.integer), chunk, sources))
+            score = reader.get(line, "score", lat, lambda v, w: _fraction(reader, v, w), optional=True)
+            if score is not None:
+                scores[detections[-1].id] = score
             start += n
         if start != len(pixels):
             raise reader.fail(f"{at}.lines", f"the lines hold {start} pixels, the arrays file {len(pixels)}")
@@ -215,7 +252,7 @@ def load_pair_run(path: str | Path) -> PairRun:
             start += n
         if start != len(rpixels):
             raise reader.fail(f"{at}.rejections", f"the records hold {start} pixels, the arrays file {len(rpixels)}")
-        stages.append(StageRecord(name, tuple(detections), tuple(rejections)))
+        stages.append(StageRecord(name, tuple(detections), tuple(rejections), scores, threshold))
     evidence = None
     if reader.get(doc, "evidence", "", reader.boolean, optional=True, default=False):
         maps = [_array(npz, arrays, k, 2) for k in ("edge_map_initial", "labels_initial", "labels")]
@@ -224,6 +261,14 @@ def load_pair_run(path: str | Path) -> PairRun:
                 raise npz.fail(k, f"is {m.shape[1]}x{m.shape[0]}, the record says {w}x{h}")
         evidence = EdgeEvidence(maps[0].astype(bool), maps[1].astype(np.int32), maps[2].astype(np.int32))
     return PairRun(pair, (h, w), tuple(stages), evidence)
+
+
+def _fraction(reader: StrictReader, value, where: str) -> float:
+    """A verification score or threshold: a number in [0, 1]."""
+    number = reader.number(value, where)
+    if not 0.0 <= number <= 1.0:
+        raise reader.fail(where, f"must lie in [0, 1], got {number!r}")
+    return number
 
 
 def _array(reader: StrictReader, arrays: dict, key: str, ndim: int) -> np.ndarray:

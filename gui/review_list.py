@@ -128,7 +128,7 @@ class ErrorModel(QtCore.QAbstractTableModel):
 
 
 class ErrorFilter(QtCore.QSortFilterProxyModel):
-    """Which rows show: a pair (None: all), stages, kinds, least size, least score and a mark filter."""
+    """Which rows show: a pair (None: all), stages, kinds, least size, a score range and a mark filter."""
 
     def __init__(self, parent: QtCore.QObject | None = None):
         super().__init__(parent)
@@ -137,6 +137,7 @@ class ErrorFilter(QtCore.QSortFilterProxyModel):
         self.kinds: tuple[str, ...] = ("FN", "FP")
         self.min_size = 0
         self.min_score: float | None = None
+        self.max_score: float | None = None
         self.mark = MARK_FILTERS[0]
         self.setDynamicSortFilter(False)
 
@@ -153,6 +154,8 @@ class ErrorFilter(QtCore.QSortFilterProxyModel):
         if (self.pair is not None and item.pair_id != self.pair) or item.size < self.min_size:
             return False
         if self.min_score is not None and (item.score is None or item.score < self.min_score):
+            return False
+        if self.max_score is not None and (item.score is None or item.score > self.max_score):
             return False
         if self.mark != MARK_FILTERS[0]:
             mark = self.sourceModel().marks.get(item.key, "")

@@ -150,7 +150,12 @@ class ReviewPane(QtWidgets.QWidget):
         self.score_filter = QtWidgets.QDoubleSpinBox(decimals=2, maximum=1.0, singleStep=0.05, minimum=-0.01)
         self.score_filter.setSpecialValueText("any score")
         self.score_filter.setValue(-0.01)
-        self.score_filter.setToolTip("List only detections whose verification score is at least this")
+        self.score_filter.setToolTip("List only rows whose verification score is at least this")
+        self.score_max_filter = QtWidgets.QDoubleSpinBox(decimals=2, maximum=1.0, singleStep=0.05, minimum=0.0)
+        self.score_max_filter.setPrefix("≤ ")
+        self.score_max_filter.setValue(1.0)
+        self.score_max_filter.setToolTip("List only rows whose verification score is at most this "
+                                         "(an FN's score: its best candidate's, when verification removed it)")
         self.mark_filter = QtWidgets.QComboBox()
         self.mark_filter.addItems(list(MARK_FILTERS))
         self.mark_filter.setToolTip("Filter by review mark (R: reviewed, I: ignored)")
@@ -159,6 +164,7 @@ class ReviewPane(QtWidgets.QWidget):
             combo.currentIndexChanged.connect(self._filter_changed)
         self.size_filter.valueChanged.connect(self._filter_changed)
         self.score_filter.valueChanged.connect(self._filter_changed)
+        self.score_max_filter.valueChanged.connect(self._filter_changed)
         self.rescore_button = QtWidgets.QPushButton("Score again", toolTip="Score the results against the current "
                                                     "truth (after annotating)")
         self.rescore_button.clicked.connect(self.rescore)
@@ -210,11 +216,16 @@ class ReviewPane(QtWidgets.QWidget):
         self.errors.setToolTip("Every FP and FN: click a header to sort; R reviewed, I ignored, "
                                "J / K next / previous error")
         self.shown_label = QtWidgets.QLabel()
+        score_range = QtWidgets.QWidget()
+        score_row = QtWidgets.QHBoxLayout(score_range)
+        score_row.setContentsMargins(0, 0, 0, 0)
+        score_row.addWidget(self.score_filter)
+        score_row.addWidget(self.score_max_filter)
         filters = QtWidgets.QGridLayout()
         filters.setContentsMargins(0, 0, 0, 0)
         for k, (label, widget) in enumerate((("Stage", self.stage_filter), ("Show", self.kind_filter),
                                              ("Pair", self.pair_filter), ("Size", self.size_filter),
-                                             ("Score", self.score_filter), ("Mark", self.mark_filter))):
+                                             ("Score", score_range), ("Mark", self.mark_filter))):
             filters.addWidget(QtWidgets.QLabel(label), k // 3, 2 * (k % 3))
             filters.addWidget(widget, k // 3, 2 * (k % 3) + 1)
         mark_row = QtWidgets.QHBoxLayout()
@@ -532,11 +543,12 @@ class ReviewPane(QtWidgets.QWidget):
 
     def _fill_errors(self) -> None:
         pair = self.pair_filter.currentText() if self.pair_filter.currentIndex() > 0 else None
-        score = self.score_filter.value()
+        score, most = self.score_filter.value(), self.score_max_filter.value()
         self.proxy.configure(stage=self.stage_choice(), kinds=self.kinds(), pair=pair,
                              min_size=self.size_filter.value(), min_score=None if score < 0 else score,
-                             mark=self.mark_filter.currentText())
+                             max_score=None if most >= 1.0 else most, mark=self.mark_filter.currentText())
         self.score_filter.setEnabled("Score" in self.model.columns)
+        self.score_max_filter.setEnabled("Score" in self.model.columns)
         self.shown_label.setText(f"{self.proxy.rowCount()} of {len(self.items)} shown")
         if self._columns != self.model.columns:  # widths from the font (measuring 8,000 rows takes seconds)
             self._columns = self.model.columns

@@ -24,13 +24,6 @@ from tests.gui_support import synthetic_project
 OTHER = Parameters().replace(canny_nonedge_fraction=0.97)
 
 
-@dataclasses.dataclass(frozen=True)
-class _Scored(StageRecord):
-    """A stage record that carries verification scores by line id."""
-
-    scores: dict | None = None
-
-
 @pytest.fixture(scope="module")
 def two_runs(tmp_path_factory):
     """A two-pair synthetic project with runs 'default' (TABLE 7) and 'sparse' (x = 0.97: few edges)."""
@@ -156,7 +149,7 @@ def test_a_score_column_appears_when_the_records_carry_scores():
     run = _run("p", shape, [Detection(1, np.flatnonzero(masks[1])), Detection(7, np.flatnonzero(masks[2]))])
     evaluation = evaluate_pair(run, masks)
     assert all(i.score is None for i in pair_items(evaluation, run, masks))
-    stages = tuple(_Scored(r.stage, r.detections, r.rejections, {1: 0.25, 7: 0.9}) for r in run.stages)
+    stages = tuple(StageRecord(r.stage, r.detections, r.rejections, {1: 0.25, 7: 0.9}) for r in run.stages)
     scored = dataclasses.replace(run, stages=stages)
     items = {i.ident: i.score for i in pair_items(evaluation, scored, masks) if i.kind == "TP"}
     assert items == {1: 0.25, 7: 0.9}
