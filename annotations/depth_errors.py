@@ -12,12 +12,10 @@ rig's Q), compared with the line's model (:mod:`pipeline.line_model`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
-from pipeline.errors import FileFormatError
 
 MATCH_PX = 3.0
 
@@ -27,8 +25,11 @@ class LineDepthError:
     """One line's depth against the truth: distances in m, relative errors as fractions.
 
     ``point_error`` is the median |error| / true depth over its matched
-    centre points; ``inside`` whether the 95 % interval holds the true
-    nearest distance; ``flagged`` whether the depth was flagged unreliable.
+    centre points, whose true depths and errors (detected minus true, m)
+    are ``true_depth_m`` and ``error_m``; ``inside`` whether the 95 %
+    interval holds the true nearest distance; ``flagged`` whether the depth
+    was flagged unreliable (``flags``: why); ``truth_line`` the true line its
+    points lie on most.
     """
 
     line_id: int
@@ -37,14 +38,18 @@ class LineDepthError:
     interval_m: tuple[float, float]
     point_error: float
     flagged: bool
+    true_depth_m: np.ndarray = field(default_factory=lambda: np.zeros(0), compare=False)
+    error_m: np.ndarray = field(default_factory=lambda: np.zeros(0), compare=False)
+    flags: tuple[str, ...] = ()
+    truth_line: int = 0
 
     @property
-    def error_m(self) -> float:
+    def error_m_nearest(self) -> float:
         return self.nearest_m - self.true_nearest_m
 
     @property
     def relative_error(self) -> float:
-        return self.error_m / self.true_nearest_m
+        return self.error_m_nearest / self.true_nearest_m
 
     @property
     def inside(self) -> bool:
@@ -58,19 +63,33 @@ class LineDepthError:
 
 def truth_depth(folder: str | Path, pair_id: str) -> tuple[np.ndarray, np.ndarray] | None:
     """``(instance_left, depth_left mm)`` of a generated project's pair, or None when it has no true depth."""
+    from .runs import read_truth_arrays
+
     path = Path(folder) / "synthetic" / f"{pair_id}_truth.npz"
     if not path.is_file():
         return None
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return np.asarray(data["instance_left"]), np.asarray(data["depth_left"], np.float64)
-    except (KeyError, ValueError, OSError) as exc:
-        raise FileFormatError(path, f"not a synthetic truth file ({exc})") from None
+    instance, depth = read_truth_arrays(path, ("instance_left", "depth_left"))
+    return instance, depth.astype(np.float64)
+
+
+def line_fields(line) -> tuple[int, np.ndarray, np.ndarray, float, tuple[float, float], tuple[str, ...]]:
+    """``(id, centre (n, 2) px, depth (n,) m, nearest m, interval m, flags)`` of an
+    :class:`pipeline.outputs.EnergyLine` or of a line of a lines JSON (``read_lines_json``)."""
+    if isinstance(line, dict):
+        depth = np.array([math.nan if v is None else v for v in line["depth_m"]], np.float64)
+        nearest = line["nearest_distance_m"]
+        interval = line.get("nearest_interval_m") or (nearest, nearest)
+        return (int(line["id"]), np.asarray(line["centre"], np.float64).reshape(-1, 2), depth,
+                math.nan if nearest is None else float(nearest),
+                tuple(math.inf if v is None else float(v) for v in interval), tuple(line.get("flags", ())))
+    return (int(line.id), np.asarray(line.centre, np.float64).reshape(-1, 2),
+            np.asarray(line.depth_m, np.float64), float(line.nearest_distance_m),
+            tuple(float(v) for v in line.nearest_interval_m), tuple(line.flags))
 
 
 def line_depth_errors(lines, instance_left: np.ndarray, depth_left_mm: np.ndarray, Q,
                       match_px: float = MATCH_PX) -> tuple[LineDepthError, ...]:
-    """:class:`LineDepthError` of each :class:`pipeline.outputs.EnergyLine` that lies on a true line."""
+    """:class:`LineDepthError` of each line (EnergyLine or lines-JSON line) that lies on a true line."""
     from scipy.spatial import cKDTree
 
     ys, xs = np.nonzero(instance_left > 0)
@@ -81,8 +100,8 @@ def line_depth_errors(lines, instance_left: np.ndarray, depth_left_mm: np.ndarra
     f, cx, cy = Q[2, 3], -Q[0, 3], -Q[1, 3]
     out = []
     for line in lines:
-        centre = np.asarray(line.centre, np.float64)
-        if not len(centre) or not math.isfinite(line.nearest_distance_m):
+        line_id, centre, depth, nearest, interval, flags = line_fields(line)
+        if not len(centre) or not math.isfinite(nearest):
             continue
         dist, idx = tree.query(centre, distance_upper_bound=match_px)
         near = np.isfinite(dist)
@@ -94,32 +113,13 @@ def line_depth_errors(lines, instance_left: np.ndarray, depth_left_mm: np.ndarra
         finite = np.isfinite(z)
         if not finite.any():
             continue
-        estimate = np.asarray(line.depth_m, np.float64)[near]
-        with np.errstate(invalid="ignore"):
-            point_error = float(np.nanmedian(np.abs(estimate[finite] - z[finite]) / z[finite]))
-        out.append(LineDepthError(line_id=int(line.id),
-                                  true_nearest_m=float(np.linalg.norm(xyz[finite], axis=1).min()),
-                                  nearest_m=float(line.nearest_distance_m),
-                                  interval_m=tuple(float(v) for v in line.nearest_interval_m),
-                                  point_error=point_error, flagged=bool(line.flags)))
+        estimate = depth[near]
+        compared = finite & np.isfinite(estimate)
+        error = estimate[compared] - z[compared]
+        point_error = float(np.median(np.abs(error) / z[compared])) if compared.any() else math.nan
+        ids = np.asarray(instance_left)[py, px]
+        out.append(LineDepthError(line_id=line_id, true_nearest_m=float(np.linalg.norm(xyz[finite], axis=1).min()),
+                                  nearest_m=nearest, interval_m=(float(interval[0]), float(interval[1])),
+                                  point_error=point_error, flagged=bool(flags), true_depth_m=z[compared],
+                                  error_m=error, flags=flags, truth_line=int(np.bincount(ids).argmax())))
     return tuple(out)
-
-
-def depth_error_note(folder: str | Path | None, pair_id: str, result) -> str:
-    """One sentence for the Review pane: each final line's depth error, or "" without true depth or result."""
-    pre = getattr(result, "preprocessing", None)
-    lines = [line for line in getattr(result, "lines", ()) if hasattr(line, "nearest_interval_m")]
-    if folder is None or pre is None or not lines:
-        return ""
-    try:
-        truth = truth_depth(folder, pair_id)
-    except FileFormatError as exc:
-        return f" Depth errors unavailable: {exc}."
-    if truth is None:
-        return ""
-    errors = line_depth_errors(lines, *truth, pre.Q)
-    if not errors:
-        return " No final line lies on a true line."
-    parts = [f"line {e.line_id} {e.relative_error:+.1%}" + ("" if e.inside else " (outside its interval)")
-             for e in errors]
-    return " Nearest distance vs true depth: " + ", ".join(parts) + "."

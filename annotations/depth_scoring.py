@@ -22,6 +22,7 @@ from pipeline.depth import max_disparity_for
 from pipeline.errors import CatenaryError
 from pipeline.fileio import atomic_write_text
 
+from .depth_errors import line_depth_errors, line_fields
 from .stereo_truth import stereo_line
 
 LINES_FILE = "lines.json"
@@ -29,17 +30,28 @@ LINES_FILE = "lines.json"
 
 @dataclass(frozen=True)
 class LineDepthError:
-    """One correct detection's depth error against its truth line's stereo depth."""
+    """One correct detection's depth error against its truth line's depth, point by point.
+
+    ``truth``: ``"stereo"`` (strokes in both views) or ``"exact"`` (a
+    generated pair's depth map, :mod:`annotations.depth_errors`); ``flags``:
+    why the detector flagged the line's depth unreliable (empty: trusted).
+    """
 
     pair_id: str
     detection_id: int
     line_id: int
     true_depth_m: np.ndarray  # (n,) per compared point
     error_m: np.ndarray  # (n,) detected minus true
+    flags: tuple[str, ...] = ()
+    truth: str = "stereo"
 
     @property
     def points(self) -> int:
         return len(self.error_m)
+
+    @property
+    def flagged(self) -> bool:
+        return bool(self.flags)
 
     def stats(self) -> dict:
         return _stats(self.error_m, self.true_depth_m)
@@ -48,9 +60,11 @@ class LineDepthError:
 def _stats(error: np.ndarray, true: np.ndarray) -> dict:
     a = np.abs(error)
     if not len(a):
-        return {"points": 0, "median_m": None, "p90_m": None, "relative": None, "distance_m": None}
-    return {"points": int(len(a)), "median_m": float(np.median(a)), "p90_m": float(np.percentile(a, 90)),
-            "relative": float(np.median(a / true)), "distance_m": float(np.median(true))}
+        return {"points": 0, "median_m": None, "p90_m": None, "relative": None, "p90_relative": None,
+                "distance_m": None}
+    return {"points": len(a), "median_m": float(np.median(a)), "p90_m": float(np.percentile(a, 90)),
+            "relative": float(np.median(a / true)), "p90_relative": float(np.percentile(a / true, 90)),
+            "distance_m": float(np.median(true))}
 
 
 def write_pair_lines(pair_id: str, result, run_folder) -> Path:
@@ -63,9 +77,48 @@ def write_pair_lines(pair_id: str, result, run_folder) -> Path:
                             crop_offset=pre.crop_offset, source={"pair": pair_id})
 
 
+def stereo_pair_errors(pair_id: str, truth, lines, matches, Q, max_disparity: float, to_m: float,
+                       tolerance_px: float = 5.0) -> list[LineDepthError]:
+    """Depth errors of a pair's correct detections (``matches``: the final stage's, chapter 4) against the
+    stereo truth of the lines they lie on; ``lines``: the run's lines JSON lines."""
+    truths = {line.id: stereo_line(line, Q, max_disparity) for line in truth.lines if line.right_strokes}
+    detected = {line_fields(line)[0]: line for line in lines}
+    out = []
+    for match in matches:
+        sl = truths.get(match.line_id) if match.correct else None
+        if sl is None or match.id not in detected or not sl.measurable.any():
+            continue
+        _, centre, depth, _, _, flags = line_fields(detected[match.id])
+        ref, ref_z = sl.points_left[sl.measurable], sl.depth[sl.measurable] * to_m
+        dist = np.linalg.norm(centre[:, None, :] - ref[None], axis=2)
+        nearest = np.argmin(dist, axis=1)
+        use = np.isfinite(depth) & (dist[np.arange(len(centre)), nearest] <= tolerance_px)
+        true = ref_z[nearest[use]]
+        out.append(LineDepthError(pair_id, match.id, match.line_id, true, depth[use] - true, flags))
+    return out
+
+
+def exact_pair_errors(pair_id: str, exact: tuple[np.ndarray, np.ndarray], lines, Q) -> list[LineDepthError]:
+    """Depth errors of a generated pair's lines against its exact depth (:func:`depth_errors.line_depth_errors`)."""
+    return [LineDepthError(pair_id, e.line_id, e.truth_line, e.true_depth_m, e.error_m, e.flags, "exact")
+            for e in line_depth_errors(lines, *exact, Q)]
+
+
+def pair_depth_errors(pair_id: str, lines, Q, exact: tuple[np.ndarray, np.ndarray] | None = None, truth=None,
+                      matches=(), max_disparity: float = 0.0, to_m: float = 1e-3) -> list[LineDepthError]:
+    """A pair's depth errors against the best truth it has: the generator's exact depth (``exact``),
+    else stereo truth (``truth`` with right-view strokes, ``matches`` the final stage's); [] without."""
+    if exact is not None:
+        return exact_pair_errors(pair_id, exact, lines, Q)
+    if truth is not None and truth.has_stereo:
+        return stereo_pair_errors(pair_id, truth, lines, matches, Q, max_disparity, to_m)
+    return []
+
+
 def depth_errors(project, run_name: str, evaluation, tolerance_px: float = 5.0) -> tuple[list, list]:
     """``(errors, skipped)``: a :class:`LineDepthError` per correct final-stage detection on pairs with
-    stereo truth, and ``(pair id, why)`` for pairs with stereo truth that could not be compared."""
+    stereo truth, and ``(pair id, why)`` for pairs with stereo truth that could not be compared.
+    The truth ``evaluation`` was scored against is reused (:attr:`annotations.runs.Evaluation.truths`)."""
     from pipeline.outputs import read_lines_json
 
     from .runs import run_folder
@@ -75,7 +128,7 @@ def depth_errors(project, run_name: str, evaluation, tolerance_px: float = 5.0) 
     to_m = length_in_cm(1.0, calibration.unit) / 100.0
     errors, skipped = [], []
     for e in evaluation.evaluations:
-        truth = project.load_truth(e.pair_id)
+        truth = evaluation.truths.get(e.pair_id) or project.load_truth(e.pair_id)
         if truth is None or not truth.has_stereo:
             continue
         path = run_folder(project, run_name) / e.pair_id / LINES_FILE
@@ -88,21 +141,8 @@ def depth_errors(project, run_name: str, evaluation, tolerance_px: float = 5.0) 
             skipped.append((e.pair_id, "the pair is not a rectified pair as stored (depth truth needs one)"))
             continue
         dmax = max_disparity_for(Q, calibration.unit, 1.0, truth.image_size[0])
-        truths = {line.id: stereo_line(line, Q, dmax) for line in truth.lines if line.right_strokes}
-        detected = {int(line["id"]): line for line in doc["lines"]}
-        for match in e.scores[-1].matches:
-            sl = truths.get(match.line_id) if match.correct else None
-            if sl is None or match.id not in detected or not sl.measurable.any():
-                continue
-            line = detected[match.id]
-            centre = np.asarray(line["centre"], np.float64).reshape(-1, 2)
-            depth = np.array([np.nan if v is None else v for v in line["depth_m"]], np.float64)
-            ref, ref_z = sl.points_left[sl.measurable], sl.depth[sl.measurable] * to_m
-            dist = np.linalg.norm(centre[:, None, :] - ref[None], axis=2)
-            nearest = np.argmin(dist, axis=1)
-            use = np.isfinite(depth) & (dist[np.arange(len(centre)), nearest] <= tolerance_px)
-            true = ref_z[nearest[use]]
-            errors.append(LineDepthError(e.pair_id, match.id, match.line_id, true, depth[use] - true))
+        errors += stereo_pair_errors(e.pair_id, truth, doc["lines"], e.scores[-1].matches, Q, dmax, to_m,
+                                     tolerance_px)
     return errors, skipped
 
 

@@ -492,6 +492,8 @@ class Evaluation:
     comparisons: tuple[Comparison, ...]
     settings: dict
     skipped: tuple[tuple[str, str], ...] = ()  # (pair id, why)
+    truths: dict = field(default_factory=dict, compare=False, repr=False)
+    """The project truth each pair was scored against, by pair id (depth scoring reuses it)."""
 
 
 def score(title: str, items: Iterable[tuple[PairRun, Truth | np.ndarray]], tolerance_px: int = DEFAULT_TOLERANCE_PX,
@@ -512,30 +514,39 @@ def score(title: str, items: Iterable[tuple[PairRun, Truth | np.ndarray]], toler
     return Evaluation(title, evaluations, summaries, compare_stages(summaries), settings, tuple(skipped))
 
 
+def read_truth_arrays(path: Path, keys: Sequence[str]) -> tuple[np.ndarray, ...]:
+    """Arrays ``keys`` of a generator truth file (``synthetic/<id>_truth.npz``), read strictly."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            for key in keys:
+                if key not in data.files:
+                    raise FileFormatError(path, "missing", key)
+            return tuple(np.asarray(data[key]) for key in keys)
+    except NPZ_ERRORS as exc:
+        raise FileFormatError(path, f"not a readable .npz file ({exc})") from None
+
+
 def synthetic_truth(project: Project, pair_id: str) -> np.ndarray:
     """The generator's exact left instance mask of a synthetic pair (``synthetic/<id>_truth.npz``)."""
     path = project.path(f"synthetic/{pair_id}_truth.npz")
     if not path.is_file():
         raise InputError(f"{path}: no generator truth for pair {pair_id} (not a synthetic pair)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if "instance_left" not in data.files:
-                raise FileFormatError(path, "missing", "instance_left")
-            return np.asarray(data["instance_left"]).astype(np.uint16)
-    except NPZ_ERRORS as exc:
-        raise FileFormatError(path, f"not a readable .npz file ({exc})") from None
+    return read_truth_arrays(path, ("instance_left",))[0].astype(np.uint16)
 
 
 PairSource = Callable[[str], tuple[np.ndarray, dict, PairRun]]
 """``source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)``: what a report draws for a pair."""
 
 
-def _project_truth(project: Project, pair_id: str, truth_source: str) -> dict:
+def _project_truth(project: Project, pair_id: str, truth_source: str, loaded: dict | None = None) -> dict:
+    """The pair's true line masks; the project truth read is kept in ``loaded`` when given."""
     if truth_source == "synthetic":
         return truth_line_masks(synthetic_truth(project, pair_id))
     truth = project.load_truth(pair_id)
     if truth is None:
         raise InputError(f"pair {pair_id} has no ground truth")
+    if loaded is not None:
+        loaded[pair_id] = truth
     return truth.line_masks()
 
 
@@ -583,12 +594,12 @@ def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[s
     skipped = [(p, "no ground truth") for p in no_truth] + [(p, "no result in the run") for p in no_result
                                                              if p not in no_truth]
     usable = [p for p in wanted if p not in no_truth and p not in no_result]
-    items = []
+    items, truths = [], {}
     for i, pid in enumerate(usable):
         report(progress, i / max(len(usable), 1), f"{pid}: scoring", cancel)
-        items.append((record.load_pair(pid), _project_truth(project, pid, truth_source)))
-    evaluation = score(f"{project.name} / run {name}", items, tolerance_px, min_on_truth, max_dist, pixel_method,
-                       truth_source, skipped)
+        items.append((record.load_pair(pid), _project_truth(project, pid, truth_source, truths)))
+    evaluation = dataclasses.replace(score(f"{project.name} / run {name}", items, tolerance_px, min_on_truth,
+                                           max_dist, pixel_method, truth_source, skipped), truths=truths)
     report(progress, 1.0, "scored", cancel)
     return evaluation
 

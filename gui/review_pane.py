@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from annotations.depth_errors import depth_error_note
 from annotations.explanations import KIND_WORDS, ErrorItem, pair_items
 from annotations.metrics import compare_stages, evaluate_pair, summarise
 from annotations.report import report_run
@@ -36,6 +35,7 @@ from pipeline.progress import sub_progress
 from .dialogs import run_with_progress, show_error
 from .document import ProjectDocument
 from .image_view import StereoImageView
+from .review_depth import DepthErrorsView
 from .review_list import MARK_FILTERS, ErrorFilter, ErrorModel
 from .run_selector import RunLoader, RunSelector
 from .workers import Worker, WorkerSlot
@@ -270,6 +270,14 @@ class ReviewPane(QtWidgets.QWidget):
         left_scroll.setWidgetResizable(True)
         left_scroll.setFrameShape(QtWidgets.QFrame.Shape.NoFrame)
         left_scroll.setMinimumWidth(200)
+        self.depth = DepthErrorsView(document)
+        self.depth.pairPicked.connect(document.set_current_pair)
+        self.depth.computed.connect(self._depth_computed)
+        self.left_tabs = QtWidgets.QTabWidget()
+        self.left_tabs.addTab(left_scroll, "Scores")
+        self.left_tabs.addTab(self.depth, "Depth error")
+        self.left_tabs.setTabToolTip(1, "Depth error of each correct line where the true depth is known "
+                                        "(generated projects, lines marked in both views)")
 
         errors_box = QtWidgets.QWidget()
         errors_layout = QtWidgets.QVBoxLayout(errors_box)
@@ -288,7 +296,7 @@ class ReviewPane(QtWidgets.QWidget):
         right.setSizes([300, 560])
 
         splitter = QtWidgets.QSplitter()
-        splitter.addWidget(left_scroll)
+        splitter.addWidget(self.left_tabs)
         splitter.addWidget(right)
         splitter.setSizes([560, 860])
         splitter.setChildrenCollapsible(True)
@@ -309,10 +317,11 @@ class ReviewPane(QtWidgets.QWidget):
         self._refresh_timer = QtCore.QTimer(self, singleShot=True, interval=250)
         self._refresh_timer.timeout.connect(self._refresh_if_dirty)
         self._drawn_selection: tuple | None = None
+        self._info_stage: str | None = None
 
     def shutdown(self) -> None:
         """Closing: stop scoring and the run being read."""
-        for slot in (self.slot, RunLoader.of(self.document).slot):
+        for slot in (self.slot, self.depth.slot, RunLoader.of(self.document).slot):
             slot.cancel()
             slot.wait()
 
@@ -376,6 +385,7 @@ class ReviewPane(QtWidgets.QWidget):
         self._load_marks()
         self._build_items(evaluations)
         self._fill_errors()
+        self.depth.refresh(self.pair_choice())
         stale = [p for p in doc.records if p not in doc.scores]
         text = f"Run {doc.run_name}: {len(evaluations)} pair(s) scored"
         if stale:
@@ -533,8 +543,18 @@ class ReviewPane(QtWidgets.QWidget):
         kind = self.kind_filter.currentText()
         return ("FN", "FP") if kind == "FP and FN" else (kind,)
 
+    def pair_choice(self) -> str | None:
+        return self.pair_filter.currentText() if self.pair_filter.currentIndex() > 0 else None
+
+    def _depth_computed(self) -> None:
+        if self.isVisible() and self.document.current_pair:
+            self.view.info.setText(self._info_text(self.document.current_pair))
+
     def _filter_changed(self) -> None:
         self._fill_errors()
+        if self.depth.pair_filter != self.pair_choice():
+            self.depth.pair_filter = self.pair_choice()
+            self.depth.show_rows()
         if self.isVisible() and self.document.current_pair:
             self._draw_pair(self.document.current_pair)
 
@@ -542,7 +562,7 @@ class ReviewPane(QtWidgets.QWidget):
         return self.proxy.items()
 
     def _fill_errors(self) -> None:
-        pair = self.pair_filter.currentText() if self.pair_filter.currentIndex() > 0 else None
+        pair = self.pair_choice()
         score, most = self.score_filter.value(), self.score_max_filter.value()
         self.proxy.configure(stage=self.stage_choice(), kinds=self.kinds(), pair=pair,
                              min_size=self.size_filter.value(), min_score=None if score < 0 else score,
@@ -665,11 +685,14 @@ class ReviewPane(QtWidgets.QWidget):
                 outline[y0:y1, x0:x1][tolerance_band(crop, 3) & ~crop] = (255, 255, 0, 255)
             panel.set_raster("selected", outline, z=20, highlight=True, tiled=False)
             self._drawn_selection = sel.key
-        shown = " and ".join({"FP": "red FP", "FN": "blue FN", "TP": "green TP"}[k] for k in kinds)
-        self.view.info.setText(f"{pair_id}, {stage or 'not scored'}: {shown}, white = truth ±5 px. "
-                               "Click one to explain it."
-                               + depth_error_note(self.document.folder, pair_id,
-                                                  self.document.results.get(pair_id)))
+        self._info_stage = stage
+        self.view.info.setText(self._info_text(pair_id))
+
+    def _info_text(self, pair_id: str) -> str:
+        """The image's legend and the pair's depth errors (cached by the depth view)."""
+        shown = " and ".join({"FP": "red FP", "FN": "blue FN", "TP": "green TP"}[k] for k in self.kinds())
+        return (f"{pair_id}, {self._info_stage or 'not scored'}: {shown}, white = truth ±5 px. "
+                "Click one to explain it." + self.depth.note(pair_id))
 
     def _image_clicked(self, view: str, x: float, y: float) -> None:
         """Pick the listed FP / FN (or TP) of the shown stage under the click (within 6 px)."""

@@ -85,6 +85,12 @@ def test_depth_scoring_needs_the_lines_of_the_run(evaluated, tmp_path):
     evaluation = evaluate_run(project, "default")
     errors, skipped = depth_errors(project, "default", evaluation)
     assert errors and not skipped
+    # the truth evaluate scored against is reused, not read again
+    assert set(evaluation.truths) == {"pair_000"}
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(type(project), "load_truth", lambda *a: pytest.fail("truth read twice"))
+        again, _ = depth_errors(project, "default", evaluation)
+    assert [e.stats() for e in again] == [e.stats() for e in errors]
     (folder / "runs" / "default" / "pair_000" / "lines.json").rename(tmp_path / "lines.json")
     try:
         errors, skipped = depth_errors(project, "default", evaluation)

@@ -10,13 +10,15 @@ from __future__ import annotations
 import dataclasses
 import sys
 
+import numpy as np
 import pytest
 from PySide6 import QtCore
 
-from annotations.depth_errors import depth_error_note, line_depth_errors, truth_depth
+from annotations.depth_errors import line_depth_errors, truth_depth
 from annotations.sample import write_synthetic_project
 from gui.document import ProjectDocument
 from gui.view3d_pane import View3DPane, model_curves
+from pipeline.errors import FileFormatError
 from pipeline.fileio import read_image
 from pipeline.parameters import Parameters
 from pipeline.run import run_pipeline
@@ -53,9 +55,18 @@ def test_depth_errors_of_a_generated_pair(generated):
         assert e.describe().startswith(f"truth {e.true_nearest_m:.2f} m, error {e.relative_error:+.1%}")
         assert e.describe().endswith("outside its interval") != e.inside
     assert truth_depth(folder, "no_such_pair") is None
-    note = depth_error_note(folder, "pair_000", result)  # the Review pane's sentence
-    assert note.startswith(" Nearest distance vs true depth: ") and f"line {errors[0].line_id} " in note
-    assert depth_error_note(folder, "no_such_pair", result) == "" == depth_error_note(None, "pair_000", result)
+    for e in errors:  # per point: the detected depth is the truth plus the error
+        assert len(e.true_depth_m) == len(e.error_m) > 0
+        assert abs(float(np.median(np.abs(e.error_m) / e.true_depth_m)) - e.point_error) < 1e-12
+
+
+def test_a_truncated_truth_file_is_a_file_error(generated, tmp_path):
+    folder = tmp_path / "project"
+    (folder / "synthetic").mkdir(parents=True)
+    data = (generated[0] / "synthetic" / "pair_000_truth.npz").read_bytes()
+    (folder / "synthetic" / "pair_000_truth.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(FileFormatError, match=r"pair_000_truth\.npz.*not a readable \.npz"):
+        truth_depth(folder, "pair_000")
 
 
 @pytest.mark.slow
