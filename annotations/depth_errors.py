@@ -123,3 +123,19 @@ def line_depth_errors(lines, instance_left: np.ndarray, depth_left_mm: np.ndarra
                                   point_error=point_error, flagged=bool(flags), true_depth_m=z[compared],
                                   error_m=error, flags=flags, truth_line=int(np.bincount(ids).argmax())))
     return tuple(out)
+
+
+def exact_truth_points(instance_left: np.ndarray, depth_left_mm: np.ndarray, Q,
+                       limit: int = 20000) -> np.ndarray:
+    """3D points (m, left-camera coordinates) of a generated pair's true line pixels, from its exact depth
+    through eq. 53's back-projection; at most ``limit`` of them, evenly taken."""
+    ys, xs = np.nonzero(np.asarray(instance_left) > 0)
+    z = np.asarray(depth_left_mm, np.float64)[ys, xs] / 1000.0
+    ok = np.isfinite(z) & (z > 0)
+    xs, ys, z = xs[ok], ys[ok], z[ok]
+    if len(z) > limit:
+        keep = np.linspace(0, len(z) - 1, limit).astype(np.int64)
+        xs, ys, z = xs[keep], ys[keep], z[keep]
+    Q = np.asarray(Q, np.float64)
+    f, cx, cy = Q[2, 3], -Q[0, 3], -Q[1, 3]
+    return np.column_stack([(xs - cx) * z / f, (ys - cy) * z / f, z])

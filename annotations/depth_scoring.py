@@ -98,6 +98,17 @@ def stereo_pair_errors(pair_id: str, truth, lines, matches, Q, max_disparity: fl
     return out
 
 
+def stereo_truth_points(truth, Q, max_disparity: float, to_m: float) -> np.ndarray:
+    """3D points (m) of the measurable points of every line marked in both views (eq. 53)."""
+    parts = []
+    for line in truth.lines:
+        sl = stereo_line(line, Q, max_disparity) if line.right_strokes else None
+        if sl is not None:
+            xyz = sl.xyz[sl.measurable] * to_m
+            parts.append(xyz[np.all(np.isfinite(xyz), axis=1)])
+    return np.concatenate(parts) if parts else np.zeros((0, 3))
+
+
 def exact_pair_errors(pair_id: str, exact: tuple[np.ndarray, np.ndarray], lines, Q) -> list[LineDepthError]:
     """Depth errors of a generated pair's lines against its exact depth (:func:`depth_errors.line_depth_errors`)."""
     return [LineDepthError(pair_id, e.line_id, e.truth_line, e.true_depth_m, e.error_m, e.flags, "exact")

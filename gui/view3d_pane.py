@@ -2,7 +2,10 @@
 
 Points and colours are :func:`pipeline.outputs.line_points` of the current
 pair's final lines (metres, left-camera coordinates: x right, y down, z
-forward; drawn with up as up). Each line's fitted 3D model
+forward; drawn with up as up). The truth (toggled with T) is drawn beside
+them: the points of lines marked in both views (stereo truth, issue 21) and,
+in generated projects, the exact depth's points; a legend says which colour
+is which. Each line's fitted 3D model
 (:mod:`pipeline.line_model`) is drawn over it as a curve, white, with its
 95 % depth band as two thin curves moved along the viewing rays; lines whose
 depth is flagged unreliable are magenta (dashed in the projections), and
@@ -54,6 +57,9 @@ def opengl_available() -> bool:
 
 
 TRUSTED_RGBA = (1.0, 1.0, 1.0, 1.0)
+TRUTH_RGBA = {"stereo": (0.2, 0.85, 1.0, 0.9), "exact": (1.0, 0.6, 0.1, 0.9)}
+"""Truth points: from lines marked in both views (issue 21), from a generated pair's exact depth."""
+TRUTH_WORDS = {"stereo": "stereo truth (marked in both views)", "exact": "exact depth (generated pair)"}
 FLAGGED_RGBA = (1.0, 0.25, 1.0, 1.0)
 BAND_ALPHA = 0.45
 
@@ -104,17 +110,25 @@ class GLCloud(QtWidgets.QWidget):
         self.widget.addItem(self.scatter)
         self.cameras: list = []
         self.curves: list = []
+        self.truth: list = []
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self.widget)
 
     def set_cloud(self, points: np.ndarray, colours: np.ndarray, baseline_m: float,
-                  curves: list[dict] = ()) -> None:
+                  curves: list[dict] = (), truth: dict | None = None) -> None:
         pos = display_xyz(points)
         rgba = np.concatenate([colours, np.ones((len(colours), 1))], axis=1) if len(colours) else np.zeros((0, 4))
         self.scatter.setData(pos=pos, color=rgba)
-        for item in self.cameras + self.curves:
+        for item in self.cameras + self.curves + self.truth:
             self.widget.removeItem(item)
+        self.truth = [self.gl.GLScatterPlotItem(pos=display_xyz(xyz), color=TRUTH_RGBA[kind], size=3.0,
+                                                pxMode=True, glOptions="translucent")
+                      for kind, xyz in (truth or {}).items()]
+        for item in self.truth:
+            self.widget.addItem(item)
+        if truth:  # frame the detections and the truth together
+            pos = np.concatenate([pos, *(display_xyz(xyz) for xyz in truth.values())])
         self.cameras = [self._camera(0.0, (1.0, 1.0, 1.0, 1.0)), self._camera(baseline_m, (0.6, 0.6, 0.6, 1.0))]
         self.curves = []
         for c in curves:
@@ -175,6 +189,7 @@ class ProjectionCloud(QtWidgets.QWidget):
         self.side.addItem(self.side_points)
         self.side.addItem(self.side_cameras)
         self.curve_items: list = []
+        self.truth_items: list = []
         self.note = QtWidgets.QLabel("No OpenGL here: two projections instead of the rotatable view. "
                                      "Triangles mark the cameras.")
         self.note.setStyleSheet("color: gray")
@@ -187,14 +202,21 @@ class ProjectionCloud(QtWidgets.QWidget):
         layout.addWidget(self.note)
 
     def set_cloud(self, points: np.ndarray, colours: np.ndarray, baseline_m: float,
-                  curves: list[dict] = ()) -> None:
+                  curves: list[dict] = (), truth: dict | None = None) -> None:
         pos = display_xyz(points)
         brushes = [pg.mkBrush(*(np.asarray(c) * 255).astype(int)) for c in colours]
         self.top_points.setData(pos[:, 0], pos[:, 1], brush=brushes)
         self.side_points.setData(pos[:, 1], pos[:, 2], brush=brushes)
-        for plot, item in self.curve_items:
+        for plot, item in self.curve_items + self.truth_items:
             plot.removeItem(item)
-        self.curve_items = []
+        self.curve_items, self.truth_items = [], []
+        for kind, xyz in (truth or {}).items():
+            xyz = display_xyz(xyz)
+            brush = pg.mkBrush(*(int(v * 255) for v in TRUTH_RGBA[kind][:3]), 170)
+            for plot, (a, b) in ((self.top, (0, 1)), (self.side, (1, 2))):
+                item = pg.ScatterPlotItem(xyz[:, a], xyz[:, b], size=2, pen=None, brush=brush)
+                plot.addItem(item)
+                self.truth_items.append((plot, item))
         for c in curves:
             colour = tuple(int(v * 255) for v in (FLAGGED_RGBA if c["flagged"] else TRUSTED_RGBA)[:3])
             style = QtCore.Qt.PenStyle.DashLine if c["flagged"] else QtCore.Qt.PenStyle.SolidLine
@@ -231,12 +253,24 @@ class View3DPane(QtWidgets.QWidget):
                                                    toolTip="Open the cloud in Open3D's viewer (a separate window)")
         self.export_button.clicked.connect(self.export_ply_dialog)
         self.open3d_button.clicked.connect(self.open_in_open3d)
+        self.truth_check = QtWidgets.QCheckBox("Truth (T)")
+        self.truth_check.setChecked(True)
+        self.truth_check.setToolTip("Show the true 3D points: lines marked in both views (stereo truth) and, "
+                                    "in generated projects, the exact depth")
+        self.truth_check.toggled.connect(lambda _on: self.refresh())
+        shortcut = QtGui.QShortcut(QtGui.QKeySequence("T"), self)
+        shortcut.setContext(QtCore.Qt.ShortcutContext.WidgetWithChildrenShortcut)
+        shortcut.activated.connect(self.truth_check.toggle)
+        self.legend = QtWidgets.QLabel()
+        self.legend.setTextFormat(QtCore.Qt.TextFormat.RichText)
+        self.legend.setWordWrap(True)
         self.info = QtWidgets.QLabel()
         self.info.setWordWrap(True)
         self.info.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
         top = QtWidgets.QHBoxLayout()
         top.addWidget(self.export_button)
         top.addWidget(self.open3d_button)
+        top.addWidget(self.truth_check)
         top.addWidget(self.info, 1)
         self.holder = QtWidgets.QVBoxLayout()
         self.colour_bar = ColourBar()
@@ -248,9 +282,12 @@ class View3DPane(QtWidgets.QWidget):
         layout.setContentsMargins(4, 4, 4, 4)
         layout.addLayout(top)
         layout.addLayout(self.holder, 1)
+        layout.addWidget(self.legend)
         layout.addWidget(self.distances)
         layout.addWidget(self.colour_bar)
         self.curves: list[dict] = []
+        self.truth: dict[str, np.ndarray] = {}
+        self._truth_cache: dict[str, tuple[tuple, dict, dict]] = {}  # pair -> (key, truth points, errors)
         document.currentPairChanged.connect(lambda _: self.refresh())
         document.resultChanged.connect(lambda pair_id: self.refresh() if pair_id == document.current_pair else None)
 
@@ -267,42 +304,83 @@ class View3DPane(QtWidgets.QWidget):
     def refresh(self) -> None:
         pair_id = self.document.current_pair
         result = self.document.results.get(pair_id) if pair_id else None
+        truth, errors = self._truth(pair_id, result) if pair_id else ({}, {})
+        self.truth = truth if self.truth_check.isChecked() else {}
+        truth_text = "".join(f" {len(xyz)} true points from the {TRUTH_WORDS[k]}." for k, xyz in self.truth.items())
         if result is None:
             self.points, self.colours = np.zeros((0, 3)), np.zeros((0, 3))
             self.curves = []
-            self.info.setText("No result for this pair yet: run the pipeline on it (F5).")
+            self.info.setText("No result for this pair yet: run the pipeline on it (F5)." + truth_text)
             self.colour_bar.set_scale(None)
         else:
             lo, hi = depth_range_m(result.lines)
             self.points, self.colours = line_points(result.lines, result.preprocessing, (lo, hi))
             self.curves = model_curves(result.lines)
-            self._add_truth(pair_id, result)
+            for c in self.curves:
+                if c["id"] in errors:
+                    c["truth"] = errors[c["id"]].describe()
             self.info.setText(f"{pair_id}: {len(result.lines)} energy line(s), {len(self.points)} points (Figure 101)."
                               " The white pyramid is the left camera, the grey one the right."
-                              + " Drag to rotate, wheel to zoom." * isinstance(self.cloud, GLCloud))
+                              + " Drag to rotate, wheel to zoom." * isinstance(self.cloud, GLCloud) + truth_text)
             self.colour_bar.set_scale(colormap(np.linspace(lo, hi, 256), lo, hi, reverse=True), lo, hi,
                                       "depth (m), as in the Final lines view")
+        self.legend.setText(legend_text(bool(len(self.points)), bool(self.curves), tuple(self.truth)))
         self.distances.setText(distance_list(self.curves))
         self.export_button.setEnabled(len(self.points) > 0)
         self.open3d_button.setEnabled(len(self.points) > 0)
         if self.cloud is not None:
-            self.cloud.set_cloud(self.points, self.colours, self._baseline_m(result), self.curves)
+            self.cloud.set_cloud(self.points, self.colours, self._baseline_m(result), self.curves, self.truth)
 
-    def _add_truth(self, pair_id: str, result) -> None:
-        """In generated projects (true depth known), each curve's error (:mod:`annotations.depth_errors`)."""
-        from annotations.depth_errors import line_depth_errors, truth_depth
+    def _truth(self, pair_id: str, result) -> tuple[dict, dict]:
+        """The pair's true 3D points by kind and, with a result, each line's error against the exact depth
+        (:mod:`annotations.depth_errors`); cached until the result, the truth or the truth file change."""
+        from annotations.depth_errors import (
+            exact_truth_points,
+            line_depth_errors,
+            truth_depth,
+        )
+        from annotations.depth_scoring import stereo_truth_points
+        from pipeline.calibration import length_in_cm
+        from pipeline.depth import max_disparity_for
 
+        doc = self.document
+        if doc.folder is None or doc.project is None:
+            return {}, {}
+        npz = doc.folder / "synthetic" / f"{pair_id}_truth.npz"
         try:
-            truth = truth_depth(self.document.folder, pair_id) if self.document.folder else None
+            stamp = npz.stat().st_mtime_ns
+        except OSError:
+            stamp = None
+        try:
+            stereo = doc.truth(pair_id)
+        except CatenaryError:
+            stereo = None
+        key = (id(result), stamp, id(stereo))
+        cached = self._truth_cache.get(pair_id)
+        if cached is not None and cached[0] == key:
+            return cached[1], cached[2]
+        points, errors = {}, {}
+        try:
+            if result is not None:
+                Q, unit = result.preprocessing.Q, result.preprocessing.unit
+            elif doc.project.pair(pair_id).rectified:
+                calibration = doc.calibration()
+                Q, unit = calibration.cropped_Q(), calibration.unit
+            else:
+                return {}, {}
+            if stereo is not None and stereo.has_stereo:
+                dmax = max_disparity_for(Q, unit, 1.0, stereo.image_size[0])
+                points["stereo"] = stereo_truth_points(stereo, Q, dmax, length_in_cm(1.0, unit) / 100.0)
+            exact = truth_depth(doc.folder, pair_id) if stamp is not None else None
+            if exact is not None:
+                points["exact"] = exact_truth_points(*exact, Q)
+                if result is not None:
+                    errors = {e.line_id: e for e in line_depth_errors(result.lines, *exact, Q)}
         except CatenaryError as exc:
-            self.message.emit(f"No depth errors: {exc}")
-            return
-        if truth is None:
-            return
-        errors = {e.line_id: e for e in line_depth_errors(result.lines, *truth, result.preprocessing.Q)}
-        for c in self.curves:
-            if c["id"] in errors:
-                c["truth"] = errors[c["id"]].describe()
+            self.message.emit(f"No truth in 3D: {exc}")
+        points = {k: v for k, v in points.items() if len(v)}
+        self._truth_cache = {pair_id: (key, points, errors)}  # the current pair only: bounded memory
+        return points, errors
 
     @staticmethod
     def _baseline_m(result) -> float:
@@ -376,6 +454,18 @@ class View3DPane(QtWidgets.QWidget):
                     process.kill()
                     process.waitForFinished(1000)
         self._processes.clear()
+
+
+def legend_text(points: bool, curves: bool, truth: tuple[str, ...]) -> str:
+    """What each colour of the view means, as rich text (only what is drawn)."""
+    def swatch(rgb, text):
+        return f"<span style='color:rgb{tuple(int(v * 255) for v in rgb[:3])}'>&#9679;</span> {text}"
+    items = ["detected line points, coloured by depth (bar below)"] if points else []
+    if curves:
+        items += [swatch(TRUSTED_RGBA, "fitted curve (trusted depth), thin: 95 % band"),
+                  swatch(FLAGGED_RGBA, "fitted curve, depth unreliable")]
+    items += [swatch(TRUTH_RGBA[k], TRUTH_WORDS[k]) for k in truth]
+    return " &nbsp;·&nbsp; ".join(items)
 
 
 def distance_list(curves: list[dict]) -> str:

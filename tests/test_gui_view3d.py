@@ -101,3 +101,50 @@ def test_closing_ends_open3d_viewers(qtbot, tmp_path):
     pane.shutdown()
     assert process.state() == QtCore.QProcess.ProcessState.NotRunning
     assert pane._processes == []
+
+
+def test_pane_draws_truth_points_beside_the_detections(qtbot, generated, tmp_path):
+    """Truth in 3D (issue 21): the generated pair's stereo strokes and exact depth, toggled by T, with a legend;
+    the exact points are the depth map's back-projection, the stereo ones lie on them."""
+    from scipy.spatial import cKDTree
+
+    from gui.view3d_pane import ProjectionCloud
+
+    folder, document, result = generated
+    document.set_current_pair("pair_000")
+    document.results.pop("pair_000", None)
+    pane = View3DPane(document)
+    qtbot.addWidget(pane)
+    pane.resize(1280, 720)
+    pane.show()
+    qtbot.waitExposed(pane)
+    # before any run the truth is shown alone
+    assert set(pane.truth) == {"stereo", "exact"} and not len(pane.points)
+    instance, depth = truth_depth(folder, "pair_000")
+    exact = pane.truth["exact"]
+    on = np.isfinite(depth[instance > 0])
+    assert len(exact) == min(int(on.sum()), 20000)
+    # projected back through the rig (x f / z + cx) each exact point lands on a true line pixel of that depth
+    Q = document.calibration().cropped_Q()
+    f, cx, cy = Q[2, 3], -Q[0, 3], -Q[1, 3]
+    u = np.rint(exact[:, 0] * f / exact[:, 2] + cx).astype(int)
+    v = np.rint(exact[:, 1] * f / exact[:, 2] + cy).astype(int)
+    assert (instance[v, u] > 0).all() and np.allclose(depth[v, u] / 1000.0, exact[:, 2])
+    gap, _ = cKDTree(exact).query(pane.truth["stereo"])
+    z = pane.truth["stereo"][:, 2]
+    assert np.median(gap / z) < 0.02  # stereo truth within 2 % of the depth of the exact points
+    assert "stereo truth" in pane.legend.text() and "exact depth" in pane.legend.text()
+    document.set_result("pair_000", result)
+    assert len(pane.points) and set(pane.truth) == {"stereo", "exact"}
+    if isinstance(pane.cloud, ProjectionCloud):
+        assert len(pane.cloud.truth_items) == 4  # two kinds in two projections
+    pane.grab().save(str(tmp_path / "view3d_truth.png"))
+    with qtbot.waitActive(pane):
+        pane.activateWindow()
+    pane.export_button.setFocus()
+    qtbot.keyClick(pane.export_button, QtCore.Qt.Key.Key_T)
+    assert not pane.truth_check.isChecked() and pane.truth == {} and "stereo truth" not in pane.legend.text()
+    if isinstance(pane.cloud, ProjectionCloud):
+        assert pane.cloud.truth_items == []
+    pane.truth_check.setChecked(True)
+    assert set(pane.truth) == {"stereo", "exact"}
