@@ -291,6 +291,10 @@ class View3DPane(QtWidgets.QWidget):
         document.currentPairChanged.connect(lambda _: self.refresh())
         document.resultChanged.connect(lambda pair_id: self.refresh() if pair_id == document.current_pair else None)
 
+    def shortcuts(self) -> list[tuple[str, str]]:
+        """This pane's keys, for Help > Keyboard shortcuts."""
+        return [("T", "show / hide the truth points")]
+
     def _ensure_view(self) -> None:
         if self.cloud is None:
             self.cloud = GLCloud() if opengl_available() else ProjectionCloud()
