@@ -30,8 +30,11 @@ A line is flagged ill-posed ("depth unreliable") when its image direction
 stays within ``Parameters.epipolar_angle_limit`` of the epipolar (image
 horizontal) direction over most of its length (a horizontal line matches
 equally well at every shift along itself), or when too few of its centre
-points have a disparity that passed the left-right check (eq. 52). A
-flagged line's distance is a range: its interval widened to include the
+points have a disparity that passed the left-right check (eq. 52), or when
+the left view matches itself along the rows where the right view matched
+the line (:func:`twin_ratio`: a parallel wire that far away, whose right
+view the match may have found; a far line under a pixel of disparity was
+measured at a tenth of its distance so). A flagged line's distance is a range: its interval widened to include the
 range 3D filtering expects from its width in pixels (eq. 54-57).
 """
 
@@ -63,12 +66,24 @@ MIN_POINTS = 8
 """Fewer centre points with a disparity than this: no model."""
 SAMPLES = 400
 """Points along the model used for the nearest distance and for drawing."""
+TWIN_HALF_PX = 6
+"""Half-length (px) of the row profile across the line compared by :func:`twin_ratio`."""
+TWIN_RATIO = 1.5
+"""A line whose left view matches itself at its disparity with less than this times the cost of the
+right view (:func:`twin_ratio`) is flagged: the match may have jumped to a parallel wire."""
+TWIN_MARGIN_PX = 2.0
+"""The twin test applies to shifts that exceed the line's width by this much (else the shifted profile
+overlaps the line itself)."""
+TWIN_SEARCH_PX = 3.0
+"""The twin's own disparity (px) searched by :func:`twin_ratio`: a look-alike this close to the match."""
 
 EPIPOLAR = "within {angle:g} deg of the epipolar direction over {share:.0%} of its length"
 WEAK = "only {share:.0%} of its points have a disparity that passed the left-right check"
 NO_MODEL = "no 3D model: {count} points with a disparity"
 SCATTERED = "its disparities scatter by {residual:.2f} px around the model (a wrong match, or not one cable)"
 UNBOUNDED = "its disparity interval reaches zero (no upper distance)"
+TWIN = ("its left view matches itself {shift:.1f} px along the rows almost as well as the right view "
+        "(ratio {ratio:.2f}): the match may be a parallel wire's, and the line as far as {far}")
 
 
 @dataclass(frozen=True)
@@ -141,9 +156,55 @@ def epipolar_share(centre: np.ndarray, limit_rad: float) -> float:
     return float(length[angle <= limit_rad].sum() / length.sum())
 
 
+def twin_ratio(left: np.ndarray, right: np.ndarray, centre, disparity, width_px: float) -> tuple[float, float]:
+    """``(ratio, remaining px)``: whether the left view matches itself where the right view matched the line.
+
+    A parallel wire ``s`` px along the rows (the epipolar lines, eq. 52) in
+    the left view can be what the right view's match found: the line's
+    disparity ``d`` is then ``s`` plus the twin's own disparity, and the
+    line may lie at the distance of ``d - s`` instead. For shifts
+    ``s = d - r`` with ``r`` in ``0..`` :data:`TWIN_SEARCH_PX` a profile of
+    ``2 TWIN_HALF_PX + 1`` px across each centre point is compared (mean
+    absolute difference) with the left view shifted by ``s``; ``ratio`` is
+    the best such self-match cost over the right view's cost at ``d``
+    (medians over the points), ``remaining`` its ``r``. Near 1 the two
+    explanations are alike. ``(NaN, NaN)`` when the shift would overlap the
+    line itself (within :data:`TWIN_MARGIN_PX` of ``width_px``) or too few
+    points lie inside both views.
+    """
+    from scipy.ndimage import map_coordinates
+
+    centre = np.asarray(centre, np.float64).reshape(-1, 2)
+    d = np.asarray(disparity, np.float64).reshape(-1)
+    ok = np.isfinite(d) & (d > 0)
+    if np.count_nonzero(ok) < MIN_POINTS or not np.median(d[ok]) > width_px + TWIN_MARGIN_PX:
+        return math.nan, math.nan
+    u, v, d = centre[ok, 0], centre[ok, 1], d[ok]
+    h, w = left.shape[:2]
+    offsets = np.arange(-TWIN_HALF_PX, TWIN_HALF_PX + 1, dtype=np.float64)
+    cols = u[:, None] + offsets[None, :]
+    inside = (cols.min(axis=1) - d >= 0) & (cols.max(axis=1) <= w - 1) & (v >= 0) & (v <= h - 1)
+    if np.count_nonzero(inside) < MIN_POINTS:
+        return math.nan, math.nan
+    cols, d = cols[inside], d[inside, None]
+    rows = np.broadcast_to(v[inside, None], cols.shape)
+
+    def sample(image, x):
+        return map_coordinates(np.asarray(image, np.float64), [rows.ravel(), x.ravel()], order=1).reshape(x.shape)
+
+    profile = sample(left, cols)
+    to_right = max(float(np.median(np.abs(profile - sample(right, cols - d)).mean(axis=1))), 1e-6)
+    remaining = np.arange(0.0, TWIN_SEARCH_PX + 1e-9, 0.25)
+    costs = [float(np.median(np.abs(profile - sample(left, cols - (d - r))).mean(axis=1)))
+             if float(np.median(d)) - r > width_px + TWIN_MARGIN_PX else math.inf for r in remaining]
+    best = int(np.argmin(costs))
+    return costs[best] / to_right, float(remaining[best])
+
+
 def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
                    matcher: str = "variable_window_sad",
-                   expected_range_m: tuple[float, float] | None = None) -> LineModel | None:
+                   expected_range_m: tuple[float, float] | None = None,
+                   twin: tuple[float, float] = (math.nan, math.nan)) -> LineModel | None:
     """Fit the model of one line from its centre points ``(N, 2)`` and their disparities (px).
 
     ``trusted`` marks the disparities that passed eq. 52; only they are
@@ -151,7 +212,9 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     rectified rig's reprojection matrix in a length unit worth
     ``unit_to_m`` metres. ``expected_range_m`` (eq. 54-57's depth range from
     the width in pixels) is the range shown for a flagged line whose interval
-    is unbounded. None when fewer than :data:`MIN_POINTS` points have a
+    is unbounded. ``twin`` is :func:`twin_ratio` of the line (NaN: not
+    measured); a flagged twin widens the interval to the distance of the
+    twin's remaining disparity. None when fewer than :data:`MIN_POINTS` points have a
     disparity.
     """
     centre = np.asarray(centre, np.float64).reshape(-1, 2)
@@ -217,6 +280,12 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
         flags.append(SCATTERED.format(residual=residual_px))
     if not math.isfinite(hi):
         flags.append(UNBOUNDED)
+    ratio, remaining = twin
+    if ratio < TWIN_RATIO:
+        far = nearest * d_near / remaining if remaining > 0 else math.inf
+        hi = max(hi, far)
+        flags.append(TWIN.format(shift=d_near - remaining, ratio=ratio,
+                                 far=f"{far:.1f} m" if math.isfinite(far) else "any distance"))
     interval = (float(lo), float(hi))
     if flags and expected_range_m is not None:  # never narrower than what the width alone allows
         ray = nearest / float(model_points[int(distances.argmin()), 2])  # depth to distance at that point

@@ -28,7 +28,7 @@ from .calibration import length_in_cm
 from .errors import FileFormatError, InputError
 from .fileio import atomic_write_json, commit_temp, read_json, temp_file_for
 from .filtering_3d import centre_pixels, expected_depth, pair_thickness_cm, reproject, running_nanmedian
-from .line_model import LineModel, fit_line_model
+from .line_model import LineModel, fit_line_model, twin_ratio
 from .lines import LineCandidate, frozen_array
 from .overlays import colormap, depth_range_m
 from .parameters import Parameters
@@ -107,8 +107,10 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
         centre = centre_pixels(line, depth.disparity.shape)
         rows, cols = centre[:, 1], centre[:, 0]
         trusted = depth.valid[rows, cols] & np.isfinite(depth.disparity[rows, cols])
+        twin = twin_ratio(preprocessed.left_lightness, preprocessed.right_lightness, line.centre, measured,
+                          _nan_median(line.thickness_px))
         model = fit_line_model(line.centre, measured, trusted, Q, cm / 100.0, params, depth.matcher,
-                               expected_range_m(line, f, params))
+                               expected_range_m(line, f, params), twin)
         d = model.fitted_disparity if model is not None else measured
         xyz_m = reproject(Q, line.centre, d) * cm / 100.0
         thickness = pair_thickness_cm(line.pairs, d, Q, cm)

@@ -151,3 +151,63 @@ def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
     print(f"\n{len(inside)} trusted lines: coverage {coverage:.1%}, median width {np.median(widths):.1%}")
     assert len(inside) >= 40
     assert 0.93 <= coverage <= 0.97
+
+
+def _wires(xs, shift, width=3, size=(200, 160), seed=0):
+    """A textured-free sky with dark vertical wires at ``xs`` (left view); the right view is the left
+    moved ``shift`` px to the left (every wire at the same true disparity)."""
+    h, w = size[1], size[0]
+    rng = np.random.default_rng(seed)
+    left = np.full((h, w), 180.0) + rng.normal(0.0, 1.0, (h, w))
+    for x in xs:
+        left[:, x:x + width] = 90.0
+    right = np.roll(left, -shift, axis=1)
+    centre = np.column_stack([np.full(h - 20, xs[0] + (width - 1) / 2.0), np.arange(10, h - 10, dtype=float)])
+    return left, right, centre
+
+
+def test_a_match_on_a_parallel_wire_is_flagged_and_its_range_reaches_the_far_distance():
+    """Two wires 10 px apart, both at 1 px of disparity: matching the right view's other wire gives 11 px;
+    the left view matches itself 10 px along the rows as well, so the line is flagged and its interval
+    reaches the distance of the 1 px left over. The true match, and a lone wire at 11 px, are trusted."""
+    from pipeline.line_model import TWIN_RATIO, twin_ratio
+
+    params = Parameters()
+    left, right, centre = _wires((120, 110), 1)
+    ratio, remaining = twin_ratio(left, right, centre, np.full(len(centre), 11.0), 3.0)
+    assert ratio < TWIN_RATIO and remaining == pytest.approx(1.0)
+    z_mm = F * B / 11.0
+    pts = np.column_stack([np.zeros(len(centre)), (centre[:, 1] - 80) * z_mm / F, np.full(len(centre), z_mm)])
+    c, d, trusted = observe(pts)
+    model = fit_line_model(c, d, trusted, RIG.Q, 0.001, params, twin=(ratio, remaining))
+    assert model.flags and "parallel wire" in model.flags[-1]
+    lo, hi = model.nearest_interval_m
+    assert hi >= 0.99 * F * B / 1.0 / 1000.0 and lo <= z_mm / 1000.0  # up to the distance of 1 px
+    # the true match (1 px: the shift would overlap the wire) and a lone wire at 11 px are not twins
+    assert math.isnan(twin_ratio(left, right, centre, np.ones(len(centre)), 3.0)[0])
+    lone_left, lone_right, lone_centre = _wires((120,), 11)
+    ratio, _ = twin_ratio(lone_left, lone_right, lone_centre, np.full(len(lone_centre), 11.0), 3.0)
+    assert ratio > 5 * TWIN_RATIO
+    assert not fit_line_model(c, d, trusted, RIG.Q, 0.001, params, twin=(ratio, 0.0)).flags
+
+
+def test_the_far_line_matched_on_its_neighbour_is_flagged_on_a_generated_pair():
+    """Generated 640x360 pair, seed 4: a line at 6.7 m (0.7 px of disparity) whose right-view match is the
+    parallel wire 8 px away (measured at 0.6 m) was reported as trusted; it is flagged now, with the
+    reason, and its interval holds the true distance."""
+    import dataclasses
+
+    from annotations.depth_errors import line_depth_errors
+    from pipeline.run import run_pipeline
+    from pipeline.synthetic import SceneConfig, generate_pair
+
+    pair = generate_pair(4, SceneConfig(image_size=(640, 360)))
+    params = dataclasses.replace(Parameters(), verification="off")
+    result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True)
+    errors = line_depth_errors(result.lines, pair.instance_mask_left, pair.depth_left, result.preprocessing.Q)
+    far = [e for e in errors if e.true_nearest_m > 5.0]
+    assert far, "the pair's far line is detected"
+    for e in far:
+        assert e.nearest_m < 0.5 * e.true_nearest_m  # the wrong match: far off
+        assert e.flagged and any("parallel wire" in f for f in e.flags)
+        assert e.inside, (e.interval_m, e.true_nearest_m)
