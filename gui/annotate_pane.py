@@ -505,7 +505,7 @@ class AnnotatePane(QtWidgets.QWidget):
     def press(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
         if (panel.name == "right" and self.pair_id is not None and self.drawable
                 and event.button() == QtCore.Qt.MouseButton.LeftButton and self.tool != "select"):
-            return self.right_view.press(x, y)
+            return self.right_view.press(x, y, event.type() == QtCore.QEvent.Type.MouseButtonDblClick)
         if (panel.name != "left" or self.pair_id is None or not self.drawable
                 or event.button() != QtCore.Qt.MouseButton.LeftButton):
             return False
@@ -570,6 +570,8 @@ class AnnotatePane(QtWidgets.QWidget):
     def hover(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> None:
         if panel.name != "left":
             self._cursor.hide()
+            if panel.name == "right":
+                self.right_view.hover(x, y)
             return
         self._move_cursor(x, y)
         if self.tool == "polyline" and self._points:
@@ -594,6 +596,8 @@ class AnnotatePane(QtWidgets.QWidget):
 
     # ------------------------------------------------------------------ polyline
     def finish_polyline(self) -> None:
+        if self.right_view.finish():
+            return
         if self.tool != "polyline" or not self._points:
             return
         points = self._points
@@ -604,6 +608,8 @@ class AnnotatePane(QtWidgets.QWidget):
         self._commit(stroke)
 
     def cancel_polyline(self) -> None:
+        if self.right_view.cancel():
+            return
         if self._points and self.tool == "polyline":
             self._points = []
             self._pending_truth = None

@@ -3,8 +3,10 @@
 "Propose right view" matches the selected line's left strokes along their rows
 in the right view (:func:`annotations.stereo_truth.propose_right`) in a worker
 thread and makes the result the line's right strokes: one undo step, so Undo
-rejects it. "Clear right view" removes them (one undo step); brush strokes drawn
-in the right panel (view "Both") add to them, so a bad proposal is redrawn.
+rejects it. "Clear right view" removes them (one undo step). In the right panel
+(view "Both") the brush and the polyline (click vertices, double click or Enter
+ends, Escape drops it) add strokes and the eraser cuts them where it passes, each
+one undo step, so a bad proposal is mended or redrawn.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ class RightView(QtCore.QObject):
         self.slot = WorkerSlot(self)
         self.slot.busyChanged.connect(self._busy)
         self._points: list[tuple[float, float]] = []
+        self._tool: str | None = None  # the right-view tool of the stroke in progress
         self.propose_button = QtWidgets.QPushButton(
             "Propose right view", toolTip="Find the selected line in the right view along the same rows "
                                           "(stereo truth: gives its true depth); Undo rejects it")
@@ -149,33 +152,115 @@ class RightView(QtCore.QObject):
         self.cancel_button.setVisible(busy)
         self.refresh()
 
-    # ------------------------------------------------------------------ brushing in the right view
-    def press(self, x: float, y: float) -> bool:
-        if self.pane.active_line is None or self.pane.tool != "brush":
-            self.pane.message.emit("Select a line and the brush to mark it in the right view")
+    # ------------------------------------------------------------------ drawing in the right view
+    def press(self, x: float, y: float, double: bool = False) -> bool:
+        """Brush and eraser start a drag; the polyline adds a vertex (a double click ends it)."""
+        tool = self.pane.tool
+        if self.pane.active_line is None or tool not in ("brush", "polyline", "eraser"):
+            self.pane.message.emit("Select a line and the brush, polyline or eraser to mark it in the right view")
             return True
+        if tool == "polyline":
+            if double:
+                self.finish()
+            else:
+                self._points.append((x, y))
+                self._tool = tool
+                self._draw_live()
+            return True
+        self._tool = tool
         self._points = [(x, y)]
         return True
 
     def move(self, x: float, y: float) -> bool:
-        """Draw the live stroke; False when no stroke is being drawn (the view pans as usual)."""
-        if not self._points:
-            return False
+        """Draw the live stroke; False when no stroke is being dragged (the view pans as usual)."""
+        if not self._points or self._tool == "polyline":
+            return self._tool == "polyline" and bool(self._points)
         self._points.append((x, y))
-        path = self.item.path()
-        path.moveTo(*self._points[-2])
-        path.lineTo(x, y)
-        self.item.setPath(path)
+        self._draw_live()
         return True
 
+    def hover(self, x: float, y: float) -> None:
+        """The polyline's rubber band to the pointer."""
+        if self._tool == "polyline" and self._points:
+            self._draw_live((x, y))
+
     def release(self) -> bool:
-        if not self._points:
-            return False
+        if not self._points or self._tool == "polyline":
+            return self._tool == "polyline" and bool(self._points)
         points, self._points = self._points, []
+        tool, self._tool = self._tool, None
+        if tool == "eraser":
+            self._erase(np.asarray(points, np.float64), self.pane.widths["eraser"] / 2.0)
+        else:
+            self._add(Stroke("brush", tuple(points), self.pane.widths["brush"]), "brush stroke")
+        return True
+
+    def finish(self) -> bool:
+        """End the right view's polyline (Enter, double click); False when none is being drawn."""
+        if self._tool != "polyline" or not self._points:
+            return False
+        points, self._points, self._tool = self._points, [], None
+        if len(points) >= 2:
+            self._add(Stroke("polyline", tuple(points), self.pane.widths["polyline"]), "polyline")
+        else:
+            self.refresh()
+        return True
+
+    def cancel(self) -> bool:
+        """Drop the polyline being drawn (Escape); False when none is."""
+        if self._tool != "polyline" or not self._points:
+            return False
+        self._points, self._tool = [], None
+        self.refresh()
+        return True
+
+    def _draw_live(self, pointer: tuple[float, float] | None = None) -> None:
+        self.refresh()
+        path = self.item.path()
+        points = self._points + ([pointer] if pointer is not None else [])
+        path.moveTo(*points[0])
+        for x, y in points[1:]:
+            path.lineTo(x, y)
+        self.item.setPath(path)
+
+    def _add(self, stroke: Stroke, what: str) -> None:
         pane = self.pane
         truth = pane.document.truth(pane.pair_id)
         if pane.active_line in truth.line_ids:
-            stroke = Stroke("brush", tuple(points), pane.widths["brush"])
             pane.document.edit(pane.pair_id, truth.with_right_stroke(pane.active_line, stroke), None,
-                               label=f"right-view brush stroke on line {pane.active_line}")
-        return True
+                               label=f"right-view {what} on line {pane.active_line}")
+
+    def _erase(self, path: np.ndarray, radius: float) -> None:
+        """Cut the selected line's right strokes where the eraser passed (one undo step)."""
+        pane = self.pane
+        truth = pane.document.truth(pane.pair_id)
+        if pane.active_line not in truth.line_ids:
+            return
+        line = truth.line(pane.active_line)
+        kept = erase_strokes(line.right_strokes, path, radius)
+        if kept == line.right_strokes:
+            self.refresh()
+            return
+        pane.document.edit(pane.pair_id, truth.with_right_strokes(line.id, kept), None,
+                           label=f"right-view eraser stroke on line {line.id}")
+
+
+def erase_strokes(strokes, path: np.ndarray, radius: float) -> tuple[Stroke, ...]:
+    """``strokes`` with the parts within ``radius`` (plus their half width) of the eraser ``path`` removed:
+    each stroke is resampled every pixel and split where the eraser cut it; unchanged strokes stay as they are."""
+    from annotations.stereo_truth import resample
+    from scipy.spatial import cKDTree
+
+    eraser = cKDTree(resample(path) if len(path) > 1 else path)
+    out: list[Stroke] = []
+    for stroke in strokes:
+        pts = resample(stroke.points_array())
+        hit = eraser.query(pts)[0] <= radius + stroke.width / 2.0
+        if not hit.any():
+            out.append(stroke)
+            continue
+        edges = np.flatnonzero(np.diff(np.r_[0, ~hit, 0]))
+        for a, b in zip(edges[::2], edges[1::2]):
+            if b - a >= 2:
+                out.append(Stroke(stroke.kind, tuple(map(tuple, pts[a:b].tolist())), stroke.width))
+    return tuple(out)

@@ -78,3 +78,57 @@ def test_right_view_brush_adds_a_right_stroke_of_the_selected_line(qtbot, pane):
     assert after.strokes == truth.line(line_id).strokes  # the left view is untouched
     document.undo(pair)
     assert len(document.truth(pair).line(line_id).right_strokes) == before
+
+
+def test_right_view_polyline_and_eraser(qtbot, pane):
+    """Polyline vertices clicked in the right panel become one right stroke (Enter ends it, Escape drops
+    it); the eraser cuts a right stroke where it passes; each is one undo step."""
+    from annotations.truth import Stroke
+
+    document, pair = pane.document, pane.document.current_pair
+    truth = document.truth(pair)
+    line_id = truth.lines[0].id
+    document.edit(pair, truth.with_right_strokes(line_id, ()), None, label="clear")
+    pane.select_line(line_id)
+    pane.view.set_mode("both")
+    qtbot.wait(20)
+    right = pane.view.panel("right")
+    viewport = pane.view.viewport()
+
+    def at(x, y):
+        return pane.view.graphics.mapFromScene(right.image_item.mapToScene(QtCore.QPointF(x, y)))
+
+    def click(x, y):
+        qtbot.mousePress(viewport, QtCore.Qt.MouseButton.LeftButton, pos=at(x, y))
+        qtbot.mouseRelease(viewport, QtCore.Qt.MouseButton.LeftButton, pos=at(x, y))
+
+    pane._set_tool("polyline")
+    for x, y in ((200, 100), (220, 200), (240, 300)):
+        click(x, y)
+    assert document.truth(pair).line(line_id).right_strokes == ()  # not until it is ended
+    pane.finish_polyline()
+    strokes = document.truth(pair).line(line_id).right_strokes
+    assert len(strokes) == 1 and strokes[0].kind == "polyline"
+    assert np.allclose(strokes[0].points_array(), [(200, 100), (220, 200), (240, 300)], atol=1.5)
+    assert document.truth(pair).line(line_id).strokes == truth.line(line_id).strokes  # left untouched
+    click(400, 100)
+    click(420, 150)
+    pane.cancel_polyline()  # Escape
+    assert len(document.truth(pair).line(line_id).right_strokes) == 1
+    # the eraser across the polyline's middle leaves two pieces, none within its reach
+    pane._set_tool("eraser")
+    pane.widths["eraser"] = 10.0
+    qtbot.mousePress(viewport, QtCore.Qt.MouseButton.LeftButton, pos=at(190, 200))
+    qtbot.mouseMove(viewport, pos=at(220, 200))
+    qtbot.mouseRelease(viewport, QtCore.Qt.MouseButton.LeftButton, pos=at(250, 200))
+    pieces = document.truth(pair).line(line_id).right_strokes
+    assert len(pieces) == 2 and all(p.kind == "polyline" for p in pieces)
+    cut = np.concatenate([p.points_array() for p in pieces])
+    assert np.all(np.abs(cut[:, 1] - 200) > 5.0 - 1.5) and cut[:, 1].min() < 110 and cut[:, 1].max() > 290
+    document.undo(pair)
+    assert document.truth(pair).line(line_id).right_strokes == strokes
+    # the helper alone: a stroke the eraser does not reach is kept as it is
+    far = Stroke("brush", ((0.0, 0.0), (5.0, 0.0)), 2.0)
+    from gui.stereo_annotate import erase_strokes
+
+    assert erase_strokes((far,), np.array([[100.0, 100.0]]), 3.0) == (far,)

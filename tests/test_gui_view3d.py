@@ -48,7 +48,8 @@ def test_depth_errors_of_a_generated_pair(generated):
     assert errors, "the pair's lines lie on true lines"
     print("\n" + "\n".join(f"line {e.line_id}: {e.nearest_m:.2f} m {e.describe()}" for e in errors))
     # the nearest distance's error and the points' median error tell the same story (seed 4 at 640x360:
-    # a line at 6.7 m, under 1 px of disparity, measured at 0.6 m and not flagged: a known failure)
+    # a line at 6.7 m, under 1 px of disparity, measured at 0.6 m on its neighbour: flagged, see
+    # test_line_model)
     for e in errors:
         assert abs(abs(e.relative_error) - e.point_error) < 0.1
     for e in errors:
