@@ -248,8 +248,9 @@ class RightView(QtCore.QObject):
 def erase_strokes(strokes, path: np.ndarray, radius: float) -> tuple[Stroke, ...]:
     """``strokes`` with the parts within ``radius`` (plus their half width) of the eraser ``path`` removed:
     each stroke is resampled every pixel and split where the eraser cut it; unchanged strokes stay as they are."""
-    from annotations.stereo_truth import resample
     from scipy.spatial import cKDTree
+
+    from annotations.stereo_truth import resample
 
     eraser = cKDTree(resample(path) if len(path) > 1 else path)
     out: list[Stroke] = []
