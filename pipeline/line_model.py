@@ -74,6 +74,8 @@ right view (:func:`twin_ratio`) is flagged: the match may have jumped to a paral
 TWIN_MARGIN_PX = 2.0
 """The twin test applies to shifts that exceed the line's width by this much (else the shifted profile
 overlaps the line itself)."""
+TWIN_MIN_CONTRAST = 5.0
+"""Least contrast (lightness levels, 0-255) across the line's profiles for :func:`twin_ratio` to judge."""
 TWIN_SEARCH_PX = 3.0
 """The twin's own disparity (px) searched by :func:`twin_ratio`: a look-alike this close to the match."""
 
@@ -169,8 +171,8 @@ def twin_ratio(left: np.ndarray, right: np.ndarray, centre, disparity, width_px:
     the best such self-match cost over the right view's cost at ``d``
     (medians over the points), ``remaining`` its ``r``. Near 1 the two
     explanations are alike. ``(NaN, NaN)`` when the shift would overlap the
-    line itself (within :data:`TWIN_MARGIN_PX` of ``width_px``) or too few
-    points lie inside both views.
+    line itself (within :data:`TWIN_MARGIN_PX` of ``width_px``), the profiles
+    show no line (:data:`TWIN_MIN_CONTRAST`) or too few points lie inside both views.
     """
     from scipy.ndimage import map_coordinates
 
@@ -193,6 +195,8 @@ def twin_ratio(left: np.ndarray, right: np.ndarray, centre, disparity, width_px:
         return map_coordinates(np.asarray(image, np.float64), [rows.ravel(), x.ravel()], order=1).reshape(x.shape)
 
     profile = sample(left, cols)
+    if float(np.median(np.ptp(profile, axis=1))) < TWIN_MIN_CONTRAST:
+        return math.nan, math.nan  # no line to see across the profile: no evidence either way
     to_right = max(float(np.median(np.abs(profile - sample(right, cols - d)).mean(axis=1))), 1e-6)
     remaining = np.arange(0.0, TWIN_SEARCH_PX + 1e-9, 0.25)
     costs = [float(np.median(np.abs(profile - sample(left, cols - (d - r))).mean(axis=1)))

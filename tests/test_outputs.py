@@ -18,6 +18,7 @@ from test_filtering_3d import H, W, scene
 @pytest.fixture()
 def final_lines():
     detection, depth, pre = scene()
+    pre.left_lightness = pre.right_lightness = np.full((H, W), 128.0)  # featureless: no twin evidence
     return energy_lines(detection.candidates[:2], depth, pre, Parameters()), pre
 
 
@@ -89,6 +90,7 @@ def test_gaps_are_bridged_and_missing_depth_is_null_in_json(tmp_path):
     from pipeline.depth import DepthEstimate, world_points
 
     detection, depth, pre = scene()
+    pre.left_lightness = pre.right_lightness = np.full((H, W), 128.0)  # featureless: no twin evidence
     holed = depth.disparity.copy()
     holed[:, 200:300] = np.nan  # no disparity over a third of the real line: bridged along the curve
     valid = depth.valid.copy()
