@@ -107,7 +107,8 @@ def line_depth_errors(lines, instance_left: np.ndarray, depth_left_mm: np.ndarra
         near = np.isfinite(dist)
         if near.sum() < 0.5 * len(centre):
             continue
-        px, py = xs[idx[near]], ys[idx[near]]
+        hit = np.asarray(idx)[near]
+        px, py = xs[hit], ys[hit]
         z = depth_left_mm[py, px] / 1000.0
         xyz = np.column_stack([(px - cx) * z / f, (py - cy) * z / f, z])
         finite = np.isfinite(z)

@@ -1,4 +1,5 @@
-"""The rotated parabola fit of 3.2.3.1 (eq. 36-45), vectorised over every rotation and many point sets.
+"""The rotated parabola fit of 3.2.3.1 (eq. 36-45), vectorised over every rotation and many point
+sets.
 
 The method rotates a border's points through angles in [0, pi) in discrete
 steps, fits ``v = a0 + a1 u + a2 u^2`` by least squares at each rotation
@@ -64,7 +65,9 @@ def rotation_transform(angles: np.ndarray) -> RotationTable:
     """
     angles = np.asarray(angles, np.float64)
     c, s = np.cos(angles), np.sin(angles)
-    monomial, weights, starts = [], [], []
+    monomial: list[int] = []
+    weights: list[np.ndarray] = []
+    starts: list[int] = []
     for p, q in _POWER_SUMS:
         terms: dict[int, np.ndarray] = {}
         for i in range(p + 1):
@@ -75,13 +78,14 @@ def rotation_transform(angles: np.ndarray) -> RotationTable:
         starts.append(len(monomial))
         monomial += list(terms)
         weights += list(terms.values())
-    weights = np.array(weights)
-    return RotationTable(angles, np.array(monomial), np.array(starts), weights, weights.astype(np.float32))
+    table = np.array(weights)
+    return RotationTable(angles, np.array(monomial), np.array(starts), table, table.astype(np.float32))
 
 
 @lru_cache(maxsize=8)
 def rotation_table(angle_step: float) -> RotationTable:
-    """:func:`rotation_transform` of :func:`rotation_angles`, built once per step (read-only arrays).
+    """:func:`rotation_transform` of :func:`rotation_angles`, built once per step (read-only
+    arrays).
 
     Building it costs more than fitting a few thousand points, and merging
     and growing fit once per tested pair.
@@ -93,7 +97,8 @@ def rotation_table(angle_step: float) -> RotationTable:
 
 
 def _shift_table():
-    """Terms of the binomial shift of moments to the centroid: target, source, x and y exponents, weight."""
+    """Terms of the binomial shift of moments to the centroid: target, source, x and y exponents,
+    weight."""
     rows = []
     for t, (i, j) in enumerate(MONOMIALS):
         for a in range(i + 1):
@@ -129,14 +134,15 @@ def _centred_moments(moments: np.ndarray):
 
 def _power_sums(moments: np.ndarray, table: RotationTable, single: bool = False,
                 at: np.ndarray | None = None) -> np.ndarray:
-    """The five power sums (G, 5, A) at every angle of ``table``, or (G, 5) at angle ``at[g]`` of each set."""
+    """The five power sums (G, 5, A) at every angle of ``table``, or (G, 5) at angle ``at[g]`` of
+    each set."""
     weights = table.weights32 if single else table.weights
     picked = moments[:, table.monomial]
     if at is not None:
         return np.add.reduceat(picked * weights[:, at].T, table.starts, axis=1)
     out = np.empty((len(moments), len(table.starts), weights.shape[1]), weights.dtype)
     ends = np.r_[table.starts[1:], len(table.monomial)]
-    for k, (lo, hi) in enumerate(zip(table.starts.tolist(), ends.tolist())):
+    for k, (lo, hi) in enumerate(zip(table.starts.tolist(), ends.tolist(), strict=True)):
         np.multiply(picked[:, lo, None], weights[lo], out=out[:, k])
         for t in range(lo + 1, hi):
             out[:, k] += picked[:, t, None] * weights[t]
@@ -163,15 +169,16 @@ def _solve(moments: np.ndarray, sums, spread: np.ndarray):
         alpha = s3 / s2
         t2p = t2 - alpha * t1
         s4p = s4 - alpha * s3 - s2 * s2 / n
-        # rotations across which the set spreads less than a tenth of its radius along u are not fitted
-        # (the sums there are mostly cancellation; no border is fitted best that way round)
+        # rotations across which the set spreads less than a tenth of its radius along u are not
+        # fitted (the sums there are mostly cancellation; no border is fitted best that way round)
         ok = (s2 > 1e-2 * n) & (s4p > 1e-2 * s4)
         residual = np.where(ok, np.maximum(d / s2 - t2p * t2p / s4p, 0.0), np.inf)
     return residual, (ok, np.broadcast_to(n, s2.shape), s2, t1, alpha, t2p, s4p)
 
 
 def _coefficients(pieces) -> np.ndarray:
-    """``a0, a1, a2`` (G, 3) from :func:`_solve`'s pieces at one angle per set (zero where singular)."""
+    """``a0, a1, a2`` (G, 3) from :func:`_solve`'s pieces at one angle per set (zero where
+    singular)."""
     ok, n, s2, t1, alpha, t2p, s4p = pieces
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         c1, c2 = t1 / s2, t2p / s4p
@@ -192,8 +199,8 @@ def group_frame(xy: np.ndarray, group: np.ndarray, n_groups: int) -> MomentFrame
     """Centroid and RMS radius of each group's points (scale 1 for degenerate groups)."""
     xy = np.asarray(xy, np.float64)
     count = np.maximum(np.bincount(group, minlength=n_groups), 1)
-    centre = np.stack([np.bincount(group, xy[:, 0], n_groups), np.bincount(group, xy[:, 1], n_groups)], 1)
-    centre = centre.astype(np.float64) / count[:, None]
+    sums = np.stack([np.bincount(group, xy[:, 0], n_groups), np.bincount(group, xy[:, 1], n_groups)], 1)
+    centre = sums.astype(np.float64) / count[:, None]
     d = xy - centre[group]
     scale = np.sqrt(np.bincount(group, (d * d).sum(1), n_groups) / count)
     scale[~(scale > 1e-9)] = 1.0
@@ -288,10 +295,11 @@ class GroupFits:
         idx = np.asarray(indices, np.int64)
         return [BorderFit(angle=a, coefficients=tuple(c), mse=m, u_range=tuple(r)) for a, c, m, r in zip(
             self.angle[idx].tolist(), self.coefficients[idx].tolist(), self.mse[idx].tolist(),
-            self.u_range[idx].tolist())]
+            self.u_range[idx].tolist(), strict=True)]
 
     def valid(self, max_mse: float, max_slope: float) -> np.ndarray:
-        """Border validation of 3.2.3.3: MSE <= max_mse and |slope| < max_slope over the interval."""
+        """Border validation of 3.2.3.3: MSE <= max_mse and |slope| < max_slope over the
+        interval."""
         return (self.mse <= max_mse) & (self.max_abs_slope < max_slope)
 
 

@@ -1,4 +1,5 @@
-"""A 3D model per energy line, its uncertainty and when its depth cannot be trusted (3.2.4, 3.2.5 additions).
+"""A 3D model per energy line, its uncertainty and when its depth cannot be trusted (3.2.4, 3.2.5
+additions).
 
 A hanging cable lies in a plane, and the disparity of the points of a plane
 is affine in the image, ``d = a + b u + c v`` (eq. 53 solved for ``d`` with
@@ -50,16 +51,20 @@ from .filtering_3d import reproject
 from .lines import frozen_array
 
 MATCHER_SIGMA_PX = {"variable_window_sad": 0.25, "sgbm": 0.3}
-"""Robust spread (1.4826 MAD) of the disparity error at line centre points by matcher, px (sub-pixel on)."""
+"""Robust spread (1.4826 MAD) of the disparity error at line centre points by matcher, px (sub-pixel
+on)."""
 LINE_SIGMA_PX = 0.12
-"""Disparity error a whole line shares (px), calibrated so that the 95 % interval covers 95 % of lines."""
+"""Disparity error a whole line shares (px), calibrated so that the 95 % interval covers 95 % of
+lines."""
 INTERVAL_K = 1.96
 """Standard deviations of the 95 % interval (normal)."""
 CORRELATION_PX = 9.0
-"""Centre points share their disparity errors over about this many points (calibrated with LINE_SIGMA_PX):
-the fit counts one independent error per this many, and a shorter line has one error in all."""
+"""Centre points share their disparity errors over about this many points (calibrated with
+LINE_SIGMA_PX): the fit counts one independent error per this many, and a shorter line has one error
+in all."""
 MAX_RESIDUAL_PX = 0.75
-"""A robust disparity residual above this (3 matcher sigmas) flags the line: its points do not agree."""
+"""A robust disparity residual above this (3 matcher sigmas) flags the line: its points do not
+agree."""
 MIN_BEND_PX = 4.0
 """A curve must bend this far (px) across its chord before the plane's tilt across it is fitted."""
 MIN_POINTS = 8
@@ -82,7 +87,7 @@ TWIN_SEARCH_PX = 3.0
 EPIPOLAR = "within {angle:g} deg of the epipolar direction over {share:.0%} of its length"
 WEAK = "only {share:.0%} of its points have a disparity that passed the left-right check"
 NO_MODEL = "no 3D model: {count} points with a disparity"
-SCATTERED = "its disparities scatter by {residual:.2f} px around the model (a wrong match, or not one cable)"
+SCATTERED = ("its disparities scatter by {residual:.2f} px " "around the model (a wrong match, or not one cable)")
 UNBOUNDED = "its disparity interval reaches zero (no upper distance)"
 TWIN = ("its left view matches itself {shift:.1f} px along the rows almost as well as the right view "
         "(ratio {ratio:.2f}): the match may be a parallel wire's, and the line as far as {far}")
@@ -138,7 +143,8 @@ class LineModel:
         return self.origin_m + s[:, None] * self.axis_m + (h0 + h1 * s + h2 * s * s)[:, None] * self.across_m
 
     def label(self) -> str:
-        """``"2.31 m +- 0.08"`` for a trusted line, ``"1.9-3.4 m ?"`` (its range) for a flagged one."""
+        """``"2.31 m +- 0.08"`` for a trusted line, ``"1.9-3.4 m ?"`` (its range) for a flagged
+        one."""
         lo, hi = self.nearest_interval_m
         if self.flags:
             return f"{lo:.2g}-{hi:.2g} m ?" if math.isfinite(hi) else f">= {lo:.2g} m ?"
@@ -146,7 +152,8 @@ class LineModel:
 
 
 def epipolar_share(centre: np.ndarray, limit_rad: float) -> float:
-    """Fraction of the centre curve's length whose direction is within ``limit_rad`` of image horizontal."""
+    """Fraction of the centre curve's length whose direction is within ``limit_rad`` of image
+    horizontal."""
     centre = np.asarray(centre, np.float64).reshape(-1, 2)
     if len(centre) < 2:
         return 0.0
@@ -236,7 +243,8 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     columns = [np.ones_like(s), s, n] if bend >= MIN_BEND_PX else [np.ones_like(s), s]
     A = np.column_stack(columns)
     coeffs, residual_px, cov = _robust_linear(A[ok], d[ok], sigma_px)
-    plane = tuple(float(v) for v in coeffs) + (0.0,) * (3 - len(coeffs))
+    padded = [float(v) for v in coeffs] + [0.0] * (3 - len(coeffs))
+    plane = (padded[0], padded[1], padded[2])
     fitted = A @ coeffs
     if not np.all(fitted > 0):  # the plane passes behind the rig somewhere: keep the sampled values there
         fitted = np.where(fitted > 0, fitted, np.where(np.isfinite(d) & (d > 0), d, np.nan))
@@ -252,7 +260,7 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     sag = abs(h2) * span * span / 4.0  # the parabola's largest distance from its chord
 
     # 3. the nearest point and the uncertainty (Z = f B / d: Z and the distance scale as 1/d)
-    samples = np.linspace(*s_range, SAMPLES)
+    samples = np.linspace(s_range[0], s_range[1], SAMPLES)
     heights = h0 + h1 * samples + h2 * samples ** 2
     model_points = origin + samples[:, None] * axis + heights[:, None] * across
     distances = np.linalg.norm(model_points, axis=1)
@@ -295,7 +303,7 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
         ray = nearest / float(model_points[int(distances.argmin()), 2])  # depth to distance at that point
         interval = (float(min(lo, expected_range_m[0] * ray)), float(max(hi, expected_range_m[1] * ray)))
     return LineModel(plane=plane, frame=frame, origin_m=origin, axis_m=axis, across_m=across,
-                     curve=tuple(float(v) for v in curve), s_range_m=s_range,
+                     curve=(float(h0), float(h1), float(h2)), s_range_m=s_range,
                      disparity_residual_px=float(residual_px), curve_residual_m=float(curve_residual),
                      support=support, sag_m=float(sag), fitted_disparity=fitted, point_sigma_m=point_sigma,
                      nearest_m=nearest, nearest_interval_m=interval, nearest_sigma_px=line_sigma,
@@ -319,7 +327,8 @@ def _to_frame(xy: np.ndarray, frame) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _robust_linear(A: np.ndarray, y: np.ndarray, sigma: float):
-    """Soft-L1 least squares of ``A x = y`` at scale ``sigma``: ``x``, robust RMS residual, ``(J^T W J)^-1``.
+    """Soft-L1 least squares of ``A x = y`` at scale ``sigma``: ``x``, robust RMS residual, ``(J^T W
+    J)^-1``.
 
     Columns are scaled to unit RMS for the solver; the covariance is that
     of the unscaled parameters per unit residual variance, from the
@@ -329,7 +338,10 @@ def _robust_linear(A: np.ndarray, y: np.ndarray, sigma: float):
     scale[scale == 0] = 1.0
     As = A / scale
     start = np.linalg.lstsq(As, y, rcond=None)[0]
-    fit = least_squares(lambda x: As @ x - y, start, loss="soft_l1", f_scale=sigma, method="trf")
+    def residuals(x: np.ndarray) -> np.ndarray:
+        return As @ x - y
+
+    fit = least_squares(residuals, start, loss="soft_l1", f_scale=sigma, method="trf")
     r = As @ fit.x - y
     weights = 1.0 / np.sqrt(1.0 + (r / sigma) ** 2)  # soft-L1's IRLS weight
     mad = 1.4826 * float(np.median(np.abs(r - np.median(r))))
@@ -339,7 +351,8 @@ def _robust_linear(A: np.ndarray, y: np.ndarray, sigma: float):
 
 
 def _plane_curve(xyz: np.ndarray):
-    """The curve's plane frame (origin, chord axis, across) and the robust parabola ``h(s)`` in it."""
+    """The curve's plane frame (origin, chord axis, across) and the robust parabola ``h(s)`` in
+    it."""
     mean = xyz.mean(axis=0)
     _, _, vt = np.linalg.svd(xyz - mean, full_matrices=False)
     axis, across = vt[0], vt[1]
@@ -348,7 +361,10 @@ def _plane_curve(xyz: np.ndarray):
     s = (xyz - mean) @ axis
     h = (xyz - mean) @ across
     start = np.polyfit(s, h, 2)[::-1] if len(s) >= 3 else np.array([0.0, 0.0, 0.0])
-    fit = least_squares(lambda c: c[0] + c[1] * s + c[2] * s * s - h, start, loss="soft_l1", f_scale=0.01)
+    def residuals(c: np.ndarray) -> np.ndarray:
+        return c[0] + c[1] * s + c[2] * s * s - h
+
+    fit = least_squares(residuals, start, loss="soft_l1", f_scale=0.01)
     r = fit.x[0] + fit.x[1] * s + fit.x[2] * s * s - h
     residual = 1.4826 * float(np.median(np.abs(r - np.median(r))))
     return mean, axis, across, tuple(fit.x), (float(s.min()), float(s.max())), residual

@@ -177,7 +177,7 @@ def features_2d(lines, cues: ImageCues) -> np.ndarray:
     step[np.r_[0, np.cumsum([len(line.centre) for line in lines])[:-1]]] = 0.0  # no step between lines
     length = np.bincount(np.repeat(np.arange(n), [len(line.centre) for line in lines]), step, minlength=n)
     w_med = _median(w, owner, n)
-    f = dict.fromkeys(NAMES_2D, 0.0)
+    f: dict[str, float | np.ndarray] = dict.fromkeys(NAMES_2D, 0.0)
     f["length"] = length / cues.diagonal
     f["elongation"] = length / np.maximum(w_med, 1e-6)
     f["width"] = w_med / cues.diagonal
@@ -244,7 +244,7 @@ def _tangent_sin(lines, pairs, counts) -> np.ndarray:
     """Per pair, sin of the angle between B1's and B2's fitted tangents there (eq. 46, 48)."""
     fits = [(line.fit1, line.fit2) for line in lines]
     angles = []
-    for (fit1, fit2), k in zip(fits, counts.tolist()):
+    for (fit1, fit2), k in zip(fits, counts.tolist(), strict=True):
         angles.append(np.array([[fit1.angle, *fit1.coefficients, fit2.angle, *fit2.coefficients]]).repeat(k, 0))
     params = np.concatenate(angles)
     phis = []

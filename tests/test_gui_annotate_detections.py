@@ -1,4 +1,5 @@
-"""Accepting detected lines as truth in the Annotate pane, and pre-annotating a project from a run."""
+"""Accepting detected lines as truth in the Annotate pane, and pre-annotating a project from a
+run."""
 
 from __future__ import annotations
 
@@ -68,7 +69,7 @@ def test_checked_detections_become_truth_lines_in_one_undo_step(qtbot, pane, ran
     assert len(document.history("pair_001").states) == steps + 1
     # scored against the accepted truth the run's lines are all correct, and they cover it
     score = score_stage(detections, truth)
-    assert score.TP == len(detections) and score.FP == 0
+    assert len(detections) == score.TP and score.FP == 0
     union = np.zeros(truth.shape, bool).ravel()
     for d in detections:
         union[d.pixels] = True
@@ -98,7 +99,8 @@ def test_preannotate_fills_pairs_without_truth_and_adds_only_new_lines_on_reques
     assert document.truth("pair_000") == before
     assert document.save_all() == {}
     assert open_project(document.folder).load_truth("pair_001") == document.truth("pair_001")
-    # with annotated pairs included, pair_000 gains lines for the 2D detections that miss its truth only
+    # with annotated pairs included, pair_000 gains lines for the 2D detections that miss its truth
+    # only
     result = ran[1]["pair_000"]
     detections = detections_from_lines(result.detection_2d.candidates, before.shape)
     false_positives = score_stage(detections, before).FP

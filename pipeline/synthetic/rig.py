@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..calibration import StereoCalibration, essential_fundamental, intersect_rois
+from ..calibration import StereoCalibration, as_roi, essential_fundamental, intersect_rois
 from ..errors import ParameterError
 from .render import Camera
 
@@ -22,7 +22,8 @@ _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-
 
 @dataclass(frozen=True)
 class RawRig:
-    """Intrinsics ``K1 K2`` (3x3), distortion ``D1 D2`` (8), ``R`` (3x3), ``T`` (3, mm) for ``image_size``."""
+    """Intrinsics ``K1 K2`` (3x3), distortion ``D1 D2`` (8), ``R`` (3x3), ``T`` (3, mm) for
+    ``image_size``."""
 
     image_size: tuple[int, int]
     K1: np.ndarray
@@ -43,21 +44,22 @@ class RawRig:
             raise ParameterError(f"rig baseline T = {self.T.tolist()!r}: the cameras must be apart")
 
     @classmethod
-    def default(cls, image_size: tuple[int, int] = (1920, 1080), baseline_mm: float = 30.0) -> "RawRig":
-        """A small rig like the method's: 30 mm baseline, barrel distortion, cameras off by about a degree."""
+    def default(cls, image_size: tuple[int, int] = (1920, 1080), baseline_mm: float = 30.0) -> RawRig:
+        """A small rig like the method's: 30 mm baseline, barrel distortion, cameras off by about a
+        degree."""
         if not baseline_mm > 0:
             raise ParameterError(f"baseline_mm = {baseline_mm!r}: must be a positive length in mm")
         w, h = image_size
         s = w / 1920.0
         K1 = np.array([[1000.0 * s, 0, 955.0 * s], [0, 1002.0 * s, 548.0 * h / 1080], [0, 0, 1]])
         K2 = np.array([[1004.0 * s, 0, 970.0 * s], [0, 1005.5 * s, 541.0 * h / 1080], [0, 0, 1]])
-        D1 = [-0.11, 0.045, 0.0006, -0.0004, -0.003, 0.06, 0.012, 0.0]
-        D2 = [-0.105, 0.04, -0.0003, 0.0005, -0.002, 0.055, 0.01, 0.0]
+        D1 = np.array([-0.11, 0.045, 0.0006, -0.0004, -0.003, 0.06, 0.012, 0.0])
+        D2 = np.array([-0.105, 0.04, -0.0003, 0.0005, -0.002, 0.055, 0.01, 0.0])
         R = cv2.Rodrigues(np.radians([0.35, -0.6, 0.25]))[0]
         T = np.array([-baseline_mm, 0.18, -0.25])
         return cls((w, h), K1, D1, K2, D2, R, T)
 
-    def scaled(self, image_size: tuple[int, int]) -> "RawRig":
+    def scaled(self, image_size: tuple[int, int]) -> RawRig:
         """The same rig with its sensor read out at another resolution (intrinsics scaled)."""
         sx = image_size[0] / self.image_size[0]
         sy = image_size[1] / self.image_size[1]
@@ -78,12 +80,13 @@ class RawRig:
         return (self.K1, self.D1) if view == "left" else (self.K2, self.D2)
 
     @classmethod
-    def from_dict(cls, doc: dict) -> "RawRig":
+    def from_dict(cls, doc: dict) -> RawRig:
         """The rig of :meth:`to_dict` (as recorded in ``sync_truth.json`` and ``boards.json``)."""
         return cls(tuple(doc["image_size"]), doc["K1"], doc["D1"], doc["K2"], doc["D2"], doc["R"], doc["T"])
 
     def calibration(self) -> StereoCalibration:
-        """The :class:`~pipeline.calibration.StereoCalibration` a perfect calibration of this rig gives.
+        """The :class:`~pipeline.calibration.StereoCalibration` a perfect calibration of this rig
+        gives.
 
         Its true K, D, R, T at :attr:`image_size`, rectified by ``cv2.stereoRectify``
         (zero disparity at infinity, ``alpha = -1``) as :func:`pipeline.calibration.calibrate` does.
@@ -93,7 +96,7 @@ class RawRig:
                                                           flags=cv2.CALIB_ZERO_DISPARITY, alpha=-1)
         E, F = essential_fundamental(self.K1, self.K2, self.R, T)
         return StereoCalibration(image_size=self.image_size, K1=self.K1, D1=D1, K2=self.K2, D2=D2, R=self.R, T=T,
-                                 R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, roi1=tuple(roi1), roi2=tuple(roi2),
+                                 R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, roi1=as_roi(roi1), roi2=as_roi(roi2),
                                  common_roi=intersect_rois(roi1, roi2), unit="mm", E=E, F=F)
 
     def to_dict(self) -> dict:
@@ -104,7 +107,8 @@ class RawRig:
 
 
 class DistortedView:
-    """One raw camera: where each raw pixel's ray goes, and the ideal pinhole canvas that covers them.
+    """One raw camera: where each raw pixel's ray goes, and the ideal pinhole canvas that covers
+    them.
 
     ``ideal`` is a distortion-free camera with the same focal lengths and a
     canvas large enough to hold every raw pixel's undistorted position (its
@@ -137,5 +141,6 @@ class DistortedView:
         return Camera(self.ideal_K, self.ideal_size, R, C)
 
     def distort(self, image: np.ndarray, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
-        """Resample an image of :meth:`ideal_camera` into this raw camera (lens distortion applied)."""
+        """Resample an image of :meth:`ideal_camera` into this raw camera (lens distortion
+        applied)."""
         return cv2.remap(image, self.map_x, self.map_y, interpolation, borderMode=cv2.BORDER_REPLICATE)
