@@ -78,18 +78,19 @@ def line_fields(line) -> tuple[int, np.ndarray, np.ndarray, float, tuple[float, 
     if isinstance(line, dict):
         depth = np.array([math.nan if v is None else v for v in line["depth_m"]], np.float64)
         nearest = line["nearest_distance_m"]
-        interval = line.get("nearest_interval_m") or (nearest, nearest)
+        lo, hi = (math.inf if v is None else float(v)
+                  for v in line.get("nearest_interval_m") or (nearest, nearest))
         return (int(line["id"]), np.asarray(line["centre"], np.float64).reshape(-1, 2), depth,
-                math.nan if nearest is None else float(nearest),
-                tuple(math.inf if v is None else float(v) for v in interval), tuple(line.get("flags", ())))
+                math.nan if nearest is None else float(nearest), (lo, hi), tuple(line.get("flags", ())))
     return (int(line.id), np.asarray(line.centre, np.float64).reshape(-1, 2),
             np.asarray(line.depth_m, np.float64), float(line.nearest_distance_m),
-            tuple(float(v) for v in line.nearest_interval_m), tuple(line.flags))
+            (float(line.nearest_interval_m[0]), float(line.nearest_interval_m[1])), tuple(line.flags))
 
 
 def line_depth_errors(lines, instance_left: np.ndarray, depth_left_mm: np.ndarray, Q,
                       match_px: float = MATCH_PX) -> tuple[LineDepthError, ...]:
-    """:class:`LineDepthError` of each line (EnergyLine or lines-JSON line) that lies on a true line."""
+    """:class:`LineDepthError` of each line (EnergyLine or lines-JSON line) that lies on a true
+    line."""
     from scipy.spatial import cKDTree
 
     ys, xs = np.nonzero(instance_left > 0)
@@ -128,7 +129,8 @@ def line_depth_errors(lines, instance_left: np.ndarray, depth_left_mm: np.ndarra
 
 def exact_truth_points(instance_left: np.ndarray, depth_left_mm: np.ndarray, Q,
                        limit: int = 20000) -> np.ndarray:
-    """3D points (m, left-camera coordinates) of a generated pair's true line pixels, from its exact depth
+    """3D points (m, left-camera coordinates) of a generated pair's true line pixels, from its
+    exact depth
     through eq. 53's back-projection; at most ``limit`` of them, evenly taken."""
     ys, xs = np.nonzero(np.asarray(instance_left) > 0)
     z = np.asarray(depth_left_mm, np.float64)[ys, xs] / 1000.0

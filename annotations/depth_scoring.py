@@ -79,7 +79,8 @@ def write_pair_lines(pair_id: str, result, run_folder) -> Path:
 
 def stereo_pair_errors(pair_id: str, truth, lines, matches, Q, max_disparity: float, to_m: float,
                        tolerance_px: float = 5.0) -> list[LineDepthError]:
-    """Depth errors of a pair's correct detections (``matches``: the final stage's, chapter 4) against the
+    """Depth errors of a pair's correct detections (``matches``: the final stage's, chapter 4)
+    against the
     stereo truth of the lines they lie on; ``lines``: the run's lines JSON lines."""
     truths = {line.id: stereo_line(line, Q, max_disparity) for line in truth.lines if line.right_strokes}
     detected = {line_fields(line)[0]: line for line in lines}
@@ -110,7 +111,8 @@ def stereo_truth_points(truth, Q, max_disparity: float, to_m: float) -> np.ndarr
 
 
 def exact_pair_errors(pair_id: str, exact: tuple[np.ndarray, np.ndarray], lines, Q) -> list[LineDepthError]:
-    """Depth errors of a generated pair's lines against its exact depth (:func:`depth_errors.line_depth_errors`)."""
+    """Depth errors of a generated pair's lines against its exact depth
+    (:func:`depth_errors.line_depth_errors`)."""
     return [LineDepthError(pair_id, e.line_id, e.truth_line, e.true_depth_m, e.error_m, e.flags, "exact")
             for e in line_depth_errors(lines, *exact, Q)]
 
@@ -118,7 +120,8 @@ def exact_pair_errors(pair_id: str, exact: tuple[np.ndarray, np.ndarray], lines,
 def pair_depth_errors(pair_id: str, lines, Q, exact: tuple[np.ndarray, np.ndarray] | None = None, truth=None,
                       matches=(), max_disparity: float = 0.0, to_m: float = 1e-3) -> list[LineDepthError]:
     """A pair's depth errors against the best truth it has: the generator's exact depth (``exact``),
-    else stereo truth (``truth`` with right-view strokes, ``matches`` the final stage's); [] without."""
+    else stereo truth (``truth`` with right-view strokes, ``matches`` the final stage's); []
+    without."""
     if exact is not None:
         return exact_pair_errors(pair_id, exact, lines, Q)
     if truth is not None and truth.has_stereo:
@@ -129,7 +132,8 @@ def pair_depth_errors(pair_id: str, lines, Q, exact: tuple[np.ndarray, np.ndarra
 def depth_errors(project, run_name: str, evaluation, tolerance_px: float = 5.0) -> tuple[list, list]:
     """``(errors, skipped)``: a :class:`LineDepthError` per correct final-stage detection on pairs with
     stereo truth, and ``(pair id, why)`` for pairs with stereo truth that could not be compared.
-    The truth ``evaluation`` was scored against is reused (:attr:`annotations.runs.Evaluation.truths`)."""
+    The truth ``evaluation`` was scored against is reused
+    (:attr:`annotations.runs.Evaluation.truths`)."""
     from pipeline.outputs import read_lines_json
 
     from .runs import run_folder

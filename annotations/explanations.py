@@ -51,7 +51,8 @@ class ErrorItem:
 
 
 def verification_rejections(run: PairRun, stage: str, candidate_ids) -> list:
-    """The verification Rejections of ``stage`` on these candidates (``measured`` = score, ``limit`` = threshold)."""
+    """The verification Rejections of ``stage`` on these candidates (``measured`` = score,
+    ``limit`` = threshold)."""
     ids = set(candidate_ids)
     return [r for s in run.stages if s.stage == stage for r in s.rejections
             if r.test == TEST and r.subject == "candidate" and r.subject_id in ids]
@@ -91,7 +92,8 @@ def fp_text(match, stage: str, traces: Mapping, run: PairRun | None = None, scor
 
 
 def fn_text(fate, stage: str, verified=()) -> str:
-    """Where a true line was lost and why (LineFate); ``verified``: the verification Rejections that lost it."""
+    """Where a true line was lost and why (LineFate); ``verified``: the verification Rejections
+    that lost it."""
     if fate is None:
         return f"not found by {stage}"
     found = f"detected in {', '.join(fate.detected_in)}; " if fate.detected_in else ""
@@ -101,7 +103,8 @@ def fn_text(fate, stage: str, verified=()) -> str:
 
 
 def _lost_to_verification(evaluation: PairEvaluation, run: PairRun, fate) -> list:
-    """The verification Rejections that removed the candidates a true line was detected by, if that lost it."""
+    """The verification Rejections that removed the candidates a true line was detected by, if that
+    lost it."""
     if fate is None or fate.lost_at is None or TEST not in fate.tests:
         return []
     stages = [s.stage for s in evaluation.scores]

@@ -55,7 +55,8 @@ RUN_FORMAT = "catenary.run"
 RUN_VERSION = 1
 PAIR_FORMAT = "catenary.run-pair"
 PAIR_VERSION = 2
-"""2: lines may carry their verification ``score``, stages the ``threshold`` it was held to (1 still read)."""
+"""2: lines may carry their verification ``score``, stages the ``threshold`` it was held to (1
+still read)."""
 RUN_FILE = "run.json"
 DEFAULT_RUN = "default"
 STAGE_RESULTS = {"2D detection": "detection_2d", "2D verification": "verification_2d",
@@ -103,7 +104,8 @@ def stage_scores(result) -> dict[str, tuple[dict[int, float], float]]:
     for kind in ("verification_2d", "verification_3d"):
         v = getattr(result, kind, None)
         if v is not None and v.enabled:
-            tables.append((dict(zip(v.ids.tolist(), v.scores.tolist())), float(v.threshold)))
+            scores = dict(zip(v.ids.tolist(), v.scores.tolist(), strict=True))
+            tables.append((scores, float(v.threshold)))
     if not tables:
         return {}
     out = {}
@@ -603,7 +605,8 @@ def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[s
     skipped = [(p, "no ground truth") for p in no_truth] + [(p, "no result in the run") for p in no_result
                                                              if p not in no_truth]
     usable = [p for p in wanted if p not in no_truth and p not in no_result]
-    items, truths = [], {}
+    items: list[tuple[PairRun, dict[int, np.ndarray]]] = []
+    truths: dict[str, Truth] = {}
     for i, pid in enumerate(usable):
         report(progress, i / max(len(usable), 1), f"{pid}: scoring", cancel)
         items.append((record.load_pair(pid), _project_truth(project, pid, truth_source, truths)))

@@ -87,7 +87,8 @@ def _pair_job(document: ProjectDocument, pair_id: str) -> tuple[tuple, dict] | N
 
 
 def compare_pairs(jobs: dict, progress=None, cancel=None) -> dict:
-    """Worker body: each pair's :class:`LineDepthError` list, or the message why it could not be compared."""
+    """Worker body: each pair's :class:`LineDepthError` list, or the message why it could not be
+    compared."""
     from annotations.depth_errors import truth_depth
     from pipeline.outputs import read_lines_json
 
@@ -175,7 +176,8 @@ class DepthErrorsView(QtWidgets.QWidget):
 
     # ------------------------------------------------------------------ computing
     def refresh(self, pair_filter: str | None = None) -> None:
-        """Compare the scored pairs whose lines or truth changed (worker), then show the cached rows."""
+        """Compare the scored pairs whose lines or truth changed (worker), then show the cached
+        rows."""
         self.pair_filter = pair_filter
         jobs, keys = {}, {}
         for pair_id in self.document.pair_ids:

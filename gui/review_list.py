@@ -128,7 +128,8 @@ class ErrorModel(QtCore.QAbstractTableModel):
 
 
 class ErrorFilter(QtCore.QSortFilterProxyModel):
-    """Which rows show: a pair (None: all), stages, kinds, least size, a score range and a mark filter."""
+    """Which rows show: a pair (None: all), stages, kinds, least size, a score range and a mark
+    filter."""
 
     def __init__(self, parent: QtCore.QObject | None = None):
         super().__init__(parent)

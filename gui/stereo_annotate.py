@@ -248,8 +248,10 @@ class RightView(QtCore.QObject):
 
 
 def erase_strokes(strokes, path: np.ndarray, radius: float) -> tuple[Stroke, ...]:
-    """``strokes`` with the parts within ``radius`` (plus their half width) of the eraser ``path`` removed:
-    each stroke is resampled every pixel and split where the eraser cut it; unchanged strokes stay as they are."""
+    """``strokes`` with the parts within ``radius`` (plus their half width) of the eraser ``path``
+    removed:
+    each stroke is resampled every pixel and split where the eraser cut it; unchanged strokes stay
+    as they are."""
     from scipy.spatial import cKDTree
 
     from annotations.stereo_truth import resample
@@ -263,7 +265,7 @@ def erase_strokes(strokes, path: np.ndarray, radius: float) -> tuple[Stroke, ...
             out.append(stroke)
             continue
         edges = np.flatnonzero(np.diff(np.r_[0, ~hit, 0]))
-        for a, b in zip(edges[::2], edges[1::2]):
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
             if b - a >= 2:
                 out.append(Stroke(stroke.kind, tuple(map(tuple, pts[a:b].tolist())), stroke.width))
     return tuple(out)

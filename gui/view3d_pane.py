@@ -336,8 +336,10 @@ class View3DPane(QtWidgets.QWidget):
             self.cloud.set_cloud(self.points, self.colours, self._baseline_m(result), self.curves, self.truth)
 
     def _truth(self, pair_id: str, result) -> tuple[dict, dict]:
-        """The pair's true 3D points by kind and, with a result, each line's error against the exact depth
-        (:mod:`annotations.depth_errors`); cached until the result, the truth or the truth file change."""
+        """The pair's true 3D points by kind and, with a result, each line's error against the
+        exact depth
+        (:mod:`annotations.depth_errors`); cached until the result, the truth or the truth file
+        change."""
         from annotations.depth_errors import (
             exact_truth_points,
             line_depth_errors,

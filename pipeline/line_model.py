@@ -35,8 +35,8 @@ points have a disparity that passed the left-right check (eq. 52), or when
 the left view matches itself along the rows where the right view matched
 the line (:func:`twin_ratio`: a parallel wire that far away, whose right
 view the match may have found; a far line under a pixel of disparity was
-measured at a tenth of its distance so). A flagged line's distance is a range: its interval widened to include the
-range 3D filtering expects from its width in pixels (eq. 54-57).
+measured at a tenth of its distance so). A flagged line's distance is a range: its interval widened
+to include the range 3D filtering expects from its width in pixels (eq. 54-57).
 """
 
 from __future__ import annotations
@@ -77,12 +77,14 @@ TWIN_RATIO = 1.5
 """A line whose left view matches itself at its disparity with less than this times the cost of the
 right view (:func:`twin_ratio`) is flagged: the match may have jumped to a parallel wire."""
 TWIN_MARGIN_PX = 2.0
-"""The twin test applies to shifts that exceed the line's width by this much (else the shifted profile
-overlaps the line itself)."""
+"""The twin test applies to shifts that exceed the line's width by this much (else the shifted
+profile overlaps the line itself)."""
 TWIN_MIN_CONTRAST = 5.0
-"""Least contrast (lightness levels, 0-255) across the line's profiles for :func:`twin_ratio` to judge."""
+"""Least contrast (lightness levels, 0-255) across the line's profiles for :func:`twin_ratio` to
+judge."""
 TWIN_SEARCH_PX = 3.0
-"""The twin's own disparity (px) searched by :func:`twin_ratio`: a look-alike this close to the match."""
+"""The twin's own disparity (px) searched by :func:`twin_ratio`: a look-alike this close to the
+match."""
 
 EPIPOLAR = "within {angle:g} deg of the epipolar direction over {share:.0%} of its length"
 WEAK = "only {share:.0%} of its points have a disparity that passed the left-right check"
@@ -166,7 +168,8 @@ def epipolar_share(centre: np.ndarray, limit_rad: float) -> float:
 
 
 def twin_ratio(left: np.ndarray, right: np.ndarray, centre, disparity, width_px: float) -> tuple[float, float]:
-    """``(ratio, remaining px)``: whether the left view matches itself where the right view matched the line.
+    """``(ratio, remaining px)``: whether the left view matches itself where the right view matched
+    the line.
 
     A parallel wire ``s`` px along the rows (the epipolar lines, eq. 52) in
     the left view can be what the right view's match found: the line's

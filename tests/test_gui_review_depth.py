@@ -1,4 +1,5 @@
-"""The Review pane's depth errors: per-line table and plot against exact and stereo truth, cached."""
+"""The Review pane's depth errors: per-line table and plot against exact and stereo truth,
+cached."""
 
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ pytestmark = pytest.mark.gui
 
 @pytest.fixture(scope="module")
 def evaluated(tmp_path_factory):
-    """A generated pair (seed 1, 960x540) with stereo truth strokes, run and scored by `catenary evaluate`
+    """A generated pair (seed 1, 960x540) with stereo truth strokes, run and scored by `catenary
+    evaluate`
     (which writes each pair's lines.json)."""
     folder = write_synthetic_project(tmp_path_factory.mktemp("depth") / "proj", [1],
                                      SceneConfig(image_size=(960, 540)))
@@ -80,7 +82,8 @@ def test_exact_depth_rows_plot_and_cache(qtbot, tmp_path, evaluated, monkeypatch
             assert int(row["Points"]) == s["points"] and row["Median |err| (m)"] == f"{s['median_m']:.3f}"
             assert row["Median rel."] == f"{s['relative']:.1%}" and row["Distance (m)"] == f"{s['distance_m']:.2f}"
             assert row["Depth"].startswith("flagged" if e.flagged else "trusted")
-            # an independent look at the truth: the detected depth of each point within its error of the map
+            # an independent look at the truth: the detected depth of each point within its error
+            # of the map
             assert s["relative"] < 0.2
         plotted = sum(len(item.data) for item in review.depth.points.values())
         assert plotted == sum(e.points for e in expected)
@@ -107,7 +110,8 @@ def test_exact_depth_rows_plot_and_cache(qtbot, tmp_path, evaluated, monkeypatch
 
 
 def test_stereo_truth_rows_equal_evaluates_table(qtbot, tmp_path, evaluated):
-    """Without the generator's depth map the pane scores against the stereo strokes, as evaluate does."""
+    """Without the generator's depth map the pane scores against the stereo strokes, as evaluate
+    does."""
     folder = tmp_path / "proj"
     shutil.copytree(evaluated, folder)
     (folder / "synthetic" / "pair_000_truth.npz").unlink()

@@ -82,7 +82,8 @@ def test_right_view_brush_adds_a_right_stroke_of_the_selected_line(qtbot, pane):
 
 
 def test_right_view_polyline_and_eraser(qtbot, pane):
-    """Polyline vertices clicked in the right panel become one right stroke (Enter ends it, Escape drops
+    """Polyline vertices clicked in the right panel become one right stroke (Enter ends it, Escape
+    drops
     it); the eraser cuts a right stroke where it passes; each is one undo step."""
     from annotations.truth import Stroke
 

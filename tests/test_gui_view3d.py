@@ -105,7 +105,8 @@ def test_closing_ends_open3d_viewers(qtbot, tmp_path):
 
 
 def test_pane_draws_truth_points_beside_the_detections(qtbot, generated, tmp_path):
-    """Truth in 3D (issue 21): the generated pair's stereo strokes and exact depth, toggled by T, with a legend;
+    """Truth in 3D (issue 21): the generated pair's stereo strokes and exact depth, toggled by T,
+    with a legend;
     the exact points are the depth map's back-projection, the stereo ones lie on them."""
     from scipy.spatial import cKDTree
 
@@ -125,7 +126,8 @@ def test_pane_draws_truth_points_beside_the_detections(qtbot, generated, tmp_pat
     exact = pane.truth["exact"]
     on = np.isfinite(depth[instance > 0])
     assert len(exact) == min(int(on.sum()), 20000)
-    # projected back through the rig (x f / z + cx) each exact point lands on a true line pixel of that depth
+    # projected back through the rig (x f / z + cx) each exact point lands on a true line pixel of
+    # that depth
     Q = document.calibration().cropped_Q()
     f, cx, cy = Q[2, 3], -Q[0, 3], -Q[1, 3]
     u = np.rint(exact[:, 0] * f / exact[:, 2] + cx).astype(int)

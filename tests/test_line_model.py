@@ -158,7 +158,8 @@ def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
 
 
 def _wires(xs, shift, width=3, size=(200, 160), seed=0):
-    """A textured-free sky with dark vertical wires at ``xs`` (left view); the right view is the left
+    """A textured-free sky with dark vertical wires at ``xs`` (left view); the right view is the
+    left
     moved ``shift`` px to the left (every wire at the same true disparity)."""
     h, w = size[1], size[0]
     rng = np.random.default_rng(seed)
@@ -171,9 +172,12 @@ def _wires(xs, shift, width=3, size=(200, 160), seed=0):
 
 
 def test_a_match_on_a_parallel_wire_is_flagged_and_its_range_reaches_the_far_distance():
-    """Two wires 10 px apart, both at 1 px of disparity: matching the right view's other wire gives 11 px;
-    the left view matches itself 10 px along the rows as well, so the line is flagged and its interval
-    reaches the distance of the 1 px left over. The true match, and a lone wire at 11 px, are trusted."""
+    """Two wires 10 px apart, both at 1 px of disparity: matching the right view's other wire gives
+    11 px;
+    the left view matches itself 10 px along the rows as well, so the line is flagged and its
+    interval
+    reaches the distance of the 1 px left over. The true match, and a lone wire at 11 px, are
+    trusted."""
     from pipeline.line_model import TWIN_RATIO, twin_ratio
 
     params = Parameters()
@@ -196,7 +200,8 @@ def test_a_match_on_a_parallel_wire_is_flagged_and_its_range_reaches_the_far_dis
 
 
 def test_the_far_line_matched_on_its_neighbour_is_flagged_on_a_generated_pair():
-    """Generated 640x360 pair, seed 4: a line at 6.7 m (0.7 px of disparity) whose right-view match is the
+    """Generated 640x360 pair, seed 4: a line at 6.7 m (0.7 px of disparity) whose right-view match
+    is the
     parallel wire 8 px away (measured at 0.6 m) was reported as trusted; it is flagged now, with the
     reason, and its interval holds the true distance."""
     import dataclasses

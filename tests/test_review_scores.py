@@ -1,4 +1,5 @@
-"""Verification scores in run records and in the review (issue 13): stored, read strictly, worded."""
+"""Verification scores in run records and in the review (issue 13): stored, read strictly,
+worded."""
 
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ from pipeline.lines import Rejection
 def _verification(stage, candidates, scores, threshold):
     ids = np.array([c.id for c in candidates])
     scores = np.asarray(scores, float)
-    kept = tuple(c for c, s in zip(candidates, scores) if s >= threshold)
+    kept = tuple(c for c, s in zip(candidates, scores, strict=True) if s >= threshold)
     rejections = tuple(Rejection(stage, "candidate", c.id, "verification", float(s), threshold,
                                  np.zeros((0, 2), np.int32), f"removed by verification, score {s:.2f} < "
                                  f"{threshold:.2f}") for c, s in zip(candidates, scores) if s < threshold)
@@ -38,8 +39,10 @@ def _verification(stage, candidates, scores, threshold):
 
 
 def verified_result():
-    """2D: candidate 1 on true line 1 (2D score 0.12 < 0.40: removed), 5 on line 2 (0.90), 2 false (0.55);
-    3D verification keeps 5 (0.8) and removes 2 (0.3 < 0.5); merging joins nothing, growing keeps 5."""
+    """2D: candidate 1 on true line 1 (2D score 0.12 < 0.40: removed), 5 on line 2 (0.90), 2 false
+    (0.55);
+    3D verification keeps 5 (0.8) and removes 2 (0.3 < 0.5); merging joins nothing, growing keeps
+    5."""
     c1, c5, c2 = candidate(1, 10, 10, 100), candidate(5, 30, 10, 100), candidate(2, 45, 10, 40)
     v2 = _verification("2D verification", (c1, c5, c2), (0.12, 0.90, 0.55), 0.40)
     v3 = _verification("3D verification", (c5, c2), (0.80, 0.30), 0.50)
@@ -122,7 +125,8 @@ def test_merged_lines_take_their_weakest_candidates_score():
 
 
 def test_a_real_run_stores_the_pipelines_verification_scores(tmp_path):
-    """A run of the default pipeline (verification on) on a generated pair: the record holds the very
+    """A run of the default pipeline (verification on) on a generated pair: the record holds the
+    very
     scores and thresholds of the result's Verification stages."""
     from pipeline.run import run_pipeline
     from tests.gui_support import synthetic_project
