@@ -384,7 +384,8 @@ class View3DPane(QtWidgets.QWidget):
                     errors = {e.line_id: e for e in line_depth_errors(result.lines, *exact, Q)}
         except CatenaryError as exc:
             self.message.emit(f"No truth in 3D: {exc}")
-        points = {k: v for k, v in points.items() if len(v)}
+        # the dense exact points first, the sparser stereo truth drawn over them
+        points = {k: points[k] for k in ("exact", "stereo") if k in points and len(points[k])}
         self._truth_cache = {pair_id: (key, points, errors)}  # the current pair only: bounded memory
         return points, errors
 
