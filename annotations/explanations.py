@@ -68,18 +68,18 @@ def fp_text(match, stage: str, traces: Mapping, run: PairRun | None = None, scor
             threshold: float | None = None) -> str:
     """Where a false positive came from, what it survived and what removed it (FalsePositiveTrace)."""
     on = f"{match.on_truth:.0%} of its {match.n_pixels} px on the truth band (a TP needs 90 %)"
-    if score is not None:
-        limit = f" (threshold {threshold:.2f})" if threshold is not None else ""
-        on += f"; verification score {score:.2f}{limit}"
+    worded = set()  # the scores already given by "removed by verification, score ..."
     sources = [traces[s] for s in match.source_ids if s in traces]
     if not sources:
         made = ", ".join(map(str, match.source_ids))
-        return f"made by {stage} from candidates {made}, which were correct before it; {on}"
+        return f"made by {stage} from candidates {made}, which were correct before it; {on}" + \
+            _score_words(score, threshold)
     parts = []
     for t in sources:
         survived = ", ".join(t.survived) or "no stage"
         verified = verification_rejections(run, t.removed_at, (t.candidate_id,)) if run and t.removed_at else []
         if verified:
+            worded.add(round(min(r.measured for r in verified), 2))
             parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, "
                          f"{html.escape(_removal_words(verified))} at {t.removed_at}")
         elif t.removed_at:
@@ -88,7 +88,16 @@ def fp_text(match, stage: str, traces: Mapping, run: PairRun | None = None, scor
                          f"removed by {t.removed_at}{tests}")
         else:
             parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, survived {survived}")
-    return "; ".join(parts) + f"; {on}"
+    said = score is not None and round(score, 2) in worded
+    return "; ".join(parts) + f"; {on}" + ("" if said else _score_words(score, threshold))
+
+
+def _score_words(score: float | None, threshold: float | None) -> str:
+    """``"; verification score 0.55 (threshold 0.40)"``, or "" without a score."""
+    if score is None:
+        return ""
+    limit = f" (threshold {threshold:.2f})" if threshold is not None else ""
+    return f"; verification score {score:.2f}{limit}"
 
 
 def fn_text(fate, stage: str, verified=()) -> str:

@@ -39,15 +39,15 @@ def _verification(stage, candidates, scores, threshold):
 
 
 def verified_result():
-    """2D: candidate 1 on true line 1 (2D score 0.12 < 0.40: removed), 5 on line 2 (0.90), 2 false
-    (0.55);
-    3D verification keeps 5 (0.8) and removes 2 (0.3 < 0.5); merging joins nothing, growing keeps
-    5."""
+    """2D: candidate 1 on true line 1 (2D score 0.12 < 0.40: removed), 5 on line 2 (0.90), 2 and 3
+    false (0.55; 0.20: removed); 3D verification keeps 5 (0.8) and removes 2 (0.3 < 0.5); merging
+    joins nothing, growing keeps 5."""
     c1, c5, c2 = candidate(1, 10, 10, 100), candidate(5, 30, 10, 100), candidate(2, 45, 10, 40)
-    v2 = _verification("2D verification", (c1, c5, c2), (0.12, 0.90, 0.55), 0.40)
+    c3 = candidate(3, 45, 60, 90)  # false, 2D score 0.20: removed by 2D verification
+    v2 = _verification("2D verification", (c1, c5, c2, c3), (0.12, 0.90, 0.55, 0.20), 0.40)
     v3 = _verification("3D verification", (c5, c2), (0.80, 0.30), 0.50)
     empty = np.zeros(SHAPE, np.int32)
-    stages = {"2D detection": (c1, c5, c2), "2D verification": v2.kept, "3D filtering": v2.kept,
+    stages = {"2D detection": (c1, c5, c2, c3), "2D verification": v2.kept, "3D filtering": v2.kept,
               "3D verification": v3.kept, "merging": v3.kept, "growing": v3.kept}
     return SimpleNamespace(
         features=SimpleNamespace(edge_map_initial=empty.astype(bool), labels_initial=empty, labels=empty),
@@ -60,7 +60,7 @@ def verified_result():
 def test_each_stage_keeps_its_lines_scores_through_the_record(tmp_path):
     run = pair_run_from_result("pair_000", verified_result())
     scores = {r.stage: (dict(r.scores), r.threshold) for r in run.stages}
-    assert scores["2D detection"] == ({1: 0.12, 5: 0.90, 2: 0.55}, 0.40)
+    assert scores["2D detection"] == ({1: 0.12, 5: 0.90, 2: 0.55, 3: 0.20}, 0.40)
     assert scores["2D verification"] == ({5: 0.90, 2: 0.55}, 0.40)
     assert scores["3D filtering"] == ({5: 0.80, 2: 0.30}, 0.50)  # 3D verification's score from here on
     assert scores["growing"] == ({5: 0.80}, 0.50)
@@ -84,7 +84,7 @@ def test_version_1_records_still_read_and_bad_scores_are_refused(tmp_path):
     path.write_text(json.dumps(old))
     back = load_pair_run(path)
     assert all(not r.scores and r.threshold is None for r in back.stages)
-    assert [len(r.detections) for r in back.stages] == [3, 2, 2, 1, 1, 1]
+    assert [len(r.detections) for r in back.stages] == [4, 2, 2, 1, 1, 1]
     cases = ((lambda d: d["stages"][1]["lines"][0].update(score=1.5),
               r"stages\[1\]\.lines\[0\]\.score: must lie in \[0, 1\]"),
              (lambda d: d["stages"][0].update(threshold="high"),
@@ -109,6 +109,10 @@ def test_review_items_carry_the_score_and_say_verification_removed_them():
     assert fp.score == pytest.approx(0.55)
     assert "removed by verification, score 0.30 < 0.50 at 3D verification" in html.unescape(fp.text)
     assert "verification score 0.55 (threshold 0.40)" in fp.text
+    # where the removal already gives the line's score, it is not said twice
+    removed = html.unescape(by[("2D detection", "FP", 3)].text)
+    assert "removed by verification, score 0.20 < 0.40 at 2D verification" in removed
+    assert removed.count("0.20") == 1 and by[("2D detection", "FP", 3)].score == pytest.approx(0.20)
     assert by[("growing", "TP", 5)].score == pytest.approx(0.80)
     assert not [k for k in by if k[0] == "2D detection" and k[1] == "FN"]  # both lines found in 2D
 
