@@ -33,7 +33,8 @@ def _verification(stage, candidates, scores, threshold):
     kept = tuple(c for c, s in zip(candidates, scores, strict=True) if s >= threshold)
     rejections = tuple(Rejection(stage, "candidate", c.id, "verification", float(s), threshold,
                                  np.zeros((0, 2), np.int32), f"removed by verification, score {s:.2f} < "
-                                 f"{threshold:.2f}") for c, s in zip(candidates, scores) if s < threshold)
+                                 f"{threshold:.2f}")
+                       for c, s in zip(candidates, scores, strict=True) if s < threshold)
     return SimpleNamespace(ids=ids, scores=scores, threshold=threshold, enabled=True, kept=kept,
                            rejections=rejections)
 
@@ -146,7 +147,8 @@ def test_a_real_run_stores_the_pipelines_verification_scores(tmp_path):
     stored = {r.stage: r for r in record.load_pair("pair_000").stages}
     v2, v3 = results["r"].verification_2d, results["r"].verification_3d
     assert v2.enabled and len(v2.ids) > 3
-    assert dict(stored["2D detection"].scores) == pytest.approx(dict(zip(v2.ids.tolist(), v2.scores.tolist())))
+    expected = dict(zip(v2.ids.tolist(), v2.scores.tolist(), strict=True))
+    assert dict(stored["2D detection"].scores) == pytest.approx(expected)
     assert stored["2D detection"].threshold == pytest.approx(v2.threshold)
     kept3 = {c.id for c in v3.kept}
     assert set(stored["3D verification"].scores) == kept3
