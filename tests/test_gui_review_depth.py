@@ -34,7 +34,7 @@ def evaluated(tmp_path_factory):
     return folder
 
 
-def _review(qtbot, tmp_path, folder):
+def _review(qtbot, tmp_path, folder, wait=True):
     from gui.run_selector import RunLoader
     from tests.gui_support import shown_main_window
 
@@ -46,7 +46,9 @@ def _review(qtbot, tmp_path, folder):
     window.tabs.setCurrentWidget(review)
     review.refresh()
     review.left_tabs.setCurrentWidget(review.depth)
-    qtbot.waitUntil(lambda: not review.depth.slot.busy and bool(review.depth.cache), timeout=60_000)
+    if wait:
+        qtbot.waitUntil(lambda: not review.depth.slot.busy and bool(review.depth.cache),
+                        timeout=60_000)
     return window, review
 
 
@@ -129,5 +131,37 @@ def test_stereo_truth_rows_equal_evaluates_table(qtbot, tmp_path, evaluated):
             assert int(row["Points"]) == int(r["points"])
             assert np.isclose(float(row["Median |err| (m)"]), float(r["median |error| m"]), atol=6e-4)
             assert np.isclose(float(row["p90 |err| (m)"]), float(r["p90 |error| m"]), atol=6e-4)
+    finally:
+        _close(window)
+
+
+def test_a_result_of_this_session_is_compared_without_a_lines_file(qtbot, tmp_path, evaluated):
+    """A pair run in the app (its result in memory, no lines.json): the rows come from the result."""
+    import dataclasses
+
+    from annotations.metrics import evaluate_pair
+    from pipeline.fileio import read_image
+    from pipeline.parameters import Parameters
+    from pipeline.run import run_pipeline
+
+    folder = tmp_path / "proj"
+    shutil.copytree(evaluated, folder)
+    shutil.rmtree(folder / "runs")
+    window, review = _review(qtbot, tmp_path, folder, wait=False)
+    try:
+        doc = window.document
+        assert not review.depth.cache  # no run: nothing to compare
+        left, right = (read_image(folder / "pairs" / f"pair_000_{side}.png") for side in ("left", "right"))
+        params = dataclasses.replace(Parameters(), verification="off")
+        result = run_pipeline(left, right, doc.calibration(), params, rectified=True)
+        doc.set_result("pair_000", result)
+        doc.set_scores("pair_000", evaluate_pair(doc.records["pair_000"], doc.truth("pair_000")))
+        review.refresh()
+        qtbot.waitUntil(lambda: not review.depth.slot.busy and bool(review.depth.cache), timeout=60_000)
+        expected = [e for e in exact_pair_errors("pair_000", truth_depth(folder, "pair_000"), result.lines,
+                                                 result.preprocessing.Q) if e.points]
+        rows = _table(review)
+        assert sorted(int(r["Line"]) for r in rows) == sorted(e.detection_id for e in expected)
+        assert sorted(int(r["Points"]) for r in rows) == sorted(e.points for e in expected)
     finally:
         _close(window)
