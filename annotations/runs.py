@@ -54,7 +54,9 @@ from .truth import DEFAULT_TOLERANCE_PX, Truth
 RUN_FORMAT = "catenary.run"
 RUN_VERSION = 1
 PAIR_FORMAT = "catenary.run-pair"
-PAIR_VERSION = 1
+PAIR_VERSION = 2
+"""2: lines may carry their verification ``score``, stages the ``threshold`` it was held to (1
+still read)."""
 RUN_FILE = "run.json"
 DEFAULT_RUN = "default"
 STAGE_RESULTS = {"2D detection": "detection_2d", "2D verification": "verification_2d",
@@ -78,13 +80,44 @@ def pair_run_from_result(pair_id: str, result) -> PairRun:
     features = result.features
     shape = tuple(features.labels.shape[:2])
     stages = []
+    scored = stage_scores(result)
     for name, lines in result.stage_lines().items():
         stage_result = getattr(result, STAGE_RESULTS.get(name, ""), None)
+        scores, threshold = scored.get(name, ({}, None))
         stages.append(StageRecord(name, detections_from_lines(lines, shape),
-                                  tuple(getattr(stage_result, "rejections", ()) or ())))
+                                  tuple(getattr(stage_result, "rejections", ()) or ()), scores, threshold))
     evidence = EdgeEvidence(np.asarray(features.edge_map_initial, bool), np.asarray(features.labels_initial, np.int32),
                             np.asarray(features.labels, np.int32))
     return PairRun(pair_id, shape, tuple(stages), evidence)
+
+
+def stage_scores(result) -> dict[str, tuple[dict[int, float], float]]:
+    """Each stage's lines' verification scores and the threshold that applied (issue 13).
+
+    Lines up to 2D verification carry 2D verification's score; 3D filtering's
+    and later ones 3D verification's (2D's when the model has no 3D
+    classifier). A merged or grown line takes the lowest score of the
+    candidates it was made from (its weakest part). Empty when verification
+    was off.
+    """
+    tables = []
+    for kind in ("verification_2d", "verification_3d"):
+        v = getattr(result, kind, None)
+        if v is not None and v.enabled:
+            scores = dict(zip(v.ids.tolist(), v.scores.tolist(), strict=True))
+            tables.append((scores, float(v.threshold)))
+    if not tables:
+        return {}
+    out = {}
+    for name, lines in result.stage_lines().items():
+        table, threshold = tables[0] if name in ("2D detection", "2D verification") else tables[-1]
+        scores = {}
+        for line in lines:
+            known = [table[s] for s in (line.source_ids or (line.id,)) if s in table]
+            if known:
+                scores[int(line.id)] = float(min(known))
+        out[name] = (scores, threshold)
+    return out
 
 
 # ---------------------------------------------------------------------- pair files
@@ -107,7 +140,9 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
         stages.append({
             "name": record.stage,
             "lines": [{"id": d.id, "source_ids": list(d.source_ids), "pixels": int(d.pixels.size)}
+                      | ({"score": record.scores[d.id]} if d.id in record.scores else {})
                       for d in record.detections],
+            **({"threshold": record.threshold} if record.threshold is not None else {}),
             "rejections": [{"stage": r.stage, "subject": r.subject, "subject_id": int(r.subject_id), "test": r.test,
                             "measured": _finite(r.measured), "limit": _finite(r.limit), "detail": r.detail,
                             "pixels": int(len(r.pixels))} for r in record.rejections]})
@@ -185,7 +220,8 @@ def load_pair_run(path: str | Path) -> PairRun:
         name = reader.get(item, "name", at, reader.nonempty_string)
         pixels = _array(npz, arrays, f"s{i}_line_pixels", 1)
         rpixels = _array(npz, arrays, f"s{i}_rejection_pixels", 2)
-        detections, start = [], 0
+        detections, scores, start = [], {}, 0
+        threshold = reader.get(item, "threshold", at, lambda v, w: _fraction(reader, v, w), optional=True)
         for j, line in enumerate(reader.get(item, "lines", at, reader.array)):
             lat = f"{at}.lines[{j}]"
             line = reader.obj(line, lat)
@@ -198,6 +234,9 @@ def load_pair_run(path: str | Path) -> PairRun:
             sources = tuple(reader.integer(s, f"{lat}.source_ids[{k}]")
                             for k, s in enumerate(reader.get(line, "source_ids", lat, reader.array)))
             detections.append(Detection(reader.get(line, "id", lat, reader.integer), chunk, sources))
+            score = reader.get(line, "score", lat, lambda v, w: _fraction(reader, v, w), optional=True)
+            if score is not None:
+                scores[detections[-1].id] = score
             start += n
         if start != len(pixels):
             raise reader.fail(f"{at}.lines", f"the lines hold {start} pixels, the arrays file {len(pixels)}")
@@ -217,7 +256,7 @@ def load_pair_run(path: str | Path) -> PairRun:
             start += n
         if start != len(rpixels):
             raise reader.fail(f"{at}.rejections", f"the records hold {start} pixels, the arrays file {len(rpixels)}")
-        stages.append(StageRecord(name, tuple(detections), tuple(rejections)))
+        stages.append(StageRecord(name, tuple(detections), tuple(rejections), scores, threshold))
     evidence = None
     if reader.get(doc, "evidence", "", reader.boolean, optional=True, default=False):
         maps = [_array(npz, arrays, k, 2) for k in ("edge_map_initial", "labels_initial", "labels")]
@@ -226,6 +265,14 @@ def load_pair_run(path: str | Path) -> PairRun:
                 raise npz.fail(k, f"is {m.shape[1]}x{m.shape[0]}, the record says {w}x{h}")
         evidence = EdgeEvidence(maps[0].astype(bool), maps[1].astype(np.int32), maps[2].astype(np.int32))
     return PairRun(pair, (h, w), tuple(stages), evidence)
+
+
+def _fraction(reader: StrictReader, value, where: str) -> float:
+    """A verification score or threshold: a number in [0, 1]."""
+    number = reader.number(value, where)
+    if not 0.0 <= number <= 1.0:
+        raise reader.fail(where, f"must lie in [0, 1], got {number!r}")
+    return number
 
 
 def _array(reader: StrictReader, arrays: dict, key: str, ndim: int) -> np.ndarray:
@@ -455,6 +502,8 @@ class Evaluation:
     comparisons: tuple[Comparison, ...]
     settings: dict
     skipped: tuple[tuple[str, str], ...] = ()  # (pair id, why)
+    truths: dict = field(default_factory=dict, compare=False, repr=False)
+    """The project truth each pair was scored against, by pair id (depth scoring reuses it)."""
 
 
 def score(title: str, items: Iterable[tuple[PairRun, Truth | np.ndarray | Mapping[int, np.ndarray]]], tolerance_px: int = DEFAULT_TOLERANCE_PX,
@@ -475,30 +524,40 @@ def score(title: str, items: Iterable[tuple[PairRun, Truth | np.ndarray | Mappin
     return Evaluation(title, evaluations, summaries, compare_stages(summaries), settings, tuple(skipped))
 
 
+def read_truth_arrays(path: Path, keys: Sequence[str]) -> tuple[np.ndarray, ...]:
+    """Arrays ``keys`` of a generator truth file (``synthetic/<id>_truth.npz``), read strictly."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            for key in keys:
+                if key not in data.files:
+                    raise FileFormatError(path, "missing", key)
+            return tuple(np.asarray(data[key]) for key in keys)
+    except NPZ_ERRORS as exc:
+        raise FileFormatError(path, f"not a readable .npz file ({exc})") from None
+
+
 def synthetic_truth(project: Project, pair_id: str) -> np.ndarray:
     """The generator's exact left instance mask of a synthetic pair (``synthetic/<id>_truth.npz``)."""
     path = project.path(f"synthetic/{pair_id}_truth.npz")
     if not path.is_file():
         raise InputError(f"{path}: no generator truth for pair {pair_id} (not a synthetic pair)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if "instance_left" not in data.files:
-                raise FileFormatError(path, "missing", "instance_left")
-            return np.asarray(data["instance_left"]).astype(np.uint16)
-    except NPZ_ERRORS as exc:
-        raise FileFormatError(path, f"not a readable .npz file ({exc})") from None
+    return read_truth_arrays(path, ("instance_left",))[0].astype(np.uint16)
 
 
 PairSource = Callable[[str], tuple[np.ndarray, dict, PairRun]]
 """``source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)``: what a report draws for a pair."""
 
 
-def _project_truth(project: Project, pair_id: str, truth_source: str) -> dict[int, np.ndarray]:
+def _project_truth(project: Project, pair_id: str, truth_source: str,
+                   loaded: dict | None = None) -> dict[int, np.ndarray]:
+    """The pair's true line masks; the project truth read is kept in ``loaded`` when given."""
     if truth_source == "synthetic":
         return truth_line_masks(synthetic_truth(project, pair_id))
     truth = project.load_truth(pair_id)
     if truth is None:
         raise InputError(f"pair {pair_id} has no ground truth")
+    if loaded is not None:
+        loaded[pair_id] = truth
     return truth.line_masks()
 
 
@@ -546,12 +605,13 @@ def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[s
     skipped = [(p, "no ground truth") for p in no_truth] + [(p, "no result in the run") for p in no_result
                                                              if p not in no_truth]
     usable = [p for p in wanted if p not in no_truth and p not in no_result]
-    items = []
+    items: list[tuple[PairRun, dict[int, np.ndarray]]] = []
+    truths: dict[str, Truth] = {}
     for i, pid in enumerate(usable):
         report(progress, i / max(len(usable), 1), f"{pid}: scoring", cancel)
-        items.append((record.load_pair(pid), _project_truth(project, pid, truth_source)))
-    evaluation = score(f"{project.name} / run {name}", items, tolerance_px, min_on_truth, max_dist, pixel_method,
-                       truth_source, skipped)
+        items.append((record.load_pair(pid), _project_truth(project, pid, truth_source, truths)))
+    evaluation = dataclasses.replace(score(f"{project.name} / run {name}", items, tolerance_px, min_on_truth,
+                                           max_dist, pixel_method, truth_source, skipped), truths=truths)
     report(progress, 1.0, "scored", cancel)
     return evaluation
 
