@@ -37,6 +37,7 @@ logic, and the sequential cluster merging in lock-step over all borders.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -45,6 +46,9 @@ from .errors import InputError
 from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
 from .progress import report
+
+if TYPE_CHECKING:
+    from .feature_extraction import FeatureExtraction
 
 STAGE = "2D detection"
 TEST_B1_MSE = "B1 fit mean squared error (px^2)"
@@ -197,7 +201,7 @@ def _merge_clusters(cluster_group, cluster_moments, first_xy, last_xy, frame, gr
     return run
 
 
-def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detection2D:
+def detect_2d(features: FeatureExtraction, params: Parameters, progress=None, cancel=None) -> Detection2D:
     """2D energy line detection of 3.2.3 on a :class:`~pipeline.feature_extraction.FeatureExtraction`."""
     labels = np.asarray(features.labels)
     if labels.ndim != 2:

@@ -51,12 +51,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .calibration import length_in_cm
 from .lines import LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
+
+if TYPE_CHECKING:
+    from .depth import DepthEstimate
+    from .detection_2d import Detection2D
+    from .preprocessing import PreprocessedPair
 
 STAGE = "3D filtering"
 DEPTH_TEST = "expected depth (eq. 54-61)"
@@ -119,7 +125,8 @@ class Filtering3D:
         raise KeyError(candidate_id)
 
 
-def filter_3d(detection_2d, depth, preprocessed, params: Parameters) -> Filtering3D:
+def filter_3d(detection_2d: Detection2D, depth: DepthEstimate, preprocessed: PreprocessedPair,
+              params: Parameters) -> Filtering3D:
     """Apply 3.2.5.1 and 3.2.5.2 to every 2D candidate of ``detection_2d`` (a ``Detection2D``)."""
     candidates = tuple(detection_2d.candidates)
     measurements = measure_lines(candidates, depth, preprocessed, params)

@@ -33,7 +33,9 @@ test that blocked it (growing removes no line).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,6 +43,11 @@ from .lines import LineCandidate, Rejection, frozen_array
 from .merging import fit_borders, line_from_pairs, ordered_pairs, sample_map, unique_points
 from .parameters import Parameters
 from .progress import report
+
+if TYPE_CHECKING:
+    from .depth import DepthEstimate
+    from .feature_extraction import FeatureExtraction
+    from .preprocessing import PreprocessedPair
 
 STAGE = "growing"
 END_NAMES = ("start", "end")
@@ -708,7 +715,8 @@ def _blocked_try(batch: _Tries, b: int, visit: list[int]) -> _Blocked:
     return _Blocked("catheter disparity", float(worst), float(lo if worst < lo else hi), straight, size)
 
 
-def grow_lines(lines, depth, features, preprocessed, params: Parameters, progress=None, cancel=None) -> Growing:
+def grow_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: FeatureExtraction,
+               preprocessed: PreprocessedPair, params: Parameters, progress=None, cancel=None) -> Growing:
     """Grow every line at both extremes as far as the catheter allows (3.2.7).
 
     Needs ``depth.disparity`` (NaN invalid) and ``depth.max_disparity``,

@@ -20,7 +20,9 @@ kept as a :class:`~pipeline.lines.Rejection` with subject ``"pair"``
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +30,11 @@ from .curve_fit import fit_groups
 from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
 from .progress import report
+
+if TYPE_CHECKING:
+    from .depth import DepthEstimate
+    from .feature_extraction import FeatureExtraction
+    from .preprocessing import PreprocessedPair
 
 STAGE = "merging"
 END_NAMES = ("start", "end")
@@ -405,7 +412,8 @@ def _screen_directions(todo: list[tuple[int, int]], ends: dict[int, _Ends],
     return out
 
 
-def merge_lines(lines, depth, features, preprocessed, params: Parameters, progress=None, cancel=None) -> Merging:
+def merge_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: FeatureExtraction,
+                preprocessed: PreprocessedPair, params: Parameters, progress=None, cancel=None) -> Merging:
     """Join segments of the same energy line until no pair merges (3.2.6, Figure 90).
 
     Uses ``depth.disparity`` (NaN where invalid); ``features`` and
