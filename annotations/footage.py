@@ -17,7 +17,15 @@ that records, for every frame:
   difference shows the roll). The
   rig's shake and motion move both views alike, so the two streams' shifts are
   the same time signal whatever the disparity and exposure (what the sync
-  alignment of :mod:`annotations.sync_alignment` compares).
+  alignment of :mod:`annotations.sync_alignment` compares);
+- its row profile: on the ``SHIFT_WIDTH`` thumbnail, rectified with the rig's
+  calibration when one is given (:class:`ViewRectification`) and cropped to the
+  common ROI, the mean grey level of each row in ``PROFILE_STRIPS`` vertical
+  strips, resampled to ``PROFILE_ROWS + 1`` rows, differenced down the rows and
+  normalised per strip. Rectified views of the same moment have the same rows
+  (disparity only moves content along a row, within a strip), whatever the
+  exposure; the rig's tilt and roll between two moments change them. This is
+  how the alignment compares the images themselves.
 
 Random access then decodes sequentially when moving forwards, keeps a small
 LRU cache of decoded frames, and seeks otherwise; every decoded frame is
@@ -38,13 +46,14 @@ import math
 import re
 import threading
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
 import cv2
 import numpy as np
 
+from pipeline.calibration import StereoCalibration
 from pipeline.errors import FileFormatError, InputError
 from pipeline.fileio import atomic_write_bytes, read_image
 from pipeline.progress import CancelToken, ProgressCallback, report
@@ -55,8 +64,10 @@ MOTION_LAGS = 6
 THUMBNAIL_WIDTH = 160
 SHIFT_WIDTH = 480
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".pgm", ".ppm")
+PROFILE_STRIPS = 6
+PROFILE_ROWS = 64
 INDEX_FORMAT = "catenary.footage-index"
-INDEX_VERSION = 4
+INDEX_VERSION = 5
 DEFAULT_CACHE_BYTES = 256 * 1024 * 1024
 
 
@@ -82,6 +93,55 @@ def _shrunk(grey: np.ndarray, width: int) -> np.ndarray:
     return small.astype(np.float32)
 
 
+class ViewRectification:
+    """Undistort-rectify maps of one view at thumbnail scale, and the common ROI there (3.2.1.3-4).
+
+    Built per thumbnail size; ``digest`` names the calibration and view (index cache key).
+    """
+
+    def __init__(self, calibration: StereoCalibration, view: str):
+        if view not in ("left", "right"):
+            raise InputError(f"view {view!r}: must be 'left' or 'right'")
+        self.calibration, self.view = calibration, view
+        c = calibration
+        parts = [c.K1, c.D1, c.R1, c.P1] if view == "left" else [c.K2, c.D2, c.R2, c.P2]
+        self._camera = [np.asarray(m, dtype=np.float64) for m in parts]
+        blob = np.concatenate([m.ravel() for m in self._camera] + [np.asarray(c.common_roi, float)])
+        self.digest = view + ":" + hashlib.blake2b(blob.tobytes(), digest_size=8).hexdigest()
+        self._maps: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, tuple[int, int, int, int]]] = {}
+
+    def usable(self, frame_size: tuple[int, int]) -> bool:
+        """The calibration is for frames of this size."""
+        return tuple(frame_size) == tuple(self.calibration.image_size)
+
+    def apply(self, grey: np.ndarray) -> np.ndarray:
+        """The rectified, ROI-cropped view of a thumbnail of a raw frame of the calibration's size."""
+        h, w = grey.shape
+        if (w, h) not in self._maps:
+            s = w / self.calibration.image_size[0]
+            K, D, R, P = (m.copy() for m in self._camera)
+            K[:2] *= s
+            P[:2] *= s
+            mx, my = cv2.initUndistortRectifyMap(K, D, R, P, (w, h), cv2.CV_32FC1)
+            x, y, rw, rh = (round(v * s) for v in self.calibration.common_roi)
+            x, y = min(max(x, 0), w - 2), min(max(y, 0), h - 2)
+            roi = (x, y, max(2, min(rw, w - x)), max(PROFILE_ROWS // 4, min(rh, h - y)))
+            self._maps[(w, h)] = (mx, my, roi)
+        mx, my, (x, y, rw, rh) = self._maps[(w, h)]
+        return cv2.remap(grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[y:y + rh, x:x + rw]
+
+
+def row_profile(grey: np.ndarray) -> np.ndarray:
+    """``(PROFILE_STRIPS * PROFILE_ROWS,)`` float32: the differenced row means per strip, unit norm each."""
+    grey = np.asarray(grey, dtype=np.float32)
+    small = cv2.resize(grey, (PROFILE_STRIPS, PROFILE_ROWS + 1), interpolation=cv2.INTER_AREA)
+    prof = np.diff(small, axis=0).T  # strips x rows
+    prof = prof - prof.mean(axis=1, keepdims=True)
+    norm = np.linalg.norm(prof, axis=1, keepdims=True)
+    prof = np.where(norm > 1e-6, prof / np.maximum(norm, 1e-6), 0.0) / math.sqrt(PROFILE_STRIPS)
+    return prof.ravel().astype(np.float32)
+
+
 @dataclass(frozen=True)
 class StreamIndex:
     """What the indexing pass measured of one stream.
@@ -91,7 +151,8 @@ class StreamIndex:
     NaN where ``k < m``. ``timestamps`` are seconds from the container, or
     None when it has none (image sequences); ``timestamps_synthetic`` says they
     are only index / fps (a constant-rate container: drops cannot show in them). ``declared_frame_count`` is what
-    the container claims; fewer decodable frames means the file is truncated.
+    the container claims; fewer decodable frames means the file is truncated. ``profiles`` are the
+    row profiles (module doc), rectified as ``rectification`` names (empty: raw frames).
     """
 
     path: Path
@@ -110,6 +171,9 @@ class StreamIndex:
     file_size: int = 0
     file_mtime_ns: int = 0
     timestamps_synthetic: bool = False  # the container's timestamps are index / fps (constant rate)
+    profiles: np.ndarray = field(
+        default_factory=lambda: np.zeros((0, PROFILE_STRIPS * PROFILE_ROWS), np.float16))
+    rectification: str = ""  # ViewRectification.digest of the profiles; "" = raw frames
 
     @property
     def motion_energy(self) -> np.ndarray:
@@ -132,7 +196,9 @@ class StreamIndex:
 class _MotionAccumulator:
     """Motion energy at lags 1..MOTION_LAGS while frames stream past."""
 
-    def __init__(self) -> None:
+    def __init__(self, rectification: ViewRectification | None = None) -> None:
+        self.rectification = rectification
+        self.profiles: list[np.ndarray] = []
         self.recent: list[np.ndarray] = []
         self.rows: list[np.ndarray] = []
         self.shifts: list[tuple[float, ...]] = []
@@ -154,6 +220,10 @@ class _MotionAccumulator:
                 row += [dx * scale, dy * scale]
             self.shifts.append(tuple(row))
         self._previous = grey
+        if self.rectification is not None and not self.rectification.usable((rgb.shape[1], rgb.shape[0])):
+            self.rectification = None  # the calibration is for another frame size: raw profiles
+        self.profiles.append(row_profile(grey if self.rectification is None
+                                         else self.rectification.apply(grey)))
         thumb = cv2.GaussianBlur(_shrunk(full_grey, THUMBNAIL_WIDTH), (3, 3), 0)
         row = np.full(MOTION_LAGS, np.nan, dtype=np.float32)
         for m, previous in enumerate(reversed(self.recent), start=1):
@@ -171,6 +241,13 @@ class _MotionAccumulator:
 
     def shift_array(self) -> np.ndarray:
         return np.asarray(self.shifts, dtype=np.float32).reshape(-1, 4)
+
+    def profile_array(self) -> np.ndarray:
+        return np.asarray(self.profiles, dtype=np.float16).reshape(-1, PROFILE_STRIPS * PROFILE_ROWS)
+
+    @property
+    def digest(self) -> str:
+        return self.rectification.digest if self.rectification is not None else ""
 
 
 def _open_capture(path: Path) -> cv2.VideoCapture:
@@ -201,7 +278,8 @@ def synthetic_timestamps(stamps: Optional[np.ndarray], fps: float) -> bool:
 
 
 def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
-                cancel: Optional[CancelToken] = None, allow_truncated: bool = False) -> StreamIndex:
+                cancel: Optional[CancelToken] = None, allow_truncated: bool = False,
+                rectification: ViewRectification | None = None) -> StreamIndex:
     """Decode a video once, sequentially, and measure every frame (see the module doc).
 
     Raises :class:`InputError` if the file is missing, cannot be opened,
@@ -221,7 +299,7 @@ def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
         fps = float(capture.get(cv2.CAP_PROP_FPS) or float("nan"))
         if not (math.isfinite(fps) and 0 < fps < 10000):
             fps = float("nan")
-        motion = _MotionAccumulator()
+        motion = _MotionAccumulator(rectification)
         prints: list[int] = []
         stamps: list[float] = []
         size: Optional[tuple[int, int]] = None
@@ -262,7 +340,8 @@ def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
         fingerprints=np.asarray(prints[:count], dtype=np.uint64), motion=motion.array()[:count],
         shifts=motion.shift_array()[:count], declared_frame_count=declared or None, truncated=truncated,
         file_size=stat.st_size, file_mtime_ns=stat.st_mtime_ns,
-        timestamps_synthetic=synthetic_timestamps(timestamps, fps))
+        timestamps_synthetic=synthetic_timestamps(timestamps, fps),
+        profiles=motion.profile_array()[:count], rectification=motion.digest)
 
 
 def image_sequence_files(folder: str | Path) -> tuple[Path, ...]:
@@ -274,7 +353,8 @@ def image_sequence_files(folder: str | Path) -> tuple[Path, ...]:
 
 
 def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None,
-                 cancel: Optional[CancelToken] = None) -> StreamIndex:
+                 cancel: Optional[CancelToken] = None,
+                 rectification: ViewRectification | None = None) -> StreamIndex:
     """Index a folder of images as a stream (one image per frame, natural order, no timestamps)."""
     folder = Path(folder)
     if not folder.is_dir():
@@ -282,7 +362,7 @@ def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None
     files = image_sequence_files(folder)
     if not files:
         raise InputError(f"{folder}: no images ({', '.join(IMAGE_EXTENSIONS)}) in the folder")
-    motion = _MotionAccumulator()
+    motion = _MotionAccumulator(rectification)
     prints: list[int] = []
     size: Optional[tuple[int, int]] = None
     for k, file in enumerate(files):
@@ -301,16 +381,18 @@ def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None
     return StreamIndex(path=folder, kind="images", frame_count=len(files), frame_size=size,
                        fps=float("nan"), timestamps=None,
                        fingerprints=np.asarray(prints, dtype=np.uint64), motion=motion.array(),
-                       shifts=motion.shift_array(), declared_frame_count=len(files), files=files)
+                       shifts=motion.shift_array(), declared_frame_count=len(files), files=files,
+                       profiles=motion.profile_array(), rectification=motion.digest)
 
 
 def index_stream(path: str | Path, progress: Optional[ProgressCallback] = None,
-                 cancel: Optional[CancelToken] = None, allow_truncated: bool = False) -> StreamIndex:
-    """Index a video file or an image-sequence folder."""
+                 cancel: Optional[CancelToken] = None, allow_truncated: bool = False,
+                 rectification: ViewRectification | None = None) -> StreamIndex:
+    """Index a video file or an image-sequence folder (profiles rectified by ``rectification``)."""
     path = Path(path)
     if path.is_dir():
-        return index_images(path, progress, cancel)
-    return index_video(path, progress, cancel, allow_truncated)
+        return index_images(path, progress, cancel, rectification)
+    return index_video(path, progress, cancel, allow_truncated, rectification)
 
 
 # -- index cache -----------------------------------------------------------------------------------
@@ -325,42 +407,57 @@ def index_cache_path(cache_dir: str | Path, source: str | Path) -> Path:
 def save_index(index: StreamIndex, path: str | Path) -> Path:
     """Write an index to a ``.npz`` file atomically (for video streams; reopening skips the pass)."""
     buffer = io.BytesIO()
-    header = {"format": INDEX_FORMAT, "version": INDEX_VERSION, "motion_lags": MOTION_LAGS,
-              "thumbnail_width": THUMBNAIL_WIDTH, "shift_width": SHIFT_WIDTH}
+    header = _header(index.rectification)
     np.savez(buffer, header=np.array(repr(header)), path=np.array(str(index.path.resolve())),
              kind=np.array(index.kind), frame_size=np.array(index.frame_size), fps=np.array(index.fps),
              timestamps=index.timestamps if index.timestamps is not None else np.zeros(0),
              has_timestamps=np.array(index.timestamps is not None),
              fingerprints=index.fingerprints, motion=index.motion, shifts=index.shifts,
+             profiles=index.profiles,
              timestamps_synthetic=np.array(index.timestamps_synthetic),
              declared=np.array(index.declared_frame_count or 0), truncated=np.array(index.truncated),
              file_size=np.array(index.file_size), file_mtime_ns=np.array(index.file_mtime_ns))
     return atomic_write_bytes(path, buffer.getvalue())
 
 
-def load_index(path: str | Path, source: str | Path) -> Optional[StreamIndex]:
-    """The cached index of video ``source``, or None when absent, stale or unreadable."""
+def _header(rectification: str) -> dict:
+    return {"format": INDEX_FORMAT, "version": INDEX_VERSION, "motion_lags": MOTION_LAGS,
+            "thumbnail_width": THUMBNAIL_WIDTH, "shift_width": SHIFT_WIDTH,
+            "profile": [PROFILE_STRIPS, PROFILE_ROWS], "rectification": rectification}
+
+
+def load_index(path: str | Path, source: str | Path,
+               rectification: ViewRectification | None = None) -> Optional[StreamIndex]:
+    """The cached index of video ``source`` (profiles by ``rectification``), or None when absent,
+    stale or unreadable."""
     path, source = Path(path), Path(source)
     try:
         with np.load(path, allow_pickle=False) as data:
             header = str(data["header"])
-            expected = {"format": INDEX_FORMAT, "version": INDEX_VERSION, "motion_lags": MOTION_LAGS,
-                        "thumbnail_width": THUMBNAIL_WIDTH, "shift_width": SHIFT_WIDTH}
+            digest = rectification.digest if rectification is not None else ""
+            expected = _header(digest)
+            raw = _header("")
             stat = source.stat()
-            if (header != repr(expected) or str(data["path"]) != str(source.resolve())
+            frame_size = tuple(int(v) for v in data["frame_size"])
+            # raw profiles stand when the calibration is for another frame size (indexing ignores it)
+            raw_stands = rectification is None or not rectification.usable(frame_size)
+            if (not (header == repr(expected) or (header == repr(raw) and raw_stands))
+                    or str(data["path"]) != str(source.resolve())
                     or int(data["file_size"]) != stat.st_size or int(data["file_mtime_ns"]) != stat.st_mtime_ns):
                 return None
             declared = int(data["declared"])
             return StreamIndex(
                 path=source, kind=str(data["kind"]), frame_count=int(data["fingerprints"].size),
-                frame_size=tuple(int(v) for v in data["frame_size"]), fps=float(data["fps"]),
+                frame_size=frame_size, fps=float(data["fps"]),
                 timestamps=np.array(data["timestamps"]) if bool(data["has_timestamps"]) else None,
                 fingerprints=np.array(data["fingerprints"], dtype=np.uint64),
                 motion=np.array(data["motion"], dtype=np.float32),
                 shifts=np.array(data["shifts"], dtype=np.float32).reshape(-1, 4),
                 declared_frame_count=declared or None, truncated=bool(data["truncated"]),
                 file_size=stat.st_size, file_mtime_ns=stat.st_mtime_ns,
-                timestamps_synthetic=bool(data["timestamps_synthetic"]))
+                timestamps_synthetic=bool(data["timestamps_synthetic"]),
+                profiles=np.array(data["profiles"], dtype=np.float16),
+                rectification=digest if header == repr(expected) else "")
     except (OSError, KeyError, ValueError):
         return None
 
@@ -571,22 +668,24 @@ class FootageStream:
 def open_stream(path: str | Path, progress: Optional[ProgressCallback] = None,
                 cancel: Optional[CancelToken] = None, allow_truncated: bool = False,
                 index_cache_dir: str | Path | None = None,
-                cache_bytes: int = DEFAULT_CACHE_BYTES) -> FootageStream:
+                cache_bytes: int = DEFAULT_CACHE_BYTES,
+                rectification: ViewRectification | None = None) -> FootageStream:
     """Index ``path`` (video file or image folder) and open it for random access.
 
     With ``index_cache_dir`` a video's index is saved there and reused while
-    the file's size and modification time are unchanged.
+    the file's size, modification time and the profiles' rectification are unchanged.
+    ``rectification`` (this stream's view of the rig's calibration) rectifies the row profiles.
     """
     path = Path(path)
     index = None
     cache_file = None
     if index_cache_dir is not None and path.is_file():
         cache_file = index_cache_path(index_cache_dir, path)
-        index = load_index(cache_file, path)
+        index = load_index(cache_file, path, rectification)
         if index is not None and index.truncated and not allow_truncated:
             index = None  # re-index to raise the truncation error
     if index is None:
-        index = index_stream(path, progress, cancel, allow_truncated)
+        index = index_stream(path, progress, cancel, allow_truncated, rectification)
         if cache_file is not None and index.kind == "video":
             try:
                 save_index(index, cache_file)

@@ -58,12 +58,14 @@ class AlignSettings:
     noise_fraction: float = 0.3  # first guess of the same-moment spread, as a fraction of the signal's
     energy_window: int = 25  # running median removed from the log motion energy, frames
     noise_floor: float = 0.05  # grey levels added before taking logs
+    image_clip: float = 3.0  # the row profiles' log-likelihood ratio is clipped to +-image_clip
 
     def __post_init__(self) -> None:
         for name in ("max_offset", "max_drop"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"{name} = {getattr(self, name)!r}: must be at least 1")
-        for name in ("drop_penalty", "end_penalty", "clip", "sure_evidence", "noise_fraction"):
+        for name in ("drop_penalty", "end_penalty", "clip", "sure_evidence", "noise_fraction",
+                     "image_clip"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} = {getattr(self, name)!r}: must be positive")
 
@@ -182,8 +184,9 @@ class _Scorer:
     """
 
     def __init__(self, left: StreamSignal, right: StreamSignal, offsets: np.ndarray, noise: np.ndarray,
-                 settings: AlignSettings):
+                 settings: AlignSettings, image: np.ndarray | None = None):
         self.left, self.right, self.offsets, self.settings = left, right, offsets, settings
+        self.image = image
         base_l = left.over(np.arange(left.frame_count), 1)
         base_r = right.over(np.arange(right.frame_count), 1)
         spread_r = np.sqrt(_spread(base_l) ** 2 + _spread(base_r) ** 2)
@@ -207,8 +210,52 @@ class _Scorer:
             ok = (j >= 0) & (j < m)
             diff = a[rows][:, None, :] - b[np.clip(j, 0, m - 1)]
             llr = np.clip(np.nan_to_num(diff ** 2 * weight + half_log, nan=0.0), -clip, clip).sum(axis=2)
+            if self.image is not None:
+                llr = llr + self.image[rows]
             out[rows] = np.where(ok, llr, NEG)
         return out
+
+
+def image_distance(left: StreamIndex, right: StreamIndex, offsets: np.ndarray) -> np.ndarray | None:
+    """``1 - NCC`` of the row profiles of left i and right i + offsets[k] (NaN outside); None without
+    profiles. Float32, ``(N_L, len(offsets))``; computed in chunks of rows to bound the memory."""
+    pl, pr = left.profiles, right.profiles
+    n, m = left.frame_count, right.frame_count
+    if pl.shape[0] != n or pr.shape[0] != m or n == 0 or m == 0:
+        return None
+    out = np.full((n, offsets.size), np.nan, dtype=np.float32)
+    for k, o in enumerate(offsets):
+        lo, hi = max(0, -int(o)), min(n, m - int(o))
+        for start in range(lo, hi, 4096):
+            stop = min(hi, start + 4096)
+            a = pl[start:stop].astype(np.float32)
+            b = pr[start + o:stop + o].astype(np.float32)
+            out[start:stop, k] = 1.0 - np.einsum("ij,ij->i", a, b)
+    return out
+
+
+def _image_llr(distance: np.ndarray, same: tuple[float, float], settings: AlignSettings) -> np.ndarray:
+    """Log-likelihood ratio "same moment" vs "unrelated moments" of the profiles' distance, clipped.
+
+    ``same`` is the typical distance of simultaneous frames and its spread; excess over it
+    is half-normal with that spread at the same moment, with the band's spread otherwise.
+    """
+    e0, s0 = same
+    valid = distance[np.isfinite(distance)]
+    s1 = max(float(1.4826 * np.median(np.abs(valid - np.median(valid)))) if valid.size else 1.0,
+             2.0 * s0)
+    excess = np.maximum(np.nan_to_num(distance, nan=e0) - e0, 0.0)
+    llr = math.log(s1 / s0) - 0.5 * excess ** 2 * (1.0 / s0 ** 2 - 1.0 / s1 ** 2)
+    return np.clip(llr, -settings.image_clip, settings.image_clip).astype(np.float32)
+
+
+def _first_guess(distance: np.ndarray) -> tuple[float, float]:
+    """Same-moment distance before any match is known: the rows' smallest, and a fifth of it."""
+    with np.errstate(all="ignore"):
+        best = np.nanmin(np.where(np.isfinite(distance), distance, np.inf), axis=1)
+    best = best[np.isfinite(best)]
+    e0 = float(np.median(best)) if best.size else 0.1
+    return e0, max(0.2 * e0, 0.005)
 
 
 def _shifted(a: np.ndarray, s: int) -> np.ndarray:
@@ -372,10 +419,14 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
     spread = np.sqrt((_spread(base_l) ** 2 + _spread(base_r) ** 2) / 2.0)
     spread = np.where(np.isfinite(spread), spread, 1.0)
     noise = spread * settings.noise_fraction * math.sqrt(2.0)
+    distance = image_distance(left, right, offsets)
+    same = _first_guess(distance) if distance is not None else (0.0, 1.0)
     result = None
     for attempt in range(2):
         span = (0.5 * attempt, 0.5 * attempt + 0.4)
-        g = _Grid(_Scorer(sl, sr, offsets, noise, settings), right.frame_count, anchors, gaps, settings)
+        image = _image_llr(distance, same, settings) if distance is not None else None
+        g = _Grid(_Scorer(sl, sr, offsets, noise, settings, image), right.frame_count, anchors, gaps,
+                  settings)
         F, back = _forward(g, cancel, progress, span)
         B = _backward(g)
         path, total = _path(F, back, g)
@@ -399,6 +450,12 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
             estimate = np.sqrt(np.nanmedian(diff ** 2, axis=0) / 0.4549)  # median of chi2(1) = 0.4549
             if np.all(np.isfinite(estimate)):
                 noise = np.maximum(estimate, 1e-3 * spread)
+            if distance is not None:
+                e = distance[matched, path[matched] - matched - offsets[0]]
+                e = e[np.isfinite(e)]
+                if e.size >= 20:
+                    e0 = float(np.median(e))
+                    same = (e0, max(float(1.4826 * np.median(np.abs(e - e0))), 0.05 * e0, 1e-3))
         else:
             break
     report(progress, 1.0, "aligned", cancel)

@@ -8,7 +8,7 @@ from typing import Optional
 
 from PySide6 import QtWidgets
 
-from annotations.footage import FootageStream, TruncatedVideoError, open_stream
+from annotations.footage import FootageStream, TruncatedVideoError, ViewRectification, open_stream
 from annotations.sync_model import SyncModel, fit_sync
 from pipeline.errors import InputError
 from pipeline import locations
@@ -34,15 +34,20 @@ class OpenedFootage:
 
 
 def open_pair(left: Path, right: Path, cache_dir: Optional[Path], allow_truncated: bool = False,
-              progress=None, cancel=None) -> OpenedFootage:
-    """Index both streams (worker side) and propose the frame matches from the images (no anchors)."""
+              calibration=None, progress=None, cancel=None) -> OpenedFootage:
+    """Index both streams (worker side) and propose the frame matches from the images (no anchors).
+
+    With the rig's ``calibration`` the images are compared rectified.
+    """
     from pipeline.progress import sub_progress
 
     streams = []
-    for k, path in enumerate((left, right)):
+    for k, (view, path) in enumerate((("left", left), ("right", right))):
+        rectification = ViewRectification(calibration, view) if calibration is not None else None
         try:
             streams.append(open_stream(path, sub_progress(progress, 0.47 * k, 0.47 * (k + 1)), cancel,
-                                       allow_truncated=allow_truncated, index_cache_dir=cache_dir))
+                                       allow_truncated=allow_truncated, index_cache_dir=cache_dir,
+                                       rectification=rectification))
         except TruncatedVideoError as exc:
             for stream in streams:
                 stream.close()

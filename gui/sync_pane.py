@@ -220,7 +220,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         if self.open_slot.busy:
             return None
         cache = index_cache_dir(self.project.folder if self.project is not None else None)
-        worker = Worker(open_pair, Path(left), Path(right), cache, allow_truncated, label="index")
+        worker = Worker(open_pair, Path(left), Path(right), cache, allow_truncated, self.calibration,
+                        label="index")
         worker.progressed.connect(lambda f, msg: (self.open_progress.setValue(int(f * 1000)),
                                                   self.info.setText(msg)))
         worker.succeeded.connect(lambda result: self._opened(result, left, right))

@@ -81,7 +81,7 @@ def _project(out: Path, calibration, calib_path: Path):
 
 
 def run(args) -> int:
-    from annotations.footage import open_stream
+    from annotations.footage import ViewRectification, open_stream
     from annotations.sync import SYNC_FILE, SyncState, footage_reference, save_sync
     from annotations.sync_export import export_pairs
     from annotations.sync_model import fit_sync
@@ -99,8 +99,9 @@ def run(args) -> int:
     calibration = load_calibration(args.calib)
     project = _project(args.out, calibration, args.calib)
     cache = project.folder / "footage" / "index"
-    left = open_stream(args.left, TerminalProgress("index left"), index_cache_dir=cache)
-    right = open_stream(args.right, TerminalProgress("index right"), index_cache_dir=cache)
+    left, right = (open_stream(path, TerminalProgress(f"index {view}"), index_cache_dir=cache,
+                               rectification=ViewRectification(calibration, view))
+                   for view, path in (("left", args.left), ("right", args.right)))
     for stream in (left, right):
         if tuple(stream.index.frame_size) != tuple(calibration.image_size):
             w, h = stream.index.frame_size
