@@ -443,7 +443,8 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
                 margin[i] = total - float(T[i].max())
         margin = np.minimum(margin, 1e6)
         sure = margin >= settings.sure_margin
-        result = Alignment(path, margin, sure, total, offsets, g.normal, right.frame_count, settings)
+        result = Alignment(path, margin, sure, total, offsets, g.normal.astype(np.float32),
+                           right.frame_count, settings)
         matched = np.flatnonzero((path >= 0) & sure)
         if attempt == 0 and matched.size >= 20:
             diff = base_l[matched] - base_r[path[matched]]

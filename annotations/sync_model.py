@@ -10,6 +10,11 @@ the anchors a person confirmed, and reads from the path:
 - offset and clock drift, ``c_R = offset + drift * c_L`` on drop-corrected clocks
   (``c(k) = k + frames dropped before k``), a straight-line summary fitted to the
   sure matches; the matches themselves come from the path, not from this line.
+  Whole-frame matches put a drift's slips among the drops, so the line's slope stays
+  near 1 (a drift of 1/1000 slips one frame in 1000: only long footage shows it);
+- anchors the images contradict: the images alone (no anchors) clearly give that
+  left frame another right frame. They are kept (a person may know better) and named
+  in the warnings.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.progress import CancelToken, ProgressCallback
+from pipeline.progress import CancelToken, ProgressCallback, sub_progress
 
 from .footage import StreamIndex
 from .sync_alignment import AlignSettings, Alignment, align_streams
@@ -93,6 +98,7 @@ class SyncModel:
     right_clock: np.ndarray
     residuals: np.ndarray  # of the anchors, against the straight line
     warnings: tuple[str, ...] = ()
+    contradicted: tuple[Anchor, ...] = ()  # anchors the images alone clearly place elsewhere
 
     @property
     def left_count(self) -> int:
@@ -211,12 +217,31 @@ def _check_anchors(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIn
     return anchors
 
 
+def contradicted_anchors(anchors: Sequence[Anchor], free: Alignment) -> tuple[Anchor, ...]:
+    """Anchors whose left frame the images alone (``free``: no anchors) clearly match elsewhere."""
+    out = []
+    for a in anchors:
+        if a.left < free.left_count and free.sure[a.left] and free.right[a.left] not in (-1, a.right):
+            out.append(a)
+    return tuple(out)
+
+
 def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
              settings: AlignSettings = AlignSettings(), progress: Optional[ProgressCallback] = None,
-             cancel: Optional[CancelToken] = None) -> SyncModel:
-    """Align the streams through ``anchors`` (none: the images alone) and build the model."""
+             cancel: Optional[CancelToken] = None, free: Alignment | None = None) -> SyncModel:
+    """Align the streams through ``anchors`` (none: the images alone) and build the model.
+
+    ``free`` is the images' alignment without anchors (computed when needed and not
+    given): anchors it clearly contradicts are flagged.
+    """
     anchors = _check_anchors(anchors, left, right)
-    alignment = align_streams(left, right, [(a.left, a.right) for a in anchors], settings, progress, cancel)
+    split = 0.5 if anchors and free is None else 1.0
+    alignment = align_streams(left, right, [(a.left, a.right) for a in anchors], settings,
+                              sub_progress(progress, 0.0, split), cancel)
+    if not anchors:
+        free = alignment
+    elif free is None:
+        free = align_streams(left, right, [], settings, sub_progress(progress, split, 1.0), cancel)
     drops = _drops(alignment, anchors)
     cl, cr = clock(left.frame_count, drops, "left"), clock(right.frame_count, drops, "right")
     sure = np.flatnonzero((alignment.right >= 0) & alignment.sure)
@@ -249,6 +274,11 @@ def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
     if sure.size < 0.5 * left.frame_count:
         warnings.append(f"only {sure.size} of {left.frame_count} left frames are clearly matched: the images "
                         "carry little timing here (still scene?); add anchors in the unsure stretches")
+    contradicted = contradicted_anchors(anchors, free)
+    for a in contradicted:
+        warnings.insert(0, f"anchor (left {a.left}, right {a.right}) contradicts the images: alone they "
+                           f"clearly match left {a.left} with right {int(free.right[a.left])} "
+                           f"(margin {free.margin[a.left]:.1f}): check it")
     drops = tuple(sorted(drops, key=lambda d: (d.stream, d.after)))
     return SyncModel(alignment, anchors, drops, offset, drift,
-                     cl, cr, residuals, tuple(warnings))
+                     cl, cr, residuals, tuple(warnings), contradicted)

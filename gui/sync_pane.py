@@ -19,7 +19,8 @@ every number it shows comes from them.
   unsure stretches are plotted and listed; O goes to the next unsure stretch.
 - Export (Ctrl+E) writes rectified, cropped pairs into the project in a worker.
 
-``python -m gui.sync_pane LEFT RIGHT [--calib FILE] [--project DIR]`` runs it alone.
+The pane lives in the app (``catenary gui PROJECT``, Sync tab); ``catenary sync``
+(:mod:`gui.commands.sync`) does the same headless.
 
 Modules: this one wires the pane (project, footage, stepping, anchors, export);
 :mod:`gui.sync_display` builds its widgets and draws, :mod:`gui.sync_views` holds
@@ -29,16 +30,14 @@ the stream views and display rectifier, :mod:`gui.sync_plots` the model plot,
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import sys
 import threading
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
-from PySide6 import QtCore, QtGui, QtWidgets
+from PySide6 import QtCore, QtWidgets
 
 from annotations.footage import FootageStream
 from annotations.sync import SYNC_FILE, SyncState, footage_reference, load_sync, resolve_footage, save_sync
@@ -47,11 +46,11 @@ from pipeline.calibration import StereoCalibration
 from pipeline.errors import CatenaryError, InputError
 from pipeline.progress import CancelToken
 
-from .dialogs import plain_message, show_error
+from .dialogs import show_error
 from .sync_display import KEYS, SyncPaneDisplay
 from .sync_export import ExportDialog
 from .sync_open import OpenedFootage, OpenFootageDialog, index_cache_dir, open_pair
-from .sync_views import LAYOUTS, DisplayRectifier
+from .sync_views import DisplayRectifier
 from .workers import Worker, WorkerSlot
 
 
@@ -100,6 +99,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self._display_bytes = 0
         self.open_slot = WorkerSlot(self)
         self.open_slot.busyChanged.connect(self._opening)
+        self._refit_worker: Optional[Worker] = None  # aligning through the anchors, result not yet shown
+        self._free = None  # the images' alignment without anchors (flags contradicting anchors)
         self._save_timer = QtCore.QTimer(self)
         self._save_timer.setSingleShot(True)
         self._save_timer.setInterval(self.SAVE_DELAY_MS)
@@ -270,10 +271,11 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self._undo, self._redo = [], []
         self.model_panel.plot.setXRange(0, max(1, left.frame_count - 1), padding=0.01)
         self._set_enabled(True)
+        self._free = proposal.alignment if proposal is not None else None
+        # the opening worker aligned the streams without anchors (or said why it cannot)
+        self._show_model(proposal, proposal_error)
         if self.state.anchors:
-            self._refit()
-        else:  # the opening worker already aligned the streams without anchors (or said why it cannot)
-            self._show_model(proposal, proposal_error)
+            self._start_refit()
         i = min(self.state.left_frame, left.frame_count - 1)
         j = min(self.state.right_frame, right.frame_count - 1)
         self.set_frames(i, j, follow=False, save=False)
@@ -284,6 +286,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
 
     def close_footage(self) -> None:
         self._stop_prefetch(wait=True)
+        self._cancel_refit()
+        self._free = None
         if self._save_timer.isActive():
             self._save_timer.stop()
             self.save_state()
@@ -439,21 +443,70 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
                              f"removed anchor left {anchor.left} = right {anchor.right}")
 
     def _change_anchors(self, anchors: tuple[Anchor, ...], what: str, show: bool = False,
-                        record: bool = True) -> bool:
-        """Set the anchors and refit; on failure restore them. Kept for undo unless ``record`` is False."""
+                        record: bool = True) -> None:
+        """Set the anchors and refit them in a worker; kept for undo unless ``record`` is False.
+
+        Anchors the alignment cannot use are put back as they were (a dialog when ``show``)."""
         previous = self.state.anchors
         self.state = dataclasses.replace(self.state, anchors=anchors)
-        if not self._refit(show=show):
-            self.state = dataclasses.replace(self.state, anchors=previous)
-            self._refit()
-            return False
         if record:
             self._undo.append((previous, what))
             self._redo.clear()
         self.message.emit(f"Sync: {what}")
+        self._update_texts()
+        self._start_refit((previous, record, show))
+
+    @property
+    def refitting(self) -> bool:
+        """An alignment through changed anchors is running or its result is not shown yet."""
+        return self._refit_worker is not None
+
+    def _cancel_refit(self) -> None:
+        worker, self._refit_worker = self._refit_worker, None
+        if worker is not None:
+            worker.cancel()
+            worker.wait()
+
+    def _start_refit(self, undo: Optional[tuple[tuple[Anchor, ...], bool, bool]] = None) -> None:
+        """Align the streams through the current anchors in a worker (a newer change cancels it).
+
+        ``undo`` is (anchors before, recorded, show a dialog): what to restore if these fail."""
+        if self.left is None or self.state is None:
+            return
+        self._cancel_refit()
+        worker = Worker(fit_sync, self.state.anchors, self.left.index, self.right.index, free=self._free,
+                        label="align")
+        worker.succeeded.connect(lambda model, w=worker: self._refitted(w, model))
+        worker.failed.connect(lambda error, w=worker: self._refit_failed(w, error, undo))
+        worker.progressed.connect(lambda f, _msg: self.info.setText(f"Aligning through the anchors… "
+                                                                   f"{int(100 * f)} %"))
+        self._refit_worker = worker
+        worker.start()
+
+    def _refitted(self, worker: Worker, model: SyncModel) -> None:
+        if worker is not self._refit_worker:
+            return  # superseded by a newer change
+        self._refit_worker = None
+        self._show_model(model)
         self._save_timer.start()
         self._update_texts()
-        return True
+
+    def _refit_failed(self, worker: Worker, error: str, undo) -> None:
+        if worker is not self._refit_worker:
+            return
+        self._refit_worker = None
+        if undo is None:  # the saved anchors cannot be used: say so, keep the images' proposal
+            self.model_error = error
+            self.message.emit(f"Sync: the saved anchors cannot be used: {error}")
+            return
+        previous, recorded, show = undo
+        if recorded and self._undo:
+            self._undo.pop()
+        self.state = dataclasses.replace(self.state, anchors=previous)
+        if show:
+            show_error(self, "This anchor cannot be used", error)
+        self.message.emit(f"Sync: anchor change undone: {error}")
+        self._start_refit()
 
     def undo(self) -> None:
         """Ctrl+Z: undo the last anchor change and say what was undone."""
@@ -461,9 +514,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             self.message.emit("Sync: nothing to undo")
             return
         anchors, what = self._undo.pop()
-        current = self.state.anchors
-        if self._change_anchors(anchors, f"undone: {what}", record=False):
-            self._redo.append((current, what))
+        self._redo.append((self.state.anchors, what))
+        self._change_anchors(anchors, f"undone: {what}", record=False)
 
     def redo(self) -> None:
         """Ctrl+Shift+Z: redo the last undone anchor change."""
@@ -471,9 +523,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             self.message.emit("Sync: nothing to redo")
             return
         anchors, what = self._redo.pop()
-        current = self.state.anchors
-        if self._change_anchors(anchors, f"redone: {what}", record=False):
-            self._undo.append((current, what))
+        self._undo.append((self.state.anchors, what))
+        self._change_anchors(anchors, f"redone: {what}", record=False)
 
     def shortcuts(self) -> list[tuple[str, str]]:
         """(keys, what they do) of this pane, for the main window's F1 list."""
@@ -483,23 +534,6 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         anchor = self.model_panel.selected_anchor()
         if anchor is not None:
             self.delete_anchor(anchor)
-
-    def _refit(self, show: bool = False) -> bool:
-        """Align the streams through the anchors; False (a dialog when ``show``) if they cannot be used."""
-        anchors = self.state.anchors if self.state else ()
-        model, error = None, ""
-        if self.left is not None:
-            QtWidgets.QApplication.setOverrideCursor(QtCore.Qt.CursorShape.WaitCursor)
-            try:
-                model = fit_sync(anchors, self.left.index, self.right.index)
-            except CatenaryError as exc:
-                error = str(exc)
-            finally:
-                QtWidgets.QApplication.restoreOverrideCursor()
-            if error and show:
-                show_error(self, "This anchor cannot be used", error)
-        self._show_model(model, error)
-        return model is not None or self.left is None
 
     def _show_model(self, model: Optional[SyncModel], error: str = "") -> None:
         self.model, self.model_error = model, error
@@ -593,6 +627,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
     def shutdown(self) -> None:
         """Stop workers and save the sync state (the main window calls this on close)."""
         self._stop_prefetch(wait=True)
+        self._cancel_refit()
         self.open_slot.cancel()
         self.open_slot.wait()
         if self._save_timer.isActive():
@@ -602,70 +637,3 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
     def closeEvent(self, event) -> None:
         self.shutdown()
         super().closeEvent(event)
-
-
-# ----------------------------------------------------------------------------------- standalone
-def main(argv: Optional[list[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gui.sync_pane",
-                                     description="The Catenary sync pane on its own: step two streams, mark "
-                                                 "anchors, export synchronised pairs.")
-    parser.add_argument("left", nargs="?", help="left video file or image folder")
-    parser.add_argument("right", nargs="?", help="right video file or image folder")
-    parser.add_argument("--calib", help="calibration file (catenary calibrate's) for rectified display")
-    parser.add_argument("--project", help="project folder: its calibration, footage and footage/sync.json")
-    parser.add_argument("--frames", nargs=2, type=int, metavar=("LEFT", "RIGHT"), help="start at these frames")
-    parser.add_argument("--rectified", action="store_true", help="start with the rectified display")
-    parser.add_argument("--layout", choices=LAYOUTS, default="side by side")
-    parser.add_argument("--click", nargs=4, type=float, metavar=("XL", "YL", "XR", "YR"),
-                        help="clicked points (for screenshots)")
-    parser.add_argument("--anchors", nargs="*", default=[], metavar="LEFT:RIGHT", help="anchors to mark")
-    parser.add_argument("--screenshot", help="save a PNG of the window once the footage is shown, then quit")
-    parser.add_argument("--size", nargs=2, type=int, default=(1500, 950), metavar=("W", "H"))
-    args = parser.parse_args(argv)
-    if (args.left is None) != (args.right is None):
-        parser.error("give both LEFT and RIGHT, or neither")
-    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
-    window = QtWidgets.QMainWindow()
-    window.setWindowTitle("Catenary · sync")
-    try:
-        pane = SyncPane(args.project, args.left, args.right, calibration=args.calib)
-    except CatenaryError as exc:
-        print(f"sync: error: {plain_message(exc)}", file=sys.stderr)
-        return 2
-    window.setCentralWidget(pane)
-    status = window.statusBar()
-    pane.message.connect(lambda text: status.showMessage(text, 6000))
-    fit = QtGui.QAction("Fit", window)
-    fit.setShortcut(QtGui.QKeySequence("F"))
-    fit.triggered.connect(pane.view.fit)
-    window.addAction(fit)
-    window.resize(*args.size)
-    window.show()
-
-    def ready() -> None:
-        if args.rectified:
-            pane.mode_combo.setCurrentIndex(1)
-        pane.layout_combo.setCurrentIndex(LAYOUTS.index(args.layout))
-        for text in args.anchors:
-            left, right = (int(v) for v in text.split(":"))
-            pane.set_frames(left, right, follow=False)
-            pane.mark_anchor()
-        if args.frames:
-            pane.set_frames(*args.frames, follow=False)
-        if args.click:
-            pane.points = {"left": (args.click[0], args.click[1]), "right": (args.click[2], args.click[3])}
-            pane.refresh()
-        if args.screenshot:
-            QtCore.QTimer.singleShot(600, lambda: (window.grab().save(args.screenshot), app.quit()))
-
-    if pane.open_slot.busy:
-        pane.footageOpened.connect(ready)
-    else:
-        ready()
-    code = app.exec()
-    pane.shutdown()
-    return code
-
-
-if __name__ == "__main__":
-    sys.exit(main())

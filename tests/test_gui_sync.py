@@ -14,6 +14,7 @@ import gui.sync_export as sync_export
 import gui.sync_pane as sync_pane
 from annotations.project import create_project, open_project
 from gui.sync_pane import SyncPane
+from gui.sync_views import LAYOUTS
 from pipeline.calibration import StereoCalibration
 from sync_footage import write_test_footage
 
@@ -66,6 +67,12 @@ def _shown(pane, view="left") -> np.ndarray:
 
 def _key(qtbot, pane, key, modifier=QtCore.Qt.KeyboardModifier.NoModifier):
     qtbot.keyClick(pane.view, key, modifier)
+    _settle(qtbot, pane)
+
+
+def _settle(qtbot, pane) -> None:
+    """Wait for the worker that aligns through changed anchors to deliver its model."""
+    qtbot.waitUntil(lambda: not pane.refitting, timeout=30000)
 
 
 def test_shortcuts_step_each_stream_and_change_the_image(qtbot, pane):
@@ -143,14 +150,17 @@ def test_marking_anchors_fits_the_model(qtbot, pane, footage):
     assert pane.j == l2r[70]
     pane.model_panel.table.selectRow(0)
     pane.model_panel.delete_button.click()
+    _settle(qtbot, pane)
     assert len(pane.model.anchors) == 1
 
 
 def test_a_crossing_anchor_is_refused_with_a_dialog(qtbot, pane, errors):
     pane.set_frames(50, 60, follow=False)
     pane.mark_anchor()
+    _settle(qtbot, pane)
     pane.set_frames(80, 20, follow=False)
     pane.mark_anchor()
+    _settle(qtbot, pane)
     assert errors and "cross" in errors[-1][1]
     assert len(pane.state.anchors) == 1 and pane.model is not None
 
@@ -202,6 +212,7 @@ def test_anchor_changes_undo_and_redo_and_say_what(qtbot, pane, footage):
     table.selectionModel().select(table.model().index(0, 0), QtCore.QItemSelectionModel.SelectionFlag.ClearAndSelect
                                   | QtCore.QItemSelectionModel.SelectionFlag.Rows)
     pane.model_panel.delete_button.click()
+    _settle(qtbot, pane)
     assert pane.state.anchors == (), (messages, pane.model_panel.table.selectionModel().selectedRows())
     _key(qtbot, pane, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
     assert pane.state.anchors == (sync_pane.Anchor(10, l2r[10]),) and "removed anchor" in messages[-1]
@@ -232,7 +243,7 @@ def test_the_pane_lists_its_shortcuts(pane):
 def test_overlays_and_layout_cycle(qtbot, pane):
     for layout in ("blend", "difference", "anaglyph"):
         _key(qtbot, pane, Key.Key_B)
-        assert sync_pane.LAYOUTS[pane.layout_combo.currentIndex()] == layout
+        assert LAYOUTS[pane.layout_combo.currentIndex()] == layout
         assert not pane.view.boxes["right"].isVisible()
         assert pane.view.images["left"].image.shape[2] == 3
     _key(qtbot, pane, Key.Key_B)
@@ -275,11 +286,14 @@ def test_export_through_the_worker_writes_pairs_and_the_sync_file(qtbot, tmp_pat
     for i in (0, max(l2r)):
         pane.set_frames(i, l2r[i], follow=False)
         pane.mark_anchor()
+        _settle(qtbot, pane)
     # Ctrl+Z in the window (its Edit menu) undoes the Sync pane's last anchor, the redo restores it
     pane.view.setFocus()
     qtbot.keyClick(pane.view, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    _settle(qtbot, pane)
     assert len(pane.state.anchors) == 1
     qtbot.keyClick(pane.view, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier | Shift)
+    _settle(qtbot, pane)
     assert len(pane.state.anchors) == 2
     dialog = pane.export_dialog()
     assert dialog.every.isChecked()
@@ -305,6 +319,7 @@ def test_reopening_the_project_restores_anchors_and_position(qtbot, tmp_path, fo
     pane = _open(qtbot, SyncPane(project), footage)
     pane.set_frames(0, 5, follow=False)
     pane.mark_anchor()
+    _settle(qtbot, pane)
     pane.set_frames(30, 34, follow=False)
     pane.shutdown()
     again = SyncPane(open_project(tmp_path / "project"))
@@ -368,11 +383,14 @@ def test_in_the_main_window_footage_opens_on_first_show_and_exports_reach_the_pa
     for i in (0, max(l2r)):
         pane.set_frames(i, l2r[i], follow=False)
         pane.mark_anchor()
+        _settle(qtbot, pane)
     # Ctrl+Z in the window (its Edit menu) undoes the Sync pane's last anchor, the redo restores it
     pane.view.setFocus()
     qtbot.keyClick(pane.view, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    _settle(qtbot, pane)
     assert len(pane.state.anchors) == 1
     qtbot.keyClick(pane.view, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier | Shift)
+    _settle(qtbot, pane)
     assert len(pane.state.anchors) == 2
     dialog = pane.export_dialog()
     dialog.step.setValue(30)

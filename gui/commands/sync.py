@@ -119,6 +119,7 @@ def run(args) -> int:
     doc = {"format": MATCHES_FORMAT, "version": 1, "left": str(left.path), "right": str(right.path),
            "anchors": [{"left": a.left, "right": a.right} for a in model.anchors],
            "summary": model.summary(), "offset": model.offset, "drift": model.drift,
+           "contradicted_anchors": [{"left": a.left, "right": a.right} for a in model.contradicted],
            "sure_margin": model.alignment.settings.sure_margin,
            "drops": [{"stream": d.stream, "after": d.after, "size": d.size, "detail": d.detail}
                      for d in model.drops],

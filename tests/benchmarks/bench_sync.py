@@ -10,11 +10,15 @@ synthetic generator: offsets -30..+30, drift up to 1/1000, 0-5 drops of 1-3
 frames in each stream, still scenes for even seeds, moving ones for odd) at
 320x180, 300 frames, without anchors and with anchors on the first and last true
 matches: share of left frames given their true right frame (or none when it has
-none) and the number of wrong matches shown as sure (must be 0). Targets: >= 98 %
-without anchors, 100 % with end anchors. Renders are cached in
-``$CATENARY_CACHE/bench-sync`` (a seed takes about a minute of CPU);
-``CATENARY_BENCH_SYNC_SEEDS`` (default ``0-5``) picks the seeds. The built-in
-sample's footage with anchors 0:7, 60:63, 140:142 is scored too when it exists.
+none) and the number of wrong matches shown as sure (must be 0); each seed's row
+names its wrong stretches (left frames, what was proposed against the truth, the
+status and margin) so a failure can be read. Targets: >= 98 % without anchors,
+100 % with end anchors. The images are compared rectified with each footage's own
+calibration. Protocol: seeds 1-20 are for development (settings are tuned on them);
+the bench reports the test seeds 101-112 by default, never used for tuning.
+Renders are cached in ``$CATENARY_CACHE/bench-sync`` (a seed takes 25-60 s of CPU);
+``CATENARY_BENCH_SYNC_SEEDS`` (e.g. ``1-5`` or ``101-130``) picks other seeds. The
+built-in sample's footage with anchors 0:7, 60:63, 140:142 is scored too when it exists.
 
 Pane latency: one step of the streams with the rectified 1080p display (target 50 ms).
 
@@ -181,6 +185,35 @@ def _score(model, l2r: dict) -> tuple[float, int, int]:
     return right / len(matches), wrong_sure, sum(m.matched for m in matches)
 
 
+def failures(model, l2r: dict) -> str:
+    """The wrong stretches: "left a-b: got x.. want y.. (status, margin m)", at most three."""
+    wrong = [m for m in model.propose_all() if (m.right if m.proposed else None) != l2r.get(m.left)]
+    runs: list[list] = []
+    for m in wrong:
+        if runs and runs[-1][-1].left == m.left - 1:
+            runs[-1].append(m)
+        else:
+            runs.append([m])
+    parts = []
+    for run in runs[:3]:
+        first = run[0]
+        got = first.right if first.proposed else "none"
+        statuses = sorted({m.status for m in run})
+        parts.append(f"left {first.left}-{run[-1].left}: got {got} want {l2r.get(first.left, 'none')} "
+                     f"({'/'.join(statuses)}, margin {min(m.margin for m in run):.1f})")
+    return "; ".join(parts) + (f"; +{len(runs) - 3} more" if len(runs) > 3 else "")
+
+
+def open_footage(folder: Path):
+    """Both streams of a generated footage folder, profiles rectified with its own calibration."""
+    from annotations.footage import ViewRectification, open_stream
+    from pipeline.calibration_io import load_calibration
+
+    calibration = load_calibration(folder / "calibration.yml")
+    return tuple(open_stream(folder / f"{v}.avi", rectification=ViewRectification(calibration, v))
+                 for v in ("left", "right"))
+
+
 def proposal_rows() -> list[dict]:
     """Indexing vs proposal time for 2 x 300 frames at 1080p."""
     from annotations.footage import open_stream
@@ -213,7 +246,7 @@ def proposal_rows() -> list[dict]:
 
 
 def _seeds() -> list[int]:
-    text = os.environ.get("CATENARY_BENCH_SYNC_SEEDS", "0-5")
+    text = os.environ.get("CATENARY_BENCH_SYNC_SEEDS", "101-112")
     out = []
     for part in text.split(","):
         lo, _, hi = part.partition("-")
@@ -225,7 +258,6 @@ def accuracy_rows() -> list[dict]:
     """Share of true matches and sure wrong matches over generated seeds, and on the built-in sample."""
     import json
 
-    from annotations.footage import open_stream
     from annotations.sync_model import Anchor, fit_sync
     from sync_footage import generated_case, generator_truth, write_generated
 
@@ -238,18 +270,20 @@ def accuracy_rows() -> list[dict]:
             write_generated(folder, seed)
         doc = json.loads((folder / "sync_truth.json").read_text())
         l2r = generator_truth(doc)
-        left, right = open_stream(folder / "left.avi"), open_stream(folder / "right.avi")
+        left, right = open_footage(folder)
         config = generated_case(seed)
         ends = [Anchor(min(l2r), l2r[min(l2r)]), Anchor(max(l2r), l2r[max(l2r)])]
         for name, anchors in (("no anchors", []), ("end anchors", ends)):
-            share, wrong_sure, sure = _score(fit_sync(anchors, left.index, right.index), l2r)
+            model = fit_sync(anchors, left.index, right.index)
+            share, wrong_sure, sure = _score(model, l2r)
             totals[name].append((share, wrong_sure))
             rows.append({"section": "Sync accuracy", "item": f"seed {seed}, {name}",
                          "scene": "moving" if config.speed_mm_s else "still", "offset": config.offset_frames,
                          "drift": f"{config.clock_ratio - 1:+.5f}",
                          "drops R/L": f"{config.drops}/{config.left_drops}",
                          "correct %": round(100 * share, 1), "sure %": round(100 * sure / left.frame_count, 1),
-                         "wrong shown sure": wrong_sure})
+                         "wrong shown sure": wrong_sure, 
+                         "wrong stretches": failures(model, l2r)})
         left.close()
         right.close()
     for name, target in (("no anchors", 98.0), ("end anchors", 100.0)):
@@ -266,13 +300,14 @@ def accuracy_rows() -> list[dict]:
     footage = sample_folder() / "footage"
     if (footage / "sync_truth.json").is_file():
         l2r = generator_truth(json.loads((footage / "sync_truth.json").read_text()))
-        left, right = open_stream(footage / "left.avi"), open_stream(footage / "right.avi")
+        left, right = open_footage(footage)
         for name, anchors in (("no anchors", []), ("anchors 0:7 60:63 140:142",
                                                    [Anchor(0, 7), Anchor(60, 63), Anchor(140, 142)])):
-            share, wrong_sure, sure = _score(fit_sync(anchors, left.index, right.index), l2r)
+            model = fit_sync(anchors, left.index, right.index)
+            share, wrong_sure, sure = _score(model, l2r)
             rows.append({"section": "Sync accuracy", "item": f"built-in sample, {name}",
                          "correct %": round(100 * share, 1), "sure %": round(100 * sure / left.frame_count, 1),
-                         "wrong shown sure": wrong_sure,
+                         "wrong shown sure": wrong_sure, "wrong stretches": failures(model, l2r),
                          "target %": 100.0 if anchors else None})
     return rows
 
