@@ -194,25 +194,27 @@ class _Scorer:
         self.m2 = np.maximum(noise, 1e-6) ** 2
         self.r2 = np.maximum(spread_r, np.maximum(noise, 1e-6) * 1.01) ** 2
 
-    def matrix(self, skip_left: int = 0, skip_right: int = 0) -> np.ndarray:
-        """Scores ``(N_L, len(offsets))`` of every left frame against each band column, entered by a step
-        with these skips (NEG outside the right stream)."""
+    def matrix(self, skip_left: int = 0, skip_right: int = 0, lo: int = 0,
+               hi: int | None = None) -> np.ndarray:
+        """Scores ``(hi - lo, len(offsets))`` of left frames ``lo..hi - 1`` against each band column,
+        entered by a step with these skips (NEG outside the right stream), float32."""
         n, m = self.left.frame_count, self.right.frame_count
-        a = self.left.over(np.arange(n), 1 + skip_left)
+        hi = n if hi is None else min(int(hi), n)
         b = self.right.over(np.arange(m), 1 + skip_right)
-        out = np.full((n, self.offsets.size), NEG, dtype=np.float64)
+        out = np.full((hi - lo, self.offsets.size), NEG, dtype=np.float32)
         clip = self.settings.clip
         half_log = 0.5 * np.log(self.r2 / self.m2)
         weight = 0.5 / self.r2 - 0.5 / self.m2
-        for lo in range(0, n, 2048):  # chunks of rows bound the memory of long footage
-            rows = np.arange(lo, min(n, lo + 2048))
+        for start in range(lo, hi, 1024):  # chunks of rows bound the memory of long footage
+            rows = np.arange(start, min(hi, start + 1024))
+            a = self.left.over(rows, 1 + skip_left)
             j = rows[:, None] + self.offsets[None, :]
             ok = (j >= 0) & (j < m)
-            diff = a[rows][:, None, :] - b[np.clip(j, 0, m - 1)]
+            diff = a[:, None, :] - b[np.clip(j, 0, m - 1)]
             llr = np.clip(np.nan_to_num(diff ** 2 * weight + half_log, nan=0.0), -clip, clip).sum(axis=2)
             if self.image is not None:
                 llr = llr + self.image[rows]
-            out[rows] = np.where(ok, llr, NEG)
+            out[rows - lo] = np.where(ok, llr, NEG)
         return out
 
 
@@ -270,32 +272,32 @@ def _shifted(a: np.ndarray, s: int) -> np.ndarray:
 
 
 class _Grid:
-    """The band, its scorer and the constraints shared by the forward and backward passes."""
+    """The band, its scorer and the constraints shared by the forward and backward passes.
+
+    Only the plain-step scores are kept whole (float32, for the plots); the scores of
+    steps that skip frames are computed for ``BLOCK`` rows at a time, so the memory of
+    long footage is a few (frames x offsets) arrays, not one per kind of step.
+    """
+
+    BLOCK = 256
 
     def __init__(self, scorer: _Scorer, n_right: int, anchors: Sequence[tuple[int, int]],
                  gaps: dict[str, np.ndarray], settings: AlignSettings):
         self.scorer, self.offsets, self.settings = scorer, scorer.offsets, settings
         self.normal = scorer.matrix()
-        self.entered = {(a, 0): scorer.matrix(a, 0) for a in range(1, settings.max_drop + 1)}
-        self.entered.update({(0, b): scorer.matrix(0, b) for b in range(1, settings.max_drop + 1)})
-        self.entered[(0, 0)] = self.normal
+        self._block: tuple[int, dict[tuple[int, int], np.ndarray]] = (-1, {})
         n = self.normal.shape[0]
         self.n, self.m = n, n_right
         rows = np.arange(n)[:, None]
         j = rows + self.offsets[None, :]
-        self.j = j
         self.allowed = (j >= 0) & (j < n_right)
         self.anchor_rows = sorted(a for a, _ in anchors)
         for a, b in anchors:
             self.allowed[a] &= j[a] == b
-        first = self.anchor_rows[0] if anchors else n - 1
-        last = self.anchor_rows[-1] if anchors else 0
-        first_j = min(b for _, b in anchors) if anchors else n_right - 1
-        last_j = max(b for _, b in anchors) if anchors else 0
-        self.start = np.where((rows == 0) | (j == 0), 0.0, -settings.end_penalty)
-        self.start[(rows > first) | (j > first_j) | ~self.allowed] = NEG
-        self.end = np.where((rows == n - 1) | (j == n_right - 1), 0.0, -settings.end_penalty)
-        self.end[(rows < last) | (j < last_j) | ~self.allowed] = NEG
+        self.first = self.anchor_rows[0] if anchors else n - 1
+        self.last = self.anchor_rows[-1] if anchors else 0
+        self.first_j = min(b for _, b in anchors) if anchors else n_right - 1
+        self.last_j = max(b for _, b in anchors) if anchors else 0
         # measured timestamps: gap[k] frames missing after frame k (-1 everywhere: no timestamps)
         self.gap_left, self.gap_right = gaps["left"], gaps["right"]
         self.prev_anchor = np.full(n, -1)
@@ -307,22 +309,53 @@ class _Grid:
         self.steps_in = ([(1, 0, 0)] + [(1 + a, a, 0) for a in range(1, K + 1)]
                          + [(1, 0, b) for b in range(1, K + 1)])
 
+    def j(self, i: int) -> np.ndarray:
+        """The right frame of each band column in row ``i``."""
+        return i + self.offsets
+
+    def start(self, i: int) -> np.ndarray:
+        """Score of a path starting at each column of row ``i`` (NEG: it cannot start there)."""
+        j = self.j(i)
+        out = np.where((i == 0) | (j == 0), 0.0, -self.settings.end_penalty)
+        out[(i > self.first) | (j > self.first_j) | ~self.allowed[i]] = NEG
+        return out
+
+    def end(self, i: int) -> np.ndarray:
+        """Score of a path ending at each column of row ``i``."""
+        j = self.j(i)
+        out = np.where((i == self.n - 1) | (j == self.m - 1), 0.0, -self.settings.end_penalty)
+        out[(i < self.last) | (j < self.last_j) | ~self.allowed[i]] = NEG
+        return out
+
+    def entered(self, skips: tuple[int, int], i: int) -> np.ndarray:
+        """Row ``i`` of the scores entered by a step with these skips (blocks of rows computed lazily)."""
+        if skips == (0, 0):
+            return self.normal[i]
+        lo, block = self._block
+        if not lo <= i < lo + self.BLOCK:
+            lo = (i // self.BLOCK) * self.BLOCK
+            block = {}
+            self._block = (lo, block)
+        if skips not in block:
+            block[skips] = self.scorer.matrix(*skips, lo=lo, hi=lo + self.BLOCK)
+        return block[skips][i - lo]
+
     def edge(self, i_to: int, rows_back: int, skip_left: int, skip_right: int) -> np.ndarray:
         """Cost plus score of entering each column of row ``i_to`` by this step (target's columns)."""
         i_from = i_to - rows_back
         cost = -self.settings.drop_penalty if (skip_left or skip_right) else 0.0
         if self.gap_left[0] < 0 and self.gap_right[0] < 0:
-            return cost + self.entered[(skip_left, skip_right)][i_to]
+            return cost + self.entered((skip_left, skip_right), i_to)
         cost = np.full(self.offsets.size, cost)
         if self.gap_left[0] >= 0 and self.gap_left[i_from] != skip_right:
             cost[:] = NEG  # the left timestamps say how many left frames are missing here
         if self.gap_right[0] >= 0:
-            j_from = self.j[i_to] - 1 - skip_right
+            j_from = self.j(i_to) - 1 - skip_right
             ok = (j_from >= 0) & (j_from < self.m)
             want = np.full(self.offsets.size, -2)
             want[ok] = self.gap_right[j_from[ok]]
             cost[want != skip_left] = NEG
-        return cost + self.entered[(skip_left, skip_right)][i_to]
+        return cost + self.entered((skip_left, skip_right), i_to)
 
     def step_allowed(self, i_to: int, rows_back: int) -> bool:
         """A step must not skip an anchor's left frame."""
@@ -330,27 +363,25 @@ class _Grid:
 
 
 def _forward(g: _Grid, cancel: Optional[CancelToken], progress, span: tuple[float, float]):
-    """Best score of a path ending at each (i, k), and its back-pointer (previous row, previous column)."""
+    """Best score of a path ending at each (i, k), and its back-pointer: the index of the step in
+    ``g.steps_in`` that entered it (-1: the path starts there), int8."""
     n, width = g.n, g.offsets.size
     F = np.full((n, width), NEG)
-    back = np.full((n, width, 2), -1, dtype=np.int64)
-    cols = np.arange(width)
+    back = np.full((n, width), -1, dtype=np.int8)
     for i in range(n):
         if i % 200 == 0:
             report(progress, span[0] + (span[1] - span[0]) * i / max(1, n), "aligning the streams", cancel)
-        best = g.start[i] + g.normal[i]
-        arg_row, arg_col = np.full(width, -1), np.full(width, -1)
-        for rows_back, sl, sr in g.steps_in:
+        best = g.start(i) + g.normal[i]
+        arg = np.full(width, -1, dtype=np.int8)
+        for s, (rows_back, sl, sr) in enumerate(g.steps_in):
             if not g.step_allowed(i, rows_back):
                 continue
-            shift = sl - sr
-            value = _shifted(F[i - rows_back], shift) + g.edge(i, rows_back, sl, sr)
+            value = _shifted(F[i - rows_back], sl - sr) + g.edge(i, rows_back, sl, sr)
             better = value > best
             best = np.where(better, value, best)
-            arg_row = np.where(better, i - rows_back, arg_row)
-            arg_col = np.where(better, cols + shift, arg_col)
+            arg[better] = s
         F[i] = np.where(g.allowed[i] & (best > NEG / 2), best, NEG)
-        back[i, :, 0], back[i, :, 1] = arg_row, arg_col
+        back[i] = arg
     return F, back
 
 
@@ -359,7 +390,7 @@ def _backward(g: _Grid) -> np.ndarray:
     n = g.n
     B = np.full((n, g.offsets.size), NEG)
     for i in range(n - 1, -1, -1):
-        best = g.end[i].copy()
+        best = g.end(i)
         for rows_back, sl, sr in g.steps_in:
             nxt = i + rows_back
             if nxt >= n or not g.step_allowed(nxt, rows_back):
@@ -373,8 +404,8 @@ def _backward(g: _Grid) -> np.ndarray:
 def _skip_best(g: _Grid, F: np.ndarray, B: np.ndarray) -> np.ndarray:
     """For each left row, the best total of a path that leaves it unmatched."""
     n, K = g.n, g.settings.max_drop
-    ends = np.max(F + g.end, axis=1)
-    starts = np.max(B + g.start + g.normal, axis=1)
+    ends = np.array([np.max(F[i] + g.end(i)) for i in range(n)])
+    starts = np.array([np.max(B[i] + g.start(i) + g.normal[i]) for i in range(n)])
     prefix = np.maximum.accumulate(np.concatenate([[NEG], ends[:-1]]))  # a path ending before row i
     suffix = np.maximum.accumulate(np.concatenate([starts[1:], [NEG]])[::-1])[::-1]  # one starting after it
     out = np.maximum(prefix, suffix)
@@ -389,16 +420,24 @@ def _skip_best(g: _Grid, F: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 def _path(F: np.ndarray, back: np.ndarray, g: _Grid) -> tuple[np.ndarray, float]:
     right = np.full(g.n, -1, dtype=np.int64)
-    ends = F + g.end
-    flat = int(np.argmax(ends))
-    total = float(ends.flat[flat])
+    best_col = np.empty(g.n, dtype=np.int64)
+    best_end = np.empty(g.n)
+    for r in range(g.n):
+        ends = F[r] + g.end(r)
+        best_col[r] = int(np.argmax(ends))
+        best_end[r] = ends[best_col[r]]
+    i = int(np.argmax(best_end))
+    total, k = float(best_end[i]), int(best_col[i])
     if total <= NEG / 2:
         raise InputError("the anchors cannot all lie on one alignment (too far apart for the drops and "
                          "drift allowed, or crossing): check them")
-    i, k = divmod(flat, F.shape[1])
-    while i >= 0 and k >= 0:
-        right[i] = int(g.j[i, k])
-        i, k = (int(v) for v in back[i, k])
+    while True:
+        right[i] = int(g.j(i)[k])
+        s = int(back[i, k])
+        if s < 0:
+            break
+        rows_back, sl, sr = g.steps_in[s]
+        i, k = i - rows_back, k + sl - sr
     return right, total
 
 
@@ -430,21 +469,20 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
         F, back = _forward(g, cancel, progress, span)
         B = _backward(g)
         path, total = _path(F, back, g)
-        T = np.where((F > NEG / 2) & (B > NEG / 2), F + B, NEG)
         skip = _skip_best(g, F, B)
         margin = np.zeros(g.n)
         for i in range(g.n):
+            T = np.where((F[i] > NEG / 2) & (B[i] > NEG / 2), F[i] + B[i], NEG)
             if path[i] >= 0:
                 k = int(path[i] - i - offsets[0])
-                others = np.delete(T[i], k)
+                others = np.delete(T, k)
                 alt = max(float(others.max()) if others.size else NEG, float(skip[i]))
-                margin[i] = T[i, k] - alt
+                margin[i] = T[k] - alt
             else:
-                margin[i] = total - float(T[i].max())
+                margin[i] = total - float(T.max())
         margin = np.minimum(margin, 1e6)
         sure = margin >= settings.sure_margin
-        result = Alignment(path, margin, sure, total, offsets, g.normal.astype(np.float32),
-                           right.frame_count, settings)
+        result = Alignment(path, margin, sure, total, offsets, g.normal, right.frame_count, settings)
         matched = np.flatnonzero((path >= 0) & sure)
         if attempt == 0 and matched.size >= 20:
             diff = base_l[matched] - base_r[path[matched]]
