@@ -191,3 +191,39 @@ def test_prefetch_fills_the_cache_around_a_frame(video):
     for k in range(53, 37, -1):
         assert np.array_equal(stream.frame(k), reference[k])
     assert stream.stats.cache_hits - hits == 16
+
+
+def _texture(rng, shape=(180, 320)) -> np.ndarray:
+    return cv2.GaussianBlur(rng.normal(128, 60, shape).astype(np.float32), (0, 0), 3.0)
+
+
+def test_row_profiles_tolerate_disparity_and_exposure_but_see_a_tilt():
+    """Rectified views of one moment: content shifted along the rows, another gain: nearly the same
+    profile; the same view tilted by 2 px (a shake between two moments) differs far more."""
+    rng = np.random.default_rng(5)
+    scene = _texture(rng, (200, 360))
+    left = scene[10:190, 20:340]
+    right = 0.85 * scene[10:190, 26:346] + 7.0  # 6 px disparity, other exposure
+    tilted = scene[12:192, 20:340]
+    profile = footage.row_profile
+    same = 1.0 - float(profile(left) @ profile(right))
+    moved = 1.0 - float(profile(left) @ profile(tilted))
+    assert same < moved / 4, (same, moved)
+
+
+def test_the_index_cache_keeps_profiles_per_calibration(video, tmp_path):
+    """A cached index is reused with the same calibration and view only: the profiles depend on them."""
+    from pipeline.calibration import StereoCalibration
+
+    path, _ = video
+    calibration = StereoCalibration.ideal((320, 180), focal_px=300.0, baseline=30.0)
+    rectified = footage.ViewRectification(calibration, "left")
+    first = open_stream(path, index_cache_dir=tmp_path, rectification=rectified)
+    assert first.index.rectification == rectified.digest and first.index.profiles.shape[0] == first.frame_count
+    cached = footage.index_cache_path(tmp_path, path)
+    assert footage.load_index(cached, path, rectified) is not None
+    assert footage.load_index(cached, path) is None  # raw profiles wanted: stale
+    assert footage.load_index(cached, path, footage.ViewRectification(calibration, "right")) is None
+    other = StereoCalibration.ideal((640, 360), focal_px=600.0, baseline=30.0)
+    raw = open_stream(path, rectification=footage.ViewRectification(other, "left"))
+    assert raw.index.rectification == ""  # a calibration for another frame size is not used

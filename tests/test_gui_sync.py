@@ -404,3 +404,16 @@ def test_in_the_main_window_footage_opens_on_first_show_and_exports_reach_the_pa
     window.document.saver.flush()
     assert not errors
     window.close()
+
+
+def test_the_refit_after_an_anchor_runs_in_a_worker_and_the_pane_stays_responsive(qtbot, pane, footage):
+    """Marking an anchor returns at once; stepping works while the worker aligns; then the model has it."""
+    l2r = footage.left_to_right()
+    before = pane.model
+    pane.set_frames(20, l2r[20], follow=False)
+    pane.mark_anchor()
+    assert pane.refitting and pane.model is before  # not aligned on the UI thread
+    pane.step("left", 1)
+    assert pane.i == 21
+    _settle(qtbot, pane)
+    assert pane.model is not before and pane.model.anchors == (sync_pane.Anchor(20, l2r[20]),)

@@ -246,3 +246,17 @@ def test_export_skips_unmatched_and_refuses_a_calibration_of_another_size(tmp_pa
                            StereoCalibration.ideal((640, 360), focal_px=300.0, baseline=30.0))
     with pytest.raises(InputError, match="calibration is for 640x360"):
         export_pairs(other, left, right, [Match(5, 12, 0.0, "matched")])
+
+
+def test_an_anchor_the_images_contradict_is_flagged(footage):
+    """The images alone clearly match left 120 elsewhere: an anchor 3 frames off is kept and flagged."""
+    truth, left, right = footage
+    l2r = truth.left_to_right()
+    free = fit_sync([], left.index, right.index)
+    i = next(k for k in range(100, 200) if free.propose(k).matched and free.propose(k).right == l2r[k])
+    wrong = Anchor(i, l2r[i] + 3)
+    model = fit_sync([wrong], left.index, right.index, free=free.alignment)
+    assert model.contradicted == (wrong,)
+    assert any("contradicts the images" in w and f"right {l2r[i]}" in w for w in model.warnings)
+    assert model.propose(i).right == wrong.right  # kept: the person may know better
+    assert fit_sync([Anchor(i, l2r[i])], left.index, right.index).contradicted == ()
