@@ -251,6 +251,25 @@ def _image_llr(distance: np.ndarray, same: tuple[float, float], settings: AlignS
     return np.clip(llr, -settings.image_clip, settings.image_clip).astype(np.float32)
 
 
+def _image_trust(distance: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> float:
+    """Weight of the profiles' evidence: 1 when, along the first pass's sure matches, the matched right
+    frame is nearly always closer than both its neighbours (90 % or more), falling to 0 at 50 %.
+
+    When the rig moves along its baseline, the right camera reaches the left camera's
+    viewpoint a few frames later and the profiles favour that frame over the simultaneous
+    one: they then carry no timing at the one-frame scale and the image shifts decide.
+    """
+    inside = (cols >= 1) & (cols < distance.shape[1] - 1)
+    rows, cols = rows[inside], cols[inside]
+    if rows.size < 20:
+        return 1.0
+    here = distance[rows, cols]
+    nearest = np.minimum(distance[rows, cols - 1], distance[rows, cols + 1])
+    ok = np.isfinite(here) & np.isfinite(nearest)
+    hit = float(np.mean(here[ok] < nearest[ok])) if ok.any() else 1.0
+    return float(np.clip((hit - 0.5) / 0.4, 0.0, 1.0))
+
+
 def _first_guess(distance: np.ndarray) -> tuple[float, float]:
     """Same-moment distance before any match is known: the rows' smallest, and a fifth of it."""
     with np.errstate(all="ignore"):
@@ -446,9 +465,12 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
                   cancel: Optional[CancelToken] = None) -> Alignment:
     """The best monotonic alignment of the streams through ``anchors``, with each left frame's margin.
 
-    The same-moment noise is unknown at first: a first pass assumes
-    ``noise_fraction`` of the signal's spread, the second uses the spread of the
-    differences along the first pass's sure matches.
+    The same-moment noise is unknown at first: a first pass on the image shifts and
+    motion energy alone assumes ``noise_fraction`` of the signal's spread; the second
+    uses the spread of the differences along the first pass's sure matches and adds the
+    row profiles' evidence, weighted by how often those matches are the profiles' nearest
+    frame (:func:`_image_trust`): profiles that favour other frames (a featureless view, a
+    rig moving along its baseline) are not believed.
     """
     anchors = sorted((int(a), int(b)) for a, b in anchors)
     sl, sr = stream_signal(left, settings), stream_signal(right, settings)
@@ -460,10 +482,11 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
     noise = spread * settings.noise_fraction * math.sqrt(2.0)
     distance = image_distance(left, right, offsets)
     same = _first_guess(distance) if distance is not None else (0.0, 1.0)
+    trust = 0.0  # how far the profiles' comparison is believed: not before the shifts' pass checked it
     result = None
     for attempt in range(2):
         span = (0.5 * attempt, 0.5 * attempt + 0.4)
-        image = _image_llr(distance, same, settings) if distance is not None else None
+        image = _image_llr(distance, same, settings) * trust if distance is not None and trust else None
         g = _Grid(_Scorer(sl, sr, offsets, noise, settings, image), right.frame_count, anchors, gaps,
                   settings)
         F, back = _forward(g, cancel, progress, span)
@@ -495,6 +518,7 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
                 if e.size >= 20:
                     e0 = float(np.median(e))
                     same = (e0, max(float(1.4826 * np.median(np.abs(e - e0))), 0.05 * e0, 1e-3))
+                trust = _image_trust(distance, matched, path[matched] - matched - offsets[0])
         else:
             break
     report(progress, 1.0, "aligned", cancel)
