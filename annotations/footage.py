@@ -40,6 +40,7 @@ with the cache).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import math
@@ -48,7 +49,6 @@ import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import cv2
 import numpy as np
@@ -160,12 +160,12 @@ class StreamIndex:
     frame_count: int
     frame_size: tuple[int, int]  # (width, height)
     fps: float  # nominal frame rate from the container; NaN if unknown
-    timestamps: Optional[np.ndarray]
+    timestamps: np.ndarray | None
     fingerprints: np.ndarray  # (N,) uint64
     motion: np.ndarray  # (N, MOTION_LAGS) float32
     shifts: np.ndarray  # (N, 4) float32: (dx, dy) of the left and the right half from the frame before,
     # full-frame pixels; NaN for frame 0
-    declared_frame_count: Optional[int] = None
+    declared_frame_count: int | None = None
     truncated: bool = False
     files: tuple[Path, ...] = ()
     file_size: int = 0
@@ -184,7 +184,7 @@ class StreamIndex:
     def name(self) -> str:
         return self.path.name
 
-    def time_of(self, frame: int) -> Optional[float]:
+    def time_of(self, frame: int) -> float | None:
         """Timestamp of ``frame`` in seconds: the container's, else index / fps, else None."""
         if self.timestamps is not None:
             return float(self.timestamps[frame])
@@ -202,8 +202,8 @@ class _MotionAccumulator:
         self.recent: list[np.ndarray] = []
         self.rows: list[np.ndarray] = []
         self.shifts: list[tuple[float, ...]] = []
-        self._previous: Optional[np.ndarray] = None
-        self._window: Optional[np.ndarray] = None
+        self._previous: np.ndarray | None = None
+        self._window: np.ndarray | None = None
 
     def add(self, rgb: np.ndarray) -> None:
         full_grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
@@ -214,11 +214,11 @@ class _MotionAccumulator:
             self._window = cv2.createHanningWindow((half, grey.shape[0]), cv2.CV_32F)
         else:
             scale = rgb.shape[1] / grey.shape[1]
-            row = []
+            shift = []
             for part in (slice(0, half), slice(grey.shape[1] - half, grey.shape[1])):
                 (dx, dy), _ = cv2.phaseCorrelate(self._previous[:, part], grey[:, part], self._window)
-                row += [dx * scale, dy * scale]
-            self.shifts.append(tuple(row))
+                shift += [dx * scale, dy * scale]
+            self.shifts.append(tuple(shift))
         self._previous = grey
         if self.rectification is not None and not self.rectification.usable((rgb.shape[1], rgb.shape[0])):
             self.rectification = None  # the calibration is for another frame size: raw profiles
@@ -261,7 +261,7 @@ def _open_capture(path: Path) -> cv2.VideoCapture:
     return capture
 
 
-def _usable_timestamps(stamps: np.ndarray) -> Optional[np.ndarray]:
+def _usable_timestamps(stamps: np.ndarray) -> np.ndarray | None:
     """The container's timestamps in seconds, or None when they carry no timing (all zero, not increasing)."""
     if stamps.size < 2 or not np.all(np.isfinite(stamps)):
         return None
@@ -270,15 +270,15 @@ def _usable_timestamps(stamps: np.ndarray) -> Optional[np.ndarray]:
     return stamps
 
 
-def synthetic_timestamps(stamps: Optional[np.ndarray], fps: float) -> bool:
+def synthetic_timestamps(stamps: np.ndarray | None, fps: float) -> bool:
     """True when the timestamps are index / fps (to 0.1 ms): a constant-rate container's, not measured."""
     if stamps is None or not (math.isfinite(fps) and fps > 0):
         return False
     return bool(np.all(np.abs(stamps - stamps[0] - np.arange(stamps.size) / fps) < 1e-4))
 
 
-def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
-                cancel: Optional[CancelToken] = None, allow_truncated: bool = False,
+def index_video(path: str | Path, progress: ProgressCallback | None = None,
+                cancel: CancelToken | None = None, allow_truncated: bool = False,
                 rectification: ViewRectification | None = None) -> StreamIndex:
     """Decode a video once, sequentially, and measure every frame (see the module doc).
 
@@ -302,7 +302,7 @@ def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
         motion = _MotionAccumulator(rectification)
         prints: list[int] = []
         stamps: list[float] = []
-        size: Optional[tuple[int, int]] = None
+        size: tuple[int, int] | None = None
         expected = max(declared, 1)
         while True:
             ok, frame = capture.read()
@@ -326,6 +326,7 @@ def index_video(path: str | Path, progress: Optional[ProgressCallback] = None,
     count = len(prints)
     if count == 0:
         raise InputError(f"{path}: no frame could be decoded (damaged file or unsupported codec)")
+    assert size is not None  # set by the first decoded frame
     missing = declared - count
     truncated = missing > max(2, int(0.002 * declared))
     if truncated:
@@ -352,8 +353,8 @@ def image_sequence_files(folder: str | Path) -> tuple[Path, ...]:
     return tuple(sorted(files, key=_natural_key))
 
 
-def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None,
-                 cancel: Optional[CancelToken] = None,
+def index_images(folder: str | Path, progress: ProgressCallback | None = None,
+                 cancel: CancelToken | None = None,
                  rectification: ViewRectification | None = None) -> StreamIndex:
     """Index a folder of images as a stream (one image per frame, natural order, no timestamps)."""
     folder = Path(folder)
@@ -364,7 +365,7 @@ def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None
         raise InputError(f"{folder}: no images ({', '.join(IMAGE_EXTENSIONS)}) in the folder")
     motion = _MotionAccumulator(rectification)
     prints: list[int] = []
-    size: Optional[tuple[int, int]] = None
+    size: tuple[int, int] | None = None
     for k, file in enumerate(files):
         rgb = read_image(file)
         this_size = (rgb.shape[1], rgb.shape[0])
@@ -378,6 +379,7 @@ def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None
         if k % 5 == 0:
             report(progress, k / len(files), f"indexing {folder.name}: image {k + 1}/{len(files)}", cancel)
     report(progress, 1.0, f"indexed {folder.name}: {len(files)} images", cancel)
+    assert size is not None  # set by the first of the (non-empty) files
     return StreamIndex(path=folder, kind="images", frame_count=len(files), frame_size=size,
                        fps=float("nan"), timestamps=None,
                        fingerprints=np.asarray(prints, dtype=np.uint64), motion=motion.array(),
@@ -385,8 +387,8 @@ def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None
                        profiles=motion.profile_array(), rectification=motion.digest)
 
 
-def index_stream(path: str | Path, progress: Optional[ProgressCallback] = None,
-                 cancel: Optional[CancelToken] = None, allow_truncated: bool = False,
+def index_stream(path: str | Path, progress: ProgressCallback | None = None,
+                 cancel: CancelToken | None = None, allow_truncated: bool = False,
                  rectification: ViewRectification | None = None) -> StreamIndex:
     """Index a video file or an image-sequence folder (profiles rectified by ``rectification``)."""
     path = Path(path)
@@ -427,7 +429,7 @@ def _header(rectification: str) -> dict:
 
 
 def load_index(path: str | Path, source: str | Path,
-               rectification: ViewRectification | None = None) -> Optional[StreamIndex]:
+               rectification: ViewRectification | None = None) -> StreamIndex | None:
     """The cached index of video ``source`` (profiles by ``rectification``), or None when absent,
     stale or unreadable."""
     path, source = Path(path), Path(source)
@@ -492,7 +494,7 @@ class FootageStream:
         self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
         self._cached_bytes = 0
         self._lock = threading.RLock()
-        self._capture: Optional[cv2.VideoCapture] = None
+        self._capture: cv2.VideoCapture | None = None
         self._next = 0  # index of the frame the capture's next read returns
 
     # public -----------------------------------------------------------------------------------
@@ -520,7 +522,7 @@ class FootageStream:
             return self._decode_video(i)
 
     def prefetch(self, centre: int, before: int, after: int = 0,
-                 cancel: Optional[CancelToken] = None) -> None:
+                 cancel: CancelToken | None = None) -> None:
         """Decode frames ``centre - before .. centre + after`` into the cache.
 
         The frames ahead come first (the decoder is usually just there), then those behind
@@ -548,7 +550,7 @@ class FootageStream:
             self._cache.clear()
             self._cached_bytes = 0
 
-    def __enter__(self) -> "FootageStream":
+    def __enter__(self) -> FootageStream:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -573,7 +575,7 @@ class FootageStream:
             self._next = 0
         return self._capture
 
-    def _read_next(self) -> Optional[np.ndarray]:
+    def _read_next(self) -> np.ndarray | None:
         """Decode the frame at ``self._next``; None when the decoder does not deliver it."""
         ok, frame = self._ensure_capture().read()
         if not ok or frame is None:
@@ -581,7 +583,7 @@ class FootageStream:
         self.stats.decoded += 1
         return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
 
-    def _forward_to(self, target: int) -> Optional[np.ndarray]:
+    def _forward_to(self, target: int) -> np.ndarray | None:
         """Decode from ``self._next`` to ``target``, checking fingerprints; None on a mismatch.
 
         Frames far before the target are only grabbed (decoded, not converted): the
@@ -665,8 +667,8 @@ class FootageStream:
                          "file was indexed (the file changed, or the decoder is not deterministic)")
 
 
-def open_stream(path: str | Path, progress: Optional[ProgressCallback] = None,
-                cancel: Optional[CancelToken] = None, allow_truncated: bool = False,
+def open_stream(path: str | Path, progress: ProgressCallback | None = None,
+                cancel: CancelToken | None = None, allow_truncated: bool = False,
                 index_cache_dir: str | Path | None = None,
                 cache_bytes: int = DEFAULT_CACHE_BYTES,
                 rectification: ViewRectification | None = None) -> FootageStream:
@@ -687,10 +689,8 @@ def open_stream(path: str | Path, progress: Optional[ProgressCallback] = None,
     if index is None:
         index = index_stream(path, progress, cancel, allow_truncated, rectification)
         if cache_file is not None and index.kind == "video":
-            try:
+            with contextlib.suppress(OSError):  # a read-only project folder only loses the cache
                 save_index(index, cache_file)
-            except OSError:
-                pass  # a read-only project folder only loses the cache
     else:
         report(progress, 1.0, f"{path.name}: index loaded", cancel)
     return FootageStream(index, cache_bytes=cache_bytes)

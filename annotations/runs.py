@@ -9,7 +9,7 @@ feature extraction's maps for attribution. Layout::
     runs/<name>/parameters.json          pipeline.parameters format
     runs/<name>/pairs/<id>.json          format "catenary.run-pair": lines and rejections per stage
     runs/<name>/pairs/<id>.npz           their pixels + edge_map_initial, labels_initial, labels
-    runs/<name>/pairs/<id>_lines.png     16-bit ids of the last stage's lines (as `detect --mono` writes)
+    runs/<name>/pairs/<id>_lines.png     16-bit ids of the last stage's lines (as `detect --mono`)
     runs/<name>/pairs/<id>_<stage>.png   16-bit ids of each stage's lines, for viewing
     runs/<name>/report/                  written by :func:`annotations.report.write_report`
 
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import functools
 import io
 import math
 import time
@@ -29,7 +30,8 @@ import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, TypeVar
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -52,7 +54,9 @@ from .truth import DEFAULT_TOLERANCE_PX, Truth
 RUN_FORMAT = "catenary.run"
 RUN_VERSION = 1
 PAIR_FORMAT = "catenary.run-pair"
-PAIR_VERSION = 1
+PAIR_VERSION = 2
+"""2: lines may carry their verification ``score``, stages the ``threshold`` it was held to (1
+still read)."""
 RUN_FILE = "run.json"
 DEFAULT_RUN = "default"
 STAGE_RESULTS = {"2D detection": "detection_2d", "2D verification": "verification_2d",
@@ -76,13 +80,44 @@ def pair_run_from_result(pair_id: str, result) -> PairRun:
     features = result.features
     shape = tuple(features.labels.shape[:2])
     stages = []
+    scored = stage_scores(result)
     for name, lines in result.stage_lines().items():
         stage_result = getattr(result, STAGE_RESULTS.get(name, ""), None)
+        scores, threshold = scored.get(name, ({}, None))
         stages.append(StageRecord(name, detections_from_lines(lines, shape),
-                                  tuple(getattr(stage_result, "rejections", ()) or ())))
+                                  tuple(getattr(stage_result, "rejections", ()) or ()), scores, threshold))
     evidence = EdgeEvidence(np.asarray(features.edge_map_initial, bool), np.asarray(features.labels_initial, np.int32),
                             np.asarray(features.labels, np.int32))
     return PairRun(pair_id, shape, tuple(stages), evidence)
+
+
+def stage_scores(result) -> dict[str, tuple[dict[int, float], float]]:
+    """Each stage's lines' verification scores and the threshold that applied (issue 13).
+
+    Lines up to 2D verification carry 2D verification's score; 3D filtering's
+    and later ones 3D verification's (2D's when the model has no 3D
+    classifier). A merged or grown line takes the lowest score of the
+    candidates it was made from (its weakest part). Empty when verification
+    was off.
+    """
+    tables = []
+    for kind in ("verification_2d", "verification_3d"):
+        v = getattr(result, kind, None)
+        if v is not None and v.enabled:
+            scores = dict(zip(v.ids.tolist(), v.scores.tolist(), strict=True))
+            tables.append((scores, float(v.threshold)))
+    if not tables:
+        return {}
+    out = {}
+    for name, lines in result.stage_lines().items():
+        table, threshold = tables[0] if name in ("2D detection", "2D verification") else tables[-1]
+        scores = {}
+        for line in lines:
+            known = [table[s] for s in (line.source_ids or (line.id,)) if s in table]
+            if known:
+                scores[int(line.id)] = float(min(known))
+        out[name] = (scores, threshold)
+    return out
 
 
 # ---------------------------------------------------------------------- pair files
@@ -105,7 +140,9 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
         stages.append({
             "name": record.stage,
             "lines": [{"id": d.id, "source_ids": list(d.source_ids), "pixels": int(d.pixels.size)}
+                      | ({"score": record.scores[d.id]} if d.id in record.scores else {})
                       for d in record.detections],
+            **({"threshold": record.threshold} if record.threshold is not None else {}),
             "rejections": [{"stage": r.stage, "subject": r.subject, "subject_id": int(r.subject_id), "test": r.test,
                             "measured": _finite(r.measured), "limit": _finite(r.limit), "detail": r.detail,
                             "pixels": int(len(r.pixels))} for r in record.rejections]})
@@ -114,12 +151,12 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
         arrays["labels_initial"] = np.asarray(run.evidence.labels_initial, np.int32)
         arrays["labels"] = np.asarray(run.evidence.labels, np.int32)
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **arrays)
+    np.savez_compressed(buffer, allow_pickle=False, **arrays)
     npz = folder / f"{run.pair_id}.npz"
     saving("run arrays", npz, lambda: atomic_write_bytes(npz, buffer.getvalue()))
-    for i, record in enumerate(run.stages):
+    for record in run.stages:
         png = folder / f"{run.pair_id}_{stage_slug(record.stage)}.png"
-        saving("stage lines image", png, lambda png=png, record=record: atomic_write_image(png, _instances(record, run.shape)))
+        saving("stage lines image", png, functools.partial(atomic_write_image, png, _instances(record, run.shape)))
     if run.stages:
         final = folder / f"{run.pair_id}_lines.png"
         saving("lines image", final, lambda: atomic_write_image(final, _instances(run.stages[-1], run.shape)))
@@ -183,7 +220,8 @@ def load_pair_run(path: str | Path) -> PairRun:
         name = reader.get(item, "name", at, reader.nonempty_string)
         pixels = _array(npz, arrays, f"s{i}_line_pixels", 1)
         rpixels = _array(npz, arrays, f"s{i}_rejection_pixels", 2)
-        detections, start = [], 0
+        detections, scores, start = [], {}, 0
+        threshold = reader.get(item, "threshold", at, lambda v, w: _fraction(reader, v, w), optional=True)
         for j, line in enumerate(reader.get(item, "lines", at, reader.array)):
             lat = f"{at}.lines[{j}]"
             line = reader.obj(line, lat)
@@ -196,6 +234,9 @@ def load_pair_run(path: str | Path) -> PairRun:
             sources = tuple(reader.integer(s, f"{lat}.source_ids[{k}]")
                             for k, s in enumerate(reader.get(line, "source_ids", lat, reader.array)))
             detections.append(Detection(reader.get(line, "id", lat, reader.integer), chunk, sources))
+            score = reader.get(line, "score", lat, lambda v, w: _fraction(reader, v, w), optional=True)
+            if score is not None:
+                scores[detections[-1].id] = score
             start += n
         if start != len(pixels):
             raise reader.fail(f"{at}.lines", f"the lines hold {start} pixels, the arrays file {len(pixels)}")
@@ -215,15 +256,23 @@ def load_pair_run(path: str | Path) -> PairRun:
             start += n
         if start != len(rpixels):
             raise reader.fail(f"{at}.rejections", f"the records hold {start} pixels, the arrays file {len(rpixels)}")
-        stages.append(StageRecord(name, tuple(detections), tuple(rejections)))
+        stages.append(StageRecord(name, tuple(detections), tuple(rejections), scores, threshold))
     evidence = None
     if reader.get(doc, "evidence", "", reader.boolean, optional=True, default=False):
         maps = [_array(npz, arrays, k, 2) for k in ("edge_map_initial", "labels_initial", "labels")]
-        for k, m in zip(("edge_map_initial", "labels_initial", "labels"), maps):
+        for k, m in zip(("edge_map_initial", "labels_initial", "labels"), maps, strict=True):
             if m.shape != (h, w):
                 raise npz.fail(k, f"is {m.shape[1]}x{m.shape[0]}, the record says {w}x{h}")
         evidence = EdgeEvidence(maps[0].astype(bool), maps[1].astype(np.int32), maps[2].astype(np.int32))
     return PairRun(pair, (h, w), tuple(stages), evidence)
+
+
+def _fraction(reader: StrictReader, value, where: str) -> float:
+    """A verification score or threshold: a number in [0, 1]."""
+    number = reader.number(value, where)
+    if not 0.0 <= number <= 1.0:
+        raise reader.fail(where, f"must lie in [0, 1], got {number!r}")
+    return number
 
 
 def _array(reader: StrictReader, arrays: dict, key: str, ndim: int) -> np.ndarray:
@@ -291,14 +340,14 @@ class RunRecord:
         self.saved()
         return self.folder / RUN_FILE
 
-    def saved(self) -> "RunRecord":
+    def saved(self) -> RunRecord:
         """:meth:`save` and return the record as written (with the pairs other processes added)."""
         path = self.folder / RUN_FILE
         doc = saving("run file", path, lambda: merged_save(
             path, self.base, self.to_json(), lambda: open_run(self.folder).to_json(), {"pairs": "id"}, "run"))
         return _run_from_doc(StrictReader(path), doc, self.folder)
 
-    def with_pair(self, status: PairStatus) -> "RunRecord":
+    def with_pair(self, status: PairStatus) -> RunRecord:
         return dataclasses.replace(self, pairs=tuple(p for p in self.pairs if p.id != status.id) + (status,))
 
 
@@ -308,7 +357,10 @@ def open_run(folder: str | Path) -> RunRecord:
     return _run_from_doc(*read_document(folder / RUN_FILE, RUN_FORMAT, RUN_VERSION, "run"), folder)
 
 
-def _inside_run(reader: StrictReader, folder: Path, value: str | None, where: str) -> str | None:
+_RunPath = TypeVar("_RunPath", str, None)  # a required path stays a str, an optional one may be None
+
+
+def _inside_run(reader: StrictReader, folder: Path, value: _RunPath, where: str) -> _RunPath:
     """A path of run.json must stay inside the run folder (as a project file's paths stay in the project)."""
     if value is not None:
         try:
@@ -382,7 +434,10 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
     pair themselves).
     """
     if detector is None:
-        from pipeline.run import run_pipeline as detector
+        from pipeline.run import run_pipeline
+        detect: Detector = run_pipeline
+    else:
+        detect = detector
     folder = run_folder(project, name)
     remove_stale_temps(project.folder)  # what writes killed before their rename left (pairs, truth, runs)
     with file_lock(lock_path(folder / RUN_FILE), what="run"):  # one process starts a run, others join it
@@ -395,9 +450,9 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
                                  "use another run name or rerun it")
             record = None  # new parameters: every pair's old result is void
         if record is None:
-            params = params or Parameters()
-            saving("parameters", folder / "parameters.json", lambda: params.save(folder / "parameters.json"))
-            created = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+            chosen = params or Parameters()
+            saving("parameters", folder / "parameters.json", lambda: chosen.save(folder / "parameters.json"))
+            created = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
             record = RunRecord(folder, name, "parameters.json", (), (), created, base=old).saved()
     if name not in {r.name for r in project.runs}:
         rel = folder.relative_to(project.folder).as_posix()
@@ -413,11 +468,11 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
         started = time.perf_counter()
         try:
             pair_progress = sub_progress(progress, i / len(todo), (i + 1) / len(todo))
-            if getattr(detector, "by_pair_id", False):  # annotations.executor: a worker reads the pair itself
-                result = detector(pid, progress=pair_progress, cancel=cancel)
+            if getattr(detect, "by_pair_id", False):  # annotations.executor: a worker reads the pair itself
+                result = detect(pid, progress=pair_progress, cancel=cancel)
             else:
                 left, right = project.load_pair(pid)
-                result = detector(left, right, calibration, params, rectified=project.pair(pid).rectified,
+                result = detect(left, right, calibration, params, rectified=project.pair(pid).rectified,
                                   progress=pair_progress, cancel=cancel)
             saved = result if isinstance(result, SavedPairRun) else save_result(pid, result, folder)
             path, stages, timings = saved.path, saved.stages, saved.timings
@@ -447,9 +502,11 @@ class Evaluation:
     comparisons: tuple[Comparison, ...]
     settings: dict
     skipped: tuple[tuple[str, str], ...] = ()  # (pair id, why)
+    truths: dict = field(default_factory=dict, compare=False, repr=False)
+    """The project truth each pair was scored against, by pair id (depth scoring reuses it)."""
 
 
-def score(title: str, items: Iterable[tuple[PairRun, Truth | np.ndarray]], tolerance_px: int = DEFAULT_TOLERANCE_PX,
+def score(title: str, items: Iterable[tuple[PairRun, Truth | np.ndarray | Mapping[int, np.ndarray]]], tolerance_px: int = DEFAULT_TOLERANCE_PX,
           min_on_truth: float = DEFAULT_MIN_ON_TRUTH, max_dist: float = BSDS_MAX_DIST, pixel_method: str = "bipartite",
           truth_source: str = "project", skipped: Sequence[tuple[str, str]] = ()) -> Evaluation:
     """Evaluate (run, truth) pairs and summarise them."""
@@ -467,30 +524,40 @@ def score(title: str, items: Iterable[tuple[PairRun, Truth | np.ndarray]], toler
     return Evaluation(title, evaluations, summaries, compare_stages(summaries), settings, tuple(skipped))
 
 
+def read_truth_arrays(path: Path, keys: Sequence[str]) -> tuple[np.ndarray, ...]:
+    """Arrays ``keys`` of a generator truth file (``synthetic/<id>_truth.npz``), read strictly."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            for key in keys:
+                if key not in data.files:
+                    raise FileFormatError(path, "missing", key)
+            return tuple(np.asarray(data[key]) for key in keys)
+    except NPZ_ERRORS as exc:
+        raise FileFormatError(path, f"not a readable .npz file ({exc})") from None
+
+
 def synthetic_truth(project: Project, pair_id: str) -> np.ndarray:
     """The generator's exact left instance mask of a synthetic pair (``synthetic/<id>_truth.npz``)."""
     path = project.path(f"synthetic/{pair_id}_truth.npz")
     if not path.is_file():
         raise InputError(f"{path}: no generator truth for pair {pair_id} (not a synthetic pair)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if "instance_left" not in data.files:
-                raise FileFormatError(path, "missing", "instance_left")
-            return np.asarray(data["instance_left"]).astype(np.uint16)
-    except NPZ_ERRORS as exc:
-        raise FileFormatError(path, f"not a readable .npz file ({exc})") from None
+    return read_truth_arrays(path, ("instance_left",))[0].astype(np.uint16)
 
 
 PairSource = Callable[[str], tuple[np.ndarray, dict, PairRun]]
 """``source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)``: what a report draws for a pair."""
 
 
-def _project_truth(project: Project, pair_id: str, truth_source: str) -> dict:
+def _project_truth(project: Project, pair_id: str, truth_source: str,
+                   loaded: dict | None = None) -> dict[int, np.ndarray]:
+    """The pair's true line masks; the project truth read is kept in ``loaded`` when given."""
     if truth_source == "synthetic":
         return truth_line_masks(synthetic_truth(project, pair_id))
     truth = project.load_truth(pair_id)
     if truth is None:
         raise InputError(f"pair {pair_id} has no ground truth")
+    if loaded is not None:
+        loaded[pair_id] = truth
     return truth.line_masks()
 
 
@@ -528,7 +595,7 @@ def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[s
         if no_truth:
             parts.append(f"pairs without ground truth: {', '.join(no_truth)}")
         if no_result:
-            failed = [f"{p} ({record.status(p).error})" for p in no_result if record.status(p)]
+            failed = [f"{p} ({status.error})" for p in no_result if (status := record.status(p))]
             missing = [p for p in no_result if not record.status(p)]
             if failed:
                 parts.append(f"pairs the run failed on: {', '.join(failed)}")
@@ -538,12 +605,13 @@ def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[s
     skipped = [(p, "no ground truth") for p in no_truth] + [(p, "no result in the run") for p in no_result
                                                              if p not in no_truth]
     usable = [p for p in wanted if p not in no_truth and p not in no_result]
-    items = []
+    items: list[tuple[PairRun, dict[int, np.ndarray]]] = []
+    truths: dict[str, Truth] = {}
     for i, pid in enumerate(usable):
         report(progress, i / max(len(usable), 1), f"{pid}: scoring", cancel)
-        items.append((record.load_pair(pid), _project_truth(project, pid, truth_source)))
-    evaluation = score(f"{project.name} / run {name}", items, tolerance_px, min_on_truth, max_dist, pixel_method,
-                       truth_source, skipped)
+        items.append((record.load_pair(pid), _project_truth(project, pid, truth_source, truths)))
+    evaluation = dataclasses.replace(score(f"{project.name} / run {name}", items, tolerance_px, min_on_truth,
+                                           max_dist, pixel_method, truth_source, skipped), truths=truths)
     report(progress, 1.0, "scored", cancel)
     return evaluation
 
@@ -681,10 +749,12 @@ def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "
             parts.append(f"images without <name>_lines.png in {pred}: {_names(no_pred)}")
         raise InputError("; ".join(parts) + " (or pass --skip-missing)")
     names = [n for n in images if n not in no_truth and n not in no_pred]
-    run_mono = None
+    detect: Detector | None = None
     if pred is None:
         from pipeline.run import run_mono
+        detect = run_mono
         params = params or Parameters()
+        assert out_folder is not None  # checked above
         pred = Path(out_folder)
         saving("parameters", pred / "parameters.json", lambda: params.save(pred / "parameters.json"))
     items = []
@@ -692,12 +762,12 @@ def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "
         report(progress, i / max(len(names), 1), name, cancel)
         truth_path = mono_truth_path(gt_folder, name, fmt)
         truth = load_mono_truth(truth_path, fmt)
-        if run_mono is not None:
+        if detect is not None:
             check_name(name, "image name")
             rgb = read_image(images[name])
             _check_truth_size(truth_path, truth, rgb.shape[:2], images[name].name)
-            result = run_mono(rgb, params,
-                              progress=sub_progress(progress, i / len(names), (i + 1) / len(names)), cancel=cancel)
+            result = detect(rgb, params,
+                            progress=sub_progress(progress, i / len(names), (i + 1) / len(names)), cancel=cancel)
             save_pair_run(pair_run_from_result(name, result), pred / "pairs",
                           {k: float(v) for k, v in getattr(result, "timings", {}).items()})
         run = _mono_run(pred, name)

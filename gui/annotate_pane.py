@@ -39,8 +39,8 @@ TOOL_TIPS = {
     "polyline": "Polyline: click vertices, double-click or Enter to finish, Esc to cancel (P)",
     "eraser": "Eraser: clear the lines under the cursor (E)",
     "select": "Select: click a line to select it; drag to pan (S)",
-    "edit": "Edit: click a stroke, drag its vertices, press on it to insert one, Delete removes one; "
-            "the width box sets its width (V)",
+    "edit": "Edit: click a stroke, drag its vertices, press on it to insert "
+            "one, Delete removes one; the width box sets its width (V)",
 }
 DEFAULT_WIDTHS = {"brush": 9.0, "polyline": 4.0, "eraser": 15.0}
 
@@ -292,7 +292,8 @@ class AnnotatePane(QtWidgets.QWidget):
         self.side.setEnabled(False)
 
     def show_pair(self, pair_id: str) -> None:
-        """Show the pair's left view and truth; a pair that cannot be read shows why, and drawing is off."""
+        """Show the pair's left view and truth; a pair that cannot be read shows why, and drawing is
+        off."""
         self.cancel_polyline()
         self._stroke_kind, self._pending_truth, self._bases = None, None, {}
         self.editor.clear()
@@ -335,7 +336,8 @@ class AnnotatePane(QtWidgets.QWidget):
         self.right_view.refresh()
 
     def _fill_lines(self) -> None:
-        """One row per line, then the "new line" row (id 0) the next stroke starts when it is selected."""
+        """One row per line, then the "new line" row (id 0) the next stroke starts when it is
+        selected."""
         truth = self.layer.truth
         role = QtCore.Qt.ItemDataRole.UserRole
         shown = [self.line_list.item(r).data(role) for r in range(self.line_list.count())]
@@ -505,7 +507,7 @@ class AnnotatePane(QtWidgets.QWidget):
     def press(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
         if (panel.name == "right" and self.pair_id is not None and self.drawable
                 and event.button() == QtCore.Qt.MouseButton.LeftButton and self.tool != "select"):
-            return self.right_view.press(x, y)
+            return self.right_view.press(x, y, event.type() == QtCore.QEvent.Type.MouseButtonDblClick)
         if (panel.name != "left" or self.pair_id is None or not self.drawable
                 or event.button() != QtCore.Qt.MouseButton.LeftButton):
             return False
@@ -570,6 +572,8 @@ class AnnotatePane(QtWidgets.QWidget):
     def hover(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> None:
         if panel.name != "left":
             self._cursor.hide()
+            if panel.name == "right":
+                self.right_view.hover(x, y)
             return
         self._move_cursor(x, y)
         if self.tool == "polyline" and self._points:
@@ -594,6 +598,8 @@ class AnnotatePane(QtWidgets.QWidget):
 
     # ------------------------------------------------------------------ polyline
     def finish_polyline(self) -> None:
+        if self.right_view.finish():
+            return
         if self.tool != "polyline" or not self._points:
             return
         points = self._points
@@ -604,6 +610,8 @@ class AnnotatePane(QtWidgets.QWidget):
         self._commit(stroke)
 
     def cancel_polyline(self) -> None:
+        if self.right_view.cancel():
+            return
         if self._points and self.tool == "polyline":
             self._points = []
             self._pending_truth = None

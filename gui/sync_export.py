@@ -1,4 +1,5 @@
-"""The Sync pane's export: the dialog that writes synchronised, rectified pairs into the project in a worker."""
+"""The Sync pane's export: the dialog that writes synchronised, rectified pairs into the project in
+a worker."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ if TYPE_CHECKING:
 class ExportDialog(QtWidgets.QDialog):
     """Which frames to export, then the export in a worker with progress and cancel."""
 
-    def __init__(self, pane: "SyncPane"):
+    def __init__(self, pane: SyncPane):
         super().__init__(pane)
         self.pane = pane
         self.setWindowTitle("Export synchronised pairs")
@@ -99,7 +100,8 @@ class ExportDialog(QtWidgets.QDialog):
         try:
             frames = sorted({int(t) for t in text.split(",") if t.strip()})
         except ValueError:
-            raise InputError(f"the frames list {self.frames.text()!r} must be whole numbers separated by commas")
+            raise InputError(f"the frames list {self.frames.text()!r} must be whole numbers "
+                             "separated by commas") from None
         if not frames:
             raise InputError("list the left frames to export, e.g. 12, 40, 97")
         for f in frames:

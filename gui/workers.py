@@ -1,4 +1,5 @@
-"""Long work off the UI thread: a worker runs a pipeline/annotations function with progress and cancel.
+"""Long work off the UI thread: a worker runs a pipeline/annotations function with progress and
+cancel.
 
 The function is called as ``fn(*args, progress=..., cancel=..., **kwargs)``
 in a ``QThread``; progress reaches the UI through queued signals at most
@@ -9,7 +10,8 @@ plain messages (:func:`gui.dialogs.plain_message`), never tracebacks.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 from PySide6 import QtCore
 

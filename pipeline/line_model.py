@@ -1,4 +1,5 @@
-"""A 3D model per energy line, its uncertainty and when its depth cannot be trusted (3.2.4, 3.2.5 additions).
+"""A 3D model per energy line, its uncertainty and when its depth cannot be trusted (3.2.4, 3.2.5
+additions).
 
 A hanging cable lies in a plane, and the disparity of the points of a plane
 is affine in the image, ``d = a + b u + c v`` (eq. 53 solved for ``d`` with
@@ -30,9 +31,12 @@ A line is flagged ill-posed ("depth unreliable") when its image direction
 stays within ``Parameters.epipolar_angle_limit`` of the epipolar (image
 horizontal) direction over most of its length (a horizontal line matches
 equally well at every shift along itself), or when too few of its centre
-points have a disparity that passed the left-right check (eq. 52). A
-flagged line's distance is a range: its interval widened to include the
-range 3D filtering expects from its width in pixels (eq. 54-57).
+points have a disparity that passed the left-right check (eq. 52), or when
+the left view matches itself along the rows where the right view matched
+the line (:func:`twin_ratio`: a parallel wire that far away, whose right
+view the match may have found; a far line under a pixel of disparity was
+measured at a tenth of its distance so). A flagged line's distance is a range: its interval widened
+to include the range 3D filtering expects from its width in pixels (eq. 54-57).
 """
 
 from __future__ import annotations
@@ -47,28 +51,48 @@ from .filtering_3d import reproject
 from .lines import frozen_array
 
 MATCHER_SIGMA_PX = {"variable_window_sad": 0.25, "sgbm": 0.3}
-"""Robust spread (1.4826 MAD) of the disparity error at line centre points by matcher, px (sub-pixel on)."""
+"""Robust spread (1.4826 MAD) of the disparity error at line centre points by matcher, px (sub-pixel
+on)."""
 LINE_SIGMA_PX = 0.12
-"""Disparity error a whole line shares (px), calibrated so that the 95 % interval covers 95 % of lines."""
+"""Disparity error a whole line shares (px), calibrated so that the 95 % interval covers 95 % of
+lines."""
 INTERVAL_K = 1.96
 """Standard deviations of the 95 % interval (normal)."""
 CORRELATION_PX = 9.0
-"""Centre points share their disparity errors over about this many points (calibrated with LINE_SIGMA_PX):
-the fit counts one independent error per this many, and a shorter line has one error in all."""
+"""Centre points share their disparity errors over about this many points (calibrated with
+LINE_SIGMA_PX): the fit counts one independent error per this many, and a shorter line has one error
+in all."""
 MAX_RESIDUAL_PX = 0.75
-"""A robust disparity residual above this (3 matcher sigmas) flags the line: its points do not agree."""
+"""A robust disparity residual above this (3 matcher sigmas) flags the line: its points do not
+agree."""
 MIN_BEND_PX = 4.0
 """A curve must bend this far (px) across its chord before the plane's tilt across it is fitted."""
 MIN_POINTS = 8
 """Fewer centre points with a disparity than this: no model."""
 SAMPLES = 400
 """Points along the model used for the nearest distance and for drawing."""
+TWIN_HALF_PX = 6
+"""Half-length (px) of the row profile across the line compared by :func:`twin_ratio`."""
+TWIN_RATIO = 1.5
+"""A line whose left view matches itself at its disparity with less than this times the cost of the
+right view (:func:`twin_ratio`) is flagged: the match may have jumped to a parallel wire."""
+TWIN_MARGIN_PX = 2.0
+"""The twin test applies to shifts that exceed the line's width by this much (else the shifted
+profile overlaps the line itself)."""
+TWIN_MIN_CONTRAST = 5.0
+"""Least contrast (lightness levels, 0-255) across the line's profiles for :func:`twin_ratio` to
+judge."""
+TWIN_SEARCH_PX = 3.0
+"""The twin's own disparity (px) searched by :func:`twin_ratio`: a look-alike this close to the
+match."""
 
 EPIPOLAR = "within {angle:g} deg of the epipolar direction over {share:.0%} of its length"
 WEAK = "only {share:.0%} of its points have a disparity that passed the left-right check"
 NO_MODEL = "no 3D model: {count} points with a disparity"
-SCATTERED = "its disparities scatter by {residual:.2f} px around the model (a wrong match, or not one cable)"
+SCATTERED = ("its disparities scatter by {residual:.2f} px " "around the model (a wrong match, or not one cable)")
 UNBOUNDED = "its disparity interval reaches zero (no upper distance)"
+TWIN = ("its left view matches itself {shift:.1f} px along the rows almost as well as the right view "
+        "(ratio {ratio:.2f}): the match may be a parallel wire's, and the line as far as {far}")
 
 
 @dataclass(frozen=True)
@@ -121,7 +145,8 @@ class LineModel:
         return self.origin_m + s[:, None] * self.axis_m + (h0 + h1 * s + h2 * s * s)[:, None] * self.across_m
 
     def label(self) -> str:
-        """``"2.31 m +- 0.08"`` for a trusted line, ``"1.9-3.4 m ?"`` (its range) for a flagged one."""
+        """``"2.31 m +- 0.08"`` for a trusted line, ``"1.9-3.4 m ?"`` (its range) for a flagged
+        one."""
         lo, hi = self.nearest_interval_m
         if self.flags:
             return f"{lo:.2g}-{hi:.2g} m ?" if math.isfinite(hi) else f">= {lo:.2g} m ?"
@@ -129,7 +154,8 @@ class LineModel:
 
 
 def epipolar_share(centre: np.ndarray, limit_rad: float) -> float:
-    """Fraction of the centre curve's length whose direction is within ``limit_rad`` of image horizontal."""
+    """Fraction of the centre curve's length whose direction is within ``limit_rad`` of image
+    horizontal."""
     centre = np.asarray(centre, np.float64).reshape(-1, 2)
     if len(centre) < 2:
         return 0.0
@@ -141,9 +167,58 @@ def epipolar_share(centre: np.ndarray, limit_rad: float) -> float:
     return float(length[angle <= limit_rad].sum() / length.sum())
 
 
+def twin_ratio(left: np.ndarray, right: np.ndarray, centre, disparity, width_px: float) -> tuple[float, float]:
+    """``(ratio, remaining px)``: whether the left view matches itself where the right view matched
+    the line.
+
+    A parallel wire ``s`` px along the rows (the epipolar lines, eq. 52) in
+    the left view can be what the right view's match found: the line's
+    disparity ``d`` is then ``s`` plus the twin's own disparity, and the
+    line may lie at the distance of ``d - s`` instead. For shifts
+    ``s = d - r`` with ``r`` in ``0..`` :data:`TWIN_SEARCH_PX` a profile of
+    ``2 TWIN_HALF_PX + 1`` px across each centre point is compared (mean
+    absolute difference) with the left view shifted by ``s``; ``ratio`` is
+    the best such self-match cost over the right view's cost at ``d``
+    (medians over the points), ``remaining`` its ``r``. Near 1 the two
+    explanations are alike. ``(NaN, NaN)`` when the shift would overlap the
+    line itself (within :data:`TWIN_MARGIN_PX` of ``width_px``), the profiles
+    show no line (:data:`TWIN_MIN_CONTRAST`) or too few points lie inside both views.
+    """
+    from scipy.ndimage import map_coordinates
+
+    centre = np.asarray(centre, np.float64).reshape(-1, 2)
+    d = np.asarray(disparity, np.float64).reshape(-1)
+    ok = np.isfinite(d) & (d > 0)
+    if np.count_nonzero(ok) < MIN_POINTS or not np.median(d[ok]) > width_px + TWIN_MARGIN_PX:
+        return math.nan, math.nan
+    u, v, d = centre[ok, 0], centre[ok, 1], d[ok]
+    h, w = left.shape[:2]
+    offsets = np.arange(-TWIN_HALF_PX, TWIN_HALF_PX + 1, dtype=np.float64)
+    cols = u[:, None] + offsets[None, :]
+    inside = (cols.min(axis=1) - d >= 0) & (cols.max(axis=1) <= w - 1) & (v >= 0) & (v <= h - 1)
+    if np.count_nonzero(inside) < MIN_POINTS:
+        return math.nan, math.nan
+    cols, d = cols[inside], d[inside, None]
+    rows = np.broadcast_to(v[inside, None], cols.shape)
+
+    def sample(image, x):
+        return map_coordinates(np.asarray(image, np.float64), [rows.ravel(), x.ravel()], order=1).reshape(x.shape)
+
+    profile = sample(left, cols)
+    if float(np.median(np.ptp(profile, axis=1))) < TWIN_MIN_CONTRAST:
+        return math.nan, math.nan  # no line to see across the profile: no evidence either way
+    to_right = max(float(np.median(np.abs(profile - sample(right, cols - d)).mean(axis=1))), 1e-6)
+    remaining = np.arange(0.0, TWIN_SEARCH_PX + 1e-9, 0.25)
+    costs = [float(np.median(np.abs(profile - sample(left, cols - (d - r))).mean(axis=1)))
+             if float(np.median(d)) - r > width_px + TWIN_MARGIN_PX else math.inf for r in remaining]
+    best = int(np.argmin(costs))
+    return costs[best] / to_right, float(remaining[best])
+
+
 def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
                    matcher: str = "variable_window_sad",
-                   expected_range_m: tuple[float, float] | None = None) -> LineModel | None:
+                   expected_range_m: tuple[float, float] | None = None,
+                   twin: tuple[float, float] = (math.nan, math.nan)) -> LineModel | None:
     """Fit the model of one line from its centre points ``(N, 2)`` and their disparities (px).
 
     ``trusted`` marks the disparities that passed eq. 52; only they are
@@ -151,7 +226,9 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     rectified rig's reprojection matrix in a length unit worth
     ``unit_to_m`` metres. ``expected_range_m`` (eq. 54-57's depth range from
     the width in pixels) is the range shown for a flagged line whose interval
-    is unbounded. None when fewer than :data:`MIN_POINTS` points have a
+    is unbounded. ``twin`` is :func:`twin_ratio` of the line (NaN: not
+    measured); a flagged twin widens the interval to the distance of the
+    twin's remaining disparity. None when fewer than :data:`MIN_POINTS` points have a
     disparity.
     """
     centre = np.asarray(centre, np.float64).reshape(-1, 2)
@@ -169,7 +246,8 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     columns = [np.ones_like(s), s, n] if bend >= MIN_BEND_PX else [np.ones_like(s), s]
     A = np.column_stack(columns)
     coeffs, residual_px, cov = _robust_linear(A[ok], d[ok], sigma_px)
-    plane = tuple(float(v) for v in coeffs) + (0.0,) * (3 - len(coeffs))
+    padded = [float(v) for v in coeffs] + [0.0] * (3 - len(coeffs))
+    plane = (padded[0], padded[1], padded[2])
     fitted = A @ coeffs
     if not np.all(fitted > 0):  # the plane passes behind the rig somewhere: keep the sampled values there
         fitted = np.where(fitted > 0, fitted, np.where(np.isfinite(d) & (d > 0), d, np.nan))
@@ -185,7 +263,7 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     sag = abs(h2) * span * span / 4.0  # the parabola's largest distance from its chord
 
     # 3. the nearest point and the uncertainty (Z = f B / d: Z and the distance scale as 1/d)
-    samples = np.linspace(*s_range, SAMPLES)
+    samples = np.linspace(s_range[0], s_range[1], SAMPLES)
     heights = h0 + h1 * samples + h2 * samples ** 2
     model_points = origin + samples[:, None] * axis + heights[:, None] * across
     distances = np.linalg.norm(model_points, axis=1)
@@ -217,12 +295,18 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
         flags.append(SCATTERED.format(residual=residual_px))
     if not math.isfinite(hi):
         flags.append(UNBOUNDED)
+    ratio, remaining = twin
+    if ratio < TWIN_RATIO:
+        far = nearest * d_near / remaining if remaining > 0 else math.inf
+        hi = max(hi, far)
+        flags.append(TWIN.format(shift=d_near - remaining, ratio=ratio,
+                                 far=f"{far:.1f} m" if math.isfinite(far) else "any distance"))
     interval = (float(lo), float(hi))
     if flags and expected_range_m is not None:  # never narrower than what the width alone allows
         ray = nearest / float(model_points[int(distances.argmin()), 2])  # depth to distance at that point
         interval = (float(min(lo, expected_range_m[0] * ray)), float(max(hi, expected_range_m[1] * ray)))
     return LineModel(plane=plane, frame=frame, origin_m=origin, axis_m=axis, across_m=across,
-                     curve=tuple(float(v) for v in curve), s_range_m=s_range,
+                     curve=(float(h0), float(h1), float(h2)), s_range_m=s_range,
                      disparity_residual_px=float(residual_px), curve_residual_m=float(curve_residual),
                      support=support, sag_m=float(sag), fitted_disparity=fitted, point_sigma_m=point_sigma,
                      nearest_m=nearest, nearest_interval_m=interval, nearest_sigma_px=line_sigma,
@@ -246,7 +330,8 @@ def _to_frame(xy: np.ndarray, frame) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _robust_linear(A: np.ndarray, y: np.ndarray, sigma: float):
-    """Soft-L1 least squares of ``A x = y`` at scale ``sigma``: ``x``, robust RMS residual, ``(J^T W J)^-1``.
+    """Soft-L1 least squares of ``A x = y`` at scale ``sigma``: ``x``, robust RMS residual, ``(J^T W
+    J)^-1``.
 
     Columns are scaled to unit RMS for the solver; the covariance is that
     of the unscaled parameters per unit residual variance, from the
@@ -256,7 +341,10 @@ def _robust_linear(A: np.ndarray, y: np.ndarray, sigma: float):
     scale[scale == 0] = 1.0
     As = A / scale
     start = np.linalg.lstsq(As, y, rcond=None)[0]
-    fit = least_squares(lambda x: As @ x - y, start, loss="soft_l1", f_scale=sigma, method="trf")
+    def residuals(x: np.ndarray) -> np.ndarray:
+        return As @ x - y
+
+    fit = least_squares(residuals, start, loss="soft_l1", f_scale=sigma, method="trf")
     r = As @ fit.x - y
     weights = 1.0 / np.sqrt(1.0 + (r / sigma) ** 2)  # soft-L1's IRLS weight
     mad = 1.4826 * float(np.median(np.abs(r - np.median(r))))
@@ -266,7 +354,8 @@ def _robust_linear(A: np.ndarray, y: np.ndarray, sigma: float):
 
 
 def _plane_curve(xyz: np.ndarray):
-    """The curve's plane frame (origin, chord axis, across) and the robust parabola ``h(s)`` in it."""
+    """The curve's plane frame (origin, chord axis, across) and the robust parabola ``h(s)`` in
+    it."""
     mean = xyz.mean(axis=0)
     _, _, vt = np.linalg.svd(xyz - mean, full_matrices=False)
     axis, across = vt[0], vt[1]
@@ -275,7 +364,10 @@ def _plane_curve(xyz: np.ndarray):
     s = (xyz - mean) @ axis
     h = (xyz - mean) @ across
     start = np.polyfit(s, h, 2)[::-1] if len(s) >= 3 else np.array([0.0, 0.0, 0.0])
-    fit = least_squares(lambda c: c[0] + c[1] * s + c[2] * s * s - h, start, loss="soft_l1", f_scale=0.01)
+    def residuals(c: np.ndarray) -> np.ndarray:
+        return c[0] + c[1] * s + c[2] * s * s - h
+
+    fit = least_squares(residuals, start, loss="soft_l1", f_scale=0.01)
     r = fit.x[0] + fit.x[1] * s + fit.x[2] * s * s - h
     residual = 1.4826 * float(np.median(np.abs(r - np.median(r))))
     return mean, axis, across, tuple(fit.x), (float(s.min()), float(s.max())), residual

@@ -1,4 +1,5 @@
-"""Overlay images of every stage, drawn only from the stage result objects (pure numpy/cv2, RGB uint8).
+"""Overlay images of every stage, drawn only from the stage result objects (pure numpy/cv2, RGB
+uint8).
 
 The CLI writes them as PNGs, the report embeds them and the GUI can show the
 same pictures, so all three draw the same things. Colours: kept is green,
@@ -59,7 +60,8 @@ def put_text(canvas: np.ndarray, text: str, origin=(8, 22), scale: float = 0.55,
 
 
 def colormap(values: np.ndarray, lo: float, hi: float, reverse: bool = False) -> np.ndarray:
-    """TURBO colours (RGB uint8, shape ``values.shape + (3,)``) for ``values`` scaled from ``lo`` to ``hi``."""
+    """TURBO colours (RGB uint8, shape ``values.shape + (3,)``) for ``values`` scaled from ``lo`` to
+    ``hi``."""
     values = np.asarray(values, np.float64)
     span = hi - lo if hi > lo else 1.0
     t = np.clip((values - lo) / span, 0.0, 1.0)
@@ -72,7 +74,8 @@ def colormap(values: np.ndarray, lo: float, hi: float, reverse: bool = False) ->
 
 def with_colour_bar(image: np.ndarray, lo: float, hi: float, title: str, reverse: bool = False,
                     ticks: int = 5, fmt: str = "{:.3g}") -> np.ndarray:
-    """``image`` with a vertical colour bar on its right: ``lo`` at the top, ``hi`` at the bottom."""
+    """``image`` with a vertical colour bar on its right: ``lo`` at the top, ``hi`` at the
+    bottom."""
     h = image.shape[0]
     bar = np.full((h, COLOUR_BAR_WIDTH, 3), 30, np.uint8)
     top, bottom = 34, max(h - 12, 40)
@@ -114,7 +117,7 @@ def components_overlay(rgb: np.ndarray, features) -> np.ndarray:
     colours = label_colours(int(labels.max(initial=0)))
     mask = labels > 0
     out[mask] = colours[labels[mask]]
-    cuts = np.zeros(labels.shape, np.uint8)
+    cuts = np.zeros_like(labels, np.uint8)
     xy = np.asarray(features.cut_points, np.int64).reshape(-1, 2)
     inside = (xy[:, 0] >= 0) & (xy[:, 0] < cuts.shape[1]) & (xy[:, 1] >= 0) & (xy[:, 1] < cuts.shape[0])
     cuts[xy[inside, 1], xy[inside, 0]] = 1
@@ -173,7 +176,8 @@ def merging_overlay(rgb: np.ndarray, merging) -> np.ndarray:
 
 
 def growing_overlay(rgb: np.ndarray, growing) -> np.ndarray:
-    """3.2.7: lines one colour each, the grown parts white, the accepted catheter predictions orange."""
+    """3.2.7: lines one colour each, the grown parts white, the accepted catheter predictions
+    orange."""
     out = lines_overlay(rgb, growing.lines, distinct=True)
     for record in getattr(growing, "records", ()):
         for x1, y1, x2, y2 in record.added_pairs:
@@ -185,7 +189,8 @@ def growing_overlay(rgb: np.ndarray, growing) -> np.ndarray:
 
 
 def disparity_overlay(depth) -> np.ndarray:
-    """The disparity map (3.2.4) in colour (0..max disparity), pixels failing the left-right check grey."""
+    """The disparity map (3.2.4) in colour (0..max disparity), pixels failing the left-right check
+    grey."""
     d = np.asarray(depth.disparity, np.float64)
     out = colormap(d, 0.0, float(max(depth.max_disparity, 1)))
     invalid = ~np.asarray(depth.valid) | ~np.isfinite(d)
@@ -201,7 +206,8 @@ def filtering_overlay(rgb: np.ndarray, filtering_3d) -> np.ndarray:
 
 
 def depth_range_m(lines) -> tuple[float, float]:
-    """The colour range of depths (m): 2nd to 98th percentile of the lines' points, (0, 1) when there is none.
+    """The colour range of depths (m): 2nd to 98th percentile of the lines' points, (0, 1) when
+    there is none.
 
     Percentiles keep a few wrong disparities from flattening every colour.
     """
@@ -240,7 +246,8 @@ def _depth_label(canvas: np.ndarray, line, placed: list) -> None:
 
 
 def depth_overlay(rgb: np.ndarray, lines, depth_range: tuple[float, float] | None = None) -> np.ndarray:
-    """Figure 100: each final line coloured by the depth of its points over the left view, colour bar in metres.
+    """Figure 100: each final line coloured by the depth of its points over the left view, colour
+    bar in metres.
 
     ``lines`` are :class:`pipeline.outputs.EnergyLine`; each pair of border
     pixels is drawn in the colour of its centre point's depth (nearest red).
@@ -253,7 +260,7 @@ def depth_overlay(rgb: np.ndarray, lines, depth_range: tuple[float, float] | Non
     for line in lines:
         colours = colormap(line.depth_m, lo, hi, reverse=True)
         missing = ~np.isfinite(np.asarray(line.depth_m, np.float64))
-        for (x1, y1, x2, y2), colour, gap in zip(line.pairs, colours, missing):
+        for (x1, y1, x2, y2), colour, gap in zip(line.pairs, colours, missing, strict=True):
             c = INVALID_RGB if gap else tuple(int(v) for v in colour)
             cv2.line(out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), c, 2)
     placed: list[tuple[int, int, int, int]] = []
@@ -270,7 +277,7 @@ def verification_overlay(rgb: np.ndarray, verification, threshold: float | None 
     out = dimmed(rgb)
     threshold = verification.threshold if threshold is None else threshold
     candidates = tuple(verification.kept) + tuple(verification.removed)
-    score = dict(zip(verification.ids.tolist(), verification.scores.tolist()))
+    score = dict(zip(verification.ids.tolist(), verification.scores.tolist(), strict=True))
     for line in sorted(candidates, key=lambda c: score.get(c.id, 0.0)):
         s = score.get(line.id, 1.0)
         colour = tuple(int(v) for v in colormap(np.array([s]), 0.0, 1.0)[0])

@@ -31,7 +31,7 @@ def evaluated(tmp_path_factory):
 def _exact_depth_m(pair, line_id: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact camera Z (m) of the generator's 3D polyline at the nearest of its projected points, and that
     point's image distance: the recount's truth, independent of the stereo strokes."""
-    line = next(l for l in pair.lines if l.id == line_id)
+    line = next(candidate for candidate in pair.lines if candidate.id == line_id)
     ok = line.visibility & line.visibility_right
     # dense samples of the projected polyline with their Z, by linear interpolation of the vertices
     t = np.linspace(0, 1, 9)[:-1]
@@ -85,6 +85,12 @@ def test_depth_scoring_needs_the_lines_of_the_run(evaluated, tmp_path):
     evaluation = evaluate_run(project, "default")
     errors, skipped = depth_errors(project, "default", evaluation)
     assert errors and not skipped
+    # the truth evaluate scored against is reused, not read again
+    assert set(evaluation.truths) == {"pair_000"}
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(type(project), "load_truth", lambda *a: pytest.fail("truth read twice"))
+        again, _ = depth_errors(project, "default", evaluation)
+    assert [e.stats() for e in again] == [e.stats() for e in errors]
     (folder / "runs" / "default" / "pair_000" / "lines.json").rename(tmp_path / "lines.json")
     try:
         errors, skipped = depth_errors(project, "default", evaluation)

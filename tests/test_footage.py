@@ -5,11 +5,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from sync_footage import write_test_footage
 
 import annotations.footage as footage
 from annotations.footage import index_stream, open_stream
 from pipeline.errors import FileFormatError, InputError
-from sync_footage import write_test_footage
 
 
 def _decode_all(path) -> list[np.ndarray]:
@@ -68,7 +68,8 @@ def test_cold_backward_stepping_from_the_end(video):
 
 
 class _WrongSeeks:
-    """A capture whose frame seeks land ``miss`` frames away from the target (as with bad keyframe seeks)."""
+    """A capture whose frame seeks land ``miss`` frames away from the target (as with bad keyframe
+    seeks)."""
 
     def __init__(self, capture, miss: int):
         self.capture, self.miss = capture, miss

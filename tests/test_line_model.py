@@ -1,4 +1,5 @@
-"""The 3D model per line (pipeline.line_model): a cable's sag and nearest distance, ill-posed flags, labels.
+"""The 3D model per line (pipeline.line_model): a cable's sag and nearest distance, ill-posed flags,
+labels.
 
 Cables are exact catenaries in a tilted vertical plane seen by TABLE 7's
 rig (f = 491.25 px, B = 30 mm); their disparities get the matcher's
@@ -22,7 +23,8 @@ RIG = StereoCalibration.ideal((1920, 1080), F, B, unit="mm")
 
 
 def catenary(start_mm, end_mm, sag_mm, count=600):
-    """Points of a catenary hanging between two points (mm) with ``sag_mm`` below the chord's midpoint."""
+    """Points of a catenary hanging between two points (mm) with ``sag_mm`` below the chord's
+    midpoint."""
     start, end = np.asarray(start_mm, float), np.asarray(end_mm, float)
     t = np.linspace(-1.0, 1.0, count)
     # the chord, then y (down in the camera frame, gravity here) by a catenary with the sag at t = 0
@@ -58,7 +60,8 @@ def test_a_synthetic_cable_gives_its_sag_and_nearest_distance():
     assert model.nearest_m == pytest.approx(true_nearest, rel=0.02)
     lo, hi = model.nearest_interval_m
     assert lo < true_nearest < hi and hi - lo < 0.25 * true_nearest  # calibrated for correlated errors
-    # the fitted curve lies on the cable: model points within 1.5 % of their depth of the true catenary
+    # the fitted curve lies on the cable: model points within 1.5 % of their depth of the true
+    # catenary
     curve = model.points(200) * 1000.0
     gaps = np.min(np.linalg.norm(curve[:, None, :] - points[None, ::3, :], axis=2), axis=1)
     assert np.percentile(gaps / curve[:, 2], 95) < 0.015
@@ -106,7 +109,8 @@ def test_weak_disparity_support_is_flagged_and_too_little_gives_no_model():
 
 
 def _true_centre_curves(pair, step_px=1.0):
-    """Each visible run of each generated line: centre pixels every ``step_px``, their true 3D points (mm)."""
+    """Each visible run of each generated line: centre pixels every ``step_px``, their true 3D
+    points (mm)."""
     for line in pair.lines:
         for run in line.visible_runs():
             xy, xyz = line.points_left[run], line.polyline[run]
@@ -118,9 +122,9 @@ def _true_centre_curves(pair, step_px=1.0):
 
 @pytest.mark.slow
 def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
-    """Generated 640x360 scenes (seeds 601-620, not the calibration's 501-530), the matcher's own disparities
-    along each true centre curve: the model's interval must hold the true nearest distance of 93-97 % of the
-    trusted lines."""
+    """Generated 640x360 scenes (seeds 601-620, not the calibration's 501-530), the matcher's own
+    disparities along each true centre curve: the model's interval must hold the true nearest
+    distance of 93-97 % of the trusted lines."""
     from pipeline.depth import estimate_depth
     from pipeline.preprocessing import preprocess_pair
     from pipeline.synthetic import SceneConfig, generate_pair
@@ -148,6 +152,71 @@ def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
             inside.append(lo <= truth <= hi)
             widths.append((hi - lo) / truth)
     coverage = float(np.mean(inside))
-    print(f"\n{len(inside)} trusted lines: coverage {coverage:.1%}, median width {np.median(widths):.1%}")
+    print(f"\n{len(inside)} trusted lines: coverage " f"{coverage:.1%}, median width {np.median(widths):.1%}")
     assert len(inside) >= 40
     assert 0.93 <= coverage <= 0.97
+
+
+def _wires(xs, shift, width=3, size=(200, 160), seed=0):
+    """A textured-free sky with dark vertical wires at ``xs`` (left view); the right view is the
+    left
+    moved ``shift`` px to the left (every wire at the same true disparity)."""
+    h, w = size[1], size[0]
+    rng = np.random.default_rng(seed)
+    left = np.full((h, w), 180.0) + rng.normal(0.0, 1.0, (h, w))
+    for x in xs:
+        left[:, x:x + width] = 90.0
+    right = np.roll(left, -shift, axis=1)
+    centre = np.column_stack([np.full(h - 20, xs[0] + (width - 1) / 2.0), np.arange(10, h - 10, dtype=float)])
+    return left, right, centre
+
+
+def test_a_match_on_a_parallel_wire_is_flagged_and_its_range_reaches_the_far_distance():
+    """Two wires 10 px apart, both at 1 px of disparity: matching the right view's other wire gives
+    11 px;
+    the left view matches itself 10 px along the rows as well, so the line is flagged and its
+    interval
+    reaches the distance of the 1 px left over. The true match, and a lone wire at 11 px, are
+    trusted."""
+    from pipeline.line_model import TWIN_RATIO, twin_ratio
+
+    params = Parameters()
+    left, right, centre = _wires((120, 110), 1)
+    ratio, remaining = twin_ratio(left, right, centre, np.full(len(centre), 11.0), 3.0)
+    assert ratio < TWIN_RATIO and remaining == pytest.approx(1.0)
+    z_mm = F * B / 11.0
+    pts = np.column_stack([np.zeros(len(centre)), (centre[:, 1] - 80) * z_mm / F, np.full(len(centre), z_mm)])
+    c, d, trusted = observe(pts)
+    model = fit_line_model(c, d, trusted, RIG.Q, 0.001, params, twin=(ratio, remaining))
+    assert model.flags and "parallel wire" in model.flags[-1]
+    lo, hi = model.nearest_interval_m
+    assert hi >= 0.99 * F * B / 1.0 / 1000.0 and lo <= z_mm / 1000.0  # up to the distance of 1 px
+    # the true match (1 px: the shift would overlap the wire) and a lone wire at 11 px are not twins
+    assert math.isnan(twin_ratio(left, right, centre, np.ones(len(centre)), 3.0)[0])
+    lone_left, lone_right, lone_centre = _wires((120,), 11)
+    ratio, _ = twin_ratio(lone_left, lone_right, lone_centre, np.full(len(lone_centre), 11.0), 3.0)
+    assert ratio > 5 * TWIN_RATIO
+    assert not fit_line_model(c, d, trusted, RIG.Q, 0.001, params, twin=(ratio, 0.0)).flags
+
+
+def test_the_far_line_matched_on_its_neighbour_is_flagged_on_a_generated_pair():
+    """Generated 640x360 pair, seed 4: a line at 6.7 m (0.7 px of disparity) whose right-view match
+    is the
+    parallel wire 8 px away (measured at 0.6 m) was reported as trusted; it is flagged now, with the
+    reason, and its interval holds the true distance."""
+    import dataclasses
+
+    from annotations.depth_errors import line_depth_errors
+    from pipeline.run import run_pipeline
+    from pipeline.synthetic import SceneConfig, generate_pair
+
+    pair = generate_pair(4, SceneConfig(image_size=(640, 360)))
+    params = dataclasses.replace(Parameters(), verification="off")
+    result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True)
+    errors = line_depth_errors(result.lines, pair.instance_mask_left, pair.depth_left, result.preprocessing.Q)
+    far = [e for e in errors if e.true_nearest_m > 5.0]
+    assert far, "the pair's far line is detected"
+    for e in far:
+        assert e.nearest_m < 0.5 * e.true_nearest_m  # the wrong match: far off
+        assert e.flagged and any("parallel wire" in f for f in e.flags)
+        assert e.inside, (e.interval_m, e.true_nearest_m)

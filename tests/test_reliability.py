@@ -30,7 +30,8 @@ from pipeline.parameters import Parameters
 
 
 def _png_header(width: int, height: int) -> bytes:
-    """A PNG declaring ``width`` x ``height``: a few rows of pixel data, the header is what counts."""
+    """A PNG declaring ``width`` x ``height``: a few rows of pixel data, the header is what
+    counts."""
     def chunk(kind: bytes, data: bytes) -> bytes:
         crc = struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
         return struct.pack(">I", len(data)) + kind + data + crc
@@ -40,7 +41,8 @@ def _png_header(width: int, height: int) -> bytes:
 
 
 def _corrupt_jpeg(shape=SHAPE) -> bytes:
-    """Ten flipped bytes half-way into the scan: libjpeg decodes it anyway, with a warning on stderr."""
+    """Ten flipped bytes half-way into the scan: libjpeg decodes it anyway, with a warning on
+    stderr."""
     rng = np.random.default_rng(0)
     image = cv2.GaussianBlur(rng.integers(0, 255, shape + (3,), dtype=np.uint8), (9, 9), 3)
     data = bytearray(cv2.imencode(".jpg", image)[1].tobytes())
@@ -172,7 +174,8 @@ MONO = "evaluate --mono --images {a}/images"
 T0 = "truth/pair_000.json"
 P0 = "runs/r1/pairs/pair_000"
 
-ROWS = [  # (what is wrong, setup of the project copy or None, command, exit code, words of the message)
+# (what is wrong, setup of the project copy or None, command, exit code, words of the message)
+ROWS = [
     # ---------------------------------------------------------------- calibrate
     ("calibrate: no files match", None, "calibrate '{t}/none*.png' '{t}/none*.png' --board 9x6 --square 25 "
      "--out {out}/c.yml", 2, ["no files match"]),

@@ -42,7 +42,7 @@ def board_corners(left_paths, right_paths, board):
     from pipeline.fileio import read_image
 
     pairs = []
-    for lp, rp in zip(left_paths, right_paths):
+    for lp, rp in zip(left_paths, right_paths, strict=True):
         cl, cr = (find_board(read_image(p, "grey"), board) for p in (lp, rp))
         if cl is None or cr is None:
             continue
@@ -75,7 +75,8 @@ def epipolar_errors(calib, pairs) -> dict:
 
 
 def reference_rms(calib, pairs, board) -> tuple[float, float, float, float]:
-    """Per-camera RMS with solvePnP poses, stereo RMS with the left pose moved by R, T, and the square size.
+    """Per-camera RMS with solvePnP poses, stereo RMS with the left pose moved by R, T, and the
+    square size.
 
     The files' T is in the author's unit, the board's squares are 1 unit
     here: the square size in the author's unit is |T| over the median length
@@ -91,7 +92,7 @@ def reference_rms(calib, pairs, board) -> tuple[float, float, float, float]:
     baselines = [np.linalg.norm(tr.reshape(3) - calib.R @ tl.reshape(3)) for ((_, tl), (_, tr)) in poses]
     square = float(np.linalg.norm(calib.T) / np.median(baselines))
     sq = {"left": [], "right": [], "stereo": []}
-    for (cl, cr), ((rl, tl), (rr, tr)) in zip(pairs, poses):
+    for (cl, cr), ((rl, tl), (rr, tr)) in zip(pairs, poses, strict=True):
         left = cv2.projectPoints(obj, rl, tl, calib.K1, calib.D1)[0].reshape(-1, 2)
         right = cv2.projectPoints(obj, rr, tr, calib.K2, calib.D2)[0].reshape(-1, 2)
         sq["left"].append(((left - cl) ** 2).sum(1))
@@ -125,7 +126,7 @@ def run() -> list[dict]:
         calib = calibrate(left, right, board, rational=rational)
         seconds = time.perf_counter() - start
         epi = epipolar_errors(calib, pairs)
-        rows.append({"section": SECTION, "calibration": f"calibrate, {'rational (eq. 23)' if rational else 'standard (eq. 22)'}",
+        rows.append({"section": SECTION, "calibration": "calibrate, " f"{'rational (eq. 23)' if rational else 'standard (eq. 22)'}",
                      "pairs used": f"{len(calib.used_pairs)}/{len(left)}", "RMS left px": calib.rms_left,
                      "RMS right px": calib.rms_right, "RMS stereo px": calib.rms_stereo,
                      "epipolar rectified px": calib.epipolar_error, "worst pair px": max(calib.pair_epipolar_errors),

@@ -1,4 +1,5 @@
-"""Stereo accuracy: bad-1 and bad-2 on the four Middlebury pairs for the method's matcher and OpenCV's.
+"""Stereo accuracy: bad-1 and bad-2 on the four Middlebury pairs for the method's matcher and
+OpenCV's.
 
 For each pair of ``../shared/data/middlebury/{tsukuba,venus,teddy,cones}``
 (truth disparity = groundtruth.png / scale of info.txt line 1, 0 = unknown;
@@ -47,7 +48,8 @@ def repeats() -> int:
 
 
 def load_pair(folder: Path):
-    """Views (RGB), truth disparity (float32, 0 unknown), the scored mask and the largest disparity."""
+    """Views (RGB), truth disparity (float32, 0 unknown), the scored mask and the largest
+    disparity."""
     from pipeline.fileio import read_image
 
     lines = (folder / "info.txt").read_text().split()
@@ -67,7 +69,8 @@ def bad_rates(disparity: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> tup
 
 
 def method_matcher(left, right, max_disp, subpixel: str = "equiangular"):
-    """``estimate_depth`` with the method's matcher on a rig with nearest-distance disparity ``max_disp``."""
+    """``estimate_depth`` with the method's matcher on a rig with nearest-distance disparity
+    ``max_disp``."""
     from pipeline.calibration import StereoCalibration
     from pipeline.depth import estimate_depth
     from pipeline.parameters import Parameters
@@ -75,7 +78,8 @@ def method_matcher(left, right, max_disp, subpixel: str = "equiangular"):
 
     params = Parameters(matcher="variable_window_sad", subpixel=subpixel)
     h, w = left.shape[:2]
-    focal = 1000.0  # px; baseline in mm so that f * B / Z_near = max_disp at Z_near = min_working_distance
+    # px; baseline in mm so that f * B / Z_near = max_disp at Z_near = min_working_distance
+    focal = 1000.0
     baseline = max_disp * params.min_working_distance * 10.0 / focal
     calib = StereoCalibration.ideal((w, h), focal, baseline, unit="mm")
     zeros = np.zeros((h, w), np.float32)
@@ -144,7 +148,7 @@ def run() -> list[dict]:
                          "bad-2 %": 100 * bad2, "density %": 100 * density, "median s": seconds,
                          "size": f"{left.shape[1]}x{left.shape[0]}", "disparities": max_disp + 1})
     for matcher, values in totals.items():
-        b1, b2, dens, secs = (float(np.mean(v)) for v in zip(*values))
+        b1, b2, dens, secs = (float(np.mean(v)) for v in zip(*values, strict=True))
         rows.append({"section": SECTION, "pair": f"mean of {len(values)}", "matcher": matcher, "bad-1 %": 100 * b1,
                      "bad-2 %": 100 * b2, "density %": 100 * dens, "median s": secs})
     return rows

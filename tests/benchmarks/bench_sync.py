@@ -1,4 +1,5 @@
-"""Sync: the pane's stepping latency, the proposal's speed, and its accuracy over many generated seeds.
+"""Sync: the pane's stepping latency, the proposal's speed, and its accuracy over many generated
+seeds.
 
 Proposal speed ("Sync proposal"): two 300-frame 1920x1080 MJPG streams
 (tests/sync_footage.py's panning scene, 7 frames apart, 3 right drops) are indexed
@@ -56,7 +57,8 @@ FRAMES = 48
 
 
 def _stats(times: list[tuple[float, float]]) -> dict:
-    """Wall time (what the person waits) and the process's CPU time (the work, whatever the machine's load)."""
+    """Wall time (what the person waits) and the process's CPU time (the work, whatever the
+    machine's load)."""
     ms = sorted(t[0] * 1000.0 for t in times)
     cpu = sorted(t[1] * 1000.0 for t in times)
     return {"median ms": statistics.median(ms), "p95 ms": ms[min(len(ms) - 1, int(round(0.95 * (len(ms) - 1))))],
@@ -85,12 +87,11 @@ def _calibration():
 
 def latency_rows() -> list[dict]:
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
-    from PySide6 import QtWidgets
-
     import numpy as np
+    from PySide6 import QtWidgets
+    from sync_footage import write_test_footage
 
     from gui.sync_pane import SyncPane
-    from sync_footage import write_test_footage
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
     rows = []
@@ -216,9 +217,10 @@ def open_footage(folder: Path):
 
 def proposal_rows() -> list[dict]:
     """Indexing vs proposal time for 2 x 300 frames at 1080p."""
+    from sync_footage import write_test_footage
+
     from annotations.footage import open_stream
     from annotations.sync_model import Anchor, fit_sync
-    from sync_footage import write_test_footage
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -255,11 +257,13 @@ def _seeds() -> list[int]:
 
 
 def accuracy_rows() -> list[dict]:
-    """Share of true matches and sure wrong matches over generated seeds, and on the built-in sample."""
+    """Share of true matches and sure wrong matches over generated seeds, and on the built-in
+    sample."""
     import json
 
-    from annotations.sync_model import Anchor, fit_sync
     from sync_footage import generated_case, generator_truth, write_generated
+
+    from annotations.sync_model import Anchor, fit_sync
 
     cache = Path(os.environ.get("CATENARY_CACHE") or Path.home() / ".cache" / "catenary") / "bench-sync"
     rows = []
@@ -282,7 +286,7 @@ def accuracy_rows() -> list[dict]:
                          "drift": f"{config.clock_ratio - 1:+.5f}",
                          "drops R/L": f"{config.drops}/{config.left_drops}",
                          "correct %": round(100 * share, 1), "sure %": round(100 * sure / left.frame_count, 1),
-                         "wrong shown sure": wrong_sure, 
+                         "wrong shown sure": wrong_sure,
                          "wrong stretches": failures(model, l2r)})
         left.close()
         right.close()
