@@ -108,14 +108,14 @@ class ViewRectification:
         self._camera = [np.asarray(m, dtype=np.float64) for m in parts]
         blob = np.concatenate([m.ravel() for m in self._camera] + [np.asarray(c.common_roi, float)])
         self.digest = view + ":" + hashlib.blake2b(blob.tobytes(), digest_size=8).hexdigest()
-        self._maps: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, tuple[int, int, int, int]]] = {}
+        self._maps: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, tuple[int, ...]]] = {}
 
     def usable(self, frame_size: tuple[int, int]) -> bool:
         """The calibration is for frames of this size."""
         return tuple(frame_size) == tuple(self.calibration.image_size)
 
     def apply(self, grey: np.ndarray) -> np.ndarray:
-        """The rectified, ROI-cropped view of a thumbnail of a raw frame of the calibration's size."""
+        """The rectified, ROI-cropped view of a thumbnail of a raw frame."""
         h, w = grey.shape
         if (w, h) not in self._maps:
             s = w / self.calibration.image_size[0]
@@ -128,11 +128,12 @@ class ViewRectification:
             roi = (x, y, max(2, min(rw, w - x)), max(PROFILE_ROWS // 4, min(rh, h - y)))
             self._maps[(w, h)] = (mx, my, roi)
         mx, my, (x, y, rw, rh) = self._maps[(w, h)]
-        return cv2.remap(grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[y:y + rh, x:x + rw]
+        rectified = cv2.remap(grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return rectified[y:y + rh, x:x + rw]
 
 
 def row_profile(grey: np.ndarray) -> np.ndarray:
-    """``(PROFILE_STRIPS * PROFILE_ROWS,)`` float32: the differenced row means per strip, unit norm each."""
+    """``(PROFILE_STRIPS * PROFILE_ROWS,)`` float32: differenced row means per strip, unit norm."""
     grey = np.asarray(grey, dtype=np.float32)
     small = cv2.resize(grey, (PROFILE_STRIPS, PROFILE_ROWS + 1), interpolation=cv2.INTER_AREA)
     prof = np.diff(small, axis=0).T  # strips x rows
@@ -220,7 +221,8 @@ class _MotionAccumulator:
                 shift += [dx * scale, dy * scale]
             self.shifts.append(tuple(shift))
         self._previous = grey
-        if self.rectification is not None and not self.rectification.usable((rgb.shape[1], rgb.shape[0])):
+        size = (rgb.shape[1], rgb.shape[0])
+        if self.rectification is not None and not self.rectification.usable(size):
             self.rectification = None  # the calibration is for another frame size: raw profiles
         self.profiles.append(row_profile(grey if self.rectification is None
                                          else self.rectification.apply(grey)))
@@ -243,7 +245,8 @@ class _MotionAccumulator:
         return np.asarray(self.shifts, dtype=np.float32).reshape(-1, 4)
 
     def profile_array(self) -> np.ndarray:
-        return np.asarray(self.profiles, dtype=np.float16).reshape(-1, PROFILE_STRIPS * PROFILE_ROWS)
+        width = PROFILE_STRIPS * PROFILE_ROWS
+        return np.asarray(self.profiles, dtype=np.float16).reshape(-1, width)
 
     @property
     def digest(self) -> str:
@@ -441,7 +444,8 @@ def load_index(path: str | Path, source: str | Path,
             raw = _header("")
             stat = source.stat()
             frame_size = tuple(int(v) for v in data["frame_size"])
-            # raw profiles stand when the calibration is for another frame size (indexing ignores it)
+            # raw profiles stand when the calibration is for another frame size (indexing
+            # ignores it then)
             raw_stands = rectification is None or not rectification.usable(frame_size)
             if (not (header == repr(expected) or (header == repr(raw) and raw_stands))
                     or str(data["path"]) != str(source.resolve())

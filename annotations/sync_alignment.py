@@ -196,8 +196,8 @@ class _Scorer:
 
     def matrix(self, skip_left: int = 0, skip_right: int = 0, lo: int = 0,
                hi: int | None = None) -> np.ndarray:
-        """Scores ``(hi - lo, len(offsets))`` of left frames ``lo..hi - 1`` against each band column,
-        entered by a step with these skips (NEG outside the right stream), float32."""
+        """Scores ``(hi - lo, len(offsets))`` of left frames ``lo..hi - 1`` against each band
+        column, entered by a step with these skips (NEG outside the right stream), float32."""
         n, m = self.left.frame_count, self.right.frame_count
         hi = n if hi is None else min(int(hi), n)
         b = self.right.over(np.arange(m), 1 + skip_right)
@@ -219,8 +219,8 @@ class _Scorer:
 
 
 def image_distance(left: StreamIndex, right: StreamIndex, offsets: np.ndarray) -> np.ndarray | None:
-    """``1 - NCC`` of the row profiles of left i and right i + offsets[k] (NaN outside); None without
-    profiles. Float32, ``(N_L, len(offsets))``; computed in chunks of rows to bound the memory."""
+    """``1 - NCC`` of the row profiles of left i and right i + offsets[k] (NaN outside); None
+    without profiles. Float32, ``(N_L, len(offsets))``; in chunks of rows to bound the memory."""
     pl, pr = left.profiles, right.profiles
     n, m = left.frame_count, right.frame_count
     if pl.shape[0] != n or pr.shape[0] != m or n == 0 or m == 0:
@@ -236,7 +236,8 @@ def image_distance(left: StreamIndex, right: StreamIndex, offsets: np.ndarray) -
     return out
 
 
-def _image_llr(distance: np.ndarray, same: tuple[float, float], settings: AlignSettings) -> np.ndarray:
+def _image_llr(distance: np.ndarray, same: tuple[float, float],
+               settings: AlignSettings) -> np.ndarray:
     """Log-likelihood ratio "same moment" vs "unrelated moments" of the profiles' distance, clipped.
 
     ``same`` is the typical distance of simultaneous frames and its spread; excess over it
@@ -252,8 +253,8 @@ def _image_llr(distance: np.ndarray, same: tuple[float, float], settings: AlignS
 
 
 def _image_trust(distance: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> float:
-    """Weight of the profiles' evidence: 1 when, along the first pass's sure matches, the matched right
-    frame is nearly always closer than both its neighbours (90 % or more), falling to 0 at 50 %.
+    """Weight of the profiles' evidence: 1 when, along the first pass's sure matches, the matched
+    right frame is nearly always closer than both its neighbours (90 % or more), 0 at 50 %.
 
     When the rig moves along its baseline, the right camera reaches the left camera's
     viewpoint a few frames later and the profiles favour that frame over the simultaneous
@@ -347,7 +348,7 @@ class _Grid:
         return out
 
     def entered(self, skips: tuple[int, int], i: int) -> np.ndarray:
-        """Row ``i`` of the scores entered by a step with these skips (blocks of rows computed lazily)."""
+        """Row ``i`` of the scores entered by a step with these skips (blocks computed lazily)."""
         if skips == (0, 0):
             return self.normal[i]
         lo, block = self._block
@@ -482,13 +483,15 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
     noise = spread * settings.noise_fraction * math.sqrt(2.0)
     distance = image_distance(left, right, offsets)
     same = _first_guess(distance) if distance is not None else (0.0, 1.0)
-    trust = 0.0  # how far the profiles' comparison is believed: not before the shifts' pass checked it
+    trust = 0.0  # how far the profiles are believed: not before the shifts' pass checked them
     result = None
     for attempt in range(2):
         span = (0.5 * attempt, 0.5 * attempt + 0.4)
-        image = _image_llr(distance, same, settings) * trust if distance is not None and trust else None
-        g = _Grid(_Scorer(sl, sr, offsets, noise, settings, image), right.frame_count, anchors, gaps,
-                  settings)
+        image = None
+        if distance is not None and trust:
+            image = _image_llr(distance, same, settings) * trust
+        scorer = _Scorer(sl, sr, offsets, noise, settings, image)
+        g = _Grid(scorer, right.frame_count, anchors, gaps, settings)
         F, back = _forward(g, cancel, progress, span)
         B = _backward(g)
         path, total = _path(F, back, g)

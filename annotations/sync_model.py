@@ -223,7 +223,9 @@ def contradicted_anchors(anchors: Sequence[Anchor], free: Alignment) -> tuple[An
     """Anchors whose left frame the images alone (``free``: no anchors) clearly match elsewhere."""
     out = []
     for a in anchors:
-        if a.left < free.left_count and free.sure[a.left] and free.right[a.left] not in (-1, a.right):
+        if a.left >= free.left_count:
+            continue
+        if free.sure[a.left] and free.right[a.left] not in (-1, a.right):
             out.append(a)
     return tuple(out)
 
@@ -278,8 +280,8 @@ def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
                         "carry little timing here (still scene?); add anchors in the unsure stretches")
     contradicted = contradicted_anchors(anchors, free)
     for a in contradicted:
-        warnings.insert(0, f"anchor (left {a.left}, right {a.right}) contradicts the images: alone they "
-                           f"clearly match left {a.left} with right {int(free.right[a.left])} "
+        warnings.insert(0, f"anchor (left {a.left}, right {a.right}) contradicts the images: alone "
+                           f"they clearly match left {a.left} with right {int(free.right[a.left])} "
                            f"(margin {free.margin[a.left]:.1f}): check it")
     drops = tuple(sorted(drops, key=lambda d: (d.stream, d.after)))
     return SyncModel(alignment, anchors, drops, offset, drift,

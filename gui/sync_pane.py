@@ -107,7 +107,7 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self._display_bytes = 0
         self.open_slot = WorkerSlot(self)
         self.open_slot.busyChanged.connect(self._opening)
-        self._refit_worker: Worker | None = None  # aligning through the anchors, result not yet shown
+        self._refit_worker: Worker | None = None  # aligning through the anchors, not yet shown
         self._free = None  # the images' alignment without anchors (flags contradicting anchors)
         self._save_timer = QtCore.QTimer(self)
         self._save_timer.setSingleShot(True)
@@ -229,8 +229,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         if self.open_slot.busy:
             return None
         cache = index_cache_dir(self.project.folder if self.project is not None else None)
-        worker = Worker(open_pair, Path(left), Path(right), cache, allow_truncated, self.calibration,
-                        label="index")
+        worker = Worker(open_pair, Path(left), Path(right), cache, allow_truncated,
+                        self.calibration, label="index")
         worker.progressed.connect(lambda f, msg: (self.open_progress.setValue(int(f * 1000)),
                                                   self.info.setText(msg)))
         worker.succeeded.connect(lambda result: self._opened(result, left, right))
@@ -485,12 +485,12 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         if self.left is None or self.state is None:
             return
         self._cancel_refit()
-        worker = Worker(fit_sync, self.state.anchors, self.left.index, self.right.index, free=self._free,
-                        label="align")
+        worker = Worker(fit_sync, self.state.anchors, self.left.index, self.right.index,
+                        free=self._free, label="align")
         worker.succeeded.connect(lambda model, w=worker: self._refitted(w, model))
         worker.failed.connect(lambda error, w=worker: self._refit_failed(w, error, undo))
-        worker.progressed.connect(lambda f, _msg: self.info.setText(f"Aligning through the anchors… "
-                                                                   f"{int(100 * f)} %"))
+        worker.progressed.connect(
+            lambda f, _msg: self.info.setText(f"Aligning through the anchors… {int(100 * f)} %"))
         self._refit_worker = worker
         worker.start()
 

@@ -213,14 +213,15 @@ def test_row_profiles_tolerate_disparity_and_exposure_but_see_a_tilt():
 
 
 def test_the_index_cache_keeps_profiles_per_calibration(video, tmp_path):
-    """A cached index is reused with the same calibration and view only: the profiles depend on them."""
+    """A cached index is reused with the same calibration and view only (the profiles need it)."""
     from pipeline.calibration import StereoCalibration
 
     path, _ = video
     calibration = StereoCalibration.ideal((320, 180), focal_px=300.0, baseline=30.0)
     rectified = footage.ViewRectification(calibration, "left")
     first = open_stream(path, index_cache_dir=tmp_path, rectification=rectified)
-    assert first.index.rectification == rectified.digest and first.index.profiles.shape[0] == first.frame_count
+    assert first.index.rectification == rectified.digest
+    assert first.index.profiles.shape[0] == first.frame_count
     cached = footage.index_cache_path(tmp_path, path)
     assert footage.load_index(cached, path, rectified) is not None
     assert footage.load_index(cached, path) is None  # raw profiles wanted: stale

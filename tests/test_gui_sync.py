@@ -407,8 +407,9 @@ def test_in_the_main_window_footage_opens_on_first_show_and_exports_reach_the_pa
     window.close()
 
 
-def test_the_refit_after_an_anchor_runs_in_a_worker_and_the_pane_stays_responsive(qtbot, pane, footage):
-    """Marking an anchor returns at once; stepping works while the worker aligns; then the model has it."""
+def test_the_refit_after_an_anchor_runs_in_a_worker_and_the_pane_stays_live(qtbot, pane, footage):
+    """Marking an anchor returns at once; stepping works while the worker aligns; then the model
+    has it."""
     l2r = footage.left_to_right()
     before = pane.model
     pane.set_frames(20, l2r[20], follow=False)

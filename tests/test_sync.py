@@ -252,11 +252,12 @@ def test_export_skips_unmatched_and_refuses_a_calibration_of_another_size(tmp_pa
 
 
 def test_an_anchor_the_images_contradict_is_flagged(footage):
-    """The images alone clearly match left 120 elsewhere: an anchor 3 frames off is kept and flagged."""
+    """The images alone clearly match a left frame elsewhere: an anchor 3 frames off is flagged."""
     truth, left, right = footage
     l2r = truth.left_to_right()
     free = fit_sync([], left.index, right.index)
-    i = next(k for k in range(100, 200) if free.propose(k).matched and free.propose(k).right == l2r[k])
+    i = next(k for k in range(100, 200)
+             if free.propose(k).matched and free.propose(k).right == l2r[k])
     wrong = Anchor(i, l2r[i] + 3)
     model = fit_sync([wrong], left.index, right.index, free=free.alignment)
     assert model.contradicted == (wrong,)

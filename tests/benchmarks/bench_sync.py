@@ -200,7 +200,8 @@ def failures(model, l2r: dict) -> str:
         first = run[0]
         got = first.right if first.proposed else "none"
         statuses = sorted({m.status for m in run})
-        parts.append(f"left {first.left}-{run[-1].left}: got {got} want {l2r.get(first.left, 'none')} "
+        want = l2r.get(first.left, 'none')
+        parts.append(f"left {first.left}-{run[-1].left}: got {got} want {want} "
                      f"({'/'.join(statuses)}, margin {min(m.margin for m in run):.1f})")
     return "; ".join(parts) + (f"; +{len(runs) - 3} more" if len(runs) > 3 else "")
 
