@@ -42,10 +42,11 @@ class LineDepthError:
         return len(self.error_m)
 
     def stats(self) -> dict:
-        return _stats(self.error_m, self.true_depth_m)
+        return depth_stats(self.error_m, self.true_depth_m)
 
 
-def _stats(error: np.ndarray, true: np.ndarray) -> dict:
+def depth_stats(error: np.ndarray, true: np.ndarray) -> dict:
+    """Points, median and p90 of |error| (m), median relative error and median true depth."""
     a = np.abs(error)
     if not len(a):
         return {"points": 0, "median_m": None, "p90_m": None, "relative": None, "distance_m": None}
@@ -122,7 +123,8 @@ def pair_rows(errors) -> list[list]:
     rows = [["Image pair", "lines", "points", "median |error| m", "p90 |error| m", "median relative"]]
     for pair_id in dict.fromkeys(err.pair_id for err in errors):
         mine = [err for err in errors if err.pair_id == pair_id]
-        s = _stats(np.concatenate([m.error_m for m in mine]), np.concatenate([m.true_depth_m for m in mine]))
+        s = depth_stats(np.concatenate([m.error_m for m in mine]),
+                        np.concatenate([m.true_depth_m for m in mine]))
         rows.append([pair_id, len(mine), s["points"], _f(s["median_m"]), _f(s["p90_m"]), _f(s["relative"])])
     return rows
 

@@ -12,8 +12,8 @@ words with HTML escaping, so a web page and a Qt label show the same.
 from __future__ import annotations
 
 import html
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 
@@ -53,14 +53,15 @@ def fp_text(match, stage: str, traces: Mapping) -> str:
     sources = [traces[s] for s in match.source_ids if s in traces]
     if not sources:
         made = ", ".join(map(str, match.source_ids))
-        return f"made by {stage} from candidates {made}, which were correct before it; {on}"
+        return (f"made by {html.escape(stage)} from candidates {made}, "
+                f"which were correct before it; {on}")
     parts = []
-    for t in sources:
-        survived = ", ".join(t.survived) or "no stage"
+    for t in sources:  # stage and test names come from the run's record files: escaped
+        survived = html.escape(", ".join(t.survived) or "no stage")
         if t.removed_at:
-            tests = f" ({', '.join(t.removed_by)})" if t.removed_by else ""
+            tests = f" ({html.escape(', '.join(t.removed_by))})" if t.removed_by else ""
             parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, "
-                         f"removed by {t.removed_at}{tests}")
+                         f"removed by {html.escape(t.removed_at)}{tests}")
         else:
             parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, survived {survived}")
     return "; ".join(parts) + f"; {on}"
@@ -69,9 +70,9 @@ def fp_text(match, stage: str, traces: Mapping) -> str:
 def fn_text(fate, stage: str) -> str:
     """Where a true line was lost and why (LineFate)."""
     if fate is None:
-        return f"not found by {stage}"
-    found = f"detected in {', '.join(fate.detected_in)}; " if fate.detected_in else ""
-    where = f"lost at {fate.lost_at}" if fate.lost_at else "detected at the end"
+        return f"not found by {html.escape(stage)}"
+    found = f"detected in {html.escape(', '.join(fate.detected_in))}; " if fate.detected_in else ""
+    where = f"lost at {html.escape(fate.lost_at)}" if fate.lost_at else "detected at the end"
     return f"{found}{where}: {html.escape(fate.reason)}"
 
 

@@ -22,24 +22,28 @@ two runs (the earlier report stays until the new one is ready). Files::
 from __future__ import annotations
 
 import csv
-import html
 import io
 import json
 import math
 import os
 import re
 import shutil
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import cv2
+import jinja2
 import numpy as np
+from markupsafe import Markup
 
 from pipeline.errors import InputError
 from pipeline.fileio import (atomic_write_image, atomic_write_json, atomic_write_text, fsync_folder,
                              remove_stale_temps, temp_file_for)
+from pipeline.locations import resource
 from pipeline.progress import report as report_progress
 
+from .depth_scoring import LineDepthError, depth_stats, pair_rows, report_extras
+from .explanations import KIND_WORDS, fn_text, fp_text
 from .matching import PixelScore
 from .metrics import PairEvaluation, PairRun, StageSummary
 from .records import saving
@@ -51,6 +55,8 @@ TP_COLOUR = (0, 200, 0)
 FP_COLOUR = (230, 0, 0)
 FN_COLOUR = (0, 90, 255)
 THUMBNAIL_WIDTH = 480
+DepthScores = tuple[Sequence[LineDepthError], Sequence[tuple[str, str]]]
+"""What :func:`annotations.depth_scoring.depth_errors` returns: errors, (pair, why) not scored."""
 PIXEL_METHOD_NOTES = {
     "bipartite": ": detected and true line pixels matched one to one",
     "bsds": ": the boundaries of the detected lines (their borders) and of the truth, thinned to 1 px as the "
@@ -77,8 +83,24 @@ def _summary_json(s: StageSummary) -> dict:
             "accuracy": _num(s.accuracy), "pixel": _pixel_json(s.pixel)}
 
 
-def evaluation_json(evaluation: Evaluation) -> dict:
-    """The summary document (``summary.json``)."""
+def _depth_json(depth: DepthScores) -> dict:
+    """summary.json's ``depth``: the numbers of depth_lines.csv and depth_pairs.csv, unrounded."""
+    errors, skipped = depth
+    by_pair: dict[str, list] = {}
+    for err in errors:
+        by_pair.setdefault(err.pair_id, []).append(err)
+    pairs = [{"pair": pair_id, "lines": len(mine),
+              **depth_stats(np.concatenate([m.error_m for m in mine]),
+                            np.concatenate([m.true_depth_m for m in mine]))}
+             for pair_id, mine in by_pair.items()]
+    lines = [{"pair": err.pair_id, "detection": err.detection_id, "line": err.line_id,
+              **err.stats()} for err in errors]
+    return {"files": [name for name, _ in report_extras(errors)], "pairs": pairs,
+            "lines": lines, "skipped": [{"pair": p, "why": w} for p, w in skipped]}
+
+
+def evaluation_json(evaluation: Evaluation, depth: DepthScores | None = None) -> dict:
+    """The summary document (``summary.json``); ``depth`` adds the depth errors (stereo truth)."""
     pairs = []
     for e in evaluation.evaluations:
         pairs.append({
@@ -95,12 +117,15 @@ def evaluation_json(evaluation: Evaluation) -> dict:
                                 for t in e.false_positives],
             "made_false": [{"stage": m.stage, "line": m.line_id, "source_ids": list(m.source_ids),
                             "on_truth": m.on_truth} for m in e.made_false]})
-    return {"format": EVALUATION_FORMAT, "version": EVALUATION_VERSION, "title": evaluation.title,
+    doc = {"format": EVALUATION_FORMAT, "version": EVALUATION_VERSION, "title": evaluation.title,
             "settings": evaluation.settings, "stages": [_summary_json(s) for s in evaluation.summaries],
             "table6": [{"stage": c.stage, "FPPI_2D": _num(c.fppi_first), "FPPI": _num(c.fppi),
                         "FPPI_ratio": _num(c.fppi_ratio), "FPPEL_2D": _num(c.fppel_first), "FPPEL": _num(c.fppel),
                         "FPPEL_ratio": _num(c.fppel_ratio)} for c in evaluation.comparisons],
             "pairs": pairs, "skipped": [{"pair": p, "why": w} for p, w in evaluation.skipped]}
+    if depth is not None:
+        doc["depth"] = _depth_json(depth)
+    return doc
 
 
 def _csv(rows: Sequence[Sequence]) -> str:
@@ -121,16 +146,18 @@ def _fmt(value, digits: int = 3) -> str:
 def table_rows(evaluation: Evaluation, stage_index: int) -> list[list]:
     """TABLE 3 (first stage) or TABLE 5 (later stages) rows, header first."""
     if stage_index == 0:
-        rows = [["Image pair", "P", "TP", "FP"]]
+        rows: list[list] = [["Image pair", "P", "TP", "FP"]]
         rows += [[e.pair_id, c.P, c.TP, c.FP] for e in evaluation.evaluations for c in [e.counts[0]]]
         return rows
     rows = [["Image pair", "P", "N", "TP", "FP", "TN"]]
-    rows += [[e.pair_id, c.P, c.N, c.TP, c.FP, c.TN] for e in evaluation.evaluations for c in [e.counts[stage_index]]]
+    rows += [[e.pair_id, c.P, c.N, c.TP, c.FP, c.TN]
+             for e in evaluation.evaluations for c in [e.counts[stage_index]]]
     return rows
 
 
 def per_image_rows(evaluation: Evaluation) -> list[list]:
-    rows = [["Image pair", "stage", "P", "TP", "FN", "FP", "N", "TN", "pixel precision", "pixel recall", "pixel F"]]
+    rows: list[list] = [["Image pair", "stage", "P", "TP", "FN", "FP", "N", "TN", "pixel precision",
+                         "pixel recall", "pixel F"]]
     for e in evaluation.evaluations:
         for c, p in zip(e.counts, e.pixels):
             rows.append([e.pair_id, c.stage, c.P, c.TP, c.FN, c.FP, _fmt(c.N), _fmt(c.TN), _fmt(p.precision, 4),
@@ -162,7 +189,7 @@ def confusion_image(summary: StageSummary, size: int = 320) -> np.ndarray:
     cell = size // 2
     top, left = 56, 120
     img = np.full((top + 2 * cell + 10, left + 2 * cell + 10, 3), 255, np.uint8)
-    values = [[summary.TP, summary.FP], [summary.FN, summary.TN]]
+    values: list[list[int | None]] = [[summary.TP, summary.FP], [summary.FN, summary.TN]]
     finite = [v for row in values for v in row if v is not None]
     peak = max(finite + [1])
     font = cv2.FONT_HERSHEY_SIMPLEX
@@ -218,12 +245,13 @@ def overlay_image(rgb: np.ndarray, evaluation: PairEvaluation, stage_index: int,
 
 # ---------------------------------------------------------------------- writing
 def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSource | None = None,
-                 progress=None, cancel=None, extras=()) -> Path:
+                 progress=None, cancel=None, depth: DepthScores | None = None) -> Path:
     """Write the report folder (see the module notes); returns the path of ``index.html``.
 
     ``pair_source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)`` gives
     what the thumbnails show (see annotations.runs); without it there are none.
-    ``extras``: more ``(name, write(target))`` files (the depth scoring's tables).
+    ``depth``: :func:`annotations.depth_scoring.depth_errors`' ``(errors, skipped)``,
+    written as depth_lines.csv and depth_pairs.csv, summarised in summary.json and the page.
     """
     final = Path(folder)
     _check_replaceable(final)
@@ -232,9 +260,7 @@ def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSo
         remove_stale_temps(final, recursive=False)
     folder = Path(saving("report", final, lambda: temp_file_for(final, ".tmp", folder=True)))
     try:
-        _write_files(evaluation, folder, pair_source, progress, cancel)
-        for name, write in extras:
-            saving("report", folder / name, lambda write=write, name=name: write(folder / name))
+        _write_files(evaluation, folder, pair_source, progress, cancel, depth)
         saving("report", final, lambda: _swap_in(folder, final))
     finally:
         if folder.exists():
@@ -288,29 +314,41 @@ def _swap_in(new: Path, final: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
+def _table_file(stage_index: int, stage: str) -> str:
+    return f"{'table3' if stage_index == 0 else 'table5'}_{stage_slug(stage)}.csv"
+
+
 def _write_files(evaluation: Evaluation, folder: Path, pair_source: PairSource | None, progress,
-                 cancel) -> None:
+                 cancel, depth: DepthScores | None) -> None:
+    written: list[str] = []
+
     def put(name: str, write):
         target = folder / name
         saving("report", target, lambda: write(target))
+        if "/" not in name:
+            written.append(name)
 
-    put("summary.json", lambda t: atomic_write_json(t, evaluation_json(evaluation)))
+    put("summary.json", lambda t: atomic_write_json(t, evaluation_json(evaluation, depth)))
     for i, s in enumerate(evaluation.summaries):
-        table = "table3" if i == 0 else "table5"
-        put(f"{table}_{stage_slug(s.stage)}.csv", lambda t, i=i: atomic_write_text(t, _csv(table_rows(evaluation, i))))
+        put(_table_file(i, s.stage),
+            lambda t, i=i: atomic_write_text(t, _csv(table_rows(evaluation, i))))
     put("per_image.csv", lambda t: atomic_write_text(t, _csv(per_image_rows(evaluation))))
-    attribution = [["Image pair", "line", "detected in", "lost at", "reason"]]
+    attribution: list[list] = [["Image pair", "line", "detected in", "lost at", "reason"]]
     attribution += [[e.pair_id, f.line_id, "; ".join(f.detected_in), f.lost_at or "", f.reason]
                     for e in evaluation.evaluations for f in e.line_fates]
     put("attribution.csv", lambda t: atomic_write_text(t, _csv(attribution)))
-    fps = [["Image pair", "candidate", "on truth", "survived", "removed at", "removed by"]]
+    fps: list[list] = [["Image pair", "candidate", "on truth", "survived", "removed at",
+                        "removed by"]]
     fps += [[e.pair_id, t.candidate_id, f"{t.on_truth:.3f}", "; ".join(t.survived), t.removed_at or "",
              "; ".join(t.removed_by)] for e in evaluation.evaluations for t in e.false_positives]
     put("false_positives.csv", lambda t: atomic_write_text(t, _csv(fps)))
-    made = [["Image pair", "stage", "line", "source candidates", "on truth"]]
+    made: list[list] = [["Image pair", "stage", "line", "source candidates", "on truth"]]
     made += [[e.pair_id, m.stage, m.line_id, " ".join(map(str, m.source_ids)), f"{m.on_truth:.3f}"]
              for e in evaluation.evaluations for m in e.made_false]
     put("made_false.csv", lambda t: atomic_write_text(t, _csv(made)))
+    if depth is not None:
+        for name, write in report_extras(depth[0]):
+            put(name, write)
     matrices = [confusion_image(s) for s in evaluation.summaries]
     for s, m in zip(evaluation.summaries, matrices):
         put(f"confusion_{stage_slug(s.stage)}.png", lambda t, m=m: atomic_write_image(t, m))
@@ -328,98 +366,103 @@ def _write_files(evaluation: Evaluation, folder: Path, pair_source: PairSource |
                 put(name, lambda t, image=image: atomic_write_image(t, image))
                 names.append(name)
             thumbs[e.pair_id] = names
+    files = [name for name in written if not name.endswith(".png")]
     page = folder / "index.html"
-    saving("report", page, lambda: atomic_write_text(page, _html(evaluation, thumbs)))
+    saving("report", page, lambda: atomic_write_text(page, _html(evaluation, thumbs, depth, files)))
 
 
-def _table(rows: Sequence[Sequence], cls: str = "") -> str:
-    head, body = rows[0], rows[1:]
-    out = [f'<table class="{cls}"><thead><tr>' + "".join(f"<th>{html.escape(str(h))}</th>" for h in head)
-           + "</tr></thead><tbody>"]
-    for r in body:
-        out.append("<tr>" + "".join(f"<td>{html.escape(_fmt(v))}</td>" for v in r) + "</tr>")
-    return "".join(out) + "</tbody></table>"
+def _environment() -> jinja2.Environment:
+    """The templates shipped in ``resources/templates``, HTML-escaped unless marked safe."""
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(resource("templates")),
+                             autoescape=jinja2.select_autoescape(["html"]),
+                             undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
+    env.filters["fmt"] = _fmt
+    return env
 
 
-def _html(evaluation: Evaluation, thumbs: dict[str, list[str]]) -> str:
-    esc = html.escape
-    st = evaluation.settings
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{esc(evaluation.title)}</title><style>"
-             "body{font-family:sans-serif;margin:1.5em;max-width:1400px}table{border-collapse:collapse;margin:.5em 0}"
-             "th,td{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}"
-             "td:first-child,th:first-child{text-align:left}.thumbs img{width:320px;margin:2px}"
-             ".key span{padding:0 6px;color:#fff}</style></head><body>",
-             f"<h1>{esc(evaluation.title)}</h1>",
-             f"<p>Chapter 4 scoring: the truth dilated by {st['tolerance_px']} px is the tolerance band; a detected "
-             f"line is correct when at least {st['min_on_truth']:.0%} of its pixels lie on it; several correct "
-             "detections of one true line are one TP; a true line with no correct detection is an FN; every other "
-             "detection is an FP. After the first stage, TN are 2D detections that were false and were removed, "
-             f"N = TN + FP (eq. 78). Truth: {esc(str(st['truth']))}. Pixel scores: {esc(st['pixel_method'])} "
-             f"matching within {st['max_dist']} of the image diagonal (BSDS)"
-             f"{esc(PIXEL_METHOD_NOTES.get(st['pixel_method'], ''))}.</p>"]
-    summary = [["stage", "images", "P", "TP", "FN", "FP", "N", "TN", "TPR (eq. 73)", "FPPI (eq. 76)",
-                "FPPEL (eq. 77)", "FPR (eq. 79)", "accuracy (eq. 80)", "pixel P", "pixel R", "pixel F"]]
-    for s in evaluation.summaries:
-        p = s.pixel
-        summary.append([s.stage, s.images, s.P, s.TP, s.FN, s.FP, s.N, s.TN, s.TPR, s.FPPI, s.FPPEL, s.FPR,
-                        s.accuracy, p.precision if p else None, p.recall if p else None, s.pixel_f])
-    parts += ["<h2>Summary per stage</h2>", _table(summary)]
-    if evaluation.comparisons:
-        t6 = [["", "2D"] + [c.stage for c in evaluation.comparisons] + [f"2D / {c.stage}" for c in evaluation.comparisons]]
-        t6.append(["FPPI", evaluation.comparisons[0].fppi_first] + [c.fppi for c in evaluation.comparisons]
-                  + [c.fppi_ratio for c in evaluation.comparisons])
-        t6.append(["FPPEL", evaluation.comparisons[0].fppel_first] + [c.fppel for c in evaluation.comparisons]
-                  + [c.fppel_ratio for c in evaluation.comparisons])
-        parts += ["<h2>2D against later stages (TABLE 6)</h2>", _table(t6)]
-    parts += ["<h2>Confusion matrices (TABLE 4 layout)</h2>",
-              "".join(f"<img src='confusion_{stage_slug(s.stage)}.png' alt='{esc(s.stage)}'>"
-                      for s in evaluation.summaries)]
-    for i, s in enumerate(evaluation.summaries):
-        title = "TABLE 3 layout" if i == 0 else "TABLE 5 layout"
-        parts += [f"<h2>{esc(s.stage)} per image ({title})</h2>", _table(table_rows(evaluation, i))]
-    lost = [["Image pair", "line", "detected in", "lost at", "why"]]
-    lost += [[e.pair_id, f.line_id, ", ".join(f.detected_in) or "-", f.lost_at or "(detected)", f.reason]
-             for e in evaluation.evaluations for f in e.line_fates]
-    parts += ["<h2>What became of each true line</h2>", _table(lost)]
+def _last_stage_errors(evaluation: Evaluation) -> list[dict]:
+    """The last stage's FPs and FNs of every pair, explained as the Review pane explains them."""
+    errors = []
+    for e in evaluation.evaluations:
+        score = e.scores[-1]
+        traces = {t.candidate_id: t for t in e.false_positives}
+        fates = {f.line_id: f for f in e.line_fates}
+        errors += [{"pair": e.pair_id, "kind": "FP", "ident": m.id,
+                    "text": Markup(fp_text(m, score.stage, traces))}
+                   for m in score.matches if not m.correct]
+        errors += [{"pair": e.pair_id, "kind": "FN", "ident": k,
+                    "text": Markup(fn_text(fates.get(k), score.stage))}
+                   for k in score.missed_line_ids]
+    return errors
+
+
+def _fp_fates(evaluation: Evaluation) -> list[list]:
+    """The 2D false positives counted by the last stage they survived and what removed them."""
     survived: dict[tuple, int] = {}
     for e in evaluation.evaluations:
         for t in e.false_positives:
             key = (t.survived[-1] if t.survived else "-", t.removed_at or "(kept to the end)",
                    ", ".join(t.removed_by) or "-")
             survived[key] = survived.get(key, 0) + 1
-    fp_rows = [["last stage survived", "removed at", "removed by", "2D false positives"]]
-    fp_rows += [[*k, v] for k, v in sorted(survived.items(), key=lambda kv: -kv[1])]
-    parts += ["<h2>2D false positives: how far they got</h2>", _table(fp_rows),
-              "<p>Every one is listed in false_positives.csv.</p>"]
-    made = [["Image pair", "stage", "line", "source candidates", "on truth"]]
+    rows: list[list] = [["last stage survived", "removed at", "removed by", "2D false positives"]]
+    return rows + [[*k, v] for k, v in sorted(survived.items(), key=lambda kv: -kv[1])]
+
+
+def _html(evaluation: Evaluation, thumbs: dict[str, list[str]], depth: DepthScores | None,
+          files: Sequence[str]) -> str:
+    """index.html from ``templates/report.html``: every value is escaped by the template."""
+    summary: list[list] = [["stage", "images", "P", "TP", "FN", "FP", "N", "TN", "TPR (eq. 73)",
+                            "FPPI (eq. 76)", "FPPEL (eq. 77)", "FPR (eq. 79)", "accuracy (eq. 80)",
+                            "pixel P", "pixel R", "pixel F"]]
+    for s in evaluation.summaries:
+        p = s.pixel
+        summary.append([s.stage, s.images, s.P, s.TP, s.FN, s.FP, s.N, s.TN, s.TPR, s.FPPI, s.FPPEL,
+                        s.FPR, s.accuracy, p.precision if p else None, p.recall if p else None,
+                        s.pixel_f])
+    table6: list[list] = []
+    comparisons = evaluation.comparisons
+    if comparisons:
+        table6 = [["", "2D"] + [c.stage for c in comparisons]
+                  + [f"2D / {c.stage}" for c in comparisons],
+                  ["FPPI", comparisons[0].fppi_first] + [c.fppi for c in comparisons]
+                  + [c.fppi_ratio for c in comparisons],
+                  ["FPPEL", comparisons[0].fppel_first] + [c.fppel for c in comparisons]
+                  + [c.fppel_ratio for c in comparisons]]
+    stage_tables = [{"stage": s.stage, "layout": "TABLE 3 layout" if i == 0 else "TABLE 5 layout",
+                     "file": _table_file(i, s.stage), "rows": table_rows(evaluation, i)}
+                    for i, s in enumerate(evaluation.summaries)]
+    last = evaluation.summaries[-1].stage
+    fates = [{"pair": e.pair_id, "line": f.line_id, "text": Markup(fn_text(f, last))}
+             for e in evaluation.evaluations for f in e.line_fates]
+    made: list[list] = [["Image pair", "stage", "line", "source candidates", "on truth"]]
     made += [[e.pair_id, m.stage, m.line_id, " ".join(map(str, m.source_ids)), m.on_truth]
              for e in evaluation.evaluations for m in e.made_false]
-    if len(made) > 1:
-        parts += ["<h2>False positives a later stage made from correct segments</h2>",
-                  "<p>Merged with false segments or grown off the truth until fewer than "
-                  f"{st['min_on_truth']:.0%} of their pixels lay on it.</p>", _table(made)]
-    if evaluation.skipped:
-        parts.append("<p>Skipped: " + esc(", ".join(f"{p} ({w})" for p, w in evaluation.skipped)) + "</p>")
-    if thumbs:
-        parts += ["<h2>Pairs</h2><p class='key'><span style='background:#00c800'>TP</span> "
-                  "<span style='background:#e60000'>FP</span> <span style='background:#005aff'>FN (missed truth)"
-                  "</span></p>"]
-        for e in evaluation.evaluations:
-            counts = ", ".join(f"{c.stage}: TP {c.TP} FP {c.FP} FN {c.FN}" for c in e.counts)
-            parts.append(f"<h3>{esc(e.pair_id)}</h3><p>{esc(counts)}</p><div class='thumbs'>"
-                         + "".join(f"<figure style='display:inline-block;margin:2px'><img src='{esc(n)}'>"
-                                   f"<figcaption>{esc(stage)}</figcaption></figure>"
-                                   for n, stage in zip(thumbs.get(e.pair_id, []), e.stages)) + "</div>")
-    parts += ["<p>Files: summary.json, per_image.csv, table3_*.csv, table5_*.csv, attribution.csv, "
-              "false_positives.csv, made_false.csv.</p></body></html>"]
-    return "\n".join(parts)
+    pairs = [{"id": e.pair_id,
+              "counts": ", ".join(f"{c.stage}: TP {c.TP} FP {c.FP} FN {c.FN}" for c in e.counts),
+              "thumbnails": [{"src": n, "stage": stage}
+                             for n, stage in zip(thumbs[e.pair_id], e.stages)]}
+             for e in evaluation.evaluations if e.pair_id in thumbs]
+    depth_context = None
+    if depth is not None and (depth[0] or depth[1]):
+        depth_context = {"pairs": pair_rows(depth[0]), "skipped": depth[1],
+                         "files": [name for name, _ in report_extras(depth[0])]}
+    st = evaluation.settings
+    return _environment().get_template("report.html").render(
+        title=evaluation.title, settings=st,
+        pixel_note=PIXEL_METHOD_NOTES.get(st["pixel_method"], ""), summary=summary, table6=table6,
+        stage_tables=stage_tables, last_stage=last, fates=fates,
+        errors=_last_stage_errors(evaluation), kind_words=KIND_WORDS,
+        fp_fates=_fp_fates(evaluation), made_false=made, depth=depth_context,
+        skipped=evaluation.skipped, pairs=pairs, files=files,
+        confusion=[{"src": f"confusion_{stage_slug(s.stage)}.png", "stage": s.stage}
+                   for s in evaluation.summaries])
 
 
 def report_run(project, evaluation: Evaluation, name: str, folder: str | Path | None = None,
-               progress=None, cancel=None, extras=()) -> Path:
+               progress=None, cancel=None, depth: DepthScores | None = None) -> Path:
     """Write the report of a scored project run (default folder ``runs/<name>/report``); returns index.html."""
     from .runs import project_pair_source, run_folder
 
     target = Path(folder) if folder is not None else run_folder(project, name) / "report"
     return write_report(evaluation, target, project_pair_source(project, name, evaluation.settings["truth"]),
-                        progress, cancel, extras)
+                        progress, cancel, depth)

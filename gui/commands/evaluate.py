@@ -61,7 +61,7 @@ def _scoring(args) -> dict:
 
 
 def run(args) -> int:
-    from annotations.depth_scoring import depth_errors, format_depth_summary, report_extras, write_pair_lines
+    from annotations.depth_scoring import depth_errors, format_depth_summary, write_pair_lines
     from annotations.project import open_project
     from annotations.report import format_summary, report_run, write_report
     from annotations.runs import evaluate_mono, evaluate_run, mono_pair_source, open_project_run, run_project
@@ -100,10 +100,10 @@ def run(args) -> int:
             project = open_project(project.folder)
         evaluation = evaluate_run(project, args.run, skip_missing=args.skip_missing, truth_source=args.truth,
                                   progress=TerminalProgress("score"), **scoring)
-        depth, depth_skipped = depth_errors(project, args.run, evaluation)
+        depth = depth_errors(project, args.run, evaluation)
         page = report_run(project, evaluation, args.run, args.out, progress=TerminalProgress("report"),
-                          extras=report_extras(depth))
-        depth_text = format_depth_summary(depth, depth_skipped)
+                          depth=depth)
+        depth_text = format_depth_summary(*depth)
     print(format_summary(evaluation))
     if depth_text:
         print(depth_text)
