@@ -45,8 +45,9 @@ from .errors import InputError
 from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
 from .progress import report
+from .stages import Stage
 
-STAGE = "2D detection"
+STAGE = Stage.DETECTION_2D
 TEST_B1_MSE = "B1 fit mean squared error (px^2)"
 TEST_B1_SLOPE = "B1 largest |dv/du|"
 TEST_PARALLEL = "parallel border size |B2|/|B1|"
@@ -84,6 +85,11 @@ class Detection2D:
     fit_mse: np.ndarray = field(default_factory=lambda: np.zeros(0))
     fit_u_range: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     fit_max_abs_slope: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def lines(self) -> tuple[LineCandidate, ...]:
+        """The candidates: what every line stage passes on (pipeline.stages.LineStageResult)."""
+        return self.candidates
 
     def border_fit(self, label: int) -> BorderFit:
         """The rotated parabola fitted to component ``label`` as B1 (3.2.3.1)."""

@@ -57,8 +57,9 @@ import numpy as np
 from .calibration import length_in_cm
 from .lines import LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
+from .stages import Stage
 
-STAGE = "3D filtering"
+STAGE = Stage.FILTERING_3D
 DEPTH_TEST = "expected depth (eq. 54-61)"
 THICKNESS_TEST = "3D thickness (eq. 62-65)"
 
@@ -111,6 +112,11 @@ class Filtering3D:
     removed: tuple[LineCandidate, ...]
     rejections: tuple[Rejection, ...]
     measurements: tuple[LineMeasurement3D, ...]
+
+    @property
+    def lines(self) -> tuple[LineCandidate, ...]:
+        """The kept candidates: what every line stage passes on (pipeline.stages.LineStageResult)."""
+        return self.kept
 
     def measurement(self, candidate_id: int) -> LineMeasurement3D:
         for m in self.measurements:

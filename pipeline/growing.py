@@ -41,8 +41,9 @@ from .lines import LineCandidate, Rejection, frozen_array
 from .merging import fit_borders, line_from_pairs, ordered_pairs, sample_map, unique_points
 from .parameters import Parameters
 from .progress import report
+from .stages import Stage
 
-STAGE = "growing"
+STAGE = Stage.GROWING
 END_NAMES = ("start", "end")
 
 

@@ -28,8 +28,9 @@ from .curve_fit import fit_groups
 from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
 from .progress import report
+from .stages import Stage
 
-STAGE = "merging"
+STAGE = Stage.MERGING
 END_NAMES = ("start", "end")
 
 

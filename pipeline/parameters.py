@@ -18,6 +18,7 @@ from typing import Any
 
 from .errors import FileFormatError, ParameterError
 from .fileio import atomic_write_json, read_json
+from .stages import Stage
 
 PARAMETERS_FORMAT = "catenary.parameters"
 PARAMETERS_VERSION = 1
@@ -39,13 +40,13 @@ def _p(default: Any, symbol: str, unit: str, source: str, description: str,
     return field(default=default, metadata=meta)
 
 
-PRE = "pre-processing"
-FEAT = "feature extraction"
-DET = "2D detection"
-DEPTH = "depth"
-FILT = "3D filtering"
-MERGE = "merging"
-GROW = "growing"
+PRE = Stage.PREPROCESSING
+FEAT = Stage.FEATURE_EXTRACTION
+DET = Stage.DETECTION_2D
+DEPTH = Stage.DEPTH
+FILT = Stage.FILTERING_3D
+MERGE = Stage.MERGING
+GROW = Stage.GROWING
 VERIFY = "verification"
 
 

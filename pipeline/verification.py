@@ -33,11 +33,12 @@ from .errors import FileFormatError
 from .fileio import atomic_write_bytes, atomic_write_json
 from .lines import LineCandidate, Rejection, frozen_array
 from .locations import resource
+from .stages import Stage
 from .verification_features import (FEATURES_VERSION, NAMES_2D, NAMES_3D, ImageCues, features_2d,
                                     features_3d)
 
-STAGE_2D = "2D verification"
-STAGE_3D = "3D verification"
+STAGE_2D = Stage.VERIFICATION_2D
+STAGE_3D = Stage.VERIFICATION_3D
 TEST = "verification"
 MODEL_FORMAT = "catenary.verification-model"
 MODEL_VERSION = 1
@@ -93,6 +94,11 @@ class Verification:
         object.__setattr__(self, "ids", frozen_array(self.ids, np.int64).reshape(-1))
         object.__setattr__(self, "scores", frozen_array(self.scores, np.float64).reshape(-1))
         object.__setattr__(self, "features", frozen_array(self.features, np.float64))
+
+    @property
+    def lines(self) -> tuple[LineCandidate, ...]:
+        """The kept candidates: what every line stage passes on (pipeline.stages.LineStageResult)."""
+        return self.kept
 
     def score_of(self, candidate_id: int) -> float:
         hit = np.nonzero(self.ids == candidate_id)[0]
