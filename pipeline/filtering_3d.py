@@ -115,7 +115,7 @@ class Filtering3D:
 
     @property
     def lines(self) -> tuple[LineCandidate, ...]:
-        """The kept candidates: what every line stage passes on (pipeline.stages.LineStageResult)."""
+        """The kept candidates (pipeline.stages.LineStageResult)."""
         return self.kept
 
     def measurement(self, candidate_id: int) -> LineMeasurement3D:

@@ -97,7 +97,7 @@ class Verification:
 
     @property
     def lines(self) -> tuple[LineCandidate, ...]:
-        """The kept candidates: what every line stage passes on (pipeline.stages.LineStageResult)."""
+        """The kept candidates (pipeline.stages.LineStageResult)."""
         return self.kept
 
     def score_of(self, candidate_id: int) -> float:

@@ -1,4 +1,4 @@
-"""The HTML report: autoescaped templates, links to every table, depth tables equal to their CSVs."""
+"""The HTML report: an autoescaped template, links to every table, depth tables as in the CSVs."""
 
 from __future__ import annotations
 
@@ -63,12 +63,14 @@ class _Page(HTMLParser):
 
 @pytest.fixture(scope="module")
 def scored(tmp_path_factory):
-    """(project, evaluation, pair source) of a run of the stand-in detector on two hand-made pairs."""
+    """(project, evaluation, pair source): the stand-in detector run on two hand-made pairs."""
     folder = tmp_path_factory.mktemp("report") / "proj"
-    project = create_project(folder, "report", StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0))
+    calibration = StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0)
+    project = create_project(folder, "report", calibration)
     for i in range(2):
         left = np.full(SHAPE + (3,), i, np.uint8)
-        project = project.add_pair(f"pair_{i:03d}", left, left.copy(), truth=two_line_truth(f"pair_{i:03d}"))
+        pair_id = f"pair_{i:03d}"
+        project = project.add_pair(pair_id, left, left.copy(), truth=two_line_truth(pair_id))
     run_project(project, "r1", detector=FakeDetector())
     project = open_project(project.folder)
     return project, evaluate_run(project, "r1"), project_pair_source(project, "r1")
@@ -77,7 +79,8 @@ def scored(tmp_path_factory):
 def _depth_errors() -> list[LineDepthError]:
     rng = np.random.default_rng(3)
     out = []
-    for pair_id, detection, line, n in ((HOSTILE, 1, 1, 40), (HOSTILE, 4, 2, 25), ("pair_001", 1, 1, 31)):
+    lines = ((HOSTILE, 1, 1, 40), (HOSTILE, 4, 2, 25), ("pair_001", 1, 1, 31))
+    for pair_id, detection, line, n in lines:
         true = rng.uniform(4.0, 12.0, n)
         out.append(LineDepthError(pair_id, detection, line, true, rng.normal(0.0, 0.05, n) * true))
     return out
@@ -86,7 +89,8 @@ def _depth_errors() -> list[LineDepthError]:
 def _hostile(evaluation):
     """The evaluation with pair_000 renamed to a name that is HTML, and a title that is too."""
     first = dataclasses.replace(evaluation.evaluations[0], pair_id=HOSTILE)
-    return dataclasses.replace(evaluation, title=f"run {HOSTILE}", evaluations=(first,) + evaluation.evaluations[1:])
+    return dataclasses.replace(evaluation, title=f"run {HOSTILE}",
+                               evaluations=(first,) + evaluation.evaluations[1:])
 
 
 def test_hostile_names_are_escaped_everywhere(scored, tmp_path):
@@ -97,7 +101,8 @@ def test_hostile_names_are_escaped_everywhere(scored, tmp_path):
     text = page.read_text()
     assert "<img src=x" not in text and "<b>9</b>" not in text and "<gone>" not in text
     assert text.count(escape(HOSTILE)) >= 6  # title, tables, depth table, thumbnails
-    assert "pair_&lt;b&gt;9&lt;/b&gt;: depth not scored: no readable lines.json in the run (&lt;gone&gt;)" in text
+    assert ("pair_&lt;b&gt;9&lt;/b&gt;: depth not scored: no readable lines.json in the run "
+            "(&lt;gone&gt;)") in text
     parsed = _Page()
     parsed.feed(text)
     assert f"thumbnails/{HOSTILE}_growing.png" in parsed.pictures  # the browser reads the name back
@@ -112,7 +117,7 @@ def test_every_table_is_linked_and_the_depth_tables_equal_their_csvs(scored, tmp
     parsed = _Page()
     parsed.feed(page.read_text())
     tables = sorted(p.name for p in folder.iterdir() if p.suffix in (".csv", ".json"))
-    assert "depth_lines.csv" in tables and "depth_pairs.csv" in tables and "table3_2d_detection.csv" in tables
+    assert {"depth_lines.csv", "depth_pairs.csv", "table3_2d_detection.csv"} <= set(tables)
     assert set(tables) <= set(parsed.links)
     assert all((folder / link).is_file() for link in parsed.links)
     shown = parsed.table("Depth error against stereo truth")
@@ -126,16 +131,16 @@ def test_every_table_is_linked_and_the_depth_tables_equal_their_csvs(scored, tmp
         true = np.concatenate([e.true_depth_m for e in mine])
         assert pair["pair"] == row[0] and pair["lines"] == int(row[1]) == len(mine)
         assert pair["points"] == int(row[2]) == len(error)
-        assert pair["median_m"] == pytest.approx(np.median(error)) and f"{pair['median_m']:.4f}" == row[3]
-        assert pair["p90_m"] == pytest.approx(np.percentile(error, 90)) and f"{pair['p90_m']:.4f}" == row[4]
-        assert pair["relative"] == pytest.approx(np.median(error / true)) and f"{pair['relative']:.4f}" == row[5]
+        recount = (np.median(error), np.percentile(error, 90), np.median(error / true))
+        for key, value, cell in zip(("median_m", "p90_m", "relative"), recount, row[3:6]):
+            assert pair[key] == pytest.approx(value) and f"{pair[key]:.4f}" == cell
     lines = list(csv.DictReader((folder / "depth_lines.csv").open()))
     assert [(int(r["detection"]), int(r["points"])) for r in lines] == \
         [(d["detection"], d["points"]) for d in summary["lines"]] == [(1, 40), (4, 25), (1, 31)]
 
 
 def test_the_page_explains_errors_in_the_review_panes_words(scored, tmp_path):
-    """Line 2 of the scene is lost because its edges were cut apart; candidate 2 is false to the end."""
+    """Line 2 of the scene is lost (its edges were cut apart); candidate 2 is false to the end."""
     _, evaluation, source = scored
     page = write_report(evaluation, tmp_path / "rep", source)
     parsed = _Page()
@@ -147,10 +152,9 @@ def test_the_page_explains_errors_in_the_review_panes_words(scored, tmp_path):
         and "cut apart" in missed[0][3]
     false = [r for r in errors if r[0] == "pair_000" and r[1].startswith("false positive")]
     assert [r[2] for r in false] == ["2"]
-    assert "candidate 2: introduced by 2D detection, survived 2D detection, 3D filtering, merging, growing" \
-        in false[0][3]
+    assert ("candidate 2: introduced by 2D detection, survived 2D detection, 3D filtering, "
+            "merging, growing") in false[0][3]
     fates = parsed.table("What became of each true line")
-    assert [r[:2] for r in fates[1:]] == [["pair_000", "1"], ["pair_000", "2"], ["pair_001", "1"],
-                                           ["pair_001", "2"]]
+    assert [r[:2] for r in fates[1:]] == [[p, k] for p in ("pair_000", "pair_001") for k in "12"]
     assert "summary.json" not in {row[0] for row in fates}
     assert "depth" not in json.loads((page.parent / "summary.json").read_text())

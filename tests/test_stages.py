@@ -1,4 +1,4 @@
-"""Stages are one StrEnum whose values are the names records hold; every line stage has .lines/.rejections."""
+"""Stages: one StrEnum of the names records hold; every line stage has .lines and .rejections."""
 
 from __future__ import annotations
 
@@ -33,7 +33,8 @@ def test_the_enum_lists_the_stages_in_the_order_they_run_under_the_names_records
 @pytest.fixture(scope="module")
 def result():
     pair = generate_pair(4, SceneConfig(image_size=(480, 270)))
-    return run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True)
+    return run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(),
+                        rectified=True)
 
 
 def test_every_line_stage_result_gives_its_lines_and_rejections_the_same_way(result):
@@ -45,7 +46,7 @@ def test_every_line_stage_result_gives_its_lines_and_rejections_the_same_way(res
         assert isinstance(stage_result, LineStageResult)
         assert stage_result.lines == lines[stage]
         total += len(stage_result.rejections)
-        assert {Stage(r.stage) for r in stage_result.rejections} <= {stage}  # each stage names its own
+        assert {Stage(r.stage) for r in stage_result.rejections} <= {stage}  # named by their stage
     assert result.detection_2d.lines == result.detection_2d.candidates
     assert result.filtering_3d.lines == result.filtering_3d.kept and total > 0
 
