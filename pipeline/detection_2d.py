@@ -32,15 +32,23 @@ as a duplicate rather than a second candidate.
 Everything is vectorised over all components: the fits through moments, the
 normal search as (pixels, offsets) arrays, the clusters with run-length
 logic, and the sequential cluster merging in lock-step over all borders.
+:func:`detect_2d` runs the phases in turn: :func:`_fit_first_borders` (step 1),
+:func:`_search_parallel_borders` (the normal search) and :func:`_biggest_clusters`
+(clustering) of step 2, :func:`_check_second_borders` (B2 checks, step 3),
+:func:`_test_centre_curves` (centre tests, step 4) and :func:`_collect_candidates`
+(the side kept, duplicates, the candidates and rejections).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
+from typing import NamedTuple
 
 import numpy as np
 
-from .curve_fit import fit_groups, fit_moments, group_frame, point_moments, rotation_table
+from .curve_fit import (GroupFits, MomentFrame, fit_groups, fit_moments, group_frame, point_moments,
+                        rotation_table)
 from .errors import InputError
 from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
@@ -88,7 +96,7 @@ class Detection2D:
 
     @property
     def lines(self) -> tuple[LineCandidate, ...]:
-        """The candidates: what every line stage passes on (pipeline.stages.LineStageResult)."""
+        """The candidates (pipeline.stages.LineStageResult)."""
         return self.candidates
 
     def border_fit(self, label: int) -> BorderFit:
@@ -202,6 +210,99 @@ def _merge_clusters(cluster_group, cluster_moments, first_xy, last_xy, frame, gr
     return run
 
 
+class _Matches(NamedTuple):
+    """Parallel-border matches (3.2.3.2), one per B1 pixel and side, sorted by group then B1 pixel.
+
+    ``group`` = 2 * component + side index (0: +pi/2, 1: -pi/2 of eq. 46);
+    ``b1`` indexes :attr:`_FirstBorders.x` / ``y`` (the B1 pixel searched
+    from); ``x``, ``y`` the matched edge pixel.
+    """
+
+    group: np.ndarray
+    b1: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+
+    def take(self, index: np.ndarray) -> _Matches:
+        """The matches at ``index`` (a mask or indices)."""
+        return _Matches(*(column[index] for column in self))
+
+
+@dataclass(frozen=True)
+class _FirstBorders:
+    """Every component fitted as B1 (3.2.3.1) and validated (3.2.3.3); valid pixels along u."""
+
+    fits: GroupFits
+    mse_ok: np.ndarray  # per component
+    valid: np.ndarray  # per component: MSE and slope within the limits
+    frame: MomentFrame  # each component's moment frame (for the cluster fits)
+    pixels: list[np.ndarray]  # per component: its (x, y) pixels in order along u (int32)
+    x: np.ndarray  # the valid components' pixels in order along u
+    y: np.ndarray
+    component: np.ndarray
+    u: np.ndarray
+
+    @property
+    def n_groups(self) -> int:
+        return 2 * len(self.fits.count)
+
+    @property
+    def group_size(self) -> np.ndarray:
+        """|B1| of each group's component."""
+        return self.fits.count[np.arange(self.n_groups) // 2]
+
+
+@dataclass(frozen=True)
+class _SecondBorders:
+    """Each group's B2 (its biggest cluster, 3.2.3.2), its size and its border checks (3.2.3.3)."""
+
+    count: np.ndarray  # per group: matches in the chosen cluster (|B2|)
+    ratio: np.ndarray  # |B2| / |B1|
+    keys: np.ndarray  # the distinct B2 pixels as sorted (group, y, x) keys ...
+    first_match: np.ndarray  # ... and the first match that reached each
+    parallel_ok: np.ndarray  # per group: enough of B1 found B2, and B2 has >= 3 pixels
+    compact: np.ndarray  # per group: its index in ``fits`` (-1: not fitted)
+    fits: GroupFits
+    mse_ok: np.ndarray  # per fitted B2
+    valid: np.ndarray  # per group: parallel_ok and B2 a valid border
+
+
+@dataclass(frozen=True)
+class _CentreTests:
+    """The centred curve of each group's pairs: its edge pixels and eq. 48 (3.2.3.3)."""
+
+    count: np.ndarray  # per group: distinct centre pixels
+    edges: np.ndarray  # of which edge pixels other than the borders'
+    fraction: np.ndarray
+    edges_ok: np.ndarray
+    diff: np.ndarray  # mean |dB1 - dB2|
+    diff_ok: np.ndarray
+
+
+class _Verdict(NamedTuple):
+    """What the tests measured on one component (and the side kept), as Python scalars."""
+
+    valid: bool
+    mse_ok: bool
+    mse: float
+    slope: float
+    size: int
+    group: int
+    reached: int  # _FAIL_PARALLEL .. _PASSED
+    qualifies: bool
+    ratio: float
+    matched: int
+    b2_mse: float
+    b2_slope: float
+    b2_mse_ok: bool
+    centre_fraction: float
+    centre_edges: float
+    centre_count: int
+    diff: float
+    b2_label: int
+    b2_share: float
+
+
 def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detection2D:
     """2D energy line detection of 3.2.3 on a :class:`~pipeline.feature_extraction.FeatureExtraction`."""
     labels = np.asarray(features.labels)
@@ -212,255 +313,306 @@ def detect_2d(features, params: Parameters, progress=None, cancel=None) -> Detec
     report(progress, 0.0, "fitting borders", cancel)
     if n_labels == 0:
         return Detection2D((), (), (height, width))
+    first = _fit_first_borders(labels, n_labels, params)
+    report(progress, 0.2, "searching parallel borders", cancel)
+    matches, matched, qualifies = _search_parallel_borders(first, labels, params)
+    report(progress, 0.45, "clustering parallel matches", cancel)
+    matches = _biggest_clusters(matches, first, params, cancel)
+    report(progress, 0.6, "validating parallel borders", cancel)
+    second = _check_second_borders(matches, first, qualifies, labels.shape, params)
+    centre = _test_centre_curves(matches, first, second, features.edge_map_initial, labels, params)
+    # how far each group got (_FAIL_PARALLEL .. _PASSED): a test is passed only after those before
+    reached = _FAIL_PARALLEL + second.parallel_ok.astype(np.int8) + second.valid + centre.edges_ok \
+        + centre.diff_ok
+    report(progress, 0.8, "collecting candidates", cancel)
+    candidates, rejections, components = _collect_candidates(
+        first, matches, second, centre, reached, matched, qualifies, labels, params)
+    report(progress, 1.0, f"{len(candidates)} candidates", cancel)
+    fits1 = first.fits
+    return Detection2D(candidates, rejections, (height, width), components,
+                       frozen_array(fits1.angle), frozen_array(fits1.coefficients),
+                       frozen_array(fits1.mse), frozen_array(fits1.u_range),
+                       frozen_array(fits1.max_abs_slope))
+
+
+def _fit_first_borders(labels: np.ndarray, n_labels: int, params: Parameters) -> _FirstBorders:
+    """Fit every component as B1 (3.2.3.1), validate it (3.2.3.3) and order its pixels along u."""
     ys, xs = np.nonzero(labels)
     comp = labels[ys, xs].astype(np.int64) - 1
     xy = np.stack([xs, ys], 1).astype(np.float64)
-    table = rotation_table(params.parabola_angle_step)
-    fits1 = fit_groups(xy, comp, n_labels, params.parabola_angle_step)
-    size = fits1.count
-    mse_ok = fits1.mse <= params.max_fit_mse
-    slope_ok = fits1.max_abs_slope < params.max_border_slope
-    valid1 = mse_ok & slope_ok
-
-    # B1 pixels in order along the fitted curve (sorted by label, then u)
-    report(progress, 0.2, "searching parallel borders", cancel)
-    alpha = fits1.angle[comp]
+    fits = fit_groups(xy, comp, n_labels, params.parabola_angle_step)
+    mse_ok = fits.mse <= params.max_fit_mse
+    valid = mse_ok & (fits.max_abs_slope < params.max_border_slope)
+    alpha = fits.angle[comp]
     u = xs * np.cos(alpha) + ys * np.sin(alpha)
-    order_all = np.lexsort((u, comp))
-    all_start = np.searchsorted(comp[order_all], np.arange(n_labels + 1))
-    order = order_all[valid1[comp[order_all]]]
-    bx, by, bcomp, bu = xs[order].astype(np.int64), ys[order].astype(np.int64), comp[order], u[order]
-    a1, a2 = fits1.coefficients[bcomp, 1], fits1.coefficients[bcomp, 2]
-    theta = np.arctan(a1 + 2 * a2 * bu) + fits1.angle[bcomp] + np.pi / 2
+    order_all = np.lexsort((u, comp))  # by component, then along its curve
+    all_start = np.searchsorted(comp[order_all], np.arange(n_labels + 1)).tolist()
+    all_xy = np.stack([xs[order_all], ys[order_all]], 1).astype(np.int32)
+    pixels = [all_xy[a:e] for a, e in pairwise(all_start)]
+    order = order_all[valid[comp[order_all]]]
+    return _FirstBorders(fits, mse_ok, valid, group_frame(xy, comp, n_labels), pixels,
+                         xs[order].astype(np.int64), ys[order].astype(np.int64), comp[order],
+                         u[order])
+
+
+def _search_parallel_borders(first: _FirstBorders, labels: np.ndarray,
+                             params: Parameters) -> tuple[_Matches, np.ndarray, np.ndarray]:
+    """The normal search (eq. 46-47) on both sides of every valid B1.
+
+    Returns the matches of the groups where at least ``min_parallel_fraction``
+    of B1 found an edge, each group's number of matches, and that test.
+    """
+    fits = first.fits
+    a1, a2 = fits.coefficients[first.component, 1], fits.coefficients[first.component, 2]
+    theta = np.arctan(a1 + 2 * a2 * first.u) + fits.angle[first.component] + np.pi / 2
     offsets = np.arange(params.min_offset, params.max_offset + 1, dtype=np.float64)[None, :]
     pad = params.max_offset + 2
     labels_padded = np.pad(labels, pad)
-    row_length = labels_padded.shape[1]
     label_flat = labels_padded.ravel()
-    edge_flat = label_flat > 0
-    own = bcomp + 1
-    # matches of both sides; group g = 2 * component + side index
-    g_list, b_list, off_list, mx_list, my_list = [], [], [], [], []
+    own = first.component + 1
+    sides = []
     for side_index, side in enumerate((1.0, -1.0)):
-        found, mx, my = _normal_search(bx, by, own, theta, side, edge_flat, label_flat, row_length, pad, offsets)
+        found, mx, my = _normal_search(first.x, first.y, own, theta, side, label_flat > 0,
+                                       label_flat, labels_padded.shape[1], pad, offsets)
         hit = np.nonzero(found >= 0)[0]
-        g_list.append(2 * bcomp[hit] + side_index)
-        b_list.append(hit)
-        off_list.append(found[hit])
-        mx_list.append(mx[hit])
-        my_list.append(my[hit])
-    g = np.concatenate(g_list)
-    b = np.concatenate(b_list)
-    off = np.concatenate(off_list)
-    mx = np.concatenate(mx_list)
-    my = np.concatenate(my_list)
-    srt = np.lexsort((b, g))
-    g, b, off, mx, my = g[srt], b[srt], off[srt], mx[srt], my[srt]
-    n_groups = 2 * n_labels
-    matched = np.bincount(g, minlength=n_groups)
-    group_size = size[np.arange(n_groups) // 2]
-    qualifies = matched >= params.min_parallel_fraction * group_size
-    keep = qualifies[g]
-    g, b, off, mx, my = g[keep], b[keep], off[keep], mx[keep], my[keep]
+        sides.append(_Matches(2 * first.component[hit] + side_index, hit, mx[hit], my[hit]))
+    matches = _Matches(*(np.concatenate(columns) for columns in zip(*sides)))
+    matches = matches.take(np.lexsort((matches.b1, matches.group)))
+    matched = np.bincount(matches.group, minlength=first.n_groups)
+    qualifies = matched >= params.min_parallel_fraction * first.group_size
+    return matches.take(qualifies[matches.group]), matched, qualifies
 
-    # clusters of consecutive matches whose offsets differ by at most 1 px, merged while the union
-    # fits. The offset is measured as the distance B1 -> match: along a diagonal normal the search
-    # reaches only diagonal pixels, so consecutive offset indices can be sqrt(2) px apart and one
-    # pixel step of the border changes the index by 2 (a 45 degree line would fall apart into
-    # one-match clusters). A step of up to one diagonal pixel (sqrt 2) keeps the cluster.
-    report(progress, 0.45, "clustering parallel matches", cancel)
-    distance = np.hypot(mx - bx[b], my - by[b])
+
+def _biggest_clusters(matches: _Matches, first: _FirstBorders, params: Parameters,
+                      cancel) -> _Matches:
+    """The matches of each group's biggest cluster (3.2.3.2).
+
+    Clusters are consecutive matches whose offsets differ by at most 1 px,
+    merged while the union fits. The offset is measured as the distance B1 ->
+    match: along a diagonal normal the search reaches only diagonal pixels, so
+    consecutive offset indices can be sqrt(2) px apart and one pixel step of
+    the border changes the index by 2 (a 45 degree line would fall apart into
+    one-match clusters). A step of up to one diagonal pixel (sqrt 2) keeps the
+    cluster.
+    """
+    g = matches.group
+    distance = np.hypot(matches.x - first.x[matches.b1], matches.y - first.y[matches.b1])
     new_cluster = np.r_[True, (g[1:] != g[:-1]) | (np.abs(np.diff(distance)) > 1.5)][:len(g)]
     cluster = np.cumsum(new_cluster) - 1
     n_clusters = int(cluster[-1]) + 1 if len(cluster) else 0
     cluster_start = np.nonzero(new_cluster)[0]
     cluster_end = np.r_[cluster_start[1:], len(g)][:len(cluster_start)] - 1
     cluster_group = g[cluster_start]
-    frame1 = group_frame(xy, comp, n_labels)
-    match_xy = np.stack([mx, my], 1).astype(np.float64)
-    cmoments = point_moments(match_xy, cluster, n_clusters, frame1, frame_index=g // 2)
-    run = _merge_clusters(cluster_group, cmoments, match_xy[cluster_start], match_xy[cluster_end], frame1,
-                          np.arange(n_groups) // 2, params, table, cancel)
+    match_xy = np.stack([matches.x, matches.y], 1).astype(np.float64)
+    moments = point_moments(match_xy, cluster, n_clusters, first.frame, frame_index=g // 2)
+    table = rotation_table(params.parabola_angle_step)
+    run = _merge_clusters(cluster_group, moments, match_xy[cluster_start], match_xy[cluster_end],
+                          first.frame, np.arange(first.n_groups) // 2, params, table, cancel)
     run_size = np.bincount(run[cluster], minlength=n_clusters)
-    # the biggest run of each group (first on ties)
-    run_of_cluster = run
-    run_group = cluster_group  # run ids are cluster ids of the run's first cluster
-    is_run = run_of_cluster == np.arange(n_clusters)
-    candidates_runs = np.nonzero(is_run)[0]
-    best_run = np.full(n_groups, -1, np.int64)
-    if len(candidates_runs):
-        o = np.lexsort((candidates_runs, -run_size[candidates_runs], run_group[candidates_runs]))
-        r = candidates_runs[o]
-        first = np.r_[True, run_group[r][1:] != run_group[r][:-1]]
-        best_run[run_group[r][first]] = r[first]
-    chosen = run[cluster] == best_run[g]
-    g, b, off, mx, my = g[chosen], b[chosen], off[chosen], mx[chosen], my[chosen]
+    # the biggest run of each group (first on ties); a run's id is the id of its first cluster
+    runs = np.nonzero(run == np.arange(n_clusters))[0]
+    best_run = np.full(first.n_groups, -1, np.int64)
+    if len(runs):
+        r = runs[np.lexsort((runs, -run_size[runs], cluster_group[runs]))]
+        is_first = np.r_[True, cluster_group[r][1:] != cluster_group[r][:-1]]
+        best_run[cluster_group[r][is_first]] = r[is_first]
+    return matches.take(run[cluster] == best_run[g])
 
-    # |B2| = the matches in the chosen cluster (one per B1 pixel; a B2 pixel may match two B1 pixels
-    # where B1 is a 4-connected staircase and B2 a diagonal one); B2's pixels are the distinct ones
-    b2_count = np.bincount(g, minlength=n_groups)
-    ratio = b2_count / np.maximum(group_size, 1)
-    key = (g * height + my) * width + mx
-    ukey, uidx = np.unique(key, return_index=True)
-    ug = g[uidx]
-    stage = np.full(n_groups, _FAIL_PARALLEL, np.int8)
-    pass_parallel = qualifies & (ratio >= params.min_parallel_fraction) & (np.bincount(ug, minlength=n_groups) >= 3)
-    stage[pass_parallel] = _FAIL_B2
 
-    # fit and validate B2
-    report(progress, 0.6, "validating parallel borders", cancel)
-    u_sel = pass_parallel[ug]
-    b2_groups = np.nonzero(pass_parallel)[0]
+def _check_second_borders(matches: _Matches, first: _FirstBorders, qualifies: np.ndarray,
+                          shape: tuple[int, int], params: Parameters) -> _SecondBorders:
+    """|B2| against |B1|, then B2 fitted and validated as a border (3.2.3.3).
+
+    |B2| = the matches in the chosen cluster (one per B1 pixel; a B2 pixel may
+    match two B1 pixels where B1 is a 4-connected staircase and B2 a diagonal
+    one); B2's pixels are the distinct ones.
+    """
+    height, width = shape
+    n_groups = first.n_groups
+    g = matches.group
+    count = np.bincount(g, minlength=n_groups)
+    ratio = count / np.maximum(first.group_size, 1)
+    keys, first_match = np.unique((g * height + matches.y) * width + matches.x, return_index=True)
+    key_group = g[first_match]
+    parallel_ok = qualifies & (ratio >= params.min_parallel_fraction) \
+        & (np.bincount(key_group, minlength=n_groups) >= 3)
+    fitted = parallel_ok[key_group]
+    b2_groups = np.nonzero(parallel_ok)[0]
     compact = np.full(n_groups, -1, np.int64)
     compact[b2_groups] = np.arange(len(b2_groups))
-    b2_xy = np.stack([mx[uidx][u_sel], my[uidx][u_sel]], 1).astype(np.float64)
-    fits2 = fit_groups(b2_xy, compact[ug[u_sel]], len(b2_groups), params.parabola_angle_step)
-    b2_mse_ok = fits2.mse <= params.max_fit_mse
-    b2_slope_ok = fits2.max_abs_slope < params.max_border_slope
-    pass_b2 = np.zeros(n_groups, bool)
-    pass_b2[b2_groups] = b2_mse_ok & b2_slope_ok
-    stage[pass_b2] = _FAIL_CENTRE
+    b2_xy = np.stack([matches.x[first_match][fitted], matches.y[first_match][fitted]], 1)
+    b2_xy = b2_xy.astype(np.float64)
+    fits = fit_groups(b2_xy, compact[key_group[fitted]], len(b2_groups), params.parabola_angle_step)
+    mse_ok = fits.mse <= params.max_fit_mse
+    valid = np.zeros(n_groups, bool)
+    valid[b2_groups] = mse_ok & (fits.max_abs_slope < params.max_border_slope)
+    return _SecondBorders(count, ratio, keys, first_match, parallel_ok, compact, fits, mse_ok,
+                          valid)
 
-    # centre curve: edge pixels on it, and eq. 48
-    pairs_sel = pass_b2[g]
-    pg, pb, pmx, pmy = g[pairs_sel], b[pairs_sel], mx[pairs_sel], my[pairs_sel]
-    px1, py1 = bx[pb], by[pb]
-    cx = np.floor((px1 + pmx) / 2 + 0.5).astype(np.int64)
-    cy = np.floor((py1 + pmy) / 2 + 0.5).astype(np.int64)
-    ckey = (pg * height + cy) * width + cx
-    cuk, cui = np.unique(ckey, return_index=True)
-    cg, ccx, ccy = pg[cui], cx[cui], cy[cui]
-    on_edge = np.asarray(features.edge_map_initial)[ccy, ccx] & (labels[ccy, ccx] != cg // 2 + 1)
-    b2_keys = ukey[pass_b2[ug]]  # sorted: a subset of np.unique's output
-    at = np.minimum(np.searchsorted(b2_keys, cuk), max(len(b2_keys) - 1, 0))
+
+def _test_centre_curves(matches: _Matches, first: _FirstBorders, second: _SecondBorders, edge_map,
+                        labels: np.ndarray, params: Parameters) -> _CentreTests:
+    """The centre curve's edge pixels and eq. 48, on the groups whose B2 is a valid border."""
+    height, width = labels.shape
+    n_groups = first.n_groups
+    pairs = matches.take(second.valid[matches.group])
+    pg = pairs.group
+    cx = np.floor((first.x[pairs.b1] + pairs.x) / 2 + 0.5).astype(np.int64)
+    cy = np.floor((first.y[pairs.b1] + pairs.y) / 2 + 0.5).astype(np.int64)
+    centre_keys, centre_first = np.unique((pg * height + cy) * width + cx, return_index=True)
+    cg, ccx, ccy = pg[centre_first], cx[centre_first], cy[centre_first]
+    on_edge = np.asarray(edge_map)[ccy, ccx] & (labels[ccy, ccx] != cg // 2 + 1)
+    b2_keys = second.keys[second.valid[matches.group[second.first_match]]]  # sorted
+    at = np.minimum(np.searchsorted(b2_keys, centre_keys), max(len(b2_keys) - 1, 0))
     if len(b2_keys):
-        on_edge &= b2_keys[at] != cuk
-    centre_count = np.bincount(cg, minlength=n_groups)
-    centre_edges = np.bincount(cg, on_edge.astype(np.float64), minlength=n_groups)
-    centre_fraction = centre_edges / np.maximum(centre_count, 1)
-    pass_centre = pass_b2 & (centre_fraction <= params.max_centre_edge_fraction)
-    stage[pass_centre] = _FAIL_DIFF
-
+        on_edge &= b2_keys[at] != centre_keys  # B2's own pixels do not count
+    count = np.bincount(cg, minlength=n_groups)
+    edges = np.bincount(cg, on_edge.astype(np.float64), minlength=n_groups)
+    fraction = edges / np.maximum(count, 1)
+    edges_ok = second.valid & (fraction <= params.max_centre_edge_fraction)
+    # eq. 48: B2's derivative taken in B1's rotated frame
+    fits1, fits2 = first.fits, second.fits
     comp_of_pair = pg // 2
-    c2 = compact[pg]
-    alpha1 = fits1.angle[comp_of_pair]
-    d1 = fits1.coefficients[comp_of_pair, 1] + 2 * fits1.coefficients[comp_of_pair, 2] * bu[pb]
+    c2 = second.compact[pg]
+    a1 = fits1.coefficients[comp_of_pair]
+    d1 = a1[:, 1] + 2 * a1[:, 2] * first.u[pairs.b1]
     alpha2 = fits2.angle[c2]
-    u2 = pmx * np.cos(alpha2) + pmy * np.sin(alpha2)
+    u2 = pairs.x * np.cos(alpha2) + pairs.y * np.sin(alpha2)
     phi2 = alpha2 + np.arctan(fits2.coefficients[c2, 1] + 2 * fits2.coefficients[c2, 2] * u2)
-    d2 = np.tan(phi2 - alpha1)
-    diff = np.bincount(pg, np.abs(d1 - d2), minlength=n_groups) / np.maximum(np.bincount(pg, minlength=n_groups), 1)
-    pass_diff = pass_centre & (diff <= params.max_diff_curvature)
-    stage[pass_diff] = _PASSED
+    d2 = np.tan(phi2 - fits1.angle[comp_of_pair])
+    diff = np.bincount(pg, np.abs(d1 - d2), minlength=n_groups) \
+        / np.maximum(np.bincount(pg, minlength=n_groups), 1)
+    diff_ok = edges_ok & (diff <= params.max_diff_curvature)
+    return _CentreTests(count, edges, fraction, edges_ok, diff, diff_ok)
 
-    # per component: the side that got furthest, then the larger B2
-    report(progress, 0.8, "collecting candidates", cancel)
-    side_score = stage.astype(np.int64) * (4 * size.max() + 4) + b2_count
-    side_score = side_score.reshape(n_labels, 2)
-    best_side = np.argmax(side_score, axis=1)
-    best_group = 2 * np.arange(n_labels) + best_side
 
-    # B1 pixels of each component (in order along u), B2 pixels of each group (distinct, in B1 order)
-    all_xy = np.stack([xs[order_all], ys[order_all]], 1).astype(np.int32)
-    b1_of = [all_xy[a:e] for a, e in zip(all_start[:-1].tolist(), all_start[1:].tolist())]
-    pair_start = np.searchsorted(g, np.arange(n_groups + 1))
-    first_seen = np.sort(uidx)
-    b2_xy = np.stack([mx[first_seen], my[first_seen]], 1).astype(np.int32)
-    b2_start = np.searchsorted(g[first_seen], np.arange(n_groups + 1)).tolist()
-    b2_of = [b2_xy[a:e] for a, e in zip(b2_start[:-1], b2_start[1:])]
-
-    all_pairs = np.stack([bx[b], by[b], mx, my], 1).astype(np.float64)
-    all_centre = (all_pairs[:, :2] + all_pairs[:, 2:]) / 2
-    all_thickness = np.hypot(all_pairs[:, 2] - all_pairs[:, 0], all_pairs[:, 3] - all_pairs[:, 1])
-    rejections: list[Rejection] = []
-    candidates: list[LineCandidate] = []
-    candidate_components: list[int] = []
-    # the fits of the pairs that passed every test, as BorderFit objects
-    passed = np.nonzero(stage[best_group] == _PASSED)[0]
-    fit1_of = dict(zip(passed.tolist(), fits1.fit_list(passed)))
-    fit2_of = dict(zip(passed.tolist(), fits2.fit_list(compact[best_group[passed]])))
-    # the component most of each group's B2 lies on, and its share of the matches
-    pair_label = labels[my, mx].astype(np.int64)
-    pl_key, pl_count = np.unique(g * (n_labels + 1) + pair_label, return_counts=True)
+def _b2_owners(matches: _Matches, count: np.ndarray, n_labels: int, labels: np.ndarray):
+    """The component most of each group's B2 lies on, and its share of the group's matches."""
+    n_groups = len(count)
+    pair_label = labels[matches.y, matches.x].astype(np.int64)
+    pl_key, pl_count = np.unique(matches.group * (n_labels + 1) + pair_label, return_counts=True)
     pl_group, pl_label = np.divmod(pl_key, n_labels + 1)
     o = np.lexsort((-pl_count, pl_group))
     top = o[np.r_[True, pl_group[o][1:] != pl_group[o][:-1]]] if len(o) else o
-    b2_label = np.zeros(n_groups, np.int64)
-    b2_share = np.zeros(n_groups)
-    b2_label[pl_group[top]] = pl_label[top]
-    b2_share[pl_group[top]] = pl_count[top] / np.maximum(b2_count[pl_group[top]], 1)
+    label = np.zeros(n_groups, np.int64)
+    share = np.zeros(n_groups)
+    label[pl_group[top]] = pl_label[top]
+    share[pl_group[top]] = pl_count[top] / np.maximum(count[pl_group[top]], 1)
+    return label, share
+
+
+def _verdicts(first: _FirstBorders, second: _SecondBorders, centre: _CentreTests,
+              reached: np.ndarray, best_group: np.ndarray, matched: np.ndarray,
+              qualifies: np.ndarray, b2_label: np.ndarray, b2_share: np.ndarray) -> list[_Verdict]:
+    """One :class:`_Verdict` per component, for its kept side."""
+    g = best_group
+    fitted = second.compact[g]  # -1 (not fitted) picks the appended placeholder
+    b2_fit = (np.r_[second.fits.mse, np.nan][fitted],
+              np.r_[second.fits.max_abs_slope, np.nan][fitted], np.r_[second.mse_ok, False][fitted])
+    columns = (first.valid, first.mse_ok, first.fits.mse, first.fits.max_abs_slope,
+               first.fits.count, g, reached[g], qualifies[g], second.ratio[g], matched[g], *b2_fit,
+               centre.fraction[g], centre.edges[g], centre.count[g], centre.diff[g], b2_label[g],
+               b2_share[g])
+    return [_Verdict(*row) for row in zip(*(np.asarray(column).tolist() for column in columns))]
+
+
+def _rejection(verdict: _Verdict, label: int, pix1: np.ndarray, pix2: np.ndarray,
+               params: Parameters) -> Rejection | None:
+    """The first test of 3.2.3.2-3.2.3.3 the component failed on its kept side, or None."""
+    t = verdict
+
+    def failed(test: str, measured: float, limit: float, pixels: np.ndarray, detail: str = ""):
+        return Rejection(STAGE, "component", label, test, measured, limit, pixels, detail)
+
+    if not t.valid:
+        if not t.mse_ok:
+            return failed(TEST_B1_MSE, t.mse, params.max_fit_mse, pix1)
+        return failed(TEST_B1_SLOPE, t.slope, params.max_border_slope, pix1)
+    side_name = "+" if t.group % 2 == 0 else "-"
+    if t.reached == _FAIL_PARALLEL:
+        if t.qualifies:
+            measured, note = t.ratio, f"biggest cluster on side {side_name}"
+        else:
+            measured = t.matched / t.size
+            note = (f"only {t.matched} of {t.size} B1 pixels found an edge on side "
+                    f"{side_name} (upper bound of |B2|)")
+        return failed(TEST_PARALLEL, measured, params.min_parallel_fraction, pix1, note)
+    both = np.concatenate([pix1, pix2])
+    if t.reached == _FAIL_B2:
+        detail = f"B2 of {len(pix2)} px on side {side_name}"
+        if not t.b2_mse_ok:
+            return failed(TEST_B2_MSE, t.b2_mse, params.max_fit_mse, both, detail)
+        return failed(TEST_B2_SLOPE, t.b2_slope, params.max_border_slope, both, detail)
+    if t.reached == _FAIL_CENTRE:
+        return failed(TEST_CENTRE_EDGES, t.centre_fraction, params.max_centre_edge_fraction, both,
+                      f"{int(t.centre_edges)} of {t.centre_count} centre pixels")
+    if t.reached == _FAIL_DIFF:
+        return failed(TEST_DIFF, t.diff, params.max_diff_curvature, both)
+    return None
+
+
+def _collect_candidates(first: _FirstBorders, matches: _Matches, second: _SecondBorders,
+                        centre: _CentreTests, reached: np.ndarray, matched: np.ndarray,
+                        qualifies: np.ndarray, labels: np.ndarray, params: Parameters):
+    """Keep each component's side that got furthest (then the larger B2) and make the candidates.
+
+    Components are taken largest first; one that failed a test gets its
+    rejection, one whose pair is an accepted candidate seen from its other
+    border is a duplicate. Returns (candidates, rejections, candidate components).
+    """
+    height, width = labels.shape
+    n_labels = len(first.fits.count)
+    n_groups = first.n_groups
+    size = first.fits.count
+    g = matches.group
+    side_score = reached.astype(np.int64) * (4 * size.max() + 4) + second.count
+    side_score = side_score.reshape(n_labels, 2)
+    best_group = 2 * np.arange(n_labels) + np.argmax(side_score, axis=1)
+    # B2 pixels of each group (distinct, in B1 order) and each group's pairs
+    pair_start = np.searchsorted(g, np.arange(n_groups + 1))
+    first_seen = np.sort(second.first_match)
+    b2_xy = np.stack([matches.x[first_seen], matches.y[first_seen]], 1).astype(np.int32)
+    b2_start = np.searchsorted(g[first_seen], np.arange(n_groups + 1)).tolist()
+    b2_of = [b2_xy[a:e] for a, e in pairwise(b2_start)]
+    all_pairs = np.stack([first.x[matches.b1], first.y[matches.b1], matches.x, matches.y], 1)
+    all_pairs = all_pairs.astype(np.float64)
+    all_centre = (all_pairs[:, :2] + all_pairs[:, 2:]) / 2
+    all_thickness = np.hypot(all_pairs[:, 2] - all_pairs[:, 0], all_pairs[:, 3] - all_pairs[:, 1])
+    # the fits of the pairs that passed every test, as BorderFit objects
+    passed = np.nonzero(reached[best_group] == _PASSED)[0]
+    fit1_of = dict(zip(passed.tolist(), first.fits.fit_list(passed)))
+    fit2_of = dict(zip(passed.tolist(), second.fits.fit_list(second.compact[best_group[passed]])))
+    b2_label, b2_share = _b2_owners(matches, second.count, n_labels, labels)
+    verdicts = _verdicts(first, second, centre, reached, best_group, matched, qualifies, b2_label,
+                         b2_share)
+    rejections: list[Rejection] = []
+    candidates: list[LineCandidate] = []
+    components: list[int] = []
     candidate_of: dict[int, int] = {}  # B1 label -> candidate id
     b2_owner = np.zeros((height + 2, width + 2), np.int32)  # candidate whose B2 is within 1 px (padded by 1)
-    # scalars as Python lists: the loop below touches each component once
-    valid1_l, mse_ok_l, mse1_l, slope1_l = valid1.tolist(), mse_ok.tolist(), fits1.mse.tolist(), \
-        fits1.max_abs_slope.tolist()
-    group_l, stage_l, qualifies_l, ratio_l = best_group.tolist(), stage.tolist(), qualifies.tolist(), ratio.tolist()
-    matched_l, size_l, compact_l = matched.tolist(), size.tolist(), compact.tolist()
-    mse2_l, slope2_l, mse2_ok_l = fits2.mse.tolist(), fits2.max_abs_slope.tolist(), b2_mse_ok.tolist()
-    centre_l, centre_edges_l, centre_count_l = centre_fraction.tolist(), centre_edges.tolist(), centre_count.tolist()
-    diff_l, b2_label_l, b2_share_l = diff.tolist(), b2_label.tolist(), b2_share.tolist()
     ring_y, ring_x = np.divmod(np.arange(9), 3)
     for c in np.argsort(-size, kind="stable").tolist():
-        label = c + 1
-        if not valid1_l[c]:
-            if not mse_ok_l[c]:
-                rejections.append(Rejection(STAGE, "component", label, TEST_B1_MSE, mse1_l[c], params.max_fit_mse,
-                                            b1_of[c]))
-            else:
-                rejections.append(Rejection(STAGE, "component", label, TEST_B1_SLOPE, slope1_l[c],
-                                            params.max_border_slope, b1_of[c]))
+        label, verdict, pix1 = c + 1, verdicts[c], first.pixels[c]
+        pix2 = b2_of[verdict.group]
+        failed = _rejection(verdict, label, pix1, pix2, params)
+        if failed is not None:
+            rejections.append(failed)
             continue
-        grp = group_l[c]
-        side_name = "+" if grp % 2 == 0 else "-"
-        s = stage_l[grp]
-        pix1 = b1_of[c]
-        if s == _FAIL_PARALLEL:
-            if qualifies_l[grp]:
-                measured, note = ratio_l[grp], f"biggest cluster on side {side_name}"
-            else:
-                measured = matched_l[grp] / size_l[c]
-                note = (f"only {matched_l[grp]} of {size_l[c]} B1 pixels found an edge on side "
-                        f"{side_name} (upper bound of |B2|)")
-            rejections.append(Rejection(STAGE, "component", label, TEST_PARALLEL, measured,
-                                        params.min_parallel_fraction, pix1, note))
-            continue
-        pix2 = b2_of[grp]
-        both = np.concatenate([pix1, pix2])
-        if s == _FAIL_B2:
-            k2 = compact_l[grp]
-            detail = f"B2 of {len(pix2)} px on side {side_name}"
-            if not mse2_ok_l[k2]:
-                rejections.append(Rejection(STAGE, "component", label, TEST_B2_MSE, mse2_l[k2], params.max_fit_mse,
-                                            both, detail))
-            else:
-                rejections.append(Rejection(STAGE, "component", label, TEST_B2_SLOPE, slope2_l[k2],
-                                            params.max_border_slope, both, detail))
-            continue
-        if s == _FAIL_CENTRE:
-            rejections.append(Rejection(STAGE, "component", label, TEST_CENTRE_EDGES, centre_l[grp],
-                                        params.max_centre_edge_fraction, both,
-                                        f"{int(centre_edges_l[grp])} of {centre_count_l[grp]} centre pixels"))
-            continue
-        if s == _FAIL_DIFF:
-            rejections.append(Rejection(STAGE, "component", label, TEST_DIFF, diff_l[grp], params.max_diff_curvature,
-                                        both))
-            continue
-        earlier = candidate_of.get(b2_label_l[grp]) if b2_share_l[grp] >= 0.5 else None
+        earlier = candidate_of.get(verdict.b2_label) if verdict.b2_share >= 0.5 else None
         if earlier is not None:
             covered = float(np.mean(b2_owner[pix1[:, 1] + 1, pix1[:, 0] + 1] == earlier))
             if covered >= 0.5:
-                rejections.append(Rejection(STAGE, "component", label, TEST_DUPLICATE, covered, 0.5, both,
+                rejections.append(Rejection(STAGE, "component", label, TEST_DUPLICATE, covered, 0.5,
+                                            np.concatenate([pix1, pix2]),
                                             f"the pair of candidate {earlier} seen from its other border"))
                 continue
         cid = len(candidates) + 1
         candidate_of[label] = cid
         b2_owner[pix2[:, 1, None] + ring_y, pix2[:, 0, None] + ring_x] = cid
-        sl = slice(pair_start[grp], pair_start[grp + 1])
+        pairs = slice(pair_start[verdict.group], pair_start[verdict.group + 1])
         candidates.append(LineCandidate(
             id=cid, border1=pix1, border2=pix2, fit1=fit1_of[c], fit2=fit2_of[c],
-            pairs=all_pairs[sl], centre=all_centre[sl], thickness_px=all_thickness[sl], source_ids=()))
-        candidate_components.append(label)
-    report(progress, 1.0, f"{len(candidates)} candidates", cancel)
-    return Detection2D(tuple(candidates), tuple(rejections), (height, width), tuple(candidate_components),
-                       frozen_array(fits1.angle), frozen_array(fits1.coefficients), frozen_array(fits1.mse),
-                       frozen_array(fits1.u_range), frozen_array(fits1.max_abs_slope))
+            pairs=all_pairs[pairs], centre=all_centre[pairs], thickness_px=all_thickness[pairs],
+            source_ids=()))
+        components.append(label)
+    return tuple(candidates), tuple(rejections), tuple(components)
