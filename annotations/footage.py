@@ -35,7 +35,6 @@ from __future__ import annotations
 import hashlib
 import io
 import math
-import re
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -46,7 +45,7 @@ import cv2
 import numpy as np
 
 from pipeline.errors import FileFormatError, InputError
-from pipeline.fileio import atomic_write_bytes, read_image
+from pipeline.fileio import atomic_write_bytes, natural_key, read_image
 from pipeline.progress import CancelToken, ProgressCallback, report
 
 MOTION_LAGS = 6
@@ -62,10 +61,6 @@ DEFAULT_CACHE_BYTES = 256 * 1024 * 1024
 
 class TruncatedVideoError(InputError):
     """The video decodes to fewer frames than its container declares (reopen with ``allow_truncated``)."""
-
-
-def _natural_key(path: Path) -> list:
-    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", path.name)]
 
 
 def fingerprint(frame: np.ndarray) -> int:
@@ -270,7 +265,7 @@ def image_sequence_files(folder: str | Path) -> tuple[Path, ...]:
     folder = Path(folder)
     files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS
              and not p.name.startswith(".")]
-    return tuple(sorted(files, key=_natural_key))
+    return tuple(sorted(files, key=lambda path: natural_key(path.name)))
 
 
 def index_images(folder: str | Path, progress: Optional[ProgressCallback] = None,

@@ -390,7 +390,10 @@ class ProjectDocument(QtCore.QObject):
         history = self.histories.get(pair_id)
         if history is not None and history.current.lines:
             return True
-        return self.project is not None and pair_id not in self.project.pairs_without_truth()
+        if self.project is None:
+            return False
+        entry = self.project.pair(pair_id)  # one file looked at, not every pair's (callers loop)
+        return entry.truth is not None and (self.project.folder / entry.truth).is_file()
 
     def dirty_pairs(self) -> list[str]:
         return [p for p, h in self.histories.items() if h.dirty]

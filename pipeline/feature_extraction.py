@@ -2,8 +2,9 @@
 
 Steps (FIGURE 73): Canny with p-tile thresholds on the enhanced intensity G
 (eq. 31-32); 8-connected components; drop components under MinCCSize; cut
-components where their direction changes sharply, using a depth-first tree
-per component (Figures 75-79); drop small components again.
+components where their direction changes sharply, using a discovery tree
+per component grown breadth-first and walked in depth-first pre-order
+(Figures 75-79); drop small components again.
 
 Canny and its thresholds (how x keeps its meaning)
 ---------------------------------------------------

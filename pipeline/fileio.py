@@ -348,3 +348,8 @@ def read_image(path: str | Path, mode: str = "rgb") -> np.ndarray:
     if mode == "rgb":
         image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
     return image
+
+
+def natural_key(name: str) -> list:
+    """Sort key that orders numbered names as people count: frame2 before frame10, case ignored."""
+    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]

@@ -35,8 +35,6 @@ def _p(default: Any, symbol: str, unit: str, source: str, description: str,
        choices: tuple[str, ...] | None = None, stage: str = "") -> Any:
     meta = {"symbol": symbol, "unit": unit, "source": source, "description": description,
             "minimum": minimum, "maximum": maximum, "choices": choices, "stage": stage}
-    if isinstance(default, tuple):
-        return field(default=default, metadata=meta)
     return field(default=default, metadata=meta)
 
 

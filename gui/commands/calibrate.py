@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import glob
-import re
 import sys
 from pathlib import Path
 
 from pipeline.calibration import DEFAULT_ALPHA, MIN_PAIRS, BoardSpec, StereoCalibration, calibrate
 from pipeline.calibration_io import save_calibration
 from pipeline.errors import InputError
+from pipeline.fileio import natural_key
 from pipeline.progress import TerminalProgress
 
 HELP = "calibrate a stereo rig from chessboard image pairs and write the calibration file"
@@ -35,13 +35,9 @@ def add_arguments(parser):
     parser.add_argument("--out", required=True, type=Path, help="calibration file to write (OpenCV YAML, e.g. calib.yml)")
 
 
-def _natural_key(path: str):
-    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", path)]
-
-
 def expand(pattern: str, label: str) -> list[Path]:
     """Files matching a glob (or the one file named), in natural order; none is an error naming the pattern."""
-    matches = sorted((p for p in glob.glob(pattern) if Path(p).is_file()), key=_natural_key)
+    matches = sorted((p for p in glob.glob(pattern) if Path(p).is_file()), key=natural_key)
     if not matches:
         raise InputError(f"{pattern}: no files match {label}")
     return [Path(p) for p in matches]
