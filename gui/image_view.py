@@ -456,45 +456,43 @@ class StereoImageView(QtWidgets.QWidget):
         return False
 
 
-class ColourBar(QtWidgets.QWidget):
-    """A horizontal colour bar with a title and tick labels (for the depth and disparity maps)."""
+class ColourBar(pg.GraphicsLayoutWidget):
+    """A horizontal colour bar with ticks and a title (depth, disparity and score maps).
+
+    pyqtgraph's :class:`~pyqtgraph.ColorBarItem` draws it (read only: no level
+    handles, no colour-map menu), with the window's text colour.
+    """
+
+    BAR_HEIGHT = 14
+    TICKS = 5  # labelled values, ends included
 
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
-        self.setMinimumHeight(40)
-        self.setMaximumHeight(44)
-        self._colours: np.ndarray | None = None
-        self._lo = self._hi = 0.0
-        self._title = ""
+        self.setBackground(None)
+        self.setFixedHeight(62)
+        self.bar = pg.ColorBarItem(values=(0.0, 1.0), width=self.BAR_HEIGHT,
+                                   orientation="horizontal", interactive=False, colorMapMenu=False)
+        ink = self.palette().color(QtGui.QPalette.ColorRole.WindowText)
+        for side in ("left", "right", "top", "bottom"):
+            axis = self.bar.getAxis(side)
+            axis.setPen(ink)
+            axis.setTextPen(ink)
+        # the end values are labelled too: room for their text beside the bar
+        self.bar.getAxis("bottom").setStyle(hideOverlappingLabels=False)
+        self.ci.setContentsMargins(24, 2, 24, 2)
+        self.addItem(self.bar)
+        self.setVisible(False)
 
-    def set_scale(self, colours: np.ndarray | None, lo: float = 0.0, hi: float = 1.0, title: str = "") -> None:
+    def set_scale(self, colours: np.ndarray | None, lo: float = 0.0, hi: float = 1.0,
+                  title: str = "") -> None:
         """``colours``: (N, 3) uint8 RGB from low to high values; None hides the bar."""
-        self._colours = None if colours is None else np.ascontiguousarray(colours, dtype=np.uint8)
-        self._lo, self._hi, self._title = float(lo), float(hi), title
         self.setVisible(colours is not None)
-        self.update()
-
-    def paintEvent(self, event: QtGui.QPaintEvent) -> None:
-        if self._colours is None:
+        if colours is None:
             return
-        painter = QtGui.QPainter(self)
-        fm = painter.fontMetrics()
-        margin = 12
-        bar = QtCore.QRect(margin + fm.horizontalAdvance(self._title) + 10, 4,
-                           max(self.width() - 2 * margin - fm.horizontalAdvance(self._title) - 10, 20), 14)
-        painter.drawText(QtCore.QRect(margin, 0, bar.left() - margin, 22),
-                         QtCore.Qt.AlignmentFlag.AlignVCenter, self._title)
-        strip = np.ascontiguousarray(np.repeat(self._colours[None, :, :], 2, axis=0))
-        qimage = QtGui.QImage(strip.data, strip.shape[1], 2, strip.strides[0], QtGui.QImage.Format.Format_RGB888)
-        painter.drawImage(bar, qimage)
-        painter.setPen(self.palette().color(QtGui.QPalette.ColorRole.WindowText))
-        painter.drawRect(bar.adjusted(0, 0, -1, -1))
-        for k in range(5):
-            value = self._lo + (self._hi - self._lo) * k / 4
-            x = bar.left() + bar.width() * k / 4
-            text = f"{value:.3g}"
-            width = fm.horizontalAdvance(text)
-            painter.drawLine(QtCore.QPointF(x, bar.bottom()), QtCore.QPointF(x, bar.bottom() + 3))
-            tx = min(max(x - width / 2, bar.left()), bar.right() - width)
-            painter.drawText(QtCore.QPointF(tx, bar.bottom() + 4 + fm.ascent()), text)
-        painter.end()
+        colours = np.asarray(colours, np.uint8)
+        self.bar.setColorMap(pg.ColorMap(np.linspace(0.0, 1.0, len(colours)), colours))
+        self.bar.setLevels((float(lo), float(hi)))
+        axis = self.bar.getAxis("bottom")
+        ticks = np.linspace(float(lo), float(hi), self.TICKS)
+        axis.setTicks([[(float(v), f"{v:.3g}") for v in ticks], []])
+        axis.setLabel(title)

@@ -15,7 +15,8 @@ N_PAIRS = 6
 
 
 def test_has_truth_follows_the_truth_files_and_stats_one_file_a_call(tmp_path, qtbot, monkeypatch):
-    project = create_project(tmp_path / "proj", "truth", StereoCalibration.ideal((120, 50), 100.0, 30.0))
+    calibration = StereoCalibration.ideal((120, 50), 100.0, 30.0)
+    project = create_project(tmp_path / "proj", "truth", calibration)
     image = np.zeros((50, 120, 3), np.uint8)
     for k in range(N_PAIRS):
         pair_id = f"pair_{k:03d}"

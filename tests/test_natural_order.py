@@ -1,4 +1,4 @@
-"""One natural sort order: image sequences (annotations.footage) and `catenary calibrate`'s globs."""
+"""One natural sort order: image sequences (annotations.footage) and calibrate's globs."""
 
 from __future__ import annotations
 
