@@ -14,13 +14,18 @@ from __future__ import annotations
 import html
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from .metrics import PairEvaluation, PairRun
 
-KIND_WORDS = {"FP": "false positive (detection off the truth)", "FN": "false negative (missed true line)",
-              "TP": "true positive"}
+ErrorKind = Literal["TP", "FP", "FN"]
+"""What an :class:`ErrorItem` is: a true positive, a false positive or a false negative (4.1)."""
+
+KIND_WORDS: dict[ErrorKind, str] = {"FP": "false positive (detection off the truth)",
+                                    "FN": "false negative (missed true line)",
+                                    "TP": "true positive"}
 
 
 @dataclass(frozen=True)
@@ -34,7 +39,7 @@ class ErrorItem:
 
     pair_id: str
     stage: str
-    kind: str
+    kind: ErrorKind
     ident: int
     text: str
     centre: tuple[float, float]
@@ -112,7 +117,8 @@ def pair_items(evaluation: PairEvaluation, run: PairRun,
             centre, span = _flat_extent(d.pixels, width) if d is not None else ((0.0, 0.0), 0.0)
             value = getattr(d, "score", None) if d is not None else None
             value = scores.get(m.id) if value is None else value
-            kind, text = ("TP", tp_text(m)) if m.correct else ("FP", fp_text(m, score.stage, traces))
+            kind: ErrorKind = "TP" if m.correct else "FP"
+            text = tp_text(m) if m.correct else fp_text(m, score.stage, traces)
             items.append(ErrorItem(evaluation.pair_id, score.stage, kind, m.id, text, centre, span,
                                    m.n_pixels, None if value is None else float(value)))
         for line_id in score.missed_line_ids:
