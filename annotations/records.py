@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 from pipeline.errors import FileFormatError, InputError
 from pipeline.fileio import read_json
@@ -35,7 +36,8 @@ class StrictReader:
 
     def get(self, obj: dict, key: str, where: str, check: Callable[[Any, str], Any],
             optional: bool = False, default: Any = None) -> Any:
-        """``check(obj[key])``; a missing key is an error unless ``optional``; null passes when optional."""
+        """``check(obj[key])``; a missing key is an error unless ``optional``; null passes when
+        optional."""
         at = f"{where}.{key}" if where else key
         if key not in obj:
             if optional:
@@ -106,7 +108,8 @@ def _kind(value: Any) -> str:
         return repr(value)
     if isinstance(value, str):
         return repr(value) if len(value) <= 40 else "a string"
-    return {dict: "an object", list: "a list"}.get(type(value), type(value).__name__)
+    names: dict[type, str] = {dict: "an object", list: "a list"}
+    return names.get(type(value), type(value).__name__)
 
 
 def extra_fields(obj: dict, known: set[str] | tuple[str, ...]) -> dict:
@@ -121,7 +124,8 @@ def read_document(path: str | Path, fmt: str, version: int, kind: str) -> tuple[
 
 
 def saving(kind: str, path: str | Path, write: Callable[[], Any]) -> Any:
-    """Run ``write``; a failed save becomes an :class:`InputError` naming the file (the old file stays)."""
+    """Run ``write``; a failed save becomes an :class:`InputError` naming the file (the old file
+    stays)."""
     try:
         return write()
     except OSError as exc:

@@ -109,7 +109,7 @@ def evaluation_json(evaluation: Evaluation, depth: DepthScores | None = None) ->
                         "removed_correct": c.removed_correct, "pixel": _pixel_json(p),
                         "detections": [{"id": m.id, "source_ids": list(m.source_ids), "pixels": m.n_pixels,
                                         "on_truth": m.on_truth, "line": m.line_id} for m in s.matches]}
-                       for c, p, s in zip(e.counts, e.pixels, e.scores)],
+                       for c, p, s in zip(e.counts, e.pixels, e.scores, strict=True)],
             "lines": [{"id": f.line_id, "detected_in": list(f.detected_in), "lost_at": f.lost_at, "reason": f.reason,
                        "tests": list(f.tests)} for f in e.line_fates],
             "false_positives": [{"candidate": t.candidate_id, "on_truth": t.on_truth, "survived": list(t.survived),
@@ -159,7 +159,7 @@ def per_image_rows(evaluation: Evaluation) -> list[list]:
     rows: list[list] = [["Image pair", "stage", "P", "TP", "FN", "FP", "N", "TN", "pixel precision",
                          "pixel recall", "pixel F"]]
     for e in evaluation.evaluations:
-        for c, p in zip(e.counts, e.pixels):
+        for c, p in zip(e.counts, e.pixels, strict=True):
             rows.append([e.pair_id, c.stage, c.P, c.TP, c.FN, c.FP, _fmt(c.N), _fmt(c.TN), _fmt(p.precision, 4),
                          _fmt(p.recall, 4), _fmt(p.f_measure, 4)])
     return rows
@@ -228,7 +228,7 @@ def overlay_image(rgb: np.ndarray, evaluation: PairEvaluation, stage_index: int,
     kind = np.zeros(h * w, np.uint8)  # 0 nothing, 1 missed truth, 2 false, 3 correct (drawn in this order)
     for k in score.missed_line_ids:
         kind[truth_masks[k].ravel()] = 1
-    for match, detection in zip(score.matches, run.stages[stage_index].detections):
+    for match, detection in zip(score.matches, run.stages[stage_index].detections, strict=True):
         kind[detection.pixels] = np.maximum(kind[detection.pixels], 3 if match.correct else 2)
     kind = kind.reshape(h, w)
     scale = w / THUMBNAIL_WIDTH
@@ -350,7 +350,7 @@ def _write_files(evaluation: Evaluation, folder: Path, pair_source: PairSource |
         for name, write in report_extras(depth[0]):
             put(name, write)
     matrices = [confusion_image(s) for s in evaluation.summaries]
-    for s, m in zip(evaluation.summaries, matrices):
+    for s, m in zip(evaluation.summaries, matrices, strict=True):
         put(f"confusion_{stage_slug(s.stage)}.png", lambda t, m=m: atomic_write_image(t, m))
     put("confusion.png", lambda t: atomic_write_image(t, np.concatenate(matrices, axis=1)))
     thumbs: dict[str, list[str]] = {}
@@ -440,7 +440,7 @@ def _html(evaluation: Evaluation, thumbs: dict[str, list[str]], depth: DepthScor
     pairs = [{"id": e.pair_id,
               "counts": ", ".join(f"{c.stage}: TP {c.TP} FP {c.FP} FN {c.FN}" for c in e.counts),
               "thumbnails": [{"src": n, "stage": stage}
-                             for n, stage in zip(thumbs[e.pair_id], e.stages)]}
+                             for n, stage in zip(thumbs[e.pair_id], e.stages, strict=True)]}
              for e in evaluation.evaluations if e.pair_id in thumbs]
     depth_context = None
     if depth is not None and (depth[0] or depth[1]):

@@ -21,7 +21,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
+from collections.abc import Iterable
 
 import cv2
 import numpy as np
@@ -51,7 +52,8 @@ _PIECE_PX = 64.0
 
 
 def _draw_capsule(canvas: np.ndarray, p: np.ndarray, q: np.ndarray, radius: float, value: int) -> None:
-    """Pixels whose centre lies within ``radius`` of the segment p-q (a capsule), set to ``value``."""
+    """Pixels whose centre lies within ``radius`` of the segment p-q (a capsule), set to
+    ``value``."""
     h, w = canvas.shape[:2]
     x0 = max(int(np.floor(min(p[0], q[0]) - radius)), 0)
     x1 = min(int(np.ceil(max(p[0], q[0]) + radius)), w - 1)
@@ -69,7 +71,8 @@ def _draw_capsule(canvas: np.ndarray, p: np.ndarray, q: np.ndarray, radius: floa
 
 
 def _clip_segment(p: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-    """The part of segment p-q inside the box lo..hi (Liang-Barsky), or None when it misses the box."""
+    """The part of segment p-q inside the box lo..hi (Liang-Barsky), or None when it misses the
+    box."""
     d = q - p
     t0, t1 = 0.0, 1.0
     for axis in range(2):
@@ -128,7 +131,7 @@ class Stroke:
         starts, ends = (pts[:-1], pts[1:]) if len(pts) > 1 else (pts, pts)
         h, w = canvas.shape[:2]
         lo, hi = np.array([-radius - 1.0, -radius - 1.0]), np.array([w + radius, h + radius])
-        for p, q in zip(starts, ends):
+        for p, q in zip(starts, ends, strict=True):
             clipped = _clip_segment(p, q, lo, hi)  # a point far outside costs nothing
             if clipped is None:
                 continue
@@ -167,7 +170,8 @@ class LineInstance:
             raise InputError(f"a line colour must look like #rrggbb, got {self.color!r}")
 
     def mask(self, shape: tuple[int, int]) -> np.ndarray:
-        """The line's pixels (bool ``shape``): its strokes drawn in order, erase strokes clearing."""
+        """The line's pixels (bool ``shape``): its strokes drawn in order, erase strokes
+        clearing."""
         return _strokes_mask(self.strokes, shape)
 
     def right_mask(self, shape: tuple[int, int]) -> np.ndarray:
@@ -242,32 +246,33 @@ class Truth:
         return out
 
     # ------------------------------------------------------------------ edits (pure)
-    def with_new_line(self, label: str = DEFAULT_LABEL, color: str = "") -> "Truth":
+    def with_new_line(self, label: str = DEFAULT_LABEL, color: str = "") -> Truth:
         """A copy with one more, empty line (id :meth:`next_line_id`, last in :attr:`lines`)."""
         new = LineInstance(self.next_line_id(), (), label, color)
         return dataclasses.replace(self, lines=self.lines + (new,))
 
-    def with_line(self, line: LineInstance) -> "Truth":
+    def with_line(self, line: LineInstance) -> Truth:
         """A copy with ``line`` replacing the line of the same id, or appended."""
         if line.id in self.line_ids:
-            return dataclasses.replace(self, lines=tuple(line if l.id == line.id else l for l in self.lines))
+            return dataclasses.replace(self, lines=tuple(line if old.id == line.id else old for old in self.lines))
         return dataclasses.replace(self, lines=self.lines + (line,))
 
-    def with_stroke(self, line_id: int, stroke: Stroke) -> "Truth":
+    def with_stroke(self, line_id: int, stroke: Stroke) -> Truth:
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, strokes=line.strokes + (stroke,)))
 
-    def without_last_stroke(self, line_id: int) -> "Truth":
+    def without_last_stroke(self, line_id: int) -> Truth:
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, strokes=line.strokes[:-1]))
 
-    def with_right_stroke(self, line_id: int, stroke: Stroke) -> "Truth":
+    def with_right_stroke(self, line_id: int, stroke: Stroke) -> Truth:
         """A copy with ``stroke`` added to the line's right-view strokes (stereo truth)."""
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, right_strokes=line.right_strokes + (stroke,)))
 
-    def with_right_strokes(self, line_id: int, strokes: Iterable[Stroke]) -> "Truth":
-        """A copy whose line ``line_id`` has exactly ``strokes`` in the right view (empty clears them)."""
+    def with_right_strokes(self, line_id: int, strokes: Iterable[Stroke]) -> Truth:
+        """A copy whose line ``line_id`` has exactly ``strokes`` in the right view (empty clears
+        them)."""
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, right_strokes=tuple(strokes)))
 
@@ -276,11 +281,11 @@ class Truth:
         """Whether any line is marked in the right view too."""
         return any(line.right_strokes for line in self.lines)
 
-    def without_line(self, line_id: int) -> "Truth":
+    def without_line(self, line_id: int) -> Truth:
         self.line(line_id)
-        return dataclasses.replace(self, lines=tuple(l for l in self.lines if l.id != line_id))
+        return dataclasses.replace(self, lines=tuple(kept for kept in self.lines if kept.id != line_id))
 
-    def with_line_properties(self, line_id: int, label: str | None = None, color: str | None = None) -> "Truth":
+    def with_line_properties(self, line_id: int, label: str | None = None, color: str | None = None) -> Truth:
         line = self.line(line_id)
         return self.with_line(dataclasses.replace(line, label=line.label if label is None else label,
                                                   color=line.color if color is None else color))
@@ -436,7 +441,8 @@ def truth_from_masks(pair_id: str, masks: Iterable[tuple[int, np.ndarray]], imag
 
 
 def run_strokes(mask: np.ndarray) -> list[Stroke]:
-    """1-px polyline strokes covering exactly the pixels of ``mask``: its runs along rows or columns."""
+    """1-px polyline strokes covering exactly the pixels of ``mask``: its runs along rows or
+    columns."""
     mask = np.asarray(mask, dtype=bool)
     row_runs = _runs(mask)
     col_runs = _runs(mask.T)
@@ -452,4 +458,4 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int, int]]:
     change = np.diff(padded, axis=1)
     starts = np.argwhere(change == 1)
     ends = np.argwhere(change == -1)
-    return [(int(r), int(a), int(b) - 1) for (r, a), (_, b) in zip(starts, ends)]
+    return [(int(r), int(a), int(b) - 1) for (r, a), (_, b) in zip(starts, ends, strict=True)]

@@ -18,7 +18,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
@@ -51,7 +51,8 @@ def length_in_cm(value: float, unit: str) -> float:
 # --------------------------------------------------------------------------- board
 @dataclass(frozen=True)
 class BoardSpec:
-    """Chessboard geometry: inner corners per row (``columns``) and per column (``rows``), square side.
+    """Chessboard geometry: inner corners per row (``columns``) and per column (``rows``), square
+    side.
 
     The paper's board has 10x7 squares, i.e. 9x6 inner corners, with 3.4 mm squares
     (3.2.1.1); its 3D points are ``(k * square, l * square, 0)``.
@@ -76,7 +77,7 @@ class BoardSpec:
             raise ParameterError(f"board unit must be one of mm, cm, m or unit, got {self.unit!r}")
 
     @classmethod
-    def parse(cls, text: str, square_size: float = 1.0, unit: str = "unit") -> "BoardSpec":
+    def parse(cls, text: str, square_size: float = 1.0, unit: str = "unit") -> BoardSpec:
         """``"9x6"`` (inner corners, columns x rows) -> BoardSpec."""
         match = re.fullmatch(r"\s*(\d+)\s*[xX*]\s*(\d+)\s*", str(text))
         if not match:
@@ -104,7 +105,8 @@ class BoardSpec:
 
 
 def find_board(grey: np.ndarray, board: BoardSpec) -> np.ndarray | None:
-    """Corners of ``board`` in a grey image, refined to sub-pixel, as (N, 2) float32; None if not found."""
+    """Corners of ``board`` in a grey image, refined to sub-pixel, as (N, 2) float32; None if not
+    found."""
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     found, corners = cv2.findChessboardCorners(grey, board.pattern_size, flags=flags)
     if not found or corners is None:
@@ -117,7 +119,8 @@ def find_board(grey: np.ndarray, board: BoardSpec) -> np.ndarray | None:
 # --------------------------------------------------------------------------- record
 @dataclass(frozen=True)
 class StereoCalibration:
-    """One rig's calibration; matrices follow OpenCV's conventions and names (K = M in its files)."""
+    """One rig's calibration; matrices follow OpenCV's conventions and names (K = M in its
+    files)."""
 
     image_size: tuple[int, int]  # (width, height) of the raw images
     K1: np.ndarray
@@ -192,7 +195,8 @@ class StereoCalibration:
 
     @property
     def right_is_left_of_left(self) -> bool:
-        """True when the 'right' camera sits left of the 'left' one (T_x > 0): disparities come out negative."""
+        """True when the 'right' camera sits left of the 'left' one (T_x > 0): disparities come out
+        negative."""
         return float(self.T[0, 0]) > 0
 
     def cropped_Q(self, offset: tuple[int, int] | None = None) -> np.ndarray:
@@ -211,7 +215,7 @@ class StereoCalibration:
 
     @classmethod
     def ideal(cls, image_size: tuple[int, int], focal_px: float, baseline: float,
-              cx: float | None = None, cy: float | None = None, unit: str = "mm") -> "StereoCalibration":
+              cx: float | None = None, cy: float | None = None, unit: str = "mm") -> StereoCalibration:
         """An already rectified parallel rig with no distortion (TABLE 7's Q is one such rig).
 
         Rectifying with it is the identity, the common ROI is the whole image.
@@ -233,6 +237,12 @@ class StereoCalibration:
                    R=np.eye(3), T=T, R1=np.eye(3), R2=np.eye(3), P1=P1, P2=P2, Q=Q,
                    roi1=roi, roi2=roi, common_roi=roi, unit=unit, E=E, F=F,
                    rms_left=0.0, rms_right=0.0, rms_stereo=0.0, epipolar_error=0.0)
+
+
+def as_roi(r: Sequence[int]) -> tuple[int, int, int, int]:
+    """An (x, y, w, h) rectangle as OpenCV returns it, as four ints."""
+    x, y, w, h = (int(v) for v in r)
+    return x, y, w, h
 
 
 def intersect_rois(a: Sequence[int], b: Sequence[int]) -> tuple[int, int, int, int]:
@@ -286,7 +296,8 @@ def _pair_name(left: Path, right: Path) -> str:
 
 
 def _same_direction(left: np.ndarray, right: np.ndarray) -> bool:
-    """findChessboardCorners may number a board from the opposite corner in one view; compare grid axes."""
+    """findChessboardCorners may number a board from the opposite corner in one view; compare grid
+    axes."""
     return float(np.dot(left[-1] - left[0], right[-1] - right[0])) >= 0
 
 
@@ -322,13 +333,13 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     and zero distortion. The stereo RMS and per-pair errors reported are then
     recomputed with the full model (``projectPoints`` of the raw corners).
     """
-    left_paths = [Path(p) for p in left_paths]
-    right_paths = [Path(p) for p in right_paths]
-    if not left_paths or not right_paths:
+    lefts = [Path(p) for p in left_paths]
+    rights = [Path(p) for p in right_paths]
+    if not lefts or not rights:
         raise InputError("no calibration images given (both the left and the right list must be non-empty)")
-    if len(left_paths) != len(right_paths):
-        raise InputError(f"{len(left_paths)} left images but {len(right_paths)} right images: pairs need one of each "
-                         f"(first left {left_paths[0]}, first right {right_paths[0]})")
+    if len(lefts) != len(rights):
+        raise InputError(f"{len(lefts)} left images but {len(rights)} right images: pairs need one of each "
+                         f"(first left {lefts[0]}, first right {rights[0]})")
     if isinstance(min_pairs, bool) or not isinstance(min_pairs, int) or min_pairs < 1:
         raise ParameterError(f"min_pairs must be a whole number >= 1, got {min_pairs!r}")
     if not isinstance(alpha, (int, float)) or not (alpha == -1 or 0 <= alpha <= 1):
@@ -338,8 +349,8 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     size_source: Path | None = None
     used: list[tuple[Path, Path, np.ndarray, np.ndarray]] = []
     skipped: list[str] = []
-    n = len(left_paths)
-    for i, (lp, rp) in enumerate(zip(left_paths, right_paths)):
+    n = len(lefts)
+    for i, (lp, rp) in enumerate(zip(lefts, rights, strict=True)):
         report(progress, 0.7 * i / n, f"finding the board in {lp.name}", cancel)
         views = []
         for path in (lp, rp):
@@ -348,8 +359,8 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
             if size is None:
                 size, size_source = shape, path
             elif shape != size:
-                raise InputError(f"{path}: image is {shape[0]}x{shape[1]} but {size_source} is {size[0]}x{size[1]}: "
-                                 "all calibration images must have one size")
+                raise InputError(f"{path}: image is {shape[0]}x{shape[1]} but {size_source} is "
+                                 f"{size[0]}x{size[1]}: all calibration images must have one size")
             views.append(find_board(grey, board))
         corners_left, corners_right = views
         if corners_left is None or corners_right is None:
@@ -362,13 +373,14 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
         used.append((lp, rp, corners_left, corners_right))
 
     if not used:
-        folder = left_paths[0].parent
+        folder = lefts[0].parent
         raise InputError(f"{folder}: the board ({board}) was found in none of the {n} pairs "
-                         f"(first pair {_pair_name(left_paths[0], right_paths[0])}); check --board: "
+                         f"(first pair {_pair_name(lefts[0], rights[0])}); check --board: "
                          "it counts inner corners, e.g. a board of 10x7 squares has 9x6")
     if len(used) < min_pairs:
-        raise InputError(f"{left_paths[0].parent}: only {len(used)} of {n} pairs show the board ({board}) in both "
+        raise InputError(f"{lefts[0].parent}: only {len(used)} of {n} pairs show the board ({board}) in both "
                          f"views, at least {min_pairs} are needed; skipped: " + "; ".join(skipped))
+    assert size is not None  # set by the first image read
     report(progress, 0.7, "calibrating the left camera", cancel)
 
     objects = [board.object_points() for _ in used]
@@ -378,10 +390,11 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     cams = []
     for k, corners in enumerate((left_corners, right_corners)):
         try:
-            rms, K, D, rvecs, tvecs, _, _, view_errors = cv2.calibrateCameraExtended(
+            # the stubs miss that None outputs (camera matrix, distortion) are allocated
+            rms, K, D, rvecs, tvecs, _, _, view_errors = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
                 objects, corners, size, None, None, flags=flags, criteria=_SOLVER_CRITERIA)
         except cv2.error as exc:
-            raise InputError(f"{left_paths[0].parent}: calibrateCamera failed for the "
+            raise InputError(f"{lefts[0].parent}: calibrateCamera failed for the "
                              f"{'left' if k == 0 else 'right'} camera ({exc.err})") from None
         cams.append((float(rms), K, D.reshape(1, -1), view_errors.ravel()))
         report(progress, 0.8 + 0.05 * k, "calibrating the right camera" if k == 0 else "stereo calibration", cancel)
@@ -393,15 +406,16 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
                    for c in right_corners]
     zero = np.zeros((1, 5))
     try:
-        stereo = cv2.stereoCalibrateExtended(objects, ideal_left, ideal_right, K1, zero, K2, zero, size, None, None,
+        stereo = cv2.stereoCalibrateExtended(  # type: ignore[call-overload]  # None outputs: as above
+            objects, ideal_left, ideal_right, K1, zero, K2, zero, size, None, None,
                                              flags=cv2.CALIB_FIX_INTRINSIC, criteria=_SOLVER_CRITERIA)
     except cv2.error as exc:
-        raise InputError(f"{left_paths[0].parent}: stereoCalibrate failed ({exc.err})") from None
+        raise InputError(f"{lefts[0].parent}: stereoCalibrate failed ({exc.err})") from None
     R, T, rvecs, tvecs = stereo[5], stereo[6].reshape(3, 1), stereo[9], stereo[10]
     E, F = essential_fundamental(K1, K2, R, T)
 
     pair_errors, squared = [], []
-    for obj, cl, cr, rvec, tvec in zip(objects, left_corners, right_corners, rvecs, tvecs):
+    for obj, cl, cr, rvec, tvec in zip(objects, left_corners, right_corners, rvecs, tvecs, strict=True):
         rvec, tvec = np.asarray(rvec).reshape(3, 1), np.asarray(tvec).reshape(3, 1)
         r_right = cv2.Rodrigues(R @ cv2.Rodrigues(rvec)[0])[0]
         d2 = np.concatenate([((_project(obj, rvec, tvec, K1, D1) - cl) ** 2).sum(1),
@@ -415,10 +429,10 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
                                                       alpha=float(alpha))
     common = intersect_rois(roi1, roi2)
     if common[2] == 0 or common[3] == 0:
-        raise InputError(f"{left_paths[0].parent}: the rectified views do not overlap (ROIs {tuple(roi1)} and "
+        raise InputError(f"{lefts[0].parent}: the rectified views do not overlap (ROIs {tuple(roi1)} and "
                          f"{tuple(roi2)}): the calibration is unusable")
     pair_epipolar, all_rows = [], []
-    for cl, cr in zip(left_corners, right_corners):
+    for cl, cr in zip(left_corners, right_corners, strict=True):
         rows = np.abs(cv2.undistortPoints(cl.reshape(-1, 1, 2), K1, D1, R=R1, P=P1, criteria=_SOLVER_CRITERIA)[:, 0, 1]
                       - cv2.undistortPoints(cr.reshape(-1, 1, 2), K2, D2, R=R2, P=P2, criteria=_SOLVER_CRITERIA)[:, 0, 1])
         all_rows.append(rows)
@@ -426,7 +440,7 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     report(progress, 1.0, "calibrated", cancel)
     return StereoCalibration(
         image_size=size, K1=K1, D1=D1, K2=K2, D2=D2, R=R, T=T, R1=R1, R2=R2, P1=P1, P2=P2, Q=Q,
-        roi1=tuple(roi1), roi2=tuple(roi2), common_roi=common, unit=board.unit, E=E, F=F,
+        roi1=as_roi(roi1), roi2=as_roi(roi2), common_roi=common, unit=board.unit, E=E, F=F,
         rms_left=rms_left, rms_right=rms_right, rms_stereo=rms_stereo,
         epipolar_error=float(np.concatenate(all_rows).mean()), pair_errors=tuple(pair_errors),
         used_pairs=tuple(_pair_name(u[0], u[1]) for u in used), skipped_pairs=tuple(skipped),

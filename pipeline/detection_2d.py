@@ -102,7 +102,8 @@ class Detection2D:
     def border_fit(self, label: int) -> BorderFit:
         """The rotated parabola fitted to component ``label`` as B1 (3.2.3.1)."""
         k = label - 1
-        return BorderFit(float(self.fit_angle[k]), tuple(float(a) for a in self.fit_coefficients[k]),
+        c0, c1, c2 = (float(a) for a in self.fit_coefficients[k])
+        return BorderFit(float(self.fit_angle[k]), (c0, c1, c2),
                          float(self.fit_mse[k]), (float(self.fit_u_range[k, 0]), float(self.fit_u_range[k, 1])))
 
     def rejection_of(self, label: int) -> Rejection | None:
@@ -146,7 +147,7 @@ def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pa
         hits = (edge_flat[main], edge_flat[guard1], edge_flat[guard2])
         places = (main, guard1, guard2)
 
-        def first_hit(rows):
+        def first_hit(rows, hits=hits, places=places):
             h = hits[0][rows] | hits[1][rows] | hits[2][rows]
             f = np.argmax(h, 1)
             w = np.where(hits[0][rows, f], 0, np.where(hits[1][rows, f], 1, 2))
@@ -376,7 +377,7 @@ def _search_parallel_borders(first: _FirstBorders, labels: np.ndarray,
                                        label_flat, labels_padded.shape[1], pad, offsets)
         hit = np.nonzero(found >= 0)[0]
         sides.append(_Matches(2 * first.component[hit] + side_index, hit, mx[hit], my[hit]))
-    matches = _Matches(*(np.concatenate(columns) for columns in zip(*sides)))
+    matches = _Matches(*(np.concatenate(columns) for columns in zip(*sides, strict=True)))
     matches = matches.take(np.lexsort((matches.b1, matches.group)))
     matched = np.bincount(matches.group, minlength=first.n_groups)
     qualifies = matched >= params.min_parallel_fraction * first.group_size
@@ -513,7 +514,8 @@ def _verdicts(first: _FirstBorders, second: _SecondBorders, centre: _CentreTests
                first.fits.count, g, reached[g], qualifies[g], second.ratio[g], matched[g], *b2_fit,
                centre.fraction[g], centre.edges[g], centre.count[g], centre.diff[g], b2_label[g],
                b2_share[g])
-    return [_Verdict(*row) for row in zip(*(np.asarray(column).tolist() for column in columns))]
+    return [_Verdict(*row) for row in zip(*(np.asarray(column).tolist() for column in columns),
+                                                    strict=True)]
 
 
 def _rejection(verdict: _Verdict, label: int, pix1: np.ndarray, pix2: np.ndarray,
@@ -580,8 +582,9 @@ def _collect_candidates(first: _FirstBorders, matches: _Matches, second: _Second
     all_thickness = np.hypot(all_pairs[:, 2] - all_pairs[:, 0], all_pairs[:, 3] - all_pairs[:, 1])
     # the fits of the pairs that passed every test, as BorderFit objects
     passed = np.nonzero(reached[best_group] == _PASSED)[0]
-    fit1_of = dict(zip(passed.tolist(), first.fits.fit_list(passed)))
-    fit2_of = dict(zip(passed.tolist(), second.fits.fit_list(second.compact[best_group[passed]])))
+    fit1_of = dict(zip(passed.tolist(), first.fits.fit_list(passed), strict=True))
+    fit2 = second.fits.fit_list(second.compact[best_group[passed]])
+    fit2_of = dict(zip(passed.tolist(), fit2, strict=True))
     b2_label, b2_share = _b2_owners(matches, second.count, n_labels, labels)
     verdicts = _verdicts(first, second, centre, reached, best_group, matched, qualifies, b2_label,
                          b2_share)

@@ -112,10 +112,10 @@ def test_lock_keeps_the_offset_and_jump_goes_to_a_frame(qtbot, pane):
 
 def test_stepping_back_and_forth_in_the_pane_shows_identical_frames(qtbot, pane):
     seen = {}
-    for n in range(12):
+    for _ in range(12):
         seen[pane.i] = _shown(pane)
         pane.step("left", 1)
-    for n in range(12):
+    for _ in range(12):
         pane.step("left", -1)
         assert np.array_equal(_shown(pane), seen[pane.i])
 
@@ -156,7 +156,8 @@ def test_a_crossing_anchor_is_refused_with_a_dialog(qtbot, pane, errors):
 
 
 def test_the_images_propose_matches_on_opening_and_the_check_mark_is_never_wrong(qtbot, pane, footage):
-    """No anchor yet: the proposal is there; "these frames match" shows only on a clear, true match."""
+    """No anchor yet: the proposal is there; "these frames match" shows only on a clear, true
+    match."""
     l2r = footage.left_to_right()
     model = pane.model
     assert model is not None and not model.anchors

@@ -125,14 +125,15 @@ def test_every_table_is_linked_and_the_depth_tables_equal_their_csvs(scored, tmp
     assert shown == written and [row[0] for row in written[1:]] == [HOSTILE, "pair_001"]
     summary = json.loads((folder / "summary.json").read_text())["depth"]
     assert summary["files"] == ["depth_lines.csv", "depth_pairs.csv"]
-    for row, pair in zip(written[1:], summary["pairs"]):
+    for row, pair in zip(written[1:], summary["pairs"], strict=True):
         mine = [e for e in errors if e.pair_id == row[0]]
         error = np.abs(np.concatenate([e.error_m for e in mine]))
         true = np.concatenate([e.true_depth_m for e in mine])
         assert pair["pair"] == row[0] and pair["lines"] == int(row[1]) == len(mine)
         assert pair["points"] == int(row[2]) == len(error)
         recount = (np.median(error), np.percentile(error, 90), np.median(error / true))
-        for key, value, cell in zip(("median_m", "p90_m", "relative"), recount, row[3:6]):
+        for key, value, cell in zip(("median_m", "p90_m", "relative"), recount, row[3:6],
+                                    strict=True):
             assert pair[key] == pytest.approx(value) and f"{pair[key]:.4f}" == cell
     lines = list(csv.DictReader((folder / "depth_lines.csv").open()))
     assert [(int(r["detection"]), int(r["points"])) for r in lines] == \

@@ -31,13 +31,13 @@ def test_pair_record_round_trip_is_exact(tmp_path):
     run = pair_run_from_result("pair_000", fake_result())
     back = load_pair_run(save_pair_run(run, tmp_path))
     assert back.shape == run.shape and [s.stage for s in back.stages] == [s.stage for s in run.stages]
-    for a, b in zip(run.stages, back.stages):
+    for a, b in zip(run.stages, back.stages, strict=True):
         assert [d.id for d in a.detections] == [d.id for d in b.detections]
         assert all(np.array_equal(x.pixels, y.pixels) and x.source_ids == y.source_ids
-                   for x, y in zip(a.detections, b.detections))
+                   for x, y in zip(a.detections, b.detections, strict=True))
         assert [(r.test, r.subject_id, r.measured) for r in a.rejections] == \
                [(r.test, r.subject_id, r.measured) for r in b.rejections]
-        assert all(np.array_equal(x.pixels, y.pixels) for x, y in zip(a.rejections, b.rejections))
+        assert all(np.array_equal(x.pixels, y.pixels) for x, y in zip(a.rejections, b.rejections, strict=True))
     assert np.array_equal(back.evidence.labels_initial, run.evidence.labels_initial)
     truth = two_line_truth()
     assert evaluate_pair(back, truth) == evaluate_pair(run, truth)
@@ -76,7 +76,7 @@ def test_run_project_scores_and_reports(tmp_path):
     s2, s3 = evaluation.summaries[:2]
     assert (s2.P, s2.TP, s2.FP, s2.images) == (6, 3, 9, 3)
     assert (s3.TP, s3.FP, s3.TN, s3.N) == (3, 3, 6, 9)
-    assert s3.FPR == pytest.approx(3 / 9) and s2.FPPI == 3 and s2.FPPEL == 3
+    assert pytest.approx(3 / 9) == s3.FPR and s2.FPPI == 3 and s2.FPPEL == 3
     fate = {f.line_id: f for f in evaluation.evaluations[0].line_fates}
     assert fate[1].lost_at is None and "cut apart" in fate[2].reason
     page = report_run(project, evaluation, "r1")

@@ -34,7 +34,8 @@ def _step_fields(step):
 
 
 def test_growing_several_lines_at_once_equals_growing_each_alone():
-    """Lines of different lengths (so different windows M) and stops, grown together and one by one."""
+    """Lines of different lengths (so different windows M) and stops, grown together and one by
+    one."""
     sag = Curve(y=_sag, x0=-10, x1=490, width=8)
     rise = Curve(y=_rise, x0=-10, x1=490, width=6, disparity=26.0)
     scene = render([sag, rise], [(vertical_bar(330, 345, 240), 40.0)])
@@ -63,12 +64,13 @@ def test_joint_fits_of_a_round_equal_each_pair_fitted_alone():
         b1 = np.stack([x, y1], 1).astype(np.int32)
         b2 = np.stack([x, y1 + 7], 1).astype(np.int32)
         joints.append(SimpleNamespace(border1=b1, border2=b2))
-    for joint, fits in zip(joints, _joint_fits(joints, PARAMS.parabola_angle_step)):
+    for joint, fits in zip(joints, _joint_fits(joints, PARAMS.parabola_angle_step), strict=True):
         assert fits == fit_borders(joint.border1, joint.border2, PARAMS.parabola_angle_step)
 
 
 def test_batched_knn_ranks_as_scikit_learns_classifier():
-    """The brute-force KNN of growing against KNeighborsClassifier(kd_tree) on tries across a bend."""
+    """The brute-force KNN of growing against KNeighborsClassifier(kd_tree) on tries across a
+    bend."""
     from sklearn.neighbors import KNeighborsClassifier
 
     curve = Curve(y=lambda x: 120 + 0.15 * np.maximum(x - 200, 0), x0=40, x1=300, width=8)
