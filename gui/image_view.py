@@ -472,6 +472,7 @@ class ColourBar(pg.GraphicsLayoutWidget):
 
     BAR_HEIGHT = 14
     TICKS = 5  # labelled values, ends included
+    LABEL_ROOM = 32
 
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
@@ -484,9 +485,11 @@ class ColourBar(pg.GraphicsLayoutWidget):
             axis = self.bar.getAxis(side)
             axis.setPen(ink)
             axis.setTextPen(ink)
-        # the end values are labelled too: room for their text beside the bar
-        self.bar.getAxis("bottom").setStyle(hideOverlappingLabels=False)
-        self.ci.setContentsMargins(24, 2, 24, 2)
+        # values as they are (no "(x0.001)" SI rescaling), the ends labelled too: their text may
+        # reach LABEL_ROOM px beyond the bar, and the layout leaves that room
+        self.bar.getAxis("bottom").enableAutoSIPrefix(False)
+        self.bar.getAxis("bottom").setStyle(hideOverlappingLabels=self.LABEL_ROOM)
+        self.ci.setContentsMargins(self.LABEL_ROOM, 2, self.LABEL_ROOM, 2)
         self.addItem(self.bar)
         self.setVisible(False)
 
@@ -500,6 +503,6 @@ class ColourBar(pg.GraphicsLayoutWidget):
         self.bar.setColorMap(pg.ColorMap(np.linspace(0.0, 1.0, len(colours)), colours))
         self.bar.setLevels((float(lo), float(hi)))
         axis = self.bar.getAxis("bottom")
-        ticks = np.linspace(float(lo), float(hi), self.TICKS)
-        axis.setTicks([[(float(v), f"{v:.3g}") for v in ticks], []])
+        values = np.linspace(float(lo), float(hi), self.TICKS)
+        axis.setTicks([[(float(v), f"{v:.3g}") for v in values], []])
         axis.setLabel(title)
