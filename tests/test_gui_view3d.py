@@ -10,13 +10,15 @@ from __future__ import annotations
 import dataclasses
 import sys
 
+import numpy as np
 import pytest
 from PySide6 import QtCore
 
-from annotations.depth_errors import depth_error_note, line_depth_errors, truth_depth
+from annotations.depth_errors import line_depth_errors, truth_depth
 from annotations.sample import write_synthetic_project
 from gui.document import ProjectDocument
 from gui.view3d_pane import View3DPane, model_curves
+from pipeline.errors import FileFormatError
 from pipeline.fileio import read_image
 from pipeline.parameters import Parameters
 from pipeline.run import run_pipeline
@@ -46,16 +48,26 @@ def test_depth_errors_of_a_generated_pair(generated):
     assert errors, "the pair's lines lie on true lines"
     print("\n" + "\n".join(f"line {e.line_id}: {e.nearest_m:.2f} m {e.describe()}" for e in errors))
     # the nearest distance's error and the points' median error tell the same story (seed 4 at 640x360:
-    # a line at 6.7 m, under 1 px of disparity, measured at 0.6 m and not flagged: a known failure)
+    # a line at 6.7 m, under 1 px of disparity, measured at 0.6 m on its neighbour: flagged, see
+    # test_line_model)
     for e in errors:
         assert abs(abs(e.relative_error) - e.point_error) < 0.1
     for e in errors:
         assert e.describe().startswith(f"truth {e.true_nearest_m:.2f} m, error {e.relative_error:+.1%}")
         assert e.describe().endswith("outside its interval") != e.inside
     assert truth_depth(folder, "no_such_pair") is None
-    note = depth_error_note(folder, "pair_000", result)  # the Review pane's sentence
-    assert note.startswith(" Nearest distance vs true depth: ") and f"line {errors[0].line_id} " in note
-    assert depth_error_note(folder, "no_such_pair", result) == "" == depth_error_note(None, "pair_000", result)
+    for e in errors:  # per point: the detected depth is the truth plus the error
+        assert len(e.true_depth_m) == len(e.error_m) > 0
+        assert abs(float(np.median(np.abs(e.error_m) / e.true_depth_m)) - e.point_error) < 1e-12
+
+
+def test_a_truncated_truth_file_is_a_file_error(generated, tmp_path):
+    folder = tmp_path / "project"
+    (folder / "synthetic").mkdir(parents=True)
+    data = (generated[0] / "synthetic" / "pair_000_truth.npz").read_bytes()
+    (folder / "synthetic" / "pair_000_truth.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(FileFormatError, match=r"pair_000_truth\.npz.*not a readable \.npz"):
+        truth_depth(folder, "pair_000")
 
 
 @pytest.mark.slow
@@ -90,3 +102,52 @@ def test_closing_ends_open3d_viewers(qtbot, tmp_path):
     pane.shutdown()
     assert process.state() == QtCore.QProcess.ProcessState.NotRunning
     assert pane._processes == []
+
+
+def test_pane_draws_truth_points_beside_the_detections(qtbot, generated, tmp_path):
+    """Truth in 3D (issue 21): the generated pair's stereo strokes and exact depth, toggled by T,
+    with a legend;
+    the exact points are the depth map's back-projection, the stereo ones lie on them."""
+    from scipy.spatial import cKDTree
+
+    from gui.view3d_pane import ProjectionCloud
+
+    folder, document, result = generated
+    document.set_current_pair("pair_000")
+    document.results.pop("pair_000", None)
+    pane = View3DPane(document)
+    qtbot.addWidget(pane)
+    pane.resize(1280, 720)
+    pane.show()
+    qtbot.waitExposed(pane)
+    # before any run the truth is shown alone
+    assert set(pane.truth) == {"stereo", "exact"} and not len(pane.points)
+    instance, depth = truth_depth(folder, "pair_000")
+    exact = pane.truth["exact"]
+    on = np.isfinite(depth[instance > 0])
+    assert len(exact) == min(int(on.sum()), 20000)
+    # projected back through the rig (x f / z + cx) each exact point lands on a true line pixel of
+    # that depth
+    Q = document.calibration().cropped_Q()
+    f, cx, cy = Q[2, 3], -Q[0, 3], -Q[1, 3]
+    u = np.rint(exact[:, 0] * f / exact[:, 2] + cx).astype(int)
+    v = np.rint(exact[:, 1] * f / exact[:, 2] + cy).astype(int)
+    assert (instance[v, u] > 0).all() and np.allclose(depth[v, u] / 1000.0, exact[:, 2])
+    gap, _ = cKDTree(exact).query(pane.truth["stereo"])
+    z = pane.truth["stereo"][:, 2]
+    assert np.median(gap / z) < 0.02  # stereo truth within 2 % of the depth of the exact points
+    assert "stereo truth" in pane.legend.text() and "exact depth" in pane.legend.text()
+    document.set_result("pair_000", result)
+    assert len(pane.points) and set(pane.truth) == {"stereo", "exact"}
+    if isinstance(pane.cloud, ProjectionCloud):
+        assert len(pane.cloud.truth_items) == 4  # two kinds in two projections
+    pane.grab().save(str(tmp_path / "view3d_truth.png"))
+    with qtbot.waitActive(pane):
+        pane.activateWindow()
+    pane.export_button.setFocus()
+    qtbot.keyClick(pane.export_button, QtCore.Qt.Key.Key_T)
+    assert not pane.truth_check.isChecked() and pane.truth == {} and "stereo truth" not in pane.legend.text()
+    if isinstance(pane.cloud, ProjectionCloud):
+        assert pane.cloud.truth_items == []
+    pane.truth_check.setChecked(True)
+    assert set(pane.truth) == {"stereo", "exact"}
