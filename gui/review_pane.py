@@ -25,6 +25,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from annotations.explanations import KIND_WORDS, ErrorItem, pair_items
 from annotations.metrics import compare_stages, evaluate_pair, summarise
+from annotations.depth_scoring import depth_errors
 from annotations.report import report_run
 from annotations.review_marks import load_marks, save_marks
 from annotations.runs import evaluate_run, run_folder
@@ -745,7 +746,8 @@ class ReviewPane(QtWidgets.QWidget):
         project = self.document.saver.project if self.document.saver else self.document.project
         name = self.document.run_name
         evaluation = evaluate_run(project, name, skip_missing=True)
-        return report_run(project, evaluation, name, folder)
+        return report_run(project, evaluation, name, folder,
+                          depth=depth_errors(project, name, evaluation))
 
     def export_report_dialog(self) -> None:
         """Pick a folder (default ``runs/NAME/report``) and write the run's report in a worker."""
@@ -769,7 +771,8 @@ class ReviewPane(QtWidgets.QWidget):
             evaluation = evaluate_run(project, name, skip_missing=True, cancel=cancel,
                                       progress=sub_progress(progress, 0.0, 0.3))
             return report_run(project, evaluation, name, target, cancel=cancel,
-                              progress=sub_progress(progress, 0.3, 1.0))
+                              progress=sub_progress(progress, 0.3, 1.0),
+                              depth=depth_errors(project, name, evaluation))
 
         try:
             page = run_with_progress(self, "Writing the report…", write)
