@@ -43,13 +43,14 @@ from .lines import LineCandidate, Rejection, frozen_array
 from .merging import fit_borders, line_from_pairs, ordered_pairs, sample_map, unique_points
 from .parameters import Parameters
 from .progress import report
+from .stages import Stage
 
 if TYPE_CHECKING:
     from .depth import DepthEstimate
     from .feature_extraction import FeatureExtraction
     from .preprocessing import PreprocessedPair
 
-STAGE = "growing"
+STAGE = Stage.GROWING
 END_NAMES = ("start", "end")
 
 

@@ -30,13 +30,14 @@ from .curve_fit import fit_groups
 from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
 from .progress import report
+from .stages import Stage
 
 if TYPE_CHECKING:
     from .depth import DepthEstimate
     from .feature_extraction import FeatureExtraction
     from .preprocessing import PreprocessedPair
 
-STAGE = "merging"
+STAGE = Stage.MERGING
 END_NAMES = ("start", "end")
 
 
