@@ -438,7 +438,7 @@ def load_index(path: str | Path, source: str | Path,
             expected = _header(digest)
             raw = _header("")
             stat = source.stat()
-            frame_size = tuple(int(v) for v in data["frame_size"])
+            frame_size = (int(data["frame_size"][0]), int(data["frame_size"][1]))
             # raw profiles stand when the calibration is for another frame size (indexing
             # ignores it then)
             raw_stands = rectification is None or not rectification.usable(frame_size)

@@ -283,6 +283,5 @@ def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
         warnings.insert(0, f"anchor (left {a.left}, right {a.right}) contradicts the images: alone "
                            f"they clearly match left {a.left} with right {int(free.right[a.left])} "
                            f"(margin {free.margin[a.left]:.1f}): check it")
-    drops = tuple(sorted(drops, key=lambda d: (d.stream, d.after)))
-    return SyncModel(alignment, anchors, drops, offset, drift,
+    return SyncModel(alignment, anchors, tuple(sorted(drops, key=lambda d: (d.stream, d.after))), offset, drift,
                      cl, cr, residuals, tuple(warnings), contradicted)
