@@ -1,4 +1,5 @@
-"""Depth error per detected line where the true depth is known (generated projects), chapter 4 style.
+"""Depth error per detected line where the true depth is known (generated projects), chapter 4
+style.
 
 A generated project keeps, per pair, ``synthetic/<pair>_truth.npz`` with the
 left view's instance mask and true depth (mm, inf for the sky). Each final
@@ -62,7 +63,8 @@ class LineDepthError:
 
 
 def truth_depth(folder: str | Path, pair_id: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(instance_left, depth_left mm)`` of a generated project's pair, or None when it has no true depth."""
+    """``(instance_left, depth_left mm)`` of a generated project's pair, or None when it has no true
+    depth."""
     from .runs import read_truth_arrays
 
     path = Path(folder) / "synthetic" / f"{pair_id}_truth.npz"

@@ -69,7 +69,8 @@ def depth_stats(error: np.ndarray, true: np.ndarray) -> dict:
 
 
 def write_pair_lines(pair_id: str, result, run_folder) -> Path:
-    """``on_pair`` hook of :func:`annotations.runs.run_project`: the pair's lines JSON (with depth)."""
+    """``on_pair`` hook of :func:`annotations.runs.run_project`: the pair's lines JSON (with
+    depth)."""
     from pipeline.outputs import write_lines_json
 
     pre = result.preprocessing
@@ -131,8 +132,9 @@ def pair_depth_errors(pair_id: str, lines, Q, exact: tuple[np.ndarray, np.ndarra
 
 
 def depth_errors(project, run_name: str, evaluation, tolerance_px: float = 5.0) -> tuple[list, list]:
-    """``(errors, skipped)``: a :class:`LineDepthError` per correct final-stage detection on pairs with
-    stereo truth, and ``(pair id, why)`` for pairs with stereo truth that could not be compared.
+    """``(errors, skipped)``: a :class:`LineDepthError` per correct final-stage detection on pairs
+    with stereo truth, and ``(pair id, why)`` for pairs with stereo truth that could not be
+    compared.
     The truth ``evaluation`` was scored against is reused
     (:attr:`annotations.runs.Evaluation.truths`)."""
     from pipeline.outputs import read_lines_json
@@ -163,7 +165,8 @@ def depth_errors(project, run_name: str, evaluation, tolerance_px: float = 5.0) 
 
 
 def line_rows(errors) -> list[list]:
-    """The per-line table: pair, detection, truth line, points, median, p90 (m), relative, distance (m)."""
+    """The per-line table: pair, detection, truth line, points, median, p90 (m), relative, distance
+    (m)."""
     rows = [["Image pair", "detection", "truth line", "points", "median |error| m", "p90 |error| m",
              "median relative", "median distance m"]]
     for err in errors:

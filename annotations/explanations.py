@@ -1,4 +1,5 @@
-"""Every TP, FP and FN of a scored pair, in words: what the Review pane lists and the report can print.
+"""Every TP, FP and FN of a scored pair, in words: what the Review pane lists and the report can
+print.
 
 An :class:`ErrorItem` is one stage's verdict on one detection (TP, FP) or
 one true line (FN, 4.1) with where it lies (centre, span, size in pixels)
@@ -71,7 +72,8 @@ def _removal_words(rejections) -> str:
 
 def fp_text(match, stage: str, traces: Mapping, run: PairRun | None = None, score: float | None = None,
             threshold: float | None = None) -> str:
-    """Where a false positive came from, what it survived and what removed it (FalsePositiveTrace)."""
+    """Where a false positive came from, what it survived and what removed it
+    (FalsePositiveTrace)."""
     on = f"{match.on_truth:.0%} of its {match.n_pixels} px on the truth band (a TP needs 90 %)"
     worded = set()  # the scores already given by "removed by verification, score ..."
     sources = [traces[s] for s in match.source_ids if s in traces]
@@ -134,7 +136,8 @@ def tp_text(match) -> str:
 
 
 def _flat_extent(pixels: np.ndarray, width: int) -> tuple[tuple[float, float], float]:
-    """Centre and larger side of the bounding box of sorted flat pixel indices (rows are monotonic)."""
+    """Centre and larger side of the bounding box of sorted flat pixel indices (rows are
+    monotonic)."""
     if not len(pixels):
         return (0.0, 0.0), 0.0
     ys = pixels // width

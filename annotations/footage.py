@@ -58,7 +58,8 @@ from pipeline.fileio import atomic_write_bytes, natural_key, read_image
 from pipeline.progress import CancelToken, ProgressCallback, report
 
 MOTION_LAGS = 6
-"""Lags (in frames) of the motion energy kept per frame; a drop of up to MOTION_LAGS - 1 frames can be sized."""
+"""Lags (in frames) of the motion energy kept per frame; a drop of up to MOTION_LAGS - 1 frames can
+be sized."""
 
 THUMBNAIL_WIDTH = 160
 SHIFT_WIDTH = 480
@@ -71,11 +72,13 @@ DEFAULT_CACHE_BYTES = 256 * 1024 * 1024
 
 
 class TruncatedVideoError(InputError):
-    """The video decodes to fewer frames than its container declares (reopen with ``allow_truncated``)."""
+    """The video decodes to fewer frames than its container declares (reopen with
+    ``allow_truncated``)."""
 
 
 def fingerprint(frame: np.ndarray) -> int:
-    """64-bit hash of every eighth pixel of a decoded frame (rows and columns): which frame it is."""
+    """64-bit hash of every eighth pixel of a decoded frame (rows and columns): which frame it
+    is."""
     sample = np.ascontiguousarray(frame[::8, ::8])
     return int.from_bytes(hashlib.blake2b(sample.tobytes(), digest_size=8).digest(), "little")
 
@@ -146,9 +149,10 @@ class StreamIndex:
     ``k - m`` (mean absolute grey difference on the thumbnail, grey levels),
     NaN where ``k < m``. ``timestamps`` are seconds from the container, or
     None when it has none (image sequences); ``timestamps_synthetic`` says they
-    are only index / fps (a constant-rate container: drops cannot show in them). ``declared_frame_count`` is what
-    the container claims; fewer decodable frames means the file is truncated. ``profiles`` are the
-    row profiles (module doc), rectified as ``rectification`` names (empty: raw frames).
+    are only index / fps (a constant-rate container: drops cannot show in them).
+    ``declared_frame_count`` is what the container claims; fewer decodable frames means the file is
+    truncated. ``profiles`` are the row profiles (module doc), rectified as ``rectification`` names
+    (empty: raw frames).
     """
 
     path: Path
@@ -260,7 +264,8 @@ def _open_capture(path: Path) -> cv2.VideoCapture:
 
 
 def _usable_timestamps(stamps: np.ndarray) -> np.ndarray | None:
-    """The container's timestamps in seconds, or None when they carry no timing (all zero, not increasing)."""
+    """The container's timestamps in seconds, or None when they carry no timing (all zero, not
+    increasing)."""
     if stamps.size < 2 or not np.all(np.isfinite(stamps)):
         return None
     if np.all(stamps == stamps[0]) or np.any(np.diff(stamps) <= 0):
@@ -269,7 +274,8 @@ def _usable_timestamps(stamps: np.ndarray) -> np.ndarray | None:
 
 
 def synthetic_timestamps(stamps: np.ndarray | None, fps: float) -> bool:
-    """True when the timestamps are index / fps (to 0.1 ms): a constant-rate container's, not measured."""
+    """True when the timestamps are index / fps (to 0.1 ms): a constant-rate container's, not
+    measured."""
     if stamps is None or not (math.isfinite(fps) and fps > 0):
         return False
     return bool(np.all(np.abs(stamps - stamps[0] - np.arange(stamps.size) / fps) < 1e-4))
@@ -398,14 +404,16 @@ def index_stream(path: str | Path, progress: ProgressCallback | None = None,
 # -- index cache -----------------------------------------------------------------------------------
 
 def index_cache_path(cache_dir: str | Path, source: str | Path) -> Path:
-    """Where the index of ``source`` is cached in ``cache_dir`` (name + hash of the absolute path)."""
+    """Where the index of ``source`` is cached in ``cache_dir`` (name + hash of the absolute
+    path)."""
     source = Path(source).resolve()
     digest = hashlib.blake2b(str(source).encode("utf-8"), digest_size=6).hexdigest()
     return Path(cache_dir) / f"{source.name}.{digest}.index.npz"
 
 
 def save_index(index: StreamIndex, path: str | Path) -> Path:
-    """Write an index to a ``.npz`` file atomically (for video streams; reopening skips the pass)."""
+    """Write an index to a ``.npz`` file atomically (for video streams; reopening skips the
+    pass)."""
     buffer = io.BytesIO()
     header = _header(index.rectification)
     np.savez(buffer, header=np.array(repr(header)), path=np.array(str(index.path.resolve())),

@@ -36,7 +36,8 @@ from .matching import (BSDS_MAX_DIST, DEFAULT_MIN_ON_TRUTH, Detection, PixelScor
 from .truth import DEFAULT_TOLERANCE_PX, Truth, tolerance_band
 
 ATTRIBUTION_OVERLAP = 0.5
-"""A component, rejected subject or candidate "lies on" a true line when this fraction of its pixels is on its band."""
+"""A component, rejected subject or candidate "lies on" a true line when this fraction of its pixels
+is on its band."""
 
 
 # ---------------------------------------------------------------------- what a run kept of one pair
@@ -67,7 +68,8 @@ class EdgeEvidence:
 
 @dataclass(frozen=True)
 class PairRun:
-    """What scoring needs of a run on one pair: the lines of each stage in order, 2D detection first."""
+    """What scoring needs of a run on one pair: the lines of each stage in order, 2D detection
+    first."""
 
     pair_id: str
     shape: tuple[int, int]  # (height, width)
@@ -201,7 +203,8 @@ def _union(detections: Sequence[Detection], shape: tuple[int, int]) -> np.ndarra
 
 
 def _removing_tests(run: PairRun, index: int, source_ids: set[int]) -> tuple[str, ...]:
-    """Tests of stage ``index`` that removed the lines (of stage index-1) made from ``source_ids``."""
+    """Tests of stage ``index`` that removed the lines (of stage index-1) made from
+    ``source_ids``."""
     previous = run.stages[index - 1]
     ids = {d.id for d in previous.detections if source_ids & set(d.source_ids)}
     return tuple(dict.fromkeys(r.test for r in run.stages[index].rejections
@@ -224,8 +227,8 @@ def _line_fate(line_id: int, mask: np.ndarray, run: PairRun, scores: Sequence[St
         if after:
             best = max(m.on_truth for m in after)
             return LineFate(line_id, detected_in, stage,
-                            f"{stage} changed its segments: at best {best:.0%} of their pixels lie on the truth "
-                            f"(needs {min_on_truth:.0%})")
+                            f"{stage} changed its segments: at best {best:.0%} of their "
+                            f"pixels lie on the truth (needs {min_on_truth:.0%})")
         return LineFate(line_id, detected_in, stage, f"removed by {stage} (no rejection record)")
     # never a correct 2D detection: look for the earliest evidence of it
     band = tolerance_band(mask, tolerance_px).ravel()
@@ -259,7 +262,7 @@ def _line_fate(line_id: int, mask: np.ndarray, run: PairRun, scores: Sequence[St
                         f"{first_stage.stage}: its edge components gave no candidate (no rejection record)")
     if _components_on(evidence.labels_initial, band2):
         return LineFate(line_id, (), "feature extraction",
-                        "feature extraction: cut apart (the pieces after the direction cut are below MinCCSize)")
+                        "feature extraction: cut apart (the pieces " "after the direction cut are below MinCCSize)")
     edge_px = int(np.count_nonzero(evidence.edge_map_initial & band2))
     if edge_px:
         return LineFate(line_id, (), "feature extraction",
@@ -269,7 +272,8 @@ def _line_fate(line_id: int, mask: np.ndarray, run: PairRun, scores: Sequence[St
 
 
 def _components_on(labels: np.ndarray, band: np.ndarray) -> bool:
-    """Whether some component of ``labels`` has at least ATTRIBUTION_OVERLAP of its pixels on ``band``."""
+    """Whether some component of ``labels`` has at least ATTRIBUTION_OVERLAP of its pixels on
+    ``band``."""
     labels = np.asarray(labels).ravel().astype(np.int64)
     if labels.size == 0 or labels.max() <= 0:
         return False
@@ -353,7 +357,8 @@ def summarise(evaluations: Sequence[PairEvaluation]) -> tuple[StageSummary, ...]
 
 
 def summarise_counts(rows: Sequence[StageCounts], pixel: PixelScore | None = None) -> StageSummary:
-    """One stage's per-image rows (TABLE 3 or TABLE 5) summed; N and TN only when every row has them."""
+    """One stage's per-image rows (TABLE 3 or TABLE 5) summed; N and TN only when every row has
+    them."""
     if not rows:
         raise InputError("no images to summarise")
     stages = {r.stage for r in rows}
@@ -369,7 +374,8 @@ def summarise_counts(rows: Sequence[StageCounts], pixel: PixelScore | None = Non
 
 @dataclass(frozen=True)
 class Comparison:
-    """TABLE 6: FPPI and FPPEL of the first stage and of a later one, and their ratio (2D / stage)."""
+    """TABLE 6: FPPI and FPPEL of the first stage and of a later one, and their ratio (2D /
+    stage)."""
 
     stage: str
     fppi_first: float

@@ -13,10 +13,10 @@ two runs (the earlier report stays until the new one is ready). Files::
     per_image.csv               every stage of every image, with FN and pixel precision / recall / F
     attribution.csv             each true line: detected in which stages, lost at which, why
     false_positives.csv         each 2D false positive: stages survived, removed at, by which test
-    made_false.csv              later-stage false positives made from segments that were correct before
+    made_false.csv              later-stage false positives made from once correct segments
     confusion.png               TABLE 4 confusion matrix of every stage side by side
     confusion_<stage>.png       one stage's confusion matrix
-    thumbnails/<pair>_<stage>.png   the left image with TP lines green, FP red, missed (FN) truth blue
+    thumbnails/<pair>_<stage>.png   the left image: TP lines green, FP red, missed (FN) truth blue
 """
 
 from __future__ import annotations
@@ -59,8 +59,9 @@ DepthScores = tuple[Sequence[LineDepthError], Sequence[tuple[str, str]]]
 """What :func:`annotations.depth_scoring.depth_errors` returns: errors, (pair, why) not scored."""
 PIXEL_METHOD_NOTES = {
     "bipartite": ": detected and true line pixels matched one to one",
-    "bsds": ": the boundaries of the detected lines (their borders) and of the truth, thinned to 1 px as the "
-            "BSDS boundary benchmark thins, matched one to one; pixel counts are boundary pixels",
+    "bsds": ": the boundaries of the detected lines (their borders) and of "
+            "the truth, thinned to 1 px as the BSDS boundary benchmark "
+            "thins, matched one to one; pixel counts are boundary pixels",
     "distance": ": a pixel is matched when the other map has a pixel within the tolerance",
 }
 
@@ -185,7 +186,8 @@ def format_summary(evaluation: Evaluation) -> str:
 
 # ---------------------------------------------------------------------- pictures
 def confusion_image(summary: StageSummary, size: int = 320) -> np.ndarray:
-    """TABLE 4's confusion matrix of one stage (RGB): real class in columns, classification in rows."""
+    """TABLE 4's confusion matrix of one stage (RGB): real class in columns, classification in
+    rows."""
     cell = size // 2
     top, left = 56, 120
     img = np.full((top + 2 * cell + 10, left + 2 * cell + 10, 3), 255, np.uint8)
@@ -217,7 +219,8 @@ def confusion_image(summary: StageSummary, size: int = 320) -> np.ndarray:
 
 def overlay_image(rgb: np.ndarray, evaluation: PairEvaluation, stage_index: int, truth_masks: dict,
                   run: PairRun) -> np.ndarray:
-    """``rgb`` with this stage's correct detections green, false ones red and missed truth lines blue.
+    """``rgb`` with this stage's correct detections green, false ones red and missed truth lines
+    blue.
 
     Images wider than THUMBNAIL_WIDTH are reduced to it; the marks are widened
     by the reduction factor first so that thin lines stay visible.
@@ -276,7 +279,8 @@ REPORT_ENTRY = re.compile(r"^(index\.html|summary\.json|table[35]_.+\.csv|per_im
 
 
 def _check_replaceable(final: Path) -> None:
-    """Refuse a folder with files of a report's names that is not a catenary report: never replace them."""
+    """Refuse a folder with files of a report's names that is not a catenary report: never replace
+    them."""
     if not final.is_dir():
         return
     clashes = sorted(e.name for e in final.iterdir() if REPORT_ENTRY.match(e.name))
@@ -460,7 +464,8 @@ def _html(evaluation: Evaluation, thumbs: dict[str, list[str]], depth: DepthScor
 
 def report_run(project, evaluation: Evaluation, name: str, folder: str | Path | None = None,
                progress=None, cancel=None, depth: DepthScores | None = None) -> Path:
-    """Write the report of a scored project run (default folder ``runs/<name>/report``); returns index.html."""
+    """Write the report of a scored project run (default folder ``runs/<name>/report``); returns
+    index.html."""
     from .runs import project_pair_source, run_folder
 
     target = Path(folder) if folder is not None else run_folder(project, name) / "report"

@@ -62,19 +62,21 @@ DEFAULT_RUN = "default"
 STAGE_RESULTS = {"2D detection": "detection_2d", "2D verification": "verification_2d",
                  "3D filtering": "filtering_3d", "3D verification": "verification_3d", "merging": "merging",
                  "growing": "growing"}
-"""Stage name (``PipelineResult.stage_lines()`` key) -> the PipelineResult field holding its rejections."""
+"""Stage name (``PipelineResult.stage_lines()`` key) -> the PipelineResult field holding its
+rejections."""
 TRUTH_SOURCES = ("project", "synthetic")
 
 
 NPZ_ERRORS = (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
-"""What numpy raises for a truncated or damaged .npz (a write killed before atomic saving, a bad copy)."""
+"""What numpy raises for a truncated or damaged .npz (a write killed before atomic saving, a bad
+copy)."""
 
 
 def stage_slug(stage: str) -> str:
     return stage.lower().replace(" ", "_")
 
 
-# ---------------------------------------------------------------------- a pipeline result as a PairRun
+# ------------------------------------------------------------------- a pipeline result as a PairRun
 def pair_run_from_result(pair_id: str, result) -> PairRun:
     """What scoring needs of a ``pipeline.run.PipelineResult`` (or ``run_mono``'s result)."""
     features = result.features
@@ -126,7 +128,8 @@ def _finite(value: float) -> float | None:
 
 
 def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None) -> Path:
-    """Write a pair's run record (JSON + NPZ + instance PNGs) atomically into ``folder``; returns the JSON."""
+    """Write a pair's run record (JSON + NPZ + instance PNGs) atomically into ``folder``; returns
+    the JSON."""
     folder = Path(folder)
     check_name(run.pair_id, "pair id")
     h, w = run.shape
@@ -169,7 +172,8 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
 
 @dataclass(frozen=True)
 class SavedPairRun:
-    """A pair's record already saved by :func:`save_pair_run` elsewhere (an annotations.executor worker)."""
+    """A pair's record already saved by :func:`save_pair_run` elsewhere (an annotations.executor
+    worker)."""
 
     path: Path
     stages: tuple[str, ...]
@@ -193,7 +197,8 @@ def _instances(record: StageRecord, shape: tuple[int, int]) -> np.ndarray:
 
 
 def load_pair_run(path: str | Path) -> PairRun:
-    """Read a pair's run record strictly (the JSON and its NPZ); errors name file, field and problem."""
+    """Read a pair's run record strictly (the JSON and its NPZ); errors name file, field and
+    problem."""
     path = Path(path)
     reader, doc = read_document(path, PAIR_FORMAT, PAIR_VERSION, "run record")
     pair = reader.get(doc, "pair", "", reader.nonempty_string)
@@ -308,7 +313,8 @@ class RunRecord:
     created: str = ""
     extra: dict = field(default_factory=dict, compare=False, repr=False)
     base: dict | None = field(default=None, compare=False, repr=False)
-    """``run.json`` as this value last read or wrote it: what a save merges against (annotations.store)."""
+    """``run.json`` as this value last read or wrote it: what a save merges against
+    (annotations.store)."""
 
     def status(self, pair_id: str) -> PairStatus | None:
         for p in self.pairs:
@@ -336,7 +342,8 @@ class RunRecord:
                 **self.extra}
 
     def save(self) -> Path:
-        """Merge into ``run.json`` under its lock: pairs other writers recorded meanwhile are kept."""
+        """Merge into ``run.json`` under its lock: pairs other writers recorded meanwhile are
+        kept."""
         self.saved()
         return self.folder / RUN_FILE
 
@@ -361,7 +368,8 @@ _RunPath = TypeVar("_RunPath", str, None)  # a required path stays a str, an opt
 
 
 def _inside_run(reader: StrictReader, folder: Path, value: _RunPath, where: str) -> _RunPath:
-    """A path of run.json must stay inside the run folder (as a project file's paths stay in the project)."""
+    """A path of run.json must stay inside the run folder (as a project file's paths stay in the
+    project)."""
     if value is not None:
         try:
             inside_folder(folder, value)
@@ -537,7 +545,8 @@ def read_truth_arrays(path: Path, keys: Sequence[str]) -> tuple[np.ndarray, ...]
 
 
 def synthetic_truth(project: Project, pair_id: str) -> np.ndarray:
-    """The generator's exact left instance mask of a synthetic pair (``synthetic/<id>_truth.npz``)."""
+    """The generator's exact left instance mask of a synthetic pair
+    (``synthetic/<id>_truth.npz``)."""
     path = project.path(f"synthetic/{pair_id}_truth.npz")
     if not path.is_file():
         raise InputError(f"{path}: no generator truth for pair {pair_id} (not a synthetic pair)")
@@ -545,7 +554,8 @@ def synthetic_truth(project: Project, pair_id: str) -> np.ndarray:
 
 
 PairSource = Callable[[str], tuple[np.ndarray, dict, PairRun]]
-"""``source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)``: what a report draws for a pair."""
+"""``source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)``: what a report draws for a
+pair."""
 
 
 def _project_truth(project: Project, pair_id: str, truth_source: str,
@@ -573,7 +583,8 @@ def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[s
                  tolerance_px: int = DEFAULT_TOLERANCE_PX, min_on_truth: float = DEFAULT_MIN_ON_TRUTH,
                  max_dist: float = BSDS_MAX_DIST, pixel_method: str = "bipartite", truth_source: str = "project",
                  skip_missing: bool = False, progress=None, cancel=None) -> Evaluation:
-    """Score run ``name`` of ``project`` against the project's truth (or the generator's, ``truth_source="synthetic"``).
+    """Score run ``name`` of ``project`` against the project's truth (or the generator's,
+    ``truth_source="synthetic"``).
 
     Pairs without truth, or without a result in the run, are an error that
     lists them, unless ``skip_missing`` (then they are listed in ``skipped``).
@@ -621,11 +632,13 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 
 
 MONO_OUTPUT_SUFFIXES = ("_lines", "_overlay")
-"""``catenary detect --mono`` writes ``<name>_lines.png`` and ``<name>_overlay.png`` beside ``<name>_lines.json``."""
+"""``catenary detect --mono`` writes ``<name>_lines.png`` and ``<name>_overlay.png`` beside
+``<name>_lines.json``."""
 
 
 def is_mono_output(path: Path) -> bool:
-    """Whether ``path`` is an image ``catenary detect --mono`` wrote (its ``<name>_lines.json`` is beside it)."""
+    """Whether ``path`` is an image ``catenary detect --mono`` wrote (its ``<name>_lines.json`` is
+    beside it)."""
     for suffix in MONO_OUTPUT_SUFFIXES:
         if path.suffix.lower() == ".png" and path.stem.endswith(suffix):
             return (path.parent / f"{path.stem[:-len(suffix)]}_lines.json").is_file()
@@ -633,7 +646,8 @@ def is_mono_output(path: Path) -> bool:
 
 
 def mono_images(folder: str | Path) -> dict[str, Path]:
-    """Images of a folder by name (file stem), sorted; ``catenary detect --mono`` outputs are not images."""
+    """Images of a folder by name (file stem), sorted; ``catenary detect --mono`` outputs are not
+    images."""
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{folder}: no such image folder")
@@ -667,7 +681,8 @@ def mono_truth_path(gt_folder: Path, name: str, fmt: str) -> Path:
 
 
 def load_mono_truth(path: Path, fmt: str) -> np.ndarray:
-    """16-bit instance ids of a monocular truth file: BSDS .mat boundaries or a mask PNG (binary: by components)."""
+    """16-bit instance ids of a monocular truth file: BSDS .mat boundaries or a mask PNG (binary: by
+    components)."""
     from .formats import import_bsds_mat, import_mask_png
 
     truth = import_bsds_mat(path) if fmt == "bsds" else import_mask_png(path)
@@ -675,7 +690,8 @@ def load_mono_truth(path: Path, fmt: str) -> np.ndarray:
 
 
 def mono_prediction(pred_folder: Path, name: str) -> PairRun:
-    """A monocular run's lines of one image: ``<name>_lines.png`` (16-bit ids, one detection per id)."""
+    """A monocular run's lines of one image: ``<name>_lines.png`` (16-bit ids, one detection per
+    id)."""
     path = pred_folder / f"{name}_lines.png"
     image = read_image(path, "unchanged")
     if image.ndim != 2:

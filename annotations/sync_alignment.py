@@ -47,7 +47,8 @@ NEG = -1e18
 
 @dataclass(frozen=True)
 class AlignSettings:
-    """Search range, drop prior and confidence of the alignment (tool settings, not TABLE 7 parameters)."""
+    """Search range, drop prior and confidence of the alignment (tool settings, not TABLE 7
+    parameters)."""
 
     max_offset: int = 60  # |right - left| searched where no anchor bounds it, frames
     max_drop: int = 5  # most frames one step may skip in one stream
@@ -112,7 +113,8 @@ class Alignment:
 # ----------------------------------------------------------------------------------- signals
 @dataclass(frozen=True)
 class StreamSignal:
-    """One stream's per-frame signal: image shifts, their running sum, log motion energy at each lag.
+    """One stream's per-frame signal: image shifts, their running sum, log motion energy at each
+    lag.
 
     ``energy[k, m - 1]`` is the log motion energy between frames k - m and k minus
     the stream's running median of the lag-1 one (so that exposure and noise
@@ -128,7 +130,8 @@ class StreamSignal:
         return int(self.shifts.shape[0])
 
     def over(self, frames: np.ndarray, steps: int) -> np.ndarray:
-        """``(len(frames), 4)``: shifts from frame k - steps to k, and the log energy at that lag."""
+        """``(len(frames), 4)``: shifts from frame k - steps to k, and the log energy at that
+        lag."""
         k = np.asarray(frames)
         out = np.full((k.size, 4), np.nan)
         ok = k - steps >= 0
@@ -161,7 +164,8 @@ def _spread(x: np.ndarray) -> np.ndarray:
 
 def _band(n_left: int, n_right: int, anchors: Sequence[tuple[int, int]],
           settings: AlignSettings) -> np.ndarray:
-    """The offsets ``j - i`` searched: around the anchors (spread, drops, drift), else +-max_offset."""
+    """The offsets ``j - i`` searched: around the anchors (spread, drops, drift), else
+    +-max_offset."""
     if anchors:
         d = [b - a for a, b in anchors]
         extent = max(n_left, n_right)
@@ -174,7 +178,8 @@ def _band(n_left: int, n_right: int, anchors: Sequence[tuple[int, int]],
 
 
 class _Scorer:
-    """Log-likelihood ratio "same moment" vs "unrelated moments" of (left i, right i + offset), clipped.
+    """Log-likelihood ratio "same moment" vs "unrelated moments" of (left i, right i + offset),
+    clipped.
 
     A step that skips ``a`` left frames (right frames missing) compares right frame
     j's shift and energy with the left stream's over ``a + 1`` frames, which the
@@ -361,7 +366,8 @@ class _Grid:
         return block[skips][i - lo]
 
     def edge(self, i_to: int, rows_back: int, skip_left: int, skip_right: int) -> np.ndarray:
-        """Cost plus score of entering each column of row ``i_to`` by this step (target's columns)."""
+        """Cost plus score of entering each column of row ``i_to`` by this step (target's
+        columns)."""
         i_from = i_to - rows_back
         penalty = -self.settings.drop_penalty if (skip_left or skip_right) else 0.0
         if self.gap_left[0] < 0 and self.gap_right[0] < 0:
@@ -464,7 +470,8 @@ def _path(F: np.ndarray, back: np.ndarray, g: _Grid) -> tuple[np.ndarray, float]
 def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple[int, int]] = (),
                   settings: AlignSettings = AlignSettings(), progress: ProgressCallback | None = None,
                   cancel: CancelToken | None = None) -> Alignment:
-    """The best monotonic alignment of the streams through ``anchors``, with each left frame's margin.
+    """The best monotonic alignment of the streams through ``anchors``, with each left frame's
+    margin.
 
     The same-moment noise is unknown at first: a first pass on the image shifts and
     motion energy alone assumes ``noise_fraction`` of the signal's spread; the second
@@ -530,7 +537,8 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
 
 
 def _timestamp_gaps(index: StreamIndex) -> np.ndarray:
-    """Frames missing after each frame by the container's measured timestamps; all -1 when there are none."""
+    """Frames missing after each frame by the container's measured timestamps; all -1 when there are
+    none."""
     n = index.frame_count
     if index.timestamps is None or index.timestamps_synthetic or n < 3:
         return np.full(n, -1)

@@ -323,7 +323,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def _failure_text(failures: dict[str, str]) -> str:
         lines = [f"{pair}: {message}" for pair, message in failures.items()]
         return ("These pairs' annotations could not be saved:\n\n" + "\n".join(lines)
-                + "\n\nThe strokes are still here; fix the cause (disk full, permissions) and save again (Ctrl+S).")
+                + "\n\nThe strokes are still here; fix the cause " "(disk full, permissions) and save again (Ctrl+S).")
 
     def _save_failed(self, pair_id: str, message: str) -> None:
         if not pair_id:  # a change to the project file itself
@@ -404,7 +404,8 @@ class MainWindow(QtWidgets.QMainWindow):
 
     # ------------------------------------------------------------------ help
     def shortcut_sections(self) -> list[tuple[str, list[tuple[str, str]]]]:
-        """Help > Keyboard shortcuts: the window's keys, then each pane's own (its ``shortcuts()``)."""
+        """Help > Keyboard shortcuts: the window's keys, then each pane's own (its
+        ``shortcuts()``)."""
         window = [("Ctrl+O / Ctrl+N", "open / make a project"), ("Ctrl+S", "save annotations"),
                   ("Ctrl+Z / Ctrl+Shift+Z", "undo / redo"),
                   (f"Ctrl+1 … Ctrl+{len(PANES)}", ", ".join(PANES) + " pane"),
@@ -434,7 +435,8 @@ class MainWindow(QtWidgets.QMainWindow):
         QtWidgets.QMessageBox.information(self, "Keyboard shortcuts", "<table>" + "".join(parts) + "</table>")
 
     def _pairs_panel_for(self, pane: QtWidgets.QWidget) -> None:
-        """Hide the Pairs panel on panes where it does nothing; bring it back (unless the user closed it)."""
+        """Hide the Pairs panel on panes where it does nothing; bring it back (unless the user
+        closed it)."""
         wanted = self.tabs.tabText(self.tabs.indexOf(pane)) not in NO_PAIR_LIST
         if not wanted and self.browser_dock.isVisible():
             self._pairs_hidden = True
@@ -446,8 +448,9 @@ class MainWindow(QtWidgets.QMainWindow):
     def show_about(self) -> None:
         QtWidgets.QMessageBox.about(
             self, "About Catenary",
-            "<b>Catenary</b><br>Detects overhead energy lines and their 3D position in stereo footage "
-            "(the method of the dissertation, chapter 3), with annotation and chapter-4 scoring.")
+            "<b>Catenary</b><br>Detects overhead energy lines and their 3D "
+            "position in stereo footage (the method of the dissertation, "
+            "chapter 3), with annotation and chapter-4 scoring.")
 
 
 def _excepthook(window_ref: list) -> callable:

@@ -245,17 +245,18 @@ class DepthErrorsView(QtWidgets.QWidget):
         kinds = sorted({e.truth for e in errors})
         words = {"exact": "the generator's exact depth", "stereo": "stereo truth (lines marked in both views)"}
         if errors:
-            text = (f"{len(errors)} correct line(s) on {len({e.pair_id for e in errors})} pair(s) against "
+            text = (f"{len(errors)} correct line(s) on " f"{len({e.pair_id for e in errors})} pair(s) against "
                     + " and ".join(words[k] for k in kinds) + ".")
         elif self.slot.busy:
             text = "Comparing depth…"
         elif self.cache:
-            text = (f"{len(self.cache)} pair(s) with depth truth, but no correct final line on them has "
-                    "depth to compare.")
+            text = (f"{len(self.cache)} pair(s) with depth truth, but no "
+                    "correct final line on them has depth to compare.")
         else:
-            text = ("No depth truth for the scored pairs: generated projects have it, and lines marked in both "
-                    "views give it (Annotate > Propose right view). Runs need their lines with depth "
-                    "(catenary evaluate or detect --project, or a pipeline run in this session).")
+            text = ("No depth truth for the scored pairs: generated projects have it, "
+                    "and lines marked in both views give it (Annotate > Propose right "
+                    "view). Runs need their lines with depth (catenary evaluate or "
+                    "detect --project, or a pipeline run in this session).")
         text += "".join(f" {p}: {why}." for p, why in failed)
         self.status.setText(text)
         self._fill_table(errors)

@@ -29,7 +29,8 @@ def plain(text: str) -> str:
 
 
 class ErrorModel(QtCore.QAbstractTableModel):
-    """Rows: errors (and TPs); columns: Pair, Stage, Kind, Id, Size, [Score], Mark, What happened."""
+    """Rows: errors (and TPs); columns: Pair, Stage, Kind, Id, Size, [Score], Mark, What
+    happened."""
 
     def __init__(self, parent: QtCore.QObject | None = None):
         super().__init__(parent)

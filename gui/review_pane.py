@@ -124,7 +124,8 @@ class ReviewPane(QtWidgets.QWidget):
 
     message = QtCore.Signal(str)
     TRUTH_CACHE = 16
-    """Pairs whose truth masks, band and boxes are kept for picking (full-size masks: bounded memory)."""
+    """Pairs whose truth masks, band and boxes are kept for picking (full-size masks: bounded
+    memory)."""
 
     def __init__(self, document: ProjectDocument, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
@@ -390,10 +391,10 @@ class ReviewPane(QtWidgets.QWidget):
         stale = [p for p in doc.records if p not in doc.scores]
         text = f"Run {doc.run_name}: {len(evaluations)} pair(s) scored"
         if stale:
-            text += f"; {len(stale)} with results not scored (no truth, or the truth changed: Score again)"
+            text += (f"; {len(stale)} with results not scored (no " "truth, or the truth changed: Score again)")
         if not doc.records:
-            text = (f"Run {doc.run_name} has no results yet: use Pipeline > Run on all pairs (Shift+F5), "
-                    "or pick another run.")
+            text = (f"Run {doc.run_name} has no results yet: use Pipeline > "
+                    "Run on all pairs (Shift+F5), or pick another run.")
         self.status.setText(text)
         self.rescore_button.setEnabled(any(doc.has_truth(p) for p in stale) if doc.project else False)
         if self.isVisible() and doc.current_pair:
@@ -439,7 +440,8 @@ class ReviewPane(QtWidgets.QWidget):
                 self.table.setItem(r, col, item)
 
     def _fill_table6(self, summaries) -> None:
-        """TABLE 6 as rows: each stage's FPPI and FPPEL and the 2D / stage ratios, then the dissertation's."""
+        """TABLE 6 as rows: each stage's FPPI and FPPEL and the 2D / stage ratios, then the
+        dissertation's."""
         comparisons = {c.stage: c for c in (compare_stages(summaries) if summaries else ())}
         rows = [(s.stage, s.FPPI, s.FPPEL, comparisons[s.stage].fppi_ratio if s.stage in comparisons else None,
                  comparisons[s.stage].fppel_ratio if s.stage in comparisons else None) for s in summaries]
@@ -480,7 +482,8 @@ class ReviewPane(QtWidgets.QWidget):
                        "until a mark is saved.")
 
     def mark(self, mark: str | None) -> None:
-        """Mark the selected rows ``reviewed`` or ``ignored`` (None: unmark) and save the run's marks."""
+        """Mark the selected rows ``reviewed`` or ``ignored`` (None: unmark) and save the run's
+        marks."""
         rows = sorted({self.proxy.mapToSource(i).row() for i in self.errors.selectionModel().selectedRows()})
         folder = self._marks_folder()
         if not rows or folder is None:
@@ -508,7 +511,8 @@ class ReviewPane(QtWidgets.QWidget):
 
     # ------------------------------------------------------------------ errors
     def _build_items(self, evaluations) -> None:
-        """Every FP, FN and TP of every scored pair and stage, with its explanation from annotations."""
+        """Every FP, FN and TP of every scored pair and stage, with its explanation from
+        annotations."""
         items: list[ErrorItem] = []
         for evaluation in evaluations:
             record = self.document.records.get(evaluation.pair_id)
@@ -626,7 +630,8 @@ class ReviewPane(QtWidgets.QWidget):
             self._draw_pair(self.document.current_pair)
 
     def _draw_pair(self, pair_id: str) -> None:
-        """The image with the truth band (faint), the listed kinds of the shown stage, and the selected item.
+        """The image with the truth band (faint), the listed kinds of the shown stage, and the
+        selected item.
 
         Only the kinds the list shows are drawn (Show: FN draws no false positive).
         Also builds the index image that a click on the image looks up.
@@ -742,7 +747,8 @@ class ReviewPane(QtWidgets.QWidget):
         self.slot.start(worker)
 
     def export_report(self, folder: Path | None = None) -> Path:
-        """Score the run shown and write its report exactly as ``catenary evaluate`` does (blocking)."""
+        """Score the run shown and write its report exactly as ``catenary evaluate`` does
+        (blocking)."""
         project = self.document.saver.project if self.document.saver else self.document.project
         name = self.document.run_name
         evaluation = evaluate_run(project, name, skip_missing=True)

@@ -65,7 +65,8 @@ BAND_ALPHA = 0.45
 
 
 def model_curves(lines, count: int = 120) -> list[dict]:
-    """Per line with a 3D model: its curve (m), the near and far edges of its 95 % band, flagged or not.
+    """Per line with a 3D model: its curve (m), the near and far edges of its 95 % band, flagged or
+    not.
 
     The band moves each model point along its viewing ray by the interval's
     share of the nearest distance (``Z = f B / d``: depth errors lie along
@@ -86,7 +87,8 @@ def model_curves(lines, count: int = 120) -> list[dict]:
 
 
 def display_xyz(points: np.ndarray) -> np.ndarray:
-    """Camera coordinates (x right, y down, z forward) to display ones (x right, y forward, z up)."""
+    """Camera coordinates (x right, y down, z forward) to display ones (x right, y forward, z
+    up)."""
     points = np.asarray(points, np.float64).reshape(-1, 3)
     return np.stack([points[:, 0], points[:, 2], -points[:, 1]], axis=1)
 
@@ -323,8 +325,8 @@ class View3DPane(QtWidgets.QWidget):
             for c in self.curves:
                 if c["id"] in errors:
                     c["truth"] = errors[c["id"]].describe()
-            self.info.setText(f"{pair_id}: {len(result.lines)} energy line(s), {len(self.points)} points (Figure 101)."
-                              " The white pyramid is the left camera, the grey one the right."
+            self.info.setText(f"{pair_id}: {len(result.lines)} energy line(s), {len(self.points)} points "
+                              "(Figure 101). The white pyramid is the left camera, the grey one the right."
                               + " Drag to rotate, wheel to zoom." * isinstance(self.cloud, GLCloud) + truth_text)
             self.colour_bar.set_scale(colormap(np.linspace(lo, hi, 256), lo, hi, reverse=True), lo, hi,
                                       "depth (m), as in the Final lines view")
@@ -402,7 +404,8 @@ class View3DPane(QtWidgets.QWidget):
             return 0.0
 
     def export_ply(self, path: str | Path) -> Path:
-        """The cloud and the fitted curves (:func:`pipeline.outputs.curve_points`), as the CLI writes them."""
+        """The cloud and the fitted curves (:func:`pipeline.outputs.curve_points`), as the CLI
+        writes them."""
         result = self.document.results.get(self.document.current_pair) if self.document.current_pair else None
         curve, curve_colours = curve_points(result.lines if result is not None else ())
         return write_point_cloud(path, np.concatenate([self.points, curve]),
@@ -451,7 +454,8 @@ class View3DPane(QtWidgets.QWidget):
                        "\n\nThe PLY file can still be exported and opened in any point cloud viewer.")
 
     def shutdown(self) -> None:
-        """End Open3D viewers still open (the app is closing): ask them to stop, then kill any that linger."""
+        """End Open3D viewers still open (the app is closing): ask them to stop, then kill any that
+        linger."""
         for process in list(self._processes):
             process.finished.disconnect()
             process.errorOccurred.disconnect()
@@ -476,7 +480,8 @@ def legend_text(points: bool, curves: bool, truth: tuple[str, ...]) -> str:
 
 
 def distance_list(curves: list[dict]) -> str:
-    """The lines' distances as rich text: trusted ones plain, flagged ones magenta with their reasons."""
+    """The lines' distances as rich text: trusted ones plain, flagged ones magenta with their
+    reasons."""
     if not curves:
         return ""
     items = []

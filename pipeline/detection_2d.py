@@ -68,7 +68,8 @@ TEST_CENTRE_EDGES = "edge pixels on the centre curve (fraction)"
 TEST_DIFF = "mean |dB1 - dB2| (eq. 48)"
 TEST_DUPLICATE = "pixels within 1 px of B2 of the larger candidate it pairs with (fraction)"
 
-# how far a (component, side) got: failed the parallel size, the B2 fit, the centre edges, eq. 48, or passed
+# how far a (component, side) got: failed the parallel size, the B2 fit, the centre edges, eq. 48,
+# or passed
 _FAIL_PARALLEL, _FAIL_B2, _FAIL_CENTRE, _FAIL_DIFF, _PASSED = range(5)
 _OFFSET_BLOCK = 5
 
@@ -179,7 +180,8 @@ def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pa
 
 
 def _merge_clusters(cluster_group, cluster_moments, first_xy, last_xy, frame, group_label, params, table, cancel):
-    """Merge neighbouring clusters while a fit over both is a valid border (3.2.3.2); returns run ids."""
+    """Merge neighbouring clusters while a fit over both is a valid border (3.2.3.2); returns run
+    ids."""
     n_clusters = len(cluster_group)
     run = np.arange(n_clusters)
     if n_clusters == 0:
@@ -308,7 +310,8 @@ class _Verdict(NamedTuple):
 
 
 def detect_2d(features: FeatureExtraction, params: Parameters, progress=None, cancel=None) -> Detection2D:
-    """2D energy line detection of 3.2.3 on a :class:`~pipeline.feature_extraction.FeatureExtraction`."""
+    """2D energy line detection of 3.2.3 on a
+    :class:`~pipeline.feature_extraction.FeatureExtraction`."""
     labels = np.asarray(features.labels)
     if labels.ndim != 2:
         raise InputError(f"2D detection needs a 2D label image, got shape {labels.shape}")

@@ -191,7 +191,8 @@ class _Forest:
 
 
 def _grow_forest(ys: np.ndarray, xs: np.ndarray, component: np.ndarray, shape) -> _Forest:
-    """Discovery trees of all components at once (Figure 75), then their leaves removed (Figure 76b)."""
+    """Discovery trees of all components at once (Figure 75), then their leaves removed (Figure
+    76b)."""
     n = len(ys)
     w = shape[1] + 2
     index = np.full((shape[0] + 2) * w, -1, np.int32)
@@ -200,7 +201,8 @@ def _grow_forest(ys: np.ndarray, xs: np.ndarray, component: np.ndarray, shape) -
     neighbours = np.stack([index[lin + dy * w + dx] for dy, dx in _NEIGHBOURS], axis=1)
     present = neighbours >= 0
     degree = np.count_nonzero(present, axis=1)
-    # one root per component: its first end pixel (one neighbour) if it has one, else its first pixel
+    # one root per component: its first end pixel (one neighbour) if it has one, else its first
+    # pixel
     n_comp = int(component.max()) + 1
     pixel = np.arange(n, dtype=np.int64)
     first_pixel = np.full(n_comp, n, np.int64)
@@ -294,7 +296,8 @@ def _bifurcation_cuts(forest: _Forest, k: int, max_change: float):
         farthest = np.where(ancestor >= 0, ancestor, farthest)
         if step == k - 1:
             branch_child = ancestor.copy()
-    # downward candidates: pruned vertices exactly k below a bifurcation, labelled by the branch's first child
+    # downward candidates: pruned vertices exactly k below a bifurcation, labelled by the branch's
+    # first child
     down = np.nonzero(forest.pruned & (ancestor >= 0))[0]
     down = down[bifurcation[ancestor[down]]]
     source = ancestor[down]
@@ -347,7 +350,8 @@ def _bifurcation_cuts(forest: _Forest, k: int, max_change: float):
 
 
 def direction_cut(labels_initial: np.ndarray, params: Parameters):
-    """Cut components at sharp changes of direction (Figures 75-79); returns labels and cut records."""
+    """Cut components at sharp changes of direction (Figures 75-79); returns labels and cut
+    records."""
     ys, xs = np.nonzero(labels_initial)
     shape = labels_initial.shape
     if len(ys) == 0:
@@ -388,7 +392,8 @@ def direction_cut(labels_initial: np.ndarray, params: Parameters):
 
 def features_from_edge_map(edge_map: np.ndarray, params: Parameters, gradient_magnitude: np.ndarray | None = None,
                            threshold_high: float = 0.0, threshold_low: float = 0.0) -> FeatureExtraction:
-    """The steps of 3.2.2 after Canny on a given edge map: components, size filter, direction cut, size filter."""
+    """The steps of 3.2.2 after Canny on a given edge map: components, size filter, direction cut,
+    size filter."""
     edges = np.array(edge_map, dtype=bool)
     if edges.ndim != 2:
         raise InputError(f"feature extraction needs a 2D edge map, got shape {edges.shape}")
@@ -417,7 +422,7 @@ def extract_features(enhanced: np.ndarray, params: Parameters) -> FeatureExtract
     """Feature extraction of 3.2.2 on the enhanced intensity G (float, H x W)."""
     g = np.asarray(enhanced)
     if g.ndim != 2 or g.shape[0] < 3 or g.shape[1] < 3:
-        raise InputError(f"feature extraction needs a 2D intensity image of at least 3x3 pixels, got shape {g.shape}")
+        raise InputError("feature extraction needs a 2D intensity image " f"of at least 3x3 pixels, got shape {g.shape}")
     if not np.all(np.isfinite(g)):
         raise InputError("feature extraction: the enhanced intensity image contains NaN or infinite values")
     magnitude, high, low, edges = canny_edges(g, params)

@@ -30,12 +30,14 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 MAX_IMAGE_PIXELS = 40_000_000
-"""Largest image read or made (40 MP, e.g. 7680x4320 or 8000x5000): the pipeline needs ~100 bytes a pixel."""
+"""Largest image read or made (40 MP, e.g. 7680x4320 or 8000x5000): the pipeline needs ~100 bytes a
+pixel."""
 MAX_IMAGE_SIDE = 16384
 
 
 def check_image_size(width: int, height: int, what: str) -> None:
-    """Refuse an image size outside 1..MAX_IMAGE_SIDE a side or above MAX_IMAGE_PIXELS, before allocating."""
+    """Refuse an image size outside 1..MAX_IMAGE_SIDE a side or above MAX_IMAGE_PIXELS, before
+    allocating."""
     if width < 1 or height < 1:
         raise InputError(f"{what}: the image size must be positive, got {width}x{height}")
     if width > MAX_IMAGE_SIDE or height > MAX_IMAGE_SIDE or width * height > MAX_IMAGE_PIXELS:
@@ -45,7 +47,8 @@ def check_image_size(width: int, height: int, what: str) -> None:
 
 
 def image_header_size(data: bytes) -> tuple[int, int] | None:
-    """(width, height) from a PNG, JPEG, BMP or TIFF header without decoding; None for other formats."""
+    """(width, height) from a PNG, JPEG, BMP or TIFF header without decoding; None for other
+    formats."""
     if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
         return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
     if data[:2] == b"BM" and len(data) >= 26:
@@ -88,7 +91,8 @@ def _writer_tag() -> str:
 
 
 def temp_file_for(path: Path, suffix: str = ".tmp", folder: bool = False) -> str:
-    """A new ``.<name>.<pid>-<host>.<random><suffix>`` file (or folder) beside ``path``, for an atomic write.
+    """A new ``.<name>.<pid>-<host>.<random><suffix>`` file (or folder) beside ``path``, for an
+    atomic write.
 
     :func:`remove_stale_temps` recognises the name and deletes it once its writer is gone.
     """
@@ -103,7 +107,8 @@ def temp_file_for(path: Path, suffix: str = ".tmp", folder: bool = False) -> str
 
 
 def commit_temp(tmp: str | Path, path: str | Path) -> Path:
-    """Flush ``tmp`` to disk, rename it over ``path`` and make the rename durable (fsync of the folder)."""
+    """Flush ``tmp`` to disk, rename it over ``path`` and make the rename durable (fsync of the
+    folder)."""
     with open(tmp, "rb+") as handle:
         os.fsync(handle.fileno())
     os.replace(tmp, path)
@@ -112,7 +117,8 @@ def commit_temp(tmp: str | Path, path: str | Path) -> Path:
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (temp file, fsync, ``os.replace``, fsync of the folder)."""
+    """Write ``data`` to ``path`` atomically (temp file, fsync, ``os.replace``, fsync of the
+    folder)."""
     path = Path(path)
     tmp = temp_file_for(path)
     try:
@@ -127,7 +133,8 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
 
 
 def fsync_folder(folder: str | Path) -> None:
-    """Make a rename in ``folder`` durable (POSIX); a no-op where folders cannot be opened (Windows)."""
+    """Make a rename in ``folder`` durable (POSIX); a no-op where folders cannot be opened
+    (Windows)."""
     if sys.platform == "win32":
         return
     fd = os.open(folder, os.O_RDONLY)
@@ -138,8 +145,8 @@ def fsync_folder(folder: str | Path) -> None:
 
 
 STALE_TEMP_SECONDS = 3600.0
-"""A temporary file this old is left over from a killed write even when its writer's pid is in use again
-(or it was made on another machine sharing the folder)."""
+"""A temporary file this old is left over from a killed write even when its writer's pid is in use
+again (or it was made on another machine sharing the folder)."""
 
 
 _TEMP_NAME = re.compile(r"^\.(?P<target>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{6})\.[^.]+"
@@ -151,7 +158,8 @@ _OLD_TEMP_NAME = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")
 
 
 def _writer_gone(tmp: Path) -> bool:
-    """Whether the process that made ``tmp`` (:func:`temp_file_for`) has ended; unknown counts as alive."""
+    """Whether the process that made ``tmp`` (:func:`temp_file_for`) has ended; unknown counts as
+    alive."""
     match = _TEMP_NAME.match(tmp.name)
     if sys.platform == "win32" or match is None or match["host"] != _writer_tag().split("-")[1]:
         return False
@@ -168,9 +176,11 @@ def _writer_gone(tmp: Path) -> bool:
 
 
 def remove_stale_temps(folder: str | Path, recursive: bool = True, age_s: float = STALE_TEMP_SECONDS) -> int:
-    """Delete the temporary files and folders of writes killed before their rename; returns how many.
+    """Delete the temporary files and folders of writes killed before their rename; returns how
+    many.
 
-    One is stale when the process that made it has ended (same machine), or it is older than ``age_s``.
+    One is stale when the process that made it has ended (same machine), or it is older than
+    ``age_s``.
     """
     folder = Path(folder)
     if not folder.is_dir():

@@ -1,4 +1,5 @@
-"""`catenary evaluate` scores depth against stereo truth; the numbers match a recount from exact truth."""
+"""`catenary evaluate` scores depth against stereo truth; the numbers match a recount from exact
+truth."""
 
 from __future__ import annotations
 
@@ -29,8 +30,8 @@ def evaluated(tmp_path_factory):
 
 
 def _exact_depth_m(pair, line_id: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exact camera Z (m) of the generator's 3D polyline at the nearest of its projected points, and that
-    point's image distance: the recount's truth, independent of the stereo strokes."""
+    """Exact camera Z (m) of the generator's 3D polyline at the nearest of its projected points, and
+    that point's image distance: the recount's truth, independent of the stereo strokes."""
     line = next(candidate for candidate in pair.lines if candidate.id == line_id)
     ok = line.visibility & line.visibility_right
     # dense samples of the projected polyline with their Z, by linear interpolation of the vertices
@@ -65,8 +66,8 @@ def test_evaluate_lists_depth_error_per_line_equal_to_a_recount(evaluated):
         true, dist = _exact_depth_m(pair, int(row["truth line"]), centre)
         use = np.isfinite(depth) & (dist <= 5.0)
         err = np.abs(depth[use] - true[use])
-        # the stereo truth's points are ~1 px apart and within one disparity step of the exact depth,
-        # so the recount differs from the report by far less than the errors themselves
+        # the stereo truth's points are ~1 px apart and within one disparity step of the exact
+        # depth, so the recount differs from the report by far less than the errors themselves
         assert abs(int(row["points"]) - np.count_nonzero(use)) <= 0.02 * np.count_nonzero(use) + 2
         assert float(row["median |error| m"]) == pytest.approx(np.median(err), rel=0.03, abs=0.002)
         assert float(row["p90 |error| m"]) == pytest.approx(np.percentile(err, 90), rel=0.03, abs=0.004)

@@ -136,7 +136,8 @@ def test_stereo_truth_rows_equal_evaluates_table(qtbot, tmp_path, evaluated):
 
 
 def test_a_result_of_this_session_is_compared_without_a_lines_file(qtbot, tmp_path, evaluated):
-    """A pair run in the app (its result in memory, no lines.json): the rows come from the result."""
+    """A pair run in the app (its result in memory, no lines.json): the rows come from the
+    result."""
     import dataclasses
 
     from annotations.metrics import evaluate_pair

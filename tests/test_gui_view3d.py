@@ -1,4 +1,5 @@
-"""The 3D pane: fitted curves and their distances, depth errors in generated projects, Open3D viewers closed.
+"""The 3D pane: fitted curves and their distances, depth errors in generated projects, Open3D
+viewers closed.
 
 A one-pair generated project (640x360, seed 4) is run through the
 pipeline; its true depth (synthetic/pair_000_truth.npz) gives each line's
@@ -33,8 +34,8 @@ def generated(tmp_path_factory):
     project = document.open(folder)
     left = read_image(folder / "pairs" / "pair_000_left.png")
     right = read_image(folder / "pairs" / "pair_000_right.png")
-    # verification off: this test is about depth errors, and the learned stage removes this pair's only
-    # line that reaches the end (a far line under 1 px of disparity; see issue 13's note)
+    # verification off: this test is about depth errors, and the learned stage removes this pair's
+    # only line that reaches the end (a far line under 1 px of disparity; see issue 13's note)
     params = dataclasses.replace(Parameters(), verification="off")
     result = run_pipeline(left, right, project.calibration(), params, rectified=True)
     yield folder, document, result
@@ -47,9 +48,9 @@ def test_depth_errors_of_a_generated_pair(generated):
     errors = line_depth_errors(result.lines, instance, depth, result.preprocessing.Q)
     assert errors, "the pair's lines lie on true lines"
     print("\n" + "\n".join(f"line {e.line_id}: {e.nearest_m:.2f} m {e.describe()}" for e in errors))
-    # the nearest distance's error and the points' median error tell the same story (seed 4 at 640x360:
-    # a line at 6.7 m, under 1 px of disparity, measured at 0.6 m on its neighbour: flagged, see
-    # test_line_model)
+    # the nearest distance's error and the points' median error tell the same story (seed 4 at
+    # 640x360: a line at 6.7 m, under 1 px of disparity, measured at 0.6 m on its neighbour:
+    # flagged, see test_line_model)
     for e in errors:
         assert abs(abs(e.relative_error) - e.point_error) < 0.1
     for e in errors:
@@ -89,7 +90,8 @@ def test_pane_lists_curves_distances_and_errors(qtbot, generated):
 
 
 def test_closing_ends_open3d_viewers(qtbot, tmp_path):
-    """A viewer still open when the app closes is ended (here a stand-in process that would run a minute)."""
+    """A viewer still open when the app closes is ended (here a stand-in process that would run a
+    minute)."""
     document = ProjectDocument()
     pane = View3DPane(document)
     qtbot.addWidget(pane)

@@ -26,7 +26,8 @@ OTHER = Parameters().replace(canny_nonedge_fraction=0.97)
 
 @pytest.fixture(scope="module")
 def two_runs(tmp_path_factory):
-    """A two-pair synthetic project with runs 'default' (TABLE 7) and 'sparse' (x = 0.97: few edges)."""
+    """A two-pair synthetic project with runs 'default' (TABLE 7) and 'sparse' (x = 0.97: few
+    edges)."""
     folder = tmp_path_factory.mktemp("catalog") / "project"
     project = synthetic_project(folder)
     run_project(project, "default")

@@ -139,8 +139,9 @@ def test_the_sync_pane_rectifies_the_project_footage_with_its_calibration(genera
         pane.shutdown()
 
 
-# lower bounds (no anchors, end anchors); measured 97.5 / 100 % and 46 / 86 %: seed 1's short overlap
-# (offset -26) leaves the shifts too few sure matches to check the profiles by, so they are not used
+# lower bounds (no anchors, end anchors); measured 97.5 / 100 % and 46 / 86 %: seed 1's short
+# overlap (offset -26) leaves the shifts too few sure matches to check the profiles by, so they are
+# not used
 MEASURED = {0: (0.97, 1.0), 1: (0.46, 0.86)}
 
 

@@ -26,7 +26,7 @@ def add_arguments(parser):
                         help="length unit of --square and of the baseline; 3D measurements need mm, cm or m "
                              "(default 'unit', unknown)")
     parser.add_argument("--standard-model", action="store_true",
-                        help="use the 5-coefficient distortion model (eq. 22) instead of the rational model (eq. 23)")
+                        help="use the 5-coefficient distortion model (eq. " "22) instead of the rational model (eq. 23)")
     parser.add_argument("--alpha", type=float, default=DEFAULT_ALPHA,
                         help="stereoRectify free scaling: -1 keeps the cameras' focal length (default), "
                              "0 zooms to valid pixels only, 1 keeps all pixels")
@@ -36,7 +36,8 @@ def add_arguments(parser):
 
 
 def expand(pattern: str, label: str) -> list[Path]:
-    """Files matching a glob (or the one file named), in natural order; none is an error naming the pattern."""
+    """Files matching a glob (or the one file named), in natural order; none is an error naming the
+    pattern."""
     matches = sorted((p for p in glob.glob(pattern) if Path(p).is_file()), key=natural_key)
     if not matches:
         raise InputError(f"{pattern}: no files match {label}")
@@ -44,10 +45,12 @@ def expand(pattern: str, label: str) -> list[Path]:
 
 
 def quality_table(calib: StereoCalibration) -> str:
-    """The printed report: RMS per camera, stereo RMS, epipolar error, pairs used/skipped, per-pair errors."""
+    """The printed report: RMS per camera, stereo RMS, epipolar error, pairs used/skipped, per-pair
+    errors."""
     lines = [
-        f"distortion model: {calib.distortion_model}; board {calib.board_corners[0]}x{calib.board_corners[1]} "
-        f"inner corners, {calib.square_size:g} {calib.unit} squares; image {calib.image_size[0]}x{calib.image_size[1]}",
+        f"distortion model: {calib.distortion_model}; board "
+        f"{calib.board_corners[0]}x{calib.board_corners[1]} inner corners, {calib.square_size:g} "
+        f"{calib.unit} squares; image {calib.image_size[0]}x{calib.image_size[1]}",
         "",
         f"{'quality':<38}{'value':>10}",
         f"{'RMS reprojection, left camera (px)':<38}{calib.rms_left:>10.4f}",
@@ -57,10 +60,11 @@ def quality_table(calib: StereoCalibration) -> str:
         f"{'pairs used':<38}{len(calib.used_pairs):>10d}",
         f"{'pairs skipped':<38}{len(calib.skipped_pairs):>10d}",
         "",
-        f"rectified focal length {calib.focal_px:.2f} px, baseline {calib.baseline:.4g} {calib.unit}, "
-        f"alpha {calib.rectify_alpha:g}",
-        f"common ROI x={calib.common_roi[0]} y={calib.common_roi[1]} {calib.common_roi[2]}x{calib.common_roi[3]} "
-        f"(left ROI {calib.roi1}, right ROI {calib.roi2})",
+        f"rectified focal length {calib.focal_px:.2f} px, baseline "
+        f"{calib.baseline:.4g} {calib.unit}, alpha {calib.rectify_alpha:g}",
+        f"common ROI x={calib.common_roi[0]} y={calib.common_roi[1]} "
+        f"{calib.common_roi[2]}x{calib.common_roi[3]} (left ROI "
+        f"{calib.roi1}, right ROI {calib.roi2})",
         "",
         f"{'pair':<36}{'left px':>9}{'right px':>9}{'stereo px':>10}{'epipolar px':>12}",
     ]

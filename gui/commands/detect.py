@@ -31,7 +31,7 @@ from pipeline.progress import TerminalProgress, report
 
 from . import executor_options
 
-HELP = "detect energy lines: one stereo pair, every pair of a project (--project), or single images (--mono)"
+HELP = ("detect energy lines: one stereo pair, every pair of a " "project (--project), or single images (--mono)")
 
 MAX_WORKERS = 64
 STAGE_OVERLAYS = ("00_preprocessing", "01_edges", "02_components", "03_candidates_2d", "04_disparity",
@@ -45,7 +45,7 @@ def add_arguments(parser):
     parser.add_argument("--out", type=Path, help="output folder (created if missing)")
     parser.add_argument("--params", type=Path, help="parameters file (TABLE 7 defaults otherwise)")
     parser.add_argument("--rectified", action="store_true",
-                        help="LEFT and RIGHT are already rectified and cropped to the common ROI (as project pairs)")
+                        help="LEFT and RIGHT are already rectified and " "cropped to the common ROI (as project pairs)")
     project = parser.add_argument_group("project runs")
     project.add_argument("--project", type=Path, help="project folder")
     project.add_argument("--all", action="store_true", help="run every pair of the project")
@@ -218,9 +218,9 @@ def _run_project(args) -> int:
                                       worker_outputs=_project_outputs, usage=usage,
                                       executor=runner)
     failed = [p for p in record.pairs if p.status == "failed" and p.id in pair_ids]
-    print(f"run {args.run!r}: {len(record.done())} pair(s) done, {len(failed)} failed; results in {folder}")
-    print(f"{usage.wall_s:.1f} s wall, {usage.cpu_s:.1f} s CPU ({usage.cpu_per_wall:.2f} CPU s per wall s, "
-          f"{where})")
+    print(f"run {args.run!r}: {len(record.done())} pair(s) " f"done, {len(failed)} failed; results in {folder}")
+    print(f"{usage.wall_s:.1f} s wall, {usage.cpu_s:.1f} s CPU "
+          f"({usage.cpu_per_wall:.2f} CPU s per wall s, {where})")
     for p in failed:
         print(f"  {p.id}: {p.error}", file=sys.stderr)
     return 1 if failed else 0
@@ -268,8 +268,8 @@ def _run_mono(args) -> int:
         report(progress, 1.0, f"{len(paths)} images")
         seconds = time.perf_counter() - started
         params.save(args.out / "parameters.json")
-        print(f"wrote {3 * len(paths) + 1} files to {args.out}; {len(paths)} images in {seconds:.1f} s "
-              f"({seconds / len(paths):.2f} s per image, {workers} worker(s))")
+        print(f"wrote {3 * len(paths) + 1} files to {args.out}; {len(paths)} images in "
+              f"{seconds:.1f} s ({seconds / len(paths):.2f} s per image, {workers} worker(s))")
         return 0
     if len(args.images) != 1:
         raise InputError(f"--mono takes one IMAGE (got {len(args.images)}) or --images FOLDER")

@@ -1,4 +1,5 @@
-"""`catenary evaluate`: score a project run (or a monocular run folder) as chapter 4 does and write the report."""
+"""`catenary evaluate`: score a project run (or a monocular run folder) as chapter 4 does and write
+the report."""
 
 from __future__ import annotations
 
