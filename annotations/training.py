@@ -8,8 +8,8 @@ and, with 3D filtering's measurements of it, for the 3D classifier.
 
 Figures are cross-validated by image (``GroupKFold``: one image's
 candidates never sit in two folds). The classifier is scikit-learn's
-``HistGradientBoostingClassifier`` with sigmoid calibration on out-of-fold
-predictions (``CalibratedClassifierCV``, the same image folds), so a score
+``HistGradientBoostingClassifier``; its out-of-fold decision values are
+calibrated by a sigmoid (Platt scaling, a logistic regression), so a score
 is a probability. The threshold of each stage is the highest one whose
 out-of-fold scores keep ``min_line_recall`` of the true lines that had a
 correct candidate (each keeps at least one) and ``min_length_recall`` of the
@@ -34,8 +34,10 @@ from pipeline.verification_features import FEATURES_2D, FEATURES_3D, ImageCues, 
 
 from .matching import score_stage
 
-MIN_LINE_RECALL = 0.99
-MIN_LENGTH_RECALL = 0.95
+MIN_LINE_RECALL = {"2D": 0.99, "3D": 0.97}
+"""Share of the true lines each stage's threshold keeps out of fold (2D passes what 3D decides on);
+chosen on validation seeds 2000-2019 (960x540) and 2500-2511 (1920x1080), never on the bench's."""
+MIN_LENGTH_RECALL = 0.0
 FOLDS = 5
 _HGB = {"max_iter": 60, "learning_rate": 0.15, "max_leaf_nodes": 15, "min_samples_leaf": 20,
         "l2_regularization": 1.0, "random_state": 0}
@@ -92,31 +94,61 @@ def training_parameters(params: Parameters | None) -> Parameters:
     return (params or Parameters()).replace(verification="off")
 
 
-def collect_project(project, params: Parameters | None = None, pair_ids: Sequence[str] | None = None,
-                    truth_source: str = "project", progress=None, cancel=None) -> list[ImageExamples]:
-    """Run the pipeline (verification off) on every pair of ``project`` with truth and label its candidates."""
+def _pair_examples(folder: str, pid: str, params: Parameters, truth_source: str, progress=None,
+                   cancel=None) -> ImageExamples:
+    """Run the pipeline on one pair of the project in ``folder`` and label its candidates."""
     from pipeline.run import run_pipeline
 
+    from .project import open_project
     from .runs import synthetic_truth
 
+    project = open_project(folder)
+    left, right = project.load_pair(pid)
+    result = run_pipeline(left, right, project.calibration(), params,
+                          rectified=project.pair(pid).rectified, progress=progress, cancel=cancel)
+    truth = (synthetic_truth(project, pid) if truth_source == "synthetic"
+             else project.load_truth(pid).instance_mask())
+    return examples_from_result(f"{project.name}/{pid}", str(project.folder), result, truth, params)
+
+
+def collect_project(project, params: Parameters | None = None,
+                    pair_ids: Sequence[str] | None = None, truth_source: str = "project",
+                    progress=None, cancel=None, workers: int = 1) -> list[ImageExamples]:
+    """Run the pipeline (verification off) on each pair of ``project`` with truth, label candidates.
+
+    ``workers`` > 1 runs the pairs in that many processes (``annotations.executor.worker_pool``).
+    """
     params = training_parameters(params)
     wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
     if truth_source == "project":
         wanted = [p for p in wanted if project.load_truth(p) is not None]
     if not wanted:
         raise InputError(f"project {project.name!r} has no pair with ground truth to train on")
-    calibration = project.calibration()
-    out = []
-    for i, pid in enumerate(wanted):
-        report(progress, i / len(wanted), f"{project.name}/{pid}: running the detector", cancel)
-        left, right = project.load_pair(pid)
-        result = run_pipeline(left, right, calibration, params, rectified=project.pair(pid).rectified,
-                              progress=sub_progress(progress, i / len(wanted), (i + 1) / len(wanted)),
-                              cancel=cancel)
-        truth = (synthetic_truth(project, pid) if truth_source == "synthetic"
-                 else project.load_truth(pid).instance_mask())
-        out.append(examples_from_result(f"{project.name}/{pid}", str(project.folder), result, truth, params))
-    return out
+    folder, n = str(project.folder), len(wanted)
+    if workers <= 1:
+        out = []
+        for i, pid in enumerate(wanted):
+            report(progress, i / n, f"{project.name}/{pid}: running the detector", cancel)
+            out.append(_pair_examples(folder, pid, params, truth_source,
+                                      sub_progress(progress, i / n, (i + 1) / n), cancel))
+        return out
+    from concurrent.futures import as_completed
+
+    from .executor import worker_pool
+
+    with worker_pool(min(workers, n)) as pool:
+        futures = {pool.submit(_pair_examples, folder, pid, params, truth_source): pid
+                   for pid in wanted}
+        try:
+            for i, future in enumerate(as_completed(futures), start=1):
+                report(progress, i / n, f"{project.name}/{futures[future]}: labelled ({i}/{n})",
+                       cancel)
+        except BaseException:
+            for future in futures:
+                future.cancel()  # pairs not started yet; the running ones finish
+            raise
+        order = {pid: k for k, pid in enumerate(wanted)}
+        return [f.result() for f in sorted(futures, key=lambda f: order[futures[f]])]
 
 
 def collect_mono(images_folder, gt_folder, fmt: str = "bsds", params: Parameters | None = None, progress=None,
@@ -193,7 +225,7 @@ def _splits(y, groups, folds):
     return list(GroupKFold(n_splits=n).split(np.zeros(len(y)), y, groups))
 
 
-def choose_threshold(scores, y, groups, lines, lengths, min_line_recall=MIN_LINE_RECALL,
+def choose_threshold(scores, y, groups, lines, lengths, min_line_recall=MIN_LINE_RECALL["2D"],
                      min_length_recall=MIN_LENGTH_RECALL) -> float:
     """The highest threshold keeping ``min_line_recall`` of the true lines and ``min_length_recall`` of
     the correct length (out-of-fold ``scores``); 0 when no positive exists."""
@@ -229,11 +261,21 @@ def _figures(kind, scores, threshold, y, groups, lines, lengths, n_images) -> St
         float(log_loss(y, np.clip(scores, 1e-6, 1 - 1e-6), labels=[0, 1])))
 
 
-def train_stage(kind, examples, folds=FOLDS, min_line_recall=MIN_LINE_RECALL, min_length_recall=MIN_LENGTH_RECALL,
-                progress=None, cancel=None):
-    """Cross-validate, choose the threshold and fit one stage's calibrated classifier; (classifier, figures)."""
-    from sklearn.calibration import CalibratedClassifierCV
+def _calibrator():
+    from sklearn.linear_model import LogisticRegression
 
+    return LogisticRegression(C=1e4)
+
+
+def train_stage(kind, examples, folds=FOLDS, min_line_recall=None,
+                min_length_recall=MIN_LENGTH_RECALL, progress=None, cancel=None):
+    """Cross-validate, choose the threshold, fit a stage's calibrated classifier; (model, figures).
+
+    One classifier per image fold gives every candidate an out-of-fold
+    decision value; a logistic regression on those (Platt's sigmoid) is the
+    calibration, and the same out-of-fold values through it are the scores
+    the threshold is chosen on. The classifier kept is fitted on all images.
+    """
     stacked = _stack(examples, kind)
     if stacked is None:
         raise InputError(f"no {kind} candidates to train on")
@@ -242,28 +284,35 @@ def train_stage(kind, examples, folds=FOLDS, min_line_recall=MIN_LINE_RECALL, mi
         raise InputError(f"{kind}: the candidates are all {'correct' if y.all() else 'false'}; "
                          "training needs both (paint the truth of more pairs)")
     splits = _splits(y, groups, folds)
-    model = CalibratedClassifierCV(_classifier(), method="sigmoid", cv=splits, ensemble=False)
-    report(progress, 0.0, f"{kind}: fitting on {len(y)} candidates of {n_images} images", cancel)
-    model.fit(x, y)
-    # out-of-fold calibrated scores: the fold models' raw scores through the final calibrator
-    oof = np.zeros(len(y))
+    raw = np.zeros(len(y))
     for k, (train, test) in enumerate(splits):
-        report(progress, (k + 1) / (len(splits) + 1), f"{kind}: cross-validation fold {k + 1} of {len(splits)}",
-               cancel)
+        report(progress, k / (len(splits) + 1),
+               f"{kind}: cross-validation fold {k + 1} of {len(splits)}", cancel)
         if y[train].all() or not y[train].any():
-            oof[test] = y[train].mean()
+            raw[test] = 0.0
             continue
-        raw = _classifier().fit(x[train], y[train]).predict_proba(x[test])[:, 1]
-        oof[test] = model.calibrated_classifiers_[0].calibrators[0].predict(raw)
+        raw[test] = _classifier().fit(x[train], y[train]).decision_function(x[test])
+    calibrator = _calibrator().fit(raw[:, None], y)
+    oof = calibrator.predict_proba(raw[:, None])[:, 1]
+    report(progress, len(splits) / (len(splits) + 1), f"{kind}: fitting on {len(y)} candidates of "
+           f"{n_images} images", cancel)
+    model = {"classifier": _classifier().fit(x, y), "calibrator": calibrator}
+    if min_line_recall is None:
+        min_line_recall = MIN_LINE_RECALL[kind]
     threshold = choose_threshold(oof, y, groups, lines, lengths, min_line_recall, min_length_recall)
     report(progress, 1.0, f"{kind}: done", cancel)
     return model, _figures(kind, oof, threshold, y, groups, lines, lengths, n_images)
 
 
-def train(examples: Sequence[ImageExamples], folds: int = FOLDS, min_line_recall: float = MIN_LINE_RECALL,
-          min_length_recall: float = MIN_LENGTH_RECALL, sources: Sequence[str] = (), progress=None,
+def train(examples: Sequence[ImageExamples], folds: int = FOLDS,
+          min_line_recall: float | dict | None = None, min_length_recall: float = MIN_LENGTH_RECALL,
+          sources: Sequence[str] = (), progress=None,
           cancel=None) -> tuple[VerificationModel, list[StageFigures]]:
-    """Both stages' classifiers from labelled ``examples`` (only the 2D one without stereo pairs)."""
+    """Both stages' classifiers from labelled ``examples`` (only the 2D one without stereo pairs).
+
+    ``min_line_recall``: one share for both stages, or one per stage ({"2D": .., "3D": ..});
+    :data:`MIN_LINE_RECALL` when None.
+    """
     from threadpoolctl import threadpool_limits
 
     examples = list(examples)
@@ -271,25 +320,35 @@ def train(examples: Sequence[ImageExamples], folds: int = FOLDS, min_line_recall
     classifiers, thresholds, figures = {}, {}, []
     stereo = [e for e in examples if "3D" in e.features]
     kinds = [k for k in KINDS if k == "2D" or stereo]  # monocular images alone train the 2D classifier only
+    if min_line_recall is None:
+        recall = dict(MIN_LINE_RECALL)
+    elif isinstance(min_line_recall, dict):
+        recall = dict(min_line_recall)
+    else:
+        recall = dict.fromkeys(KINDS, min_line_recall)
     for i, kind in enumerate(kinds):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
         with threadpool_limits(1, user_api="openmp"):  # OpenMP threads spin on a busy machine (10x slower)
-            clf, fig = train_stage(kind, examples, folds, min_line_recall, min_length_recall,
+            clf, fig = train_stage(kind, examples, folds, recall[kind], min_length_recall,
                                    sub_progress(progress, i / len(kinds), (i + 1) / len(kinds)), cancel)
         classifiers[kind], thresholds[kind] = clf, fig.threshold
         figures.append(fig)
+    shares = ", ".join(f"{k} {100 * recall[k]:g} %" for k in kinds)
     card = {
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "model": {"classifier": "sklearn HistGradientBoostingClassifier", "settings": dict(_HGB),
-                  "calibration": "sigmoid on out-of-fold predictions (CalibratedClassifierCV, folds by image)"},
+                  "calibration": "sigmoid (logistic regression) on out-of-fold decision values, "
+                                 "folds by image"},
         "training": {"images": len(examples), "stereo_pairs": len(stereo), "sources": sorted(set(sources)),
                      "sizes": sorted({f"{e.size[0]}x{e.size[1]}" for e in examples}),
+                     "image_ids": [e.image_id for e in examples],
                      "labels": "chapter 4: correct when >= 90 % of its pixels lie on the 5 px band of the truth",
                      "seconds": None},
         "feature_definitions": {"2D": dict(FEATURES_2D), "3D": dict(FEATURES_3D)},
-        "threshold_rule": (f"highest threshold whose out-of-fold scores keep {100 * min_line_recall:g} % of the "
-                           f"true lines with a correct candidate and {100 * min_length_recall:g} % of the "
+        "threshold_rule": (f"each stage: the highest threshold at which out-of-fold scores keep "
+                           f"the true lines with a correct candidate ({shares})"
+                           f" and {100 * min_length_recall:g} % of the "
                            f"correct candidates' length ({folds}-fold cross-validation grouped by image)"),
         "cross_validation": {f.kind: {k: v for k, v in f.__dict__.items() if k != "kind"} for f in figures},
         "library_versions": library_versions(),

@@ -181,12 +181,11 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: Stere
         depth = depth_job.result()
     filtering = stages.run("3D filtering", filter_3d, replace_candidates(detection, verified_2d.kept), depth, pre,
                            params)
-    verified_3d = stages.run("3D verification", verify_3d, filtering, depth, verified_2d, features, pre.left_rgb,
-                             params)
+    verified_3d = stages.run("3D verification", verify_3d, filtering, depth, verified_2d, params)
     merging = stages.run("merging", merge_lines, verified_3d.kept, depth, features, pre, params,
                          with_progress=True)
     growing = stages.run("growing", grow_lines, merging.lines, depth, features, pre, params, with_progress=True)
-    growing = stages.run("growth guard", guard_growth, merging, growing, features, pre.left_rgb, params)
+    growing = stages.run("growth guard", guard_growth, merging, growing, verified_2d, params)
     lines = stages.run("outputs", energy_lines, growing.lines, depth, pre, params)
     return PipelineResult(preprocessing=pre, features=features, detection_2d=detection,
                           verification_2d=verified_2d, depth=depth, filtering_3d=filtering,

@@ -40,7 +40,7 @@ STAGE_2D = "2D verification"
 STAGE_3D = "3D verification"
 TEST = "verification"
 MODEL_FORMAT = "catenary.verification-model"
-MODEL_VERSION = 1
+MODEL_VERSION = 2
 SHIPPED_MODEL = resource("models", "verification.skops")
 """The default model, trained by the command in the README (section "Verification")."""
 KINDS = ("2D", "3D")
@@ -51,7 +51,11 @@ _FORBIDDEN = ("builtins.eval", "builtins.exec", "builtins.open", "builtins.getat
 
 @dataclass(frozen=True)
 class VerificationModel:
-    """The two classifiers (``"2D"``, ``"3D"``) with their thresholds and model card."""
+    """The two classifiers (``"2D"``, ``"3D"``) with their thresholds and model card.
+
+    Each is ``{"classifier": HistGradientBoostingClassifier, "calibrator": LogisticRegression}``:
+    the calibrator maps the classifier's decision value to a probability (Platt scaling).
+    """
 
     classifiers: dict
     thresholds: dict
@@ -65,8 +69,10 @@ class VerificationModel:
         features = np.asarray(features, np.float64)
         if not len(features):
             return np.zeros(0)
+        stage = self.classifiers[kind]
         with threadpool_limits(1, user_api="openmp"):  # a few hundred rows: threads cost more than they save
-            return self.classifiers[kind].predict_proba(features)[:, 1]
+            raw = stage["classifier"].decision_function(features)
+        return stage["calibrator"].predict_proba(raw[:, None])[:, 1]
 
 
 @dataclass(frozen=True)
@@ -88,6 +94,8 @@ class Verification:
     features: np.ndarray
     threshold: float
     enabled: bool = True
+    cues: ImageCues | None = field(default=None, compare=False, repr=False)
+    """The image's maps the features sampled, for the later stages (built once a pair)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "ids", frozen_array(self.ids, np.int64).reshape(-1))
@@ -107,14 +115,14 @@ class Verification:
 def verify_2d(candidates, features, rgb, params, model: VerificationModel | None = None) -> Verification:
     """Score 2D detection's candidates from their 2D features and remove those under the threshold."""
     candidates = tuple(candidates)
-    if params.verification == "on":
-        matrix = features_2d(candidates, ImageCues(rgb, features))
-    else:
-        matrix = np.zeros((len(candidates), 0))
-    return _decide(STAGE_2D, "2D", candidates, matrix, params, model)
+    if params.verification != "on":
+        return _decide(STAGE_2D, "2D", candidates, np.zeros((len(candidates), 0)), params, model)
+    cues = ImageCues(rgb, features)
+    verified = _decide(STAGE_2D, "2D", candidates, features_2d(candidates, cues), params, model)
+    return dataclasses.replace(verified, cues=cues)
 
 
-def verify_3d(filtering, depth, verification_2d: Verification, features, rgb, params,
+def verify_3d(filtering, depth, verification_2d: Verification, params,
               model: VerificationModel | None = None) -> Verification:
     """Score the candidates 2D verification kept from their 2D features and 3D filtering's measurements (3.2.5).
 
@@ -130,7 +138,7 @@ def verify_3d(filtering, depth, verification_2d: Verification, features, rgb, pa
     measured = {m.candidate_id: m for m in filtering.measurements}
     candidates = tuple(c for c in verification_2d.kept if c.id in measured)
     row = {int(i): k for k, i in enumerate(verification_2d.ids)}
-    cues = ImageCues(rgb, features)
+    cues = verification_2d.cues
     base = verification_2d.features[np.array([row[c.id] for c in candidates], np.int64)]
     measurements = [measured[c.id] for c in candidates]
     matrix = features_3d(candidates, measurements, depth, cues, params, base)
@@ -172,7 +180,8 @@ def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
 GUARD_TEST = "verification of the grown line"
 
 
-def guard_growth(merging, growing, features, rgb, params, model: VerificationModel | None = None):
+def guard_growth(merging, growing, verification_2d: Verification, params,
+                 model: VerificationModel | None = None):
     """Undo growing (3.2.7) where it made a line the 2D classifier no longer believes.
 
     A grown line is scored with the 2D features of its whole new extent; when
@@ -182,14 +191,14 @@ def guard_growth(merging, growing, features, rgb, params, model: VerificationMod
     rejection of the line's growth. Returns ``growing`` with those lines
     replaced by the merged ones.
     """
-    if params.verification != "on" or not growing.records:
+    if params.verification != "on" or not growing.records or verification_2d.cues is None:
         return growing
     model = _model(params, model)
     before = {line.id: line for line in merging.lines}
     grown = [(k, r) for k, r in enumerate(growing.records) if r.new_id != r.line_id and r.line_id in before]
     if not grown:
         return growing
-    cues = ImageCues(rgb, features)
+    cues = verification_2d.cues
     new_lines = [growing.lines[k] for k, _ in grown]
     old_lines = [before[r.line_id] for _, r in grown]
     scores = model.score("2D", features_2d(new_lines + old_lines, cues))
@@ -309,7 +318,9 @@ def _read_model(path: Path) -> VerificationModel:
         raise
     except Exception as exc:  # skops raises many kinds on a damaged file
         raise FileFormatError(path, f"unreadable verification model: {exc}") from None
-    if not isinstance(classifiers, dict) or set(classifiers) != set(thresholds):
+    parts = {"classifier", "calibrator"}
+    if not isinstance(classifiers, dict) or set(classifiers) != set(thresholds) or not all(
+            isinstance(c, dict) and set(c) == parts for c in classifiers.values()):
         raise FileFormatError(path, f"must hold the classifiers its card lists ({', '.join(sorted(thresholds))})")
     return VerificationModel(classifiers, {k: float(v) for k, v in thresholds.items()}, card, path)
 

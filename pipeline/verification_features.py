@@ -10,8 +10,10 @@ are processed as one array; a candidate's value is a median (or fraction)
 over its pairs.
 
 Profiles across a line are sampled along the direction from B1 to B2 at the
-pair's centre: inside (the centre), beside (``w/2 + 2`` px out on each
-side) and around (``w/2 + 3 .. w/2 + 10`` px out, for clutter).
+pair's centre: inside (the centre), beside (``w/2 + 2 s`` px out on each
+side) and around (``w/2 + 3 s .. w/2 + 10 s`` px out, for clutter), where
+``s`` is the image diagonal over a 960x540 image's (at least 1): the same
+neighbourhood of the scene at any resolution of the same camera.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-FEATURES_VERSION = 1
+FEATURES_VERSION = 2
 """Changes whenever a feature's definition changes: a model trained on other features is refused."""
 
 FEATURES_2D: tuple[tuple[str, str], ...] = (
@@ -44,8 +46,9 @@ FEATURES_2D: tuple[tuple[str, str], ...] = (
     ("border_gradient", "median gradient magnitude on both borders / Canny's high threshold (eq. 31)"),
     ("gradient_balance", "smaller / larger median gradient magnitude of the two borders"),
     ("gradient_spread", "interquartile range / median of the border gradient magnitude"),
-    ("clutter", "fraction of Canny edge pixels 3-10 px beside the borders (other edges around)"),
-    ("clutter_gradient", "median gradient magnitude 3-10 px beside the borders / Canny's high threshold"),
+    ("clutter", "fraction of Canny edge pixels 3s-10s px beside the borders (other edges around)"),
+    ("clutter_gradient", ("median gradient magnitude 3s-10s px beside the borders / Canny's high "
+                          "threshold")),
     ("centre_edges", "fraction of centre pixels that are Canny edge pixels (3.2.3.3)"),
 )
 """2D features, in order: (name, one-line definition)."""
@@ -68,6 +71,7 @@ NAMES_3D = NAMES_2D + tuple(name for name, _ in FEATURES_3D)
 _CLUTTER_OFFSETS = np.arange(3.0, 11.0, 1.0)
 _SIDE_GAP = 2.0
 _REMAP_WIDTH = 4096
+_REFERENCE_DIAGONAL = float(np.hypot(960, 540))
 
 
 def _sample(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -136,6 +140,7 @@ class ImageCues:
         height, width = self.rgb.shape[:2]
         self.shape = (height, width)
         self.diagonal = float(np.hypot(width, height))
+        self.scale = max(1.0, self.diagonal / _REFERENCE_DIAGONAL)  # profile offsets are times this
 
     def lab(self, xy: np.ndarray) -> np.ndarray:
         """CIE Lab (L 0..100) at ``(x, y)`` points, (N, 3)."""
@@ -192,7 +197,7 @@ def features_2d(lines, cues: ImageCues) -> np.ndarray:
     f["direction_diff"] = _median(np.abs(_tangent_sin(lines, pairs, counts)), owner, n)
 
     # profiles across the line: inside, beside (both sides), around (clutter)
-    side = (w / 2 + _SIDE_GAP)[:, None] * normal
+    side = (w / 2 + _SIDE_GAP * cues.scale)[:, None] * normal
     lab_in, lab_a, lab_b = cues.lab(centre), cues.lab(centre - side), cues.lab(centre + side)
     inside, a, b = lab_in[:, 0], lab_a[:, 0], lab_b[:, 0]
     ca, cb = a - inside, b - inside
@@ -222,7 +227,7 @@ def features_2d(lines, cues: ImageCues) -> np.ndarray:
     f["gradient_balance"] = np.minimum(g1, g2) / np.maximum(np.maximum(g1, g2), 1e-9)
     f["gradient_spread"] = _iqr_ratio(np.r_[m1, m2], np.r_[owner, owner], n)
 
-    offsets = (w / 2)[:, None] + _CLUTTER_OFFSETS[None, :]
+    offsets = (w / 2)[:, None] + cues.scale * _CLUTTER_OFFSETS[None, :]
     around = np.concatenate([centre[:, None, :] - offsets[..., None] * normal[:, None, :],
                              centre[:, None, :] + offsets[..., None] * normal[:, None, :]], axis=1)
     flat = around.reshape(-1, 2)
@@ -295,7 +300,7 @@ def features_3d(lines, measurements, depth, cues: ImageCues, params, base: np.nd
     delta = pairs[:, 2:4] - pairs[:, 0:2]
     w = np.maximum(np.hypot(delta[:, 0], delta[:, 1]), 1e-6)
     mid = (pairs[:, 0:2] + pairs[:, 2:4]) / 2
-    side = (w / 2 + 3.0)[:, None] * delta / w[:, None]
+    side = (w / 2 + 3.0 * cues.scale)[:, None] * delta / w[:, None]
     beside = (_sample(disparity, mid - side) + _sample(disparity, mid + side)) / 2
     e["disparity_beside"] = _median(beside - raw, owner, n) / np.maximum(d_med, 0.5)
     extra = np.stack([e[name] for name, _ in FEATURES_3D], axis=1)

@@ -35,8 +35,7 @@ def runs():
 @pytest.fixture(scope="module")
 def trained(runs):
     examples = [examples_from_result(str(s), "test", *runs[s], OFF) for s in TRAIN_SEEDS]
-    # a few small pairs: a threshold that keeps every true line out of fold
-    return train(examples, folds=4, min_line_recall=1.0, min_length_recall=0.99)
+    return train(examples, folds=4)  # the default threshold rule (99 % of the lines 2D, 97 % 3D)
 
 
 @pytest.fixture()
@@ -51,7 +50,9 @@ def test_a_model_trained_on_a_few_pairs_removes_most_false_candidates_of_other_p
     false_before = false_after = lines = lines_kept = 0
     for seed in TEST_SEEDS:
         ex = examples_from_result(str(seed), "test", *runs[seed], OFF)
-        keep = model.score("2D", ex.features["2D"]) >= model.thresholds["2D"]
+        # a candidate survives both stages: 2D verification, then 3D verification
+        keep = ((model.score("2D", ex.features["2D"]) >= model.thresholds["2D"])
+                & (model.score("3D", ex.features["3D"]) >= model.thresholds["3D"]))
         y, line_ids = ex.labels["2D"], ex.line_ids["2D"]
         false_before += int(np.count_nonzero(~y))
         false_after += int(np.count_nonzero(~y & keep))
@@ -59,8 +60,8 @@ def test_a_model_trained_on_a_few_pairs_removes_most_false_candidates_of_other_p
         lines += len(present)
         lines_kept += len(set(line_ids[y & keep].tolist()))
     assert false_before > 50
-    assert false_after <= 0.2 * false_before  # measured: 320 -> 1
-    assert lines_kept >= 0.9 * lines  # measured: 6 of 6
+    assert false_after <= 0.2 * false_before
+    assert lines_kept >= 0.9 * lines
 
 
 def test_the_stage_removes_candidates_under_the_threshold_with_a_rejection_that_carries_the_score(runs, model_file):

@@ -6,6 +6,7 @@ import sys
 import time
 from pathlib import Path
 
+from annotations.training import MIN_LENGTH_RECALL, MIN_LINE_RECALL
 from pipeline.errors import InputError
 from pipeline.parameters import Parameters
 from pipeline.progress import TerminalProgress
@@ -24,10 +25,16 @@ def add_arguments(parser) -> None:
     parser.add_argument("--params", type=Path, help="parameters file the detector runs with (TABLE 7 defaults "
                         "otherwise; verification is always off while collecting)")
     parser.add_argument("--folds", type=int, default=5, help="cross-validation folds, by image (default 5)")
-    parser.add_argument("--min-line-recall", type=float, default=0.99,
-                        help="threshold rule: keep this share of the true lines (default 0.99)")
-    parser.add_argument("--min-length-recall", type=float, default=0.95,
-                        help="threshold rule: keep this share of the correct candidates' length (default 0.95)")
+    parser.add_argument("--min-line-recall", type=float, default=MIN_LINE_RECALL["2D"],
+                        help="threshold rule of 2D verification: keep this share of the true "
+                             f"lines out of fold (default {MIN_LINE_RECALL['2D']:g})")
+    parser.add_argument("--min-line-recall-3d", type=float, default=MIN_LINE_RECALL["3D"],
+                        help=f"the same for 3D verification (default {MIN_LINE_RECALL['3D']:g})")
+    parser.add_argument("--min-length-recall", type=float, default=MIN_LENGTH_RECALL,
+                        help="threshold rule: also keep this share of the correct candidates' "
+                             f"length (default {MIN_LENGTH_RECALL:g})")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="processes running the detector on the projects' pairs (default 1)")
     mono = parser.add_argument_group("single images (2D features only)")
     mono.add_argument("--mono", action="store_true", help="also train on single images")
     mono.add_argument("--images", type=Path, help="folder of images")
@@ -49,7 +56,11 @@ def run(args) -> int:
         raise InputError(f"--out {args.out}: the model file must end in .skops")
     if args.folds < 2:
         raise InputError(f"--folds {args.folds}: need at least 2")
-    for name in ("min_line_recall", "min_length_recall"):
+    if not 1 <= args.workers <= 64:
+        raise InputError(f"--workers must lie in 1..64, got {args.workers}")
+    if not 0 <= args.min_length_recall <= 1:
+        raise InputError(f"--min-length-recall must lie in [0, 1], got {args.min_length_recall}")
+    for name in ("min_line_recall", "min_line_recall_3d"):
         if not 0 < getattr(args, name) <= 1:
             raise InputError(f"--{name.replace('_', '-')} must lie in (0, 1], got {getattr(args, name)}")
     params = Parameters.load(args.params) if args.params else Parameters()
@@ -60,14 +71,16 @@ def run(args) -> int:
     examples, names = [], []
     for i, project in enumerate(projects):
         examples += collect_project(project, params, truth_source=args.truth,
-                                    progress=sub_progress(progress, i / sources, (i + 1) / sources))
+                                    progress=sub_progress(progress, i / sources, (i + 1) / sources),
+                                    workers=args.workers)
         names.append(str(project.folder))
     if args.mono:
         examples += collect_mono(args.images, args.gt, args.format, params,
                                  progress=sub_progress(progress, len(projects) / sources, (sources - 1) / sources))
         names.append(str(args.images))
     collected = time.perf_counter() - started
-    model, figures = train(examples, args.folds, args.min_line_recall, args.min_length_recall, names,
+    recall = {"2D": args.min_line_recall, "3D": args.min_line_recall_3d}
+    model, figures = train(examples, args.folds, recall, args.min_length_recall, names,
                            progress=sub_progress(progress, (sources - 1) / sources, 1.0))
     save_model(model, args.out)
     print(f"{len(examples)} images: detector {collected:.1f} s, training {model.card['training']['seconds']:.1f} s")
