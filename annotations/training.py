@@ -346,7 +346,7 @@ def train(examples: Sequence[ImageExamples], folds: int = FOLDS,
                      "labels": "chapter 4: correct when >= 90 % of its pixels lie on the 5 px band of the truth",
                      "seconds": None},
         "feature_definitions": {"2D": dict(FEATURES_2D), "3D": dict(FEATURES_3D)},
-        "threshold_rule": (f"each stage: the highest threshold at which out-of-fold scores keep "
+        "threshold_rule": (f"each stage: the highest threshold at which out-of-fold scores keep a share of "
                            f"the true lines with a correct candidate ({shares})"
                            f" and {100 * min_length_recall:g} % of the "
                            f"correct candidates' length ({folds}-fold cross-validation grouped by image)"),
