@@ -213,7 +213,8 @@ def export_labelme(truth: Truth, path: str | Path, image_path: str | None = None
 
 # ---------------------------------------------------------------------- mask PNGs
 def masks_from_image(mask: np.ndarray, binary: bool | None = None) -> list[tuple[int, np.ndarray]]:
-    """Instances of a mask image: ids, or 8-connected components when it is binary (auto when None)."""
+    """Instances of a mask image: ids, or 8-connected components when it is binary (auto when
+    None)."""
     mask = np.asarray(mask)
     values = np.unique(mask[mask != 0])
     if binary is None:
@@ -290,19 +291,21 @@ def read_bsds_mat(path: str | Path, annotator: int = 0) -> np.ndarray:
 
 
 def import_bsds_mat(path: str | Path, pair_id: str | None = None, annotator: int = 0) -> Truth:
-    """Truth from a BSDS/PLD-UAV ``.mat``: its boundary pixels, instances by 8-connected components."""
+    """Truth from a BSDS/PLD-UAV ``.mat``: its boundary pixels, instances by 8-connected
+    components."""
     path = Path(path)
     mask = read_bsds_mat(path, annotator)
     return _truth_from(pair_id or path.stem, split_components(mask), mask.shape)
 
 
 def export_bsds_mat(truth: Truth, path: str | Path) -> Path:
-    """Write the truth as a BSDS ground-truth ``.mat`` (one annotator, 0/1 uint8 Boundaries), atomically."""
+    """Write the truth as a BSDS ground-truth ``.mat`` (one annotator, 0/1 uint8 Boundaries),
+    atomically."""
     path = Path(path)
     cells = np.empty((1, 1), dtype=object)
     cells[0, 0] = {"Boundaries": (truth.instance_mask() != 0).astype(np.uint8)}
     buffer = io.BytesIO()
-    scipy.io.savemat(buffer, {"groundTruth": cells})
+    scipy.io.savemat(buffer, {"groundTruth": cells})  # type: ignore[arg-type]  # file objects: see its docs
     return saving(".mat file", path, lambda: atomic_write_bytes(path, buffer.getvalue()))
 
 
@@ -321,12 +324,14 @@ def import_truth(path: str | Path, pair_id: str | None = None, default_width: fl
 
 # ---------------------------------------------------------------------- COCO instance JSON
 COCO_UPSAMPLE = 4
-"""Outlines are traced on the mask enlarged this much, so a polygon runs 1 / (2 * COCO_UPSAMPLE) px inside
-the pixel edges of its band: every point-in-polygon rasteriser gives back exactly the band's pixels."""
+"""Outlines are traced on the mask enlarged this much, so a polygon runs 1 / (2 * COCO_UPSAMPLE) px
+inside the pixel edges of its band: every point-in-polygon rasteriser gives back exactly the band's
+pixels."""
 
 
 def _coco_polygons(component: np.ndarray) -> list[list[float]] | None:
-    """Outline polygons (COCO's pixel-edge coordinates) of one 8-connected component; None if it has holes."""
+    """Outline polygons (COCO's pixel-edge coordinates) of one 8-connected component; None if it has
+    holes."""
     s = COCO_UPSAMPLE
     big = cv2.resize(component.astype(np.uint8), None, fx=s, fy=s, interpolation=cv2.INTER_NEAREST)
     contours, hierarchy = cv2.findContours(big, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
@@ -356,7 +361,8 @@ def truths_to_coco(items, categories: tuple[str, ...] | None = None) -> dict:
     items = list(items)
     labels = list(categories or sorted({line.label for truth, _ in items for line in truth.lines}))
     category = {label: k + 1 for k, label in enumerate(labels)}
-    images, annotations = [], []
+    images: list[dict[str, Any]] = []
+    annotations: list[dict[str, Any]] = []
     for image_id, (truth, file_name) in enumerate(items, start=1):
         w, h = truth.image_size
         images.append({"id": image_id, "file_name": file_name, "width": w, "height": h})
@@ -364,13 +370,15 @@ def truths_to_coco(items, categories: tuple[str, ...] | None = None) -> dict:
             mask = line.mask(truth.shape)
             if not mask.any():
                 continue
-            polygons: list | None = []
+            polygons: list | None = None
+            outlines: list = []
             for _, comp in split_components(mask):
                 outline = _coco_polygons(comp)
                 if outline is None:
-                    polygons = None
                     break
-                polygons.extend(outline)
+                outlines.extend(outline)
+            else:
+                polygons = outlines
             ys, xs = np.nonzero(mask)
             x0, y0 = int(xs.min()), int(ys.min())
             annotations.append({
@@ -404,7 +412,7 @@ def _polygon_mask(polygon: list[float], shape: tuple[int, int]) -> np.ndarray:
     cx, cy = np.meshgrid(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5)
     inside = np.zeros(cx.shape, bool)
     a, b = pts, np.roll(pts, -1, axis=0)
-    for (ax, ay), (bx, by) in zip(a, b):
+    for (ax, ay), (bx, by) in zip(a, b, strict=True):
         crosses = (ay > cy) != (by > cy)
         with np.errstate(divide="ignore", invalid="ignore"):
             x_at = ax + (cy - ay) * (bx - ax) / (by - ay)
@@ -424,7 +432,8 @@ def _rle_mask(counts: list[int], shape: tuple[int, int]) -> np.ndarray:
 
 def import_coco(path: str | Path) -> dict[str, Truth]:
     """Truth per image of a COCO instance JSON (polygons or uncompressed RLE), keyed by pair id
-    (the file name's stem without ``_left``); lines keep ``attributes.line_id`` when it is unique."""
+    (the file name's stem without ``_left``); lines keep ``attributes.line_id`` when it is
+    unique."""
     path = Path(path)
     doc = read_json(path, "COCO")
     reader = StrictReader(path)
@@ -462,15 +471,17 @@ def import_coco(path: str | Path) -> dict[str, Truth]:
         else:
             raise reader.fail(f"{at}.segmentation",
                               "must be polygons or uncompressed RLE ({'counts': [...]})")
-        attributes = item.get("attributes") if isinstance(item.get("attributes"), dict) else {}
+        attributes = item.get("attributes")
+        if not isinstance(attributes, dict):
+            attributes = {}
         line_id = attributes.get("line_id")
         category = names.get(item.get("category_id"), DEFAULT_LABEL)
         lines[image_id].append((line_id if isinstance(line_id, int) else None, category, mask))
     out = {}
     for image_id, (file_name, shape) in images.items():
         found = lines[image_id]
-        ids = [k for k, _, _ in found]
-        keep = all(isinstance(k, int) and 1 <= k <= 65535 for k in ids) and len(set(ids)) == len(ids)
+        ids = [k for k, _, _ in found if isinstance(k, int)]
+        keep = len(ids) == len(found) and all(1 <= k <= 65535 for k in ids) and len(set(ids)) == len(ids)
         instances = [LineInstance(ids[n] if keep else n + 1, tuple(run_strokes(mask)), label)
                      for n, (_, label, mask) in enumerate(found) if mask.any()]
         pair_id = _stem_pair_id(file_name, path)

@@ -8,8 +8,9 @@ Layout (paths in the project file are relative to the folder)::
       pairs/<id>_left.png, <id>_right.png   rectified + cropped pair images
       truth/<id>.json, <id>_mask.png   strokes (source) and derived instance mask
       synthetic/<id>_truth.npz, <id>_scene.json   generator-only exact truth
-      footage/                         optional raw streams; the project file's "footage" entry names
-                                       "left", "right" and optionally their own "calibration"
+      footage/                         optional raw streams; the project file's "footage"
+                                       entry names "left", "right" and optionally their own
+                                       "calibration"
       runs/<name>/                     detection runs (see annotations.runs)
 
 A :class:`Project` is an immutable value; :class:`ProjectStore` loads,
@@ -29,6 +30,7 @@ only ever read.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import re
 from dataclasses import dataclass, field
@@ -73,9 +75,11 @@ def _leaves(value: str) -> str | None:
 
 
 def inside_folder(folder: Path, value: str) -> Path:
-    """``folder / value``; InputError when it leads outside ``folder`` (absolute, ``..``, or through a link).
+    """``folder / value``; InputError when it leads outside ``folder`` (absolute, ``..``, or through
+    a link).
 
-    Only the components below ``folder`` are looked at (one ``lstat`` each); a link among them is followed.
+    Only the components below ``folder`` are looked at (one ``lstat`` each); a link among them is
+    followed.
     """
     why = _leaves(value)
     if why is None:
@@ -144,11 +148,13 @@ class Project:
         return self.folder / PROJECT_FILE
 
     def path(self, relative: str) -> Path:
-        """A path of the project file resolved against the folder; InputError when it leads out of it."""
+        """A path of the project file resolved against the folder; InputError when it leads out of
+        it."""
         return inside_folder(self.folder, relative)
 
     def pair_image_paths(self, pair_id: str) -> tuple[Path, Path]:
-        """The (left, right) image files of a pair: inside the folder, or where an external pair names them"""
+        """The (left, right) image files of a pair: inside the folder, or where an external pair
+        names them"""
         entry = self.pair(pair_id)
         if entry.external:
             return Path(entry.left), Path(entry.right)
@@ -185,7 +191,8 @@ class Project:
 
     def footage_calibration(self):
         """The calibration that rectifies the footage's frames: the footage's own ``calibration``
-        (the raw rig at the footage's size) when the project records one, else :meth:`calibration`."""
+        (the raw rig at the footage's size) when the project records one, else
+        :meth:`calibration`."""
         path = (self.footage or {}).get("calibration")
         if path is None:
             return self.calibration()
@@ -216,18 +223,18 @@ class Project:
             raise InputError(f"{path}: the truth is for pair {truth.pair_id!r}, the project expects {pair_id!r}")
         return truth
 
-    # ------------------------------------------------------------------ changes (write and return the new project)
+    # --------------------------------------------------- changes (write and return the new project)
     def save(self) -> Path:
         """Merge this value into the project file under its lock (see :class:`ProjectStore`)."""
         ProjectStore(self.folder).save(self)
         return self.file
 
-    def saved(self) -> "Project":
+    def saved(self) -> Project:
         """:meth:`save` and return the project as written (with what other writers added)."""
         return ProjectStore(self.folder).save(self)
 
     def add_pair(self, pair_id: str, left_rgb: np.ndarray, right_rgb: np.ndarray, source: dict | None = None,
-                 truth: Truth | None = None, rectified: bool = True) -> "Project":
+                 truth: Truth | None = None, rectified: bool = True) -> Project:
         """Write the pair's images (and truth) atomically, add it, save the project file."""
         check_name(pair_id, "pair id")
         if pair_id in self.pair_ids:
@@ -242,7 +249,7 @@ class Project:
         left, right = f"pairs/{pair_id}_left.png", f"pairs/{pair_id}_right.png"
         for rel, image in ((left, left_rgb), (right, right_rgb)):
             target = self.path(rel)
-            saving("pair image", target, lambda target=target, image=image: atomic_write_image(target, image))
+            saving("pair image", target, functools.partial(atomic_write_image, target, image))
         entry = PairEntry(pair_id, left, right, bool(rectified), source, None)
         project = dataclasses.replace(self, pairs=self.pairs + (entry,))
         if truth is not None:
@@ -250,8 +257,9 @@ class Project:
         return project.saved()
 
     def add_external_pair(self, pair_id: str, left: str | Path, right: str | Path, rectified: bool = True,
-                          source: dict | None = None) -> "Project":
-        """Add a pair whose images stay where they are (outside the folder); they are read, never written."""
+                          source: dict | None = None) -> Project:
+        """Add a pair whose images stay where they are (outside the folder); they are read, never
+        written."""
         check_name(pair_id, "pair id")
         if pair_id in self.pair_ids:
             raise InputError(f"project {self.name!r} already has a pair {pair_id!r}")
@@ -264,7 +272,7 @@ class Project:
                           _check_source(source, f"pair {pair_id}"), None, external=True)
         return dataclasses.replace(self, pairs=self.pairs + (entry,)).saved()
 
-    def set_truth(self, pair_id: str, truth: Truth) -> "Project":
+    def set_truth(self, pair_id: str, truth: Truth) -> Project:
         """Save ``truth`` as the pair's truth file (+ mask), record it, save the project file."""
         entry = self.pair(pair_id)
         if truth.pair_id != pair_id:
@@ -277,7 +285,7 @@ class Project:
         pairs = tuple(new if p.id == pair_id else p for p in self.pairs)
         return dataclasses.replace(self, pairs=pairs).saved()
 
-    def with_run(self, run: RunEntry) -> "Project":
+    def with_run(self, run: RunEntry) -> Project:
         """Record ``run`` (replacing a run of the same name) and save the project file."""
         check_name(run.name, "run name")
         for value in (run.folder, run.parameters):
@@ -294,7 +302,8 @@ class Project:
 
 
 class ProjectStore:
-    """Loads, locks, merges and saves one folder's project file; :class:`Project` stays a plain value.
+    """Loads, locks, merges and saves one folder's project file; :class:`Project` stays a plain
+    value.
 
     :meth:`save` merges three ways under the file's lock (annotations.store):
     pairs by id and runs by name, so a writer never drops what it did not change.
@@ -310,7 +319,8 @@ class ProjectStore:
         return open_project(self.folder)
 
     def _reader(self) -> StrictReader:
-        """Merges read fields strictly but leave paths to :meth:`Project.path`, which checks every use."""
+        """Merges read fields strictly but leave paths to :meth:`Project.path`, which checks every
+        use."""
         reader = StrictReader(self.file)
         reader.check_paths = False
         return reader
@@ -335,7 +345,8 @@ class ProjectStore:
             return False  # being replaced right now, or damaged: the next save reports it
 
     def refresh(self, project: Project) -> Project:
-        """``project`` with the changes other writers saved since its base; its own unsaved changes kept."""
+        """``project`` with the changes other writers saved since its base; its own unsaved changes
+        kept."""
         from .store import merge_documents
 
         theirs = self._read()
@@ -380,7 +391,8 @@ def create_project(folder: str | Path, name: str, calibration=None) -> Project:
 
 
 def open_project(folder: str | Path) -> Project:
-    """Read a project (the folder or its project file) strictly: errors name file, field and problem."""
+    """Read a project (the folder or its project file) strictly: errors name file, field and
+    problem."""
     folder = Path(folder)
     file = folder if folder.name == PROJECT_FILE or folder.is_file() else folder / PROJECT_FILE
     if not file.is_file():

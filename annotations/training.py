@@ -22,7 +22,8 @@ import datetime as _dt
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -94,29 +95,11 @@ def training_parameters(params: Parameters | None) -> Parameters:
     return (params or Parameters()).replace(verification="off")
 
 
-def _pair_examples(folder: str, pid: str, params: Parameters, truth_source: str, progress=None,
-                   cancel=None) -> ImageExamples:
-    """Run the pipeline on one pair of the project in ``folder`` and label its candidates."""
-    from pipeline.run import run_pipeline
-
-    from .project import open_project
-    from .runs import synthetic_truth
-
-    project = open_project(folder)
-    left, right = project.load_pair(pid)
-    result = run_pipeline(left, right, project.calibration(), params,
-                          rectified=project.pair(pid).rectified, progress=progress, cancel=cancel)
-    truth = (synthetic_truth(project, pid) if truth_source == "synthetic"
-             else project.load_truth(pid).instance_mask())
-    return examples_from_result(f"{project.name}/{pid}", str(project.folder), result, truth, params)
-
-
-def collect_project(project, params: Parameters | None = None,
-                    pair_ids: Sequence[str] | None = None, truth_source: str = "project",
-                    progress=None, cancel=None, workers: int = 1) -> list[ImageExamples]:
-    """Run the pipeline (verification off) on each pair of ``project`` with truth, label candidates.
-
-    ``workers`` > 1 runs the pairs in that many processes (``annotations.executor.worker_pool``).
+def collect_project(project, params: Parameters | None = None, pair_ids: Sequence[str] | None = None,
+                    truth_source: str = "project", progress=None, cancel=None,
+                    executor=None) -> list[ImageExamples]:
+    """Run the pipeline (verification off) on every pair of ``project`` with truth and label its
+    candidates; with an ``executor`` (annotations.executor) the pairs run on its workers.
     """
     params = training_parameters(params)
     wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
@@ -124,31 +107,45 @@ def collect_project(project, params: Parameters | None = None,
         wanted = [p for p in wanted if project.load_truth(p) is not None]
     if not wanted:
         raise InputError(f"project {project.name!r} has no pair with ground truth to train on")
-    folder, n = str(project.folder), len(wanted)
-    if workers <= 1:
-        out = []
-        for i, pid in enumerate(wanted):
-            report(progress, i / n, f"{project.name}/{pid}: running the detector", cancel)
-            out.append(_pair_examples(folder, pid, params, truth_source,
-                                      sub_progress(progress, i / n, (i + 1) / n), cancel))
-        return out
-    from concurrent.futures import as_completed
+    if executor is not None:
+        from .executor import map_ordered
 
-    from .executor import worker_pool
+        executor.require_folder(str(project.folder))
+        tasks = {pid: (str(project.folder), pid, params, truth_source) for pid in wanted}
+        return list(map_ordered(executor, _pair_task, tasks, progress, cancel).values())
+    calibration = project.calibration()
+    out = []
+    for i, pid in enumerate(wanted):
+        report(progress, i / len(wanted), f"{project.name}/{pid}: running the detector", cancel)
+        pair_progress = sub_progress(progress, i / len(wanted), (i + 1) / len(wanted))
+        out.append(_pair_examples(project, pid, params, truth_source, calibration, pair_progress,
+                                  cancel))
+    return out
 
-    with worker_pool(min(workers, n)) as pool:
-        futures = {pool.submit(_pair_examples, folder, pid, params, truth_source): pid
-                   for pid in wanted}
-        try:
-            for i, future in enumerate(as_completed(futures), start=1):
-                report(progress, i / n, f"{project.name}/{futures[future]}: labelled ({i}/{n})",
-                       cancel)
-        except BaseException:
-            for future in futures:
-                future.cancel()  # pairs not started yet; the running ones finish
-            raise
-        order = {pid: k for k, pid in enumerate(wanted)}
-        return [f.result() for f in sorted(futures, key=lambda f: order[futures[f]])]
+
+def _pair_examples(project, pid, params, truth_source, calibration, progress=None, cancel=None):
+    from pipeline.run import run_pipeline
+
+    from .runs import synthetic_truth
+
+    left, right = project.load_pair(pid)
+    result = run_pipeline(left, right, calibration, params, rectified=project.pair(pid).rectified,
+                          progress=progress, cancel=cancel)
+    truth = (synthetic_truth(project, pid) if truth_source == "synthetic"
+             else project.load_truth(pid).instance_mask())
+    return examples_from_result(f"{project.name}/{pid}", str(project.folder), result, truth, params)
+
+
+def _pair_task(folder: str, pid: str, params: Parameters, truth_source: str,
+               cancel=None) -> ImageExamples:
+    """A worker's task: one pair's labelled candidates (the worker opens the project itself)."""
+    from .executor import task_cancel
+    from .project import open_project
+
+    project = open_project(folder)
+    with task_cancel(cancel) as token:
+        return _pair_examples(project, pid, params, truth_source, project.calibration(),
+                              cancel=token)
 
 
 def collect_mono(images_folder, gt_folder, fmt: str = "bsds", params: Parameters | None = None, progress=None,
@@ -335,8 +332,8 @@ def train(examples: Sequence[ImageExamples], folds: int = FOLDS,
         classifiers[kind], thresholds[kind] = clf, fig.threshold
         figures.append(fig)
     shares = ", ".join(f"{k} {100 * recall[k]:g} %" for k in kinds)
-    card = {
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    card: dict[str, Any] = {
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "model": {"classifier": "sklearn HistGradientBoostingClassifier", "settings": dict(_HGB),
                   "calibration": "sigmoid (logistic regression) on out-of-fold decision values, "
                                  "folds by image"},

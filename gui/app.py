@@ -10,6 +10,7 @@ and refuses to drop unsaved work without asking.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import traceback
@@ -21,6 +22,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 from pipeline.errors import Cancelled, CatenaryError
 
 from .annotate_pane import AnnotatePane
+from .cluster_settings import edit_cluster, load_setting
 from .compare_pane import ComparePane
 from .dialogs import plain_message, run_with_progress, show_error
 from .document import ProjectDocument
@@ -67,7 +69,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.compare_pane = ComparePane(self.document)
         self.tabs = QtWidgets.QTabWidget()
         self.tabs.setDocumentMode(True)
-        for name, pane in zip(PANES, self.panes()):
+        for name, pane in zip(PANES, self.panes(), strict=True):
             self.tabs.addTab(pane, name)
         self.tabs.setCurrentIndex(1)
         self.tabs.currentChanged.connect(self._tab_changed)
@@ -173,6 +175,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self._action(run, "Run on &this pair", self._run_pair, "F5", "Run every stage on the current pair")
         self._action(run, "Run on &all pairs", self._run_all, "Shift+F5", "Run every stage on every pair and score it")
         self._action(run, "&Cancel run", self.pipeline_pane.cancel, "Ctrl+.")
+        self._action(run, "Run on a c&luster...", lambda: edit_cluster(self),
+                     tip="Where Run on all pairs runs: a Dask cluster, or this machine")
+        load_setting(self)
         run.addSeparator()
         self._action(run, "T&rain verification...", lambda: open_train_dialog(self), tip="Train the verification "
                      "stage on this project's ground truth, then re-run")
@@ -413,7 +418,7 @@ class MainWindow(QtWidgets.QMainWindow):
                     ("T", "tolerance band"),
                     ("Enter / Esc", "finish / cancel a polyline")]
         sections = [("Everywhere", window)]
-        for name, pane in zip(PANES, self.panes()):
+        for name, pane in zip(PANES, self.panes(), strict=True):
             rows = list(pane.shortcuts()) if hasattr(pane, "shortcuts") else []
             if pane is self.annotate_pane and not rows:
                 rows = annotate
@@ -452,10 +457,8 @@ def _excepthook(window_ref: list) -> callable:
             return
         traceback.print_exception(kind, exc, tb)
         parent = window_ref[0] if window_ref else None
-        try:
+        with contextlib.suppress(Exception):  # never let the hook itself fail
             show_error(parent, "Something went wrong", plain_message(exc))
-        except Exception:  # never let the hook itself fail
-            pass
     return hook
 
 

@@ -280,7 +280,7 @@ def _joint_fits(joints: list[_Joint], angle_step: float) -> list[tuple[BorderFit
     group = np.repeat(np.arange(len(borders)), [len(border) for border in borders])
     fits = fit_groups(np.concatenate(borders).astype(np.float64), group, len(borders), angle_step)
     listed = fits.fit_list(range(len(borders)))
-    return list(zip(listed[0::2], listed[1::2]))
+    return list(zip(listed[0::2], listed[1::2], strict=True))
 
 
 def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, disparity: np.ndarray,
@@ -291,7 +291,7 @@ def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, dis
     def fail(test, measured, limit, pixels=None, detail=""):
         return _failure(a.id, b.id, joint.ends, links, test, measured, limit, pixels, detail)
 
-    for k, (fit, border) in enumerate(zip(fits, (joint.border1, joint.border2)), start=1):
+    for k, (fit, border) in enumerate(zip(fits, (joint.border1, joint.border2), strict=True), start=1):
         failure = border_fit_failure(fit, params)
         if failure is not None:
             return fail(f"joint border {k} {failure[0]}", failure[1], failure[2], pixels=border)
@@ -414,7 +414,7 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
     with the shortest gap; the merged line replaces both and is tested again.
     """
     current = {line.id: line for line in lines}
-    members = {line.id: (line.id,) for line in lines}
+    members: dict[int, tuple[int, ...]] = {line.id: (line.id,) for line in lines}
     used = [line.id for line in lines] + [s for line in lines for s in line.source_ids]
     next_id = max(used, default=0) + 1
     disparity = np.asarray(depth.disparity, dtype=np.float32)
@@ -447,14 +447,15 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
             else:
                 joints.append((k, tested_angles))
         for done, ((k, joint), fits) in enumerate(zip(joints, _joint_fits([j for _, j in joints],
-                                                                            params.parabola_angle_step))):
+                                                                            params.parabola_angle_step), strict=True)):
             outcomes[k] = _gap_test(joint, fits, next_id, disparity, params)
             if done % 16 == 0:
                 fraction = max(fraction, min(0.95, (n_tested + k) / (expected_tests + len(records) * n)))
                 report(progress, fraction, f"merging: {n_tested + k} pairs tested, {len(records)} merged",
                        cancel)
         n_tested += len(todo)
-        for key, outcome in zip(todo, outcomes):
+        for key, outcome in zip(todo, outcomes, strict=True):
+            assert outcome is not None  # every pair got one above
             if outcome.failure is not None:
                 rejections.append(outcome.failure)
             elif outcome.merged is not None:
@@ -463,12 +464,13 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
             break
         _, (i, j) = min((o.gap, key) for key, o in passing.items())
         outcome = passing[(i, j)]
-        merged = outcome.merged
+        merged, record = outcome.merged, outcome.record
+        assert merged is not None and record is not None  # passing holds merges only
         if merged.id != next_id:  # tested in an earlier round: give it the next free id
             merged = line_from_pairs(next_id, merged.pairs, merged.border1, merged.border2, merged.fit1,
                                      merged.fit2, merged.source_ids)
-            outcome = _Outcome(merged, replace(outcome.record, new_id=next_id), outcome.gap)
-        records.append(outcome.record)
+            record = replace(record, new_id=next_id)
+        records.append(record)
         members[merged.id] = members.pop(i) + members.pop(j)
         for lid in (i, j):
             del current[lid], ends[lid]

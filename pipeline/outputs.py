@@ -28,7 +28,7 @@ from .calibration import length_in_cm
 from .errors import FileFormatError, InputError
 from .fileio import atomic_write_json, commit_temp, read_json, temp_file_for
 from .filtering_3d import centre_pixels, expected_depth, pair_thickness_cm, reproject, running_nanmedian
-from .line_model import LineModel, fit_line_model
+from .line_model import LineModel, fit_line_model, twin_ratio
 from .lines import LineCandidate, frozen_array
 from .overlays import colormap, depth_range_m
 from .parameters import Parameters
@@ -107,8 +107,10 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
         centre = centre_pixels(line, depth.disparity.shape)
         rows, cols = centre[:, 1], centre[:, 0]
         trusted = depth.valid[rows, cols] & np.isfinite(depth.disparity[rows, cols])
+        twin = twin_ratio(preprocessed.left_lightness, preprocessed.right_lightness, line.centre, measured,
+                          _nan_median(line.thickness_px))
         model = fit_line_model(line.centre, measured, trusted, Q, cm / 100.0, params, depth.matcher,
-                               expected_range_m(line, f, params))
+                               expected_range_m(line, f, params), twin)
         d = model.fitted_disparity if model is not None else measured
         xyz_m = reproject(Q, line.centre, d) * cm / 100.0
         thickness = pair_thickness_cm(line.pairs, d, Q, cm)
@@ -204,7 +206,7 @@ def write_point_cloud(path: str | Path, points: np.ndarray, colours: np.ndarray)
     tmp = temp_file_for(path, ".tmp.ply")  # open3d writes by extension
     try:
         if len(cloud.points):
-            ok = o3d.io.write_point_cloud(tmp, cloud, write_ascii=False)
+            ok = o3d.io.write_point_cloud(Path(tmp), cloud, write_ascii=False)
         else:  # open3d refuses to write an empty cloud; an empty PLY is still a valid answer
             Path(tmp).write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty double x\nproperty double y\n"
                                  "property double z\nproperty uchar red\nproperty uchar green\n"
@@ -229,7 +231,7 @@ def read_point_cloud(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     with path.open("rb") as handle:
         if handle.read(3) != b"ply":
             raise FileFormatError(path, "not a PLY file")
-    cloud = o3d.io.read_point_cloud(str(path), format="ply")
+    cloud = o3d.io.read_point_cloud(path, format="ply")
     return np.asarray(cloud.points), np.asarray(cloud.colors)
 
 

@@ -16,7 +16,8 @@ SMALL = dict(image_size=(640, 360))
 
 
 def _warp_error(pair, scale: float) -> tuple[float, int]:
-    """Mean |left - right warped by scale * disparity| on textured, non-occluded pixels away from depth edges."""
+    """Mean |left - right warped by scale * disparity| on textured, non-occluded pixels away from
+    depth edges."""
     h, w = pair.disparity_left.shape
     xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     match = xs - pair.disparity_left
@@ -93,7 +94,7 @@ def test_wire_thickness_in_pixels_is_f_w_over_z():
             disk = np.zeros((2 * radius + 1, 2 * radius + 1), np.uint8)
             cv2.circle(disk, (radius, radius), radius, 1, -1)
             counts = cv2.filter2D(mask.astype(np.float32), -1, disk.astype(np.float32), borderType=cv2.BORDER_CONSTANT)
-            for (x, y), seen, dpx in zip(line.points_left, line.visibility, line.diameter_px):
+            for (x, y), seen, dpx in zip(line.points_left, line.visibility, line.diameter_px, strict=True):
                 xi, yi = int(round(x)), int(round(y))
                 if not seen or not (radius <= xi < 640 - radius and radius <= yi < 360 - radius) or dpx < 1.5:
                     continue
@@ -136,7 +137,8 @@ def test_impossible_parameters_are_refused_by_name_and_value(kwargs, words):
 
 
 def test_lines_leave_the_image_and_hide_behind_branches():
-    """Across scenes some lines run out of the frame and some are occluded by distractors in front."""
+    """Across scenes some lines run out of the frame and some are occluded by distractors in
+    front."""
     config = SceneConfig(image_size=(320, 180), trees=(2, 3))
     leaves_image = occluded = 0
     for seed in range(6):

@@ -6,10 +6,11 @@ import sys
 import time
 from pathlib import Path
 
-from annotations.training import MIN_LENGTH_RECALL, MIN_LINE_RECALL
 from pipeline.errors import InputError
 from pipeline.parameters import Parameters
 from pipeline.progress import TerminalProgress
+
+from . import executor_options
 
 HELP = "train the verification stage's classifiers on ground truth and write a model (.skops + model card)"
 
@@ -25,16 +26,18 @@ def add_arguments(parser) -> None:
     parser.add_argument("--params", type=Path, help="parameters file the detector runs with (TABLE 7 defaults "
                         "otherwise; verification is always off while collecting)")
     parser.add_argument("--folds", type=int, default=5, help="cross-validation folds, by image (default 5)")
-    parser.add_argument("--min-line-recall", type=float, default=MIN_LINE_RECALL["2D"],
+    # defaults: annotations.training.MIN_LINE_RECALL and MIN_LENGTH_RECALL (not imported: a fast --help)
+    parser.add_argument("--min-line-recall", type=float, default=0.99,
                         help="threshold rule of 2D verification: keep this share of the true "
-                             f"lines out of fold (default {MIN_LINE_RECALL['2D']:g})")
-    parser.add_argument("--min-line-recall-3d", type=float, default=MIN_LINE_RECALL["3D"],
-                        help=f"the same for 3D verification (default {MIN_LINE_RECALL['3D']:g})")
-    parser.add_argument("--min-length-recall", type=float, default=MIN_LENGTH_RECALL,
+                             "lines out of fold (default 0.99)")
+    parser.add_argument("--min-line-recall-3d", type=float, default=0.97,
+                        help="the same for 3D verification (default 0.97)")
+    parser.add_argument("--min-length-recall", type=float, default=0.0,
                         help="threshold rule: also keep this share of the correct candidates' "
-                             f"length (default {MIN_LENGTH_RECALL:g})")
+                             "length (default 0)")
     parser.add_argument("--workers", type=int, default=1,
-                        help="processes running the detector on the projects' pairs (default 1)")
+                        help="pairs run in parallel local processes while collecting (default 1)")
+    executor_options.add_arguments(parser)
     mono = parser.add_argument_group("single images (2D features only)")
     mono.add_argument("--mono", action="store_true", help="also train on single images")
     mono.add_argument("--images", type=Path, help="folder of images")
@@ -54,10 +57,10 @@ def run(args) -> int:
         raise InputError("--mono needs --images DIR and --gt DIR")
     if args.out.suffix != ".skops":
         raise InputError(f"--out {args.out}: the model file must end in .skops")
-    if args.folds < 2:
-        raise InputError(f"--folds {args.folds}: need at least 2")
     if not 1 <= args.workers <= 64:
         raise InputError(f"--workers must lie in 1..64, got {args.workers}")
+    if args.folds < 2:
+        raise InputError(f"--folds {args.folds}: need at least 2")
     if not 0 <= args.min_length_recall <= 1:
         raise InputError(f"--min-length-recall must lie in [0, 1], got {args.min_length_recall}")
     for name in ("min_line_recall", "min_line_recall_3d"):
@@ -69,11 +72,12 @@ def run(args) -> int:
     sources = len(projects) + int(args.mono) + 1
     started = time.perf_counter()
     examples, names = [], []
-    for i, project in enumerate(projects):
-        examples += collect_project(project, params, truth_source=args.truth,
-                                    progress=sub_progress(progress, i / sources, (i + 1) / sources),
-                                    workers=args.workers)
-        names.append(str(project.folder))
+    with executor_options.executor(args, local=True) as runner:
+        for i, project in enumerate(projects):
+            part = sub_progress(progress, i / sources, (i + 1) / sources)
+            examples += collect_project(project, params, truth_source=args.truth,
+                                        executor=runner, progress=part)
+            names.append(str(project.folder))
     if args.mono:
         examples += collect_mono(args.images, args.gt, args.format, params,
                                  progress=sub_progress(progress, len(projects) / sources, (sources - 1) / sources))

@@ -1,7 +1,9 @@
-"""One rectified synthetic stereo pair with exact ground truth (the unit the detector is scored on)."""
+"""One rectified synthetic stereo pair with exact ground truth (the unit the detector is scored
+on)."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -13,7 +15,7 @@ from ..lines import frozen_array
 from ..progress import report
 from .config import SceneConfig
 from .scene import build_scene
-from .sensor import CameraResponse, photograph
+from .sensor import CameraResponse, photograph, rgb
 
 FORMAT = "catenary.synthetic-scene"
 VERSION = 1
@@ -87,10 +89,10 @@ def _responses(rng: np.random.Generator, config: SceneConfig, radiance: np.ndarr
     exposure = 0.85 / max(key, 1e-3) * rng.uniform(0.85, 1.12)
     wb = 1.0 + rng.uniform(-0.03, 0.03, 3)
     ed, wd = config.exposure_difference, config.white_balance_difference
-    common = dict(blur_sigma=config.blur_sigma, noise_sigma=config.noise_sigma, jpeg_quality=config.jpeg_quality)
-    left = CameraResponse(exposure=float(exposure), white_balance=tuple(float(v) for v in wb), **common)
-    right = CameraResponse(exposure=float(exposure * (1.0 + rng.uniform(-ed, ed))),
-                           white_balance=tuple(float(v * (1.0 + rng.uniform(-wd, wd))) for v in wb), **common)
+    left = CameraResponse(exposure=float(exposure), white_balance=rgb(wb), blur_sigma=config.blur_sigma,
+                          noise_sigma=config.noise_sigma, jpeg_quality=config.jpeg_quality)
+    right = dataclasses.replace(left, exposure=float(exposure * (1.0 + rng.uniform(-ed, ed))),
+                                white_balance=rgb(v * (1.0 + rng.uniform(-wd, wd)) for v in wb))
     return left, right
 
 
@@ -145,7 +147,7 @@ def generate_pair(seed: int, config: SceneConfig = SceneConfig(), progress=None,
         "rig": {"image_size": list(config.image_size), "focal_px": f, "baseline_mm": b, "cx": cx, "cy": cy,
                 "unit": "mm", "rectified": True},
         **_jsonable(scene.description),
-        "wires": [{"id": w.instance, "material": s.kind} for w, s in zip(scene.wires, scene.wire_shaders)],
+        "wires": [{"id": w.instance, "material": s.kind} for w, s in zip(scene.wires, scene.wire_shaders, strict=True)],
         "cameras": {"left": resp_l.to_dict(), "right": resp_r.to_dict()},
         "truth": {"depth": "camera z in mm of the surface seen at each pixel centre, inf for the sky",
                   "disparity": "f * B / depth in px (0 for the sky); left x = right x + disparity",
