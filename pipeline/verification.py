@@ -145,6 +145,7 @@ def verify_3d(filtering, depth, verification_2d: Verification, params,
     candidates = tuple(c for c in verification_2d.kept if c.id in measured)
     row = {int(i): k for k, i in enumerate(verification_2d.ids)}
     cues = verification_2d.cues
+    assert cues is not None  # verify_2d keeps them whenever verification is on
     base = verification_2d.features[np.array([row[c.id] for c in candidates], np.int64)]
     measurements = [measured[c.id] for c in candidates]
     matrix = features_3d(candidates, measurements, depth, cues, params, base)
