@@ -24,8 +24,10 @@ import dataclasses
 import hashlib
 import json
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,6 +38,15 @@ from .locations import resource
 from .stages import Stage
 from .verification_features import (FEATURES_VERSION, NAMES_2D, NAMES_3D, ImageCues, features_2d,
                                     features_3d)
+
+if TYPE_CHECKING:
+    from .depth import DepthEstimate
+    from .detection_2d import Detection2D
+    from .feature_extraction import FeatureExtraction
+    from .filtering_3d import Filtering3D
+    from .growing import Growing
+    from .merging import Merging
+    from .parameters import Parameters
 
 STAGE_2D = Stage.VERIFICATION_2D
 STAGE_3D = Stage.VERIFICATION_3D
@@ -118,7 +129,8 @@ class Verification:
 
 
 # ---------------------------------------------------------------------------------- the stages
-def verify_2d(candidates, features, rgb, params, model: VerificationModel | None = None) -> Verification:
+def verify_2d(candidates: Sequence[LineCandidate], features: FeatureExtraction, rgb: np.ndarray,
+              params: Parameters, model: VerificationModel | None = None) -> Verification:
     """Score 2D detection's candidates from their 2D features and remove those under the threshold."""
     candidates = tuple(candidates)
     if params.verification != "on":
@@ -128,8 +140,8 @@ def verify_2d(candidates, features, rgb, params, model: VerificationModel | None
     return dataclasses.replace(verified, cues=cues)
 
 
-def verify_3d(filtering, depth, verification_2d: Verification, params,
-              model: VerificationModel | None = None) -> Verification:
+def verify_3d(filtering: Filtering3D, depth: DepthEstimate, verification_2d: Verification,
+              params: Parameters, model: VerificationModel | None = None) -> Verification:
     """Score the candidates 2D verification kept from their 2D features and 3D filtering's measurements (3.2.5).
 
     With verification on, 3D filtering's two tests are features here rather than
@@ -187,8 +199,8 @@ def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
 GUARD_TEST = "verification of the grown line"
 
 
-def guard_growth(merging, growing, verification_2d: Verification, params,
-                 model: VerificationModel | None = None):
+def guard_growth(merging: Merging, growing: Growing, verification_2d: Verification, params: Parameters,
+                 model: VerificationModel | None = None) -> Growing:
     """Undo growing (3.2.7) where it made a line the 2D classifier no longer believes.
 
     A grown line is scored with the 2D features of its whole new extent; when
@@ -339,7 +351,7 @@ def _minor(version) -> tuple:
     return tuple(parts[:2])
 
 
-def replace_candidates(detection, candidates):
+def replace_candidates(detection: Detection2D, candidates: Sequence[LineCandidate]) -> Detection2D:
     """``detection`` (a Detection2D) with only ``candidates`` kept, for the stages after verification."""
     keep = {c.id for c in candidates}
     components = tuple(label for c, label in zip(detection.candidates, detection.candidate_components, strict=True)
