@@ -67,7 +67,8 @@ def _labelled(kind, candidates, matrix, truth, out):
 
 
 def examples_from_result(image_id: str, source: str, result, truth: np.ndarray, params: Parameters) -> ImageExamples:
-    """Labelled examples of one ``run_pipeline`` / ``run_mono`` result against an instance mask ``truth``."""
+    """Labelled examples of one ``run_pipeline`` / ``run_mono`` result against an instance mask
+    ``truth``."""
     features = result.features
     pre = result.preprocessing
     rgb = getattr(pre, "left_rgb", None)
@@ -150,7 +151,8 @@ def _pair_task(folder: str, pid: str, params: Parameters, truth_source: str,
 
 def collect_mono(images_folder, gt_folder, fmt: str = "bsds", params: Parameters | None = None, progress=None,
                  cancel=None) -> list[ImageExamples]:
-    """Run the 2D pipeline on every image with truth in ``gt_folder`` and label its candidates (2D only)."""
+    """Run the 2D pipeline on every image with truth in ``gt_folder`` and label its candidates (2D
+    only)."""
     from pipeline.fileio import read_image
     from pipeline.run import run_mono
 
@@ -189,10 +191,10 @@ class StageFigures:
     log_loss: float
 
     def line(self) -> str:
-        return (f"{self.kind}: {self.images} images, {self.candidates} candidates ({self.positives} correct); "
-                f"threshold {self.threshold:.3f}: keeps {100 * self.line_recall:.1f} % of the lines, "
-                f"{100 * self.length_recall:.1f} % of the correct length; false candidates per image "
-                f"{self.false_before:.1f} -> {self.false_kept:.2f}; ROC AUC {self.auc:.3f}")
+        return (f"{self.kind}: {self.images} images, {self.candidates} candidates ({self.positives} "
+                f"correct); threshold {self.threshold:.3f}: keeps {100 * self.line_recall:.1f} % of "
+                f"the lines, {100 * self.length_recall:.1f} % of the correct length; false candidates "
+                f"per image {self.false_before:.1f} -> {self.false_kept:.2f}; ROC AUC {self.auc:.3f}")
 
 
 def _stack(examples, kind):
@@ -224,8 +226,8 @@ def _splits(y, groups, folds):
 
 def choose_threshold(scores, y, groups, lines, lengths, min_line_recall=MIN_LINE_RECALL["2D"],
                      min_length_recall=MIN_LENGTH_RECALL) -> float:
-    """The highest threshold keeping ``min_line_recall`` of the true lines and ``min_length_recall`` of
-    the correct length (out-of-fold ``scores``); 0 when no positive exists."""
+    """The highest threshold keeping ``min_line_recall`` of the true lines and ``min_length_recall``
+    of the correct length (out-of-fold ``scores``); 0 when no positive exists."""
     pos = np.nonzero(y)[0]
     if not len(pos):
         return 0.0
@@ -340,7 +342,7 @@ def train(examples: Sequence[ImageExamples], folds: int = FOLDS,
         "training": {"images": len(examples), "stereo_pairs": len(stereo), "sources": sorted(set(sources)),
                      "sizes": sorted({f"{e.size[0]}x{e.size[1]}" for e in examples}),
                      "image_ids": [e.image_id for e in examples],
-                     "labels": "chapter 4: correct when >= 90 % of its pixels lie on the 5 px band of the truth",
+                     "labels": "chapter 4: correct when >= 90 % of its " "pixels lie on the 5 px band of the truth",
                      "seconds": None},
         "feature_definitions": {"2D": dict(FEATURES_2D), "3D": dict(FEATURES_3D)},
         "threshold_rule": (f"each stage: the highest threshold at which out-of-fold scores keep a share of "

@@ -89,7 +89,8 @@ class VerificationModel:
 
 @dataclass(frozen=True)
 class Verification:
-    """One verification stage's result: kept and removed candidates, every candidate's score and features.
+    """One verification stage's result: kept and removed candidates, every candidate's score and
+    features.
 
     ``ids``, ``scores`` and the rows of ``features`` follow the input
     candidates' order; ``threshold`` is the score a candidate needed.
@@ -131,7 +132,8 @@ class Verification:
 # ---------------------------------------------------------------------------------- the stages
 def verify_2d(candidates: Sequence[LineCandidate], features: FeatureExtraction, rgb: np.ndarray,
               params: Parameters, model: VerificationModel | None = None) -> Verification:
-    """Score 2D detection's candidates from their 2D features and remove those under the threshold."""
+    """Score 2D detection's candidates from their 2D features and remove those under the
+    threshold."""
     candidates = tuple(candidates)
     if params.verification != "on":
         return _decide(STAGE_2D, "2D", candidates, np.zeros((len(candidates), 0)), params, model)
@@ -142,7 +144,8 @@ def verify_2d(candidates: Sequence[LineCandidate], features: FeatureExtraction, 
 
 def verify_3d(filtering: Filtering3D, depth: DepthEstimate, verification_2d: Verification,
               params: Parameters, model: VerificationModel | None = None) -> Verification:
-    """Score the candidates 2D verification kept from their 2D features and 3D filtering's measurements (3.2.5).
+    """Score the candidates 2D verification kept from their 2D features and 3D filtering's
+    measurements (3.2.5).
 
     With verification on, 3D filtering's two tests are features here rather than
     a verdict: a candidate it removed is kept when the 3D classifier scores it
@@ -170,7 +173,8 @@ def _model(params, model: VerificationModel | None) -> VerificationModel:
 
 
 def _threshold(model: VerificationModel, params, kind: str) -> float:
-    """The parameters' minimum score for ``kind`` ("2D" or "3D"), or the model's own when that is negative."""
+    """The parameters' minimum score for ``kind`` ("2D" or "3D"), or the model's own when that is
+    negative."""
     limit = params.verification_min_score_2d if kind == "2D" else params.verification_min_score_3d
     return float(model.thresholds[kind]) if limit < 0 else float(limit)
 
@@ -255,7 +259,8 @@ def library_versions() -> dict:
 
 
 def save_model(model: VerificationModel, path: str | Path) -> Path:
-    """Write ``path`` (``.skops``) and its card; the card records the file's SHA-256 and this build's versions."""
+    """Write ``path`` (``.skops``) and its card; the card records the file's SHA-256 and this
+    build's versions."""
     import skops.io as sio
 
     path = Path(path)
@@ -277,7 +282,8 @@ _cache_lock = threading.Lock()
 
 
 def load_model(path: str | Path) -> VerificationModel:
-    """Read a model and its card, refusing one that does not match this build or its card (cached by mtime)."""
+    """Read a model and its card, refusing one that does not match this build or its card (cached by
+    mtime)."""
     path = Path(path)
     try:
         stamp = (path.stat().st_mtime_ns, card_path(path).stat().st_mtime_ns)
@@ -352,7 +358,8 @@ def _minor(version) -> tuple:
 
 
 def replace_candidates(detection: Detection2D, candidates: Sequence[LineCandidate]) -> Detection2D:
-    """``detection`` (a Detection2D) with only ``candidates`` kept, for the stages after verification."""
+    """``detection`` (a Detection2D) with only ``candidates`` kept, for the stages after
+    verification."""
     keep = {c.id for c in candidates}
     components = tuple(label for c, label in zip(detection.candidates, detection.candidate_components, strict=True)
                        if c.id in keep)

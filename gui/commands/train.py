@@ -12,7 +12,7 @@ from pipeline.progress import TerminalProgress
 
 from . import executor_options
 
-HELP = "train the verification stage's classifiers on ground truth and write a model (.skops + model card)"
+HELP = ("train the verification stage's classifiers on ground " "truth and write a model (.skops + model card)")
 
 
 def add_arguments(parser) -> None:
@@ -26,7 +26,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--params", type=Path, help="parameters file the detector runs with (TABLE 7 defaults "
                         "otherwise; verification is always off while collecting)")
     parser.add_argument("--folds", type=int, default=5, help="cross-validation folds, by image (default 5)")
-    # defaults: annotations.training.MIN_LINE_RECALL and MIN_LENGTH_RECALL (not imported: a fast --help)
+    # defaults: annotations.training.MIN_LINE_RECALL and MIN_LENGTH_RECALL (not imported: a fast
+    # --help)
     parser.add_argument("--min-line-recall", type=float, default=0.99,
                         help="threshold rule of 2D verification: keep this share of the true "
                              "lines out of fold (default 0.99)")
@@ -87,8 +88,8 @@ def run(args) -> int:
     model, figures = train(examples, args.folds, recall, args.min_length_recall, names,
                            progress=sub_progress(progress, (sources - 1) / sources, 1.0))
     save_model(model, args.out)
-    print(f"{len(examples)} images: detector {collected:.1f} s, training {model.card['training']['seconds']:.1f} s")
-    print(f"cross-validated by image ({args.folds} folds), out-of-fold scores at the chosen thresholds:")
+    print(f"{len(examples)} images: detector {collected:.1f} s, " f"training {model.card['training']['seconds']:.1f} s")
+    print(f"cross-validated by image ({args.folds} folds), " "out-of-fold scores at the chosen thresholds:")
     for figure in figures:
         print("  " + figure.line())
     print(f"wrote {args.out} and {card_path(args.out)}", file=sys.stderr)
