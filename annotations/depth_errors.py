@@ -63,7 +63,7 @@ class LineDepthError:
 
 def truth_depth(folder: str | Path, pair_id: str) -> tuple[np.ndarray, np.ndarray] | None:
     """``(instance_left, depth_left mm)`` of a generated project's pair, or None when it has no true depth."""
-    from .runs import read_truth_arrays
+    from .run_scoring import read_truth_arrays
 
     path = Path(folder) / "synthetic" / f"{pair_id}_truth.npz"
     if not path.is_file():

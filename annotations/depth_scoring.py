@@ -134,10 +134,10 @@ def depth_errors(project, run_name: str, evaluation, tolerance_px: float = 5.0) 
     """``(errors, skipped)``: a :class:`LineDepthError` per correct final-stage detection on pairs with
     stereo truth, and ``(pair id, why)`` for pairs with stereo truth that could not be compared.
     The truth ``evaluation`` was scored against is reused
-    (:attr:`annotations.runs.Evaluation.truths`)."""
+    (:attr:`annotations.run_scoring.Evaluation.truths`)."""
     from pipeline.outputs import read_lines_json
 
-    from .runs import run_folder
+    from .run_records import run_folder
 
     calibration = project.calibration()
     Q = calibration.cropped_Q()  # what the detector used on the stored, rectified pairs

@@ -14,7 +14,7 @@ staying behind with its few hundred MB. Cancelling (the token, Ctrl+C, an
 error) stops the workers at once.
 
 Without ``on_pair`` the workers also save each pair's record
-(:func:`annotations.runs.save_result`) and write ``worker_outputs``, so
+(:func:`annotations.run_records.save_result`) and write ``worker_outputs``, so
 only small answers cross between processes; with it (the app, which shows
 every result) each worker returns its whole :class:`pipeline.run.PipelineResult`.
 The client alone writes ``run.json`` (under its lock).
@@ -39,7 +39,8 @@ from pipeline.parameters import Parameters
 from pipeline.progress import report
 
 from .project import Project
-from .runs import DEFAULT_RUN, RunRecord, open_project_run, run_folder, run_project, save_result
+from .run_records import DEFAULT_RUN, RunRecord, open_project_run, run_folder, save_result
+from .runs import run_project
 
 PARENT_POLL_S = 0.5
 """How often a worker checks that its parent process is still alive (seconds)."""

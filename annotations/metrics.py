@@ -45,7 +45,7 @@ class StageRecord:
     """One stage's lines on one pair and what the stage removed (its Rejection records).
 
     ``scores``: each line's verification score by line id (when the run was
-    verified; :func:`annotations.runs.stage_scores`), ``threshold`` the score
+    verified; :func:`annotations.run_records.stage_scores`), ``threshold`` the score
     the deciding verification stage required.
     """
 

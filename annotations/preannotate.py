@@ -134,7 +134,7 @@ class PreAnnotation:
 def preannotate(run, stage: str, pair_ids: Sequence[str], truth_of: Callable[[str], Truth | None],
                 image_size: Callable[[str], tuple[int, int]], include_annotated: bool = False,
                 progress=None, cancel=None) -> PreAnnotation:
-    """Truth from a run (:class:`annotations.runs.RunRecord`) for ``pair_ids``.
+    """Truth from a run (:class:`annotations.run_records.RunRecord`) for ``pair_ids``.
 
     ``truth_of(pair_id)`` is the pair's current truth (None: none yet); a pair with lines is skipped
     unless

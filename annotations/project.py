@@ -11,7 +11,7 @@ Layout (paths in the project file are relative to the folder)::
       footage/                         optional raw streams; the project file's "footage"
                                        entry names "left", "right" and optionally their own
                                        "calibration"
-      runs/<name>/                     detection runs (see annotations.runs)
+      runs/<name>/                     detection runs (see annotations.run_records)
 
 A :class:`Project` is an immutable value; :class:`ProjectStore` loads,
 locks, merges and saves it (annotations.store), so concurrent writers (two

@@ -47,7 +47,8 @@ from .explanations import KIND_WORDS, fn_text, fp_text
 from .matching import PixelScore
 from .metrics import PairEvaluation, PairRun, StageSummary
 from .records import saving
-from .runs import Evaluation, PairSource, stage_slug
+from .run_records import stage_slug
+from .run_scoring import Evaluation, PairSource
 
 EVALUATION_FORMAT = "catenary.evaluation"
 EVALUATION_VERSION = 1
@@ -249,7 +250,7 @@ def write_report(evaluation: Evaluation, folder: str | Path, pair_source: PairSo
     """Write the report folder (see the module notes); returns the path of ``index.html``.
 
     ``pair_source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)`` gives
-    what the thumbnails show (see annotations.runs); without it there are none.
+    what the thumbnails show (see annotations.run_scoring); without it there are none.
     ``depth``: :func:`annotations.depth_scoring.depth_errors`' ``(errors, skipped)``,
     written as depth_lines.csv and depth_pairs.csv, summarised in summary.json and the page.
     """
@@ -461,7 +462,8 @@ def _html(evaluation: Evaluation, thumbs: dict[str, list[str]], depth: DepthScor
 def report_run(project, evaluation: Evaluation, name: str, folder: str | Path | None = None,
                progress=None, cancel=None, depth: DepthScores | None = None) -> Path:
     """Write the report of a scored project run (default folder ``runs/<name>/report``); returns index.html."""
-    from .runs import project_pair_source, run_folder
+    from .run_records import run_folder
+    from .run_scoring import project_pair_source
 
     target = Path(folder) if folder is not None else run_folder(project, name) / "report"
     return write_report(evaluation, target, project_pair_source(project, name, evaluation.settings["truth"]),

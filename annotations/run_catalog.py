@@ -1,7 +1,7 @@
 """The runs a project holds, side by side: name, date, parameters and how many pairs each has done.
 
 A project keeps every detection run in its own folder (``runs/<name>/``,
-see :mod:`annotations.runs`). This module lists them (the project file's
+see :mod:`annotations.run_records`). This module lists them (the project file's
 entries and any run folder on disk), says how a run's parameters differ from
 TABLE 7's defaults, and decides where a new run goes: a run is one parameter
 set, so running with other parameters than the current run's makes a new
@@ -22,7 +22,7 @@ from pipeline.progress import report
 
 from .metrics import PairEvaluation, PairRun, evaluate_pair
 from .project import Project, check_name
-from .runs import DEFAULT_RUN, RUN_FILE, RunRecord, open_project_run, open_run, run_folder
+from .run_records import DEFAULT_RUN, RUN_FILE, RunRecord, open_project_run, open_run, run_folder
 from .truth import Truth
 
 

@@ -21,7 +21,7 @@ from pipeline.progress import report
 
 from .metrics import PairEvaluation, StageSummary, evaluate_pair, summarise
 from .project import Project
-from .runs import open_project_run
+from .run_records import open_project_run
 
 
 @dataclass(frozen=True)

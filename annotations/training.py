@@ -124,7 +124,7 @@ def collect_project(project, params: Parameters | None = None, pair_ids: Sequenc
 def _pair_examples(project, pid, params, truth_source, calibration, progress=None, cancel=None):
     from pipeline.run import run_pipeline
 
-    from .runs import synthetic_truth
+    from .run_scoring import synthetic_truth
 
     left, right = project.load_pair(pid)
     result = run_pipeline(left, right, calibration, params, rectified=project.pair(pid).rectified,
@@ -152,7 +152,7 @@ def collect_mono(images_folder, gt_folder, fmt: str = "bsds", params: Parameters
     from pipeline.fileio import read_image
     from pipeline.run import run_mono
 
-    from .runs import load_mono_truth, mono_images, mono_truth_path
+    from .run_mono import load_mono_truth, mono_images, mono_truth_path
 
     params = training_parameters(params)
     images = mono_images(images_folder)

@@ -19,7 +19,7 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from annotations.run_compare import RunComparison, compare_runs
-from annotations.runs import open_project_run
+from annotations.run_records import open_project_run
 from pipeline.errors import CatenaryError
 
 from .dialogs import show_error

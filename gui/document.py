@@ -22,7 +22,7 @@ import numpy as np
 from PySide6 import QtCore
 
 from annotations.project import Project, ProjectStore, open_project
-from annotations.runs import DEFAULT_RUN, pair_run_from_result
+from annotations.run_records import DEFAULT_RUN, pair_run_from_result
 from annotations.truth import Truth
 from pipeline.errors import CatenaryError, InputError
 from pipeline.parameters import Parameters

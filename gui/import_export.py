@@ -17,7 +17,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from annotations import formats
 from annotations.preannotate import preannotate
-from annotations.runs import open_project_run
+from annotations.run_records import open_project_run
 from annotations.truth import Truth
 from pipeline.errors import Cancelled, CatenaryError, InputError
 from pipeline.fileio import read_image

@@ -17,7 +17,7 @@ from PySide6 import QtCore, QtWidgets
 from annotations.metrics import evaluate_pair
 from annotations.executor import closing_executor, default_workers, run_project_parallel
 from annotations.run_catalog import check_new_run, run_for
-from annotations.runs import open_project_run, pair_run_from_result
+from annotations.run_records import open_project_run, pair_run_from_result
 from pipeline.errors import CatenaryError, InputError
 
 from .cluster_settings import open_spec

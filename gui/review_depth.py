@@ -56,7 +56,7 @@ def _pair_job(document: ProjectDocument, pair_id: str) -> tuple[tuple, dict] | N
         lines, lines_key = list(result.lines), id(result)
         Q, unit = result.preprocessing.Q, result.preprocessing.unit
     else:
-        from annotations.runs import run_folder
+        from annotations.run_records import run_folder
 
         path = run_folder(document.project, document.run_name) / pair_id / LINES_FILE
         stamp = _stamp(path)

@@ -28,7 +28,8 @@ from annotations.metrics import compare_stages, evaluate_pair, summarise
 from annotations.depth_scoring import depth_errors
 from annotations.report import report_run
 from annotations.review_marks import load_marks, save_marks
-from annotations.runs import evaluate_run, run_folder
+from annotations.run_records import run_folder
+from annotations.run_scoring import evaluate_run
 from annotations.truth import tolerance_band
 from pipeline.errors import Cancelled, CatenaryError
 from pipeline.progress import sub_progress

@@ -16,7 +16,7 @@ import weakref
 from PySide6 import QtCore, QtWidgets
 
 from annotations.run_catalog import RunInfo, latest_run, load_run_results, project_runs
-from annotations.runs import open_project_run
+from annotations.run_records import open_project_run
 from pipeline.errors import CatenaryError, InputError
 
 from .dialogs import show_error

@@ -52,8 +52,8 @@ def fake_result(seed: int = 0):
     stages = {"2D detection": c2d, "3D filtering": kept, "merging": kept, "growing": kept}
     return SimpleNamespace(
         features=SimpleNamespace(edge_map_initial=edges, labels_initial=labels_initial, labels=labels),
-        detection_2d=SimpleNamespace(candidates=c2d, rejections=rej2d),
-        filtering_3d=SimpleNamespace(kept=kept, rejections=rej3d),
+        detection_2d=SimpleNamespace(candidates=c2d, lines=c2d, rejections=rej2d),
+        filtering_3d=SimpleNamespace(kept=kept, lines=kept, rejections=rej3d),
         merging=SimpleNamespace(lines=kept, rejections=()), growing=SimpleNamespace(lines=kept, rejections=()),
         timings={"2D detection": 0.01}, stage_lines=lambda: dict(stages))
 

@@ -112,7 +112,7 @@ def test_detect_mono_image_and_folder(pair_files, tmp_path):
 @pytest.mark.slow
 def test_detect_project_all(tmp_path):
     from annotations.project import create_project, open_project
-    from annotations.runs import open_project_run
+    from annotations.run_records import open_project_run
 
     pairs = [generate_pair(seed, SMALL) for seed in (5, 6)]
     project = create_project(tmp_path / "proj", "cli-test", pairs[0].calibration)

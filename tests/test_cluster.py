@@ -186,7 +186,7 @@ def test_cancel_stops_every_worker(serial_run, cluster):
     from annotations.cluster import DaskExecutor
     from annotations.cluster import _worker_cpu_seconds as _cpu
     from annotations.executor import run_project_parallel
-    from annotations.runs import open_project_run
+    from annotations.run_records import open_project_run
 
     project, _ = serial_run
     fresh, folder = _fresh(project, "cancelled")

@@ -56,7 +56,7 @@ def test_the_cluster_field_is_checked_kept_and_read_back(qtbot, window, monkeypa
 @pytest.mark.slow
 def test_run_all_on_a_local_dask_cluster(qtbot, window, tmp_path):
     pytest.importorskip("distributed")
-    from annotations.runs import open_project_run
+    from annotations.run_records import open_project_run
 
     project = synthetic_project(tmp_path / "proj", seeds=(2, 3), size=(320, 240))
     assert window.open_project(project.folder)

@@ -78,7 +78,7 @@ def test_evaluate_lists_depth_error_per_line_equal_to_a_recount(evaluated):
 def test_depth_scoring_needs_the_lines_of_the_run(evaluated, tmp_path):
     """A run without lines.json (made before this scoring) is listed as not scored, not an error."""
     from annotations.depth_scoring import depth_errors
-    from annotations.runs import evaluate_run
+    from annotations.run_scoring import evaluate_run
 
     folder, _ = evaluated
     project = open_project(folder)

@@ -52,7 +52,8 @@ def test_parallel_run_records_what_a_serial_run_records(tmp_path):
     """Three pairs, one with a corrupt image: same records, the bad pair failed in both, CPU time
     counted."""
     from annotations.project import open_project
-    from annotations.runs import open_project_run, run_project
+    from annotations.run_records import open_project_run
+    from annotations.runs import run_project
 
     project = _project(tmp_path / "proj", (5, 6, 7))
     project.path(project.pair("pair_001").left).write_bytes(b"not a PNG")

@@ -13,7 +13,8 @@ from PySide6 import QtCore  # noqa: E402
 
 from annotations.matching import detections_from_lines, score_stage  # noqa: E402
 from annotations.project import open_project  # noqa: E402
-from annotations.runs import open_project_run, run_project  # noqa: E402
+from annotations.run_records import open_project_run  # noqa: E402
+from annotations.runs import run_project  # noqa: E402
 from tests.gui_support import shown_annotate_pane, synthetic_project  # noqa: E402
 
 pytestmark = pytest.mark.gui

@@ -11,7 +11,8 @@ pytest.importorskip("pytestqt")
 from PySide6 import QtCore, QtWidgets  # noqa: E402
 
 from annotations.metrics import evaluate_pair, summarise  # noqa: E402
-from annotations.runs import evaluate_run, pair_run_from_result  # noqa: E402
+from annotations.run_records import pair_run_from_result  # noqa: E402
+from annotations.run_scoring import evaluate_run  # noqa: E402
 from annotations.truth import load_truth  # noqa: E402
 from gui.app import MainWindow  # noqa: E402
 from gui.stage_views import STAGE_LAYER  # noqa: E402

@@ -12,7 +12,8 @@ import pytest
 pytest.importorskip("pytestqt")
 from PySide6 import QtCore, QtWidgets  # noqa: E402
 
-from annotations.runs import open_project_run, run_project  # noqa: E402
+from annotations.run_records import open_project_run  # noqa: E402
+from annotations.runs import run_project  # noqa: E402
 from annotations.project import open_project  # noqa: E402
 from pipeline.parameters import Parameters  # noqa: E402
 from gui.run_selector import RunLoader  # noqa: E402

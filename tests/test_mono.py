@@ -17,7 +17,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from annotations.matching import boundary_map, pixel_score, thin_mask
-from annotations.runs import load_mono_truth
+from annotations.run_mono import load_mono_truth
 from pipeline.fileio import read_image
 from pipeline.locations import resource
 from pipeline.outputs import read_lines_json

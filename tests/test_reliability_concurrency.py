@@ -12,7 +12,8 @@ import pytest
 from scoring_scene import SHAPE, FakeDetector, two_line_truth
 
 from annotations.project import ProjectStore, create_project, open_project
-from annotations.runs import open_project_run, run_project
+from annotations.run_records import open_project_run
+from annotations.runs import run_project
 from annotations.store import merge_documents
 from pipeline.calibration import StereoCalibration
 

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from annotations.project import open_project
-from annotations.runs import open_project_run
+from annotations.run_records import open_project_run
 
 pytestmark = pytest.mark.slow
 

@@ -15,7 +15,8 @@ from scoring_scene import SHAPE, FakeDetector, two_line_truth
 from annotations.depth_scoring import LineDepthError
 from annotations.project import create_project, open_project
 from annotations.report import write_report
-from annotations.runs import evaluate_run, project_pair_source, run_project
+from annotations.run_scoring import evaluate_run, project_pair_source
+from annotations.runs import run_project
 from pipeline.calibration import StereoCalibration
 
 HOSTILE = "<img src=x onerror=alert(1)>&\"'"

@@ -14,17 +14,18 @@ from scoring_scene import SHAPE, candidate, two_line_truth
 
 from annotations.explanations import pair_items
 from annotations.metrics import evaluate_pair
-from annotations.runs import (
+from annotations.run_records import (
     PAIR_VERSION,
     load_pair_run,
     open_project_run,
     pair_run_from_result,
-    run_project,
     save_pair_run,
     stage_scores,
 )
+from annotations.runs import run_project
 from pipeline.errors import FileFormatError
 from pipeline.lines import Rejection
+from pipeline.verification import Verification
 
 
 def _verification(stage, candidates, scores, threshold):
@@ -35,8 +36,9 @@ def _verification(stage, candidates, scores, threshold):
                                  np.zeros((0, 2), np.int32), f"removed by verification, score {s:.2f} < "
                                  f"{threshold:.2f}")
                        for c, s in zip(candidates, scores, strict=True) if s < threshold)
-    return SimpleNamespace(ids=ids, scores=scores, threshold=threshold, enabled=True, kept=kept,
-                           rejections=rejections)
+    removed = tuple(c for c in candidates if c not in kept)
+    return Verification(stage, kept, removed, rejections, ids, scores, np.zeros((len(ids), 0)),
+                        threshold)
 
 
 def verified_result():
@@ -52,9 +54,10 @@ def verified_result():
               "3D verification": v3.kept, "merging": v3.kept, "growing": v3.kept}
     return SimpleNamespace(
         features=SimpleNamespace(edge_map_initial=empty.astype(bool), labels_initial=empty, labels=empty),
-        detection_2d=SimpleNamespace(rejections=()), verification_2d=v2,
-        filtering_3d=SimpleNamespace(rejections=()), verification_3d=v3,
-        merging=SimpleNamespace(rejections=()), growing=SimpleNamespace(rejections=()),
+        detection_2d=SimpleNamespace(lines=(c1, c5, c2, c3), rejections=()), verification_2d=v2,
+        filtering_3d=SimpleNamespace(lines=v2.kept, rejections=()), verification_3d=v3,
+        merging=SimpleNamespace(lines=v3.kept, rejections=()),
+        growing=SimpleNamespace(lines=v3.kept, rejections=()),
         stage_lines=lambda: dict(stages))
 
 
@@ -122,11 +125,10 @@ def test_merged_lines_take_their_weakest_candidates_score():
     result = verified_result()
     c5, c2 = candidate(5, 30, 10, 100), candidate(2, 45, 10, 40)
     merged = candidate(40, 30, 10, 100, sources=(5, 2))
-    lines = dict(result.stage_lines())
-    lines["merging"] = (merged,)
-    result.stage_lines = lambda: dict(lines)
+    result.merging = SimpleNamespace(lines=(merged,), rejections=())
     assert stage_scores(result)["merging"] == ({40: 0.30}, 0.50)
-    assert c5.id in stage_scores(result)["3D verification"][0] and c2.id not in lines["3D verification"]
+    assert c5.id in stage_scores(result)["3D verification"][0]
+    assert c2.id not in result.stage_lines()["3D verification"]
 
 
 def test_a_real_run_stores_the_pipelines_verification_scores(tmp_path):

@@ -16,7 +16,8 @@ from annotations.review_marks import load_marks, save_marks
 from annotations.run_catalog import (check_new_run, latest_run, load_run_results, parameters_summary,
                                      project_runs, run_for)
 from annotations.run_compare import compare_evaluations, compare_runs
-from annotations.runs import open_project_run, run_project
+from annotations.run_records import open_project_run
+from annotations.runs import run_project
 from pipeline.errors import FileFormatError, InputError
 from pipeline.parameters import Parameters
 from tests.gui_support import synthetic_project

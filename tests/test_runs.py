@@ -10,8 +10,14 @@ from scoring_scene import SHAPE, FakeDetector, fake_result, two_line_truth
 from annotations.metrics import evaluate_pair
 from annotations.project import create_project, open_project
 from annotations.report import report_run, write_report
-from annotations.runs import (evaluate_run, load_pair_run, open_project_run, pair_run_from_result, project_pair_source,
-                              run_project, save_pair_run)
+from annotations.run_records import (
+    load_pair_run,
+    open_project_run,
+    pair_run_from_result,
+    save_pair_run,
+)
+from annotations.run_scoring import evaluate_run, project_pair_source
+from annotations.runs import run_project
 from pipeline.calibration import StereoCalibration
 from pipeline.errors import Cancelled, FileFormatError, InputError
 from pipeline.parameters import Parameters

@@ -4,7 +4,8 @@ exact masks."""
 import pytest
 
 from annotations.project import open_project
-from annotations.runs import evaluate_run, run_project
+from annotations.run_scoring import evaluate_run
+from annotations.runs import run_project
 from annotations.sample import write_synthetic_project
 from pipeline.synthetic import SceneConfig
 

@@ -11,7 +11,8 @@ import pytest
 
 from annotations.project import create_project, open_project
 from annotations.report import report_run
-from annotations.runs import evaluate_run, run_project
+from annotations.run_scoring import evaluate_run
+from annotations.runs import run_project
 from annotations.truth import lines_from_instance_mask, truth_from_masks
 from pipeline.fileio import atomic_write_bytes
 from pipeline.synthetic import SceneConfig, generate_pair

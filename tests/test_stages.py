@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from annotations.runs import STAGE_RESULTS
+from annotations.run_records import line_stage_results
 from pipeline import detection_2d, filtering_3d, growing, merging, verification
 from pipeline.parameters import Parameters
 from pipeline.run import LINE_STAGES, MONO_STAGES, STAGES, run_mono, run_pipeline
@@ -39,10 +39,11 @@ def result():
 
 def test_every_line_stage_result_gives_its_lines_and_rejections_the_same_way(result):
     lines = result.stage_lines()
-    assert list(lines) == list(LINE_STAGES) == list(STAGE_RESULTS)
+    results = line_stage_results(result)
+    assert list(lines) == list(LINE_STAGES) == list(results)
+    assert results[Stage.MERGING] is result.merging and results[Stage.GROWING] is result.growing
     total = 0
-    for stage, name in STAGE_RESULTS.items():
-        stage_result = getattr(result, name)
+    for stage, stage_result in results.items():
         assert isinstance(stage_result, LineStageResult)
         assert stage_result.lines == lines[stage]
         total += len(stage_result.rejections)

@@ -17,7 +17,8 @@ def add_arguments(parser):
 def run(args) -> int:
     from annotations.project import open_project
     from annotations.report import format_summary, report_run
-    from annotations.runs import evaluate_run, run_project
+    from annotations.run_scoring import evaluate_run
+    from annotations.runs import run_project
     from annotations.sample import ensure_sample_project
 
     folder = ensure_sample_project(progress=TerminalProgress("sample project"))

@@ -14,7 +14,7 @@ Monocular runs write ``<name>_lines.png`` (16-bit line ids), ``<name>_lines.json
 A stereo pair writes one overlay per stage, the depth overlay (Figure 100),
 the point cloud (Figure 101), the lines JSON, the parameters used and a
 timing table; a project run also writes the run records `catenary evaluate`
-scores (annotations.runs).
+scores (annotations.run_records).
 """
 
 from __future__ import annotations
@@ -194,7 +194,7 @@ def _project_outputs(pair_id, result, run_folder):
 def _run_project(args) -> int:
     from annotations.executor import BatchUsage, run_project_parallel
     from annotations.project import open_project
-    from annotations.runs import run_folder
+    from annotations.run_records import run_folder
 
     if args.images or args.mono or args.folder is not None or args.calib is not None:
         raise InputError("--project runs the project's own pairs with its calibration: "
@@ -247,7 +247,7 @@ def _run_mono(args) -> int:
     if args.folder is not None:
         if args.images:
             raise InputError("give one IMAGE or --images FOLDER, not both")
-        from annotations.runs import mono_images
+        from annotations.run_mono import mono_images
 
         paths = list(mono_images(args.folder).values())  # not the outputs of an earlier run into this folder
         workers = _check_workers(args)

@@ -70,7 +70,9 @@ def run(args) -> int:
     from annotations.executor import run_project_parallel
     from annotations.project import open_project
     from annotations.report import format_summary, report_run, write_report
-    from annotations.runs import evaluate_mono, evaluate_run, mono_pair_source, open_project_run
+    from annotations.run_mono import evaluate_mono, mono_pair_source
+    from annotations.run_records import open_project_run
+    from annotations.run_scoring import evaluate_run
 
     scoring = _scoring(args)
     if not 1 <= args.workers <= 64:

@@ -4,7 +4,7 @@ depth error.
 Each pair (fixed seeds, ``pipeline.synthetic.generate_pair`` with the
 default scene config) runs through ``pipeline.run.run_pipeline``; every
 line stage is scored against the generator's left instance mask with the
-project's own chapter-4 scoring (``annotations.runs.score``: 5 px tolerance
+project's own chapter-4 scoring (``annotations.run_scoring.score``: 5 px tolerance
 band, a detection is correct when 90 % of its pixels lie on it): TPR, FPPI
 and FPPEL after 2D detection; TPR, FPR, FPPI and accuracy after 3D
 filtering, merging and growing (TN = 2D false positives a later stage
@@ -176,7 +176,8 @@ def depth_rows(collected: dict[str, list[dict]]) -> list[dict]:
 
 def run() -> list[dict]:
     try:
-        from annotations.runs import pair_run_from_result, score
+        from annotations.run_records import pair_run_from_result
+        from annotations.run_scoring import score
         from pipeline.outputs import energy_lines
         from pipeline.parameters import Parameters
         from pipeline.run import run_pipeline

@@ -2,9 +2,9 @@
 
 Each image runs through ``pipeline.run.run_mono`` (pre-processing without
 rectification, feature extraction, 2D detection; TABLE 7 defaults) and is
-scored with the project's chapter-4 scoring (``annotations.runs.score``):
+scored with the project's chapter-4 scoring (``annotations.run_scoring.score``):
 true lines are the 8-connected components of the ``.mat`` ground truth
-(``annotations.runs.load_mono_truth``), each with a 5 px tolerance band; a
+(``annotations.run_mono.load_mono_truth``), each with a 5 px tolerance band; a
 detection is correct when 90 % of its pixels lie on the bands. Reported:
 per-line TPR, FPPI and FPPEL, and the pixel F-measure with a tolerance of
 0.0075 of the image diagonal (BSDS maxDist), matched one to one
@@ -37,7 +37,9 @@ def run() -> list[dict]:
         return skipped(SECTION, "PLDM data absent (../shared/data/pldm/images and gt/)")
     try:
         from annotations.matching import PixelScore, pixel_score
-        from annotations.runs import load_mono_truth, mono_images, pair_run_from_result, score
+        from annotations.run_mono import load_mono_truth, mono_images
+        from annotations.run_records import pair_run_from_result
+        from annotations.run_scoring import score
         from pipeline.fileio import read_image
         from pipeline.parameters import Parameters
         from pipeline.run import run_mono

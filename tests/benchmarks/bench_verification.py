@@ -46,7 +46,8 @@ def _rows(label, evaluation):
 
 
 def generated() -> tuple[list[dict], float]:
-    from annotations.runs import pair_run_from_result, score
+    from annotations.run_records import pair_run_from_result
+    from annotations.run_scoring import score
     from pipeline.parameters import Parameters
     from pipeline.run import run_pipeline
     from pipeline.synthetic import SceneConfig, generate_pair
@@ -98,7 +99,8 @@ def pldm() -> tuple[list[dict], float]:
 
     from annotations.matching import detections_from_lines
     from annotations.metrics import PairRun, StageRecord
-    from annotations.runs import load_mono_truth, mono_images, score
+    from annotations.run_mono import load_mono_truth, mono_images
+    from annotations.run_scoring import score
     from annotations.training import examples_from_result, train
     from pipeline.fileio import read_image
     from pipeline.parameters import Parameters
