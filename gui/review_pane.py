@@ -16,7 +16,6 @@ introduced or lost and why; R / I mark it reviewed / ignored
 from __future__ import annotations
 
 import html
-import math
 from collections import OrderedDict
 from pathlib import Path
 
@@ -24,18 +23,20 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from annotations.explanations import KIND_WORDS, ErrorItem, pair_items
-from annotations.metrics import compare_stages, evaluate_pair, summarise
+from annotations.metrics import summarise
 from annotations.depth_scoring import depth_errors
 from annotations.report import report_run
 from annotations.review_marks import load_marks, save_marks
+from annotations.review_view import (TruthView, error_overlay, pick_at, score_pairs,
+                                     selection_outline, table6_rows, truth_view)
 from annotations.run_records import run_folder
 from annotations.run_scoring import evaluate_run
-from annotations.truth import tolerance_band
 from pipeline.errors import Cancelled, CatenaryError
 from pipeline.progress import sub_progress
 
 from .dialogs import run_with_progress, show_error
 from .document import ProjectDocument
+from .confusion_grid import ConfusionGrid, number_text
 from .image_view import StereoImageView
 from .review_depth import DepthErrorsView
 from .review_list import MARK_FILTERS, ErrorFilter, ErrorModel
@@ -43,81 +44,7 @@ from .run_selector import RunLoader, RunSelector
 from .workers import Worker, WorkerSlot
 
 COUNT_COLUMNS = ("P", "N", "TP", "FP", "FN", "TN")
-PAPER_TABLE6 = {"FPPI": (152.6, 22.3, 6.8), "FPPEL": (56.9, 8.7, 6.5)}
-"""TABLE 6 of the dissertation: 2D, 3D and the 2D/3D ratio."""
 KINDS = ("FP and FN", "FP", "FN", "TP")
-FP_RGB = (255, 70, 70)
-FN_RGB = (70, 150, 255)
-TP_RGB = (70, 220, 90)
-
-
-def _num(value) -> str:
-    if value is None:
-        return "—"
-    if isinstance(value, float):
-        return "—" if math.isnan(value) else f"{value:.4g}"
-    return str(value)
-
-
-class ConfusionGrid(QtWidgets.QWidget):
-    """One 2x2 confusion matrix per stage (truth rows, detection columns), cells coloured by count,
-    with the stage's TPR, FPR and accuracy (eq. 73, 79, 80) under it."""
-
-    def __init__(self, parent: QtWidgets.QWidget | None = None):
-        super().__init__(parent)
-        self.summaries = ()
-        self.setMinimumHeight(200)
-        self.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed)
-
-    def set_summaries(self, summaries) -> None:
-        self.summaries = tuple(summaries)
-        self.update()
-
-    def sizeHint(self) -> QtCore.QSize:
-        return QtCore.QSize(170 * max(len(self.summaries), 1), 210)
-
-    def paintEvent(self, event: QtGui.QPaintEvent) -> None:
-        painter = QtGui.QPainter(self)
-        text_colour = self.palette().color(QtGui.QPalette.ColorRole.WindowText)
-        painter.setPen(text_colour)
-        if not self.summaries:
-            painter.drawText(self.rect(), QtCore.Qt.AlignmentFlag.AlignCenter,
-                             "Run on all pairs (with truth) to see the confusion matrices")
-            return
-        fm = painter.fontMetrics()
-        line = fm.height()
-        n = len(self.summaries)
-        width = self.width() / n
-        label_w = fm.horizontalAdvance("true line") + 8
-        cell = max(min((width - label_w - 10) / 2, (self.height() - 5 * line - 8) / 2), 24)
-        top_count = max(max(s.TP, s.FP, s.FN, s.TN or 0) for s in self.summaries) or 1
-        centre = QtCore.Qt.AlignmentFlag.AlignCenter
-        right = QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
-        for k, s in enumerate(self.summaries):
-            left = k * width
-            x0 = left + label_w
-            bold = painter.font()
-            bold.setBold(True)
-            painter.setFont(bold)
-            painter.drawText(QtCore.QRectF(left, 0, width, line), centre, s.stage)
-            bold.setBold(False)
-            painter.setFont(bold)
-            y0 = 2 * line + 2
-            painter.drawText(QtCore.QRectF(x0, line, cell, line), centre, "line")
-            painter.drawText(QtCore.QRectF(x0 + cell, line, cell, line), centre, "none")
-            painter.drawText(QtCore.QRectF(left, y0, label_w - 4, cell), right, "true line")
-            painter.drawText(QtCore.QRectF(left, y0 + cell, label_w - 4, cell), right, "no line")
-            cells = (("TP", s.TP, True), ("FN", s.FN, False), ("FP", s.FP, False), ("TN", s.TN, True))
-            for j, (name, value, good) in enumerate(cells):
-                rect = QtCore.QRectF(x0 + (j % 2) * cell, y0 + (j // 2) * cell, cell - 3, cell - 3)
-                colour = QtGui.QColor(60, 170, 80) if good else QtGui.QColor(210, 60, 60)
-                colour.setAlphaF(0.05 if value is None else (0.25 + 0.75 * value / top_count) if value else 0.08)
-                painter.fillRect(rect, colour)
-                painter.drawRect(rect)
-                painter.drawText(rect, centre, f"{name}\n{_num(value)}")
-            rates = f"TPR {_pct(s.TPR)} · FPR {_pct(s.FPR)}\naccuracy {_pct(s.accuracy)}"
-            painter.drawText(QtCore.QRectF(left, y0 + 2 * cell + 2, width, 2 * line), centre, rates)
-        painter.end()
 
 
 class ReviewPane(QtWidgets.QWidget):
@@ -421,7 +348,7 @@ class ReviewPane(QtWidgets.QWidget):
         for r, (pair_id, c) in enumerate(rows):
             values = [pair_id, c.stage, c.P, c.N, c.TP, c.FP, c.FN, c.TN]
             for col, value in enumerate(values):
-                item = QtWidgets.QTableWidgetItem(_num(value))
+                item = QtWidgets.QTableWidgetItem(number_text(value))
                 item.setData(QtCore.Qt.ItemDataRole.UserRole, (pair_id, c.stage))
                 if col >= 2:
                     item.setTextAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
@@ -432,7 +359,7 @@ class ReviewPane(QtWidgets.QWidget):
             r = len(rows) + k
             values = ["Total", s.stage, s.P, s.N, s.TP, s.FP, s.FN, s.TN]
             for col, value in enumerate(values):
-                item = QtWidgets.QTableWidgetItem(_num(value))
+                item = QtWidgets.QTableWidgetItem(number_text(value))
                 item.setFont(bold)
                 item.setData(QtCore.Qt.ItemDataRole.UserRole, None)
                 if col >= 2:
@@ -441,19 +368,14 @@ class ReviewPane(QtWidgets.QWidget):
 
     def _fill_table6(self, summaries) -> None:
         """TABLE 6 as rows: each stage's FPPI and FPPEL and the 2D / stage ratios, then the dissertation's."""
-        comparisons = {c.stage: c for c in (compare_stages(summaries) if summaries else ())}
-        rows = [(s.stage, s.FPPI, s.FPPEL, comparisons[s.stage].fppi_ratio if s.stage in comparisons else None,
-                 comparisons[s.stage].fppel_ratio if s.stage in comparisons else None) for s in summaries]
-        paper = PAPER_TABLE6
-        rows += [("dissertation 2D", paper["FPPI"][0], paper["FPPEL"][0], None, None),
-                 ("dissertation 3D", paper["FPPI"][1], paper["FPPEL"][1], paper["FPPI"][2], paper["FPPEL"][2])]
+        rows = table6_rows(summaries)
         self.table6.setColumnCount(4)
         self.table6.setHorizontalHeaderLabels(["FPPI", "FPPEL", "FPPI 2D/stage", "FPPEL 2D/stage"])
         self.table6.setRowCount(len(rows))
         self.table6.setVerticalHeaderLabels([r[0] for r in rows])
         for r, row in enumerate(rows):
             for c, value in enumerate(row[1:]):
-                item = QtWidgets.QTableWidgetItem(_num(value))
+                item = QtWidgets.QTableWidgetItem(number_text(value))
                 item.setTextAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
                 if row[0].startswith("dissertation"):
                     item.setForeground(QtGui.QBrush(QtGui.QColor("gray")))
@@ -514,32 +436,22 @@ class ReviewPane(QtWidgets.QWidget):
         for evaluation in evaluations:
             record = self.document.records.get(evaluation.pair_id)
             if record is not None:
-                items += pair_items(evaluation, record, self._truth(evaluation.pair_id)[0])
+                items += pair_items(evaluation, record, self._truth(evaluation.pair_id).masks)
         self.items = items
         self.model.set_items(items, self.marks)
 
-    def _truth(self, pair_id: str) -> tuple[dict, np.ndarray, dict]:
-        """The pair's true line masks, their tolerance band and each line's bounding box
-        ``(y0, y1, x0, x1)``, cached per truth state (a pick then draws without rasterising)."""
+    def _truth(self, pair_id: str) -> TruthView:
+        """The pair's :class:`TruthView`, cached per truth state (a pick then draws without
+        rasterising)."""
         truth = self.document.truth(pair_id)
         cached = self._truth_cache.get(pair_id)
         if cached is None or cached[0] is not truth:
-            masks = truth.line_masks()
-            band = np.zeros(truth.shape, bool)
-            for mask in masks.values():
-                band |= mask
-            band = tolerance_band(band) if masks else band
-            boxes = {}
-            for line_id, mask in masks.items():
-                rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-                if len(rows):
-                    boxes[line_id] = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
-            cached = (truth, masks, band, boxes)
+            cached = (truth, truth_view(truth))
             self._truth_cache[pair_id] = cached
             while len(self._truth_cache) > self.TRUTH_CACHE:
                 self._truth_cache.popitem(last=False)
         self._truth_cache.move_to_end(pair_id)
-        return cached[1], cached[2], cached[3]
+        return cached[1]
 
     def kinds(self) -> tuple[str, ...]:
         kind = self.kind_filter.currentText()
@@ -640,13 +552,11 @@ class ReviewPane(QtWidgets.QWidget):
         self.view.set_images(left)
         panel = self.view.panel("left")
         panel.clear_layers()
-        try:
-            masks, band, boxes = self._truth(pair_id)
-        except CatenaryError:  # an unreadable truth file: said once by the document; draw the detections
-            masks, band, boxes = {}, np.zeros(left.shape[:2], bool), {}
         shape = left.shape[:2]
-        rgba = np.zeros(shape + (4,), np.uint8)
-        rgba[band] = (255, 255, 255, 60)
+        try:
+            truth = self._truth(pair_id)
+        except CatenaryError:  # an unreadable truth file: said once by the document; draw the detections
+            truth = TruthView({}, np.zeros(shape, bool), {})
         record = self.document.records.get(pair_id)
         stage = self.stage_choice() or (self.selected.stage if self.selected else None)
         stages = self.stages()
@@ -654,38 +564,16 @@ class ReviewPane(QtWidgets.QWidget):
             stage = stages[-1]  # the last stage when none is chosen
         kinds = self.kinds()
         items = [i for i in self.items if i.pair_id == pair_id and i.stage == stage and i.kind in kinds]
-        pick = np.zeros(shape, np.int32)
-        self._pick = (pair_id, pick, items)
-        flat_rgba, flat_pick = rgba.reshape(-1, 4), pick.reshape(-1)
         detections = {d.id: d for r in (record.stages if record is not None else ()) if r.stage == stage
                       for d in r.detections}
-        colours = {"TP": TP_RGB, "FP": FP_RGB}
-        for k, item in enumerate(items):
-            if item.kind in colours and item.ident in detections:
-                pixels = detections[item.ident].pixels
-                flat_rgba[pixels] = (*colours[item.kind], 200)
-                flat_pick[pixels] = k + 1
-            elif item.kind == "FN" and item.ident in boxes:
-                y0, y1, x0, x1 = _grown(boxes[item.ident], 3, shape)
-                crop = masks[item.ident][y0:y1, x0:x1]
-                rgba[y0:y1, x0:x1][crop] = (*FN_RGB, 200)
-                pick[y0:y1, x0:x1][tolerance_band(crop, 3)] = k + 1
+        rgba, pick = error_overlay(shape, items, detections, truth)
+        self._pick = (pair_id, pick, items)
         panel.set_raster("review", rgba, z=10, tiled=False)
         sel = self.selected
         self._drawn_selection = None
         if sel is not None and sel.pair_id == pair_id:
-            outline = np.zeros(shape + (4,), np.uint8)
-            if sel.kind in ("FP", "TP"):
-                d = next((d for r in (record.stages if record is not None else ()) if r.stage == sel.stage
-                          for d in r.detections if d.id == sel.ident), None)
-                mask, box = (d.mask(shape), _flat_box(d.pixels, shape[1])) if d is not None else (None, None)
-            else:
-                mask, box = masks.get(sel.ident), boxes.get(sel.ident)
-            if mask is not None and box is not None:
-                y0, y1, x0, x1 = _grown(box, 4, shape)
-                crop = mask[y0:y1, x0:x1]
-                outline[y0:y1, x0:x1][tolerance_band(crop, 3) & ~crop] = (255, 255, 0, 255)
-            panel.set_raster("selected", outline, z=20, highlight=True, tiled=False)
+            panel.set_raster("selected", selection_outline(shape, sel, record, truth), z=20,
+                             highlight=True, tiled=False)
             self._drawn_selection = sel.key
         self._info_stage = stage
         self.view.info.setText(self._info_text(pair_id))
@@ -701,15 +589,11 @@ class ReviewPane(QtWidgets.QWidget):
         pair_id, pick, items = self._pick
         if pair_id != self.document.current_pair or not items:
             return
-        xi, yi = int(round(x)), int(round(y))
-        crop = pick[max(yi - 6, 0):yi + 7, max(xi - 6, 0):xi + 7]
-        ys, xs = np.nonzero(crop)
-        if not len(ys):
+        k = pick_at(pick, x, y)
+        if k is None:
             self.message.emit("No listed error here")
             return
-        cy, cx = yi - max(yi - 6, 0), xi - max(xi - 6, 0)
-        k = int(np.argmin((ys - cy) ** 2 + (xs - cx) ** 2))
-        item = items[int(crop[ys[k], xs[k]]) - 1]
+        item = items[k]
         rows = self.visible_items()
         if item in rows:
             row = rows.index(item)
@@ -727,17 +611,7 @@ class ReviewPane(QtWidgets.QWidget):
         if not todo or self.slot.busy:
             return
 
-        def score_all(progress=None, cancel=None):
-            out = {}
-            for k, (pair_id, (record, truth)) in enumerate(todo.items()):
-                if progress:
-                    progress(k / len(todo), f"scoring {pair_id}")
-                if cancel is not None:
-                    cancel.raise_if_cancelled()
-                out[pair_id] = evaluate_pair(record, truth)
-            return out
-
-        worker = Worker(score_all)
+        worker = Worker(lambda progress=None, cancel=None: score_pairs(todo, progress, cancel))
         worker.succeeded.connect(lambda out: [doc.set_scores(p, e) for p, e in out.items()])
         worker.failed.connect(lambda message: show_error(self, "Cannot score", message))
         self.slot.start(worker)
@@ -788,19 +662,3 @@ class ReviewPane(QtWidgets.QWidget):
         self.message.emit(text)
         QtGui.QDesktopServices.openUrl(QtCore.QUrl.fromLocalFile(str(page)))
 
-
-def _pct(value) -> str:
-    return "—" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.0%}"
-
-
-def _grown(box: tuple[int, int, int, int], by: int, shape: tuple[int, int]) -> tuple[int, int, int, int]:
-    y0, y1, x0, x1 = box
-    return max(y0 - by, 0), min(y1 + by, shape[0]), max(x0 - by, 0), min(x1 + by, shape[1])
-
-
-def _flat_box(pixels: np.ndarray, width: int) -> tuple[int, int, int, int] | None:
-    """Bounding box ``(y0, y1, x0, x1)`` of sorted flat pixel indices."""
-    if not len(pixels):
-        return None
-    ys, xs = pixels // width, pixels % width
-    return int(ys[0]), int(ys[-1]) + 1, int(xs.min()), int(xs.max()) + 1

@@ -202,7 +202,7 @@ def test_review_list_sorts_filters_and_keeps_marks(qtbot, window, project_copy):
 
 def test_show_fn_draws_no_false_positive(qtbot, window, project_copy):
     """Defect 7: after Show: FN the image keeps no red false positive of the previous filter."""
-    from gui.review_pane import FP_RGB
+    from annotations.review_view import FP_RGB
 
     review = review_ready(qtbot, window, project_copy)
     doc = window.document
