@@ -13,8 +13,11 @@ loses at most the stroke in progress. Pipeline results
 
 from __future__ import annotations
 
+import itertools
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +83,30 @@ class TruthHistory:
         return self.labels[self.index]
 
 
+@dataclass(frozen=True)
+class TruthSave:
+    """Save ``truth`` as the pair's truth file; a newer one for the pair replaces it queued."""
+
+    pair_id: str
+    truth: Truth
+
+    @property
+    def key(self) -> str:
+        return self.pair_id
+
+
+@dataclass(frozen=True)
+class ProjectChange:
+    """Apply ``change(project) -> project`` (it saves what it changes) in its turn in the queue."""
+
+    change: Callable[[Project], Project]
+    number: int
+
+    @property
+    def key(self) -> tuple[str, int]:
+        return ("project change", self.number)
+
+
 class TruthSaver(QtCore.QThread):
     """Writes truth files one at a time, newest state per pair only, off the UI thread.
 
@@ -93,7 +120,8 @@ class TruthSaver(QtCore.QThread):
     def __init__(self, project: Project):
         super().__init__()
         self._project = project
-        self._pending: OrderedDict[str, Truth] = OrderedDict()
+        self._pending: OrderedDict[str | tuple[str, int], TruthSave | ProjectChange] = OrderedDict()
+        self._changes = itertools.count()
         self._busy = False
         self._stop = False
         self._cond = threading.Condition()
@@ -105,17 +133,17 @@ class TruthSaver(QtCore.QThread):
             return self._project
 
     def request(self, pair_id: str, truth: Truth) -> None:
-        with self._cond:
-            self._pending[pair_id] = truth
-            self._pending.move_to_end(pair_id)
-            self._cond.notify_all()
+        self._queue(TruthSave(pair_id, truth))
 
-    def update_project(self, change) -> None:
+    def update_project(self, change: Callable[[Project], Project]) -> None:
         """Queue ``change(project) -> project`` (it saves what it changes) after the pending
         saves."""
+        self._queue(ProjectChange(change, next(self._changes)))
+
+    def _queue(self, task: TruthSave | ProjectChange) -> None:
         with self._cond:
-            key = f"project-change-{id(change)}"
-            self._pending[key] = change
+            self._pending[task.key] = task
+            self._pending.move_to_end(task.key)
             self._cond.notify_all()
 
     def flush(self, timeout: float = 60.0) -> bool:
@@ -136,12 +164,12 @@ class TruthSaver(QtCore.QThread):
                 self._cond.wait_for(lambda: self._pending or self._stop)
                 if self._stop and not self._pending:
                     return
-                pair_id, truth = self._pending.popitem(last=False)
+                _, task = self._pending.popitem(last=False)
                 project = self._project
                 self._busy = True
-            if callable(truth):
+            if isinstance(task, ProjectChange):
                 try:
-                    project = truth(project)
+                    project = task.change(project)
                 except BaseException as exc:  # reported like a failed save
                     project, message = None, plain_message(exc)
                 with self._cond:
@@ -152,6 +180,7 @@ class TruthSaver(QtCore.QThread):
                 if project is None:
                     self.failed.emit("", None, message)
                 continue
+            pair_id, truth = task.pair_id, task.truth
             try:
                 project = project.set_truth(pair_id, truth)
             except BaseException as exc:  # reported to the UI as a dialog
