@@ -31,8 +31,8 @@ images' evidence; a match is *sure* only when its margin exceeds that by
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
@@ -58,12 +58,14 @@ class AlignSettings:
     noise_fraction: float = 0.3  # first guess of the same-moment spread, as a fraction of the signal's
     energy_window: int = 25  # running median removed from the log motion energy, frames
     noise_floor: float = 0.05  # grey levels added before taking logs
+    image_clip: float = 3.0  # the row profiles' log-likelihood ratio is clipped to +-image_clip
 
     def __post_init__(self) -> None:
         for name in ("max_offset", "max_drop"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"{name} = {getattr(self, name)!r}: must be at least 1")
-        for name in ("drop_penalty", "end_penalty", "clip", "sure_evidence", "noise_fraction"):
+        for name in ("drop_penalty", "end_penalty", "clip", "sure_evidence", "noise_fraction",
+                     "image_clip"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} = {getattr(self, name)!r}: must be positive")
 
@@ -182,8 +184,9 @@ class _Scorer:
     """
 
     def __init__(self, left: StreamSignal, right: StreamSignal, offsets: np.ndarray, noise: np.ndarray,
-                 settings: AlignSettings):
+                 settings: AlignSettings, image: np.ndarray | None = None):
         self.left, self.right, self.offsets, self.settings = left, right, offsets, settings
+        self.image = image
         base_l = left.over(np.arange(left.frame_count), 1)
         base_r = right.over(np.arange(right.frame_count), 1)
         spread_r = np.sqrt(_spread(base_l) ** 2 + _spread(base_r) ** 2)
@@ -191,24 +194,90 @@ class _Scorer:
         self.m2 = np.maximum(noise, 1e-6) ** 2
         self.r2 = np.maximum(spread_r, np.maximum(noise, 1e-6) * 1.01) ** 2
 
-    def matrix(self, skip_left: int = 0, skip_right: int = 0) -> np.ndarray:
-        """Scores ``(N_L, len(offsets))`` of every left frame against each band column, entered by a step
-        with these skips (NEG outside the right stream)."""
+    def matrix(self, skip_left: int = 0, skip_right: int = 0, lo: int = 0,
+               hi: int | None = None) -> np.ndarray:
+        """Scores ``(hi - lo, len(offsets))`` of left frames ``lo..hi - 1`` against each band
+        column, entered by a step with these skips (NEG outside the right stream), float32."""
         n, m = self.left.frame_count, self.right.frame_count
-        a = self.left.over(np.arange(n), 1 + skip_left)
+        hi = n if hi is None else min(int(hi), n)
         b = self.right.over(np.arange(m), 1 + skip_right)
-        out = np.full((n, self.offsets.size), NEG, dtype=np.float64)
+        out = np.full((hi - lo, self.offsets.size), NEG, dtype=np.float32)
         clip = self.settings.clip
         half_log = 0.5 * np.log(self.r2 / self.m2)
         weight = 0.5 / self.r2 - 0.5 / self.m2
-        for lo in range(0, n, 2048):  # chunks of rows bound the memory of long footage
-            rows = np.arange(lo, min(n, lo + 2048))
+        for start in range(lo, hi, 1024):  # chunks of rows bound the memory of long footage
+            rows = np.arange(start, min(hi, start + 1024))
+            a = self.left.over(rows, 1 + skip_left)
             j = rows[:, None] + self.offsets[None, :]
             ok = (j >= 0) & (j < m)
-            diff = a[rows][:, None, :] - b[np.clip(j, 0, m - 1)]
+            diff = a[:, None, :] - b[np.clip(j, 0, m - 1)]
             llr = np.clip(np.nan_to_num(diff ** 2 * weight + half_log, nan=0.0), -clip, clip).sum(axis=2)
-            out[rows] = np.where(ok, llr, NEG)
+            if self.image is not None:
+                llr = llr + self.image[rows]
+            out[rows - lo] = np.where(ok, llr, NEG)
         return out
+
+
+def image_distance(left: StreamIndex, right: StreamIndex, offsets: np.ndarray) -> np.ndarray | None:
+    """``1 - NCC`` of the row profiles of left i and right i + offsets[k] (NaN outside); None
+    without profiles. Float32, ``(N_L, len(offsets))``; in chunks of rows to bound the memory."""
+    pl, pr = left.profiles, right.profiles
+    n, m = left.frame_count, right.frame_count
+    if pl.shape[0] != n or pr.shape[0] != m or n == 0 or m == 0:
+        return None
+    out = np.full((n, offsets.size), np.nan, dtype=np.float32)
+    for k, o in enumerate(offsets):
+        lo, hi = max(0, -int(o)), min(n, m - int(o))
+        for start in range(lo, hi, 4096):
+            stop = min(hi, start + 4096)
+            a = pl[start:stop].astype(np.float32)
+            b = pr[start + o:stop + o].astype(np.float32)
+            out[start:stop, k] = 1.0 - np.einsum("ij,ij->i", a, b)
+    return out
+
+
+def _image_llr(distance: np.ndarray, same: tuple[float, float],
+               settings: AlignSettings) -> np.ndarray:
+    """Log-likelihood ratio "same moment" vs "unrelated moments" of the profiles' distance, clipped.
+
+    ``same`` is the typical distance of simultaneous frames and its spread; excess over it
+    is half-normal with that spread at the same moment, with the band's spread otherwise.
+    """
+    e0, s0 = same
+    valid = distance[np.isfinite(distance)]
+    s1 = max(float(1.4826 * np.median(np.abs(valid - np.median(valid)))) if valid.size else 1.0,
+             2.0 * s0)
+    excess = np.maximum(np.nan_to_num(distance, nan=e0) - e0, 0.0)
+    llr = math.log(s1 / s0) - 0.5 * excess ** 2 * (1.0 / s0 ** 2 - 1.0 / s1 ** 2)
+    return np.clip(llr, -settings.image_clip, settings.image_clip).astype(np.float32)
+
+
+def _image_trust(distance: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> float:
+    """Weight of the profiles' evidence: 1 when, along the first pass's sure matches, the matched
+    right frame is nearly always closer than both its neighbours (90 % or more), 0 at 50 %.
+
+    When the rig moves along its baseline, the right camera reaches the left camera's
+    viewpoint a few frames later and the profiles favour that frame over the simultaneous
+    one: they then carry no timing at the one-frame scale and the image shifts decide.
+    """
+    inside = (cols >= 1) & (cols < distance.shape[1] - 1)
+    rows, cols = rows[inside], cols[inside]
+    if rows.size < 20:
+        return 1.0
+    here = distance[rows, cols]
+    nearest = np.minimum(distance[rows, cols - 1], distance[rows, cols + 1])
+    ok = np.isfinite(here) & np.isfinite(nearest)
+    hit = float(np.mean(here[ok] < nearest[ok])) if ok.any() else 1.0
+    return float(np.clip((hit - 0.5) / 0.4, 0.0, 1.0))
+
+
+def _first_guess(distance: np.ndarray) -> tuple[float, float]:
+    """Same-moment distance before any match is known: the rows' smallest, and a fifth of it."""
+    with np.errstate(all="ignore"):
+        best = np.nanmin(np.where(np.isfinite(distance), distance, np.inf), axis=1)
+    best = best[np.isfinite(best)]
+    e0 = float(np.median(best)) if best.size else 0.1
+    return e0, max(0.2 * e0, 0.005)
 
 
 def _shifted(a: np.ndarray, s: int) -> np.ndarray:
@@ -223,32 +292,32 @@ def _shifted(a: np.ndarray, s: int) -> np.ndarray:
 
 
 class _Grid:
-    """The band, its scorer and the constraints shared by the forward and backward passes."""
+    """The band, its scorer and the constraints shared by the forward and backward passes.
+
+    Only the plain-step scores are kept whole (float32, for the plots); the scores of
+    steps that skip frames are computed for ``BLOCK`` rows at a time, so the memory of
+    long footage is a few (frames x offsets) arrays, not one per kind of step.
+    """
+
+    BLOCK = 256
 
     def __init__(self, scorer: _Scorer, n_right: int, anchors: Sequence[tuple[int, int]],
                  gaps: dict[str, np.ndarray], settings: AlignSettings):
         self.scorer, self.offsets, self.settings = scorer, scorer.offsets, settings
         self.normal = scorer.matrix()
-        self.entered = {(a, 0): scorer.matrix(a, 0) for a in range(1, settings.max_drop + 1)}
-        self.entered.update({(0, b): scorer.matrix(0, b) for b in range(1, settings.max_drop + 1)})
-        self.entered[(0, 0)] = self.normal
+        self._block: tuple[int, dict[tuple[int, int], np.ndarray]] = (-1, {})
         n = self.normal.shape[0]
         self.n, self.m = n, n_right
         rows = np.arange(n)[:, None]
         j = rows + self.offsets[None, :]
-        self.j = j
         self.allowed = (j >= 0) & (j < n_right)
         self.anchor_rows = sorted(a for a, _ in anchors)
         for a, b in anchors:
             self.allowed[a] &= j[a] == b
-        first = self.anchor_rows[0] if anchors else n - 1
-        last = self.anchor_rows[-1] if anchors else 0
-        first_j = min(b for _, b in anchors) if anchors else n_right - 1
-        last_j = max(b for _, b in anchors) if anchors else 0
-        self.start = np.where((rows == 0) | (j == 0), 0.0, -settings.end_penalty)
-        self.start[(rows > first) | (j > first_j) | ~self.allowed] = NEG
-        self.end = np.where((rows == n - 1) | (j == n_right - 1), 0.0, -settings.end_penalty)
-        self.end[(rows < last) | (j < last_j) | ~self.allowed] = NEG
+        self.first = self.anchor_rows[0] if anchors else n - 1
+        self.last = self.anchor_rows[-1] if anchors else 0
+        self.first_j = min(b for _, b in anchors) if anchors else n_right - 1
+        self.last_j = max(b for _, b in anchors) if anchors else 0
         # measured timestamps: gap[k] frames missing after frame k (-1 everywhere: no timestamps)
         self.gap_left, self.gap_right = gaps["left"], gaps["right"]
         self.prev_anchor = np.full(n, -1)
@@ -260,22 +329,53 @@ class _Grid:
         self.steps_in = ([(1, 0, 0)] + [(1 + a, a, 0) for a in range(1, K + 1)]
                          + [(1, 0, b) for b in range(1, K + 1)])
 
+    def j(self, i: int) -> np.ndarray:
+        """The right frame of each band column in row ``i``."""
+        return i + self.offsets
+
+    def start(self, i: int) -> np.ndarray:
+        """Score of a path starting at each column of row ``i`` (NEG: it cannot start there)."""
+        j = self.j(i)
+        out = np.where((i == 0) | (j == 0), 0.0, -self.settings.end_penalty)
+        out[(i > self.first) | (j > self.first_j) | ~self.allowed[i]] = NEG
+        return out
+
+    def end(self, i: int) -> np.ndarray:
+        """Score of a path ending at each column of row ``i``."""
+        j = self.j(i)
+        out = np.where((i == self.n - 1) | (j == self.m - 1), 0.0, -self.settings.end_penalty)
+        out[(i < self.last) | (j < self.last_j) | ~self.allowed[i]] = NEG
+        return out
+
+    def entered(self, skips: tuple[int, int], i: int) -> np.ndarray:
+        """Row ``i`` of the scores entered by a step with these skips (blocks computed lazily)."""
+        if skips == (0, 0):
+            return self.normal[i]
+        lo, block = self._block
+        if not lo <= i < lo + self.BLOCK:
+            lo = (i // self.BLOCK) * self.BLOCK
+            block = {}
+            self._block = (lo, block)
+        if skips not in block:
+            block[skips] = self.scorer.matrix(*skips, lo=lo, hi=lo + self.BLOCK)
+        return block[skips][i - lo]
+
     def edge(self, i_to: int, rows_back: int, skip_left: int, skip_right: int) -> np.ndarray:
         """Cost plus score of entering each column of row ``i_to`` by this step (target's columns)."""
         i_from = i_to - rows_back
         penalty = -self.settings.drop_penalty if (skip_left or skip_right) else 0.0
         if self.gap_left[0] < 0 and self.gap_right[0] < 0:
-            return penalty + self.entered[(skip_left, skip_right)][i_to]
+            return penalty + self.entered((skip_left, skip_right), i_to)
         cost = np.full(self.offsets.size, penalty)
         if self.gap_left[0] >= 0 and self.gap_left[i_from] != skip_right:
             cost[:] = NEG  # the left timestamps say how many left frames are missing here
         if self.gap_right[0] >= 0:
-            j_from = self.j[i_to] - 1 - skip_right
+            j_from = self.j(i_to) - 1 - skip_right
             ok = (j_from >= 0) & (j_from < self.m)
             want = np.full(self.offsets.size, -2)
             want[ok] = self.gap_right[j_from[ok]]
             cost[want != skip_left] = NEG
-        return cost + self.entered[(skip_left, skip_right)][i_to]
+        return cost + self.entered((skip_left, skip_right), i_to)
 
     def step_allowed(self, i_to: int, rows_back: int) -> bool:
         """A step must not skip an anchor's left frame."""
@@ -283,27 +383,25 @@ class _Grid:
 
 
 def _forward(g: _Grid, cancel: CancelToken | None, progress, span: tuple[float, float]):
-    """Best score of a path ending at each (i, k), and its back-pointer (previous row, previous column)."""
+    """Best score of a path ending at each (i, k), and its back-pointer: the index of the step in
+    ``g.steps_in`` that entered it (-1: the path starts there), int8."""
     n, width = g.n, g.offsets.size
     F = np.full((n, width), NEG)
-    back = np.full((n, width, 2), -1, dtype=np.int64)
-    cols = np.arange(width)
+    back = np.full((n, width), -1, dtype=np.int8)
     for i in range(n):
         if i % 200 == 0:
             report(progress, span[0] + (span[1] - span[0]) * i / max(1, n), "aligning the streams", cancel)
-        best = g.start[i] + g.normal[i]
-        arg_row, arg_col = np.full(width, -1), np.full(width, -1)
-        for rows_back, sl, sr in g.steps_in:
+        best = g.start(i) + g.normal[i]
+        arg = np.full(width, -1, dtype=np.int8)
+        for s, (rows_back, sl, sr) in enumerate(g.steps_in):
             if not g.step_allowed(i, rows_back):
                 continue
-            shift = sl - sr
-            value = _shifted(F[i - rows_back], shift) + g.edge(i, rows_back, sl, sr)
+            value = _shifted(F[i - rows_back], sl - sr) + g.edge(i, rows_back, sl, sr)
             better = value > best
             best = np.where(better, value, best)
-            arg_row = np.where(better, i - rows_back, arg_row)
-            arg_col = np.where(better, cols + shift, arg_col)
+            arg[better] = s
         F[i] = np.where(g.allowed[i] & (best > NEG / 2), best, NEG)
-        back[i, :, 0], back[i, :, 1] = arg_row, arg_col
+        back[i] = arg
     return F, back
 
 
@@ -312,7 +410,7 @@ def _backward(g: _Grid) -> np.ndarray:
     n = g.n
     B = np.full((n, g.offsets.size), NEG)
     for i in range(n - 1, -1, -1):
-        best = g.end[i].copy()
+        best = g.end(i)
         for rows_back, sl, sr in g.steps_in:
             nxt = i + rows_back
             if nxt >= n or not g.step_allowed(nxt, rows_back):
@@ -326,8 +424,8 @@ def _backward(g: _Grid) -> np.ndarray:
 def _skip_best(g: _Grid, F: np.ndarray, B: np.ndarray) -> np.ndarray:
     """For each left row, the best total of a path that leaves it unmatched."""
     n, K = g.n, g.settings.max_drop
-    ends = np.max(F + g.end, axis=1)
-    starts = np.max(B + g.start + g.normal, axis=1)
+    ends = np.array([np.max(F[i] + g.end(i)) for i in range(n)])
+    starts = np.array([np.max(B[i] + g.start(i) + g.normal[i]) for i in range(n)])
     prefix = np.maximum.accumulate(np.concatenate([[NEG], ends[:-1]]))  # a path ending before row i
     suffix = np.maximum.accumulate(np.concatenate([starts[1:], [NEG]])[::-1])[::-1]  # one starting after it
     out = np.maximum(prefix, suffix)
@@ -342,16 +440,24 @@ def _skip_best(g: _Grid, F: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 def _path(F: np.ndarray, back: np.ndarray, g: _Grid) -> tuple[np.ndarray, float]:
     right = np.full(g.n, -1, dtype=np.int64)
-    ends = F + g.end
-    flat = int(np.argmax(ends))
-    total = float(ends.flat[flat])
+    best_col = np.empty(g.n, dtype=np.int64)
+    best_end = np.empty(g.n)
+    for r in range(g.n):
+        ends = F[r] + g.end(r)
+        best_col[r] = int(np.argmax(ends))
+        best_end[r] = ends[best_col[r]]
+    i = int(np.argmax(best_end))
+    total, k = float(best_end[i]), int(best_col[i])
     if total <= NEG / 2:
         raise InputError("the anchors cannot all lie on one alignment (too far apart for the drops and "
                          "drift allowed, or crossing): check them")
-    i, k = divmod(flat, F.shape[1])
-    while i >= 0 and k >= 0:
-        right[i] = int(g.j[i, k])
-        i, k = (int(v) for v in back[i, k])
+    while True:
+        right[i] = int(g.j(i)[k])
+        s = int(back[i, k])
+        if s < 0:
+            break
+        rows_back, sl, sr = g.steps_in[s]
+        i, k = i - rows_back, k + sl - sr
     return right, total
 
 
@@ -360,9 +466,12 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
                   cancel: CancelToken | None = None) -> Alignment:
     """The best monotonic alignment of the streams through ``anchors``, with each left frame's margin.
 
-    The same-moment noise is unknown at first: a first pass assumes
-    ``noise_fraction`` of the signal's spread, the second uses the spread of the
-    differences along the first pass's sure matches.
+    The same-moment noise is unknown at first: a first pass on the image shifts and
+    motion energy alone assumes ``noise_fraction`` of the signal's spread; the second
+    uses the spread of the differences along the first pass's sure matches and adds the
+    row profiles' evidence, weighted by how often those matches are the profiles' nearest
+    frame (:func:`_image_trust`): profiles that favour other frames (a featureless view, a
+    rig moving along its baseline) are not believed.
     """
     anchors = sorted((int(a), int(b)) for a, b in anchors)
     sl, sr = stream_signal(left, settings), stream_signal(right, settings)
@@ -372,24 +481,31 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
     spread = np.sqrt((_spread(base_l) ** 2 + _spread(base_r) ** 2) / 2.0)
     spread = np.where(np.isfinite(spread), spread, 1.0)
     noise = spread * settings.noise_fraction * math.sqrt(2.0)
+    distance = image_distance(left, right, offsets)
+    same = _first_guess(distance) if distance is not None else (0.0, 1.0)
+    trust = 0.0  # how far the profiles are believed: not before the shifts' pass checked them
     result = None
     for attempt in range(2):
         span = (0.5 * attempt, 0.5 * attempt + 0.4)
-        g = _Grid(_Scorer(sl, sr, offsets, noise, settings), right.frame_count, anchors, gaps, settings)
+        image = None
+        if distance is not None and trust:
+            image = _image_llr(distance, same, settings) * trust
+        scorer = _Scorer(sl, sr, offsets, noise, settings, image)
+        g = _Grid(scorer, right.frame_count, anchors, gaps, settings)
         F, back = _forward(g, cancel, progress, span)
         B = _backward(g)
         path, total = _path(F, back, g)
-        T = np.where((F > NEG / 2) & (B > NEG / 2), F + B, NEG)
         skip = _skip_best(g, F, B)
         margin = np.zeros(g.n)
         for i in range(g.n):
+            T = np.where((F[i] > NEG / 2) & (B[i] > NEG / 2), F[i] + B[i], NEG)
             if path[i] >= 0:
                 k = int(path[i] - i - offsets[0])
-                others = np.delete(T[i], k)
+                others = np.delete(T, k)
                 alt = max(float(others.max()) if others.size else NEG, float(skip[i]))
-                margin[i] = T[i, k] - alt
+                margin[i] = T[k] - alt
             else:
-                margin[i] = total - float(T[i].max())
+                margin[i] = total - float(T.max())
         margin = np.minimum(margin, 1e6)
         sure = margin >= settings.sure_margin
         result = Alignment(path, margin, sure, total, offsets, g.normal, right.frame_count, settings)
@@ -399,6 +515,13 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
             estimate = np.sqrt(np.nanmedian(diff ** 2, axis=0) / 0.4549)  # median of chi2(1) = 0.4549
             if np.all(np.isfinite(estimate)):
                 noise = np.maximum(estimate, 1e-3 * spread)
+            if distance is not None:
+                e = distance[matched, path[matched] - matched - offsets[0]]
+                e = e[np.isfinite(e)]
+                if e.size >= 20:
+                    e0 = float(np.median(e))
+                    same = (e0, max(float(1.4826 * np.median(np.abs(e - e0))), 0.05 * e0, 1e-3))
+                trust = _image_trust(distance, matched, path[matched] - matched - offsets[0])
         else:
             break
     report(progress, 1.0, "aligned", cancel)

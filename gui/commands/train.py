@@ -26,10 +26,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--params", type=Path, help="parameters file the detector runs with (TABLE 7 defaults "
                         "otherwise; verification is always off while collecting)")
     parser.add_argument("--folds", type=int, default=5, help="cross-validation folds, by image (default 5)")
+    # defaults: annotations.training.MIN_LINE_RECALL and MIN_LENGTH_RECALL (not imported: a fast --help)
     parser.add_argument("--min-line-recall", type=float, default=0.99,
-                        help="threshold rule: keep this share of the true lines (default 0.99)")
-    parser.add_argument("--min-length-recall", type=float, default=0.95,
-                        help="threshold rule: keep this share of the correct candidates' length (default 0.95)")
+                        help="threshold rule of 2D verification: keep this share of the true "
+                             "lines out of fold (default 0.99)")
+    parser.add_argument("--min-line-recall-3d", type=float, default=0.97,
+                        help="the same for 3D verification (default 0.97)")
+    parser.add_argument("--min-length-recall", type=float, default=0.0,
+                        help="threshold rule: also keep this share of the correct candidates' "
+                             "length (default 0)")
     parser.add_argument("--workers", type=int, default=1,
                         help="pairs run in parallel local processes while collecting (default 1)")
     executor_options.add_arguments(parser)
@@ -56,7 +61,9 @@ def run(args) -> int:
         raise InputError(f"--workers must lie in 1..64, got {args.workers}")
     if args.folds < 2:
         raise InputError(f"--folds {args.folds}: need at least 2")
-    for name in ("min_line_recall", "min_length_recall"):
+    if not 0 <= args.min_length_recall <= 1:
+        raise InputError(f"--min-length-recall must lie in [0, 1], got {args.min_length_recall}")
+    for name in ("min_line_recall", "min_line_recall_3d"):
         if not 0 < getattr(args, name) <= 1:
             raise InputError(f"--{name.replace('_', '-')} must lie in (0, 1], got {getattr(args, name)}")
     params = Parameters.load(args.params) if args.params else Parameters()
@@ -76,7 +83,8 @@ def run(args) -> int:
                                  progress=sub_progress(progress, len(projects) / sources, (sources - 1) / sources))
         names.append(str(args.images))
     collected = time.perf_counter() - started
-    model, figures = train(examples, args.folds, args.min_line_recall, args.min_length_recall, names,
+    recall = {"2D": args.min_line_recall, "3D": args.min_line_recall_3d}
+    model, figures = train(examples, args.folds, recall, args.min_length_recall, names,
                            progress=sub_progress(progress, (sources - 1) / sources, 1.0))
     save_model(model, args.out)
     print(f"{len(examples)} images: detector {collected:.1f} s, training {model.card['training']['seconds']:.1f} s")
