@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 
@@ -52,6 +53,192 @@ _NO_COST = np.iinfo(np.uint16).max
 _FLOAT32_EXACT = 1 << 24
 
 
+TILE_ROWS, TILE_COLS = 32, 64
+"""Rows and columns of the tiles in which :class:`DepthMaps` computes the method's maps when first read."""
+
+
+class DepthMaps:
+    """The matcher's three maps (disparity, valid, window), computed tile by tile where first read (3.2.4).
+
+    The variable-window SAD map of a pixel depends only on the views within
+    a few rows and ``max_disparity`` plus a few columns of it, so a tile is
+    computed on its own with margins (:func:`sad_block`) and has exactly the
+    dense matcher's values; stages read disparity only at and around
+    candidate lines, so most tiles are never computed. :meth:`ensure_all`
+    computes the rest (the disparity overlay, PFM export); uncomputed pixels
+    hold NaN. Thread-safe; pickled copies are complete (:meth:`__getstate__`).
+    """
+
+    def __init__(self, shape: tuple[int, int], solver: _SadSolver | None = None,
+                 tile: tuple[int, int] = (TILE_ROWS, TILE_COLS)):
+        h, w = shape
+        self.tile = tile
+        self.shape = (int(h), int(w))
+        self.disparity = np.full(self.shape, np.nan, np.float32)
+        self.valid = np.zeros(self.shape, bool)
+        self.window = np.zeros(self.shape, np.uint8)
+        self.done = np.zeros((-(-h // tile[0]), -(-w // tile[1])), bool)
+        self.solver = solver
+        self.world: np.ndarray | None = None
+        self._lock = threading.RLock()
+
+    @classmethod
+    def whole(cls, disparity: np.ndarray, valid: np.ndarray, window: np.ndarray) -> DepthMaps:
+        """Maps that are complete already (StereoSGBM, tests)."""
+        maps = cls(np.asarray(disparity).shape)
+        maps.disparity[:] = disparity
+        maps.valid[:] = valid
+        maps.window[:] = window
+        maps.done[:] = True
+        return maps
+
+    def __getstate__(self) -> dict:
+        """A copy sent to another process (the app's workers) is complete: the receiver never matches."""
+        self.ensure_all()
+        state = dict(self.__dict__)
+        del state["_lock"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.RLock()
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.done.all())
+
+    def tiles_of(self, rows, cols) -> np.ndarray:
+        """The ``(tile row, tile column)`` pairs holding pixels ``(rows, cols)`` (clipped to the image)."""
+        r = np.clip(np.asarray(rows, np.int64).reshape(-1), 0, self.shape[0] - 1) // self.tile[0]
+        c = np.clip(np.asarray(cols, np.int64).reshape(-1), 0, self.shape[1] - 1) // self.tile[1]
+        flat = np.unique(r * self.done.shape[1] + c)
+        return np.column_stack([flat // self.done.shape[1], flat % self.done.shape[1]])
+
+    def ensure(self, tiles: np.ndarray, progress=None, cancel=None) -> int:
+        """Compute the given tiles not computed yet; returns how many were.
+
+        Missing tiles next to each other in a row of tiles are matched as one
+        block (their margins shared), blocks on a thread pool when several.
+        """
+        with self._lock:
+            tiles = np.asarray(tiles, np.int64).reshape(-1, 2)
+            todo = tiles[~self.done[tiles[:, 0], tiles[:, 1]]] if len(tiles) else tiles
+            if not len(todo):
+                return 0
+            if len(todo) * 2 > self.done.size:  # most of the map: whole strips cost less than tiles
+                self.ensure_all(progress, cancel)
+                return len(todo)
+            order = np.lexsort((todo[:, 1], todo[:, 0]))
+            todo = todo[order]
+            breaks = np.flatnonzero((np.diff(todo[:, 0]) != 0) | (np.diff(todo[:, 1]) != 1)) + 1
+            th, tw = self.tile
+            h, w = self.shape
+            blocks = [(int(run[0, 0]) * th, min((int(run[0, 0]) + 1) * th, h), int(run[0, 1]) * tw,
+                       min((int(run[-1, 1]) + 1) * tw, w), run) for run in np.split(todo, breaks)]
+
+            def run(block):
+                y0, y1, x0, x1, run_tiles = block
+                d, ok, size = self.solver.block(y0, y1, x0, x1, cancel)
+                self.disparity[y0:y1, x0:x1], self.valid[y0:y1, x0:x1], self.window[y0:y1, x0:x1] = d, ok, size
+                self.done[run_tiles[:, 0], run_tiles[:, 1]] = True
+
+            _in_pool(run, blocks, progress, "depth: SAD block", cancel)
+            return len(todo)
+
+    def ensure_pixels(self, rows, cols, progress=None, cancel=None) -> None:
+        """Compute the tiles holding pixels ``(rows, cols)``."""
+        if not self.complete:
+            self.ensure(self.tiles_of(rows, cols), progress, cancel)
+
+    def ensure_around(self, xy, radius: int = 1, progress=None, cancel=None) -> None:
+        """Compute the tiles holding every pixel within ``radius`` px (a square) of the ``(x, y)`` points."""
+        if self.complete:
+            return
+        xy = np.asarray(xy, np.float64).reshape(-1, 2)
+        xy = xy[np.isfinite(xy).all(axis=1)]
+        offsets = np.arange(-radius, radius + 1)
+        cols = (np.floor(xy[:, 0])[:, None] + offsets[None, :]).astype(np.int64)
+        rows = (np.floor(xy[:, 1])[:, None] + offsets[None, :]).astype(np.int64)
+        # tiles are wider than the squares: the corners of each square are enough
+        corners_r = np.stack([rows[:, 0], rows[:, -1]], axis=1).repeat(2, axis=1)
+        corners_c = np.stack([cols[:, 0], cols[:, -1]] * 2, axis=1)
+        self.ensure(self.tiles_of(corners_r, corners_c), progress, cancel)
+
+    def ensure_all(self, progress=None, cancel=None) -> None:
+        """Every pixel: the dense matcher in full-width strips (:func:`_variable_window_sad`)."""
+        with self._lock:
+            if self.complete:
+                return
+            d, ok, size = self.solver.dense(progress, cancel)
+            self.disparity[:], self.valid[:], self.window[:] = d, ok, size
+            self.done[:] = True
+
+
+def _in_pool(fn, items, progress, message, cancel, threads=None):
+    """``fn`` on every item, on a thread pool when there are several (OpenCV releases the GIL)."""
+    workers = min(len(items), threads or max(1, min(os.cpu_count() or 1, cv2.getNumThreads())))
+    if workers <= 1:
+        for done, item in enumerate(items, start=1):
+            fn(item)
+            report(progress, done / len(items), f"{message} {done}/{len(items)}", cancel)
+        return
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="catenary-sad") as pool:
+        futures = [pool.submit(fn, item) for item in items]
+        try:
+            for done, future in enumerate(as_completed(futures), start=1):
+                future.result()
+                report(progress, done / len(items), f"{message} {done}/{len(items)}", cancel)
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+
+
+class LazyMap:
+    """One of :class:`DepthMaps`' maps read by index: ``m[rows, cols]`` computes only the tiles it reads.
+
+    Supports integer (array) and slice indices like an ndarray of ``shape``;
+    :meth:`around` gives the whole array with the pixels around some points
+    computed (NaN/False elsewhere until computed), for interpolating readers.
+    """
+
+    def __init__(self, maps: DepthMaps, name: str):
+        self.maps, self.name = maps, name
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.maps.shape
+
+    @property
+    def dtype(self):
+        return getattr(self.maps, self.name).dtype
+
+    def __getitem__(self, key):
+        rows, cols = key if isinstance(key, tuple) else (key, slice(None))
+        if isinstance(rows, slice) or isinstance(cols, slice):
+            r = np.arange(self.shape[0])[rows].reshape(-1)
+            c = np.arange(self.shape[1])[cols].reshape(-1)
+            if len(r) and len(c):
+                th, tw = self.maps.tile
+                rr, cc = np.meshgrid(np.unique(r // th) * th, np.unique(c // tw) * tw)
+                self.maps.ensure_pixels(rr, cc)
+        else:
+            r, c = np.broadcast_arrays(np.asarray(rows), np.asarray(cols))
+            self.maps.ensure_pixels(r, c)
+        return _read_only(getattr(self.maps, self.name)[key])
+
+    def around(self, xy, radius: int = 1) -> np.ndarray:
+        self.maps.ensure_around(xy, radius)
+        return _read_only(getattr(self.maps, self.name))
+
+
+def _read_only(values):
+    if isinstance(values, np.ndarray):
+        values = values.view()
+        values.flags.writeable = False
+    return values
+
+
 @dataclass(frozen=True)
 class DepthEstimate:
     """The depth stage's result (3.2.4).
@@ -66,29 +253,84 @@ class DepthEstimate:
     ``valid_fraction`` holds, per window of ``window_sizes``, the fraction of
     all pixels that became valid there; ``right_gains`` the per-channel gains
     applied to the right view before matching (:func:`exposure_gains`).
+
+    These whole-image arrays are computed when first read and cached; the
+    stages read ``disparity_map``/``valid_map`` (:class:`LazyMap`) and
+    :meth:`depth_at`, which compute only the tiles they touch, with the
+    same values.
     """
 
-    disparity: np.ndarray
-    valid: np.ndarray
-    window: np.ndarray
-    world_points: np.ndarray
+    maps: DepthMaps
+    Q: np.ndarray
     max_disparity: int
     matcher: str
     unit: str
     window_sizes: tuple[int, ...]
-    valid_fraction: tuple[float, ...]
     right_gains: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "disparity", frozen_array(self.disparity, np.float32))
-        object.__setattr__(self, "valid", frozen_array(self.valid, bool))
-        object.__setattr__(self, "window", frozen_array(self.window, np.uint8))
-        object.__setattr__(self, "world_points", frozen_array(self.world_points, np.float32))
+        object.__setattr__(self, "Q", frozen_array(self.Q, np.float64))
+
+    @classmethod
+    def from_arrays(cls, disparity, valid, window, Q, max_disparity: int, matcher: str, unit: str,
+                    window_sizes: tuple[int, ...], right_gains=(1.0, 1.0, 1.0)) -> DepthEstimate:
+        """An estimate from complete maps (StereoSGBM; tests)."""
+        return cls(DepthMaps.whole(disparity, valid, window), Q, max_disparity, matcher, unit,
+                   tuple(window_sizes), tuple(right_gains))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.maps.shape
+
+    @property
+    def disparity_map(self) -> LazyMap:
+        return LazyMap(self.maps, "disparity")
+
+    @property
+    def valid_map(self) -> LazyMap:
+        return LazyMap(self.maps, "valid")
+
+    def _whole(self, name: str) -> np.ndarray:
+        self.maps.ensure_all()
+        return _read_only(getattr(self.maps, name))
+
+    @property
+    def disparity(self) -> np.ndarray:
+        return self._whole("disparity")
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self._whole("valid")
+
+    @property
+    def window(self) -> np.ndarray:
+        return self._whole("window")
+
+    @property
+    def valid_fraction(self) -> tuple[float, ...]:
+        valid, window = self.valid, self.window
+        return tuple(float(np.count_nonzero(valid & (window == s))) / valid.size for s in self.window_sizes)
+
+    @property
+    def world_points(self) -> np.ndarray:
+        """Eq. 53 for every pixel (computed once)."""
+        with self.maps._lock:
+            if self.maps.world is None:
+                self.maps.world = _read_only(world_points(self.disparity, self.Q))
+            return self.maps.world
 
     @property
     def depth(self) -> np.ndarray:
         """Z of every pixel (calibration unit)."""
         return self.world_points[..., 2]
+
+    def depth_at(self, rows, cols) -> np.ndarray:
+        """``depth[rows, cols]`` computing only the tiles read (eq. 53's Z depends on the disparity alone)."""
+        d = self.disparity_map[np.asarray(rows), np.asarray(cols)]
+        Q = self.Q
+        if Q[2, 0] or Q[2, 1] or Q[3, 0] or Q[3, 1]:  # not a rectified rig's Q: Z depends on the pixel too
+            return self.depth[rows, cols]
+        return world_points(np.asarray(d, np.float32).reshape(-1, 1), Q)[:, 0, 2].reshape(np.shape(d))
 
 
 def max_disparity_for(Q: np.ndarray, unit: str, nearest_cm: float, width: int) -> int:
@@ -109,11 +351,13 @@ def max_disparity_for(Q: np.ndarray, unit: str, nearest_cm: float, width: int) -
     return int(min(math.ceil(d - 1e-9), width - 1))
 
 
-def estimate_depth(preprocessed, params: Parameters, progress=None, cancel=None) -> DepthEstimate:
+def estimate_depth(preprocessed, params: Parameters, lines=(), progress=None, cancel=None) -> DepthEstimate:
     """Disparity of the left view and world points (3.2.4, eq. 49-53) with ``params.matcher``.
 
     ``preprocessed`` is a :class:`pipeline.preprocessing.PreprocessedPair`
-    (its rectified RGB views, ``Q`` and ``unit`` are used).
+    (its rectified RGB views, ``Q`` and ``unit`` are used). The SAD matcher's
+    maps are computed now only in the tiles holding the pixels of ``lines``
+    (candidates: their border pairs and centres), elsewhere when first read.
     """
     left = np.ascontiguousarray(preprocessed.left_rgb)
     right = np.ascontiguousarray(preprocessed.right_rgb)
@@ -132,18 +376,19 @@ def estimate_depth(preprocessed, params: Parameters, progress=None, cancel=None)
         gains = exposure_gains(left, right)
         right = cv2.multiply(right, gains + (0.0,))
     if params.matcher == "sgbm":
-        disparity, valid, window, fractions = _sgbm(left, right, dmax, params.sgbm_block_size)
-        windows = (params.sgbm_block_size,)
-    else:
-        windows = tuple(params.window_sizes)
-        disparity, valid, window, fractions = _variable_window_sad(
-            left, right, dmax, windows, params.median_passes, progress, cancel, subpixel=params.subpixel)
-    report(progress, 0.95, "depth: world points (eq. 53)", cancel)
-    world = world_points(disparity, Q)
-    report(progress, 1.0, "depth: done", cancel)
-    return DepthEstimate(disparity=disparity, valid=valid, window=window, world_points=world,
-                         max_disparity=dmax, matcher=params.matcher, unit=preprocessed.unit,
-                         window_sizes=windows, valid_fraction=fractions, right_gains=gains)
+        disparity, valid, window, _ = _sgbm(left, right, dmax, params.sgbm_block_size)
+        report(progress, 1.0, "depth: done", cancel)
+        return DepthEstimate.from_arrays(disparity, valid, window, Q, dmax, params.matcher, preprocessed.unit,
+                                         (params.sgbm_block_size,), gains)
+    windows = tuple(int(s) for s in params.window_sizes)
+    solver = _SadSolver(left, right, dmax, windows, params.median_passes, params.subpixel)
+    maps = DepthMaps((h, w), solver)
+    pixels = [p.reshape(-1, 2) for line in lines for p in (line.pairs[:, 0:2], line.pairs[:, 2:4], line.centre)]
+    if pixels:
+        xy = np.rint(np.concatenate(pixels)).astype(np.int64)
+        maps.ensure_pixels(xy[:, 1], xy[:, 0], progress, cancel)
+    report(progress, 1.0, f"depth: {int(maps.done.sum())} of {maps.done.size} tiles matched", cancel)
+    return DepthEstimate(maps, Q, dmax, params.matcher, preprocessed.unit, windows, gains)
 
 
 def exposure_gains(left: np.ndarray, right: np.ndarray) -> tuple[float, float, float]:
@@ -171,9 +416,57 @@ def world_points(disparity: np.ndarray, Q: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- SAD matcher
+class _SadSolver:
+    """The method's matcher (Figure 85) on one pair: whole maps (:meth:`dense`) or one block (:meth:`block`)."""
+
+    def __init__(self, left, right, dmax, windows, median_passes, subpixel):
+        self.windows = tuple(int(s) for s in windows)
+        self.key_scale = 1 << max(int(dmax).bit_length(), 1)  # K > dmax, a power of two: d = key mod K
+        if _RGB_SAD_MAX * max(self.windows) ** 2 * self.key_scale >= _FLOAT32_EXACT:
+            raise InputError(f"window {max(self.windows)} with {dmax + 1} disparities exceeds the matcher's "
+                             "exact cost range")
+        self.left, self.right = left, right
+        self.dmax, self.median_passes, self.subpixel = int(dmax), int(median_passes), subpixel
+        self.map_type = np.uint8 if dmax < 256 else np.uint16
+
+    def _planes(self, rows: slice):
+        return ([np.ascontiguousarray(self.left[rows, :, c], dtype=np.uint16) for c in range(3)],
+                [np.ascontiguousarray(self.right[rows, :, c], dtype=np.uint16) for c in range(3)])
+
+    def dense(self, progress=None, cancel=None):
+        return _variable_window_sad(self.left, self.right, self.dmax, self.windows, self.median_passes,
+                                    progress, cancel, subpixel=self.subpixel)[:3]
+
+    def block(self, y0, y1, x0, x1, cancel=None):
+        """Disparity, valid and window of rows ``y0:y1``, columns ``x0:x1``, equal to :meth:`dense`'s there.
+
+        The median filter (``m`` passes) reads ``m`` px around the block, the
+        window sums half the largest window around that, and eq. 52 the
+        right map up to ``max_disparity`` px to the left, whose sums reach
+        ``max_disparity`` px to the right: the block is matched with these
+        margins (clipped to the image, where the borders are the dense map's)
+        and cut out.
+        """
+        h, w = self.left.shape[:2]
+        m, halo = self.median_passes, max(self.windows) // 2
+        py0, py1 = max(0, y0 - m), min(h, y1 + m)  # pre-median rows and columns
+        px0, px1 = max(0, x0 - m), min(w, x1 + m)
+        ys, ye = max(0, py0 - halo), min(h, py1 + halo)
+        planes_l, planes_r = self._planes(slice(ys, ye))
+        maps = match_strip(planes_l, planes_r, py0 - ys, py1 - ys, self.dmax, self.windows, self.key_scale,
+                           self.map_type, cancel, self.subpixel, px0, px1)
+        d, ok, size, _ = combine_windows(maps, self.windows, right_origin=max(0, px0 - self.dmax) - px0)
+        if self.subpixel == "none":
+            d = d.astype(self.map_type)
+        for _ in range(m):
+            d = cv2.medianBlur(d, 3)
+        core = (slice(y0 - py0, y1 - py0), slice(x0 - px0, x1 - px0))
+        return d[core].astype(np.float32), ok[core], size[core]
+
+
 def _variable_window_sad(left, right, dmax, windows, median_passes, progress, cancel, threads=None,
                          subpixel="none"):
-    """The method's matcher (Figure 85): per window the left/right maps and eq. 52, then the median filter.
+    """The method's matcher (Figure 85) on the whole views: per window the maps and eq. 52, then the median.
 
     Strips of rows run on a thread pool; the left-right check is row-local
     (rectified views), so each strip finishes its pixels before it returns.
@@ -187,33 +480,24 @@ def _variable_window_sad(left, right, dmax, windows, median_passes, progress, ca
     if _RGB_SAD_MAX * max(windows) ** 2 * key_scale >= _FLOAT32_EXACT:
         raise InputError(f"window {max(windows)} with {dmax + 1} disparities exceeds the matcher's exact cost range")
     map_type = np.uint8 if dmax < 256 else np.uint16
-    refine = subpixel != "none"
     planes_l = [np.ascontiguousarray(left[..., c], dtype=np.uint16) for c in range(3)]
     planes_r = [np.ascontiguousarray(right[..., c], dtype=np.uint16) for c in range(3)]
-    disparity = np.empty((h, w), np.float32 if refine else map_type)
+    disparity = np.empty((h, w), np.float32 if subpixel != "none" else map_type)
     valid = np.empty((h, w), bool)
     window = np.empty((h, w), np.uint8)
     counts = np.zeros(len(windows), np.int64)
     strips = [(y, min(y + STRIP_ROWS, h)) for y in range(0, h, STRIP_ROWS)]
 
     def run(strip):
+        nonlocal counts
         y0, y1 = strip
         maps = match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type, cancel, subpixel)
         d, ok, size, new = combine_windows(maps, windows)
         disparity[y0:y1], valid[y0:y1], window[y0:y1] = d, ok, size
-        return new
+        counts = counts + new
 
-    workers = threads or max(1, min(os.cpu_count() or 1, cv2.getNumThreads()))
-    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="catenary-sad") as pool:
-        futures = [pool.submit(run, strip) for strip in strips]
-        try:
-            for done, future in enumerate(as_completed(futures), start=1):
-                counts += future.result()
-                report(progress, 0.9 * done / len(strips), f"depth: SAD strip {done}/{len(strips)}", cancel)
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            raise
+    with_progress = None if progress is None else (lambda f, msg: progress(0.9 * f, msg))
+    _in_pool(run, strips, with_progress, "depth: SAD strip", cancel, threads)
     for _ in range(median_passes):
         disparity = cv2.medianBlur(disparity, 3)
     return disparity.astype(np.float32), valid, window, tuple(float(c) / (h * w) for c in counts)
@@ -241,14 +525,15 @@ def subpixel_offset(below, best, above, fit: str) -> np.ndarray:
     return np.clip(offset, -0.5, 0.5).astype(np.float32)
 
 
-def combine_windows(maps, windows):
+def combine_windows(maps, windows, right_origin: int = 0):
     """Figure 85's loop over windows for some rows: a pixel takes the first window that passes eq. 52.
 
     ``maps`` holds one ``(left, right, offset)`` triple per window (offset:
     the left winner's sub-pixel refinement). Pixels that pass at no window
     keep the largest window's disparity. Returns the disparity (float32,
     winner plus offset), the valid mask, the window per pixel and the number
-    of pixels that became valid at each window.
+    of pixels that became valid at each window. ``right_origin``: the right
+    maps' first column relative to the left maps' (:func:`left_right_consistent`).
     """
     disparity = maps[0][0] + maps[0][2]
     valid = np.zeros(disparity.shape, bool)
@@ -259,80 +544,105 @@ def combine_windows(maps, windows):
         if i:
             np.copyto(disparity, dl + offset, where=todo)
             window[todo] = size
-        passed = left_right_consistent(dl, dr) & todo
+        passed = left_right_consistent(dl, dr, right_origin) & todo
         new_counts[i] = np.count_nonzero(passed)
         valid |= passed
     return disparity, valid, window, new_counts
 
 
-def left_right_consistent(dl: np.ndarray, dr: np.ndarray) -> np.ndarray:
-    """Eq. 52: ``d_l(u, v) == d_r(u - d_l(u, v), v)`` (False where ``u - d_l`` leaves the image)."""
+def left_right_consistent(dl: np.ndarray, dr: np.ndarray, right_origin: int = 0) -> np.ndarray:
+    """Eq. 52: ``d_l(u, v) == d_r(u - d_l(u, v), v)`` (False where ``u - d_l`` leaves the image).
+
+    Column ``u`` of ``dr`` is right pixel ``u + right_origin`` of ``dl``'s
+    columns (``right_origin <= 0`` for a block whose right map starts further
+    left; a left pixel whose match lies before the right map's start fails,
+    which is the image side when ``u + right_origin == 0`` is the image's first column).
+    """
     rows, w = dl.shape
     target = np.arange(w, dtype=np.int32)[None, :] - dl
-    inside = target >= 0
-    flat = target.clip(0, None)
-    flat += (np.arange(rows, dtype=np.int32) * w)[:, None]
+    inside = target >= right_origin
+    flat = (target - right_origin).clip(0, dr.shape[1] - 1)
+    flat += (np.arange(rows, dtype=np.int32) * dr.shape[1])[:, None]
     return inside & (dr.ravel()[flat] == dl)
 
 
 def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=np.uint8, cancel=None,
-                subpixel="none"):
+                subpixel="none", x0=0, x1=None):
     """Left and right disparity maps of rows ``y0:y1`` for each window (eq. 49-51, winner takes all).
 
     ``planes_l``/``planes_r`` are the views' colour planes (uint16). Returns
-    one ``(left, right, offset)`` triple of ``(y1 - y0, W)`` maps per window;
-    ties go to the smaller disparity. ``offset`` (float32, -0.5..0.5 px)
-    refines the left winner by :func:`subpixel_offset` from the window sums
-    at its two neighbours (zeros for ``subpixel="none"``): the sweep keeps
-    every window sum of the strip (one copy per window and disparity) and
-    reads the winner's neighbours once it is known.
+    one ``(left, right, offset)`` triple per window; ties go to the smaller
+    disparity. Left maps and ``offset`` cover left columns ``x0:x1``, the
+    right maps right columns ``max(0, x0 - dmax):x1`` (what eq. 52 reads;
+    the whole width by default), each with the whole row's values: the
+    costs of disparity ``d`` are taken over left columns from ``x0 - dmax -
+    halo + d`` to ``x1 + halo + d`` (clipped to the image).
+    ``offset`` (float32, -0.5..0.5 px) refines the left winner by
+    :func:`subpixel_offset` from the window sums at its two neighbours (zeros
+    for ``subpixel="none"``): the sweep keeps, per pixel, the sum at the
+    disparity before the best so far and the one after it.
     """
     h, w = planes_l[0].shape
+    x1 = w if x1 is None else x1
     halo = max(windows) // 2
     ys, ye = max(0, y0 - halo), min(h, y1 + halo)
     top, rows = y0 - ys, y1 - y0
+    cx0 = max(0, x0 - dmax - halo)  # local column 0; disparity d's costs start at local column d
+    cols = min(w, x1 + halo + dmax) - cx0
     lp = [p[ys:ye] for p in planes_l]
     rp = [p[ys:ye] for p in planes_r]
-    cost = np.empty((ye - ys, w), np.uint16)
-    plane = np.empty((ye - ys, w), np.uint16)
-    box = np.empty((ye - ys, w), np.uint16)
-    key = np.empty((ye - ys, w), np.float32)
-    best_l = [np.full((rows, w), np.inf, np.float32) for _ in windows]
-    best_r = [np.full((rows, w), np.inf, np.float32) for _ in windows]
+    cost = np.empty((ye - ys, cols), np.uint16)
+    plane = np.empty((ye - ys, cols), np.uint16)
+    box = np.empty((ye - ys, cols), np.uint16)
+    key = np.empty((ye - ys, cols), np.float32)
+    best_l = [np.full((rows, cols), np.inf, np.float32) for _ in windows]
+    best_r = [np.full((rows, cols), np.inf, np.float32) for _ in windows]  # right pixel cx0 + column
     refine = subpixel != "none"
-    sums = [np.full((dmax + 1, rows, w), _NO_COST, np.uint16) for _ in windows] if refine else []
+    if refine:  # per window: sums at best - 1 and best + 1, the last disparity's sums, improved at it
+        below, above, last = ([np.full((rows, cols), _NO_COST, np.uint16) for _ in windows] for _ in range(3))
+        improved = [np.zeros((rows, cols), np.uint8) for _ in windows]
+        no_cost = np.full((rows, cols), _NO_COST, np.uint16)
     for d in range(dmax + 1):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
-        n = w - d
+        start, end = cx0 + d, min(w, x1 + halo + d)  # left columns start:end meet right start - d:end - d
+        n = end - start
+        if n <= 0:
+            break
         c, p, b, k = cost[:, :n], plane[:, :n], box[:, :n], key[:, :n]
-        cv2.absdiff(lp[0][:, d:], rp[0][:, :n], dst=c)  # eq. 49, per colour plane
+        cv2.absdiff(lp[0][:, start:end], rp[0][:, cx0:end - d], dst=c)  # eq. 49, per colour plane
         for channel in (1, 2):
-            cv2.absdiff(lp[channel][:, d:], rp[channel][:, :n], dst=p)
+            cv2.absdiff(lp[channel][:, start:end], rp[channel][:, cx0:end - d], dst=p)
             cv2.add(c, p, dst=c)
+        at = slice(d, d + n)
         for i, size in enumerate(windows):  # eq. 50: the window sums
             cv2.boxFilter(c, cv2.CV_16U, (size, size), dst=b, normalize=False, borderType=cv2.BORDER_REFLECT_101)
             cv2.addWeighted(b, float(key_scale), b, 0.0, float(d), dst=k, dtype=cv2.CV_32F)
             core = k[top:top + rows]
-            left_view = best_l[i][:, d:]
-            cv2.min(left_view, core, dst=left_view)  # left pixel x = column + d
-            right_view = best_r[i][:, :n]
-            cv2.min(right_view, core, dst=right_view)  # eq. 51: right pixel x = column
+            left_view = best_l[i][:, at]
             if refine:
-                sums[i][d, :, d:] = b[top:top + rows]  # left pixel x's sum at d
+                sums = b[top:top + rows]
+                cv2.copyTo(sums, improved[i][:, at], above[i][:, at])  # best was d - 1: this is after it
+                now = cv2.compare(core, left_view, cv2.CMP_LT)
+                cv2.copyTo(last[i][:, at], now, below[i][:, at])
+                cv2.copyTo(no_cost[:, :n], now, above[i][:, at])
+                improved[i][:, at] = now
+                last[i][:, at] = sums
+            cv2.min(left_view, core, dst=left_view)  # left pixel x = cx0 + column
+            right_view = best_r[i][:, :n]
+            cv2.min(right_view, core, dst=right_view)  # eq. 51: right pixel x = cx0 + column
     mask = key_scale - 1
+    left_cols = slice(x0 - cx0, x1 - cx0)
+    right_cols = slice(max(0, x0 - dmax) - cx0, x1 - cx0)
     out = []
     for i, (bl, br) in enumerate(zip(best_l, best_r)):
-        keys = bl.astype(np.int32)
+        keys = bl[:, left_cols].astype(np.int32)
         winner = keys & mask
-        offset = np.zeros((rows, w), np.float32)
+        offset = np.zeros(winner.shape, np.float32)
         if refine:
-            at = np.arange(rows * w, dtype=np.int32).reshape(rows, w)
-            below = np.take(sums[i], np.maximum(winner - 1, 0) * (rows * w) + at)
-            above = np.take(sums[i], np.minimum(winner + 1, dmax) * (rows * w) + at)
-            offset = subpixel_offset(np.where(winner > 0, below, _NO_COST), keys // key_scale,
-                                     np.where(winner < dmax, above, _NO_COST), subpixel)
-        out.append((winner.astype(map_type), (br.astype(np.int32) & mask).astype(map_type), offset))
+            offset = subpixel_offset(below[i][:, left_cols], keys // key_scale, above[i][:, left_cols], subpixel)
+        right = (br[:, right_cols].astype(np.int32) & mask).astype(map_type)
+        out.append((winner.astype(map_type), right, offset))
     return out
 
 

@@ -163,19 +163,19 @@ def measure_lines(lines, depth, preprocessed, params: Parameters) -> tuple[LineM
     Q = np.asarray(preprocessed.Q, dtype=np.float64)
     counts = np.array([len(line.pairs) for line in lines])
     pairs = np.concatenate([line.pairs for line in lines]).reshape(-1, 4)
-    centre = _centre_pixels(pairs, depth.disparity.shape)
+    centre = _centre_pixels(pairs, depth.shape)
 
     # 3.2.5.1: expected depth from the thickness in pixels (eq. 54, 56, 57), widened (eq. 60, 61)
     w_px = np.concatenate([line.thickness_px for line in lines]).astype(np.float64)
     z_min, z_max = expected_depth(w_px, f, params)
-    z_stereo = depth.world_points[centre[:, 1], centre[:, 0], 2].astype(np.float64) * cm  # eq. 59
+    z_stereo = depth.depth_at(centre[:, 1], centre[:, 0]).astype(np.float64) * cm  # eq. 59
     z_upper = z_max + depth_resolution(z_max, fb, r)
     z_lower = z_min - depth_resolution(z_stereo, fb, r)
     with np.errstate(invalid="ignore"):
         in_depth = (z_stereo >= z_lower) & (z_stereo <= z_upper)
 
     # 3.2.5.2: 3D thickness with the centre disparity (eq. 62) against eq. 63-65's thresholds
-    d_raw = depth.disparity[centre[:, 1], centre[:, 0]].astype(np.float64)
+    d_raw = depth.disparity_map[centre[:, 1], centre[:, 0]].astype(np.float64)
     d_centre = running_nanmedian(d_raw, counts, params.centre_median_size)
     thickness = pair_thickness_cm(pairs, d_centre, Q, cm)
     grid = grid_steps(pairs) if params.thickness_step == "pair" else None
@@ -269,8 +269,8 @@ def centre_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
 
     The filter ignores missing disparities; ends repeat the first and last values.
     """
-    centre = centre_pixels(line, depth.disparity.shape)
-    d = depth.disparity[centre[:, 1], centre[:, 0]].astype(np.float64)
+    centre = centre_pixels(line, depth.shape)
+    d = depth.disparity_map[centre[:, 1], centre[:, 0]].astype(np.float64)
     return running_nanmedian(d, [len(d)], size)
 
 

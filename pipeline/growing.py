@@ -717,8 +717,8 @@ def grow_lines(lines, depth, features, preprocessed, params: Parameters, progres
     time would.
     """
     lines = tuple(lines)
-    disparity = np.asarray(depth.disparity, dtype=np.float32)
-    max_d = float(depth.max_disparity) if depth.max_disparity else float(np.nanmax(disparity, initial=1.0))
+    disparity = depth.disparity_map  # computed where read (pipeline.depth.LazyMap)
+    max_d = float(depth.max_disparity) if depth.max_disparity else float(np.nanmax(depth.disparity, initial=1.0))
     scene = _Scene(disparity=disparity, edge_map=np.asarray(features.edge_map, dtype=bool),
                    magnitude=np.asarray(features.gradient_magnitude, dtype=np.float32),
                    rgb=np.asarray(preprocessed.left_rgb), focal_px=float(preprocessed.focal_px),

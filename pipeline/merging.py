@@ -417,7 +417,7 @@ def merge_lines(lines, depth, features, preprocessed, params: Parameters, progre
     members = {line.id: (line.id,) for line in lines}
     used = [line.id for line in lines] + [s for line in lines for s in line.source_ids]
     next_id = max(used, default=0) + 1
-    disparity = np.asarray(depth.disparity, dtype=np.float32)
+    disparity = depth.disparity_map  # computed where read (pipeline.depth.LazyMap)
     inner = float(params.merge_inner_distance)
     ends = {lid: _ends(line, inner) for lid, line in current.items() if len(line.pairs) >= 2}
     n_tested = 0                                      # pairs tested in earlier rounds (progress only)

@@ -26,7 +26,7 @@ import numpy as np
 
 from .calibration import length_in_cm
 from .errors import FileFormatError, InputError
-from .fileio import atomic_write_json, commit_temp, read_json, temp_file_for
+from .fileio import atomic_write_bytes, atomic_write_json, read_json
 from .filtering_3d import centre_pixels, expected_depth, pair_thickness_cm, reproject, running_nanmedian
 from .line_model import LineModel, fit_line_model
 from .lines import LineCandidate, frozen_array
@@ -104,9 +104,9 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
     out = []
     for line in lines:
         measured = line_disparity(line, depth, params.centre_median_size)
-        centre = centre_pixels(line, depth.disparity.shape)
+        centre = centre_pixels(line, depth.shape)
         rows, cols = centre[:, 1], centre[:, 0]
-        trusted = depth.valid[rows, cols] & np.isfinite(depth.disparity[rows, cols])
+        trusted = depth.valid_map[rows, cols] & np.isfinite(depth.disparity_map[rows, cols])
         model = fit_line_model(line.centre, measured, trusted, Q, cm / 100.0, params, depth.matcher,
                                expected_range_m(line, f, params))
         d = model.fitted_disparity if model is not None else measured
@@ -129,9 +129,9 @@ def expected_range_m(line: LineCandidate, focal_px: float, params: Parameters) -
 
 def line_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
     """Disparity along the centre curve from its pixels that passed eq. 52, gaps interpolated, median-filtered."""
-    centre = centre_pixels(line, depth.disparity.shape)
-    d = depth.disparity[centre[:, 1], centre[:, 0]].astype(np.float64)
-    trusted = depth.valid[centre[:, 1], centre[:, 0]] & np.isfinite(d)
+    centre = centre_pixels(line, depth.shape)
+    d = depth.disparity_map[centre[:, 1], centre[:, 0]].astype(np.float64)
+    trusted = depth.valid_map[centre[:, 1], centre[:, 0]] & np.isfinite(d)
     if trusted.any() and not trusted.all():
         index = np.arange(len(d))
         d = np.interp(index, index[trusted], d[trusted])
@@ -192,45 +192,88 @@ CURVE_TRUSTED = (1.0, 1.0, 1.0)
 CURVE_FLAGGED = (1.0, 0.0, 1.0)
 
 
-def write_point_cloud(path: str | Path, points: np.ndarray, colours: np.ndarray) -> Path:
-    """Write a binary PLY with open3d, atomically (temporary file in the same folder, then rename)."""
-    import open3d as o3d
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+              "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+              "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
+_PLY_FORMATS = {"binary_little_endian": "<", "binary_big_endian": ">", "ascii": ""}
 
+
+def write_point_cloud(path: str | Path, points: np.ndarray, colours: np.ndarray) -> Path:
+    """Write a binary PLY (x, y, z double; red, green, blue uchar from colours in 0..1), atomically.
+
+    The layout open3d writes and reads, built with numpy (no open3d import).
+    """
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    colours = np.asarray(colours, np.float64).reshape(-1, 3)
+    if len(colours) != len(points):
+        raise InputError(f"{path}: {len(points)} points but {len(colours)} colours")
+    vertex = np.empty(len(points), dtype=[("x", "<f8"), ("y", "<f8"), ("z", "<f8"),
+                                          ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    for k, name in enumerate("xyz"):
+        vertex[name] = points[:, k]
+    for k, name in enumerate(("red", "green", "blue")):
+        vertex[name] = np.clip(np.rint(colours[:, k] * 255.0), 0, 255)
+    header = ("ply\nformat binary_little_endian 1.0\ncomment Created by catenary\n"
+              f"element vertex {len(points)}\nproperty double x\nproperty double y\nproperty double z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    cloud = o3d.geometry.PointCloud()
-    cloud.points = o3d.utility.Vector3dVector(np.asarray(points, np.float64).reshape(-1, 3))
-    cloud.colors = o3d.utility.Vector3dVector(np.asarray(colours, np.float64).reshape(-1, 3))
-    tmp = temp_file_for(path, ".tmp.ply")  # open3d writes by extension
-    try:
-        if len(cloud.points):
-            ok = o3d.io.write_point_cloud(tmp, cloud, write_ascii=False)
-        else:  # open3d refuses to write an empty cloud; an empty PLY is still a valid answer
-            Path(tmp).write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty double x\nproperty double y\n"
-                                 "property double z\nproperty uchar red\nproperty uchar green\n"
-                                 "property uchar blue\nend_header\n", encoding="ascii")
-            ok = True
-        if not ok:
-            raise InputError(f"{path}: could not write the point cloud")
-        commit_temp(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write_bytes(path, header.encode("ascii") + vertex.tobytes())
 
 
 def read_point_cloud(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a PLY written by :func:`write_point_cloud`: ``(points, colours in 0..1)``."""
-    import open3d as o3d
+    """Read a PLY point cloud (ours, open3d's, ascii or binary): ``(points, colours in 0..1)``.
 
+    One ``vertex`` element with scalar ``x``, ``y``, ``z`` and, optionally,
+    ``red``, ``green``, ``blue`` properties (uchar 0..255, or float 0..1).
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such point cloud file")
-    with path.open("rb") as handle:
-        if handle.read(3) != b"ply":
-            raise FileFormatError(path, "not a PLY file")
-    cloud = o3d.io.read_point_cloud(str(path), format="ply")
-    return np.asarray(cloud.points), np.asarray(cloud.colors)
+    data = path.read_bytes()
+    if not data.startswith(b"ply"):
+        raise FileFormatError(path, "not a PLY file")
+    end = data.find(b"end_header")
+    if end < 0:
+        raise FileFormatError(path, "the PLY header has no end_header")
+    body_start = data.index(b"\n", end) + 1 if b"\n" in data[end:] else len(data)
+    order, count, fields = None, None, []
+    for number, line in enumerate(data[:end].decode("ascii", "replace").splitlines()[1:], start=2):
+        words = line.split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        if words[0] == "format" and len(words) == 3 and words[1] in _PLY_FORMATS:
+            order = _PLY_FORMATS[words[1]]
+        elif words[0] == "element" and len(words) == 3 and words[1] == "vertex" and count is None:
+            count = int(words[2]) if words[2].isdigit() else None
+        elif words[0] == "property" and len(words) == 3 and words[1] in _PLY_TYPES and count is not None:
+            fields.append((words[2], words[1]))
+        else:
+            raise FileFormatError(path, f"header line {number} is not supported: {line.strip()!r}")
+    names = [name for name, _ in fields]
+    if order is None or count is None or not {"x", "y", "z"} <= set(names):
+        raise FileFormatError(path, "the PLY header needs a format and a vertex element with x, y, z")
+    body = data[body_start:]
+    if order:
+        dtype = np.dtype([(name, order + _PLY_TYPES[kind]) for name, kind in fields])
+        if len(body) < count * dtype.itemsize:
+            raise FileFormatError(path, f"{count} vertices announced, the file holds {len(body) // dtype.itemsize}")
+        vertex = np.frombuffer(body, dtype, count)
+        columns = {name: vertex[name].astype(np.float64) for name in names}
+    else:
+        rows = [row.split() for row in body.decode("ascii", "replace").splitlines() if row.strip()][:count]
+        if len(rows) < count or any(len(row) != len(names) for row in rows):
+            raise FileFormatError(path, f"{count} vertices of {len(names)} values each announced")
+        table = np.asarray(rows, np.float64).reshape(count, len(names))
+        columns = {name: table[:, k] for k, name in enumerate(names)}
+    points = np.column_stack([columns[c] for c in "xyz"]) if count else np.zeros((0, 3))
+    if {"red", "green", "blue"} <= set(names) and count:
+        colours = np.column_stack([columns[c] for c in ("red", "green", "blue")])
+        if dict(fields)["red"] in ("uchar", "uint8"):
+            colours = colours / 255.0
+    else:
+        colours = np.zeros((count, 3))
+    return points, colours
 
 
 # --------------------------------------------------------------------------- lines JSON

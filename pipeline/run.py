@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +18,6 @@ import numpy as np
 from .calibration import StereoCalibration
 from .depth import DepthEstimate, estimate_depth
 from .detection_2d import Detection2D, detect_2d
-from .errors import Cancelled
 from .feature_extraction import FeatureExtraction, extract_features
 from .filtering_3d import Filtering3D, filter_3d
 from .growing import Growing, grow_lines
@@ -29,7 +27,7 @@ from .outputs import EnergyLine, energy_lines
 from .parameters import Parameters
 from .preprocessing import (PreprocessedImage, PreprocessedPair, Rectifier, preprocess_image,
                             preprocess_pair)
-from .progress import CancelToken, report
+from .progress import report
 from .verification import Verification, guard_growth, replace_candidates, verify_2d, verify_3d
 
 STAGES = ("pre-processing", "feature extraction", "2D detection", "2D verification", "depth", "3D filtering",
@@ -96,26 +94,10 @@ class MonoResult:
         return {"2D detection": tuple(self.detection_2d.candidates), "2D verification": self.lines}
 
 
-class _EitherCancel:
-    """Cancelled when the user's token or the pipeline's own one is (a stage in a thread stops either way)."""
-
-    def __init__(self, user: CancelToken | None):
-        self.user, self.own = user, CancelToken()
-
-    @property
-    def cancelled(self) -> bool:
-        return self.own.cancelled or (self.user is not None and self.user.cancelled)
-
-    def raise_if_cancelled(self) -> None:
-        if self.cancelled:
-            raise Cancelled()
-
-
 class _Stages:
     """Runs stages, timing each and adding its progress, weighted by its share, to one monotone bar.
 
-    Stages may run in two threads at once (depth beside feature extraction and
-    2D detection); the bar then adds both.
+    Progress may come from a stage's worker threads (depth's tile pool): the bar is locked.
     """
 
     def __init__(self, names, progress, cancel):
@@ -160,25 +142,18 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: Stere
 
     ``rectified=True`` for pairs already rectified and cropped (a project's);
     ``rectifier`` reuses the maps of an earlier call with the same calibration.
-    Depth needs only the pre-processed pair, so it runs in a second thread
-    while feature extraction and 2D detection run (``timings`` holds each
-    stage's own seconds; ``"total"`` is the wall time).
+    Depth runs after 2D verification and matches the tiles of the candidates
+    left; later stages compute the tiles they read beyond them, and the whole
+    map is computed only when read (:class:`pipeline.depth.DepthMaps`).
+    ``timings`` holds each stage's seconds; ``"total"`` is the wall time.
     """
-    stop = _EitherCancel(cancel)
-    stages = _Stages(STAGES + ("outputs",), progress, stop)
+    stages = _Stages(STAGES + ("outputs",), progress, cancel)
     pre = stages.run("pre-processing", preprocess_pair, left_rgb, right_rgb, calibration, params,
                      rectifier, rectified)
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="catenary-depth") as pool:
-        depth_job = pool.submit(stages.run, "depth", estimate_depth, pre, params, with_progress=True)
-        try:
-            features = stages.run("feature extraction", extract_features, pre.left_enhanced, params)
-            detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
-            verified_2d = stages.run("2D verification", verify_2d, detection.candidates, features, pre.left_rgb,
-                                     params)
-        except BaseException:
-            stop.own.cancel()  # stop the depth thread before leaving
-            raise
-        depth = depth_job.result()
+    features = stages.run("feature extraction", extract_features, pre.left_enhanced, params)
+    detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
+    verified_2d = stages.run("2D verification", verify_2d, detection.candidates, features, pre.left_rgb, params)
+    depth = stages.run("depth", estimate_depth, pre, params, verified_2d.kept, with_progress=True)
     filtering = stages.run("3D filtering", filter_3d, replace_candidates(detection, verified_2d.kept), depth, pre,
                            params)
     verified_3d = stages.run("3D verification", verify_3d, filtering, depth, verified_2d, features, pre.left_rgb,

@@ -272,7 +272,7 @@ def features_3d(lines, measurements, depth, cues: ImageCues, params, base: np.nd
     cat = {name: np.concatenate([np.asarray(getattr(m, name), np.float64) for m in measurements])
            for name in ("z_stereo_cm", "z_lower_cm", "z_upper_cm", "thickness_cm", "centre_disparity")}
     centre = np.concatenate([m.centre_px for m in measurements]).astype(np.int64)
-    disparity = np.asarray(depth.disparity, np.float32)
+    disparity = depth.disparity_map  # computed where read (pipeline.depth.LazyMap)
     raw = disparity[centre[:, 1], centre[:, 0]].astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         margin = (cat["z_stereo_cm"] - cat["z_lower_cm"]) / (cat["z_upper_cm"] - cat["z_lower_cm"])
@@ -296,7 +296,8 @@ def features_3d(lines, measurements, depth, cues: ImageCues, params, base: np.nd
     w = np.maximum(np.hypot(delta[:, 0], delta[:, 1]), 1e-6)
     mid = (pairs[:, 0:2] + pairs[:, 2:4]) / 2
     side = (w / 2 + 3.0)[:, None] * delta / w[:, None]
-    beside = (_sample(disparity, mid - side) + _sample(disparity, mid + side)) / 2
+    left_of, right_of = mid - side, mid + side
+    beside = (_sample(disparity.around(left_of), left_of) + _sample(disparity.around(right_of), right_of)) / 2
     e["disparity_beside"] = _median(beside - raw, owner, n) / np.maximum(d_med, 0.5)
     extra = np.stack([e[name] for name, _ in FEATURES_3D], axis=1)
     return np.nan_to_num(np.concatenate([base, extra], axis=1), nan=0.0, posinf=1e3, neginf=-1e3)

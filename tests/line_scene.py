@@ -57,7 +57,9 @@ class Scene:
 
     @property
     def depth(self):
-        return SimpleNamespace(disparity=self.disparity, valid=np.isfinite(self.disparity),
+        valid = np.isfinite(self.disparity)
+        return SimpleNamespace(disparity=self.disparity, valid=valid, disparity_map=self.disparity,
+                               valid_map=valid, shape=self.disparity.shape,
                                window=np.full(self.disparity.shape, 3, np.uint8),
                                max_disparity=float(np.nanmax(self.disparity)))
 
@@ -206,7 +208,9 @@ def generated_scene(seed: int, config, stereo: bool = False):
     pair = generate_pair(seed, config)
     pre = preprocess_pair(pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True)
     features = extract_features(pre.left_enhanced, params)
-    depths = {"exact": SimpleNamespace(disparity=pair.disparity_left, max_disparity=float(pair.disparity_left.max()))}
+    depths = {"exact": SimpleNamespace(disparity=pair.disparity_left, disparity_map=pair.disparity_left,
+                                       shape=pair.disparity_left.shape,
+                                       max_disparity=float(pair.disparity_left.max()))}
     if stereo:
         from pipeline.depth import estimate_depth
         depths["stereo"] = estimate_depth(pre, params)

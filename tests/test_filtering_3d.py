@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.calibration import StereoCalibration
-from pipeline.depth import DepthEstimate, world_points
+from pipeline.depth import DepthEstimate
 from pipeline.filtering_3d import (DEPTH_TEST, THICKNESS_TEST, depth_resolution, filter_3d, grid_steps,
                                    measure_line, pair_thickness_cm, pixel_distance_cm, running_nanmedian)
 from pipeline.lines import BorderFit, LineCandidate
@@ -36,9 +36,8 @@ def scene(unit="mm"):
     disparity = np.full((H, W), BACKGROUND_D, np.float32)
     disparity[95:116, :] = LINE_D  # a real 1 cm line 10 px thick at 1 m, rows 100..110
     disparity[195:216, 50:170] = LINE_D  # 40 % of a candidate at 1 m, the rest over the background
-    depth = DepthEstimate(disparity=disparity, valid=np.ones((H, W), bool), window=np.full((H, W), 3, np.uint8),
-                          world_points=world_points(disparity, cal.Q), max_disparity=60, matcher="test",
-                          unit=unit, window_sizes=(3,), valid_fraction=(1.0,))
+    depth = DepthEstimate.from_arrays(disparity, np.ones((H, W), bool), np.full((H, W), 3, np.uint8), cal.Q,
+                                      max_disparity=60, matcher="test", unit=unit, window_sizes=(3,))
     pre = types.SimpleNamespace(Q=cal.Q, focal_px=cal.focal_px, baseline=cal.baseline, unit=unit)
     candidates = (horizontal_line(1, 100, 10),  # real line
                   horizontal_line(2, 150, 10),  # 10 px edge at 6 m: 6 cm thick, expected at <= 2.1 m
@@ -97,9 +96,8 @@ def test_a_far_thin_line_is_kept_despite_its_edge_pixel_offset():
     d_far = F * 3.0 / 1000.0  # 10 m with b = 3 cm
     disparity = depth.disparity.copy()
     disparity[40:80, :] = d_far
-    far = DepthEstimate(disparity=disparity, valid=depth.valid, window=depth.window,
-                        world_points=world_points(disparity, pre.Q), max_disparity=60, matcher="test",
-                        unit="mm", window_sizes=(3,), valid_fraction=(1.0,))
+    far = DepthEstimate.from_arrays(disparity, depth.valid, depth.window, pre.Q, max_disparity=60,
+                                     matcher="test", unit="mm", window_sizes=(3,))
     thin = types.SimpleNamespace(candidates=(horizontal_line(7, 58, 3), detection.candidates[1]), rejections=())
     literal = filter_3d(thin, far, pre, Parameters(border_offset=0.0))
     assert [c.id for c in literal.kept] == [] and {r.test for r in literal.rejections if r.subject_id == 7} == {
@@ -134,9 +132,8 @@ def test_missing_disparities_fail_and_the_centre_median_bridges_gaps():
     disparity = depth.disparity.copy()
     disparity[100:111, 60:64] = np.nan  # a 4-point hole in the line's centre: 1D median of 5 fills it
     disparity[100:111, 200:300] = np.nan  # a long one it cannot fill
-    holed = DepthEstimate(disparity=disparity, valid=depth.valid, window=depth.window,
-                          world_points=world_points(disparity, pre.Q), max_disparity=60, matcher="test",
-                          unit="mm", window_sizes=(3,), valid_fraction=(1.0,))
+    holed = DepthEstimate.from_arrays(disparity, depth.valid, depth.window, pre.Q, max_disparity=60,
+                                       matcher="test", unit="mm", window_sizes=(3,))
     m = measure_line(detection.candidates[0], holed, pre, Parameters())
     assert m.depth_agreement == pytest.approx((301 - 104) / 301, abs=1e-9)
     assert np.isfinite(m.centre_disparity[10:14]).all()
@@ -207,9 +204,8 @@ def test_a_diagonal_pair_is_measured_in_its_own_pixel_steps():
                          centre=(pairs[:, :2] + pairs[:, 2:]) / 2, thickness_px=np.full(len(xs), np.hypot(6, 6)))
     z_cm = (2.2 / 6) * F / np.sqrt(2)
     disparity = np.full((H, W), F * 3.0 / z_cm, np.float32)
-    flat = DepthEstimate(disparity=disparity, valid=depth.valid, window=depth.window,
-                         world_points=world_points(disparity, pre.Q), max_disparity=60, matcher="test",
-                         unit="mm", window_sizes=(3,), valid_fraction=(1.0,))
+    flat = DepthEstimate.from_arrays(disparity, depth.valid, depth.window, pre.Q, max_disparity=60,
+                                      matcher="test", unit="mm", window_sizes=(3,))
     along = measure_line(line, flat, pre, Parameters(border_offset=0.0))
     literal = measure_line(line, flat, pre, Parameters(thickness_step="horizontal", border_offset=0.0))
     assert np.allclose(along.thickness_cm, 2.2, rtol=1e-5) and np.allclose(literal.thickness_cm, 2.2, rtol=1e-5)

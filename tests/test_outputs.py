@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +16,8 @@ from pipeline.outputs import (EnergyLine, energy_lines, line_points, read_lines_
 from pipeline.overlays import COLOUR_BAR_WIDTH, depth_overlay
 from pipeline.parameters import Parameters
 from test_filtering_3d import H, W, scene
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture()
@@ -86,7 +91,7 @@ def test_lines_json_round_trip_and_strict_reading(final_lines, tmp_path):
 
 
 def test_gaps_are_bridged_and_missing_depth_is_null_in_json(tmp_path):
-    from pipeline.depth import DepthEstimate, world_points
+    from pipeline.depth import DepthEstimate
 
     detection, depth, pre = scene()
     holed = depth.disparity.copy()
@@ -95,9 +100,8 @@ def test_gaps_are_bridged_and_missing_depth_is_null_in_json(tmp_path):
     valid[:, 100:140] = False  # failed the left-right check: not trusted, bridged too
     holed[95:116, 100:140] = 3.0
     holed[145:166, :] = np.nan  # nothing at all on the far candidate: no depth
-    depth = DepthEstimate(disparity=holed, valid=valid, window=depth.window,
-                          world_points=world_points(holed, pre.Q), max_disparity=60, matcher="test", unit="mm",
-                          window_sizes=(3,), valid_fraction=(1.0,))
+    depth = DepthEstimate.from_arrays(holed, valid, depth.window, pre.Q, max_disparity=60, matcher="test",
+                                      unit="mm", window_sizes=(3,))
     lines = energy_lines(detection.candidates[:2], depth, pre, Parameters())
     assert np.allclose(lines[0].depth_m, 1.0)
     assert np.isnan(lines[1].depth_m).all() and np.isnan(lines[1].diameter_cm)
@@ -134,3 +138,33 @@ def test_horizontal_lines_are_flagged_and_labelled_with_a_range(final_lines, tmp
     assert record["depth_reliable"] is False and "epipolar" in record["flags"][0]
     assert record["nearest_interval_m"][0] == pytest.approx(lo, abs=1e-6)
     assert record["model"]["support"] == 1.0 and len(record["depth_sigma_m"]) == len(near.centre)
+
+
+def test_ply_is_read_by_open3d_and_open3d_files_by_us(tmp_path):
+    """The numpy PLY writer's file is open3d's layout: each reads the other's (when open3d is installed)."""
+    o3d = pytest.importorskip("open3d")
+    rng = np.random.default_rng(4)
+    points, colours = rng.normal(0, 3, (257, 3)), rng.uniform(0, 1, (257, 3))
+    ours = write_point_cloud(tmp_path / "ours.ply", points, colours)
+    cloud = o3d.io.read_point_cloud(str(ours), format="ply")
+    np.testing.assert_array_equal(np.asarray(cloud.points), points)
+    np.testing.assert_allclose(np.asarray(cloud.colors), np.rint(colours * 255) / 255, atol=1e-12)
+    theirs = tmp_path / "theirs.ply"
+    assert o3d.io.write_point_cloud(str(theirs), cloud, write_ascii=False)
+    back_points, back_colours = read_point_cloud(theirs)
+    np.testing.assert_array_equal(back_points, points)
+    np.testing.assert_allclose(back_colours, np.rint(colours * 255) / 255, atol=1e-12)
+    as_text = tmp_path / "text.ply"
+    assert o3d.io.write_point_cloud(str(as_text), cloud, write_ascii=True)
+    np.testing.assert_allclose(read_point_cloud(as_text)[0], points, rtol=1e-5, atol=1e-5)  # 6 digits
+    (tmp_path / "cut.ply").write_bytes(ours.read_bytes()[:-10])
+    with pytest.raises(FileFormatError, match="257 vertices announced"):
+        read_point_cloud(tmp_path / "cut.ply")
+
+
+def test_writing_a_ply_does_not_import_open3d(tmp_path):
+    code = ("import sys, numpy as np; from pipeline.outputs import write_point_cloud, read_point_cloud; "
+            f"write_point_cloud(r'{tmp_path / 'a.ply'}', np.ones((3, 3)), np.zeros((3, 3))); "
+            f"read_point_cloud(r'{tmp_path / 'a.ply'}'); print('open3d' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=str(REPO))
+    assert done.stdout.strip() == "False", done.stderr

@@ -1,0 +1,74 @@
+"""Depth computed in tiles where it is read equals the dense matcher's map there (issue 15, 3.2.4).
+
+:class:`pipeline.depth.DepthMaps` matches a tile with margins for the
+median passes, the largest window and the disparity range; these tests
+compare every tile with the dense map on generated pairs, at the image
+sides and corners and with small tiles (many inner edges).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.depth import DepthMaps, _SadSolver, _variable_window_sad, estimate_depth
+from pipeline.parameters import Parameters
+from pipeline.synthetic import SceneConfig, generate_pair
+
+
+@pytest.fixture(scope="module")
+def generated():
+    return generate_pair(7, SceneConfig(image_size=(480, 270)))
+
+
+def _dense(left, right, dmax, windows, passes, subpixel):
+    return _variable_window_sad(left, right, dmax, windows, passes, None, None, subpixel=subpixel)
+
+
+@pytest.mark.parametrize("subpixel,passes,windows", [("equiangular", 5, (3, 5, 7, 9)), ("parabola", 2, (3, 7)),
+                                                     ("none", 0, (5,)), ("none", 5, (3, 5, 7, 9))])
+def test_every_tile_equals_the_dense_map(generated, subpixel, passes, windows):
+    left, right = generated.left_rgb, generated.right_rgb
+    dmax = 23
+    dense_d, dense_ok, dense_size, _ = _dense(left, right, dmax, windows, passes, subpixel)
+    maps = DepthMaps(left.shape[:2], _SadSolver(left, right, dmax, windows, passes, subpixel), tile=(20, 48))
+    ny, nx = maps.done.shape
+    assert ny * nx > 60
+    for ty in range(ny):  # one tile at a time, each from the views alone
+        for tx in range(nx):
+            maps.ensure(np.array([[ty, tx]]))
+    assert maps.done.all()
+    np.testing.assert_array_equal(maps.disparity, dense_d)
+    np.testing.assert_array_equal(maps.valid, dense_ok)
+    np.testing.assert_array_equal(maps.window, dense_size)
+    assert 0.2 < dense_ok.mean() < 1.0
+    fractional = np.count_nonzero(dense_d % 1)
+    assert fractional == 0 if subpixel == "none" else fractional > 1000
+
+
+def test_reading_a_few_pixels_computes_their_tiles_only(generated):
+    params = Parameters()
+    from pipeline.preprocessing import PreprocessedPair
+
+    c = generated.calibration
+    zeros = np.zeros(generated.left_rgb.shape[:2], np.float32)
+    pre = PreprocessedPair(left_rgb=generated.left_rgb, right_rgb=generated.right_rgb, left_enhanced=zeros,
+                           right_enhanced=zeros, Q=c.Q, focal_px=c.focal_px, baseline=c.baseline, unit=c.unit,
+                           crop_offset=(0, 0))
+    lazy, dense = estimate_depth(pre, params), estimate_depth(pre, params)
+    rows, cols = np.array([0, 5, 130, 269, 269]), np.array([0, 479, 240, 3, 479])
+    values = lazy.disparity_map[rows, cols]
+    assert lazy.maps.done.sum() == 5 and not lazy.maps.complete
+    z = lazy.depth_at(rows, cols)
+    strip = lazy.disparity_map[100:104, :]
+    assert not lazy.maps.complete
+    np.testing.assert_array_equal(values, dense.disparity[rows, cols])
+    np.testing.assert_array_equal(z, dense.depth[rows, cols])
+    np.testing.assert_array_equal(strip, dense.disparity[100:104, :])
+    np.testing.assert_array_equal(lazy.valid_map[rows, cols], dense.valid[rows, cols])
+    pts = np.array([[10.5, 200.25], [470.0, 3.0]])
+    around = lazy.disparity_map.around(pts)
+    np.testing.assert_array_equal(around[199:202, 9:12], dense.disparity[199:202, 9:12])
+    th, tw = lazy.maps.tile
+    assert np.isnan(lazy.maps.disparity[~lazy.maps.done.repeat(th, 0).repeat(tw, 1)[:270, :480]]).all()
+    assert lazy.valid_fraction == dense.valid_fraction and lazy.maps.complete
