@@ -49,7 +49,8 @@ _WEIGHTS = {"pre-processing": 0.08, "feature extraction": 0.12, "2D detection": 
 class PipelineResult:
     """Every stage's result for one pair, the final lines and the seconds each stage took.
 
-    ``timings`` maps each of :data:`STAGES` (and ``"outputs"``, ``"total"``) to seconds.
+    ``timings`` maps each of :data:`STAGES` (and ``"outputs"``, ``"total"``) to seconds;
+    ``cpu_seconds`` the same keys to this process's CPU seconds (all threads).
     """
 
     preprocessing: PreprocessedPair
@@ -64,6 +65,7 @@ class PipelineResult:
     lines: tuple[EnergyLine, ...]
     timings: dict[str, float] = field(default_factory=dict)
     params: Parameters = field(default_factory=Parameters)
+    cpu_seconds: dict[str, float] = field(default_factory=dict)
 
     def stage_lines(self) -> dict[str, tuple[LineCandidate, ...]]:
         """The lines after each line stage, keyed by :data:`LINE_STAGES` in order."""
@@ -106,8 +108,9 @@ class _Stages:
         self.done = dict.fromkeys(names, 0.0)
         self.progress, self.cancel = progress, cancel
         self.timings: dict[str, float] = {}
+        self.cpu: dict[str, float] = {}
         self.lock = threading.Lock()
-        self.began = time.perf_counter()
+        self.began, self.began_cpu = time.perf_counter(), time.process_time()
 
     def _report(self, name, fraction, message):
         with self.lock:
@@ -119,12 +122,13 @@ class _Stages:
 
     def run(self, name, fn, *args, with_progress=False):
         self._report(name, 0.0, name)
-        began = time.perf_counter()
+        began, began_cpu = time.perf_counter(), time.process_time()
         if with_progress:
             out = fn(*args, progress=lambda f, msg: self._report(name, f, msg), cancel=self.cancel)
         else:
             out = fn(*args)
         self.timings[name] = time.perf_counter() - began
+        self.cpu[name] = time.process_time() - began_cpu
         self._report(name, 1.0, f"{name} done")
         return out
 
@@ -132,6 +136,12 @@ class _Stages:
         """Seconds per stage in stage order, then ``"total"`` (wall time)."""
         ordered = {name: self.timings[name] for name in self.weights if name in self.timings}
         ordered["total"] = time.perf_counter() - self.began
+        return ordered
+
+    def finish_cpu(self) -> dict[str, float]:
+        """CPU seconds per stage (this process, all threads) in stage order, then ``"total"``."""
+        ordered = {name: self.cpu[name] for name in self.weights if name in self.cpu}
+        ordered["total"] = time.process_time() - self.began_cpu
         return ordered
 
 
@@ -166,7 +176,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: Stere
     return PipelineResult(preprocessing=pre, features=features, detection_2d=detection,
                           verification_2d=verified_2d, depth=depth, filtering_3d=filtering,
                           verification_3d=verified_3d, merging=merging, growing=growing, lines=lines,
-                          timings=stages.finish(), params=params)
+                          timings=stages.finish(), params=params, cpu_seconds=stages.finish_cpu())
 
 
 def run_mono(rgb: np.ndarray, params: Parameters, progress=None, cancel=None) -> MonoResult:

@@ -16,8 +16,8 @@ Sections (rows for ``catenary bench``):
   at 1x the peak of Python/numpy allocations during one run in this
   process (``tracemalloc``, OpenCV's internal buffers not included).
   ``speed: scale, linearity`` gives the exponent k of time ~ pixels^k
-  (least squares on log-log) of the pipeline, each stage and SGBM (the
-  same-run reference), with a verdict (linear for k in 0.85..1.15); the
+  (least squares on log-log, CPU seconds) of the pipeline, each stage
+  (verification stages included) and SGBM (the same-run reference), with a verdict (linear for k in 0.85..1.15); the
   number of 2D candidates at each size shows how much of it is content
   (more edge components pass the fixed MinCCSize at higher resolution).
 - ``speed: batch``: ``catenary detect --project DIR --all`` on a project of
@@ -112,17 +112,17 @@ def _pair(seed: int, size=(1920, 1080)):
 def time_pairs(pairs, rounds: int, warmup: int = 1):
     """Pipeline timings and SGBM times per pair, alternating within each round.
 
-    Returns ``{seed: {"stages": [timings dict per run], "sgbm": [s per run], "cpu": [pipeline CPU s per run],
-    "sgbm_cpu": [...], "sgbm3_cpu": [SGBM_3WAY CPU s], "dmax": int, "candidates": 2D candidates}}``
-    (CPU: this process's, all threads).
+    Returns ``{seed: {"stages": [timings dict per run], "stage_cpu": [cpu_seconds dict per run],
+    "sgbm": [s per run], "cpu": [pipeline CPU s per run], "sgbm_cpu": [...], "sgbm3_cpu": [SGBM_3WAY CPU s],
+    "dmax": int, "candidates": 2D candidates}}`` (CPU: this process's, all threads).
     """
     from pipeline.parameters import Parameters
     from pipeline.run import run_pipeline
 
     params = Parameters()
     matcher, three_way = sgbm_matcher(), sgbm_matcher("MODE_SGBM_3WAY")
-    out = {seed: {"stages": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "sgbm3_cpu": [], "dmax": 0,
-                  "candidates": 0} for seed in pairs}
+    out = {seed: {"stages": [], "stage_cpu": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "sgbm3_cpu": [],
+                  "dmax": 0, "candidates": 0} for seed in pairs}
     for r in range(warmup + rounds):
         for seed, pair in pairs.items():
             cpu = time.process_time()
@@ -138,6 +138,7 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
             out[seed]["candidates"] = len(result.detection_2d.candidates)
             if r >= warmup:
                 out[seed]["stages"].append(dict(result.timings))
+                out[seed]["stage_cpu"].append(dict(result.cpu_seconds))
                 for key, value in (("sgbm", sgbm), ("cpu", cpu), ("sgbm_cpu", sgbm_cpu),
                                    ("sgbm3_cpu", sgbm3_cpu)):
                     out[seed][key].append(value)
@@ -161,9 +162,12 @@ def speed_rows(timed: dict, stages: tuple[str, ...]) -> list[dict]:
                 "mean": statistics.mean(values.values()) if mean is None else mean, "note": note}
 
     rows = []
+    cpu_total = statistics.mean(_median_stage(timed[s]["stage_cpu"], "total") for s in seeds)
     for stage in stages + ("outputs", "total"):
         per = {s: _median_stage(timed[s]["stages"], stage) for s in seeds}
-        rows.append(row(f"{stage} s", per, note=f"{statistics.mean(per.values()) / mean_total:.0%} of total"))
+        cpu = statistics.mean(_median_stage(timed[s]["stage_cpu"], stage) for s in seeds)
+        rows.append({**row(f"{stage} s", per, note=f"{statistics.mean(per.values()) / mean_total:.0%} of total"),
+                     "CPU s (mean)": cpu, "CPU share": f"{cpu / cpu_total:.0%}"})
     rows.append(row("StereoSGBM s (64 disp, block 5, MODE_SGBM)", med["sgbm"]))
     overall = sum(totals.values()) / sum(med["sgbm"].values())
     rows.append(row("ratio pipeline / SGBM", {s: totals[s] / med["sgbm"][s] for s in seeds}, overall,
@@ -261,49 +265,14 @@ def child_memory(pair) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def stage_cpu_seconds(pair) -> dict[str, float]:
-    """CPU seconds of each stage (all threads), the stages run one after another as run_pipeline chains them.
-
-    On a shared machine a stage's wall time measures the machine; its CPU
-    time, what the stage costs. run_pipeline overlaps depth with feature
-    extraction and 2D detection, so the stages are called here one by one.
-    """
-    from pipeline.depth import estimate_depth
-    from pipeline.detection_2d import detect_2d
-    from pipeline.feature_extraction import extract_features
-    from pipeline.filtering_3d import filter_3d
-    from pipeline.growing import grow_lines
-    from pipeline.merging import merge_lines
-    from pipeline.parameters import Parameters
-    from pipeline.preprocessing import preprocess_pair
-
-    params, out = Parameters(), {}
-
-    def timed(stage, fn, *args):
-        start = time.process_time()
-        value = fn(*args)
-        out[stage] = time.process_time() - start
-        return value
-
-    pre = timed("pre-processing", preprocess_pair, pair.left_rgb, pair.right_rgb, pair.calibration, params,
-                None, True)
-    features = timed("feature extraction", extract_features, pre.left_enhanced, params)
-    detection = timed("2D detection", detect_2d, features, params)
-    depth = timed("depth", estimate_depth, pre, params)
-    filtering = timed("3D filtering", filter_3d, detection, depth, pre, params)
-    merging = timed("merging", merge_lines, filtering.kept, depth, features, pre, params)
-    timed("growing", grow_lines, merging.lines, depth, features, pre, params)
-    out["total"] = sum(out.values())
-    return out
-
-
 def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dict]:
     """Total time, SGBM time and peak memory of one scene at each of :data:`SCALES`, and the exponents k.
 
     1x reuses the main section's timings of that pair; the other sizes run
     without a warm-up (the process is warm by then). The exponents come
-    from CPU times (:func:`stage_cpu_seconds`; SGBM's and the whole
-    pipeline's CPU time in the same run) and, for the total, wall time too.
+    from CPU times (each stage's ``PipelineResult.cpu_seconds``, SGBM's in
+    the same run) and, for the total, wall time too. Depth tiles that a
+    later stage reads first are that stage's time (pipeline.depth.DepthMaps).
     """
     from pipeline.parameters import Parameters
     from pipeline.run import run_pipeline
@@ -319,14 +288,14 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
             pair = _pair(SCALE_SEED, size)
             timed = time_pairs({SCALE_SEED: pair}, repeats(), warmup=0)[SCALE_SEED]
             traced = None
-        measured.append((factor, size, timed, child_memory(pair), traced, stage_cpu_seconds(pair)))
+        measured.append((factor, size, timed, child_memory(pair), traced))
     pixels = [size[0] * size[1] for _, size, *_ in measured]
     per_stage = {stage: [_median_stage(m[2]["stages"], stage) for m in measured] for stage in stages + ("total",)}
     totals, depth = per_stage["total"], per_stage["depth"]
     sgbm = [statistics.median(m[2]["sgbm"]) for m in measured]
     base = SCALES.index(1.0)
     rows = []
-    for i, (factor, size, timed, memory, traced, _) in enumerate(measured):
+    for i, (factor, size, timed, memory, traced) in enumerate(measured):
         rows.append({"section": SCALE_SECTION, "scale": f"{factor:g}x", "size": f"{size[0]}x{size[1]}",
                      "max disparity": timed["dmax"], "2D candidates": timed["candidates"], "total s": totals[i],
                      "per pixel vs 1x": (totals[i] / pixels[i]) / (totals[base] / pixels[base]),
@@ -334,7 +303,7 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
                      "peak RSS MiB": memory["rss_peak_kib"] / 1024.0,
                      "RSS growth MiB": (memory["rss_peak_kib"] - memory["rss_before_kib"]) / 1024.0,
                      "tracemalloc peak MiB": traced, "runs": len(timed["sgbm"])})
-    cpu = {stage: [m[5].get(stage, math.nan) for m in measured] for stage in stages + ("total",)}
+    cpu = {stage: [_median_stage(m[2]["stage_cpu"], stage) for m in measured] for stage in stages + ("total",)}
     measures = ([("pipeline total, CPU", cpu["total"]), ("pipeline total, wall", totals)]
                 + [(f"{stage}, CPU", cpu[stage]) for stage in stages]
                 + [("StereoSGBM, CPU (same run)", [statistics.median(m[2]["sgbm_cpu"]) for m in measured])])
