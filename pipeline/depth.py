@@ -429,9 +429,9 @@ class _SadSolver:
         self.dmax, self.median_passes, self.subpixel = int(dmax), int(median_passes), subpixel
         self.map_type = np.uint8 if dmax < 256 else np.uint16
 
-    def _planes(self, rows: slice):
-        return ([np.ascontiguousarray(self.left[rows, :, c], dtype=np.uint16) for c in range(3)],
-                [np.ascontiguousarray(self.right[rows, :, c], dtype=np.uint16) for c in range(3)])
+    def _planes(self, rows: slice, cols: slice):
+        return ([np.ascontiguousarray(self.left[rows, cols, c], dtype=np.uint16) for c in range(3)],
+                [np.ascontiguousarray(self.right[rows, cols, c], dtype=np.uint16) for c in range(3)])
 
     def dense(self, progress=None, cancel=None):
         return _variable_window_sad(self.left, self.right, self.dmax, self.windows, self.median_passes,
@@ -452,9 +452,10 @@ class _SadSolver:
         py0, py1 = max(0, y0 - m), min(h, y1 + m)  # pre-median rows and columns
         px0, px1 = max(0, x0 - m), min(w, x1 + m)
         ys, ye = max(0, py0 - halo), min(h, py1 + halo)
-        planes_l, planes_r = self._planes(slice(ys, ye))
+        xs, xe = max(0, px0 - self.dmax - halo), min(w, px1 + self.dmax + halo)  # what match_strip reads
+        planes_l, planes_r = self._planes(slice(ys, ye), slice(xs, xe))
         maps = match_strip(planes_l, planes_r, py0 - ys, py1 - ys, self.dmax, self.windows, self.key_scale,
-                           self.map_type, cancel, self.subpixel, px0, px1)
+                           self.map_type, cancel, self.subpixel, px0 - xs, px1 - xs)
         d, ok, size, _ = combine_windows(maps, self.windows, right_origin=max(0, px0 - self.dmax) - px0)
         if self.subpixel == "none":
             d = d.astype(self.map_type)
@@ -579,8 +580,10 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
     halo + d`` to ``x1 + halo + d`` (clipped to the image).
     ``offset`` (float32, -0.5..0.5 px) refines the left winner by
     :func:`subpixel_offset` from the window sums at its two neighbours (zeros
-    for ``subpixel="none"``): the sweep keeps, per pixel, the sum at the
-    disparity before the best so far and the one after it.
+    for ``subpixel="none"``): the sweep keeps, per pixel, the key at the
+    disparity before the best so far and the one after it (not every
+    disparity's sums). The windows' maps are stacked one below the other:
+    one call per operation and disparity for all windows.
     """
     h, w = planes_l[0].shape
     x1 = w if x1 is None else x1
@@ -594,14 +597,15 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
     cost = np.empty((ye - ys, cols), np.uint16)
     plane = np.empty((ye - ys, cols), np.uint16)
     box = np.empty((ye - ys, cols), np.uint16)
-    key = np.empty((ye - ys, cols), np.float32)
-    best_l = [np.full((rows, cols), np.inf, np.float32) for _ in windows]
-    best_r = [np.full((rows, cols), np.inf, np.float32) for _ in windows]  # right pixel cx0 + column
+    stack = len(windows) * rows  # every window's rows one below the other: one call per disparity for all
+    key = np.empty((stack, cols), np.float32)
+    best_l = np.full((stack, cols), np.inf, np.float32)
+    best_r = np.full((stack, cols), np.inf, np.float32)  # right pixel cx0 + column
     refine = subpixel != "none"
-    if refine:  # per window: sums at best - 1 and best + 1, the last disparity's sums, improved at it
-        below, above, last = ([np.full((rows, cols), _NO_COST, np.uint16) for _ in windows] for _ in range(3))
-        improved = [np.zeros((rows, cols), np.uint8) for _ in windows]
-        no_cost = np.full((rows, cols), _NO_COST, np.uint16)
+    if refine:  # keys at best - 1 and best + 1, the last disparity's keys, improved at it
+        below, above, last = (np.full((stack, cols), np.inf, np.float32) for _ in range(3))
+        improved = np.zeros((stack, cols), np.uint8)
+        no_key = np.full((stack, cols), np.inf, np.float32)
     for d in range(dmax + 1):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
@@ -609,39 +613,42 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
         n = end - start
         if n <= 0:
             break
-        c, p, b, k = cost[:, :n], plane[:, :n], box[:, :n], key[:, :n]
+        c, p, b = cost[:, :n], plane[:, :n], box[:, :n]
         cv2.absdiff(lp[0][:, start:end], rp[0][:, cx0:end - d], dst=c)  # eq. 49, per colour plane
         for channel in (1, 2):
             cv2.absdiff(lp[channel][:, start:end], rp[channel][:, cx0:end - d], dst=p)
             cv2.add(c, p, dst=c)
-        at = slice(d, d + n)
-        for i, size in enumerate(windows):  # eq. 50: the window sums
+        for i, size in enumerate(windows):  # eq. 50: the window sums, as keys sum * K + d
             cv2.boxFilter(c, cv2.CV_16U, (size, size), dst=b, normalize=False, borderType=cv2.BORDER_REFLECT_101)
-            cv2.addWeighted(b, float(key_scale), b, 0.0, float(d), dst=k, dtype=cv2.CV_32F)
-            core = k[top:top + rows]
-            left_view = best_l[i][:, at]
-            if refine:
-                sums = b[top:top + rows]
-                cv2.copyTo(sums, improved[i][:, at], above[i][:, at])  # best was d - 1: this is after it
-                now = cv2.compare(core, left_view, cv2.CMP_LT)
-                cv2.copyTo(last[i][:, at], now, below[i][:, at])
-                cv2.copyTo(no_cost[:, :n], now, above[i][:, at])
-                improved[i][:, at] = now
-                last[i][:, at] = sums
-            cv2.min(left_view, core, dst=left_view)  # left pixel x = cx0 + column
-            right_view = best_r[i][:, :n]
-            cv2.min(right_view, core, dst=right_view)  # eq. 51: right pixel x = cx0 + column
+            cv2.addWeighted(b[top:top + rows], float(key_scale), b[top:top + rows], 0.0, float(d),
+                            dst=key[i * rows:(i + 1) * rows, :n], dtype=cv2.CV_32F)
+        k = key[:, :n]
+        at = slice(d, d + n)
+        left_view = best_l[:, at]
+        if refine:
+            cv2.copyTo(k, improved[:, at], above[:, at])  # best was d - 1: this is the one after it
+            now = cv2.compare(k, left_view, cv2.CMP_LT)
+            cv2.copyTo(last[:, at], now, below[:, at])
+            cv2.copyTo(no_key[:, :n], now, above[:, at])
+            improved[:, at] = now
+            last[:, at] = k
+        cv2.min(left_view, k, dst=left_view)  # left pixel x = cx0 + column
+        right_view = best_r[:, :n]
+        cv2.min(right_view, k, dst=right_view)  # eq. 51: right pixel x = cx0 + column
     mask = key_scale - 1
     left_cols = slice(x0 - cx0, x1 - cx0)
     right_cols = slice(max(0, x0 - dmax) - cx0, x1 - cx0)
     out = []
-    for i, (bl, br) in enumerate(zip(best_l, best_r)):
-        keys = bl[:, left_cols].astype(np.int32)
+    for i in range(len(windows)):
+        window_rows = slice(i * rows, (i + 1) * rows)
+        keys = best_l[window_rows, left_cols].astype(np.int32)
         winner = keys & mask
         offset = np.zeros(winner.shape, np.float32)
         if refine:
-            offset = subpixel_offset(below[i][:, left_cols], keys // key_scale, above[i][:, left_cols], subpixel)
-        right = (br[:, right_cols].astype(np.int32) & mask).astype(map_type)
+            lo, hi = (np.where(np.isfinite(v), np.where(np.isfinite(v), v, 0.0) // key_scale, _NO_COST)
+                      for v in (below[window_rows, left_cols], above[window_rows, left_cols]))
+            offset = subpixel_offset(lo, keys // key_scale, hi, subpixel)
+        right = (best_r[window_rows, right_cols].astype(np.int32) & mask).astype(map_type)
         out.append((winner.astype(map_type), right, offset))
     return out
 
