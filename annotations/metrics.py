@@ -20,10 +20,11 @@ segments that were correct before it.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import Counter
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -150,8 +151,8 @@ def evaluate_pair(run: PairRun, truth: Truth | np.ndarray | Mapping[int, np.ndar
     if not run.stages:
         raise InputError(f"pair {run.pair_id}: the run has no stages to score")
     masks = truth_line_masks(truth)
-    shape = tuple(run.shape)
-    for k, m in masks.items():
+    shape = (int(run.shape[0]), int(run.shape[1]))
+    for m in masks.values():
         if m.shape != shape:
             raise InputError(f"pair {run.pair_id}: the truth is {m.shape[1]}x{m.shape[0]} px, "
                              f"the run's images {shape[1]}x{shape[0]} px")
@@ -161,7 +162,7 @@ def evaluate_pair(run: PairRun, truth: Truth | np.ndarray | Mapping[int, np.ndar
     first_fp = set(first.false_positive_ids)
     first_correct = set(first.correct_ids())
     counts = [StageCounts(run.pair_id, first.stage, first.P, first.TP, first.FN, first.FP)]
-    for record, score in zip(run.stages[1:], scores[1:]):
+    for record, score in zip(run.stages[1:], scores[1:], strict=True):
         present = _present_sources(record)
         tn = len(first_fp - present)
         counts.append(StageCounts(run.pair_id, score.stage, score.P, score.TP, score.FN, score.FP,
@@ -174,7 +175,7 @@ def evaluate_pair(run: PairRun, truth: Truth | np.ndarray | Mapping[int, np.ndar
                   if masks[k].any())
     traces = tuple(_false_positive_trace(m, run) for m in first.matches if not m.correct)
     made_false = []
-    for before, after in zip(scores, scores[1:]):
+    for before, after in itertools.pairwise(scores):
         correct_sources = {s for m in before.matches if m.correct for s in m.source_ids}
         made_false += [MadeFalse(after.stage, m.id, m.source_ids, m.on_truth) for m in after.matches
                        if not m.correct and correct_sources & set(m.source_ids)]
@@ -222,7 +223,7 @@ def _line_fate(line_id: int, mask: np.ndarray, run: PairRun, scores: Sequence[St
     # never a correct 2D detection: look for the earliest evidence of it
     band = tolerance_band(mask, tolerance_px).ravel()
     first_stage = run.stages[0]
-    near = [(float(band[d.pixels].mean()), m.on_truth) for d, m in zip(first_stage.detections, scores[0].matches)
+    near = [(float(band[d.pixels].mean()), m.on_truth) for d, m in zip(first_stage.detections, scores[0].matches, strict=True)
             if d.pixels.size and band[d.pixels].mean() >= ATTRIBUTION_OVERLAP]
     rejected: Counter = Counter()
     width = run.shape[1]
@@ -274,7 +275,8 @@ def _components_on(labels: np.ndarray, band: np.ndarray) -> bool:
 def _false_positive_trace(match, run: PairRun) -> FalsePositiveTrace:
     candidate = match.id
     survived = []
-    removed_at, removed_by = None, ()
+    removed_at: str | None = None
+    removed_by: tuple[str, ...] = ()
     for i, record in enumerate(run.stages):
         if candidate in _present_sources(record):
             survived.append(record.stage)
@@ -318,7 +320,7 @@ class StageSummary:
 
     @property
     def accuracy(self) -> float:
-        return _ratio(self.TP + self.TN, self.P + self.N) if self.N is not None else math.nan
+        return _ratio(self.TP + self.TN, self.P + self.N) if self.N is not None and self.TN is not None else math.nan
 
     @property
     def pixel_f(self) -> float:
@@ -350,11 +352,12 @@ def summarise_counts(rows: Sequence[StageCounts], pixel: PixelScore | None = Non
     stages = {r.stage for r in rows}
     if len(stages) != 1:
         raise InputError(f"rows of several stages cannot be summed together: {sorted(stages)}")
-    later = all(r.N is not None for r in rows)
+    ns = [r.N for r in rows if r.N is not None]
+    tns = [r.TN for r in rows if r.TN is not None]
+    later = len(ns) == len(tns) == len(rows)
     return StageSummary(rows[0].stage, len(rows), sum(r.P for r in rows), sum(r.TP for r in rows),
                         sum(r.FN for r in rows), sum(r.FP for r in rows),
-                        sum(r.N for r in rows) if later else None,
-                        sum(r.TN for r in rows) if later else None, pixel)
+                        sum(ns) if later else None, sum(tns) if later else None, pixel)
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""Two runs of a project side by side: per-stage chapter-4 figures and the true lines whose fate changed.
+"""Two runs of a project side by side: per-stage chapter-4 figures and the true lines whose fate
+changed.
 
 Both runs are scored against the same truth on the pairs both have done
 (:func:`compare_runs`); :func:`compare_evaluations` does the comparison on
@@ -13,7 +14,7 @@ are counted per pair (:class:`PairDelta`).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 from pipeline.errors import InputError
 from pipeline.progress import report
@@ -112,8 +113,8 @@ def compare_evaluations(name_a: str, a: Mapping[str, PairEvaluation], name_b: st
 
 def compare_runs(project: Project, name_a: str, name_b: str, pair_ids: Sequence[str] | None = None,
                  progress=None, cancel=None) -> RunComparison:
-    """Score runs ``name_a`` and ``name_b`` of ``project`` on the pairs both have done and with truth;
-    compare them."""
+    """Score runs ``name_a`` and ``name_b`` of ``project`` on the pairs both have done and with
+    truth; compare them."""
     if name_a == name_b:
         raise InputError(f"compare two different runs (both are {name_a!r})")
     records = {}
@@ -132,6 +133,7 @@ def compare_runs(project: Project, name_a: str, name_b: str, pair_ids: Sequence[
     steps = 2 * len(common)
     for i, pid in enumerate(common):
         truth = project.load_truth(pid)
+        assert truth is not None  # common holds pairs with truth only
         for j, name in enumerate((name_a, name_b)):
             report(progress, (2 * i + j) / steps, f"{pid}: scoring run {name}", cancel)
             evaluations[name][pid] = evaluate_pair(records[name].load_pair(pid), truth)
