@@ -49,16 +49,16 @@ STRIP_ROWS = 64
 
 _RGB_SAD_MAX = 3 * 255
 _NO_COST = np.iinfo(np.uint16).max
-"""A neighbour cost that does not exist (the winner is 0 or the largest disparity, or at the image side)."""
+"""A neighbour cost that does not exist (winner 0 or the largest disparity, or the image side)."""
 _FLOAT32_EXACT = 1 << 24
 
 
 TILE_ROWS, TILE_COLS = 32, 64
-"""Rows and columns of the tiles in which :class:`DepthMaps` computes the method's maps when first read."""
+"""Rows and columns of the tiles in which :class:`DepthMaps` matches when first read."""
 
 
 class DepthMaps:
-    """The matcher's three maps (disparity, valid, window), computed tile by tile where first read (3.2.4).
+    """The matcher's maps (disparity, valid, window), computed tile by tile where read (3.2.4).
 
     The variable-window SAD map of a pixel depends only on the views within
     a few rows and ``max_disparity`` plus a few columns of it, so a tile is
@@ -93,7 +93,7 @@ class DepthMaps:
         return maps
 
     def __getstate__(self) -> dict:
-        """A copy sent to another process (the app's workers) is complete: the receiver never matches."""
+        """A copy sent to another process (the app's workers) is complete: no matching there."""
         self.ensure_all()
         state = dict(self.__dict__)
         del state["_lock"]
@@ -108,7 +108,7 @@ class DepthMaps:
         return bool(self.done.all())
 
     def tiles_of(self, rows, cols) -> np.ndarray:
-        """The ``(tile row, tile column)`` pairs holding pixels ``(rows, cols)`` (clipped to the image)."""
+        """The ``(tile row, tile column)`` pairs holding pixels ``(rows, cols)`` (clipped)."""
         r = np.clip(np.asarray(rows, np.int64).reshape(-1), 0, self.shape[0] - 1) // self.tile[0]
         c = np.clip(np.asarray(cols, np.int64).reshape(-1), 0, self.shape[1] - 1) // self.tile[1]
         flat = np.unique(r * self.done.shape[1] + c)
@@ -151,7 +151,7 @@ class DepthMaps:
             self.ensure(self.tiles_of(rows, cols), progress, cancel)
 
     def ensure_around(self, xy, radius: int = 1, progress=None, cancel=None) -> None:
-        """Compute the tiles holding every pixel within ``radius`` px (a square) of the ``(x, y)`` points."""
+        """Compute the tiles holding every pixel within ``radius`` px (a square) of the points."""
         if self.complete:
             return
         xy = np.asarray(xy, np.float64).reshape(-1, 2)
@@ -195,7 +195,7 @@ def _in_pool(fn, items, progress, message, cancel, threads=None):
 
 
 class LazyMap:
-    """One of :class:`DepthMaps`' maps read by index: ``m[rows, cols]`` computes only the tiles it reads.
+    """One of :class:`DepthMaps`' maps by index: ``m[rows, cols]`` computes only the tiles read.
 
     Supports integer (array) and slice indices like an ndarray of ``shape``;
     :meth:`around` gives the whole array with the pixels around some points
@@ -325,7 +325,7 @@ class DepthEstimate:
         return self.world_points[..., 2]
 
     def depth_at(self, rows, cols) -> np.ndarray:
-        """``depth[rows, cols]`` computing only the tiles read (eq. 53's Z depends on the disparity alone)."""
+        """``depth[rows, cols]``, computing only the tiles read (eq. 53: Z from the disparity alone)."""
         d = self.disparity_map[np.asarray(rows), np.asarray(cols)]
         Q = self.Q
         if Q[2, 0] or Q[2, 1] or Q[3, 0] or Q[3, 1]:  # not a rectified rig's Q: Z depends on the pixel too
@@ -405,7 +405,7 @@ def exposure_gains(left: np.ndarray, right: np.ndarray) -> tuple[float, float, f
 
 
 def world_points(disparity: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """Eq. 53 for every pixel: ``Q [u v d 1]^T`` in Cartesian coordinates; NaN at infinity or behind."""
+    """Eq. 53 for every pixel: ``Q [u v d 1]^T`` in Cartesian coordinates; NaN at infinity/behind."""
     d = np.asarray(disparity, dtype=np.float32)
     Q = np.asarray(Q, dtype=np.float64)
     homogeneous_w = d * np.float32(Q[3, 2]) + np.float32(Q[3, 3])
@@ -418,7 +418,7 @@ def world_points(disparity: np.ndarray, Q: np.ndarray) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- SAD matcher
 class _SadSolver:
-    """The method's matcher (Figure 85) on one pair: whole maps (:meth:`dense`) or one block (:meth:`block`)."""
+    """The method's matcher (Figure 85) on one pair: whole maps (:meth:`dense`) or a :meth:`block`."""
 
     def __init__(self, left, right, dmax, windows, median_passes, subpixel):
         self.windows = tuple(int(s) for s in windows)
@@ -439,7 +439,7 @@ class _SadSolver:
                                     progress, cancel, subpixel=self.subpixel)[:3]
 
     def block(self, y0, y1, x0, x1, cancel=None):
-        """Disparity, valid and window of rows ``y0:y1``, columns ``x0:x1``, equal to :meth:`dense`'s there.
+        """Disparity, valid, window of rows ``y0:y1``, columns ``x0:x1``: :meth:`dense`'s values.
 
         The median filter (``m`` passes) reads ``m`` px around the block, the
         window sums half the largest window around that, and eq. 52 the
@@ -468,7 +468,7 @@ class _SadSolver:
 
 def _variable_window_sad(left, right, dmax, windows, median_passes, progress, cancel, threads=None,
                          subpixel="none"):
-    """The method's matcher (Figure 85) on the whole views: per window the maps and eq. 52, then the median.
+    """The method's matcher (Figure 85) on whole views: per window the maps, eq. 52, then the median.
 
     Strips of rows run on a thread pool; the left-right check is row-local
     (rectified views), so each strip finishes its pixels before it returns.
@@ -525,7 +525,7 @@ def subpixel_offset(below, best, above, fit: str) -> np.ndarray:
 
 
 def combine_windows(maps, windows, right_origin: int = 0):
-    """Figure 85's loop over windows for some rows: a pixel takes the first window that passes eq. 52.
+    """Figure 85's loop over windows: a pixel takes the first window that passes eq. 52.
 
     ``maps`` holds one ``(left, right, offset)`` triple per window (offset:
     the left winner's sub-pixel refinement). Pixels that pass at no window
@@ -567,7 +567,7 @@ def left_right_consistent(dl: np.ndarray, dr: np.ndarray, right_origin: int = 0)
 
 def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=np.uint8, cancel=None,
                 subpixel="none", x0=0, x1=None):
-    """Left and right disparity maps of rows ``y0:y1`` for each window (eq. 49-51, winner takes all).
+    """Left and right disparity maps of rows ``y0:y1`` per window (eq. 49-51, winner takes all).
 
     ``planes_l``/``planes_r`` are the views' colour planes (uint16). Returns
     one ``(left, right, offset)`` triple per window; ties go to the smaller

@@ -128,7 +128,7 @@ def expected_range_m(line: LineCandidate, focal_px: float, params: Parameters) -
 
 
 def line_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
-    """Disparity along the centre curve from its pixels that passed eq. 52, gaps interpolated, median-filtered."""
+    """Disparity along the centre curve from pixels that passed eq. 52, gaps interpolated, filtered."""
     centre = centre_pixels(line, depth.shape)
     d = depth.disparity_map[centre[:, 1], centre[:, 0]].astype(np.float64)
     trusted = depth.valid_map[centre[:, 1], centre[:, 0]] & np.isfinite(d)
@@ -140,7 +140,7 @@ def line_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
 
 # --------------------------------------------------------------------------- point cloud
 def line_points(lines, preprocessed, depth_range: tuple[float, float] | None = None):
-    """Figure 101's cloud: every pixel between each pair of border pixels at the pair's centre disparity.
+    """Figure 101's cloud: every pixel between each pair of border pixels at its centre disparity.
 
     Returns ``(points (N, 3) in m, colours (N, 3) in 0..1)``, coloured by
     depth like :func:`pipeline.overlays.depth_overlay` (nearest red).
@@ -170,7 +170,7 @@ def line_points(lines, preprocessed, depth_range: tuple[float, float] | None = N
 
 
 def curve_points(lines, spacing_m: float = 0.01):
-    """The lines' fitted 3D models as points every ``spacing_m`` (for the PLY): ``(points, colours 0..1)``.
+    """The lines' fitted 3D models as points every ``spacing_m`` (PLY): ``(points, colours 0..1)``.
 
     Trusted curves are white, flagged ones (depth unreliable) magenta.
     """
@@ -289,7 +289,7 @@ def _number(value) -> float | None:
 
 
 def line_record(line) -> dict:
-    """One line of the lines JSON (an :class:`EnergyLine`, or a 2D :class:`LineCandidate` without 3D fields)."""
+    """One line of the lines JSON (an :class:`EnergyLine`, or a 2D :class:`LineCandidate`: no 3D)."""
     geometry = line.line if isinstance(line, EnergyLine) else line
     record = {
         "id": int(geometry.id), "source_ids": [int(i) for i in geometry.source_ids],
@@ -327,7 +327,7 @@ def model_record(model: LineModel) -> dict:
 
 def lines_document(lines, image_size: tuple[int, int], stereo: bool, crop_offset=(0, 0),
                    source: dict | None = None) -> dict:
-    """The versioned lines JSON (see the README): image size ``(W, H)`` of the left (or only) view."""
+    """The versioned lines JSON (README): image size ``(W, H)`` of the left (or only) view."""
     return {"format": LINES_FORMAT, "version": LINES_VERSION, "stereo": bool(stereo),
             "image_size": [int(image_size[0]), int(image_size[1])],
             "crop_offset": [int(crop_offset[0]), int(crop_offset[1])],
@@ -342,7 +342,7 @@ def write_lines_json(path: str | Path, lines, image_size, stereo: bool, crop_off
 
 
 def read_lines_json(path: str | Path) -> dict:
-    """Read a lines JSON strictly: format, version and each line's required fields (unknown fields kept)."""
+    """Read a lines JSON strictly: format, version, each line's required fields (unknown ones kept)."""
     doc = read_json(path, "lines")
     if not isinstance(doc, dict) or doc.get("format") != LINES_FORMAT:
         raise FileFormatError(path, f"not a lines file (\"format\" must be \"{LINES_FORMAT}\")")

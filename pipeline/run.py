@@ -32,7 +32,7 @@ from .verification import Verification, guard_growth, replace_candidates, verify
 
 STAGES = ("pre-processing", "feature extraction", "2D detection", "2D verification", "depth", "3D filtering",
           "3D verification", "merging", "growing", "growth guard")
-"""The method's stages in order (3.2.1-3.2.7, with the verification stages after 3.2.3 and 3.2.5)."""
+"""The method's stages in order (3.2.1-3.2.7; verification stages after 3.2.3 and 3.2.5)."""
 
 LINE_STAGES = ("2D detection", "2D verification", "3D filtering", "3D verification", "merging", "growing")
 """The stages whose output is a set of lines."""
@@ -79,7 +79,7 @@ class PipelineResult:
 
 @dataclass(frozen=True)
 class MonoResult:
-    """The 2D part of the method on one image: pre-processing, features, 2D detection and its verification."""
+    """The 2D part of the method on one image: pre-processing, features, 2D detection, verification."""
 
     preprocessing: PreprocessedImage
     features: FeatureExtraction

@@ -1,4 +1,4 @@
-"""Outputs: final energy lines in 3D, the depth overlay (Figure 100), the PLY (Figure 101) and the lines JSON."""
+"""Outputs: energy lines in 3D, the depth overlay (Figure 100), the PLY (Figure 101), the lines JSON."""
 
 from __future__ import annotations
 
@@ -123,7 +123,7 @@ def test_depth_overlay_colours_lines_and_adds_a_bar(final_lines):
 
 
 def test_horizontal_lines_are_flagged_and_labelled_with_a_range(final_lines, tmp_path):
-    """The scene's lines are horizontal (epipolar direction): a range with '?' in orange, flagged in JSON."""
+    """The scene's lines are horizontal (epipolar): a range with '?' in orange, flagged in JSON."""
     from pipeline.overlays import FLAGGED_RGB
 
     lines, _ = final_lines
@@ -141,7 +141,7 @@ def test_horizontal_lines_are_flagged_and_labelled_with_a_range(final_lines, tmp
 
 
 def test_ply_is_read_by_open3d_and_open3d_files_by_us(tmp_path):
-    """The numpy PLY writer's file is open3d's layout: each reads the other's (when open3d is installed)."""
+    """The numpy PLY writer's file is open3d's layout: each reads the other's (open3d installed)."""
     o3d = pytest.importorskip("open3d")
     rng = np.random.default_rng(4)
     points, colours = rng.normal(0, 3, (257, 3)), rng.uniform(0, 1, (257, 3))
@@ -163,7 +163,8 @@ def test_ply_is_read_by_open3d_and_open3d_files_by_us(tmp_path):
 
 
 def test_writing_a_ply_does_not_import_open3d(tmp_path):
-    code = ("import sys, numpy as np; from pipeline.outputs import write_point_cloud, read_point_cloud; "
+    code = ("import sys, numpy as np; "
+            "from pipeline.outputs import write_point_cloud, read_point_cloud; "
             f"write_point_cloud(r'{tmp_path / 'a.ply'}', np.ones((3, 3)), np.zeros((3, 3))); "
             f"read_point_cloud(r'{tmp_path / 'a.ply'}'); print('open3d' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=str(REPO))

@@ -17,7 +17,8 @@ Sections (rows for ``catenary bench``):
   process (``tracemalloc``, OpenCV's internal buffers not included).
   ``speed: scale, linearity`` gives the exponent k of time ~ pixels^k
   (least squares on log-log, CPU seconds) of the pipeline, each stage
-  (verification stages included) and SGBM (the same-run reference), with a verdict (linear for k in 0.85..1.15); the
+  (verification stages included) and SGBM (the same-run reference), with a
+  verdict (linear for k in 0.85..1.15); the
   number of 2D candidates at each size shows how much of it is content
   (more edge components pass the fixed MinCCSize at higher resolution).
 - ``speed: batch``: ``catenary detect --project DIR --all`` on a project of
