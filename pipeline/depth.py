@@ -136,10 +136,14 @@ class DepthMaps:
             blocks = [(int(run[0, 0]) * th, min((int(run[0, 0]) + 1) * th, h), int(run[0, 1]) * tw,
                        min((int(run[-1, 1]) + 1) * tw, w), run) for run in np.split(todo, breaks)]
 
+            solver = self.solver
+            assert solver is not None  # maps given whole are complete
+
             def run(block):
                 y0, y1, x0, x1, run_tiles = block
-                d, ok, size = self.solver.block(y0, y1, x0, x1, cancel)
-                self.disparity[y0:y1, x0:x1], self.valid[y0:y1, x0:x1], self.window[y0:y1, x0:x1] = d, ok, size
+                d, ok, size = solver.block(y0, y1, x0, x1, cancel)
+                self.disparity[y0:y1, x0:x1], self.valid[y0:y1, x0:x1] = d, ok
+                self.window[y0:y1, x0:x1] = size
                 self.done[run_tiles[:, 0], run_tiles[:, 1]] = True
 
             _in_pool(run, blocks, progress, "depth: SAD block", cancel)
@@ -169,6 +173,7 @@ class DepthMaps:
         with self._lock:
             if self.complete:
                 return
+            assert self.solver is not None  # maps given whole are complete
             d, ok, size = self.solver.dense(progress, cancel)
             self.disparity[:], self.valid[:], self.window[:] = d, ok, size
             self.done[:] = True
