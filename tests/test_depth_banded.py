@@ -72,3 +72,35 @@ def test_reading_a_few_pixels_computes_their_tiles_only(generated):
     th, tw = lazy.maps.tile
     assert np.isnan(lazy.maps.disparity[~lazy.maps.done.repeat(th, 0).repeat(tw, 1)[:270, :480]]).all()
     assert lazy.valid_fraction == dense.valid_fraction and lazy.maps.complete
+
+
+@pytest.mark.slow
+def test_the_pipeline_reading_tiles_gives_what_it_gives_on_the_dense_map(monkeypatch, tmp_path):
+    """Every stage's lines and the lines JSON equal those of a run whose depth is matched whole first."""
+    import pipeline.run as run_module
+    from pipeline.outputs import write_lines_json
+
+    pair = generate_pair(3, SceneConfig(image_size=(640, 360)))
+
+    def run(dense: bool):
+        if dense:
+            def whole(*args, **kwargs):
+                depth = estimate_depth(*args, **kwargs)
+                depth.maps.ensure_all()
+                return depth
+
+            monkeypatch.setattr(run_module, "estimate_depth", whole)
+        result = run_module.run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(),
+                                         rectified=True)
+        path = write_lines_json(tmp_path / f"{dense}.json", result.lines, (640, 360), stereo=True)
+        return result, path.read_bytes()
+
+    tiled, tiled_json = run(False)
+    assert not tiled.depth.maps.complete and tiled.depth.maps.done.any()
+    dense, dense_json = run(True)
+    assert dense.depth.maps.complete
+    assert tiled_json == dense_json and len(tiled.lines) > 0
+    for stage, lines in tiled.stage_lines().items():
+        assert [c.pairs.tolist() for c in lines] == [c.pairs.tolist() for c in dense.stage_lines()[stage]], stage
+    assert len(tiled.merging.rejections) == len(dense.merging.rejections)
+    assert len(tiled.growing.rejections) == len(dense.growing.rejections)
