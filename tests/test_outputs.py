@@ -23,6 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture()
 def final_lines():
     detection, depth, pre = scene()
+    pre.left_lightness = pre.right_lightness = np.full((H, W), 128.0)  # featureless: no twin evidence
     return energy_lines(detection.candidates[:2], depth, pre, Parameters()), pre
 
 
@@ -94,6 +95,7 @@ def test_gaps_are_bridged_and_missing_depth_is_null_in_json(tmp_path):
     from pipeline.depth import DepthEstimate
 
     detection, depth, pre = scene()
+    pre.left_lightness = pre.right_lightness = np.full((H, W), 128.0)  # featureless: no twin evidence
     holed = depth.disparity.copy()
     holed[:, 200:300] = np.nan  # no disparity over a third of the real line: bridged along the curve
     valid = depth.valid.copy()
