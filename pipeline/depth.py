@@ -583,10 +583,10 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
     halo + d`` to ``x1 + halo + d`` (clipped to the image).
     ``offset`` (float32, -0.5..0.5 px) refines the left winner by
     :func:`subpixel_offset` from the window sums at its two neighbours (zeros
-    for ``subpixel="none"``): the sweep keeps, per pixel, the key at the
-    disparity before the best so far and the one after it (not every
-    disparity's sums). The windows' maps are stacked one below the other:
-    one call per operation and disparity for all windows.
+    for ``subpixel="none"``): the sweep keeps the window sums of every
+    disparity for the rows and columns matched (small for a tile's block;
+    tracking only the winner's neighbours during the sweep costs more
+    passes than it saves here).
     """
     h, w = planes_l[0].shape
     x1 = w if x1 is None else x1
@@ -600,15 +600,11 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
     cost = np.empty((ye - ys, cols), np.uint16)
     plane = np.empty((ye - ys, cols), np.uint16)
     box = np.empty((ye - ys, cols), np.uint16)
-    stack = len(windows) * rows  # every window's rows one below the other: one call per disparity for all
-    key = np.empty((stack, cols), np.float32)
-    best_l = np.full((stack, cols), np.inf, np.float32)
-    best_r = np.full((stack, cols), np.inf, np.float32)  # right pixel cx0 + column
+    key = np.empty((ye - ys, cols), np.float32)
+    best_l = [np.full((rows, cols), np.inf, np.float32) for _ in windows]
+    best_r = [np.full((rows, cols), np.inf, np.float32) for _ in windows]  # right pixel cx0 + column
     refine = subpixel != "none"
-    if refine:  # keys at best - 1 and best + 1, the last disparity's keys, improved at it
-        below, above, last = (np.full((stack, cols), np.inf, np.float32) for _ in range(3))
-        improved = np.zeros((stack, cols), np.uint8)
-        no_key = np.full((stack, cols), np.inf, np.float32)
+    sums = [np.full((dmax + 1, rows, cols), _NO_COST, np.uint16) for _ in windows] if refine else []
     for d in range(dmax + 1):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
@@ -616,42 +612,38 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
         n = end - start
         if n <= 0:
             break
-        c, p, b = cost[:, :n], plane[:, :n], box[:, :n]
+        c, p, b, k = cost[:, :n], plane[:, :n], box[:, :n], key[:, :n]
         cv2.absdiff(lp[0][:, start:end], rp[0][:, cx0:end - d], dst=c)  # eq. 49, per colour plane
         for channel in (1, 2):
             cv2.absdiff(lp[channel][:, start:end], rp[channel][:, cx0:end - d], dst=p)
             cv2.add(c, p, dst=c)
-        for i, size in enumerate(windows):  # eq. 50: the window sums, as keys sum * K + d
-            cv2.boxFilter(c, cv2.CV_16U, (size, size), dst=b, normalize=False, borderType=cv2.BORDER_REFLECT_101)
-            cv2.addWeighted(b[top:top + rows], float(key_scale), b[top:top + rows], 0.0, float(d),
-                            dst=key[i * rows:(i + 1) * rows, :n], dtype=cv2.CV_32F)
-        k = key[:, :n]
         at = slice(d, d + n)
-        left_view = best_l[:, at]
-        if refine:
-            cv2.copyTo(k, improved[:, at], above[:, at])  # best was d - 1: this is the one after it
-            now = cv2.compare(k, left_view, cv2.CMP_LT)
-            cv2.copyTo(last[:, at], now, below[:, at])
-            cv2.copyTo(no_key[:, :n], now, above[:, at])
-            improved[:, at] = now
-            last[:, at] = k
-        cv2.min(left_view, k, dst=left_view)  # left pixel x = cx0 + column
-        right_view = best_r[:, :n]
-        cv2.min(right_view, k, dst=right_view)  # eq. 51: right pixel x = cx0 + column
+        for i, size in enumerate(windows):  # eq. 50: the window sums
+            cv2.boxFilter(c, cv2.CV_16U, (size, size), dst=b, normalize=False, borderType=cv2.BORDER_REFLECT_101)
+            cv2.addWeighted(b, float(key_scale), b, 0.0, float(d), dst=k, dtype=cv2.CV_32F)
+            core = k[top:top + rows]
+            left_view = best_l[i][:, at]
+            cv2.min(left_view, core, dst=left_view)  # left pixel x = cx0 + column
+            right_view = best_r[i][:, :n]
+            cv2.min(right_view, core, dst=right_view)  # eq. 51: right pixel x = cx0 + column
+            if refine:
+                sums[i][d, :, at] = b[top:top + rows]  # left pixel x's sum at d
     mask = key_scale - 1
     left_cols = slice(x0 - cx0, x1 - cx0)
     right_cols = slice(max(0, x0 - dmax) - cx0, x1 - cx0)
     out = []
+    if refine:  # flat index of (row, left column) in one disparity's sums
+        flat = np.arange(rows)[:, None] * cols + np.arange(x0 - cx0, x1 - cx0)[None, :]
     for i in range(len(windows)):
-        window_rows = slice(i * rows, (i + 1) * rows)
-        keys = best_l[window_rows, left_cols].astype(np.int32)
+        keys = best_l[i][:, left_cols].astype(np.int32)
         winner = keys & mask
         offset = np.zeros(winner.shape, np.float32)
         if refine:
-            lo, hi = (np.where(np.isfinite(v), np.where(np.isfinite(v), v, 0.0) // key_scale, _NO_COST)
-                      for v in (below[window_rows, left_cols], above[window_rows, left_cols]))
-            offset = subpixel_offset(lo, keys // key_scale, hi, subpixel)
-        right = (best_r[window_rows, right_cols].astype(np.int32) & mask).astype(map_type)
+            below = np.take(sums[i], np.maximum(winner - 1, 0) * (rows * cols) + flat)
+            above = np.take(sums[i], np.minimum(winner + 1, dmax) * (rows * cols) + flat)
+            offset = subpixel_offset(np.where(winner > 0, below, _NO_COST), keys // key_scale,
+                                     np.where(winner < dmax, above, _NO_COST), subpixel)
+        right = (best_r[i][:, right_cols].astype(np.int32) & mask).astype(map_type)
         out.append((winner.astype(map_type), right, offset))
     return out
 
