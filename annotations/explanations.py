@@ -12,8 +12,9 @@ words with HTML escaping, so a web page and a Qt label show the same.
 from __future__ import annotations
 
 import html
-from dataclasses import dataclass
 from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -21,8 +22,12 @@ from pipeline.verification import TEST
 
 from .metrics import PairEvaluation, PairRun
 
-KIND_WORDS = {"FP": "false positive (detection off the truth)", "FN": "false negative (missed true line)",
-              "TP": "true positive"}
+ErrorKind = Literal["TP", "FP", "FN"]
+"""What an :class:`ErrorItem` is: a true positive, a false positive or a false negative (4.1)."""
+
+KIND_WORDS: dict[ErrorKind, str] = {"FP": "false positive (detection off the truth)",
+                                    "FN": "false negative (missed true line)",
+                                    "TP": "true positive"}
 
 
 @dataclass(frozen=True)
@@ -37,7 +42,7 @@ class ErrorItem:
 
     pair_id: str
     stage: str
-    kind: str
+    kind: ErrorKind
     ident: int
     text: str
     centre: tuple[float, float]
@@ -72,20 +77,20 @@ def fp_text(match, stage: str, traces: Mapping, run: PairRun | None = None, scor
     sources = [traces[s] for s in match.source_ids if s in traces]
     if not sources:
         made = ", ".join(map(str, match.source_ids))
-        return f"made by {stage} from candidates {made}, which were correct before it; {on}" + \
-            _score_words(score, threshold)
+        return (f"made by {html.escape(stage)} from candidates {made}, which were correct before "
+                f"it; {on}" + _score_words(score, threshold))
     parts = []
-    for t in sources:
-        survived = ", ".join(t.survived) or "no stage"
+    for t in sources:  # stage and test names come from the run's record files: escaped
+        survived = html.escape(", ".join(t.survived) or "no stage")
         verified = verification_rejections(run, t.removed_at, (t.candidate_id,)) if run and t.removed_at else []
         if verified:
             worded.add(round(min(r.measured for r in verified), 2))
             parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, "
-                         f"{html.escape(_removal_words(verified))} at {t.removed_at}")
+                         f"{html.escape(_removal_words(verified))} at {html.escape(t.removed_at)}")
         elif t.removed_at:
-            tests = f" ({', '.join(t.removed_by)})" if t.removed_by else ""
+            tests = f" ({html.escape(', '.join(t.removed_by))})" if t.removed_by else ""
             parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, "
-                         f"removed by {t.removed_at}{tests}")
+                         f"removed by {html.escape(t.removed_at)}{tests}")
         else:
             parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, survived {survived}")
     said = score is not None and round(score, 2) in worded
@@ -104,9 +109,9 @@ def fn_text(fate, stage: str, verified=()) -> str:
     """Where a true line was lost and why (LineFate); ``verified``: the verification Rejections
     that lost it."""
     if fate is None:
-        return f"not found by {stage}"
-    found = f"detected in {', '.join(fate.detected_in)}; " if fate.detected_in else ""
-    where = f"lost at {fate.lost_at}" if fate.lost_at else "detected at the end"
+        return f"not found by {html.escape(stage)}"
+    found = f"detected in {html.escape(', '.join(fate.detected_in))}; " if fate.detected_in else ""
+    where = f"lost at {html.escape(fate.lost_at)}" if fate.lost_at else "detected at the end"
     reason = _removal_words(verified) if verified else fate.reason
     return f"{found}{where}: {html.escape(reason)}"
 
@@ -161,8 +166,9 @@ def pair_items(evaluation: PairEvaluation, run: PairRun,
             d = detections.get(m.id)
             centre, span = _flat_extent(d.pixels, width) if d is not None else ((0.0, 0.0), 0.0)
             value = scores.get(m.id)
-            kind, text = ("TP", tp_text(m)) if m.correct else \
-                ("FP", fp_text(m, score.stage, traces, run, value, threshold))
+            kind: ErrorKind = "TP" if m.correct else "FP"
+            text = tp_text(m) if m.correct else fp_text(m, score.stage, traces, run, value,
+                                                        threshold)
             items.append(ErrorItem(evaluation.pair_id, score.stage, kind, m.id, text, centre, span,
                                    m.n_pixels, value))
         for line_id in score.missed_line_ids:

@@ -82,7 +82,7 @@ def _project(out: Path, calibration, calib_path: Path):
 
 
 def run(args) -> int:
-    from annotations.footage import open_stream
+    from annotations.footage import ViewRectification, open_stream
     from annotations.sync import SYNC_FILE, SyncState, footage_reference, save_sync
     from annotations.sync_export import export_pairs
     from annotations.sync_model import fit_sync
@@ -100,8 +100,9 @@ def run(args) -> int:
     calibration = load_calibration(args.calib)
     project = _project(args.out, calibration, args.calib)
     cache = project.folder / "footage" / "index"
-    left = open_stream(args.left, TerminalProgress("index left"), index_cache_dir=cache)
-    right = open_stream(args.right, TerminalProgress("index right"), index_cache_dir=cache)
+    left, right = (open_stream(path, TerminalProgress(f"index {view}"), index_cache_dir=cache,
+                               rectification=ViewRectification(calibration, view))
+                   for view, path in (("left", args.left), ("right", args.right)))
     for stream in (left, right):
         if tuple(stream.index.frame_size) != tuple(calibration.image_size):
             w, h = stream.index.frame_size
@@ -119,6 +120,7 @@ def run(args) -> int:
     doc = {"format": MATCHES_FORMAT, "version": 1, "left": str(left.path), "right": str(right.path),
            "anchors": [{"left": a.left, "right": a.right} for a in model.anchors],
            "summary": model.summary(), "offset": model.offset, "drift": model.drift,
+           "contradicted_anchors": [{"left": a.left, "right": a.right} for a in model.contradicted],
            "sure_margin": model.alignment.settings.sure_margin,
            "drops": [{"stream": d.stream, "after": d.after, "size": d.size, "detail": d.detail}
                      for d in model.drops],
