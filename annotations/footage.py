@@ -666,6 +666,20 @@ class FootageStream:
                          "file was indexed (the file changed, or the decoder is not deterministic)")
 
 
+def index_view_task(path: str, cache_dir: str, calibration_path: str, view: str,
+                    cancel=None) -> StreamIndex:
+    """Worker task: the index of one stream of the rig (``view`` "left" or "right"), saved to and
+    reused from ``cache_dir`` like :func:`open_stream`'s; the two streams index in parallel."""
+    from pipeline.calibration_io import load_calibration
+
+    from .executor import task_cancel
+
+    rectification = ViewRectification(load_calibration(calibration_path), view)
+    with task_cancel(cancel) as token:
+        return open_stream(path, None, token, index_cache_dir=cache_dir,
+                           rectification=rectification).index
+
+
 def open_stream(path: str | Path, progress: ProgressCallback | None = None,
                 cancel: CancelToken | None = None, allow_truncated: bool = False,
                 index_cache_dir: str | Path | None = None,

@@ -71,3 +71,39 @@ def test_a_calibration_of_another_size_is_refused(cli, footage, tmp_path):
     calib = save_calibration(other, tmp_path / "c.yml")
     done = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "p")
     assert done.returncode == 2 and "is for 640x360" in done.stderr.splitlines()[-1]
+
+
+def test_streams_indexed_in_two_workers_give_the_same_matches(cli, footage, tmp_path):
+    """Issue 20: the two streams index in parallel worker processes, with the same result."""
+    truth, calib = footage
+    here = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "a",
+               "--no-export")
+    assert here.returncode == 0, here.stderr
+    workers = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "b",
+                  "--no-export", "--workers", "2")
+    assert workers.returncode == 0, workers.stderr
+    first, second = (json.loads((tmp_path / p / "footage" / "sync_matches.json").read_text())
+                     for p in ("a", "b"))
+    assert second["matches"] == first["matches"] and second["drops"] == first["drops"]
+    assert len(list((tmp_path / "b" / "footage" / "index").iterdir())) == 2  # both cached
+
+
+@pytest.mark.slow
+def test_streams_index_on_a_dask_cluster(cli, footage, tmp_path):
+    pytest.importorskip("distributed")
+    truth, calib = footage
+    here = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "a",
+               "--no-export")
+    dask = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "b",
+               "--no-export", "--cluster", "local:2")
+    assert here.returncode == 0 and dask.returncode == 0, dask.stderr
+    first, second = (json.loads((tmp_path / p / "footage" / "sync_matches.json").read_text())
+                     for p in ("a", "b"))
+    assert second["matches"] == first["matches"]
+
+
+def test_more_than_two_sync_workers_is_refused(cli, footage, tmp_path):
+    truth, calib = footage
+    done = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "p",
+               "--workers", "3")
+    assert done.returncode == 2 and "--workers must be 1 or 2" in done.stderr

@@ -16,6 +16,8 @@ from pathlib import Path
 
 from pipeline.errors import InputError
 
+from . import executor_options
+
 HELP = ("match the frames of two unsynchronised streams from their images (anchors "
         "optional) and export synchronised, rectified pairs into a project")
 MATCHES_FORMAT = "catenary.sync-matches"
@@ -36,6 +38,9 @@ def add_arguments(parser):
     parser.add_argument("--json", type=Path, default=None,
                         help="where to write every left frame's match and confidence "
                              "(default PROJECT/footage/sync_matches.json)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="index the two streams in 2 local worker processes (default 1: here)")
+    executor_options.add_arguments(parser)
 
 
 def read_anchors(path: Path):
@@ -82,7 +87,8 @@ def _project(out: Path, calibration, calib_path: Path):
 
 
 def run(args) -> int:
-    from annotations.footage import ViewRectification, open_stream
+    from annotations.executor import map_ordered
+    from annotations.footage import FootageStream, ViewRectification, index_view_task, open_stream
     from annotations.sync import SYNC_FILE, SyncState, footage_reference, save_sync
     from annotations.sync_export import export_pairs
     from annotations.sync_model import fit_sync
@@ -93,6 +99,8 @@ def run(args) -> int:
 
     if args.step < 1:
         raise InputError(f"--step {args.step}: must be at least 1 frame")
+    if not 1 <= args.workers <= 2:
+        raise InputError(f"--workers must be 1 or 2 (one process a stream), got {args.workers}")
     anchors = read_anchors(args.anchors) if args.anchors is not None else ()
     for path in (args.left, args.right):
         if not path.exists():
@@ -100,9 +108,18 @@ def run(args) -> int:
     calibration = load_calibration(args.calib)
     project = _project(args.out, calibration, args.calib)
     cache = project.folder / "footage" / "index"
-    left, right = (open_stream(path, TerminalProgress(f"index {view}"), index_cache_dir=cache,
-                               rectification=ViewRectification(calibration, view))
-                   for view, path in (("left", args.left), ("right", args.right)))
+    views = (("left", args.left), ("right", args.right))
+    with executor_options.executor(args, local=True) as runner:
+        if runner is None:
+            left, right = (open_stream(path, TerminalProgress(f"index {view}"), index_cache_dir=cache,
+                                       rectification=ViewRectification(calibration, view))
+                           for view, path in views)
+        else:
+            runner.require_folder(str(project.folder))
+            tasks = {view: (str(path.resolve()), str(cache), str(args.calib.resolve()), view)
+                     for view, path in views}
+            indexes = map_ordered(runner, index_view_task, tasks, TerminalProgress("index"))
+            left, right = (FootageStream(indexes[view]) for view, _ in views)
     for stream in (left, right):
         if tuple(stream.index.frame_size) != tuple(calibration.image_size):
             w, h = stream.index.frame_size
