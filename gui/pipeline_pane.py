@@ -17,7 +17,7 @@ from PySide6 import QtCore, QtWidgets
 from annotations.metrics import evaluate_pair
 from annotations.executor import closing_executor, default_workers, run_project_parallel
 from annotations.run_catalog import check_new_run, run_for
-from annotations.runs import open_project_run, pair_run_from_result
+from annotations.run_records import open_project_run, pair_run_from_result
 from pipeline.errors import CatenaryError, InputError
 
 from .cluster_settings import open_spec
@@ -49,6 +49,7 @@ def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=Non
         raise InputError(f"run {name!r} was made with other parameters; its results are kept")
 
     def done(pair_id, result, folder):
+        result.depth.maps.ensure_all()  # the disparity view reads it all: not on the UI thread
         truth = truths.get(pair_id)
         record = pair_run_from_result(pair_id, result)
         evaluation = evaluate_pair(record, truth) if truth is not None else None

@@ -46,7 +46,7 @@ from .progress import report
 from .stages import Stage
 
 if TYPE_CHECKING:
-    from .depth import DepthEstimate
+    from .depth import DepthEstimate, LazyMap
     from .feature_extraction import FeatureExtraction
     from .preprocessing import PreprocessedPair
 
@@ -253,7 +253,8 @@ def width_weight(predicted, measured) -> np.ndarray:
         return np.where(np.isfinite(predicted), np.where(sq <= 1.0, 1.0, 1.0 / np.maximum(sq, 1e-12)), 1.0)
 
 
-def real_world_thickness(line_pairs: np.ndarray, disparity: np.ndarray, focal_px: float, baseline: float) -> float:
+def real_world_thickness(line_pairs: np.ndarray, disparity: np.ndarray | LazyMap, focal_px: float,
+                         baseline: float) -> float:
     """RWT of eq. 69: median of ``z w / f`` over the line's pairs, z from the centre disparity (z = f B / d)."""
     centre = 0.5 * (line_pairs[:, 0:2] + line_pairs[:, 2:4])
     width = np.linalg.norm(line_pairs[:, 0:2] - line_pairs[:, 2:4], axis=1)
@@ -268,7 +269,7 @@ def real_world_thickness(line_pairs: np.ndarray, disparity: np.ndarray, focal_px
 # ---------------------------------------------------------------- one step, batched
 @dataclass
 class _Scene:
-    disparity: np.ndarray
+    disparity: LazyMap  # computed where read
     edge_map: np.ndarray
     magnitude: np.ndarray
     rgb: np.ndarray
@@ -728,8 +729,8 @@ def grow_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: F
     time would.
     """
     lines = tuple(lines)
-    disparity = np.asarray(depth.disparity, dtype=np.float32)
-    max_d = float(depth.max_disparity) if depth.max_disparity else float(np.nanmax(disparity, initial=1.0))
+    disparity = depth.disparity_map  # computed where read (pipeline.depth.LazyMap)
+    max_d = float(depth.max_disparity) if depth.max_disparity else float(np.nanmax(depth.disparity, initial=1.0))
     scene = _Scene(disparity=disparity, edge_map=np.asarray(features.edge_map, dtype=bool),
                    magnitude=np.asarray(features.gradient_magnitude, dtype=np.float32),
                    rgb=np.asarray(preprocessed.left_rgb), focal_px=float(preprocessed.focal_px),

@@ -33,7 +33,7 @@ from .progress import report
 from .stages import Stage
 
 if TYPE_CHECKING:
-    from .depth import DepthEstimate
+    from .depth import DepthEstimate, LazyMap
     from .feature_extraction import FeatureExtraction
     from .preprocessing import PreprocessedPair
 
@@ -96,7 +96,7 @@ def unique_points(points: np.ndarray) -> np.ndarray:
     return np.stack([key // span + low[0], key % span + low[1]], axis=1).astype(points.dtype)
 
 
-def sample_map(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
+def sample_map(image: np.ndarray | LazyMap, xy: np.ndarray) -> np.ndarray:
     """Values of ``image`` at the rounded ``(x, y)`` points; NaN outside the image."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     col = np.rint(xy[:, 0]).astype(np.int64)
@@ -291,7 +291,7 @@ def _joint_fits(joints: list[_Joint], angle_step: float) -> list[tuple[BorderFit
     return list(zip(listed[0::2], listed[1::2], strict=True))
 
 
-def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, disparity: np.ndarray,
+def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, disparity: LazyMap,
               params: Parameters) -> _Outcome:
     """Figure 90 after the angle tests: joint border validation, gap disparity; the merged line if passed."""
     a, b, links = joint.a, joint.b, joint.links
@@ -426,7 +426,7 @@ def merge_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: 
     members: dict[int, tuple[int, ...]] = {line.id: (line.id,) for line in lines}
     used = [line.id for line in lines] + [s for line in lines for s in line.source_ids]
     next_id = max(used, default=0) + 1
-    disparity = np.asarray(depth.disparity, dtype=np.float32)
+    disparity = depth.disparity_map  # computed where read (pipeline.depth.LazyMap)
     inner = float(params.merge_inner_distance)
     ends = {lid: _ends(line, inner) for lid, line in current.items() if len(line.pairs) >= 2}
     n_tested = 0                                      # pairs tested in earlier rounds (progress only)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +18,6 @@ import numpy as np
 from .calibration import StereoCalibration
 from .depth import DepthEstimate, estimate_depth
 from .detection_2d import Detection2D, detect_2d
-from .errors import Cancelled
 from .feature_extraction import FeatureExtraction, extract_features
 from .filtering_3d import Filtering3D, filter_3d
 from .growing import Growing, grow_lines
@@ -29,12 +27,12 @@ from .outputs import EnergyLine, energy_lines
 from .parameters import Parameters
 from .preprocessing import (PreprocessedImage, PreprocessedPair, Rectifier, preprocess_image,
                             preprocess_pair)
-from .progress import CancelToken, report
+from .progress import report
 from .verification import Verification, guard_growth, replace_candidates, verify_2d, verify_3d
 
 STAGES = ("pre-processing", "feature extraction", "2D detection", "2D verification", "depth", "3D filtering",
           "3D verification", "merging", "growing", "growth guard")
-"""The method's stages in order (3.2.1-3.2.7, with the verification stages after 3.2.3 and 3.2.5)."""
+"""The method's stages in order (3.2.1-3.2.7; verification stages after 3.2.3 and 3.2.5)."""
 
 LINE_STAGES = ("2D detection", "2D verification", "3D filtering", "3D verification", "merging", "growing")
 """The stages whose output is a set of lines."""
@@ -51,7 +49,8 @@ _WEIGHTS = {"pre-processing": 0.08, "feature extraction": 0.12, "2D detection": 
 class PipelineResult:
     """Every stage's result for one pair, the final lines and the seconds each stage took.
 
-    ``timings`` maps each of :data:`STAGES` (and ``"outputs"``, ``"total"``) to seconds.
+    ``timings`` maps each of :data:`STAGES` (and ``"outputs"``, ``"total"``) to seconds;
+    ``cpu_seconds`` the same keys to this process's CPU seconds (all threads).
     """
 
     preprocessing: PreprocessedPair
@@ -66,6 +65,7 @@ class PipelineResult:
     lines: tuple[EnergyLine, ...]
     timings: dict[str, float] = field(default_factory=dict)
     params: Parameters = field(default_factory=Parameters)
+    cpu_seconds: dict[str, float] = field(default_factory=dict)
 
     def stage_lines(self) -> dict[str, tuple[LineCandidate, ...]]:
         """The lines after each line stage, keyed by :data:`LINE_STAGES` in order."""
@@ -79,7 +79,7 @@ class PipelineResult:
 
 @dataclass(frozen=True)
 class MonoResult:
-    """The 2D part of the method on one image: pre-processing, features, 2D detection and its verification."""
+    """The 2D part of the method on one image: pre-processing, features, 2D detection, verification."""
 
     preprocessing: PreprocessedImage
     features: FeatureExtraction
@@ -96,26 +96,10 @@ class MonoResult:
         return {"2D detection": tuple(self.detection_2d.candidates), "2D verification": self.lines}
 
 
-class _EitherCancel:
-    """Cancelled when the user's token or the pipeline's own one is (a stage in a thread stops either way)."""
-
-    def __init__(self, user: CancelToken | None):
-        self.user, self.own = user, CancelToken()
-
-    @property
-    def cancelled(self) -> bool:
-        return self.own.cancelled or (self.user is not None and self.user.cancelled)
-
-    def raise_if_cancelled(self) -> None:
-        if self.cancelled:
-            raise Cancelled()
-
-
 class _Stages:
     """Runs stages, timing each and adding its progress, weighted by its share, to one monotone bar.
 
-    Stages may run in two threads at once (depth beside feature extraction and
-    2D detection); the bar then adds both.
+    Progress may come from a stage's worker threads (depth's tile pool): the bar is locked.
     """
 
     def __init__(self, names, progress, cancel):
@@ -124,8 +108,9 @@ class _Stages:
         self.done = dict.fromkeys(names, 0.0)
         self.progress, self.cancel = progress, cancel
         self.timings: dict[str, float] = {}
+        self.cpu: dict[str, float] = {}
         self.lock = threading.Lock()
-        self.began = time.perf_counter()
+        self.began, self.began_cpu = time.perf_counter(), time.process_time()
 
     def _report(self, name, fraction, message):
         with self.lock:
@@ -137,12 +122,13 @@ class _Stages:
 
     def run(self, name, fn, *args, with_progress=False):
         self._report(name, 0.0, name)
-        began = time.perf_counter()
+        began, began_cpu = time.perf_counter(), time.process_time()
         if with_progress:
             out = fn(*args, progress=lambda f, msg: self._report(name, f, msg), cancel=self.cancel)
         else:
             out = fn(*args)
         self.timings[name] = time.perf_counter() - began
+        self.cpu[name] = time.process_time() - began_cpu
         self._report(name, 1.0, f"{name} done")
         return out
 
@@ -150,6 +136,12 @@ class _Stages:
         """Seconds per stage in stage order, then ``"total"`` (wall time)."""
         ordered = {name: self.timings[name] for name in self.weights if name in self.timings}
         ordered["total"] = time.perf_counter() - self.began
+        return ordered
+
+    def finish_cpu(self) -> dict[str, float]:
+        """CPU seconds per stage (this process, all threads) in stage order, then ``"total"``."""
+        ordered = {name: self.cpu[name] for name in self.weights if name in self.cpu}
+        ordered["total"] = time.process_time() - self.began_cpu
         return ordered
 
 
@@ -160,25 +152,18 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: Stere
 
     ``rectified=True`` for pairs already rectified and cropped (a project's);
     ``rectifier`` reuses the maps of an earlier call with the same calibration.
-    Depth needs only the pre-processed pair, so it runs in a second thread
-    while feature extraction and 2D detection run (``timings`` holds each
-    stage's own seconds; ``"total"`` is the wall time).
+    Depth runs after 2D verification and matches the tiles of the candidates
+    left; later stages compute the tiles they read beyond them, and the whole
+    map is computed only when read (:class:`pipeline.depth.DepthMaps`).
+    ``timings`` holds each stage's seconds; ``"total"`` is the wall time.
     """
-    stop = _EitherCancel(cancel)
-    stages = _Stages(STAGES + ("outputs",), progress, stop)
+    stages = _Stages(STAGES + ("outputs",), progress, cancel)
     pre = stages.run("pre-processing", preprocess_pair, left_rgb, right_rgb, calibration, params,
                      rectifier, rectified)
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="catenary-depth") as pool:
-        depth_job = pool.submit(stages.run, "depth", estimate_depth, pre, params, with_progress=True)
-        try:
-            features = stages.run("feature extraction", extract_features, pre.left_enhanced, params)
-            detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
-            verified_2d = stages.run("2D verification", verify_2d, detection.candidates, features, pre.left_rgb,
-                                     params)
-        except BaseException:
-            stop.own.cancel()  # stop the depth thread before leaving
-            raise
-        depth = depth_job.result()
+    features = stages.run("feature extraction", extract_features, pre.left_enhanced, params)
+    detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
+    verified_2d = stages.run("2D verification", verify_2d, detection.candidates, features, pre.left_rgb, params)
+    depth = stages.run("depth", estimate_depth, pre, params, verified_2d.kept, with_progress=True)
     filtering = stages.run("3D filtering", filter_3d, replace_candidates(detection, verified_2d.kept), depth, pre,
                            params)
     verified_3d = stages.run("3D verification", verify_3d, filtering, depth, verified_2d, params)
@@ -190,7 +175,7 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: Stere
     return PipelineResult(preprocessing=pre, features=features, detection_2d=detection,
                           verification_2d=verified_2d, depth=depth, filtering_3d=filtering,
                           verification_3d=verified_3d, merging=merging, growing=growing, lines=lines,
-                          timings=stages.finish(), params=params)
+                          timings=stages.finish(), params=params, cpu_seconds=stages.finish_cpu())
 
 
 def run_mono(rgb: np.ndarray, params: Parameters, progress=None, cancel=None) -> MonoResult:

@@ -12,7 +12,8 @@ import pytest
 pytest.importorskip("pytestqt")
 from PySide6 import QtCore, QtWidgets  # noqa: E402
 
-from annotations.runs import open_project_run, run_project  # noqa: E402
+from annotations.run_records import open_project_run  # noqa: E402
+from annotations.runs import run_project  # noqa: E402
 from annotations.project import open_project  # noqa: E402
 from pipeline.parameters import Parameters  # noqa: E402
 from gui.run_selector import RunLoader  # noqa: E402
@@ -201,7 +202,7 @@ def test_review_list_sorts_filters_and_keeps_marks(qtbot, window, project_copy):
 
 def test_show_fn_draws_no_false_positive(qtbot, window, project_copy):
     """Defect 7: after Show: FN the image keeps no red false positive of the previous filter."""
-    from gui.review_pane import FP_RGB
+    from annotations.review_view import FP_RGB
 
     review = review_ready(qtbot, window, project_copy)
     doc = window.document
