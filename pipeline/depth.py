@@ -32,8 +32,10 @@ from __future__ import annotations
 import math
 import os
 import threading
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -43,6 +45,10 @@ from .errors import Cancelled, InputError
 from .lines import frozen_array
 from .parameters import Parameters
 from .progress import report
+
+if TYPE_CHECKING:
+    from .lines import LineCandidate
+    from .preprocessing import PreprocessedPair
 
 STRIP_ROWS = 64
 """Rows of one strip of the matcher: small enough that a strip's buffers stay in cache."""
@@ -356,7 +362,8 @@ def max_disparity_for(Q: np.ndarray, unit: str, nearest_cm: float, width: int) -
     return int(min(math.ceil(d - 1e-9), width - 1))
 
 
-def estimate_depth(preprocessed, params: Parameters, lines=(), progress=None, cancel=None) -> DepthEstimate:
+def estimate_depth(preprocessed: PreprocessedPair, params: Parameters, lines: Sequence[LineCandidate] = (),
+                   progress=None, cancel=None) -> DepthEstimate:
     """Disparity of the left view and world points (3.2.4, eq. 49-53) with ``params.matcher``.
 
     ``preprocessed`` is a :class:`pipeline.preprocessing.PreprocessedPair`
