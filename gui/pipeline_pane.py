@@ -15,6 +15,7 @@ import html
 from PySide6 import QtCore, QtWidgets
 
 from annotations.metrics import evaluate_pair
+from annotations.depth_scoring import write_pair_lines
 from annotations.executor import closing_executor, default_workers, run_project_parallel
 from annotations.run_catalog import check_new_run, run_for
 from annotations.run_records import open_project_run, pair_run_from_result
@@ -59,7 +60,7 @@ def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=Non
         return run_project_parallel(project, name, params, pair_ids,
                                     workers=default_workers(len(pair_ids)), rerun=True,
                                     progress=progress, cancel=cancel, on_pair=done,
-                                    executor=executor)
+                                    worker_outputs=write_pair_lines, executor=executor)
 
 
 class RunWorker(Worker):

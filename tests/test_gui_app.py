@@ -11,11 +11,12 @@ pytest.importorskip("pytestqt")
 from PySide6 import QtCore, QtWidgets  # noqa: E402
 
 from annotations.metrics import evaluate_pair, summarise  # noqa: E402
-from annotations.run_records import pair_run_from_result  # noqa: E402
+from annotations.run_records import pair_run_from_result, run_folder  # noqa: E402
 from annotations.run_scoring import evaluate_run  # noqa: E402
 from annotations.truth import load_truth  # noqa: E402
 from gui.app import MainWindow  # noqa: E402
 from gui.stage_views import STAGE_LAYER  # noqa: E402
+from pipeline.outputs import read_lines_json  # noqa: E402
 from tests.gui_support import shown_main_window, small_project, synthetic_project  # noqa: E402
 
 pytestmark = pytest.mark.gui
@@ -125,6 +126,9 @@ def test_run_through_the_worker_fills_every_stage_overlay(qtbot, window, stereo_
     document = window.document
     assert set(document.results) == set(document.pair_ids)
     assert seen and max(seen) == 1000
+    # each pair's lines JSON is written like `detect --project`'s, so depth errors can be scored
+    folder = run_folder(document.project, document.run_name)
+    assert all(read_lines_json(folder / p / "lines.json")["lines"] is not None for p in document.pair_ids)
     assert not [r for r in recorded if r[0] == "critical"], recorded
     left, _ = document.images(document.current_pair)
     for row in range(pane.stage_list.topLevelItemCount()):
