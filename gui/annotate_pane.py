@@ -557,7 +557,7 @@ class AnnotatePane(QtWidgets.QWidget):
 
     def release(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
         if panel.name == "right":
-            return self.right_view.release()
+            return self.right_view.release(x, y)
         if self.tool == "edit":
             self.editor.release()
             return True

@@ -5,11 +5,14 @@ in the right view (:func:`annotations.stereo_truth.propose_right`) in a worker
 thread and makes the result the line's right strokes: one undo step, so Undo
 rejects it. "Clear right view" removes them (one undo step). In the right panel
 (view "Both") the brush and the polyline (click vertices, double click or Enter
-ends, Escape drops it) add strokes and the eraser cuts them where it passes, each
-one undo step, so a bad proposal is mended or redrawn.
+ends, Escape drops it) add strokes, the eraser cuts them where it passes and the
+Edit tool (V) drags them along their rows (the disparity; nearby points follow), each
+one undo step, so a bad proposal is accepted, dragged, mended or redrawn.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
@@ -158,8 +161,12 @@ class RightView(QtCore.QObject):
     def press(self, x: float, y: float, double: bool = False) -> bool:
         """Brush and eraser start a drag; the polyline adds a vertex (a double click ends it)."""
         tool = self.pane.tool
-        if self.pane.active_line is None or tool not in ("brush", "polyline", "eraser"):
-            self.pane.message.emit("Select a line and the brush, polyline or eraser to mark it in the right view")
+        if self.pane.active_line is None or tool not in ("brush", "polyline", "eraser", "edit"):
+            self.pane.message.emit("Select a line and the brush, polyline, eraser or edit tool to mark "
+                                   "it in the right view")
+            return True
+        if tool == "edit":
+            self._tool, self._points = tool, [(x, y)]
             return True
         if tool == "polyline":
             if double:
@@ -177,6 +184,10 @@ class RightView(QtCore.QObject):
         """Draw the live stroke; False when no stroke is being dragged (the view pans as usual)."""
         if not self._points or self._tool == "polyline":
             return self._tool == "polyline" and bool(self._points)
+        if self._tool == "edit":
+            self._points[1:] = [(x, y)]
+            self._draw_dragged()
+            return True
         self._points.append((x, y))
         self._draw_live()
         return True
@@ -186,12 +197,16 @@ class RightView(QtCore.QObject):
         if self._tool == "polyline" and self._points:
             self._draw_live((x, y))
 
-    def release(self) -> bool:
+    def release(self, x: float | None = None, y: float | None = None) -> bool:
         if not self._points or self._tool == "polyline":
             return self._tool == "polyline" and bool(self._points)
+        if self._tool == "edit" and x is not None and y is not None:
+            self._points[1:] = [(x, y)]  # the drag ends where the button is let go
         points, self._points = self._points, []
         tool, self._tool = self._tool, None
-        if tool == "eraser":
+        if tool == "edit":
+            self._drag(points)
+        elif tool == "eraser":
             self._erase(np.asarray(points, np.float64), self.pane.widths["eraser"] / 2.0)
         else:
             self._add(Stroke("brush", tuple(points), self.pane.widths["brush"]), "brush stroke")
@@ -225,6 +240,41 @@ class RightView(QtCore.QObject):
             path.lineTo(x, y)
         self.item.setPath(path)
 
+    def _dragged_strokes(self, points) -> tuple[Stroke, ...] | None:
+        """The selected line's right strokes after an Edit drag from ``points[0]`` to ``points[-1]``
+        (None: the drag did not move them)."""
+        pane = self.pane
+        truth = pane.document.truth(pane.pair_id)
+        if pane.active_line not in truth.line_ids or len(points) < 2:
+            return None
+        strokes = truth.line(pane.active_line).right_strokes
+        (x0, y0), (x1, _) = points[0], points[-1]
+        moved = drag_along_rows(strokes, (x0, y0), x1 - x0)
+        return None if moved == strokes else moved
+
+    def _draw_dragged(self) -> None:
+        """Show the right strokes as the drag under way would leave them."""
+        moved = self._dragged_strokes(self._points)
+        if moved is None:
+            return
+        path = QtGui.QPainterPath()
+        for stroke in moved:
+            path.moveTo(*stroke.points[0])
+            for x, y in stroke.points[1:]:
+                path.lineTo(x, y)
+        self.item.setPath(path)
+
+    def _drag(self, points) -> None:
+        """Commit an Edit drag of the right strokes (one undo step)."""
+        pane = self.pane
+        moved = self._dragged_strokes(points)
+        if moved is None:
+            self.refresh()
+            return
+        truth = pane.document.truth(pane.pair_id)
+        pane.document.edit(pane.pair_id, truth.with_right_strokes(pane.active_line, moved), None,
+                           label=f"right-view drag on line {pane.active_line}")
+
     def _add(self, stroke: Stroke, what: str) -> None:
         pane = self.pane
         truth = pane.document.truth(pane.pair_id)
@@ -245,6 +295,30 @@ class RightView(QtCore.QObject):
             return
         pane.document.edit(pane.pair_id, truth.with_right_strokes(line.id, kept), None,
                            label=f"right-view eraser stroke on line {line.id}")
+
+
+DRAG_SIGMA_PX = 25.0
+"""How far along the wire an Edit drag in the right view reaches (Gaussian falloff, image px)."""
+
+
+def drag_along_rows(strokes, grab: tuple[float, float], dx: float,
+                    sigma: float = DRAG_SIGMA_PX) -> tuple[Stroke, ...]:
+    """``strokes`` with their points moved ``dx`` along their rows, fully at ``grab`` and less with
+    distance (Gaussian, ``sigma`` px): a rectified right-view wire stays on the rows of the left
+    one, so only its disparity is dragged (section 3.2.4). Unmoved strokes stay as they are."""
+    out: list[Stroke] = []
+    gx, gy = grab
+    for stroke in strokes:
+        p = np.asarray(stroke.points, np.float64).reshape(-1, 2)
+        weight = np.exp(-((p[:, 0] - gx) ** 2 + (p[:, 1] - gy) ** 2) / (2.0 * sigma ** 2))
+        shift = dx * weight
+        if not np.any(np.abs(shift) >= 0.01):
+            out.append(stroke)
+            continue
+        moved = p.copy()
+        moved[:, 0] += shift
+        out.append(dataclasses.replace(stroke, points=tuple(map(tuple, moved.tolist()))))
+    return tuple(out)
 
 
 def erase_strokes(strokes, path: np.ndarray, radius: float) -> tuple[Stroke, ...]:

@@ -134,3 +134,38 @@ def test_right_view_polyline_and_eraser(qtbot, pane):
     from gui.stereo_annotate import erase_strokes
 
     assert erase_strokes((far,), np.array([[100.0, 100.0]]), 3.0) == (far,)
+
+
+def test_right_view_edit_drags_a_proposal_along_its_rows(qtbot, pane):
+    """Edit (V) in the right panel drags the selected line's right strokes sideways (their
+    disparity), fully where grabbed and fading with distance, rows unchanged; one undo step."""
+    from annotations.truth import Stroke
+
+    document, pair = pane.document, pane.document.current_pair
+    truth = document.truth(pair)
+    line_id = truth.lines[0].id
+    wire = Stroke("polyline", tuple((300.0, float(y)) for y in range(100, 401, 10)), 2.0)
+    document.edit(pair, truth.with_right_strokes(line_id, (wire,)), None, label="set")
+    pane.select_line(line_id)
+    pane.view.set_mode("both")
+    qtbot.wait(20)
+    right = pane.view.panel("right")
+    viewport = pane.view.viewport()
+
+    def at(x, y):
+        return pane.view.graphics.mapFromScene(right.image_item.mapToScene(QtCore.QPointF(x, y)))
+
+    pane._set_tool("edit")
+    qtbot.mousePress(viewport, QtCore.Qt.MouseButton.LeftButton, pos=at(300, 250))
+    qtbot.mouseMove(viewport, pos=at(304, 250))
+    qtbot.mouseRelease(viewport, QtCore.Qt.MouseButton.LeftButton, pos=at(308, 250))
+    (dragged,) = document.truth(pair).line(line_id).right_strokes
+    p, q = wire.points_array(), dragged.points_array()
+    shift = q[:, 0] - p[:, 0]
+    assert np.array_equal(q[:, 1], p[:, 1])  # rows kept: only the disparity moves
+    grabbed = np.argmin(np.abs(p[:, 1] - 250))
+    assert shift[grabbed] == pytest.approx(8.0, abs=1.0)  # the grabbed point follows the pointer
+    assert np.all(np.abs(shift[np.abs(p[:, 1] - 250) >= 100]) < 0.1)  # far points stay
+    assert np.all(np.diff(shift[: grabbed + 1]) >= -1e-9)  # and the pull fades with distance
+    document.undo(pair)
+    assert document.truth(pair).line(line_id).right_strokes == (wire,)
