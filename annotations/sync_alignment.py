@@ -35,7 +35,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from pipeline.errors import InputError
 from pipeline.progress import CancelToken, ProgressCallback, report
@@ -148,9 +147,23 @@ def stream_signal(index: StreamIndex, settings: AlignSettings = AlignSettings())
     valid = np.isfinite(lag1)
     if valid.sum() >= 3:
         filled = np.interp(np.arange(lag1.size), np.flatnonzero(valid), lag1[valid])
-        energy = energy - ndimage.median_filter(filled, size=settings.energy_window, mode="nearest")[:, None]
+        energy = energy - _running_median(filled, settings.energy_window)[:, None]
     cumulative = np.vstack([np.zeros((1, 3)), np.cumsum(np.nan_to_num(shifts), axis=0)])
     return StreamSignal(shifts, cumulative, energy)
+
+
+def _running_median(x: np.ndarray, size: int) -> np.ndarray:
+    """Median of the frames within ``size // 2`` of each frame that exist.
+
+    Near a stream's first and last frames the window is cut short rather than padded
+    with the edge frame's value: padding weighs that one frame up to half the window,
+    which biases the detrended energy there, and the two streams' ends are at different
+    moments, so their energies then disagree exactly at the ends of the overlap.
+    """
+    half = max(int(size) // 2, 0)
+    padded = np.concatenate([np.full(half, np.nan), x, np.full(half, np.nan)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
+    return np.nanmedian(windows, axis=1)
 
 
 def _spread(x: np.ndarray) -> np.ndarray:

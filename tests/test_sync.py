@@ -264,3 +264,18 @@ def test_an_anchor_the_images_contradict_is_flagged(footage):
     assert any("contradicts the images" in w and f"right {l2r[i]}" in w for w in model.warnings)
     assert model.propose(i).right == wrong.right  # kept: the person may know better
     assert fit_sync([Anchor(i, l2r[i])], left.index, right.index).contradicted == ()
+
+
+def test_energy_trend_at_a_stream_end_is_not_its_last_frame():
+    """The running median removed from the log motion energy (3.1) uses the frames that exist
+    near a stream's ends: an edge frame padded over half the window would set the trend to its
+    own value there, and the two streams' energies would disagree at the ends of the overlap."""
+    from annotations.sync_alignment import _running_median
+
+    x = np.random.default_rng(3).normal(size=300)
+    x[-1] = x[0] = 50.0
+    trend = _running_median(x, 25)
+    assert trend[-1] == pytest.approx(np.median(x[-13:]))
+    assert trend[0] == pytest.approx(np.median(x[:13]))
+    assert abs(trend[-1]) < 1 and abs(trend[0]) < 1
+    assert trend[150] == pytest.approx(np.median(x[138:163]))
