@@ -1,4 +1,5 @@
-"""Depth error per detected line where the true depth is known (generated projects), chapter 4 style.
+"""Depth error per detected line where the true depth is known (generated projects), chapter 4
+style.
 
 A generated project keeps, per pair, ``synthetic/<pair>_truth.npz`` with the
 left view's instance mask and true depth (mm, inf for the sky). Each final

@@ -33,7 +33,9 @@ test that blocked it (growing removes no line).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -42,6 +44,11 @@ from .merging import fit_borders, line_from_pairs, ordered_pairs, sample_map, un
 from .parameters import Parameters
 from .progress import report
 from .stages import Stage
+
+if TYPE_CHECKING:
+    from .depth import DepthEstimate, LazyMap
+    from .feature_extraction import FeatureExtraction
+    from .preprocessing import PreprocessedPair
 
 STAGE = Stage.GROWING
 END_NAMES = ("start", "end")
@@ -246,7 +253,8 @@ def width_weight(predicted, measured) -> np.ndarray:
         return np.where(np.isfinite(predicted), np.where(sq <= 1.0, 1.0, 1.0 / np.maximum(sq, 1e-12)), 1.0)
 
 
-def real_world_thickness(line_pairs: np.ndarray, disparity: np.ndarray, focal_px: float, baseline: float) -> float:
+def real_world_thickness(line_pairs: np.ndarray, disparity: np.ndarray | LazyMap, focal_px: float,
+                         baseline: float) -> float:
     """RWT of eq. 69: median of ``z w / f`` over the line's pairs, z from the centre disparity (z = f B / d)."""
     centre = 0.5 * (line_pairs[:, 0:2] + line_pairs[:, 2:4])
     width = np.linalg.norm(line_pairs[:, 0:2] - line_pairs[:, 2:4], axis=1)
@@ -261,7 +269,7 @@ def real_world_thickness(line_pairs: np.ndarray, disparity: np.ndarray, focal_px
 # ---------------------------------------------------------------- one step, batched
 @dataclass
 class _Scene:
-    disparity: np.ndarray
+    disparity: LazyMap  # computed where read
     edge_map: np.ndarray
     magnitude: np.ndarray
     rgb: np.ndarray
@@ -709,7 +717,8 @@ def _blocked_try(batch: _Tries, b: int, visit: list[int]) -> _Blocked:
     return _Blocked("catheter disparity", float(worst), float(lo if worst < lo else hi), straight, size)
 
 
-def grow_lines(lines, depth, features, preprocessed, params: Parameters, progress=None, cancel=None) -> Growing:
+def grow_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: FeatureExtraction,
+               preprocessed: PreprocessedPair, params: Parameters, progress=None, cancel=None) -> Growing:
     """Grow every line at both extremes as far as the catheter allows (3.2.7).
 
     Needs ``depth.disparity`` (NaN invalid) and ``depth.max_disparity``,

@@ -20,7 +20,9 @@ kept as a :class:`~pipeline.lines.Rejection` with subject ``"pair"``
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +31,11 @@ from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
 from .progress import report
 from .stages import Stage
+
+if TYPE_CHECKING:
+    from .depth import DepthEstimate, LazyMap
+    from .feature_extraction import FeatureExtraction
+    from .preprocessing import PreprocessedPair
 
 STAGE = Stage.MERGING
 END_NAMES = ("start", "end")
@@ -89,7 +96,7 @@ def unique_points(points: np.ndarray) -> np.ndarray:
     return np.stack([key // span + low[0], key % span + low[1]], axis=1).astype(points.dtype)
 
 
-def sample_map(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
+def sample_map(image: np.ndarray | LazyMap, xy: np.ndarray) -> np.ndarray:
     """Values of ``image`` at the rounded ``(x, y)`` points; NaN outside the image."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     col = np.rint(xy[:, 0]).astype(np.int64)
@@ -284,7 +291,7 @@ def _joint_fits(joints: list[_Joint], angle_step: float) -> list[tuple[BorderFit
     return list(zip(listed[0::2], listed[1::2], strict=True))
 
 
-def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, disparity: np.ndarray,
+def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, disparity: LazyMap,
               params: Parameters) -> _Outcome:
     """Figure 90 after the angle tests: joint border validation, gap disparity; the merged line if passed."""
     a, b, links = joint.a, joint.b, joint.links
@@ -406,7 +413,8 @@ def _screen_directions(todo: list[tuple[int, int]], ends: dict[int, _Ends],
     return out
 
 
-def merge_lines(lines, depth, features, preprocessed, params: Parameters, progress=None, cancel=None) -> Merging:
+def merge_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: FeatureExtraction,
+                preprocessed: PreprocessedPair, params: Parameters, progress=None, cancel=None) -> Merging:
     """Join segments of the same energy line until no pair merges (3.2.6, Figure 90).
 
     Uses ``depth.disparity`` (NaN where invalid); ``features`` and

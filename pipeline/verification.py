@@ -24,8 +24,10 @@ import dataclasses
 import hashlib
 import json
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,6 +38,15 @@ from .locations import resource
 from .stages import Stage
 from .verification_features import (FEATURES_VERSION, NAMES_2D, NAMES_3D, ImageCues, features_2d,
                                     features_3d)
+
+if TYPE_CHECKING:
+    from .depth import DepthEstimate
+    from .detection_2d import Detection2D
+    from .feature_extraction import FeatureExtraction
+    from .filtering_3d import Filtering3D
+    from .growing import Growing
+    from .merging import Merging
+    from .parameters import Parameters
 
 STAGE_2D = Stage.VERIFICATION_2D
 STAGE_3D = Stage.VERIFICATION_3D
@@ -78,7 +89,8 @@ class VerificationModel:
 
 @dataclass(frozen=True)
 class Verification:
-    """One verification stage's result: kept and removed candidates, every candidate's score and features.
+    """One verification stage's result: kept and removed candidates, every candidate's score and
+    features.
 
     ``ids``, ``scores`` and the rows of ``features`` follow the input
     candidates' order; ``threshold`` is the score a candidate needed.
@@ -118,8 +130,10 @@ class Verification:
 
 
 # ---------------------------------------------------------------------------------- the stages
-def verify_2d(candidates, features, rgb, params, model: VerificationModel | None = None) -> Verification:
-    """Score 2D detection's candidates from their 2D features and remove those under the threshold."""
+def verify_2d(candidates: Sequence[LineCandidate], features: FeatureExtraction, rgb: np.ndarray,
+              params: Parameters, model: VerificationModel | None = None) -> Verification:
+    """Score 2D detection's candidates from their 2D features and remove those under the
+    threshold."""
     candidates = tuple(candidates)
     if params.verification != "on":
         return _decide(STAGE_2D, "2D", candidates, np.zeros((len(candidates), 0)), params, model)
@@ -128,9 +142,10 @@ def verify_2d(candidates, features, rgb, params, model: VerificationModel | None
     return dataclasses.replace(verified, cues=cues)
 
 
-def verify_3d(filtering, depth, verification_2d: Verification, params,
-              model: VerificationModel | None = None) -> Verification:
-    """Score the candidates 2D verification kept from their 2D features and 3D filtering's measurements (3.2.5).
+def verify_3d(filtering: Filtering3D, depth: DepthEstimate, verification_2d: Verification,
+              params: Parameters, model: VerificationModel | None = None) -> Verification:
+    """Score the candidates 2D verification kept from their 2D features and 3D filtering's
+    measurements (3.2.5).
 
     With verification on, 3D filtering's two tests are features here rather than
     a verdict: a candidate it removed is kept when the 3D classifier scores it
@@ -145,6 +160,7 @@ def verify_3d(filtering, depth, verification_2d: Verification, params,
     candidates = tuple(c for c in verification_2d.kept if c.id in measured)
     row = {int(i): k for k, i in enumerate(verification_2d.ids)}
     cues = verification_2d.cues
+    assert cues is not None  # verify_2d keeps them whenever verification is on
     base = verification_2d.features[np.array([row[c.id] for c in candidates], np.int64)]
     measurements = [measured[c.id] for c in candidates]
     matrix = features_3d(candidates, measurements, depth, cues, params, base)
@@ -157,7 +173,8 @@ def _model(params, model: VerificationModel | None) -> VerificationModel:
 
 
 def _threshold(model: VerificationModel, params, kind: str) -> float:
-    """The parameters' minimum score for ``kind`` ("2D" or "3D"), or the model's own when that is negative."""
+    """The parameters' minimum score for ``kind`` ("2D" or "3D"), or the model's own when that is
+    negative."""
     limit = params.verification_min_score_2d if kind == "2D" else params.verification_min_score_3d
     return float(model.thresholds[kind]) if limit < 0 else float(limit)
 
@@ -186,8 +203,8 @@ def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
 GUARD_TEST = "verification of the grown line"
 
 
-def guard_growth(merging, growing, verification_2d: Verification, params,
-                 model: VerificationModel | None = None):
+def guard_growth(merging: Merging, growing: Growing, verification_2d: Verification, params: Parameters,
+                 model: VerificationModel | None = None) -> Growing:
     """Undo growing (3.2.7) where it made a line the 2D classifier no longer believes.
 
     A grown line is scored with the 2D features of its whole new extent; when
@@ -242,7 +259,8 @@ def library_versions() -> dict:
 
 
 def save_model(model: VerificationModel, path: str | Path) -> Path:
-    """Write ``path`` (``.skops``) and its card; the card records the file's SHA-256 and this build's versions."""
+    """Write ``path`` (``.skops``) and its card; the card records the file's SHA-256 and this
+    build's versions."""
     import skops.io as sio
 
     path = Path(path)
@@ -264,7 +282,8 @@ _cache_lock = threading.Lock()
 
 
 def load_model(path: str | Path) -> VerificationModel:
-    """Read a model and its card, refusing one that does not match this build or its card (cached by mtime)."""
+    """Read a model and its card, refusing one that does not match this build or its card (cached by
+    mtime)."""
     path = Path(path)
     try:
         stamp = (path.stat().st_mtime_ns, card_path(path).stat().st_mtime_ns)
@@ -338,8 +357,9 @@ def _minor(version) -> tuple:
     return tuple(parts[:2])
 
 
-def replace_candidates(detection, candidates):
-    """``detection`` (a Detection2D) with only ``candidates`` kept, for the stages after verification."""
+def replace_candidates(detection: Detection2D, candidates: Sequence[LineCandidate]) -> Detection2D:
+    """``detection`` (a Detection2D) with only ``candidates`` kept, for the stages after
+    verification."""
     keep = {c.id for c in candidates}
     components = tuple(label for c, label in zip(detection.candidates, detection.candidate_components, strict=True)
                        if c.id in keep)
