@@ -29,7 +29,13 @@ import numpy as np
 import scipy.io
 
 from pipeline.errors import FileFormatError, InputError
-from pipeline.fileio import atomic_write_bytes, atomic_write_image, atomic_write_json, read_image, read_json
+from pipeline.fileio import (
+    atomic_write_bytes,
+    atomic_write_image,
+    atomic_write_json,
+    read_image,
+    read_json,
+)
 
 from .records import StrictReader, saving
 from .truth import DEFAULT_LABEL, LineInstance, Stroke, Truth, run_strokes, truth_from_masks

@@ -31,8 +31,16 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.lines import Rejection
 
-from .matching import (BSDS_MAX_DIST, DEFAULT_MIN_ON_TRUTH, Detection, PixelScore, StageScore,
-                       pixel_score, score_stage, truth_line_masks)
+from .matching import (
+    BSDS_MAX_DIST,
+    DEFAULT_MIN_ON_TRUTH,
+    Detection,
+    PixelScore,
+    StageScore,
+    pixel_score,
+    score_stage,
+    truth_line_masks,
+)
 from .truth import DEFAULT_TOLERANCE_PX, Truth, tolerance_band
 
 ATTRIBUTION_OVERLAP = 0.5

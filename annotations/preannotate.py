@@ -11,8 +11,8 @@ overlapping candidates or pre-annotating an annotated pair add no duplicates.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np

@@ -9,9 +9,9 @@ do not know are returned separately so that saving writes them back.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable
 
 from pipeline.errors import FileFormatError, InputError
 from pipeline.fileio import read_json

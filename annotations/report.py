@@ -37,8 +37,14 @@ import numpy as np
 from markupsafe import Markup
 
 from pipeline.errors import InputError
-from pipeline.fileio import (atomic_write_image, atomic_write_json, atomic_write_text, fsync_folder,
-                             remove_stale_temps, temp_file_for)
+from pipeline.fileio import (
+    atomic_write_image,
+    atomic_write_json,
+    atomic_write_text,
+    fsync_folder,
+    remove_stale_temps,
+    temp_file_for,
+)
 from pipeline.locations import resource
 from pipeline.progress import report as report_progress
 

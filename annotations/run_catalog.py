@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Sequence
 
 from pipeline.errors import CatenaryError, InputError
 from pipeline.parameters import Parameters, parameter_fields

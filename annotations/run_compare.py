@@ -13,8 +13,8 @@ are counted per pair (:class:`PairDelta`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
 
 from pipeline.errors import InputError
 from pipeline.progress import report

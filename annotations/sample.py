@@ -21,8 +21,8 @@ import os
 import shutil
 import tempfile
 import zipfile
-from pathlib import Path
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import datetime as _dt
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -31,7 +31,13 @@ from pipeline.errors import Cancelled, InputError
 from pipeline.parameters import Parameters
 from pipeline.progress import report, sub_progress
 from pipeline.verification import KINDS, VerificationModel, library_versions
-from pipeline.verification_features import FEATURES_2D, FEATURES_3D, ImageCues, features_2d, features_3d
+from pipeline.verification_features import (
+    FEATURES_2D,
+    FEATURES_3D,
+    ImageCues,
+    features_2d,
+    features_3d,
+)
 
 from .matching import score_stage
 

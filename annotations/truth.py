@@ -19,10 +19,10 @@ Chapter 4 scores detections against the truth dilated by 5 px, the
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-from collections.abc import Iterable
 
 import cv2
 import numpy as np

@@ -21,12 +21,12 @@ from annotations.preannotate import with_detections
 from annotations.truth import Stroke, Truth
 from pipeline.errors import CatenaryError
 
-from .dialogs import plain_message
 from .detections_panel import DETECTION_LAYER, DetectionsPanel
+from .dialogs import plain_message
 from .display_controls import DisplayControls
 from .document import ProjectDocument
-from .import_export import AnnotationFiles
 from .image_view import ImagePanel, StereoImageView, pixel_to_item
+from .import_export import AnnotationFiles
 from .layers_panel import LayersPanel
 from .stereo_annotate import RightView
 from .truth_layer import BAND_COLOUR, BAND_LAYER, TRUTH_LAYER, TruthLayer

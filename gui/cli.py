@@ -10,9 +10,9 @@ import argparse
 import importlib
 import sys
 
+from gui.commands import COMMAND_NAMES
 from pipeline.errors import CatenaryError
 from pipeline.locations import append_crash_log
-from gui.commands import COMMAND_NAMES
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -7,8 +7,8 @@ traceback, and the message says where.
 
 from __future__ import annotations
 
-from typing import Any
 from collections.abc import Callable
+from typing import Any
 
 from PySide6 import QtCore, QtWidgets
 

@@ -11,8 +11,8 @@ images smooth. Wheel zooms, dragging pans, ``F`` fits the image.
 
 from __future__ import annotations
 
-from typing import Protocol
 from collections.abc import Iterable
+from typing import Protocol
 
 import numpy as np
 import pyqtgraph as pg

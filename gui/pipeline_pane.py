@@ -14,9 +14,9 @@ import html
 
 from PySide6 import QtCore, QtWidgets
 
-from annotations.metrics import evaluate_pair
 from annotations.depth_scoring import write_pair_lines
 from annotations.executor import closing_executor, default_workers, run_project_parallel
+from annotations.metrics import evaluate_pair
 from annotations.run_catalog import check_new_run, run_for
 from annotations.run_records import open_project_run, pair_run_from_result
 from pipeline.errors import CatenaryError, InputError

@@ -22,21 +22,28 @@ from pathlib import Path
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from annotations.depth_scoring import depth_errors
 from annotations.explanations import KIND_WORDS, ErrorItem, pair_items
 from annotations.metrics import summarise
-from annotations.depth_scoring import depth_errors
 from annotations.report import report_run
 from annotations.review_marks import load_marks, save_marks
-from annotations.review_view import (TruthView, error_overlay, pick_at, score_pairs,
-                                     selection_outline, table6_rows, truth_view)
+from annotations.review_view import (
+    TruthView,
+    error_overlay,
+    pick_at,
+    score_pairs,
+    selection_outline,
+    table6_rows,
+    truth_view,
+)
 from annotations.run_records import run_folder
 from annotations.run_scoring import evaluate_run
 from pipeline.errors import Cancelled, CatenaryError
 from pipeline.progress import sub_progress
 
+from .confusion_grid import ConfusionGrid, number_text
 from .dialogs import run_with_progress, show_error
 from .document import ProjectDocument
-from .confusion_grid import ConfusionGrid, number_text
 from .image_view import StereoImageView
 from .review_depth import DepthErrorsView
 from .review_list import MARK_FILTERS, ErrorFilter, ErrorModel

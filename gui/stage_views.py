@@ -15,8 +15,8 @@ from __future__ import annotations
 import html
 import math
 import types
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 

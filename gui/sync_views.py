@@ -12,7 +12,6 @@ from PySide6 import QtCore, QtWidgets
 
 from pipeline.calibration import StereoCalibration
 
-
 LAYOUTS = ("side by side", "blend", "difference", "anaglyph")
 GUIDE_SPACING = 32  # px of the image between row guides (as catenary rectify's check image)
 LEFT_COLOUR = (255, 90, 60)

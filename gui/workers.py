@@ -10,8 +10,8 @@ plain messages (:func:`gui.dialogs.plain_message`), never tracebacks.
 from __future__ import annotations
 
 import time
-from typing import Any
 from collections.abc import Callable
+from typing import Any
 
 from PySide6 import QtCore
 

@@ -15,8 +15,13 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .calibration import (LENGTH_UNITS_IN_CM, StereoCalibration, essential_fundamental, intersect_rois,
-                          valid_roi)
+from .calibration import (
+    LENGTH_UNITS_IN_CM,
+    StereoCalibration,
+    essential_fundamental,
+    intersect_rois,
+    valid_roi,
+)
 from .errors import FileFormatError, InputError
 from .fileio import atomic_write_text, check_image_size
 

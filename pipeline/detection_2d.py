@@ -47,8 +47,15 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from .curve_fit import (GroupFits, MomentFrame, fit_groups, fit_moments, group_frame, point_moments,
-                        rotation_table)
+from .curve_fit import (
+    GroupFits,
+    MomentFrame,
+    fit_groups,
+    fit_moments,
+    group_frame,
+    point_moments,
+    rotation_table,
+)
 from .errors import InputError
 from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters

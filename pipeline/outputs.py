@@ -27,7 +27,13 @@ import numpy as np
 from .calibration import length_in_cm
 from .errors import FileFormatError, InputError
 from .fileio import atomic_write_bytes, atomic_write_json, read_json
-from .filtering_3d import centre_pixels, expected_depth, pair_thickness_cm, reproject, running_nanmedian
+from .filtering_3d import (
+    centre_pixels,
+    expected_depth,
+    pair_thickness_cm,
+    reproject,
+    running_nanmedian,
+)
 from .line_model import LineModel, fit_line_model, twin_ratio
 from .lines import LineCandidate, frozen_array
 from .overlays import colormap, depth_range_m

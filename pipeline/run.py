@@ -25,8 +25,13 @@ from .lines import LineCandidate
 from .merging import Merging, merge_lines
 from .outputs import EnergyLine, energy_lines
 from .parameters import Parameters
-from .preprocessing import (PreprocessedImage, PreprocessedPair, Rectifier, preprocess_image,
-                            preprocess_pair)
+from .preprocessing import (
+    PreprocessedImage,
+    PreprocessedPair,
+    Rectifier,
+    preprocess_image,
+    preprocess_pair,
+)
 from .progress import report
 from .verification import Verification, guard_growth, replace_candidates, verify_2d, verify_3d
 

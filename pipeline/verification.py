@@ -36,8 +36,14 @@ from .fileio import atomic_write_bytes, atomic_write_json
 from .lines import LineCandidate, Rejection, frozen_array
 from .locations import resource
 from .stages import Stage
-from .verification_features import (FEATURES_VERSION, NAMES_2D, NAMES_3D, ImageCues, features_2d,
-                                    features_3d)
+from .verification_features import (
+    FEATURES_VERSION,
+    NAMES_2D,
+    NAMES_3D,
+    ImageCues,
+    features_2d,
+    features_3d,
+)
 
 if TYPE_CHECKING:
     from .depth import DepthEstimate

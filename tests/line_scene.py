@@ -9,15 +9,15 @@ FeatureExtraction, PreprocessedPair).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import SimpleNamespace
-from collections.abc import Callable
 
 import cv2
 import numpy as np
 
-from pipeline.lines import LineCandidate
 from pipeline.curve_fit import fit_rotated_parabola
+from pipeline.lines import LineCandidate
 
 FOCAL_PX = 1000.0
 BASELINE_MM = 30.0

@@ -13,8 +13,15 @@ import numpy as np
 import pytest
 
 from pipeline.calibration import StereoCalibration
-from pipeline.depth import (combine_windows, estimate_depth, left_right_consistent, match_strip,
-                            max_disparity_for, subpixel_offset, world_points)
+from pipeline.depth import (
+    combine_windows,
+    estimate_depth,
+    left_right_consistent,
+    match_strip,
+    max_disparity_for,
+    subpixel_offset,
+    world_points,
+)
 from pipeline.errors import Cancelled, InputError
 from pipeline.fileio import read_image
 from pipeline.parameters import Parameters

@@ -9,8 +9,12 @@ import numpy as np
 import pytest
 
 from pipeline.errors import InputError
-from pipeline.feature_extraction import (extract_features, features_from_edge_map, p_tile_thresholds,
-                                         size_filtered_components)
+from pipeline.feature_extraction import (
+    extract_features,
+    features_from_edge_map,
+    p_tile_thresholds,
+    size_filtered_components,
+)
 from pipeline.parameters import Parameters
 
 P = Parameters()

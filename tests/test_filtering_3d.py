@@ -9,8 +9,17 @@ import pytest
 
 from pipeline.calibration import StereoCalibration
 from pipeline.depth import DepthEstimate
-from pipeline.filtering_3d import (DEPTH_TEST, THICKNESS_TEST, depth_resolution, filter_3d, grid_steps,
-                                   measure_line, pair_thickness_cm, pixel_distance_cm, running_nanmedian)
+from pipeline.filtering_3d import (
+    DEPTH_TEST,
+    THICKNESS_TEST,
+    depth_resolution,
+    filter_3d,
+    grid_steps,
+    measure_line,
+    pair_thickness_cm,
+    pixel_distance_cm,
+    running_nanmedian,
+)
 from pipeline.lines import BorderFit, LineCandidate
 from pipeline.parameters import Parameters
 

@@ -6,8 +6,18 @@ import numpy as np
 import pytest
 import scipy.io
 
-from annotations.formats import (export_bsds_mat, export_labelme, export_mask_png, import_bsds_mat, import_labelme,
-                                 import_mask_png, import_truth, masks_from_image, read_bsds_mat, truth_to_labelme)
+from annotations.formats import (
+    export_bsds_mat,
+    export_labelme,
+    export_mask_png,
+    import_bsds_mat,
+    import_labelme,
+    import_mask_png,
+    import_truth,
+    masks_from_image,
+    read_bsds_mat,
+    truth_to_labelme,
+)
 from annotations.truth import Stroke, Truth, truth_from_masks
 from pipeline.errors import FileFormatError, InputError
 

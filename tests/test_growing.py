@@ -6,8 +6,8 @@ import functools
 
 import numpy as np
 import pytest
-
 from line_scene import Curve, candidate, render, vertical_bar
+
 from pipeline.growing import Growing, grow_lines, width_weight
 from pipeline.parameters import Parameters
 
@@ -177,6 +177,7 @@ def grow_generated(seed):
     """
     import cv2
     from line_scene import candidate_from_polyline, generated_scene, visible_ends, visible_runs
+
     from pipeline.synthetic import SceneConfig
 
     pair, pre, features, depths, lines = generated_scene(seed, SceneConfig(**GROWTH_SCENES), stereo=True)

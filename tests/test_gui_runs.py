@@ -6,18 +6,17 @@ from __future__ import annotations
 import shutil
 
 import numpy as np
-
 import pytest
 
 pytest.importorskip("pytestqt")
 from PySide6 import QtCore, QtWidgets  # noqa: E402
 
+from annotations.project import open_project  # noqa: E402
 from annotations.run_records import open_project_run  # noqa: E402
 from annotations.runs import run_project  # noqa: E402
-from annotations.project import open_project  # noqa: E402
-from pipeline.parameters import Parameters  # noqa: E402
 from gui.run_selector import RunLoader  # noqa: E402
 from gui.stage_views import STAGE_LAYER  # noqa: E402
+from pipeline.parameters import Parameters  # noqa: E402
 from tests.gui_support import shown_main_window, synthetic_project  # noqa: E402
 
 pytestmark = pytest.mark.gui

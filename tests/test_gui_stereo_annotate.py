@@ -12,8 +12,7 @@ pytest.importorskip("pytestqt")
 from PySide6 import QtCore  # noqa: E402
 
 from annotations.sample import write_synthetic_project  # noqa: E402
-from annotations.stereo_truth import (centre_polylines, crosses_rows, distance_to_polylines,  # noqa: E402
-                                      resample)
+from annotations.stereo_truth import centre_polylines, crosses_rows, distance_to_polylines, resample  # noqa: E402
 from gui.stereo_annotate import chains  # noqa: E402
 from pipeline.synthetic import SceneConfig  # noqa: E402
 from tests.gui_support import shown_annotate_pane  # noqa: E402

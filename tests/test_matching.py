@@ -6,8 +6,16 @@ import numpy as np
 import pytest
 
 from annotations.matching import Detection, pixel_score, score_stage
-from annotations.metrics import (EdgeEvidence, PairRun, StageCounts, StageRecord, compare_stages, evaluate_pair,
-                                 summarise, summarise_counts)
+from annotations.metrics import (
+    EdgeEvidence,
+    PairRun,
+    StageCounts,
+    StageRecord,
+    compare_stages,
+    evaluate_pair,
+    summarise,
+    summarise_counts,
+)
 from annotations.truth import Stroke, Truth
 from pipeline.lines import BorderFit, LineCandidate, Rejection
 

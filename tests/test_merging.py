@@ -6,8 +6,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from line_scene import Curve, candidate, render
+
 from pipeline.merging import Merging, merge_lines
 from pipeline.parameters import Parameters
 
@@ -153,6 +153,7 @@ def split_pieces(seed, config, min_length=60, trim=3):
     """Candidates made from the visible runs of each generated line, trimmed by ``trim`` px at both
     ends."""
     from line_scene import candidate_from_polyline, generated_scene, visible_runs
+
     from pipeline.synthetic import SceneConfig
 
     pair, pre, features, depths, lines = generated_scene(seed, SceneConfig(**config), stereo=True)

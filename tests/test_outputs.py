@@ -9,13 +9,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_filtering_3d import H, W, scene
 
 from pipeline.errors import FileFormatError, InputError
-from pipeline.outputs import (EnergyLine, energy_lines, line_points, read_lines_json, read_point_cloud,
-                              write_lines_json, write_point_cloud)
+from pipeline.outputs import (
+    EnergyLine,
+    energy_lines,
+    line_points,
+    read_lines_json,
+    read_point_cloud,
+    write_lines_json,
+    write_point_cloud,
+)
 from pipeline.overlays import COLOUR_BAR_WIDTH, depth_overlay
 from pipeline.parameters import Parameters
-from test_filtering_3d import H, W, scene
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -11,8 +11,15 @@ from pipeline.calibration import BoardSpec, StereoCalibration, calibrate, find_b
 from pipeline.errors import InputError, ParameterError
 from pipeline.fileio import read_image
 from pipeline.parameters import Parameters
-from pipeline.preprocessing import (PreprocessedImage, PreprocessedPair, Rectifier, enhance, lab_lightness,
-                                    preprocess_image, preprocess_pair)
+from pipeline.preprocessing import (
+    PreprocessedImage,
+    PreprocessedPair,
+    Rectifier,
+    enhance,
+    lab_lightness,
+    preprocess_image,
+    preprocess_pair,
+)
 
 IDS = ("02", "05", "08", "11", "14", "17", "20", "23")
 BOARD = BoardSpec(9, 6)

@@ -13,8 +13,14 @@ from annotations.explanations import pair_items
 from annotations.matching import Detection
 from annotations.metrics import EdgeEvidence, PairRun, StageRecord, evaluate_pair, summarise
 from annotations.review_marks import load_marks, save_marks
-from annotations.run_catalog import (check_new_run, latest_run, load_run_results, parameters_summary,
-                                     project_runs, run_for)
+from annotations.run_catalog import (
+    check_new_run,
+    latest_run,
+    load_run_results,
+    parameters_summary,
+    project_runs,
+    run_for,
+)
 from annotations.run_compare import compare_evaluations, compare_runs
 from annotations.run_records import open_project_run
 from annotations.runs import run_project

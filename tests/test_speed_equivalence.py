@@ -10,9 +10,9 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
-
 from line_scene import Curve, candidate, render, vertical_bar
-from pipeline.growing import _Scene, _knn_orders, grow_lines
+
+from pipeline.growing import _knn_orders, _Scene, grow_lines
 from pipeline.merging import _joint_fits, fit_borders
 from pipeline.parameters import Parameters
 

@@ -6,12 +6,13 @@ from __future__ import annotations
 import json
 
 import pytest
+from sync_footage import write_test_footage
 
 from annotations.project import open_project
 from annotations.sync import load_sync
 from pipeline.calibration import StereoCalibration
 from pipeline.calibration_io import save_calibration
-from sync_footage import write_test_footage
+
 
 @pytest.fixture(scope="module")
 def footage(tmp_path_factory):

@@ -13,7 +13,13 @@ import numpy as np
 import pytest
 
 from annotations.project import open_project
-from annotations.sample import RECIPE_PATH, ensure_sample_project, load_recipe, sample_folder, write_synthetic_project
+from annotations.sample import (
+    RECIPE_PATH,
+    ensure_sample_project,
+    load_recipe,
+    sample_folder,
+    write_synthetic_project,
+)
 from pipeline.errors import FileFormatError, InputError
 from pipeline.synthetic import SceneConfig
 

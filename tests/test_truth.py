@@ -4,8 +4,18 @@ import os
 import numpy as np
 import pytest
 
-from annotations.truth import (LineInstance, Stroke, Truth, load_truth, mask_path, read_mask, run_strokes,
-                               save_truth, tolerance_band, truth_from_masks)
+from annotations.truth import (
+    LineInstance,
+    Stroke,
+    Truth,
+    load_truth,
+    mask_path,
+    read_mask,
+    run_strokes,
+    save_truth,
+    tolerance_band,
+    truth_from_masks,
+)
 from pipeline.errors import FileFormatError, InputError
 
 

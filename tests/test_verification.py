@@ -12,7 +12,7 @@ from pipeline.errors import FileFormatError
 from pipeline.parameters import Parameters
 from pipeline.run import run_pipeline
 from pipeline.synthetic import SceneConfig, generate_pair
-from pipeline.verification import (TEST, card_path, load_model, save_model, verify_2d)
+from pipeline.verification import TEST, card_path, load_model, save_model, verify_2d
 
 SIZE = (960, 540)
 TRAIN_SEEDS = (811, 812, 813, 814, 815, 816, 817, 818)

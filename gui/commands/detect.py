@@ -63,9 +63,9 @@ def add_arguments(parser):
 # ----------------------------------------------------------------------------- writing results
 def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Path]:
     """Every output of a stereo pair's :class:`pipeline.run.PipelineResult` into ``out``."""
-    from pipeline import overlays as ov
     import numpy as np
 
+    from pipeline import overlays as ov
     from pipeline.disparity_io import write_kitti_png, write_pfm
     from pipeline.outputs import curve_points, line_points, write_lines_json, write_point_cloud
 

@@ -21,7 +21,7 @@ from ..fileio import atomic_write_image, atomic_write_json
 from ..progress import report
 from .rig import DistortedView, RawRig
 from .sensor import CameraResponse, photograph
-from .textures import pulse_cover, fractal_noise, sample
+from .textures import fractal_noise, pulse_cover, sample
 
 BOARDS_FORMAT = "catenary.synthetic-boards"
 MIN_SQUARE_PX = 24.0  # OpenCV's corner refiner looks 11 px either side of a corner

@@ -19,8 +19,8 @@ pair: x right, y down, z forward); a camera has intrinsics ``K``, rotation
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 

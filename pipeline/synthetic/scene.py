@@ -19,8 +19,32 @@ import cv2
 import numpy as np
 
 from .config import SceneConfig
-from .render import Camera, Capsules, Frame, Hits, Rect, Shader, Wire, render_capsules, render_rect, render_wire, spheres, tube
-from .textures import Light, hash_unit, brick, fractal_noise, ground, plaster, sample, shade, sky, srgb_to_linear
+from .render import (
+    Camera,
+    Capsules,
+    Frame,
+    Hits,
+    Rect,
+    Shader,
+    Wire,
+    render_capsules,
+    render_rect,
+    render_wire,
+    spheres,
+    tube,
+)
+from .textures import (
+    Light,
+    brick,
+    fractal_noise,
+    ground,
+    hash_unit,
+    plaster,
+    sample,
+    shade,
+    sky,
+    srgb_to_linear,
+)
 
 BARK, LEAF, WOOD, METAL, PAINT, INSULATOR = 1, 2, 3, 4, 5, 6
 FIRST_OBJECT_ID = 100

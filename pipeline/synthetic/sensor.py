@@ -7,10 +7,9 @@ sensor with shot and read noise, an sRGB tone curve and JPEG compression.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable
 from dataclasses import dataclass
-
-import functools
 
 import cv2
 import numpy as np

@@ -95,9 +95,8 @@ def _mouse(kind, pos, buttons):
 
 
 def _stroke_latency(size: tuple[int, int], strokes: int = 10, moves: int = 30) -> tuple[dict, dict, float]:
-    from PySide6 import QtCore, QtWidgets
-
     import numpy as np
+    from PySide6 import QtCore, QtWidgets
 
     from annotations.project import create_project
     from gui.annotate_pane import AnnotatePane

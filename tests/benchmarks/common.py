@@ -5,8 +5,8 @@ from __future__ import annotations
 import statistics
 import time
 import tracemalloc
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED_DATA = next((p / "shared" / "data" for p in REPO.parents if (p / "shared" / "data").is_dir()),
