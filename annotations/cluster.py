@@ -41,8 +41,10 @@ LOCAL_CLUSTER_CONFIG = {
 """Dask settings of the LocalCluster ``--cluster local:N`` starts (README: the same for workers)."""
 _SCHEDULER = re.compile(r"(tcp|tls|ws|wss)://[^\s/:]+(:\d+)?")
 _LOCAL = re.compile(r"local:(\d+)")
-EXTRA_MISSING = ("the cluster executor needs the optional extra: pip install 'catenary[cluster]' "
-                 "(dask[distributed])")
+EXTRA_MISSING = (
+    "the cluster executor needs the optional extra: pip install 'catenary[cluster]' "
+    "(dask[distributed])"
+)
 
 
 def _distributed():
@@ -56,8 +58,9 @@ def _distributed():
 def check_scheduler(address: str) -> str:
     """``address`` when it reads as a scheduler address (``tcp://HOST:8786``), else InputError."""
     if not _SCHEDULER.fullmatch(address):
-        raise InputError(f"--scheduler {address!r}: give the Dask scheduler's address, "
-                         "e.g. tcp://HOST:8786")
+        raise InputError(
+            f"--scheduler {address!r}: give the Dask scheduler's address, e.g. tcp://HOST:8786"
+        )
     return address
 
 
@@ -65,8 +68,9 @@ def local_cluster_size(spec: str) -> int:
     """N of ``local:N`` (a LocalCluster of N worker processes), else InputError."""
     match = _LOCAL.fullmatch(spec)
     if match is None or not 1 <= int(match.group(1)) <= MAX_LOCAL_WORKERS:
-        raise InputError(f"--cluster {spec!r}: give local:N with N worker processes "
-                         f"in 1..{MAX_LOCAL_WORKERS}")
+        raise InputError(
+            f"--cluster {spec!r}: give local:N with N worker processes in 1..{MAX_LOCAL_WORKERS}"
+        )
     return int(match.group(1))
 
 
@@ -138,17 +142,23 @@ class DaskExecutor:
 
             with dask.config.set(LOCAL_CLUSTER_CONFIG):
                 self.cluster = distributed.LocalCluster(
-                    n_workers=local, threads_per_worker=1, processes=True,
-                    dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)
+                    n_workers=local,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address="127.0.0.1:0",
+                    silence_logs=logging.CRITICAL,
+                )
             address = self.cluster.scheduler_address
         try:
-            self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S,
-                                             set_as_default=False)
+            self.client = distributed.Client(
+                address, timeout=CONNECT_TIMEOUT_S, set_as_default=False
+            )
             self.client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:
             self._close_cluster()
-            raise InputError(f"cannot reach a Dask scheduler with workers at {address}: {exc}") \
-                from None
+            raise InputError(
+                f"cannot reach a Dask scheduler with workers at {address}: {exc}"
+            ) from None
         self.address = address
         workers = len(self.client.scheduler_info(n_workers=-1)["workers"])
         self.where = f"{workers} Dask worker(s) at {address}"
@@ -166,8 +176,10 @@ class DaskExecutor:
 
         blind = sorted(w for w, seen in self.client.run(os.path.isdir, folder).items() if not seen)
         if blind:
-            raise InputError(f"Dask worker(s) {', '.join(blind)} do not see {folder}: share the "
-                             "project folder at the same path on every machine")
+            raise InputError(
+                f"Dask worker(s) {', '.join(blind)} do not see {folder}: share the "
+                "project folder at the same path on every machine"
+            )
 
     def submit(self, fn: Callable, *args) -> Any:
         future = self.client.submit(fn, *args, pure=False)
@@ -188,8 +200,9 @@ class DaskExecutor:
             raise Cancelled() from None
         except distributed.KilledWorker:
             self._futures.discard(future)
-            raise CatenaryError("every Dask worker that ran it died (allowed-failures reached)") \
-                from None
+            raise CatenaryError(
+                "every Dask worker that ran it died (allowed-failures reached)"
+            ) from None
         except BaseException:
             self._futures.discard(future)
             raise

@@ -63,7 +63,8 @@ class LineDepthError:
 
 
 def truth_depth(folder: str | Path, pair_id: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(instance_left, depth_left mm)`` of a generated project's pair, or None when it has no true depth."""
+    """``(instance_left, depth_left mm)`` of a generated project's pair, or None when it has no true
+    depth."""
     from .run_scoring import read_truth_arrays
 
     path = Path(folder) / "synthetic" / f"{pair_id}_truth.npz"
@@ -73,23 +74,39 @@ def truth_depth(folder: str | Path, pair_id: str) -> tuple[np.ndarray, np.ndarra
     return instance, depth.astype(np.float64)
 
 
-def line_fields(line) -> tuple[int, np.ndarray, np.ndarray, float, tuple[float, float], tuple[str, ...]]:
+def line_fields(
+    line,
+) -> tuple[int, np.ndarray, np.ndarray, float, tuple[float, float], tuple[str, ...]]:
     """``(id, centre (n, 2) px, depth (n,) m, nearest m, interval m, flags)`` of an
     :class:`pipeline.outputs.EnergyLine` or of a line of a lines JSON (``read_lines_json``)."""
     if isinstance(line, dict):
         depth = np.array([math.nan if v is None else v for v in line["depth_m"]], np.float64)
         nearest = line["nearest_distance_m"]
-        lo, hi = (math.inf if v is None else float(v)
-                  for v in line.get("nearest_interval_m") or (nearest, nearest))
-        return (int(line["id"]), np.asarray(line["centre"], np.float64).reshape(-1, 2), depth,
-                math.nan if nearest is None else float(nearest), (lo, hi), tuple(line.get("flags", ())))
-    return (int(line.id), np.asarray(line.centre, np.float64).reshape(-1, 2),
-            np.asarray(line.depth_m, np.float64), float(line.nearest_distance_m),
-            (float(line.nearest_interval_m[0]), float(line.nearest_interval_m[1])), tuple(line.flags))
+        lo, hi = (
+            math.inf if v is None else float(v)
+            for v in line.get("nearest_interval_m") or (nearest, nearest)
+        )
+        return (
+            int(line["id"]),
+            np.asarray(line["centre"], np.float64).reshape(-1, 2),
+            depth,
+            math.nan if nearest is None else float(nearest),
+            (lo, hi),
+            tuple(line.get("flags", ())),
+        )
+    return (
+        int(line.id),
+        np.asarray(line.centre, np.float64).reshape(-1, 2),
+        np.asarray(line.depth_m, np.float64),
+        float(line.nearest_distance_m),
+        (float(line.nearest_interval_m[0]), float(line.nearest_interval_m[1])),
+        tuple(line.flags),
+    )
 
 
-def line_depth_errors(lines, instance_left: np.ndarray, depth_left_mm: np.ndarray, Q,
-                      match_px: float = MATCH_PX) -> tuple[LineDepthError, ...]:
+def line_depth_errors(
+    lines, instance_left: np.ndarray, depth_left_mm: np.ndarray, Q, match_px: float = MATCH_PX
+) -> tuple[LineDepthError, ...]:
     """:class:`LineDepthError` of each line (EnergyLine or lines-JSON line) that lies on a true
     line."""
     from scipy.spatial import cKDTree
@@ -121,15 +138,26 @@ def line_depth_errors(lines, instance_left: np.ndarray, depth_left_mm: np.ndarra
         error = estimate[compared] - z[compared]
         point_error = float(np.median(np.abs(error) / z[compared])) if compared.any() else math.nan
         ids = np.asarray(instance_left)[py, px]
-        out.append(LineDepthError(line_id=line_id, true_nearest_m=float(np.linalg.norm(xyz[finite], axis=1).min()),
-                                  nearest_m=nearest, interval_m=(float(interval[0]), float(interval[1])),
-                                  point_error=point_error, flagged=bool(flags), true_depth_m=z[compared],
-                                  error_m=error, flags=flags, truth_line=int(np.bincount(ids).argmax())))
+        out.append(
+            LineDepthError(
+                line_id=line_id,
+                true_nearest_m=float(np.linalg.norm(xyz[finite], axis=1).min()),
+                nearest_m=nearest,
+                interval_m=(float(interval[0]), float(interval[1])),
+                point_error=point_error,
+                flagged=bool(flags),
+                true_depth_m=z[compared],
+                error_m=error,
+                flags=flags,
+                truth_line=int(np.bincount(ids).argmax()),
+            )
+        )
     return tuple(out)
 
 
-def exact_truth_points(instance_left: np.ndarray, depth_left_mm: np.ndarray, Q,
-                       limit: int = 20000) -> np.ndarray:
+def exact_truth_points(
+    instance_left: np.ndarray, depth_left_mm: np.ndarray, Q, limit: int = 20000
+) -> np.ndarray:
     """3D points (m, left-camera coordinates) of a generated pair's true line pixels, from its
     exact depth
     through eq. 53's back-projection; at most ``limit`` of them, evenly taken."""

@@ -61,11 +61,22 @@ def depth_stats(error: np.ndarray, true: np.ndarray) -> dict:
     """Points, median and p90 of |error| (m), median relative error and median true depth."""
     a = np.abs(error)
     if not len(a):
-        return {"points": 0, "median_m": None, "p90_m": None, "relative": None, "p90_relative": None,
-                "distance_m": None}
-    return {"points": len(a), "median_m": float(np.median(a)), "p90_m": float(np.percentile(a, 90)),
-            "relative": float(np.median(a / true)), "p90_relative": float(np.percentile(a / true, 90)),
-            "distance_m": float(np.median(true))}
+        return {
+            "points": 0,
+            "median_m": None,
+            "p90_m": None,
+            "relative": None,
+            "p90_relative": None,
+            "distance_m": None,
+        }
+    return {
+        "points": len(a),
+        "median_m": float(np.median(a)),
+        "p90_m": float(np.percentile(a, 90)),
+        "relative": float(np.median(a / true)),
+        "p90_relative": float(np.percentile(a / true, 90)),
+        "distance_m": float(np.median(true)),
+    }
 
 
 def write_pair_lines(pair_id: str, result, run_folder) -> Path:
@@ -75,16 +86,32 @@ def write_pair_lines(pair_id: str, result, run_folder) -> Path:
 
     pre = result.preprocessing
     h, w = pre.left_rgb.shape[:2]
-    return write_lines_json(Path(run_folder) / pair_id / LINES_FILE, result.lines, (w, h), stereo=True,
-                            crop_offset=pre.crop_offset, source={"pair": pair_id})
+    return write_lines_json(
+        Path(run_folder) / pair_id / LINES_FILE,
+        result.lines,
+        (w, h),
+        stereo=True,
+        crop_offset=pre.crop_offset,
+        source={"pair": pair_id},
+    )
 
 
-def stereo_pair_errors(pair_id: str, truth, lines, matches, Q, max_disparity: float, to_m: float,
-                       tolerance_px: float = 5.0) -> list[LineDepthError]:
+def stereo_pair_errors(
+    pair_id: str,
+    truth,
+    lines,
+    matches,
+    Q,
+    max_disparity: float,
+    to_m: float,
+    tolerance_px: float = 5.0,
+) -> list[LineDepthError]:
     """Depth errors of a pair's correct detections (``matches``: the final stage's, chapter 4)
     against the
     stereo truth of the lines they lie on; ``lines``: the run's lines JSON lines."""
-    truths = {line.id: stereo_line(line, Q, max_disparity) for line in truth.lines if line.right_strokes}
+    truths = {
+        line.id: stereo_line(line, Q, max_disparity) for line in truth.lines if line.right_strokes
+    }
     detected = {line_fields(line)[0]: line for line in lines}
     out = []
     for match in matches:
@@ -112,15 +139,29 @@ def stereo_truth_points(truth, Q, max_disparity: float, to_m: float) -> np.ndarr
     return np.concatenate(parts) if parts else np.zeros((0, 3))
 
 
-def exact_pair_errors(pair_id: str, exact: tuple[np.ndarray, np.ndarray], lines, Q) -> list[LineDepthError]:
+def exact_pair_errors(
+    pair_id: str, exact: tuple[np.ndarray, np.ndarray], lines, Q
+) -> list[LineDepthError]:
     """Depth errors of a generated pair's lines against its exact depth
     (:func:`depth_errors.line_depth_errors`)."""
-    return [LineDepthError(pair_id, e.line_id, e.truth_line, e.true_depth_m, e.error_m, e.flags, "exact")
-            for e in line_depth_errors(lines, *exact, Q)]
+    return [
+        LineDepthError(
+            pair_id, e.line_id, e.truth_line, e.true_depth_m, e.error_m, e.flags, "exact"
+        )
+        for e in line_depth_errors(lines, *exact, Q)
+    ]
 
 
-def pair_depth_errors(pair_id: str, lines, Q, exact: tuple[np.ndarray, np.ndarray] | None = None, truth=None,
-                      matches=(), max_disparity: float = 0.0, to_m: float = 1e-3) -> list[LineDepthError]:
+def pair_depth_errors(
+    pair_id: str,
+    lines,
+    Q,
+    exact: tuple[np.ndarray, np.ndarray] | None = None,
+    truth=None,
+    matches=(),
+    max_disparity: float = 0.0,
+    to_m: float = 1e-3,
+) -> list[LineDepthError]:
     """A pair's depth errors against the best truth it has: the generator's exact depth (``exact``),
     else stereo truth (``truth`` with right-view strokes, ``matches`` the final stage's); []
     without."""
@@ -131,7 +172,9 @@ def pair_depth_errors(pair_id: str, lines, Q, exact: tuple[np.ndarray, np.ndarra
     return []
 
 
-def depth_errors(project, run_name: str, evaluation, tolerance_px: float = 5.0) -> tuple[list, list]:
+def depth_errors(
+    project, run_name: str, evaluation, tolerance_px: float = 5.0
+) -> tuple[list, list]:
     """``(errors, skipped)``: a :class:`LineDepthError` per correct final-stage detection on pairs
     with stereo truth, and ``(pair id, why)`` for pairs with stereo truth that could not be
     compared.
@@ -156,34 +199,63 @@ def depth_errors(project, run_name: str, evaluation, tolerance_px: float = 5.0) 
             skipped.append((e.pair_id, f"no readable {LINES_FILE} in the run ({exc})"))
             continue
         if not project.pair(e.pair_id).rectified:
-            skipped.append((e.pair_id, "the pair is not a rectified pair as stored (depth truth needs one)"))
+            skipped.append(
+                (e.pair_id, "the pair is not a rectified pair as stored (depth truth needs one)")
+            )
             continue
         dmax = max_disparity_for(Q, calibration.unit, 1.0, truth.image_size[0])
-        errors += stereo_pair_errors(e.pair_id, truth, doc["lines"], e.scores[-1].matches, Q, dmax, to_m,
-                                     tolerance_px)
+        errors += stereo_pair_errors(
+            e.pair_id, truth, doc["lines"], e.scores[-1].matches, Q, dmax, to_m, tolerance_px
+        )
     return errors, skipped
 
 
 def line_rows(errors) -> list[list]:
     """The per-line table: pair, detection, truth line, points, median, p90 (m), relative, distance
     (m)."""
-    rows = [["Image pair", "detection", "truth line", "points", "median |error| m", "p90 |error| m",
-             "median relative", "median distance m"]]
+    rows = [
+        [
+            "Image pair",
+            "detection",
+            "truth line",
+            "points",
+            "median |error| m",
+            "p90 |error| m",
+            "median relative",
+            "median distance m",
+        ]
+    ]
     for err in errors:
         s = err.stats()
-        rows.append([err.pair_id, err.detection_id, err.line_id, s["points"], _f(s["median_m"]),
-                     _f(s["p90_m"]), _f(s["relative"]), _f(s["distance_m"])])
+        rows.append(
+            [
+                err.pair_id,
+                err.detection_id,
+                err.line_id,
+                s["points"],
+                _f(s["median_m"]),
+                _f(s["p90_m"]),
+                _f(s["relative"]),
+                _f(s["distance_m"]),
+            ]
+        )
     return rows
 
 
 def pair_rows(errors) -> list[list]:
     """The per-pair table: every compared point of the pair's correct detections together."""
-    rows: list[list] = [["Image pair", "lines", "points", "median |error| m", "p90 |error| m", "median relative"]]
+    rows: list[list] = [
+        ["Image pair", "lines", "points", "median |error| m", "p90 |error| m", "median relative"]
+    ]
     for pair_id in dict.fromkeys(err.pair_id for err in errors):
         mine = [err for err in errors if err.pair_id == pair_id]
-        s = depth_stats(np.concatenate([m.error_m for m in mine]),
-                        np.concatenate([m.true_depth_m for m in mine]))
-        rows.append([pair_id, len(mine), s["points"], _f(s["median_m"]), _f(s["p90_m"]), _f(s["relative"])])
+        s = depth_stats(
+            np.concatenate([m.error_m for m in mine]),
+            np.concatenate([m.true_depth_m for m in mine]),
+        )
+        rows.append(
+            [pair_id, len(mine), s["points"], _f(s["median_m"]), _f(s["p90_m"]), _f(s["relative"])]
+        )
     return rows
 
 
@@ -199,15 +271,23 @@ def report_extras(errors) -> list[tuple[str, object]]:
     """The depth scoring's report files: ``(name, write(target))`` pairs for ``write_report``."""
     if not errors:
         return []
-    return [("depth_lines.csv", lambda t: atomic_write_text(t, _csv(line_rows(errors)))),
-            ("depth_pairs.csv", lambda t: atomic_write_text(t, _csv(pair_rows(errors))))]
+    return [
+        ("depth_lines.csv", lambda t: atomic_write_text(t, _csv(line_rows(errors)))),
+        ("depth_pairs.csv", lambda t: atomic_write_text(t, _csv(pair_rows(errors)))),
+    ]
 
 
 def format_depth_summary(errors, skipped) -> str:
     """A few lines for the terminal: per line median / p90 / relative depth error."""
-    out = [f"depth error against stereo truth ({len(errors)} correct detection(s)):"] if errors else []
+    out = (
+        [f"depth error against stereo truth ({len(errors)} correct detection(s)):"]
+        if errors
+        else []
+    )
     for row in line_rows(errors)[1:]:
-        out.append(f"  {row[0]} detection {row[1]} on line {row[2]}: {row[3]} points, median {row[4]} m, "
-                   f"p90 {row[5]} m, relative {row[6]}")
+        out.append(
+            f"  {row[0]} detection {row[1]} on line {row[2]}: {row[3]} points, median {row[4]} m, "
+            f"p90 {row[5]} m, relative {row[6]}"
+        )
     out += [f"  {pid}: depth not scored: {why}" for pid, why in skipped]
     return "\n".join(out)

@@ -54,8 +54,12 @@ def default_workers(pairs: int) -> int:
 
 def worker_pool(workers: int) -> ProcessPoolExecutor:
     """``workers`` spawned processes that end when this process ends, however it ends."""
-    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                               initializer=_watch_parent, initargs=(os.getpid(),))
+    return ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=get_context("spawn"),
+        initializer=_watch_parent,
+        initargs=(os.getpid(),),
+    )
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -157,8 +161,15 @@ def task_cancel(cancel) -> AbstractContextManager:
     return cancel.watching() if cancel is not None else nullcontext()
 
 
-def _detect_pair(folder: str, pair_id: str, run_dir: str, params: Parameters, save: bool,
-                 worker_outputs: Callable[[str, Any, Path], None] | None, cancel=None):
+def _detect_pair(
+    folder: str,
+    pair_id: str,
+    run_dir: str,
+    params: Parameters,
+    save: bool,
+    worker_outputs: Callable[[str, Any, Path], None] | None,
+    cancel=None,
+):
     """Worker: one pair's pipeline; its record saved here (``save``) or the result returned."""
     from pipeline.run import run_pipeline
 
@@ -168,8 +179,9 @@ def _detect_pair(folder: str, pair_id: str, run_dir: str, params: Parameters, sa
     left, right = project.load_pair(pair_id)
     rectified = project.pair(pair_id).rectified
     with task_cancel(cancel) as token:
-        result = run_pipeline(left, right, project.calibration(), params, rectified=rectified,
-                              cancel=token)
+        result = run_pipeline(
+            left, right, project.calibration(), params, rectified=rectified, cancel=token
+        )
     if worker_outputs is not None:
         worker_outputs(pair_id, result, Path(run_dir))
     if not save:
@@ -196,8 +208,9 @@ def _cpu_seconds() -> float:
     return times.user + times.system + times.children_user + times.children_system
 
 
-def _pending(project: Project, name: str, params: Parameters | None, pair_ids: Sequence[str],
-             rerun: bool):
+def _pending(
+    project: Project, name: str, params: Parameters | None, pair_ids: Sequence[str], rerun: bool
+):
     """The pairs :func:`run_project` will detect, in its order, and the parameters it will use."""
     existing = open_project_run(project, name)
     existing_params = existing.load_parameters() if existing is not None else None
@@ -207,13 +220,20 @@ def _pending(project: Project, name: str, params: Parameters | None, pair_ids: S
     return [p for p in pair_ids if rerun or p not in done], run_params
 
 
-def run_project_parallel(project: Project, name: str = DEFAULT_RUN,
-                         params: Parameters | None = None, pair_ids: Sequence[str] | None = None,
-                         workers: int = 2, rerun: bool = False, progress=None, cancel=None,
-                         on_pair: Callable[[str, Any, Path], None] | None = None,
-                         worker_outputs: Callable[[str, Any, Path], None] | None = None,
-                         usage: BatchUsage | None = None,
-                         executor: Executor | None = None) -> RunRecord:
+def run_project_parallel(
+    project: Project,
+    name: str = DEFAULT_RUN,
+    params: Parameters | None = None,
+    pair_ids: Sequence[str] | None = None,
+    workers: int = 2,
+    rerun: bool = False,
+    progress=None,
+    cancel=None,
+    on_pair: Callable[[str, Any, Path], None] | None = None,
+    worker_outputs: Callable[[str, Any, Path], None] | None = None,
+    usage: BatchUsage | None = None,
+    executor: Executor | None = None,
+) -> RunRecord:
     """:func:`annotations.runs.run_project` with the pairs detected on ``executor``.
 
     ``on_pair(pair_id, result, run_folder)`` runs here with each pair's whole
@@ -227,28 +247,59 @@ def run_project_parallel(project: Project, name: str = DEFAULT_RUN,
     pair_ids = list(project.pair_ids) if pair_ids is None else list(pair_ids)
     try:
         if executor is None and workers <= 1:
+
             def both(pid, result, folder):
                 for call in (worker_outputs, on_pair):
                     if call is not None:
                         call(pid, result, folder)
 
-            return run_project(project, name, params, pair_ids, rerun=rerun, progress=progress,
-                               cancel=cancel, on_pair=both if (worker_outputs or on_pair) else None)
+            return run_project(
+                project,
+                name,
+                params,
+                pair_ids,
+                rerun=rerun,
+                progress=progress,
+                cancel=cancel,
+                on_pair=both if (worker_outputs or on_pair) else None,
+            )
         todo, run_params = _pending(project, name, params, pair_ids, rerun)
         folder = str(run_folder(project, name))
         own = executor is None
-        runner: Executor = (LocalExecutor(min(workers, max(len(todo), 1))) if executor is None
-                            else executor)
+        runner: Executor = (
+            LocalExecutor(min(workers, max(len(todo), 1))) if executor is None else executor
+        )
         monotone = _Monotone(progress)
         try:
             runner.require_folder(str(project.folder))
             token = runner.worker_cancel()
-            detector = _WorkerDetector(runner, lambda pid: runner.submit(
-                _detect_pair, str(project.folder), pid, folder, run_params, on_pair is None,
-                worker_outputs, token), len(todo), monotone)
+            detector = _WorkerDetector(
+                runner,
+                lambda pid: runner.submit(
+                    _detect_pair,
+                    str(project.folder),
+                    pid,
+                    folder,
+                    run_params,
+                    on_pair is None,
+                    worker_outputs,
+                    token,
+                ),
+                len(todo),
+                monotone,
+            )
             detector.submit(todo)
-            record = run_project(project, name, params, pair_ids, rerun=rerun, progress=monotone,
-                                 cancel=cancel, on_pair=on_pair, detector=detector)
+            record = run_project(
+                project,
+                name,
+                params,
+                pair_ids,
+                rerun=rerun,
+                progress=monotone,
+                cancel=cancel,
+                on_pair=on_pair,
+                detector=detector,
+            )
         except BaseException:
             runner.stop()
             raise
@@ -286,8 +337,9 @@ class _WorkerDetector:
 
     by_pair_id = True
 
-    def __init__(self, executor: Executor, submit_one: Callable[[str], Any], total: int,
-                 progress=None):
+    def __init__(
+        self, executor: Executor, submit_one: Callable[[str], Any], total: int, progress=None
+    ):
         self.executor, self.submit_one = executor, submit_one
         self.total, self.progress = max(total, 1), progress
         self.futures: dict[str, Any] = {}
@@ -311,14 +363,19 @@ class _WorkerDetector:
                     done = self.taken + sum(f.done() for f in self.futures.values())
                     if done != self.reported:
                         self.reported = done
-                        report(self.progress, done / self.total, f"{pair_id}: running ({done}/"
-                               f"{self.total} pairs done, {self.executor.where})")
+                        report(
+                            self.progress,
+                            done / self.total,
+                            f"{pair_id}: running ({done}/"
+                            f"{self.total} pairs done, {self.executor.where})",
+                        )
         finally:
             self.taken += 1
 
 
-def map_ordered(executor: Executor, fn: Callable, tasks: dict[str, tuple], progress=None,
-                cancel=None) -> dict[str, Any]:
+def map_ordered(
+    executor: Executor, fn: Callable, tasks: dict[str, tuple], progress=None, cancel=None
+) -> dict[str, Any]:
     """``fn(*args, worker_cancel)`` of each task on ``executor``: answers by key, in task order.
 
     Progress counts the tasks finished on every worker; cancel or an error
@@ -326,8 +383,9 @@ def map_ordered(executor: Executor, fn: Callable, tasks: dict[str, tuple], progr
     """
     monotone = _Monotone(progress)
     token = executor.worker_cancel()
-    detector = _WorkerDetector(executor, lambda key: executor.submit(fn, *tasks[key], token),
-                               len(tasks), monotone)
+    detector = _WorkerDetector(
+        executor, lambda key: executor.submit(fn, *tasks[key], token), len(tasks), monotone
+    )
     try:
         detector.submit(list(tasks))
         return {key: detector(key, cancel=cancel) for key in tasks}

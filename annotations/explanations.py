@@ -26,9 +26,11 @@ from .metrics import PairEvaluation, PairRun
 ErrorKind = Literal["TP", "FP", "FN"]
 """What an :class:`ErrorItem` is: a true positive, a false positive or a false negative (4.1)."""
 
-KIND_WORDS: dict[ErrorKind, str] = {"FP": "false positive (detection off the truth)",
-                                    "FN": "false negative (missed true line)",
-                                    "TP": "true positive"}
+KIND_WORDS: dict[ErrorKind, str] = {
+    "FP": "false positive (detection off the truth)",
+    "FN": "false negative (missed true line)",
+    "TP": "true positive",
+}
 
 
 @dataclass(frozen=True)
@@ -60,8 +62,13 @@ def verification_rejections(run: PairRun, stage: str, candidate_ids) -> list:
     """The verification Rejections of ``stage`` on these candidates (``measured`` = score,
     ``limit`` = threshold)."""
     ids = set(candidate_ids)
-    return [r for s in run.stages if s.stage == stage for r in s.rejections
-            if r.test == TEST and r.subject == "candidate" and r.subject_id in ids]
+    return [
+        r
+        for s in run.stages
+        if s.stage == stage
+        for r in s.rejections
+        if r.test == TEST and r.subject == "candidate" and r.subject_id in ids
+    ]
 
 
 def _removal_words(rejections) -> str:
@@ -70,8 +77,14 @@ def _removal_words(rejections) -> str:
     return f"removed by verification, score {worst.measured:.2f} < {worst.limit:.2f}"
 
 
-def fp_text(match, stage: str, traces: Mapping, run: PairRun | None = None, score: float | None = None,
-            threshold: float | None = None) -> str:
+def fp_text(
+    match,
+    stage: str,
+    traces: Mapping,
+    run: PairRun | None = None,
+    score: float | None = None,
+    threshold: float | None = None,
+) -> str:
     """Where a false positive came from, what it survived and what removed it
     (FalsePositiveTrace)."""
     on = f"{match.on_truth:.0%} of its {match.n_pixels} px on the truth band (a TP needs 90 %)"
@@ -79,22 +92,34 @@ def fp_text(match, stage: str, traces: Mapping, run: PairRun | None = None, scor
     sources = [traces[s] for s in match.source_ids if s in traces]
     if not sources:
         made = ", ".join(map(str, match.source_ids))
-        return (f"made by {html.escape(stage)} from candidates {made}, which were correct before "
-                f"it; {on}" + _score_words(score, threshold))
+        return (
+            f"made by {html.escape(stage)} from candidates {made}, which were correct before "
+            f"it; {on}" + _score_words(score, threshold)
+        )
     parts = []
     for t in sources:  # stage and test names come from the run's record files: escaped
         survived = html.escape(", ".join(t.survived) or "no stage")
-        verified = verification_rejections(run, t.removed_at, (t.candidate_id,)) if run and t.removed_at else []
+        verified = (
+            verification_rejections(run, t.removed_at, (t.candidate_id,))
+            if run and t.removed_at
+            else []
+        )
         if verified:
             worded.add(round(min(r.measured for r in verified), 2))
-            parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, "
-                         f"{html.escape(_removal_words(verified))} at {html.escape(t.removed_at)}")
+            parts.append(
+                f"candidate {t.candidate_id}: introduced by 2D detection, "
+                f"{html.escape(_removal_words(verified))} at {html.escape(t.removed_at)}"
+            )
         elif t.removed_at:
             tests = f" ({html.escape(', '.join(t.removed_by))})" if t.removed_by else ""
-            parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, "
-                         f"removed by {html.escape(t.removed_at)}{tests}")
+            parts.append(
+                f"candidate {t.candidate_id}: introduced by 2D detection, "
+                f"removed by {html.escape(t.removed_at)}{tests}"
+            )
         else:
-            parts.append(f"candidate {t.candidate_id}: introduced by 2D detection, survived {survived}")
+            parts.append(
+                f"candidate {t.candidate_id}: introduced by 2D detection, survived {survived}"
+            )
     said = score is not None and round(score, 2) in worded
     return "; ".join(parts) + f"; {on}" + ("" if said else _score_words(score, threshold))
 
@@ -127,7 +152,12 @@ def _lost_to_verification(evaluation: PairEvaluation, run: PairRun, fate) -> lis
     before = stages.index(fate.lost_at) - 1 if fate.lost_at in stages else -1
     if before < 0:
         return []
-    sources = {s for m in evaluation.scores[before].matches if m.line_id == fate.line_id for s in m.source_ids}
+    sources = {
+        s
+        for m in evaluation.scores[before].matches
+        if m.line_id == fate.line_id
+        for s in m.source_ids
+    }
     return verification_rejections(run, fate.lost_at, sources)
 
 
@@ -146,8 +176,9 @@ def _flat_extent(pixels: np.ndarray, width: int) -> tuple[tuple[float, float], f
     return ((x0 + x1) / 2, (y0 + y1) / 2), float(max(x1 - x0, y1 - y0))
 
 
-def pair_items(evaluation: PairEvaluation, run: PairRun,
-               truth_masks: Mapping[int, np.ndarray]) -> list[ErrorItem]:
+def pair_items(
+    evaluation: PairEvaluation, run: PairRun, truth_masks: Mapping[int, np.ndarray]
+) -> list[ErrorItem]:
     """Every TP, FP and FN of every stage of one scored pair, with its explanation."""
     items: list[ErrorItem] = []
     width = run.shape[1]
@@ -159,7 +190,9 @@ def pair_items(evaluation: PairEvaluation, run: PairRun,
         flat = np.flatnonzero(truth_masks[line_id])
         truth_extent[line_id] = (*_flat_extent(flat, width), len(flat))
     records = {r.stage: r for r in run.stages}
-    lost = {line_id: _lost_to_verification(evaluation, run, fates.get(line_id)) for line_id in missed}
+    lost = {
+        line_id: _lost_to_verification(evaluation, run, fates.get(line_id)) for line_id in missed
+    }
     for score in evaluation.scores:
         record = records.get(score.stage)
         detections = {d.id: d for d in record.detections} if record is not None else {}
@@ -170,15 +203,37 @@ def pair_items(evaluation: PairEvaluation, run: PairRun,
             centre, span = _flat_extent(d.pixels, width) if d is not None else ((0.0, 0.0), 0.0)
             value = scores.get(m.id)
             kind: ErrorKind = "TP" if m.correct else "FP"
-            text = tp_text(m) if m.correct else fp_text(m, score.stage, traces, run, value,
-                                                        threshold)
-            items.append(ErrorItem(evaluation.pair_id, score.stage, kind, m.id, text, centre, span,
-                                   m.n_pixels, value))
+            text = (
+                tp_text(m) if m.correct else fp_text(m, score.stage, traces, run, value, threshold)
+            )
+            items.append(
+                ErrorItem(
+                    evaluation.pair_id,
+                    score.stage,
+                    kind,
+                    m.id,
+                    text,
+                    centre,
+                    span,
+                    m.n_pixels,
+                    value,
+                )
+            )
         for line_id in score.missed_line_ids:
             centre, span, size = truth_extent.get(line_id, ((0.0, 0.0), 0.0, 0))
             verified = lost.get(line_id, [])
             best = max((r.measured for r in verified), default=None)
-            items.append(ErrorItem(evaluation.pair_id, score.stage, "FN", line_id,
-                                   fn_text(fates.get(line_id), score.stage, verified), centre, span, size,
-                                   best))
+            items.append(
+                ErrorItem(
+                    evaluation.pair_id,
+                    score.stage,
+                    "FN",
+                    line_id,
+                    fn_text(fates.get(line_id), score.stage, verified),
+                    centre,
+                    span,
+                    size,
+                    best,
+                )
+            )
     return items

@@ -127,7 +127,7 @@ class ViewRectification:
             self._maps[(w, h)] = (mx, my, roi)
         mx, my, (x, y, rw, rh) = self._maps[(w, h)]
         rectified = cv2.remap(grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        return rectified[y:y + rh, x:x + rw]
+        return rectified[y : y + rh, x : x + rw]
 
 
 def row_profile(grey: np.ndarray) -> np.ndarray:
@@ -163,7 +163,9 @@ class StreamIndex:
     timestamps: np.ndarray | None
     fingerprints: np.ndarray  # (N,) uint64
     motion: np.ndarray  # (N, MOTION_LAGS) float32
-    shifts: np.ndarray  # (N, 4) float32: (dx, dy) of the left and the right half from the frame before,
+    shifts: (
+        np.ndarray
+    )  # (N, 4) float32: (dx, dy) of the left and the right half from the frame before,
     # full-frame pixels; NaN for frame 0
     declared_frame_count: int | None = None
     truncated: bool = False
@@ -172,7 +174,8 @@ class StreamIndex:
     file_mtime_ns: int = 0
     timestamps_synthetic: bool = False  # the container's timestamps are index / fps (constant rate)
     profiles: np.ndarray = field(
-        default_factory=lambda: np.zeros((0, PROFILE_STRIPS * PROFILE_ROWS), np.float16))
+        default_factory=lambda: np.zeros((0, PROFILE_STRIPS * PROFILE_ROWS), np.float16)
+    )
     rectification: str = ""  # ViewRectification.digest of the profiles; "" = raw frames
 
     @property
@@ -216,15 +219,18 @@ class _MotionAccumulator:
             scale = rgb.shape[1] / grey.shape[1]
             shift = []
             for part in (slice(0, half), slice(grey.shape[1] - half, grey.shape[1])):
-                (dx, dy), _ = cv2.phaseCorrelate(self._previous[:, part], grey[:, part], self._window)
+                (dx, dy), _ = cv2.phaseCorrelate(
+                    self._previous[:, part], grey[:, part], self._window
+                )
                 shift += [dx * scale, dy * scale]
             self.shifts.append(tuple(shift))
         self._previous = grey
         size = (rgb.shape[1], rgb.shape[0])
         if self.rectification is not None and not self.rectification.usable(size):
             self.rectification = None  # the calibration is for another frame size: raw profiles
-        self.profiles.append(row_profile(grey if self.rectification is None
-                                         else self.rectification.apply(grey)))
+        self.profiles.append(
+            row_profile(grey if self.rectification is None else self.rectification.apply(grey))
+        )
         thumb = cv2.GaussianBlur(_shrunk(full_grey, THUMBNAIL_WIDTH), (3, 3), 0)
         row = np.full(MOTION_LAGS, np.nan, dtype=np.float32)
         for m, previous in enumerate(reversed(self.recent), start=1):
@@ -258,8 +264,10 @@ def _open_capture(path: Path) -> cv2.VideoCapture:
         capture.release()
         capture = cv2.VideoCapture(str(path))
     if not capture.isOpened():
-        raise InputError(f"{path}: cannot be opened as a video (not a video file, damaged, "
-                         "or a codec this OpenCV build cannot decode)")
+        raise InputError(
+            f"{path}: cannot be opened as a video (not a video file, damaged, "
+            "or a codec this OpenCV build cannot decode)"
+        )
     return capture
 
 
@@ -281,9 +289,13 @@ def synthetic_timestamps(stamps: np.ndarray | None, fps: float) -> bool:
     return bool(np.all(np.abs(stamps - stamps[0] - np.arange(stamps.size) / fps) < 1e-4))
 
 
-def index_video(path: str | Path, progress: ProgressCallback | None = None,
-                cancel: CancelToken | None = None, allow_truncated: bool = False,
-                rectification: ViewRectification | None = None) -> StreamIndex:
+def index_video(
+    path: str | Path,
+    progress: ProgressCallback | None = None,
+    cancel: CancelToken | None = None,
+    allow_truncated: bool = False,
+    rectification: ViewRectification | None = None,
+) -> StreamIndex:
     """Decode a video once, sequentially, and measure every frame (see the module doc).
 
     Raises :class:`InputError` if the file is missing, cannot be opened,
@@ -317,14 +329,19 @@ def index_video(path: str | Path, progress: ProgressCallback | None = None,
             if size is None:
                 size = this_size
             elif this_size != size:
-                raise FileFormatError(path, f"frame size changes from {size[0]}x{size[1]} to "
-                                      f"{this_size[0]}x{this_size[1]}", f"frame {len(prints)}")
+                raise FileFormatError(
+                    path,
+                    f"frame size changes from {size[0]}x{size[1]} to {this_size[0]}x{this_size[1]}",
+                    f"frame {len(prints)}",
+                )
             stamps.append(float(capture.get(cv2.CAP_PROP_POS_MSEC)) / 1000.0)
             prints.append(fingerprint(rgb))
             motion.add(rgb)
             n = len(prints)
             if n % 10 == 0:
-                report(progress, min(n / expected, 0.99), f"indexing {path.name}: frame {n}", cancel)
+                report(
+                    progress, min(n / expected, 0.99), f"indexing {path.name}: frame {n}", cancel
+                )
     finally:
         capture.release()
     count = len(prints)
@@ -335,31 +352,50 @@ def index_video(path: str | Path, progress: ProgressCallback | None = None,
     truncated = missing > max(2, int(0.002 * declared))
     if truncated:
         if not allow_truncated:
-            raise TruncatedVideoError(f"{path}: truncated or damaged: the container declares {declared} "
-                                      f"frames but only {count} decode (the file is cut short?)")
+            raise TruncatedVideoError(
+                f"{path}: truncated or damaged: the container declares {declared} "
+                f"frames but only {count} decode (the file is cut short?)"
+            )
         count = max(1, count - 1)
     report(progress, 1.0, f"indexed {path.name}: {count} frames", cancel)
     timestamps = _usable_timestamps(np.asarray(stamps[:count], dtype=np.float64))
     return StreamIndex(
-        path=path, kind="video", frame_count=count, frame_size=size, fps=fps, timestamps=timestamps,
-        fingerprints=np.asarray(prints[:count], dtype=np.uint64), motion=motion.array()[:count],
-        shifts=motion.shift_array()[:count], declared_frame_count=declared or None, truncated=truncated,
-        file_size=stat.st_size, file_mtime_ns=stat.st_mtime_ns,
+        path=path,
+        kind="video",
+        frame_count=count,
+        frame_size=size,
+        fps=fps,
+        timestamps=timestamps,
+        fingerprints=np.asarray(prints[:count], dtype=np.uint64),
+        motion=motion.array()[:count],
+        shifts=motion.shift_array()[:count],
+        declared_frame_count=declared or None,
+        truncated=truncated,
+        file_size=stat.st_size,
+        file_mtime_ns=stat.st_mtime_ns,
         timestamps_synthetic=synthetic_timestamps(timestamps, fps),
-        profiles=motion.profile_array()[:count], rectification=motion.digest)
+        profiles=motion.profile_array()[:count],
+        rectification=motion.digest,
+    )
 
 
 def image_sequence_files(folder: str | Path) -> tuple[Path, ...]:
     """The images of a folder in natural order (frame2 before frame10)."""
     folder = Path(folder)
-    files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS
-             and not p.name.startswith(".")]
+    files = [
+        p
+        for p in folder.iterdir()
+        if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS and not p.name.startswith(".")
+    ]
     return tuple(sorted(files, key=lambda path: natural_key(path.name)))
 
 
-def index_images(folder: str | Path, progress: ProgressCallback | None = None,
-                 cancel: CancelToken | None = None,
-                 rectification: ViewRectification | None = None) -> StreamIndex:
+def index_images(
+    folder: str | Path,
+    progress: ProgressCallback | None = None,
+    cancel: CancelToken | None = None,
+    rectification: ViewRectification | None = None,
+) -> StreamIndex:
     """Index a folder of images as a stream (one image per frame, natural order, no timestamps)."""
     folder = Path(folder)
     if not folder.is_dir():
@@ -376,24 +412,46 @@ def index_images(folder: str | Path, progress: ProgressCallback | None = None,
         if size is None:
             size = this_size
         elif this_size != size:
-            raise FileFormatError(file, f"is {this_size[0]}x{this_size[1]} but the sequence's first image "
-                                  f"is {size[0]}x{size[1]}")
+            raise FileFormatError(
+                file,
+                f"is {this_size[0]}x{this_size[1]} but the sequence's first image "
+                f"is {size[0]}x{size[1]}",
+            )
         prints.append(fingerprint(rgb))
         motion.add(rgb)
         if k % 5 == 0:
-            report(progress, k / len(files), f"indexing {folder.name}: image {k + 1}/{len(files)}", cancel)
+            report(
+                progress,
+                k / len(files),
+                f"indexing {folder.name}: image {k + 1}/{len(files)}",
+                cancel,
+            )
     report(progress, 1.0, f"indexed {folder.name}: {len(files)} images", cancel)
     assert size is not None  # set by the first of the (non-empty) files
-    return StreamIndex(path=folder, kind="images", frame_count=len(files), frame_size=size,
-                       fps=float("nan"), timestamps=None,
-                       fingerprints=np.asarray(prints, dtype=np.uint64), motion=motion.array(),
-                       shifts=motion.shift_array(), declared_frame_count=len(files), files=files,
-                       profiles=motion.profile_array(), rectification=motion.digest)
+    return StreamIndex(
+        path=folder,
+        kind="images",
+        frame_count=len(files),
+        frame_size=size,
+        fps=float("nan"),
+        timestamps=None,
+        fingerprints=np.asarray(prints, dtype=np.uint64),
+        motion=motion.array(),
+        shifts=motion.shift_array(),
+        declared_frame_count=len(files),
+        files=files,
+        profiles=motion.profile_array(),
+        rectification=motion.digest,
+    )
 
 
-def index_stream(path: str | Path, progress: ProgressCallback | None = None,
-                 cancel: CancelToken | None = None, allow_truncated: bool = False,
-                 rectification: ViewRectification | None = None) -> StreamIndex:
+def index_stream(
+    path: str | Path,
+    progress: ProgressCallback | None = None,
+    cancel: CancelToken | None = None,
+    allow_truncated: bool = False,
+    rectification: ViewRectification | None = None,
+) -> StreamIndex:
     """Index a video file or an image-sequence folder (profiles rectified by ``rectification``)."""
     path = Path(path)
     if path.is_dir():
@@ -402,6 +460,7 @@ def index_stream(path: str | Path, progress: ProgressCallback | None = None,
 
 
 # -- index cache -----------------------------------------------------------------------------------
+
 
 def index_cache_path(cache_dir: str | Path, source: str | Path) -> Path:
     """Where the index of ``source`` is cached in ``cache_dir`` (name + hash of the absolute
@@ -416,26 +475,43 @@ def save_index(index: StreamIndex, path: str | Path) -> Path:
     pass)."""
     buffer = io.BytesIO()
     header = _header(index.rectification)
-    np.savez(buffer, header=np.array(repr(header)), path=np.array(str(index.path.resolve())),
-             kind=np.array(index.kind), frame_size=np.array(index.frame_size), fps=np.array(index.fps),
-             timestamps=index.timestamps if index.timestamps is not None else np.zeros(0),
-             has_timestamps=np.array(index.timestamps is not None),
-             fingerprints=index.fingerprints, motion=index.motion, shifts=index.shifts,
-             profiles=index.profiles,
-             timestamps_synthetic=np.array(index.timestamps_synthetic),
-             declared=np.array(index.declared_frame_count or 0), truncated=np.array(index.truncated),
-             file_size=np.array(index.file_size), file_mtime_ns=np.array(index.file_mtime_ns))
+    np.savez(
+        buffer,
+        header=np.array(repr(header)),
+        path=np.array(str(index.path.resolve())),
+        kind=np.array(index.kind),
+        frame_size=np.array(index.frame_size),
+        fps=np.array(index.fps),
+        timestamps=index.timestamps if index.timestamps is not None else np.zeros(0),
+        has_timestamps=np.array(index.timestamps is not None),
+        fingerprints=index.fingerprints,
+        motion=index.motion,
+        shifts=index.shifts,
+        profiles=index.profiles,
+        timestamps_synthetic=np.array(index.timestamps_synthetic),
+        declared=np.array(index.declared_frame_count or 0),
+        truncated=np.array(index.truncated),
+        file_size=np.array(index.file_size),
+        file_mtime_ns=np.array(index.file_mtime_ns),
+    )
     return atomic_write_bytes(path, buffer.getvalue())
 
 
 def _header(rectification: str) -> dict:
-    return {"format": INDEX_FORMAT, "version": INDEX_VERSION, "motion_lags": MOTION_LAGS,
-            "thumbnail_width": THUMBNAIL_WIDTH, "shift_width": SHIFT_WIDTH,
-            "profile": [PROFILE_STRIPS, PROFILE_ROWS], "rectification": rectification}
+    return {
+        "format": INDEX_FORMAT,
+        "version": INDEX_VERSION,
+        "motion_lags": MOTION_LAGS,
+        "thumbnail_width": THUMBNAIL_WIDTH,
+        "shift_width": SHIFT_WIDTH,
+        "profile": [PROFILE_STRIPS, PROFILE_ROWS],
+        "rectification": rectification,
+    }
 
 
-def load_index(path: str | Path, source: str | Path,
-               rectification: ViewRectification | None = None) -> StreamIndex | None:
+def load_index(
+    path: str | Path, source: str | Path, rectification: ViewRectification | None = None
+) -> StreamIndex | None:
     """The cached index of video ``source`` (profiles by ``rectification``), or None when absent,
     stale or unreadable."""
     path, source = Path(path), Path(source)
@@ -450,28 +526,38 @@ def load_index(path: str | Path, source: str | Path,
             # raw profiles stand when the calibration is for another frame size (indexing
             # ignores it then)
             raw_stands = rectification is None or not rectification.usable(frame_size)
-            if (not (header == repr(expected) or (header == repr(raw) and raw_stands))
-                    or str(data["path"]) != str(source.resolve())
-                    or int(data["file_size"]) != stat.st_size or int(data["file_mtime_ns"]) != stat.st_mtime_ns):
+            if (
+                not (header == repr(expected) or (header == repr(raw) and raw_stands))
+                or str(data["path"]) != str(source.resolve())
+                or int(data["file_size"]) != stat.st_size
+                or int(data["file_mtime_ns"]) != stat.st_mtime_ns
+            ):
                 return None
             declared = int(data["declared"])
             return StreamIndex(
-                path=source, kind=str(data["kind"]), frame_count=int(data["fingerprints"].size),
-                frame_size=frame_size, fps=float(data["fps"]),
+                path=source,
+                kind=str(data["kind"]),
+                frame_count=int(data["fingerprints"].size),
+                frame_size=frame_size,
+                fps=float(data["fps"]),
                 timestamps=np.array(data["timestamps"]) if bool(data["has_timestamps"]) else None,
                 fingerprints=np.array(data["fingerprints"], dtype=np.uint64),
                 motion=np.array(data["motion"], dtype=np.float32),
                 shifts=np.array(data["shifts"], dtype=np.float32).reshape(-1, 4),
-                declared_frame_count=declared or None, truncated=bool(data["truncated"]),
-                file_size=stat.st_size, file_mtime_ns=stat.st_mtime_ns,
+                declared_frame_count=declared or None,
+                truncated=bool(data["truncated"]),
+                file_size=stat.st_size,
+                file_mtime_ns=stat.st_mtime_ns,
                 timestamps_synthetic=bool(data["timestamps_synthetic"]),
                 profiles=np.array(data["profiles"], dtype=np.float16),
-                rectification=digest if header == repr(expected) else "")
+                rectification=digest if header == repr(expected) else "",
+            )
     except (OSError, KeyError, ValueError):
         return None
 
 
 # -- random access ---------------------------------------------------------------------------------
+
 
 @dataclass
 class AccessStats:
@@ -492,8 +578,9 @@ class FootageStream:
     position (the GUI calls it from a worker so that stepping back is a cache hit).
     """
 
-    def __init__(self, index: StreamIndex, cache_bytes: int = DEFAULT_CACHE_BYTES,
-                 backward_chunk: int = 12) -> None:
+    def __init__(
+        self, index: StreamIndex, cache_bytes: int = DEFAULT_CACHE_BYTES, backward_chunk: int = 12
+    ) -> None:
         self.index = index
         self.cache_bytes = int(cache_bytes)
         self.backward_chunk = int(backward_chunk)
@@ -517,7 +604,9 @@ class FootageStream:
         """Frame ``i`` as read-only RGB ``uint8``."""
         i = int(i)
         if not 0 <= i < self.index.frame_count:
-            raise InputError(f"{self.index.name}: frame {i} is outside 0..{self.index.frame_count - 1}")
+            raise InputError(
+                f"{self.index.name}: frame {i} is outside 0..{self.index.frame_count - 1}"
+            )
         with self._lock:
             cached = self._cache.get(i)
             if cached is not None:
@@ -528,8 +617,9 @@ class FootageStream:
                 return self._remember(i, read_image(self.index.files[i]))
             return self._decode_video(i)
 
-    def prefetch(self, centre: int, before: int, after: int = 0,
-                 cancel: CancelToken | None = None) -> None:
+    def prefetch(
+        self, centre: int, before: int, after: int = 0, cancel: CancelToken | None = None
+    ) -> None:
         """Decode frames ``centre - before .. centre + after`` into the cache.
 
         The frames ahead come first (the decoder is usually just there), then those behind
@@ -614,7 +704,9 @@ class FootageStream:
             if k == target:
                 return self._remember(k, rgb)
             if target - k <= self.backward_chunk:
-                self._remember(k, rgb)  # frames just before the target: stepping back hits the cache
+                self._remember(
+                    k, rgb
+                )  # frames just before the target: stepping back hits the cache
         return None
 
     def _seek(self, start: int) -> bool:
@@ -670,12 +762,15 @@ class FootageStream:
             if start == 0:
                 break
             back = max(16, back * 4)
-        raise InputError(f"{self.index.name}: frame {i} does not decode to the same pixels as when the "
-                         "file was indexed (the file changed, or the decoder is not deterministic)")
+        raise InputError(
+            f"{self.index.name}: frame {i} does not decode to the same pixels as when the "
+            "file was indexed (the file changed, or the decoder is not deterministic)"
+        )
 
 
-def index_view_task(path: str, cache_dir: str, calibration_path: str, view: str,
-                    cancel=None) -> StreamIndex:
+def index_view_task(
+    path: str, cache_dir: str, calibration_path: str, view: str, cancel=None
+) -> StreamIndex:
     """Worker task: the index of one stream of the rig (``view`` "left" or "right"), saved to and
     reused from ``cache_dir`` like :func:`open_stream`'s; the two streams index in parallel."""
     from pipeline.calibration_io import load_calibration
@@ -684,15 +779,20 @@ def index_view_task(path: str, cache_dir: str, calibration_path: str, view: str,
 
     rectification = ViewRectification(load_calibration(calibration_path), view)
     with task_cancel(cancel) as token:
-        return open_stream(path, None, token, index_cache_dir=cache_dir,
-                           rectification=rectification).index
+        return open_stream(
+            path, None, token, index_cache_dir=cache_dir, rectification=rectification
+        ).index
 
 
-def open_stream(path: str | Path, progress: ProgressCallback | None = None,
-                cancel: CancelToken | None = None, allow_truncated: bool = False,
-                index_cache_dir: str | Path | None = None,
-                cache_bytes: int = DEFAULT_CACHE_BYTES,
-                rectification: ViewRectification | None = None) -> FootageStream:
+def open_stream(
+    path: str | Path,
+    progress: ProgressCallback | None = None,
+    cancel: CancelToken | None = None,
+    allow_truncated: bool = False,
+    index_cache_dir: str | Path | None = None,
+    cache_bytes: int = DEFAULT_CACHE_BYTES,
+    rectification: ViewRectification | None = None,
+) -> FootageStream:
     """Index ``path`` (video file or image folder) and open it for random access.
 
     With ``index_cache_dir`` a video's index is saved there and reused while

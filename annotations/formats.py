@@ -53,7 +53,9 @@ def split_components(mask: np.ndarray) -> list[tuple[int, np.ndarray]]:
 
 
 # ---------------------------------------------------------------------- LabelMe
-def import_labelme(path: str | Path, pair_id: str | None = None, default_width: float = 1.0) -> Truth:
+def import_labelme(
+    path: str | Path, pair_id: str | None = None, default_width: float = 1.0
+) -> Truth:
     """Read a LabelMe JSON file as truth (see the module notes); errors name the shape and field."""
     path = Path(path)
     doc = read_json(path, "LabelMe")
@@ -69,11 +71,16 @@ def import_labelme(path: str | Path, pair_id: str | None = None, default_width: 
     for i, item in enumerate(reader.get(doc, "shapes", "", reader.array)):
         at = f"shapes[{i}]"
         item = reader.obj(item, at)
-        label = reader.get(item, "label", at, reader.string, optional=True, default=DEFAULT_LABEL) or DEFAULT_LABEL
+        label = (
+            reader.get(item, "label", at, reader.string, optional=True, default=DEFAULT_LABEL)
+            or DEFAULT_LABEL
+        )
         kind = reader.get(item, "shape_type", at, reader.string, optional=True, default="polygon")
         group = reader.get(item, "group_id", at, reader.integer, optional=True)
         key = ("group", group) if group is not None else ("shape", i)
-        groups.setdefault(key, []).append(_labelme_shape(reader, item, at, kind, shape, default_width))
+        groups.setdefault(key, []).append(
+            _labelme_shape(reader, item, at, kind, shape, default_width)
+        )
         labels.setdefault(key, label)
     explicit = [k[1] for k in groups if k[0] == "group"]
     keep_ids = all(1 <= g <= 65535 for g in explicit)
@@ -88,7 +95,9 @@ def import_labelme(path: str | Path, pair_id: str | None = None, default_width: 
         for kind, value in parts:
             strokes.extend([value] if kind == "stroke" else run_strokes(value))
         lines.append(LineInstance(line_id, tuple(strokes), labels[key]))
-    return Truth(pair_id or _stem_pair_id(doc.get("imagePath"), path), (width, height), tuple(lines))
+    return Truth(
+        pair_id or _stem_pair_id(doc.get("imagePath"), path), (width, height), tuple(lines)
+    )
 
 
 def _stem_pair_id(image_path: Any, path: Path) -> str:
@@ -96,16 +105,30 @@ def _stem_pair_id(image_path: Any, path: Path) -> str:
     return stem[:-5] if stem.endswith("_left") else stem
 
 
-def _labelme_shape(reader: StrictReader, item: dict, at: str, kind: str, shape: tuple[int, int],
-                   default_width: float) -> tuple[str, Any]:
+def _labelme_shape(
+    reader: StrictReader,
+    item: dict,
+    at: str,
+    kind: str,
+    shape: tuple[int, int],
+    default_width: float,
+) -> tuple[str, Any]:
     known = LABELME_STROKE_SHAPES + LABELME_REGION_SHAPES
     if kind not in known:
-        raise reader.fail(f"{at}.shape_type", f"{kind!r} is not supported (use one of {', '.join(known)})")
-    points = [reader.point(p, f"{at}.points[{k}]") for k, p in enumerate(reader.get(item, "points", at, reader.array))]
+        raise reader.fail(
+            f"{at}.shape_type", f"{kind!r} is not supported (use one of {', '.join(known)})"
+        )
+    points = [
+        reader.point(p, f"{at}.points[{k}]")
+        for k, p in enumerate(reader.get(item, "points", at, reader.array))
+    ]
     need = {"point": 1, "line": 2, "linestrip": 2, "polygon": 3, "rectangle": 2, "mask": 2}[kind]
     if len(points) < need or (kind in ("line", "rectangle", "mask") and len(points) != need):
-        raise reader.fail(f"{at}.points", f"a {kind} needs {'exactly' if kind in ('line', 'rectangle', 'mask') else 'at least'} "
-                                          f"{need} point(s), got {len(points)}")
+        raise reader.fail(
+            f"{at}.points",
+            f"a {kind} needs {'exactly' if kind in ('line', 'rectangle', 'mask') else 'at least'} "
+            f"{need} point(s), got {len(points)}",
+        )
     if kind in LABELME_STROKE_SHAPES:
         width = reader.get(item, "width", at, reader.number, optional=True, default=default_width)
         if width <= 0:
@@ -122,12 +145,18 @@ def _labelme_shape(reader: StrictReader, item: dict, at: str, kind: str, shape: 
         crop = _decode_mask(reader, reader.get(item, "mask", at, reader.string), f"{at}.mask")
         (x1, y1), (x2, y2) = (int(v) for v in pts[0]), (int(v) for v in pts[1])
         if not (0 <= x1 <= x2 < shape[1] and 0 <= y1 <= y2 < shape[0]):
-            raise reader.fail(f"{at}.points", f"the mask box ({x1}, {y1})-({x2}, {y2}) must lie inside the "
-                                              f"{shape[1]}x{shape[0]} image")
+            raise reader.fail(
+                f"{at}.points",
+                f"the mask box ({x1}, {y1})-({x2}, {y2}) must lie inside the "
+                f"{shape[1]}x{shape[0]} image",
+            )
         if crop.shape != (y2 - y1 + 1, x2 - x1 + 1):
-            raise reader.fail(f"{at}.mask", f"the mask is {crop.shape[1]}x{crop.shape[0]} px, its box "
-                                            f"{x2 - x1 + 1}x{y2 - y1 + 1} px")
-        region[y1:y2 + 1, x1:x2 + 1] = crop
+            raise reader.fail(
+                f"{at}.mask",
+                f"the mask is {crop.shape[1]}x{crop.shape[0]} px, its box "
+                f"{x2 - x1 + 1}x{y2 - y1 + 1} px",
+            )
+        region[y1 : y2 + 1, x1 : x2 + 1] = crop
     return "region", region.astype(bool)
 
 
@@ -160,18 +189,32 @@ def truth_to_labelme(truth: Truth, image_path: str | None = None, shapes: str = 
     the pixels survive exactly.
     """
     if shapes not in EXPORT_MODES:
-        raise InputError(f"LabelMe export mode must be one of {', '.join(EXPORT_MODES)}, got {shapes!r}")
+        raise InputError(
+            f"LabelMe export mode must be one of {', '.join(EXPORT_MODES)}, got {shapes!r}"
+        )
     out = []
     for line in truth.lines:
         if shapes == "auto" and _drawn_as_strokes(line):
             for s in line.strokes:
-                out.append(_shape(line, "point" if len(s.points) == 1 else "linestrip",
-                                  [[x, y] for x, y in s.points], width=s.width))
+                out.append(
+                    _shape(
+                        line,
+                        "point" if len(s.points) == 1 else "linestrip",
+                        [[x, y] for x, y in s.points],
+                        width=s.width,
+                    )
+                )
         else:
             out.extend(_region_shapes(line, line.mask(truth.shape)))
-    return {"version": LABELME_VERSION, "flags": {}, "shapes": out,
-            "imagePath": image_path or f"{truth.pair_id}_left.png", "imageData": None,
-            "imageHeight": truth.image_size[1], "imageWidth": truth.image_size[0]}
+    return {
+        "version": LABELME_VERSION,
+        "flags": {},
+        "shapes": out,
+        "imagePath": image_path or f"{truth.pair_id}_left.png",
+        "imageData": None,
+        "imageHeight": truth.image_size[1],
+        "imageWidth": truth.image_size[0],
+    }
 
 
 def _drawn_as_strokes(line: LineInstance) -> bool:
@@ -181,8 +224,15 @@ def _drawn_as_strokes(line: LineInstance) -> bool:
 
 
 def _shape(line: LineInstance, kind: str, points: list, **extra) -> dict:
-    return {"label": line.label, "points": points, "group_id": line.id, "description": "",
-            "shape_type": kind, "flags": {}, **extra}
+    return {
+        "label": line.label,
+        "points": points,
+        "group_id": line.id,
+        "description": "",
+        "shape_type": kind,
+        "flags": {},
+        **extra,
+    }
 
 
 def _region_shapes(line: LineInstance, mask: np.ndarray) -> list[dict]:
@@ -205,12 +255,20 @@ def _region_shapes(line: LineInstance, mask: np.ndarray) -> list[dict]:
             continue
         ys, xs = np.nonzero(comp)
         x1, x2, y1, y2 = int(xs.min()), int(xs.max()), int(ys.min()), int(ys.max())
-        shapes.append(_shape(line, "mask", [[float(x1), float(y1)], [float(x2), float(y2)]],
-                             mask=_encode_mask(comp[y1:y2 + 1, x1:x2 + 1])))
+        shapes.append(
+            _shape(
+                line,
+                "mask",
+                [[float(x1), float(y1)], [float(x2), float(y2)]],
+                mask=_encode_mask(comp[y1 : y2 + 1, x1 : x2 + 1]),
+            )
+        )
     return shapes
 
 
-def export_labelme(truth: Truth, path: str | Path, image_path: str | None = None, shapes: str = "auto") -> Path:
+def export_labelme(
+    truth: Truth, path: str | Path, image_path: str | None = None, shapes: str = "auto"
+) -> Path:
     """Write :func:`truth_to_labelme` atomically."""
     path = Path(path)
     doc = truth_to_labelme(truth, image_path, shapes)
@@ -230,7 +288,9 @@ def masks_from_image(mask: np.ndarray, binary: bool | None = None) -> list[tuple
     return [(int(k), mask == k) for k in values]
 
 
-def import_mask_png(path: str | Path, pair_id: str | None = None, binary: bool | None = None) -> Truth:
+def import_mask_png(
+    path: str | Path, pair_id: str | None = None, binary: bool | None = None
+) -> Truth:
     """Truth from a mask PNG: ids as instances; a binary PNG split by 8-connected components.
 
     ``binary=None`` decides from the image: 8-bit with a single non-zero value is binary.
@@ -275,24 +335,36 @@ def read_bsds_mat(path: str | Path, annotator: int = 0) -> np.ndarray:
         raise InputError(f"{path}: no such .mat file")
     try:
         doc = scipy.io.loadmat(str(path))
-    except (ValueError, TypeError, OSError, IndexError, NotImplementedError,
-            scipy.io.matlab.MatReadError) as exc:  # a text file named .mat, a short or damaged one
+    except (
+        ValueError,
+        TypeError,
+        OSError,
+        IndexError,
+        NotImplementedError,
+        scipy.io.matlab.MatReadError,
+    ) as exc:  # a text file named .mat, a short or damaged one
         raise FileFormatError(path, f"not a readable MATLAB .mat file ({exc})") from None
     if "groundTruth" not in doc:
-        raise FileFormatError(path, "no groundTruth variable (not a BSDS ground-truth file)", "groundTruth")
+        raise FileFormatError(
+            path, "no groundTruth variable (not a BSDS ground-truth file)", "groundTruth"
+        )
     cells = doc["groundTruth"]
     if cells.dtype != object or cells.size == 0:
         raise FileFormatError(path, "must be a cell array of structs", "groundTruth")
     if not 0 <= annotator < cells.size:
-        raise FileFormatError(path, f"has {cells.size} annotator(s), asked for number {annotator + 1}",
-                              "groundTruth")
+        raise FileFormatError(
+            path, f"has {cells.size} annotator(s), asked for number {annotator + 1}", "groundTruth"
+        )
     entry = cells.ravel()[annotator]
     if entry.dtype.names is None or "Boundaries" not in entry.dtype.names:
         raise FileFormatError(path, "has no Boundaries field", f"groundTruth{{{annotator + 1}}}")
     boundaries = np.asarray(entry["Boundaries"].ravel()[0])
     if boundaries.ndim != 2 or boundaries.size == 0 or boundaries.dtype.kind not in "uib":
-        raise FileFormatError(path, f"must be a 2D 0/1 mask, got {boundaries.dtype} {boundaries.shape}",
-                              f"groundTruth{{{annotator + 1}}}.Boundaries")
+        raise FileFormatError(
+            path,
+            f"must be a 2D 0/1 mask, got {boundaries.dtype} {boundaries.shape}",
+            f"groundTruth{{{annotator + 1}}}.Boundaries",
+        )
     return boundaries != 0
 
 
@@ -324,8 +396,10 @@ def import_truth(path: str | Path, pair_id: str | None = None, default_width: fl
         return import_mask_png(path, pair_id)
     if suffix == ".mat":
         return import_bsds_mat(path, pair_id)
-    raise InputError(f"{path}: cannot import truth from {suffix or 'a file without extension'} "
-                     "(use LabelMe .json, mask .png or BSDS .mat)")
+    raise InputError(
+        f"{path}: cannot import truth from {suffix or 'a file without extension'} "
+        "(use LabelMe .json, mask .png or BSDS .mat)"
+    )
 
 
 # ---------------------------------------------------------------------- COCO instance JSON
@@ -387,16 +461,30 @@ def truths_to_coco(items, categories: tuple[str, ...] | None = None) -> dict:
                 polygons = outlines
             ys, xs = np.nonzero(mask)
             x0, y0 = int(xs.min()), int(ys.min())
-            annotations.append({
-                "id": len(annotations) + 1, "image_id": image_id, "category_id": category[line.label],
-                "segmentation": polygons if polygons is not None
-                else {"size": [h, w], "counts": _rle_counts(mask)},
-                "area": int(mask.sum()), "bbox": [x0, y0, int(xs.max()) - x0 + 1, int(ys.max()) - y0 + 1],
-                "iscrowd": 0, "attributes": {"line_id": line.id, "color": line.color}})
-    return {"info": {"description": "Catenary energy line truth", "version": "1.0"}, "licenses": [],
-            "images": images, "annotations": annotations,
-            "categories": [{"id": k, "name": label, "supercategory": "energy line"}
-                           for label, k in category.items()]}
+            annotations.append(
+                {
+                    "id": len(annotations) + 1,
+                    "image_id": image_id,
+                    "category_id": category[line.label],
+                    "segmentation": polygons
+                    if polygons is not None
+                    else {"size": [h, w], "counts": _rle_counts(mask)},
+                    "area": int(mask.sum()),
+                    "bbox": [x0, y0, int(xs.max()) - x0 + 1, int(ys.max()) - y0 + 1],
+                    "iscrowd": 0,
+                    "attributes": {"line_id": line.id, "color": line.color},
+                }
+            )
+    return {
+        "info": {"description": "Catenary energy line truth", "version": "1.0"},
+        "licenses": [],
+        "images": images,
+        "annotations": annotations,
+        "categories": [
+            {"id": k, "name": label, "supercategory": "energy line"}
+            for label, k in category.items()
+        ],
+    }
 
 
 def export_coco(items, path: str | Path) -> Path:
@@ -432,7 +520,9 @@ def _rle_mask(counts: list[int], shape: tuple[int, int]) -> np.ndarray:
     values[1::2] = True
     flat = np.repeat(values, np.asarray(counts, np.int64))
     if flat.size != shape[0] * shape[1]:
-        raise InputError(f"the RLE counts cover {flat.size} pixels, the image has {shape[0] * shape[1]}")
+        raise InputError(
+            f"the RLE counts cover {flat.size} pixels, the image has {shape[0] * shape[1]}"
+        )
     return flat.reshape(shape, order="F")
 
 
@@ -447,15 +537,20 @@ def import_coco(path: str | Path) -> dict[str, Truth]:
     names = {}
     for c in reader.get(doc, "categories", "", reader.array, optional=True, default=[]):
         c = reader.obj(c, "categories[]")
-        names[reader.get(c, "id", "categories[]", reader.integer)] = reader.get(c, "name", "categories[]",
-                                                                                  reader.string)
+        names[reader.get(c, "id", "categories[]", reader.integer)] = reader.get(
+            c, "name", "categories[]", reader.string
+        )
     images = {}
     for i, item in enumerate(reader.get(doc, "images", "", reader.array)):
         at = f"images[{i}]"
         item = reader.obj(item, at)
         images[reader.get(item, "id", at, reader.integer)] = (
             reader.get(item, "file_name", at, reader.nonempty_string),
-            (reader.get(item, "height", at, reader.integer), reader.get(item, "width", at, reader.integer)))
+            (
+                reader.get(item, "height", at, reader.integer),
+                reader.get(item, "width", at, reader.integer),
+            ),
+        )
     lines: dict[int, list[tuple[int | None, str, np.ndarray]]] = {k: [] for k in images}
     for i, item in enumerate(reader.get(doc, "annotations", "", reader.array)):
         at = f"annotations[{i}]"
@@ -469,14 +564,20 @@ def import_coco(path: str | Path) -> dict[str, Truth]:
             mask = np.zeros(shape, bool)
             for k, polygon in enumerate(seg):
                 if not isinstance(polygon, list) or len(polygon) < 6 or len(polygon) % 2:
-                    raise reader.fail(f"{at}.segmentation[{k}]",
-                                      "a polygon needs x, y pairs of at least 3 points")
-                mask |= _polygon_mask([reader.number(v, f"{at}.segmentation[{k}]") for v in polygon], shape)
+                    raise reader.fail(
+                        f"{at}.segmentation[{k}]", "a polygon needs x, y pairs of at least 3 points"
+                    )
+                mask |= _polygon_mask(
+                    [reader.number(v, f"{at}.segmentation[{k}]") for v in polygon], shape
+                )
         elif isinstance(seg, dict) and isinstance(seg.get("counts"), list):
-            mask = _rle_mask([reader.integer(v, f"{at}.segmentation.counts") for v in seg["counts"]], shape)
+            mask = _rle_mask(
+                [reader.integer(v, f"{at}.segmentation.counts") for v in seg["counts"]], shape
+            )
         else:
-            raise reader.fail(f"{at}.segmentation",
-                              "must be polygons or uncompressed RLE ({'counts': [...]})")
+            raise reader.fail(
+                f"{at}.segmentation", "must be polygons or uncompressed RLE ({'counts': [...]})"
+            )
         attributes = item.get("attributes")
         if not isinstance(attributes, dict):
             attributes = {}
@@ -487,9 +588,16 @@ def import_coco(path: str | Path) -> dict[str, Truth]:
     for image_id, (file_name, shape) in images.items():
         found = lines[image_id]
         ids = [k for k, _, _ in found if isinstance(k, int)]
-        keep = len(ids) == len(found) and all(1 <= k <= 65535 for k in ids) and len(set(ids)) == len(ids)
-        instances = [LineInstance(ids[n] if keep else n + 1, tuple(run_strokes(mask)), label)
-                     for n, (_, label, mask) in enumerate(found) if mask.any()]
+        keep = (
+            len(ids) == len(found)
+            and all(1 <= k <= 65535 for k in ids)
+            and len(set(ids)) == len(ids)
+        )
+        instances = [
+            LineInstance(ids[n] if keep else n + 1, tuple(run_strokes(mask)), label)
+            for n, (_, label, mask) in enumerate(found)
+            if mask.any()
+        ]
         pair_id = _stem_pair_id(file_name, path)
         out[pair_id] = Truth(pair_id, (shape[1], shape[0]), tuple(instances))
     return out

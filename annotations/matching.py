@@ -52,8 +52,12 @@ class Detection:
     source_ids: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "pixels", frozen_array(np.unique(np.asarray(self.pixels, np.int64).ravel())))
-        object.__setattr__(self, "source_ids", tuple(int(s) for s in (self.source_ids or (self.id,))))
+        object.__setattr__(
+            self, "pixels", frozen_array(np.unique(np.asarray(self.pixels, np.int64).ravel()))
+        )
+        object.__setattr__(
+            self, "source_ids", tuple(int(s) for s in (self.source_ids or (self.id,)))
+        )
 
     def mask(self, shape: tuple[int, int]) -> np.ndarray:
         out = np.zeros(shape[0] * shape[1], dtype=bool)
@@ -61,9 +65,14 @@ class Detection:
         return out.reshape(shape[:2])
 
 
-def detections_from_lines(lines: Iterable[LineCandidate], shape: tuple[int, int]) -> tuple[Detection, ...]:
+def detections_from_lines(
+    lines: Iterable[LineCandidate], shape: tuple[int, int]
+) -> tuple[Detection, ...]:
     """Detections from line candidates: their pixels are ``LineCandidate.mask(shape)``."""
-    return tuple(Detection(line.id, np.flatnonzero(line.mask(shape[:2])), tuple(line.source_ids)) for line in lines)
+    return tuple(
+        Detection(line.id, np.flatnonzero(line.mask(shape[:2])), tuple(line.source_ids))
+        for line in lines
+    )
 
 
 def detections_from_masks(masks: Iterable[tuple[int, np.ndarray]]) -> tuple[Detection, ...]:
@@ -140,13 +149,18 @@ class StageScore:
 
     def correct_ids(self, line_id: int | None = None) -> tuple[int, ...]:
         """Ids of the correct detections (of ``line_id`` only, when given)."""
-        return tuple(m.id for m in self.matches if m.correct and (line_id is None or m.line_id == line_id))
+        return tuple(
+            m.id for m in self.matches if m.correct and (line_id is None or m.line_id == line_id)
+        )
 
 
-def score_stage(lines: Sequence[LineCandidate] | Sequence[Detection] | np.ndarray,
-                truth: Truth | np.ndarray | Mapping[int, np.ndarray],
-                tolerance_px: int = DEFAULT_TOLERANCE_PX, min_on_truth: float = DEFAULT_MIN_ON_TRUTH,
-                stage: str = "") -> StageScore:
+def score_stage(
+    lines: Sequence[LineCandidate] | Sequence[Detection] | np.ndarray,
+    truth: Truth | np.ndarray | Mapping[int, np.ndarray],
+    tolerance_px: int = DEFAULT_TOLERANCE_PX,
+    min_on_truth: float = DEFAULT_MIN_ON_TRUTH,
+    stage: str = "",
+) -> StageScore:
     """Classify ``lines`` (candidates, detections or an instance image) against ``truth`` (4.1).
 
     ``truth`` is a :class:`Truth`, a 16-bit instance mask or ``{id: bool mask}``;
@@ -160,17 +174,27 @@ def score_stage(lines: Sequence[LineCandidate] | Sequence[Detection] | np.ndarra
     elif masks:
         shape = next(iter(masks.values())).shape[:2]
     else:
-        raise InputError("score_stage needs the truth's image size: pass a Truth or an instance mask")
+        raise InputError(
+            "score_stage needs the truth's image size: pass a Truth or an instance mask"
+        )
     masks = {k: m for k, m in masks.items() if m.any()}
     if isinstance(lines, np.ndarray):
         if lines.shape[:2] != tuple(shape[:2]):
-            raise InputError(f"detections are {lines.shape[1]}x{lines.shape[0]} px, the truth "
-                             f"{shape[1]}x{shape[0]} px")
+            raise InputError(
+                f"detections are {lines.shape[1]}x{lines.shape[0]} px, the truth "
+                f"{shape[1]}x{shape[0]} px"
+            )
         detections = detections_from_instance_mask(lines)
     else:
-        detections = tuple(d if isinstance(d, Detection) else detections_from_lines([d], shape)[0] for d in lines)
+        detections = tuple(
+            d if isinstance(d, Detection) else detections_from_lines([d], shape)[0] for d in lines
+        )
     ids = tuple(sorted(masks))
-    bands = np.stack([tolerance_band(masks[k], tolerance_px).ravel() for k in ids]) if ids else np.zeros((0, 0), bool)
+    bands = (
+        np.stack([tolerance_band(masks[k], tolerance_px).ravel() for k in ids])
+        if ids
+        else np.zeros((0, 0), bool)
+    )
     union = np.any(bands, axis=0)  # (empty without truth lines: never read then)
     matches = []
     for det in detections:
@@ -179,7 +203,9 @@ def score_stage(lines: Sequence[LineCandidate] | Sequence[Detection] | np.ndarra
             matches.append(DetectionMatch(det.id, det.source_ids, n, 0.0, None))
             continue
         if det.pixels[-1] >= bands.shape[1]:
-            raise InputError(f"detection {det.id} has pixels outside the {shape[1]}x{shape[0]} image")
+            raise InputError(
+                f"detection {det.id} has pixels outside the {shape[1]}x{shape[0]} image"
+            )
         on = float(union[det.pixels].sum()) / n
         line_id = None
         if on >= min_on_truth - 1e-12:
@@ -230,8 +256,12 @@ def _distance_to(mask: np.ndarray) -> np.ndarray:
     return cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
 
 
-def pixel_score(detected: np.ndarray, truth: np.ndarray, max_dist: float = BSDS_MAX_DIST,
-                method: str = "bipartite") -> PixelScore:
+def pixel_score(
+    detected: np.ndarray,
+    truth: np.ndarray,
+    max_dist: float = BSDS_MAX_DIST,
+    method: str = "bipartite",
+) -> PixelScore:
     """Pixel precision and recall of a detection map against a truth map (bool or ids, same size).
 
     ``max_dist`` is a fraction of the image diagonal (BSDS: 0.0075). ``method``:
@@ -255,19 +285,31 @@ def pixel_score(detected: np.ndarray, truth: np.ndarray, max_dist: float = BSDS_
     detected = np.asarray(detected) != 0
     truth = np.asarray(truth) != 0
     if detected.shape != truth.shape:
-        raise InputError(f"detection map {detected.shape[::-1]} and truth {truth.shape[::-1]} differ in size")
+        raise InputError(
+            f"detection map {detected.shape[::-1]} and truth {truth.shape[::-1]} differ in size"
+        )
     if method not in PIXEL_METHODS:
-        raise InputError(f"pixel matching method must be one of {', '.join(PIXEL_METHODS)}, got {method!r}")
+        raise InputError(
+            f"pixel matching method must be one of {', '.join(PIXEL_METHODS)}, got {method!r}"
+        )
     if method == "bsds":
-        score = pixel_score(thin_mask(boundary_map(detected)), thin_mask(boundary_map(truth)), max_dist, "bipartite")
+        score = pixel_score(
+            thin_mask(boundary_map(detected)), thin_mask(boundary_map(truth)), max_dist, "bipartite"
+        )
         return dataclasses.replace(score, method=method)
     radius = float(max_dist) * float(np.hypot(*truth.shape))
     nd, nt = int(detected.sum()), int(truth.sum())
     if nd == 0 or nt == 0:
         return PixelScore(nd, 0, nt, 0, radius, method)
     if method == "distance":
-        return PixelScore(nd, int((_distance_to(truth)[detected] <= radius).sum()), nt,
-                          int((_distance_to(detected)[truth] <= radius).sum()), radius, method)
+        return PixelScore(
+            nd,
+            int((_distance_to(truth)[detected] <= radius).sum()),
+            nt,
+            int((_distance_to(detected)[truth] <= radius).sum()),
+            radius,
+            method,
+        )
     # only pixels within the tolerance of the other map can match; each true pixel may match
     # one of its BIPARTITE_NEIGHBOURS nearest detected pixels within the tolerance
     near_truth = _distance_to(truth) <= radius
@@ -276,8 +318,9 @@ def pixel_score(detected: np.ndarray, truth: np.ndarray, max_dist: float = BSDS_
     if dy.size == 0 or ty.size == 0:
         return PixelScore(nd, 0, nt, 0, radius, method)
     k = min(BIPARTITE_NEIGHBOURS, dy.size)
-    dist, index = cKDTree(np.stack([dx, dy], axis=1)).query(np.stack([tx, ty], axis=1), k=k,
-                                                             distance_upper_bound=radius + 1e-9)
+    dist, index = cKDTree(np.stack([dx, dy], axis=1)).query(
+        np.stack([tx, ty], axis=1), k=k, distance_upper_bound=radius + 1e-9
+    )
     dist, index = np.reshape(dist, (len(tx), k)), np.reshape(index, (len(tx), k))
     ok = np.isfinite(dist)
     cols = np.broadcast_to(np.arange(len(tx))[:, None], ok.shape)[ok]

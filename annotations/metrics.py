@@ -104,7 +104,9 @@ class StageCounts:
     FP: int
     N: int | None = None  # TN + FP, later stages only
     TN: int | None = None
-    removed_correct: int | None = None  # correct 2D detections this stage (or an earlier one) removed
+    removed_correct: int | None = (
+        None  # correct 2D detections this stage (or an earlier one) removed
+    )
 
 
 @dataclass(frozen=True)
@@ -161,9 +163,14 @@ class PairEvaluation:
         raise InputError(f"pair {self.pair_id} has no stage {stage!r}")
 
 
-def evaluate_pair(run: PairRun, truth: Truth | np.ndarray | Mapping[int, np.ndarray],
-                  tolerance_px: int = DEFAULT_TOLERANCE_PX, min_on_truth: float = DEFAULT_MIN_ON_TRUTH,
-                  max_dist: float = BSDS_MAX_DIST, pixel_method: str = "bipartite") -> PairEvaluation:
+def evaluate_pair(
+    run: PairRun,
+    truth: Truth | np.ndarray | Mapping[int, np.ndarray],
+    tolerance_px: int = DEFAULT_TOLERANCE_PX,
+    min_on_truth: float = DEFAULT_MIN_ON_TRUTH,
+    max_dist: float = BSDS_MAX_DIST,
+    pixel_method: str = "bipartite",
+) -> PairEvaluation:
     """Score every stage of ``run`` against ``truth`` and attribute losses and false positives."""
     if not run.stages:
         raise InputError(f"pair {run.pair_id}: the run has no stages to score")
@@ -171,10 +178,15 @@ def evaluate_pair(run: PairRun, truth: Truth | np.ndarray | Mapping[int, np.ndar
     shape = (int(run.shape[0]), int(run.shape[1]))
     for m in masks.values():
         if m.shape != shape:
-            raise InputError(f"pair {run.pair_id}: the truth is {m.shape[1]}x{m.shape[0]} px, "
-                             f"the run's images {shape[1]}x{shape[0]} px")
+            raise InputError(
+                f"pair {run.pair_id}: the truth is {m.shape[1]}x{m.shape[0]} px, "
+                f"the run's images {shape[1]}x{shape[0]} px"
+            )
     truth_arg = masks if masks else np.zeros(shape, np.uint16)
-    scores = tuple(score_stage(r.detections, truth_arg, tolerance_px, min_on_truth, r.stage) for r in run.stages)
+    scores = tuple(
+        score_stage(r.detections, truth_arg, tolerance_px, min_on_truth, r.stage)
+        for r in run.stages
+    )
     first = scores[0]
     first_fp = set(first.false_positive_ids)
     first_correct = set(first.correct_ids())
@@ -182,21 +194,43 @@ def evaluate_pair(run: PairRun, truth: Truth | np.ndarray | Mapping[int, np.ndar
     for record, score in zip(run.stages[1:], scores[1:], strict=True):
         present = _present_sources(record)
         tn = len(first_fp - present)
-        counts.append(StageCounts(run.pair_id, score.stage, score.P, score.TP, score.FN, score.FP,
-                                  N=tn + score.FP, TN=tn, removed_correct=len(first_correct - present)))
+        counts.append(
+            StageCounts(
+                run.pair_id,
+                score.stage,
+                score.P,
+                score.TP,
+                score.FN,
+                score.FP,
+                N=tn + score.FP,
+                TN=tn,
+                removed_correct=len(first_correct - present),
+            )
+        )
     truth_map = np.zeros(shape, bool)
     for m in masks.values():
         truth_map |= m
-    pixels = tuple(pixel_score(_union(r.detections, shape), truth_map, max_dist, pixel_method) for r in run.stages)
-    fates = tuple(_line_fate(k, masks[k], run, scores, tolerance_px, min_on_truth) for k in sorted(masks)
-                  if masks[k].any())
+    pixels = tuple(
+        pixel_score(_union(r.detections, shape), truth_map, max_dist, pixel_method)
+        for r in run.stages
+    )
+    fates = tuple(
+        _line_fate(k, masks[k], run, scores, tolerance_px, min_on_truth)
+        for k in sorted(masks)
+        if masks[k].any()
+    )
     traces = tuple(_false_positive_trace(m, run) for m in first.matches if not m.correct)
     made_false = []
     for before, after in itertools.pairwise(scores):
         correct_sources = {s for m in before.matches if m.correct for s in m.source_ids}
-        made_false += [MadeFalse(after.stage, m.id, m.source_ids, m.on_truth) for m in after.matches
-                       if not m.correct and correct_sources & set(m.source_ids)]
-    return PairEvaluation(run.pair_id, scores, tuple(counts), pixels, fates, traces, tuple(made_false))
+        made_false += [
+            MadeFalse(after.stage, m.id, m.source_ids, m.on_truth)
+            for m in after.matches
+            if not m.correct and correct_sources & set(m.source_ids)
+        ]
+    return PairEvaluation(
+        run.pair_id, scores, tuple(counts), pixels, fates, traces, tuple(made_false)
+    )
 
 
 def _present_sources(record: StageRecord) -> set[int]:
@@ -215,12 +249,23 @@ def _removing_tests(run: PairRun, index: int, source_ids: set[int]) -> tuple[str
     ``source_ids``."""
     previous = run.stages[index - 1]
     ids = {d.id for d in previous.detections if source_ids & set(d.source_ids)}
-    return tuple(dict.fromkeys(r.test for r in run.stages[index].rejections
-                               if r.subject == "candidate" and r.subject_id in ids))
+    return tuple(
+        dict.fromkeys(
+            r.test
+            for r in run.stages[index].rejections
+            if r.subject == "candidate" and r.subject_id in ids
+        )
+    )
 
 
-def _line_fate(line_id: int, mask: np.ndarray, run: PairRun, scores: Sequence[StageScore],
-               tolerance_px: int, min_on_truth: float) -> LineFate:
+def _line_fate(
+    line_id: int,
+    mask: np.ndarray,
+    run: PairRun,
+    scores: Sequence[StageScore],
+    tolerance_px: int,
+    min_on_truth: float,
+) -> LineFate:
     detected_in = tuple(s.stage for s in scores if line_id in s.detected_line_ids)
     last = max((i for i, s in enumerate(scores) if line_id in s.detected_line_ids), default=-1)
     if last == len(scores) - 1:
@@ -230,19 +275,28 @@ def _line_fate(line_id: int, mask: np.ndarray, run: PairRun, scores: Sequence[St
         sources = {s for m in scores[last].matches if m.line_id == line_id for s in m.source_ids}
         tests = _removing_tests(run, last + 1, sources)
         if tests:
-            return LineFate(line_id, detected_in, stage, f"removed by {stage}: {', '.join(tests)}", tests)
+            return LineFate(
+                line_id, detected_in, stage, f"removed by {stage}: {', '.join(tests)}", tests
+            )
         after = [m for m in scores[last + 1].matches if sources & set(m.source_ids)]
         if after:
             best = max(m.on_truth for m in after)
-            return LineFate(line_id, detected_in, stage,
-                            f"{stage} changed its segments: at best {best:.0%} of their "
-                            f"pixels lie on the truth (needs {min_on_truth:.0%})")
+            return LineFate(
+                line_id,
+                detected_in,
+                stage,
+                f"{stage} changed its segments: at best {best:.0%} of their "
+                f"pixels lie on the truth (needs {min_on_truth:.0%})",
+            )
         return LineFate(line_id, detected_in, stage, f"removed by {stage} (no rejection record)")
     # never a correct 2D detection: look for the earliest evidence of it
     band = tolerance_band(mask, tolerance_px).ravel()
     first_stage = run.stages[0]
-    near = [(float(band[d.pixels].mean()), m.on_truth) for d, m in zip(first_stage.detections, scores[0].matches, strict=True)
-            if d.pixels.size and band[d.pixels].mean() >= ATTRIBUTION_OVERLAP]
+    near = [
+        (float(band[d.pixels].mean()), m.on_truth)
+        for d, m in zip(first_stage.detections, scores[0].matches, strict=True)
+        if d.pixels.size and band[d.pixels].mean() >= ATTRIBUTION_OVERLAP
+    ]
     rejected: Counter = Counter()
     width = run.shape[1]
     for r in first_stage.rejections:
@@ -255,27 +309,56 @@ def _line_fate(line_id: int, mask: np.ndarray, run: PairRun, scores: Sequence[St
     tests = tuple(t for t, _ in rejected.most_common())
     if near:
         best = max(o for _, o in near)
-        return LineFate(line_id, (), first_stage.stage,
-                        f"{first_stage.stage}: {len(near)} candidate(s) lie on it but at best {best:.0%} of "
-                        f"their pixels are on the truth (needs {min_on_truth:.0%})", tests)
+        return LineFate(
+            line_id,
+            (),
+            first_stage.stage,
+            f"{first_stage.stage}: {len(near)} candidate(s) lie on it but at best {best:.0%} of "
+            f"their pixels are on the truth (needs {min_on_truth:.0%})",
+            tests,
+        )
     if tests:
         detail = ", ".join(f"{t} ({n} px)" for t, n in rejected.most_common())
-        return LineFate(line_id, (), first_stage.stage, f"rejected by {first_stage.stage} test(s): {detail}", tests)
+        return LineFate(
+            line_id,
+            (),
+            first_stage.stage,
+            f"rejected by {first_stage.stage} test(s): {detail}",
+            tests,
+        )
     evidence = run.evidence
     if evidence is None:
-        return LineFate(line_id, (), first_stage.stage, f"not found by {first_stage.stage} (no feature maps saved)")
+        return LineFate(
+            line_id,
+            (),
+            first_stage.stage,
+            f"not found by {first_stage.stage} (no feature maps saved)",
+        )
     band2 = band.reshape(run.shape)
     if _components_on(evidence.labels, band2):
-        return LineFate(line_id, (), first_stage.stage,
-                        f"{first_stage.stage}: its edge components gave no candidate (no rejection record)")
+        return LineFate(
+            line_id,
+            (),
+            first_stage.stage,
+            f"{first_stage.stage}: its edge components gave no candidate (no rejection record)",
+        )
     if _components_on(evidence.labels_initial, band2):
-        return LineFate(line_id, (), "feature extraction",
-                        "feature extraction: cut apart (the pieces " "after the direction cut are below MinCCSize)")
+        return LineFate(
+            line_id,
+            (),
+            "feature extraction",
+            "feature extraction: cut apart (the pieces "
+            "after the direction cut are below MinCCSize)",
+        )
     edge_px = int(np.count_nonzero(evidence.edge_map_initial & band2))
     if edge_px:
-        return LineFate(line_id, (), "feature extraction",
-                        f"feature extraction: never an edge component ({edge_px} edge px on it, in components "
-                        "below MinCCSize)")
+        return LineFate(
+            line_id,
+            (),
+            "feature extraction",
+            f"feature extraction: never an edge component ({edge_px} edge px on it, in components "
+            "below MinCCSize)",
+        )
     return LineFate(line_id, (), "feature extraction", "feature extraction: no edge pixels on it")
 
 
@@ -339,7 +422,11 @@ class StageSummary:
 
     @property
     def accuracy(self) -> float:
-        return _ratio(self.TP + self.TN, self.P + self.N) if self.N is not None and self.TN is not None else math.nan
+        return (
+            _ratio(self.TP + self.TN, self.P + self.N)
+            if self.N is not None and self.TN is not None
+            else math.nan
+        )
 
     @property
     def pixel_f(self) -> float:
@@ -357,9 +444,14 @@ def summarise(evaluations: Sequence[PairEvaluation]) -> tuple[StageSummary, ...]
     out = []
     for stage in evaluations[0].stages:
         px = [e.pixels[e.stages.index(stage)] for e in evaluations]
-        pixel = PixelScore(sum(p.detected for p in px), sum(p.matched_detected for p in px),
-                           sum(p.truth for p in px), sum(p.matched_truth for p in px),
-                           float(np.mean([p.max_dist_px for p in px])), px[0].method)
+        pixel = PixelScore(
+            sum(p.detected for p in px),
+            sum(p.matched_detected for p in px),
+            sum(p.truth for p in px),
+            sum(p.matched_truth for p in px),
+            float(np.mean([p.max_dist_px for p in px])),
+            px[0].method,
+        )
         out.append(summarise_counts([e.count(stage) for e in evaluations], pixel))
     return tuple(out)
 
@@ -375,9 +467,17 @@ def summarise_counts(rows: Sequence[StageCounts], pixel: PixelScore | None = Non
     ns = [r.N for r in rows if r.N is not None]
     tns = [r.TN for r in rows if r.TN is not None]
     later = len(ns) == len(tns) == len(rows)
-    return StageSummary(rows[0].stage, len(rows), sum(r.P for r in rows), sum(r.TP for r in rows),
-                        sum(r.FN for r in rows), sum(r.FP for r in rows),
-                        sum(ns) if later else None, sum(tns) if later else None, pixel)
+    return StageSummary(
+        rows[0].stage,
+        len(rows),
+        sum(r.P for r in rows),
+        sum(r.TP for r in rows),
+        sum(r.FN for r in rows),
+        sum(r.FP for r in rows),
+        sum(ns) if later else None,
+        sum(tns) if later else None,
+        pixel,
+    )
 
 
 @dataclass(frozen=True)
@@ -405,5 +505,6 @@ def compare_stages(summaries: Sequence[StageSummary]) -> tuple[Comparison, ...]:
     if not summaries:
         return ()
     first = summaries[0]
-    return tuple(Comparison(s.stage, first.FPPI, s.FPPI, first.FPPEL, s.FPPEL) for s in summaries[1:])
-
+    return tuple(
+        Comparison(s.stage, first.FPPI, s.FPPI, first.FPPEL, s.FPPEL) for s in summaries[1:]
+    )

@@ -55,20 +55,25 @@ def centre_stroke(pixels: np.ndarray, shape: tuple[int, int]) -> Stroke:
     # the ends pulled in by half the width: the stroke's round caps reach the line's ends
     half = min(width / 2, length / 2)
     centres[0, 0], centres[-1, 0] = lo + half, hi - half
-    simple = cv2.approxPolyDP(centres.astype(np.float32).reshape(-1, 1, 2), 0.5, False).reshape(-1, 2)
+    simple = cv2.approxPolyDP(centres.astype(np.float32).reshape(-1, 1, 2), 0.5, False).reshape(
+        -1, 2
+    )
     xy = mean + simple[:, :1] * d + simple[:, 1:] * n
     return Stroke("polyline", tuple((float(x), float(y)) for x, y in xy), width)
 
 
-def on_truth(detection: Detection, band: np.ndarray, min_on_truth: float = DEFAULT_MIN_ON_TRUTH) -> bool:
+def on_truth(
+    detection: Detection, band: np.ndarray, min_on_truth: float = DEFAULT_MIN_ON_TRUTH
+) -> bool:
     """Chapter 4's correct detection: at least ``min_on_truth`` of its pixels on the tolerance
     ``band``."""
     n = detection.pixels.size
     return n > 0 and float(band.ravel()[detection.pixels].sum()) / n >= min_on_truth - 1e-12
 
 
-def with_detections(truth: Truth, detections: Sequence[Detection],
-                    tolerance_px: int = DEFAULT_TOLERANCE_PX) -> tuple[Truth, tuple[int, ...]]:
+def with_detections(
+    truth: Truth, detections: Sequence[Detection], tolerance_px: int = DEFAULT_TOLERANCE_PX
+) -> tuple[Truth, tuple[int, ...]]:
     """``truth`` plus one new line per detection not already on it (nor on a line added before it);
     returns it and the ids of the detections added."""
     band = tolerance_band(truth.instance_mask() != 0, tolerance_px)
@@ -92,11 +97,16 @@ def _add_band(band: np.ndarray, stroke: Stroke, radius: int) -> None:
     pts = stroke.points_array()
     pad = stroke.width / 2 + radius + 2
     x0, y0 = (max(int(np.floor(v)), 0) for v in pts.min(axis=0) - pad)
-    x1, y1 = min(int(np.ceil(pts[:, 0].max() + pad)) + 1, w), min(int(np.ceil(pts[:, 1].max() + pad)) + 1, h)
+    x1, y1 = (
+        min(int(np.ceil(pts[:, 0].max() + pad)) + 1, w),
+        min(int(np.ceil(pts[:, 1].max() + pad)) + 1, h),
+    )
     if x1 <= x0 or y1 <= y0:
         return
     canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
-    Stroke(stroke.kind, tuple((x - x0, y - y0) for x, y in stroke.points), stroke.width).draw(canvas, 1)
+    Stroke(stroke.kind, tuple((x - x0, y - y0) for x, y in stroke.points), stroke.width).draw(
+        canvas, 1
+    )
     band[y0:y1, x0:x1] |= tolerance_band(canvas, radius)
 
 
@@ -127,13 +137,20 @@ class PreAnnotation:
     skipped."""
 
     truths: dict[str, Truth] = field(default_factory=dict)
-    added: dict[str, int] = field(default_factory=dict)      # pair id -> lines added
-    skipped: dict[str, str] = field(default_factory=dict)    # pair id -> reason
+    added: dict[str, int] = field(default_factory=dict)  # pair id -> lines added
+    skipped: dict[str, str] = field(default_factory=dict)  # pair id -> reason
 
 
-def preannotate(run, stage: str, pair_ids: Sequence[str], truth_of: Callable[[str], Truth | None],
-                image_size: Callable[[str], tuple[int, int]], include_annotated: bool = False,
-                progress=None, cancel=None) -> PreAnnotation:
+def preannotate(
+    run,
+    stage: str,
+    pair_ids: Sequence[str],
+    truth_of: Callable[[str], Truth | None],
+    image_size: Callable[[str], tuple[int, int]],
+    include_annotated: bool = False,
+    progress=None,
+    cancel=None,
+) -> PreAnnotation:
     """Truth from a run (:class:`annotations.run_records.RunRecord`) for ``pair_ids``.
 
     ``truth_of(pair_id)`` is the pair's current truth (None: none yet); a pair with lines is skipped
@@ -151,15 +168,21 @@ def preannotate(run, stage: str, pair_ids: Sequence[str], truth_of: Callable[[st
             continue
         status = run.status(pair_id)
         if status is None or status.status != "done":
-            out.skipped[pair_id] = "no result in this run" if status is None else "the run failed on it"
+            out.skipped[pair_id] = (
+                "no result in this run" if status is None else "the run failed on it"
+            )
             continue
         detections, shape = result_detections(run.load_pair(pair_id), stage)
         size = (shape[1], shape[0])
         w, h = truth.image_size if truth is not None else image_size(pair_id)
         if (w, h) != size:
-            out.skipped[pair_id] = f"the run's images are {size[0]}x{size[1]} px, the pair's {w}x{h}"
+            out.skipped[pair_id] = (
+                f"the run's images are {size[0]}x{size[1]} px, the pair's {w}x{h}"
+            )
             continue
-        new, added = with_detections(truth if truth is not None else Truth(pair_id, size), detections)
+        new, added = with_detections(
+            truth if truth is not None else Truth(pair_id, size), detections
+        )
         if not added:
             out.skipped[pair_id] = "no detection to add"
             continue

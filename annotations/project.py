@@ -57,8 +57,10 @@ _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 def check_name(name: str, what: str) -> str:
     """Pair ids and run names become file names: letters, digits, ``_ . -``."""
     if not isinstance(name, str) or not _ID.match(name):
-        raise InputError(f"{what} {name!r} must start with a letter or digit and contain only "
-                         "letters, digits, '_', '.' and '-'")
+        raise InputError(
+            f"{what} {name!r} must start with a letter or digit and contain only "
+            "letters, digits, '_', '.' and '-'"
+        )
     return name
 
 
@@ -107,11 +109,20 @@ class PairEntry:
     source: dict | None = None  # left_frame, right_frame, left_time, right_time (any may be null)
     truth: str | None = None
     extra: dict = field(default_factory=dict, compare=False, repr=False)
-    external: bool = False  # images outside the project folder (absolute paths), added explicitly, read only
+    external: bool = (
+        False  # images outside the project folder (absolute paths), added explicitly, read only
+    )
 
     def to_json(self) -> dict:
-        doc = {"id": self.id, "left": self.left, "right": self.right, "rectified": self.rectified,
-               "source": self.source, "truth": self.truth, **self.extra}
+        doc = {
+            "id": self.id,
+            "left": self.left,
+            "right": self.right,
+            "rectified": self.rectified,
+            "source": self.source,
+            "truth": self.truth,
+            **self.extra,
+        }
         return {**doc, "external": True} if self.external else doc
 
 
@@ -125,7 +136,12 @@ class RunEntry:
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def to_json(self) -> dict:
-        return {"name": self.name, "folder": self.folder, "parameters": self.parameters, **self.extra}
+        return {
+            "name": self.name,
+            "folder": self.folder,
+            "parameters": self.parameters,
+            **self.extra,
+        }
 
 
 @dataclass(frozen=True)
@@ -179,7 +195,9 @@ class Project:
 
     def pairs_without_truth(self) -> tuple[str, ...]:
         """Pairs with no truth file (their truth paths were checked when read or recorded)."""
-        return tuple(p.id for p in self.pairs if p.truth is None or not (self.folder / p.truth).is_file())
+        return tuple(
+            p.id for p in self.pairs if p.truth is None or not (self.folder / p.truth).is_file()
+        )
 
     def calibration(self):
         """The rig's :class:`~pipeline.calibration.StereoCalibration`."""
@@ -220,7 +238,9 @@ class Project:
             return None
         truth = load_truth(path)
         if truth.pair_id != pair_id:
-            raise InputError(f"{path}: the truth is for pair {truth.pair_id!r}, the project expects {pair_id!r}")
+            raise InputError(
+                f"{path}: the truth is for pair {truth.pair_id!r}, the project expects {pair_id!r}"
+            )
         return truth
 
     # --------------------------------------------------- changes (write and return the new project)
@@ -233,18 +253,29 @@ class Project:
         """:meth:`save` and return the project as written (with what other writers added)."""
         return ProjectStore(self.folder).save(self)
 
-    def add_pair(self, pair_id: str, left_rgb: np.ndarray, right_rgb: np.ndarray, source: dict | None = None,
-                 truth: Truth | None = None, rectified: bool = True) -> Project:
+    def add_pair(
+        self,
+        pair_id: str,
+        left_rgb: np.ndarray,
+        right_rgb: np.ndarray,
+        source: dict | None = None,
+        truth: Truth | None = None,
+        rectified: bool = True,
+    ) -> Project:
         """Write the pair's images (and truth) atomically, add it, save the project file."""
         check_name(pair_id, "pair id")
         if pair_id in self.pair_ids:
             raise InputError(f"project {self.name!r} already has a pair {pair_id!r}")
         for name, image in (("left", left_rgb), ("right", right_rgb)):
             if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
-                raise InputError(f"pair {pair_id}: the {name} image must be a non-empty (H, W[, 3]) array")
+                raise InputError(
+                    f"pair {pair_id}: the {name} image must be a non-empty (H, W[, 3]) array"
+                )
         if left_rgb.shape[:2] != right_rgb.shape[:2]:
-            raise InputError(f"pair {pair_id}: left {left_rgb.shape[:2]} and right {right_rgb.shape[:2]} "
-                             "images differ in size")
+            raise InputError(
+                f"pair {pair_id}: left {left_rgb.shape[:2]} and right {right_rgb.shape[:2]} "
+                "images differ in size"
+            )
         source = _check_source(source, f"pair {pair_id}")
         left, right = f"pairs/{pair_id}_left.png", f"pairs/{pair_id}_right.png"
         for rel, image in ((left, left_rgb), (right, right_rgb)):
@@ -256,8 +287,14 @@ class Project:
             return project.set_truth(pair_id, truth)
         return project.saved()
 
-    def add_external_pair(self, pair_id: str, left: str | Path, right: str | Path, rectified: bool = True,
-                          source: dict | None = None) -> Project:
+    def add_external_pair(
+        self,
+        pair_id: str,
+        left: str | Path,
+        right: str | Path,
+        rectified: bool = True,
+        source: dict | None = None,
+    ) -> Project:
         """Add a pair whose images stay where they are (outside the folder); they are read, never
         written."""
         check_name(pair_id, "pair id")
@@ -266,10 +303,19 @@ class Project:
         paths = [Path(p).resolve() for p in (left, right)]
         images = [read_image(p) for p in paths]
         if images[0].shape[:2] != images[1].shape[:2]:
-            raise InputError(f"pair {pair_id}: {paths[0]} {images[0].shape[:2]} and {paths[1]} "
-                             f"{images[1].shape[:2]} differ in size")
-        entry = PairEntry(pair_id, str(paths[0]), str(paths[1]), bool(rectified),
-                          _check_source(source, f"pair {pair_id}"), None, external=True)
+            raise InputError(
+                f"pair {pair_id}: {paths[0]} {images[0].shape[:2]} and {paths[1]} "
+                f"{images[1].shape[:2]} differ in size"
+            )
+        entry = PairEntry(
+            pair_id,
+            str(paths[0]),
+            str(paths[1]),
+            bool(rectified),
+            _check_source(source, f"pair {pair_id}"),
+            None,
+            external=True,
+        )
         return dataclasses.replace(self, pairs=self.pairs + (entry,)).saved()
 
     def set_truth(self, pair_id: str, truth: Truth) -> Project:
@@ -295,10 +341,16 @@ class Project:
         return dataclasses.replace(self, runs=runs).saved()
 
     def to_json(self) -> dict:
-        return {"format": PROJECT_FORMAT, "version": PROJECT_VERSION, "name": self.name,
-                "calibration": self.calibration_path, "footage": self.footage,
-                "pairs": [p.to_json() for p in self.pairs], "runs": [r.to_json() for r in self.runs],
-                **self.extra}
+        return {
+            "format": PROJECT_FORMAT,
+            "version": PROJECT_VERSION,
+            "name": self.name,
+            "calibration": self.calibration_path,
+            "footage": self.footage,
+            "pairs": [p.to_json() for p in self.pairs],
+            "runs": [r.to_json() for r in self.runs],
+            **self.extra,
+        }
 
 
 class ProjectStore:
@@ -332,9 +384,13 @@ class ProjectStore:
 
     def save(self, project: Project) -> Project:
         """Write ``project`` merged with the file on disk; returns the merged project."""
-        doc = saving("project file", self.file,
-                     lambda: merged_save(self.file, project.base, project.to_json(), self._read, self.KEYED,
-                                         "project file"))
+        doc = saving(
+            "project file",
+            self.file,
+            lambda: merged_save(
+                self.file, project.base, project.to_json(), self._read, self.KEYED, "project file"
+            ),
+        )
         return _project_from_doc(self._reader(), doc, self.folder)
 
     def changed(self, project: Project) -> bool:
@@ -412,8 +468,10 @@ def _path_field(reader: StrictReader, folder: Path, value: str | None, where: st
             inside_folder(folder, value)
         except InputError:
             why = _leaves(value) or "a link out"
-            raise reader.fail(where, f"{value!r} leaves the project folder ({why}); "
-                                     "every path must stay inside it") from None
+            raise reader.fail(
+                where,
+                f"{value!r} leaves the project folder ({why}); every path must stay inside it",
+            ) from None
 
 
 def _project_from_doc(reader: StrictReader, doc: dict, folder: Path) -> Project:
@@ -423,7 +481,9 @@ def _project_from_doc(reader: StrictReader, doc: dict, folder: Path) -> Project:
     _path_field(reader, folder, calibration, "calibration")
     footage = reader.get(doc, "footage", "", reader.obj, optional=True)
     if footage is not None:
-        external = reader.get(footage, "external", "footage", reader.boolean, optional=True, default=False)
+        external = reader.get(
+            footage, "external", "footage", reader.boolean, optional=True, default=False
+        )
         for key in ("left", "right", "calibration"):
             value = reader.get(footage, key, "footage", reader.nonempty_string, optional=True)
             if key == "calibration" or not external:
@@ -445,9 +505,17 @@ def _project_from_doc(reader: StrictReader, doc: dict, folder: Path) -> Project:
         parameters = reader.get(item, "parameters", at, reader.nonempty_string, optional=True)
         _path_field(reader, folder, run_folder, f"{at}.folder")
         _path_field(reader, folder, parameters, f"{at}.parameters")
-        runs.append(RunEntry(run_name, run_folder, parameters,
-                             extra_fields(item, ("name", "folder", "parameters"))))
-    extra = extra_fields(doc, ("format", "version", "name", "calibration", "footage", "pairs", "runs"))
+        runs.append(
+            RunEntry(
+                run_name,
+                run_folder,
+                parameters,
+                extra_fields(item, ("name", "folder", "parameters")),
+            )
+        )
+    extra = extra_fields(
+        doc, ("format", "version", "name", "calibration", "footage", "pairs", "runs")
+    )
     project = Project(folder, name, calibration, footage, tuple(pairs), tuple(runs), extra)
     return dataclasses.replace(project, base=project.to_json())
 
@@ -474,9 +542,17 @@ def _pair_from_json(reader: StrictReader, item: Any, at: str, folder: Path) -> P
         if not external:
             _path_field(reader, folder, value, f"{at}.{key}")
         elif reader.check_paths and not Path(value).is_absolute():
-            raise reader.fail(f"{at}.{key}", f"an external pair names its images by absolute path, "
-                                             f"got {value!r}")
+            raise reader.fail(
+                f"{at}.{key}", f"an external pair names its images by absolute path, got {value!r}"
+            )
     _path_field(reader, folder, truth, f"{at}.truth")
-    return PairEntry(pair_id, left, right, rectified, source, truth,
-                     extra_fields(item, ("id", "left", "right", "rectified", "source", "truth", "external")),
-                     external)
+    return PairEntry(
+        pair_id,
+        left,
+        right,
+        rectified,
+        source,
+        truth,
+        extra_fields(item, ("id", "left", "right", "rectified", "source", "truth", "external")),
+        external,
+    )

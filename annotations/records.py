@@ -34,8 +34,15 @@ class StrictReader:
             raise self.fail(where, f"must be an object, got {_kind(value)}")
         return value
 
-    def get(self, obj: dict, key: str, where: str, check: Callable[[Any, str], Any],
-            optional: bool = False, default: Any = None) -> Any:
+    def get(
+        self,
+        obj: dict,
+        key: str,
+        where: str,
+        check: Callable[[Any, str], Any],
+        optional: bool = False,
+        default: Any = None,
+    ) -> Any:
         """``check(obj[key])``; a missing key is an error unless ``optional``; null passes when
         optional."""
         at = f"{where}.{key}" if where else key
@@ -63,7 +70,11 @@ class StrictReader:
         return value
 
     def number(self, value: Any, where: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or not math.isfinite(value)
+        ):
             raise self.fail(where, f"must be a finite number, got {_kind(value)}")
         return float(value)
 
@@ -87,13 +98,17 @@ class StrictReader:
         if not isinstance(doc, dict):
             raise self.fail("", f"not a {fmt} file (the top level must be an object)")
         if doc.get("format") != fmt:
-            raise self.fail("format", f"not a {fmt} file (\"format\" is {doc.get('format')!r}, "
-                                      f"expected \"{fmt}\")")
+            raise self.fail(
+                "format", f'not a {fmt} file ("format" is {doc.get("format")!r}, expected "{fmt}")'
+            )
         found = doc.get("version")
         if isinstance(found, bool) or not isinstance(found, int):
             raise self.fail("version", f"must be a whole number, got {_kind(found)}")
         if found > version:
-            raise self.fail("version", f"version {found} is newer than this build reads ({version}); update catenary")
+            raise self.fail(
+                "version",
+                f"version {found} is newer than this build reads ({version}); update catenary",
+            )
         if found < 1:
             raise self.fail("version", f"unsupported version {found}")
         return doc
@@ -129,5 +144,7 @@ def saving(kind: str, path: str | Path, write: Callable[[], Any]) -> Any:
     try:
         return write()
     except OSError as exc:
-        raise InputError(f"{path}: could not save the {kind} ({exc.strerror or exc}); "
-                         "the previous file is unchanged") from exc
+        raise InputError(
+            f"{path}: could not save the {kind} ({exc.strerror or exc}); "
+            "the previous file is unchanged"
+        ) from exc

@@ -49,8 +49,12 @@ def load_marks(run_folder: str | Path) -> dict[Key, str]:
         mark = reader.get(item, "mark", at, reader.string)
         if mark not in MARKS:
             raise reader.fail(f"{at}.mark", f"must be one of {', '.join(MARKS)}, got {mark!r}")
-        key = (reader.get(item, "pair", at, reader.nonempty_string), reader.get(item, "stage", at,
-               reader.nonempty_string), kind, reader.get(item, "id", at, reader.integer))
+        key = (
+            reader.get(item, "pair", at, reader.nonempty_string),
+            reader.get(item, "stage", at, reader.nonempty_string),
+            kind,
+            reader.get(item, "id", at, reader.integer),
+        )
         marks[key] = mark
     return marks
 
@@ -59,9 +63,16 @@ def save_marks(run_folder: str | Path, marks: dict[Key, str]) -> Path:
     """Write every mark atomically (sorted, so the file diffs well)."""
     for key, mark in marks.items():
         if mark not in MARKS:
-            raise InputError(f"review mark of {key} must be one of {', '.join(MARKS)}, got {mark!r}")
-    doc = {"format": MARKS_FORMAT, "version": MARKS_VERSION,
-           "marks": [{"pair": p, "stage": s, "kind": k, "id": int(i), "mark": marks[(p, s, k, i)]}
-                     for p, s, k, i in sorted(marks)]}
+            raise InputError(
+                f"review mark of {key} must be one of {', '.join(MARKS)}, got {mark!r}"
+            )
+    doc = {
+        "format": MARKS_FORMAT,
+        "version": MARKS_VERSION,
+        "marks": [
+            {"pair": p, "stage": s, "kind": k, "id": int(i), "mark": marks[(p, s, k, i)]}
+            for p, s, k, i in sorted(marks)
+        ],
+    }
     path = marks_path(run_folder)
     return saving("review marks", path, lambda: atomic_write_json(path, doc))

@@ -72,9 +72,12 @@ def flat_box(pixels: np.ndarray, width: int) -> Box | None:
     return int(ys.min()), int(ys.max()) + 1, int(xs.min()), int(xs.max()) + 1
 
 
-def error_overlay(shape: tuple[int, int], items: Sequence[ErrorItem],
-                  detections: Mapping[int, Detection], view: TruthView
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def error_overlay(
+    shape: tuple[int, int],
+    items: Sequence[ErrorItem],
+    detections: Mapping[int, Detection],
+    view: TruthView,
+) -> tuple[np.ndarray, np.ndarray]:
     """RGBA overlay of ``items`` (FP red, TP green on their pixels, FN blue on the true line,
     the truth band faint white) and the pick image: k + 1 where item k lies (an FN's line
     widened by 3 px so a click near it counts)."""
@@ -96,13 +99,22 @@ def error_overlay(shape: tuple[int, int], items: Sequence[ErrorItem],
     return rgba, pick
 
 
-def selection_outline(shape: tuple[int, int], item: ErrorItem, record: PairRun | None,
-                      view: TruthView) -> np.ndarray:
+def selection_outline(
+    shape: tuple[int, int], item: ErrorItem, record: PairRun | None, view: TruthView
+) -> np.ndarray:
     """RGBA: a yellow 3 px outline around the selected item's detection (FP, TP) or true line."""
     outline = np.zeros((*shape, 4), np.uint8)
     if item.kind in ("FP", "TP"):
-        d = next((d for r in (record.stages if record is not None else ()) if r.stage == item.stage
-                  for d in r.detections if d.id == item.ident), None)
+        d = next(
+            (
+                d
+                for r in (record.stages if record is not None else ())
+                if r.stage == item.stage
+                for d in r.detections
+                if d.id == item.ident
+            ),
+            None,
+        )
         mask, box = (d.mask(shape), flat_box(d.pixels, shape[1])) if d is not None else (None, None)
     else:
         mask, box = view.masks.get(item.ident), view.boxes.get(item.ident)
@@ -117,7 +129,7 @@ def pick_at(pick: np.ndarray, x: float, y: float, radius: int = PICK_RADIUS_PX) 
     """Index of the item of :func:`error_overlay`'s pick image nearest (x, y) within ``radius``."""
     xi, yi = int(round(x)), int(round(y))
     top, left = max(yi - radius, 0), max(xi - radius, 0)
-    crop = pick[top:yi + radius + 1, left:xi + radius + 1]
+    crop = pick[top : yi + radius + 1, left : xi + radius + 1]
     ys, xs = np.nonzero(crop)
     if not len(ys):
         return None
@@ -132,17 +144,26 @@ def table6_rows(summaries: Sequence[StageSummary]) -> list[Table6Row]:
     rows: list[Table6Row] = []
     for s in summaries:
         c = comparisons.get(s.stage)
-        rows.append((s.stage, s.FPPI, s.FPPEL, c.fppi_ratio if c else None,
-                     c.fppel_ratio if c else None))
+        rows.append(
+            (s.stage, s.FPPI, s.FPPEL, c.fppi_ratio if c else None, c.fppel_ratio if c else None)
+        )
     paper = PAPER_TABLE6
-    rows += [("dissertation 2D", paper["FPPI"][0], paper["FPPEL"][0], None, None),
-             ("dissertation 3D", paper["FPPI"][1], paper["FPPEL"][1], paper["FPPI"][2],
-              paper["FPPEL"][2])]
+    rows += [
+        ("dissertation 2D", paper["FPPI"][0], paper["FPPEL"][0], None, None),
+        (
+            "dissertation 3D",
+            paper["FPPI"][1],
+            paper["FPPEL"][1],
+            paper["FPPI"][2],
+            paper["FPPEL"][2],
+        ),
+    ]
     return rows
 
 
-def score_pairs(todo: Mapping[str, tuple[PairRun, Truth]], progress=None,
-                cancel=None) -> dict[str, PairEvaluation]:
+def score_pairs(
+    todo: Mapping[str, tuple[PairRun, Truth]], progress=None, cancel=None
+) -> dict[str, PairEvaluation]:
     """Score each pair's record against its truth (chapter 4), with progress and cancel."""
     out = {}
     for k, (pair_id, (record, truth)) in enumerate(todo.items()):

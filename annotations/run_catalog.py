@@ -41,7 +41,11 @@ class RunInfo:
 
     @property
     def summary(self) -> str:
-        return parameters_summary(self.parameters) if self.parameters is not None else "parameters unreadable"
+        return (
+            parameters_summary(self.parameters)
+            if self.parameters is not None
+            else "parameters unreadable"
+        )
 
     def label(self, pairs: int | None = None) -> str:
         """``name · date · N/M pairs · parameters`` for a selector."""
@@ -63,8 +67,11 @@ def parameters_summary(params: Parameters, base: Parameters | None = None, limit
     """The fields of ``params`` that differ from ``base`` (TABLE 7 defaults), by symbol: ``x=0.8,
     w=0.3``."""
     base = base or Parameters()
-    changed = [f"{f.metadata.get('symbol') or f.name}={_value(getattr(params, f.name))}"
-               for f in parameter_fields() if getattr(params, f.name) != getattr(base, f.name)]
+    changed = [
+        f"{f.metadata.get('symbol') or f.name}={_value(getattr(params, f.name))}"
+        for f in parameter_fields()
+        if getattr(params, f.name) != getattr(base, f.name)
+    ]
     if not changed:
         return "TABLE 7 defaults"
     more = f" and {len(changed) - limit} more" if len(changed) > limit else ""
@@ -73,8 +80,11 @@ def parameters_summary(params: Parameters, base: Parameters | None = None, limit
 
 def parameter_changes(a: Parameters, b: Parameters) -> list[tuple[str, str, str]]:
     """(field name, value in ``a``, value in ``b``) of every field the two sets differ in."""
-    return [(f.name, _value(getattr(a, f.name)), _value(getattr(b, f.name)))
-            for f in parameter_fields() if getattr(a, f.name) != getattr(b, f.name)]
+    return [
+        (f.name, _value(getattr(a, f.name)), _value(getattr(b, f.name)))
+        for f in parameter_fields()
+        if getattr(a, f.name) != getattr(b, f.name)
+    ]
 
 
 def _info(name: str, folder: Path) -> RunInfo:
@@ -151,8 +161,11 @@ def run_for(project: Project, current: str | None, params: Parameters) -> RunCho
     other = run_with_parameters(runs, params)
     if other is not None:
         return RunChoice(other, False, f"run {other!r} was made with these parameters")
-    why = (f"run {current!r} cannot be read ({info.error})" if info.error else
-           f"run {current!r} was made with other parameters ({info.summary})")
+    why = (
+        f"run {current!r} cannot be read ({info.error})"
+        if info.error
+        else f"run {current!r} was made with other parameters ({info.summary})"
+    )
     return RunChoice(suggest_run_name(project, runs), True, why)
 
 
@@ -163,7 +176,9 @@ def check_new_run(project: Project, name: str, params: Parameters) -> None:
     if (folder / RUN_FILE).is_file():
         info = _info(name, folder)
         if info.error is not None or info.parameters != params:
-            raise InputError(f"run {name!r} already holds results of other parameters; pick another name")
+            raise InputError(
+                f"run {name!r} already holds results of other parameters; pick another name"
+            )
 
 
 @dataclass(frozen=True)
@@ -179,9 +194,17 @@ class LoadedRun:
     errors: dict[str, str]
 
 
-def load_run_results(project: Project, name: str, truths: dict[str, Truth] | None = None,
-                     first: Sequence[str] = (), on_pair=None, pixel_method: str = "bipartite",
-                     pair_ids: Sequence[str] | None = None, progress=None, cancel=None) -> LoadedRun:
+def load_run_results(
+    project: Project,
+    name: str,
+    truths: dict[str, Truth] | None = None,
+    first: Sequence[str] = (),
+    on_pair=None,
+    pixel_method: str = "bipartite",
+    pair_ids: Sequence[str] | None = None,
+    progress=None,
+    cancel=None,
+) -> LoadedRun:
     """Read run ``name``'s pair records and score them (chapter 4) against ``truths`` or the truth
     files.
 
@@ -195,9 +218,14 @@ def load_run_results(project: Project, name: str, truths: dict[str, Truth] | Non
     if record is None:
         raise InputError(f"project {project.name!r} has no run {name!r}")
     params = record.load_parameters()
-    errors = {p.id: p.error or "failed" for p in record.pairs
-              if p.status == "failed" and p.id in project.pair_ids}
-    done = [p for p in project.pair_ids if p in record.done() and (pair_ids is None or p in pair_ids)]
+    errors = {
+        p.id: p.error or "failed"
+        for p in record.pairs
+        if p.status == "failed" and p.id in project.pair_ids
+    }
+    done = [
+        p for p in project.pair_ids if p in record.done() and (pair_ids is None or p in pair_ids)
+    ]
     done = [p for p in first if p in done] + [p for p in done if p not in first]
     records, evaluations = {}, {}
     for i, pid in enumerate(done):
@@ -220,4 +248,3 @@ def load_run_results(project: Project, name: str, truths: dict[str, Truth] | Non
             on_pair(pid, run, evaluations.get(pid), None)
     report(progress, 1.0, f"run {name}: {len(records)} pair(s) read", cancel)
     return LoadedRun(name, record, params, records, evaluations, errors)
-

@@ -87,8 +87,9 @@ def _found_at_end(evaluation: PairEvaluation) -> set[int]:
     return set(evaluation.scores[-1].detected_line_ids)
 
 
-def compare_evaluations(name_a: str, a: Mapping[str, PairEvaluation], name_b: str,
-                        b: Mapping[str, PairEvaluation]) -> RunComparison:
+def compare_evaluations(
+    name_a: str, a: Mapping[str, PairEvaluation], name_b: str, b: Mapping[str, PairEvaluation]
+) -> RunComparison:
     """Compare two runs' evaluations of the same truth on the pairs both have."""
     pairs = tuple(p for p in a if p in b)
     if not pairs:
@@ -101,18 +102,41 @@ def compare_evaluations(name_a: str, a: Mapping[str, PairEvaluation], name_b: st
         fates_b = {f.line_id: f for f in eb.line_fates}
         for line_id in sorted(found_a ^ found_b):
             fate = fates_b.get(line_id) if line_id in found_a else fates_a.get(line_id)
-            changes.append(FateChange(pid, line_id, line_id in found_a, line_id in found_b,
-                                      fate.lost_at if fate else None, fate.reason if fate else "not found"))
+            changes.append(
+                FateChange(
+                    pid,
+                    line_id,
+                    line_id in found_a,
+                    line_id in found_b,
+                    fate.lost_at if fate else None,
+                    fate.reason if fate else "not found",
+                )
+            )
         ca, cb = ea.counts[-1], eb.counts[-1]
         deltas.append(PairDelta(pid, ca.TP, cb.TP, ca.FP, cb.FP, ca.FN, cb.FN))
-    skipped = tuple((p, f"only in run {name_a}") for p in a if p not in b) + \
-        tuple((p, f"only in run {name_b}") for p in b if p not in a)
-    return RunComparison(name_a, name_b, pairs, summarise([a[p] for p in pairs]),
-                         summarise([b[p] for p in pairs]), tuple(changes), tuple(deltas), skipped)
+    skipped = tuple((p, f"only in run {name_a}") for p in a if p not in b) + tuple(
+        (p, f"only in run {name_b}") for p in b if p not in a
+    )
+    return RunComparison(
+        name_a,
+        name_b,
+        pairs,
+        summarise([a[p] for p in pairs]),
+        summarise([b[p] for p in pairs]),
+        tuple(changes),
+        tuple(deltas),
+        skipped,
+    )
 
 
-def compare_runs(project: Project, name_a: str, name_b: str, pair_ids: Sequence[str] | None = None,
-                 progress=None, cancel=None) -> RunComparison:
+def compare_runs(
+    project: Project,
+    name_a: str,
+    name_b: str,
+    pair_ids: Sequence[str] | None = None,
+    progress=None,
+    cancel=None,
+) -> RunComparison:
     """Score runs ``name_a`` and ``name_b`` of ``project`` on the pairs both have done and with
     truth; compare them."""
     if name_a == name_b:
@@ -128,7 +152,9 @@ def compare_runs(project: Project, name_a: str, name_b: str, pair_ids: Sequence[
     done = [set(r.done()) for r in records.values()]
     common = [p for p in wanted if p not in without_truth and all(p in d for d in done)]
     if not common:
-        raise InputError(f"runs {name_a!r} and {name_b!r} have no pair with ground truth done by both")
+        raise InputError(
+            f"runs {name_a!r} and {name_b!r} have no pair with ground truth done by both"
+        )
     evaluations: dict[str, dict[str, PairEvaluation]] = {name_a: {}, name_b: {}}
     steps = 2 * len(common)
     for i, pid in enumerate(common):
@@ -139,6 +165,9 @@ def compare_runs(project: Project, name_a: str, name_b: str, pair_ids: Sequence[
             evaluations[name][pid] = evaluate_pair(records[name].load_pair(pid), truth)
     report(progress, 1.0, "compared", cancel)
     out = compare_evaluations(name_a, evaluations[name_a], name_b, evaluations[name_b])
-    skipped = tuple((p, "no ground truth" if p in without_truth else "not done by both runs")
-                    for p in wanted if p not in common)
+    skipped = tuple(
+        (p, "no ground truth" if p in without_truth else "not done by both runs")
+        for p in wanted
+        if p not in common
+    )
     return replace(out, skipped=skipped)

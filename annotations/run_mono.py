@@ -34,37 +34,46 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 
 
 MONO_OUTPUT_SUFFIXES = ("_lines", "_overlay")
-"""``catenary detect --mono`` writes ``<name>_lines.png`` and ``<name>_overlay.png`` beside ``<name>_lines.json``."""
+"""``catenary detect --mono`` writes ``<name>_lines.png`` and ``<name>_overlay.png`` beside
+``<name>_lines.json``."""
 
 
 def is_mono_output(path: Path) -> bool:
-    """Whether ``path`` is an image ``catenary detect --mono`` wrote (its ``<name>_lines.json`` is beside it)."""
+    """Whether ``path`` is an image ``catenary detect --mono`` wrote (its ``<name>_lines.json`` is
+    beside it)."""
     for suffix in MONO_OUTPUT_SUFFIXES:
         if path.suffix.lower() == ".png" and path.stem.endswith(suffix):
-            return (path.parent / f"{path.stem[:-len(suffix)]}_lines.json").is_file()
+            return (path.parent / f"{path.stem[: -len(suffix)]}_lines.json").is_file()
     return False
 
 
 def mono_images(folder: str | Path) -> dict[str, Path]:
-    """Images of a folder by name (file stem), sorted; ``catenary detect --mono`` outputs are not images."""
+    """Images of a folder by name (file stem), sorted; ``catenary detect --mono`` outputs are not
+    images."""
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{folder}: no such image folder")
-    files = [p for p in sorted(folder.iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()]
+    files = [
+        p for p in sorted(folder.iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()
+    ]
     images: dict[str, Path] = {}
     outputs = 0
     for path in files:
         if is_mono_output(path):
             outputs += 1
         elif path.stem in images:
-            raise InputError(f"{folder}: {images[path.stem].name} and {path.name} have the same name; "
-                             "results and ground truth are matched by name, keep one of them")
+            raise InputError(
+                f"{folder}: {images[path.stem].name} and {path.name} have the same name; "
+                "results and ground truth are matched by name, keep one of them"
+            )
         else:
             images[path.stem] = path
     if not images:
         if outputs:
-            raise InputError(f"{folder} holds `catenary detect --mono` results but no images: give the "
-                             "photographs' folder as --images and this one as --pred")
+            raise InputError(
+                f"{folder} holds `catenary detect --mono` results but no images: give the "
+                "photographs' folder as --images and this one as --pred"
+            )
         raise InputError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)})")
     return images
 
@@ -80,7 +89,8 @@ def mono_truth_path(gt_folder: Path, name: str, fmt: str) -> Path:
 
 
 def load_mono_truth(path: Path, fmt: str) -> np.ndarray:
-    """16-bit instance ids of a monocular truth file: BSDS .mat boundaries or a mask PNG (binary: by components)."""
+    """16-bit instance ids of a monocular truth file: BSDS .mat boundaries or a mask PNG (binary: by
+    components)."""
     from .formats import import_bsds_mat, import_mask_png
 
     truth = import_bsds_mat(path) if fmt == "bsds" else import_mask_png(path)
@@ -88,16 +98,22 @@ def load_mono_truth(path: Path, fmt: str) -> np.ndarray:
 
 
 def mono_prediction(pred_folder: Path, name: str) -> PairRun:
-    """A monocular run's lines of one image: ``<name>_lines.png`` (16-bit ids, one detection per id)."""
+    """A monocular run's lines of one image: ``<name>_lines.png`` (16-bit ids, one detection per
+    id)."""
     path = pred_folder / f"{name}_lines.png"
     image = read_image(path, "unchanged")
     if image.ndim != 2:
-        raise FileFormatError(path, f"must be a one-channel instance image, has {image.shape[2]} channels")
-    return PairRun(name, image.shape, (StageRecord("2D detection", detections_from_instance_mask(image)),))
+        raise FileFormatError(
+            path, f"must be a one-channel instance image, has {image.shape[2]} channels"
+        )
+    return PairRun(
+        name, image.shape, (StageRecord("2D detection", detections_from_instance_mask(image)),)
+    )
 
 
-def mono_pair_source(images_folder: str | Path, gt_folder: str | Path, fmt: str,
-                     pred_folder: str | Path) -> PairSource:
+def mono_pair_source(
+    images_folder: str | Path, gt_folder: str | Path, fmt: str, pred_folder: str | Path
+) -> PairSource:
     """The pair source of a monocular run folder (``<name>_lines.png`` or saved run records)."""
     images = mono_images(images_folder)
     pred, gt = Path(pred_folder), Path(gt_folder)
@@ -105,13 +121,16 @@ def mono_pair_source(images_folder: str | Path, gt_folder: str | Path, fmt: str,
     def source(name: str):
         truth = truth_line_masks(load_mono_truth(mono_truth_path(gt, name, fmt), fmt))
         return read_image(images[name]), truth, _mono_run(pred, name)
+
     return source
 
 
 def _check_truth_size(path: Path, truth: np.ndarray, shape: tuple[int, int], what: str) -> None:
     if tuple(truth.shape[:2]) != tuple(shape[:2]):
-        raise InputError(f"{path}: the ground truth is {truth.shape[1]}x{truth.shape[0]} px, {what} "
-                         f"{shape[1]}x{shape[0]} px (the ground truth of another image?)")
+        raise InputError(
+            f"{path}: the ground truth is {truth.shape[1]}x{truth.shape[0]} px, {what} "
+            f"{shape[1]}x{shape[0]} px (the ground truth of another image?)"
+        )
 
 
 def _mono_run(pred: Path, name: str) -> PairRun:
@@ -119,12 +138,21 @@ def _mono_run(pred: Path, name: str) -> PairRun:
     return load_pair_run(record) if record.is_file() else mono_prediction(pred, name)
 
 
-def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "bsds",
-                  pred_folder: str | Path | None = None, out_folder: str | Path | None = None,
-                  params: Parameters | None = None, tolerance_px: int = DEFAULT_TOLERANCE_PX,
-                  min_on_truth: float = DEFAULT_MIN_ON_TRUTH, max_dist: float = BSDS_MAX_DIST,
-                  pixel_method: str = "bipartite", skip_missing: bool = False, progress=None,
-                  cancel=None) -> Evaluation:
+def evaluate_mono(
+    images_folder: str | Path,
+    gt_folder: str | Path,
+    fmt: str = "bsds",
+    pred_folder: str | Path | None = None,
+    out_folder: str | Path | None = None,
+    params: Parameters | None = None,
+    tolerance_px: int = DEFAULT_TOLERANCE_PX,
+    min_on_truth: float = DEFAULT_MIN_ON_TRUTH,
+    max_dist: float = BSDS_MAX_DIST,
+    pixel_method: str = "bipartite",
+    skip_missing: bool = False,
+    progress=None,
+    cancel=None,
+) -> Evaluation:
     """Score monocular detections of the images in ``images_folder`` against ``gt_folder``.
 
     ``fmt``: ``"bsds"`` (``<name>.mat``, PLD-UAV) or ``"mask"`` (``<name>.png``).
@@ -142,22 +170,33 @@ def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "
     if not gt_folder.is_dir():
         raise InputError(f"{gt_folder}: no such ground-truth folder")
     if pred_folder is None and out_folder is None:
-        raise InputError("evaluate_mono needs a prediction folder or an output folder to run the detector into")
+        raise InputError(
+            "evaluate_mono needs a prediction folder or an output folder to run the detector into"
+        )
     pred = Path(pred_folder) if pred_folder is not None else None
     if pred is not None and not pred.is_dir():
         raise InputError(f"{pred}: no such prediction folder")
     no_truth = [n for n in images if not mono_truth_path(gt_folder, n, fmt).is_file()]
-    no_pred = [n for n in images if pred is not None and not (pred / f"{n}_lines.png").is_file()
-               and not (pred / "pairs" / f"{n}.json").is_file()]
+    no_pred = [
+        n
+        for n in images
+        if pred is not None
+        and not (pred / f"{n}_lines.png").is_file()
+        and not (pred / "pairs" / f"{n}.json").is_file()
+    ]
     if (no_truth or no_pred) and not skip_missing:
         parts = []
         if no_truth:
             wanted = mono_truth_path(gt_folder, "NAME", fmt).name
-            parts.append(f"images without ground truth in {gt_folder} (expected {wanted} for image NAME): "
-                         f"{_names(no_truth)}")
+            parts.append(
+                f"images without ground truth in {gt_folder} (expected {wanted} for image NAME): "
+                f"{_names(no_truth)}"
+            )
             if len(no_truth) == len(images):
                 found = sorted(p.name for p in gt_folder.iterdir() if p.is_file())
-                parts[-1] += (f"; the folder holds {_names(found, 4)}" if found else "; the folder is empty")
+                parts[-1] += (
+                    f"; the folder holds {_names(found, 4)}" if found else "; the folder is empty"
+                )
         if no_pred:
             parts.append(f"images without <name>_lines.png in {pred}: {_names(no_pred)}")
         raise InputError("; ".join(parts) + " (or pass --skip-missing)")
@@ -165,11 +204,14 @@ def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "
     detect: Detector | None = None
     if pred is None:
         from pipeline.run import run_mono
+
         detect = run_mono
         params = params or Parameters()
         assert out_folder is not None  # checked above
         pred = Path(out_folder)
-        saving("parameters", pred / "parameters.json", lambda: params.save(pred / "parameters.json"))
+        saving(
+            "parameters", pred / "parameters.json", lambda: params.save(pred / "parameters.json")
+        )
     items = []
     for i, name in enumerate(names):
         report(progress, i / max(len(names), 1), name, cancel)
@@ -179,15 +221,32 @@ def evaluate_mono(images_folder: str | Path, gt_folder: str | Path, fmt: str = "
             check_name(name, "image name")
             rgb = read_image(images[name])
             _check_truth_size(truth_path, truth, rgb.shape[:2], images[name].name)
-            result = detect(rgb, params,
-                            progress=sub_progress(progress, i / len(names), (i + 1) / len(names)), cancel=cancel)
-            save_pair_run(pair_run_from_result(name, result), pred / "pairs",
-                          {k: float(v) for k, v in getattr(result, "timings", {}).items()})
+            result = detect(
+                rgb,
+                params,
+                progress=sub_progress(progress, i / len(names), (i + 1) / len(names)),
+                cancel=cancel,
+            )
+            save_pair_run(
+                pair_run_from_result(name, result),
+                pred / "pairs",
+                {k: float(v) for k, v in getattr(result, "timings", {}).items()},
+            )
         run = _mono_run(pred, name)
         _check_truth_size(truth_path, truth, run.shape, f"the lines of {name} in {pred}")
         items.append((run, truth))
-    skipped = [(n, "no ground truth") for n in no_truth] + [(n, "no prediction") for n in no_pred if n not in no_truth]
-    evaluation = score(f"monocular {Path(images_folder).name}", items, tolerance_px, min_on_truth, max_dist,
-                       pixel_method, fmt, skipped)
+    skipped = [(n, "no ground truth") for n in no_truth] + [
+        (n, "no prediction") for n in no_pred if n not in no_truth
+    ]
+    evaluation = score(
+        f"monocular {Path(images_folder).name}",
+        items,
+        tolerance_px,
+        min_on_truth,
+        max_dist,
+        pixel_method,
+        fmt,
+        skipped,
+    )
     report(progress, 1.0, "scored", cancel)
     return evaluation

@@ -57,7 +57,8 @@ PAIR_STATES: tuple[PairState, ...] = get_args(PairState)
 
 
 NPZ_ERRORS = (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
-"""What numpy raises for a truncated or damaged .npz (a write killed before atomic saving, a bad copy)."""
+"""What numpy raises for a truncated or damaged .npz (a write killed before atomic saving, a bad
+copy)."""
 
 
 def stage_slug(stage: str) -> str:
@@ -72,7 +73,7 @@ def line_stage_results(result) -> dict[Stage, LineStageResult]:
     return {Stage(name): getattr(result, Stage(name).name.lower()) for name in result.stage_lines()}
 
 
-# ---------------------------------------------------------------------- a pipeline result as a PairRun
+# ------------------------------------------------------------------- a pipeline result as a PairRun
 def pair_run_from_result(pair_id: str, result) -> PairRun:
     """What scoring needs of a ``pipeline.run.PipelineResult`` (or ``run_mono``'s result)."""
     features = result.features
@@ -82,11 +83,20 @@ def pair_run_from_result(pair_id: str, result) -> PairRun:
     stages = []
     for stage, stage_result in results.items():
         scores, threshold = scored.get(stage, ({}, None))
-        stages.append(StageRecord(stage, detections_from_lines(stage_result.lines, shape),
-                                  tuple(stage_result.rejections), scores, threshold))
-    evidence = EdgeEvidence(np.asarray(features.edge_map_initial, bool),
-                            np.asarray(features.labels_initial, np.int32),
-                            np.asarray(features.labels, np.int32))
+        stages.append(
+            StageRecord(
+                stage,
+                detections_from_lines(stage_result.lines, shape),
+                tuple(stage_result.rejections),
+                scores,
+                threshold,
+            )
+        )
+    evidence = EdgeEvidence(
+        np.asarray(features.edge_map_initial, bool),
+        np.asarray(features.labels_initial, np.int32),
+        np.asarray(features.labels, np.int32),
+    )
     return PairRun(pair_id, shape, tuple(stages), evidence)
 
 
@@ -127,26 +137,48 @@ def _finite(value: float) -> float | None:
 
 
 def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None) -> Path:
-    """Write a pair's run record (JSON + NPZ + instance PNGs) atomically into ``folder``; returns the JSON."""
+    """Write a pair's run record (JSON + NPZ + instance PNGs) atomically into ``folder``; returns
+    the JSON."""
     folder = Path(folder)
     check_name(run.pair_id, "pair id")
     h, w = run.shape
     arrays: dict[str, np.ndarray] = {}
     stages = []
     for i, record in enumerate(run.stages):
-        arrays[f"s{i}_line_pixels"] = (np.concatenate([d.pixels for d in record.detections])
-                                       if record.detections else np.zeros(0, np.int64)).astype(np.int64)
-        arrays[f"s{i}_rejection_pixels"] = (np.concatenate([r.pixels for r in record.rejections])
-                                            if record.rejections else np.zeros((0, 2), np.int32)).astype(np.int32)
-        stages.append({
-            "name": record.stage,
-            "lines": [{"id": d.id, "source_ids": list(d.source_ids), "pixels": int(d.pixels.size)}
-                      | ({"score": record.scores[d.id]} if d.id in record.scores else {})
-                      for d in record.detections],
-            **({"threshold": record.threshold} if record.threshold is not None else {}),
-            "rejections": [{"stage": r.stage, "subject": r.subject, "subject_id": int(r.subject_id), "test": r.test,
-                            "measured": _finite(r.measured), "limit": _finite(r.limit), "detail": r.detail,
-                            "pixels": int(len(r.pixels))} for r in record.rejections]})
+        arrays[f"s{i}_line_pixels"] = (
+            np.concatenate([d.pixels for d in record.detections])
+            if record.detections
+            else np.zeros(0, np.int64)
+        ).astype(np.int64)
+        arrays[f"s{i}_rejection_pixels"] = (
+            np.concatenate([r.pixels for r in record.rejections])
+            if record.rejections
+            else np.zeros((0, 2), np.int32)
+        ).astype(np.int32)
+        stages.append(
+            {
+                "name": record.stage,
+                "lines": [
+                    {"id": d.id, "source_ids": list(d.source_ids), "pixels": int(d.pixels.size)}
+                    | ({"score": record.scores[d.id]} if d.id in record.scores else {})
+                    for d in record.detections
+                ],
+                **({"threshold": record.threshold} if record.threshold is not None else {}),
+                "rejections": [
+                    {
+                        "stage": r.stage,
+                        "subject": r.subject,
+                        "subject_id": int(r.subject_id),
+                        "test": r.test,
+                        "measured": _finite(r.measured),
+                        "limit": _finite(r.limit),
+                        "detail": r.detail,
+                        "pixels": int(len(r.pixels)),
+                    }
+                    for r in record.rejections
+                ],
+            }
+        )
     if run.evidence is not None:
         arrays["edge_map_initial"] = np.asarray(run.evidence.edge_map_initial, bool)
         arrays["labels_initial"] = np.asarray(run.evidence.labels_initial, np.int32)
@@ -157,12 +189,28 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
     saving("run arrays", npz, lambda: atomic_write_bytes(npz, buffer.getvalue()))
     for record in run.stages:
         png = folder / f"{run.pair_id}_{stage_slug(record.stage)}.png"
-        saving("stage lines image", png, functools.partial(atomic_write_image, png, _instances(record, run.shape)))
+        saving(
+            "stage lines image",
+            png,
+            functools.partial(atomic_write_image, png, _instances(record, run.shape)),
+        )
     if run.stages:
         final = folder / f"{run.pair_id}_lines.png"
-        saving("lines image", final, lambda: atomic_write_image(final, _instances(run.stages[-1], run.shape)))
-    doc = {"format": PAIR_FORMAT, "version": PAIR_VERSION, "pair": run.pair_id, "image_size": [w, h],
-           "arrays": npz.name, "evidence": run.evidence is not None, "stages": stages, "timings": timings or {}}
+        saving(
+            "lines image",
+            final,
+            lambda: atomic_write_image(final, _instances(run.stages[-1], run.shape)),
+        )
+    doc = {
+        "format": PAIR_FORMAT,
+        "version": PAIR_VERSION,
+        "pair": run.pair_id,
+        "image_size": [w, h],
+        "arrays": npz.name,
+        "evidence": run.evidence is not None,
+        "stages": stages,
+        "timings": timings or {},
+    }
     path = folder / f"{run.pair_id}.json"
     saving("run record", path, lambda: atomic_write_json(path, doc))
     return path
@@ -170,7 +218,8 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
 
 @dataclass(frozen=True)
 class SavedPairRun:
-    """A pair's record already saved by :func:`save_pair_run` elsewhere (an annotations.executor worker)."""
+    """A pair's record already saved by :func:`save_pair_run` elsewhere (an annotations.executor
+    worker)."""
 
     path: Path
     stages: tuple[str, ...]
@@ -194,7 +243,8 @@ def _instances(record: StageRecord, shape: tuple[int, int]) -> np.ndarray:
 
 
 def load_pair_run(path: str | Path) -> PairRun:
-    """Read a pair's run record strictly (the JSON and its NPZ); errors name file, field and problem."""
+    """Read a pair's run record strictly (the JSON and its NPZ); errors name file, field and
+    problem."""
     path = Path(path)
     reader, doc = read_document(path, PAIR_FORMAT, PAIR_VERSION, "run record")
     pair = reader.get(doc, "pair", "", reader.nonempty_string)
@@ -222,41 +272,67 @@ def load_pair_run(path: str | Path) -> PairRun:
         pixels = _array(npz, arrays, f"s{i}_line_pixels", 1)
         rpixels = _array(npz, arrays, f"s{i}_rejection_pixels", 2)
         detections, scores, start = [], {}, 0
-        threshold = reader.get(item, "threshold", at, lambda v, w: _fraction(reader, v, w), optional=True)
+        threshold = reader.get(
+            item, "threshold", at, lambda v, w: _fraction(reader, v, w), optional=True
+        )
         for j, line in enumerate(reader.get(item, "lines", at, reader.array)):
             lat = f"{at}.lines[{j}]"
             line = reader.obj(line, lat)
             n = reader.get(line, "pixels", lat, reader.integer)
             if n < 0 or start + n > len(pixels):
-                raise reader.fail(f"{lat}.pixels", f"{n} pixels do not fit the {len(pixels)} stored for the stage")
-            chunk = pixels[start:start + n]
+                raise reader.fail(
+                    f"{lat}.pixels", f"{n} pixels do not fit the {len(pixels)} stored for the stage"
+                )
+            chunk = pixels[start : start + n]
             if n and (chunk.min() < 0 or chunk.max() >= w * h):
                 raise reader.fail(f"{lat}.pixels", f"pixels lie outside the {w}x{h} image")
-            sources = tuple(reader.integer(s, f"{lat}.source_ids[{k}]")
-                            for k, s in enumerate(reader.get(line, "source_ids", lat, reader.array)))
-            detections.append(Detection(reader.get(line, "id", lat, reader.integer), chunk, sources))
-            score = reader.get(line, "score", lat, lambda v, w: _fraction(reader, v, w), optional=True)
+            sources = tuple(
+                reader.integer(s, f"{lat}.source_ids[{k}]")
+                for k, s in enumerate(reader.get(line, "source_ids", lat, reader.array))
+            )
+            detections.append(
+                Detection(reader.get(line, "id", lat, reader.integer), chunk, sources)
+            )
+            score = reader.get(
+                line, "score", lat, lambda v, w: _fraction(reader, v, w), optional=True
+            )
             if score is not None:
                 scores[detections[-1].id] = score
             start += n
         if start != len(pixels):
-            raise reader.fail(f"{at}.lines", f"the lines hold {start} pixels, the arrays file {len(pixels)}")
+            raise reader.fail(
+                f"{at}.lines", f"the lines hold {start} pixels, the arrays file {len(pixels)}"
+            )
         rejections, start = [], 0
         for j, rec in enumerate(reader.get(item, "rejections", at, reader.array)):
             rat = f"{at}.rejections[{j}]"
             rec = reader.obj(rec, rat)
             n = reader.get(rec, "pixels", rat, reader.integer)
             if n < 0 or start + n > len(rpixels):
-                raise reader.fail(f"{rat}.pixels", f"{n} pixels do not fit the {len(rpixels)} stored for the stage")
-            rejections.append(Rejection(
-                reader.get(rec, "stage", rat, reader.string), reader.get(rec, "subject", rat, reader.string),
-                reader.get(rec, "subject_id", rat, reader.integer), reader.get(rec, "test", rat, reader.string),
-                reader.get(rec, "measured", rat, reader.number, optional=True, default=math.nan),
-                reader.get(rec, "limit", rat, reader.number, optional=True, default=math.nan),
-                rpixels[start:start + n], reader.get(rec, "detail", rat, reader.string, optional=True, default="")))
+                raise reader.fail(
+                    f"{rat}.pixels",
+                    f"{n} pixels do not fit the {len(rpixels)} stored for the stage",
+                )
+            rejections.append(
+                Rejection(
+                    reader.get(rec, "stage", rat, reader.string),
+                    reader.get(rec, "subject", rat, reader.string),
+                    reader.get(rec, "subject_id", rat, reader.integer),
+                    reader.get(rec, "test", rat, reader.string),
+                    reader.get(
+                        rec, "measured", rat, reader.number, optional=True, default=math.nan
+                    ),
+                    reader.get(rec, "limit", rat, reader.number, optional=True, default=math.nan),
+                    rpixels[start : start + n],
+                    reader.get(rec, "detail", rat, reader.string, optional=True, default=""),
+                )
+            )
             start += n
         if start != len(rpixels):
-            raise reader.fail(f"{at}.rejections", f"the records hold {start} pixels, the arrays file {len(rpixels)}")
+            raise reader.fail(
+                f"{at}.rejections",
+                f"the records hold {start} pixels, the arrays file {len(rpixels)}",
+            )
         stages.append(StageRecord(name, tuple(detections), tuple(rejections), scores, threshold))
     evidence = None
     if reader.get(doc, "evidence", "", reader.boolean, optional=True, default=False):
@@ -264,7 +340,9 @@ def load_pair_run(path: str | Path) -> PairRun:
         for k, m in zip(("edge_map_initial", "labels_initial", "labels"), maps, strict=True):
             if m.shape != (h, w):
                 raise npz.fail(k, f"is {m.shape[1]}x{m.shape[0]}, the record says {w}x{h}")
-        evidence = EdgeEvidence(maps[0].astype(bool), maps[1].astype(np.int32), maps[2].astype(np.int32))
+        evidence = EdgeEvidence(
+            maps[0].astype(bool), maps[1].astype(np.int32), maps[2].astype(np.int32)
+        )
     return PairRun(pair, (h, w), tuple(stages), evidence)
 
 
@@ -309,7 +387,8 @@ class RunRecord:
     created: str = ""
     extra: dict = field(default_factory=dict, compare=False, repr=False)
     base: dict | None = field(default=None, compare=False, repr=False)
-    """``run.json`` as this value last read or wrote it: what a save merges against (annotations.store)."""
+    """``run.json`` as this value last read or wrote it: what a save merges against
+    (annotations.store)."""
 
     def status(self, pair_id: str) -> PairStatus | None:
         for p in self.pairs:
@@ -330,26 +409,55 @@ class RunRecord:
         return load_pair_run(self.folder / status.record)
 
     def to_json(self) -> dict:
-        return {"format": RUN_FORMAT, "version": RUN_VERSION, "name": self.name, "created": self.created,
-                "parameters": self.parameters, "stages": list(self.stages),
-                "pairs": [{"id": p.id, "status": p.status, "record": p.record, "error": p.error,
-                           "seconds": p.seconds, "timings": p.timings, **p.extra} for p in self.pairs],
-                **self.extra}
+        return {
+            "format": RUN_FORMAT,
+            "version": RUN_VERSION,
+            "name": self.name,
+            "created": self.created,
+            "parameters": self.parameters,
+            "stages": list(self.stages),
+            "pairs": [
+                {
+                    "id": p.id,
+                    "status": p.status,
+                    "record": p.record,
+                    "error": p.error,
+                    "seconds": p.seconds,
+                    "timings": p.timings,
+                    **p.extra,
+                }
+                for p in self.pairs
+            ],
+            **self.extra,
+        }
 
     def save(self) -> Path:
-        """Merge into ``run.json`` under its lock: pairs other writers recorded meanwhile are kept."""
+        """Merge into ``run.json`` under its lock: pairs other writers recorded meanwhile are
+        kept."""
         self.saved()
         return self.folder / RUN_FILE
 
     def saved(self) -> RunRecord:
         """:meth:`save` and return the record as written (with the pairs other processes added)."""
         path = self.folder / RUN_FILE
-        doc = saving("run file", path, lambda: merged_save(
-            path, self.base, self.to_json(), lambda: open_run(self.folder).to_json(), {"pairs": "id"}, "run"))
+        doc = saving(
+            "run file",
+            path,
+            lambda: merged_save(
+                path,
+                self.base,
+                self.to_json(),
+                lambda: open_run(self.folder).to_json(),
+                {"pairs": "id"},
+                "run",
+            ),
+        )
         return _run_from_doc(StrictReader(path), doc, self.folder)
 
     def with_pair(self, status: PairStatus) -> RunRecord:
-        return dataclasses.replace(self, pairs=tuple(p for p in self.pairs if p.id != status.id) + (status,))
+        return dataclasses.replace(
+            self, pairs=tuple(p for p in self.pairs if p.id != status.id) + (status,)
+        )
 
 
 def open_run(folder: str | Path) -> RunRecord:
@@ -358,16 +466,21 @@ def open_run(folder: str | Path) -> RunRecord:
     return _run_from_doc(*read_document(folder / RUN_FILE, RUN_FORMAT, RUN_VERSION, "run"), folder)
 
 
-_RunPath = TypeVar("_RunPath", str, None)  # a required path stays a str, an optional one may be None
+_RunPath = TypeVar(
+    "_RunPath", str, None
+)  # a required path stays a str, an optional one may be None
 
 
 def _inside_run(reader: StrictReader, folder: Path, value: _RunPath, where: str) -> _RunPath:
-    """A path of run.json must stay inside the run folder (as a project file's paths stay in the project)."""
+    """A path of run.json must stay inside the run folder (as a project file's paths stay in the
+    project)."""
     if value is not None:
         try:
             inside_folder(folder, value)
         except InputError:
-            raise reader.fail(where, f"{value!r} leaves the run folder; every path must stay inside it") from None
+            raise reader.fail(
+                where, f"{value!r} leaves the run folder; every path must stay inside it"
+            ) from None
     return value
 
 
@@ -378,22 +491,40 @@ def _run_from_doc(reader: StrictReader, doc: dict, folder: Path) -> RunRecord:
         item = reader.obj(item, at)
         status = reader.get(item, "status", at, reader.string)
         if status not in PAIR_STATES:
-            raise reader.fail(f"{at}.status", f"must be \"done\" or \"failed\", got {status!r}")
-        pairs.append(PairStatus(reader.get(item, "id", at, reader.nonempty_string),
-                                cast(PairState, status),
-                                _inside_run(reader, folder, reader.get(item, "record", at, reader.nonempty_string,
-                                                                       optional=True), f"{at}.record"),
-                                reader.get(item, "error", at, reader.string, optional=True),
-                                reader.get(item, "seconds", at, reader.number, optional=True, default=0.0),
-                                reader.get(item, "timings", at, reader.obj, optional=True, default={}),
-                                extra_fields(item, ("id", "status", "record", "error", "seconds", "timings"))))
-    stages = tuple(reader.string(s, f"stages[{i}]") for i, s in enumerate(reader.get(doc, "stages", "", reader.array)))
-    record = RunRecord(folder, reader.get(doc, "name", "", reader.nonempty_string),
-                       _inside_run(reader, folder, reader.get(doc, "parameters", "", reader.nonempty_string),
-                                   "parameters"), stages, tuple(pairs),
-                       reader.get(doc, "created", "", reader.string, optional=True, default=""),
-                       extra_fields(doc, ("format", "version", "name", "created", "parameters", "stages",
-                                          "pairs")))
+            raise reader.fail(f"{at}.status", f'must be "done" or "failed", got {status!r}')
+        pairs.append(
+            PairStatus(
+                reader.get(item, "id", at, reader.nonempty_string),
+                cast(PairState, status),
+                _inside_run(
+                    reader,
+                    folder,
+                    reader.get(item, "record", at, reader.nonempty_string, optional=True),
+                    f"{at}.record",
+                ),
+                reader.get(item, "error", at, reader.string, optional=True),
+                reader.get(item, "seconds", at, reader.number, optional=True, default=0.0),
+                reader.get(item, "timings", at, reader.obj, optional=True, default={}),
+                extra_fields(item, ("id", "status", "record", "error", "seconds", "timings")),
+            )
+        )
+    stages = tuple(
+        reader.string(s, f"stages[{i}]")
+        for i, s in enumerate(reader.get(doc, "stages", "", reader.array))
+    )
+    record = RunRecord(
+        folder,
+        reader.get(doc, "name", "", reader.nonempty_string),
+        _inside_run(
+            reader, folder, reader.get(doc, "parameters", "", reader.nonempty_string), "parameters"
+        ),
+        stages,
+        tuple(pairs),
+        reader.get(doc, "created", "", reader.string, optional=True, default=""),
+        extra_fields(
+            doc, ("format", "version", "name", "created", "parameters", "stages", "pairs")
+        ),
+    )
     return dataclasses.replace(record, base=record.to_json())
 
 
@@ -409,5 +540,3 @@ def open_project_run(project: Project, name: str = DEFAULT_RUN) -> RunRecord | N
     """The project's run ``name``, or None when it was never started."""
     folder = run_folder(project, name)
     return open_run(folder) if (folder / RUN_FILE).is_file() else None
-
-

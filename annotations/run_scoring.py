@@ -48,22 +48,40 @@ class Evaluation:
     """The project truth each pair was scored against, by pair id (depth scoring reuses it)."""
 
 
-def score(title: str, items: Iterable[tuple[PairRun, Truth | np.ndarray | Mapping[int, np.ndarray]]], tolerance_px: int = DEFAULT_TOLERANCE_PX,
-          min_on_truth: float = DEFAULT_MIN_ON_TRUTH, max_dist: float = BSDS_MAX_DIST, pixel_method: str = "bipartite",
-          truth_source: str = "project", skipped: Sequence[tuple[str, str]] = ()) -> Evaluation:
+def score(
+    title: str,
+    items: Iterable[tuple[PairRun, Truth | np.ndarray | Mapping[int, np.ndarray]]],
+    tolerance_px: int = DEFAULT_TOLERANCE_PX,
+    min_on_truth: float = DEFAULT_MIN_ON_TRUTH,
+    max_dist: float = BSDS_MAX_DIST,
+    pixel_method: str = "bipartite",
+    truth_source: str = "project",
+    skipped: Sequence[tuple[str, str]] = (),
+) -> Evaluation:
     """Evaluate (run, truth) pairs and summarise them."""
-    evaluations = tuple(evaluate_pair(run, truth, tolerance_px, min_on_truth, max_dist, pixel_method)
-                        for run, truth in items)
+    evaluations = tuple(
+        evaluate_pair(run, truth, tolerance_px, min_on_truth, max_dist, pixel_method)
+        for run, truth in items
+    )
     if not evaluations:
         raise InputError(f"{title}: no pair to score")
     stages = evaluations[0].stages
     odd = [e.pair_id for e in evaluations if e.stages != stages]
     if odd:
-        raise InputError(f"{title}: pairs {', '.join(odd)} have other stages than {', '.join(stages)}")
+        raise InputError(
+            f"{title}: pairs {', '.join(odd)} have other stages than {', '.join(stages)}"
+        )
     summaries = summarise(evaluations)
-    settings = {"tolerance_px": int(tolerance_px), "min_on_truth": float(min_on_truth), "max_dist": float(max_dist),
-                "pixel_method": pixel_method, "truth": truth_source}
-    return Evaluation(title, evaluations, summaries, compare_stages(summaries), settings, tuple(skipped))
+    settings = {
+        "tolerance_px": int(tolerance_px),
+        "min_on_truth": float(min_on_truth),
+        "max_dist": float(max_dist),
+        "pixel_method": pixel_method,
+        "truth": truth_source,
+    }
+    return Evaluation(
+        title, evaluations, summaries, compare_stages(summaries), settings, tuple(skipped)
+    )
 
 
 def read_truth_arrays(path: Path, keys: Sequence[str]) -> tuple[np.ndarray, ...]:
@@ -79,7 +97,8 @@ def read_truth_arrays(path: Path, keys: Sequence[str]) -> tuple[np.ndarray, ...]
 
 
 def synthetic_truth(project: Project, pair_id: str) -> np.ndarray:
-    """The generator's exact left instance mask of a synthetic pair (``synthetic/<id>_truth.npz``)."""
+    """The generator's exact left instance mask of a synthetic pair
+    (``synthetic/<id>_truth.npz``)."""
     path = project.path(f"synthetic/{pair_id}_truth.npz")
     if not path.is_file():
         raise InputError(f"{path}: no generator truth for pair {pair_id} (not a synthetic pair)")
@@ -87,11 +106,13 @@ def synthetic_truth(project: Project, pair_id: str) -> np.ndarray:
 
 
 PairSource = Callable[[str], tuple[np.ndarray, dict, PairRun]]
-"""``source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)``: what a report draws for a pair."""
+"""``source(pair_id) -> (left RGB, {line id: bool mask}, PairRun)``: what a report draws for a
+pair."""
 
 
-def _project_truth(project: Project, pair_id: str, truth_source: str,
-                   loaded: dict | None = None) -> dict[int, np.ndarray]:
+def _project_truth(
+    project: Project, pair_id: str, truth_source: str, loaded: dict | None = None
+) -> dict[int, np.ndarray]:
     """The pair's true line masks; the project truth read is kept in ``loaded`` when given."""
     if truth_source == "synthetic":
         return truth_line_masks(synthetic_truth(project, pair_id))
@@ -103,28 +124,48 @@ def _project_truth(project: Project, pair_id: str, truth_source: str,
     return truth.line_masks()
 
 
-def project_pair_source(project: Project, name: str = DEFAULT_RUN, truth_source: str = "project") -> PairSource:
+def project_pair_source(
+    project: Project, name: str = DEFAULT_RUN, truth_source: str = "project"
+) -> PairSource:
     """The pair source of a project run, for :func:`annotations.report.write_report`."""
     record = open_project_run(project, name)
     if record is None:
         raise InputError(f"project {project.name!r} has no run {name!r}")
-    return lambda pid: (project.load_pair(pid)[0], _project_truth(project, pid, truth_source), record.load_pair(pid))
+    return lambda pid: (
+        project.load_pair(pid)[0],
+        _project_truth(project, pid, truth_source),
+        record.load_pair(pid),
+    )
 
 
-def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[str] | None = None,
-                 tolerance_px: int = DEFAULT_TOLERANCE_PX, min_on_truth: float = DEFAULT_MIN_ON_TRUTH,
-                 max_dist: float = BSDS_MAX_DIST, pixel_method: str = "bipartite", truth_source: str = "project",
-                 skip_missing: bool = False, progress=None, cancel=None) -> Evaluation:
-    """Score run ``name`` of ``project`` against the project's truth (or the generator's, ``truth_source="synthetic"``).
+def evaluate_run(
+    project: Project,
+    name: str = DEFAULT_RUN,
+    pair_ids: Sequence[str] | None = None,
+    tolerance_px: int = DEFAULT_TOLERANCE_PX,
+    min_on_truth: float = DEFAULT_MIN_ON_TRUTH,
+    max_dist: float = BSDS_MAX_DIST,
+    pixel_method: str = "bipartite",
+    truth_source: str = "project",
+    skip_missing: bool = False,
+    progress=None,
+    cancel=None,
+) -> Evaluation:
+    """Score run ``name`` of ``project`` against the project's truth (or the generator's,
+    ``truth_source="synthetic"``).
 
     Pairs without truth, or without a result in the run, are an error that
     lists them, unless ``skip_missing`` (then they are listed in ``skipped``).
     """
     if truth_source not in TRUTH_SOURCES:
-        raise InputError(f"truth source must be one of {', '.join(TRUTH_SOURCES)}, got {truth_source!r}")
+        raise InputError(
+            f"truth source must be one of {', '.join(TRUTH_SOURCES)}, got {truth_source!r}"
+        )
     record = open_project_run(project, name)
     if record is None:
-        raise InputError(f"project {project.name!r} has no run {name!r} yet (run the detector first)")
+        raise InputError(
+            f"project {project.name!r} has no run {name!r} yet (run the detector first)"
+        )
     wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
     if truth_source == "project":
         without = set(project.pairs_without_truth())
@@ -144,15 +185,27 @@ def evaluate_run(project: Project, name: str = DEFAULT_RUN, pair_ids: Sequence[s
             if missing:
                 parts.append(f"pairs not run yet: {', '.join(missing)}")
         raise InputError(f"cannot score run {name!r} of {project.folder}: " + "; ".join(parts))
-    skipped = [(p, "no ground truth") for p in no_truth] + [(p, "no result in the run") for p in no_result
-                                                             if p not in no_truth]
+    skipped = [(p, "no ground truth") for p in no_truth] + [
+        (p, "no result in the run") for p in no_result if p not in no_truth
+    ]
     usable = [p for p in wanted if p not in no_truth and p not in no_result]
     items: list[tuple[PairRun, dict[int, np.ndarray]]] = []
     truths: dict[str, Truth] = {}
     for i, pid in enumerate(usable):
         report(progress, i / max(len(usable), 1), f"{pid}: scoring", cancel)
         items.append((record.load_pair(pid), _project_truth(project, pid, truth_source, truths)))
-    evaluation = dataclasses.replace(score(f"{project.name} / run {name}", items, tolerance_px, min_on_truth,
-                                           max_dist, pixel_method, truth_source, skipped), truths=truths)
+    evaluation = dataclasses.replace(
+        score(
+            f"{project.name} / run {name}",
+            items,
+            tolerance_px,
+            min_on_truth,
+            max_dist,
+            pixel_method,
+            truth_source,
+            skipped,
+        ),
+        truths=truths,
+    )
     report(progress, 1.0, "scored", cancel)
     return evaluation

@@ -39,10 +39,17 @@ Detector = Callable[..., Any]
 returning a PipelineResult (pipeline.run.run_pipeline's signature)."""
 
 
-def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | None = None,
-                pair_ids: Sequence[str] | None = None, rerun: bool = False, progress=None, cancel=None,
-                on_pair: Callable[[str, Any, Path], None] | None = None,
-                detector: Detector | None = None) -> RunRecord:
+def run_project(
+    project: Project,
+    name: str = DEFAULT_RUN,
+    params: Parameters | None = None,
+    pair_ids: Sequence[str] | None = None,
+    rerun: bool = False,
+    progress=None,
+    cancel=None,
+    on_pair: Callable[[str, Any, Path], None] | None = None,
+    detector: Detector | None = None,
+) -> RunRecord:
     """Run the detector on the project's pairs and save each pair's record as it finishes.
 
     ``params``: the parameter set (TABLE 7 defaults for a new run; an existing
@@ -59,23 +66,34 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
     """
     if detector is None:
         from pipeline.run import run_pipeline
+
         detect: Detector = run_pipeline
     else:
         detect = detector
     folder = run_folder(project, name)
-    remove_stale_temps(project.folder)  # what writes killed before their rename left (pairs, truth, runs)
-    with file_lock(lock_path(folder / RUN_FILE), what="run"):  # one process starts a run, others join it
+    remove_stale_temps(
+        project.folder
+    )  # what writes killed before their rename left (pairs, truth, runs)
+    with file_lock(
+        lock_path(folder / RUN_FILE), what="run"
+    ):  # one process starts a run, others join it
         record = open_project_run(project, name)
         old = record.base if record is not None else None
         if record is not None and params is not None and record.load_parameters() != params:
             if not rerun:
-                raise InputError(f"run {name!r} was made with other parameters "
-                                 f"({folder / record.parameters}); "
-                                 "use another run name or rerun it")
+                raise InputError(
+                    f"run {name!r} was made with other parameters "
+                    f"({folder / record.parameters}); "
+                    "use another run name or rerun it"
+                )
             record = None  # new parameters: every pair's old result is void
         if record is None:
             chosen = params or Parameters()
-            saving("parameters", folder / "parameters.json", lambda: chosen.save(folder / "parameters.json"))
+            saving(
+                "parameters",
+                folder / "parameters.json",
+                lambda: chosen.save(folder / "parameters.json"),
+            )
             created = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
             record = RunRecord(folder, name, "parameters.json", (), (), created, base=old).saved()
     if name not in {r.name for r in project.runs}:
@@ -92,20 +110,35 @@ def run_project(project: Project, name: str = DEFAULT_RUN, params: Parameters | 
         started = time.perf_counter()
         try:
             pair_progress = sub_progress(progress, i / len(todo), (i + 1) / len(todo))
-            if getattr(detect, "by_pair_id", False):  # annotations.executor: a worker reads the pair itself
+            if getattr(
+                detect, "by_pair_id", False
+            ):  # annotations.executor: a worker reads the pair itself
                 result = detect(pid, progress=pair_progress, cancel=cancel)
             else:
                 left, right = project.load_pair(pid)
-                result = detect(left, right, calibration, params, rectified=project.pair(pid).rectified,
-                                  progress=pair_progress, cancel=cancel)
+                result = detect(
+                    left,
+                    right,
+                    calibration,
+                    params,
+                    rectified=project.pair(pid).rectified,
+                    progress=pair_progress,
+                    cancel=cancel,
+                )
             saved = result if isinstance(result, SavedPairRun) else save_result(pid, result, folder)
             path, stages, timings = saved.path, saved.stages, saved.timings
             if stages != record.stages:
                 record = dataclasses.replace(record, stages=stages)
             if on_pair is not None:
                 on_pair(pid, result, folder)
-            status = PairStatus(pid, "done", path.relative_to(folder).as_posix(), None,
-                                time.perf_counter() - started, timings)
+            status = PairStatus(
+                pid,
+                "done",
+                path.relative_to(folder).as_posix(),
+                None,
+                time.perf_counter() - started,
+                timings,
+            )
         except Cancelled:
             raise
         except CatenaryError as exc:

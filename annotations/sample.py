@@ -59,10 +59,17 @@ def truth_strokes(pair: SyntheticPair, pair_id: str) -> Truth:
     for line in pair.lines:
         widths = np.maximum(line.diameter_px, 1.0)
         with np.errstate(divide="ignore"):
-            right = line.points_left - np.column_stack([fb / line.polyline[:, 2], np.zeros(len(widths))])
-        strokes = [s for run in line.visible_runs() for s in _pieces(line.points_left[run], widths[run])]
-        right_strokes = [s for run in _runs_of(line.visibility_right & (line.polyline[:, 2] > 0))
-                         for s in _pieces(right[run], widths[run])]
+            right = line.points_left - np.column_stack(
+                [fb / line.polyline[:, 2], np.zeros(len(widths))]
+            )
+        strokes = [
+            s for run in line.visible_runs() for s in _pieces(line.points_left[run], widths[run])
+        ]
+        right_strokes = [
+            s
+            for run in _runs_of(line.visibility_right & (line.polyline[:, 2] > 0))
+            for s in _pieces(right[run], widths[run])
+        ]
         if strokes:
             lines.append(LineInstance(line.id, tuple(strokes), right_strokes=tuple(right_strokes)))
     return Truth(pair_id, (w, h), tuple(lines))
@@ -112,15 +119,30 @@ def _check_output(folder: Path) -> None:
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test-", delete=True):
             pass
     except OSError as exc:
-        raise InputError(f"output folder {folder}: cannot write there ({exc.strerror or exc})") from None
+        raise InputError(
+            f"output folder {folder}: cannot write there ({exc.strerror or exc})"
+        ) from None
     if any(folder.iterdir()):
-        raise InputError(f"output folder {folder}: not empty; a synthetic " "project is written into an empty folder")
+        raise InputError(
+            f"output folder {folder}: not empty; a synthetic "
+            "project is written into an empty folder"
+        )
 
 
-def write_synthetic_project(folder: str | Path, seeds: Sequence[int], config: SceneConfig = SceneConfig(),
-                            footage: bool = False, boards: bool = False, progress=None, cancel=None, *,
-                            name: str = "synthetic", footage_config: FootageConfig = FootageConfig(),
-                            board_config: BoardConfig = BoardConfig(), rig_seed: int | None = None) -> Path:
+def write_synthetic_project(
+    folder: str | Path,
+    seeds: Sequence[int],
+    config: SceneConfig = SceneConfig(),
+    footage: bool = False,
+    boards: bool = False,
+    progress=None,
+    cancel=None,
+    *,
+    name: str = "synthetic",
+    footage_config: FootageConfig = FootageConfig(),
+    board_config: BoardConfig = BoardConfig(),
+    rig_seed: int | None = None,
+) -> Path:
     """Write a project of synthetic pairs (pair ``k`` from ``seeds[k]``) into the empty ``folder``.
 
     Per pair: ``pairs/pair_NNN_left/right.png``, ``truth/pair_NNN.json`` (+ mask),
@@ -142,9 +164,14 @@ def write_synthetic_project(folder: str | Path, seeds: Sequence[int], config: Sc
     rig_seed = seeds[0] if rig_seed is None else int(rig_seed)
     f = config.focal
     cx, cy = config.principal_point
-    calibration = StereoCalibration.ideal(config.image_size, f, config.baseline_mm, cx, cy, unit="mm")
-    weights = {"pairs": len(seeds) * 1.0, "boards": board_config.pairs * 0.4 if boards else 0.0,
-               "footage": footage_config.frame_count * 0.35 if footage else 0.0}
+    calibration = StereoCalibration.ideal(
+        config.image_size, f, config.baseline_mm, cx, cy, unit="mm"
+    )
+    weights = {
+        "pairs": len(seeds) * 1.0,
+        "boards": board_config.pairs * 0.4 if boards else 0.0,
+        "footage": footage_config.frame_count * 0.35 if footage else 0.0,
+    }
     total = sum(weights.values())
     spans, at = {}, 0.0
     for key, weight in weights.items():
@@ -157,28 +184,56 @@ def write_synthetic_project(folder: str | Path, seeds: Sequence[int], config: Sc
         span = (lo + (hi - lo) * k / len(seeds), lo + (hi - lo) * (k + 1) / len(seeds))
         report(progress, span[0], f"pair {k + 1}/{len(seeds)} (seed {seed})", cancel)
         pair = generate_pair(seed, config, sub_progress(progress, *span), cancel)
-        project = project.add_pair(pair_id, pair.left_rgb, pair.right_rgb, source=None,
-                                   truth=truth_strokes(pair, pair_id))
-        atomic_write_bytes(folder / "synthetic" / f"{pair_id}_truth.npz", _npz_bytes({
-            "instance_left": pair.instance_mask_left, "instance_right": pair.instance_mask_right,
-            "disparity_left": pair.disparity_left, "depth_left": pair.depth_left,
-            "depth_right": pair.depth_right}))
+        project = project.add_pair(
+            pair_id, pair.left_rgb, pair.right_rgb, source=None, truth=truth_strokes(pair, pair_id)
+        )
+        atomic_write_bytes(
+            folder / "synthetic" / f"{pair_id}_truth.npz",
+            _npz_bytes(
+                {
+                    "instance_left": pair.instance_mask_left,
+                    "instance_right": pair.instance_mask_right,
+                    "disparity_left": pair.disparity_left,
+                    "depth_left": pair.depth_left,
+                    "depth_right": pair.depth_right,
+                }
+            ),
+        )
         atomic_write_json(folder / "synthetic" / f"{pair_id}_scene.json", pair.scene)
     rig = RawRig.default(baseline_mm=config.baseline_mm)
     if boards:
-        write_boards(folder / "boards", rig, board_config, rig_seed, sub_progress(progress, *spans["boards"]), cancel)
+        write_boards(
+            folder / "boards",
+            rig,
+            board_config,
+            rig_seed,
+            sub_progress(progress, *spans["boards"]),
+            cancel,
+        )
     if footage:
-        doc = write_footage(folder / "footage", rig, footage_config, rig_seed,
-                            sub_progress(progress, *spans["footage"]), cancel)
-        project = dataclasses.replace(project, footage={
-            "left": f"footage/{doc['files']['left']}", "right": f"footage/{doc['files']['right']}",
-            "calibration": f"footage/{doc['files']['calibration']}"})
+        doc = write_footage(
+            folder / "footage",
+            rig,
+            footage_config,
+            rig_seed,
+            sub_progress(progress, *spans["footage"]),
+            cancel,
+        )
+        project = dataclasses.replace(
+            project,
+            footage={
+                "left": f"footage/{doc['files']['left']}",
+                "right": f"footage/{doc['files']['right']}",
+                "calibration": f"footage/{doc['files']['calibration']}",
+            },
+        )
         project.save()
     report(progress, 1.0, "project written", cancel)
     return folder
 
 
 # -- the built-in sample ---------------------------------------------------------------------
+
 
 def _recipe_fields(cls, values: dict | None, where: str, path: Path):
     if values is None:
@@ -200,30 +255,49 @@ def load_recipe(path: str | Path = RECIPE_PATH) -> dict:
     path = Path(path)
     doc = read_json(path, "sample recipe")
     if not isinstance(doc, dict) or doc.get("format") != RECIPE_FORMAT:
-        raise FileFormatError(path, f"not a sample recipe (format must be {RECIPE_FORMAT!r})", "format")
+        raise FileFormatError(
+            path, f"not a sample recipe (format must be {RECIPE_FORMAT!r})", "format"
+        )
     if doc.get("version") != 1:
-        raise FileFormatError(path, f"unsupported version {doc.get('version')!r} (this build reads 1)", "version")
+        raise FileFormatError(
+            path, f"unsupported version {doc.get('version')!r} (this build reads 1)", "version"
+        )
     seeds = doc.get("seeds")
-    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
-        raise FileFormatError(path, "must be a non-empty list of non-negative whole numbers", "seeds")
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(isinstance(s, int) and s >= 0 for s in seeds)
+    ):
+        raise FileFormatError(
+            path, "must be a non-empty list of non-negative whole numbers", "seeds"
+        )
     name = doc.get("name", "sample")
     if not isinstance(name, str) or not name:
         raise FileFormatError(path, "must be a non-empty string", "name")
     return {
-        "name": name, "seeds": seeds,
+        "name": name,
+        "seeds": seeds,
         "scene": _recipe_fields(SceneConfig, doc.get("scene"), "scene", path),
-        "boards": None if doc.get("boards") is None else _recipe_fields(BoardConfig, doc["boards"], "boards", path),
-        "footage": None if doc.get("footage") is None else _recipe_fields(FootageConfig, doc["footage"], "footage", path),
+        "boards": None
+        if doc.get("boards") is None
+        else _recipe_fields(BoardConfig, doc["boards"], "boards", path),
+        "footage": None
+        if doc.get("footage") is None
+        else _recipe_fields(FootageConfig, doc["footage"], "footage", path),
     }
 
 
 def sample_folder(recipe_path: str | Path = RECIPE_PATH) -> Path:
     """:func:`pipeline.locations.cache_dir` ``/sample-<hash of recipe and generator>``."""
-    digest = hashlib.sha256(Path(recipe_path).read_bytes() + f"generator {GENERATOR_VERSION}".encode()).hexdigest()
+    digest = hashlib.sha256(
+        Path(recipe_path).read_bytes() + f"generator {GENERATOR_VERSION}".encode()
+    ).hexdigest()
     return cache_dir() / f"sample-{digest[:12]}"
 
 
-def ensure_sample_project(progress=None, cancel=None, recipe_path: str | Path = RECIPE_PATH) -> Path:
+def ensure_sample_project(
+    progress=None, cancel=None, recipe_path: str | Path = RECIPE_PATH
+) -> Path:
     """The sample project's folder, generated from the recipe on first use (later calls return at
     once).
 
@@ -238,14 +312,23 @@ def ensure_sample_project(progress=None, cancel=None, recipe_path: str | Path = 
         target.parent.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     except OSError as exc:
-        raise InputError(f"sample cache {target.parent}: cannot write there ({exc.strerror or exc}); "
-                         "set CATENARY_CACHE to a writable folder") from None
+        raise InputError(
+            f"sample cache {target.parent}: cannot write there ({exc.strerror or exc}); "
+            "set CATENARY_CACHE to a writable folder"
+        ) from None
     try:
-        write_synthetic_project(work / "project", recipe["seeds"], recipe["scene"],
-                                footage=recipe["footage"] is not None, boards=recipe["boards"] is not None,
-                                progress=progress, cancel=cancel, name=recipe["name"],
-                                footage_config=recipe["footage"] or FootageConfig(),
-                                board_config=recipe["boards"] or BoardConfig())
+        write_synthetic_project(
+            work / "project",
+            recipe["seeds"],
+            recipe["scene"],
+            footage=recipe["footage"] is not None,
+            boards=recipe["boards"] is not None,
+            progress=progress,
+            cancel=cancel,
+            name=recipe["name"],
+            footage_config=recipe["footage"] or FootageConfig(),
+            board_config=recipe["boards"] or BoardConfig(),
+        )
         (work / "project" / _COMPLETE).write_text(json.dumps({"recipe": str(recipe_path)}) + "\n")
         if target.exists() and not (target / _COMPLETE).is_file():
             shutil.rmtree(target)  # a leftover of an older, interrupted layout
@@ -257,4 +340,3 @@ def ensure_sample_project(progress=None, cancel=None, recipe_path: str | Path = 
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return target
-

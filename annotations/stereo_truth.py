@@ -99,20 +99,35 @@ class Proposal:
 
     def stroke(self, width: float) -> Stroke:
         """The proposal as one right-view polyline stroke ``width`` px wide."""
-        return Stroke("polyline", tuple((round(float(x), 3), round(float(y), 3)) for x, y in self.points_right),
-                      width)
+        return Stroke(
+            "polyline",
+            tuple((round(float(x), 3), round(float(y), 3)) for x, y in self.points_right),
+            width,
+        )
 
 
 def _grey(image: np.ndarray) -> np.ndarray:
     image = np.asarray(image)
     if image.ndim == 3:
-        image = cv2.cvtColor(image[..., :3], cv2.COLOR_RGB2GRAY) if image.shape[2] >= 3 else image[..., 0]
+        image = (
+            cv2.cvtColor(image[..., :3], cv2.COLOR_RGB2GRAY)
+            if image.shape[2] >= 3
+            else image[..., 0]
+        )
     return image.astype(np.float32)
 
 
-def propose_right(points: np.ndarray, left: np.ndarray, right: np.ndarray, max_disparity: int,
-                  width: float = 2.0, min_angle_deg: float = DEFAULT_MIN_ANGLE_DEG, min_score: float = 0.5,
-                  progress=None, cancel=None) -> Proposal:
+def propose_right(
+    points: np.ndarray,
+    left: np.ndarray,
+    right: np.ndarray,
+    max_disparity: int,
+    width: float = 2.0,
+    min_angle_deg: float = DEFAULT_MIN_ANGLE_DEG,
+    min_score: float = 0.5,
+    progress=None,
+    cancel=None,
+) -> Proposal:
     """Match a left stroke along its rows in the right view (the patch search of this module's doc).
 
     The patch runs ``2 * max(4, 1.5 width)`` px across the wire and 5 px along
@@ -143,8 +158,10 @@ def propose_right(points: np.ndarray, left: np.ndarray, right: np.ndarray, max_d
     chunk = max(1, min(_CHUNK, _REMAP_ROWS // samples.shape[1]))  # cv2.remap maps stay < 32767 rows
     for start in range(0, len(pts), chunk):
         report(progress, start / max(len(pts), 1), "matching the stroke in the right view", cancel)
-        s = samples[start:start + chunk]  # (C, P, 2)
-        lp = cv2.remap(grey_l, s[..., 0], s[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        s = samples[start : start + chunk]  # (C, P, 2)
+        lp = cv2.remap(
+            grey_l, s[..., 0], s[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
         mx = (s[..., 0].reshape(-1, 1) - disparities[None, :]).astype(np.float32)  # (C*P, D)
         my = np.repeat(s[..., 1].reshape(-1, 1), D, axis=1).astype(np.float32)
         rp = cv2.remap(grey_r, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -152,8 +169,13 @@ def propose_right(points: np.ndarray, left: np.ndarray, right: np.ndarray, max_d
         lz = lp - (lp * weight).sum(axis=1, keepdims=True)
         rz = rp - np.einsum("p,cpd->cd", weight, rp)[:, None, :]
         num = np.einsum("cp,cpd->cd", lz * weight, rz)
-        den = np.sqrt((lz * lz * weight).sum(axis=1)[:, None] * np.einsum("p,cpd->cd", weight, rz * rz)) + 1e-6
-        scores[start:start + chunk] = num / den
+        den = (
+            np.sqrt(
+                (lz * lz * weight).sum(axis=1)[:, None] * np.einsum("p,cpd->cd", weight, rz * rz)
+            )
+            + 1e-6
+        )
+        scores[start : start + chunk] = num / den
     crossing = crosses_rows(pts, min_angle_deg)
     best = _smooth_path(np.where(crossing[:, None], 1.0 - scores, 0.0))
     rows = np.arange(len(pts))
@@ -170,7 +192,9 @@ def propose_right(points: np.ndarray, left: np.ndarray, right: np.ndarray, max_d
     return Proposal(pts, final, good, scores[rows, best])
 
 
-def _plane_fit(pts: np.ndarray, disparity: np.ndarray, good: np.ndarray, passes: int = 4) -> np.ndarray | None:
+def _plane_fit(
+    pts: np.ndarray, disparity: np.ndarray, good: np.ndarray, passes: int = 4
+) -> np.ndarray | None:
     """Disparity ``a x + b y + c`` fitted robustly to the matched points, or None when it does not
     hold.
 
@@ -205,7 +229,9 @@ def _smooth_path(cost: np.ndarray, penalty: float = STEP_PENALTY) -> np.ndarray:
     total = cost[0].astype(np.float64).copy()
     back = np.zeros((n, d), dtype=np.int64)
     for i in range(1, n):
-        options = np.stack([total, np.r_[np.inf, total[:-1]] + penalty, np.r_[total[1:], np.inf] + penalty])
+        options = np.stack(
+            [total, np.r_[np.inf, total[:-1]] + penalty, np.r_[total[1:], np.inf] + penalty]
+        )
         pick = np.argmin(options, axis=0)
         back[i] = np.arange(d) + np.array([0, -1, 1])[pick]
         total = options[pick, np.arange(d)] + cost[i]
@@ -223,18 +249,30 @@ def _smooth_along(values: np.ndarray, half: int = SMOOTH_PX) -> np.ndarray:
     """
     if len(values) < 3 or np.isnan(values).all():
         return values
-    index = np.clip(np.arange(len(values))[:, None] + np.arange(-half, half + 1)[None, :], 0, len(values) - 1)
+    index = np.clip(
+        np.arange(len(values))[:, None] + np.arange(-half, half + 1)[None, :], 0, len(values) - 1
+    )
     median = np.median(values[index], axis=1)
     return median[index].mean(axis=1)
 
 
-def _profiles(grey: np.ndarray, centres: np.ndarray, t: np.ndarray, n: np.ndarray, s: np.ndarray) -> np.ndarray:
+def _profiles(
+    grey: np.ndarray, centres: np.ndarray, t: np.ndarray, n: np.ndarray, s: np.ndarray
+) -> np.ndarray:
     """Grey values across the curve ``(N, len(s))``, averaged over 5 px along it."""
     along = np.arange(-2.0, 2.0 + 1e-9, 1.0)
-    pos = (centres[:, None, None, :] + along[None, :, None, None] * t[:, None, None, :]
-           + s[None, None, :, None] * n[:, None, None, :]).astype(np.float32)
-    values = cv2.remap(grey, pos[..., 0].reshape(len(centres), -1), pos[..., 1].reshape(len(centres), -1),
-                       cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    pos = (
+        centres[:, None, None, :]
+        + along[None, :, None, None] * t[:, None, None, :]
+        + s[None, None, :, None] * n[:, None, None, :]
+    ).astype(np.float32)
+    values = cv2.remap(
+        grey,
+        pos[..., 0].reshape(len(centres), -1),
+        pos[..., 1].reshape(len(centres), -1),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
     return values.reshape(len(centres), len(along), len(s)).mean(axis=1)
 
 
@@ -283,8 +321,12 @@ def world_points(points: np.ndarray, disparity: np.ndarray, Q: np.ndarray) -> np
     return xyz
 
 
-def stereo_line(line: LineInstance, Q: np.ndarray, max_disparity: float,
-                min_angle_deg: float = DEFAULT_MIN_ANGLE_DEG) -> StereoLine | None:
+def stereo_line(
+    line: LineInstance,
+    Q: np.ndarray,
+    max_disparity: float,
+    min_angle_deg: float = DEFAULT_MIN_ANGLE_DEG,
+) -> StereoLine | None:
     """Disparity, depth and 3D points along a line marked in both views; None without right strokes.
 
     Every left centre-line point (every :data:`STEP_PX` along each stroke)
@@ -307,7 +349,11 @@ def stereo_line(line: LineInstance, Q: np.ndarray, max_disparity: float,
         disp = np.full(len(pts), np.nan)
         for i, c in enumerate(candidates):
             if len(c) and ok[i]:
-                disp[i] = c[0] if len(c) == 1 or np.isnan(prior[i]) else c[np.argmin(np.abs(c - prior[i]))]
+                disp[i] = (
+                    c[0]
+                    if len(c) == 1 or np.isnan(prior[i])
+                    else c[np.argmin(np.abs(c - prior[i]))]
+                )
         pts_all.append(pts)
         disp_all.append(disp)
         good_all.append(ok & np.isfinite(disp))
@@ -327,8 +373,8 @@ def distance_to_polylines(points: np.ndarray, polylines: list[np.ndarray]) -> np
         d = q - p
         length2 = np.maximum((d * d).sum(axis=1), 1e-12)
         for start in range(0, len(points), 512):
-            x = points[start:start + 512, None, :] - p[None]
+            x = points[start : start + 512, None, :] - p[None]
             u = np.clip((x * d[None]).sum(axis=2) / length2[None], 0.0, 1.0)
             dist = np.linalg.norm(x - u[..., None] * d[None], axis=2).min(axis=1)
-            best[start:start + 512] = np.minimum(best[start:start + 512], dist)
+            best[start : start + 512] = np.minimum(best[start : start + 512], dist)
     return best

@@ -21,7 +21,9 @@ from pipeline.fileio import atomic_write_json, file_lock
 _MISSING = object()
 
 
-def merge_documents(base: dict | None, ours: dict, theirs: dict | None, keyed: dict[str, str]) -> dict:
+def merge_documents(
+    base: dict | None, ours: dict, theirs: dict | None, keyed: dict[str, str]
+) -> dict:
     """Three-way merge of JSON objects; ``keyed`` names the lists merged entry by entry (list -> key
     field).
 
@@ -35,10 +37,15 @@ def merge_documents(base: dict | None, ours: dict, theirs: dict | None, keyed: d
     out: dict[str, Any] = {}
     for key in list(theirs) + [k for k in ours if k not in theirs]:
         if key in keyed:
-            out[key] = _merge_entries(base.get(key) or [], ours.get(key) or [], theirs.get(key) or [],
-                                      keyed[key])
+            out[key] = _merge_entries(
+                base.get(key) or [], ours.get(key) or [], theirs.get(key) or [], keyed[key]
+            )
             continue
-        mine, before, disk = ours.get(key, _MISSING), base.get(key, _MISSING), theirs.get(key, _MISSING)
+        mine, before, disk = (
+            ours.get(key, _MISSING),
+            base.get(key, _MISSING),
+            theirs.get(key, _MISSING),
+        )
         value = mine if mine != before else disk
         if value is not _MISSING:
             out[key] = copy.deepcopy(value)
@@ -46,8 +53,10 @@ def merge_documents(base: dict | None, ours: dict, theirs: dict | None, keyed: d
 
 
 def _merge_entries(base: list, ours: list, theirs: list, key: str) -> list:
-    index = {name: {e.get(key): e for e in entries if isinstance(e, dict)}
-             for name, entries in (("base", base), ("ours", ours), ("theirs", theirs))}
+    index = {
+        name: {e.get(key): e for e in entries if isinstance(e, dict)}
+        for name, entries in (("base", base), ("ours", ours), ("theirs", theirs))
+    }
     keys = list(index["theirs"]) + [k for k in index["ours"] if k not in index["theirs"]]
     out = []
     for k in keys:
@@ -65,8 +74,9 @@ def lock_path(file: str | Path) -> Path:
     return file.with_name(f".{file.stem}.lock")
 
 
-def merged_save(file: Path, base: dict | None, ours: dict, read_theirs, keyed: dict[str, str],
-                what: str) -> dict:
+def merged_save(
+    file: Path, base: dict | None, ours: dict, read_theirs, keyed: dict[str, str], what: str
+) -> dict:
     """Under ``file``'s lock: ``read_theirs()`` (None when absent), merge, write atomically; returns
     it."""
     with file_lock(lock_path(file), what=what):

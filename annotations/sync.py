@@ -38,21 +38,33 @@ class SyncState:
     def with_anchor(self, anchor: Anchor) -> SyncState:
         """Add an anchor (replacing one on the same left frame), kept sorted by left frame."""
         kept = [a for a in self.anchors if a.left != anchor.left]
-        return dataclasses.replace(self, anchors=tuple(sorted(kept + [anchor], key=lambda a: a.left)))
+        return dataclasses.replace(
+            self, anchors=tuple(sorted(kept + [anchor], key=lambda a: a.left))
+        )
 
     def without_anchor(self, anchor: Anchor) -> SyncState:
         return dataclasses.replace(self, anchors=tuple(a for a in self.anchors if a != anchor))
 
     def to_json(self, model: SyncModel | None = None) -> dict:
-        doc = {"format": SYNC_FORMAT, "version": SYNC_VERSION, "left": self.left, "right": self.right,
-               "anchors": [{"left": a.left, "right": a.right} for a in self.anchors],
-               "position": {"left": self.left_frame, "right": self.right_frame}}
+        doc = {
+            "format": SYNC_FORMAT,
+            "version": SYNC_VERSION,
+            "left": self.left,
+            "right": self.right,
+            "anchors": [{"left": a.left, "right": a.right} for a in self.anchors],
+            "position": {"left": self.left_frame, "right": self.right_frame},
+        }
         if model is not None:  # derived, for readers; rebuilt from the anchors on load
-            doc["model"] = {"offset": model.offset, "drift": model.drift,
-                            "rms": model.rms if math.isfinite(model.rms) else None,
-                            "drops": [{"stream": d.stream, "after": d.after, "size": d.size, "source": d.source}
-                                      for d in model.drops],
-                            "unsure": [list(s) for s in model.unsure_stretches()]}
+            doc["model"] = {
+                "offset": model.offset,
+                "drift": model.drift,
+                "rms": model.rms if math.isfinite(model.rms) else None,
+                "drops": [
+                    {"stream": d.stream, "after": d.after, "size": d.size, "source": d.source}
+                    for d in model.drops
+                ],
+                "unsure": [list(s) for s in model.unsure_stretches()],
+            }
         for key, value in self.extra.items():
             doc.setdefault(key, value)
         return doc
@@ -73,14 +85,19 @@ def load_sync(path: str | Path) -> SyncState:
     for k, item in enumerate(reader.get(doc, "anchors", "", reader.array)):
         at = f"anchors[{k}]"
         item = reader.obj(item, at)
-        a = Anchor(reader.get(item, "left", at, reader.integer), reader.get(item, "right", at, reader.integer))
+        a = Anchor(
+            reader.get(item, "left", at, reader.integer),
+            reader.get(item, "right", at, reader.integer),
+        )
         if a.left < 0 or a.right < 0:
             raise reader.fail(at, "frame numbers must not be negative")
         anchors.append(a)
     position = reader.get(doc, "position", "", reader.obj, optional=True, default={})
     lf = reader.get(position, "left", "position", reader.integer, optional=True, default=0)
     rf = reader.get(position, "right", "position", reader.integer, optional=True, default=0)
-    extra = extra_fields(doc, ("format", "version", "left", "right", "anchors", "position", "model"))
+    extra = extra_fields(
+        doc, ("format", "version", "left", "right", "anchors", "position", "model")
+    )
     return SyncState(left, right, tuple(sorted(anchors, key=lambda a: a.left)), lf, rf, extra)
 
 

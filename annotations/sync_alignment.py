@@ -53,9 +53,13 @@ class AlignSettings:
     max_drop: int = 5  # most frames one step may skip in one stream
     drop_penalty: float = 4.0  # score cost of a drop (log prior odds of a drop at a given frame)
     end_penalty: float = 4.0  # cost of the path starting or ending away from the streams' ends
-    clip: float = 1.5  # each component's log-likelihood ratio is clipped to +-clip (robust to outliers)
+    clip: float = (
+        1.5  # each component's log-likelihood ratio is clipped to +-clip (robust to outliers)
+    )
     sure_evidence: float = 3.0  # margin beyond 2 * drop_penalty that makes a match sure
-    noise_fraction: float = 0.3  # first guess of the same-moment spread, as a fraction of the signal's
+    noise_fraction: float = (
+        0.3  # first guess of the same-moment spread, as a fraction of the signal's
+    )
     energy_window: int = 25  # running median removed from the log motion energy, frames
     noise_floor: float = 0.05  # grey levels added before taking logs
     image_clip: float = 3.0  # the row profiles' log-likelihood ratio is clipped to +-image_clip
@@ -64,8 +68,14 @@ class AlignSettings:
         for name in ("max_offset", "max_drop"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"{name} = {getattr(self, name)!r}: must be at least 1")
-        for name in ("drop_penalty", "end_penalty", "clip", "sure_evidence", "noise_fraction",
-                     "image_clip"):
+        for name in (
+            "drop_penalty",
+            "end_penalty",
+            "clip",
+            "sure_evidence",
+            "noise_fraction",
+            "image_clip",
+        ):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} = {getattr(self, name)!r}: must be positive")
 
@@ -121,7 +131,9 @@ class StreamSignal:
     """
 
     shifts: np.ndarray  # (N, 3): pan, tilt and roll shift (px) from the frame before
-    cumulative: np.ndarray  # (N + 1, 3): cumulative[k + 1] = sum of shifts[0..k] (frame 0's counted as 0)
+    cumulative: (
+        np.ndarray
+    )  # (N + 1, 3): cumulative[k + 1] = sum of shifts[0..k] (frame 0's counted as 0)
     energy: np.ndarray  # (N, MOTION_LAGS)
 
     @property
@@ -143,8 +155,13 @@ class StreamSignal:
 def stream_signal(index: StreamIndex, settings: AlignSettings = AlignSettings()) -> StreamSignal:
     """The shifts and detrended log motion energies of an indexed stream."""
     halves = np.asarray(index.shifts, dtype=np.float64).reshape(-1, 4)
-    shifts = np.column_stack([(halves[:, 0] + halves[:, 2]) / 2, (halves[:, 1] + halves[:, 3]) / 2,
-                              halves[:, 3] - halves[:, 1]])
+    shifts = np.column_stack(
+        [
+            (halves[:, 0] + halves[:, 2]) / 2,
+            (halves[:, 1] + halves[:, 3]) / 2,
+            halves[:, 3] - halves[:, 1],
+        ]
+    )
     energy = np.log(index.motion.astype(np.float64) + settings.noise_floor)
     lag1 = energy[:, 0]
     valid = np.isfinite(lag1)
@@ -175,8 +192,9 @@ def _spread(x: np.ndarray) -> np.ndarray:
     return 1.4826 * np.nanmedian(np.abs(x - med), axis=0)
 
 
-def _band(n_left: int, n_right: int, anchors: Sequence[tuple[int, int]],
-          settings: AlignSettings) -> np.ndarray:
+def _band(
+    n_left: int, n_right: int, anchors: Sequence[tuple[int, int]], settings: AlignSettings
+) -> np.ndarray:
     """The offsets ``j - i`` searched: around the anchors (spread, drops, drift), else
     +-max_offset."""
     if anchors:
@@ -201,8 +219,15 @@ class _Scorer:
     simultaneous frames' signals; unrelated frames differ by both streams' spreads.
     """
 
-    def __init__(self, left: StreamSignal, right: StreamSignal, offsets: np.ndarray, noise: np.ndarray,
-                 settings: AlignSettings, image: np.ndarray | None = None):
+    def __init__(
+        self,
+        left: StreamSignal,
+        right: StreamSignal,
+        offsets: np.ndarray,
+        noise: np.ndarray,
+        settings: AlignSettings,
+        image: np.ndarray | None = None,
+    ):
         self.left, self.right, self.offsets, self.settings = left, right, offsets, settings
         self.image = image
         base_l = left.over(np.arange(left.frame_count), 1)
@@ -212,8 +237,9 @@ class _Scorer:
         self.m2 = np.maximum(noise, 1e-6) ** 2
         self.r2 = np.maximum(spread_r, np.maximum(noise, 1e-6) * 1.01) ** 2
 
-    def matrix(self, skip_left: int = 0, skip_right: int = 0, lo: int = 0,
-               hi: int | None = None) -> np.ndarray:
+    def matrix(
+        self, skip_left: int = 0, skip_right: int = 0, lo: int = 0, hi: int | None = None
+    ) -> np.ndarray:
         """Scores ``(hi - lo, len(offsets))`` of left frames ``lo..hi - 1`` against each band
         column, entered by a step with these skips (NEG outside the right stream), float32."""
         n, m = self.left.frame_count, self.right.frame_count
@@ -229,7 +255,9 @@ class _Scorer:
             j = rows[:, None] + self.offsets[None, :]
             ok = (j >= 0) & (j < m)
             diff = a[:, None, :] - b[np.clip(j, 0, m - 1)]
-            llr = np.clip(np.nan_to_num(diff ** 2 * weight + half_log, nan=0.0), -clip, clip).sum(axis=2)
+            llr = np.clip(np.nan_to_num(diff**2 * weight + half_log, nan=0.0), -clip, clip).sum(
+                axis=2
+            )
             if self.image is not None:
                 llr = llr + self.image[rows]
             out[rows - lo] = np.where(ok, llr, NEG)
@@ -249,13 +277,14 @@ def image_distance(left: StreamIndex, right: StreamIndex, offsets: np.ndarray) -
         for start in range(lo, hi, 4096):
             stop = min(hi, start + 4096)
             a = pl[start:stop].astype(np.float32)
-            b = pr[start + o:stop + o].astype(np.float32)
+            b = pr[start + o : stop + o].astype(np.float32)
             out[start:stop, k] = 1.0 - np.einsum("ij,ij->i", a, b)
     return out
 
 
-def _image_llr(distance: np.ndarray, same: tuple[float, float],
-               settings: AlignSettings) -> np.ndarray:
+def _image_llr(
+    distance: np.ndarray, same: tuple[float, float], settings: AlignSettings
+) -> np.ndarray:
     """Log-likelihood ratio "same moment" vs "unrelated moments" of the profiles' distance, clipped.
 
     ``same`` is the typical distance of simultaneous frames and its spread; excess over it
@@ -263,10 +292,11 @@ def _image_llr(distance: np.ndarray, same: tuple[float, float],
     """
     e0, s0 = same
     valid = distance[np.isfinite(distance)]
-    s1 = max(float(1.4826 * np.median(np.abs(valid - np.median(valid)))) if valid.size else 1.0,
-             2.0 * s0)
+    s1 = max(
+        float(1.4826 * np.median(np.abs(valid - np.median(valid)))) if valid.size else 1.0, 2.0 * s0
+    )
     excess = np.maximum(np.nan_to_num(distance, nan=e0) - e0, 0.0)
-    llr = math.log(s1 / s0) - 0.5 * excess ** 2 * (1.0 / s0 ** 2 - 1.0 / s1 ** 2)
+    llr = math.log(s1 / s0) - 0.5 * excess**2 * (1.0 / s0**2 - 1.0 / s1**2)
     return np.clip(llr, -settings.image_clip, settings.image_clip).astype(np.float32)
 
 
@@ -303,9 +333,9 @@ def _shifted(a: np.ndarray, s: int) -> np.ndarray:
     out = np.full_like(a, NEG)
     if s >= 0:
         if s < a.size:
-            out[:a.size - s] = a[s:]
+            out[: a.size - s] = a[s:]
     elif -s < a.size:
-        out[-s:] = a[:a.size + s]
+        out[-s:] = a[: a.size + s]
     return out
 
 
@@ -319,8 +349,14 @@ class _Grid:
 
     BLOCK = 256
 
-    def __init__(self, scorer: _Scorer, n_right: int, anchors: Sequence[tuple[int, int]],
-                 gaps: dict[str, np.ndarray], settings: AlignSettings):
+    def __init__(
+        self,
+        scorer: _Scorer,
+        n_right: int,
+        anchors: Sequence[tuple[int, int]],
+        gaps: dict[str, np.ndarray],
+        settings: AlignSettings,
+    ):
         self.scorer, self.offsets, self.settings = scorer, scorer.offsets, settings
         self.normal = scorer.matrix()
         self._block: tuple[int, dict[tuple[int, int], np.ndarray]] = (-1, {})
@@ -341,11 +377,14 @@ class _Grid:
         self.prev_anchor = np.full(n, -1)
         self.next_anchor = np.full(n, n)
         for a in self.anchor_rows:
-            self.prev_anchor[a + 1:] = np.maximum(self.prev_anchor[a + 1:], a)
+            self.prev_anchor[a + 1 :] = np.maximum(self.prev_anchor[a + 1 :], a)
             self.next_anchor[:a] = np.minimum(self.next_anchor[:a], a)
         K = settings.max_drop
-        self.steps_in = ([(1, 0, 0)] + [(1 + a, a, 0) for a in range(1, K + 1)]
-                         + [(1, 0, b) for b in range(1, K + 1)])
+        self.steps_in = (
+            [(1, 0, 0)]
+            + [(1 + a, a, 0) for a in range(1, K + 1)]
+            + [(1, 0, b) for b in range(1, K + 1)]
+        )
 
     def j(self, i: int) -> np.ndarray:
         """The right frame of each band column in row ``i``."""
@@ -409,7 +448,12 @@ def _forward(g: _Grid, cancel: CancelToken | None, progress, span: tuple[float, 
     back = np.full((n, width), -1, dtype=np.int8)
     for i in range(n):
         if i % 200 == 0:
-            report(progress, span[0] + (span[1] - span[0]) * i / max(1, n), "aligning the streams", cancel)
+            report(
+                progress,
+                span[0] + (span[1] - span[0]) * i / max(1, n),
+                "aligning the streams",
+                cancel,
+            )
         best = g.start(i) + g.normal[i]
         arg = np.full(width, -1, dtype=np.int8)
         for s, (rows_back, sl, sr) in enumerate(g.steps_in):
@@ -446,14 +490,16 @@ def _skip_best(g: _Grid, F: np.ndarray, B: np.ndarray) -> np.ndarray:
     ends = np.array([np.max(F[i] + g.end(i)) for i in range(n)])
     starts = np.array([np.max(B[i] + g.start(i) + g.normal[i]) for i in range(n)])
     prefix = np.maximum.accumulate(np.concatenate([[NEG], ends[:-1]]))  # a path ending before row i
-    suffix = np.maximum.accumulate(np.concatenate([starts[1:], [NEG]])[::-1])[::-1]  # one starting after it
+    suffix = np.maximum.accumulate(np.concatenate([starts[1:], [NEG]])[::-1])[
+        ::-1
+    ]  # one starting after it
     out = np.maximum(prefix, suffix)
     for a in range(1, K + 1):
         for i1 in range(1 + a, n):
             if not g.step_allowed(i1, 1 + a):
                 continue
             value = float(np.max(F[i1 - 1 - a] + _shifted(B[i1] + g.edge(i1, 1 + a, a, 0), -a)))
-            out[i1 - a:i1] = np.maximum(out[i1 - a:i1], value)
+            out[i1 - a : i1] = np.maximum(out[i1 - a : i1], value)
     return out
 
 
@@ -468,8 +514,10 @@ def _path(F: np.ndarray, back: np.ndarray, g: _Grid) -> tuple[np.ndarray, float]
     i = int(np.argmax(best_end))
     total, k = float(best_end[i]), int(best_col[i])
     if total <= NEG / 2:
-        raise InputError("the anchors cannot all lie on one alignment (too far apart for the drops and "
-                         "drift allowed, or crossing): check them")
+        raise InputError(
+            "the anchors cannot all lie on one alignment (too far apart for the drops and "
+            "drift allowed, or crossing): check them"
+        )
     while True:
         right[i] = int(g.j(i)[k])
         s = int(back[i, k])
@@ -480,9 +528,14 @@ def _path(F: np.ndarray, back: np.ndarray, g: _Grid) -> tuple[np.ndarray, float]
     return right, total
 
 
-def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple[int, int]] = (),
-                  settings: AlignSettings = AlignSettings(), progress: ProgressCallback | None = None,
-                  cancel: CancelToken | None = None) -> Alignment:
+def align_streams(
+    left: StreamIndex,
+    right: StreamIndex,
+    anchors: Sequence[tuple[int, int]] = (),
+    settings: AlignSettings = AlignSettings(),
+    progress: ProgressCallback | None = None,
+    cancel: CancelToken | None = None,
+) -> Alignment:
     """The best monotonic alignment of the streams through ``anchors``, with each left frame's
     margin.
 
@@ -528,11 +581,13 @@ def align_streams(left: StreamIndex, right: StreamIndex, anchors: Sequence[tuple
                 margin[i] = total - float(T.max())
         margin = np.minimum(margin, 1e6)
         sure = margin >= settings.sure_margin
-        result = Alignment(path, margin, sure, total, offsets, g.normal, right.frame_count, settings)
+        result = Alignment(
+            path, margin, sure, total, offsets, g.normal, right.frame_count, settings
+        )
         matched = np.flatnonzero((path >= 0) & sure)
         if attempt == 0 and matched.size >= 20:
             diff = base_l[matched] - base_r[path[matched]]
-            estimate = np.sqrt(np.nanmedian(diff ** 2, axis=0) / 0.4549)  # median of chi2(1) = 0.4549
+            estimate = np.sqrt(np.nanmedian(diff**2, axis=0) / 0.4549)  # median of chi2(1) = 0.4549
             if np.all(np.isfinite(estimate)):
                 noise = np.maximum(estimate, 1e-3 * spread)
             if distance is not None:

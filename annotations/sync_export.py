@@ -29,9 +29,16 @@ def pair_id_for(match: Match, prefix: str = "frame_") -> str:
     return f"{prefix}{match.left:06d}"
 
 
-def export_pairs(project, left: FootageStream, right: FootageStream, matches: Sequence[Match],
-                 rectifier=None, prefix: str = "frame_", progress: ProgressCallback | None = None,
-                 cancel: CancelToken | None = None) -> ExportResult:
+def export_pairs(
+    project,
+    left: FootageStream,
+    right: FootageStream,
+    matches: Sequence[Match],
+    rectifier=None,
+    prefix: str = "frame_",
+    progress: ProgressCallback | None = None,
+    cancel: CancelToken | None = None,
+) -> ExportResult:
     """Write each matched (left, right) frame pair rectified and cropped into ``project``.
 
     ``rectifier`` defaults to a :class:`pipeline.preprocessing.Rectifier` of the
@@ -49,16 +56,22 @@ def export_pairs(project, left: FootageStream, right: FootageStream, matches: Se
     for stream in (left, right):
         fw, fh = stream.index.frame_size
         if (fw, fh) != (w, h):
-            raise InputError(f"{stream.index.name}: frames are {fw}x{fh} but the calibration is for "
-                             f"{w}x{h} images: use the calibration of this rig and resolution")
+            raise InputError(
+                f"{stream.index.name}: frames are {fw}x{fh} but the calibration is for "
+                f"{w}x{h} images: use the calibration of this rig and resolution"
+            )
     added: list[str] = []
     skipped: list[tuple[int, str]] = []
     total = max(1, len(matches))
     cancelled = False
     for n, match in enumerate(matches):
         try:
-            report(progress, n / total, f"pair {n + 1}/{len(matches)}: left {match.left}, right {match.right}",
-                   cancel)
+            report(
+                progress,
+                n / total,
+                f"pair {n + 1}/{len(matches)}: left {match.left}, right {match.right}",
+                cancel,
+            )
         except Cancelled:
             cancelled = True
             break
@@ -69,12 +82,19 @@ def export_pairs(project, left: FootageStream, right: FootageStream, matches: Se
         if pair_id in project.pair_ids:
             skipped.append((match.left, f"pair {pair_id} is already in the project"))
             continue
-        l_rect, r_rect = rectifier.rectify(np.asarray(left.frame(match.left)), np.asarray(right.frame(match.right)),
-                                           left_name=f"{left.index.name} frame {match.left}",
-                                           right_name=f"{right.index.name} frame {match.right}")
-        source = {"left_frame": match.left, "right_frame": match.right,
-                  "left_time": left.index.time_of(match.left), "right_time": right.index.time_of(match.right),
-                  "sync_status": match.status}
+        l_rect, r_rect = rectifier.rectify(
+            np.asarray(left.frame(match.left)),
+            np.asarray(right.frame(match.right)),
+            left_name=f"{left.index.name} frame {match.left}",
+            right_name=f"{right.index.name} frame {match.right}",
+        )
+        source = {
+            "left_frame": match.left,
+            "right_frame": match.right,
+            "left_time": left.index.time_of(match.left),
+            "right_time": right.index.time_of(match.right),
+            "sync_status": match.status,
+        }
         if math.isfinite(match.residual):
             source["sync_residual"] = round(match.residual, 4)
         if math.isfinite(match.margin) and match.margin < 1e5:

@@ -83,7 +83,7 @@ def clock(frame_count: int, drops: Sequence[Drop], stream: str) -> np.ndarray:
     c = np.arange(frame_count, dtype=np.float64)
     for d in drops:
         if d.stream == stream and 0 <= d.after < frame_count - 1:
-            c[d.after + 1:] += d.size
+            c[d.after + 1 :] += d.size
     return c
 
 
@@ -112,7 +112,11 @@ class SyncModel:
 
     @property
     def rms(self) -> float:
-        return float(np.sqrt(np.mean(np.square(self.residuals)))) if self.residuals.size else float("nan")
+        return (
+            float(np.sqrt(np.mean(np.square(self.residuals))))
+            if self.residuals.size
+            else float("nan")
+        )
 
     def predicted_right(self, left: int) -> float:
         """The right clock position of left frame ``left`` by the straight line."""
@@ -160,21 +164,33 @@ class SyncModel:
     def unsure_stretches(self) -> list[tuple[int, int]]:
         """Runs (first, last) of left frames inside the right stream whose match is not clear."""
         inside = {m.left for m in self.propose_all() if m.status != "outside"}
-        return [(a, b) for a, b in self.alignment.unsure_stretches()
-                if any(i in inside for i in range(a, b + 1))]
+        return [
+            (a, b)
+            for a, b in self.alignment.unsure_stretches()
+            if any(i in inside for i in range(a, b + 1))
+        ]
 
     def matches_json(self) -> list[dict]:
         """Every left frame's proposal, for files and the CLI."""
-        return [{"left": m.left, "right": m.right if m.proposed else None, "status": m.status,
-                 "margin": round(m.margin, 3) if np.isfinite(m.margin) and m.margin < 1e5 else None,
-                 "sure": m.matched} for m in self.propose_all()]
+        return [
+            {
+                "left": m.left,
+                "right": m.right if m.proposed else None,
+                "status": m.status,
+                "margin": round(m.margin, 3) if np.isfinite(m.margin) and m.margin < 1e5 else None,
+                "sure": m.matched,
+            }
+            for m in self.propose_all()
+        ]
 
     def summary(self) -> str:
         frames = sum(d.size for d in self.drops)
         sure = int(np.count_nonzero(self.alignment.sure & (self.alignment.right >= 0)))
-        text = (f"right = {self.offset:+.2f} + {self.drift:.5f} x left (drop-corrected clocks); "
-                f"{len(self.drops)} drops ({frames} frames); {sure} of {self.left_count} left frames "
-                f"clearly matched")
+        text = (
+            f"right = {self.offset:+.2f} + {self.drift:.5f} x left (drop-corrected clocks); "
+            f"{len(self.drops)} drops ({frames} frames); {sure} of {self.left_count} left frames "
+            f"clearly matched"
+        )
         stretches = self.unsure_stretches()
         if stretches:
             text += f"; {len(stretches)} unsure stretch{'es' if len(stretches) > 1 else ''}"
@@ -194,28 +210,54 @@ def _drops(alignment: Alignment, anchors: Sequence[Anchor]) -> list[Drop]:
         margin = float(min(alignment.margin[i0], alignment.margin[i1]))
         near_anchor = any(abs(a - i0) <= 1 or abs(a - i1) <= 1 for a in anchored)
         source = "anchors" if near_anchor else "images"
-        sure = "clear" if margin >= alignment.settings.sure_margin else "unsure: add an anchor nearby"
+        sure = (
+            "clear" if margin >= alignment.settings.sure_margin else "unsure: add an anchor nearby"
+        )
         if skip_left:
-            out.append(Drop("right", int(path[i0]), skip_left, source, margin,
-                            f"left frames {i0 + 1}..{i1 - 1} have no right frame ({sure})"))
+            out.append(
+                Drop(
+                    "right",
+                    int(path[i0]),
+                    skip_left,
+                    source,
+                    margin,
+                    f"left frames {i0 + 1}..{i1 - 1} have no right frame ({sure})",
+                )
+            )
         if skip_right:
-            out.append(Drop("left", int(i0), skip_right, source, margin,
-                            f"right frames {path[i0] + 1}..{path[i1] - 1} have no left frame ({sure})"))
+            out.append(
+                Drop(
+                    "left",
+                    int(i0),
+                    skip_right,
+                    source,
+                    margin,
+                    f"right frames {path[i0] + 1}..{path[i1] - 1} have no left frame ({sure})",
+                )
+            )
     return out
 
 
-def _check_anchors(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex) -> tuple[Anchor, ...]:
-    anchors = tuple(sorted((Anchor(int(a.left), int(a.right)) for a in anchors), key=lambda a: a.left))
+def _check_anchors(
+    anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex
+) -> tuple[Anchor, ...]:
+    anchors = tuple(
+        sorted((Anchor(int(a.left), int(a.right)) for a in anchors), key=lambda a: a.left)
+    )
     for a in anchors:
         if not (0 <= a.left < left.frame_count and 0 <= a.right < right.frame_count):
-            raise InputError(f"anchor (left {a.left}, right {a.right}) is outside the footage "
-                             f"({left.frame_count} left, {right.frame_count} right frames)")
+            raise InputError(
+                f"anchor (left {a.left}, right {a.right}) is outside the footage "
+                f"({left.frame_count} left, {right.frame_count} right frames)"
+            )
     if len({a.left for a in anchors}) < len(anchors):
         raise InputError("two anchors share a left frame: delete one of them")
     if len({a.right for a in anchors}) < len(anchors):
         raise InputError("two anchors share a right frame: delete one of them")
     if any(b.right <= a.right for a, b in zip(anchors[:-1], anchors[1:], strict=True)):
-        raise InputError("the anchors cross: a later left frame is matched to an earlier right frame")
+        raise InputError(
+            "the anchors cross: a later left frame is matched to an earlier right frame"
+        )
     return anchors
 
 
@@ -230,9 +272,15 @@ def contradicted_anchors(anchors: Sequence[Anchor], free: Alignment) -> tuple[An
     return tuple(out)
 
 
-def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
-             settings: AlignSettings = AlignSettings(), progress: ProgressCallback | None = None,
-             cancel: CancelToken | None = None, free: Alignment | None = None) -> SyncModel:
+def fit_sync(
+    anchors: Sequence[Anchor],
+    left: StreamIndex,
+    right: StreamIndex,
+    settings: AlignSettings = AlignSettings(),
+    progress: ProgressCallback | None = None,
+    cancel: CancelToken | None = None,
+    free: Alignment | None = None,
+) -> SyncModel:
     """Align the streams through ``anchors`` (none: the images alone) and build the model.
 
     ``free`` is the images' alignment without anchors (computed when needed and not
@@ -240,8 +288,14 @@ def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
     """
     anchors = _check_anchors(anchors, left, right)
     split = 0.5 if anchors and free is None else 1.0
-    alignment = align_streams(left, right, [(a.left, a.right) for a in anchors], settings,
-                              sub_progress(progress, 0.0, split), cancel)
+    alignment = align_streams(
+        left,
+        right,
+        [(a.left, a.right) for a in anchors],
+        settings,
+        sub_progress(progress, 0.0, split),
+        cancel,
+    )
     if not anchors:
         free = alignment
     elif free is None:
@@ -259,29 +313,56 @@ def fit_sync(anchors: Sequence[Anchor], left: StreamIndex, right: StreamIndex,
         drift, offset = 1.0, 0.0
         warnings.append("no left frame has a right frame: check the footage and anchors")
     offset, drift = float(offset), float(drift)
-    residuals = np.array([cr[a.right] - (offset + drift * cl[a.left]) for a in anchors], dtype=float)
+    residuals = np.array(
+        [cr[a.right] - (offset + drift * cl[a.left]) for a in anchors], dtype=float
+    )
     for a, r in zip(anchors, residuals, strict=True):
         if abs(r) > 1.5:
-            warnings.append(f"anchor (left {a.left}, right {a.right}) is {r:+.1f} frames off the rest of the "
-                            "alignment: check it")
-    synthetic = [name for name, index in (("left", left), ("right", right)) if index.timestamps_synthetic]
-    measured = [name for name, index in (("left", left), ("right", right))
-                if index.timestamps is not None and not index.timestamps_synthetic]
+            warnings.append(
+                f"anchor (left {a.left}, right {a.right}) is {r:+.1f} frames off the rest of the "
+                "alignment: check it"
+            )
+    synthetic = [
+        name for name, index in (("left", left), ("right", right)) if index.timestamps_synthetic
+    ]
+    measured = [
+        name
+        for name, index in (("left", left), ("right", right))
+        if index.timestamps is not None and not index.timestamps_synthetic
+    ]
     if synthetic:
         noun = "files'" if len(synthetic) > 1 else "file's"
-        warnings.append(f"the {' and '.join(synthetic)} {noun} timestamps are "
-                        "synthetic (frame / fps): drops are found from the images alone")
+        warnings.append(
+            f"the {' and '.join(synthetic)} {noun} timestamps are "
+            "synthetic (frame / fps): drops are found from the images alone"
+        )
     if measured:
         noun = "files'" if len(measured) > 1 else "file's"
-        warnings.append(f"the {' and '.join(measured)} {noun} measured "
-                        "timestamps fix the drops they show")
+        warnings.append(
+            f"the {' and '.join(measured)} {noun} measured timestamps fix the drops they show"
+        )
     if sure.size < 0.5 * left.frame_count:
-        warnings.append(f"only {sure.size} of {left.frame_count} left frames are clearly matched: the images "
-                        "carry little timing here (still scene?); add anchors in the unsure stretches")
+        warnings.append(
+            f"only {sure.size} of {left.frame_count} left frames are clearly matched: the images "
+            "carry little timing here (still scene?); add anchors in the unsure stretches"
+        )
     contradicted = contradicted_anchors(anchors, free)
     for a in contradicted:
-        warnings.insert(0, f"anchor (left {a.left}, right {a.right}) contradicts the images: alone "
-                           f"they clearly match left {a.left} with right {int(free.right[a.left])} "
-                           f"(margin {free.margin[a.left]:.1f}): check it")
-    return SyncModel(alignment, anchors, tuple(sorted(drops, key=lambda d: (d.stream, d.after))), offset, drift,
-                     cl, cr, residuals, tuple(warnings), contradicted)
+        warnings.insert(
+            0,
+            f"anchor (left {a.left}, right {a.right}) contradicts the images: alone "
+            f"they clearly match left {a.left} with right {int(free.right[a.left])} "
+            f"(margin {free.margin[a.left]:.1f}): check it",
+        )
+    return SyncModel(
+        alignment,
+        anchors,
+        tuple(sorted(drops, key=lambda d: (d.stream, d.after))),
+        offset,
+        drift,
+        cl,
+        cr,
+        residuals,
+        tuple(warnings),
+        contradicted,
+    )

@@ -46,8 +46,14 @@ MIN_LINE_RECALL = {"2D": 0.99, "3D": 0.97}
 chosen on validation seeds 2000-2019 (960x540) and 2500-2511 (1920x1080), never on the bench's."""
 MIN_LENGTH_RECALL = 0.0
 FOLDS = 5
-_HGB = {"max_iter": 60, "learning_rate": 0.15, "max_leaf_nodes": 15, "min_samples_leaf": 20,
-        "l2_regularization": 1.0, "random_state": 0}
+_HGB = {
+    "max_iter": 60,
+    "learning_rate": 0.15,
+    "max_leaf_nodes": 15,
+    "min_samples_leaf": 20,
+    "l2_regularization": 1.0,
+    "random_state": 0,
+}
 
 
 @dataclass(frozen=True)
@@ -60,7 +66,9 @@ class ImageExamples:
     true_lines: int
     features: dict = field(default_factory=dict)  # kind -> (n, F) array
     labels: dict = field(default_factory=dict)  # kind -> (n,) bool
-    line_ids: dict = field(default_factory=dict)  # kind -> (n,) true line id, 0 for a false candidate
+    line_ids: dict = field(
+        default_factory=dict
+    )  # kind -> (n,) true line id, 0 for a false candidate
     lengths: dict = field(default_factory=dict)  # kind -> (n,) centre-curve length px
 
 
@@ -72,7 +80,9 @@ def _labelled(kind, candidates, matrix, truth, out):
     out.lengths[kind] = np.array([c.length_px for c in candidates], np.float64)
 
 
-def examples_from_result(image_id: str, source: str, result, truth: np.ndarray, params: Parameters) -> ImageExamples:
+def examples_from_result(
+    image_id: str, source: str, result, truth: np.ndarray, params: Parameters
+) -> ImageExamples:
     """Labelled examples of one ``run_pipeline`` / ``run_mono`` result against an instance mask
     ``truth``."""
     features = result.features
@@ -81,8 +91,10 @@ def examples_from_result(image_id: str, source: str, result, truth: np.ndarray, 
     rgb = pre.rgb if rgb is None else rgb
     truth = np.asarray(truth)
     if truth.shape[:2] != features.labels.shape[:2]:
-        raise InputError(f"{image_id}: the truth is {truth.shape[1]}x{truth.shape[0]} px, the image "
-                         f"{features.labels.shape[1]}x{features.labels.shape[0]} px")
+        raise InputError(
+            f"{image_id}: the truth is {truth.shape[1]}x{truth.shape[0]} px, the image "
+            f"{features.labels.shape[1]}x{features.labels.shape[0]} px"
+        )
     height, width = truth.shape[:2]
     out = ImageExamples(image_id, source, (width, height), int(len(np.unique(truth[truth > 0]))))
     cues = ImageCues(rgb, features)
@@ -102,9 +114,15 @@ def training_parameters(params: Parameters | None) -> Parameters:
     return (params or Parameters()).replace(verification="off")
 
 
-def collect_project(project, params: Parameters | None = None, pair_ids: Sequence[str] | None = None,
-                    truth_source: str = "project", progress=None, cancel=None,
-                    executor=None) -> list[ImageExamples]:
+def collect_project(
+    project,
+    params: Parameters | None = None,
+    pair_ids: Sequence[str] | None = None,
+    truth_source: str = "project",
+    progress=None,
+    cancel=None,
+    executor=None,
+) -> list[ImageExamples]:
     """Run the pipeline (verification off) on every pair of ``project`` with truth and label its
     candidates; with an ``executor`` (annotations.executor) the pairs run on its workers.
     """
@@ -125,8 +143,9 @@ def collect_project(project, params: Parameters | None = None, pair_ids: Sequenc
     for i, pid in enumerate(wanted):
         report(progress, i / len(wanted), f"{project.name}/{pid}: running the detector", cancel)
         pair_progress = sub_progress(progress, i / len(wanted), (i + 1) / len(wanted))
-        out.append(_pair_examples(project, pid, params, truth_source, calibration, pair_progress,
-                                  cancel))
+        out.append(
+            _pair_examples(project, pid, params, truth_source, calibration, pair_progress, cancel)
+        )
     return out
 
 
@@ -136,27 +155,45 @@ def _pair_examples(project, pid, params, truth_source, calibration, progress=Non
     from .run_scoring import synthetic_truth
 
     left, right = project.load_pair(pid)
-    result = run_pipeline(left, right, calibration, params, rectified=project.pair(pid).rectified,
-                          progress=progress, cancel=cancel)
-    truth = (synthetic_truth(project, pid) if truth_source == "synthetic"
-             else project.load_truth(pid).instance_mask())
+    result = run_pipeline(
+        left,
+        right,
+        calibration,
+        params,
+        rectified=project.pair(pid).rectified,
+        progress=progress,
+        cancel=cancel,
+    )
+    truth = (
+        synthetic_truth(project, pid)
+        if truth_source == "synthetic"
+        else project.load_truth(pid).instance_mask()
+    )
     return examples_from_result(f"{project.name}/{pid}", str(project.folder), result, truth, params)
 
 
-def _pair_task(folder: str, pid: str, params: Parameters, truth_source: str,
-               cancel=None) -> ImageExamples:
+def _pair_task(
+    folder: str, pid: str, params: Parameters, truth_source: str, cancel=None
+) -> ImageExamples:
     """A worker's task: one pair's labelled candidates (the worker opens the project itself)."""
     from .executor import task_cancel
     from .project import open_project
 
     project = open_project(folder)
     with task_cancel(cancel) as token:
-        return _pair_examples(project, pid, params, truth_source, project.calibration(),
-                              cancel=token)
+        return _pair_examples(
+            project, pid, params, truth_source, project.calibration(), cancel=token
+        )
 
 
-def collect_mono(images_folder, gt_folder, fmt: str = "bsds", params: Parameters | None = None, progress=None,
-                 cancel=None) -> list[ImageExamples]:
+def collect_mono(
+    images_folder,
+    gt_folder,
+    fmt: str = "bsds",
+    params: Parameters | None = None,
+    progress=None,
+    cancel=None,
+) -> list[ImageExamples]:
     """Run the 2D pipeline on every image with truth in ``gt_folder`` and label its candidates (2D
     only)."""
     from pipeline.fileio import read_image
@@ -197,10 +234,12 @@ class StageFigures:
     log_loss: float
 
     def line(self) -> str:
-        return (f"{self.kind}: {self.images} images, {self.candidates} candidates ({self.positives} "
-                f"correct); threshold {self.threshold:.3f}: keeps {100 * self.line_recall:.1f} % of "
-                f"the lines, {100 * self.length_recall:.1f} % of the correct length; false candidates "
-                f"per image {self.false_before:.1f} -> {self.false_kept:.2f}; ROC AUC {self.auc:.3f}")
+        return (
+            f"{self.kind}: {self.images} images, {self.candidates} candidates ({self.positives} "
+            f"correct); threshold {self.threshold:.3f}: keeps {100 * self.line_recall:.1f} % of "
+            f"the lines, {100 * self.length_recall:.1f} % of the correct length; false candidates "
+            f"per image {self.false_before:.1f} -> {self.false_kept:.2f}; ROC AUC {self.auc:.3f}"
+        )
 
 
 def _stack(examples, kind):
@@ -230,8 +269,15 @@ def _splits(y, groups, folds):
     return list(GroupKFold(n_splits=n).split(np.zeros(len(y)), y, groups))
 
 
-def choose_threshold(scores, y, groups, lines, lengths, min_line_recall=MIN_LINE_RECALL["2D"],
-                     min_length_recall=MIN_LENGTH_RECALL) -> float:
+def choose_threshold(
+    scores,
+    y,
+    groups,
+    lines,
+    lengths,
+    min_line_recall=MIN_LINE_RECALL["2D"],
+    min_length_recall=MIN_LENGTH_RECALL,
+) -> float:
     """The highest threshold keeping ``min_line_recall`` of the true lines and ``min_length_recall``
     of the correct length (out-of-fold ``scores``); 0 when no positive exists."""
     pos = np.nonzero(y)[0]
@@ -259,11 +305,18 @@ def _figures(kind, scores, threshold, y, groups, lines, lengths, n_images) -> St
     kept_lines = np.unique(key[pos & keep])
     auc = float(roc_auc_score(y, scores)) if 0 < pos.sum() < len(y) else float("nan")
     return StageFigures(
-        kind, n_images, len(y), int(pos.sum()), float(threshold),
+        kind,
+        n_images,
+        len(y),
+        int(pos.sum()),
+        float(threshold),
         len(kept_lines) / max(len(true_lines), 1),
         float(lengths[pos & keep].sum() / max(lengths[pos].sum(), 1e-9)),
-        float(np.count_nonzero(~pos & keep) / n_images), float(np.count_nonzero(~pos) / n_images), auc,
-        float(log_loss(y, np.clip(scores, 1e-6, 1 - 1e-6), labels=[0, 1])))
+        float(np.count_nonzero(~pos & keep) / n_images),
+        float(np.count_nonzero(~pos) / n_images),
+        auc,
+        float(log_loss(y, np.clip(scores, 1e-6, 1 - 1e-6), labels=[0, 1])),
+    )
 
 
 def _calibrator():
@@ -272,8 +325,15 @@ def _calibrator():
     return LogisticRegression(C=1e4)
 
 
-def train_stage(kind, examples, folds=FOLDS, min_line_recall=None,
-                min_length_recall=MIN_LENGTH_RECALL, progress=None, cancel=None):
+def train_stage(
+    kind,
+    examples,
+    folds=FOLDS,
+    min_line_recall=None,
+    min_length_recall=MIN_LENGTH_RECALL,
+    progress=None,
+    cancel=None,
+):
     """Cross-validate, choose the threshold, fit a stage's calibrated classifier; (model, figures).
 
     One classifier per image fold gives every candidate an out-of-fold
@@ -286,21 +346,31 @@ def train_stage(kind, examples, folds=FOLDS, min_line_recall=None,
         raise InputError(f"no {kind} candidates to train on")
     x, y, groups, lines, lengths, n_images = stacked
     if y.all() or not y.any():
-        raise InputError(f"{kind}: the candidates are all {'correct' if y.all() else 'false'}; "
-                         "training needs both (paint the truth of more pairs)")
+        raise InputError(
+            f"{kind}: the candidates are all {'correct' if y.all() else 'false'}; "
+            "training needs both (paint the truth of more pairs)"
+        )
     splits = _splits(y, groups, folds)
     raw = np.zeros(len(y))
     for k, (train, test) in enumerate(splits):
-        report(progress, k / (len(splits) + 1),
-               f"{kind}: cross-validation fold {k + 1} of {len(splits)}", cancel)
+        report(
+            progress,
+            k / (len(splits) + 1),
+            f"{kind}: cross-validation fold {k + 1} of {len(splits)}",
+            cancel,
+        )
         if y[train].all() or not y[train].any():
             raw[test] = 0.0
             continue
         raw[test] = _classifier().fit(x[train], y[train]).decision_function(x[test])
     calibrator = _calibrator().fit(raw[:, None], y)
     oof = calibrator.predict_proba(raw[:, None])[:, 1]
-    report(progress, len(splits) / (len(splits) + 1), f"{kind}: fitting on {len(y)} candidates of "
-           f"{n_images} images", cancel)
+    report(
+        progress,
+        len(splits) / (len(splits) + 1),
+        f"{kind}: fitting on {len(y)} candidates of {n_images} images",
+        cancel,
+    )
     model = {"classifier": _classifier().fit(x, y), "calibrator": calibrator}
     if min_line_recall is None:
         min_line_recall = MIN_LINE_RECALL[kind]
@@ -309,10 +379,15 @@ def train_stage(kind, examples, folds=FOLDS, min_line_recall=None,
     return model, _figures(kind, oof, threshold, y, groups, lines, lengths, n_images)
 
 
-def train(examples: Sequence[ImageExamples], folds: int = FOLDS,
-          min_line_recall: float | dict | None = None, min_length_recall: float = MIN_LENGTH_RECALL,
-          sources: Sequence[str] = (), progress=None,
-          cancel=None) -> tuple[VerificationModel, list[StageFigures]]:
+def train(
+    examples: Sequence[ImageExamples],
+    folds: int = FOLDS,
+    min_line_recall: float | dict | None = None,
+    min_length_recall: float = MIN_LENGTH_RECALL,
+    sources: Sequence[str] = (),
+    progress=None,
+    cancel=None,
+) -> tuple[VerificationModel, list[StageFigures]]:
     """Both stages' classifiers from labelled ``examples`` (only the 2D one without stereo pairs).
 
     ``min_line_recall``: one share for both stages, or one per stage ({"2D": .., "3D": ..});
@@ -324,7 +399,9 @@ def train(examples: Sequence[ImageExamples], folds: int = FOLDS,
     started = time.perf_counter()
     classifiers, thresholds, figures = {}, {}, []
     stereo = [e for e in examples if "3D" in e.features]
-    kinds = [k for k in KINDS if k == "2D" or stereo]  # monocular images alone train the 2D classifier only
+    kinds = [
+        k for k in KINDS if k == "2D" or stereo
+    ]  # monocular images alone train the 2D classifier only
     if min_line_recall is None:
         recall = dict(MIN_LINE_RECALL)
     elif isinstance(min_line_recall, dict):
@@ -334,28 +411,49 @@ def train(examples: Sequence[ImageExamples], folds: int = FOLDS,
     for i, kind in enumerate(kinds):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
-        with threadpool_limits(1, user_api="openmp"):  # OpenMP threads spin on a busy machine (10x slower)
-            clf, fig = train_stage(kind, examples, folds, recall[kind], min_length_recall,
-                                   sub_progress(progress, i / len(kinds), (i + 1) / len(kinds)), cancel)
+        with threadpool_limits(
+            1, user_api="openmp"
+        ):  # OpenMP threads spin on a busy machine (10x slower)
+            clf, fig = train_stage(
+                kind,
+                examples,
+                folds,
+                recall[kind],
+                min_length_recall,
+                sub_progress(progress, i / len(kinds), (i + 1) / len(kinds)),
+                cancel,
+            )
         classifiers[kind], thresholds[kind] = clf, fig.threshold
         figures.append(fig)
     shares = ", ".join(f"{k} {100 * recall[k]:g} %" for k in kinds)
     card: dict[str, Any] = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "model": {"classifier": "sklearn HistGradientBoostingClassifier", "settings": dict(_HGB),
-                  "calibration": "sigmoid (logistic regression) on out-of-fold decision values, "
-                                 "folds by image"},
-        "training": {"images": len(examples), "stereo_pairs": len(stereo), "sources": sorted(set(sources)),
-                     "sizes": sorted({f"{e.size[0]}x{e.size[1]}" for e in examples}),
-                     "image_ids": [e.image_id for e in examples],
-                     "labels": "chapter 4: correct when >= 90 % of its " "pixels lie on the 5 px band of the truth",
-                     "seconds": None},
+        "model": {
+            "classifier": "sklearn HistGradientBoostingClassifier",
+            "settings": dict(_HGB),
+            "calibration": "sigmoid (logistic regression) on out-of-fold decision values, "
+            "folds by image",
+        },
+        "training": {
+            "images": len(examples),
+            "stereo_pairs": len(stereo),
+            "sources": sorted(set(sources)),
+            "sizes": sorted({f"{e.size[0]}x{e.size[1]}" for e in examples}),
+            "image_ids": [e.image_id for e in examples],
+            "labels": "chapter 4: correct when >= 90 % of its "
+            "pixels lie on the 5 px band of the truth",
+            "seconds": None,
+        },
         "feature_definitions": {"2D": dict(FEATURES_2D), "3D": dict(FEATURES_3D)},
-        "threshold_rule": (f"each stage: the highest threshold at which out-of-fold scores keep a share of "
-                           f"the true lines with a correct candidate ({shares})"
-                           f" and {100 * min_length_recall:g} % of the "
-                           f"correct candidates' length ({folds}-fold cross-validation grouped by image)"),
-        "cross_validation": {f.kind: {k: v for k, v in f.__dict__.items() if k != "kind"} for f in figures},
+        "threshold_rule": (
+            f"each stage: the highest threshold at which out-of-fold scores keep a share of "
+            f"the true lines with a correct candidate ({shares})"
+            f" and {100 * min_length_recall:g} % of the "
+            f"correct candidates' length ({folds}-fold cross-validation grouped by image)"
+        ),
+        "cross_validation": {
+            f.kind: {k: v for k, v in f.__dict__.items() if k != "kind"} for f in figures
+        },
         "library_versions": library_versions(),
     }
     card["training"]["seconds"] = round(time.perf_counter() - started, 2)

@@ -42,16 +42,37 @@ MAX_TOLERANCE_PX = 100
 """Widest tolerance band (chapter 4 uses 5 px); the disc kernel grows with its square."""
 MAX_LINE_ID = 65535  # ids are stored in a 16-bit mask
 
-PALETTE = ("#e6194b", "#3cb44b", "#ffe119", "#4363d8", "#f58231", "#911eb4", "#46f0f0", "#f032e6",
-           "#bcf60c", "#fabebe", "#008080", "#e6beff", "#9a6324", "#fffac8", "#800000", "#aaffc3",
-           "#808000", "#ffd8b1", "#000075", "#808080")
+PALETTE = (
+    "#e6194b",
+    "#3cb44b",
+    "#ffe119",
+    "#4363d8",
+    "#f58231",
+    "#911eb4",
+    "#46f0f0",
+    "#f032e6",
+    "#bcf60c",
+    "#fabebe",
+    "#008080",
+    "#e6beff",
+    "#9a6324",
+    "#fffac8",
+    "#800000",
+    "#aaffc3",
+    "#808000",
+    "#ffd8b1",
+    "#000075",
+    "#808080",
+)
 """Distinct line colours, cycled by line id (the first is line 1's)."""
 
 
 _PIECE_PX = 64.0
 
 
-def _draw_capsule(canvas: np.ndarray, p: np.ndarray, q: np.ndarray, radius: float, value: int) -> None:
+def _draw_capsule(
+    canvas: np.ndarray, p: np.ndarray, q: np.ndarray, radius: float, value: int
+) -> None:
     """Pixels whose centre lies within ``radius`` of the segment p-q (a capsule), set to
     ``value``."""
     h, w = canvas.shape[:2]
@@ -67,7 +88,7 @@ def _draw_capsule(canvas: np.ndarray, p: np.ndarray, q: np.ndarray, radius: floa
     length2 = float(d @ d)
     t = np.clip((x * d[0] + y * d[1]) / length2, 0.0, 1.0) if length2 > 0 else 0.0
     inside = (x - t * d[0]) ** 2 + (y - t * d[1]) ** 2 <= radius * radius + 1e-9
-    canvas[y0:y1 + 1, x0:x1 + 1][inside] = value
+    canvas[y0 : y1 + 1, x0 : x1 + 1][inside] = value
 
 
 def _clip_segment(p: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray):
@@ -92,8 +113,12 @@ def line_color(line_id: int) -> str:
 
 
 def _valid_color(color: str) -> bool:
-    return (isinstance(color, str) and len(color) == 7 and color[0] == "#"
-            and all(c in "0123456789abcdefABCDEF" for c in color[1:]))
+    return (
+        isinstance(color, str)
+        and len(color) == 7
+        and color[0] == "#"
+        and all(c in "0123456789abcdefABCDEF" for c in color[1:])
+    )
 
 
 @dataclass(frozen=True)
@@ -107,8 +132,14 @@ class Stroke:
 
     def __post_init__(self) -> None:
         if self.kind not in STROKE_KINDS:
-            raise InputError(f"stroke kind must be one of {', '.join(STROKE_KINDS)}, got {self.kind!r}")
-        points = np.asarray(self.points, dtype=np.float64).reshape(-1, 2) if len(self.points) else np.zeros((0, 2))
+            raise InputError(
+                f"stroke kind must be one of {', '.join(STROKE_KINDS)}, got {self.kind!r}"
+            )
+        points = (
+            np.asarray(self.points, dtype=np.float64).reshape(-1, 2)
+            if len(self.points)
+            else np.zeros((0, 2))
+        )
         if len(points) == 0:
             raise InputError("a stroke needs at least one point")
         if not np.all(np.isfinite(points)):
@@ -116,7 +147,9 @@ class Stroke:
         object.__setattr__(self, "points", tuple((float(x), float(y)) for x, y in points))
         width = float(self.width)
         if not np.isfinite(width) or width <= 0:
-            raise InputError(f"stroke width must be a positive number of pixels, got {self.width!r}")
+            raise InputError(
+                f"stroke width must be a positive number of pixels, got {self.width!r}"
+            )
         object.__setattr__(self, "width", width)
 
     def points_array(self) -> np.ndarray:
@@ -138,10 +171,17 @@ class Stroke:
             p, q = clipped
             n = max(1, int(np.ceil(np.hypot(*(q - p)) / _PIECE_PX)))
             for k in range(n):  # long segments in short pieces keep each window small
-                _draw_capsule(canvas, p + (q - p) * (k / n), p + (q - p) * ((k + 1) / n), radius, value)
+                _draw_capsule(
+                    canvas, p + (q - p) * (k / n), p + (q - p) * ((k + 1) / n), radius, value
+                )
 
     def to_json(self) -> dict:
-        return {"kind": self.kind, "points": [[x, y] for x, y in self.points], "width": self.width, **self.extra}
+        return {
+            "kind": self.kind,
+            "points": [[x, y] for x, y in self.points],
+            "width": self.width,
+            **self.extra,
+        }
 
 
 @dataclass(frozen=True)
@@ -159,8 +199,14 @@ class LineInstance:
     right_strokes: tuple[Stroke, ...] = ()
 
     def __post_init__(self) -> None:
-        if isinstance(self.id, bool) or not isinstance(self.id, (int, np.integer)) or not 1 <= self.id <= MAX_LINE_ID:
-            raise InputError(f"a line id must be a whole number in 1..{MAX_LINE_ID}, got {self.id!r}")
+        if (
+            isinstance(self.id, bool)
+            or not isinstance(self.id, (int, np.integer))
+            or not 1 <= self.id <= MAX_LINE_ID
+        ):
+            raise InputError(
+                f"a line id must be a whole number in 1..{MAX_LINE_ID}, got {self.id!r}"
+            )
         object.__setattr__(self, "id", int(self.id))
         object.__setattr__(self, "strokes", tuple(self.strokes))
         object.__setattr__(self, "right_strokes", tuple(self.right_strokes))
@@ -179,8 +225,13 @@ class LineInstance:
         return _strokes_mask(self.right_strokes, shape)
 
     def to_json(self) -> dict:
-        out = {"id": self.id, "label": self.label, "color": self.color,
-               "strokes": [s.to_json() for s in self.strokes], **self.extra}
+        out = {
+            "id": self.id,
+            "label": self.label,
+            "color": self.color,
+            "strokes": [s.to_json() for s in self.strokes],
+            **self.extra,
+        }
         if self.right_strokes:
             out["right_strokes"] = [s.to_json() for s in self.right_strokes]
         return out
@@ -254,7 +305,9 @@ class Truth:
     def with_line(self, line: LineInstance) -> Truth:
         """A copy with ``line`` replacing the line of the same id, or appended."""
         if line.id in self.line_ids:
-            return dataclasses.replace(self, lines=tuple(line if old.id == line.id else old for old in self.lines))
+            return dataclasses.replace(
+                self, lines=tuple(line if old.id == line.id else old for old in self.lines)
+            )
         return dataclasses.replace(self, lines=self.lines + (line,))
 
     def with_stroke(self, line_id: int, stroke: Stroke) -> Truth:
@@ -268,7 +321,9 @@ class Truth:
     def with_right_stroke(self, line_id: int, stroke: Stroke) -> Truth:
         """A copy with ``stroke`` added to the line's right-view strokes (stereo truth)."""
         line = self.line(line_id)
-        return self.with_line(dataclasses.replace(line, right_strokes=line.right_strokes + (stroke,)))
+        return self.with_line(
+            dataclasses.replace(line, right_strokes=line.right_strokes + (stroke,))
+        )
 
     def with_right_strokes(self, line_id: int, strokes: Iterable[Stroke]) -> Truth:
         """A copy whose line ``line_id`` has exactly ``strokes`` in the right view (empty clears
@@ -283,17 +338,32 @@ class Truth:
 
     def without_line(self, line_id: int) -> Truth:
         self.line(line_id)
-        return dataclasses.replace(self, lines=tuple(kept for kept in self.lines if kept.id != line_id))
+        return dataclasses.replace(
+            self, lines=tuple(kept for kept in self.lines if kept.id != line_id)
+        )
 
-    def with_line_properties(self, line_id: int, label: str | None = None, color: str | None = None) -> Truth:
+    def with_line_properties(
+        self, line_id: int, label: str | None = None, color: str | None = None
+    ) -> Truth:
         line = self.line(line_id)
-        return self.with_line(dataclasses.replace(line, label=line.label if label is None else label,
-                                                  color=line.color if color is None else color))
+        return self.with_line(
+            dataclasses.replace(
+                line,
+                label=line.label if label is None else label,
+                color=line.color if color is None else color,
+            )
+        )
 
     def to_json(self) -> dict:
-        return {"format": TRUTH_FORMAT, "version": TRUTH_VERSION, "pair": self.pair_id, "view": self.view,
-                "image_size": list(self.image_size), "lines": [line.to_json() for line in self.lines],
-                **self.extra}
+        return {
+            "format": TRUTH_FORMAT,
+            "version": TRUTH_VERSION,
+            "pair": self.pair_id,
+            "view": self.view,
+            "image_size": list(self.image_size),
+            "lines": [line.to_json() for line in self.lines],
+            **self.extra,
+        }
 
 
 def tolerance_band(mask: np.ndarray, radius_px: int = DEFAULT_TOLERANCE_PX) -> np.ndarray:
@@ -304,7 +374,9 @@ def tolerance_band(mask: np.ndarray, radius_px: int = DEFAULT_TOLERANCE_PX) -> n
     mask = np.asarray(mask) != 0
     radius = int(radius_px)
     if not 0 <= radius <= MAX_TOLERANCE_PX:
-        raise InputError(f"the tolerance radius must lie in 0..{MAX_TOLERANCE_PX} px, got {radius_px!r}")
+        raise InputError(
+            f"the tolerance radius must lie in 0..{MAX_TOLERANCE_PX} px, got {radius_px!r}"
+        )
     if radius == 0:
         return mask.copy()
     return cv2.dilate(mask.astype(np.uint8), disc_kernel(radius)).astype(bool)
@@ -368,7 +440,7 @@ def truth_from_json(reader: StrictReader, doc: dict) -> Truth:
     pair = reader.get(doc, "pair", "", reader.nonempty_string)
     view = reader.get(doc, "view", "", reader.string, optional=True, default="left")
     if view not in ("left", "right"):
-        raise reader.fail("view", f"must be \"left\" or \"right\", got {view!r}")
+        raise reader.fail("view", f'must be "left" or "right", got {view!r}')
     size = reader.get(doc, "image_size", "", reader.array)
     if len(size) != 2:
         raise reader.fail("image_size", "must be [width, height]")
@@ -399,12 +471,22 @@ def _line_from_json(reader: StrictReader, item: Any, at: str) -> LineInstance:
     color = reader.get(item, "color", at, reader.string, optional=True, default="")
     if color and not _valid_color(color):
         raise reader.fail(f"{at}.color", f"must look like #rrggbb, got {color!r}")
-    strokes = tuple(_stroke_from_json(reader, s, f"{at}.strokes[{j}]")
-                    for j, s in enumerate(reader.get(item, "strokes", at, reader.array)))
+    strokes = tuple(
+        _stroke_from_json(reader, s, f"{at}.strokes[{j}]")
+        for j, s in enumerate(reader.get(item, "strokes", at, reader.array))
+    )
     right = reader.get(item, "right_strokes", at, reader.array, optional=True, default=[])
-    right_strokes = tuple(_stroke_from_json(reader, s, f"{at}.right_strokes[{j}]") for j, s in enumerate(right))
-    return LineInstance(line_id, strokes, label, color,
-                        extra_fields(item, ("id", "label", "color", "strokes", "right_strokes")), right_strokes)
+    right_strokes = tuple(
+        _stroke_from_json(reader, s, f"{at}.right_strokes[{j}]") for j, s in enumerate(right)
+    )
+    return LineInstance(
+        line_id,
+        strokes,
+        label,
+        color,
+        extra_fields(item, ("id", "label", "color", "strokes", "right_strokes")),
+        right_strokes,
+    )
 
 
 def _stroke_from_json(reader: StrictReader, item: Any, at: str) -> Stroke:
@@ -422,8 +504,12 @@ def _stroke_from_json(reader: StrictReader, item: Any, at: str) -> Stroke:
     return Stroke(kind, points, width, extra_fields(item, ("kind", "points", "width")))
 
 
-def truth_from_masks(pair_id: str, masks: Iterable[tuple[int, np.ndarray]], image_size: tuple[int, int] | None = None,
-                     label: str = DEFAULT_LABEL) -> Truth:
+def truth_from_masks(
+    pair_id: str,
+    masks: Iterable[tuple[int, np.ndarray]],
+    image_size: tuple[int, int] | None = None,
+    label: str = DEFAULT_LABEL,
+) -> Truth:
     """Truth whose lines reproduce the given ``(id, bool mask)`` pixels exactly.
 
     Each line becomes 1-px ``polyline`` strokes, one per run of pixels along
@@ -447,8 +533,13 @@ def run_strokes(mask: np.ndarray) -> list[Stroke]:
     row_runs = _runs(mask)
     col_runs = _runs(mask.T)
     if len(col_runs) < len(row_runs):
-        return [Stroke("polyline", ((r, a), (r, b)) if a != b else ((r, a),), 1.0) for r, a, b in col_runs]
-    return [Stroke("polyline", ((a, r), (b, r)) if a != b else ((a, r),), 1.0) for r, a, b in row_runs]
+        return [
+            Stroke("polyline", ((r, a), (r, b)) if a != b else ((r, a),), 1.0)
+            for r, a, b in col_runs
+        ]
+    return [
+        Stroke("polyline", ((a, r), (b, r)) if a != b else ((a, r),), 1.0) for r, a, b in row_runs
+    ]
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int, int]]:

@@ -40,7 +40,7 @@ TOOL_TIPS = {
     "eraser": "Eraser: clear the lines under the cursor (E)",
     "select": "Select: click a line to select it; drag to pan (S)",
     "edit": "Edit: click a stroke, drag its vertices, press on it to insert "
-            "one, Delete removes one; the width box sets its width (V)",
+    "one, Delete removes one; the width box sets its width (V)",
 }
 DEFAULT_WIDTHS = {"brush": 9.0, "polyline": 4.0, "eraser": 15.0}
 
@@ -117,19 +117,27 @@ class AnnotatePane(QtWidgets.QWidget):
         self.tool_buttons: dict[str, QtWidgets.QToolButton] = {}
         group = QtWidgets.QButtonGroup(self)
         for k, tool in enumerate(TOOLS):
-            button = QtWidgets.QToolButton(text=f"{tool.capitalize()} ({TOOL_KEYS[tool]})", checkable=True)
+            button = QtWidgets.QToolButton(
+                text=f"{tool.capitalize()} ({TOOL_KEYS[tool]})", checkable=True
+            )
             button.setToolTip(TOOL_TIPS[tool])
             button.setToolButtonStyle(QtCore.Qt.ToolButtonStyle.ToolButtonTextOnly)
-            button.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed)
+            button.setSizePolicy(
+                QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed
+            )
             button.clicked.connect(lambda _=False, t=tool: self._set_tool(t))
             group.addButton(button)
             grid.addWidget(button, k // 2, k % 2)
             self.tool_buttons[tool] = button
         self.width_label = QtWidgets.QLabel("Width")
-        self.width_spin = QtWidgets.QDoubleSpinBox(minimum=1.0, maximum=200.0, decimals=1, singleStep=1.0)
+        self.width_spin = QtWidgets.QDoubleSpinBox(
+            minimum=1.0, maximum=200.0, decimals=1, singleStep=1.0
+        )
         self.width_spin.setSuffix(" px")
         self.width_spin.setToolTip("Stroke width in pixels of the image ([ smaller, ] larger)")
-        self.width_spin.setKeyboardTracking(False)  # typing "12" is one change (one undo step), not 1 then 12
+        self.width_spin.setKeyboardTracking(
+            False
+        )  # typing "12" is one change (one undo step), not 1 then 12
         self.width_spin.valueChanged.connect(self._width_changed)
         grid.addWidget(self.width_label, 3, 0)
         grid.addWidget(self.width_spin, 3, 1)
@@ -144,8 +152,12 @@ class AnnotatePane(QtWidgets.QWidget):
         lines.addWidget(self.line_list, 1)
         row = QtWidgets.QHBoxLayout()
         self.new_button = QtWidgets.QPushButton("New (N)", toolTip="Start a new line instance (N)")
-        self.delete_button = QtWidgets.QPushButton("Delete", toolTip="Delete the selected line (Delete)")
-        self.colour_button = QtWidgets.QPushButton("Colour…", toolTip="Change the selected line's colour")
+        self.delete_button = QtWidgets.QPushButton(
+            "Delete", toolTip="Delete the selected line (Delete)"
+        )
+        self.colour_button = QtWidgets.QPushButton(
+            "Colour…", toolTip="Change the selected line's colour"
+        )
         self.new_button.clicked.connect(self.new_line)
         self.delete_button.clicked.connect(self.delete_line)
         self.colour_button.clicked.connect(self._pick_colour)
@@ -172,14 +184,29 @@ class AnnotatePane(QtWidgets.QWidget):
         display_layout.addWidget(QtWidgets.QLabel("<b>Layers</b>"))
         left = self.view.panel("left")
         self.layers = LayersPanel()
-        self.layers.add_layer(TRUTH_LAYER, "Truth", True, lambda v: left.set_layer_visible(TRUTH_LAYER, v),
-                              tip="The annotated lines, each in its colour")
-        self.layers.add_layer(BAND_LAYER, "Tolerance band, 5 px (T)", False, self.layer.set_band_visible,
-                              BAND_COLOUR,
-                              "The truth dilated by 5 px: detections must lie >= 90 % on it (chapter 4)")
-        self.layers.add_layer(DETECTION_LAYER, "Detections (run result)", True,
-                              lambda v: left.set_layer_visible(DETECTION_LAYER, v), "#00dcff",
-                              "The lines of the Detections tab's stage")
+        self.layers.add_layer(
+            TRUTH_LAYER,
+            "Truth",
+            True,
+            lambda v: left.set_layer_visible(TRUTH_LAYER, v),
+            tip="The annotated lines, each in its colour",
+        )
+        self.layers.add_layer(
+            BAND_LAYER,
+            "Tolerance band, 5 px (T)",
+            False,
+            self.layer.set_band_visible,
+            BAND_COLOUR,
+            "The truth dilated by 5 px: detections must lie >= 90 % on it (chapter 4)",
+        )
+        self.layers.add_layer(
+            DETECTION_LAYER,
+            "Detections (run result)",
+            True,
+            lambda v: left.set_layer_visible(DETECTION_LAYER, v),
+            "#00dcff",
+            "The lines of the Detections tab's stage",
+        )
         self.layers.setMaximumHeight(self.layers.sizeHintForRow(0) * 3 + 8)
         display_layout.addWidget(self.layers)
         display_layout.addWidget(QtWidgets.QLabel("<b>Image</b> (display only)"))
@@ -190,13 +217,19 @@ class AnnotatePane(QtWidgets.QWidget):
         display_layout.addWidget(self.display)
         display_layout.addStretch(1)
         self.side_tabs.addTab(display, "Display")
-        self.side_tabs.setTabToolTip(2, "Show or hide layers; contrast limits and gamma of the image")
+        self.side_tabs.setTabToolTip(
+            2, "Show or hide layers; contrast limits and gamma of the image"
+        )
         side.addWidget(self.side_tabs, 1)
 
         history = QtWidgets.QHBoxLayout()
-        self.undo_button = QtWidgets.QPushButton("Undo", toolTip="Undo the last stroke of this pair (Ctrl+Z)")
+        self.undo_button = QtWidgets.QPushButton(
+            "Undo", toolTip="Undo the last stroke of this pair (Ctrl+Z)"
+        )
         self.redo_button = QtWidgets.QPushButton("Redo", toolTip="Redo (Ctrl+Shift+Z)")
-        self.save_button = QtWidgets.QPushButton("Save", toolTip="Save now (strokes are also saved as you draw) (Ctrl+S)")
+        self.save_button = QtWidgets.QPushButton(
+            "Save", toolTip="Save now (strokes are also saved as you draw) (Ctrl+S)"
+        )
         self.undo_button.clicked.connect(self.undo)
         self.redo_button.clicked.connect(self.redo)
         self.save_button.clicked.connect(self.save)
@@ -214,21 +247,39 @@ class AnnotatePane(QtWidgets.QWidget):
 
         def action(name: str, text: str, keys, slot) -> None:
             act = QtGui.QAction(text, self)
-            act.setShortcuts([QtGui.QKeySequence(k) for k in (keys if isinstance(keys, (list, tuple)) else [keys])])
+            act.setShortcuts(
+                [
+                    QtGui.QKeySequence(k)
+                    for k in (keys if isinstance(keys, (list, tuple)) else [keys])
+                ]
+            )
             act.setShortcutContext(QtCore.Qt.ShortcutContext.WidgetWithChildrenShortcut)
             act.triggered.connect(slot)
             self.addAction(act)
             self.actions[name] = act
 
         for tool in TOOLS:
-            action(tool, f"{tool.capitalize()} tool", TOOL_KEYS[tool], lambda _=False, t=tool: self._set_tool(t))
+            action(
+                tool,
+                f"{tool.capitalize()} tool",
+                TOOL_KEYS[tool],
+                lambda _=False, t=tool: self._set_tool(t),
+            )
         action("smaller", "Smaller brush", "[", lambda: self.change_width(1 / 1.25))
         action("larger", "Larger brush", "]", lambda: self.change_width(1.25))
         action("new line", "New line instance", "N", self.new_line)
-        action("delete line", "Delete selected line", [QtGui.QKeySequence.StandardKey.Delete, "Backspace"],
-               self._delete_key)
-        action("band", "Show tolerance band", "T",
-               lambda: self.layers.set_visible(BAND_LAYER, not self.layers.is_visible(BAND_LAYER)))
+        action(
+            "delete line",
+            "Delete selected line",
+            [QtGui.QKeySequence.StandardKey.Delete, "Backspace"],
+            self._delete_key,
+        )
+        action(
+            "band",
+            "Show tolerance band",
+            "T",
+            lambda: self.layers.set_visible(BAND_LAYER, not self.layers.is_visible(BAND_LAYER)),
+        )
         action("finish", "Finish polyline", ["Return", "Enter"], self.finish_polyline)
         action("cancel", "Cancel polyline", "Escape", self.cancel_polyline)
         action("accept", "Accept checked detections as truth", "A", self.detections.accept)
@@ -243,21 +294,31 @@ class AnnotatePane(QtWidgets.QWidget):
             self.editor.clear()
         self._show_width()
         self._cursor.setVisible(False)
-        self.view.viewport().setCursor(QtCore.Qt.CursorShape.ArrowCursor if tool == "select"
-                                       else QtCore.Qt.CursorShape.CrossCursor)
+        self.view.viewport().setCursor(
+            QtCore.Qt.CursorShape.ArrowCursor
+            if tool == "select"
+            else QtCore.Qt.CursorShape.CrossCursor
+        )
         self.message.emit(TOOL_TIPS[tool])
 
     def _show_width(self) -> None:
         """The width box shows the tool's width, or the picked stroke's with the Edit tool."""
         tool = self.tool
-        value = self.editor.width if tool == "edit" and self.editor.active else self.widths.get(tool)
+        value = (
+            self.editor.width if tool == "edit" and self.editor.active else self.widths.get(tool)
+        )
         self.width_spin.setEnabled(value is not None)
         if value is not None:
             self.width_spin.blockSignals(True)
             self.width_spin.setValue(value)
             self.width_spin.blockSignals(False)
-        self.width_label.setText("Stroke width" if tool == "edit" else
-                                 f"{tool.capitalize()} width" if value is not None else "Width")
+        self.width_label.setText(
+            "Stroke width"
+            if tool == "edit"
+            else f"{tool.capitalize()} width"
+            if value is not None
+            else "Width"
+        )
 
     def _width_changed(self, value: float) -> None:
         if self.tool == "edit":
@@ -306,8 +367,10 @@ class AnnotatePane(QtWidgets.QWidget):
             self.active_line = None
             self.layer.clear()
             self.line_list.clear()
-            self.view.set_placeholder(f"Pair {pair_id} cannot be shown, so drawing is off for it:\n\n"
-                                      f"{plain_message(exc)}\n\nRestore the file, or pick another pair.")
+            self.view.set_placeholder(
+                f"Pair {pair_id} cannot be shown, so drawing is off for it:\n\n"
+                f"{plain_message(exc)}\n\nRestore the file, or pick another pair."
+            )
             self.save_label.setText("")
             self.side.setEnabled(False)
             self.detections.set_pair(None)
@@ -341,7 +404,9 @@ class AnnotatePane(QtWidgets.QWidget):
         truth = self.layer.truth
         role = QtCore.Qt.ItemDataRole.UserRole
         shown = [self.line_list.item(r).data(role) for r in range(self.line_list.count())]
-        if shown == list(truth.line_ids) + [0]:  # same lines: only the stroke counts and colours change
+        if shown == list(truth.line_ids) + [
+            0
+        ]:  # same lines: only the stroke counts and colours change
             for row, line in enumerate(truth.lines):
                 item = self.line_list.item(row)
                 item.setText(f"Line {line.id}  ·  {len(line.strokes)} stroke(s)")
@@ -352,13 +417,17 @@ class AnnotatePane(QtWidgets.QWidget):
         self.line_list.blockSignals(True)
         self.line_list.clear()
         for line in truth.lines:
-            item = QtWidgets.QListWidgetItem(_swatch(line.color), f"Line {line.id}  ·  {len(line.strokes)} stroke(s)")
+            item = QtWidgets.QListWidgetItem(
+                _swatch(line.color), f"Line {line.id}  ·  {len(line.strokes)} stroke(s)"
+            )
             item.setData(role, line.id)
             item.setToolTip(f"{line.label}, colour {line.color}")
             self.line_list.addItem(item)
         item = QtWidgets.QListWidgetItem(f"+ new line {truth.next_line_id()} (N)")
         item.setData(role, 0)
-        item.setToolTip("Select to start a new line with the next stroke; it is saved once it has one")
+        item.setToolTip(
+            "Select to start a new line with the next stroke; it is saved once it has one"
+        )
         item.setForeground(QtGui.QColor("gray"))
         self.line_list.addItem(item)
         self.line_list.blockSignals(False)
@@ -414,13 +483,17 @@ class AnnotatePane(QtWidgets.QWidget):
             return
         deleted = self.active_line
         self.active_line = None
-        self.document.edit(self.pair_id, truth.without_line(deleted), label=f"deleting line {deleted}")
+        self.document.edit(
+            self.pair_id, truth.without_line(deleted), label=f"deleting line {deleted}"
+        )
         self.message.emit(f"Deleted line {deleted} (Ctrl+Z brings it back)")
 
     def _delete_key(self) -> None:
         if self.tool == "edit" and self.editor.active:
             if not self.editor.delete_vertex():
-                self.message.emit("A stroke keeps at least one vertex (delete the line with the Select tool)")
+                self.message.emit(
+                    "A stroke keeps at least one vertex (delete the line with the Select tool)"
+                )
         elif self.tool == "polyline" and self._points:
             self._points.pop()
             self._update_band_item()
@@ -431,8 +504,11 @@ class AnnotatePane(QtWidgets.QWidget):
         if not self.drawable or self.active_line is None:
             return
         truth = self.document.truth(self.pair_id)
-        colour = QtWidgets.QColorDialog.getColor(QtGui.QColor(truth.line(self.active_line).color), self,
-                                                 f"Colour of line {self.active_line}")
+        colour = QtWidgets.QColorDialog.getColor(
+            QtGui.QColor(truth.line(self.active_line).color),
+            self,
+            f"Colour of line {self.active_line}",
+        )
         if colour.isValid():
             new = truth.with_line_properties(self.active_line, color=colour.name())
             self.document.edit(self.pair_id, new, label=f"colour of line {self.active_line}")
@@ -444,16 +520,20 @@ class AnnotatePane(QtWidgets.QWidget):
             return
         self.cancel_polyline()
         label = self.document.undo(self.pair_id)
-        self.message.emit(f"Undid {label} on {self.pair_id} (Ctrl+Shift+Z redoes it)" if label
-                          else f"Nothing to undo on {self.pair_id}")
+        self.message.emit(
+            f"Undid {label} on {self.pair_id} (Ctrl+Shift+Z redoes it)"
+            if label
+            else f"Nothing to undo on {self.pair_id}"
+        )
 
     def redo(self) -> None:
         if not self.drawable:
             self.message.emit("Nothing to redo: this pair cannot be shown")
             return
         label = self.document.redo(self.pair_id)
-        self.message.emit(f"Redid {label} on {self.pair_id}" if label
-                          else f"Nothing to redo on {self.pair_id}")
+        self.message.emit(
+            f"Redid {label} on {self.pair_id}" if label else f"Nothing to redo on {self.pair_id}"
+        )
 
     def accept_detections(self, detections) -> None:
         """Detected lines (annotations.matching.Detection) become truth lines: one undo step."""
@@ -462,7 +542,9 @@ class AnnotatePane(QtWidgets.QWidget):
         truth = self.document.truth(self.pair_id)
         if self.detections.shape != truth.shape:
             (h, w), (pw, ph) = self.detections.shape, truth.image_size
-            self.message.emit(f"The result is {w}x{h} px, the pair {pw}x{ph} px: cannot accept its lines")
+            self.message.emit(
+                f"The result is {w}x{h} px, the pair {pw}x{ph} px: cannot accept its lines"
+            )
             return
         new, added = with_detections(truth, detections)
         known = len(detections) - len(added)
@@ -472,8 +554,10 @@ class AnnotatePane(QtWidgets.QWidget):
         self.active_line = new.line_ids[-1]
         self.document.edit(self.pair_id, new, label=f"accepting {len(added)} detected line(s)")
         self.detections._check_all(False)
-        self.message.emit(f"Accepted {len(added)} detected line(s) as truth (Ctrl+Z undoes)"
-                          + (f"; {known} already on the truth" if known else ""))
+        self.message.emit(
+            f"Accepted {len(added)} detected line(s) as truth (Ctrl+Z undoes)"
+            + (f"; {known} already on the truth" if known else "")
+        )
 
     def save(self) -> None:
         failures = self.document.save_all()
@@ -491,8 +575,11 @@ class AnnotatePane(QtWidgets.QWidget):
             self.save_label.setText("Saving…")
         else:
             path = self.document.project.truth_path(pair_id) if history.current.lines else None
-            self.save_label.setText(f"Saved to {path.relative_to(self.document.folder)}" if path and path.exists()
-                                    else "No strokes yet")
+            self.save_label.setText(
+                f"Saved to {path.relative_to(self.document.folder)}"
+                if path and path.exists()
+                else "No strokes yet"
+            )
 
     # ------------------------------------------------------------------ mouse (MouseHandler)
     def _stroke_lines(self, kind: str, x: float, y: float) -> tuple[Truth, list[int]]:
@@ -505,11 +592,22 @@ class AnnotatePane(QtWidgets.QWidget):
         return truth, [self.active_line]
 
     def press(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
-        if (panel.name == "right" and self.pair_id is not None and self.drawable
-                and event.button() == QtCore.Qt.MouseButton.LeftButton and self.tool != "select"):
-            return self.right_view.press(x, y, event.type() == QtCore.QEvent.Type.MouseButtonDblClick)
-        if (panel.name != "left" or self.pair_id is None or not self.drawable
-                or event.button() != QtCore.Qt.MouseButton.LeftButton):
+        if (
+            panel.name == "right"
+            and self.pair_id is not None
+            and self.drawable
+            and event.button() == QtCore.Qt.MouseButton.LeftButton
+            and self.tool != "select"
+        ):
+            return self.right_view.press(
+                x, y, event.type() == QtCore.QEvent.Type.MouseButtonDblClick
+            )
+        if (
+            panel.name != "left"
+            or self.pair_id is None
+            or not self.drawable
+            or event.button() != QtCore.Qt.MouseButton.LeftButton
+        ):
             return False
         if self.view.focus_click():
             self.message.emit("That click gave the image the keyboard focus; click again to draw")
@@ -536,7 +634,9 @@ class AnnotatePane(QtWidgets.QWidget):
         self._pending_truth, self._line_ids = self._stroke_lines(kind, x, y)
         self._bases = self.layer.begin(self._pending_truth, self._line_ids)
         self._points = [(x, y)]
-        self._live_box = self.layer.draw_stroke(self._line_ids, Stroke(kind, ((x, y),), self.widths[self.tool]))
+        self._live_box = self.layer.draw_stroke(
+            self._line_ids, Stroke(kind, ((x, y),), self.widths[self.tool])
+        )
         return True
 
     def move(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
@@ -551,7 +651,9 @@ class AnnotatePane(QtWidgets.QWidget):
         if math.hypot(x - last[0], y - last[1]) < 0.75:
             return True
         self._points.append((x, y))
-        self.layer.draw_stroke(self._line_ids, Stroke(self._stroke_kind, (last, (x, y)), self.widths[self.tool]))
+        self.layer.draw_stroke(
+            self._line_ids, Stroke(self._stroke_kind, (last, (x, y)), self.widths[self.tool])
+        )
         self._move_cursor(x, y)
         return True
 
@@ -628,8 +730,13 @@ class AnnotatePane(QtWidgets.QWidget):
                 path.lineTo(pixel_to_item(*p))
         colour = QtGui.QColor(self._active_colour())
         colour.setAlpha(170)
-        pen = QtGui.QPen(colour, self.widths["polyline"], QtCore.Qt.PenStyle.SolidLine,
-                         QtCore.Qt.PenCapStyle.RoundCap, QtCore.Qt.PenJoinStyle.RoundJoin)
+        pen = QtGui.QPen(
+            colour,
+            self.widths["polyline"],
+            QtCore.Qt.PenStyle.SolidLine,
+            QtCore.Qt.PenCapStyle.RoundCap,
+            QtCore.Qt.PenJoinStyle.RoundJoin,
+        )
         self._band_item.setPen(pen)
         self._band_item.setPath(path)
 

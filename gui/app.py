@@ -59,7 +59,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.setWindowTitle(APP_NAME)
         screen = QtGui.QGuiApplication.primaryScreen()
         room = screen.availableGeometry().size() if screen is not None else QtCore.QSize(1500, 920)
-        self.resize(min(1500, room.width()), min(920, room.height()))  # a 1280x720 screen shows it whole
+        self.resize(
+            min(1500, room.width()), min(920, room.height())
+        )  # a 1280x720 screen shows it whole
 
         self.sync_pane = SyncPane(self.document)
         self.annotate_pane = AnnotatePane(self.document)
@@ -79,8 +81,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.browser_dock = QtWidgets.QDockWidget("Pairs", self)
         self.browser_dock.setObjectName("pairs")
         self.browser_dock.setWidget(self.browser)
-        self.browser_dock.setFeatures(QtWidgets.QDockWidget.DockWidgetFeature.DockWidgetMovable
-                                      | QtWidgets.QDockWidget.DockWidgetFeature.DockWidgetClosable)
+        self.browser_dock.setFeatures(
+            QtWidgets.QDockWidget.DockWidgetFeature.DockWidgetMovable
+            | QtWidgets.QDockWidget.DockWidgetFeature.DockWidgetClosable
+        )
         self.addDockWidget(QtCore.Qt.DockWidgetArea.LeftDockWidgetArea, self.browser_dock)
         self.resizeDocks([self.browser_dock], [270], QtCore.Qt.Orientation.Horizontal)
 
@@ -93,25 +97,36 @@ class MainWindow(QtWidgets.QMainWindow):
         for pane in self.panes():
             if hasattr(pane, "message"):
                 pane.message.connect(lambda text: self.statusBar().showMessage(text, 6000))
-        RunLoader.of(self.document).message.connect(lambda text: self.statusBar().showMessage(text, 6000))
+        RunLoader.of(self.document).message.connect(
+            lambda text: self.statusBar().showMessage(text, 6000)
+        )
 
         self._failures_shown: set[str] = set()
         self._pairs_hidden = False  # hidden by _pairs_panel_for, not by the user
         self.document.projectOpened.connect(self._project_opened)
         self.document.currentPairChanged.connect(self._pair_changed)
         self.document.saveFailed.connect(self._save_failed)
-        self.document.pairUnreadable.connect(lambda pair, text: show_error(self, f"Cannot show pair {pair}",
-                                                                           text))
+        self.document.pairUnreadable.connect(
+            lambda pair, text: show_error(self, f"Cannot show pair {pair}", text)
+        )
         self.document.saveStateChanged.connect(self._save_state)
         self._build_menus()
         self._restore()
 
     def panes(self) -> tuple[QtWidgets.QWidget, ...]:
-        return (self.sync_pane, self.annotate_pane, self.pipeline_pane, self.review_pane, self.view3d_pane,
-                self.compare_pane)
+        return (
+            self.sync_pane,
+            self.annotate_pane,
+            self.pipeline_pane,
+            self.review_pane,
+            self.view3d_pane,
+            self.compare_pane,
+        )
 
     # ------------------------------------------------------------------ menus
-    def _action(self, menu: QtWidgets.QMenu, text: str, slot, keys=None, tip: str = "") -> QtGui.QAction:
+    def _action(
+        self, menu: QtWidgets.QMenu, text: str, slot, keys=None, tip: str = ""
+    ) -> QtGui.QAction:
         action = QtGui.QAction(text, self)
         if keys:
             seqs = keys if isinstance(keys, (list, tuple)) else [keys]
@@ -125,62 +140,140 @@ class MainWindow(QtWidgets.QMainWindow):
     def _build_menus(self) -> None:
         bar = self.menuBar()
         file = bar.addMenu("&File")
-        self._action(file, "&New project…", self.new_project_dialog, QtGui.QKeySequence.StandardKey.New,
-                     "Make a project folder from a calibration file (then add pairs in the Sync pane)")
-        self._action(file, "&Open project…", self.open_project_dialog, QtGui.QKeySequence.StandardKey.Open,
-                     "Open a project folder (the one holding catenary-project.json)")
+        self._action(
+            file,
+            "&New project…",
+            self.new_project_dialog,
+            QtGui.QKeySequence.StandardKey.New,
+            "Make a project folder from a calibration file (then add pairs in the Sync pane)",
+        )
+        self._action(
+            file,
+            "&Open project…",
+            self.open_project_dialog,
+            QtGui.QKeySequence.StandardKey.Open,
+            "Open a project folder (the one holding catenary-project.json)",
+        )
         self.recent_menu = file.addMenu("Open &recent")
-        self._action(file, "Open the &sample project", self.open_sample,
-                     tip="Open the built-in synthetic sample project (made on first use)")
+        self._action(
+            file,
+            "Open the &sample project",
+            self.open_sample,
+            tip="Open the built-in synthetic sample project (made on first use)",
+        )
         file.addSeparator()
-        self._action(file, "&Save annotations", self.save_annotations, QtGui.QKeySequence.StandardKey.Save,
-                     "Save every pair's strokes now (they are also saved after each stroke)")
+        self._action(
+            file,
+            "&Save annotations",
+            self.save_annotations,
+            QtGui.QKeySequence.StandardKey.Save,
+            "Save every pair's strokes now (they are also saved after each stroke)",
+        )
         self._action(file, "&Load parameters…", self.pipeline_pane.editor._load_clicked)
         self._action(file, "Save &parameters…", self.pipeline_pane.editor._save_clicked)
-        self._action(file, "Export &report…", self.review_pane.export_report_dialog,
-                     tip="Write the evaluation report of the last run (as catenary evaluate does)")
-        self._action(file, "Export P&LY…", self.view3d_pane.export_ply_dialog,
-                     tip="Write the detected lines' 3D points as a PLY point cloud")
+        self._action(
+            file,
+            "Export &report…",
+            self.review_pane.export_report_dialog,
+            tip="Write the evaluation report of the last run (as catenary evaluate does)",
+        )
+        self._action(
+            file,
+            "Export P&LY…",
+            self.view3d_pane.export_ply_dialog,
+            tip="Write the detected lines' 3D points as a PLY point cloud",
+        )
         self.annotate_pane.files.populate_menu(file.addMenu("&Annotations"))
         file.addSeparator()
         self._action(file, "&Quit", self.close, QtGui.QKeySequence.StandardKey.Quit)
 
         edit = bar.addMenu("&Edit")
-        self.undo_action = self._action(edit, "&Undo stroke", self.undo, QtGui.QKeySequence.StandardKey.Undo,
-                                        "Undo the last change to this pair's truth")
-        self.redo_action = self._action(edit, "&Redo stroke", self.redo, ["Ctrl+Shift+Z", "Ctrl+Y"],
-                                        "Redo the change undone last")
+        self.undo_action = self._action(
+            edit,
+            "&Undo stroke",
+            self.undo,
+            QtGui.QKeySequence.StandardKey.Undo,
+            "Undo the last change to this pair's truth",
+        )
+        self.redo_action = self._action(
+            edit,
+            "&Redo stroke",
+            self.redo,
+            ["Ctrl+Shift+Z", "Ctrl+Y"],
+            "Redo the change undone last",
+        )
         edit.addSeparator()
         annotate = self.annotate_pane.actions
-        for name in ("brush", "polyline", "eraser", "select", "smaller", "larger", "new line", "delete line", "band"):
+        for name in (
+            "brush",
+            "polyline",
+            "eraser",
+            "select",
+            "smaller",
+            "larger",
+            "new line",
+            "delete line",
+            "band",
+        ):
             action = annotate[name]
             edit.addAction(action)
             action.triggered.connect(lambda _=False: self.tabs.setCurrentWidget(self.annotate_pane))
 
         view = bar.addMenu("&View")
         for k, name in enumerate(PANES):
-            self._action(view, f"{name} pane", lambda _=False, i=k: self.tabs.setCurrentIndex(i), f"Ctrl+{k + 1}")
+            self._action(
+                view,
+                f"{name} pane",
+                lambda _=False, i=k: self.tabs.setCurrentIndex(i),
+                f"Ctrl+{k + 1}",
+            )
         view.addSeparator()
-        self._action(view, "&Fit image", lambda: self._view_call("fit"), "F", "Fit the image to the window")
+        self._action(
+            view, "&Fit image", lambda: self._view_call("fit"), "F", "Fit the image to the window"
+        )
         for key, mode in (("1", "left"), ("2", "right"), ("3", "both")):
-            self._action(view, f"{mode.capitalize()} view", lambda _=False, m=mode: self._view_call("set_mode", m), key)
+            self._action(
+                view,
+                f"{mode.capitalize()} view",
+                lambda _=False, m=mode: self._view_call("set_mode", m),
+                key,
+            )
         view.addSeparator()
         self._action(view, "&Previous pair", lambda: self.document.step_pair(-1), "PgUp")
         self._action(view, "&Next pair", lambda: self.document.step_pair(1), "PgDown")
         view.addAction(self.browser_dock.toggleViewAction())
-        self._action(view, "Save view as &image…",
-                     lambda: save_view_dialog(self, getattr(self.tabs.currentWidget(), "view", None)))
+        self._action(
+            view,
+            "Save view as &image…",
+            lambda: save_view_dialog(self, getattr(self.tabs.currentWidget(), "view", None)),
+        )
 
         run = bar.addMenu("&Pipeline")
-        self._action(run, "Run on &this pair", self._run_pair, "F5", "Run every stage on the current pair")
-        self._action(run, "Run on &all pairs", self._run_all, "Shift+F5", "Run every stage on every pair and score it")
+        self._action(
+            run, "Run on &this pair", self._run_pair, "F5", "Run every stage on the current pair"
+        )
+        self._action(
+            run,
+            "Run on &all pairs",
+            self._run_all,
+            "Shift+F5",
+            "Run every stage on every pair and score it",
+        )
         self._action(run, "&Cancel run", self.pipeline_pane.cancel, "Ctrl+.")
-        self._action(run, "Run on a c&luster...", lambda: edit_cluster(self),
-                     tip="Where Run on all pairs runs: a Dask cluster, or this machine")
+        self._action(
+            run,
+            "Run on a c&luster...",
+            lambda: edit_cluster(self),
+            tip="Where Run on all pairs runs: a Dask cluster, or this machine",
+        )
         load_setting(self)
         run.addSeparator()
-        self._action(run, "T&rain verification...", lambda: open_train_dialog(self), tip="Train the verification "
-                     "stage on this project's ground truth, then re-run")
+        self._action(
+            run,
+            "T&rain verification...",
+            lambda: open_train_dialog(self),
+            tip="Train the verification stage on this project's ground truth, then re-run",
+        )
         self._action(run, "&Reset parameters to TABLE 7", self.pipeline_pane.editor.reset)
 
         help_menu = bar.addMenu("&Help")
@@ -216,7 +309,9 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def open_project_dialog(self) -> None:
         start = str(self.document.folder.parent if self.document.folder else Path.home())
-        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Open a Catenary project folder", start)
+        folder = QtWidgets.QFileDialog.getExistingDirectory(
+            self, "Open a Catenary project folder", start
+        )
         if folder:
             self.open_project(folder)
 
@@ -235,12 +330,17 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def new_project_dialog(self) -> None:
         start = str(self.document.folder.parent if self.document.folder else Path.home())
-        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "New project: pick or make an empty folder", start)
+        folder = QtWidgets.QFileDialog.getExistingDirectory(
+            self, "New project: pick or make an empty folder", start
+        )
         if not folder:
             return
         calibration, _ = QtWidgets.QFileDialog.getOpenFileName(
-            self, "The rig's calibration file (Cancel: none, monocular images only)", folder,
-            "Calibration (*.yml *.yaml *.xml);;All files (*)")
+            self,
+            "The rig's calibration file (Cancel: none, monocular images only)",
+            folder,
+            "Calibration (*.yml *.yaml *.xml);;All files (*)",
+        )
         self.new_project(folder, calibration or None)
 
     def open_sample(self) -> bool:
@@ -248,10 +348,14 @@ class MainWindow(QtWidgets.QMainWindow):
         try:
             from annotations.sample import ensure_sample_project
         except ImportError:
-            show_error(self, "No sample project", "The built-in sample project is not part of this build.")
+            show_error(
+                self, "No sample project", "The built-in sample project is not part of this build."
+            )
             return False
         try:
-            folder = run_with_progress(self, "Preparing the sample project (first use only)…", ensure_sample_project)
+            folder = run_with_progress(
+                self, "Preparing the sample project (first use only)…", ensure_sample_project
+            )
         except Cancelled:
             self.statusBar().showMessage("Sample project not made (cancelled)", 6000)
             return False
@@ -281,8 +385,10 @@ class MainWindow(QtWidgets.QMainWindow):
             self.recent_menu.addAction("(none yet)").setEnabled(False)
         else:
             self.recent_menu.addSeparator()
-            self.recent_menu.addAction("Clear list", lambda: (self.settings.remove("recentProjects"),
-                                                              self._update_recent_menu()))
+            self.recent_menu.addAction(
+                "Clear list",
+                lambda: (self.settings.remove("recentProjects"), self._update_recent_menu()),
+            )
 
     def _project_opened(self) -> None:
         project = self.document.project
@@ -322,12 +428,18 @@ class MainWindow(QtWidgets.QMainWindow):
     @staticmethod
     def _failure_text(failures: dict[str, str]) -> str:
         lines = [f"{pair}: {message}" for pair, message in failures.items()]
-        return ("These pairs' annotations could not be saved:\n\n" + "\n".join(lines)
-                + "\n\nThe strokes are still here; fix the cause " "(disk full, permissions) and save again (Ctrl+S).")
+        return (
+            "These pairs' annotations could not be saved:\n\n"
+            + "\n".join(lines)
+            + "\n\nThe strokes are still here; fix the cause "
+            "(disk full, permissions) and save again (Ctrl+S)."
+        )
 
     def _save_failed(self, pair_id: str, message: str) -> None:
         if not pair_id:  # a change to the project file itself
-            show_error(self, "Project file not saved", f"{message}\n\nThe annotations are not affected.")
+            show_error(
+                self, "Project file not saved", f"{message}\n\nThe annotations are not affected."
+            )
             return
         if pair_id in self._failures_shown:
             return
@@ -357,10 +469,14 @@ class MainWindow(QtWidgets.QMainWindow):
         if not failures:
             return True
         answer = QtWidgets.QMessageBox.warning(
-            self, "Annotations not saved",
+            self,
+            "Annotations not saved",
             self._failure_text(failures) + f"\n\nDiscard the unsaved strokes and go on {what}?",
-            QtWidgets.QMessageBox.StandardButton.Retry | QtWidgets.QMessageBox.StandardButton.Discard
-            | QtWidgets.QMessageBox.StandardButton.Cancel, QtWidgets.QMessageBox.StandardButton.Retry)
+            QtWidgets.QMessageBox.StandardButton.Retry
+            | QtWidgets.QMessageBox.StandardButton.Discard
+            | QtWidgets.QMessageBox.StandardButton.Cancel,
+            QtWidgets.QMessageBox.StandardButton.Retry,
+        )
         if answer == QtWidgets.QMessageBox.StandardButton.Retry:
             return self._save_before_leaving(what)
         return answer == QtWidgets.QMessageBox.StandardButton.Discard
@@ -406,18 +522,27 @@ class MainWindow(QtWidgets.QMainWindow):
     def shortcut_sections(self) -> list[tuple[str, list[tuple[str, str]]]]:
         """Help > Keyboard shortcuts: the window's keys, then each pane's own (its
         ``shortcuts()``)."""
-        window = [("Ctrl+O / Ctrl+N", "open / make a project"), ("Ctrl+S", "save annotations"),
-                  ("Ctrl+Z / Ctrl+Shift+Z", "undo / redo"),
-                  (f"Ctrl+1 … Ctrl+{len(PANES)}", ", ".join(PANES) + " pane"),
-                  ("PgUp / PgDn", "previous / next pair"), ("F", "fit the image"),
-                  ("1 / 2 / 3", "left / right / both views"),
-                  ("Wheel, middle-drag", "zoom, pan (left-drag pans outside the drawing tools)"),
-                  ("F5 / Shift+F5", "run on this pair / all pairs"), ("Ctrl+.", "cancel the run"),
-                  ("F1", "this list")]
-        annotate = [("B / P / E / S", "brush, polyline, eraser, select"), ("[ / ]", "smaller / larger brush"),
-                    ("N", "new line instance"), ("Delete", "delete the selected line"),
-                    ("T", "tolerance band"),
-                    ("Enter / Esc", "finish / cancel a polyline")]
+        window = [
+            ("Ctrl+O / Ctrl+N", "open / make a project"),
+            ("Ctrl+S", "save annotations"),
+            ("Ctrl+Z / Ctrl+Shift+Z", "undo / redo"),
+            (f"Ctrl+1 … Ctrl+{len(PANES)}", ", ".join(PANES) + " pane"),
+            ("PgUp / PgDn", "previous / next pair"),
+            ("F", "fit the image"),
+            ("1 / 2 / 3", "left / right / both views"),
+            ("Wheel, middle-drag", "zoom, pan (left-drag pans outside the drawing tools)"),
+            ("F5 / Shift+F5", "run on this pair / all pairs"),
+            ("Ctrl+.", "cancel the run"),
+            ("F1", "this list"),
+        ]
+        annotate = [
+            ("B / P / E / S", "brush, polyline, eraser, select"),
+            ("[ / ]", "smaller / larger brush"),
+            ("N", "new line instance"),
+            ("Delete", "delete the selected line"),
+            ("T", "tolerance band"),
+            ("Enter / Esc", "finish / cancel a polyline"),
+        ]
         sections = [("Everywhere", window)]
         for name, pane in zip(PANES, self.panes(), strict=True):
             rows = list(pane.shortcuts()) if hasattr(pane, "shortcuts") else []
@@ -432,7 +557,9 @@ class MainWindow(QtWidgets.QMainWindow):
         for title, rows in self.shortcut_sections():
             parts.append(f"<tr><td colspan=2><br><b><u>{title}</u></b></td></tr>")
             parts += [f"<tr><td><b>{k}</b>&nbsp;&nbsp;</td><td>{v}</td></tr>" for k, v in rows]
-        QtWidgets.QMessageBox.information(self, "Keyboard shortcuts", "<table>" + "".join(parts) + "</table>")
+        QtWidgets.QMessageBox.information(
+            self, "Keyboard shortcuts", "<table>" + "".join(parts) + "</table>"
+        )
 
     def _pairs_panel_for(self, pane: QtWidgets.QWidget) -> None:
         """Hide the Pairs panel on panes where it does nothing; bring it back (unless the user
@@ -447,10 +574,12 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def show_about(self) -> None:
         QtWidgets.QMessageBox.about(
-            self, "About Catenary",
+            self,
+            "About Catenary",
             "<b>Catenary</b><br>Detects overhead energy lines and their 3D "
             "position in stereo footage (the method of the dissertation, "
-            "chapter 3), with annotation and chapter-4 scoring.")
+            "chapter 3), with annotation and chapter-4 scoring.",
+        )
 
 
 def _excepthook(window_ref: list) -> callable:
@@ -462,6 +591,7 @@ def _excepthook(window_ref: list) -> callable:
         parent = window_ref[0] if window_ref else None
         with contextlib.suppress(Exception):  # never let the hook itself fail
             show_error(parent, "Something went wrong", plain_message(exc))
+
     return hook
 
 
@@ -479,6 +609,8 @@ def main(argv: list[str] | None = None) -> int:
     window.show()
     opened = window.open_project(project) if project else window.open_sample()
     if not opened:
-        window.statusBar().showMessage("No project open: File > Open project… (Ctrl+O), New project… (Ctrl+N) "
-                                       "or Open the sample project")
+        window.statusBar().showMessage(
+            "No project open: File > Open project… (Ctrl+O), New project… (Ctrl+N) "
+            "or Open the sample project"
+        )
     return app.exec()

@@ -19,7 +19,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="catenary",
         description="Detect overhead energy lines and their 3D position in stereo footage: "
-                    "sync footage into pairs, annotate ground truth, run and review the detector.")
+        "sync footage into pairs, annotate ground truth, run and review the detector.",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_NAMES:
         module = importlib.import_module(f"gui.commands.{name}")
@@ -33,7 +34,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse's usage errors (2) and --help (0), as codes for in-process callers
+    except (
+        SystemExit
+    ) as exc:  # argparse's usage errors (2) and --help (0), as codes for in-process callers
         return int(exc.code or 0)
     if not getattr(args, "_run", None):
         parser.print_help()
@@ -52,8 +55,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except Exception as exc:  # a bug: one line for the user, the traceback in the log
         log = append_crash_log(exc)
-        print(f"catenary {args.command}: internal error: {type(exc).__name__}: {exc} "
-              f"(details in {log})", file=sys.stderr)
+        print(
+            f"catenary {args.command}: internal error: {type(exc).__name__}: {exc} "
+            f"(details in {log})",
+            file=sys.stderr,
+        )
         return 3
 
 

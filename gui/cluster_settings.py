@@ -51,10 +51,13 @@ class ClusterDialog(QtWidgets.QDialog):
             "<tt>dask worker tcp://HOST:8786</tt> on each machine); every worker must see "
             "this project folder at the same path.<br>"
             "<tt>local:N</tt>: a Dask cluster of N processes on this machine.<br>"
-            "Empty: worker processes here, one per core.")
+            "Empty: worker processes here, one per core."
+        )
         text.setWordWrap(True)
-        buttons = QtWidgets.QDialogButtonBox(QtWidgets.QDialogButtonBox.StandardButton.Ok
-                                             | QtWidgets.QDialogButtonBox.StandardButton.Cancel)
+        buttons = QtWidgets.QDialogButtonBox(
+            QtWidgets.QDialogButtonBox.StandardButton.Ok
+            | QtWidgets.QDialogButtonBox.StandardButton.Cancel
+        )
         buttons.accepted.connect(self.accept)
         buttons.rejected.connect(self.reject)
         layout = QtWidgets.QFormLayout(self)

@@ -28,8 +28,14 @@ from .image_view import StereoImageView
 from .run_selector import RunLoader
 from .workers import Worker, WorkerSlot
 
-FIGURES = (("TP", "TP", "{:d}"), ("FP", "FP", "{:d}"), ("FN", "FN", "{:d}"), ("TPR", "TPR", "{:.1%}"),
-           ("FPPI", "FPPI", "{:.2f}"), ("FPR", "FPR", "{:.1%}"))
+FIGURES = (
+    ("TP", "TP", "{:d}"),
+    ("FP", "FP", "{:d}"),
+    ("FN", "FN", "{:d}"),
+    ("TPR", "TPR", "{:.1%}"),
+    ("FPPI", "FPPI", "{:.2f}"),
+    ("FPR", "FPR", "{:.1%}"),
+)
 BETTER_HIGH = {"TP", "TPR"}
 RIGHT = QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
 A_RGB, B_RGB, TRUTH_RGB = (255, 170, 40), (60, 200, 255), (255, 255, 255)
@@ -61,10 +67,14 @@ class ComparePane(QtWidgets.QWidget):
             combo.setSizeAdjustPolicy(adjust)
             combo.setMinimumContentsLength(14)
         self.compare_button = QtWidgets.QPushButton(
-            "Compare", toolTip="Score both runs on the pairs both have done and compare them")
+            "Compare", toolTip="Score both runs on the pairs both have done and compare them"
+        )
         self.compare_button.clicked.connect(self.compare)
         self.status = QtWidgets.QLabel("Pick two runs and press Compare.")
-        ignored, preferred = QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred
+        ignored, preferred = (
+            QtWidgets.QSizePolicy.Policy.Ignored,
+            QtWidgets.QSizePolicy.Policy.Preferred,
+        )
         self.status.setSizePolicy(ignored, preferred)
         top = QtWidgets.QHBoxLayout()
         top.addWidget(QtWidgets.QLabel("Run A"))
@@ -75,10 +85,14 @@ class ComparePane(QtWidgets.QWidget):
         top.addWidget(self.status, 2)
 
         self.table = QtWidgets.QTableWidget(0, 1 + 2 * len(FIGURES))
-        self.table.setHorizontalHeaderLabels(["Stage"] + [f"{n} {r}" for n, _, _ in FIGURES for r in "AB"])
+        self.table.setHorizontalHeaderLabels(
+            ["Stage"] + [f"{n} {r}" for n, _, _ in FIGURES for r in "AB"]
+        )
         self.table.verticalHeader().setVisible(False)
         self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
-        self.table.setToolTip("Each stage over the pairs both runs have done: green where B is better than A")
+        self.table.setToolTip(
+            "Each stage over the pairs both runs have done: green where B is better than A"
+        )
         self.changes = QtWidgets.QTableWidget(0, 5)
         self.changes.setHorizontalHeaderLabels(["Pair", "Line", "Change", "Lost at", "Why"])
         self.changes.verticalHeader().setVisible(False)
@@ -87,7 +101,9 @@ class ComparePane(QtWidgets.QWidget):
         self.changes.horizontalHeader().setStretchLastSection(True)
         self.changes.currentCellChanged.connect(lambda row, *_: self._change_picked(row))
         self.deltas = QtWidgets.QTableWidget(0, 7)
-        self.deltas.setHorizontalHeaderLabels(["Pair", "TP A", "TP B", "FP A", "FP B", "FN A", "FN B"])
+        self.deltas.setHorizontalHeaderLabels(
+            ["Pair", "TP A", "TP B", "FP A", "FP B", "FN A", "FN B"]
+        )
         self.deltas.verticalHeader().setVisible(False)
         self.deltas.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
         self.deltas.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
@@ -99,9 +115,11 @@ class ComparePane(QtWidgets.QWidget):
         self.legend.setTextFormat(QtCore.Qt.TextFormat.RichText)
 
         left = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical)
-        for title, widget in (("<b>Per stage</b>, A against B", self.table),
-                              ("<b>True lines whose fate changed</b> (last stage)", self.changes),
-                              ("<b>Per pair</b>, last stage", self.deltas)):
+        for title, widget in (
+            ("<b>Per stage</b>, A against B", self.table),
+            ("<b>True lines whose fate changed</b> (last stage)", self.changes),
+            ("<b>Per pair</b>, last stage", self.deltas),
+        ):
             box = QtWidgets.QWidget()
             box_layout = QtWidgets.QVBoxLayout(box)
             box_layout.setContentsMargins(0, 0, 0, 0)
@@ -153,12 +171,16 @@ class ComparePane(QtWidgets.QWidget):
             if current in names:
                 combo.setCurrentIndex(names.index(current))
             elif runs:
-                combo.setCurrentIndex(min(default, len(runs) - 1) if default == 0 else len(runs) - 1)
+                combo.setCurrentIndex(
+                    min(default, len(runs) - 1) if default == 0 else len(runs) - 1
+                )
             combo.blockSignals(False)
         self.compare_button.setEnabled(len(runs) >= 2 and not self.slot.busy)
         if len(runs) < 2:
-            self.status.setText("The project needs two runs with results to compare (change a parameter and "
-                                "run: it makes a new run).")
+            self.status.setText(
+                "The project needs two runs with results to compare (change a parameter and "
+                "run: it makes a new run)."
+            )
 
     def compare(self) -> bool:
         """Score and compare the two runs picked, in a worker."""
@@ -172,8 +194,12 @@ class ComparePane(QtWidgets.QWidget):
         worker = Worker(compare_runs, project, a, b)
         worker.progressed.connect(lambda _f, text: self.status.setText(text))
         worker.succeeded.connect(self._show)
-        worker.failed.connect(lambda message: (self.status.setText("Not compared."),
-                                               show_error(self, "Cannot compare the runs", message)))
+        worker.failed.connect(
+            lambda message: (
+                self.status.setText("Not compared."),
+                show_error(self, "Cannot compare the runs", message),
+            )
+        )
         self.compare_button.setEnabled(False)
         worker.finished.connect(lambda: self.compare_button.setEnabled(True))
         self.slot.start(worker)
@@ -198,8 +224,13 @@ class ComparePane(QtWidgets.QWidget):
                 for j, value in enumerate((va, vb)):
                     item = QtWidgets.QTableWidgetItem(_fmt(fmt, value))
                     item.setTextAlignment(RIGHT)
-                    if j == 1 and va is not None and vb is not None and not (
-                            isinstance(va, float) and math.isnan(va)) and va != vb:
+                    if (
+                        j == 1
+                        and va is not None
+                        and vb is not None
+                        and not (isinstance(va, float) and math.isnan(va))
+                        and va != vb
+                    ):
                         better = (vb > va) == (name in BETTER_HIGH)
                         item.setForeground(QtGui.QBrush(green if better else red))
                     self.table.setItem(r, 1 + 2 * k + j, item)
@@ -217,13 +248,17 @@ class ComparePane(QtWidgets.QWidget):
         self.changes.resizeColumnsToContents()
         self.deltas.setRowCount(len(comparison.deltas))
         for r, d in enumerate(comparison.deltas):
-            for col, value in enumerate((d.pair_id, d.tp_a, d.tp_b, d.fp_a, d.fp_b, d.fn_a, d.fn_b)):
+            for col, value in enumerate(
+                (d.pair_id, d.tp_a, d.tp_b, d.fp_a, d.fp_b, d.fn_a, d.fn_b)
+            ):
                 self.deltas.setItem(r, col, QtWidgets.QTableWidgetItem(str(value)))
         self.deltas.resizeColumnsToContents()
         lost, gained = len(comparison.lost), len(comparison.gained)
         skipped = f"; {len(comparison.skipped)} pair(s) left out" if comparison.skipped else ""
-        self.status.setText(f"{comparison.name_a} vs {comparison.name_b} on {len(comparison.pairs)} pair(s): "
-                            f"{lost} true line(s) lost in B, {gained} found only by B{skipped}.")
+        self.status.setText(
+            f"{comparison.name_a} vs {comparison.name_b} on {len(comparison.pairs)} pair(s): "
+            f"{lost} true line(s) lost in B, {gained} found only by B{skipped}."
+        )
         if comparison.changes:
             self.changes.setCurrentCell(0, 0)
         elif comparison.deltas:
@@ -253,7 +288,9 @@ class ComparePane(QtWidgets.QWidget):
             return
         try:
             left, _ = self.document.images(pair_id)
-            records = [self._record(name, pair_id) for name in (comparison.name_a, comparison.name_b)]
+            records = [
+                self._record(name, pair_id) for name in (comparison.name_a, comparison.name_b)
+            ]
         except CatenaryError as exc:
             show_error(self, "Cannot show the pair", exc)
             return
@@ -275,14 +312,18 @@ class ComparePane(QtWidgets.QWidget):
             panel.set_raster("compare", rgba, z=10, tiled=False)
         stage = records[0].stages[-1].stage if records[0].stages else "—"
         what = f"; true line {line_id} white" if line_id is not None else ""
-        self.legend.setText(f"<b>{html.escape(pair_id)}</b>, {html.escape(stage)}: "
-                            f"<span style='color:#ffaa28'>■</span> run {html.escape(comparison.name_a)} "
-                            "(left), "
-                            f"<span style='color:#3cc8ff'>■</span> run {html.escape(comparison.name_b)} "
-                            f"(right){what}.")
+        self.legend.setText(
+            f"<b>{html.escape(pair_id)}</b>, {html.escape(stage)}: "
+            f"<span style='color:#ffaa28'>■</span> run {html.escape(comparison.name_a)} "
+            "(left), "
+            f"<span style='color:#3cc8ff'>■</span> run {html.escape(comparison.name_b)} "
+            f"(right){what}."
+        )
         if line_id in masks:
             ys, xs = np.nonzero(masks[line_id])
             if len(xs):
                 span = float(max(xs.max() - xs.min(), ys.max() - ys.min()))
-                self.view.centre_on(float(xs.mean()), float(ys.mean()), "left", span=max(span * 1.3, 80))
+                self.view.centre_on(
+                    float(xs.mean()), float(ys.mean()), "left", span=max(span * 1.3, 80)
+                )
                 self.view.set_mode("both")

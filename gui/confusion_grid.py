@@ -39,8 +39,11 @@ class ConfusionGrid(QtWidgets.QWidget):
         text_colour = self.palette().color(QtGui.QPalette.ColorRole.WindowText)
         painter.setPen(text_colour)
         if not self.summaries:
-            painter.drawText(self.rect(), QtCore.Qt.AlignmentFlag.AlignCenter,
-                             "Run on all pairs (with truth) to see the confusion matrices")
+            painter.drawText(
+                self.rect(),
+                QtCore.Qt.AlignmentFlag.AlignCenter,
+                "Run on all pairs (with truth) to see the confusion matrices",
+            )
             return
         fm = painter.fontMetrics()
         line = fm.height()
@@ -65,8 +68,12 @@ class ConfusionGrid(QtWidgets.QWidget):
             painter.drawText(QtCore.QRectF(x0 + cell, line, cell, line), centre, "none")
             painter.drawText(QtCore.QRectF(left, y0, label_w - 4, cell), right, "true line")
             painter.drawText(QtCore.QRectF(left, y0 + cell, label_w - 4, cell), right, "no line")
-            cells = (("TP", s.TP, True), ("FN", s.FN, False), ("FP", s.FP, False),
-                     ("TN", s.TN, True))
+            cells = (
+                ("TP", s.TP, True),
+                ("FN", s.FN, False),
+                ("FP", s.FP, False),
+                ("TN", s.TN, True),
+            )
             for j, (name, value, good) in enumerate(cells):
                 rect = QtCore.QRectF(x0 + (j % 2) * cell, y0 + (j // 2) * cell, cell - 3, cell - 3)
                 colour = QtGui.QColor(60, 170, 80) if good else QtGui.QColor(210, 60, 60)

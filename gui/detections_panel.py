@@ -43,17 +43,22 @@ class DetectionsPanel(QtWidgets.QWidget):
         layout.setContentsMargins(4, 4, 4, 4)
         row = QtWidgets.QHBoxLayout()
         row.addWidget(QtWidgets.QLabel("Stage"))
-        self.stage_box = QtWidgets.QComboBox(toolTip="Which stage's lines of the run result to show")
+        self.stage_box = QtWidgets.QComboBox(
+            toolTip="Which stage's lines of the run result to show"
+        )
         self.stage_box.currentTextChanged.connect(lambda _: self.refresh())
         row.addWidget(self.stage_box, 1)
         layout.addLayout(row)
         self.list = QtWidgets.QListWidget()
-        self.list.setToolTip("Check the lines to accept; with the Select tool a click on one checks it")
+        self.list.setToolTip(
+            "Check the lines to accept; with the Select tool a click on one checks it"
+        )
         self.list.itemChanged.connect(lambda _: self._draw())
         layout.addWidget(self.list, 1)
         buttons = QtWidgets.QHBoxLayout()
-        self.new_button = QtWidgets.QPushButton("Check new",
-                                                toolTip="Check every line not already on the truth")
+        self.new_button = QtWidgets.QPushButton(
+            "Check new", toolTip="Check every line not already on the truth"
+        )
         self.none_button = QtWidgets.QPushButton("None", toolTip="Uncheck all")
         self.new_button.clicked.connect(self.check_new)
         self.none_button.clicked.connect(lambda: self._check_all(False))
@@ -61,8 +66,9 @@ class DetectionsPanel(QtWidgets.QWidget):
         buttons.addWidget(self.none_button)
         layout.addLayout(buttons)
         self.accept_button = QtWidgets.QPushButton("Accept as truth (A)")
-        self.accept_button.setToolTip("Turn the checked lines into truth lines (polyline strokes): "
-                                      "one undo step")
+        self.accept_button.setToolTip(
+            "Turn the checked lines into truth lines (polyline strokes): one undo step"
+        )
         self.accept_button.clicked.connect(self.accept)
         layout.addWidget(self.accept_button)
         self.status = QtWidgets.QLabel(wordWrap=True)
@@ -113,11 +119,16 @@ class DetectionsPanel(QtWidgets.QWidget):
         self.list.blockSignals(True)
         self.list.clear()
         truth = self._truth()
-        band = tolerance_band(truth.instance_mask() != 0) if truth is not None and truth.lines else None
+        band = (
+            tolerance_band(truth.instance_mask() != 0)
+            if truth is not None and truth.lines
+            else None
+        )
         for det in self.detections:
             known = band is not None and band.shape == self.shape and on_truth(det, band)
-            item = QtWidgets.QListWidgetItem(f"Line {det.id}  ·  {det.pixels.size} px"
-                                             + ("  ·  on truth" if known else ""))
+            item = QtWidgets.QListWidgetItem(
+                f"Line {det.id}  ·  {det.pixels.size} px" + ("  ·  on truth" if known else "")
+            )
             item.setFlags(item.flags() | QtCore.Qt.ItemFlag.ItemIsUserCheckable)
             item.setCheckState(QtCore.Qt.CheckState.Unchecked)
             item.setData(QtCore.Qt.ItemDataRole.UserRole, known)
@@ -125,9 +136,13 @@ class DetectionsPanel(QtWidgets.QWidget):
         self.list.blockSignals(False)
         result = self.document.results.get(self.pair_id) if self.pair_id else None
         if result is None:
-            self.status.setText("No run result for this pair: run the pipeline on it (Pipeline pane, F5).")
+            self.status.setText(
+                "No run result for this pair: run the pipeline on it (Pipeline pane, F5)."
+            )
         else:
-            self.status.setText(f"{len(self.detections)} line(s) at {self.stage_box.currentText()}.")
+            self.status.setText(
+                f"{len(self.detections)} line(s) at {self.stage_box.currentText()}."
+            )
         for b in (self.new_button, self.none_button, self.accept_button):
             b.setEnabled(bool(self.detections))
 
@@ -147,15 +162,20 @@ class DetectionsPanel(QtWidgets.QWidget):
 
     # ------------------------------------------------------------------ checking
     def checked_rows(self) -> list[int]:
-        return [r for r in range(self.list.count())
-                if self.list.item(r).checkState() == QtCore.Qt.CheckState.Checked]
+        return [
+            r
+            for r in range(self.list.count())
+            if self.list.item(r).checkState() == QtCore.Qt.CheckState.Checked
+        ]
 
     def _check_all(self, checked: bool, only_new: bool = False) -> None:
         self.list.blockSignals(True)
         for r in range(self.list.count()):
             item = self.list.item(r)
             state = checked and not (only_new and item.data(QtCore.Qt.ItemDataRole.UserRole))
-            item.setCheckState(QtCore.Qt.CheckState.Checked if state else QtCore.Qt.CheckState.Unchecked)
+            item.setCheckState(
+                QtCore.Qt.CheckState.Checked if state else QtCore.Qt.CheckState.Unchecked
+            )
         self.list.blockSignals(False)
         self._draw()
 
@@ -169,7 +189,9 @@ class DetectionsPanel(QtWidgets.QWidget):
             return False
         h, w = self._index.shape
         xi, yi = int(round(x)), int(round(y))
-        crop = self._index[max(yi - radius, 0):yi + radius + 1, max(xi - radius, 0):xi + radius + 1]
+        crop = self._index[
+            max(yi - radius, 0) : yi + radius + 1, max(xi - radius, 0) : xi + radius + 1
+        ]
         ys, xs = np.nonzero(crop)
         if len(ys) == 0:
             return False
@@ -177,10 +199,14 @@ class DetectionsPanel(QtWidgets.QWidget):
         k = int(np.argmin((ys + y0 - yi) ** 2 + (xs + x0 - xi) ** 2))
         item = self.list.item(int(crop[ys[k], xs[k]]) - 1)
         checked = item.checkState() == QtCore.Qt.CheckState.Checked
-        item.setCheckState(QtCore.Qt.CheckState.Unchecked if checked else QtCore.Qt.CheckState.Checked)
+        item.setCheckState(
+            QtCore.Qt.CheckState.Unchecked if checked else QtCore.Qt.CheckState.Checked
+        )
         self.list.scrollToItem(item)
-        self.message.emit(f"{'Unchecked' if checked else 'Checked'} detected line "
-                          f"{self.detections[int(crop[ys[k], xs[k]]) - 1].id}")
+        self.message.emit(
+            f"{'Unchecked' if checked else 'Checked'} detected line "
+            f"{self.detections[int(crop[ys[k], xs[k]]) - 1].id}"
+        )
         return True
 
     def accept(self) -> None:

@@ -35,8 +35,9 @@ def show_error(parent: QtWidgets.QWidget | None, title: str, message: str | Base
     QtWidgets.QMessageBox.critical(parent, title, text)
 
 
-def run_with_progress(parent: QtWidgets.QWidget | None, title: str, fn: Callable[..., Any], *args: Any,
-                      **kwargs: Any) -> Any:
+def run_with_progress(
+    parent: QtWidgets.QWidget | None, title: str, fn: Callable[..., Any], *args: Any, **kwargs: Any
+) -> Any:
     """Run ``fn(progress=, cancel=)`` in a worker behind a modal progress dialog; re-raise its
     error.
 
@@ -56,8 +57,12 @@ def run_with_progress(parent: QtWidgets.QWidget | None, title: str, fn: Callable
     dialog.setMinimumWidth(420)
     worker = Worker(fn, *args, **kwargs)
     loop = QtCore.QEventLoop()
-    worker.progressed.connect(lambda f, msg: (dialog.setValue(int(f * 1000)),
-                                              dialog.setLabelText(f"{title}\n{msg}" if msg else title)))
+    worker.progressed.connect(
+        lambda f, msg: (
+            dialog.setValue(int(f * 1000)),
+            dialog.setLabelText(f"{title}\n{msg}" if msg else title),
+        )
+    )
     worker.finished.connect(loop.quit)
     dialog.canceled.connect(worker.cancel)
     worker.start()

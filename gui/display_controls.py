@@ -37,18 +37,24 @@ class DisplayControls(QtWidgets.QWidget):
         form.setContentsMargins(4, 4, 4, 4)
         self.low_slider = self._slider(0, 254, 0, "Pixel value shown black (contrast limit)")
         self.high_slider = self._slider(1, 255, 255, "Pixel value shown white (contrast limit)")
-        self.gamma_slider = self._slider(-100, 100, 0, "Gamma: right brightens the mid-tones, left darkens")
+        self.gamma_slider = self._slider(
+            -100, 100, 0, "Gamma: right brightens the mid-tones, left darkens"
+        )
         self.low_label, self.high_label, self.gamma_label = (QtWidgets.QLabel() for _ in range(3))
-        for text, slider, label in (("Black", self.low_slider, self.low_label),
-                                    ("White", self.high_slider, self.high_label),
-                                    ("Gamma", self.gamma_slider, self.gamma_label)):
+        for text, slider, label in (
+            ("Black", self.low_slider, self.low_label),
+            ("White", self.high_slider, self.high_label),
+            ("Gamma", self.gamma_slider, self.gamma_label),
+        ):
             row = QtWidgets.QHBoxLayout()
             row.addWidget(slider, 1)
             label.setMinimumWidth(34)
             row.addWidget(label)
             form.addRow(text, row)
         buttons = QtWidgets.QHBoxLayout()
-        self.auto_button = QtWidgets.QPushButton("Auto", toolTip="Limits at the 0.5 and 99.5 percentiles")
+        self.auto_button = QtWidgets.QPushButton(
+            "Auto", toolTip="Limits at the 0.5 and 99.5 percentiles"
+        )
         self.reset_button = QtWidgets.QPushButton("Reset", toolTip="Show the image as it is")
         self.auto_button.clicked.connect(self.auto)
         self.reset_button.clicked.connect(lambda: self.set_values(0, 255, 1.0))
@@ -58,7 +64,9 @@ class DisplayControls(QtWidgets.QWidget):
         self._update_labels()
 
     def _slider(self, lo: int, hi: int, value: int, tip: str) -> QtWidgets.QSlider:
-        slider = QtWidgets.QSlider(QtCore.Qt.Orientation.Horizontal, minimum=lo, maximum=hi, value=value)
+        slider = QtWidgets.QSlider(
+            QtCore.Qt.Orientation.Horizontal, minimum=lo, maximum=hi, value=value
+        )
         slider.setToolTip(tip)
         slider.valueChanged.connect(self._slid)
         return slider
@@ -72,8 +80,11 @@ class DisplayControls(QtWidgets.QWidget):
         """Set the limits (0 <= low < high <= 255) and gamma (0.25..4)."""
         low, high = int(min(max(low, 0), 254)), int(min(max(high, 1), 255))
         high = max(high, low + 1)
-        for slider, value in ((self.low_slider, low), (self.high_slider, high),
-                              (self.gamma_slider, int(round(50 * math.log2(min(max(gamma, 0.25), 4.0)))))):
+        for slider, value in (
+            (self.low_slider, low),
+            (self.high_slider, high),
+            (self.gamma_slider, int(round(50 * math.log2(min(max(gamma, 0.25), 4.0))))),
+        ):
             slider.blockSignals(True)
             slider.setValue(value)
             slider.blockSignals(False)

@@ -62,8 +62,8 @@ class TruthHistory:
         return self.saved is not self.current and self.saved != self.current
 
     def push(self, truth: Truth, label: str = "change") -> None:
-        del self.states[self.index + 1:]
-        del self.labels[self.index + 1:]
+        del self.states[self.index + 1 :]
+        del self.labels[self.index + 1 :]
         self.states.append(truth)
         self.labels.append(label)
         self.index += 1
@@ -114,7 +114,7 @@ class TruthSaver(QtCore.QThread):
     other changes to it (such as the run entries a pipeline run added) behind the saves.
     """
 
-    saved = QtCore.Signal(str, object)        # pair id, the Truth now on disk
+    saved = QtCore.Signal(str, object)  # pair id, the Truth now on disk
     failed = QtCore.Signal(str, object, str)  # pair id, the Truth not saved, plain message
 
     def __init__(self, project: Project):
@@ -203,17 +203,21 @@ class ProjectDocument(QtCore.QObject):
     """The open project, its pairs' truth histories, pipeline results and scores."""
 
     projectOpened = QtCore.Signal()
-    pairsAdded = QtCore.Signal(object)          # ids of pairs added to the open project (Sync export)
+    pairsAdded = QtCore.Signal(object)  # ids of pairs added to the open project (Sync export)
     currentPairChanged = QtCore.Signal(str)
-    truthChanged = QtCore.Signal(str, object)   # pair id, changed region (x0, y0, x1, y1) or None = all
-    saveStateChanged = QtCore.Signal(str)       # pair id: saved / unsaved changed
-    saveFailed = QtCore.Signal(str, str)        # pair id, plain message
-    resultChanged = QtCore.Signal(str)          # pair id: a pipeline result arrived or was cleared
-    scoresChanged = QtCore.Signal(str)          # pair id: its evaluation arrived or went stale
+    truthChanged = QtCore.Signal(
+        str, object
+    )  # pair id, changed region (x0, y0, x1, y1) or None = all
+    saveStateChanged = QtCore.Signal(str)  # pair id: saved / unsaved changed
+    saveFailed = QtCore.Signal(str, str)  # pair id, plain message
+    resultChanged = QtCore.Signal(str)  # pair id: a pipeline result arrived or was cleared
+    scoresChanged = QtCore.Signal(str)  # pair id: its evaluation arrived or went stale
     parametersChanged = QtCore.Signal(object)
-    statusChanged = QtCore.Signal(str)          # pair id: annotated / detected / errors changed
-    runChanged = QtCore.Signal(str)             # the run shown changed (its name); gui.run_selector
-    pairUnreadable = QtCore.Signal(str, str)    # pair id, plain message: its images or truth cannot be read
+    statusChanged = QtCore.Signal(str)  # pair id: annotated / detected / errors changed
+    runChanged = QtCore.Signal(str)  # the run shown changed (its name); gui.run_selector
+    pairUnreadable = QtCore.Signal(
+        str, str
+    )  # pair id, plain message: its images or truth cannot be read
 
     IMAGE_CACHE = 6
     AUTOSAVE_DELAY_MS = 30
@@ -241,7 +245,9 @@ class ProjectDocument(QtCore.QObject):
         self._autosave.setSingleShot(True)
         self._autosave.setInterval(self.AUTOSAVE_DELAY_MS)
         self._autosave.timeout.connect(self._request_saves)
-        self._disk_watch = QtCore.QFileSystemWatcher(self)  # another process saving the project file
+        self._disk_watch = QtCore.QFileSystemWatcher(
+            self
+        )  # another process saving the project file
         self._disk_watch.directoryChanged.connect(self.merge_disk_changes)
 
     # ------------------------------------------------------------------ project
@@ -373,7 +379,9 @@ class ProjectDocument(QtCore.QObject):
                 raise
             if truth is None:
                 left, _ = self.images(pair_id)
-                truth = Truth(pair_id, (left.shape[1], left.shape[0]))  # nothing to save until a stroke
+                truth = Truth(
+                    pair_id, (left.shape[1], left.shape[0])
+                )  # nothing to save until a stroke
             history = TruthHistory(truth)
             self.histories[pair_id] = history
         return history
@@ -381,12 +389,19 @@ class ProjectDocument(QtCore.QObject):
     def truth(self, pair_id: str) -> Truth:
         return self.history(pair_id).current
 
-    def edit(self, pair_id: str, truth: Truth, region: tuple[int, int, int, int] | None = None,
-             label: str = "change") -> None:
+    def edit(
+        self,
+        pair_id: str,
+        truth: Truth,
+        region: tuple[int, int, int, int] | None = None,
+        label: str = "change",
+    ) -> None:
         """Make ``truth`` the pair's new state (one undo step, called ``label``) and autosave it."""
         if pair_id in self.read_errors:
-            raise InputError(f"pair {pair_id} cannot be read, so its truth is not changed: "
-                             f"{self.read_errors[pair_id]}")
+            raise InputError(
+                f"pair {pair_id} cannot be read, so its truth is not changed: "
+                f"{self.read_errors[pair_id]}"
+            )
         self.history(pair_id).push(truth, label)
         self._changed(pair_id, region)
 
@@ -491,8 +506,9 @@ class ProjectDocument(QtCore.QObject):
         self.scoresChanged.emit(pair_id)
         self.statusChanged.emit(pair_id)
 
-    def set_run(self, name: str, parameters: Parameters | None, records: dict, scores: dict,
-                errors: dict) -> None:
+    def set_run(
+        self, name: str, parameters: Parameters | None, records: dict, scores: dict, errors: dict
+    ) -> None:
         """Show run ``name``: its stored records, their scores and failures replace the results
         shown."""
         self.run_name = name

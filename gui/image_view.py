@@ -76,7 +76,7 @@ class TiledRaster:
         count = 0
         for ty in range(max(y0 - 1, 0) // t, (y1 - 1) // t + 1):
             for tx in range(max(x0 - 1, 0) // t, (x1 - 1) // t + 1):
-                block = self.rgba[ty * t:(ty + 1) * t + 1, tx * t:(tx + 1) * t + 1]
+                block = self.rgba[ty * t : (ty + 1) * t + 1, tx * t : (tx + 1) * t + 1]
                 tile = self._tiles.get((ty, tx))
                 if tile is None:
                     tile = pg.ImageItem(axisOrder="row-major")
@@ -117,7 +117,9 @@ class ImagePanel:
         self.highlight_root.setZValue(2)
         self.rasters: dict[str, TiledRaster] = {}
         self.groups: dict[str, QtWidgets.QGraphicsRectItem] = {}
-        self.hidden: set[str] = set()  # layers the user hid (a layer list); they stay hidden when redrawn
+        self.hidden: set[str] = (
+            set()
+        )  # layers the user hid (a layer list); they stay hidden when redrawn
         self.shape: tuple[int, int] | None = None
 
     # ------------------------------------------------------------------ base image
@@ -131,8 +133,14 @@ class ImagePanel:
         self.image_item.setImage(image, levels=levels, autoLevels=False)
 
     # ------------------------------------------------------------------ overlays
-    def set_raster(self, name: str, rgba: np.ndarray, z: float = 0.0, highlight: bool = False,
-                   tiled: bool = True) -> TiledRaster:
+    def set_raster(
+        self,
+        name: str,
+        rgba: np.ndarray,
+        z: float = 0.0,
+        highlight: bool = False,
+        tiled: bool = True,
+    ) -> TiledRaster:
         """Show an RGBA overlay called ``name`` (replacing one of that name).
 
         ``tiled=False`` for a picture that is only ever replaced whole: one image item, so its
@@ -151,8 +159,13 @@ class ImagePanel:
         raster.set(rgba)
         return raster
 
-    def set_items(self, name: str, items: Iterable[QtWidgets.QGraphicsItem], z: float = 0.0,
-                  highlight: bool = False) -> QtWidgets.QGraphicsRectItem:
+    def set_items(
+        self,
+        name: str,
+        items: Iterable[QtWidgets.QGraphicsItem],
+        z: float = 0.0,
+        highlight: bool = False,
+    ) -> QtWidgets.QGraphicsRectItem:
         """Show vector items (curves, scatter, text) as the layer ``name`` (replacing it)."""
         self.remove(name)
         group = QtWidgets.QGraphicsRectItem(self.highlight_root if highlight else self.overlay_root)
@@ -206,8 +219,10 @@ class ImagePanel:
             span_w, span_h = rect.width(), rect.height()
         else:
             span_w = span_h = float(span)
-        self.viewbox.setRange(QtCore.QRectF(centre.x() - span_w / 2, centre.y() - span_h / 2, span_w, span_h),
-                              padding=0)
+        self.viewbox.setRange(
+            QtCore.QRectF(centre.x() - span_w / 2, centre.y() - span_h / 2, span_w, span_h),
+            padding=0,
+        )
 
     def scene_to_pixel(self, scene_pos: QtCore.QPointF) -> tuple[float, float]:
         return item_to_pixel(self.image_item.mapFromScene(scene_pos))
@@ -229,8 +244,8 @@ class StereoImageView(QtWidgets.QWidget):
     """Left, right or both views of a pair with shared zoom, a fit button and an overlay opacity
     slider."""
 
-    hovered = QtCore.Signal(str, float, float)   # view name, pixel x, y (NaN when leaving the image)
-    clicked = QtCore.Signal(str, float, float)   # a left click that no mouse handler used
+    hovered = QtCore.Signal(str, float, float)  # view name, pixel x, y (NaN when leaving the image)
+    clicked = QtCore.Signal(str, float, float)  # a left click that no mouse handler used
     modeChanged = QtCore.Signal(str)
 
     def __init__(self, parent: QtWidgets.QWidget | None = None, modes: Iterable[str] = MODES):
@@ -260,8 +275,11 @@ class StereoImageView(QtWidgets.QWidget):
         group = QtWidgets.QButtonGroup(self)
         group.setExclusive(True)
         labels = {"left": "Left", "right": "Right", "both": "Both"}
-        tips = {"left": "Show the left view (the reference view) (1)", "right": "Show the right view (2)",
-                "both": "Show both views side by side, zoom linked (3)"}
+        tips = {
+            "left": "Show the left view (the reference view) (1)",
+            "right": "Show the right view (2)",
+            "both": "Show both views side by side, zoom linked (3)",
+        }
         self._modes = tuple(modes)
         for mode in self._modes:
             button = QtWidgets.QToolButton(text=labels[mode], checkable=True, toolTip=tips[mode])
@@ -274,7 +292,9 @@ class StereoImageView(QtWidgets.QWidget):
         self.toolbar.addWidget(fit)
         self.toolbar.addSpacing(12)
         self.opacity_label = QtWidgets.QLabel("Overlay")
-        self.opacity = QtWidgets.QSlider(QtCore.Qt.Orientation.Horizontal, minimum=0, maximum=100, value=70)
+        self.opacity = QtWidgets.QSlider(
+            QtCore.Qt.Orientation.Horizontal, minimum=0, maximum=100, value=70
+        )
         self.opacity.setFixedWidth(110)
         self.opacity.setToolTip("Opacity of the overlays drawn over the image")
         self.opacity.valueChanged.connect(self._apply_opacity)
@@ -283,15 +303,21 @@ class StereoImageView(QtWidgets.QWidget):
         self.info = QtWidgets.QLabel()
         self.info.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
         # long texts are clipped rather than widening the window
-        self.info.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
-        self.info.setAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
+        self.info.setSizePolicy(
+            QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred
+        )
+        self.info.setAlignment(
+            QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
+        )
         self.toolbar.addWidget(self.info, 1)
 
         # shown instead of the images when a pair cannot be read (set_placeholder)
         self.placeholder = QtWidgets.QLabel()
         self.placeholder.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
         self.placeholder.setWordWrap(True)
-        self.placeholder.setStyleSheet("background: #202124; color: #f0b0a0; font-size: 15px; padding: 40px")
+        self.placeholder.setStyleSheet(
+            "background: #202124; color: #f0b0a0; font-size: 15px; padding: 40px"
+        )
         self.stack = QtWidgets.QStackedWidget()
         self.stack.addWidget(self.graphics)
         self.stack.addWidget(self.placeholder)
@@ -325,8 +351,13 @@ class StereoImageView(QtWidgets.QWidget):
     def visible_panels(self) -> list[ImagePanel]:
         return [self.panels[n] for n in VIEWS if self.mode in (n, "both")]
 
-    def set_images(self, left: np.ndarray | None, right: np.ndarray | None = None,
-                   levels: tuple[float, float] = (0, 255), fit: bool = False) -> None:
+    def set_images(
+        self,
+        left: np.ndarray | None,
+        right: np.ndarray | None = None,
+        levels: tuple[float, float] = (0, 255),
+        fit: bool = False,
+    ) -> None:
         """Show the pair's images, through :attr:`display_transform` when one is set."""
         old = self.panels["left"].shape
         if left is not None:
@@ -412,9 +443,13 @@ class StereoImageView(QtWidgets.QWidget):
 
     def eventFilter(self, obj: QtCore.QObject, event: QtCore.QEvent) -> bool:
         kind = event.type()
-        if kind not in (QtCore.QEvent.Type.MouseButtonPress, QtCore.QEvent.Type.MouseMove,
-                        QtCore.QEvent.Type.MouseButtonRelease, QtCore.QEvent.Type.Leave,
-                        QtCore.QEvent.Type.MouseButtonDblClick):
+        if kind not in (
+            QtCore.QEvent.Type.MouseButtonPress,
+            QtCore.QEvent.Type.MouseMove,
+            QtCore.QEvent.Type.MouseButtonRelease,
+            QtCore.QEvent.Type.Leave,
+            QtCore.QEvent.Type.MouseButtonDblClick,
+        ):
             return False
         if kind == QtCore.QEvent.Type.Leave:
             self.hovered.emit("", float("nan"), float("nan"))
@@ -453,8 +488,11 @@ class StereoImageView(QtWidgets.QWidget):
             panel, self._press_panel = self._press_panel, None
             x, y = panel.scene_to_pixel(scene_pos)
             return bool(handler.release(panel, x, y, event))
-        if (event.button() == QtCore.Qt.MouseButton.LeftButton and self._press_pos is not None
-                and (event.position() - self._press_pos).manhattanLength() < 4):
+        if (
+            event.button() == QtCore.Qt.MouseButton.LeftButton
+            and self._press_pos is not None
+            and (event.position() - self._press_pos).manhattanLength() < 4
+        ):
             panel = self._panel_at(scene_pos)
             if panel is not None and panel.shape is not None:
                 x, y = panel.scene_to_pixel(scene_pos)
@@ -478,8 +516,13 @@ class ColourBar(pg.GraphicsLayoutWidget):
         super().__init__(parent)
         self.setBackground(None)
         self.setFixedHeight(62)
-        self.bar = pg.ColorBarItem(values=(0.0, 1.0), width=self.BAR_HEIGHT,
-                                   orientation="horizontal", interactive=False, colorMapMenu=False)
+        self.bar = pg.ColorBarItem(
+            values=(0.0, 1.0),
+            width=self.BAR_HEIGHT,
+            orientation="horizontal",
+            interactive=False,
+            colorMapMenu=False,
+        )
         ink = self.palette().color(QtGui.QPalette.ColorRole.WindowText)
         for side in ("left", "right", "top", "bottom"):
             axis = self.bar.getAxis(side)
@@ -493,8 +536,9 @@ class ColourBar(pg.GraphicsLayoutWidget):
         self.addItem(self.bar)
         self.setVisible(False)
 
-    def set_scale(self, colours: np.ndarray | None, lo: float = 0.0, hi: float = 1.0,
-                  title: str = "") -> None:
+    def set_scale(
+        self, colours: np.ndarray | None, lo: float = 0.0, hi: float = 1.0, title: str = ""
+    ) -> None:
         """``colours``: (N, 3) uint8 RGB from low to high values; None hides the bar."""
         self.setVisible(colours is not None)
         if colours is None:

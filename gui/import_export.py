@@ -25,8 +25,11 @@ from pipeline.progress import report
 
 from .dialogs import run_with_progress, show_error
 
-PAIR_FORMATS = {"LabelMe JSON (*.json)": "labelme", "Mask PNG, 16-bit ids (*.png)": "mask",
-                "BSDS boundaries (*.mat)": "mat"}
+PAIR_FORMATS = {
+    "LabelMe JSON (*.json)": "labelme",
+    "Mask PNG, 16-bit ids (*.png)": "mask",
+    "BSDS boundaries (*.mat)": "mat",
+}
 SUFFIX = {"labelme": ".json", "mask": ".png", "mat": ".mat"}
 REPLACE, ADD = "replace", "add"
 
@@ -54,10 +57,13 @@ def merged(current: Truth, imported: Truth) -> Truth:
 def save_view_dialog(parent: QtWidgets.QWidget, view) -> None:
     """Save what a pane's image view shows (image and overlays at the screen's zoom) as a PNG."""
     if view is None or not hasattr(view, "graphics"):
-        QtWidgets.QMessageBox.information(parent, "Save view as image", "This pane has no image view.")
+        QtWidgets.QMessageBox.information(
+            parent, "Save view as image", "This pane has no image view."
+        )
         return
-    path, _ = QtWidgets.QFileDialog.getSaveFileName(parent, "Save view as image", "view.png",
-                                                    "PNG image (*.png);;JPEG image (*.jpg)")
+    path, _ = QtWidgets.QFileDialog.getSaveFileName(
+        parent, "Save view as image", "view.png", "PNG image (*.png);;JPEG image (*.jpg)"
+    )
     if path and not view.graphics.grab().save(path):
         show_error(parent, "Cannot save the view", f"{path}: could not write the image")
 
@@ -73,26 +79,46 @@ class AnnotationFiles(QtCore.QObject):
     # ------------------------------------------------------------------ menu
     def populate_menu(self, menu: QtWidgets.QMenu) -> None:
         """Add the import, export and pre-annotate actions to ``menu``."""
+
         def add(text: str, slot, tip: str) -> QtGui.QAction:
             action = menu.addAction(text)
             action.setStatusTip(tip)
             action.triggered.connect(slot)
             return action
 
-        add("&Import truth into this pair…", self.import_pair_dialog,
-            "Read LabelMe .json, a mask .png or a BSDS .mat as this pair's truth")
-        add("Import &COCO truth into the project…", self.import_coco_dialog,
-            "Read a COCO instance .json; its images are matched to pairs by name")
+        add(
+            "&Import truth into this pair…",
+            self.import_pair_dialog,
+            "Read LabelMe .json, a mask .png or a BSDS .mat as this pair's truth",
+        )
+        add(
+            "Import &COCO truth into the project…",
+            self.import_coco_dialog,
+            "Read a COCO instance .json; its images are matched to pairs by name",
+        )
         menu.addSeparator()
-        add("&Export this pair's truth…", self.export_pair_dialog,
-            "Write this pair's truth as LabelMe, mask or .mat")
-        add("Export all truth as C&OCO JSON…", self.export_coco_dialog,
-            "Every annotated pair in one COCO instance file " "(segmentation polygons of each line's band)")
-        add("Export all truth to a &folder…", self.export_folder_dialog,
-            "One LabelMe, mask or .mat file per annotated pair")
+        add(
+            "&Export this pair's truth…",
+            self.export_pair_dialog,
+            "Write this pair's truth as LabelMe, mask or .mat",
+        )
+        add(
+            "Export all truth as C&OCO JSON…",
+            self.export_coco_dialog,
+            "Every annotated pair in one COCO instance file "
+            "(segmentation polygons of each line's band)",
+        )
+        add(
+            "Export all truth to a &folder…",
+            self.export_folder_dialog,
+            "One LabelMe, mask or .mat file per annotated pair",
+        )
         menu.addSeparator()
-        add("&Pre-annotate from a run…", self.preannotate_dialog,
-            "Turn a run's detected lines into truth for the pairs without truth")
+        add(
+            "&Pre-annotate from a run…",
+            self.preannotate_dialog,
+            "Turn a run's detected lines into truth for the pairs without truth",
+        )
 
     # ------------------------------------------------------------------ helpers
     def _ready(self) -> bool:
@@ -115,18 +141,26 @@ class AnnotationFiles(QtCore.QObject):
     def _apply(self, pair_id: str, truth: Truth, label: str, mode: str = REPLACE) -> None:
         current = self.document.truth(pair_id)
         if truth.image_size != current.image_size:
-            raise InputError(f"the truth is {truth.image_size[0]}x{truth.image_size[1]} px, pair {pair_id}'s "
-                             f"images {current.image_size[0]}x{current.image_size[1]} px")
-        new = merged(current, truth) if mode == ADD else Truth(pair_id, current.image_size, truth.lines,
-                                                               current.view)
+            raise InputError(
+                f"the truth is {truth.image_size[0]}x{truth.image_size[1]} px, pair {pair_id}'s "
+                f"images {current.image_size[0]}x{current.image_size[1]} px"
+            )
+        new = (
+            merged(current, truth)
+            if mode == ADD
+            else Truth(pair_id, current.image_size, truth.lines, current.view)
+        )
         if new != current:
             self.document.edit(pair_id, new, label=label)
 
     def _ask_mode(self, what: str) -> str | None:
-        box = QtWidgets.QMessageBox(QtWidgets.QMessageBox.Icon.Question, "Import truth",
-                                    f"{what} already annotated. Replace the lines there or add the imported "
-                                    "ones to them? (Ctrl+Z undoes either on each pair.)",
-                                    parent=self.pane)
+        box = QtWidgets.QMessageBox(
+            QtWidgets.QMessageBox.Icon.Question,
+            "Import truth",
+            f"{what} already annotated. Replace the lines there or add the imported "
+            "ones to them? (Ctrl+Z undoes either on each pair.)",
+            parent=self.pane,
+        )
         replace = box.addButton("Replace", QtWidgets.QMessageBox.ButtonRole.DestructiveRole)
         add = box.addButton("Add", QtWidgets.QMessageBox.ButtonRole.AcceptRole)
         box.addButton(QtWidgets.QMessageBox.StandardButton.Cancel)
@@ -144,22 +178,31 @@ class AnnotationFiles(QtCore.QObject):
         try:
             truth = formats.import_truth(path, pair_id)
             if mode is None:
-                mode = self._ask_mode(f"Pair {pair_id} is") if self.document.truth(pair_id).lines else REPLACE
+                mode = (
+                    self._ask_mode(f"Pair {pair_id} is")
+                    if self.document.truth(pair_id).lines
+                    else REPLACE
+                )
             if mode is None:
                 return False
             self._apply(pair_id, truth, f"importing {Path(path).name}", mode)
         except CatenaryError as exc:
             show_error(self.pane, "Cannot import the truth", exc)
             return False
-        self.pane.message.emit(f"Imported {len(truth.lines)} line(s) from {Path(path).name} into {pair_id} "
-                               "(Ctrl+Z undoes)")
+        self.pane.message.emit(
+            f"Imported {len(truth.lines)} line(s) from {Path(path).name} into {pair_id} "
+            "(Ctrl+Z undoes)"
+        )
         return True
 
     def import_pair_dialog(self) -> None:
         if self._ready():
             path, _ = QtWidgets.QFileDialog.getOpenFileName(
-                self.pane, "Import truth into this pair", self._start(),
-                "Truth files (*.json *.png *.mat);;LabelMe (*.json);;Mask (*.png);;BSDS (*.mat)")
+                self.pane,
+                "Import truth into this pair",
+                self._start(),
+                "Truth files (*.json *.png *.mat);;LabelMe (*.json);;Mask (*.png);;BSDS (*.mat)",
+            )
             if path:
                 self.import_pair(path)
 
@@ -173,10 +216,16 @@ class AnnotationFiles(QtCore.QObject):
         except CatenaryError as exc:
             show_error(self.pane, "Cannot import the COCO file", exc)
             return None
-        known = [p for p in truths if p in self.document.pair_ids and p not in self.document.read_errors]
+        known = [
+            p for p in truths if p in self.document.pair_ids and p not in self.document.read_errors
+        ]
         if not known:
-            show_error(self.pane, "Nothing imported", f"{Path(path).name} names none of this project's pairs "
-                                                      f"(its images: {', '.join(sorted(truths)[:5])}…)")
+            show_error(
+                self.pane,
+                "Nothing imported",
+                f"{Path(path).name} names none of this project's pairs "
+                f"(its images: {', '.join(sorted(truths)[:5])}…)",
+            )
             return None
         annotated = [p for p in known if (t := self._truth_of(p)) is not None and t.lines]
         if annotated and mode is None:
@@ -186,21 +235,28 @@ class AnnotationFiles(QtCore.QObject):
         done, failed = {}, {}
         for pair_id in known:
             try:
-                self._apply(pair_id, truths[pair_id], f"importing {Path(path).name}", mode or REPLACE)
+                self._apply(
+                    pair_id, truths[pair_id], f"importing {Path(path).name}", mode or REPLACE
+                )
                 done[pair_id] = len(truths[pair_id].lines)
             except CatenaryError as exc:
                 failed[pair_id] = str(exc)
         if failed:
-            show_error(self.pane, "Some pairs not imported",
-                       "\n".join(f"{p}: {m}" for p, m in failed.items()))
-        self.pane.message.emit(f"Imported {sum(done.values())} line(s) into {len(done)} pair(s) from "
-                               f"{Path(path).name}")
+            show_error(
+                self.pane,
+                "Some pairs not imported",
+                "\n".join(f"{p}: {m}" for p, m in failed.items()),
+            )
+        self.pane.message.emit(
+            f"Imported {sum(done.values())} line(s) into {len(done)} pair(s) from {Path(path).name}"
+        )
         return done
 
     def import_coco_dialog(self) -> None:
         if self._ready():
-            path, _ = QtWidgets.QFileDialog.getOpenFileName(self.pane, "Import COCO truth", self._start(),
-                                                            "COCO instance JSON (*.json)")
+            path, _ = QtWidgets.QFileDialog.getOpenFileName(
+                self.pane, "Import COCO truth", self._start(), "COCO instance JSON (*.json)"
+            )
             if path:
                 self.import_coco(path)
 
@@ -210,8 +266,11 @@ class AnnotationFiles(QtCore.QObject):
         if not self._ready() or pair_id is None or pair_id in self.document.read_errors:
             return
         path, chosen = QtWidgets.QFileDialog.getSaveFileName(
-            self.pane, f"Export the truth of {pair_id}", str(Path(self._start()) / f"{pair_id}.json"),
-            ";;".join(PAIR_FORMATS))
+            self.pane,
+            f"Export the truth of {pair_id}",
+            str(Path(self._start()) / f"{pair_id}.json"),
+            ";;".join(PAIR_FORMATS),
+        )
         if not path:
             return
         by_suffix = {v: k for k, v in SUFFIX.items()}
@@ -227,8 +286,11 @@ class AnnotationFiles(QtCore.QObject):
         """Pairs with truth (a file, or lines drawn in this session)."""
         without = set(self.document.project.pairs_without_truth())
         drawn = {p for p, h in self.document.histories.items() if h.current.lines}
-        return [p for p in self.document.pair_ids
-                if (p not in without or p in drawn) and p not in self.document.read_errors]
+        return [
+            p
+            for p in self.document.pair_ids
+            if (p not in without or p in drawn) and p not in self.document.read_errors
+        ]
 
     def _collect(self, pair_ids, progress=None, cancel=None) -> list[Truth]:
         out = []
@@ -247,13 +309,19 @@ class AnnotationFiles(QtCore.QObject):
         def work(progress=None, cancel=None):
             truths = self._collect(pairs, progress, cancel)
             return formats.export_coco([(t, project.pair(t.pair_id).left) for t in truths], path)
-        return self._run("Exporting COCO truth…", work, lambda p: f"Wrote {len(pairs)} pair(s) to {p}")
+
+        return self._run(
+            "Exporting COCO truth…", work, lambda p: f"Wrote {len(pairs)} pair(s) to {p}"
+        )
 
     def export_coco_dialog(self) -> None:
         if self._ready():
-            path, _ = QtWidgets.QFileDialog.getSaveFileName(self.pane, "Export all truth as COCO",
-                                                            str(Path(self._start()) / "truth_coco.json"),
-                                                            "COCO instance JSON (*.json)")
+            path, _ = QtWidgets.QFileDialog.getSaveFileName(
+                self.pane,
+                "Export all truth as COCO",
+                str(Path(self._start()) / "truth_coco.json"),
+                "COCO instance JSON (*.json)",
+            )
             if path:
                 self.export_coco(path)
 
@@ -266,16 +334,20 @@ class AnnotationFiles(QtCore.QObject):
             folder.mkdir(parents=True, exist_ok=True)
             truths = self._collect(pairs, progress, cancel)
             return [export_pair(t, folder / f"{t.pair_id}{SUFFIX[fmt]}", fmt) for t in truths]
+
         return self._run("Exporting truth…", work, lambda w: f"Wrote {len(w)} file(s) to {folder}")
 
     def export_folder_dialog(self) -> None:
         if not self._ready():
             return
-        name, ok = QtWidgets.QInputDialog.getItem(self.pane, "Export all truth", "Format",
-                                                  list(PAIR_FORMATS), 0, False)
+        name, ok = QtWidgets.QInputDialog.getItem(
+            self.pane, "Export all truth", "Format", list(PAIR_FORMATS), 0, False
+        )
         if not ok:
             return
-        folder = QtWidgets.QFileDialog.getExistingDirectory(self.pane, "Export all truth into", self._start())
+        folder = QtWidgets.QFileDialog.getExistingDirectory(
+            self.pane, "Export all truth into", self._start()
+        )
         if folder:
             self.export_folder(folder, PAIR_FORMATS[name])
 
@@ -328,8 +400,17 @@ class AnnotationFiles(QtCore.QObject):
             return image.shape[1], image.shape[0]
 
         try:
-            made = run_with_progress(self.pane, f"Pre-annotating from run {run_name}…", preannotate, record,
-                                     stage, pairs, truth_of, image_size, include_annotated)
+            made = run_with_progress(
+                self.pane,
+                f"Pre-annotating from run {run_name}…",
+                preannotate,
+                record,
+                stage,
+                pairs,
+                truth_of,
+                image_size,
+                include_annotated,
+            )
         except Cancelled:
             self.pane.message.emit("Pre-annotation cancelled: no pair changed")
             return None
@@ -340,8 +421,10 @@ class AnnotationFiles(QtCore.QObject):
             self.document.edit(pair_id, truth, label=f"pre-annotation from run {run_name}")
         skipped = len(made.skipped)
         lines = sum(made.added.values())
-        self.pane.message.emit(f"Pre-annotated {len(made.truths)} pair(s) with {lines} line(s) "
-                               f"from run {run_name} ({stage}); {skipped} skipped")
+        self.pane.message.emit(
+            f"Pre-annotated {len(made.truths)} pair(s) with {lines} line(s) "
+            f"from run {run_name} ({stage}); {skipped} skipped"
+        )
         return made
 
     def preannotate_dialog(self) -> None:
@@ -349,8 +432,11 @@ class AnnotationFiles(QtCore.QObject):
             return
         names = self.run_names()
         if not names:
-            show_error(self.pane, "No run yet",
-                       "Run the pipeline on the pairs first (Pipeline > Run on all pairs).")
+            show_error(
+                self.pane,
+                "No run yet",
+                "Run the pipeline on the pairs first (Pipeline > Run on all pairs).",
+            )
             return
         dialog = QtWidgets.QDialog(self.pane)
         dialog.setWindowTitle("Pre-annotate from a run")
@@ -368,16 +454,23 @@ class AnnotationFiles(QtCore.QObject):
             stages = list(record.stages) if record is not None else []
             stage_box.addItems(stages)
             stage_box.setCurrentIndex(len(stages) - 1)
+
         run_box.currentTextChanged.connect(lambda _: fill_stages())
         fill_stages()
-        include = QtWidgets.QCheckBox("Also pairs that already have truth (adds only lines not on it)")
+        include = QtWidgets.QCheckBox(
+            "Also pairs that already have truth (adds only lines not on it)"
+        )
         form.addRow("Run", run_box)
         form.addRow("Lines after stage", stage_box)
         form.addRow(include)
-        buttons = QtWidgets.QDialogButtonBox(QtWidgets.QDialogButtonBox.StandardButton.Ok
-                                             | QtWidgets.QDialogButtonBox.StandardButton.Cancel)
+        buttons = QtWidgets.QDialogButtonBox(
+            QtWidgets.QDialogButtonBox.StandardButton.Ok
+            | QtWidgets.QDialogButtonBox.StandardButton.Cancel
+        )
         buttons.accepted.connect(dialog.accept)
         buttons.rejected.connect(dialog.reject)
         form.addRow(buttons)
         if dialog.exec() == QtWidgets.QDialog.DialogCode.Accepted:
-            self.preannotate(run_box.currentText(), stage_box.currentText() or None, include.isChecked())
+            self.preannotate(
+                run_box.currentText(), stage_box.currentText() or None, include.isChecked()
+            )

@@ -16,11 +16,20 @@ class LayersPanel(QtWidgets.QListWidget):
         self.setToolTip("Tick to show a layer, untick to hide it")
         self.itemChanged.connect(self._changed)
 
-    def add_layer(self, key: str, text: str, visible: bool, on_toggle: Callable[[bool], None],
-                  colour: str | None = None, tip: str = "") -> None:
+    def add_layer(
+        self,
+        key: str,
+        text: str,
+        visible: bool,
+        on_toggle: Callable[[bool], None],
+        colour: str | None = None,
+        tip: str = "",
+    ) -> None:
         item = QtWidgets.QListWidgetItem(text)
         item.setFlags(item.flags() | QtCore.Qt.ItemFlag.ItemIsUserCheckable)
-        item.setCheckState(QtCore.Qt.CheckState.Checked if visible else QtCore.Qt.CheckState.Unchecked)
+        item.setCheckState(
+            QtCore.Qt.CheckState.Checked if visible else QtCore.Qt.CheckState.Unchecked
+        )
         item.setData(QtCore.Qt.ItemDataRole.UserRole, key)
         item.setToolTip(tip)
         if colour:

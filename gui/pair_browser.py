@@ -27,8 +27,12 @@ class PairBrowser(QtWidgets.QWidget):
         self.tree.header().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
         self.tree.currentItemChanged.connect(self._picked)
         self.tree.headerItem().setToolTip(1, "Annotated energy lines (saved, or unsaved changes)")
-        self.tree.headerItem().setToolTip(2, "Energy lines the run shown (Run selector) found on this pair")
-        self.tree.headerItem().setToolTip(3, "False positives and false negatives of the last stage")
+        self.tree.headerItem().setToolTip(
+            2, "Energy lines the run shown (Run selector) found on this pair"
+        )
+        self.tree.headerItem().setToolTip(
+            3, "False positives and false negatives of the last stage"
+        )
         self.summary = QtWidgets.QLabel()
         self.summary.setWordWrap(True)
         self.setMinimumWidth(250)
@@ -39,7 +43,9 @@ class PairBrowser(QtWidgets.QWidget):
         self._items: dict[str, QtWidgets.QTreeWidgetItem] = {}
         self._file_counts: dict[str, int | str | None] = {}
         document.projectOpened.connect(self.rebuild)
-        document.pairsAdded.connect(lambda _ids: (self.rebuild(), self._select(document.current_pair or "")))
+        document.pairsAdded.connect(
+            lambda _ids: (self.rebuild(), self._select(document.current_pair or ""))
+        )
         document.currentPairChanged.connect(self._select)
         document.statusChanged.connect(self.update_pair)
         document.saveStateChanged.connect(self.update_pair)
@@ -107,7 +113,9 @@ class PairBrowser(QtWidgets.QWidget):
         if evaluation is not None:
             last = evaluation.counts[-1]
             item.setText(3, f"FP {last.FP} · FN {last.FN}")
-            item.setToolTip(3, f"{last.stage}: TP {last.TP} of P {last.P}, FP {last.FP}, FN {last.FN}")
+            item.setToolTip(
+                3, f"{last.stage}: TP {last.TP} of P {last.P}, FP {last.FP}, FN {last.FN}"
+            )
             bad = last.FP or last.FN
             item.setForeground(3, QtGui.QBrush(QtGui.QColor("#e0a030" if bad else "#40b040")))
         else:
@@ -133,5 +141,7 @@ class PairBrowser(QtWidgets.QWidget):
         doc = self.document
         n = len(doc.pair_ids)
         detected = sum(1 for p in doc.pair_ids if p in doc.records)
-        self.summary.setText(f"{n} pair(s), {detected} detected in run {doc.run_name}. "
-                             "PgUp/PgDn: previous/next pair.")
+        self.summary.setText(
+            f"{n} pair(s), {detected} detected in run {doc.run_name}. "
+            "PgUp/PgDn: previous/next pair."
+        )

@@ -36,9 +36,11 @@ def field_tooltip(f: dataclasses.Field) -> str:
     default."""
     meta = f.metadata
     default = getattr(DEFAULTS, f.name)
-    rows = [f"<b>{html.escape(meta['symbol'])}</b> &mdash; {html.escape(meta['description'])}",
-            f"Unit: {html.escape(meta['unit'])}",
-            f"Source: {html.escape(meta['source'])} ({html.escape(meta['stage'])})"]
+    rows = [
+        f"<b>{html.escape(meta['symbol'])}</b> &mdash; {html.escape(meta['description'])}",
+        f"Unit: {html.escape(meta['unit'])}",
+        f"Source: {html.escape(meta['source'])} ({html.escape(meta['stage'])})",
+    ]
     if meta.get("choices"):
         rows.append("Choices: " + ", ".join(html.escape(c) for c in meta["choices"]))
     elif meta.get("minimum") is not None or meta.get("maximum") is not None:
@@ -56,7 +58,9 @@ class ParametersEditor(QtWidgets.QWidget):
 
     parametersChanged = QtCore.Signal(object)
 
-    def __init__(self, parent: QtWidgets.QWidget | None = None, parameters: Parameters | None = None):
+    def __init__(
+        self, parent: QtWidgets.QWidget | None = None, parameters: Parameters | None = None
+    ):
         super().__init__(parent)
         self._values: dict[str, Any] = (parameters or DEFAULTS).to_dict()
         self._parameters = parameters or DEFAULTS
@@ -72,7 +76,9 @@ class ParametersEditor(QtWidgets.QWidget):
         buttons.addStretch(1)
         self.load_button = QtWidgets.QPushButton("Load…", toolTip="Load a parameters file (JSON)")
         self.save_button = QtWidgets.QPushButton("Save…", toolTip="Save these parameters to a file")
-        self.reset_button = QtWidgets.QPushButton("Defaults", toolTip="Reset every value to TABLE 7")
+        self.reset_button = QtWidgets.QPushButton(
+            "Defaults", toolTip="Reset every value to TABLE 7"
+        )
         for b in (self.load_button, self.save_button, self.reset_button):
             buttons.addWidget(b)
         self.load_button.clicked.connect(self._load_clicked)
@@ -91,7 +97,9 @@ class ParametersEditor(QtWidgets.QWidget):
             if stage not in groups:
                 box = QtWidgets.QGroupBox(stage[0].upper() + stage[1:])
                 form = QtWidgets.QFormLayout(box)
-                form.setFieldGrowthPolicy(QtWidgets.QFormLayout.FieldGrowthPolicy.AllNonFixedFieldsGrow)
+                form.setFieldGrowthPolicy(
+                    QtWidgets.QFormLayout.FieldGrowthPolicy.AllNonFixedFieldsGrow
+                )
                 form.setRowWrapPolicy(QtWidgets.QFormLayout.RowWrapPolicy.WrapAllRows)
                 form.setLabelAlignment(QtCore.Qt.AlignmentFlag.AlignLeft)
                 body_layout.addWidget(box)
@@ -122,22 +130,30 @@ class ParametersEditor(QtWidgets.QWidget):
         elif f.name == "window_sizes":
             editor = QtWidgets.QLineEdit()
             editor.setPlaceholderText("odd sizes, e.g. 3, 5, 7, 9")
-            editor.editingFinished.connect(lambda n=f.name, e=editor: self._edited_sizes(n, e.text()))
+            editor.editingFinished.connect(
+                lambda n=f.name, e=editor: self._edited_sizes(n, e.text())
+            )
         elif f.type in ("str", str):
             editor = QtWidgets.QLineEdit()
             editor.setPlaceholderText("(default)")
-            editor.editingFinished.connect(lambda n=f.name, e=editor: self._edited(n, e.text().strip()))
+            editor.editingFinished.connect(
+                lambda n=f.name, e=editor: self._edited(n, e.text().strip())
+            )
         elif f.type in ("int", int):
             editor = QtWidgets.QSpinBox()
-            editor.setRange(int(meta.get("minimum") or 0), int(min(meta.get("maximum") or 2**31 - 1, 2**31 - 1)))
+            editor.setRange(
+                int(meta.get("minimum") or 0), int(min(meta.get("maximum") or 2**31 - 1, 2**31 - 1))
+            )
             editor.setKeyboardTracking(False)
             editor.valueChanged.connect(lambda v, n=f.name: self._edited(n, int(v)))
         else:
             editor = QtWidgets.QDoubleSpinBox()
             decimals = 5 if meta["unit"] == "rad" else 4
             editor.setDecimals(decimals)
-            editor.setRange(float(meta.get("minimum") if meta.get("minimum") is not None else -1e9),
-                            float(meta.get("maximum") if meta.get("maximum") is not None else 1e9))
+            editor.setRange(
+                float(meta.get("minimum") if meta.get("minimum") is not None else -1e9),
+                float(meta.get("maximum") if meta.get("maximum") is not None else 1e9),
+            )
             editor.setSingleStep(0.01 if meta["unit"] in ("rad", "fraction") else 0.1)
             editor.setKeyboardTracking(False)
             editor.valueChanged.connect(lambda v, n=f.name: self._edited(n, float(v)))
@@ -170,7 +186,9 @@ class ParametersEditor(QtWidgets.QWidget):
             if isinstance(editor, QtWidgets.QComboBox):
                 editor.setCurrentText(str(value))
             elif isinstance(editor, QtWidgets.QLineEdit):
-                editor.setText(value if isinstance(value, str) else ", ".join(str(v) for v in value))
+                editor.setText(
+                    value if isinstance(value, str) else ", ".join(str(v) for v in value)
+                )
             else:
                 editor.setValue(value)
         finally:
@@ -184,7 +202,11 @@ class ParametersEditor(QtWidgets.QWidget):
     # ------------------------------------------------------------------ editing
     def _edited_sizes(self, name: str, text: str) -> None:
         try:
-            sizes = [int(part) for part in text.replace(";", ",").replace(" ", ",").split(",") if part.strip()]
+            sizes = [
+                int(part)
+                for part in text.replace(";", ",").replace(" ", ",").split(",")
+                if part.strip()
+            ]
         except ValueError:
             self._pending[name] = text
             self._invalid(name, f"{name}: write whole numbers separated by commas, got {text!r}")
@@ -213,9 +235,15 @@ class ParametersEditor(QtWidgets.QWidget):
     def _invalid(self, name: str, message: str) -> None:
         self._refresh()
         for key in self._pending:
-            self._editors[key].setStyleSheet("background: #5c2323;" if self._dark() else "background: #ffd6d6;")
-        self._editors[name].setStyleSheet("background: #5c2323;" if self._dark() else "background: #ffd6d6;")
-        self.status.setText(f"<span style='color:#e05050'>Not applied: {html.escape(message)}</span>")
+            self._editors[key].setStyleSheet(
+                "background: #5c2323;" if self._dark() else "background: #ffd6d6;"
+            )
+        self._editors[name].setStyleSheet(
+            "background: #5c2323;" if self._dark() else "background: #ffd6d6;"
+        )
+        self.status.setText(
+            f"<span style='color:#e05050'>Not applied: {html.escape(message)}</span>"
+        )
 
     def _dark(self) -> bool:
         return self.palette().window().color().lightness() < 128
@@ -234,13 +262,17 @@ class ParametersEditor(QtWidgets.QWidget):
         if changed:
             self.status.setText(f"{changed} value(s) differ from TABLE 7 (bold){source}.")
         else:
-            self.status.setText(f"TABLE 7 defaults{source}. Hover a name for its symbol, unit and source.")
+            self.status.setText(
+                f"TABLE 7 defaults{source}. Hover a name for its symbol, unit and source."
+            )
 
     # ------------------------------------------------------------------ public API
     def parameters(self) -> Parameters:
         return self._parameters
 
-    def set_parameters(self, params: Parameters, source: Path | None = None, emit: bool = True) -> None:
+    def set_parameters(
+        self, params: Parameters, source: Path | None = None, emit: bool = True
+    ) -> None:
         self._parameters = params
         self._values = params.to_dict()
         self._pending = {}
@@ -266,8 +298,9 @@ class ParametersEditor(QtWidgets.QWidget):
         return written
 
     def _load_clicked(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Load parameters", str(self._start_folder()),
-                                                        "Parameters (*.json);;All files (*)")
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(
+            self, "Load parameters", str(self._start_folder()), "Parameters (*.json);;All files (*)"
+        )
         if path:
             try:
                 self.load(path)
@@ -276,8 +309,9 @@ class ParametersEditor(QtWidgets.QWidget):
 
     def _save_clicked(self) -> None:
         start = self._start_folder() / "parameters.json"
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save parameters", str(start),
-                                                        "Parameters (*.json)")
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(
+            self, "Save parameters", str(start), "Parameters (*.json)"
+        )
         if path:
             try:
                 self.save(path)

@@ -32,9 +32,11 @@ from .verification_panel import ThresholdSlider, apply_threshold, with_verificat
 from .workers import Worker, WorkerSlot
 
 
-def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=None, cancel=None,
-                  executor_spec=""):
-    """Run ``name`` of the project on ``pair_ids`` (worker thread), as ``catenary detect --run NAME``.
+def run_and_score(
+    project, name, pair_ids, params, truths, on_pair, progress=None, cancel=None, executor_spec=""
+):
+    """Run ``name`` of the project on ``pair_ids`` (worker thread), as ``catenary detect --run
+    NAME``.
 
     :func:`annotations.runs.run_project` (pairs in worker processes, one per core:
     annotations.executor) saves each pair's record under
@@ -57,20 +59,33 @@ def run_and_score(project, name, pair_ids, params, truths, on_pair, progress=Non
         on_pair(pair_id, result, record, evaluation)
 
     with closing_executor(open_spec(executor_spec)) as executor:
-        return run_project_parallel(project, name, params, pair_ids,
-                                    workers=default_workers(len(pair_ids)), rerun=True,
-                                    progress=progress, cancel=cancel, on_pair=done,
-                                    worker_outputs=write_pair_lines, executor=executor)
+        return run_project_parallel(
+            project,
+            name,
+            params,
+            pair_ids,
+            workers=default_workers(len(pair_ids)),
+            rerun=True,
+            progress=progress,
+            cancel=cancel,
+            on_pair=done,
+            worker_outputs=write_pair_lines,
+            executor=executor,
+        )
 
 
 class RunWorker(Worker):
-    """:func:`run_and_score` in a thread; each pair's outcome arrives as :attr:`pairDone` when it is known."""
+    """:func:`run_and_score` in a thread; each pair's outcome arrives as :attr:`pairDone` when it is
+    known."""
 
-    pairDone = QtCore.Signal(str, object, object, object)  # id, PipelineResult, PairRun, PairEvaluation|None
+    pairDone = QtCore.Signal(
+        str, object, object, object
+    )  # id, PipelineResult, PairRun, PairEvaluation|None
 
     def __init__(self, project, name, pair_ids, params, truths, executor_spec=""):
-        super().__init__(run_and_score, project, name, pair_ids, params, truths,
-                         executor_spec=executor_spec)
+        super().__init__(
+            run_and_score, project, name, pair_ids, params, truths, executor_spec=executor_spec
+        )
         self.kwargs["on_pair"] = self.pairDone.emit
 
 
@@ -97,9 +112,12 @@ class PipelinePane(QtWidgets.QWidget):
         self.editor.setMinimumWidth(250)
         self.editor.parametersChanged.connect(document.set_parameters)
 
-        self.run_button = QtWidgets.QPushButton("Run on this pair", toolTip="Run every stage on the current pair (F5)")
-        self.run_all_button = QtWidgets.QPushButton("Run on all pairs",
-                                                    toolTip="Run every stage on every pair and score them (Shift+F5)")
+        self.run_button = QtWidgets.QPushButton(
+            "Run on this pair", toolTip="Run every stage on the current pair (F5)"
+        )
+        self.run_all_button = QtWidgets.QPushButton(
+            "Run on all pairs", toolTip="Run every stage on every pair and score them (Shift+F5)"
+        )
         self.cancel_button = QtWidgets.QPushButton("Cancel", toolTip="Stop the run (Ctrl+.)")
         self.cancel_button.setEnabled(False)
         self.run_button.clicked.connect(self.run_current)
@@ -111,7 +129,9 @@ class PipelinePane(QtWidgets.QWidget):
         self.progress.setMaximumWidth(220)
         self.progress.setVisible(False)
         self.progress_label = QtWidgets.QLabel("Not run yet: press Run.")
-        self.progress_label.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
+        self.progress_label.setSizePolicy(
+            QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred
+        )
         self.run_selector = RunSelector(document)
         top = QtWidgets.QHBoxLayout()
         for w in (self.run_button, self.run_all_button, self.cancel_button, self.progress):
@@ -131,7 +151,9 @@ class PipelinePane(QtWidgets.QWidget):
         self.hover_label.setWordWrap(True)
         self.hover_label.setTextFormat(QtCore.Qt.TextFormat.RichText)
         self.hover_label.setMinimumHeight(48)
-        self.hover_label.setAlignment(QtCore.Qt.AlignmentFlag.AlignTop | QtCore.Qt.AlignmentFlag.AlignLeft)
+        self.hover_label.setAlignment(
+            QtCore.Qt.AlignmentFlag.AlignTop | QtCore.Qt.AlignmentFlag.AlignLeft
+        )
 
         centre = QtWidgets.QWidget()
         centre_layout = QtWidgets.QVBoxLayout(centre)
@@ -144,7 +166,8 @@ class PipelinePane(QtWidgets.QWidget):
         centre_layout.addWidget(self.threshold_slider)
         self.threshold_slider.thresholdChanged.connect(lambda _: self.show_stage())
         self.threshold_slider.applyRequested.connect(
-            lambda value: apply_threshold(self.document, self.current_view(), value))
+            lambda value: apply_threshold(self.document, self.current_view(), value)
+        )
         centre_layout.addWidget(self.hover_label)
 
         self.stage_list = QtWidgets.QTreeWidget()
@@ -152,7 +175,9 @@ class PipelinePane(QtWidgets.QWidget):
         self.stage_list.setRootIsDecorated(False)
         self.stage_list.header().setStretchLastSection(False)
         self.stage_list.header().setSectionResizeMode(0, QtWidgets.QHeaderView.ResizeMode.Stretch)
-        self.stage_list.header().setSectionResizeMode(1, QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
+        self.stage_list.header().setSectionResizeMode(
+            1, QtWidgets.QHeaderView.ResizeMode.ResizeToContents
+        )
         self.stage_list.setWordWrap(True)
         for k, view in enumerate(self.views):
             item = QtWidgets.QTreeWidgetItem([f"{k + 1}. {view.short}", ""])
@@ -163,7 +188,9 @@ class PipelinePane(QtWidgets.QWidget):
         right = QtWidgets.QWidget()
         right_layout = QtWidgets.QVBoxLayout(right)
         right_layout.setContentsMargins(0, 0, 0, 0)
-        right_layout.addWidget(QtWidgets.QLabel("<b>Stages</b> (click to show; times of the last run)"))
+        right_layout.addWidget(
+            QtWidgets.QLabel("<b>Stages</b> (click to show; times of the last run)")
+        )
         right_layout.addWidget(self.stage_list, 1)
         right_layout.addWidget(self.total_label)
         right.setMinimumWidth(190)
@@ -217,7 +244,11 @@ class PipelinePane(QtWidgets.QWidget):
             show_error(self, "Cannot run the pipeline", exc)
             return False
         if doc.save_all():
-            show_error(self, "Cannot run the pipeline", "Save the annotations first (File > Save annotations).")
+            show_error(
+                self,
+                "Cannot run the pipeline",
+                "Save the annotations first (File > Save annotations).",
+            )
             return False
         params = doc.parameters
         project = doc.saver.project
@@ -228,7 +259,9 @@ class PipelinePane(QtWidgets.QWidget):
             doc.set_run(name, params, {}, {}, {})
         doc.run_parameters = params
         record = open_project_run(project, name)
-        self._reload = sorted(set(record.done()) - set(pair_ids) - set(doc.records)) if record else []
+        self._reload = (
+            sorted(set(record.done()) - set(pair_ids) - set(doc.records)) if record else []
+        )
         worker = RunWorker(project, name, list(pair_ids), params, truths, self.executor_spec)
         worker.pairDone.connect(self._pair_done)
         worker.progressed.connect(self._progress)
@@ -244,7 +277,8 @@ class PipelinePane(QtWidgets.QWidget):
 
     def _run_name(self, project, params) -> str | None:
         """The run these parameters go to: the one shown while its parameters are these, else a new
-        named run (asked, with a suggested name) so no run loses its results (None: the user cancelled)."""
+        named run (asked, with a suggested name) so no run loses its results (None: the user
+        cancelled)."""
         choice = run_for(project, self.document.run_name, params)
         if not choice.new:
             if choice.reason:
@@ -252,9 +286,13 @@ class PipelinePane(QtWidgets.QWidget):
             return choice.name
         while True:
             name, ok = QtWidgets.QInputDialog.getText(
-                self, "A new run", f"{choice.reason[0].upper()}{choice.reason[1:]}.\nIts results are kept; "
+                self,
+                "A new run",
+                f"{choice.reason[0].upper()}{choice.reason[1:]}.\nIts results are kept; "
                 "these parameters make a new run (runs/NAME). Name of the new run:",
-                QtWidgets.QLineEdit.EchoMode.Normal, choice.name)
+                QtWidgets.QLineEdit.EchoMode.Normal,
+                choice.name,
+            )
             if not ok:
                 return None
             try:
@@ -292,26 +330,36 @@ class PipelinePane(QtWidgets.QWidget):
         n = len(self._wanted)
         if n and not message.startswith(tuple(self._wanted)):
             k = min(int(fraction * n), n - 1)
-            message = f"{self._wanted[k]} ({k + 1}/{n}): {message}" if n > 1 else f"{self._wanted[0]}: {message}"
+            message = (
+                f"{self._wanted[k]} ({k + 1}/{n}): {message}"
+                if n > 1
+                else f"{self._wanted[0]}: {message}"
+            )
         self.progress_label.setText(message)
 
     def _finished(self, text: str, record) -> None:
         failures = {}
         if record is not None:
-            failures = {p.id: p.error for p in record.pairs if p.status == "failed" and p.id in self._wanted}
+            failures = {
+                p.id: p.error for p in record.pairs if p.status == "failed" and p.id in self._wanted
+            }
             for pair_id, error in failures.items():
                 self.document.set_run_error(pair_id, error or "failed")
             done = len([p for p in self._wanted if p in self.document.results])
             text = f"Done: {done} pair(s) detected, results in runs/{record.name}."
         if failures:
             text += f" {len(failures)} pair(s) failed."
-            show_error(self, "Some pairs failed", "\n".join(f"{p}: {m}" for p, m in failures.items()))
+            show_error(
+                self, "Some pairs failed", "\n".join(f"{p}: {m}" for p, m in failures.items())
+            )
         self.progress_label.setText(text)
         self.message.emit(text)
         loader = RunLoader.of(self.document)
         loader.refresh()
         if record is not None and self._reload:
-            loader.load(record.name, self._reload)  # the run had other pairs done before: show them too
+            loader.load(
+                record.name, self._reload
+            )  # the run had other pairs done before: show them too
 
     def _failed(self, message: str) -> None:
         """The run stopped on an unexpected error: the pair it was on says so (not "press Run")."""
@@ -354,11 +402,15 @@ class PipelinePane(QtWidgets.QWidget):
 
     def current_view(self):
         item = self.stage_list.currentItem()
-        return self.views[self.stage_list.indexOfTopLevelItem(item)] if item is not None else self.views[-1]
+        return (
+            self.views[self.stage_list.indexOfTopLevelItem(item)]
+            if item is not None
+            else self.views[-1]
+        )
 
     def show_stage(self) -> None:
-        """Draw the selected stage's overlay of the current pair: from this session's result, else the
-        run's stored record; the hover text of the stage shown before is cleared."""
+        """Draw the selected stage's overlay of the current pair: from this session's result, else
+        the run's stored record; the hover text of the stage shown before is cleared."""
         if self.pair_id is None:
             return
         self._stale = False
@@ -376,7 +428,9 @@ class PipelinePane(QtWidgets.QWidget):
             self.legend.setText("")
             self.view.set_placeholder(f"Pair {self.pair_id} cannot be shown: {plain_message(exc)}")
             return
-        same = all(shown is given for shown, given in zip(self.view.images[:2], images[:2], strict=False))
+        same = all(
+            shown is given for shown, given in zip(self.view.images[:2], images[:2], strict=False)
+        )
         if self.view.showing_placeholder or not same:
             self.view.set_images(*images)  # not again for a new stage or threshold of the same pair
         for panel in (left, right):
@@ -388,23 +442,33 @@ class PipelinePane(QtWidgets.QWidget):
         error = doc.run_errors.get(self.pair_id)
         if result is None and record is None:
             name = html.escape(doc.run_name)
-            self.legend.setText(f"<span style='color:#e05050'>Run {name} failed on this pair: "
-                                f"{html.escape(error)}</span> Fix the cause and run it again (F5)."
-                                if error else f"Run {name} has no result for this pair yet: press "
-                                "<b>Run on this pair</b> (F5).")
+            self.legend.setText(
+                f"<span style='color:#e05050'>Run {name} failed on this pair: "
+                f"{html.escape(error)}</span> Fix the cause and run it again (F5)."
+                if error
+                else f"Run {name} has no result for this pair yet: press "
+                "<b>Run on this pair</b> (F5)."
+            )
             return
         try:
-            self.shown = view.show(left, right, result) if result is not None else view.show_record(
-                left, images[0], record)
+            self.shown = (
+                view.show(left, right, result)
+                if result is not None
+                else view.show_record(left, images[0], record)
+            )
         except Exception as exc:  # a result this view cannot draw is reported, not raised
             self.shown = None
-            self.legend.setText(f"<span style='color:#e05050'>Cannot draw {view.title}: "
-                                f"{html.escape(plain_message(exc))}</span>")
+            self.legend.setText(
+                f"<span style='color:#e05050'>Cannot draw {view.title}: "
+                f"{html.escape(plain_message(exc))}</span>"
+            )
             return
         if self.shown is None:
-            self.legend.setText(f"<b>{view.title}.</b> Not kept in the stored records of run "
-                                f"{html.escape(doc.run_name)}: run this pair (F5) to see it, "
-                                "or pick a line stage.")
+            self.legend.setText(
+                f"<b>{view.title}.</b> Not kept in the stored records of run "
+                f"{html.escape(doc.run_name)}: run this pair (F5) to see it, "
+                "or pick a line stage."
+            )
             return
         self.legend.setText(f"<b>{view.title}.</b> {self.shown.legend}")
         if self.shown.colour_bar is not None:

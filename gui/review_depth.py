@@ -30,8 +30,19 @@ from .workers import Worker, WorkerSlot
 
 TRUSTED_RGB = (70, 200, 90)
 FLAGGED_RGB = (230, 60, 230)
-COLUMNS = ("Pair", "Line", "Truth line", "Truth", "Points", "Distance (m)", "Median |err| (m)",
-           "p90 |err| (m)", "Median rel.", "p90 rel.", "Depth")
+COLUMNS = (
+    "Pair",
+    "Line",
+    "Truth line",
+    "Truth",
+    "Points",
+    "Distance (m)",
+    "Median |err| (m)",
+    "p90 |err| (m)",
+    "Median rel.",
+    "p90 rel.",
+    "Depth",
+)
 
 
 def _stamp(path: Path) -> int | None:
@@ -63,7 +74,12 @@ def _pair_job(document: ProjectDocument, pair_id: str) -> tuple[tuple, dict] | N
         if stamp is None or not document.project.pair(pair_id).rectified:
             return None
         calibration = document.calibration()
-        lines, lines_key, Q, unit = path, (str(path), stamp), calibration.cropped_Q(), calibration.unit
+        lines, lines_key, Q, unit = (
+            path,
+            (str(path), stamp),
+            calibration.cropped_Q(),
+            calibration.unit,
+        )
     exact_path = folder / "synthetic" / f"{pair_id}_truth.npz"
     exact_stamp = _stamp(exact_path)
     truth = None
@@ -81,9 +97,16 @@ def _pair_job(document: ProjectDocument, pair_id: str) -> tuple[tuple, dict] | N
     except CatenaryError:
         return None
     key = (lines_key, exact_stamp, id(truth), id(evaluation))
-    return key, {"lines": lines, "Q": Q, "exact": exact_path if exact_stamp is not None else None,
-                 "truth": truth, "matches": evaluation.scores[-1].matches, "dmax": dmax, "to_m": to_m,
-                 "folder": folder}
+    return key, {
+        "lines": lines,
+        "Q": Q,
+        "exact": exact_path if exact_stamp is not None else None,
+        "truth": truth,
+        "matches": evaluation.scores[-1].matches,
+        "dmax": dmax,
+        "to_m": to_m,
+        "folder": folder,
+    }
 
 
 def compare_pairs(jobs: dict, progress=None, cancel=None) -> dict:
@@ -103,8 +126,16 @@ def compare_pairs(jobs: dict, progress=None, cancel=None) -> dict:
             if isinstance(lines, Path):
                 lines = read_lines_json(lines)["lines"]
             exact = truth_depth(job["folder"], pair_id) if job["exact"] is not None else None
-            out[pair_id] = pair_depth_errors(pair_id, lines, job["Q"], exact, job["truth"], job["matches"],
-                                             job["dmax"], job["to_m"])
+            out[pair_id] = pair_depth_errors(
+                pair_id,
+                lines,
+                job["Q"],
+                exact,
+                job["truth"],
+                job["matches"],
+                job["dmax"],
+                job["to_m"],
+            )
         except CatenaryError as exc:
             out[pair_id] = str(exc)
     return out
@@ -114,7 +145,10 @@ class _Cell(QtWidgets.QTableWidgetItem):
     """A table cell that sorts by its number (UserRole) when it has one."""
 
     def __lt__(self, other: QtWidgets.QTableWidgetItem) -> bool:
-        mine, theirs = self.data(QtCore.Qt.ItemDataRole.UserRole), other.data(QtCore.Qt.ItemDataRole.UserRole)
+        mine, theirs = (
+            self.data(QtCore.Qt.ItemDataRole.UserRole),
+            other.data(QtCore.Qt.ItemDataRole.UserRole),
+        )
         if isinstance(mine, (int, float)) and isinstance(theirs, (int, float)):
             return mine < theirs
         return self.text() < other.text()
@@ -152,8 +186,10 @@ class DepthErrorsView(QtWidgets.QWidget):
         self.table.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
         self.table.horizontalHeader().setStretchLastSection(True)
         self.table.itemSelectionChanged.connect(self._picked)
-        self.table.setToolTip("Per correct final line: its points' true depth (median) and their depth "
-                              "error, absolute and relative to the true depth")
+        self.table.setToolTip(
+            "Per correct final line: its points' true depth (median) and their depth "
+            "error, absolute and relative to the true depth"
+        )
         self.plot = pg.PlotWidget()
         self.plot.setBackground("#202124")
         self.plot.showGrid(x=True, y=True, alpha=0.25)
@@ -161,10 +197,16 @@ class DepthErrorsView(QtWidgets.QWidget):
         self.plot.setLabel("left", "depth error (detected - true) / true (%)")
         self.plot.setMinimumHeight(180)
         self.legend = self.plot.addLegend(offset=(10, 10))
-        self.points = {kind: pg.ScatterPlotItem(size=4, pen=None, brush=pg.mkBrush(*rgb, 150), name=name)
-                       for kind, rgb, name in (("trusted", TRUSTED_RGB, "points of trusted lines"),
-                                               ("flagged", FLAGGED_RGB, "points of flagged lines"))}
-        self.medians = pg.ScatterPlotItem(size=11, symbol="d", pen=pg.mkPen("w", width=1), name="line median")
+        self.points = {
+            kind: pg.ScatterPlotItem(size=4, pen=None, brush=pg.mkBrush(*rgb, 150), name=name)
+            for kind, rgb, name in (
+                ("trusted", TRUSTED_RGB, "points of trusted lines"),
+                ("flagged", FLAGGED_RGB, "points of flagged lines"),
+            )
+        }
+        self.medians = pg.ScatterPlotItem(
+            size=11, symbol="d", pen=pg.mkPen("w", width=1), name="line median"
+        )
         for item in (*self.points.values(), self.medians):
             self.plot.addItem(item)
         self.plot.addItem(pg.InfiniteLine(pos=0.0, angle=0, pen=pg.mkPen((180, 180, 180), width=1)))
@@ -202,8 +244,12 @@ class DepthErrorsView(QtWidgets.QWidget):
     def _start(self, jobs: dict, keys: dict) -> None:
         worker = Worker(compare_pairs, jobs)
         worker.succeeded.connect(lambda out: self._done(out, keys))
-        worker.progressed.connect(lambda f, text: self.status.setText(f"Comparing depth… {text} ({f:.0%})"))
-        worker.failed.connect(lambda message: self.status.setText(f"Depth errors not computed: {message}"))
+        worker.progressed.connect(
+            lambda f, text: self.status.setText(f"Comparing depth… {text} ({f:.0%})")
+        )
+        worker.failed.connect(
+            lambda message: self.status.setText(f"Depth errors not computed: {message}")
+        )
         self.slot.start(worker)
 
     def _done(self, out: dict, keys: dict) -> None:
@@ -222,8 +268,12 @@ class DepthErrorsView(QtWidgets.QWidget):
     # ------------------------------------------------------------------ showing
     def errors(self, pair_id: str | None = None) -> list[LineDepthError]:
         """The cached line errors of one pair (None: every pair)."""
-        return [e for pid, (_, value) in self.cache.items() if pair_id in (None, pid) and isinstance(value, list)
-                for e in value]
+        return [
+            e
+            for pid, (_, value) in self.cache.items()
+            if pair_id in (None, pid) and isinstance(value, list)
+            for e in value
+        ]
 
     def note(self, pair_id: str) -> str:
         """One sentence for the image's info line, from the cache (never recomputed on a redraw)."""
@@ -234,29 +284,46 @@ class DepthErrorsView(QtWidgets.QWidget):
             return f" Depth errors unavailable: {cached[1]}."
         if not cached[1]:
             return " No final line lies on a true line with known depth."
-        parts = [f"line {e.detection_id} {e.stats()['relative']:.1%}" + (" (flagged)" * e.flagged)
-                 for e in cached[1] if e.points]
+        parts = [
+            f"line {e.detection_id} {e.stats()['relative']:.1%}" + (" (flagged)" * e.flagged)
+            for e in cached[1]
+            if e.points
+        ]
         return " Median depth error: " + ", ".join(parts) + "." if parts else ""
 
     def show_rows(self) -> None:
         errors = [e for e in self.errors(self.pair_filter) if e.points]
-        failed = [(p, v) for p, (_, v) in self.cache.items() if isinstance(v, str)
-                  and self.pair_filter in (None, p)]
+        failed = [
+            (p, v)
+            for p, (_, v) in self.cache.items()
+            if isinstance(v, str) and self.pair_filter in (None, p)
+        ]
         kinds = sorted({e.truth for e in errors})
-        words = {"exact": "the generator's exact depth", "stereo": "stereo truth (lines marked in both views)"}
+        words = {
+            "exact": "the generator's exact depth",
+            "stereo": "stereo truth (lines marked in both views)",
+        }
         if errors:
-            text = (f"{len(errors)} correct line(s) on " f"{len({e.pair_id for e in errors})} pair(s) against "
-                    + " and ".join(words[k] for k in kinds) + ".")
+            text = (
+                f"{len(errors)} correct line(s) on "
+                f"{len({e.pair_id for e in errors})} pair(s) against "
+                + " and ".join(words[k] for k in kinds)
+                + "."
+            )
         elif self.slot.busy:
             text = "Comparing depth…"
         elif self.cache:
-            text = (f"{len(self.cache)} pair(s) with depth truth, but no "
-                    "correct final line on them has depth to compare.")
+            text = (
+                f"{len(self.cache)} pair(s) with depth truth, but no "
+                "correct final line on them has depth to compare."
+            )
         else:
-            text = ("No depth truth for the scored pairs: generated projects have it, "
-                    "and lines marked in both views give it (Annotate > Propose right "
-                    "view). Runs need their lines with depth (catenary evaluate or "
-                    "detect --project, or a pipeline run in this session).")
+            text = (
+                "No depth truth for the scored pairs: generated projects have it, "
+                "and lines marked in both views give it (Annotate > Propose right "
+                "view). Runs need their lines with depth (catenary evaluate or "
+                "detect --project, or a pipeline run in this session)."
+            )
         text += "".join(f" {p}: {why}." for p, why in failed)
         self.status.setText(text)
         self._fill_table(errors)
@@ -269,8 +336,19 @@ class DepthErrorsView(QtWidgets.QWidget):
         for r, e in enumerate(errors):
             s = e.stats()
             depth = "flagged: " + "; ".join(e.flags) if e.flagged else "trusted"
-            values = (e.pair_id, e.detection_id, e.line_id, e.truth, s["points"], s["distance_m"], s["median_m"],
-                      s["p90_m"], s["relative"], s["p90_relative"], depth)
+            values = (
+                e.pair_id,
+                e.detection_id,
+                e.line_id,
+                e.truth,
+                s["points"],
+                s["distance_m"],
+                s["median_m"],
+                s["p90_m"],
+                s["relative"],
+                s["p90_relative"],
+                depth,
+            )
             for c, value in enumerate(values):
                 item = _Cell()
                 if isinstance(value, float):
@@ -282,7 +360,9 @@ class DepthErrorsView(QtWidgets.QWidget):
                 if 1 <= c <= 9 and c != 3:
                     item.setTextAlignment(right)
                 if c == 10:
-                    item.setForeground(QtGui.QBrush(QtGui.QColor(*(FLAGGED_RGB if e.flagged else TRUSTED_RGB))))
+                    item.setForeground(
+                        QtGui.QBrush(QtGui.QColor(*(FLAGGED_RGB if e.flagged else TRUSTED_RGB)))
+                    )
                     item.setToolTip(depth)
                 self.table.setItem(r, c, item)
         self.table.resizeColumnsToContents()
@@ -292,12 +372,25 @@ class DepthErrorsView(QtWidgets.QWidget):
         for kind, item in self.points.items():
             mine = [e for e in errors if e.flagged == (kind == "flagged")]
             z = np.concatenate([e.true_depth_m for e in mine]) if mine else np.zeros(0)
-            rel = np.concatenate([e.error_m / e.true_depth_m for e in mine]) * 100 if mine else np.zeros(0)
+            rel = (
+                np.concatenate([e.error_m / e.true_depth_m for e in mine]) * 100
+                if mine
+                else np.zeros(0)
+            )
             item.setData(z, rel)
-        medians = [(float(np.median(e.true_depth_m)), float(np.median(e.error_m / e.true_depth_m)) * 100,
-                    FLAGGED_RGB if e.flagged else TRUSTED_RGB) for e in errors]
-        self.medians.setData([m[0] for m in medians], [m[1] for m in medians],
-                             brush=[pg.mkBrush(*m[2]) for m in medians])
+        medians = [
+            (
+                float(np.median(e.true_depth_m)),
+                float(np.median(e.error_m / e.true_depth_m)) * 100,
+                FLAGGED_RGB if e.flagged else TRUSTED_RGB,
+            )
+            for e in errors
+        ]
+        self.medians.setData(
+            [m[0] for m in medians],
+            [m[1] for m in medians],
+            brush=[pg.mkBrush(*m[2]) for m in medians],
+        )
         self.plot.autoRange()
 
     def _picked(self) -> None:

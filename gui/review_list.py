@@ -41,8 +41,11 @@ class ErrorModel(QtCore.QAbstractTableModel):
         self._set_columns(False)
 
     def _set_columns(self, scores: bool) -> None:
-        self.columns = ("Pair", "Stage", "Kind", "Id", "Size (px)") + (("Score",) if scores else ()) + \
-            ("Mark", "What happened")
+        self.columns = (
+            ("Pair", "Stage", "Kind", "Id", "Size (px)")
+            + (("Score",) if scores else ())
+            + ("Mark", "What happened")
+        )
 
     def set_items(self, items: list[ErrorItem], marks: dict[tuple, str]) -> None:
         self.beginResetModel()
@@ -116,15 +119,18 @@ class ErrorModel(QtCore.QAbstractTableModel):
         persistent = self.persistentIndexList()
         keyed = [(self.value(k, name), k) for k in range(len(self.items))]
         missing = -math.inf if order == QtCore.Qt.SortOrder.AscendingOrder else math.inf
-        keyed.sort(key=lambda t: (missing if t[0] is None else t[0], t[1]),
-                   reverse=order == QtCore.Qt.SortOrder.DescendingOrder)
+        keyed.sort(
+            key=lambda t: (missing if t[0] is None else t[0], t[1]),
+            reverse=order == QtCore.Qt.SortOrder.DescendingOrder,
+        )
         order_rows = [k for _, k in keyed]
         self.items = [self.items[k] for k in order_rows]
         self._plain = [self._plain[k] for k in order_rows]
         new_row = {id(i): k for k, i in enumerate(self.items)}
         moved = {old[i]: r for i, r in new_row.items()}
-        self.changePersistentIndexList(persistent,
-                                       [self.index(moved[p.row()], p.column()) for p in persistent])
+        self.changePersistentIndexList(
+            persistent, [self.index(moved[p.row()], p.column()) for p in persistent]
+        )
         self.layoutChanged.emit()
 
 
@@ -167,11 +173,15 @@ class ErrorFilter(QtCore.QSortFilterProxyModel):
 
     def sort(self, column: int, order=QtCore.Qt.SortOrder.AscendingOrder) -> None:
         """Sort the model (fast, in Python); the proxy keeps its order and only filters."""
-        self.sourceModel().sort(column, order)  # its layoutChanged makes the proxy filter the new order
+        self.sourceModel().sort(
+            column, order
+        )  # its layoutChanged makes the proxy filter the new order
 
     def item(self, row: int) -> ErrorItem:
         return self.sourceModel().items[self.mapToSource(self.index(row, 0)).row()]
 
     def items(self) -> list[ErrorItem]:
         model = self.sourceModel()
-        return [model.items[self.mapToSource(self.index(r, 0)).row()] for r in range(self.rowCount())]
+        return [
+            model.items[self.mapToSource(self.index(r, 0)).row()] for r in range(self.rowCount())
+        ]

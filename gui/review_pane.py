@@ -83,16 +83,24 @@ class ReviewPane(QtWidgets.QWidget):
         self.pair_filter.setToolTip("List the errors of one pair only")
         self.size_filter = QtWidgets.QSpinBox(suffix=" px", maximum=10_000_000, singleStep=50)
         self.size_filter.setPrefix("≥ ")
-        self.size_filter.setToolTip("List only errors at least this many pixels large (detection or line)")
-        self.score_filter = QtWidgets.QDoubleSpinBox(decimals=2, maximum=1.0, singleStep=0.05, minimum=-0.01)
+        self.size_filter.setToolTip(
+            "List only errors at least this many pixels large (detection or line)"
+        )
+        self.score_filter = QtWidgets.QDoubleSpinBox(
+            decimals=2, maximum=1.0, singleStep=0.05, minimum=-0.01
+        )
         self.score_filter.setSpecialValueText("any score")
         self.score_filter.setValue(-0.01)
         self.score_filter.setToolTip("List only rows whose verification score is at least this")
-        self.score_max_filter = QtWidgets.QDoubleSpinBox(decimals=2, maximum=1.0, singleStep=0.05, minimum=0.0)
+        self.score_max_filter = QtWidgets.QDoubleSpinBox(
+            decimals=2, maximum=1.0, singleStep=0.05, minimum=0.0
+        )
         self.score_max_filter.setPrefix("≤ ")
         self.score_max_filter.setValue(1.0)
-        self.score_max_filter.setToolTip("List only rows whose verification score is at most this "
-                                         "(an FN's score: its best candidate's, when verification removed it)")
+        self.score_max_filter.setToolTip(
+            "List only rows whose verification score is at most this "
+            "(an FN's score: its best candidate's, when verification removed it)"
+        )
         self.mark_filter = QtWidgets.QComboBox()
         self.mark_filter.addItems(list(MARK_FILTERS))
         self.mark_filter.setToolTip("Filter by review mark (R: reviewed, I: ignored)")
@@ -102,14 +110,18 @@ class ReviewPane(QtWidgets.QWidget):
         self.size_filter.valueChanged.connect(self._filter_changed)
         self.score_filter.valueChanged.connect(self._filter_changed)
         self.score_max_filter.valueChanged.connect(self._filter_changed)
-        self.rescore_button = QtWidgets.QPushButton("Score again", toolTip="Score the results against the current "
-                                                    "truth (after annotating)")
+        self.rescore_button = QtWidgets.QPushButton(
+            "Score again", toolTip="Score the results against the current truth (after annotating)"
+        )
         self.rescore_button.clicked.connect(self.rescore)
-        self.export_button = QtWidgets.QPushButton("Export report…",
-                                                   toolTip="Write the evaluation report (as catenary evaluate does)")
+        self.export_button = QtWidgets.QPushButton(
+            "Export report…", toolTip="Write the evaluation report (as catenary evaluate does)"
+        )
         self.export_button.clicked.connect(self.export_report_dialog)
         self.status = QtWidgets.QLabel()
-        self.status.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
+        self.status.setSizePolicy(
+            QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred
+        )
         top = QtWidgets.QHBoxLayout()
         top.addWidget(self.run_selector, 2)
         top.addWidget(self.rescore_button)
@@ -122,18 +134,26 @@ class ReviewPane(QtWidgets.QWidget):
         self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
         self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
         self.table.itemSelectionChanged.connect(self._table_picked)
-        self.table.setToolTip("Per image and stage, as chapter 4 counts them (TABLES 3 and 5); totals at the bottom")
+        self.table.setToolTip(
+            "Per image and stage, as chapter 4 counts them (TABLES 3 and 5); totals at the bottom"
+        )
         self.table.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
-        self.table.horizontalHeader().setSectionResizeMode(1, QtWidgets.QHeaderView.ResizeMode.Stretch)
+        self.table.horizontalHeader().setSectionResizeMode(
+            1, QtWidgets.QHeaderView.ResizeMode.Stretch
+        )
 
         self.grid = ConfusionGrid()
         self.table6 = QtWidgets.QTableWidget(0, 0)
         self.table6.verticalHeader().setVisible(True)
         self.table6.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
         self.table6.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
-        self.table6.setSizePolicy(QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed)
-        self.table6.setToolTip("TABLE 6: false positives per image (FPPI, eq. 76) and per detected energy line "
-                               "(FPPEL, eq. 77); the ratio is 2D / later stage")
+        self.table6.setSizePolicy(
+            QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed
+        )
+        self.table6.setToolTip(
+            "TABLE 6: false positives per image (FPPI, eq. 76) and per detected energy line "
+            "(FPPEL, eq. 77); the ratio is 2D / later stage"
+        )
 
         self.model = ErrorModel(self)
         self.proxy = ErrorFilter(self)
@@ -150,8 +170,10 @@ class ReviewPane(QtWidgets.QWidget):
         self.errors.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 4)
         self.errors.horizontalHeader().setStretchLastSection(True)
         self.errors.selectionModel().currentRowChanged.connect(self._error_picked)
-        self.errors.setToolTip("Every FP and FN: click a header to sort; R reviewed, I ignored, "
-                               "J / K next / previous error")
+        self.errors.setToolTip(
+            "Every FP and FN: click a header to sort; R reviewed, I ignored, "
+            "J / K next / previous error"
+        )
         self.shown_label = QtWidgets.QLabel()
         score_range = QtWidgets.QWidget()
         score_row = QtWidgets.QHBoxLayout(score_range)
@@ -160,24 +182,36 @@ class ReviewPane(QtWidgets.QWidget):
         score_row.addWidget(self.score_max_filter)
         filters = QtWidgets.QGridLayout()
         filters.setContentsMargins(0, 0, 0, 0)
-        for k, (label, widget) in enumerate((("Stage", self.stage_filter), ("Show", self.kind_filter),
-                                             ("Pair", self.pair_filter), ("Size", self.size_filter),
-                                             ("Score", score_range), ("Mark", self.mark_filter))):
+        for k, (label, widget) in enumerate(
+            (
+                ("Stage", self.stage_filter),
+                ("Show", self.kind_filter),
+                ("Pair", self.pair_filter),
+                ("Size", self.size_filter),
+                ("Score", score_range),
+                ("Mark", self.mark_filter),
+            )
+        ):
             filters.addWidget(QtWidgets.QLabel(label), k // 3, 2 * (k % 3))
             filters.addWidget(widget, k // 3, 2 * (k % 3) + 1)
         mark_row = QtWidgets.QHBoxLayout()
-        for text, tip, slot in (("Reviewed (R)", "Mark the selected rows reviewed",
-                                 lambda: self.mark("reviewed")),
-                                ("Ignore (I)", "Mark the selected rows ignored", lambda: self.mark("ignored")),
-                                ("Unmark", "Clear the selected rows' marks", lambda: self.mark(None)),
-                                ("◀ Previous (K)", "The previous error of the list", lambda: self.step(-1)),
-                                ("Next (J) ▶", "The next error of the list", lambda: self.step(1))):
+        for text, tip, slot in (
+            ("Reviewed (R)", "Mark the selected rows reviewed", lambda: self.mark("reviewed")),
+            ("Ignore (I)", "Mark the selected rows ignored", lambda: self.mark("ignored")),
+            ("Unmark", "Clear the selected rows' marks", lambda: self.mark(None)),
+            ("◀ Previous (K)", "The previous error of the list", lambda: self.step(-1)),
+            ("Next (J) ▶", "The next error of the list", lambda: self.step(1)),
+        ):
             button = QtWidgets.QPushButton(text, toolTip=tip)
             button.clicked.connect(slot)
             mark_row.addWidget(button)
         mark_row.addWidget(self.shown_label, 1)
-        for key, slot in (("R", lambda: self.mark("reviewed")), ("I", lambda: self.mark("ignored")),
-                          ("J", lambda: self.step(1)), ("K", lambda: self.step(-1))):
+        for key, slot in (
+            ("R", lambda: self.mark("reviewed")),
+            ("I", lambda: self.mark("ignored")),
+            ("J", lambda: self.step(1)),
+            ("K", lambda: self.step(-1)),
+        ):
             shortcut = QtGui.QShortcut(QtGui.QKeySequence(key), self)
             shortcut.setContext(QtCore.Qt.ShortcutContext.WidgetWithChildrenShortcut)
             shortcut.activated.connect(slot)
@@ -188,17 +222,23 @@ class ReviewPane(QtWidgets.QWidget):
         self.detail.setWordWrap(True)
         self.detail.setTextFormat(QtCore.Qt.TextFormat.RichText)
         self.detail.setMinimumHeight(48)
-        self.detail.setAlignment(QtCore.Qt.AlignmentFlag.AlignTop | QtCore.Qt.AlignmentFlag.AlignLeft)
+        self.detail.setAlignment(
+            QtCore.Qt.AlignmentFlag.AlignTop | QtCore.Qt.AlignmentFlag.AlignLeft
+        )
 
         left = QtWidgets.QWidget()
         left_layout = QtWidgets.QVBoxLayout(left)
         left_layout.setContentsMargins(0, 0, 0, 0)
         left_layout.addWidget(QtWidgets.QLabel("<b>Per image</b>"))
         left_layout.addWidget(self.table, 3)
-        left_layout.addWidget(QtWidgets.QLabel("<b>Confusion matrix per stage</b> (all scored images)"))
+        left_layout.addWidget(
+            QtWidgets.QLabel("<b>Confusion matrix per stage</b> (all scored images)")
+        )
         left_layout.addWidget(self.grid)
-        table6_label = QtWidgets.QLabel("<b>TABLE 6 comparison</b>: false positives per image and per detected "
-                                        "energy line, and how many times fewer than 2D")
+        table6_label = QtWidgets.QLabel(
+            "<b>TABLE 6 comparison</b>: false positives per image and per detected "
+            "energy line, and how many times fewer than 2D"
+        )
         table6_label.setWordWrap(True)
         left_layout.addWidget(table6_label)
         left_layout.addWidget(self.table6)
@@ -213,8 +253,11 @@ class ReviewPane(QtWidgets.QWidget):
         self.left_tabs = QtWidgets.QTabWidget()
         self.left_tabs.addTab(left_scroll, "Scores")
         self.left_tabs.addTab(self.depth, "Depth error")
-        self.left_tabs.setTabToolTip(1, "Depth error of each correct line where the true depth is known "
-                                        "(generated projects, lines marked in both views)")
+        self.left_tabs.setTabToolTip(
+            1,
+            "Depth error of each correct line where the true depth is known "
+            "(generated projects, lines marked in both views)",
+        )
 
         errors_box = QtWidgets.QWidget()
         errors_layout = QtWidgets.QVBoxLayout(errors_box)
@@ -264,13 +307,18 @@ class ReviewPane(QtWidgets.QWidget):
 
     def shortcuts(self) -> list[tuple[str, str]]:
         """This pane's keys, for Help > Keyboard shortcuts."""
-        return [("J / K", "next / previous error of the list"),
-                ("R / I", "mark the selected errors reviewed / ignored"),
-                ("Up / Down", "move in the error list"), ("Click a header", "sort the error list")]
+        return [
+            ("J / K", "next / previous error of the list"),
+            ("R / I", "mark the selected errors reviewed / ignored"),
+            ("Up / Down", "move in the error list"),
+            ("Click a header", "sort the error list"),
+        ]
 
     # ------------------------------------------------------------------ data
     def evaluations(self) -> list:
-        return [self.document.scores[p] for p in self.document.pair_ids if p in self.document.scores]
+        return [
+            self.document.scores[p] for p in self.document.pair_ids if p in self.document.scores
+        ]
 
     def stages(self) -> tuple[str, ...]:
         evaluations = self.evaluations()
@@ -300,7 +348,10 @@ class ReviewPane(QtWidgets.QWidget):
         stages = self.stages()
         choice = self.stage_choice()
         self.stage_filter.blockSignals(True)
-        if tuple(self.stage_filter.itemText(i) for i in range(1, self.stage_filter.count())) != stages:
+        if (
+            tuple(self.stage_filter.itemText(i) for i in range(1, self.stage_filter.count()))
+            != stages
+        ):
             self.stage_filter.clear()
             self.stage_filter.addItems(["All stages", *stages])
             if choice in stages:
@@ -308,7 +359,10 @@ class ReviewPane(QtWidgets.QWidget):
         self.stage_filter.blockSignals(False)
         pair = self.pair_filter.currentText()
         self.pair_filter.blockSignals(True)
-        if tuple(self.pair_filter.itemText(i) for i in range(1, self.pair_filter.count())) != doc.pair_ids:
+        if (
+            tuple(self.pair_filter.itemText(i) for i in range(1, self.pair_filter.count()))
+            != doc.pair_ids
+        ):
             self.pair_filter.clear()
             self.pair_filter.addItems(["All pairs", *doc.pair_ids])
             if pair in doc.pair_ids:
@@ -326,12 +380,19 @@ class ReviewPane(QtWidgets.QWidget):
         stale = [p for p in doc.records if p not in doc.scores]
         text = f"Run {doc.run_name}: {len(evaluations)} pair(s) scored"
         if stale:
-            text += (f"; {len(stale)} with results not scored (no " "truth, or the truth changed: Score again)")
+            text += (
+                f"; {len(stale)} with results not scored (no "
+                "truth, or the truth changed: Score again)"
+            )
         if not doc.records:
-            text = (f"Run {doc.run_name} has no results yet: use Pipeline > "
-                    "Run on all pairs (Shift+F5), or pick another run.")
+            text = (
+                f"Run {doc.run_name} has no results yet: use Pipeline > "
+                "Run on all pairs (Shift+F5), or pick another run."
+            )
         self.status.setText(text)
-        self.rescore_button.setEnabled(any(doc.has_truth(p) for p in stale) if doc.project else False)
+        self.rescore_button.setEnabled(
+            any(doc.has_truth(p) for p in stale) if doc.project else False
+        )
         if self.isVisible() and doc.current_pair:
             self._draw_pair(doc.current_pair)
 
@@ -359,7 +420,9 @@ class ReviewPane(QtWidgets.QWidget):
                 item = QtWidgets.QTableWidgetItem(number_text(value))
                 item.setData(QtCore.Qt.ItemDataRole.UserRole, (pair_id, c.stage))
                 if col >= 2:
-                    item.setTextAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
+                    item.setTextAlignment(
+                        QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
+                    )
                 if col in (5, 6) and value:
                     item.setForeground(QtGui.QBrush(QtGui.QColor("#e05050")))
                 self.table.setItem(r, col, item)
@@ -371,11 +434,14 @@ class ReviewPane(QtWidgets.QWidget):
                 item.setFont(bold)
                 item.setData(QtCore.Qt.ItemDataRole.UserRole, None)
                 if col >= 2:
-                    item.setTextAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
+                    item.setTextAlignment(
+                        QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
+                    )
                 self.table.setItem(r, col, item)
 
     def _fill_table6(self, summaries) -> None:
-        """TABLE 6 as rows: each stage's FPPI and FPPEL and the 2D / stage ratios, then the dissertation's."""
+        """TABLE 6 as rows: each stage's FPPI and FPPEL and the 2D / stage ratios, then the
+        dissertation's."""
         rows = table6_rows(summaries)
         self.table6.setColumnCount(4)
         self.table6.setHorizontalHeaderLabels(["FPPI", "FPPEL", "FPPI 2D/stage", "FPPEL 2D/stage"])
@@ -384,13 +450,18 @@ class ReviewPane(QtWidgets.QWidget):
         for r, row in enumerate(rows):
             for c, value in enumerate(row[1:]):
                 item = QtWidgets.QTableWidgetItem(number_text(value))
-                item.setTextAlignment(QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter)
+                item.setTextAlignment(
+                    QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
+                )
                 if row[0].startswith("dissertation"):
                     item.setForeground(QtGui.QBrush(QtGui.QColor("gray")))
                 self.table6.setItem(r, c, item)
         self.table6.resizeColumnsToContents()
-        self.table6.setFixedHeight(self.table6.horizontalHeader().height() + 4
-                                   + sum(self.table6.rowHeight(r) for r in range(len(rows))))
+        self.table6.setFixedHeight(
+            self.table6.horizontalHeader().height()
+            + 4
+            + sum(self.table6.rowHeight(r) for r in range(len(rows)))
+        )
 
     # ------------------------------------------------------------------ marks
     def _marks_folder(self) -> Path | None:
@@ -407,13 +478,18 @@ class ReviewPane(QtWidgets.QWidget):
             self.marks = load_marks(folder) if folder is not None else {}
         except CatenaryError as exc:
             self.marks = {}
-            show_error(self, "Review marks not read", f"{exc}\n\nThe marks start empty; the file is kept "
-                       "until a mark is saved.")
+            show_error(
+                self,
+                "Review marks not read",
+                f"{exc}\n\nThe marks start empty; the file is kept until a mark is saved.",
+            )
 
     def mark(self, mark: str | None) -> None:
         """Mark the selected rows ``reviewed`` or ``ignored`` (None: unmark) and save the run's
         marks."""
-        rows = sorted({self.proxy.mapToSource(i).row() for i in self.errors.selectionModel().selectedRows()})
+        rows = sorted(
+            {self.proxy.mapToSource(i).row() for i in self.errors.selectionModel().selectedRows()}
+        )
         folder = self._marks_folder()
         if not rows or folder is None:
             return
@@ -434,7 +510,11 @@ class ReviewPane(QtWidgets.QWidget):
         if not n:
             return
         current = self.errors.currentIndex()
-        row = (current.row() + direction) % n if current.isValid() else (0 if direction > 0 else n - 1)
+        row = (
+            (current.row() + direction) % n
+            if current.isValid()
+            else (0 if direction > 0 else n - 1)
+        )
         self.errors.setCurrentIndex(self.proxy.index(row, 0))
         self.errors.selectRow(row)
 
@@ -488,17 +568,32 @@ class ReviewPane(QtWidgets.QWidget):
     def _fill_errors(self) -> None:
         pair = self.pair_choice()
         score, most = self.score_filter.value(), self.score_max_filter.value()
-        self.proxy.configure(stage=self.stage_choice(), kinds=self.kinds(), pair=pair,
-                             min_size=self.size_filter.value(), min_score=None if score < 0 else score,
-                             max_score=None if most >= 1.0 else most, mark=self.mark_filter.currentText())
+        self.proxy.configure(
+            stage=self.stage_choice(),
+            kinds=self.kinds(),
+            pair=pair,
+            min_size=self.size_filter.value(),
+            min_score=None if score < 0 else score,
+            max_score=None if most >= 1.0 else most,
+            mark=self.mark_filter.currentText(),
+        )
         self.score_filter.setEnabled("Score" in self.model.columns)
         self.score_max_filter.setEnabled("Score" in self.model.columns)
         self.shown_label.setText(f"{self.proxy.rowCount()} of {len(self.items)} shown")
-        if self._columns != self.model.columns:  # widths from the font (measuring 8,000 rows takes seconds)
+        if (
+            self._columns != self.model.columns
+        ):  # widths from the font (measuring 8,000 rows takes seconds)
             self._columns = self.model.columns
             fm = self.errors.fontMetrics()
-            samples = {"Pair": "pair_000000", "Stage": "3D filtering", "Kind": "Kind", "Id": "00000",
-                       "Size (px)": "Size (px)", "Score": "0.000", "Mark": "reviewed"}
+            samples = {
+                "Pair": "pair_000000",
+                "Stage": "3D filtering",
+                "Kind": "Kind",
+                "Id": "00000",
+                "Size (px)": "Size (px)",
+                "Score": "0.000",
+                "Mark": "reviewed",
+            }
             for c, name in enumerate(self.model.columns[:-1]):
                 self.errors.setColumnWidth(c, fm.horizontalAdvance(samples.get(name, name)) + 18)
 
@@ -530,13 +625,19 @@ class ReviewPane(QtWidgets.QWidget):
             self.view.centre_on(item.centre[0], item.centre[1], span=max(item.span * 1.4, 80))
         colour = {"FP": "#ff4646", "FN": "#4696ff", "TP": "#46dc5a"}[item.kind]
         mark = self.marks.get(item.key)
-        self.detail.setText(f"<b style='color:{colour}'>{item.kind} {item.ident}</b> on "
-                            f"{html.escape(item.pair_id)}, "
-                            f"{html.escape(item.stage)}: {KIND_WORDS[item.kind]}, {item.size} px"
-                            f"{f' ({mark})' if mark else ''}.<br>{item.text}")
+        self.detail.setText(
+            f"<b style='color:{colour}'>{item.kind} {item.ident}</b> on "
+            f"{html.escape(item.pair_id)}, "
+            f"{html.escape(item.stage)}: {KIND_WORDS[item.kind]}, {item.size} px"
+            f"{f' ({mark})' if mark else ''}.<br>{item.text}"
+        )
 
     def _pair_changed(self, pair_id: str) -> None:
-        if self.selected is not None and self.selected.pair_id != pair_id and not self._drawing_pick:
+        if (
+            self.selected is not None
+            and self.selected.pair_id != pair_id
+            and not self._drawing_pick
+        ):
             self.selected = None
         if self.isVisible():
             self._draw_pair(pair_id)
@@ -566,7 +667,9 @@ class ReviewPane(QtWidgets.QWidget):
         shape = left.shape[:2]
         try:
             truth = self._truth(pair_id)
-        except CatenaryError:  # an unreadable truth file: said once by the document; draw the detections
+        except (
+            CatenaryError
+        ):  # an unreadable truth file: said once by the document; draw the detections
             truth = TruthView({}, np.zeros(shape, bool), {})
         record = self.document.records.get(pair_id)
         stage = self.stage_choice() or (self.selected.stage if self.selected else None)
@@ -574,26 +677,41 @@ class ReviewPane(QtWidgets.QWidget):
         if stage is None and stages:
             stage = stages[-1]  # the last stage when none is chosen
         kinds = self.kinds()
-        items = [i for i in self.items if i.pair_id == pair_id and i.stage == stage and i.kind in kinds]
-        detections = {d.id: d for r in (record.stages if record is not None else ()) if r.stage == stage
-                      for d in r.detections}
+        items = [
+            i for i in self.items if i.pair_id == pair_id and i.stage == stage and i.kind in kinds
+        ]
+        detections = {
+            d.id: d
+            for r in (record.stages if record is not None else ())
+            if r.stage == stage
+            for d in r.detections
+        }
         rgba, pick = error_overlay(shape, items, detections, truth)
         self._pick = (pair_id, pick, items)
         panel.set_raster("review", rgba, z=10, tiled=False)
         sel = self.selected
         self._drawn_selection = None
         if sel is not None and sel.pair_id == pair_id:
-            panel.set_raster("selected", selection_outline(shape, sel, record, truth), z=20,
-                             highlight=True, tiled=False)
+            panel.set_raster(
+                "selected",
+                selection_outline(shape, sel, record, truth),
+                z=20,
+                highlight=True,
+                tiled=False,
+            )
             self._drawn_selection = sel.key
         self._info_stage = stage
         self.view.info.setText(self._info_text(pair_id))
 
     def _info_text(self, pair_id: str) -> str:
         """The image's legend and the pair's depth errors (cached by the depth view)."""
-        shown = " and ".join({"FP": "red FP", "FN": "blue FN", "TP": "green TP"}[k] for k in self.kinds())
-        return (f"{pair_id}, {self._info_stage or 'not scored'}: {shown}, white = truth ±5 px. "
-                "Click one to explain it." + self.depth.note(pair_id))
+        shown = " and ".join(
+            {"FP": "red FP", "FN": "blue FN", "TP": "green TP"}[k] for k in self.kinds()
+        )
+        return (
+            f"{pair_id}, {self._info_stage or 'not scored'}: {shown}, white = truth ±5 px. "
+            "Click one to explain it." + self.depth.note(pair_id)
+        )
 
     def _image_clicked(self, view: str, x: float, y: float) -> None:
         """Pick the listed FP / FN (or TP) of the shown stage under the click (within 6 px)."""
@@ -617,8 +735,11 @@ class ReviewPane(QtWidgets.QWidget):
     def rescore(self) -> None:
         """Score the results whose truth changed since the run, in a worker."""
         doc = self.document
-        todo = {p: (doc.records[p], doc.truth(p)) for p in doc.records
-                if p not in doc.scores and doc.has_truth(p)}
+        todo = {
+            p: (doc.records[p], doc.truth(p))
+            for p in doc.records
+            if p not in doc.scores and doc.has_truth(p)
+        }
         if not todo or self.slot.busy:
             return
 
@@ -633,33 +754,55 @@ class ReviewPane(QtWidgets.QWidget):
         project = self.document.saver.project if self.document.saver else self.document.project
         name = self.document.run_name
         evaluation = evaluate_run(project, name, skip_missing=True)
-        return report_run(project, evaluation, name, folder,
-                          depth=depth_errors(project, name, evaluation))
+        return report_run(
+            project, evaluation, name, folder, depth=depth_errors(project, name, evaluation)
+        )
 
     def export_report_dialog(self) -> None:
         """Pick a folder (default ``runs/NAME/report``) and write the run's report in a worker."""
         doc = self.document
         if doc.project is None or not doc.records:
-            show_error(self, "No report yet", f"Run {doc.run_name} has no results: run the pipeline first "
-                       "(Pipeline > Run on all pairs) or pick a run that has.")
+            show_error(
+                self,
+                "No report yet",
+                f"Run {doc.run_name} has no results: run the pipeline first "
+                "(Pipeline > Run on all pairs) or pick a run that has.",
+            )
             return
         if doc.save_all():
-            show_error(self, "Cannot write the report", "Save the annotations first (File > Save annotations).")
+            show_error(
+                self,
+                "Cannot write the report",
+                "Save the annotations first (File > Save annotations).",
+            )
             return
         name = doc.run_name
         start = run_folder(doc.project, name) / "report"
-        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Report folder", str(start.parent))
+        folder = QtWidgets.QFileDialog.getExistingDirectory(
+            self, "Report folder", str(start.parent)
+        )
         if not folder:
             return
         target = Path(folder) / "report" if Path(folder) == start.parent else Path(folder)
         project = doc.saver.project
 
         def write(progress=None, cancel=None):
-            evaluation = evaluate_run(project, name, skip_missing=True, cancel=cancel,
-                                      progress=sub_progress(progress, 0.0, 0.3))
-            return report_run(project, evaluation, name, target, cancel=cancel,
-                              progress=sub_progress(progress, 0.3, 1.0),
-                              depth=depth_errors(project, name, evaluation))
+            evaluation = evaluate_run(
+                project,
+                name,
+                skip_missing=True,
+                cancel=cancel,
+                progress=sub_progress(progress, 0.0, 0.3),
+            )
+            return report_run(
+                project,
+                evaluation,
+                name,
+                target,
+                cancel=cancel,
+                progress=sub_progress(progress, 0.3, 1.0),
+                depth=depth_errors(project, name, evaluation),
+            )
 
         try:
             page = run_with_progress(self, "Writing the report…", write)
@@ -673,4 +816,3 @@ class ReviewPane(QtWidgets.QWidget):
         self.status.setText(text)
         self.message.emit(text)
         QtGui.QDesktopServices.openUrl(QtCore.QUrl.fromLocalFile(str(page)))
-

@@ -31,11 +31,20 @@ class PairStream(Worker):
     Pixel figures use the fast ``"distance"`` matching: the app shows counts and rates, and
     Export report scores the run again exactly as ``catenary evaluate`` does."""
 
-    pairLoaded = QtCore.Signal(str, object, object, object)  # pair id, PairRun or None, evaluation, error
+    pairLoaded = QtCore.Signal(
+        str, object, object, object
+    )  # pair id, PairRun or None, evaluation, error
 
     def __init__(self, project, name, truths, first, pair_ids=None):
-        super().__init__(load_run_results, project, name, truths, first, pixel_method="distance",
-                         pair_ids=pair_ids)
+        super().__init__(
+            load_run_results,
+            project,
+            name,
+            truths,
+            first,
+            pixel_method="distance",
+            pair_ids=pair_ids,
+        )
         self.kwargs["on_pair"] = self.pairLoaded.emit
 
 
@@ -109,9 +118,16 @@ class RunLoader(QtCore.QObject):
         self.record = record
         if pair_ids is None or name != doc.run_name:
             pair_ids = None
-            doc.set_run(name, params, {}, {}, {p.id: p.error or "failed" for p in record.pairs
-                                               if p.status == "failed"})
-        truths = {p: h.current for p, h in doc.histories.items()}  # this session's strokes, saved or not
+            doc.set_run(
+                name,
+                params,
+                {},
+                {},
+                {p.id: p.error or "failed" for p in record.pairs if p.status == "failed"},
+            )
+        truths = {
+            p: h.current for p, h in doc.histories.items()
+        }  # this session's strokes, saved or not
         first = [doc.current_pair] if doc.current_pair else []
         worker = PairStream(project, name, truths, first, pair_ids)
         generation = self._generation
@@ -139,8 +155,10 @@ class RunLoader(QtCore.QObject):
         self.pending = None
         self.runsChanged.emit()
         failed = f", {len(loaded.errors)} failed" if loaded.errors else ""
-        self.message.emit(f"Showing run {loaded.name}: {len(loaded.records)} pair(s) detected, "
-                          f"{len(loaded.evaluations)} scored{failed}")
+        self.message.emit(
+            f"Showing run {loaded.name}: {len(loaded.records)} pair(s) detected, "
+            f"{len(loaded.evaluations)} scored{failed}"
+        )
 
     def _failed(self, message: str) -> None:
         self.pending = None
@@ -164,10 +182,13 @@ class RunSelector(QtWidgets.QWidget):
         self.loader = RunLoader.of(document)
         self.combo = QtWidgets.QComboBox()
         self.combo.setSizeAdjustPolicy(
-            QtWidgets.QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon)
+            QtWidgets.QComboBox.SizeAdjustPolicy.AdjustToMinimumContentsLengthWithIcon
+        )
         self.combo.setMinimumContentsLength(18)
-        self.combo.setToolTip("The run shown (results in runs/NAME): name, date, pairs done, parameters "
-                              "that differ from TABLE 7. Pick another to show its results.")
+        self.combo.setToolTip(
+            "The run shown (results in runs/NAME): name, date, pairs done, parameters "
+            "that differ from TABLE 7. Pick another to show its results."
+        )
         self.combo.activated.connect(self._picked)
         layout = QtWidgets.QHBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -187,8 +208,9 @@ class RunSelector(QtWidgets.QWidget):
         n = len(doc.pair_ids)
         for info in runs:
             self.combo.addItem(info.label(n), info.name)
-            self.combo.setItemData(self.combo.count() - 1, _tooltip(info, n),
-                                   QtCore.Qt.ItemDataRole.ToolTipRole)
+            self.combo.setItemData(
+                self.combo.count() - 1, _tooltip(info, n), QtCore.Qt.ItemDataRole.ToolTipRole
+            )
         names = [info.name for info in runs]
         if doc.run_name not in names:
             self.combo.addItem(f"{doc.run_name} · not run yet", doc.run_name)
@@ -208,5 +230,7 @@ class RunSelector(QtWidgets.QWidget):
 def _tooltip(info: RunInfo, pairs: int) -> str:
     if info.error:
         return info.error
-    return (f"run {info.name} in {info.folder}\nmade {info.created or '(no date)'}\n"
-            f"{info.done} of {pairs} pairs done, {info.failed} failed\nparameters: {info.summary}")
+    return (
+        f"run {info.name} in {info.folder}\nmade {info.created or '(no date)'}\n"
+        f"{info.done} of {pairs} pairs done, {info.failed} failed\nparameters: {info.summary}"
+    )

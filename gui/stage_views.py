@@ -34,7 +34,9 @@ class Shown:
     """What a stage view put on the panels."""
 
     legend: str
-    colour_bar: tuple[np.ndarray, float, float, str] | None = None  # colours (N, 3) low to high, lo, hi, title
+    colour_bar: tuple[np.ndarray, float, float, str] | None = (
+        None  # colours (N, 3) low to high, lo, hi, title
+    )
     hover: Callable[[str, float, float], str] = field(default=lambda view, x, y: "")
 
 
@@ -66,7 +68,7 @@ class HoverIndex:
         if not (0 <= xi < w and 0 <= yi < h):
             return ""
         y0, x0 = max(yi - radius, 0), max(xi - radius, 0)
-        crop = self.index[y0:yi + radius + 1, x0:xi + radius + 1]
+        crop = self.index[y0 : yi + radius + 1, x0 : xi + radius + 1]
         ys, xs = np.nonzero(crop)
         if not len(ys):
             return ""
@@ -75,22 +77,33 @@ class HoverIndex:
 
 
 def _fmt(value) -> str:
-    return "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.4g}"
+    return (
+        "n/a"
+        if value is None or (isinstance(value, float) and math.isnan(value))
+        else f"{value:.4g}"
+    )
 
 
 def rejection_text(r: Rejection) -> str:
     detail = f"<br>{html.escape(r.detail)}" if r.detail else ""
-    return (f"<b>Removed: {html.escape(r.subject)} {r.subject_id}</b> by {html.escape(r.stage)}<br>"
-            f"test: {html.escape(r.test)}<br>measured {_fmt(r.measured)}, limit {_fmt(r.limit)}{detail}")
+    return (
+        f"<b>Removed: {html.escape(r.subject)} {r.subject_id}</b> by {html.escape(r.stage)}<br>"
+        f"test: {html.escape(r.test)}<br>measured {_fmt(r.measured)}, limit {_fmt(r.limit)}{detail}"
+    )
 
 
 def candidate_text(line: LineCandidate, title: str = "Candidate") -> str:
     thick = float(np.median(line.thickness_px)) if len(line.thickness_px) else float("nan")
-    sources = ("" if tuple(line.source_ids) == (line.id,)
-               else f"<br>made of 2D candidates {', '.join(map(str, line.source_ids))}")
-    return (f"<b>{title} {line.id}</b>: length {line.length_px:.0f} px, "
-            f"median thickness {_fmt(thick)} px, border fit MSE "
-            f"{_fmt(line.fit1.mse)} / {_fmt(line.fit2.mse)} px²{sources}")
+    sources = (
+        ""
+        if tuple(line.source_ids) == (line.id,)
+        else f"<br>made of 2D candidates {', '.join(map(str, line.source_ids))}"
+    )
+    return (
+        f"<b>{title} {line.id}</b>: length {line.length_px:.0f} px, "
+        f"median thickness {_fmt(thick)} px, border fit MSE "
+        f"{_fmt(line.fit1.mse)} / {_fmt(line.fit2.mse)} px²{sources}"
+    )
 
 
 def _layer(panel: ImagePanel, picture: np.ndarray) -> None:
@@ -131,7 +144,11 @@ class StageView:
 
 
 class PreprocessingView(StageView):
-    title, short, stage = "Pre-processing: enhanced lightness G", "Pre-processing: enhanced G", "pre-processing"
+    title, short, stage = (
+        "Pre-processing: enhanced lightness G",
+        "Pre-processing: enhanced G",
+        "pre-processing",
+    )
 
     def show(self, left, right, result):
         pre = result.preprocessing
@@ -140,15 +157,25 @@ class PreprocessingView(StageView):
 
         def hover(view, x, y):
             at = _pixel(g, x, y) if view == "left" else None
-            return f"G = {float(g[at]):.1f} (L* = {float(pre.left_lightness[at]):.1f})" if (
-                at and pre.left_lightness is not None) else (f"G = {float(g[at]):.1f}" if at else "")
+            return (
+                f"G = {float(g[at]):.1f} (L* = {float(pre.left_lightness[at]):.1f})"
+                if (at and pre.left_lightness is not None)
+                else (f"G = {float(g[at]):.1f}" if at else "")
+            )
 
-        return Shown("The enhanced lightness G of the left view (eq. 28-30, gains A and B), "
-                     "stretched for display: energy lines should stand out from the sky.", hover=hover)
+        return Shown(
+            "The enhanced lightness G of the left view (eq. 28-30, gains A and B), "
+            "stretched for display: energy lines should stand out from the sky.",
+            hover=hover,
+        )
 
 
 class EdgesView(StageView):
-    title, short, stage = "Feature extraction: edges and thresholds", "Features: edges, thresholds", "feature extraction"
+    title, short, stage = (
+        "Feature extraction: edges and thresholds",
+        "Features: edges, thresholds",
+        "feature extraction",
+    )
 
     def show(self, left, right, result):
         f = result.features
@@ -160,18 +187,32 @@ class EdgesView(StageView):
             if not at:
                 return ""
             m = float(magnitude[at])
-            where = ("above the high threshold" if m >= f.threshold_high else
-                     "between the thresholds" if m >= f.threshold_low else "below the low threshold")
-            state = ("an edge kept in E_filtered" if f.edge_map[at] else
-                     "an edge in a component below MinCCSize" if f.removed_small_initial[at] else
-                     "an edge removed by the direction cut" if f.edge_map_initial[at] else "not an edge")
+            where = (
+                "above the high threshold"
+                if m >= f.threshold_high
+                else "between the thresholds"
+                if m >= f.threshold_low
+                else "below the low threshold"
+            )
+            state = (
+                "an edge kept in E_filtered"
+                if f.edge_map[at]
+                else "an edge in a component below MinCCSize"
+                if f.removed_small_initial[at]
+                else "an edge removed by the direction cut"
+                if f.edge_map_initial[at]
+                else "not an edge"
+            )
             return f"gradient magnitude {m:.4g}, {where}: {state}"
 
         n = int(np.count_nonzero(f.edge_map))
-        return Shown(f"Canny with p-tile thresholds (eq. 31-32): high {f.threshold_high:.4g}, low "
-                     f"{f.threshold_low:.4g}. <span style='color:#ffe628'>■</span> E_filtered ({n} px), "
-                     f"<span style='color:#f03c3c'>■</span> components below MinCCSize, "
-                     f"<span style='color:#968c3c'>■</span> other Canny edges.", hover=hover)
+        return Shown(
+            f"Canny with p-tile thresholds (eq. 31-32): high {f.threshold_high:.4g}, low "
+            f"{f.threshold_low:.4g}. <span style='color:#ffe628'>■</span> E_filtered ({n} px), "
+            f"<span style='color:#f03c3c'>■</span> components below MinCCSize, "
+            f"<span style='color:#968c3c'>■</span> other Canny edges.",
+            hover=hover,
+        )
 
 
 class ComponentsView(StageView):
@@ -179,15 +220,24 @@ class ComponentsView(StageView):
 
     def __init__(self, after_cut: bool):
         self.after_cut = after_cut
-        self.title = ("Feature extraction: components after the direction cut" if after_cut else
-                      "Feature extraction: components before the direction cut")
-        self.short = "Features: components after cut" if after_cut else "Features: components before cut"
+        self.title = (
+            "Feature extraction: components after the direction cut"
+            if after_cut
+            else "Feature extraction: components before the direction cut"
+        )
+        self.short = (
+            "Features: components after cut" if after_cut else "Features: components before cut"
+        )
 
     def show(self, left, right, result):
         f = result.features
         labels = np.asarray(f.labels if self.after_cut else f.labels_initial)
         cut = np.asarray(f.cut_points).reshape(-1, 2)
-        shown = f if self.after_cut else types.SimpleNamespace(labels=labels, cut_points=np.zeros((0, 2)))
+        shown = (
+            f
+            if self.after_cut
+            else types.SimpleNamespace(labels=labels, cut_points=np.zeros((0, 2)))
+        )
         _layer(left, overlays.components_overlay(result.preprocessing.left_rgb, shown))
         sizes = np.bincount(labels.ravel().astype(np.int64))
         index = HoverIndex(labels.shape)
@@ -195,11 +245,18 @@ class ComponentsView(StageView):
             changes = np.asarray(f.cut_changes).ravel()
             for k, point in enumerate(cut):
                 change = changes[k] if k < len(changes) else float("nan")
-                rule = "at a bifurcation" if k < len(f.cut_at_bifurcation) and f.cut_at_bifurcation[k] else "on a chain"
+                rule = (
+                    "at a bifurcation"
+                    if k < len(f.cut_at_bifurcation) and f.cut_at_bifurcation[k]
+                    else "on a chain"
+                )
                 degrees = math.degrees(change) if np.isfinite(change) else float("nan")
-                index.add_pixels(point[None], f"<b>Cut point</b> {rule}: direction change "
-                                              f"{_fmt(degrees)}° (MaxDirectionChange "
-                                              f"{_fmt(math.degrees(result.params.max_direction_change))}°)")
+                index.add_pixels(
+                    point[None],
+                    f"<b>Cut point</b> {rule}: direction change "
+                    f"{_fmt(degrees)}° (MaxDirectionChange "
+                    f"{_fmt(math.degrees(result.params.max_direction_change))}°)",
+                )
 
         def hover(view, x, y):
             if view != "left":
@@ -217,7 +274,9 @@ class ComponentsView(StageView):
         points)."""
         if record.evidence is None:
             return None
-        labels = np.asarray(record.evidence.labels if self.after_cut else record.evidence.labels_initial)
+        labels = np.asarray(
+            record.evidence.labels if self.after_cut else record.evidence.labels_initial
+        )
         shown = types.SimpleNamespace(labels=labels, cut_points=np.zeros((0, 2)))
         _layer(left, overlays.components_overlay(rgb, shown))
         sizes = np.bincount(labels.ravel().astype(np.int64))
@@ -229,17 +288,24 @@ class ComponentsView(StageView):
             return f"component {int(labels[at])}: {int(sizes[int(labels[at])])} px"
 
         when = "after" if self.after_cut else "before"
-        return Shown(f"{int(labels.max(initial=0))} components of at least MinCCSize "
-                     f"px {when} the direction cut, from the stored run record.", hover=hover)
+        return Shown(
+            f"{int(labels.max(initial=0))} components of at least MinCCSize "
+            f"px {when} the direction cut, from the stored run record.",
+            hover=hover,
+        )
 
     def _legend(self, f, labels, cut) -> str:
         n = int(labels.max(initial=0))
         if self.after_cut:
-            legend = (f"{n} components after cutting at {len(cut)} cut points (<span "
-                      "style='color:#ff40ff'>○</span>, hover for the direction change); pieces "
-                      f"below MinCCSize removed ({int(np.count_nonzero(f.removed_small_cut))} px).")
+            legend = (
+                f"{n} components after cutting at {len(cut)} cut points (<span "
+                "style='color:#ff40ff'>○</span>, hover for the direction change); pieces "
+                f"below MinCCSize removed ({int(np.count_nonzero(f.removed_small_cut))} px)."
+            )
         else:
-            legend = f"{n} components of at least MinCCSize px, before the direction cut (Fig. 74-77)."
+            legend = (
+                f"{n} components of at least MinCCSize px, before the direction cut (Fig. 74-77)."
+            )
         return legend
 
 
@@ -247,11 +313,24 @@ class LinesView(StageView):
     """A line stage's picture (kept green or one colour per line, removed red) with reasons on
     hover."""
 
-    def __init__(self, title, short, stage, kept_of, removed_of=None, rejections_of=None, explain="",
-                 distinct=False, previous_of=None, noun="line"):
+    def __init__(
+        self,
+        title,
+        short,
+        stage,
+        kept_of,
+        removed_of=None,
+        rejections_of=None,
+        explain="",
+        distinct=False,
+        previous_of=None,
+        noun="line",
+    ):
         self.title, self.short, self.stage, self.noun = title, short, stage, noun
         self._kept_of, self._removed_of, self._rejections_of = kept_of, removed_of, rejections_of
-        self._previous_of = previous_of  # the lines before this stage: pixels it added are highlighted
+        self._previous_of = (
+            previous_of  # the lines before this stage: pixels it added are highlighted
+        )
         self.explain, self.distinct = explain, distinct
 
     def show(self, left, right, result):
@@ -259,9 +338,17 @@ class LinesView(StageView):
         kept = tuple(self._kept_of(result))
         removed = tuple(self._removed_of(result)) if self._removed_of else ()
         rejections = tuple(self._rejections_of(result)) if self._rejections_of else ()
-        _layer(left, overlays.lines_overlay(result.preprocessing.left_rgb, kept, removed,
-                                            [r for r in rejections if r.subject != "candidate"],
-                                            title=self.title, distinct=self.distinct))
+        _layer(
+            left,
+            overlays.lines_overlay(
+                result.preprocessing.left_rgb,
+                kept,
+                removed,
+                [r for r in rejections if r.subject != "candidate"],
+                title=self.title,
+                distinct=self.distinct,
+            ),
+        )
         index = HoverIndex(shape)
         by_candidate = {r.subject_id: r for r in rejections if r.subject == "candidate"}
         for r in rejections:
@@ -270,7 +357,11 @@ class LinesView(StageView):
         instance = lines_to_instance_mask(removed, shape)
         for k, line in enumerate(removed, start=1):
             reason = by_candidate.get(line.id)
-            head = rejection_text(reason) if reason is not None else f"<b>Removed: candidate {line.id}</b>"
+            head = (
+                rejection_text(reason)
+                if reason is not None
+                else f"<b>Removed: candidate {line.id}</b>"
+            )
             index.add_mask(instance == k, head + "<br>" + candidate_text(line))
         instance = lines_to_instance_mask(kept, shape)
         for k, line in enumerate(kept, start=1):
@@ -284,13 +375,21 @@ class LinesView(StageView):
             left.set_raster(GROWN_LAYER, rgba, z=11, tiled=False)
             added = f", <span style='color:#ffffff'>■</span> {int(new.sum())} px added by growing"
         others = len([r for r in rejections if r.subject != "candidate"])
-        parts = [f"{len(kept)} {self.noun}(s)" + (" kept <span style='color:#3cdc5a'>■</span>" if not self.distinct else "")
-                 + added]
+        parts = [
+            f"{len(kept)} {self.noun}(s)"
+            + (" kept <span style='color:#3cdc5a'>■</span>" if not self.distinct else "")
+            + added
+        ]
         if removed:
             parts.append(f"{len(removed)} removed <span style='color:#f03c3c'>■</span>")
         if others:
             parts.append(f"{others} components rejected <span style='color:#963232'>■</span>")
-        legend = ", ".join(parts) + ". " + (self.explain + " " if self.explain else "") + "Hover for the test and values."
+        legend = (
+            ", ".join(parts)
+            + ". "
+            + (self.explain + " " if self.explain else "")
+            + "Hover for the test and values."
+        )
         return Shown(legend, hover=lambda view, x, y: index.lookup(x, y) if view == "left" else "")
 
     def show_record(self, left, rgb, record):
@@ -303,23 +402,36 @@ class LinesView(StageView):
         index = HoverIndex(shape)
         for r in stage.rejections:
             px = np.asarray(r.pixels).reshape(-1, 2)
-            inside = (px[:, 0] >= 0) & (px[:, 0] < shape[1]) & (px[:, 1] >= 0) & (px[:, 1] < shape[0])
+            inside = (
+                (px[:, 0] >= 0) & (px[:, 0] < shape[1]) & (px[:, 1] >= 0) & (px[:, 1] < shape[0])
+            )
             out[px[inside, 1], px[inside, 0]] = (150, 50, 50)
             index.add_pixels(px[inside], rejection_text(r))
         colours = overlays.label_colours(len(stage.detections))
         for k, d in enumerate(stage.detections, start=1):
             mask = d.mask(shape)
             out[mask] = tuple(int(c) for c in colours[k]) if self.distinct else overlays.KEPT_RGB
-            sources = ("" if d.source_ids == (d.id,)
-                       else f", made of 2D candidates {', '.join(map(str, d.source_ids))}")
-            index.add_mask(mask, f"<b>{self.noun.capitalize()} {d.id}</b>: {d.pixels.size} px{sources}")
+            sources = (
+                ""
+                if d.source_ids == (d.id,)
+                else f", made of 2D candidates {', '.join(map(str, d.source_ids))}"
+            )
+            index.add_mask(
+                mask, f"<b>{self.noun.capitalize()} {d.id}</b>: {d.pixels.size} px{sources}"
+            )
         _layer(left, out)
         removed = len(stage.rejections)
-        legend = (f"{len(stage.detections)} {self.noun}(s)" + (", " if removed else "")
-                  + (f"{removed} removed or rejected <span style='color:#963232'>■</span>"
-                     if removed else "")
-                  + ". From the stored run record (pixels and rejections); run this pair "
-                    "(F5) for borders and measurements. Hover for the test and values.")
+        legend = (
+            f"{len(stage.detections)} {self.noun}(s)"
+            + (", " if removed else "")
+            + (
+                f"{removed} removed or rejected <span style='color:#963232'>■</span>"
+                if removed
+                else ""
+            )
+            + ". From the stored run record (pixels and rejections); run this pair "
+            "(F5) for borders and measurements. Hover for the test and values."
+        )
         return Shown(legend, hover=lambda view, x, y: index.lookup(x, y) if view == "left" else "")
 
 
@@ -336,16 +448,31 @@ class DisparityView(StageView):
             at = _pixel(disparity, x, y) if view == "left" else None
             if not at:
                 return ""
-            state = "valid (passed the left-right check)" if d.valid[at] else "invalid (failed the left-right check)"
-            return (f"disparity {_fmt(float(disparity[at]))} px from the {int(d.window[at])} "
-                    f"px window, {state}; Z = {_fmt(float(depth[at]))} {d.unit}")
+            state = (
+                "valid (passed the left-right check)"
+                if d.valid[at]
+                else "invalid (failed the left-right check)"
+            )
+            return (
+                f"disparity {_fmt(float(disparity[at]))} px from the {int(d.window[at])} "
+                f"px window, {state}; Z = {_fmt(float(depth[at]))} {d.unit}"
+            )
 
-        valid = ", ".join(f"{w} px: {v:.0%}" for w, v in zip(d.window_sizes, d.valid_fraction, strict=True))
-        return Shown(f"Disparity of the left view ({d.matcher}, 0 to {d.max_disparity} px); "
-                     f"<span style='color:#5a5a5a'>■</span> pixels that failed the left-right check. "
-                     f"Valid per window: {valid}.",
-                     colour_bar=(_bar(0.0, float(d.max_disparity)), 0.0, float(d.max_disparity), "disparity (px)"),
-                     hover=hover)
+        valid = ", ".join(
+            f"{w} px: {v:.0%}" for w, v in zip(d.window_sizes, d.valid_fraction, strict=True)
+        )
+        return Shown(
+            f"Disparity of the left view ({d.matcher}, 0 to {d.max_disparity} px); "
+            f"<span style='color:#5a5a5a'>■</span> pixels that failed the left-right check. "
+            f"Valid per window: {valid}.",
+            colour_bar=(
+                _bar(0.0, float(d.max_disparity)),
+                0.0,
+                float(d.max_disparity),
+                "disparity (px)",
+            ),
+            hover=hover,
+        )
 
 
 class FinalLinesView(StageView):
@@ -362,13 +489,18 @@ class FinalLinesView(StageView):
         for k, line in enumerate(lines, start=1):
             depth = np.asarray(line.depth_m, np.float64)
             med = float(np.nanmedian(depth)) if np.isfinite(depth).any() else float("nan")
-            index.add_mask(instance == k, f"<b>Energy line {line.id}</b>: median depth {_fmt(med)} m, nearest "
-                                          f"{_fmt(line.nearest_distance_m)} m, diameter ≈ {_fmt(line.diameter_cm)} cm, "
-                                          f"{len(depth)} centre points")
-        return Shown(f"{len(lines)} energy line(s) coloured by depth, nearest red (Figure 100). "
-                     "Hover a line for its depth and diameter.",
-                     colour_bar=(_bar(lo, hi, reverse=True), lo, hi, "depth (m)"),
-                     hover=lambda view, x, y: index.lookup(x, y, 4) if view == "left" else "")
+            index.add_mask(
+                instance == k,
+                f"<b>Energy line {line.id}</b>: median depth {_fmt(med)} m, nearest "
+                f"{_fmt(line.nearest_distance_m)} m, diameter ≈ {_fmt(line.diameter_cm)} cm, "
+                f"{len(depth)} centre points",
+            )
+        return Shown(
+            f"{len(lines)} energy line(s) coloured by depth, nearest red (Figure 100). "
+            "Hover a line for its depth and diameter.",
+            colour_bar=(_bar(lo, hi, reverse=True), lo, hi, "depth (m)"),
+            hover=lambda view, x, y: index.lookup(x, y, 4) if view == "left" else "",
+        )
 
 
 def stage_views() -> list[StageView]:
@@ -378,17 +510,47 @@ def stage_views() -> list[StageView]:
         EdgesView(),
         ComponentsView(after_cut=False),
         ComponentsView(after_cut=True),
-        LinesView("2D detection: candidates and rejections", "2D detection: candidates", "2D detection",
-                  lambda r: r.detection_2d.candidates, None, lambda r: r.detection_2d.rejections,
-                  "Components that failed a 3.2.3 test are dark red.", noun="candidate"),
+        LinesView(
+            "2D detection: candidates and rejections",
+            "2D detection: candidates",
+            "2D detection",
+            lambda r: r.detection_2d.candidates,
+            None,
+            lambda r: r.detection_2d.rejections,
+            "Components that failed a 3.2.3 test are dark red.",
+            noun="candidate",
+        ),
         DisparityView(),
-        LinesView("3D filtering: kept and removed", "3D filtering: kept, removed", "3D filtering",
-                  lambda r: r.filtering_3d.kept, lambda r: r.filtering_3d.removed, lambda r: r.filtering_3d.rejections,
-                  "Tests of 3.2.5: expected depth and 3D thickness.", noun="candidate"),
-        LinesView("Merging: merged lines", "Merging: merged lines", "merging", lambda r: r.merging.lines, None,
-                  lambda r: r.merging.rejections, "One colour per line (3.2.6).", distinct=True),
-        LinesView("Growing: grown lines", "Growing: grown lines", "growing", lambda r: r.growing.lines, None,
-                  lambda r: r.growing.rejections, "One colour per line (3.2.7).", distinct=True,
-                  previous_of=lambda r: r.merging.lines),
+        LinesView(
+            "3D filtering: kept and removed",
+            "3D filtering: kept, removed",
+            "3D filtering",
+            lambda r: r.filtering_3d.kept,
+            lambda r: r.filtering_3d.removed,
+            lambda r: r.filtering_3d.rejections,
+            "Tests of 3.2.5: expected depth and 3D thickness.",
+            noun="candidate",
+        ),
+        LinesView(
+            "Merging: merged lines",
+            "Merging: merged lines",
+            "merging",
+            lambda r: r.merging.lines,
+            None,
+            lambda r: r.merging.rejections,
+            "One colour per line (3.2.6).",
+            distinct=True,
+        ),
+        LinesView(
+            "Growing: grown lines",
+            "Growing: grown lines",
+            "growing",
+            lambda r: r.growing.lines,
+            None,
+            lambda r: r.growing.rejections,
+            "One colour per line (3.2.7).",
+            distinct=True,
+            previous_of=lambda r: r.merging.lines,
+        ),
         FinalLinesView(),
     ]

@@ -46,9 +46,15 @@ def propose_line(line: LineInstance, left, right, max_disparity: int, progress=N
     parts = chains(line.strokes)
     out = []
     for k, (points, width) in enumerate(parts):
-        proposal = propose_right(points, left, right, max_disparity, width,
-                                 progress=sub_progress(progress, k / len(parts), (k + 1) / len(parts)),
-                                 cancel=cancel)
+        proposal = propose_right(
+            points,
+            left,
+            right,
+            max_disparity,
+            width,
+            progress=sub_progress(progress, k / len(parts), (k + 1) / len(parts)),
+            cancel=cancel,
+        )
         out.append(proposal.stroke(width))
     return tuple(out)
 
@@ -67,10 +73,13 @@ class RightView(QtCore.QObject):
         self._points: list[tuple[float, float]] = []
         self._tool: str | None = None  # the right-view tool of the stroke in progress
         self.propose_button = QtWidgets.QPushButton(
-            "Propose right view", toolTip="Find the selected line in the right view along the same rows "
-                                          "(stereo truth: gives its true depth); Undo rejects it")
-        self.clear_button = QtWidgets.QPushButton("Clear right", toolTip="Remove the selected line's "
-                                                                         "right-view strokes")
+            "Propose right view",
+            toolTip="Find the selected line in the right view along the same rows "
+            "(stereo truth: gives its true depth); Undo rejects it",
+        )
+        self.clear_button = QtWidgets.QPushButton(
+            "Clear right", toolTip="Remove the selected line's right-view strokes"
+        )
         self.cancel_button = QtWidgets.QPushButton("Cancel", toolTip="Stop the proposal")
         self.cancel_button.hide()
         self.propose_button.clicked.connect(self.propose)
@@ -89,25 +98,32 @@ class RightView(QtCore.QObject):
         path = QtGui.QPainterPath()
         line = truth.line(line_id) if truth is not None and line_id in truth.line_ids else None
         width = 1.0
-        for stroke in (line.right_strokes if line is not None else ()):
+        for stroke in line.right_strokes if line is not None else ():
             pts = stroke.points
             path.moveTo(*pts[0])
             for x, y in pts[1:]:
                 path.lineTo(x, y)
             width = stroke.width
-        pen = QtGui.QPen(QtGui.QColor(line.color if line is not None else "#ffffff"), max(width, 1.0))
+        pen = QtGui.QPen(
+            QtGui.QColor(line.color if line is not None else "#ffffff"), max(width, 1.0)
+        )
         pen.setCapStyle(QtCore.Qt.PenCapStyle.RoundCap)
         self.item.setPen(pen)
         self.item.setPath(path)
         has_left = line is not None and any(s.kind != "erase" for s in line.strokes)
         self.propose_button.setEnabled(has_left and not self.slot.busy)
-        self.clear_button.setEnabled(line is not None and bool(line.right_strokes) and not self.slot.busy)
+        self.clear_button.setEnabled(
+            line is not None and bool(line.right_strokes) and not self.slot.busy
+        )
         if line is None:
             self.status.setText("")
         else:
             n = sum(len(s.points) for s in line.right_strokes)
-            self.status.setText(f"Right view: {len(line.right_strokes)} stroke(s), {n} points" if n
-                                else "Right view: not marked")
+            self.status.setText(
+                f"Right view: {len(line.right_strokes)} stroke(s), {n} points"
+                if n
+                else "Right view: not marked"
+            )
 
     # ------------------------------------------------------------------ actions
     def propose(self) -> None:
@@ -120,8 +136,12 @@ class RightView(QtCore.QObject):
 
             left, right = pane.document.images(pane.pair_id)
             calibration = pane.document.project.calibration()
-            dmax = max_disparity_for(calibration.cropped_Q(), calibration.unit,
-                                     Parameters().min_working_distance, left.shape[1])
+            dmax = max_disparity_for(
+                calibration.cropped_Q(),
+                calibration.unit,
+                Parameters().min_working_distance,
+                left.shape[1],
+            )
         except CatenaryError as exc:
             QtWidgets.QMessageBox.warning(pane, "Propose right view", str(exc))
             return
@@ -129,7 +149,9 @@ class RightView(QtCore.QObject):
         worker = Worker(propose_line, line, left, right, dmax, label="propose right view")
         worker.progressed.connect(lambda f, m: pane.message.emit(f"{m} ({f:.0%})"))
         worker.succeeded.connect(lambda strokes: self._proposed(pair_id, line.id, strokes))
-        worker.failed.connect(lambda text: QtWidgets.QMessageBox.warning(pane, "Propose right view", text))
+        worker.failed.connect(
+            lambda text: QtWidgets.QMessageBox.warning(pane, "Propose right view", text)
+        )
         worker.cancelled.connect(lambda: pane.message.emit("Right-view proposal cancelled"))
         self.slot.start(worker)
 
@@ -138,20 +160,30 @@ class RightView(QtCore.QObject):
         truth = pane.document.truth(pair_id)
         if line_id not in truth.line_ids:
             return  # the line was deleted meanwhile
-        pane.document.edit(pair_id, truth.with_right_strokes(line_id, strokes), None,
-                           label=f"proposed right view of line {line_id}")
+        pane.document.edit(
+            pair_id,
+            truth.with_right_strokes(line_id, strokes),
+            None,
+            label=f"proposed right view of line {line_id}",
+        )
         if pane.view.mode != "both":
             pane.view.set_mode("both")
-        pane.message.emit(f"Line {line_id} proposed in the right view: Ctrl+Z rejects it, "
-                          "or clear it and brush it in the right view")
+        pane.message.emit(
+            f"Line {line_id} proposed in the right view: Ctrl+Z rejects it, "
+            "or clear it and brush it in the right view"
+        )
 
     def clear(self) -> None:
         pane = self.pane
         if pane.pair_id is None or pane.active_line is None:
             return
         truth = pane.document.truth(pane.pair_id)
-        pane.document.edit(pane.pair_id, truth.with_right_strokes(pane.active_line, ()), None,
-                           label=f"cleared right view of line {pane.active_line}")
+        pane.document.edit(
+            pane.pair_id,
+            truth.with_right_strokes(pane.active_line, ()),
+            None,
+            label=f"cleared right view of line {pane.active_line}",
+        )
 
     def _busy(self, busy: bool) -> None:
         self.cancel_button.setVisible(busy)
@@ -162,8 +194,10 @@ class RightView(QtCore.QObject):
         """Brush and eraser start a drag; the polyline adds a vertex (a double click ends it)."""
         tool = self.pane.tool
         if self.pane.active_line is None or tool not in ("brush", "polyline", "eraser", "edit"):
-            self.pane.message.emit("Select a line and the brush, polyline, eraser or edit tool to mark "
-                                   "it in the right view")
+            self.pane.message.emit(
+                "Select a line and the brush, polyline, eraser or edit tool to mark "
+                "it in the right view"
+            )
             return True
         if tool == "edit":
             self._tool, self._points = tool, [(x, y)]
@@ -272,15 +306,23 @@ class RightView(QtCore.QObject):
             self.refresh()
             return
         truth = pane.document.truth(pane.pair_id)
-        pane.document.edit(pane.pair_id, truth.with_right_strokes(pane.active_line, moved), None,
-                           label=f"right-view drag on line {pane.active_line}")
+        pane.document.edit(
+            pane.pair_id,
+            truth.with_right_strokes(pane.active_line, moved),
+            None,
+            label=f"right-view drag on line {pane.active_line}",
+        )
 
     def _add(self, stroke: Stroke, what: str) -> None:
         pane = self.pane
         truth = pane.document.truth(pane.pair_id)
         if pane.active_line in truth.line_ids:
-            pane.document.edit(pane.pair_id, truth.with_right_stroke(pane.active_line, stroke), None,
-                               label=f"right-view {what} on line {pane.active_line}")
+            pane.document.edit(
+                pane.pair_id,
+                truth.with_right_stroke(pane.active_line, stroke),
+                None,
+                label=f"right-view {what} on line {pane.active_line}",
+            )
 
     def _erase(self, path: np.ndarray, radius: float) -> None:
         """Cut the selected line's right strokes where the eraser passed (one undo step)."""
@@ -293,16 +335,21 @@ class RightView(QtCore.QObject):
         if kept == line.right_strokes:
             self.refresh()
             return
-        pane.document.edit(pane.pair_id, truth.with_right_strokes(line.id, kept), None,
-                           label=f"right-view eraser stroke on line {line.id}")
+        pane.document.edit(
+            pane.pair_id,
+            truth.with_right_strokes(line.id, kept),
+            None,
+            label=f"right-view eraser stroke on line {line.id}",
+        )
 
 
 DRAG_SIGMA_PX = 25.0
 """How far along the wire an Edit drag in the right view reaches (Gaussian falloff, image px)."""
 
 
-def drag_along_rows(strokes, grab: tuple[float, float], dx: float,
-                    sigma: float = DRAG_SIGMA_PX) -> tuple[Stroke, ...]:
+def drag_along_rows(
+    strokes, grab: tuple[float, float], dx: float, sigma: float = DRAG_SIGMA_PX
+) -> tuple[Stroke, ...]:
     """``strokes`` with their points moved ``dx`` along their rows, fully at ``grab`` and less with
     distance (Gaussian, ``sigma`` px): a rectified right-view wire stays on the rows of the left
     one, so only its disparity is dragged (section 3.2.4). Unmoved strokes stay as they are."""
@@ -310,7 +357,7 @@ def drag_along_rows(strokes, grab: tuple[float, float], dx: float,
     gx, gy = grab
     for stroke in strokes:
         p = np.asarray(stroke.points, np.float64).reshape(-1, 2)
-        weight = np.exp(-((p[:, 0] - gx) ** 2 + (p[:, 1] - gy) ** 2) / (2.0 * sigma ** 2))
+        weight = np.exp(-((p[:, 0] - gx) ** 2 + (p[:, 1] - gy) ** 2) / (2.0 * sigma**2))
         shift = dx * weight
         if not np.any(np.abs(shift) >= 0.01):
             out.append(stroke)

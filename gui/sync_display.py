@@ -52,12 +52,16 @@ class SyncPaneDisplay:
         self.open_button.clicked.connect(self.open_footage_dialog)
         self.mode_combo = QtWidgets.QComboBox()
         self.mode_combo.addItems(["Raw", "Rectified"])
-        self.mode_combo.setToolTip("Raw frames, or undistorted and rectified with the calibration (V)")
+        self.mode_combo.setToolTip(
+            "Raw frames, or undistorted and rectified with the calibration (V)"
+        )
         self.mode_combo.currentIndexChanged.connect(self._mode_changed)
         self.layout_combo = QtWidgets.QComboBox()
         self.layout_combo.addItems([name.capitalize() for name in LAYOUTS])
-        self.layout_combo.setToolTip("Side by side, or both views overlaid (B). In an overlay, click sets the "
-                                     "left point and Shift+click the right one.")
+        self.layout_combo.setToolTip(
+            "Side by side, or both views overlaid (B). In an overlay, click sets the "
+            "left point and Shift+click the right one."
+        )
         self.layout_combo.currentIndexChanged.connect(self._layout_changed)
         self.blend_slider = QtWidgets.QSlider(QtCore.Qt.Orientation.Horizontal)
         self.blend_slider.setRange(0, 100)
@@ -67,20 +71,32 @@ class SyncPaneDisplay:
         self.blend_slider.valueChanged.connect(self.refresh)
         self.guides_check = QtWidgets.QCheckBox("Row guides")
         self.guides_check.setChecked(True)
-        self.guides_check.setToolTip(f"Horizontal lines every {GUIDE_SPACING} px: matching features of a "
-                                     "rectified, synchronised pair lie on the same row (R)")
+        self.guides_check.setToolTip(
+            f"Horizontal lines every {GUIDE_SPACING} px: matching features of a "
+            "rectified, synchronised pair lie on the same row (R)"
+        )
         self.guides_check.toggled.connect(self.view.set_guides_visible)
         self.lock_check = QtWidgets.QCheckBox("Lock offset")
         self.lock_check.setToolTip("Step both streams together, keeping right − left (K)")
         self.lock_check.toggled.connect(self._lock_toggled)
         self.follow_check = QtWidgets.QCheckBox("Follow model")
-        self.follow_check.setToolTip("Stepping the left stream moves the right one to the model's match (Shift+P)")
+        self.follow_check.setToolTip(
+            "Stepping the left stream moves the right one to the model's match (Shift+P)"
+        )
         self.follow_check.toggled.connect(self._follow_toggled)
         self.keys_button = QtWidgets.QToolButton(text="Keys")
         self.keys_button.setToolTip("\n".join(f"{k}: {what}" for k, what in KEYS))
         self.keys_button.clicked.connect(self.show_keys)
-        for w in (self.open_button, QtWidgets.QLabel("Display"), self.mode_combo, self.layout_combo,
-                  self.blend_slider, self.guides_check, self.lock_check, self.follow_check):
+        for w in (
+            self.open_button,
+            QtWidgets.QLabel("Display"),
+            self.mode_combo,
+            self.layout_combo,
+            self.blend_slider,
+            self.guides_check,
+            self.lock_check,
+            self.follow_check,
+        ):
             bar.addWidget(w)
         bar.addStretch(1)
         self.export_button = QtWidgets.QPushButton("Export pairs… (Ctrl+E)")
@@ -97,20 +113,31 @@ class SyncPaneDisplay:
             row = QtWidgets.QHBoxLayout(box)
             row.setContentsMargins(6, 2, 6, 2)
             for n in (-10, -1):
-                row.addWidget(self._step_button(view, n, f"Shift+{keys[0]}" if n == -10 else keys[0]))
+                row.addWidget(
+                    self._step_button(view, n, f"Shift+{keys[0]}" if n == -10 else keys[0])
+                )
             spin = QtWidgets.QSpinBox(minimum=0, maximum=0)
             spin.setKeyboardTracking(False)
-            spin.setToolTip(f"{view} frame: type a number and Enter to jump " f"(G{'' if view == 'left' else ' with Shift'})")
+            spin.setToolTip(
+                f"{view} frame: type a number and Enter to jump "
+                f"(G{'' if view == 'left' else ' with Shift'})"
+            )
             spin.valueChanged.connect(lambda value, v=view: self.jump(v, value))
             spin.editingFinished.connect(self._spin_done)
             spin.setMinimumWidth(64)
             spin.setMaximumWidth(90)
             row.addWidget(spin)
             for n in (1, 10):
-                row.addWidget(self._step_button(view, n, f"Shift+{keys[1]}" if n == 10 else keys[1]))
+                row.addWidget(
+                    self._step_button(view, n, f"Shift+{keys[1]}" if n == 10 else keys[1])
+                )
             label = QtWidgets.QLabel("")
-            label.setMinimumWidth(40)  # elided by the layout on narrow screens (1280 px wide must fit)
-            label.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
+            label.setMinimumWidth(
+                40
+            )  # elided by the layout on narrow screens (1280 px wide must fit)
+            label.setSizePolicy(
+                QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred
+            )
             row.addWidget(label, 1)
             self.spins[view], self.time_labels[view] = spin, label
             steps.addWidget(box, 1)
@@ -136,8 +163,10 @@ class SyncPaneDisplay:
 
         self.info = QtWidgets.QLabel("Open two streams to start (video files or image folders).")
         self.info.setWordWrap(True)
-        self.measure = QtWidgets.QLabel("Click a feature in the left view and the same feature in the right "
-                                        "view to measure the row difference, disparity and depth.")
+        self.measure = QtWidgets.QLabel(
+            "Click a feature in the left view and the same feature in the right "
+            "view to measure the row difference, disparity and depth."
+        )
         self.measure.setWordWrap(True)
         self.measure.setStyleSheet("color: #555")
         self.open_progress = QtWidgets.QProgressBar()
@@ -193,7 +222,12 @@ class SyncPaneDisplay:
 
         def action(name: str, keys, slot) -> None:
             act = QtGui.QAction(name, self)
-            act.setShortcuts([QtGui.QKeySequence(k) for k in (keys if isinstance(keys, (list, tuple)) else [keys])])
+            act.setShortcuts(
+                [
+                    QtGui.QKeySequence(k)
+                    for k in (keys if isinstance(keys, (list, tuple)) else [keys])
+                ]
+            )
             act.setShortcutContext(QtCore.Qt.ShortcutContext.WidgetWithChildrenShortcut)
             act.setAutoRepeat(True)
             act.triggered.connect(slot)
@@ -215,14 +249,23 @@ class SyncPaneDisplay:
         action("follow", "Shift+P", self.follow_check.toggle)
         action("match", "P", self.go_to_match)
         action("mark anchor", "M", self.mark_anchor)
-        action("delete anchor", [QtGui.QKeySequence.StandardKey.Delete, "Backspace"], self._delete_selected)
+        action(
+            "delete anchor",
+            [QtGui.QKeySequence.StandardKey.Delete, "Backspace"],
+            self._delete_selected,
+        )
         action("next unsure", "O", self.next_unsure)
         if self.document is None:  # in the main window its Edit menu's undo / redo call the pane's
             action("undo", QtGui.QKeySequence.StandardKey.Undo, self.undo)
             action("redo", [QtGui.QKeySequence.StandardKey.Redo, "Ctrl+Shift+Z"], self.redo)
         action("raw/rectified", "V", self.toggle_rectified)
-        action("layout", "B", lambda: self.layout_combo.setCurrentIndex(
-            (self.layout_combo.currentIndex() + 1) % len(LAYOUTS)))
+        action(
+            "layout",
+            "B",
+            lambda: self.layout_combo.setCurrentIndex(
+                (self.layout_combo.currentIndex() + 1) % len(LAYOUTS)
+            ),
+        )
         action("guides", "R", self.guides_check.toggle)
         action("clear points", "Escape", self.clear_points)
         action("export", "Ctrl+E", self.export_dialog)
@@ -232,8 +275,17 @@ class SyncPaneDisplay:
             act.setAutoRepeat(False)
 
     def _set_enabled(self, enabled: bool) -> None:
-        for w in (self.mode_combo, self.layout_combo, self.blend_slider, self.lock_check, self.follow_check,
-                  self.mark_button, self.match_button, self.export_button, *self.spins.values()):
+        for w in (
+            self.mode_combo,
+            self.layout_combo,
+            self.blend_slider,
+            self.lock_check,
+            self.follow_check,
+            self.mark_button,
+            self.match_button,
+            self.export_button,
+            *self.spins.values(),
+        ):
             w.setEnabled(enabled)
         for button in self._step_buttons:
             button.setEnabled(enabled)
@@ -246,8 +298,11 @@ class SyncPaneDisplay:
         usable = self._rectification_usable()
         item = self.mode_combo.model().item(1)
         item.setEnabled(usable is None)
-        self.mode_combo.setItemData(1, usable or "Undistort and rectify with the calibration",
-                                    QtCore.Qt.ItemDataRole.ToolTipRole)
+        self.mode_combo.setItemData(
+            1,
+            usable or "Undistort and rectify with the calibration",
+            QtCore.Qt.ItemDataRole.ToolTipRole,
+        )
         if usable is not None and self.mode_combo.currentIndex() == 1:
             self.mode_combo.setCurrentIndex(0)
 
@@ -260,13 +315,19 @@ class SyncPaneDisplay:
             for stream in (self.left, self.right):
                 if tuple(stream.index.frame_size) != tuple(size):
                     w, h = stream.index.frame_size
-                    return (f"The footage is {w}x{h} but the calibration is " f"for {size[0]}x{size[1]} images")
+                    return (
+                        f"The footage is {w}x{h} but the calibration is "
+                        f"for {size[0]}x{size[1]} images"
+                    )
         return None
 
     # ------------------------------------------------------------------ display
     def rectified(self) -> bool:
-        return self.mode_combo.currentIndex() == 1 and self.display is not None \
+        return (
+            self.mode_combo.currentIndex() == 1
+            and self.display is not None
             and self._rectification_usable() is None
+        )
 
     def _display_frame(self, view: str, index: int, factor: int) -> np.ndarray:
         key = (view, index, factor, self.rectified())
@@ -280,8 +341,11 @@ class SyncPaneDisplay:
             image = self.display.rectify(view, raw, factor)
         elif factor > 1:
             h, w = raw.shape[:2]
-            image = cv2.resize(raw, (max(1, math.ceil(w / factor)), max(1, math.ceil(h / factor))),
-                               interpolation=cv2.INTER_AREA)
+            image = cv2.resize(
+                raw,
+                (max(1, math.ceil(w / factor)), max(1, math.ceil(h / factor))),
+                interpolation=cv2.INTER_AREA,
+            )
         else:
             image = raw
         self._display_cache[key] = image
@@ -323,7 +387,10 @@ class SyncPaneDisplay:
         self.view.set_points(self.points)
 
     def _mode_changed(self) -> None:
-        self.points = {"left": None, "right": None}  # raw and rectified pixels differ: measure again
+        self.points = {
+            "left": None,
+            "right": None,
+        }  # raw and rectified pixels differ: measure again
         self.refresh()
         self._update_measure()
 
@@ -346,30 +413,48 @@ class SyncPaneDisplay:
         if layout == "side by side":
             self.view.set_titles(self._stream_title("left"), self._stream_title("right"))
         else:
-            self.view.set_titles(f"{layout} of left frame {self.i} and right frame {self.j} ({mode})"
-                                 + (" · left red, right cyan" if layout == "anaglyph" else ""), "")
+            self.view.set_titles(
+                f"{layout} of left frame {self.i} and right frame {self.j} ({mode})"
+                + (" · left red, right cyan" if layout == "anaglyph" else ""),
+                "",
+            )
         for view in ("left", "right"):
             stream = self.left if view == "left" else self.right
             index = self.i if view == "left" else self.j
             t = stream.index.time_of(index)
-            self.time_labels[view].setText(f"of {stream.frame_count - 1}" + (f" · {t:.3f} s" if t is not None else ""))
+            self.time_labels[view].setText(
+                f"of {stream.frame_count - 1}" + (f" · {t:.3f} s" if t is not None else "")
+            )
         parts = [f"Left {self.i}, right {self.j}: offset {self.j - self.i:+d} frames"]
         if self.model is not None:
             m = self.model.propose(self.i)
             if m.status == "matched":
-                agree = "✓ these frames match" if m.right == self.j else f"the images say right {m.right}"
-                parts.append(f"{agree} (margin {m.margin:.1f})" if m.margin < 1e5 else f"{agree} (anchor)")
+                agree = (
+                    "✓ these frames match"
+                    if m.right == self.j
+                    else f"the images say right {m.right}"
+                )
+                parts.append(
+                    f"{agree} (margin {m.margin:.1f})" if m.margin < 1e5 else f"{agree} (anchor)"
+                )
             elif m.status == "unsure":
-                parts.append(f"? unsure: best guess right {m.right} (margin {m.margin:.1f}, not clear): "
-                             "check the frames and mark an anchor (M) if they match")
+                parts.append(
+                    f"? unsure: best guess right {m.right} (margin {m.margin:.1f}, not clear): "
+                    "check the frames and mark an anchor (M) if they match"
+                )
             elif m.status == "dropped":
-                parts.append(f"the right frame of this moment was dropped (nearest right {m.right}, "
-                             f"{round(m.residual, 2) + 0.0:+.2f} frames away)")
+                parts.append(
+                    f"the right frame of this moment was dropped (nearest right {m.right}, "
+                    f"{round(m.residual, 2) + 0.0:+.2f} frames away)"
+                )
             else:
                 parts.append("the right stream does not cover this moment")
         else:
             parts.append("no sync proposal yet")
-        if any(a.left == self.i and a.right == self.j for a in (self.state.anchors if self.state else ())):
+        if any(
+            a.left == self.i and a.right == self.j
+            for a in (self.state.anchors if self.state else ())
+        ):
             parts.append("anchor")
         self.info.setText(" · ".join(parts))
         self._update_measure()
@@ -396,7 +481,10 @@ class SyncPaneDisplay:
             (xl, yl), (xr, yr) = pl, pr
             out["rectified"] = True
         elif self.display is not None and self._rectification_usable() is None:
-            (xl, yl), (xr, yr) = self.display.to_rectified("left", *pl), self.display.to_rectified("right", *pr)
+            (xl, yl), (xr, yr) = (
+                self.display.to_rectified("left", *pl),
+                self.display.to_rectified("right", *pr),
+            )
             out["rectified"] = True
         else:
             (xl, yl), (xr, yr) = pl, pr
@@ -415,16 +503,22 @@ class SyncPaneDisplay:
         if m is None:
             which = [v for v in ("left", "right") if self.points[v] is None]
             if len(which) == 2:
-                text = ("Click a feature in the left view and the same feature in the "
-                        "right view to measure the row difference, disparity and depth." if self.view.layout_name == "side by side"
-                        else "Click a feature for the left point and " "Shift+click it for the right point.")
+                text = (
+                    "Click a feature in the left view and the same feature in the "
+                    "right view to measure the row difference, disparity and depth."
+                    if self.view.layout_name == "side by side"
+                    else "Click a feature for the left point and "
+                    "Shift+click it for the right point."
+                )
             else:
                 text = f"Now click the same feature in the {which[0]} view."
             self.measure.setText(text)
             return
         where = "rectified" if m["rectified"] else "raw (no usable calibration)"
-        text = (f"Row difference {m['row_difference']:+.1f} px (rectification or sync error) · "
-                f"disparity {m['disparity']:.1f} px · {where}")
+        text = (
+            f"Row difference {m['row_difference']:+.1f} px (rectification or sync error) · "
+            f"disparity {m['disparity']:.1f} px · {where}"
+        )
         if "depth" in m:
             depth, unit = m["depth"], m["unit"]
             if unit in LENGTH_UNITS_IN_CM:

@@ -42,7 +42,9 @@ class ExportDialog(QtWidgets.QDialog):
         self.frames = QtWidgets.QLineEdit()
         self.frames.setPlaceholderText("e.g. 12, 40, 97")
         self.prefix = QtWidgets.QLineEdit("frame_")
-        self.prefix.setToolTip("Pair ids are this prefix and the left frame number, e.g. frame_000012")
+        self.prefix.setToolTip(
+            "Pair ids are this prefix and the left frame number, e.g. frame_000012"
+        )
         form = QtWidgets.QGridLayout()
         form.addWidget(self.current, 0, 0, 1, 4)
         form.addWidget(self.every, 1, 0, 1, 4)
@@ -63,8 +65,12 @@ class ExportDialog(QtWidgets.QDialog):
         self.status = QtWidgets.QLabel("")
         self.status.setWordWrap(True)
         self.buttons = QtWidgets.QDialogButtonBox()
-        self.export_button = self.buttons.addButton("Export", QtWidgets.QDialogButtonBox.ButtonRole.AcceptRole)
-        self.cancel_button = self.buttons.addButton("Cancel", QtWidgets.QDialogButtonBox.ButtonRole.RejectRole)
+        self.export_button = self.buttons.addButton(
+            "Export", QtWidgets.QDialogButtonBox.ButtonRole.AcceptRole
+        )
+        self.cancel_button = self.buttons.addButton(
+            "Cancel", QtWidgets.QDialogButtonBox.ButtonRole.RejectRole
+        )
         self.export_button.clicked.connect(self.start_export)
         self.cancel_button.clicked.connect(self._cancel)
         layout = QtWidgets.QVBoxLayout(self)
@@ -80,9 +86,12 @@ class ExportDialog(QtWidgets.QDialog):
 
     def _update_target(self) -> None:
         project = self.pane.project
-        self.target.setText(f"Into project {project.name!r} ({project.folder}); pairs are rectified and "
-                            "cropped with its calibration." if project is not None else
-                            "No project is open: you will be asked for a project folder.")
+        self.target.setText(
+            f"Into project {project.name!r} ({project.folder}); pairs are rectified and "
+            "cropped with its calibration."
+            if project is not None
+            else "No project is open: you will be asked for a project folder."
+        )
 
     def matches(self) -> list[Match]:
         pane = self.pane
@@ -100,8 +109,9 @@ class ExportDialog(QtWidgets.QDialog):
         try:
             frames = sorted({int(t) for t in text.split(",") if t.strip()})
         except ValueError:
-            raise InputError(f"the frames list {self.frames.text()!r} must be whole numbers "
-                             "separated by commas") from None
+            raise InputError(
+                f"the frames list {self.frames.text()!r} must be whole numbers separated by commas"
+            ) from None
         if not frames:
             raise InputError("list the left frames to export, e.g. 12, 40, 97")
         for f in frames:
@@ -123,11 +133,22 @@ class ExportDialog(QtWidgets.QDialog):
         if not matches:
             show_error(self, "Nothing to export", "No synchronised frame in that range.")
             return
-        worker = Worker(export_pairs, project, self.pane.left, self.pane.right, matches,
-                        prefix=self.prefix.text() or "frame_", label="export")
+        worker = Worker(
+            export_pairs,
+            project,
+            self.pane.left,
+            self.pane.right,
+            matches,
+            prefix=self.prefix.text() or "frame_",
+            label="export",
+        )
         worker.progressed.connect(self._progress)
-        worker.failed.connect(lambda message: (show_error(self, "The export failed", message),
-                                               self.status.setText("The export failed.")))
+        worker.failed.connect(
+            lambda message: (
+                show_error(self, "The export failed", message),
+                self.status.setText("The export failed."),
+            )
+        )
         worker.succeeded.connect(self._done)
         self.status.setText(f"Exporting {len(matches)} pair(s)…")
         self.slot.start(worker)
@@ -147,7 +168,9 @@ class ExportDialog(QtWidgets.QDialog):
         reasons = sorted({why for _, why in result.skipped})[:3]
         why = (": " + "; ".join(reasons)) if reasons else ""
         state = "Cancelled after" if result.cancelled else "Added"
-        self.status.setText(f"{state} {len(result.added)} pair(s) to {result.project.name!r}{skipped}{why}.")
+        self.status.setText(
+            f"{state} {len(result.added)} pair(s) to {result.project.name!r}{skipped}{why}."
+        )
         if not result.cancelled:
             self.progress.setValue(1000)
 

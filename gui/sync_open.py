@@ -33,8 +33,15 @@ class OpenedFootage:
     truncated: str = ""  # the truncation message: ask before opening what decodes
 
 
-def open_pair(left: Path, right: Path, cache_dir: Path | None, allow_truncated: bool = False,
-              calibration=None, progress=None, cancel=None) -> OpenedFootage:
+def open_pair(
+    left: Path,
+    right: Path,
+    cache_dir: Path | None,
+    allow_truncated: bool = False,
+    calibration=None,
+    progress=None,
+    cancel=None,
+) -> OpenedFootage:
     """Index both streams (worker side) and propose the frame matches from the images (no anchors).
 
     With the rig's ``calibration`` the images are compared rectified.
@@ -45,16 +52,28 @@ def open_pair(left: Path, right: Path, cache_dir: Path | None, allow_truncated: 
     for k, (view, path) in enumerate((("left", left), ("right", right))):
         rectification = ViewRectification(calibration, view) if calibration is not None else None
         try:
-            streams.append(open_stream(path, sub_progress(progress, 0.47 * k, 0.47 * (k + 1)), cancel,
-                                       allow_truncated=allow_truncated, index_cache_dir=cache_dir,
-                                       rectification=rectification))
+            streams.append(
+                open_stream(
+                    path,
+                    sub_progress(progress, 0.47 * k, 0.47 * (k + 1)),
+                    cancel,
+                    allow_truncated=allow_truncated,
+                    index_cache_dir=cache_dir,
+                    rectification=rectification,
+                )
+            )
         except TruncatedVideoError as exc:
             for stream in streams:
                 stream.close()
             return OpenedFootage(truncated=str(exc))
     try:
-        proposal = fit_sync((), streams[0].index, streams[1].index,
-                            progress=sub_progress(progress, 0.94, 1.0), cancel=cancel)
+        proposal = fit_sync(
+            (),
+            streams[0].index,
+            streams[1].index,
+            progress=sub_progress(progress, 0.94, 1.0),
+            cancel=cancel,
+        )
     except InputError as exc:
         return OpenedFootage(streams[0], streams[1], None, str(exc))
     return OpenedFootage(streams[0], streams[1], proposal)
@@ -69,8 +88,15 @@ class OpenFootageDialog(QtWidgets.QDialog):
         self.setMinimumWidth(560)
         self.fields: dict[str, QtWidgets.QLineEdit] = {}
         grid = QtWidgets.QGridLayout(self)
-        grid.addWidget(QtWidgets.QLabel("A video file (any container OpenCV reads) or a folder of images per stream."),
-                       0, 0, 1, 4)
+        grid.addWidget(
+            QtWidgets.QLabel(
+                "A video file (any container OpenCV reads) or a folder of images per stream."
+            ),
+            0,
+            0,
+            1,
+            4,
+        )
         for row, view in enumerate(("left", "right"), start=1):
             field = QtWidgets.QLineEdit()
             grid.addWidget(QtWidgets.QLabel(view.capitalize()), row, 0)
@@ -83,8 +109,10 @@ class OpenFootageDialog(QtWidgets.QDialog):
             grid.addWidget(folder_button, row, 3)
             self.fields[view] = field
         self.start = start
-        buttons = QtWidgets.QDialogButtonBox(QtWidgets.QDialogButtonBox.StandardButton.Open
-                                             | QtWidgets.QDialogButtonBox.StandardButton.Cancel)
+        buttons = QtWidgets.QDialogButtonBox(
+            QtWidgets.QDialogButtonBox.StandardButton.Open
+            | QtWidgets.QDialogButtonBox.StandardButton.Cancel
+        )
         buttons.accepted.connect(self.accept)
         buttons.rejected.connect(self.reject)
         grid.addWidget(buttons, 3, 0, 1, 4)
@@ -95,7 +123,11 @@ class OpenFootageDialog(QtWidgets.QDialog):
             path = QtWidgets.QFileDialog.getExistingDirectory(self, f"{view} image folder", start)
         else:
             path, _ = QtWidgets.QFileDialog.getOpenFileName(
-                self, f"{view} video", start, "Videos (*.avi *.mp4 *.mov *.mkv *.webm *.m4v *.mpg *.mts);;All files (*)")
+                self,
+                f"{view} video",
+                start,
+                "Videos (*.avi *.mp4 *.mov *.mkv *.webm *.m4v *.mpg *.mts);;All files (*)",
+            )
         if path:
             self.fields[view].setText(path)
             self.start = Path(path).parent

@@ -80,12 +80,19 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
     SAVE_DELAY_MS = 600
     DISPLAY_CACHE_BYTES = 128 * 1024 * 1024
     PREFETCH_DELAY_MS = 200
-    PREFETCH_FRAMES = 12  # decoded behind the current frames while idle, so stepping back is a cache hit
+    PREFETCH_FRAMES = (
+        12  # decoded behind the current frames while idle, so stepping back is a cache hit
+    )
     PREFETCH_AHEAD = 4  # and ahead, so stepping on at a person's pace is one too
 
-    def __init__(self, source: Any = None, left: str | Path | None = None, right: str | Path | None = None,
-                 calibration: StereoCalibration | str | Path | None = None,
-                 parent: QtWidgets.QWidget | None = None):
+    def __init__(
+        self,
+        source: Any = None,
+        left: str | Path | None = None,
+        right: str | Path | None = None,
+        calibration: StereoCalibration | str | Path | None = None,
+        parent: QtWidgets.QWidget | None = None,
+    ):
         super().__init__(parent)
         self.document = source if hasattr(source, "projectOpened") else None
         self.project = None
@@ -142,8 +149,12 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
     # ------------------------------------------------------------------ project and footage
     def _document_project_opened(self) -> None:
         project = getattr(self.document, "project", None)
-        if project is not None and self.project is not None and project.folder == self.project.folder \
-                and self.left is not None:
+        if (
+            project is not None
+            and self.project is not None
+            and project.folder == self.project.folder
+            and self.left is not None
+        ):
             self.project = project
             return
         self.set_project(project)
@@ -162,7 +173,9 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             try:
                 self._set_calibration(project.footage_calibration())
             except CatenaryError as exc:
-                self.message.emit(f"Sync: the project's calibration cannot be read ({exc}); raw display only")
+                self.message.emit(
+                    f"Sync: the project's calibration cannot be read ({exc}); raw display only"
+                )
         state = self._read_state()
         footage = project.footage or {}
         left = footage.get("left") or (state.left if state else None)
@@ -174,8 +187,10 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             else:
                 self.open_footage(*paths)
         else:
-            self.info.setText(f"Project {project.name!r} has no footage yet: open two streams to sync "
-                              "(video files or image folders).")
+            self.info.setText(
+                f"Project {project.name!r} has no footage yet: open two streams to sync "
+                "(video files or image folders)."
+            )
 
     def _read_state(self) -> SyncState | None:
         if self.sync_path is None or not self.sync_path.is_file():
@@ -229,10 +244,18 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         if self.open_slot.busy:
             return None
         cache = index_cache_dir(self.project.folder if self.project is not None else None)
-        worker = Worker(open_pair, Path(left), Path(right), cache, allow_truncated,
-                        self.calibration, label="index")
-        worker.progressed.connect(lambda f, msg: (self.open_progress.setValue(int(f * 1000)),
-                                                  self.info.setText(msg)))
+        worker = Worker(
+            open_pair,
+            Path(left),
+            Path(right),
+            cache,
+            allow_truncated,
+            self.calibration,
+            label="index",
+        )
+        worker.progressed.connect(
+            lambda f, msg: (self.open_progress.setValue(int(f * 1000)), self.info.setText(msg))
+        )
         worker.succeeded.connect(lambda result: self._opened(result, left, right))
         worker.failed.connect(self._open_failed)
         worker.cancelled.connect(lambda: self.info.setText("Opening the footage was cancelled."))
@@ -253,21 +276,33 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         if result.truncated:
             self.info.setText("The footage is truncated.")
             answer = QtWidgets.QMessageBox.question(
-                self, "Truncated footage", f"{result.truncated}\n\nOpen the frames that decode anyway?")
+                self,
+                "Truncated footage",
+                f"{result.truncated}\n\nOpen the frames that decode anyway?",
+            )
             if answer == QtWidgets.QMessageBox.StandardButton.Yes:
-                QtCore.QTimer.singleShot(0, lambda: self.open_footage(left, right, allow_truncated=True))
+                QtCore.QTimer.singleShot(
+                    0, lambda: self.open_footage(left, right, allow_truncated=True)
+                )
             return
         self._footage_opened(result.left, result.right, result.proposal, result.proposal_error)
 
-    def _footage_opened(self, left: FootageStream, right: FootageStream,
-                        proposal: SyncModel | None, proposal_error: str = "") -> None:
+    def _footage_opened(
+        self,
+        left: FootageStream,
+        right: FootageStream,
+        proposal: SyncModel | None,
+        proposal_error: str = "",
+    ) -> None:
         self.left, self.right = left, right
         self._clear_display_cache()
         folder = self.project.folder if self.project is not None else None
         state = self._read_state() if self.sync_path is not None else None
         refs = (footage_reference(left.path, folder), footage_reference(right.path, folder))
-        if state is not None and (resolve_footage(state.left, folder).resolve(), resolve_footage(state.right, folder).resolve()) \
-                == (left.path.resolve(), right.path.resolve()):
+        if state is not None and (
+            resolve_footage(state.left, folder).resolve(),
+            resolve_footage(state.right, folder).resolve(),
+        ) == (left.path.resolve(), right.path.resolve()):
             self.state = dataclasses.replace(state, left=refs[0], right=refs[1])
         else:
             self.state = SyncState(refs[0], refs[1])
@@ -289,8 +324,10 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self.set_frames(i, j, follow=False, save=False)
         self.view.fit()
         self.footageOpened.emit()
-        self.message.emit(f"Sync: {left.path.name} ({left.frame_count} frames) and "
-                          f"{right.path.name} ({right.frame_count} frames) indexed")
+        self.message.emit(
+            f"Sync: {left.path.name} ({left.frame_count} frames) and "
+            f"{right.path.name} ({right.frame_count} frames) indexed"
+        )
 
     def close_footage(self) -> None:
         self._stop_prefetch(wait=True)
@@ -336,7 +373,9 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             else:
                 self.set_frames(None, value, follow=False)
 
-    def set_frames(self, i: int | None, j: int | None, follow: bool = True, save: bool = True) -> None:
+    def set_frames(
+        self, i: int | None, j: int | None, follow: bool = True, save: bool = True
+    ) -> None:
         """Show left frame ``i`` and right frame ``j`` (None keeps one; clamped to the streams)."""
         if self.left is None:
             return
@@ -443,18 +482,24 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         before = next((a for a in self.state.anchors if a.left == anchor.left), None)
         if before == anchor:
             return
-        what = (f"moved anchor at left {anchor.left} from right {before.right} to {anchor.right}" if before
-                else f"added anchor left {anchor.left} = right {anchor.right}")
+        what = (
+            f"moved anchor at left {anchor.left} from right {before.right} to {anchor.right}"
+            if before
+            else f"added anchor left {anchor.left} = right {anchor.right}"
+        )
         self._change_anchors(self.state.with_anchor(anchor).anchors, what, show=True)
 
     def delete_anchor(self, anchor: Anchor) -> None:
         if self.state is None:
             return
-        self._change_anchors(self.state.without_anchor(anchor).anchors,
-                             f"removed anchor left {anchor.left} = right {anchor.right}")
+        self._change_anchors(
+            self.state.without_anchor(anchor).anchors,
+            f"removed anchor left {anchor.left} = right {anchor.right}",
+        )
 
-    def _change_anchors(self, anchors: tuple[Anchor, ...], what: str, show: bool = False,
-                        record: bool = True) -> None:
+    def _change_anchors(
+        self, anchors: tuple[Anchor, ...], what: str, show: bool = False, record: bool = True
+    ) -> None:
         """Set the anchors and refit them in a worker; kept for undo unless ``record`` is False.
 
         Anchors the alignment cannot use are put back as they were (a dialog when ``show``)."""
@@ -485,12 +530,19 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         if self.left is None or self.state is None:
             return
         self._cancel_refit()
-        worker = Worker(fit_sync, self.state.anchors, self.left.index, self.right.index,
-                        free=self._free, label="align")
+        worker = Worker(
+            fit_sync,
+            self.state.anchors,
+            self.left.index,
+            self.right.index,
+            free=self._free,
+            label="align",
+        )
         worker.succeeded.connect(lambda model, w=worker: self._refitted(w, model))
         worker.failed.connect(lambda error, w=worker: self._refit_failed(w, error, undo))
         worker.progressed.connect(
-            lambda f, _msg: self.info.setText(f"Aligning through the anchors… {int(100 * f)} %"))
+            lambda f, _msg: self.info.setText(f"Aligning through the anchors… {int(100 * f)} %")
+        )
         self._refit_worker = worker
         worker.start()
 
@@ -582,8 +634,9 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             if self.document is not None and getattr(self.document, "saver", None) is not None:
                 return self.document.saver.project
             return self.project
-        folder = QtWidgets.QFileDialog.getExistingDirectory(parent, "Project folder to export into (existing "
-                                                                    "or new, empty)")
+        folder = QtWidgets.QFileDialog.getExistingDirectory(
+            parent, "Project folder to export into (existing or new, empty)"
+        )
         if not folder:
             return None
         from annotations.project import PROJECT_FILE, create_project, open_project
@@ -593,13 +646,18 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
             project = open_project(folder)
         else:
             if self.calibration is None:
-                raise InputError("a new project needs a calibration: start with --calib FILE, "
-                                 "or export into a project that has one")
+                raise InputError(
+                    "a new project needs a calibration: start with --calib FILE, "
+                    "or export into a project that has one"
+                )
             project = create_project(folder, folder.name, self.calibration)
         self.project = project
         self.sync_path = project.folder / SYNC_FILE
         if self.state is not None:
-            refs = (footage_reference(self.left.path, project.folder), footage_reference(self.right.path, project.folder))
+            refs = (
+                footage_reference(self.left.path, project.folder),
+                footage_reference(self.right.path, project.folder),
+            )
             self.state = dataclasses.replace(self.state, left=refs[0], right=refs[1])
             self.save_state()
         if self.calibration is None and project.calibration_path is not None:
@@ -633,7 +691,9 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
 
     # ------------------------------------------------------------------ misc
     def show_keys(self) -> None:
-        text = "<table>" + "".join(f"<tr><td><b>{k}</b>&nbsp;&nbsp;</td><td>{what}</td></tr>" for k, what in KEYS)
+        text = "<table>" + "".join(
+            f"<tr><td><b>{k}</b>&nbsp;&nbsp;</td><td>{what}</td></tr>" for k, what in KEYS
+        )
         QtWidgets.QMessageBox.information(self, "Sync pane keys", text + "</table>")
 
     def shutdown(self) -> None:

@@ -25,12 +25,16 @@ class ModelPanel(QtWidgets.QWidget):
         self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
         self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
         self.table.horizontalHeader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.Stretch)
-        self.table.setToolTip("Anchors: frames a person confirmed show the same moment. "
-                              "Double-click to go there; Delete removes the selected one.")
+        self.table.setToolTip(
+            "Anchors: frames a person confirmed show the same moment. "
+            "Double-click to go there; Delete removes the selected one."
+        )
         self.table.cellDoubleClicked.connect(self._double_clicked)
         self.delete_button = QtWidgets.QPushButton("Delete anchor")
         self.delete_button.clicked.connect(self._delete_clicked)
-        self.summary = QtWidgets.QLabel("No anchors yet: step both streams to the same moment and press M.")
+        self.summary = QtWidgets.QLabel(
+            "No anchors yet: step both streams to the same moment and press M."
+        )
         self.summary.setWordWrap(True)
         self.summary.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
         self.plot = pg.PlotWidget()
@@ -39,10 +43,12 @@ class ModelPanel(QtWidgets.QWidget):
         self.plot.setLabel("left", "right − left (frames)")
         self.plot.showGrid(x=True, y=True, alpha=0.2)
         self.plot.getPlotItem().setMenuEnabled(False)
-        self.plot.setToolTip("Black: each left frame's proposed offset (right − left), green dots where "
-                             "the match is clear. Red bands: unsure stretches (add an anchor there). "
-                             "Blue dots: anchors. "
-                             "Vertical lines: dropped frames (orange right, purple left; hover for why).")
+        self.plot.setToolTip(
+            "Black: each left frame's proposed offset (right − left), green dots where "
+            "the match is clear. Red bands: unsure stretches (add an anchor there). "
+            "Blue dots: anchors. "
+            "Vertical lines: dropped frames (orange right, purple left; hover for why)."
+        )
         self.curve = self.plot.plot([], [], pen=pg.mkPen((60, 60, 60), width=1))
         self.sure_dots = pg.ScatterPlotItem(size=4, brush=pg.mkBrush(40, 160, 60), pen=None)
         self.anchor_dots = pg.ScatterPlotItem(size=10, brush=pg.mkBrush(30, 120, 220), pen=None)
@@ -50,12 +56,17 @@ class ModelPanel(QtWidgets.QWidget):
         self.plot.addItem(self.anchor_dots)
         self._regions: list[pg.LinearRegionItem] = []
         self.unsure_list = QtWidgets.QListWidget()
-        self.unsure_list.setToolTip("Unsure stretches: the images do not say clearly which right frame "
-                                    "matches. "
-                                    "Click one to go there, check the frames and mark an anchor (M).")
-        self.unsure_list.itemClicked.connect(lambda item: self.unsureClicked.emit(int(item.data(
-            QtCore.Qt.ItemDataRole.UserRole))))
-        self.current = pg.InfiniteLine(angle=90, pen=pg.mkPen((0, 0, 0, 120), style=QtCore.Qt.PenStyle.DashLine))
+        self.unsure_list.setToolTip(
+            "Unsure stretches: the images do not say clearly which right frame "
+            "matches. "
+            "Click one to go there, check the frames and mark an anchor (M)."
+        )
+        self.unsure_list.itemClicked.connect(
+            lambda item: self.unsureClicked.emit(int(item.data(QtCore.Qt.ItemDataRole.UserRole)))
+        )
+        self.current = pg.InfiniteLine(
+            angle=90, pen=pg.mkPen((0, 0, 0, 120), style=QtCore.Qt.PenStyle.DashLine)
+        )
         self.plot.addItem(self.current)
         self._drop_lines: list[pg.InfiniteLine] = []
         left = QtWidgets.QVBoxLayout()
@@ -76,7 +87,9 @@ class ModelPanel(QtWidgets.QWidget):
         self.unsure_list.setMaximumWidth(260)
         self._anchors: tuple[Anchor, ...] = ()
 
-    def show_model(self, anchors: tuple[Anchor, ...], model: SyncModel | None, error: str = "") -> None:
+    def show_model(
+        self, anchors: tuple[Anchor, ...], model: SyncModel | None, error: str = ""
+    ) -> None:
         self._anchors = anchors
         self.table.setRowCount(len(anchors))
         for row, a in enumerate(anchors):
@@ -100,10 +113,16 @@ class ModelPanel(QtWidgets.QWidget):
         self.curve.setData(x, y, connect="finite")
         sure = np.array([m.matched for m in matches])
         self.sure_dots.setData(x[sure], y[sure])
-        self.anchor_dots.setData([a.left for a in model.anchors], [a.right - a.left for a in model.anchors])
+        self.anchor_dots.setData(
+            [a.left for a in model.anchors], [a.right - a.left for a in model.anchors]
+        )
         for first, last in model.unsure_stretches():
-            region = pg.LinearRegionItem((first - 0.5, last + 0.5), movable=False,
-                                         brush=pg.mkBrush(230, 60, 60, 50), pen=pg.mkPen(None))
+            region = pg.LinearRegionItem(
+                (first - 0.5, last + 0.5),
+                movable=False,
+                brush=pg.mkBrush(230, 60, 60, 50),
+                pen=pg.mkPen(None),
+            )
             self.plot.addItem(region)
             self._regions.append(region)
             text = f"left {first}" if first == last else f"left {first}–{last}"
@@ -114,11 +133,16 @@ class ModelPanel(QtWidgets.QWidget):
         for d in model.drops:
             at = d.after + 0.5 if d.stream == "left" else model.left_for_right(d.after + 1) - 0.5
             colour = (230, 120, 0) if d.stream == "right" else (150, 60, 200)
-            line = pg.InfiniteLine(pos=at, angle=90, pen=pg.mkPen(colour, width=2),
-                                   label=f"{d.stream[0].upper()}−{d.size}",
-                                   labelOpts={"position": 0.92, "color": colour, "fill": (255, 255, 255, 200)})
-            line.setToolTip(f"{d.size} {d.stream} frame(s) dropped after {d.stream} frame {d.after}: "
-                            f"{d.detail}")
+            line = pg.InfiniteLine(
+                pos=at,
+                angle=90,
+                pen=pg.mkPen(colour, width=2),
+                label=f"{d.stream[0].upper()}−{d.size}",
+                labelOpts={"position": 0.92, "color": colour, "fill": (255, 255, 255, 200)},
+            )
+            line.setToolTip(
+                f"{d.size} {d.stream} frame(s) dropped after {d.stream} frame {d.after}: {d.detail}"
+            )
             self.plot.addItem(line)
             self._drop_lines.append(line)
         lines = [model.summary()]

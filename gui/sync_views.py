@@ -111,7 +111,10 @@ class StreamViews(pg.GraphicsLayoutWidget):
             marker.setZValue(10)
             self.boxes[view].addItem(marker)
             self.markers[view] = marker
-            echo = pg.InfiniteLine(angle=0, pen=pg.mkPen((255, 255, 255, 150), width=1, style=QtCore.Qt.PenStyle.DashLine))
+            echo = pg.InfiniteLine(
+                angle=0,
+                pen=pg.mkPen((255, 255, 255, 150), width=1, style=QtCore.Qt.PenStyle.DashLine),
+            )
             echo.setZValue(9)
             echo.hide()
             self.boxes[view].addItem(echo)
@@ -214,12 +217,21 @@ class StreamViews(pg.GraphicsLayoutWidget):
                 continue
             colour = LEFT_COLOUR if view == "left" else RIGHT_COLOUR
             box = "left" if overlay else view
-            self.markers[box].addPoints([{"pos": (point[0] + 0.5, point[1] + 0.5),
-                                          "pen": pg.mkPen(colour, width=2), "brush": None}])
+            self.markers[box].addPoints(
+                [
+                    {
+                        "pos": (point[0] + 0.5, point[1] + 0.5),
+                        "pen": pg.mkPen(colour, width=2),
+                        "brush": None,
+                    }
+                ]
+            )
             if not overlay:
                 other = "right" if view == "left" else "left"
                 self.echoes[other].setPos(point[1] + 0.5)
-                self.echoes[other].setPen(pg.mkPen((*colour, 170), width=1, style=QtCore.Qt.PenStyle.DashLine))
+                self.echoes[other].setPen(
+                    pg.mkPen((*colour, 170), width=1, style=QtCore.Qt.PenStyle.DashLine)
+                )
                 self.echoes[other].show()
 
     # -- scale -----------------------------------------------------------------------------------
@@ -252,7 +264,11 @@ class StreamViews(pg.GraphicsLayoutWidget):
             return
         pos = event.scenePos()
         for view, box in self.boxes.items():
-            if box.isVisible() and box.sceneBoundingRect().contains(pos) and view in self.image_size:
+            if (
+                box.isVisible()
+                and box.sceneBoundingRect().contains(pos)
+                and view in self.image_size
+            ):
                 p = box.mapSceneToView(pos)
                 target = view
                 if self.layout_name != "side by side":

@@ -26,9 +26,15 @@ def train_project(project, params, out: Path, progress=None, cancel=None):
     from pipeline.progress import sub_progress
     from pipeline.verification import save_model
 
-    examples = collect_project(project, params, progress=sub_progress(progress, 0.0, 0.85), cancel=cancel)
-    model, figures = train(examples, sources=[str(project.folder)], progress=sub_progress(progress, 0.85, 1.0),
-                           cancel=cancel)
+    examples = collect_project(
+        project, params, progress=sub_progress(progress, 0.0, 0.85), cancel=cancel
+    )
+    model, figures = train(
+        examples,
+        sources=[str(project.folder)],
+        progress=sub_progress(progress, 0.85, 1.0),
+        cancel=cancel,
+    )
     save_model(model, out)
     return out, [f.line() for f in figures]
 
@@ -46,9 +52,12 @@ class TrainDialog(QtWidgets.QDialog):
         self.bar = QtWidgets.QProgressBar()
         self.bar.setRange(0, 1000)
         self.buttons = QtWidgets.QDialogButtonBox()
-        self.cancel_button = self.buttons.addButton(QtWidgets.QDialogButtonBox.StandardButton.Cancel)
-        self.use_button = self.buttons.addButton("Use and re-run all pairs",
-                                                 QtWidgets.QDialogButtonBox.ButtonRole.AcceptRole)
+        self.cancel_button = self.buttons.addButton(
+            QtWidgets.QDialogButtonBox.StandardButton.Cancel
+        )
+        self.use_button = self.buttons.addButton(
+            "Use and re-run all pairs", QtWidgets.QDialogButtonBox.ButtonRole.AcceptRole
+        )
         self.use_button.setEnabled(False)
         self.cancel_button.clicked.connect(self._cancel)
         self.use_button.clicked.connect(self._use)
@@ -60,7 +69,9 @@ class TrainDialog(QtWidgets.QDialog):
         project = document.project
         self.out = Path(project.folder) / MODEL_NAME
         self.worker = Worker(train_project, project, document.parameters, self.out, label="train")
-        self.worker.progressed.connect(lambda f, m: (self.bar.setValue(int(f * 1000)), self.label.setText(m)))
+        self.worker.progressed.connect(
+            lambda f, m: (self.bar.setValue(int(f * 1000)), self.label.setText(m))
+        )
         self.worker.succeeded.connect(self._done)
         self.worker.failed.connect(self._failed)
         self.worker.cancelled.connect(self.reject)
@@ -85,8 +96,9 @@ class TrainDialog(QtWidgets.QDialog):
         self.reject()
 
     def _use(self) -> None:
-        self.document.set_parameters(self.document.parameters.replace(verification="on",
-                                                                      verification_model=str(self.out)))
+        self.document.set_parameters(
+            self.document.parameters.replace(verification="on", verification_model=str(self.out))
+        )
         self.rerun_requested = True
         self.accept()
 
@@ -101,7 +113,9 @@ def open_train_dialog(window) -> None:
     """Pipeline > Train...: needs an open project; re-runs all pairs when the user takes the
     model."""
     if window.document.project is None:
-        QtWidgets.QMessageBox.information(window, "Train verification", "Open a project with painted truth first.")
+        QtWidgets.QMessageBox.information(
+            window, "Train verification", "Open a project with painted truth first."
+        )
         return
     dialog = TrainDialog(window.document, window)
     if dialog.exec() == QtWidgets.QDialog.DialogCode.Accepted and dialog.rerun_requested:

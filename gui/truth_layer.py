@@ -57,9 +57,11 @@ class TruthLayer:
     def __init__(self, panel: ImagePanel):
         self.panel = panel
         self.truth: Truth | None = None
-        self.instance: np.ndarray | None = None       # uint16, equals truth.instance_mask()
+        self.instance: np.ndarray | None = None  # uint16, equals truth.instance_mask()
         self.masks: dict[int, tuple[LineInstance, np.ndarray]] = {}  # line id -> (line, uint8 mask)
-        self._cache: OrderedDict[str, dict] = OrderedDict()  # pair id -> its masks, least recent first
+        self._cache: OrderedDict[str, dict] = (
+            OrderedDict()
+        )  # pair id -> its masks, least recent first
         self.rgba: np.ndarray | None = None
         self.selected: int | None = None
         self.band_visible = False
@@ -110,7 +112,9 @@ class TruthLayer:
             self.selected = line_id
             self._build_lut()
             np.take(self._lut, self.instance, axis=0, out=self.rgba)
-            self.panel.rasters[TRUTH_LAYER].update_region(0, 0, self.rgba.shape[1], self.rgba.shape[0])
+            self.panel.rasters[TRUTH_LAYER].update_region(
+                0, 0, self.rgba.shape[1], self.rgba.shape[0]
+            )
 
     def set_band_visible(self, visible: bool) -> None:
         self.band_visible = visible
@@ -124,7 +128,9 @@ class TruthLayer:
         band = tolerance_band(self.instance)
         rgba = np.zeros(band.shape + (4,), np.uint8)
         rgba[band] = BAND_FILL_RGBA
-        rgba[band & (cv2.erode(band.view(np.uint8), np.ones((3, 3), np.uint8)) == 0)] = BAND_EDGE_RGBA
+        rgba[band & (cv2.erode(band.view(np.uint8), np.ones((3, 3), np.uint8)) == 0)] = (
+            BAND_EDGE_RGBA
+        )
         self.panel.set_raster(BAND_LAYER, rgba, z=5, tiled=False)
 
     # ------------------------------------------------------------------ local updates
@@ -167,8 +173,12 @@ class TruthLayer:
         """The lines (ids, in truth order) with pixels under ``stroke`` in their ``bases`` masks."""
         x0, y0, x1, y1 = stroke_box(stroke, self.instance.shape)
         shape = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        Stroke(stroke.kind, tuple((x - x0, y - y0) for x, y in stroke.points), stroke.width).draw(shape, 1)
-        return [line_id for line_id, base in bases.items() if np.any(base[y0:y1, x0:x1][shape != 0])]
+        Stroke(stroke.kind, tuple((x - x0, y - y0) for x, y in stroke.points), stroke.width).draw(
+            shape, 1
+        )
+        return [
+            line_id for line_id, base in bases.items() if np.any(base[y0:y1, x0:x1][shape != 0])
+        ]
 
     def refresh(self, box: Box) -> None:
         """Recompose ``box`` and re-render its overlay tiles, unless its pixels did not change."""
@@ -210,7 +220,12 @@ class TruthLayer:
             return None
         h, w = self.instance.shape
         xi, yi = int(round(x)), int(round(y))
-        y0, y1, x0, x1 = max(yi - radius, 0), min(yi + radius + 1, h), max(xi - radius, 0), min(xi + radius + 1, w)
+        y0, y1, x0, x1 = (
+            max(yi - radius, 0),
+            min(yi + radius + 1, h),
+            max(xi - radius, 0),
+            min(xi + radius + 1, w),
+        )
         crop = self.instance[y0:y1, x0:x1]
         ys, xs = np.nonzero(crop)
         if len(ys) == 0:

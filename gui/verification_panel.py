@@ -30,12 +30,16 @@ class ThresholdSlider(QtWidgets.QWidget):
         super().__init__(parent)
         self.slider = QtWidgets.QSlider(QtCore.Qt.Orientation.Horizontal)
         self.slider.setRange(0, 100)
-        self.slider.setToolTip("Preview another verification threshold on this pair without running again")
+        self.slider.setToolTip(
+            "Preview another verification threshold on this pair without running again"
+        )
         self.value_label = QtWidgets.QLabel()
         self.value_label.setMinimumWidth(150)
         self.reset_button = QtWidgets.QPushButton("Model's threshold")
         self.apply_button = QtWidgets.QPushButton("Use in parameters")
-        self.apply_button.setToolTip("Write this threshold into the parameters (the next run uses it)")
+        self.apply_button.setToolTip(
+            "Write this threshold into the parameters (the next run uses it)"
+        )
         layout = QtWidgets.QHBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(QtWidgets.QLabel("Verification threshold"))
@@ -46,7 +50,9 @@ class ThresholdSlider(QtWidgets.QWidget):
         self.override: float | None = None
         self.slider.valueChanged.connect(self._moved)
         self.reset_button.clicked.connect(self.reset)
-        self.apply_button.clicked.connect(lambda: self.applyRequested.emit(self.slider.value() / 100))
+        self.apply_button.clicked.connect(
+            lambda: self.applyRequested.emit(self.slider.value() / 100)
+        )
 
     def show_stage(self, threshold: float) -> None:
         """Show the slider for a stage whose own threshold is ``threshold`` (kept while
@@ -56,7 +62,9 @@ class ThresholdSlider(QtWidgets.QWidget):
         self.slider.blockSignals(True)
         self.slider.setValue(int(round(value * 100)))
         self.slider.blockSignals(False)
-        self.value_label.setText(f"{value:.2f}" + ("" if self.override is not None else " (model's)"))
+        self.value_label.setText(
+            f"{value:.2f}" + ("" if self.override is not None else " (model's)")
+        )
 
     def _moved(self, value: int) -> None:
         self.override = value / 100
@@ -86,26 +94,40 @@ class VerificationView(StageView):
         if verification is None:
             return Shown("This result has no verification stage.")
         override = self.slider.override if self.slider is not None else None
-        threshold = verification.threshold if override is None or not verification.enabled else override
+        threshold = (
+            verification.threshold if override is None or not verification.enabled else override
+        )
         if self.slider is not None:
             self.slider.show_stage(verification.threshold)
-        rgb = result.preprocessing.left_rgb if hasattr(result.preprocessing, "left_rgb") else result.preprocessing.rgb
+        rgb = (
+            result.preprocessing.left_rgb
+            if hasattr(result.preprocessing, "left_rgb")
+            else result.preprocessing.rgb
+        )
         _layer(left, overlays.verification_overlay(rgb, verification, threshold))
         index = HoverIndex(left.shape)
         score = dict(zip(verification.ids.tolist(), verification.scores.tolist(), strict=True))
         for line in tuple(verification.kept) + tuple(verification.removed):
             s = score.get(line.id, float("nan"))
             verdict = "kept" if s >= threshold else "removed"
-            index.add_pixels(np.rint(line.centre), f"<b>Candidate {line.id}</b>: score {s:.2f}, {verdict} at "
-                                                   f"threshold {threshold:.2f}")
+            index.add_pixels(
+                np.rint(line.centre),
+                f"<b>Candidate {line.id}</b>: score {s:.2f}, {verdict} at "
+                f"threshold {threshold:.2f}",
+            )
         if not verification.enabled:
             legend = "Verification is off (parameters): every candidate is kept."
         else:
             kept = int(np.count_nonzero(verification.scores >= threshold))
-            legend = (f"{kept} of {len(verification.ids)} candidates score at least {threshold:.2f} "
-                      f"({html.escape('thick: kept, thin: removed')}); drag the threshold to preview.")
-        return Shown(legend, colour_bar=(_bar(0.0, 1.0), 0.0, 1.0, "score"),
-                     hover=lambda view, x, y: index.lookup(x, y, 4) if view == "left" else "")
+            legend = (
+                f"{kept} of {len(verification.ids)} candidates score at least {threshold:.2f} "
+                f"({html.escape('thick: kept, thin: removed')}); drag the threshold to preview."
+            )
+        return Shown(
+            legend,
+            colour_bar=(_bar(0.0, 1.0), 0.0, 1.0, "score"),
+            hover=lambda view, x, y: index.lookup(x, y, 4) if view == "left" else "",
+        )
 
 
 def verification_views(slider: ThresholdSlider) -> list[VerificationView]:
@@ -117,7 +139,9 @@ def with_verification(views: list[StageView], slider: ThresholdSlider) -> list[S
     """``views`` with the 2D verification entry after 2D detection's and the 3D one after 3D
     filtering's."""
     out = list(views)
-    for view, after in zip(verification_views(slider), ("2D detection", "3D filtering"), strict=True):
+    for view, after in zip(
+        verification_views(slider), ("2D detection", "3D filtering"), strict=True
+    ):
         at = max((k for k, v in enumerate(out) if v.stage == after), default=len(out) - 1)
         out.insert(at + 1, view)
     return out

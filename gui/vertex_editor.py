@@ -21,7 +21,7 @@ from annotations.truth import Stroke, Truth
 from .image_view import ImagePanel, pixel_to_item
 
 HANDLE_PX = 9  # handle size on screen
-PICK_PX = 7    # how near (screen px) a press must be to a handle or the stroke
+PICK_PX = 7  # how near (screen px) a press must be to a handle or the stroke
 
 
 def segment_distance(points: np.ndarray, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
@@ -32,7 +32,7 @@ def segment_distance(points: np.ndarray, x: float, y: float) -> tuple[np.ndarray
         return np.array([math.hypot(x - p[0, 0], y - p[0, 1])]), np.zeros(1)
     a, b = p[:-1], p[1:]
     ab = b - a
-    length2 = np.maximum((ab ** 2).sum(axis=1), 1e-12)
+    length2 = np.maximum((ab**2).sum(axis=1), 1e-12)
     t = np.clip(((x - a[:, 0]) * ab[:, 0] + (y - a[:, 1]) * ab[:, 1]) / length2, 0.0, 1.0)
     near = a + ab * t[:, None]
     return np.hypot(near[:, 0] - x, near[:, 1] - y), t
@@ -45,21 +45,25 @@ class VertexEditor:
         self.pane = pane
         self.panel = panel
         self.line_id: int | None = None
-        self.index: int | None = None      # which stroke of the line
+        self.index: int | None = None  # which stroke of the line
         self.points: list[tuple[float, float]] = []
         self.width = 1.0
         self.kind = "polyline"
-        self.vertex: int | None = None     # the vertex picked last (Delete removes it)
+        self.vertex: int | None = None  # the vertex picked last (Delete removes it)
         self._drag: int | None = None
-        self._changed = ""                 # label of the pending drag's change
+        self._changed = ""  # label of the pending drag's change
         pen = QtGui.QPen(QtGui.QColor(255, 255, 255, 230), 1.5, QtCore.Qt.PenStyle.DashLine)
         pen.setCosmetic(True)
         self.path_item = QtWidgets.QGraphicsPathItem(panel.highlight_root)
         self.path_item.setPen(pen)
         self.path_item.setZValue(22)
-        self.handles = pg.ScatterPlotItem(size=HANDLE_PX, symbol="s", pxMode=True,
-                                          pen=pg.mkPen("#202124", width=1),
-                                          brush=pg.mkBrush(255, 255, 255, 230))
+        self.handles = pg.ScatterPlotItem(
+            size=HANDLE_PX,
+            symbol="s",
+            pxMode=True,
+            pen=pg.mkPen("#202124", width=1),
+            brush=pg.mkBrush(255, 255, 255, 230),
+        )
         self.handles.setParentItem(panel.highlight_root)
         self.handles.setZValue(23)
 
@@ -105,7 +109,9 @@ class VertexEditor:
             return None
         if truth is None:
             return self.clear()
-        if self.line_id not in truth.line_ids or self.index >= len(truth.line(self.line_id).strokes):
+        if self.line_id not in truth.line_ids or self.index >= len(
+            truth.line(self.line_id).strokes
+        ):
             return self.clear()
         vertex = self.vertex
         self.select(truth, self.line_id, self.index)
@@ -193,6 +199,11 @@ class VertexEditor:
             for p in self.points[1:]:
                 path.lineTo(pixel_to_item(*p))
         self.path_item.setPath(path)
-        spots = [{"pos": pixel_to_item(*p), "brush": pg.mkBrush("#ffd400" if k == self.vertex else "#ffffff")}
-                 for k, p in enumerate(self.points)]
+        spots = [
+            {
+                "pos": pixel_to_item(*p),
+                "brush": pg.mkBrush("#ffd400" if k == self.vertex else "#ffffff"),
+            }
+            for k, p in enumerate(self.points)
+        ]
         self.handles.setData(spots)

@@ -59,7 +59,10 @@ def opengl_available() -> bool:
 TRUSTED_RGBA = (1.0, 1.0, 1.0, 1.0)
 TRUTH_RGBA = {"stereo": (0.2, 0.85, 1.0, 0.9), "exact": (1.0, 0.6, 0.1, 0.9)}
 """Truth points: from lines marked in both views (issue 21), from a generated pair's exact depth."""
-TRUTH_WORDS = {"stereo": "stereo truth (marked in both views)", "exact": "exact depth (generated pair)"}
+TRUTH_WORDS = {
+    "stereo": "stereo truth (marked in both views)",
+    "exact": "exact depth (generated pair)",
+}
 FLAGGED_RGBA = (1.0, 0.25, 1.0, 1.0)
 BAND_ALPHA = 0.45
 
@@ -81,8 +84,17 @@ def model_curves(lines, count: int = 120) -> list[dict]:
         lo, hi = model.nearest_interval_m
         near = curve * (lo / model.nearest_m)
         far = curve * (hi / model.nearest_m) if np.isfinite(hi) else None
-        out.append({"id": line.id, "curve": curve, "near": near, "far": far, "flagged": bool(model.flags),
-                    "label": model.label(), "flags": model.flags})
+        out.append(
+            {
+                "id": line.id,
+                "curve": curve,
+                "near": near,
+                "far": far,
+                "flagged": bool(model.flags),
+                "label": model.label(),
+                "flags": model.flags,
+            }
+        )
     return out
 
 
@@ -108,7 +120,9 @@ class GLCloud(QtWidgets.QWidget):
         self.grid.setSize(20, 20)
         self.grid.setSpacing(1, 1)
         self.widget.addItem(self.grid)
-        self.scatter = gl.GLScatterPlotItem(pos=np.zeros((0, 3)), size=3.0, pxMode=True, glOptions="translucent")
+        self.scatter = gl.GLScatterPlotItem(
+            pos=np.zeros((0, 3)), size=3.0, pxMode=True, glOptions="translucent"
+        )
         self.widget.addItem(self.scatter)
         self.cameras: list = []
         self.curves: list = []
@@ -117,31 +131,60 @@ class GLCloud(QtWidgets.QWidget):
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self.widget)
 
-    def set_cloud(self, points: np.ndarray, colours: np.ndarray, baseline_m: float,
-                  curves: list[dict] = (), truth: dict | None = None) -> None:
+    def set_cloud(
+        self,
+        points: np.ndarray,
+        colours: np.ndarray,
+        baseline_m: float,
+        curves: list[dict] = (),
+        truth: dict | None = None,
+    ) -> None:
         pos = display_xyz(points)
-        rgba = np.concatenate([colours, np.ones((len(colours), 1))], axis=1) if len(colours) else np.zeros((0, 4))
+        rgba = (
+            np.concatenate([colours, np.ones((len(colours), 1))], axis=1)
+            if len(colours)
+            else np.zeros((0, 4))
+        )
         self.scatter.setData(pos=pos, color=rgba)
         for item in self.cameras + self.curves + self.truth:
             self.widget.removeItem(item)
-        self.truth = [self.gl.GLScatterPlotItem(pos=display_xyz(xyz), color=TRUTH_RGBA[kind], size=3.0,
-                                                pxMode=True, glOptions="translucent")
-                      for kind, xyz in (truth or {}).items()]
+        self.truth = [
+            self.gl.GLScatterPlotItem(
+                pos=display_xyz(xyz),
+                color=TRUTH_RGBA[kind],
+                size=3.0,
+                pxMode=True,
+                glOptions="translucent",
+            )
+            for kind, xyz in (truth or {}).items()
+        ]
         for item in self.truth:
             self.widget.addItem(item)
         if truth:  # frame the detections and the truth together
             pos = np.concatenate([pos, *(display_xyz(xyz) for xyz in truth.values())])
-        self.cameras = [self._camera(0.0, (1.0, 1.0, 1.0, 1.0)), self._camera(baseline_m, (0.6, 0.6, 0.6, 1.0))]
+        self.cameras = [
+            self._camera(0.0, (1.0, 1.0, 1.0, 1.0)),
+            self._camera(baseline_m, (0.6, 0.6, 0.6, 1.0)),
+        ]
         self.curves = []
         for c in curves:
             colour = FLAGGED_RGBA if c["flagged"] else TRUSTED_RGBA
-            self.curves.append(self.gl.GLLinePlotItem(pos=display_xyz(c["curve"]), color=colour, width=3,
-                                                      antialias=True))
+            self.curves.append(
+                self.gl.GLLinePlotItem(
+                    pos=display_xyz(c["curve"]), color=colour, width=3, antialias=True
+                )
+            )
             for edge in (c["near"], c["far"]):
                 if edge is not None:
-                    self.curves.append(self.gl.GLLinePlotItem(
-                        pos=display_xyz(edge), color=colour[:3] + (BAND_ALPHA,), width=1, antialias=True,
-                        glOptions="translucent"))
+                    self.curves.append(
+                        self.gl.GLLinePlotItem(
+                            pos=display_xyz(edge),
+                            color=colour[:3] + (BAND_ALPHA,),
+                            width=1,
+                            antialias=True,
+                            glOptions="translucent",
+                        )
+                    )
         for item in self.cameras + self.curves:
             self.widget.addItem(item)
         if len(pos):
@@ -159,7 +202,10 @@ class GLCloud(QtWidgets.QWidget):
         """A small pyramid at the camera centre looking along +y (display), for scale."""
         s = 0.15
         apex = np.array([x, 0.0, 0.0])
-        corners = [apex + np.array([dx * s, 2 * s, dz * s * 0.75]) for dx, dz in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        corners = [
+            apex + np.array([dx * s, 2 * s, dz * s * 0.75])
+            for dx, dz in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+        ]
         segments = []
         for c in corners:
             segments += [apex, c]
@@ -175,8 +221,10 @@ class ProjectionCloud(QtWidgets.QWidget):
         super().__init__(parent)
         self.top = pg.PlotWidget(title="Top view")
         self.side = pg.PlotWidget(title="Side view")
-        for plot, (bottom, left) in ((self.top, ("x (m, right)", "depth z (m)")),
-                                     (self.side, ("depth z (m)", "height (m, up)"))):
+        for plot, (bottom, left) in (
+            (self.top, ("x (m, right)", "depth z (m)")),
+            (self.side, ("depth z (m)", "height (m, up)")),
+        ):
             plot.setBackground("#202124")
             plot.setAspectLocked(True)
             plot.showGrid(x=True, y=True, alpha=0.25)
@@ -184,16 +232,22 @@ class ProjectionCloud(QtWidgets.QWidget):
             plot.setLabel("left", left)
         self.top_points = pg.ScatterPlotItem(size=3, pen=None)
         self.side_points = pg.ScatterPlotItem(size=3, pen=None)
-        self.top_cameras = pg.ScatterPlotItem(size=14, symbol="t1", pen=pg.mkPen("w"), brush=pg.mkBrush("#ffffff"))
-        self.side_cameras = pg.ScatterPlotItem(size=14, symbol="t2", pen=pg.mkPen("w"), brush=pg.mkBrush("#ffffff"))
+        self.top_cameras = pg.ScatterPlotItem(
+            size=14, symbol="t1", pen=pg.mkPen("w"), brush=pg.mkBrush("#ffffff")
+        )
+        self.side_cameras = pg.ScatterPlotItem(
+            size=14, symbol="t2", pen=pg.mkPen("w"), brush=pg.mkBrush("#ffffff")
+        )
         self.top.addItem(self.top_points)
         self.top.addItem(self.top_cameras)
         self.side.addItem(self.side_points)
         self.side.addItem(self.side_cameras)
         self.curve_items: list = []
         self.truth_items: list = []
-        self.note = QtWidgets.QLabel("No OpenGL here: two projections instead of the rotatable view. "
-                                     "Triangles mark the cameras.")
+        self.note = QtWidgets.QLabel(
+            "No OpenGL here: two projections instead of the rotatable view. "
+            "Triangles mark the cameras."
+        )
         self.note.setStyleSheet("color: gray")
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -203,8 +257,14 @@ class ProjectionCloud(QtWidgets.QWidget):
         layout.addLayout(row, 1)
         layout.addWidget(self.note)
 
-    def set_cloud(self, points: np.ndarray, colours: np.ndarray, baseline_m: float,
-                  curves: list[dict] = (), truth: dict | None = None) -> None:
+    def set_cloud(
+        self,
+        points: np.ndarray,
+        colours: np.ndarray,
+        baseline_m: float,
+        curves: list[dict] = (),
+        truth: dict | None = None,
+    ) -> None:
         pos = display_xyz(points)
         brushes = [pg.mkBrush(*(np.asarray(c) * 255).astype(int)) for c in colours]
         self.top_points.setData(pos[:, 0], pos[:, 1], brush=brushes)
@@ -220,7 +280,9 @@ class ProjectionCloud(QtWidgets.QWidget):
                 plot.addItem(item)
                 self.truth_items.append((plot, item))
         for c in curves:
-            colour = tuple(int(v * 255) for v in (FLAGGED_RGBA if c["flagged"] else TRUSTED_RGBA)[:3])
+            colour = tuple(
+                int(v * 255) for v in (FLAGGED_RGBA if c["flagged"] else TRUSTED_RGBA)[:3]
+            )
             style = QtCore.Qt.PenStyle.DashLine if c["flagged"] else QtCore.Qt.PenStyle.SolidLine
             for key, width, alpha in (("curve", 2.5, 255), ("near", 1.0, 140), ("far", 1.0, 140)):
                 if c[key] is None:
@@ -250,15 +312,20 @@ class View3DPane(QtWidgets.QWidget):
         self.cloud: GLCloud | ProjectionCloud | None = None
         self._processes: list[QtCore.QProcess] = []
 
-        self.export_button = QtWidgets.QPushButton("Export PLY…", toolTip="Write this pair's line points as a PLY file")
-        self.open3d_button = QtWidgets.QPushButton("Open in Open3D",
-                                                   toolTip="Open the cloud in Open3D's viewer (a separate window)")
+        self.export_button = QtWidgets.QPushButton(
+            "Export PLY…", toolTip="Write this pair's line points as a PLY file"
+        )
+        self.open3d_button = QtWidgets.QPushButton(
+            "Open in Open3D", toolTip="Open the cloud in Open3D's viewer (a separate window)"
+        )
         self.export_button.clicked.connect(self.export_ply_dialog)
         self.open3d_button.clicked.connect(self.open_in_open3d)
         self.truth_check = QtWidgets.QCheckBox("Truth (T)")
         self.truth_check.setChecked(True)
-        self.truth_check.setToolTip("Show the true 3D points: lines marked in both views (stereo truth) and, "
-                                    "in generated projects, the exact depth")
+        self.truth_check.setToolTip(
+            "Show the true 3D points: lines marked in both views (stereo truth) and, "
+            "in generated projects, the exact depth"
+        )
         self.truth_check.toggled.connect(lambda _on: self.refresh())
         shortcut = QtGui.QShortcut(QtGui.QKeySequence("T"), self)
         shortcut.setContext(QtCore.Qt.ShortcutContext.WidgetWithChildrenShortcut)
@@ -268,7 +335,9 @@ class View3DPane(QtWidgets.QWidget):
         self.legend.setWordWrap(True)
         self.info = QtWidgets.QLabel()
         self.info.setWordWrap(True)
-        self.info.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
+        self.info.setSizePolicy(
+            QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred
+        )
         top = QtWidgets.QHBoxLayout()
         top.addWidget(self.export_button)
         top.addWidget(self.open3d_button)
@@ -289,9 +358,13 @@ class View3DPane(QtWidgets.QWidget):
         layout.addWidget(self.colour_bar)
         self.curves: list[dict] = []
         self.truth: dict[str, np.ndarray] = {}
-        self._truth_cache: dict[str, tuple[tuple, dict, dict]] = {}  # pair -> (key, truth points, errors)
+        self._truth_cache: dict[
+            str, tuple[tuple, dict, dict]
+        ] = {}  # pair -> (key, truth points, errors)
         document.currentPairChanged.connect(lambda _: self.refresh())
-        document.resultChanged.connect(lambda pair_id: self.refresh() if pair_id == document.current_pair else None)
+        document.resultChanged.connect(
+            lambda pair_id: self.refresh() if pair_id == document.current_pair else None
+        )
 
     def shortcuts(self) -> list[tuple[str, str]]:
         """This pane's keys, for Help > Keyboard shortcuts."""
@@ -312,11 +385,15 @@ class View3DPane(QtWidgets.QWidget):
         result = self.document.results.get(pair_id) if pair_id else None
         truth, errors = self._truth(pair_id, result) if pair_id else ({}, {})
         self.truth = truth if self.truth_check.isChecked() else {}
-        truth_text = "".join(f" {len(xyz)} true points from the {TRUTH_WORDS[k]}." for k, xyz in self.truth.items())
+        truth_text = "".join(
+            f" {len(xyz)} true points from the {TRUTH_WORDS[k]}." for k, xyz in self.truth.items()
+        )
         if result is None:
             self.points, self.colours = np.zeros((0, 3)), np.zeros((0, 3))
             self.curves = []
-            self.info.setText("No result for this pair yet: run the pipeline on it (F5)." + truth_text)
+            self.info.setText(
+                "No result for this pair yet: run the pipeline on it (F5)." + truth_text
+            )
             self.colour_bar.set_scale(None)
         else:
             lo, hi = depth_range_m(result.lines)
@@ -325,17 +402,28 @@ class View3DPane(QtWidgets.QWidget):
             for c in self.curves:
                 if c["id"] in errors:
                     c["truth"] = errors[c["id"]].describe()
-            self.info.setText(f"{pair_id}: {len(result.lines)} energy line(s), {len(self.points)} points "
-                              "(Figure 101). The white pyramid is the left camera, the grey one the right."
-                              + " Drag to rotate, wheel to zoom." * isinstance(self.cloud, GLCloud) + truth_text)
-            self.colour_bar.set_scale(colormap(np.linspace(lo, hi, 256), lo, hi, reverse=True), lo, hi,
-                                      "depth (m), as in the Final lines view")
-        self.legend.setText(legend_text(bool(len(self.points)), bool(self.curves), tuple(self.truth)))
+            self.info.setText(
+                f"{pair_id}: {len(result.lines)} energy line(s), {len(self.points)} points "
+                "(Figure 101). The white pyramid is the left camera, the grey one the right."
+                + " Drag to rotate, wheel to zoom." * isinstance(self.cloud, GLCloud)
+                + truth_text
+            )
+            self.colour_bar.set_scale(
+                colormap(np.linspace(lo, hi, 256), lo, hi, reverse=True),
+                lo,
+                hi,
+                "depth (m), as in the Final lines view",
+            )
+        self.legend.setText(
+            legend_text(bool(len(self.points)), bool(self.curves), tuple(self.truth))
+        )
         self.distances.setText(distance_list(self.curves))
         self.export_button.setEnabled(len(self.points) > 0)
         self.open3d_button.setEnabled(len(self.points) > 0)
         if self.cloud is not None:
-            self.cloud.set_cloud(self.points, self.colours, self._baseline_m(result), self.curves, self.truth)
+            self.cloud.set_cloud(
+                self.points, self.colours, self._baseline_m(result), self.curves, self.truth
+            )
 
     def _truth(self, pair_id: str, result) -> tuple[dict, dict]:
         """The pair's true 3D points by kind and, with a result, each line's error against the
@@ -378,7 +466,9 @@ class View3DPane(QtWidgets.QWidget):
                 return {}, {}
             if stereo is not None and stereo.has_stereo:
                 dmax = max_disparity_for(Q, unit, 1.0, stereo.image_size[0])
-                points["stereo"] = stereo_truth_points(stereo, Q, dmax, length_in_cm(1.0, unit) / 100.0)
+                points["stereo"] = stereo_truth_points(
+                    stereo, Q, dmax, length_in_cm(1.0, unit) / 100.0
+                )
             exact = truth_depth(doc.folder, pair_id) if stamp is not None else None
             if exact is not None:
                 points["exact"] = exact_truth_points(*exact, Q)
@@ -388,7 +478,9 @@ class View3DPane(QtWidgets.QWidget):
             self.message.emit(f"No truth in 3D: {exc}")
         # the dense exact points first, the sparser stereo truth drawn over them
         points = {k: points[k] for k in ("exact", "stereo") if k in points and len(points[k])}
-        self._truth_cache = {pair_id: (key, points, errors)}  # the current pair only: bounded memory
+        self._truth_cache = {
+            pair_id: (key, points, errors)
+        }  # the current pair only: bounded memory
         return points, errors
 
     @staticmethod
@@ -406,17 +498,32 @@ class View3DPane(QtWidgets.QWidget):
     def export_ply(self, path: str | Path) -> Path:
         """The cloud and the fitted curves (:func:`pipeline.outputs.curve_points`), as the CLI
         writes them."""
-        result = self.document.results.get(self.document.current_pair) if self.document.current_pair else None
+        result = (
+            self.document.results.get(self.document.current_pair)
+            if self.document.current_pair
+            else None
+        )
         curve, curve_colours = curve_points(result.lines if result is not None else ())
-        return write_point_cloud(path, np.concatenate([self.points, curve]),
-                                 np.concatenate([self.colours, curve_colours]))
+        return write_point_cloud(
+            path,
+            np.concatenate([self.points, curve]),
+            np.concatenate([self.colours, curve_colours]),
+        )
 
     def export_ply_dialog(self) -> None:
         if not len(self.points):
-            show_error(self, "Nothing to export", "There are no detected lines in 3D on this pair yet.")
+            show_error(
+                self, "Nothing to export", "There are no detected lines in 3D on this pair yet."
+            )
             return
-        start = (self.document.folder / f"{self.document.current_pair}_lines.ply") if self.document.folder else Path.home()
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Export PLY", str(start), "PLY point cloud (*.ply)")
+        start = (
+            (self.document.folder / f"{self.document.current_pair}_lines.ply")
+            if self.document.folder
+            else Path.home()
+        )
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(
+            self, "Export PLY", str(start), "PLY point cloud (*.ply)"
+        )
         if path:
             try:
                 self.export_ply(path)
@@ -449,9 +556,12 @@ class View3DPane(QtWidgets.QWidget):
         self._processes.remove(process)
         if code != 0:
             output = bytes(process.readAll()).decode("utf-8", "replace").strip().splitlines()
-            show_error(self, "Open3D's viewer could not start",
-                       (output[-1] if output else "the viewer process failed") +
-                       "\n\nThe PLY file can still be exported and opened in any point cloud viewer.")
+            show_error(
+                self,
+                "Open3D's viewer could not start",
+                (output[-1] if output else "the viewer process failed")
+                + "\n\nThe PLY file can still be exported and opened in any point cloud viewer.",
+            )
 
     def shutdown(self) -> None:
         """End Open3D viewers still open (the app is closing): ask them to stop, then kill any that
@@ -469,12 +579,18 @@ class View3DPane(QtWidgets.QWidget):
 
 def legend_text(points: bool, curves: bool, truth: tuple[str, ...]) -> str:
     """What each colour of the view means, as rich text (only what is drawn)."""
+
     def swatch(rgb, text):
-        return f"<span style='color:rgb{tuple(int(v * 255) for v in rgb[:3])}'>&#9679;</span> {text}"
+        return (
+            f"<span style='color:rgb{tuple(int(v * 255) for v in rgb[:3])}'>&#9679;</span> {text}"
+        )
+
     items = ["detected line points, coloured by depth (bar below)"] if points else []
     if curves:
-        items += [swatch(TRUSTED_RGBA, "fitted curve (trusted depth), thin: 95 % band"),
-                  swatch(FLAGGED_RGBA, "fitted curve, depth unreliable")]
+        items += [
+            swatch(TRUSTED_RGBA, "fitted curve (trusted depth), thin: 95 % band"),
+            swatch(FLAGGED_RGBA, "fitted curve, depth unreliable"),
+        ]
     items += [swatch(TRUTH_RGBA[k], TRUTH_WORDS[k]) for k in truth]
     return " &nbsp;·&nbsp; ".join(items)
 
@@ -488,8 +604,10 @@ def distance_list(curves: list[dict]) -> str:
     for c in curves:
         truth = f" [{c['truth']}]" if c.get("truth") else ""
         if c["flagged"]:
-            items.append(f"<span style='color:#ff40ff'>line {c['id']}: {c['label']}{truth} "
-                         f"(depth unreliable: {'; '.join(c['flags'])})</span>")
+            items.append(
+                f"<span style='color:#ff40ff'>line {c['id']}: {c['label']}{truth} "
+                f"(depth unreliable: {'; '.join(c['flags'])})</span>"
+            )
         else:
             items.append(f"line {c['id']}: {c['label']}{truth}")
     return "Nearest distance, 95 % interval: " + " &nbsp;·&nbsp; ".join(items)

@@ -52,7 +52,9 @@ class Worker(QtCore.QThread):
 
     def run(self) -> None:  # noqa: D401 - QThread entry point
         try:
-            self.result = self.fn(*self.args, progress=self._progress, cancel=self.cancel_token, **self.kwargs)
+            self.result = self.fn(
+                *self.args, progress=self._progress, cancel=self.cancel_token, **self.kwargs
+            )
         except Cancelled:
             self.cancelled.emit()
             return

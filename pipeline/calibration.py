@@ -43,8 +43,10 @@ _SOLVER_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-8)
 def length_in_cm(value: float, unit: str) -> float:
     """Convert a length in ``unit`` to centimetres (the unit of TABLE 7's Wmin/Wmax)."""
     if unit not in LENGTH_UNITS_IN_CM:
-        raise InputError(f"the calibration's length unit is {unit!r}: 3D measurements need mm, cm or m "
-                         "(calibrate with --square and --unit)")
+        raise InputError(
+            f"the calibration's length unit is {unit!r}: 3D measurements need mm, cm or m "
+            "(calibrate with --square and --unit)"
+        )
     return value * LENGTH_UNITS_IN_CM[unit]
 
 
@@ -67,11 +69,19 @@ class BoardSpec:
         for name in ("columns", "rows"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 2:
-                raise ParameterError(f"board {name} (inner corners) must be a whole number >= 2, got {value!r}")
+                raise ParameterError(
+                    f"board {name} (inner corners) must be a whole number >= 2, got {value!r}"
+                )
             object.__setattr__(self, name, int(value))
-        if isinstance(self.square_size, bool) or not isinstance(self.square_size, (int, float)) \
-                or not math.isfinite(self.square_size) or self.square_size <= 0:
-            raise ParameterError(f"board square size must be a positive number, got {self.square_size!r}")
+        if (
+            isinstance(self.square_size, bool)
+            or not isinstance(self.square_size, (int, float))
+            or not math.isfinite(self.square_size)
+            or self.square_size <= 0
+        ):
+            raise ParameterError(
+                f"board square size must be a positive number, got {self.square_size!r}"
+            )
         object.__setattr__(self, "square_size", float(self.square_size))
         if self.unit not in LENGTH_UNITS_IN_CM and self.unit != "unit":
             raise ParameterError(f"board unit must be one of mm, cm, m or unit, got {self.unit!r}")
@@ -81,7 +91,9 @@ class BoardSpec:
         """``"9x6"`` (inner corners, columns x rows) -> BoardSpec."""
         match = re.fullmatch(r"\s*(\d+)\s*[xX*]\s*(\d+)\s*", str(text))
         if not match:
-            raise ParameterError(f"board must be inner corners as COLUMNSxROWS, e.g. 9x6, got {text!r}")
+            raise ParameterError(
+                f"board must be inner corners as COLUMNSxROWS, e.g. 9x6, got {text!r}"
+            )
         return cls(int(match.group(1)), int(match.group(2)), square_size, unit)
 
     @property
@@ -95,7 +107,7 @@ class BoardSpec:
 
     def object_points(self) -> np.ndarray:
         """(N, 3) float32 board points in OpenCV's corner order, Z = 0 (3.2.1.1)."""
-        grid = np.mgrid[0:self.columns, 0:self.rows].T.reshape(-1, 2)
+        grid = np.mgrid[0 : self.columns, 0 : self.rows].T.reshape(-1, 2)
         points = np.zeros((self.corner_count, 3), np.float32)
         points[:, :2] = grid * self.square_size
         return points
@@ -111,8 +123,9 @@ def find_board(grey: np.ndarray, board: BoardSpec) -> np.ndarray | None:
     found, corners = cv2.findChessboardCorners(grey, board.pattern_size, flags=flags)
     if not found or corners is None:
         return None
-    corners = cv2.cornerSubPix(grey, corners.reshape(-1, 1, 2).astype(np.float32), (11, 11), (-1, -1),
-                               _SUBPIX_CRITERIA)
+    corners = cv2.cornerSubPix(
+        grey, corners.reshape(-1, 1, 2).astype(np.float32), (11, 11), (-1, -1), _SUBPIX_CRITERIA
+    )
     return corners.reshape(-1, 2)
 
 
@@ -147,14 +160,18 @@ class StereoCalibration:
     pair_errors: tuple[float, ...] = ()  # per used pair, stereo reprojection RMS, px
     used_pairs: tuple[str, ...] = ()
     skipped_pairs: tuple[str, ...] = ()  # "left + right: reason"
-    left_view_errors: tuple[float, ...] = ()  # per used pair, calibrateCamera RMS of the left view, px
+    left_view_errors: tuple[
+        float, ...
+    ] = ()  # per used pair, calibrateCamera RMS of the left view, px
     right_view_errors: tuple[float, ...] = ()
     pair_epipolar_errors: tuple[float, ...] = ()  # per used pair, mean |row difference|, px
     board_corners: tuple[int, int] = (0, 0)  # inner corners (columns, rows); (0, 0) unknown
     square_size: float = float("nan")  # in ``unit``
     distortion_model: str = ""  # "rational" (eq. 23), "standard" (eq. 22) or "" unknown
     rectify_alpha: float = float("nan")  # stereoRectify's alpha; NaN unknown
-    extra: dict = field(default_factory=dict)  # keys of the file this build does not know, kept on save
+    extra: dict = field(
+        default_factory=dict
+    )  # keys of the file this build does not know, kept on save
 
     def __post_init__(self) -> None:
         for name in ("K1", "D1", "K2", "D2", "R", "T", "R1", "R2", "P1", "P2", "Q", "E", "F"):
@@ -164,7 +181,12 @@ class StereoCalibration:
         for name in ("roi1", "roi2", "common_roi"):
             object.__setattr__(self, name, tuple(int(v) for v in getattr(self, name)))
         object.__setattr__(self, "board_corners", tuple(int(v) for v in self.board_corners))
-        for name in ("pair_errors", "left_view_errors", "right_view_errors", "pair_epipolar_errors"):
+        for name in (
+            "pair_errors",
+            "left_view_errors",
+            "right_view_errors",
+            "pair_epipolar_errors",
+        ):
             object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
         for name in ("used_pairs", "skipped_pairs"):
             object.__setattr__(self, name, tuple(str(v) for v in getattr(self, name)))
@@ -214,8 +236,15 @@ class StereoCalibration:
         return frozen_array(self.Q @ shift, np.float64)
 
     @classmethod
-    def ideal(cls, image_size: tuple[int, int], focal_px: float, baseline: float,
-              cx: float | None = None, cy: float | None = None, unit: str = "mm") -> StereoCalibration:
+    def ideal(
+        cls,
+        image_size: tuple[int, int],
+        focal_px: float,
+        baseline: float,
+        cx: float | None = None,
+        cy: float | None = None,
+        unit: str = "mm",
+    ) -> StereoCalibration:
         """An already rectified parallel rig with no distortion (TABLE 7's Q is one such rig).
 
         Rectifying with it is the identity, the common ROI is the whole image.
@@ -227,16 +256,38 @@ class StereoCalibration:
         P1 = np.hstack([K, np.zeros((3, 1))])
         P2 = P1.copy()
         P2[0, 3] = -focal_px * baseline
-        Q = np.array([[1, 0, 0, -cx], [0, 1, 0, -cy], [0, 0, 0, focal_px], [0, 0, 1.0 / baseline, 0]])
+        Q = np.array(
+            [[1, 0, 0, -cx], [0, 1, 0, -cy], [0, 0, 0, focal_px], [0, 0, 1.0 / baseline, 0]]
+        )
         T = np.array([[-baseline], [0.0], [0.0]])
         E = np.array([[0, 0, 0], [0, 0, baseline], [0, -baseline, 0]], dtype=np.float64)
         Kinv = np.linalg.inv(K)
         F = Kinv.T @ E @ Kinv
         roi = (0, 0, int(w), int(h))
-        return cls(image_size=(int(w), int(h)), K1=K, D1=np.zeros((1, 5)), K2=K, D2=np.zeros((1, 5)),
-                   R=np.eye(3), T=T, R1=np.eye(3), R2=np.eye(3), P1=P1, P2=P2, Q=Q,
-                   roi1=roi, roi2=roi, common_roi=roi, unit=unit, E=E, F=F,
-                   rms_left=0.0, rms_right=0.0, rms_stereo=0.0, epipolar_error=0.0)
+        return cls(
+            image_size=(int(w), int(h)),
+            K1=K,
+            D1=np.zeros((1, 5)),
+            K2=K,
+            D2=np.zeros((1, 5)),
+            R=np.eye(3),
+            T=T,
+            R1=np.eye(3),
+            R2=np.eye(3),
+            P1=P1,
+            P2=P2,
+            Q=Q,
+            roi1=roi,
+            roi2=roi,
+            common_roi=roi,
+            unit=unit,
+            E=E,
+            F=F,
+            rms_left=0.0,
+            rms_right=0.0,
+            rms_stereo=0.0,
+            epipolar_error=0.0,
+        )
 
 
 def as_roi(r: Sequence[int]) -> tuple[int, int, int, int]:
@@ -254,8 +305,14 @@ def intersect_rois(a: Sequence[int], b: Sequence[int]) -> tuple[int, int, int, i
     return (int(x0), int(y0), int(x1 - x0), int(y1 - y0))
 
 
-def valid_roi(K: np.ndarray, D: np.ndarray, R: np.ndarray, P: np.ndarray,
-              image_size: tuple[int, int], samples: int = 64) -> tuple[int, int, int, int]:
+def valid_roi(
+    K: np.ndarray,
+    D: np.ndarray,
+    R: np.ndarray,
+    P: np.ndarray,
+    image_size: tuple[int, int],
+    samples: int = 64,
+) -> tuple[int, int, int, int]:
     """Rectangle of the rectified view whose pixels all come from inside the raw image.
 
     The raw image border is mapped through ``undistortPoints`` (R, P) and the largest
@@ -267,8 +324,9 @@ def valid_roi(K: np.ndarray, D: np.ndarray, R: np.ndarray, P: np.ndarray,
     ys = np.linspace(0, h - 1, samples)
 
     def rectified(points: np.ndarray) -> np.ndarray:
-        return cv2.undistortPoints(points.reshape(-1, 1, 2).astype(np.float64), K, D, R=R, P=P,
-                                   criteria=_SOLVER_CRITERIA).reshape(-1, 2)
+        return cv2.undistortPoints(
+            points.reshape(-1, 1, 2).astype(np.float64), K, D, R=R, P=P, criteria=_SOLVER_CRITERIA
+        ).reshape(-1, 2)
 
     left = rectified(np.c_[np.zeros(samples), ys])[:, 0].max()
     right = rectified(np.c_[np.full(samples, w - 1.0), ys])[:, 0].min()
@@ -281,7 +339,9 @@ def valid_roi(K: np.ndarray, D: np.ndarray, R: np.ndarray, P: np.ndarray,
     return (x0, y0, x1 - x0 + 1, y1 - y0 + 1)
 
 
-def essential_fundamental(K1: np.ndarray, K2: np.ndarray, R: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def essential_fundamental(
+    K1: np.ndarray, K2: np.ndarray, R: np.ndarray, T: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """E = [T]x R and F = K2^-T E K1^-1 (OpenCV's stereoCalibrate conventions)."""
     t = np.asarray(T, np.float64).ravel()
     tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
@@ -301,13 +361,23 @@ def _same_direction(left: np.ndarray, right: np.ndarray) -> bool:
     return float(np.dot(left[-1] - left[0], right[-1] - right[0])) >= 0
 
 
-def _project(object_points: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, K: np.ndarray, D: np.ndarray) -> np.ndarray:
+def _project(
+    object_points: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, K: np.ndarray, D: np.ndarray
+) -> np.ndarray:
     return cv2.projectPoints(object_points, rvec, tvec, K, D)[0].reshape(-1, 2)
 
 
-def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path], board: BoardSpec,
-              rational: bool = True, progress=None, cancel=None, *, alpha: float = DEFAULT_ALPHA,
-              min_pairs: int = MIN_PAIRS) -> StereoCalibration:
+def calibrate(
+    left_paths: Sequence[str | Path],
+    right_paths: Sequence[str | Path],
+    board: BoardSpec,
+    rational: bool = True,
+    progress=None,
+    cancel=None,
+    *,
+    alpha: float = DEFAULT_ALPHA,
+    min_pairs: int = MIN_PAIRS,
+) -> StereoCalibration:
     """Calibrate a stereo rig from chessboard pairs (3.2.1.1-3.2.1.4).
 
     Pairs are matched by position in the two lists. A pair is skipped (and listed
@@ -336,10 +406,14 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
     lefts = [Path(p) for p in left_paths]
     rights = [Path(p) for p in right_paths]
     if not lefts or not rights:
-        raise InputError("no calibration images given (both the left and the right list must be non-empty)")
+        raise InputError(
+            "no calibration images given (both the left and the right list must be non-empty)"
+        )
     if len(lefts) != len(rights):
-        raise InputError(f"{len(lefts)} left images but {len(rights)} right images: pairs need one of each "
-                         f"(first left {lefts[0]}, first right {rights[0]})")
+        raise InputError(
+            f"{len(lefts)} left images but {len(rights)} right images: pairs need one of each "
+            f"(first left {lefts[0]}, first right {rights[0]})"
+        )
     if isinstance(min_pairs, bool) or not isinstance(min_pairs, int) or min_pairs < 1:
         raise ParameterError(f"min_pairs must be a whole number >= 1, got {min_pairs!r}")
     if not isinstance(alpha, (int, float)) or not (alpha == -1 or 0 <= alpha <= 1):
@@ -359,13 +433,18 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
             if size is None:
                 size, size_source = shape, path
             elif shape != size:
-                raise InputError(f"{path}: image is {shape[0]}x{shape[1]} but {size_source} is "
-                                 f"{size[0]}x{size[1]}: all calibration images must have one size")
+                raise InputError(
+                    f"{path}: image is {shape[0]}x{shape[1]} but {size_source} is "
+                    f"{size[0]}x{size[1]}: all calibration images must have one size"
+                )
             views.append(find_board(grey, board))
         corners_left, corners_right = views
         if corners_left is None or corners_right is None:
-            where = "both views" if corners_left is None and corners_right is None else \
-                ("the left view" if corners_left is None else "the right view")
+            where = (
+                "both views"
+                if corners_left is None and corners_right is None
+                else ("the left view" if corners_left is None else "the right view")
+            )
             skipped.append(f"{_pair_name(lp, rp)}: board not found in {where}")
             continue
         if not _same_direction(corners_left, corners_right):
@@ -374,12 +453,16 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
 
     if not used:
         folder = lefts[0].parent
-        raise InputError(f"{folder}: the board ({board}) was found in none of the {n} pairs "
-                         f"(first pair {_pair_name(lefts[0], rights[0])}); check --board: "
-                         "it counts inner corners, e.g. a board of 10x7 squares has 9x6")
+        raise InputError(
+            f"{folder}: the board ({board}) was found in none of the {n} pairs "
+            f"(first pair {_pair_name(lefts[0], rights[0])}); check --board: "
+            "it counts inner corners, e.g. a board of 10x7 squares has 9x6"
+        )
     if len(used) < min_pairs:
-        raise InputError(f"{lefts[0].parent}: only {len(used)} of {n} pairs show the board ({board}) in both "
-                         f"views, at least {min_pairs} are needed; skipped: " + "; ".join(skipped))
+        raise InputError(
+            f"{lefts[0].parent}: only {len(used)} of {n} pairs show the board ({board}) in both "
+            f"views, at least {min_pairs} are needed; skipped: " + "; ".join(skipped)
+        )
     assert size is not None  # set by the first image read
     report(progress, 0.7, "calibrating the left camera", cancel)
 
@@ -392,59 +475,125 @@ def calibrate(left_paths: Sequence[str | Path], right_paths: Sequence[str | Path
         try:
             # the stubs miss that None outputs (camera matrix, distortion) are allocated
             rms, K, D, rvecs, tvecs, _, _, view_errors = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
-                objects, corners, size, None, None, flags=flags, criteria=_SOLVER_CRITERIA)
+                objects, corners, size, None, None, flags=flags, criteria=_SOLVER_CRITERIA
+            )
         except cv2.error as exc:
-            raise InputError(f"{lefts[0].parent}: calibrateCamera failed for the "
-                             f"{'left' if k == 0 else 'right'} camera ({exc.err})") from None
+            raise InputError(
+                f"{lefts[0].parent}: calibrateCamera failed for the "
+                f"{'left' if k == 0 else 'right'} camera ({exc.err})"
+            ) from None
         cams.append((float(rms), K, D.reshape(1, -1), view_errors.ravel()))
-        report(progress, 0.8 + 0.05 * k, "calibrating the right camera" if k == 0 else "stereo calibration", cancel)
+        report(
+            progress,
+            0.8 + 0.05 * k,
+            "calibrating the right camera" if k == 0 else "stereo calibration",
+            cancel,
+        )
     (rms_left, K1, D1, errors_left), (rms_right, K2, D2, errors_right) = cams
 
-    ideal_left = [cv2.undistortPoints(c.reshape(-1, 1, 2), K1, D1, P=K1, criteria=_SOLVER_CRITERIA).astype(np.float32)
-                  for c in left_corners]
-    ideal_right = [cv2.undistortPoints(c.reshape(-1, 1, 2), K2, D2, P=K2, criteria=_SOLVER_CRITERIA).astype(np.float32)
-                   for c in right_corners]
+    ideal_left = [
+        cv2.undistortPoints(c.reshape(-1, 1, 2), K1, D1, P=K1, criteria=_SOLVER_CRITERIA).astype(
+            np.float32
+        )
+        for c in left_corners
+    ]
+    ideal_right = [
+        cv2.undistortPoints(c.reshape(-1, 1, 2), K2, D2, P=K2, criteria=_SOLVER_CRITERIA).astype(
+            np.float32
+        )
+        for c in right_corners
+    ]
     zero = np.zeros((1, 5))
     try:
         stereo = cv2.stereoCalibrateExtended(  # type: ignore[call-overload]  # None outputs: as above
-            objects, ideal_left, ideal_right, K1, zero, K2, zero, size, None, None,
-                                             flags=cv2.CALIB_FIX_INTRINSIC, criteria=_SOLVER_CRITERIA)
+            objects,
+            ideal_left,
+            ideal_right,
+            K1,
+            zero,
+            K2,
+            zero,
+            size,
+            None,
+            None,
+            flags=cv2.CALIB_FIX_INTRINSIC,
+            criteria=_SOLVER_CRITERIA,
+        )
     except cv2.error as exc:
         raise InputError(f"{lefts[0].parent}: stereoCalibrate failed ({exc.err})") from None
     R, T, rvecs, tvecs = stereo[5], stereo[6].reshape(3, 1), stereo[9], stereo[10]
     E, F = essential_fundamental(K1, K2, R, T)
 
     pair_errors, squared = [], []
-    for obj, cl, cr, rvec, tvec in zip(objects, left_corners, right_corners, rvecs, tvecs, strict=True):
+    for obj, cl, cr, rvec, tvec in zip(
+        objects, left_corners, right_corners, rvecs, tvecs, strict=True
+    ):
         rvec, tvec = np.asarray(rvec).reshape(3, 1), np.asarray(tvec).reshape(3, 1)
         r_right = cv2.Rodrigues(R @ cv2.Rodrigues(rvec)[0])[0]
-        d2 = np.concatenate([((_project(obj, rvec, tvec, K1, D1) - cl) ** 2).sum(1),
-                             ((_project(obj, r_right, R @ tvec + T, K2, D2) - cr) ** 2).sum(1)])
+        d2 = np.concatenate(
+            [
+                ((_project(obj, rvec, tvec, K1, D1) - cl) ** 2).sum(1),
+                ((_project(obj, r_right, R @ tvec + T, K2, D2) - cr) ** 2).sum(1),
+            ]
+        )
         squared.append(d2)
         pair_errors.append(float(np.sqrt(d2.mean())))
     rms_stereo = float(np.sqrt(np.concatenate(squared).mean()))
     report(progress, 0.9, "rectification", cancel)
 
-    R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(K1, D1, K2, D2, size, R, T, flags=cv2.CALIB_ZERO_DISPARITY,
-                                                      alpha=float(alpha))
+    R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(
+        K1, D1, K2, D2, size, R, T, flags=cv2.CALIB_ZERO_DISPARITY, alpha=float(alpha)
+    )
     common = intersect_rois(roi1, roi2)
     if common[2] == 0 or common[3] == 0:
-        raise InputError(f"{lefts[0].parent}: the rectified views do not overlap (ROIs {tuple(roi1)} and "
-                         f"{tuple(roi2)}): the calibration is unusable")
+        raise InputError(
+            f"{lefts[0].parent}: the rectified views do not overlap (ROIs {tuple(roi1)} and "
+            f"{tuple(roi2)}): the calibration is unusable"
+        )
     pair_epipolar, all_rows = [], []
     for cl, cr in zip(left_corners, right_corners, strict=True):
-        rows = np.abs(cv2.undistortPoints(cl.reshape(-1, 1, 2), K1, D1, R=R1, P=P1, criteria=_SOLVER_CRITERIA)[:, 0, 1]
-                      - cv2.undistortPoints(cr.reshape(-1, 1, 2), K2, D2, R=R2, P=P2, criteria=_SOLVER_CRITERIA)[:, 0, 1])
+        rows = np.abs(
+            cv2.undistortPoints(
+                cl.reshape(-1, 1, 2), K1, D1, R=R1, P=P1, criteria=_SOLVER_CRITERIA
+            )[:, 0, 1]
+            - cv2.undistortPoints(
+                cr.reshape(-1, 1, 2), K2, D2, R=R2, P=P2, criteria=_SOLVER_CRITERIA
+            )[:, 0, 1]
+        )
         all_rows.append(rows)
         pair_epipolar.append(float(rows.mean()))
     report(progress, 1.0, "calibrated", cancel)
     return StereoCalibration(
-        image_size=size, K1=K1, D1=D1, K2=K2, D2=D2, R=R, T=T, R1=R1, R2=R2, P1=P1, P2=P2, Q=Q,
-        roi1=as_roi(roi1), roi2=as_roi(roi2), common_roi=common, unit=board.unit, E=E, F=F,
-        rms_left=rms_left, rms_right=rms_right, rms_stereo=rms_stereo,
-        epipolar_error=float(np.concatenate(all_rows).mean()), pair_errors=tuple(pair_errors),
-        used_pairs=tuple(_pair_name(u[0], u[1]) for u in used), skipped_pairs=tuple(skipped),
-        left_view_errors=tuple(errors_left), right_view_errors=tuple(errors_right),
-        pair_epipolar_errors=tuple(pair_epipolar), board_corners=board.pattern_size,
-        square_size=board.square_size, distortion_model="rational" if rational else "standard",
-        rectify_alpha=float(alpha))
+        image_size=size,
+        K1=K1,
+        D1=D1,
+        K2=K2,
+        D2=D2,
+        R=R,
+        T=T,
+        R1=R1,
+        R2=R2,
+        P1=P1,
+        P2=P2,
+        Q=Q,
+        roi1=as_roi(roi1),
+        roi2=as_roi(roi2),
+        common_roi=common,
+        unit=board.unit,
+        E=E,
+        F=F,
+        rms_left=rms_left,
+        rms_right=rms_right,
+        rms_stereo=rms_stereo,
+        epipolar_error=float(np.concatenate(all_rows).mean()),
+        pair_errors=tuple(pair_errors),
+        used_pairs=tuple(_pair_name(u[0], u[1]) for u in used),
+        skipped_pairs=tuple(skipped),
+        left_view_errors=tuple(errors_left),
+        right_view_errors=tuple(errors_right),
+        pair_epipolar_errors=tuple(pair_epipolar),
+        board_corners=board.pattern_size,
+        square_size=board.square_size,
+        distortion_model="rational" if rational else "standard",
+        rectify_alpha=float(alpha),
+    )

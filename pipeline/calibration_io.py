@@ -47,9 +47,26 @@ _OPTIONAL_MATRIX_KEYS = {"E": ("E", (3, 3)), "F": ("F", (3, 3))}
 _DISTORTION_LENGTHS = (4, 5, 8, 12, 14)
 _QUALITY_SCALARS = ("rms_left", "rms_right", "rms_stereo", "epipolar_error")
 _QUALITY_LISTS = ("pair_errors", "left_view_errors", "right_view_errors", "pair_epipolar_errors")
-_KNOWN_KEYS = set(_MATRIX_KEYS) | set(_OPTIONAL_MATRIX_KEYS) | {
-    "format", "version", "image_size", "unit", "roi1", "roi2", "common_roi", "board_corners", "square_size",
-    "distortion_model", "rectify_alpha", "quality", "used_pairs", "skipped_pairs"}
+_KNOWN_KEYS = (
+    set(_MATRIX_KEYS)
+    | set(_OPTIONAL_MATRIX_KEYS)
+    | {
+        "format",
+        "version",
+        "image_size",
+        "unit",
+        "roi1",
+        "roi2",
+        "common_roi",
+        "board_corners",
+        "square_size",
+        "distortion_model",
+        "rectify_alpha",
+        "quality",
+        "used_pairs",
+        "skipped_pairs",
+    }
+)
 
 
 def _write_value(fs: cv2.FileStorage, name: str, value: Any) -> None:
@@ -134,7 +151,9 @@ class _File:
         try:
             text = path.read_text(encoding="utf-8")
         except UnicodeDecodeError:
-            raise FileFormatError(path, "not a text file (expected OpenCV FileStorage YAML)") from None
+            raise FileFormatError(
+                path, "not a text file (expected OpenCV FileStorage YAML)"
+            ) from None
         if not text.strip():
             raise FileFormatError(path, "empty file (expected OpenCV FileStorage YAML)")
         try:
@@ -142,7 +161,9 @@ class _File:
             root = self.fs.root()
             ok = self.fs.isOpened() and root.isMap()
         except (cv2.error, SystemError) as exc:
-            raise FileFormatError(path, f"not valid OpenCV FileStorage YAML ({_parse_error(exc)})") from None
+            raise FileFormatError(
+                path, f"not valid OpenCV FileStorage YAML ({_parse_error(exc)})"
+            ) from None
         if not ok:
             raise FileFormatError(path, "not an OpenCV FileStorage YAML mapping of keys")
         self.keys = list(root.keys())
@@ -170,12 +191,20 @@ class _File:
             value = value.reshape(-1, 1)
         if shape is None:
             if 1 not in value.shape or value.size not in _DISTORTION_LENGTHS:
-                raise FileFormatError(self.path, f"must be a vector of 4, 5, 8, 12 or 14 distortion coefficients, "
-                                      f"got {value.shape[0]}x{value.shape[1]}", key)
+                raise FileFormatError(
+                    self.path,
+                    f"must be a vector of 4, 5, 8, 12 or 14 distortion coefficients, "
+                    f"got {value.shape[0]}x{value.shape[1]}",
+                    key,
+                )
             value = value.reshape(1, -1)
         elif value.shape != shape and not (shape == (3, 1) and value.size == 3):
-            raise FileFormatError(self.path, f"must be a {shape[0]}x{shape[1]} matrix ({what}), "
-                                  f"got {value.shape[0]}x{value.shape[1]}", key)
+            raise FileFormatError(
+                self.path,
+                f"must be a {shape[0]}x{shape[1]} matrix ({what}), "
+                f"got {value.shape[0]}x{value.shape[1]}",
+                key,
+            )
         if not np.all(np.isfinite(value)):
             raise FileFormatError(self.path, f"holds non-finite values ({what})", key)
         return value.reshape(shape) if shape is not None else value
@@ -198,13 +227,17 @@ class _File:
     def integers(self, key: str, count: int, minimum: int) -> tuple[int, ...]:
         values = self.numbers(key, count)
         if any(not float(v).is_integer() or v < minimum for v in values):
-            raise FileFormatError(self.path, f"must hold whole numbers >= {minimum}, got {values}", key)
+            raise FileFormatError(
+                self.path, f"must hold whole numbers >= {minimum}, got {values}", key
+            )
         return tuple(int(v) for v in values)
 
     def number(self, key: str, where: str | None = None) -> float:
         node = self.node(key) if where is None else self.node(where).getNode(key)
         if not (node.isInt() or node.isReal()):
-            raise FileFormatError(self.path, "must be a number", key if where is None else f"{where}.{key}")
+            raise FileFormatError(
+                self.path, "must be a number", key if where is None else f"{where}.{key}"
+            )
         return node.real()
 
     def string(self, key: str) -> str:
@@ -247,8 +280,11 @@ def _node_to_python(node: cv2.FileNode) -> Any:
     return None
 
 
-def load_calibration(path: str | Path, extrinsics_path: str | Path | None = None,
-                     image_size: tuple[int, int] | None = None) -> StereoCalibration:
+def load_calibration(
+    path: str | Path,
+    extrinsics_path: str | Path | None = None,
+    image_size: tuple[int, int] | None = None,
+) -> StereoCalibration:
     """Read a calibration written by :func:`save_calibration` or by OpenCV's ``stereo_calib``
     sample.
 
@@ -262,27 +298,46 @@ def load_calibration(path: str | Path, extrinsics_path: str | Path | None = None
     extrinsics = _File(Path(extrinsics_path)) if extrinsics_path is not None else None
     if main.has("format"):
         if main.string("format") != CALIBRATION_FORMAT:
-            raise FileFormatError(main.path, f"not a calibration file (\"format\" must be \"{CALIBRATION_FORMAT}\")",
-                                  "format")
+            raise FileFormatError(
+                main.path,
+                f'not a calibration file ("format" must be "{CALIBRATION_FORMAT}")',
+                "format",
+            )
         if not main.has("version"):
             raise FileFormatError(main.path, "missing key 'version'", "version")
         version = main.number("version")
         if version != CALIBRATION_VERSION:
-            raise FileFormatError(main.path, f"unsupported version {version:g} (this build reads "
-                                  f"{CALIBRATION_VERSION})", "version")
+            raise FileFormatError(
+                main.path,
+                f"unsupported version {version:g} (this build reads {CALIBRATION_VERSION})",
+                "version",
+            )
 
     values: dict[str, Any] = {}
     for key, (name, shape, what, kind) in _MATRIX_KEYS.items():
         source = extrinsics if (extrinsics is not None and kind == "extrinsics") else main
-        if not source.has(key) and extrinsics is None and kind == "extrinsics" and not main.has("format"):
-            raise FileFormatError(main.path, f"missing key '{key}' ({what}); if this is the intrinsics file of "
-                                  "OpenCV's stereo_calib sample, give its extrinsics file too", key)
+        if (
+            not source.has(key)
+            and extrinsics is None
+            and kind == "extrinsics"
+            and not main.has("format")
+        ):
+            raise FileFormatError(
+                main.path,
+                f"missing key '{key}' ({what}); if this is the intrinsics file of "
+                "OpenCV's stereo_calib sample, give its extrinsics file too",
+                key,
+            )
         values[name] = source.matrix(key, shape, what)
     for key, (name, shape) in _OPTIONAL_MATRIX_KEYS.items():
         if main.has(key):
-            values[name] = main.matrix(key, shape, f"{'essential' if key == 'E' else 'fundamental'} matrix")
+            values[name] = main.matrix(
+                key, shape, f"{'essential' if key == 'E' else 'fundamental'} matrix"
+            )
     if "E" not in values or "F" not in values:
-        values["E"], values["F"] = essential_fundamental(values["K1"], values["K2"], values["R"], values["T"])
+        values["E"], values["F"] = essential_fundamental(
+            values["K1"], values["K2"], values["R"], values["T"]
+        )
 
     if main.has("image_size"):
         width, height = main.integers("image_size", 2, 1)
@@ -290,8 +345,12 @@ def load_calibration(path: str | Path, extrinsics_path: str | Path | None = None
     elif image_size is not None:
         size = (int(image_size[0]), int(image_size[1]))
     else:
-        raise FileFormatError(main.path, "missing key 'image_size' (width, height of the raw images); files of "
-                              "OpenCV's stereo_calib sample do not store it: give the image size", "image_size")
+        raise FileFormatError(
+            main.path,
+            "missing key 'image_size' (width, height of the raw images); files of "
+            "OpenCV's stereo_calib sample do not store it: give the image size",
+            "image_size",
+        )
     try:
         check_image_size(size[0], size[1], "the calibrated images")
     except InputError as exc:  # the rectification maps would be this large
@@ -299,16 +358,32 @@ def load_calibration(path: str | Path, extrinsics_path: str | Path | None = None
     values["image_size"] = size
 
     rois = {}
-    for key, (K, D, Rr, P) in {"roi1": ("K1", "D1", "R1", "P1"), "roi2": ("K2", "D2", "R2", "P2")}.items():
-        rois[key] = main.integers(key, 4, 0) if main.has(key) else \
-            valid_roi(values[K], values[D], values[Rr], values[P], size)
-    common = main.integers("common_roi", 4, 0) if main.has("common_roi") else intersect_rois(rois["roi1"], rois["roi2"])
+    for key, (K, D, Rr, P) in {
+        "roi1": ("K1", "D1", "R1", "P1"),
+        "roi2": ("K2", "D2", "R2", "P2"),
+    }.items():
+        rois[key] = (
+            main.integers(key, 4, 0)
+            if main.has(key)
+            else valid_roi(values[K], values[D], values[Rr], values[P], size)
+        )
+    common = (
+        main.integers("common_roi", 4, 0)
+        if main.has("common_roi")
+        else intersect_rois(rois["roi1"], rois["roi2"])
+    )
     if common[2] == 0 or common[3] == 0:
-        raise FileFormatError(main.path, f"the common ROI {tuple(common)} is empty for images of {size[0]}x{size[1]}",
-                              "common_roi")
+        raise FileFormatError(
+            main.path,
+            f"the common ROI {tuple(common)} is empty for images of {size[0]}x{size[1]}",
+            "common_roi",
+        )
     if common[0] + common[2] > size[0] or common[1] + common[3] > size[1]:
-        raise FileFormatError(main.path, f"the common ROI {tuple(common)} lies outside the {size[0]}x{size[1]} image",
-                              "common_roi")
+        raise FileFormatError(
+            main.path,
+            f"the common ROI {tuple(common)} lies outside the {size[0]}x{size[1]} image",
+            "common_roi",
+        )
     values.update(rois)
     values["common_roi"] = common
 
@@ -359,8 +434,9 @@ def _check_consistent(values: dict, path: Path, extrinsics: Path) -> None:
         if not np.all(np.isfinite(m)):
             raise FileFormatError(where, "must hold finite numbers", key)
         if not (m[0, 0] > 0 and m[1, 1] > 0):
-            raise FileFormatError(where, f"the focal lengths fx={m[0, 0]:g}, fy={m[1, 1]:g} must be positive",
-                                  key)
+            raise FileFormatError(
+                where, f"the focal lengths fx={m[0, 0]:g}, fy={m[1, 1]:g} must be positive", key
+            )
     for key in ("T", "Q", "R", "R1", "R2"):
         if not np.all(np.isfinite(values[key])):
             raise FileFormatError(extrinsics, "must hold finite numbers", key)
@@ -371,18 +447,30 @@ def _check_consistent(values: dict, path: Path, extrinsics: Path) -> None:
 
     f1, f2, q = values["P1"], values["P2"], values["Q"]
     if differ(f1[0, 0], f2[0, 0]):
-        raise FileFormatError(path, f"P1's focal length {f1[0, 0]:g} px and P2's {f2[0, 0]:g} px differ "
-                                    "(a rectified pair shares one)", "P2")
+        raise FileFormatError(
+            path,
+            f"P1's focal length {f1[0, 0]:g} px and P2's {f2[0, 0]:g} px differ "
+            "(a rectified pair shares one)",
+            "P2",
+        )
     if differ(f1[0, 0], q[2, 3]):
-        raise FileFormatError(path, f"Q[2, 3] = {q[2, 3]:g} px contradicts P1's focal length {f1[0, 0]:g} px",
-                              "Q")
+        raise FileFormatError(
+            path, f"Q[2, 3] = {q[2, 3]:g} px contradicts P1's focal length {f1[0, 0]:g} px", "Q"
+        )
     if q[3, 2] == 0:
         raise FileFormatError(path, "Q[3, 2] (-1 / baseline) is 0: no depth can be computed", "Q")
     baseline_q, baseline_t = 1.0 / abs(q[3, 2]), float(np.linalg.norm(values["T"]))
     if differ(baseline_q, baseline_t):
-        raise FileFormatError(path, f"T (baseline {baseline_t:g}) contradicts Q (baseline 1/|Q[3, 2]| = "
-                                    f"{baseline_q:g}): the two files of a calibration mixed up?", "T")
+        raise FileFormatError(
+            path,
+            f"T (baseline {baseline_t:g}) contradicts Q (baseline 1/|Q[3, 2]| = "
+            f"{baseline_q:g}): the two files of a calibration mixed up?",
+            "T",
+        )
     baseline_p = max(abs(f2[0, 3]), abs(f2[1, 3])) / f2[0, 0]
     if differ(baseline_p, baseline_t):
-        raise FileFormatError(path, f"P2's translation (baseline {baseline_p:g}) contradicts T (baseline "
-                                    f"{baseline_t:g})", "P2")
+        raise FileFormatError(
+            path,
+            f"P2's translation (baseline {baseline_p:g}) contradicts T (baseline {baseline_t:g})",
+            "P2",
+        )

@@ -72,14 +72,18 @@ def rotation_transform(angles: np.ndarray) -> RotationTable:
         terms: dict[int, np.ndarray] = {}
         for i in range(p + 1):
             for j in range(q + 1):
-                coefficient = comb(p, i) * comb(q, j) * c ** i * s ** (p - i) * (-s) ** j * c ** (q - j)
+                coefficient = (
+                    comb(p, i) * comb(q, j) * c**i * s ** (p - i) * (-s) ** j * c ** (q - j)
+                )
                 m = _MONOMIAL_INDEX[(i + j, p + q - i - j)]
                 terms[m] = terms.get(m, 0.0) + coefficient
         starts.append(len(monomial))
         monomial += list(terms)
         weights += list(terms.values())
     table = np.array(weights)
-    return RotationTable(angles, np.array(monomial), np.array(starts), table, table.astype(np.float32))
+    return RotationTable(
+        angles, np.array(monomial), np.array(starts), table, table.astype(np.float32)
+    )
 
 
 @lru_cache(maxsize=8)
@@ -106,8 +110,13 @@ def _shift_table():
                 rows.append((t, _MONOMIAL_INDEX[(a, b)], i - a, j - b, comb(i, a) * comb(j, b)))
     table = np.array(rows, dtype=np.float64)
     starts = np.nonzero(np.r_[True, table[1:, 0] != table[:-1, 0]])[0]
-    return (table[:, 1].astype(np.int64), table[:, 2].astype(np.int64), table[:, 3].astype(np.int64),
-            table[:, 4], starts)
+    return (
+        table[:, 1].astype(np.int64),
+        table[:, 2].astype(np.int64),
+        table[:, 3].astype(np.int64),
+        table[:, 4],
+        starts,
+    )
 
 
 _SHIFT = _shift_table()
@@ -126,14 +135,17 @@ def _centred_moments(moments: np.ndarray):
     powy = np.cumprod(np.column_stack([np.ones_like(my)] + [-my] * 4), axis=1)
     terms = weight * powx[:, ex] * powy[:, ey] * moments[:, source]
     centred = np.add.reduceat(terms, starts, axis=1)
-    radius = np.sqrt(np.maximum(centred[:, _MONOMIAL_INDEX[(2, 0)]] + centred[:, _MONOMIAL_INDEX[(0, 2)]], 0) / n)
+    radius = np.sqrt(
+        np.maximum(centred[:, _MONOMIAL_INDEX[(2, 0)]] + centred[:, _MONOMIAL_INDEX[(0, 2)]], 0) / n
+    )
     radius[~(radius > 1e-12)] = 1.0
     centred /= radius[:, None] ** _DEGREE
     return centred, np.stack([mx, my], 1), radius
 
 
-def _power_sums(moments: np.ndarray, table: RotationTable, single: bool = False,
-                at: np.ndarray | None = None) -> np.ndarray:
+def _power_sums(
+    moments: np.ndarray, table: RotationTable, single: bool = False, at: np.ndarray | None = None
+) -> np.ndarray:
     """The five power sums (G, 5, A) at every angle of ``table``, or (G, 5) at angle ``at[g]`` of
     each set."""
     weights = table.weights32 if single else table.weights
@@ -199,7 +211,9 @@ def group_frame(xy: np.ndarray, group: np.ndarray, n_groups: int) -> MomentFrame
     """Centroid and RMS radius of each group's points (scale 1 for degenerate groups)."""
     xy = np.asarray(xy, np.float64)
     count = np.maximum(np.bincount(group, minlength=n_groups), 1)
-    sums = np.stack([np.bincount(group, xy[:, 0], n_groups), np.bincount(group, xy[:, 1], n_groups)], 1)
+    sums = np.stack(
+        [np.bincount(group, xy[:, 0], n_groups), np.bincount(group, xy[:, 1], n_groups)], 1
+    )
     centre = sums.astype(np.float64) / count[:, None]
     d = xy - centre[group]
     scale = np.sqrt(np.bincount(group, (d * d).sum(1), n_groups) / count)
@@ -207,8 +221,13 @@ def group_frame(xy: np.ndarray, group: np.ndarray, n_groups: int) -> MomentFrame
     return MomentFrame(centre, scale)
 
 
-def point_moments(xy: np.ndarray, group: np.ndarray, n_groups: int, frame: MomentFrame,
-                  frame_index: np.ndarray | None = None) -> np.ndarray:
+def point_moments(
+    xy: np.ndarray,
+    group: np.ndarray,
+    n_groups: int,
+    frame: MomentFrame,
+    frame_index: np.ndarray | None = None,
+) -> np.ndarray:
     """Raw moments (G, 15) of each group's points in the centred, scaled coordinates of ``frame``.
 
     ``frame_index`` maps each point to the row of ``frame`` to use (default: its group).
@@ -267,12 +286,16 @@ def fit_moments(moments: np.ndarray, table: RotationTable):
 
     everything = np.arange(len(moments))
     residual, coefficients = solve_at(everything, best)
-    doubtful = np.nonzero(~(residual <= 1.01 * scanned + 1e-9 * moments[:, 0]) & np.isfinite(scanned))[0]
+    doubtful = np.nonzero(
+        ~(residual <= 1.01 * scanned + 1e-9 * moments[:, 0]) & np.isfinite(scanned)
+    )[0]
     if len(doubtful):
         best[doubtful], _ = _scan(centred[doubtful], spread[doubtful], table, False)
         residual[doubtful], coefficients[doubtful] = solve_at(doubtful, best[doubtful])
-    coefficients = to_image_coefficients(coefficients, table.angles[best], MomentFrame(centroid, radius))
-    return best, coefficients, residual * radius ** 2
+    coefficients = to_image_coefficients(
+        coefficients, table.angles[best], MomentFrame(centroid, radius)
+    )
+    return best, coefficients, residual * radius**2
 
 
 @dataclass(frozen=True)
@@ -293,9 +316,16 @@ class GroupFits:
     def fit_list(self, indices) -> list[BorderFit]:
         """:class:`~pipeline.lines.BorderFit` objects of the sets ``indices``."""
         idx = np.asarray(indices, np.int64)
-        return [BorderFit(angle=a, coefficients=tuple(c), mse=m, u_range=tuple(r)) for a, c, m, r in zip(
-            self.angle[idx].tolist(), self.coefficients[idx].tolist(), self.mse[idx].tolist(),
-            self.u_range[idx].tolist(), strict=True)]
+        return [
+            BorderFit(angle=a, coefficients=tuple(c), mse=m, u_range=tuple(r))
+            for a, c, m, r in zip(
+                self.angle[idx].tolist(),
+                self.coefficients[idx].tolist(),
+                self.mse[idx].tolist(),
+                self.u_range[idx].tolist(),
+                strict=True,
+            )
+        ]
 
     def valid(self, max_mse: float, max_slope: float) -> np.ndarray:
         """Border validation of 3.2.3.3: MSE <= max_mse and |slope| < max_slope over the
@@ -303,7 +333,9 @@ class GroupFits:
         return (self.mse <= max_mse) & (self.max_abs_slope < max_slope)
 
 
-def to_image_coefficients(coefficients: np.ndarray, angle: np.ndarray, frame: MomentFrame) -> np.ndarray:
+def to_image_coefficients(
+    coefficients: np.ndarray, angle: np.ndarray, frame: MomentFrame
+) -> np.ndarray:
     """Convert ``v' = a0 + a1 u' + a2 u'^2`` in centred, scaled coordinates to image ``(u, v)``."""
     c, s = np.cos(angle), np.sin(angle)
     cx, cy = frame.centre[:, 0], frame.centre[:, 1]
@@ -313,8 +345,9 @@ def to_image_coefficients(coefficients: np.ndarray, angle: np.ndarray, frame: Mo
     return np.stack([vc + sc * a0 - a1 * uc + a2 * uc * uc / sc, a1 - 2 * a2 * uc / sc, a2 / sc], 1)
 
 
-def fit_groups(xy: np.ndarray, group: np.ndarray, n_groups: int, angle_step: float,
-               chunk: int = 4096) -> GroupFits:
+def fit_groups(
+    xy: np.ndarray, group: np.ndarray, n_groups: int, angle_step: float, chunk: int = 4096
+) -> GroupFits:
     """Fit a rotated parabola to each group of points (3.2.3.1), all rotations at once."""
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
     group = np.asarray(group, np.int64)
@@ -330,7 +363,7 @@ def fit_groups(xy: np.ndarray, group: np.ndarray, n_groups: int, angle_step: flo
         best[part], coefficients[part], residual[part] = fit_moments(moments[part], table)
     angle = angles[best]
     count = np.bincount(group, minlength=n_groups)
-    mse = residual * frame.scale ** 2 / np.maximum(count, 1)
+    mse = residual * frame.scale**2 / np.maximum(count, 1)
     image_coefficients = to_image_coefficients(coefficients, angle, frame)
     u = xy[:, 0] * np.cos(angle[group]) + xy[:, 1] * np.sin(angle[group])
     u_range = np.zeros((n_groups, 2))
@@ -340,7 +373,9 @@ def fit_groups(xy: np.ndarray, group: np.ndarray, n_groups: int, angle_step: flo
     empty = count == 0
     u_range[empty] = 0.0
     a1, a2 = image_coefficients[:, 1], image_coefficients[:, 2]
-    max_abs_slope = np.maximum(np.abs(a1 + 2 * a2 * u_range[:, 0]), np.abs(a1 + 2 * a2 * u_range[:, 1]))
+    max_abs_slope = np.maximum(
+        np.abs(a1 + 2 * a2 * u_range[:, 0]), np.abs(a1 + 2 * a2 * u_range[:, 1])
+    )
     max_abs_slope[~np.isfinite(residual)] = np.inf
     return GroupFits(angle, image_coefficients, mse, u_range, max_abs_slope, count, frame)
 

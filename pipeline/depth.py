@@ -75,8 +75,12 @@ class DepthMaps:
     hold NaN. Thread-safe; pickled copies are complete (:meth:`__getstate__`).
     """
 
-    def __init__(self, shape: tuple[int, int], solver: _SadSolver | None = None,
-                 tile: tuple[int, int] = (TILE_ROWS, TILE_COLS)):
+    def __init__(
+        self,
+        shape: tuple[int, int],
+        solver: _SadSolver | None = None,
+        tile: tuple[int, int] = (TILE_ROWS, TILE_COLS),
+    ):
         h, w = shape
         self.tile = tile
         self.shape = (int(h), int(w))
@@ -139,8 +143,16 @@ class DepthMaps:
             breaks = np.flatnonzero((np.diff(todo[:, 0]) != 0) | (np.diff(todo[:, 1]) != 1)) + 1
             th, tw = self.tile
             h, w = self.shape
-            blocks = [(int(run[0, 0]) * th, min((int(run[0, 0]) + 1) * th, h), int(run[0, 1]) * tw,
-                       min((int(run[-1, 1]) + 1) * tw, w), run) for run in np.split(todo, breaks)]
+            blocks = [
+                (
+                    int(run[0, 0]) * th,
+                    min((int(run[0, 0]) + 1) * th, h),
+                    int(run[0, 1]) * tw,
+                    min((int(run[-1, 1]) + 1) * tw, w),
+                    run,
+                )
+                for run in np.split(todo, breaks)
+            ]
 
             solver = self.solver
             assert solver is not None  # maps given whole are complete
@@ -283,11 +295,28 @@ class DepthEstimate:
         object.__setattr__(self, "Q", frozen_array(self.Q, np.float64))
 
     @classmethod
-    def from_arrays(cls, disparity, valid, window, Q, max_disparity: int, matcher: str, unit: str,
-                    window_sizes: tuple[int, ...], right_gains=(1.0, 1.0, 1.0)) -> DepthEstimate:
+    def from_arrays(
+        cls,
+        disparity,
+        valid,
+        window,
+        Q,
+        max_disparity: int,
+        matcher: str,
+        unit: str,
+        window_sizes: tuple[int, ...],
+        right_gains=(1.0, 1.0, 1.0),
+    ) -> DepthEstimate:
         """An estimate from complete maps (StereoSGBM; tests)."""
-        return cls(DepthMaps.whole(disparity, valid, window), Q, max_disparity, matcher, unit,
-                   tuple(window_sizes), tuple(right_gains))
+        return cls(
+            DepthMaps.whole(disparity, valid, window),
+            Q,
+            max_disparity,
+            matcher,
+            unit,
+            tuple(window_sizes),
+            tuple(right_gains),
+        )
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -320,7 +349,9 @@ class DepthEstimate:
     @property
     def valid_fraction(self) -> tuple[float, ...]:
         valid, window = self.valid, self.window
-        return tuple(float(np.count_nonzero(valid & (window == s))) / valid.size for s in self.window_sizes)
+        return tuple(
+            float(np.count_nonzero(valid & (window == s))) / valid.size for s in self.window_sizes
+        )
 
     @property
     def world_points(self) -> np.ndarray:
@@ -336,12 +367,17 @@ class DepthEstimate:
         return self.world_points[..., 2]
 
     def depth_at(self, rows, cols) -> np.ndarray:
-        """``depth[rows, cols]``, computing only the tiles read (eq. 53: Z from the disparity alone)."""
+        """``depth[rows, cols]``, computing only the tiles read (eq. 53: Z from the disparity
+        alone)."""
         d = self.disparity_map[np.asarray(rows), np.asarray(cols)]
         Q = self.Q
-        if Q[2, 0] or Q[2, 1] or Q[3, 0] or Q[3, 1]:  # not a rectified rig's Q: Z depends on the pixel too
+        if (
+            Q[2, 0] or Q[2, 1] or Q[3, 0] or Q[3, 1]
+        ):  # not a rectified rig's Q: Z depends on the pixel too
             return self.depth[rows, cols]
-        return world_points(np.asarray(d, np.float32).reshape(-1, 1), Q)[:, 0, 2].reshape(np.shape(d))
+        return world_points(np.asarray(d, np.float32).reshape(-1, 1), Q)[:, 0, 2].reshape(
+            np.shape(d)
+        )
 
 
 def max_disparity_for(Q: np.ndarray, unit: str, nearest_cm: float, width: int) -> int:
@@ -354,16 +390,25 @@ def max_disparity_for(Q: np.ndarray, unit: str, nearest_cm: float, width: int) -
     nearest = nearest_cm / length_in_cm(1.0, unit)
     Q = np.asarray(Q, dtype=np.float64)
     if Q[3, 2] == 0 or Q[2, 3] == 0:
-        raise InputError("the calibration's Q matrix has no baseline or no focal length: cannot compute depth")
+        raise InputError(
+            "the calibration's Q matrix has no baseline or no focal length: cannot compute depth"
+        )
     d = (Q[2, 3] / nearest - Q[3, 3]) / Q[3, 2]
     if not math.isfinite(d) or d < 1:
-        raise InputError(f"the nearest working distance {nearest_cm:g} cm gives a maximum disparity of {d:.3g} px "
-                         "with this rig: check the calibration's unit and baseline")
+        raise InputError(
+            f"the nearest working distance {nearest_cm:g} cm gives a maximum disparity "
+            f"of {d:.3g} px with this rig: check the calibration's unit and baseline"
+        )
     return int(min(math.ceil(d - 1e-9), width - 1))
 
 
-def estimate_depth(preprocessed: PreprocessedPair, params: Parameters, lines: Sequence[LineCandidate] = (),
-                   progress=None, cancel=None) -> DepthEstimate:
+def estimate_depth(
+    preprocessed: PreprocessedPair,
+    params: Parameters,
+    lines: Sequence[LineCandidate] = (),
+    progress=None,
+    cancel=None,
+) -> DepthEstimate:
     """Disparity of the left view and world points (3.2.4, eq. 49-53) with ``params.matcher``.
 
     ``preprocessed`` is a :class:`pipeline.preprocessing.PreprocessedPair`
@@ -376,7 +421,9 @@ def estimate_depth(preprocessed: PreprocessedPair, params: Parameters, lines: Se
     if left.ndim != 3 or left.shape[2] != 3 or left.dtype != np.uint8:
         raise InputError(f"depth needs RGB uint8 views, got {left.dtype} {left.shape}")
     if left.shape != right.shape:
-        raise InputError(f"the left and right views differ in size: {left.shape[:2]} and {right.shape[:2]}")
+        raise InputError(
+            f"the left and right views differ in size: {left.shape[:2]} and {right.shape[:2]}"
+        )
     h, w = left.shape[:2]
     if w < 2 or h < 1:
         raise InputError(f"the views are too small for stereo matching: {w}x{h} px")
@@ -390,16 +437,31 @@ def estimate_depth(preprocessed: PreprocessedPair, params: Parameters, lines: Se
     if params.matcher == "sgbm":
         disparity, valid, window, _ = _sgbm(left, right, dmax, params.sgbm_block_size)
         report(progress, 1.0, "depth: done", cancel)
-        return DepthEstimate.from_arrays(disparity, valid, window, Q, dmax, params.matcher, preprocessed.unit,
-                                         (params.sgbm_block_size,), gains)
+        return DepthEstimate.from_arrays(
+            disparity,
+            valid,
+            window,
+            Q,
+            dmax,
+            params.matcher,
+            preprocessed.unit,
+            (params.sgbm_block_size,),
+            gains,
+        )
     windows = tuple(int(s) for s in params.window_sizes)
     solver = _SadSolver(left, right, dmax, windows, params.median_passes, params.subpixel)
     maps = DepthMaps((h, w), solver)
-    pixels = [p.reshape(-1, 2) for line in lines for p in (line.pairs[:, 0:2], line.pairs[:, 2:4], line.centre)]
+    pixels = [
+        p.reshape(-1, 2)
+        for line in lines
+        for p in (line.pairs[:, 0:2], line.pairs[:, 2:4], line.centre)
+    ]
     if pixels:
         xy = np.rint(np.concatenate(pixels)).astype(np.int64)
         maps.ensure_pixels(xy[:, 1], xy[:, 0], progress, cancel)
-    report(progress, 1.0, f"depth: {int(maps.done.sum())} of {maps.done.size} tiles matched", cancel)
+    report(
+        progress, 1.0, f"depth: {int(maps.done.sum())} of {maps.done.size} tiles matched", cancel
+    )
     return DepthEstimate(maps, Q, dmax, params.matcher, preprocessed.unit, windows, gains)
 
 
@@ -417,7 +479,8 @@ def exposure_gains(left: np.ndarray, right: np.ndarray) -> tuple[float, float, f
 
 
 def world_points(disparity: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """Eq. 53 for every pixel: ``Q [u v d 1]^T`` in Cartesian coordinates; NaN at infinity/behind."""
+    """Eq. 53 for every pixel: ``Q [u v d 1]^T`` in Cartesian coordinates; NaN at
+    infinity/behind."""
     d = np.asarray(disparity, dtype=np.float32)
     Q = np.asarray(Q, dtype=np.float64)
     homogeneous_w = d * np.float32(Q[3, 2]) + np.float32(Q[3, 3])
@@ -430,25 +493,40 @@ def world_points(disparity: np.ndarray, Q: np.ndarray) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- SAD matcher
 class _SadSolver:
-    """The method's matcher (Figure 85) on one pair: whole maps (:meth:`dense`) or a :meth:`block`."""
+    """The method's matcher (Figure 85) on one pair: whole maps (:meth:`dense`) or a
+    :meth:`block`."""
 
     def __init__(self, left, right, dmax, windows, median_passes, subpixel):
         self.windows = tuple(int(s) for s in windows)
-        self.key_scale = 1 << max(int(dmax).bit_length(), 1)  # K > dmax, a power of two: d = key mod K
+        self.key_scale = 1 << max(
+            int(dmax).bit_length(), 1
+        )  # K > dmax, a power of two: d = key mod K
         if _RGB_SAD_MAX * max(self.windows) ** 2 * self.key_scale >= _FLOAT32_EXACT:
-            raise InputError(f"window {max(self.windows)} with {dmax + 1} disparities exceeds the matcher's "
-                             "exact cost range")
+            raise InputError(
+                f"window {max(self.windows)} with {dmax + 1} disparities exceeds the matcher's "
+                "exact cost range"
+            )
         self.left, self.right = left, right
         self.dmax, self.median_passes, self.subpixel = int(dmax), int(median_passes), subpixel
         self.map_type = np.uint8 if dmax < 256 else np.uint16
 
     def _planes(self, rows: slice, cols: slice):
-        return ([np.ascontiguousarray(self.left[rows, cols, c], dtype=np.uint16) for c in range(3)],
-                [np.ascontiguousarray(self.right[rows, cols, c], dtype=np.uint16) for c in range(3)])
+        return (
+            [np.ascontiguousarray(self.left[rows, cols, c], dtype=np.uint16) for c in range(3)],
+            [np.ascontiguousarray(self.right[rows, cols, c], dtype=np.uint16) for c in range(3)],
+        )
 
     def dense(self, progress=None, cancel=None):
-        return _variable_window_sad(self.left, self.right, self.dmax, self.windows, self.median_passes,
-                                    progress, cancel, subpixel=self.subpixel)[:3]
+        return _variable_window_sad(
+            self.left,
+            self.right,
+            self.dmax,
+            self.windows,
+            self.median_passes,
+            progress,
+            cancel,
+            subpixel=self.subpixel,
+        )[:3]
 
     def block(self, y0, y1, x0, x1, cancel=None):
         """Disparity, valid, window of rows ``y0:y1``, columns ``x0:x1``: :meth:`dense`'s values.
@@ -465,11 +543,28 @@ class _SadSolver:
         py0, py1 = max(0, y0 - m), min(h, y1 + m)  # pre-median rows and columns
         px0, px1 = max(0, x0 - m), min(w, x1 + m)
         ys, ye = max(0, py0 - halo), min(h, py1 + halo)
-        xs, xe = max(0, px0 - self.dmax - halo), min(w, px1 + self.dmax + halo)  # what match_strip reads
+        xs, xe = (
+            max(0, px0 - self.dmax - halo),
+            min(w, px1 + self.dmax + halo),
+        )  # what match_strip reads
         planes_l, planes_r = self._planes(slice(ys, ye), slice(xs, xe))
-        maps = match_strip(planes_l, planes_r, py0 - ys, py1 - ys, self.dmax, self.windows, self.key_scale,
-                           self.map_type, cancel, self.subpixel, px0 - xs, px1 - xs)
-        d, ok, size, _ = combine_windows(maps, self.windows, right_origin=max(0, px0 - self.dmax) - px0)
+        maps = match_strip(
+            planes_l,
+            planes_r,
+            py0 - ys,
+            py1 - ys,
+            self.dmax,
+            self.windows,
+            self.key_scale,
+            self.map_type,
+            cancel,
+            self.subpixel,
+            px0 - xs,
+            px1 - xs,
+        )
+        d, ok, size, _ = combine_windows(
+            maps, self.windows, right_origin=max(0, px0 - self.dmax) - px0
+        )
         if self.subpixel == "none":
             d = d.astype(self.map_type)
         for _ in range(m):
@@ -478,9 +573,11 @@ class _SadSolver:
         return d[core].astype(np.float32), ok[core], size[core]
 
 
-def _variable_window_sad(left, right, dmax, windows, median_passes, progress, cancel, threads=None,
-                         subpixel="none"):
-    """The method's matcher (Figure 85) on whole views: per window the maps, eq. 52, then the median.
+def _variable_window_sad(
+    left, right, dmax, windows, median_passes, progress, cancel, threads=None, subpixel="none"
+):
+    """The method's matcher (Figure 85) on whole views: per window the maps, eq. 52, then the
+    median.
 
     Strips of rows run on a thread pool; the left-right check is row-local
     (rectified views), so each strip finishes its pixels before it returns.
@@ -492,7 +589,10 @@ def _variable_window_sad(left, right, dmax, windows, median_passes, progress, ca
     windows = tuple(int(s) for s in windows)
     key_scale = 1 << max(int(dmax).bit_length(), 1)  # K > dmax, a power of two: d = key mod K
     if _RGB_SAD_MAX * max(windows) ** 2 * key_scale >= _FLOAT32_EXACT:
-        raise InputError(f"window {max(windows)} with {dmax + 1} disparities exceeds the matcher's exact cost range")
+        raise InputError(
+            f"window {max(windows)} with {dmax + 1} disparities "
+            "exceeds the matcher's exact cost range"
+        )
     map_type = np.uint8 if dmax < 256 else np.uint16
     planes_l = [np.ascontiguousarray(left[..., c], dtype=np.uint16) for c in range(3)]
     planes_r = [np.ascontiguousarray(right[..., c], dtype=np.uint16) for c in range(3)]
@@ -505,7 +605,9 @@ def _variable_window_sad(left, right, dmax, windows, median_passes, progress, ca
     def run(strip):
         nonlocal counts
         y0, y1 = strip
-        maps = match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type, cancel, subpixel)
+        maps = match_strip(
+            planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type, cancel, subpixel
+        )
         d, ok, size, new = combine_windows(maps, windows)
         disparity[y0:y1], valid[y0:y1], window[y0:y1] = d, ok, size
         counts = counts + new
@@ -577,8 +679,20 @@ def left_right_consistent(dl: np.ndarray, dr: np.ndarray, right_origin: int = 0)
     return inside & (dr.ravel()[flat] == dl)
 
 
-def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=np.uint8, cancel=None,
-                subpixel="none", x0=0, x1=None):
+def match_strip(
+    planes_l,
+    planes_r,
+    y0,
+    y1,
+    dmax,
+    windows,
+    key_scale,
+    map_type=np.uint8,
+    cancel=None,
+    subpixel="none",
+    x0=0,
+    x1=None,
+):
     """Left and right disparity maps of rows ``y0:y1`` per window (eq. 49-51, winner takes all).
 
     ``planes_l``/``planes_r`` are the views' colour planes (uint16). Returns
@@ -609,32 +723,44 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
     box = np.empty((ye - ys, cols), np.uint16)
     key = np.empty((ye - ys, cols), np.float32)
     best_l = [np.full((rows, cols), np.inf, np.float32) for _ in windows]
-    best_r = [np.full((rows, cols), np.inf, np.float32) for _ in windows]  # right pixel cx0 + column
+    best_r = [
+        np.full((rows, cols), np.inf, np.float32) for _ in windows
+    ]  # right pixel cx0 + column
     refine = subpixel != "none"
     sums = [np.full((dmax + 1, rows, cols), _NO_COST, np.uint16) for _ in windows] if refine else []
     for d in range(dmax + 1):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
-        start, end = cx0 + d, min(w, x1 + halo + d)  # left columns start:end meet right start - d:end - d
+        start, end = (
+            cx0 + d,
+            min(w, x1 + halo + d),
+        )  # left columns start:end meet right start - d:end - d
         n = end - start
         if n <= 0:
             break
         c, p, b, k = cost[:, :n], plane[:, :n], box[:, :n], key[:, :n]
-        cv2.absdiff(lp[0][:, start:end], rp[0][:, cx0:end - d], dst=c)  # eq. 49, per colour plane
+        cv2.absdiff(lp[0][:, start:end], rp[0][:, cx0 : end - d], dst=c)  # eq. 49, per colour plane
         for channel in (1, 2):
-            cv2.absdiff(lp[channel][:, start:end], rp[channel][:, cx0:end - d], dst=p)
+            cv2.absdiff(lp[channel][:, start:end], rp[channel][:, cx0 : end - d], dst=p)
             cv2.add(c, p, dst=c)
         at = slice(d, d + n)
         for i, size in enumerate(windows):  # eq. 50: the window sums
-            cv2.boxFilter(c, cv2.CV_16U, (size, size), dst=b, normalize=False, borderType=cv2.BORDER_REFLECT_101)
+            cv2.boxFilter(
+                c,
+                cv2.CV_16U,
+                (size, size),
+                dst=b,
+                normalize=False,
+                borderType=cv2.BORDER_REFLECT_101,
+            )
             cv2.addWeighted(b, float(key_scale), b, 0.0, float(d), dst=k, dtype=cv2.CV_32F)
-            core = k[top:top + rows]
+            core = k[top : top + rows]
             left_view = best_l[i][:, at]
             cv2.min(left_view, core, dst=left_view)  # left pixel x = cx0 + column
             right_view = best_r[i][:, :n]
             cv2.min(right_view, core, dst=right_view)  # eq. 51: right pixel x = cx0 + column
             if refine:
-                sums[i][d, :, at] = b[top:top + rows]  # left pixel x's sum at d
+                sums[i][d, :, at] = b[top : top + rows]  # left pixel x's sum at d
     mask = key_scale - 1
     left_cols = slice(x0 - cx0, x1 - cx0)
     right_cols = slice(max(0, x0 - dmax) - cx0, x1 - cx0)
@@ -648,8 +774,12 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
         if refine:
             below = np.take(sums[i], np.maximum(winner - 1, 0) * (rows * cols) + flat)
             above = np.take(sums[i], np.minimum(winner + 1, dmax) * (rows * cols) + flat)
-            offset = subpixel_offset(np.where(winner > 0, below, _NO_COST), keys // key_scale,
-                                     np.where(winner < dmax, above, _NO_COST), subpixel)
+            offset = subpixel_offset(
+                np.where(winner > 0, below, _NO_COST),
+                keys // key_scale,
+                np.where(winner < dmax, above, _NO_COST),
+                subpixel,
+            )
         right = (best_r[i][:, right_cols].astype(np.int32) & mask).astype(map_type)
         out.append((winner.astype(map_type), right, offset))
     return out
@@ -659,10 +789,18 @@ def match_strip(planes_l, planes_r, y0, y1, dmax, windows, key_scale, map_type=n
 def _sgbm(left, right, dmax, block):
     """OpenCV StereoSGBM (MODE_SGBM, its own left-right check and speckle filter) for comparison."""
     ndisp = 16 * math.ceil((dmax + 1) / 16)
-    matcher = cv2.StereoSGBM.create(minDisparity=0, numDisparities=ndisp, blockSize=block,
-                                    P1=8 * 3 * block * block, P2=32 * 3 * block * block,
-                                    disp12MaxDiff=1, uniquenessRatio=10, speckleWindowSize=100,
-                                    speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM)
+    matcher = cv2.StereoSGBM.create(
+        minDisparity=0,
+        numDisparities=ndisp,
+        blockSize=block,
+        P1=8 * 3 * block * block,
+        P2=32 * 3 * block * block,
+        disp12MaxDiff=1,
+        uniquenessRatio=10,
+        speckleWindowSize=100,
+        speckleRange=2,
+        mode=cv2.STEREO_SGBM_MODE_SGBM,
+    )
     raw = matcher.compute(left, right)
     valid = raw >= 0
     disparity = raw.astype(np.float32) / 16.0

@@ -114,8 +114,12 @@ class Detection2D:
         """The rotated parabola fitted to component ``label`` as B1 (3.2.3.1)."""
         k = label - 1
         c0, c1, c2 = (float(a) for a in self.fit_coefficients[k])
-        return BorderFit(float(self.fit_angle[k]), (c0, c1, c2),
-                         float(self.fit_mse[k]), (float(self.fit_u_range[k, 0]), float(self.fit_u_range[k, 1])))
+        return BorderFit(
+            float(self.fit_angle[k]),
+            (c0, c1, c2),
+            float(self.fit_mse[k]),
+            (float(self.fit_u_range[k, 0]), float(self.fit_u_range[k, 1])),
+        )
 
     def rejection_of(self, label: int) -> Rejection | None:
         for r in self.rejections:
@@ -148,7 +152,7 @@ def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pa
     for lo in range(0, offsets.shape[1], _OFFSET_BLOCK):
         if not len(remaining):
             break
-        block = offsets[:, lo:lo + _OFFSET_BLOCK]
+        block = offsets[:, lo : lo + _OFFSET_BLOCK]
         r = remaining
         ox = np.floor(dx_all[r, None] * block + 0.5).astype(np.int32)
         oy = np.floor(dy_all[r, None] * block + 0.5).astype(np.int32)
@@ -186,7 +190,9 @@ def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pa
     return found, mx, my
 
 
-def _merge_clusters(cluster_group, cluster_moments, first_xy, last_xy, frame, group_label, params, table, cancel):
+def _merge_clusters(
+    cluster_group, cluster_moments, first_xy, last_xy, frame, group_label, params, table, cancel
+):
     """Merge neighbouring clusters while a fit over both is a valid border (3.2.3.2); returns run
     ids."""
     n_clusters = len(cluster_group)
@@ -207,14 +213,16 @@ def _merge_clusters(cluster_group, cluster_moments, first_xy, last_xy, frame, gr
         union = current[active] + cluster_moments[c]
         best, coef, residual = fit_moments(union, table)
         sc = scale[active]
-        mse = residual * sc ** 2 / np.maximum(union[:, 0], 1.0)
+        mse = residual * sc**2 / np.maximum(union[:, 0], 1.0)
         a = table.angles[best]
         cos, sin = np.cos(a), np.sin(a)
         slope = []
         for p in (run_first[active], last_xy[c]):
             u = ((p[:, 0] - centre[active, 0]) * cos + (p[:, 1] - centre[active, 1]) * sin) / sc
             slope.append(np.abs(coef[:, 1] + 2 * coef[:, 2] * u))
-        ok = (mse <= params.max_fit_mse) & (np.maximum(slope[0], slope[1]) < params.max_border_slope)
+        ok = (mse <= params.max_fit_mse) & (
+            np.maximum(slope[0], slope[1]) < params.max_border_slope
+        )
         run[c[ok]] = run[c[ok] - 1]
         current[active[ok]] = union[ok]
         fresh = active[~ok]
@@ -316,7 +324,9 @@ class _Verdict(NamedTuple):
     b2_share: float
 
 
-def detect_2d(features: FeatureExtraction, params: Parameters, progress=None, cancel=None) -> Detection2D:
+def detect_2d(
+    features: FeatureExtraction, params: Parameters, progress=None, cancel=None
+) -> Detection2D:
     """2D energy line detection of 3.2.3 on a
     :class:`~pipeline.feature_extraction.FeatureExtraction`."""
     labels = np.asarray(features.labels)
@@ -336,17 +346,30 @@ def detect_2d(features: FeatureExtraction, params: Parameters, progress=None, ca
     second = _check_second_borders(matches, first, qualifies, labels.shape, params)
     centre = _test_centre_curves(matches, first, second, features.edge_map_initial, labels, params)
     # how far each group got (_FAIL_PARALLEL .. _PASSED): a test is passed only after those before
-    reached = _FAIL_PARALLEL + second.parallel_ok.astype(np.int8) + second.valid + centre.edges_ok \
+    reached = (
+        _FAIL_PARALLEL
+        + second.parallel_ok.astype(np.int8)
+        + second.valid
+        + centre.edges_ok
         + centre.diff_ok
+    )
     report(progress, 0.8, "collecting candidates", cancel)
     candidates, rejections, components = _collect_candidates(
-        first, matches, second, centre, reached, matched, qualifies, labels, params)
+        first, matches, second, centre, reached, matched, qualifies, labels, params
+    )
     report(progress, 1.0, f"{len(candidates)} candidates", cancel)
     fits1 = first.fits
-    return Detection2D(candidates, rejections, (height, width), components,
-                       frozen_array(fits1.angle), frozen_array(fits1.coefficients),
-                       frozen_array(fits1.mse), frozen_array(fits1.u_range),
-                       frozen_array(fits1.max_abs_slope))
+    return Detection2D(
+        candidates,
+        rejections,
+        (height, width),
+        components,
+        frozen_array(fits1.angle),
+        frozen_array(fits1.coefficients),
+        frozen_array(fits1.mse),
+        frozen_array(fits1.u_range),
+        frozen_array(fits1.max_abs_slope),
+    )
 
 
 def _fit_first_borders(labels: np.ndarray, n_labels: int, params: Parameters) -> _FirstBorders:
@@ -364,13 +387,22 @@ def _fit_first_borders(labels: np.ndarray, n_labels: int, params: Parameters) ->
     all_xy = np.stack([xs[order_all], ys[order_all]], 1).astype(np.int32)
     pixels = [all_xy[a:e] for a, e in pairwise(all_start)]
     order = order_all[valid[comp[order_all]]]
-    return _FirstBorders(fits, mse_ok, valid, group_frame(xy, comp, n_labels), pixels,
-                         xs[order].astype(np.int64), ys[order].astype(np.int64), comp[order],
-                         u[order])
+    return _FirstBorders(
+        fits,
+        mse_ok,
+        valid,
+        group_frame(xy, comp, n_labels),
+        pixels,
+        xs[order].astype(np.int64),
+        ys[order].astype(np.int64),
+        comp[order],
+        u[order],
+    )
 
 
-def _search_parallel_borders(first: _FirstBorders, labels: np.ndarray,
-                             params: Parameters) -> tuple[_Matches, np.ndarray, np.ndarray]:
+def _search_parallel_borders(
+    first: _FirstBorders, labels: np.ndarray, params: Parameters
+) -> tuple[_Matches, np.ndarray, np.ndarray]:
     """The normal search (eq. 46-47) on both sides of every valid B1.
 
     Returns the matches of the groups where at least ``min_parallel_fraction``
@@ -386,8 +418,18 @@ def _search_parallel_borders(first: _FirstBorders, labels: np.ndarray,
     own = first.component + 1
     sides = []
     for side_index, side in enumerate((1.0, -1.0)):
-        found, mx, my = _normal_search(first.x, first.y, own, theta, side, label_flat > 0,
-                                       label_flat, labels_padded.shape[1], pad, offsets)
+        found, mx, my = _normal_search(
+            first.x,
+            first.y,
+            own,
+            theta,
+            side,
+            label_flat > 0,
+            label_flat,
+            labels_padded.shape[1],
+            pad,
+            offsets,
+        )
         hit = np.nonzero(found >= 0)[0]
         sides.append(_Matches(2 * first.component[hit] + side_index, hit, mx[hit], my[hit]))
     matches = _Matches(*(np.concatenate(columns) for columns in zip(*sides, strict=True)))
@@ -397,8 +439,9 @@ def _search_parallel_borders(first: _FirstBorders, labels: np.ndarray,
     return matches.take(qualifies[matches.group]), matched, qualifies
 
 
-def _biggest_clusters(matches: _Matches, first: _FirstBorders, params: Parameters,
-                      cancel) -> _Matches:
+def _biggest_clusters(
+    matches: _Matches, first: _FirstBorders, params: Parameters, cancel
+) -> _Matches:
     """The matches of each group's biggest cluster (3.2.3.2).
 
     Clusters are consecutive matches whose offsets differ by at most 1 px,
@@ -411,17 +454,26 @@ def _biggest_clusters(matches: _Matches, first: _FirstBorders, params: Parameter
     """
     g = matches.group
     distance = np.hypot(matches.x - first.x[matches.b1], matches.y - first.y[matches.b1])
-    new_cluster = np.r_[True, (g[1:] != g[:-1]) | (np.abs(np.diff(distance)) > 1.5)][:len(g)]
+    new_cluster = np.r_[True, (g[1:] != g[:-1]) | (np.abs(np.diff(distance)) > 1.5)][: len(g)]
     cluster = np.cumsum(new_cluster) - 1
     n_clusters = int(cluster[-1]) + 1 if len(cluster) else 0
     cluster_start = np.nonzero(new_cluster)[0]
-    cluster_end = np.r_[cluster_start[1:], len(g)][:len(cluster_start)] - 1
+    cluster_end = np.r_[cluster_start[1:], len(g)][: len(cluster_start)] - 1
     cluster_group = g[cluster_start]
     match_xy = np.stack([matches.x, matches.y], 1).astype(np.float64)
     moments = point_moments(match_xy, cluster, n_clusters, first.frame, frame_index=g // 2)
     table = rotation_table(params.parabola_angle_step)
-    run = _merge_clusters(cluster_group, moments, match_xy[cluster_start], match_xy[cluster_end],
-                          first.frame, np.arange(first.n_groups) // 2, params, table, cancel)
+    run = _merge_clusters(
+        cluster_group,
+        moments,
+        match_xy[cluster_start],
+        match_xy[cluster_end],
+        first.frame,
+        np.arange(first.n_groups) // 2,
+        params,
+        table,
+        cancel,
+    )
     run_size = np.bincount(run[cluster], minlength=n_clusters)
     # the biggest run of each group (first on ties); a run's id is the id of its first cluster
     runs = np.nonzero(run == np.arange(n_clusters))[0]
@@ -433,8 +485,13 @@ def _biggest_clusters(matches: _Matches, first: _FirstBorders, params: Parameter
     return matches.take(run[cluster] == best_run[g])
 
 
-def _check_second_borders(matches: _Matches, first: _FirstBorders, qualifies: np.ndarray,
-                          shape: tuple[int, int], params: Parameters) -> _SecondBorders:
+def _check_second_borders(
+    matches: _Matches,
+    first: _FirstBorders,
+    qualifies: np.ndarray,
+    shape: tuple[int, int],
+    params: Parameters,
+) -> _SecondBorders:
     """|B2| against |B1|, then B2 fitted and validated as a border (3.2.3.3).
 
     |B2| = the matches in the chosen cluster (one per B1 pixel; a B2 pixel may
@@ -448,8 +505,11 @@ def _check_second_borders(matches: _Matches, first: _FirstBorders, qualifies: np
     ratio = count / np.maximum(first.group_size, 1)
     keys, first_match = np.unique((g * height + matches.y) * width + matches.x, return_index=True)
     key_group = g[first_match]
-    parallel_ok = qualifies & (ratio >= params.min_parallel_fraction) \
+    parallel_ok = (
+        qualifies
+        & (ratio >= params.min_parallel_fraction)
         & (np.bincount(key_group, minlength=n_groups) >= 3)
+    )
     fitted = parallel_ok[key_group]
     b2_groups = np.nonzero(parallel_ok)[0]
     compact = np.full(n_groups, -1, np.int64)
@@ -460,12 +520,19 @@ def _check_second_borders(matches: _Matches, first: _FirstBorders, qualifies: np
     mse_ok = fits.mse <= params.max_fit_mse
     valid = np.zeros(n_groups, bool)
     valid[b2_groups] = mse_ok & (fits.max_abs_slope < params.max_border_slope)
-    return _SecondBorders(count, ratio, keys, first_match, parallel_ok, compact, fits, mse_ok,
-                          valid)
+    return _SecondBorders(
+        count, ratio, keys, first_match, parallel_ok, compact, fits, mse_ok, valid
+    )
 
 
-def _test_centre_curves(matches: _Matches, first: _FirstBorders, second: _SecondBorders, edge_map,
-                        labels: np.ndarray, params: Parameters) -> _CentreTests:
+def _test_centre_curves(
+    matches: _Matches,
+    first: _FirstBorders,
+    second: _SecondBorders,
+    edge_map,
+    labels: np.ndarray,
+    params: Parameters,
+) -> _CentreTests:
     """The centre curve's edge pixels and eq. 48, on the groups whose B2 is a valid border."""
     height, width = labels.shape
     n_groups = first.n_groups
@@ -494,8 +561,9 @@ def _test_centre_curves(matches: _Matches, first: _FirstBorders, second: _Second
     u2 = pairs.x * np.cos(alpha2) + pairs.y * np.sin(alpha2)
     phi2 = alpha2 + np.arctan(fits2.coefficients[c2, 1] + 2 * fits2.coefficients[c2, 2] * u2)
     d2 = np.tan(phi2 - fits1.angle[comp_of_pair])
-    diff = np.bincount(pg, np.abs(d1 - d2), minlength=n_groups) \
-        / np.maximum(np.bincount(pg, minlength=n_groups), 1)
+    diff = np.bincount(pg, np.abs(d1 - d2), minlength=n_groups) / np.maximum(
+        np.bincount(pg, minlength=n_groups), 1
+    )
     diff_ok = edges_ok & (diff <= params.max_diff_curvature)
     return _CentreTests(count, edges, fraction, edges_ok, diff, diff_ok)
 
@@ -515,24 +583,53 @@ def _b2_owners(matches: _Matches, count: np.ndarray, n_labels: int, labels: np.n
     return label, share
 
 
-def _verdicts(first: _FirstBorders, second: _SecondBorders, centre: _CentreTests,
-              reached: np.ndarray, best_group: np.ndarray, matched: np.ndarray,
-              qualifies: np.ndarray, b2_label: np.ndarray, b2_share: np.ndarray) -> list[_Verdict]:
+def _verdicts(
+    first: _FirstBorders,
+    second: _SecondBorders,
+    centre: _CentreTests,
+    reached: np.ndarray,
+    best_group: np.ndarray,
+    matched: np.ndarray,
+    qualifies: np.ndarray,
+    b2_label: np.ndarray,
+    b2_share: np.ndarray,
+) -> list[_Verdict]:
     """One :class:`_Verdict` per component, for its kept side."""
     g = best_group
     fitted = second.compact[g]  # -1 (not fitted) picks the appended placeholder
-    b2_fit = (np.r_[second.fits.mse, np.nan][fitted],
-              np.r_[second.fits.max_abs_slope, np.nan][fitted], np.r_[second.mse_ok, False][fitted])
-    columns = (first.valid, first.mse_ok, first.fits.mse, first.fits.max_abs_slope,
-               first.fits.count, g, reached[g], qualifies[g], second.ratio[g], matched[g], *b2_fit,
-               centre.fraction[g], centre.edges[g], centre.count[g], centre.diff[g], b2_label[g],
-               b2_share[g])
-    return [_Verdict(*row) for row in zip(*(np.asarray(column).tolist() for column in columns),
-                                                    strict=True)]
+    b2_fit = (
+        np.r_[second.fits.mse, np.nan][fitted],
+        np.r_[second.fits.max_abs_slope, np.nan][fitted],
+        np.r_[second.mse_ok, False][fitted],
+    )
+    columns = (
+        first.valid,
+        first.mse_ok,
+        first.fits.mse,
+        first.fits.max_abs_slope,
+        first.fits.count,
+        g,
+        reached[g],
+        qualifies[g],
+        second.ratio[g],
+        matched[g],
+        *b2_fit,
+        centre.fraction[g],
+        centre.edges[g],
+        centre.count[g],
+        centre.diff[g],
+        b2_label[g],
+        b2_share[g],
+    )
+    return [
+        _Verdict(*row)
+        for row in zip(*(np.asarray(column).tolist() for column in columns), strict=True)
+    ]
 
 
-def _rejection(verdict: _Verdict, label: int, pix1: np.ndarray, pix2: np.ndarray,
-               params: Parameters) -> Rejection | None:
+def _rejection(
+    verdict: _Verdict, label: int, pix1: np.ndarray, pix2: np.ndarray, params: Parameters
+) -> Rejection | None:
     """The first test of 3.2.3.2-3.2.3.3 the component failed on its kept side, or None."""
     t = verdict
 
@@ -549,8 +646,10 @@ def _rejection(verdict: _Verdict, label: int, pix1: np.ndarray, pix2: np.ndarray
             measured, note = t.ratio, f"biggest cluster on side {side_name}"
         else:
             measured = t.matched / t.size
-            note = (f"only {t.matched} of {t.size} B1 pixels found an edge on side "
-                    f"{side_name} (upper bound of |B2|)")
+            note = (
+                f"only {t.matched} of {t.size} B1 pixels found an edge on side "
+                f"{side_name} (upper bound of |B2|)"
+            )
         return failed(TEST_PARALLEL, measured, params.min_parallel_fraction, pix1, note)
     both = np.concatenate([pix1, pix2])
     if t.reached == _FAIL_B2:
@@ -559,16 +658,29 @@ def _rejection(verdict: _Verdict, label: int, pix1: np.ndarray, pix2: np.ndarray
             return failed(TEST_B2_MSE, t.b2_mse, params.max_fit_mse, both, detail)
         return failed(TEST_B2_SLOPE, t.b2_slope, params.max_border_slope, both, detail)
     if t.reached == _FAIL_CENTRE:
-        return failed(TEST_CENTRE_EDGES, t.centre_fraction, params.max_centre_edge_fraction, both,
-                      f"{int(t.centre_edges)} of {t.centre_count} centre pixels")
+        return failed(
+            TEST_CENTRE_EDGES,
+            t.centre_fraction,
+            params.max_centre_edge_fraction,
+            both,
+            f"{int(t.centre_edges)} of {t.centre_count} centre pixels",
+        )
     if t.reached == _FAIL_DIFF:
         return failed(TEST_DIFF, t.diff, params.max_diff_curvature, both)
     return None
 
 
-def _collect_candidates(first: _FirstBorders, matches: _Matches, second: _SecondBorders,
-                        centre: _CentreTests, reached: np.ndarray, matched: np.ndarray,
-                        qualifies: np.ndarray, labels: np.ndarray, params: Parameters):
+def _collect_candidates(
+    first: _FirstBorders,
+    matches: _Matches,
+    second: _SecondBorders,
+    centre: _CentreTests,
+    reached: np.ndarray,
+    matched: np.ndarray,
+    qualifies: np.ndarray,
+    labels: np.ndarray,
+    params: Parameters,
+):
     """Keep each component's side that got furthest (then the larger B2) and make the candidates.
 
     Components are taken largest first; one that failed a test gets its
@@ -599,13 +711,16 @@ def _collect_candidates(first: _FirstBorders, matches: _Matches, second: _Second
     fit2 = second.fits.fit_list(second.compact[best_group[passed]])
     fit2_of = dict(zip(passed.tolist(), fit2, strict=True))
     b2_label, b2_share = _b2_owners(matches, second.count, n_labels, labels)
-    verdicts = _verdicts(first, second, centre, reached, best_group, matched, qualifies, b2_label,
-                         b2_share)
+    verdicts = _verdicts(
+        first, second, centre, reached, best_group, matched, qualifies, b2_label, b2_share
+    )
     rejections: list[Rejection] = []
     candidates: list[LineCandidate] = []
     components: list[int] = []
     candidate_of: dict[int, int] = {}  # B1 label -> candidate id
-    b2_owner = np.zeros((height + 2, width + 2), np.int32)  # candidate whose B2 is within 1 px (padded by 1)
+    b2_owner = np.zeros(
+        (height + 2, width + 2), np.int32
+    )  # candidate whose B2 is within 1 px (padded by 1)
     ring_y, ring_x = np.divmod(np.arange(9), 3)
     for c in np.argsort(-size, kind="stable").tolist():
         label, verdict, pix1 = c + 1, verdicts[c], first.pixels[c]
@@ -618,17 +733,35 @@ def _collect_candidates(first: _FirstBorders, matches: _Matches, second: _Second
         if earlier is not None:
             covered = float(np.mean(b2_owner[pix1[:, 1] + 1, pix1[:, 0] + 1] == earlier))
             if covered >= 0.5:
-                rejections.append(Rejection(STAGE, "component", label, TEST_DUPLICATE, covered, 0.5,
-                                            np.concatenate([pix1, pix2]),
-                                            f"the pair of candidate {earlier} seen from its other border"))
+                rejections.append(
+                    Rejection(
+                        STAGE,
+                        "component",
+                        label,
+                        TEST_DUPLICATE,
+                        covered,
+                        0.5,
+                        np.concatenate([pix1, pix2]),
+                        f"the pair of candidate {earlier} seen from its other border",
+                    )
+                )
                 continue
         cid = len(candidates) + 1
         candidate_of[label] = cid
         b2_owner[pix2[:, 1, None] + ring_y, pix2[:, 0, None] + ring_x] = cid
         pairs = slice(pair_start[verdict.group], pair_start[verdict.group + 1])
-        candidates.append(LineCandidate(
-            id=cid, border1=pix1, border2=pix2, fit1=fit1_of[c], fit2=fit2_of[c],
-            pairs=all_pairs[pairs], centre=all_centre[pairs], thickness_px=all_thickness[pairs],
-            source_ids=()))
+        candidates.append(
+            LineCandidate(
+                id=cid,
+                border1=pix1,
+                border2=pix2,
+                fit1=fit1_of[c],
+                fit2=fit2_of[c],
+                pairs=all_pairs[pairs],
+                centre=all_centre[pairs],
+                thickness_px=all_thickness[pairs],
+                source_ids=(),
+            )
+        )
         components.append(label)
     return tuple(candidates), tuple(rejections), tuple(components)

@@ -62,8 +62,10 @@ def write_kitti_png(path: str | Path, disparity) -> Path:
     d = _map(disparity)
     has = np.isfinite(d) & (d > 0)
     if has.any() and float(d[has].max()) > KITTI_MAX:
-        raise InputError(f"{path}: disparity {float(d[has].max()):.2f} px exceeds the KITTI PNG's "
-                         f"{KITTI_MAX:.2f} px")
+        raise InputError(
+            f"{path}: disparity {float(d[has].max()):.2f} px exceeds the KITTI PNG's "
+            f"{KITTI_MAX:.2f} px"
+        )
     encoded = np.where(has, np.clip(np.rint(d * KITTI_SCALE), 1, 65535), 0).astype(np.uint16)
     ok, buffer = cv2.imencode(".png", encoded)
     if not ok:
@@ -79,8 +81,11 @@ def read_kitti_png(path: str | Path) -> np.ndarray:
         raise FileFormatError(path, "not a readable image")
     if image.dtype != np.uint16 or image.ndim != 2:
         channels = 1 if image.ndim == 2 else image.shape[2]
-        raise FileFormatError(path, f"a KITTI disparity PNG is 16-bit with one channel, this one is "
-                                    f"{image.dtype} with {channels} channel(s)")
+        raise FileFormatError(
+            path,
+            f"a KITTI disparity PNG is 16-bit with one channel, this one is "
+            f"{image.dtype} with {channels} channel(s)",
+        )
     d = image.astype(np.float32) / KITTI_SCALE
     d[image == 0] = np.nan
     return d

@@ -109,14 +109,19 @@ class FeatureExtraction:
         return int(self.labels.max(initial=0))
 
 
-def p_tile_thresholds(magnitude: np.ndarray, nonedge_fraction: float, low_ratio: float,
-                      bins: int) -> tuple[float, float]:
+def p_tile_thresholds(
+    magnitude: np.ndarray, nonedge_fraction: float, low_ratio: float, bins: int
+) -> tuple[float, float]:
     """Canny thresholds by p-tile (eq. 31-32) on a gradient magnitude image."""
     top = float(magnitude.max(initial=0.0))
     if not top > 0:
         return 0.0, 0.0
-    counts = cv2.calcHist([np.ascontiguousarray(magnitude, np.float32)], [0], None, [bins], [0.0, top]).ravel()
-    counts[-1] += np.count_nonzero(magnitude >= top)  # calcHist leaves out the upper end of the range
+    counts = cv2.calcHist(
+        [np.ascontiguousarray(magnitude, np.float32)], [0], None, [bins], [0.0, top]
+    ).ravel()
+    counts[-1] += np.count_nonzero(
+        magnitude >= top
+    )  # calcHist leaves out the upper end of the range
     needed = nonedge_fraction * magnitude.size
     t = int(np.searchsorted(np.cumsum(counts), needed, side="left")) + 1
     high = min(t, bins) / bins * top
@@ -137,8 +142,12 @@ def canny_edges(enhanced: np.ndarray, params: Parameters):
     if not top > 1e-5 * max(level, 1.0):  # flat: what is left is rounding in the smoothing
         magnitude[:] = 0
         return magnitude, 0.0, 0.0, np.zeros(g.shape, bool)
-    high, low = p_tile_thresholds(magnitude, params.canny_nonedge_fraction, params.canny_low_ratio,
-                                  params.canny_histogram_bins)
+    high, low = p_tile_thresholds(
+        magnitude,
+        params.canny_nonedge_fraction,
+        params.canny_low_ratio,
+        params.canny_histogram_bins,
+    )
     scale = _CANNY_SCALE_TARGET / top
     dxi = np.rint(np.multiply(dx, scale, out=dx), out=dx).astype(np.int16)
     dyi = np.rint(np.multiply(dy, scale, out=dy), out=dy).astype(np.int16)
@@ -152,8 +161,9 @@ def size_filtered_components(edge_map: np.ndarray, min_size: int) -> tuple[np.nd
     Returns the labels and the mask of the pixels in smaller components.
     """
     edge_map = np.asarray(edge_map, bool)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(edge_map.view(np.uint8), connectivity=8,
-                                                           ltype=cv2.CV_32S)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(
+        edge_map.view(np.uint8), connectivity=8, ltype=cv2.CV_32S
+    )
     big = stats[:, cv2.CC_STAT_AREA] >= min_size
     big[0] = False
     relabel = np.zeros(n, np.int32)
@@ -232,7 +242,9 @@ def _grow_forest(ys: np.ndarray, xs: np.ndarray, component: np.ndarray, shape) -
     pruned_children = np.bincount(parent[pruned & has_parent], minlength=n)
     preorder = preorder[1:]
     preorder = preorder[pruned[preorder]]
-    return _Forest(np.stack([xs, ys], 1).astype(np.float64), parent, pruned, pruned_children, preorder)
+    return _Forest(
+        np.stack([xs, ys], 1).astype(np.float64), parent, pruned, pruned_children, preorder
+    )
 
 
 def _chain_cuts(forest: _Forest, k: int, max_change: float):
@@ -255,7 +267,9 @@ def _chain_cuts(forest: _Forest, k: int, max_change: float):
         vertex = s[row] + k * j
         # vertex t joins segments (t-1 -> t) and (t -> t+1): needs j >= 1 and a successor
         inner = np.nonzero((j >= 1) & (j <= n_disc[row] - 2))[0]
-        change = _turn(xy[vertex[inner]] - xy[vertex[inner - 1]], xy[vertex[inner + 1]] - xy[vertex[inner]])
+        change = _turn(
+            xy[vertex[inner]] - xy[vertex[inner - 1]], xy[vertex[inner + 1]] - xy[vertex[inner]]
+        )
         over = inner[change > max_change]
         if not over.size:
             break
@@ -355,8 +369,13 @@ def direction_cut(labels_initial: np.ndarray, params: Parameters):
     ys, xs = np.nonzero(labels_initial)
     shape = labels_initial.shape
     if len(ys) == 0:
-        return np.zeros(shape, np.int32), np.zeros((0, 2), np.int32), np.zeros(0), np.zeros(0, bool), \
-            np.zeros(shape, bool)
+        return (
+            np.zeros(shape, np.int32),
+            np.zeros((0, 2), np.int32),
+            np.zeros(0),
+            np.zeros(0, bool),
+            np.zeros(shape, bool),
+        )
     component = labels_initial[ys, xs]
     forest = _grow_forest(ys, xs, component, shape)
     k, limit = params.tree_step, params.max_direction_change
@@ -390,8 +409,13 @@ def direction_cut(labels_initial: np.ndarray, params: Parameters):
     return labels, cut_points, change, at_bifurcation, removed_small
 
 
-def features_from_edge_map(edge_map: np.ndarray, params: Parameters, gradient_magnitude: np.ndarray | None = None,
-                           threshold_high: float = 0.0, threshold_low: float = 0.0) -> FeatureExtraction:
+def features_from_edge_map(
+    edge_map: np.ndarray,
+    params: Parameters,
+    gradient_magnitude: np.ndarray | None = None,
+    threshold_high: float = 0.0,
+    threshold_low: float = 0.0,
+) -> FeatureExtraction:
     """The steps of 3.2.2 after Canny on a given edge map: components, size filter, direction cut,
     size filter."""
     edges = np.array(edge_map, dtype=bool)
@@ -400,7 +424,9 @@ def features_from_edge_map(edge_map: np.ndarray, params: Parameters, gradient_ma
     if gradient_magnitude is None:
         gradient_magnitude = np.zeros(edges.shape, np.float32)
     labels_initial, removed_initial = size_filtered_components(edges, params.min_cc_size)
-    labels, cut_points, cut_changes, cut_at_bifurcation, removed_cut = direction_cut(labels_initial, params)
+    labels, cut_points, cut_changes, cut_at_bifurcation, removed_cut = direction_cut(
+        labels_initial, params
+    )
     return FeatureExtraction(
         gradient_magnitude=_frozen(np.asarray(gradient_magnitude, np.float32)),
         threshold_high=float(threshold_high),
@@ -422,8 +448,13 @@ def extract_features(enhanced: np.ndarray, params: Parameters) -> FeatureExtract
     """Feature extraction of 3.2.2 on the enhanced intensity G (float, H x W)."""
     g = np.asarray(enhanced)
     if g.ndim != 2 or g.shape[0] < 3 or g.shape[1] < 3:
-        raise InputError("feature extraction needs a 2D intensity image " f"of at least 3x3 pixels, got shape {g.shape}")
+        raise InputError(
+            "feature extraction needs a 2D intensity image "
+            f"of at least 3x3 pixels, got shape {g.shape}"
+        )
     if not np.all(np.isfinite(g)):
-        raise InputError("feature extraction: the enhanced intensity image contains NaN or infinite values")
+        raise InputError(
+            "feature extraction: the enhanced intensity image contains NaN or infinite values"
+        )
     magnitude, high, low, edges = canny_edges(g, params)
     return features_from_edge_map(edges, params, magnitude, high, low)

@@ -41,9 +41,11 @@ def check_image_size(width: int, height: int, what: str) -> None:
     if width < 1 or height < 1:
         raise InputError(f"{what}: the image size must be positive, got {width}x{height}")
     if width > MAX_IMAGE_SIDE or height > MAX_IMAGE_SIDE or width * height > MAX_IMAGE_PIXELS:
-        raise InputError(f"{what}: {width}x{height} px is larger than catenary handles (at most "
-                         f"{MAX_IMAGE_SIDE} px a side and {MAX_IMAGE_PIXELS / 1e6:.0f} MP); "
-                         "scale it down first")
+        raise InputError(
+            f"{what}: {width}x{height} px is larger than catenary handles (at most "
+            f"{MAX_IMAGE_SIDE} px a side and {MAX_IMAGE_PIXELS / 1e6:.0f} MP); "
+            "scale it down first"
+        )
 
 
 def image_header_size(data: bytes) -> tuple[int, int] | None:
@@ -52,8 +54,10 @@ def image_header_size(data: bytes) -> tuple[int, int] | None:
     if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
         return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
     if data[:2] == b"BM" and len(data) >= 26:
-        return (abs(int.from_bytes(data[18:22], "little", signed=True)),
-                abs(int.from_bytes(data[22:26], "little", signed=True)))
+        return (
+            abs(int.from_bytes(data[18:22], "little", signed=True)),
+            abs(int.from_bytes(data[22:26], "little", signed=True)),
+        )
     if data[:2] == b"\xff\xd8":
         i = 2
         while i + 9 < len(data):
@@ -63,9 +67,15 @@ def image_header_size(data: bytes) -> tuple[int, int] | None:
             if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7 or marker == 0xFF:
                 i += 1 if marker == 0xFF else 2
                 continue
-            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):  # a start-of-frame segment
-                return int.from_bytes(data[i + 7:i + 9], "big"), int.from_bytes(data[i + 5:i + 7], "big")
-            i += 2 + int.from_bytes(data[i + 2:i + 4], "big")
+            if 0xC0 <= marker <= 0xCF and marker not in (
+                0xC4,
+                0xC8,
+                0xCC,
+            ):  # a start-of-frame segment
+                return int.from_bytes(data[i + 7 : i + 9], "big"), int.from_bytes(
+                    data[i + 5 : i + 7], "big"
+                )
+            i += 2 + int.from_bytes(data[i + 2 : i + 4], "big")
         return None
     if data[:4] in (b"II*\x00", b"MM\x00*") and len(data) >= 8:
         order: Literal["little", "big"] = "little" if data[:2] == b"II" else "big"
@@ -73,8 +83,8 @@ def image_header_size(data: bytes) -> tuple[int, int] | None:
         if ifd + 2 > len(data):
             return None
         size = {}
-        for k in range(int.from_bytes(data[ifd:ifd + 2], order)):
-            entry = data[ifd + 2 + 12 * k:ifd + 14 + 12 * k]
+        for k in range(int.from_bytes(data[ifd : ifd + 2], order)):
+            entry = data[ifd + 2 + 12 * k : ifd + 14 + 12 * k]
             if len(entry) < 12:
                 break
             tag, kind = int.from_bytes(entry[0:2], order), int.from_bytes(entry[2:4], order)
@@ -149,8 +159,10 @@ STALE_TEMP_SECONDS = 3600.0
 again (or it was made on another machine sharing the folder)."""
 
 
-_TEMP_NAME = re.compile(r"^\.(?P<target>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{6})\.[^.]+"
-                        r"\.tmp(\.[A-Za-z0-9]+)?$")
+_TEMP_NAME = re.compile(
+    r"^\.(?P<target>.+)\.(?P<pid>\d+)-(?P<host>[0-9a-f]{6})\.[^.]+"
+    r"\.tmp(\.[A-Za-z0-9]+)?$"
+)
 
 
 _OLD_TEMP_NAME = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")
@@ -175,7 +187,9 @@ def _writer_gone(tmp: Path) -> bool:
     return False
 
 
-def remove_stale_temps(folder: str | Path, recursive: bool = True, age_s: float = STALE_TEMP_SECONDS) -> int:
+def remove_stale_temps(
+    folder: str | Path, recursive: bool = True, age_s: float = STALE_TEMP_SECONDS
+) -> int:
     """Delete the temporary files and folders of writes killed before their rename; returns how
     many.
 
@@ -188,7 +202,9 @@ def remove_stale_temps(folder: str | Path, recursive: bool = True, age_s: float 
     now, removed = time.time(), 0
     for tmp in sorted(folder.rglob(".*.tmp*") if recursive else folder.glob(".*.tmp*")):
         try:
-            if tmp.is_symlink() or not (_TEMP_NAME.match(tmp.name) or _OLD_TEMP_NAME.match(tmp.name)):
+            if tmp.is_symlink() or not (
+                _TEMP_NAME.match(tmp.name) or _OLD_TEMP_NAME.match(tmp.name)
+            ):
                 continue  # not a name catenary makes: a user's file
             if not _writer_gone(tmp) and now - tmp.stat().st_mtime <= age_s:
                 continue
@@ -225,8 +241,10 @@ def file_lock(path: str | Path, timeout_s: float = 120.0, what: str = "file"):
     try:
         while not _try_lock(fd):
             if time.monotonic() > deadline:
-                raise InputError(f"{path}: another catenary process has held the lock on this {what} "
-                                 f"for {timeout_s:.0f} s; try again when it is done")
+                raise InputError(
+                    f"{path}: another catenary process has held the lock on this {what} "
+                    f"for {timeout_s:.0f} s; try again when it is done"
+                )
             time.sleep(0.01)
         held.add(key)
         try:
@@ -298,9 +316,13 @@ def read_json(path: str | Path, kind: str) -> Any:
     except UnicodeDecodeError as exc:
         raise FileFormatError(path, f"not a text file ({exc.reason})") from None
     except json.JSONDecodeError as exc:
-        raise FileFormatError(path, f"not valid JSON: {exc.msg}", f"line {exc.lineno} column {exc.colno}") from None
+        raise FileFormatError(
+            path, f"not valid JSON: {exc.msg}", f"line {exc.lineno} column {exc.colno}"
+        ) from None
     except RecursionError:
-        raise FileFormatError(path, "nested too deeply to be a catenary file (not valid input)") from None
+        raise FileFormatError(
+            path, "nested too deeply to be a catenary file (not valid input)"
+        ) from None
     except ValueError as exc:  # e.g. a number of more than 4300 digits
         raise FileFormatError(path, f"not valid input ({exc})") from None
 
@@ -326,11 +348,15 @@ def _decode(data: np.ndarray, flags: int, path: Path) -> np.ndarray | None:
             os.dup2(saved, 2)
             os.close(saved)
         caught.seek(0)
-        warnings = [line for line in caught.read().decode("utf-8", "replace").splitlines() if line.strip()]
+        warnings = [
+            line for line in caught.read().decode("utf-8", "replace").splitlines() if line.strip()
+        ]
     corrupt = [w for w in warnings if "JPEG" in w or "jpeg" in w]
     if corrupt:
-        raise InputError(f"{path}: corrupt JPEG data, the decoder says: {corrupt[0].strip()} "
-                         "(the picture would be partly garbage; re-export or re-copy the file)")
+        raise InputError(
+            f"{path}: corrupt JPEG data, the decoder says: {corrupt[0].strip()} "
+            "(the picture would be partly garbage; re-export or re-copy the file)"
+        )
     if warnings:  # someone else's output while we held the descriptor: pass it on
         sys.stderr.write("\n".join(warnings) + "\n")
     return image
@@ -344,7 +370,11 @@ def read_image(path: str | Path, mode: str = "rgb") -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such image file")
-    flags = {"rgb": cv2.IMREAD_COLOR, "grey": cv2.IMREAD_GRAYSCALE, "unchanged": cv2.IMREAD_UNCHANGED}[mode]
+    flags = {
+        "rgb": cv2.IMREAD_COLOR,
+        "grey": cv2.IMREAD_GRAYSCALE,
+        "unchanged": cv2.IMREAD_UNCHANGED,
+    }[mode]
     data = np.fromfile(str(path), dtype=np.uint8)
     size = image_header_size(data[:65536].tobytes())
     if size is not None:

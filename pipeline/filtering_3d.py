@@ -72,7 +72,8 @@ THICKNESS_TEST = "3D thickness (eq. 62-65)"
 
 @dataclass(frozen=True)
 class LineMeasurement3D:
-    """What 3D filtering measured on one candidate, per pair of matching border pixels (all lengths cm).
+    """What 3D filtering measured on one candidate, per pair of matching border pixels (all lengths
+    cm).
 
     ``centre_px`` are eq. 58's rounded centres, ``z_stereo_cm`` eq. 59's
     depth there, ``z_lower_cm``/``z_upper_cm`` eq. 60-61's bounds (the upper
@@ -103,16 +104,26 @@ class LineMeasurement3D:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "centre_px", frozen_array(self.centre_px, np.int32).reshape(-1, 2))
-        for name in ("z_stereo_cm", "z_lower_cm", "z_upper_cm", "centre_disparity", "thickness_cm",
-                     "pixel_distance_cm", "upper_threshold_cm"):
-            object.__setattr__(self, name, frozen_array(getattr(self, name), np.float64).reshape(-1))
+        for name in (
+            "z_stereo_cm",
+            "z_lower_cm",
+            "z_upper_cm",
+            "centre_disparity",
+            "thickness_cm",
+            "pixel_distance_cm",
+            "upper_threshold_cm",
+        ):
+            object.__setattr__(
+                self, name, frozen_array(getattr(self, name), np.float64).reshape(-1)
+            )
         for name in ("depth_passed", "thickness_passed"):
             object.__setattr__(self, name, frozen_array(getattr(self, name), bool).reshape(-1))
 
 
 @dataclass(frozen=True)
 class Filtering3D:
-    """The 3D filtering stage's result: the kept candidates, the removed ones and why, and all measurements."""
+    """The 3D filtering stage's result: the kept candidates, the removed ones and why, and all
+    measurements."""
 
     kept: tuple[LineCandidate, ...]
     removed: tuple[LineCandidate, ...]
@@ -131,8 +142,12 @@ class Filtering3D:
         raise KeyError(candidate_id)
 
 
-def filter_3d(detection_2d: Detection2D, depth: DepthEstimate, preprocessed: PreprocessedPair,
-              params: Parameters) -> Filtering3D:
+def filter_3d(
+    detection_2d: Detection2D,
+    depth: DepthEstimate,
+    preprocessed: PreprocessedPair,
+    params: Parameters,
+) -> Filtering3D:
     """Apply 3.2.5.1 and 3.2.5.2 to every 2D candidate of ``detection_2d`` (a ``Detection2D``)."""
     candidates = tuple(detection_2d.candidates)
     measurements = measure_lines(candidates, depth, preprocessed, params)
@@ -143,22 +158,47 @@ def filter_3d(detection_2d: Detection2D, depth: DepthEstimate, preprocessed: Pre
         failures = []
         if not m.depth_agreement > params.min_depth_agreement:
             z = m.z_stereo_cm[np.isfinite(m.z_stereo_cm)]
-            seen = f"median stereo depth {np.median(z) / 100:.3g} m" if z.size else "no stereo depth"
-            failures.append(Rejection(
-                STAGE, "candidate", line.id, DEPTH_TEST, m.depth_agreement, params.min_depth_agreement,
-                pixels=m.centre_px,
-                detail=f"{seen}; expected {_median(m.z_lower_cm) / 100:.3g}..{_median(m.z_upper_cm) / 100:.3g} m "
-                       f"for a {params.w_min:g}-{params.w_max:g} cm line {_median(line.thickness_px):.3g} px thick"))
+            seen = (
+                f"median stereo depth {np.median(z) / 100:.3g} m" if z.size else "no stereo depth"
+            )
+            failures.append(
+                Rejection(
+                    STAGE,
+                    "candidate",
+                    line.id,
+                    DEPTH_TEST,
+                    m.depth_agreement,
+                    params.min_depth_agreement,
+                    pixels=m.centre_px,
+                    detail=f"{seen}; expected "
+                    f"{_median(m.z_lower_cm) / 100:.3g}..{_median(m.z_upper_cm) / 100:.3g} "
+                    f"m for a {params.w_min:g}-{params.w_max:g} cm "
+                    f"line {_median(line.thickness_px):.3g} px thick",
+                )
+            )
         if not m.thickness_agreement > params.min_thickness_agreement:
-            failures.append(Rejection(
-                STAGE, "candidate", line.id, THICKNESS_TEST, m.thickness_agreement, params.min_thickness_agreement,
-                pixels=m.centre_px,
-                detail=f"median 3D thickness {m.median_thickness_cm:.3g} cm; allowed {params.w_min:g} cm.."
-                       f"{_median(m.upper_threshold_cm):.3g} cm (median Thd_upper)"))
+            failures.append(
+                Rejection(
+                    STAGE,
+                    "candidate",
+                    line.id,
+                    THICKNESS_TEST,
+                    m.thickness_agreement,
+                    params.min_thickness_agreement,
+                    pixels=m.centre_px,
+                    detail=f"median 3D thickness {m.median_thickness_cm:.3g} cm; allowed "
+                    f"{params.w_min:g} cm..{_median(m.upper_threshold_cm):.3g} cm "
+                    "(median Thd_upper)",
+                )
+            )
         (removed if failures else kept).append(line)
         rejections.extend(failures)
-    return Filtering3D(kept=tuple(kept), removed=tuple(removed), rejections=tuple(rejections),
-                       measurements=measurements)
+    return Filtering3D(
+        kept=tuple(kept),
+        removed=tuple(removed),
+        rejections=tuple(rejections),
+        measurements=measurements,
+    )
 
 
 def measure_line(line: LineCandidate, depth, preprocessed, params: Parameters) -> LineMeasurement3D:
@@ -196,10 +236,13 @@ def measure_lines(lines, depth, preprocessed, params: Parameters) -> tuple[LineM
     grid = grid_steps(pairs) if params.thickness_step == "pair" else None
     step = pixel_distance_cm(pairs[:, 0:2], d_centre, Q, cm, grid)
     with np.errstate(divide="ignore", invalid="ignore"):
-        # K = ceil(Wmax / delta_dist) (eq. 65, a ratio that is whole up to rounding stays whole), Thd = K delta_dist
-        # the borders of a real Wmax line lie delta_w grid steps further apart (never below eq. 64's K delta_dist)
-        upper = np.maximum(np.ceil(params.w_max / step * (1.0 - 1e-9)) * step,
-                           params.w_max + params.border_offset * step)
+        # K = ceil(Wmax / delta_dist) (eq. 65, a ratio that is whole up to rounding stays whole),
+        # Thd = K delta_dist the borders of a real Wmax line lie delta_w grid steps further apart
+        # (never below eq. 64's K delta_dist)
+        upper = np.maximum(
+            np.ceil(params.w_max / step * (1.0 - 1e-9)) * step,
+            params.w_max + params.border_offset * step,
+        )
         # a length of exactly K grid steps is at the threshold: compare with a rounding margin
         in_thickness = (thickness >= params.w_min) & (thickness <= upper * (1.0 + 1e-9))
 
@@ -209,14 +252,26 @@ def measure_lines(lines, depth, preprocessed, params: Parameters) -> tuple[LineM
         n = max(b - a, 1)
         depth_agreement = float(np.count_nonzero(in_depth[a:b]) / n)
         thickness_agreement = float(np.count_nonzero(in_thickness[a:b]) / n)
-        out.append(LineMeasurement3D(
-            candidate_id=line.id, centre_px=centre[a:b], z_stereo_cm=z_stereo[a:b], z_lower_cm=z_lower[a:b],
-            z_upper_cm=z_upper[a:b], depth_passed=in_depth[a:b], depth_agreement=depth_agreement,
-            centre_disparity=d_centre[a:b], thickness_cm=thickness[a:b], pixel_distance_cm=step[a:b],
-            upper_threshold_cm=upper[a:b], thickness_passed=in_thickness[a:b],
-            thickness_agreement=thickness_agreement, median_thickness_cm=_median(thickness[a:b]),
-            kept=depth_agreement > params.min_depth_agreement
-            and thickness_agreement > params.min_thickness_agreement))
+        out.append(
+            LineMeasurement3D(
+                candidate_id=line.id,
+                centre_px=centre[a:b],
+                z_stereo_cm=z_stereo[a:b],
+                z_lower_cm=z_lower[a:b],
+                z_upper_cm=z_upper[a:b],
+                depth_passed=in_depth[a:b],
+                depth_agreement=depth_agreement,
+                centre_disparity=d_centre[a:b],
+                thickness_cm=thickness[a:b],
+                pixel_distance_cm=step[a:b],
+                upper_threshold_cm=upper[a:b],
+                thickness_passed=in_thickness[a:b],
+                thickness_agreement=thickness_agreement,
+                median_thickness_cm=_median(thickness[a:b]),
+                kept=depth_agreement > params.min_depth_agreement
+                and thickness_agreement > params.min_thickness_agreement,
+            )
+        )
     return tuple(out)
 
 
@@ -226,7 +281,9 @@ def expected_depth(w_px, focal_px: float, params: Parameters) -> tuple[np.ndarra
     w_px = np.asarray(w_px, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         z_min = np.where(w_px > 0, focal_px * params.w_min / w_px, np.inf)
-        w_real = w_px - params.border_offset  # the narrowest real width w_px px of border distance can come from
+        w_real = (
+            w_px - params.border_offset
+        )  # the narrowest real width w_px px of border distance can come from
         z_max = np.where(w_real > 0, focal_px * params.w_max / w_real, np.inf)
     return z_min, z_max
 
@@ -246,7 +303,9 @@ def running_nanmedian(values: np.ndarray, counts, size: int) -> np.ndarray:
     last = np.repeat(ends - 1, counts)
     half = size // 2
     index = np.arange(values.size)[:, None] + np.arange(-half, half + 1)[None, :]
-    windows = np.sort(values[np.clip(index, first[:, None], last[:, None])], axis=1)  # NaN sort last
+    windows = np.sort(
+        values[np.clip(index, first[:, None], last[:, None])], axis=1
+    )  # NaN sort last
     n = np.count_nonzero(~np.isnan(windows), axis=1)
     rows = np.arange(values.size)
     median = (windows[rows, np.maximum(n - 1, 0) // 2] + windows[rows, n // 2]) / 2.0
@@ -264,11 +323,14 @@ def depth_resolution(z, fb: float, r: float = 1.0):
     z = np.asarray(z, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         denominator = fb - r * z
-        return np.where(denominator > 0, r * z * z / denominator, np.where(np.isnan(z), np.nan, np.inf))
+        return np.where(
+            denominator > 0, r * z * z / denominator, np.where(np.isnan(z), np.nan, np.inf)
+        )
 
 
 def centre_pixels(line: LineCandidate, shape) -> np.ndarray:
-    """Eq. 58: the rounded midpoints of the matching border pixels, clipped to the image ``(x, y)``."""
+    """Eq. 58: the rounded midpoints of the matching border pixels, clipped to the image ``(x,
+    y)``."""
     return _centre_pixels(line.pairs, shape)
 
 
@@ -280,7 +342,8 @@ def _centre_pixels(pairs: np.ndarray, shape) -> np.ndarray:
 
 
 def centre_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
-    """Disparity at the centre points (eq. 58) along the line, 1D median-filtered over ``size`` points (3.2.5.2).
+    """Disparity at the centre points (eq. 58) along the line, 1D median-filtered over ``size``
+    points (3.2.5.2).
 
     The filter ignores missing disparities; ends repeat the first and last values.
     """
@@ -290,7 +353,8 @@ def centre_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
 
 
 def reproject(Q: np.ndarray, xy: np.ndarray, disparity: np.ndarray) -> np.ndarray:
-    """Eq. 53/62 for points: ``Q [u v d 1]^T`` in Cartesian coordinates (NaN at infinity or behind)."""
+    """Eq. 53/62 for points: ``Q [u v d 1]^T`` in Cartesian coordinates (NaN at infinity or
+    behind)."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     d = np.asarray(disparity, dtype=np.float64).reshape(-1)
     homogeneous = np.column_stack([xy, d, np.ones(len(d))]) @ np.asarray(Q, dtype=np.float64).T
@@ -300,17 +364,22 @@ def reproject(Q: np.ndarray, xy: np.ndarray, disparity: np.ndarray) -> np.ndarra
     return points
 
 
-def pair_thickness_cm(pairs: np.ndarray, d_centre: np.ndarray, Q: np.ndarray, cm_per_unit: float) -> np.ndarray:
-    """Eq. 62: distance between the two border pixels of each pair re-projected at the centre disparity, cm."""
+def pair_thickness_cm(
+    pairs: np.ndarray, d_centre: np.ndarray, Q: np.ndarray, cm_per_unit: float
+) -> np.ndarray:
+    """Eq. 62: distance between the two border pixels of each pair re-projected at the centre
+    disparity, cm."""
     p1 = reproject(Q, pairs[:, 0:2], d_centre)
     p2 = reproject(Q, pairs[:, 2:4], d_centre)
     with np.errstate(invalid="ignore"):
         return np.linalg.norm(p1 - p2, axis=1) * cm_per_unit
 
 
-def pixel_distance_cm(xy: np.ndarray, d: np.ndarray, Q: np.ndarray, cm_per_unit: float,
-                      step: np.ndarray | None = None) -> np.ndarray:
-    """Eq. 63: distance between the points of pixels ``(u, v)`` and ``(u, v) + step`` at disparity ``d``, cm.
+def pixel_distance_cm(
+    xy: np.ndarray, d: np.ndarray, Q: np.ndarray, cm_per_unit: float, step: np.ndarray | None = None
+) -> np.ndarray:
+    """Eq. 63: distance between the points of pixels ``(u, v)`` and ``(u, v) + step`` at disparity
+    ``d``, cm.
 
     ``step`` defaults to eq. 63's ``(1, 0)``; :func:`grid_steps` gives the
     step of the pixel grid along each pair's own direction.
@@ -318,7 +387,9 @@ def pixel_distance_cm(xy: np.ndarray, d: np.ndarray, Q: np.ndarray, cm_per_unit:
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     step = np.array([[1.0, 0.0]]) if step is None else np.asarray(step, np.float64).reshape(-1, 2)
     with np.errstate(invalid="ignore"):
-        return np.linalg.norm(reproject(Q, xy, d) - reproject(Q, xy + step, d), axis=1) * cm_per_unit
+        return (
+            np.linalg.norm(reproject(Q, xy, d) - reproject(Q, xy + step, d), axis=1) * cm_per_unit
+        )
 
 
 def grid_steps(pairs: np.ndarray) -> np.ndarray:

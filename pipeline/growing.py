@@ -59,20 +59,24 @@ class GrowthStep:
     """One accepted growth step at one extreme and what decided it."""
 
     end: str
-    window: int                      # M used by the catheter and the border fits
-    length_px: float                 # length added to the centre curve
-    catheter_offset: int             # signed offset of the accepted catheter prediction
-    knn_line_fraction: float         # share of its pixels the KNN called energy line (NaN: not scored)
-    disparity: float                 # median disparity of the prediction, d_{n+1}
+    window: int  # M used by the catheter and the border fits
+    length_px: float  # length added to the centre curve
+    catheter_offset: int  # signed offset of the accepted catheter prediction
+    knn_line_fraction: float  # share of its pixels the KNN called energy line (NaN: not scored)
+    disparity: float  # median disparity of the prediction, d_{n+1}
     disparity_range: tuple[float, float]  # eq. 68 bounds
     border_offsets: tuple[int, int]
-    width_predicted: float           # eq. 70, px
-    width_measured: float            # mean width of the chosen border pair, px
-    score: float                     # eq. 72
-    catheter_path: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # accepted prediction (x, y)
+    width_predicted: float  # eq. 70, px
+    width_measured: float  # mean width of the chosen border pair, px
+    score: float  # eq. 72
+    catheter_path: np.ndarray = field(
+        default_factory=lambda: np.zeros((0, 2))
+    )  # accepted prediction (x, y)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "catheter_path", frozen_array(self.catheter_path, np.float64).reshape(-1, 2))
+        object.__setattr__(
+            self, "catheter_path", frozen_array(self.catheter_path, np.float64).reshape(-1, 2)
+        )
 
 
 @dataclass(frozen=True)
@@ -81,13 +85,15 @@ class GrowthRecord:
 
     line_id: int
     new_id: int
-    grown_px: tuple[float, float]    # at the start and at the end of the line
-    real_world_thickness: float      # RWT of eq. 69, in the calibration's unit (NaN: no disparity)
+    grown_px: tuple[float, float]  # at the start and at the end of the line
+    real_world_thickness: float  # RWT of eq. 69, in the calibration's unit (NaN: no disparity)
     steps: tuple[GrowthStep, ...] = ()
     added_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "added_pairs", frozen_array(self.added_pairs, np.float64).reshape(-1, 4))
+        object.__setattr__(
+            self, "added_pairs", frozen_array(self.added_pairs, np.float64).reshape(-1, 4)
+        )
 
     @property
     def catheter_points(self) -> np.ndarray:
@@ -132,8 +138,11 @@ def straight_fits(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return start, direction, normal
 
 
-def fan_predictions(start, direction, normal, length: int, offsets: np.ndarray, fan_length) -> np.ndarray:
-    """``length`` points predicted 1 px apart per set, lateral offsets growing linearly (Figure 93 / 96).
+def fan_predictions(
+    start, direction, normal, length: int, offsets: np.ndarray, fan_length
+) -> np.ndarray:
+    """``length`` points predicted 1 px apart per set, lateral offsets growing linearly (Figure 93 /
+    96).
 
     Prediction ``c`` of set ``b`` is ``start + t d + (offsets[c] t / fan_length[b]) n``,
     ``t = 1..length``: the offset is reached ``fan_length`` px out, so a
@@ -143,12 +152,16 @@ def fan_predictions(start, direction, normal, length: int, offsets: np.ndarray, 
     t = np.arange(1, length + 1, dtype=np.float64)
     fan = np.asarray(fan_length, dtype=np.float64).reshape(-1, 1)
     lateral = np.asarray(offsets, dtype=np.float64)[None, :, None] * (t[None, :] / fan)[:, None, :]
-    return (start[:, None, None] + t[None, None, :, None] * direction[:, None, None]
-            + lateral[..., None] * normal[:, None, None])
+    return (
+        start[:, None, None]
+        + t[None, None, :, None] * direction[:, None, None]
+        + lateral[..., None] * normal[:, None, None]
+    )
 
 
 def edge_directions(edge_map: np.ndarray, col: np.ndarray, row: np.ndarray, radius: int = 2):
-    """Local direction of the edge through each given edge pixel: principal axis of the edge pixels around it.
+    """Local direction of the edge through each given edge pixel: principal axis of the edge pixels
+    around it.
 
     Returns the angle (rad, undirected) and whether the edge pixels there
     have a clear direction (an isolated pixel or a blob has none).
@@ -161,21 +174,25 @@ def edge_directions(edge_map: np.ndarray, col: np.ndarray, row: np.ndarray, radi
     weight = np.zeros(cc.shape)
     weight[ok] = edge_map[rr[ok], cc[ok]]
     # the weighted moment sums in one product (sums of small integers: exact in any order)
-    sums = weight @ np.stack([np.ones(len(dx)), dx, dy, dx * dx, dy * dy, dx * dy], axis=1).astype(np.float64)
+    sums = weight @ np.stack([np.ones(len(dx)), dx, dy, dx * dx, dy * dy, dx * dy], axis=1).astype(
+        np.float64
+    )
     n = sums[:, 0]
     mx, my = sums[:, 1] / n, sums[:, 2] / n
     cxx = sums[:, 3] / n - mx * mx
     cyy = sums[:, 4] / n - my * my
     cxy = sums[:, 5] / n - mx * my
     angle = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
-    spread = np.sqrt((cxx - cyy) ** 2 + 4 * cxy ** 2)                  # eigenvalue difference
+    spread = np.sqrt((cxx - cyy) ** 2 + 4 * cxy**2)  # eigenvalue difference
     clear = (n >= 3) & (spread > 0.5 * (cxx + cyy))
     return angle, clear
 
 
-def edge_crossings(edge_map: np.ndarray, start: np.ndarray, ends: np.ndarray,
-                   parallel_angle: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Edge pixels blocking the segments from ``start[b]`` to each ``ends[b, c]``; whether each stays inside.
+def edge_crossings(
+    edge_map: np.ndarray, start: np.ndarray, ends: np.ndarray, parallel_angle: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Edge pixels blocking the segments from ``start[b]`` to each ``ends[b, c]``; whether each
+    stays inside.
 
     ``start`` is ``(B, 2)``, ``ends`` ``(B, C, 2)``; returns two ``(B, C)``
     arrays. The segments of set ``b`` are sampled every half pixel of its
@@ -189,17 +206,21 @@ def edge_crossings(edge_map: np.ndarray, start: np.ndarray, ends: np.ndarray,
     h, w = edge_map.shape
     delta = ends - start[:, None]
     lengths = np.linalg.norm(delta, axis=2)
-    n = np.maximum(np.ceil(2 * lengths.max(axis=1)).astype(np.int64), 1)              # samples per set
-    f = np.arange(1, int(n.max()) + 1, dtype=np.float64)[None, :] / n[:, None]          # (B, N)
-    sampled = (np.arange(f.shape[1])[None, :] < n[:, None])[:, None, :]                # (B, 1, N)
-    pts = start[:, None, None] + f[:, None, :, None] * delta[:, :, None, :]             # (B, C, N, 2)
+    n = np.maximum(np.ceil(2 * lengths.max(axis=1)).astype(np.int64), 1)  # samples per set
+    f = np.arange(1, int(n.max()) + 1, dtype=np.float64)[None, :] / n[:, None]  # (B, N)
+    sampled = (np.arange(f.shape[1])[None, :] < n[:, None])[:, None, :]  # (B, 1, N)
+    pts = start[:, None, None] + f[:, None, :, None] * delta[:, :, None, :]  # (B, C, N, 2)
     col = np.rint(pts[..., 0]).astype(np.int64)
     row = np.rint(pts[..., 1]).astype(np.int64)
     inside = np.all((col >= 0) & (col < w) & (row >= 0) & (row < h) | ~sampled, axis=2)
     col, row = np.minimum(np.maximum(col, 0), w - 1), np.minimum(np.maximum(row, 0), h - 1)
     hits = edge_map[row, col] & sampled
-    first_col = np.broadcast_to(np.rint(start[:, 0]).astype(np.int64)[:, None, None], col.shape[:2] + (1,))
-    first_row = np.broadcast_to(np.rint(start[:, 1]).astype(np.int64)[:, None, None], col.shape[:2] + (1,))
+    first_col = np.broadcast_to(
+        np.rint(start[:, 0]).astype(np.int64)[:, None, None], col.shape[:2] + (1,)
+    )
+    first_row = np.broadcast_to(
+        np.rint(start[:, 1]).astype(np.int64)[:, None, None], col.shape[:2] + (1,)
+    )
     c0 = np.minimum(np.maximum(np.concatenate([first_col, col[..., :-1]], axis=2), 0), w - 1)
     r0 = np.minimum(np.maximum(np.concatenate([first_row, row[..., :-1]], axis=2), 0), h - 1)
     diagonal = (np.abs(col - c0) == 1) & (np.abs(row - r0) == 1) & sampled
@@ -212,13 +233,19 @@ def edge_crossings(edge_map: np.ndarray, start: np.ndarray, ends: np.ndarray,
         along = clear & (diff <= parallel_angle)
         hits[b[along], c[along], s[along]] = False
     # a pixel visited by several consecutive samples counts once
-    first = np.concatenate([np.ones(col.shape[:2] + (1,), bool),
-                            (col[..., 1:] != col[..., :-1]) | (row[..., 1:] != row[..., :-1])], axis=2)
+    first = np.concatenate(
+        [
+            np.ones(col.shape[:2] + (1,), bool),
+            (col[..., 1:] != col[..., :-1]) | (row[..., 1:] != row[..., :-1]),
+        ],
+        axis=2,
+    )
     return (hits & first).sum(axis=2) + corner.sum(axis=2), inside
 
 
 def bilinear(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Bilinear samples of ``image`` at ``(x, y)`` (NaN outside), so sub-pixel border offsets are told apart."""
+    """Bilinear samples of ``image`` at ``(x, y)`` (NaN outside), so sub-pixel border offsets are
+    told apart."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     h, w = image.shape
     x, y = xy[:, 0], xy[:, 1]
@@ -233,7 +260,8 @@ def bilinear(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 def median_of_three(values: np.ndarray) -> np.ndarray:
-    """3-sample median filter along the last axis, edges repeated (along a predicted border, 3.2.7.2).
+    """3-sample median filter along the last axis, edges repeated (along a predicted border,
+    3.2.7.2).
 
     What ``scipy.ndimage.median_filter`` with size 3 along that axis and
     ``mode="nearest"`` returns, as three min/max operations: the filter's
@@ -245,17 +273,21 @@ def median_of_three(values: np.ndarray) -> np.ndarray:
 
 
 def width_weight(predicted, measured) -> np.ndarray:
-    """K of eq. 71: 1 while the squared width error is at most 1 px^2, else its inverse (1 where no width
-    is predicted); ``predicted`` and ``measured`` broadcast."""
+    """K of eq. 71: 1 while the squared width error is at most 1 px^2, else its inverse (1 where no
+    width is predicted); ``predicted`` and ``measured`` broadcast."""
     predicted = np.asarray(predicted, dtype=np.float64)
     with np.errstate(invalid="ignore"):
         sq = (predicted - np.asarray(measured, dtype=np.float64)) ** 2
-        return np.where(np.isfinite(predicted), np.where(sq <= 1.0, 1.0, 1.0 / np.maximum(sq, 1e-12)), 1.0)
+        return np.where(
+            np.isfinite(predicted), np.where(sq <= 1.0, 1.0, 1.0 / np.maximum(sq, 1e-12)), 1.0
+        )
 
 
-def real_world_thickness(line_pairs: np.ndarray, disparity: np.ndarray | LazyMap, focal_px: float,
-                         baseline: float) -> float:
-    """RWT of eq. 69: median of ``z w / f`` over the line's pairs, z from the centre disparity (z = f B / d)."""
+def real_world_thickness(
+    line_pairs: np.ndarray, disparity: np.ndarray | LazyMap, focal_px: float, baseline: float
+) -> float:
+    """RWT of eq. 69: median of ``z w / f`` over the line's pairs, z from the centre disparity (z =
+    f B / d)."""
     centre = 0.5 * (line_pairs[:, 0:2] + line_pairs[:, 2:4])
     width = np.linalg.norm(line_pairs[:, 0:2] - line_pairs[:, 2:4], axis=1)
     d = sample_map(disparity, centre)
@@ -285,7 +317,9 @@ class _Scene:
         d = self.disparity[row, col].astype(np.float64)
         d = np.where(np.isfinite(d), d, fill_disparity)
         rgb = self.rgb[row, col].astype(np.float64) / 255.0
-        return np.column_stack([col / max(w - 1, 1), row / max(h - 1, 1), rgb, d / self.max_disparity])
+        return np.column_stack(
+            [col / max(w - 1, 1), row / max(h - 1, 1), rgb, d / self.max_disparity]
+        )
 
 
 @dataclass(frozen=True)
@@ -298,28 +332,46 @@ class _Blocked:
 
 
 def _disparity_ranges(scene: _Scene, references: np.ndarray, params: Parameters) -> list:
-    """``(d_n, lower, upper)`` of eq. 67-68 from each set's last ``M`` pairs ``(G, M, 4)``, or why none."""
+    """``(d_n, lower, upper)`` of eq. 67-68 from each set's last ``M`` pairs ``(G, M, 4)``, or why
+    none."""
     size = references.shape[1]
     centres = 0.5 * (references[..., 0:2] + references[..., 2:4])
     d_centre = sample_map(scene.disparity, centres).reshape(-1, size)
     half = size // 2
-    medians, has = _medians(np.stack([d_centre[:, :half], d_centre[:, half:2 * half]], axis=1))
+    medians, has = _medians(np.stack([d_centre[:, :half], d_centre[:, half : 2 * half]], axis=1))
     d_prev, d_n = medians[:, 0], medians[:, 1]
-    delta = np.abs(d_n - d_prev)                                                # eq. 67
-    lower, upper = d_n - delta - params.growth_disparity_tol, d_n + delta + params.growth_disparity_tol
+    delta = np.abs(d_n - d_prev)  # eq. 67
+    lower, upper = (
+        d_n - delta - params.growth_disparity_tol,
+        d_n + delta + params.growth_disparity_tol,
+    )
     found = np.all(has, axis=1)
-    return [(float(d_n[g]), float(lower[g]), float(upper[g])) if found[g] else
-            _Blocked("centre disparity", float(np.sum(np.isfinite(d_centre[g]))), 1, references[g, :, 0:2],
-                     size)
-            for g in range(len(references))]
+    return [
+        (float(d_n[g]), float(lower[g]), float(upper[g]))
+        if found[g]
+        else _Blocked(
+            "centre disparity",
+            float(np.sum(np.isfinite(d_centre[g]))),
+            1,
+            references[g, :, 0:2],
+            size,
+        )
+        for g in range(len(references))
+    ]
 
 
-BORDER_FAILURES = ("", "borders cross the centre curve", "borders leave the image", "border magnitude")
+BORDER_FAILURES = (
+    "",
+    "borders cross the centre curve",
+    "borders leave the image",
+    "border magnitude",
+)
 """Why a border extension failed, by code (0: it did not)."""
 
 
 def catheter_offsets(max_offset: int) -> np.ndarray:
-    """Lateral offsets of the catheter predictions in the order they are tried: ``+k, -k, ..., +1, -1, 0``."""
+    """Lateral offsets of the catheter predictions in the order they are tried: ``+k, -k, ..., +1,
+    -1, 0``."""
     ks = np.arange(max_offset, 0, -1)
     return np.concatenate([np.stack([ks, -ks], axis=1).reshape(-1), [0]]).astype(np.int64)
 
@@ -338,23 +390,23 @@ class _Tries:
     """
 
     windows: list[np.ndarray]  # (M, 4) per try
-    sizes: np.ndarray         # (B,) M
-    lengths: np.ndarray       # (B,) M // 2
-    normal: np.ndarray        # (B, 2) of the centre fit
-    paths: np.ndarray         # (B, C, L, 2)
-    inside: np.ndarray        # (B, C)
-    crossings: np.ndarray     # (B, C)
-    d_ext: np.ndarray         # (B, C) median disparity of each prediction
-    d_far: np.ndarray         # (B, C) of its far half
-    has_far: np.ndarray       # (B, C)
-    ranges: np.ndarray        # (B, 3) d_n, lower, upper of eq. 67-68
-    valid: np.ndarray         # (B, C)
-    border_preds: tuple[np.ndarray, np.ndarray]   # (B, O, L, 2) per border
-    widths: np.ndarray        # (B, O, O)
-    w_pred: np.ndarray        # (B, C) eq. 70
-    code: np.ndarray          # (B, C)
-    pick: np.ndarray          # (B, C, 2)
-    score: np.ndarray         # (B, C)
+    sizes: np.ndarray  # (B,) M
+    lengths: np.ndarray  # (B,) M // 2
+    normal: np.ndarray  # (B, 2) of the centre fit
+    paths: np.ndarray  # (B, C, L, 2)
+    inside: np.ndarray  # (B, C)
+    crossings: np.ndarray  # (B, C)
+    d_ext: np.ndarray  # (B, C) median disparity of each prediction
+    d_far: np.ndarray  # (B, C) of its far half
+    has_far: np.ndarray  # (B, C)
+    ranges: np.ndarray  # (B, 3) d_n, lower, upper of eq. 67-68
+    valid: np.ndarray  # (B, C)
+    border_preds: tuple[np.ndarray, np.ndarray]  # (B, O, L, 2) per border
+    widths: np.ndarray  # (B, O, O)
+    w_pred: np.ndarray  # (B, C) eq. 70
+    code: np.ndarray  # (B, C)
+    pick: np.ndarray  # (B, C, 2)
+    score: np.ndarray  # (B, C)
 
     @property
     def ok(self) -> np.ndarray:
@@ -369,25 +421,41 @@ _FAR = -1e6
 """Where padded prediction points lie: outside any image, so every map reads NaN there."""
 
 
-def _fits_by_size(stacks: list[np.ndarray], column: slice | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`straight_fits` of one column pair of each window stack (one batched SVD per window size)."""
-    fits = [straight_fits(0.5 * (s[..., 0:2] + s[..., 2:4]) if column is None else s[..., column])
-            for s in stacks]
+def _fits_by_size(
+    stacks: list[np.ndarray], column: slice | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`straight_fits` of one column pair of each window stack (one batched SVD per window
+    size)."""
+    fits = [
+        straight_fits(0.5 * (s[..., 0:2] + s[..., 2:4]) if column is None else s[..., column])
+        for s in stacks
+    ]
     start, direction, normal = (np.concatenate([f[k] for f in fits]) for k in range(3))
     return start, direction, normal
 
 
-def _mean_by_size(values: np.ndarray, lengths: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndarray:
-    """Means over the first ``lengths[b]`` entries of the last axis, one reduction per window size (exact)."""
+def _mean_by_size(
+    values: np.ndarray, lengths: np.ndarray, bounds: list[tuple[int, int]]
+) -> np.ndarray:
+    """Means over the first ``lengths[b]`` entries of the last axis, one reduction per window size
+    (exact)."""
     out = np.empty(values.shape[:-1])
     for lo, hi in bounds:
-        out[lo:hi] = values[lo:hi, ..., :lengths[lo]].mean(axis=-1)
+        out[lo:hi] = values[lo:hi, ..., : lengths[lo]].mean(axis=-1)
     return out
 
 
-def _evaluate_tries(scene: _Scene, stacks: list[np.ndarray], reference_sizes: np.ndarray, ranges: np.ndarray,
-                    rwt: np.ndarray, min_magnitude: np.ndarray, params: Parameters) -> _Tries:
-    """The catheter (3.2.7.1) and the border extension (3.2.7.2, eq. 69-72) of every prediction of every try.
+def _evaluate_tries(
+    scene: _Scene,
+    stacks: list[np.ndarray],
+    reference_sizes: np.ndarray,
+    ranges: np.ndarray,
+    rwt: np.ndarray,
+    min_magnitude: np.ndarray,
+    params: Parameters,
+) -> _Tries:
+    """The catheter (3.2.7.1) and the border extension (3.2.7.2, eq. 69-72) of every prediction of
+    every try.
 
     ``stacks`` hold the tries' windows, one ``(G, M, 4)`` array per window
     size (descending); per-try arrays follow that order. The previous
@@ -405,14 +473,18 @@ def _evaluate_tries(scene: _Scene, stacks: list[np.ndarray], reference_sizes: np
     bounds = list(zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True))
     lengths = sizes // 2
     n_tries, longest = len(sizes), int(lengths.max())
-    padded = np.arange(longest)[None, :] >= lengths[:, None]                             # (B, L)
+    padded = np.arange(longest)[None, :] >= lengths[:, None]  # (B, L)
     last = (lengths - 1)[:, None, None, None]
     start, direction, normal = _fits_by_size(stacks, None)
     offsets = catheter_offsets(params.catheter_max_offset)
-    fan_length = np.maximum(reference_sizes // 2, lengths)   # offsets keep the full prediction's angles
-    paths = fan_predictions(start, direction, normal, longest, offsets, fan_length)        # (B, C, L, 2)
+    fan_length = np.maximum(
+        reference_sizes // 2, lengths
+    )  # offsets keep the full prediction's angles
+    paths = fan_predictions(start, direction, normal, longest, offsets, fan_length)  # (B, C, L, 2)
     paths[np.broadcast_to(padded[:, None], paths.shape[:3])] = _FAR
-    ends = np.take_along_axis(paths, np.broadcast_to(last, (n_tries, len(offsets), 1, 2)), axis=2)[:, :, 0]
+    ends = np.take_along_axis(paths, np.broadcast_to(last, (n_tries, len(offsets), 1, 2)), axis=2)[
+        :, :, 0
+    ]
     crossings, inside = edge_crossings(scene.edge_map, start, ends, params.catheter_parallel_angle)
     d_path = sample_map(scene.disparity, paths.reshape(-1, 2)).reshape(paths.shape[:3])
     d_ext, has_d = _medians(d_path)
@@ -424,45 +496,78 @@ def _evaluate_tries(scene: _Scene, stacks: list[np.ndarray], reference_sizes: np
 
     # each border predicted with offsets -k..k (Figure 96) and its gradient magnitudes along them
     b_offsets = np.arange(-params.border_max_offset, params.border_max_offset + 1)
-    extreme = np.concatenate([s[:, -1] for s in stacks])                                  # (B, 4)
+    extreme = np.concatenate([s[:, -1] for s in stacks])  # (B, 4)
     centre_ext = 0.5 * (extreme[:, 0:2] + extreme[:, 2:4])
     preds, mags, sides_ok = [], [], []
     for column in (slice(0, 2), slice(2, 4)):
-        pred = fan_predictions(*_fits_by_size(stacks, column), longest, b_offsets, fan_length)  # (B, O, L, 2)
+        pred = fan_predictions(
+            *_fits_by_size(stacks, column), longest, b_offsets, fan_length
+        )  # (B, O, L, 2)
         pred[np.broadcast_to(padded[:, None], pred.shape[:3])] = _FAR
         g = bilinear(scene.magnitude, pred.reshape(-1, 2)).reshape(pred.shape[:3])
         inside_b = np.all(np.isfinite(g) | padded[:, None], axis=2)
         g = np.where(np.isnan(g), 0.0, g)
-        g = np.where(padded[:, None], np.take_along_axis(g, last[..., 0], axis=2), g)  # the end repeats
+        g = np.where(
+            padded[:, None], np.take_along_axis(g, last[..., 0], axis=2), g
+        )  # the end repeats
         preds.append(pred)
         mags.append(np.where(inside_b, _mean_by_size(median_of_three(g), lengths, bounds), -np.inf))
         # a border prediction must keep to its side of the catheter path
-        ref = np.sign(_cross(direction, extreme[:, column] - centre_ext))                    # (B,)
-        lateral = _cross(direction[:, None, None, None], pred[:, None] - paths[:, :, None])  # (B, C, O, L)
+        ref = np.sign(_cross(direction, extreme[:, column] - centre_ext))  # (B,)
+        lateral = _cross(
+            direction[:, None, None, None], pred[:, None] - paths[:, :, None]
+        )  # (B, C, O, L)
         own_side = (lateral * ref[:, None, None, None] > 0) | padded[:, None, None]
         sides_ok.append(inside_b[:, None] & np.all(own_side, axis=3) & (ref != 0)[:, None, None])
-    widths = _mean_by_size(np.linalg.norm(preds[0][:, :, None] - preds[1][:, None], axis=4), lengths, bounds)
+    widths = _mean_by_size(
+        np.linalg.norm(preds[0][:, :, None] - preds[1][:, None], axis=4), lengths, bounds
+    )
 
     # eq. 70-72 for every catheter prediction
     fb = scene.focal_px * scene.baseline
     positive = d_ext > 0
     with np.errstate(divide="ignore", invalid="ignore"):
         z_ext = np.where(positive, fb / np.where(positive, d_ext, 1.0), np.nan)
-        w_pred = rwt[:, None] * scene.focal_px / z_ext                                      # (B, C)
-    weight = width_weight(w_pred[..., None, None], widths[:, None])                          # eq. 71
-    total = mags[0][:, :, None] + mags[1][:, None, :]                                       # (B, O, O)
+        w_pred = rwt[:, None] * scene.focal_px / z_ext  # (B, C)
+    weight = width_weight(w_pred[..., None, None], widths[:, None])  # eq. 71
+    total = mags[0][:, :, None] + mags[1][:, None, :]  # (B, O, O)
     score = weight * total[:, None]
-    allowed = sides_ok[0][..., :, None] & sides_ok[1][..., None, :]                        # (B, C, O, O)
-    inside_both = np.any(np.isfinite(mags[0])[:, :, None] & np.isfinite(mags[1])[:, None, :], axis=(1, 2))
+    allowed = sides_ok[0][..., :, None] & sides_ok[1][..., None, :]  # (B, C, O, O)
+    inside_both = np.any(
+        np.isfinite(mags[0])[:, :, None] & np.isfinite(mags[1])[:, None, :], axis=(1, 2)
+    )
     strong = allowed & (0.5 * total[:, None] >= min_magnitude[:, None, None, None])
-    code = np.where(np.any(allowed, axis=(2, 3)), np.where(np.any(strong, axis=(2, 3)), 0, 3),
-                    np.where(inside_both[:, None], 1, 2))
+    code = np.where(
+        np.any(allowed, axis=(2, 3)),
+        np.where(np.any(strong, axis=(2, 3)), 0, 3),
+        np.where(inside_both[:, None], 1, 2),
+    )
     best = np.argmax(np.where(strong, score, -np.inf).reshape(score.shape[:2] + (-1,)), axis=2)
     pick = np.stack(np.divmod(best, len(b_offsets)), axis=2)
-    best_score = np.take_along_axis(score.reshape(score.shape[:2] + (-1,)), best[..., None], axis=2)[..., 0]
+    best_score = np.take_along_axis(
+        score.reshape(score.shape[:2] + (-1,)), best[..., None], axis=2
+    )[..., 0]
     windows = [w for s in stacks for w in s]
-    return _Tries(windows, sizes, lengths, normal, paths, inside, crossings, d_ext, d_far, has_far, ranges,
-                  valid, (preds[0], preds[1]), widths, w_pred, code, pick, best_score)
+    return _Tries(
+        windows,
+        sizes,
+        lengths,
+        normal,
+        paths,
+        inside,
+        crossings,
+        d_ext,
+        d_far,
+        has_far,
+        ranges,
+        valid,
+        (preds[0], preds[1]),
+        widths,
+        w_pred,
+        code,
+        pick,
+        best_score,
+    )
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -470,7 +575,8 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _knn_orders(scene: _Scene, jobs: list[tuple[_Tries, int, list[int]]], params: Parameters):
-    """Rank two valid catheter predictions of each job by their pixels a KNN calls line (Fig. 95, TABLE 2).
+    """Rank two valid catheter predictions of each job by their pixels a KNN calls line (Fig. 95,
+    TABLE 2).
 
     A job is a try and its two predictions at one offset level. Training:
     the last ``M`` centre points and their +-1 px lateral shifts (energy
@@ -485,11 +591,11 @@ def _knn_orders(scene: _Scene, jobs: list[tuple[_Tries, int, list[int]]], params
         return []
     windows = [tries.windows[b] for tries, b, _ in jobs]
     sizes = np.array([len(w) for w in windows])
-    every = np.concatenate(windows)                                        # (S, 4), the jobs' windows in turn
+    every = np.concatenate(windows)  # (S, 4), the jobs' windows in turn
     centre = 0.5 * (every[:, 0:2] + every[:, 2:4])
     normal = np.repeat(np.stack([tries.normal[b] for tries, b, _ in jobs]), sizes, axis=0)
-    kinds = [centre, centre + normal, centre - normal]                     # energy line
-    for side in (every[:, 0:2], every[:, 2:4]):                            # other
+    kinds = [centre, centre + normal, centre - normal]  # energy line
+    for side in (every[:, 0:2], every[:, 2:4]):  # other
         vec = side - centre
         norm = np.linalg.norm(vec, axis=1, keepdims=True)
         kinds.append(side + params.knn_outside_offset * vec / np.maximum(norm, 1e-9))
@@ -504,13 +610,15 @@ def _knn_orders(scene: _Scene, jobs: list[tuple[_Tries, int, list[int]]], params
     line = kind < 3
     n_line = np.bincount(job[keep & line], minlength=n_jobs)
     n_train = np.bincount(job[keep], minlength=n_jobs)
-    slot = np.cumsum(keep) - 1 - np.repeat(np.cumsum(n_train) - n_train, 5 * sizes)   # position among kept
+    slot = (
+        np.cumsum(keep) - 1 - np.repeat(np.cumsum(n_train) - n_train, 5 * sizes)
+    )  # position among kept
     x = np.full((n_jobs, int(n_train.max()), 6), np.nan)
     y = np.zeros(x.shape[:2], bool)
     x[job[keep], slot[keep]] = train[keep]
     y[job[keep], slot[keep]] = line[keep]
-    paths = [[tries.paths[b, c, :tries.lengths[b]] for c in idx] for tries, b, idx in jobs]
-    lengths = np.array([[len(p) for p in pair] for pair in paths])         # (J, 2)
+    paths = [[tries.paths[b, c, : tries.lengths[b]] for c in idx] for tries, b, idx in jobs]
+    lengths = np.array([[len(p) for p in pair] for pair in paths])  # (J, 2)
     n_test = lengths.sum(axis=1)
     fill = np.repeat([tries.ranges[b, 0] for tries, b, _ in jobs], n_test)
     test = scene.features(np.concatenate([p for pair in paths for p in pair]), fill)
@@ -525,16 +633,17 @@ def _knn_orders(scene: _Scene, jobs: list[tuple[_Tries, int, list[int]]], params
     nearest = np.argsort(squared, axis=2, kind="stable")
     k = np.minimum(params.knn_neighbours, np.maximum(n_train, 1))
     among = np.arange(x.shape[1])[None, None, :] < k[:, None, None]
-    line_votes = np.count_nonzero(np.take_along_axis(np.broadcast_to(y[:, None], squared.shape), nearest, 2)
-                                  & among, axis=2)
+    line_votes = np.count_nonzero(
+        np.take_along_axis(np.broadcast_to(y[:, None], squared.shape), nearest, 2) & among, axis=2
+    )
     proba = line_votes / k[:, None]
     out = []
     for j in range(n_jobs):
-        if n_line[j] in (0, n_train[j]):             # one class only: no ranking
+        if n_line[j] in (0, n_train[j]):  # one class only: no ranking
             out.append(([0, 1], [float("nan"), float("nan")]))
             continue
         split = np.cumsum([0, *lengths[j]])
-        parts = [proba[j, split[c]:split[c + 1]] for c in range(len(lengths[j]))]
+        parts = [proba[j, split[c] : split[c + 1]] for c in range(len(lengths[j]))]
         counts = [float(np.mean(part > 0.5)) for part in parts]
         probs = [float(np.sum(part)) for part in parts]
         out.append((sorted(range(len(parts)), key=lambda c: (-counts[c], -probs[c])), counts))
@@ -553,7 +662,8 @@ def _medians(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass
 class _LineGrowth:
-    """One line while it grows: its ordered pairs, what each extreme did and whether it still grows."""
+    """One line while it grows: its ordered pairs, what each extreme did and whether it still
+    grows."""
 
     line: LineCandidate
     pairs: np.ndarray
@@ -566,32 +676,45 @@ class _LineGrowth:
     active: list[bool] = field(default_factory=lambda: [True, True])
 
     def apply(self, end: int, outcome, params: Parameters) -> None:
-        """Take one step's outcome at ``end``: a stop (``_Blocked``; None: too few centre points) or pairs."""
+        """Take one step's outcome at ``end``: a stop (``_Blocked``; None: too few centre points) or
+        pairs."""
         if outcome is None:
             outcome = _Blocked("centre points", len(self.pairs), 4, self.pairs[:, 0:2], 0)
         if isinstance(outcome, _Blocked):
             self.stops[end], self.active[end] = outcome, False
             return
         step, new_pairs = outcome
-        self.pairs = np.concatenate([self.pairs, new_pairs]) if end == 1 else np.concatenate([new_pairs[::-1],
-                                                                                                self.pairs])
+        self.pairs = (
+            np.concatenate([self.pairs, new_pairs])
+            if end == 1
+            else np.concatenate([new_pairs[::-1], self.pairs])
+        )
         self.steps.append(step)
         self.added.append(new_pairs)
         self.iterations[end] += 1
         if self.iterations[end] >= params.max_growth_iterations:
-            self.stops[end] = _Blocked("growth iterations", self.iterations[end],
-                                       params.max_growth_iterations, new_pairs[:, 0:2], step.window)
+            self.stops[end] = _Blocked(
+                "growth iterations",
+                self.iterations[end],
+                params.max_growth_iterations,
+                new_pairs[:, 0:2],
+                step.window,
+            )
             self.active[end] = False
 
 
 def _start_growth(scene: _Scene, line: LineCandidate, params: Parameters) -> _LineGrowth:
-    """A line's growth state: RWT (eq. 69), the border strength extensions need; short lines stop at once."""
+    """A line's growth state: RWT (eq. 69), the border strength extensions need; short lines stop at
+    once."""
     pairs = ordered_pairs(line)
     rwt = real_world_thickness(pairs, scene.disparity, scene.focal_px, scene.baseline)
     # the line's own borders set how strong an extended border must be
     own = bilinear(scene.magnitude, np.concatenate([pairs[:, 0:2], pairs[:, 2:4]]))
-    min_magnitude = (params.growth_min_border_magnitude * float(np.nanmedian(own)) if np.any(np.isfinite(own))
-                     else 0.0)
+    min_magnitude = (
+        params.growth_min_border_magnitude * float(np.nanmedian(own))
+        if np.any(np.isfinite(own))
+        else 0.0
+    )
     state = _LineGrowth(line, pairs, rwt, min_magnitude)
     if line.length_px < params.growth_min_length:
         stop = _Blocked("line length", line.length_px, params.growth_min_length, pairs[:, 0:2], 0)
@@ -624,44 +747,59 @@ def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parame
         return lines[n].pairs[-size:] if end == 1 else lines[n].pairs[:size][::-1]
 
     for size, members in by_size.items():
-        for n, outcome in zip(members, _disparity_ranges(scene, np.stack([window(n, size) for n in members]),
-                                                         params), strict=True):
+        for n, outcome in zip(
+            members,
+            _disparity_ranges(scene, np.stack([window(n, size) for n in members]), params),
+            strict=True,
+        ):
             outcomes[n] = outcome
             if not isinstance(outcome, _Blocked):
                 first_tries.setdefault(size, []).append((n, size))
-    per_line: dict[int, list[tuple[_Tries, int, bool]]] = {}   # line -> (tries, row, passed), M descending
+    per_line: dict[
+        int, list[tuple[_Tries, int, bool]]
+    ] = {}  # line -> (tries, row, passed), M descending
 
     def evaluate(tries):
         order = sorted(tries, reverse=True)
         members = [m for size in order for m in tries[size]]
         stacks = [np.stack([window(n, size) for n, _ in tries[size]]) for size in order]
-        batch = _evaluate_tries(scene, stacks, np.array([r for _, r in members]),
-                                np.array([outcomes[n] for n, _ in members], dtype=np.float64),
-                                np.array([lines[n].rwt for n, _ in members], dtype=np.float64),
-                                np.array([lines[n].min_magnitude for n, _ in members], dtype=np.float64),
-                                params)
-        for b, (n, passed) in enumerate(zip([n for n, _ in members], np.any(batch.ok, axis=1).tolist(), strict=True)):
+        batch = _evaluate_tries(
+            scene,
+            stacks,
+            np.array([r for _, r in members]),
+            np.array([outcomes[n] for n, _ in members], dtype=np.float64),
+            np.array([lines[n].rwt for n, _ in members], dtype=np.float64),
+            np.array([lines[n].min_magnitude for n, _ in members], dtype=np.float64),
+            params,
+        )
+        for b, (n, passed) in enumerate(
+            zip([n for n, _ in members], np.any(batch.ok, axis=1).tolist(), strict=True)
+        ):
             per_line.setdefault(n, []).append((batch, b, passed))
 
     if first_tries:
         evaluate(first_tries)
     for n, [(batch, b, passed)] in per_line.items():
         reference_size = int(batch.sizes[b])
-        for size in range(reference_size - params.growth_window_step, 1, -params.growth_window_step):
+        for size in range(
+            reference_size - params.growth_window_step, 1, -params.growth_window_step
+        ):
             if not passed:
                 retries.setdefault(size, []).append((n, reference_size))
     if retries:
         evaluate(retries)
     offsets = catheter_offsets(params.catheter_max_offset)
     level = np.abs(offsets)
-    decided = []                                     # (line, try, passed, predictions at its level)
+    decided = []  # (line, try, passed, predictions at its level)
     jobs: list[tuple[_Tries, int, list[int]]] = []
     job_of: dict[int, int] = {}
     for n, candidates in per_line.items():
         batch, b, success = next((c for c in candidates if c[2]), candidates[-1])
         first = int(np.argmax(batch.ok[b] if success else batch.valid[b]))
         at_level = [c for c in np.nonzero(level == level[first])[0].tolist() if batch.valid[b, c]]
-        needed = len(at_level) == 2 and (success or batch.code[b, at_level[0]] != batch.code[b, at_level[1]])
+        needed = len(at_level) == 2 and (
+            success or batch.code[b, at_level[0]] != batch.code[b, at_level[1]]
+        )
         if needed:
             job_of[n] = len(jobs)
             jobs.append((batch, b, at_level))
@@ -680,29 +818,39 @@ def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parame
 
 
 def _accepted_step(batch: _Tries, b: int, c: int, end: int, fraction: float, params: Parameters):
-    """The GrowthStep of catheter prediction ``c`` of try ``b`` and the pairs its border extension adds."""
+    """The GrowthStep of catheter prediction ``c`` of try ``b`` and the pairs its border extension
+    adds."""
     i, j = batch.pick[b, c]
     length = batch.lengths[b]
-    new_pairs = np.concatenate([batch.border_preds[0][b, i, :length], batch.border_preds[1][b, j, :length]],
-                               axis=1)
+    new_pairs = np.concatenate(
+        [batch.border_preds[0][b, i, :length], batch.border_preds[1][b, j, :length]], axis=1
+    )
     new_centre = 0.5 * (new_pairs[:, 0:2] + new_pairs[:, 2:4])
     steps = np.diff(np.concatenate([batch.centre(b)[-1:], new_centre]), axis=0)
     grown = float(np.sum(np.linalg.norm(steps, axis=1)))
     b_offsets = np.arange(-params.border_max_offset, params.border_max_offset + 1)
     _, lo, hi = batch.ranges[b]
-    step = GrowthStep(end=END_NAMES[end], window=int(batch.sizes[b]), length_px=grown,
-                      catheter_offset=int(catheter_offsets(params.catheter_max_offset)[c]),
-                      knn_line_fraction=fraction, disparity=float(batch.d_ext[b, c]),
-                      disparity_range=(float(lo), float(hi)),
-                      border_offsets=(int(b_offsets[i]), int(b_offsets[j])),
-                      width_predicted=float(batch.w_pred[b, c]), width_measured=float(batch.widths[b, i, j]),
-                      score=float(batch.score[b, c]), catheter_path=batch.paths[b, c, :length])
+    step = GrowthStep(
+        end=END_NAMES[end],
+        window=int(batch.sizes[b]),
+        length_px=grown,
+        catheter_offset=int(catheter_offsets(params.catheter_max_offset)[c]),
+        knn_line_fraction=fraction,
+        disparity=float(batch.d_ext[b, c]),
+        disparity_range=(float(lo), float(hi)),
+        border_offsets=(int(b_offsets[i]), int(b_offsets[j])),
+        width_predicted=float(batch.w_pred[b, c]),
+        width_measured=float(batch.widths[b, i, j]),
+        score=float(batch.score[b, c]),
+        catheter_path=batch.paths[b, c, :length],
+    )
     return step, new_pairs
 
 
 def _blocked_try(batch: _Tries, b: int, visit: list[int]) -> _Blocked:
-    """Why try ``b`` failed: the first border extension failure in the order tried, else the catheter's."""
-    straight, size = batch.paths[b, -1, :batch.lengths[b]], int(batch.sizes[b])
+    """Why try ``b`` failed: the first border extension failure in the order tried, else the
+    catheter's."""
+    straight, size = batch.paths[b, -1, : batch.lengths[b]], int(batch.sizes[b])
     if visit:
         return _Blocked(BORDER_FAILURES[int(batch.code[b, visit[0]])], 1, 0, straight, size)
     _, lo, hi = batch.ranges[b]
@@ -714,11 +862,20 @@ def _blocked_try(batch: _Tries, b: int, visit: list[int]) -> _Blocked:
         return _Blocked("catheter disparity", float("nan"), lo, straight, size)
     d_ext, d_far = batch.d_ext[b, -1], batch.d_far[b, -1]
     worst = d_ext if not lo <= d_ext <= hi else d_far
-    return _Blocked("catheter disparity", float(worst), float(lo if worst < lo else hi), straight, size)
+    return _Blocked(
+        "catheter disparity", float(worst), float(lo if worst < lo else hi), straight, size
+    )
 
 
-def grow_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: FeatureExtraction,
-               preprocessed: PreprocessedPair, params: Parameters, progress=None, cancel=None) -> Growing:
+def grow_lines(
+    lines: Sequence[LineCandidate],
+    depth: DepthEstimate,
+    features: FeatureExtraction,
+    preprocessed: PreprocessedPair,
+    params: Parameters,
+    progress=None,
+    cancel=None,
+) -> Growing:
     """Grow every line at both extremes as far as the catheter allows (3.2.7).
 
     Needs ``depth.disparity`` (NaN invalid) and ``depth.max_disparity``,
@@ -730,19 +887,35 @@ def grow_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: F
     """
     lines = tuple(lines)
     disparity = depth.disparity_map  # computed where read (pipeline.depth.LazyMap)
-    max_d = float(depth.max_disparity) if depth.max_disparity else float(np.nanmax(depth.disparity, initial=1.0))
-    scene = _Scene(disparity=disparity, edge_map=np.asarray(features.edge_map, dtype=bool),
-                   magnitude=np.asarray(features.gradient_magnitude, dtype=np.float32),
-                   rgb=np.asarray(preprocessed.left_rgb), focal_px=float(preprocessed.focal_px),
-                   baseline=float(preprocessed.baseline), max_disparity=max(max_d, 1e-6))
+    max_d = (
+        float(depth.max_disparity)
+        if depth.max_disparity
+        else float(np.nanmax(depth.disparity, initial=1.0))
+    )
+    scene = _Scene(
+        disparity=disparity,
+        edge_map=np.asarray(features.edge_map, dtype=bool),
+        magnitude=np.asarray(features.gradient_magnitude, dtype=np.float32),
+        rgb=np.asarray(preprocessed.left_rgb),
+        focal_px=float(preprocessed.focal_px),
+        baseline=float(preprocessed.baseline),
+        max_disparity=max(max_d, 1e-6),
+    )
     states = [_start_growth(scene, line, params) for line in lines]
     ends = max(2 * len(states), 1)
     while True:
         for end in (0, 1):
             growing = [s for s in states if s.active[end]]
             stopped = sum(not a for s in states for a in s.active)
-            report(progress, stopped / ends, f"growing: {ends - stopped} line ends still growing", cancel)
-            for state, outcome in zip(growing, _grow_step(scene, growing, end, params), strict=True):
+            report(
+                progress,
+                stopped / ends,
+                f"growing: {ends - stopped} line ends still growing",
+                cancel,
+            )
+            for state, outcome in zip(
+                growing, _grow_step(scene, growing, end, params), strict=True
+            ):
                 state.apply(end, outcome, params)
         if not any(a for s in states for a in s.active):
             break
@@ -754,15 +927,22 @@ def grow_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: F
     records: list[GrowthRecord] = []
     for line, state in zip(lines, states, strict=True):
         steps, added = state.steps, state.added
-        first, second = (float(sum(s.length_px for s in steps if s.end == END_NAMES[e])) for e in (0, 1))
+        first, second = (
+            float(sum(s.length_px for s in steps if s.end == END_NAMES[e])) for e in (0, 1)
+        )
         per_end = (first, second)
         if steps:
             new_pts = np.concatenate(added)
-            border1 = unique_points(np.concatenate([line.border1, np.rint(new_pts[:, 0:2])]).astype(np.int32))
-            border2 = unique_points(np.concatenate([line.border2, np.rint(new_pts[:, 2:4])]).astype(np.int32))
+            border1 = unique_points(
+                np.concatenate([line.border1, np.rint(new_pts[:, 0:2])]).astype(np.int32)
+            )
+            border2 = unique_points(
+                np.concatenate([line.border2, np.rint(new_pts[:, 2:4])]).astype(np.int32)
+            )
             fit1, fit2 = fit_borders(border1, border2, params.parabola_angle_step)
-            result = line_from_pairs(next_id, state.pairs, border1, border2, fit1, fit2,
-                                     tuple(line.source_ids))
+            result = line_from_pairs(
+                next_id, state.pairs, border1, border2, fit1, fit2, tuple(line.source_ids)
+            )
             next_id += 1
         else:
             result = line
@@ -771,12 +951,32 @@ def grow_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: F
         for e, stop in enumerate(state.stops):
             if stop is not None:
                 tried = f" (smallest M tried {stop.window})" if stop.window else ""
-                rejections.append(Rejection(STAGE, "line end", result.id, stop.test, float(stop.measured),
-                                            float(stop.limit), np.rint(stop.pixels).astype(np.int32),
-                                            f"{END_NAMES[e]} of the line stopped{tried}"))
-        records.append(GrowthRecord(
-            line_id=line.id, new_id=result.id, grown_px=per_end, real_world_thickness=state.rwt,
-            steps=tuple(steps),
-            added_pairs=np.concatenate(added) if added else np.zeros((0, 4))))
+                rejections.append(
+                    Rejection(
+                        STAGE,
+                        "line end",
+                        result.id,
+                        stop.test,
+                        float(stop.measured),
+                        float(stop.limit),
+                        np.rint(stop.pixels).astype(np.int32),
+                        f"{END_NAMES[e]} of the line stopped{tried}",
+                    )
+                )
+        records.append(
+            GrowthRecord(
+                line_id=line.id,
+                new_id=result.id,
+                grown_px=per_end,
+                real_world_thickness=state.rwt,
+                steps=tuple(steps),
+                added_pairs=np.concatenate(added) if added else np.zeros((0, 4)),
+            )
+        )
     report(progress, 1.0, "growing done", cancel)
-    return Growing(lines=tuple(out), grown_px=tuple(grown_px), rejections=tuple(rejections), records=tuple(records))
+    return Growing(
+        lines=tuple(out),
+        grown_px=tuple(grown_px),
+        rejections=tuple(rejections),
+        records=tuple(records),
+    )

@@ -89,10 +89,15 @@ match."""
 EPIPOLAR = "within {angle:g} deg of the epipolar direction over {share:.0%} of its length"
 WEAK = "only {share:.0%} of its points have a disparity that passed the left-right check"
 NO_MODEL = "no 3D model: {count} points with a disparity"
-SCATTERED = ("its disparities scatter by {residual:.2f} px " "around the model (a wrong match, or not one cable)")
+SCATTERED = (
+    "its disparities scatter by {residual:.2f} px "
+    "around the model (a wrong match, or not one cable)"
+)
 UNBOUNDED = "its disparity interval reaches zero (no upper distance)"
-TWIN = ("its left view matches itself {shift:.1f} px along the rows almost as well as the right view "
-        "(ratio {ratio:.2f}): the match may be a parallel wire's, and the line as far as {far}")
+TWIN = (
+    "its left view matches itself {shift:.1f} px along the rows almost as well as the right view "
+    "(ratio {ratio:.2f}): the match may be a parallel wire's, and the line as far as {far}"
+)
 
 
 @dataclass(frozen=True)
@@ -132,7 +137,9 @@ class LineModel:
         for name in ("origin_m", "axis_m", "across_m"):
             object.__setattr__(self, name, frozen_array(getattr(self, name), np.float64).reshape(3))
         for name in ("fitted_disparity", "point_sigma_m"):
-            object.__setattr__(self, name, frozen_array(getattr(self, name), np.float64).reshape(-1))
+            object.__setattr__(
+                self, name, frozen_array(getattr(self, name), np.float64).reshape(-1)
+            )
 
     @property
     def ill_posed(self) -> bool:
@@ -142,7 +149,11 @@ class LineModel:
         """The fitted curve, ``count`` points in left-camera coordinates (m)."""
         s = np.linspace(*self.s_range_m, count)
         h0, h1, h2 = self.curve
-        return self.origin_m + s[:, None] * self.axis_m + (h0 + h1 * s + h2 * s * s)[:, None] * self.across_m
+        return (
+            self.origin_m
+            + s[:, None] * self.axis_m
+            + (h0 + h1 * s + h2 * s * s)[:, None] * self.across_m
+        )
 
     def label(self) -> str:
         """``"2.31 m +- 0.08"`` for a trusted line, ``"1.9-3.4 m ?"`` (its range) for a flagged
@@ -167,7 +178,9 @@ def epipolar_share(centre: np.ndarray, limit_rad: float) -> float:
     return float(length[angle <= limit_rad].sum() / length.sum())
 
 
-def twin_ratio(left: np.ndarray, right: np.ndarray, centre, disparity, width_px: float) -> tuple[float, float]:
+def twin_ratio(
+    left: np.ndarray, right: np.ndarray, centre, disparity, width_px: float
+) -> tuple[float, float]:
     """``(ratio, remaining px)``: whether the left view matches itself where the right view matched
     the line.
 
@@ -202,23 +215,36 @@ def twin_ratio(left: np.ndarray, right: np.ndarray, centre, disparity, width_px:
     rows = np.broadcast_to(v[inside, None], cols.shape)
 
     def sample(image, x):
-        return map_coordinates(np.asarray(image, np.float64), [rows.ravel(), x.ravel()], order=1).reshape(x.shape)
+        return map_coordinates(
+            np.asarray(image, np.float64), [rows.ravel(), x.ravel()], order=1
+        ).reshape(x.shape)
 
     profile = sample(left, cols)
     if float(np.median(np.ptp(profile, axis=1))) < TWIN_MIN_CONTRAST:
         return math.nan, math.nan  # no line to see across the profile: no evidence either way
     to_right = max(float(np.median(np.abs(profile - sample(right, cols - d)).mean(axis=1))), 1e-6)
     remaining = np.arange(0.0, TWIN_SEARCH_PX + 1e-9, 0.25)
-    costs = [float(np.median(np.abs(profile - sample(left, cols - (d - r))).mean(axis=1)))
-             if float(np.median(d)) - r > width_px + TWIN_MARGIN_PX else math.inf for r in remaining]
+    costs = [
+        float(np.median(np.abs(profile - sample(left, cols - (d - r))).mean(axis=1)))
+        if float(np.median(d)) - r > width_px + TWIN_MARGIN_PX
+        else math.inf
+        for r in remaining
+    ]
     best = int(np.argmin(costs))
     return costs[best] / to_right, float(remaining[best])
 
 
-def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
-                   matcher: str = "variable_window_sad",
-                   expected_range_m: tuple[float, float] | None = None,
-                   twin: tuple[float, float] = (math.nan, math.nan)) -> LineModel | None:
+def fit_line_model(
+    centre,
+    disparity,
+    trusted,
+    Q,
+    unit_to_m: float,
+    params,
+    matcher: str = "variable_window_sad",
+    expected_range_m: tuple[float, float] | None = None,
+    twin: tuple[float, float] = (math.nan, math.nan),
+) -> LineModel | None:
     """Fit the model of one line from its centre points ``(N, 2)`` and their disparities (px).
 
     ``trusted`` marks the disparities that passed eq. 52; only they are
@@ -249,7 +275,9 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     padded = [float(v) for v in coeffs] + [0.0] * (3 - len(coeffs))
     plane = (padded[0], padded[1], padded[2])
     fitted = A @ coeffs
-    if not np.all(fitted > 0):  # the plane passes behind the rig somewhere: keep the sampled values there
+    if not np.all(
+        fitted > 0
+    ):  # the plane passes behind the rig somewhere: keep the sampled values there
         fitted = np.where(fitted > 0, fitted, np.where(np.isfinite(d) & (d > 0), d, np.nan))
 
     # 2. the curve in its plane
@@ -264,22 +292,24 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
 
     # 3. the nearest point and the uncertainty (Z = f B / d: Z and the distance scale as 1/d)
     samples = np.linspace(s_range[0], s_range[1], SAMPLES)
-    heights = h0 + h1 * samples + h2 * samples ** 2
+    heights = h0 + h1 * samples + h2 * samples**2
     model_points = origin + samples[:, None] * axis + heights[:, None] * across
     distances = np.linalg.norm(model_points, axis=1)
     nearest = float(distances.min())
     # the disparity of the model's nearest point, from the centre point nearest to it
-    nearest_index = int(np.nanargmin(np.linalg.norm(xyz - model_points[int(distances.argmin())], axis=1)))
+    nearest_index = int(
+        np.nanargmin(np.linalg.norm(xyz - model_points[int(distances.argmin())], axis=1))
+    )
     g = A[nearest_index]
     scale = max(residual_px, sigma_px)
     correlated = min(CORRELATION_PX, float(np.count_nonzero(ok)))  # points that share one error
     variance = scale * scale * correlated * float(g @ cov @ g)
-    line_sigma = math.sqrt(variance + LINE_SIGMA_PX ** 2)
+    line_sigma = math.sqrt(variance + LINE_SIGMA_PX**2)
     d_near = float(fitted[nearest_index])
     lo = nearest * d_near / (d_near + INTERVAL_K * line_sigma)
     gap = d_near - INTERVAL_K * line_sigma
     hi = nearest * d_near / gap if gap > 0 else math.inf
-    point_var = scale * scale * correlated * np.einsum("ij,jk,ik->i", A, cov, A) + LINE_SIGMA_PX ** 2
+    point_var = scale * scale * correlated * np.einsum("ij,jk,ik->i", A, cov, A) + LINE_SIGMA_PX**2
     with np.errstate(divide="ignore", invalid="ignore"):
         point_sigma = xyz[:, 2] / fitted * np.sqrt(point_var)
 
@@ -287,7 +317,9 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     flags = []
     share = epipolar_share(centre, params.epipolar_angle_limit)
     if share > 0.5:
-        flags.append(EPIPOLAR.format(angle=round(math.degrees(params.epipolar_angle_limit), 1), share=share))
+        flags.append(
+            EPIPOLAR.format(angle=round(math.degrees(params.epipolar_angle_limit), 1), share=share)
+        )
     support = float(np.count_nonzero(ok) / len(d))
     if support < params.min_disparity_support:
         flags.append(WEAK.format(share=support))
@@ -299,18 +331,41 @@ def fit_line_model(centre, disparity, trusted, Q, unit_to_m: float, params,
     if ratio < TWIN_RATIO:
         far = nearest * d_near / remaining if remaining > 0 else math.inf
         hi = max(hi, far)
-        flags.append(TWIN.format(shift=d_near - remaining, ratio=ratio,
-                                 far=f"{far:.1f} m" if math.isfinite(far) else "any distance"))
+        flags.append(
+            TWIN.format(
+                shift=d_near - remaining,
+                ratio=ratio,
+                far=f"{far:.1f} m" if math.isfinite(far) else "any distance",
+            )
+        )
     interval = (float(lo), float(hi))
     if flags and expected_range_m is not None:  # never narrower than what the width alone allows
-        ray = nearest / float(model_points[int(distances.argmin()), 2])  # depth to distance at that point
-        interval = (float(min(lo, expected_range_m[0] * ray)), float(max(hi, expected_range_m[1] * ray)))
-    return LineModel(plane=plane, frame=frame, origin_m=origin, axis_m=axis, across_m=across,
-                     curve=(float(h0), float(h1), float(h2)), s_range_m=s_range,
-                     disparity_residual_px=float(residual_px), curve_residual_m=float(curve_residual),
-                     support=support, sag_m=float(sag), fitted_disparity=fitted, point_sigma_m=point_sigma,
-                     nearest_m=nearest, nearest_interval_m=interval, nearest_sigma_px=line_sigma,
-                     flags=tuple(flags))
+        ray = nearest / float(
+            model_points[int(distances.argmin()), 2]
+        )  # depth to distance at that point
+        interval = (
+            float(min(lo, expected_range_m[0] * ray)),
+            float(max(hi, expected_range_m[1] * ray)),
+        )
+    return LineModel(
+        plane=plane,
+        frame=frame,
+        origin_m=origin,
+        axis_m=axis,
+        across_m=across,
+        curve=(float(h0), float(h1), float(h2)),
+        s_range_m=s_range,
+        disparity_residual_px=float(residual_px),
+        curve_residual_m=float(curve_residual),
+        support=support,
+        sag_m=float(sag),
+        fitted_disparity=fitted,
+        point_sigma_m=point_sigma,
+        nearest_m=nearest,
+        nearest_interval_m=interval,
+        nearest_sigma_px=line_sigma,
+        flags=tuple(flags),
+    )
 
 
 def _chord_frame(centre: np.ndarray) -> tuple[float, float, float, float]:
@@ -341,6 +396,7 @@ def _robust_linear(A: np.ndarray, y: np.ndarray, sigma: float):
     scale[scale == 0] = 1.0
     As = A / scale
     start = np.linalg.lstsq(As, y, rcond=None)[0]
+
     def residuals(x: np.ndarray) -> np.ndarray:
         return As @ x - y
 
@@ -364,6 +420,7 @@ def _plane_curve(xyz: np.ndarray):
     s = (xyz - mean) @ axis
     h = (xyz - mean) @ across
     start = np.polyfit(s, h, 2)[::-1] if len(s) >= 3 else np.array([0.0, 0.0, 0.0])
+
     def residuals(c: np.ndarray) -> np.ndarray:
         return c[0] + c[1] * s + c[2] * s * s - h
 

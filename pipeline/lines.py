@@ -93,7 +93,9 @@ class LineCandidate:
         object.__setattr__(self, "border2", frozen_array(self.border2, np.int32).reshape(-1, 2))
         object.__setattr__(self, "pairs", frozen_array(self.pairs, np.float64).reshape(-1, 4))
         object.__setattr__(self, "centre", frozen_array(self.centre, np.float64).reshape(-1, 2))
-        object.__setattr__(self, "thickness_px", frozen_array(self.thickness_px, np.float64).reshape(-1))
+        object.__setattr__(
+            self, "thickness_px", frozen_array(self.thickness_px, np.float64).reshape(-1)
+        )
         if not self.source_ids:
             object.__setattr__(self, "source_ids", (self.id,))
 
@@ -120,8 +122,12 @@ def draw_line_region(canvas: np.ndarray, line: LineCandidate, value: int) -> Non
         for side in (line.pairs[:, 0:2], line.pairs[:, 2:4]):
             cv2.polylines(canvas, [np.round(side).astype(np.int32)], False, int(value), 1)
     for border in (line.border1, line.border2):
-        inside = ((border[:, 0] >= 0) & (border[:, 0] < canvas.shape[1])
-                  & (border[:, 1] >= 0) & (border[:, 1] < canvas.shape[0]))
+        inside = (
+            (border[:, 0] >= 0)
+            & (border[:, 0] < canvas.shape[1])
+            & (border[:, 1] >= 0)
+            & (border[:, 1] < canvas.shape[0])
+        )
         canvas[border[inside, 1], border[inside, 0]] = value
 
 

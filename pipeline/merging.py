@@ -42,8 +42,11 @@ END_NAMES = ("start", "end")
 
 
 # ---------------------------------------------------------------- validation
-def fit_borders(border1: np.ndarray, border2: np.ndarray, angle_step: float) -> tuple[BorderFit, BorderFit]:
-    """Rotated parabola fits (3.2.3.1) of two borders in one pass of :func:`pipeline.curve_fit.fit_groups`."""
+def fit_borders(
+    border1: np.ndarray, border2: np.ndarray, angle_step: float
+) -> tuple[BorderFit, BorderFit]:
+    """Rotated parabola fits (3.2.3.1) of two borders in one pass of
+    :func:`pipeline.curve_fit.fit_groups`."""
     xy = np.concatenate([border1, border2]).astype(np.float64)
     group = np.repeat([0, 1], [len(border1), len(border2)])
     fits = fit_groups(xy, group, 2, angle_step)
@@ -51,10 +54,13 @@ def fit_borders(border1: np.ndarray, border2: np.ndarray, angle_step: float) -> 
 
 
 def border_fit_failure(fit: BorderFit, params: Parameters) -> tuple[str, float, float] | None:
-    """The 3.2.3.3 border validation: ``(test, measured, limit)`` of the first failed test, or None."""
+    """The 3.2.3.3 border validation: ``(test, measured, limit)`` of the first failed test, or
+    None."""
     if fit.mse > params.max_fit_mse:
         return "fit MSE", fit.mse, params.max_fit_mse
-    slope = float(np.max(np.abs(fit.slope(np.array(fit.u_range)))))  # linear in u: extreme at an end
+    slope = float(
+        np.max(np.abs(fit.slope(np.array(fit.u_range))))
+    )  # linear in u: extreme at an end
     if slope >= params.max_border_slope:
         return "fit first derivative", slope, params.max_border_slope
     return None
@@ -70,18 +76,35 @@ def ordered_pairs(line: LineCandidate) -> np.ndarray:
     return pairs[np.argsort(u, kind="stable")]
 
 
-def line_from_pairs(line_id: int, pairs: np.ndarray, border1: np.ndarray, border2: np.ndarray,
-                    fit1: BorderFit, fit2: BorderFit, source_ids: tuple[int, ...]) -> LineCandidate:
+def line_from_pairs(
+    line_id: int,
+    pairs: np.ndarray,
+    border1: np.ndarray,
+    border2: np.ndarray,
+    fit1: BorderFit,
+    fit2: BorderFit,
+    source_ids: tuple[int, ...],
+) -> LineCandidate:
     """A candidate whose centre curve (eq. 58) and pixel thickness follow from its pairs."""
     pairs = np.asarray(pairs, dtype=np.float64).reshape(-1, 4)
     centre = 0.5 * (pairs[:, 0:2] + pairs[:, 2:4])
     thickness = np.linalg.norm(pairs[:, 0:2] - pairs[:, 2:4], axis=1)
-    return LineCandidate(id=int(line_id), border1=border1, border2=border2, fit1=fit1, fit2=fit2,
-                         pairs=pairs, centre=centre, thickness_px=thickness, source_ids=tuple(source_ids))
+    return LineCandidate(
+        id=int(line_id),
+        border1=border1,
+        border2=border2,
+        fit1=fit1,
+        fit2=fit2,
+        pairs=pairs,
+        centre=centre,
+        thickness_px=thickness,
+        source_ids=tuple(source_ids),
+    )
 
 
 def unique_points(points: np.ndarray) -> np.ndarray:
-    """``np.unique(points, axis=0)`` of integer ``(N, 2)`` points (sorted by x, then y), via one 1D key.
+    """``np.unique(points, axis=0)`` of integer ``(N, 2)`` points (sorted by x, then y), via one 1D
+    key.
 
     ``np.unique`` with ``axis=0`` sorts a structured view, many times slower
     on the thousands of border pixels a joint fit gathers.
@@ -108,7 +131,8 @@ def sample_map(image: np.ndarray | LazyMap, xy: np.ndarray) -> np.ndarray:
 
 
 def robust_quadratic(u: np.ndarray, d: np.ndarray, floor: float) -> np.polynomial.Polynomial:
-    """Second-degree fit of ``d(u)`` refitted without points beyond 3 robust sigmas (at least ``floor``).
+    """Second-degree fit of ``d(u)`` refitted without points beyond 3 robust sigmas (at least
+    ``floor``).
 
     The expected gap disparity (3.2.6) must not follow a few wrong
     matches on the segments' centre curves.
@@ -123,13 +147,15 @@ def robust_quadratic(u: np.ndarray, d: np.ndarray, floor: float) -> np.polynomia
 
 
 def angle_difference(a, b):
-    """Difference of two undirected directions (eq. 66 gives arctangents of slopes), in [0, pi/2]."""
+    """Difference of two undirected directions (eq. 66 gives arctangents of slopes), in [0,
+    pi/2]."""
     d = np.mod(np.asarray(a) - np.asarray(b) + np.pi / 2, np.pi) - np.pi / 2
     return np.abs(d)
 
 
 def end_direction(side: np.ndarray, end: int, inner_distance: float) -> float:
-    """Direction (eq. 66) from the point ``inner_distance`` px inside to the extreme of ordered ``side``."""
+    """Direction (eq. 66) from the point ``inner_distance`` px inside to the extreme of ordered
+    ``side``."""
     pts = side if end == 1 else side[::-1]
     extreme = pts[-1]
     dist = np.linalg.norm(pts - extreme, axis=1)
@@ -163,7 +189,9 @@ class MergeRecord:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "links", frozen_array(self.links, np.float64).reshape(-1, 4))
-        object.__setattr__(self, "gap_points", frozen_array(self.gap_points, np.float64).reshape(-1, 2))
+        object.__setattr__(
+            self, "gap_points", frozen_array(self.gap_points, np.float64).reshape(-1, 2)
+        )
 
 
 @dataclass(frozen=True)
@@ -189,8 +217,8 @@ class _Ends:
 
     pairs: np.ndarray
     directions: np.ndarray  # (2 ends, 2 sides) eq. 66
-    extremes: np.ndarray    # (2 ends, 2 sides, 2)
-    centres: np.ndarray     # (2 ends, 2)
+    extremes: np.ndarray  # (2 ends, 2 sides, 2)
+    centres: np.ndarray  # (2 ends, 2)
 
 
 def _ends(line: LineCandidate, inner: float) -> _Ends:
@@ -220,33 +248,46 @@ class _Joint:
     links: np.ndarray
     end_diff: float
     link_diff: float
-    pa: np.ndarray           # a's pairs ending at its extreme
-    pb: np.ndarray           # then b's, starting at its extreme (sides matched to a's)
+    pa: np.ndarray  # a's pairs ending at its extreme
+    pb: np.ndarray  # then b's, starting at its extreme (sides matched to a's)
     border1: np.ndarray
     border2: np.ndarray
 
 
-def _failure(a_id: int, b_id: int, ends, links, test, measured, limit, pixels=None, detail="") -> _Outcome:
+def _failure(
+    a_id: int, b_id: int, ends, links, test, measured, limit, pixels=None, detail=""
+) -> _Outcome:
     pix = links.reshape(-1, 2) if pixels is None else pixels
     ends_detail = f"with line {b_id}; ends {END_NAMES[ends[0]]}/{END_NAMES[ends[1]]}"
     detail = ends_detail + (f"; {detail}" if detail else "")
-    return _Outcome(failure=Rejection(STAGE, "pair", a_id, test, float(measured), float(limit),
-                                      np.rint(pix).astype(np.int32), detail))
+    return _Outcome(
+        failure=Rejection(
+            STAGE,
+            "pair",
+            a_id,
+            test,
+            float(measured),
+            float(limit),
+            np.rint(pix).astype(np.int32),
+            detail,
+        )
+    )
 
 
 def _angle_tests(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, params: Parameters):
-    """Figure 90 up to the joint fits for one pair: the closest ends, eq. 66 and the link directions.
+    """Figure 90 up to the joint fits for one pair: the closest ends, eq. 66 and the link
+    directions.
 
     Returns the failed pair's :class:`_Outcome` or a :class:`_Joint` with the
     borders to fit.
     """
     dist = np.linalg.norm(ea_.centres[:, None, :] - eb_.centres[None, :, :], axis=2)
     ea, eb = np.unravel_index(int(np.argmin(dist)), dist.shape)
-    A, B = ea_.extremes[ea], eb_.extremes[eb]                  # (2 sides, 2)
+    A, B = ea_.extremes[ea], eb_.extremes[eb]  # (2 sides, 2)
     straight = np.linalg.norm(A[0] - B[0]) + np.linalg.norm(A[1] - B[1])
     crossed = np.linalg.norm(A[0] - B[1]) + np.linalg.norm(A[1] - B[0])
     swap = bool(crossed < straight)
-    match = (1, 0) if swap else (0, 1)                          # B's side matching A's side 0, 1
+    match = (1, 0) if swap else (0, 1)  # B's side matching A's side 0, 1
     links = np.array([[*A[s], *B[match[s]]] for s in (0, 1)])
     ends = (int(ea), int(eb))
 
@@ -263,8 +304,12 @@ def _angle_tests(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, par
     link_diff = 0.0
     if np.any(usable):
         theta_link = np.arctan2(link_vec[usable, 1], link_vec[usable, 0])
-        link_diff = float(max(np.max(angle_difference(theta_link, theta_a[usable])),
-                              np.max(angle_difference(theta_link, theta_b[usable]))))
+        link_diff = float(
+            max(
+                np.max(angle_difference(theta_link, theta_a[usable])),
+                np.max(angle_difference(theta_link, theta_b[usable])),
+            )
+        )
         if link_diff > limit:
             return _failure(a.id, b.id, ends, links, "link direction difference", link_diff, limit)
 
@@ -281,7 +326,8 @@ def _angle_tests(a: LineCandidate, b: LineCandidate, ea_: _Ends, eb_: _Ends, par
 
 
 def _joint_fits(joints: list[_Joint], angle_step: float) -> list[tuple[BorderFit, BorderFit]]:
-    """Both joint border fits of every pair in one :func:`fit_groups` pass (each fits as it would alone)."""
+    """Both joint border fits of every pair in one :func:`fit_groups` pass (each fits as it would
+    alone)."""
     if not joints:
         return []
     borders = [border for joint in joints for border in (joint.border1, joint.border2)]
@@ -291,15 +337,23 @@ def _joint_fits(joints: list[_Joint], angle_step: float) -> list[tuple[BorderFit
     return list(zip(listed[0::2], listed[1::2], strict=True))
 
 
-def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, disparity: LazyMap,
-              params: Parameters) -> _Outcome:
-    """Figure 90 after the angle tests: joint border validation, gap disparity; the merged line if passed."""
+def _gap_test(
+    joint: _Joint,
+    fits: tuple[BorderFit, BorderFit],
+    new_id: int,
+    disparity: LazyMap,
+    params: Parameters,
+) -> _Outcome:
+    """Figure 90 after the angle tests: joint border validation, gap disparity; the merged line if
+    passed."""
     a, b, links = joint.a, joint.b, joint.links
 
     def fail(test, measured, limit, pixels=None, detail=""):
         return _failure(a.id, b.id, joint.ends, links, test, measured, limit, pixels, detail)
 
-    for k, (fit, border) in enumerate(zip(fits, (joint.border1, joint.border2), strict=True), start=1):
+    for k, (fit, border) in enumerate(
+        zip(fits, (joint.border1, joint.border2), strict=True), start=1
+    ):
         failure = border_fit_failure(fit, params)
         if failure is not None:
             return fail(f"joint border {k} {failure[0]}", failure[1], failure[2], pixels=border)
@@ -318,7 +372,7 @@ def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, dis
     elif ub.max() < ua.min():
         lo, hi = ub.max(), ua.min()
     else:
-        lo = hi = 0.0                                           # overlapping segments: no gap
+        lo = hi = 0.0  # overlapping segments: no gap
     gap_u = np.arange(lo + 1.0, hi, 1.0) if hi - lo > 1.0 else np.zeros(0)
     gap_pts = np.zeros((0, 2))
     if len(gap_u):
@@ -331,36 +385,70 @@ def _gap_test(joint: _Joint, fits: tuple[BorderFit, BorderFit], new_id: int, dis
         cd = sample_map(disparity, centre)
         valid = np.isfinite(cd)
         if valid.sum() < 3:
-            return fail("centre-curve disparities", int(valid.sum()), 3, pixels=centre,
-                        detail="too few valid disparities on the segments to predict the gap")
+            return fail(
+                "centre-curve disparities",
+                int(valid.sum()),
+                3,
+                pixels=centre,
+                detail="too few valid disparities on the segments to predict the gap",
+            )
         if not np.any(gap_ok):
-            return fail("gap disparity minus expected", float("nan"), -params.merge_gap_disparity_tol,
-                        pixels=gap_pts, detail="no valid disparity in the gap")
+            return fail(
+                "gap disparity minus expected",
+                float("nan"),
+                -params.merge_gap_disparity_tol,
+                pixels=gap_pts,
+                detail="no valid disparity in the gap",
+            )
         poly = robust_quadratic(cuv[valid, 0], cd[valid], params.merge_gap_disparity_tol)
         exp_gap = poly(gap_u[gap_ok])
         diff = float(np.median(gap_disp[gap_ok] - exp_gap))
         measured, expected = float(np.median(gap_disp[gap_ok])), float(np.median(exp_gap))
         if diff < -params.merge_gap_disparity_tol:
-            return fail("gap disparity minus expected", diff, -params.merge_gap_disparity_tol, pixels=gap_pts,
-                        detail=f"gap {measured:.2f} px, expected {expected:.2f} px (farther than the line)")
+            return fail(
+                "gap disparity minus expected",
+                diff,
+                -params.merge_gap_disparity_tol,
+                pixels=gap_pts,
+                detail=f"gap {measured:.2f} px, expected {expected:.2f} px (farther than the line)",
+            )
 
-    merged = line_from_pairs(new_id, pairs, joint.border1, joint.border2, fits[0], fits[1],
-                             tuple(a.source_ids) + tuple(b.source_ids))
+    merged = line_from_pairs(
+        new_id,
+        pairs,
+        joint.border1,
+        joint.border2,
+        fits[0],
+        fits[1],
+        tuple(a.source_ids) + tuple(b.source_ids),
+    )
     gap = float(max(hi - lo, 0.0))
-    record = MergeRecord(new_id=new_id, first_id=a.id, second_id=b.id, first_end=END_NAMES[joint.ends[0]],
-                         second_end=END_NAMES[joint.ends[1]], end_direction_diff=joint.end_diff,
-                         link_direction_diff=joint.link_diff, fit_mse=(fits[0].mse, fits[1].mse),
-                         gap_length_px=gap, gap_disparity=measured, expected_disparity=expected, links=links,
-                         gap_points=gap_pts)
+    record = MergeRecord(
+        new_id=new_id,
+        first_id=a.id,
+        second_id=b.id,
+        first_end=END_NAMES[joint.ends[0]],
+        second_end=END_NAMES[joint.ends[1]],
+        end_direction_diff=joint.end_diff,
+        link_direction_diff=joint.link_diff,
+        fit_mse=(fits[0].mse, fits[1].mse),
+        gap_length_px=gap,
+        gap_disparity=measured,
+        expected_disparity=expected,
+        links=links,
+        gap_points=gap_pts,
+    )
     return _Outcome(merged=merged, record=record, gap=gap)
 
 
 SCREEN_MARGIN = 1e-9
-"""Screened values this close to a limit or a tie are left to the full test of :func:`_test_pair`."""
+"""Screened values this close to a limit or a tie are left to the full test of
+:func:`_test_pair`."""
 
 
-def _screen_directions(todo: list[tuple[int, int]], ends: dict[int, _Ends],
-                       params: Parameters) -> dict[tuple[int, int], tuple[str, float, np.ndarray, str]]:
+def _screen_directions(
+    todo: list[tuple[int, int]], ends: dict[int, _Ends], params: Parameters
+) -> dict[tuple[int, int], tuple[str, float, np.ndarray, str]]:
     """The end and link direction tests of :func:`_test_pair` on all ``todo`` pairs at once.
 
     Returns ``(test, measured, links, ends_detail)`` of each pair that
@@ -372,15 +460,17 @@ def _screen_directions(todo: list[tuple[int, int]], ends: dict[int, _Ends],
         return {}
     ii = [i for i, _ in todo]
     jj = [j for _, j in todo]
-    centres_a = np.stack([ends[i].centres for i in ii])                 # (P, 2 ends, 2)
+    centres_a = np.stack([ends[i].centres for i in ii])  # (P, 2 ends, 2)
     centres_b = np.stack([ends[j].centres for j in jj])
-    dist = np.linalg.norm(centres_a[:, :, None, :] - centres_b[:, None, :, :], axis=3).reshape(len(todo), 4)
+    dist = np.linalg.norm(centres_a[:, :, None, :] - centres_b[:, None, :, :], axis=3).reshape(
+        len(todo), 4
+    )
     best = np.argmin(dist, axis=1)
     rows = np.arange(len(todo))
     ordered = np.sort(dist, axis=1)
     clear = ordered[:, 1] - ordered[:, 0] > SCREEN_MARGIN
     ea, eb = best // 2, best % 2
-    A = np.stack([ends[i].extremes for i in ii])[rows, ea]              # (P, 2 sides, 2)
+    A = np.stack([ends[i].extremes for i in ii])[rows, ea]  # (P, 2 sides, 2)
     B = np.stack([ends[j].extremes for j in jj])[rows, eb]
     straight = np.linalg.norm(A[:, 0] - B[:, 0], axis=1) + np.linalg.norm(A[:, 1] - B[:, 1], axis=1)
     crossed = np.linalg.norm(A[:, 0] - B[:, 1], axis=1) + np.linalg.norm(A[:, 1] - B[:, 0], axis=1)
@@ -388,8 +478,8 @@ def _screen_directions(todo: list[tuple[int, int]], ends: dict[int, _Ends],
     swap = crossed < straight
     match = np.where(swap[:, None], [1, 0], [0, 1])
     B = B[rows[:, None], match]
-    links = np.concatenate([A, B], axis=2)                              # (P, 2 sides, 4)
-    theta_a = np.stack([ends[i].directions for i in ii])[rows, ea]      # (P, 2)
+    links = np.concatenate([A, B], axis=2)  # (P, 2 sides, 4)
+    theta_a = np.stack([ends[i].directions for i in ii])[rows, ea]  # (P, 2)
     theta_b = np.stack([ends[j].directions for j in jj])[rows, eb][rows[:, None], match]
     limit = params.max_extreme_diff
     end_diff = np.max(angle_difference(theta_a, theta_b), axis=1)
@@ -399,10 +489,18 @@ def _screen_directions(todo: list[tuple[int, int]], ends: dict[int, _Ends],
     usable = link_len >= params.merge_min_link_length
     clear_links = np.all(np.abs(link_len - params.merge_min_link_length) > SCREEN_MARGIN, axis=1)
     theta_link = np.arctan2(link_vec[..., 1], link_vec[..., 0])
-    per_side = np.maximum(angle_difference(theta_link, theta_a), angle_difference(theta_link, theta_b))
+    per_side = np.maximum(
+        angle_difference(theta_link, theta_a), angle_difference(theta_link, theta_b)
+    )
     link_diff = np.max(np.where(usable, per_side, -np.inf), axis=1)
     end_fails = clear & (end_diff > limit)
-    link_fails = clear & ~end_fails & clear_links & (link_diff > limit) & (np.abs(link_diff - limit) > SCREEN_MARGIN)
+    link_fails = (
+        clear
+        & ~end_fails
+        & clear_links
+        & (link_diff > limit)
+        & (np.abs(link_diff - limit) > SCREEN_MARGIN)
+    )
     out = {}
     for p in np.nonzero(end_fails | link_fails)[0]:
         detail = f"with line {todo[p][1]}; ends {END_NAMES[ea[p]]}/{END_NAMES[eb[p]]}"
@@ -413,8 +511,15 @@ def _screen_directions(todo: list[tuple[int, int]], ends: dict[int, _Ends],
     return out
 
 
-def merge_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: FeatureExtraction,
-                preprocessed: PreprocessedPair, params: Parameters, progress=None, cancel=None) -> Merging:
+def merge_lines(
+    lines: Sequence[LineCandidate],
+    depth: DepthEstimate,
+    features: FeatureExtraction,
+    preprocessed: PreprocessedPair,
+    params: Parameters,
+    progress=None,
+    cancel=None,
+) -> Merging:
     """Join segments of the same energy line until no pair merges (3.2.6, Figure 90).
 
     Uses ``depth.disparity`` (NaN where invalid); ``features`` and
@@ -429,15 +534,17 @@ def merge_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: 
     disparity = depth.disparity_map  # computed where read (pipeline.depth.LazyMap)
     inner = float(params.merge_inner_distance)
     ends = {lid: _ends(line, inner) for lid, line in current.items() if len(line.pairs) >= 2}
-    n_tested = 0                                      # pairs tested in earlier rounds (progress only)
-    passing: dict[tuple[int, int], _Outcome] = {}     # tested pairs that merge, both lines still current
+    n_tested = 0  # pairs tested in earlier rounds (progress only)
+    passing: dict[
+        tuple[int, int], _Outcome
+    ] = {}  # tested pairs that merge, both lines still current
     rejections: list[Rejection] = []
     records: list[MergeRecord] = []
     report(progress, 0.0, "merging", cancel)
     n = len(ends)
-    expected_tests = max(n * (n - 1) // 2, 1)    # the first round; each merge adds up to n - 2 more
+    expected_tests = max(n * (n - 1) // 2, 1)  # the first round; each merge adds up to n - 2 more
     ids = sorted(ends)
-    todo = [(i, j) for m, i in enumerate(ids) for j in ids[m + 1:]]
+    todo = [(i, j) for m, i in enumerate(ids) for j in ids[m + 1 :]]
     fraction = 0.0
     while True:
         screened = _screen_directions(todo, ends, params)
@@ -447,21 +554,33 @@ def merge_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: 
             if (i, j) in screened:
                 test, measured, links, detail = screened[(i, j)]
                 pixels = np.rint(links.reshape(-1, 2)).astype(np.int32)
-                outcomes[k] = _Outcome(failure=Rejection(STAGE, "pair", i, test, measured,
-                                                         params.max_extreme_diff, pixels, detail))
+                outcomes[k] = _Outcome(
+                    failure=Rejection(
+                        STAGE, "pair", i, test, measured, params.max_extreme_diff, pixels, detail
+                    )
+                )
                 continue
             tested_angles = _angle_tests(current[i], current[j], ends[i], ends[j], params)
             if isinstance(tested_angles, _Outcome):
                 outcomes[k] = tested_angles
             else:
                 joints.append((k, tested_angles))
-        for done, ((k, joint), fits) in enumerate(zip(joints, _joint_fits([j for _, j in joints],
-                                                                            params.parabola_angle_step), strict=True)):
+        for done, ((k, joint), fits) in enumerate(
+            zip(
+                joints, _joint_fits([j for _, j in joints], params.parabola_angle_step), strict=True
+            )
+        ):
             outcomes[k] = _gap_test(joint, fits, next_id, disparity, params)
             if done % 16 == 0:
-                fraction = max(fraction, min(0.95, (n_tested + k) / (expected_tests + len(records) * n)))
-                report(progress, fraction, f"merging: {n_tested + k} pairs tested, {len(records)} merged",
-                       cancel)
+                fraction = max(
+                    fraction, min(0.95, (n_tested + k) / (expected_tests + len(records) * n))
+                )
+                report(
+                    progress,
+                    fraction,
+                    f"merging: {n_tested + k} pairs tested, {len(records)} merged",
+                    cancel,
+                )
         n_tested += len(todo)
         for key, outcome in zip(todo, outcomes, strict=True):
             assert outcome is not None  # every pair got one above
@@ -476,8 +595,15 @@ def merge_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: 
         merged, record = outcome.merged, outcome.record
         assert merged is not None and record is not None  # passing holds merges only
         if merged.id != next_id:  # tested in an earlier round: give it the next free id
-            merged = line_from_pairs(next_id, merged.pairs, merged.border1, merged.border2, merged.fit1,
-                                     merged.fit2, merged.source_ids)
+            merged = line_from_pairs(
+                next_id,
+                merged.pairs,
+                merged.border1,
+                merged.border2,
+                merged.fit1,
+                merged.fit2,
+                merged.source_ids,
+            )
             record = replace(record, new_id=next_id)
         records.append(record)
         members[merged.id] = members.pop(i) + members.pop(j)
@@ -494,5 +620,6 @@ def merge_lines(lines: Sequence[LineCandidate], depth: DepthEstimate, features: 
     kept = tuple(line for line in lines if line.id in current)
     new = tuple(current[lid] for lid in sorted(current) if lid not in input_ids)
     merges = tuple(members[line.id] for line in new)
-    return Merging(lines=kept + new, merges=merges, rejections=tuple(rejections), records=tuple(records))
-
+    return Merging(
+        lines=kept + new, merges=merges, rejections=tuple(rejections), records=tuple(records)
+    )

@@ -69,7 +69,9 @@ class EnergyLine:
         object.__setattr__(self, "disparity", frozen_array(self.disparity, np.float64).reshape(-1))
         object.__setattr__(self, "xyz_m", frozen_array(self.xyz_m, np.float64).reshape(-1, 3))
         measured = self.disparity if self.measured_disparity is None else self.measured_disparity
-        object.__setattr__(self, "measured_disparity", frozen_array(measured, np.float64).reshape(-1))
+        object.__setattr__(
+            self, "measured_disparity", frozen_array(measured, np.float64).reshape(-1)
+        )
 
     id = property(lambda self: self.line.id)
     border1 = property(lambda self: self.line.border1)
@@ -99,7 +101,11 @@ class EnergyLine:
         """The depth overlay's text: ``"2.31 m +- 0.08"``, or a range for a flagged line."""
         if self.model is not None:
             return self.model.label()
-        return f"{self.nearest_distance_m:.2f} m ?" if math.isfinite(self.nearest_distance_m) else "no depth"
+        return (
+            f"{self.nearest_distance_m:.2f} m ?"
+            if math.isfinite(self.nearest_distance_m)
+            else "no depth"
+        )
 
 
 def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[EnergyLine, ...]:
@@ -113,20 +119,45 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
         centre = centre_pixels(line, depth.shape)
         rows, cols = centre[:, 1], centre[:, 0]
         trusted = depth.valid_map[rows, cols] & np.isfinite(depth.disparity_map[rows, cols])
-        twin = twin_ratio(preprocessed.left_lightness, preprocessed.right_lightness, line.centre, measured,
-                          _nan_median(line.thickness_px))
-        model = fit_line_model(line.centre, measured, trusted, Q, cm / 100.0, params, depth.matcher,
-                               expected_range_m(line, f, params), twin)
+        twin = twin_ratio(
+            preprocessed.left_lightness,
+            preprocessed.right_lightness,
+            line.centre,
+            measured,
+            _nan_median(line.thickness_px),
+        )
+        model = fit_line_model(
+            line.centre,
+            measured,
+            trusted,
+            Q,
+            cm / 100.0,
+            params,
+            depth.matcher,
+            expected_range_m(line, f, params),
+            twin,
+        )
         d = model.fitted_disparity if model is not None else measured
         xyz_m = reproject(Q, line.centre, d) * cm / 100.0
         thickness = pair_thickness_cm(line.pairs, d, Q, cm)
         nearest = model.nearest_m if model is not None else _nan_min(np.linalg.norm(xyz_m, axis=1))
-        out.append(EnergyLine(line=line, disparity=d, xyz_m=xyz_m, diameter_cm=_nan_median(thickness),
-                              nearest_distance_m=nearest, model=model, measured_disparity=measured))
+        out.append(
+            EnergyLine(
+                line=line,
+                disparity=d,
+                xyz_m=xyz_m,
+                diameter_cm=_nan_median(thickness),
+                nearest_distance_m=nearest,
+                model=model,
+                measured_disparity=measured,
+            )
+        )
     return tuple(out)
 
 
-def expected_range_m(line: LineCandidate, focal_px: float, params: Parameters) -> tuple[float, float]:
+def expected_range_m(
+    line: LineCandidate, focal_px: float, params: Parameters
+) -> tuple[float, float]:
     """Eq. 54-57's depth range (m) from the median width w (px): f Wmin / w to f Wmax / (w - dw)."""
     w = _nan_median(line.thickness_px)
     if not w > 0:
@@ -136,7 +167,8 @@ def expected_range_m(line: LineCandidate, focal_px: float, params: Parameters) -
 
 
 def line_disparity(line: LineCandidate, depth, size: int) -> np.ndarray:
-    """Disparity along the centre curve from pixels that passed eq. 52, gaps interpolated, filtered."""
+    """Disparity along the centre curve from pixels that passed eq. 52, gaps interpolated,
+    filtered."""
     centre = centre_pixels(line, depth.shape)
     d = depth.disparity_map[centre[:, 1], centre[:, 0]].astype(np.float64)
     trusted = depth.valid_map[centre[:, 1], centre[:, 0]] & np.isfinite(d)
@@ -162,7 +194,16 @@ def line_points(lines, preprocessed, depth_range: tuple[float, float] | None = N
         if not ok.any():
             continue
         pairs, d = pairs[ok], line.disparity[ok]
-        steps = int(np.ceil(np.max(np.hypot(pairs[:, 2] - pairs[:, 0], pairs[:, 3] - pairs[:, 1]), initial=0))) + 1
+        steps = (
+            int(
+                np.ceil(
+                    np.max(
+                        np.hypot(pairs[:, 2] - pairs[:, 0], pairs[:, 3] - pairs[:, 1]), initial=0
+                    )
+                )
+            )
+            + 1
+        )
         t = np.linspace(0.0, 1.0, max(steps, 2))
         xy = pairs[:, None, 0:2] + t[None, :, None] * (pairs[:, None, 2:4] - pairs[:, None, 0:2])
         xyz = reproject(Q, xy.reshape(-1, 2), np.repeat(d, len(t)))
@@ -187,7 +228,9 @@ def curve_points(lines, spacing_m: float = 0.01):
         model = getattr(line, "model", None)
         if model is None:
             continue
-        count = int(np.clip(np.ceil((model.s_range_m[1] - model.s_range_m[0]) / spacing_m), 2, 100_000))
+        count = int(
+            np.clip(np.ceil((model.s_range_m[1] - model.s_range_m[0]) / spacing_m), 2, 100_000)
+        )
         xyz = model.points(count)
         points.append(xyz)
         colours.append(np.tile(CURVE_FLAGGED if model.flags else CURVE_TRUSTED, (len(xyz), 1)))
@@ -200,9 +243,24 @@ CURVE_TRUSTED = (1.0, 1.0, 1.0)
 CURVE_FLAGGED = (1.0, 0.0, 1.0)
 
 
-_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
-              "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-              "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
+_PLY_TYPES = {
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
+}
 _PLY_FORMATS = {"binary_little_endian": "<", "binary_big_endian": ">", "ascii": ""}
 
 
@@ -215,15 +273,26 @@ def write_point_cloud(path: str | Path, points: np.ndarray, colours: np.ndarray)
     colours = np.asarray(colours, np.float64).reshape(-1, 3)
     if len(colours) != len(points):
         raise InputError(f"{path}: {len(points)} points but {len(colours)} colours")
-    vertex = np.empty(len(points), dtype=[("x", "<f8"), ("y", "<f8"), ("z", "<f8"),
-                                          ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    vertex = np.empty(
+        len(points),
+        dtype=[
+            ("x", "<f8"),
+            ("y", "<f8"),
+            ("z", "<f8"),
+            ("red", "u1"),
+            ("green", "u1"),
+            ("blue", "u1"),
+        ],
+    )
     for k, name in enumerate("xyz"):
         vertex[name] = points[:, k]
     for k, name in enumerate(("red", "green", "blue")):
         vertex[name] = np.clip(np.rint(colours[:, k] * 255.0), 0, 255)
-    header = ("ply\nformat binary_little_endian 1.0\ncomment Created by catenary\n"
-              f"element vertex {len(points)}\nproperty double x\nproperty double y\nproperty double z\n"
-              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment Created by catenary\n"
+        f"element vertex {len(points)}\nproperty double x\nproperty double y\nproperty double z\n"
+        "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+    )
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     return atomic_write_bytes(path, header.encode("ascii") + vertex.tobytes())
@@ -254,22 +323,33 @@ def read_point_cloud(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             order = _PLY_FORMATS[words[1]]
         elif words[0] == "element" and len(words) == 3 and words[1] == "vertex" and count is None:
             count = int(words[2]) if words[2].isdigit() else None
-        elif words[0] == "property" and len(words) == 3 and words[1] in _PLY_TYPES and count is not None:
+        elif (
+            words[0] == "property"
+            and len(words) == 3
+            and words[1] in _PLY_TYPES
+            and count is not None
+        ):
             fields.append((words[2], words[1]))
         else:
             raise FileFormatError(path, f"header line {number} is not supported: {line.strip()!r}")
     names = [name for name, _ in fields]
     if order is None or count is None or not {"x", "y", "z"} <= set(names):
-        raise FileFormatError(path, "the PLY header needs a format and a vertex element with x, y, z")
+        raise FileFormatError(
+            path, "the PLY header needs a format and a vertex element with x, y, z"
+        )
     body = data[body_start:]
     if order:
         dtype = np.dtype([(name, order + _PLY_TYPES[kind]) for name, kind in fields])
         if len(body) < count * dtype.itemsize:
-            raise FileFormatError(path, f"{count} vertices announced, the file holds {len(body) // dtype.itemsize}")
+            raise FileFormatError(
+                path, f"{count} vertices announced, the file holds {len(body) // dtype.itemsize}"
+            )
         vertex = np.frombuffer(body, dtype, count)
         columns = {name: vertex[name].astype(np.float64) for name in names}
     else:
-        rows = [row.split() for row in body.decode("ascii", "replace").splitlines() if row.strip()][:count]
+        rows = [row.split() for row in body.decode("ascii", "replace").splitlines() if row.strip()][
+            :count
+        ]
         if len(rows) < count or any(len(row) != len(names) for row in rows):
             raise FileFormatError(path, f"{count} vertices of {len(names)} values each announced")
         table = np.asarray(rows, np.float64).reshape(count, len(names))
@@ -288,8 +368,11 @@ def read_point_cloud(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 def _list(values) -> Any:
     """Nested lists with NaN/inf as null (JSON has no NaN)."""
     array = np.asarray(values, dtype=np.float64)
-    return [None if not math.isfinite(v) else round(float(v), 6) for v in array] if array.ndim == 1 \
+    return (
+        [None if not math.isfinite(v) else round(float(v), 6) for v in array]
+        if array.ndim == 1
         else [_list(row) for row in array]
+    )
 
 
 def _number(value) -> float | None:
@@ -297,68 +380,114 @@ def _number(value) -> float | None:
 
 
 def line_record(line) -> dict:
-    """One line of the lines JSON (an :class:`EnergyLine`, or a 2D :class:`LineCandidate`: no 3D)."""
+    """One line of the lines JSON (an :class:`EnergyLine`, or a 2D :class:`LineCandidate`: no
+    3D)."""
     geometry = line.line if isinstance(line, EnergyLine) else line
     record = {
-        "id": int(geometry.id), "source_ids": [int(i) for i in geometry.source_ids],
+        "id": int(geometry.id),
+        "source_ids": [int(i) for i in geometry.source_ids],
         "length_px": _number(geometry.length_px),
-        "border1": geometry.border1.tolist(), "border2": geometry.border2.tolist(),
-        "pairs": _list(geometry.pairs), "centre": _list(geometry.centre),
+        "border1": geometry.border1.tolist(),
+        "border2": geometry.border2.tolist(),
+        "pairs": _list(geometry.pairs),
+        "centre": _list(geometry.centre),
         "thickness_px": _list(geometry.thickness_px),
     }
     if isinstance(line, EnergyLine):
         lo, hi = line.nearest_interval_m
         model = line.model
         sigma = model.point_sigma_m if model else np.full(len(line.disparity), np.nan)
-        record.update({"disparity_px": _list(line.disparity),
-                       "measured_disparity_px": _list(line.measured_disparity),
-                       "xyz_m": _list(line.xyz_m), "depth_m": _list(line.depth_m),
-                       "depth_sigma_m": _list(sigma),
-                       "diameter_cm": _number(line.diameter_cm),
-                       "nearest_distance_m": _number(line.nearest_distance_m),
-                       "nearest_interval_m": [_number(lo), _number(hi)],
-                       "depth_reliable": not line.flags, "flags": list(line.flags),
-                       "model": None if model is None else model_record(model)})
+        record.update(
+            {
+                "disparity_px": _list(line.disparity),
+                "measured_disparity_px": _list(line.measured_disparity),
+                "xyz_m": _list(line.xyz_m),
+                "depth_m": _list(line.depth_m),
+                "depth_sigma_m": _list(sigma),
+                "diameter_cm": _number(line.diameter_cm),
+                "nearest_distance_m": _number(line.nearest_distance_m),
+                "nearest_interval_m": [_number(lo), _number(hi)],
+                "depth_reliable": not line.flags,
+                "flags": list(line.flags),
+                "model": None if model is None else model_record(model),
+            }
+        )
     return record
 
 
 def model_record(model: LineModel) -> dict:
     """A :class:`pipeline.line_model.LineModel` for the lines JSON (version 2)."""
-    return {"plane_disparity_px": _list(model.plane), "plane_frame_px": _list(model.frame),
-            "origin_m": _list(model.origin_m), "axis_m": _list(model.axis_m),
-            "across_m": _list(model.across_m),
-            "curve_m": _list(model.curve), "s_range_m": _list(model.s_range_m), "sag_m": _number(model.sag_m),
-            "disparity_residual_px": _number(model.disparity_residual_px),
-            "curve_residual_m": _number(model.curve_residual_m), "support": _number(model.support),
-            "nearest_sigma_px": _number(model.nearest_sigma_px)}
+    return {
+        "plane_disparity_px": _list(model.plane),
+        "plane_frame_px": _list(model.frame),
+        "origin_m": _list(model.origin_m),
+        "axis_m": _list(model.axis_m),
+        "across_m": _list(model.across_m),
+        "curve_m": _list(model.curve),
+        "s_range_m": _list(model.s_range_m),
+        "sag_m": _number(model.sag_m),
+        "disparity_residual_px": _number(model.disparity_residual_px),
+        "curve_residual_m": _number(model.curve_residual_m),
+        "support": _number(model.support),
+        "nearest_sigma_px": _number(model.nearest_sigma_px),
+    }
 
 
-def lines_document(lines, image_size: tuple[int, int], stereo: bool, crop_offset=(0, 0),
-                   source: dict | None = None) -> dict:
+def lines_document(
+    lines, image_size: tuple[int, int], stereo: bool, crop_offset=(0, 0), source: dict | None = None
+) -> dict:
     """The versioned lines JSON (README): image size ``(W, H)`` of the left (or only) view."""
-    return {"format": LINES_FORMAT, "version": LINES_VERSION, "stereo": bool(stereo),
-            "image_size": [int(image_size[0]), int(image_size[1])],
-            "crop_offset": [int(crop_offset[0]), int(crop_offset[1])],
-            "units": {"image": "px", "disparity": "px", "xyz": "m", "depth": "m", "diameter": "cm",
-                      "nearest_distance": "m", "depth_sigma": "m", "model": "m (plane: px)"},
-            "source": source or {}, "lines": [line_record(line) for line in lines]}
+    return {
+        "format": LINES_FORMAT,
+        "version": LINES_VERSION,
+        "stereo": bool(stereo),
+        "image_size": [int(image_size[0]), int(image_size[1])],
+        "crop_offset": [int(crop_offset[0]), int(crop_offset[1])],
+        "units": {
+            "image": "px",
+            "disparity": "px",
+            "xyz": "m",
+            "depth": "m",
+            "diameter": "cm",
+            "nearest_distance": "m",
+            "depth_sigma": "m",
+            "model": "m (plane: px)",
+        },
+        "source": source or {},
+        "lines": [line_record(line) for line in lines],
+    }
 
 
-def write_lines_json(path: str | Path, lines, image_size, stereo: bool, crop_offset=(0, 0),
-                     source: dict | None = None) -> Path:
+def write_lines_json(
+    path: str | Path,
+    lines,
+    image_size,
+    stereo: bool,
+    crop_offset=(0, 0),
+    source: dict | None = None,
+) -> Path:
     return atomic_write_json(path, lines_document(lines, image_size, stereo, crop_offset, source))
 
 
 def read_lines_json(path: str | Path) -> dict:
-    """Read a lines JSON strictly: format, version, each line's required fields (unknown ones kept)."""
+    """Read a lines JSON strictly: format, version, each line's required fields (unknown ones
+    kept)."""
     doc = read_json(path, "lines")
     if not isinstance(doc, dict) or doc.get("format") != LINES_FORMAT:
-        raise FileFormatError(path, f"not a lines file (\"format\" must be \"{LINES_FORMAT}\")")
+        raise FileFormatError(path, f'not a lines file ("format" must be "{LINES_FORMAT}")')
     if doc.get("version") not in READABLE_VERSIONS:
-        raise FileFormatError(path, f"unsupported version {doc.get('version')!r} (this build reads "
-                              f"{', '.join(map(str, READABLE_VERSIONS))})", "version")
+        raise FileFormatError(
+            path,
+            f"unsupported version {doc.get('version')!r} (this build reads "
+            f"{', '.join(map(str, READABLE_VERSIONS))})",
+            "version",
+        )
     size = doc.get("image_size")
-    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)):
+    if not (
+        isinstance(size, list)
+        and len(size) == 2
+        and all(isinstance(v, int) and v > 0 for v in size)
+    ):
         raise FileFormatError(path, "must be [width, height] in pixels", "image_size")
     lines = doc.get("lines")
     if not isinstance(lines, list):
@@ -376,7 +505,9 @@ def read_lines_json(path: str | Path) -> dict:
             raise FileFormatError(path, f"missing field(s) {', '.join(missing)}", f"lines[{k}]")
         for name in ("border1", "border2", "centre"):
             value = line[name]
-            if not (isinstance(value, list) and all(isinstance(p, list) and len(p) == 2 for p in value)):
+            if not (
+                isinstance(value, list) and all(isinstance(p, list) and len(p) == 2 for p in value)
+            ):
                 raise FileFormatError(path, "must be a list of [x, y] points", f"lines[{k}].{name}")
     return doc
 
@@ -391,4 +522,3 @@ def _nan_min(values) -> float:
     values = np.asarray(values, np.float64)
     values = values[np.isfinite(values)]
     return float(values.min()) if values.size else math.nan
-

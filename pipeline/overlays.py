@@ -33,7 +33,9 @@ def dimmed(rgb: np.ndarray, amount: float = 0.55) -> np.ndarray:
 def label_colours(n: int, seed: int = 7) -> np.ndarray:
     """``n + 1`` distinct bright colours (row 0 black, for the background)."""
     rng = np.random.default_rng(seed)
-    hsv = np.stack([rng.integers(0, 180, n + 1), np.full(n + 1, 220), rng.integers(170, 256, n + 1)], axis=1)
+    hsv = np.stack(
+        [rng.integers(0, 180, n + 1), np.full(n + 1, 220), rng.integers(170, 256, n + 1)], axis=1
+    )
     colours = cv2.cvtColor(hsv.astype(np.uint8)[None], cv2.COLOR_HSV2RGB)[0]
     colours[0] = 0
     return colours
@@ -48,7 +50,9 @@ def paint(canvas: np.ndarray, mask: np.ndarray, colour, alpha: float = 1.0) -> n
     return canvas
 
 
-def put_text(canvas: np.ndarray, text: str, origin=(8, 22), scale: float = 0.55, colour=TEXT_RGB) -> np.ndarray:
+def put_text(
+    canvas: np.ndarray, text: str, origin=(8, 22), scale: float = 0.55, colour=TEXT_RGB
+) -> np.ndarray:
     """Text on a dark box, readable on any background (in place)."""
     (w, h), baseline = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
     x, y = origin
@@ -72,15 +76,22 @@ def colormap(values: np.ndarray, lo: float, hi: float, reverse: bool = False) ->
     return lut[index]
 
 
-def with_colour_bar(image: np.ndarray, lo: float, hi: float, title: str, reverse: bool = False,
-                    ticks: int = 5, fmt: str = "{:.3g}") -> np.ndarray:
+def with_colour_bar(
+    image: np.ndarray,
+    lo: float,
+    hi: float,
+    title: str,
+    reverse: bool = False,
+    ticks: int = 5,
+    fmt: str = "{:.3g}",
+) -> np.ndarray:
     """``image`` with a vertical colour bar on its right: ``lo`` at the top, ``hi`` at the
     bottom."""
     h = image.shape[0]
     bar = np.full((h, COLOUR_BAR_WIDTH, 3), 30, np.uint8)
     top, bottom = 34, max(h - 12, 40)
     values = np.linspace(lo, hi, max(bottom - top, 2))
-    bar[top:top + len(values), 10:34] = colormap(values, lo, hi, reverse)[:, None, :]
+    bar[top : top + len(values), 10:34] = colormap(values, lo, hi, reverse)[:, None, :]
     scale = 0.45 if h >= 200 else 0.35
     put_text(bar, title, (4, 20), scale)
     for k in range(ticks):
@@ -106,8 +117,11 @@ def edges_overlay(rgb: np.ndarray, features) -> np.ndarray:
     paint(out, np.asarray(features.edge_map_initial, bool), (150, 140, 60))
     paint(out, np.asarray(features.removed_small_initial, bool), REMOVED_RGB)
     paint(out, np.asarray(features.edge_map, bool), EDGE_RGB)
-    return put_text(out, f"edges: thresholds {features.threshold_low:.3g}/{features.threshold_high:.3g}, "
-                         f"yellow kept, red under MinCCSize")
+    return put_text(
+        out,
+        f"edges: thresholds {features.threshold_low:.3g}/{features.threshold_high:.3g}, "
+        f"yellow kept, red under MinCCSize",
+    )
 
 
 def components_overlay(rgb: np.ndarray, features) -> np.ndarray:
@@ -119,14 +133,19 @@ def components_overlay(rgb: np.ndarray, features) -> np.ndarray:
     out[mask] = colours[labels[mask]]
     cuts = np.zeros_like(labels, np.uint8)
     xy = np.asarray(features.cut_points, np.int64).reshape(-1, 2)
-    inside = (xy[:, 0] >= 0) & (xy[:, 0] < cuts.shape[1]) & (xy[:, 1] >= 0) & (xy[:, 1] < cuts.shape[0])
+    inside = (
+        (xy[:, 0] >= 0) & (xy[:, 0] < cuts.shape[1]) & (xy[:, 1] >= 0) & (xy[:, 1] < cuts.shape[0])
+    )
     cuts[xy[inside, 1], xy[inside, 0]] = 1
     paint(out, cv2.dilate(cuts, np.ones((3, 3), np.uint8)) > 0, CUT_RGB)
-    return put_text(out, f"components: {int(labels.max(initial=0))}, cut points: {len(features.cut_points)}")
+    return put_text(
+        out, f"components: {int(labels.max(initial=0))}, cut points: {len(features.cut_points)}"
+    )
 
 
-def lines_overlay(rgb: np.ndarray, kept, removed=(), rejections=(), title: str = "",
-                  distinct: bool = False) -> np.ndarray:
+def lines_overlay(
+    rgb: np.ndarray, kept, removed=(), rejections=(), title: str = "", distinct: bool = False
+) -> np.ndarray:
     """Lines filled between their borders: ``kept`` green (or one colour each), ``removed`` red.
 
     ``rejections`` with pixels (components that never became candidates) are drawn red too.
@@ -168,11 +187,16 @@ def merging_overlay(rgb: np.ndarray, merging) -> np.ndarray:
     out = lines_overlay(rgb, merging.lines, distinct=True)
     for record in getattr(merging, "records", ()):
         for x1, y1, x2, y2 in record.links:
-            cv2.line(out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), LINK_RGB, 2)
+            cv2.line(
+                out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), LINK_RGB, 2
+            )
         nearer = record.gap_disparity > record.expected_disparity + 0.5
         _points(out, record.gap_points, GAP_NEARER_RGB if nearer else KEPT_RGB)
-    return put_text(out, f"merging: {len(merging.lines)} lines, {len(merging.merges)} merges "
-                         "(links yellow, gap cyan where an occluder is nearer)")
+    return put_text(
+        out,
+        f"merging: {len(merging.lines)} lines, {len(merging.merges)} merges "
+        "(links yellow, gap cyan where an occluder is nearer)",
+    )
 
 
 def growing_overlay(rgb: np.ndarray, growing) -> np.ndarray:
@@ -181,11 +205,16 @@ def growing_overlay(rgb: np.ndarray, growing) -> np.ndarray:
     out = lines_overlay(rgb, growing.lines, distinct=True)
     for record in getattr(growing, "records", ()):
         for x1, y1, x2, y2 in record.added_pairs:
-            cv2.line(out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), TEXT_RGB, 1)
+            cv2.line(
+                out, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), TEXT_RGB, 1
+            )
         _points(out, record.catheter_points, CATHETER_RGB)
     total = sum(px for _, px in growing.grown_px)
-    return put_text(out, f"growing: {len(growing.lines)} lines, {total:.0f} px grown "
-                         "(grown parts white, catheter orange)")
+    return put_text(
+        out,
+        f"growing: {len(growing.lines)} lines, {total:.0f} px grown "
+        "(grown parts white, catheter orange)",
+    )
 
 
 def disparity_overlay(depth) -> np.ndarray:
@@ -195,14 +224,21 @@ def disparity_overlay(depth) -> np.ndarray:
     out = colormap(d, 0.0, float(max(depth.max_disparity, 1)))
     invalid = ~np.asarray(depth.valid) | ~np.isfinite(d)
     paint(out, invalid, INVALID_RGB, 0.7)
-    put_text(out, f"disparity ({depth.matcher}), grey: failed the left-right check ({invalid.mean():.0%})")
+    put_text(
+        out,
+        f"disparity ({depth.matcher}), grey: failed the left-right check ({invalid.mean():.0%})",
+    )
     return with_colour_bar(out, 0.0, float(depth.max_disparity), "px")
 
 
 def filtering_overlay(rgb: np.ndarray, filtering_3d) -> np.ndarray:
     """3.2.5: kept candidates green, removed red."""
-    return lines_overlay(rgb, filtering_3d.kept, filtering_3d.removed,
-                         title=f"3D filtering: {len(filtering_3d.kept)} kept, {len(filtering_3d.removed)} removed")
+    return lines_overlay(
+        rgb,
+        filtering_3d.kept,
+        filtering_3d.removed,
+        title=f"3D filtering: {len(filtering_3d.kept)} kept, {len(filtering_3d.removed)} removed",
+    )
 
 
 def depth_range_m(lines) -> tuple[float, float]:
@@ -237,7 +273,9 @@ def _depth_label(canvas: np.ndarray, line, placed: list) -> None:
     (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)
     x0, y0 = int(np.clip(x + 8, 4, max(w - tw - 6, 4))), int(np.clip(y - 8, th + 4, h - 6))
     for _ in range(len(placed)):
-        hit = [b for b in placed if x0 < b[2] and b[0] < x0 + tw and y0 - th < b[3] and b[1] < y0 + 4]
+        hit = [
+            b for b in placed if x0 < b[2] and b[0] < x0 + tw and y0 - th < b[3] and b[1] < y0 + 4
+        ]
         if not hit:
             break
         y0 = min(max(b[3] for b in hit) + th + 6, h - 6)
@@ -245,7 +283,9 @@ def _depth_label(canvas: np.ndarray, line, placed: list) -> None:
     put_text(canvas, text, (x0, y0), 0.5, FLAGGED_RGB if line.flags else TEXT_RGB)
 
 
-def depth_overlay(rgb: np.ndarray, lines, depth_range: tuple[float, float] | None = None) -> np.ndarray:
+def depth_overlay(
+    rgb: np.ndarray, lines, depth_range: tuple[float, float] | None = None
+) -> np.ndarray:
     """Figure 100: each final line coloured by the depth of its points over the left view, colour
     bar in metres.
 
@@ -266,12 +306,16 @@ def depth_overlay(rgb: np.ndarray, lines, depth_range: tuple[float, float] | Non
     placed: list[tuple[int, int, int, int]] = []
     for line in lines:
         _depth_label(out, line, placed)
-    text = f"{len(lines)} energy line(s), depth {lo:.2f}..{hi:.2f} m" if lines else "no energy lines"
+    text = (
+        f"{len(lines)} energy line(s), depth {lo:.2f}..{hi:.2f} m" if lines else "no energy lines"
+    )
     put_text(out, text)
     return with_colour_bar(out, lo, hi, "depth (m)", reverse=True, fmt="{:.2f}")
 
 
-def verification_overlay(rgb: np.ndarray, verification, threshold: float | None = None) -> np.ndarray:
+def verification_overlay(
+    rgb: np.ndarray, verification, threshold: float | None = None
+) -> np.ndarray:
     """Verification: every candidate coloured by its score (0 blue .. 1 red), removed ones (under
     ``threshold``, the stage's own by default) thin, kept ones thick, with the colour bar."""
     out = dimmed(rgb)
@@ -283,6 +327,12 @@ def verification_overlay(rgb: np.ndarray, verification, threshold: float | None 
         colour = tuple(int(v) for v in colormap(np.array([s]), 0.0, 1.0)[0])
         width = 3 if s >= threshold or not verification.enabled else 1
         cv2.polylines(out, [np.round(line.centre).astype(np.int32)], False, colour, width)
-    kept = int(np.count_nonzero(verification.scores >= threshold)) if verification.enabled else len(candidates)
-    put_text(out, f"{verification.stage}: {kept} of {len(candidates)} kept at score >= {threshold:.2f}")
+    kept = (
+        int(np.count_nonzero(verification.scores >= threshold))
+        if verification.enabled
+        else len(candidates)
+    )
+    put_text(
+        out, f"{verification.stage}: {kept} of {len(candidates)} kept at score >= {threshold:.2f}"
+    )
     return with_colour_bar(out, 0.0, 1.0, "score")

@@ -23,22 +23,33 @@ _NEIGHBOUR_HALF = ((0, 1), (1, -1), (1, 0), (1, 1))
 """Half of the 8-neighbourhood as (di, dj); the other half is its negation."""
 
 
-def check_pair(left: np.ndarray, right: np.ndarray, image_size: tuple[int, int] | None = None,
-               left_name: str = "left image", right_name: str = "right image",
-               expected: str = "the calibration's image size") -> None:
+def check_pair(
+    left: np.ndarray,
+    right: np.ndarray,
+    image_size: tuple[int, int] | None = None,
+    left_name: str = "left image",
+    right_name: str = "right image",
+    expected: str = "the calibration's image size",
+) -> None:
     """Raise :class:`InputError` naming the image when the two views differ in size or from
     ``image_size``."""
     for image, name in ((left, left_name), (right, right_name)):
         if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
-            raise InputError(f"{name}: not an image array (got {type(image).__name__} "
-                             f"of shape {getattr(image, 'shape', None)})")
+            raise InputError(
+                f"{name}: not an image array (got {type(image).__name__} "
+                f"of shape {getattr(image, 'shape', None)})"
+            )
     lw, lh = left.shape[1], left.shape[0]
     rw, rh = right.shape[1], right.shape[0]
     if (lw, lh) != (rw, rh):
-        raise InputError(f"{right_name}: image is {rw}x{rh} but {left_name} is {lw}x{lh}: "
-                         "the two views of a pair must have the same size")
+        raise InputError(
+            f"{right_name}: image is {rw}x{rh} but {left_name} is {lw}x{lh}: "
+            "the two views of a pair must have the same size"
+        )
     if image_size is not None and (lw, lh) != tuple(image_size):
-        raise InputError(f"{left_name}: image is {lw}x{lh} but {expected} is {image_size[0]}x{image_size[1]}")
+        raise InputError(
+            f"{left_name}: image is {lw}x{lh} but {expected} is {image_size[0]}x{image_size[1]}"
+        )
 
 
 def same_rectification(a: StereoCalibration, b: StereoCalibration) -> bool:
@@ -48,7 +59,10 @@ def same_rectification(a: StereoCalibration, b: StereoCalibration) -> bool:
         return True
     if a.image_size != b.image_size or a.common_roi != b.common_roi:
         return False
-    return all(np.array_equal(getattr(a, n), getattr(b, n)) for n in ("K1", "D1", "K2", "D2", "R1", "R2", "P1", "P2"))
+    return all(
+        np.array_equal(getattr(a, n), getattr(b, n))
+        for n in ("K1", "D1", "K2", "D2", "R1", "R2", "P1", "P2")
+    )
 
 
 class Rectifier:
@@ -67,23 +81,33 @@ class Rectifier:
         self.image_size = calibration.image_size
         self.interpolation = interpolation
         c = calibration
-        self._maps = [cv2.initUndistortRectifyMap(K, D, R, P, c.image_size, cv2.CV_16SC2)
-                      for K, D, R, P in ((c.K1, c.D1, c.R1, c.P1), (c.K2, c.D2, c.R2, c.P2))]
+        self._maps = [
+            cv2.initUndistortRectifyMap(K, D, R, P, c.image_size, cv2.CV_16SC2)
+            for K, D, R, P in ((c.K1, c.D1, c.R1, c.P1), (c.K2, c.D2, c.R2, c.P2))
+        ]
         self.roi = c.common_roi
         self.crop_offset = c.crop_offset
         self.output_size = c.rectified_size
         self.Q = c.cropped_Q()
 
-    def rectify(self, left: np.ndarray, right: np.ndarray, crop: bool = True,
-                left_name: str = "left image", right_name: str = "right image") -> tuple[np.ndarray, np.ndarray]:
+    def rectify(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        crop: bool = True,
+        left_name: str = "left image",
+        right_name: str = "right image",
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Remap a raw pair (RGB or grey) and crop it to the common ROI (``crop=False``: full
         rectified views)."""
         check_pair(left, right, self.image_size, left_name, right_name)
         x, y, w, h = self.roi
         out = []
         for image, (map1, map2) in zip((left, right), self._maps, strict=True):
-            rectified = cv2.remap(image, map1, map2, self.interpolation, borderMode=cv2.BORDER_CONSTANT)
-            out.append(rectified[y:y + h, x:x + w] if crop else rectified)
+            rectified = cv2.remap(
+                image, map1, map2, self.interpolation, borderMode=cv2.BORDER_CONSTANT
+            )
+            out.append(rectified[y : y + h, x : x + w] if crop else rectified)
         return out[0], out[1]
 
 
@@ -104,7 +128,9 @@ def lab_lightness(rgb: np.ndarray) -> np.ndarray:
     if image.ndim == 2:
         image = np.repeat(image[:, :, None], 3, axis=2)
     if image.ndim != 3 or image.shape[2] != 3:
-        raise InputError(f"lab_lightness needs an RGB (H, W, 3) or grey (H, W) image, got shape {image.shape}")
+        raise InputError(
+            f"lab_lightness needs an RGB (H, W, 3) or grey (H, W) image, got shape {image.shape}"
+        )
     if image.dtype == np.uint8:
         image = image.astype(np.float32) / np.float32(255.0)
     elif np.issubdtype(image.dtype, np.floating):
@@ -154,15 +180,17 @@ def enhance(L: np.ndarray, gain_a: float = 35.0, gain_b: float = 12.0) -> np.nda
     h, w = L.shape
     padded = np.pad(L, 2, mode="edge")
     # Positions of the (H+2, W+2) grid `inner` are image pixels -1..H, -1..W.
-    inner = padded[1:h + 3, 1:w + 3]
+    inner = padded[1 : h + 3, 1 : w + 3]
     sharp = np.zeros((h, w), np.float32)
     bright = np.zeros((h, w), np.float32)
     for di, dj in _NEIGHBOUR_HALF:
-        neighbour = padded[1 + di:h + 3 + di, 1 + dj:w + 3 + dj]
+        neighbour = padded[1 + di : h + 3 + di, 1 + dj : w + 3 + dj]
         # term[r, c] relates pixel (r-1, c-1) to its neighbour (r-1+di, c-1+dj).
         sharp_term = _signed_power((inner - neighbour) / np.float32(255.0), 0.6)
-        bright_term = np.power((inner + neighbour) / np.float32(510.0), np.float32(1.5), dtype=np.float32)
-        here = (slice(1, h + 1), slice(1, w + 1))                      # pairs (m,n)-(m+di,n+dj)
+        bright_term = np.power(
+            (inner + neighbour) / np.float32(510.0), np.float32(1.5), dtype=np.float32
+        )
+        here = (slice(1, h + 1), slice(1, w + 1))  # pairs (m,n)-(m+di,n+dj)
         back = (slice(1 - di, h + 1 - di), slice(1 - dj, w + 1 - dj))  # pairs (m-di,n-dj)-(m,n)
         sharp += sharp_term[here] - sharp_term[back]
         bright += bright_term[here] + bright_term[back]
@@ -192,12 +220,21 @@ class PreprocessedPair:
     right_lightness: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        for name in ("left_rgb", "right_rgb", "left_enhanced", "right_enhanced", "left_lightness", "right_lightness"):
+        for name in (
+            "left_rgb",
+            "right_rgb",
+            "left_enhanced",
+            "right_enhanced",
+            "left_lightness",
+            "right_lightness",
+        ):
             value = getattr(self, name)
             if value is not None:
                 object.__setattr__(self, name, frozen_array(value))
         object.__setattr__(self, "Q", frozen_array(self.Q, np.float64))
-        object.__setattr__(self, "crop_offset", (int(self.crop_offset[0]), int(self.crop_offset[1])))
+        object.__setattr__(
+            self, "crop_offset", (int(self.crop_offset[0]), int(self.crop_offset[1]))
+        )
 
 
 @dataclass(frozen=True)
@@ -218,9 +255,14 @@ def preprocess_image(rgb: np.ndarray, params: Parameters) -> PreprocessedImage:
     return PreprocessedImage(rgb=rgb, enhanced=enhanced)
 
 
-def preprocess_pair(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: StereoCalibration,
-                    params: Parameters, rectifier: Rectifier | None = None,
-                    rectified: bool = False) -> PreprocessedPair:
+def preprocess_pair(
+    left_rgb: np.ndarray,
+    right_rgb: np.ndarray,
+    calibration: StereoCalibration,
+    params: Parameters,
+    rectifier: Rectifier | None = None,
+    rectified: bool = False,
+) -> PreprocessedPair:
     """Pre-process a raw pair (3.2.1.3-3.2.1.6), or a project pair already rectified and cropped.
 
     ``rectified=False``: the images are raw views of size ``calibration.image_size``;
@@ -232,8 +274,12 @@ def preprocess_pair(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: St
     (:meth:`StereoCalibration.ideal`) both paths leave the images unchanged.
     """
     if rectified:
-        check_pair(left_rgb, right_rgb, calibration.rectified_size,
-                   expected="the calibration's common ROI (rectified, cropped size)")
+        check_pair(
+            left_rgb,
+            right_rgb,
+            calibration.rectified_size,
+            expected="the calibration's common ROI (rectified, cropped size)",
+        )
         left, right = left_rgb, right_rgb
         Q = calibration.cropped_Q()
     else:
@@ -246,6 +292,15 @@ def preprocess_pair(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: St
     L_left, L_right = lab_lightness(left), lab_lightness(right)
     a, b = params.enhancement_gain_a, params.enhancement_gain_b
     return PreprocessedPair(
-        left_rgb=left, right_rgb=right, left_enhanced=enhance(L_left, a, b), right_enhanced=enhance(L_right, a, b),
-        Q=Q, focal_px=calibration.focal_px, baseline=calibration.baseline, unit=calibration.unit,
-        crop_offset=calibration.crop_offset, left_lightness=L_left, right_lightness=L_right)
+        left_rgb=left,
+        right_rgb=right,
+        left_enhanced=enhance(L_left, a, b),
+        right_enhanced=enhance(L_right, a, b),
+        Q=Q,
+        focal_px=calibration.focal_px,
+        baseline=calibration.baseline,
+        unit=calibration.unit,
+        crop_offset=calibration.crop_offset,
+        left_lightness=L_left,
+        right_lightness=L_right,
+    )

@@ -36,8 +36,12 @@ class CancelToken:
             raise Cancelled()
 
 
-def report(progress: ProgressCallback | None, fraction: float, message: str = "",
-           cancel: CancelToken | None = None) -> None:
+def report(
+    progress: ProgressCallback | None,
+    fraction: float,
+    message: str = "",
+    cancel: CancelToken | None = None,
+) -> None:
     """Report ``fraction`` done and stop with :class:`Cancelled` if asked to."""
     if cancel is not None:
         cancel.raise_if_cancelled()
@@ -45,7 +49,9 @@ def report(progress: ProgressCallback | None, fraction: float, message: str = ""
         progress(min(max(float(fraction), 0.0), 1.0), message)
 
 
-def sub_progress(progress: ProgressCallback | None, start: float, end: float) -> ProgressCallback | None:
+def sub_progress(
+    progress: ProgressCallback | None, start: float, end: float
+) -> ProgressCallback | None:
     """Map a nested task's [0, 1] onto [start, end] of the outer one."""
     if progress is None:
         return None

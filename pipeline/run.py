@@ -35,19 +35,46 @@ from .preprocessing import (
 from .progress import report
 from .verification import Verification, guard_growth, replace_candidates, verify_2d, verify_3d
 
-STAGES = ("pre-processing", "feature extraction", "2D detection", "2D verification", "depth", "3D filtering",
-          "3D verification", "merging", "growing", "growth guard")
+STAGES = (
+    "pre-processing",
+    "feature extraction",
+    "2D detection",
+    "2D verification",
+    "depth",
+    "3D filtering",
+    "3D verification",
+    "merging",
+    "growing",
+    "growth guard",
+)
 """The method's stages in order (3.2.1-3.2.7; verification stages after 3.2.3 and 3.2.5)."""
 
-LINE_STAGES = ("2D detection", "2D verification", "3D filtering", "3D verification", "merging", "growing")
+LINE_STAGES = (
+    "2D detection",
+    "2D verification",
+    "3D filtering",
+    "3D verification",
+    "merging",
+    "growing",
+)
 """The stages whose output is a set of lines."""
 
 MONO_STAGES = ("pre-processing", "feature extraction", "2D detection", "2D verification")
 
 # share of the progress bar per stage (measured at 1080p, roughly)
-_WEIGHTS = {"pre-processing": 0.08, "feature extraction": 0.12, "2D detection": 0.2, "2D verification": 0.02,
-            "depth": 0.4, "3D filtering": 0.04, "3D verification": 0.01, "merging": 0.06, "growing": 0.08,
-            "growth guard": 0.01, "outputs": 0.02}
+_WEIGHTS = {
+    "pre-processing": 0.08,
+    "feature extraction": 0.12,
+    "2D detection": 0.2,
+    "2D verification": 0.02,
+    "depth": 0.4,
+    "3D filtering": 0.04,
+    "3D verification": 0.01,
+    "merging": 0.06,
+    "growing": 0.08,
+    "growth guard": 0.01,
+    "outputs": 0.02,
+}
 
 
 @dataclass(frozen=True)
@@ -74,17 +101,20 @@ class PipelineResult:
 
     def stage_lines(self) -> dict[str, tuple[LineCandidate, ...]]:
         """The lines after each line stage, keyed by :data:`LINE_STAGES` in order."""
-        return {"2D detection": tuple(self.detection_2d.candidates),
-                "2D verification": tuple(self.verification_2d.kept),
-                "3D filtering": tuple(self.filtering_3d.kept),
-                "3D verification": tuple(self.verification_3d.kept),
-                "merging": tuple(self.merging.lines),
-                "growing": tuple(self.growing.lines)}
+        return {
+            "2D detection": tuple(self.detection_2d.candidates),
+            "2D verification": tuple(self.verification_2d.kept),
+            "3D filtering": tuple(self.filtering_3d.kept),
+            "3D verification": tuple(self.verification_3d.kept),
+            "merging": tuple(self.merging.lines),
+            "growing": tuple(self.growing.lines),
+        }
 
 
 @dataclass(frozen=True)
 class MonoResult:
-    """The 2D part of the method on one image: pre-processing, features, 2D detection, verification."""
+    """The 2D part of the method on one image: pre-processing, features, 2D detection,
+    verification."""
 
     preprocessing: PreprocessedImage
     features: FeatureExtraction
@@ -150,9 +180,16 @@ class _Stages:
         return ordered
 
 
-def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: StereoCalibration,
-                 params: Parameters, rectified: bool = False, progress=None, cancel=None,
-                 rectifier: Rectifier | None = None) -> PipelineResult:
+def run_pipeline(
+    left_rgb: np.ndarray,
+    right_rgb: np.ndarray,
+    calibration: StereoCalibration,
+    params: Parameters,
+    rectified: bool = False,
+    progress=None,
+    cancel=None,
+    rectifier: Rectifier | None = None,
+) -> PipelineResult:
     """Pre-processing to growing on one pair, then the final lines' 3D measurements.
 
     ``rectified=True`` for pairs already rectified and cropped (a project's);
@@ -163,24 +200,54 @@ def run_pipeline(left_rgb: np.ndarray, right_rgb: np.ndarray, calibration: Stere
     ``timings`` holds each stage's seconds; ``"total"`` is the wall time.
     """
     stages = _Stages(STAGES + ("outputs",), progress, cancel)
-    pre = stages.run("pre-processing", preprocess_pair, left_rgb, right_rgb, calibration, params,
-                     rectifier, rectified)
+    pre = stages.run(
+        "pre-processing",
+        preprocess_pair,
+        left_rgb,
+        right_rgb,
+        calibration,
+        params,
+        rectifier,
+        rectified,
+    )
     features = stages.run("feature extraction", extract_features, pre.left_enhanced, params)
     detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
-    verified_2d = stages.run("2D verification", verify_2d, detection.candidates, features, pre.left_rgb, params)
+    verified_2d = stages.run(
+        "2D verification", verify_2d, detection.candidates, features, pre.left_rgb, params
+    )
     depth = stages.run("depth", estimate_depth, pre, params, verified_2d.kept, with_progress=True)
-    filtering = stages.run("3D filtering", filter_3d, replace_candidates(detection, verified_2d.kept), depth, pre,
-                           params)
+    filtering = stages.run(
+        "3D filtering",
+        filter_3d,
+        replace_candidates(detection, verified_2d.kept),
+        depth,
+        pre,
+        params,
+    )
     verified_3d = stages.run("3D verification", verify_3d, filtering, depth, verified_2d, params)
-    merging = stages.run("merging", merge_lines, verified_3d.kept, depth, features, pre, params,
-                         with_progress=True)
-    growing = stages.run("growing", grow_lines, merging.lines, depth, features, pre, params, with_progress=True)
+    merging = stages.run(
+        "merging", merge_lines, verified_3d.kept, depth, features, pre, params, with_progress=True
+    )
+    growing = stages.run(
+        "growing", grow_lines, merging.lines, depth, features, pre, params, with_progress=True
+    )
     growing = stages.run("growth guard", guard_growth, merging, growing, verified_2d, params)
     lines = stages.run("outputs", energy_lines, growing.lines, depth, pre, params)
-    return PipelineResult(preprocessing=pre, features=features, detection_2d=detection,
-                          verification_2d=verified_2d, depth=depth, filtering_3d=filtering,
-                          verification_3d=verified_3d, merging=merging, growing=growing, lines=lines,
-                          timings=stages.finish(), params=params, cpu_seconds=stages.finish_cpu())
+    return PipelineResult(
+        preprocessing=pre,
+        features=features,
+        detection_2d=detection,
+        verification_2d=verified_2d,
+        depth=depth,
+        filtering_3d=filtering,
+        verification_3d=verified_3d,
+        merging=merging,
+        growing=growing,
+        lines=lines,
+        timings=stages.finish(),
+        params=params,
+        cpu_seconds=stages.finish_cpu(),
+    )
 
 
 def run_mono(rgb: np.ndarray, params: Parameters, progress=None, cancel=None) -> MonoResult:
@@ -189,6 +256,14 @@ def run_mono(rgb: np.ndarray, params: Parameters, progress=None, cancel=None) ->
     pre = stages.run("pre-processing", preprocess_image, rgb, params)
     features = stages.run("feature extraction", extract_features, pre.enhanced, params)
     detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
-    verified = stages.run("2D verification", verify_2d, detection.candidates, features, pre.rgb, params)
-    return MonoResult(preprocessing=pre, features=features, detection_2d=detection, verification_2d=verified,
-                      timings=stages.finish(), params=params)
+    verified = stages.run(
+        "2D verification", verify_2d, detection.candidates, features, pre.rgb, params
+    )
+    return MonoResult(
+        preprocessing=pre,
+        features=features,
+        detection_2d=detection,
+        verification_2d=verified,
+        timings=stages.finish(),
+        params=params,
+    )

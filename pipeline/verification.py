@@ -63,8 +63,14 @@ SHIPPED_MODEL = resource("models", "verification.skops")
 """The default model, trained by the command in the README (section "Verification")."""
 KINDS = ("2D", "3D")
 _TRUSTED_PREFIXES = ("sklearn.", "numpy.", "builtins.", "scipy.")
-_FORBIDDEN = ("builtins.eval", "builtins.exec", "builtins.open", "builtins.getattr", "builtins.__import__",
-              "builtins.compile")
+_FORBIDDEN = (
+    "builtins.eval",
+    "builtins.exec",
+    "builtins.open",
+    "builtins.getattr",
+    "builtins.__import__",
+    "builtins.compile",
+)
 
 
 @dataclass(frozen=True)
@@ -88,7 +94,9 @@ class VerificationModel:
         if not len(features):
             return np.zeros(0)
         stage = self.classifiers[kind]
-        with threadpool_limits(1, user_api="openmp"):  # a few hundred rows: threads cost more than they save
+        with threadpool_limits(
+            1, user_api="openmp"
+        ):  # a few hundred rows: threads cost more than they save
             raw = stage["classifier"].decision_function(features)
         return stage["calibrator"].predict_proba(raw[:, None])[:, 1]
 
@@ -136,8 +144,13 @@ class Verification:
 
 
 # ---------------------------------------------------------------------------------- the stages
-def verify_2d(candidates: Sequence[LineCandidate], features: FeatureExtraction, rgb: np.ndarray,
-              params: Parameters, model: VerificationModel | None = None) -> Verification:
+def verify_2d(
+    candidates: Sequence[LineCandidate],
+    features: FeatureExtraction,
+    rgb: np.ndarray,
+    params: Parameters,
+    model: VerificationModel | None = None,
+) -> Verification:
     """Score 2D detection's candidates from their 2D features and remove those under the
     threshold."""
     candidates = tuple(candidates)
@@ -148,8 +161,13 @@ def verify_2d(candidates: Sequence[LineCandidate], features: FeatureExtraction, 
     return dataclasses.replace(verified, cues=cues)
 
 
-def verify_3d(filtering: Filtering3D, depth: DepthEstimate, verification_2d: Verification,
-              params: Parameters, model: VerificationModel | None = None) -> Verification:
+def verify_3d(
+    filtering: Filtering3D,
+    depth: DepthEstimate,
+    verification_2d: Verification,
+    params: Parameters,
+    model: VerificationModel | None = None,
+) -> Verification:
     """Score the candidates 2D verification kept from their 2D features and 3D filtering's
     measurements (3.2.5).
 
@@ -188,10 +206,16 @@ def _threshold(model: VerificationModel, params, kind: str) -> float:
 def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
     ids = np.array([c.id for c in candidates], np.int64)
     if params.verification != "on":
-        return Verification(stage, candidates, (), (), ids, np.ones(len(ids)), matrix, 0.0, enabled=False)
+        return Verification(
+            stage, candidates, (), (), ids, np.ones(len(ids)), matrix, 0.0, enabled=False
+        )
     model = _model(params, model)
-    if kind not in model.classifiers:  # a model trained on monocular images only has no 3D classifier
-        return Verification(stage, candidates, (), (), ids, np.ones(len(ids)), matrix, 0.0, enabled=False)
+    if (
+        kind not in model.classifiers
+    ):  # a model trained on monocular images only has no 3D classifier
+        return Verification(
+            stage, candidates, (), (), ids, np.ones(len(ids)), matrix, 0.0, enabled=False
+        )
     threshold = _threshold(model, params, kind)
     scores = model.score(kind, matrix)
     kept, removed, rejections = [], [], []
@@ -200,17 +224,33 @@ def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
             kept.append(candidate)
             continue
         removed.append(candidate)
-        rejections.append(Rejection(stage, "candidate", candidate.id, TEST, s, threshold,
-                                    np.rint(candidate.centre).astype(np.int32),
-                                    f"removed by verification, score {s:.2f} < {threshold:.2f}"))
-    return Verification(stage, tuple(kept), tuple(removed), tuple(rejections), ids, scores, matrix, threshold)
+        rejections.append(
+            Rejection(
+                stage,
+                "candidate",
+                candidate.id,
+                TEST,
+                s,
+                threshold,
+                np.rint(candidate.centre).astype(np.int32),
+                f"removed by verification, score {s:.2f} < {threshold:.2f}",
+            )
+        )
+    return Verification(
+        stage, tuple(kept), tuple(removed), tuple(rejections), ids, scores, matrix, threshold
+    )
 
 
 GUARD_TEST = "verification of the grown line"
 
 
-def guard_growth(merging: Merging, growing: Growing, verification_2d: Verification, params: Parameters,
-                 model: VerificationModel | None = None) -> Growing:
+def guard_growth(
+    merging: Merging,
+    growing: Growing,
+    verification_2d: Verification,
+    params: Parameters,
+    model: VerificationModel | None = None,
+) -> Growing:
     """Undo growing (3.2.7) where it made a line the 2D classifier no longer believes.
 
     A grown line is scored with the 2D features of its whole new extent; when
@@ -224,7 +264,11 @@ def guard_growth(merging: Merging, growing: Growing, verification_2d: Verificati
         return growing
     model = _model(params, model)
     before = {line.id: line for line in merging.lines}
-    grown = [(k, r) for k, r in enumerate(growing.records) if r.new_id != r.line_id and r.line_id in before]
+    grown = [
+        (k, r)
+        for k, r in enumerate(growing.records)
+        if r.new_id != r.line_id and r.line_id in before
+    ]
     if not grown:
         return growing
     cues = verification_2d.cues
@@ -232,21 +276,37 @@ def guard_growth(merging: Merging, growing: Growing, verification_2d: Verificati
     old_lines = [before[r.line_id] for _, r in grown]
     scores = model.score("2D", features_2d(new_lines + old_lines, cues))
     threshold = _threshold(model, params, "2D")
-    lines, grown_px, rejections = list(growing.lines), dict(growing.grown_px), list(growing.rejections)
+    lines, grown_px, rejections = (
+        list(growing.lines),
+        dict(growing.grown_px),
+        list(growing.rejections),
+    )
     for j, (k, record) in enumerate(grown):
         new, old = float(scores[j]), float(scores[len(grown) + j])
         if new < min(threshold, old):
             lines[k] = old_lines[j]
             grown_px.pop(record.new_id, None)
             grown_px[record.line_id] = 0.0
-            rejections.append(Rejection("growing", "line", record.line_id, GUARD_TEST, new, min(threshold, old),
-                                        np.rint(new_lines[j].centre).astype(np.int32),
-                                        f"growth undone: the grown line scores {new:.2f}, the line before "
-                                        f"growing {old:.2f} (threshold {threshold:.2f})"))
+            rejections.append(
+                Rejection(
+                    "growing",
+                    "line",
+                    record.line_id,
+                    GUARD_TEST,
+                    new,
+                    min(threshold, old),
+                    np.rint(new_lines[j].centre).astype(np.int32),
+                    f"growth undone: the grown line scores {new:.2f}, the line before "
+                    f"growing {old:.2f} (threshold {threshold:.2f})",
+                )
+            )
     order = [line.id for line in lines]
-    return dataclasses.replace(growing, lines=tuple(lines),
-                               grown_px=tuple((i, grown_px.get(i, 0.0)) for i in order),
-                               rejections=tuple(rejections))
+    return dataclasses.replace(
+        growing,
+        lines=tuple(lines),
+        grown_px=tuple((i, grown_px.get(i, 0.0)) for i in order),
+        rejections=tuple(rejections),
+    )
 
 
 # ---------------------------------------------------------------------------------- model files
@@ -260,8 +320,12 @@ def library_versions() -> dict:
     import sklearn
     import skops
 
-    return {"scikit-learn": sklearn.__version__, "skops": skops.__version__, "numpy": np.__version__,
-            "features": FEATURES_VERSION}
+    return {
+        "scikit-learn": sklearn.__version__,
+        "skops": skops.__version__,
+        "numpy": np.__version__,
+        "features": FEATURES_VERSION,
+    }
 
 
 def save_model(model: VerificationModel, path: str | Path) -> Path:
@@ -274,10 +338,17 @@ def save_model(model: VerificationModel, path: str | Path) -> Path:
         raise FileFormatError(path, "a verification model file must end in .skops")
     blob = sio.dumps({kind: model.classifiers[kind] for kind in KINDS if kind in model.classifiers})
     card = dict(model.card)
-    card.update({"format": MODEL_FORMAT, "version": MODEL_VERSION, "versions": library_versions(),
-                 "features": {"2D": list(NAMES_2D), "3D": list(NAMES_3D)},
-                 "thresholds": {k: float(model.thresholds[k]) for k in KINDS if k in model.classifiers},
-                 "sha256": hashlib.sha256(blob).hexdigest(), "model_file": path.name})
+    card.update(
+        {
+            "format": MODEL_FORMAT,
+            "version": MODEL_VERSION,
+            "versions": library_versions(),
+            "features": {"2D": list(NAMES_2D), "3D": list(NAMES_3D)},
+            "thresholds": {k: float(model.thresholds[k]) for k in KINDS if k in model.classifiers},
+            "sha256": hashlib.sha256(blob).hexdigest(),
+            "model_file": path.name,
+        }
+    )
     atomic_write_bytes(path, blob)
     atomic_write_json(card_path(path), card)
     return path
@@ -295,8 +366,11 @@ def load_model(path: str | Path) -> VerificationModel:
         stamp = (path.stat().st_mtime_ns, card_path(path).stat().st_mtime_ns)
     except OSError:
         missing = path if not path.is_file() else card_path(path)
-        raise FileFormatError(missing, "verification model file not found (train one with catenary train, "
-                                       "or set verification to off)") from None
+        raise FileFormatError(
+            missing,
+            "verification model file not found (train one with catenary train, "
+            "or set verification to off)",
+        ) from None
     key = str(path.resolve())
     with _cache_lock:
         if key in _cache and _cache[key][0] == stamp:
@@ -316,45 +390,75 @@ def _read_model(path: Path) -> VerificationModel:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise FileFormatError(card_file, f"unreadable model card: {exc}") from None
     if not isinstance(card, dict) or card.get("format") != MODEL_FORMAT:
-        raise FileFormatError(card_file, f"not a verification model card (\"format\" must be \"{MODEL_FORMAT}\")")
+        raise FileFormatError(
+            card_file, f'not a verification model card ("format" must be "{MODEL_FORMAT}")'
+        )
     if card.get("version") != MODEL_VERSION:
-        raise FileFormatError(card_file, f"unsupported model version {card.get('version')!r} "
-                                         f"(this build reads {MODEL_VERSION}); retrain with catenary train",
-                              "version")
+        raise FileFormatError(
+            card_file,
+            f"unsupported model version {card.get('version')!r} "
+            f"(this build reads {MODEL_VERSION}); retrain with catenary train",
+            "version",
+        )
     here = library_versions()
     versions = card.get("versions")
     if not isinstance(versions, dict):
         versions = {}
-    if versions.get("features") != here["features"] or card.get("features") != {"2D": list(NAMES_2D),
-                                                                                 "3D": list(NAMES_3D)}:
-        raise FileFormatError(card_file, f"trained on features version {versions.get('features')!r}, this build "
-                                         f"computes version {here['features']}; retrain with catenary train",
-                              "features")
+    if versions.get("features") != here["features"] or card.get("features") != {
+        "2D": list(NAMES_2D),
+        "3D": list(NAMES_3D),
+    }:
+        raise FileFormatError(
+            card_file,
+            f"trained on features version {versions.get('features')!r}, this build "
+            f"computes version {here['features']}; retrain with catenary train",
+            "features",
+        )
     if _minor(versions.get("scikit-learn")) != _minor(here["scikit-learn"]):
-        raise FileFormatError(card_file, f"trained with scikit-learn {versions.get('scikit-learn')}, this build "
-                                         f"has {here['scikit-learn']}; retrain with catenary train", "versions")
+        raise FileFormatError(
+            card_file,
+            f"trained with scikit-learn {versions.get('scikit-learn')}, this build "
+            f"has {here['scikit-learn']}; retrain with catenary train",
+            "versions",
+        )
     blob = path.read_bytes()
     if hashlib.sha256(blob).hexdigest() != card.get("sha256"):
-        raise FileFormatError(path, "does not match its model card (SHA-256 differs): the file was changed "
-                                    "or belongs to another card; refusing to load it")
+        raise FileFormatError(
+            path,
+            "does not match its model card (SHA-256 differs): the file was changed "
+            "or belongs to another card; refusing to load it",
+        )
     thresholds = card.get("thresholds")
-    if not isinstance(thresholds, dict) or "2D" not in thresholds or not set(thresholds) <= set(KINDS) or not all(
-            isinstance(v, (int, float)) and 0.0 <= v <= 1.0 for v in thresholds.values()):
-        raise FileFormatError(card_file, "thresholds must give a number in [0, 1] for 2D (and 3D)", "thresholds")
+    if (
+        not isinstance(thresholds, dict)
+        or "2D" not in thresholds
+        or not set(thresholds) <= set(KINDS)
+        or not all(isinstance(v, (int, float)) and 0.0 <= v <= 1.0 for v in thresholds.values())
+    ):
+        raise FileFormatError(
+            card_file, "thresholds must give a number in [0, 1] for 2D (and 3D)", "thresholds"
+        )
     try:
         untrusted = sio.get_untrusted_types(data=blob)
         bad = [t for t in untrusted if not t.startswith(_TRUSTED_PREFIXES) or t in _FORBIDDEN]
         if bad:
-            raise FileFormatError(path, f"holds types a verification model never needs: {', '.join(bad[:5])}")
+            raise FileFormatError(
+                path, f"holds types a verification model never needs: {', '.join(bad[:5])}"
+            )
         classifiers = sio.loads(blob, trusted=untrusted)
     except FileFormatError:
         raise
     except Exception as exc:  # skops raises many kinds on a damaged file
         raise FileFormatError(path, f"unreadable verification model: {exc}") from None
     parts = {"classifier", "calibrator"}
-    if not isinstance(classifiers, dict) or set(classifiers) != set(thresholds) or not all(
-            isinstance(c, dict) and set(c) == parts for c in classifiers.values()):
-        raise FileFormatError(path, f"must hold the classifiers its card lists ({', '.join(sorted(thresholds))})")
+    if (
+        not isinstance(classifiers, dict)
+        or set(classifiers) != set(thresholds)
+        or not all(isinstance(c, dict) and set(c) == parts for c in classifiers.values())
+    ):
+        raise FileFormatError(
+            path, f"must hold the classifiers its card lists ({', '.join(sorted(thresholds))})"
+        )
     return VerificationModel(classifiers, {k: float(v) for k, v in thresholds.items()}, card, path)
 
 
@@ -367,7 +471,13 @@ def replace_candidates(detection: Detection2D, candidates: Sequence[LineCandidat
     """``detection`` (a Detection2D) with only ``candidates`` kept, for the stages after
     verification."""
     keep = {c.id for c in candidates}
-    components = tuple(label for c, label in zip(detection.candidates, detection.candidate_components, strict=True)
-                       if c.id in keep)
-    return dataclasses.replace(detection, candidates=tuple(c for c in detection.candidates if c.id in keep),
-                               candidate_components=components)
+    components = tuple(
+        label
+        for c, label in zip(detection.candidates, detection.candidate_components, strict=True)
+        if c.id in keep
+    )
+    return dataclasses.replace(
+        detection,
+        candidates=tuple(c for c in detection.candidates if c.id in keep),
+        candidate_components=components,
+    )

@@ -34,35 +34,64 @@ FEATURES_2D: tuple[tuple[str, str], ...] = (
     ("parallel_fraction", "matched pairs / B1 pixels (|B2|/|B1|, 3.2.3.2)"),
     ("border_balance", "smaller / larger of |B1| and |B2|"),
     ("direction_diff", "median |sin| of the angle between the two borders' tangents (eq. 48)"),
-    ("ridge", "median contrast of the inside against the nearer of its two sides, in the line's polarity / "
-              "image contrast (a wire on sky > 0, a step edge ~ 0)"),
+    (
+        "ridge",
+        "median contrast of the inside against the nearer of its two sides, in the "
+        "line's polarity / image contrast (a wire on sky > 0, a step edge ~ 0)",
+    ),
     ("step", "median |left side - right side| / image contrast (an object's edge)"),
-    ("same_sign", "fraction of pairs whose inside is darker (or lighter) than both sides, best polarity"),
+    (
+        "same_sign",
+        "fraction of pairs whose inside is darker (or lighter) than both sides, best polarity",
+    ),
     ("ridge_snr", "ridge / median change of the side intensities between neighbouring pairs"),
     ("inside_spread", "interquartile range of the inside intensity / image contrast"),
-    ("side_spread", "interquartile range of the side intensities / image contrast (sky smooth, leaves not)"),
+    (
+        "side_spread",
+        "interquartile range of the side intensities / image contrast (sky smooth, leaves not)",
+    ),
     ("chroma_inside", "median Lab chroma at the centre / 100 (wires are grey)"),
     ("colour_diff", "median Lab a*b* distance inside to the sides / 100"),
-    ("border_gradient", "median gradient magnitude on both borders / Canny's high threshold (eq. 31)"),
+    (
+        "border_gradient",
+        "median gradient magnitude on both borders / Canny's high threshold (eq. 31)",
+    ),
     ("gradient_balance", "smaller / larger median gradient magnitude of the two borders"),
     ("gradient_spread", "interquartile range / median of the border gradient magnitude"),
     ("clutter", "fraction of Canny edge pixels 3s-10s px beside the borders (other edges around)"),
-    ("clutter_gradient", ("median gradient magnitude 3s-10s px beside the borders / Canny's high "
-                          "threshold")),
+    (
+        "clutter_gradient",
+        ("median gradient magnitude 3s-10s px beside the borders / Canny's high threshold"),
+    ),
     ("centre_edges", "fraction of centre pixels that are Canny edge pixels (3.2.3.3)"),
 )
 """2D features, in order: (name, one-line definition)."""
 
 FEATURES_3D: tuple[tuple[str, str], ...] = (
-    ("depth_agreement", "fraction of pairs whose stereo depth lies in [Zlower, Zupper] (eq. 54-61)"),
-    ("thickness_agreement", "fraction of pairs whose 3D thickness lies in [Wmin, Thd_upper] (eq. 62-65)"),
-    ("depth_margin", "median position of the stereo depth in [Zlower, Zupper], 0..1 (outside: <0 or >1)"),
+    (
+        "depth_agreement",
+        "fraction of pairs whose stereo depth lies in [Zlower, Zupper] (eq. 54-61)",
+    ),
+    (
+        "thickness_agreement",
+        "fraction of pairs whose 3D thickness lies in [Wmin, Thd_upper] (eq. 62-65)",
+    ),
+    (
+        "depth_margin",
+        "median position of the stereo depth in [Zlower, Zupper], 0..1 (outside: <0 or >1)",
+    ),
     ("thickness_3d", "median 3D thickness / Wmax"),
     ("thickness_3d_spread", "interquartile range / median of the 3D thickness"),
     ("disparity_valid", "fraction of centre pixels with a stereo disparity"),
     ("disparity_spread", "median absolute deviation / median of the raw centre disparity"),
-    ("disparity_roughness", "median |change| of the filtered centre disparity between pairs / its median"),
-    ("disparity_beside", "median (disparity beside - at the centre) / centre disparity (wire before background)"),
+    (
+        "disparity_roughness",
+        "median |change| of the filtered centre disparity between pairs / its median",
+    ),
+    (
+        "disparity_beside",
+        "median (disparity beside - at the centre) / centre disparity (wire before background)",
+    ),
 )
 """Stereo features added after 3D filtering, in order."""
 
@@ -75,7 +104,8 @@ _REFERENCE_DIAGONAL = float(np.hypot(960, 540))
 
 
 def _sample(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a float32 image (H, W) or (H, W, C) at ``(x, y)`` points, border replicated."""
+    """Bilinear samples of a float32 image (H, W) or (H, W, C) at ``(x, y)`` points, border
+    replicated."""
     xy = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
     n = len(xy)
     if n == 0:
@@ -83,13 +113,19 @@ def _sample(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
     rows = -(-n // _REMAP_WIDTH)  # remap maps must be under 32767 px a side
     maps = np.zeros((rows * _REMAP_WIDTH, 2), np.float32)
     maps[:n] = xy
-    out = cv2.remap(image, maps.reshape(rows, _REMAP_WIDTH, 2), None, cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE)
+    out = cv2.remap(
+        image,
+        maps.reshape(rows, _REMAP_WIDTH, 2),
+        None,
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
     return out.reshape((-1,) + image.shape[2:])[:n]
 
 
 def _grouped(values: np.ndarray, owner: np.ndarray, n: int, q: tuple[float, ...]) -> np.ndarray:
-    """Per-candidate quantiles ``q`` of ``values`` (``owner`` ascending); NaNs ignored; (n, len(q))."""
+    """Per-candidate quantiles ``q`` of ``values`` (``owner`` ascending); NaNs ignored; (n,
+    len(q))."""
     out = np.full((n, len(q)), np.nan)
     ok = np.isfinite(values)
     v, o = values[ok], owner[ok]
@@ -123,7 +159,8 @@ def _iqr_ratio(values, owner, n):
 
 def _mean(values, owner, n):
     return np.bincount(owner, np.asarray(values, np.float64), minlength=n) / np.maximum(
-        np.bincount(owner, minlength=n), 1)
+        np.bincount(owner, minlength=n), 1
+    )
 
 
 class ImageCues:
@@ -179,8 +216,12 @@ def features_2d(lines, cues: ImageCues) -> np.ndarray:
     normal = delta / w[:, None]
     centres = np.concatenate([line.centre for line in lines]).reshape(-1, 2)
     step = np.r_[0.0, np.hypot(*np.diff(centres, axis=0).T)]
-    step[np.r_[0, np.cumsum([len(line.centre) for line in lines])[:-1]]] = 0.0  # no step between lines
-    length = np.bincount(np.repeat(np.arange(n), [len(line.centre) for line in lines]), step, minlength=n)
+    step[np.r_[0, np.cumsum([len(line.centre) for line in lines])[:-1]]] = (
+        0.0  # no step between lines
+    )
+    length = np.bincount(
+        np.repeat(np.arange(n), [len(line.centre) for line in lines]), step, minlength=n
+    )
     w_med = _median(w, owner, n)
     f: dict[str, float | np.ndarray] = dict.fromkeys(NAMES_2D, 0.0)
     f["length"] = length / cues.diagonal
@@ -228,12 +269,19 @@ def features_2d(lines, cues: ImageCues) -> np.ndarray:
     f["gradient_spread"] = _iqr_ratio(np.r_[m1, m2], np.r_[owner, owner], n)
 
     offsets = (w / 2)[:, None] + cues.scale * _CLUTTER_OFFSETS[None, :]
-    around = np.concatenate([centre[:, None, :] - offsets[..., None] * normal[:, None, :],
-                             centre[:, None, :] + offsets[..., None] * normal[:, None, :]], axis=1)
+    around = np.concatenate(
+        [
+            centre[:, None, :] - offsets[..., None] * normal[:, None, :],
+            centre[:, None, :] + offsets[..., None] * normal[:, None, :],
+        ],
+        axis=1,
+    )
     flat = around.reshape(-1, 2)
     k = around.shape[1]
     f["clutter"] = _mean(cues.edge(flat).reshape(-1, k).mean(1), owner, n)
-    f["clutter_gradient"] = _median(_sample(cues.magnitude, flat).reshape(-1, k).mean(1), owner, n) / cues.threshold
+    f["clutter_gradient"] = (
+        _median(_sample(cues.magnitude, flat).reshape(-1, k).mean(1), owner, n) / cues.threshold
+    )
     f["centre_edges"] = _mean(cues.edge(centre), owner, n)
     for j, name in enumerate(NAMES_2D):
         out[:, j] = f[name]
@@ -250,7 +298,11 @@ def _tangent_sin(lines, pairs, counts) -> np.ndarray:
     fits = [(line.fit1, line.fit2) for line in lines]
     angles = []
     for (fit1, fit2), k in zip(fits, counts.tolist(), strict=True):
-        angles.append(np.array([[fit1.angle, *fit1.coefficients, fit2.angle, *fit2.coefficients]]).repeat(k, 0))
+        angles.append(
+            np.array([[fit1.angle, *fit1.coefficients, fit2.angle, *fit2.coefficients]]).repeat(
+                k, 0
+            )
+        )
     params = np.concatenate(angles)
     phis = []
     for col, xy in ((0, pairs[:, 0:2]), (4, pairs[:, 2:4])):
@@ -260,11 +312,14 @@ def _tangent_sin(lines, pairs, counts) -> np.ndarray:
     return np.sin(phis[0] - phis[1])
 
 
-def features_3d(lines, measurements, depth, cues: ImageCues, params, base: np.ndarray | None = None) -> np.ndarray:
-    """2D features followed by the stereo ones (len(lines), len(NAMES_3D)) for candidates after 3D filtering.
+def features_3d(
+    lines, measurements, depth, cues: ImageCues, params, base: np.ndarray | None = None
+) -> np.ndarray:
+    """2D features followed by the stereo ones (len(lines), len(NAMES_3D)) for candidates after 3D
+    filtering.
 
-    ``measurements`` are 3D filtering's :class:`~pipeline.filtering_3d.LineMeasurement3D` of the same lines,
-    in the same order; ``base`` their 2D features when already computed.
+    ``measurements`` are 3D filtering's :class:`~pipeline.filtering_3d.LineMeasurement3D` of the
+    same lines, in the same order; ``base`` their 2D features when already computed.
     """
     lines = tuple(lines)
     n = len(lines)
@@ -274,8 +329,10 @@ def features_3d(lines, measurements, depth, cues: ImageCues, params, base: np.nd
         return np.concatenate([base, extra], axis=1)
     counts = np.array([len(m.centre_px) for m in measurements])
     owner = np.repeat(np.arange(n), counts)
-    cat = {name: np.concatenate([np.asarray(getattr(m, name), np.float64) for m in measurements])
-           for name in ("z_stereo_cm", "z_lower_cm", "z_upper_cm", "thickness_cm", "centre_disparity")}
+    cat = {
+        name: np.concatenate([np.asarray(getattr(m, name), np.float64) for m in measurements])
+        for name in ("z_stereo_cm", "z_lower_cm", "z_upper_cm", "thickness_cm", "centre_disparity")
+    }
     centre = np.concatenate([m.centre_px for m in measurements]).astype(np.int64)
     disparity = depth.disparity_map  # computed where read (pipeline.depth.LazyMap)
     raw = disparity[centre[:, 1], centre[:, 0]].astype(np.float64)
@@ -302,8 +359,9 @@ def features_3d(lines, measurements, depth, cues: ImageCues, params, base: np.nd
     mid = (pairs[:, 0:2] + pairs[:, 2:4]) / 2
     side = (w / 2 + 3.0 * cues.scale)[:, None] * delta / w[:, None]
     left_of, right_of = mid - side, mid + side
-    beside = (_sample(disparity.around(left_of), left_of)
-              + _sample(disparity.around(right_of), right_of)) / 2
+    beside = (
+        _sample(disparity.around(left_of), left_of) + _sample(disparity.around(right_of), right_of)
+    ) / 2
     e["disparity_beside"] = _median(beside - raw, owner, n) / np.maximum(d_med, 0.5)
     extra = np.stack([e[name] for name, _ in FEATURES_3D], axis=1)
     return np.nan_to_num(np.concatenate([base, extra], axis=1), nan=0.0, posinf=1e3, neginf=-1e3)

@@ -39,4 +39,5 @@ def cli(capsys):
         code = main([str(a) for a in args])
         out, err = capsys.readouterr()
         return subprocess.CompletedProcess(args, code, out, err)
+
     return call

@@ -17,13 +17,15 @@ def striped_pair(seed: int, size: tuple[int, int] = (160, 120)) -> tuple[np.ndar
     base = np.repeat(np.repeat(y, w, axis=1)[..., None], 3, axis=2)
     base = base + rng.normal(0, 3, base.shape)
     for row in (h // 3, 2 * h // 3):
-        base[row - 1:row + 2, :, :] = 40
+        base[row - 1 : row + 2, :, :] = 40
     left = np.clip(base, 0, 255).astype(np.uint8)
     right = np.roll(left, -6, axis=1)
     return left, right
 
 
-def small_project(folder: Path, pairs: int = 2, size: tuple[int, int] = (160, 120), calibration=None):
+def small_project(
+    folder: Path, pairs: int = 2, size: tuple[int, int] = (160, 120), calibration=None
+):
     project = create_project(folder, "gui-test", calibration)
     for k in range(pairs):
         left, right = striped_pair(k, size)

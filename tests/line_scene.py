@@ -40,7 +40,7 @@ class Curve:
         return np.stack([x, self.y(x)], axis=1)
 
     def normal(self, x: np.ndarray) -> np.ndarray:
-        dy = (self.y(x + 0.5) - self.y(x - 0.5))
+        dy = self.y(x + 0.5) - self.y(x - 0.5)
         t = np.stack([np.ones_like(x), dy], axis=1)
         t /= np.linalg.norm(t, axis=1, keepdims=True)
         return np.stack([-t[:, 1], t[:, 0]], axis=1)
@@ -58,10 +58,15 @@ class Scene:
     @property
     def depth(self):
         valid = np.isfinite(self.disparity)
-        return SimpleNamespace(disparity=self.disparity, valid=valid, disparity_map=self.disparity,
-                               valid_map=valid, shape=self.disparity.shape,
-                               window=np.full(self.disparity.shape, 3, np.uint8),
-                               max_disparity=float(np.nanmax(self.disparity)))
+        return SimpleNamespace(
+            disparity=self.disparity,
+            valid=valid,
+            disparity_map=self.disparity,
+            valid_map=valid,
+            shape=self.disparity.shape,
+            window=np.full(self.disparity.shape, 3, np.uint8),
+            max_disparity=float(np.nanmax(self.disparity)),
+        )
 
     @property
     def features(self):
@@ -69,13 +74,25 @@ class Scene:
 
     @property
     def preprocessed(self):
-        return SimpleNamespace(left_rgb=self.rgb, right_rgb=self.rgb, left_enhanced=self.magnitude,
-                               Q=None, focal_px=FOCAL_PX, baseline=BASELINE_MM, unit="mm")
+        return SimpleNamespace(
+            left_rgb=self.rgb,
+            right_rgb=self.rgb,
+            left_enhanced=self.magnitude,
+            Q=None,
+            focal_px=FOCAL_PX,
+            baseline=BASELINE_MM,
+            unit="mm",
+        )
 
 
-def render(curves: list[Curve], occluders: list[tuple[np.ndarray, float]] = (), size=(480, 240),
-           seed: int = 0) -> Scene:
-    """Draw ``curves`` then ``occluders`` (polygon (N, 2), disparity) over a sky; exact disparity per pixel."""
+def render(
+    curves: list[Curve],
+    occluders: list[tuple[np.ndarray, float]] = (),
+    size=(480, 240),
+    seed: int = 0,
+) -> Scene:
+    """Draw ``curves`` then ``occluders`` (polygon (N, 2), disparity) over a sky; exact disparity
+    per pixel."""
     w, h = size
     rng = np.random.default_rng(seed)
     rows = np.linspace(0, 1, h)[:, None, None]
@@ -104,7 +121,9 @@ def render(curves: list[Curve], occluders: list[tuple[np.ndarray, float]] = (), 
     return Scene(rgb, disparity, masks, edge_map, magnitude, list(curves))
 
 
-def candidate(curve: Curve, x0: float, x1: float, line_id: int, flip: bool = False) -> LineCandidate:
+def candidate(
+    curve: Curve, x0: float, x1: float, line_id: int, flip: bool = False
+) -> LineCandidate:
     """A candidate whose borders sit at +-width/2 about the true centre curve over [x0, x1]."""
     x = np.arange(x0, x1 + 1e-9, 1.0)
     centre = np.stack([x, curve.y(x)], axis=1)
@@ -118,16 +137,27 @@ def candidate(curve: Curve, x0: float, x1: float, line_id: int, flip: bool = Fal
     fit1 = fit_rotated_parabola(border1, np.pi / 180)
     fit2 = fit_rotated_parabola(border2, np.pi / 180)
     pairs = np.concatenate([side1, side2], axis=1)
-    return LineCandidate(id=line_id, border1=border1, border2=border2, fit1=fit1, fit2=fit2, pairs=pairs,
-                         centre=0.5 * (side1 + side2), thickness_px=np.linalg.norm(side1 - side2, axis=1))
+    return LineCandidate(
+        id=line_id,
+        border1=border1,
+        border2=border2,
+        fit1=fit1,
+        fit2=fit2,
+        pairs=pairs,
+        centre=0.5 * (side1 + side2),
+        thickness_px=np.linalg.norm(side1 - side2, axis=1),
+    )
 
 
 def vertical_bar(x0: float, x1: float, height: int) -> np.ndarray:
     return np.array([[x0, -1], [x1, -1], [x1, height + 1], [x0, height + 1]], dtype=np.float64)
 
 
-def candidate_from_polyline(points: np.ndarray, diameter_px: np.ndarray, line_id: int) -> LineCandidate:
-    """A candidate along a true polyline (e.g. a generated line's ``points_left``), resampled every pixel."""
+def candidate_from_polyline(
+    points: np.ndarray, diameter_px: np.ndarray, line_id: int
+) -> LineCandidate:
+    """A candidate along a true polyline (e.g. a generated line's ``points_left``), resampled every
+    pixel."""
     points = np.asarray(points, dtype=np.float64)
     step = np.linalg.norm(np.diff(points, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(step)])
@@ -140,10 +170,16 @@ def candidate_from_polyline(points: np.ndarray, diameter_px: np.ndarray, line_id
     side1, side2 = centre + half[:, None] * normal, centre - half[:, None] * normal
     border1 = np.unique(np.rint(side1).astype(np.int32), axis=0)
     border2 = np.unique(np.rint(side2).astype(np.int32), axis=0)
-    return LineCandidate(id=line_id, border1=border1, border2=border2,
-                         fit1=fit_rotated_parabola(border1, np.pi / 180), fit2=fit_rotated_parabola(border2, np.pi / 180),
-                         pairs=np.concatenate([side1, side2], axis=1), centre=centre,
-                         thickness_px=np.linalg.norm(side1 - side2, axis=1))
+    return LineCandidate(
+        id=line_id,
+        border1=border1,
+        border2=border2,
+        fit1=fit_rotated_parabola(border1, np.pi / 180),
+        fit2=fit_rotated_parabola(border2, np.pi / 180),
+        pairs=np.concatenate([side1, side2], axis=1),
+        centre=centre,
+        thickness_px=np.linalg.norm(side1 - side2, axis=1),
+    )
 
 
 def resample(points: np.ndarray, step: float = 1.0) -> np.ndarray:
@@ -154,7 +190,9 @@ def resample(points: np.ndarray, step: float = 1.0) -> np.ndarray:
     return np.stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])], axis=1)
 
 
-def visible_samples(instance_mask: np.ndarray, line_id: int, polyline: np.ndarray, diameter_px: np.ndarray):
+def visible_samples(
+    instance_mask: np.ndarray, line_id: int, polyline: np.ndarray, diameter_px: np.ndarray
+):
     """Which samples of a 1 px resampled ``polyline`` show at least half the line's width.
 
     The width is read on line ``line_id`` of the instance mask along the
@@ -184,7 +222,8 @@ def visible_runs(seen: np.ndarray, min_length: int) -> list[tuple[int, int]]:
 
 @dataclass
 class GeneratedLine:
-    """One generated line in the left view: in-image centre polyline every pixel, its width, what is visible."""
+    """One generated line in the left view: in-image centre polyline every pixel, its width, what is
+    visible."""
 
     id: int
     polyline: np.ndarray
@@ -208,26 +247,41 @@ def generated_scene(seed: int, config, stereo: bool = False):
     pair = generate_pair(seed, config)
     pre = preprocess_pair(pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True)
     features = extract_features(pre.left_enhanced, params)
-    depths = {"exact": SimpleNamespace(disparity=pair.disparity_left, disparity_map=pair.disparity_left,
-                                       shape=pair.disparity_left.shape,
-                                       max_disparity=float(pair.disparity_left.max()))}
+    depths = {
+        "exact": SimpleNamespace(
+            disparity=pair.disparity_left,
+            disparity_map=pair.disparity_left,
+            shape=pair.disparity_left.shape,
+            max_disparity=float(pair.disparity_left.max()),
+        )
+    }
     if stereo:
         from pipeline.depth import estimate_depth
+
         depths["stereo"] = estimate_depth(pre, params)
     h, w = pair.instance_mask_left.shape
     lines = []
     for line in pair.lines:
         poly = resample(line.points_left)
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line.points_left, axis=0), axis=1))])
+        arc = np.concatenate(
+            [[0.0], np.cumsum(np.linalg.norm(np.diff(line.points_left, axis=0), axis=1))]
+        )
         dia = np.interp(np.arange(len(poly)), arc, line.diameter_px)
-        inside = (poly[:, 0] >= 0) & (poly[:, 0] <= w - 1) & (poly[:, 1] >= 0) & (poly[:, 1] <= h - 1)
+        inside = (
+            (poly[:, 0] >= 0) & (poly[:, 0] <= w - 1) & (poly[:, 1] >= 0) & (poly[:, 1] <= h - 1)
+        )
         poly, dia = poly[inside], dia[inside]
-        lines.append(GeneratedLine(line.id, poly, dia, visible_samples(pair.instance_mask_left, line.id, poly, dia)))
+        lines.append(
+            GeneratedLine(
+                line.id, poly, dia, visible_samples(pair.instance_mask_left, line.id, poly, dia)
+            )
+        )
     return pair, pre, features, depths, lines
 
 
 def visible_ends(seen: np.ndarray, polyline: np.ndarray, start: int, stop: int):
-    """The true visible ends around samples ``start..stop``: walk outward while the samples are visible."""
+    """The true visible ends around samples ``start..stop``: walk outward while the samples are
+    visible."""
     lo, hi = start, stop
     while lo > 0 and seen[lo - 1]:
         lo -= 1

@@ -28,7 +28,9 @@ def candidate(cid: int, row: int, x0: int, x1: int, sources=()) -> LineCandidate
     b2 = np.stack([xs, np.full_like(xs, row + 1)], 1)
     fit = BorderFit(0.0, (float(row), 0.0, 0.0), 0.0, (float(x0), float(x1)))
     pairs = np.concatenate([b1, b2], 1).astype(float)
-    return LineCandidate(cid, b1, b2, fit, fit, pairs, (b1 + b2) / 2.0, np.full(len(xs), 2.0), tuple(sources))
+    return LineCandidate(
+        cid, b1, b2, fit, fit, pairs, (b1 + b2) / 2.0, np.full(len(xs), 2.0), tuple(sources)
+    )
 
 
 def fake_result(seed: int = 0):
@@ -37,8 +39,12 @@ def fake_result(seed: int = 0):
 
     Line 2 has edges only in a cut-apart component, so attribution must say "cut apart".
     """
-    c2d = (candidate(1, 10, 10, 60 + seed), candidate(2, 45, 10, 40), candidate(3, 45, 60, 90),
-           candidate(4, 20, 10, 40))
+    c2d = (
+        candidate(1, 10, 10, 60 + seed),
+        candidate(2, 45, 10, 40),
+        candidate(3, 45, 60, 90),
+        candidate(4, 20, 10, 40),
+    )
     kept = (c2d[0], c2d[1])
     edges = np.zeros(SHAPE, bool)
     edges[9, 10:61], edges[11, 10:61], edges[31, 40:90] = True, True, True
@@ -46,16 +52,32 @@ def fake_result(seed: int = 0):
     labels_initial[31, 40:90] = 7
     labels = np.zeros(SHAPE, np.int32)
     labels[9, 10:61] = 1
-    rej2d = (Rejection("2D detection", "component", 5, "B1 fit mse", 3.0, 1.0,
-                       np.stack([np.arange(100, 110), np.full(10, 2)], 1)),)
-    rej3d = tuple(Rejection("3D filtering", "candidate", k, "depth agreement", 0.1, 0.75) for k in (3, 4))
+    rej2d = (
+        Rejection(
+            "2D detection",
+            "component",
+            5,
+            "B1 fit mse",
+            3.0,
+            1.0,
+            np.stack([np.arange(100, 110), np.full(10, 2)], 1),
+        ),
+    )
+    rej3d = tuple(
+        Rejection("3D filtering", "candidate", k, "depth agreement", 0.1, 0.75) for k in (3, 4)
+    )
     stages = {"2D detection": c2d, "3D filtering": kept, "merging": kept, "growing": kept}
     return SimpleNamespace(
-        features=SimpleNamespace(edge_map_initial=edges, labels_initial=labels_initial, labels=labels),
+        features=SimpleNamespace(
+            edge_map_initial=edges, labels_initial=labels_initial, labels=labels
+        ),
         detection_2d=SimpleNamespace(candidates=c2d, lines=c2d, rejections=rej2d),
         filtering_3d=SimpleNamespace(kept=kept, lines=kept, rejections=rej3d),
-        merging=SimpleNamespace(lines=kept, rejections=()), growing=SimpleNamespace(lines=kept, rejections=()),
-        timings={"2D detection": 0.01}, stage_lines=lambda: dict(stages))
+        merging=SimpleNamespace(lines=kept, rejections=()),
+        growing=SimpleNamespace(lines=kept, rejections=()),
+        timings={"2D detection": 0.01},
+        stage_lines=lambda: dict(stages),
+    )
 
 
 class FakeDetector:
@@ -67,7 +89,9 @@ class FakeDetector:
         self.cancel_after = cancel_after
         self.token = token
 
-    def __call__(self, left, right, calibration, params, rectified=True, progress=None, cancel=None):
+    def __call__(
+        self, left, right, calibration, params, rectified=True, progress=None, cancel=None
+    ):
         self.calls.append(left[0, 0, 0])
         if self.cancel_after is not None and len(self.calls) > self.cancel_after:
             self.token.cancel()

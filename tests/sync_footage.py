@@ -23,7 +23,9 @@ class FootageTruth:
     left: Path
     right: Path
     left_count: int
-    right_to_left: np.ndarray  # (N_R,) matching left frame of every right frame (may be outside 0..N_L-1)
+    right_to_left: (
+        np.ndarray
+    )  # (N_R,) matching left frame of every right frame (may be outside 0..N_L-1)
     right_drops: tuple[tuple[int, int], ...]  # (right frame after which the gap is, frames missing)
     left_drops: tuple[tuple[int, int], ...]
     offset: int
@@ -61,8 +63,14 @@ def pan_position(t: float) -> float:
     return x
 
 
-def render(texture: np.ndarray, t: float, size: tuple[int, int], disparity: float, label: int,
-           gain: float = 1.0) -> np.ndarray:
+def render(
+    texture: np.ndarray,
+    t: float,
+    size: tuple[int, int],
+    disparity: float,
+    label: int,
+    gain: float = 1.0,
+) -> np.ndarray:
     """The scene at time ``t`` as seen by one camera (BGR for the video writer)."""
     w, h = size
     x = pan_position(t) + 32 + disparity
@@ -77,11 +85,19 @@ def render(texture: np.ndarray, t: float, size: tuple[int, int], disparity: floa
     return img
 
 
-def write_test_footage(folder: Path, left_count: int = 250, offset: int = 7, clock_ratio: float = 1.0008,
-                       right_drops: tuple[tuple[int, int], ...] = ((60, 1), (131, 2), (197, 1)),
-                       left_drops: tuple[tuple[int, int], ...] = (), size: tuple[int, int] = (320, 180),
-                       fourcc: str = "MJPG", ext: str = "avi", fps: float = 25.0,
-                       seed: int = 0) -> FootageTruth:
+def write_test_footage(
+    folder: Path,
+    left_count: int = 250,
+    offset: int = 7,
+    clock_ratio: float = 1.0008,
+    right_drops: tuple[tuple[int, int], ...] = ((60, 1), (131, 2), (197, 1)),
+    left_drops: tuple[tuple[int, int], ...] = (),
+    size: tuple[int, int] = (320, 180),
+    fourcc: str = "MJPG",
+    ext: str = "avi",
+    fps: float = 25.0,
+    seed: int = 0,
+) -> FootageTruth:
     """Write ``left.<ext>`` and ``right.<ext>`` into ``folder`` and return the truth.
 
     ``right_drops`` are ``(slot, n)``: ``n`` slots starting at ``slot`` of the right camera are
@@ -97,7 +113,9 @@ def write_test_footage(folder: Path, left_count: int = 250, offset: int = 7, clo
     lw = cv2.VideoWriter(str(left_path), code, fps, size)
     rw = cv2.VideoWriter(str(right_path), code, fps, size)
     assert lw.isOpened() and rw.isOpened(), "this OpenCV cannot write the test footage"
-    left_slots = [s for s in range(left_count + len(dropped_left)) if s not in dropped_left][:left_count]
+    left_slots = [s for s in range(left_count + len(dropped_left)) if s not in dropped_left][
+        :left_count
+    ]
     for i, slot in enumerate(left_slots):
         lw.write(render(texture, float(slot), size, 0.0, i))
     right_slots = [s for s in range(right_count + len(dropped_right)) if s not in dropped_right]
@@ -109,17 +127,27 @@ def write_test_footage(folder: Path, left_count: int = 250, offset: int = 7, clo
         rw.write(render(texture, t, size, 8.0, j, gain=0.93))
         nearest = int(round(t))
         # the left frame exposed nearest in time (left drops shift left indices)
-        right_to_left.append(slot_to_left_index.get(nearest, -10**6))
+        right_to_left.append(slot_to_left_index.get(nearest, -(10**6)))
     lw.release()
     rw.release()
 
     def gaps(slots: list[int]) -> tuple[tuple[int, int], ...]:
-        return tuple((k, slots[k + 1] - slots[k] - 1) for k in range(len(slots) - 1)
-                     if slots[k + 1] - slots[k] > 1)
+        return tuple(
+            (k, slots[k + 1] - slots[k] - 1)
+            for k in range(len(slots) - 1)
+            if slots[k + 1] - slots[k] > 1
+        )
 
-    return FootageTruth(left=left_path, right=right_path, left_count=left_count,
-                        right_to_left=np.asarray(right_to_left), right_drops=gaps(right_slots),
-                        left_drops=gaps(left_slots), offset=offset, clock_ratio=clock_ratio)
+    return FootageTruth(
+        left=left_path,
+        right=right_path,
+        left_count=left_count,
+        right_to_left=np.asarray(right_to_left),
+        right_drops=gaps(right_slots),
+        left_drops=gaps(left_slots),
+        offset=offset,
+        clock_ratio=clock_ratio,
+    )
 
 
 def generator_truth(doc: dict) -> dict[int, int]:
@@ -131,8 +159,9 @@ def generator_truth(doc: dict) -> dict[int, int]:
     return out
 
 
-def generated_case(seed: int, size: tuple[int, int] = (320, 180), frames: int = 300,
-                   moving: bool | None = None):
+def generated_case(
+    seed: int, size: tuple[int, int] = (320, 180), frames: int = 300, moving: bool | None = None
+):
     """A random case of the generator (pipeline/synthetic/footage.py) within the sync targets.
 
     Offset -30..+30 frames, clock drift up to 1 part in 1000 either way, 0-5 drops of
@@ -145,10 +174,18 @@ def generated_case(seed: int, size: tuple[int, int] = (320, 180), frames: int = 
 
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5EC]))
     moving = bool(seed % 2) if moving is None else moving
-    return FootageConfig(image_size=size, duration_s=frames / 25.0, offset_frames=int(rng.integers(-30, 31)),
-                         clock_ratio=float(1.0 + rng.uniform(-1e-3, 1e-3)), drops=int(rng.integers(0, 6)),
-                         left_drops=int(rng.integers(0, 6)), drop_length=(1, 3),
-                         speed_mm_s=1500.0 if moving else 0.0, shake_deg=0.1 * 1920 / size[0], trees=(0, 2))
+    return FootageConfig(
+        image_size=size,
+        duration_s=frames / 25.0,
+        offset_frames=int(rng.integers(-30, 31)),
+        clock_ratio=float(1.0 + rng.uniform(-1e-3, 1e-3)),
+        drops=int(rng.integers(0, 6)),
+        left_drops=int(rng.integers(0, 6)),
+        drop_length=(1, 3),
+        speed_mm_s=1500.0 if moving else 0.0,
+        shake_deg=0.1 * 1920 / size[0],
+        trees=(0, 2),
+    )
 
 
 def write_generated(folder: Path, seed: int, **kwargs) -> dict:

@@ -16,8 +16,12 @@ OWN_MODULES = ("calibration", "detection", "pldm", "speed", "stereo")
 
 
 def _catenary(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "gui.cli", *args], capture_output=True, text=True,
-                          env={**os.environ, **(env or {})})
+    return subprocess.run(
+        [sys.executable, "-m", "gui.cli", *args],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **(env or {})},
+    )
 
 
 def test_bench_list_names_every_module():
@@ -38,9 +42,11 @@ def test_unknown_benchmark_is_a_one_line_error():
 
 
 def test_format_table_groups_sections_and_formats_cells():
-    rows = [{"section": "a", "item": "x", "s": 1.234567, "n": 3},
-            {"section": "b", "skipped": "data absent"},
-            {"section": "a", "item": "y", "s": None, "extra": 0.000123456}]
+    rows = [
+        {"section": "a", "item": "x", "s": 1.234567, "n": 3},
+        {"section": "b", "skipped": "data absent"},
+        {"section": "a", "item": "y", "s": None, "extra": 0.000123456},
+    ]
     lines = format_table(rows).splitlines()
     assert lines[0] == "== a"
     assert lines[1].split() == ["item", "s", "n", "extra"]  # columns in first-seen order
@@ -57,7 +63,12 @@ def test_stereo_module_on_the_repo_middlebury_pairs(test_data, monkeypatch):
     monkeypatch.setattr(module, "PAIRS", ("cones",))
     rows = module.run()
     cones = [r for r in rows if r["pair"] == "cones"]
-    assert [r["matcher"].split()[0] for r in cones] == ["method", "method,", "OpenCV", "OpenCV"]  # sub-pixel, whole
+    assert [r["matcher"].split()[0] for r in cones] == [
+        "method",
+        "method,",
+        "OpenCV",
+        "OpenCV",
+    ]  # sub-pixel, whole
     for r in cones:
         assert 0 < r["bad-2 %"] <= r["bad-1 %"] < 60
         assert r["median s"] > 0 and r["disparities"] == 60
@@ -85,29 +96,44 @@ def test_speed_scaling_verdict():
     assert w * h / (1920 * 1080) == pytest.approx(2.0, rel=1e-3)
     pixels = np.array([1e6, 2e6, 4e6])
     assert module.exponent(pixels, 3e-6 * pixels) == pytest.approx(1.0)
-    assert module.verdict(module.exponent(pixels, 1e-9 * pixels ** 1.5)) == "superlinear"
+    assert module.verdict(module.exponent(pixels, 1e-9 * pixels**1.5)) == "superlinear"
     assert module.verdict(module.exponent(pixels, 0.5 + 0 * pixels)) == "sublinear"
 
 
 def test_speed_targets_one_line_each_met_or_not():
     module = _load(BENCH_DIR / "bench_speed.py")
-    rows = [{"section": module.SECTION, "item": "ratio pipeline / SGBM, CPU time", "mean": 0.8},
-            {"section": module.SECTION, "item": "ratio pipeline / SGBM", "mean": 1.3},
-            {"section": module.SECTION, "item": "depth s", "mean": 0.3},
-            {"section": module.SECTION, "item": "growing s", "mean": 0.05},
-            {"section": module.LINEARITY_SECTION, "time of": "growing", "k in time ~ pixels^k": 1.1},
-            {"section": module.LINEARITY_SECTION, "time of": "merging", "k in time ~ pixels^k": 1.6},
-            {"section": module.LINEARITY_SECTION, "time of": "pipeline total, wall", "k in time ~ pixels^k": 1.4},
-            {"section": module.LINEARITY_SECTION, "time of": "StereoSGBM, CPU (same run)", "k in time ~ pixels^k": 1.0},
-            {"section": module.SCALE_SECTION, "scale": "1x", "peak RSS MiB": 280.0},
-            {"section": module.SCALE_SECTION, "scale": "4K", "peak RSS MiB": 900.0},
-            {"section": module.BATCH_SECTION, "workers": 2, "speed-up vs 1": 1.5, "CPU / wall": 1.9}]
+    rows = [
+        {"section": module.SECTION, "item": "ratio pipeline / SGBM, CPU time", "mean": 0.8},
+        {"section": module.SECTION, "item": "ratio pipeline / SGBM", "mean": 1.3},
+        {"section": module.SECTION, "item": "depth s", "mean": 0.3},
+        {"section": module.SECTION, "item": "growing s", "mean": 0.05},
+        {"section": module.LINEARITY_SECTION, "time of": "growing", "k in time ~ pixels^k": 1.1},
+        {"section": module.LINEARITY_SECTION, "time of": "merging", "k in time ~ pixels^k": 1.6},
+        {
+            "section": module.LINEARITY_SECTION,
+            "time of": "pipeline total, wall",
+            "k in time ~ pixels^k": 1.4,
+        },
+        {
+            "section": module.LINEARITY_SECTION,
+            "time of": "StereoSGBM, CPU (same run)",
+            "k in time ~ pixels^k": 1.0,
+        },
+        {"section": module.SCALE_SECTION, "scale": "1x", "peak RSS MiB": 280.0},
+        {"section": module.SCALE_SECTION, "scale": "4K", "peak RSS MiB": 900.0},
+        {"section": module.BATCH_SECTION, "workers": 2, "speed-up vs 1": 1.5, "CPU / wall": 1.9},
+    ]
     targets = {r["target"]: r for r in module.target_rows(rows, ("depth", "growing"))}
     assert {t: r["verdict"] for t, r in targets.items()} == {
-        "pipeline / SGBM, CPU time": "met", "pipeline / SGBM, wall time": "not met",
-        "slowest stage, wall s at 1080p": "not met", "k of growing (time ~ pixels^k)": "met",
-        "k of merging (time ~ pixels^k)": "not met", "peak RSS at 1080p, MiB": "met", "peak RSS at 4K, MiB": "",
-        "2 workers over 1 on a batch, speed-up": "not met"}
+        "pipeline / SGBM, CPU time": "met",
+        "pipeline / SGBM, wall time": "not met",
+        "slowest stage, wall s at 1080p": "not met",
+        "k of growing (time ~ pixels^k)": "met",
+        "k of merging (time ~ pixels^k)": "not met",
+        "peak RSS at 1080p, MiB": "met",
+        "peak RSS at 4K, MiB": "",
+        "2 workers over 1 on a batch, speed-up": "not met",
+    }
     assert targets["slowest stage, wall s at 1080p"]["measured"] == 0.3
     assert "depth" in targets["slowest stage, wall s at 1080p"]["note"]
     assert "1.90 CPU s per wall s" in targets["2 workers over 1 on a batch, speed-up"]["note"]
@@ -115,7 +141,9 @@ def test_speed_targets_one_line_each_met_or_not():
 
 def test_bench_command_writes_the_rows_as_json(tmp_path):
     out = tmp_path / "bench.json"
-    done = _catenary("bench", "--only", "stereo", "--out", str(out), env={"CATENARY_BENCH_REPEATS": "1"})
+    done = _catenary(
+        "bench", "--only", "stereo", "--out", str(out), env={"CATENARY_BENCH_REPEATS": "1"}
+    )
     assert done.returncode == 0, done.stderr
     doc = json.loads(out.read_text())
     assert doc["format"] == "catenary.bench" and doc["version"] == 1
@@ -130,9 +158,14 @@ def test_a_failing_module_becomes_a_row_and_the_others_still_run(tmp_path, monke
     from gui.commands import bench
 
     (tmp_path / "bench_broken.py").write_text("def run():\n    raise RuntimeError('boom')\n")
-    (tmp_path / "bench_fine.py").write_text("def run():\n    return [{'section': 'fine', 'value': 1.0}]\n")
+    (tmp_path / "bench_fine.py").write_text(
+        "def run():\n    return [{'section': 'fine', 'value': 1.0}]\n"
+    )
     monkeypatch.setattr(bench, "BENCH_DIR", tmp_path)
     out = tmp_path / "rows.json"
     assert bench.run(argparse.Namespace(list=False, only=None, out=out)) == 0
     rows = json.loads(out.read_text())["rows"]
-    assert rows == [{"section": "broken", "failed": "RuntimeError: boom"}, {"section": "fine", "value": 1.0}]
+    assert rows == [
+        {"section": "broken", "failed": "RuntimeError: boom"},
+        {"section": "fine", "value": 1.0},
+    ]

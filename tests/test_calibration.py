@@ -36,7 +36,9 @@ def subset_calibration(subset_folder) -> StereoCalibration:
 
 @pytest.fixture(scope="module")
 def author(subset_folder) -> StereoCalibration:
-    return load_calibration(subset_folder / "intrinsics.yml", subset_folder / "extrinsics.yml", image_size=AUTHOR_SIZE)
+    return load_calibration(
+        subset_folder / "intrinsics.yml", subset_folder / "extrinsics.yml", image_size=AUTHOR_SIZE
+    )
 
 
 def _check_quality(calib: StereoCalibration, author: StereoCalibration, pairs: int) -> None:
@@ -47,7 +49,12 @@ def _check_quality(calib: StereoCalibration, author: StereoCalibration, pairs: i
     for K in (calib.K1, calib.K2):
         for axis in (0, 1):
             assert abs(K[axis, axis] / author.K1[axis, axis] - 1) < 0.03, (K, author.K1)
-    assert len(calib.pair_errors) == len(calib.left_view_errors) == len(calib.pair_epipolar_errors) == pairs
+    assert (
+        len(calib.pair_errors)
+        == len(calib.left_view_errors)
+        == len(calib.pair_epipolar_errors)
+        == pairs
+    )
     assert max(calib.pair_errors) < 0.6
     assert calib.common_roi == intersect_rois(calib.roi1, calib.roi2)
     assert calib.common_roi[2] > 0.8 * AUTHOR_SIZE[0] and calib.common_roi[3] > 0.8 * AUTHOR_SIZE[1]
@@ -65,11 +72,15 @@ def test_subset_of_real_boards_meets_the_quality_bars(subset_calibration, author
 def test_all_25_real_pairs(shared_data):
     folder = shared_data / "stereo-calibration"
     ids = [f"{i:02d}" for i in range(1, 26)]
-    author = load_calibration(folder / "intrinsics.yml", folder / "extrinsics.yml", image_size=AUTHOR_SIZE)
+    author = load_calibration(
+        folder / "intrinsics.yml", folder / "extrinsics.yml", image_size=AUTHOR_SIZE
+    )
     calib = calibrate(*_pairs(folder, ids), BOARD)
     _check_quality(calib, author, 25)
     # The author's rig: same baseline direction; T in squares vs mm differ by the square size only.
-    cos = float(calib.T.ravel() @ author.T.ravel()) / (np.linalg.norm(calib.T) * np.linalg.norm(author.T))
+    cos = float(calib.T.ravel() @ author.T.ravel()) / (
+        np.linalg.norm(calib.T) * np.linalg.norm(author.T)
+    )
     assert cos > 0.999
 
 
@@ -85,11 +96,17 @@ def test_stereo_rms_is_recomputed_with_the_full_distortion_model(subset_calibrat
     c = subset_calibration
     obj = BOARD.object_points()
     grey = cv2.imread(str(subset_folder / "left02.jpg"), cv2.IMREAD_GRAYSCALE)
-    found, corners = cv2.findChessboardCorners(grey, BOARD.pattern_size,
-                                               flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    found, corners = cv2.findChessboardCorners(
+        grey, BOARD.pattern_size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    )
     assert found
-    corners = cv2.cornerSubPix(grey, corners.reshape(-1, 1, 2), (11, 11), (-1, -1),
-                               (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)).reshape(-1, 2)
+    corners = cv2.cornerSubPix(
+        grey,
+        corners.reshape(-1, 1, 2),
+        (11, 11),
+        (-1, -1),
+        (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3),
+    ).reshape(-1, 2)
     ok, rvec, tvec = cv2.solvePnP(obj, corners, c.K1, c.D1)
     projected = cv2.projectPoints(obj, rvec, tvec, c.K1, c.D1)[0].reshape(-1, 2)
     assert np.sqrt(((projected - corners) ** 2).sum(1).mean()) < 0.3
@@ -115,7 +132,11 @@ def test_board_spec_parse_and_points():
     assert board.pattern_size == (9, 6) and board.square_size == 3.4 and board.unit == "mm"
     points = board.object_points()
     assert points.shape == (54, 3) and points.dtype == np.float32
-    assert np.allclose(points[1], (3.4, 0, 0)) and np.allclose(points[9], (0, 3.4, 0)) and np.all(points[:, 2] == 0)
+    assert (
+        np.allclose(points[1], (3.4, 0, 0))
+        and np.allclose(points[9], (0, 3.4, 0))
+        and np.all(points[:, 2] == 0)
+    )
     for bad in ("9", "9x", "0x6", "ninexsix"):
         with pytest.raises(ParameterError):
             BoardSpec.parse(bad)
@@ -131,9 +152,27 @@ def test_save_load_round_trip(subset_calibration, tmp_path):
     loaded = load_calibration(path)
     for name in ("K1", "D1", "K2", "D2", "R", "T", "E", "F", "R1", "R2", "P1", "P2", "Q"):
         assert np.array_equal(getattr(loaded, name), getattr(subset_calibration, name)), name
-    for name in ("image_size", "roi1", "roi2", "common_roi", "unit", "rms_left", "rms_right", "rms_stereo",
-                 "epipolar_error", "pair_errors", "left_view_errors", "right_view_errors", "pair_epipolar_errors",
-                 "used_pairs", "skipped_pairs", "board_corners", "square_size", "distortion_model", "rectify_alpha"):
+    for name in (
+        "image_size",
+        "roi1",
+        "roi2",
+        "common_roi",
+        "unit",
+        "rms_left",
+        "rms_right",
+        "rms_stereo",
+        "epipolar_error",
+        "pair_errors",
+        "left_view_errors",
+        "right_view_errors",
+        "pair_epipolar_errors",
+        "used_pairs",
+        "skipped_pairs",
+        "board_corners",
+        "square_size",
+        "distortion_model",
+        "rectify_alpha",
+    ):
         assert getattr(loaded, name) == getattr(subset_calibration, name), name
     assert not list(tmp_path.glob(".*.tmp"))
 
@@ -143,12 +182,15 @@ def test_our_file_has_the_stereo_calib_keys(subset_calibration, tmp_path):
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     for key in ("M1", "D1", "M2", "D2", "R", "T", "R1", "R2", "P1", "P2", "Q"):
         assert fs.getNode(key).mat() is not None, key
-    assert fs.getNode("format").string() == "catenary.calibration" and fs.getNode("version").real() == 1
+    assert (
+        fs.getNode("format").string() == "catenary.calibration"
+        and fs.getNode("version").real() == 1
+    )
     assert np.allclose(fs.getNode("M1").mat(), subset_calibration.K1)
 
 
 def test_unknown_keys_are_kept(subset_calibration, tmp_path):
-    text = calibration_yaml(subset_calibration) + "operator: \"rig A\"\nnotes:\n   lens: \"4 mm\"\n"
+    text = calibration_yaml(subset_calibration) + 'operator: "rig A"\nnotes:\n   lens: "4 mm"\n'
     (tmp_path / "a.yml").write_text(text)
     loaded = load_calibration(tmp_path / "a.yml")
     assert loaded.extra == {"operator": "rig A", "notes": {"lens": "4 mm"}}
@@ -161,8 +203,17 @@ def test_author_files_load_through_the_same_reader(author, subset_folder):
     assert author.D1.shape == (1, 14) and author.P1.shape == (3, 4) and author.Q.shape == (4, 4)
     assert author.focal_px == pytest.approx(457.765239, abs=1e-5)
     # No ROIs in those files: computed from the maps; the author rectified with alpha = 1.
-    rect = cv2.stereoRectify(author.K1, author.D1, author.K2, author.D2, AUTHOR_SIZE, author.R, author.T,
-                             flags=cv2.CALIB_ZERO_DISPARITY, alpha=1)
+    rect = cv2.stereoRectify(
+        author.K1,
+        author.D1,
+        author.K2,
+        author.D2,
+        AUTHOR_SIZE,
+        author.R,
+        author.T,
+        flags=cv2.CALIB_ZERO_DISPARITY,
+        alpha=1,
+    )
     assert np.allclose(rect[4], author.Q, rtol=2e-3, atol=0.5)  # another OpenCV version, same rig
     for ours, opencv in ((author.roi1, rect[5]), (author.roi2, rect[6])):
         assert np.abs(np.subtract(ours, opencv)).max() <= 2
@@ -183,7 +234,11 @@ def test_valid_roi_agrees_with_stereo_rectify(subset_calibration):
 def test_author_intrinsics_alone_names_the_missing_key(subset_folder):
     with pytest.raises(FileFormatError) as err:
         load_calibration(subset_folder / "intrinsics.yml", image_size=AUTHOR_SIZE)
-    assert "'R'" in str(err.value) and "intrinsics.yml" in str(err.value) and "extrinsics" in str(err.value)
+    assert (
+        "'R'" in str(err.value)
+        and "intrinsics.yml" in str(err.value)
+        and "extrinsics" in str(err.value)
+    )
 
 
 def test_author_files_need_an_image_size(subset_folder):
@@ -223,14 +278,26 @@ def test_missing_key_in_the_extrinsics_file_names_that_file(subset_folder, tmp_p
     assert "missing key 'P1'" in str(err.value) and str(path) in str(err.value)
 
 
-@pytest.mark.parametrize("replacement, words", [
-    ("Q: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n " "  data: [ 1., 0., 0., 0., 1., 0., 0., 0., 1. ]\n",
-     ["Q", "4x4", "3x3"]),
-    ("Q: 3\n", ["Q", "opencv-matrix"]),
-    ("Q: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ 1., 2. ]\n", ["Q", "malformed"]),
-    ("Q: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ 1., "
-     "0., 0., 0., 0., 1., 0., 0., 0., 0., 0., .nan, 0., 0., 1., 0. ]\n", ["Q", "non-finite"]),
-])
+@pytest.mark.parametrize(
+    "replacement, words",
+    [
+        (
+            "Q: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n "
+            "  data: [ 1., 0., 0., 0., 1., 0., 0., 0., 1. ]\n",
+            ["Q", "4x4", "3x3"],
+        ),
+        ("Q: 3\n", ["Q", "opencv-matrix"]),
+        (
+            "Q: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ 1., 2. ]\n",
+            ["Q", "malformed"],
+        ),
+        (
+            "Q: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ 1., "
+            "0., 0., 0., 0., 1., 0., 0., 0., 0., 0., .nan, 0., 0., 1., 0. ]\n",
+            ["Q", "non-finite"],
+        ),
+    ],
+)
 def test_malformed_key_is_named(subset_calibration, tmp_path, replacement, words):
     path = tmp_path / "calib.yml"
     path.write_text(_without_key(calibration_yaml(subset_calibration), "Q") + replacement)
@@ -241,13 +308,22 @@ def test_malformed_key_is_named(subset_calibration, tmp_path, replacement, words
         assert word in str(err.value)
 
 
-@pytest.mark.parametrize("content, words", [
-    ("", ["empty"]),
-    ("hello: [1, 2\n", ["not valid OpenCV FileStorage YAML"]),
-    ("just text\n", ["not valid OpenCV FileStorage YAML"]),
-    ('%YAML:1.0\n---\nformat: "something.else"\nversion: 1\n', ["format", "not a calibration file"]),
-    ('%YAML:1.0\n---\nformat: "catenary.calibration"\nversion: 7\n', ["version", "unsupported"]),
-])
+@pytest.mark.parametrize(
+    "content, words",
+    [
+        ("", ["empty"]),
+        ("hello: [1, 2\n", ["not valid OpenCV FileStorage YAML"]),
+        ("just text\n", ["not valid OpenCV FileStorage YAML"]),
+        (
+            '%YAML:1.0\n---\nformat: "something.else"\nversion: 1\n',
+            ["format", "not a calibration file"],
+        ),
+        (
+            '%YAML:1.0\n---\nformat: "catenary.calibration"\nversion: 7\n',
+            ["version", "unsupported"],
+        ),
+    ],
+)
 def test_bad_calibration_files(tmp_path, content, words):
     path = tmp_path / "calib.yml"
     path.write_text(content)
@@ -260,7 +336,10 @@ def test_bad_calibration_files(tmp_path, content, words):
 
 def test_bad_roi_and_binary_and_missing_files(subset_calibration, tmp_path):
     path = tmp_path / "calib.yml"
-    path.write_text(_without_key(calibration_yaml(subset_calibration), "common_roi") + "common_roi: [ 0, 0, 0 ]\n")
+    path.write_text(
+        _without_key(calibration_yaml(subset_calibration), "common_roi")
+        + "common_roi: [ 0, 0, 0 ]\n"
+    )
     with pytest.raises(FileFormatError, match="common_roi.*4 numbers"):
         load_calibration(path)
     path.write_bytes(b"\xff\xd8\xff\xe0binary")
@@ -290,7 +369,11 @@ def test_too_few_pairs_is_a_clear_error(subset_folder, tmp_path):
     with pytest.raises(InputError) as err:
         calibrate(left + [blank], right + [blank], BOARD, min_pairs=6)
     message = str(err.value)
-    assert "only 3 of 4 pairs" in message and "at least 6" in message and "blank.png + blank.png" in message
+    assert (
+        "only 3 of 4 pairs" in message
+        and "at least 6" in message
+        and "blank.png + blank.png" in message
+    )
 
 
 def test_no_board_in_any_pair(subset_folder):
@@ -309,7 +392,9 @@ def test_unreadable_missing_and_mismatched_images(subset_folder, tmp_path):
     with pytest.raises(InputError, match=r"absent\.jpg: no such image file"):
         calibrate([left[0], tmp_path / "absent.jpg"], right, BOARD)
     small = _blank(tmp_path / "small.png", (320, 256))
-    with pytest.raises(InputError, match=r"small\.png: image is 320x256 but .*left02\.jpg is 640x512"):
+    with pytest.raises(
+        InputError, match=r"small\.png: image is 320x256 but .*left02\.jpg is 640x512"
+    ):
         calibrate(left, [small, right[1]], BOARD)
     with pytest.raises(InputError, match="2 left images but 1 right"):
         calibrate(left, right[:1], BOARD)
@@ -320,6 +405,10 @@ def test_unreadable_missing_and_mismatched_images(subset_folder, tmp_path):
 def test_ideal_calibration_file_round_trip(tmp_path):
     ideal = StereoCalibration.ideal((320, 240), 400.0, 120.0, unit="mm")
     loaded = load_calibration(save_calibration(ideal, tmp_path / "ideal.yml"))
-    assert np.array_equal(loaded.Q, ideal.Q) and loaded.common_roi == (0, 0, 320, 240) and loaded.unit == "mm"
+    assert (
+        np.array_equal(loaded.Q, ideal.Q)
+        and loaded.common_roi == (0, 0, 320, 240)
+        and loaded.unit == "mm"
+    )
     assert math.isnan(loaded.square_size) and loaded.used_pairs == ()
     assert loaded.baseline == pytest.approx(120.0)

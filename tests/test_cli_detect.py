@@ -15,13 +15,18 @@ from pipeline.fileio import atomic_write_image, read_image
 from pipeline.outputs import read_lines_json, read_point_cloud
 from pipeline.synthetic import SceneConfig, generate_pair
 
-SMALL = SceneConfig(image_size=(480, 270), focal_px=491.25, line_distance_mm=(800.0, 2500.0),
-                    line_diameter_mm=(9.0, 18.0))
+SMALL = SceneConfig(
+    image_size=(480, 270),
+    focal_px=491.25,
+    line_distance_mm=(800.0, 2500.0),
+    line_diameter_mm=(9.0, 18.0),
+)
 
 
 def catenary(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "gui.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "gui.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd
+    )
 
 
 @pytest.fixture(scope="module")
@@ -38,11 +43,27 @@ def pair_files(tmp_path_factory):
 def test_detect_pair_writes_every_output(pair_files, tmp_path):
     folder, pair = pair_files
     out = tmp_path / "out"
-    done = catenary("detect", folder / "left.png", folder / "right.png", "--calib", folder / "calib.yml",
-                    "--out", out)
+    done = catenary(
+        "detect",
+        folder / "left.png",
+        folder / "right.png",
+        "--calib",
+        folder / "calib.yml",
+        "--out",
+        out,
+    )
     assert done.returncode == 0, done.stderr
-    for name in ("00_preprocessing", "01_edges", "02_components", "03_candidates_2d", "04_disparity",
-                 "05_filtering_3d", "06_merged", "07_grown", "08_depth_overlay"):
+    for name in (
+        "00_preprocessing",
+        "01_edges",
+        "02_components",
+        "03_candidates_2d",
+        "04_disparity",
+        "05_filtering_3d",
+        "06_merged",
+        "07_grown",
+        "08_depth_overlay",
+    ):
         image = read_image(out / f"{name}.png")
         assert image.shape[0] == 270 and image.shape[1] >= 480
     assert read_image(out / "08_depth_overlay.png").shape[1] > 480  # the colour bar
@@ -51,6 +72,7 @@ def test_detect_pair_writes_every_output(pair_files, tmp_path):
     points, colours = read_point_cloud(out / "lines.ply")
     assert len(points) > 100 and colours.shape == points.shape
     from pipeline.disparity_io import read_kitti_png, read_pfm
+
     pfm, kitti = read_pfm(out / "disparity.pfm"), read_kitti_png(out / "disparity_kitti.png")
     assert pfm.shape == (270, 480) and np.nanmax(np.abs(pfm - kitti)[pfm > 0]) <= 0.5 / 256 + 1e-6
     assert 0.3 < np.median(points[:, 2]) < 10.0  # metres
@@ -66,10 +88,26 @@ def test_detect_pair_writes_every_output(pair_files, tmp_path):
 def test_bad_input_is_one_line_and_exit_2(pair_files, tmp_path):
     folder, _ = pair_files
     cases = [
-        ("detect", folder / "left.png", tmp_path / "missing.png", "--calib", folder / "calib.yml", "--out", tmp_path),
+        (
+            "detect",
+            folder / "left.png",
+            tmp_path / "missing.png",
+            "--calib",
+            folder / "calib.yml",
+            "--out",
+            tmp_path,
+        ),
         ("detect", folder / "left.png", "--calib", folder / "calib.yml", "--out", tmp_path),
         ("detect", folder / "left.png", folder / "right.png", "--out", tmp_path),
-        ("detect", folder / "left.png", folder / "right.png", "--calib", folder / "left.png", "--out", tmp_path),
+        (
+            "detect",
+            folder / "left.png",
+            folder / "right.png",
+            "--calib",
+            folder / "left.png",
+            "--out",
+            tmp_path,
+        ),
         ("detect", "--mono", tmp_path / "missing.png", "--out", tmp_path),
         ("detect", "--mono", "--images", tmp_path / "nothing", "--out", tmp_path),
         ("detect", "--project", tmp_path / "no-project", "--all"),
@@ -77,13 +115,25 @@ def test_bad_input_is_one_line_and_exit_2(pair_files, tmp_path):
     ]
     half = read_image(folder / "right.png")[:, :200]
     atomic_write_image(tmp_path / "half.png", half)
-    cases.append(("detect", folder / "left.png", tmp_path / "half.png", "--calib", folder / "calib.yml",
-                  "--out", tmp_path / "o"))
+    cases.append(
+        (
+            "detect",
+            folder / "left.png",
+            tmp_path / "half.png",
+            "--calib",
+            folder / "calib.yml",
+            "--out",
+            tmp_path / "o",
+        )
+    )
     for args in cases:
         done = catenary(*args)
         assert done.returncode == 2, (args, done.stdout, done.stderr)
         lines = done.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("catenary detect: error:"), (args, done.stderr)
+        assert len(lines) == 1 and lines[0].startswith("catenary detect: error:"), (
+            args,
+            done.stderr,
+        )
         assert "Traceback" not in done.stderr
     assert "half.png" in done.stderr and "480x270" in done.stderr
 
@@ -101,7 +151,9 @@ def test_detect_mono_image_and_folder(pair_files, tmp_path):
     assert ids.dtype == np.uint16 and ids.shape == (270, 480) and ids.max() >= 1
     doc = read_lines_json(tmp_path / "one" / "a_lines.json")
     assert not doc["stereo"] and len(doc["lines"]) == ids.max()
-    done = catenary("detect", "--mono", "--images", images, "--out", tmp_path / "many", "--workers", "2")
+    done = catenary(
+        "detect", "--mono", "--images", images, "--out", tmp_path / "many", "--workers", "2"
+    )
     assert done.returncode == 0, done.stderr
     for name in ("a", "b"):
         for suffix in ("_lines.png", "_lines.json", "_overlay.png"):
@@ -118,11 +170,15 @@ def test_detect_project_all(tmp_path):
     project = create_project(tmp_path / "proj", "cli-test", pairs[0].calibration)
     for k, pair in enumerate(pairs):
         project = project.add_pair(f"pair_{k:03d}", pair.left_rgb, pair.right_rgb)
-    done = catenary("detect", "--project", project.folder, "--all", "--run", "first", "--workers", "2")
+    done = catenary(
+        "detect", "--project", project.folder, "--all", "--run", "first", "--workers", "2"
+    )
     assert done.returncode == 0, done.stderr
     run_folder = project.folder / "runs" / "first"
     for pid in ("pair_000", "pair_001"):
-        assert (run_folder / pid / "lines.json").is_file() and (run_folder / pid / "08_depth_overlay.png").is_file()
+        assert (run_folder / pid / "lines.json").is_file() and (
+            run_folder / pid / "08_depth_overlay.png"
+        ).is_file()
         assert (run_folder / pid / "lines.ply").is_file()
     record = open_project_run(open_project(project.folder), "first")
     assert set(record.done()) == {"pair_000", "pair_001"}

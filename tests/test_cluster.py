@@ -15,8 +15,12 @@ from pipeline.errors import Cancelled, InputError
 from pipeline.progress import CancelToken
 from pipeline.synthetic import SceneConfig, generate_pair
 
-TINY = SceneConfig(image_size=(320, 180), focal_px=327.5, line_distance_mm=(800.0, 2500.0),
-                   line_diameter_mm=(9.0, 18.0))
+TINY = SceneConfig(
+    image_size=(320, 180),
+    focal_px=327.5,
+    line_distance_mm=(800.0, 2500.0),
+    line_diameter_mm=(9.0, 18.0),
+)
 SEEDS = (5, 6, 7, 8)
 
 
@@ -49,13 +53,16 @@ def _statuses(run_folder: Path) -> list:
 
 
 # ---------------------------------------------------------------------- options (no cluster needed)
-@pytest.mark.parametrize("args, message", [
-    (("--scheduler", "my-host"), "give the Dask scheduler's address"),
-    (("--cluster", "local:0"), "local:N with N worker processes in 1..64"),
-    (("--cluster", "remote:2"), "local:N"),
-    (("--cluster", "local:2", "--workers", "2"), "--workers is for local worker processes"),
-    (("--cluster", "local:2", "--scheduler", "tcp://h:8786"), "not both"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (("--scheduler", "my-host"), "give the Dask scheduler's address"),
+        (("--cluster", "local:0"), "local:N with N worker processes in 1..64"),
+        (("--cluster", "remote:2"), "local:N"),
+        (("--cluster", "local:2", "--workers", "2"), "--workers is for local worker processes"),
+        (("--cluster", "local:2", "--scheduler", "tcp://h:8786"), "not both"),
+    ],
+)
 def test_bad_cluster_options_are_one_line_and_exit_2(cli, tmp_path, args, message):
     project = _project(tmp_path / "proj", SEEDS[:1])
     done = cli("detect", "--project", project.folder, "--all", *args)
@@ -64,8 +71,9 @@ def test_bad_cluster_options_are_one_line_and_exit_2(cli, tmp_path, args, messag
 
 
 def test_cluster_options_need_a_project(cli, tmp_path):
-    done = cli("detect", "--mono", tmp_path / "x.png", "--out", tmp_path / "out",
-               "--cluster", "local:2")
+    done = cli(
+        "detect", "--mono", tmp_path / "x.png", "--out", tmp_path / "out", "--cluster", "local:2"
+    )
     assert done.returncode == 2 and "give --project DIR" in done.stderr
 
 
@@ -109,9 +117,13 @@ def cluster():
     distributed = pytest.importorskip("distributed")
     import logging
 
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address="127.0.0.1:0",
-                                  silence_logs=logging.ERROR) as local:
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address="127.0.0.1:0",
+        silence_logs=logging.ERROR,
+    ) as local:
         yield local
 
 
@@ -125,8 +137,9 @@ def _fresh(project, name):
 def test_cluster_run_records_what_a_local_run_records(cli, serial_run):
     """`detect --project --cluster local:2`: the same run.json statuses, byte-identical records."""
     project, serial = serial_run
-    done = cli("detect", "--project", project.folder, "--all", "--run", "dask",
-               "--cluster", "local:2")
+    done = cli(
+        "detect", "--project", project.folder, "--all", "--run", "dask", "--cluster", "local:2"
+    )
     assert done.returncode == 1, done.stderr  # the corrupt pair failed, as in the serial run
     assert "2 Dask worker(s) at tcp://" in done.stdout
     folder = project.folder / "runs" / "dask"
@@ -165,11 +178,17 @@ def test_a_worker_killed_mid_run_has_its_pairs_retried(serial_run, cluster):
     with DaskExecutor(address=cluster.scheduler_address) as executor:
         client = executor.client
         out: dict = {}
-        runner = threading.Thread(target=lambda: out.update(
-            record=run_project_parallel(fresh, "killed", executor=executor)))
+        runner = threading.Thread(
+            target=lambda: out.update(
+                record=run_project_parallel(fresh, "killed", executor=executor)
+            )
+        )
         runner.start()
-        busy = _wait(lambda: len(_busy_workers(client)) == 2 and _busy_workers(client), 120,
-                     "both workers busy")
+        busy = _wait(
+            lambda: len(_busy_workers(client)) == 2 and _busy_workers(client),
+            120,
+            "both workers busy",
+        )
         victim = min(busy)
         pid = client.run(os.getpid, workers=[victim])[victim]
         os.kill(pid, signal.SIGKILL)
@@ -233,8 +252,11 @@ def test_training_examples_on_the_cluster_are_the_local_ones(tmp_path, cluster):
     local = collect_project(project)
     with DaskExecutor(address=cluster.scheduler_address) as executor:
         remote = collect_project(project, executor=executor)
-    assert [e.image_id for e in remote] == [e.image_id for e in local] == [
-        "gui-synthetic/pair_000", "gui-synthetic/pair_001"]
+    assert (
+        [e.image_id for e in remote]
+        == [e.image_id for e in local]
+        == ["gui-synthetic/pair_000", "gui-synthetic/pair_001"]
+    )
     for a, b in zip(local, remote, strict=True):
         assert a.true_lines == b.true_lines and set(a.features) == set(b.features) == {"2D", "3D"}
         for kind in a.features:
@@ -250,8 +272,9 @@ def test_evaluate_on_the_cluster_scores_what_a_local_evaluate_scores(cli, tmp_pa
 
     project = synthetic_project(tmp_path / "proj", seeds=(2, 3), size=(320, 240))
     local = cli("evaluate", project.folder, "--run", "here")
-    remote = cli("evaluate", project.folder, "--run", "there",
-                 "--scheduler", cluster.scheduler_address)
+    remote = cli(
+        "evaluate", project.folder, "--run", "there", "--scheduler", cluster.scheduler_address
+    )
     assert local.returncode == remote.returncode == 0, remote.stderr
     table = local.stdout.split("report:")[0].splitlines()
     assert "stage" in table[1] and len(table) > 3

@@ -15,9 +15,13 @@ pytestmark = pytest.mark.gui
 @pytest.fixture
 def window(qtbot, tmp_path, monkeypatch):
     calls = []
-    monkeypatch.setattr(QtWidgets.QMessageBox, "critical",
-                        lambda parent, title, text, *a, **kw: calls.append((title, text))
-                        or QtWidgets.QMessageBox.StandardButton.Ok)
+    monkeypatch.setattr(
+        QtWidgets.QMessageBox,
+        "critical",
+        lambda parent, title, text, *a, **kw: (
+            calls.append((title, text)) or QtWidgets.QMessageBox.StandardButton.Ok
+        ),
+    )
     window = shown_main_window(qtbot, tmp_path, (1400, 900))
     window.dialogs = calls
     yield window
@@ -33,6 +37,7 @@ def _answer(monkeypatch, text: str):
         dialog.field.setText(text)
         dialog.accept()
         return dialog.result()
+
     monkeypatch.setattr(ClusterDialog, "exec", exec_)
 
 

@@ -32,9 +32,17 @@ from pipeline.progress import CancelToken
 def pair_for(left, right, calibration):
     """A PreprocessedPair of already rectified views (enhancement is not used by depth)."""
     zeros = np.zeros(left.shape[:2], np.float32)
-    return PreprocessedPair(left_rgb=left, right_rgb=right, left_enhanced=zeros, right_enhanced=zeros,
-                            Q=calibration.Q, focal_px=calibration.focal_px, baseline=calibration.baseline,
-                            unit=calibration.unit, crop_offset=(0, 0))
+    return PreprocessedPair(
+        left_rgb=left,
+        right_rgb=right,
+        left_enhanced=zeros,
+        right_enhanced=zeros,
+        Q=calibration.Q,
+        focal_px=calibration.focal_px,
+        baseline=calibration.baseline,
+        unit=calibration.unit,
+        crop_offset=(0, 0),
+    )
 
 
 def middlebury(test_data, name):
@@ -61,7 +69,12 @@ def estimates(test_data):
     for name in ("teddy", "cones"):
         pair, truth, mask, max_disp = middlebury(test_data, name)
         for matcher in ("variable_window_sad", "sgbm"):
-            out[name, matcher] = (estimate_depth(pair, Parameters(matcher=matcher)), truth, mask, max_disp)
+            out[name, matcher] = (
+                estimate_depth(pair, Parameters(matcher=matcher)),
+                truth,
+                mask,
+                max_disp,
+            )
     return out
 
 
@@ -95,7 +108,9 @@ def test_windows_grow_for_pixels_that_fail(estimates):
     assert set(np.unique(est.window)) <= {3, 5, 7, 9}
     assert est.valid_fraction[0] > est.valid_fraction[1] > 0  # most pass with 3x3, some need 5x5
     assert np.isclose(sum(est.valid_fraction), est.valid.mean())
-    assert (est.window[est.valid] == 3).mean() == pytest.approx(est.valid_fraction[0] / est.valid.mean())
+    assert (est.window[est.valid] == 3).mean() == pytest.approx(
+        est.valid_fraction[0] / est.valid.mean()
+    )
 
 
 def test_sad_maps_equal_an_argmin_over_a_cost_volume(test_data):
@@ -103,7 +118,10 @@ def test_sad_maps_equal_an_argmin_over_a_cost_volume(test_data):
     right = read_image(test_data / "middlebury" / "cones" / "imR.png")[100:180, 40:260]
     h, w = left.shape[:2]
     dmax, windows = 40, (3, 5, 9)
-    planes = [[np.ascontiguousarray(img[..., c], dtype=np.uint16) for c in range(3)] for img in (left, right)]
+    planes = [
+        [np.ascontiguousarray(img[..., c], dtype=np.uint16) for c in range(3)]
+        for img in (left, right)
+    ]
     top = match_strip(planes[0], planes[1], 0, 37, dmax, windows, 64, subpixel="parabola")
     bottom = match_strip(planes[0], planes[1], 37, h, dmax, windows, 64, subpixel="parabola")
     lf, rf = left.astype(np.int64), right.astype(np.int64)
@@ -111,16 +129,20 @@ def test_sad_maps_equal_an_argmin_over_a_cost_volume(test_data):
         vol_l = np.full((dmax + 1, h, w), np.inf)
         vol_r = np.full((dmax + 1, h, w), np.inf)
         for d in range(dmax + 1):
-            cost = np.abs(lf[:, d:] - rf[:, :w - d]).sum(axis=2).astype(np.float64)  # eq. 49
-            total = cv2.boxFilter(cost, -1, (size, size), normalize=False, borderType=cv2.BORDER_REFLECT_101)
+            cost = np.abs(lf[:, d:] - rf[:, : w - d]).sum(axis=2).astype(np.float64)  # eq. 49
+            total = cv2.boxFilter(
+                cost, -1, (size, size), normalize=False, borderType=cv2.BORDER_REFLECT_101
+            )
             vol_l[d][:, d:] = total  # eq. 50
-            vol_r[d][:, :w - d] = total  # eq. 51
+            vol_r[d][:, : w - d] = total  # eq. 51
         assert np.array_equal(np.vstack([top[i][0], bottom[i][0]]), vol_l.argmin(axis=0))
         assert np.array_equal(np.vstack([top[i][1], bottom[i][1]]), vol_r.argmin(axis=0))
         # the sub-pixel offset comes from the volume's costs around the left winner
         best = vol_l.argmin(axis=0)
         rows, cols = np.indices(best.shape)
-        inner = (best > 0) & (best < dmax) & np.isfinite(vol_l[np.minimum(best + 1, dmax), rows, cols])
+        inner = (
+            (best > 0) & (best < dmax) & np.isfinite(vol_l[np.minimum(best + 1, dmax), rows, cols])
+        )
         lo = np.where(inner, vol_l[np.maximum(best - 1, 0), rows, cols], 65535)
         hi = np.where(inner, vol_l[np.minimum(best + 1, dmax), rows, cols], 65535)
         expected = subpixel_offset(lo, vol_l[best, rows, cols], hi, "parabola")
@@ -137,7 +159,9 @@ def test_left_right_check_and_window_choice():
     second_l = np.array([[3, 1, 2, 4, 4]], np.uint8)
     second_r = np.array([[2, 1, 1, 0, 0]], np.uint8)
     offsets = np.zeros(dl.shape, np.float32), np.full(dl.shape, 0.25, np.float32)
-    d, ok, size, new = combine_windows([(dl, dr, offsets[0]), (second_l, second_r, offsets[1])], (3, 5))
+    d, ok, size, new = combine_windows(
+        [(dl, dr, offsets[0]), (second_l, second_r, offsets[1])], (3, 5)
+    )
     # the second window retries x=1, 2, 4: only x=2 passes (second_r[0] = 2); x=1 and x=4 keep its
     # disparity
     assert d.tolist() == [[0, 1.25, 2.25, 2, 4.25]]
@@ -154,7 +178,9 @@ def test_max_disparity_from_rig_nearest_distance_and_units():
     cal = StereoCalibration.ideal((100, 80), 1000.0, 30.0, unit="mm")
     assert max_disparity_for(cal.Q, "mm", 10.0, 100) == 99  # capped by the width
     with pytest.raises(InputError, match="unit"):
-        max_disparity_for(StereoCalibration.ideal((64, 48), 500.0, 1.0, unit="unit").Q, "unit", 50.0, 64)
+        max_disparity_for(
+            StereoCalibration.ideal((64, 48), 500.0, 1.0, unit="unit").Q, "unit", 50.0, 64
+        )
 
 
 def test_world_points_follow_eq_53():
@@ -166,14 +192,21 @@ def test_world_points_follow_eq_53():
     assert xyz.shape == (48, 64, 3) and xyz.dtype == np.float32
     assert np.allclose(xyz[5:, :, 2], 500.0 * 30.0 / 10.0)
     u, v = 40, 30
-    assert np.allclose(xyz[v, u], [(u + cal.Q[0, 3]) * 1500.0 / 500.0, (v + cal.Q[1, 3]) * 1500.0 / 500.0, 1500.0],
-                       rtol=1e-5)
+    assert np.allclose(
+        xyz[v, u],
+        [(u + cal.Q[0, 3]) * 1500.0 / 500.0, (v + cal.Q[1, 3]) * 1500.0 / 500.0, 1500.0],
+        rtol=1e-5,
+    )
     assert np.isnan(xyz[0, 0]).all() and np.isnan(xyz[0, 1]).all()
 
 
 def test_shifted_texture_gives_its_disparity_and_depth():
     rng = np.random.default_rng(3)
-    texture = cv2.resize(rng.integers(0, 256, (40, 60, 3), dtype=np.uint8), (240, 160), interpolation=cv2.INTER_NEAREST)
+    texture = cv2.resize(
+        rng.integers(0, 256, (40, 60, 3), dtype=np.uint8),
+        (240, 160),
+        interpolation=cv2.INTER_NEAREST,
+    )
     left, right = texture[:, 0:200].copy(), texture[:, 12:212].copy()  # left x sees right x - 12
     cal = StereoCalibration.ideal((200, 160), 400.0, 30.0, unit="mm")
     est = estimate_depth(pair_for(left, right, cal), Parameters(min_working_distance=50.0))
@@ -239,11 +272,11 @@ def textured_pair(shift: float, size=(200, 260), seed=5):
     rng = np.random.default_rng(seed)
     h, w = size
     texture = cv2.GaussianBlur(rng.uniform(0, 255, (h, w + 40, 3)).astype(np.float32), (0, 0), 1.5)
-    left = texture[:, 20:20 + w]
+    left = texture[:, 20 : 20 + w]
     shifted = np.float32([[1, 0, -shift], [0, 1, 0]])
     moved = cv2.warpAffine(texture, shifted, (w + 40, h), flags=cv2.INTER_CUBIC)
     as_u8 = lambda a: np.clip(a, 0, 255).round().astype(np.uint8)  # noqa: E731
-    return as_u8(left), as_u8(moved[:, 20:20 + w])
+    return as_u8(left), as_u8(moved[:, 20 : 20 + w])
 
 
 @pytest.mark.parametrize("shift", [3.25, 5.5, 7.8, 10.4])
@@ -253,10 +286,14 @@ def test_subpixel_recovers_a_fractional_shift(shift):
     pair = pair_for(left, right, StereoCalibration.ideal((w, h), 1000.0, 8.0, unit="mm"))  # dmax 16
     inner = (slice(10, -10), slice(30, -10))
     whole = estimate_depth(pair, Parameters(subpixel="none")).disparity[inner]
-    assert np.median(np.abs(whole - shift)) >= min(shift % 1, 1 - shift % 1) - 1e-6  # whole pixels only
+    assert (
+        np.median(np.abs(whole - shift)) >= min(shift % 1, 1 - shift % 1) - 1e-6
+    )  # whole pixels only
     errors = {}
     for fit in ("equiangular", "parabola"):
-        errors[fit] = np.abs(estimate_depth(pair, Parameters(subpixel=fit)).disparity[inner] - shift)
+        errors[fit] = np.abs(
+            estimate_depth(pair, Parameters(subpixel=fit)).disparity[inner] - shift
+        )
         assert np.median(errors[fit]) < 0.1, fit
         assert np.percentile(errors[fit], 90) < 0.15, fit
     # OpenCV StereoSGBM refines to 1/16 px on its own, but its estimates lock towards whole pixels

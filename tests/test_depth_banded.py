@@ -25,13 +25,22 @@ def _dense(left, right, dmax, windows, passes, subpixel):
     return _variable_window_sad(left, right, dmax, windows, passes, None, None, subpixel=subpixel)
 
 
-@pytest.mark.parametrize("subpixel,passes,windows", [("equiangular", 5, (3, 5, 7, 9)), ("parabola", 2, (3, 7)),
-                                                     ("none", 0, (5,)), ("none", 5, (3, 5, 7, 9))])
+@pytest.mark.parametrize(
+    "subpixel,passes,windows",
+    [
+        ("equiangular", 5, (3, 5, 7, 9)),
+        ("parabola", 2, (3, 7)),
+        ("none", 0, (5,)),
+        ("none", 5, (3, 5, 7, 9)),
+    ],
+)
 def test_every_tile_equals_the_dense_map(generated, subpixel, passes, windows):
     left, right = generated.left_rgb, generated.right_rgb
     dmax = 23
     dense_d, dense_ok, dense_size, _ = _dense(left, right, dmax, windows, passes, subpixel)
-    maps = DepthMaps(left.shape[:2], _SadSolver(left, right, dmax, windows, passes, subpixel), tile=(20, 48))
+    maps = DepthMaps(
+        left.shape[:2], _SadSolver(left, right, dmax, windows, passes, subpixel), tile=(20, 48)
+    )
     ny, nx = maps.done.shape
     assert ny * nx > 60
     for ty in range(ny):  # one tile at a time, each from the views alone
@@ -52,9 +61,17 @@ def test_reading_a_few_pixels_computes_their_tiles_only(generated):
 
     c = generated.calibration
     zeros = np.zeros(generated.left_rgb.shape[:2], np.float32)
-    pre = PreprocessedPair(left_rgb=generated.left_rgb, right_rgb=generated.right_rgb, left_enhanced=zeros,
-                           right_enhanced=zeros, Q=c.Q, focal_px=c.focal_px, baseline=c.baseline, unit=c.unit,
-                           crop_offset=(0, 0))
+    pre = PreprocessedPair(
+        left_rgb=generated.left_rgb,
+        right_rgb=generated.right_rgb,
+        left_enhanced=zeros,
+        right_enhanced=zeros,
+        Q=c.Q,
+        focal_px=c.focal_px,
+        baseline=c.baseline,
+        unit=c.unit,
+        crop_offset=(0, 0),
+    )
     lazy, dense = estimate_depth(pre, params), estimate_depth(pre, params)
     rows, cols = np.array([0, 5, 130, 269, 269]), np.array([0, 479, 240, 3, 479])
     values = lazy.disparity_map[rows, cols]
@@ -70,13 +87,16 @@ def test_reading_a_few_pixels_computes_their_tiles_only(generated):
     around = lazy.disparity_map.around(pts)
     np.testing.assert_array_equal(around[199:202, 9:12], dense.disparity[199:202, 9:12])
     th, tw = lazy.maps.tile
-    assert np.isnan(lazy.maps.disparity[~lazy.maps.done.repeat(th, 0).repeat(tw, 1)[:270, :480]]).all()
+    assert np.isnan(
+        lazy.maps.disparity[~lazy.maps.done.repeat(th, 0).repeat(tw, 1)[:270, :480]]
+    ).all()
     assert lazy.valid_fraction == dense.valid_fraction and lazy.maps.complete
 
 
 @pytest.mark.slow
 def test_the_pipeline_reading_tiles_gives_what_it_gives_on_the_dense_map(monkeypatch, tmp_path):
-    """Every stage's lines and the lines JSON equal those of a run whose depth is matched whole first."""
+    """Every stage's lines and the lines JSON equal those of a run whose depth is matched whole
+    first."""
     import pipeline.run as run_module
     from pipeline.outputs import write_lines_json
 
@@ -84,14 +104,16 @@ def test_the_pipeline_reading_tiles_gives_what_it_gives_on_the_dense_map(monkeyp
 
     def run(dense: bool):
         if dense:
+
             def whole(*args, **kwargs):
                 depth = estimate_depth(*args, **kwargs)
                 depth.maps.ensure_all()
                 return depth
 
             monkeypatch.setattr(run_module, "estimate_depth", whole)
-        result = run_module.run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(),
-                                         rectified=True)
+        result = run_module.run_pipeline(
+            pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True
+        )
         path = write_lines_json(tmp_path / f"{dense}.json", result.lines, (640, 360), stereo=True)
         return result, path.read_bytes()
 
@@ -101,6 +123,8 @@ def test_the_pipeline_reading_tiles_gives_what_it_gives_on_the_dense_map(monkeyp
     assert dense.depth.maps.complete
     assert tiled_json == dense_json and len(tiled.lines) > 0
     for stage, lines in tiled.stage_lines().items():
-        assert [c.pairs.tolist() for c in lines] == [c.pairs.tolist() for c in dense.stage_lines()[stage]], stage
+        assert [c.pairs.tolist() for c in lines] == [
+            c.pairs.tolist() for c in dense.stage_lines()[stage]
+        ], stage
     assert len(tiled.merging.rejections) == len(dense.merging.rejections)
     assert len(tiled.growing.rejections) == len(dense.growing.rejections)

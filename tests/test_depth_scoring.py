@@ -23,8 +23,9 @@ SEED = 1
 @pytest.fixture(scope="module")
 def evaluated(tmp_path_factory):
     folder = write_synthetic_project(tmp_path_factory.mktemp("stereo") / "proj", [SEED], CONFIG)
-    done = subprocess.run([sys.executable, "-m", "gui.cli", "evaluate", str(folder)],
-                          capture_output=True, text=True)
+    done = subprocess.run(
+        [sys.executable, "-m", "gui.cli", "evaluate", str(folder)], capture_output=True, text=True
+    )
     assert done.returncode == 0, done.stderr
     return folder, done.stdout
 
@@ -38,7 +39,9 @@ def _exact_depth_m(pair, line_id: int, points: np.ndarray) -> tuple[np.ndarray, 
     t = np.linspace(0, 1, 9)[:-1]
     xy, z = [], []
     for i in np.flatnonzero(ok[:-1] & ok[1:]):
-        xy.append(line.points_left[i] + t[:, None] * (line.points_left[i + 1] - line.points_left[i]))
+        xy.append(
+            line.points_left[i] + t[:, None] * (line.points_left[i + 1] - line.points_left[i])
+        )
         z.append(line.polyline[i, 2] + t * (line.polyline[i + 1, 2] - line.polyline[i, 2]))
     xy, z = np.concatenate(xy), np.concatenate(z)
     dist = np.linalg.norm(points[:, None, :] - xy[None], axis=2)
@@ -70,8 +73,12 @@ def test_evaluate_lists_depth_error_per_line_equal_to_a_recount(evaluated):
         # depth, so the recount differs from the report by far less than the errors themselves
         assert abs(int(row["points"]) - np.count_nonzero(use)) <= 0.02 * np.count_nonzero(use) + 2
         assert float(row["median |error| m"]) == pytest.approx(np.median(err), rel=0.03, abs=0.002)
-        assert float(row["p90 |error| m"]) == pytest.approx(np.percentile(err, 90), rel=0.03, abs=0.004)
-        assert float(row["median relative"]) == pytest.approx(np.median(err / true[use]), rel=0.03, abs=0.002)
+        assert float(row["p90 |error| m"]) == pytest.approx(
+            np.percentile(err, 90), rel=0.03, abs=0.004
+        )
+        assert float(row["median relative"]) == pytest.approx(
+            np.median(err / true[use]), rel=0.03, abs=0.002
+        )
         checked += 1
     assert checked >= 2
 

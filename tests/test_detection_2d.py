@@ -44,7 +44,7 @@ def test_parabola_fit_recovers_a_rotated_shifted_parabola(seed):
     step = P.parabola_angle_step
     angle = rng.uniform(0, math.pi)
     half = rng.uniform(100, 250)
-    a2 = rng.uniform(40, 80) * rng.choice([-1, 1]) / half ** 2  # 40-80 px of sag over the half length
+    a2 = rng.uniform(40, 80) * rng.choice([-1, 1]) / half**2  # 40-80 px of sag over the half length
     vertex_u = rng.uniform(-0.5, 0.5) * half  # vertex inside the arc, anywhere along it
     truth = BorderFit(angle, (rng.uniform(-50, 50), -2 * a2 * vertex_u, a2), 0.0, (-half, half))
     u = rng.uniform(-half, half, 1000)
@@ -60,32 +60,40 @@ def test_parabola_fit_recovers_a_rotated_shifted_parabola(seed):
     inside = np.abs(back[:, 0]) < half
     assert inside.sum() > half
     assert np.abs(back[inside, 1] - truth.v(back[inside, 0])).max() < 0.5
-    assert fit.mse == pytest.approx(noise ** 2, rel=0.3)
+    assert fit.mse == pytest.approx(noise**2, rel=0.3)
 
 
 def _arc(curvature, angle, length, noise, seed):
     rng = np.random.default_rng(seed)
     t = np.linspace(-length / 2, length / 2, int(length * 1.3))
-    pts = np.stack([t, curvature * t ** 2], 1) @ np.array([[math.cos(angle), math.sin(angle)],
-                                                           [-math.sin(angle), math.cos(angle)]])
+    pts = np.stack([t, curvature * t**2], 1) @ np.array(
+        [[math.cos(angle), math.sin(angle)], [-math.sin(angle), math.cos(angle)]]
+    )
     return pts + rng.normal(0, noise, pts.shape) + 1000
 
 
-@pytest.mark.parametrize("curvature, angle, length, noise", [
-    (0.0004, 0.93, 300, 0.5),  # weakly curved: the best rotation is not the true one
-    (0.0, math.pi / 4, 700, 0.3),  # long and straight, diagonal
-    (0.0, 1.55, 900, 0.3),  # long and straight, near vertical
-    (0.002, 2.8, 400, 0.3),
-    (0.0, 0.2, 60, 2.0),  # short and rough
-])
-def test_fit_keeps_the_rotation_with_the_smallest_least_squares_residual(curvature, angle, length, noise):
+@pytest.mark.parametrize(
+    "curvature, angle, length, noise",
+    [
+        (0.0004, 0.93, 300, 0.5),  # weakly curved: the best rotation is not the true one
+        (0.0, math.pi / 4, 700, 0.3),  # long and straight, diagonal
+        (0.0, 1.55, 900, 0.3),  # long and straight, near vertical
+        (0.002, 2.8, 400, 0.3),
+        (0.0, 0.2, 60, 2.0),  # short and rough
+    ],
+)
+def test_fit_keeps_the_rotation_with_the_smallest_least_squares_residual(
+    curvature, angle, length, noise
+):
     """Against a plain lstsq at every rotation (eq. 40-45)."""
     pts = _arc(curvature, angle, length, noise, 245)
     residuals = []
     for a in np.arange(180) * P.parabola_angle_step:
         c, s = math.cos(a), math.sin(a)
         u, v = pts[:, 0] * c + pts[:, 1] * s, -pts[:, 0] * s + pts[:, 1] * c
-        residuals.append(np.linalg.lstsq(np.stack([np.ones_like(u), u, u * u], 1), v, rcond=None)[1][0])
+        residuals.append(
+            np.linalg.lstsq(np.stack([np.ones_like(u), u, u * u], 1), v, rcond=None)[1][0]
+        )
     fit = fit_rotated_parabola(pts, P.parabola_angle_step)
     assert fit.mse == pytest.approx(min(residuals) / len(pts), rel=1e-6)
     k = round(fit.angle / P.parabola_angle_step)
@@ -185,7 +193,7 @@ def test_border_validation_rejects_rough_and_steep_components():
     rough[np.round(60 + 4 * np.sign(np.sin(x / 3.0))).astype(int), x] = True
     rough = cv2.dilate(rough.astype(np.uint8), np.ones((1, 2), np.uint8)) > 0
     t = np.linspace(-1, 1, 200)
-    steep = curve_edges(np.stack([250 + 60 * t, 120 + 70 * t ** 2], 1))
+    steep = curve_edges(np.stack([250 + 60 * t, 120 + 70 * t**2], 1))
     labels = np.zeros(SHAPE, np.int32)
     labels[rough] = 1
     labels[steep] = 2
@@ -203,7 +211,13 @@ def test_every_component_is_a_candidate_or_a_rejection_with_a_reason():
     rng = np.random.default_rng(2)
     for _ in range(25):
         p = rng.uniform(0, 320, (2, 2)).astype(np.int32)
-        cv2.line(img, tuple(map(int, p[0])), tuple(map(int, p[1])), float(rng.uniform(0, 255)), int(rng.integers(1, 7)))
+        cv2.line(
+            img,
+            tuple(map(int, p[0])),
+            tuple(map(int, p[1])),
+            float(rng.uniform(0, 255)),
+            int(rng.integers(1, 7)),
+        )
     features = extract_features(img, P)
     det = detect_2d(features, P)
     seen = [r.subject_id for r in det.rejections] + list(det.candidate_components)
@@ -235,7 +249,9 @@ def true_positive_rate(candidates, instances, tolerance_px=5, min_on_truth=0.9):
     """Chapter 4: a detection is correct when >= 90 % of its pixels lie on the truth dilated 5 px;
     several detections on one true line count once. Returns (lines found, lines, false
     positives)."""
-    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * tolerance_px + 1, 2 * tolerance_px + 1))
+    disc = cv2.getStructuringElement(
+        cv2.MORPH_ELLIPSE, (2 * tolerance_px + 1, 2 * tolerance_px + 1)
+    )
     ids = [int(i) for i in np.unique(instances) if i]
     bands = {i: cv2.dilate((instances == i).astype(np.uint8), disc) > 0 for i in ids}
     union = np.zeros(instances.shape, bool)
@@ -275,7 +291,9 @@ def test_diagonal_dark_lines_are_found(angle_deg, width):
     """At 45 degrees the normal search reaches only diagonal pixels: offsets 3 and 5 are one step
     apart."""
     h, w = 360, 540
-    img = np.full((h, w), 150, np.float32) + np.random.default_rng(1).normal(0, 6, (h, w)).astype(np.float32)
+    img = np.full((h, w), 150, np.float32) + np.random.default_rng(1).normal(0, 6, (h, w)).astype(
+        np.float32
+    )
     c, s = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
     p0 = (int(w / 2 - 400 * c), int(h / 2 - 400 * s))
     p1 = (int(w / 2 + 400 * c), int(h / 2 + 400 * s))

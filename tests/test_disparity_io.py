@@ -26,7 +26,7 @@ def test_pfm_round_trip_keeps_floats_rows_and_missing(tmp_path):
     assert raw.startswith(b"Pf\n51 37\n-1")  # one channel, width height, little endian
     # PFM stores the bottom row first
     header_end = raw.index(b"\n", raw.index(b"\n", 3) + 1) + 1
-    first_stored = np.frombuffer(raw[header_end:header_end + 4 * 51], "<f4")
+    first_stored = np.frombuffer(raw[header_end : header_end + 4 * 51], "<f4")
     assert np.array_equal(first_stored, d[-1])
     back = read_pfm(path)
     assert back.dtype == np.float32 and back.shape == d.shape
@@ -54,6 +54,7 @@ def test_bad_disparity_files_say_what_is_wrong(tmp_path):
     with pytest.raises(InputError, match="no such"):
         read_pfm(tmp_path / "missing.pfm")
     from pipeline.fileio import atomic_write_image
+
     atomic_write_image(tmp_path / "grey8.png", np.zeros((5, 5), np.uint8))
     with pytest.raises(FileFormatError, match="16-bit"):
         read_kitti_png(tmp_path / "grey8.png")

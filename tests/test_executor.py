@@ -17,8 +17,12 @@ import pytest
 from annotations.executor import BatchUsage, default_workers, run_project_parallel
 from pipeline.synthetic import SceneConfig, generate_pair
 
-SMALL = SceneConfig(image_size=(480, 270), focal_px=491.25, line_distance_mm=(800.0, 2500.0),
-                    line_diameter_mm=(9.0, 18.0))
+SMALL = SceneConfig(
+    image_size=(480, 270),
+    focal_px=491.25,
+    line_distance_mm=(800.0, 2500.0),
+    line_diameter_mm=(9.0, 18.0),
+)
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -66,7 +70,7 @@ def test_parallel_run_records_what_a_serial_run_records(tmp_path):
     assert record.pairs[1].error == serial.pairs[1].error and "pair_001" in record.pairs[1].error
     assert _pair_records(record.folder) == _pair_records(serial.folder)
     assert len(_pair_records(record.folder)) == 2
-    assert usage.wall_s > 0 and usage.cpu_s > 0          # the workers' CPU time is counted once they ended
+    assert usage.wall_s > 0 and usage.cpu_s > 0  # the workers' CPU time is counted once they ended
     # a second call finds both good pairs done and detects nothing
     again = run_project_parallel(open_project(project.folder), "parallel", workers=2)
     assert again.done() == record.done()
@@ -96,8 +100,9 @@ def _alive(pid: int) -> bool:
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads process states from /proc")
 def test_workers_exit_when_their_parent_is_killed():
-    parent = subprocess.Popen([sys.executable, "-c", _PARENT], stdout=subprocess.PIPE, text=True,
-                              cwd=str(REPO))
+    parent = subprocess.Popen(
+        [sys.executable, "-c", _PARENT], stdout=subprocess.PIPE, text=True, cwd=str(REPO)
+    )
     workers: list[int] = []
     try:
         workers = [int(pid) for pid in parent.stdout.readline().split()]

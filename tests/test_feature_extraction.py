@@ -74,14 +74,18 @@ def test_canny_compares_the_same_magnitude_as_the_histogram():
     inner = slice(20, h - 20)
     strong = weak = 0
     for c in columns:
-        peak = mag[inner, c - 3:c + 3].max()
-        found = edges[inner, c - 3:c + 3].any(axis=1).mean()
+        peak = mag[inner, c - 3 : c + 3].max()
+        found = edges[inner, c - 3 : c + 3].any(axis=1).mean()
         if peak > 1.05 * fe.threshold_high:
             strong += 1
-            assert found > 0.95, f"step at x={c} (|grad| {peak:.1f} > high {fe.threshold_high:.1f}) missed"
+            assert found > 0.95, (
+                f"step at x={c} (|grad| {peak:.1f} > high {fe.threshold_high:.1f}) missed"
+            )
         elif peak < 0.95 * fe.threshold_low:
             weak += 1
-            assert found == 0, f"step at x={c} (|grad| {peak:.1f} < low {fe.threshold_low:.1f}) detected"
+            assert found == 0, (
+                f"step at x={c} (|grad| {peak:.1f} < low {fe.threshold_low:.1f}) detected"
+            )
     assert strong >= 2 and weak >= 2
 
 
@@ -118,7 +122,10 @@ def test_direction_cut_splits_a_v_at_its_vertex(arm, opening):
     # each arm is one component
     labels = np.asarray(fe.labels)
     for end in (pts[0], pts[2]):
-        probe = labels[int(round(end[1])) - 3:int(round(end[1])) + 4, int(round(end[0])) - 3:int(round(end[0])) + 4]
+        probe = labels[
+            int(round(end[1])) - 3 : int(round(end[1])) + 4,
+            int(round(end[0])) - 3 : int(round(end[0])) + 4,
+        ]
         assert probe.max() > 0
 
 
@@ -175,7 +182,11 @@ def test_result_is_read_only():
 
 def test_a_flat_image_has_no_edges_and_no_smoothing_is_allowed():
     fe = extract_features(np.full((50, 60), 7.0, np.float32), P)
-    assert fe.threshold_high == 0 and not np.asarray(fe.edge_map_initial).any() and fe.n_components == 0
+    assert (
+        fe.threshold_high == 0
+        and not np.asarray(fe.edge_map_initial).any()
+        and fe.n_components == 0
+    )
     sharp = Parameters(canny_gaussian_sigma=0.0)
     img = np.zeros((60, 80), np.float32)
     img[:, 40:] = 100

@@ -35,8 +35,16 @@ def horizontal_line(cid, y, thickness, x0=50, x1=350):
     fit1 = BorderFit(0.0, (float(y), 0.0, 0.0), 0.0, (float(x0), float(x1)))
     fit2 = BorderFit(0.0, (float(y + thickness), 0.0, 0.0), 0.0, (float(x0), float(x1)))
     pairs = np.column_stack([b1, b2]).astype(float)
-    return LineCandidate(id=cid, border1=b1, border2=b2, fit1=fit1, fit2=fit2, pairs=pairs,
-                         centre=(pairs[:, :2] + pairs[:, 2:]) / 2, thickness_px=np.full(len(xs), float(thickness)))
+    return LineCandidate(
+        id=cid,
+        border1=b1,
+        border2=b2,
+        fit1=fit1,
+        fit2=fit2,
+        pairs=pairs,
+        centre=(pairs[:, :2] + pairs[:, 2:]) / 2,
+        thickness_px=np.full(len(xs), float(thickness)),
+    )
 
 
 def scene(unit="mm"):
@@ -45,13 +53,23 @@ def scene(unit="mm"):
     disparity = np.full((H, W), BACKGROUND_D, np.float32)
     disparity[95:116, :] = LINE_D  # a real 1 cm line 10 px thick at 1 m, rows 100..110
     disparity[195:216, 50:170] = LINE_D  # 40 % of a candidate at 1 m, the rest over the background
-    depth = DepthEstimate.from_arrays(disparity, np.ones((H, W), bool), np.full((H, W), 3, np.uint8), cal.Q,
-                                      max_disparity=60, matcher="test", unit=unit, window_sizes=(3,))
+    depth = DepthEstimate.from_arrays(
+        disparity,
+        np.ones((H, W), bool),
+        np.full((H, W), 3, np.uint8),
+        cal.Q,
+        max_disparity=60,
+        matcher="test",
+        unit=unit,
+        window_sizes=(3,),
+    )
     pre = types.SimpleNamespace(Q=cal.Q, focal_px=cal.focal_px, baseline=cal.baseline, unit=unit)
-    candidates = (horizontal_line(1, 100, 10),  # real line
-                  horizontal_line(2, 150, 10),  # 10 px edge at 6 m: 6 cm thick, expected at <= 2.1 m
-                  horizontal_line(3, 250, 3),  # 3 px at 6 m: 1.8 cm, plausible and kept
-                  horizontal_line(4, 200, 10))  # only 40 % of its pairs at the right depth
+    candidates = (
+        horizontal_line(1, 100, 10),  # real line
+        horizontal_line(2, 150, 10),  # 10 px edge at 6 m: 6 cm thick, expected at <= 2.1 m
+        horizontal_line(3, 250, 3),  # 3 px at 6 m: 1.8 cm, plausible and kept
+        horizontal_line(4, 200, 10),
+    )  # only 40 % of its pairs at the right depth
     return types.SimpleNamespace(candidates=candidates, rejections=()), depth, pre
 
 
@@ -87,7 +105,9 @@ def test_measurements_in_centimetres():
     assert np.allclose(far.upper_threshold_cm, 2.4)  # K = ceil(2 / 0.6) = 4
     assert not far.kept and not far.depth_passed.any() and not far.thickness_passed.any()
     offset = measure_line(detection.candidates[0], depth, pre, Parameters(border_offset=1.25))
-    assert np.allclose(offset.z_upper_cm, 1000 * 2.0 / 8.75 + depth_resolution(1000 * 2.0 / 8.75, 3000.0))
+    assert np.allclose(
+        offset.z_upper_cm, 1000 * 2.0 / 8.75 + depth_resolution(1000 * 2.0 / 8.75, 3000.0)
+    )
     assert np.allclose(offset.z_lower_cm, m.z_lower_cm)  # lower bounds as published
     assert np.allclose(offset.upper_threshold_cm, 2.0 + 1.25 * 0.1)  # above K delta_dist = 2.0
 
@@ -105,18 +125,30 @@ def test_a_far_thin_line_is_kept_despite_its_edge_pixel_offset():
     d_far = F * 3.0 / 1000.0  # 10 m with b = 3 cm
     disparity = depth.disparity.copy()
     disparity[40:80, :] = d_far
-    far = DepthEstimate.from_arrays(disparity, depth.valid, depth.window, pre.Q, max_disparity=60,
-                                     matcher="test", unit="mm", window_sizes=(3,))
-    thin = types.SimpleNamespace(candidates=(horizontal_line(7, 58, 3), detection.candidates[1]), rejections=())
+    far = DepthEstimate.from_arrays(
+        disparity,
+        depth.valid,
+        depth.window,
+        pre.Q,
+        max_disparity=60,
+        matcher="test",
+        unit="mm",
+        window_sizes=(3,),
+    )
+    thin = types.SimpleNamespace(
+        candidates=(horizontal_line(7, 58, 3), detection.candidates[1]), rejections=()
+    )
     literal = filter_3d(thin, far, pre, Parameters(border_offset=0.0))
-    assert [c.id for c in literal.kept] == [] and {r.test for r in literal.rejections if r.subject_id == 7} == {
-        DEPTH_TEST, THICKNESS_TEST}
+    assert [c.id for c in literal.kept] == [] and {
+        r.test for r in literal.rejections if r.subject_id == 7
+    } == {DEPTH_TEST, THICKNESS_TEST}
     result = filter_3d(thin, far, pre, Parameters())
     assert [c.id for c in result.kept] == [7] and [c.id for c in result.removed] == [2]
     m = result.measurement(7)
     assert np.allclose(m.z_stereo_cm, 1000.0) and np.allclose(m.thickness_cm, 3.0)
-    assert np.allclose(m.upper_threshold_cm, 3.25) and np.allclose(m.z_upper_cm[0], 1000 * 2.0 / 1.75
-                                                                     + depth_resolution(1000 * 2.0 / 1.75, 3000.0))
+    assert np.allclose(m.upper_threshold_cm, 3.25) and np.allclose(
+        m.z_upper_cm[0], 1000 * 2.0 / 1.75 + depth_resolution(1000 * 2.0 / 1.75, 3000.0)
+    )
 
 
 @pytest.mark.parametrize("unit", ["cm", "m"])
@@ -125,13 +157,17 @@ def test_units_are_converted_not_assumed(unit):
     other = filter_3d(*scene(unit), Parameters())
     assert [c.id for c in other.kept] == [c.id for c in reference.kept]
     for a, b in zip(reference.measurements, other.measurements, strict=True):
-        assert np.allclose(a.z_stereo_cm, b.z_stereo_cm) and np.allclose(a.thickness_cm, b.thickness_cm)
+        assert np.allclose(a.z_stereo_cm, b.z_stereo_cm) and np.allclose(
+            a.thickness_cm, b.thickness_cm
+        )
         assert np.allclose(a.upper_threshold_cm, b.upper_threshold_cm)
 
 
 def test_thresholds_follow_the_parameters():
     detection, depth, pre = scene()
-    assert [c.id for c in filter_3d(detection, depth, pre, Parameters(w_min=1.2, w_max=3.0)).kept] == [3]
+    assert [
+        c.id for c in filter_3d(detection, depth, pre, Parameters(w_min=1.2, w_max=3.0)).kept
+    ] == [3]
     lenient = Parameters(min_depth_agreement=0.3, min_thickness_agreement=0.3)
     assert [c.id for c in filter_3d(detection, depth, pre, lenient).kept] == [1, 3, 4]
 
@@ -139,10 +175,20 @@ def test_thresholds_follow_the_parameters():
 def test_missing_disparities_fail_and_the_centre_median_bridges_gaps():
     detection, depth, pre = scene()
     disparity = depth.disparity.copy()
-    disparity[100:111, 60:64] = np.nan  # a 4-point hole in the line's centre: 1D median of 5 fills it
+    disparity[100:111, 60:64] = (
+        np.nan
+    )  # a 4-point hole in the line's centre: 1D median of 5 fills it
     disparity[100:111, 200:300] = np.nan  # a long one it cannot fill
-    holed = DepthEstimate.from_arrays(disparity, depth.valid, depth.window, pre.Q, max_disparity=60,
-                                       matcher="test", unit="mm", window_sizes=(3,))
+    holed = DepthEstimate.from_arrays(
+        disparity,
+        depth.valid,
+        depth.window,
+        pre.Q,
+        max_disparity=60,
+        matcher="test",
+        unit="mm",
+        window_sizes=(3,),
+    )
     m = measure_line(detection.candidates[0], holed, pre, Parameters())
     assert m.depth_agreement == pytest.approx((301 - 104) / 301, abs=1e-9)
     assert np.isfinite(m.centre_disparity[10:14]).all()
@@ -161,8 +207,10 @@ def test_depth_resolution_is_one_disparity_step():
 def test_pair_thickness_is_eq_62():
     cal = StereoCalibration.ideal((100, 100), 500.0, 30.0, unit="mm")
     pairs = np.array([[10.0, 20.0, 10.0, 30.0], [50.0, 50.0, 56.0, 58.0]])
-    assert np.allclose(pair_thickness_cm(pairs, np.array([15.0, 30.0]), cal.Q, 0.1),
-                       [10 * 30.0 / 15.0 * 0.1, 10 * 30.0 / 30.0 * 0.1])
+    assert np.allclose(
+        pair_thickness_cm(pairs, np.array([15.0, 30.0]), cal.Q, 0.1),
+        [10 * 30.0 / 15.0 * 0.1, 10 * 30.0 / 30.0 * 0.1],
+    )
 
 
 def test_running_median_matches_a_loop_per_curve():
@@ -174,10 +222,10 @@ def test_running_median_matches_a_loop_per_curve():
     got = running_nanmedian(values, counts, 5)
     start = 0
     for n in counts:
-        curve = values[start:start + n]
+        curve = values[start : start + n]
         padded = np.pad(curve, 2, mode="edge")
         for i in range(n):
-            window = padded[i:i + 5]
+            window = padded[i : i + 5]
             expected = np.nanmedian(window) if np.isfinite(window).any() else np.nan
             assert np.isclose(got[start + i], expected, equal_nan=True), (n, i)
         start += n
@@ -185,8 +233,15 @@ def test_running_median_matches_a_loop_per_curve():
 
 
 def test_the_perceivable_distance_follows_the_pair_direction():
-    pairs = np.array([[10.0, 10.0, 20.0, 10.0], [10.0, 10.0, 10.0, 16.0], [10.0, 10.0, 13.0, 13.0],
-                      [10.0, 10.0, 12.0, 16.0], [5.0, 5.0, 5.0, 5.0]])
+    pairs = np.array(
+        [
+            [10.0, 10.0, 20.0, 10.0],
+            [10.0, 10.0, 10.0, 16.0],
+            [10.0, 10.0, 13.0, 13.0],
+            [10.0, 10.0, 12.0, 16.0],
+            [5.0, 5.0, 5.0, 5.0],
+        ]
+    )
     assert np.allclose(grid_steps(pairs), [[1, 0], [0, 1], [1, 1], [1 / 3, 1], [1, 0]])
     cal = StereoCalibration.ideal((100, 100), 500.0, 30.0, unit="mm")
     d = np.full(len(pairs), 10.0)
@@ -197,7 +252,8 @@ def test_the_perceivable_distance_follows_the_pair_direction():
 
 
 def test_a_diagonal_pair_is_measured_in_its_own_pixel_steps():
-    """A pair at 45 degrees, 6 px apart in x and y: its length moves in diagonal steps (Fig. 87 rounds offsets).
+    """A pair at 45 degrees, 6 px apart in x and y: its length moves in diagonal steps (Fig. 87
+    rounds offsets).
 
     At 2.59 m six diagonal steps are 2.2 cm, the first length the grid can
     give at or above Wmax = 2 cm; eq. 63's horizontal neighbour would put
@@ -209,15 +265,35 @@ def test_a_diagonal_pair_is_measured_in_its_own_pixel_steps():
     b2 = b1 + [6, -6]
     pairs = np.column_stack([b1, b2]).astype(float)
     fit = BorderFit(np.pi / 4, (0.0, 0.0, 0.0), 0.0, (0.0, 1.0))
-    line = LineCandidate(id=9, border1=b1, border2=b2, fit1=fit, fit2=fit, pairs=pairs,
-                         centre=(pairs[:, :2] + pairs[:, 2:]) / 2, thickness_px=np.full(len(xs), np.hypot(6, 6)))
+    line = LineCandidate(
+        id=9,
+        border1=b1,
+        border2=b2,
+        fit1=fit,
+        fit2=fit,
+        pairs=pairs,
+        centre=(pairs[:, :2] + pairs[:, 2:]) / 2,
+        thickness_px=np.full(len(xs), np.hypot(6, 6)),
+    )
     z_cm = (2.2 / 6) * F / np.sqrt(2)
     disparity = np.full((H, W), F * 3.0 / z_cm, np.float32)
-    flat = DepthEstimate.from_arrays(disparity, depth.valid, depth.window, pre.Q, max_disparity=60,
-                                      matcher="test", unit="mm", window_sizes=(3,))
+    flat = DepthEstimate.from_arrays(
+        disparity,
+        depth.valid,
+        depth.window,
+        pre.Q,
+        max_disparity=60,
+        matcher="test",
+        unit="mm",
+        window_sizes=(3,),
+    )
     along = measure_line(line, flat, pre, Parameters(border_offset=0.0))
-    literal = measure_line(line, flat, pre, Parameters(thickness_step="horizontal", border_offset=0.0))
-    assert np.allclose(along.thickness_cm, 2.2, rtol=1e-5) and np.allclose(literal.thickness_cm, 2.2, rtol=1e-5)
+    literal = measure_line(
+        line, flat, pre, Parameters(thickness_step="horizontal", border_offset=0.0)
+    )
+    assert np.allclose(along.thickness_cm, 2.2, rtol=1e-5) and np.allclose(
+        literal.thickness_cm, 2.2, rtol=1e-5
+    )
     assert np.allclose(along.upper_threshold_cm, 2.2, rtol=1e-5)
     assert np.allclose(literal.upper_threshold_cm, 8 * z_cm / F, rtol=1e-5)
     assert along.thickness_agreement == 1.0 and literal.thickness_agreement == 0.0

@@ -25,11 +25,19 @@ def _decode_all(path) -> list[np.ndarray]:
     return frames
 
 
-@pytest.fixture(scope="module", params=[("MJPG", "avi"), ("mp4v", "mp4")], ids=["mjpg-avi", "mpeg4-mp4"])
+@pytest.fixture(
+    scope="module", params=[("MJPG", "avi"), ("mp4v", "mp4")], ids=["mjpg-avi", "mpeg4-mp4"]
+)
 def video(request, tmp_path_factory):
     fourcc, ext = request.param
-    truth = write_test_footage(tmp_path_factory.mktemp(fourcc), left_count=90, offset=3,
-                               right_drops=((40, 1),), fourcc=fourcc, ext=ext)
+    truth = write_test_footage(
+        tmp_path_factory.mktemp(fourcc),
+        left_count=90,
+        offset=3,
+        right_drops=((40, 1),),
+        fourcc=fourcc,
+        ext=ext,
+    )
     return truth.left, _decode_all(truth.left)
 
 
@@ -54,7 +62,9 @@ def test_stepping_back_and_forth_returns_identical_frames(video):
     order += list(np.random.default_rng(3).integers(0, n, 40))
     for i in order:
         frame = stream.frame(int(i))
-        assert np.array_equal(frame, reference[int(i)]), f"frame {i} differs from the sequential decode"
+        assert np.array_equal(frame, reference[int(i)]), (
+            f"frame {i} differs from the sequential decode"
+        )
     assert stream.stats.seeks > 0  # the test did exercise seeking, not only the cache
 
 
@@ -104,8 +114,13 @@ def test_image_sequence_in_natural_order(tmp_path):
     (tmp_path / "notes.txt").write_text("not an image")
     stream = open_stream(tmp_path)
     assert stream.index.kind == "images" and stream.frame_count == 5
-    assert [p.name for p in stream.index.files] == ["frame1.png", "frame2.png", "frame3.png",
-                                                    "frame10.png", "frame11.png"]
+    assert [p.name for p in stream.index.files] == [
+        "frame1.png",
+        "frame2.png",
+        "frame3.png",
+        "frame10.png",
+        "frame11.png",
+    ]
     for k, number in enumerate((1, 2, 3, 10, 11)):
         assert np.array_equal(stream.frame(k), images[number])
     assert stream.index.timestamps is None
@@ -121,10 +136,14 @@ def test_truncated_video_gives_a_clear_error(video, tmp_path):
     assert str(cut) in str(err.value)
     message = str(err.value).replace(str(cut), "FILE")
     assert "truncated" in message or "cannot be opened" in message
-    if "truncated" in message:  # the container still opens: the decodable part can be used on request
+    if (
+        "truncated" in message
+    ):  # the container still opens: the decodable part can be used on request
         stream = open_stream(cut, allow_truncated=True)
         assert 0 < stream.frame_count < len(reference)
-        assert np.array_equal(stream.frame(stream.frame_count - 1), reference[stream.frame_count - 1])
+        assert np.array_equal(
+            stream.frame(stream.frame_count - 1), reference[stream.frame_count - 1]
+        )
 
 
 def test_truncated_avi_is_reported_as_truncated(tmp_path):
@@ -179,7 +198,9 @@ def test_index_cache_is_reused_until_the_file_changes(video, tmp_path, monkeypat
     monkeypatch.undo()
     copy = tmp_path / f"copy{path.suffix}"
     copy.write_bytes(path.read_bytes())
-    assert footage.load_index(footage.index_cache_path(tmp_path, path), copy) is None  # other file: stale
+    assert (
+        footage.load_index(footage.index_cache_path(tmp_path, path), copy) is None
+    )  # other file: stale
 
 
 def test_prefetch_fills_the_cache_around_a_frame(video):

@@ -54,16 +54,46 @@ def test_stroke_lines_export_as_linestrips_with_width(tmp_path):
     back = import_labelme(export_labelme(t, tmp_path / "t.json"))
     assert back.line(1).strokes == t.line(1).strokes  # strokes themselves survive
     assert np.array_equal(back.instance_mask(), t.instance_mask())
-    assert np.array_equal(import_labelme(export_labelme(t, tmp_path / "p.json", shapes="polygon")).instance_mask(),
-                          t.instance_mask())
+    assert np.array_equal(
+        import_labelme(export_labelme(t, tmp_path / "p.json", shapes="polygon")).instance_mask(),
+        t.instance_mask(),
+    )
 
 
 def test_labelme_groups_and_defaults(tmp_path):
-    doc = {"version": "5.2.1", "imageWidth": 30, "imageHeight": 20, "imagePath": "a_left.png", "shapes": [
-        {"label": "energy line", "points": [[1, 1], [20, 1]], "shape_type": "linestrip", "group_id": None},
-        {"label": "wire", "points": [[1, 10], [20, 10]], "shape_type": "line", "group_id": 4, "width": 3},
-        {"label": "wire", "points": [[2, 15], [8, 15], [8, 18], [2, 18]], "shape_type": "polygon", "group_id": 4},
-        {"label": "x", "points": [[25, 5], [27, 7]], "shape_type": "rectangle", "group_id": None}]}
+    doc = {
+        "version": "5.2.1",
+        "imageWidth": 30,
+        "imageHeight": 20,
+        "imagePath": "a_left.png",
+        "shapes": [
+            {
+                "label": "energy line",
+                "points": [[1, 1], [20, 1]],
+                "shape_type": "linestrip",
+                "group_id": None,
+            },
+            {
+                "label": "wire",
+                "points": [[1, 10], [20, 10]],
+                "shape_type": "line",
+                "group_id": 4,
+                "width": 3,
+            },
+            {
+                "label": "wire",
+                "points": [[2, 15], [8, 15], [8, 18], [2, 18]],
+                "shape_type": "polygon",
+                "group_id": 4,
+            },
+            {
+                "label": "x",
+                "points": [[25, 5], [27, 7]],
+                "shape_type": "rectangle",
+                "group_id": None,
+            },
+        ],
+    }
     path = tmp_path / "a.json"
     path.write_text(json.dumps(doc))
     t = import_labelme(path, default_width=1.0)
@@ -73,19 +103,38 @@ def test_labelme_groups_and_defaults(tmp_path):
     assert t.line(4).mask(t.shape)[9:12, 1:21].all()
 
 
-@pytest.mark.parametrize("change, where, problem", [
-    (lambda d: d["shapes"][0].update(shape_type="circle"), r"shapes\[0\]\.shape_type", "not supported"),
-    (lambda d: d["shapes"][0].update(width=0), r"shapes\[0\]\.width", "positive"),
-    (lambda d: d["shapes"][0].update(points=[[1, 1]]), r"shapes\[0\]\.points", "at least 2"),
-    (lambda d: d["shapes"][0].update(points=[[1, "a"], [3, 3]]), r"shapes\[0\]\.points\[0\]\[1\]", "number"),
-    (lambda d: d.pop("imageWidth"), "imageWidth", "missing"),
-    (lambda d: d["shapes"][0].update(group_id="g"), r"shapes\[0\]\.group_id", "whole number"),
-    (lambda d: d["shapes"].append({"points": [[0, 0], [3, 3]], "shape_type": "mask", "mask": "%%"}),
-     r"shapes\[1\]\.mask", "base64"),
-])
+@pytest.mark.parametrize(
+    "change, where, problem",
+    [
+        (
+            lambda d: d["shapes"][0].update(shape_type="circle"),
+            r"shapes\[0\]\.shape_type",
+            "not supported",
+        ),
+        (lambda d: d["shapes"][0].update(width=0), r"shapes\[0\]\.width", "positive"),
+        (lambda d: d["shapes"][0].update(points=[[1, 1]]), r"shapes\[0\]\.points", "at least 2"),
+        (
+            lambda d: d["shapes"][0].update(points=[[1, "a"], [3, 3]]),
+            r"shapes\[0\]\.points\[0\]\[1\]",
+            "number",
+        ),
+        (lambda d: d.pop("imageWidth"), "imageWidth", "missing"),
+        (lambda d: d["shapes"][0].update(group_id="g"), r"shapes\[0\]\.group_id", "whole number"),
+        (
+            lambda d: d["shapes"].append(
+                {"points": [[0, 0], [3, 3]], "shape_type": "mask", "mask": "%%"}
+            ),
+            r"shapes\[1\]\.mask",
+            "base64",
+        ),
+    ],
+)
 def test_labelme_strict_errors(tmp_path, change, where, problem):
-    doc = {"imageWidth": 30, "imageHeight": 20, "shapes": [
-        {"label": "l", "points": [[1, 1], [20, 1]], "shape_type": "linestrip"}]}
+    doc = {
+        "imageWidth": 30,
+        "imageHeight": 20,
+        "shapes": [{"label": "l", "points": [[1, 1], [20, 1]], "shape_type": "linestrip"}],
+    }
     change(doc)
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(doc))
@@ -114,9 +163,13 @@ def test_binary_png_splits_into_components_and_instance_png_keeps_ids(tmp_path):
     assert len(import_mask_png(tmp_path / "bin.png").lines) == 2
 
 
-@pytest.mark.parametrize("name, shape, pixels, lines", [("104", (360, 540), 1082, 1), ("109", (540, 360), 1440, 2),
-                                                         ("12", (540, 360), 3987, 3)])
-def test_pldm_mat_files_import_with_their_pixel_counts(test_data, tmp_path, name, shape, pixels, lines):
+@pytest.mark.parametrize(
+    "name, shape, pixels, lines",
+    [("104", (360, 540), 1082, 1), ("109", (540, 360), 1440, 2), ("12", (540, 360), 3987, 3)],
+)
+def test_pldm_mat_files_import_with_their_pixel_counts(
+    test_data, tmp_path, name, shape, pixels, lines
+):
     path = test_data / "pldm" / "gt" / f"{name}.mat"
     t = import_bsds_mat(path)
     mask = t.instance_mask()

@@ -21,7 +21,9 @@ def _truth(pair_id: str, shift: float = 0.0) -> Truth:
 
 def test_coco_export_reads_back_to_the_same_line_pixels(tmp_path):
     truths = [_truth("pair_000"), _truth("pair_001", 4.0)]
-    path = export_coco([(t, f"pairs/{t.pair_id}_left.png") for t in truths], tmp_path / "truth.json")
+    path = export_coco(
+        [(t, f"pairs/{t.pair_id}_left.png") for t in truths], tmp_path / "truth.json"
+    )
     doc = json.loads(path.read_text())
     assert [c["name"] for c in doc["categories"]] == ["energy line"]
     assert len(doc["images"]) == 2 and len(doc["annotations"]) == 6
@@ -41,8 +43,14 @@ def test_coco_export_reads_back_to_the_same_line_pixels(tmp_path):
 
 
 def test_polygons_lie_just_inside_the_pixel_edges(tmp_path):
-    t = Truth("p", (20, 10)).with_new_line().with_stroke(1, Stroke("polyline", ((2, 3), (9, 3)), 1.0))
+    t = (
+        Truth("p", (20, 10))
+        .with_new_line()
+        .with_stroke(1, Stroke("polyline", ((2, 3), (9, 3)), 1.0))
+    )
     doc = json.loads(export_coco([(t, "p.png")], tmp_path / "c.json").read_text())
     xy = np.array(doc["annotations"][0]["segmentation"][0]).reshape(-1, 2)
     # pixels x 2..9, y 3 cover [2, 10) x [3, 4) in COCO's pixel-edge coordinates
-    assert np.allclose(xy.min(axis=0), (2.125, 3.125)) and np.allclose(xy.max(axis=0), (9.875, 3.875))
+    assert np.allclose(xy.min(axis=0), (2.125, 3.125)) and np.allclose(
+        xy.max(axis=0), (9.875, 3.875)
+    )

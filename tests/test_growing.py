@@ -31,12 +31,18 @@ IMAGE_BORDER = "leaves the image"
 
 def stops(result):
     """The stop tests, the two ways of reaching the image border named alike."""
-    return sorted(IMAGE_BORDER if r.test in ("catheter leaves the image", "borders leave the image") else r.test
-                  for r in result.rejections)
+    return sorted(
+        IMAGE_BORDER
+        if r.test in ("catheter leaves the image", "borders leave the image")
+        else r.test
+        for r in result.rejections
+    )
 
 
 def test_width_weight_is_eq_71():
-    np.testing.assert_allclose(width_weight(8.0, [8.0, 8.9, 7.0, 10.0, 4.0]), [1, 1, 1, 0.25, 1 / 16])
+    np.testing.assert_allclose(
+        width_weight(8.0, [8.0, 8.9, 7.0, 10.0, 4.0]), [1, 1, 1, 0.25, 1 / 16]
+    )
 
 
 def test_grows_a_truncated_line_to_an_occluder_and_the_image_border():
@@ -48,8 +54,8 @@ def test_grows_a_truncated_line_to_an_occluder_and_the_image_border():
 
     (line,) = result.lines
     lo, hi = x_extent(line)
-    assert abs(lo - 0) <= 10                     # true visible end: the image border
-    assert abs(hi - 329) <= 10 and hi <= 333     # true visible end: the occluder, not entered
+    assert abs(lo - 0) <= 10  # true visible end: the image border
+    assert abs(hi - 329) <= 10 and hi <= 333  # true visible end: the occluder, not entered
     assert stops(result) == ["catheter disparity", IMAGE_BORDER]
     # the grown part follows the true curve and width
     grown = (line.centre[:, 0] < 120) | (line.centre[:, 0] > 220)
@@ -62,7 +68,7 @@ def test_grows_a_truncated_line_to_an_occluder_and_the_image_border():
     assert result.grown_px == ((line.id, pytest.approx(length - 100.0, abs=3)),)
     (record,) = result.records
     assert (record.line_id, record.new_id) == (1, line.id)
-    assert record.real_world_thickness == pytest.approx(8 * 30 / 20)          # B w / d, mm
+    assert record.real_world_thickness == pytest.approx(8 * 30 / 20)  # B w / d, mm
     assert len(record.added_pairs) == len(line.pairs) - 101
 
 
@@ -72,6 +78,7 @@ def test_stops_at_an_edge_crossing_the_line():
     scene = render([curve], [(vertical_bar(300, 305, 240), 20.0)])
     scene.rgb[:, 300:306] = 250
     import cv2
+
     gray = cv2.cvtColor(scene.rgb, cv2.COLOR_RGB2GRAY)
     scene.edge_map = cv2.Canny(gray, 40, 100) > 0
     result = run(scene, [candidate(curve, 120, 220, 1)])
@@ -104,6 +111,7 @@ def test_stops_where_the_disparity_jumps():
 def test_knn_picks_the_side_that_stays_on_the_line(bend):
     """Both +3 and -3 pass the catheter tests (no edges, one disparity); the KNN must follow the
     bend."""
+
     def y(x):
         return 120 + bend * 0.1 * np.maximum(x - 200, 0)
 
@@ -126,7 +134,7 @@ def test_knn_picks_the_side_that_stays_on_the_line(bend):
 def test_a_line_that_cannot_grow_keeps_its_id():
     curve = Curve(y=sag, x0=-10, x1=490, width=8)
     scene = render([curve])
-    line = candidate(curve, 0, 479, 4)                    # already spans the image
+    line = candidate(curve, 0, 479, 4)  # already spans the image
     result = run(scene, [line])
     assert result.lines[0] is line
     assert result.grown_px == ((4, 0.0),)
@@ -156,15 +164,25 @@ def test_stops_where_the_borders_vanish():
     lo, hi = x_extent(result.lines[0])
     assert abs(lo - 60) <= 10 and abs(hi - 380) <= 10
     assert stops(result) == ["border magnitude"] * 2
-    unguarded = run(scene, [candidate(curve, 150, 250, 1)], PARAMS.replace(growth_min_border_magnitude=0.0))
-    assert x_extent(unguarded.lines[0])[1] > 400                # without it the line runs on into the sky
+    unguarded = run(
+        scene, [candidate(curve, 150, 250, 1)], PARAMS.replace(growth_min_border_magnitude=0.0)
+    )
+    assert x_extent(unguarded.lines[0])[1] > 400  # without it the line runs on into the sky
 
 
 # ---------------------------------------------------------------- generated scenes
 # lines of 15-20 mm at 1.5-3 m seen with f = 1000 px: 5-13 px thick, in front of trees, walls and
 # poles
-GROWTH_SCENES = dict(image_size=(640, 360), focal_px=1000.0, line_count=(1, 1), line_diameter_mm=(15.0, 20.0),
-                     line_distance_mm=(1500.0, 3000.0), view="oblique", trees=(2, 4), pole_probability=0.9)
+GROWTH_SCENES = dict(
+    image_size=(640, 360),
+    focal_px=1000.0,
+    line_count=(1, 1),
+    line_diameter_mm=(15.0, 20.0),
+    line_distance_mm=(1500.0, 3000.0),
+    view="oblique",
+    trees=(2, 4),
+    pole_probability=0.9,
+)
 
 
 @functools.cache
@@ -180,23 +198,34 @@ def grow_generated(seed):
 
     from pipeline.synthetic import SceneConfig
 
-    pair, pre, features, depths, lines = generated_scene(seed, SceneConfig(**GROWTH_SCENES), stereo=True)
+    pair, pre, features, depths, lines = generated_scene(
+        seed, SceneConfig(**GROWTH_SCENES), stereo=True
+    )
     line = lines[0]
     runs = visible_runs(line.seen, 100)
     if not runs:
         return None
     r0, r1 = max(runs, key=lambda r: r[1] - r[0])
     a, b = r0 + (r1 - r0) * 2 // 5, r0 + (r1 - r0) * 3 // 5
-    cand = candidate_from_polyline(line.polyline[a:b + 1], line.diameter_px[a:b + 1], 1)
-    band = cv2.dilate((pair.instance_mask_left == line.id).astype(np.uint8),
-                      cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (11, 11))) > 0
+    cand = candidate_from_polyline(line.polyline[a : b + 1], line.diameter_px[a : b + 1], 1)
+    band = (
+        cv2.dilate(
+            (pair.instance_mask_left == line.id).astype(np.uint8),
+            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (11, 11)),
+        )
+        > 0
+    )
     truth_ends = visible_ends(line.seen, line.polyline, a, b)
     out = {}
     for name, depth in depths.items():
         grown = grow_lines([cand], depth, features, pre, PARAMS).lines[0]
         ends = grown.centre[[0, -1]]
         reached = [float(np.min(np.linalg.norm(ends - e, axis=1))) for e in truth_ends]
-        out[name] = (reached, float(band[grown.mask(band.shape)].mean()), grown.length_px - cand.length_px)
+        out[name] = (
+            reached,
+            float(band[grown.mask(band.shape)].mean()),
+            grown.length_px - cand.length_px,
+        )
     return out
 
 
@@ -212,7 +241,7 @@ def test_growing_reaches_the_true_visible_ends_on_generated_scenes():
             on_band.append(case["exact"][1])
     assert len(reached) >= 8
     assert np.mean(np.array(reached) <= 10) >= 0.75, np.round(reached, 1)
-    assert min(on_band) >= 0.95, on_band           # the grown lines stay on the true line (5 px band)
+    assert min(on_band) >= 0.95, on_band  # the grown lines stay on the true line (5 px band)
 
 
 @pytest.mark.slow
@@ -238,7 +267,14 @@ def test_no_lines_and_cancel():
     assert run(scene, []) == Growing(lines=())
     seen = []
     lines = [candidate(curve, 120, 220, 1), candidate(curve, 300, 400, 2)]
-    grow_lines(lines, scene.depth, scene.features, scene.preprocessed, PARAMS, progress=lambda f, m: seen.append(f))
+    grow_lines(
+        lines,
+        scene.depth,
+        scene.features,
+        scene.preprocessed,
+        PARAMS,
+        progress=lambda f, m: seen.append(f),
+    )
     assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen)
     token = CancelToken()
     token.cancel()

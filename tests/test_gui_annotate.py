@@ -95,7 +95,9 @@ def test_incremental_overlay_equals_instance_mask(qtbot, pane):
     pane.widths["polyline"] = 3.0
     viewport = pane.view.viewport()
     for p in [(5, 100), (60, 95), (150, 100)]:
-        qtbot.mouseClick(viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(*p))
+        qtbot.mouseClick(
+            viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(*p)
+        )
     pane.finish_polyline()
     pane._set_tool("eraser")
     drag(qtbot, pane, [(70, 30), (95, 50)])
@@ -115,7 +117,11 @@ def test_select_tool_picks_the_line_and_delete_removes_it(qtbot, pane):
     drag(qtbot, pane, [(10, 90), (150, 90)])
     first = document.truth(pair).line_ids[0]
     pane._set_tool("select")
-    qtbot.mouseClick(pane.view.viewport(), QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(60, 22))
+    qtbot.mouseClick(
+        pane.view.viewport(),
+        QtCore.Qt.MouseButton.LeftButton,
+        pos=pane.view.pixel_to_widget(60, 22),
+    )
     assert pane.active_line == first
     pane.delete_line()
     assert document.truth(pair).line_ids == (first + 1,)
@@ -141,7 +147,9 @@ def test_edit_tool_moves_inserts_and_deletes_vertices_and_sets_the_width(qtbot, 
     pane.widths["polyline"] = 3.0
     viewport = pane.view.viewport()
     for p in [(20, 60), (80, 60), (140, 60)]:
-        qtbot.mouseClick(viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(*p))
+        qtbot.mouseClick(
+            viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(*p)
+        )
     pane.finish_polyline()
     drawn = document.truth(pair).lines[0].strokes[0]
     assert len(drawn.points) == 3
@@ -150,12 +158,16 @@ def test_edit_tool_moves_inserts_and_deletes_vertices_and_sets_the_width(qtbot, 
     assert pane.tool == "edit"
     # pick the stroke, then drag its middle vertex 30 px down
     middle = drawn.points[1]
-    qtbot.mouseClick(viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(50, 60))
+    qtbot.mouseClick(
+        viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(50, 60)
+    )
     assert pane.editor.line_id == 1 and pane.editor.index == 0
     drag(qtbot, pane, [middle, (middle[0], middle[1] + 15), (middle[0], middle[1] + 30)])
     moved = document.truth(pair).lines[0].strokes[0]
     assert len(moved.points) == 3 and abs(moved.points[1][1] - (middle[1] + 30)) < 1.0
-    assert pane.layer.instance[int(round(middle[1] + 30)), int(round(middle[0]))] == 1  # the mask follows
+    assert (
+        pane.layer.instance[int(round(middle[1] + 30)), int(round(middle[0]))] == 1
+    )  # the mask follows
     assert pane.layer.instance[int(round(middle[1])), int(round(middle[0]))] == 0
     # press on the first segment between vertices: a vertex is inserted there and dragged up
     a, b = moved.points[0], moved.points[1]
@@ -227,8 +239,13 @@ def test_contrast_limits_and_gamma_change_only_the_shown_image(qtbot, pane):
     np.testing.assert_array_equal(document.images(pair)[0], raw)  # the pixels themselves are kept
     document.step_pair(1)  # the next pair is shown the same way
     other = document.images(document.current_pair)[0]
-    assert np.abs(item.image.astype(np.float64)
-                  - np.round(255 * np.clip((other - 100.0) / 100, 0, 1) ** 0.5)).max() <= 1
+    assert (
+        np.abs(
+            item.image.astype(np.float64)
+            - np.round(255 * np.clip((other - 100.0) / 100, 0, 1) ** 0.5)
+        ).max()
+        <= 1
+    )
     pane.display.auto()
     low, high = np.percentile(other[::4, ::4].mean(axis=2), (0.5, 99.5))
     assert (pane.display.low, pane.display.high) == (int(np.floor(low)), int(np.ceil(high)))

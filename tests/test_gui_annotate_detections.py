@@ -58,8 +58,11 @@ def test_checked_detections_become_truth_lines_in_one_undo_step(qtbot, pane, ran
     first = detections[0]
     ys, xs = np.divmod(first.pixels, document.truth("pair_001").shape[1])
     k = len(xs) // 2
-    qtbot.mouseClick(pane.view.viewport(), QtCore.Qt.MouseButton.LeftButton,
-                     pos=pane.view.pixel_to_widget(float(xs[k]), float(ys[k])))
+    qtbot.mouseClick(
+        pane.view.viewport(),
+        QtCore.Qt.MouseButton.LeftButton,
+        pos=pane.view.pixel_to_widget(float(xs[k]), float(ys[k])),
+    )
     assert pane.detections.checked_rows() == [0]
     pane.detections.check_new()
     assert pane.detections.checked_rows() == list(range(len(detections)))
@@ -110,7 +113,7 @@ def test_preannotate_fills_pairs_without_truth_and_adds_only_new_lines_on_reques
     after = document.truth("pair_000")
     assert 1 <= made.added["pair_000"] <= false_positives  # overlapping candidates give one line
     assert len(after.lines) == len(before.lines) + made.added["pair_000"]
-    assert after.lines[:len(before.lines)] == before.lines
+    assert after.lines[: len(before.lines)] == before.lines
     assert score_stage(detections, after).FP == 0  # every candidate is now on the truth
     record = open_project_run(open_project(document.folder), "default")
     assert record is not None and set(record.done()) == {"pair_000", "pair_001"}

@@ -53,8 +53,9 @@ def open_annotating(qtbot, window, folder):
     return pane
 
 
-def test_an_unreadable_pair_shows_a_placeholder_one_message_and_takes_no_strokes(qtbot, window, tmp_path,
-                                                                                  recorded):
+def test_an_unreadable_pair_shows_a_placeholder_one_message_and_takes_no_strokes(
+    qtbot, window, tmp_path, recorded
+):
     folder = tmp_path / "project"
     small_project(folder, pairs=3)
     (folder / "pairs" / "pair_001_left.png").unlink()
@@ -66,7 +67,11 @@ def test_an_unreadable_pair_shows_a_placeholder_one_message_and_takes_no_strokes
     document.step_pair(1)
     qtbot.wait(30)
     assert document.current_pair == "pair_001"
-    assert len(recorded) == 1 and "pair_001" in recorded[0][0] and "pair_001_left.png" in recorded[0][1]
+    assert (
+        len(recorded) == 1
+        and "pair_001" in recorded[0][0]
+        and "pair_001_left.png" in recorded[0][1]
+    )
     assert pane.view.showing_placeholder and "pair_001_left.png" in pane.view.placeholder.text()
     assert pane.view.panel("left").shape is None  # pair_000's image is not left on show
     assert window.pipeline_pane.view.showing_placeholder
@@ -101,11 +106,18 @@ def test_undo_acts_on_the_pane_on_show_and_says_what_it_undid(qtbot, window, tmp
     assert "Nothing to undo in the Pipeline pane" in window.statusBar().currentMessage()
     window.tabs.setCurrentWidget(pane)
     qtbot.wait(20)
-    qtbot.keyClick(pane.view.viewport(), QtCore.Qt.Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
+    qtbot.keyClick(
+        pane.view.viewport(), QtCore.Qt.Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier
+    )
     assert not document.truth("pair_000").lines
-    assert window.statusBar().currentMessage().startswith("Undid brush stroke on line 1 on pair_000")
-    qtbot.keyClick(pane.view.viewport(), QtCore.Qt.Key.Key_Z,
-                   QtCore.Qt.KeyboardModifier.ControlModifier | QtCore.Qt.KeyboardModifier.ShiftModifier)
+    assert (
+        window.statusBar().currentMessage().startswith("Undid brush stroke on line 1 on pair_000")
+    )
+    qtbot.keyClick(
+        pane.view.viewport(),
+        QtCore.Qt.Key.Key_Z,
+        QtCore.Qt.KeyboardModifier.ControlModifier | QtCore.Qt.KeyboardModifier.ShiftModifier,
+    )
     assert document.truth("pair_000") == truth
     assert window.statusBar().currentMessage() == "Redid brush stroke on line 1 on pair_000"
 
@@ -153,12 +165,18 @@ def test_keys_work_after_opening_and_a_focusing_click_does_not_paint(qtbot, wind
     assert len(document.truth("pair_000").lines) == 1
 
 
-def test_a_broken_truth_file_gives_one_message_and_keeps_the_file(qtbot, window, tmp_path, recorded):
+def test_a_broken_truth_file_gives_one_message_and_keeps_the_file(
+    qtbot, window, tmp_path, recorded
+):
     folder = tmp_path / "project"
     project = small_project(folder, pairs=2)
     from annotations.truth import Stroke, Truth
 
-    truth = Truth("pair_001", (160, 120)).with_new_line().with_stroke(1, Stroke("brush", ((5, 5), (50, 5)), 3.0))
+    truth = (
+        Truth("pair_001", (160, 120))
+        .with_new_line()
+        .with_stroke(1, Stroke("brush", ((5, 5), (50, 5)), 3.0))
+    )
     project.set_truth("pair_001", truth)
     path = project.truth_path("pair_001")
     path.write_text(path.read_text()[:-20])  # cut short, as by a crash of another program

@@ -45,10 +45,15 @@ def recorded(monkeypatch):
         def box(parent, title, text, *args, **kwargs):
             calls.append((kind, title, text))
             return answer
+
         return box
 
     monkeypatch.setattr(QtWidgets.QMessageBox, "critical", record("critical"))
-    monkeypatch.setattr(QtWidgets.QMessageBox, "warning", record("warning", QtWidgets.QMessageBox.StandardButton.Cancel))
+    monkeypatch.setattr(
+        QtWidgets.QMessageBox,
+        "warning",
+        record("warning", QtWidgets.QMessageBox.StandardButton.Cancel),
+    )
     monkeypatch.setattr(QtWidgets.QMessageBox, "information", record("information"))
     return calls
 
@@ -59,10 +64,14 @@ def stroke(qtbot, window, points):
     pane.view.fit()
     qtbot.wait(10)
     viewport = pane.view.viewport()
-    qtbot.mousePress(viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(*points[0]))
+    qtbot.mousePress(
+        viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(*points[0])
+    )
     for p in points[1:]:
         qtbot.mouseMove(viewport, pos=pane.view.pixel_to_widget(*p))
-    qtbot.mouseRelease(viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(*points[-1]))
+    qtbot.mouseRelease(
+        viewport, QtCore.Qt.MouseButton.LeftButton, pos=pane.view.pixel_to_widget(*points[-1])
+    )
 
 
 def run_all(qtbot, window):
@@ -73,7 +82,9 @@ def run_all(qtbot, window):
     qtbot.wait(50)  # queued pairDone signals
 
 
-def test_a_failing_save_shows_the_dialog_and_keeps_the_old_file(qtbot, window, tmp_path, recorded, monkeypatch):
+def test_a_failing_save_shows_the_dialog_and_keeps_the_old_file(
+    qtbot, window, tmp_path, recorded, monkeypatch
+):
     small_project(tmp_path / "project")
     assert window.open_project(tmp_path / "project")
     document = window.document
@@ -92,11 +103,17 @@ def test_a_failing_save_shows_the_dialog_and_keeps_the_old_file(qtbot, window, t
     stroke(qtbot, window, [(20, 80), (120, 85)])
     qtbot.waitUntil(lambda: any(kind == "critical" for kind, _, _ in recorded), timeout=5000)
     kind, title, text = next(r for r in recorded if r[0] == "critical")
-    assert title == "Annotations not saved" and "No space left on device" in text and "Traceback" not in text
+    assert (
+        title == "Annotations not saved"
+        and "No space left on device" in text
+        and "Traceback" not in text
+    )
     assert path.read_bytes() == before  # the old file is intact
     assert len(load_truth(path).lines[0].strokes) == 1
     assert len(document.truth(pair).lines[0].strokes) == 2  # the stroke is kept in memory
-    assert not [p for p in path.parent.iterdir() if p.name.endswith(".tmp")]  # no temporary left behind
+    assert not [
+        p for p in path.parent.iterdir() if p.name.endswith(".tmp")
+    ]  # no temporary left behind
     # closing now asks before losing the unsaved stroke; Cancel keeps the window open
     window.close()
     assert any(kind == "warning" for kind, _, _ in recorded)
@@ -110,7 +127,9 @@ def test_a_failing_save_shows_the_dialog_and_keeps_the_old_file(qtbot, window, t
 def test_bad_project_shows_a_plain_message(window, tmp_path, recorded):
     folder = tmp_path / "broken"
     folder.mkdir()
-    (folder / "catenary-project.json").write_text('{"format": "catenary.project", "version": 1, "pairs": 3}')
+    (folder / "catenary-project.json").write_text(
+        '{"format": "catenary.project", "version": 1, "pairs": 3}'
+    )
     assert not window.open_project(folder)
     kind, title, text = recorded[-1]
     assert kind == "critical" and "catenary-project.json" in text and "Traceback" not in text
@@ -128,7 +147,9 @@ def test_run_through_the_worker_fills_every_stage_overlay(qtbot, window, stereo_
     assert seen and max(seen) == 1000
     # each pair's lines JSON is written like `detect --project`'s, so depth errors can be scored
     folder = run_folder(document.project, document.run_name)
-    assert all(read_lines_json(folder / p / "lines.json")["lines"] is not None for p in document.pair_ids)
+    assert all(
+        read_lines_json(folder / p / "lines.json")["lines"] is not None for p in document.pair_ids
+    )
     assert not [r for r in recorded if r[0] == "critical"], recorded
     left, _ = document.images(document.current_pair)
     for row in range(pane.stage_list.topLevelItemCount()):
@@ -140,12 +161,17 @@ def test_run_through_the_worker_fills_every_stage_overlay(qtbot, window, stereo_
         assert np.any(raster.rgba[..., :3] != left), view.title  # it drew something over the image
         assert pane.shown is not None and pane.shown.legend, view.title
         assert "Cannot draw" not in pane.legend.text(), pane.legend.text()
-        assert pane.stage_list.topLevelItem(row).toolTip(1).endswith(" s"), view.title  # its stage's time
+        assert pane.stage_list.topLevelItem(row).toolTip(1).endswith(" s"), (
+            view.title
+        )  # its stage's time
     # hovering a 2D rejection or candidate explains it
     pane.stage_list.setCurrentItem(pane.stage_list.topLevelItem(4))
     result = document.results[document.current_pair]
-    target = result.detection_2d.rejections[0].pixels[0] if result.detection_2d.rejections else \
-        result.detection_2d.candidates[0].centre[0]
+    target = (
+        result.detection_2d.rejections[0].pixels[0]
+        if result.detection_2d.rejections
+        else result.detection_2d.candidates[0].centre[0]
+    )
     assert pane.shown.hover("left", float(target[0]), float(target[1]))
 
 
@@ -156,8 +182,10 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
     review = window.review_pane
     window.tabs.setCurrentWidget(review)
     review.refresh()
-    expected = {p: evaluate_pair(pair_run_from_result(p, document.results[p]), document.truth(p))
-                for p in document.pair_ids}
+    expected = {
+        p: evaluate_pair(pair_run_from_result(p, document.results[p]), document.truth(p))
+        for p in document.pair_ids
+    }
     shown = {}
     for row in range(review.table.rowCount()):
         cells = [review.table.item(row, c).text() for c in range(review.table.columnCount())]
@@ -168,12 +196,21 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
 
     for pair_id, evaluation in expected.items():
         for c in evaluation.counts:
-            assert shown[(pair_id, c.stage)] == [text(v) for v in (c.P, c.N, c.TP, c.FP, c.FN, c.TN)]
+            assert shown[(pair_id, c.stage)] == [
+                text(v) for v in (c.P, c.N, c.TP, c.FP, c.FN, c.TN)
+            ]
     # totals are annotations' summaries, and the same as `catenary evaluate` on the run the GUI
     # saved
     on_disk = evaluate_run(document.project)
     for s, disk in zip(summarise(list(expected.values())), on_disk.summaries, strict=True):
-        assert (s.P, s.TP, s.FP, s.FN, s.N, s.TN) == (disk.P, disk.TP, disk.FP, disk.FN, disk.N, disk.TN)
+        assert (s.P, s.TP, s.FP, s.FN, s.N, s.TN) == (
+            disk.P,
+            disk.TP,
+            disk.FP,
+            disk.FN,
+            disk.N,
+            disk.TN,
+        )
         assert shown[("Total", s.stage)] == [text(v) for v in (s.P, s.N, s.TP, s.FP, s.FN, s.TN)]
     # the exported report is catenary evaluate's: same totals
     import json
@@ -186,13 +223,19 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
     fps = sum(c.FP for e in expected.values() for c in e.counts)
     fns = sum(c.FN for e in expected.values() for c in e.counts)
     items = review.visible_items()
-    assert len([i for i in items if i.kind == "FP"]) == fps and len([i for i in items if i.kind == "FN"]) == fns
+    assert (
+        len([i for i in items if i.kind == "FP"]) == fps
+        and len([i for i in items if i.kind == "FN"]) == fns
+    )
     if items:
         review.errors.setCurrentIndex(review.proxy.index(0, 0))
         item = review.selected
         assert item is not None and document.current_pair == item.pair_id
         centre = review.view.panel("left").viewbox.viewRect().center()
-        assert abs(centre.x() - 0.5 - item.centre[0]) < 2 and abs(centre.y() - 0.5 - item.centre[1]) < 2
+        assert (
+            abs(centre.x() - 0.5 - item.centre[0]) < 2
+            and abs(centre.y() - 0.5 - item.centre[1]) < 2
+        )
         assert item.stage in review.detail.text()
     # clicking an error on the image selects it in the list and explains it
     fn = next((i for i in items if i.kind == "FN"), None) or items[0]
@@ -202,7 +245,9 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
     if fn.kind == "FN":
         ys, xs = np.nonzero(document.truth(fn.pair_id).line_masks()[fn.ident])
     else:
-        line = next(d for d in document.records[fn.pair_id].stage(fn.stage).detections if d.id == fn.ident)
+        line = next(
+            d for d in document.records[fn.pair_id].stage(fn.stage).detections if d.id == fn.ident
+        )
         ys, xs = np.nonzero(line.mask(document.images(fn.pair_id)[0].shape[:2]))
     review.selected = None
     review._image_clicked("left", float(xs[len(xs) // 2]), float(ys[len(ys) // 2]))
@@ -213,8 +258,13 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
 def test_new_project_from_a_calibration_file(window, tmp_path, stereo_folder, recorded):
     assert window.new_project(tmp_path / "mine", stereo_folder / "calibration.yml")
     assert window.document.project.name == "mine" and window.document.calibration().unit == "mm"
-    assert not window.new_project(tmp_path / "mine", stereo_folder / "calibration.yml")  # already a project
-    assert recorded[-1][1] == "Cannot make the project" and "already holds a project" in recorded[-1][2]
+    assert not window.new_project(
+        tmp_path / "mine", stereo_folder / "calibration.yml"
+    )  # already a project
+    assert (
+        recorded[-1][1] == "Cannot make the project"
+        and "already holds a project" in recorded[-1][2]
+    )
 
 
 def test_recent_projects_and_window_state_are_remembered(qtbot, tmp_path):

@@ -27,7 +27,7 @@ def _grab_rgb(widget) -> np.ndarray:
     image = image.convertToFormat(image.Format.Format_RGB888)
     width, height = image.width(), image.height()
     data = np.frombuffer(image.constBits(), np.uint8, count=image.bytesPerLine() * height)
-    return data.reshape(height, image.bytesPerLine())[:, :width * 3].reshape(height, width, 3)
+    return data.reshape(height, image.bytesPerLine())[:, : width * 3].reshape(height, width, 3)
 
 
 def test_the_bar_shows_the_colours_low_to_high_with_labelled_ends(qtbot):

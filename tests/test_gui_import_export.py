@@ -40,13 +40,19 @@ def drawn(pair_id: str, y: float) -> Truth:
     return t.with_stroke(2, Stroke("brush", ((30, 100), (90, 95)), 7.0))
 
 
-def test_import_into_the_pair_then_export_all_as_coco_and_masks(qtbot, window, tmp_path, monkeypatch):
+def test_import_into_the_pair_then_export_all_as_coco_and_masks(
+    qtbot, window, tmp_path, monkeypatch
+):
     document = window.document
     labelme = export_labelme(drawn("elsewhere", 20), tmp_path / "drawn.json")
-    monkeypatch.setattr(QtWidgets.QFileDialog, "getOpenFileName", lambda *a, **k: (str(labelme), ""))
+    monkeypatch.setattr(
+        QtWidgets.QFileDialog, "getOpenFileName", lambda *a, **k: (str(labelme), "")
+    )
     menu_action(window, "Import truth into this pair").trigger()
     assert document.truth("pair_000").line_ids == (1, 2)
-    np.testing.assert_array_equal(document.truth("pair_000").instance_mask(), drawn("x", 20).instance_mask())
+    np.testing.assert_array_equal(
+        document.truth("pair_000").instance_mask(), drawn("x", 20).instance_mask()
+    )
     # a second import into an annotated pair asks; Add keeps the lines there
     second = export_labelme(drawn("x", 50), tmp_path / "second.json")
     window.annotate_pane.files.import_pair(second, mode="add")
@@ -64,17 +70,25 @@ def test_import_into_the_pair_then_export_all_as_coco_and_masks(qtbot, window, t
     back = import_coco(coco)
     assert sorted(back) == ["pair_000", "pair_002"]
     for pair_id in back:
-        np.testing.assert_array_equal(back[pair_id].instance_mask(), document.truth(pair_id).instance_mask())
+        np.testing.assert_array_equal(
+            back[pair_id].instance_mask(), document.truth(pair_id).instance_mask()
+        )
     written = window.annotate_pane.files.export_folder(tmp_path / "masks", "mask")
     assert sorted(p.name for p in written) == ["pair_000.png", "pair_002.png"]
-    np.testing.assert_array_equal(import_mask_png(written[0]).instance_mask() != 0,
-                                  document.truth("pair_000").instance_mask() != 0)
+    np.testing.assert_array_equal(
+        import_mask_png(written[0]).instance_mask() != 0,
+        document.truth("pair_000").instance_mask() != 0,
+    )
     assert window.errors == []
 
 
 def test_a_truth_of_another_size_is_refused_with_one_message(qtbot, window, tmp_path):
-    other = export_labelme(Truth("big", (320, 240)).with_new_line().with_stroke(
-        1, Stroke("brush", ((5, 5), (50, 5)), 3.0)), tmp_path / "big.json")
+    other = export_labelme(
+        Truth("big", (320, 240))
+        .with_new_line()
+        .with_stroke(1, Stroke("brush", ((5, 5), (50, 5)), 3.0)),
+        tmp_path / "big.json",
+    )
     assert not window.annotate_pane.files.import_pair(other)
     assert len(window.errors) == 1 and "320x240" in window.errors[0][1]
     assert not window.document.truth("pair_000").lines
@@ -91,4 +105,6 @@ def test_save_view_as_image_writes_what_the_view_shows(qtbot, window, tmp_path, 
     image = QtGui.QImage(str(path))
     graphics = window.annotate_pane.view.graphics
     assert (image.width(), image.height()) == (graphics.width(), graphics.height())
-    assert len({image.pixel(x, image.height() // 2) for x in range(0, image.width(), 7)}) > 3  # not blank
+    assert (
+        len({image.pixel(x, image.height() // 2) for x in range(0, image.width(), 7)}) > 3
+    )  # not blank

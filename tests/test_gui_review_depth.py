@@ -26,10 +26,15 @@ def evaluated(tmp_path_factory):
     """A generated pair (seed 1, 960x540) with stereo truth strokes, run and scored by `catenary
     evaluate`
     (which writes each pair's lines.json)."""
-    folder = write_synthetic_project(tmp_path_factory.mktemp("depth") / "proj", [1],
-                                     SceneConfig(image_size=(960, 540)))
-    done = subprocess.run([sys.executable, "-m", "gui.cli", "evaluate", str(folder)], capture_output=True,
-                          text=True, check=False)
+    folder = write_synthetic_project(
+        tmp_path_factory.mktemp("depth") / "proj", [1], SceneConfig(image_size=(960, 540))
+    )
+    done = subprocess.run(
+        [sys.executable, "-m", "gui.cli", "evaluate", str(folder)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert done.returncode == 0, done.stderr
     return folder
 
@@ -47,8 +52,9 @@ def _review(qtbot, tmp_path, folder, wait=True):
     review.refresh()
     review.left_tabs.setCurrentWidget(review.depth)
     if wait:
-        qtbot.waitUntil(lambda: not review.depth.slot.busy and bool(review.depth.cache),
-                        timeout=60_000)
+        qtbot.waitUntil(
+            lambda: not review.depth.slot.busy and bool(review.depth.cache), timeout=60_000
+        )
     return window, review
 
 
@@ -81,8 +87,14 @@ def test_exact_depth_rows_plot_and_cache(qtbot, tmp_path, evaluated, monkeypatch
         by_line = {int(r["Line"]): r for r in rows}
         for e in expected:
             s, row = e.stats(), by_line[e.detection_id]
-            assert int(row["Points"]) == s["points"] and row["Median |err| (m)"] == f"{s['median_m']:.3f}"
-            assert row["Median rel."] == f"{s['relative']:.1%}" and row["Distance (m)"] == f"{s['distance_m']:.2f}"
+            assert (
+                int(row["Points"]) == s["points"]
+                and row["Median |err| (m)"] == f"{s['median_m']:.3f}"
+            )
+            assert (
+                row["Median rel."] == f"{s['relative']:.1%}"
+                and row["Distance (m)"] == f"{s['distance_m']:.2f}"
+            )
             assert row["Depth"].startswith("flagged" if e.flagged else "trusted")
             # an independent look at the truth: the detected depth of each point within its error
             # of the map
@@ -117,7 +129,9 @@ def test_stereo_truth_rows_equal_evaluates_table(qtbot, tmp_path, evaluated):
     folder = tmp_path / "proj"
     shutil.copytree(evaluated, folder)
     (folder / "synthetic" / "pair_000_truth.npz").unlink()
-    report = list(csv.DictReader((evaluated / "runs" / "default" / "report" / "depth_lines.csv").open()))
+    report = list(
+        csv.DictReader((evaluated / "runs" / "default" / "report" / "depth_lines.csv").open())
+    )
     window, review = _review(qtbot, tmp_path, folder)
     try:
         rows = _table(review)
@@ -129,7 +143,9 @@ def test_stereo_truth_rows_equal_evaluates_table(qtbot, tmp_path, evaluated):
                 continue
             row = mine[(r["detection"], r["truth line"])]
             assert int(row["Points"]) == int(r["points"])
-            assert np.isclose(float(row["Median |err| (m)"]), float(r["median |error| m"]), atol=6e-4)
+            assert np.isclose(
+                float(row["Median |err| (m)"]), float(r["median |error| m"]), atol=6e-4
+            )
             assert np.isclose(float(row["p90 |err| (m)"]), float(r["p90 |error| m"]), atol=6e-4)
     finally:
         _close(window)
@@ -152,15 +168,24 @@ def test_a_result_of_this_session_is_compared_without_a_lines_file(qtbot, tmp_pa
     try:
         doc = window.document
         assert not review.depth.cache  # no run: nothing to compare
-        left, right = (read_image(folder / "pairs" / f"pair_000_{side}.png") for side in ("left", "right"))
+        left, right = (
+            read_image(folder / "pairs" / f"pair_000_{side}.png") for side in ("left", "right")
+        )
         params = dataclasses.replace(Parameters(), verification="off")
         result = run_pipeline(left, right, doc.calibration(), params, rectified=True)
         doc.set_result("pair_000", result)
         doc.set_scores("pair_000", evaluate_pair(doc.records["pair_000"], doc.truth("pair_000")))
         review.refresh()
-        qtbot.waitUntil(lambda: not review.depth.slot.busy and bool(review.depth.cache), timeout=60_000)
-        expected = [e for e in exact_pair_errors("pair_000", truth_depth(folder, "pair_000"), result.lines,
-                                                 result.preprocessing.Q) if e.points]
+        qtbot.waitUntil(
+            lambda: not review.depth.slot.busy and bool(review.depth.cache), timeout=60_000
+        )
+        expected = [
+            e
+            for e in exact_pair_errors(
+                "pair_000", truth_depth(folder, "pair_000"), result.lines, result.preprocessing.Q
+            )
+            if e.points
+        ]
         rows = _table(review)
         assert sorted(int(r["Line"]) for r in rows) == sorted(e.detection_id for e in expected)
         assert sorted(int(r["Points"]) for r in rows) == sorted(e.points for e in expected)

@@ -43,9 +43,13 @@ def project_copy(run_folder, tmp_path):
 def window(qtbot, tmp_path, monkeypatch):
     calls = []
     for kind in ("critical", "warning", "information"):
-        monkeypatch.setattr(QtWidgets.QMessageBox, kind,
-                            lambda parent, title, text, *a, k=kind, **kw: calls.append((k, title, text))
-                            or QtWidgets.QMessageBox.StandardButton.Ok)
+        monkeypatch.setattr(
+            QtWidgets.QMessageBox,
+            kind,
+            lambda parent, title, text, *a, k=kind, **kw: (
+                calls.append((k, title, text)) or QtWidgets.QMessageBox.StandardButton.Ok
+            ),
+        )
     window = shown_main_window(qtbot, tmp_path, (1400, 900))
     window.dialogs = calls
     yield window
@@ -81,10 +85,16 @@ def test_opening_a_project_shows_its_finished_run(qtbot, window, project_copy):
     pane = window.pipeline_pane
     window.tabs.setCurrentWidget(pane)
     views = [v.short for v in pane.views]
-    pane.stage_list.setCurrentItem(pane.stage_list.topLevelItem(views.index("2D detection: candidates")))
+    pane.stage_list.setCurrentItem(
+        pane.stage_list.topLevelItem(views.index("2D detection: candidates"))
+    )
     assert pane.shown is not None and "stored run record" in pane.legend.text()
     assert pane.view.panel("left").rasters.get(STAGE_LAYER) is not None
-    assert pane.stage_list.topLevelItem(views.index("2D detection: candidates")).toolTip(1).endswith(" s")
+    assert (
+        pane.stage_list.topLevelItem(views.index("2D detection: candidates"))
+        .toolTip(1)
+        .endswith(" s")
+    )
     # Review lists the run's errors; Export report writes it
     review = window.review_pane
     window.tabs.setCurrentWidget(review)
@@ -220,7 +230,9 @@ def test_show_fn_draws_no_false_positive(qtbot, window, project_copy):
     assert all(i.kind == "FN" for i in review.visible_items())
 
 
-def test_export_status_and_hover_and_failed_legend(qtbot, window, project_copy, monkeypatch, tmp_path):
+def test_export_status_and_hover_and_failed_legend(
+    qtbot, window, project_copy, monkeypatch, tmp_path
+):
     """Defect 7: the status says the report was written; a stage change clears the old hover text;
     a pair the run stopped on says it failed (not "press Run")."""
     from PySide6 import QtGui
@@ -228,7 +240,9 @@ def test_export_status_and_hover_and_failed_legend(qtbot, window, project_copy, 
     import pipeline.run
 
     review = review_ready(qtbot, window, project_copy)
-    monkeypatch.setattr(QtWidgets.QFileDialog, "getExistingDirectory", lambda *a, **k: str(tmp_path / "out"))
+    monkeypatch.setattr(
+        QtWidgets.QFileDialog, "getExistingDirectory", lambda *a, **k: str(tmp_path / "out")
+    )
     monkeypatch.setattr(QtGui.QDesktopServices, "openUrl", lambda *a: True)
     review.export_report_dialog()
     assert "written" in review.status.text() and (tmp_path / "out" / "index.html").is_file()
@@ -299,7 +313,9 @@ def test_help_lists_every_panes_shortcuts_and_the_window_fits_1280x720(qtbot, wi
     sections = dict(window.shortcut_sections())
     assert ("J / K", "next / previous error of the list") in sections["Review pane"]
     assert "Annotate pane" in sections and "Everywhere" in sections
-    for name, pane in zip(("Sync", "Annotate", "Pipeline", "Review", "3D", "Compare"), window.panes(), strict=True):
+    for name, pane in zip(
+        ("Sync", "Annotate", "Pipeline", "Review", "3D", "Compare"), window.panes(), strict=True
+    ):
         if hasattr(pane, "shortcuts"):
             assert sections[f"{name} pane"] == list(pane.shortcuts())
     window.tabs.setCurrentWidget(window.sync_pane)
@@ -311,8 +327,13 @@ def test_help_lists_every_panes_shortcuts_and_the_window_fits_1280x720(qtbot, wi
     dock = window.browser_dock.minimumSizeHint().width()
     for pane in (window.pipeline_pane, window.review_pane, window.compare_pane, window.view3d_pane):
         hint = pane.minimumSizeHint()
-        assert hint.width() + dock <= 1280 - 16 and hint.height() <= 720 - 120, (type(pane).__name__, hint)
-    assert window.sync_pane.minimumSizeHint().width() <= 1280 - 16  # the Pairs panel is hidden there
+        assert hint.width() + dock <= 1280 - 16 and hint.height() <= 720 - 120, (
+            type(pane).__name__,
+            hint,
+        )
+    assert (
+        window.sync_pane.minimumSizeHint().width() <= 1280 - 16
+    )  # the Pairs panel is hidden there
     hint = window.minimumSizeHint()
     assert hint.width() <= 1280 and hint.height() <= 720
 
@@ -323,10 +344,15 @@ def test_the_score_column_shows_and_filters_when_items_carry_scores(qtbot):
 
     model, proxy = ErrorModel(), ErrorFilter()
     proxy.setSourceModel(model)
-    plain = [ErrorItem("p", "growing", "FP", k, "why", (0.0, 0.0), 0.0, 10 * k) for k in range(1, 5)]
+    plain = [
+        ErrorItem("p", "growing", "FP", k, "why", (0.0, 0.0), 0.0, 10 * k) for k in range(1, 5)
+    ]
     model.set_items(plain, {})
     assert "Score" not in model.columns
-    scored = [ErrorItem("p", "growing", "FP", k, "why", (0.0, 0.0), 0.0, 10 * k, k / 4) for k in range(1, 5)]
+    scored = [
+        ErrorItem("p", "growing", "FP", k, "why", (0.0, 0.0), 0.0, 10 * k, k / 4)
+        for k in range(1, 5)
+    ]
     model.set_items(scored, {})
     assert "Score" in model.columns
     proxy.configure(min_score=0.5)

@@ -35,7 +35,9 @@ def test_propose_right_view_lands_on_the_true_line_and_undo_rejects_it(qtbot, pa
     exact = document.truth(pair)
     line_id = exact.lines[0].id
     true_right = centre_polylines(exact.line(line_id).right_strokes)
-    document.edit(pair, exact.with_right_strokes(line_id, ()), None, label="clear")  # as a user starts
+    document.edit(
+        pair, exact.with_right_strokes(line_id, ()), None, label="clear"
+    )  # as a user starts
     pane.select_line(line_id)
     assert pane.right_view.status.text() == "Right view: not marked"
     assert pane.right_view.propose_button.isEnabled()
@@ -111,7 +113,9 @@ def test_right_view_polyline_and_eraser(qtbot, pane):
     strokes = document.truth(pair).line(line_id).right_strokes
     assert len(strokes) == 1 and strokes[0].kind == "polyline"
     assert np.allclose(strokes[0].points_array(), [(200, 100), (220, 200), (240, 300)], atol=1.5)
-    assert document.truth(pair).line(line_id).strokes == truth.line(line_id).strokes  # left untouched
+    assert (
+        document.truth(pair).line(line_id).strokes == truth.line(line_id).strokes
+    )  # left untouched
     click(400, 100)
     click(420, 150)
     pane.cancel_polyline()  # Escape
@@ -125,7 +129,11 @@ def test_right_view_polyline_and_eraser(qtbot, pane):
     pieces = document.truth(pair).line(line_id).right_strokes
     assert len(pieces) == 2 and all(p.kind == "polyline" for p in pieces)
     cut = np.concatenate([p.points_array() for p in pieces])
-    assert np.all(np.abs(cut[:, 1] - 200) > 5.0 - 1.5) and cut[:, 1].min() < 110 and cut[:, 1].max() > 290
+    assert (
+        np.all(np.abs(cut[:, 1] - 200) > 5.0 - 1.5)
+        and cut[:, 1].min() < 110
+        and cut[:, 1].max() > 290
+    )
     document.undo(pair)
     assert document.truth(pair).line(line_id).right_strokes == strokes
     # the helper alone: a stroke the eraser does not reach is kept as it is

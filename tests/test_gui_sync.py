@@ -25,15 +25,21 @@ Shift = QtCore.Qt.KeyboardModifier.ShiftModifier
 
 @pytest.fixture(scope="module")
 def footage(tmp_path_factory):
-    return write_test_footage(tmp_path_factory.mktemp("gui_footage"), left_count=120, offset=5,
-                              right_drops=((40, 1), (80, 2)))
+    return write_test_footage(
+        tmp_path_factory.mktemp("gui_footage"),
+        left_count=120,
+        offset=5,
+        right_drops=((40, 1), (80, 2)),
+    )
 
 
 @pytest.fixture
 def errors(monkeypatch):
     shown = []
     for module in (sync_pane, sync_display, sync_export):
-        monkeypatch.setattr(module, "show_error", lambda parent, title, message: shown.append((title, str(message))))
+        monkeypatch.setattr(
+            module, "show_error", lambda parent, title, message: shown.append((title, str(message)))
+        )
     return shown
 
 
@@ -138,7 +144,9 @@ def test_marking_anchors_fits_the_model(qtbot, pane, footage):
     _key(qtbot, pane, Key.Key_M)
     model = pane.model
     assert len(model.anchors) == 2 and pane.model_panel.table.rowCount() == 2
-    assert {(d.stream, d.after, d.size) for d in model.drops} >= {("right", a, n) for a, n in footage.right_drops}
+    assert {(d.stream, d.after, d.size) for d in model.drops} >= {
+        ("right", a, n) for a, n in footage.right_drops
+    }
     assert "drops" in pane.model_panel.summary.text()
     assert len(pane.model_panel._drop_lines) == len(model.drops)
     pane.set_frames(60, 0, follow=False)
@@ -165,13 +173,18 @@ def test_a_crossing_anchor_is_refused_with_a_dialog(qtbot, pane, errors):
     assert len(pane.state.anchors) == 1 and pane.model is not None
 
 
-def test_the_images_propose_matches_on_opening_and_the_check_mark_is_never_wrong(qtbot, pane, footage):
+def test_the_images_propose_matches_on_opening_and_the_check_mark_is_never_wrong(
+    qtbot, pane, footage
+):
     """No anchor yet: the proposal is there; "these frames match" shows only on a clear, true
     match."""
     l2r = footage.left_to_right()
     model = pane.model
     assert model is not None and not model.anchors
-    right = sum(model.propose(i).proposed and model.propose(i).right == l2r.get(i) for i in range(model.left_count))
+    right = sum(
+        model.propose(i).proposed and model.propose(i).right == l2r.get(i)
+        for i in range(model.left_count)
+    )
     assert right / model.left_count >= 0.9
     for i in range(0, model.left_count, 3):
         m = model.propose(i)
@@ -210,13 +223,21 @@ def test_anchor_changes_undo_and_redo_and_say_what(qtbot, pane, footage):
     _key(qtbot, pane, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier | Shift)
     assert pane.state.anchors == (sync_pane.Anchor(10, l2r[10]),) and "redone" in messages[-1]
     table = pane.model_panel.table
-    table.selectionModel().select(table.model().index(0, 0), QtCore.QItemSelectionModel.SelectionFlag.ClearAndSelect
-                                  | QtCore.QItemSelectionModel.SelectionFlag.Rows)
+    table.selectionModel().select(
+        table.model().index(0, 0),
+        QtCore.QItemSelectionModel.SelectionFlag.ClearAndSelect
+        | QtCore.QItemSelectionModel.SelectionFlag.Rows,
+    )
     pane.model_panel.delete_button.click()
     _settle(qtbot, pane)
-    assert pane.state.anchors == (), (messages, pane.model_panel.table.selectionModel().selectedRows())
+    assert pane.state.anchors == (), (
+        messages,
+        pane.model_panel.table.selectionModel().selectedRows(),
+    )
     _key(qtbot, pane, Key.Key_Z, QtCore.Qt.KeyboardModifier.ControlModifier)
-    assert pane.state.anchors == (sync_pane.Anchor(10, l2r[10]),) and "removed anchor" in messages[-1]
+    assert (
+        pane.state.anchors == (sync_pane.Anchor(10, l2r[10]),) and "removed anchor" in messages[-1]
+    )
     saved = json.loads(pane.sync_path.read_text()) if pane.sync_path else None
     assert saved is None or isinstance(saved["anchors"], list)
 
@@ -260,7 +281,9 @@ def _click(qtbot, pane, view, x, y):
     qtbot.mouseClick(pane.view.viewport(), QtCore.Qt.MouseButton.LeftButton, pos=pos)
 
 
-def test_clicks_measure_row_difference_disparity_and_depth(qtbot, tmp_path, footage, errors, monkeypatch):
+def test_clicks_measure_row_difference_disparity_and_depth(
+    qtbot, tmp_path, footage, errors, monkeypatch
+):
     monkeypatch.setenv("CATENARY_CACHE", str(tmp_path / "cache"))
     calibration = StereoCalibration.ideal((320, 180), focal_px=300.0, baseline=30.0)  # mm
     pane = _open(qtbot, SyncPane(calibration=calibration), footage)
@@ -311,7 +334,10 @@ def test_export_through_the_worker_writes_pairs_and_the_sync_file(qtbot, tmp_pat
     dialog.close()
     pane.shutdown()
     doc = json.loads((tmp_path / "project" / "footage" / "sync.json").read_text())
-    assert [(a["left"], a["right"]) for a in doc["anchors"]] == [(0, l2r[0]), (max(l2r), l2r[max(l2r)])]
+    assert [(a["left"], a["right"]) for a in doc["anchors"]] == [
+        (0, l2r[0]),
+        (max(l2r), l2r[max(l2r)]),
+    ]
     assert not errors
 
 
@@ -327,7 +353,9 @@ def test_reopening_the_project_restores_anchors_and_position(qtbot, tmp_path, fo
     qtbot.addWidget(again)
     with qtbot.waitSignal(again.footageOpened, timeout=30000):
         again.show()
-    assert (again.i, again.j) == (30, 34) and [(a.left, a.right) for a in again.state.anchors] == [(0, 5)]
+    assert (again.i, again.j) == (30, 34) and [(a.left, a.right) for a in again.state.anchors] == [
+        (0, 5)
+    ]
     assert again.mode_combo.model().item(1).isEnabled() is False  # no calibration: raw only
     again.shutdown()
 
@@ -342,13 +370,18 @@ def test_unreadable_footage_shows_a_dialog(qtbot, tmp_path, errors):
     assert pane.left is None and "could not be opened" in pane.info.text()
 
 
-def test_truncated_footage_asks_before_opening_what_decodes(qtbot, tmp_path, footage, errors, monkeypatch):
+def test_truncated_footage_asks_before_opening_what_decodes(
+    qtbot, tmp_path, footage, errors, monkeypatch
+):
     cut = tmp_path / "cut.avi"
     data = footage.right.read_bytes()
     cut.write_bytes(data[: len(data) // 2])
     asked = []
-    monkeypatch.setattr(QtWidgets.QMessageBox, "question",
-                        lambda *args, **kwargs: asked.append(args[2]) or QtWidgets.QMessageBox.StandardButton.Yes)
+    monkeypatch.setattr(
+        QtWidgets.QMessageBox,
+        "question",
+        lambda *args, **kwargs: asked.append(args[2]) or QtWidgets.QMessageBox.StandardButton.Yes,
+    )
     pane = _open(qtbot, SyncPane())
     with qtbot.waitSignal(pane.footageOpened, timeout=30000):
         pane.open_footage(footage.left, cut)
@@ -358,7 +391,8 @@ def test_truncated_footage_asks_before_opening_what_decodes(qtbot, tmp_path, foo
 
 
 def test_in_the_main_window_footage_opens_on_first_show_and_exports_reach_the_pair_browser(
-        qtbot, tmp_path, footage, errors, monkeypatch):
+    qtbot, tmp_path, footage, errors, monkeypatch
+):
     import dataclasses
     import shutil
 
@@ -370,7 +404,9 @@ def test_in_the_main_window_footage_opens_on_first_show_and_exports_reach_the_pa
     (tmp_path / "project" / "footage").mkdir()
     for view, path in (("left", footage.left), ("right", footage.right)):
         shutil.copy(path, tmp_path / "project" / "footage" / f"{view}.avi")
-    dataclasses.replace(project, footage={"left": "footage/left.avi", "right": "footage/right.avi"}).save()
+    dataclasses.replace(
+        project, footage={"left": "footage/left.avi", "right": "footage/right.avi"}
+    ).save()
     window = MainWindow()
     qtbot.addWidget(window)
     window.show()

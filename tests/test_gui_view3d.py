@@ -28,8 +28,9 @@ from pipeline.synthetic import SceneConfig
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
-    folder = write_synthetic_project(tmp_path_factory.mktemp("p") / "project", [4],
-                                     SceneConfig(image_size=(640, 360)))
+    folder = write_synthetic_project(
+        tmp_path_factory.mktemp("p") / "project", [4], SceneConfig(image_size=(640, 360))
+    )
     document = ProjectDocument()
     project = document.open(folder)
     left = read_image(folder / "pairs" / "pair_000_left.png")
@@ -54,7 +55,9 @@ def test_depth_errors_of_a_generated_pair(generated):
     for e in errors:
         assert abs(abs(e.relative_error) - e.point_error) < 0.1
     for e in errors:
-        assert e.describe().startswith(f"truth {e.true_nearest_m:.2f} m, error {e.relative_error:+.1%}")
+        assert e.describe().startswith(
+            f"truth {e.true_nearest_m:.2f} m, error {e.relative_error:+.1%}"
+        )
         assert e.describe().endswith("outside its interval") != e.inside
     assert truth_depth(folder, "no_such_pair") is None
     for e in errors:  # per point: the detected depth is the truth plus the error
@@ -148,7 +151,11 @@ def test_pane_draws_truth_points_beside_the_detections(qtbot, generated, tmp_pat
         pane.activateWindow()
     pane.export_button.setFocus()
     qtbot.keyClick(pane.export_button, QtCore.Qt.Key.Key_T)
-    assert not pane.truth_check.isChecked() and pane.truth == {} and "stereo truth" not in pane.legend.text()
+    assert (
+        not pane.truth_check.isChecked()
+        and pane.truth == {}
+        and "stereo truth" not in pane.legend.text()
+    )
     if isinstance(pane.cloud, ProjectionCloud):
         assert pane.cloud.truth_items == []
     pane.truth_check.setChecked(True)

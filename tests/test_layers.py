@@ -43,13 +43,17 @@ def test_the_checker_sees_a_forbidden_import(tmp_path):
 
 
 def test_headless_modules_load_without_qt():
-    code = ("import sys, pkgutil, importlib, pipeline, annotations, gui.cli\n"
-            "for pkg in (pipeline, annotations):\n"
-            "    for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + '.'):\n"
-            "        importlib.import_module(m.name)\n"
-            "gui.cli.build_parser()\n"
-            "bad = [m for m in sys.modules if m.split('.')[0] in ('PySide6', 'pyqtgraph')]\n"
-            "print(bad); sys.exit(1 if bad else 0)\n")
+    code = (
+        "import sys, pkgutil, importlib, pipeline, annotations, gui.cli\n"
+        "for pkg in (pipeline, annotations):\n"
+        "    for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + '.'):\n"
+        "        importlib.import_module(m.name)\n"
+        "gui.cli.build_parser()\n"
+        "bad = [m for m in sys.modules if m.split('.')[0] in ('PySide6', 'pyqtgraph')]\n"
+        "print(bad); sys.exit(1 if bad else 0)\n"
+    )
     env = {"PATH": "/usr/bin:/bin", "QT_QPA_PLATFORM": ""}
-    done = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True)
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True
+    )
     assert done.returncode == 0, done.stdout + done.stderr

@@ -29,8 +29,12 @@ def catenary(start_mm, end_mm, sag_mm, count=600):
     t = np.linspace(-1.0, 1.0, count)
     # the chord, then y (down in the camera frame, gravity here) by a catenary with the sag at t = 0
     x_half = np.linalg.norm((end - start)[[0, 2]]) / 2.0
-    c = brentq(lambda c: c * (math.cosh(x_half / c) - 1.0) - sag_mm, x_half / 50.0, 1e9)  # c (cosh - 1) = sag
-    drop = c * (np.cosh(t * x_half / c) - 1.0) - c * (math.cosh(x_half / c) - 1.0)  # 0 at the ends, -sag mid
+    c = brentq(
+        lambda c: c * (math.cosh(x_half / c) - 1.0) - sag_mm, x_half / 50.0, 1e9
+    )  # c (cosh - 1) = sag
+    drop = c * (np.cosh(t * x_half / c) - 1.0) - c * (
+        math.cosh(x_half / c) - 1.0
+    )  # 0 at the ends, -sag mid
     points = start[None] + (t[:, None] + 1.0) / 2.0 * (end - start)[None]
     points[:, 1] -= drop  # y is down: the middle hangs lower (larger y)
     chord = start[None] + (t[:, None] + 1.0) / 2.0 * (end - start)[None]
@@ -59,7 +63,9 @@ def test_a_synthetic_cable_gives_its_sag_and_nearest_distance():
     assert model.sag_m == pytest.approx(true_sag / 1000.0, rel=0.1)
     assert model.nearest_m == pytest.approx(true_nearest, rel=0.02)
     lo, hi = model.nearest_interval_m
-    assert lo < true_nearest < hi and hi - lo < 0.25 * true_nearest  # calibrated for correlated errors
+    assert (
+        lo < true_nearest < hi and hi - lo < 0.25 * true_nearest
+    )  # calibrated for correlated errors
     # the fitted curve lies on the cable: model points within 1.5 % of their depth of the true
     # catenary
     curve = model.points(200) * 1000.0
@@ -76,12 +82,16 @@ def test_noise_free_disparities_give_the_exact_plane():
     model = fit_line_model(centre, d, trusted, RIG.Q, 0.001, Parameters())
     np.testing.assert_allclose(model.fitted_disparity, d, atol=1e-6)
     assert model.disparity_residual_px < 1e-6
-    assert model.nearest_m == pytest.approx(float(np.linalg.norm(points, axis=1).min()) / 1000.0, rel=1e-3)
+    assert model.nearest_m == pytest.approx(
+        float(np.linalg.norm(points, axis=1).min()) / 1000.0, rel=1e-3
+    )
 
 
 def test_a_horizontal_line_is_flagged_and_shown_as_a_range():
     params = Parameters()
-    points, _ = catenary((-1500.0, -800.0, 4000.0), (1500.0, -800.0, 4000.0), 20.0)  # level, little sag
+    points, _ = catenary(
+        (-1500.0, -800.0, 4000.0), (1500.0, -800.0, 4000.0), 20.0
+    )  # level, little sag
     centre, d, trusted = observe(points, 0.25, seed=1)
     assert epipolar_share(centre, params.epipolar_angle_limit) > 0.9
     model = fit_line_model(centre, d, trusted, RIG.Q, 0.001, params)
@@ -116,8 +126,10 @@ def _true_centre_curves(pair, step_px=1.0):
             xy, xyz = line.points_left[run], line.polyline[run]
             arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
             t = np.arange(0.0, arc[-1], step_px)
-            yield (np.column_stack([np.interp(t, arc, xy[:, k]) for k in range(2)]),
-                   np.column_stack([np.interp(t, arc, xyz[:, k]) for k in range(3)]))
+            yield (
+                np.column_stack([np.interp(t, arc, xy[:, k]) for k in range(2)]),
+                np.column_stack([np.interp(t, arc, xyz[:, k]) for k in range(3)]),
+            )
 
 
 @pytest.mark.slow
@@ -143,8 +155,9 @@ def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
             if len(centre) < 10:
                 continue
             rows, cols = px[:, 1], px[:, 0]
-            model = fit_line_model(centre, depth.disparity[rows, cols], depth.valid[rows, cols], pre.Q, 0.001,
-                                   params)
+            model = fit_line_model(
+                centre, depth.disparity[rows, cols], depth.valid[rows, cols], pre.Q, 0.001, params
+            )
             if model is None or model.flags:
                 continue
             truth = float(np.linalg.norm(xyz, axis=1).min()) / 1000.0
@@ -152,7 +165,10 @@ def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
             inside.append(lo <= truth <= hi)
             widths.append((hi - lo) / truth)
     coverage = float(np.mean(inside))
-    print(f"\n{len(inside)} trusted lines: coverage " f"{coverage:.1%}, median width {np.median(widths):.1%}")
+    print(
+        f"\n{len(inside)} trusted lines: coverage "
+        f"{coverage:.1%}, median width {np.median(widths):.1%}"
+    )
     assert len(inside) >= 40
     assert 0.93 <= coverage <= 0.97
 
@@ -165,9 +181,11 @@ def _wires(xs, shift, width=3, size=(200, 160), seed=0):
     rng = np.random.default_rng(seed)
     left = np.full((h, w), 180.0) + rng.normal(0.0, 1.0, (h, w))
     for x in xs:
-        left[:, x:x + width] = 90.0
+        left[:, x : x + width] = 90.0
     right = np.roll(left, -shift, axis=1)
-    centre = np.column_stack([np.full(h - 20, xs[0] + (width - 1) / 2.0), np.arange(10, h - 10, dtype=float)])
+    centre = np.column_stack(
+        [np.full(h - 20, xs[0] + (width - 1) / 2.0), np.arange(10, h - 10, dtype=float)]
+    )
     return left, right, centre
 
 
@@ -185,7 +203,9 @@ def test_a_match_on_a_parallel_wire_is_flagged_and_its_range_reaches_the_far_dis
     ratio, remaining = twin_ratio(left, right, centre, np.full(len(centre), 11.0), 3.0)
     assert ratio < TWIN_RATIO and remaining == pytest.approx(1.0)
     z_mm = F * B / 11.0
-    pts = np.column_stack([np.zeros(len(centre)), (centre[:, 1] - 80) * z_mm / F, np.full(len(centre), z_mm)])
+    pts = np.column_stack(
+        [np.zeros(len(centre)), (centre[:, 1] - 80) * z_mm / F, np.full(len(centre), z_mm)]
+    )
     c, d, trusted = observe(pts)
     model = fit_line_model(c, d, trusted, RIG.Q, 0.001, params, twin=(ratio, remaining))
     assert model.flags and "parallel wire" in model.flags[-1]
@@ -213,7 +233,9 @@ def test_the_far_line_matched_on_its_neighbour_is_flagged_on_a_generated_pair():
     pair = generate_pair(4, SceneConfig(image_size=(640, 360)))
     params = dataclasses.replace(Parameters(), verification="off")
     result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True)
-    errors = line_depth_errors(result.lines, pair.instance_mask_left, pair.depth_left, result.preprocessing.Q)
+    errors = line_depth_errors(
+        result.lines, pair.instance_mask_left, pair.depth_left, result.preprocessing.Q
+    )
     far = [e for e in errors if e.true_nearest_m > 5.0]
     assert far, "the pair's far line is detected"
     for e in far:

@@ -19,7 +19,9 @@ def sag(x):
 
 
 LINE = Curve(y=sag, x0=-10, x1=490, width=8, disparity=20.0)
-BRANCH = np.array([[222, -1], [246, -1], [262, 241], [238, 241]], dtype=np.float64)  # crosses x ~ 232-256 at y 100
+BRANCH = np.array(
+    [[222, -1], [246, -1], [262, 241], [238, 241]], dtype=np.float64
+)  # crosses x ~ 232-256 at y 100
 
 
 def run(scene, lines, params=PARAMS) -> Merging:
@@ -28,6 +30,7 @@ def run(scene, lines, params=PARAMS) -> Merging:
 
 def truth_band(scene, k=0):
     import cv2
+
     return cv2.dilate(scene.masks[k].astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
 
 
@@ -53,7 +56,9 @@ def test_merges_a_line_split_by_an_occluding_branch():
     span = (cols >= 20) & (cols <= 460)
     true_line = scene.masks[0] & span[None, :]
     assert mask[true_line].mean() > 0.9
-    assert truth_band(render([LINE]))[mask].mean() > 0.99    # the line as if the branch were not there
+    assert (
+        truth_band(render([LINE]))[mask].mean() > 0.99
+    )  # the line as if the branch were not there
     assert merged.fit1.mse <= PARAMS.max_fit_mse and merged.fit2.mse <= PARAMS.max_fit_mse
     assert result.rejections == ()
 
@@ -61,7 +66,7 @@ def test_merges_a_line_split_by_an_occluding_branch():
 def test_does_not_merge_when_the_gap_is_farther_than_the_line():
     left = Curve(y=sag, x0=-10, x1=226, width=8)
     right = Curve(y=sag, x0=262, x1=490, width=8)
-    scene = render([left, right])                               # sky (disparity 4) seen through the gap
+    scene = render([left, right])  # sky (disparity 4) seen through the gap
     a, b = candidate(left, 20, 226, 1), candidate(right, 262, 460, 2)
     result = run(scene, [a, b])
 
@@ -76,7 +81,7 @@ def test_does_not_merge_when_the_gap_is_farther_than_the_line():
 
 
 def test_merges_when_the_gap_shows_the_expected_disparity():
-    scene = render([LINE])                                      # the line is visible, 2D just missed it
+    scene = render([LINE])  # the line is visible, 2D just missed it
     result = run(scene, [candidate(LINE, 20, 226, 1), candidate(LINE, 262, 460, 2)])
     assert len(result.lines) == 1
     assert result.records[0].gap_disparity == pytest.approx(LINE.disparity)
@@ -92,7 +97,9 @@ def test_does_not_merge_lines_with_different_directions():
     (rejection,) = result.rejections
     assert rejection.test == "end direction difference"
     assert rejection.measured > PARAMS.max_extreme_diff
-    assert rejection.measured == pytest.approx(np.arctan(0.45) - np.arctan(0.0005 * 2 * (205 - 240)), abs=0.06)
+    assert rejection.measured == pytest.approx(
+        np.arctan(0.45) - np.arctan(0.0005 * 2 * (205 - 240)), abs=0.06
+    )
 
 
 def test_does_not_merge_parallel_lines_beside_each_other():
@@ -117,7 +124,11 @@ def test_does_not_merge_aligned_segments_that_one_curve_cannot_fit():
 
 def test_repeats_until_no_pair_merges():
     scene = render([LINE], [(BRANCH, 40.0)])
-    pieces = [candidate(LINE, 20, 120, 7), candidate(LINE, 262, 460, 3), candidate(LINE, 135, 226, 5, flip=True)]
+    pieces = [
+        candidate(LINE, 20, 120, 7),
+        candidate(LINE, 262, 460, 3),
+        candidate(LINE, 135, 226, 5, flip=True),
+    ]
     result = run(scene, pieces)
     assert len(result.lines) == 1
     assert sorted(result.lines[0].source_ids) == [3, 5, 7]
@@ -132,11 +143,18 @@ def test_repeats_until_no_pair_merges():
 def test_pairs_are_tested_once_and_every_failure_is_recorded():
     steep = Curve(y=lambda x: 60 + 0.8 * (x - 100), x0=100, x1=300, width=8)
     scene = render([LINE, steep], [(BRANCH, 40.0)])
-    lines = [candidate(LINE, 20, 226, 1), candidate(LINE, 262, 460, 2), candidate(steep, 110, 200, 4)]
+    lines = [
+        candidate(LINE, 20, 226, 1),
+        candidate(LINE, 262, 460, 2),
+        candidate(steep, 110, 200, 4),
+    ]
     result = run(scene, lines)
     assert len(result.lines) == 2
     merged_id = result.records[0].new_id
-    tested = [frozenset((r.subject_id, int(r.detail.split(";")[0].split()[-1]))) for r in result.rejections]
+    tested = [
+        frozenset((r.subject_id, int(r.detail.split(";")[0].split()[-1])))
+        for r in result.rejections
+    ]
     # line 4 failed against both segments and then against their merged line, each pair once
     assert sorted(map(sorted, tested)) == sorted(map(sorted, [{1, 4}, {2, 4}, {4, merged_id}]))
     assert all(r.stage == "merging" and r.measured > r.limit for r in result.rejections)
@@ -145,8 +163,16 @@ def test_pairs_are_tested_once_and_every_failure_is_recorded():
 # ---------------------------------------------------------------- generated scenes
 # lines of 15-20 mm at 3-6 m seen with f = 1500 px among many trees: often split by trunks,
 # branches, leaves
-SPLIT_SCENES = dict(image_size=(640, 360), focal_px=1500.0, line_count=(1, 1), line_diameter_mm=(15.0, 20.0),
-                    line_distance_mm=(3000.0, 6000.0), view="oblique", trees=(3, 6), pole_probability=0.9)
+SPLIT_SCENES = dict(
+    image_size=(640, 360),
+    focal_px=1500.0,
+    line_count=(1, 1),
+    line_diameter_mm=(15.0, 20.0),
+    line_distance_mm=(3000.0, 6000.0),
+    view="oblique",
+    trees=(3, 6),
+    pole_probability=0.9,
+)
 
 
 def split_pieces(seed, config, min_length=60, trim=3):
@@ -160,8 +186,12 @@ def split_pieces(seed, config, min_length=60, trim=3):
     pieces = []
     for line in lines:
         runs = [(a + trim, b - trim) for a, b in visible_runs(line.seen, min_length)]
-        pieces.append([candidate_from_polyline(line.polyline[a:b + 1], line.diameter_px[a:b + 1], 0)
-                       for a, b in runs])
+        pieces.append(
+            [
+                candidate_from_polyline(line.polyline[a : b + 1], line.diameter_px[a : b + 1], 0)
+                for a, b in runs
+            ]
+        )
     return pre, features, depths, pieces
 
 
@@ -211,11 +241,19 @@ def test_no_lines_and_cancel():
     assert empty.lines == () and empty.merges == () and empty.rejections == ()
     seen = []
     run_lines = [candidate(LINE, x, x + 45, k) for k, x in enumerate(range(20, 420, 52), start=1)]
-    result = merge_lines(run_lines, scene.depth, scene.features, scene.preprocessed, PARAMS,
-                         progress=lambda f, m: seen.append(f))
-    assert len(result.lines) == 1 and len(result.records) == 7   # eight rounds of tests
+    result = merge_lines(
+        run_lines,
+        scene.depth,
+        scene.features,
+        scene.preprocessed,
+        PARAMS,
+        progress=lambda f, m: seen.append(f),
+    )
+    assert len(result.lines) == 1 and len(result.records) == 7  # eight rounds of tests
     assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen)
     token = CancelToken()
     token.cancel()
     with pytest.raises(Cancelled):
-        merge_lines(run_lines, scene.depth, scene.features, scene.preprocessed, PARAMS, cancel=token)
+        merge_lines(
+            run_lines, scene.depth, scene.features, scene.preprocessed, PARAMS, cancel=token
+        )

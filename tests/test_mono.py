@@ -34,13 +34,15 @@ def _raw_boundaries(path: Path) -> np.ndarray:
 
 
 def _disc(radius: int) -> np.ndarray:
-    y, x = np.mgrid[-radius:radius + 1, -radius:radius + 1]
+    y, x = np.mgrid[-radius : radius + 1, -radius : radius + 1]
     return (x * x + y * y <= radius * radius).astype(np.uint8)
 
 
 # ---------------------------------------------------------------------- truth
-@pytest.mark.parametrize("name, shape, pixels", [("104", (360, 540), 1082), ("109", (540, 360), 1440),
-                                                  ("12", (540, 360), 3987)])
+@pytest.mark.parametrize(
+    "name, shape, pixels",
+    [("104", (360, 540), 1082), ("109", (540, 360), 1440), ("12", (540, 360), 3987)],
+)
 def test_mat_truth_reads_as_the_boundaries_mask(test_data, name, shape, pixels):
     path = test_data / "pldm" / "gt" / f"{name}.mat"
     raw = _raw_boundaries(path)
@@ -61,10 +63,14 @@ def test_truth_instances_are_the_8_connected_components(test_data):
         one = (ids == v).astype(np.uint8)
         assert cv2.connectedComponents(one, connectivity=8)[0] == 2  # background + one piece
         others = (ids != 0) & (ids != v)
-        assert not (cv2.dilate(one, np.ones((3, 3), np.uint8)).astype(bool) & others).any()  # not 8-adjacent
+        assert not (
+            cv2.dilate(one, np.ones((3, 3), np.uint8)).astype(bool) & others
+        ).any()  # not 8-adjacent
     n, _ = cv2.connectedComponents(raw, connectivity=8)
     assert n - 1 == len(values)
-    assert len(np.unique(load_mono_truth(test_data / "pldm" / "gt" / "109.mat", "bsds"))) == 3  # two wires
+    assert (
+        len(np.unique(load_mono_truth(test_data / "pldm" / "gt" / "109.mat", "bsds"))) == 3
+    )  # two wires
 
 
 # ---------------------------------------------------------------------- BSDS pixel matching
@@ -83,9 +89,14 @@ def test_thinning_keeps_curves_and_their_connectivity():
     cv2.polylines(stroke, [centre], False, 1, thickness=5)  # a thick curved wire, no holes
     thin = thin_mask(stroke)
     windows = thin[:-1, :-1] & thin[1:, :-1] & thin[:-1, 1:] & thin[1:, 1:]
-    assert not windows.any() and count(thin) == 2 and thin.sum() > 120  # 1 px wide, one piece, still long
-    near = cv2.distanceTransform((~cv2.polylines(np.zeros_like(stroke), [centre], False, 1).astype(bool))
-                                 .astype(np.uint8), cv2.DIST_L2, 3)
+    assert (
+        not windows.any() and count(thin) == 2 and thin.sum() > 120
+    )  # 1 px wide, one piece, still long
+    near = cv2.distanceTransform(
+        (~cv2.polylines(np.zeros_like(stroke), [centre], False, 1).astype(bool)).astype(np.uint8),
+        cv2.DIST_L2,
+        3,
+    )
     assert near[thin].max() <= 2.5  # along the middle of the stroke
     rng = np.random.default_rng(3)
     blobs = cv2.dilate((rng.random((80, 80)) > 0.985).astype(np.uint8), _disc(3)).astype(bool)
@@ -101,17 +112,30 @@ def test_bsds_scores_a_filled_wire_by_its_borders_against_an_outlined_truth():
     assert outline.sum() == 2 * 180 + 2 * 3
     bsds = pixel_score(wire, outline, method="bsds")
     assert bsds.precision == pytest.approx(1.0) and bsds.recall == pytest.approx(1.0)
-    filled = pixel_score(wire, outline, method="bipartite")  # every pixel of the filled region counts
-    assert filled.recall == pytest.approx(1.0) and filled.precision == pytest.approx(outline.sum() / wire.sum())
+    filled = pixel_score(
+        wire, outline, method="bipartite"
+    )  # every pixel of the filled region counts
+    assert filled.recall == pytest.approx(1.0) and filled.precision == pytest.approx(
+        outline.sum() / wire.sum()
+    )
     assert pixel_score(outline, outline, method="bsds").f_measure == 1.0
 
 
 # ----------------------------------------------------------------- scores by hand on one photograph
-def _by_hand(ids: np.ndarray, raw: np.ndarray, tolerance: int = 5, min_on: float = 0.9, max_dist: float = 0.0075):
+def _by_hand(
+    ids: np.ndarray,
+    raw: np.ndarray,
+    tolerance: int = 5,
+    min_on: float = 0.9,
+    max_dist: float = 0.0075,
+):
     """Chapter 4 and BSDS pixel scores written out plainly, from the lines image and the raw .mat
     mask."""
     n, truth_labels = cv2.connectedComponents(raw.astype(np.uint8), connectivity=8)
-    bands = [cv2.dilate((truth_labels == k).astype(np.uint8), _disc(tolerance)).astype(bool) for k in range(1, n)]
+    bands = [
+        cv2.dilate((truth_labels == k).astype(np.uint8), _disc(tolerance)).astype(bool)
+        for k in range(1, n)
+    ]
     union = np.any(bands, axis=0)
     found, fp = set(), 0
     for d in np.unique(ids[ids > 0]):
@@ -120,20 +144,27 @@ def _by_hand(ids: np.ndarray, raw: np.ndarray, tolerance: int = 5, min_on: float
             found.add(int(np.argmax([band[pixels].sum() for band in bands])))
         else:
             fp += 1
+
     # BSDS: boundary maps (pixels with a 4-neighbour outside), thinned, matched one to one within
     # the tolerance
     def outline(m):
         p = np.pad(m, 1)
         inner = p[1:-1, 1:-1] & p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
         return m & ~inner
+
     det = thin_mask(outline(ids > 0))
     tru = thin_mask(outline(raw > 0))
     radius = max_dist * math.hypot(*raw.shape)
     d_xy, t_xy = np.argwhere(det), np.argwhere(tru)
     close = np.hypot(*(d_xy[:, None, :] - t_xy[None, :, :]).transpose(2, 0, 1)) <= radius
     matched = int((maximum_bipartite_matching(csr_matrix(close), perm_type="column") >= 0).sum())
-    return {"P": n - 1, "TP": len(found), "FP": fp, "pixel_precision": matched / len(d_xy),
-            "pixel_recall": matched / len(t_xy)}
+    return {
+        "P": n - 1,
+        "TP": len(found),
+        "FP": fp,
+        "pixel_precision": matched / len(d_xy),
+        "pixel_recall": matched / len(t_xy),
+    }
 
 
 def test_evaluate_output_matches_scores_recomputed_by_hand(test_data, tmp_path, cli):
@@ -145,23 +176,37 @@ def test_evaluate_output_matches_scores_recomputed_by_hand(test_data, tmp_path, 
     params = Parameters(verification="off").save(tmp_path / "off.json")
     done = cli("detect", "--mono", "--images", images, "--out", pred, "--params", params)
     assert done.returncode == 0, done.stderr
-    done = cli("evaluate", "--mono", "--images", images, "--gt", test_data / "pldm" / "gt", "--pred", pred)
+    done = cli(
+        "evaluate", "--mono", "--images", images, "--gt", test_data / "pldm" / "gt", "--pred", pred
+    )
     assert done.returncode == 0, done.stderr
     summary = json.loads((pred / "report" / "summary.json").read_text())
-    assert summary["settings"] == {"tolerance_px": 5, "min_on_truth": 0.9, "max_dist": 0.0075,
-                                   "pixel_method": "bsds", "truth": "bsds"}
+    assert summary["settings"] == {
+        "tolerance_px": 5,
+        "min_on_truth": 0.9,
+        "max_dist": 0.0075,
+        "pixel_method": "bsds",
+        "truth": "bsds",
+    }
     stage = summary["stages"][0]
     ids = read_image(pred / "104_lines.png", "unchanged")
     hand = _by_hand(ids, _raw_boundaries(test_data / "pldm" / "gt" / "104.mat"))
     assert (stage["P"], stage["TP"], stage["FP"]) == (hand["P"], hand["TP"], hand["FP"])
-    assert hand["TP"] == 1 and hand["FP"] >= 1  # the wire is found, with a few false pieces beside it
+    assert (
+        hand["TP"] == 1 and hand["FP"] >= 1
+    )  # the wire is found, with a few false pieces beside it
     assert stage["TPR"] == hand["TP"] / hand["P"] and stage["FPPI"] == hand["FP"]
     assert stage["pixel"]["precision"] == pytest.approx(hand["pixel_precision"])
     assert stage["pixel"]["recall"] == pytest.approx(hand["pixel_recall"])
     assert stage["pixel"]["max_dist_px"] == pytest.approx(0.0075 * math.hypot(540, 360))
     report = pred / "report"
-    for name in ("index.html", "per_image.csv", "table3_2d_detection.csv", "confusion.png",
-                 "thumbnails/104_2d_detection.png"):
+    for name in (
+        "index.html",
+        "per_image.csv",
+        "table3_2d_detection.csv",
+        "confusion.png",
+        "thumbnails/104_2d_detection.png",
+    ):
         assert (report / name).is_file(), name
     assert "bsds matching" in (report / "index.html").read_text()
 
@@ -175,9 +220,19 @@ def test_thin_lines_preset_loads_and_changes_only_its_documented_fields(cli, tes
     assert changed == set(PRESET_FIELDS) == set(doc["parameters"]) == set(doc["changes"])
     assert {k: getattr(preset, k) for k in PRESET_FIELDS} == PRESET_FIELDS
     assert all(len(why) > 40 for why in doc["changes"].values())  # each change says why
-    assert (defaults.min_cc_size, defaults.max_diff_curvature) == (20, 0.2)  # TABLE 7 stays the default
-    done = cli("detect", "--mono", test_data / "pldm" / "images" / "109.jpg", "--out", tmp_path,
-                    "--params", PRESET)
+    assert (defaults.min_cc_size, defaults.max_diff_curvature) == (
+        20,
+        0.2,
+    )  # TABLE 7 stays the default
+    done = cli(
+        "detect",
+        "--mono",
+        test_data / "pldm" / "images" / "109.jpg",
+        "--out",
+        tmp_path,
+        "--params",
+        PRESET,
+    )
     assert done.returncode == 0, done.stderr
     assert Parameters.load(tmp_path / "parameters.json") == preset  # the run records what it used
 
@@ -189,7 +244,11 @@ def test_detect_mono_writes_line_ids_lines_json_and_overlay(test_data, tmp_path,
     ids = read_image(tmp_path / "12_lines.png", "unchanged")
     assert ids.dtype == np.uint16 and ids.shape == (540, 360)
     doc = read_lines_json(tmp_path / "12_lines.json")
-    assert not doc["stereo"] and doc["image_size"] == [360, 540] and len(doc["lines"]) == ids.max() >= 3
+    assert (
+        not doc["stereo"]
+        and doc["image_size"] == [360, 540]
+        and len(doc["lines"]) == ids.max() >= 3
+    )
     first = doc["lines"][0]
     assert len(first["centre"]) == len(first["thickness_px"]) >= 20 and len(first["border1"]) >= 20
     overlay = read_image(tmp_path / "12_overlay.png")
@@ -199,8 +258,14 @@ def test_detect_mono_writes_line_ids_lines_json_and_overlay(test_data, tmp_path,
 
 def _one_line_error(done, text):
     assert done.returncode == 2, done.stderr
-    errors = [line for line in done.stderr.splitlines() if "error" in line]  # progress lines may come first
-    assert len(errors) == 1 and errors[0].startswith("catenary evaluate: error: ") and text in errors[0], done.stderr
+    errors = [
+        line for line in done.stderr.splitlines() if "error" in line
+    ]  # progress lines may come first
+    assert (
+        len(errors) == 1
+        and errors[0].startswith("catenary evaluate: error: ")
+        and text in errors[0]
+    ), done.stderr
     assert "Traceback" not in done.stderr
 
 
@@ -212,13 +277,22 @@ def test_evaluate_mono_errors_name_the_missing_or_mismatched_truth(test_data, tm
         shutil.copy(test_data / "pldm" / "images" / f"{name}.jpg", images)
         shutil.copy(test_data / "pldm" / "gt" / f"{name}.mat", gt / f"gt_{name}.mat")  # other names
     args = ("evaluate", "--mono", "--images", images, "--out", tmp_path / "report")
-    _one_line_error(cli(*args, "--gt", gt), "expected NAME.mat for image NAME): 104, 109; the folder holds "
-                                                 "gt_104.mat, gt_109.mat")
-    (gt / "gt_104.mat").rename(gt / "109.mat")  # 104's truth (540x360) under 109's name (a 360x540 image)
+    _one_line_error(
+        cli(*args, "--gt", gt),
+        "expected NAME.mat for image NAME): 104, 109; the folder holds gt_104.mat, gt_109.mat",
+    )
+    (gt / "gt_104.mat").rename(
+        gt / "109.mat"
+    )  # 104's truth (540x360) under 109's name (a 360x540 image)
     (gt / "gt_109.mat").rename(gt / "104.mat")
-    _one_line_error(cli(*args, "--gt", gt), f"{gt / '104.mat'}: the ground truth is 360x540 px, 104.jpg 540x360 px")
+    _one_line_error(
+        cli(*args, "--gt", gt),
+        f"{gt / '104.mat'}: the ground truth is 360x540 px, 104.jpg 540x360 px",
+    )
     pred = tmp_path / "pred"
     assert cli("detect", "--mono", "--images", images, "--out", pred).returncode == 0
-    _one_line_error(cli("evaluate", "--mono", "--images", pred, "--gt", gt),
-                    "holds `catenary detect --mono` results but no images: give the photographs' folder as "
-                    "--images and this one as --pred")
+    _one_line_error(
+        cli("evaluate", "--mono", "--images", pred, "--gt", gt),
+        "holds `catenary detect --mono` results but no images: give the photographs' folder as "
+        "--images and this one as --pred",
+    )

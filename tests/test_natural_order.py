@@ -10,8 +10,17 @@ from annotations.footage import image_sequence_files
 from gui.commands.calibrate import expand
 from pipeline.fileio import atomic_write_image, natural_key
 
-NAMES = ["frame1.png", "Frame2.png", "frame9.png", "frame10.png", "frame11b.png", "frame11c.png",
-         "frame100.png", "take2_frame3.png", "take10_frame1.png"]
+NAMES = [
+    "frame1.png",
+    "Frame2.png",
+    "frame9.png",
+    "frame10.png",
+    "frame11b.png",
+    "frame11c.png",
+    "frame100.png",
+    "take2_frame3.png",
+    "take10_frame1.png",
+]
 
 
 def test_numbers_sort_as_numbers_and_case_is_ignored():

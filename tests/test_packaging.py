@@ -68,7 +68,9 @@ print(json.dumps({"names": {k: sorted(v) for k, v in names.items()}, "unreadable
 
 
 def _run(args, cwd, **kw):
-    return subprocess.run([str(a) for a in args], cwd=cwd, capture_output=True, text=True, timeout=600, **kw)
+    return subprocess.run(
+        [str(a) for a in args], cwd=cwd, capture_output=True, text=True, timeout=600, **kw
+    )
 
 
 @pytest.fixture(scope="module")
@@ -78,29 +80,53 @@ def installed(tmp_path_factory):
     import setuptools
 
     if tuple(int(p) for p in setuptools.__version__.split(".")[:2]) < (70, 1):
-        pytest.fail(f"setuptools {setuptools.__version__} cannot build the wheel offline: the test extra "
-                    "needs >= 70.1 (bash bootstrap.sh setup reinstalls)")
+        pytest.fail(
+            f"setuptools {setuptools.__version__} cannot build the wheel offline: the test extra "
+            "needs >= 70.1 (bash bootstrap.sh setup reinstalls)"
+        )
     root = tmp_path_factory.mktemp("packaging")
-    source = root / "source"  # a clean copy: no stale build/ folder, nothing written into the checkout
+    source = (
+        root / "source"
+    )  # a clean copy: no stale build/ folder, nothing written into the checkout
     source.mkdir()
     for name in ("pyproject.toml", "README.md"):
         shutil.copy2(REPO / name, source / name)
     for folder in ("annotations", "gui", "pipeline", "resources"):
-        shutil.copytree(REPO / folder, source / folder, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    built = _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
-                  "-w", root / "wheel", source], cwd=root)
+        shutil.copytree(
+            REPO / folder, source / folder, ignore=shutil.ignore_patterns("__pycache__", "*.pyc")
+        )
+    built = _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            root / "wheel",
+            source,
+        ],
+        cwd=root,
+    )
     assert built.returncode == 0, built.stderr[-3000:]
     (wheel,) = (root / "wheel").glob("catenary-*.whl")
     venv = root / "venv"
     made = _run([sys.executable, "-m", "venv", "--without-pip", venv], cwd=root)
     assert made.returncode == 0, made.stderr
     python = venv / "bin" / "python"
-    site = Path(_run([python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                     cwd=root).stdout.strip())
+    site = Path(
+        _run(
+            [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], cwd=root
+        ).stdout.strip()
+    )
     deps = {sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]}
     (site / "catenary-deps.pth").write_text("".join(f"{p}\n" for p in sorted(deps)))
-    done = _run([sys.executable, "-m", "pip", "--python", python, "install", "-q", "--no-deps", wheel],
-                cwd=root)
+    done = _run(
+        [sys.executable, "-m", "pip", "--python", python, "install", "-q", "--no-deps", wheel],
+        cwd=root,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     elsewhere = root / "elsewhere"
     elsewhere.mkdir()
@@ -133,24 +159,45 @@ def test_installed_copy_reads_recipe_and_preset_from_package_data(installed):
     assert all(Path(m).is_relative_to(venv) for m in got["modules"]), got["modules"]
     assert Path(got["recipe_path"]).is_relative_to(venv)
     assert Path(got["recipe_path"]).parent.name == "catenary_resources"
-    assert got["seeds"] == json.loads((REPO / "resources" / "sample_project.json").read_text())["seeds"]
+    assert (
+        got["seeds"]
+        == json.loads((REPO / "resources" / "sample_project.json").read_text())["seeds"]
+    )
     preset = json.loads((REPO / "resources" / "presets" / "pldm-thin-lines.json").read_text())
     assert got["preset_changes"] == sorted(preset["parameters"])
     assert str(REPO) not in got["sys_path"] and "" not in got["sys_path"][1:]
 
 
 @pytest.mark.slow
-def test_installed_detect_with_the_installed_preset_gives_the_checkouts_lines(installed, cli, tmp_path):
+def test_installed_detect_with_the_installed_preset_gives_the_checkouts_lines(
+    installed, cli, tmp_path
+):
     python, catenary, elsewhere, _ = installed
     image = REPO / "tests" / "data" / "pldm" / "images" / "109.jpg"
-    preset = _run([python, "-c", "from pipeline.locations import resource; "
-                   "print(resource('presets', 'pldm-thin-lines.json'))"], cwd=elsewhere).stdout.strip()
+    preset = _run(
+        [
+            python,
+            "-c",
+            "from pipeline.locations import resource; "
+            "print(resource('presets', 'pldm-thin-lines.json'))",
+        ],
+        cwd=elsewhere,
+    ).stdout.strip()
     assert Path(preset).is_relative_to(python.parent.parent)
-    done = _run([catenary, "detect", "--mono", image, "--params", preset, "--out", elsewhere / "out"],
-                cwd=elsewhere)
+    done = _run(
+        [catenary, "detect", "--mono", image, "--params", preset, "--out", elsewhere / "out"],
+        cwd=elsewhere,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
-    here = cli("detect", "--mono", image, "--params", REPO / "resources" / "presets" / "pldm-thin-lines.json",
-               "--out", tmp_path)
+    here = cli(
+        "detect",
+        "--mono",
+        image,
+        "--params",
+        REPO / "resources" / "presets" / "pldm-thin-lines.json",
+        "--out",
+        tmp_path,
+    )
     assert here.returncode == 0, here.stderr
     installed_lines = json.loads((elsewhere / "out" / "109_lines.json").read_text())
     assert installed_lines == json.loads((tmp_path / "109_lines.json").read_text())
@@ -162,8 +209,11 @@ def test_wheel_ships_every_file_of_resources(installed):
     *_, wheel = installed
     with zipfile.ZipFile(wheel) as archive:
         shipped = {n for n in archive.namelist() if n.startswith("catenary_resources/")}
-    files = {p.relative_to(REPO / "resources").as_posix() for p in (REPO / "resources").rglob("*")
-             if p.is_file() and "__pycache__" not in p.parts}
+    files = {
+        p.relative_to(REPO / "resources").as_posix()
+        for p in (REPO / "resources").rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    }
     assert len(files) >= 3 and shipped == {f"catenary_resources/{f}" for f in files}
 
 
@@ -173,10 +223,17 @@ def test_wheel_ships_every_module_of_the_packages(installed):
     left out."""
     *_, wheel = installed
     with zipfile.ZipFile(wheel) as archive:
-        shipped = {n for n in archive.namelist()
-                   if n.endswith(".py") and not n.startswith("catenary_resources/")}
-    modules = {p.relative_to(REPO).as_posix() for folder in ("annotations", "gui", "pipeline")
-               for p in (REPO / folder).rglob("*.py") if "__pycache__" not in p.parts}
+        shipped = {
+            n
+            for n in archive.namelist()
+            if n.endswith(".py") and not n.startswith("catenary_resources/")
+        }
+    modules = {
+        p.relative_to(REPO).as_posix()
+        for folder in ("annotations", "gui", "pipeline")
+        for p in (REPO / folder).rglob("*.py")
+        if "__pycache__" not in p.parts
+    }
     assert len(modules) > 50 and shipped == modules, sorted(shipped ^ modules)
 
 
@@ -210,12 +267,19 @@ def test_top_level_names_do_not_clash_with_the_dependency_set(installed):
     assert done.returncode == 0, done.stderr[-3000:]
     got = json.loads(done.stdout)
     assert got["count"] > 50, "the dependency set is not visible in the fresh venv"
-    assert not got["unreadable"], f"distributions without RECORD or top_level.txt: {got['unreadable']}"
+    assert not got["unreadable"], (
+        f"distributions without RECORD or top_level.txt: {got['unreadable']}"
+    )
     venv = str(python.parent.parent)
     for name in PACKAGES:
         providers = got["names"].get(name, [])
-        assert [d for d, _ in providers if d != "catenary"] == [], f"{name} also installed by {providers}"
-        assert any(d == "catenary" and where.startswith(venv) for d, where in providers), (name, providers)
+        assert [d for d, _ in providers if d != "catenary"] == [], (
+            f"{name} also installed by {providers}"
+        )
+        assert any(d == "catenary" and where.startswith(venv) for d, where in providers), (
+            name,
+            providers,
+        )
 
 
 def test_resource_in_a_checkout_that_is_not_installed(monkeypatch):
@@ -245,7 +309,9 @@ def test_cache_and_crash_log_follow_catenary_cache(monkeypatch, tmp_path, cli):
     assert str(log) in done.stderr and "a bug for the crash log" in log.read_text()
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="XDG_CACHE_HOME is the Linux convention")
+@pytest.mark.skipif(
+    not sys.platform.startswith("linux"), reason="XDG_CACHE_HOME is the Linux convention"
+)
 def test_cache_without_catenary_cache_is_the_platform_user_cache(monkeypatch, tmp_path):
     monkeypatch.delenv("CATENARY_CACHE", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))

@@ -10,7 +10,12 @@ from pipeline.parameters import Parameters, parameter_fields
 
 def test_defaults_mirror_table_7():
     p = Parameters()
-    assert (p.min_cc_size, p.canny_nonedge_fraction, p.canny_low_ratio, p.tree_step) == (20, 0.7, 0.4, 7)
+    assert (p.min_cc_size, p.canny_nonedge_fraction, p.canny_low_ratio, p.tree_step) == (
+        20,
+        0.7,
+        0.4,
+        7,
+    )
     assert p.max_direction_change == pytest.approx(math.pi / 9)
     assert (p.max_offset, p.max_diff_curvature, p.w_min, p.w_max) == (20, 0.2, 0.75, 2.0)
     assert p.max_extreme_diff == pytest.approx(math.pi / 18)

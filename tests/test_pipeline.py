@@ -27,8 +27,12 @@ from pipeline.progress import CancelToken
 from pipeline.run import LINE_STAGES, STAGES, run_mono, run_pipeline
 from pipeline.synthetic import SceneConfig, generate_pair
 
-WORKING_RANGE = SceneConfig(image_size=(640, 360), focal_px=491.25, line_distance_mm=(800.0, 2500.0),
-                            line_diameter_mm=(9.0, 18.0))
+WORKING_RANGE = SceneConfig(
+    image_size=(640, 360),
+    focal_px=491.25,
+    line_distance_mm=(800.0, 2500.0),
+    line_diameter_mm=(9.0, 18.0),
+)
 SEEDS = range(16)
 
 
@@ -39,8 +43,13 @@ def runs():
         pair = generate_pair(seed, WORKING_RANGE)
         # the method's own stages: 3D filtering sees every 2D candidate (tests/test_verification.py:
         # verification)
-        result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(verification="off"),
-                              rectified=True)
+        result = run_pipeline(
+            pair.left_rgb,
+            pair.right_rgb,
+            pair.calibration,
+            Parameters(verification="off"),
+            rectified=True,
+        )
         out.append((pair, result))
     return out
 
@@ -57,8 +66,10 @@ def test_3d_filtering_divides_false_positives_and_keeps_the_lines(runs):
     n = len(runs)
     fppi_2d, fppi_3d = fp_2d / n, fp_3d / n
     tpr_2d, tpr_3d = tp_2d / P, tp_3d / P
-    print(f"\nFPPI {fppi_2d:.1f} -> {fppi_3d:.1f} (/{fppi_2d / max(fppi_3d, 1e-9):.1f}); "
-          f"TPR {tpr_2d:.1%} -> {tpr_3d:.1%} over {P} lines in {n} scenes")
+    print(
+        f"\nFPPI {fppi_2d:.1f} -> {fppi_3d:.1f} (/{fppi_2d / max(fppi_3d, 1e-9):.1f}); "
+        f"TPR {tpr_2d:.1%} -> {tpr_3d:.1%} over {P} lines in {n} scenes"
+    )
     assert P >= 30 and fppi_2d > 10  # the scenes do hold lines and line-like clutter
     assert fppi_3d * 5 <= fppi_2d
     assert tpr_2d - tpr_3d <= 0.05
@@ -80,7 +91,9 @@ def test_stereo_depth_of_detected_lines_is_within_the_depth_resolution(runs):
             if line.id not in correct:
                 continue
             c = centre_pixels(line.line, (h, w))
-            z_true = pair.depth_left[near_y[c[:, 1], c[:, 0]], near_x[c[:, 1], c[:, 0]]]  # mm, nearest line pixel
+            z_true = pair.depth_left[
+                near_y[c[:, 1], c[:, 0]], near_x[c[:, 1], c[:, 0]]
+            ]  # mm, nearest line pixel
             z_stereo = line.depth_m * 1000.0
             within.append(np.abs(z_stereo - z_true) <= depth_resolution(z_true, fb, 1.0))
     within = np.concatenate(within)
@@ -104,13 +117,22 @@ def test_result_holds_every_stage_with_timings(runs):
 
 
 def _no_lines_scene():
-    return SceneConfig(image_size=(480, 270), focal_px=491.25, line_count=(0, 0), trees=(0, 0),
-                       wall_probability=0.0, fence_probability=0.0, pole_probability=0.0)
+    return SceneConfig(
+        image_size=(480, 270),
+        focal_px=491.25,
+        line_count=(0, 0),
+        trees=(0, 0),
+        wall_probability=0.0,
+        fence_probability=0.0,
+        pole_probability=0.0,
+    )
 
 
 def test_pair_without_lines_reports_none():
     pair = generate_pair(3, _no_lines_scene())
-    result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True)
+    result = run_pipeline(
+        pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True
+    )
     assert result.lines == () and result.growing.lines == ()
 
 
@@ -120,7 +142,9 @@ def test_noise_pair_reports_no_lines():
     right = rng.integers(0, 256, (270, 480, 3), dtype=np.uint8)
     calibration = StereoCalibration.ideal((480, 270), 491.25, 30.0, unit="mm")
     progress = []
-    result = run_pipeline(left, right, calibration, Parameters(), progress=lambda f, m: progress.append(f))
+    result = run_pipeline(
+        left, right, calibration, Parameters(), progress=lambda f, m: progress.append(f)
+    )
     assert result.lines == ()
     assert progress[-1] == 1.0 and progress == sorted(progress)
     assert run_mono(left, Parameters()).detection_2d is not None
@@ -137,6 +161,13 @@ def test_cancel_stops_the_pipeline():
             token.cancel()
 
     with pytest.raises(Cancelled):
-        run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True,
-                     progress=progress, cancel=token)
+        run_pipeline(
+            pair.left_rgb,
+            pair.right_rgb,
+            pair.calibration,
+            Parameters(),
+            rectified=True,
+            progress=progress,
+            cancel=token,
+        )
     assert not any("growing" in m for m in calls)

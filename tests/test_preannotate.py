@@ -18,7 +18,9 @@ def sagging_line(width: int, sag: float, y0: float, tilt: float = 0.0) -> np.nda
     x = np.arange(10, 311, dtype=np.float64)
     y = y0 + tilt * (x - 160) + sag * ((x - 160) / 150) ** 2
     mask = np.zeros(SHAPE, np.uint8)
-    cv2.polylines(mask, [np.round(np.stack([x, y], 1)).astype(np.int32).reshape(-1, 1, 2)], False, 1, width)
+    cv2.polylines(
+        mask, [np.round(np.stack([x, y], 1)).astype(np.int32).reshape(-1, 1, 2)], False, 1, width
+    )
     return mask.astype(bool)
 
 
@@ -41,7 +43,9 @@ def test_detections_already_on_the_truth_are_not_added_again():
     first, second = sagging_line(3, 30.0, 60), sagging_line(4, 10.0, 170)
     truth = Truth("p", (SHAPE[1], SHAPE[0]))
     x = np.arange(10, 311, 10.0)
-    drawn = tuple(zip(x, 60 + 30.0 * ((x - 160) / 150) ** 2, strict=True))  # the first line, drawn by hand
+    drawn = tuple(
+        zip(x, 60 + 30.0 * ((x - 160) / 150) ** 2, strict=True)
+    )  # the first line, drawn by hand
     truth = truth.with_line(LineInstance(1, (Stroke("brush", drawn, 5.0),)))
     detections = [Detection(5, np.flatnonzero(first)), Detection(6, np.flatnonzero(second))]
     on = score_stage(detections, truth)

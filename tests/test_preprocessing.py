@@ -36,7 +36,10 @@ def enhance_by_loops(L: np.ndarray, A: float, B: float) -> np.ndarray:
                 for j in (-1, 0, 1):
                     if i == 0 and j == 0:
                         continue
-                    here, there = float(L[m, n]), float(L[min(max(m + i, 0), h - 1), min(max(n + j, 0), w - 1)])
+                    here, there = (
+                        float(L[m, n]),
+                        float(L[min(max(m + i, 0), h - 1), min(max(n + j, 0), w - 1)]),
+                    )
                     x = (here - there) / 255.0
                     sharp += np.sign(x) * abs(x) ** (3 / 5)
                     bright += ((here + there) / (2 * 255.0)) ** (3 / 2)
@@ -84,7 +87,10 @@ def test_enhance_rejects_bad_input():
 
 def test_lab_lightness_matches_matlab_rgb2lab_scaled_to_255():
     # MATLAB rgb2lab (sRGB, D65) L* of red, green, blue, white, black, grey 128.
-    rgb = np.array([[[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 255, 255], [0, 0, 0], [128, 128, 128]]], np.uint8)
+    rgb = np.array(
+        [[[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 255, 255], [0, 0, 0], [128, 128, 128]]],
+        np.uint8,
+    )
     matlab_L = np.array([53.2408, 87.7347, 32.2970, 100.0, 0.0, 53.5850])
     L = lab_lightness(rgb)
     assert L.dtype == np.float32
@@ -144,7 +150,9 @@ def test_size_errors_name_the_image_and_the_problem():
     left, right, ideal = _ideal_pair()
     with pytest.raises(InputError, match=r"right image: image is 32x48 but left image is 64x48"):
         preprocess_pair(left, right[:, :32], ideal, Parameters())
-    with pytest.raises(InputError, match=r"left image: image is 32x24 but the calibration's image size is 64x48"):
+    with pytest.raises(
+        InputError, match=r"left image: image is 32x24 but the calibration's image size is 64x48"
+    ):
         preprocess_pair(left[:24, :32], right[:24, :32], ideal, Parameters())
     with pytest.raises(InputError, match=r"common ROI"):
         preprocess_pair(left[:24, :32], right[:24, :32], ideal, Parameters(), rectified=True)
@@ -156,7 +164,9 @@ def test_size_errors_name_the_image_and_the_problem():
 @pytest.fixture(scope="module")
 def real(test_data):
     folder = test_data / "stereo-calibration"
-    calib = calibrate([folder / f"left{i}.jpg" for i in IDS], [folder / f"right{i}.jpg" for i in IDS], BOARD)
+    calib = calibrate(
+        [folder / f"left{i}.jpg" for i in IDS], [folder / f"right{i}.jpg" for i in IDS], BOARD
+    )
     return folder, calib
 
 
@@ -166,9 +176,13 @@ def test_rectified_real_pair_has_matching_rows(real):
     rectifier = Rectifier(calib)
     errors = []
     for i in ("02", "14"):
-        left, right = rectifier.rectify(read_image(folder / f"left{i}.jpg"), read_image(folder / f"right{i}.jpg"))
+        left, right = rectifier.rectify(
+            read_image(folder / f"left{i}.jpg"), read_image(folder / f"right{i}.jpg")
+        )
         assert (left.shape[1], left.shape[0]) == calib.rectified_size == rectifier.output_size
-        corners = [find_board(cv2.cvtColor(view, cv2.COLOR_RGB2GRAY), BOARD) for view in (left, right)]
+        corners = [
+            find_board(cv2.cvtColor(view, cv2.COLOR_RGB2GRAY), BOARD) for view in (left, right)
+        ]
         assert corners[0] is not None and corners[1] is not None
         errors.append(np.abs(corners[0][:, 1] - corners[1][:, 1]))
     assert np.concatenate(errors).mean() < 0.5
@@ -180,27 +194,35 @@ def test_cropped_q_gives_the_same_world_points(real):
     ox, oy = rectifier.crop_offset
     assert (ox, oy) == calib.common_roi[:2] and (ox, oy) != (0, 0)
     rng = np.random.default_rng(0)
-    cropped = np.c_[rng.uniform(0, 500, 20), rng.uniform(0, 400, 20), rng.uniform(-80, -10, 20), np.ones(20)]
+    cropped = np.c_[
+        rng.uniform(0, 500, 20), rng.uniform(0, 400, 20), rng.uniform(-80, -10, 20), np.ones(20)
+    ]
     full = cropped + [ox, oy, 0, 0]
     world_cropped = (rectifier.Q @ cropped.T).T
     world_full = (calib.Q @ full.T).T
-    assert np.allclose(world_cropped[:, :3] / world_cropped[:, 3:], world_full[:, :3] / world_full[:, 3:])
+    assert np.allclose(
+        world_cropped[:, :3] / world_cropped[:, 3:], world_full[:, :3] / world_full[:, 3:]
+    )
     # The full-size rectified image holds the crop at the offset.
     left = read_image(real[0] / "left05.jpg")
     right = read_image(real[0] / "right05.jpg")
     full_left, _ = rectifier.rectify(left, right, crop=False)
     crop_left, _ = rectifier.rectify(left, right)
     w, h = calib.rectified_size
-    assert np.array_equal(full_left[oy:oy + h, ox:ox + w], crop_left)
+    assert np.array_equal(full_left[oy : oy + h, ox : ox + w], crop_left)
     pair = preprocess_pair(left, right, calib, Parameters(), rectifier=rectifier)
     assert np.array_equal(pair.Q, rectifier.Q) and pair.crop_offset == (ox, oy)
     # A project pair already rectified + cropped takes the same Q without remapping.
     again = preprocess_pair(pair.left_rgb, pair.right_rgb, calib, Parameters(), rectified=True)
-    assert np.array_equal(again.Q, pair.Q) and np.array_equal(again.left_enhanced, pair.left_enhanced)
+    assert np.array_equal(again.Q, pair.Q) and np.array_equal(
+        again.left_enhanced, pair.left_enhanced
+    )
 
 
 def test_rectifier_rejects_a_pair_of_another_size(real):
     _, calib = real
     image = np.zeros((480, 640, 3), np.uint8)
-    with pytest.raises(InputError, match=r"left\.png: image is 640x480 but the calibration's image size is 640x512"):
+    with pytest.raises(
+        InputError, match=r"left\.png: image is 640x480 but the calibration's image size is 640x512"
+    ):
         Rectifier(calib).rectify(image, image, left_name="left.png", right_name="right.png")

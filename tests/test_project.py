@@ -12,19 +12,29 @@ from pipeline.errors import FileFormatError, InputError
 
 def _images(seed=0):
     rng = np.random.default_rng(seed)
-    return rng.integers(0, 255, (12, 16, 3), dtype=np.uint8), rng.integers(0, 255, (12, 16, 3), dtype=np.uint8)
+    return rng.integers(0, 255, (12, 16, 3), dtype=np.uint8), rng.integers(
+        0, 255, (12, 16, 3), dtype=np.uint8
+    )
 
 
 def _truth(pair="pair_000"):
-    return Truth(pair, (16, 12)).with_new_line().with_stroke(1, Stroke("polyline", ((1, 3), (14, 5)), 2.0))
+    return (
+        Truth(pair, (16, 12))
+        .with_new_line()
+        .with_stroke(1, Stroke("polyline", ((1, 3), (14, 5)), 2.0))
+    )
 
 
 def _project(tmp_path):
     project = create_project(tmp_path / "proj", "test")
     left, right = _images()
-    project = project.add_pair("pair_000", left, right,
-                               source={"left_frame": 12, "right_frame": 19, "left_time": 0.48, "right_time": 0.76},
-                               truth=_truth())
+    project = project.add_pair(
+        "pair_000",
+        left,
+        right,
+        source={"left_frame": 12, "right_frame": 19, "left_time": 0.48, "right_time": 0.76},
+        truth=_truth(),
+    )
     project = project.add_pair("pair_001", *_images(1))
     return project, left, right
 
@@ -40,11 +50,14 @@ def test_create_add_reopen(tmp_path):
     assert back.pair("pair_000").source["right_time"] == 0.76
     assert (tmp_path / "proj" / "truth" / "pair_000_mask.png").is_file()
     doc = json.loads((tmp_path / "proj" / PROJECT_FILE).read_text())
-    assert doc["pairs"][0] == {"id": "pair_000", "left": "pairs/pair_000_left.png",
-                               "right": "pairs/pair_000_right.png", "rectified": True,
-                               "source": {"left_frame": 12, "right_frame": 19, "left_time": 0.48,
-                                          "right_time": 0.76},
-                               "truth": "truth/pair_000.json"}
+    assert doc["pairs"][0] == {
+        "id": "pair_000",
+        "left": "pairs/pair_000_left.png",
+        "right": "pairs/pair_000_right.png",
+        "rectified": True,
+        "source": {"left_frame": 12, "right_frame": 19, "left_time": 0.48, "right_time": 0.76},
+        "truth": "truth/pair_000.json",
+    }
     back = back.set_truth("pair_001", _truth("pair_001"))
     assert open_project(back.folder).pairs_without_truth() == ()
     back = back.with_run(RunEntry("default", "runs/default", "runs/default/parameters.json"))
@@ -90,24 +103,37 @@ def test_failed_save_keeps_previous_project_file(tmp_path, monkeypatch):
     monkeypatch.setattr(os, "replace", boom)
     with pytest.raises(InputError, match="could not save the pair image"):
         project.add_pair("pair_002", left, right)
-    with pytest.raises(InputError, match=r"catenary-project\.json: could not save the project file"):
+    with pytest.raises(
+        InputError, match=r"catenary-project\.json: could not save the project file"
+    ):
         project.save()
     monkeypatch.undo()
     assert project.file.read_bytes() == before
     assert open_project(project.folder).pair_ids == ("pair_000", "pair_001")
 
 
-@pytest.mark.parametrize("change, where, problem", [
-    (lambda d: d.update(version=7), "version", "newer"),
-    (lambda d: d.pop("name"), "name", "missing"),
-    (lambda d: d.update(pairs={}), "pairs", "must be a list"),
-    (lambda d: d["pairs"][1].pop("left"), r"pairs\[1\]\.left", "missing"),
-    (lambda d: d["pairs"][0].update(rectified="yes"), r"pairs\[0\]\.rectified", "true or false"),
-    (lambda d: d["pairs"][0]["source"].update(left_frame="12"), r"pairs\[0\]\.source\.left_frame", "number"),
-    (lambda d: d["pairs"][1].update(id="pair_000"), r"pairs\[1\]\.id", "used twice"),
-    (lambda d: d["pairs"][1].update(id="a/b"), r"pairs\[1\]\.id", "only letters"),
-    (lambda d: d.update(runs=[{"folder": "runs/x"}]), r"runs\[0\]\.name", "missing"),
-])
+@pytest.mark.parametrize(
+    "change, where, problem",
+    [
+        (lambda d: d.update(version=7), "version", "newer"),
+        (lambda d: d.pop("name"), "name", "missing"),
+        (lambda d: d.update(pairs={}), "pairs", "must be a list"),
+        (lambda d: d["pairs"][1].pop("left"), r"pairs\[1\]\.left", "missing"),
+        (
+            lambda d: d["pairs"][0].update(rectified="yes"),
+            r"pairs\[0\]\.rectified",
+            "true or false",
+        ),
+        (
+            lambda d: d["pairs"][0]["source"].update(left_frame="12"),
+            r"pairs\[0\]\.source\.left_frame",
+            "number",
+        ),
+        (lambda d: d["pairs"][1].update(id="pair_000"), r"pairs\[1\]\.id", "used twice"),
+        (lambda d: d["pairs"][1].update(id="a/b"), r"pairs\[1\]\.id", "only letters"),
+        (lambda d: d.update(runs=[{"folder": "runs/x"}]), r"runs\[0\]\.name", "missing"),
+    ],
+)
 def test_strict_reading(tmp_path, change, where, problem):
     project, _, _ = _project(tmp_path)
     doc = json.loads(project.file.read_text())

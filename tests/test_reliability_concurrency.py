@@ -21,7 +21,9 @@ PAIRS = 12
 
 
 def _project(folder, n=PAIRS):
-    project = create_project(folder, "concurrent", StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0))
+    project = create_project(
+        folder, "concurrent", StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0)
+    )
     for i in range(n):
         left = np.full(SHAPE + (3,), i, np.uint8)
         project = project.add_pair(f"pair_{i:03d}", left, left.copy())
@@ -46,9 +48,11 @@ def test_two_runs_and_a_project_writer_lose_nothing(tmp_path):
     folder = _project(tmp_path / "proj").folder
     ids = [f"pair_{i:03d}" for i in range(PAIRS)]
     ctx = multiprocessing.get_context("fork")
-    workers = [ctx.Process(target=_detect, args=(folder, ids[0::2])),
-               ctx.Process(target=_detect, args=(folder, ids[1::2])),
-               ctx.Process(target=_edit_project, args=(folder, 8))]
+    workers = [
+        ctx.Process(target=_detect, args=(folder, ids[0::2])),
+        ctx.Process(target=_detect, args=(folder, ids[1::2])),
+        ctx.Process(target=_edit_project, args=(folder, 8)),
+    ]
     for w in workers:
         w.start()
     for w in workers:
@@ -58,8 +62,12 @@ def test_two_runs_and_a_project_writer_lose_nothing(tmp_path):
     record = open_project_run(project, "s")
     assert sorted(record.done()) == ids, "run.json must list every pair both runs did"
     assert [r.name for r in project.runs] == ["s"]
-    assert [p for p in project.pair_ids if p.startswith("extra_")] == [f"extra_{k:02d}" for k in range(8)]
-    assert all(project.extra[f"note_{k:02d}"] == k for k in range(7)), "the writer's own edits are kept"
+    assert [p for p in project.pair_ids if p.startswith("extra_")] == [
+        f"extra_{k:02d}" for k in range(8)
+    ]
+    assert all(project.extra[f"note_{k:02d}"] == k for k in range(7)), (
+        "the writer's own edits are kept"
+    )
     assert not list(folder.rglob(".*.tmp"))
 
 
@@ -87,13 +95,35 @@ def test_refresh_merges_disk_changes_keeping_unsaved_ones(tmp_path):
     assert json.loads(project.file.read_text()).get("mine") is None  # refresh does not write
 
 
-@pytest.mark.parametrize("base,ours,theirs,expected", [
-    ({"l": [{"k": 1}]}, {"l": [{"k": 1}, {"k": 2}]}, {"l": [{"k": 1}, {"k": 3}]}, [1, 3, 2]),  # both add
-    ({"l": [{"k": 1}, {"k": 2}]}, {"l": [{"k": 1}, {"k": 2}]}, {"l": [{"k": 2}]}, [2]),  # theirs removed 1
-    ({"l": [{"k": 1}, {"k": 2}]}, {"l": [{"k": 2}]}, {"l": [{"k": 1}, {"k": 2}, {"k": 3}]},
-     [2, 3]),  # ours removed 1
-    (None, {"l": [{"k": 2}]}, {"l": [{"k": 1}]}, [1, 2]),  # a writer that never read the file drops nothing
-])
+@pytest.mark.parametrize(
+    "base,ours,theirs,expected",
+    [
+        (
+            {"l": [{"k": 1}]},
+            {"l": [{"k": 1}, {"k": 2}]},
+            {"l": [{"k": 1}, {"k": 3}]},
+            [1, 3, 2],
+        ),  # both add
+        (
+            {"l": [{"k": 1}, {"k": 2}]},
+            {"l": [{"k": 1}, {"k": 2}]},
+            {"l": [{"k": 2}]},
+            [2],
+        ),  # theirs removed 1
+        (
+            {"l": [{"k": 1}, {"k": 2}]},
+            {"l": [{"k": 2}]},
+            {"l": [{"k": 1}, {"k": 2}, {"k": 3}]},
+            [2, 3],
+        ),  # ours removed 1
+        (
+            None,
+            {"l": [{"k": 2}]},
+            {"l": [{"k": 1}]},
+            [1, 2],
+        ),  # a writer that never read the file drops nothing
+    ],
+)
 def test_merge_entries(base, ours, theirs, expected):
     assert [e["k"] for e in merge_documents(base, ours, theirs, {"l": "k"})["l"]] == expected
 
@@ -116,7 +146,9 @@ def test_app_notices_the_project_changed_on_disk(qtbot, tmp_path):
         other = open_project(folder)
         left = np.full(SHAPE + (3,), 99, np.uint8)
         other.add_pair("from_cli", left, left.copy())
-        qtbot.waitUntil(lambda: "from_cli" in document.pair_ids and bool(document.project.runs), timeout=5000)
+        qtbot.waitUntil(
+            lambda: "from_cli" in document.pair_ids and bool(document.project.runs), timeout=5000
+        )
         document.edit("pair_000", two_line_truth("pair_000"))
         assert document.save_all() == {}
     finally:
@@ -134,10 +166,24 @@ def test_two_cli_detects_on_disjoint_pairs_record_all(tmp_path, cli):
     import sys
 
     assert cli("synth", "--pairs", 4, "--size", "320x180", "--out", tmp_path / "p").returncode == 0
-    command = [sys.executable, "-m", "gui.cli", "detect", "--project", str(tmp_path / "p"), "--run", "s"]
-    runs = [subprocess.Popen(command + ["--pair", a, "--pair", b], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL)
-            for a, b in (("pair_000", "pair_002"), ("pair_001", "pair_003"))]
+    command = [
+        sys.executable,
+        "-m",
+        "gui.cli",
+        "detect",
+        "--project",
+        str(tmp_path / "p"),
+        "--run",
+        "s",
+    ]
+    runs = [
+        subprocess.Popen(
+            command + ["--pair", a, "--pair", b],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        for a, b in (("pair_000", "pair_002"), ("pair_001", "pair_003"))
+    ]
     assert [r.wait(300) for r in runs] == [0, 0]
     record = open_project_run(open_project(tmp_path / "p"), "s")
     assert sorted(record.done()) == ["pair_000", "pair_001", "pair_002", "pair_003"]

@@ -30,8 +30,12 @@ CATENARY = [sys.executable, "-m", "gui.cli"]
 
 
 def _start(*args) -> subprocess.Popen:
-    return subprocess.Popen(CATENARY + [str(a) for a in args], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+    return subprocess.Popen(
+        CATENARY + [str(a) for a in args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
 
 
 def _kill_when(process: subprocess.Popen, ready, timeout: float = 240.0) -> bool:
@@ -53,8 +57,14 @@ def _pair_records(folder: Path, run: str) -> dict:
     out = {}
     for pid in record.done():
         pair = record.load_pair(pid)  # strict: a damaged record fails here
-        out[pid] = [(s.stage, [(d.id, d.pixels.tolist(), d.source_ids) for d in s.detections],
-                     [(r.test, r.subject_id) for r in s.rejections]) for s in pair.stages]
+        out[pid] = [
+            (
+                s.stage,
+                [(d.id, d.pixels.tolist(), d.source_ids) for d in s.detections],
+                [(r.test, r.subject_id) for r in s.rejections],
+            )
+            for s in pair.stages
+        ]
     return out
 
 
@@ -81,8 +91,12 @@ def _temps(folder: Path) -> list[Path]:
 def test_kill_during_detect_and_evaluate_then_rerun(tmp_path, cli):
     project = tmp_path / "p"
     assert cli("synth", "--pairs", 3, "--size", "320x180", "--out", project).returncode == 0
-    reference = subprocess.run(CATENARY + ["evaluate", str(project), "--run", "ref", "--truth", "synthetic"],
-                               capture_output=True, text=True, timeout=600)
+    reference = subprocess.run(
+        CATENARY + ["evaluate", str(project), "--run", "ref", "--truth", "synthetic"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert reference.returncode == 0, reference.stderr
     expected = _pair_records(project, "ref")
     expected_summary = _check_report(project / "runs" / "ref" / "report")
@@ -91,10 +105,13 @@ def test_kill_during_detect_and_evaluate_then_rerun(tmp_path, cli):
     run = project / "runs" / "k"
     moments = {
         "run folder made": lambda: run.is_dir(),
-        "first arrays written": lambda: (run / "pairs").is_dir() and any((run / "pairs").glob("*.npz")),
+        "first arrays written": lambda: (
+            (run / "pairs").is_dir() and any((run / "pairs").glob("*.npz"))
+        ),
         "a temporary file open": lambda: bool(_temps(run)) if run.is_dir() else False,
-        "one pair recorded": lambda: '"done"' in (run / "run.json").read_text()
-        if (run / "run.json").is_file() else False,
+        "one pair recorded": lambda: (
+            '"done"' in (run / "run.json").read_text() if (run / "run.json").is_file() else False
+        ),
     }
     killed = []
     for name, ready in moments.items():
@@ -104,14 +121,28 @@ def test_kill_during_detect_and_evaluate_then_rerun(tmp_path, cli):
         if (run / "run.json").is_file():
             _pair_records(project, "k")
     assert len(killed) >= 3, f"killed only at {killed}"
-    done = subprocess.run(CATENARY + ["detect", "--project", str(project), "--all", "--run", "k"],
-                          capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        CATENARY + ["detect", "--project", str(project), "--all", "--run", "k"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr
     assert _pair_records(project, "k") == expected
     assert [r.name for r in open_project(project).runs] == ["ref", "k"]
 
     report = run / "report"
-    earlier = ["evaluate", project, "--run", "k", "--no-detect", "--truth", "synthetic", "--tolerance", "3"]
+    earlier = [
+        "evaluate",
+        project,
+        "--run",
+        "k",
+        "--no-detect",
+        "--truth",
+        "synthetic",
+        "--tolerance",
+        "3",
+    ]
     first = subprocess.run(CATENARY + [str(a) for a in earlier], capture_output=True, timeout=600)
     assert first.returncode == 0, first.stderr
     earlier_summary = _check_report(report)
@@ -125,14 +156,26 @@ def test_kill_during_detect_and_evaluate_then_rerun(tmp_path, cli):
     score = ["evaluate", project, "--run", "k", "--no-detect", "--truth", "synthetic"]
     for name, ready in moments.items():
         _kill_when(_start(*score), ready)
-        partial = _check_report(report)  # a whole report, the earlier or the new one, or none during a swap
-        assert partial in (None, earlier_summary, expected_summary), f"a kill at '{name}' left a mixed report"
-    rerun = subprocess.run(CATENARY + [str(a) for a in score], capture_output=True, text=True, timeout=600)
+        partial = _check_report(
+            report
+        )  # a whole report, the earlier or the new one, or none during a swap
+        assert partial in (None, earlier_summary, expected_summary), (
+            f"a kill at '{name}' left a mixed report"
+        )
+    rerun = subprocess.run(
+        CATENARY + [str(a) for a in score], capture_output=True, text=True, timeout=600
+    )
     assert rerun.returncode == 0, rerun.stderr
     assert _check_report(report) == expected_summary
-    assert np.array_equal(sorted(p.name for p in (report / "thumbnails").iterdir()),
-                          sorted(p.name for p in (project / "runs/ref/report/thumbnails").iterdir()))
-    subprocess.run(CATENARY + ["detect", "--project", str(project), "--all", "--run", "k"],
-                   capture_output=True, timeout=600, check=True)  # a run start sweeps killed writes
+    assert np.array_equal(
+        sorted(p.name for p in (report / "thumbnails").iterdir()),
+        sorted(p.name for p in (project / "runs/ref/report/thumbnails").iterdir()),
+    )
+    subprocess.run(
+        CATENARY + ["detect", "--project", str(project), "--all", "--run", "k"],
+        capture_output=True,
+        timeout=600,
+        check=True,
+    )  # a run start sweeps killed writes
     assert _temps(project) == [], _temps(project)
     shutil.rmtree(project / "runs" / "k")

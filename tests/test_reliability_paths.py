@@ -16,7 +16,9 @@ from pipeline.errors import FileFormatError, InputError
 def _project(tmp_path):
     rng = np.random.default_rng(0)
     project = create_project(tmp_path / "proj", "paths")
-    project = project.add_pair("p1", *(rng.integers(0, 255, (12, 16, 3), dtype=np.uint8) for _ in range(2)))
+    project = project.add_pair(
+        "p1", *(rng.integers(0, 255, (12, 16, 3), dtype=np.uint8) for _ in range(2))
+    )
     truth = Truth("p1", (16, 12)).with_new_line().with_stroke(1, Stroke("brush", ((2, 2),), 3))
     project.set_truth("p1", truth)
     victim = tmp_path / "victim"
@@ -40,16 +42,24 @@ def _set(doc, field, value):
         if key == "footage" and doc.get("footage") is None:
             doc["footage"] = {}
         if key == "runs" and not doc.get("runs"):
-            doc["runs"] = [{"name": "r1", "folder": "runs/r1", "parameters": "runs/r1/parameters.json"}]
+            doc["runs"] = [
+                {"name": "r1", "folder": "runs/r1", "parameters": "runs/r1/parameters.json"}
+            ]
         target = target[int(key)] if key.isdigit() else target[key]
     target[last] = value
 
 
-FIELDS = [("pairs.0.left", "pairs[0].left"), ("pairs.0.right", "pairs[0].right"),
-          ("pairs.0.truth", "pairs[0].truth"), ("runs.0.folder", "runs[0].folder"),
-          ("runs.0.parameters", "runs[0].parameters"), ("calibration", "calibration"),
-          ("footage.left", "footage.left"), ("footage.right", "footage.right"),
-          ("footage.calibration", "footage.calibration")]
+FIELDS = [
+    ("pairs.0.left", "pairs[0].left"),
+    ("pairs.0.right", "pairs[0].right"),
+    ("pairs.0.truth", "pairs[0].truth"),
+    ("runs.0.folder", "runs[0].folder"),
+    ("runs.0.parameters", "runs[0].parameters"),
+    ("calibration", "calibration"),
+    ("footage.left", "footage.left"),
+    ("footage.right", "footage.right"),
+    ("footage.calibration", "footage.calibration"),
+]
 
 
 @pytest.mark.parametrize("field,where", FIELDS)
@@ -75,9 +85,15 @@ def test_run_folder_escape_does_not_touch_victim(tmp_path, cli):
     """The issue's case: runs[].folder '../victim' made `detect --project` overwrite victim's
     parameters"""
     folder, victim = _project(tmp_path)
-    _edit(folder, lambda doc: doc.update(runs=[{"name": "r1", "folder": "../victim", "parameters": None}]))
+    _edit(
+        folder,
+        lambda doc: doc.update(runs=[{"name": "r1", "folder": "../victim", "parameters": None}]),
+    )
     result = cli("detect", "--project", folder, "--all", "--run", "r1")
-    assert result.returncode == 2 and "runs[0].folder: '../victim' leaves the project folder" in result.stderr
+    assert (
+        result.returncode == 2
+        and "runs[0].folder: '../victim' leaves the project folder" in result.stderr
+    )
     assert sorted(p.name for p in victim.iterdir()) == ["notes.json", "parameters.json"]
     assert (victim / "parameters.json").read_text() == "precious\n"
 

@@ -90,20 +90,27 @@ def _depth_errors() -> list[LineDepthError]:
 def _hostile(evaluation):
     """The evaluation with pair_000 renamed to a name that is HTML, and a title that is too."""
     first = dataclasses.replace(evaluation.evaluations[0], pair_id=HOSTILE)
-    return dataclasses.replace(evaluation, title=f"run {HOSTILE}",
-                               evaluations=(first,) + evaluation.evaluations[1:])
+    return dataclasses.replace(
+        evaluation, title=f"run {HOSTILE}", evaluations=(first,) + evaluation.evaluations[1:]
+    )
 
 
 def test_hostile_names_are_escaped_everywhere(scored, tmp_path):
     _, evaluation, source = scored
     depth = (_depth_errors(), [("pair_<b>9</b>", "no readable lines.json in the run (<gone>)")])
-    page = write_report(_hostile(evaluation), tmp_path / "rep",
-                        lambda pid: source("pair_000" if pid == HOSTILE else pid), depth=depth)
+    page = write_report(
+        _hostile(evaluation),
+        tmp_path / "rep",
+        lambda pid: source("pair_000" if pid == HOSTILE else pid),
+        depth=depth,
+    )
     text = page.read_text()
     assert "<img src=x" not in text and "<b>9</b>" not in text and "<gone>" not in text
     assert text.count(escape(HOSTILE)) >= 6  # title, tables, depth table, thumbnails
-    assert ("pair_&lt;b&gt;9&lt;/b&gt;: depth not scored: no readable lines.json in the run "
-            "(&lt;gone&gt;)") in text
+    assert (
+        "pair_&lt;b&gt;9&lt;/b&gt;: depth not scored: no readable lines.json in the run "
+        "(&lt;gone&gt;)"
+    ) in text
     parsed = _Page()
     parsed.feed(text)
     assert f"thumbnails/{HOSTILE}_growing.png" in parsed.pictures  # the browser reads the name back
@@ -133,12 +140,16 @@ def test_every_table_is_linked_and_the_depth_tables_equal_their_csvs(scored, tmp
         assert pair["pair"] == row[0] and pair["lines"] == int(row[1]) == len(mine)
         assert pair["points"] == int(row[2]) == len(error)
         recount = (np.median(error), np.percentile(error, 90), np.median(error / true))
-        for key, value, cell in zip(("median_m", "p90_m", "relative"), recount, row[3:6],
-                                    strict=True):
+        for key, value, cell in zip(
+            ("median_m", "p90_m", "relative"), recount, row[3:6], strict=True
+        ):
             assert pair[key] == pytest.approx(value) and f"{pair[key]:.4f}" == cell
     lines = list(csv.DictReader((folder / "depth_lines.csv").open()))
-    assert [(int(r["detection"]), int(r["points"])) for r in lines] == \
-        [(d["detection"], d["points"]) for d in summary["lines"]] == [(1, 40), (4, 25), (1, 31)]
+    assert (
+        [(int(r["detection"]), int(r["points"])) for r in lines]
+        == [(d["detection"], d["points"]) for d in summary["lines"]]
+        == [(1, 40), (4, 25), (1, 31)]
+    )
 
 
 def test_the_page_explains_errors_in_the_review_panes_words(scored, tmp_path):
@@ -150,12 +161,17 @@ def test_the_page_explains_errors_in_the_review_panes_words(scored, tmp_path):
     errors = parsed.table("Errors of the last stage (growing)")
     assert errors[0] == ["Image pair", "kind", "id", "why"]
     missed = [r for r in errors if r[0] == "pair_000" and r[1].startswith("false negative")]
-    assert [r[2] for r in missed] == ["2"] and "lost at feature extraction" in missed[0][3] \
+    assert (
+        [r[2] for r in missed] == ["2"]
+        and "lost at feature extraction" in missed[0][3]
         and "cut apart" in missed[0][3]
+    )
     false = [r for r in errors if r[0] == "pair_000" and r[1].startswith("false positive")]
     assert [r[2] for r in false] == ["2"]
-    assert ("candidate 2: introduced by 2D detection, survived 2D detection, 3D filtering, "
-            "merging, growing") in false[0][3]
+    assert (
+        "candidate 2: introduced by 2D detection, survived 2D detection, 3D filtering, "
+        "merging, growing"
+    ) in false[0][3]
     fates = parsed.table("What became of each true line")
     assert [r[:2] for r in fates[1:]] == [[p, k] for p in ("pair_000", "pair_001") for k in "12"]
     assert "summary.json" not in {row[0] for row in fates}

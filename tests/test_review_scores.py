@@ -32,13 +32,24 @@ def _verification(stage, candidates, scores, threshold):
     ids = np.array([c.id for c in candidates])
     scores = np.asarray(scores, float)
     kept = tuple(c for c, s in zip(candidates, scores, strict=True) if s >= threshold)
-    rejections = tuple(Rejection(stage, "candidate", c.id, "verification", float(s), threshold,
-                                 np.zeros((0, 2), np.int32), f"removed by verification, score {s:.2f} < "
-                                 f"{threshold:.2f}")
-                       for c, s in zip(candidates, scores, strict=True) if s < threshold)
+    rejections = tuple(
+        Rejection(
+            stage,
+            "candidate",
+            c.id,
+            "verification",
+            float(s),
+            threshold,
+            np.zeros((0, 2), np.int32),
+            f"removed by verification, score {s:.2f} < {threshold:.2f}",
+        )
+        for c, s in zip(candidates, scores, strict=True)
+        if s < threshold
+    )
     removed = tuple(c for c in candidates if c not in kept)
-    return Verification(stage, kept, removed, rejections, ids, scores, np.zeros((len(ids), 0)),
-                        threshold)
+    return Verification(
+        stage, kept, removed, rejections, ids, scores, np.zeros((len(ids), 0)), threshold
+    )
 
 
 def verified_result():
@@ -50,15 +61,26 @@ def verified_result():
     v2 = _verification("2D verification", (c1, c5, c2, c3), (0.12, 0.90, 0.55, 0.20), 0.40)
     v3 = _verification("3D verification", (c5, c2), (0.80, 0.30), 0.50)
     empty = np.zeros(SHAPE, np.int32)
-    stages = {"2D detection": (c1, c5, c2, c3), "2D verification": v2.kept, "3D filtering": v2.kept,
-              "3D verification": v3.kept, "merging": v3.kept, "growing": v3.kept}
+    stages = {
+        "2D detection": (c1, c5, c2, c3),
+        "2D verification": v2.kept,
+        "3D filtering": v2.kept,
+        "3D verification": v3.kept,
+        "merging": v3.kept,
+        "growing": v3.kept,
+    }
     return SimpleNamespace(
-        features=SimpleNamespace(edge_map_initial=empty.astype(bool), labels_initial=empty, labels=empty),
-        detection_2d=SimpleNamespace(lines=(c1, c5, c2, c3), rejections=()), verification_2d=v2,
-        filtering_3d=SimpleNamespace(lines=v2.kept, rejections=()), verification_3d=v3,
+        features=SimpleNamespace(
+            edge_map_initial=empty.astype(bool), labels_initial=empty, labels=empty
+        ),
+        detection_2d=SimpleNamespace(lines=(c1, c5, c2, c3), rejections=()),
+        verification_2d=v2,
+        filtering_3d=SimpleNamespace(lines=v2.kept, rejections=()),
+        verification_3d=v3,
         merging=SimpleNamespace(lines=v3.kept, rejections=()),
         growing=SimpleNamespace(lines=v3.kept, rejections=()),
-        stage_lines=lambda: dict(stages))
+        stage_lines=lambda: dict(stages),
+    )
 
 
 def test_each_stage_keeps_its_lines_scores_through_the_record(tmp_path):
@@ -66,14 +88,18 @@ def test_each_stage_keeps_its_lines_scores_through_the_record(tmp_path):
     scores = {r.stage: (dict(r.scores), r.threshold) for r in run.stages}
     assert scores["2D detection"] == ({1: 0.12, 5: 0.90, 2: 0.55, 3: 0.20}, 0.40)
     assert scores["2D verification"] == ({5: 0.90, 2: 0.55}, 0.40)
-    assert scores["3D filtering"] == ({5: 0.80, 2: 0.30}, 0.50)  # 3D verification's score from here on
+    assert scores["3D filtering"] == (
+        {5: 0.80, 2: 0.30},
+        0.50,
+    )  # 3D verification's score from here on
     assert scores["growing"] == ({5: 0.80}, 0.50)
     path = save_pair_run(run, tmp_path)
     doc = json.loads(path.read_text())
     assert doc["version"] == PAIR_VERSION == 2 and doc["stages"][0]["threshold"] == 0.40
     back = load_pair_run(path)
-    assert [(dict(r.scores), r.threshold) for r in back.stages] == [(dict(r.scores), r.threshold)
-                                                                     for r in run.stages]
+    assert [(dict(r.scores), r.threshold) for r in back.stages] == [
+        (dict(r.scores), r.threshold) for r in run.stages
+    ]
 
 
 def test_version_1_records_still_read_and_bad_scores_are_refused(tmp_path):
@@ -89,10 +115,16 @@ def test_version_1_records_still_read_and_bad_scores_are_refused(tmp_path):
     back = load_pair_run(path)
     assert all(not r.scores and r.threshold is None for r in back.stages)
     assert [len(r.detections) for r in back.stages] == [4, 2, 2, 1, 1, 1]
-    cases = ((lambda d: d["stages"][1]["lines"][0].update(score=1.5),
-              r"stages\[1\]\.lines\[0\]\.score: must lie in \[0, 1\]"),
-             (lambda d: d["stages"][0].update(threshold="high"),
-              r"stages\[0\]\.threshold: must be a finite number"))
+    cases = (
+        (
+            lambda d: d["stages"][1]["lines"][0].update(score=1.5),
+            r"stages\[1\]\.lines\[0\]\.score: must lie in \[0, 1\]",
+        ),
+        (
+            lambda d: d["stages"][0].update(threshold="high"),
+            r"stages\[0\]\.threshold: must be a finite number",
+        ),
+    )
     for change, where in cases:
         bad = json.loads(json.dumps(doc))
         change(bad)
@@ -107,7 +139,9 @@ def test_review_items_carry_the_score_and_say_verification_removed_them():
     items = pair_items(evaluate_pair(run, truth), run, truth.line_masks())
     by = {(i.stage, i.kind, i.ident): i for i in items}
     lost = by[("growing", "FN", 1)]  # line 1: its only candidate scored 0.12 at 2D verification
-    assert "lost at 2D verification: removed by verification, score 0.12 < 0.40" in html.unescape(lost.text)
+    assert "lost at 2D verification: removed by verification, score 0.12 < 0.40" in html.unescape(
+        lost.text
+    )
     assert lost.score == pytest.approx(0.12)
     fp = by[("2D detection", "FP", 2)]
     assert fp.score == pytest.approx(0.55)

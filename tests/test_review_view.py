@@ -71,11 +71,17 @@ def test_table6_rows_and_rescoring_are_the_metrics_ones(scene):
     truth, run, evaluation, _, _, _ = scene
     summaries = summarise([evaluation])
     rows = table6_rows(summaries)
-    assert [r[0] for r in rows] == [s.stage for s in summaries] + ["dissertation 2D",
-                                                                  "dissertation 3D"]
+    assert [r[0] for r in rows] == [s.stage for s in summaries] + [
+        "dissertation 2D",
+        "dissertation 3D",
+    ]
     assert [r[1] for r in rows[:-2]] == [s.FPPI for s in summaries]
-    assert rows[-1][1:] == (PAPER_TABLE6["FPPI"][1], PAPER_TABLE6["FPPEL"][1],
-                            PAPER_TABLE6["FPPI"][2], PAPER_TABLE6["FPPEL"][2])
+    assert rows[-1][1:] == (
+        PAPER_TABLE6["FPPI"][1],
+        PAPER_TABLE6["FPPEL"][1],
+        PAPER_TABLE6["FPPI"][2],
+        PAPER_TABLE6["FPPEL"][2],
+    )
     seen = []
     out = score_pairs({"p": (run, truth)}, progress=lambda f, m: seen.append(m))
     assert out["p"].counts == evaluation.counts and seen == ["scoring p"]

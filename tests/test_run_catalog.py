@@ -40,6 +40,7 @@ def two_runs(tmp_path_factory):
     run_project(project, "default")
     run_project(project, "sparse", OTHER)
     from annotations.project import open_project
+
     return open_project(folder)
 
 
@@ -65,8 +66,9 @@ def test_runs_are_listed_side_by_side_and_new_parameters_get_a_new_run(two_runs)
 
 def test_loaded_run_equals_its_records_and_scores(two_runs):
     heard = []
-    loaded = load_run_results(two_runs, "default", first=["pair_001"],
-                              on_pair=lambda p, r, e, err: heard.append((p, err)))
+    loaded = load_run_results(
+        two_runs, "default", first=["pair_001"], on_pair=lambda p, r, e, err: heard.append((p, err))
+    )
     assert heard == [("pair_001", None), ("pair_000", None)]
     record = open_project_run(two_runs, "default")
     for pid in two_runs.pair_ids:
@@ -81,7 +83,9 @@ def test_compare_runs_reports_counts_and_lines_whose_fate_changed(two_runs):
     a, b = load_run_results(two_runs, "default"), load_run_results(two_runs, "sparse")
     for mine, theirs in ((comparison.summaries_a, a), (comparison.summaries_b, b)):
         expected = summarise([theirs.evaluations[p] for p in two_runs.pair_ids])
-        assert [(s.stage, s.TP, s.FP, s.FN) for s in mine] == [(s.stage, s.TP, s.FP, s.FN) for s in expected]
+        assert [(s.stage, s.TP, s.FP, s.FN) for s in mine] == [
+            (s.stage, s.TP, s.FP, s.FN) for s in expected
+        ]
     for pid in two_runs.pair_ids:
         found_a = set(a.evaluations[pid].scores[-1].detected_line_ids)
         found_b = set(b.evaluations[pid].scores[-1].detected_line_ids)
@@ -99,13 +103,15 @@ def _scene():
     masks = {}
     for line_id, row in ((1, 10), (2, 30)):
         m = np.zeros(shape, bool)
-        m[row - 1:row + 2, 5:55] = True
+        m[row - 1 : row + 2, 5:55] = True
         masks[line_id] = m
     return shape, masks
 
 
 def _run(name: str, shape, detections) -> PairRun:
-    evidence = EdgeEvidence(np.zeros(shape, bool), np.zeros(shape, np.int32), np.zeros(shape, np.int32))
+    evidence = EdgeEvidence(
+        np.zeros(shape, bool), np.zeros(shape, np.int32), np.zeros(shape, np.int32)
+    )
     return PairRun(name, shape, (StageRecord("2D detection", tuple(detections)),), evidence)
 
 
@@ -118,24 +124,45 @@ def test_a_line_lost_in_run_b_is_reported_with_its_stage():
     a = {"p": evaluate_pair(_run("p", shape, both), masks)}
     b = {"p": evaluate_pair(_run("p", shape, only_first), masks)}
     comparison = compare_evaluations("A", a, "B", b)
-    assert [(c.line_id, c.found_in_a, c.found_in_b, c.lost_at) for c in comparison.changes] == \
-        [(2, True, False, "feature extraction")]  # the evidence has no edge
+    assert [(c.line_id, c.found_in_a, c.found_in_b, c.lost_at) for c in comparison.changes] == [
+        (2, True, False, "feature extraction")
+    ]  # the evidence has no edge
     assert comparison.lost[0].change == "lost in B" and comparison.lost[0].reason
     delta = comparison.deltas[0]
-    assert (delta.tp_a, delta.tp_b, delta.fp_a, delta.fp_b, delta.fn_a, delta.fn_b) == (2, 1, 0, 1, 0, 1)
+    assert (delta.tp_a, delta.tp_b, delta.fp_a, delta.fp_b, delta.fn_a, delta.fn_b) == (
+        2,
+        1,
+        0,
+        1,
+        0,
+        1,
+    )
     # the error words: one FP (the stray line, 35 px, centred on it) and one FN (line 2)
     items = pair_items(b["p"], _run("p", shape, only_first), masks)
     fp = [i for i in items if i.kind == "FP"]
     fn = [i for i in items if i.kind == "FN"]
-    assert [(i.ident, i.size) for i in fp] == [(3, 35)] and fp[0].centre == (22.0, 20.0) and fp[0].span == 34
-    assert [(i.ident, i.size) for i in fn] == [(2, int(masks[2].sum()))] and fn[0].centre == (29.5, 30.0)
+    assert (
+        [(i.ident, i.size) for i in fp] == [(3, 35)]
+        and fp[0].centre == (22.0, 20.0)
+        and fp[0].span == 34
+    )
+    assert [(i.ident, i.size) for i in fn] == [(2, int(masks[2].sum()))] and fn[0].centre == (
+        29.5,
+        30.0,
+    )
     assert "lost at feature extraction" in fn[0].text and "on the truth band" in fp[0].text
 
 
 def test_review_marks_round_trip_and_strict_reading(tmp_path):
-    marks = {("pair_000", "growing", "FP", 12): "reviewed", ("pair_001", "2D detection", "FN", 3): "ignored"}
+    marks = {
+        ("pair_000", "growing", "FP", 12): "reviewed",
+        ("pair_001", "2D detection", "FN", 3): "ignored",
+    }
     path = save_marks(tmp_path, marks)
-    assert load_marks(tmp_path) == marks and json.loads(path.read_text())["format"] == "catenary.review-marks"
+    assert (
+        load_marks(tmp_path) == marks
+        and json.loads(path.read_text())["format"] == "catenary.review-marks"
+    )
     assert load_marks(tmp_path / "none") == {}
     doc = json.loads(path.read_text())
     doc["marks"][1]["mark"] = "maybe"
@@ -154,10 +181,14 @@ def test_review_marks_round_trip_and_strict_reading(tmp_path):
 def test_a_score_column_appears_when_the_records_carry_scores():
     """Verification scores (helper V's stage) reach the review items through StageRecord.scores."""
     shape, masks = _scene()
-    run = _run("p", shape, [Detection(1, np.flatnonzero(masks[1])), Detection(7, np.flatnonzero(masks[2]))])
+    run = _run(
+        "p", shape, [Detection(1, np.flatnonzero(masks[1])), Detection(7, np.flatnonzero(masks[2]))]
+    )
     evaluation = evaluate_pair(run, masks)
     assert all(i.score is None for i in pair_items(evaluation, run, masks))
-    stages = tuple(StageRecord(r.stage, r.detections, r.rejections, {1: 0.25, 7: 0.9}) for r in run.stages)
+    stages = tuple(
+        StageRecord(r.stage, r.detections, r.rejections, {1: 0.25, 7: 0.9}) for r in run.stages
+    )
     scored = dataclasses.replace(run, stages=stages)
     items = {i.ident: i.score for i in pair_items(evaluation, scored, masks) if i.kind == "TP"}
     assert items == {1: 0.25, 7: 0.9}

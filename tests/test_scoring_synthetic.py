@@ -24,8 +24,10 @@ def _recount(stage_lines: dict, instance: np.ndarray):
     """Chapter 4's counts written out again from scratch: Euclidean bands, >= 90 %, TN from source
     ids."""
     shape = instance.shape
-    bands = {k: cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= 5
-             for k, m in lines_from_instance_mask(instance)}
+    bands = {
+        k: cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= 5
+        for k, m in lines_from_instance_mask(instance)
+    }
     union = np.any(np.stack(list(bands.values())), axis=0)
     rows, false_2d = [], None
     for index, (stage, lines) in enumerate(stage_lines.items()):
@@ -71,8 +73,12 @@ def test_report_numbers_equal_a_recount_from_the_generator_truth(tmp_path):
     evaluation = evaluate_run(project)
     page = report_run(project, evaluation, "default")
     summary = json.loads((page.parent / "summary.json").read_text())
-    table3 = {r["Image pair"]: r for r in csv.DictReader((page.parent / "table3_2d_detection.csv").open())}
-    table5 = {r["Image pair"]: r for r in csv.DictReader((page.parent / "table5_3d_filtering.csv").open())}
+    table3 = {
+        r["Image pair"]: r for r in csv.DictReader((page.parent / "table3_2d_detection.csv").open())
+    }
+    table5 = {
+        r["Image pair"]: r for r in csv.DictReader((page.parent / "table5_3d_filtering.csv").open())
+    }
     totals = {}
     for pid, pair in pairs.items():
         expected = _recount(results[pid].stage_lines(), pair.instance_mask_left)
@@ -82,12 +88,18 @@ def test_report_numbers_equal_a_recount_from_the_generator_truth(tmp_path):
             for k, v in want.items():
                 if k != "stage":
                     totals[(want["stage"], k)] = totals.get((want["stage"], k), 0) + v
-        assert {k: int(table3[pid][k]) for k in ("P", "TP", "FP")} == {k: expected[0][k] for k in ("P", "TP", "FP")}
-        assert {k: int(table5[pid][k]) for k in ("P", "N", "TP", "FP", "TN")} == \
-               {k: next(e for e in expected if e["stage"] == "3D filtering")[k] for k in ("P", "N", "TP", "FP", "TN")}
+        assert {k: int(table3[pid][k]) for k in ("P", "TP", "FP")} == {
+            k: expected[0][k] for k in ("P", "TP", "FP")
+        }
+        assert {k: int(table5[pid][k]) for k in ("P", "N", "TP", "FP", "TN")} == {
+            k: next(e for e in expected if e["stage"] == "3D filtering")[k]
+            for k in ("P", "N", "TP", "FP", "TN")
+        }
     for stage in summary["stages"]:
         tp, p, fp = (totals[(stage["stage"], k)] for k in ("TP", "P", "FP"))
-        assert stage["TPR"] == pytest.approx(tp / p) and stage["FPPI"] == pytest.approx(fp / len(SEEDS))
+        assert stage["TPR"] == pytest.approx(tp / p) and stage["FPPI"] == pytest.approx(
+            fp / len(SEEDS)
+        )
         if stage["N"] is not None:
             n, tn = totals[(stage["stage"], "N")], totals[(stage["stage"], "TN")]
             assert stage["N"] == n and stage["FPR"] == (pytest.approx(fp / n) if n else None)
@@ -106,9 +118,14 @@ def test_demo_detects_scores_and_reports_the_sample_project(tmp_path, monkeypatc
 
     from gui.cli import main
 
-    project = synthetic_project(tmp_path / "sample", {"pair_000": generate_pair(5, SceneConfig(image_size=(400, 300)))})
-    monkeypatch.setitem(sys.modules, "annotations.sample",
-                        SimpleNamespace(ensure_sample_project=lambda progress=None: project.folder))
+    project = synthetic_project(
+        tmp_path / "sample", {"pair_000": generate_pair(5, SceneConfig(image_size=(400, 300)))}
+    )
+    monkeypatch.setitem(
+        sys.modules,
+        "annotations.sample",
+        SimpleNamespace(ensure_sample_project=lambda progress=None: project.folder),
+    )
     assert main(["demo"]) == 0
     out = capsys.readouterr().out
     page = project.folder / "runs" / "default" / "report" / "index.html"

@@ -28,9 +28,19 @@ def _rise(x):
 
 
 def _step_fields(step):
-    return (step.end, step.window, step.length_px, step.catheter_offset, step.knn_line_fraction,
-            step.disparity, step.disparity_range, step.border_offsets, step.width_predicted,
-            step.width_measured, step.score)
+    return (
+        step.end,
+        step.window,
+        step.length_px,
+        step.catheter_offset,
+        step.knn_line_fraction,
+        step.disparity,
+        step.disparity_range,
+        step.border_offsets,
+        step.width_predicted,
+        step.width_measured,
+        step.score,
+    )
 
 
 def test_growing_several_lines_at_once_equals_growing_each_alone():
@@ -39,8 +49,12 @@ def test_growing_several_lines_at_once_equals_growing_each_alone():
     sag = Curve(y=_sag, x0=-10, x1=490, width=8)
     rise = Curve(y=_rise, x0=-10, x1=490, width=6, disparity=26.0)
     scene = render([sag, rise], [(vertical_bar(330, 345, 240), 40.0)])
-    lines = [candidate(sag, 120, 220, 1), candidate(rise, 60, 110, 2), candidate(rise, 380, 460, 3),
-             candidate(sag, 400, 425, 4)]                     # the last one is too short to grow
+    lines = [
+        candidate(sag, 120, 220, 1),
+        candidate(rise, 60, 110, 2),
+        candidate(rise, 380, 460, 3),
+        candidate(sag, 400, 425, 4),
+    ]  # the last one is too short to grow
     together = grow_lines(lines, scene.depth, scene.features, scene.preprocessed, PARAMS)
     assert sum(len(r.steps) for r in together.records) > 20
     assert len({step.window for r in together.records for step in r.steps}) >= 2
@@ -49,10 +63,17 @@ def test_growing_several_lines_at_once_equals_growing_each_alone():
         mine, ref = together.records[k], alone.records[0]
         np.testing.assert_array_equal(together.lines[k].pairs, alone.lines[0].pairs)
         np.testing.assert_array_equal(mine.added_pairs, ref.added_pairs)
-        np.testing.assert_equal([_step_fields(s) for s in mine.steps], [_step_fields(s) for s in ref.steps])
-        stops = [(r.test, r.measured, r.limit, r.pixels.tolist(), r.detail) for r in together.rejections
-                 if r.subject_id == together.lines[k].id]
-        assert stops == [(r.test, r.measured, r.limit, r.pixels.tolist(), r.detail) for r in alone.rejections]
+        np.testing.assert_equal(
+            [_step_fields(s) for s in mine.steps], [_step_fields(s) for s in ref.steps]
+        )
+        stops = [
+            (r.test, r.measured, r.limit, r.pixels.tolist(), r.detail)
+            for r in together.rejections
+            if r.subject_id == together.lines[k].id
+        ]
+        assert stops == [
+            (r.test, r.measured, r.limit, r.pixels.tolist(), r.detail) for r in alone.rejections
+        ]
 
 
 def test_joint_fits_of_a_round_equal_each_pair_fitted_alone():
@@ -75,11 +96,18 @@ def test_batched_knn_ranks_as_scikit_learns_classifier():
 
     curve = Curve(y=lambda x: 120 + 0.15 * np.maximum(x - 200, 0), x0=40, x1=300, width=8)
     s = render([curve])
-    scene = _Scene(disparity=s.disparity.astype(np.float32), edge_map=s.edge_map, magnitude=s.magnitude,
-                   rgb=s.rgb, focal_px=1000.0, baseline=30.0, max_disparity=float(np.nanmax(s.disparity)))
+    scene = _Scene(
+        disparity=s.disparity.astype(np.float32),
+        edge_map=s.edge_map,
+        magnitude=s.magnitude,
+        rgb=s.rgb,
+        focal_px=1000.0,
+        baseline=30.0,
+        max_disparity=float(np.nanmax(s.disparity)),
+    )
     line = candidate(curve, 100, 215, 1)
     windows, paths, normals = [], [], []
-    for stop in (150, 190, 205, 215):           # windows ending before, at and past the bend
+    for stop in (150, 190, 205, 215):  # windows ending before, at and past the bend
         pairs = line.pairs[(line.centre[:, 0] <= stop)][-40:]
         centre = 0.5 * (pairs[:, 0:2] + pairs[:, 2:4])
         direction = centre[-1] - centre[0]
@@ -89,21 +117,32 @@ def test_batched_knn_ranks_as_scikit_learns_classifier():
         windows.append(pairs)
         normals.append(normal)
         paths.append([centre[-1] + t * direction + k * (t / 20) * normal for k in (8, -8)])
-    tries = SimpleNamespace(windows=windows, centre=lambda b: 0.5 * (windows[b][:, 0:2] + windows[b][:, 2:4]),
-                            normal=np.array(normals), paths=np.array(paths), lengths=np.full(4, 20),
-                            ranges=np.full((4, 3), 20.0))
+    tries = SimpleNamespace(
+        windows=windows,
+        centre=lambda b: 0.5 * (windows[b][:, 0:2] + windows[b][:, 2:4]),
+        normal=np.array(normals),
+        paths=np.array(paths),
+        lengths=np.full(4, 20),
+        ranges=np.full((4, 3), 20.0),
+    )
     ranked = _knn_orders(scene, [(tries, b, [0, 1]) for b in range(4)], PARAMS)
     for b in range(4):
         window, centre, normal = windows[b], tries.centre(b), normals[b]
         sides = (window[:, 0:2], window[:, 2:4])
         offset = PARAMS.knn_outside_offset
-        outside = [side + offset * (side - centre) / np.linalg.norm(side - centre, axis=1)[:, None]
-                   for side in sides]
-        train = scene.features(np.concatenate([centre, centre + normal, centre - normal] + outside), np.nan)
+        outside = [
+            side + offset * (side - centre) / np.linalg.norm(side - centre, axis=1)[:, None]
+            for side in sides
+        ]
+        train = scene.features(
+            np.concatenate([centre, centre + normal, centre - normal] + outside), np.nan
+        )
         labels = np.repeat([1, 0], [3 * len(centre), 2 * len(centre)])
         knn = KNeighborsClassifier(PARAMS.knn_neighbours, algorithm="kd_tree").fit(train, labels)
         proba = [knn.predict_proba(scene.features(p, 20.0))[:, 1] for p in paths[b]]
         counts = [float(np.mean(p > 0.5)) for p in proba]
         order = sorted(range(2), key=lambda c: (-counts[c], -float(np.sum(proba[c]))))
         assert ranked[b] == (order, counts)
-    assert len({tuple(r[1]) for r in ranked}) == 4        # the tries differ: the comparison is not trivial
+    assert (
+        len({tuple(r[1]) for r in ranked}) == 4
+    )  # the tries differ: the comparison is not trivial

@@ -18,9 +18,14 @@ from pipeline.synthetic import SceneConfig, generate_pair
 def test_the_enum_lists_the_stages_in_the_order_they_run_under_the_names_records_hold():
     assert tuple(Stage) == STAGES
     assert set(LINE_STAGES) <= set(Stage) and set(MONO_STAGES) <= set(Stage)
-    modules = {detection_2d.STAGE: "2D detection", verification.STAGE_2D: "2D verification",
-               filtering_3d.STAGE: "3D filtering", verification.STAGE_3D: "3D verification",
-               merging.STAGE: "merging", growing.STAGE: "growing"}
+    modules = {
+        detection_2d.STAGE: "2D detection",
+        verification.STAGE_2D: "2D verification",
+        filtering_3d.STAGE: "3D filtering",
+        verification.STAGE_3D: "3D verification",
+        merging.STAGE: "merging",
+        growing.STAGE: "growing",
+    }
     for member, name in modules.items():
         assert isinstance(member, Stage) and member == name and f"{member}" == name
         assert json.dumps({"stage": member}) == json.dumps({"stage": name})  # files do not change
@@ -33,8 +38,9 @@ def test_the_enum_lists_the_stages_in_the_order_they_run_under_the_names_records
 @pytest.fixture(scope="module")
 def result():
     pair = generate_pair(4, SceneConfig(image_size=(480, 270)))
-    return run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(),
-                        rectified=True)
+    return run_pipeline(
+        pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True
+    )
 
 
 def test_every_line_stage_result_gives_its_lines_and_rejections_the_same_way(result):

@@ -30,12 +30,18 @@ def _dmax(calibration) -> int:
 
 # ---------------------------------------------------------------------- format
 def test_right_strokes_round_trip_and_version_1_still_reads(tmp_path):
-    line = LineInstance(1, (Stroke("polyline", ((10, 5), (12, 60)), 3.0),),
-                        right_strokes=(Stroke("polyline", ((7.5, 5), (9.5, 60)), 3.0),))
+    line = LineInstance(
+        1,
+        (Stroke("polyline", ((10, 5), (12, 60)), 3.0),),
+        right_strokes=(Stroke("polyline", ((7.5, 5), (9.5, 60)), 3.0),),
+    )
     truth = Truth("p", (64, 64), (line,))
     path = save_truth(truth, tmp_path / "p.json")
     doc = json.loads(path.read_text())
-    assert doc["version"] == 2 and doc["lines"][0]["right_strokes"][0]["points"] == [[7.5, 5.0], [9.5, 60.0]]
+    assert doc["version"] == 2 and doc["lines"][0]["right_strokes"][0]["points"] == [
+        [7.5, 5.0],
+        [9.5, 60.0],
+    ]
     back = load_truth(path)
     assert back == truth and back.has_stereo and back.lines[0].right_mask((64, 64)).sum() > 0
     assert back.with_right_strokes(1, ()).has_stereo is False
@@ -43,12 +49,25 @@ def test_right_strokes_round_trip_and_version_1_still_reads(tmp_path):
     doc["lines"][0].pop("right_strokes")
     path.write_text(json.dumps(doc))
     old = load_truth(path)
-    assert old.lines[0].strokes == line.strokes and old.lines[0].right_strokes == () and not old.has_stereo
+    assert (
+        old.lines[0].strokes == line.strokes
+        and old.lines[0].right_strokes == ()
+        and not old.has_stereo
+    )
 
 
 def test_a_bad_right_stroke_names_its_field(tmp_path):
-    truth = Truth("p", (64, 64), (LineInstance(1, (Stroke("brush", ((1, 1),), 2.0),),
-                                               right_strokes=(Stroke("brush", ((1, 1),), 2.0),)),))
+    truth = Truth(
+        "p",
+        (64, 64),
+        (
+            LineInstance(
+                1,
+                (Stroke("brush", ((1, 1),), 2.0),),
+                right_strokes=(Stroke("brush", ((1, 1),), 2.0),),
+            ),
+        ),
+    )
     path = save_truth(truth, tmp_path / "p.json")
     doc = json.loads(path.read_text())
     doc["lines"][0]["right_strokes"][0]["width"] = -1
@@ -69,7 +88,9 @@ def test_generated_right_strokes_follow_the_exact_right_mask(pairs):
             mask = pair.instance_mask_right == line.id
             for y in range(mask.shape[0]):
                 xs = np.flatnonzero(mask[y])
-                if len(xs) > 0 and xs[-1] - xs[0] <= 3:  # a thin run: the line crosses this row steeply
+                if (
+                    len(xs) > 0 and xs[-1] - xs[0] <= 3
+                ):  # a thin run: the line crosses this row steeply
                     cross = st._row_crossings(polylines, float(y))
                     if len(cross):
                         offsets.append(np.min(np.abs(cross - xs.mean())))
@@ -94,7 +115,9 @@ def test_depth_from_stereo_strokes_is_within_the_eq19_resolution(pairs):
             on = pair.instance_mask_left[yi, xi] == line.id  # the exact depth there is the wire's
             m = sl.measurable & on
             z_true = pair.depth_left[yi[m], xi[m]].astype(np.float64)
-            within += int(np.count_nonzero(np.abs(sl.depth[m] - z_true) <= depth_resolution(z_true, fb, 1.0)))
+            within += int(
+                np.count_nonzero(np.abs(sl.depth[m] - z_true) <= depth_resolution(z_true, fb, 1.0))
+            )
             measured += int(np.count_nonzero(m))
             assert np.allclose(sl.xyz[m, 2], fb / sl.disparity[m])  # Q gives Z = f B / d
     assert measured > 2000
@@ -104,8 +127,14 @@ def test_depth_from_stereo_strokes_is_within_the_eq19_resolution(pairs):
 def test_near_horizontal_stretches_are_not_measurable():
     flat = Stroke("polyline", ((10, 50), (200, 52)), 2.0)  # under 1 degree from the rows
     steep = Stroke("polyline", ((20, 10), (60, 150)), 2.0)
-    line = LineInstance(1, (flat, steep), right_strokes=(Stroke("polyline", ((5, 50), (195, 52)), 2.0),
-                                                         Stroke("polyline", ((14, 10), (54, 150)), 2.0)))
+    line = LineInstance(
+        1,
+        (flat, steep),
+        right_strokes=(
+            Stroke("polyline", ((5, 50), (195, 52)), 2.0),
+            Stroke("polyline", ((14, 10), (54, 150)), 2.0),
+        ),
+    )
     Q = np.array([[1, 0, 0, -100], [0, 1, 0, -80], [0, 0, 0, 500.0], [0, 0, 1 / 30.0, 0]])
     sl = st.stereo_line(line, Q, 40)
     n_flat = len(st.resample(flat.points_array()))
@@ -125,8 +154,13 @@ def test_proposed_right_strokes_land_on_the_true_right_centre_line(pairs):
             right = st.centre_polylines(truth.line(sl.id).right_strokes)
             for run in sl.visible_runs():
                 width = float(np.maximum(sl.diameter_px[run], 1.0).mean())
-                proposal = st.propose_right(sl.points_left[run], pair.left_rgb, pair.right_rgb,
-                                            _dmax(pair.calibration), width)
+                proposal = st.propose_right(
+                    sl.points_left[run],
+                    pair.left_rgb,
+                    pair.right_rgb,
+                    _dmax(pair.calibration),
+                    width,
+                )
                 steep = st.crosses_rows(proposal.points_left, 10.0)
                 distances.append(st.distance_to_polylines(proposal.points_right[steep], right))
     distances = np.concatenate(distances)

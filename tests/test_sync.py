@@ -27,15 +27,27 @@ from pipeline.progress import CancelToken
 
 @pytest.fixture(scope="module")
 def footage(tmp_path_factory):
-    truth = write_test_footage(tmp_path_factory.mktemp("footage"), left_count=250, offset=7,
-                               clock_ratio=1.0008, right_drops=((60, 1), (131, 2), (197, 1)))
+    truth = write_test_footage(
+        tmp_path_factory.mktemp("footage"),
+        left_count=250,
+        offset=7,
+        clock_ratio=1.0008,
+        right_drops=((60, 1), (131, 2), (197, 1)),
+    )
     return truth, open_stream(truth.left), open_stream(truth.right)
 
 
 @pytest.fixture(scope="module")
 def footage_with_left_drop(tmp_path_factory):
-    truth = write_test_footage(tmp_path_factory.mktemp("footage_l"), left_count=250, offset=-5,
-                               clock_ratio=0.9993, right_drops=((90, 2),), left_drops=((150, 1),), seed=4)
+    truth = write_test_footage(
+        tmp_path_factory.mktemp("footage_l"),
+        left_count=250,
+        offset=-5,
+        clock_ratio=0.9993,
+        right_drops=((90, 2),),
+        left_drops=((150, 1),),
+        seed=4,
+    )
     return truth, open_stream(truth.left), open_stream(truth.right)
 
 
@@ -64,12 +76,18 @@ def _flagged(model) -> set[tuple[str, int, int]]:
 
 
 def _true_drops(truth) -> set[tuple[str, int, int]]:
-    return {("right", a, n) for a, n in truth.right_drops} | {("left", a, n) for a, n in truth.left_drops}
+    return {("right", a, n) for a, n in truth.right_drops} | {
+        ("left", a, n) for a, n in truth.left_drops
+    }
 
 
 def _wrong_and_sure(model, truth) -> list[int]:
     l2r = truth.left_to_right()
-    return [i for i in range(model.left_count) if model.propose(i).matched and model.propose(i).right != l2r.get(i)]
+    return [
+        i
+        for i in range(model.left_count)
+        if model.propose(i).matched and model.propose(i).right != l2r.get(i)
+    ]
 
 
 @pytest.mark.parametrize("case", ["footage", "footage_with_left_drop"])
@@ -88,8 +106,13 @@ def test_end_anchors_give_every_true_match_and_flag_every_drop(case, request):
     # measured: 250/250 and 248/250 (the two frames after a 2-frame drop, both unsure); target 100 %
     assert _match_rate(model, truth) >= 0.99
     assert not _wrong_and_sure(model, truth)
-    for stream, after, _ in _true_drops(truth):  # each true drop is found there (its size may be split)
-        assert any(d.stream == stream and abs(d.after - after) <= 1 for d in model.drops), (stream, after)
+    for stream, after, _ in _true_drops(
+        truth
+    ):  # each true drop is found there (its size may be split)
+        assert any(d.stream == stream and abs(d.after - after) <= 1 for d in model.drops), (
+            stream,
+            after,
+        )
     l2r = truth.left_to_right()
     inside = range(min(l2r), max(l2r) + 1)
     missing = {i for i in inside if i not in l2r}
@@ -121,9 +144,18 @@ def test_bad_anchor_sets_are_refused(footage):
 def _signal_index(shifts: np.ndarray, timestamps=None, fps: float = 25.0) -> StreamIndex:
     n = shifts.shape[0]
     energy = np.hypot(shifts[:, 0], shifts[:, 1])[:, None].repeat(6, axis=1).astype(np.float32)
-    return StreamIndex(path=Path("x.mp4"), kind="video", frame_count=n, frame_size=(64, 36), fps=fps,
-                       timestamps=timestamps, fingerprints=np.zeros(n, np.uint64), motion=energy,
-                       shifts=np.column_stack([shifts, shifts]).astype(np.float32), timestamps_synthetic=synthetic_timestamps(timestamps, fps))
+    return StreamIndex(
+        path=Path("x.mp4"),
+        kind="video",
+        frame_count=n,
+        frame_size=(64, 36),
+        fps=fps,
+        timestamps=timestamps,
+        fingerprints=np.zeros(n, np.uint64),
+        motion=energy,
+        shifts=np.column_stack([shifts, shifts]).astype(np.float32),
+        timestamps_synthetic=synthetic_timestamps(timestamps, fps),
+    )
 
 
 def _shake(n: int, rng) -> np.ndarray:
@@ -147,9 +179,13 @@ def test_measured_timestamps_fix_a_drop_the_images_cannot_show():
     constant = _signal_index(right_shifts, timestamps=np.arange(n) / 25.0)
     assert constant.timestamps_synthetic
     blind = fit_sync([], left, constant)
-    assert not any(blind.propose(i).matched and blind.propose(i).right != truth.get(i) for i in range(n))
+    assert not any(
+        blind.propose(i).matched and blind.propose(i).right != truth.get(i) for i in range(n)
+    )
     assert any(not blind.propose(i).matched for i in range(70, 100))  # the still stretch is unsure
-    assert any("right file's timestamps are synthetic" in w for w in blind.warnings)  # the UI says so
+    assert any(
+        "right file's timestamps are synthetic" in w for w in blind.warnings
+    )  # the UI says so
     measured = _signal_index(right_shifts, timestamps=slots / 25.0)
     assert not measured.timestamps_synthetic
     model = fit_sync([], left, measured)
@@ -161,7 +197,11 @@ def test_measured_timestamps_fix_a_drop_the_images_cannot_show():
 def test_sync_state_round_trip_keeps_unknown_fields(tmp_path, footage):
     truth, left, right = footage
     state = SyncState("footage/left.avi", "footage/right.avi", (Anchor(0, 7),), 12, 19)
-    state = state.with_anchor(Anchor(240, 243)).with_anchor(Anchor(100, 105)).with_anchor(Anchor(100, 106))
+    state = (
+        state.with_anchor(Anchor(240, 243))
+        .with_anchor(Anchor(100, 105))
+        .with_anchor(Anchor(100, 106))
+    )
     assert [a.left for a in state.anchors] == [0, 100, 240] and state.anchors[1].right == 106
     model = fit_sync(state.anchors, left.index, right.index)
     path = tmp_path / "footage" / "sync.json"
@@ -176,13 +216,16 @@ def test_sync_state_round_trip_keeps_unknown_fields(tmp_path, footage):
     assert json.loads(path.read_text())["comment"] == "kept"
 
 
-@pytest.mark.parametrize("edit, where", [
-    (lambda d: d.update(format="other"), "format"),
-    (lambda d: d.update(version=99), "version"),
-    (lambda d: d["anchors"].append({"left": "x", "right": 1}), r"anchors\[1\]\.left"),
-    (lambda d: d["anchors"].append({"left": 3}), r"anchors\[1\]\.right"),
-    (lambda d: d.pop("left"), "left"),
-])
+@pytest.mark.parametrize(
+    "edit, where",
+    [
+        (lambda d: d.update(format="other"), "format"),
+        (lambda d: d.update(version=99), "version"),
+        (lambda d: d["anchors"].append({"left": "x", "right": 1}), r"anchors\[1\]\.left"),
+        (lambda d: d["anchors"].append({"left": 3}), r"anchors\[1\]\.right"),
+        (lambda d: d.pop("left"), "left"),
+    ],
+)
 def test_sync_state_is_read_strictly(tmp_path, edit, where):
     path = tmp_path / "sync.json"
     save_sync(SyncState("l.avi", "r.avi", (Anchor(0, 7),)), path)
@@ -204,7 +247,9 @@ def test_exported_pairs_are_the_true_matches(tmp_path, footage):
     matches = model.synchronised(step=25)
     assert len(matches) >= 7 and all(m.matched for m in matches)  # clear matches only
     progress = []
-    result = export_pairs(_project(tmp_path), left, right, matches, progress=lambda f, m: progress.append(f))
+    result = export_pairs(
+        _project(tmp_path), left, right, matches, progress=lambda f, m: progress.append(f)
+    )
     assert not result.cancelled and len(result.added) == len(matches)
     assert progress[-1] == 1.0
     project = open_project(tmp_path / "project")
@@ -217,7 +262,9 @@ def test_exported_pairs_are_the_true_matches(tmp_path, footage):
         assert entry.source["right_time"] == pytest.approx(j / 25.0)
         left_img, right_img = project.load_pair(pair_id)
         # the ideal rig rectifies to the identity: the pair holds exactly those frames
-        assert np.array_equal(left_img, left.frame(i)) and np.array_equal(right_img, right.frame(l2r[i]))
+        assert np.array_equal(left_img, left.frame(i)) and np.array_equal(
+            right_img, right.frame(l2r[i])
+        )
     again = export_pairs(project, left, right, matches[:2])
     assert not again.added and all("already" in why for _, why in again.skipped)
 
@@ -233,8 +280,14 @@ def test_export_can_be_cancelled_and_keeps_what_it_wrote(tmp_path, footage):
         if len(seen) == 3:
             token.cancel()
 
-    result = export_pairs(_project(tmp_path), left, right, model.synchronised(step=10), progress=progress,
-                          cancel=token)
+    result = export_pairs(
+        _project(tmp_path),
+        left,
+        right,
+        model.synchronised(step=10),
+        progress=progress,
+        cancel=token,
+    )
     assert result.cancelled and len(result.added) == 3
     assert open_project(tmp_path / "project").pair_ids == result.added
 
@@ -243,10 +296,15 @@ def test_export_skips_unmatched_and_refuses_a_calibration_of_another_size(tmp_pa
     truth, left, right = footage
     model = fit_sync(_end_anchors(truth), left.index, right.index)
     dropped = model.dropped_left_frames()[0]
-    result = export_pairs(_project(tmp_path), left, right, [model.propose(dropped), model.propose(5)])
+    result = export_pairs(
+        _project(tmp_path), left, right, [model.propose(dropped), model.propose(5)]
+    )
     assert result.added == ("frame_000005",) and result.skipped[0][0] == dropped
-    other = create_project(tmp_path / "other", "other",
-                           StereoCalibration.ideal((640, 360), focal_px=300.0, baseline=30.0))
+    other = create_project(
+        tmp_path / "other",
+        "other",
+        StereoCalibration.ideal((640, 360), focal_px=300.0, baseline=30.0),
+    )
     with pytest.raises(InputError, match="calibration is for 640x360"):
         export_pairs(other, left, right, [Match(5, 12, 0.0, "matched")])
 
@@ -256,8 +314,9 @@ def test_an_anchor_the_images_contradict_is_flagged(footage):
     truth, left, right = footage
     l2r = truth.left_to_right()
     free = fit_sync([], left.index, right.index)
-    i = next(k for k in range(100, 200)
-             if free.propose(k).matched and free.propose(k).right == l2r[k])
+    i = next(
+        k for k in range(100, 200) if free.propose(k).matched and free.propose(k).right == l2r[k]
+    )
     wrong = Anchor(i, l2r[i] + 3)
     model = fit_sync([wrong], left.index, right.index, free=free.alignment)
     assert model.contradicted == (wrong,)

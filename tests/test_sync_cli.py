@@ -17,20 +17,37 @@ from pipeline.calibration_io import save_calibration
 @pytest.fixture(scope="module")
 def footage(tmp_path_factory):
     folder = tmp_path_factory.mktemp("cli_footage")
-    truth = write_test_footage(folder, left_count=150, offset=-4, right_drops=((50, 2),),
-                               left_drops=((100, 1),), seed=2)
-    calib = save_calibration(StereoCalibration.ideal((320, 180), focal_px=300.0, baseline=30.0),
-                             folder / "calibration.yml")
+    truth = write_test_footage(
+        folder, left_count=150, offset=-4, right_drops=((50, 2),), left_drops=((100, 1),), seed=2
+    )
+    calib = save_calibration(
+        StereoCalibration.ideal((320, 180), focal_px=300.0, baseline=30.0),
+        folder / "calibration.yml",
+    )
     return truth, calib
+
 
 def test_sync_matches_and_exports_clear_pairs_with_provenance(cli, footage, tmp_path):
     truth, calib = footage
     l2r = truth.left_to_right()
     anchors = tmp_path / "anchors.txt"
-    anchors.write_text(f"# first and last\n{min(l2r)}:{l2r[min(l2r)]}\n{max(l2r)} {l2r[max(l2r)]}\n")
+    anchors.write_text(
+        f"# first and last\n{min(l2r)}:{l2r[min(l2r)]}\n{max(l2r)} {l2r[max(l2r)]}\n"
+    )
     out = tmp_path / "project"
-    done = cli("sync", truth.left, truth.right, "--calib", calib, "--anchors", anchors, "--out", out,
-               "--step", 30)
+    done = cli(
+        "sync",
+        truth.left,
+        truth.right,
+        "--calib",
+        calib,
+        "--anchors",
+        anchors,
+        "--out",
+        out,
+        "--step",
+        30,
+    )
     assert done.returncode == 0, done.stderr
     assert "align" in done.stderr and "index left" in done.stderr  # progress on stderr
     doc = json.loads((out / "footage" / "sync_matches.json").read_text())
@@ -44,27 +61,60 @@ def test_sync_matches_and_exports_clear_pairs_with_provenance(cli, footage, tmp_
     assert list(project.pair_ids) == doc["exported"] == sure_on_step and len(sure_on_step) >= 3
     for pair_id in project.pair_ids:
         source = project.pair(pair_id).source
-        assert source["right_frame"] == l2r[source["left_frame"]] and source["sync_status"] == "matched"
+        assert (
+            source["right_frame"] == l2r[source["left_frame"]]
+            and source["sync_status"] == "matched"
+        )
     state = load_sync(out / "footage" / "sync.json")
     ends = [(min(l2r), l2r[min(l2r)]), (max(l2r), l2r[max(l2r)])]
     assert [(a.left, a.right) for a in state.anchors] == ends
     # the pane's file gives the same anchors back to the CLI
-    again = cli("sync", truth.left, truth.right, "--calib", calib, "--anchors", out / "footage" / "sync.json",
-                "--out", out, "--no-export", "--json", tmp_path / "m.json")
+    again = cli(
+        "sync",
+        truth.left,
+        truth.right,
+        "--calib",
+        calib,
+        "--anchors",
+        out / "footage" / "sync.json",
+        "--out",
+        out,
+        "--no-export",
+        "--json",
+        tmp_path / "m.json",
+    )
     assert again.returncode == 0, again.stderr
     assert json.loads((tmp_path / "m.json").read_text())["matches"] == doc["matches"]
 
-@pytest.mark.parametrize("content, message", [
-    ("0:5\nfive:6\n", "line 2"),
-    ('{"format": "other"}', "sync.json"),
-])
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("0:5\nfive:6\n", "line 2"),
+        ('{"format": "other"}', "sync.json"),
+    ],
+)
 def test_bad_anchor_files_are_one_line_errors(cli, footage, tmp_path, content, message):
     truth, calib = footage
     anchors = tmp_path / "anchors.txt"
     anchors.write_text(content)
-    done = cli("sync", truth.left, truth.right, "--calib", calib, "--anchors", anchors,
-               "--out", tmp_path / "p")
-    assert done.returncode == 2 and message in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    done = cli(
+        "sync",
+        truth.left,
+        truth.right,
+        "--calib",
+        calib,
+        "--anchors",
+        anchors,
+        "--out",
+        tmp_path / "p",
+    )
+    assert (
+        done.returncode == 2
+        and message in done.stderr
+        and len(done.stderr.strip().splitlines()) == 1
+    )
+
 
 def test_a_calibration_of_another_size_is_refused(cli, footage, tmp_path):
     truth, _ = footage
@@ -77,14 +127,26 @@ def test_a_calibration_of_another_size_is_refused(cli, footage, tmp_path):
 def test_streams_indexed_in_two_workers_give_the_same_matches(cli, footage, tmp_path):
     """Issue 20: the two streams index in parallel worker processes, with the same result."""
     truth, calib = footage
-    here = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "a",
-               "--no-export")
+    here = cli(
+        "sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "a", "--no-export"
+    )
     assert here.returncode == 0, here.stderr
-    workers = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "b",
-                  "--no-export", "--workers", "2")
+    workers = cli(
+        "sync",
+        truth.left,
+        truth.right,
+        "--calib",
+        calib,
+        "--out",
+        tmp_path / "b",
+        "--no-export",
+        "--workers",
+        "2",
+    )
     assert workers.returncode == 0, workers.stderr
-    first, second = (json.loads((tmp_path / p / "footage" / "sync_matches.json").read_text())
-                     for p in ("a", "b"))
+    first, second = (
+        json.loads((tmp_path / p / "footage" / "sync_matches.json").read_text()) for p in ("a", "b")
+    )
     assert second["matches"] == first["matches"] and second["drops"] == first["drops"]
     assert len(list((tmp_path / "b" / "footage" / "index").iterdir())) == 2  # both cached
 
@@ -93,18 +155,31 @@ def test_streams_indexed_in_two_workers_give_the_same_matches(cli, footage, tmp_
 def test_streams_index_on_a_dask_cluster(cli, footage, tmp_path):
     pytest.importorskip("distributed")
     truth, calib = footage
-    here = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "a",
-               "--no-export")
-    dask = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "b",
-               "--no-export", "--cluster", "local:2")
+    here = cli(
+        "sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "a", "--no-export"
+    )
+    dask = cli(
+        "sync",
+        truth.left,
+        truth.right,
+        "--calib",
+        calib,
+        "--out",
+        tmp_path / "b",
+        "--no-export",
+        "--cluster",
+        "local:2",
+    )
     assert here.returncode == 0 and dask.returncode == 0, dask.stderr
-    first, second = (json.loads((tmp_path / p / "footage" / "sync_matches.json").read_text())
-                     for p in ("a", "b"))
+    first, second = (
+        json.loads((tmp_path / p / "footage" / "sync_matches.json").read_text()) for p in ("a", "b")
+    )
     assert second["matches"] == first["matches"]
 
 
 def test_more_than_two_sync_workers_is_refused(cli, footage, tmp_path):
     truth, calib = footage
-    done = cli("sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "p",
-               "--workers", "3")
+    done = cli(
+        "sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "p", "--workers", "3"
+    )
     assert done.returncode == 2 and "--workers must be 1 or 2" in done.stderr

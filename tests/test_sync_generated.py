@@ -36,15 +36,21 @@ def _streams(folder):
     from pipeline.calibration_io import load_calibration
 
     calibration = load_calibration(folder / "calibration.yml")
-    return tuple(open_stream(folder / f"{v}.avi", rectification=ViewRectification(calibration, v))
-                 for v in ("left", "right"))
+    return tuple(
+        open_stream(folder / f"{v}.avi", rectification=ViewRectification(calibration, v))
+        for v in ("left", "right")
+    )
 
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
-    folder = write_synthetic_project(tmp_path_factory.mktemp("generated") / "project", [3], SceneConfig(image_size=SIZE),
-                                     footage=True, footage_config=FootageConfig(image_size=SIZE, duration_s=3.0,
-                                                                               shake_deg=0.6))
+    folder = write_synthetic_project(
+        tmp_path_factory.mktemp("generated") / "project",
+        [3],
+        SceneConfig(image_size=SIZE),
+        footage=True,
+        footage_config=FootageConfig(image_size=SIZE, duration_s=3.0, shake_deg=0.6),
+    )
     doc = read_json(folder / "footage" / "sync_truth.json", "sync truth")
     left, right = _streams(folder / "footage")
     return doc, left, right
@@ -54,7 +60,9 @@ def _model(generated):
     doc, left, right = generated
     l2r = generator_truth(doc)
     first, last = min(l2r), max(l2r)
-    return fit_sync([Anchor(first, l2r[first]), Anchor(last, l2r[last])], left.index, right.index), l2r
+    return fit_sync(
+        [Anchor(first, l2r[first]), Anchor(last, l2r[last])], left.index, right.index
+    ), l2r
 
 
 def test_end_anchors_find_every_drop_of_the_generated_footage(generated):
@@ -63,8 +71,10 @@ def test_end_anchors_find_every_drop_of_the_generated_footage(generated):
     true_drops = {("right", d["after_right_frame"], d["length"]) for d in doc["drops"]}
     assert len(true_drops) == 3
     assert true_drops <= {(d.stream, d.after, d.size) for d in model.drops}
-    correct = sum((i in l2r and m.proposed and m.right == l2r[i]) or (i not in l2r and not m.proposed)
-                  for i, m in enumerate(model.propose_all()))
+    correct = sum(
+        (i in l2r and m.proposed and m.right == l2r[i]) or (i not in l2r and not m.proposed)
+        for i, m in enumerate(model.propose_all())
+    )
     assert correct / left.frame_count >= 0.93  # measured 71/75 (target 100 %)
     assert not [m for m in model.propose_all() if m.matched and m.right != l2r.get(m.left)]
 
@@ -99,7 +109,9 @@ def test_the_project_exports_rectified_true_matches_from_its_own_footage(generat
     model, l2r = _model(generated)
     folder = tmp_path / "copy"
     shutil.copytree(left.path.parent.parent, folder)
-    project = open_project(folder)  # the generated project, footage and all, without a rectifier given
+    project = open_project(
+        folder
+    )  # the generated project, footage and all, without a rectifier given
     result = export_pairs(project, left, right, model.synchronised(step=15))
     assert len(result.added) >= 2  # of 5 on the step: the clear matches only
     calibration = RawRig.from_dict(doc["rig"]).calibration()
@@ -117,7 +129,10 @@ def test_the_project_exports_rectified_true_matches_from_its_own_footage(generat
     times = {item["frame"]: item["time_s"] for item in doc["right"]}
     for pair_id in result.added:
         source = project.pair(pair_id).source
-        assert abs(times[source["right_frame"]] - doc["left"][source["left_frame"]]["time_s"]) <= 0.5 / doc["fps"]
+        assert (
+            abs(times[source["right_frame"]] - doc["left"][source["left_frame"]]["time_s"])
+            <= 0.5 / doc["fps"]
+        )
 
 
 def test_the_sync_pane_rectifies_the_project_footage_with_its_calibration(generated, qtbot):
@@ -147,7 +162,9 @@ MEASURED = {0: (0.97, 1.0), 1: (0.46, 0.86)}
 
 def _scored(model, l2r) -> tuple[float, list[int]]:
     matches = model.propose_all()
-    share = sum((m.right if m.proposed else None) == l2r.get(m.left) for m in matches) / len(matches)
+    share = sum((m.right if m.proposed else None) == l2r.get(m.left) for m in matches) / len(
+        matches
+    )
     return share, [m.left for m in matches if m.matched and m.right != l2r.get(m.left)]
 
 
@@ -180,11 +197,14 @@ def test_the_built_in_sample_footage_with_three_anchors_is_all_right():
 
     footage = sample_folder() / "footage"
     if not (footage / "sync_truth.json").is_file():
-        pytest.skip(f"the built-in sample is not generated here ({footage}): run 'catenary demo' once")
+        pytest.skip(
+            f"the built-in sample is not generated here ({footage}): run 'catenary demo' once"
+        )
     l2r = generator_truth(read_json(footage / "sync_truth.json", "sync truth"))
     left, right = _streams(footage)
-    share, wrong_sure = _scored(fit_sync([Anchor(0, 7), Anchor(60, 63), Anchor(140, 142)], left.index, right.index),
-                                l2r)
+    share, wrong_sure = _scored(
+        fit_sync([Anchor(0, 7), Anchor(60, 63), Anchor(140, 142)], left.index, right.index), l2r
+    )
     assert share == 1.0 and not wrong_sure
     share, wrong_sure = _scored(fit_sync([], left.index, right.index), l2r)
     assert share >= 0.84 and not wrong_sure  # measured 84 % without anchors

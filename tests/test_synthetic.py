@@ -21,13 +21,18 @@ def _warp_error(pair, scale: float) -> tuple[float, int]:
     h, w = pair.disparity_left.shape
     xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     match = xs - pair.disparity_left
-    warped = cv2.remap(pair.right_rgb.astype(np.float32), xs - scale * pair.disparity_left, ys, cv2.INTER_LINEAR)
+    warped = cv2.remap(
+        pair.right_rgb.astype(np.float32), xs - scale * pair.disparity_left, ys, cv2.INTER_LINEAR
+    )
     zl = pair.depth_left
     zr = cv2.remap(pair.depth_right, match, ys, cv2.INTER_NEAREST)
     with np.errstate(invalid="ignore"):
         same = np.isfinite(zl) & (np.abs(zr - zl) < 0.01 * zl)
     log_depth = np.log(np.where(np.isfinite(zl), zl, 1e9)).astype(np.float32)
-    edges = (np.abs(cv2.Sobel(log_depth, cv2.CV_32F, 1, 0)) + np.abs(cv2.Sobel(log_depth, cv2.CV_32F, 0, 1))) > 0.05
+    edges = (
+        np.abs(cv2.Sobel(log_depth, cv2.CV_32F, 1, 0))
+        + np.abs(cv2.Sobel(log_depth, cv2.CV_32F, 0, 1))
+    ) > 0.05
     edges = cv2.dilate(edges.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     grey = cv2.cvtColor(pair.left_rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
     textured = np.abs(cv2.Sobel(grey, cv2.CV_32F, 1, 0)) > 20
@@ -39,7 +44,9 @@ def _warp_error(pair, scale: float) -> tuple[float, int]:
 def test_pair_has_the_contract_fields():
     pair = generate_pair(3, SceneConfig(**SMALL))
     w, h = 640, 360
-    assert pair.left_rgb.shape == pair.right_rgb.shape == (h, w, 3) and pair.left_rgb.dtype == np.uint8
+    assert (
+        pair.left_rgb.shape == pair.right_rgb.shape == (h, w, 3) and pair.left_rgb.dtype == np.uint8
+    )
     assert pair.instance_mask_left.dtype == np.uint16 and pair.instance_mask_left.shape == (h, w)
     assert pair.disparity_left.dtype == np.float32 and np.isfinite(pair.disparity_left).all()
     assert pair.depth_left.dtype == np.float32
@@ -47,10 +54,14 @@ def test_pair_has_the_contract_fields():
     assert cal.unit == "mm" and cal.image_size == (w, h)
     assert cal.focal_px == pytest.approx(491.25 * w / 1920)
     assert cal.baseline == pytest.approx(30.0)
-    assert cal.Q[0, 3] == pytest.approx(-881.25 * w / 1920) and cal.Q[1, 3] == pytest.approx(-556.68 * h / 1080)
+    assert cal.Q[0, 3] == pytest.approx(-881.25 * w / 1920) and cal.Q[1, 3] == pytest.approx(
+        -556.68 * h / 1080
+    )
     # disparity is f B / Z wherever a surface is seen, 0 on the sky
     seen = np.isfinite(pair.depth_left)
-    assert np.allclose(pair.disparity_left[seen], cal.focal_px * 30.0 / pair.depth_left[seen], rtol=1e-5)
+    assert np.allclose(
+        pair.disparity_left[seen], cal.focal_px * 30.0 / pair.depth_left[seen], rtol=1e-5
+    )
     assert (pair.disparity_left[~seen] == 0).all()
     assert pair.lines, "a default scene has at least one energy line"
     for line in pair.lines:
@@ -65,8 +76,15 @@ def test_pair_has_the_contract_fields():
 
 
 def test_disparity_truth_reproduces_the_left_view_photometrically():
-    config = SceneConfig(**SMALL, exposure_difference=0.0, white_balance_difference=0.0, jpeg_quality=0,
-                         wall_probability=1.0, view="horizontal", trees=(2, 3))
+    config = SceneConfig(
+        **SMALL,
+        exposure_difference=0.0,
+        white_balance_difference=0.0,
+        jpeg_quality=0,
+        wall_probability=1.0,
+        view="horizontal",
+        trees=(2, 3),
+    )
     totals = {1.0: [0.0, 0], 0.5: [0.0, 0], 2.0: [0.0, 0]}
     for seed in (3, 4):
         pair = generate_pair(seed, config)
@@ -83,8 +101,15 @@ def test_disparity_truth_reproduces_the_left_view_photometrically():
 
 
 def test_wire_thickness_in_pixels_is_f_w_over_z():
-    config = SceneConfig(**SMALL, line_distance_mm=(500.0, 1200.0), line_diameter_mm=(15.0, 20.0),
-                         trees=(0, 0), wall_probability=0.0, fence_probability=0.0, line_count=(1, 2))
+    config = SceneConfig(
+        **SMALL,
+        line_distance_mm=(500.0, 1200.0),
+        line_diameter_mm=(15.0, 20.0),
+        trees=(0, 0),
+        wall_probability=0.0,
+        fence_probability=0.0,
+        line_count=(1, 2),
+    )
     ratios = []
     for seed in range(3):
         pair = generate_pair(seed, config)
@@ -93,10 +118,18 @@ def test_wire_thickness_in_pixels_is_f_w_over_z():
             radius = 6
             disk = np.zeros((2 * radius + 1, 2 * radius + 1), np.uint8)
             cv2.circle(disk, (radius, radius), radius, 1, -1)
-            counts = cv2.filter2D(mask.astype(np.float32), -1, disk.astype(np.float32), borderType=cv2.BORDER_CONSTANT)
-            for (x, y), seen, dpx in zip(line.points_left, line.visibility, line.diameter_px, strict=True):
+            counts = cv2.filter2D(
+                mask.astype(np.float32), -1, disk.astype(np.float32), borderType=cv2.BORDER_CONSTANT
+            )
+            for (x, y), seen, dpx in zip(
+                line.points_left, line.visibility, line.diameter_px, strict=True
+            ):
                 xi, yi = int(round(x)), int(round(y))
-                if not seen or not (radius <= xi < 640 - radius and radius <= yi < 360 - radius) or dpx < 1.5:
+                if (
+                    not seen
+                    or not (radius <= xi < 640 - radius and radius <= yi < 360 - radius)
+                    or dpx < 1.5
+                ):
                     continue
                 # a straight stretch of width t through the disc covers about 2 r t pixels
                 ratios.append(counts[yi, xi] / (2 * radius * dpx))
@@ -121,14 +154,17 @@ def test_small_images_scale_the_rig():
     assert SceneConfig(image_size=(640, 360), focal_px=300.0).focal == 300.0
 
 
-@pytest.mark.parametrize("kwargs, words", [
-    (dict(line_diameter_mm=(-5.0, 10.0)), ["line_diameter_mm", "-5"]),
-    (dict(baseline_mm=0), ["baseline_mm", "0"]),
-    (dict(line_count=(1, MAX_LINES + 3)), ["line_count", str(MAX_LINES + 3)]),
-    (dict(image_size=(10, 10)), ["image_size", "10"]),
-    (dict(view="sideways"), ["view", "sideways"]),
-    (dict(noise_sigma=-1.0), ["noise_sigma", "-1"]),
-])
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(line_diameter_mm=(-5.0, 10.0)), ["line_diameter_mm", "-5"]),
+        (dict(baseline_mm=0), ["baseline_mm", "0"]),
+        (dict(line_count=(1, MAX_LINES + 3)), ["line_count", str(MAX_LINES + 3)]),
+        (dict(image_size=(10, 10)), ["image_size", "10"]),
+        (dict(view="sideways"), ["view", "sideways"]),
+        (dict(noise_sigma=-1.0), ["noise_sigma", "-1"]),
+    ],
+)
 def test_impossible_parameters_are_refused_by_name_and_value(kwargs, words):
     with pytest.raises(ParameterError) as info:
         SceneConfig(**kwargs)

@@ -27,8 +27,11 @@ TINY = SceneConfig(image_size=(320, 180))
 
 
 def _tree_digest(folder: Path) -> dict[str, str]:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
 
 
 def test_project_layout_and_truth_match_the_exact_masks(tmp_path):
@@ -42,8 +45,16 @@ def test_project_layout_and_truth_match_the_exact_masks(tmp_path):
         left, right = project.load_pair(pair_id)
         assert left.shape == right.shape == (360, 640, 3)
         exact = np.load(folder / "synthetic" / f"{pair_id}_truth.npz")
-        assert set(exact.files) >= {"instance_left", "instance_right", "disparity_left", "depth_left"}
-        assert exact["instance_left"].dtype == np.uint16 and exact["disparity_left"].dtype == np.float32
+        assert set(exact.files) >= {
+            "instance_left",
+            "instance_right",
+            "disparity_left",
+            "depth_left",
+        }
+        assert (
+            exact["instance_left"].dtype == np.uint16
+            and exact["disparity_left"].dtype == np.float32
+        )
         scene = json.loads((folder / "synthetic" / f"{pair_id}_scene.json").read_text())
         assert scene["format"] == "catenary.synthetic-scene"
         truth = project.load_truth(pair_id)
@@ -94,24 +105,46 @@ def test_builtin_recipe_is_a_dozen_pairs_with_boards_and_footage():
 def test_sample_is_generated_once_into_the_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("CATENARY_CACHE", str(tmp_path / "cache"))
     recipe = tmp_path / "recipe.json"
-    recipe.write_text(json.dumps({"format": "catenary.sample-recipe", "version": 1, "name": "mini",
-                                  "seeds": [1, 2], "scene": {"image_size": [320, 180]}, "boards": None,
-                                  "footage": None}))
+    recipe.write_text(
+        json.dumps(
+            {
+                "format": "catenary.sample-recipe",
+                "version": 1,
+                "name": "mini",
+                "seeds": [1, 2],
+                "scene": {"image_size": [320, 180]},
+                "boards": None,
+                "footage": None,
+            }
+        )
+    )
     first = ensure_sample_project(recipe_path=recipe)
     assert first == sample_folder(recipe) and first.parent == tmp_path / "cache"
     assert open_project(first).pair_ids == ("pair_000", "pair_001")
     stamp = (first / "catenary-project.json").stat().st_mtime_ns
     assert ensure_sample_project(recipe_path=recipe) == first
-    assert (first / "catenary-project.json").stat().st_mtime_ns == stamp, "a second call must not regenerate"
-    assert [p.name for p in (tmp_path / "cache").iterdir()] == [first.name], "no leftovers of the work folder"
+    assert (first / "catenary-project.json").stat().st_mtime_ns == stamp, (
+        "a second call must not regenerate"
+    )
+    assert [p.name for p in (tmp_path / "cache").iterdir()] == [first.name], (
+        "no leftovers of the work folder"
+    )
     recipe.write_text(recipe.read_text().replace("[1, 2]", "[1, 3]"))
     assert sample_folder(recipe) != first
 
 
 def test_bad_recipe_names_file_and_field(tmp_path):
     recipe = tmp_path / "recipe.json"
-    recipe.write_text(json.dumps({"format": "catenary.sample-recipe", "version": 1, "seeds": [1],
-                                  "scene": {"line_diameter_mm": [-1, 5]}}))
+    recipe.write_text(
+        json.dumps(
+            {
+                "format": "catenary.sample-recipe",
+                "version": 1,
+                "seeds": [1],
+                "scene": {"line_diameter_mm": [-1, 5]},
+            }
+        )
+    )
     with pytest.raises(FileFormatError) as info:
         load_recipe(recipe)
     assert "recipe.json" in str(info.value) and "line_diameter_mm" in str(info.value)
@@ -122,7 +155,9 @@ def _catenary(*args):
 
 
 def test_synth_command_writes_a_project_and_refuses_bad_input(tmp_path):
-    done = _catenary("synth", "--pairs", "1", "--seed", "4", "--out", str(tmp_path / "p"), "--size", "320x180")
+    done = _catenary(
+        "synth", "--pairs", "1", "--seed", "4", "--out", str(tmp_path / "p"), "--size", "320x180"
+    )
     assert done.returncode == 0, done.stderr
     assert "synth" in done.stderr  # the progress bar on stderr
     assert open_project(tmp_path / "p").pair_ids == ("pair_000",)

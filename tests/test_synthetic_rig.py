@@ -34,9 +34,15 @@ def test_boards_calibrate_back_to_the_rig(tmp_path):
     config = BoardConfig(image_size=(960, 540), pairs=12)
     paths = write_boards(tmp_path, rig, config, seed=3)
     truth = rig.scaled((960, 540))
-    calib = calibrate([p[0] for p in paths], [p[1] for p in paths], BoardSpec(9, 6, 25.0, "mm"), rational=True)
-    for got, want in ((calib.K1[0, 0], truth.K1[0, 0]), (calib.K1[1, 1], truth.K1[1, 1]),
-                      (calib.K2[0, 0], truth.K2[0, 0]), (calib.K2[1, 1], truth.K2[1, 1])):
+    calib = calibrate(
+        [p[0] for p in paths], [p[1] for p in paths], BoardSpec(9, 6, 25.0, "mm"), rational=True
+    )
+    for got, want in (
+        (calib.K1[0, 0], truth.K1[0, 0]),
+        (calib.K1[1, 1], truth.K1[1, 1]),
+        (calib.K2[0, 0], truth.K2[0, 0]),
+        (calib.K2[1, 1], truth.K2[1, 1]),
+    ):
         assert got == pytest.approx(want, rel=0.01)
     assert np.linalg.norm(calib.T) == pytest.approx(truth.baseline, rel=0.02)
     assert calib.rms_stereo < 0.3 and calib.rms_left < 0.3 and calib.rms_right < 0.3
@@ -63,11 +69,18 @@ def test_sync_schedule_follows_the_model():
 
 
 def test_footage_reads_back_frame_exactly_with_its_truth(tmp_path):
-    config = FootageConfig(image_size=(256, 144), duration_s=1.2, offset_frames=3, drops=2, drop_length=(1, 2))
+    config = FootageConfig(
+        image_size=(256, 144), duration_s=1.2, offset_frames=3, drops=2, drop_length=(1, 2)
+    )
     doc = write_footage(tmp_path, RawRig.default(), config, seed=5)
     left, right = read_frames(tmp_path / "left.avi"), read_frames(tmp_path / "right.avi")
     assert len(left) == doc["left_frames"] == 30
-    assert len(right) == doc["right_frames"] == len(doc["right"]) == 30 - sum(d["length"] for d in doc["drops"])
+    assert (
+        len(right)
+        == doc["right_frames"]
+        == len(doc["right"])
+        == 30 - sum(d["length"] for d in doc["drops"])
+    )
     assert left[0].shape == (144, 256, 3)
     # frame-accurate: a second read and random access give the same pixels
     again = read_frames(tmp_path / "right.avi")
@@ -84,12 +97,21 @@ def test_footage_reads_back_frame_exactly_with_its_truth(tmp_path):
     # truth: every right frame names its slot, time and the left frame nearest in time
     for entry in doc["right"]:
         if entry["left_frame"] is not None:
-            assert abs(doc["left"][entry["left_frame"]]["time_s"] - entry["time_s"]) <= 0.5 / config.fps + 1e-6
-    assert doc["files"] == {"left": "left.avi", "right": "right.avi", "calibration": "calibration.yml"}
+            assert (
+                abs(doc["left"][entry["left_frame"]]["time_s"] - entry["time_s"])
+                <= 0.5 / config.fps + 1e-6
+            )
+    assert doc["files"] == {
+        "left": "left.avi",
+        "right": "right.avi",
+        "calibration": "calibration.yml",
+    }
     # the raw rig's calibration at the footage's size rectifies these frames
     calibration = load_calibration(tmp_path / "calibration.yml")
     assert calibration.image_size == (256, 144)
-    assert np.allclose(calibration.K1, RawRig.default().scaled((256, 144)).K1) and np.allclose(calibration.D1.ravel(), RawRig.default().D1)
+    assert np.allclose(calibration.K1, RawRig.default().scaled((256, 144)).K1) and np.allclose(
+        calibration.D1.ravel(), RawRig.default().D1
+    )
     assert not list(tmp_path.glob(".*partial*")), "temporary video files are renamed or removed"
 
 
@@ -101,14 +123,17 @@ def test_same_seed_same_footage_bytes(tmp_path):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
 
-@pytest.mark.parametrize("make, words", [
-    (lambda: FootageConfig(offset_frames=10**6), ["offset_frames", "1000000"]),
-    (lambda: FootageConfig(clock_ratio=2.0), ["clock_ratio", "2.0"]),
-    (lambda: FootageConfig(codec="H264"), ["codec", "H264"]),
-    (lambda: BoardConfig(square_mm=-2.0), ["square_mm", "-2.0"]),
-    (lambda: BoardConfig(columns=1), ["columns", "1"]),
-    (lambda: RawRig.default(baseline_mm=0.0), ["baseline_mm", "0.0"]),
-])
+@pytest.mark.parametrize(
+    "make, words",
+    [
+        (lambda: FootageConfig(offset_frames=10**6), ["offset_frames", "1000000"]),
+        (lambda: FootageConfig(clock_ratio=2.0), ["clock_ratio", "2.0"]),
+        (lambda: FootageConfig(codec="H264"), ["codec", "H264"]),
+        (lambda: BoardConfig(square_mm=-2.0), ["square_mm", "-2.0"]),
+        (lambda: BoardConfig(columns=1), ["columns", "1"]),
+        (lambda: RawRig.default(baseline_mm=0.0), ["baseline_mm", "0.0"]),
+    ],
+)
 def test_bad_rig_parameters_are_refused_by_name_and_value(make, words):
     with pytest.raises(ParameterError) as info:
         make()

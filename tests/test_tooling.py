@@ -17,8 +17,13 @@ CONFIG = REPO / "pyproject.toml"
 
 
 def _run(*args: str | Path, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", *map(str, args)], cwd=cwd, capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", *map(str, args)],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
 
 
 def _ruff(tmp_path: Path, source: str, *command: str) -> subprocess.CompletedProcess:
@@ -27,7 +32,7 @@ def _ruff(tmp_path: Path, source: str, *command: str) -> subprocess.CompletedPro
 
 
 def test_ruff_check_allows_100_columns_and_fails_on_101_and_on_a_bug(tmp_path):
-    line_95 = "TEXT = '" + "x" * 86 + "'\n"   # over ruff's default 88, within the project's 100
+    line_95 = "TEXT = '" + "x" * 86 + "'\n"  # over ruff's default 88, within the project's 100
     line_101 = "TEXT = '" + "x" * 92 + "'\n"
     assert len(line_95) == 96 and len(line_101) == 102
     ok = _ruff(tmp_path, line_95, "check")
@@ -49,8 +54,15 @@ def test_ruff_format_check_fails_on_unformatted_code(tmp_path):
 def test_mypy_fails_on_a_type_error_inside_an_unannotated_function(tmp_path):
     # mypy's default skips unannotated bodies; the project's check_untyped_defs does not
     (tmp_path / "sample.py").write_text("def f():\n    x: int = 'text'\n    return x\n")
-    result = _run("mypy", "--config-file", CONFIG, "--cache-dir", tmp_path / "cache", "sample.py",
-                  cwd=tmp_path)
+    result = _run(
+        "mypy",
+        "--config-file",
+        CONFIG,
+        "--cache-dir",
+        tmp_path / "cache",
+        "sample.py",
+        cwd=tmp_path,
+    )
     assert result.returncode == 1, result.stdout + result.stderr
     assert "sample.py:2: error" in result.stdout and "[assignment]" in result.stdout
 
@@ -60,6 +72,6 @@ def test_the_test_command_runs_every_gate_on_the_headless_layers():
     assert config["tool"]["ruff"]["line-length"] == 100
     assert set(config["tool"]["mypy"]["files"]) == {"pipeline", "annotations"}
     script = (REPO / "bootstrap.sh").read_text()
-    test_job = script[script.index("  test)"):script.index(";;", script.index("  test)"))]
+    test_job = script[script.index("  test)") : script.index(";;", script.index("  test)"))]
     for gate in ("ruff check .", "ruff format --check .", "mypy", "pytest"):
         assert gate in test_job

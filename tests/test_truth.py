@@ -42,7 +42,11 @@ def test_width_three_is_three_pixels_wide_with_round_caps():
 @pytest.mark.parametrize("width", [1.0, 2.0, 4.0, 6.5])
 def test_a_stroke_is_the_pixels_within_half_its_width(width):
     p, q = np.array([3.2, 4.7]), np.array([41.0, 29.3])
-    t = Truth("p", (50, 40)).with_new_line().with_stroke(1, Stroke("polyline", (tuple(p), tuple(q)), width))
+    t = (
+        Truth("p", (50, 40))
+        .with_new_line()
+        .with_stroke(1, Stroke("polyline", (tuple(p), tuple(q)), width))
+    )
     ys, xs = np.mgrid[0:40, 0:50]
     d = q - p
     s = np.clip(((xs - p[0]) * d[0] + (ys - p[1]) * d[1]) / (d @ d), 0, 1)
@@ -85,7 +89,9 @@ def test_tolerance_band_is_a_euclidean_disc_of_the_radius():
     band = tolerance_band(m, 5)
     assert band[10, 15] and not band[10, 16]
     assert band[13, 14] and not band[14, 14]  # distance 5 inside, 5.66 outside
-    assert band.sum() == sum(1 for dx in range(-5, 6) for dy in range(-5, 6) if dx * dx + dy * dy <= 25)
+    assert band.sum() == sum(
+        1 for dx in range(-5, 6) for dy in range(-5, 6) if dx * dx + dy * dy <= 25
+    )
     assert np.array_equal(tolerance_band(m, 0), m)
 
 
@@ -123,24 +129,55 @@ def test_failed_save_keeps_previous_files_and_reports(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.json", "p_mask.png"]
 
 
-GOOD = {"format": "catenary.truth", "version": 1, "pair": "p", "view": "left", "image_size": [10, 8],
-        "lines": [{"id": 1, "label": "energy line", "color": "#e6194b",
-                   "strokes": [{"kind": "polyline", "points": [[1, 1], [5, 1]], "width": 2.0}]}]}
+GOOD = {
+    "format": "catenary.truth",
+    "version": 1,
+    "pair": "p",
+    "view": "left",
+    "image_size": [10, 8],
+    "lines": [
+        {
+            "id": 1,
+            "label": "energy line",
+            "color": "#e6194b",
+            "strokes": [{"kind": "polyline", "points": [[1, 1], [5, 1]], "width": 2.0}],
+        }
+    ],
+}
 
 
-@pytest.mark.parametrize("change, where, problem", [
-    (lambda d: d.update(format="catenary.project"), "format", "not a catenary.truth file"),
-    (lambda d: d.update(version=3), "version", "newer than this build"),
-    (lambda d: d.pop("pair"), "pair", "missing"),
-    (lambda d: d.update(image_size=[10]), "image_size", r"\[width, height\]"),
-    (lambda d: d["lines"][0].update(id="one"), r"lines\[0\]\.id", "whole number"),
-    (lambda d: d["lines"][0].update(color="red"), r"lines\[0\]\.color", "#rrggbb"),
-    (lambda d: d["lines"][0]["strokes"][0].update(kind="spray"), r"lines\[0\]\.strokes\[0\]\.kind", "one of"),
-    (lambda d: d["lines"][0]["strokes"][0].update(width=-1), r"lines\[0\]\.strokes\[0\]\.width", "positive"),
-    (lambda d: d["lines"][0]["strokes"][0].update(points=[[1, 2, 3]]), r"lines\[0\]\.strokes\[0\]\.points\[0\]", r"\[x, y\]"),
-    (lambda d: d["lines"][0]["strokes"][0].update(points=[]), r"lines\[0\]\.strokes\[0\]\.points", "at least one"),
-    (lambda d: d["lines"].append(dict(d["lines"][0])), r"lines\[1\]\.id", "used twice"),
-])
+@pytest.mark.parametrize(
+    "change, where, problem",
+    [
+        (lambda d: d.update(format="catenary.project"), "format", "not a catenary.truth file"),
+        (lambda d: d.update(version=3), "version", "newer than this build"),
+        (lambda d: d.pop("pair"), "pair", "missing"),
+        (lambda d: d.update(image_size=[10]), "image_size", r"\[width, height\]"),
+        (lambda d: d["lines"][0].update(id="one"), r"lines\[0\]\.id", "whole number"),
+        (lambda d: d["lines"][0].update(color="red"), r"lines\[0\]\.color", "#rrggbb"),
+        (
+            lambda d: d["lines"][0]["strokes"][0].update(kind="spray"),
+            r"lines\[0\]\.strokes\[0\]\.kind",
+            "one of",
+        ),
+        (
+            lambda d: d["lines"][0]["strokes"][0].update(width=-1),
+            r"lines\[0\]\.strokes\[0\]\.width",
+            "positive",
+        ),
+        (
+            lambda d: d["lines"][0]["strokes"][0].update(points=[[1, 2, 3]]),
+            r"lines\[0\]\.strokes\[0\]\.points\[0\]",
+            r"\[x, y\]",
+        ),
+        (
+            lambda d: d["lines"][0]["strokes"][0].update(points=[]),
+            r"lines\[0\]\.strokes\[0\]\.points",
+            "at least one",
+        ),
+        (lambda d: d["lines"].append(dict(d["lines"][0])), r"lines\[1\]\.id", "used twice"),
+    ],
+)
 def test_strict_reading_names_file_field_and_problem(tmp_path, change, where, problem):
     doc = json.loads(json.dumps(GOOD))
     change(doc)

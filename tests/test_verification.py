@@ -44,15 +44,17 @@ def model_file(trained, tmp_path):
 
 
 def test_a_model_trained_on_a_few_pairs_removes_most_false_candidates_elsewhere_and_keeps_the_lines(
-        runs, trained):
+    runs, trained
+):
     model, figures = trained
     assert [f.kind for f in figures] == ["2D", "3D"]
     false_before = false_after = lines = lines_kept = 0
     for seed in TEST_SEEDS:
         ex = examples_from_result(str(seed), "test", *runs[seed], OFF)
         # a candidate survives both stages: 2D verification, then 3D verification
-        keep = ((model.score("2D", ex.features["2D"]) >= model.thresholds["2D"])
-                & (model.score("3D", ex.features["3D"]) >= model.thresholds["3D"]))
+        keep = (model.score("2D", ex.features["2D"]) >= model.thresholds["2D"]) & (
+            model.score("3D", ex.features["3D"]) >= model.thresholds["3D"]
+        )
         y, line_ids = ex.labels["2D"], ex.line_ids["2D"]
         false_before += int(np.count_nonzero(~y))
         false_after += int(np.count_nonzero(~y & keep))
@@ -64,14 +66,22 @@ def test_a_model_trained_on_a_few_pairs_removes_most_false_candidates_elsewhere_
     assert lines_kept >= 0.9 * lines
 
 
-def test_the_stage_removes_candidates_under_the_threshold_with_a_rejection_that_carries_the_score(runs, model_file):
+def test_the_stage_removes_candidates_under_the_threshold_with_a_rejection_that_carries_the_score(
+    runs, model_file
+):
     result, _ = runs[TEST_SEEDS[0]]
     params = Parameters(verification_model=str(model_file), verification_min_score_2d=0.5)
-    verified = verify_2d(result.detection_2d.candidates, result.features, result.preprocessing.left_rgb, params)
+    verified = verify_2d(
+        result.detection_2d.candidates, result.features, result.preprocessing.left_rgb, params
+    )
     assert verified.threshold == 0.5 and verified.rejections
     assert len(verified.kept) + len(verified.removed) == len(result.detection_2d.candidates)
     for rejection in verified.rejections:
-        assert rejection.stage == "2D verification" and rejection.test == TEST and rejection.limit == 0.5
+        assert (
+            rejection.stage == "2D verification"
+            and rejection.test == TEST
+            and rejection.limit == 0.5
+        )
         assert rejection.measured == pytest.approx(verified.score_of(rejection.subject_id))
         assert rejection.measured < 0.5
         assert "score" in rejection.describe()
@@ -82,7 +92,10 @@ def test_the_stage_removes_candidates_under_the_threshold_with_a_rejection_that_
 def test_verification_off_keeps_every_candidate(runs):
     result, _ = runs[TEST_SEEDS[0]]
     assert result.verification_2d.kept == result.detection_2d.candidates
-    assert result.verification_3d.kept == result.filtering_3d.kept and not result.verification_3d.rejections
+    assert (
+        result.verification_3d.kept == result.filtering_3d.kept
+        and not result.verification_3d.rejections
+    )
 
 
 def test_the_model_file_round_trips(runs, trained, model_file):
@@ -91,7 +104,9 @@ def test_the_model_file_round_trips(runs, trained, model_file):
     ex = examples_from_result("x", "test", *runs[TEST_SEEDS[1]], OFF)
     for kind in ("2D", "3D"):
         assert loaded.thresholds[kind] == pytest.approx(model.thresholds[kind])
-    np.testing.assert_allclose(loaded.score("2D", ex.features["2D"]), model.score("2D", ex.features["2D"]))
+    np.testing.assert_allclose(
+        loaded.score("2D", ex.features["2D"]), model.score("2D", ex.features["2D"])
+    )
     card = json.loads(card_path(model_file).read_text())
     assert card["training"]["images"] == len(TRAIN_SEEDS)
     assert set(card["cross_validation"]) == {"2D", "3D"} and "threshold_rule" in card
@@ -105,12 +120,15 @@ def test_a_tampered_model_file_is_refused(model_file):
         load_model(model_file)
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda c: c.update(version=99), "unsupported model version 99"),
-    (lambda c: c["versions"].update({"scikit-learn": "0.1.0"}), "scikit-learn 0.1.0"),
-    (lambda c: c["versions"].update(features=0), "features version 0"),
-    (lambda c: c.update(format="something"), "not a verification model card"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda c: c.update(version=99), "unsupported model version 99"),
+        (lambda c: c["versions"].update({"scikit-learn": "0.1.0"}), "scikit-learn 0.1.0"),
+        (lambda c: c["versions"].update(features=0), "features version 0"),
+        (lambda c: c.update(format="something"), "not a verification model card"),
+    ],
+)
 def test_a_model_of_another_version_is_refused(model_file, change, message):
     card = json.loads(card_path(model_file).read_text())
     change(card)

@@ -4,4 +4,15 @@ Each module defines ``HELP`` (one line), ``add_arguments(parser)`` and
 ``run(args) -> int``. Only ``gui`` imports Qt, and only inside ``run``.
 """
 
-COMMAND_NAMES = ("calibrate", "rectify", "synth", "sync", "detect", "evaluate", "train", "demo", "gui", "bench")
+COMMAND_NAMES = (
+    "calibrate",
+    "rectify",
+    "synth",
+    "sync",
+    "detect",
+    "evaluate",
+    "train",
+    "demo",
+    "gui",
+    "bench",
+)

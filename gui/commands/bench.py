@@ -23,17 +23,27 @@ BENCH_DIR = CHECKOUT / "tests" / "benchmarks"
 
 
 def add_arguments(parser):
-    parser.add_argument("--only", nargs="*", metavar="NAME",
-                        help="run only these benchmark modules (e.g. speed stereo)")
-    parser.add_argument("--out", type=Path, default=Path("bench-results/bench.json"),
-                        help="JSON file for all rows (default: %(default)s)")
+    parser.add_argument(
+        "--only",
+        nargs="*",
+        metavar="NAME",
+        help="run only these benchmark modules (e.g. speed stereo)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("bench-results/bench.json"),
+        help="JSON file for all rows (default: %(default)s)",
+    )
     parser.add_argument("--list", action="store_true", help="list the benchmark modules and exit")
 
 
 def _modules():
     if not ((CHECKOUT / "pyproject.toml").is_file() and BENCH_DIR.is_dir()):
-        raise InputError(f"benchmarks need a source checkout of catenary (tests/benchmarks/ beside gui/); "
-                         f"this copy is installed in {CHECKOUT}")
+        raise InputError(
+            f"benchmarks need a source checkout of catenary (tests/benchmarks/ beside gui/); "
+            f"this copy is installed in {CHECKOUT}"
+        )
     return sorted(BENCH_DIR.glob("bench_*.py"))
 
 
@@ -81,7 +91,9 @@ def run(args) -> int:
         wanted = {f"bench_{name}" for name in args.only}
         unknown = wanted - {p.stem for p in modules}
         if unknown:
-            raise InputError(f"no such benchmark: {', '.join(sorted(n.removeprefix('bench_') for n in unknown))}")
+            raise InputError(
+                f"no such benchmark: {', '.join(sorted(n.removeprefix('bench_') for n in unknown))}"
+            )
         modules = [p for p in modules if p.stem in wanted]
     rows: list[dict] = []
     for path in modules:
@@ -92,17 +104,29 @@ def run(args) -> int:
             module_rows = _load(path).run()
         except Exception as exc:  # one broken module must not lose the other sections
             module_rows = [{"section": name, "failed": f"{type(exc).__name__}: {exc}"}]
-        print(f"bench: {name} took {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True)
+        print(
+            f"bench: {name} took {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True
+        )
         print(format_table(module_rows), flush=True)
         rows += module_rows
-    atomic_write_json(args.out, {"format": "catenary.bench", "version": 1,
-                                 "machine": {"python": platform.python_version(), "cpus": _cpus(),
-                                             "platform": platform.platform()},
-                                 "rows": rows})
+    atomic_write_json(
+        args.out,
+        {
+            "format": "catenary.bench",
+            "version": 1,
+            "machine": {
+                "python": platform.python_version(),
+                "cpus": _cpus(),
+                "platform": platform.platform(),
+            },
+            "rows": rows,
+        },
+    )
     print(f"bench: wrote {args.out}", file=sys.stderr)
     return 0
 
 
 def _cpus() -> int:
     import os
+
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1

@@ -16,23 +16,58 @@ HELP = "calibrate a stereo rig from chessboard image pairs and write the calibra
 
 
 def add_arguments(parser):
-    parser.add_argument("left_glob", metavar="LEFT_GLOB", help="left-camera board images, e.g. 'boards/left*.jpg' "
-                        "(quote it; files are paired with RIGHT_GLOB's in natural sort order)")
-    parser.add_argument("right_glob", metavar="RIGHT_GLOB", help="right-camera board images, e.g. 'boards/right*.jpg'")
-    parser.add_argument("--board", default="9x6", help="inner corners as COLUMNSxROWS (a board of 10x7 squares "
-                        "has 9x6 inner corners; default 9x6)")
-    parser.add_argument("--square", type=float, default=1.0, help="side of one square, in --unit (default 1.0)")
-    parser.add_argument("--unit", default="unit", choices=("mm", "cm", "m", "unit"),
-                        help="length unit of --square and of the baseline; 3D measurements need mm, cm or m "
-                             "(default 'unit', unknown)")
-    parser.add_argument("--standard-model", action="store_true",
-                        help="use the 5-coefficient distortion model (eq. " "22) instead of the rational model (eq. 23)")
-    parser.add_argument("--alpha", type=float, default=DEFAULT_ALPHA,
-                        help="stereoRectify free scaling: -1 keeps the cameras' focal length (default), "
-                             "0 zooms to valid pixels only, 1 keeps all pixels")
-    parser.add_argument("--min-pairs", type=int, default=MIN_PAIRS,
-                        help=f"fewest pairs with the board found in both views (default {MIN_PAIRS})")
-    parser.add_argument("--out", required=True, type=Path, help="calibration file to write (OpenCV YAML, e.g. calib.yml)")
+    parser.add_argument(
+        "left_glob",
+        metavar="LEFT_GLOB",
+        help="left-camera board images, e.g. 'boards/left*.jpg' "
+        "(quote it; files are paired with RIGHT_GLOB's in natural sort order)",
+    )
+    parser.add_argument(
+        "right_glob",
+        metavar="RIGHT_GLOB",
+        help="right-camera board images, e.g. 'boards/right*.jpg'",
+    )
+    parser.add_argument(
+        "--board",
+        default="9x6",
+        help="inner corners as COLUMNSxROWS (a board of 10x7 squares "
+        "has 9x6 inner corners; default 9x6)",
+    )
+    parser.add_argument(
+        "--square", type=float, default=1.0, help="side of one square, in --unit (default 1.0)"
+    )
+    parser.add_argument(
+        "--unit",
+        default="unit",
+        choices=("mm", "cm", "m", "unit"),
+        help="length unit of --square and of the baseline; 3D measurements need mm, cm or m "
+        "(default 'unit', unknown)",
+    )
+    parser.add_argument(
+        "--standard-model",
+        action="store_true",
+        help="use the 5-coefficient distortion model (eq. "
+        "22) instead of the rational model (eq. 23)",
+    )
+    parser.add_argument(
+        "--alpha",
+        type=float,
+        default=DEFAULT_ALPHA,
+        help="stereoRectify free scaling: -1 keeps the cameras' focal length (default), "
+        "0 zooms to valid pixels only, 1 keeps all pixels",
+    )
+    parser.add_argument(
+        "--min-pairs",
+        type=int,
+        default=MIN_PAIRS,
+        help=f"fewest pairs with the board found in both views (default {MIN_PAIRS})",
+    )
+    parser.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        help="calibration file to write (OpenCV YAML, e.g. calib.yml)",
+    )
 
 
 def expand(pattern: str, label: str) -> list[Path]:
@@ -68,14 +103,22 @@ def quality_table(calib: StereoCalibration) -> str:
         "",
         f"{'pair':<36}{'left px':>9}{'right px':>9}{'stereo px':>10}{'epipolar px':>12}",
     ]
-    for name, el, er, es, ee in zip(calib.used_pairs, calib.left_view_errors, calib.right_view_errors,
-                                    calib.pair_errors, calib.pair_epipolar_errors, strict=True):
+    for name, el, er, es, ee in zip(
+        calib.used_pairs,
+        calib.left_view_errors,
+        calib.right_view_errors,
+        calib.pair_errors,
+        calib.pair_epipolar_errors,
+        strict=True,
+    ):
         lines.append(f"{name:<36}{el:>9.4f}{er:>9.4f}{es:>10.4f}{ee:>12.4f}")
     for skipped in calib.skipped_pairs:
         lines.append(f"skipped {skipped}")
     if calib.right_is_left_of_left:
-        lines.append("note: T_x > 0, the 'right' camera is left of the 'left' one, so disparities come out "
-                     "negative; swap LEFT_GLOB and RIGHT_GLOB if that is not intended")
+        lines.append(
+            "note: T_x > 0, the 'right' camera is left of the 'left' one, so disparities come out "
+            "negative; swap LEFT_GLOB and RIGHT_GLOB if that is not intended"
+        )
     return "\n".join(lines)
 
 
@@ -84,8 +127,15 @@ def run(args) -> int:
     left = expand(args.left_glob, "LEFT_GLOB")
     right = expand(args.right_glob, "RIGHT_GLOB")
     try:
-        calib = calibrate(left, right, board, rational=not args.standard_model,
-                          progress=TerminalProgress("calibrating"), alpha=args.alpha, min_pairs=args.min_pairs)
+        calib = calibrate(
+            left,
+            right,
+            board,
+            rational=not args.standard_model,
+            progress=TerminalProgress("calibrating"),
+            alpha=args.alpha,
+            min_pairs=args.min_pairs,
+        )
     except BaseException:
         if sys.stderr.isatty():  # end the half-drawn bar so the error gets its own line
             sys.stderr.write("\n")

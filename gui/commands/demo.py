@@ -6,12 +6,19 @@ import sys
 
 from pipeline.progress import TerminalProgress
 
-HELP = ("run the detector on the built-in sample project, " "score it (chapter 4) and write the HTML report")
+HELP = (
+    "run the detector on the built-in sample project, "
+    "score it (chapter 4) and write the HTML report"
+)
 
 
 def add_arguments(parser):
-    parser.add_argument("--run", default="default", help="run name inside the sample project (default 'default')")
-    parser.add_argument("--rerun", action="store_true", help="detect again even if the run has results")
+    parser.add_argument(
+        "--run", default="default", help="run name inside the sample project (default 'default')"
+    )
+    parser.add_argument(
+        "--rerun", action="store_true", help="detect again even if the run has results"
+    )
 
 
 def run(args) -> int:
@@ -23,7 +30,10 @@ def run(args) -> int:
 
     folder = ensure_sample_project(progress=TerminalProgress("sample project"))
     project = open_project(folder)
-    print(f"catenary demo: sample project {project.folder} ({len(project.pairs)} pairs)", file=sys.stderr)
+    print(
+        f"catenary demo: sample project {project.folder} ({len(project.pairs)} pairs)",
+        file=sys.stderr,
+    )
     run_project(project, args.run, rerun=args.rerun, progress=TerminalProgress("detect"))
     project = open_project(folder)
     evaluation = evaluate_run(project, args.run, progress=TerminalProgress("score"))

@@ -31,33 +31,74 @@ from pipeline.progress import TerminalProgress, report
 
 from . import executor_options
 
-HELP = ("detect energy lines: one stereo pair, every pair of a " "project (--project), or single images (--mono)")
+HELP = (
+    "detect energy lines: one stereo pair, every pair of a "
+    "project (--project), or single images (--mono)"
+)
 
 MAX_WORKERS = 64
-STAGE_OVERLAYS = ("00_preprocessing", "01_edges", "02_components", "03_candidates_2d", "04_disparity",
-                  "05_filtering_3d", "06_merged", "07_grown", "08_depth_overlay")
+STAGE_OVERLAYS = (
+    "00_preprocessing",
+    "01_edges",
+    "02_components",
+    "03_candidates_2d",
+    "04_disparity",
+    "05_filtering_3d",
+    "06_merged",
+    "07_grown",
+    "08_depth_overlay",
+)
 
 
 def add_arguments(parser):
-    parser.add_argument("images", metavar="IMAGE", nargs="*", type=Path,
-                        help="LEFT RIGHT of a stereo pair, or one IMAGE with --mono")
-    parser.add_argument("--calib", type=Path, help="calibration file of the rig (from 'catenary calibrate')")
+    parser.add_argument(
+        "images",
+        metavar="IMAGE",
+        nargs="*",
+        type=Path,
+        help="LEFT RIGHT of a stereo pair, or one IMAGE with --mono",
+    )
+    parser.add_argument(
+        "--calib", type=Path, help="calibration file of the rig (from 'catenary calibrate')"
+    )
     parser.add_argument("--out", type=Path, help="output folder (created if missing)")
     parser.add_argument("--params", type=Path, help="parameters file (TABLE 7 defaults otherwise)")
-    parser.add_argument("--rectified", action="store_true",
-                        help="LEFT and RIGHT are already rectified and " "cropped to the common ROI (as project pairs)")
+    parser.add_argument(
+        "--rectified",
+        action="store_true",
+        help="LEFT and RIGHT are already rectified and "
+        "cropped to the common ROI (as project pairs)",
+    )
     project = parser.add_argument_group("project runs")
     project.add_argument("--project", type=Path, help="project folder")
     project.add_argument("--all", action="store_true", help="run every pair of the project")
-    project.add_argument("--pair", action="append", default=[], metavar="ID", help="run this pair (repeatable)")
-    project.add_argument("--run", default="default", help="run name: results in PROJECT/runs/NAME (default 'default')")
-    project.add_argument("--rerun", action="store_true", help="run pairs again that the run already has")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="pairs or images processed in parallel processes (default 1)")
+    project.add_argument(
+        "--pair", action="append", default=[], metavar="ID", help="run this pair (repeatable)"
+    )
+    project.add_argument(
+        "--run",
+        default="default",
+        help="run name: results in PROJECT/runs/NAME (default 'default')",
+    )
+    project.add_argument(
+        "--rerun", action="store_true", help="run pairs again that the run already has"
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="pairs or images processed in parallel processes (default 1)",
+    )
     executor_options.add_arguments(parser)
     mono = parser.add_argument_group("monocular images (2D detection only)")
     mono.add_argument("--mono", action="store_true", help="2D detection on single images, no depth")
-    mono.add_argument("--images", dest="folder", type=Path, metavar="FOLDER", help="folder of images (with --mono)")
+    mono.add_argument(
+        "--images",
+        dest="folder",
+        type=Path,
+        metavar="FOLDER",
+        help="folder of images (with --mono)",
+    )
 
 
 # ----------------------------------------------------------------------------- writing results
@@ -75,10 +116,13 @@ def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Pa
         "00_preprocessing": ov.preprocessing_overlay(pre),
         "01_edges": ov.edges_overlay(left, result.features),
         "02_components": ov.components_overlay(left, result.features),
-        "03_candidates_2d": ov.lines_overlay(left, result.detection_2d.candidates,
-                                             rejections=result.detection_2d.rejections,
-                                             title=f"2D detection: {len(result.detection_2d.candidates)} candidates, "
-                                                   f"{len(result.detection_2d.rejections)} components rejected"),
+        "03_candidates_2d": ov.lines_overlay(
+            left,
+            result.detection_2d.candidates,
+            rejections=result.detection_2d.rejections,
+            title=f"2D detection: {len(result.detection_2d.candidates)} candidates, "
+            f"{len(result.detection_2d.rejections)} components rejected",
+        ),
         "04_disparity": ov.disparity_overlay(result.depth),
         "05_filtering_3d": ov.filtering_overlay(left, result.filtering_3d),
         "06_merged": ov.merging_overlay(left, result.merging),
@@ -87,17 +131,36 @@ def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Pa
     }
     paths = [atomic_write_image(out / f"{name}.png", image) for name, image in images.items()]
     points, colours = line_points(result.lines, pre)
-    curve, curve_colours = curve_points(result.lines)  # the fitted 3D models, white (magenta: unreliable)
-    paths.append(write_point_cloud(out / "lines.ply", np.concatenate([points, curve]),
-                                   np.concatenate([colours, curve_colours])))
+    curve, curve_colours = curve_points(
+        result.lines
+    )  # the fitted 3D models, white (magenta: unreliable)
+    paths.append(
+        write_point_cloud(
+            out / "lines.ply",
+            np.concatenate([points, curve]),
+            np.concatenate([colours, curve_colours]),
+        )
+    )
     paths.append(write_pfm(out / "disparity.pfm", result.depth.disparity))
     paths.append(write_kitti_png(out / "disparity_kitti.png", result.depth.disparity))
     h, w = left.shape[:2]
-    paths.append(write_lines_json(out / "lines.json", result.lines, (w, h), stereo=True,
-                                  crop_offset=pre.crop_offset, source=source))
+    paths.append(
+        write_lines_json(
+            out / "lines.json",
+            result.lines,
+            (w, h),
+            stereo=True,
+            crop_offset=pre.crop_offset,
+            source=source,
+        )
+    )
     paths.append(result.params.save(out / "parameters.json"))
-    paths.append(atomic_write_json(out / "timings.json", {"format": "catenary.timings", "version": 1,
-                                                          "seconds": result.timings}))
+    paths.append(
+        atomic_write_json(
+            out / "timings.json",
+            {"format": "catenary.timings", "version": 1, "seconds": result.timings},
+        )
+    )
     paths.append(atomic_write_text(out / "timings.txt", timing_table(result.timings)))
     return paths
 
@@ -129,11 +192,20 @@ def write_mono_outputs(result, rgb, out: Path, name: str) -> list[Path]:
 
     h, w = rgb.shape[:2]
     lines = result.lines
-    overlay = ov.lines_overlay(rgb, lines, rejections=result.detection_2d.rejections, distinct=True,
-                               title=f"{name}: {len(lines)} line(s) (2D detection)")
-    return [atomic_write_image(out / f"{name}_lines.png", lines_to_instance_mask(lines, (h, w))),
-            write_lines_json(out / f"{name}_lines.json", lines, (w, h), stereo=False, source={"image": name}),
-            atomic_write_image(out / f"{name}_overlay.png", overlay)]
+    overlay = ov.lines_overlay(
+        rgb,
+        lines,
+        rejections=result.detection_2d.rejections,
+        distinct=True,
+        title=f"{name}: {len(lines)} line(s) (2D detection)",
+    )
+    return [
+        atomic_write_image(out / f"{name}_lines.png", lines_to_instance_mask(lines, (h, w))),
+        write_lines_json(
+            out / f"{name}_lines.json", lines, (w, h), stereo=False, source={"image": name}
+        ),
+        atomic_write_image(out / f"{name}_overlay.png", overlay),
+    ]
 
 
 # ----------------------------------------------------------------------------- the forms
@@ -165,22 +237,36 @@ def _run_pair(args) -> int:
     if args.folder is not None:
         raise InputError("--images FOLDER is for --mono; a stereo pair is given as LEFT RIGHT")
     if len(args.images) != 2:
-        raise InputError(f"give LEFT and RIGHT images (got {len(args.images)} path(s)), "
-                         "or --project DIR --all, or --mono IMAGE")
+        raise InputError(
+            f"give LEFT and RIGHT images (got {len(args.images)} path(s)), "
+            "or --project DIR --all, or --mono IMAGE"
+        )
     if args.calib is None or args.out is None:
         raise InputError("a stereo pair needs --calib FILE and --out DIR")
     params = _params(args)
     left, right = read_image(args.images[0]), read_image(args.images[1])
     calibration = load_calibration(args.calib)
     if args.rectified:
-        size, what = calibration.rectified_size, f"the common ROI of {args.calib} (rectified, cropped size)"
+        size, what = (
+            calibration.rectified_size,
+            f"the common ROI of {args.calib} (rectified, cropped size)",
+        )
     else:
         size, what = calibration.image_size, f"the image size of {args.calib}"
     check_pair(left, right, size, str(args.images[0]), str(args.images[1]), expected=what)
-    result = run_pipeline(left, right, calibration, params, rectified=args.rectified,
-                          progress=TerminalProgress("detect"))
-    paths = write_pair_outputs(result, args.out, {"left": str(args.images[0]), "right": str(args.images[1]),
-                                                  "calibration": str(args.calib)})
+    result = run_pipeline(
+        left,
+        right,
+        calibration,
+        params,
+        rectified=args.rectified,
+        progress=TerminalProgress("detect"),
+    )
+    paths = write_pair_outputs(
+        result,
+        args.out,
+        {"left": str(args.images[0]), "right": str(args.images[1]), "calibration": str(args.calib)},
+    )
     print(timing_table(result.timings), end="")
     print(summary(result))
     print(f"wrote {len(paths)} files to {args.out}")
@@ -197,8 +283,10 @@ def _run_project(args) -> int:
     from annotations.run_records import run_folder
 
     if args.images or args.mono or args.folder is not None or args.calib is not None:
-        raise InputError("--project runs the project's own pairs with its calibration: "
-                         "do not give images, --mono or --calib")
+        raise InputError(
+            "--project runs the project's own pairs with its calibration: "
+            "do not give images, --mono or --calib"
+        )
     if not args.all and not args.pair:
         raise InputError("say which pairs: --all, or --pair ID (repeatable)")
     if args.all and args.pair:
@@ -213,14 +301,27 @@ def _run_project(args) -> int:
     usage = BatchUsage()
     with executor_options.executor(args) as runner:
         where = runner.where if runner is not None else f"{workers} worker(s)"
-        record = run_project_parallel(project, args.run, params, pair_ids, workers=workers,
-                                      rerun=args.rerun, progress=TerminalProgress("detect"),
-                                      worker_outputs=_project_outputs, usage=usage,
-                                      executor=runner)
+        record = run_project_parallel(
+            project,
+            args.run,
+            params,
+            pair_ids,
+            workers=workers,
+            rerun=args.rerun,
+            progress=TerminalProgress("detect"),
+            worker_outputs=_project_outputs,
+            usage=usage,
+            executor=runner,
+        )
     failed = [p for p in record.pairs if p.status == "failed" and p.id in pair_ids]
-    print(f"run {args.run!r}: {len(record.done())} pair(s) " f"done, {len(failed)} failed; results in {folder}")
-    print(f"{usage.wall_s:.1f} s wall, {usage.cpu_s:.1f} s CPU "
-          f"({usage.cpu_per_wall:.2f} CPU s per wall s, {where})")
+    print(
+        f"run {args.run!r}: {len(record.done())} pair(s) "
+        f"done, {len(failed)} failed; results in {folder}"
+    )
+    print(
+        f"{usage.wall_s:.1f} s wall, {usage.cpu_s:.1f} s CPU "
+        f"({usage.cpu_per_wall:.2f} CPU s per wall s, {where})"
+    )
     for p in failed:
         print(f"  {p.id}: {p.error}", file=sys.stderr)
     return 1 if failed else 0
@@ -249,7 +350,9 @@ def _run_mono(args) -> int:
             raise InputError("give one IMAGE or --images FOLDER, not both")
         from annotations.run_mono import mono_images
 
-        paths = list(mono_images(args.folder).values())  # not the outputs of an earlier run into this folder
+        paths = list(
+            mono_images(args.folder).values()
+        )  # not the outputs of an earlier run into this folder
         workers = _check_workers(args)
         progress = TerminalProgress("detect")
         started = time.perf_counter()
@@ -268,14 +371,18 @@ def _run_mono(args) -> int:
         report(progress, 1.0, f"{len(paths)} images")
         seconds = time.perf_counter() - started
         params.save(args.out / "parameters.json")
-        print(f"wrote {3 * len(paths) + 1} files to {args.out}; {len(paths)} images in "
-              f"{seconds:.1f} s ({seconds / len(paths):.2f} s per image, {workers} worker(s))")
+        print(
+            f"wrote {3 * len(paths) + 1} files to {args.out}; {len(paths)} images in "
+            f"{seconds:.1f} s ({seconds / len(paths):.2f} s per image, {workers} worker(s))"
+        )
         return 0
     if len(args.images) != 1:
         raise InputError(f"--mono takes one IMAGE (got {len(args.images)}) or --images FOLDER")
     rgb = read_image(args.images[0])
     result = run_mono(rgb, params, progress=TerminalProgress("detect"))
-    paths = write_mono_outputs(result, rgb, args.out, args.images[0].stem) + [params.save(args.out / "parameters.json")]
+    paths = write_mono_outputs(result, rgb, args.out, args.images[0].stem) + [
+        params.save(args.out / "parameters.json")
+    ]
     print(timing_table(result.timings), end="")
     print(f"{len(result.lines)} line(s) (2D detection); wrote {len(paths)} files to {args.out}")
     return 0

@@ -12,12 +12,18 @@ from pipeline.errors import InputError
 
 def add_arguments(parser) -> None:
     group = parser.add_argument_group("distributed runs (optional extra catenary[cluster])")
-    group.add_argument("--scheduler", metavar="ADDRESS",
-                       help="run the pairs on the Dask cluster of this scheduler "
-                            "(tcp://HOST:8786); every worker must see the project folder "
-                            "at the same path")
-    group.add_argument("--cluster", metavar="local:N",
-                       help="run the pairs on a Dask LocalCluster of N worker processes here")
+    group.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run the pairs on the Dask cluster of this scheduler "
+        "(tcp://HOST:8786); every worker must see the project folder "
+        "at the same path",
+    )
+    group.add_argument(
+        "--cluster",
+        metavar="local:N",
+        help="run the pairs on a Dask LocalCluster of N worker processes here",
+    )
 
 
 def executor(args, local: bool = False):

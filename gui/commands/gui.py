@@ -10,8 +10,13 @@ HELP = "open the desktop app on a project folder (the built-in sample project wh
 
 
 def add_arguments(parser):
-    parser.add_argument("project", nargs="?", type=Path, metavar="PROJECT",
-                        help="a project folder (holding catenary-project.json); default: the sample project")
+    parser.add_argument(
+        "project",
+        nargs="?",
+        type=Path,
+        metavar="PROJECT",
+        help="a project folder (holding catenary-project.json); default: the sample project",
+    )
 
 
 def run(args) -> int:

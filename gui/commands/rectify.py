@@ -12,7 +12,9 @@ from pipeline.errors import InputError
 from pipeline.fileio import atomic_write_image, read_image
 from pipeline.preprocessing import Rectifier, check_pair
 
-HELP = "rectify and crop a raw stereo pair with a calibration; also write a side-by-side check image"
+HELP = (
+    "rectify and crop a raw stereo pair with a calibration; also write a side-by-side check image"
+)
 
 LINE_SPACING = 32
 LINE_COLOUR = (0, 255, 0)
@@ -21,12 +23,22 @@ LINE_COLOUR = (0, 255, 0)
 def add_arguments(parser):
     parser.add_argument("left", metavar="LEFT", type=Path, help="raw left image")
     parser.add_argument("right", metavar="RIGHT", type=Path, help="raw right image")
-    parser.add_argument("--calib", required=True, type=Path,
-                        help="calibration file (from 'catenary calibrate', or the intrinsics.yml of OpenCV's "
-                             "stereo_calib sample together with --extrinsics)")
-    parser.add_argument("--extrinsics", type=Path, default=None,
-                        help="extrinsics.yml of OpenCV's stereo_calib sample, when --calib is its intrinsics.yml")
-    parser.add_argument("--out", required=True, type=Path, help="folder for the outputs (created if missing)")
+    parser.add_argument(
+        "--calib",
+        required=True,
+        type=Path,
+        help="calibration file (from 'catenary calibrate', or the intrinsics.yml of OpenCV's "
+        "stereo_calib sample together with --extrinsics)",
+    )
+    parser.add_argument(
+        "--extrinsics",
+        type=Path,
+        default=None,
+        help="extrinsics.yml of OpenCV's stereo_calib sample, when --calib is its intrinsics.yml",
+    )
+    parser.add_argument(
+        "--out", required=True, type=Path, help="folder for the outputs (created if missing)"
+    )
 
 
 def side_by_side(left: np.ndarray, right: np.ndarray, spacing: int = LINE_SPACING) -> np.ndarray:
@@ -45,9 +57,16 @@ def output_names(left: Path, right: Path) -> tuple[str, str, str]:
     get sides."""
     if left.stem == right.stem:
         stem = left.stem
-        return f"{stem}_left_rectified.png", f"{stem}_right_rectified.png", f"{stem}_side_by_side.png"
-    return (f"{left.stem}_rectified.png", f"{right.stem}_rectified.png",
-            f"{left.stem}_{right.stem}_side_by_side.png")
+        return (
+            f"{stem}_left_rectified.png",
+            f"{stem}_right_rectified.png",
+            f"{stem}_side_by_side.png",
+        )
+    return (
+        f"{left.stem}_rectified.png",
+        f"{right.stem}_rectified.png",
+        f"{left.stem}_{right.stem}_side_by_side.png",
+    )
 
 
 def run(args) -> int:
@@ -55,18 +74,31 @@ def run(args) -> int:
     right = read_image(args.right)
     check_pair(left, right, left_name=str(args.left), right_name=str(args.right))
     calib = load_calibration(args.calib, args.extrinsics, image_size=(left.shape[1], left.shape[0]))
-    check_pair(left, right, calib.image_size, str(args.left), str(args.right),
-               expected=f"the calibration's image size ({args.calib})")
+    check_pair(
+        left,
+        right,
+        calib.image_size,
+        str(args.left),
+        str(args.right),
+        expected=f"the calibration's image size ({args.calib})",
+    )
     rectifier = Rectifier(calib)
-    left_rect, right_rect = rectifier.rectify(left, right, left_name=str(args.left), right_name=str(args.right))
+    left_rect, right_rect = rectifier.rectify(
+        left, right, left_name=str(args.left), right_name=str(args.right)
+    )
     out = args.out
     names = output_names(args.left, args.right)
     inputs = {args.left.resolve(), args.right.resolve()}
     for name in names:
         if (out / name).resolve() in inputs:
-            raise InputError(f"{out / name}: the output would overwrite an input image; give another --out")
-    paths = [atomic_write_image(out / names[0], left_rect), atomic_write_image(out / names[1], right_rect),
-             atomic_write_image(out / names[2], side_by_side(left_rect, right_rect))]
+            raise InputError(
+                f"{out / name}: the output would overwrite an input image; give another --out"
+            )
+    paths = [
+        atomic_write_image(out / names[0], left_rect),
+        atomic_write_image(out / names[1], right_rect),
+        atomic_write_image(out / names[2], side_by_side(left_rect, right_rect)),
+    ]
     x, y = rectifier.crop_offset
     w, h = rectifier.output_size
     print(f"rectified and cropped to the common ROI: {w}x{h} at x={x} y={y} of the rectified image")

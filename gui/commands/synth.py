@@ -10,7 +10,10 @@ from pipeline.errors import ParameterError
 from pipeline.fileio import check_image_size
 
 MAX_PAIRS = 10_000
-HELP = ("write a project of synthetic stereo pairs with " "exact ground truth (optionally footage and boards)")
+HELP = (
+    "write a project of synthetic stereo pairs with "
+    "exact ground truth (optionally footage and boards)"
+)
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -21,17 +24,35 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--pairs", type=int, default=12, help="number of pairs (pair k uses seed S+k; default 12)")
+    parser.add_argument(
+        "--pairs", type=int, default=12, help="number of pairs (pair k uses seed S+k; default 12)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="first seed S (default 0)")
-    parser.add_argument("--out", required=True, help="empty or new folder to write the project into")
-    parser.add_argument("--footage", action="store_true",
-                        help="add unsynchronised raw footage (footage/left.avi, right.avi, sync_truth.json)")
-    parser.add_argument("--boards", action="store_true",
-                        help="add chessboard pairs through the raw rig (boards/left01.png ..., boards.json)")
-    parser.add_argument("--size", default="1920x1080",
-                        help="pair image size WIDTHxHEIGHT; the focal length " "scales with the width (default 1920x1080)")
-    parser.add_argument("--view", default="any", choices=("any", "below", "oblique", "horizontal", "sloped"),
-                        help="viewing angle of the scenes (default any: a mix)")
+    parser.add_argument(
+        "--out", required=True, help="empty or new folder to write the project into"
+    )
+    parser.add_argument(
+        "--footage",
+        action="store_true",
+        help="add unsynchronised raw footage (footage/left.avi, right.avi, sync_truth.json)",
+    )
+    parser.add_argument(
+        "--boards",
+        action="store_true",
+        help="add chessboard pairs through the raw rig (boards/left01.png ..., boards.json)",
+    )
+    parser.add_argument(
+        "--size",
+        default="1920x1080",
+        help="pair image size WIDTHxHEIGHT; the focal length "
+        "scales with the width (default 1920x1080)",
+    )
+    parser.add_argument(
+        "--view",
+        default="any",
+        choices=("any", "below", "oblique", "horizontal", "sloped"),
+        help="viewing angle of the scenes (default any: a mix)",
+    )
     parser.add_argument("--name", default="synthetic", help="project name (default synthetic)")
 
 
@@ -48,7 +69,14 @@ def run(args) -> int:
     check_image_size(*size, f"--size {args.size}")
     config = SceneConfig(image_size=size, view=args.view)
     seeds = range(args.seed, args.seed + args.pairs)
-    folder = write_synthetic_project(args.out, seeds, config, footage=args.footage, boards=args.boards,
-                                     progress=TerminalProgress("synth"), name=args.name)
+    folder = write_synthetic_project(
+        args.out,
+        seeds,
+        config,
+        footage=args.footage,
+        boards=args.boards,
+        progress=TerminalProgress("synth"),
+        name=args.name,
+    )
     print(f"wrote {args.pairs} synthetic pair(s) to {folder}", file=sys.stderr)
     return 0

@@ -12,38 +12,82 @@ from pipeline.progress import TerminalProgress
 
 from . import executor_options
 
-HELP = ("train the verification stage's classifiers on ground " "truth and write a model (.skops + model card)")
+HELP = (
+    "train the verification stage's classifiers on ground "
+    "truth and write a model (.skops + model card)"
+)
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("projects", metavar="PROJECT", nargs="*", type=Path,
-                        help="project folders; every pair with ground truth is an example")
-    parser.add_argument("--out", required=True, type=Path, help="model file to write (NAME.skops; the model card "
-                        "NAME.card.json is written beside it)")
-    parser.add_argument("--truth", choices=("project", "synthetic"), default="project",
-                        help="label with the project's painted truth (default) or, for generated projects, the "
-                             "generator's exact masks")
-    parser.add_argument("--params", type=Path, help="parameters file the detector runs with (TABLE 7 defaults "
-                        "otherwise; verification is always off while collecting)")
-    parser.add_argument("--folds", type=int, default=5, help="cross-validation folds, by image (default 5)")
+    parser.add_argument(
+        "projects",
+        metavar="PROJECT",
+        nargs="*",
+        type=Path,
+        help="project folders; every pair with ground truth is an example",
+    )
+    parser.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        help="model file to write (NAME.skops; the model card NAME.card.json is written beside it)",
+    )
+    parser.add_argument(
+        "--truth",
+        choices=("project", "synthetic"),
+        default="project",
+        help="label with the project's painted truth (default) or, for generated projects, the "
+        "generator's exact masks",
+    )
+    parser.add_argument(
+        "--params",
+        type=Path,
+        help="parameters file the detector runs with (TABLE 7 defaults "
+        "otherwise; verification is always off while collecting)",
+    )
+    parser.add_argument(
+        "--folds", type=int, default=5, help="cross-validation folds, by image (default 5)"
+    )
     # defaults: annotations.training.MIN_LINE_RECALL and MIN_LENGTH_RECALL (not imported: a fast
     # --help)
-    parser.add_argument("--min-line-recall", type=float, default=0.99,
-                        help="threshold rule of 2D verification: keep this share of the true "
-                             "lines out of fold (default 0.99)")
-    parser.add_argument("--min-line-recall-3d", type=float, default=0.97,
-                        help="the same for 3D verification (default 0.97)")
-    parser.add_argument("--min-length-recall", type=float, default=0.0,
-                        help="threshold rule: also keep this share of the correct candidates' "
-                             "length (default 0)")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="pairs run in parallel local processes while collecting (default 1)")
+    parser.add_argument(
+        "--min-line-recall",
+        type=float,
+        default=0.99,
+        help="threshold rule of 2D verification: keep this share of the true "
+        "lines out of fold (default 0.99)",
+    )
+    parser.add_argument(
+        "--min-line-recall-3d",
+        type=float,
+        default=0.97,
+        help="the same for 3D verification (default 0.97)",
+    )
+    parser.add_argument(
+        "--min-length-recall",
+        type=float,
+        default=0.0,
+        help="threshold rule: also keep this share of the correct candidates' length (default 0)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="pairs run in parallel local processes while collecting (default 1)",
+    )
     executor_options.add_arguments(parser)
     mono = parser.add_argument_group("single images (2D features only)")
     mono.add_argument("--mono", action="store_true", help="also train on single images")
     mono.add_argument("--images", type=Path, help="folder of images")
-    mono.add_argument("--gt", type=Path, help="folder of ground truth: NAME.mat (BSDS/PLD-UAV) or NAME.png masks")
-    mono.add_argument("--format", choices=("bsds", "mask"), default="bsds", help="ground-truth format (default bsds)")
+    mono.add_argument(
+        "--gt", type=Path, help="folder of ground truth: NAME.mat (BSDS/PLD-UAV) or NAME.png masks"
+    )
+    mono.add_argument(
+        "--format",
+        choices=("bsds", "mask"),
+        default="bsds",
+        help="ground-truth format (default bsds)",
+    )
 
 
 def run(args) -> int:
@@ -66,7 +110,9 @@ def run(args) -> int:
         raise InputError(f"--min-length-recall must lie in [0, 1], got {args.min_length_recall}")
     for name in ("min_line_recall", "min_line_recall_3d"):
         if not 0 < getattr(args, name) <= 1:
-            raise InputError(f"--{name.replace('_', '-')} must lie in (0, 1], got {getattr(args, name)}")
+            raise InputError(
+                f"--{name.replace('_', '-')} must lie in (0, 1], got {getattr(args, name)}"
+            )
     params = Parameters.load(args.params) if args.params else Parameters()
     projects = [open_project(p) for p in args.projects]
     progress = TerminalProgress("train")
@@ -76,20 +122,38 @@ def run(args) -> int:
     with executor_options.executor(args, local=True) as runner:
         for i, project in enumerate(projects):
             part = sub_progress(progress, i / sources, (i + 1) / sources)
-            examples += collect_project(project, params, truth_source=args.truth,
-                                        executor=runner, progress=part)
+            examples += collect_project(
+                project, params, truth_source=args.truth, executor=runner, progress=part
+            )
             names.append(str(project.folder))
     if args.mono:
-        examples += collect_mono(args.images, args.gt, args.format, params,
-                                 progress=sub_progress(progress, len(projects) / sources, (sources - 1) / sources))
+        examples += collect_mono(
+            args.images,
+            args.gt,
+            args.format,
+            params,
+            progress=sub_progress(progress, len(projects) / sources, (sources - 1) / sources),
+        )
         names.append(str(args.images))
     collected = time.perf_counter() - started
     recall = {"2D": args.min_line_recall, "3D": args.min_line_recall_3d}
-    model, figures = train(examples, args.folds, recall, args.min_length_recall, names,
-                           progress=sub_progress(progress, (sources - 1) / sources, 1.0))
+    model, figures = train(
+        examples,
+        args.folds,
+        recall,
+        args.min_length_recall,
+        names,
+        progress=sub_progress(progress, (sources - 1) / sources, 1.0),
+    )
     save_model(model, args.out)
-    print(f"{len(examples)} images: detector {collected:.1f} s, " f"training {model.card['training']['seconds']:.1f} s")
-    print(f"cross-validated by image ({args.folds} folds), " "out-of-fold scores at the chosen thresholds:")
+    print(
+        f"{len(examples)} images: detector {collected:.1f} s, "
+        f"training {model.card['training']['seconds']:.1f} s"
+    )
+    print(
+        f"cross-validated by image ({args.folds} folds), "
+        "out-of-fold scores at the chosen thresholds:"
+    )
     for figure in figures:
         print("  " + figure.line())
     print(f"wrote {args.out} and {card_path(args.out)}", file=sys.stderr)

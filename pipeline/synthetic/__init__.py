@@ -12,4 +12,11 @@ from .pair import SyntheticLine, SyntheticPair, generate_pair
 GENERATOR_VERSION = 2
 """Bumped whenever the same seed renders differently, so cached sample projects are regenerated."""
 
-__all__ = ["GENERATOR_VERSION", "MAX_LINES", "SceneConfig", "SyntheticLine", "SyntheticPair", "generate_pair"]
+__all__ = [
+    "GENERATOR_VERSION",
+    "MAX_LINES",
+    "SceneConfig",
+    "SyntheticLine",
+    "SyntheticPair",
+    "generate_pair",
+]

@@ -43,39 +43,60 @@ class BoardConfig:
 
     def __post_init__(self) -> None:
         w, h = self.image_size
-        if not (isinstance(w, int) and isinstance(h, int) and 160 <= w <= 8192 and 120 <= h <= 8192):
-            raise ParameterError(f"image_size = {self.image_size!r}: width and height must be whole numbers "
-                                 "within [160, 8192] x [120, 8192]")
+        if not (
+            isinstance(w, int) and isinstance(h, int) and 160 <= w <= 8192 and 120 <= h <= 8192
+        ):
+            raise ParameterError(
+                f"image_size = {self.image_size!r}: width and height must be whole numbers "
+                "within [160, 8192] x [120, 8192]"
+            )
         for name in ("columns", "rows"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 3:
-                raise ParameterError(f"board {name} = {value!r}: inner corners must be a whole number >= 3")
+                raise ParameterError(
+                    f"board {name} = {value!r}: inner corners must be a whole number >= 3"
+                )
         if not (isinstance(self.square_mm, (int, float)) and self.square_mm > 0):
-            raise ParameterError(f"square_mm = {self.square_mm!r}: a square's side must be positive (mm)")
+            raise ParameterError(
+                f"square_mm = {self.square_mm!r}: a square's side must be positive (mm)"
+            )
         if not (isinstance(self.pairs, int) and 1 <= self.pairs <= 200):
             raise ParameterError(f"pairs = {self.pairs!r}: must be a whole number within [1, 200]")
         lo, hi = self.board_fraction
         if not 0.05 <= lo <= hi <= 0.9:
-            raise ParameterError(f"board_fraction = {self.board_fraction!r}: must satisfy 0.05 <= min <= max <= 0.9")
+            raise ParameterError(
+                f"board_fraction = {self.board_fraction!r}: must satisfy 0.05 <= min <= max <= 0.9"
+            )
         if not 0 <= self.max_tilt_deg <= 70:
             raise ParameterError(f"max_tilt_deg = {self.max_tilt_deg!r}: must lie within [0, 70]")
         if not 0 <= self.noise_sigma <= 50 or not 0 <= self.blur_sigma <= 10:
-            raise ParameterError(f"noise_sigma = {self.noise_sigma!r} / blur_sigma " f"= {self.blur_sigma!r}: out of range")
+            raise ParameterError(
+                f"noise_sigma = {self.noise_sigma!r} / blur_sigma "
+                f"= {self.blur_sigma!r}: out of range"
+            )
 
     @property
     def outline(self) -> np.ndarray:
         """Board corners (mm, board frame) of the printed area: squares plus a white margin."""
         s = self.square_mm
         m = 0.7 * s
-        return np.array([[-s - m, -s - m], [self.columns * s + m, -s - m],
-                         [self.columns * s + m, self.rows * s + m], [-s - m, self.rows * s + m]])
+        return np.array(
+            [
+                [-s - m, -s - m],
+                [self.columns * s + m, -s - m],
+                [self.columns * s + m, self.rows * s + m],
+                [-s - m, self.rows * s + m],
+            ]
+        )
 
 
 def _rotation(rx: float, ry: float, rz: float) -> np.ndarray:
     return cv2.Rodrigues(np.array([rx, ry, 0.0]))[0] @ cv2.Rodrigues(np.array([0.0, 0.0, rz]))[0]
 
 
-def board_poses(rig: RawRig, config: BoardConfig, rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
+def board_poses(
+    rig: RawRig, config: BoardConfig, rng: np.random.Generator
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Board rotations and origins (left camera frame, mm) with the whole board inside both images.
 
     Targets cycle over a 3x3 grid of image regions so corners and edges of
@@ -87,7 +108,7 @@ def board_poses(rig: RawRig, config: BoardConfig, rng: np.random.Generator) -> l
     board_w = outline[1, 0] - outline[0, 0]
     board_h = outline[2, 1] - outline[1, 1]
     centre = outline.mean(axis=0)
-    inner = np.mgrid[0:config.columns, 0:config.rows].T.reshape(-1, 2) * config.square_mm
+    inner = np.mgrid[0 : config.columns, 0 : config.rows].T.reshape(-1, 2) * config.square_mm
     poses = []
     for k in range(config.pairs):
         gx, gy = (k % 3), ((k // 3) % 3)
@@ -101,7 +122,9 @@ def board_poses(rig: RawRig, config: BoardConfig, rng: np.random.Generator) -> l
             ray = np.linalg.inv(rig.K1) @ np.array([tx, ty, 1.0])
             tilt = math.radians(config.max_tilt_deg)
             # a board facing the camera (its z axis away from it), tilted and turned
-            Rb = _rotation(rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt), rng.uniform(-0.45, 0.45))
+            Rb = _rotation(
+                rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt), rng.uniform(-0.45, 0.45)
+            )
             origin = ray * z - Rb @ np.array([centre[0], centre[1], 0.0])
             # seen at most max_tilt obliquely: steeper boards foreshorten squares below the
             # corner refiner's window
@@ -118,13 +141,21 @@ def board_poses(rig: RawRig, config: BoardConfig, rng: np.random.Generator) -> l
                     ok = False
                     break
                 uv = cv2.projectPoints(pc, np.zeros(3), np.zeros(3), K, D)[0].reshape(-1, 2)
-                if not ((uv[:, 0] > 0.02 * w).all() and (uv[:, 0] < 0.98 * w).all()
-                        and (uv[:, 1] > 0.02 * h).all() and (uv[:, 1] < 0.98 * h).all()):
+                if not (
+                    (uv[:, 0] > 0.02 * w).all()
+                    and (uv[:, 0] < 0.98 * w).all()
+                    and (uv[:, 1] > 0.02 * h).all()
+                    and (uv[:, 1] < 0.98 * h).all()
+                ):
                     ok = False
                     break
-                g = cv2.projectPoints((grid - Cv) @ Rv.T, np.zeros(3), np.zeros(3), K, D)[0].reshape(
-                    config.rows, config.columns, 2)
-                step = min(np.linalg.norm(np.diff(g, axis=0), axis=2).min(), np.linalg.norm(np.diff(g, axis=1), axis=2).min())
+                g = cv2.projectPoints((grid - Cv) @ Rv.T, np.zeros(3), np.zeros(3), K, D)[
+                    0
+                ].reshape(config.rows, config.columns, 2)
+                step = min(
+                    np.linalg.norm(np.diff(g, axis=0), axis=2).min(),
+                    np.linalg.norm(np.diff(g, axis=1), axis=2).min(),
+                )
                 if step < MIN_SQUARE_PX:
                     ok = False
                     break
@@ -132,16 +163,28 @@ def board_poses(rig: RawRig, config: BoardConfig, rng: np.random.Generator) -> l
                 poses.append((Rb, origin))
                 break
         else:
-            raise ParameterError(f"board_fraction = {config.board_fraction!r}: the board does not fit both images "
-                                 "of this rig; use a smaller board fraction")
+            raise ParameterError(
+                f"board_fraction = {config.board_fraction!r}: the board does not fit both images "
+                "of this rig; use a smaller board fraction"
+            )
     return poses
 
 
-def render_board_view(view: DistortedView, Rv: np.ndarray, Cv: np.ndarray, Rb: np.ndarray, origin: np.ndarray,
-                      config: BoardConfig, backdrop: np.ndarray, light: tuple[float, float, float]) -> np.ndarray:
+def render_board_view(
+    view: DistortedView,
+    Rv: np.ndarray,
+    Cv: np.ndarray,
+    Rb: np.ndarray,
+    origin: np.ndarray,
+    config: BoardConfig,
+    backdrop: np.ndarray,
+    light: tuple[float, float, float],
+) -> np.ndarray:
     """Linear radiance (H, W, 3) of the board (and the wall behind it) seen by one raw camera."""
     h, w = view.normalised.shape[:2]
-    rays = np.concatenate([view.normalised, np.ones((h, w, 1))], axis=2) @ Rv  # world directions (not unit)
+    rays = (
+        np.concatenate([view.normalised, np.ones((h, w, 1))], axis=2) @ Rv
+    )  # world directions (not unit)
     n = Rb[:, 2]
     t = ((origin - Cv) @ n) / (rays @ n)
     point = Cv + t[:, :, None] * rays
@@ -166,13 +209,17 @@ def render_board_view(view: DistortedView, Rv: np.ndarray, Cv: np.ndarray, Rb: n
     board = (albedo * shade * grain).astype(np.float32)
     # behind the board: a plain wall, a function of direction (far away)
     dirs = rays / np.linalg.norm(rays, axis=2, keepdims=True)
-    wall = 0.35 + 0.06 * sample(backdrop, dirs[:, :, 0].ravel() * 300.0, dirs[:, :, 1].ravel() * 300.0).reshape(h, w)
+    wall = 0.35 + 0.06 * sample(
+        backdrop, dirs[:, :, 0].ravel() * 300.0, dirs[:, :, 1].ravel() * 300.0
+    ).reshape(h, w)
     wall = wall * (1.0 - 0.15 * dirs[:, :, 1])
     grey = np.where(on_board, board, wall.astype(np.float32))
     return np.repeat(grey[:, :, None], 3, axis=2) * np.array([1.0, 0.97, 0.92], np.float32)
 
 
-def render_boards(rig: RawRig, config: BoardConfig = BoardConfig(), seed: int = 0, progress=None, cancel=None):
+def render_boards(
+    rig: RawRig, config: BoardConfig = BoardConfig(), seed: int = 0, progress=None, cancel=None
+):
     """``config.pairs`` raw board pairs: list of (left_rgb, right_rgb, pose dict), at
     ``config.image_size``."""
     rig = rig.scaled(config.image_size)
@@ -186,12 +233,21 @@ def render_boards(rig: RawRig, config: BoardConfig = BoardConfig(), seed: int = 
         light = (rng.uniform(-0.15, 0.15), rng.uniform(-0.15, 0.15), rng.uniform(0.85, 1.1))
         exposure = {"left": 1.0, "right": float(rng.uniform(0.93, 1.07))}
 
-        def view_image(view: str, k=k, Rb=Rb, origin=origin, light=light, exposure=exposure) -> np.ndarray:
+        def view_image(
+            view: str, k=k, Rb=Rb, origin=origin, light=light, exposure=exposure
+        ) -> np.ndarray:
             Rv, Cv = rig.camera_pose(view)
             radiance = render_board_view(views[view], Rv, Cv, Rb, origin, config, backdrop, light)
-            resp = CameraResponse(exposure=exposure[view], blur_sigma=config.blur_sigma,
-                                  noise_sigma=config.noise_sigma, jpeg_quality=0, vignetting=0.2)
-            noise = np.random.default_rng(np.random.SeedSequence([int(seed), 0xB0A2D, k, view == "right"]))
+            resp = CameraResponse(
+                exposure=exposure[view],
+                blur_sigma=config.blur_sigma,
+                noise_sigma=config.noise_sigma,
+                jpeg_quality=0,
+                vignetting=0.2,
+            )
+            noise = np.random.default_rng(
+                np.random.SeedSequence([int(seed), 0xB0A2D, k, view == "right"])
+            )
             return photograph(radiance, resp, noise)
 
         with ThreadPoolExecutor(max_workers=2) as pool:  # the views are independent
@@ -201,8 +257,14 @@ def render_boards(rig: RawRig, config: BoardConfig = BoardConfig(), seed: int = 
     return out
 
 
-def write_boards(folder: str | Path, rig: RawRig, config: BoardConfig = BoardConfig(), seed: int = 0,
-                 progress=None, cancel=None) -> list[tuple[Path, Path]]:
+def write_boards(
+    folder: str | Path,
+    rig: RawRig,
+    config: BoardConfig = BoardConfig(),
+    seed: int = 0,
+    progress=None,
+    cancel=None,
+) -> list[tuple[Path, Path]]:
     """Write ``left01.png``/``right01.png``... and ``boards.json`` (board, rig truth, poses) into
     ``folder``."""
     folder = Path(folder)
@@ -214,11 +276,24 @@ def write_boards(folder: str | Path, rig: RawRig, config: BoardConfig = BoardCon
         atomic_write_image(lp, left)
         atomic_write_image(rp, right)
         paths.append((lp, rp))
-    atomic_write_json(folder / "boards.json", {
-        "format": BOARDS_FORMAT, "version": 1, "seed": int(seed),
-        "board": {"columns": config.columns, "rows": config.rows, "square_size": config.square_mm, "unit": "mm",
-                  "pattern": f"{config.columns}x{config.rows} inner corners"},
-        "rig": rig.to_dict(),
-        "pairs": [{"left": lp.name, "right": rp.name, **pose} for (lp, rp), (_, _, pose) in zip(paths, pairs, strict=True)],
-    })
+    atomic_write_json(
+        folder / "boards.json",
+        {
+            "format": BOARDS_FORMAT,
+            "version": 1,
+            "seed": int(seed),
+            "board": {
+                "columns": config.columns,
+                "rows": config.rows,
+                "square_size": config.square_mm,
+                "unit": "mm",
+                "pattern": f"{config.columns}x{config.rows} inner corners",
+            },
+            "rig": rig.to_dict(),
+            "pairs": [
+                {"left": lp.name, "right": rp.name, **pose}
+                for (lp, rp), (_, _, pose) in zip(paths, pairs, strict=True)
+            ],
+        },
+    )
     return paths

@@ -24,11 +24,15 @@ MAX_LINES = 8
 VIEWS = ("any", "below", "oblique", "horizontal", "sloped")
 
 
-def _range(name: str, value: Any, low: float, high: float, positive: bool = False) -> tuple[float, float]:
+def _range(
+    name: str, value: Any, low: float, high: float, positive: bool = False
+) -> tuple[float, float]:
     try:
         lo, hi = (float(v) for v in value)
     except (TypeError, ValueError):
-        raise ParameterError(f"{name} = {value!r}: expected a (minimum, maximum) pair of numbers") from None
+        raise ParameterError(
+            f"{name} = {value!r}: expected a (minimum, maximum) pair of numbers"
+        ) from None
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ParameterError(f"{name} = {value!r}: values must be finite")
     if positive and lo <= 0:
@@ -55,7 +59,10 @@ class SceneConfig:
     baseline_mm: float = DEFAULT_BASELINE_MM
     line_count: tuple[int, int] = (1, 4)  # energy lines per scene
     line_diameter_mm: tuple[float, float] = (7.5, 20.0)  # TABLE 7's Wmin..Wmax
-    line_distance_mm: tuple[float, float] = (500.0, 8000.0)  # depth of each line's nearest visible point
+    line_distance_mm: tuple[float, float] = (
+        500.0,
+        8000.0,
+    )  # depth of each line's nearest visible point
     view: str = "any"  # any, below, oblique, horizontal, sloped
     trees: tuple[int, int] = (0, 3)
     wall_probability: float = 0.6
@@ -73,9 +80,13 @@ class SceneConfig:
         try:
             w, h = (int(v) for v in self.image_size)
         except (TypeError, ValueError):
-            raise ParameterError(f"image_size = {self.image_size!r}: expected (width, height)") from None
+            raise ParameterError(
+                f"image_size = {self.image_size!r}: expected (width, height)"
+            ) from None
         if not (32 <= w <= 8192 and 32 <= h <= 8192):
-            raise ParameterError(f"image_size = {self.image_size!r}: width and height must lie within [32, 8192] px")
+            raise ParameterError(
+                f"image_size = {self.image_size!r}: width and height must lie within [32, 8192] px"
+            )
         object.__setattr__(self, "image_size", (w, h))
         for name in ("focal_px", "cx", "cy"):
             value = getattr(self, name)
@@ -83,9 +94,14 @@ class SceneConfig:
                 raise ParameterError(f"{name} = {value!r}: must be a finite number")
         if self.focal_px is not None and self.focal_px <= 0:
             raise ParameterError(f"focal_px = {self.focal_px!r}: must be positive")
-        if not (isinstance(self.baseline_mm, (int, float)) and math.isfinite(self.baseline_mm)
-                and self.baseline_mm > 0):
-            raise ParameterError(f"baseline_mm = {self.baseline_mm!r}: must be a positive length in mm")
+        if not (
+            isinstance(self.baseline_mm, (int, float))
+            and math.isfinite(self.baseline_mm)
+            and self.baseline_mm > 0
+        ):
+            raise ParameterError(
+                f"baseline_mm = {self.baseline_mm!r}: must be a positive length in mm"
+            )
         lo, hi = _range("line_count", self.line_count, 0, MAX_LINES)
         if lo != int(lo) or hi != int(hi):
             raise ParameterError(f"line_count = {self.line_count!r}: must be whole numbers")
@@ -99,31 +115,52 @@ class SceneConfig:
             bad = False
         if bad:
             raise ParameterError(f"line_diameter_mm = {d!r}: a diameter must be positive")
-        object.__setattr__(self, "line_diameter_mm", _range("line_diameter_mm", d, 0.1, 500.0, True))
-        object.__setattr__(self, "line_distance_mm",
-                           _range("line_distance_mm", self.line_distance_mm, 100.0, 100000.0, True))
+        object.__setattr__(
+            self, "line_diameter_mm", _range("line_diameter_mm", d, 0.1, 500.0, True)
+        )
+        object.__setattr__(
+            self,
+            "line_distance_mm",
+            _range("line_distance_mm", self.line_distance_mm, 100.0, 100000.0, True),
+        )
         if self.view not in VIEWS:
             raise ParameterError(f"view = {self.view!r}: must be one of {', '.join(VIEWS)}")
         lo, hi = _range("trees", self.trees, 0, 12)
         object.__setattr__(self, "trees", (int(lo), int(hi)))
-        for name in ("wall_probability", "fence_probability", "pole_probability",
-                     "exposure_difference", "white_balance_difference"):
+        for name in (
+            "wall_probability",
+            "fence_probability",
+            "pole_probability",
+            "exposure_difference",
+            "white_balance_difference",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
                 raise ParameterError(f"{name} = {value!r}: must lie within [0, 1]")
         object.__setattr__(self, "cloud_cover", _range("cloud_cover", self.cloud_cover, 0.0, 1.0))
         if not (isinstance(self.noise_sigma, (int, float)) and 0.0 <= self.noise_sigma <= 50.0):
-            raise ParameterError(f"noise_sigma = {self.noise_sigma!r}: must lie within [0, 50] grey levels")
+            raise ParameterError(
+                f"noise_sigma = {self.noise_sigma!r}: must lie within [0, 50] grey levels"
+            )
         if not (isinstance(self.blur_sigma, (int, float)) and 0.0 <= self.blur_sigma <= 10.0):
             raise ParameterError(f"blur_sigma = {self.blur_sigma!r}: must lie within [0, 10] px")
-        if not (isinstance(self.jpeg_quality, int) and (self.jpeg_quality == 0 or 10 <= self.jpeg_quality <= 100)):
-            raise ParameterError(f"jpeg_quality = {self.jpeg_quality!r}: 0 (off) or within [10, 100]")
+        if not (
+            isinstance(self.jpeg_quality, int)
+            and (self.jpeg_quality == 0 or 10 <= self.jpeg_quality <= 100)
+        ):
+            raise ParameterError(
+                f"jpeg_quality = {self.jpeg_quality!r}: 0 (off) or within [10, 100]"
+            )
 
     # -- the rig -----------------------------------------------------------------------
     @property
     def focal(self) -> float:
         """Focal length in px (TABLE 7's 491.25 scaled to the width unless given)."""
-        return float(self.focal_px) if self.focal_px is not None else DEFAULT_FOCAL_PX * self.image_size[0] / DEFAULT_SIZE[0]
+        return (
+            float(self.focal_px)
+            if self.focal_px is not None
+            else DEFAULT_FOCAL_PX * self.image_size[0] / DEFAULT_SIZE[0]
+        )
 
     @property
     def principal_point(self) -> tuple[float, float]:
@@ -134,5 +171,8 @@ class SceneConfig:
 
     def to_dict(self) -> dict:
         """JSON-able form (tuples as lists)."""
-        return {f.name: (list(v) if isinstance(v, tuple) else v)
-                for f in dataclasses.fields(self) for v in [getattr(self, f.name)]}
+        return {
+            f.name: (list(v) if isinstance(v, tuple) else v)
+            for f in dataclasses.fields(self)
+            for v in [getattr(self, f.name)]
+        }

@@ -55,34 +55,46 @@ class FootageConfig:
     speed_mm_s: float = 350.0  # the rig's motion along the lines
     # the rig's random shake (rotation s.d. per axis, smoothed over ~3 frames), both cameras alike
     shake_deg: float = 0.1
-    codec: str = "MJPG"  # MJPG (small, lossy) or FFV1 (lossless); both .avi, read back frame-exactly
+    codec: str = (
+        "MJPG"  # MJPG (small, lossy) or FFV1 (lossless); both .avi, read back frame-exactly
+    )
     trees: tuple[int, int] = (0, 2)
 
     def __post_init__(self) -> None:
         w, h = self.image_size
         if not (64 <= w <= 4096 and 64 <= h <= 4096):
-            raise ParameterError(f"image_size = {self.image_size!r}: width and height must lie within [64, 4096]")
+            raise ParameterError(
+                f"image_size = {self.image_size!r}: width and height must lie within [64, 4096]"
+            )
         if not (0.2 <= self.duration_s <= 600):
             raise ParameterError(f"duration_s = {self.duration_s!r}: must lie within [0.2, 600] s")
         if not (1 <= self.fps <= 240):
             raise ParameterError(f"fps = {self.fps!r}: must lie within [1, 240]")
         limit = self.frame_count // 2 - 1
         if not (isinstance(self.offset_frames, int) and abs(self.offset_frames) <= limit):
-            raise ParameterError(f"offset_frames = {self.offset_frames!r}: must be a whole number within "
-                                 f"[{-limit}, {limit}]")
+            raise ParameterError(
+                f"offset_frames = {self.offset_frames!r}: must be a whole number within "
+                f"[{-limit}, {limit}]"
+            )
         if not (0.9 <= self.clock_ratio <= 1.1):
             raise ParameterError(f"clock_ratio = {self.clock_ratio!r}: must lie within [0.9, 1.1]")
         lo, hi = self.drop_length
         if not (isinstance(self.drops, int) and self.drops >= 0 and 1 <= lo <= hi <= 10):
-            raise ParameterError(f"drops = {self.drops!r}, drop_length = {self.drop_length!r}: "
-                                 "need drops >= 0 and 1 <= min <= max <= 10")
+            raise ParameterError(
+                f"drops = {self.drops!r}, drop_length = {self.drop_length!r}: "
+                "need drops >= 0 and 1 <= min <= max <= 10"
+            )
         if not (isinstance(self.left_drops, int) and self.left_drops >= 0):
             raise ParameterError(f"left_drops = {self.left_drops!r}: must be a whole number >= 0")
         for name in ("drops", "left_drops"):
             if getattr(self, name) * (hi + 8) > self.frame_count:
-                raise ParameterError(f"{name} = {getattr(self, name)!r}: too many for {self.frame_count} frames")
+                raise ParameterError(
+                    f"{name} = {getattr(self, name)!r}: too many for {self.frame_count} frames"
+                )
         if not (0.0 <= self.speed_mm_s <= 20000.0):
-            raise ParameterError(f"speed_mm_s = {self.speed_mm_s!r}: must lie within [0, 20000] mm/s")
+            raise ParameterError(
+                f"speed_mm_s = {self.speed_mm_s!r}: must lie within [0, 20000] mm/s"
+            )
         if not (0.0 <= self.shake_deg <= 5.0):
             raise ParameterError(f"shake_deg = {self.shake_deg!r}: must lie within [0, 5] degrees")
         if self.codec not in CODECS:
@@ -113,26 +125,39 @@ class SyncTruth:
                 if out and out[-1]["first_slot"] + out[-1]["length"] == s:
                     out[-1]["length"] += 1
                 else:
-                    out.append({key: int(np.searchsorted(slots, s)) - 1, "first_slot": int(s), "length": 1})
+                    out.append(
+                        {key: int(np.searchsorted(slots, s)) - 1, "first_slot": int(s), "length": 1}
+                    )
             return out
 
         drops = runs(self.dropped_slots, self.right_slots, "after_right_frame")
         left_drops = runs(self.left_dropped_slots, self.left_slots, "after_left_frame")
         return {
-            "format": SYNC_TRUTH_FORMAT, "version": 1, "fps": config.fps,
+            "format": SYNC_TRUTH_FORMAT,
+            "version": 1,
+            "fps": config.fps,
             "model": "c_R = offset + clock_ratio * c_L on drop-corrected clocks; left frame i "
-                     "exposed at i / fps, right slot s at (s - offset) / (clock_ratio * fps)",
-            "offset_frames": config.offset_frames, "clock_ratio": config.clock_ratio,
-            "left_frames": len(self.left_times), "right_frames": len(self.right_slots),
+            "exposed at i / fps, right slot s at (s - offset) / (clock_ratio * fps)",
+            "offset_frames": config.offset_frames,
+            "clock_ratio": config.clock_ratio,
+            "left_frames": len(self.left_times),
+            "right_frames": len(self.right_slots),
             "chronometer_start_s": chronometer_start,
-            "drops": drops, "left_drops": left_drops,
+            "drops": drops,
+            "left_drops": left_drops,
             "left": [{"frame": i, "time_s": t} for i, t in enumerate(self.left_times)],
-            "right": [{"frame": j, "slot": int(s), "time_s": t, "left_frame": m}
-                      for j, (s, t, m) in enumerate(zip(self.right_slots, self.right_times, self.right_to_left, strict=True))],
+            "right": [
+                {"frame": j, "slot": int(s), "time_s": t, "left_frame": m}
+                for j, (s, t, m) in enumerate(
+                    zip(self.right_slots, self.right_times, self.right_to_left, strict=True)
+                )
+            ],
         }
 
 
-def sync_schedule(config: FootageConfig, rng: np.random.Generator, chronometer_start: float) -> SyncTruth:
+def sync_schedule(
+    config: FootageConfig, rng: np.random.Generator, chronometer_start: float
+) -> SyncTruth:
     """Which right slots are written, what each frame's exposure time is and which left frame it
     matches."""
     n = config.frame_count
@@ -159,9 +184,15 @@ def sync_schedule(config: FootageConfig, rng: np.random.Generator, chronometer_s
     match = np.rint(right_exposure).astype(int)
     right_to_left = tuple(left_index.get(int(m)) for m in match)
     ms = lambda v: tuple(round(float(x), 6) for x in v)  # noqa: E731
-    return SyncTruth(tuple(int(s) for s in kept), right_to_left, ms(left_times), ms(right_times),
-                     tuple(int(s) for s in dropped), tuple(int(s) for s in left_kept),
-                     tuple(int(s) for s in left_dropped))
+    return SyncTruth(
+        tuple(int(s) for s in kept),
+        right_to_left,
+        ms(left_times),
+        ms(right_times),
+        tuple(int(s) for s in dropped),
+        tuple(int(s) for s in left_kept),
+        tuple(int(s) for s in left_dropped),
+    )
 
 
 def _chronometer_texture(seconds: float, size=(480, 150)) -> np.ndarray:
@@ -173,7 +204,16 @@ def _chronometer_texture(seconds: float, size=(480, 150)) -> np.ndarray:
     text = f"{ms // 60000:02d}:{(ms // 1000) % 60:02d}.{ms % 1000:03d}"
     scale = 2.1 * w / 480
     (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_DUPLEX, scale, 4)
-    cv2.putText(img, text, ((w - tw) // 2, (h + th) // 2), cv2.FONT_HERSHEY_DUPLEX, scale, (255, 60, 40), 4, cv2.LINE_AA)
+    cv2.putText(
+        img,
+        text,
+        ((w - tw) // 2, (h + th) // 2),
+        cv2.FONT_HERSHEY_DUPLEX,
+        scale,
+        (255, 60, 40),
+        4,
+        cv2.LINE_AA,
+    )
     return ((img.astype(np.float32) / 255.0) ** 2.2).astype(np.float32)
 
 
@@ -196,14 +236,27 @@ class _Chronometer:
             x = (hits.texcoord[:, 0] / self.width * tw).astype(np.float32).reshape(-1, 1)
             # v runs up the rectangle, the bitmap's rows run down
             y = ((1.0 - hits.texcoord[:, 1] / self.height) * th).astype(np.float32).reshape(-1, 1)
-            emitted = cv2.remap(texture, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)
-            return (emitted * 1.4 + shade(hits, np.full((len(x), 3), 0.05), self.light)).astype(np.float32)
+            emitted = cv2.remap(
+                texture, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+            ).reshape(-1, 3)
+            return (emitted * 1.4 + shade(hits, np.full((len(x), 3), 0.05), self.light)).astype(
+                np.float32
+            )
 
-        centre_rig = np.array([baseline / 2.0, 95.0, 450.0])  # between the cameras, below their axes
+        centre_rig = np.array(
+            [baseline / 2.0, 95.0, 450.0]
+        )  # between the cameras, below their axes
         origin_rig = centre_rig - np.array([self.width / 2, -self.height / 2, 0.0])
         to_world = R_rig.T
-        return Rect(C_rig + to_world @ origin_rig, to_world @ np.array([1.0, 0, 0]), to_world @ np.array([0, -1.0, 0]),
-                    self.width, self.height, 99, shader)
+        return Rect(
+            C_rig + to_world @ origin_rig,
+            to_world @ np.array([1.0, 0, 0]),
+            to_world @ np.array([0, -1.0, 0]),
+            self.width,
+            self.height,
+            99,
+            shader,
+        )
 
 
 class _Shake:
@@ -220,7 +273,9 @@ class _Shake:
     def __init__(self, rng: np.random.Generator, config: FootageConfig):
         period = 1.0 / config.fps
         self.times = np.arange(-2.0, config.duration_s + 2.0 + period, period)
-        noise = ndimage.gaussian_filter1d(rng.normal(0.0, 1.0, (len(self.times), 3)), self.SMOOTHING_FRAMES, axis=0)
+        noise = ndimage.gaussian_filter1d(
+            rng.normal(0.0, 1.0, (len(self.times), 3)), self.SMOOTHING_FRAMES, axis=0
+        )
         noise /= max(float(noise.std()), 1e-12)
         self.angles = np.radians(config.shake_deg * noise)
 
@@ -231,21 +286,36 @@ class _Shake:
 def _rig_pose(t: float, direction: np.ndarray, speed: float, phase: np.ndarray, shake: _Shake):
     """Left camera rotation (world->camera) and centre at time t: steady motion, a slow sway and the
     shake."""
-    C = direction * speed * t + 12.0 * np.array([math.sin(0.9 * t + phase[0]), math.sin(1.3 * t + phase[1]), 0.0])
-    angles = np.radians([0.4 * math.sin(0.7 * t + phase[2]), 0.5 * math.sin(0.5 * t + phase[3]),
-                         0.3 * math.sin(0.8 * t + phase[4])]) + shake(t)
+    C = direction * speed * t + 12.0 * np.array(
+        [math.sin(0.9 * t + phase[0]), math.sin(1.3 * t + phase[1]), 0.0]
+    )
+    angles = np.radians(
+        [
+            0.4 * math.sin(0.7 * t + phase[2]),
+            0.5 * math.sin(0.5 * t + phase[3]),
+            0.3 * math.sin(0.8 * t + phase[4]),
+        ]
+    ) + shake(t)
     return cv2.Rodrigues(angles)[0], C
 
 
 def _writer(path: Path, codec: str, fps: float, size: tuple[int, int]) -> cv2.VideoWriter:
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*codec), float(fps), tuple(size))
     if not writer.isOpened():
-        raise InputError(f"{path}: cannot write {codec} video here (folder not writable or codec missing)")
+        raise InputError(
+            f"{path}: cannot write {codec} video here (folder not writable or codec missing)"
+        )
     return writer
 
 
-def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = FootageConfig(), seed: int = 0,
-                  progress=None, cancel=None) -> dict:
+def write_footage(
+    folder: str | Path,
+    rig: RawRig,
+    config: FootageConfig = FootageConfig(),
+    seed: int = 0,
+    progress=None,
+    cancel=None,
+) -> dict:
     """Render and write ``left.avi``, ``right.avi``, ``sync_truth.json`` and ``calibration.yml``
     into ``folder``.
 
@@ -261,12 +331,25 @@ def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = Foota
     rig = rig.scaled(config.image_size)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xF007]))
     fx = rig.K1[0, 0]
-    scene_config = SceneConfig(image_size=config.image_size, focal_px=fx, cx=rig.K1[0, 2], cy=rig.K1[1, 2],
-                               baseline_mm=rig.baseline, line_count=(2, 4), trees=config.trees,
-                               view=str(rng.choice(["oblique", "horizontal", "below"])),
-                               jpeg_quality=0, exposure_difference=0.0, white_balance_difference=0.0)
+    scene_config = SceneConfig(
+        image_size=config.image_size,
+        focal_px=fx,
+        cx=rig.K1[0, 2],
+        cy=rig.K1[1, 2],
+        baseline_mm=rig.baseline,
+        line_count=(2, 4),
+        trees=config.trees,
+        view=str(rng.choice(["oblique", "horizontal", "below"])),
+        jpeg_quality=0,
+        exposure_difference=0.0,
+        white_balance_difference=0.0,
+    )
     scene = build_scene(rng, scene_config)
-    direction = np.array(scene.description["lines"][0]["direction"]) if scene.description["lines"] else np.array([1.0, 0, 0])
+    direction = (
+        np.array(scene.description["lines"][0]["direction"])
+        if scene.description["lines"]
+        else np.array([1.0, 0, 0])
+    )
     phase = rng.uniform(0, 2 * math.pi, 5)
     shake = _Shake(np.random.default_rng(np.random.SeedSequence([int(seed), 0xF007, 2])), config)
     chronometer = _Chronometer(scene.light)
@@ -291,17 +374,25 @@ def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = Foota
     first = radiance("left", truth.left_times[0])
     lum = first[::4, ::4] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
     exposure = 0.85 / max(float(np.percentile(lum, 96)), 1e-3)
-    responses = {"left": CameraResponse(exposure=exposure, blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=0),
-                 "right": CameraResponse(exposure=exposure * float(rng.uniform(0.92, 1.08)),
-                                         white_balance=rgb(1 + rng.uniform(-0.04, 0.04, 3)),
-                                         blur_sigma=0.6, noise_sigma=2.2, jpeg_quality=0)}
+    responses = {
+        "left": CameraResponse(exposure=exposure, blur_sigma=0.5, noise_sigma=2.0, jpeg_quality=0),
+        "right": CameraResponse(
+            exposure=exposure * float(rng.uniform(0.92, 1.08)),
+            white_balance=rgb(1 + rng.uniform(-0.04, 0.04, 3)),
+            blur_sigma=0.6,
+            noise_sigma=2.2,
+            jpeg_quality=0,
+        ),
+    }
     total = len(times["left"]) + len(times["right"])
     done = [0]
     lock = threading.Lock()
 
     def stream(view: str) -> None:
         """Render and write one stream (the two run on their own threads)."""
-        noise_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xF007, 1 if view == "right" else 0]))
+        noise_rng = np.random.default_rng(
+            np.random.SeedSequence([int(seed), 0xF007, 1 if view == "right" else 0])
+        )
         writer = _writer(tmp[view], config.codec, config.fps, config.image_size)
         try:
             for shown in times[view]:
@@ -328,7 +419,11 @@ def write_footage(folder: str | Path, rig: RawRig, config: FootageConfig = Foota
     document["rig"] = rig.to_dict()
     document["codec"] = config.codec
     save_calibration(rig.calibration(), folder / FOOTAGE_CALIBRATION)
-    document["files"] = {"left": final["left"].name, "right": final["right"].name, "calibration": FOOTAGE_CALIBRATION}
+    document["files"] = {
+        "left": final["left"].name,
+        "right": final["right"].name,
+        "calibration": FOOTAGE_CALIBRATION,
+    }
     atomic_write_json(folder / "sync_truth.json", document)
     report(progress, 1.0, "footage written", cancel)
     return document

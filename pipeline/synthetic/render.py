@@ -74,8 +74,12 @@ class Camera:
             inv = 1.0 / np.sqrt(x * x + y * y + 1.0)
             cam = (np.broadcast_to(x, (h, w)) * inv, np.broadcast_to(y, (h, w)) * inv, inv)
             r = self.R.astype(np.float32)
-            wx, wy, wz = (np.ascontiguousarray((cam[0] * r[0, j] + cam[1] * r[1, j] + cam[2] * r[2, j]).reshape(-1))
-                          for j in range(3))
+            wx, wy, wz = (
+                np.ascontiguousarray(
+                    (cam[0] * r[0, j] + cam[1] * r[1, j] + cam[2] * r[2, j]).reshape(-1)
+                )
+                for j in range(3)
+            )
             cached = ((wx, wy, wz), np.ascontiguousarray(inv.reshape(-1)))
             if len(_RAY_CACHE) > 8:
                 _RAY_CACHE.clear()
@@ -104,8 +108,12 @@ class Frame:
     @classmethod
     def empty(cls, size: tuple[int, int]) -> Frame:
         w, h = size
-        return cls(colour=np.zeros((h, w, 3), np.float32), depth=np.full((h, w), np.inf, np.float32),
-                   object_id=np.zeros((h, w), np.int32), instance=np.zeros((h, w), np.uint16))
+        return cls(
+            colour=np.zeros((h, w, 3), np.float32),
+            depth=np.full((h, w), np.inf, np.float32),
+            object_id=np.zeros((h, w), np.int32),
+            instance=np.zeros((h, w), np.uint16),
+        )
 
 
 @dataclass
@@ -122,6 +130,7 @@ class Hits:
 
 
 # -- capsules ------------------------------------------------------------------------------
+
 
 @dataclass
 class Capsules:
@@ -141,9 +150,15 @@ class Capsules:
         parts = [p for p in parts if len(p.r)]
         if not parts:
             z3 = np.zeros((0, 3))
-            return cls(z3, z3, np.zeros(0), np.zeros(0), z3, np.zeros(0, np.int32), np.zeros(0, np.int32))
-        return cls(*(np.concatenate([getattr(p, n) for p in parts]) for n in
-                     ("a", "b", "r", "s0", "colour", "object_id", "material")))
+            return cls(
+                z3, z3, np.zeros(0), np.zeros(0), z3, np.zeros(0, np.int32), np.zeros(0, np.int32)
+            )
+        return cls(
+            *(
+                np.concatenate([getattr(p, n) for p in parts])
+                for n in ("a", "b", "r", "s0", "colour", "object_id", "material")
+            )
+        )
 
     def __len__(self) -> int:
         return len(self.r)
@@ -157,17 +172,29 @@ def tube(points: np.ndarray, radius, colour, object_id: int, material: int) -> C
     seg = np.linalg.norm(b - a, axis=1)
     s0 = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
     m = len(a)
-    return Capsules(a, b, 0.5 * (radius[:-1] + radius[1:]), s0,
-                    np.broadcast_to(np.asarray(colour, np.float64), (m, 3)).copy(),
-                    np.full(m, object_id, np.int32), np.full(m, material, np.int32))
+    return Capsules(
+        a,
+        b,
+        0.5 * (radius[:-1] + radius[1:]),
+        s0,
+        np.broadcast_to(np.asarray(colour, np.float64), (m, 3)).copy(),
+        np.full(m, object_id, np.int32),
+        np.full(m, material, np.int32),
+    )
 
 
 def spheres(centres: np.ndarray, radius, colour, object_id: int, material: int) -> Capsules:
     centres = np.asarray(centres, np.float64).reshape(-1, 3)
     m = len(centres)
-    return Capsules(centres, centres.copy(), np.broadcast_to(np.asarray(radius, np.float64), (m,)).copy(),
-                    np.zeros(m), np.broadcast_to(np.asarray(colour, np.float64), (m, 3)).copy(),
-                    np.full(m, object_id, np.int32), np.full(m, material, np.int32))
+    return Capsules(
+        centres,
+        centres.copy(),
+        np.broadcast_to(np.asarray(radius, np.float64), (m,)).copy(),
+        np.zeros(m),
+        np.broadcast_to(np.asarray(colour, np.float64), (m, 3)).copy(),
+        np.full(m, object_id, np.int32),
+        np.full(m, material, np.int32),
+    )
 
 
 def _clip_to_near(cam: Camera, a: np.ndarray, b: np.ndarray, r: np.ndarray):
@@ -205,14 +232,22 @@ def _footprints(cam: Camera, a: np.ndarray, b: np.ndarray, r: np.ndarray, pad: f
         uv = p[:, :2] / z[:, None] * np.diag(k)[:2] + k[:2, 2]
         off = uv - k[:2, 2]
         near = z - r
-        spread = np.sqrt(cam.focal ** 2 + np.sum(off * off, axis=1))
-        rho = np.maximum(rho, np.where(near >= NEAR_MM * 0.999, 1.1 * r / np.maximum(near, 1e-9) * spread, 4.0 * (w + h)))
+        spread = np.sqrt(cam.focal**2 + np.sum(off * off, axis=1))
+        rho = np.maximum(
+            rho,
+            np.where(
+                near >= NEAR_MM * 0.999, 1.1 * r / np.maximum(near, 1e-9) * spread, 4.0 * (w + h)
+            ),
+        )
         ends.append(uv)
     rho = rho + pad
     p, q = ends
     # cull what lies wholly outside a side plane of the view frustum (both end spheres beyond it)
     kinv = np.linalg.inv(k)
-    corners = np.array([[-0.5, -0.5, 1], [w - 0.5, -0.5, 1], [w - 0.5, h - 0.5, 1], [-0.5, h - 0.5, 1]]) @ kinv.T
+    corners = (
+        np.array([[-0.5, -0.5, 1], [w - 0.5, -0.5, 1], [w - 0.5, h - 0.5, 1], [-0.5, h - 0.5, 1]])
+        @ kinv.T
+    )
     for i in range(4):
         n = np.cross(corners[i], corners[(i + 1) % 4])
         n /= np.linalg.norm(n)
@@ -220,8 +255,13 @@ def _footprints(cam: Camera, a: np.ndarray, b: np.ndarray, r: np.ndarray, pad: f
             n = -n  # outward
         keep &= ~((ac @ n > r) & (bc @ n > r))
     big = 1e6
-    ok = keep & np.isfinite(p).all(axis=1) & np.isfinite(q).all(axis=1) & (np.abs(p).max(axis=1) < big) \
+    ok = (
+        keep
+        & np.isfinite(p).all(axis=1)
+        & np.isfinite(q).all(axis=1)
+        & (np.abs(p).max(axis=1) < big)
         & (np.abs(q).max(axis=1) < big)
+    )
     return p, q, np.minimum(rho, 4.0 * (w + h)), ok
 
 
@@ -344,11 +384,18 @@ class _CapsuleGeometry:
     def of(cls, cam: Camera, a: np.ndarray, b: np.ndarray, r: np.ndarray) -> _CapsuleGeometry:
         ab = b - a
         length = np.linalg.norm(ab, axis=1)
-        u = np.where((length > 0)[:, None], ab / np.maximum(length, 1e-12)[:, None], [0.0, -1.0, 0.0])
+        u = np.where(
+            (length > 0)[:, None], ab / np.maximum(length, 1e-12)[:, None], [0.0, -1.0, 0.0]
+        )
         w = cam.C[None, :] - a
         f = np.float32
-        return cls(tuple(u[:, k].astype(f) for k in range(3)), tuple(w[:, k].astype(f) for k in range(3)),
-                   np.einsum("ij,ij->i", u, w).astype(f), length.astype(f), np.asarray(r, f))
+        return cls(
+            tuple(u[:, k].astype(f) for k in range(3)),
+            tuple(w[:, k].astype(f) for k in range(3)),
+            np.einsum("ij,ij->i", u, w).astype(f),
+            length.astype(f),
+            np.asarray(r, f),
+        )
 
 
 Shader = Callable[[Hits, np.ndarray, np.ndarray], np.ndarray]
@@ -397,9 +444,13 @@ def render_capsules(frame: Frame, cam: Camera, caps: Capsules, shaders: dict[int
         # surface coordinates: along the tube, and around it (arc length on the surface)
         ref = np.cross(uu, np.array([0.31, 0.79, 0.53]))
         ref /= np.maximum(np.linalg.norm(ref, axis=1), 1e-12)[:, None]
-        ang = np.arctan2(np.einsum("ij,ij->i", np.cross(ref, normal), uu), np.einsum("ij,ij->i", ref, normal))
+        ang = np.arctan2(
+            np.einsum("ij,ij->i", np.cross(ref, normal), uu), np.einsum("ij,ij->i", ref, normal)
+        )
         tex = np.stack([caps.s0[it] + ss, ang * caps.r[it]], axis=1)
-        hits = Hits(pixel=hp[win], point=point, normal=normal, view=-dd, depth=z[win], item=it, texcoord=tex)
+        hits = Hits(
+            pixel=hp[win], point=point, normal=normal, view=-dd, depth=z[win], item=it, texcoord=tex
+        )
         out = np.empty((len(it), 3), np.float32)
         mats = caps.material[it]
         for m in np.unique(mats):
@@ -410,10 +461,13 @@ def render_capsules(frame: Frame, cam: Camera, caps: Capsules, shaders: dict[int
 
 
 def _subset(h: Hits, k: np.ndarray) -> Hits:
-    return Hits(h.pixel[k], h.point[k], h.normal[k], h.view[k], h.depth[k], h.item[k], h.texcoord[k])
+    return Hits(
+        h.pixel[k], h.point[k], h.normal[k], h.view[k], h.depth[k], h.item[k], h.texcoord[k]
+    )
 
 
 # -- energy lines ----------------------------------------------------------------------------
+
 
 @dataclass
 class Wire:
@@ -459,8 +513,19 @@ def render_wire(frame: Frame, cam: Camera, wire: Wire, shader: Shader) -> None:
         kp = pix[keep]
         np.maximum.at(cover, kp, cov[keep])
         np.minimum.at(zbest, kp, z)
-        records.append((kp, z, core, hitk, np.where(hitk, t[keep], t_close[keep]), s[keep], sk[keep],
-                        item[keep], np.stack([d[0][keep], d[1][keep], d[2][keep]], axis=1)))
+        records.append(
+            (
+                kp,
+                z,
+                core,
+                hitk,
+                np.where(hitk, t[keep], t_close[keep]),
+                s[keep],
+                sk[keep],
+                item[keep],
+                np.stack([d[0][keep], d[1][keep], d[2][keep]], axis=1),
+            )
+        )
     if not records:
         return
     pix, z, core, hitk, tt, s, sk, item, d = (np.concatenate(v) for v in zip(*records, strict=True))
@@ -469,7 +534,9 @@ def render_wire(frame: Frame, cam: Camera, wire: Wire, shader: Shader) -> None:
     z, core, hitk, tt, s, sk, item, d = (v[win][first] for v in (z, core, hitk, tt, s, sk, item, d))
     depth = frame.depth.reshape(-1)
     front = z < depth[pix]
-    pix, z, core, hitk, tt, s, sk, item, d = (v[front] for v in (pix, z, core, hitk, tt, s, sk, item, d))
+    pix, z, core, hitk, tt, s, sk, item, d = (
+        v[front] for v in (pix, z, core, hitk, tt, s, sk, item, d)
+    )
     if not len(pix):
         return
     d = d.astype(np.float64)
@@ -477,10 +544,18 @@ def render_wire(frame: Frame, cam: Camera, wire: Wire, shader: Shader) -> None:
     uu = ab / np.maximum(np.linalg.norm(ab, axis=1), 1e-12)[:, None]
     # on the surface where the centre ray hits; beyond the silhouette the closest approach gives the
     # edge
-    point, normal = _hit_frame(cam, a[item], uu, np.where(hitk, s, sk).astype(np.float64), tt.astype(np.float64),
-                               d)
-    hits = Hits(pixel=pix, point=point, normal=normal, view=-d, depth=z, item=item,
-                texcoord=np.stack([s, np.zeros_like(s)], axis=1))
+    point, normal = _hit_frame(
+        cam, a[item], uu, np.where(hitk, s, sk).astype(np.float64), tt.astype(np.float64), d
+    )
+    hits = Hits(
+        pixel=pix,
+        point=point,
+        normal=normal,
+        view=-d,
+        depth=z,
+        item=item,
+        texcoord=np.stack([s, np.zeros_like(s)], axis=1),
+    )
     shaded = shader(hits, np.zeros((len(pix), 3)), np.full(len(pix), wire.object_id))
     colour = frame.colour.reshape(-1, 3)
     c = cover[pix][:, None]
@@ -492,6 +567,7 @@ def render_wire(frame: Frame, cam: Camera, wire: Wire, shader: Shader) -> None:
 
 
 # -- rectangles ------------------------------------------------------------------------------
+
 
 @dataclass
 class Rect:
@@ -505,7 +581,9 @@ class Rect:
     object_id: int
     shader: Shader
     colour: tuple[float, float, float] = (0.5, 0.5, 0.5)
-    mask: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None  # (u, v) -> bool, False = a hole
+    mask: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = (
+        None  # (u, v) -> bool, False = a hole
+    )
 
     @property
     def normal(self) -> np.ndarray:
@@ -513,8 +591,14 @@ class Rect:
         return n / np.linalg.norm(n)
 
     def corners(self) -> np.ndarray:
-        o, U, V = np.asarray(self.origin, float), np.asarray(self.U, float), np.asarray(self.V, float)
-        return np.array([o, o + self.width * U, o + self.width * U + self.height * V, o + self.height * V])
+        o, U, V = (
+            np.asarray(self.origin, float),
+            np.asarray(self.U, float),
+            np.asarray(self.V, float),
+        )
+        return np.array(
+            [o, o + self.width * U, o + self.width * U + self.height * V, o + self.height * V]
+        )
 
 
 def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
@@ -543,7 +627,9 @@ def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
     dx, dy, dz = (c.reshape(h, w)[box] for c in dirs)
     n = rect.normal
     U, V = np.asarray(rect.U, float), np.asarray(rect.V, float)
-    rel0 = cam.C - np.asarray(rect.origin, np.float64)  # camera centre relative to the rectangle's origin
+    rel0 = cam.C - np.asarray(
+        rect.origin, np.float64
+    )  # camera centre relative to the rectangle's origin
     U32, V32 = U.astype(np.float32), V.astype(np.float32)
     dn = dx * np.float32(n[0]) + dy * np.float32(n[1]) + dz * np.float32(n[2])
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -555,7 +641,13 @@ def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
     if not len(rows):
         return
     pix = (rows + y0) * w + (cols + x0)
-    dx, dy, dz, dn, t = dx[rows, cols], dy[rows, cols], dz[rows, cols], dn[rows, cols], t[rows, cols]
+    dx, dy, dz, dn, t = (
+        dx[rows, cols],
+        dy[rows, cols],
+        dz[rows, cols],
+        dn[rows, cols],
+        t[rows, cols],
+    )
     depth = frame.depth.reshape(-1)
     u = np.float32(rel0 @ U) + t * (dx * U32[0] + dy * U32[1] + dz * U32[2])
     v = np.float32(rel0 @ V) + t * (dx * V32[0] + dy * V32[1] + dz * V32[2])
@@ -570,10 +662,20 @@ def render_rect(frame: Frame, cam: Camera, rect: Rect) -> None:
     d = np.stack([dx[sel], dy[sel], dz[sel]], axis=1).astype(np.float64)
     point = cam.C + t[sel, None].astype(np.float64) * d
     normal = np.where((dn[sel] > 0)[:, None], -n, n)
-    hits = Hits(pixel=pix[sel], point=point, normal=normal, view=-d, depth=zc[sel],
-                item=np.zeros(len(sel), np.int32), texcoord=np.stack([u[sel], v[sel]], axis=1).astype(np.float64))
-    out = rect.shader(hits, np.broadcast_to(np.asarray(rect.colour, float), (len(sel), 3)),
-                      np.full(len(sel), rect.object_id))
+    hits = Hits(
+        pixel=pix[sel],
+        point=point,
+        normal=normal,
+        view=-d,
+        depth=zc[sel],
+        item=np.zeros(len(sel), np.int32),
+        texcoord=np.stack([u[sel], v[sel]], axis=1).astype(np.float64),
+    )
+    out = rect.shader(
+        hits,
+        np.broadcast_to(np.asarray(rect.colour, float), (len(sel), 3)),
+        np.full(len(sel), rect.object_id),
+    )
     depth[hits.pixel] = hits.depth
     frame.colour.reshape(-1, 3)[hits.pixel] = out
     frame.object_id.reshape(-1)[hits.pixel] = rect.object_id

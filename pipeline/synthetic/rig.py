@@ -34,7 +34,14 @@ class RawRig:
     T: np.ndarray
 
     def __post_init__(self) -> None:
-        for name, shape in (("K1", (3, 3)), ("K2", (3, 3)), ("R", (3, 3)), ("D1", (8,)), ("D2", (8,)), ("T", (3,))):
+        for name, shape in (
+            ("K1", (3, 3)),
+            ("K2", (3, 3)),
+            ("R", (3, 3)),
+            ("D1", (8,)),
+            ("D2", (8,)),
+            ("T", (3,)),
+        ):
             value = np.array(getattr(self, name), np.float64).reshape(shape)
             value.flags.writeable = False
             object.__setattr__(self, name, value)
@@ -44,7 +51,9 @@ class RawRig:
             raise ParameterError(f"rig baseline T = {self.T.tolist()!r}: the cameras must be apart")
 
     @classmethod
-    def default(cls, image_size: tuple[int, int] = (1920, 1080), baseline_mm: float = 30.0) -> RawRig:
+    def default(
+        cls, image_size: tuple[int, int] = (1920, 1080), baseline_mm: float = 30.0
+    ) -> RawRig:
         """A small rig like the method's: 30 mm baseline, barrel distortion, cameras off by about a
         degree."""
         if not baseline_mm > 0:
@@ -64,7 +73,9 @@ class RawRig:
         sx = image_size[0] / self.image_size[0]
         sy = image_size[1] / self.image_size[1]
         scale = np.diag([sx, sy, 1.0])
-        return RawRig(image_size, scale @ self.K1, self.D1, scale @ self.K2, self.D2, self.R, self.T)
+        return RawRig(
+            image_size, scale @ self.K1, self.D1, scale @ self.K2, self.D2, self.R, self.T
+        )
 
     @property
     def baseline(self) -> float:
@@ -82,7 +93,9 @@ class RawRig:
     @classmethod
     def from_dict(cls, doc: dict) -> RawRig:
         """The rig of :meth:`to_dict` (as recorded in ``sync_truth.json`` and ``boards.json``)."""
-        return cls(tuple(doc["image_size"]), doc["K1"], doc["D1"], doc["K2"], doc["D2"], doc["R"], doc["T"])
+        return cls(
+            tuple(doc["image_size"]), doc["K1"], doc["D1"], doc["K2"], doc["D2"], doc["R"], doc["T"]
+        )
 
     def calibration(self) -> StereoCalibration:
         """The :class:`~pipeline.calibration.StereoCalibration` a perfect calibration of this rig
@@ -92,18 +105,52 @@ class RawRig:
         (zero disparity at infinity, ``alpha = -1``) as :func:`pipeline.calibration.calibrate` does.
         """
         D1, D2, T = self.D1.reshape(1, -1), self.D2.reshape(1, -1), self.T.reshape(3, 1)
-        R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(self.K1, D1, self.K2, D2, self.image_size, self.R, T,
-                                                          flags=cv2.CALIB_ZERO_DISPARITY, alpha=-1)
+        R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(
+            self.K1,
+            D1,
+            self.K2,
+            D2,
+            self.image_size,
+            self.R,
+            T,
+            flags=cv2.CALIB_ZERO_DISPARITY,
+            alpha=-1,
+        )
         E, F = essential_fundamental(self.K1, self.K2, self.R, T)
-        return StereoCalibration(image_size=self.image_size, K1=self.K1, D1=D1, K2=self.K2, D2=D2, R=self.R, T=T,
-                                 R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, roi1=as_roi(roi1), roi2=as_roi(roi2),
-                                 common_roi=intersect_rois(roi1, roi2), unit="mm", E=E, F=F)
+        return StereoCalibration(
+            image_size=self.image_size,
+            K1=self.K1,
+            D1=D1,
+            K2=self.K2,
+            D2=D2,
+            R=self.R,
+            T=T,
+            R1=R1,
+            R2=R2,
+            P1=P1,
+            P2=P2,
+            Q=Q,
+            roi1=as_roi(roi1),
+            roi2=as_roi(roi2),
+            common_roi=intersect_rois(roi1, roi2),
+            unit="mm",
+            E=E,
+            F=F,
+        )
 
     def to_dict(self) -> dict:
-        return {"image_size": list(self.image_size), "K1": self.K1.tolist(), "D1": self.D1.tolist(),
-                "K2": self.K2.tolist(), "D2": self.D2.tolist(), "R": self.R.tolist(), "T": self.T.tolist(),
-                "unit": "mm", "distortion_model": "rational (k1 k2 p1 p2 k3 k4 k5 k6)",
-                "convention": "X_right = R X_left + T"}
+        return {
+            "image_size": list(self.image_size),
+            "K1": self.K1.tolist(),
+            "D1": self.D1.tolist(),
+            "K2": self.K2.tolist(),
+            "D2": self.D2.tolist(),
+            "R": self.R.tolist(),
+            "T": self.T.tolist(),
+            "unit": "mm",
+            "distortion_model": "rational (k1 k2 p1 p2 k3 k4 k5 k6)",
+            "convention": "X_right = R X_left + T",
+        }
 
 
 class DistortedView:
@@ -123,8 +170,12 @@ class DistortedView:
         self.size = (w, h)
         ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
         raw = np.stack([xs.ravel(), ys.ravel()], axis=1).reshape(-1, 1, 2)
-        norm = cv2.undistortPoints(raw, self.K, self.D, None, None, None, _UNDISTORT_CRITERIA).reshape(h, w, 2)
-        self.normalised = norm.astype(np.float64)  # (h, w, 2) ideal x/z, y/z of each raw pixel centre
+        norm = cv2.undistortPoints(
+            raw, self.K, self.D, None, None, None, _UNDISTORT_CRITERIA
+        ).reshape(h, w, 2)
+        self.normalised = norm.astype(
+            np.float64
+        )  # (h, w, 2) ideal x/z, y/z of each raw pixel centre
         fx, fy = self.K[0, 0] * scale, self.K[1, 1] * scale
         lo = norm.reshape(-1, 2).min(axis=0)
         hi = norm.reshape(-1, 2).max(axis=0)
@@ -143,4 +194,6 @@ class DistortedView:
     def distort(self, image: np.ndarray, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
         """Resample an image of :meth:`ideal_camera` into this raw camera (lens distortion
         applied)."""
-        return cv2.remap(image, self.map_x, self.map_y, interpolation, borderMode=cv2.BORDER_REPLICATE)
+        return cv2.remap(
+            image, self.map_x, self.map_y, interpolation, borderMode=cv2.BORDER_REPLICATE
+        )

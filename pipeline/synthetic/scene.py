@@ -96,13 +96,16 @@ class Scene:
         if open_sky.any():
             frame.colour[open_sky] = self.sky_image(cam)[open_sky]
         # aerial perspective: far surfaces fade towards the horizon's haze
-        far = np.flatnonzero(np.isfinite(frame.depth.reshape(-1)) & (frame.depth.reshape(-1) > 20_000))
+        far = np.flatnonzero(
+            np.isfinite(frame.depth.reshape(-1)) & (frame.depth.reshape(-1) > 20_000)
+        )
         if len(far):
-            fade = (1.0 - np.exp(-frame.depth.reshape(-1)[far] / 900_000.0)).astype(np.float32)[:, None]
+            fade = (1.0 - np.exp(-frame.depth.reshape(-1)[far] / 900_000.0)).astype(np.float32)[
+                :, None
+            ]
             flat = frame.colour.reshape(-1, 3)
             flat[far] = flat[far] * (1 - fade) + self.haze.astype(np.float32) * fade
         return frame
-
 
     def sky_image(self, cam: Camera) -> np.ndarray:
         """The sky over the whole image, computed on a 4x coarser grid (it is smooth) and resized.
@@ -116,7 +119,9 @@ class Scene:
             w, h = cam.size
             sw, sh = max(w // 4, 2), max(h // 4, 2)
             ys, xs = np.mgrid[0:sh, 0:sw]
-            d, _ = cam.rays((xs.reshape(-1) + 0.5) * (w / sw) - 0.5, (ys.reshape(-1) + 0.5) * (h / sh) - 0.5)
+            d, _ = cam.rays(
+                (xs.reshape(-1) + 0.5) * (w / sw) - 0.5, (ys.reshape(-1) + 0.5) * (h / sh) - 0.5
+            )
             small = sky(d, self.light, self.clouds, self.cloud_cover, self.haze).reshape(sh, sw, 3)
             image = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
             if len(self._sky) >= 4:
@@ -137,8 +142,15 @@ class ShadowMap:
 
     SELF_BIAS_MM = 400.0
 
-    def __init__(self, sun: np.ndarray, region: np.ndarray, caps: Capsules, rects: list[Rect],
-                 wires: list[Wire], size: int = 2048):
+    def __init__(
+        self,
+        sun: np.ndarray,
+        region: np.ndarray,
+        caps: Capsules,
+        rects: list[Rect],
+        wires: list[Wire],
+        size: int = 2048,
+    ):
         self.sun = sun / np.linalg.norm(sun)
         e1 = np.cross(self.sun, [0.0, 0.0, 1.0])
         if np.linalg.norm(e1) < 1e-6:
@@ -163,7 +175,9 @@ class ShadowMap:
             p = self._tex(wire.points)
             d = -wire.points @ self.sun
             for k in range(len(p) - 1):
-                items.append((max(d[k], d[k + 1]) + wire.radius, wire.object_id, 0, (p[k], p[k + 1], 1)))
+                items.append(
+                    (max(d[k], d[k + 1]) + wire.radius, wire.object_id, 0, (p[k], p[k + 1], 1))
+                )
         for rect in rects:
             c = rect.corners()
             items.append((float((-c @ self.sun).max()), rect.object_id, 1, self._tex(c)))
@@ -210,18 +224,31 @@ class ShadowMap:
         total = np.zeros(n, np.float32)
         for dx, dy in ((0, 0), (0.9, 0.4), (-0.4, 0.9), (-0.9, -0.4), (0.4, -0.9)):
             mx, my = x + np.float32(dx), y + np.float32(dy)
-            occ = cv2.remap(self.map, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
-                            borderValue=float("inf")).reshape(-1)[:n]
+            occ = cv2.remap(
+                self.map,
+                mx,
+                my,
+                cv2.INTER_NEAREST,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=float("inf"),
+            ).reshape(-1)[:n]
             limit = np.full(n, bias, np.float32)
             if same_id is not None:
-                ids = cv2.remap(self.ids_f, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
-                                borderValue=-1.0).reshape(-1)[:n]
+                ids = cv2.remap(
+                    self.ids_f,
+                    mx,
+                    my,
+                    cv2.INTER_NEAREST,
+                    borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=-1.0,
+                ).reshape(-1)[:n]
                 limit[ids == same_id] = np.float32(self.SELF_BIAS_MM)
             total += occ >= d - limit
         return total / np.float32(5.0)
 
 
 # -- geometry helpers ---------------------------------------------------------------------------
+
 
 def _unit(v) -> np.ndarray:
     v = np.asarray(v, np.float64)
@@ -246,8 +273,11 @@ def _world_to_camera(pitch: float, roll: float) -> np.ndarray:
 
 def _catenary_points(spec: LineSpec, s: np.ndarray) -> np.ndarray:
     up = np.array([0.0, 0.0, 1.0])
-    return (spec.vertex[None, :] + s[:, None] * spec.direction[None, :]
-            + (spec.a * (np.cosh(s / spec.a) - 1.0))[:, None] * up[None, :])
+    return (
+        spec.vertex[None, :]
+        + s[:, None] * spec.direction[None, :]
+        + (spec.a * (np.cosh(s / spec.a) - 1.0))[:, None] * up[None, :]
+    )
 
 
 @dataclass(frozen=True)
@@ -295,8 +325,12 @@ class _Builder:
         if kind == "any":
             kind = str(rng.choice(VIEW_KINDS, p=[0.3, 0.3, 0.2, 0.2]))
         deg = math.radians
-        pitch = {"below": rng.uniform(45, 85), "oblique": rng.uniform(15, 45),
-                 "horizontal": rng.uniform(-8, 15), "sloped": rng.uniform(10, 60)}[kind]
+        pitch = {
+            "below": rng.uniform(45, 85),
+            "oblique": rng.uniform(15, 45),
+            "horizontal": rng.uniform(-8, 15),
+            "sloped": rng.uniform(10, 60),
+        }[kind]
         roll = rng.choice([-1, 1]) * rng.uniform(15, 35) if kind == "sloped" else rng.uniform(-8, 8)
         self.kind = kind
         self.pitch, self.roll = deg(pitch), deg(roll)
@@ -309,7 +343,10 @@ class _Builder:
         return self.Rw.T @ dc
 
     def random_pixel(self, margin: float = 0.1) -> tuple[float, float]:
-        return (self.rng.uniform(margin, 1 - margin) * self.w, self.rng.uniform(margin, 1 - margin) * self.h)
+        return (
+            self.rng.uniform(margin, 1 - margin) * self.w,
+            self.rng.uniform(margin, 1 - margin) * self.h,
+        )
 
     def new_id(self, kind: str, **info) -> int:
         oid = self.next_id
@@ -324,7 +361,13 @@ class _Builder:
         s = np.linspace(s0, s1, max(int((s1 - s0) / 5.0), 2) + 1)
         p = _catenary_points(spec, s)
         uv, z = self.cam_w.project(p)
-        on = (z > 50) & (uv[:, 0] > -self.w) & (uv[:, 0] < 2 * self.w) & (uv[:, 1] > -self.h) & (uv[:, 1] < 2 * self.h)
+        on = (
+            (z > 50)
+            & (uv[:, 0] > -self.w)
+            & (uv[:, 0] < 2 * self.w)
+            & (uv[:, 1] > -self.h)
+            & (uv[:, 1] < 2 * self.h)
+        )
         step_px = np.zeros(len(p))
         both = on[1:] & on[:-1]
         step_px[1:][both] = np.linalg.norm(np.diff(uv, axis=0)[both], axis=1)
@@ -336,7 +379,9 @@ class _Builder:
     def line_view_stats(self, points: np.ndarray) -> tuple[float, float]:
         """Nearest depth and projected length of the part of a polyline inside the left image."""
         uv, z = self.cam_w.project(points)
-        inside = (z > 50) & (uv[:, 0] >= 0) & (uv[:, 0] < self.w) & (uv[:, 1] >= 0) & (uv[:, 1] < self.h)
+        inside = (
+            (z > 50) & (uv[:, 0] >= 0) & (uv[:, 0] < self.w) & (uv[:, 1] >= 0) & (uv[:, 1] < self.h)
+        )
         if inside.sum() < 2:
             return math.inf, 0.0
         both = inside[1:] & inside[:-1]
@@ -409,7 +454,9 @@ class _Builder:
         return out
 
     # distractors -----------------------------------------------------------------------------
-    def _branch(self, start, direction, length, radius, level, max_level, oid, leaves, leaf_size, parts):
+    def _branch(
+        self, start, direction, length, radius, level, max_level, oid, leaves, leaf_size, parts
+    ):
         rng = self.rng
         nseg = 3 + max_level - level
         path = [np.asarray(start, float)]
@@ -431,8 +478,18 @@ class _Builder:
             axis = _unit(np.cross(d, rng.normal(0, 1, 3)))
             ang = rng.uniform(0.45, 0.95)
             nd = d * math.cos(ang) + np.cross(axis, d) * math.sin(ang)
-            self._branch(pts[k], nd, length * rng.uniform(0.55, 0.8), radii[k] * rng.uniform(0.55, 0.72),
-                         level + 1, max_level, oid, leaves, leaf_size, parts)
+            self._branch(
+                pts[k],
+                nd,
+                length * rng.uniform(0.55, 0.8),
+                radii[k] * rng.uniform(0.55, 0.72),
+                level + 1,
+                max_level,
+                oid,
+                leaves,
+                leaf_size,
+                parts,
+            )
 
     def _leaf_clumps(self, tip, direction, length, leaves, leaf_size, oid, parts) -> None:
         """Clumps of small leaves around a twig's tip; leaves deep inside a clump are darker (less
@@ -452,8 +509,17 @@ class _Builder:
             hsv = np.stack([hue * 179, sat * 255, val * 255], axis=1).clip(0, 255).astype(np.uint8)
             rgb = cv2.cvtColor(hsv.reshape(-1, 1, 3), cv2.COLOR_HSV2RGB).reshape(-1, 3)
             centres = centre + offs
-            parts.append(Capsules(centres, centres.copy(), rng.uniform(0.6, 1.3, n) * leaf_size, np.zeros(n),
-                                  srgb_to_linear(rgb), np.full(n, oid, np.int32), np.full(n, LEAF, np.int32)))
+            parts.append(
+                Capsules(
+                    centres,
+                    centres.copy(),
+                    rng.uniform(0.6, 1.3, n) * leaf_size,
+                    np.zeros(n),
+                    srgb_to_linear(rgb),
+                    np.full(n, oid, np.int32),
+                    np.full(n, LEAF, np.int32),
+                )
+            )
 
     def tree(self, crown: np.ndarray, ground_z: float) -> None:
         rng = self.rng
@@ -475,22 +541,47 @@ class _Builder:
         parts: list[Capsules] = []
         # the trunk, then limbs from its upper part that fan out through the crown
         top = root + np.array([0, 0, trunk_len])
-        pts = np.linspace(root, top, 6) + np.concatenate([[[0, 0, 0]], rng.normal(0, 120, (5, 3)) * [1, 1, 0]])
-        parts.append(tube(pts, np.linspace(radius * 1.2, radius * 0.7, 6), srgb_to_linear([90, 78, 66]), oid, BARK))
+        pts = np.linspace(root, top, 6) + np.concatenate(
+            [[[0, 0, 0]], rng.normal(0, 120, (5, 3)) * [1, 1, 0]]
+        )
+        parts.append(
+            tube(
+                pts,
+                np.linspace(radius * 1.2, radius * 0.7, 6),
+                srgb_to_linear([90, 78, 66]),
+                oid,
+                BARK,
+            )
+        )
         max_level = 3 if foliage != "bare" else 4
         for _ in range(int(rng.integers(3, 6))):
             start = pts[int(rng.integers(3, 6))]
             d = _unit(rng.normal(0, 1, 3) * [1, 1, 0] + np.array([0, 0, rng.uniform(0.6, 1.6)]))
-            self._branch(start, d, crown_r * rng.uniform(0.7, 1.0), radius * rng.uniform(0.45, 0.6), 1, max_level,
-                         oid, leaves, leaf_size, parts)
+            self._branch(
+                start,
+                d,
+                crown_r * rng.uniform(0.7, 1.0),
+                radius * rng.uniform(0.45, 0.6),
+                1,
+                max_level,
+                oid,
+                leaves,
+                leaf_size,
+                parts,
+            )
         self.caps.extend(parts)
 
     def building(self, centre: np.ndarray, ground_z: float) -> None:
         rng = self.rng
         horiz = _unit(np.array([centre[0], centre[1], 0.0]))
         yaw = rng.uniform(-0.7, 0.7)
-        normal = -np.array([horiz[0] * math.cos(yaw) - horiz[1] * math.sin(yaw),
-                            horiz[0] * math.sin(yaw) + horiz[1] * math.cos(yaw), 0.0])
+        normal = -np.array(
+            [
+                horiz[0] * math.cos(yaw) - horiz[1] * math.sin(yaw),
+                horiz[0] * math.sin(yaw) + horiz[1] * math.cos(yaw),
+                0.0,
+            ]
+        )
         U = np.array([-normal[1], normal[0], 0.0])
         V = np.array([0.0, 0.0, 1.0])
         width = rng.uniform(8000, 30000)
@@ -499,10 +590,26 @@ class _Builder:
         height = roof - ground_z
         origin = np.array([centre[0], centre[1], ground_z]) - U * width * rng.uniform(0.2, 0.8)
         material = str(rng.choice(["brick", "plaster"]))
-        wall_rgb = tuple(float(v) for v in rng.choice(
-            [[205, 195, 175], [190, 180, 170], [215, 205, 185], [170, 160, 150], [200, 170, 140]]))
-        oid = self.new_id("building", material=material, width=width, height=height,
-                          origin=origin.tolist(), normal=normal.tolist())
+        wall_rgb = tuple(
+            float(v)
+            for v in rng.choice(
+                [
+                    [205, 195, 175],
+                    [190, 180, 170],
+                    [215, 205, 185],
+                    [170, 160, 150],
+                    [200, 170, 140],
+                ]
+            )
+        )
+        oid = self.new_id(
+            "building",
+            material=material,
+            width=width,
+            height=height,
+            origin=origin.tolist(),
+            normal=normal.tolist(),
+        )
         floor = rng.uniform(2800, 3300)
         win_w, win_h = rng.uniform(900, 1500), rng.uniform(1200, 1700)
         pitch_x = win_w + rng.uniform(900, 2200)
@@ -521,29 +628,68 @@ class _Builder:
             fv = np.mod(v - 900.0, floor)
             in_win = (fu < win_w) & (fv < win_h) & (v > 900.0) & (v < height - 600)
             frame_w = 70.0
-            glass = in_win & (fu > frame_w) & (fu < win_w - frame_w) & (fv > frame_w) & (fv < win_h - frame_w) \
+            glass = (
+                in_win
+                & (fu > frame_w)
+                & (fu < win_w - frame_w)
+                & (fv > frame_w)
+                & (fv < win_h - frame_w)
                 & (np.abs(fu - win_w / 2) > frame_w / 2)
-            sill = (fu > -60) & (fu < win_w + 60) & (fv > win_h) & (fv < win_h + 60) & (v < height - 600)
+            )
+            sill = (
+                (fu > -60)
+                & (fu < win_w + 60)
+                & (fv > win_h)
+                & (fv < win_h + 60)
+                & (v < height - 600)
+            )
             alb = np.where((in_win & ~glass)[:, None] | sill[:, None], frame_rgb[None, :], alb)
             out = shade(hits, alb, self.light, self.sun_lit(hits.point, object_id))
             if glass.any():
-                refl = sky(hits.view[glass] * np.array([-1, -1, -1]) + 2 * hits.normal[glass] *
-                           np.einsum("ij,ij->i", hits.view[glass], hits.normal[glass])[:, None],
-                           self.light, self.clouds, self.cloud_cover, self.haze)
-                inside = srgb_to_linear([40, 42, 45]) * (0.6 + 0.4 * sample(noise, u[glass] / 200, v[glass] / 200)[:, None])
+                refl = sky(
+                    hits.view[glass] * np.array([-1, -1, -1])
+                    + 2
+                    * hits.normal[glass]
+                    * np.einsum("ij,ij->i", hits.view[glass], hits.normal[glass])[:, None],
+                    self.light,
+                    self.clouds,
+                    self.cloud_cover,
+                    self.haze,
+                )
+                inside = srgb_to_linear([40, 42, 45]) * (
+                    0.6 + 0.4 * sample(noise, u[glass] / 200, v[glass] / 200)[:, None]
+                )
                 out[glass] = (0.35 * refl + inside).astype(np.float32)
             return out
 
         self.rects.append(Rect(origin, U, V, width, height, oid, facade))
         # gutter along the roof edge and a downpipe: long thin straight edges
-        gutter = np.array([origin + V * height + normal * 120, origin + U * width + V * height + normal * 120])
+        gutter = np.array(
+            [origin + V * height + normal * 120, origin + U * width + V * height + normal * 120]
+        )
         gid = self.new_id("gutter")
-        self.caps.append(tube(np.linspace(gutter[0], gutter[1], max(int(width / 1500), 2)), 55.0,
-                              srgb_to_linear([120, 120, 118]), gid, METAL))
+        self.caps.append(
+            tube(
+                np.linspace(gutter[0], gutter[1], max(int(width / 1500), 2)),
+                55.0,
+                srgb_to_linear([120, 120, 118]),
+                gid,
+                METAL,
+            )
+        )
         pipe_x = rng.uniform(0.05, 0.95) * width
-        pipe = np.array([origin + U * pipe_x + normal * 90, origin + U * pipe_x + V * height + normal * 90])
-        self.caps.append(tube(np.linspace(pipe[0], pipe[1], max(int(height / 1500), 2)), 45.0,
-                              srgb_to_linear([125, 125, 122]), gid, METAL))
+        pipe = np.array(
+            [origin + U * pipe_x + normal * 90, origin + U * pipe_x + V * height + normal * 90]
+        )
+        self.caps.append(
+            tube(
+                np.linspace(pipe[0], pipe[1], max(int(height / 1500), 2)),
+                45.0,
+                srgb_to_linear([125, 125, 122]),
+                gid,
+                METAL,
+            )
+        )
         if rng.random() < 0.5:
             # a side wall: the building's vertical corner edge against the sky
             side_u = -normal
@@ -555,7 +701,9 @@ class _Builder:
                 alb = plaster(hits.texcoord[:, 0], hits.texcoord[:, 1], noise2, wall_rgb, 0.35)
                 return shade(hits, alb * 0.95, self.light, self.sun_lit(hits.point, object_id))
 
-            self.rects.append(Rect(side_origin, side_u, V, rng.uniform(6000, 15000), height, sid, side))
+            self.rects.append(
+                Rect(side_origin, side_u, V, rng.uniform(6000, 15000), height, sid, side)
+            )
 
     def fence(self, centre: np.ndarray) -> None:
         rng = self.rng
@@ -573,22 +721,31 @@ class _Builder:
         mat = WOOD if kind == "pickets" else PAINT
         for p in posts:
             base = start + along * p
-            self.caps.append(tube(np.array([base, base + up * (height + 100)]), 45.0, wood_rgb, oid, mat))
+            self.caps.append(
+                tube(np.array([base, base + up * (height + 100)]), 45.0, wood_rgb, oid, mat)
+            )
         for rail_h in (0.2, 0.85) if kind == "pickets" else (0.1, 0.5, 0.95):
-            pts = np.linspace(start + up * height * rail_h, start + along * length + up * height * rail_h,
-                              max(int(length / 1000), 2))
+            pts = np.linspace(
+                start + up * height * rail_h,
+                start + along * length + up * height * rail_h,
+                max(int(length / 1000), 2),
+            )
             self.caps.append(tube(pts, 22.0 if kind == "bars" else 30.0, wood_rgb, oid, mat))
         if kind == "bars":
             xs = np.arange(60, length, rng.uniform(100, 160))
             for x in xs:
                 base = start + along * x
-                self.caps.append(tube(np.array([base + up * 60, base + up * height]), 9.0, wood_rgb, oid, PAINT))
+                self.caps.append(
+                    tube(np.array([base + up * 60, base + up * height]), 9.0, wood_rgb, oid, PAINT)
+                )
         else:
             normal = np.cross(up, along)
             gap = rng.uniform(120, 180)
             pw = gap * rng.uniform(0.55, 0.8)
             noise = self.noise
-            pick_rgb = srgb_to_linear(rng.choice([[200, 195, 185], [130, 100, 70], [160, 140, 110]]))
+            pick_rgb = srgb_to_linear(
+                rng.choice([[200, 195, 185], [130, 100, 70], [160, 140, 110]])
+            )
 
             def picket(hits: Hits, colour, object_id):
                 grain = sample(noise, hits.texcoord[:, 0] / 2.0, hits.texcoord[:, 1] / 40.0)
@@ -601,27 +758,50 @@ class _Builder:
                 tip = height - 0.5 * pw * np.abs(2 * f / pw - 1)
                 return (f < pw) & (v <= tip)
 
-            self.rects.append(Rect(start + along * 40 + normal * 40, along, up, length - 80, height, oid, picket,
-                                   mask=pickets))
+            self.rects.append(
+                Rect(
+                    start + along * 40 + normal * 40,
+                    along,
+                    up,
+                    length - 80,
+                    height,
+                    oid,
+                    picket,
+                    mask=pickets,
+                )
+            )
 
-    def pole(self, base: np.ndarray, top_z: float, kind: str, arm_dir: np.ndarray | None = None) -> None:
+    def pole(
+        self, base: np.ndarray, top_z: float, kind: str, arm_dir: np.ndarray | None = None
+    ) -> None:
         up = np.array([0, 0, 1.0])
         top = np.array([base[0], base[1], top_z])
         if kind == "wood":
             oid = self.new_id("pole", material="wood", base=base.tolist(), height=top_z - base[2])
-            self.caps.append(tube(np.linspace(base, top, 8), np.linspace(150, 110, 8),
-                                  srgb_to_linear([105, 85, 65]), oid, WOOD))
+            self.caps.append(
+                tube(
+                    np.linspace(base, top, 8),
+                    np.linspace(150, 110, 8),
+                    srgb_to_linear([105, 85, 65]),
+                    oid,
+                    WOOD,
+                )
+            )
             if arm_dir is not None:
                 arm = np.array([top - up * 400 - arm_dir * 1100, top - up * 400 + arm_dir * 1100])
                 self.caps.append(tube(arm, 55.0, srgb_to_linear([100, 82, 64]), oid, WOOD))
         else:
             oid = self.new_id("pole", material="steel", base=base.tolist(), height=top_z - base[2])
             grey = srgb_to_linear([150, 152, 150])
-            self.caps.append(tube(np.linspace(base, top, 8), np.linspace(95, 55, 8), grey, oid, PAINT))
+            self.caps.append(
+                tube(np.linspace(base, top, 8), np.linspace(95, 55, 8), grey, oid, PAINT)
+            )
             d = arm_dir if arm_dir is not None else np.array([1.0, 0, 0])
             arm = np.array([top, top + d * 1200 + up * 200, top + d * 1800 + up * 150])
             self.caps.append(tube(arm, 35.0, grey, oid, PAINT))
-            self.caps.append(spheres(arm[-1:] - up * 80, 140.0, srgb_to_linear([200, 200, 195]), oid, INSULATOR))
+            self.caps.append(
+                spheres(arm[-1:] - up * 80, 140.0, srgb_to_linear([200, 200, 195]), oid, INSULATOR)
+            )
 
     def skyline(self) -> None:
         """A ring of distant tree lines and rooftops (150-400 m) so the ground does not end at the
@@ -636,8 +816,12 @@ class _Builder:
         top = rng.uniform(8_000, 25_000)
         seed = int(rng.integers(1 << 30))
         tree_rgb = srgb_to_linear([55, 75, 45]) * rng.uniform(0.8, 1.2)
-        town_rgbs = srgb_to_linear(np.array([[150, 140, 125], [110, 105, 100], [165, 150, 130], [95, 90, 92],
-                                              [130, 110, 95]], float))
+        town_rgbs = srgb_to_linear(
+            np.array(
+                [[150, 140, 125], [110, 105, 100], [165, 150, 130], [95, 90, 92], [130, 110, 95]],
+                float,
+            )
+        )
 
         def height(u):
             hills = top * (0.6 + 0.25 * sample(noise, u / 9000.0, np.full_like(u, 7.0)))
@@ -660,7 +844,11 @@ class _Builder:
             is_town = (v <= roofs) if kind != "trees" else np.zeros(len(u), bool)
             f = 1.0 + 0.25 * sample(noise, u / 700.0, v / 700.0)
             town = town_rgbs[(hash_unit(block, seed + 2) * len(town_rgbs)).astype(int)]
-            windows = (np.mod(u, 3000.0) < 1400.0) & (np.mod(v, 3000.0) > 1200.0) & (hash_unit(block, seed + 3) < 0.7)
+            windows = (
+                (np.mod(u, 3000.0) < 1400.0)
+                & (np.mod(v, 3000.0) > 1200.0)
+                & (hash_unit(block, seed + 3) < 0.7)
+            )
             town = town * np.where(windows, 0.45, 1.0)[:, None]
             alb = np.where(is_town[:, None], town, tree_rgb[None, :] * f[:, None])
             return shade(hits, alb, self.light, None)
@@ -671,9 +859,11 @@ class _Builder:
             along = np.array([-math.sin(a0), math.cos(a0), 0.0])
             origin = mid - along * side / 2 + np.array([0, 0, self.ground_z - 2000])
             rect = Rect(origin, along, np.array([0, 0, 1.0]), side, 2.5 * top, oid, shader)
-            rect.mask = (lambda u, v, off=k * side: mask(u + off, v))
+            rect.mask = lambda u, v, off=k * side: mask(u + off, v)
 
-            def shifted(hits: Hits, c: np.ndarray, o: np.ndarray, off: float = k * side) -> np.ndarray:
+            def shifted(
+                hits: Hits, c: np.ndarray, o: np.ndarray, off: float = k * side
+            ) -> np.ndarray:
                 return shader(_shift(hits, off), c, o)
 
             rect.shader = shifted
@@ -698,9 +888,15 @@ class _Builder:
         return hits.depth / self.K[0, 0] / np.maximum(cos, 0.15)
 
     def sun_lit(self, points: np.ndarray, object_id=None) -> np.ndarray:
-        lit = self.shadow.lit(points, object_id) if self.shadow is not None else np.ones(len(points), np.float32)
+        lit = (
+            self.shadow.lit(points, object_id)
+            if self.shadow is not None
+            else np.ones(len(points), np.float32)
+        )
         # illumination changes: slow cloud shadows drifting over the scene
-        cs = sample(self.noise, points @ self.cloud_axes[0] / 4000.0, points @ self.cloud_axes[1] / 4000.0)
+        cs = sample(
+            self.noise, points @ self.cloud_axes[0] / 4000.0, points @ self.cloud_axes[1] / 4000.0
+        )
         return lit * np.clip(1.0 - self.cloud_shadow * np.clip(cs, 0, None), 0.25, 1.0)
 
 
@@ -716,19 +912,26 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
     # light: sun, sky, bounce; overcast days have a weak sun and a bright sky
     cover = float(rng.uniform(*config.cloud_cover))
     sun_el, sun_az = math.radians(rng.uniform(18, 70)), rng.uniform(0, 2 * math.pi)
-    sun = np.array([math.cos(sun_el) * math.cos(sun_az), math.cos(sun_el) * math.sin(sun_az), math.sin(sun_el)])
+    sun = np.array(
+        [math.cos(sun_el) * math.cos(sun_az), math.cos(sun_el) * math.sin(sun_az), math.sin(sun_el)]
+    )
     strength = 2.6 * (1.0 - 0.65 * max(cover - 0.45, 0) / 0.55)
     warm = rng.uniform(0.0, 0.12)
     sun_rgb = strength * np.array([1.0, 0.96 - warm * 0.5, 0.9 - warm])
     sky_rgb = np.array([0.3, 0.38, 0.5]) * (1.0 + 0.8 * cover)
     ground_rgb = np.array([0.2, 0.18, 0.15])
     b.haze = np.array([0.72, 0.78, 0.86]) * rng.uniform(0.9, 1.05)
-    b.light = Light(sun=sun, up=np.array([0, 0, 1.0]), sun_rgb=sun_rgb, sky_rgb=sky_rgb, ground_rgb=ground_rgb)
+    b.light = Light(
+        sun=sun, up=np.array([0, 0, 1.0]), sun_rgb=sun_rgb, sky_rgb=sky_rgb, ground_rgb=ground_rgb
+    )
     b.clouds = fractal_noise(rng, 512, 3.0)
     b.cloud_cover = cover
     b.cloud_shadow = float(rng.uniform(0.0, 0.6) * cover)
     ca = rng.uniform(0, math.pi)
-    b.cloud_axes = (np.array([math.cos(ca), math.sin(ca), 0.0]), np.array([-math.sin(ca), math.cos(ca), 0.0]))
+    b.cloud_axes = (
+        np.array([math.cos(ca), math.sin(ca), 0.0]),
+        np.array([-math.sin(ca), math.cos(ca), 0.0]),
+    )
     b.shadow = None
     # ground
     gid = b.new_id("ground", z=b.ground_z)
@@ -740,8 +943,17 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
         return shade(hits, alb, b.light, b.sun_lit(hits.point, object_id))
 
     span = 1_500_000.0
-    b.rects.append(Rect(np.array([-span, -span, b.ground_z]), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]),
-                        2 * span, 2 * span, gid, ground_shader))
+    b.rects.append(
+        Rect(
+            np.array([-span, -span, b.ground_z]),
+            np.array([1.0, 0, 0]),
+            np.array([0, 1.0, 0]),
+            2 * span,
+            2 * span,
+            gid,
+            ground_shader,
+        )
+    )
     b.skyline()
     # poles at the ends of each line bundle's span
     if lines:
@@ -752,11 +964,23 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
             for end in (0, 1):
                 ends = np.array([_catenary_points(s, np.array([s.span[end]]))[0] for s in group])
                 c = ends.mean(axis=0)
-                base = np.array([c[0], c[1], b.ground_z]) + np.cross([0, 0, 1.0], group[0].direction) * 250
-                b.pole(base, ends[:, 2].max() + 700, "wood", np.cross([0, 0, 1.0], group[0].direction))
+                base = (
+                    np.array([c[0], c[1], b.ground_z])
+                    + np.cross([0, 0, 1.0], group[0].direction) * 250
+                )
+                b.pole(
+                    base, ends[:, 2].max() + 700, "wood", np.cross([0, 0, 1.0], group[0].direction)
+                )
                 for p in ends:
-                    b.caps.append(tube(np.array([p, p - np.array([0, 0, 180])]), 40.0,
-                                       srgb_to_linear([200, 205, 200]), b.objects[-1]["id"], INSULATOR))
+                    b.caps.append(
+                        tube(
+                            np.array([p, p - np.array([0, 0, 180])]),
+                            40.0,
+                            srgb_to_linear([200, 205, 200]),
+                            b.objects[-1]["id"],
+                            INSULATOR,
+                        )
+                    )
     ref_depth = [b.line_view_stats(s.points)[0] for s in lines] or [4000.0]
     # trees in front of, between and behind the lines
     for _ in range(int(rng.integers(config.trees[0], config.trees[1] + 1))):
@@ -779,20 +1003,44 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
     if rng.random() < config.pole_probability * 0.6:
         p = b.ground_hit()
         if p is not None:
-            b.pole(p, b.ground_z + rng.uniform(5000, 9000), "steel",
-                   _unit(np.array([rng.normal(), rng.normal(), 0.0])))
+            b.pole(
+                p,
+                b.ground_z + rng.uniform(5000, 9000),
+                "steel",
+                _unit(np.array([rng.normal(), rng.normal(), 0.0])),
+            )
     caps = Capsules.concat(b.caps)
     # to the left camera's frame
     R = b.Rw
     to_cam = lambda p: np.asarray(p, np.float64) @ R.T  # noqa: E731 - the camera is at the world origin
-    caps_c = Capsules(to_cam(caps.a), to_cam(caps.b), caps.r, caps.s0, caps.colour, caps.object_id, caps.material)
-    rects_c = [Rect(to_cam(r.origin), to_cam(r.U), to_cam(r.V), r.width, r.height, r.object_id, r.shader, r.colour,
-                    r.mask) for r in b.rects]
+    caps_c = Capsules(
+        to_cam(caps.a), to_cam(caps.b), caps.r, caps.s0, caps.colour, caps.object_id, caps.material
+    )
+    rects_c = [
+        Rect(
+            to_cam(r.origin),
+            to_cam(r.U),
+            to_cam(r.V),
+            r.width,
+            r.height,
+            r.object_id,
+            r.shader,
+            r.colour,
+            r.mask,
+        )
+        for r in b.rects
+    ]
     wires = []
     for s in lines:
         s.points = to_cam(s.points)
         wires.append(Wire(s.points, s.diameter / 2.0, s.instance, s.instance))
-    light_c = Light(sun=R @ sun, up=R @ np.array([0, 0, 1.0]), sun_rgb=sun_rgb, sky_rgb=sky_rgb, ground_rgb=ground_rgb)
+    light_c = Light(
+        sun=R @ sun,
+        up=R @ np.array([0, 0, 1.0]),
+        sun_rgb=sun_rgb,
+        sky_rgb=sky_rgb,
+        ground_rgb=ground_rgb,
+    )
     b.light = light_c
     b.cloud_axes = (R @ b.cloud_axes[0], R @ b.cloud_axes[1])
     baseline = config.baseline_mm
@@ -802,24 +1050,54 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
         corners = np.array([[0, 0], [b.w, 0], [0, b.h], [b.w, b.h]], float)
         rays = np.stack([np.linalg.inv(b.K) @ [x, y, 1.0] for x, y in corners])
         region = np.concatenate([rays * 300.0, rays * 30000.0])
-        b.shadow = ShadowMap(light_c.sun, region, caps_c, [r for r in rects_c if r.object_id != gid],
-                             wires, size=2048 if max(config.image_size) > 1000 else 1024)
+        b.shadow = ShadowMap(
+            light_c.sun,
+            region,
+            caps_c,
+            [r for r in rects_c if r.object_id != gid],
+            wires,
+            size=2048 if max(config.image_size) > 1000 else 1024,
+        )
     shaders = _capsule_shaders(b)
     wire_shaders = [_wire_shader(b, rng) for _ in wires]
     description = {
         "view": b.kind,
-        "camera": {"pitch_deg": math.degrees(b.pitch), "roll_deg": math.degrees(b.roll),
-                   "height_mm": -b.ground_z},
+        "camera": {
+            "pitch_deg": math.degrees(b.pitch),
+            "roll_deg": math.degrees(b.roll),
+            "height_mm": -b.ground_z,
+        },
         "gravity": (R @ np.array([0, 0, -1.0])).tolist(),
         "sun": light_c.sun.tolist(),
         "cloud_cover": cover,
-        "lines": [{"id": s.instance, "diameter_mm": s.diameter, "catenary_a_mm": s.a,
-                   "vertex_mm": (R @ s.vertex).tolist(), "direction": (R @ s.direction).tolist(),
-                   "span_mm": list(s.span)} for s in lines],
+        "lines": [
+            {
+                "id": s.instance,
+                "diameter_mm": s.diameter,
+                "catenary_a_mm": s.a,
+                "vertex_mm": (R @ s.vertex).tolist(),
+                "direction": (R @ s.direction).tolist(),
+                "span_mm": list(s.span),
+            }
+            for s in lines
+        ],
         "objects": b.objects,
     }
-    scene = Scene(left, right, light_c, caps_c, rects_c, wires, shaders, wire_shaders, b.clouds, cover,
-                  b.haze, b.shadow, description)
+    scene = Scene(
+        left,
+        right,
+        light_c,
+        caps_c,
+        rects_c,
+        wires,
+        shaders,
+        wire_shaders,
+        b.clouds,
+        cover,
+        b.haze,
+        b.shadow,
+        description,
+    )
     return scene
 
 
@@ -828,40 +1106,78 @@ def _capsule_shaders(b: _Builder) -> dict:
 
     def bark_shader(hits, colour, object_id):
         f = 1.0 + 0.35 * sample(noise, hits.texcoord[:, 1] / 4.0 + 13.0, hits.texcoord[:, 0] / 30.0)
-        return shade(hits, colour * np.clip(f, 0.25, 1.7)[:, None], b.light, b.sun_lit(hits.point, object_id))
+        return shade(
+            hits, colour * np.clip(f, 0.25, 1.7)[:, None], b.light, b.sun_lit(hits.point, object_id)
+        )
 
     def leaf_shader(hits, colour, object_id):
-        f = 1.0 + 0.25 * sample(fine, hits.point[:, 0] / 6.0, hits.point[:, 1] / 6.0 + hits.point[:, 2] / 9.0)
-        return shade(hits, colour * np.clip(f, 0.4, 1.5)[:, None], b.light, b.sun_lit(hits.point, object_id),
-                     specular=0.08, shininess=12)
+        f = 1.0 + 0.25 * sample(
+            fine, hits.point[:, 0] / 6.0, hits.point[:, 1] / 6.0 + hits.point[:, 2] / 9.0
+        )
+        return shade(
+            hits,
+            colour * np.clip(f, 0.4, 1.5)[:, None],
+            b.light,
+            b.sun_lit(hits.point, object_id),
+            specular=0.08,
+            shininess=12,
+        )
 
     def wood_shader(hits, colour, object_id):
         f = 1.0 + 0.22 * sample(noise, hits.texcoord[:, 1] / 2.0, hits.texcoord[:, 0] / 40.0)
-        return shade(hits, colour * np.clip(f, 0.3, 1.6)[:, None], b.light, b.sun_lit(hits.point, object_id))
+        return shade(
+            hits, colour * np.clip(f, 0.3, 1.6)[:, None], b.light, b.sun_lit(hits.point, object_id)
+        )
 
     def metal_shader(hits, colour, object_id):
         f = 1.0 + 0.08 * sample(fine, hits.texcoord[:, 0] / 20.0, hits.texcoord[:, 1] / 5.0)
-        return shade(hits, colour * f[:, None], b.light, b.sun_lit(hits.point, object_id), specular=0.5, shininess=40)
+        return shade(
+            hits,
+            colour * f[:, None],
+            b.light,
+            b.sun_lit(hits.point, object_id),
+            specular=0.5,
+            shininess=40,
+        )
 
     def paint_shader(hits, colour, object_id):
-        return shade(hits, colour, b.light, b.sun_lit(hits.point, object_id), specular=0.2, shininess=25)
+        return shade(
+            hits, colour, b.light, b.sun_lit(hits.point, object_id), specular=0.2, shininess=25
+        )
 
     def insulator_shader(hits, colour, object_id):
-        return shade(hits, colour, b.light, b.sun_lit(hits.point, object_id), specular=0.8, shininess=60)
+        return shade(
+            hits, colour, b.light, b.sun_lit(hits.point, object_id), specular=0.8, shininess=60
+        )
 
-    return {BARK: bark_shader, LEAF: leaf_shader, WOOD: wood_shader, METAL: metal_shader,
-            PAINT: paint_shader, INSULATOR: insulator_shader}
+    return {
+        BARK: bark_shader,
+        LEAF: leaf_shader,
+        WOOD: wood_shader,
+        METAL: metal_shader,
+        PAINT: paint_shader,
+        INSULATOR: insulator_shader,
+    }
 
 
 def _wire_shader(b: _Builder, rng: np.random.Generator) -> WireShader:
     """Bare aluminium (bright, glinting) or insulated black conductor."""
     kind = str(rng.choice(["aluminium", "black", "weathered"], p=[0.45, 0.35, 0.2]))
-    albedo, spec, shine = {"aluminium": (0.42, 0.7, 35.0), "black": (0.035, 0.3, 18.0),
-                           "weathered": (0.16, 0.25, 12.0)}[kind]
+    albedo, spec, shine = {
+        "aluminium": (0.42, 0.7, 35.0),
+        "black": (0.035, 0.3, 18.0),
+        "weathered": (0.16, 0.25, 12.0),
+    }[kind]
     tint = np.array([1.0, 1.0, 1.0]) if kind != "weathered" else np.array([0.95, 0.97, 1.0])
 
     def wire_shader(hits, colour, object_id):
-        return shade(hits, np.broadcast_to(albedo * tint, (len(hits.pixel), 3)), b.light,
-                     b.sun_lit(hits.point, object_id), specular=spec, shininess=shine)
+        return shade(
+            hits,
+            np.broadcast_to(albedo * tint, (len(hits.pixel), 3)),
+            b.light,
+            b.sun_lit(hits.point, object_id),
+            specular=spec,
+            shininess=shine,
+        )
 
     return WireShader(kind, wire_shader)

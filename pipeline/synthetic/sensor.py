@@ -33,9 +33,14 @@ class CameraResponse:
     jpeg_quality: int = 92
 
     def to_dict(self) -> dict:
-        return {"exposure": self.exposure, "white_balance": list(self.white_balance),
-                "vignetting": self.vignetting, "blur_sigma": self.blur_sigma,
-                "noise_sigma": self.noise_sigma, "jpeg_quality": self.jpeg_quality}
+        return {
+            "exposure": self.exposure,
+            "white_balance": list(self.white_balance),
+            "vignetting": self.vignetting,
+            "blur_sigma": self.blur_sigma,
+            "noise_sigma": self.noise_sigma,
+            "jpeg_quality": self.jpeg_quality,
+        }
 
 
 @functools.lru_cache(maxsize=8)
@@ -61,7 +66,9 @@ _TONE_LUT = (tone_curve(np.linspace(0.0, _LUT_TOP, _LUT_SIZE)) * 255.0).astype(n
 _NOISE_LUT = np.sqrt(0.35 + 0.65 * _TONE_LUT / 128.0).astype(np.float32)
 
 
-def photograph(radiance: np.ndarray, response: CameraResponse, rng: np.random.Generator) -> np.ndarray:
+def photograph(
+    radiance: np.ndarray, response: CameraResponse, rng: np.random.Generator
+) -> np.ndarray:
     """Expose, blur, add noise, tone-map, quantise and compress one view (RGB uint8)."""
     h, w = radiance.shape[:2]
     gains = np.asarray(response.white_balance, np.float32) * np.float32(response.exposure)
@@ -78,8 +85,11 @@ def photograph(radiance: np.ndarray, response: CameraResponse, rng: np.random.Ge
         out += np.float32(response.noise_sigma) * noise
     out = np.clip(np.rint(out), 0, 255).astype(np.uint8)
     if response.jpeg_quality:
-        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(out, cv2.COLOR_RGB2BGR),
-                               [cv2.IMWRITE_JPEG_QUALITY, int(response.jpeg_quality)])
+        ok, buf = cv2.imencode(
+            ".jpg",
+            cv2.cvtColor(out, cv2.COLOR_RGB2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, int(response.jpeg_quality)],
+        )
         decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         assert decoded is not None  # the JPEG just encoded
         out = cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB)

@@ -23,7 +23,9 @@ def fractal_noise(rng: np.random.Generator, size: int = 256, beta: float = 2.0) 
     fx = np.fft.fftfreq(size)[None, :]
     f = np.sqrt(fx * fx + fy * fy)
     f[0, 0] = 1.0
-    spectrum = (rng.standard_normal((size, size)) + 1j * rng.standard_normal((size, size))) / f ** (beta / 2)
+    spectrum = (rng.standard_normal((size, size)) + 1j * rng.standard_normal((size, size))) / f ** (
+        beta / 2
+    )
     spectrum[0, 0] = 0
     out = np.real(np.fft.ifft2(spectrum))
     out = (out - out.mean()) / max(out.std(), 1e-12)
@@ -38,8 +40,12 @@ def sample(texture: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     width = 4096
     rows = -(-n // width)
     pad = rows * width - n
-    mx = np.concatenate([np.asarray(x, np.float32) % texture.shape[1], np.zeros(pad, np.float32)]).reshape(rows, width)
-    my = np.concatenate([np.asarray(y, np.float32) % texture.shape[0], np.zeros(pad, np.float32)]).reshape(rows, width)
+    mx = np.concatenate(
+        [np.asarray(x, np.float32) % texture.shape[1], np.zeros(pad, np.float32)]
+    ).reshape(rows, width)
+    my = np.concatenate(
+        [np.asarray(y, np.float32) % texture.shape[0], np.zeros(pad, np.float32)]
+    ).reshape(rows, width)
     out = cv2.remap(texture, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
     return out.reshape((rows * width,) + texture.shape[2:])[:n]
 
@@ -48,7 +54,9 @@ def hash_unit(*ints: np.ndarray | int, seed: int = 0) -> np.ndarray:
     """Deterministic pseudo-random value in [0, 1) per integer tuple (for bricks, planks, tiles)."""
     h = np.full(np.shape(ints[0]), (seed * 0x9E3779B1 + 0x85EBCA6B) & 0xFFFFFFFF, np.uint64)
     for v in ints:
-        h = (h ^ (np.asarray(v).astype(np.int64).astype(np.uint64) & np.uint64(0xFFFFFFFF))) * np.uint64(0x27D4EB2F)
+        h = (
+            h ^ (np.asarray(v).astype(np.int64).astype(np.uint64) & np.uint64(0xFFFFFFFF))
+        ) * np.uint64(0x27D4EB2F)
         h = (h ^ (h >> np.uint64(15))) & np.uint64(0xFFFFFFFF)
     return (h % np.uint64(1 << 24)).astype(np.float64) / float(1 << 24)
 
@@ -64,15 +72,24 @@ class Light:
     ground_rgb: np.ndarray
 
 
-def shade(hits: Hits, albedo: np.ndarray, light: Light, shadow: np.ndarray | None = None,
-          specular: float = 0.0, shininess: float = 20.0, occlusion: np.ndarray | None = None) -> np.ndarray:
+def shade(
+    hits: Hits,
+    albedo: np.ndarray,
+    light: Light,
+    shadow: np.ndarray | None = None,
+    specular: float = 0.0,
+    shininess: float = 20.0,
+    occlusion: np.ndarray | None = None,
+) -> np.ndarray:
     """Lambert + Blinn-Phong under the sun (``shadow`` 1 = lit), sky and ground light; linear
     RGB."""
     n = hits.normal
     ndl = np.clip(n @ light.sun, 0.0, None)
     lit = ndl if shadow is None else ndl * shadow
     up = n @ light.up
-    ambient = (0.5 + 0.5 * up)[:, None] * light.sky_rgb + (0.5 - 0.5 * up)[:, None] * light.ground_rgb
+    ambient = (0.5 + 0.5 * up)[:, None] * light.sky_rgb + (0.5 - 0.5 * up)[
+        :, None
+    ] * light.ground_rgb
     if occlusion is not None:
         ambient = ambient * occlusion[:, None]
     out = albedo * (lit[:, None] * light.sun_rgb + ambient)
@@ -93,6 +110,7 @@ def srgb_to_linear(rgb) -> np.ndarray:
 
 # -- surface patterns (inputs in mm on the surface) -------------------------------------------
 
+
 def pulse_cover(x: np.ndarray, period: float, width: float, footprint: np.ndarray) -> np.ndarray:
     """Fraction of the interval ``x +- footprint / 2`` covered by pulses ``[k period, k period +
     width)``.
@@ -100,6 +118,7 @@ def pulse_cover(x: np.ndarray, period: float, width: float, footprint: np.ndarra
     The box-filtered pattern: joints narrower than a pixel fade to their
     average instead of aliasing into moire.
     """
+
     def integral(t):
         return np.floor(t / period) * width + np.minimum(np.mod(t, period), width)
 
@@ -107,9 +126,18 @@ def pulse_cover(x: np.ndarray, period: float, width: float, footprint: np.ndarra
     return (integral(x + fw / 2) - integral(x - fw / 2)) / fw
 
 
-def brick(u: np.ndarray, v: np.ndarray, noise: np.ndarray, seed: int, footprint: np.ndarray,
-          brick_w: float = 215.0, brick_h: float = 65.0, mortar: float = 10.0, base=(150, 70, 50),
-          mortar_rgb=(175, 170, 160)) -> np.ndarray:
+def brick(
+    u: np.ndarray,
+    v: np.ndarray,
+    noise: np.ndarray,
+    seed: int,
+    footprint: np.ndarray,
+    brick_w: float = 215.0,
+    brick_h: float = 65.0,
+    mortar: float = 10.0,
+    base=(150, 70, 50),
+    mortar_rgb=(175, 170, 160),
+) -> np.ndarray:
     """Running-bond brickwork with mortar joints; every brick its own shade; filtered by the pixel
     ``footprint`` (mm)."""
     pu, pv = brick_w + mortar, brick_h + mortar
@@ -129,7 +157,9 @@ def brick(u: np.ndarray, v: np.ndarray, noise: np.ndarray, seed: int, footprint:
     return m * joint[:, None] + brick_rgb * (1.0 - joint[:, None])
 
 
-def plaster(u: np.ndarray, v: np.ndarray, noise: np.ndarray, rgb, stains: float = 0.25) -> np.ndarray:
+def plaster(
+    u: np.ndarray, v: np.ndarray, noise: np.ndarray, rgb, stains: float = 0.25
+) -> np.ndarray:
     """Rendered wall: fine grain, large blotches and vertical streaks of dirt."""
     fine = sample(noise, u / 3.0, v / 3.0)
     blotch = sample(noise, u / 90.0 + 37.0, v / 90.0 + 11.0)
@@ -198,7 +228,10 @@ def sky(directions: np.ndarray, light: Light, clouds: np.ndarray, cover: float, 
         # thick cores are grey underneath, edges and the side facing the sun are bright
         core = np.clip((density - threshold - 0.5) / 1.2, 0.0, 1.0)
         shade_ = 1.0 - (0.18 + 0.25 * cover) * core
-        cloud_rgb = np.array([0.95, 0.95, 0.96])[None, :] * shade_[:, None] + 0.25 * glow[:, None] * light.sun_rgb[None, :]
+        cloud_rgb = (
+            np.array([0.95, 0.95, 0.96])[None, :] * shade_[:, None]
+            + 0.25 * glow[:, None] * light.sun_rgb[None, :]
+        )
         overcast = np.clip((cover - 0.65) / 0.35, 0.0, 1.0)
         c = np.maximum(c, overcast * 0.85)
         base = base * (1 - c[:, None]) + cloud_rgb * c[:, None]

@@ -46,7 +46,9 @@ def board_corners(left_paths, right_paths, board):
         cl, cr = (find_board(read_image(p, "grey"), board) for p in (lp, rp))
         if cl is None or cr is None:
             continue
-        if np.dot(cl[-1] - cl[0], cr[-1] - cr[0]) < 0:  # the detector may number the board from the other end
+        if (
+            np.dot(cl[-1] - cl[0], cr[-1] - cr[0]) < 0
+        ):  # the detector may number the board from the other end
             cr = cr[::-1].copy()
         pairs.append((cl, cr))
     return pairs
@@ -58,20 +60,35 @@ def epipolar_errors(calib, pairs) -> dict:
 
     rows, per_pair, distances = [], [], []
     for cl, cr in pairs:
-        yl = cv2.undistortPoints(cl.reshape(-1, 1, 2), calib.K1, calib.D1, R=calib.R1, P=calib.P1)[:, 0, 1]
-        yr = cv2.undistortPoints(cr.reshape(-1, 1, 2), calib.K2, calib.D2, R=calib.R2, P=calib.P2)[:, 0, 1]
+        yl = cv2.undistortPoints(cl.reshape(-1, 1, 2), calib.K1, calib.D1, R=calib.R1, P=calib.P1)[
+            :, 0, 1
+        ]
+        yr = cv2.undistortPoints(cr.reshape(-1, 1, 2), calib.K2, calib.D2, R=calib.R2, P=calib.P2)[
+            :, 0, 1
+        ]
         diff = np.abs(yl - yr)
         rows.append(diff)
         per_pair.append(diff.mean())
-        ul = cv2.undistortPoints(cl.reshape(-1, 1, 2), calib.K1, calib.D1, P=calib.K1).reshape(-1, 2)
-        ur = cv2.undistortPoints(cr.reshape(-1, 1, 2), calib.K2, calib.D2, P=calib.K2).reshape(-1, 2)
+        ul = cv2.undistortPoints(cl.reshape(-1, 1, 2), calib.K1, calib.D1, P=calib.K1).reshape(
+            -1, 2
+        )
+        ur = cv2.undistortPoints(cr.reshape(-1, 1, 2), calib.K2, calib.D2, P=calib.K2).reshape(
+            -1, 2
+        )
         lines_r = cv2.computeCorrespondEpilines(ul.reshape(-1, 1, 2), 1, calib.F).reshape(-1, 3)
         lines_l = cv2.computeCorrespondEpilines(ur.reshape(-1, 1, 2), 2, calib.F).reshape(-1, 3)
-        d_r = np.abs((lines_r[:, :2] * ur).sum(1) + lines_r[:, 2]) / np.hypot(lines_r[:, 0], lines_r[:, 1])
-        d_l = np.abs((lines_l[:, :2] * ul).sum(1) + lines_l[:, 2]) / np.hypot(lines_l[:, 0], lines_l[:, 1])
+        d_r = np.abs((lines_r[:, :2] * ur).sum(1) + lines_r[:, 2]) / np.hypot(
+            lines_r[:, 0], lines_r[:, 1]
+        )
+        d_l = np.abs((lines_l[:, :2] * ul).sum(1) + lines_l[:, 2]) / np.hypot(
+            lines_l[:, 0], lines_l[:, 1]
+        )
         distances.append((d_r + d_l) / 2)
-    return {"rectified": float(np.concatenate(rows).mean()), "worst pair": float(max(per_pair)),
-            "F": float(np.concatenate(distances).mean())}
+    return {
+        "rectified": float(np.concatenate(rows).mean()),
+        "worst pair": float(max(per_pair)),
+        "F": float(np.concatenate(distances).mean()),
+    }
 
 
 def reference_rms(calib, pairs, board) -> tuple[float, float, float, float]:
@@ -87,9 +104,15 @@ def reference_rms(calib, pairs, board) -> tuple[float, float, float, float]:
     obj = board.object_points()
     poses = []
     for cl, cr in pairs:
-        poses.append([cv2.solvePnP(obj, corners, K, D)[1:] for corners, K, D in
-                      ((cl, calib.K1, calib.D1), (cr, calib.K2, calib.D2))])
-    baselines = [np.linalg.norm(tr.reshape(3) - calib.R @ tl.reshape(3)) for ((_, tl), (_, tr)) in poses]
+        poses.append(
+            [
+                cv2.solvePnP(obj, corners, K, D)[1:]
+                for corners, K, D in ((cl, calib.K1, calib.D1), (cr, calib.K2, calib.D2))
+            ]
+        )
+    baselines = [
+        np.linalg.norm(tr.reshape(3) - calib.R @ tl.reshape(3)) for ((_, tl), (_, tr)) in poses
+    ]
     square = float(np.linalg.norm(calib.T) / np.median(baselines))
     sq = {"left": [], "right": [], "stereo": []}
     for (cl, cr), ((rl, tl), (rr, tr)) in zip(pairs, poses, strict=True):
@@ -108,7 +131,9 @@ def reference_rms(calib, pairs, board) -> tuple[float, float, float, float]:
 def run() -> list[dict]:
     root = shared("stereo-calibration")
     if root is None:
-        return skipped(SECTION, "stereo calibration data absent (../shared/data/stereo-calibration/)")
+        return skipped(
+            SECTION, "stereo calibration data absent (../shared/data/stereo-calibration/)"
+        )
     try:
         from pipeline.calibration import BoardSpec, calibrate
         from pipeline.calibration_io import load_calibration
@@ -126,24 +151,49 @@ def run() -> list[dict]:
         calib = calibrate(left, right, board, rational=rational)
         seconds = time.perf_counter() - start
         epi = epipolar_errors(calib, pairs)
-        rows.append({"section": SECTION, "calibration": "calibrate, " f"{'rational (eq. 23)' if rational else 'standard (eq. 22)'}",
-                     "pairs used": f"{len(calib.used_pairs)}/{len(left)}", "RMS left px": calib.rms_left,
-                     "RMS right px": calib.rms_right, "RMS stereo px": calib.rms_stereo,
-                     "epipolar rectified px": calib.epipolar_error, "worst pair px": max(calib.pair_epipolar_errors),
-                     "epipolar distance (F) px": epi["F"], "fx px": float(calib.K1[0, 0]),
-                     "baseline": f"{calib.baseline:.4g} squares", "s (1 run)": seconds})
+        rows.append(
+            {
+                "section": SECTION,
+                "calibration": "calibrate, "
+                f"{'rational (eq. 23)' if rational else 'standard (eq. 22)'}",
+                "pairs used": f"{len(calib.used_pairs)}/{len(left)}",
+                "RMS left px": calib.rms_left,
+                "RMS right px": calib.rms_right,
+                "RMS stereo px": calib.rms_stereo,
+                "epipolar rectified px": calib.epipolar_error,
+                "worst pair px": max(calib.pair_epipolar_errors),
+                "epipolar distance (F) px": epi["F"],
+                "fx px": float(calib.K1[0, 0]),
+                "baseline": f"{calib.baseline:.4g} squares",
+                "s (1 run)": seconds,
+            }
+        )
     intrinsics, extrinsics = root / "intrinsics.yml", root / "extrinsics.yml"
     if intrinsics.is_file() and extrinsics.is_file():
         author = load_calibration(intrinsics, extrinsics, image_size=IMAGE_SIZE)
         epi = epipolar_errors(author, pairs)
         rms_l, rms_r, rms_s, square = reference_rms(author, pairs, board)
-        rows.append({"section": SECTION, "calibration": "reference: the data set author's files",
-                     "pairs used": f"{len(pairs)}/{len(left)}", "RMS left px": rms_l, "RMS right px": rms_r,
-                     "RMS stereo px": rms_s, "epipolar rectified px": epi["rectified"],
-                     "worst pair px": epi["worst pair"], "epipolar distance (F) px": epi["F"],
-                     "fx px": float(author.K1[0, 0]),
-                     "baseline": f"{author.baseline:.4g} (square = {square:.4g} in its unit)"})
+        rows.append(
+            {
+                "section": SECTION,
+                "calibration": "reference: the data set author's files",
+                "pairs used": f"{len(pairs)}/{len(left)}",
+                "RMS left px": rms_l,
+                "RMS right px": rms_r,
+                "RMS stereo px": rms_s,
+                "epipolar rectified px": epi["rectified"],
+                "worst pair px": epi["worst pair"],
+                "epipolar distance (F) px": epi["F"],
+                "fx px": float(author.K1[0, 0]),
+                "baseline": f"{author.baseline:.4g} (square = {square:.4g} in its unit)",
+            }
+        )
     else:
-        rows.append({"section": SECTION, "calibration": "reference: the data set author's files",
-                     "skipped": "intrinsics.yml / extrinsics.yml absent"})
+        rows.append(
+            {
+                "section": SECTION,
+                "calibration": "reference: the data set author's files",
+                "skipped": "intrinsics.yml / extrinsics.yml absent",
+            }
+        )
     return rows

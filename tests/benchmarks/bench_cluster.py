@@ -51,8 +51,12 @@ def _project(folder: Path, count: int):
     from annotations.project import create_project
     from pipeline.synthetic import SceneConfig, generate_pair
 
-    config = SceneConfig(image_size=SIZE, focal_px=491.25, line_distance_mm=(800.0, 2500.0),
-                         line_diameter_mm=(9.0, 18.0))
+    config = SceneConfig(
+        image_size=SIZE,
+        focal_px=491.25,
+        line_distance_mm=(800.0, 2500.0),
+        line_diameter_mm=(9.0, 18.0),
+    )
     pairs = [generate_pair(100 + k, config) for k in range(count)]
     project = create_project(folder, "bench-cluster", pairs[0].calibration)
     for k, pair in enumerate(pairs):
@@ -67,8 +71,14 @@ def _batch(project, name: str, executor, pair_ids, workers: int = 1):
     from annotations.project import open_project
 
     usage = BatchUsage()
-    record = run_project_parallel(open_project(project.folder), name, pair_ids=pair_ids,
-                                  workers=workers, executor=executor, usage=usage)
+    record = run_project_parallel(
+        open_project(project.folder),
+        name,
+        pair_ids=pair_ids,
+        workers=workers,
+        executor=executor,
+        usage=usage,
+    )
     done = [p for p in record.pairs if p.status == "done"]
     if len(done) != len(pair_ids):
         raise RuntimeError(f"run {name}: not every pair was detected")
@@ -92,17 +102,25 @@ def _round_trip_s(executor) -> float:
 
 
 def _measure(project, key: str, label: str, executor, workers: int, pair_ids) -> dict:
-    warm = pair_ids[:max(1, workers)]
+    warm = pair_ids[: max(1, workers)]
     _batch(project, f"{key}-warm", executor, warm, workers)
     runs = [_batch(project, f"{key}-{r}", executor, pair_ids, workers) for r in range(_repeats())]
     wall = statistics.median(w for w, _, _ in runs)
     cpu = statistics.median(c for _, c, _ in runs)
     pipeline = statistics.median(t for _, _, t in runs)
     per_pair = wall * workers / len(pair_ids)
-    row = {"section": SECTION, "executor": label, "workers": workers, "pairs": len(pair_ids),
-           "wall s": wall, "pairs / s": len(pair_ids) / wall, "CPU / wall": cpu / wall,
-           "worker s per pair": per_pair, "pipeline s per pair": pipeline,
-           "outside % of pipeline": 100.0 * (per_pair - pipeline) / pipeline}
+    row = {
+        "section": SECTION,
+        "executor": label,
+        "workers": workers,
+        "pairs": len(pair_ids),
+        "wall s": wall,
+        "pairs / s": len(pair_ids) / wall,
+        "CPU / wall": cpu / wall,
+        "worker s per pair": per_pair,
+        "pipeline s per pair": pipeline,
+        "outside % of pipeline": 100.0 * (per_pair - pipeline) / pipeline,
+    }
     if executor is not None:
         row["empty task ms"] = 1000.0 * _round_trip_s(executor)
     return row
@@ -112,8 +130,9 @@ def run() -> list[dict]:
     try:
         import distributed  # noqa: F401
     except ImportError:
-        return skipped(SECTION, "dask[distributed] is not installed "
-                                "(pip install 'catenary[cluster]')")
+        return skipped(
+            SECTION, "dask[distributed] is not installed (pip install 'catenary[cluster]')"
+        )
     from annotations.cluster import DaskExecutor
     from annotations.executor import LocalExecutor
 
@@ -127,11 +146,13 @@ def run() -> list[dict]:
         finally:
             local.close()
         with DaskExecutor(local=2) as dask:
-            rows.append(_measure(project, "dask2", "Dask LocalCluster, 2 workers", dask, 2,
-                                 pair_ids))
+            rows.append(
+                _measure(project, "dask2", "Dask LocalCluster, 2 workers", dask, 2, pair_ids)
+            )
     pool, cluster = rows[1], rows[2]
-    cluster["Dask overhead % (batch)"] = (cluster["outside % of pipeline"]
-                                          - pool["outside % of pipeline"])
+    cluster["Dask overhead % (batch)"] = (
+        cluster["outside % of pipeline"] - pool["outside % of pipeline"]
+    )
     extra_s = (cluster["empty task ms"] - pool["empty task ms"]) / 1000.0
     cluster["Dask overhead % (empty task)"] = 100.0 * extra_s / cluster["pipeline s per pair"]
     cluster["target %"] = OVERHEAD_TARGET_PCT

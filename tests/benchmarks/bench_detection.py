@@ -56,7 +56,7 @@ DEPTH_BINS_M = ((0.0, 2.0), (2.0, 5.0), (5.0, float("inf")))
 def seeds() -> tuple[int, ...]:
     """The seeds (env ``CATENARY_BENCH_DETECTION_PAIRS`` = how many of :data:`SEEDS`)."""
     n = int(os.environ.get("CATENARY_BENCH_DETECTION_PAIRS", len(SEEDS)))
-    return SEEDS[:max(1, n)]
+    return SEEDS[: max(1, n)]
 
 
 def _num(value: float):
@@ -67,10 +67,24 @@ def rate_rows(evaluation) -> list[dict]:
     rows = []
     for i, s in enumerate(evaluation.summaries):
         first = i == 0
-        rows.append({"section": SECTION, "stage": s.stage, "images": s.images, "P": s.P, "TP": s.TP, "FP": s.FP,
-                     "TN": s.TN, "N": s.N, "TPR": _num(s.TPR), "FPPI": _num(s.FPPI),
-                     "FPPEL": _num(s.FPPEL), "FPR": None if first else _num(s.FPR),
-                     "accuracy": None if first else _num(s.accuracy), f"pixel F ({PIXEL_METHOD})": _num(s.pixel_f)})
+        rows.append(
+            {
+                "section": SECTION,
+                "stage": s.stage,
+                "images": s.images,
+                "P": s.P,
+                "TP": s.TP,
+                "FP": s.FP,
+                "TN": s.TN,
+                "N": s.N,
+                "TPR": _num(s.TPR),
+                "FPPI": _num(s.FPPI),
+                "FPPEL": _num(s.FPPEL),
+                "FPR": None if first else _num(s.FPR),
+                "accuracy": None if first else _num(s.accuracy),
+                f"pixel F ({PIXEL_METHOD})": _num(s.pixel_f),
+            }
+        )
     return rows
 
 
@@ -119,18 +133,33 @@ def line_distance_records(lines, score, pair) -> list[dict]:
     correct = {m.id for m in score.matches if m.line_id is not None}
     by_id = {line.id: line for line in lines}
     out = []
-    for e in line_depth_errors([line for line in lines if line.id in correct], pair.instance_mask_left,
-                               pair.depth_left, pair.calibration.Q, MATCH_PX):
-        out.append({"truth": e.true_nearest_m, "estimate": e.nearest_m, "lo": e.interval_m[0],
-                    "hi": e.interval_m[1], "flagged": e.flagged,
-                    "horizontal": epipolar_share(by_id[e.line_id].centre, np.radians(5.0)) > 0.5})
+    for e in line_depth_errors(
+        [line for line in lines if line.id in correct],
+        pair.instance_mask_left,
+        pair.depth_left,
+        pair.calibration.Q,
+        MATCH_PX,
+    ):
+        out.append(
+            {
+                "truth": e.true_nearest_m,
+                "estimate": e.nearest_m,
+                "lo": e.interval_m[0],
+                "hi": e.interval_m[1],
+                "flagged": e.flagged,
+                "horizontal": epipolar_share(by_id[e.line_id].centre, np.radians(5.0)) > 0.5,
+            }
+        )
     return out
 
 
 def line_rows(records: list[dict], subpixel: str) -> list[dict]:
     rows = []
-    for name, sel in (("all", lambda r: True), ("trusted", lambda r: not r["flagged"]),
-                      ("flagged", lambda r: r["flagged"])):
+    for name, sel in (
+        ("all", lambda r: True),
+        ("trusted", lambda r: not r["flagged"]),
+        ("flagged", lambda r: r["flagged"]),
+    ):
         part = [r for r in records if sel(r)]
         row = {"section": LINE_SECTION, "sub-pixel": subpixel, "lines": name, "count": len(part)}
         if part:
@@ -138,15 +167,29 @@ def line_rows(records: list[dict], subpixel: str) -> list[dict]:
             est = np.array([r["estimate"] for r in part], float)
             lo, hi = np.array([r["lo"] for r in part]), np.array([r["hi"] for r in part])
             inside = (truth >= lo) & (truth <= hi)
-            row.update({"median |err|/d %": float(np.nanmedian(np.abs(est - truth) / truth) * 100),
-                        "coverage %": float(inside.mean() * 100),
-                        "median width/d %": float(np.median((hi - lo) / truth) * 100)})
+            row.update(
+                {
+                    "median |err|/d %": float(np.nanmedian(np.abs(est - truth) / truth) * 100),
+                    "coverage %": float(inside.mean() * 100),
+                    "median width/d %": float(np.median((hi - lo) / truth) * 100),
+                }
+            )
         rows.append(row)
     horizontal = [r for r in records if r["horizontal"]]
-    rows.append({"section": LINE_SECTION, "sub-pixel": subpixel, "lines": "within 5 deg of horizontal",
-                 "count": len(horizontal),
-                 "flagged or inside %": float(np.mean([r["flagged"] or r["lo"] <= r["truth"] <= r["hi"]
-                                                       for r in horizontal]) * 100) if horizontal else None})
+    rows.append(
+        {
+            "section": LINE_SECTION,
+            "sub-pixel": subpixel,
+            "lines": "within 5 deg of horizontal",
+            "count": len(horizontal),
+            "flagged or inside %": float(
+                np.mean([r["flagged"] or r["lo"] <= r["truth"] <= r["hi"] for r in horizontal])
+                * 100
+            )
+            if horizontal
+            else None,
+        }
+    )
     return rows
 
 
@@ -158,16 +201,31 @@ def depth_rows(collected: dict[str, list[dict]]) -> list[dict]:
         R = np.concatenate([p["R"] for p in parts])
         missing = int(sum(p["missing"][0] for p in parts))
         bins = [("all", np.ones(len(z), bool))] + [
-            (f"{lo:g}-{hi:g} m" if np.isfinite(hi) else f">= {lo:g} m", (z >= lo * 1000) & (z < hi * 1000))
-            for lo, hi in DEPTH_BINS_M]
+            (
+                f"{lo:g}-{hi:g} m" if np.isfinite(hi) else f">= {lo:g} m",
+                (z >= lo * 1000) & (z < hi * 1000),
+            )
+            for lo, hi in DEPTH_BINS_M
+        ]
         for name, sel in bins:
-            row = {"section": DEPTH_SECTION, "stage": stage, "true depth": name, "points": int(sel.sum())}
+            row = {
+                "section": DEPTH_SECTION,
+                "stage": stage,
+                "true depth": name,
+                "points": int(sel.sum()),
+            }
             if sel.any():
                 e, zz, rr = error[sel], z[sel], R[sel]
-                row.update({"median |err| mm": float(np.median(e)), "p90 |err| mm": float(np.percentile(e, 90)),
-                            "median |err|/Z %": float(np.median(e / zz) * 100),
-                            "median R mm": float(np.median(rr)),
-                            "median |err|/R": float(np.median(e / rr)), "p90 |err|/R": float(np.percentile(e / rr, 90))})
+                row.update(
+                    {
+                        "median |err| mm": float(np.median(e)),
+                        "p90 |err| mm": float(np.percentile(e, 90)),
+                        "median |err|/Z %": float(np.median(e / zz) * 100),
+                        "median R mm": float(np.median(rr)),
+                        "median |err|/R": float(np.median(e / rr)),
+                        "p90 |err|/R": float(np.percentile(e / rr, 90)),
+                    }
+                )
             if name == "all":
                 row["no depth"] = missing
             rows.append(row)
@@ -183,7 +241,9 @@ def run() -> list[dict]:
         from pipeline.run import run_pipeline
         from pipeline.synthetic import SceneConfig, generate_pair
     except ImportError as exc:
-        return skipped(SECTION, f"needs pipeline.run, pipeline.synthetic and annotations.runs: {exc}")
+        return skipped(
+            SECTION, f"needs pipeline.run, pipeline.synthetic and annotations.runs: {exc}"
+        )
     params = Parameters()
     subpixel = os.environ.get("CATENARY_BENCH_SUBPIXEL", params.subpixel)
     params = params.replace(subpixel=subpixel)
@@ -191,15 +251,24 @@ def run() -> list[dict]:
     started = time.perf_counter()
     for seed in seeds():
         pair = generate_pair(seed, SceneConfig())
-        result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True)
+        result = run_pipeline(
+            pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True
+        )
         items.append((pair_run_from_result(f"seed_{seed}", result), pair.instance_mask_left))
-        stage_lines = {"3D filtering": energy_lines(result.filtering_3d.kept, result.depth, result.preprocessing,
-                                                    params),
-                       "growing": result.lines}
+        stage_lines = {
+            "3D filtering": energy_lines(
+                result.filtering_3d.kept, result.depth, result.preprocessing, params
+            ),
+            "growing": result.lines,
+        }
         kept.append((pair, stage_lines))
     seconds = time.perf_counter() - started
-    evaluation = score(f"generated pairs, seeds {seeds()[0]}..{seeds()[-1]}", items, truth_source="synthetic",
-                       pixel_method=PIXEL_METHOD)
+    evaluation = score(
+        f"generated pairs, seeds {seeds()[0]}..{seeds()[-1]}",
+        items,
+        truth_source="synthetic",
+        pixel_method=PIXEL_METHOD,
+    )
     rows = rate_rows(evaluation)
     rows[0]["s per pair (render + run)"] = seconds / len(items)
     collected: dict[str, list[dict]] = {}
@@ -207,8 +276,12 @@ def run() -> list[dict]:
     for (pair, stage_lines), pe in zip(kept, evaluation.evaluations, strict=True):
         for stage, lines in stage_lines.items():
             stage_score = pe.scores[pe.stages.index(stage)]
-            collected.setdefault(stage, []).append(line_depth_errors(lines, stage_score, pair, params))
-        records += line_distance_records(stage_lines["growing"], pe.scores[pe.stages.index("growing")], pair)
+            collected.setdefault(stage, []).append(
+                line_depth_errors(lines, stage_score, pair, params)
+            )
+        records += line_distance_records(
+            stage_lines["growing"], pe.scores[pe.stages.index("growing")], pair
+        )
     depth = depth_rows(collected)
     for row in depth:
         row["sub-pixel"] = subpixel

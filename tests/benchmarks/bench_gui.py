@@ -29,8 +29,11 @@ TARGET_MS = 16.0
 
 def _stats(times: list[float]) -> dict:
     ms = sorted(t * 1000.0 for t in times)
-    return {"median ms": statistics.median(ms), "p95 ms": ms[min(len(ms) - 1, int(round(0.95 * (len(ms) - 1))))],
-            "samples": len(ms)}
+    return {
+        "median ms": statistics.median(ms),
+        "p95 ms": ms[min(len(ms) - 1, int(round(0.95 * (len(ms) - 1))))],
+        "samples": len(ms),
+    }
 
 
 def _meets(stats: dict) -> str:
@@ -51,7 +54,9 @@ def _prefilled(truth, lines: int = 4, strokes: int = 120):
         for j in range(strokes):
             x = j * w / strokes
             y = h * (k + 1) / (lines + 1) + 0.05 * x
-            truth = truth.with_stroke(line_id, Stroke("polyline", ((x, y), (x + w / strokes, y + 0.8)), 6.0))
+            truth = truth.with_stroke(
+                line_id, Stroke("polyline", ((x, y), (x + w / strokes, y + 0.8)), 6.0)
+            )
     return truth
 
 
@@ -89,12 +94,18 @@ def _handled(app, viewport, event, counter, times: list[float], need_paint: bool
 def _mouse(kind, pos, buttons):
     from PySide6 import QtCore, QtGui
 
-    button = QtCore.Qt.MouseButton.LeftButton if kind != QtCore.QEvent.Type.MouseMove else QtCore.Qt.MouseButton.NoButton
+    button = (
+        QtCore.Qt.MouseButton.LeftButton
+        if kind != QtCore.QEvent.Type.MouseMove
+        else QtCore.Qt.MouseButton.NoButton
+    )
     p = QtCore.QPointF(pos)
     return QtGui.QMouseEvent(kind, p, p, button, buttons, QtCore.Qt.KeyboardModifier.NoModifier)
 
 
-def _stroke_latency(size: tuple[int, int], strokes: int = 10, moves: int = 30) -> tuple[dict, dict, float]:
+def _stroke_latency(
+    size: tuple[int, int], strokes: int = 10, moves: int = 30
+) -> tuple[dict, dict, float]:
     import numpy as np
     from PySide6 import QtCore, QtWidgets
 
@@ -125,14 +136,33 @@ def _stroke_latency(size: tuple[int, int], strokes: int = 10, moves: int = 30) -
         none = QtCore.Qt.MouseButton.NoButton
         for s in range(strokes):
             y = h * (0.15 + 0.7 * s / max(strokes - 1, 1))
-            pts = [pane.view.pixel_to_widget(w * (0.1 + 0.8 * k / moves), y + 20 * (k % 3)) for k in range(moves + 1)]
-            QtWidgets.QApplication.sendEvent(viewport, _mouse(QtCore.QEvent.Type.MouseButtonPress, pts[0], left))
+            pts = [
+                pane.view.pixel_to_widget(w * (0.1 + 0.8 * k / moves), y + 20 * (k % 3))
+                for k in range(moves + 1)
+            ]
+            QtWidgets.QApplication.sendEvent(
+                viewport, _mouse(QtCore.QEvent.Type.MouseButtonPress, pts[0], left)
+            )
             app.processEvents()
             for p in pts[1:]:
-                _handled(app, viewport, _mouse(QtCore.QEvent.Type.MouseMove, p, left), counter, move_times)
-            _handled(app, viewport, _mouse(QtCore.QEvent.Type.MouseButtonRelease, pts[-1], none), counter,
-                     release_times, need_paint=False)
-            settle = time.perf_counter() + 0.1  # the autosave starts 30 ms after the stroke, beside the UI:
+                _handled(
+                    app,
+                    viewport,
+                    _mouse(QtCore.QEvent.Type.MouseMove, p, left),
+                    counter,
+                    move_times,
+                )
+            _handled(
+                app,
+                viewport,
+                _mouse(QtCore.QEvent.Type.MouseButtonRelease, pts[-1], none),
+                counter,
+                release_times,
+                need_paint=False,
+            )
+            settle = (
+                time.perf_counter() + 0.1
+            )  # the autosave starts 30 ms after the stroke, beside the UI:
             while time.perf_counter() < settle:  # let it finish before timing the next stroke
                 app.processEvents()
             document.saver.flush()
@@ -163,7 +193,7 @@ def _pan_latency(size: tuple[int, int], frames: int = 30) -> dict:
     image = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
     view.set_images(image, image, fit=True)
     overlay = np.zeros((h, w, 4), np.uint8)
-    overlay[h // 2 - 4:h // 2 + 4] = (255, 0, 0, 255)
+    overlay[h // 2 - 4 : h // 2 + 4] = (255, 0, 0, 255)
     view.panel("left").set_raster("bench", overlay, z=10)
     app.processEvents()
     vb = view.panel("left").viewbox
@@ -203,8 +233,12 @@ def _switch_latency(size: tuple[int, int], pairs: int = 6, rounds: int = 3) -> t
             rgb = rng.integers(120, 240, (h, w, 3), dtype=np.uint8)
             from annotations.truth import Truth
 
-            project = project.add_pair(f"pair_{k:03d}", rgb, rgb,
-                                       truth=_prefilled(Truth(f"pair_{k:03d}", (w, h)), lines=4, strokes=30))
+            project = project.add_pair(
+                f"pair_{k:03d}",
+                rgb,
+                rgb,
+                truth=_prefilled(Truth(f"pair_{k:03d}", (w, h)), lines=4, strokes=30),
+            )
         document = ProjectDocument()
         document.IMAGE_CACHE = pairs
         pane = AnnotatePane(document)
@@ -233,22 +267,56 @@ def run() -> list[dict]:
     pg.setConfigOptions(imageAxisOrder="row-major")
     rows = []
     move, release, full = _stroke_latency((1920, 1080))
-    for item, stats in (("brush drag: mouse move -> overlay painted", move),
-                        ("stroke end: release -> truth updated, overlay painted", release)):
-        rows.append({"section": SECTION, "item": item, "image": "1920x1080", **stats, "target ms": TARGET_MS,
-                     "meets": _meets(stats)})
-    rows.append({"section": SECTION, "item": "for comparison: full re-rasterise (Truth.instance_mask)",
-                 "image": "1920x1080", "median ms": full * 1000.0, "samples": 1})
+    for item, stats in (
+        ("brush drag: mouse move -> overlay painted", move),
+        ("stroke end: release -> truth updated, overlay painted", release),
+    ):
+        rows.append(
+            {
+                "section": SECTION,
+                "item": item,
+                "image": "1920x1080",
+                **stats,
+                "target ms": TARGET_MS,
+                "meets": _meets(stats),
+            }
+        )
+    rows.append(
+        {
+            "section": SECTION,
+            "item": "for comparison: full re-rasterise (Truth.instance_mask)",
+            "image": "1920x1080",
+            "median ms": full * 1000.0,
+            "samples": 1,
+        }
+    )
     new, cached = _switch_latency((1920, 1080))
-    for item, stats, target in (("next pair (PgDn) -> Annotate pane shown, first visit", new, 300.0),
-                                ("next pair (PgDn) -> Annotate pane shown, cached pair", cached, 200.0)):
-        rows.append({"section": SECTION, "item": item, "image": "1920x1080", **stats, "target ms": target,
-                     "meets": "yes" if stats["median ms"] <= target else "no"})
+    for item, stats, target in (
+        ("next pair (PgDn) -> Annotate pane shown, first visit", new, 300.0),
+        ("next pair (PgDn) -> Annotate pane shown, cached pair", cached, 200.0),
+    ):
+        rows.append(
+            {
+                "section": SECTION,
+                "item": item,
+                "image": "1920x1080",
+                **stats,
+                "target ms": target,
+                "meets": "yes" if stats["median ms"] <= target else "no",
+            }
+        )
     for size in ((1920, 1080), (3840, 2160)):
         stats = _pan_latency(size)
-        rows.append({"section": SECTION, "item": "pan one step -> painted (zoomed 2x, one overlay)",
-                     "image": f"{size[0]}x{size[1]}", **stats, "target ms": TARGET_MS,
-                     "meets": _meets(stats)})
+        rows.append(
+            {
+                "section": SECTION,
+                "item": "pan one step -> painted (zoomed 2x, one overlay)",
+                "image": f"{size[0]}x{size[1]}",
+                **stats,
+                "target ms": TARGET_MS,
+                "meets": _meets(stats),
+            }
+        )
     return rows
 
 

@@ -66,18 +66,53 @@ def run() -> list[dict]:
         evaluation = score("PLDM", items, pixel_method=method, truth_source="bsds")
         s = evaluation.summaries[0]
         p = s.pixel
-        row = {"section": SECTION, "detections": f"{s.stage} (pixel match: {method})", "images": s.images,
-               "P": s.P, "TP": s.TP, "FP": s.FP, "TPR": s.TPR, "FPPI": s.FPPI, "FPPEL": s.FPPEL,
-               "pixel P": p.precision, "pixel R": p.recall, "pixel F": p.f_measure}
+        row = {
+            "section": SECTION,
+            "detections": f"{s.stage} (pixel match: {method})",
+            "images": s.images,
+            "P": s.P,
+            "TP": s.TP,
+            "FP": s.FP,
+            "TPR": s.TPR,
+            "FPPI": s.FPPI,
+            "FPPEL": s.FPPEL,
+            "pixel P": p.precision,
+            "pixel R": p.recall,
+            "pixel F": p.f_measure,
+        }
         if method == "bipartite":
-            row.update({"median s/image": statistics.median(times), "mean s/image": statistics.mean(times)})
+            row.update(
+                {"median s/image": statistics.median(times), "mean s/image": statistics.mean(times)}
+            )
         rows.append(row)
-    for method in ("distance",):  # bipartite on edge maps: 219 s on 164.jpg alone (maximum_bipartite_matching)
+    for method in (
+        "distance",
+    ):  # bipartite on edge maps: 219 s on 164.jpg alone (maximum_bipartite_matching)
         scores = [pixel_score(e, t, method=method) for e, t in edges]
-        p = PixelScore(*(sum(getattr(x, k) for x in scores) for k in
-                         ("detected", "matched_detected", "truth", "matched_truth")), scores[0].max_dist_px, method)
-        rows.append({"section": SECTION, "detections": f"reference: edge map E_filtered (pixel match: {method})",
-                     "images": len(scores), "pixel P": p.precision, "pixel R": p.recall, "pixel F": p.f_measure})
+        p = PixelScore(
+            *(
+                sum(getattr(x, k) for x in scores)
+                for k in ("detected", "matched_detected", "truth", "matched_truth")
+            ),
+            scores[0].max_dist_px,
+            method,
+        )
+        rows.append(
+            {
+                "section": SECTION,
+                "detections": f"reference: edge map E_filtered (pixel match: {method})",
+                "images": len(scores),
+                "pixel P": p.precision,
+                "pixel R": p.recall,
+                "pixel F": p.f_measure,
+            }
+        )
     if skipped_names:
-        rows.append({"section": SECTION, "detections": "images without ground truth", "images": len(skipped_names)})
+        rows.append(
+            {
+                "section": SECTION,
+                "detections": "images without ground truth",
+                "images": len(skipped_names),
+            }
+        )
     return rows

@@ -94,9 +94,14 @@ def sgbm_matcher(mode: str = SGBM["mode"]):
     import cv2
 
     block = SGBM["blockSize"]
-    return cv2.StereoSGBM_create(minDisparity=0, numDisparities=SGBM["numDisparities"], blockSize=block,
-                                 P1=8 * 3 * block * block, P2=32 * 3 * block * block,
-                                 mode=getattr(cv2, "STEREO_SGBM_" + mode))
+    return cv2.StereoSGBM_create(
+        minDisparity=0,
+        numDisparities=SGBM["numDisparities"],
+        blockSize=block,
+        P1=8 * 3 * block * block,
+        P2=32 * 3 * block * block,
+        mode=getattr(cv2, "STEREO_SGBM_" + mode),
+    )
 
 
 def scaled_size(factor: float) -> tuple[int, int]:
@@ -124,12 +129,25 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
 
     params = Parameters()
     matcher, three_way = sgbm_matcher(), sgbm_matcher("MODE_SGBM_3WAY")
-    out = {seed: {"stages": [], "stage_cpu": [], "sgbm": [], "cpu": [], "sgbm_cpu": [], "sgbm3_cpu": [],
-                  "dmax": 0, "candidates": 0} for seed in pairs}
+    out = {
+        seed: {
+            "stages": [],
+            "stage_cpu": [],
+            "sgbm": [],
+            "cpu": [],
+            "sgbm_cpu": [],
+            "sgbm3_cpu": [],
+            "dmax": 0,
+            "candidates": 0,
+        }
+        for seed in pairs
+    }
     for r in range(warmup + rounds):
         for seed, pair in pairs.items():
             cpu = time.process_time()
-            result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True)
+            result = run_pipeline(
+                pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True
+            )
             cpu = time.process_time() - cpu
             start, sgbm_cpu = time.perf_counter(), time.process_time()
             matcher.compute(pair.left_rgb, pair.right_rgb)
@@ -142,8 +160,12 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
             if r >= warmup:
                 out[seed]["stages"].append(dict(result.timings))
                 out[seed]["stage_cpu"].append(dict(result.cpu_seconds))
-                for key, value in (("sgbm", sgbm), ("cpu", cpu), ("sgbm_cpu", sgbm_cpu),
-                                   ("sgbm3_cpu", sgbm3_cpu)):
+                for key, value in (
+                    ("sgbm", sgbm),
+                    ("cpu", cpu),
+                    ("sgbm_cpu", sgbm_cpu),
+                    ("sgbm3_cpu", sgbm3_cpu),
+                ):
                     out[seed][key].append(value)
     return out
 
@@ -155,37 +177,74 @@ def _median_stage(runs: list[dict], stage: str) -> float:
 def speed_rows(timed: dict, stages: tuple[str, ...]) -> list[dict]:
     """One row per stage (median seconds per pair), SGBM, their ratio, CPU times and their ratio."""
     seeds = list(timed)
-    med = {key: {s: statistics.median(timed[s][key]) for s in seeds}
-           for key in ("sgbm", "cpu", "sgbm_cpu", "sgbm3_cpu")}
+    med = {
+        key: {s: statistics.median(timed[s][key]) for s in seeds}
+        for key in ("sgbm", "cpu", "sgbm_cpu", "sgbm3_cpu")
+    }
     totals = {s: _median_stage(timed[s]["stages"], "total") for s in seeds}
     mean_total = statistics.mean(totals.values())
 
     def row(item, values, mean=None, note=""):
-        return {"section": SECTION, "item": item, **{f"seed {s}": values[s] for s in seeds},
-                "mean": statistics.mean(values.values()) if mean is None else mean, "note": note}
+        return {
+            "section": SECTION,
+            "item": item,
+            **{f"seed {s}": values[s] for s in seeds},
+            "mean": statistics.mean(values.values()) if mean is None else mean,
+            "note": note,
+        }
 
     rows = []
     cpu_total = statistics.mean(_median_stage(timed[s]["stage_cpu"], "total") for s in seeds)
     for stage in stages + ("outputs", "total"):
         per = {s: _median_stage(timed[s]["stages"], stage) for s in seeds}
         cpu = statistics.mean(_median_stage(timed[s]["stage_cpu"], stage) for s in seeds)
-        rows.append({**row(f"{stage} s", per, note=f"{statistics.mean(per.values()) / mean_total:.0%} of total"),
-                     "CPU s (mean)": cpu, "CPU share": f"{cpu / cpu_total:.0%}"})
+        rows.append(
+            {
+                **row(
+                    f"{stage} s",
+                    per,
+                    note=f"{statistics.mean(per.values()) / mean_total:.0%} of total",
+                ),
+                "CPU s (mean)": cpu,
+                "CPU share": f"{cpu / cpu_total:.0%}",
+            }
+        )
     rows.append(row("StereoSGBM s (64 disp, block 5, MODE_SGBM)", med["sgbm"]))
     overall = sum(totals.values()) / sum(med["sgbm"].values())
-    rows.append(row("ratio pipeline / SGBM", {s: totals[s] / med["sgbm"][s] for s in seeds}, overall,
-                    "meets the target <= 1.0" if overall <= TARGET_RATIO else "above the target 1.0"))
+    rows.append(
+        row(
+            "ratio pipeline / SGBM",
+            {s: totals[s] / med["sgbm"][s] for s in seeds},
+            overall,
+            "meets the target <= 1.0" if overall <= TARGET_RATIO else "above the target 1.0",
+        )
+    )
     rows.append(row("pipeline CPU s (all threads)", med["cpu"]))
     rows.append(row("StereoSGBM CPU s", med["sgbm_cpu"]))
-    rows.append(row("ratio pipeline / SGBM, CPU time", {s: med["cpu"][s] / med["sgbm_cpu"][s] for s in seeds},
-                    sum(med["cpu"].values()) / sum(med["sgbm_cpu"].values()), "less sensitive to machine load"))
+    rows.append(
+        row(
+            "ratio pipeline / SGBM, CPU time",
+            {s: med["cpu"][s] / med["sgbm_cpu"][s] for s in seeds},
+            sum(med["cpu"].values()) / sum(med["sgbm_cpu"].values()),
+            "less sensitive to machine load",
+        )
+    )
     rows.append(row("StereoSGBM_3WAY CPU s", med["sgbm3_cpu"]))
-    rows.append(row("ratio pipeline / SGBM_3WAY, CPU time",
-                    {s: med["cpu"][s] / med["sgbm3_cpu"][s] for s in seeds},
-                    sum(med["cpu"].values()) / sum(med["sgbm3_cpu"].values())))
-    rows.append(row("max disparity px", {s: timed[s]["dmax"] for s in seeds},
-                    note=f"medians of {len(timed[seeds[0]]['sgbm'])} runs after 1 warm-up; "
-                         "dissertation: about 100 s a pair"))
+    rows.append(
+        row(
+            "ratio pipeline / SGBM_3WAY, CPU time",
+            {s: med["cpu"][s] / med["sgbm3_cpu"][s] for s in seeds},
+            sum(med["cpu"].values()) / sum(med["sgbm3_cpu"].values()),
+        )
+    )
+    rows.append(
+        row(
+            "max disparity px",
+            {s: timed[s]["dmax"] for s in seeds},
+            note=f"medians of {len(timed[seeds[0]]['sgbm'])} runs after 1 warm-up; "
+            "dissertation: about 100 s a pair",
+        )
+    )
     return rows
 
 
@@ -207,9 +266,18 @@ def _save_pair(pair, folder: Path) -> None:
     np.save(folder / "left.npy", pair.left_rgb)
     np.save(folder / "right.npy", pair.right_rgb)
     c = pair.calibration
-    (folder / "rig.json").write_text(json.dumps({
-        "size": list(c.image_size), "focal": c.focal_px, "baseline": c.baseline, "unit": c.unit,
-        "cx": float(-c.Q[0, 3]), "cy": float(-c.Q[1, 3])}))
+    (folder / "rig.json").write_text(
+        json.dumps(
+            {
+                "size": list(c.image_size),
+                "focal": c.focal_px,
+                "baseline": c.baseline,
+                "unit": c.unit,
+                "cx": float(-c.Q[0, 3]),
+                "cy": float(-c.Q[1, 3]),
+            }
+        )
+    )
 
 
 def _status_kib(field: str) -> int | None:
@@ -248,8 +316,9 @@ def _memory_child(folder: str) -> None:
     folder = Path(folder)
     left, right = np.load(folder / "left.npy"), np.load(folder / "right.npy")
     rig = json.loads((folder / "rig.json").read_text())
-    calib = StereoCalibration.ideal(tuple(rig["size"]), rig["focal"], rig["baseline"], rig["cx"], rig["cy"],
-                                    rig["unit"])
+    calib = StereoCalibration.ideal(
+        tuple(rig["size"]), rig["focal"], rig["baseline"], rig["cx"], rig["cy"], rig["unit"]
+    )
     before = _status_kib("VmRSS")
     if before is None or not _reset_peak_rss():
         before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -263,8 +332,12 @@ def child_memory(pair) -> dict:
     :func:`_memory_child`)."""
     with tempfile.TemporaryDirectory(prefix="catenary-bench-") as tmp:
         _save_pair(pair, Path(tmp))
-        done = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--memory-child", tmp],
-                              capture_output=True, text=True, cwd=str(REPO))
+        done = subprocess.run(
+            [sys.executable, str(Path(__file__).resolve()), "--memory-child", tmp],
+            capture_output=True,
+            text=True,
+            cwd=str(REPO),
+        )
     if done.returncode != 0:
         raise RuntimeError(f"memory child failed: {done.stderr.strip()[-500:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -288,52 +361,91 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
         size = scaled_size(factor)
         if factor == 1.0:
             pair, timed = base_pair, base_timed
-            traced = peak_memory_mb(lambda pair=pair: run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration,
-                                                         Parameters(), rectified=True))
+            traced = peak_memory_mb(
+                lambda pair=pair: run_pipeline(
+                    pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True
+                )
+            )
         else:
             pair = _pair(SCALE_SEED, size)
             timed = time_pairs({SCALE_SEED: pair}, repeats(), warmup=0)[SCALE_SEED]
             traced = None
         measured.append((factor, size, timed, child_memory(pair), traced))
     pixels = [size[0] * size[1] for _, size, *_ in measured]
-    per_stage = {stage: [_median_stage(m[2]["stages"], stage) for m in measured] for stage in stages + ("total",)}
+    per_stage = {
+        stage: [_median_stage(m[2]["stages"], stage) for m in measured]
+        for stage in stages + ("total",)
+    }
     totals, depth = per_stage["total"], per_stage["depth"]
     sgbm = [statistics.median(m[2]["sgbm"]) for m in measured]
     base = SCALES.index(1.0)
     rows = []
     for i, (factor, size, timed, memory, traced) in enumerate(measured):
-        rows.append({"section": SCALE_SECTION, "scale": f"{factor:g}x", "size": f"{size[0]}x{size[1]}",
-                     "max disparity": timed["dmax"], "2D candidates": timed["candidates"], "total s": totals[i],
-                     "per pixel vs 1x": (totals[i] / pixels[i]) / (totals[base] / pixels[base]),
-                     "depth s": depth[i], "SGBM s": sgbm[i], "ratio": totals[i] / sgbm[i],
-                     "peak RSS MiB": memory["rss_peak_kib"] / 1024.0,
-                     "RSS growth MiB": (memory["rss_peak_kib"] - memory["rss_before_kib"]) / 1024.0,
-                     "tracemalloc peak MiB": traced, "runs": len(timed["sgbm"])})
-    cpu = {stage: [_median_stage(m[2]["stage_cpu"], stage) for m in measured] for stage in stages + ("total",)}
-    measures = ([("pipeline total, CPU", cpu["total"]), ("pipeline total, wall", totals)]
-                + [(f"{stage}, CPU", cpu[stage]) for stage in stages]
-                + [("StereoSGBM, CPU (same run)", [statistics.median(m[2]["sgbm_cpu"]) for m in measured])])
+        rows.append(
+            {
+                "section": SCALE_SECTION,
+                "scale": f"{factor:g}x",
+                "size": f"{size[0]}x{size[1]}",
+                "max disparity": timed["dmax"],
+                "2D candidates": timed["candidates"],
+                "total s": totals[i],
+                "per pixel vs 1x": (totals[i] / pixels[i]) / (totals[base] / pixels[base]),
+                "depth s": depth[i],
+                "SGBM s": sgbm[i],
+                "ratio": totals[i] / sgbm[i],
+                "peak RSS MiB": memory["rss_peak_kib"] / 1024.0,
+                "RSS growth MiB": (memory["rss_peak_kib"] - memory["rss_before_kib"]) / 1024.0,
+                "tracemalloc peak MiB": traced,
+                "runs": len(timed["sgbm"]),
+            }
+        )
+    cpu = {
+        stage: [_median_stage(m[2]["stage_cpu"], stage) for m in measured]
+        for stage in stages + ("total",)
+    }
+    measures = (
+        [("pipeline total, CPU", cpu["total"]), ("pipeline total, wall", totals)]
+        + [(f"{stage}, CPU", cpu[stage]) for stage in stages]
+        + [("StereoSGBM, CPU (same run)", [statistics.median(m[2]["sgbm_cpu"]) for m in measured])]
+    )
     for quantity, times in measures:
         if not min(times) > 0:
             continue
         k = exponent(pixels, times)
-        rows.append({"section": LINEARITY_SECTION, "time of": quantity, "k in time ~ pixels^k": k,
-                     "verdict": verdict(k)})
+        rows.append(
+            {
+                "section": LINEARITY_SECTION,
+                "time of": quantity,
+                "k in time ~ pixels^k": k,
+                "verdict": verdict(k),
+            }
+        )
     return rows
 
 
 def memory_4k_rows() -> list[dict]:
     """Peak RSS of one pipeline run on a generated 4K pair (child process; reported, no target)."""
     memory = child_memory(_pair(SCALE_SEED, SIZE_4K))
-    return [{"section": SCALE_SECTION, "scale": "4K", "size": f"{SIZE_4K[0]}x{SIZE_4K[1]}",
-             "peak RSS MiB": memory["rss_peak_kib"] / 1024.0,
-             "RSS growth MiB": (memory["rss_peak_kib"] - memory["rss_before_kib"]) / 1024.0, "runs": 1}]
+    return [
+        {
+            "section": SCALE_SECTION,
+            "scale": "4K",
+            "size": f"{SIZE_4K[0]}x{SIZE_4K[1]}",
+            "peak RSS MiB": memory["rss_peak_kib"] / 1024.0,
+            "RSS growth MiB": (memory["rss_peak_kib"] - memory["rss_before_kib"]) / 1024.0,
+            "runs": 1,
+        }
+    ]
 
 
 # ----------------------------------------------------------------------------- batch
 def _detect_help() -> str:
-    done = subprocess.run([sys.executable, "-m", "gui.cli", "detect", "--help"], capture_output=True, text=True,
-                          cwd=str(REPO))
+    done = subprocess.run(
+        [sys.executable, "-m", "gui.cli", "detect", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=str(REPO),
+    )
     return done.stdout if done.returncode == 0 else ""
 
 
@@ -352,7 +464,9 @@ def batch_rows() -> list[dict]:
         return skipped(BATCH_SECTION, f"needs annotations.sample.write_synthetic_project: {exc}")
     text = _detect_help()
     if not all(option in text for option in ("--project", "--all", "--workers")):
-        return skipped(BATCH_SECTION, "`catenary detect --project DIR --all --workers N` is not built yet")
+        return skipped(
+            BATCH_SECTION, "`catenary detect --project DIR --all --workers N` is not built yet"
+        )
     rows = []
     with tempfile.TemporaryDirectory(prefix="catenary-bench-batch-") as tmp:
         source = Path(tmp) / "source"
@@ -364,21 +478,46 @@ def batch_rows() -> list[dict]:
                 project = Path(tmp) / f"w{workers}_{r}"
                 shutil.copytree(source, project)
                 start, cpu_start = time.perf_counter(), _children_cpu()
-                done = subprocess.run([sys.executable, "-m", "gui.cli", "detect", "--project", str(project), "--all",
-                                       "--workers", str(workers)], capture_output=True, text=True, cwd=str(REPO))
+                done = subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "gui.cli",
+                        "detect",
+                        "--project",
+                        str(project),
+                        "--all",
+                        "--workers",
+                        str(workers),
+                    ],
+                    capture_output=True,
+                    text=True,
+                    cwd=str(REPO),
+                )
                 runs.append((time.perf_counter() - start, _children_cpu() - cpu_start))
                 if done.returncode != 0:
-                    return skipped(BATCH_SECTION, f"`catenary detect --project --all --workers {workers}` failed "
-                                   f"(exit {done.returncode}): {done.stderr.strip().splitlines()[-1:]}")
+                    return skipped(
+                        BATCH_SECTION,
+                        f"`catenary detect --project --all --workers {workers}` failed "
+                        f"(exit {done.returncode}): {done.stderr.strip().splitlines()[-1:]}",
+                    )
                 shutil.rmtree(project, ignore_errors=True)
             times[workers] = statistics.median(t for t, _ in runs)
             cpu[workers] = statistics.median(c for _, c in runs)
         for workers in BATCH_WORKERS:
-            rows.append({"section": BATCH_SECTION, "workers": workers, "pairs": len(BATCH_SEEDS),
-                         "wall s": times[workers], "s per pair": times[workers] / len(BATCH_SEEDS),
-                         "speed-up vs 1": times[BATCH_WORKERS[0]] / times[workers],
-                         "CPU s (all processes)": cpu[workers], "CPU / wall": cpu[workers] / times[workers],
-                         "runs": batch_repeats()})
+            rows.append(
+                {
+                    "section": BATCH_SECTION,
+                    "workers": workers,
+                    "pairs": len(BATCH_SEEDS),
+                    "wall s": times[workers],
+                    "s per pair": times[workers] / len(BATCH_SEEDS),
+                    "speed-up vs 1": times[BATCH_WORKERS[0]] / times[workers],
+                    "CPU s (all processes)": cpu[workers],
+                    "CPU / wall": cpu[workers] / times[workers],
+                    "runs": batch_repeats(),
+                }
+            )
     return rows
 
 
@@ -392,33 +531,64 @@ def target_rows(rows: list[dict], stages: tuple[str, ...]) -> list[dict]:
     out = []
 
     def find(section, **match):
-        return next((r for r in rows if r.get("section") == section
-                     and all(r.get(k) == v for k, v in match.items())), None)
+        return next(
+            (
+                r
+                for r in rows
+                if r.get("section") == section and all(r.get(k) == v for k, v in match.items())
+            ),
+            None,
+        )
 
     def add(target, value, limit, met, note=""):
         verdict = "" if met is None else ("met" if met else "not met")
-        out.append({"section": TARGET_SECTION, "target": target, "measured": value, "limit": limit,
-                    "verdict": verdict, "note": note})
+        out.append(
+            {
+                "section": TARGET_SECTION,
+                "target": target,
+                "measured": value,
+                "limit": limit,
+                "verdict": verdict,
+                "note": note,
+            }
+        )
 
     for item, target, note in (
-            ("ratio pipeline / SGBM, CPU time", "pipeline / SGBM, CPU time", ""),
-            ("ratio pipeline / SGBM", "pipeline / SGBM, wall time", "the machine's load shows"),
-            ("ratio pipeline / SGBM_3WAY, CPU time", "pipeline / SGBM_3WAY, CPU time", "stretch")):
+        ("ratio pipeline / SGBM, CPU time", "pipeline / SGBM, CPU time", ""),
+        ("ratio pipeline / SGBM", "pipeline / SGBM, wall time", "the machine's load shows"),
+        ("ratio pipeline / SGBM_3WAY, CPU time", "pipeline / SGBM_3WAY, CPU time", "stretch"),
+    ):
         row = find(SECTION, item=item)
         if row is not None:
             add(target, row["mean"], f"<= {TARGET_RATIO:g}", row["mean"] <= TARGET_RATIO, note)
-    stage_s = {stage: row["mean"] for stage in stages
-               if (row := find(SECTION, item=f"{stage} s")) is not None}
+    stage_s = {
+        stage: row["mean"]
+        for stage in stages
+        if (row := find(SECTION, item=f"{stage} s")) is not None
+    }
     if stage_s:
         slowest = max(stage_s, key=stage_s.get)
-        add("slowest stage, wall s at 1080p", stage_s[slowest], f"< {TARGET_STAGE_S:g}",
-            stage_s[slowest] < TARGET_STAGE_S, f"stretch; {slowest}")
+        add(
+            "slowest stage, wall s at 1080p",
+            stage_s[slowest],
+            f"< {TARGET_STAGE_S:g}",
+            stage_s[slowest] < TARGET_STAGE_S,
+            f"stretch; {slowest}",
+        )
     for row in rows:
-        if (row.get("section") == LINEARITY_SECTION and not row["time of"].startswith("StereoSGBM")
-                and not row["time of"].endswith("wall")):
+        if (
+            row.get("section") == LINEARITY_SECTION
+            and not row["time of"].startswith("StereoSGBM")
+            and not row["time of"].endswith("wall")
+        ):
             k = row["k in time ~ pixels^k"]
-            add(f"k of {row['time of']} (time ~ pixels^k)", k, f"<= {TARGET_EXPONENT:g}",
-                k <= TARGET_EXPONENT, "0.5x / 1x / 2x pixels")
+            add(
+                f"k of {row['time of']} (time ~ pixels^k)",
+                k,
+                f"<= {TARGET_EXPONENT:g}",
+                k <= TARGET_EXPONENT,
+                "0.5x / 1x / 2x pixels",
+            )
     row = find(SCALE_SECTION, scale="1x")
     if row is not None:
         mib = row["peak RSS MiB"]
@@ -428,9 +598,13 @@ def target_rows(rows: list[dict], stages: tuple[str, ...]) -> list[dict]:
         add("peak RSS at 4K, MiB", row["peak RSS MiB"], "", None, "reported, no target")
     row = find(BATCH_SECTION, workers=2)
     if row is not None:
-        add("2 workers over 1 on a batch, speed-up", row["speed-up vs 1"], f">= {TARGET_SPEEDUP:g}",
+        add(
+            "2 workers over 1 on a batch, speed-up",
+            row["speed-up vs 1"],
+            f">= {TARGET_SPEEDUP:g}",
             row["speed-up vs 1"] >= TARGET_SPEEDUP,
-            f"{row['CPU / wall']:.2f} CPU s per wall s (idle 2 cores: 2)")
+            f"{row['CPU / wall']:.2f} CPU s per wall s (idle 2 cores: 2)",
+        )
     return out
 
 
@@ -440,8 +614,14 @@ def run() -> list[dict]:
         from pipeline.run import STAGES, run_pipeline  # noqa: F401
         from pipeline.synthetic import generate_pair  # noqa: F401
     except ImportError as exc:
-        return (skipped(SECTION, f"needs pipeline.run.run_pipeline and pipeline.synthetic.generate_pair: {exc}")
-                + skipped(SCALE_SECTION, "needs the pipeline") + batch_rows())
+        return (
+            skipped(
+                SECTION,
+                f"needs pipeline.run.run_pipeline and pipeline.synthetic.generate_pair: {exc}",
+            )
+            + skipped(SCALE_SECTION, "needs the pipeline")
+            + batch_rows()
+        )
     pairs = {seed: _pair(seed) for seed in SEEDS}
     timed = time_pairs(pairs, repeats())
     rows = speed_rows(timed, tuple(STAGES))

@@ -60,7 +60,9 @@ def load_pair(folder: Path):
     return left, right, truth, nonocc & (truth > 0), max_disp
 
 
-def bad_rates(disparity: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> tuple[float, float, float]:
+def bad_rates(
+    disparity: np.ndarray, truth: np.ndarray, mask: np.ndarray
+) -> tuple[float, float, float]:
     """(bad-1, bad-2, density) over ``mask``; NaN disparities count as bad."""
     error = np.abs(disparity.astype(np.float32) - truth)[mask]
     has = np.isfinite(error)
@@ -83,15 +85,26 @@ def method_matcher(left, right, max_disp, subpixel: str = "equiangular"):
     baseline = max_disp * params.min_working_distance * 10.0 / focal
     calib = StereoCalibration.ideal((w, h), focal, baseline, unit="mm")
     zeros = np.zeros((h, w), np.float32)
-    pre = PreprocessedPair(left_rgb=left, right_rgb=right, left_enhanced=zeros, right_enhanced=zeros,
-                           Q=calib.Q, focal_px=calib.focal_px, baseline=calib.baseline, unit=calib.unit,
-                           crop_offset=(0, 0))
+    pre = PreprocessedPair(
+        left_rgb=left,
+        right_rgb=right,
+        left_enhanced=zeros,
+        right_enhanced=zeros,
+        Q=calib.Q,
+        focal_px=calib.focal_px,
+        baseline=calib.baseline,
+        unit=calib.unit,
+        crop_offset=(0, 0),
+    )
 
     def compute():
         estimate = estimate_depth(pre, params)
         if estimate.max_disparity != max_disp:
-            raise RuntimeError(f"the rig gave {estimate.max_disparity} disparities, wanted {max_disp}")
+            raise RuntimeError(
+                f"the rig gave {estimate.max_disparity} disparities, wanted {max_disp}"
+            )
         return estimate.disparity
+
     return compute
 
 
@@ -103,17 +116,26 @@ def opencv_matchers(left, right, max_disp):
     bm = cv2.StereoBM_create(numDisparities=ndisp, blockSize=BM_BLOCK)
     for name, value in common.items():
         getattr(bm, "set" + name[0].upper() + name[1:])(value)
-    sgbm = cv2.StereoSGBM_create(minDisparity=0, numDisparities=ndisp, blockSize=SGBM_BLOCK,
-                                 P1=8 * 3 * SGBM_BLOCK ** 2, P2=32 * 3 * SGBM_BLOCK ** 2,
-                                 mode=cv2.STEREO_SGBM_MODE_SGBM, **common)
+    sgbm = cv2.StereoSGBM_create(
+        minDisparity=0,
+        numDisparities=ndisp,
+        blockSize=SGBM_BLOCK,
+        P1=8 * 3 * SGBM_BLOCK**2,
+        P2=32 * 3 * SGBM_BLOCK**2,
+        mode=cv2.STEREO_SGBM_MODE_SGBM,
+        **common,
+    )
     grey_l, grey_r = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY), cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
 
     def as_disparity(raw):
         d = raw.astype(np.float32) / 16.0
         d[raw < 0] = np.nan  # OpenCV marks pixels without a disparity below minDisparity
         return d
-    return {f"OpenCV StereoBM (block {BM_BLOCK})": lambda: as_disparity(bm.compute(grey_l, grey_r)),
-            f"OpenCV StereoSGBM (block {SGBM_BLOCK})": lambda: as_disparity(sgbm.compute(left, right))}
+
+    return {
+        f"OpenCV StereoBM (block {BM_BLOCK})": lambda: as_disparity(bm.compute(grey_l, grey_r)),
+        f"OpenCV StereoSGBM (block {SGBM_BLOCK})": lambda: as_disparity(sgbm.compute(left, right)),
+    }
 
 
 def data_root() -> Path | None:
@@ -136,19 +158,42 @@ def run() -> list[dict]:
             rows.append({"section": SECTION, "pair": name, "matcher": "", "skipped": "pair absent"})
             continue
         left, right, truth, mask, max_disp = load_pair(root / name)
-        matchers = {"method (variable-window SAD, 3.2.4)": method_matcher(left, right, max_disp),
-                    "method, whole pixels (subpixel none)": method_matcher(left, right, max_disp, "none")}
+        matchers = {
+            "method (variable-window SAD, 3.2.4)": method_matcher(left, right, max_disp),
+            "method, whole pixels (subpixel none)": method_matcher(left, right, max_disp, "none"),
+        }
         matchers.update(opencv_matchers(left, right, max_disp))
         for matcher, compute in matchers.items():
             disparity = compute()
-            seconds, _ = median_time(compute, repeats=repeats(), warmup=0)  # compute() above warmed up
+            seconds, _ = median_time(
+                compute, repeats=repeats(), warmup=0
+            )  # compute() above warmed up
             bad1, bad2, density = bad_rates(disparity, truth, mask)
             totals.setdefault(matcher, []).append((bad1, bad2, density, seconds))
-            rows.append({"section": SECTION, "pair": name, "matcher": matcher, "bad-1 %": 100 * bad1,
-                         "bad-2 %": 100 * bad2, "density %": 100 * density, "median s": seconds,
-                         "size": f"{left.shape[1]}x{left.shape[0]}", "disparities": max_disp + 1})
+            rows.append(
+                {
+                    "section": SECTION,
+                    "pair": name,
+                    "matcher": matcher,
+                    "bad-1 %": 100 * bad1,
+                    "bad-2 %": 100 * bad2,
+                    "density %": 100 * density,
+                    "median s": seconds,
+                    "size": f"{left.shape[1]}x{left.shape[0]}",
+                    "disparities": max_disp + 1,
+                }
+            )
     for matcher, values in totals.items():
         b1, b2, dens, secs = (float(np.mean(v)) for v in zip(*values, strict=True))
-        rows.append({"section": SECTION, "pair": f"mean of {len(values)}", "matcher": matcher, "bad-1 %": 100 * b1,
-                     "bad-2 %": 100 * b2, "density %": 100 * dens, "median s": secs})
+        rows.append(
+            {
+                "section": SECTION,
+                "pair": f"mean of {len(values)}",
+                "matcher": matcher,
+                "bad-1 %": 100 * b1,
+                "bad-2 %": 100 * b2,
+                "density %": 100 * dens,
+                "median s": secs,
+            }
+        )
     return rows

@@ -61,8 +61,13 @@ def _stats(times: list[tuple[float, float]]) -> dict:
     machine's load)."""
     ms = sorted(t[0] * 1000.0 for t in times)
     cpu = sorted(t[1] * 1000.0 for t in times)
-    return {"median ms": statistics.median(ms), "p95 ms": ms[min(len(ms) - 1, int(round(0.95 * (len(ms) - 1))))],
-            "max ms": ms[-1], "cpu median ms": statistics.median(cpu), "samples": len(ms)}
+    return {
+        "median ms": statistics.median(ms),
+        "p95 ms": ms[min(len(ms) - 1, int(round(0.95 * (len(ms) - 1))))],
+        "max ms": ms[-1],
+        "cpu median ms": statistics.median(cpu),
+        "samples": len(ms),
+    }
 
 
 def _meets(stats: dict) -> str:
@@ -97,8 +102,9 @@ def latency_rows() -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["CATENARY_CACHE"] = str(Path(tmp) / "cache")
-        footage = write_test_footage(Path(tmp) / "footage", left_count=FRAMES, offset=3, right_drops=((20, 1),),
-                                     size=SIZE)
+        footage = write_test_footage(
+            Path(tmp) / "footage", left_count=FRAMES, offset=3, right_drops=((20, 1),), size=SIZE
+        )
         calibration = _calibration()
 
         def opened_pane():
@@ -117,16 +123,22 @@ def latency_rows() -> list[dict]:
         pane = opened_pane()
         factor = pane.view.display_factor()
         cases = {}
-        for name, view, n, count in (("left +1 (decode forward)", "left", 1, 20),
-                                     ("left -1 (back over frames just shown)", "left", -1, 15),
-                                     ("both +1", "both", 1, 15),
-                                     ("right +10", "right", 10, 2),
-                                     ("right -10", "right", -10, 2)):
-            cases[name] = [_painted(app, pane, lambda v=view, k=n: pane.step(v, k)) for _ in range(count)]
+        for name, view, n, count in (
+            ("left +1 (decode forward)", "left", 1, 20),
+            ("left -1 (back over frames just shown)", "left", -1, 15),
+            ("both +1", "both", 1, 15),
+            ("right +10", "right", 10, 2),
+            ("right -10", "right", -10, 2),
+        ):
+            cases[name] = [
+                _painted(app, pane, lambda v=view, k=n: pane.step(v, k)) for _ in range(count)
+            ]
         pane.mode_combo.setCurrentIndex(0)
         app.processEvents()
         pane.set_frames(5, 5, follow=False)
-        cases["raw: left +1 (for comparison)"] = [_painted(app, pane, lambda: pane.step("left", 1)) for _ in range(15)]
+        cases["raw: left +1 (for comparison)"] = [
+            _painted(app, pane, lambda: pane.step("left", 1)) for _ in range(15)
+        ]
         pane.shutdown()
         pane.close()
         pane.deleteLater()
@@ -136,18 +148,24 @@ def latency_rows() -> list[dict]:
         cold.set_frames(35, 35, follow=False)
         for stream in (cold.left, cold.right):
             stream.close()  # empty caches: the next steps back must seek
-        cases["left -1, cold (seek back, verified)"] = [_painted(app, cold, lambda: cold.step("left", -1))
-                                                        for _ in range(12)]
+        cases["left -1, cold (seek back, verified)"] = [
+            _painted(app, cold, lambda: cold.step("left", -1)) for _ in range(12)
+        ]
         cold.set_frames(40, 40, follow=False)
         for stream in (cold.left, cold.right):
             stream.close()
-        pause = time.perf_counter() + 20  # a person looking at the frames: the pane prefetches behind them
+        pause = (
+            time.perf_counter() + 20
+        )  # a person looking at the frames: the pane prefetches behind them
         wanted = range(40 - cold.PREFETCH_FRAMES, 41)
-        while time.perf_counter() < pause and not all(s.is_cached(k) for s in (cold.left, cold.right) for k in wanted):
+        while time.perf_counter() < pause and not all(
+            s.is_cached(k) for s in (cold.left, cold.right) for k in wanted
+        ):
             app.processEvents()
             time.sleep(0.01)
         cases["left -1 after a pause (prefetched while idle)"] = [
-            _painted(app, cold, lambda: cold.step("left", -1)) for _ in range(12)]
+            _painted(app, cold, lambda: cold.step("left", -1)) for _ in range(12)
+        ]
         cold.shutdown()
         cold.close()
         cold.deleteLater()
@@ -155,10 +173,19 @@ def latency_rows() -> list[dict]:
 
         for name, times in cases.items():
             stats = _stats(times)
-            rows.append({"section": SECTION, "item": f"step {name} -> painted, rectified side by side"
-                         if not name.startswith("raw") else f"step {name} -> painted, raw side by side",
-                         "image": f"{SIZE[0]}x{SIZE[1]}", "display scale": f"1/{factor}", **stats,
-                         "target ms": TARGET_MS, "meets": _meets(stats)})
+            rows.append(
+                {
+                    "section": SECTION,
+                    "item": f"step {name} -> painted, rectified side by side"
+                    if not name.startswith("raw")
+                    else f"step {name} -> painted, raw side by side",
+                    "image": f"{SIZE[0]}x{SIZE[1]}",
+                    "display scale": f"1/{factor}",
+                    **stats,
+                    "target ms": TARGET_MS,
+                    "meets": _meets(stats),
+                }
+            )
 
         from annotations.footage import open_stream
         from pipeline.fileio import atomic_write_image
@@ -173,8 +200,14 @@ def latency_rows() -> list[dict]:
             atomic_write_image(Path(tmp) / f"l{k}.png", a)
             atomic_write_image(Path(tmp) / f"r{k}.png", b)
             times.append((time.perf_counter() - start, time.process_time() - cpu))
-        rows.append({"section": SECTION, "item": "export one pair: decode, Rectifier.rectify, 2 PNG writes",
-                     "image": f"{SIZE[0]}x{SIZE[1]}", **_stats(times)})
+        rows.append(
+            {
+                "section": SECTION,
+                "item": "export one pair: decode, Rectifier.rectify, 2 PNG writes",
+                "image": f"{SIZE[0]}x{SIZE[1]}",
+                **_stats(times),
+            }
+        )
     return rows
 
 
@@ -200,9 +233,11 @@ def failures(model, l2r: dict) -> str:
         first = run[0]
         got = first.right if first.proposed else "none"
         statuses = sorted({m.status for m in run})
-        want = l2r.get(first.left, 'none')
-        parts.append(f"left {first.left}-{run[-1].left}: got {got} want {want} "
-                     f"({'/'.join(statuses)}, margin {min(m.margin for m in run):.1f})")
+        want = l2r.get(first.left, "none")
+        parts.append(
+            f"left {first.left}-{run[-1].left}: got {got} want {want} "
+            f"({'/'.join(statuses)}, margin {min(m.margin for m in run):.1f})"
+        )
     return "; ".join(parts) + (f"; +{len(runs) - 3} more" if len(runs) > 3 else "")
 
 
@@ -212,8 +247,10 @@ def open_footage(folder: Path):
     from pipeline.calibration_io import load_calibration
 
     calibration = load_calibration(folder / "calibration.yml")
-    return tuple(open_stream(folder / f"{v}.avi", rectification=ViewRectification(calibration, v))
-                 for v in ("left", "right"))
+    return tuple(
+        open_stream(folder / f"{v}.avi", rectification=ViewRectification(calibration, v))
+        for v in ("left", "right")
+    )
 
 
 def proposal_rows() -> list[dict]:
@@ -225,26 +262,49 @@ def proposal_rows() -> list[dict]:
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        truth = write_test_footage(Path(tmp), left_count=300, offset=7, right_drops=((60, 1), (131, 2), (230, 1)),
-                                   size=SIZE)
+        truth = write_test_footage(
+            Path(tmp),
+            left_count=300,
+            offset=7,
+            right_drops=((60, 1), (131, 2), (230, 1)),
+            size=SIZE,
+        )
         start, cpu = time.perf_counter(), time.process_time()
         left, right = open_stream(truth.left), open_stream(truth.right)
         index = (time.perf_counter() - start, time.process_time() - cpu)
         l2r = truth.left_to_right()
         ends = [Anchor(min(l2r), l2r[min(l2r)]), Anchor(max(l2r), l2r[max(l2r)])]
-        rows.append({"section": "Sync proposal", "item": "index both streams (decode, motion, shifts)",
-                     "frames": f"{left.frame_count} + {right.frame_count}", "image": f"{SIZE[0]}x{SIZE[1]}",
-                     "wall s": round(index[0], 2), "cpu s": round(index[1], 2)})
+        rows.append(
+            {
+                "section": "Sync proposal",
+                "item": "index both streams (decode, motion, shifts)",
+                "frames": f"{left.frame_count} + {right.frame_count}",
+                "image": f"{SIZE[0]}x{SIZE[1]}",
+                "wall s": round(index[0], 2),
+                "cpu s": round(index[1], 2),
+            }
+        )
         for name, anchors in (("no anchors", []), ("end anchors", ends)):
             start, cpu = time.perf_counter(), time.process_time()
             model = fit_sync(anchors, left.index, right.index)
             wall, used = time.perf_counter() - start, time.process_time() - cpu
             share, wrong_sure, _ = _score(model, l2r)
-            rows.append({"section": "Sync proposal", "item": f"proposal, {name}", "image": f"{SIZE[0]}x{SIZE[1]}",
-                         "wall s": round(wall, 2), "cpu s": round(used, 2),
-                         "vs indexing": f"{wall / index[0]:.2f}x", "correct %": round(100 * share, 1),
-                         "wrong shown sure": wrong_sure, "target s": 10.0,
-                         "meets": "yes" if index[0] + wall <= 10.0 else ("proposal yes" if wall <= 10 else "no")})
+            rows.append(
+                {
+                    "section": "Sync proposal",
+                    "item": f"proposal, {name}",
+                    "image": f"{SIZE[0]}x{SIZE[1]}",
+                    "wall s": round(wall, 2),
+                    "cpu s": round(used, 2),
+                    "vs indexing": f"{wall / index[0]:.2f}x",
+                    "correct %": round(100 * share, 1),
+                    "wrong shown sure": wrong_sure,
+                    "target s": 10.0,
+                    "meets": "yes"
+                    if index[0] + wall <= 10.0
+                    else ("proposal yes" if wall <= 10 else "no"),
+                }
+            )
     return rows
 
 
@@ -266,7 +326,9 @@ def accuracy_rows() -> list[dict]:
 
     from annotations.sync_model import Anchor, fit_sync
 
-    cache = Path(os.environ.get("CATENARY_CACHE") or Path.home() / ".cache" / "catenary") / "bench-sync"
+    cache = (
+        Path(os.environ.get("CATENARY_CACHE") or Path.home() / ".cache" / "catenary") / "bench-sync"
+    )
     rows = []
     totals = {"no anchors": [], "end anchors": []}
     for seed in _seeds():
@@ -282,38 +344,61 @@ def accuracy_rows() -> list[dict]:
             model = fit_sync(anchors, left.index, right.index)
             share, wrong_sure, sure = _score(model, l2r)
             totals[name].append((share, wrong_sure))
-            rows.append({"section": "Sync accuracy", "item": f"seed {seed}, {name}",
-                         "scene": "moving" if config.speed_mm_s else "still", "offset": config.offset_frames,
-                         "drift": f"{config.clock_ratio - 1:+.5f}",
-                         "drops R/L": f"{config.drops}/{config.left_drops}",
-                         "correct %": round(100 * share, 1), "sure %": round(100 * sure / left.frame_count, 1),
-                         "wrong shown sure": wrong_sure,
-                         "wrong stretches": failures(model, l2r)})
+            rows.append(
+                {
+                    "section": "Sync accuracy",
+                    "item": f"seed {seed}, {name}",
+                    "scene": "moving" if config.speed_mm_s else "still",
+                    "offset": config.offset_frames,
+                    "drift": f"{config.clock_ratio - 1:+.5f}",
+                    "drops R/L": f"{config.drops}/{config.left_drops}",
+                    "correct %": round(100 * share, 1),
+                    "sure %": round(100 * sure / left.frame_count, 1),
+                    "wrong shown sure": wrong_sure,
+                    "wrong stretches": failures(model, l2r),
+                }
+            )
         left.close()
         right.close()
     for name, target in (("no anchors", 98.0), ("end anchors", 100.0)):
         if totals[name]:
             shares = [s for s, _ in totals[name]]
-            rows.append({"section": "Sync accuracy", "item": f"all seeds, {name}",
-                         "correct %": round(100 * statistics.mean(shares), 1),
-                         "worst seed %": round(100 * min(shares), 1),
-                         "wrong shown sure": sum(w for _, w in totals[name]), "target %": target,
-                         "meets": "yes" if min(shares) * 100 >= target and not sum(w for _, w in totals[name])
-                         else "no"})
+            rows.append(
+                {
+                    "section": "Sync accuracy",
+                    "item": f"all seeds, {name}",
+                    "correct %": round(100 * statistics.mean(shares), 1),
+                    "worst seed %": round(100 * min(shares), 1),
+                    "wrong shown sure": sum(w for _, w in totals[name]),
+                    "target %": target,
+                    "meets": "yes"
+                    if min(shares) * 100 >= target and not sum(w for _, w in totals[name])
+                    else "no",
+                }
+            )
     from annotations.sample import sample_folder
 
     footage = sample_folder() / "footage"
     if (footage / "sync_truth.json").is_file():
         l2r = generator_truth(json.loads((footage / "sync_truth.json").read_text()))
         left, right = open_footage(footage)
-        for name, anchors in (("no anchors", []), ("anchors 0:7 60:63 140:142",
-                                                   [Anchor(0, 7), Anchor(60, 63), Anchor(140, 142)])):
+        for name, anchors in (
+            ("no anchors", []),
+            ("anchors 0:7 60:63 140:142", [Anchor(0, 7), Anchor(60, 63), Anchor(140, 142)]),
+        ):
             model = fit_sync(anchors, left.index, right.index)
             share, wrong_sure, sure = _score(model, l2r)
-            rows.append({"section": "Sync accuracy", "item": f"built-in sample, {name}",
-                         "correct %": round(100 * share, 1), "sure %": round(100 * sure / left.frame_count, 1),
-                         "wrong shown sure": wrong_sure, "wrong stretches": failures(model, l2r),
-                         "target %": 100.0 if anchors else None})
+            rows.append(
+                {
+                    "section": "Sync accuracy",
+                    "item": f"built-in sample, {name}",
+                    "correct %": round(100 * share, 1),
+                    "sure %": round(100 * sure / left.frame_count, 1),
+                    "wrong shown sure": wrong_sure,
+                    "wrong stretches": failures(model, l2r),
+                    "target %": 100.0 if anchors else None,
+                }
+            )
     return rows
 
 

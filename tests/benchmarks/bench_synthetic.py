@@ -30,8 +30,16 @@ def run() -> list[dict]:
                 generate_pair(seed, SceneConfig(image_size=size))
                 walls.append(time.perf_counter() - wall)
                 cpus.append(time.process_time() - cpu)
-        rows.append({"section": SECTION, "item": f"{size[0]}x{size[1]}", "pairs": len(walls),
-                     "median wall s": round(statistics.median(walls), 2), "max wall s": round(max(walls), 2),
-                     "median CPU s": round(statistics.median(cpus), 2), "max CPU s": round(max(cpus), 2),
-                     "target": "< 3 s wall" if size == (1920, 1080) else ""})
+        rows.append(
+            {
+                "section": SECTION,
+                "item": f"{size[0]}x{size[1]}",
+                "pairs": len(walls),
+                "median wall s": round(statistics.median(walls), 2),
+                "max wall s": round(max(walls), 2),
+                "median CPU s": round(statistics.median(cpus), 2),
+                "max CPU s": round(max(cpus), 2),
+                "target": "< 3 s wall" if size == (1920, 1080) else "",
+            }
+        )
     return rows

@@ -37,12 +37,25 @@ LSD_WIDTH = 3
 
 def _pairs() -> tuple[int, ...]:
     n = int(os.environ.get("CATENARY_BENCH_VERIFICATION_PAIRS", 4))
-    return SEEDS[:max(1, n)]
+    return SEEDS[: max(1, n)]
 
 
 def _rows(label, evaluation):
-    return [{"section": SECTION, "data": label, "stage": s.stage, "images": s.images, "P": s.P, "TP": s.TP,
-             "FP": s.FP, "TPR": s.TPR, "FPPI": s.FPPI, "pixel F": s.pixel_f} for s in evaluation.summaries]
+    return [
+        {
+            "section": SECTION,
+            "data": label,
+            "stage": s.stage,
+            "images": s.images,
+            "P": s.P,
+            "TP": s.TP,
+            "FP": s.FP,
+            "TPR": s.TPR,
+            "FPPI": s.FPPI,
+            "pixel F": s.pixel_f,
+        }
+        for s in evaluation.summaries
+    ]
 
 
 def generated() -> tuple[list[dict], float]:
@@ -52,27 +65,41 @@ def generated() -> tuple[list[dict], float]:
     from pipeline.run import run_pipeline
     from pipeline.synthetic import SceneConfig, generate_pair
 
-    presets = {"defaults": Parameters(),
-               "dissertation preset": Parameters.load(REPO / "resources" / "presets" / "dissertation.json")}
+    presets = {
+        "defaults": Parameters(),
+        "dissertation preset": Parameters.load(
+            REPO / "resources" / "presets" / "dissertation.json"
+        ),
+    }
     rows, share = [], []
     from pipeline.verification import SHIPPED_MODEL, load_model
 
     started = time.perf_counter()
     load_model(SHIPPED_MODEL)  # once per process: not part of a pair's time
-    rows.append({"section": SECTION, "data": "time", "stage": "loading the shipped model (once per process)",
-                 "seconds": time.perf_counter() - started})
+    rows.append(
+        {
+            "section": SECTION,
+            "data": "time",
+            "stage": "loading the shipped model (once per process)",
+            "seconds": time.perf_counter() - started,
+        }
+    )
     for label, params in presets.items():
         items = []
         for seed in _pairs():
             pair = generate_pair(seed, SceneConfig())
-            result = run_pipeline(pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True)
+            result = run_pipeline(
+                pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True
+            )
             items.append((pair_run_from_result(f"seed_{seed}", result), pair.instance_mask_left))
             if label == "defaults":
                 t = result.timings
                 share.append((t["2D verification"] + t["3D verification"]) / t["total"])
         seeds = _pairs()
-        rows += _rows(f"generated 1080p seeds {seeds[0]}..{seeds[-1]}, {label}",
-                      score(label, items, truth_source="synthetic", pixel_method="distance"))
+        rows += _rows(
+            f"generated 1080p seeds {seeds[0]}..{seeds[-1]}, {label}",
+            score(label, items, truth_source="synthetic", pixel_method="distance"),
+        )
     return rows, float(np.mean(share))
 
 
@@ -85,11 +112,15 @@ def _lsd_run(name, rgb):
     grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
     segments = cv2.createLineSegmentDetector().detect(grey)[0]
     masks = []
-    for k, (x1, y1, x2, y2) in enumerate(np.zeros((0, 4)) if segments is None else segments.reshape(-1, 4)):
+    for k, (x1, y1, x2, y2) in enumerate(
+        np.zeros((0, 4)) if segments is None else segments.reshape(-1, 4)
+    ):
         if np.hypot(x2 - x1, y2 - y1) < LSD_MIN_LENGTH:
             continue
         mask = np.zeros(grey.shape, np.uint8)
-        cv2.line(mask, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), 1, LSD_WIDTH)
+        cv2.line(
+            mask, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), 1, LSD_WIDTH
+        )
         masks.append((k + 1, mask.astype(bool)))
     return PairRun(name, grey.shape, (StageRecord("LSD", detections_from_masks(masks)),))
 
@@ -106,8 +137,11 @@ def pldm() -> tuple[list[dict], float]:
     from pipeline.parameters import Parameters
     from pipeline.run import run_mono
 
-    root = shared("pldm") or (Path(os.environ["CATENARY_SHARED_DATA"]) / "pldm"
-                              if os.environ.get("CATENARY_SHARED_DATA") else None)
+    root = shared("pldm") or (
+        Path(os.environ["CATENARY_SHARED_DATA"]) / "pldm"
+        if os.environ.get("CATENARY_SHARED_DATA")
+        else None
+    )
     if root is None or not root.is_dir():
         return skipped(SECTION, "PLDM data absent (../shared/data/pldm)"), float("nan")
     params = Parameters(verification="off")
@@ -138,12 +172,20 @@ def pldm() -> tuple[list[dict], float]:
     for i, (name, result, truth) in enumerate(zip(names, results, truths, strict=True)):
         shape = truth.shape
         cands = result.detection_2d.candidates
-        stages = (StageRecord("2D detection", detections_from_lines(cands, shape)),
-                  StageRecord("2D verification (5-fold CV)",
-                              detections_from_lines([c for c in cands if c.id in kept[i]], shape)))
+        stages = (
+            StageRecord("2D detection", detections_from_lines(cands, shape)),
+            StageRecord(
+                "2D verification (5-fold CV)",
+                detections_from_lines([c for c in cands if c.id in kept[i]], shape),
+            ),
+        )
         items.append((PairRun(name, shape, stages), truth))
-    rows = _rows("PLDM 50 photographs", score("PLDM", items, pixel_method="bsds", truth_source="bsds"))
-    rows += _rows("PLDM 50 photographs, baseline", score("LSD", lsd, pixel_method="bsds", truth_source="bsds"))
+    rows = _rows(
+        "PLDM 50 photographs", score("PLDM", items, pixel_method="bsds", truth_source="bsds")
+    )
+    rows += _rows(
+        "PLDM 50 photographs, baseline", score("LSD", lsd, pixel_method="bsds", truth_source="bsds")
+    )
     return rows, train_seconds
 
 
@@ -157,8 +199,20 @@ def run() -> list[dict]:
     rows, share = generated()
     pldm_rows, seconds = pldm()
     rows += pldm_rows
-    rows.append({"section": SECTION, "data": "time", "stage": "verification share of the pipeline (defaults)",
-                 "share": share})
-    rows.append({"section": SECTION, "data": "time", "stage": "training on 50 PLDM images' candidates",
-                 "seconds": seconds})
+    rows.append(
+        {
+            "section": SECTION,
+            "data": "time",
+            "stage": "verification share of the pipeline (defaults)",
+            "share": share,
+        }
+    )
+    rows.append(
+        {
+            "section": SECTION,
+            "data": "time",
+            "stage": "training on 50 PLDM images' candidates",
+            "seconds": seconds,
+        }
+    )
     return rows

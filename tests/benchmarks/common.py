@@ -9,13 +9,17 @@ from collections.abc import Callable
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-SHARED_DATA = next((p / "shared" / "data" for p in REPO.parents if (p / "shared" / "data").is_dir()),
-                   REPO.parent / "shared" / "data")
+SHARED_DATA = next(
+    (p / "shared" / "data" for p in REPO.parents if (p / "shared" / "data").is_dir()),
+    REPO.parent / "shared" / "data",
+)
 """The nearest ``shared/data`` above the repository (a worktree may sit one level deeper than the
 clone)."""
 
 
-def median_time(fn: Callable[[], object], repeats: int = 5, warmup: int = 1) -> tuple[float, list[float]]:
+def median_time(
+    fn: Callable[[], object], repeats: int = 5, warmup: int = 1
+) -> tuple[float, list[float]]:
     """Median wall time of ``fn`` over ``repeats`` runs after ``warmup`` runs, and all the times."""
     for _ in range(warmup):
         fn()
