@@ -30,6 +30,16 @@ def pane(qtbot, tmp_path):
     pane.document.close()
 
 
+def right_panel_position(pane):
+    """``at(x, y)``: the viewport position of right-image pixel ``(x, y)`` (view "Both")."""
+    right = pane.view.panel("right")
+
+    def at(x, y):
+        return pane.view.graphics.mapFromScene(right.image_item.mapToScene(QtCore.QPointF(x, y)))
+
+    return at
+
+
 def test_propose_right_view_lands_on_the_true_line_and_undo_rejects_it(qtbot, pane):
     document, pair = pane.document, pane.document.current_pair
     exact = document.truth(pair)
@@ -66,11 +76,8 @@ def test_right_view_brush_adds_a_right_stroke_of_the_selected_line(qtbot, pane):
     pane.select_line(line_id)
     pane.view.set_mode("both")
     qtbot.wait(20)
-    right = pane.view.panel("right")
     viewport = pane.view.viewport()
-
-    def at(x, y):
-        return pane.view.graphics.mapFromScene(right.image_item.mapToScene(QtCore.QPointF(x, y)))
+    at = right_panel_position(pane)
 
     qtbot.mousePress(viewport, QtCore.Qt.MouseButton.LeftButton, pos=at(100, 100))
     qtbot.mouseMove(viewport, pos=at(120, 140))
@@ -95,11 +102,8 @@ def test_right_view_polyline_and_eraser(qtbot, pane):
     pane.select_line(line_id)
     pane.view.set_mode("both")
     qtbot.wait(20)
-    right = pane.view.panel("right")
     viewport = pane.view.viewport()
-
-    def at(x, y):
-        return pane.view.graphics.mapFromScene(right.image_item.mapToScene(QtCore.QPointF(x, y)))
+    at = right_panel_position(pane)
 
     def click(x, y):
         qtbot.mousePress(viewport, QtCore.Qt.MouseButton.LeftButton, pos=at(x, y))
@@ -156,11 +160,8 @@ def test_right_view_edit_drags_a_proposal_along_its_rows(qtbot, pane):
     pane.select_line(line_id)
     pane.view.set_mode("both")
     qtbot.wait(20)
-    right = pane.view.panel("right")
     viewport = pane.view.viewport()
-
-    def at(x, y):
-        return pane.view.graphics.mapFromScene(right.image_item.mapToScene(QtCore.QPointF(x, y)))
+    at = right_panel_position(pane)
 
     pane._set_tool("edit")
     qtbot.mousePress(viewport, QtCore.Qt.MouseButton.LeftButton, pos=at(300, 250))

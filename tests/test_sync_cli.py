@@ -124,57 +124,27 @@ def test_a_calibration_of_another_size_is_refused(cli, footage, tmp_path):
     assert done.returncode == 2 and "is for 640x360" in done.stderr.splitlines()[-1]
 
 
-def test_streams_indexed_in_two_workers_give_the_same_matches(cli, footage, tmp_path):
-    """Issue 20: the two streams index in parallel worker processes, with the same result."""
+@pytest.mark.parametrize(
+    "executor",
+    [("--workers", "2"), pytest.param(("--cluster", "local:2"), marks=pytest.mark.slow)],
+    ids=["local-workers", "dask"],
+)
+def test_streams_indexed_in_workers_give_the_same_matches(cli, footage, tmp_path, executor):
+    """Issue 20: the two streams index in parallel workers (local processes or a Dask
+    LocalCluster), with the same matches as indexing here."""
+    if executor[0] == "--cluster":
+        pytest.importorskip("distributed")
     truth, calib = footage
-    here = cli(
-        "sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "a", "--no-export"
-    )
-    assert here.returncode == 0, here.stderr
-    workers = cli(
-        "sync",
-        truth.left,
-        truth.right,
-        "--calib",
-        calib,
-        "--out",
-        tmp_path / "b",
-        "--no-export",
-        "--workers",
-        "2",
-    )
-    assert workers.returncode == 0, workers.stderr
-    first, second = (
-        json.loads((tmp_path / p / "footage" / "sync_matches.json").read_text()) for p in ("a", "b")
-    )
-    assert second["matches"] == first["matches"] and second["drops"] == first["drops"]
-    assert len(list((tmp_path / "b" / "footage" / "index").iterdir())) == 2  # both cached
-
-
-@pytest.mark.slow
-def test_streams_index_on_a_dask_cluster(cli, footage, tmp_path):
-    pytest.importorskip("distributed")
-    truth, calib = footage
-    here = cli(
-        "sync", truth.left, truth.right, "--calib", calib, "--out", tmp_path / "a", "--no-export"
-    )
-    dask = cli(
-        "sync",
-        truth.left,
-        truth.right,
-        "--calib",
-        calib,
-        "--out",
-        tmp_path / "b",
-        "--no-export",
-        "--cluster",
-        "local:2",
-    )
-    assert here.returncode == 0 and dask.returncode == 0, dask.stderr
-    first, second = (
-        json.loads((tmp_path / p / "footage" / "sync_matches.json").read_text()) for p in ("a", "b")
-    )
-    assert second["matches"] == first["matches"]
+    docs = []
+    for folder, extra in (("here", ()), ("workers", executor)):
+        out = tmp_path / folder
+        done = cli(
+            "sync", truth.left, truth.right, "--calib", calib, "--out", out, "--no-export", *extra
+        )
+        assert done.returncode == 0, done.stderr
+        docs.append(json.loads((out / "footage" / "sync_matches.json").read_text()))
+        assert len(list((out / "footage" / "index").iterdir())) == 2  # both streams' index cached
+    assert docs[1]["matches"] == docs[0]["matches"] and docs[1]["drops"] == docs[0]["drops"]
 
 
 def test_more_than_two_sync_workers_is_refused(cli, footage, tmp_path):
