@@ -16,20 +16,27 @@ is a rotatable :class:`pyqtgraph.opengl.GLViewWidget`; elsewhere (software
 rendering, remote sessions) a top view (x-z) and a side view (z-height).
 Export PLY writes :func:`pipeline.outputs.write_point_cloud`; "Open in Open3D"
 starts Open3D's own viewer in a separate process (:mod:`gui.open3d_viewer`).
+Without a pipeline result of this session the pane draws the same from the
+shown run's ``<run>/<pair>/lines.json`` (:func:`stored_lines`: its centre
+pairs and disparities, its 3D models, flags and intervals), read when the
+pair is shown and cached per run, pair and file stamp.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pyqtgraph as pg
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from pipeline.errors import CatenaryError
-from pipeline.outputs import curve_points, line_points, write_point_cloud
+from pipeline.errors import CatenaryError, FileFormatError
+from pipeline.line_model import LineModel
+from pipeline.outputs import curve_points, line_points, read_lines_json, write_point_cloud
 from pipeline.overlays import colormap, depth_range_m
 
 from .dialogs import show_error
@@ -96,6 +103,106 @@ def model_curves(lines, count: int = 120) -> list[dict]:
             }
         )
     return out
+
+
+@dataclass(frozen=True)
+class StoredLine:
+    """A final line read back from a lines JSON: what the pane draws of an
+    :class:`pipeline.outputs.EnergyLine` (its centre pairs, disparities, depths and model)."""
+
+    id: int
+    pairs: np.ndarray
+    centre: np.ndarray
+    disparity: np.ndarray
+    depth_m: np.ndarray
+    nearest_distance_m: float
+    nearest_interval_m: tuple[float, float]
+    flags: tuple[str, ...]
+    model: LineModel | None
+
+
+@dataclass(frozen=True)
+class StoredFrame:
+    """The camera frame of a stored run's lines: the calibration's Q for the file's crop."""
+
+    Q: np.ndarray
+    unit: str
+    baseline: float
+
+
+@dataclass(frozen=True)
+class StoredRun:
+    """A pair's lines from run ``run``'s lines JSON (``path``), drawn like a pipeline result."""
+
+    run: str
+    path: Path
+    lines: tuple[StoredLine, ...]
+    preprocessing: StoredFrame
+
+
+def _floats(values, shape: tuple[int, ...]) -> np.ndarray:
+    """JSON numbers (null = NaN) as a float array of ``shape`` (-1 allowed)."""
+    return np.array(values, dtype=np.float64).reshape(shape)
+
+
+def _float(value, missing: float = math.nan) -> float:
+    return missing if value is None else float(value)
+
+
+def stored_lines(doc: dict, path: Path) -> tuple[StoredLine, ...]:
+    """The lines of a stereo lines JSON (:func:`pipeline.outputs.read_lines_json`, version 2 with
+    the 3D models of :mod:`pipeline.line_model`); FileFormatError for a value of the wrong shape."""
+    out = []
+    for k, line in enumerate(doc["lines"]):
+        try:
+            pairs = _floats(line["pairs"], (-1, 4))
+            disparity = _floats(line["disparity_px"], (-1,))
+            lo, hi = line.get("nearest_interval_m") or (None, None)
+            interval = (_float(lo, 0.0), _float(hi, math.inf))
+            nearest = _float(line["nearest_distance_m"])
+            flags = tuple(str(f) for f in line.get("flags", ()))
+            m = line.get("model")
+            model = None
+            if m is not None:
+                model = LineModel(
+                    plane=tuple(_floats(m["plane_disparity_px"], (3,))),
+                    frame=tuple(_floats(m["plane_frame_px"], (4,))),
+                    origin_m=_floats(m["origin_m"], (3,)),
+                    axis_m=_floats(m["axis_m"], (3,)),
+                    across_m=_floats(m["across_m"], (3,)),
+                    curve=tuple(_floats(m["curve_m"], (3,))),
+                    s_range_m=tuple(_floats(m["s_range_m"], (2,))),
+                    disparity_residual_px=_float(m["disparity_residual_px"]),
+                    curve_residual_m=_float(m["curve_residual_m"]),
+                    support=_float(m["support"]),
+                    sag_m=_float(m["sag_m"]),
+                    fitted_disparity=disparity,
+                    point_sigma_m=_floats(line["depth_sigma_m"], (-1,)),
+                    nearest_m=nearest,
+                    nearest_interval_m=interval,
+                    nearest_sigma_px=_float(m["nearest_sigma_px"]),
+                    flags=flags,
+                )
+            out.append(
+                StoredLine(
+                    id=int(line["id"]),
+                    pairs=pairs,
+                    centre=_floats(line["centre"], (-1, 2)),
+                    disparity=disparity,
+                    depth_m=_floats(line["depth_m"], (-1,)),
+                    nearest_distance_m=nearest,
+                    nearest_interval_m=interval,
+                    flags=flags,
+                    model=model,
+                )
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FileFormatError(path, f"not a line with depth ({exc})", f"lines[{k}]") from exc
+        if not len(out[-1].pairs) == len(disparity) == len(out[-1].depth_m):
+            raise FileFormatError(
+                path, "pairs, disparity_px and depth_m differ in length", f"lines[{k}]"
+            )
+    return tuple(out)
 
 
 def display_xyz(points: np.ndarray) -> np.ndarray:
@@ -361,10 +468,13 @@ class View3DPane(QtWidgets.QWidget):
         self._truth_cache: dict[
             str, tuple[tuple, dict, dict]
         ] = {}  # pair -> (key, truth points, errors)
+        self._stored_cache: tuple[tuple, StoredRun | str] | None = None
+        self.source = None  # the pipeline result or StoredRun drawn
         document.currentPairChanged.connect(lambda _: self.refresh())
         document.resultChanged.connect(
             lambda pair_id: self.refresh() if pair_id == document.current_pair else None
         )
+        document.runChanged.connect(lambda _name: self.refresh())
 
     def shortcuts(self) -> list[tuple[str, str]]:
         """This pane's keys, for Help > Keyboard shortcuts."""
@@ -383,6 +493,14 @@ class View3DPane(QtWidgets.QWidget):
     def refresh(self) -> None:
         pair_id = self.document.current_pair
         result = self.document.results.get(pair_id) if pair_id else None
+        problem = ""
+        if result is None and pair_id:
+            stored = self._stored(pair_id)
+            if isinstance(stored, str):
+                problem = stored + " "
+            else:
+                result = stored
+        self.source = result
         truth, errors = self._truth(pair_id, result) if pair_id else ({}, {})
         self.truth = truth if self.truth_check.isChecked() else {}
         truth_text = "".join(
@@ -392,7 +510,7 @@ class View3DPane(QtWidgets.QWidget):
             self.points, self.colours = np.zeros((0, 3)), np.zeros((0, 3))
             self.curves = []
             self.info.setText(
-                "No result for this pair yet: run the pipeline on it (F5)." + truth_text
+                problem + "No result for this pair yet: run the pipeline on it (F5)." + truth_text
             )
             self.colour_bar.set_scale(None)
         else:
@@ -402,9 +520,15 @@ class View3DPane(QtWidgets.QWidget):
             for c in self.curves:
                 if c["id"] in errors:
                     c["truth"] = errors[c["id"]].describe()
+            origin = (
+                f" From the stored run {result.run!r} ({result.path.name})."
+                if isinstance(result, StoredRun)
+                else ""
+            )
             self.info.setText(
                 f"{pair_id}: {len(result.lines)} energy line(s), {len(self.points)} points "
-                "(Figure 101). The white pyramid is the left camera, the grey one the right."
+                f"(Figure 101).{origin} The white pyramid is the left camera, the grey one the "
+                "right."
                 + " Drag to rotate, wheel to zoom." * isinstance(self.cloud, GLCloud)
                 + truth_text
             )
@@ -425,9 +549,49 @@ class View3DPane(QtWidgets.QWidget):
                 self.points, self.colours, self._baseline_m(result), self.curves, self.truth
             )
 
+    def _stored(self, pair_id: str) -> StoredRun | str | None:
+        """The shown run's lines of ``pair_id`` from its lines JSON, a message when that file cannot
+        be read, None without one; cached per (run, pair, file stamp)."""
+        from annotations.depth_scoring import LINES_FILE
+        from annotations.run_records import run_folder
+
+        doc = self.document
+        if doc.project is None or pair_id in doc.run_errors:
+            return None
+        try:
+            path = run_folder(doc.project, doc.run_name) / pair_id / LINES_FILE
+            stat = path.stat()
+        except (CatenaryError, OSError):
+            return None
+        key = (doc.run_name, pair_id, str(path), stat.st_mtime_ns, stat.st_size)
+        if self._stored_cache is not None and self._stored_cache[0] == key:
+            return self._stored_cache[1]
+        stored: StoredRun | str
+        try:
+            lines_doc = read_lines_json(path)
+            if not lines_doc.get("stereo"):
+                raise FileFormatError(path, "has no depth (a monocular run)")
+            calibration = doc.calibration()
+            offset = lines_doc.get("crop_offset") or calibration.crop_offset
+            stored = StoredRun(
+                doc.run_name,
+                path,
+                stored_lines(lines_doc, path),
+                StoredFrame(
+                    calibration.cropped_Q((int(offset[0]), int(offset[1]))),
+                    calibration.unit,
+                    calibration.baseline,
+                ),
+            )
+        except (CatenaryError, TypeError, ValueError, IndexError) as exc:
+            stored = f"The stored run's lines cannot be drawn: {exc}."
+            self.message.emit(stored)
+        self._stored_cache = (key, stored)  # the current pair only: bounded memory
+        return stored
+
     def _truth(self, pair_id: str, result) -> tuple[dict, dict]:
-        """The pair's true 3D points by kind and, with a result, each line's error against the
-        exact depth
+        """The pair's true 3D points by kind and, with a result (or StoredRun), each line's error
+        against the exact depth
         (:mod:`annotations.depth_errors`); cached until the result, the truth or the truth file
         change."""
         from annotations.depth_errors import (
@@ -498,12 +662,8 @@ class View3DPane(QtWidgets.QWidget):
     def export_ply(self, path: str | Path) -> Path:
         """The cloud and the fitted curves (:func:`pipeline.outputs.curve_points`), as the CLI
         writes them."""
-        result = (
-            self.document.results.get(self.document.current_pair)
-            if self.document.current_pair
-            else None
-        )
-        curve, curve_colours = curve_points(result.lines if result is not None else ())
+        source = self.source
+        curve, curve_colours = curve_points(source.lines if source is not None else ())
         return write_point_cloud(
             path,
             np.concatenate([self.points, curve]),

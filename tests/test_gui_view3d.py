@@ -160,3 +160,63 @@ def test_pane_draws_truth_points_beside_the_detections(qtbot, generated, tmp_pat
         assert pane.cloud.truth_items == []
     pane.truth_check.setChecked(True)
     assert set(pane.truth) == {"stereo", "exact"}
+
+
+def test_a_stored_run_draws_as_the_session_result_did(qtbot, generated, tmp_path):
+    """Issue 21/14: a run on disk (its lines JSON) opened in a fresh document draws the same
+    points, curves, distances and depth errors as the pipeline result it was written from; a
+    truncated file is a message in the info line."""
+    import shutil
+
+    from annotations.depth_scoring import write_pair_lines
+    from annotations.project import open_project
+    from annotations.runs import run_project
+
+    folder = tmp_path / "project"
+    shutil.copytree(generated[0], folder)
+    results = {}
+
+    def keep(pair_id, result, run):
+        results[pair_id] = result
+        write_pair_lines(pair_id, result, run)
+
+    params = dataclasses.replace(Parameters(), verification="off")
+    run_project(open_project(folder), params=params, on_pair=keep)
+    document = ProjectDocument()
+    document.open(folder)
+    document.set_current_pair("pair_000")
+    pane = View3DPane(document)
+    qtbot.addWidget(pane)
+    pane.resize(1280, 720)
+    pane.show()
+    qtbot.waitExposed(pane)
+    try:
+        assert "From the stored run 'default' (lines.json)" in pane.info.text()
+        stored = pane.points.copy(), [dict(c) for c in pane.curves], pane.distances.text()
+        qtbot.wait(300)  # the layout settles before the screenshot
+        pane.grab().save(str(tmp_path / "view3d_stored.png"))
+        document.set_result("pair_000", results["pair_000"])
+        assert "stored run" not in pane.info.text()
+        assert len(pane.points) == len(stored[0]) > 0
+        assert np.allclose(pane.points, stored[0], atol=1e-5)  # the file keeps 6 decimals
+        assert len(pane.curves) == len(stored[1]) > 0
+        for c, s in zip(pane.curves, stored[1], strict=True):
+            assert (c["id"], c["label"], c["flagged"], c["flags"]) == (
+                s["id"],
+                s["label"],
+                s["flagged"],
+                s["flags"],
+            )
+            assert np.allclose(c["curve"], s["curve"], atol=1e-4)
+        assert pane.distances.text() == stored[2] and "truth" in stored[2]
+        path = folder / "runs" / "default" / "pair_000" / "lines.json"
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) // 2])
+        document.results.pop("pair_000")
+        messages = []
+        pane.message.connect(messages.append)
+        pane.refresh()
+        assert pane.info.text().startswith("The stored run's lines cannot be drawn: ")
+        assert "lines.json" in messages[0] and not len(pane.points) and pane.curves == []
+    finally:
+        document.close()
