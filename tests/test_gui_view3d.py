@@ -195,6 +195,13 @@ def test_a_stored_run_draws_as_the_session_result_did(qtbot, generated, tmp_path
         stored = pane.points.copy(), [dict(c) for c in pane.curves], pane.distances.text()
         qtbot.wait(300)  # the layout settles before the screenshot
         pane.grab().save(str(tmp_path / "view3d_stored.png"))
+        # Export PLY writes the stored lines' points and curves (a curve's sample count may move
+        # by one with the file's rounding of its length)
+        from pipeline.outputs import curve_points, read_point_cloud
+
+        ply, _ = read_point_cloud(pane.export_ply(tmp_path / "stored.ply"))
+        want = len(stored[0]) + len(curve_points(results["pair_000"].lines)[0])
+        assert abs(len(ply) - want) <= len(stored[1])
         document.set_result("pair_000", results["pair_000"])
         assert "stored run" not in pane.info.text()
         assert len(pane.points) == len(stored[0]) > 0
