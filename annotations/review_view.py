@@ -1,6 +1,6 @@
 """What the Review pane draws and picks, without Qt: truth extents, error overlays, TABLE 6 rows.
 
-The pane (gui/review_pane.py) shows these arrays and rows; the words of each
+The pane (gui/qt/review_pane.py) shows these arrays and rows; the words of each
 error are :mod:`annotations.explanations`. Chapter 4: the truth is widened by
 the 5 px tolerance band (:func:`annotations.truth.tolerance_band`), FPPI and
 FPPEL are eq. 76 and 77, TABLE 6 the dissertation's comparison.

@@ -1,4 +1,5 @@
-"""Catenary's front ends: the command line (``gui.cli``, no Qt) and the desktop app (``gui.app``).
+"""Catenary's front ends over the headless layers: ``gui.cli`` the command line (no Qt) and
+``gui.qt`` the desktop app (PySide6 + pyqtgraph).
 
 Importing this package imports no Qt; only ``catenary gui`` loads PySide6.
 """

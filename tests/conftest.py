@@ -32,7 +32,7 @@ def shared_data() -> Path:
 def cli(capsys):
     """Run ``catenary`` in this process (its imports are paid once); returns code, stdout, stderr
     like subprocess."""
-    from gui.cli import main
+    from gui.cli.main import main
 
     def call(*args):
         capsys.readouterr()

@@ -51,8 +51,8 @@ def synthetic_project(folder: Path, seeds=(2, 3), size: tuple[int, int] = (320, 
 def shown_annotate_pane(qtbot, folder: Path, size: tuple[int, int]):
     """An Annotate pane on a new document, shown at ``size`` (width, height) with the project at
     ``folder`` open."""
-    from gui.annotate_pane import AnnotatePane
-    from gui.document import ProjectDocument
+    from gui.qt.annotate_pane import AnnotatePane
+    from gui.qt.document import ProjectDocument
 
     document = ProjectDocument()
     pane = AnnotatePane(document)
@@ -69,7 +69,7 @@ def shown_main_window(qtbot, folder: Path, size: tuple[int, int] | None = None):
     given)."""
     from PySide6 import QtCore
 
-    from gui.app import MainWindow
+    from gui.qt.app import MainWindow
 
     settings = QtCore.QSettings(str(folder / "settings.ini"), QtCore.QSettings.Format.IniFormat)
     window = MainWindow(settings)

@@ -10,14 +10,14 @@ import sys
 import numpy as np
 import pytest
 
-from gui.commands.bench import BENCH_DIR, _load, format_table
+from gui.cli.commands.bench import BENCH_DIR, _load, format_table
 
 OWN_MODULES = ("calibration", "detection", "pldm", "speed", "stereo")
 
 
 def _catenary(*args, env=None):
     return subprocess.run(
-        [sys.executable, "-m", "gui.cli", *args],
+        [sys.executable, "-m", "gui.cli.main", *args],
         capture_output=True,
         text=True,
         env={**os.environ, **(env or {})},
@@ -155,7 +155,7 @@ def test_bench_command_writes_the_rows_as_json(tmp_path):
 def test_a_failing_module_becomes_a_row_and_the_others_still_run(tmp_path, monkeypatch):
     import argparse
 
-    from gui.commands import bench
+    from gui.cli.commands import bench
 
     (tmp_path / "bench_broken.py").write_text("def run():\n    raise RuntimeError('boom')\n")
     (tmp_path / "bench_fine.py").write_text(

@@ -1,11 +1,13 @@
 import subprocess
 import sys
 
-from gui.commands import COMMAND_NAMES
+from gui.cli.commands import COMMAND_NAMES
 
 
 def _catenary(*args):
-    return subprocess.run([sys.executable, "-m", "gui.cli", *args], capture_output=True, text=True)
+    return subprocess.run(
+        [sys.executable, "-m", "gui.cli.main", *args], capture_output=True, text=True
+    )
 
 
 def test_help_lists_every_subcommand():

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from gui.cli import main
+from gui.cli.main import main
 from pipeline.calibration_io import load_calibration
 from pipeline.fileio import read_image
 
@@ -250,7 +250,7 @@ def test_errors_through_the_real_command_have_no_traceback(boards, tmp_path):
         [
             sys.executable,
             "-m",
-            "gui.cli",
+            "gui.cli.main",
             "rectify",
             str(boards / "left05.jpg"),
             str(boards / "right05.jpg"),

@@ -25,7 +25,10 @@ SMALL = SceneConfig(
 
 def catenary(*args, cwd=None):
     return subprocess.run(
-        [sys.executable, "-m", "gui.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd
+        [sys.executable, "-m", "gui.cli.main", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
     )
 
 

@@ -131,7 +131,7 @@ def test_mono_runs_the_2d_detector_when_no_predictions_are_given(test_data, tmp_
         out,
     ]
     done = subprocess.run(
-        [sys.executable, "-m", "gui.cli", *map(str, args)], capture_output=True, text=True
+        [sys.executable, "-m", "gui.cli.main", *map(str, args)], capture_output=True, text=True
     )
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())

@@ -1,4 +1,4 @@
-"""Pipeline > Run on a cluster… (gui.cluster_settings): field, check, setting, Run all on it."""
+"""Pipeline > Run on a cluster… (gui.qt.cluster_settings): field, check, setting, Run all on it."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def window(qtbot, tmp_path, monkeypatch):
 
 def _answer(monkeypatch, text: str):
     """Make the dialog's exec() type ``text`` and press OK (accept() may refuse it)."""
-    from gui.cluster_settings import ClusterDialog
+    from gui.qt.cluster_settings import ClusterDialog
 
     def exec_(dialog):
         dialog.field.setText(text)
@@ -42,7 +42,7 @@ def _answer(monkeypatch, text: str):
 
 
 def test_the_cluster_field_is_checked_kept_and_read_back(qtbot, window, monkeypatch, tmp_path):
-    from gui.cluster_settings import SETTING, edit_cluster
+    from gui.qt.cluster_settings import SETTING, edit_cluster
 
     _answer(monkeypatch, "my-host")
     edit_cluster(window)

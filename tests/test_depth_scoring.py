@@ -24,7 +24,9 @@ SEED = 1
 def evaluated(tmp_path_factory):
     folder = write_synthetic_project(tmp_path_factory.mktemp("stereo") / "proj", [SEED], CONFIG)
     done = subprocess.run(
-        [sys.executable, "-m", "gui.cli", "evaluate", str(folder)], capture_output=True, text=True
+        [sys.executable, "-m", "gui.cli.main", "evaluate", str(folder)],
+        capture_output=True,
+        text=True,
     )
     assert done.returncode == 0, done.stderr
     return folder, done.stdout

@@ -193,7 +193,7 @@ def test_edit_tool_moves_inserts_and_deletes_vertices_and_sets_the_width(qtbot, 
 def test_tolerance_band_stands_out_on_pale_sky(qtbot, pane):
     """Composited at the pane's overlay opacity over a pale sky, the band differs by >= 40
     levels."""
-    from gui.truth_layer import BAND_LAYER
+    from gui.qt.truth_layer import BAND_LAYER
 
     drag(qtbot, pane, [(20, 60), (140, 60)])
     qtbot.keyClick(pane.view.viewport(), QtCore.Qt.Key.Key_T)
@@ -210,7 +210,7 @@ def test_tolerance_band_stands_out_on_pale_sky(qtbot, pane):
 
 
 def test_layer_list_hides_truth_and_band_and_keeps_them_hidden_when_redrawn(qtbot, pane):
-    from gui.truth_layer import BAND_LAYER, TRUTH_LAYER
+    from gui.qt.truth_layer import BAND_LAYER, TRUTH_LAYER
 
     left = pane.view.panel("left")
     drag(qtbot, pane, [(20, 60), (140, 60)])

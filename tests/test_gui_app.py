@@ -14,8 +14,8 @@ from annotations.metrics import evaluate_pair, summarise  # noqa: E402
 from annotations.run_records import pair_run_from_result, run_folder  # noqa: E402
 from annotations.run_scoring import evaluate_run  # noqa: E402
 from annotations.truth import load_truth  # noqa: E402
-from gui.app import MainWindow  # noqa: E402
-from gui.stage_views import STAGE_LAYER  # noqa: E402
+from gui.qt.app import MainWindow  # noqa: E402
+from gui.qt.stage_views import STAGE_LAYER  # noqa: E402
 from pipeline.outputs import read_lines_json  # noqa: E402
 from tests.gui_support import shown_main_window, small_project, synthetic_project  # noqa: E402
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PySide6 import QtGui
 
-from gui.image_view import ColourBar
+from gui.qt.image_view import ColourBar
 
 pytestmark = pytest.mark.gui
 

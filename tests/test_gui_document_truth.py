@@ -8,7 +8,7 @@ import numpy as np
 from scoring_scene import two_line_truth
 
 from annotations.project import create_project
-from gui.document import ProjectDocument
+from gui.qt.document import ProjectDocument
 from pipeline.calibration import StereoCalibration
 
 N_PAIRS = 6

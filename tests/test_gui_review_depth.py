@@ -30,7 +30,7 @@ def evaluated(tmp_path_factory):
         tmp_path_factory.mktemp("depth") / "proj", [1], SceneConfig(image_size=(960, 540))
     )
     done = subprocess.run(
-        [sys.executable, "-m", "gui.cli", "evaluate", str(folder)],
+        [sys.executable, "-m", "gui.cli.main", "evaluate", str(folder)],
         capture_output=True,
         text=True,
         check=False,
@@ -40,7 +40,7 @@ def evaluated(tmp_path_factory):
 
 
 def _review(qtbot, tmp_path, folder, wait=True):
-    from gui.run_selector import RunLoader
+    from gui.qt.run_selector import RunLoader
     from tests.gui_support import shown_main_window
 
     window = shown_main_window(qtbot, tmp_path, (1600, 1000))
@@ -59,7 +59,7 @@ def _review(qtbot, tmp_path, folder, wait=True):
 
 
 def _close(window):
-    from gui.run_selector import RunLoader
+    from gui.qt.run_selector import RunLoader
 
     window.review_pane.depth.shutdown()
     RunLoader.of(window.document).wait()
@@ -67,7 +67,7 @@ def _close(window):
 
 
 def _table(review) -> list[dict]:
-    from gui.review_depth import COLUMNS
+    from gui.qt.review_depth import COLUMNS
 
     t = review.depth.table
     return [{c: t.item(r, k).text() for k, c in enumerate(COLUMNS)} for r in range(t.rowCount())]
@@ -104,7 +104,7 @@ def test_exact_depth_rows_plot_and_cache(qtbot, tmp_path, evaluated, monkeypatch
         assert len(review.depth.medians.data) == len(expected)
         window.grab().save(str(tmp_path / "review_depth.png"))
         # the info line comes from the cache: redrawing the pair compares nothing again
-        import gui.review_depth as module
+        import gui.qt.review_depth as module
 
         calls = []
         monkeypatch.setattr(module, "pair_depth_errors", lambda *a, **k: calls.append(a) or [])

@@ -14,8 +14,8 @@ from PySide6 import QtCore, QtWidgets  # noqa: E402
 from annotations.project import open_project  # noqa: E402
 from annotations.run_records import open_project_run  # noqa: E402
 from annotations.runs import run_project  # noqa: E402
-from gui.run_selector import RunLoader  # noqa: E402
-from gui.stage_views import STAGE_LAYER  # noqa: E402
+from gui.qt.run_selector import RunLoader  # noqa: E402
+from gui.qt.stage_views import STAGE_LAYER  # noqa: E402
 from pipeline.parameters import Parameters  # noqa: E402
 from tests.gui_support import shown_main_window, synthetic_project  # noqa: E402
 
@@ -340,7 +340,7 @@ def test_help_lists_every_panes_shortcuts_and_the_window_fits_1280x720(qtbot, wi
 
 def test_the_score_column_shows_and_filters_when_items_carry_scores(qtbot):
     from annotations.explanations import ErrorItem
-    from gui.review_list import ErrorFilter, ErrorModel
+    from gui.qt.review_list import ErrorFilter, ErrorModel
 
     model, proxy = ErrorModel(), ErrorFilter()
     proxy.setSourceModel(model)

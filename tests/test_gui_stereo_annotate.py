@@ -13,7 +13,7 @@ from PySide6 import QtCore  # noqa: E402
 
 from annotations.sample import write_synthetic_project  # noqa: E402
 from annotations.stereo_truth import centre_polylines, crosses_rows, distance_to_polylines, resample  # noqa: E402
-from gui.stereo_annotate import chains  # noqa: E402
+from gui.qt.stereo_annotate import chains  # noqa: E402
 from pipeline.synthetic import SceneConfig  # noqa: E402
 from tests.gui_support import shown_annotate_pane  # noqa: E402
 
@@ -142,7 +142,7 @@ def test_right_view_polyline_and_eraser(qtbot, pane):
     assert document.truth(pair).line(line_id).right_strokes == strokes
     # the helper alone: a stroke the eraser does not reach is kept as it is
     far = Stroke("brush", ((0.0, 0.0), (5.0, 0.0)), 2.0)
-    from gui.stereo_annotate import erase_strokes
+    from gui.qt.stereo_annotate import erase_strokes
 
     assert erase_strokes((far,), np.array([[100.0, 100.0]]), 3.0) == (far,)
 

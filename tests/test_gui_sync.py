@@ -1,5 +1,5 @@
-"""The Sync pane (gui/sync_pane.py), offscreen: shortcuts step the streams, anchors fit the model,
-the export runs in its worker, clicks measure, errors become dialogs."""
+"""The Sync pane (gui/qt/sync_pane.py), offscreen: shortcuts step the streams, anchors fit the
+model, the export runs in its worker, clicks measure, errors become dialogs."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ import pytest
 from PySide6 import QtCore, QtWidgets
 from sync_footage import write_test_footage
 
-import gui.sync_display as sync_display
-import gui.sync_export as sync_export
-import gui.sync_pane as sync_pane
+import gui.qt.sync_display as sync_display
+import gui.qt.sync_export as sync_export
+import gui.qt.sync_pane as sync_pane
 from annotations.project import create_project, open_project
-from gui.sync_pane import SyncPane
-from gui.sync_views import LAYOUTS
+from gui.qt.sync_pane import SyncPane
+from gui.qt.sync_views import LAYOUTS
 from pipeline.calibration import StereoCalibration
 
 pytestmark = pytest.mark.gui
@@ -396,7 +396,7 @@ def test_in_the_main_window_footage_opens_on_first_show_and_exports_reach_the_pa
     import dataclasses
     import shutil
 
-    from gui.app import MainWindow
+    from gui.qt.app import MainWindow
 
     monkeypatch.setenv("CATENARY_SETTINGS", str(tmp_path / "settings.ini"))
     calibration = StereoCalibration.ideal((320, 180), focal_px=300.0, baseline=30.0)

@@ -10,7 +10,7 @@ from gui_support import small_project  # noqa: E402
 
 from annotations.project import open_project  # noqa: E402
 from annotations.truth import Stroke, Truth  # noqa: E402
-from gui.document import ProjectChange, TruthSave, TruthSaver  # noqa: E402
+from gui.qt.document import ProjectChange, TruthSave, TruthSaver  # noqa: E402
 
 
 def _truth(pair_id: str, row: int) -> Truth:

@@ -31,9 +31,9 @@ def _line(k, y):
 
 
 def test_the_slider_previews_another_threshold_on_the_scores_the_run_holds(qtbot):
-    from gui.image_view import StereoImageView
-    from gui.stage_views import STAGE_LAYER
-    from gui.verification_panel import ThresholdSlider, VerificationView
+    from gui.qt.image_view import StereoImageView
+    from gui.qt.stage_views import STAGE_LAYER
+    from gui.qt.verification_panel import ThresholdSlider, VerificationView
 
     lines = [_line(1, 30), _line(2, 60), _line(3, 90)]
     verification = Verification(

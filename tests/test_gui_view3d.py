@@ -17,8 +17,8 @@ from PySide6 import QtCore
 
 from annotations.depth_errors import line_depth_errors, truth_depth
 from annotations.sample import write_synthetic_project
-from gui.document import ProjectDocument
-from gui.view3d_pane import View3DPane, model_curves
+from gui.qt.document import ProjectDocument
+from gui.qt.view3d_pane import View3DPane, model_curves
 from pipeline.errors import FileFormatError
 from pipeline.fileio import read_image
 from pipeline.parameters import Parameters
@@ -115,7 +115,7 @@ def test_pane_draws_truth_points_beside_the_detections(qtbot, generated, tmp_pat
     the exact points are the depth map's back-projection, the stereo ones lie on them."""
     from scipy.spatial import cKDTree
 
-    from gui.view3d_pane import ProjectionCloud
+    from gui.qt.view3d_pane import ProjectionCloud
 
     folder, document, result = generated
     document.set_current_pair("pair_000")

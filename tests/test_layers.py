@@ -38,17 +38,17 @@ def test_lower_layers_do_not_import_upper_ones(package):
 
 def test_the_checker_sees_a_forbidden_import(tmp_path):
     bad = tmp_path / "bad.py"
-    bad.write_text("from PySide6 import QtWidgets\nimport gui.cli\n")
+    bad.write_text("from PySide6 import QtWidgets\nimport gui.cli.main\n")
     assert _imports(bad) & FORBIDDEN["pipeline"] == {"PySide6", "gui"}
 
 
 def test_headless_modules_load_without_qt():
     code = (
-        "import sys, pkgutil, importlib, pipeline, annotations, gui.cli\n"
+        "import sys, pkgutil, importlib, pipeline, annotations, gui.cli.main\n"
         "for pkg in (pipeline, annotations):\n"
         "    for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + '.'):\n"
         "        importlib.import_module(m.name)\n"
-        "gui.cli.build_parser()\n"
+        "gui.cli.main.build_parser()\n"
         "bad = [m for m in sys.modules if m.split('.')[0] in ('PySide6', 'pyqtgraph')]\n"
         "print(bad); sys.exit(1 if bad else 0)\n"
     )

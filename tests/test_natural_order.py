@@ -7,7 +7,7 @@ import random
 import numpy as np
 
 from annotations.footage import image_sequence_files
-from gui.commands.calibrate import expand
+from gui.cli.commands.calibrate import expand
 from pipeline.fileio import atomic_write_image, natural_key
 
 NAMES = [

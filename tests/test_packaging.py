@@ -291,8 +291,8 @@ def test_resource_in_a_checkout_that_is_not_installed(monkeypatch):
 
 def test_cache_and_crash_log_follow_catenary_cache(monkeypatch, tmp_path, cli):
     from annotations.sample import sample_folder
-    from gui.commands import demo
-    from gui.sync_open import index_cache_dir
+    from gui.cli.commands import demo
+    from gui.qt.sync_open import index_cache_dir
 
     monkeypatch.setenv("CATENARY_CACHE", str(tmp_path / "cache"))
     assert locations.cache_dir() == tmp_path / "cache"

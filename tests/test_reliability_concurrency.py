@@ -136,7 +136,7 @@ def test_merge_fields_edited_on_both_sides():
 
 @pytest.mark.gui
 def test_app_notices_the_project_changed_on_disk(qtbot, tmp_path):
-    from gui.document import ProjectDocument
+    from gui.qt.document import ProjectDocument
 
     folder = _project(tmp_path / "proj", 2).folder
     document = ProjectDocument()
@@ -169,7 +169,7 @@ def test_two_cli_detects_on_disjoint_pairs_record_all(tmp_path, cli):
     command = [
         sys.executable,
         "-m",
-        "gui.cli",
+        "gui.cli.main",
         "detect",
         "--project",
         str(tmp_path / "p"),

@@ -26,7 +26,7 @@ from annotations.run_records import open_project_run
 
 pytestmark = pytest.mark.slow
 
-CATENARY = [sys.executable, "-m", "gui.cli"]
+CATENARY = [sys.executable, "-m", "gui.cli.main"]
 
 
 def _start(*args) -> subprocess.Popen:

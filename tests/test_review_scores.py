@@ -206,7 +206,7 @@ def test_review_pane_shows_sorts_and_filters_scores(qtbot, scored_project, tmp_p
     pytest.importorskip("pytestqt")
     from PySide6 import QtCore
 
-    from gui.run_selector import RunLoader
+    from gui.qt.run_selector import RunLoader
     from tests.gui_support import shown_main_window
 
     folder = tmp_path / "project"

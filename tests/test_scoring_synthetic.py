@@ -116,7 +116,7 @@ def test_demo_detects_scores_and_reports_the_sample_project(tmp_path, monkeypatc
     import sys
     from types import SimpleNamespace
 
-    from gui.cli import main
+    from gui.cli.main import main
 
     project = synthetic_project(
         tmp_path / "sample", {"pair_000": generate_pair(5, SceneConfig(image_size=(400, 300)))}

@@ -1,4 +1,4 @@
-"""`catenary sync` (gui/commands/sync.py): headless matching and export on footage with known
+"""`catenary sync` (gui/cli/commands/sync.py): headless matching and export on footage with known
 truth."""
 
 from __future__ import annotations

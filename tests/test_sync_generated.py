@@ -136,7 +136,7 @@ def test_the_project_exports_rectified_true_matches_from_its_own_footage(generat
 
 
 def test_the_sync_pane_rectifies_the_project_footage_with_its_calibration(generated, qtbot):
-    from gui.sync_pane import SyncPane
+    from gui.qt.sync_pane import SyncPane
 
     doc, left, _ = generated
     project = open_project(left.path.parent.parent)

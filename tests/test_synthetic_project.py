@@ -151,7 +151,9 @@ def test_bad_recipe_names_file_and_field(tmp_path):
 
 
 def _catenary(*args):
-    return subprocess.run([sys.executable, "-m", "gui.cli", *args], capture_output=True, text=True)
+    return subprocess.run(
+        [sys.executable, "-m", "gui.cli.main", *args], capture_output=True, text=True
+    )
 
 
 def test_synth_command_writes_a_project_and_refuses_bad_input(tmp_path):

@@ -110,8 +110,8 @@ def _stroke_latency(
     from PySide6 import QtCore, QtWidgets
 
     from annotations.project import create_project
-    from gui.annotate_pane import AnnotatePane
-    from gui.document import ProjectDocument
+    from gui.qt.annotate_pane import AnnotatePane
+    from gui.qt.document import ProjectDocument
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
     with tempfile.TemporaryDirectory() as tmp:
@@ -182,7 +182,7 @@ def _pan_latency(size: tuple[int, int], frames: int = 30) -> dict:
     import numpy as np
     from PySide6 import QtWidgets
 
-    from gui.image_view import StereoImageView
+    from gui.qt.image_view import StereoImageView
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
     view = StereoImageView()
@@ -221,8 +221,8 @@ def _switch_latency(size: tuple[int, int], pairs: int = 6, rounds: int = 3) -> t
     from PySide6 import QtWidgets
 
     from annotations.project import create_project
-    from gui.annotate_pane import AnnotatePane
-    from gui.document import ProjectDocument
+    from gui.qt.annotate_pane import AnnotatePane
+    from gui.qt.document import ProjectDocument
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
     with tempfile.TemporaryDirectory() as tmp:
@@ -321,6 +321,6 @@ def run() -> list[dict]:
 
 
 if __name__ == "__main__":
-    from gui.commands.bench import format_table
+    from gui.cli.commands.bench import format_table
 
     print(format_table(run()))

@@ -441,7 +441,7 @@ def memory_4k_rows() -> list[dict]:
 # ----------------------------------------------------------------------------- batch
 def _detect_help() -> str:
     done = subprocess.run(
-        [sys.executable, "-m", "gui.cli", "detect", "--help"],
+        [sys.executable, "-m", "gui.cli.main", "detect", "--help"],
         capture_output=True,
         text=True,
         cwd=str(REPO),
@@ -482,7 +482,7 @@ def batch_rows() -> list[dict]:
                     [
                         sys.executable,
                         "-m",
-                        "gui.cli",
+                        "gui.cli.main",
                         "detect",
                         "--project",
                         str(project),

@@ -23,7 +23,7 @@ built-in sample's footage with anchors 0:7, 60:63, 140:142 is scored too when it
 
 Pane latency: one step of the streams with the rectified 1080p display (target 50 ms).
 
-The Sync pane (gui/sync_pane.py) shows two 1920x1080 MJPG streams rendered
+The Sync pane (gui/qt/sync_pane.py) shows two 1920x1080 MJPG streams rendered
 through a distorted, rotated rig, undistorted and rectified, side by side in a
 1600x1000 window (offscreen Qt unless a platform is set). Each timing runs from
 the step call until the event loop has run and the view has repainted, so it
@@ -96,7 +96,7 @@ def latency_rows() -> list[dict]:
     from PySide6 import QtWidgets
     from sync_footage import write_test_footage
 
-    from gui.sync_pane import SyncPane
+    from gui.qt.sync_pane import SyncPane
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
     rows = []

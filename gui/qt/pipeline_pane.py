@@ -4,7 +4,7 @@ Left: the parameters editor (TABLE 7, generated from the metadata). Centre:
 the pair with the selected stage's overlay, its legend, colour bar and the
 hover text (why a candidate was removed, the measured value and the limit).
 Right: the stage selector with each stage's time. Runs go through
-:func:`pipeline.run.run_pipeline` in a :class:`gui.workers.Worker`; the UI
+:func:`pipeline.run.run_pipeline` in a :class:`gui.qt.workers.Worker`; the UI
 stays live, progress is shown and Cancel stops at the next report.
 """
 
@@ -45,7 +45,7 @@ def run_and_score(
     :func:`annotations.run_catalog.run_for`, so ``params`` are the run's own.
     ``on_pair(pair_id, result, record, evaluation)`` hands each result to the UI
     with its PairRun and chapter-4 evaluation against ``truths[pair_id]`` when the pair has truth.
-    ``executor_spec``: a Dask cluster to run on (gui.cluster_settings; empty: local processes).
+    ``executor_spec``: a Dask cluster to run on (gui.qt.cluster_settings; empty: local processes).
     """
     existing = open_project_run(project, name)
     if existing is not None and existing.load_parameters() != params:
@@ -100,7 +100,7 @@ class PipelinePane(QtWidgets.QWidget):
         self.threshold_slider = ThresholdSlider()
         self.views = with_verification(stage_views(), self.threshold_slider)
         self.slot = WorkerSlot(self)
-        self.executor_spec = ""  # where runs go (gui.cluster_settings; empty: local processes)
+        self.executor_spec = ""  # where runs go (gui.qt.cluster_settings; empty: local processes)
         self.slot.busyChanged.connect(self._busy)
         self.pair_id: str | None = None
         self._stale = False  # the pair or its result changed while the pane was hidden

@@ -21,12 +21,12 @@ every number it shows comes from them.
 - Export (Ctrl+E) writes rectified, cropped pairs into the project in a worker.
 
 The pane lives in the app (``catenary gui PROJECT``, Sync tab); ``catenary sync``
-(:mod:`gui.commands.sync`) does the same headless.
+(:mod:`gui.cli.commands.sync`) does the same headless.
 
 Modules: this one wires the pane (project, footage, stepping, anchors, export);
-:mod:`gui.sync_display` builds its widgets and draws, :mod:`gui.sync_views` holds
-the stream views and display rectifier, :mod:`gui.sync_plots` the model plot,
-:mod:`gui.sync_export` the export dialog, :mod:`gui.sync_open` the opening of footage.
+:mod:`gui.qt.sync_display` builds its widgets and draws, :mod:`gui.qt.sync_views` holds
+the stream views and display rectifier, :mod:`gui.qt.sync_plots` the model plot,
+:mod:`gui.qt.sync_export` the export dialog, :mod:`gui.qt.sync_open` the opening of footage.
 """
 
 from __future__ import annotations

@@ -214,7 +214,7 @@ class ProjectDocument(QtCore.QObject):
     scoresChanged = QtCore.Signal(str)  # pair id: its evaluation arrived or went stale
     parametersChanged = QtCore.Signal(object)
     statusChanged = QtCore.Signal(str)  # pair id: annotated / detected / errors changed
-    runChanged = QtCore.Signal(str)  # the run shown changed (its name); gui.run_selector
+    runChanged = QtCore.Signal(str)  # the run shown changed (its name); gui.qt.run_selector
     pairUnreadable = QtCore.Signal(
         str, str
     )  # pair id, plain message: its images or truth cannot be read

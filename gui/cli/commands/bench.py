@@ -18,7 +18,7 @@ from pipeline.errors import InputError
 from pipeline.fileio import atomic_write_json
 
 HELP = "measure speed and accuracy against references (prints a table, writes JSON)"
-CHECKOUT = Path(__file__).resolve().parents[2]
+CHECKOUT = Path(__file__).resolve().parents[3]
 BENCH_DIR = CHECKOUT / "tests" / "benchmarks"
 
 

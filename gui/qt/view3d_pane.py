@@ -15,7 +15,7 @@ error against the true depth. Where an OpenGL context can be made the cloud
 is a rotatable :class:`pyqtgraph.opengl.GLViewWidget`; elsewhere (software
 rendering, remote sessions) a top view (x-z) and a side view (z-height).
 Export PLY writes :func:`pipeline.outputs.write_point_cloud`; "Open in Open3D"
-starts Open3D's own viewer in a separate process (:mod:`gui.open3d_viewer`).
+starts Open3D's own viewer in a separate process (:mod:`gui.qt.open3d_viewer`).
 Without a pipeline result of this session the pane draws the same from the
 shown run's ``<run>/<pair>/lines.json`` (:func:`stored_lines`: its centre
 pairs and disparities, its 3D models, flags and intervals), read when the
@@ -707,7 +707,7 @@ class View3DPane(QtWidgets.QWidget):
         process.finished.connect(lambda code, _status, p=process: self._viewer_done(p, code))
         process.errorOccurred.connect(lambda _error, p=process: self._viewer_done(p, -1))
         self._processes.append(process)
-        process.start(sys.executable, ["-m", "gui.open3d_viewer", str(path)])
+        process.start(sys.executable, ["-m", "gui.qt.open3d_viewer", str(path)])
         self.message.emit("Opening Open3D's viewer…")
 
     def _viewer_done(self, process: QtCore.QProcess, code: int) -> None:

@@ -1,5 +1,6 @@
 """The Sync pane's widgets and display: building the controls and actions, drawing the frames,
-the texts and the measurement of clicked features (a mixin of :class:`gui.sync_pane.SyncPane`)."""
+the texts and the measurement of clicked features
+(a mixin of :class:`gui.qt.sync_pane.SyncPane`)."""
 
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ KEYS = (
 
 class SyncPaneDisplay:
     """Widgets, actions, display and measurement of the Sync pane (see
-    :class:`gui.sync_pane.SyncPane`)."""
+    :class:`gui.qt.sync_pane.SyncPane`)."""
 
     # ------------------------------------------------------------------ building
     def _build(self) -> None:

@@ -4,7 +4,7 @@ All numbers come from :mod:`annotations.metrics` (the same functions as
 ``catenary evaluate``): the per-image table (P, N, TP, FP, FN, TN per
 stage), the totals, a confusion matrix per stage as a coloured grid and
 TABLE 6 (FPPI and FPPEL of 2D against later stages, with the dissertation's
-figures). The error list (:mod:`gui.review_list`, model/view) holds every
+figures). The error list (:mod:`gui.qt.review_list`, model/view) holds every
 FP and FN of the run's stored records with the words of
 :mod:`annotations.explanations`; it sorts by any column and filters by pair,
 stage, kind, size, score and review mark. Picking one (or clicking it on the

@@ -1,6 +1,6 @@
 """Open3D's viewer on a PLY point cloud, run as its own process by the 3D pane.
 
-``python -m gui.open3d_viewer CLOUD.ply``: shows the cloud with the left
+``python -m gui.qt.open3d_viewer CLOUD.ply``: shows the cloud with the left
 camera's axes at the origin (red x right, green y down, blue z forward).
 Exits 2 with a one-line message when the file is missing or no window can be opened.
 """
@@ -13,7 +13,7 @@ import sys
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if len(argv) != 1:
-        print("usage: python -m gui.open3d_viewer CLOUD.ply", file=sys.stderr)
+        print("usage: python -m gui.qt.open3d_viewer CLOUD.ply", file=sys.stderr)
         return 2
     from pipeline.errors import CatenaryError
     from pipeline.outputs import read_point_cloud

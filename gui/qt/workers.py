@@ -4,7 +4,7 @@ cancel.
 The function is called as ``fn(*args, progress=..., cancel=..., **kwargs)``
 in a ``QThread``; progress reaches the UI through queued signals at most
 every 50 ms so a chatty stage cannot flood the event loop. Errors arrive as
-plain messages (:func:`gui.dialogs.plain_message`), never tracebacks.
+plain messages (:func:`gui.qt.dialogs.plain_message`), never tracebacks.
 """
 
 from __future__ import annotations

@@ -22,6 +22,6 @@ def add_arguments(parser):
 def run(args) -> int:
     if args.project is not None and not args.project.exists():
         raise InputError(f"{args.project}: no such project folder")
-    from gui.app import main  # Qt is imported only here, so the other commands run without it
+    from gui.qt.app import main  # Qt is imported only here, so the other commands run without it
 
     return main([str(args.project)] if args.project else [])

@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-from gui.commands import COMMAND_NAMES
+from gui.cli.commands import COMMAND_NAMES
 from pipeline.errors import CatenaryError
 from pipeline.locations import append_crash_log
 
@@ -23,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_NAMES:
-        module = importlib.import_module(f"gui.commands.{name}")
+        module = importlib.import_module(f"gui.cli.commands.{name}")
         command = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(command)
         command.set_defaults(_run=module.run)

@@ -262,8 +262,8 @@ class StereoImageView(QtWidgets.QWidget):
         self.panels["right"].viewbox.setXLink(self.panels["left"].viewbox)
         self.panels["right"].viewbox.setYLink(self.panels["left"].viewbox)
         self.mouse_handler: MouseHandler | None = None
-        # image -> image as shown (contrast limits, gamma: gui.display_controls); None shows it as
-        # it is
+        # image -> image as shown (contrast limits, gamma: gui.qt.display_controls);
+        # None shows it as it is
         self.display_transform = None
         self.images: tuple = (None, None, (0, 255))  # the raw images last given to set_images
         self._press_panel: ImagePanel | None = None

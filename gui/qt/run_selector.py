@@ -3,7 +3,7 @@
 Opening a project shows its newest run at once: :class:`RunLoader` reads
 the run's stored pair records and scores them in a worker thread
 (:func:`annotations.run_catalog.load_run_results`), then hands them to the
-document (:meth:`gui.document.ProjectDocument.set_run`), so the pair list,
+document (:meth:`gui.qt.document.ProjectDocument.set_run`), so the pair list,
 the Pipeline pane's stored stage pictures, the Review pane and Export
 report show that run. Every :class:`RunSelector` lists the project's runs
 side by side; picking one loads it.
