@@ -123,11 +123,13 @@ class Alignment:
 @dataclass(frozen=True)
 class StreamSignal:
     """One stream's per-frame signal: image shifts, their running sum, log motion energy at each
-    lag.
+    lag and its trends.
 
-    ``energy[k, m - 1]`` is the log motion energy between frames k - m and k minus
-    the stream's running median of the lag-1 one (so that exposure and noise
-    levels of the two cameras cancel); NaN where unknown.
+    ``energy[k, m - 1]`` is the log motion energy between frames k - m and k (NaN where
+    unknown); ``trends[h, k]`` the median of the lag-1 one over frames k - h..k + h, and
+    ``reach[k]`` the largest h whose window lies inside the stream (at most half the
+    running-median window). The energy minus a trend cancels the two cameras' exposure and
+    noise levels.
     """
 
     shifts: np.ndarray  # (N, 3): pan, tilt and roll shift (px) from the frame before
@@ -135,20 +137,30 @@ class StreamSignal:
         np.ndarray
     )  # (N + 1, 3): cumulative[k + 1] = sum of shifts[0..k] (frame 0's counted as 0)
     energy: np.ndarray  # (N, MOTION_LAGS)
+    trends: np.ndarray  # (H + 1, N)
+    reach: np.ndarray  # (N,) int
 
     @property
     def frame_count(self) -> int:
         return int(self.shifts.shape[0])
 
+    def detrended(self, frames: np.ndarray, steps: int, h: np.ndarray | None = None) -> np.ndarray:
+        """Log energy of ``frames`` at lag ``steps`` minus its trend over ``+-h`` frames (default:
+        each frame's reach); NaN where unknown."""
+        k = np.asarray(frames)
+        if steps > self.energy.shape[1]:
+            return np.full(k.shape, np.nan)
+        h = self.reach[k] if h is None else h
+        return self.energy[k, steps - 1] - self.trends[h, k]
+
     def over(self, frames: np.ndarray, steps: int) -> np.ndarray:
-        """``(len(frames), 4)``: shifts from frame k - steps to k, and the log energy at that
-        lag."""
+        """``(len(frames), 4)``: shifts from frame k - steps to k, and the detrended log energy at
+        that lag."""
         k = np.asarray(frames)
         out = np.full((k.size, 4), np.nan)
         ok = k - steps >= 0
         out[ok, :3] = self.cumulative[k[ok] + 1] - self.cumulative[k[ok] + 1 - steps]
-        if steps <= self.energy.shape[1]:
-            out[ok, 3] = self.energy[k[ok], steps - 1]
+        out[ok, 3] = self.detrended(k[ok], steps)
         return out
 
 
@@ -163,13 +175,18 @@ def stream_signal(index: StreamIndex, settings: AlignSettings = AlignSettings())
         ]
     )
     energy = np.log(index.motion.astype(np.float64) + settings.noise_floor)
+    n, half = energy.shape[0], max(settings.energy_window // 2, 0)
     lag1 = energy[:, 0]
     valid = np.isfinite(lag1)
     if valid.sum() >= 3:
-        filled = np.interp(np.arange(lag1.size), np.flatnonzero(valid), lag1[valid])
-        energy = energy - _running_median(filled, settings.energy_window)[:, None]
+        filled = np.interp(np.arange(n), np.flatnonzero(valid), lag1[valid])
+        trends = np.stack([_running_median(filled, 2 * h + 1) for h in range(half + 1)])
+    else:
+        trends = np.zeros((half + 1, n))
+    k = np.arange(n)
+    reach = np.minimum(half, np.minimum(k, n - 1 - k)).astype(np.int64)
     cumulative = np.vstack([np.zeros((1, 3)), np.cumsum(np.nan_to_num(shifts), axis=0)])
-    return StreamSignal(shifts, cumulative, energy)
+    return StreamSignal(shifts, cumulative, energy, trends, reach)
 
 
 def _running_median(x: np.ndarray, size: int) -> np.ndarray:
@@ -254,7 +271,17 @@ class _Scorer:
             a = self.left.over(rows, 1 + skip_left)
             j = rows[:, None] + self.offsets[None, :]
             ok = (j >= 0) & (j < m)
-            diff = a[:, None, :] - b[np.clip(j, 0, m - 1)]
+            jc = np.clip(j, 0, m - 1)
+            diff = a[:, None, :] - b[jc]
+            # both energies detrended over the same span of time: the window both streams
+            # have whole around this pair (a one-sided one near an end is biased)
+            h = np.minimum(self.left.reach[rows][:, None], self.right.reach[jc])
+            diff[:, :, 3] = self.left.detrended(
+                np.broadcast_to(rows[:, None], h.shape), 1 + skip_left, h
+            ) - self.right.detrended(jc, 1 + skip_right, h)
+            diff[:, :, 3] = np.where(
+                np.isnan(a[:, None, 3]) | np.isnan(b[jc, 3]), np.nan, diff[:, :, 3]
+            )
             llr = np.clip(np.nan_to_num(diff**2 * weight + half_log, nan=0.0), -clip, clip).sum(
                 axis=2
             )

@@ -338,3 +338,32 @@ def test_energy_trend_at_a_stream_end_is_not_its_last_frame():
     assert trend[0] == pytest.approx(np.median(x[:13]))
     assert abs(trend[-1]) < 1 and abs(trend[0]) < 1
     assert trend[150] == pytest.approx(np.median(x[138:163]))
+
+
+def test_a_pair_near_a_stream_end_is_detrended_over_one_span_of_time():
+    """Left and right see the same motion energy over time (plus each camera's own level); the
+    right stream starts 20 frames later, so near the left's end the right frame has a whole
+    window and the left one only half. Detrended over the window both have whole (the scorer's
+    choice) the true pairs agree (the trend takes each camera's level away); over each stream's
+    own window (the old way) they do not."""
+    from types import SimpleNamespace
+
+    from annotations.footage import MOTION_LAGS
+    from annotations.sync_alignment import stream_signal
+
+    rng = np.random.default_rng(5)
+    t = np.arange(140)
+    motion = np.exp(np.sin(t / 9.0) * 2.0 + rng.normal(scale=0.3, size=t.size))
+
+    def index(times, level):
+        m = np.repeat((motion[times] * level)[:, None], MOTION_LAGS, axis=1)
+        return SimpleNamespace(motion=m.astype(np.float32), shifts=np.zeros((times.size, 4)))
+
+    left = stream_signal(index(t[:100], 1.0))
+    right = stream_signal(index(t[20:], 3.0))
+    rows = np.arange(85, 100)  # the left's last frames, right frames 65..79
+    h = np.minimum(left.reach[rows], right.reach[rows - 20])
+    common = left.detrended(rows, 1, h) - right.detrended(rows - 20, 1, h)
+    own = left.detrended(rows, 1) - right.detrended(rows - 20, 1)
+    assert np.all(np.abs(common) < 0.1)
+    assert np.max(np.abs(own)) > 0.3
