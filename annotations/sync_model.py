@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -52,6 +53,10 @@ class Drop:
     detail: str = ""
 
 
+MatchStatus = Literal["matched", "unsure", "dropped", "outside"]
+"""What the model says of a left frame's match (see :class:`Match`)."""
+
+
 @dataclass(frozen=True)
 class Match:
     """The model's right frame for a left frame.
@@ -64,7 +69,7 @@ class Match:
     left: int
     right: int
     residual: float  # right clock minus the straight-line summary, frames
-    status: str
+    status: MatchStatus
     margin: float = float("nan")
 
     @property
@@ -135,7 +140,7 @@ class SyncModel:
         c = self.predicted_right(left)
         rc = self.right_clock
         nearest = int(np.clip(np.searchsorted(rc, c), 0, rc.size - 1))
-        status = "outside" if (c < rc[0] - 0.5 or c > rc[-1] + 0.5) else "dropped"
+        status: MatchStatus = "outside" if (c < rc[0] - 0.5 or c > rc[-1] + 0.5) else "dropped"
         return Match(left, nearest, float(rc[nearest] - c), status, margin)
 
     def propose_all(self) -> list[Match]:
