@@ -15,6 +15,7 @@ from annotations.run_scoring import evaluate_run
 from annotations.runs import run_project
 from annotations.truth import lines_from_instance_mask, truth_from_masks
 from pipeline.fileio import atomic_write_bytes
+from pipeline.outputs import read_lines_json
 from pipeline.synthetic import SceneConfig, generate_pair
 
 SEEDS = (3, 11)
@@ -132,3 +133,5 @@ def test_demo_detects_scores_and_reports_the_sample_project(tmp_path, monkeypatc
     assert f"report: {page}" in out and page.is_file()
     assert "2D detection" in out.splitlines()[3] and "growing" in out
     assert open_project(project.folder).run("default").folder == "runs/default"
+    lines = read_lines_json(project.folder / "runs" / "default" / "pair_000" / "lines.json")
+    assert lines["lines"] is not None  # what the 3D pane and the depth scoring read

@@ -22,6 +22,7 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
+    from annotations.depth_scoring import write_pair_lines
     from annotations.project import open_project
     from annotations.report import format_summary, report_run
     from annotations.run_scoring import evaluate_run
@@ -34,7 +35,15 @@ def run(args) -> int:
         f"catenary demo: sample project {project.folder} ({len(project.pairs)} pairs)",
         file=sys.stderr,
     )
-    run_project(project, args.run, rerun=args.rerun, progress=TerminalProgress("detect"))
+    # each pair's lines JSON too, as detect --project and evaluate write it (the 3D pane and the
+    # depth scoring read it)
+    run_project(
+        project,
+        args.run,
+        rerun=args.rerun,
+        progress=TerminalProgress("detect"),
+        on_pair=write_pair_lines,
+    )
     project = open_project(folder)
     evaluation = evaluate_run(project, args.run, progress=TerminalProgress("score"))
     page = report_run(project, evaluation, args.run, progress=TerminalProgress("report"))
