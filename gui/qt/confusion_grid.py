@@ -27,9 +27,38 @@ class ConfusionGrid(QtWidgets.QWidget):
         policy = QtWidgets.QSizePolicy.Policy
         self.setSizePolicy(policy.Expanding, policy.Fixed)
 
+    MIN_CELL = 34  # px: a cell holds its name and a count of up to four digits
+
     def set_summaries(self, summaries) -> None:
         self.summaries = tuple(summaries)
+        self._fit_height()
         self.update()
+
+    def _layout(self, width: float) -> tuple[int, float, float, float]:
+        """``(columns, column width, cell, row height)``: as many stages a row as fit with
+        readable titles, cells and rates; the rest wrap onto further rows."""
+        fm = self.fontMetrics()
+        line = fm.height()
+        label_w = fm.horizontalAdvance("true line") + 8
+        bold = QtGui.QFont(self.font())
+        bold.setBold(True)
+        titles = [QtGui.QFontMetrics(bold).horizontalAdvance(s.stage) + 12 for s in self.summaries]
+        rates = fm.horizontalAdvance("TPR 100% · FPR 100%") + 12
+        need = max([label_w + 2 * self.MIN_CELL + 12, rates, *titles])
+        n = max(len(self.summaries), 1)
+        columns = max(1, min(n, int(width // need)))
+        column_w = width / columns
+        cell = max(min((column_w - label_w - 10) / 2, 60.0), self.MIN_CELL)
+        return columns, column_w, cell, 2 * cell + 5 * line
+
+    def _fit_height(self) -> None:
+        columns, _, _, row_h = self._layout(max(self.width(), 1))
+        rows = -(-max(len(self.summaries), 1) // columns)
+        self.setMinimumHeight(int(rows * row_h) + 4)
+
+    def resizeEvent(self, event: QtGui.QResizeEvent) -> None:
+        super().resizeEvent(event)
+        self._fit_height()
 
     def sizeHint(self) -> QtCore.QSize:
         return QtCore.QSize(170 * max(len(self.summaries), 1), 210)
@@ -47,27 +76,29 @@ class ConfusionGrid(QtWidgets.QWidget):
             return
         fm = painter.fontMetrics()
         line = fm.height()
-        n = len(self.summaries)
-        width = self.width() / n
+        columns, width, cell, row_h = self._layout(self.width())
         label_w = fm.horizontalAdvance("true line") + 8
-        cell = max(min((width - label_w - 10) / 2, (self.height() - 5 * line - 8) / 2), 24)
         top_count = max(max(s.TP, s.FP, s.FN, s.TN or 0) for s in self.summaries) or 1
         centre = QtCore.Qt.AlignmentFlag.AlignCenter
         right = QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
         for k, s in enumerate(self.summaries):
-            left = k * width
-            x0 = left + label_w
+            left = (k % columns) * width
+            top = (k // columns) * row_h
+            x0 = left + max((width - label_w - 2 * cell) / 2, 0) + label_w
+            label_left = x0 - label_w
             bold = painter.font()
             bold.setBold(True)
             painter.setFont(bold)
-            painter.drawText(QtCore.QRectF(left, 0, width, line), centre, s.stage)
+            painter.drawText(QtCore.QRectF(left, top, width, line), centre, s.stage)
             bold.setBold(False)
             painter.setFont(bold)
-            y0 = 2 * line + 2
-            painter.drawText(QtCore.QRectF(x0, line, cell, line), centre, "line")
-            painter.drawText(QtCore.QRectF(x0 + cell, line, cell, line), centre, "none")
-            painter.drawText(QtCore.QRectF(left, y0, label_w - 4, cell), right, "true line")
-            painter.drawText(QtCore.QRectF(left, y0 + cell, label_w - 4, cell), right, "no line")
+            y0 = top + 2 * line + 2
+            painter.drawText(QtCore.QRectF(x0, top + line, cell, line), centre, "line")
+            painter.drawText(QtCore.QRectF(x0 + cell, top + line, cell, line), centre, "none")
+            painter.drawText(QtCore.QRectF(label_left, y0, label_w - 4, cell), right, "true line")
+            painter.drawText(
+                QtCore.QRectF(label_left, y0 + cell, label_w - 4, cell), right, "no line"
+            )
             cells = (
                 ("TP", s.TP, True),
                 ("FN", s.FN, False),
