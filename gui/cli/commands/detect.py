@@ -36,7 +36,6 @@ HELP = (
     "project (--project), or single images (--mono)"
 )
 
-MAX_WORKERS = 64
 STAGE_OVERLAYS = (
     "00_preprocessing",
     "01_edges",
@@ -213,12 +212,6 @@ def _params(args) -> Parameters:
     return Parameters.load(args.params) if args.params else Parameters()
 
 
-def _check_workers(args) -> int:
-    if not 1 <= args.workers <= MAX_WORKERS:
-        raise InputError(f"--workers must lie in 1..{MAX_WORKERS}, got {args.workers}")
-    return args.workers
-
-
 def run(args) -> int:
     if args.project is not None:
         return _run_project(args)
@@ -291,7 +284,7 @@ def _run_project(args) -> int:
         raise InputError("say which pairs: --all, or --pair ID (repeatable)")
     if args.all and args.pair:
         raise InputError("give --all or --pair, not both")
-    workers = _check_workers(args)
+    workers = executor_options.checked_workers(args)
     project = open_project(args.project)
     params = _params(args) if args.params else None
     pair_ids = list(project.pair_ids) if args.all else args.pair
@@ -353,7 +346,7 @@ def _run_mono(args) -> int:
         paths = list(
             mono_images(args.folder).values()
         )  # not the outputs of an earlier run into this folder
-        workers = _check_workers(args)
+        workers = executor_options.checked_workers(args)
         progress = TerminalProgress("detect")
         started = time.perf_counter()
         if workers == 1:

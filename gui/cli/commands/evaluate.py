@@ -140,8 +140,7 @@ def run(args) -> int:
     from annotations.run_scoring import evaluate_run
 
     scoring = _scoring(args)
-    if not 1 <= args.workers <= 64:
-        raise InputError(f"--workers must lie in 1..64, got {args.workers}")
+    executor_options.checked_workers(args)
     if args.mono and (args.scheduler or args.cluster or args.workers != 1):
         raise InputError(
             "--workers, --scheduler and --cluster detect a project's pairs, not --mono images"

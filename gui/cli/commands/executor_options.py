@@ -26,6 +26,17 @@ def add_arguments(parser) -> None:
     )
 
 
+MAX_WORKERS = 64
+"""The most local worker processes ``--workers`` takes (README, Limits)."""
+
+
+def checked_workers(args) -> int:
+    """``--workers``, refused outside 1..MAX_WORKERS with one line."""
+    if not 1 <= args.workers <= MAX_WORKERS:
+        raise InputError(f"--workers must lie in 1..{MAX_WORKERS}, got {args.workers}")
+    return int(args.workers)
+
+
 def executor(args, local: bool = False):
     """For a ``with`` block: the Dask executor ``args`` ask for (closed after), or None.
 

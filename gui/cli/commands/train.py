@@ -102,8 +102,7 @@ def run(args) -> int:
         raise InputError("--mono needs --images DIR and --gt DIR")
     if args.out.suffix != ".skops":
         raise InputError(f"--out {args.out}: the model file must end in .skops")
-    if not 1 <= args.workers <= 64:
-        raise InputError(f"--workers must lie in 1..64, got {args.workers}")
+    executor_options.checked_workers(args)
     if args.folds < 2:
         raise InputError(f"--folds {args.folds}: need at least 2")
     if not 0 <= args.min_length_recall <= 1:
