@@ -54,6 +54,23 @@ COUNT_COLUMNS = ("P", "N", "TP", "FP", "FN", "TN")
 KINDS = ("FP and FN", "FP", "FN", "TP")
 
 
+def score_and_report(project, name: str, folder: Path | None, progress=None, cancel=None) -> Path:
+    """Score run ``name`` (pairs without a record skipped) and write its report with the depth
+    errors, as ``catenary evaluate`` does; returns index.html."""
+    evaluation = evaluate_run(
+        project, name, skip_missing=True, cancel=cancel, progress=sub_progress(progress, 0.0, 0.3)
+    )
+    return report_run(
+        project,
+        evaluation,
+        name,
+        folder,
+        cancel=cancel,
+        progress=sub_progress(progress, 0.3, 1.0),
+        depth=depth_errors(project, name, evaluation),
+    )
+
+
 class ReviewPane(QtWidgets.QWidget):
     """Scores and errors of the run shown over the project's pairs."""
 
@@ -752,11 +769,7 @@ class ReviewPane(QtWidgets.QWidget):
         """Score the run shown and write its report exactly as ``catenary evaluate`` does
         (blocking)."""
         project = self.document.saver.project if self.document.saver else self.document.project
-        name = self.document.run_name
-        evaluation = evaluate_run(project, name, skip_missing=True)
-        return report_run(
-            project, evaluation, name, folder, depth=depth_errors(project, name, evaluation)
-        )
+        return score_and_report(project, self.document.run_name, folder)
 
     def export_report_dialog(self) -> None:
         """Pick a folder (default ``runs/NAME/report``) and write the run's report in a worker."""
@@ -787,22 +800,7 @@ class ReviewPane(QtWidgets.QWidget):
         project = doc.saver.project
 
         def write(progress=None, cancel=None):
-            evaluation = evaluate_run(
-                project,
-                name,
-                skip_missing=True,
-                cancel=cancel,
-                progress=sub_progress(progress, 0.0, 0.3),
-            )
-            return report_run(
-                project,
-                evaluation,
-                name,
-                target,
-                cancel=cancel,
-                progress=sub_progress(progress, 0.3, 1.0),
-                depth=depth_errors(project, name, evaluation),
-            )
+            return score_and_report(project, name, target, progress, cancel)
 
         try:
             page = run_with_progress(self, "Writing the report…", write)
