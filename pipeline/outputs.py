@@ -512,6 +512,87 @@ def read_lines_json(path: str | Path) -> dict:
     return doc
 
 
+@dataclass(frozen=True)
+class StoredLine:
+    """A final line read back from a lines JSON: what the pane draws of an
+    :class:`EnergyLine` (its centre pairs, disparities, depths and model)."""
+
+    id: int
+    pairs: np.ndarray
+    centre: np.ndarray
+    disparity: np.ndarray
+    depth_m: np.ndarray
+    nearest_distance_m: float
+    nearest_interval_m: tuple[float, float]
+    flags: tuple[str, ...]
+    model: LineModel | None
+
+
+def _floats(values, shape: tuple[int, ...]) -> np.ndarray:
+    """JSON numbers (null = NaN) as a float array of ``shape`` (-1 allowed)."""
+    return np.array(values, dtype=np.float64).reshape(shape)
+
+
+def _float(value, missing: float = math.nan) -> float:
+    return missing if value is None else float(value)
+
+
+def stored_lines(doc: dict, path: Path) -> tuple[StoredLine, ...]:
+    """The lines of a stereo lines JSON (:func:`read_lines_json`, version 2 with
+    the 3D models of :mod:`pipeline.line_model`); FileFormatError for a value of the wrong shape."""
+    out = []
+    for k, line in enumerate(doc["lines"]):
+        try:
+            pairs = _floats(line["pairs"], (-1, 4))
+            disparity = _floats(line["disparity_px"], (-1,))
+            lo, hi = line.get("nearest_interval_m") or (None, None)
+            interval = (_float(lo, 0.0), _float(hi, math.inf))
+            nearest = _float(line["nearest_distance_m"])
+            flags = tuple(str(f) for f in line.get("flags", ()))
+            m = line.get("model")
+            model = None
+            if m is not None:
+                model = LineModel(
+                    plane=tuple(_floats(m["plane_disparity_px"], (3,))),
+                    frame=tuple(_floats(m["plane_frame_px"], (4,))),
+                    origin_m=_floats(m["origin_m"], (3,)),
+                    axis_m=_floats(m["axis_m"], (3,)),
+                    across_m=_floats(m["across_m"], (3,)),
+                    curve=tuple(_floats(m["curve_m"], (3,))),
+                    s_range_m=tuple(_floats(m["s_range_m"], (2,))),
+                    disparity_residual_px=_float(m["disparity_residual_px"]),
+                    curve_residual_m=_float(m["curve_residual_m"]),
+                    support=_float(m["support"]),
+                    sag_m=_float(m["sag_m"]),
+                    fitted_disparity=disparity,
+                    point_sigma_m=_floats(line["depth_sigma_m"], (-1,)),
+                    nearest_m=nearest,
+                    nearest_interval_m=interval,
+                    nearest_sigma_px=_float(m["nearest_sigma_px"]),
+                    flags=flags,
+                )
+            out.append(
+                StoredLine(
+                    id=int(line["id"]),
+                    pairs=pairs,
+                    centre=_floats(line["centre"], (-1, 2)),
+                    disparity=disparity,
+                    depth_m=_floats(line["depth_m"], (-1,)),
+                    nearest_distance_m=nearest,
+                    nearest_interval_m=interval,
+                    flags=flags,
+                    model=model,
+                )
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FileFormatError(path, f"not a line with depth ({exc})", f"lines[{k}]") from exc
+        if not len(out[-1].pairs) == len(disparity) == len(out[-1].depth_m):
+            raise FileFormatError(
+                path, "pairs, disparity_px and depth_m differ in length", f"lines[{k}]"
+            )
+    return tuple(out)
+
+
 def _nan_median(values) -> float:
     values = np.asarray(values, np.float64)
     values = values[np.isfinite(values)]

@@ -17,14 +17,13 @@ rendering, remote sessions) a top view (x-z) and a side view (z-height).
 Export PLY writes :func:`pipeline.outputs.write_point_cloud`; "Open in Open3D"
 starts Open3D's own viewer in a separate process (:mod:`gui.qt.open3d_viewer`).
 Without a pipeline result of this session the pane draws the same from the
-shown run's ``<run>/<pair>/lines.json`` (:func:`stored_lines`: its centre
+shown run's ``<run>/<pair>/lines.json`` (:func:`pipeline.outputs.stored_lines`: its centre
 pairs and disparities, its 3D models, flags and intervals), read when the
 pair is shown and cached per run, pair and file stamp.
 """
 
 from __future__ import annotations
 
-import math
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -35,8 +34,14 @@ import pyqtgraph as pg
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from pipeline.errors import CatenaryError, FileFormatError
-from pipeline.line_model import LineModel
-from pipeline.outputs import curve_points, line_points, read_lines_json, write_point_cloud
+from pipeline.outputs import (
+    StoredLine,
+    curve_points,
+    line_points,
+    read_lines_json,
+    stored_lines,
+    write_point_cloud,
+)
 from pipeline.overlays import colormap, depth_range_m
 
 from .dialogs import show_error
@@ -106,22 +111,6 @@ def model_curves(lines, count: int = 120) -> list[dict]:
 
 
 @dataclass(frozen=True)
-class StoredLine:
-    """A final line read back from a lines JSON: what the pane draws of an
-    :class:`pipeline.outputs.EnergyLine` (its centre pairs, disparities, depths and model)."""
-
-    id: int
-    pairs: np.ndarray
-    centre: np.ndarray
-    disparity: np.ndarray
-    depth_m: np.ndarray
-    nearest_distance_m: float
-    nearest_interval_m: tuple[float, float]
-    flags: tuple[str, ...]
-    model: LineModel | None
-
-
-@dataclass(frozen=True)
 class StoredFrame:
     """The camera frame of a stored run's lines: the calibration's Q for the file's crop."""
 
@@ -138,71 +127,6 @@ class StoredRun:
     path: Path
     lines: tuple[StoredLine, ...]
     preprocessing: StoredFrame
-
-
-def _floats(values, shape: tuple[int, ...]) -> np.ndarray:
-    """JSON numbers (null = NaN) as a float array of ``shape`` (-1 allowed)."""
-    return np.array(values, dtype=np.float64).reshape(shape)
-
-
-def _float(value, missing: float = math.nan) -> float:
-    return missing if value is None else float(value)
-
-
-def stored_lines(doc: dict, path: Path) -> tuple[StoredLine, ...]:
-    """The lines of a stereo lines JSON (:func:`pipeline.outputs.read_lines_json`, version 2 with
-    the 3D models of :mod:`pipeline.line_model`); FileFormatError for a value of the wrong shape."""
-    out = []
-    for k, line in enumerate(doc["lines"]):
-        try:
-            pairs = _floats(line["pairs"], (-1, 4))
-            disparity = _floats(line["disparity_px"], (-1,))
-            lo, hi = line.get("nearest_interval_m") or (None, None)
-            interval = (_float(lo, 0.0), _float(hi, math.inf))
-            nearest = _float(line["nearest_distance_m"])
-            flags = tuple(str(f) for f in line.get("flags", ()))
-            m = line.get("model")
-            model = None
-            if m is not None:
-                model = LineModel(
-                    plane=tuple(_floats(m["plane_disparity_px"], (3,))),
-                    frame=tuple(_floats(m["plane_frame_px"], (4,))),
-                    origin_m=_floats(m["origin_m"], (3,)),
-                    axis_m=_floats(m["axis_m"], (3,)),
-                    across_m=_floats(m["across_m"], (3,)),
-                    curve=tuple(_floats(m["curve_m"], (3,))),
-                    s_range_m=tuple(_floats(m["s_range_m"], (2,))),
-                    disparity_residual_px=_float(m["disparity_residual_px"]),
-                    curve_residual_m=_float(m["curve_residual_m"]),
-                    support=_float(m["support"]),
-                    sag_m=_float(m["sag_m"]),
-                    fitted_disparity=disparity,
-                    point_sigma_m=_floats(line["depth_sigma_m"], (-1,)),
-                    nearest_m=nearest,
-                    nearest_interval_m=interval,
-                    nearest_sigma_px=_float(m["nearest_sigma_px"]),
-                    flags=flags,
-                )
-            out.append(
-                StoredLine(
-                    id=int(line["id"]),
-                    pairs=pairs,
-                    centre=_floats(line["centre"], (-1, 2)),
-                    disparity=disparity,
-                    depth_m=_floats(line["depth_m"], (-1,)),
-                    nearest_distance_m=nearest,
-                    nearest_interval_m=interval,
-                    flags=flags,
-                    model=model,
-                )
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise FileFormatError(path, f"not a line with depth ({exc})", f"lines[{k}]") from exc
-        if not len(out[-1].pairs) == len(disparity) == len(out[-1].depth_m):
-            raise FileFormatError(
-                path, "pairs, disparity_px and depth_m differ in length", f"lines[{k}]"
-            )
-    return tuple(out)
 
 
 def display_xyz(points: np.ndarray) -> np.ndarray:
