@@ -21,7 +21,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-FEATURES_VERSION = 2
+FEATURES_VERSION = 3
 """Changes whenever a feature's definition changes: a model trained on other features is refused."""
 
 FEATURES_2D: tuple[tuple[str, str], ...] = (
@@ -91,6 +91,11 @@ FEATURES_3D: tuple[tuple[str, str], ...] = (
     (
         "disparity_beside",
         "median (disparity beside - at the centre) / centre disparity (wire before background)",
+    ),
+    (
+        "disparity_fit",
+        "median |centre disparity - its quadratic fit along the line| px (a wire's disparity is "
+        "smooth in image position)",
     ),
 )
 """Stereo features added after 3D filtering, in order."""
@@ -363,5 +368,34 @@ def features_3d(
         _sample(disparity.around(left_of), left_of) + _sample(disparity.around(right_of), right_of)
     ) / 2
     e["disparity_beside"] = _median(beside - raw, owner, n) / np.maximum(d_med, 0.5)
+    e["disparity_fit"] = _median(np.abs(raw - _quadratic_fit(mid, raw, owner, n)), owner, n)
     extra = np.stack([e[name] for name, _ in FEATURES_3D], axis=1)
     return np.nan_to_num(np.concatenate([base, extra], axis=1), nan=0.0, posinf=1e3, neginf=-1e3)
+
+
+def _quadratic_fit(xy: np.ndarray, values: np.ndarray, owner: np.ndarray, n: int) -> np.ndarray:
+    """Per point, its candidate's least-squares quadratic in the position along the candidate's
+    principal direction, fitted to the finite ``values`` (NaN where a candidate has under 3)."""
+    ok = np.isfinite(values)
+    count = np.bincount(owner, ok, minlength=n)
+    mean = (
+        np.stack([np.bincount(owner, xy[:, k], minlength=n) for k in (0, 1)], 1)
+        / np.maximum(np.bincount(owner, minlength=n), 1)[:, None]
+    )
+    dx, dy = (xy - mean[owner]).T
+    angle = 0.5 * np.arctan2(
+        2 * np.bincount(owner, dx * dy, minlength=n),
+        np.bincount(owner, dx * dx - dy * dy, minlength=n),
+    )
+    t = dx * np.cos(angle[owner]) + dy * np.sin(angle[owner])
+    reach = np.zeros(n)
+    np.maximum.at(reach, owner, np.abs(t))
+    t = t / np.maximum(reach[owner], 1e-9)  # -1..1 along each candidate, for conditioning
+    v = np.where(ok, values, 0.0)
+    w = ok.astype(np.float64)
+    moments = [np.bincount(owner, w * t**k, minlength=n) for k in range(5)]
+    a = np.stack([np.stack(moments[i : i + 3], 1) for i in range(3)], 1) + 1e-9 * np.eye(3)
+    b = np.stack([np.bincount(owner, v * t**k, minlength=n) for k in range(3)], 1)
+    coef = np.linalg.solve(a, b[..., None])[..., 0]
+    fit = coef[owner, 0] + coef[owner, 1] * t + coef[owner, 2] * t**2
+    return np.where(count[owner] >= 3, fit, np.nan)

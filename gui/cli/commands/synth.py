@@ -23,6 +23,18 @@ def _size(text: str) -> tuple[int, int]:
     return int(match.group(1)), int(match.group(2))
 
 
+def _distance(text: str) -> tuple[float, float]:
+    """``MIN,MAX`` in metres -> the scene's line_distance_mm (checked by SceneConfig)."""
+    match = re.fullmatch(r"\s*([0-9.]+)\s*,\s*([0-9.]+)\s*", text)
+    if not match:
+        raise ParameterError(f"--line-distance {text!r}: expected MIN,MAX in metres, e.g. 2.5,8")
+    try:
+        lo, hi = float(match.group(1)), float(match.group(2))
+    except ValueError:
+        raise ParameterError(f"--line-distance {text!r}: expected MIN,MAX in metres") from None
+    return lo * 1000.0, hi * 1000.0
+
+
 def add_arguments(parser) -> None:
     parser.add_argument(
         "--pairs", type=int, default=12, help="number of pairs (pair k uses seed S+k; default 12)"
@@ -53,6 +65,13 @@ def add_arguments(parser) -> None:
         choices=("any", "below", "oblique", "horizontal", "sloped"),
         help="viewing angle of the scenes (default any: a mix)",
     )
+    parser.add_argument(
+        "--line-distance",
+        default="0.5,8",
+        metavar="MIN,MAX",
+        help="distance range in metres of each line's nearest visible point (default 0.5,8; "
+        "drawn log-uniformly)",
+    )
     parser.add_argument("--name", default="synthetic", help="project name (default synthetic)")
 
 
@@ -67,7 +86,9 @@ def run(args) -> int:
         raise ParameterError(f"--seed {args.seed}: must be a non-negative whole number")
     size = _size(args.size)
     check_image_size(*size, f"--size {args.size}")
-    config = SceneConfig(image_size=size, view=args.view)
+    config = SceneConfig(
+        image_size=size, view=args.view, line_distance_mm=_distance(args.line_distance)
+    )
     seeds = range(args.seed, args.seed + args.pairs)
     folder = write_synthetic_project(
         args.out,
