@@ -13,16 +13,17 @@ Layout (paths in the project file are relative to the folder)::
                                        "calibration"
       runs/<name>/                     detection runs (see annotations.run_records)
 
-A :class:`Project` is an immutable value; :class:`ProjectStore` loads,
-locks, merges and saves it (annotations.store), so concurrent writers (two
-CLI runs, the app's saver) never drop each other's pairs or runs.
-``add_pair``, ``set_truth`` and ``with_run`` write their files, save through
-the store and return the merged project. Unknown fields are kept.
+A :class:`Project` is an immutable value that never writes; every change goes
+through a :class:`ProjectStore` (``add_pair``, ``set_truth``, ``add_run``,
+``update``), which writes the files, locks and merges the project file
+(annotations.store) so concurrent writers (two CLI runs, the app's saver)
+never drop each other's pairs or runs, and holds the merged project for
+whoever keeps it. Unknown fields are kept.
 
 Every path the project file names stays inside the folder: absolute paths,
 ``..`` and symbolic links that lead out are refused when the file is opened
 and wherever a path is used (:meth:`Project.path`).
-Only pairs added with :meth:`Project.add_external_pair` (``"external": true``)
+Only pairs added with :meth:`ProjectStore.add_external_pair` (``"external": true``)
 and footage marked ``"external": true`` may name files elsewhere; they are
 only ever read.
 """
@@ -33,6 +34,8 @@ import dataclasses
 import functools
 import os
 import re
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,7 +46,7 @@ from pipeline.errors import InputError
 from pipeline.fileio import atomic_write_image, read_image
 
 from .records import StrictReader, extra_fields, read_document, saving
-from .store import merged_save
+from .store import merge_documents, merged_save
 from .truth import Truth, load_truth, save_truth
 
 PROJECT_FORMAT = "catenary.project"
@@ -146,7 +149,8 @@ class RunEntry:
 
 @dataclass(frozen=True)
 class Project:
-    """A project folder's contents as recorded in its project file."""
+    """A project folder's contents as recorded in its project file: a value that reads the files it
+    names and never writes (changes go through :class:`ProjectStore`)."""
 
     folder: Path
     name: str
@@ -243,15 +247,67 @@ class Project:
             )
         return truth
 
-    # --------------------------------------------------- changes (write and return the new project)
-    def save(self) -> Path:
-        """Merge this value into the project file under its lock (see :class:`ProjectStore`)."""
-        ProjectStore(self.folder).save(self)
-        return self.file
+    def to_json(self) -> dict:
+        return {
+            "format": PROJECT_FORMAT,
+            "version": PROJECT_VERSION,
+            "name": self.name,
+            "calibration": self.calibration_path,
+            "footage": self.footage,
+            "pairs": [p.to_json() for p in self.pairs],
+            "runs": [r.to_json() for r in self.runs],
+            **self.extra,
+        }
 
-    def saved(self) -> Project:
-        """:meth:`save` and return the project as written (with what other writers added)."""
-        return ProjectStore(self.folder).save(self)
+
+class ProjectStore:
+    """The one writer of a project folder: holds the project's current value, and each change
+    writes its files and merges the project file (annotations.store) under the file's lock.
+
+    :class:`Project` stays a plain value that never writes; whoever keeps the store (the app's
+    document, a CLI run) reads :attr:`project` and so never holds a stale one. A save merges three
+    ways, pairs by id and runs by name, so a writer never drops what another process added
+    (two CLI runs, the app's saver). Changes from several threads are applied one at a time.
+    """
+
+    KEYED = {"pairs": "id", "runs": "name"}
+
+    def __init__(self, project: Project):
+        self.folder = project.folder.resolve()
+        self.file = self.folder / PROJECT_FILE
+        self._project = project
+        self._changing = threading.RLock()
+
+    @classmethod
+    def open(cls, folder: str | Path) -> ProjectStore:
+        """The store of the project in ``folder`` (read strictly, see :func:`open_project`)."""
+        return cls(open_project(folder))
+
+    @property
+    def project(self) -> Project:
+        """The project as this store last read or wrote it, with every change made through it."""
+        return self._project
+
+    # ------------------------------------------------------------------ changes
+    def save(self, project: Project | None = None) -> Project:
+        """Merge ``project`` (default: the current one) into the file on disk under its lock; the
+        merged project becomes the current one and is returned."""
+        with self._changing:
+            value = self._project if project is None else project
+            doc = saving(
+                "project file",
+                self.file,
+                lambda: merged_save(
+                    self.file, value.base, value.to_json(), self._read, self.KEYED, "project file"
+                ),
+            )
+            self._project = _project_from_doc(self._reader(), doc, self.folder)
+            return self._project
+
+    def update(self, change: Callable[[Project], Project]) -> Project:
+        """Save ``change(current project)``: a value edited with ``dataclasses.replace``."""
+        with self._changing:
+            return self.save(change(self._project))
 
     def add_pair(
         self,
@@ -263,9 +319,7 @@ class Project:
         rectified: bool = True,
     ) -> Project:
         """Write the pair's images (and truth) atomically, add it, save the project file."""
-        check_name(pair_id, "pair id")
-        if pair_id in self.pair_ids:
-            raise InputError(f"project {self.name!r} already has a pair {pair_id!r}")
+        self._check_new_pair(pair_id)
         for name, image in (("left", left_rgb), ("right", right_rgb)):
             if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
                 raise InputError(
@@ -279,13 +333,12 @@ class Project:
         source = _check_source(source, f"pair {pair_id}")
         left, right = f"pairs/{pair_id}_left.png", f"pairs/{pair_id}_right.png"
         for rel, image in ((left, left_rgb), (right, right_rgb)):
-            target = self.path(rel)
+            target = self._project.path(rel)
             saving("pair image", target, functools.partial(atomic_write_image, target, image))
-        entry = PairEntry(pair_id, left, right, bool(rectified), source, None)
-        project = dataclasses.replace(self, pairs=self.pairs + (entry,))
+        self._add_entry(PairEntry(pair_id, left, right, bool(rectified), source, None))
         if truth is not None:
-            return project.set_truth(pair_id, truth)
-        return project.saved()
+            return self.set_truth(pair_id, truth)
+        return self._project
 
     def add_external_pair(
         self,
@@ -297,9 +350,7 @@ class Project:
     ) -> Project:
         """Add a pair whose images stay where they are (outside the folder); they are read, never
         written."""
-        check_name(pair_id, "pair id")
-        if pair_id in self.pair_ids:
-            raise InputError(f"project {self.name!r} already has a pair {pair_id!r}")
+        self._check_new_pair(pair_id)
         paths = [Path(p).resolve() for p in (left, right)]
         images = [read_image(p) for p in paths]
         if images[0].shape[:2] != images[1].shape[:2]:
@@ -316,60 +367,52 @@ class Project:
             None,
             external=True,
         )
-        return dataclasses.replace(self, pairs=self.pairs + (entry,)).saved()
+        return self._add_entry(entry)
+
+    def _check_new_pair(self, pair_id: str) -> None:
+        check_name(pair_id, "pair id")
+        if pair_id in self._project.pair_ids:
+            raise InputError(f"project {self._project.name!r} already has a pair {pair_id!r}")
+
+    def _add_entry(self, entry: PairEntry) -> Project:
+        def add(project: Project) -> Project:
+            if entry.id in project.pair_ids:  # another thread of this process added it meanwhile
+                raise InputError(f"project {project.name!r} already has a pair {entry.id!r}")
+            return dataclasses.replace(project, pairs=project.pairs + (entry,))
+
+        return self.update(add)
 
     def set_truth(self, pair_id: str, truth: Truth) -> Project:
         """Save ``truth`` as the pair's truth file (+ mask), record it, save the project file."""
-        entry = self.pair(pair_id)
+        entry = self._project.pair(pair_id)
         if truth.pair_id != pair_id:
             raise InputError(f"the truth is for pair {truth.pair_id!r}, not {pair_id!r}")
         rel = entry.truth or f"truth/{pair_id}.json"
-        save_truth(truth, self.path(rel))  # path() refuses a truth file outside the folder
+        save_truth(truth, self._project.path(rel))  # path() refuses a truth file outside the folder
         if entry.truth == rel:
-            return self
-        new = dataclasses.replace(entry, truth=rel)
-        pairs = tuple(new if p.id == pair_id else p for p in self.pairs)
-        return dataclasses.replace(self, pairs=pairs).saved()
+            return self._project
 
-    def with_run(self, run: RunEntry) -> Project:
+        def record(project: Project) -> Project:
+            new = dataclasses.replace(project.pair(pair_id), truth=rel)
+            return dataclasses.replace(
+                project, pairs=tuple(new if p.id == pair_id else p for p in project.pairs)
+            )
+
+        return self.update(record)
+
+    def add_run(self, run: RunEntry) -> Project:
         """Record ``run`` (replacing a run of the same name) and save the project file."""
         check_name(run.name, "run name")
         for value in (run.folder, run.parameters):
             if value is not None:
-                self.path(value)
-        runs = tuple(r for r in self.runs if r.name != run.name) + (run,)
-        return dataclasses.replace(self, runs=runs).saved()
+                self._project.path(value)
+        return self.update(
+            lambda project: dataclasses.replace(
+                project, runs=tuple(r for r in project.runs if r.name != run.name) + (run,)
+            )
+        )
 
-    def to_json(self) -> dict:
-        return {
-            "format": PROJECT_FORMAT,
-            "version": PROJECT_VERSION,
-            "name": self.name,
-            "calibration": self.calibration_path,
-            "footage": self.footage,
-            "pairs": [p.to_json() for p in self.pairs],
-            "runs": [r.to_json() for r in self.runs],
-            **self.extra,
-        }
-
-
-class ProjectStore:
-    """Loads, locks, merges and saves one folder's project file; :class:`Project` stays a plain
-    value.
-
-    :meth:`save` merges three ways under the file's lock (annotations.store):
-    pairs by id and runs by name, so a writer never drops what it did not change.
-    """
-
-    KEYED = {"pairs": "id", "runs": "name"}
-
-    def __init__(self, folder: str | Path):
-        self.folder = Path(folder).resolve()
-        self.file = self.folder / PROJECT_FILE
-
-    def load(self) -> Project:
-        return open_project(self.folder)
-
+    # ------------------------------------------------------------------ other writers
     def _reader(self) -> StrictReader:
         """Merges read fields strictly but leave paths to :meth:`Project.path`, which checks every
         use."""
@@ -382,33 +425,23 @@ class ProjectStore:
         reader.check_paths = False
         return _project_from_doc(reader, doc, self.folder).to_json()
 
-    def save(self, project: Project) -> Project:
-        """Write ``project`` merged with the file on disk; returns the merged project."""
-        doc = saving(
-            "project file",
-            self.file,
-            lambda: merged_save(
-                self.file, project.base, project.to_json(), self._read, self.KEYED, "project file"
-            ),
-        )
-        return _project_from_doc(self._reader(), doc, self.folder)
-
-    def changed(self, project: Project) -> bool:
-        """Whether the file on disk differs from what ``project`` last read or wrote."""
+    def changed(self) -> bool:
+        """Whether the file on disk differs from what the current project last read or wrote."""
         try:
-            return self._read() != project.base
+            return self._read() != self._project.base
         except (OSError, InputError):
             return False  # being replaced right now, or damaged: the next save reports it
 
-    def refresh(self, project: Project) -> Project:
-        """``project`` with the changes other writers saved since its base; its own unsaved changes
-        kept."""
-        from .store import merge_documents
-
-        theirs = self._read()
-        doc = merge_documents(project.base, project.to_json(), theirs, self.KEYED)
-        merged = _project_from_doc(self._reader(), doc, self.folder)
-        return dataclasses.replace(merged, base=theirs)
+    def refresh(self) -> Project:
+        """Take in the changes other writers saved since the current project's base (nothing is
+        written); returns the new current project."""
+        with self._changing:
+            project = self._project
+            theirs = self._read()
+            doc = merge_documents(project.base, project.to_json(), theirs, self.KEYED)
+            merged = _project_from_doc(self._reader(), doc, self.folder)
+            self._project = dataclasses.replace(merged, base=theirs)
+            return self._project
 
 
 def _check_source(source: dict | None, what: str) -> dict | None:
@@ -443,7 +476,7 @@ def create_project(folder: str | Path, name: str, calibration=None) -> Project:
         target = folder / CALIBRATION_FILE
         saving("calibration", target, lambda: save_calibration(calibration, target))
         calibration_path = CALIBRATION_FILE
-    return Project(folder.resolve(), name, calibration_path).saved()
+    return ProjectStore(Project(folder.resolve(), name, calibration_path)).save()
 
 
 def open_project(folder: str | Path) -> Project:

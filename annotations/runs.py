@@ -20,7 +20,7 @@ from pipeline.fileio import file_lock, remove_stale_temps
 from pipeline.parameters import Parameters
 from pipeline.progress import report, sub_progress
 
-from .project import Project, RunEntry
+from .project import Project, ProjectStore, RunEntry
 from .records import saving
 from .run_records import (
     DEFAULT_RUN,
@@ -98,7 +98,7 @@ def run_project(
             record = RunRecord(folder, name, "parameters.json", (), (), created, base=old).saved()
     if name not in {r.name for r in project.runs}:
         rel = folder.relative_to(project.folder).as_posix()
-        project = project.with_run(RunEntry(name, rel, f"{rel}/{record.parameters}"))
+        project = ProjectStore(project).add_run(RunEntry(name, rel, f"{rel}/{record.parameters}"))
     params = record.load_parameters()
     wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
     for pid in wanted:

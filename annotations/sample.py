@@ -36,7 +36,7 @@ from pipeline.synthetic.boards import BoardConfig, write_boards
 from pipeline.synthetic.footage import FootageConfig, write_footage
 from pipeline.synthetic.rig import RawRig
 
-from .project import create_project
+from .project import ProjectStore, create_project
 from .truth import LineInstance, Stroke, Truth
 
 RECIPE_FORMAT = "catenary.sample-recipe"
@@ -177,14 +177,14 @@ def write_synthetic_project(
     for key, weight in weights.items():
         spans[key] = (at / total, (at + weight) / total)
         at += weight
-    project = create_project(folder, name, calibration)
+    store = ProjectStore(create_project(folder, name, calibration))
     lo, hi = spans["pairs"]
     for k, seed in enumerate(seeds):
         pair_id = f"pair_{k:03d}"
         span = (lo + (hi - lo) * k / len(seeds), lo + (hi - lo) * (k + 1) / len(seeds))
         report(progress, span[0], f"pair {k + 1}/{len(seeds)} (seed {seed})", cancel)
         pair = generate_pair(seed, config, sub_progress(progress, *span), cancel)
-        project = project.add_pair(
+        store.add_pair(
             pair_id, pair.left_rgb, pair.right_rgb, source=None, truth=truth_strokes(pair, pair_id)
         )
         atomic_write_bytes(
@@ -219,15 +219,12 @@ def write_synthetic_project(
             sub_progress(progress, *spans["footage"]),
             cancel,
         )
-        project = dataclasses.replace(
-            project,
-            footage={
-                "left": f"footage/{doc['files']['left']}",
-                "right": f"footage/{doc['files']['right']}",
-                "calibration": f"footage/{doc['files']['calibration']}",
-            },
-        )
-        project.save()
+        files = {
+            "left": f"footage/{doc['files']['left']}",
+            "right": f"footage/{doc['files']['right']}",
+            "calibration": f"footage/{doc['files']['calibration']}",
+        }
+        store.update(lambda project: dataclasses.replace(project, footage=files))
     report(progress, 1.0, "project written", cancel)
     return folder
 

@@ -12,6 +12,7 @@ from pipeline.errors import Cancelled, InputError
 from pipeline.progress import CancelToken, ProgressCallback, report
 
 from .footage import FootageStream
+from .project import ProjectStore
 from .sync_model import Match
 
 
@@ -50,6 +51,7 @@ def export_pairs(
     """
     from pipeline.preprocessing import Rectifier
 
+    store = ProjectStore(project)
     if rectifier is None:
         rectifier = Rectifier(project.footage_calibration())
     w, h = rectifier.image_size
@@ -99,7 +101,7 @@ def export_pairs(
             source["sync_residual"] = round(match.residual, 4)
         if math.isfinite(match.margin) and match.margin < 1e5:
             source["sync_margin"] = round(match.margin, 3)
-        project = project.add_pair(pair_id, l_rect, r_rect, source=source)
+        project = store.add_pair(pair_id, l_rect, r_rect, source=source)
         added.append(pair_id)
     if not cancelled:
         report(progress, 1.0, f"exported {len(added)} pairs", None)

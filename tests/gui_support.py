@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from annotations.project import create_project
+from annotations.project import ProjectStore, create_project
 
 
 def striped_pair(seed: int, size: tuple[int, int] = (160, 120)) -> tuple[np.ndarray, np.ndarray]:
@@ -27,9 +27,10 @@ def small_project(
     folder: Path, pairs: int = 2, size: tuple[int, int] = (160, 120), calibration=None
 ):
     project = create_project(folder, "gui-test", calibration)
+    store = ProjectStore(project)
     for k in range(pairs):
         left, right = striped_pair(k, size)
-        project = project.add_pair(f"pair_{k:03d}", left, right)
+        project = store.add_pair(f"pair_{k:03d}", left, right)
     return project
 
 
@@ -41,10 +42,11 @@ def synthetic_project(folder: Path, seeds=(2, 3), size: tuple[int, int] = (320, 
 
     pairs = [generate_pair(seed, SceneConfig(image_size=size)) for seed in seeds]
     project = create_project(folder, "gui-synthetic", pairs[0].calibration)
+    store = ProjectStore(project)
     for k, pair in enumerate(pairs):
         pair_id = f"pair_{k:03d}"
         truth = truth_from_masks(pair_id, lines_from_instance_mask(pair.instance_mask_left), size)
-        project = project.add_pair(pair_id, pair.left_rgb, pair.right_rgb, truth=truth)
+        project = store.add_pair(pair_id, pair.left_rgb, pair.right_rgb, truth=truth)
     return project
 
 

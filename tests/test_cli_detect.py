@@ -166,13 +166,14 @@ def test_detect_mono_image_and_folder(pair_files, tmp_path):
 
 @pytest.mark.slow
 def test_detect_project_all(tmp_path):
-    from annotations.project import create_project, open_project
+    from annotations.project import ProjectStore, create_project, open_project
     from annotations.run_records import open_project_run
 
     pairs = [generate_pair(seed, SMALL) for seed in (5, 6)]
     project = create_project(tmp_path / "proj", "cli-test", pairs[0].calibration)
+    store = ProjectStore(project)
     for k, pair in enumerate(pairs):
-        project = project.add_pair(f"pair_{k:03d}", pair.left_rgb, pair.right_rgb)
+        project = store.add_pair(f"pair_{k:03d}", pair.left_rgb, pair.right_rgb)
     done = catenary(
         "detect", "--project", project.folder, "--all", "--run", "first", "--workers", "2"
     )

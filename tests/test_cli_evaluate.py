@@ -9,7 +9,7 @@ import pytest
 from scoring_scene import SHAPE, FakeDetector, two_line_truth
 
 from annotations.formats import import_bsds_mat
-from annotations.project import create_project
+from annotations.project import ProjectStore, create_project
 from annotations.runs import run_project
 from pipeline.calibration import StereoCalibration
 from pipeline.fileio import atomic_write_image
@@ -27,9 +27,10 @@ def _project(tmp_path, truth=True):
     project = create_project(
         tmp_path / "proj", "cli", StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0)
     )
+    store = ProjectStore(project)
     for i in range(2):
         left = np.full(SHAPE + (3,), i, np.uint8)
-        project = project.add_pair(
+        project = store.add_pair(
             f"pair_{i:03d}", left, left, truth=two_line_truth(f"pair_{i:03d}") if truth else None
         )
     return project

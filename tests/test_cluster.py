@@ -25,12 +25,13 @@ SEEDS = (5, 6, 7, 8)
 
 
 def _project(folder: Path, seeds=SEEDS):
-    from annotations.project import create_project
+    from annotations.project import ProjectStore, create_project
 
     pairs = [generate_pair(seed, TINY) for seed in seeds]
     project = create_project(folder, "cluster-test", pairs[0].calibration)
+    store = ProjectStore(project)
     for k, pair in enumerate(pairs):
-        project = project.add_pair(f"pair_{k:03d}", pair.left_rgb, pair.right_rgb)
+        project = store.add_pair(f"pair_{k:03d}", pair.left_rgb, pair.right_rgb)
     return project
 
 

@@ -27,12 +27,13 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _project(folder: Path, seeds):
-    from annotations.project import create_project
+    from annotations.project import ProjectStore, create_project
 
     pairs = [generate_pair(seed, SMALL) for seed in seeds]
     project = create_project(folder, "executor-test", pairs[0].calibration)
+    store = ProjectStore(project)
     for k, pair in enumerate(pairs):
-        project = project.add_pair(f"pair_{k:03d}", pair.left_rgb, pair.right_rgb)
+        project = store.add_pair(f"pair_{k:03d}", pair.left_rgb, pair.right_rgb)
     return project
 
 

@@ -170,6 +170,7 @@ def test_a_broken_truth_file_gives_one_message_and_keeps_the_file(
 ):
     folder = tmp_path / "project"
     project = small_project(folder, pairs=2)
+    from annotations.project import ProjectStore
     from annotations.truth import Stroke, Truth
 
     truth = (
@@ -177,7 +178,7 @@ def test_a_broken_truth_file_gives_one_message_and_keeps_the_file(
         .with_new_line()
         .with_stroke(1, Stroke("brush", ((5, 5), (50, 5)), 3.0))
     )
-    project.set_truth("pair_001", truth)
+    ProjectStore(project).set_truth("pair_001", truth)
     path = project.truth_path("pair_001")
     path.write_text(path.read_text()[:-20])  # cut short, as by a crash of another program
     broken = path.read_bytes()

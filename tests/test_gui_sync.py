@@ -13,7 +13,7 @@ from sync_footage import write_test_footage
 import gui.qt.sync_display as sync_display
 import gui.qt.sync_export as sync_export
 import gui.qt.sync_pane as sync_pane
-from annotations.project import create_project, open_project
+from annotations.project import ProjectStore, create_project, open_project
 from gui.qt.sync_pane import SyncPane
 from gui.qt.sync_views import LAYOUTS
 from pipeline.calibration import StereoCalibration
@@ -404,9 +404,11 @@ def test_in_the_main_window_footage_opens_on_first_show_and_exports_reach_the_pa
     (tmp_path / "project" / "footage").mkdir()
     for view, path in (("left", footage.left), ("right", footage.right)):
         shutil.copy(path, tmp_path / "project" / "footage" / f"{view}.avi")
-    dataclasses.replace(
-        project, footage={"left": "footage/left.avi", "right": "footage/right.avi"}
-    ).save()
+    ProjectStore(project).update(
+        lambda p: dataclasses.replace(
+            p, footage={"left": "footage/left.avi", "right": "footage/right.avi"}
+        )
+    )
     window = MainWindow()
     qtbot.addWidget(window)
     window.show()

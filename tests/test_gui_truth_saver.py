@@ -8,7 +8,7 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
 from gui_support import small_project  # noqa: E402
 
-from annotations.project import open_project  # noqa: E402
+from annotations.project import ProjectStore, open_project  # noqa: E402
 from annotations.truth import Stroke, Truth  # noqa: E402
 from gui.qt.document import ProjectChange, TruthSave, TruthSaver  # noqa: E402
 
@@ -21,12 +21,12 @@ def _truth(pair_id: str, row: int) -> Truth:
 def test_a_newer_truth_replaces_the_queued_one_and_changes_run_in_their_turn(qtbot, tmp_path):
     project = small_project(tmp_path / "p")
     first, second = project.pair_ids
-    saver = TruthSaver(project)
+    store = ProjectStore(project)
+    saver = TruthSaver(store)
     seen = []
 
     def change(current):
-        seen.append(current.load_truth(first))
-        return current
+        seen.append(current.project.load_truth(first))
 
     saver.request(first, _truth(first, 20))
     saver.update_project(change)
@@ -41,4 +41,5 @@ def test_a_newer_truth_replaces_the_queued_one_and_changes_run_in_their_turn(qtb
     reopened = open_project(project.folder)
     assert reopened.load_truth(first) == _truth(first, 60)
     assert reopened.load_truth(second) == _truth(second, 40)
-    assert saver.project.load_truth(first) == _truth(first, 60) and not saver.errors
+    assert store.project.load_truth(first) == _truth(first, 60) and not saver.errors
+    assert store.project.pair(second).truth == "truth/pair_001.json"

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import pipeline.calibration as calibration_module
-from annotations.project import PROJECT_FILE, RunEntry, create_project, open_project
+from annotations.project import PROJECT_FILE, ProjectStore, RunEntry, create_project, open_project
 from annotations.truth import Stroke, Truth
 from pipeline.errors import FileFormatError, InputError
 
@@ -26,16 +26,16 @@ def _truth(pair="pair_000"):
 
 
 def _project(tmp_path):
-    project = create_project(tmp_path / "proj", "test")
+    store = ProjectStore(create_project(tmp_path / "proj", "test"))
     left, right = _images()
-    project = project.add_pair(
+    store.add_pair(
         "pair_000",
         left,
         right,
         source={"left_frame": 12, "right_frame": 19, "left_time": 0.48, "right_time": 0.76},
         truth=_truth(),
     )
-    project = project.add_pair("pair_001", *_images(1))
+    project = store.add_pair("pair_001", *_images(1))
     return project, left, right
 
 
@@ -58,22 +58,29 @@ def test_create_add_reopen(tmp_path):
         "source": {"left_frame": 12, "right_frame": 19, "left_time": 0.48, "right_time": 0.76},
         "truth": "truth/pair_000.json",
     }
-    back = back.set_truth("pair_001", _truth("pair_001"))
-    assert open_project(back.folder).pairs_without_truth() == ()
-    back = back.with_run(RunEntry("default", "runs/default", "runs/default/parameters.json"))
+    store = ProjectStore(back)
+    saved = store.set_truth("pair_001", _truth("pair_001"))
+    assert open_project(back.folder).pairs_without_truth() == () == saved.pairs_without_truth()
+    assert back.pair("pair_001").truth is None, "a Project is a value: the store does not change it"
+    store.add_run(RunEntry("default", "runs/default", "runs/default/parameters.json"))
     assert open_project(back.folder).run("default").folder == "runs/default"
+    assert store.project.run("default").folder == "runs/default" and store.project.pair_ids == (
+        "pair_000",
+        "pair_001",
+    )
 
 
 def test_refuses_bad_changes(tmp_path):
     project, left, right = _project(tmp_path)
+    store = ProjectStore(project)
     with pytest.raises(InputError, match="already has a pair"):
-        project.add_pair("pair_000", left, right)
+        store.add_pair("pair_000", left, right)
     with pytest.raises(InputError, match="must start with a letter"):
-        project.add_pair("../x", left, right)
+        store.add_pair("../x", left, right)
     with pytest.raises(InputError, match="differ in size"):
-        project.add_pair("pair_009", left, right[:5])
+        store.add_pair("pair_009", left, right[:5])
     with pytest.raises(InputError, match="not 'pair_001'"):
-        project.set_truth("pair_001", _truth("pair_000"))
+        store.set_truth("pair_001", _truth("pair_000"))
     with pytest.raises(InputError, match="already holds a project"):
         create_project(project.folder, "again")
     with pytest.raises(InputError, match="has no calibration"):
@@ -87,7 +94,7 @@ def test_unknown_fields_survive_a_save(tmp_path):
     doc["pairs"][0]["weather"] = "fog"
     doc["runs"] = [{"name": "r1", "folder": "runs/r1", "parameters": None, "machine": "x"}]
     project.file.write_text(json.dumps(doc))
-    open_project(project.folder).save()
+    ProjectStore.open(project.folder).save()
     again = json.loads(project.file.read_text())
     assert again["owner"] == "team" and again["pairs"][0]["weather"] == "fog"
     assert again["runs"][0]["machine"] == "x"
@@ -100,13 +107,14 @@ def test_failed_save_keeps_previous_project_file(tmp_path, monkeypatch):
     def boom(src, dst):
         raise OSError(13, "Permission denied")
 
+    store = ProjectStore(project)
     monkeypatch.setattr(os, "replace", boom)
     with pytest.raises(InputError, match="could not save the pair image"):
-        project.add_pair("pair_002", left, right)
+        store.add_pair("pair_002", left, right)
     with pytest.raises(
         InputError, match=r"catenary-project\.json: could not save the project file"
     ):
-        project.save()
+        store.save()
     monkeypatch.undo()
     assert project.file.read_bytes() == before
     assert open_project(project.folder).pair_ids == ("pair_000", "pair_001")
@@ -155,3 +163,21 @@ def test_calibration_is_saved_and_loaded(tmp_path):
     project = create_project(tmp_path / "p", "c", calib)
     back = open_project(project.folder).calibration()
     assert np.allclose(back.Q, calib.Q) and back.unit == "mm"
+
+
+def test_threads_sharing_one_store_keep_every_change(tmp_path):
+    """The app's saver and an export worker change the project through one store at once."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    store = ProjectStore(create_project(tmp_path / "proj", "threads"))
+    left, right = _images()
+    ids = [f"pair_{k:03d}" for k in range(12)]
+    with ThreadPoolExecutor(4) as pool:
+        list(pool.map(lambda pair_id: store.add_pair(pair_id, left, right, truth=None), ids))
+    with ThreadPoolExecutor(4) as pool:
+        list(pool.map(lambda pair_id: store.set_truth(pair_id, _truth(pair_id)), ids[::2]))
+    on_disk = open_project(store.folder)
+    assert sorted(store.project.pair_ids) == ids == sorted(on_disk.pair_ids)
+    assert store.project.pairs_without_truth() == on_disk.pairs_without_truth()
+    assert sorted(on_disk.pairs_without_truth()) == ids[1::2]
+    assert not store.changed()

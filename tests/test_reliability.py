@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from scoring_scene import SHAPE, FakeDetector, two_line_truth
 
-from annotations.project import PROJECT_FILE, create_project, open_project
+from annotations.project import PROJECT_FILE, ProjectStore, create_project, open_project
 from annotations.runs import run_project
 from pipeline.calibration import StereoCalibration
 from pipeline.calibration_io import save_calibration
@@ -108,11 +108,10 @@ def assets(tmp_path_factory) -> Path:
         "\n".join(line for line in text.splitlines() if not line.startswith("Q:"))
     )
     project = create_project(a / "proj", "bad inputs", _calibration())
+    store = ProjectStore(project)
     for i in range(2):
         left = np.full(SHAPE + (3,), i, np.uint8)
-        project = project.add_pair(
-            f"pair_{i:03d}", left, left, truth=two_line_truth(f"pair_{i:03d}")
-        )
+        project = store.add_pair(f"pair_{i:03d}", left, left, truth=two_line_truth(f"pair_{i:03d}"))
     run_project(project, "r1", detector=FakeDetector())
     (a / "proj" / "synthetic").mkdir()
     np.savez_compressed(

@@ -21,13 +21,15 @@ PAIRS = 12
 
 
 def _project(folder, n=PAIRS):
-    project = create_project(
-        folder, "concurrent", StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0)
+    store = ProjectStore(
+        create_project(
+            folder, "concurrent", StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0)
+        )
     )
     for i in range(n):
         left = np.full(SHAPE + (3,), i, np.uint8)
-        project = project.add_pair(f"pair_{i:03d}", left, left.copy())
-    return project
+        store.add_pair(f"pair_{i:03d}", left, left.copy())
+    return store.project
 
 
 def _detect(folder, pair_ids):
@@ -37,11 +39,11 @@ def _detect(folder, pair_ids):
 def _edit_project(folder, rounds):
     """Another writer: each round opens the project, adds a pair and a field of its own, saves."""
     for k in range(rounds):
-        project = open_project(folder)
+        store = ProjectStore.open(folder)
         left = np.full(SHAPE + (3,), 200 + k, np.uint8)
-        project = project.add_pair(f"extra_{k:02d}", left, left.copy())
-        project = dataclasses.replace(project, extra={**project.extra, f"note_{k:02d}": k})
-        project.save()
+        store.add_pair(f"extra_{k:02d}", left, left.copy())
+        note = {f"note_{k:02d}": k}
+        store.update(lambda p, note=note: dataclasses.replace(p, extra={**p.extra, **note}))
 
 
 def test_two_runs_and_a_project_writer_lose_nothing(tmp_path):
@@ -76,7 +78,7 @@ def test_app_value_saved_late_keeps_a_run_the_cli_added(tmp_path):
     stroke."""
     old = _project(tmp_path / "proj", 2)
     run_project(open_project(old.folder), "cli", detector=FakeDetector())
-    saved = old.set_truth("pair_000", two_line_truth("pair_000"))
+    saved = ProjectStore(old).set_truth("pair_000", two_line_truth("pair_000"))
     assert [r.name for r in saved.runs] == ["cli"]
     assert [r.name for r in open_project(old.folder).runs] == ["cli"]
     assert open_project(old.folder).pair("pair_000").truth == "truth/pair_000.json"
@@ -84,14 +86,14 @@ def test_app_value_saved_late_keeps_a_run_the_cli_added(tmp_path):
 
 def test_refresh_merges_disk_changes_keeping_unsaved_ones(tmp_path):
     project = _project(tmp_path / "proj", 2)
-    store = ProjectStore(project.folder)
-    assert not store.changed(project)
-    mine = dataclasses.replace(project, extra={"mine": 1})
+    store = ProjectStore(project)
+    assert not store.changed()
+    mine = ProjectStore(dataclasses.replace(project, extra={"mine": 1}))
     run_project(open_project(project.folder), "cli", detector=FakeDetector())
-    assert store.changed(mine)
-    merged = store.refresh(mine)
+    assert store.changed() and mine.changed()
+    merged = mine.refresh()
     assert [r.name for r in merged.runs] == ["cli"] and merged.extra == {"mine": 1}
-    assert not store.changed(merged)
+    assert mine.project is merged and not mine.changed()
     assert json.loads(project.file.read_text()).get("mine") is None  # refresh does not write
 
 
@@ -143,9 +145,8 @@ def test_app_notices_the_project_changed_on_disk(qtbot, tmp_path):
     document.open(folder)
     try:
         run_project(open_project(folder), "cli", detector=FakeDetector())
-        other = open_project(folder)
         left = np.full(SHAPE + (3,), 99, np.uint8)
-        other.add_pair("from_cli", left, left.copy())
+        ProjectStore.open(folder).add_pair("from_cli", left, left.copy())
         qtbot.waitUntil(
             lambda: "from_cli" in document.pair_ids and bool(document.project.runs), timeout=5000
         )

@@ -8,19 +8,17 @@ import os
 import numpy as np
 import pytest
 
-from annotations.project import PROJECT_FILE, create_project, open_project
+from annotations.project import PROJECT_FILE, ProjectStore, create_project, open_project
 from annotations.truth import Stroke, Truth
 from pipeline.errors import FileFormatError, InputError
 
 
 def _project(tmp_path):
     rng = np.random.default_rng(0)
-    project = create_project(tmp_path / "proj", "paths")
-    project = project.add_pair(
-        "p1", *(rng.integers(0, 255, (12, 16, 3), dtype=np.uint8) for _ in range(2))
-    )
+    store = ProjectStore(create_project(tmp_path / "proj", "paths"))
+    store.add_pair("p1", *(rng.integers(0, 255, (12, 16, 3), dtype=np.uint8) for _ in range(2)))
     truth = Truth("p1", (16, 12)).with_new_line().with_stroke(1, Stroke("brush", ((2, 2),), 3))
-    project.set_truth("p1", truth)
+    store.set_truth("p1", truth)
     victim = tmp_path / "victim"
     victim.mkdir()
     (victim / "notes.json").write_text("precious\n")
@@ -134,11 +132,11 @@ def test_external_pair_is_explicit_and_read_only(tmp_path):
     for side in ("l", "r"):
         cv2.imwrite(str(victim / f"{side}.png"), rng.integers(0, 255, (10, 14, 3), dtype=np.uint8))
     before = {p.name: p.read_bytes() for p in victim.iterdir()}
-    project = open_project(folder).add_external_pair("ext", victim / "l.png", victim / "r.png")
+    project = ProjectStore.open(folder).add_external_pair("ext", victim / "l.png", victim / "r.png")
     back = open_project(folder)
     assert back.pair("ext").external and back.load_pair("ext")[0].shape == (10, 14, 3)
     truth = Truth("ext", (14, 10)).with_new_line().with_stroke(1, Stroke("brush", ((3, 3),), 2))
-    back.set_truth("ext", truth)
+    ProjectStore(back).set_truth("ext", truth)
     assert (folder / "truth" / "ext.json").is_file() and project.pair("ext").truth is None
     assert {p.name: p.read_bytes() for p in victim.iterdir()} == before
     # without the explicit flag the same paths are refused

@@ -13,7 +13,7 @@ from markupsafe import escape
 from scoring_scene import SHAPE, FakeDetector, two_line_truth
 
 from annotations.depth_scoring import LineDepthError
-from annotations.project import create_project, open_project
+from annotations.project import ProjectStore, create_project, open_project
 from annotations.report import write_report
 from annotations.run_scoring import evaluate_run, project_pair_source
 from annotations.runs import run_project
@@ -68,10 +68,11 @@ def scored(tmp_path_factory):
     folder = tmp_path_factory.mktemp("report") / "proj"
     calibration = StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0)
     project = create_project(folder, "report", calibration)
+    store = ProjectStore(project)
     for i in range(2):
         left = np.full(SHAPE + (3,), i, np.uint8)
         pair_id = f"pair_{i:03d}"
-        project = project.add_pair(pair_id, left, left.copy(), truth=two_line_truth(pair_id))
+        project = store.add_pair(pair_id, left, left.copy(), truth=two_line_truth(pair_id))
     run_project(project, "r1", detector=FakeDetector())
     project = open_project(project.folder)
     return project, evaluate_run(project, "r1"), project_pair_source(project, "r1")

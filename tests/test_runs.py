@@ -8,7 +8,7 @@ import pytest
 from scoring_scene import SHAPE, FakeDetector, fake_result, two_line_truth
 
 from annotations.metrics import evaluate_pair
-from annotations.project import create_project, open_project
+from annotations.project import ProjectStore, create_project, open_project
 from annotations.report import report_run, write_report
 from annotations.run_records import (
     load_pair_run,
@@ -28,9 +28,10 @@ def _project(tmp_path, n=3, truth=True):
     project = create_project(
         tmp_path / "proj", "scoring", StereoCalibration.ideal((SHAPE[1], SHAPE[0]), 100.0, 30.0)
     )
+    store = ProjectStore(project)
     for i in range(n):
         left = np.full(SHAPE + (3,), i, np.uint8)
-        project = project.add_pair(
+        project = store.add_pair(
             f"pair_{i:03d}",
             left,
             left.copy(),

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from annotations.project import create_project, open_project
+from annotations.project import ProjectStore, create_project, open_project
 from annotations.report import report_run
 from annotations.run_scoring import evaluate_run
 from annotations.runs import run_project
@@ -55,9 +55,10 @@ def synthetic_project(folder, pairs):
     synthetic/<id>_truth.npz."""
     first = next(iter(pairs.values()))
     project = create_project(folder, "synthetic", first.calibration)
+    store = ProjectStore(project)
     for pid, pair in pairs.items():
         truth = truth_from_masks(pid, lines_from_instance_mask(pair.instance_mask_left))
-        project = project.add_pair(pid, pair.left_rgb, pair.right_rgb, truth=truth)
+        project = store.add_pair(pid, pair.left_rgb, pair.right_rgb, truth=truth)
         buffer = io.BytesIO()
         np.savez_compressed(buffer, instance_left=pair.instance_mask_left)
         atomic_write_bytes(project.path(f"synthetic/{pid}_truth.npz"), buffer.getvalue())

@@ -185,7 +185,7 @@ class ComparePane(QtWidgets.QWidget):
     def compare(self) -> bool:
         """Score and compare the two runs picked, in a worker."""
         a, b = self.run_a.currentData(), self.run_b.currentData()
-        project = self.document.saver.project if self.document.saver else self.document.project
+        project = self.document.newest_project
         if project is None or not a or not b or self.slot.busy:
             return False
         if a == b:
@@ -276,7 +276,7 @@ class ComparePane(QtWidgets.QWidget):
     def _record(self, name: str, pair_id: str):
         key = (name, pair_id)
         if key not in self._records:
-            project = self.document.saver.project if self.document.saver else self.document.project
+            project = self.document.newest_project
             self._records[key] = open_project_run(project, name).load_pair(pair_id)
         return self._records[key]
 

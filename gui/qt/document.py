@@ -5,7 +5,7 @@ listen to its signals (napari-style model/view split). The truth of a pair
 is an immutable :class:`annotations.truth.Truth`; each edit pushes a new one
 on that pair's :class:`TruthHistory` (unlimited undo/redo, kept when
 switching pairs) and asks the :class:`TruthSaver` to write it atomically
-through :meth:`annotations.project.Project.set_truth` in a background
+through the document's :class:`annotations.project.ProjectStore` (``set_truth``) in a background
 thread (30 ms after the stroke, once its overlay is painted), so a crash
 loses at most the stroke in progress. Pipeline results
 (:class:`pipeline.run.PipelineResult`) and their scores are kept per pair.
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from PySide6 import QtCore
 
-from annotations.project import Project, ProjectStore, open_project
+from annotations.project import Project, ProjectStore
 from annotations.run_records import DEFAULT_RUN, pair_run_from_result
 from annotations.truth import Truth
 from pipeline.errors import CatenaryError, InputError
@@ -97,9 +97,9 @@ class TruthSave:
 
 @dataclass(frozen=True)
 class ProjectChange:
-    """Apply ``change(project) -> project`` (it saves what it changes) in its turn in the queue."""
+    """Call ``change(store)`` (it changes the project through the store) in its queue turn."""
 
-    change: Callable[[Project], Project]
+    change: Callable[[ProjectStore], object]
     number: int
 
     @property
@@ -110,16 +110,17 @@ class ProjectChange:
 class TruthSaver(QtCore.QThread):
     """Writes truth files one at a time, newest state per pair only, off the UI thread.
 
-    It is the app's one writer of the project file; :meth:`update_project` queues
-    other changes to it (such as the run entries a pipeline run added) behind the saves.
+    It is the app's one writer of the project file, through the document's store;
+    :meth:`update_project` queues other changes to it (such as the run entries a pipeline
+    run added) behind the saves.
     """
 
     saved = QtCore.Signal(str, object)  # pair id, the Truth now on disk
     failed = QtCore.Signal(str, object, str)  # pair id, the Truth not saved, plain message
 
-    def __init__(self, project: Project):
+    def __init__(self, store: ProjectStore):
         super().__init__()
-        self._project = project
+        self.store = store
         self._pending: OrderedDict[str | tuple[str, int], TruthSave | ProjectChange] = OrderedDict()
         self._changes = itertools.count()
         self._busy = False
@@ -127,16 +128,11 @@ class TruthSaver(QtCore.QThread):
         self._cond = threading.Condition()
         self.errors: dict[str, str] = {}
 
-    @property
-    def project(self) -> Project:
-        with self._cond:
-            return self._project
-
     def request(self, pair_id: str, truth: Truth) -> None:
         self._queue(TruthSave(pair_id, truth))
 
-    def update_project(self, change: Callable[[Project], Project]) -> None:
-        """Queue ``change(project) -> project`` (it saves what it changes) after the pending
+    def update_project(self, change: Callable[[ProjectStore], object]) -> None:
+        """Queue ``change(store)`` (it changes the project through the store) after the pending
         saves."""
         self._queue(ProjectChange(change, next(self._changes)))
 
@@ -165,24 +161,22 @@ class TruthSaver(QtCore.QThread):
                 if self._stop and not self._pending:
                     return
                 _, task = self._pending.popitem(last=False)
-                project = self._project
                 self._busy = True
             if isinstance(task, ProjectChange):
+                message = None
                 try:
-                    project = task.change(project)
+                    task.change(self.store)
                 except BaseException as exc:  # reported like a failed save
-                    project, message = None, plain_message(exc)
+                    message = plain_message(exc)
                 with self._cond:
-                    if project is not None:
-                        self._project = project
                     self._busy = False
                     self._cond.notify_all()
-                if project is None:
+                if message is not None:
                     self.failed.emit("", None, message)
                 continue
             pair_id, truth = task.pair_id, task.truth
             try:
-                project = project.set_truth(pair_id, truth)
+                self.store.set_truth(pair_id, truth)
             except BaseException as exc:  # reported to the UI as a dialog
                 message = plain_message(exc)
                 with self._cond:
@@ -192,7 +186,6 @@ class TruthSaver(QtCore.QThread):
                 self.failed.emit(pair_id, truth, message)
                 continue
             with self._cond:
-                self._project = project
                 self.errors.pop(pair_id, None)
                 self._busy = False
                 self._cond.notify_all()
@@ -226,7 +219,8 @@ class ProjectDocument(QtCore.QObject):
 
     def __init__(self, parent: QtCore.QObject | None = None):
         super().__init__(parent)
-        self.project: Project | None = None
+        self.store: ProjectStore | None = None  # the open project's one writer: its newest value
+        self.project: Project | None = None  # the value the panes show (set on the UI thread)
         self.current_pair: str | None = None
         self.parameters = Parameters()
         self.run_parameters: Parameters | None = None  # what the results were made with
@@ -254,10 +248,11 @@ class ProjectDocument(QtCore.QObject):
     def open(self, folder: str | Path) -> Project:
         """Open a project folder (errors name the file and field); the previous one is saved
         first."""
-        project = open_project(folder)
+        store = ProjectStore.open(folder)
         self.close()
-        self.project = project
-        self.saver = TruthSaver(project)
+        self.store = store
+        self.project = project = store.project
+        self.saver = TruthSaver(store)
         self.saver.saved.connect(self._saved)
         self.saver.failed.connect(self._save_failed)
         self.saver.start()
@@ -276,8 +271,8 @@ class ProjectDocument(QtCore.QObject):
             self._disk_watch.removePaths(self._disk_watch.directories())
         if self.saver is not None:
             self.saver.stop()
-            self.project = self.saver.project
             self.saver = None
+        self.store = None
         self.project = None
         self.current_pair = None
         self.histories.clear()
@@ -291,23 +286,30 @@ class ProjectDocument(QtCore.QObject):
         self._images.clear()
         self._calibration = None
 
-    def pairs_added(self, project: Project, added) -> None:
-        """The saver's project gained pairs (the Sync pane exported them): show them, keep
-        everything else."""
-        self.project = project
+    def pairs_added(self, added) -> None:
+        """The store's project gained pairs (the Sync pane exported them, another process added
+        them): show them, keep everything else."""
+        if self.store is None:
+            return
+        self.project = self.store.project
         self.pairsAdded.emit(tuple(added))
-        if self.current_pair is None and project.pair_ids:
-            self.set_current_pair(project.pair_ids[0])
+        if self.current_pair is None and self.project.pair_ids:
+            self.set_current_pair(self.project.pair_ids[0])
 
     def merge_disk_changes(self, _folder: str = "") -> None:
-        """The project file changed on disk (a watcher, or a run that wrote it): merge it into the
-        saver's project (ProjectStore.refresh)."""
-        if self.saver is None or not ProjectStore(self.folder).changed(self.saver.project):
+        """The project file changed on disk (a watcher, or a run that wrote it): take it into the
+        store's project (:meth:`ProjectStore.refresh`, in the saver's turn)."""
+        if self.store is None or self.saver is None or not self.store.changed():
             return
-        self.saver.update_project(lambda project: ProjectStore(project.folder).refresh(project))
+        self.saver.update_project(ProjectStore.refresh)
         self.saver.flush()
-        added = [p for p in self.saver.project.pair_ids if p not in self.pair_ids]
-        self.pairs_added(self.saver.project, added)
+        self.pairs_added([p for p in self.store.project.pair_ids if p not in self.pair_ids])
+
+    @property
+    def newest_project(self) -> Project | None:
+        """The store's project: as on disk, with what other writers added that the panes'
+        :attr:`project` may not show yet (runs, pairs). None when no project is open."""
+        return self.store.project if self.store is not None else None
 
     @property
     def folder(self) -> Path | None:
@@ -462,9 +464,9 @@ class ProjectDocument(QtCore.QObject):
 
     def _saved(self, pair_id: str, truth: Truth) -> None:
         history = self.histories.get(pair_id)
-        if self.saver is None or history is None:
+        if self.store is None or history is None:
             return  # a save finished after the project was closed
-        self.project = self.saver.project
+        self.project = self.store.project
         history.saved = truth
         self.saveStateChanged.emit(pair_id)
 

@@ -251,7 +251,7 @@ class PipelinePane(QtWidgets.QWidget):
             )
             return False
         params = doc.parameters
-        project = doc.saver.project
+        project = doc.newest_project
         name = self._run_name(project, params)
         if name is None:
             return False

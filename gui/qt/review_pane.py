@@ -768,7 +768,7 @@ class ReviewPane(QtWidgets.QWidget):
     def export_report(self, folder: Path | None = None) -> Path:
         """Score the run shown and write its report exactly as ``catenary evaluate`` does
         (blocking)."""
-        project = self.document.saver.project if self.document.saver else self.document.project
+        project = self.document.newest_project
         return score_and_report(project, self.document.run_name, folder)
 
     def export_report_dialog(self) -> None:
@@ -797,7 +797,7 @@ class ReviewPane(QtWidgets.QWidget):
         if not folder:
             return
         target = Path(folder) / "report" if Path(folder) == start.parent else Path(folder)
-        project = doc.saver.project
+        project = doc.newest_project
 
         def write(progress=None, cancel=None):
             return score_and_report(project, name, target, progress, cancel)

@@ -84,7 +84,7 @@ class RunLoader(QtCore.QObject):
 
     def _project(self):
         doc = self.document
-        return doc.saver.project if doc.saver is not None else doc.project
+        return doc.newest_project
 
     def _opened(self) -> None:
         self._generation += 1

@@ -631,8 +631,8 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
     def export_project(self, parent: QtWidgets.QWidget):
         """The project to export into: the open one, else one the person picks or creates."""
         if self.project is not None:
-            if self.document is not None and getattr(self.document, "saver", None) is not None:
-                return self.document.saver.project
+            if self.document is not None and getattr(self.document, "store", None) is not None:
+                return self.document.store.project
             return self.project
         folder = QtWidgets.QFileDialog.getExistingDirectory(
             parent, "Project folder to export into (existing or new, empty)"
@@ -669,21 +669,11 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         """An export finished: keep the project it produced (through the document's saver in the
         app)."""
         document = self.document
-        if document is not None and getattr(document, "saver", None) is not None:
-            added = {p.id: p for p in result.project.pairs if p.id in result.added}
-
-            def merge(project):
-                new = tuple(added[k] for k in result.added if k not in project.pair_ids)
-                if not new:
-                    return project
-                project = dataclasses.replace(project, pairs=project.pairs + new)
-                project.save()
-                return project
-
-            document.saver.update_project(merge)
+        if document is not None and getattr(document, "store", None) is not None:
+            document.saver.update_project(lambda store: store.refresh())  # the export saved them
             document.saver.flush()
-            self.project = document.saver.project
-            document.pairs_added(self.project, result.added)
+            self.project = document.store.project
+            document.pairs_added(result.added)
         else:
             self.project = result.project
         self.pairsExported.emit(result)

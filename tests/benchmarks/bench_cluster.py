@@ -48,7 +48,7 @@ def _repeats() -> int:
 
 
 def _project(folder: Path, count: int):
-    from annotations.project import create_project
+    from annotations.project import ProjectStore, create_project
     from pipeline.synthetic import SceneConfig, generate_pair
 
     config = SceneConfig(
@@ -59,8 +59,9 @@ def _project(folder: Path, count: int):
     )
     pairs = [generate_pair(100 + k, config) for k in range(count)]
     project = create_project(folder, "bench-cluster", pairs[0].calibration)
+    store = ProjectStore(project)
     for k, pair in enumerate(pairs):
-        project = project.add_pair(f"pair_{k:03d}", pair.left_rgb, pair.right_rgb)
+        project = store.add_pair(f"pair_{k:03d}", pair.left_rgb, pair.right_rgb)
     return project
 
 

@@ -109,7 +109,7 @@ def _stroke_latency(
     import numpy as np
     from PySide6 import QtCore, QtWidgets
 
-    from annotations.project import create_project
+    from annotations.project import ProjectStore, create_project
     from gui.qt.annotate_pane import AnnotatePane
     from gui.qt.document import ProjectDocument
 
@@ -118,7 +118,7 @@ def _stroke_latency(
         w, h = size
         sky = np.repeat(np.linspace(140, 230, h, dtype=np.float32)[:, None], w, axis=1)
         rgb = np.repeat(sky[..., None], 3, axis=2).astype(np.uint8)
-        create_project(Path(tmp) / "project", "bench").add_pair("pair_000", rgb, rgb)
+        ProjectStore(create_project(Path(tmp) / "project", "bench")).add_pair("pair_000", rgb, rgb)
         document = ProjectDocument()
         pane = AnnotatePane(document)
         pane.resize(1600, 1000)
@@ -220,7 +220,7 @@ def _switch_latency(size: tuple[int, int], pairs: int = 6, rounds: int = 3) -> t
     import numpy as np
     from PySide6 import QtWidgets
 
-    from annotations.project import create_project
+    from annotations.project import ProjectStore, create_project
     from gui.qt.annotate_pane import AnnotatePane
     from gui.qt.document import ProjectDocument
 
@@ -229,11 +229,12 @@ def _switch_latency(size: tuple[int, int], pairs: int = 6, rounds: int = 3) -> t
         w, h = size
         rng = np.random.default_rng(0)
         project = create_project(Path(tmp) / "project", "bench")
+        store = ProjectStore(project)
         for k in range(pairs):
             rgb = rng.integers(120, 240, (h, w, 3), dtype=np.uint8)
             from annotations.truth import Truth
 
-            project = project.add_pair(
+            project = store.add_pair(
                 f"pair_{k:03d}",
                 rgb,
                 rgb,
