@@ -10,7 +10,7 @@ from pipeline.errors import InputError
 from pipeline.parameters import Parameters
 from pipeline.progress import TerminalProgress
 
-from . import executor_options
+from . import executor_options, truth_options
 
 HELP = (
     "score detections against the ground truth (chapter 4: TABLES 3, 5, 6) and write an HTML report"
@@ -46,13 +46,7 @@ def add_arguments(parser):
         action="store_true",
         help="only score: pairs without a result in the run are an error",
     )
-    parser.add_argument(
-        "--truth",
-        choices=("project", "synthetic"),
-        default="project",
-        help="score against the project's annotated truth (default) or, for generated pairs, "
-        "the generator's exact instance masks",
-    )
+    truth_options.add_truth_source(parser, "score")
     parser.add_argument(
         "--skip-missing",
         action="store_true",
@@ -88,19 +82,10 @@ def add_arguments(parser):
         help="report folder (default PROJECT/runs/NAME/report, "
         "or PRED/report / ./catenary-mono-report with --mono)",
     )
-    mono = parser.add_argument_group("monocular images (a `catenary detect --mono` folder or none)")
-    mono.add_argument(
-        "--mono", action="store_true", help="score single images instead of a project"
-    )
-    mono.add_argument("--images", type=Path, help="folder of images")
-    mono.add_argument(
-        "--gt", type=Path, help="folder of ground truth: NAME.mat (BSDS/PLD-UAV) or NAME.png masks"
-    )
-    mono.add_argument(
-        "--format",
-        choices=("bsds", "mask"),
-        default="bsds",
-        help="ground-truth format (default bsds)",
+    mono = truth_options.add_mono_arguments(
+        parser,
+        "monocular images (a `catenary detect --mono` folder or none)",
+        "score single images instead of a project",
     )
     mono.add_argument(
         "--pred",
@@ -150,8 +135,7 @@ def run(args) -> int:
     if args.mono:
         if args.project is not None:
             raise InputError("--mono scores an image folder: give --images and --gt, not a PROJECT")
-        if args.images is None or args.gt is None:
-            raise InputError("--mono needs --images FOLDER and --gt FOLDER")
+        truth_options.check_mono(args)
         if args.pred is not None and params is not None:
             raise InputError(
                 "--params applies when evaluate runs the detector itself; the lines in --pred "

@@ -10,7 +10,7 @@ from pipeline.errors import InputError
 from pipeline.parameters import Parameters
 from pipeline.progress import TerminalProgress
 
-from . import executor_options
+from . import executor_options, truth_options
 
 HELP = (
     "train the verification stage's classifiers on ground "
@@ -32,13 +32,7 @@ def add_arguments(parser) -> None:
         type=Path,
         help="model file to write (NAME.skops; the model card NAME.card.json is written beside it)",
     )
-    parser.add_argument(
-        "--truth",
-        choices=("project", "synthetic"),
-        default="project",
-        help="label with the project's painted truth (default) or, for generated projects, the "
-        "generator's exact masks",
-    )
+    truth_options.add_truth_source(parser, "label")
     parser.add_argument(
         "--params",
         type=Path,
@@ -76,17 +70,8 @@ def add_arguments(parser) -> None:
         help="pairs run in parallel local processes while collecting (default 1)",
     )
     executor_options.add_arguments(parser)
-    mono = parser.add_argument_group("single images (2D features only)")
-    mono.add_argument("--mono", action="store_true", help="also train on single images")
-    mono.add_argument("--images", type=Path, help="folder of images")
-    mono.add_argument(
-        "--gt", type=Path, help="folder of ground truth: NAME.mat (BSDS/PLD-UAV) or NAME.png masks"
-    )
-    mono.add_argument(
-        "--format",
-        choices=("bsds", "mask"),
-        default="bsds",
-        help="ground-truth format (default bsds)",
+    truth_options.add_mono_arguments(
+        parser, "single images (2D features only)", "also train on single images"
     )
 
 
@@ -98,8 +83,7 @@ def run(args) -> int:
 
     if not args.projects and not args.mono:
         raise InputError("give at least one PROJECT, or --mono --images DIR --gt DIR")
-    if args.mono and (args.images is None or args.gt is None):
-        raise InputError("--mono needs --images DIR and --gt DIR")
+    truth_options.check_mono(args)
     if args.out.suffix != ".skops":
         raise InputError(f"--out {args.out}: the model file must end in .skops")
     executor_options.checked_workers(args)
