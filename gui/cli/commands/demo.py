@@ -24,7 +24,8 @@ def add_arguments(parser):
 def run(args) -> int:
     from annotations.depth_scoring import write_pair_lines
     from annotations.project import open_project
-    from annotations.report import format_summary, report_run
+    from annotations.report import report_run
+    from annotations.report_tables import format_summary
     from annotations.run_scoring import evaluate_run
     from annotations.runs import run_project
     from annotations.sample import ensure_sample_project

@@ -119,7 +119,8 @@ def run(args) -> int:
     from annotations.depth_scoring import depth_errors, format_depth_summary, write_pair_lines
     from annotations.executor import run_project_parallel
     from annotations.project import open_project
-    from annotations.report import format_summary, report_run, write_report
+    from annotations.report import report_run, write_report
+    from annotations.report_tables import format_summary
     from annotations.run_mono import evaluate_mono, mono_pair_source
     from annotations.run_records import open_project_run
     from annotations.run_scoring import evaluate_run
