@@ -43,15 +43,16 @@ from pipeline.fileio import (
     temp_file_for,
 )
 from pipeline.progress import report as report_progress
+from pipeline.progress import sub_progress
 
-from .depth_scoring import report_extras
+from .depth_scoring import depth_errors, report_extras
 from .evaluation_json import EVALUATION_FORMAT, DepthScores, evaluation_json
 from .records import saving
 from .report_page import report_page
 from .report_pictures import confusion_image, overlay_image
 from .report_tables import csv_text, per_image_rows, table_file, table_rows
 from .run_records import stage_slug
-from .run_scoring import Evaluation, PairSource
+from .run_scoring import Evaluation, PairSource, evaluate_run
 
 
 def write_report(
@@ -245,4 +246,21 @@ def report_run(
         progress,
         cancel,
         depth,
+    )
+
+
+def score_and_report(project, name: str, folder: Path | None, progress=None, cancel=None) -> Path:
+    """Score run ``name`` (pairs without a record skipped) and write its report with the depth
+    errors, as ``catenary evaluate`` does; returns index.html (the Review pane's Export report)."""
+    evaluation = evaluate_run(
+        project, name, skip_missing=True, cancel=cancel, progress=sub_progress(progress, 0.0, 0.3)
+    )
+    return report_run(
+        project,
+        evaluation,
+        name,
+        folder,
+        cancel=cancel,
+        progress=sub_progress(progress, 0.3, 1.0),
+        depth=depth_errors(project, name, evaluation),
     )

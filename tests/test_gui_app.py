@@ -187,8 +187,9 @@ def test_review_numbers_equal_annotations_results(qtbot, window, stereo_folder, 
         for p in document.pair_ids
     }
     shown = {}
-    for row in range(review.table.rowCount()):
-        cells = [review.table.item(row, c).text() for c in range(review.table.columnCount())]
+    table = review.scores.table
+    for row in range(table.rowCount()):
+        cells = [table.item(row, c).text() for c in range(table.columnCount())]
         shown[(cells[0], cells[1])] = cells[2:]
 
     def text(v):

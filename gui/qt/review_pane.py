@@ -1,11 +1,11 @@
 """The Review pane: chapter-4 scores of the run shown, per image and in total, and every error.
 
 All numbers come from :mod:`annotations.metrics` (the same functions as
-``catenary evaluate``): the per-image table (P, N, TP, FP, FN, TN per
-stage), the totals, a confusion matrix per stage as a coloured grid and
-TABLE 6 (FPPI and FPPEL of 2D against later stages, with the dissertation's
-figures). The error list (:mod:`gui.qt.review_list`, model/view) holds every
-FP and FN of the run's stored records with the words of
+``catenary evaluate``); the Scores tab (:mod:`gui.qt.score_tables`) shows the
+per-image table (P, N, TP, FP, FN, TN per stage), the totals, a confusion matrix
+per stage as a coloured grid and TABLE 6 (FPPI and FPPEL of 2D against later
+stages, with the dissertation's figures). The error list (:mod:`gui.qt.review_list`,
+model/view) holds every FP and FN of the run's stored records with the words of
 :mod:`annotations.explanations`; it sorts by any column and filters by pair,
 stage, kind, size, score and review mark. Picking one (or clicking it on the
 image) centres the view on it, draws it and says at which stage it was
@@ -22,10 +22,9 @@ from pathlib import Path
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from annotations.depth_scoring import depth_errors
 from annotations.explanations import KIND_WORDS, ErrorItem, pair_items
 from annotations.metrics import summarise
-from annotations.report import report_run
+from annotations.report import score_and_report
 from annotations.review_marks import load_marks, save_marks
 from annotations.review_view import (
     TruthView,
@@ -33,42 +32,21 @@ from annotations.review_view import (
     pick_at,
     score_pairs,
     selection_outline,
-    table6_rows,
     truth_view,
 )
 from annotations.run_records import run_folder
-from annotations.run_scoring import evaluate_run
 from pipeline.errors import Cancelled, CatenaryError
-from pipeline.progress import sub_progress
 
-from .confusion_grid import ConfusionGrid, number_text
 from .dialogs import run_with_progress, show_error
 from .document import ProjectDocument
 from .image_view import StereoImageView
 from .review_depth import DepthErrorsView
 from .review_list import MARK_FILTERS, ErrorFilter, ErrorModel
 from .run_selector import RunLoader, RunSelector
+from .score_tables import ScoresView
 from .workers import Worker, WorkerSlot
 
-COUNT_COLUMNS = ("P", "N", "TP", "FP", "FN", "TN")
 KINDS = ("FP and FN", "FP", "FN", "TP")
-
-
-def score_and_report(project, name: str, folder: Path | None, progress=None, cancel=None) -> Path:
-    """Score run ``name`` (pairs without a record skipped) and write its report with the depth
-    errors, as ``catenary evaluate`` does; returns index.html."""
-    evaluation = evaluate_run(
-        project, name, skip_missing=True, cancel=cancel, progress=sub_progress(progress, 0.0, 0.3)
-    )
-    return report_run(
-        project,
-        evaluation,
-        name,
-        folder,
-        cancel=cancel,
-        progress=sub_progress(progress, 0.3, 1.0),
-        depth=depth_errors(project, name, evaluation),
-    )
 
 
 class ReviewPane(QtWidgets.QWidget):
@@ -145,33 +123,6 @@ class ReviewPane(QtWidgets.QWidget):
         top.addWidget(self.export_button)
         top.addWidget(self.status, 1)
 
-        self.table = QtWidgets.QTableWidget(0, 2 + len(COUNT_COLUMNS))
-        self.table.setHorizontalHeaderLabels(["Pair", "Stage", *COUNT_COLUMNS])
-        self.table.verticalHeader().setVisible(False)
-        self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
-        self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
-        self.table.itemSelectionChanged.connect(self._table_picked)
-        self.table.setToolTip(
-            "Per image and stage, as chapter 4 counts them (TABLES 3 and 5); totals at the bottom"
-        )
-        self.table.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
-        self.table.horizontalHeader().setSectionResizeMode(
-            1, QtWidgets.QHeaderView.ResizeMode.Stretch
-        )
-
-        self.grid = ConfusionGrid()
-        self.table6 = QtWidgets.QTableWidget(0, 0)
-        self.table6.verticalHeader().setVisible(True)
-        self.table6.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
-        self.table6.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
-        self.table6.setSizePolicy(
-            QtWidgets.QSizePolicy.Policy.Expanding, QtWidgets.QSizePolicy.Policy.Fixed
-        )
-        self.table6.setToolTip(
-            "TABLE 6: false positives per image (FPPI, eq. 76) and per detected energy line "
-            "(FPPEL, eq. 77); the ratio is 2D / later stage"
-        )
-
         self.model = ErrorModel(self)
         self.proxy = ErrorFilter(self)
         self.proxy.setSourceModel(self.model)
@@ -243,32 +194,13 @@ class ReviewPane(QtWidgets.QWidget):
             QtCore.Qt.AlignmentFlag.AlignTop | QtCore.Qt.AlignmentFlag.AlignLeft
         )
 
-        left = QtWidgets.QWidget()
-        left_layout = QtWidgets.QVBoxLayout(left)
-        left_layout.setContentsMargins(0, 0, 0, 0)
-        left_layout.addWidget(QtWidgets.QLabel("<b>Per image</b>"))
-        left_layout.addWidget(self.table, 3)
-        left_layout.addWidget(
-            QtWidgets.QLabel("<b>Confusion matrix per stage</b> (all scored images)")
-        )
-        left_layout.addWidget(self.grid)
-        table6_label = QtWidgets.QLabel(
-            "<b>TABLE 6 comparison</b>: false positives per image and per detected "
-            "energy line, and how many times fewer than 2D"
-        )
-        table6_label.setWordWrap(True)
-        left_layout.addWidget(table6_label)
-        left_layout.addWidget(self.table6)
-        left_scroll = QtWidgets.QScrollArea()
-        left_scroll.setWidget(left)
-        left_scroll.setWidgetResizable(True)
-        left_scroll.setFrameShape(QtWidgets.QFrame.Shape.NoFrame)
-        left_scroll.setMinimumWidth(200)
+        self.scores = ScoresView()
+        self.scores.pairPicked.connect(document.set_current_pair)
         self.depth = DepthErrorsView(document)
         self.depth.pairPicked.connect(document.set_current_pair)
         self.depth.computed.connect(self._depth_computed)
         self.left_tabs = QtWidgets.QTabWidget()
-        self.left_tabs.addTab(left_scroll, "Scores")
+        self.left_tabs.addTab(self.scores, "Scores")
         self.left_tabs.addTab(self.depth, "Depth error")
         self.left_tabs.setTabToolTip(
             1,
@@ -387,9 +319,7 @@ class ReviewPane(QtWidgets.QWidget):
         self.pair_filter.blockSignals(False)
         evaluations = self.evaluations()
         summaries = summarise(evaluations) if evaluations else ()
-        self._fill_table(evaluations, summaries)
-        self.grid.set_summaries([s for s in summaries if self.stage_choice() in (None, s.stage)])
-        self._fill_table6(summaries)
+        self.scores.show_scores(evaluations, summaries, self.stage_choice())
         self._load_marks()
         self._build_items(evaluations)
         self._fill_errors()
@@ -412,73 +342,6 @@ class ReviewPane(QtWidgets.QWidget):
         )
         if self.isVisible() and doc.current_pair:
             self._draw_pair(doc.current_pair)
-
-    def _fill_table(self, evaluations, summaries) -> None:
-        self.table.setUpdatesEnabled(False)
-        header = self.table.horizontalHeader()
-        header.setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.Interactive)
-        try:
-            self._fill_table_rows(evaluations, summaries)
-        finally:
-            self.table.resizeColumnsToContents()
-            header.setSectionResizeMode(1, QtWidgets.QHeaderView.ResizeMode.Stretch)
-            self.table.setUpdatesEnabled(True)
-
-    def _fill_table_rows(self, evaluations, summaries) -> None:
-        choice = self.stage_choice()
-        rows = [(e.pair_id, c) for e in evaluations for c in e.counts if choice in (None, c.stage)]
-        totals = [s for s in summaries if choice in (None, s.stage)]
-        self.table.setRowCount(len(rows) + len(totals))
-        bold = self.font()
-        bold.setBold(True)
-        for r, (pair_id, c) in enumerate(rows):
-            values = [pair_id, c.stage, c.P, c.N, c.TP, c.FP, c.FN, c.TN]
-            for col, value in enumerate(values):
-                item = QtWidgets.QTableWidgetItem(number_text(value))
-                item.setData(QtCore.Qt.ItemDataRole.UserRole, (pair_id, c.stage))
-                if col >= 2:
-                    item.setTextAlignment(
-                        QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
-                    )
-                if col in (5, 6) and value:
-                    item.setForeground(QtGui.QBrush(QtGui.QColor("#e05050")))
-                self.table.setItem(r, col, item)
-        for k, s in enumerate(totals):
-            r = len(rows) + k
-            values = ["Total", s.stage, s.P, s.N, s.TP, s.FP, s.FN, s.TN]
-            for col, value in enumerate(values):
-                item = QtWidgets.QTableWidgetItem(number_text(value))
-                item.setFont(bold)
-                item.setData(QtCore.Qt.ItemDataRole.UserRole, None)
-                if col >= 2:
-                    item.setTextAlignment(
-                        QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
-                    )
-                self.table.setItem(r, col, item)
-
-    def _fill_table6(self, summaries) -> None:
-        """TABLE 6 as rows: each stage's FPPI and FPPEL and the 2D / stage ratios, then the
-        dissertation's."""
-        rows = table6_rows(summaries)
-        self.table6.setColumnCount(4)
-        self.table6.setHorizontalHeaderLabels(["FPPI", "FPPEL", "FPPI 2D/stage", "FPPEL 2D/stage"])
-        self.table6.setRowCount(len(rows))
-        self.table6.setVerticalHeaderLabels([r[0] for r in rows])
-        for r, row in enumerate(rows):
-            for c, value in enumerate(row[1:]):
-                item = QtWidgets.QTableWidgetItem(number_text(value))
-                item.setTextAlignment(
-                    QtCore.Qt.AlignmentFlag.AlignRight | QtCore.Qt.AlignmentFlag.AlignVCenter
-                )
-                if row[0].startswith("dissertation"):
-                    item.setForeground(QtGui.QBrush(QtGui.QColor("gray")))
-                self.table6.setItem(r, c, item)
-        self.table6.resizeColumnsToContents()
-        self.table6.setFixedHeight(
-            self.table6.horizontalHeader().height()
-            + 4
-            + sum(self.table6.rowHeight(r) for r in range(len(rows)))
-        )
 
     # ------------------------------------------------------------------ marks
     def _marks_folder(self) -> Path | None:
@@ -617,15 +480,6 @@ class ReviewPane(QtWidgets.QWidget):
     def _error_picked(self, current: QtCore.QModelIndex, _previous=None) -> None:
         if current.isValid():
             self.show_item(self.proxy.item(current.row()))
-
-    def _table_picked(self) -> None:
-        rows = self.table.selectedItems()
-        if not rows:
-            return
-        key = rows[0].data(QtCore.Qt.ItemDataRole.UserRole)
-        if key:
-            pair_id, stage = key
-            self.document.set_current_pair(pair_id)
 
     def show_item(self, item: ErrorItem) -> None:
         """Switch to the item's pair, centre on it, draw it (once) and explain it."""
