@@ -8,27 +8,30 @@ instance, ``Delete`` removes the selected one; each line has its own colour.
 as truth), Display (layer list; contrast limits and gamma). Every finished stroke
 is one undo step (Ctrl+Z / Ctrl+Shift+Z, per pair) and is saved at once.
 Middle-drag pans and the wheel zooms with every tool.
+
+The pane holds the tools, the line list and the side tabs; strokes on the left view are drawn by
+:mod:`gui.qt.stroke_painter`, vertex edits by :mod:`gui.qt.vertex_editor` and the right view's
+stereo marks by :mod:`gui.qt.stereo_annotate`.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from annotations.preannotate import with_detections
-from annotations.truth import Stroke, Truth
 from pipeline.errors import CatenaryError
 
 from .detections_panel import DETECTION_LAYER, DetectionsPanel
 from .dialogs import plain_message
 from .display_controls import DisplayControls
 from .document import ProjectDocument
-from .image_view import ImagePanel, StereoImageView, pixel_to_item
+from .image_view import ImagePanel, StereoImageView
 from .import_export import AnnotationFiles
 from .layers_panel import LayersPanel
 from .stereo_annotate import RightView
+from .stroke_painter import StrokePainter
 from .truth_layer import BAND_COLOUR, BAND_LAYER, TRUTH_LAYER, TruthLayer
 from .vertex_editor import VertexEditor
 
@@ -71,22 +74,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self.active_line: int | None = None
         self.pair_id: str | None = None
         self.drawable = False  # the shown pair's images and truth were read: strokes may be drawn
-        # live stroke state
-        self._stroke_kind: str | None = None
-        self._points: list[tuple[float, float]] = []
-        self._bases: dict[int, np.ndarray] = {}
-        self._pending_truth: Truth | None = None
-        self._line_ids: list[int] = []
-        self._live_box = None
-        # polyline rubber band and the brush outline
-        self._band_item = QtWidgets.QGraphicsPathItem(self.view.panel("left").highlight_root)
-        self._band_item.setZValue(20)
-        self._cursor = QtWidgets.QGraphicsEllipseItem(self.view.panel("left").highlight_root)
-        cursor_pen = QtGui.QPen(QtGui.QColor(255, 255, 255, 220), 0)
-        cursor_pen.setCosmetic(True)
-        self._cursor.setPen(cursor_pen)
-        self._cursor.setZValue(21)
-        self._cursor.hide()
+        self.painter = StrokePainter(self)  # brush, eraser and polyline strokes
 
         self.editor = VertexEditor(self, self.view.panel("left"))
         self._build_controls()
@@ -286,14 +274,14 @@ class AnnotatePane(QtWidgets.QWidget):
 
     # ------------------------------------------------------------------ tools
     def _set_tool(self, tool: str) -> None:
-        if self._points and self.tool == "polyline" and tool != "polyline":
+        if self.painter.polyline_open and tool != "polyline":
             self.finish_polyline()
         self.tool = tool
         self.tool_buttons[tool].setChecked(True)
         if tool != "edit":
             self.editor.clear()
         self._show_width()
-        self._cursor.setVisible(False)
+        self.painter.hide_cursor()
         self.view.viewport().setCursor(
             QtCore.Qt.CursorShape.ArrowCursor
             if tool == "select"
@@ -325,7 +313,7 @@ class AnnotatePane(QtWidgets.QWidget):
             self.editor.set_width(float(value))
         elif self.tool in self.widths:
             self.widths[self.tool] = float(value)
-            self._update_band_item()
+            self.painter.update_band()
 
     def change_width(self, factor: float) -> None:
         editing = self.tool == "edit" and self.editor.active
@@ -356,7 +344,7 @@ class AnnotatePane(QtWidgets.QWidget):
         """Show the pair's left view and truth; a pair that cannot be read shows why, and drawing is
         off."""
         self.cancel_polyline()
-        self._stroke_kind, self._pending_truth, self._bases = None, None, {}
+        self.painter.reset()
         self.editor.clear()
         self.pair_id = pair_id
         try:
@@ -465,7 +453,7 @@ class AnnotatePane(QtWidgets.QWidget):
         self._select_row(line_id)
         self.delete_button.setEnabled(line_id is not None)
         self.colour_button.setEnabled(line_id is not None)
-        self._update_band_item()
+        self.painter.update_band()
         self.right_view.refresh()
 
     def new_line(self) -> None:
@@ -494,9 +482,8 @@ class AnnotatePane(QtWidgets.QWidget):
                 self.message.emit(
                     "A stroke keeps at least one vertex (delete the line with the Select tool)"
                 )
-        elif self.tool == "polyline" and self._points:
-            self._points.pop()
-            self._update_band_item()
+        elif self.painter.polyline_open:
+            self.painter.drop_vertex()
         else:
             self.delete_line()
 
@@ -582,16 +569,8 @@ class AnnotatePane(QtWidgets.QWidget):
             )
 
     # ------------------------------------------------------------------ mouse (MouseHandler)
-    def _stroke_lines(self, kind: str, x: float, y: float) -> tuple[Truth, list[int]]:
-        truth = self.document.truth(self.pair_id)
-        if kind == "erase":
-            return truth, list(truth.line_ids)
-        if self.active_line is None or self.active_line not in truth.line_ids:
-            truth = truth.with_new_line()
-            self.active_line = truth.line_ids[-1]
-        return truth, [self.active_line]
-
     def press(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
+        double_click = event.type() == QtCore.QEvent.Type.MouseButtonDblClick
         if (
             panel.name == "right"
             and self.pair_id is not None
@@ -599,9 +578,7 @@ class AnnotatePane(QtWidgets.QWidget):
             and event.button() == QtCore.Qt.MouseButton.LeftButton
             and self.tool != "select"
         ):
-            return self.right_view.press(
-                x, y, event.type() == QtCore.QEvent.Type.MouseButtonDblClick
-            )
+            return self.right_view.press(x, y, double_click)
         if (
             panel.name != "left"
             or self.pair_id is None
@@ -620,24 +597,7 @@ class AnnotatePane(QtWidgets.QWidget):
                 self.select_line(self.editor.line_id)
             self._show_width()
             return True
-        if self.tool == "polyline":
-            if not self._points:
-                self._pending_truth, self._line_ids = self._stroke_lines("polyline", x, y)
-            if event.type() == QtCore.QEvent.Type.MouseButtonDblClick:
-                self.finish_polyline()
-            else:
-                self._points.append((x, y))
-                self._update_band_item(x, y)
-            return True
-        kind = "erase" if self.tool == "eraser" else "brush"
-        self._stroke_kind = kind
-        self._pending_truth, self._line_ids = self._stroke_lines(kind, x, y)
-        self._bases = self.layer.begin(self._pending_truth, self._line_ids)
-        self._points = [(x, y)]
-        self._live_box = self.layer.draw_stroke(
-            self._line_ids, Stroke(kind, ((x, y),), self.widths[self.tool])
-        )
-        return True
+        return self.painter.press(x, y, double_click)
 
     def move(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
         if panel.name == "right":
@@ -645,17 +605,7 @@ class AnnotatePane(QtWidgets.QWidget):
         if self.tool == "edit":
             self.editor.move(x, y)
             return True
-        if self._stroke_kind is None:
-            return self.tool == "polyline"
-        last = self._points[-1]
-        if math.hypot(x - last[0], y - last[1]) < 0.75:
-            return True
-        self._points.append((x, y))
-        self.layer.draw_stroke(
-            self._line_ids, Stroke(self._stroke_kind, (last, (x, y)), self.widths[self.tool])
-        )
-        self._move_cursor(x, y)
-        return True
+        return self.painter.move(x, y)
 
     def release(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> bool:
         if panel.name == "right":
@@ -663,99 +613,24 @@ class AnnotatePane(QtWidgets.QWidget):
         if self.tool == "edit":
             self.editor.release()
             return True
-        if self._stroke_kind is None:
-            return self.tool == "polyline"
-        kind, self._stroke_kind = self._stroke_kind, None
-        stroke = Stroke(kind, tuple(self._points), self.widths[self.tool])
-        self._points = []
-        self._commit(stroke)
-        return True
+        return self.painter.release()
 
     def hover(self, panel: ImagePanel, x: float, y: float, event: QtGui.QMouseEvent) -> None:
         if panel.name != "left":
-            self._cursor.hide()
+            self.painter.hide_cursor()
             if panel.name == "right":
                 self.right_view.hover(x, y)
             return
-        self._move_cursor(x, y)
-        if self.tool == "polyline" and self._points:
-            self._update_band_item(x, y)
-
-    def _commit(self, stroke: Stroke) -> None:
-        truth = self._pending_truth
-        lines = self._line_ids
-        if stroke.kind == "erase":
-            lines = self.layer.lines_under(stroke, self._bases)
-        for line_id in lines:
-            truth = truth.with_stroke(line_id, stroke)
-        bases, self._bases = self._bases, {}
-        self._pending_truth = None
-        if stroke.kind == "erase" and not lines:
-            self.layer.commit(self.document.truth(self.pair_id), stroke, bases)
-            return
-        box = self.layer.commit(truth, stroke, bases)
-        names = {"brush": "brush stroke", "polyline": "polyline", "erase": "eraser stroke"}
-        where = f"line {lines[0]}" if len(lines) == 1 else "lines " + ", ".join(map(str, lines))
-        self.document.edit(self.pair_id, truth, box, label=f"{names[stroke.kind]} on {where}")
+        self.painter.hover(x, y)
 
     # ------------------------------------------------------------------ polyline
     def finish_polyline(self) -> None:
-        if self.right_view.finish():
-            return
-        if self.tool != "polyline" or not self._points:
-            return
-        points = self._points
-        self._points = []
-        self._update_band_item()
-        stroke = Stroke("polyline", tuple(points), self.widths["polyline"])
-        self._bases = self.layer.begin(self._pending_truth, self._line_ids)
-        self._commit(stroke)
+        if not self.right_view.finish():
+            self.painter.finish_polyline()
 
     def cancel_polyline(self) -> None:
-        if self.right_view.cancel():
-            return
-        if self._points and self.tool == "polyline":
-            self._points = []
-            self._pending_truth = None
-            self._update_band_item()
-
-    def _update_band_item(self, x: float | None = None, y: float | None = None) -> None:
-        path = QtGui.QPainterPath()
-        points = list(self._points) if self.tool == "polyline" else []
-        if points and x is not None:
-            points.append((x, y))
-        if points:
-            path.moveTo(pixel_to_item(*points[0]))
-            for p in points[1:]:
-                path.lineTo(pixel_to_item(*p))
-        colour = QtGui.QColor(self._active_colour())
-        colour.setAlpha(170)
-        pen = QtGui.QPen(
-            colour,
-            self.widths["polyline"],
-            QtCore.Qt.PenStyle.SolidLine,
-            QtCore.Qt.PenCapStyle.RoundCap,
-            QtCore.Qt.PenJoinStyle.RoundJoin,
-        )
-        self._band_item.setPen(pen)
-        self._band_item.setPath(path)
-
-    def _active_colour(self) -> str:
-        truth = self._pending_truth or self.layer.truth
-        if truth is not None and self.active_line in truth.line_ids:
-            return truth.line(self.active_line).color
-        from annotations.truth import line_color
-
-        return line_color(truth.next_line_id() if truth is not None else 1)
-
-    def _move_cursor(self, x: float, y: float) -> None:
-        if self.tool not in ("brush", "eraser"):
-            self._cursor.hide()
-            return
-        r = self.widths[self.tool] / 2
-        c = pixel_to_item(x, y)
-        self._cursor.setRect(c.x() - r, c.y() - r, 2 * r, 2 * r)
-        self._cursor.show()
+        if not self.right_view.cancel():
+            self.painter.cancel_polyline()
 
     # ------------------------------------------------------------------ select tool
     def _clicked(self, view: str, x: float, y: float) -> None:
@@ -772,7 +647,7 @@ class AnnotatePane(QtWidgets.QWidget):
 
     def _hovered(self, view: str, x: float, y: float) -> None:
         if not view:
-            self._cursor.hide()
+            self.painter.hide_cursor()
             self.view.info.setText("")
             return
         text = f"{view} ({x:.0f}, {y:.0f})"
