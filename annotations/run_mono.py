@@ -9,7 +9,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import cv2
 import numpy as np
+from scipy import ndimage
 
 from pipeline.errors import FileFormatError, InputError
 from pipeline.fileio import read_image
@@ -88,13 +90,52 @@ def mono_truth_path(gt_folder: Path, name: str, fmt: str) -> Path:
     return gt_folder / (f"{name}.mat" if fmt == "bsds" else f"{name}.png")
 
 
+WIRE_MAX_HALF_WIDTH = 0.012
+"""Widest interior :func:`wire_regions` fills, as the largest distance to the boundaries / the image
+diagonal (7.8 px at 540x360: PLD-UAV's thickest cables are about 13 px wide, the closest separate
+wires about 20 px apart)."""
+WIRE_MIN_ENCLOSED = 0.8
+"""Share of an interior's outline that must touch the boundaries (the rest is the image frame where
+the wire leaves it); a strip between one wire and the frame touches them on one side only."""
+
+
+def wire_regions(boundaries: np.ndarray) -> np.ndarray:
+    """16-bit instance ids of the wires drawn by their boundaries (BSDS/PLD-UAV truth), 8-connected.
+
+    PLD-UAV draws a wire as its region's outline: a thick cable is two curves
+    up to 13 px apart, and a wire the frame cuts is two curves that never meet.
+    Chapter 4's band lies around the painted line (4.1), so the region between
+    the two sides belongs to the line: every 4-connected gap between boundary
+    pixels that is narrow (:data:`WIRE_MAX_HALF_WIDTH`) and enclosed by them
+    (:data:`WIRE_MIN_ENCLOSED`) is filled, and the lines are the 8-connected
+    components of boundaries plus fillings (the two sides of one wire are one line).
+    """
+    drawn = np.asarray(boundaries) != 0
+    free = (~drawn).astype(np.uint8)
+    n, gaps = cv2.connectedComponents(free, connectivity=4)
+    distance = cv2.distanceTransform(free, cv2.DIST_L2, 3)
+    index = np.arange(1, n)
+    widest = np.asarray(ndimage.maximum(distance, gaps, index)).reshape(-1)
+    cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], np.uint8)
+    outline = free > cv2.erode(free, cross, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    touching = outline & cv2.dilate(drawn.astype(np.uint8), cross).astype(bool)
+    perimeter = np.bincount(gaps[outline], minlength=n)[1:]
+    enclosed = np.bincount(gaps[touching], minlength=n)[1:] / np.maximum(perimeter, 1)
+    limit = WIRE_MAX_HALF_WIDTH * float(np.hypot(*drawn.shape))
+    fill = index[(widest <= limit) & (enclosed >= WIRE_MIN_ENCLOSED)]
+    region = drawn | np.isin(gaps, fill)
+    _, ids = cv2.connectedComponents(region.astype(np.uint8), connectivity=8)
+    return ids.astype(np.uint16)
+
+
 def load_mono_truth(path: Path, fmt: str) -> np.ndarray:
-    """16-bit instance ids of a monocular truth file: BSDS .mat boundaries or a mask PNG (binary: by
-    components)."""
+    """16-bit instance ids of a monocular truth file: a BSDS .mat's wires (:func:`wire_regions` of
+    its boundaries) or a mask PNG (binary: by components)."""
     from .formats import import_bsds_mat, import_mask_png
 
-    truth = import_bsds_mat(path) if fmt == "bsds" else import_mask_png(path)
-    return truth.instance_mask()
+    if fmt == "bsds":
+        return wire_regions(import_bsds_mat(path).instance_mask())
+    return import_mask_png(path).instance_mask()
 
 
 def mono_prediction(pred_folder: Path, name: str) -> PairRun:

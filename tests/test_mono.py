@@ -16,8 +16,9 @@ import scipy.io
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import maximum_bipartite_matching
 
+from annotations.formats import import_bsds_mat
 from annotations.matching import boundary_map, pixel_score, thin_mask
-from annotations.run_mono import load_mono_truth
+from annotations.run_mono import WIRE_MAX_HALF_WIDTH, load_mono_truth, wire_regions
 from pipeline.fileio import read_image
 from pipeline.locations import resource
 from pipeline.outputs import read_lines_json
@@ -46,16 +47,20 @@ def _disc(radius: int) -> np.ndarray:
 def test_mat_truth_reads_as_the_boundaries_mask(test_data, name, shape, pixels):
     path = test_data / "pldm" / "gt" / f"{name}.mat"
     raw = _raw_boundaries(path)
-    ids = load_mono_truth(path, "bsds")
+    outlined = import_bsds_mat(path).instance_mask()
     assert raw.dtype == np.uint8 and set(np.unique(raw)) == {0, 1}
-    assert ids.dtype == np.uint16 and ids.shape == shape == raw.shape
-    assert np.array_equal(ids != 0, raw == 1) and int(raw.sum()) == pixels
+    assert outlined.dtype == np.uint16 and outlined.shape == shape == raw.shape
+    assert np.array_equal(outlined != 0, raw == 1) and int(raw.sum()) == pixels
+    ids = load_mono_truth(path, "bsds")  # the wires: outlines and what lies between them
+    assert ids.dtype == np.uint16 and ((ids != 0) >= (raw == 1)).all()
+    gap = cv2.distanceTransform((raw == 0).astype(np.uint8), cv2.DIST_L2, 3)
+    assert gap[(ids != 0) & (raw == 0)].max() <= WIRE_MAX_HALF_WIDTH * math.hypot(*shape)
 
 
 def test_truth_instances_are_the_8_connected_components(test_data):
     """12.mat: three wires, two of which touch near the tower (one component of 1840 px)."""
     raw = _raw_boundaries(test_data / "pldm" / "gt" / "12.mat")
-    ids = load_mono_truth(test_data / "pldm" / "gt" / "12.mat", "bsds")
+    ids = import_bsds_mat(test_data / "pldm" / "gt" / "12.mat").instance_mask()
     values = [int(v) for v in np.unique(ids) if v]
     assert values == [1, 2, 3]
     assert sorted(int((ids == v).sum()) for v in values) == [1073, 1074, 1840]
@@ -68,9 +73,47 @@ def test_truth_instances_are_the_8_connected_components(test_data):
         ).any()  # not 8-adjacent
     n, _ = cv2.connectedComponents(raw, connectivity=8)
     assert n - 1 == len(values)
+    wires = load_mono_truth(test_data / "pldm" / "gt" / "12.mat", "bsds")
+    assert len(np.unique(wires)) == 4  # still three wires once filled
     assert (
         len(np.unique(load_mono_truth(test_data / "pldm" / "gt" / "109.mat", "bsds"))) == 3
     )  # two wires
+
+
+def _outlined(region: np.ndarray) -> np.ndarray:
+    """A region's outline as PLD-UAV draws it: pixels with a 4-neighbour outside the region, the
+    image frame not counting (a wire the frame cuts is two open curves)."""
+    inner = cv2.erode(
+        region.astype(np.uint8), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE
+    )
+    return region & ~inner.astype(bool)
+
+
+def test_wire_regions_fill_outlined_wires_and_nothing_between_wires():
+    """Exact scenes (540x360, the limit is 0.012 of the diagonal = 7.8 px): the inside of a 13 px
+    cable and of a wire the frame corner cuts is filled; the 20 px between two wires, the 4 px
+    between a wire and the frame and a wide closed outline are not."""
+    shape = (360, 540)
+    cable = np.zeros(shape, bool)
+    cv2.line(cable.view(np.uint8), (0, 100), (539, 60), 1, 13)  # crosses the frame: 2 curves
+    corner = np.zeros(shape, bool)
+    cv2.line(corner.view(np.uint8), (0, 330), (60, 359), 1, 6)  # cut by the frame at a corner
+    near_frame = np.zeros(shape, bool)
+    near_frame[4:7, :] = True  # 3 px wire 4 px under the top edge
+    pair = np.zeros(shape, bool)
+    pair[200:203, :] = True
+    pair[223:226, :] = True  # two wires 20 px apart
+    loop = np.zeros(shape, bool)
+    loop[250:290, 300:400] = True  # 40 px wide: a building, not a wire
+    drawn = _outlined(cable) | _outlined(corner) | near_frame | pair | _outlined(loop)
+    assert cv2.connectedComponents(_outlined(cable).view(np.uint8), connectivity=8)[0] - 1 == 2
+    assert cv2.connectedComponents(_outlined(corner).view(np.uint8), connectivity=8)[0] - 1 == 2
+    ids = wire_regions(drawn)
+    expected = cable | corner | near_frame | pair | _outlined(loop)
+    assert np.array_equal(ids != 0, expected)
+    assert len(np.unique(ids)) - 1 == 6  # cable, corner wire, top wire, the pair, the outline
+    for region in (cable, corner):
+        assert len(np.unique(ids[region])) == 1  # both sides are one line
 
 
 # ---------------------------------------------------------------------- BSDS pixel matching
@@ -190,7 +233,7 @@ def test_evaluate_output_matches_scores_recomputed_by_hand(test_data, tmp_path, 
     }
     stage = summary["stages"][0]
     ids = read_image(pred / "104_lines.png", "unchanged")
-    hand = _by_hand(ids, _raw_boundaries(test_data / "pldm" / "gt" / "104.mat"))
+    hand = _by_hand(ids, load_mono_truth(test_data / "pldm" / "gt" / "104.mat", "bsds"))
     assert (stage["P"], stage["TP"], stage["FP"]) == (hand["P"], hand["TP"], hand["FP"])
     assert (
         hand["TP"] == 1 and hand["FP"] >= 1
