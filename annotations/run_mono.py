@@ -291,3 +291,28 @@ def evaluate_mono(
     )
     report(progress, 1.0, "scored", cancel)
     return evaluation
+
+
+def cross_validated_kept(
+    examples: Sequence, folds: int = 5, seed: int = 0, min_line_recall: float | None = None
+) -> list[np.ndarray]:
+    """Per image, which of its 2D candidates a verifier trained on the other folds keeps.
+
+    ``examples`` are :class:`annotations.training.ImageExamples` of the
+    images (2D); the images are split into ``folds`` shuffled folds by
+    ``seed`` (never one image across two), a model is trained on each
+    fold's complement (``annotations.training.train``, its own threshold
+    rule) and scores the fold: held-out figures (issue 13's PLDM targets).
+    """
+    from sklearn.model_selection import KFold
+
+    from .training import train
+
+    examples = list(examples)
+    kept: list[np.ndarray] = [np.zeros(0, bool)] * len(examples)
+    for rest, held in KFold(folds, shuffle=True, random_state=seed).split(examples):
+        model, _ = train([examples[i] for i in rest], min_line_recall=min_line_recall)
+        for i in held:
+            scores = model.score("2D", examples[i].features["2D"])
+            kept[i] = np.asarray(scores >= model.thresholds["2D"], bool)
+    return kept

@@ -1,19 +1,34 @@
-"""Detection on the 50 real PLDM photographs (PLD-UAV test split, 540x360): 2D stages only.
+"""Detection on the 50 real PLDM photographs (PLD-UAV test split, 540x360): 2D stages, held out.
 
 Each image runs through ``pipeline.run.run_mono`` (pre-processing without
 rectification, feature extraction, 2D detection; TABLE 7 defaults) and is
 scored with the project's chapter-4 scoring (``annotations.run_scoring.score``):
-true lines are the 8-connected components of the ``.mat`` ground truth
-(``annotations.run_mono.load_mono_truth``), each with a 5 px tolerance band; a
-detection is correct when 90 % of its pixels lie on the bands. Reported:
-per-line TPR, FPPI and FPPEL, and the pixel F-measure with a tolerance of
-0.0075 of the image diagonal (BSDS maxDist), matched one to one
-("bipartite", as BSDS' correspondPixels) and, for comparison, by distance
-only (thick detections not penalised). The feature extraction's edge map
-(E_filtered, 3.2.2) is scored the same way at pixel level as the in-run
-reference for what 2D detection adds (distance matching only: the
-one-to-one matching of a dense edge map can take minutes on one image).
-Time per image: one run each.
+true lines are the wires of the ``.mat`` ground truth
+(``annotations.run_mono.load_mono_truth``: outlines with their insides), each
+with a 5 px tolerance band; a detection is correct when 90 % of its pixels
+lie on the bands. Reported: per-line TPR, FPPI, and the BSDS pixel F-measure
+(boundary maps thinned, matched one to one within 0.0075 of the diagonal).
+
+Rows:
+
+- 2D detection: every candidate;
+- 2D verification, 5-fold cross-validation by image
+  (``annotations.run_mono.cross_validated_kept``): a model trained on 40
+  images' candidates (``annotations.training.train`` and its threshold rule)
+  decides on the other 10; one row per fold shuffle (seeds 0-4: with 50
+  images one shuffle moves FP by a factor of 2) and their mean;
+- 2D verification with the shipped model: trained on these 50 images among
+  others, so not a held-out figure;
+- OpenCV's LSD (segments of at least 40 px drawn 3 px wide), and the
+  PLD-UAV authors' CNN (``cnn-nms/*.png``, their PLDM-nms edge maps)
+  thresholded at its best dataset-wide pixel F (ODS, chosen on these images:
+  favours the CNN), lines = 8-connected pieces of at least 40 px; both by
+  the same scoring.
+
+Then, per image, what the held-out verifier (seed 0) kept wrongly and lost:
+false positives split into pieces of a true line (>= 30 % of their pixels on
+its band, under the 90 % rule) and clutter, missed lines split into never
+found by 2D detection and dropped by verification.
 """
 
 from __future__ import annotations
@@ -29,6 +44,106 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import shared, skipped  # noqa: E402
 
 SECTION = "PLDM: 50 real photographs, 2D stages"
+ERRORS = "PLDM: held-out errors per image (verification, seed 0)"
+SEEDS = (0, 1, 2, 3, 4)
+MIN_LENGTH = 40.0
+LSD_WIDTH = 3
+CNN_LEVELS = tuple(range(8, 256, 16))
+PIECE = 0.3
+
+
+def _row(label, s, **extra):
+    return {
+        "section": SECTION,
+        "detections": label,
+        "images": s.images,
+        "P": s.P,
+        "TP": s.TP,
+        "FP": s.FP,
+        "TPR": s.TPR,
+        "FPPI": s.FPPI,
+        "pixel P": s.pixel.precision,
+        "pixel R": s.pixel.recall,
+        "pixel F": s.pixel_f,
+        **extra,
+    }
+
+
+def _lsd(rgb):
+    import cv2
+
+    from annotations.matching import detections_from_masks
+
+    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    segments = cv2.createLineSegmentDetector().detect(grey)[0]
+    masks = []
+    for k, (x1, y1, x2, y2) in enumerate(
+        np.zeros((0, 4)) if segments is None else segments.reshape(-1, 4)
+    ):
+        if np.hypot(x2 - x1, y2 - y1) < MIN_LENGTH:
+            continue
+        mask = np.zeros(grey.shape, np.uint8)
+        ends = (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2)))
+        cv2.line(mask, *ends, 1, LSD_WIDTH)
+        masks.append((k + 1, mask.astype(bool)))
+    return detections_from_masks(masks)
+
+
+def _pieces(mask):
+    import cv2
+
+    from annotations.matching import detections_from_masks
+
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    sizes = np.bincount(labels.ravel(), minlength=n)
+    return detections_from_masks([(k, labels == k) for k in range(1, n) if sizes[k] >= MIN_LENGTH])
+
+
+def _cnn_threshold(maps, truths):
+    """The level of the CNN maps with the best pixel F over all images (BSDS ODS)."""
+    from annotations.matching import f_measure, pixel_score
+
+    best = (-1.0, CNN_LEVELS[0])
+    for level in CNN_LEVELS:
+        scores = [
+            pixel_score(m >= level, t != 0, method="bsds")
+            for m, t in zip(maps, truths, strict=True)
+        ]
+        matched = sum(s.matched_detected for s in scores)
+        p = matched / max(sum(s.detected for s in scores), 1)
+        r = sum(s.matched_truth for s in scores) / max(sum(s.truth for s in scores), 1)
+        best = max(best, (f_measure(p, r), level))
+    return best[1]
+
+
+def _errors(names, examples, candidates, kept, truths):
+    from annotations.matching import score_stage
+
+    rows = []
+    for name, ex, cands, keep, truth in zip(names, examples, candidates, kept, truths, strict=True):
+        labels, line_ids = ex.labels["2D"], ex.line_ids["2D"]
+        wrong = np.nonzero(keep & ~labels)[0]
+        on = [score_stage([cands[j]], truth).matches[0].on_truth for j in wrong]
+        true_ids = sorted(int(v) for v in np.unique(truth[truth > 0]))
+        found = set(line_ids[labels].tolist())
+        kept_lines = set(line_ids[labels & keep].tolist())
+        never = [k for k in true_ids if k not in found]
+        dropped = [k for k in true_ids if k in found and k not in kept_lines]
+        if not (len(wrong) or never or dropped):
+            continue
+        rows.append(
+            {
+                "section": ERRORS,
+                "image": name,
+                "true lines": len(true_ids),
+                "FP": len(wrong),
+                "FP pieces of a true line": int(sum(o >= PIECE for o in on)),
+                "FP clutter": int(sum(o < PIECE for o in on)),
+                "never found (2D)": len(never),
+                "dropped by verification": len(dropped),
+            }
+        )
+    return rows
 
 
 def run() -> list[dict]:
@@ -36,83 +151,91 @@ def run() -> list[dict]:
     if root is None or not (root / "images").is_dir() or not (root / "gt").is_dir():
         return skipped(SECTION, "PLDM data absent (../shared/data/pldm/images and gt/)")
     try:
-        from annotations.matching import PixelScore, pixel_score
-        from annotations.run_mono import load_mono_truth, mono_images
-        from annotations.run_records import pair_run_from_result
+        from annotations.matching import detections_from_lines
+        from annotations.metrics import PairRun, StageRecord
+        from annotations.run_mono import cross_validated_kept, load_mono_truth, mono_images
         from annotations.run_scoring import score
+        from annotations.training import examples_from_result
         from pipeline.fileio import read_image
         from pipeline.parameters import Parameters
         from pipeline.run import run_mono
     except ImportError as exc:
-        return skipped(SECTION, f"needs pipeline.run.run_mono and annotations.runs: {exc}")
-    params = Parameters()
-    items, times, edges, skipped_names = [], [], [], []
+        return skipped(SECTION, f"needs pipeline.run.run_mono and annotations.training: {exc}")
+    off, defaults = Parameters(verification="off"), Parameters()
+    names, rgbs, truths, candidates, examples, shipped, times = [], [], [], [], [], [], []
     for name, path in mono_images(root / "images").items():
         gt = root / "gt" / f"{name}.mat"
         if not gt.is_file():
-            skipped_names.append(name)
             continue
         rgb = read_image(path)
-        start = time.perf_counter()
-        result = run_mono(rgb, params)
-        times.append(time.perf_counter() - start)
         truth = load_mono_truth(gt, "bsds")
-        items.append((pair_run_from_result(name, result), truth))
-        edges.append((np.asarray(result.features.edge_map, bool), truth != 0))
-    if not items:
+        result = run_mono(rgb, off)
+        start = time.perf_counter()
+        verified = run_mono(rgb, defaults)
+        times.append(time.perf_counter() - start)
+        names.append(name)
+        rgbs.append(rgb)
+        truths.append(truth)
+        candidates.append(tuple(result.detection_2d.candidates))
+        examples.append(examples_from_result(name, "pldm", result, truth, off))
+        shipped.append(tuple(verified.verification_2d.kept))
+    if not names:
         return skipped(SECTION, f"{root}: no image has a ground-truth .mat")
-    rows = []
-    for method in ("bipartite", "distance"):
-        evaluation = score("PLDM", items, pixel_method=method, truth_source="bsds")
-        s = evaluation.summaries[0]
-        p = s.pixel
-        row = {
+
+    def scored(label, per_image):
+        items = [
+            (PairRun(n, t.shape, (StageRecord(label, d),)), t)
+            for n, t, d in zip(names, truths, per_image, strict=True)
+        ]
+        return score("PLDM", items, pixel_method="bsds", truth_source="bsds").summaries[0]
+
+    def lines(per_image):
+        return [detections_from_lines(c, t.shape) for c, t in zip(per_image, truths, strict=True)]
+
+    rows = [_row("2D detection (every candidate)", scored("2D", lines(candidates)))]
+    folds, first = [], None
+    for seed in SEEDS:
+        kept = cross_validated_kept(examples, seed=seed)
+        first = kept if first is None else first
+        chosen = [
+            tuple(c for c, k in zip(cs, ks, strict=True) if k)
+            for cs, ks in zip(candidates, kept, strict=True)
+        ]
+        s = scored("CV", lines(chosen))
+        folds.append(s)
+        rows.append(_row(f"2D verification, 5-fold CV by image, shuffle {seed}", s))
+    rows.append(
+        {
             "section": SECTION,
-            "detections": f"{s.stage} (pixel match: {method})",
-            "images": s.images,
-            "P": s.P,
-            "TP": s.TP,
-            "FP": s.FP,
-            "TPR": s.TPR,
-            "FPPI": s.FPPI,
-            "FPPEL": s.FPPEL,
-            "pixel P": p.precision,
-            "pixel R": p.recall,
-            "pixel F": p.f_measure,
+            "detections": f"2D verification, 5-fold CV by image, mean of {len(SEEDS)} shuffles",
+            "images": len(names),
+            "P": folds[0].P,
+            "TP": statistics.mean(s.TP for s in folds),
+            "FP": statistics.mean(s.FP for s in folds),
+            "TPR": statistics.mean(s.TPR for s in folds),
+            "FPPI": statistics.mean(s.FPPI for s in folds),
+            "pixel F": statistics.mean(s.pixel_f for s in folds),
         }
-        if method == "bipartite":
-            row.update(
-                {"median s/image": statistics.median(times), "mean s/image": statistics.mean(times)}
+    )
+    rows.append(
+        _row(
+            "2D verification, shipped model (trained on these images: not held out)",
+            scored("shipped", lines(shipped)),
+            **{"median s/image": statistics.median(times)},
+        )
+    )
+    rows.append(_row("baseline: OpenCV LSD, segments >= 40 px", scored("LSD", map(_lsd, rgbs))))
+    cnn = root / "cnn-nms"
+    if cnn.is_dir() and all((cnn / f"{n}.png").is_file() for n in names):
+        maps = [read_image(cnn / f"{n}.png", "grey") for n in names]
+        level = _cnn_threshold(maps, truths)
+        rows.append(
+            _row(
+                f"reference: PLD-UAV CNN (PLDM-nms) >= {level}/255 (ODS), pieces >= 40 px",
+                scored("CNN", [_pieces(m >= level) for m in maps]),
             )
-        rows.append(row)
-    for method in (
-        "distance",
-    ):  # bipartite on edge maps: 219 s on 164.jpg alone (maximum_bipartite_matching)
-        scores = [pixel_score(e, t, method=method) for e, t in edges]
-        p = PixelScore(
-            *(
-                sum(getattr(x, k) for x in scores)
-                for k in ("detected", "matched_detected", "truth", "matched_truth")
-            ),
-            scores[0].max_dist_px,
-            method,
         )
-        rows.append(
-            {
-                "section": SECTION,
-                "detections": f"reference: edge map E_filtered (pixel match: {method})",
-                "images": len(scores),
-                "pixel P": p.precision,
-                "pixel R": p.recall,
-                "pixel F": p.f_measure,
-            }
-        )
-    if skipped_names:
-        rows.append(
-            {
-                "section": SECTION,
-                "detections": "images without ground truth",
-                "images": len(skipped_names),
-            }
-        )
-    return rows
+    else:
+        rows += skipped(SECTION, f"{cnn}: no CNN reference maps for every image")
+    assert first is not None
+    return rows + _errors(names, examples, candidates, first, truths)
