@@ -316,3 +316,27 @@ def cross_validated_kept(
             scores = model.score("2D", examples[i].features["2D"])
             kept[i] = np.asarray(scores >= model.thresholds["2D"], bool)
     return kept
+
+
+LSD_MIN_LENGTH = 40.0
+LSD_WIDTH = 3
+
+
+def lsd_baseline(rgb: np.ndarray) -> tuple:
+    """Issue 13's plain baseline: OpenCV's LSD segments of at least :data:`LSD_MIN_LENGTH` px, each
+    drawn :data:`LSD_WIDTH` px wide as one detection."""
+    from .matching import detections_from_masks
+
+    grey = cv2.cvtColor(np.asarray(rgb, np.uint8), cv2.COLOR_RGB2GRAY)
+    segments = cv2.createLineSegmentDetector().detect(grey)[0]
+    masks = []
+    for k, (x1, y1, x2, y2) in enumerate(
+        np.zeros((0, 4)) if segments is None else segments.reshape(-1, 4)
+    ):
+        if np.hypot(x2 - x1, y2 - y1) < LSD_MIN_LENGTH:
+            continue
+        mask = np.zeros(grey.shape, np.uint8)
+        ends = (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2)))
+        cv2.line(mask, *ends, 1, LSD_WIDTH)
+        masks.append((k + 1, mask.astype(bool)))
+    return detections_from_masks(masks)

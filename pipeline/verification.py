@@ -156,7 +156,7 @@ def verify_2d(
     candidates = tuple(candidates)
     if params.verification != "on":
         return _decide(STAGE_2D, "2D", candidates, np.zeros((len(candidates), 0)), params, model)
-    cues = ImageCues(rgb, features)
+    cues = ImageCues(rgb, features, candidates)
     verified = _decide(STAGE_2D, "2D", candidates, features_2d(candidates, cues), params, model)
     return dataclasses.replace(verified, cues=cues)
 

@@ -21,11 +21,16 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-FEATURES_VERSION = 2
+FEATURES_VERSION = 3
 """Changes whenever a feature's definition changes: a model trained on other features is refused."""
 
 FEATURES_2D: tuple[tuple[str, str], ...] = (
     ("length", "centre-curve length / image diagonal"),
+    (
+        "length_share",
+        "length / the longest 2D candidate's length on the image (an image's wires are its longest "
+        "lines: scale-free, what clutter is short against)",
+    ),
     ("elongation", "length / median width (px / px)"),
     ("width", "median distance between matching border pixels / image diagonal"),
     ("width_spread", "interquartile range / median of that distance along the line"),
@@ -164,9 +169,11 @@ def _mean(values, owner, n):
 
 
 class ImageCues:
-    """The per-image maps the features sample (colour, gradient, edges) and the image's contrast."""
+    """The per-image maps the features sample (colour, gradient, edges), the image's contrast and
+    the length of its longest 2D candidate (of ``candidates``; without them, the longest of the
+    lines :func:`features_2d` scores)."""
 
-    def __init__(self, rgb: np.ndarray, features):
+    def __init__(self, rgb: np.ndarray, features, candidates=()):
         rgb = np.asarray(rgb)
         self.rgb = rgb if rgb.dtype == np.uint8 else np.clip(rgb, 0, 255).astype(np.uint8)
         lo, hi = np.percentile(_lab(self.rgb[::4, ::4].reshape(-1, 3))[:, 0], (5, 95))
@@ -178,6 +185,7 @@ class ImageCues:
         self.shape = (height, width)
         self.diagonal = float(np.hypot(width, height))
         self.scale = max(1.0, self.diagonal / _REFERENCE_DIAGONAL)  # profile offsets are times this
+        self.longest = max((c.length_px for c in candidates), default=None)
 
     def lab(self, xy: np.ndarray) -> np.ndarray:
         """CIE Lab (L 0..100) at ``(x, y)`` points, (N, 3)."""
@@ -225,6 +233,8 @@ def features_2d(lines, cues: ImageCues) -> np.ndarray:
     w_med = _median(w, owner, n)
     f: dict[str, float | np.ndarray] = dict.fromkeys(NAMES_2D, 0.0)
     f["length"] = length / cues.diagonal
+    longest = cues.longest if cues.longest is not None else length.max()
+    f["length_share"] = np.minimum(length / max(longest, 1e-9), 1.0)
     f["elongation"] = length / np.maximum(w_med, 1e-6)
     f["width"] = w_med / cues.diagonal
     f["width_spread"] = _iqr_ratio(w, owner, n)

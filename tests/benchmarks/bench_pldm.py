@@ -47,7 +47,6 @@ SECTION = "PLDM: 50 real photographs, 2D stages"
 ERRORS = "PLDM: held-out errors per image (verification, seed 0)"
 SEEDS = (0, 1, 2, 3, 4)
 MIN_LENGTH = 40.0
-LSD_WIDTH = 3
 CNN_LEVELS = tuple(range(8, 256, 16))
 PIECE = 0.3
 
@@ -67,26 +66,6 @@ def _row(label, s, **extra):
         "pixel F": s.pixel_f,
         **extra,
     }
-
-
-def _lsd(rgb):
-    import cv2
-
-    from annotations.matching import detections_from_masks
-
-    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-    segments = cv2.createLineSegmentDetector().detect(grey)[0]
-    masks = []
-    for k, (x1, y1, x2, y2) in enumerate(
-        np.zeros((0, 4)) if segments is None else segments.reshape(-1, 4)
-    ):
-        if np.hypot(x2 - x1, y2 - y1) < MIN_LENGTH:
-            continue
-        mask = np.zeros(grey.shape, np.uint8)
-        ends = (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2)))
-        cv2.line(mask, *ends, 1, LSD_WIDTH)
-        masks.append((k + 1, mask.astype(bool)))
-    return detections_from_masks(masks)
 
 
 def _pieces(mask):
@@ -153,7 +132,12 @@ def run() -> list[dict]:
     try:
         from annotations.matching import detections_from_lines
         from annotations.metrics import PairRun, StageRecord
-        from annotations.run_mono import cross_validated_kept, load_mono_truth, mono_images
+        from annotations.run_mono import (
+            cross_validated_kept,
+            load_mono_truth,
+            lsd_baseline,
+            mono_images,
+        )
         from annotations.run_scoring import score
         from annotations.training import examples_from_result
         from pipeline.fileio import read_image
@@ -224,7 +208,9 @@ def run() -> list[dict]:
             **{"median s/image": statistics.median(times)},
         )
     )
-    rows.append(_row("baseline: OpenCV LSD, segments >= 40 px", scored("LSD", map(_lsd, rgbs))))
+    rows.append(
+        _row("baseline: OpenCV LSD, segments >= 40 px", scored("LSD", map(lsd_baseline, rgbs)))
+    )
     cnn = root / "cnn-nms"
     if cnn.is_dir() and all((cnn / f"{n}.png").is_file() for n in names):
         maps = [read_image(cnn / f"{n}.png", "grey") for n in names]
