@@ -21,7 +21,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-FEATURES_VERSION = 3
+FEATURES_VERSION = 4
 """Changes whenever a feature's definition changes: a model trained on other features is refused."""
 
 FEATURES_2D: tuple[tuple[str, str], ...] = (
