@@ -12,8 +12,10 @@ Rejection records and feature extraction's maps for attribution. Layout::
     runs/<name>/pairs/<id>_<stage>.png   16-bit ids of each stage's lines, for viewing
     runs/<name>/report/                  written by :func:`annotations.report.write_report`
 
-Running is :mod:`annotations.runs`, scoring :mod:`annotations.run_scoring`, monocular
-folders :mod:`annotations.run_mono`.
+A :class:`RunRecord` (``run.json``) is a value that never writes; :class:`RunStore` is the one
+writer of a run folder's ``run.json`` (locked, merged, atomic). Running is
+:mod:`annotations.runs`, scoring :mod:`annotations.run_scoring`, monocular folders
+:mod:`annotations.run_mono`.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import dataclasses
 import functools
 import io
 import math
+import threading
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -377,7 +380,7 @@ class PairStatus:
 
 @dataclass(frozen=True)
 class RunRecord:
-    """A run folder's ``run.json``."""
+    """A run folder's ``run.json`` as a value that never writes (:class:`RunStore` saves it)."""
 
     folder: Path
     name: str
@@ -431,33 +434,71 @@ class RunRecord:
             **self.extra,
         }
 
-    def save(self) -> Path:
-        """Merge into ``run.json`` under its lock: pairs other writers recorded meanwhile are
-        kept."""
-        self.saved()
-        return self.folder / RUN_FILE
-
-    def saved(self) -> RunRecord:
-        """:meth:`save` and return the record as written (with the pairs other processes added)."""
-        path = self.folder / RUN_FILE
-        doc = saving(
-            "run file",
-            path,
-            lambda: merged_save(
-                path,
-                self.base,
-                self.to_json(),
-                lambda: open_run(self.folder).to_json(),
-                {"pairs": "id"},
-                "run",
-            ),
-        )
-        return _run_from_doc(StrictReader(path), doc, self.folder)
-
     def with_pair(self, status: PairStatus) -> RunRecord:
+        """This record with ``status`` in place of the pair's earlier one (a value: nothing is
+        written; :meth:`RunStore.record_pair` saves it)."""
         return dataclasses.replace(
             self, pairs=tuple(p for p in self.pairs if p.id != status.id) + (status,)
         )
+
+
+class RunStore:
+    """The one writer of a run folder's ``run.json``: holds the record's current value, and each
+    change merges into the file (annotations.store) under its lock.
+
+    :class:`RunRecord` stays a plain value that never writes; whoever keeps the store (a run in
+    progress) reads :attr:`record` and so never holds a stale one. A save merges three ways, pairs
+    by id, so pairs other processes recorded meanwhile (two ``catenary detect`` on one run) are
+    kept and become part of the current record. Changes from several threads are applied one at a
+    time.
+    """
+
+    KEYED = {"pairs": "id"}
+
+    def __init__(self, record: RunRecord):
+        self.folder = record.folder
+        self.file = record.folder / RUN_FILE
+        self._record = record
+        self._changing = threading.RLock()
+
+    @classmethod
+    def open(cls, folder: str | Path) -> RunStore:
+        """The store of the run in ``folder`` (``run.json`` read strictly, see :func:`open_run`)."""
+        return cls(open_run(folder))
+
+    @property
+    def record(self) -> RunRecord:
+        """The record as this store last read or wrote it, with every change made through it."""
+        return self._record
+
+    def save(self, record: RunRecord | None = None) -> RunRecord:
+        """Merge ``record`` (default: the current one) into ``run.json`` under its lock; the merged
+        record (with the pairs other writers added) becomes the current one and is returned."""
+        with self._changing:
+            value = self._record if record is None else record
+            doc = saving(
+                "run file",
+                self.file,
+                lambda: merged_save(
+                    self.file,
+                    value.base,
+                    value.to_json(),
+                    lambda: open_run(self.folder).to_json(),
+                    self.KEYED,
+                    "run",
+                ),
+            )
+            self._record = _run_from_doc(StrictReader(self.file), doc, self.folder)
+            return self._record
+
+    def record_pair(self, status: PairStatus, stages: tuple[str, ...] | None = None) -> RunRecord:
+        """Save a pair's status (replacing its earlier one) and, when given, the stages its record
+        holds, in one write."""
+        with self._changing:
+            record = self._record.with_pair(status)
+            if stages is not None and stages != record.stages:
+                record = dataclasses.replace(record, stages=stages)
+            return self.save(record)
 
 
 def open_run(folder: str | Path) -> RunRecord:

@@ -8,7 +8,6 @@ with progress / cancel, save as they finish); the CLI and the GUI both call it.
 
 from __future__ import annotations
 
-import dataclasses
 import datetime as _dt
 import time
 from collections.abc import Callable, Sequence
@@ -27,6 +26,7 @@ from .run_records import (
     RUN_FILE,
     PairStatus,
     RunRecord,
+    RunStore,
     SavedPairRun,
     open_project_run,
     run_folder,
@@ -87,7 +87,9 @@ def run_project(
                     "use another run name or rerun it"
                 )
             record = None  # new parameters: every pair's old result is void
-        if record is None:
+        if record is not None:
+            store = RunStore(record)
+        else:
             chosen = params or Parameters()
             saving(
                 "parameters",
@@ -95,19 +97,23 @@ def run_project(
                 lambda: chosen.save(folder / "parameters.json"),
             )
             created = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
-            record = RunRecord(folder, name, "parameters.json", (), (), created, base=old).saved()
+            store = RunStore(RunRecord(folder, name, "parameters.json", (), (), created, base=old))
+            store.save()
     if name not in {r.name for r in project.runs}:
         rel = folder.relative_to(project.folder).as_posix()
-        project = ProjectStore(project).add_run(RunEntry(name, rel, f"{rel}/{record.parameters}"))
-    params = record.load_parameters()
+        project = ProjectStore(project).add_run(
+            RunEntry(name, rel, f"{rel}/{store.record.parameters}")
+        )
+    params = store.record.load_parameters()
     wanted = list(pair_ids) if pair_ids is not None else list(project.pair_ids)
     for pid in wanted:
         project.pair(pid)
-    todo = [p for p in wanted if rerun or p not in record.done()]
+    todo = [p for p in wanted if rerun or p not in store.record.done()]
     calibration = project.calibration() if todo else None
     for i, pid in enumerate(todo):
         report(progress, i / max(len(todo), 1), f"{pid}: detecting", cancel)
         started = time.perf_counter()
+        stages: tuple[str, ...] | None = None  # the stages of the pair's record, once saved
         try:
             pair_progress = sub_progress(progress, i / len(todo), (i + 1) / len(todo))
             if getattr(
@@ -127,8 +133,6 @@ def run_project(
                 )
             saved = result if isinstance(result, SavedPairRun) else save_result(pid, result, folder)
             path, stages, timings = saved.path, saved.stages, saved.timings
-            if stages != record.stages:
-                record = dataclasses.replace(record, stages=stages)
             if on_pair is not None:
                 on_pair(pid, result, folder)
             status = PairStatus(
@@ -143,6 +147,6 @@ def run_project(
             raise
         except CatenaryError as exc:
             status = PairStatus(pid, "failed", None, str(exc), time.perf_counter() - started)
-        record = record.with_pair(status).saved()
-    report(progress, 1.0, f"run {name}: {len(record.done())} pair(s) done", cancel)
-    return record
+        store.record_pair(status, stages)
+    report(progress, 1.0, f"run {name}: {len(store.record.done())} pair(s) done", cancel)
+    return store.record
