@@ -40,7 +40,7 @@ from pipeline.progress import report
 
 from .project import Project
 from .run_records import DEFAULT_RUN, RunRecord, open_project_run, run_folder, save_result
-from .runs import run_project
+from .runs import PairOutputs, run_project
 
 PARENT_POLL_S = 0.5
 """How often a worker checks that its parent process is still alive (seconds)."""
@@ -167,7 +167,7 @@ def _detect_pair(
     run_dir: str,
     params: Parameters,
     save: bool,
-    worker_outputs: Callable[[str, Any, Path], None] | None,
+    worker_outputs: PairOutputs | None,
     cancel=None,
 ):
     """Worker: one pair's pipeline; its record saved here (``save``) or the result returned."""
@@ -229,8 +229,8 @@ def run_project_parallel(
     rerun: bool = False,
     progress=None,
     cancel=None,
-    on_pair: Callable[[str, Any, Path], None] | None = None,
-    worker_outputs: Callable[[str, Any, Path], None] | None = None,
+    on_pair: PairOutputs | None = None,
+    worker_outputs: PairOutputs | None = None,
     usage: BatchUsage | None = None,
     executor: Executor | None = None,
 ) -> RunRecord:

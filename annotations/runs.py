@@ -34,6 +34,10 @@ from .run_records import (
 )
 from .store import lock_path
 
+PairOutputs = Callable[[str, Any, Path], object]
+"""``on_pair(pair_id, result, run_folder)``: more outputs of a pair's result (what it returns, e.g.
+the path written, is ignored)."""
+
 Detector = Callable[..., Any]
 """``detector(left_rgb, right_rgb, calibration, params, rectified=..., progress=..., cancel=...)``
 returning a PipelineResult (pipeline.run.run_pipeline's signature)."""
@@ -47,7 +51,7 @@ def run_project(
     rerun: bool = False,
     progress=None,
     cancel=None,
-    on_pair: Callable[[str, Any, Path], None] | None = None,
+    on_pair: PairOutputs | None = None,
     detector: Detector | None = None,
 ) -> RunRecord:
     """Run the detector on the project's pairs and save each pair's record as it finishes.

@@ -45,7 +45,7 @@ def test_the_checker_sees_a_forbidden_import(tmp_path):
 def test_headless_modules_load_without_qt():
     code = (
         "import sys, pkgutil, importlib, pipeline, annotations, gui.cli.main\n"
-        "for pkg in (pipeline, annotations):\n"
+        "for pkg in (pipeline, annotations, gui.cli):\n"
         "    for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + '.'):\n"
         "        importlib.import_module(m.name)\n"
         "gui.cli.main.build_parser()\n"

@@ -70,7 +70,9 @@ def test_mypy_fails_on_a_type_error_inside_an_unannotated_function(tmp_path):
 def test_the_test_command_runs_every_gate_on_the_headless_layers():
     config = tomllib.loads(CONFIG.read_text())
     assert config["tool"]["ruff"]["line-length"] == 100
-    assert set(config["tool"]["mypy"]["files"]) == {"pipeline", "annotations"}
+    assert set(config["tool"]["mypy"]["files"]) == {"pipeline", "annotations", "gui/cli"}
+    (qt,) = [o for o in config["tool"]["mypy"]["overrides"] if "gui.qt.*" in o["module"]]
+    assert qt["follow_imports"] == "skip"  # the Qt app is ruff's only
     script = (REPO / "bootstrap.sh").read_text()
     test_job = script[script.index("  test)") : script.index(";;", script.index("  test)"))]
     for gate in ("ruff check .", "ruff format --check .", "mypy", "pytest"):

@@ -49,6 +49,8 @@ def _modules():
 
 def _load(path: Path):
     spec = importlib.util.spec_from_file_location(f"catenary_bench_{path.stem}", path)
+    if spec is None or spec.loader is None:
+        raise InputError(f"{path}: not a Python module that can be loaded")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

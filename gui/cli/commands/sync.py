@@ -168,8 +168,8 @@ def run(args) -> int:
                 f"{calibration.image_size[0]}x{calibration.image_size[1]} images"
             )
     model = fit_sync(anchors, left.index, right.index, progress=TerminalProgress("align"))
-    refs = (footage_reference(stream.path, project.folder) for stream in (left, right))
-    state = SyncState(*refs, model.anchors)
+    left_ref, right_ref = (footage_reference(s.path, project.folder) for s in (left, right))
+    state = SyncState(left_ref, right_ref, model.anchors)
     save_sync(state, project.folder / SYNC_FILE, model)
     added: tuple[str, ...] = ()
     if not args.no_export:
