@@ -119,10 +119,11 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
         centre = centre_pixels(line, depth.shape)
         rows, cols = centre[:, 1], centre[:, 0]
         trusted = depth.valid_map[rows, cols] & np.isfinite(depth.disparity_map[rows, cols])
+        top, bands = _row_band(line.centre, preprocessed.left_lightness.shape[0])
         twin = twin_ratio(
-            preprocessed.left_lightness,
-            preprocessed.right_lightness,
-            line.centre,
+            np.asarray(preprocessed.left_lightness[bands], np.float64),
+            np.asarray(preprocessed.right_lightness[bands], np.float64),
+            np.asarray(line.centre, np.float64) - (0.0, float(top)),
             measured,
             _nan_median(line.thickness_px),
         )
@@ -153,6 +154,20 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
             )
         )
     return tuple(out)
+
+
+def _row_band(centre, height: int) -> tuple[int, slice]:
+    """The first row and the rows of the views that :func:`twin_ratio` samples at ``centre``.
+
+    Its profiles run along the rows (eq. 52) and interpolate between the rows
+    either side of each point, so the band from the top point's row to one
+    below the bottom one, given as float64 once, gives it the values the whole
+    views would, without copying them whole for every line.
+    """
+    v = np.asarray(centre, np.float64).reshape(-1, 2)[:, 1]
+    top = int(min(max(np.floor(v.min()), 0), height - 1)) if len(v) else 0
+    bottom = int(min(max(np.floor(v.max()) + 2, top + 1), height)) if len(v) else height
+    return top, slice(top, bottom)
 
 
 def expected_range_m(

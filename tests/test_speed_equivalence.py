@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+import cv2
 import numpy as np
 from line_scene import Curve, candidate, render, vertical_bar
 
@@ -146,3 +147,39 @@ def test_batched_knn_ranks_as_scikit_learns_classifier():
     assert (
         len({tuple(r[1]) for r in ranked}) == 4
     )  # the tries differ: the comparison is not trivial
+
+
+def test_twin_ratio_on_the_row_band_equals_it_on_the_whole_views():
+    """Outputs give twin_ratio only the rows it samples (pipeline.outputs._row_band): same values
+    for lines inside, touching and leaving the image, with and without a look-alike wire."""
+    from pipeline.line_model import twin_ratio
+    from pipeline.outputs import _row_band
+
+    diagonal = Curve(y=lambda x: 20.3 + 0.8 * x + 0.0008 * x * x, x0=-10, x1=150, width=5)
+    steep = Curve(y=lambda x: 2.2 * x - 600, x0=200, x1=400, width=4)  # leaves at top and bottom
+    low = Curve(y=lambda x: 239 - 1.5 * (x - 60), x0=60, x1=90, width=4)  # from the last row
+    view = render([diagonal, steep, low]).rgb
+    grey = cv2.cvtColor(view, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    # the right view: the left one 18 px along the rows; then with a look-alike 9 px beside it
+    plain = np.roll(grey, -18, axis=1)
+    twinned = np.minimum(plain, np.roll(grey, -9, axis=1))
+    ratios = []
+    for right in (plain, twinned):
+        for curve in (diagonal, steep, low):
+            centre = curve.points(curve.x0, curve.x1, 1.0)
+            d = np.full(len(centre), 18.0)
+            top, rows = _row_band(centre, grey.shape[0])
+            band = twin_ratio(
+                grey[rows].astype(np.float64),
+                right[rows].astype(np.float64),
+                centre - (0.0, float(top)),
+                d,
+                4.0,
+            )
+            whole = twin_ratio(grey, right, centre, d, 4.0)
+            np.testing.assert_array_equal(band, whole)
+            ratios.append(whole[0])
+    assert np.all(np.isfinite(ratios))
+    assert max(ratios[3:]) < min(
+        ratios[:3]
+    )  # the look-alike is seen: the comparison is not trivial
