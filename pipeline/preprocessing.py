@@ -22,6 +22,10 @@ from .parameters import Parameters
 _NEIGHBOUR_HALF = ((0, 1), (1, -1), (1, 0), (1, 1))
 """Half of the 8-neighbourhood as (di, dj); the other half is its negation."""
 
+STRIP_ROWS = 64
+"""Rows per strip of the per-pixel pre-processing: its temporaries stay in the processor's cache
+(and small in memory) whatever the image size, so time grows with the pixels alone."""
+
 
 def check_pair(
     left: np.ndarray,
@@ -131,14 +135,22 @@ def lab_lightness(rgb: np.ndarray) -> np.ndarray:
         raise InputError(
             f"lab_lightness needs an RGB (H, W, 3) or grey (H, W) image, got shape {image.shape}"
         )
-    if image.dtype == np.uint8:
-        image = image.astype(np.float32) / np.float32(255.0)
-    elif np.issubdtype(image.dtype, np.floating):
-        image = np.clip(image, 0.0, 1.0).astype(np.float32)
-    else:
+    if image.dtype != np.uint8 and not np.issubdtype(image.dtype, np.floating):
         raise InputError(f"lab_lightness needs uint8 or float RGB, got {image.dtype}")
-    lab = cv2.cvtColor(image, cv2.COLOR_RGB2Lab)
-    return (lab[:, :, 0] * np.float32(255.0 / 100.0)).astype(np.float32)
+    out = np.empty(image.shape[:2], np.float32)
+    for rows in _strips(image.shape[0]):  # per pixel: strips give the whole image's values
+        part = image[rows]
+        if part.dtype == np.uint8:
+            part = part.astype(np.float32) / np.float32(255.0)
+        else:
+            part = np.clip(part, 0.0, 1.0).astype(np.float32)
+        out[rows] = cv2.cvtColor(part, cv2.COLOR_RGB2Lab)[:, :, 0] * np.float32(255.0 / 100.0)
+    return out
+
+
+def _strips(height: int) -> list[slice]:
+    """Row strips of :data:`STRIP_ROWS` covering ``height`` rows, in order."""
+    return [slice(a, min(a + STRIP_ROWS, height)) for a in range(0, height, STRIP_ROWS)]
 
 
 def _signed_power(x: np.ndarray, exponent: float) -> np.ndarray:
@@ -160,7 +172,8 @@ def enhance(L: np.ndarray, gain_a: float = 35.0, gain_b: float = 12.0) -> np.nda
     Vectorised: each neighbour pair term is computed once on shifted arrays and
     used for both pixels of the pair (the sharpness term is odd, the brightness
     term symmetric), so 4 power evaluations per pixel per mask, no Python loop
-    over pixels. Outside the image L is replicated (edge pixels), so border
+    over pixels; strips of :data:`STRIP_ROWS` rows keep the temporaries small.
+    Outside the image L is replicated (edge pixels), so border
     pixels see no step at the border.
 
     G is not clipped: it spans about [-8B, 2*255 - 8A + 8B] (for A = 35, B = 12 about
@@ -179,22 +192,26 @@ def enhance(L: np.ndarray, gain_a: float = 35.0, gain_b: float = 12.0) -> np.nda
         raise InputError("enhance: the lightness image holds non-finite values")
     h, w = L.shape
     padded = np.pad(L, 2, mode="edge")
-    # Positions of the (H+2, W+2) grid `inner` are image pixels -1..H, -1..W.
-    inner = padded[1 : h + 3, 1 : w + 3]
-    sharp = np.zeros((h, w), np.float32)
-    bright = np.zeros((h, w), np.float32)
-    for di, dj in _NEIGHBOUR_HALF:
-        neighbour = padded[1 + di : h + 3 + di, 1 + dj : w + 3 + dj]
-        # term[r, c] relates pixel (r-1, c-1) to its neighbour (r-1+di, c-1+dj).
-        sharp_term = _signed_power((inner - neighbour) / np.float32(255.0), 0.6)
-        bright_term = np.power(
-            (inner + neighbour) / np.float32(510.0), np.float32(1.5), dtype=np.float32
-        )
-        here = (slice(1, h + 1), slice(1, w + 1))  # pairs (m,n)-(m+di,n+dj)
-        back = (slice(1 - di, h + 1 - di), slice(1 - dj, w + 1 - dj))  # pairs (m-di,n-dj)-(m,n)
-        sharp += sharp_term[here] - sharp_term[back]
-        bright += bright_term[here] + bright_term[back]
-    return (2.0 * L - np.float32(gain_a) * bright + np.float32(gain_b) * sharp).astype(np.float32)
+    out = np.empty((h, w), np.float32)
+    for rows in _strips(h):
+        a, b = rows.start, rows.stop
+        # Positions of the (b-a+1, W+2) grid `inner` are image pixels a-1..b-1, -1..W.
+        inner = padded[1 + a : b + 2, 1 : w + 3]
+        sharp = np.zeros((b - a, w), np.float32)
+        bright = np.zeros((b - a, w), np.float32)
+        for di, dj in _NEIGHBOUR_HALF:
+            neighbour = padded[1 + a + di : b + 2 + di, 1 + dj : w + 3 + dj]
+            # term[r, c] relates pixel (a+r-1, c-1) to its neighbour (a+r-1+di, c-1+dj).
+            sharp_term = _signed_power((inner - neighbour) / np.float32(255.0), 0.6)
+            bright_term = np.power(
+                (inner + neighbour) / np.float32(510.0), np.float32(1.5), dtype=np.float32
+            )
+            here = (slice(1, b - a + 1), slice(1, w + 1))  # pairs (m,n)-(m+di,n+dj)
+            back = (slice(1 - di, b - a + 1 - di), slice(1 - dj, w + 1 - dj))  # (m-di,n-dj)-(m,n)
+            sharp += sharp_term[here] - sharp_term[back]
+            bright += bright_term[here] + bright_term[back]
+        out[rows] = 2.0 * L[rows] - np.float32(gain_a) * bright + np.float32(gain_b) * sharp
+    return out
 
 
 @dataclass(frozen=True)
@@ -204,13 +221,14 @@ class PreprocessedPair:
     Images are rectified and cropped to the common ROI; ``Q`` is valid for them
     (cx, cy shifted by ``crop_offset``), ``focal_px`` and ``baseline`` (in ``unit``)
     are the rectified rig's. ``left_lightness`` / ``right_lightness`` are L (0..255)
-    before enhancement, kept for review.
+    before enhancement, kept for review. Only the left view is enhanced (eq.
+    28-30): features come from it, while depth matches the colour views and the
+    right view's lightness serves only the twin test of the outputs.
     """
 
     left_rgb: np.ndarray
     right_rgb: np.ndarray
     left_enhanced: np.ndarray
-    right_enhanced: np.ndarray
     Q: np.ndarray
     focal_px: float
     baseline: float
@@ -224,7 +242,6 @@ class PreprocessedPair:
             "left_rgb",
             "right_rgb",
             "left_enhanced",
-            "right_enhanced",
             "left_lightness",
             "right_lightness",
         ):
@@ -290,12 +307,10 @@ def preprocess_pair(
         left, right = rectifier.rectify(left_rgb, right_rgb)
         Q = rectifier.Q
     L_left, L_right = lab_lightness(left), lab_lightness(right)
-    a, b = params.enhancement_gain_a, params.enhancement_gain_b
     return PreprocessedPair(
         left_rgb=left,
         right_rgb=right,
-        left_enhanced=enhance(L_left, a, b),
-        right_enhanced=enhance(L_right, a, b),
+        left_enhanced=enhance(L_left, params.enhancement_gain_a, params.enhancement_gain_b),
         Q=Q,
         focal_px=calibration.focal_px,
         baseline=calibration.baseline,

@@ -36,7 +36,6 @@ def pair_for(left, right, calibration):
         left_rgb=left,
         right_rgb=right,
         left_enhanced=zeros,
-        right_enhanced=zeros,
         Q=calibration.Q,
         focal_px=calibration.focal_px,
         baseline=calibration.baseline,

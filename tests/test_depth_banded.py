@@ -65,7 +65,6 @@ def test_reading_a_few_pixels_computes_their_tiles_only(generated):
         left_rgb=generated.left_rgb,
         right_rgb=generated.right_rgb,
         left_enhanced=zeros,
-        right_enhanced=zeros,
         Q=c.Q,
         focal_px=c.focal_px,
         baseline=c.baseline,

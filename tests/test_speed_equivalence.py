@@ -183,3 +183,45 @@ def test_twin_ratio_on_the_row_band_equals_it_on_the_whole_views():
     assert max(ratios[3:]) < min(
         ratios[:3]
     )  # the look-alike is seen: the comparison is not trivial
+
+
+def _enhance_whole(L, gain_a, gain_b):
+    """Eq. 28-30 on the whole image at once (what pipeline.preprocessing.enhance did before
+    strips)."""
+    h, w = L.shape
+    padded = np.pad(L, 2, mode="edge")
+    inner = padded[1 : h + 3, 1 : w + 3]
+    sharp, bright = np.zeros((h, w), np.float32), np.zeros((h, w), np.float32)
+    for di, dj in ((0, 1), (1, -1), (1, 0), (1, 1)):
+        neighbour = padded[1 + di : h + 3 + di, 1 + dj : w + 3 + dj]
+        x = (inner - neighbour) / np.float32(255.0)
+        sharp_term = np.sign(x) * np.power(np.abs(x), np.float32(0.6), dtype=np.float32)
+        bright_term = np.power(
+            (inner + neighbour) / np.float32(510.0), np.float32(1.5), dtype=np.float32
+        )
+        here = (slice(1, h + 1), slice(1, w + 1))
+        back = (slice(1 - di, h + 1 - di), slice(1 - dj, w + 1 - dj))
+        sharp += sharp_term[here] - sharp_term[back]
+        bright += bright_term[here] + bright_term[back]
+    return (2.0 * L - np.float32(gain_a) * bright + np.float32(gain_b) * sharp).astype(np.float32)
+
+
+def test_preprocessing_in_row_strips_equals_the_whole_image_at_once():
+    """Lightness and enhancement run in strips of STRIP_ROWS rows: bit for bit the whole image's
+    values, for heights below, at and across strip boundaries."""
+    from pipeline.preprocessing import STRIP_ROWS, enhance, lab_lightness
+
+    rng = np.random.default_rng(5)
+    for height in (1, 7, STRIP_ROWS, STRIP_ROWS + 1, 3 * STRIP_ROWS - 2):
+        rgb = rng.integers(0, 256, (height, 53, 3), dtype=np.uint8)
+        rgb[:, 20:24] = (40, 40, 45)  # a dark wire: strong steps for the sharpness mask
+        lab = cv2.cvtColor(rgb.astype(np.float32) / np.float32(255.0), cv2.COLOR_RGB2Lab)
+        L = lab_lightness(rgb)
+        np.testing.assert_array_equal(L, lab[:, :, 0] * np.float32(255.0 / 100.0))
+        shade = rgb / 260.0 + 0.01  # float input, partly above 1
+        lab = cv2.cvtColor(np.clip(shade, 0.0, 1.0).astype(np.float32), cv2.COLOR_RGB2Lab)
+        np.testing.assert_array_equal(
+            lab_lightness(shade), lab[:, :, 0] * np.float32(255.0 / 100.0)
+        )
+        for gains in ((35.0, 12.0), (10.0, 3.0)):
+            np.testing.assert_array_equal(enhance(L, *gains), _enhance_whole(L, *gains))

@@ -89,7 +89,6 @@ def method_matcher(left, right, max_disp, subpixel: str = "equiangular"):
         left_rgb=left,
         right_rgb=right,
         left_enhanced=zeros,
-        right_enhanced=zeros,
         Q=calib.Q,
         focal_px=calib.focal_px,
         baseline=calib.baseline,
