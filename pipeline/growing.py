@@ -703,6 +703,13 @@ class _LineGrowth:
             self.active[end] = False
 
 
+def _ends_apart(state: _LineGrowth, params: Parameters) -> bool:
+    """Whether a step at the line's start leaves the window of its end as it is: a line of at
+    least ``2 growth_window`` pairs has ``M = growth_window`` at both extremes, disjoint, and a
+    step only adds pairs."""
+    return len(state.pairs) // 2 >= params.growth_window
+
+
 def _start_growth(scene: _Scene, line: LineCandidate, params: Parameters) -> _LineGrowth:
     """A line's growth state: RWT (eq. 69), the border strength extensions need; short lines stop at
     once."""
@@ -722,18 +729,19 @@ def _start_growth(scene: _Scene, line: LineCandidate, params: Parameters) -> _Li
     return state
 
 
-def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parameters) -> list:
-    """One growth step at ``end`` of each of ``lines`` (3.2.7.1-3.2.7.2), all lines at once.
+def _grow_step(scene: _Scene, jobs: list[tuple[_LineGrowth, int]], params: Parameters) -> list:
+    """One growth step at each job's extreme (3.2.7.1-3.2.7.2), every ``(line, end)`` job at once.
 
     A line tries ``M = min(growth_window, n/2)`` and, while blocked,
     ``M - growth_window_step`` and so on down to 2; the step is the first
     try that passes. Every line's first try is evaluated in one batch, then
     every remaining try of the lines it blocked in a second one (each try
     gives what it would alone); the KNN runs only where it decides the
-    result. Returns per line the step and new pairs, a ``_Blocked`` (the
+    result. Returns per job the step and new pairs, a ``_Blocked`` (the
     last try's reason) or None (too few centre points).
     """
-    outcomes: list = [None] * len(lines)
+    lines = [state for state, _ in jobs]
+    outcomes: list = [None] * len(jobs)
     first_tries: dict[int, list[tuple[int, int]]] = {}  # M -> [(line, reference size)]
     retries: dict[int, list[tuple[int, int]]] = {}
     by_size: dict[int, list[int]] = {}
@@ -743,8 +751,9 @@ def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parame
             by_size.setdefault(reference_size, []).append(n)
 
     def window(n: int, size: int) -> np.ndarray:
-        """The last ``size`` pairs at ``end``, extreme last."""
-        return lines[n].pairs[-size:] if end == 1 else lines[n].pairs[:size][::-1]
+        """The last ``size`` pairs at job ``n``'s extreme, extreme last."""
+        pairs = lines[n].pairs
+        return pairs[-size:] if jobs[n][1] == 1 else pairs[:size][::-1]
 
     for size, members in by_size.items():
         for n, outcome in zip(
@@ -791,7 +800,7 @@ def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parame
     offsets = catheter_offsets(params.catheter_max_offset)
     level = np.abs(offsets)
     decided = []  # (line, try, passed, predictions at its level)
-    jobs: list[tuple[_Tries, int, list[int]]] = []
+    knn_jobs: list[tuple[_Tries, int, list[int]]] = []
     job_of: dict[int, int] = {}
     for n, candidates in per_line.items():
         batch, b, success = next((c for c in candidates if c[2]), candidates[-1])
@@ -801,17 +810,17 @@ def _grow_step(scene: _Scene, lines: list[_LineGrowth], end: int, params: Parame
             success or batch.code[b, at_level[0]] != batch.code[b, at_level[1]]
         )
         if needed:
-            job_of[n] = len(jobs)
-            jobs.append((batch, b, at_level))
+            job_of[n] = len(knn_jobs)
+            knn_jobs.append((batch, b, at_level))
         decided.append((n, batch, b, success, at_level))
-    ranked = _knn_orders(scene, jobs, params)
+    ranked = _knn_orders(scene, knn_jobs, params)
     for n, batch, b, success, at_level in decided:
         order, fractions = ([0, 1], [float("nan")] * 2) if n not in job_of else ranked[job_of[n]]
         visit = [at_level[o] for o in order] if len(at_level) == 2 else at_level
         if success:
             c = next(c for c in visit if batch.ok[b, c])
             fraction = fractions[at_level.index(c)] if n in job_of else float("nan")
-            outcomes[n] = _accepted_step(batch, b, c, end, fraction, params)
+            outcomes[n] = _accepted_step(batch, b, c, jobs[n][1], fraction, params)
         else:
             outcomes[n] = _blocked_try(batch, b, visit)
     return outcomes
@@ -903,22 +912,22 @@ def grow_lines(
     )
     states = [_start_growth(scene, line, params) for line in lines]
     ends = max(2 * len(states), 1)
-    while True:
-        for end in (0, 1):
-            growing = [s for s in states if s.active[end]]
-            stopped = sum(not a for s in states for a in s.active)
-            report(
-                progress,
-                stopped / ends,
-                f"growing: {ends - stopped} line ends still growing",
-                cancel,
-            )
-            for state, outcome in zip(
-                growing, _grow_step(scene, growing, end, params), strict=True
-            ):
+    while any(a for s in states for a in s.active):
+        stopped = sum(not a for s in states for a in s.active)
+        report(
+            progress, stopped / ends, f"growing: {ends - stopped} line ends still growing", cancel
+        )
+        # a round: a step at every growing start, then at every growing end. An end whose window
+        # the start's step cannot change (the line holds 2 M pairs already) steps in the same
+        # batch; the others after the starts' steps, as in turn.
+        early = [s for s in states if s.active[1] and (not s.active[0] or _ends_apart(s, params))]
+        jobs = [(s, 0) for s in states if s.active[0]] + [(s, 1) for s in early]
+        late = [(s, 1) for s in states if s.active[1] and not any(s is e for e in early)]
+        for (state, end), outcome in zip(jobs, _grow_step(scene, jobs, params), strict=True):
+            state.apply(end, outcome, params)
+        if late:
+            for (state, end), outcome in zip(late, _grow_step(scene, late, params), strict=True):
                 state.apply(end, outcome, params)
-        if not any(a for s in states for a in s.active):
-            break
     used = [line.id for line in lines] + [s for line in lines for s in line.source_ids]
     next_id = max(used, default=0) + 1
     out: list[LineCandidate] = []

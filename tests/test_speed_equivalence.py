@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 from line_scene import Curve, candidate, render, vertical_bar
 
-from pipeline.growing import _knn_orders, _Scene, grow_lines
+from pipeline.growing import _grow_step, _knn_orders, _Scene, _start_growth, grow_lines
 from pipeline.merging import _joint_fits, fit_borders
 from pipeline.parameters import Parameters
 
@@ -75,6 +75,41 @@ def test_growing_several_lines_at_once_equals_growing_each_alone():
         assert stops == [
             (r.test, r.measured, r.limit, r.pixels.tolist(), r.detail) for r in alone.rejections
         ]
+
+
+def test_growing_both_ends_in_one_batch_equals_growing_them_in_turn():
+    """Lines long enough for disjoint windows step at both extremes in one batch; a reference
+    steps every start, then every end, one line at a time (the method's order)."""
+    sag = Curve(y=_sag, x0=-10, x1=490, width=8)
+    rise = Curve(y=_rise, x0=-10, x1=490, width=6, disparity=26.0)
+    scene = render([sag, rise], [(vertical_bar(330, 345, 240), 40.0)])
+    lines = [candidate(sag, 120, 220, 1), candidate(rise, 60, 110, 2), candidate(rise, 380, 460, 3)]
+    grown = grow_lines(lines, scene.depth, scene.features, scene.preprocessed, PARAMS)
+    state_scene = _Scene(
+        disparity=scene.depth.disparity_map,
+        edge_map=scene.edge_map,
+        magnitude=scene.magnitude.astype(np.float32),
+        rgb=scene.rgb,
+        focal_px=1000.0,
+        baseline=30.0,
+        max_disparity=scene.depth.max_disparity,
+    )
+    states = [_start_growth(state_scene, line, PARAMS) for line in lines]
+    both_at_once = 0
+    while any(a for s in states for a in s.active):
+        both_at_once += sum(
+            s.active[0] and s.active[1] and len(s.pairs) >= 2 * PARAMS.growth_window for s in states
+        )
+        for end in (0, 1):
+            for state in [s for s in states if s.active[end]]:
+                state.apply(end, _grow_step(state_scene, [(state, end)], PARAMS)[0], PARAMS)
+    assert both_at_once >= 5  # the shared batch is exercised
+    for record, line, state in zip(grown.records, grown.lines, states, strict=True):
+        np.testing.assert_array_equal(line.pairs, state.pairs)
+        np.testing.assert_equal(
+            [_step_fields(s) for s in record.steps], [_step_fields(s) for s in state.steps]
+        )
+    assert sum(len(s.steps) for s in states) > 20
 
 
 def test_joint_fits_of_a_round_equal_each_pair_fitted_alone():
