@@ -38,6 +38,7 @@ from .line_model import LineModel, fit_line_model, twin_ratio
 from .lines import LineCandidate, frozen_array
 from .overlays import colormap, depth_range_m
 from .parameters import Parameters
+from .preprocessing import lab_lightness
 
 LINES_FORMAT = "catenary.lines"
 LINES_VERSION = 2
@@ -122,7 +123,7 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
         top, bands = _row_band(line.centre, preprocessed.left_lightness.shape[0])
         twin = twin_ratio(
             np.asarray(preprocessed.left_lightness[bands], np.float64),
-            np.asarray(preprocessed.right_lightness[bands], np.float64),
+            np.asarray(lab_lightness(preprocessed.right_rgb[bands]), np.float64),
             np.asarray(line.centre, np.float64) - (0.0, float(top)),
             measured,
             _nan_median(line.thickness_px),
@@ -161,8 +162,9 @@ def _row_band(centre, height: int) -> tuple[int, slice]:
 
     Its profiles run along the rows (eq. 52) and interpolate between the rows
     either side of each point, so the band from the top point's row to one
-    below the bottom one, given as float64 once, gives it the values the whole
-    views would, without copying them whole for every line.
+    below the bottom one gives it the values the whole views would: the views'
+    lightness is made (the right one) and converted to float64 on those rows
+    only, not whole for every line.
     """
     v = np.asarray(centre, np.float64).reshape(-1, 2)[:, 1]
     top = int(min(max(np.floor(v.min()), 0), height - 1)) if len(v) else 0

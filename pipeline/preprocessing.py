@@ -220,10 +220,11 @@ class PreprocessedPair:
 
     Images are rectified and cropped to the common ROI; ``Q`` is valid for them
     (cx, cy shifted by ``crop_offset``), ``focal_px`` and ``baseline`` (in ``unit``)
-    are the rectified rig's. ``left_lightness`` / ``right_lightness`` are L (0..255)
-    before enhancement, kept for review. Only the left view is enhanced (eq.
-    28-30): features come from it, while depth matches the colour views and the
-    right view's lightness serves only the twin test of the outputs.
+    are the rectified rig's. ``left_lightness`` is L (0..255) before enhancement,
+    kept for review. Only the left view's L is kept and enhanced (eq. 28-30):
+    features come from it, depth matches the colour views, and the outputs' twin
+    test takes the right view's L on the rows it reads (:func:`lab_lightness`
+    is per pixel).
     """
 
     left_rgb: np.ndarray
@@ -235,7 +236,6 @@ class PreprocessedPair:
     unit: str
     crop_offset: tuple[int, int]
     left_lightness: np.ndarray | None = None
-    right_lightness: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         for name in (
@@ -243,15 +243,29 @@ class PreprocessedPair:
             "right_rgb",
             "left_enhanced",
             "left_lightness",
-            "right_lightness",
         ):
             value = getattr(self, name)
             if value is not None:
-                object.__setattr__(self, name, frozen_array(value))
+                object.__setattr__(self, name, _frozen(value))
         object.__setattr__(self, "Q", frozen_array(self.Q, np.float64))
         object.__setattr__(
             self, "crop_offset", (int(self.crop_offset[0]), int(self.crop_offset[1]))
         )
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    """``array`` itself when it is read-only and owns its memory (one this module made), else a
+    read-only copy: the images are large, and a copy of each would double them for a moment."""
+    if isinstance(array, np.ndarray) and array.base is None and not array.flags.writeable:
+        return array
+    return frozen_array(array)
+
+
+def _made(array: np.ndarray) -> np.ndarray:
+    """Mark an array just made here (no other reference) read-only, so it is kept without a
+    copy."""
+    array.flags.writeable = False
+    return array
 
 
 @dataclass(frozen=True)
@@ -262,14 +276,14 @@ class PreprocessedImage:
     enhanced: np.ndarray
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "rgb", frozen_array(self.rgb))
-        object.__setattr__(self, "enhanced", frozen_array(self.enhanced))
+        object.__setattr__(self, "rgb", _frozen(self.rgb))
+        object.__setattr__(self, "enhanced", _frozen(self.enhanced))
 
 
 def preprocess_image(rgb: np.ndarray, params: Parameters) -> PreprocessedImage:
     """L*a*b* lightness and enhancement (3.2.1.5-3.2.1.6) of one image, no rectification."""
     enhanced = enhance(lab_lightness(rgb), params.enhancement_gain_a, params.enhancement_gain_b)
-    return PreprocessedImage(rgb=rgb, enhanced=enhanced)
+    return PreprocessedImage(rgb=rgb, enhanced=_made(enhanced))
 
 
 def preprocess_pair(
@@ -306,16 +320,15 @@ def preprocess_pair(
             raise InputError("preprocess_pair: the rectifier was built for another calibration")
         left, right = rectifier.rectify(left_rgb, right_rgb)
         Q = rectifier.Q
-    L_left, L_right = lab_lightness(left), lab_lightness(right)
+    L_left = _made(lab_lightness(left))
     return PreprocessedPair(
         left_rgb=left,
         right_rgb=right,
-        left_enhanced=enhance(L_left, params.enhancement_gain_a, params.enhancement_gain_b),
+        left_enhanced=_made(enhance(L_left, params.enhancement_gain_a, params.enhancement_gain_b)),
         Q=Q,
         focal_px=calibration.focal_px,
         baseline=calibration.baseline,
         unit=calibration.unit,
         crop_offset=calibration.crop_offset,
         left_lightness=L_left,
-        right_lightness=L_right,
     )

@@ -31,9 +31,8 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture()
 def final_lines():
     detection, depth, pre = scene()
-    pre.left_lightness = pre.right_lightness = np.full(
-        (H, W), 128.0
-    )  # featureless: no twin evidence
+    pre.left_lightness = np.full((H, W), 128.0)  # featureless: no twin evidence
+    pre.right_rgb = np.full((H, W, 3), 128, np.uint8)
     return energy_lines(detection.candidates[:2], depth, pre, Parameters()), pre
 
 
@@ -113,9 +112,8 @@ def test_gaps_are_bridged_and_missing_depth_is_null_in_json(tmp_path):
     from pipeline.depth import DepthEstimate
 
     detection, depth, pre = scene()
-    pre.left_lightness = pre.right_lightness = np.full(
-        (H, W), 128.0
-    )  # featureless: no twin evidence
+    pre.left_lightness = np.full((H, W), 128.0)  # featureless: no twin evidence
+    pre.right_rgb = np.full((H, W, 3), 128, np.uint8)
     holed = depth.disparity.copy()
     holed[:, 200:300] = (
         np.nan

@@ -129,7 +129,7 @@ def test_preprocessed_pair_is_frozen():
     left, right, ideal = _ideal_pair()
     pair = preprocess_pair(left, right, ideal, Parameters())
     assert isinstance(pair, PreprocessedPair)
-    for array in (pair.left_rgb, pair.right_lightness, pair.Q):
+    for array in (pair.left_rgb, pair.left_lightness, pair.left_enhanced, pair.Q):
         assert not array.flags.writeable
     with pytest.raises(AttributeError):
         pair.focal_px = 1.0
