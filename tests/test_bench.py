@@ -111,6 +111,11 @@ def test_speed_targets_one_line_each_met_or_not():
         {"section": module.LINEARITY_SECTION, "time of": "merging", "k in time ~ pixels^k": 1.6},
         {
             "section": module.LINEARITY_SECTION,
+            "time of": module.PER_STEP,
+            "k in time ~ pixels^k": 2,
+        },
+        {
+            "section": module.LINEARITY_SECTION,
             "time of": "pipeline total, wall",
             "k in time ~ pixels^k": 1.4,
         },

@@ -19,8 +19,10 @@ Sections (rows for ``catenary bench``):
   (least squares on log-log, CPU seconds) of the pipeline, each stage
   (verification stages included) and SGBM (the same-run reference), with a
   verdict (linear for k in 0.85..1.15); the
-  number of 2D candidates at each size shows how much of it is content
-  (more edge components pass the fixed MinCCSize at higher resolution).
+  number of 2D candidates and of accepted growth steps at each size shows
+  how much of it is content (more edge components pass the fixed MinCCSize
+  at higher resolution, and more lines reach growing); ``growing per step``
+  is growing's CPU time per accepted step, its cost per unit of content.
 - ``speed: batch``: ``catenary detect --project DIR --all`` on a project of
   generated pairs with 1 and 2 worker processes, wall time, speed-up and
   CPU seconds per wall second (on a busy machine the speed-up shows the
@@ -77,6 +79,8 @@ TARGET_PEAK_MIB = 300.0
 TARGET_SPEEDUP = 1.8
 """2 workers over 1 on a batch (an idle 2-core machine)."""
 SIZE_4K = (3840, 2160)
+PER_STEP = "growing per growth step, CPU"
+"""Growing's CPU time over its accepted steps: its cost per unit of content (no target)."""
 
 
 def repeats() -> int:
@@ -121,7 +125,8 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
 
     Returns ``{seed: {"stages": [timings dict per run], "stage_cpu": [cpu_seconds dict per run],
     "sgbm": [s per run], "cpu": [pipeline CPU s per run], "sgbm_cpu": [...],
-    "sgbm3_cpu": [SGBM_3WAY CPU s], "dmax": int, "candidates": 2D candidates}}``
+    "sgbm3_cpu": [SGBM_3WAY CPU s], "dmax": int, "candidates": 2D candidates,
+    "growth_steps": accepted growth steps}}``
     (CPU: this process's, all threads).
     """
     from pipeline.parameters import Parameters
@@ -139,6 +144,7 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
             "sgbm3_cpu": [],
             "dmax": 0,
             "candidates": 0,
+            "growth_steps": 0,
         }
         for seed in pairs
     }
@@ -157,6 +163,7 @@ def time_pairs(pairs, rounds: int, warmup: int = 1):
             sgbm3_cpu = time.process_time() - sgbm3_cpu
             out[seed]["dmax"] = int(result.depth.max_disparity)
             out[seed]["candidates"] = len(result.detection_2d.candidates)
+            out[seed]["growth_steps"] = sum(len(r.steps) for r in result.growing.records)
             if r >= warmup:
                 out[seed]["stages"].append(dict(result.timings))
                 out[seed]["stage_cpu"].append(dict(result.cpu_seconds))
@@ -388,6 +395,7 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
                 "size": f"{size[0]}x{size[1]}",
                 "max disparity": timed["dmax"],
                 "2D candidates": timed["candidates"],
+                "growth steps": timed["growth_steps"],
                 "total s": totals[i],
                 "per pixel vs 1x": (totals[i] / pixels[i]) / (totals[base] / pixels[base]),
                 "depth s": depth[i],
@@ -401,11 +409,13 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
         )
     cpu = {
         stage: [_median_stage(m[2]["stage_cpu"], stage) for m in measured]
-        for stage in stages + ("total",)
+        for stage in stages + ("outputs", "total")
     }
+    steps = [max(m[2]["growth_steps"], 1) for m in measured]
     measures = (
         [("pipeline total, CPU", cpu["total"]), ("pipeline total, wall", totals)]
-        + [(f"{stage}, CPU", cpu[stage]) for stage in stages]
+        + [(f"{stage}, CPU", cpu[stage]) for stage in stages + ("outputs",)]
+        + [(PER_STEP, [t / n for t, n in zip(cpu["growing"], steps, strict=True)])]
         + [("StereoSGBM, CPU (same run)", [statistics.median(m[2]["sgbm_cpu"]) for m in measured])]
     )
     for quantity, times in measures:
@@ -580,6 +590,7 @@ def target_rows(rows: list[dict], stages: tuple[str, ...]) -> list[dict]:
             row.get("section") == LINEARITY_SECTION
             and not row["time of"].startswith("StereoSGBM")
             and not row["time of"].endswith("wall")
+            and row["time of"] != PER_STEP
         ):
             k = row["k in time ~ pixels^k"]
             add(
