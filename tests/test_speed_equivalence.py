@@ -260,3 +260,33 @@ def test_preprocessing_in_row_strips_equals_the_whole_image_at_once():
         )
         for gains in ((35.0, 12.0), (10.0, 3.0)):
             np.testing.assert_array_equal(enhance(L, *gains), _enhance_whole(L, *gains))
+
+
+def test_preprocessing_keeps_the_arrays_it_makes_and_copies_the_callers(monkeypatch):
+    """No copy of L and G (one each per pair, not two), while the caller's writeable arrays are
+    copied so the result stays frozen."""
+    import pipeline.preprocessing as pre
+    from pipeline.calibration import StereoCalibration
+
+    made = {}
+    originals = {name: getattr(pre, name) for name in ("lab_lightness", "enhance")}
+
+    def recorder(name):
+        def recorded(*args):
+            made[name] = originals[name](*args)
+            return made[name]
+
+        return recorded
+
+    for name in originals:
+        monkeypatch.setattr(pre, name, recorder(name))
+    rng = np.random.default_rng(2)
+    left = rng.integers(0, 256, (40, 64, 3), dtype=np.uint8)
+    right = np.roll(left, -3, axis=1)
+    rig = StereoCalibration.ideal((64, 40), 80.0, 120.0, 32.0, 20.0, "mm")
+    pair = pre.preprocess_pair(left, right, rig, PARAMS, rectified=True)
+    assert pair.left_lightness is made["lab_lightness"] and pair.left_enhanced is made["enhance"]
+    assert not pair.left_lightness.flags.writeable and not pair.left_enhanced.flags.writeable
+    for given, kept in ((left, pair.left_rgb), (right, pair.right_rgb)):
+        assert not np.shares_memory(given, kept) and not kept.flags.writeable
+        np.testing.assert_array_equal(given, kept)
