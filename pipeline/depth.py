@@ -22,9 +22,10 @@ winner-takes-all runs as a running minimum over packed keys
 ``cost * K + d`` (exact in float32), so one ``cv2.min`` per map, window and
 disparity replaces an argmin over a cost volume that would not fit in cache.
 Horizontal strips keep the working set in cache and run on a thread pool
-(OpenCV releases the GIL). OpenCV's StereoSGBM is the other matcher
-(``Parameters.matcher = "sgbm"``), so a reviewer can tell a matcher's miss
-from the method's.
+(OpenCV releases the GIL). ``Parameters.matcher = "census_sgm"`` is
+semi-global matching on census costs (:mod:`pipeline.sgm`), matched in
+whole-width bands where read; OpenCV's StereoSGBM (``"sgbm"``) is the
+reference, so a reviewer can tell a matcher's miss from the method's.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ from .progress import report
 if TYPE_CHECKING:
     from .lines import LineCandidate
     from .preprocessing import PreprocessedPair
+    from .sgm import SgmSolver
 
 STRIP_ROWS = 64
 """Rows of one strip of the matcher: small enough that a strip's buffers stay in cache."""
@@ -78,7 +80,7 @@ class DepthMaps:
     def __init__(
         self,
         shape: tuple[int, int],
-        solver: _SadSolver | None = None,
+        solver: _SadSolver | SgmSolver | None = None,
         tile: tuple[int, int] = (TILE_ROWS, TILE_COLS),
     ):
         h, w = shape
@@ -448,9 +450,25 @@ def estimate_depth(
             (params.sgbm_block_size,),
             gains,
         )
-    windows = tuple(int(s) for s in params.window_sizes)
-    solver = _SadSolver(left, right, dmax, windows, params.median_passes, params.subpixel)
-    maps = DepthMaps((h, w), solver)
+    solver: _SadSolver | SgmSolver
+    if params.matcher == "census_sgm":
+        from .sgm import SgmSolver
+
+        solver = SgmSolver(
+            left,
+            right,
+            dmax,
+            params.sgm_small_penalty,
+            params.sgm_large_penalty,
+            params.median_passes,
+            params.subpixel,
+        )
+        windows: tuple[int, ...] = (solver.window,)
+        maps = DepthMaps((h, w), solver, solver.tile)
+    else:
+        windows = tuple(int(s) for s in params.window_sizes)
+        solver = _SadSolver(left, right, dmax, windows, params.median_passes, params.subpixel)
+        maps = DepthMaps((h, w), solver)
     pixels = [
         p.reshape(-1, 2)
         for line in lines

@@ -23,7 +23,7 @@ from .stages import Stage
 PARAMETERS_FORMAT = "catenary.parameters"
 PARAMETERS_VERSION = 1
 
-MATCHERS = ("variable_window_sad", "sgbm")
+MATCHERS = ("variable_window_sad", "census_sgm", "sgbm")
 SUBPIXEL_FITS = ("equiangular", "parabola", "none")
 EXPOSURE_COMPENSATIONS = ("gain", "none")
 THICKNESS_STEPS = ("pair", "horizontal")
@@ -251,7 +251,8 @@ class Parameters:
         "-",
         "-",
         "3.2.4",
-        "Stereo matcher: the method's variable-window SAD, or OpenCV StereoSGBM for comparison",
+        "Stereo matcher: the method's variable-window SAD; semi-global matching on census "
+        "costs (pipeline/sgm.py); or OpenCV StereoSGBM for comparison",
         choices=MATCHERS,
         stage=DEPTH,
     )
@@ -291,6 +292,26 @@ class Parameters:
         "Block size of OpenCV StereoSGBM when it is the matcher (odd)",
         1,
         11,
+        stage=DEPTH,
+    )
+    sgm_small_penalty: int = _p(
+        8,
+        "P1",
+        "census bits",
+        "3.2.4 (addition: census_sgm; Hirschmüller 2008 eq. 13)",
+        "Semi-global matcher's penalty for a disparity change of one pixel between neighbours",
+        0,
+        1000,
+        stage=DEPTH,
+    )
+    sgm_large_penalty: int = _p(
+        24,
+        "P2",
+        "census bits",
+        "3.2.4 (addition: census_sgm; Hirschmüller 2008 eq. 13)",
+        "Semi-global matcher's penalty for a larger disparity change between neighbours",
+        0,
+        1000,
         stage=DEPTH,
     )
     exposure_compensation: str = _p(
@@ -669,6 +690,11 @@ class Parameters:
         for name in ("sgbm_block_size", "centre_median_size"):
             if getattr(self, name) % 2 != 1:
                 raise ParameterError(f"{name} must be odd, got {getattr(self, name)!r}")
+        if self.sgm_small_penalty > self.sgm_large_penalty:
+            raise ParameterError(
+                f"sgm_small_penalty ({self.sgm_small_penalty}) must not exceed "
+                f"sgm_large_penalty ({self.sgm_large_penalty})"
+            )
         if self.w_min >= self.w_max:
             raise ParameterError(
                 f"w_min ({self.w_min} cm) must be smaller than w_max ({self.w_max} cm)"

@@ -18,11 +18,23 @@ Matchers:
   distance gives exactly the pair's largest disparity. Tsukuba's truth is
   whole pixels, so a sub-pixel estimate one step off counts in bad-1 where
   a whole-pixel one does not;
+- semi-global matching on AD-census costs (``matcher="census_sgm"``,
+  pipeline/sgm.py; P1 8, P2 24, the same sub-pixel fit, fill and median
+  passes), the option that meets the target on every pair;
 - OpenCV StereoBM on the grey views (blockSize 9, numDisparities the
   largest disparity rounded up to 16, its default pre-filter, uniqueness 10,
   speckle window 100 / range 2, disp12MaxDiff 1);
 - OpenCV StereoSGBM on the RGB views (blockSize 5, MODE_SGBM,
-  P1 = 8*3*25, P2 = 32*3*25, same numDisparities and post-filters).
+  P1 = 8*3*25, P2 = 32*3*25, same numDisparities and post-filters); and,
+  to show what its missing pixels cost it, the same map with each missing
+  pixel given the smaller of the nearest disparities on its row (the fill
+  census_sgm uses; ``pipeline.sgm.fill_from_background``).
+
+The comparison the issue sets is with the plain StereoSGBM row: Middlebury
+scores every non-occluded pixel, so a matcher that leaves a pixel without
+a disparity is charged for it (the method's matcher gives every pixel
+one). ``cpu s`` is the process CPU time of one run (all threads), and
+``cpu / SGBM`` its ratio to StereoSGBM's on the same pair in the same run.
 """
 
 from __future__ import annotations
@@ -30,6 +42,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +54,7 @@ SECTION = "stereo: Middlebury bad-n on non-occluded pixels"
 PAIRS = ("tsukuba", "venus", "teddy", "cones")
 BM_BLOCK = 9
 SGBM_BLOCK = 5
+SGBM = f"OpenCV StereoSGBM (block {SGBM_BLOCK})"
 
 
 def repeats() -> int:
@@ -70,15 +84,17 @@ def bad_rates(
     return float((error > 1).mean()), float((error > 2).mean()), float(has.mean())
 
 
-def method_matcher(left, right, max_disp, subpixel: str = "equiangular"):
-    """``estimate_depth`` with the method's matcher on a rig with nearest-distance disparity
+def method_matcher(
+    left, right, max_disp, subpixel: str = "equiangular", matcher: str = "variable_window_sad"
+):
+    """``estimate_depth`` with ``matcher`` on a rig with nearest-distance disparity
     ``max_disp``."""
     from pipeline.calibration import StereoCalibration
     from pipeline.depth import estimate_depth
     from pipeline.parameters import Parameters
     from pipeline.preprocessing import PreprocessedPair
 
-    params = Parameters(matcher="variable_window_sad", subpixel=subpixel)
+    params = Parameters(matcher=matcher, subpixel=subpixel)
     h, w = left.shape[:2]
     # px; baseline in mm so that f * B / Z_near = max_disp at Z_near = min_working_distance
     focal = 1000.0
@@ -132,10 +148,24 @@ def opencv_matchers(left, right, max_disp):
         d[raw < 0] = np.nan  # OpenCV marks pixels without a disparity below minDisparity
         return d
 
+    def filled():
+        from pipeline.sgm import fill_from_background
+
+        d = as_disparity(sgbm.compute(left, right))
+        return fill_from_background(np.nan_to_num(d), np.isfinite(d))
+
     return {
         f"OpenCV StereoBM (block {BM_BLOCK})": lambda: as_disparity(bm.compute(grey_l, grey_r)),
-        f"OpenCV StereoSGBM (block {SGBM_BLOCK})": lambda: as_disparity(sgbm.compute(left, right)),
+        SGBM: lambda: as_disparity(sgbm.compute(left, right)),
+        f"{SGBM}, missing pixels filled": filled,
     }
+
+
+def cpu_seconds(fn) -> float:
+    """Process CPU time of one run of ``fn`` (every thread)."""
+    start = time.process_time()
+    fn()
+    return time.process_time() - start
 
 
 def data_root() -> Path | None:
@@ -161,16 +191,20 @@ def run() -> list[dict]:
         matchers = {
             "method (variable-window SAD, 3.2.4)": method_matcher(left, right, max_disp),
             "method, whole pixels (subpixel none)": method_matcher(left, right, max_disp, "none"),
+            "census_sgm (semi-global, AD-census)": method_matcher(
+                left, right, max_disp, matcher="census_sgm"
+            ),
         }
         matchers.update(opencv_matchers(left, right, max_disp))
+        pair_rows = []
         for matcher, compute in matchers.items():
             disparity = compute()
             seconds, _ = median_time(
                 compute, repeats=repeats(), warmup=0
             )  # compute() above warmed up
+            cpu = cpu_seconds(compute)
             bad1, bad2, density = bad_rates(disparity, truth, mask)
-            totals.setdefault(matcher, []).append((bad1, bad2, density, seconds))
-            rows.append(
+            pair_rows.append(
                 {
                     "section": SECTION,
                     "pair": name,
@@ -179,12 +213,24 @@ def run() -> list[dict]:
                     "bad-2 %": 100 * bad2,
                     "density %": 100 * density,
                     "median s": seconds,
+                    "cpu s": cpu,
                     "size": f"{left.shape[1]}x{left.shape[0]}",
                     "disparities": max_disp + 1,
                 }
             )
+        reference = next(r for r in pair_rows if r["matcher"] == SGBM)
+        for row in pair_rows:
+            row["cpu / SGBM"] = row["cpu s"] / max(reference["cpu s"], 1e-9)
+            row["at or below SGBM"] = (
+                row["bad-1 %"] <= reference["bad-1 %"] and row["bad-2 %"] <= reference["bad-2 %"]
+            )
+            totals.setdefault(row["matcher"], []).append(
+                tuple(row[k] / 100 for k in ("bad-1 %", "bad-2 %", "density %"))
+                + (row["median s"], row["at or below SGBM"])
+            )
+        rows += pair_rows
     for matcher, values in totals.items():
-        b1, b2, dens, secs = (float(np.mean(v)) for v in zip(*values, strict=True))
+        b1, b2, dens, secs, _ = (float(np.mean(v)) for v in zip(*values, strict=True))
         rows.append(
             {
                 "section": SECTION,
@@ -194,6 +240,7 @@ def run() -> list[dict]:
                 "bad-2 %": 100 * b2,
                 "density %": 100 * dens,
                 "median s": secs,
+                "at or below SGBM": f"{sum(v[4] for v in values)} of {len(values)} pairs",
             }
         )
     return rows
