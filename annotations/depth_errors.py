@@ -7,7 +7,9 @@ line's centre points are matched to the nearest true-line pixel within
 ``match_px`` (the 5 px scoring band's half); a line with fewer than half its
 points matched is not a detection of a true line and gets no error. Its true
 nearest distance is that of the matched pixels' true 3D points (from the
-rig's Q), compared with the line's model (:mod:`pipeline.line_model`).
+rig's Q) on the true line most of them lie on (where lines cross, a point's
+nearest true pixel can be the other line's: such points are not compared),
+compared with the line's model (:mod:`pipeline.line_model`).
 """
 
 from __future__ import annotations
@@ -128,16 +130,17 @@ def line_depth_errors(
             continue
         hit = np.asarray(idx)[near]
         px, py = xs[hit], ys[hit]
+        ids = np.asarray(instance_left)[py, px]
+        truth_line = int(np.bincount(ids).argmax())
         z = depth_left_mm[py, px] / 1000.0
         xyz = np.column_stack([(px - cx) * z / f, (py - cy) * z / f, z])
-        finite = np.isfinite(z)
+        finite = np.isfinite(z) & (ids == truth_line)  # not another true line where two cross
         if not finite.any():
             continue
         estimate = depth[near]
         compared = finite & np.isfinite(estimate)
         error = estimate[compared] - z[compared]
         point_error = float(np.median(np.abs(error) / z[compared])) if compared.any() else math.nan
-        ids = np.asarray(instance_left)[py, px]
         out.append(
             LineDepthError(
                 line_id=line_id,
@@ -149,7 +152,7 @@ def line_depth_errors(
                 true_depth_m=z[compared],
                 error_m=error,
                 flags=flags,
-                truth_line=int(np.bincount(ids).argmax()),
+                truth_line=truth_line,
             )
         )
     return tuple(out)
