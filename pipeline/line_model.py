@@ -32,6 +32,8 @@ stays within ``Parameters.epipolar_angle_limit`` of the epipolar (image
 horizontal) direction over most of its length (a horizontal line matches
 equally well at every shift along itself), or when too few of its centre
 points have a disparity that passed the left-right check (eq. 52), or when
+the plane's disparity changes across the curve's bend by a large share of
+the line's disparity (:data:`MAX_ACROSS_SHARE`: points at two distances), or when
 the left view matches itself along the rows where the right view matched
 the line (:func:`twin_ratio`: a parallel wire that far away, whose right
 view the match may have found; a far line under a pixel of disparity was
@@ -79,6 +81,11 @@ right view (:func:`twin_ratio`) is flagged: the match may have jumped to a paral
 TWIN_MARGIN_PX = 2.0
 """The twin test applies to shifts that exceed the line's width by this much (else the shifted
 profile overlaps the line itself)."""
+MAX_ACROSS_SHARE = 0.75
+"""A plane whose disparity changes across the curve's bend by more than this share of the line's
+disparity flags the line: a cable's plane is near vertical, so its disparity hardly changes across
+its sag (correct lines of 640x360 seeds 601-640 reached 0.46); more means points at two distances
+(a spur or another line joined to it)."""
 TWIN_MIN_CONTRAST = 5.0
 """Least contrast (lightness levels, 0-255) across the line's profiles for :func:`twin_ratio` to
 judge."""
@@ -94,6 +101,11 @@ SCATTERED = (
     "around the model (a wrong match, or not one cable)"
 )
 UNBOUNDED = "its disparity interval reaches zero (no upper distance)"
+TILTED = (
+    "its disparity changes by {tilt:.1f} px across its {bend:.0f} px bend ({share:.0%} of its "
+    "disparity): points at two distances (another line or a spur joined to it?), the line as far "
+    "as {far}"
+)
 TWIN = (
     "its left view matches itself {shift:.1f} px along the rows almost as well as the right view "
     "(ratio {ratio:.2f}): the match may be a parallel wire's, and the line as far as {far}"
@@ -325,6 +337,20 @@ def fit_line_model(
         flags.append(WEAK.format(share=support))
     if residual_px > MAX_RESIDUAL_PX:
         flags.append(SCATTERED.format(residual=residual_px))
+    typical = float(np.nanmedian(fitted[ok]))
+    tilt = abs(plane[2]) * bend
+    if tilt > MAX_ACROSS_SHARE * typical > 0:
+        gap_typical = typical - INTERVAL_K * line_sigma
+        far = nearest * d_near / gap_typical if gap_typical > 0 else math.inf
+        hi = max(hi, far)
+        flags.append(
+            TILTED.format(
+                tilt=tilt,
+                bend=bend,
+                share=tilt / typical,
+                far=f"{far:.1f} m" if math.isfinite(far) else "any distance",
+            )
+        )
     if not math.isfinite(hi):
         flags.append(UNBOUNDED)
     ratio, remaining = twin

@@ -108,6 +108,31 @@ def test_a_horizontal_line_is_flagged_and_shown_as_a_range():
     assert not fit_line_model(centre, d, trusted, RIG.Q, 0.001, params).flags
 
 
+def test_a_spur_at_another_distance_is_flagged_and_its_range_reaches_the_cable():
+    """Generated 640x360 seed 629: a cable at 3.2 m whose final line began with a short spur off
+    the wire, matched at 0.9 m; the plane's tilt across the bend fitted both (residual 0.14 px), so
+    the line was trusted at 0.99 m (interval 0.84-1.20 m)."""
+    from pipeline.line_model import MAX_RESIDUAL_PX
+
+    params = Parameters()
+    points, _ = catenary((-1500.0, 400.0, 3200.0), (-300.0, 600.0, 3500.0), 20.0, count=85)
+    true_nearest = float(np.linalg.norm(points, axis=1).min()) / 1000.0
+    centre, d, trusted = observe(points, 0.1, seed=4)
+    cable = fit_line_model(centre, d, trusted, RIG.Q, 0.001, params)
+    assert not cable.flags and cable.nearest_m == pytest.approx(true_nearest, rel=0.03)
+    # 10 points of a spur 50 px before the cable's first point and 25 px across, at 1 m
+    along = (centre[-1] - centre[0]) / np.linalg.norm(centre[-1] - centre[0])
+    spur = centre[0] - (50 + np.arange(10, 0, -1))[:, None] * along + 25 * along[::-1] * [-1, 1]
+    joined = np.vstack([spur, centre])
+    d_joined = np.concatenate([np.full(10, F * B / 1000.0), d])
+    model = fit_line_model(joined, d_joined, np.ones(len(joined), bool), RIG.Q, 0.001, params)
+    assert model.disparity_residual_px < MAX_RESIDUAL_PX  # the tilted plane fits both
+    assert model.nearest_m < 0.5 * true_nearest  # the spur sets the nearest point
+    assert len(model.flags) == 1 and "two distances" in model.flags[0]
+    lo, hi = model.nearest_interval_m
+    assert lo <= model.nearest_m and hi >= true_nearest  # the range reaches the cable
+
+
 def test_weak_disparity_support_is_flagged_and_too_little_gives_no_model():
     params = Parameters()
     points, _ = catenary((-800.0, -900.0, 3000.0), (-200.0, 900.0, 3300.0), 40.0)
