@@ -52,9 +52,10 @@ from scipy.optimize import least_squares
 from .filtering_3d import reproject
 from .lines import frozen_array
 
-MATCHER_SIGMA_PX = {"variable_window_sad": 0.25, "sgbm": 0.3}
+MATCHER_SIGMA_PX = {"variable_window_sad": 0.25, "census_sgm": 0.27, "sgbm": 0.3}
 """Robust spread (1.4826 MAD) of the disparity error at line centre points by matcher, px (sub-pixel
-on)."""
+on). census_sgm's is the SAD's times its measured ratio at true centre points that passed eq. 52
+(1.01 on 1080p seeds 501-506, 1.11 on 640x360 seeds 501-515)."""
 LINE_SIGMA_PX = 0.12
 """Disparity error a whole line shares (px), calibrated so that the 95 % interval covers 95 % of
 lines."""

@@ -104,3 +104,13 @@ def test_subpixel_recovers_a_fractional_shift(shift):
     assert np.median(error) < 0.1
     whole = estimate_depth(pair, SGM.replace(subpixel="none")).disparity[inner]
     assert np.median(np.abs(whole - shift)) >= min(shift % 1, 1 - shift % 1) - 1e-6
+
+
+def test_penalties_and_median_passes_are_checked(generated):
+    from pipeline.errors import InputError, ParameterError
+
+    with pytest.raises(ParameterError, match="sgm_small_penalty .* sgm_large_penalty"):
+        Parameters(matcher="census_sgm", sgm_small_penalty=30, sgm_large_penalty=10)
+    left, right = generated
+    with pytest.raises(InputError, match="median_passes 17"):
+        SgmSolver(left, right, 23, 8, 24, 17, "none")

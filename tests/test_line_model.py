@@ -159,20 +159,21 @@ def _true_centre_curves(pair, step_px=1.0):
 
 @pytest.mark.slow
 def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
-    """Generated 640x360 scenes (seeds 601-620, not the calibration's 501-530), the matcher's own
-    disparities along each true centre curve: the model's interval must hold the true nearest
-    distance of 93-97 % of the trusted lines."""
+    """Generated 640x360 scenes (seeds 601-640, not the calibration's 501-530), the matcher's own
+    disparities along each true centre curve (only the tiles they touch are matched): the model's
+    interval must hold the true nearest distance of 93-97 % of the trusted lines (about 100; with
+    half as many one line moves the coverage by 2 %)."""
     from pipeline.depth import estimate_depth
     from pipeline.preprocessing import preprocess_pair
     from pipeline.synthetic import SceneConfig, generate_pair
 
     params = Parameters()
     inside, widths = [], []
-    for seed in range(601, 621):
+    for seed in range(601, 641):
         pair = generate_pair(seed, SceneConfig(image_size=(640, 360)))
         pre = preprocess_pair(pair.left_rgb, pair.right_rgb, pair.calibration, params, None, True)
         depth = estimate_depth(pre, params)
-        h, w = depth.disparity.shape
+        h, w = depth.shape
         for centre, xyz in _true_centre_curves(pair):
             px = np.rint(centre).astype(int)
             seen = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
@@ -180,9 +181,8 @@ def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
             if len(centre) < 10:
                 continue
             rows, cols = px[:, 1], px[:, 0]
-            model = fit_line_model(
-                centre, depth.disparity[rows, cols], depth.valid[rows, cols], pre.Q, 0.001, params
-            )
+            d, valid = depth.disparity_map[rows, cols], depth.valid_map[rows, cols]
+            model = fit_line_model(centre, d, valid, pre.Q, 0.001, params)
             if model is None or model.flags:
                 continue
             truth = float(np.linalg.norm(xyz, axis=1).min()) / 1000.0
@@ -194,7 +194,7 @@ def test_the_95_percent_interval_covers_93_to_97_percent_of_generated_lines():
         f"\n{len(inside)} trusted lines: coverage "
         f"{coverage:.1%}, median width {np.median(widths):.1%}"
     )
-    assert len(inside) >= 40
+    assert len(inside) >= 80
     assert 0.93 <= coverage <= 0.97
 
 
