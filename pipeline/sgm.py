@@ -74,29 +74,34 @@ def ad_census_costs(
     AD the mean absolute difference over the colour planes and a 3x3 window (eq. 49-50); the
     largest cost where ``x - d`` leaves the view."""
     h, w = census_l.shape
-    costs = np.full((h, w, dmax + 1), 2 * COST_SCALE, np.int16)
+    by_disparity = np.full((dmax + 1, h, w), 2 * COST_SCALE, np.int16)
     census_term = np.rint(COST_SCALE * (1 - np.exp(-np.arange(65) / LAMBDA_CENSUS)))
     ad_term = np.rint(COST_SCALE * (1 - np.exp(-np.arange(9 * 3 * 255 + 1) / (27 * LAMBDA_AD))))
     census_term, ad_term = census_term.astype(np.int16), ad_term.astype(np.int16)
-    sums = np.empty((h, w), np.uint16)
+    planes_l = [np.ascontiguousarray(rgb_l[..., c], dtype=np.uint16) for c in range(3)]
+    planes_r = [np.ascontiguousarray(rgb_r[..., c], dtype=np.uint16) for c in range(3)]
+    sums, plane = np.empty((h, w), np.uint16), np.empty((h, w), np.uint16)
     for d in range(min(dmax + 1, w)):
-        diff = cv2.absdiff(rgb_l[:, d:], rgb_r[:, : w - d])
-        sad = diff.sum(axis=2, dtype=np.uint16)
         sums[:, :d] = 3 * 255
-        sums[:, d:] = sad
+        ad, p = sums[:, d:], plane[:, d:]
+        cv2.absdiff(planes_l[0][:, d:], planes_r[0][:, : w - d], dst=ad)
+        for c in (1, 2):
+            cv2.absdiff(planes_l[c][:, d:], planes_r[c][:, : w - d], dst=p)
+            cv2.add(ad, p, dst=ad)
         box = cv2.boxFilter(
             sums, cv2.CV_16U, (3, 3), normalize=False, borderType=cv2.BORDER_REFLECT_101
         )
         hamming = np.bitwise_count(census_l[:, d:] ^ census_r[:, : w - d])
-        costs[:, d:, d] = census_term[hamming] + ad_term[box[:, d:]]
-    return costs
+        census_cost = np.take(census_term, hamming.astype(np.intp))
+        by_disparity[d, :, d:] = census_cost + np.take(ad_term, box[:, d:].astype(np.intp))
+    return np.ascontiguousarray(by_disparity.transpose(1, 2, 0))
 
 
 def _step(prev, costs, p1, p2, out):
-    """One step of Hirschmüller's eq. 13 from the paths' previous values ``prev`` (last axis d)."""
-    least = prev.min(axis=-1, keepdims=True)
-    np.minimum(prev[..., :-2], prev[..., 2:], out=out[..., 1:-1])
-    out[..., 0], out[..., -1] = prev[..., 1], prev[..., -2]
+    """One step of Hirschmüller's eq. 13 from the paths' previous values ``prev`` (axis -2 d)."""
+    least = prev.min(axis=-2, keepdims=True)
+    np.minimum(prev[..., :-2, :], prev[..., 2:, :], out=out[..., 1:-1, :])
+    out[..., 0, :], out[..., -1, :] = prev[..., 1, :], prev[..., -2, :]
     out += p1
     np.minimum(out, prev, out=out)
     np.minimum(out, least + p2, out=out)
@@ -110,39 +115,40 @@ def aggregate(costs: np.ndarray, p1: int, p2: int, cancel=None) -> np.ndarray:
 
     The vertical and diagonal paths advance a row at a time, the 3 downward
     and 3 upward ones together; the horizontal two a column at a time. A
-    path starts at the volume's side with its own costs.
+    path starts at the volume's side with its own costs. Inside, disparity
+    is the second-last axis, so the minima over it are element-wise.
     """
     rows, cols, nd = costs.shape
     if nd < 2:
         raise InputError("semi-global matching needs at least 2 disparities")
     small, large = np.int16(p1), np.int16(p2)
-    total = np.zeros_like(costs)
-    prev = np.zeros((2, 3, cols, nd), np.int16)  # [down, up] x [from x-1, from x, from x+1]
+    by_row = np.ascontiguousarray(costs.transpose(0, 2, 1))  # (rows, d, cols)
+    total = np.zeros_like(by_row)
+    prev = np.zeros((2, 3, nd, cols), np.int16)  # [down, up] x [from x-1, from x, from x+1]
     shifted, out = np.zeros_like(prev), np.empty_like(prev)
-    here = np.empty((2, 1, cols, nd), np.int16)
+    here = np.empty((2, 1, nd, cols), np.int16)
     for i in range(rows):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
-        shifted[:, 0, 1:], shifted[:, 1], shifted[:, 2, :-1] = (
-            prev[:, 0, :-1],
+        shifted[:, 0, :, 1:], shifted[:, 1], shifted[:, 2, :, :-1] = (
+            prev[:, 0, :, :-1],
             prev[:, 1],
-            prev[:, 2, 1:],
+            prev[:, 2, :, 1:],
         )
-        here[0, 0], here[1, 0] = costs[i], costs[rows - 1 - i]
+        here[0, 0], here[1, 0] = by_row[i], by_row[rows - 1 - i]
         prev, out = _step(shifted, here, small, large, out), prev
         total[i] += prev[0].sum(axis=0, dtype=np.int16)
         total[rows - 1 - i] += prev[1].sum(axis=0, dtype=np.int16)
-    by_column = np.ascontiguousarray(costs.transpose(1, 0, 2))
+    by_column = np.ascontiguousarray(costs.transpose(1, 2, 0))  # (cols, d, rows)
     sums = np.zeros_like(by_column)
-    prev = np.zeros((2, rows, nd), np.int16)  # [left to right, right to left]
+    prev = np.zeros((2, nd, rows), np.int16)  # [left to right, right to left]
     out, here = np.empty_like(prev), np.empty_like(prev)
     for j in range(cols):
         here[0], here[1] = by_column[j], by_column[cols - 1 - j]
         prev, out = _step(prev, here, small, large, out), prev
         sums[j] += prev[0]
         sums[cols - 1 - j] += prev[1]
-    total += sums.transpose(1, 0, 2)
-    return total
+    return np.ascontiguousarray(total.transpose(0, 2, 1) + sums.transpose(2, 0, 1))
 
 
 def winners(total: np.ndarray):
