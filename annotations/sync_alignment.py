@@ -8,6 +8,9 @@ whatever the disparity and the exposure. Left frame ``i`` and right frame ``j``
 are scored by how much likelier their shifts are under "same moment" than under
 "unrelated moments" (a Gaussian log-likelihood ratio, each component clipped), with the log
 motion energy (its deviation from the running median) as a third component.
+A frame unlike every candidate in its band (a near object in one view) is
+recalibrated to carry no timing rather than evidence against every match
+(:func:`_row_calibration`), so the path does not skip it through needless drops.
 
 The alignment is the monotonic path through the (i, j) grid of the highest total
 score (dynamic programming): consecutive left frames match consecutive right
@@ -234,6 +237,10 @@ class _Scorer:
     right camera's interval spanned; one that skips ``b`` right frames the other
     way round. ``noise`` is the per-component spread of the difference of two
     simultaneous frames' signals; unrelated frames differ by both streams' spreads.
+
+    Each row is calibrated (:func:`_row_calibration`): ``lift[i]`` is subtracted from
+    every score of left frame i, whatever the step, and ``plain`` holds the
+    calibrated scores of plain steps.
     """
 
     def __init__(
@@ -253,6 +260,12 @@ class _Scorer:
         spread_r = np.where(np.isfinite(spread_r), spread_r, 1.0)
         self.m2 = np.maximum(noise, 1e-6) ** 2
         self.r2 = np.maximum(spread_r, np.maximum(noise, 1e-6) * 1.01) ** 2
+        self.lift = np.zeros(left.frame_count, dtype=np.float32)
+        self.plain = self.matrix()
+        self.lift = _row_calibration(self.plain)
+        self.plain = np.where(self.plain > NEG / 2, self.plain - self.lift[:, None], NEG).astype(
+            np.float32
+        )
 
     def matrix(
         self, skip_left: int = 0, skip_right: int = 0, lo: int = 0, hi: int | None = None
@@ -287,8 +300,31 @@ class _Scorer:
             )
             if self.image is not None:
                 llr = llr + self.image[rows]
-            out[rows - lo] = np.where(ok, llr, NEG)
+            out[rows - lo] = np.where(ok, llr - self.lift[rows][:, None], NEG)
         return out
+
+
+def _row_calibration(scores: np.ndarray) -> np.ndarray:
+    """What to subtract from each row's scores so that its candidates' mean likelihood ratio is
+    at least 1.
+
+    Nearly every candidate in a row is an unrelated moment, and the likelihood ratio of
+    unrelated moments averages 1 when the model fits (its mean under the denominator), so
+    the log of the band's mean ratio is about 0, or above where the true match or look-alike
+    moments stand out. A row where it is below 0 is unlike every candidate (a near object
+    in one view, a failed phase correlation): the model does not fit that frame, and
+    uncorrected it would count as evidence against every match, so that leaving the frame
+    unmatched through a pair of needless drops would pay. Such a row is shifted up to a
+    mean ratio of 1: it carries no timing, for or against.
+    """
+    valid = scores > NEG / 2
+    top = np.max(np.where(valid, scores, -np.inf), axis=1)
+    top = np.where(np.isfinite(top), top, 0.0)
+    total = np.sum(np.where(valid, np.exp(scores - top[:, None]), 0.0), axis=1)
+    count = valid.sum(axis=1)
+    with np.errstate(divide="ignore"):
+        mean = top + np.log(np.where(count > 0, total / np.maximum(count, 1), 1.0))
+    return np.minimum(np.where(count > 0, mean, 0.0), 0.0).astype(np.float32)
 
 
 def image_distance(left: StreamIndex, right: StreamIndex, offsets: np.ndarray) -> np.ndarray | None:
@@ -385,7 +421,7 @@ class _Grid:
         settings: AlignSettings,
     ):
         self.scorer, self.offsets, self.settings = scorer, scorer.offsets, settings
-        self.normal = scorer.matrix()
+        self.normal = scorer.plain
         self._block: tuple[int, dict[tuple[int, int], np.ndarray]] = (-1, {})
         n = self.normal.shape[0]
         self.n, self.m = n, n_right

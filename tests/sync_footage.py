@@ -92,6 +92,7 @@ def write_test_footage(
     clock_ratio: float = 1.0008,
     right_drops: tuple[tuple[int, int], ...] = ((60, 1), (131, 2), (197, 1)),
     left_drops: tuple[tuple[int, int], ...] = (),
+    left_jolted: tuple[int, int] = (0, 0),
     size: tuple[int, int] = (320, 180),
     fourcc: str = "MJPG",
     ext: str = "avi",
@@ -102,6 +103,9 @@ def write_test_footage(
 
     ``right_drops`` are ``(slot, n)``: ``n`` slots starting at ``slot`` of the right camera are
     not recorded; likewise ``left_drops`` for the left camera (left slot = left time).
+    ``left_jolted`` is ``(slot, n)``: in ``n`` left slots from ``slot`` the left camera alone is
+    jolted (its mount knocked: the view moves 8 % of the height up and down, alternately), so
+    its image shifts there are unlike the right stream's at any moment.
     """
     folder.mkdir(parents=True, exist_ok=True)
     texture = _texture(int(6 * left_count) + size[0], size[1], seed)
@@ -116,8 +120,14 @@ def write_test_footage(
     left_slots = [s for s in range(left_count + len(dropped_left)) if s not in dropped_left][
         :left_count
     ]
+    jolted = range(left_jolted[0], left_jolted[0] + left_jolted[1])
     for i, slot in enumerate(left_slots):
-        lw.write(render(texture, float(slot), size, 0.0, i))
+        img = render(texture, float(slot), size, 0.0, i)
+        if slot in jolted:
+            dy = 0.08 * size[1] * (1 if (slot - jolted.start) % 2 else -1)
+            m = np.float32([[1, 0, 0], [0, 1, dy]])
+            img = cv2.warpAffine(img, m, size, borderMode=cv2.BORDER_REFLECT)
+        lw.write(img)
     right_slots = [s for s in range(right_count + len(dropped_right)) if s not in dropped_right]
     right_slots = right_slots[:right_count]
     slot_to_left_index = {slot: i for i, slot in enumerate(left_slots)}

@@ -367,3 +367,37 @@ def test_a_pair_near_a_stream_end_is_detrended_over_one_span_of_time():
     own = left.detrended(rows, 1) - right.detrended(rows - 20, 1)
     assert np.all(np.abs(common) < 0.1)
     assert np.max(np.abs(own)) > 0.3
+
+
+@pytest.mark.parametrize("jolt", [(30, 5), (40, 6)])
+def test_a_stretch_only_one_camera_saw_jolted_is_not_skipped_through_extra_drops(tmp_path, jolt):
+    """Left-only jolts make every candidate of those left frames look unrelated; uncalibrated,
+    that counted as evidence against all of them and the path left them unmatched through a
+    right drop and a left drop that did not happen (measured before: 6 wrong frames each)."""
+    truth = write_test_footage(
+        tmp_path, left_count=120, offset=5, right_drops=((90, 2),), left_jolted=jolt
+    )
+    left, right = open_stream(truth.left), open_stream(truth.right)
+    model = fit_sync([], left.index, right.index)
+    l2r = truth.left_to_right()
+    for i in range(jolt[0] - 2, jolt[0] + jolt[1] + 2):
+        m = model.propose(i)
+        assert m.proposed and m.right == l2r[i], (i, m, l2r[i])
+    assert not _wrong_and_sure(model, truth)
+    assert {(d.stream, d.after, d.size) for d in model.drops} == set(_true_drops(truth))
+
+
+def test_row_calibration_lifts_only_rows_unlike_every_candidate():
+    from annotations.sync_alignment import NEG, _row_calibration
+
+    scores = np.array(
+        [
+            [-6.0, -6.0, -6.0, NEG],  # unlike every candidate: lifted by 6
+            [-6.0, -6.0, 6.0, -6.0],  # one clear match: mean ratio above 1, untouched
+            [NEG, NEG, NEG, NEG],  # no candidate inside the right stream
+        ],
+        dtype=np.float32,
+    )
+    lift = _row_calibration(scores)
+    assert lift[0] == pytest.approx(-6.0, abs=1e-5)
+    assert lift[1] == 0.0 and lift[2] == 0.0
