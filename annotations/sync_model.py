@@ -12,7 +12,8 @@ the anchors a person confirmed, and reads from the path:
   (``c(k) = k + frames dropped before k``), a straight-line summary fitted to the
   sure matches; the matches themselves come from the path, not from this line.
   Whole-frame matches put a drift's slips among the drops, so the line's slope stays
-  near 1 (a drift of 1/1000 slips one frame in 1000: only long footage shows it);
+  near 1 (a drift of 1/1000 slips one frame in 1000: only long footage shows it); the
+  summary says so, with ``drift_resolution``, one over the matches' span in frames;
 - anchors the images contradict: the images alone (no anchors) clearly give that
   left frame another right frame. They are kept (a person may know better) and named
   in the warnings.
@@ -106,6 +107,7 @@ class SyncModel:
     residuals: np.ndarray  # of the anchors, against the straight line
     warnings: tuple[str, ...] = ()
     contradicted: tuple[Anchor, ...] = ()  # anchors the images alone clearly place elsewhere
+    drift_resolution: float = float("nan")  # smallest drift the whole-frame matches can show
 
     @property
     def left_count(self) -> int:
@@ -188,11 +190,18 @@ class SyncModel:
             for m in self.propose_all()
         ]
 
+    def _drift_note(self) -> str:
+        """A drift under one frame over the matches' span leaves no whole-frame trace."""
+        if not np.isfinite(self.drift_resolution):
+            return ""
+        return f"; drift unresolved within +-{self.drift_resolution:.4f}, its slips count as drops"
+
     def summary(self) -> str:
         frames = sum(d.size for d in self.drops)
         sure = int(np.count_nonzero(self.alignment.sure & (self.alignment.right >= 0)))
         text = (
-            f"right = {self.offset:+.2f} + {self.drift:.5f} x left (drop-corrected clocks); "
+            f"right = {self.offset:+.2f} + {self.drift:.5f} x left "
+            f"(drop-corrected clocks{self._drift_note()}); "
             f"{len(self.drops)} drops ({frames} frames); {sure} of {self.left_count} left frames "
             f"clearly matched"
         )
@@ -310,8 +319,11 @@ def fit_sync(
     sure = np.flatnonzero((alignment.right >= 0) & alignment.sure)
     use = sure if sure.size >= 2 else np.flatnonzero(alignment.right >= 0)
     warnings = []
+    resolution = float("nan")
     if use.size >= 2 and np.ptp(cl[use]) > 0:
         drift, offset = np.polyfit(cl[use], cr[alignment.right[use]], 1)
+        # a drift d accumulates d * span frames over the matches: under one frame, nothing
+        resolution = 1.0 / float(np.ptp(cl[use]))
     elif use.size:
         drift, offset = 1.0, float(cr[alignment.right[use[0]]] - cl[use[0]])
     else:
@@ -370,4 +382,5 @@ def fit_sync(
         residuals,
         tuple(warnings),
         contradicted,
+        resolution,
     )

@@ -401,3 +401,14 @@ def test_row_calibration_lifts_only_rows_unlike_every_candidate():
     lift = _row_calibration(scores)
     assert lift[0] == pytest.approx(-6.0, abs=1e-5)
     assert lift[1] == 0.0 and lift[2] == 0.0
+
+
+def test_the_drift_is_reported_with_what_whole_frame_matches_cannot_resolve(footage):
+    truth, left, right = footage
+    model = fit_sync(_end_anchors(truth), left.index, right.index)
+    sure = [m.left for m in model.propose_all() if m.matched]
+    span = model.left_clock[max(sure)] - model.left_clock[min(sure)]
+    assert model.drift_resolution == pytest.approx(1.0 / span)
+    # the footage's true drift (1.0008 over 250 frames) is within what the matches cannot show
+    assert abs(truth.clock_ratio - model.drift) <= model.drift_resolution
+    assert f"+-{model.drift_resolution:.4f}" in model.summary()

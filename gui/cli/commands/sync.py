@@ -11,6 +11,7 @@ there), every left frame's match with its confidence to a JSON file.
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -191,6 +192,9 @@ def run(args) -> int:
         "summary": model.summary(),
         "offset": model.offset,
         "drift": model.drift,
+        "drift_resolution": model.drift_resolution
+        if math.isfinite(model.drift_resolution)
+        else None,
         "contradicted_anchors": [{"left": a.left, "right": a.right} for a in model.contradicted],
         "sure_margin": model.alignment.settings.sure_margin,
         "drops": [
