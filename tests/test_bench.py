@@ -66,9 +66,11 @@ def test_stereo_module_on_the_repo_middlebury_pairs(test_data, monkeypatch):
     assert [r["matcher"].split()[0] for r in cones] == [
         "method",
         "method,",
+        "census_sgm",
         "OpenCV",
         "OpenCV",
-    ]  # sub-pixel, whole
+        "OpenCV",
+    ]  # sub-pixel, whole pixels, semi-global; StereoBM, StereoSGBM, StereoSGBM filled
     for r in cones:
         assert 0 < r["bad-2 %"] <= r["bad-1 %"] < 60
         assert r["median s"] > 0 and r["disparities"] == 60
