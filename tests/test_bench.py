@@ -66,9 +66,11 @@ def test_stereo_module_on_the_repo_middlebury_pairs(test_data, monkeypatch):
     assert [r["matcher"].split()[0] for r in cones] == [
         "method",
         "method,",
+        "census_sgm",
         "OpenCV",
         "OpenCV",
-    ]  # sub-pixel, whole
+        "OpenCV",
+    ]  # sub-pixel, whole pixels, semi-global; StereoBM, StereoSGBM, StereoSGBM filled
     for r in cones:
         assert 0 < r["bad-2 %"] <= r["bad-1 %"] < 60
         assert r["median s"] > 0 and r["disparities"] == 60
@@ -109,6 +111,11 @@ def test_speed_targets_one_line_each_met_or_not():
         {"section": module.SECTION, "item": "growing s", "mean": 0.05},
         {"section": module.LINEARITY_SECTION, "time of": "growing", "k in time ~ pixels^k": 1.1},
         {"section": module.LINEARITY_SECTION, "time of": "merging", "k in time ~ pixels^k": 1.6},
+        {
+            "section": module.LINEARITY_SECTION,
+            "time of": module.PER_STEP,
+            "k in time ~ pixels^k": 2,
+        },
         {
             "section": module.LINEARITY_SECTION,
             "time of": "pipeline total, wall",

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+import cv2
 import numpy as np
 from line_scene import Curve, candidate, render, vertical_bar
 
-from pipeline.growing import _knn_orders, _Scene, grow_lines
+from pipeline.growing import _grow_step, _knn_orders, _Scene, _start_growth, grow_lines
 from pipeline.merging import _joint_fits, fit_borders
 from pipeline.parameters import Parameters
 
@@ -74,6 +75,41 @@ def test_growing_several_lines_at_once_equals_growing_each_alone():
         assert stops == [
             (r.test, r.measured, r.limit, r.pixels.tolist(), r.detail) for r in alone.rejections
         ]
+
+
+def test_growing_both_ends_in_one_batch_equals_growing_them_in_turn():
+    """Lines long enough for disjoint windows step at both extremes in one batch; a reference
+    steps every start, then every end, one line at a time (the method's order)."""
+    sag = Curve(y=_sag, x0=-10, x1=490, width=8)
+    rise = Curve(y=_rise, x0=-10, x1=490, width=6, disparity=26.0)
+    scene = render([sag, rise], [(vertical_bar(330, 345, 240), 40.0)])
+    lines = [candidate(sag, 120, 220, 1), candidate(rise, 60, 110, 2), candidate(rise, 380, 460, 3)]
+    grown = grow_lines(lines, scene.depth, scene.features, scene.preprocessed, PARAMS)
+    state_scene = _Scene(
+        disparity=scene.depth.disparity_map,
+        edge_map=scene.edge_map,
+        magnitude=scene.magnitude.astype(np.float32),
+        rgb=scene.rgb,
+        focal_px=1000.0,
+        baseline=30.0,
+        max_disparity=scene.depth.max_disparity,
+    )
+    states = [_start_growth(state_scene, line, PARAMS) for line in lines]
+    both_at_once = 0
+    while any(a for s in states for a in s.active):
+        both_at_once += sum(
+            s.active[0] and s.active[1] and len(s.pairs) >= 2 * PARAMS.growth_window for s in states
+        )
+        for end in (0, 1):
+            for state in [s for s in states if s.active[end]]:
+                state.apply(end, _grow_step(state_scene, [(state, end)], PARAMS)[0], PARAMS)
+    assert both_at_once >= 5  # the shared batch is exercised
+    for record, line, state in zip(grown.records, grown.lines, states, strict=True):
+        np.testing.assert_array_equal(line.pairs, state.pairs)
+        np.testing.assert_equal(
+            [_step_fields(s) for s in record.steps], [_step_fields(s) for s in state.steps]
+        )
+    assert sum(len(s.steps) for s in states) > 20
 
 
 def test_joint_fits_of_a_round_equal_each_pair_fitted_alone():
@@ -146,3 +182,111 @@ def test_batched_knn_ranks_as_scikit_learns_classifier():
     assert (
         len({tuple(r[1]) for r in ranked}) == 4
     )  # the tries differ: the comparison is not trivial
+
+
+def test_twin_ratio_on_the_row_band_equals_it_on_the_whole_views():
+    """Outputs give twin_ratio only the rows it samples (pipeline.outputs._row_band): same values
+    for lines inside, touching and leaving the image, with and without a look-alike wire."""
+    from pipeline.line_model import twin_ratio
+    from pipeline.outputs import _row_band
+
+    diagonal = Curve(y=lambda x: 20.3 + 0.8 * x + 0.0008 * x * x, x0=-10, x1=150, width=5)
+    steep = Curve(y=lambda x: 2.2 * x - 600, x0=200, x1=400, width=4)  # leaves at top and bottom
+    low = Curve(y=lambda x: 239 - 1.5 * (x - 60), x0=60, x1=90, width=4)  # from the last row
+    view = render([diagonal, steep, low]).rgb
+    grey = cv2.cvtColor(view, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    # the right view: the left one 18 px along the rows; then with a look-alike 9 px beside it
+    plain = np.roll(grey, -18, axis=1)
+    twinned = np.minimum(plain, np.roll(grey, -9, axis=1))
+    ratios = []
+    for right in (plain, twinned):
+        for curve in (diagonal, steep, low):
+            centre = curve.points(curve.x0, curve.x1, 1.0)
+            d = np.full(len(centre), 18.0)
+            top, rows = _row_band(centre, grey.shape[0])
+            band = twin_ratio(
+                grey[rows].astype(np.float64),
+                right[rows].astype(np.float64),
+                centre - (0.0, float(top)),
+                d,
+                4.0,
+            )
+            whole = twin_ratio(grey, right, centre, d, 4.0)
+            np.testing.assert_array_equal(band, whole)
+            ratios.append(whole[0])
+    assert np.all(np.isfinite(ratios))
+    assert max(ratios[3:]) < min(
+        ratios[:3]
+    )  # the look-alike is seen: the comparison is not trivial
+
+
+def _enhance_whole(L, gain_a, gain_b):
+    """Eq. 28-30 on the whole image at once (what pipeline.preprocessing.enhance did before
+    strips)."""
+    h, w = L.shape
+    padded = np.pad(L, 2, mode="edge")
+    inner = padded[1 : h + 3, 1 : w + 3]
+    sharp, bright = np.zeros((h, w), np.float32), np.zeros((h, w), np.float32)
+    for di, dj in ((0, 1), (1, -1), (1, 0), (1, 1)):
+        neighbour = padded[1 + di : h + 3 + di, 1 + dj : w + 3 + dj]
+        x = (inner - neighbour) / np.float32(255.0)
+        sharp_term = np.sign(x) * np.power(np.abs(x), np.float32(0.6), dtype=np.float32)
+        bright_term = np.power(
+            (inner + neighbour) / np.float32(510.0), np.float32(1.5), dtype=np.float32
+        )
+        here = (slice(1, h + 1), slice(1, w + 1))
+        back = (slice(1 - di, h + 1 - di), slice(1 - dj, w + 1 - dj))
+        sharp += sharp_term[here] - sharp_term[back]
+        bright += bright_term[here] + bright_term[back]
+    return (2.0 * L - np.float32(gain_a) * bright + np.float32(gain_b) * sharp).astype(np.float32)
+
+
+def test_preprocessing_in_row_strips_equals_the_whole_image_at_once():
+    """Lightness and enhancement run in strips of STRIP_ROWS rows: bit for bit the whole image's
+    values, for heights below, at and across strip boundaries."""
+    from pipeline.preprocessing import STRIP_ROWS, enhance, lab_lightness
+
+    rng = np.random.default_rng(5)
+    for height in (1, 7, STRIP_ROWS, STRIP_ROWS + 1, 3 * STRIP_ROWS - 2):
+        rgb = rng.integers(0, 256, (height, 53, 3), dtype=np.uint8)
+        rgb[:, 20:24] = (40, 40, 45)  # a dark wire: strong steps for the sharpness mask
+        lab = cv2.cvtColor(rgb.astype(np.float32) / np.float32(255.0), cv2.COLOR_RGB2Lab)
+        L = lab_lightness(rgb)
+        np.testing.assert_array_equal(L, lab[:, :, 0] * np.float32(255.0 / 100.0))
+        shade = rgb / 260.0 + 0.01  # float input, partly above 1
+        lab = cv2.cvtColor(np.clip(shade, 0.0, 1.0).astype(np.float32), cv2.COLOR_RGB2Lab)
+        np.testing.assert_array_equal(
+            lab_lightness(shade), lab[:, :, 0] * np.float32(255.0 / 100.0)
+        )
+        for gains in ((35.0, 12.0), (10.0, 3.0)):
+            np.testing.assert_array_equal(enhance(L, *gains), _enhance_whole(L, *gains))
+
+
+def test_preprocessing_keeps_the_arrays_it_makes_and_copies_the_callers(monkeypatch):
+    """No copy of L and G (one each per pair, not two), while the caller's writeable arrays are
+    copied so the result stays frozen."""
+    import pipeline.preprocessing as pre
+    from pipeline.calibration import StereoCalibration
+
+    made = {}
+    originals = {name: getattr(pre, name) for name in ("lab_lightness", "enhance")}
+
+    def recorder(name):
+        def recorded(*args):
+            made[name] = originals[name](*args)
+            return made[name]
+
+        return recorded
+
+    for name in originals:
+        monkeypatch.setattr(pre, name, recorder(name))
+    rng = np.random.default_rng(2)
+    left = rng.integers(0, 256, (40, 64, 3), dtype=np.uint8)
+    right = np.roll(left, -3, axis=1)
+    rig = StereoCalibration.ideal((64, 40), 80.0, 120.0, 32.0, 20.0, "mm")
+    pair = pre.preprocess_pair(left, right, rig, PARAMS, rectified=True)
+    assert pair.left_lightness is made["lab_lightness"] and pair.left_enhanced is made["enhance"]
+    assert not pair.left_lightness.flags.writeable and not pair.left_enhanced.flags.writeable
+    for given, kept in ((left, pair.left_rgb), (right, pair.right_rgb)):
+        assert not np.shares_memory(given, kept) and not kept.flags.writeable
+        np.testing.assert_array_equal(given, kept)

@@ -11,6 +11,7 @@ there), every left frame's match with its confidence to a JSON file.
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 
@@ -168,8 +169,8 @@ def run(args) -> int:
                 f"{calibration.image_size[0]}x{calibration.image_size[1]} images"
             )
     model = fit_sync(anchors, left.index, right.index, progress=TerminalProgress("align"))
-    refs = (footage_reference(stream.path, project.folder) for stream in (left, right))
-    state = SyncState(*refs, model.anchors)
+    left_ref, right_ref = (footage_reference(s.path, project.folder) for s in (left, right))
+    state = SyncState(left_ref, right_ref, model.anchors)
     save_sync(state, project.folder / SYNC_FILE, model)
     added: tuple[str, ...] = ()
     if not args.no_export:
@@ -191,6 +192,9 @@ def run(args) -> int:
         "summary": model.summary(),
         "offset": model.offset,
         "drift": model.drift,
+        "drift_resolution": model.drift_resolution
+        if math.isfinite(model.drift_resolution)
+        else None,
         "contradicted_anchors": [{"left": a.left, "right": a.right} for a in model.contradicted],
         "sure_margin": model.alignment.settings.sure_margin,
         "drops": [
