@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scoring_scene import SHAPE, FakeDetector, two_line_truth
 
-from annotations.formats import import_bsds_mat
 from annotations.project import ProjectStore, create_project
+from annotations.run_mono import load_mono_truth
 from annotations.runs import run_project
 from pipeline.calibration import StereoCalibration
 from pipeline.fileio import atomic_write_image
@@ -66,8 +66,8 @@ def test_scores_a_run_and_writes_the_report(tmp_path, cli):
 def _perfect_predictions(test_data, folder):
     folder.mkdir()
     for name in ("104", "109", "12"):
-        truth = import_bsds_mat(test_data / "pldm" / "gt" / f"{name}.mat")
-        atomic_write_image(folder / f"{name}_lines.png", truth.instance_mask())
+        wires = load_mono_truth(test_data / "pldm" / "gt" / f"{name}.mat", "bsds")
+        atomic_write_image(folder / f"{name}_lines.png", wires)
 
 
 def test_mono_scores_a_prediction_folder(test_data, tmp_path, cli):
