@@ -6,15 +6,13 @@ time.
    the full pipeline with the defaults (verification on, shipped model) and
    with ``resources/presets/dissertation.json``; chapter-4 TPR, FPPI and
    pixel F (distance matching) after every line stage.
-2. PLDM (50 real photographs, ``--mono``; ``../shared/data/pldm`` or
-   ``$CATENARY_SHARED_DATA/pldm``), 5-fold cross-validation by image:
-   a 2D model is trained on 40 images' candidates (``annotations.training``)
-   and scores the other 10; per-line TPR, FPPI and BSDS pixel F of 2D
-   detection, of 2D verification, and of OpenCV's LSD (segments of at least
-   40 px drawn 3 px wide) scored by the same code.
+2. The seconds ``annotations.training.train`` takes on the 2D candidates of
+   the 50 PLDM photographs (``../shared/data/pldm`` or
+   ``$CATENARY_SHARED_DATA/pldm``); their held-out figures (5-fold
+   cross-validation by image, LSD and the CNN beside them) are
+   ``bench_pldm``'s.
 3. Verification's share of the pipeline's time (its two stages over the
-   total, from part 1) and the seconds ``annotations.training.train`` takes
-   on 50 images' candidates.
+   total, from part 1).
 """
 
 from __future__ import annotations
@@ -31,8 +29,6 @@ from common import REPO, shared, skipped  # noqa: E402
 
 SECTION = "verification: precision on unseen data"
 SEEDS = (301, 302, 303, 304, 305, 306, 307, 308)
-LSD_MIN_LENGTH = 40.0
-LSD_WIDTH = 3
 
 
 def _pairs() -> tuple[int, ...]:
@@ -103,35 +99,9 @@ def generated() -> tuple[list[dict], float]:
     return rows, float(np.mean(share))
 
 
-def _lsd_run(name, rgb):
-    import cv2
-
-    from annotations.matching import detections_from_masks
-    from annotations.metrics import PairRun, StageRecord
-
-    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-    segments = cv2.createLineSegmentDetector().detect(grey)[0]
-    masks = []
-    for k, (x1, y1, x2, y2) in enumerate(
-        np.zeros((0, 4)) if segments is None else segments.reshape(-1, 4)
-    ):
-        if np.hypot(x2 - x1, y2 - y1) < LSD_MIN_LENGTH:
-            continue
-        mask = np.zeros(grey.shape, np.uint8)
-        cv2.line(
-            mask, (int(round(x1)), int(round(y1))), (int(round(x2)), int(round(y2))), 1, LSD_WIDTH
-        )
-        masks.append((k + 1, mask.astype(bool)))
-    return PairRun(name, grey.shape, (StageRecord("LSD", detections_from_masks(masks)),))
-
-
-def pldm() -> tuple[list[dict], float]:
-    from sklearn.model_selection import KFold
-
-    from annotations.matching import detections_from_lines
-    from annotations.metrics import PairRun, StageRecord
+def pldm_training_seconds() -> float | None:
+    """Seconds ``annotations.training.train`` takes on the 50 PLDM images' 2D candidates."""
     from annotations.run_mono import load_mono_truth, mono_images
-    from annotations.run_scoring import score
     from annotations.training import examples_from_result, train
     from pipeline.fileio import read_image
     from pipeline.parameters import Parameters
@@ -143,50 +113,18 @@ def pldm() -> tuple[list[dict], float]:
         else None
     )
     if root is None or not root.is_dir():
-        return skipped(SECTION, "PLDM data absent (../shared/data/pldm)"), float("nan")
+        return None
     params = Parameters(verification="off")
-    names, results, truths, examples, lsd = [], [], [], [], []
+    examples = []
     for name, path in mono_images(root / "images").items():
         gt = root / "gt" / f"{name}.mat"
-        if not gt.is_file():
-            continue
-        rgb = read_image(path)
-        result = run_mono(rgb, params)
-        truth = load_mono_truth(gt, "bsds")
-        names.append(name)
-        results.append(result)
-        truths.append(truth)
-        examples.append(examples_from_result(name, "pldm", result, truth, params))
-        lsd.append((_lsd_run(name, rgb), truth))
+        if gt.is_file():
+            result = run_mono(read_image(path), params)
+            truth = load_mono_truth(gt, "bsds")
+            examples.append(examples_from_result(name, "pldm", result, truth, params))
     started = time.perf_counter()
     train(examples)
-    train_seconds = time.perf_counter() - started
-    kept: dict[int, set] = {}
-    for train_idx, test_idx in KFold(5, shuffle=True, random_state=0).split(names):
-        model, _ = train([examples[i] for i in train_idx])
-        for i in test_idx:
-            scores = model.score("2D", examples[i].features["2D"])
-            ids = [c.id for c in results[i].detection_2d.candidates]
-            kept[i] = {c for c, s in zip(ids, scores, strict=True) if s >= model.thresholds["2D"]}
-    items = []
-    for i, (name, result, truth) in enumerate(zip(names, results, truths, strict=True)):
-        shape = truth.shape
-        cands = result.detection_2d.candidates
-        stages = (
-            StageRecord("2D detection", detections_from_lines(cands, shape)),
-            StageRecord(
-                "2D verification (5-fold CV)",
-                detections_from_lines([c for c in cands if c.id in kept[i]], shape),
-            ),
-        )
-        items.append((PairRun(name, shape, stages), truth))
-    rows = _rows(
-        "PLDM 50 photographs", score("PLDM", items, pixel_method="bsds", truth_source="bsds")
-    )
-    rows += _rows(
-        "PLDM 50 photographs, baseline", score("LSD", lsd, pixel_method="bsds", truth_source="bsds")
-    )
-    return rows, train_seconds
+    return time.perf_counter() - started
 
 
 def run() -> list[dict]:
@@ -197,8 +135,6 @@ def run() -> list[dict]:
     if not SHIPPED_MODEL.is_file():
         return skipped(SECTION, f"{SHIPPED_MODEL}: no shipped model (see README, Verification)")
     rows, share = generated()
-    pldm_rows, seconds = pldm()
-    rows += pldm_rows
     rows.append(
         {
             "section": SECTION,
@@ -207,12 +143,16 @@ def run() -> list[dict]:
             "share": share,
         }
     )
-    rows.append(
-        {
-            "section": SECTION,
-            "data": "time",
-            "stage": "training on 50 PLDM images' candidates",
-            "seconds": seconds,
-        }
-    )
+    seconds = pldm_training_seconds()
+    if seconds is None:
+        rows += skipped(SECTION, "PLDM data absent (../shared/data/pldm): no training time")
+    else:
+        rows.append(
+            {
+                "section": SECTION,
+                "data": "time",
+                "stage": "training on 50 PLDM images' candidates",
+                "seconds": seconds,
+            }
+        )
     return rows
