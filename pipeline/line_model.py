@@ -228,8 +228,9 @@ def twin_ratio(
     rows = np.broadcast_to(v[inside, None], cols.shape)
 
     def sample(image, x):
+        # float64 arithmetic on the image as given (a float32 view is not doubled in memory)
         return map_coordinates(
-            np.asarray(image, np.float64), [rows.ravel(), x.ravel()], order=1
+            np.asarray(image), [rows.ravel(), x.ravel()], order=1, output=np.float64
         ).reshape(x.shape)
 
     profile = sample(left, cols)

@@ -122,8 +122,8 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
         trusted = depth.valid_map[rows, cols] & np.isfinite(depth.disparity_map[rows, cols])
         top, bands = _row_band(line.centre, preprocessed.left_lightness.shape[0])
         twin = twin_ratio(
-            np.asarray(preprocessed.left_lightness[bands], np.float64),
-            np.asarray(lab_lightness(preprocessed.right_rgb[bands]), np.float64),
+            preprocessed.left_lightness[bands],
+            lab_lightness(preprocessed.right_rgb[bands]),
             np.asarray(line.centre, np.float64) - (0.0, float(top)),
             measured,
             _nan_median(line.thickness_px),
@@ -162,9 +162,9 @@ def _row_band(centre, height: int) -> tuple[int, slice]:
 
     Its profiles run along the rows (eq. 52) and interpolate between the rows
     either side of each point, so the band from the top point's row to one
-    below the bottom one gives it the values the whole views would: the views'
-    lightness is made (the right one) and converted to float64 on those rows
-    only, not whole for every line.
+    below the bottom one gives it the values the whole views would: the right
+    view's lightness is made on those rows only, not whole for every line, and
+    both bands stay float32 (the twin test samples them in float64).
     """
     v = np.asarray(centre, np.float64).reshape(-1, 2)[:, 1]
     top = int(min(max(np.floor(v.min()), 0), height - 1)) if len(v) else 0

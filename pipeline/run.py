@@ -9,6 +9,10 @@ one image without rectification.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import functools
+import platform
 import threading
 import time
 from dataclasses import dataclass, field
@@ -131,6 +135,30 @@ class MonoResult:
         return {"2D detection": tuple(self.detection_2d.candidates), "2D verification": self.lines}
 
 
+_M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter (malloc.h)
+_MMAP_THRESHOLD_BYTES = 128 * 1024  # glibc's own default, fixed
+
+
+@functools.cache
+def _return_freed_arrays() -> None:
+    """Keep glibc's mmap threshold at its default, so freed image-sized arrays leave at once.
+
+    glibc raises the threshold each time a large block is freed (up to 32
+    MiB); image-sized temporaries (8 MiB at 1080p) then come from the heap,
+    which returns memory only from its top, so the stages' freed temporaries
+    stayed resident (peak RSS of a 1080p run 323 -> 305 MiB). Once a process,
+    glibc only: elsewhere (or when the C library cannot be loaded) nothing
+    changes.
+    """
+    if platform.libc_ver()[0] != "glibc":
+        return
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c"))
+        libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES)
+    except (OSError, AttributeError):
+        return
+
+
 class _Stages:
     """Runs stages, timing each and adding its progress, weighted by its share, to one monotone bar.
 
@@ -199,6 +227,7 @@ def run_pipeline(
     map is computed only when read (:class:`pipeline.depth.DepthMaps`).
     ``timings`` holds each stage's seconds; ``"total"`` is the wall time.
     """
+    _return_freed_arrays()
     stages = _Stages(STAGES + ("outputs",), progress, cancel)
     pre = stages.run(
         "pre-processing",
