@@ -75,15 +75,16 @@ class FeatureExtraction:
 
     ``gradient_magnitude`` (float32) is the Sobel magnitude of the smoothed G,
     in the units of ``threshold_high`` / ``threshold_low``.
-    ``edge_map_initial`` is Canny's edge map; ``removed_small_initial`` its
-    pixels in components under MinCCSize (red in Fig. 74c);
-    ``labels_initial`` the remaining components (1..n, int32).
+    ``edge_map_initial`` is Canny's edge map; ``labels_initial`` its
+    components of at least MinCCSize pixels (1..n, int32), and
+    ``removed_small_initial`` the others' pixels (red in Fig. 74c).
     ``cut_points`` (N, 2) ``(x, y)`` are the pixels removed by the direction
     cut, ``cut_changes`` the direction change that caused each (rad; at a
     bifurcation the kept pair's deviation from 180 degrees, NaN when no pair
     of branches reached k vertices) and ``cut_at_bifurcation`` which rule cut
     it. ``removed_small_cut`` are pixels of pieces under MinCCSize after the
     cut; ``labels`` the final components (int32) and ``edge_map`` E_filtered.
+    The two masks that follow from the labels are made when read, not kept.
     """
 
     gradient_magnitude: np.ndarray
@@ -91,14 +92,22 @@ class FeatureExtraction:
     threshold_low: float
     smoothing_sigma: float
     edge_map_initial: np.ndarray
-    removed_small_initial: np.ndarray
     labels_initial: np.ndarray
     cut_points: np.ndarray
     cut_changes: np.ndarray
     cut_at_bifurcation: np.ndarray
     removed_small_cut: np.ndarray
     labels: np.ndarray
-    edge_map: np.ndarray
+
+    @property
+    def edge_map(self) -> np.ndarray:
+        """E_filtered: the pixels of the final components."""
+        return _frozen(self.labels > 0)
+
+    @property
+    def removed_small_initial(self) -> np.ndarray:
+        """Canny's pixels in components under MinCCSize (Fig. 74c)."""
+        return _frozen(self.edge_map_initial & (self.labels_initial == 0))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -423,7 +432,7 @@ def features_from_edge_map(
         raise InputError(f"feature extraction needs a 2D edge map, got shape {edges.shape}")
     if gradient_magnitude is None:
         gradient_magnitude = np.zeros(edges.shape, np.float32)
-    labels_initial, removed_initial = size_filtered_components(edges, params.min_cc_size)
+    labels_initial, _ = size_filtered_components(edges, params.min_cc_size)
     labels, cut_points, cut_changes, cut_at_bifurcation, removed_cut = direction_cut(
         labels_initial, params
     )
@@ -433,14 +442,12 @@ def features_from_edge_map(
         threshold_low=float(threshold_low),
         smoothing_sigma=float(params.canny_gaussian_sigma),
         edge_map_initial=_frozen(edges),
-        removed_small_initial=_frozen(removed_initial),
         labels_initial=_frozen(labels_initial),
         cut_points=_frozen(cut_points.reshape(-1, 2)),
         cut_changes=_frozen(np.asarray(cut_changes, np.float64)),
         cut_at_bifurcation=_frozen(np.asarray(cut_at_bifurcation, bool)),
         removed_small_cut=_frozen(removed_cut),
         labels=_frozen(labels),
-        edge_map=_frozen(labels > 0),
     )
 
 

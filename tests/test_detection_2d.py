@@ -199,7 +199,7 @@ def test_border_validation_rejects_rough_and_steep_components():
     labels[steep] = 2
     features = features_from_edge_map(rough | steep, P)
     # feed the components as they are (no direction cut) to test the border validation alone
-    features = type(features)(**{**features.__dict__, "labels": labels, "edge_map": labels > 0})
+    features = type(features)(**{**features.__dict__, "labels": labels})
     det = detect_2d(features, P)
     tests = {r.subject_id: r for r in det.rejections}
     assert tests[1].test == d2.TEST_B1_MSE and tests[1].measured > P.max_fit_mse
