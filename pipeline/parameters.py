@@ -634,6 +634,17 @@ class Parameters:
         1.0,
         stage=VERIFY,
     )
+    verification_max_widening: float = _p(
+        2.0,
+        "-",
+        "ratio",
+        "verification (addition), eq. 70",
+        "The growth guard cuts a grown line end at its first border pair wider than this "
+        "times the line's width there before growing",
+        1.0,
+        100.0,
+        stage=VERIFY,
+    )
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
