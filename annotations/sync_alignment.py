@@ -8,9 +8,11 @@ whatever the disparity and the exposure. Left frame ``i`` and right frame ``j``
 are scored by how much likelier their shifts are under "same moment" than under
 "unrelated moments" (a Gaussian log-likelihood ratio, each component clipped), with the log
 motion energy (its deviation from the running median) as a third component.
-A frame unlike every candidate in its band (a near object in one view) is
-recalibrated to carry no timing rather than evidence against every match
-(:func:`_row_calibration`), so the path does not skip it through needless drops.
+A frame of either stream unlike every candidate in its band (a near object in one
+view, one camera's jolt) is recalibrated to carry no timing rather than evidence
+against every match (:func:`_row_calibration`, by left frame and then by right frame;
+the row profiles' term likewise, :func:`_calibrated`), so the path does not skip it
+through needless drops.
 
 The alignment is the monotonic path through the (i, j) grid of the highest total
 score (dynamic programming): consecutive left frames match consecutive right
@@ -240,7 +242,10 @@ class _Scorer:
 
     Each row is calibrated (:func:`_row_calibration`): ``lift[i]`` is subtracted from
     every score of left frame i, whatever the step, and ``plain`` holds the
-    calibrated scores of plain steps.
+    calibrated scores of plain steps. Each right frame is then calibrated likewise
+    (:func:`_column_calibration`, ``lift_right[j]`` off every score entering right frame
+    j) on the best score of any step entering each cell: a right frame that follows a
+    drop fits only the step that skips, and is not unlike every candidate.
     """
 
     def __init__(
@@ -261,9 +266,24 @@ class _Scorer:
         self.m2 = np.maximum(noise, 1e-6) ** 2
         self.r2 = np.maximum(spread_r, np.maximum(noise, 1e-6) * 1.01) ** 2
         self.lift = np.zeros(left.frame_count, dtype=np.float32)
+        self.lift_right = np.zeros(right.frame_count, dtype=np.float32)
         self.plain = self.matrix()
         self.lift = _row_calibration(self.plain)
         self.plain = np.where(self.plain > NEG / 2, self.plain - self.lift[:, None], NEG).astype(
+            np.float32
+        )
+        best = self.plain.copy()
+        for skips in [(a, 0) for a in range(1, settings.max_drop + 1)] + [
+            (0, b) for b in range(1, settings.max_drop + 1)
+        ]:
+            for lo in range(0, left.frame_count, 1024):
+                hi = min(left.frame_count, lo + 1024)
+                best[lo:hi] = np.maximum(best[lo:hi], self.matrix(*skips, lo=lo, hi=hi))
+        self.lift_right = _column_calibration(best, offsets, right.frame_count)
+        j = np.clip(
+            np.arange(left.frame_count)[:, None] + offsets[None, :], 0, right.frame_count - 1
+        )
+        self.plain = np.where(self.plain > NEG / 2, self.plain - self.lift_right[j], NEG).astype(
             np.float32
         )
 
@@ -300,8 +320,20 @@ class _Scorer:
             )
             if self.image is not None:
                 llr = llr + self.image[rows]
-            out[rows - lo] = np.where(ok, llr - self.lift[rows][:, None], NEG)
+            llr = llr - self.lift[rows][:, None] - self.lift_right[jc]
+            out[rows - lo] = np.where(ok, llr, NEG)
         return out
+
+
+def _column_calibration(scores: np.ndarray, offsets: np.ndarray, n_right: int) -> np.ndarray:
+    """:func:`_row_calibration` for the right frames: right frame j's candidates are the cells
+    ``(i, k)`` of ``scores`` with ``i + offsets[k] = j`` (a right frame unlike all of them: the
+    right camera's jolt, a near object in its view alone)."""
+    j = np.arange(scores.shape[0])[:, None] + offsets[None, :]
+    inside = (j >= 0) & (j < n_right)
+    columns = np.full((n_right, offsets.size), NEG, dtype=np.float64)
+    columns[j[inside], np.nonzero(inside)[1]] = scores[inside]
+    return _row_calibration(columns)
 
 
 def _row_calibration(scores: np.ndarray) -> np.ndarray:
@@ -380,6 +412,22 @@ def _image_trust(distance: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> fl
     ok = np.isfinite(here) & np.isfinite(nearest)
     hit = float(np.mean(here[ok] < nearest[ok])) if ok.any() else 1.0
     return float(np.clip((hit - 0.5) / 0.4, 0.0, 1.0))
+
+
+def _calibrated(image: np.ndarray, offsets: np.ndarray, n_right: int) -> np.ndarray:
+    """The profiles' log-likelihood ratios with each left frame's row, then each right frame's
+    candidates, raised to a mean likelihood ratio of at least 1 (:func:`_row_calibration`).
+
+    A frame whose profile is unlike every candidate's (a near tree in one view, a jolt of one
+    camera) does not fit the same-moment model: its distances are evidence against every
+    match alike, so they carry no timing and would only pay for needless drops.
+    """
+    j = np.arange(image.shape[0])[:, None] + offsets[None, :]
+    inside = (j >= 0) & (j < n_right)
+    rows = np.where(inside, image, NEG)
+    rows = np.where(inside, rows - _row_calibration(rows)[:, None], NEG)
+    lift = _column_calibration(rows, offsets, n_right)
+    return np.where(inside, rows - lift[np.clip(j, 0, n_right - 1)], 0.0).astype(np.float32)
 
 
 def _first_guess(distance: np.ndarray) -> tuple[float, float]:
@@ -625,7 +673,8 @@ def align_streams(
         span = (0.5 * attempt, 0.5 * attempt + 0.4)
         image = None
         if distance is not None and trust:
-            image = _image_llr(distance, same, settings) * trust
+            image = _calibrated(_image_llr(distance, same, settings), offsets, right.frame_count)
+            image = image * trust
         scorer = _Scorer(sl, sr, offsets, noise, settings, image)
         g = _Grid(scorer, right.frame_count, anchors, gaps, settings)
         F, back = _forward(g, cancel, progress, span)

@@ -93,6 +93,7 @@ def write_test_footage(
     right_drops: tuple[tuple[int, int], ...] = ((60, 1), (131, 2), (197, 1)),
     left_drops: tuple[tuple[int, int], ...] = (),
     left_jolted: tuple[int, int] = (0, 0),
+    right_jolted: tuple[int, int] = (0, 0),
     size: tuple[int, int] = (320, 180),
     fourcc: str = "MJPG",
     ext: str = "avi",
@@ -105,7 +106,8 @@ def write_test_footage(
     not recorded; likewise ``left_drops`` for the left camera (left slot = left time).
     ``left_jolted`` is ``(slot, n)``: in ``n`` left slots from ``slot`` the left camera alone is
     jolted (its mount knocked: the view moves 8 % of the height up and down, alternately), so
-    its image shifts there are unlike the right stream's at any moment.
+    its image shifts there are unlike the right stream's at any moment. ``right_jolted`` likewise
+    for the right camera (right slots).
     """
     folder.mkdir(parents=True, exist_ok=True)
     texture = _texture(int(6 * left_count) + size[0], size[1], seed)
@@ -120,21 +122,23 @@ def write_test_footage(
     left_slots = [s for s in range(left_count + len(dropped_left)) if s not in dropped_left][
         :left_count
     ]
-    jolted = range(left_jolted[0], left_jolted[0] + left_jolted[1])
+
+    def jolt(img: np.ndarray, slot: int, jolted: tuple[int, int]) -> np.ndarray:
+        if not jolted[0] <= slot < jolted[0] + jolted[1]:
+            return img
+        dy = 0.08 * size[1] * (1 if (slot - jolted[0]) % 2 else -1)
+        m = np.float32([[1, 0, 0], [0, 1, dy]])
+        return cv2.warpAffine(img, m, size, borderMode=cv2.BORDER_REFLECT)
+
     for i, slot in enumerate(left_slots):
-        img = render(texture, float(slot), size, 0.0, i)
-        if slot in jolted:
-            dy = 0.08 * size[1] * (1 if (slot - jolted.start) % 2 else -1)
-            m = np.float32([[1, 0, 0], [0, 1, dy]])
-            img = cv2.warpAffine(img, m, size, borderMode=cv2.BORDER_REFLECT)
-        lw.write(img)
+        lw.write(jolt(render(texture, float(slot), size, 0.0, i), slot, left_jolted))
     right_slots = [s for s in range(right_count + len(dropped_right)) if s not in dropped_right]
     right_slots = right_slots[:right_count]
     slot_to_left_index = {slot: i for i, slot in enumerate(left_slots)}
     right_to_left = []
     for j, slot in enumerate(right_slots):
         t = (slot - offset) / clock_ratio
-        rw.write(render(texture, t, size, 8.0, j, gain=0.93))
+        rw.write(jolt(render(texture, t, size, 8.0, j, gain=0.93), slot, right_jolted))
         nearest = int(round(t))
         # the left frame exposed nearest in time (left drops shift left indices)
         right_to_left.append(slot_to_left_index.get(nearest, -(10**6)))

@@ -369,18 +369,21 @@ def test_a_pair_near_a_stream_end_is_detrended_over_one_span_of_time():
     assert np.max(np.abs(own)) > 0.3
 
 
-@pytest.mark.parametrize("jolt", [(30, 5), (40, 6)])
+@pytest.mark.parametrize(
+    "jolt", [{"left_jolted": (30, 5)}, {"left_jolted": (40, 6)}, {"right_jolted": (45, 6)}]
+)
 def test_a_stretch_only_one_camera_saw_jolted_is_not_skipped_through_extra_drops(tmp_path, jolt):
-    """Left-only jolts make every candidate of those left frames look unrelated; uncalibrated,
+    """One-camera jolts make every candidate of those frames look unrelated; uncalibrated,
     that counted as evidence against all of them and the path left them unmatched through a
     right drop and a left drop that did not happen (measured before: 6 wrong frames each)."""
-    truth = write_test_footage(
-        tmp_path, left_count=120, offset=5, right_drops=((90, 2),), left_jolted=jolt
-    )
+    truth = write_test_footage(tmp_path, left_count=120, offset=5, right_drops=((90, 2),), **jolt)
     left, right = open_stream(truth.left), open_stream(truth.right)
     model = fit_sync([], left.index, right.index)
     l2r = truth.left_to_right()
-    for i in range(jolt[0] - 2, jolt[0] + jolt[1] + 2):
+    first, n = next(iter(jolt.values()))
+    if "right_jolted" in jolt:  # right slot s shows left time s - offset
+        first -= truth.offset
+    for i in range(first - 2, first + n + 2):
         m = model.propose(i)
         assert m.proposed and m.right == l2r[i], (i, m, l2r[i])
     assert not _wrong_and_sure(model, truth)
