@@ -82,13 +82,9 @@ def add_arguments(parser):
     project.add_argument(
         "--rerun", action="store_true", help="run pairs again that the run already has"
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=1,
-        help="pairs or images processed in parallel processes (default 1)",
+    executor_options.add_arguments(
+        parser, "pairs or images processed in parallel processes (default 1)"
     )
-    executor_options.add_arguments(parser)
     mono = parser.add_argument_group("monocular images (2D detection only)")
     mono.add_argument("--mono", action="store_true", help="2D detection on single images, no depth")
     mono.add_argument(

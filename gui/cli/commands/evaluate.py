@@ -34,13 +34,7 @@ def add_arguments(parser):
     parser.add_argument(
         "--rerun", action="store_true", help="run the detector again on every pair of the run"
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=1,
-        help="pairs detected in parallel local processes (default 1)",
-    )
-    executor_options.add_arguments(parser)
+    executor_options.add_arguments(parser, "pairs detected in parallel local processes (default 1)")
     parser.add_argument(
         "--no-detect",
         action="store_true",

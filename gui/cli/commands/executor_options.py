@@ -10,7 +10,9 @@ from __future__ import annotations
 from pipeline.errors import InputError
 
 
-def add_arguments(parser) -> None:
+def add_arguments(parser, workers_help: str) -> None:
+    """``--workers N`` (what the local processes do: ``workers_help``), then the Dask options."""
+    parser.add_argument("--workers", type=int, default=1, help=workers_help)
     group = parser.add_argument_group("distributed runs (optional extra catenary[cluster])")
     group.add_argument(
         "--scheduler",

@@ -61,13 +61,9 @@ def add_arguments(parser):
         help="where to write every left frame's match and confidence "
         "(default PROJECT/footage/sync_matches.json)",
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=1,
-        help="index the two streams in 2 local worker processes (default 1: here)",
+    executor_options.add_arguments(
+        parser, "index the two streams in 2 local worker processes (default 1: here)"
     )
-    executor_options.add_arguments(parser)
 
 
 def read_anchors(path: Path):

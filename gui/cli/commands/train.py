@@ -63,13 +63,9 @@ def add_arguments(parser) -> None:
         default=0.0,
         help="threshold rule: also keep this share of the correct candidates' length (default 0)",
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=1,
-        help="pairs run in parallel local processes while collecting (default 1)",
+    executor_options.add_arguments(
+        parser, "pairs run in parallel local processes while collecting (default 1)"
     )
-    executor_options.add_arguments(parser)
     truth_options.add_mono_arguments(
         parser, "single images (2D features only)", "also train on single images"
     )
