@@ -48,6 +48,7 @@ from .parameters import Parameters
 from .progress import report
 
 if TYPE_CHECKING:
+    from .dense_map import DenseMap
     from .lines import LineCandidate
     from .preprocessing import PreprocessedPair
     from .sgm import SgmSolver
@@ -278,6 +279,8 @@ class DepthEstimate:
     ``valid_fraction`` holds, per window of ``window_sizes``, the fraction of
     all pixels that became valid there; ``right_gains`` the per-channel gains
     applied to the right view before matching (:func:`exposure_gains`).
+    ``dense`` is the dense map shown and exported, ``Parameters.dense_matcher``'s
+    (:class:`pipeline.dense_map.DenseMap`; these maps completed when absent).
 
     These whole-image arrays are computed when first read and cached; the
     stages read ``disparity_map``/``valid_map`` (:class:`LazyMap`) and
@@ -292,9 +295,14 @@ class DepthEstimate:
     unit: str
     window_sizes: tuple[int, ...]
     right_gains: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    dense: DenseMap | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "Q", frozen_array(self.Q, np.float64))
+        if self.dense is None:
+            from .dense_map import DenseMap
+
+            object.__setattr__(self, "dense", DenseMap(self.matcher, self.shape, maps=self.maps))
 
     @classmethod
     def from_arrays(
@@ -308,6 +316,7 @@ class DepthEstimate:
         unit: str,
         window_sizes: tuple[int, ...],
         right_gains=(1.0, 1.0, 1.0),
+        dense=None,
     ) -> DepthEstimate:
         """An estimate from complete maps (StereoSGBM; tests)."""
         return cls(
@@ -318,6 +327,7 @@ class DepthEstimate:
             unit,
             tuple(window_sizes),
             tuple(right_gains),
+            dense,
         )
 
     @property
@@ -432,7 +442,9 @@ def estimate_depth(
     Q = np.asarray(preprocessed.Q, dtype=np.float64)
     dmax = max_disparity_for(Q, preprocessed.unit, params.min_working_distance, w)
     report(progress, 0.0, f"depth: {params.matcher}, disparities 0..{dmax}", cancel)
-    gains = (1.0, 1.0, 1.0)
+    from .dense_map import dense_map_for
+
+    gains, views = (1.0, 1.0, 1.0), (left, right)
     if params.exposure_compensation == "gain":
         gains = exposure_gains(left, right)
         right = cv2.multiply(right, gains + (0.0,))
@@ -449,6 +461,7 @@ def estimate_depth(
             preprocessed.unit,
             (params.sgbm_block_size,),
             gains,
+            dense_map_for(*views, gains, dmax, params),
         )
     solver: _SadSolver | SgmSolver
     if params.matcher == "census_sgm":
@@ -480,7 +493,8 @@ def estimate_depth(
     report(
         progress, 1.0, f"depth: {int(maps.done.sum())} of {maps.done.size} tiles matched", cancel
     )
-    return DepthEstimate(maps, Q, dmax, params.matcher, preprocessed.unit, windows, gains)
+    dense = dense_map_for(*views, gains, dmax, params)
+    return DepthEstimate(maps, Q, dmax, params.matcher, preprocessed.unit, windows, gains, dense)
 
 
 def exposure_gains(left: np.ndarray, right: np.ndarray) -> tuple[float, float, float]:

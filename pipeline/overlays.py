@@ -218,15 +218,18 @@ def growing_overlay(rgb: np.ndarray, growing) -> np.ndarray:
 
 
 def disparity_overlay(depth) -> np.ndarray:
-    """The disparity map (3.2.4) in colour (0..max disparity), pixels failing the left-right check
-    grey."""
-    d = np.asarray(depth.disparity, np.float64)
+    """The dense disparity map (3.2.4; ``depth.dense``, what is exported) in colour (0..max
+    disparity), pixels failing the left-right check grey; the title names its matcher and the
+    one the lines' depth comes from."""
+    dense = depth.dense
+    d = np.asarray(dense.disparity, np.float64)
     out = colormap(d, 0.0, float(max(depth.max_disparity, 1)))
-    invalid = ~np.asarray(depth.valid) | ~np.isfinite(d)
+    invalid = ~np.asarray(dense.valid) | ~np.isfinite(d)
     paint(out, invalid, INVALID_RGB, 0.7)
     put_text(
         out,
-        f"disparity ({depth.matcher}), grey: failed the left-right check ({invalid.mean():.0%})",
+        f"dense disparity ({dense.matcher}; lines' depth: {depth.matcher}), "
+        f"grey: failed the left-right check ({invalid.mean():.0%})",
     )
     return with_colour_bar(out, 0.0, float(depth.max_disparity), "px")
 

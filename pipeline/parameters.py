@@ -256,6 +256,18 @@ class Parameters:
         choices=MATCHERS,
         stage=DEPTH,
     )
+    dense_matcher: str = _p(
+        "census_sgm",
+        "-",
+        "-",
+        "3.2.4 (addition)",
+        "Stereo matcher of the dense disparity map shown (disparity overlay) and exported "
+        "(PFM, 16-bit PNG), computed only when asked; the line stages read the matcher's "
+        "map along the lines either way. census_sgm meets tuned StereoSGBM on the "
+        "Middlebury pairs (catenary bench --only stereo)",
+        choices=MATCHERS,
+        stage=DEPTH,
+    )
     window_sizes: tuple[int, ...] = _p(
         (3, 5, 7, 9),
         "window",

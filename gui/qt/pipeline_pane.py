@@ -52,7 +52,7 @@ def run_and_score(
         raise InputError(f"run {name!r} was made with other parameters; its results are kept")
 
     def done(pair_id, result, folder):
-        result.depth.maps.ensure_all()  # the disparity view reads it all: not on the UI thread
+        result.depth.dense.ensure()  # the disparity view reads it all: not on the UI thread
         truth = truths.get(pair_id)
         record = pair_run_from_result(pair_id, result)
         evaluation = evaluate_pair(record, truth) if truth is not None else None

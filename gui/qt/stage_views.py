@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline import overlays
+from pipeline.depth import world_points
 from pipeline.lines import LineCandidate, Rejection, lines_to_instance_mask
 
 from .image_view import ImagePanel
@@ -440,9 +441,11 @@ class DisparityView(StageView):
 
     def show(self, left, right, result):
         d = result.depth
+        dense = d.dense  # the map exported as PFM / 16-bit PNG (Parameters.dense_matcher)
         _layer(left, overlays.disparity_overlay(d))
-        disparity = np.asarray(d.disparity)
-        depth = np.asarray(d.world_points)[..., 2]
+        disparity = np.asarray(dense.disparity)
+        depth = world_points(disparity, d.Q)[..., 2]
+        sad_window = dense.matcher == "variable_window_sad"
 
         def hover(view, x, y):
             at = _pixel(disparity, x, y) if view == "left" else None
@@ -450,21 +453,34 @@ class DisparityView(StageView):
                 return ""
             state = (
                 "valid (passed the left-right check)"
-                if d.valid[at]
+                if dense.valid[at]
                 else "invalid (failed the left-right check)"
             )
-            return (
-                f"disparity {_fmt(float(disparity[at]))} px from the {int(d.window[at])} "
-                f"px window, {state}; Z = {_fmt(float(depth[at]))} {d.unit}"
+            source = f" from the {int(dense.window[at])} px window" if sad_window else ""
+            text = (
+                f"{dense.matcher}: disparity {_fmt(float(disparity[at]))} px{source}, {state}; "
+                f"Z = {_fmt(float(depth[at]))} {d.unit}"
             )
+            read = float(d.maps.disparity[at])  # the lines' matcher, where the stages read it
+            if dense.matcher != d.matcher and np.isfinite(read):
+                text += f" · the line stages read {_fmt(read)} px ({d.matcher})"
+            return text
 
-        valid = ", ".join(
-            f"{w} px: {v:.0%}" for w, v in zip(d.window_sizes, d.valid_fraction, strict=True)
-        )
+        passed = np.asarray(dense.window)[np.asarray(dense.valid)]
+        if sad_window:
+            sizes, counts = np.unique(passed, return_counts=True)
+            valid = ", ".join(
+                f"{w} px: {n / disparity.size:.0%}" for w, n in zip(sizes, counts, strict=True)
+            )
+        else:
+            valid = f"{passed.size / disparity.size:.0%}"
         return Shown(
-            f"Disparity of the left view ({d.matcher}, 0 to {d.max_disparity} px); "
+            f"Dense disparity of the left view ({dense.matcher}, 0 to {d.max_disparity} px; "
+            f"what catenary detect --out writes as disparity.pfm / disparity_kitti.png). "
+            f"The lines' depth comes from "
+            f"{d.matcher} along the lines. "
             f"<span style='color:#5a5a5a'>■</span> pixels that failed the left-right check. "
-            f"Valid per window: {valid}.",
+            f"Valid: {valid}.",
             colour_bar=(
                 _bar(0.0, float(d.max_disparity)),
                 0.0,

@@ -136,8 +136,9 @@ def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Pa
             np.concatenate([colours, curve_colours]),
         )
     )
-    paths.append(write_pfm(out / "disparity.pfm", result.depth.disparity))
-    paths.append(write_kitti_png(out / "disparity_kitti.png", result.depth.disparity))
+    dense = result.depth.dense  # the map shown in the disparity overlay (dense_matcher)
+    paths.append(write_pfm(out / "disparity.pfm", dense.disparity))
+    paths.append(write_kitti_png(out / "disparity_kitti.png", dense.disparity))
     h, w = left.shape[:2]
     paths.append(
         write_lines_json(
