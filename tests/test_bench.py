@@ -62,20 +62,24 @@ def test_stereo_module_on_the_repo_middlebury_pairs(test_data, monkeypatch):
     monkeypatch.setattr(module, "data_root", lambda: test_data / "middlebury")
     monkeypatch.setattr(module, "PAIRS", ("cones",))
     rows = module.run()
-    cones = [r for r in rows if r["pair"] == "cones"]
+    cones = [r for r in rows if r.get("pair") == "cones"]
     assert [r["matcher"].split()[0] for r in cones] == [
+        "default",
         "method",
         "method,",
         "census_sgm",
         "OpenCV",
         "OpenCV",
         "OpenCV",
-    ]  # sub-pixel, whole pixels, semi-global; StereoBM, StereoSGBM, StereoSGBM filled
+    ]  # the dense map shown; sub-pixel, whole pixels, semi-global; StereoBM, StereoSGBM, filled
     for r in cones:
         assert 0 < r["bad-2 %"] <= r["bad-1 %"] < 60
         assert r["median s"] > 0 and r["disparities"] == 60
-    assert cones[0]["density %"] == 100  # the method gives every pixel a disparity
-    assert cones[0]["bad-2 %"] < 25  # cones: the matcher's bad-2 is about 9.5 %
+    assert cones[1]["density %"] == 100  # the method gives every pixel a disparity
+    assert cones[1]["bad-2 %"] < 25  # cones: the matcher's bad-2 is about 9.5 %
+    targets = [r for r in rows if r["section"] == module.TARGET_SECTION]
+    assert [r["verdict"] for r in targets] == ["met", "met"]  # cones, then every pair (of 1)
+    assert cones[0]["bad-1 %"] <= cones[4]["bad-1 %"] and cones[0]["at or below SGBM"]
     table = format_table(rows)
     assert table.startswith("== stereo: Middlebury bad-n on non-occluded pixels\npair")
     assert "mean of 1" in table

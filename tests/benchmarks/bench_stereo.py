@@ -11,13 +11,17 @@ are medians of ``CATENARY_BENCH_REPEATS`` runs (default 5) after a warm-up.
 
 Matchers:
 
-- the method's (3.2.4): ``pipeline.depth.estimate_depth`` with
-  ``matcher="variable_window_sad"`` (TABLE 7 windows 3..9, left-right check,
-  5 median passes, the default equiangular sub-pixel fit; and once with
-  whole pixels, ``subpixel="none"``), on a rig whose nearest working
-  distance gives exactly the pair's largest disparity. Tsukuba's truth is
-  whole pixels, so a sub-pixel estimate one step off counts in bad-1 where
-  a whole-pixel one does not;
+- the default dense map: ``estimate_depth(..., Parameters()).dense``, the
+  map the app shows and ``catenary detect`` exports (``dense_matcher``,
+  pipeline/dense_map.py), whatever that default is; its row names it;
+- the method's (3.2.4), the matcher the line stages read by default:
+  ``pipeline.depth.estimate_depth`` with ``matcher="variable_window_sad"``
+  (TABLE 7 windows 3..9, left-right check, 5 median passes, the default
+  equiangular sub-pixel fit; and once with whole pixels,
+  ``subpixel="none"``), on a rig whose nearest working distance gives
+  exactly the pair's largest disparity. Tsukuba's truth is whole pixels, so
+  a sub-pixel estimate one step off counts in bad-1 where a whole-pixel one
+  does not;
 - semi-global matching on AD-census costs (``matcher="census_sgm"``,
   pipeline/sgm.py; P1 8, P2 24, the same sub-pixel fit, fill and median
   passes), the option that meets the target on every pair;
@@ -35,6 +39,8 @@ scores every non-occluded pixel, so a matcher that leaves a pixel without
 a disparity is charged for it (the method's matcher gives every pixel
 one). ``cpu s`` is the process CPU time of one run (all threads), and
 ``cpu / SGBM`` its ratio to StereoSGBM's on the same pair in the same run.
+The last rows are the issue's target: the default dense map at or below
+StereoSGBM in bad-1 and bad-2 on every pair, "met" or "not met".
 """
 
 from __future__ import annotations
@@ -51,10 +57,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import median_time, shared, skipped  # noqa: E402
 
 SECTION = "stereo: Middlebury bad-n on non-occluded pixels"
+TARGET_SECTION = "stereo: target (issue 14), default dense map vs StereoSGBM"
 PAIRS = ("tsukuba", "venus", "teddy", "cones")
 BM_BLOCK = 9
 SGBM_BLOCK = 5
 SGBM = f"OpenCV StereoSGBM (block {SGBM_BLOCK})"
+
+
+def _default_dense_matcher() -> str:
+    from pipeline.parameters import Parameters
+
+    return Parameters().dense_matcher
+
+
+DEFAULT_DENSE = f"default dense map ({_default_dense_matcher()})"
+"""The row of the map users see and export (``Parameters().dense_matcher``)."""
 
 
 def repeats() -> int:
@@ -85,16 +102,22 @@ def bad_rates(
 
 
 def method_matcher(
-    left, right, max_disp, subpixel: str = "equiangular", matcher: str = "variable_window_sad"
+    left,
+    right,
+    max_disp,
+    subpixel: str = "equiangular",
+    matcher: str = "variable_window_sad",
+    dense: bool = False,
 ):
     """``estimate_depth`` with ``matcher`` on a rig with nearest-distance disparity
-    ``max_disp``."""
+    ``max_disp``; ``dense``: the default parameters' dense map instead (the one shown and
+    exported)."""
     from pipeline.calibration import StereoCalibration
     from pipeline.depth import estimate_depth
     from pipeline.parameters import Parameters
     from pipeline.preprocessing import PreprocessedPair
 
-    params = Parameters(matcher=matcher, subpixel=subpixel)
+    params = Parameters() if dense else Parameters(matcher=matcher, subpixel=subpixel)
     h, w = left.shape[:2]
     # px; baseline in mm so that f * B / Z_near = max_disp at Z_near = min_working_distance
     focal = 1000.0
@@ -118,7 +141,7 @@ def method_matcher(
             raise RuntimeError(
                 f"the rig gave {estimate.max_disparity} disparities, wanted {max_disp}"
             )
-        return estimate.disparity
+        return estimate.dense.disparity if dense else estimate.disparity
 
     return compute
 
@@ -188,6 +211,7 @@ def run() -> list[dict]:
             continue
         left, right, truth, mask, max_disp = load_pair(root / name)
         matchers = {
+            DEFAULT_DENSE: method_matcher(left, right, max_disp, dense=True),
             "method (variable-window SAD, 3.2.4)": method_matcher(left, right, max_disp),
             "method, whole pixels (subpixel none)": method_matcher(left, right, max_disp, "none"),
             "census_sgm (semi-global, AD-census)": method_matcher(
@@ -242,4 +266,34 @@ def run() -> list[dict]:
                 "at or below SGBM": f"{sum(v[4] for v in values)} of {len(values)} pairs",
             }
         )
-    return rows
+    return rows + target_rows(rows)
+
+
+def target_rows(rows: list[dict]) -> list[dict]:
+    """Issue 14's target: the default dense map's bad-1 and bad-2 at or below StereoSGBM's on
+    every pair measured (one row per pair, then the verdict)."""
+    dense = [r for r in rows if r.get("matcher") == DEFAULT_DENSE and r["pair"] in PAIRS]
+    if not dense:
+        return []
+    sgbm = {r["pair"]: r for r in rows if r.get("matcher") == SGBM}
+    out = [
+        {
+            "section": TARGET_SECTION,
+            "target": f"{r['pair']}: bad-1 / bad-2 %",
+            "measured": f"{r['bad-1 %']:.2f} / {r['bad-2 %']:.2f}",
+            "limit": f"<= {sgbm[r['pair']]['bad-1 %']:.2f} / {sgbm[r['pair']]['bad-2 %']:.2f}",
+            "verdict": "met" if r["at or below SGBM"] else "not met",
+        }
+        for r in dense
+    ]
+    met = all(r["at or below SGBM"] for r in dense)
+    out.append(
+        {
+            "section": TARGET_SECTION,
+            "target": f"{DEFAULT_DENSE} at or below {SGBM} on every pair",
+            "measured": f"{sum(r['at or below SGBM'] for r in dense)} of {len(dense)} pairs",
+            "limit": f"{len(dense)} of {len(dense)}",
+            "verdict": "met" if met else "not met",
+        }
+    )
+    return out
