@@ -310,8 +310,10 @@ class SgmSolver:
         if self.subpixel != "none":
             nd = total.shape[1]
 
-            def cost(k):
-                return np.take_along_axis(total, k.clip(0, nd - 1)[:, None, :], 1)[:, 0]
+            def cost(k):  # int32: the sums are int16, and _NO_COST (65535) must not wrap to -1
+                return np.take_along_axis(total, k.clip(0, nd - 1)[:, None, :], 1)[:, 0].astype(
+                    np.int32
+                )
 
             disparity += subpixel_offset(
                 np.where(left > 0, cost(left - 1), _NO_COST),

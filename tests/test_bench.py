@@ -61,6 +61,7 @@ def test_stereo_module_on_the_repo_middlebury_pairs(test_data, monkeypatch):
     monkeypatch.setenv("CATENARY_BENCH_REPEATS", "1")
     monkeypatch.setattr(module, "data_root", lambda: test_data / "middlebury")
     monkeypatch.setattr(module, "PAIRS", ("cones",))
+    monkeypatch.setattr(module, "SPEED_SIZE", (480, 270))
     rows = module.run()
     cones = [r for r in rows if r.get("pair") == "cones"]
     assert [r["matcher"].split()[0] for r in cones] == [
@@ -80,6 +81,14 @@ def test_stereo_module_on_the_repo_middlebury_pairs(test_data, monkeypatch):
     targets = [r for r in rows if r["section"] == module.TARGET_SECTION]
     assert [r["verdict"] for r in targets] == ["met", "met"]  # cones, then every pair (of 1)
     assert cones[0]["bad-1 %"] <= cones[4]["bad-1 %"] and cones[0]["at or below SGBM"]
+    speed = {r["matcher"]: r for r in rows if r["section"] == module.SPEED_SECTION}
+    assert (
+        set(speed) == {module.DEFAULT_DENSE, module.SGBM} and speed[module.SGBM]["cpu / SGBM"] == 1
+    )
+    assert (
+        speed[module.DEFAULT_DENSE]["cpu s"] > 0
+        and speed[module.DEFAULT_DENSE]["size"] == "480x270"
+    )
     table = format_table(rows)
     assert table.startswith("== stereo: Middlebury bad-n on non-occluded pixels\npair")
     assert "mean of 1" in table

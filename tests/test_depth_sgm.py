@@ -114,3 +114,12 @@ def test_penalties_and_median_passes_are_checked(generated):
     left, right = generated
     with pytest.raises(InputError, match="median_passes 17"):
         SgmSolver(left, right, 23, 8, 24, 17, "none")
+
+
+def test_disparities_stay_within_the_search_range(generated):
+    """A winner at 0 or at the largest disparity has one neighbour: no sub-pixel offset (the
+    int16 sums once wrapped the missing neighbour's mark to -1, giving -0.5 px in the far sky)."""
+    left, right = generated
+    disparity, _, _ = SgmSolver(left, right, 8, 8, 24, 0, "equiangular").dense()
+    assert np.count_nonzero(disparity == 0) > 1000  # the far sky: the winners at 0 are many
+    assert disparity.min() >= 0 and disparity.max() <= 8

@@ -39,8 +39,10 @@ scores every non-occluded pixel, so a matcher that leaves a pixel without
 a disparity is charged for it (the method's matcher gives every pixel
 one). ``cpu s`` is the process CPU time of one run (all threads), and
 ``cpu / SGBM`` its ratio to StereoSGBM's on the same pair in the same run.
-The last rows are the issue's target: the default dense map at or below
-StereoSGBM in bad-1 and bad-2 on every pair, "met" or "not met".
+Then the issue's target: the default dense map at or below StereoSGBM in
+bad-1 and bad-2 on every pair, "met" or "not met"; and the default dense
+map's CPU and wall time on a generated 1080p pair as ratios to StereoSGBM's
+in the same run (:func:`dense_speed_rows`).
 """
 
 from __future__ import annotations
@@ -58,6 +60,9 @@ from common import median_time, shared, skipped  # noqa: E402
 
 SECTION = "stereo: Middlebury bad-n on non-occluded pixels"
 TARGET_SECTION = "stereo: target (issue 14), default dense map vs StereoSGBM"
+SPEED_SECTION = "stereo: the default dense map's time at 1080p vs StereoSGBM (one run)"
+SPEED_SEED, SPEED_SIZE = 101, (1920, 1080)
+"""The generated pair timed (fixed so runs compare) and its size."""
 PAIRS = ("tsukuba", "venus", "teddy", "cones")
 BM_BLOCK = 9
 SGBM_BLOCK = 5
@@ -266,7 +271,7 @@ def run() -> list[dict]:
                 "at or below SGBM": f"{sum(v[4] for v in values)} of {len(values)} pairs",
             }
         )
-    return rows + target_rows(rows)
+    return rows + target_rows(rows) + dense_speed_rows()
 
 
 def target_rows(rows: list[dict]) -> list[dict]:
@@ -297,3 +302,70 @@ def target_rows(rows: list[dict]) -> list[dict]:
         }
     )
     return out
+
+
+def dense_speed_rows(seed: int = SPEED_SEED) -> list[dict]:
+    """The default dense map of a generated 1920x1080 pair (:data:`SPEED_SIZE`) against
+    StereoSGBM on the same views (block 5, MODE_SGBM, the pair's disparities rounded up to 16),
+    alternating in one run: medians over ``repeats()`` after a warm-up, CPU seconds of the
+    process (the dense map runs on a thread pool, StereoSGBM's MODE_SGBM on one thread) and wall
+    seconds."""
+    import cv2
+
+    from pipeline.depth import estimate_depth
+    from pipeline.parameters import Parameters
+    from pipeline.preprocessing import PreprocessedPair
+    from pipeline.synthetic import SceneConfig, generate_pair
+
+    pair = generate_pair(seed, SceneConfig(image_size=SPEED_SIZE))
+    cal = pair.calibration
+    h, w = pair.left_rgb.shape[:2]
+    pre = PreprocessedPair(
+        left_rgb=pair.left_rgb,
+        right_rgb=pair.right_rgb,
+        left_enhanced=np.zeros((h, w), np.float32),
+        Q=cal.Q,
+        focal_px=cal.focal_px,
+        baseline=cal.baseline,
+        unit=cal.unit,
+        crop_offset=(0, 0),
+    )
+    params = Parameters()
+    dmax = estimate_depth(pre, params).max_disparity
+    sgbm = cv2.StereoSGBM_create(
+        minDisparity=0,
+        numDisparities=16 * math.ceil((dmax + 1) / 16),
+        blockSize=SGBM_BLOCK,
+        P1=8 * 3 * SGBM_BLOCK**2,
+        P2=32 * 3 * SGBM_BLOCK**2,
+        mode=cv2.STEREO_SGBM_MODE_SGBM,
+    )
+    runs = {
+        DEFAULT_DENSE: lambda: estimate_depth(pre, params).dense.ensure(),
+        SGBM: lambda: sgbm.compute(pair.left_rgb, pair.right_rgb),
+    }
+    times: dict[str, list[tuple[float, float]]] = {name: [] for name in runs}
+    for round_ in range(1 + repeats()):
+        for name, fn in runs.items():
+            wall, cpu = time.perf_counter(), time.process_time()
+            fn()
+            if round_:  # the first round warms up
+                times[name].append((time.process_time() - cpu, time.perf_counter() - wall))
+    medians = {
+        name: tuple(float(np.median(v)) for v in zip(*t, strict=True)) for name, t in times.items()
+    }
+    reference = medians[SGBM]
+    return [
+        {
+            "section": SPEED_SECTION,
+            "matcher": name,
+            "cpu s": cpu,
+            "wall s": wall,
+            "cpu / SGBM": cpu / reference[0],
+            "wall / SGBM": wall / reference[1],
+            "size": f"{w}x{h}",
+            "disparities": dmax + 1,
+            "seed": seed,
+        }
+        for name, (cpu, wall) in medians.items()
+    ]
