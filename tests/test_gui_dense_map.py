@@ -46,3 +46,6 @@ def test_the_disparity_view_shows_and_names_the_dense_map(qtbot, window, tmp_pat
     x, y = 300, 200
     text = pane.shown.hover("left", float(x), float(y))
     assert text.startswith(f"census_sgm: disparity {float(dense.disparity[y, x]):.4g} px")
+    final = next(k for k, view in enumerate(pane.views) if view.stage == "outputs")
+    pane.stage_list.setCurrentItem(pane.stage_list.topLevelItem(final))
+    assert f"come from {result.depth.matcher} along the lines" in pane.legend.text()

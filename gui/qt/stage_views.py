@@ -512,7 +512,8 @@ class FinalLinesView(StageView):
                 f"{len(depth)} centre points",
             )
         return Shown(
-            f"{len(lines)} energy line(s) coloured by depth, nearest red (Figure 100). "
+            f"{len(lines)} energy line(s) coloured by depth, nearest red (Figure 100); their "
+            f"disparities come from {result.depth.matcher} along the lines. "
             "Hover a line for its depth and diameter.",
             colour_bar=(_bar(lo, hi, reverse=True), lo, hi, "depth (m)"),
             hover=lambda view, x, y: index.lookup(x, y, 4) if view == "left" else "",
