@@ -63,18 +63,20 @@ once."""
 
 def census(grey: np.ndarray) -> np.ndarray:
     """Census signature of each pixel: one bit per neighbour in :data:`CENSUS_SIZE` darker
-    than it (image sides reflected)."""
+    than it (image sides reflected), eight neighbours to a byte of the pixel's uint64 (only
+    Hamming distances between signatures are used)."""
     ry, rx = CENSUS_SIZE[0] // 2, CENSUS_SIZE[1] // 2
     h, w = grey.shape
     pad = cv2.copyMakeBorder(grey, ry, ry, rx, rx, cv2.BORDER_REFLECT_101)
-    bits = np.zeros((h, w), np.uint64)
-    one = np.uint64(1)
-    for dy in range(-ry, ry + 1):
-        for dx in range(-rx, rx + 1):
-            if dy or dx:
-                bits <<= one
-                bits |= (pad[ry + dy : ry + dy + h, rx + dx : rx + dx + w] < grey).astype(np.uint64)
-    return bits
+    signature = np.zeros((h, w, 8), np.uint8)
+    byte = np.zeros((h, w), np.uint8)
+    neighbours = [(dy, dx) for dy in range(-ry, ry + 1) for dx in range(-rx, rx + 1) if dy or dx]
+    for k, (dy, dx) in enumerate(neighbours):
+        darker = pad[ry + dy : ry + dy + h, rx + dx : rx + dx + w] < grey
+        byte |= darker.view(np.uint8) << (k % 8)
+        if k % 8 == 7 or k == len(neighbours) - 1:
+            signature[..., k // 8], byte[:] = byte, 0
+    return signature.view(np.uint64)[..., 0]
 
 
 def ad_census_costs(
@@ -163,12 +165,13 @@ def vertical_sums(costs: np.ndarray, p1: int, p2: int, keep: slice, cancel=None)
     rows, nd, cols = costs.shape
     first, last = range(rows)[keep][0], range(rows)[keep][-1]
     total = np.zeros((last - first + 1, nd, cols), np.int16)
+    steps = max(last + 1, rows - first)  # down paths must reach row last, up paths row first
     paths = _Paths(p1, p2)
     # [down, up] x [from x-1, from x, from x+1]; the values reaching each column, then the new
     shifted, prev = paths.padded((2, 3, nd, cols)), paths.padded((2, 3, nd, cols))
     norm = np.empty_like(prev)
     here = np.empty((2, 1, nd, cols), paths.dtype)
-    for i in range(rows):
+    for i in range(steps):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
         shifted[:, 0, :, 1:], shifted[:, 1], shifted[:, 2, :, :-1] = (
@@ -223,14 +226,21 @@ def aggregate(costs: np.ndarray, p1: int, p2: int, cancel=None) -> np.ndarray:
 
 def winners(total: np.ndarray):
     """Left disparities (winner takes all; ties to the smaller) and the right view's, from the
-    same sums ``(rows, d, cols)``: right pixel ``x`` at ``d`` is left pixel ``x + d``."""
+    same sums ``(rows, d, cols)``: right pixel ``x`` at ``d`` is left pixel ``x + d``.
+
+    Both are minima of the keys ``sum * 2^b + d`` (int32, ``2^b`` above the largest ``d``): the
+    low bits of the least key are its disparity, and equal sums keep the smaller one.
+    """
     rows, nd, cols = total.shape
-    right, best_right = np.zeros((rows, cols), np.int32), total[:, 0].copy()
+    bits = max(1, (nd - 1).bit_length())
+    keys = total.astype(np.int32)
+    keys <<= bits
+    keys += np.arange(nd, dtype=np.int32)[None, :, None]
+    right = keys[:, 0].copy()
     for d in range(1, min(nd, cols)):
-        seen, ahead = best_right[:, : cols - d], total[:, d, d:]
-        np.copyto(right[:, : cols - d], d, where=ahead < seen)
-        np.minimum(seen, ahead, out=seen)
-    return total.argmin(axis=1).astype(np.int32), right
+        np.minimum(right[:, : cols - d], keys[:, d, d:], out=right[:, : cols - d])
+    mask = np.int32((1 << bits) - 1)
+    return keys.min(axis=1) & mask, right & mask
 
 
 def left_right_check(left: np.ndarray, right: np.ndarray) -> np.ndarray:
