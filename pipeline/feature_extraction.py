@@ -53,7 +53,7 @@ than MinCCSize are dropped.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -98,6 +98,7 @@ class FeatureExtraction:
     cut_at_bifurcation: np.ndarray
     removed_small_cut: np.ndarray
     labels: np.ndarray
+    ridge_labels: np.ndarray | None = None
 
     @property
     def edge_map(self) -> np.ndarray:
@@ -451,6 +452,73 @@ def features_from_edge_map(
     )
 
 
+def _ridge_strength(g: np.ndarray, sigma: float):
+    """Line strength |l1| - |l2| of the Hessian of G smoothed at ``sigma`` (|l1| >= |l2|), the
+    unit normal (the eigenvector of l1: across a thin bright or dark line) and the polarity (l1 < 0:
+    a bright line)."""
+    g = cv2.GaussianBlur(np.asarray(g, np.float32), (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+    dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    dyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    dxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    half = (dxx + dyy) / 2
+    root = np.sqrt(((dxx - dyy) / 2) ** 2 + dxy**2)
+    first = np.where(half >= 0, half + root, half - root)  # the eigenvalue of larger magnitude
+    strength = np.abs(first) - np.abs(2 * half - first)
+    nx, ny = dxy, first - dxx
+    flat = np.abs(nx) + np.abs(ny) < 1e-12
+    nx, ny = np.where(flat, first - dyy, nx), np.where(flat, dxy, ny)
+    # one sign for all (down, or right when horizontal), so the suppression's ">=" side is the same
+    norm = np.maximum(np.hypot(nx, ny), 1e-12) * np.where((ny < 0) | ((ny == 0) & (nx < 0)), -1, 1)
+    norm = norm.astype(np.float32)
+    return strength, nx / norm, ny / norm, first < 0
+
+
+def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
+    """Centre lines of thin bright or dark lines, as pieces like E_filtered's (int32 labels).
+
+    Not in the dissertation: a wire one or two pixels wide gives Canny one
+    edge, or two that foliage edges join and the direction cut breaks up, so
+    it never forms a border pair (3.2.3). Its ridge does: the Hessian line
+    strength at ``ridge_sigma`` (:func:`_ridge_strength`), kept where it is a
+    maximum across the line, thresholded with hysteresis by p-tile as Canny
+    (eq. 31-32: ``ridge_nonridge_fraction`` and ``w``), then the same
+    components, size filter and direction cut as Canny's edges (Figures 75-79).
+    """
+    shape = np.asarray(enhanced).shape
+    if params.ridge_sigma <= 0:
+        return np.zeros(shape, np.int32)
+    strength, nx, ny, bright = _ridge_strength(enhanced, params.ridge_sigma)
+    signed = np.where(bright, strength, -strength).astype(np.float32)
+    high, low = p_tile_thresholds(
+        np.maximum(strength, 0),
+        params.ridge_nonridge_fraction,
+        params.canny_low_ratio,
+        params.canny_histogram_bins,
+    )
+    if not high > 0:
+        return np.zeros(shape, np.int32)
+    ys, xs = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float32)
+
+    def across(image, d):
+        return cv2.remap(
+            image, xs + d * nx, ys + d * ny, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+
+    ridge = (strength >= across(strength, 1)) & (strength > across(strength, -1))
+    # a thin line's second derivative changes sign sqrt(3) sigma beside it (a weaker ridge of the
+    # other polarity, parallel): a ridge beside a stronger one of the other polarity is not a line
+    lobe = float(np.sqrt(3.0) * params.ridge_sigma)
+    for d in (lobe, -lobe):
+        beside = across(signed, d)
+        ridge &= ~((beside * signed < 0) & (np.abs(beside) > strength))
+    ridge &= strength >= low
+    n, pieces = cv2.connectedComponents(ridge.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    strong = np.bincount(pieces[strength >= high], minlength=n) > 0
+    strong[0] = False
+    labels_initial, _ = size_filtered_components(strong[pieces], params.min_cc_size)
+    return direction_cut(labels_initial, params)[0]
+
+
 def extract_features(enhanced: np.ndarray, params: Parameters) -> FeatureExtraction:
     """Feature extraction of 3.2.2 on the enhanced intensity G (float, H x W)."""
     g = np.asarray(enhanced)
@@ -464,4 +532,5 @@ def extract_features(enhanced: np.ndarray, params: Parameters) -> FeatureExtract
             "feature extraction: the enhanced intensity image contains NaN or infinite values"
         )
     magnitude, high, low, edges = canny_edges(g, params)
-    return features_from_edge_map(edges, params, magnitude, high, low)
+    features = features_from_edge_map(edges, params, magnitude, high, low)
+    return replace(features, ridge_labels=_frozen(ridge_centres(g, params)))

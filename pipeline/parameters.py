@@ -162,8 +162,40 @@ class Parameters:
         20.0,
         stage=FEAT,
     )
+    ridge_sigma: float = _p(
+        1.0,
+        "sigma_r",
+        "px",
+        "3.2.2-3.2.3 (not in the dissertation: thin-wire ridges)",
+        "Scale of the Hessian ridge detector whose centre lines become candidates of wires too "
+        "thin for two Canny borders; 0 = off (the method as published)",
+        0.0,
+        20.0,
+        stage=FEAT,
+    )
+    ridge_nonridge_fraction: float = _p(
+        0.97,
+        "x_r",
+        "fraction",
+        "3.2.2 (p-tile as eq. 31, on the ridge strength)",
+        "Fraction of pixels below the ridge detector's high threshold (its low one is w times it)",
+        0.0,
+        0.9999,
+        stage=FEAT,
+    )
 
     # 3.2.3 2D energy line detection
+    ridge_link_gap: float = _p(
+        4.0,
+        "-",
+        "px",
+        "3.2.3 (not in the dissertation: thin-wire ridges)",
+        "Largest gap between the ends of two ridge pieces joined into one line when their union "
+        "fits as a border (3.2.3.3); 0 = never joined",
+        0.0,
+        1000.0,
+        stage=DET,
+    )
     parabola_angle_step: float = _p(
         math.pi / 180,
         "delta-alpha",

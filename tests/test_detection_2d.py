@@ -12,7 +12,7 @@ import pytest
 from pipeline import detection_2d as d2
 from pipeline.curve_fit import fit_groups, fit_rotated_parabola
 from pipeline.detection_2d import detect_2d
-from pipeline.errors import Cancelled
+from pipeline.errors import Cancelled, ParameterError
 from pipeline.feature_extraction import extract_features, features_from_edge_map
 from pipeline.lines import BorderFit
 from pipeline.parameters import Parameters
@@ -220,11 +220,15 @@ def test_every_component_is_a_candidate_or_a_rejection_with_a_reason():
         )
     features = extract_features(img, P)
     det = detect_2d(features, P)
-    seen = [r.subject_id for r in det.rejections] + list(det.candidate_components)
-    assert sorted(seen) == list(range(1, features.n_components + 1))
+    edges = [r.subject_id for r in det.rejections if r.subject == "component"]
+    edges += [c for c in det.candidate_components if c > 0]
+    assert sorted(edges) == list(range(1, features.n_components + 1))
+    ridges = [r.subject_id for r in det.rejections if r.subject == "ridge"]
+    ridges += [-c for c in det.candidate_components if c < 0]
+    assert len(set(ridges)) == len(ridges) and set(ridges) <= set(np.unique(features.ridge_labels))
     for r in det.rejections:
-        assert r.stage == "2D detection" and r.subject == "component" and len(r.pixels) > 0
-        assert np.isfinite(r.measured) and r.describe()
+        assert r.stage == "2D detection" and r.subject in ("component", "ridge")
+        assert len(r.pixels) > 0 and np.isfinite(r.measured) and r.describe()
 
 
 def test_progress_and_cancel():
@@ -303,3 +307,81 @@ def test_diagonal_dark_lines_are_found(angle_deg, width):
     det = detect_2d(extract_features(img, P), P)
     on_truth = [cand for cand in det.candidates if truth[cand.mask((h, w))].mean() >= 0.9]
     assert on_truth, [r.describe() for r in det.rejections if len(r.pixels) > 300]
+
+
+# --------------------------------------------------------------------------- thin-wire ridges
+def thin_wire_scene(seed, wire, shape=(240, 480)):
+    """A 1 px anti-aliased wire (a sagging parabola across the image) over foliage-like texture;
+    returns G, the 5 px tolerance band around the wire and the wire's length."""
+    rng = np.random.default_rng(seed)
+    texture = cv2.GaussianBlur(rng.normal(0, 1, shape).astype(np.float32), (0, 0), 3.0)
+    g = 90 + 25 * texture / texture.std()
+    x = np.arange(0, shape[1], 0.25)
+    y = 60 + 0.0008 * (x - 0.6 * shape[1]) ** 2 + 0.12 * x
+    points = np.round(np.stack([x, y], 1) * 16).astype(np.int32)
+    cv2.polylines(g, [points], False, float(wire), 1, cv2.LINE_AA, shift=4)
+    band = np.zeros(shape, np.uint8)
+    cv2.polylines(band, [points], False, 1, 6, shift=4)
+    return np.clip(g, 0, 255), band > 0, float(np.sum(np.hypot(np.diff(x), np.diff(y))))
+
+
+def _correct_shares(g, band, length, params):
+    det = detect_2d(extract_features(g, params), params)
+    return det, [
+        c.length_px / length for c in det.candidates if band[c.mask(g.shape)].mean() >= 0.9
+    ]
+
+
+WIRE_SCENES = [(seed, wire) for wire in (200, 0) for seed in range(6)]
+
+
+@pytest.mark.parametrize("seed, wire", WIRE_SCENES)
+def test_a_one_pixel_wire_over_texture_is_found_long_only_with_ridges(seed, wire):
+    g, band, length = thin_wire_scene(seed, wire)
+    _, shares = _correct_shares(g, band, length, P)
+    assert max(shares) >= 0.6  # measured: 0.64 (dark, seed 1), 0.92, else the whole wire
+    # the method as published (Canny border pairs only) finds short pieces of it at best
+    _, published = _correct_shares(g, band, length, Parameters(ridge_sigma=0))
+    assert max(published, default=0.0) < 0.4  # measured: at most 0.26
+
+
+def test_a_one_pixel_wire_over_texture_becomes_one_whole_candidate():
+    whole = 0
+    for seed, wire in WIRE_SCENES:
+        g, band, length = thin_wire_scene(seed, wire)
+        det = detect_2d(extract_features(g, P), P)
+        spans = [
+            c
+            for c in det.candidates
+            if c.length_px >= 0.95 * length and band[c.mask(g.shape)].mean() >= 0.9
+        ]
+        assert len(spans) <= 1
+        if spans:
+            assert np.median(spans[0].thickness_px) <= 4
+        whole += len(spans)
+    # measured with ridge_link_gap = 4 px: 10 of 12 (two dark wires stay in two pieces, whose ends
+    # the direction cut left 4.5 px apart)
+    assert whole >= 10
+
+
+def test_ridge_candidates_are_off_in_the_dissertation_preset_and_traceable():
+    preset = Parameters.load("resources/presets/dissertation.json")
+    assert preset.ridge_sigma == 0
+    g, band, length = thin_wire_scene(0, 200)
+    features = extract_features(g, preset)
+    assert not features.ridge_labels.any()
+    assert all(c > 0 for c in detect_2d(features, preset).candidate_components)
+    det = detect_2d(extract_features(g, P), P)
+    ridge = [
+        c for c, label in zip(det.candidates, det.candidate_components, strict=True) if label < 0
+    ]
+    assert ridge and [c.id for c in det.candidates] == list(range(1, len(det.candidates) + 1))
+    for r in det.rejections:
+        if r.subject == "ridge":
+            assert r.test.startswith("ridge") and len(r.pixels) and r.describe()
+
+
+@pytest.mark.parametrize("name, value", [("ridge_sigma", -1.0), ("ridge_link_gap", -2.0)])
+def test_ridge_parameters_are_validated(name, value):
+    with pytest.raises(ParameterError, match=name):
+        Parameters(**{name: value})

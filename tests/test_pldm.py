@@ -60,8 +60,9 @@ def test_held_out_verification_beats_lsd_on_tpr_and_pixel_f(shared_data):
     )
     baseline = _summary(names, truths, lsd)
     assert detected.P == 99 and detected.TP >= 98  # all but a 30 px sliver in 46.jpg's corner
-    # measured (shuffle 0): TPR 0.980, 1.84 FP/image; LSD 0.949, 0.62, pixel F 0.861
+    # measured (shuffle 0, with ridge candidates): TPR 0.980, 1.00 FP/image; LSD 0.949, 0.62,
+    # pixel F 0.861 (without ridge candidates: 0.980, 1.84, pixel F 0.898)
     assert verified.TPR >= 0.97 and verified.TPR > baseline.TPR
-    assert verified.pixel_f >= 0.88 and verified.pixel_f > baseline.pixel_f
-    assert verified.FPPI <= 2.2 and verified.FPPI < detected.FPPI / 8
+    assert verified.pixel_f >= 0.92 and verified.pixel_f > baseline.pixel_f
+    assert verified.FPPI <= 1.4 and verified.FPPI < detected.FPPI / 20
     assert np.isclose(baseline.FPPI, 0.62, atol=0.1)  # the baseline the targets compare with
