@@ -74,6 +74,20 @@ def test_the_line_stages_read_the_same_disparities_whatever_the_dense_matcher(sc
     assert np.mean(np.abs(shown - read) > 1) > 0.01  # census_sgm's own map, not the SAD's
 
 
+def test_the_dense_map_is_its_matchers_own_map(scene):
+    """The dense map matched from the views (exposure gains applied as for the lines) equals the
+    map of the same matcher used for the lines."""
+    from pipeline.preprocessing import preprocess_pair
+
+    params = Parameters()
+    pre = preprocess_pair(scene.left_rgb, scene.right_rgb, scene.calibration, params, None, True)
+    shown = estimate_depth(pre, params).dense
+    own = estimate_depth(pre, params.replace(matcher=params.dense_matcher))
+    assert shown.matcher == own.matcher == own.dense.matcher
+    np.testing.assert_array_equal(shown.disparity, own.disparity)
+    np.testing.assert_array_equal(shown.valid, own.valid)
+
+
 def test_the_dissertation_preset_shows_the_methods_own_map():
     preset = Parameters.load(resource("presets", "dissertation.json"))
     assert preset.matcher == preset.dense_matcher == "variable_window_sad"
