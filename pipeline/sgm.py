@@ -318,10 +318,12 @@ class SgmSolver:
         valid = left_right_check(left, right)
         disparity = left.astype(np.float32)
         if self.subpixel != "none":
-            nd = total.shape[1]
+            rows, nd, cols = total.shape
+            flat = total.reshape(-1)
+            at = (np.arange(rows)[:, None] * nd + left) * cols + np.arange(cols)  # total[r, d, c]
 
             def cost(k):  # int32: the sums are int16, and _NO_COST (65535) must not wrap to -1
-                return np.take_along_axis(total, k.clip(0, nd - 1)[:, None, :], 1)[:, 0].astype(
+                return np.take(flat, at + (k - left).clip(-left, nd - 1 - left) * cols).astype(
                     np.int32
                 )
 
