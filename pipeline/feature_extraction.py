@@ -495,7 +495,8 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
         params.canny_low_ratio,
         params.canny_histogram_bins,
     )
-    if not high > 0:
+    level = max(abs(v) for v in cv2.minMaxLoc(np.asarray(enhanced, np.float32))[:2])
+    if not high > 1e-5 * max(level, 1.0):  # flat: what is left is rounding in the smoothing
         return np.zeros(shape, np.int32)
     ys, xs = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float32)
 

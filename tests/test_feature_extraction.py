@@ -13,6 +13,7 @@ from pipeline.feature_extraction import (
     extract_features,
     features_from_edge_map,
     p_tile_thresholds,
+    ridge_centres,
     size_filtered_components,
 )
 from pipeline.parameters import Parameters
@@ -192,3 +193,34 @@ def test_a_flat_image_has_no_edges_and_no_smoothing_is_allowed():
     img[:, 40:] = 100
     fe = extract_features(img, sharp)
     assert fe.smoothing_sigma == 0 and np.asarray(fe.edge_map_initial)[:, 38:42].any(axis=1).all()
+
+
+# --------------------------------------------------------------------------- thin-wire ridges
+@pytest.mark.parametrize("wire", [20.0, 230.0])
+@pytest.mark.parametrize("angle", [0.0, 0.35, math.pi / 4, 1.2])
+def test_ridge_centres_follow_a_thin_line_once(wire, angle):
+    """A 1-2 px line (anti-aliased) gives one ridge; the other-polarity lobes of wider lines lie
+    beyond sqrt(3) sigma and stay (those lines have two Canny borders)."""
+    shape = (200, 320)
+    g = np.full(shape, 120.0, np.float32)
+    t = np.linspace(-140, 140, 400)
+    centre = np.stack([160 + t * math.cos(angle), 100 + t * math.sin(angle)], 1)
+    centre = centre[(centre[:, 1] > 5) & (centre[:, 1] < shape[0] - 6)]
+    cv2.polylines(g, [np.round(centre * 16).astype(np.int32)], False, wire, 1, cv2.LINE_AA, shift=4)
+    labels = ridge_centres(g, P)
+    ys, xs = np.nonzero(labels)
+    assert len(np.unique(labels[ys, xs])) == 1  # one piece, no parallel lobe beside it
+    # every ridge pixel lies on the line, and the ridge spans it
+    normal = np.array([-math.sin(angle), math.cos(angle)])
+    offset = (np.stack([xs, ys], 1) - [160, 100]) @ normal
+    assert np.abs(offset).max() <= 1.0
+    along = (np.stack([xs, ys], 1) - [160, 100]) @ np.array([math.cos(angle), math.sin(angle)])
+    extent = (centre - [160, 100]) @ np.array([math.cos(angle), math.sin(angle)])
+    assert along.max() - along.min() >= 0.95 * (extent.max() - extent.min())
+
+
+def test_ridge_centres_are_off_at_sigma_zero_and_on_flat_images():
+    g = textured_image()
+    assert not ridge_centres(g, Parameters(ridge_sigma=0)).any()
+    assert not extract_features(g, Parameters(ridge_sigma=0)).ridge_labels.any()
+    assert not ridge_centres(np.full((50, 60), 7.0), P).any()
