@@ -27,8 +27,9 @@ Rows:
 
 Then, per image, what the held-out verifier (seed 0) kept wrongly and lost:
 false positives split into pieces of a true line (>= 30 % of their pixels on
-its band, under the 90 % rule) and clutter, missed lines split into never
-found by 2D detection and dropped by verification.
+its band, under the 90 % rule) and clutter, and how many are ridge candidates
+(thin-wire ridges, ``ridge_sigma``), missed lines split into never found by 2D
+detection and dropped by verification.
 """
 
 from __future__ import annotations
@@ -95,11 +96,13 @@ def _cnn_threshold(maps, truths):
     return best[1]
 
 
-def _errors(names, examples, candidates, kept, truths):
+def _errors(names, examples, candidates, kept, truths, ridges):
     from annotations.matching import score_stage
 
     rows = []
-    for name, ex, cands, keep, truth in zip(names, examples, candidates, kept, truths, strict=True):
+    for name, ex, cands, keep, truth, ridge in zip(
+        names, examples, candidates, kept, truths, ridges, strict=True
+    ):
         labels, line_ids = ex.labels["2D"], ex.line_ids["2D"]
         wrong = np.nonzero(keep & ~labels)[0]
         on = [score_stage([cands[j]], truth).matches[0].on_truth for j in wrong]
@@ -118,6 +121,7 @@ def _errors(names, examples, candidates, kept, truths):
                 "FP": len(wrong),
                 "FP pieces of a true line": int(sum(o >= PIECE for o in on)),
                 "FP clutter": int(sum(o < PIECE for o in on)),
+                "FP ridge candidates": int(np.count_nonzero(ridge[wrong])),
                 "never found (2D)": len(never),
                 "dropped by verification": len(dropped),
             }
@@ -147,6 +151,7 @@ def run() -> list[dict]:
         return skipped(SECTION, f"needs pipeline.run.run_mono and annotations.training: {exc}")
     off, defaults = Parameters(verification="off"), Parameters()
     names, rgbs, truths, candidates, examples, shipped, times = [], [], [], [], [], [], []
+    ridges = []
     for name, path in mono_images(root / "images").items():
         gt = root / "gt" / f"{name}.mat"
         if not gt.is_file():
@@ -161,6 +166,7 @@ def run() -> list[dict]:
         rgbs.append(rgb)
         truths.append(truth)
         candidates.append(tuple(result.detection_2d.candidates))
+        ridges.append(np.array([c < 0 for c in result.detection_2d.candidate_components], bool))
         examples.append(examples_from_result(name, "pldm", result, truth, off))
         shipped.append(tuple(verified.verification_2d.kept))
     if not names:
@@ -224,4 +230,4 @@ def run() -> list[dict]:
     else:
         rows += skipped(SECTION, f"{cnn}: no CNN reference maps for every image")
     assert first is not None
-    return rows + _errors(names, examples, candidates, first, truths)
+    return rows + _errors(names, examples, candidates, first, truths, ridges)
