@@ -825,13 +825,7 @@ def _ridge_candidates(
     ends = []
     for side in (1.0, -1.0):
         at = centre[:, None, :] + side * steps[None, :, None] * normal[:, None, :]
-        sampled = cv2.remap(
-            magnitude,
-            at[..., 0].astype(np.float32),
-            at[..., 1].astype(np.float32),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
+        sampled = _remapped(magnitude, at.reshape(-1, 2)).reshape(len(centre), len(steps))
         falls = np.diff(sampled, axis=1) <= 0
         peak = np.where(falls.any(1), np.argmax(falls, 1), len(steps) - 1)
         ends.append(centre + side * steps[peak][:, None] * normal)
@@ -929,6 +923,22 @@ def _linked_pieces(xs: np.ndarray, ys: np.ndarray, piece: np.ndarray, params: Pa
             members[ra] += members.pop(rb)
     roots = np.array([find(k) for k in range(n)])
     return np.unique(roots, return_inverse=True)[1][piece]
+
+
+_REMAP_WIDTH = 4096
+
+
+def _remapped(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Bilinear samples (cv2.remap, border replicated) of ``image`` at ``(x, y)`` points, laid out
+    in rows of :data:`_REMAP_WIDTH` (remap's maps must stay under 32767 px a side)."""
+    n = len(xy)
+    padded = np.zeros((-(-n // _REMAP_WIDTH) * _REMAP_WIDTH, 2), np.float32)
+    padded[:n] = xy
+    maps = padded.reshape(-1, _REMAP_WIDTH, 2)
+    out = cv2.remap(
+        image, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    )
+    return out.reshape(-1)[:n]
 
 
 def _distinct(pixels: np.ndarray) -> np.ndarray:

@@ -385,3 +385,23 @@ def test_ridge_candidates_are_off_in_the_dissertation_preset_and_traceable():
 def test_ridge_parameters_are_validated(name, value):
     with pytest.raises(ParameterError, match=name):
         Parameters(**{name: value})
+
+
+def test_ridge_border_samples_have_no_remap_size_limit():
+    """Borders of ridges are sampled at (pixels x steps) points: more than remap's 32767 rows on a
+    1080p image with many ridges; the samples equal remap's on small maps."""
+    rng = np.random.default_rng(0)
+    image = rng.uniform(0, 255, (120, 200)).astype(np.float32)
+    xy = rng.uniform(-5, 205, (50_000, 2))
+    got = d2._remapped(image, xy)
+    want = [
+        cv2.remap(
+            image,
+            part[:, None, 0].astype(np.float32),
+            part[:, None, 1].astype(np.float32),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        ).ravel()
+        for part in np.array_split(xy, 10)
+    ]
+    assert np.array_equal(got, np.concatenate(want))
