@@ -168,7 +168,11 @@ def test_bench_command_writes_the_rows_as_json(tmp_path):
     doc = json.loads(out.read_text())
     assert doc["format"] == "catenary.bench" and doc["version"] == 1
     sections = {r["section"] for r in doc["rows"]}
-    assert sections == {"stereo: Middlebury bad-n on non-occluded pixels"}
+    assert sections == {
+        "stereo: Middlebury bad-n on non-occluded pixels",
+        "stereo: target (issue 14), default dense map vs StereoSGBM",
+        "stereo: the default dense map's time at 1080p vs StereoSGBM (one run)",
+    }
     assert "== stereo: Middlebury" in done.stdout
 
 
