@@ -7,7 +7,12 @@ Each line grows at its two extremes in turn. One step at an extreme:
    prediction is fanned out by lateral offsets growing linearly to ``+-k``
    (Figure 93), ``k`` from ``catheter_max_offset`` down to 0. A prediction is
    valid when it stays in the image, crosses no edge pixel and its median
-   disparity lies in the range of eq. 67-68. Two readings of the text:
+   disparity lies in the range of eq. 67-68. The previous disparities of
+   eq. 67 are read off the line's own disparity plane, fitted to its pixels
+   before growing (:func:`disparity_plane`; ``growth_disparity_reference =
+   "window"`` reads them from the last ``M`` pairs, accepted steps
+   included, as published, and the range then follows whatever the steps
+   ran onto). Two readings of the text:
    edges running along the path (within ``catheter_parallel_angle``, e.g.
    the shading of a round conductor) do not block it ("or if it does, it
    does not block the path"); and the median of the prediction's far half
@@ -22,6 +27,11 @@ Each line grows at its two extremes in turn. One step at an extreme:
    the width predicted from the line's real world thickness (eq. 69-72).
    Pairs whose mean magnitude is under ``growth_min_border_magnitude`` times
    the median on the line's own borders are not borders (the line ended).
+   When the winning pair is wider than ``growth_max_widening`` times the
+   line's own width at that extreme before growing (or the eq. 70 width,
+   when larger), it spans the line and another edge (a second wire, the
+   wire's end) and the step is refused; eq. 71 alone only weights the score
+   and has no width to compare with where the disparity is 0.
 
 When no prediction passes, ``M`` is reduced by ``growth_window_step`` and
 the step is retried; at ``M < 2`` the extreme stops growing. A line stops
@@ -365,6 +375,7 @@ BORDER_FAILURES = (
     "borders cross the centre curve",
     "borders leave the image",
     "border magnitude",
+    "border width",
 )
 """Why a border extension failed, by code (0: it did not)."""
 
@@ -407,6 +418,8 @@ class _Tries:
     code: np.ndarray  # (B, C)
     pick: np.ndarray  # (B, C, 2)
     score: np.ndarray  # (B, C)
+    picked_width: np.ndarray  # (B, C) mean width of the winning border pair, px
+    width_limit: np.ndarray  # (B, C) widest pair accepted, px (inf: no limit)
 
     @property
     def ok(self) -> np.ndarray:
@@ -452,6 +465,7 @@ def _evaluate_tries(
     ranges: np.ndarray,
     rwt: np.ndarray,
     min_magnitude: np.ndarray,
+    own_width: np.ndarray,
     params: Parameters,
 ) -> _Tries:
     """The catheter (3.2.7.1) and the border extension (3.2.7.2, eq. 69-72) of every prediction of
@@ -537,13 +551,19 @@ def _evaluate_tries(
         np.isfinite(mags[0])[:, :, None] & np.isfinite(mags[1])[:, None, :], axis=(1, 2)
     )
     strong = allowed & (0.5 * total[:, None] >= min_magnitude[:, None, None, None])
-    code = np.where(
-        np.any(allowed, axis=(2, 3)),
-        np.where(np.any(strong, axis=(2, 3)), 0, 3),
-        np.where(inside_both[:, None], 1, 2),
-    )
     best = np.argmax(np.where(strong, score, -np.inf).reshape(score.shape[:2] + (-1,)), axis=2)
     pick = np.stack(np.divmod(best, len(b_offsets)), axis=2)
+    # the winning pair much wider than the line spans it and another edge (a second wire, the
+    # wire's end): the step is refused (choosing a narrower pair instead slides onto that edge)
+    picked_width = widths[np.arange(n_tries)[:, None], pick[..., 0], pick[..., 1]]  # (B, C)
+    width_limit = np.full(w_pred.shape, np.inf)
+    if params.growth_max_widening > 0:
+        width_limit = params.growth_max_widening * np.fmax(own_width[:, None], w_pred)
+    code = np.where(
+        np.any(allowed, axis=(2, 3)),
+        np.where(np.any(strong, axis=(2, 3)), np.where(picked_width <= width_limit, 0, 4), 3),
+        np.where(inside_both[:, None], 1, 2),
+    )
     best_score = np.take_along_axis(
         score.reshape(score.shape[:2] + (-1,)), best[..., None], axis=2
     )[..., 0]
@@ -567,6 +587,8 @@ def _evaluate_tries(
         code,
         pick,
         best_score,
+        picked_width,
+        width_limit,
     )
 
 
@@ -669,6 +691,10 @@ class _LineGrowth:
     pairs: np.ndarray
     rwt: float
     min_magnitude: float
+    # from the line's own pairs before growing: its disparity plane (None: too little
+    # disparity) and, per extreme, the median width of its last M pairs
+    plane: np.ndarray | None = None
+    own_width: list[float] = field(default_factory=lambda: [np.inf, np.inf])
     steps: list[GrowthStep] = field(default_factory=list)
     added: list[np.ndarray] = field(default_factory=list)
     stops: list[_Blocked | None] = field(default_factory=lambda: [None, None])
@@ -729,6 +755,72 @@ def _start_growth(scene: _Scene, line: LineCandidate, params: Parameters) -> _Li
     return state
 
 
+def disparity_plane(centres: np.ndarray, disparity: np.ndarray) -> np.ndarray | None:
+    """``(a, b, c)`` of ``d = a x + b y + c`` fitted to a line's centre disparities, or None.
+
+    A wire hangs in a vertical plane and ``1/z`` is affine in the image over
+    a plane, so its disparity ``f B / z`` is too: exact for a catenary seen
+    from anywhere. Least squares (minimum norm: a straight line fixes only
+    the slope along it), refitted once without residuals over 3 MADs (at
+    least 0.5 px: an occluder's pixels on the line).
+    """
+    ok = np.isfinite(disparity)
+    if np.count_nonzero(ok) < 3:
+        return None
+    design = np.column_stack([centres - centres[ok].mean(axis=0), np.ones(len(centres))])
+    for _ in range(2):
+        coef = np.linalg.lstsq(design[ok], disparity[ok], rcond=1e-6)[0]
+        residual = np.abs(design @ coef - disparity)
+        spread = max(3.0 * float(np.median(residual[ok])) * 1.4826, 0.5)
+        ok = ok & (residual <= spread)
+        if np.count_nonzero(ok) < 3:
+            return None
+    mean = centres[np.isfinite(disparity)].mean(axis=0)
+    a, b, c = coef
+    return np.array([a, b, c - a * mean[0] - b * mean[1]])
+
+
+def _own_ends(scene: _Scene, states: list[_LineGrowth], params: Parameters) -> None:
+    """What steps are compared with, from the line's own pairs before growing (read once).
+
+    Its disparity plane (:func:`disparity_plane`, for eq. 67) and each
+    extreme's median width over its last ``M`` pairs: a range re-centred on
+    accepted steps follows whatever they ran onto (a nearer wire at a
+    junction drifts it step by step), and a width from them widens with them.
+    """
+    growing = [state for state in states if any(state.active)]
+    if not growing:
+        return
+    centres = [0.5 * (state.pairs[:, 0:2] + state.pairs[:, 2:4]) for state in growing]
+    every = sample_map(scene.disparity, np.concatenate(centres))
+    cuts = np.cumsum([0] + [len(c) for c in centres])
+    for k, state in enumerate(growing):
+        if params.growth_disparity_reference == "line":
+            state.plane = disparity_plane(centres[k], every[cuts[k] : cuts[k + 1]])
+        size = min(params.growth_window, len(state.pairs) // 2)
+        widths = np.linalg.norm(state.pairs[:, 0:2] - state.pairs[:, 2:4], axis=1)
+        if size >= 2:
+            state.own_width = [float(np.median(widths[:size])), float(np.median(widths[-size:]))]
+
+
+def _plane_ranges(planes: list, references: np.ndarray, params: Parameters) -> list:
+    """``(d_n, lower, upper)`` of eq. 67-68 with ``d_n-1``, ``d_n`` read off each line's own
+    disparity plane at the two halves of its last ``M`` pairs ``(G, M, 4)``, or why none."""
+    size, half = references.shape[1], references.shape[1] // 2
+    centres = 0.5 * (references[..., 0:2] + references[..., 2:4])
+    halves = np.stack([centres[:, :half].mean(axis=1), centres[:, half : 2 * half].mean(axis=1)], 1)
+    coef = np.stack([np.zeros(3) if p is None else p for p in planes])  # (G, 3)
+    d_prev, d_n = np.einsum("gkc,gc->gk", halves, coef[:, :2]).T + coef[:, 2]
+    delta = np.abs(d_n - d_prev)  # eq. 67
+    tol = params.growth_disparity_tol
+    return [
+        _Blocked("centre disparity", 0, 3, references[g, :, 0:2], size)
+        if plane is None
+        else (float(d_n[g]), float(d_n[g] - delta[g] - tol), float(d_n[g] + delta[g] + tol))
+        for g, plane in enumerate(planes)
+    ]
+
+
 def _grow_step(scene: _Scene, jobs: list[tuple[_LineGrowth, int]], params: Parameters) -> list:
     """One growth step at each job's extreme (3.2.7.1-3.2.7.2), every ``(line, end)`` job at once.
 
@@ -756,11 +848,15 @@ def _grow_step(scene: _Scene, jobs: list[tuple[_LineGrowth, int]], params: Param
         return pairs[-size:] if jobs[n][1] == 1 else pairs[:size][::-1]
 
     for size, members in by_size.items():
-        for n, outcome in zip(
-            members,
-            _disparity_ranges(scene, np.stack([window(n, size) for n in members]), params),
-            strict=True,
-        ):
+        if params.growth_disparity_reference == "line":
+            ranges = _plane_ranges(
+                [lines[n].plane for n in members],
+                np.stack([window(n, size) for n in members]),
+                params,
+            )
+        else:
+            ranges = _disparity_ranges(scene, np.stack([window(n, size) for n in members]), params)
+        for n, outcome in zip(members, ranges, strict=True):
             outcomes[n] = outcome
             if not isinstance(outcome, _Blocked):
                 first_tries.setdefault(size, []).append((n, size))
@@ -779,6 +875,7 @@ def _grow_step(scene: _Scene, jobs: list[tuple[_LineGrowth, int]], params: Param
             np.array([outcomes[n] for n, _ in members], dtype=np.float64),
             np.array([lines[n].rwt for n, _ in members], dtype=np.float64),
             np.array([lines[n].min_magnitude for n, _ in members], dtype=np.float64),
+            np.array([lines[n].own_width[jobs[n][1]] for n, _ in members], dtype=np.float64),
             params,
         )
         for b, (n, passed) in enumerate(
@@ -861,7 +958,11 @@ def _blocked_try(batch: _Tries, b: int, visit: list[int]) -> _Blocked:
     catheter's."""
     straight, size = batch.paths[b, -1, : batch.lengths[b]], int(batch.sizes[b])
     if visit:
-        return _Blocked(BORDER_FAILURES[int(batch.code[b, visit[0]])], 1, 0, straight, size)
+        c = visit[0]
+        if batch.code[b, c] == 4:
+            measured, limit = float(batch.picked_width[b, c]), float(batch.width_limit[b, c])
+            return _Blocked("border width", measured, limit, straight, size)
+        return _Blocked(BORDER_FAILURES[int(batch.code[b, c])], 1, 0, straight, size)
     _, lo, hi = batch.ranges[b]
     if not batch.inside[b, -1]:
         return _Blocked("catheter leaves the image", 1, 0, straight, size)
@@ -911,6 +1012,7 @@ def grow_lines(
         max_disparity=max(max_d, 1e-6),
     )
     states = [_start_growth(scene, line, params) for line in lines]
+    _own_ends(scene, states, params)
     ends = max(2 * len(states), 1)
     while any(a for s in states for a in s.active):
         stopped = sum(not a for s in states for a in s.active)

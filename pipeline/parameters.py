@@ -28,6 +28,7 @@ SUBPIXEL_FITS = ("equiangular", "parabola", "none")
 EXPOSURE_COMPENSATIONS = ("gain", "none")
 THICKNESS_STEPS = ("pair", "horizontal")
 VERIFICATION_MODES = ("on", "off")
+GROWTH_DISPARITY_REFERENCES = ("line", "window")
 
 
 def _p(
@@ -579,6 +580,29 @@ class Parameters:
         10.0,
         stage=GROW,
     )
+    growth_disparity_reference: str = _p(
+        "line",
+        "d_n, d_n-1",
+        "-",
+        "eq. 67-68",
+        "Where the previous disparities of eq. 67 come from: 'line' = the line's own last M "
+        "pairs before growing (the range cannot drift with accepted steps), 'window' = the "
+        "last M pairs at each step, accepted steps included (as published)",
+        choices=GROWTH_DISPARITY_REFERENCES,
+        stage=GROW,
+    )
+    growth_max_widening: float = _p(
+        2.0,
+        "-",
+        "ratio",
+        "3.2.7.2, eq. 70",
+        "A border pair wider than this times the line's own width at the extreme before "
+        "growing (or the eq. 70 width, when larger) is not the line's: the step is refused; "
+        "0 = off",
+        0.0,
+        100.0,
+        stage=GROW,
+    )
     growth_min_length: float = _p(
         40.0,
         "-",
@@ -705,6 +729,11 @@ class Parameters:
             raise ParameterError(
                 f"sgm_small_penalty ({self.sgm_small_penalty}) must not exceed "
                 f"sgm_large_penalty ({self.sgm_large_penalty})"
+            )
+        if 0 < self.growth_max_widening < 1:
+            raise ParameterError(
+                "growth_max_widening must be 0 (off) or at least 1 (a ratio of widths), "
+                f"got {self.growth_max_widening!r}"
             )
         if self.w_min >= self.w_max:
             raise ParameterError(
