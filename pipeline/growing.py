@@ -28,10 +28,10 @@ Each line grows at its two extremes in turn. One step at an extreme:
    Pairs whose mean magnitude is under ``growth_min_border_magnitude`` times
    the median on the line's own borders are not borders (the line ended).
    When the winning pair is wider than ``growth_max_widening`` times the
-   line's own width at that extreme before growing (or the eq. 70 width,
-   when larger), it spans the line and another edge (a second wire, the
-   wire's end) and the step is refused; eq. 71 alone only weights the score
-   and has no width to compare with where the disparity is 0.
+   line's own width at that extreme before growing, it spans the line and
+   another edge (a second wire, the wire's end) and the step is refused:
+   eq. 71 only weights the score, and has no width to compare with where
+   the disparity is 0.
 
 When no prediction passes, ``M`` is reduced by ``growth_window_step`` and
 the step is retried; at ``M < 2`` the extreme stops growing. A line stops
@@ -558,7 +558,7 @@ def _evaluate_tries(
     picked_width = widths[np.arange(n_tries)[:, None], pick[..., 0], pick[..., 1]]  # (B, C)
     width_limit = np.full(w_pred.shape, np.inf)
     if params.growth_max_widening > 0:
-        width_limit = params.growth_max_widening * np.fmax(own_width[:, None], w_pred)
+        width_limit[:] = params.growth_max_widening * own_width[:, None]
     code = np.where(
         np.any(allowed, axis=(2, 3)),
         np.where(np.any(strong, axis=(2, 3)), np.where(picked_width <= width_limit, 0, 4), 3),
@@ -756,28 +756,32 @@ def _start_growth(scene: _Scene, line: LineCandidate, params: Parameters) -> _Li
 
 
 def disparity_plane(centres: np.ndarray, disparity: np.ndarray) -> np.ndarray | None:
-    """``(a, b, c)`` of ``d = a x + b y + c`` fitted to a line's centre disparities, or None.
+    """``(a, b, c)`` of ``d = a x + b y + c`` along a line's centre points, or None (too few).
 
     A wire hangs in a vertical plane and ``1/z`` is affine in the image over
-    a plane, so its disparity ``f B / z`` is too: exact for a catenary seen
-    from anywhere. Least squares (minimum norm: a straight line fixes only
-    the slope along it), refitted once without residuals over 3 MADs (at
-    least 0.5 px: an occluder's pixels on the line).
+    a plane, so its disparity ``f B / z`` is affine along it (exact for a
+    catenary). Fitted as ``d = c + g u`` over ``u``, the position along the
+    points' principal axis (a plane in ``x, y`` would fit the noise across a
+    nearly straight line), by least squares on the pixels within
+    ``max(3 MAD, 1 px)`` of a fit started from the median: an occluder's or
+    the background's disparities on the line do not tilt it.
     """
     ok = np.isfinite(disparity)
     if np.count_nonzero(ok) < 3:
         return None
-    design = np.column_stack([centres - centres[ok].mean(axis=0), np.ones(len(centres))])
-    for _ in range(2):
-        coef = np.linalg.lstsq(design[ok], disparity[ok], rcond=1e-6)[0]
-        residual = np.abs(design @ coef - disparity)
-        spread = max(3.0 * float(np.median(residual[ok])) * 1.4826, 0.5)
-        ok = ok & (residual <= spread)
-        if np.count_nonzero(ok) < 3:
+    mean = centres[ok].mean(axis=0)
+    _, _, vt = np.linalg.svd(centres[ok] - mean, full_matrices=False)
+    u = (centres - mean) @ vt[0]
+    coef = np.array([0.0, float(np.median(disparity[ok]))])  # (g, c)
+    for _ in range(3):
+        residual = np.abs(coef[0] * u + coef[1] - disparity)
+        spread = max(3.0 * 1.4826 * float(np.median(residual[ok])), 1.0)
+        keep = ok & (residual <= spread)
+        if np.count_nonzero(keep) < 3:
             return None
-    mean = centres[np.isfinite(disparity)].mean(axis=0)
-    a, b, c = coef
-    return np.array([a, b, c - a * mean[0] - b * mean[1]])
+        coef = np.polyfit(u[keep], disparity[keep], 1)
+    g, c = coef
+    return np.array([g * vt[0, 0], g * vt[0, 1], c - g * float(mean @ vt[0])])
 
 
 def _own_ends(scene: _Scene, states: list[_LineGrowth], params: Parameters) -> None:
