@@ -29,6 +29,10 @@ EXPOSURE_COMPENSATIONS = ("gain", "none")
 THICKNESS_STEPS = ("pair", "horizontal")
 VERIFICATION_MODES = ("on", "off")
 GROWTH_DISPARITY_REFERENCES = ("line", "window")
+RETIRED_PARAMETERS = {
+    "verification_max_widening": "growing refuses widening steps itself: growth_max_widening",
+}
+"""Parameters earlier versions wrote that no longer exist, and what replaced them."""
 
 
 def _p(
@@ -592,13 +596,12 @@ class Parameters:
         stage=GROW,
     )
     growth_max_widening: float = _p(
-        2.0,
+        1.5,
         "-",
         "ratio",
         "3.2.7.2, eq. 70",
-        "A border pair wider than this times the line's own width at the extreme before "
-        "growing (or the eq. 70 width, when larger) is not the line's: the step is refused; "
-        "0 = off",
+        "A step whose border pair is wider than this times the line's own width at that "
+        "extreme before growing spans the line and another edge: it is refused; 0 = off",
         0.0,
         100.0,
         stage=GROW,
@@ -656,17 +659,6 @@ class Parameters:
         "removed; -1 = the threshold in the model's card",
         -1.0,
         1.0,
-        stage=VERIFY,
-    )
-    verification_max_widening: float = _p(
-        2.0,
-        "-",
-        "ratio",
-        "verification (addition), eq. 70",
-        "The growth guard cuts a grown line end at its first border pair wider than this "
-        "times the line's width there before growing",
-        1.0,
-        100.0,
         stage=VERIFY,
     )
 
@@ -753,7 +745,9 @@ class Parameters:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str | Path = "<parameters>") -> Parameters:
-        """Build from a mapping; unknown names are an error that names them."""
+        """Build from a mapping; unknown names are an error that names them (retired ones are
+        skipped: files written by earlier versions still load)."""
+        data = {k: v for k, v in data.items() if k not in RETIRED_PARAMETERS}
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:

@@ -35,7 +35,6 @@ from .errors import FileFormatError
 from .fileio import atomic_write_bytes, atomic_write_json
 from .lines import LineCandidate, Rejection, frozen_array
 from .locations import resource
-from .merging import fit_borders, line_from_pairs, ordered_pairs, unique_points
 from .stages import Stage
 from .verification_features import (
     FEATURES_VERSION,
@@ -243,54 +242,6 @@ def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
 
 
 GUARD_TEST = "verification of the grown line"
-WIDENING_TEST = "width of the grown line"
-END_PAIRS = 10  # border pairs at an extreme of the line before growing that give its width there
-
-
-def cut_widening(
-    old: LineCandidate, new: LineCandidate, max_widening: float, angle_step: float
-) -> tuple[LineCandidate, list[tuple[int, float, float, np.ndarray]]]:
-    """Cut each grown extreme of ``new`` at its first border pair wider than ``max_widening``
-    times the width of ``old`` (the line before growing) at that extreme.
-
-    A wire's image width follows its disparity (eq. 70) and changes slowly along it; a
-    growth step whose border pair is much wider spans the wire and another edge (a
-    second wire where two meet, a branch, the end of the wire), and every step after it
-    widens further. Returns the cut line (``new`` itself when nothing is cut) and per
-    cut extreme ``(end, width, limit, pixels cut)``.
-    """
-    own, pairs = ordered_pairs(old), np.asarray(new.pairs)
-    n = len(own)
-    if n < 2 or len(pairs) <= n:
-        return new, []
-    # growing adds pairs before (start) and after (end) the old line's ordered pairs
-    starts = np.flatnonzero(np.all(pairs[: len(pairs) - n + 1] == own[0], axis=1))
-    s = next((int(i) for i in starts if np.array_equal(pairs[i : i + n], own)), None)
-    if s is None:
-        return new, []
-    width = np.linalg.norm(pairs[:, 0:2] - pairs[:, 2:4], axis=1)
-    keep, cuts = [0, len(pairs)], []
-    for end, outward, ref in (
-        (0, np.arange(s - 1, -1, -1), width[s : s + END_PAIRS]),
-        (1, np.arange(s + n, len(pairs)), width[s + n - END_PAIRS : s + n]),
-    ):
-        limit = max_widening * float(np.median(ref))
-        wide = np.flatnonzero(width[outward] > limit)
-        if wide.size:
-            first = int(outward[wide[0]])
-            keep[end] = first + 1 if end == 0 else first
-            cut = pairs[: first + 1] if end == 0 else pairs[first:]
-            cuts.append((end, float(width[first]), limit, 0.5 * (cut[:, 0:2] + cut[:, 2:4])))
-    if not cuts:
-        return new, []
-    added = np.concatenate([pairs[keep[0] : s], pairs[s + n : keep[1]]])
-    border1 = unique_points(np.concatenate([old.border1, np.rint(added[:, 0:2])]).astype(np.int32))
-    border2 = unique_points(np.concatenate([old.border2, np.rint(added[:, 2:4])]).astype(np.int32))
-    fit1, fit2 = fit_borders(border1, border2, angle_step)
-    line = line_from_pairs(
-        new.id, pairs[keep[0] : keep[1]], border1, border2, fit1, fit2, tuple(new.source_ids)
-    )
-    return line, cuts
 
 
 def guard_growth(
@@ -302,13 +253,11 @@ def guard_growth(
 ) -> Growing:
     """Undo growing (3.2.7) where it made a line the 2D classifier no longer believes.
 
-    Each grown extreme is first cut back where its border pairs widen past the
-    line's width (:func:`cut_widening`, a rejection of that line end). A grown
-    line is then scored with the 2D features of its whole new extent; when its
-    score is under the 2D threshold and under the score of the line it grew
-    from, the growth (usually into clutter or along another object's edge,
-    which makes a correct line a false one) is undone and recorded as a
-    rejection of the line's growth. Returns ``growing`` with those lines cut or
+    A grown line is scored with the 2D features of its whole new extent; when
+    its score is under the 2D threshold and under the score of the line it
+    grew from, the growth (usually into clutter or along another object's
+    edge, which makes a correct line a false one) is undone and recorded as a
+    rejection of the line's growth. Returns ``growing`` with those lines
     replaced by the merged ones.
     """
     if params.verification != "on" or not growing.records or verification_2d.cues is None:
@@ -329,30 +278,7 @@ def guard_growth(
         dict(growing.grown_px),
         list(growing.rejections),
     )
-    new_lines = []
-    for (k, record), old_line in zip(grown, old_lines, strict=True):
-        line, cuts = cut_widening(
-            old_line, lines[k], params.verification_max_widening, params.parabola_angle_step
-        )
-        new_lines.append(line)
-        lines[k] = line
-        for end, width, limit, centre in cuts:
-            cut_px = float(np.linalg.norm(np.diff(centre, axis=0), axis=1).sum())
-            grown_px[record.new_id] = max(0.0, grown_px.get(record.new_id, 0.0) - cut_px)
-            rejections.append(
-                Rejection(
-                    "growing",
-                    "line end",
-                    record.new_id,
-                    WIDENING_TEST,
-                    width,
-                    limit,
-                    np.rint(centre).astype(np.int32),
-                    f"growth of the {('start', 'end')[end]} cut back {cut_px:.0f} px: a border "
-                    f"pair {width:.1f} px wide, over {limit:.1f} px (the line's width there "
-                    f"x {params.verification_max_widening:g})",
-                )
-            )
+    new_lines = [lines[k] for k, _ in grown]
     scores = model.score("2D", features_2d(new_lines + old_lines, cues))
     threshold = _threshold(model, params, "2D")
     for j, (k, record) in enumerate(grown):

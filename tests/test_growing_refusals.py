@@ -6,12 +6,14 @@ one. The dissertation preset (the literal method) runs on, as measured below.
 
 from __future__ import annotations
 
+import json
+
 import cv2
 import numpy as np
 import pytest
 from line_scene import Curve, candidate, render
 
-from pipeline.errors import ParameterError
+from pipeline.errors import FileFormatError, ParameterError
 from pipeline.growing import grow_lines
 from pipeline.locations import resource
 from pipeline.parameters import Parameters
@@ -116,3 +118,16 @@ def test_growth_max_widening_is_off_or_a_ratio_of_at_least_one(value):
 def test_growth_disparity_reference_is_a_choice():
     with pytest.raises(ParameterError, match="growth_disparity_reference"):
         Parameters(growth_disparity_reference="steps")
+
+
+def test_a_parameters_file_with_the_retired_guard_width_still_loads(tmp_path):
+    """verification_max_widening (the guard's cut, replaced by growth_max_widening) is skipped."""
+    path = Parameters(growth_max_widening=3.0).save(tmp_path / "old.json")
+    doc = json.loads(path.read_text())
+    doc["parameters"]["verification_max_widening"] = 2.0
+    path.write_text(json.dumps(doc))
+    assert Parameters.load(path) == Parameters(growth_max_widening=3.0)
+    doc["parameters"]["no_such_parameter"] = 1
+    path.write_text(json.dumps(doc))
+    with pytest.raises(FileFormatError, match="no_such_parameter"):
+        Parameters.load(path)

@@ -10,13 +10,13 @@ from pipeline.merging import ordered_pairs
 from pipeline.parameters import Parameters
 from pipeline.run import run_pipeline
 from pipeline.synthetic import SceneConfig, generate_pair
-from pipeline.verification import WIDENING_TEST
 
 
 @pytest.fixture(scope="module")
 def scene():
     # validation seed where growing ran past the end of a wire onto a second one: its border
-    # pairs widened from 3 to 16 px and the grown line fell under chapter 4's 90 % rule
+    # pairs widened from 3 to 16 px (steps at disparity 0: no eq. 70 width) and the grown line
+    # fell under chapter 4's 90 % rule
     pair = generate_pair(2019, SceneConfig(image_size=(960, 540)))
     result = run_pipeline(
         pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True
@@ -33,21 +33,37 @@ def test_growing_keeps_every_true_line_that_merging_found(scene):
     assert grown.FP <= merged.FP
 
 
-def test_grown_ends_are_cut_where_their_border_pairs_widen(scene):
+def test_growing_refuses_the_step_that_widened_onto_the_second_wire(scene):
+    """Growing (not the guard after it) stops the end: its border pairs stay within
+    growth_max_widening times the line's own width at that end (before: 3 -> 16 px)."""
     _, result = scene
     params = result.params
-    cuts = [r for r in result.growing.rejections if r.test == WIDENING_TEST]
-    assert cuts and all(r.measured > r.limit for r in cuts)
+    stops = [r for r in result.growing.rejections if r.test == "border width"]
+    assert all(r.measured > r.limit for r in stops)
     before = {line.id: line for line in result.merging.lines}
-    lines = {line.id: line for line in result.growing.lines}
     for record in result.growing.records:
-        if record.new_id not in lines or record.line_id not in before:
+        if record.line_id not in before or not len(record.added_pairs):
             continue
         own = ordered_pairs(before[record.line_id])
         width = np.linalg.norm(own[:, 0:2] - own[:, 2:4], axis=1)
-        pairs = lines[record.new_id].pairs
-        grown = np.linalg.norm(pairs[:, 0:2] - pairs[:, 2:4], axis=1)
-        limit = params.verification_max_widening * max(
-            np.median(width[:10]), np.median(width[-10:])
-        )
-        assert grown.max() <= max(limit, width.max()) + 1e-9
+        m = min(params.growth_window, len(own) // 2)
+        limit = params.growth_max_widening * max(np.median(width[:m]), np.median(width[-m:]))
+        for step, added in zip(record.steps, _step_pairs(record), strict=True):
+            # a step's mean border pair width is what the test reads
+            assert step.width_measured <= limit + 1e-9
+            assert np.mean(np.linalg.norm(added[:, 0:2] - added[:, 2:4], axis=1)) <= limit + 1.0
+
+
+def _step_pairs(record):
+    """The pairs each step added, in the order of ``record.steps``."""
+    out, k = [], 0
+    for step in record.steps:
+        n = len(step.catheter_path)
+        out.append(record.added_pairs[k : k + n])
+        k += n
+    return out
+
+
+def test_the_guard_no_longer_cuts_line_ends(scene):
+    _, result = scene
+    assert not [r for r in result.growing.rejections if r.test == "width of the grown line"]
