@@ -232,7 +232,8 @@ def grow_generated(seed):
 @pytest.mark.slow
 def test_growing_reaches_the_true_visible_ends_on_generated_scenes():
     """With exact disparity: >= 75 % of truncated ends grow back to within 10 px of the truth
-    (measured 88 %)."""
+    (measured 75 %, 9 of 12: seed 4's second end now stops 43 px short, where the range re-centred
+    on the steps reached it within 6 px but left 3 % of the line off its band; 83 % then)."""
     reached, on_band = [], []
     for seed in range(6):
         case = grow_generated(seed)
@@ -246,8 +247,8 @@ def test_growing_reaches_the_true_visible_ends_on_generated_scenes():
 
 @pytest.mark.slow
 def test_growing_on_generated_scenes_with_stereo_disparity_does_not_leave_the_line():
-    """With the stereo matcher's disparity lines grow less far (measured 50 % of ends), but stay on
-    the line."""
+    """With the stereo matcher's disparity lines grow less far, but stay on the line (measured:
+    median 447 px grown, at least 0.999 of each grown line on its band)."""
     on_band, grown = [], []
     for seed in range(6):
         case = grow_generated(seed)
