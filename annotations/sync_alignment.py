@@ -12,7 +12,10 @@ A frame of either stream unlike every candidate in its band (a near object in on
 view, one camera's jolt) is recalibrated to carry no timing rather than evidence
 against every match (:func:`_row_calibration`, by left frame and then by right frame;
 the row profiles' term likewise, :func:`_calibrated`), so the path does not skip it
-through needless drops.
+through needless drops. A stretch of frames whose measured view jumps off its neighbours'
+in one stream only (one camera knocked, a phase correlation failed) is *jolted*
+(:func:`_jolted`, found after the first pass, when the shifts' noise is known): its shifts
+are left out, as they are not the rig's, and its motion energy is kept out of the trend.
 
 The alignment is the monotonic path through the (i, j) grid of the highest total
 score (dynamic programming): consecutive left frames match consecutive right
@@ -47,6 +50,7 @@ from pipeline.progress import CancelToken, ProgressCallback, report
 from .footage import StreamIndex
 
 NEG = -1e18
+JOLT_RUN = 3  # consecutive frames off their neighbours' that make a jolt (a drop makes two)
 
 
 @dataclass(frozen=True)
@@ -68,6 +72,7 @@ class AlignSettings:
     energy_window: int = 25  # running median removed from the log motion energy, frames
     noise_floor: float = 0.05  # grey levels added before taking logs
     image_clip: float = 3.0  # the row profiles' log-likelihood ratio is clipped to +-image_clip
+    jolt: float = 4.0  # a frame's view this many spreads of shifts off its neighbours' is jolted
 
     def __post_init__(self) -> None:
         for name in ("max_offset", "max_drop"):
@@ -80,6 +85,7 @@ class AlignSettings:
             "sure_evidence",
             "noise_fraction",
             "image_clip",
+            "jolt",
         ):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} = {getattr(self, name)!r}: must be positive")
@@ -134,7 +140,8 @@ class StreamSignal:
     unknown); ``trends[h, k]`` the median of the lag-1 one over frames k - h..k + h, and
     ``reach[k]`` the largest h whose window lies inside the stream (at most half the
     running-median window). The energy minus a trend cancels the two cameras' exposure and
-    noise levels.
+    noise levels. Shifts over an interval that starts or ends at a ``jolted`` frame are NaN
+    (no evidence).
     """
 
     shifts: np.ndarray  # (N, 3): pan, tilt and roll shift (px) from the frame before
@@ -144,6 +151,7 @@ class StreamSignal:
     energy: np.ndarray  # (N, MOTION_LAGS)
     trends: np.ndarray  # (H + 1, N)
     reach: np.ndarray  # (N,) int
+    jolted: np.ndarray  # (N,) bool: the frame's view is off its neighbours' (:func:`_jolted`)
 
     @property
     def frame_count(self) -> int:
@@ -165,12 +173,16 @@ class StreamSignal:
         out = np.full((k.size, 4), np.nan)
         ok = k - steps >= 0
         out[ok, :3] = self.cumulative[k[ok] + 1] - self.cumulative[k[ok] + 1 - steps]
+        out[ok & (self.jolted[k] | self.jolted[np.maximum(k - steps, 0)]), :3] = np.nan
         out[ok, 3] = self.detrended(k[ok], steps)
         return out
 
 
-def stream_signal(index: StreamIndex, settings: AlignSettings = AlignSettings()) -> StreamSignal:
-    """The shifts and detrended log motion energies of an indexed stream."""
+def stream_signal(
+    index: StreamIndex, settings: AlignSettings = AlignSettings(), jolted: np.ndarray | None = None
+) -> StreamSignal:
+    """The shifts and detrended log motion energies of an indexed stream; the shifts of
+    ``jolted`` frames (:func:`_jolted`) are left out and their energy is not in the trend."""
     halves = np.asarray(index.shifts, dtype=np.float64).reshape(-1, 4)
     shifts = np.column_stack(
         [
@@ -180,9 +192,12 @@ def stream_signal(index: StreamIndex, settings: AlignSettings = AlignSettings())
         ]
     )
     energy = np.log(index.motion.astype(np.float64) + settings.noise_floor)
+    cumulative = np.vstack([np.zeros((1, 3)), np.cumsum(np.nan_to_num(shifts), axis=0)])
+    if jolted is None:
+        jolted = np.zeros(shifts.shape[0], dtype=bool)
     n, half = energy.shape[0], max(settings.energy_window // 2, 0)
     lag1 = energy[:, 0]
-    valid = np.isfinite(lag1)
+    valid = np.isfinite(lag1) & ~jolted  # the trend of the rig's motion, not of a jolt
     if valid.sum() >= 3:
         filled = np.interp(np.arange(n), np.flatnonzero(valid), lag1[valid])
         trends = np.stack([_running_median(filled, 2 * h + 1) for h in range(half + 1)])
@@ -190,8 +205,49 @@ def stream_signal(index: StreamIndex, settings: AlignSettings = AlignSettings())
         trends = np.zeros((half + 1, n))
     k = np.arange(n)
     reach = np.minimum(half, np.minimum(k, n - 1 - k)).astype(np.int64)
-    cumulative = np.vstack([np.zeros((1, 3)), np.cumsum(np.nan_to_num(shifts), axis=0)])
-    return StreamSignal(shifts, cumulative, energy, trends, reach)
+    return StreamSignal(shifts, cumulative, energy, trends, reach, jolted)
+
+
+def _deviation(shifts: np.ndarray) -> np.ndarray:
+    """Each frame's view (the running sum of the shifts) minus the mean of its neighbours' views
+    (NaN at the ends and where a shift is unknown)."""
+    out = np.full(shifts.shape, np.nan)
+    out[1:-1] = (shifts[1:-1] - shifts[2:]) / 2.0
+    return out
+
+
+def _jolted(
+    a: np.ndarray, b: np.ndarray, offsets: np.ndarray, limit: float, noise: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Frames of each stream (shifts ``a``, ``b``) jolted: the view lies off its neighbours' by
+    more than ``limit`` times the stream's spread of shifts (at least the same-moment
+    ``noise``), no frame of the other stream within the band deviates alike, and at least
+    JOLT_RUN such frames follow each other.
+
+    One camera knocked, or a phase correlation that failed on a featureless view, moves one
+    stream's measured view and not the other's; a drop changes one frame's speed (two
+    frames deviate), and the rig's own sudden motion is seen by both cameras.
+    """
+    da, db = _deviation(a), _deviation(b)
+
+    def flags(d: np.ndarray, other: np.ndarray, shifts: np.ndarray, band: np.ndarray):
+        spread = np.maximum(_spread(shifts), noise)
+        with np.errstate(invalid="ignore"):
+            z = np.nan_to_num(np.abs(d - np.nanmedian(d, axis=0)) / spread, nan=0.0)
+        out = np.max(z, axis=1) > limit
+        for k in np.flatnonzero(out):
+            j = k + band
+            j = j[(j >= 0) & (j < other.shape[0])]
+            tolerance = np.maximum(limit * noise, 0.25 * np.abs(d[k]))
+            alike = np.all(np.abs(other[j] - d[k]) <= tolerance, axis=1)
+            out[k] = not alike.any()
+        run = np.convolve(out.astype(int), np.ones(JOLT_RUN, dtype=int), mode="valid")
+        keep = np.zeros_like(out)
+        for k in np.flatnonzero(run == JOLT_RUN):
+            keep[k : k + JOLT_RUN] = True
+        return keep
+
+    return flags(da, db, a, offsets), flags(db, da, b, -offsets)
 
 
 def _running_median(x: np.ndarray, size: int) -> np.ndarray:
@@ -702,6 +758,8 @@ def align_streams(
             estimate = np.sqrt(np.nanmedian(diff**2, axis=0) / 0.4549)  # median of chi2(1) = 0.4549
             if np.all(np.isfinite(estimate)):
                 noise = np.maximum(estimate, 1e-3 * spread)
+            jl, jr = _jolted(sl.shifts, sr.shifts, offsets, settings.jolt, noise[:3])
+            sl, sr = stream_signal(left, settings, jl), stream_signal(right, settings, jr)
             if distance is not None:
                 e = distance[matched, path[matched] - matched - offsets[0]]
                 e = e[np.isfinite(e)]

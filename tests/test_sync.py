@@ -390,6 +390,50 @@ def test_a_stretch_only_one_camera_saw_jolted_is_not_skipped_through_extra_drops
     assert {(d.stream, d.after, d.size) for d in model.drops} == set(_true_drops(truth))
 
 
+@pytest.mark.parametrize(
+    "jolt",
+    [
+        {"left_jolted": (40, 12)},
+        {"left_jolted": (40, 12), "right_jolted": (55, 12)},
+        {"left_jolted": (40, 16), "right_jolted": (53, 16)},
+    ],
+    ids=["left 12", "left 12 then right 12", "left 16 overlapping right 16"],
+)
+def test_long_jolts_of_one_or_both_cameras_are_matched_right_with_and_without_end_anchors(
+    tmp_path, jolt
+):
+    """Jolts of 12 frames or more, of one camera or of both in turn: the jolted frames' shifts
+    are left out and do not bend the path (measured before: 91.7 % with end anchors for the
+    left-only case, 92.5-96.7 % and 2 wrong matches shown sure for the others, each through a
+    left and a right drop that did not happen)."""
+    truth = write_test_footage(tmp_path, left_count=120, offset=5, right_drops=((90, 2),), **jolt)
+    left, right = open_stream(truth.left), open_stream(truth.right)
+    for anchors in ([], _end_anchors(truth)):
+        model = fit_sync(anchors, left.index, right.index)
+        assert _match_rate(model, truth) == 1.0, anchors
+        assert not _wrong_and_sure(model, truth)
+        assert _flagged(model) == _true_drops(truth)
+
+
+def test_a_jolt_is_only_what_the_other_stream_does_not_see():
+    """Three frames off their neighbours' in one stream are jolted; the same deviation in the
+    other stream within the band is the rig's motion; a drop's two deviating frames are not a
+    jolt."""
+    from annotations.sync_alignment import _jolted
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(0.0, 1.0, (80, 3))
+    b = a.copy()
+    a[30:33, 1] += [12.0, -24.0, 12.0]  # left alone: a 3-frame jolt
+    a[50:53, 0] += [12.0, -24.0, 12.0]  # both, 4 frames apart: the rig's
+    b[54:57, 0] += [12.0, -24.0, 12.0]
+    a[65, :] *= 4.0  # a drop: one step four times as long
+    noise = np.full(3, 0.2)
+    jl, jr = _jolted(a, b, np.arange(-10, 11), 4.0, noise)
+    assert set(np.flatnonzero(jl)) == {29, 30, 31, 32}  # the view of 29..32 is off its neighbours'
+    assert not jr.any()
+
+
 def test_row_calibration_lifts_only_rows_unlike_every_candidate():
     from annotations.sync_alignment import NEG, _row_calibration
 
