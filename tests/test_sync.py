@@ -329,7 +329,7 @@ def test_energy_trend_at_a_stream_end_is_not_its_last_frame():
     """The running median removed from the log motion energy (3.1) uses the frames that exist
     near a stream's ends: an edge frame padded over half the window would set the trend to its
     own value there, and the two streams' energies would disagree at the ends of the overlap."""
-    from annotations.sync_alignment import _running_median
+    from annotations.sync_scoring import _running_median
 
     x = np.random.default_rng(3).normal(size=300)
     x[-1] = x[0] = 50.0
@@ -435,7 +435,7 @@ def test_a_jolt_is_only_what_the_other_stream_does_not_see():
 
 
 def test_row_calibration_lifts_only_rows_unlike_every_candidate():
-    from annotations.sync_alignment import NEG, _row_calibration
+    from annotations.sync_scoring import NEG, _row_calibration
 
     scores = np.array(
         [
