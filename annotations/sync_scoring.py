@@ -127,7 +127,8 @@ def stream_signal(
     index: StreamIndex, settings: AlignSettings = AlignSettings(), jolted: np.ndarray | None = None
 ) -> StreamSignal:
     """The shifts and detrended log motion energies of an indexed stream; the shifts of
-    ``jolted`` frames (:func:`_jolted`) are left out and their energy is not in the trend."""
+    ``jolted`` frames (:func:`_jolted`) are left out, their energy is not in the trend, and the
+    energy of those whose whole view moved is left out too."""
     halves = np.asarray(index.shifts, dtype=np.float64).reshape(-1, 4)
     shifts = np.column_stack(
         [
@@ -140,6 +141,13 @@ def stream_signal(
     cumulative = np.vstack([np.zeros((1, 3)), np.cumsum(np.nan_to_num(shifts), axis=0)])
     if jolted is None:
         jolted = np.zeros(shifts.shape[0], dtype=bool)
+    # a knock moves the whole view (both halves alike: little roll), and its image change is
+    # not the rig's; a phase correlation that failed in one half leaves the energy true
+    d = np.nan_to_num(np.abs(_deviation(shifts)), nan=0.0)
+    moved = jolted & (d[:, 2] <= 0.5 * np.maximum(d[:, 0], d[:, 1]))
+    for m in range(1, energy.shape[1] + 1):
+        energy[moved, m - 1] = np.nan
+        energy[m:, m - 1][moved[:-m]] = np.nan
     n, half = energy.shape[0], max(settings.energy_window // 2, 0)
     lag1 = energy[:, 0]
     valid = np.isfinite(lag1) & ~jolted  # the trend of the rig's motion, not of a jolt

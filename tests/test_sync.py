@@ -394,18 +394,22 @@ def test_a_stretch_only_one_camera_saw_jolted_is_not_skipped_through_extra_drops
     "jolt",
     [
         {"left_jolted": (40, 12)},
+        {"left_jolted": (40, 16)},
+        {"left_jolted": (40, 20)},
+        {"right_jolted": (45, 16)},
         {"left_jolted": (40, 12), "right_jolted": (55, 12)},
         {"left_jolted": (40, 16), "right_jolted": (53, 16)},
     ],
-    ids=["left 12", "left 12 then right 12", "left 16 overlapping right 16"],
+    ids=["left 12", "left 16", "left 20", "right 16", "left 12, right 12", "both 16"],
 )
 def test_long_jolts_of_one_or_both_cameras_are_matched_right_with_and_without_end_anchors(
     tmp_path, jolt
 ):
     """Jolts of 12 frames or more, of one camera or of both in turn: the jolted frames' shifts
-    are left out and do not bend the path (measured before: 91.7 % with end anchors for the
-    left-only case, 92.5-96.7 % and 2 wrong matches shown sure for the others, each through a
-    left and a right drop that did not happen)."""
+    and (the whole view moved) motion energy are left out and do not bend the path. Measured
+    before, each through a left and a right drop that did not happen: left 12 91.7 % with end
+    anchors, left 20 96.7 % without, both cameras 92.5-96.7 % with 2 wrong matches shown sure;
+    left 16 and right 16 fell to 87-88 % when only the shifts were left out."""
     truth = write_test_footage(tmp_path, left_count=120, offset=5, right_drops=((90, 2),), **jolt)
     left, right = open_stream(truth.left), open_stream(truth.right)
     for anchors in ([], _end_anchors(truth)):
