@@ -70,8 +70,7 @@ def detections_from_lines(
 ) -> tuple[Detection, ...]:
     """Detections from line candidates: their pixels are ``LineCandidate.mask(shape)``."""
     return tuple(
-        Detection(line.id, np.flatnonzero(line.mask(shape[:2])), tuple(line.source_ids))
-        for line in lines
+        Detection(line.id, line.pixel_indices(shape[:2]), tuple(line.source_ids)) for line in lines
     )
 
 

@@ -107,21 +107,33 @@ class LineCandidate:
 
     def mask(self, shape: tuple[int, int]) -> np.ndarray:
         """The line's pixels: the region between its borders, borders included (bool, ``shape``)."""
-        out = np.zeros(shape[:2], dtype=np.uint8)
-        draw_line_region(out, self, 1)
-        return out.astype(bool)
+        top, left, region = line_region(self, shape)
+        out = np.zeros(shape[:2], dtype=bool)
+        out[top : top + region.shape[0], left : left + region.shape[1]] = region
+        return out
+
+    def pixel_indices(self, shape: tuple[int, int]) -> np.ndarray:
+        """``np.flatnonzero(self.mask(shape))`` without an image-sized mask (ascending)."""
+        top, left, region = line_region(self, shape)
+        rows, cols = np.nonzero(region)
+        return (rows + top) * int(shape[1]) + (cols + left)
 
 
-def draw_line_region(canvas: np.ndarray, line: LineCandidate, value: int) -> None:
-    """Fill the region between a line's borders into ``canvas`` with ``value`` (in place)."""
+def draw_line_region(
+    canvas: np.ndarray, line: LineCandidate, value: int, origin: tuple[int, int] = (0, 0)
+) -> None:
+    """Fill the region between a line's borders into ``canvas`` with ``value`` (in place).
+
+    ``origin``: the image pixel ``(x, y)`` at the canvas's first row and column.
+    """
+    shift = np.array(origin, np.int32)
     if len(line.pairs):
-        side1 = line.pairs[:, 0:2]
-        side2 = line.pairs[:, 2:4][::-1]
-        polygon = np.round(np.concatenate([side1, side2])).astype(np.int32)
-        cv2.fillPoly(canvas, [polygon], int(value))
-        for side in (line.pairs[:, 0:2], line.pairs[:, 2:4]):
-            cv2.polylines(canvas, [np.round(side).astype(np.int32)], False, int(value), 1)
+        side1, side2 = _rounded_sides(line)
+        cv2.fillPoly(canvas, [np.concatenate([side1, side2[::-1]]) - shift], int(value))
+        for side in (side1, side2):
+            cv2.polylines(canvas, [side - shift], False, int(value), 1)
     for border in (line.border1, line.border2):
+        border = border - shift
         inside = (
             (border[:, 0] >= 0)
             & (border[:, 0] < canvas.shape[1])
@@ -129,6 +141,37 @@ def draw_line_region(canvas: np.ndarray, line: LineCandidate, value: int) -> Non
             & (border[:, 1] < canvas.shape[0])
         )
         canvas[border[inside, 1], border[inside, 0]] = value
+
+
+def _rounded_sides(line: LineCandidate) -> tuple[np.ndarray, np.ndarray]:
+    """The border points of ``line.pairs`` rounded to pixels (int32), as they are drawn."""
+    return (
+        np.round(line.pairs[:, 0:2]).astype(np.int32),
+        np.round(line.pairs[:, 2:4]).astype(np.int32),
+    )
+
+
+def line_region(line: LineCandidate, shape: tuple[int, int]) -> tuple[int, int, np.ndarray]:
+    """``(top, left, region)``: the line's pixels (:meth:`LineCandidate.mask`) in the smallest
+    box of an image of ``shape`` holding them, so a line costs its box, not the image.
+
+    Drawing never reaches beyond the points drawn (polygon and polyline
+    vertices, border pixels), so the box is their bounding box; a line with
+    a point outside the image is drawn on the whole image (where OpenCV clips).
+    """
+    h, w = int(shape[0]), int(shape[1])
+    points = [line.border1, line.border2]
+    if len(line.pairs):
+        points += list(_rounded_sides(line))
+    xy = np.concatenate(points) if points else np.zeros((0, 2), np.int32)
+    if not len(xy):
+        return 0, 0, np.zeros((0, 0), bool)
+    (x0, y0), (x1, y1) = xy.min(axis=0), xy.max(axis=0)
+    if x0 < 0 or y0 < 0 or x1 >= w or y1 >= h:
+        x0, y0, x1, y1 = 0, 0, w - 1, h - 1
+    region = np.zeros((int(y1 - y0) + 1, int(x1 - x0) + 1), np.uint8)
+    draw_line_region(region, line, 1, (int(x0), int(y0)))
+    return int(y0), int(x0), region.view(bool)
 
 
 def lines_to_instance_mask(lines, shape: tuple[int, int]) -> np.ndarray:

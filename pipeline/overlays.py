@@ -12,7 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .lines import draw_line_region
+from .lines import draw_line_region, line_region
 
 KEPT_RGB = (60, 220, 90)
 REMOVED_RGB = (240, 60, 60)
@@ -162,9 +162,9 @@ def lines_overlay(
     paint(out, region > 0, REMOVED_RGB)
     colours = label_colours(len(kept))
     for k, line in enumerate(kept, start=1):
-        region[:] = 0
-        draw_line_region(region, line, 1)
-        paint(out, region > 0, tuple(int(c) for c in colours[k]) if distinct else KEPT_RGB)
+        top, left, mask = line_region(line, shape)  # the line's box, not the whole image
+        box = out[top : top + mask.shape[0], left : left + mask.shape[1]]
+        paint(box, mask, tuple(int(c) for c in colours[k]) if distinct else KEPT_RGB)
     return put_text(out, title or f"{len(kept)} kept, {len(removed)} removed")
 
 
