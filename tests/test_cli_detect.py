@@ -54,6 +54,7 @@ def test_detect_pair_writes_every_output(pair_files, tmp_path):
         folder / "calib.yml",
         "--out",
         out,
+        "--disparity",
     )
     assert done.returncode == 0, done.stderr
     for name in (
@@ -184,6 +185,8 @@ def test_detect_project_all(tmp_path):
             run_folder / pid / "08_depth_overlay.png"
         ).is_file()
         assert (run_folder / pid / "lines.ply").is_file()
+        assert not (run_folder / pid / "disparity.pfm").exists()  # only with --disparity
+        assert not (run_folder / pid / "04_disparity.png").exists()
     record = open_project_run(open_project(project.folder), "first")
     assert set(record.done()) == {"pair_000", "pair_001"}
     again = catenary("detect", "--project", project.folder, "--pair", "pair_001", "--run", "first")

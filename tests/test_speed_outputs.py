@@ -75,3 +75,21 @@ def test_lines_overlay_equals_painting_whole_image_masks(scene_lines):
         out = lines_overlay(rgb, kept, removed, title="t", distinct=distinct)
         title_rows = 40  # the title box is drawn the same way on both
         assert np.array_equal(out[title_rows:], expected[title_rows:])
+
+
+def test_pair_outputs_match_the_whole_disparity_map_only_when_asked(tmp_path):
+    """`catenary detect` without --disparity leaves the tiles the stages read (3.2.4)."""
+    from gui.cli.commands.detect import write_pair_outputs
+    from pipeline.run import run_pipeline
+    from pipeline.synthetic import generate_pair
+
+    pair = generate_pair(5, SceneConfig(image_size=(480, 270), focal_px=491.25))
+    result = run_pipeline(
+        pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True
+    )
+    written = {p.name for p in write_pair_outputs(result, tmp_path / "plain")}
+    assert "lines.json" in written and "disparity.pfm" not in written
+    assert not result.depth.maps.complete
+    written = {p.name for p in write_pair_outputs(result, tmp_path / "dense", disparity=True)}
+    assert {"04_disparity.png", "disparity.pfm", "disparity_kitti.png"} <= written
+    assert result.depth.maps.complete

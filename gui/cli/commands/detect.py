@@ -3,7 +3,8 @@
 Forms::
 
     catenary detect LEFT RIGHT --calib calib.yml --out DIR [--params FILE] [--rectified]
-    catenary detect --project DIR --all [--run NAME] [--params FILE]
+                    [--disparity]
+    catenary detect --project DIR --all [--run NAME] [--params FILE] [--disparity]
                     [--workers N | --scheduler tcp://HOST:8786 | --cluster local:N]
     catenary detect --mono IMAGE --out DIR            (2D detection only)
     catenary detect --mono --images FOLDER --out DIR  [--workers N]
@@ -13,12 +14,14 @@ Monocular runs write ``<name>_lines.png`` (16-bit line ids), ``<name>_lines.json
 
 A stereo pair writes one overlay per stage, the depth overlay (Figure 100),
 the point cloud (Figure 101), the lines JSON, the parameters used and a
-timing table; a project run also writes the run records `catenary evaluate`
-scores (annotations.run_records).
+timing table, and with ``--disparity`` the dense disparity map (its overlay,
+PFM, KITTI PNG: only then is the whole map matched); a project run also
+writes the run records `catenary evaluate` scores (annotations.run_records).
 """
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from concurrent.futures import as_completed
@@ -63,6 +66,12 @@ def add_arguments(parser):
     parser.add_argument("--out", type=Path, help="output folder (created if missing)")
     parser.add_argument("--params", type=Path, help="parameters file (TABLE 7 defaults otherwise)")
     parser.add_argument(
+        "--disparity",
+        action="store_true",
+        help="also write the dense disparity map (04_disparity.png, disparity.pfm, "
+        "disparity_kitti.png): the whole map is matched for it, as long as the rest of a run",
+    )
+    parser.add_argument(
         "--rectified",
         action="store_true",
         help="LEFT and RIGHT are already rectified and "
@@ -97,8 +106,14 @@ def add_arguments(parser):
 
 
 # ----------------------------------------------------------------------------- writing results
-def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Path]:
-    """Every output of a stereo pair's :class:`pipeline.run.PipelineResult` into ``out``."""
+def write_pair_outputs(
+    result, out: Path, source: dict | None = None, disparity: bool = False
+) -> list[Path]:
+    """Every output of a stereo pair's :class:`pipeline.run.PipelineResult` into ``out``.
+
+    ``disparity``: the dense map's too (overlay, PFM, KITTI PNG); only then is the whole map
+    matched (3.2.4: the stages read it in tiles around the lines).
+    """
     import numpy as np
 
     from pipeline import overlays as ov
@@ -118,12 +133,13 @@ def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Pa
             title=f"2D detection: {len(result.detection_2d.candidates)} candidates, "
             f"{len(result.detection_2d.rejections)} components rejected",
         ),
-        "04_disparity": ov.disparity_overlay(result.depth),
         "05_filtering_3d": ov.filtering_overlay(left, result.filtering_3d),
         "06_merged": ov.merging_overlay(left, result.merging),
         "07_grown": ov.growing_overlay(left, result.growing),
         "08_depth_overlay": ov.depth_overlay(left, result.lines),
     }
+    if disparity:
+        images["04_disparity"] = ov.disparity_overlay(result.depth)
     paths = [atomic_write_image(out / f"{name}.png", image) for name, image in images.items()]
     points, colours = line_points(result.lines, pre)
     curve, curve_colours = curve_points(
@@ -136,8 +152,9 @@ def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Pa
             np.concatenate([colours, curve_colours]),
         )
     )
-    paths.append(write_pfm(out / "disparity.pfm", result.depth.disparity))
-    paths.append(write_kitti_png(out / "disparity_kitti.png", result.depth.disparity))
+    if disparity:
+        paths.append(write_pfm(out / "disparity.pfm", result.depth.disparity))
+        paths.append(write_kitti_png(out / "disparity_kitti.png", result.depth.disparity))
     h, w = left.shape[:2]
     paths.append(
         write_lines_json(
@@ -255,6 +272,7 @@ def _run_pair(args) -> int:
         result,
         args.out,
         {"left": str(args.images[0]), "right": str(args.images[1]), "calibration": str(args.calib)},
+        disparity=args.disparity,
     )
     print(timing_table(result.timings), end="")
     print(summary(result))
@@ -262,8 +280,8 @@ def _run_pair(args) -> int:
     return 0
 
 
-def _project_outputs(pair_id, result, run_folder):
-    write_pair_outputs(result, Path(run_folder) / pair_id, {"pair": pair_id})
+def _project_outputs(pair_id, result, run_folder, disparity: bool = False):
+    write_pair_outputs(result, Path(run_folder) / pair_id, {"pair": pair_id}, disparity)
 
 
 def _run_project(args) -> int:
@@ -298,7 +316,7 @@ def _run_project(args) -> int:
             workers=workers,
             rerun=args.rerun,
             progress=TerminalProgress("detect"),
-            worker_outputs=_project_outputs,
+            worker_outputs=functools.partial(_project_outputs, disparity=args.disparity),
             usage=usage,
             executor=runner,
         )
@@ -331,8 +349,8 @@ def _run_mono(args) -> int:
 
     if args.out is None:
         raise InputError("--mono needs --out DIR")
-    if args.calib is not None or args.rectified:
-        raise InputError("--mono is 2D only: --calib and --rectified do not apply")
+    if args.calib is not None or args.rectified or args.disparity:
+        raise InputError("--mono is 2D only: --calib, --rectified and --disparity do not apply")
     params = _params(args)
     if args.folder is not None:
         if args.images:
