@@ -405,7 +405,7 @@ def library_versions() -> dict:
 def save_model(model: VerificationModel, path: str | Path) -> Path:
     """Write ``path`` (``.skops``) and its card; the card records the file's SHA-256 and this
     build's versions."""
-    import skops.io as sio
+    sio = _skops_io()
 
     path = Path(path)
     if path.suffix != ".skops":
@@ -455,8 +455,33 @@ def load_model(path: str | Path) -> VerificationModel:
     return model
 
 
-def _read_model(path: Path) -> VerificationModel:
+def _skops_io():
+    """``skops.io``, imported without building its default trust list of every scikit-learn
+    estimator.
+
+    That list (``sklearn.utils.all_estimators``) imports all of scikit-learn, ~0.8 s CPU of
+    each process that loads a model (every batch worker); :func:`_read_model` never uses it,
+    it trusts exactly the types the file holds that pass :data:`_TRUSTED_PREFIXES` and
+    :data:`_FORBIDDEN`. Without the list skops trusts less by default, never more.
+    """
+    import sys
+
+    if "skops.io" not in sys.modules:
+        import sklearn.utils
+
+        everything = sklearn.utils.all_estimators
+        sklearn.utils.all_estimators = lambda *args, **kwargs: []
+        try:
+            import skops.io  # noqa: F401
+        finally:
+            sklearn.utils.all_estimators = everything
     import skops.io as sio
+
+    return sio
+
+
+def _read_model(path: Path) -> VerificationModel:
+    sio = _skops_io()
 
     card_file = card_path(path)
     try:
