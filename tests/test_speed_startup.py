@@ -17,7 +17,8 @@ rng = np.random.default_rng(3)
 scores = {{k: model.score(k, rng.normal(size=(50, len(model.card["features"][k])))).tolist()
           for k in model.classifiers}}
 untrusted = _skops_io().get_untrusted_types(data=SHIPPED_MODEL.read_bytes())
-print(json.dumps({{"scores": scores, "untrusted": untrusted, "others": "sklearn.neural_network" in sys.modules}}))
+others = "sklearn.neural_network" in sys.modules
+print(json.dumps({{"scores": scores, "untrusted": untrusted, "others": others}}))
 """
 
 
