@@ -53,17 +53,29 @@ def default_workers(pairs: int) -> int:
 
 
 def worker_pool(workers: int) -> ProcessPoolExecutor:
-    """``workers`` spawned processes that end when this process ends, however it ends."""
+    """``workers`` spawned processes that end when this process ends, however it ends.
+
+    Each gets its share of the cores for OpenCV's threads (depth's tile pool among them), so
+    the workers together do not ask for more threads than there are cores.
+    """
     return ProcessPoolExecutor(
         max_workers=workers,
         mp_context=get_context("spawn"),
-        initializer=_watch_parent,
-        initargs=(os.getpid(),),
+        initializer=_start_worker,
+        initargs=(os.getpid(), max(1, (os.cpu_count() or 1) // max(workers, 1))),
     )
 
 
+def _start_worker(parent_pid: int, threads: int) -> None:
+    """Worker initializer: OpenCV's thread count, and a watch on the parent."""
+    import cv2
+
+    cv2.setNumThreads(threads)
+    _watch_parent(parent_pid)
+
+
 def _watch_parent(parent_pid: int) -> None:
-    """Worker initializer: a daemon thread ends this process when its parent is no longer it."""
+    """A daemon thread ends this process when its parent is no longer it."""
 
     def watch() -> None:
         while os.getppid() == parent_pid:

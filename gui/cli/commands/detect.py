@@ -24,7 +24,7 @@ from __future__ import annotations
 import functools
 import sys
 import time
-from concurrent.futures import as_completed
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 from pipeline.errors import InputError
@@ -38,6 +38,9 @@ HELP = (
     "detect energy lines: one stereo pair, every pair of a "
     "project (--project), or single images (--mono)"
 )
+
+_OUTPUT_THREADS = 4
+"""Threads drawing and writing a pair's overlays (more than the cores: writes wait on fsync)."""
 
 STAGE_OVERLAYS = (
     "00_preprocessing",
@@ -122,25 +125,31 @@ def write_pair_outputs(
 
     pre = result.preprocessing
     left = pre.left_rgb
-    images = {
-        "00_preprocessing": ov.preprocessing_overlay(pre),
-        "01_edges": ov.edges_overlay(left, result.features),
-        "02_components": ov.components_overlay(left, result.features),
-        "03_candidates_2d": ov.lines_overlay(
+    overlays = {
+        "00_preprocessing": lambda: ov.preprocessing_overlay(pre),
+        "01_edges": lambda: ov.edges_overlay(left, result.features),
+        "02_components": lambda: ov.components_overlay(left, result.features),
+        "03_candidates_2d": lambda: ov.lines_overlay(
             left,
             result.detection_2d.candidates,
             rejections=result.detection_2d.rejections,
             title=f"2D detection: {len(result.detection_2d.candidates)} candidates, "
             f"{len(result.detection_2d.rejections)} components rejected",
         ),
-        "05_filtering_3d": ov.filtering_overlay(left, result.filtering_3d),
-        "06_merged": ov.merging_overlay(left, result.merging),
-        "07_grown": ov.growing_overlay(left, result.growing),
-        "08_depth_overlay": ov.depth_overlay(left, result.lines),
+        "05_filtering_3d": lambda: ov.filtering_overlay(left, result.filtering_3d),
+        "06_merged": lambda: ov.merging_overlay(left, result.merging),
+        "07_grown": lambda: ov.growing_overlay(left, result.growing),
+        "08_depth_overlay": lambda: ov.depth_overlay(left, result.lines),
     }
     if disparity:
-        images["04_disparity"] = ov.disparity_overlay(result.depth)
-    paths = [atomic_write_image(out / f"{name}.png", image) for name, image in images.items()]
+        overlays["04_disparity"] = lambda: ov.disparity_overlay(result.depth)
+
+    def draw(name: str) -> Path:
+        return atomic_write_image(out / f"{name}.png", overlays[name]())
+
+    # drawn, encoded and written on threads: OpenCV and fsync release the GIL
+    with ThreadPoolExecutor(max_workers=_OUTPUT_THREADS) as pool:
+        paths = list(pool.map(draw, overlays))
     points, colours = line_points(result.lines, pre)
     curve, curve_colours = curve_points(
         result.lines
