@@ -140,31 +140,23 @@ class DepthMaps:
             if len(todo) * 2 > self.done.size:  # most of the map: whole strips cost less than tiles
                 self.ensure_all(progress, cancel)
                 return len(todo)
-            order = np.lexsort((todo[:, 1], todo[:, 0]))
-            todo = todo[order]
-            breaks = np.flatnonzero((np.diff(todo[:, 0]) != 0) | (np.diff(todo[:, 1]) != 1)) + 1
+            solver = self.solver
+            assert solver is not None  # maps given whole are complete
             th, tw = self.tile
             h, w = self.shape
             blocks = [
-                (
-                    int(run[0, 0]) * th,
-                    min((int(run[0, 0]) + 1) * th, h),
-                    int(run[0, 1]) * tw,
-                    min((int(run[-1, 1]) + 1) * tw, w),
-                    run,
+                (r0 * th, min(r1 * th, h), c0 * tw, min(c1 * tw, w), (r0, r1, c0, c1))
+                for r0, r1, c0, c1 in plan_blocks(
+                    todo, self.tile, self.shape, getattr(solver, "margins", None)
                 )
-                for run in np.split(todo, breaks)
             ]
 
-            solver = self.solver
-            assert solver is not None  # maps given whole are complete
-
             def run(block):
-                y0, y1, x0, x1, run_tiles = block
+                y0, y1, x0, x1, (r0, r1, c0, c1) = block
                 d, ok, size = solver.block(y0, y1, x0, x1, cancel)
                 self.disparity[y0:y1, x0:x1], self.valid[y0:y1, x0:x1] = d, ok
                 self.window[y0:y1, x0:x1] = size
-                self.done[run_tiles[:, 0], run_tiles[:, 1]] = True
+                self.done[r0:r1, c0:c1] = True
 
             _in_pool(run, blocks, progress, "depth: SAD block", cancel)
             return len(todo)
@@ -197,6 +189,72 @@ class DepthMaps:
             d, ok, size = self.solver.dense(progress, cancel)
             self.disparity[:], self.valid[:], self.window[:] = d, ok, size
             self.done[:] = True
+
+
+BLOCK_OVERHEAD_PX = 8000
+"""A block's fixed cost in pixels matched: ~2.3 ms of OpenCV calls per block at 0.28 us a pixel
+(1080p, 31 disparities, measured); :func:`plan_blocks` joins blocks while that pays."""
+_MAX_BLOCK_PX = 32000
+"""Blocks joined across rows of tiles stay under this many pixels with margins (the cost per
+pixel rises beyond: the sub-pixel fit's sums of every disparity leave the cache)."""
+
+
+def plan_blocks(todo, tile, shape, margins=None) -> list[tuple[int, int, int, int]]:
+    """Rectangles of tiles ``(row0, row1, col0, col1)`` (ends exclusive) covering ``todo``.
+
+    Each rectangle is matched as one block with margins ``(rows, cols)`` around it
+    (:meth:`_SadSolver.block`), so a block costs about ``BLOCK_OVERHEAD_PX + (rows + margin) x
+    (cols + margin)``. Runs of tiles in a row of tiles are joined across gaps, then with runs
+    in the next row of tiles, wherever the joined rectangle costs less than its parts and
+    overlaps no other; a rectangle may cover tiles not asked for (matched exactly all the
+    same). Without ``margins`` (a solver that matches whole bands) the runs are returned.
+    """
+    todo = np.asarray(todo, np.int64).reshape(-1, 2)
+    todo = todo[np.lexsort((todo[:, 1], todo[:, 0]))]
+    breaks = np.flatnonzero((np.diff(todo[:, 0]) != 0) | (np.diff(todo[:, 1]) != 1)) + 1
+    runs = [
+        (int(r[0, 0]), int(r[0, 0]) + 1, int(r[0, 1]), int(r[-1, 1]) + 1)
+        for r in np.split(todo, breaks)
+    ]
+    if margins is None or len(runs) < 2:
+        return runs
+    (th, tw), (h, w), (my, mx) = tile, shape, margins
+
+    def area(b):
+        rows = min(b[1] * th, h) - b[0] * th + my
+        cols = min(b[3] * tw, w) - b[2] * tw + mx
+        return rows * cols
+
+    def joined(a, b, cap=None):
+        j = (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
+        pays = area(j) < BLOCK_OVERHEAD_PX + area(a) + area(b)
+        return j if pays and (cap is None or area(j) <= cap) else None
+
+    rows: list[tuple[int, int, int, int]] = []
+    for b in runs:  # along rows of tiles: across gaps
+        j = joined(rows[-1], b) if rows and rows[-1][0] == b[0] else None
+        if j is not None:
+            rows[-1] = j
+        else:
+            rows.append(b)
+    blocks: list[tuple[int, int, int, int]] = []
+    for b in rows:  # with the row of tiles above, when nothing else lies in between
+        if any(c[0] <= b[0] and b[1] <= c[1] and c[2] <= b[2] and b[3] <= c[3] for c in blocks):
+            continue  # inside a block joined already
+        for k in range(len(blocks) - 1, -1, -1):
+            a = blocks[k]
+            if a[1] != b[0] or a[3] <= b[2] or b[3] <= a[2]:
+                continue
+            j = joined(a, b, _MAX_BLOCK_PX)
+            if j is not None and not any(
+                i != k and c[0] < j[1] and j[0] < c[1] and c[2] < j[3] and j[2] < c[3]
+                for i, c in enumerate(blocks)
+            ):
+                blocks[k] = j
+                break
+        else:
+            blocks.append(b)
+    return blocks
 
 
 def _in_pool(fn, items, progress, message, cancel, threads=None):
@@ -527,6 +585,11 @@ class _SadSolver:
         self.left, self.right = left, right
         self.dmax, self.median_passes, self.subpixel = int(dmax), int(median_passes), subpixel
         self.map_type = np.uint8 if dmax < 256 else np.uint16
+        halo = max(self.windows) // 2
+        self.margins = (  # what :meth:`block` matches around a block: rows, columns
+            2 * (self.median_passes + halo),
+            2 * (self.median_passes + halo) + self.dmax,
+        )
 
     def _planes(self, rows: slice, cols: slice):
         return (

@@ -11,7 +11,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.depth import DepthMaps, _SadSolver, _variable_window_sad, estimate_depth
+from pipeline.depth import (
+    DepthMaps,
+    _SadSolver,
+    _variable_window_sad,
+    estimate_depth,
+    plan_blocks,
+)
 from pipeline.parameters import Parameters
 from pipeline.synthetic import SceneConfig, generate_pair
 
@@ -53,6 +59,37 @@ def test_every_tile_equals_the_dense_map(generated, subpixel, passes, windows):
     assert 0.2 < dense_ok.mean() < 1.0
     fractional = np.count_nonzero(dense_d % 1)
     assert fractional == 0 if subpixel == "none" else fractional > 1000
+
+
+def test_tiles_matched_as_joined_blocks_equal_the_dense_map(generated):
+    """Scattered tiles asked for at once are joined into fewer blocks (across gaps and rows of
+    tiles); every tile they cover has the dense map's values."""
+    left, right = generated.left_rgb, generated.right_rgb
+    dmax, windows = 23, (3, 5, 7, 9)
+    dense_d, dense_ok, dense_size, _ = _dense(left, right, dmax, windows, 5, "equiangular")
+    rng = np.random.default_rng(11)
+    joined = 0
+    for trial in range(6):
+        solver = _SadSolver(left, right, dmax, windows, 5, "equiangular")
+        maps = DepthMaps(left.shape[:2], solver, tile=(20, 48))
+        grid = maps.done.shape
+        todo = np.argwhere(rng.random(grid) < 0.08 + 0.05 * trial)
+        blocks = plan_blocks(todo, maps.tile, maps.shape, solver.margins)
+        runs = plan_blocks(todo, maps.tile, maps.shape)  # without margins: the runs
+        joined += len(runs) - len(blocks)
+        cover = np.zeros(grid, int)
+        for r0, r1, c0, c1 in blocks:
+            cover[r0:r1, c0:c1] += 1
+        assert (cover[todo[:, 0], todo[:, 1]] >= 1).all()
+        maps.ensure(todo)
+        assert maps.done[todo[:, 0], todo[:, 1]].all() and not maps.complete
+        th, tw = maps.tile
+        done = maps.done.repeat(th, 0).repeat(tw, 1)[: maps.shape[0], : maps.shape[1]]
+        np.testing.assert_array_equal(maps.disparity[done], dense_d[done])
+        np.testing.assert_array_equal(maps.valid[done], dense_ok[done])
+        np.testing.assert_array_equal(maps.window[done], dense_size[done])
+        assert np.isnan(maps.disparity[~done]).all()
+    assert joined > 10
 
 
 def test_reading_a_few_pixels_computes_their_tiles_only(generated):
