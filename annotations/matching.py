@@ -25,9 +25,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.sparse import csr_array
-from scipy.sparse.csgraph import maximum_flow
-from scipy.spatial import cKDTree
 
 from pipeline.errors import InputError
 from pipeline.lines import LineCandidate, frozen_array
@@ -317,6 +314,8 @@ def pixel_score(
     if dy.size == 0 or ty.size == 0:
         return PixelScore(nd, 0, nt, 0, radius, method)
     k = min(BIPARTITE_NEIGHBOURS, dy.size)
+    from scipy.spatial import cKDTree  # here: a batch's parent process never scores
+
     dist, index = cKDTree(np.stack([dx, dy], axis=1)).query(
         np.stack([tx, ty], axis=1), k=k, distance_upper_bound=radius + 1e-9
     )
@@ -342,6 +341,9 @@ def maximum_matching_size(rows: np.ndarray, cols: np.ndarray, n_rows: int, n_col
     source, sink = n - 2, n - 1
     tail = np.concatenate([np.full(n_rows, source), rows, n_rows + np.arange(n_cols)])
     head = np.concatenate([np.arange(n_rows), n_rows + cols, np.full(n_cols, sink)])
+    from scipy.sparse import csr_array
+    from scipy.sparse.csgraph import maximum_flow
+
     network = csr_array((np.ones(len(tail), np.int32), (tail, head)), shape=(n, n))
     return int(maximum_flow(network, source, sink, method="dinic").flow_value)
 
