@@ -74,7 +74,7 @@ class DepthMaps:
     dense matcher's values; stages read disparity only at and around
     candidate lines, so most tiles are never computed. :meth:`ensure_all`
     computes the rest (the disparity overlay, PFM export); uncomputed pixels
-    hold NaN. Thread-safe; pickled copies are complete (:meth:`__getstate__`).
+    hold NaN. Thread-safe; pickled copies match what they read (:meth:`__getstate__`).
     """
 
     def __init__(
@@ -105,9 +105,10 @@ class DepthMaps:
         return maps
 
     def __getstate__(self) -> dict:
-        """A copy sent to another process (the app's workers) is complete: no matching there."""
-        self.ensure_all()
-        state = dict(self.__dict__)
+        """A copy sent to another process (the app's workers' results) keeps its solver: the
+        tiles not matched yet are matched there when read, not all of them here."""
+        with self._lock:
+            state = dict(self.__dict__)
         del state["_lock"]
         return state
 

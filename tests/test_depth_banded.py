@@ -164,3 +164,33 @@ def test_the_pipeline_reading_tiles_gives_what_it_gives_on_the_dense_map(monkeyp
         ], stage
     assert len(tiled.merging.rejections) == len(dense.merging.rejections)
     assert len(tiled.growing.rejections) == len(dense.growing.rejections)
+
+
+def test_a_pickled_estimate_matches_the_tiles_it_reads_later(generated):
+    """The app's workers send results by pickle: no whole map matched for it (3.2.4)."""
+    import pickle
+
+    c = generated.calibration
+    zeros = np.zeros(generated.left_rgb.shape[:2], np.float32)
+    from pipeline.preprocessing import PreprocessedPair
+
+    pre = PreprocessedPair(
+        left_rgb=generated.left_rgb,
+        right_rgb=generated.right_rgb,
+        left_enhanced=zeros,
+        Q=c.Q,
+        focal_px=c.focal_px,
+        baseline=c.baseline,
+        unit=c.unit,
+        crop_offset=(0, 0),
+    )
+    params = Parameters()
+    lazy, dense = estimate_depth(pre, params), estimate_depth(pre, params)
+    lazy.disparity_map[[10, 200], [20, 400]]
+    copy = pickle.loads(pickle.dumps(lazy))
+    assert not lazy.maps.complete and not copy.maps.complete
+    np.testing.assert_array_equal(copy.maps.done, lazy.maps.done)
+    rows, cols = np.array([5, 130, 269]), np.array([479, 240, 3])
+    np.testing.assert_array_equal(copy.disparity_map[rows, cols], dense.disparity[rows, cols])
+    assert copy.maps.done.sum() > lazy.maps.done.sum() and not copy.maps.complete
+    np.testing.assert_array_equal(copy.disparity, dense.disparity)
