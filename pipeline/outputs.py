@@ -115,6 +115,7 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
     Q = np.asarray(preprocessed.Q, dtype=np.float64)
     f = float(preprocessed.focal_px)
     out = []
+    right_lightness = _RowsMade(preprocessed.right_rgb)
     for line in lines:
         measured = line_disparity(line, depth, params.centre_median_size)
         centre = centre_pixels(line, depth.shape)
@@ -123,7 +124,7 @@ def energy_lines(lines, depth, preprocessed, params: Parameters) -> tuple[Energy
         top, bands = _row_band(line.centre, preprocessed.left_lightness.shape[0])
         twin = twin_ratio(
             preprocessed.left_lightness[bands],
-            lab_lightness(preprocessed.right_rgb[bands]),
+            right_lightness.rows(bands),
             np.asarray(line.centre, np.float64) - (0.0, float(top)),
             measured,
             _nan_median(line.thickness_px),
@@ -163,13 +164,33 @@ def _row_band(centre, height: int) -> tuple[int, slice]:
     Its profiles run along the rows (eq. 52) and interpolate between the rows
     either side of each point, so the band from the top point's row to one
     below the bottom one gives it the values the whole views would: the right
-    view's lightness is made on those rows only, not whole for every line, and
-    both bands stay float32 (the twin test samples them in float64).
+    view's lightness is made on those rows only, once for all lines
+    (:class:`_RowsMade`), and both bands stay float32 (the twin test samples
+    them in float64).
     """
     v = np.asarray(centre, np.float64).reshape(-1, 2)[:, 1]
     top = int(min(max(np.floor(v.min()), 0), height - 1)) if len(v) else 0
     bottom = int(min(max(np.floor(v.max()) + 2, top + 1), height)) if len(v) else height
     return top, slice(top, bottom)
+
+
+class _RowsMade:
+    """The right view's lightness (:func:`lab_lightness`, per pixel) made on the rows read, once
+    for all the lines of a pair (their row bands overlap)."""
+
+    def __init__(self, rgb: np.ndarray):
+        self.rgb = rgb
+        self.values = np.empty(rgb.shape[:2], np.float32)
+        self.made = np.zeros(rgb.shape[0], bool)
+
+    def rows(self, band: slice) -> np.ndarray:
+        todo = np.flatnonzero(~self.made[band]) + band.start
+        for run in np.split(todo, np.flatnonzero(np.diff(todo) != 1) + 1):
+            if len(run):
+                made = slice(int(run[0]), int(run[-1]) + 1)
+                self.values[made] = lab_lightness(self.rgb[made])
+                self.made[made] = True
+        return self.values[band]
 
 
 def expected_range_m(
