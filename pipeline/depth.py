@@ -196,8 +196,9 @@ BLOCK_OVERHEAD_PX = 8000
 """A block's fixed cost in pixels matched: ~2.3 ms of OpenCV calls per block at 0.28 us a pixel
 (1080p, 31 disparities, measured); :func:`plan_blocks` joins blocks while that pays."""
 _MAX_BLOCK_PX = 32000
-"""Blocks joined across rows of tiles stay under this many pixels with margins (the cost per
-pixel rises beyond: the sub-pixel fit's sums of every disparity leave the cache)."""
+"""Joined blocks stay under this many pixels with margins: the sub-pixel fit keeps every
+disparity's window sums of a block (memory: a 1080p run's peak RSS), and the cost per pixel
+rises once they leave the cache."""
 
 
 def plan_blocks(todo, tile, shape, margins=None) -> list[tuple[int, int, int, int]]:
@@ -226,10 +227,10 @@ def plan_blocks(todo, tile, shape, margins=None) -> list[tuple[int, int, int, in
         cols = min(b[3] * tw, w) - b[2] * tw + mx
         return rows * cols
 
-    def joined(a, b, cap=None):
+    def joined(a, b):
         j = (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
         pays = area(j) < BLOCK_OVERHEAD_PX + area(a) + area(b)
-        return j if pays and (cap is None or area(j) <= cap) else None
+        return j if pays and area(j) <= _MAX_BLOCK_PX else None
 
     rows: list[tuple[int, int, int, int]] = []
     for b in runs:  # along rows of tiles: across gaps
@@ -246,7 +247,7 @@ def plan_blocks(todo, tile, shape, margins=None) -> list[tuple[int, int, int, in
             a = blocks[k]
             if a[1] != b[0] or a[3] <= b[2] or b[3] <= a[2]:
                 continue
-            j = joined(a, b, _MAX_BLOCK_PX)
+            j = joined(a, b)
             if j is not None and not any(
                 i != k and c[0] < j[1] and j[0] < c[1] and c[2] < j[3] and j[2] < c[3]
                 for i, c in enumerate(blocks)
@@ -809,7 +810,12 @@ def match_strip(
         np.full((rows, cols), np.inf, np.float32) for _ in windows
     ]  # right pixel cx0 + column
     refine = subpixel != "none"
-    sums = [np.full((dmax + 1, rows, cols), _NO_COST, np.uint16) for _ in windows] if refine else []
+    lc0, lc1 = x0 - cx0, x1 - cx0  # the left map's local columns: the sums kept
+    sums = (
+        [np.full((dmax + 1, rows, lc1 - lc0), _NO_COST, np.uint16) for _ in windows]
+        if refine
+        else []
+    )
     for d in range(dmax + 1):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
@@ -826,6 +832,7 @@ def match_strip(
             cv2.absdiff(lp[channel][:, start:end], rp[channel][:, cx0 : end - d], dst=p)
             cv2.add(c, p, dst=c)
         at = slice(d, d + n)
+        kept = slice(max(lc0, d) - d, max(min(lc1, d + n), max(lc0, d)) - d)  # of b's columns
         for i, size in enumerate(windows):  # eq. 50: the window sums
             cv2.boxFilter(
                 c,
@@ -841,21 +848,24 @@ def match_strip(
             cv2.min(left_view, core, dst=left_view)  # left pixel x = cx0 + column
             right_view = best_r[i][:, :n]
             cv2.min(right_view, core, dst=right_view)  # eq. 51: right pixel x = cx0 + column
-            if refine:
-                sums[i][d, :, at] = b[top : top + rows]  # left pixel x's sum at d
+            if refine:  # left pixel x's sum at d, for the left map's columns
+                sums[i][d, :, kept.start + d - lc0 : kept.stop + d - lc0] = b[
+                    top : top + rows, kept
+                ]
     mask = key_scale - 1
-    left_cols = slice(x0 - cx0, x1 - cx0)
+    left_cols = slice(lc0, lc1)
     right_cols = slice(max(0, x0 - dmax) - cx0, x1 - cx0)
     out = []
     if refine:  # flat index of (row, left column) in one disparity's sums
-        flat = np.arange(rows)[:, None] * cols + np.arange(x0 - cx0, x1 - cx0)[None, :]
+        flat = np.arange(rows)[:, None] * (lc1 - lc0) + np.arange(lc1 - lc0)[None, :]
     for i in range(len(windows)):
         keys = best_l[i][:, left_cols].astype(np.int32)
         winner = keys & mask
         offset = np.zeros(winner.shape, np.float32)
         if refine:
-            below = np.take(sums[i], np.maximum(winner - 1, 0) * (rows * cols) + flat)
-            above = np.take(sums[i], np.minimum(winner + 1, dmax) * (rows * cols) + flat)
+            per_d = rows * (lc1 - lc0)
+            below = np.take(sums[i], np.maximum(winner - 1, 0) * per_d + flat)
+            above = np.take(sums[i], np.minimum(winner + 1, dmax) * per_d + flat)
             offset = subpixel_offset(
                 np.where(winner > 0, below, _NO_COST),
                 keys // key_scale,
