@@ -187,7 +187,7 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
         arrays["labels_initial"] = np.asarray(run.evidence.labels_initial, np.int32)
         arrays["labels"] = np.asarray(run.evidence.labels, np.int32)
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, allow_pickle=False, **arrays)
+    _savez_fast(buffer, arrays)
     npz = folder / f"{run.pair_id}.npz"
     saving("run arrays", npz, lambda: atomic_write_bytes(npz, buffer.getvalue()))
     for record in run.stages:
@@ -217,6 +217,19 @@ def save_pair_run(run: PairRun, folder: str | Path, timings: dict | None = None)
     path = folder / f"{run.pair_id}.json"
     saving("run record", path, lambda: atomic_write_json(path, doc))
     return path
+
+
+_NPZ_LEVEL = 1
+"""zlib level of a record's arrays: numpy's savez_compressed uses 6, which took 0.40 s CPU of a
+1080p pair's record against 0.08 s at 1 (files ~30 % larger; the same arrays read back)."""
+
+
+def _savez_fast(buffer, arrays: dict) -> None:
+    """``np.savez_compressed(buffer, **arrays)`` (an .npz np.load reads) at :data:`_NPZ_LEVEL`."""
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED, compresslevel=_NPZ_LEVEL) as archive:
+        for name, value in arrays.items():
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
 
 
 @dataclass(frozen=True)

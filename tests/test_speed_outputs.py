@@ -93,3 +93,29 @@ def test_pair_outputs_match_the_whole_disparity_map_only_when_asked(tmp_path):
     written = {p.name for p in write_pair_outputs(result, tmp_path / "dense", disparity=True)}
     assert {"04_disparity.png", "disparity.pfm", "disparity_kitti.png"} <= written
     assert result.depth.maps.complete
+
+
+def test_run_record_arrays_read_back_as_numpys_own_npz():
+    """Records' arrays are written at a faster zlib level; np.load reads the same arrays."""
+    import io
+    import zipfile
+
+    from annotations.run_records import _savez_fast
+
+    rng = np.random.default_rng(2)
+    arrays = {
+        "labels": rng.integers(0, 300, (270, 480)).astype(np.int32),
+        "edges": rng.random((270, 480)) < 0.1,
+        "pixels": np.arange(5000, dtype=np.int64) * 7,
+        "empty": np.zeros(0, np.int32),
+    }
+    ours, numpys = io.BytesIO(), io.BytesIO()
+    _savez_fast(ours, arrays)
+    np.savez_compressed(numpys, **arrays)
+    with np.load(io.BytesIO(ours.getvalue())) as a, np.load(io.BytesIO(numpys.getvalue())) as b:
+        assert a.files == b.files == list(arrays)
+        for name, value in arrays.items():
+            assert a[name].dtype == value.dtype and np.array_equal(a[name], value)
+            assert np.array_equal(a[name], b[name])
+    with zipfile.ZipFile(io.BytesIO(ours.getvalue())) as archive:
+        assert all(i.compress_type == zipfile.ZIP_DEFLATED for i in archive.infolist())
