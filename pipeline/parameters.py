@@ -28,6 +28,11 @@ SUBPIXEL_FITS = ("equiangular", "parabola", "none")
 EXPOSURE_COMPENSATIONS = ("gain", "none")
 THICKNESS_STEPS = ("pair", "horizontal")
 VERIFICATION_MODES = ("on", "off")
+GROWTH_DISPARITY_REFERENCES = ("line", "window")
+RETIRED_PARAMETERS = {
+    "verification_max_widening": "growing refuses widening steps itself: growth_max_widening",
+}
+"""Parameters earlier versions wrote that no longer exist, and what replaced them."""
 
 
 def _p(
@@ -611,6 +616,28 @@ class Parameters:
         10.0,
         stage=GROW,
     )
+    growth_disparity_reference: str = _p(
+        "line",
+        "d_n, d_n-1",
+        "-",
+        "eq. 67-68",
+        "Where the previous disparities of eq. 67 come from: 'line' = the line's own last M "
+        "pairs before growing (the range cannot drift with accepted steps), 'window' = the "
+        "last M pairs at each step, accepted steps included (as published)",
+        choices=GROWTH_DISPARITY_REFERENCES,
+        stage=GROW,
+    )
+    growth_max_widening: float = _p(
+        1.5,
+        "-",
+        "ratio",
+        "3.2.7.2, eq. 70",
+        "A step whose border pair is wider than this times the line's own width at that "
+        "extreme before growing spans the line and another edge: it is refused; 0 = off",
+        0.0,
+        100.0,
+        stage=GROW,
+    )
     growth_min_length: float = _p(
         40.0,
         "-",
@@ -664,17 +691,6 @@ class Parameters:
         "removed; -1 = the threshold in the model's card",
         -1.0,
         1.0,
-        stage=VERIFY,
-    )
-    verification_max_widening: float = _p(
-        2.0,
-        "-",
-        "ratio",
-        "verification (addition), eq. 70",
-        "The growth guard cuts a grown line end at its first border pair wider than this "
-        "times the line's width there before growing",
-        1.0,
-        100.0,
         stage=VERIFY,
     )
 
@@ -738,6 +754,11 @@ class Parameters:
                 f"sgm_small_penalty ({self.sgm_small_penalty}) must not exceed "
                 f"sgm_large_penalty ({self.sgm_large_penalty})"
             )
+        if 0 < self.growth_max_widening < 1:
+            raise ParameterError(
+                "growth_max_widening must be 0 (off) or at least 1 (a ratio of widths), "
+                f"got {self.growth_max_widening!r}"
+            )
         if self.w_min >= self.w_max:
             raise ParameterError(
                 f"w_min ({self.w_min} cm) must be smaller than w_max ({self.w_max} cm)"
@@ -756,7 +777,9 @@ class Parameters:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str | Path = "<parameters>") -> Parameters:
-        """Build from a mapping; unknown names are an error that names them."""
+        """Build from a mapping; unknown names are an error that names them (retired ones are
+        skipped: files written by earlier versions still load)."""
+        data = {k: v for k, v in data.items() if k not in RETIRED_PARAMETERS}
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:
