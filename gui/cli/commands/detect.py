@@ -3,7 +3,8 @@
 Forms::
 
     catenary detect LEFT RIGHT --calib calib.yml --out DIR [--params FILE] [--rectified]
-    catenary detect --project DIR --all [--run NAME] [--params FILE]
+                    [--disparity]
+    catenary detect --project DIR --all [--run NAME] [--params FILE] [--disparity]
                     [--workers N | --scheduler tcp://HOST:8786 | --cluster local:N]
     catenary detect --mono IMAGE --out DIR            (2D detection only)
     catenary detect --mono --images FOLDER --out DIR  [--workers N]
@@ -13,15 +14,17 @@ Monocular runs write ``<name>_lines.png`` (16-bit line ids), ``<name>_lines.json
 
 A stereo pair writes one overlay per stage, the depth overlay (Figure 100),
 the point cloud (Figure 101), the lines JSON, the parameters used and a
-timing table; a project run also writes the run records `catenary evaluate`
-scores (annotations.run_records).
+timing table, and with ``--disparity`` the dense disparity map (its overlay,
+PFM, KITTI PNG: only then is the whole map matched); a project run also
+writes the run records `catenary evaluate` scores (annotations.run_records).
 """
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
-from concurrent.futures import as_completed
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 from pipeline.errors import InputError
@@ -35,6 +38,9 @@ HELP = (
     "detect energy lines: one stereo pair, every pair of a "
     "project (--project), or single images (--mono)"
 )
+
+_OUTPUT_THREADS = 4
+"""Threads drawing and writing a pair's overlays (more than the cores: writes wait on fsync)."""
 
 STAGE_OVERLAYS = (
     "00_preprocessing",
@@ -62,6 +68,12 @@ def add_arguments(parser):
     )
     parser.add_argument("--out", type=Path, help="output folder (created if missing)")
     parser.add_argument("--params", type=Path, help="parameters file (TABLE 7 defaults otherwise)")
+    parser.add_argument(
+        "--disparity",
+        action="store_true",
+        help="also write the dense disparity map (04_disparity.png, disparity.pfm, "
+        "disparity_kitti.png): the whole map is matched for it, as long as the rest of a run",
+    )
     parser.add_argument(
         "--rectified",
         action="store_true",
@@ -97,8 +109,14 @@ def add_arguments(parser):
 
 
 # ----------------------------------------------------------------------------- writing results
-def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Path]:
-    """Every output of a stereo pair's :class:`pipeline.run.PipelineResult` into ``out``."""
+def write_pair_outputs(
+    result, out: Path, source: dict | None = None, disparity: bool = False
+) -> list[Path]:
+    """Every output of a stereo pair's :class:`pipeline.run.PipelineResult` into ``out``.
+
+    ``disparity``: the dense map's too (overlay, PFM, KITTI PNG); only then is the whole map
+    matched (3.2.4: the stages read it in tiles around the lines).
+    """
     import numpy as np
 
     from pipeline import overlays as ov
@@ -107,24 +125,31 @@ def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Pa
 
     pre = result.preprocessing
     left = pre.left_rgb
-    images = {
-        "00_preprocessing": ov.preprocessing_overlay(pre),
-        "01_edges": ov.edges_overlay(left, result.features),
-        "02_components": ov.components_overlay(left, result.features),
-        "03_candidates_2d": ov.lines_overlay(
+    overlays = {
+        "00_preprocessing": lambda: ov.preprocessing_overlay(pre),
+        "01_edges": lambda: ov.edges_overlay(left, result.features),
+        "02_components": lambda: ov.components_overlay(left, result.features),
+        "03_candidates_2d": lambda: ov.lines_overlay(
             left,
             result.detection_2d.candidates,
             rejections=result.detection_2d.rejections,
             title=f"2D detection: {len(result.detection_2d.candidates)} candidates, "
             f"{len(result.detection_2d.rejections)} components rejected",
         ),
-        "04_disparity": ov.disparity_overlay(result.depth),
-        "05_filtering_3d": ov.filtering_overlay(left, result.filtering_3d),
-        "06_merged": ov.merging_overlay(left, result.merging),
-        "07_grown": ov.growing_overlay(left, result.growing),
-        "08_depth_overlay": ov.depth_overlay(left, result.lines),
+        "05_filtering_3d": lambda: ov.filtering_overlay(left, result.filtering_3d),
+        "06_merged": lambda: ov.merging_overlay(left, result.merging),
+        "07_grown": lambda: ov.growing_overlay(left, result.growing),
+        "08_depth_overlay": lambda: ov.depth_overlay(left, result.lines),
     }
-    paths = [atomic_write_image(out / f"{name}.png", image) for name, image in images.items()]
+    if disparity:
+        overlays["04_disparity"] = lambda: ov.disparity_overlay(result.depth)
+
+    def draw(name: str) -> Path:
+        return atomic_write_image(out / f"{name}.png", overlays[name]())
+
+    # drawn, encoded and written on threads: OpenCV and fsync release the GIL
+    with ThreadPoolExecutor(max_workers=_OUTPUT_THREADS) as pool:
+        paths = list(pool.map(draw, overlays))
     points, colours = line_points(result.lines, pre)
     curve, curve_colours = curve_points(
         result.lines
@@ -136,8 +161,9 @@ def write_pair_outputs(result, out: Path, source: dict | None = None) -> list[Pa
             np.concatenate([colours, curve_colours]),
         )
     )
-    paths.append(write_pfm(out / "disparity.pfm", result.depth.disparity))
-    paths.append(write_kitti_png(out / "disparity_kitti.png", result.depth.disparity))
+    if disparity:
+        paths.append(write_pfm(out / "disparity.pfm", result.depth.disparity))
+        paths.append(write_kitti_png(out / "disparity_kitti.png", result.depth.disparity))
     h, w = left.shape[:2]
     paths.append(
         write_lines_json(
@@ -255,6 +281,7 @@ def _run_pair(args) -> int:
         result,
         args.out,
         {"left": str(args.images[0]), "right": str(args.images[1]), "calibration": str(args.calib)},
+        disparity=args.disparity,
     )
     print(timing_table(result.timings), end="")
     print(summary(result))
@@ -262,8 +289,8 @@ def _run_pair(args) -> int:
     return 0
 
 
-def _project_outputs(pair_id, result, run_folder):
-    write_pair_outputs(result, Path(run_folder) / pair_id, {"pair": pair_id})
+def _project_outputs(pair_id, result, run_folder, disparity: bool = False):
+    write_pair_outputs(result, Path(run_folder) / pair_id, {"pair": pair_id}, disparity)
 
 
 def _run_project(args) -> int:
@@ -298,7 +325,7 @@ def _run_project(args) -> int:
             workers=workers,
             rerun=args.rerun,
             progress=TerminalProgress("detect"),
-            worker_outputs=_project_outputs,
+            worker_outputs=functools.partial(_project_outputs, disparity=args.disparity),
             usage=usage,
             executor=runner,
         )
@@ -331,8 +358,8 @@ def _run_mono(args) -> int:
 
     if args.out is None:
         raise InputError("--mono needs --out DIR")
-    if args.calib is not None or args.rectified:
-        raise InputError("--mono is 2D only: --calib and --rectified do not apply")
+    if args.calib is not None or args.rectified or args.disparity:
+        raise InputError("--mono is 2D only: --calib, --rectified and --disparity do not apply")
     params = _params(args)
     if args.folder is not None:
         if args.images:
