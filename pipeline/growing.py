@@ -755,6 +755,16 @@ def _start_growth(scene: _Scene, line: LineCandidate, params: Parameters) -> _Li
     return state
 
 
+def _start_growths(
+    scene: _Scene, lines: Sequence[LineCandidate], params: Parameters
+) -> list[_LineGrowth]:
+    """Every line's growth state with the references its steps are compared with, read once from
+    the lines before growing (:func:`_start_growth`, :func:`_own_ends`)."""
+    states = [_start_growth(scene, line, params) for line in lines]
+    _own_ends(scene, states, params)
+    return states
+
+
 def disparity_plane(centres: np.ndarray, disparity: np.ndarray) -> np.ndarray | None:
     """``(a, b, c)`` of ``d = a x + b y + c`` along a line's centre points, or None (too few).
 
@@ -1015,8 +1025,7 @@ def grow_lines(
         baseline=float(preprocessed.baseline),
         max_disparity=max(max_d, 1e-6),
     )
-    states = [_start_growth(scene, line, params) for line in lines]
-    _own_ends(scene, states, params)
+    states = _start_growths(scene, lines, params)
     ends = max(2 * len(states), 1)
     while any(a for s in states for a in s.active):
         stopped = sum(not a for s in states for a in s.active)

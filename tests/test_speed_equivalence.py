@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 from line_scene import Curve, candidate, render, vertical_bar
 
-from pipeline.growing import _grow_step, _knn_orders, _Scene, _start_growth, grow_lines
+from pipeline.growing import _grow_step, _knn_orders, _Scene, _start_growths, grow_lines
 from pipeline.merging import _joint_fits, fit_borders
 from pipeline.parameters import Parameters
 
@@ -94,7 +94,8 @@ def test_growing_both_ends_in_one_batch_equals_growing_them_in_turn():
         baseline=30.0,
         max_disparity=scene.depth.max_disparity,
     )
-    states = [_start_growth(state_scene, line, PARAMS) for line in lines]
+    states = _start_growths(state_scene, lines, PARAMS)  # the references grow_lines compares with
+    assert all(s.plane is not None and np.all(np.isfinite(s.own_width)) for s in states)
     both_at_once = 0
     while any(a for s in states for a in s.active):
         both_at_once += sum(
@@ -109,6 +110,15 @@ def test_growing_both_ends_in_one_batch_equals_growing_them_in_turn():
         np.testing.assert_equal(
             [_step_fields(s) for s in record.steps], [_step_fields(s) for s in state.steps]
         )
+        stops = [
+            (r.test, r.measured, r.limit, r.pixels.tolist())
+            for r in grown.rejections
+            if r.subject_id == line.id
+        ]
+        assert stops == [
+            (s.test, s.measured, s.limit, np.rint(s.pixels).astype(np.int32).tolist())
+            for s in state.stops
+        ]
     assert sum(len(s.steps) for s in states) > 20
 
 
