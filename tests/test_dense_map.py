@@ -2,9 +2,9 @@
 
 The default dense map meets tuned StereoSGBM on a Middlebury pair while
 the line stages keep reading the method's SAD (their results do not
-change); a run nobody looks at does not compute it, a pickled result
-computes it where it is read, and what the disparity overlay shows is what
-the PFM / KITTI PNG exports hold.
+change); a run nobody looks at (``detect`` without ``--disparity``) does
+not compute it, a pickled result computes it where it is read, and what the
+disparity overlay shows is what the PFM / KITTI PNG exports hold.
 """
 
 from __future__ import annotations
@@ -93,8 +93,16 @@ def test_the_dissertation_preset_shows_the_methods_own_map():
     assert preset.matcher == preset.dense_matcher == "variable_window_sad"
 
 
+def test_outputs_without_disparity_do_not_compute_the_dense_map(scene, tmp_path):
+    """``catenary detect`` without ``--disparity``: every other output, no dense map matched."""
+    plain = run(scene, Parameters())
+    names = {path.name for path in write_pair_outputs(plain, tmp_path)}
+    assert "lines.json" in names and not names & {"disparity.pfm", "04_disparity.png"}
+    assert not plain.depth.dense.computed and not plain.depth.maps.complete
+
+
 def test_what_the_overlay_shows_is_what_is_exported(result, tmp_path):
-    write_pair_outputs(result, tmp_path)
+    write_pair_outputs(result, tmp_path, disparity=True)
     exported = read_pfm(tmp_path / "disparity.pfm")
     shown = result.depth.dense.disparity
     np.testing.assert_array_equal(exported, shown)
