@@ -476,7 +476,7 @@ class DisparityView(StageView):
             valid = f"{passed.size / disparity.size:.0%}"
         return Shown(
             f"Dense disparity of the left view ({dense.matcher}, 0 to {d.max_disparity} px; "
-            f"what catenary detect --out writes as disparity.pfm / disparity_kitti.png). "
+            f"what catenary detect --disparity writes as disparity.pfm / disparity_kitti.png). "
             f"The lines' depth comes from "
             f"{d.matcher} along the lines. "
             f"<span style='color:#5a5a5a'>■</span> pixels that failed the left-right check. "
