@@ -13,7 +13,12 @@ calibrated by a sigmoid (Platt scaling, a logistic regression), so a score
 is a probability. The threshold of each stage is the highest one whose
 out-of-fold scores keep ``min_line_recall`` of the true lines that had a
 correct candidate (each keeps at least one) and ``min_length_recall`` of the
-correct candidates' length (so merging still has the pieces).
+correct candidates' length (so merging still has the pieces); single images
+and image sizes with few stereo pairs use it. Each size of the stereo pairs
+with :data:`MIN_SIZE_PAIRS` or more gets its own thresholds by a budget of
+false candidates per image (:func:`size_thresholds`): a rule set by hundreds
+of false candidates rather than by the one or two weakest lines, and one that
+means the same at any image size.
 """
 
 from __future__ import annotations
@@ -45,6 +50,13 @@ MIN_LINE_RECALL = {"2D": 0.99, "3D": 0.97}
 """Share of the true lines each stage's threshold keeps out of fold (2D passes what 3D decides on);
 chosen on validation seeds 2000-2019 (960x540) and 2500-2511 (1920x1080), never on the bench's."""
 MIN_LENGTH_RECALL = 0.0
+FALSE_PER_IMAGE = {"2D": 5.0, "3D": 0.75}
+"""Per image size of the stereo pairs: the false candidates per image that 2D verification, then
+3D verification after it, let through out of fold. Chosen on validation seeds 2000-2019,
+2100-2219 (960x540) and 2500-2511, 2600-2707 (1920x1080): 94.4 % of their lines at 0.93 false
+candidates per image after 3D verification, against 93.1 % at 1.12 by the line shares alone."""
+MIN_SIZE_PAIRS = 10
+"""Stereo pairs of one image size needed for that size's own thresholds."""
 FOLDS = 5
 _HGB = {
     "max_iter": 60,
@@ -319,6 +331,69 @@ def _figures(kind, scores, threshold, y, groups, lines, lengths, n_images) -> St
     )
 
 
+def _budget_threshold(false_scores: np.ndarray, n_images: int, per_image: float) -> float:
+    """The lowest threshold letting through at most ``per_image`` false candidates per image."""
+    ranked = np.sort(false_scores)[::-1]
+    allowed = int(per_image * n_images)
+    return float(np.nextafter(ranked[allowed], np.inf)) if allowed < len(ranked) else 0.0
+
+
+def size_thresholds(
+    examples: Sequence[ImageExamples],
+    oof: dict,
+    false_per_image: dict | None = None,
+    min_pairs: int = MIN_SIZE_PAIRS,
+) -> tuple[dict, ...]:
+    """Per image size with ``min_pairs`` stereo pairs or more: the 2D threshold letting
+    ``false_per_image["2D"]`` false candidates per image through out of fold, then the 3D threshold
+    letting ``false_per_image["3D"]`` through of those 2D keeps; with the out-of-fold share of the
+    lines both keep. ``oof``: kind -> out-of-fold scores in :func:`_stack`'s order.
+    """
+    budget = dict(FALSE_PER_IMAGE if false_per_image is None else false_per_image)
+    scores: dict[str, dict[int, np.ndarray]] = {kind: {} for kind in KINDS}
+    for kind in KINDS:
+        rows = [k for k, e in enumerate(examples) if kind in e.features and len(e.labels[kind])]
+        bounds = np.cumsum([0] + [len(examples[k].labels[kind]) for k in rows])
+        for k, a, b in zip(rows, bounds[:-1], bounds[1:], strict=True):
+            scores[kind][k] = oof[kind][a:b]
+    by_size: dict = {}
+    for k in scores["3D"]:
+        width, height = examples[k].size
+        by_size.setdefault(float(np.hypot(width, height)), []).append(k)
+    out = []
+    for diagonal, ks in sorted(by_size.items()):
+        if len(ks) < min_pairs:
+            continue
+        false_2d = np.concatenate([scores["2D"][k][~examples[k].labels["2D"]] for k in ks])
+        t2 = _budget_threshold(false_2d, len(ks), budget["2D"])
+        passed = {k: scores["2D"][k] >= t2 for k in ks}
+        false_3d = np.concatenate(
+            [scores["3D"][k][passed[k] & ~examples[k].labels["3D"]] for k in ks]
+        )
+        t3 = _budget_threshold(false_3d, len(ks), budget["3D"])
+        lines = kept = false = 0
+        for k in ks:
+            e = examples[k]
+            keep = passed[k] & (scores["3D"][k] >= t3)
+            ids, y = e.line_ids["3D"], e.labels["3D"]
+            lines += len(np.unique(ids[y]))
+            kept += len(np.unique(ids[y & keep]))
+            false += int(np.count_nonzero(keep & ~y))
+        width, height = examples[ks[0]].size
+        out.append(
+            {
+                "diagonal": diagonal,
+                "size": f"{width}x{height}",
+                "pairs": len(ks),
+                "2D": t2,
+                "3D": t3,
+                "line_recall": kept / max(lines, 1),
+                "false_per_image": false / len(ks),
+            }
+        )
+    return tuple(out)
+
+
 def _calibrator():
     from sklearn.linear_model import LogisticRegression
 
@@ -334,7 +409,8 @@ def train_stage(
     progress=None,
     cancel=None,
 ):
-    """Cross-validate, choose the threshold, fit a stage's calibrated classifier; (model, figures).
+    """Cross-validate, choose the threshold, fit a stage's calibrated classifier; (model, figures,
+    out-of-fold scores in :func:`_stack`'s order).
 
     One classifier per image fold gives every candidate an out-of-fold
     decision value; a logistic regression on those (Platt's sigmoid) is the
@@ -376,7 +452,7 @@ def train_stage(
         min_line_recall = MIN_LINE_RECALL[kind]
     threshold = choose_threshold(oof, y, groups, lines, lengths, min_line_recall, min_length_recall)
     report(progress, 1.0, f"{kind}: done", cancel)
-    return model, _figures(kind, oof, threshold, y, groups, lines, lengths, n_images)
+    return model, _figures(kind, oof, threshold, y, groups, lines, lengths, n_images), oof
 
 
 def train(
@@ -387,17 +463,19 @@ def train(
     sources: Sequence[str] = (),
     progress=None,
     cancel=None,
+    min_size_pairs: int = MIN_SIZE_PAIRS,
 ) -> tuple[VerificationModel, list[StageFigures]]:
     """Both stages' classifiers from labelled ``examples`` (only the 2D one without stereo pairs).
 
     ``min_line_recall``: one share for both stages, or one per stage ({"2D": .., "3D": ..});
-    :data:`MIN_LINE_RECALL` when None.
+    :data:`MIN_LINE_RECALL` when None. Image sizes with ``min_size_pairs`` stereo pairs get their
+    own thresholds (:func:`size_thresholds`).
     """
     from threadpoolctl import threadpool_limits
 
     examples = list(examples)
     started = time.perf_counter()
-    classifiers, thresholds, figures = {}, {}, []
+    classifiers, thresholds, figures, oof = {}, {}, [], {}
     stereo = [e for e in examples if "3D" in e.features]
     kinds = [
         k for k in KINDS if k == "2D" or stereo
@@ -414,7 +492,7 @@ def train(
         with threadpool_limits(
             1, user_api="openmp"
         ):  # OpenMP threads spin on a busy machine (10x slower)
-            clf, fig = train_stage(
+            clf, fig, oof[kind] = train_stage(
                 kind,
                 examples,
                 folds,
@@ -425,6 +503,7 @@ def train(
             )
         classifiers[kind], thresholds[kind] = clf, fig.threshold
         figures.append(fig)
+    sizes = size_thresholds(examples, oof, min_pairs=min_size_pairs) if stereo else ()
     shares = ", ".join(f"{k} {100 * recall[k]:g} %" for k in kinds)
     card: dict[str, Any] = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -449,7 +528,11 @@ def train(
             f"each stage: the highest threshold at which out-of-fold scores keep a share of "
             f"the true lines with a correct candidate ({shares})"
             f" and {100 * min_length_recall:g} % of the "
-            f"correct candidates' length ({folds}-fold cross-validation grouped by image)"
+            f"correct candidates' length ({folds}-fold cross-validation grouped by image); "
+            f"stereo pairs of a size with {min_size_pairs} pairs or more: per size, the lowest "
+            f"thresholds letting through {FALSE_PER_IMAGE['2D']:g} (2D) and then "
+            f"{FALSE_PER_IMAGE['3D']:g} (3D) false candidates per image out of fold; between "
+            "sizes interpolated in log(diagonal)"
         ),
         "cross_validation": {
             f.kind: {k: v for k, v in f.__dict__.items() if k != "kind"} for f in figures
@@ -457,4 +540,4 @@ def train(
         "library_versions": library_versions(),
     }
     card["training"]["seconds"] = round(time.perf_counter() - started, 2)
-    return VerificationModel(classifiers, thresholds, card), figures
+    return VerificationModel(classifiers, thresholds, card, size_thresholds=sizes), figures

@@ -86,6 +86,24 @@ class VerificationModel:
     thresholds: dict
     card: dict = field(default_factory=dict)
     path: Path | None = None
+    size_thresholds: tuple = ()
+    """Per image size of the stereo training pairs, ``{"diagonal": px, "2D": t, "3D": t}`` by
+    diagonal; a stereo pair's thresholds are interpolated between them (:meth:`threshold`)."""
+
+    def threshold(self, kind: str, diagonal: float, stereo: bool = True) -> float:
+        """The model's threshold of stage ``kind`` for an image of ``diagonal`` px.
+
+        A stereo pair's are interpolated linearly in log(diagonal) between the
+        trained sizes' (held at the end values outside them): the same
+        threshold gives several times the false candidates per image at
+        1920x1080 as at 960x540. A single image's 2D verification is final and
+        a size the training data lacks uses ``thresholds`` (annotations.training).
+        """
+        rows = [r for r in self.size_thresholds if kind in r] if stereo else []
+        if not rows:
+            return float(self.thresholds[kind])
+        log_diagonal = np.log([r["diagonal"] for r in rows])
+        return float(np.interp(np.log(diagonal), log_diagonal, [r[kind] for r in rows]))
 
     def score(self, kind: str, features: np.ndarray) -> np.ndarray:
         """Calibrated probability of being an energy line for each row of ``features``."""
@@ -151,15 +169,28 @@ def verify_2d(
     rgb: np.ndarray,
     params: Parameters,
     model: VerificationModel | None = None,
+    stereo: bool = True,
 ) -> Verification:
     """Score 2D detection's candidates from their 2D features and remove those under the
-    threshold."""
+    threshold (of a stereo pair's left view; :func:`verify_mono` for a single image)."""
     candidates = tuple(candidates)
     if params.verification != "on":
         return _decide(STAGE_2D, "2D", candidates, np.zeros((len(candidates), 0)), params, model)
     cues = ImageCues(rgb, features, candidates)
-    verified = _decide(STAGE_2D, "2D", candidates, features_2d(candidates, cues), params, model)
+    matrix = features_2d(candidates, cues)
+    verified = _decide(STAGE_2D, "2D", candidates, matrix, params, model, cues.diagonal, stereo)
     return dataclasses.replace(verified, cues=cues)
+
+
+def verify_mono(
+    candidates: Sequence[LineCandidate],
+    features: FeatureExtraction,
+    rgb: np.ndarray,
+    params: Parameters,
+    model: VerificationModel | None = None,
+) -> Verification:
+    """2D verification of a single image: final, so at the model's single-image threshold."""
+    return verify_2d(candidates, features, rgb, params, model, stereo=False)
 
 
 def verify_3d(
@@ -189,7 +220,7 @@ def verify_3d(
     base = verification_2d.features[np.array([row[c.id] for c in candidates], np.int64)]
     measurements = [measured[c.id] for c in candidates]
     matrix = features_3d(candidates, measurements, depth, cues, params, base)
-    return _decide(STAGE_3D, "3D", candidates, matrix, params, model)
+    return _decide(STAGE_3D, "3D", candidates, matrix, params, model, cues.diagonal)
 
 
 def _model(params, model: VerificationModel | None) -> VerificationModel:
@@ -197,14 +228,18 @@ def _model(params, model: VerificationModel | None) -> VerificationModel:
     return model if model is not None else load_model(params.verification_model or SHIPPED_MODEL)
 
 
-def _threshold(model: VerificationModel, params, kind: str) -> float:
-    """The parameters' minimum score for ``kind`` ("2D" or "3D"), or the model's own when that is
-    negative."""
+def _threshold(
+    model: VerificationModel, params, kind: str, diagonal: float, stereo: bool = True
+) -> float:
+    """The parameters' minimum score for ``kind`` ("2D" or "3D"), or the model's own for an image
+    of ``diagonal`` px when that is negative."""
     limit = params.verification_min_score_2d if kind == "2D" else params.verification_min_score_3d
-    return float(model.thresholds[kind]) if limit < 0 else float(limit)
+    return model.threshold(kind, diagonal, stereo) if limit < 0 else float(limit)
 
 
-def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
+def _decide(
+    stage, kind, candidates, matrix, params, model, diagonal=0.0, stereo=True
+) -> Verification:
     ids = np.array([c.id for c in candidates], np.int64)
     if params.verification != "on":
         return Verification(
@@ -217,7 +252,7 @@ def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
         return Verification(
             stage, candidates, (), (), ids, np.ones(len(ids)), matrix, 0.0, enabled=False
         )
-    threshold = _threshold(model, params, kind)
+    threshold = _threshold(model, params, kind, diagonal, stereo)
     scores = model.score(kind, matrix)
     kept, removed, rejections = [], [], []
     for candidate, s in zip(candidates, scores.tolist(), strict=True):
@@ -354,7 +389,7 @@ def guard_growth(
                 )
             )
     scores = model.score("2D", features_2d(new_lines + old_lines, cues))
-    threshold = _threshold(model, params, "2D")
+    threshold = verification_2d.threshold
     for j, (k, record) in enumerate(grown):
         new, old = float(scores[j]), float(scores[len(grown) + j])
         if new < min(threshold, old):
@@ -419,6 +454,7 @@ def save_model(model: VerificationModel, path: str | Path) -> Path:
             "versions": library_versions(),
             "features": {"2D": list(NAMES_2D), "3D": list(NAMES_3D)},
             "thresholds": {k: float(model.thresholds[k]) for k in KINDS if k in model.classifiers},
+            "size_thresholds": [dict(row) for row in model.size_thresholds],
             "sha256": hashlib.sha256(blob).hexdigest(),
             "model_file": path.name,
         }
@@ -512,6 +548,7 @@ def _read_model(path: Path) -> VerificationModel:
         raise FileFormatError(
             card_file, "thresholds must give a number in [0, 1] for 2D (and 3D)", "thresholds"
         )
+    sizes = _size_thresholds(card_file, card.get("size_thresholds", []), set(thresholds))
     try:
         untrusted = sio.get_untrusted_types(data=blob)
         bad = [t for t in untrusted if not t.startswith(_TRUSTED_PREFIXES) or t in _FORBIDDEN]
@@ -533,7 +570,29 @@ def _read_model(path: Path) -> VerificationModel:
         raise FileFormatError(
             path, f"must hold the classifiers its card lists ({', '.join(sorted(thresholds))})"
         )
-    return VerificationModel(classifiers, {k: float(v) for k, v in thresholds.items()}, card, path)
+    thresholds = {k: float(v) for k, v in thresholds.items()}
+    return VerificationModel(classifiers, thresholds, card, path, sizes)
+
+
+def _size_thresholds(card_file: Path, rows, kinds: set) -> tuple:
+    """The card's per-size thresholds, checked: by increasing diagonal, each in [0, 1]."""
+    good = isinstance(rows, list) and all(
+        isinstance(r, dict)
+        and isinstance(r.get("diagonal"), (int, float))
+        and r["diagonal"] > 0
+        and all(isinstance(r.get(k), (int, float)) and 0.0 <= r[k] <= 1.0 for k in kinds)
+        for r in rows
+    )
+    if not good or [r["diagonal"] for r in rows] != sorted({r["diagonal"] for r in rows}):
+        raise FileFormatError(
+            card_file,
+            "size_thresholds must list, by increasing diagonal, a diagonal (px) and a number "
+            f"in [0, 1] for each of {', '.join(sorted(kinds))}",
+            "size_thresholds",
+        )
+    return tuple(
+        {"diagonal": float(r["diagonal"]), **{k: float(r[k]) for k in kinds}} for r in rows
+    )
 
 
 def _minor(version) -> tuple:

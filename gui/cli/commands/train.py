@@ -135,5 +135,11 @@ def run(args) -> int:
     )
     for figure in figures:
         print("  " + figure.line())
+    for row in model.size_thresholds:
+        print(
+            f"  stereo pairs of {row['size']} ({row['pairs']}): thresholds 2D {row['2D']:.3f}, "
+            f"3D {row['3D']:.3f}: keep {100 * row['line_recall']:.1f} % of the lines at "
+            f"{row['false_per_image']:.2f} false candidates per image"
+        )
     print(f"wrote {args.out} and {card_path(args.out)}", file=sys.stderr)
     return 0
