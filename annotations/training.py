@@ -464,12 +464,14 @@ def train(
     progress=None,
     cancel=None,
     min_size_pairs: int = MIN_SIZE_PAIRS,
+    false_per_image: dict | None = None,
 ) -> tuple[VerificationModel, list[StageFigures]]:
     """Both stages' classifiers from labelled ``examples`` (only the 2D one without stereo pairs).
 
     ``min_line_recall``: one share for both stages, or one per stage ({"2D": .., "3D": ..});
     :data:`MIN_LINE_RECALL` when None. Image sizes with ``min_size_pairs`` stereo pairs get their
-    own thresholds (:func:`size_thresholds`).
+    own thresholds (:func:`size_thresholds`; budgets ``false_per_image``, else
+    :data:`FALSE_PER_IMAGE`).
     """
     from threadpoolctl import threadpool_limits
 
@@ -503,7 +505,8 @@ def train(
             )
         classifiers[kind], thresholds[kind] = clf, fig.threshold
         figures.append(fig)
-    sizes = size_thresholds(examples, oof, min_pairs=min_size_pairs) if stereo else ()
+    budget = dict(FALSE_PER_IMAGE if false_per_image is None else false_per_image)
+    sizes = size_thresholds(examples, oof, budget, min_size_pairs) if stereo else ()
     shares = ", ".join(f"{k} {100 * recall[k]:g} %" for k in kinds)
     card: dict[str, Any] = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -530,8 +533,8 @@ def train(
             f" and {100 * min_length_recall:g} % of the "
             f"correct candidates' length ({folds}-fold cross-validation grouped by image); "
             f"stereo pairs of a size with {min_size_pairs} pairs or more: per size, the lowest "
-            f"thresholds letting through {FALSE_PER_IMAGE['2D']:g} (2D) and then "
-            f"{FALSE_PER_IMAGE['3D']:g} (3D) false candidates per image out of fold; between "
+            f"thresholds letting through {budget['2D']:g} (2D) and then "
+            f"{budget['3D']:g} (3D) false candidates per image out of fold; between "
             "sizes interpolated in log(diagonal)"
         ),
         "cross_validation": {

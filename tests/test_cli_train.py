@@ -43,6 +43,8 @@ def test_train_writes_a_model_that_loads_and_prints_cross_validated_figures(cli,
             ("p", "--min-line-recall-3d", "0", "--out", "m.skops"),
             "--min-line-recall-3d must lie in (0, 1]",
         ),
+        (("p", "--false-per-image", "-1", "--out", "m.skops"), "--false-per-image must be >= 0"),
+        (("p", "--false-per-image-3d", "nan", "--out", "m.skops"), "--false-per-image-3d must"),
     ],
 )
 def test_bad_train_arguments_are_one_line_and_exit_2(cli, args, message):

@@ -42,8 +42,8 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--folds", type=int, default=5, help="cross-validation folds, by image (default 5)"
     )
-    # defaults: annotations.training.MIN_LINE_RECALL and MIN_LENGTH_RECALL (not imported: a fast
-    # --help)
+    # defaults: annotations.training.MIN_LINE_RECALL, MIN_LENGTH_RECALL and FALSE_PER_IMAGE (not
+    # imported: a fast --help)
     parser.add_argument(
         "--min-line-recall",
         type=float,
@@ -62,6 +62,19 @@ def add_arguments(parser) -> None:
         type=float,
         default=0.0,
         help="threshold rule: also keep this share of the correct candidates' length (default 0)",
+    )
+    parser.add_argument(
+        "--false-per-image",
+        type=float,
+        default=5.0,
+        help="per image size with 10 stereo pairs or more: 2D verification's threshold lets "
+        "through this many false candidates per image out of fold (default 5)",
+    )
+    parser.add_argument(
+        "--false-per-image-3d",
+        type=float,
+        default=0.75,
+        help="the same for 3D verification, of what 2D keeps (default 0.75)",
     )
     executor_options.add_arguments(
         parser, "pairs run in parallel local processes while collecting (default 1)"
@@ -92,6 +105,9 @@ def run(args) -> int:
             raise InputError(
                 f"--{name.replace('_', '-')} must lie in (0, 1], got {getattr(args, name)}"
             )
+    for name in ("false_per_image", "false_per_image_3d"):
+        if not getattr(args, name) >= 0:
+            raise InputError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     params = Parameters.load(args.params) if args.params else Parameters()
     projects = [open_project(p) for p in args.projects]
     progress = TerminalProgress("train")
@@ -123,6 +139,7 @@ def run(args) -> int:
         args.min_length_recall,
         names,
         progress=sub_progress(progress, (sources - 1) / sources, 1.0),
+        false_per_image={"2D": args.false_per_image, "3D": args.false_per_image_3d},
     )
     save_model(model, args.out)
     print(
