@@ -792,6 +792,9 @@ def _collect_candidates(
     return tuple(candidates), tuple(rejections), tuple(components)
 
 
+_REMAP_ROWS = 32000  # under cv2.remap's SHRT_MAX rows a map
+
+
 def _ridge_candidates(
     features: FeatureExtraction, found: tuple[LineCandidate, ...], params: Parameters
 ) -> tuple[tuple[LineCandidate, ...], tuple[Rejection, ...], tuple[int, ...]]:
@@ -824,13 +827,22 @@ def _ridge_candidates(
     magnitude = np.asarray(features.gradient_magnitude, np.float32)
     ends = []
     for side in (1.0, -1.0):
-        at = centre[:, None, :] + side * steps[None, :, None] * normal[:, None, :]
-        sampled = cv2.remap(
-            magnitude,
-            at[..., 0].astype(np.float32),
-            at[..., 1].astype(np.float32),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
+        at = (centre[:, None, :] + side * steps[None, :, None] * normal[:, None, :]).astype(
+            np.float32
+        )
+        # cv2.remap takes maps of fewer than SHRT_MAX rows: a 1080p scene can have more ridge pixels
+        sampled = np.concatenate(
+            [
+                cv2.remap(
+                    magnitude,
+                    at[k : k + _REMAP_ROWS, :, 0],
+                    at[k : k + _REMAP_ROWS, :, 1],
+                    cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE,
+                )
+                for k in range(0, len(at), _REMAP_ROWS)
+            ]
+            or [np.zeros((0, len(steps)), np.float32)]
         )
         falls = np.diff(sampled, axis=1) <= 0
         peak = np.where(falls.any(1), np.argmax(falls, 1), len(steps) - 1)
