@@ -13,12 +13,13 @@ calibrated by a sigmoid (Platt scaling, a logistic regression), so a score
 is a probability. The threshold of each stage is the highest one whose
 out-of-fold scores keep ``min_line_recall`` of the true lines that had a
 correct candidate (each keeps at least one) and ``min_length_recall`` of the
-correct candidates' length (so merging still has the pieces); single images
-and image sizes with few stereo pairs use it. Each size of the stereo pairs
-with :data:`MIN_SIZE_PAIRS` or more gets its own thresholds by a budget of
-false candidates per image (:func:`size_thresholds`): a rule set by hundreds
-of false candidates rather than by the one or two weakest lines, and one that
-means the same at any image size.
+correct candidates' length (so merging still has the pieces): the model's
+thresholds when it has no per-size ones. Each size of the stereo pairs with
+:data:`MIN_SIZE_PAIRS` or more gets its own thresholds by a budget of false
+candidates per image (:func:`size_thresholds`): a rule set by hundreds of
+false candidates rather than by the one or two weakest lines, and one that
+means the same at any image size; images of other sizes, single images too,
+get them interpolated by diagonal (:meth:`VerificationModel.threshold`).
 """
 
 from __future__ import annotations

@@ -37,14 +37,7 @@ from .preprocessing import (
     preprocess_pair,
 )
 from .progress import report
-from .verification import (
-    Verification,
-    guard_growth,
-    replace_candidates,
-    verify_2d,
-    verify_3d,
-    verify_mono,
-)
+from .verification import Verification, guard_growth, replace_candidates, verify_2d, verify_3d
 
 STAGES = (
     "pre-processing",
@@ -293,7 +286,7 @@ def run_mono(rgb: np.ndarray, params: Parameters, progress=None, cancel=None) ->
     features = stages.run("feature extraction", extract_features, pre.enhanced, params)
     detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
     verified = stages.run(
-        "2D verification", verify_mono, detection.candidates, features, pre.rgb, params
+        "2D verification", verify_2d, detection.candidates, features, pre.rgb, params
     )
     return MonoResult(
         preprocessing=pre,

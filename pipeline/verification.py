@@ -88,18 +88,18 @@ class VerificationModel:
     path: Path | None = None
     size_thresholds: tuple = ()
     """Per image size of the stereo training pairs, ``{"diagonal": px, "2D": t, "3D": t}`` by
-    diagonal; a stereo pair's thresholds are interpolated between them (:meth:`threshold`)."""
+    diagonal; an image's thresholds are interpolated between them (:meth:`threshold`)."""
 
-    def threshold(self, kind: str, diagonal: float, stereo: bool = True) -> float:
+    def threshold(self, kind: str, diagonal: float) -> float:
         """The model's threshold of stage ``kind`` for an image of ``diagonal`` px.
 
-        A stereo pair's are interpolated linearly in log(diagonal) between the
-        trained sizes' (held at the end values outside them): the same
-        threshold gives several times the false candidates per image at
-        1920x1080 as at 960x540. A single image's 2D verification is final and
-        a size the training data lacks uses ``thresholds`` (annotations.training).
+        Interpolated linearly in log(diagonal) between the trained sizes' (held
+        at the end values outside them): the same threshold gives several times
+        the false candidates per image at 1920x1080 as at 960x540. A single
+        image is scored at its size's 2D threshold; a model without sizes uses
+        ``thresholds`` (annotations.training).
         """
-        rows = [r for r in self.size_thresholds if kind in r] if stereo else []
+        rows = [r for r in self.size_thresholds if kind in r]
         if not rows:
             return float(self.thresholds[kind])
         log_diagonal = np.log([r["diagonal"] for r in rows])
@@ -169,28 +169,16 @@ def verify_2d(
     rgb: np.ndarray,
     params: Parameters,
     model: VerificationModel | None = None,
-    stereo: bool = True,
 ) -> Verification:
     """Score 2D detection's candidates from their 2D features and remove those under the
-    threshold (of a stereo pair's left view; :func:`verify_mono` for a single image)."""
+    threshold."""
     candidates = tuple(candidates)
     if params.verification != "on":
         return _decide(STAGE_2D, "2D", candidates, np.zeros((len(candidates), 0)), params, model)
     cues = ImageCues(rgb, features, candidates)
     matrix = features_2d(candidates, cues)
-    verified = _decide(STAGE_2D, "2D", candidates, matrix, params, model, cues.diagonal, stereo)
+    verified = _decide(STAGE_2D, "2D", candidates, matrix, params, model, cues.diagonal)
     return dataclasses.replace(verified, cues=cues)
-
-
-def verify_mono(
-    candidates: Sequence[LineCandidate],
-    features: FeatureExtraction,
-    rgb: np.ndarray,
-    params: Parameters,
-    model: VerificationModel | None = None,
-) -> Verification:
-    """2D verification of a single image: final, so at the model's single-image threshold."""
-    return verify_2d(candidates, features, rgb, params, model, stereo=False)
 
 
 def verify_3d(
@@ -228,18 +216,14 @@ def _model(params, model: VerificationModel | None) -> VerificationModel:
     return model if model is not None else load_model(params.verification_model or SHIPPED_MODEL)
 
 
-def _threshold(
-    model: VerificationModel, params, kind: str, diagonal: float, stereo: bool = True
-) -> float:
+def _threshold(model: VerificationModel, params, kind: str, diagonal: float) -> float:
     """The parameters' minimum score for ``kind`` ("2D" or "3D"), or the model's own for an image
     of ``diagonal`` px when that is negative."""
     limit = params.verification_min_score_2d if kind == "2D" else params.verification_min_score_3d
-    return model.threshold(kind, diagonal, stereo) if limit < 0 else float(limit)
+    return model.threshold(kind, diagonal) if limit < 0 else float(limit)
 
 
-def _decide(
-    stage, kind, candidates, matrix, params, model, diagonal=0.0, stereo=True
-) -> Verification:
+def _decide(stage, kind, candidates, matrix, params, model, diagonal=0.0) -> Verification:
     ids = np.array([c.id for c in candidates], np.int64)
     if params.verification != "on":
         return Verification(
@@ -252,7 +236,7 @@ def _decide(
         return Verification(
             stage, candidates, (), (), ids, np.ones(len(ids)), matrix, 0.0, enabled=False
         )
-    threshold = _threshold(model, params, kind, diagonal, stereo)
+    threshold = _threshold(model, params, kind, diagonal)
     scores = model.score(kind, matrix)
     kept, removed, rejections = [], [], []
     for candidate, s in zip(candidates, scores.tolist(), strict=True):
