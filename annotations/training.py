@@ -55,7 +55,8 @@ FALSE_PER_IMAGE = {"2D": 5.0, "3D": 0.75}
 """Per image size of the stereo pairs: the false candidates per image that 2D verification, then
 3D verification after it, let through out of fold. Chosen on validation seeds 2000-2019,
 2100-2219 (960x540) and 2500-2511, 2600-2707 (1920x1080): 94.4 % of their lines at 0.93 false
-candidates per image after 3D verification, against 93.1 % at 1.12 by the line shares alone."""
+candidates per image after 3D verification, against 93.1 % at 1.12 by the line shares alone
+(candidates before the thin-wire ridge ones)."""
 MIN_SIZE_PAIRS = 10
 """Stereo pairs of one image size needed for that size's own thresholds."""
 FOLDS = 5
