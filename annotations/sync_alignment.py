@@ -19,7 +19,10 @@ and a backward pass): how much better the proposal is than the next candidate,
 in log-likelihood units. An alternative one frame off needs two extra steps,
 so the margin counts ``2 * drop_penalty`` of prior belief on top of the
 images' evidence; a match is *sure* only when its margin exceeds that by
-``sure_evidence``.
+``sure_evidence``. The margin is taken on scores bounded to ``+-frame_evidence``
+per frame: the two cameras share errors (on a moving rig each sees the other's
+viewpoint a fraction of a frame apart), so one frame's large score is not that
+much independent evidence, and moving a drop by a few frames costs no prior.
 """
 
 from __future__ import annotations
@@ -129,9 +132,11 @@ class _Grid:
         anchors: Sequence[tuple[int, int]],
         gaps: dict[str, np.ndarray],
         settings: AlignSettings,
+        bound: float | None = None,
     ):
         self.scorer, self.offsets, self.settings = scorer, scorer.offsets, settings
-        self.normal = scorer.plain
+        self.bound = bound
+        self.normal = self._bounded(scorer.plain)
         self._block: tuple[int, dict[tuple[int, int], np.ndarray]] = (-1, {})
         n = self.normal.shape[0]
         self.n, self.m = n, n_right
@@ -158,6 +163,13 @@ class _Grid:
             + [(1 + a, a, 0) for a in range(1, K + 1)]
             + [(1, 0, b) for b in range(1, K + 1)]
         )
+
+    def _bounded(self, scores: np.ndarray) -> np.ndarray:
+        """Each cell's score clipped to ``+-bound`` (NEG kept; no bound: as it is)."""
+        if self.bound is None:
+            return scores
+        clipped = np.clip(scores, -self.bound, self.bound)
+        return np.where(scores > NEG / 2, clipped, NEG).astype(scores.dtype)
 
     def j(self, i: int) -> np.ndarray:
         """The right frame of each band column in row ``i``."""
@@ -187,7 +199,7 @@ class _Grid:
             block = {}
             self._block = (lo, block)
         if skips not in block:
-            block[skips] = self.scorer.matrix(*skips, lo=lo, hi=lo + self.BLOCK)
+            block[skips] = self._bounded(self.scorer.matrix(*skips, lo=lo, hi=lo + self.BLOCK))
         return block[skips][i - lo]
 
     def edge(self, i_to: int, rows_back: int, skip_left: int, skip_right: int) -> np.ndarray:
@@ -330,7 +342,7 @@ def align_streams(
     distance = image_distance(left, right, offsets)
     same = _first_guess(distance) if distance is not None else (0.0, 1.0)
     trust = 0.0  # how far the profiles are believed: not before the shifts' pass checked them
-    result = None
+    result: tuple[_Scorer, _Grid, np.ndarray, float] | None = None
     for attempt in range(2):
         span = (0.5 * attempt, 0.5 * attempt + 0.4)
         image = None
@@ -342,22 +354,8 @@ def align_streams(
         F, back = _forward(g, cancel, progress, span)
         B = _backward(g)
         path, total = _path(F, back, g)
-        skip = _skip_best(g, F, B)
-        margin = np.zeros(g.n)
-        for i in range(g.n):
-            T = np.where((F[i] > NEG / 2) & (B[i] > NEG / 2), F[i] + B[i], NEG)
-            if path[i] >= 0:
-                k = int(path[i] - i - offsets[0])
-                others = np.delete(T, k)
-                alt = max(float(others.max()) if others.size else NEG, float(skip[i]))
-                margin[i] = T[k] - alt
-            else:
-                margin[i] = total - float(T.max())
-        margin = np.minimum(margin, 1e6)
-        sure = margin >= settings.sure_margin
-        result = Alignment(
-            path, margin, sure, total, offsets, g.normal, right.frame_count, settings
-        )
+        sure = _margin(g, F, B, path, total) >= settings.sure_margin
+        result = (scorer, g, path, total)
         matched = np.flatnonzero((path >= 0) & sure)
         if attempt == 0 and matched.size >= 20:
             diff = base_l[matched] - base_r[path[matched]]
@@ -375,9 +373,44 @@ def align_streams(
                 trust = _image_trust(distance, matched, path[matched] - matched - offsets[0])
         else:
             break
-    report(progress, 1.0, "aligned", cancel)
     assert result is not None  # the first attempt sets it
-    return result
+    scorer, g, path, total = result
+    # the margin shown comes from scores bounded per frame: errors the two cameras share (the
+    # scene seen from nearly the same viewpoint a frame apart, a moving rig's parallax) are
+    # not independent evidence, and one frame must not make a stretch one frame off look clear
+    bounded = _Grid(scorer, right.frame_count, anchors, gaps, settings, settings.frame_evidence)
+    F, _ = _forward(bounded, cancel, progress, (0.9, 1.0))
+    B = _backward(bounded)
+    best = float(max(np.max(F[i] + bounded.end(i)) for i in range(bounded.n)))
+    margin = _margin(bounded, F, B, path, best)
+    report(progress, 1.0, "aligned", cancel)
+    return Alignment(
+        path,
+        margin,
+        margin >= settings.sure_margin,
+        total,
+        offsets,
+        g.normal,
+        right.frame_count,
+        settings,
+    )
+
+
+def _margin(g: _Grid, F: np.ndarray, B: np.ndarray, path: np.ndarray, total: float) -> np.ndarray:
+    """Each left frame's max-marginal margin: the best total through its proposed right frame
+    (or, unmatched, of the best path) minus the best of any path that does not give it that."""
+    skip = _skip_best(g, F, B)
+    margin = np.zeros(g.n)
+    for i in range(g.n):
+        T = np.where((F[i] > NEG / 2) & (B[i] > NEG / 2), F[i] + B[i], NEG)
+        if path[i] >= 0:
+            k = int(path[i] - i - g.offsets[0])
+            others = np.delete(T, k)
+            alt = max(float(others.max()) if others.size else NEG, float(skip[i]))
+            margin[i] = T[k] - alt
+        else:
+            margin[i] = total - float(T.max())
+    return np.minimum(margin, 1e6)
 
 
 def _timestamp_gaps(index: StreamIndex) -> np.ndarray:

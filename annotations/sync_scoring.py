@@ -54,6 +54,7 @@ class AlignSettings:
     noise_floor: float = 0.05  # grey levels added before taking logs
     image_clip: float = 3.0  # the row profiles' log-likelihood ratio is clipped to +-image_clip
     jolt: float = 4.0  # a frame's view this many spreads of shifts off its neighbours' is jolted
+    frame_evidence: float = 3.0  # most one frame's score counts for or against a match's margin
 
     def __post_init__(self) -> None:
         for name in ("max_offset", "max_drop"):
@@ -67,6 +68,7 @@ class AlignSettings:
             "noise_fraction",
             "image_clip",
             "jolt",
+            "frame_evidence",
         ):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} = {getattr(self, name)!r}: must be positive")

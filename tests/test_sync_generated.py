@@ -208,3 +208,23 @@ def test_the_built_in_sample_footage_with_three_anchors_is_all_right():
     assert share == 1.0 and not wrong_sure
     share, wrong_sure = _scored(fit_sync([], left.index, right.index), l2r)
     assert share >= 0.84 and not wrong_sure  # measured 84 % without anchors
+
+
+def test_a_stretch_one_frame_off_beside_a_drop_is_never_sure(tmp_path):
+    """Generated case 163 (moving scene, 1-frame left drop after left frame 252): the images make
+    left 253-265 one frame off (the drop placed 13 frames late), and that stretch must not be sure.
+
+    Moving the drop costs no prior, so the margin is the images' evidence alone; one frame's
+    scores (left 260: 10.7 of the 12.4 units) decided it. Bounded per frame
+    (``AlignSettings.frame_evidence``), the margin leaves the stretch unsure.
+    """
+    from sync_footage import write_generated
+
+    doc = write_generated(tmp_path / "footage", 163)
+    assert {"after_left_frame": 252, "first_slot": 257, "length": 1} in doc["left_drops"]
+    l2r = generator_truth(doc)
+    left, right = _streams(tmp_path / "footage")
+    ends = [Anchor(min(l2r), l2r[min(l2r)]), Anchor(max(l2r), l2r[max(l2r)])]
+    for anchors in ([], ends):
+        share, wrong_sure = _scored(fit_sync(anchors, left.index, right.index), l2r)
+        assert share >= 0.90 and not wrong_sure, (share, wrong_sure)  # measured 90.8 / 91.2 %
