@@ -912,20 +912,39 @@ def _linked_pieces(xs: np.ndarray, ys: np.ndarray, piece: np.ndarray, params: Pa
             k = int(root[k])
         return k
 
-    for a, b in (pairs[np.argsort(gap, kind="stable")] % n).tolist():
-        ra, rb = find(a), find(b)
-        if ra == rb:
-            continue
-        union = np.concatenate([points[k] for k in members[ra] + members[rb]])
-        fit = fit_groups(union, np.zeros(len(union), np.int64), 1, params.parabola_angle_step)
-        if fit.valid(params.max_fit_mse, params.max_border_slope)[0]:
-            root[rb] = ra
-            members[ra] += members.pop(rb)
+    todo = (pairs[np.argsort(gap, kind="stable")] % n).tolist()
+    while todo:
+        # the next joins' unions, fitted at once as the lines stand, are taken in order until one
+        # meets a line an earlier join of the batch changed (it is fitted anew in the next batch)
+        batch = [(find(a), find(b)) for a, b in todo[:_LINK_BATCH]]
+        tried = [i for i, (ra, rb) in enumerate(batch) if ra != rb]
+        unions = [members[batch[i][0]] + members[batch[i][1]] for i in tried]
+        sizes = [sum(len(points[k]) for k in union) for union in unions]
+        xy_all = np.concatenate(
+            [points[k] for union in unions for k in union] or [np.zeros((0, 2))]
+        )
+        group = np.repeat(np.arange(len(unions)), sizes)
+        ok = fit_groups(xy_all, group, len(unions), params.parabola_angle_step).valid(
+            params.max_fit_mse, params.max_border_slope
+        )
+        changed: set[int] = set()
+        done = len(batch)
+        for i, valid in zip(tried, ok.tolist(), strict=True):
+            ra, rb = batch[i]
+            if ra in changed or rb in changed:
+                done = i
+                break
+            if valid:
+                root[rb] = ra
+                members[ra] += members.pop(rb)
+                changed.update((ra, rb))
+        todo = todo[done:]
     roots = np.array([find(k) for k in range(n)])
     return np.unique(roots, return_inverse=True)[1][piece]
 
 
 _REMAP_WIDTH = 4096
+_LINK_BATCH = 256
 
 
 def _remapped(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
