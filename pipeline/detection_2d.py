@@ -961,6 +961,8 @@ def _remapped(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 def _distinct(pixels: np.ndarray) -> np.ndarray:
-    """The distinct rows of ``pixels`` in their first order."""
-    _, first = np.unique(pixels, axis=0, return_index=True)
+    """The distinct rows of ``pixels`` (x, y >= 0) in their first order."""
+    _, first = np.unique(
+        pixels[:, 1] * (int(pixels[:, 0].max(initial=0)) + 1) + pixels[:, 0], return_index=True
+    )
     return pixels[np.sort(first)]
