@@ -70,6 +70,7 @@ from .curve_fit import (
     rotation_table,
 )
 from .errors import InputError
+from .feature_extraction import remap_points
 from .lines import BorderFit, LineCandidate, Rejection, draw_line_region, frozen_array
 from .parameters import Parameters
 from .progress import report
@@ -825,7 +826,7 @@ def _ridge_candidates(
     ends = []
     for side in (1.0, -1.0):
         at = centre[:, None, :] + side * steps[None, :, None] * normal[:, None, :]
-        sampled = _remapped(magnitude, at.reshape(-1, 2)).reshape(len(centre), len(steps))
+        sampled = remap_points(magnitude, at.reshape(-1, 2)).reshape(len(centre), len(steps))
         falls = np.diff(sampled, axis=1) <= 0
         peak = np.where(falls.any(1), np.argmax(falls, 1), len(steps) - 1)
         ends.append(centre + side * steps[peak][:, None] * normal)
@@ -943,21 +944,7 @@ def _linked_pieces(xs: np.ndarray, ys: np.ndarray, piece: np.ndarray, params: Pa
     return np.unique(roots, return_inverse=True)[1][piece]
 
 
-_REMAP_WIDTH = 4096
 _LINK_BATCH = 256
-
-
-def _remapped(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Bilinear samples (cv2.remap, border replicated) of ``image`` at ``(x, y)`` points, laid out
-    in rows of :data:`_REMAP_WIDTH` (remap's maps must stay under 32767 px a side)."""
-    n = len(xy)
-    padded = np.zeros((-(-n // _REMAP_WIDTH) * _REMAP_WIDTH, 2), np.float32)
-    padded[:n] = xy
-    maps = padded.reshape(-1, _REMAP_WIDTH, 2)
-    out = cv2.remap(
-        image, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-    )
-    return out.reshape(-1)[:n]
 
 
 def _distinct(pixels: np.ndarray) -> np.ndarray:

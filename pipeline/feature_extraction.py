@@ -452,6 +452,22 @@ def features_from_edge_map(
     )
 
 
+_REMAP_WIDTH = 4096
+
+
+def remap_points(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Bilinear samples (cv2.remap, border replicated) of ``image`` at ``(x, y)`` points, laid out
+    in rows of :data:`_REMAP_WIDTH` (remap's maps must stay under 32767 px a side)."""
+    n = len(xy)
+    padded = np.zeros((-(-n // _REMAP_WIDTH) * _REMAP_WIDTH, 2), np.float32)
+    padded[:n] = xy
+    maps = padded.reshape(-1, _REMAP_WIDTH, 2)
+    out = cv2.remap(
+        image, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    )
+    return out.reshape(-1)[:n]
+
+
 def _ridge_strength(g: np.ndarray, sigma: float):
     """Line strength |l1| - |l2| of the Hessian of G smoothed at ``sigma`` (|l1| >= |l2|), the
     unit normal (the eigenvector of l1: across a thin bright or dark line) and the polarity (l1 < 0:
@@ -468,8 +484,8 @@ def _ridge_strength(g: np.ndarray, sigma: float):
     flat = np.abs(nx) + np.abs(ny) < 1e-12
     nx, ny = np.where(flat, first - dyy, nx), np.where(flat, dxy, ny)
     # one sign for all (down, or right when horizontal), so the suppression's ">=" side is the same
-    norm = np.maximum(np.hypot(nx, ny), 1e-12) * np.where((ny < 0) | ((ny == 0) & (nx < 0)), -1, 1)
-    norm = norm.astype(np.float32)
+    norm = np.maximum(np.hypot(nx, ny), 1e-12)
+    norm = np.where((ny < 0) | ((ny == 0) & (nx < 0)), -norm, norm)
     return strength, nx / norm, ny / norm, first < 0
 
 
@@ -498,21 +514,23 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     level = max(abs(v) for v in cv2.minMaxLoc(np.asarray(enhanced, np.float32))[:2])
     if not high > 1e-5 * max(level, 1.0):  # flat: what is left is rounding in the smoothing
         return np.zeros(shape, np.int32)
-    ys, xs = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float32)
+    # the tests below, at the pixels at least as strong as the low threshold only
+    at = np.nonzero(strength >= low)
+    x, y = at[1].astype(np.float32), at[0].astype(np.float32)
+    ux, uy, value, sign = nx[at], ny[at], strength[at], signed[at]
 
     def across(image, d):
-        return cv2.remap(
-            image, xs + d * nx, ys + d * ny, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-        )
+        return remap_points(image, np.stack([x + d * ux, y + d * uy], 1))
 
-    ridge = (strength >= across(strength, 1)) & (strength > across(strength, -1))
+    kept = (value >= across(strength, 1)) & (value > across(strength, -1))
     # a thin line's second derivative changes sign sqrt(3) sigma beside it (a weaker ridge of the
     # other polarity, parallel): a ridge beside a stronger one of the other polarity is not a line
     lobe = float(np.sqrt(3.0) * params.ridge_sigma)
     for d in (lobe, -lobe):
         beside = across(signed, d)
-        ridge &= ~((beside * signed < 0) & (np.abs(beside) > strength))
-    ridge &= strength >= low
+        kept &= ~((beside * sign < 0) & (np.abs(beside) > value))
+    ridge = np.zeros(shape, bool)
+    ridge[at[0][kept], at[1][kept]] = True
     n, pieces = cv2.connectedComponents(ridge.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     strong = np.bincount(pieces[strength >= high], minlength=n) > 0
     strong[0] = False

@@ -13,7 +13,7 @@ from pipeline import detection_2d as d2
 from pipeline.curve_fit import fit_groups, fit_rotated_parabola
 from pipeline.detection_2d import detect_2d
 from pipeline.errors import Cancelled, ParameterError
-from pipeline.feature_extraction import extract_features, features_from_edge_map
+from pipeline.feature_extraction import extract_features, features_from_edge_map, remap_points
 from pipeline.lines import BorderFit
 from pipeline.parameters import Parameters
 from pipeline.progress import CancelToken
@@ -393,7 +393,7 @@ def test_ridge_border_samples_have_no_remap_size_limit():
     rng = np.random.default_rng(0)
     image = rng.uniform(0, 255, (120, 200)).astype(np.float32)
     xy = rng.uniform(-5, 205, (50_000, 2))
-    got = d2._remapped(image, xy)
+    got = remap_points(image, xy)
     want = [
         cv2.remap(
             image,
