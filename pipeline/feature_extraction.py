@@ -472,21 +472,43 @@ def _ridge_strength(g: np.ndarray, sigma: float):
     """Line strength |l1| - |l2| of the Hessian of G smoothed at ``sigma`` (|l1| >= |l2|), the
     unit normal (the eigenvector of l1: across a thin bright or dark line) and the polarity (l1 < 0:
     a bright line)."""
+    # in place where it can be (a 1080p image's temporaries are 8 MiB each)
     g = cv2.GaussianBlur(np.asarray(g, np.float32), (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
     dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
     dyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, borderType=cv2.BORDER_REPLICATE)
     dxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
-    half = (dxx + dyy) / 2
-    root = np.sqrt(((dxx - dyy) / 2) ** 2 + dxy**2)
-    first = np.where(half >= 0, half + root, half - root)  # the eigenvalue of larger magnitude
-    strength = np.abs(first) - np.abs(2 * half - first)
-    nx, ny = dxy, first - dxx
-    flat = np.abs(nx) + np.abs(ny) < 1e-12
-    nx, ny = np.where(flat, first - dyy, nx), np.where(flat, dxy, ny)
+    del g
+    half: np.ndarray = dxx + dyy
+    half /= 2
+    root: np.ndarray = dxx - dyy
+    root /= 2
+    root *= root
+    square = dxy * dxy
+    root += square
+    del square
+    np.sqrt(root, out=root)
+    first = half - root  # the eigenvalue of larger magnitude: half -+ root
+    np.add(half, root, out=first, where=half >= 0)
+    del root
+    half *= 2
+    half -= first  # the other eigenvalue
+    strength = np.abs(first)
+    strength -= np.abs(half, out=half)
+    del half
+    ny = np.subtract(first, dxx, out=dxx)  # the normal (dxy, first - dxx), unless that is 0
+    flat = np.abs(dxy)
+    flat += np.abs(ny)
+    flat = flat < 1e-12
+    ny[flat] = dxy[flat]
+    nx = dxy
+    nx[flat] = first[flat] - dyy[flat]
+    del dyy, flat
     # one sign for all (down, or right when horizontal), so the suppression's ">=" side is the same
     norm = np.maximum(np.hypot(nx, ny), 1e-12)
-    norm = np.where((ny < 0) | ((ny == 0) & (nx < 0)), -norm, norm)
-    return strength, nx / norm, ny / norm, first < 0
+    np.negative(norm, out=norm, where=(ny < 0) | ((ny == 0) & (nx < 0)))
+    np.divide(nx, norm, out=nx)
+    np.divide(ny, norm, out=ny)
+    return strength, nx, ny, first < 0
 
 
 def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
@@ -504,7 +526,7 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     if params.ridge_sigma <= 0:
         return np.zeros(shape, np.int32)
     strength, nx, ny, bright = _ridge_strength(enhanced, params.ridge_sigma)
-    signed = np.where(bright, strength, -strength).astype(np.float32)
+    signed = np.where(bright, strength, -strength)
     high, low = p_tile_thresholds(
         np.maximum(strength, 0),
         params.ridge_nonridge_fraction,
