@@ -48,6 +48,7 @@ from .parameters import Parameters
 from .progress import report
 
 if TYPE_CHECKING:
+    from .dense_map import DenseMap
     from .lines import LineCandidate
     from .preprocessing import PreprocessedPair
     from .sgm import SgmSolver
@@ -74,7 +75,7 @@ class DepthMaps:
     dense matcher's values; stages read disparity only at and around
     candidate lines, so most tiles are never computed. :meth:`ensure_all`
     computes the rest (the disparity overlay, PFM export); uncomputed pixels
-    hold NaN. Thread-safe; pickled copies are complete (:meth:`__getstate__`).
+    hold NaN. Thread-safe; pickled copies match what they read (:meth:`__getstate__`).
     """
 
     def __init__(
@@ -105,9 +106,10 @@ class DepthMaps:
         return maps
 
     def __getstate__(self) -> dict:
-        """A copy sent to another process (the app's workers) is complete: no matching there."""
-        self.ensure_all()
-        state = dict(self.__dict__)
+        """A copy sent to another process (the app's workers' results) keeps its solver: the
+        tiles not matched yet are matched there when read, not all of them here."""
+        with self._lock:
+            state = dict(self.__dict__)
         del state["_lock"]
         return state
 
@@ -140,31 +142,23 @@ class DepthMaps:
             if len(todo) * 2 > self.done.size:  # most of the map: whole strips cost less than tiles
                 self.ensure_all(progress, cancel)
                 return len(todo)
-            order = np.lexsort((todo[:, 1], todo[:, 0]))
-            todo = todo[order]
-            breaks = np.flatnonzero((np.diff(todo[:, 0]) != 0) | (np.diff(todo[:, 1]) != 1)) + 1
+            solver = self.solver
+            assert solver is not None  # maps given whole are complete
             th, tw = self.tile
             h, w = self.shape
             blocks = [
-                (
-                    int(run[0, 0]) * th,
-                    min((int(run[0, 0]) + 1) * th, h),
-                    int(run[0, 1]) * tw,
-                    min((int(run[-1, 1]) + 1) * tw, w),
-                    run,
+                (r0 * th, min(r1 * th, h), c0 * tw, min(c1 * tw, w), (r0, r1, c0, c1))
+                for r0, r1, c0, c1 in plan_blocks(
+                    todo, self.tile, self.shape, getattr(solver, "margins", None)
                 )
-                for run in np.split(todo, breaks)
             ]
 
-            solver = self.solver
-            assert solver is not None  # maps given whole are complete
-
             def run(block):
-                y0, y1, x0, x1, run_tiles = block
+                y0, y1, x0, x1, (r0, r1, c0, c1) = block
                 d, ok, size = solver.block(y0, y1, x0, x1, cancel)
                 self.disparity[y0:y1, x0:x1], self.valid[y0:y1, x0:x1] = d, ok
                 self.window[y0:y1, x0:x1] = size
-                self.done[run_tiles[:, 0], run_tiles[:, 1]] = True
+                self.done[r0:r1, c0:c1] = True
 
             _in_pool(run, blocks, progress, "depth: SAD block", cancel)
             return len(todo)
@@ -197,6 +191,73 @@ class DepthMaps:
             d, ok, size = self.solver.dense(progress, cancel)
             self.disparity[:], self.valid[:], self.window[:] = d, ok, size
             self.done[:] = True
+
+
+BLOCK_OVERHEAD_PX = 8000
+"""A block's fixed cost in pixels matched: ~2.3 ms of OpenCV calls per block at 0.28 us a pixel
+(1080p, 31 disparities, measured); :func:`plan_blocks` joins blocks while that pays."""
+_MAX_BLOCK_PX = 32000
+"""Joined blocks stay under this many pixels with margins: the sub-pixel fit keeps every
+disparity's window sums of a block (memory: a 1080p run's peak RSS), and the cost per pixel
+rises once they leave the cache."""
+
+
+def plan_blocks(todo, tile, shape, margins=None) -> list[tuple[int, int, int, int]]:
+    """Rectangles of tiles ``(row0, row1, col0, col1)`` (ends exclusive) covering ``todo``.
+
+    Each rectangle is matched as one block with margins ``(rows, cols)`` around it
+    (:meth:`_SadSolver.block`), so a block costs about ``BLOCK_OVERHEAD_PX + (rows + margin) x
+    (cols + margin)``. Runs of tiles in a row of tiles are joined across gaps, then with runs
+    in the next row of tiles, wherever the joined rectangle costs less than its parts and
+    overlaps no other; a rectangle may cover tiles not asked for (matched exactly all the
+    same). Without ``margins`` (a solver that matches whole bands) the runs are returned.
+    """
+    todo = np.asarray(todo, np.int64).reshape(-1, 2)
+    todo = todo[np.lexsort((todo[:, 1], todo[:, 0]))]
+    breaks = np.flatnonzero((np.diff(todo[:, 0]) != 0) | (np.diff(todo[:, 1]) != 1)) + 1
+    runs = [
+        (int(r[0, 0]), int(r[0, 0]) + 1, int(r[0, 1]), int(r[-1, 1]) + 1)
+        for r in np.split(todo, breaks)
+    ]
+    if margins is None or len(runs) < 2:
+        return runs
+    (th, tw), (h, w), (my, mx) = tile, shape, margins
+
+    def area(b):
+        rows = min(b[1] * th, h) - b[0] * th + my
+        cols = min(b[3] * tw, w) - b[2] * tw + mx
+        return rows * cols
+
+    def joined(a, b):
+        j = (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
+        pays = area(j) < BLOCK_OVERHEAD_PX + area(a) + area(b)
+        return j if pays and area(j) <= _MAX_BLOCK_PX else None
+
+    rows: list[tuple[int, int, int, int]] = []
+    for b in runs:  # along rows of tiles: across gaps
+        j = joined(rows[-1], b) if rows and rows[-1][0] == b[0] else None
+        if j is not None:
+            rows[-1] = j
+        else:
+            rows.append(b)
+    blocks: list[tuple[int, int, int, int]] = []
+    for b in rows:  # with the row of tiles above, when nothing else lies in between
+        if any(c[0] <= b[0] and b[1] <= c[1] and c[2] <= b[2] and b[3] <= c[3] for c in blocks):
+            continue  # inside a block joined already
+        for k in range(len(blocks) - 1, -1, -1):
+            a = blocks[k]
+            if a[1] != b[0] or a[3] <= b[2] or b[3] <= a[2]:
+                continue
+            j = joined(a, b)
+            if j is not None and not any(
+                i != k and c[0] < j[1] and j[0] < c[1] and c[2] < j[3] and j[2] < c[3]
+                for i, c in enumerate(blocks)
+            ):
+                blocks[k] = j
+                break
+        else:
+            blocks.append(b)
+    return blocks
 
 
 def _in_pool(fn, items, progress, message, cancel, threads=None):
@@ -278,6 +339,8 @@ class DepthEstimate:
     ``valid_fraction`` holds, per window of ``window_sizes``, the fraction of
     all pixels that became valid there; ``right_gains`` the per-channel gains
     applied to the right view before matching (:func:`exposure_gains`).
+    ``dense`` is the dense map shown and exported, ``Parameters.dense_matcher``'s
+    (:class:`pipeline.dense_map.DenseMap`; these maps completed when absent).
 
     These whole-image arrays are computed when first read and cached; the
     stages read ``disparity_map``/``valid_map`` (:class:`LazyMap`) and
@@ -292,9 +355,14 @@ class DepthEstimate:
     unit: str
     window_sizes: tuple[int, ...]
     right_gains: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    dense: DenseMap | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "Q", frozen_array(self.Q, np.float64))
+        if self.dense is None:
+            from .dense_map import DenseMap
+
+            object.__setattr__(self, "dense", DenseMap(self.matcher, self.shape, maps=self.maps))
 
     @classmethod
     def from_arrays(
@@ -308,6 +376,7 @@ class DepthEstimate:
         unit: str,
         window_sizes: tuple[int, ...],
         right_gains=(1.0, 1.0, 1.0),
+        dense=None,
     ) -> DepthEstimate:
         """An estimate from complete maps (StereoSGBM; tests)."""
         return cls(
@@ -318,6 +387,7 @@ class DepthEstimate:
             unit,
             tuple(window_sizes),
             tuple(right_gains),
+            dense,
         )
 
     @property
@@ -432,7 +502,9 @@ def estimate_depth(
     Q = np.asarray(preprocessed.Q, dtype=np.float64)
     dmax = max_disparity_for(Q, preprocessed.unit, params.min_working_distance, w)
     report(progress, 0.0, f"depth: {params.matcher}, disparities 0..{dmax}", cancel)
-    gains = (1.0, 1.0, 1.0)
+    from .dense_map import dense_map_for
+
+    gains, views = (1.0, 1.0, 1.0), (left, right)
     if params.exposure_compensation == "gain":
         gains = exposure_gains(left, right)
         right = cv2.multiply(right, gains + (0.0,))
@@ -449,6 +521,7 @@ def estimate_depth(
             preprocessed.unit,
             (params.sgbm_block_size,),
             gains,
+            dense_map_for(*views, gains, dmax, params),
         )
     solver: _SadSolver | SgmSolver
     if params.matcher == "census_sgm":
@@ -480,7 +553,8 @@ def estimate_depth(
     report(
         progress, 1.0, f"depth: {int(maps.done.sum())} of {maps.done.size} tiles matched", cancel
     )
-    return DepthEstimate(maps, Q, dmax, params.matcher, preprocessed.unit, windows, gains)
+    dense = dense_map_for(*views, gains, dmax, params)
+    return DepthEstimate(maps, Q, dmax, params.matcher, preprocessed.unit, windows, gains, dense)
 
 
 def exposure_gains(left: np.ndarray, right: np.ndarray) -> tuple[float, float, float]:
@@ -527,6 +601,11 @@ class _SadSolver:
         self.left, self.right = left, right
         self.dmax, self.median_passes, self.subpixel = int(dmax), int(median_passes), subpixel
         self.map_type = np.uint8 if dmax < 256 else np.uint16
+        halo = max(self.windows) // 2
+        self.margins = (  # what :meth:`block` matches around a block: rows, columns
+            2 * (self.median_passes + halo),
+            2 * (self.median_passes + halo) + self.dmax,
+        )
 
     def _planes(self, rows: slice, cols: slice):
         return (
@@ -745,7 +824,12 @@ def match_strip(
         np.full((rows, cols), np.inf, np.float32) for _ in windows
     ]  # right pixel cx0 + column
     refine = subpixel != "none"
-    sums = [np.full((dmax + 1, rows, cols), _NO_COST, np.uint16) for _ in windows] if refine else []
+    lc0, lc1 = x0 - cx0, x1 - cx0  # the left map's local columns: the sums kept
+    sums = (
+        [np.full((dmax + 1, rows, lc1 - lc0), _NO_COST, np.uint16) for _ in windows]
+        if refine
+        else []
+    )
     for d in range(dmax + 1):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
@@ -762,6 +846,7 @@ def match_strip(
             cv2.absdiff(lp[channel][:, start:end], rp[channel][:, cx0 : end - d], dst=p)
             cv2.add(c, p, dst=c)
         at = slice(d, d + n)
+        kept = slice(max(lc0, d) - d, max(min(lc1, d + n), max(lc0, d)) - d)  # of b's columns
         for i, size in enumerate(windows):  # eq. 50: the window sums
             cv2.boxFilter(
                 c,
@@ -777,21 +862,24 @@ def match_strip(
             cv2.min(left_view, core, dst=left_view)  # left pixel x = cx0 + column
             right_view = best_r[i][:, :n]
             cv2.min(right_view, core, dst=right_view)  # eq. 51: right pixel x = cx0 + column
-            if refine:
-                sums[i][d, :, at] = b[top : top + rows]  # left pixel x's sum at d
+            if refine:  # left pixel x's sum at d, for the left map's columns
+                sums[i][d, :, kept.start + d - lc0 : kept.stop + d - lc0] = b[
+                    top : top + rows, kept
+                ]
     mask = key_scale - 1
-    left_cols = slice(x0 - cx0, x1 - cx0)
+    left_cols = slice(lc0, lc1)
     right_cols = slice(max(0, x0 - dmax) - cx0, x1 - cx0)
     out = []
     if refine:  # flat index of (row, left column) in one disparity's sums
-        flat = np.arange(rows)[:, None] * cols + np.arange(x0 - cx0, x1 - cx0)[None, :]
+        flat = np.arange(rows)[:, None] * (lc1 - lc0) + np.arange(lc1 - lc0)[None, :]
     for i in range(len(windows)):
         keys = best_l[i][:, left_cols].astype(np.int32)
         winner = keys & mask
         offset = np.zeros(winner.shape, np.float32)
         if refine:
-            below = np.take(sums[i], np.maximum(winner - 1, 0) * (rows * cols) + flat)
-            above = np.take(sums[i], np.minimum(winner + 1, dmax) * (rows * cols) + flat)
+            per_d = rows * (lc1 - lc0)
+            below = np.take(sums[i], np.maximum(winner - 1, 0) * per_d + flat)
+            above = np.take(sums[i], np.minimum(winner + 1, dmax) * per_d + flat)
             offset = subpixel_offset(
                 np.where(winner > 0, below, _NO_COST),
                 keys // key_scale,

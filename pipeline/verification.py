@@ -85,6 +85,24 @@ class VerificationModel:
     thresholds: dict
     card: dict = field(default_factory=dict)
     path: Path | None = None
+    size_thresholds: tuple = ()
+    """Per image size of the stereo training pairs, ``{"diagonal": px, "2D": t, "3D": t}`` by
+    diagonal; an image's thresholds are interpolated between them (:meth:`threshold`)."""
+
+    def threshold(self, kind: str, diagonal: float) -> float:
+        """The model's threshold of stage ``kind`` for an image of ``diagonal`` px.
+
+        Interpolated linearly in log(diagonal) between the trained sizes' (held
+        at the end values outside them): the same threshold gives several times
+        the false candidates per image at 1920x1080 as at 960x540. A single
+        image is scored at its size's 2D threshold; a model without sizes uses
+        ``thresholds`` (annotations.training).
+        """
+        rows = [r for r in self.size_thresholds if kind in r]
+        if not rows:
+            return float(self.thresholds[kind])
+        log_diagonal = np.log([r["diagonal"] for r in rows])
+        return float(np.interp(np.log(diagonal), log_diagonal, [r[kind] for r in rows]))
 
     def score(self, kind: str, features: np.ndarray) -> np.ndarray:
         """Calibrated probability of being an energy line for each row of ``features``."""
@@ -157,7 +175,8 @@ def verify_2d(
     if params.verification != "on":
         return _decide(STAGE_2D, "2D", candidates, np.zeros((len(candidates), 0)), params, model)
     cues = ImageCues(rgb, features, candidates)
-    verified = _decide(STAGE_2D, "2D", candidates, features_2d(candidates, cues), params, model)
+    matrix = features_2d(candidates, cues)
+    verified = _decide(STAGE_2D, "2D", candidates, matrix, params, model, cues.diagonal)
     return dataclasses.replace(verified, cues=cues)
 
 
@@ -188,7 +207,7 @@ def verify_3d(
     base = verification_2d.features[np.array([row[c.id] for c in candidates], np.int64)]
     measurements = [measured[c.id] for c in candidates]
     matrix = features_3d(candidates, measurements, depth, cues, params, base)
-    return _decide(STAGE_3D, "3D", candidates, matrix, params, model)
+    return _decide(STAGE_3D, "3D", candidates, matrix, params, model, cues.diagonal)
 
 
 def _model(params, model: VerificationModel | None) -> VerificationModel:
@@ -196,14 +215,14 @@ def _model(params, model: VerificationModel | None) -> VerificationModel:
     return model if model is not None else load_model(params.verification_model or SHIPPED_MODEL)
 
 
-def _threshold(model: VerificationModel, params, kind: str) -> float:
-    """The parameters' minimum score for ``kind`` ("2D" or "3D"), or the model's own when that is
-    negative."""
+def _threshold(model: VerificationModel, params, kind: str, diagonal: float) -> float:
+    """The parameters' minimum score for ``kind`` ("2D" or "3D"), or the model's own for an image
+    of ``diagonal`` px when that is negative."""
     limit = params.verification_min_score_2d if kind == "2D" else params.verification_min_score_3d
-    return float(model.thresholds[kind]) if limit < 0 else float(limit)
+    return model.threshold(kind, diagonal) if limit < 0 else float(limit)
 
 
-def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
+def _decide(stage, kind, candidates, matrix, params, model, diagonal=0.0) -> Verification:
     ids = np.array([c.id for c in candidates], np.int64)
     if params.verification != "on":
         return Verification(
@@ -216,7 +235,7 @@ def _decide(stage, kind, candidates, matrix, params, model) -> Verification:
         return Verification(
             stage, candidates, (), (), ids, np.ones(len(ids)), matrix, 0.0, enabled=False
         )
-    threshold = _threshold(model, params, kind)
+    threshold = _threshold(model, params, kind, diagonal)
     scores = model.score(kind, matrix)
     kept, removed, rejections = [], [], []
     for candidate, s in zip(candidates, scores.tolist(), strict=True):
@@ -280,7 +299,7 @@ def guard_growth(
     )
     new_lines = [lines[k] for k, _ in grown]
     scores = model.score("2D", features_2d(new_lines + old_lines, cues))
-    threshold = _threshold(model, params, "2D")
+    threshold = verification_2d.threshold
     for j, (k, record) in enumerate(grown):
         new, old = float(scores[j]), float(scores[len(grown) + j])
         if new < min(threshold, old):
@@ -331,7 +350,7 @@ def library_versions() -> dict:
 def save_model(model: VerificationModel, path: str | Path) -> Path:
     """Write ``path`` (``.skops``) and its card; the card records the file's SHA-256 and this
     build's versions."""
-    import skops.io as sio
+    sio = _skops_io()
 
     path = Path(path)
     if path.suffix != ".skops":
@@ -345,6 +364,7 @@ def save_model(model: VerificationModel, path: str | Path) -> Path:
             "versions": library_versions(),
             "features": {"2D": list(NAMES_2D), "3D": list(NAMES_3D)},
             "thresholds": {k: float(model.thresholds[k]) for k in KINDS if k in model.classifiers},
+            "size_thresholds": [dict(row) for row in model.size_thresholds],
             "sha256": hashlib.sha256(blob).hexdigest(),
             "model_file": path.name,
         }
@@ -381,8 +401,33 @@ def load_model(path: str | Path) -> VerificationModel:
     return model
 
 
-def _read_model(path: Path) -> VerificationModel:
+def _skops_io():
+    """``skops.io``, imported without building its default trust list of every scikit-learn
+    estimator.
+
+    That list (``sklearn.utils.all_estimators``) imports all of scikit-learn, ~0.8 s CPU of
+    each process that loads a model (every batch worker); :func:`_read_model` never uses it,
+    it trusts exactly the types the file holds that pass :data:`_TRUSTED_PREFIXES` and
+    :data:`_FORBIDDEN`. Without the list skops trusts less by default, never more.
+    """
+    import sys
+
+    if "skops.io" not in sys.modules:
+        import sklearn.utils
+
+        everything = sklearn.utils.all_estimators
+        sklearn.utils.all_estimators = lambda *args, **kwargs: []
+        try:
+            import skops.io  # noqa: F401
+        finally:
+            sklearn.utils.all_estimators = everything
     import skops.io as sio
+
+    return sio
+
+
+def _read_model(path: Path) -> VerificationModel:
+    sio = _skops_io()
 
     card_file = card_path(path)
     try:
@@ -438,6 +483,7 @@ def _read_model(path: Path) -> VerificationModel:
         raise FileFormatError(
             card_file, "thresholds must give a number in [0, 1] for 2D (and 3D)", "thresholds"
         )
+    sizes = _size_thresholds(card_file, card.get("size_thresholds", []), set(thresholds))
     try:
         untrusted = sio.get_untrusted_types(data=blob)
         bad = [t for t in untrusted if not t.startswith(_TRUSTED_PREFIXES) or t in _FORBIDDEN]
@@ -459,7 +505,29 @@ def _read_model(path: Path) -> VerificationModel:
         raise FileFormatError(
             path, f"must hold the classifiers its card lists ({', '.join(sorted(thresholds))})"
         )
-    return VerificationModel(classifiers, {k: float(v) for k, v in thresholds.items()}, card, path)
+    thresholds = {k: float(v) for k, v in thresholds.items()}
+    return VerificationModel(classifiers, thresholds, card, path, sizes)
+
+
+def _size_thresholds(card_file: Path, rows, kinds: set) -> tuple:
+    """The card's per-size thresholds, checked: by increasing diagonal, each in [0, 1]."""
+    good = isinstance(rows, list) and all(
+        isinstance(r, dict)
+        and isinstance(r.get("diagonal"), (int, float))
+        and r["diagonal"] > 0
+        and all(isinstance(r.get(k), (int, float)) and 0.0 <= r[k] <= 1.0 for k in kinds)
+        for r in rows
+    )
+    if not good or [r["diagonal"] for r in rows] != sorted({r["diagonal"] for r in rows}):
+        raise FileFormatError(
+            card_file,
+            "size_thresholds must list, by increasing diagonal, a diagonal (px) and a number "
+            f"in [0, 1] for each of {', '.join(sorted(kinds))}",
+            "size_thresholds",
+        )
+    return tuple(
+        {"diagonal": float(r["diagonal"]), **{k: float(r[k]) for k in kinds}} for r in rows
+    )
 
 
 def _minor(version) -> tuple:
