@@ -70,6 +70,7 @@ from .curve_fit import (
     rotation_table,
 )
 from .errors import InputError
+from .feature_extraction import remap_points
 from .lines import BorderFit, LineCandidate, Rejection, draw_line_region, frozen_array
 from .parameters import Parameters
 from .progress import report
@@ -825,7 +826,7 @@ def _ridge_candidates(
     ends = []
     for side in (1.0, -1.0):
         at = centre[:, None, :] + side * steps[None, :, None] * normal[:, None, :]
-        sampled = _remapped(magnitude, at.reshape(-1, 2)).reshape(len(centre), len(steps))
+        sampled = remap_points(magnitude, at.reshape(-1, 2)).reshape(len(centre), len(steps))
         falls = np.diff(sampled, axis=1) <= 0
         peak = np.where(falls.any(1), np.argmax(falls, 1), len(steps) - 1)
         ends.append(centre + side * steps[peak][:, None] * normal)
@@ -912,36 +913,43 @@ def _linked_pieces(xs: np.ndarray, ys: np.ndarray, piece: np.ndarray, params: Pa
             k = int(root[k])
         return k
 
-    for a, b in (pairs[np.argsort(gap, kind="stable")] % n).tolist():
-        ra, rb = find(a), find(b)
-        if ra == rb:
-            continue
-        union = np.concatenate([points[k] for k in members[ra] + members[rb]])
-        fit = fit_groups(union, np.zeros(len(union), np.int64), 1, params.parabola_angle_step)
-        if fit.valid(params.max_fit_mse, params.max_border_slope)[0]:
-            root[rb] = ra
-            members[ra] += members.pop(rb)
+    todo = (pairs[np.argsort(gap, kind="stable")] % n).tolist()
+    while todo:
+        # the next joins' unions, fitted at once as the lines stand, are taken in order until one
+        # meets a line an earlier join of the batch changed (it is fitted anew in the next batch)
+        batch = [(find(a), find(b)) for a, b in todo[:_LINK_BATCH]]
+        tried = [i for i, (ra, rb) in enumerate(batch) if ra != rb]
+        unions = [members[batch[i][0]] + members[batch[i][1]] for i in tried]
+        sizes = [sum(len(points[k]) for k in union) for union in unions]
+        xy_all = np.concatenate(
+            [points[k] for union in unions for k in union] or [np.zeros((0, 2))]
+        )
+        group = np.repeat(np.arange(len(unions)), sizes)
+        ok = fit_groups(xy_all, group, len(unions), params.parabola_angle_step).valid(
+            params.max_fit_mse, params.max_border_slope
+        )
+        changed: set[int] = set()
+        done = len(batch)
+        for i, valid in zip(tried, ok.tolist(), strict=True):
+            ra, rb = batch[i]
+            if ra in changed or rb in changed:
+                done = i
+                break
+            if valid:
+                root[rb] = ra
+                members[ra] += members.pop(rb)
+                changed.update((ra, rb))
+        todo = todo[done:]
     roots = np.array([find(k) for k in range(n)])
     return np.unique(roots, return_inverse=True)[1][piece]
 
 
-_REMAP_WIDTH = 4096
-
-
-def _remapped(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Bilinear samples (cv2.remap, border replicated) of ``image`` at ``(x, y)`` points, laid out
-    in rows of :data:`_REMAP_WIDTH` (remap's maps must stay under 32767 px a side)."""
-    n = len(xy)
-    padded = np.zeros((-(-n // _REMAP_WIDTH) * _REMAP_WIDTH, 2), np.float32)
-    padded[:n] = xy
-    maps = padded.reshape(-1, _REMAP_WIDTH, 2)
-    out = cv2.remap(
-        image, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-    )
-    return out.reshape(-1)[:n]
+_LINK_BATCH = 256
 
 
 def _distinct(pixels: np.ndarray) -> np.ndarray:
-    """The distinct rows of ``pixels`` in their first order."""
-    _, first = np.unique(pixels, axis=0, return_index=True)
+    """The distinct rows of ``pixels`` (x, y >= 0) in their first order."""
+    _, first = np.unique(
+        pixels[:, 1] * (int(pixels[:, 0].max(initial=0)) + 1) + pixels[:, 0], return_index=True
+    )
     return pixels[np.sort(first)]
