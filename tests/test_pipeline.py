@@ -41,13 +41,13 @@ def runs():
     out = []
     for seed in SEEDS:
         pair = generate_pair(seed, WORKING_RANGE)
-        # the method's own stages: 3D filtering sees every 2D candidate (tests/test_verification.py:
-        # verification)
+        # the method's own stages and candidates: 3D filtering sees every border-pair candidate
+        # (tests/test_verification.py: verification; tests/test_detection_2d.py: ridge candidates)
         result = run_pipeline(
             pair.left_rgb,
             pair.right_rgb,
             pair.calibration,
-            Parameters(verification="off"),
+            Parameters(verification="off", ridge_sigma=0.0),
             rectified=True,
         )
         out.append((pair, result))
