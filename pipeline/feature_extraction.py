@@ -456,16 +456,24 @@ _REMAP_WIDTH = 4096
 
 
 def remap_points(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Bilinear samples (cv2.remap, border replicated) of ``image`` at ``(x, y)`` points, laid out
-    in rows of :data:`_REMAP_WIDTH` (remap's maps must stay under 32767 px a side)."""
+    """Bilinear samples (cv2.remap, border replicated) of an image (H, W) or (H, W, C) at
+    ``(x, y)`` points, laid out in rows of :data:`_REMAP_WIDTH` (remap's maps must stay under
+    32767 px a side)."""
+    xy = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
     n = len(xy)
-    padded = np.zeros((-(-n // _REMAP_WIDTH) * _REMAP_WIDTH, 2), np.float32)
-    padded[:n] = xy
-    maps = padded.reshape(-1, _REMAP_WIDTH, 2)
+    if n == 0:
+        return np.zeros((0,) + image.shape[2:], image.dtype)
+    rows = -(-n // _REMAP_WIDTH)
+    maps = np.zeros((rows * _REMAP_WIDTH, 2), np.float32)
+    maps[:n] = xy
     out = cv2.remap(
-        image, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        image,
+        maps.reshape(rows, _REMAP_WIDTH, 2),
+        None,
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
     )
-    return out.reshape(-1)[:n]
+    return out.reshape((-1,) + image.shape[2:])[:n]
 
 
 def _ridge_strength(g: np.ndarray, sigma: float):

@@ -21,6 +21,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .feature_extraction import remap_points
+
 FEATURES_VERSION = 4
 """Changes whenever a feature's definition changes: a model trained on other features is refused."""
 
@@ -109,28 +111,7 @@ NAMES_2D = tuple(name for name, _ in FEATURES_2D)
 NAMES_3D = NAMES_2D + tuple(name for name, _ in FEATURES_3D)
 _CLUTTER_OFFSETS = np.arange(3.0, 11.0, 1.0)
 _SIDE_GAP = 2.0
-_REMAP_WIDTH = 4096
 _REFERENCE_DIAGONAL = float(np.hypot(960, 540))
-
-
-def _sample(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a float32 image (H, W) or (H, W, C) at ``(x, y)`` points, border
-    replicated."""
-    xy = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
-    n = len(xy)
-    if n == 0:
-        return np.zeros((0,) + image.shape[2:], np.float32)
-    rows = -(-n // _REMAP_WIDTH)  # remap maps must be under 32767 px a side
-    maps = np.zeros((rows * _REMAP_WIDTH, 2), np.float32)
-    maps[:n] = xy
-    out = cv2.remap(
-        image,
-        maps.reshape(rows, _REMAP_WIDTH, 2),
-        None,
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
-    return out.reshape((-1,) + image.shape[2:])[:n]
 
 
 def _grouped(values: np.ndarray, owner: np.ndarray, n: int, q: tuple[float, ...]) -> np.ndarray:
@@ -194,7 +175,7 @@ class ImageCues:
 
     def lab(self, xy: np.ndarray) -> np.ndarray:
         """CIE Lab (L 0..100) at ``(x, y)`` points, (N, 3)."""
-        return _lab(_sample(self.rgb, xy))
+        return _lab(remap_points(self.rgb, xy))
 
     def edge(self, xy: np.ndarray) -> np.ndarray:
         """1 where the nearest pixel is a Canny edge pixel (E, 3.2.2), else 0."""
@@ -277,7 +258,7 @@ def features_2d(lines, cues: ImageCues) -> np.ndarray:
     f["chroma_inside"] = _median(np.hypot(ab_in[:, 0], ab_in[:, 1]), owner, n) / 100
     f["colour_diff"] = _median(np.hypot(*(ab_in - ab_side).T), owner, n) / 100
 
-    m1, m2 = _sample(cues.magnitude, p1), _sample(cues.magnitude, p2)
+    m1, m2 = remap_points(cues.magnitude, p1), remap_points(cues.magnitude, p2)
     g1, g2 = _median(m1, owner, n), _median(m2, owner, n)
     f["border_gradient"] = (g1 + g2) / 2 / cues.threshold
     f["gradient_balance"] = np.minimum(g1, g2) / np.maximum(np.maximum(g1, g2), 1e-9)
@@ -295,7 +276,8 @@ def features_2d(lines, cues: ImageCues) -> np.ndarray:
     k = around.shape[1]
     f["clutter"] = _mean(cues.edge(flat).reshape(-1, k).mean(1), owner, n)
     f["clutter_gradient"] = (
-        _median(_sample(cues.magnitude, flat).reshape(-1, k).mean(1), owner, n) / cues.threshold
+        _median(remap_points(cues.magnitude, flat).reshape(-1, k).mean(1), owner, n)
+        / cues.threshold
     )
     f["centre_edges"] = _mean(cues.edge(centre), owner, n)
     for j, name in enumerate(NAMES_2D):
@@ -375,7 +357,8 @@ def features_3d(
     side = (w / 2 + 3.0 * cues.scale)[:, None] * delta / w[:, None]
     left_of, right_of = mid - side, mid + side
     beside = (
-        _sample(disparity.around(left_of), left_of) + _sample(disparity.around(right_of), right_of)
+        remap_points(disparity.around(left_of), left_of)
+        + remap_points(disparity.around(right_of), right_of)
     ) / 2
     e["disparity_beside"] = _median(beside - raw, owner, n) / np.maximum(d_med, 0.5)
     e["disparity_fit"] = _median(np.abs(raw - _quadratic_fit(mid, raw, owner, n)), owner, n)
