@@ -89,10 +89,10 @@ def test_pair_outputs_match_the_whole_disparity_map_only_when_asked(tmp_path):
     )
     written = {p.name for p in write_pair_outputs(result, tmp_path / "plain")}
     assert "lines.json" in written and "disparity.pfm" not in written
-    assert not result.depth.maps.complete
+    assert not result.depth.maps.complete and not result.depth.dense.computed
     written = {p.name for p in write_pair_outputs(result, tmp_path / "dense", disparity=True)}
     assert {"04_disparity.png", "disparity.pfm", "disparity_kitti.png"} <= written
-    assert result.depth.maps.complete
+    assert result.depth.dense.computed  # the map exported, by Parameters.dense_matcher
 
 
 def test_run_record_arrays_read_back_as_numpys_own_npz():
