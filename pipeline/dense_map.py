@@ -118,8 +118,7 @@ class DenseMap:
 
 def _match(matcher, views, gains, dmax, params, progress, cancel):
     """The whole map of ``matcher`` on the views (3.2.4; :mod:`pipeline.sgm`; StereoSGBM)."""
-    from .depth import _SadSolver, _sgbm
-    from .sgm import SgmSolver
+    from .depth import _sgbm, matcher_solver
 
     left, right = views
     if gains != (1.0, 1.0, 1.0):
@@ -127,21 +126,7 @@ def _match(matcher, views, gains, dmax, params, progress, cancel):
     if matcher == "sgbm":
         disparity, valid, window, _ = _sgbm(left, right, dmax, params.sgbm_block_size)
         return disparity, valid, window
-    solver: _SadSolver | SgmSolver
-    if matcher == "census_sgm":
-        solver = SgmSolver(
-            left,
-            right,
-            dmax,
-            params.sgm_small_penalty,
-            params.sgm_large_penalty,
-            params.median_passes,
-            params.subpixel,
-        )
-    else:
-        windows = tuple(int(s) for s in params.window_sizes)
-        solver = _SadSolver(left, right, dmax, windows, params.median_passes, params.subpixel)
-    return solver.dense(progress, cancel)
+    return matcher_solver(matcher, left, right, dmax, params).dense(progress, cancel)
 
 
 def dense_map_for(

@@ -523,25 +523,14 @@ def estimate_depth(
             gains,
             dense_map_for(*views, gains, dmax, params),
         )
-    solver: _SadSolver | SgmSolver
-    if params.matcher == "census_sgm":
-        from .sgm import SgmSolver
-
-        solver = SgmSolver(
-            left,
-            right,
-            dmax,
-            params.sgm_small_penalty,
-            params.sgm_large_penalty,
-            params.median_passes,
-            params.subpixel,
-        )
-        windows: tuple[int, ...] = (solver.window,)
-        maps = DepthMaps((h, w), solver, solver.tile)
-    else:
-        windows = tuple(int(s) for s in params.window_sizes)
-        solver = _SadSolver(left, right, dmax, windows, params.median_passes, params.subpixel)
+    solver = matcher_solver(params.matcher, left, right, dmax, params)
+    windows: tuple[int, ...]
+    if isinstance(solver, _SadSolver):
+        windows = solver.windows
         maps = DepthMaps((h, w), solver)
+    else:
+        windows = (solver.window,)
+        maps = DepthMaps((h, w), solver, solver.tile)
     pixels = [
         p.reshape(-1, 2)
         for line in lines
@@ -555,6 +544,27 @@ def estimate_depth(
     )
     dense = dense_map_for(*views, gains, dmax, params)
     return DepthEstimate(maps, Q, dmax, params.matcher, preprocessed.unit, windows, gains, dense)
+
+
+def matcher_solver(
+    matcher: str, left: np.ndarray, right: np.ndarray, dmax: int, params: Parameters
+) -> _SadSolver | SgmSolver:
+    """The solver of ``matcher`` (``"variable_window_sad"``, 3.2.4; ``"census_sgm"``,
+    :mod:`pipeline.sgm`) on the views (``right`` after its exposure gains), matching where read."""
+    if matcher == "census_sgm":
+        from .sgm import SgmSolver
+
+        return SgmSolver(
+            left,
+            right,
+            dmax,
+            params.sgm_small_penalty,
+            params.sgm_large_penalty,
+            params.median_passes,
+            params.subpixel,
+        )
+    windows = tuple(int(s) for s in params.window_sizes)
+    return _SadSolver(left, right, dmax, windows, params.median_passes, params.subpixel)
 
 
 def exposure_gains(left: np.ndarray, right: np.ndarray) -> tuple[float, float, float]:
