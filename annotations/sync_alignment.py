@@ -288,8 +288,8 @@ def _skip_best(g: _Grid, F: np.ndarray, B: np.ndarray) -> np.ndarray:
     return out
 
 
-def _path(F: np.ndarray, back: np.ndarray, g: _Grid) -> tuple[np.ndarray, float]:
-    right = np.full(g.n, -1, dtype=np.int64)
+def _best_end(F: np.ndarray, g: _Grid) -> tuple[int, int, float]:
+    """The left frame, band column and total of the best path's last match."""
     best_col = np.empty(g.n, dtype=np.int64)
     best_end = np.empty(g.n)
     for r in range(g.n):
@@ -297,7 +297,12 @@ def _path(F: np.ndarray, back: np.ndarray, g: _Grid) -> tuple[np.ndarray, float]
         best_col[r] = int(np.argmax(ends))
         best_end[r] = ends[best_col[r]]
     i = int(np.argmax(best_end))
-    total, k = float(best_end[i]), int(best_col[i])
+    return i, int(best_col[i]), float(best_end[i])
+
+
+def _path(F: np.ndarray, back: np.ndarray, g: _Grid) -> tuple[np.ndarray, float]:
+    right = np.full(g.n, -1, dtype=np.int64)
+    i, k, total = _best_end(F, g)
     if total <= NEG / 2:
         raise InputError(
             "the anchors cannot all lie on one alignment (too far apart for the drops and "
@@ -381,8 +386,7 @@ def align_streams(
     bounded = _Grid(scorer, right.frame_count, anchors, gaps, settings, settings.frame_evidence)
     F, _ = _forward(bounded, cancel, progress, (0.9, 1.0))
     B = _backward(bounded)
-    best = float(max(np.max(F[i] + bounded.end(i)) for i in range(bounded.n)))
-    margin = _margin(bounded, F, B, path, best)
+    margin = _margin(bounded, F, B, path, _best_end(F, bounded)[2])
     report(progress, 1.0, "aligned", cancel)
     return Alignment(
         path,
