@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
 from pipeline.errors import InputError
 
@@ -196,11 +197,7 @@ def _jolted(
             tolerance = np.maximum(limit * noise, 0.25 * np.abs(d[k]))
             alike = np.all(np.abs(other[j] - d[k]) <= tolerance, axis=1)
             out[k] = not alike.any()
-        run = np.convolve(out.astype(int), np.ones(JOLT_RUN, dtype=int), mode="valid")
-        keep = np.zeros_like(out)
-        for k in np.flatnonzero(run == JOLT_RUN):
-            keep[k : k + JOLT_RUN] = True
-        return keep
+        return ndimage.binary_opening(out, np.ones(JOLT_RUN, bool))  # runs of JOLT_RUN or more
 
     return flags(da, db, a, offsets), flags(db, da, b, -offsets)
 
