@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from line_scene import Curve, candidate, render, vertical_bar
 
-from pipeline.growing import Growing, grow_lines, width_weight
+from pipeline.growing import Growing, grow_lines
+from pipeline.growth_geometry import width_weight
 from pipeline.parameters import Parameters
 
 PARAMS = Parameters()
