@@ -9,10 +9,12 @@ Each line grows at its two extremes in turn. One step at an extreme:
    valid when it stays in the image, crosses no edge pixel and its median
    disparity lies in the range of eq. 67-68. The previous disparities of
    eq. 67 are read off the line's own disparity plane, fitted to its pixels
-   before growing (:func:`disparity_plane`; ``growth_disparity_reference =
+   before growing (:func:`~pipeline.line_disparity.line_disparity`; ``growth_disparity_reference =
    "window"`` reads them from the last ``M`` pairs, accepted steps
    included, as published, and the range then follows whatever the steps
-   ran onto). Two readings of the text:
+   ran onto); with the plane, eq. 68's ``tol`` is 3 sigma of the line's
+   disparities about it, within ``growth_min_disparity_tol`` ..
+   ``growth_disparity_tol``. Two readings of the text:
    edges running along the path (within ``catheter_parallel_angle``, e.g.
    the shading of a round conductor) do not block it ("or if it does, it
    does not block the path"); and the median of the prediction's far half
@@ -49,7 +51,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .growth_geometry import bilinear, disparity_plane, real_world_thickness
+from .growth_geometry import bilinear, real_world_thickness
 from .growth_tries import (
     BORDER_FAILURES,
     _Blocked,
@@ -61,6 +63,7 @@ from .growth_tries import (
     _Tries,
     catheter_offsets,
 )
+from .line_disparity import LineDisparity, line_disparity
 from .lines import LineCandidate, Rejection, frozen_array
 from .merging import fit_borders, line_from_pairs, ordered_pairs, sample_map, unique_points
 from .parameters import Parameters
@@ -152,7 +155,7 @@ class _LineGrowth:
     min_magnitude: float
     # from the line's own pairs before growing: its disparity plane (None: too little
     # disparity) and, per extreme, the median width of its last M pairs
-    plane: np.ndarray | None = None
+    plane: LineDisparity | None = None
     own_width: list[float] = field(default_factory=lambda: [np.inf, np.inf])
     steps: list[GrowthStep] = field(default_factory=list)
     added: list[np.ndarray] = field(default_factory=list)
@@ -227,7 +230,7 @@ def _start_growths(
 def _own_ends(scene: _Scene, states: list[_LineGrowth], params: Parameters) -> None:
     """What steps are compared with, from the line's own pairs before growing (read once).
 
-    Its disparity plane (:func:`disparity_plane`, for eq. 67) and each
+    Its disparity plane (:func:`~pipeline.line_disparity.line_disparity`, for eq. 67) and each
     extreme's median width over its last ``M`` pairs: a range re-centred on
     accepted steps follows whatever they ran onto (a nearer wire at a
     junction drifts it step by step), and a width from them widens with them.
@@ -240,7 +243,7 @@ def _own_ends(scene: _Scene, states: list[_LineGrowth], params: Parameters) -> N
     cuts = np.cumsum([0] + [len(c) for c in centres])
     for k, state in enumerate(growing):
         if params.growth_disparity_reference == "line":
-            state.plane = disparity_plane(centres[k], every[cuts[k] : cuts[k + 1]])
+            state.plane = line_disparity(centres[k], every[cuts[k] : cuts[k + 1]])
         size = min(params.growth_window, len(state.pairs) // 2)
         widths = np.linalg.norm(state.pairs[:, 0:2] - state.pairs[:, 2:4], axis=1)
         if size >= 2:

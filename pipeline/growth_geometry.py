@@ -1,6 +1,5 @@
 """Geometry of growing (3.2.7), batched over tries: straight fits and fanned predictions
-(Figures 93, 96), edge crossings of a catheter path, samples along predictions, eq. 69 and 71, and
-the line's own disparity plane (eq. 67's reference)."""
+(Figures 93, 96), edge crossings of a catheter path, samples along predictions, eq. 69 and 71."""
 
 from __future__ import annotations
 
@@ -190,32 +189,3 @@ def real_world_thickness(
         return float("nan")
     z = focal_px * baseline / d[ok]
     return float(np.median(z * width[ok] / focal_px))
-
-
-def disparity_plane(centres: np.ndarray, disparity: np.ndarray) -> np.ndarray | None:
-    """``(a, b, c)`` of ``d = a x + b y + c`` along a line's centre points, or None (too few).
-
-    A wire hangs in a vertical plane and ``1/z`` is affine in the image over
-    a plane, so its disparity ``f B / z`` is affine along it (exact for a
-    catenary). Fitted as ``d = c + g u`` over ``u``, the position along the
-    points' principal axis (a plane in ``x, y`` would fit the noise across a
-    nearly straight line), by least squares on the pixels within
-    ``max(3 MAD, 1 px)`` of a fit started from the median: an occluder's or
-    the background's disparities on the line do not tilt it.
-    """
-    ok = np.isfinite(disparity)
-    if np.count_nonzero(ok) < 3:
-        return None
-    mean = centres[ok].mean(axis=0)
-    _, _, vt = np.linalg.svd(centres[ok] - mean, full_matrices=False)
-    u = (centres - mean) @ vt[0]
-    coef = np.array([0.0, float(np.median(disparity[ok]))])  # (g, c)
-    for _ in range(3):
-        residual = np.abs(coef[0] * u + coef[1] - disparity)
-        spread = max(3.0 * 1.4826 * float(np.median(residual[ok])), 1.0)
-        keep = ok & (residual <= spread)
-        if np.count_nonzero(keep) < 3:
-            return None
-        coef = np.polyfit(u[keep], disparity[keep], 1)
-    g, c = coef
-    return np.array([g * vt[0, 0], g * vt[0, 1], c - g * float(mean @ vt[0])])

@@ -399,17 +399,33 @@ def _medians(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _plane_ranges(planes: list, references: np.ndarray, params: Parameters) -> list:
     """``(d_n, lower, upper)`` of eq. 67-68 with ``d_n-1``, ``d_n`` read off each line's own
-    disparity plane at the two halves of its last ``M`` pairs ``(G, M, 4)``, or why none."""
+    disparity plane at the two halves of its last ``M`` pairs ``(G, M, 4)``, or why none.
+
+    eq. 68's ``tol`` is 3 sigma of the line's own disparities about its
+    plane (how closely this matcher follows this line), within
+    ``growth_min_disparity_tol`` (half a pixel: a whole-pixel match's
+    rounding) .. ``growth_disparity_tol``: a fixed 1 px lets a far line (a
+    disparity of 1-2 px) run onto anything near its depth, such as the pole
+    it hangs from.
+    """
     size, half = references.shape[1], references.shape[1] // 2
     centres = 0.5 * (references[..., 0:2] + references[..., 2:4])
     halves = np.stack([centres[:, :half].mean(axis=1), centres[:, half : 2 * half].mean(axis=1)], 1)
-    coef = np.stack([np.zeros(3) if p is None else p for p in planes])  # (G, 3)
-    d_prev, d_n = np.einsum("gkc,gc->gk", halves, coef[:, :2]).T + coef[:, 2]
+    d_prev, d_n = np.array(
+        [np.zeros(2) if p is None else p.at(h) for p, h in zip(planes, halves, strict=True)]
+    ).T
     delta = np.abs(d_n - d_prev)  # eq. 67
-    tol = params.growth_disparity_tol
+    sigma = np.array([np.inf if p is None else p.sigma for p in planes])
+    tol = np.minimum(
+        params.growth_disparity_tol, np.maximum(3.0 * sigma, params.growth_min_disparity_tol)
+    )
     return [
         _Blocked("centre disparity", 0, 3, references[g, :, 0:2], size)
         if plane is None
-        else (float(d_n[g]), float(d_n[g] - delta[g] - tol), float(d_n[g] + delta[g] + tol))
+        else (
+            float(d_n[g]),
+            float(d_n[g] - delta[g] - tol[g]),
+            float(d_n[g] + delta[g] + tol[g]),
+        )
         for g, plane in enumerate(planes)
     ]

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .curve_fit import fit_groups
+from .line_disparity import robust_polyfit
 from .lines import BorderFit, LineCandidate, Rejection, frozen_array
 from .parameters import Parameters
 from .progress import report
@@ -128,22 +129,6 @@ def sample_map(image: np.ndarray | LazyMap, xy: np.ndarray) -> np.ndarray:
     out = np.full(len(xy), np.nan, dtype=np.float64)
     out[inside] = image[row[inside], col[inside]]
     return out
-
-
-def robust_quadratic(u: np.ndarray, d: np.ndarray, floor: float) -> np.polynomial.Polynomial:
-    """Second-degree fit of ``d(u)`` refitted without points beyond 3 robust sigmas (at least
-    ``floor``).
-
-    The expected gap disparity (3.2.6) must not follow a few wrong
-    matches on the segments' centre curves.
-    """
-    poly = np.polynomial.Polynomial.fit(u, d, deg=2)
-    residual = d - poly(u)
-    sigma = 1.4826 * np.median(np.abs(residual - np.median(residual)))
-    keep = np.abs(residual) <= max(3.0 * sigma, floor)
-    if 3 <= keep.sum() < len(u):
-        poly = np.polynomial.Polynomial.fit(u[keep], d[keep], deg=2)
-    return poly
 
 
 def angle_difference(a, b):
@@ -400,8 +385,17 @@ def _gap_test(
                 pixels=gap_pts,
                 detail="no valid disparity in the gap",
             )
-        poly = robust_quadratic(cuv[valid, 0], cd[valid], params.merge_gap_disparity_tol)
-        exp_gap = poly(gap_u[gap_ok])
+        # second degree (3.2.6), robust: a few wrong matches on the segments do not move it
+        expected_d = robust_polyfit(cuv[:, 0], cd, 2, params.merge_gap_disparity_tol)
+        if expected_d is None:
+            return fail(
+                "centre-curve disparities",
+                int(valid.sum()),
+                3,
+                pixels=centre,
+                detail="too few consistent disparities on the segments to predict the gap",
+            )
+        exp_gap = expected_d(gap_u[gap_ok])
         diff = float(np.median(gap_disp[gap_ok] - exp_gap))
         measured, expected = float(np.median(gap_disp[gap_ok])), float(np.median(exp_gap))
         if diff < -params.merge_gap_disparity_tol:

@@ -572,6 +572,17 @@ class Parameters:
         1000.0,
         stage=GROW,
     )
+    growth_min_disparity_tol: float = _p(
+        0.5,
+        "tol",
+        "px",
+        "eq. 68",
+        "Smallest eq. 68 tolerance with the 'line' reference: tol is 3 sigma of the line's own "
+        "disparities about its plane, between this and growth_disparity_tol (equal: a fixed tol)",
+        0.0,
+        1000.0,
+        stage=GROW,
+    )
     knn_neighbours: int = _p(
         10,
         "k",

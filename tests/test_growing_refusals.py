@@ -94,9 +94,11 @@ def test_the_disparity_range_comes_from_the_line_itself(nearer_wire_at_a_junctio
     assert on_band(grown, scene.masks[0]) >= 0.9
     assert grown.centre[:, 0].max() <= 330
     steps = result.records[0].steps
-    # the line's own disparity 5 +- tol 1 at every step: the range does not follow the steps
-    assert all(s.disparity_range == pytest.approx((4, 6), abs=0.05) for s in steps)
-    assert all(4.0 <= s.disparity <= 6.0 for s in steps)
+    # the line's own disparity 5 at every step, +- its exact disparities' tol (the smallest, 0.5):
+    # the range does not follow the steps
+    tol = PARAMS.growth_min_disparity_tol
+    assert all(s.disparity_range == pytest.approx((5 - tol, 5 + tol), abs=0.05) for s in steps)
+    assert all(5 - tol <= s.disparity <= 5 + tol for s in steps)
     assert "catheter disparity" in [r.test for r in result.rejections]
 
 
