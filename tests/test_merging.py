@@ -87,6 +87,21 @@ def test_merges_when_the_gap_shows_the_expected_disparity():
     assert result.records[0].gap_disparity == pytest.approx(LINE.disparity)
 
 
+def test_wrong_matches_on_a_segment_do_not_move_the_expected_gap_disparity():
+    """A third of one segment, next to the gap, matched 15 px too near (a branch's texture leaking
+    into the line's windows): the expected gap disparity is still the line's (robust fit from the
+    median, pipeline.line_disparity). Measured on main (one least-squares start, one refit): the
+    gap looked 6.3 px farther than expected and the pair was refused."""
+    scene = render([LINE])
+    cols = np.broadcast_to(np.arange(scene.disparity.shape[1]), scene.disparity.shape)
+    scene.disparity[scene.masks[0] & (cols >= 150) & (cols <= 226)] = LINE.disparity + 15
+    result = run(scene, [candidate(LINE, 20, 226, 1), candidate(LINE, 262, 460, 2)])
+    assert len(result.lines) == 1 and result.rejections == ()
+    record = result.records[0]
+    assert record.expected_disparity == pytest.approx(LINE.disparity, abs=0.05)
+    assert record.gap_disparity == pytest.approx(LINE.disparity)
+
+
 def test_does_not_merge_lines_with_different_directions():
     steep = Curve(y=lambda x: 100 + 0.45 * (x - 236), x0=236, x1=470, width=8)
     scene = render([LINE, steep])
