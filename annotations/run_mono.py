@@ -294,7 +294,11 @@ def evaluate_mono(
 
 
 def cross_validated_kept(
-    examples: Sequence, folds: int = 5, seed: int = 0, min_line_recall: float | None = None
+    examples: Sequence,
+    folds: int = 5,
+    seed: int = 0,
+    min_line_recall: float | None = None,
+    candidates: Sequence[Sequence] | None = None,
 ) -> list[np.ndarray]:
     """Per image, which of its 2D candidates a verifier trained on the other folds keeps.
 
@@ -303,8 +307,13 @@ def cross_validated_kept(
     ``seed`` (never one image across two), a model is trained on each
     fold's complement (``annotations.training.train``, its own threshold
     rule) and scores the fold: held-out figures (issue 13's PLDM targets).
+    With each image's ``candidates`` (the rows of its examples), the kept
+    ones that duplicate better-scored ones are dropped as ``pipeline.run.run_mono``
+    drops them (:func:`pipeline.duplicates.covered_by_better`).
     """
     from sklearn.model_selection import KFold
+
+    from pipeline.duplicates import covered_by_better
 
     from .training import train
 
@@ -313,8 +322,14 @@ def cross_validated_kept(
     for rest, held in KFold(folds, shuffle=True, random_state=seed).split(examples):
         model, _ = train([examples[i] for i in rest], min_line_recall=min_line_recall)
         for i in held:
-            scores = model.score("2D", examples[i].features["2D"])
-            kept[i] = np.asarray(scores >= model.thresholds["2D"], bool)
+            e = examples[i]
+            scores = model.score("2D", e.features["2D"])
+            kept[i] = np.asarray(scores >= model.threshold("2D", float(np.hypot(*e.size))), bool)
+            if candidates is not None:
+                chosen = np.nonzero(kept[i])[0]
+                lines = [candidates[i][k] for k in chosen.tolist()]
+                duplicate = covered_by_better(lines, scores[chosen], e.size[::-1])[1]
+                kept[i][chosen[duplicate]] = False
     return kept
 
 

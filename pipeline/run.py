@@ -22,6 +22,7 @@ import numpy as np
 from .calibration import StereoCalibration
 from .depth import DepthEstimate, estimate_depth
 from .detection_2d import Detection2D, detect_2d
+from .duplicates import verify_single_image
 from .feature_extraction import FeatureExtraction, extract_features
 from .filtering_3d import Filtering3D, filter_3d
 from .growing import Growing, grow_lines
@@ -285,8 +286,8 @@ def run_mono(rgb: np.ndarray, params: Parameters, progress=None, cancel=None) ->
     pre = stages.run("pre-processing", preprocess_image, rgb, params)
     features = stages.run("feature extraction", extract_features, pre.enhanced, params)
     detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
-    verified = stages.run(
-        "2D verification", verify_2d, detection.candidates, features, pre.rgb, params
+    verified = stages.run(  # a single image's last stage: without duplicates (no merging)
+        "2D verification", verify_single_image, detection.candidates, features, pre.rgb, params
     )
     return MonoResult(
         preprocessing=pre,

@@ -19,7 +19,9 @@ from scipy.sparse.csgraph import maximum_bipartite_matching
 from annotations.formats import import_bsds_mat
 from annotations.matching import boundary_map, pixel_score, thin_mask
 from annotations.run_mono import WIRE_MAX_HALF_WIDTH, load_mono_truth, wire_regions
+from pipeline.duplicates import covered_by_better
 from pipeline.fileio import read_image
+from pipeline.lines import BorderFit, LineCandidate
 from pipeline.locations import resource
 from pipeline.outputs import read_lines_json
 from pipeline.parameters import Parameters
@@ -339,3 +341,68 @@ def test_evaluate_mono_errors_name_the_missing_or_mismatched_truth(test_data, tm
         "holds `catenary detect --mono` results but no images: give the photographs' folder as "
         "--images and this one as --pred",
     )
+
+
+# ---------------------------------------------------- duplicates among a single image's lines
+def _horizontal(cid: int, row: int, x0: int, x1: int) -> LineCandidate:
+    """A 3 px thick horizontal line: borders on rows row-1 and row+1 over x0..x1."""
+    xs = np.arange(x0, x1 + 1)
+    b1 = np.stack([xs, np.full_like(xs, row - 1)], 1)
+    b2 = np.stack([xs, np.full_like(xs, row + 1)], 1)
+    fit = BorderFit(0.0, (float(row), 0.0, 0.0), 0.0, (float(x0), float(x1)))
+    pairs = np.concatenate([b1, b2], 1).astype(float)
+    return LineCandidate(cid, b1, b2, fit, fit, pairs, (b1 + b2) / 2.0, np.full(len(xs), 2.0))
+
+
+def test_a_line_mostly_within_2px_of_a_better_scored_one_is_its_duplicate():
+    lines = [
+        _horizontal(1, 20, 10, 100),  # rows 19-21
+        _horizontal(2, 22, 30, 80),  # rows 21-23: all within 2 px of lines 5 and 1
+        _horizontal(3, 40, 10, 100),  # rows 39-41: far from all
+        _horizontal(4, 24, 90, 150),  # rows 23-25: row 23 over x 90..102 near line 1
+        _horizontal(5, 24, 10, 60),  # rows 23-25, the best score: taken first
+    ]
+    scores = np.array([0.9, 0.8, 0.7, 0.6, 0.95])
+    share, duplicate, covering = covered_by_better(lines, scores, (60, 160))
+    # line 1: its row 21 over x 10..62 lies within 2 px of line 5 (53 of 3 x 91 pixels); line 4:
+    # 13 of 3 x 61 near line 1 (line 2, a duplicate, covers nothing)
+    assert np.allclose(share, [53 / 273, 1.0, 0.0, 13 / 183, 0.0])
+    assert duplicate.tolist() == [False, True, False, False, False]
+    assert covering.tolist() == [4, 4, -1, 0, -1]  # line 2: 99 pixels near line 5, 54 near line 1
+
+
+def test_single_image_run_reports_each_wire_once(test_data):
+    """On a real PLDM photograph (one wire) the shipped model keeps several candidates along the
+    same wire; the single-image output keeps one of them and removes the others as duplicates,
+    and chapter 4's score of the output loses no line."""
+    from annotations.matching import detections_from_lines, score_stage
+    from pipeline.duplicates import TEST_COVERED
+    from pipeline.run import run_mono
+    from pipeline.verification import verify_2d
+
+    rgb = read_image(test_data / "pldm" / "images" / "104.jpg")
+    truth = load_mono_truth(test_data / "pldm" / "gt" / "104.mat", "bsds")
+    result = run_mono(rgb, Parameters())
+    features = result.features
+    plain = verify_2d(
+        result.detection_2d.candidates, features, result.preprocessing.rgb, Parameters()
+    )
+    kept = result.verification_2d.kept
+    assert {c.id for c in kept} < {c.id for c in plain.kept}
+    before, after = score_stage(plain.kept, truth), score_stage(kept, truth)
+    assert after.TP == before.TP == after.P and after.FP <= before.FP
+    assert len(kept) < len(plain.kept) - 2
+    # no kept line has half its pixels within 2 px of another kept line
+    grow = np.ones((5, 5), np.uint8)
+    masks = [c.mask(truth.shape) for c in kept]
+    for a, ma in enumerate(masks):
+        for b, mb in enumerate(masks):
+            if a != b:
+                near = cv2.dilate(mb.astype(np.uint8), grow).astype(bool)
+                assert np.mean(near[ma]) < 0.5
+    dropped = [r for r in result.verification_2d.rejections if r.test == TEST_COVERED]
+    assert len(dropped) == len(plain.kept) - len(kept)
+    assert all(
+        r.measured >= r.limit == 0.5 and "duplicate of candidate" in r.detail for r in dropped
+    )
+    assert detections_from_lines(kept, truth.shape)

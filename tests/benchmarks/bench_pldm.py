@@ -185,7 +185,7 @@ def run() -> list[dict]:
     rows = [_row("2D detection (every candidate)", scored("2D", lines(candidates)))]
     folds, first = [], None
     for seed in SEEDS:
-        kept = cross_validated_kept(examples, seed=seed)
+        kept = cross_validated_kept(examples, seed=seed, candidates=candidates)
         first = kept if first is None else first
         chosen = [
             tuple(c for c, k in zip(cs, ks, strict=True) if k)
