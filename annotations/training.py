@@ -20,6 +20,9 @@ candidates per image (:func:`size_thresholds`): a rule set by hundreds of
 false candidates rather than by the one or two weakest lines, and one that
 means the same at any image size; images of other sizes, single images too,
 get them interpolated by diagonal (:meth:`VerificationModel.threshold`).
+A model trained on single images only gets, per size of :data:`MIN_SIZE_PAIRS`
+images or more, the 2D threshold of the last stage's budget
+(:func:`single_image_thresholds`): their 2D verification is their output.
 """
 
 from __future__ import annotations
@@ -58,7 +61,8 @@ FALSE_PER_IMAGE = {"2D": 5.0, "3D": 0.75}
 candidates per image after 3D verification, against 93.1 % at 1.12 by the line shares alone
 (candidates before the thin-wire ridge ones)."""
 MIN_SIZE_PAIRS = 10
-"""Stereo pairs of one image size needed for that size's own thresholds."""
+"""Stereo pairs (or, without stereo pairs, single images) of one image size needed for that size's
+own thresholds."""
 FOLDS = 5
 _HGB = {
     "max_iter": 60,
@@ -396,6 +400,53 @@ def size_thresholds(
     return tuple(out)
 
 
+def single_image_thresholds(
+    examples: Sequence[ImageExamples],
+    oof_2d: np.ndarray,
+    false_per_image: float = FALSE_PER_IMAGE["3D"],
+    min_images: int = MIN_SIZE_PAIRS,
+) -> tuple[dict, ...]:
+    """Per image size with ``min_images`` single images or more (a model trained without stereo
+    pairs): the 2D threshold letting ``false_per_image`` false candidates per image through out
+    of fold, with the share of the lines it keeps.
+
+    A single image's 2D verification is its last stage, so it gets the last stage's budget
+    (:data:`FALSE_PER_IMAGE` "3D") by the rule :func:`size_thresholds` uses for stereo pairs, set
+    by the false candidates of every image rather than by the one weakest line that the line
+    share decides on. ``oof_2d``: out-of-fold 2D scores in :func:`_stack`'s order.
+    """
+    rows = [k for k, e in enumerate(examples) if "2D" in e.features and len(e.labels["2D"])]
+    bounds = np.cumsum([0] + [len(examples[k].labels["2D"]) for k in rows])
+    scores = {k: oof_2d[a:b] for k, a, b in zip(rows, bounds[:-1], bounds[1:], strict=True)}
+    by_size: dict = {}
+    for k in rows:
+        by_size.setdefault(float(np.hypot(*examples[k].size)), []).append(k)
+    out = []
+    for diagonal, ks in sorted(by_size.items()):
+        if len(ks) < min_images:
+            continue
+        false = np.concatenate([scores[k][~examples[k].labels["2D"]] for k in ks])
+        t2 = _budget_threshold(false, len(ks), false_per_image)
+        lines = kept = wrong = 0
+        for k in ks:
+            ids, y, keep = examples[k].line_ids["2D"], examples[k].labels["2D"], scores[k] >= t2
+            lines += len(np.unique(ids[y]))
+            kept += len(np.unique(ids[y & keep]))
+            wrong += int(np.count_nonzero(keep & ~y))
+        width, height = examples[ks[0]].size
+        out.append(
+            {
+                "diagonal": diagonal,
+                "size": f"{width}x{height}",
+                "images": len(ks),
+                "2D": t2,
+                "line_recall": kept / max(lines, 1),
+                "false_per_image": wrong / len(ks),
+            }
+        )
+    return tuple(out)
+
+
 def _calibrator():
     from sklearn.linear_model import LogisticRegression
 
@@ -473,7 +524,8 @@ def train(
     ``min_line_recall``: one share for both stages, or one per stage ({"2D": .., "3D": ..});
     :data:`MIN_LINE_RECALL` when None. Image sizes with ``min_size_pairs`` stereo pairs get their
     own thresholds (:func:`size_thresholds`; budgets ``false_per_image``, else
-    :data:`FALSE_PER_IMAGE`).
+    :data:`FALSE_PER_IMAGE`); without stereo pairs, sizes with ``min_size_pairs`` single images
+    (:func:`single_image_thresholds`).
     """
     from threadpoolctl import threadpool_limits
 
@@ -508,7 +560,10 @@ def train(
         classifiers[kind], thresholds[kind] = clf, fig.threshold
         figures.append(fig)
     budget = dict(FALSE_PER_IMAGE if false_per_image is None else false_per_image)
-    sizes = size_thresholds(examples, oof, budget, min_size_pairs) if stereo else ()
+    if stereo:
+        sizes = size_thresholds(examples, oof, budget, min_size_pairs)
+    else:
+        sizes = single_image_thresholds(examples, oof["2D"], budget["3D"], min_size_pairs)
     shares = ", ".join(f"{k} {100 * recall[k]:g} %" for k in kinds)
     card: dict[str, Any] = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -536,7 +591,9 @@ def train(
             f"correct candidates' length ({folds}-fold cross-validation grouped by image); "
             f"stereo pairs of a size with {min_size_pairs} pairs or more: per size, the lowest "
             f"thresholds letting through {budget['2D']:g} (2D) and then "
-            f"{budget['3D']:g} (3D) false candidates per image out of fold; between "
+            f"{budget['3D']:g} (3D) false candidates per image out of fold; without stereo "
+            f"pairs, per size of {min_size_pairs} single images or more: the lowest 2D threshold "
+            f"letting through {budget['3D']:g} (the last stage's budget); between "
             "sizes interpolated in log(diagonal)"
         ),
         "cross_validation": {

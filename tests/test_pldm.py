@@ -43,7 +43,7 @@ def test_held_out_verification_beats_lsd_on_tpr_and_pixel_f(shared_data):
         examples.append(examples_from_result(name, "pldm", result, truth, params))
         lsd.append(lsd_baseline(rgb))
     assert len(names) == 50
-    kept = cross_validated_kept(examples, seed=0)
+    kept = cross_validated_kept(examples, seed=0, candidates=candidates)
     shapes = [t.shape for t in truths]
     detected = _summary(
         names,
@@ -60,9 +60,10 @@ def test_held_out_verification_beats_lsd_on_tpr_and_pixel_f(shared_data):
     )
     baseline = _summary(names, truths, lsd)
     assert detected.P == 99 and detected.TP >= 98  # all but a 30 px sliver in 46.jpg's corner
-    # measured (shuffle 0, with ridge candidates): TPR 0.980, 1.00 FP/image; LSD 0.949, 0.62,
-    # pixel F 0.861 (without ridge candidates: 0.980, 1.84, pixel F 0.898)
+    # measured (shuffle 0): TPR 0.980, 0.62 FP/image, pixel F 0.935; LSD 0.949, 0.62, pixel F
+    # 0.861 (by the 99 % line share and with duplicates: 0.980, 1.00, 0.939; without ridge
+    # candidates too: 0.980, 1.84, 0.898)
     assert verified.TPR >= 0.97 and verified.TPR > baseline.TPR
     assert verified.pixel_f >= 0.92 and verified.pixel_f > baseline.pixel_f
-    assert verified.FPPI <= 1.4 and verified.FPPI < detected.FPPI / 20
+    assert verified.FPPI <= 0.9 and verified.FPPI < detected.FPPI / 30
     assert np.isclose(baseline.FPPI, 0.62, atol=0.1)  # the baseline the targets compare with
