@@ -305,8 +305,8 @@ def cross_validated_kept(
     ``examples`` are :class:`annotations.training.ImageExamples` of the
     images (2D); the images are split into ``folds`` shuffled folds by
     ``seed`` (never one image across two), a model is trained on each
-    fold's complement (``annotations.training.train``, its own threshold
-    rule) and scores the fold: held-out figures (issue 13's PLDM targets).
+    fold's complement (``annotations.training.train``) and scores the fold at
+    its single-image threshold: held-out figures (issue 13's PLDM targets).
     With each image's ``candidates`` (the rows of its examples), the kept
     ones that duplicate better-scored ones are dropped as ``pipeline.run.run_mono``
     drops them (:func:`pipeline.duplicates.covered_by_better`).
@@ -324,7 +324,8 @@ def cross_validated_kept(
         for i in held:
             e = examples[i]
             scores = model.score("2D", e.features["2D"])
-            kept[i] = np.asarray(scores >= model.threshold("2D", float(np.hypot(*e.size))), bool)
+            threshold = model.single_image_threshold(float(np.hypot(*e.size)))
+            kept[i] = np.asarray(scores >= threshold, bool)
             if candidates is not None:
                 chosen = np.nonzero(kept[i])[0]
                 lines = [candidates[i][k] for k in chosen.tolist()]

@@ -20,8 +20,8 @@ candidates per image (:func:`size_thresholds`): a rule set by hundreds of
 false candidates rather than by the one or two weakest lines, and one that
 means the same at any image size; images of other sizes, single images too,
 get them interpolated by diagonal (:meth:`VerificationModel.threshold`).
-A model trained on single images only gets, per size of :data:`MIN_SIZE_PAIRS`
-images or more, the 2D threshold of the last stage's budget
+Single images get, per size of :data:`MIN_SIZE_PAIRS` training images or more
+(stereo or single), the 2D threshold of the last stage's budget
 (:func:`single_image_thresholds`): their 2D verification is their output.
 """
 
@@ -406,9 +406,9 @@ def single_image_thresholds(
     false_per_image: float = FALSE_PER_IMAGE["3D"],
     min_images: int = MIN_SIZE_PAIRS,
 ) -> tuple[dict, ...]:
-    """Per image size with ``min_images`` single images or more (a model trained without stereo
-    pairs): the 2D threshold letting ``false_per_image`` false candidates per image through out
-    of fold, with the share of the lines it keeps.
+    """Per image size with ``min_images`` training images or more (single images, stereo pairs'
+    left images): the 2D threshold of a single image of that size, letting ``false_per_image``
+    false candidates per image through out of fold, with the share of the lines it keeps.
 
     A single image's 2D verification is its last stage, so it gets the last stage's budget
     (:data:`FALSE_PER_IMAGE` "3D") by the rule :func:`size_thresholds` uses for stereo pairs, set
@@ -524,8 +524,8 @@ def train(
     ``min_line_recall``: one share for both stages, or one per stage ({"2D": .., "3D": ..});
     :data:`MIN_LINE_RECALL` when None. Image sizes with ``min_size_pairs`` stereo pairs get their
     own thresholds (:func:`size_thresholds`; budgets ``false_per_image``, else
-    :data:`FALSE_PER_IMAGE`); without stereo pairs, sizes with ``min_size_pairs`` single images
-    (:func:`single_image_thresholds`).
+    :data:`FALSE_PER_IMAGE`); single images' thresholds are per size of ``min_size_pairs``
+    images (:func:`single_image_thresholds`).
     """
     from threadpoolctl import threadpool_limits
 
@@ -560,10 +560,8 @@ def train(
         classifiers[kind], thresholds[kind] = clf, fig.threshold
         figures.append(fig)
     budget = dict(FALSE_PER_IMAGE if false_per_image is None else false_per_image)
-    if stereo:
-        sizes = size_thresholds(examples, oof, budget, min_size_pairs)
-    else:
-        sizes = single_image_thresholds(examples, oof["2D"], budget["3D"], min_size_pairs)
+    sizes = size_thresholds(examples, oof, budget, min_size_pairs) if stereo else ()
+    singles = single_image_thresholds(examples, oof["2D"], budget["3D"], min_size_pairs)
     shares = ", ".join(f"{k} {100 * recall[k]:g} %" for k in kinds)
     card: dict[str, Any] = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -591,9 +589,9 @@ def train(
             f"correct candidates' length ({folds}-fold cross-validation grouped by image); "
             f"stereo pairs of a size with {min_size_pairs} pairs or more: per size, the lowest "
             f"thresholds letting through {budget['2D']:g} (2D) and then "
-            f"{budget['3D']:g} (3D) false candidates per image out of fold; without stereo "
-            f"pairs, per size of {min_size_pairs} single images or more: the lowest 2D threshold "
-            f"letting through {budget['3D']:g} (the last stage's budget); between "
+            f"{budget['3D']:g} (3D) false candidates per image out of fold; single images "
+            f"(2D verification their last stage), per size of {min_size_pairs} images or more: "
+            f"the lowest 2D threshold letting through {budget['3D']:g}; between "
             "sizes interpolated in log(diagonal)"
         ),
         "cross_validation": {
@@ -602,4 +600,7 @@ def train(
         "library_versions": library_versions(),
     }
     card["training"]["seconds"] = round(time.perf_counter() - started, 2)
-    return VerificationModel(classifiers, thresholds, card, size_thresholds=sizes), figures
+    model = VerificationModel(
+        classifiers, thresholds, card, size_thresholds=sizes, single_image_thresholds=singles
+    )
+    return model, figures

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from .lines import LineCandidate, Rejection, line_region
-from .verification import Verification, verify_2d
+from .verification import SHIPPED_MODEL, Verification, load_model, verify_2d
 
 if TYPE_CHECKING:
     from .feature_extraction import FeatureExtraction
@@ -119,7 +119,14 @@ def verify_single_image(
     rgb: np.ndarray,
     params: Parameters,
 ) -> Verification:
-    """2D verification of a single image's candidates (:func:`pipeline.verification.verify_2d`),
-    then :func:`drop_duplicates`: the lines ``pipeline.run.run_mono`` outputs."""
+    """2D verification of a single image's candidates (:func:`pipeline.verification.verify_2d`)
+    at the model's single-image threshold (its last stage's budget,
+    :meth:`~pipeline.verification.VerificationModel.single_image_threshold`) unless the
+    parameters set one, then :func:`drop_duplicates`: the lines ``pipeline.run.run_mono``
+    outputs."""
+    if params.verification == "on" and params.verification_min_score_2d < 0:
+        model = load_model(params.verification_model or SHIPPED_MODEL)
+        diagonal = float(np.hypot(*features.labels.shape[:2]))
+        params = params.replace(verification_min_score_2d=model.single_image_threshold(diagonal))
     verified = verify_2d(candidates, features, rgb, params)
     return drop_duplicates(verified, features.labels.shape)

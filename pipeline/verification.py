@@ -88,6 +88,9 @@ class VerificationModel:
     size_thresholds: tuple = ()
     """Per image size of the stereo training pairs, ``{"diagonal": px, "2D": t, "3D": t}`` by
     diagonal; an image's thresholds are interpolated between them (:meth:`threshold`)."""
+    single_image_thresholds: tuple = ()
+    """Per image size of the training images, ``{"diagonal": px, "2D": t}``: the 2D threshold when
+    2D verification is the last stage (a single image; :meth:`single_image_threshold`)."""
 
     def threshold(self, kind: str, diagonal: float) -> float:
         """The model's threshold of stage ``kind`` for an image of ``diagonal`` px.
@@ -103,6 +106,16 @@ class VerificationModel:
             return float(self.thresholds[kind])
         log_diagonal = np.log([r["diagonal"] for r in rows])
         return float(np.interp(np.log(diagonal), log_diagonal, [r[kind] for r in rows]))
+
+    def single_image_threshold(self, diagonal: float) -> float:
+        """The 2D threshold of a single image of ``diagonal`` px, whose 2D verification is its
+        output: interpolated in log(diagonal) between :attr:`single_image_thresholds` (held at
+        the end values), else :meth:`threshold` of 2D (annotations.training)."""
+        rows = self.single_image_thresholds
+        if not rows:
+            return self.threshold("2D", diagonal)
+        log_diagonal = np.log([r["diagonal"] for r in rows])
+        return float(np.interp(np.log(diagonal), log_diagonal, [r["2D"] for r in rows]))
 
     def score(self, kind: str, features: np.ndarray) -> np.ndarray:
         """Calibrated probability of being an energy line for each row of ``features``."""
@@ -365,6 +378,7 @@ def save_model(model: VerificationModel, path: str | Path) -> Path:
             "features": {"2D": list(NAMES_2D), "3D": list(NAMES_3D)},
             "thresholds": {k: float(model.thresholds[k]) for k in KINDS if k in model.classifiers},
             "size_thresholds": [dict(row) for row in model.size_thresholds],
+            "single_image_thresholds": [dict(row) for row in model.single_image_thresholds],
             "sha256": hashlib.sha256(blob).hexdigest(),
             "model_file": path.name,
         }
@@ -484,6 +498,9 @@ def _read_model(path: Path) -> VerificationModel:
             card_file, "thresholds must give a number in [0, 1] for 2D (and 3D)", "thresholds"
         )
     sizes = _size_thresholds(card_file, card.get("size_thresholds", []), set(thresholds))
+    singles = _size_thresholds(
+        card_file, card.get("single_image_thresholds", []), {"2D"}, "single_image_thresholds"
+    )
     try:
         untrusted = sio.get_untrusted_types(data=blob)
         bad = [t for t in untrusted if not t.startswith(_TRUSTED_PREFIXES) or t in _FORBIDDEN]
@@ -506,11 +523,12 @@ def _read_model(path: Path) -> VerificationModel:
             path, f"must hold the classifiers its card lists ({', '.join(sorted(thresholds))})"
         )
     thresholds = {k: float(v) for k, v in thresholds.items()}
-    return VerificationModel(classifiers, thresholds, card, path, sizes)
+    return VerificationModel(classifiers, thresholds, card, path, sizes, singles)
 
 
-def _size_thresholds(card_file: Path, rows, kinds: set) -> tuple:
-    """The card's per-size thresholds, checked: by increasing diagonal, each in [0, 1]."""
+def _size_thresholds(card_file: Path, rows, kinds: set, key: str = "size_thresholds") -> tuple:
+    """The card's per-size thresholds (field ``key``), checked: by increasing diagonal, each in
+    [0, 1]."""
     good = isinstance(rows, list) and all(
         isinstance(r, dict)
         and isinstance(r.get("diagonal"), (int, float))
@@ -521,9 +539,9 @@ def _size_thresholds(card_file: Path, rows, kinds: set) -> tuple:
     if not good or [r["diagonal"] for r in rows] != sorted({r["diagonal"] for r in rows}):
         raise FileFormatError(
             card_file,
-            "size_thresholds must list, by increasing diagonal, a diagonal (px) and a number "
+            f"{key} must list, by increasing diagonal, a diagonal (px) and a number "
             f"in [0, 1] for each of {', '.join(sorted(kinds))}",
-            "size_thresholds",
+            key,
         )
     return tuple(
         {"diagonal": float(r["diagonal"]), **{k: float(r[k]) for k in kinds}} for r in rows

@@ -102,7 +102,8 @@ def test_an_image_between_two_sizes_gets_thresholds_between_theirs_a_single_imag
     path = save_model(trained, tmp_path / "m.skops")
     assert verify_2d(*args, Parameters(), trained).threshold == pytest.approx(small["2D"])
     mono = run_mono(result.preprocessing.left_rgb, Parameters(verification_model=str(path)))
-    assert mono.verification_2d.threshold == pytest.approx(small["2D"])
+    single = trained.single_image_threshold(small["diagonal"])  # its 2D stage is its last
+    assert mono.verification_2d.threshold == pytest.approx(single) and single > small["2D"]
 
 
 def test_the_size_thresholds_round_trip_and_a_bad_one_is_refused(trained, tmp_path):

@@ -153,16 +153,16 @@ def run(args) -> int:
     for figure in figures:
         print("  " + figure.line())
     for row in model.size_thresholds:
-        kept = (
-            f"keep {100 * row['line_recall']:.1f} % of the lines at "
-            f"{row['false_per_image']:.2f} false candidates per image"
-        )
-        if "3D" not in row:  # a model of single images (annotations.training)
-            print(f"  images of {row['size']} ({row['images']}): threshold {row['2D']:.3f}: {kept}")
-            continue
         print(
             f"  stereo pairs of {row['size']} ({row['pairs']}): thresholds 2D {row['2D']:.3f}, "
-            f"3D {row['3D']:.3f}: {kept}"
+            f"3D {row['3D']:.3f}: keep {100 * row['line_recall']:.1f} % of the lines at "
+            f"{row['false_per_image']:.2f} false candidates per image"
+        )
+    for row in model.single_image_thresholds:
+        print(
+            f"  single images of {row['size']} ({row['images']}): threshold {row['2D']:.3f}: "
+            f"keep {100 * row['line_recall']:.1f} % of the lines at "
+            f"{row['false_per_image']:.2f} false candidates per image"
         )
     print(f"wrote {args.out} and {card_path(args.out)}", file=sys.stderr)
     return 0
