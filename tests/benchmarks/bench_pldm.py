@@ -1,7 +1,7 @@
 """Detection on the 50 real PLDM photographs (PLD-UAV test split, 540x360): 2D stages, held out.
 
 Each image runs through ``pipeline.run.run_mono`` (pre-processing without
-rectification, feature extraction, 2D detection; TABLE 7 defaults) and is
+rectification, feature extraction, 2D detection, 2D verification; TABLE 7 defaults) and is
 scored with the project's chapter-4 scoring (``annotations.run_scoring.score``):
 true lines are the wires of the ``.mat`` ground truth
 (``annotations.run_mono.load_mono_truth``: outlines with their insides), each
@@ -14,9 +14,12 @@ Rows:
 - 2D detection: every candidate;
 - 2D verification, 5-fold cross-validation by image
   (``annotations.run_mono.cross_validated_kept``): a model trained on 40
-  images' candidates (``annotations.training.train`` and its threshold rule)
-  decides on the other 10; one row per fold shuffle (seeds 0-4: with 50
-  images one shuffle moves FP by a factor of 2) and their mean;
+  images' candidates (``annotations.training.train``) decides on the other 10
+  at its single-image threshold (the last stage's budget of false candidates
+  per image), and the kept lines that duplicate better-scored ones are dropped
+  as ``run_mono`` drops them (``pipeline.duplicates``); one row per fold
+  shuffle (seeds 0-4: with 50 images one shuffle moves FP by a factor of 2)
+  and their mean;
 - 2D verification with the shipped model: trained on these 50 images among
   others, so not a held-out figure;
 - OpenCV's LSD (segments of at least 40 px drawn 3 px wide), and the
