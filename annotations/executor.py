@@ -7,10 +7,14 @@ pairs' pipelines running ahead on an executor: by default a
 :class:`annotations.cluster.DaskExecutor` (a Dask cluster). Both offer
 ``submit(fn, *args)``, ``result(future, timeout)``, ``worker_cancel()`` (the
 token a task polls), ``stop()`` (drop queued work, stop running work) and
-``close()``. Local workers are ``spawn``-ed (no copy of the caller's threads
-or Qt state) and each one watches its parent: when the parent is gone, even
-killed with SIGKILL, the worker exits within :data:`PARENT_POLL_S` instead of
-staying behind with its few hundred MB. Cancelling (the token, Ctrl+C, an
+``close()``. Local workers are forked from a fork server, a fresh process
+(no copy of the caller's threads or Qt state) that imported
+:mod:`annotations.worker_start` (the pipeline, scikit-learn, the shipped
+model) once, so a worker starts in milliseconds instead of 1.5 s of imports;
+where there is no fork server they are ``spawn``-ed. Each worker watches the
+process that asked for it: when that is gone, even killed with SIGKILL, the
+worker exits within :data:`PARENT_POLL_S` instead of staying behind with its
+few hundred MB. Cancelling (the token, Ctrl+C, an
 error) stops the workers at once.
 
 Without ``on_pair`` the workers also save each pair's record
@@ -30,7 +34,8 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
-from multiprocessing import get_context
+from multiprocessing import get_all_start_methods, get_context
+from multiprocessing.context import BaseContext
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -52,33 +57,62 @@ def default_workers(pairs: int) -> int:
     return max(1, min(os.cpu_count() or 1, pairs))
 
 
+WORKER_PRELOAD = "annotations.worker_start"
+"""The module the fork server imports before it forks any worker."""
+
+
+def _worker_context() -> BaseContext:
+    """The fork server (preloading :data:`WORKER_PRELOAD`) where the platform has one, else spawn.
+
+    There is one fork server per client process; it starts with the first pool and serves
+    every later one (the app's second Run all starts its workers at once).
+    """
+    if "forkserver" not in get_all_start_methods():
+        return get_context("spawn")
+    context = get_context("forkserver")
+    context.set_forkserver_preload([WORKER_PRELOAD])
+    return context
+
+
 def worker_pool(workers: int) -> ProcessPoolExecutor:
-    """``workers`` spawned processes that end when this process ends, however it ends.
+    """``workers`` worker processes that end when this process ends, however it ends.
 
     Each gets its share of the cores for OpenCV's threads (depth's tile pool among them), so
     the workers together do not ask for more threads than there are cores.
     """
     return ProcessPoolExecutor(
         max_workers=workers,
-        mp_context=get_context("spawn"),
+        mp_context=_worker_context(),
         initializer=_start_worker,
         initargs=(os.getpid(), max(1, (os.cpu_count() or 1) // max(workers, 1))),
     )
 
 
-def _start_worker(parent_pid: int, threads: int) -> None:
-    """Worker initializer: OpenCV's thread count, and a watch on the parent."""
+def _start_worker(client_pid: int, threads: int) -> None:
+    """Worker initializer: OpenCV's thread count, and a watch on the client."""
     import cv2
 
     cv2.setNumThreads(threads)
-    _watch_parent(parent_pid)
+    _watch_parent(client_pid)
 
 
-def _watch_parent(parent_pid: int) -> None:
-    """A daemon thread ends this process when its parent is no longer it."""
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, someone else's (the pid was reused)
+        return False
+    return True
+
+
+def _watch_parent(client_pid: int) -> None:
+    """A daemon thread ends this process when the client that asked for it, or its own parent
+    (the fork server, or the client itself when spawned), is gone."""
+    parent = os.getppid()
 
     def watch() -> None:
-        while os.getppid() == parent_pid:
+        while os.getppid() == parent and _alive(client_pid):
             time.sleep(PARENT_POLL_S)
         os._exit(1)
 
@@ -220,6 +254,33 @@ def _cpu_seconds() -> float:
     return times.user + times.system + times.children_user + times.children_system
 
 
+def _tree_cpu_seconds() -> float:
+    """:func:`_cpu_seconds` plus every live descendant's own and ended children's CPU seconds.
+
+    Each process's time counts once: in itself while it lives, then in the process that reaped
+    it. The fork server and the workers forked from it are this process's descendants but not
+    its children, so their time never reaches :func:`_cpu_seconds` (Linux /proc; elsewhere only
+    :func:`_cpu_seconds`).
+    """
+    ticks = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    children: dict[int, list[int]] = {}
+    times: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        pid = int(stat.parent.name)
+        children.setdefault(int(fields[1]), []).append(pid)  # ppid (proc(5): field 4)
+        times[pid] = sum(int(f) for f in fields[11:15])  # utime stime cutime cstime (14-17)
+    total, todo = 0, list(children.get(os.getpid(), ()))
+    while todo:
+        pid = todo.pop()
+        total += times[pid]
+        todo += children.get(pid, ())
+    return _cpu_seconds() + total / ticks
+
+
 def _pending(
     project: Project, name: str, params: Parameters | None, pair_ids: Sequence[str], rerun: bool
 ):
@@ -254,7 +315,10 @@ def run_project_parallel(
     Without ``executor`` the pairs run on ``workers`` local processes (1: in
     this process); a given executor is stopped on cancel, not closed.
     """
-    started, cpu = time.perf_counter(), _cpu_seconds()
+    # own workers are counted as descendants; a given executor's workers (maybe on other
+    # machines) through the executor
+    measure = _cpu_seconds if executor is not None else _tree_cpu_seconds
+    started, cpu = time.perf_counter(), measure()
     worker_cpu = executor.worker_cpu_seconds() if executor is not None else 0.0
     pair_ids = list(project.pair_ids) if pair_ids is None else list(pair_ids)
     try:
@@ -322,7 +386,7 @@ def run_project_parallel(
     finally:
         if usage is not None:
             usage.wall_s = time.perf_counter() - started
-            usage.cpu_s = _cpu_seconds() - cpu
+            usage.cpu_s = measure() - cpu
             if executor is not None:
                 usage.cpu_s += executor.worker_cpu_seconds() - worker_cpu
 

@@ -47,6 +47,59 @@ def _pair_records(folder: Path) -> dict:
     return out
 
 
+def _worker_state() -> dict:
+    """In a worker: what it had loaded before its first task, and who its parent is."""
+    from pipeline.verification import _cache
+
+    return {
+        "modules": {m for m in ("pipeline.run", "sklearn.ensemble") if m in sys.modules},
+        "models": len(_cache),
+        "ppid": os.getppid(),
+    }
+
+
+def _burn(seconds: float) -> float:
+    """In a worker: spin for ``seconds`` of CPU time; returns the CPU seconds it spent."""
+    began = time.process_time()
+    while time.process_time() - began < seconds:
+        pass
+    return time.process_time() - began
+
+
+@pytest.mark.skipif(
+    "forkserver" not in __import__("multiprocessing").get_all_start_methods(),
+    reason="workers fork from a fork server only where there is one",
+)
+def test_workers_start_with_the_pipeline_and_the_model_loaded():
+    """Workers fork from one server that imported the pipeline and read the shipped model, so
+    none of them imports or loads it again; a second pool's workers fork from the same server."""
+    from annotations.executor import worker_pool
+
+    with worker_pool(2) as pool:
+        first = [pool.submit(_worker_state).result(60) for _ in range(2)]
+    with worker_pool(1) as pool:
+        second = pool.submit(_worker_state).result(60)
+    for state in first + [second]:
+        assert state["modules"] == {"pipeline.run", "sklearn.ensemble"}
+        assert state["models"] == 1
+        assert state["ppid"] != os.getpid()
+    assert second["ppid"] == first[0]["ppid"]
+
+
+def test_batch_cpu_counts_forked_workers():
+    """The fork server's workers are not this process's children: the batch's CPU seconds read
+    them from /proc, so work done in a worker is counted (it was 0 s before)."""
+    from annotations.executor import _tree_cpu_seconds, worker_pool
+
+    with worker_pool(1) as pool:
+        pool.submit(os.getpid).result(60)  # the server and the worker are up
+        before = _tree_cpu_seconds()
+        spent = pool.submit(_burn, 0.5).result(60)
+        after = _tree_cpu_seconds()
+    assert spent >= 0.5
+    assert after - before >= 0.9 * spent
+
+
 def test_default_workers():
     assert default_workers(1) == 1
     assert 1 <= default_workers(100) == min(os.cpu_count() or 1, 100)

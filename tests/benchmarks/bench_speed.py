@@ -26,7 +26,10 @@ Sections (rows for ``catenary bench``):
 - ``speed: batch``: ``catenary detect --project DIR --all`` on a project of
   generated pairs with 1 and 2 worker processes, wall time, speed-up and
   CPU seconds per wall second (on a busy machine the speed-up shows the
-  machine; CPU per wall shows how many cores the run got).
+  machine; CPU per wall shows how many cores the run got). The CPU seconds
+  are the command's own count of its batch (it and every process under it:
+  the workers fork from a server that is not its child) or, when larger,
+  the command's as this process's child.
 - ``speed: targets``: one line per target of issue 15 with the measured
   value and "met" / "not met": pipeline / SGBM by CPU and by wall time
   (<= 1.0), the stretch pipeline / SGBM_3WAY (CPU) and slowest stage
@@ -504,7 +507,11 @@ def batch_rows() -> list[dict]:
                     text=True,
                     cwd=str(REPO),
                 )
-                runs.append((time.perf_counter() - start, _children_cpu() - cpu_start))
+                wall, cpu_s = time.perf_counter() - start, _children_cpu() - cpu_start
+                # the workers fork from a server that is not the command's child: their CPU is in
+                # the command's own count of the batch (all its processes), not in ours
+                said = re.search(r"([0-9.]+) s CPU", done.stdout)
+                runs.append((wall, max(cpu_s, float(said.group(1))) if said else cpu_s))
                 if done.returncode != 0:
                     return skipped(
                         BATCH_SECTION,
