@@ -2,7 +2,7 @@
 
 The line stages (3D filtering, merging, growing, outputs) read
 ``Parameters.matcher``'s disparities along the candidates only
-(:class:`pipeline.depth.DepthMaps`); the whole map is for people: the
+(:class:`pipeline.depth_tiles.DepthMaps`); the whole map is for people: the
 disparity overlay and the PFM / 16-bit PNG exports. Its matcher is a
 separate choice, by default semi-global matching on AD-census costs
 (:mod:`pipeline.sgm`), which meets tuned StereoSGBM on the Middlebury pairs
@@ -30,7 +30,7 @@ if TYPE_CHECKING:
 class DenseMap:
     """The dense map (disparity px, left-right check, window px) of one pair, made by ``matcher``.
 
-    ``maps`` given: the line stages' :class:`pipeline.depth.DepthMaps` are
+    ``maps`` given: the line stages' :class:`pipeline.depth_tiles.DepthMaps` are
     that matcher's, so the dense map is theirs, completed. Otherwise the
     views, the right view's exposure ``gains`` (applied before matching, as
     for the line stages), the largest disparity and ``params`` are kept and
@@ -118,13 +118,14 @@ class DenseMap:
 
 def _match(matcher, views, gains, dmax, params, progress, cancel):
     """The whole map of ``matcher`` on the views (3.2.4; :mod:`pipeline.sgm`; StereoSGBM)."""
-    from .depth import _sgbm, matcher_solver
+    from .depth import matcher_solver
+    from .sad_matcher import sgbm
 
     left, right = views
     if gains != (1.0, 1.0, 1.0):
         right = cv2.multiply(right, gains + (0.0,))
     if matcher == "sgbm":
-        disparity, valid, window, _ = _sgbm(left, right, dmax, params.sgbm_block_size)
+        disparity, valid, window, _ = sgbm(left, right, dmax, params.sgbm_block_size)
         return disparity, valid, window
     return matcher_solver(matcher, left, right, dmax, params).dense(progress, cancel)
 

@@ -224,7 +224,7 @@ def run_pipeline(
     ``rectifier`` reuses the maps of an earlier call with the same calibration.
     Depth runs after 2D verification and matches the tiles of the candidates
     left; later stages compute the tiles they read beyond them, and the whole
-    map is computed only when read (:class:`pipeline.depth.DepthMaps`).
+    map is computed only when read (:class:`pipeline.depth_tiles.DepthMaps`).
     ``timings`` holds each stage's seconds; ``"total"`` is the wall time.
     """
     _return_freed_arrays()

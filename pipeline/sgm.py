@@ -14,7 +14,7 @@ left pixel passes the left-right check (eq. 52) when the two differ by at
 most one. Pixels that fail take the smaller (farther) of the nearest
 passing disparities on their row (occlusions show the background), the
 winner is refined to sub-pixel from its neighbours' sums like the SAD
-matcher's (:func:`pipeline.depth.subpixel_offset`), and the map is
+matcher's (:func:`pipeline.sad_matcher.subpixel_offset`), and the map is
 median-filtered (``Parameters.median_passes``) as in 3.2.4.
 
 Paths running the whole image would make a pixel depend on every other
@@ -22,7 +22,7 @@ one; here they run within a band of :data:`BAND_ROWS` rows and
 :data:`MARGIN_ROWS` rows above and below it (the whole width: a row's
 paths and the left-right check are exact), so a band is matched on its own
 and the depth stage computes only the bands it reads
-(:class:`pipeline.depth.DepthMaps`, whose dense map is the same bands). On
+(:class:`pipeline.depth_tiles.DepthMaps`, whose dense map is the same bands). On
 the Middlebury pairs these margins change under 0.1 % of the pixels' bad-1
 against whole-image paths (tests/benchmarks/bench_stereo.py).
 
@@ -269,7 +269,7 @@ def fill_from_background(disparity: np.ndarray, valid: np.ndarray) -> np.ndarray
 
 
 class SgmSolver:
-    """The semi-global matcher on one pair, band by band (:class:`pipeline.depth.DepthMaps`)."""
+    """The semi-global matcher on one pair, band by band (:class:`pipeline.depth_tiles.DepthMaps`)."""
 
     def __init__(self, left, right, dmax, p1, p2, median_passes, subpixel):
         if median_passes > MARGIN_ROWS:
@@ -286,7 +286,7 @@ class SgmSolver:
 
     @property
     def tile(self) -> tuple[int, int]:
-        """:class:`pipeline.depth.DepthMaps`' tile: whole-width bands."""
+        """:class:`pipeline.depth_tiles.DepthMaps`' tile: whole-width bands."""
         return BAND_ROWS, self.grey_l.shape[1]
 
     def _rows(self, y0: int, y1: int) -> tuple[int, int, int, int]:
@@ -312,7 +312,7 @@ class SgmSolver:
     def _decide(self, total, y0, y1, r0, x0, x1):
         """Winners, left-right check, sub-pixel, fill and median of rows ``r0..`` of the sums;
         rows ``y0:y1``, columns ``x0:x1`` returned."""
-        from .depth import _NO_COST, subpixel_offset
+        from .sad_matcher import NO_COST, subpixel_offset
 
         left, right = winners(total)
         valid = left_right_check(left, right)
@@ -322,15 +322,15 @@ class SgmSolver:
             flat = total.reshape(-1)
             at = (np.arange(rows)[:, None] * nd + left) * cols + np.arange(cols)  # total[r, d, c]
 
-            def cost(k):  # int32: the sums are int16, and _NO_COST (65535) must not wrap to -1
+            def cost(k):  # int32: the sums are int16, and NO_COST (65535) must not wrap to -1
                 return np.take(flat, at + (k - left).clip(-left, nd - 1 - left) * cols).astype(
                     np.int32
                 )
 
             disparity += subpixel_offset(
-                np.where(left > 0, cost(left - 1), _NO_COST),
+                np.where(left > 0, cost(left - 1), NO_COST),
                 cost(left),
-                np.where(left < nd - 1, cost(left + 1), _NO_COST),
+                np.where(left < nd - 1, cost(left + 1), NO_COST),
                 self.subpixel,
             )
         disparity = fill_from_background(disparity, valid)
@@ -359,7 +359,7 @@ class SgmSolver:
         """Every band (:data:`BAND_ROWS`), each with its margins: the same values as bands read
         one by one. :data:`DENSE_GROUP` neighbouring bands share their rows' costs and the
         horizontal paths (which depend on their row alone), computed once."""
-        from .depth import _in_pool
+        from .depth_tiles import in_pool
 
         h, w = self.grey_l.shape
         if self.dmax < 1:
@@ -385,5 +385,5 @@ class SgmSolver:
                 )
 
         groups = [starts[i : i + DENSE_GROUP] for i in range(0, len(starts), DENSE_GROUP)]
-        _in_pool(run, groups, progress, "depth: SGM bands", cancel)
+        in_pool(run, groups, progress, "depth: SGM bands", cancel)
         return disparity, valid, window

@@ -13,20 +13,18 @@ import numpy as np
 import pytest
 
 from pipeline.calibration import StereoCalibration
-from pipeline.depth import (
-    combine_windows,
-    estimate_depth,
-    left_right_consistent,
-    match_strip,
-    max_disparity_for,
-    subpixel_offset,
-    world_points,
-)
+from pipeline.depth import estimate_depth, max_disparity_for, world_points
 from pipeline.errors import Cancelled, InputError
 from pipeline.fileio import read_image
 from pipeline.parameters import Parameters
 from pipeline.preprocessing import PreprocessedPair
 from pipeline.progress import CancelToken
+from pipeline.sad_matcher import (
+    combine_windows,
+    left_right_consistent,
+    match_strip,
+    subpixel_offset,
+)
 
 
 def pair_for(left, right, calibration):

@@ -1,6 +1,6 @@
 """Depth computed in tiles where it is read equals the dense matcher's map there (issue 15, 3.2.4).
 
-:class:`pipeline.depth.DepthMaps` matches a tile with margins for the
+:class:`pipeline.depth_tiles.DepthMaps` matches a tile with margins for the
 median passes, the largest window and the disparity range; these tests
 compare every tile with the dense map on generated pairs, at the image
 sides and corners and with small tiles (many inner edges).
@@ -11,14 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.depth import (
-    DepthMaps,
-    _SadSolver,
-    _variable_window_sad,
-    estimate_depth,
-    plan_blocks,
-)
+from pipeline.depth import DepthMaps, estimate_depth
+from pipeline.depth_tiles import plan_blocks
 from pipeline.parameters import Parameters
+from pipeline.sad_matcher import SadSolver, variable_window_sad
 from pipeline.synthetic import SceneConfig, generate_pair
 
 
@@ -28,7 +24,7 @@ def generated():
 
 
 def _dense(left, right, dmax, windows, passes, subpixel):
-    return _variable_window_sad(left, right, dmax, windows, passes, None, None, subpixel=subpixel)
+    return variable_window_sad(left, right, dmax, windows, passes, None, None, subpixel=subpixel)
 
 
 @pytest.mark.parametrize(
@@ -45,7 +41,7 @@ def test_every_tile_equals_the_dense_map(generated, subpixel, passes, windows):
     dmax = 23
     dense_d, dense_ok, dense_size, _ = _dense(left, right, dmax, windows, passes, subpixel)
     maps = DepthMaps(
-        left.shape[:2], _SadSolver(left, right, dmax, windows, passes, subpixel), tile=(20, 48)
+        left.shape[:2], SadSolver(left, right, dmax, windows, passes, subpixel), tile=(20, 48)
     )
     ny, nx = maps.done.shape
     assert ny * nx > 60
@@ -70,7 +66,7 @@ def test_tiles_matched_as_joined_blocks_equal_the_dense_map(generated):
     rng = np.random.default_rng(11)
     joined = 0
     for trial in range(6):
-        solver = _SadSolver(left, right, dmax, windows, 5, "equiangular")
+        solver = SadSolver(left, right, dmax, windows, 5, "equiangular")
         maps = DepthMaps(left.shape[:2], solver, tile=(20, 48))
         grid = maps.done.shape
         todo = np.argwhere(rng.random(grid) < 0.08 + 0.05 * trial)

@@ -361,7 +361,7 @@ def scale_rows(base_pair, base_timed: dict, stages: tuple[str, ...]) -> list[dic
     without a warm-up (the process is warm by then). The exponents come
     from CPU times (each stage's ``PipelineResult.cpu_seconds``, SGBM's in
     the same run) and, for the total, wall time too. Depth tiles that a
-    later stage reads first are that stage's time (pipeline.depth.DepthMaps).
+    later stage reads first are that stage's time (pipeline.depth_tiles.DepthMaps).
     """
     from pipeline.parameters import Parameters
     from pipeline.run import run_pipeline
