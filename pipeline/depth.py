@@ -201,13 +201,16 @@ def estimate_depth(
     lines: Sequence[LineCandidate] = (),
     progress=None,
     cancel=None,
+    around: np.ndarray | None = None,
 ) -> DepthEstimate:
     """Disparity of the left view and world points (3.2.4, eq. 49-53) with ``params.matcher``.
 
     ``preprocessed`` is a :class:`pipeline.preprocessing.PreprocessedPair`
-    (its rectified RGB views, ``Q`` and ``unit`` are used). The SAD matcher's
+    (its rectified RGB views, ``Q`` and ``unit`` are used). The matcher's
     maps are computed now only in the tiles holding the pixels of ``lines``
-    (candidates: their border pairs and centres), elsewhere when first read.
+    (candidates: their border pairs and centres) and the pixels within 1 px
+    of the ``around`` points (``(x, y)``: what a later stage will read), in
+    one plan of blocks; elsewhere when first read.
     """
     left = np.ascontiguousarray(preprocessed.left_rgb)
     right = np.ascontiguousarray(preprocessed.right_rgb)
@@ -257,9 +260,12 @@ def estimate_depth(
         for line in lines
         for p in (line.pairs[:, 0:2], line.pairs[:, 2:4], line.centre)
     ]
+    tiles = [maps.tiles_around(around)] if around is not None and len(around) else []
     if pixels:
         xy = np.rint(np.concatenate(pixels)).astype(np.int64)
-        maps.ensure_pixels(xy[:, 1], xy[:, 0], progress, cancel)
+        tiles.append(maps.tiles_of(xy[:, 1], xy[:, 0]))
+    if tiles:
+        maps.ensure(np.unique(np.concatenate(tiles), axis=0), progress, cancel)
     report(
         progress, 1.0, f"depth: {int(maps.done.sum())} of {maps.done.size} tiles matched", cancel
     )

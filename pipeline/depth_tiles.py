@@ -133,8 +133,11 @@ class DepthMaps:
 
     def ensure_around(self, xy, radius: int = 1, progress=None, cancel=None) -> None:
         """Compute the tiles holding every pixel within ``radius`` px (a square) of the points."""
-        if self.complete:
-            return
+        if not self.complete:
+            self.ensure(self.tiles_around(xy, radius), progress, cancel)
+
+    def tiles_around(self, xy, radius: int = 1) -> np.ndarray:
+        """:meth:`tiles_of` every pixel within ``radius`` px (a square) of the points."""
         xy = np.asarray(xy, np.float64).reshape(-1, 2)
         xy = xy[np.isfinite(xy).all(axis=1)]
         offsets = np.arange(-radius, radius + 1)
@@ -143,7 +146,7 @@ class DepthMaps:
         # tiles are wider than the squares: the corners of each square are enough
         corners_r = np.stack([rows[:, 0], rows[:, -1]], axis=1).repeat(2, axis=1)
         corners_c = np.stack([cols[:, 0], cols[:, -1]] * 2, axis=1)
-        self.ensure(self.tiles_of(corners_r, corners_c), progress, cancel)
+        return self.tiles_of(corners_r, corners_c)
 
     def ensure_all(self, progress=None, cancel=None) -> None:
         """Every pixel: the dense matcher in full-width strips

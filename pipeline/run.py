@@ -38,6 +38,7 @@ from .preprocessing import (
 )
 from .progress import report
 from .verification import Verification, guard_growth, replace_candidates, verify_2d, verify_3d
+from .verification_features import beside_points
 
 STAGES = (
     "pre-processing",
@@ -244,7 +245,20 @@ def run_pipeline(
     verified_2d = stages.run(
         "2D verification", verify_2d, detection.candidates, features, pre.left_rgb, params
     )
-    depth = stages.run("depth", estimate_depth, pre, params, verified_2d.kept, with_progress=True)
+    # the tiles 3D verification reads beside each candidate, planned with the candidates' own
+    beside = (
+        np.concatenate(beside_points(verified_2d.kept, verified_2d.cues.scale)[1:])
+        if verified_2d.cues is not None and verified_2d.kept
+        else None
+    )
+    depth = stages.run(
+        "depth",
+        functools.partial(estimate_depth, around=beside),
+        pre,
+        params,
+        verified_2d.kept,
+        with_progress=True,
+    )
     filtering = stages.run(
         "3D filtering",
         filter_3d,

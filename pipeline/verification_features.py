@@ -309,6 +309,25 @@ def _tangent_sin(lines, pairs, counts) -> np.ndarray:
     return np.sin(phis[0] - phis[1])
 
 
+BESIDE_GAP_PX = 3.0
+"""``disparity_beside`` reads the disparity this many px (times the image's scale) beyond each
+border of a pair."""
+
+
+def beside_points(lines, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per border pair of ``lines``: its middle and the points :data:`BESIDE_GAP_PX` ``scale`` px
+    beyond either border along the pair (``disparity_beside``: the background beside a line).
+
+    The depth stage matches the tiles around them with the candidates' own (one plan of blocks).
+    """
+    pairs = np.concatenate([line.pairs for line in lines]).reshape(-1, 4)
+    delta = pairs[:, 2:4] - pairs[:, 0:2]
+    w = np.maximum(np.hypot(delta[:, 0], delta[:, 1]), 1e-6)
+    mid = (pairs[:, 0:2] + pairs[:, 2:4]) / 2
+    side = (w / 2 + BESIDE_GAP_PX * scale)[:, None] * delta / w[:, None]
+    return mid, mid - side, mid + side
+
+
 def features_3d(
     lines, measurements, depth, cues: ImageCues, params, base: np.ndarray | None = None
 ) -> np.ndarray:
@@ -350,12 +369,7 @@ def features_3d(
     rough = np.abs(np.r_[0.0, np.diff(dc)])
     rough[first] = np.nan
     e["disparity_roughness"] = _median(rough, owner, n) / np.maximum(d_med, 0.5)
-    pairs = np.concatenate([line.pairs for line in lines]).reshape(-1, 4)
-    delta = pairs[:, 2:4] - pairs[:, 0:2]
-    w = np.maximum(np.hypot(delta[:, 0], delta[:, 1]), 1e-6)
-    mid = (pairs[:, 0:2] + pairs[:, 2:4]) / 2
-    side = (w / 2 + 3.0 * cues.scale)[:, None] * delta / w[:, None]
-    left_of, right_of = mid - side, mid + side
+    mid, left_of, right_of = beside_points(lines, cues.scale)
     beside = (
         remap_points(disparity.around(left_of), left_of)
         + remap_points(disparity.around(right_of), right_of)

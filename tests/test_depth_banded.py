@@ -160,6 +160,43 @@ def test_the_pipeline_reading_tiles_gives_what_it_gives_on_the_dense_map(monkeyp
         ], stage
     assert len(tiled.merging.rejections) == len(dense.merging.rejections)
     assert len(tiled.growing.rejections) == len(dense.growing.rejections)
+    for stage in ("verification_2d", "verification_3d"):
+        tiled_v, dense_v = getattr(tiled, stage), getattr(dense, stage)
+        assert tiled_v.features.size and np.array_equal(tiled_v.features, dense_v.features), stage
+
+
+def test_3d_verification_reads_only_tiles_the_depth_stage_matched(monkeypatch):
+    """The depth stage matches the tiles beside each candidate (disparity_beside) with the
+    candidates' own, so 3D verification matches none (its time no longer grows with the tiles'
+    cost, ~pixels^1.5); the tiles the depth stage matched hold the dense map's values."""
+    import pipeline.run as run_module
+    from pipeline.verification_features import beside_points
+
+    pair = generate_pair(3, SceneConfig(image_size=(640, 360)))
+    seen = {}
+
+    def counted(filtering, depth, verified_2d, params):
+        seen["before"] = depth.maps.done.copy()
+        out = run_module.verify_3d.__wrapped__(filtering, depth, verified_2d, params)
+        seen["after"] = depth.maps.done.copy()
+        return out
+
+    counted.__wrapped__ = run_module.verify_3d  # type: ignore[attr-defined]
+    monkeypatch.setattr(run_module, "verify_3d", counted)
+    result = run_module.run_pipeline(
+        pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True
+    )
+    assert len(result.verification_3d.ids) > 0
+    np.testing.assert_array_equal(seen["after"], seen["before"])
+    maps = result.depth.maps
+    _, left_of, right_of = beside_points(
+        result.verification_2d.kept, result.verification_2d.cues.scale
+    )
+    tiles = maps.tiles_around(np.concatenate([left_of, right_of]))
+    assert seen["before"][tiles[:, 0], tiles[:, 1]].all()
+    dense, _, _ = maps.solver.dense()
+    done = maps.done.repeat(maps.tile[0], 0).repeat(maps.tile[1], 1)[:360, :640]
+    np.testing.assert_array_equal(maps.disparity[done], dense[done])
 
 
 def test_a_pickled_estimate_matches_the_tiles_it_reads_later(generated):
