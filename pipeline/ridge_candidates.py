@@ -78,7 +78,7 @@ def ridge_candidates(
     canvas = np.zeros((height, width), np.float32)
     for line in found:
         draw_line_region(canvas, line, line.id)
-    owner = cv2.dilate(canvas, np.ones((3, 3), np.uint8)).astype(np.int64)[ys, xs]
+    owner = cv2.dilate(canvas, np.ones((3, 3), np.uint8))[ys, xs].astype(np.int64)
     on = owner > 0
     key, count = np.unique(comp[on] * (len(found) + 1) + owner[on], return_counts=True)
     covered = np.zeros(n)
@@ -156,12 +156,18 @@ def _linked_pieces(xs: np.ndarray, ys: np.ndarray, piece: np.ndarray, params: Pa
         return k
 
     todo = (pairs[np.argsort(gap, kind="stable")] % n).tolist()
+    # a union's verdict, kept while neither line changes (the same points in the same order fit
+    # the same): a batch fits only the unions no earlier batch fitted as they stand
+    version = [0] * n
+    verdict: dict[tuple[int, int, int, int], bool] = {}
     while todo:
         # the next joins' unions, fitted at once as the lines stand, are taken in order until one
         # meets a line an earlier join of the batch changed (it is fitted anew in the next batch)
         batch = [(find(a), find(b)) for a, b in todo[:_LINK_BATCH]]
         tried = [i for i, (ra, rb) in enumerate(batch) if ra != rb]
-        unions = [members[batch[i][0]] + members[batch[i][1]] for i in tried]
+        keys = [(ra, rb, version[ra], version[rb]) for ra, rb in (batch[i] for i in tried)]
+        new = list(dict.fromkeys(key for key in keys if key not in verdict))
+        unions = [members[ra] + members[rb] for ra, rb, _, _ in new]
         sizes = [sum(len(points[k]) for k in union) for union in unions]
         xy_all = np.concatenate(
             [points[k] for union in unions for k in union] or [np.zeros((0, 2))]
@@ -170,17 +176,19 @@ def _linked_pieces(xs: np.ndarray, ys: np.ndarray, piece: np.ndarray, params: Pa
         ok = fit_groups(xy_all, group, len(unions), params.parabola_angle_step).valid(
             params.max_fit_mse, params.max_border_slope
         )
+        verdict.update(zip(new, ok.tolist(), strict=True))
         changed: set[int] = set()
         done = len(batch)
-        for i, valid in zip(tried, ok.tolist(), strict=True):
+        for i, key in zip(tried, keys, strict=True):
             ra, rb = batch[i]
             if ra in changed or rb in changed:
                 done = i
                 break
-            if valid:
+            if verdict[key]:
                 root[rb] = ra
                 members[ra] += members.pop(rb)
                 changed.update((ra, rb))
+                version[ra] += 1
         todo = todo[done:]
     roots = np.array([find(k) for k in range(n)])
     return np.unique(roots, return_inverse=True)[1][piece]

@@ -300,3 +300,67 @@ def test_preprocessing_keeps_the_arrays_it_makes_and_copies_the_callers(monkeypa
     for given, kept in ((left, pair.left_rgb), (right, pair.right_rgb)):
         assert not np.shares_memory(given, kept) and not kept.flags.writeable
         np.testing.assert_array_equal(given, kept)
+
+
+def _linked_one_at_a_time(xs, ys, piece, params):
+    """:func:`pipeline.ridge_candidates._linked_pieces` as its text says: closest ends first, each
+    join fitted alone on the lines as they stand (no batches, nothing remembered)."""
+    from itertools import pairwise
+
+    from scipy.spatial import cKDTree
+
+    from pipeline.curve_fit import fit_groups
+
+    n = int(piece.max()) + 1
+    xy = np.stack([xs, ys], 1).astype(np.float64)
+    fits = fit_groups(xy, piece, n, params.parabola_angle_step)
+    u = xy[:, 0] * np.cos(fits.angle[piece]) + xy[:, 1] * np.sin(fits.angle[piece])
+    order = np.lexsort((u, piece))
+    start = np.searchsorted(piece[order], np.arange(n + 1))
+    ends = xy[order[np.r_[start[:-1], start[1:] - 1]]]
+    pairs = cKDTree(ends).query_pairs(params.ridge_link_gap, output_type="ndarray")
+    pairs = pairs[(pairs[:, 0] % n) != (pairs[:, 1] % n)]
+    gap = np.hypot(*(ends[pairs[:, 0]] - ends[pairs[:, 1]]).T)
+    points = [xy[order[a:e]] for a, e in pairwise(start.tolist())]
+    root = list(range(n))
+    members = {k: [k] for k in range(n)}
+
+    def find(k):
+        while root[k] != k:
+            k = root[k]
+        return k
+
+    for a, b in (pairs[np.argsort(gap, kind="stable")] % n).tolist():
+        ra, rb = find(a), find(b)
+        if ra == rb:
+            continue
+        union = np.concatenate([points[k] for k in members[ra] + members[rb]])
+        fit = fit_groups(union, np.zeros(len(union), np.int64), 1, params.parabola_angle_step)
+        if fit.valid(params.max_fit_mse, params.max_border_slope)[0]:
+            root[rb] = ra
+            members[ra] += members.pop(rb)
+    roots = np.array([find(k) for k in range(n)])
+    return np.unique(roots, return_inverse=True)[1][piece]
+
+
+def test_linking_ridge_pieces_in_batches_equals_joining_them_one_at_a_time(monkeypatch):
+    """The batched join of ridge pieces, which fits a union again only when one of its lines
+    changed, joins exactly what joining the closest ends one at a time joins (3.2.3 addition;
+    batches of 8 joins, so a few hundred pieces make many batches)."""
+    import pipeline.ridge_candidates as ridge
+    from pipeline.feature_extraction import extract_features
+    from pipeline.preprocessing import preprocess_image
+    from pipeline.ridge_candidates import _linked_pieces
+    from pipeline.synthetic import SceneConfig, generate_pair
+
+    # seed 12: a join there changes a line whose union with another was fitted before it changed
+    pair = generate_pair(12, SceneConfig(image_size=(960, 540)))
+    pre = preprocess_image(pair.left_rgb, PARAMS)
+    labels = extract_features(pre.enhanced, PARAMS).ridge_labels
+    ys, xs = np.nonzero(labels)
+    piece = labels[ys, xs].astype(np.int64) - 1
+    monkeypatch.setattr(ridge, "_LINK_BATCH", 8)
+    linked = _linked_pieces(xs, ys, piece, PARAMS)
+    assert piece.max() + 1 > 100
+    assert linked.max() < piece.max()  # some were joined
+    np.testing.assert_array_equal(linked, _linked_one_at_a_time(xs, ys, piece, PARAMS))
