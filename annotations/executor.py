@@ -34,8 +34,6 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
-from multiprocessing import get_all_start_methods, get_context
-from multiprocessing.context import BaseContext
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -43,6 +41,7 @@ from pipeline.errors import InputError
 from pipeline.parameters import Parameters
 from pipeline.progress import report
 
+from . import worker_server
 from .project import Project
 from .run_records import DEFAULT_RUN, RunRecord, open_project_run, run_folder, save_result
 from .runs import PairOutputs, run_project
@@ -57,23 +56,6 @@ def default_workers(pairs: int) -> int:
     return max(1, min(os.cpu_count() or 1, pairs))
 
 
-WORKER_PRELOAD = "annotations.worker_start"
-"""The module the fork server imports before it forks any worker."""
-
-
-def _worker_context() -> BaseContext:
-    """The fork server (preloading :data:`WORKER_PRELOAD`) where the platform has one, else spawn.
-
-    There is one fork server per client process; it starts with the first pool and serves
-    every later one (the app's second Run all starts its workers at once).
-    """
-    if "forkserver" not in get_all_start_methods():
-        return get_context("spawn")
-    context = get_context("forkserver")
-    context.set_forkserver_preload([WORKER_PRELOAD])
-    return context
-
-
 def worker_pool(workers: int) -> ProcessPoolExecutor:
     """``workers`` worker processes that end when this process ends, however it ends.
 
@@ -82,7 +64,7 @@ def worker_pool(workers: int) -> ProcessPoolExecutor:
     """
     return ProcessPoolExecutor(
         max_workers=workers,
-        mp_context=_worker_context(),
+        mp_context=worker_server.context(),
         initializer=_start_worker,
         initargs=(os.getpid(), max(1, (os.cpu_count() or 1) // max(workers, 1))),
     )

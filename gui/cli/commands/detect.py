@@ -295,6 +295,10 @@ def _project_outputs(pair_id, result, run_folder, disparity: bool = False):
 
 
 def _run_project(args) -> int:
+    if args.workers > 1 and not (args.scheduler or args.cluster):
+        from annotations.worker_server import start
+
+        start()  # the workers' server imports the pipeline while this process imports its own
     from annotations.executor import BatchUsage, run_project_parallel
     from annotations.project import open_project
     from annotations.run_records import run_folder
