@@ -178,13 +178,8 @@ def size_filtered_components(edge_map: np.ndarray, min_size: int) -> tuple[np.nd
     big[0] = False
     relabel = np.zeros(n, np.int32)
     relabel[big] = np.arange(1, int(big.sum()) + 1, dtype=np.int32)
-    ys, xs = np.nonzero(edge_map)
-    lab = labels[ys, xs]
-    keep = big[lab]
-    out = np.zeros(edge_map.shape, np.int32)
-    out[ys[keep], xs[keep]] = relabel[lab[keep]]
-    removed = np.zeros(edge_map.shape, bool)
-    removed[ys[~keep], xs[~keep]] = True
+    out = relabel[labels]  # background (label 0) and small components to 0
+    removed = edge_map & (out == 0)
     return out, removed
 
 
@@ -477,9 +472,13 @@ def remap_points(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 def _ridge_strength(g: np.ndarray, sigma: float):
-    """Line strength |l1| - |l2| of the Hessian of G smoothed at ``sigma`` (|l1| >= |l2|), the
-    unit normal (the eigenvector of l1: across a thin bright or dark line) and the polarity (l1 < 0:
-    a bright line)."""
+    """Line strength |l1| - |l2| of the Hessian of G smoothed at ``sigma`` (|l1| >= |l2|), l1
+    (l1 < 0: a bright line) and a function giving the unit normal (the eigenvector of l1: across
+    a thin bright or dark line) at some pixels.
+
+    The normal is only needed where the strength passes the low threshold (a few per cent of
+    the pixels), so it is computed there, from the same second derivatives.
+    """
     # in place where it can be (a 1080p image's temporaries are 8 MiB each)
     g = cv2.GaussianBlur(np.asarray(g, np.float32), (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
     dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
@@ -503,20 +502,26 @@ def _ridge_strength(g: np.ndarray, sigma: float):
     strength = np.abs(first)
     strength -= np.abs(half, out=half)
     del half
-    ny = np.subtract(first, dxx, out=dxx)  # the normal (dxy, first - dxx), unless that is 0
-    flat = np.abs(dxy)
-    flat += np.abs(ny)
-    flat = flat < 1e-12
-    ny[flat] = dxy[flat]
-    nx = dxy
-    nx[flat] = first[flat] - dyy[flat]
-    del dyy, flat
-    # one sign for all (down, or right when horizontal), so the suppression's ">=" side is the same
-    norm = np.maximum(np.hypot(nx, ny), 1e-12)
-    np.negative(norm, out=norm, where=(ny < 0) | ((ny == 0) & (nx < 0)))
-    np.divide(nx, norm, out=nx)
-    np.divide(ny, norm, out=ny)
-    return strength, nx, ny, first < 0
+
+    def normal_at(at):
+        """``(nx, ny)`` at pixels ``at`` (an index tuple)."""
+        xy, l1 = dxy[at], first[at]
+        ny = l1 - dxx[at]  # the normal (dxy, l1 - dxx), unless that is 0
+        flat = np.abs(xy)
+        flat += np.abs(ny)
+        flat = flat < 1e-12
+        ny[flat] = xy[flat]
+        nx = xy
+        nx[flat] = l1[flat] - dyy[at][flat]
+        # one sign for all (down, or right when horizontal), so the suppression's ">=" side is the
+        # same
+        norm = np.maximum(np.hypot(nx, ny), 1e-12)
+        np.negative(norm, out=norm, where=(ny < 0) | ((ny == 0) & (nx < 0)))
+        np.divide(nx, norm, out=nx)
+        np.divide(ny, norm, out=ny)
+        return nx, ny
+
+    return strength, first, normal_at
 
 
 def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
@@ -533,8 +538,7 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     shape = np.asarray(enhanced).shape
     if params.ridge_sigma <= 0:
         return np.zeros(shape, np.int32)
-    strength, nx, ny, bright = _ridge_strength(enhanced, params.ridge_sigma)
-    signed = np.where(bright, strength, -strength)
+    strength, first, normal_at = _ridge_strength(enhanced, params.ridge_sigma)
     high, low = p_tile_thresholds(
         np.maximum(strength, 0),
         params.ridge_nonridge_fraction,
@@ -547,7 +551,10 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     # the tests below, at the pixels at least as strong as the low threshold only
     at = np.nonzero(strength >= low)
     x, y = at[1].astype(np.float32), at[0].astype(np.float32)
-    ux, uy, value, sign = nx[at], ny[at], strength[at], signed[at]
+    (ux, uy), value = normal_at(at), strength[at]
+    signed = np.where(first < 0, strength, -strength)  # positive on bright lines
+    del first, normal_at
+    sign = signed[at]
 
     def across(image, d):
         return remap_points(image, np.stack([x + d * ux, y + d * uy], 1))

@@ -219,6 +219,42 @@ def test_ridge_centres_follow_a_thin_line_once(wire, angle):
     assert along.max() - along.min() >= 0.95 * (extent.max() - extent.min())
 
 
+@pytest.mark.parametrize("angle", [0.0, 0.35, math.pi / 4, 1.2, math.pi / 2])
+def test_ridge_normal_at_a_thin_lines_centre_is_across_it(angle):
+    """The unit normal computed only at the pixels that need it (the eigenvector of the Hessian's
+    larger eigenvalue) points across the line, down (right when horizontal), and is a unit vector;
+    l1 < 0 on a bright line."""
+    from pipeline.feature_extraction import _ridge_strength
+
+    shape = (200, 320)
+    g = np.full(shape, 60.0, np.float32)
+    t = np.linspace(-140, 140, 400)
+    centre = np.stack([160 + t * math.cos(angle), 100 + t * math.sin(angle)], 1)
+    cv2.polylines(
+        g, [np.round(centre * 16).astype(np.int32)], False, 230.0, 1, cv2.LINE_AA, shift=4
+    )
+    strength, first, normal_at = _ridge_strength(g, P.ridge_sigma)
+    near = (
+        np.abs(
+            (np.indices(shape)[::-1].reshape(2, -1).T - [160, 100])
+            @ [
+                -math.sin(angle),
+                math.cos(angle),
+            ]
+        ).reshape(shape)
+        < 0.5
+    )
+    near[:20], near[-20:], near[:, :20], near[:, -20:] = False, False, False, False
+    at = np.nonzero(near & (strength > 0.5 * strength[near].max()))
+    assert len(at[0]) > 50
+    nx, ny = normal_at(at)
+    np.testing.assert_allclose(np.hypot(nx, ny), 1.0, atol=1e-5)
+    across = np.round([-math.sin(angle), math.cos(angle)], 12)
+    across = across if across[1] > 0 or (across[1] == 0 and across[0] > 0) else -across
+    assert np.all(nx * across[0] + ny * across[1] > 0.95)  # within 18 degrees (pixel steps)
+    assert np.all(ny >= 0) and (first[at] < 0).all()
+
+
 def test_ridge_centres_are_off_at_sigma_zero_and_on_flat_images():
     g = textured_image()
     assert not ridge_centres(g, Parameters(ridge_sigma=0)).any()
