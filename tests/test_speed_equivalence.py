@@ -364,3 +364,19 @@ def test_linking_ridge_pieces_in_batches_equals_joining_them_one_at_a_time(monke
     assert piece.max() + 1 > 100
     assert linked.max() < piece.max()  # some were joined
     np.testing.assert_array_equal(linked, _linked_one_at_a_time(xs, ys, piece, PARAMS))
+
+
+def test_dilation_read_at_pixels_equals_opencvs_whole_image_dilation():
+    """Ridge pixels' owners (which border-pair candidate lies within 1 px) are read from the
+    candidates' canvas dilated only at those pixels: what cv2.dilate of the whole canvas gives
+    there, the image sides included."""
+    from pipeline.ridge_candidates import _dilated_at
+
+    rng = np.random.default_rng(5)
+    canvas = np.zeros((60, 90), np.float32)
+    for value in range(1, 30):
+        y, x = rng.integers(0, 60), rng.integers(0, 90)
+        canvas[y : y + rng.integers(1, 4), x : x + rng.integers(1, 6)] = value
+    ys, xs = np.nonzero(np.ones_like(canvas, bool))  # every pixel, the sides and corners too
+    whole = cv2.dilate(canvas, np.ones((3, 3), np.uint8))
+    np.testing.assert_array_equal(_dilated_at(canvas, ys, xs), whole[ys, xs])
