@@ -10,6 +10,7 @@ import pytest
 from PySide6 import QtCore, QtWidgets
 from sync_footage import write_test_footage
 
+import gui.qt.sync_anchors as sync_anchors
 import gui.qt.sync_display as sync_display
 import gui.qt.sync_export as sync_export
 import gui.qt.sync_pane as sync_pane
@@ -36,7 +37,7 @@ def footage(tmp_path_factory):
 @pytest.fixture
 def errors(monkeypatch):
     shown = []
-    for module in (sync_pane, sync_display, sync_export):
+    for module in (sync_pane, sync_anchors, sync_display, sync_export):
         monkeypatch.setattr(
             module, "show_error", lambda parent, title, message: shown.append((title, str(message)))
         )

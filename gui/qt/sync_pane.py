@@ -23,7 +23,8 @@ every number it shows comes from them.
 The pane lives in the app (``catenary gui PROJECT``, Sync tab); ``catenary sync``
 (:mod:`gui.cli.commands.sync`) does the same headless.
 
-Modules: this one wires the pane (project, footage, stepping, anchors, export);
+Modules: this one wires the pane (project, footage, stepping, saving, export);
+:mod:`gui.qt.sync_anchors` changes the anchors (undo, redo) and refits the model in a worker,
 :mod:`gui.qt.sync_display` builds its widgets and draws, :mod:`gui.qt.sync_views` holds
 the stream views and display rectifier, :mod:`gui.qt.sync_plots` the model plot,
 :mod:`gui.qt.sync_export` the export dialog, :mod:`gui.qt.sync_open` the opening of footage.
@@ -49,12 +50,13 @@ from annotations.sync import (
     resolve_footage,
     save_sync,
 )
-from annotations.sync_model import Anchor, SyncModel, fit_sync
+from annotations.sync_model import Anchor, SyncModel
 from pipeline.calibration import StereoCalibration
 from pipeline.errors import CatenaryError, InputError
 from pipeline.progress import CancelToken
 
 from .dialogs import show_error
+from .sync_anchors import SyncPaneAnchors
 from .sync_display import KEYS, SyncPaneDisplay
 from .sync_export import ExportDialog
 from .sync_open import OpenedFootage, OpenFootageDialog, index_cache_dir, open_pair
@@ -62,7 +64,7 @@ from .sync_views import DisplayRectifier
 from .workers import Worker, WorkerSlot
 
 
-class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
+class SyncPane(SyncPaneAnchors, SyncPaneDisplay, QtWidgets.QWidget):
     """Footage synchronisation: views, stepping, anchors, proposal and model, export.
 
     ``source`` is the main window's project document (its ``project`` is used and
@@ -474,140 +476,9 @@ class SyncPane(SyncPaneDisplay, QtWidgets.QWidget):
         self.set_frames(first, self.model.propose(first).right, follow=False)
         self.message.emit(f"Sync: unsure stretch at left {first}")
 
-    # ------------------------------------------------------------------ anchors and model
-    def mark_anchor(self) -> None:
-        if self.state is None:
-            return
-        anchor = Anchor(self.i, self.j)
-        before = next((a for a in self.state.anchors if a.left == anchor.left), None)
-        if before == anchor:
-            return
-        what = (
-            f"moved anchor at left {anchor.left} from right {before.right} to {anchor.right}"
-            if before
-            else f"added anchor left {anchor.left} = right {anchor.right}"
-        )
-        self._change_anchors(self.state.with_anchor(anchor).anchors, what, show=True)
-
-    def delete_anchor(self, anchor: Anchor) -> None:
-        if self.state is None:
-            return
-        self._change_anchors(
-            self.state.without_anchor(anchor).anchors,
-            f"removed anchor left {anchor.left} = right {anchor.right}",
-        )
-
-    def _change_anchors(
-        self, anchors: tuple[Anchor, ...], what: str, show: bool = False, record: bool = True
-    ) -> None:
-        """Set the anchors and refit them in a worker; kept for undo unless ``record`` is False.
-
-        Anchors the alignment cannot use are put back as they were (a dialog when ``show``)."""
-        previous = self.state.anchors
-        self.state = dataclasses.replace(self.state, anchors=anchors)
-        if record:
-            self._undo.append((previous, what))
-            self._redo.clear()
-        self.message.emit(f"Sync: {what}")
-        self._update_texts()
-        self._start_refit((previous, record, show))
-
-    @property
-    def refitting(self) -> bool:
-        """An alignment through changed anchors is running or its result is not shown yet."""
-        return self._refit_worker is not None
-
-    def _cancel_refit(self) -> None:
-        worker, self._refit_worker = self._refit_worker, None
-        if worker is not None:
-            worker.cancel()
-            worker.wait()
-
-    def _start_refit(self, undo: tuple[tuple[Anchor, ...], bool, bool] | None = None) -> None:
-        """Align the streams through the current anchors in a worker (a newer change cancels it).
-
-        ``undo`` is (anchors before, recorded, show a dialog): what to restore if these fail."""
-        if self.left is None or self.state is None:
-            return
-        self._cancel_refit()
-        worker = Worker(
-            fit_sync,
-            self.state.anchors,
-            self.left.index,
-            self.right.index,
-            free=self._free,
-            label="align",
-        )
-        worker.succeeded.connect(lambda model, w=worker: self._refitted(w, model))
-        worker.failed.connect(lambda error, w=worker: self._refit_failed(w, error, undo))
-        worker.progressed.connect(
-            lambda f, _msg: self.info.setText(f"Aligning through the anchors… {int(100 * f)} %")
-        )
-        self._refit_worker = worker
-        worker.start()
-
-    def _refitted(self, worker: Worker, model: SyncModel) -> None:
-        if worker is not self._refit_worker:
-            return  # superseded by a newer change
-        self._refit_worker = None
-        self._show_model(model)
-        self._save_timer.start()
-        self._update_texts()
-
-    def _refit_failed(self, worker: Worker, error: str, undo) -> None:
-        if worker is not self._refit_worker:
-            return
-        self._refit_worker = None
-        if undo is None:  # the saved anchors cannot be used: say so, keep the images' proposal
-            self.model_error = error
-            self.message.emit(f"Sync: the saved anchors cannot be used: {error}")
-            return
-        previous, recorded, show = undo
-        if recorded and self._undo:
-            self._undo.pop()
-        self.state = dataclasses.replace(self.state, anchors=previous)
-        if show:
-            show_error(self, "This anchor cannot be used", error)
-        self.message.emit(f"Sync: anchor change undone: {error}")
-        self._start_refit()
-
-    def undo(self) -> None:
-        """Ctrl+Z: undo the last anchor change and say what was undone."""
-        if self.state is None or not self._undo:
-            self.message.emit("Sync: nothing to undo")
-            return
-        anchors, what = self._undo.pop()
-        self._redo.append((self.state.anchors, what))
-        self._change_anchors(anchors, f"undone: {what}", record=False)
-
-    def redo(self) -> None:
-        """Ctrl+Shift+Z: redo the last undone anchor change."""
-        if self.state is None or not self._redo:
-            self.message.emit("Sync: nothing to redo")
-            return
-        anchors, what = self._redo.pop()
-        self._undo.append((self.state.anchors, what))
-        self._change_anchors(anchors, f"redone: {what}", record=False)
-
     def shortcuts(self) -> list[tuple[str, str]]:
         """(keys, what they do) of this pane, for the main window's F1 list."""
         return list(KEYS)
-
-    def _delete_selected(self) -> None:
-        anchor = self.model_panel.selected_anchor()
-        if anchor is not None:
-            self.delete_anchor(anchor)
-
-    def _show_model(self, model: SyncModel | None, error: str = "") -> None:
-        self.model, self.model_error = model, error
-        self.model_panel.show_model(self.state.anchors if self.state else (), model, error)
-        self.model_panel.set_current(self.i)
-        has_model = model is not None
-        self.match_button.setEnabled(has_model)
-        self.follow_check.setEnabled(has_model)
-        if not has_model:
-            self.follow_check.setChecked(False)
-        self.modelChanged.emit()
 
     # ------------------------------------------------------------------ saving
     def save_state(self) -> None:
