@@ -36,7 +36,7 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.progress import CancelToken, ProgressCallback, report
 
-from .footage import StreamIndex
+from .footage_index import StreamIndex
 from .sync_scoring import (
     NEG,
     AlignSettings,

@@ -30,7 +30,7 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.progress import CancelToken, ProgressCallback, sub_progress
 
-from .footage import StreamIndex
+from .footage_index import StreamIndex
 from .sync_alignment import Alignment, AlignSettings, align_streams
 
 

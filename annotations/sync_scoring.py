@@ -2,7 +2,7 @@
 
 Simultaneous frames of the rig's two cameras (30 mm apart) see the same shake and
 the same motion: the image shifts from one frame to the next (pan, tilt and roll
-from the two image halves' phase correlation, :mod:`annotations.footage`) are the
+from the two image halves' phase correlation, :mod:`annotations.footage_index`) are the
 same time signal in both streams,
 whatever the disparity and the exposure. Left frame ``i`` and right frame ``j``
 are scored by how much likelier their shifts are under "same moment" than under
@@ -29,7 +29,7 @@ from scipy import ndimage
 
 from pipeline.errors import InputError
 
-from .footage import StreamIndex
+from .footage_index import StreamIndex
 
 NEG = -1e18
 JOLT_RUN = 3  # consecutive frames off their neighbours' that make a jolt (a drop makes two)

@@ -8,7 +8,9 @@ import pytest
 from sync_footage import write_test_footage
 
 import annotations.footage as footage
-from annotations.footage import index_stream, open_stream
+import annotations.footage_index as footage_index
+from annotations.footage import open_stream
+from annotations.footage_index import index_stream
 from pipeline.errors import FileFormatError, InputError
 
 
@@ -49,7 +51,7 @@ def test_index_counts_frames_and_reads_timestamps(video):
     assert index.fps == pytest.approx(25.0)
     assert index.timestamps is not None
     assert np.allclose(np.diff(index.timestamps), 0.04, atol=1e-3)
-    assert index.motion.shape == (90, footage.MOTION_LAGS)
+    assert index.motion.shape == (90, footage_index.MOTION_LAGS)
     assert np.isnan(index.motion[0]).all() and np.all(index.motion_energy[1:] > 0.5)
 
 
@@ -97,8 +99,8 @@ class _WrongSeeks:
 def test_seeks_that_land_elsewhere_are_corrected(video, monkeypatch, miss):
     path, reference = video
     stream = open_stream(path, cache_bytes=2 * 320 * 180 * 3)
-    real_open = footage._open_capture
-    monkeypatch.setattr(footage, "_open_capture", lambda p: _WrongSeeks(real_open(p), miss))
+    real_open = footage.open_capture
+    monkeypatch.setattr(footage, "open_capture", lambda p: _WrongSeeks(real_open(p), miss))
     for i in (70, 60, 59, 20, 85, 10, 11, 50):
         assert np.array_equal(stream.frame(i), reference[i]), f"frame {i} after a wrong seek"
     assert stream.stats.corrected_seeks + stream.stats.restarts > 0
@@ -186,7 +188,7 @@ def test_image_sequence_with_a_broken_or_odd_image(tmp_path):
 def test_index_cache_is_reused_until_the_file_changes(video, tmp_path, monkeypatch):
     path, _ = video
     first = open_stream(path, index_cache_dir=tmp_path)
-    assert footage.index_cache_path(tmp_path, path).is_file()
+    assert footage_index.index_cache_path(tmp_path, path).is_file()
 
     def must_not_index(*args, **kwargs):
         raise AssertionError("the cached index was not used")
@@ -199,8 +201,29 @@ def test_index_cache_is_reused_until_the_file_changes(video, tmp_path, monkeypat
     copy = tmp_path / f"copy{path.suffix}"
     copy.write_bytes(path.read_bytes())
     assert (
-        footage.load_index(footage.index_cache_path(tmp_path, path), copy) is None
+        footage_index.load_index(footage_index.index_cache_path(tmp_path, path), copy) is None
     )  # other file: stale
+
+
+def test_an_index_of_an_older_version_is_rebuilt_and_says_so(video, tmp_path):
+    """Index version 6 records each half's phase-correlation peak: a version-5 index (without
+    them) is not read but rebuilt, and the progress says why."""
+    path, _ = video
+    cached = footage_index.index_cache_path(tmp_path, path)
+    first = open_stream(path, index_cache_dir=tmp_path).index
+    assert first.responses.shape == (first.frame_count, 2)
+    assert np.all(np.isnan(first.responses[0])) and np.all(np.isfinite(first.responses[1:]))
+    with np.load(cached, allow_pickle=False) as data:
+        fields = {k: data[k] for k in data.files if k != "responses"}
+    old = dict(footage_index._header(""), version=5)
+    fields["header"] = np.array(repr(old))
+    np.savez(cached, **fields)
+    assert footage_index.load_index(cached, path) is None
+    said = []
+    again = open_stream(path, lambda f, msg: said.append(msg), index_cache_dir=tmp_path).index
+    assert any("out of date" in m and "older index version" in m for m in said), said
+    assert np.array_equal(again.responses, first.responses, equal_nan=True)
+    assert footage_index.load_index(cached, path) is not None  # rewritten as version 6
 
 
 def test_prefetch_fills_the_cache_around_a_frame(video):
@@ -227,7 +250,7 @@ def test_row_profiles_tolerate_disparity_and_exposure_but_see_a_tilt():
     left = scene[10:190, 20:340]
     right = 0.85 * scene[10:190, 26:346] + 7.0  # 6 px disparity, other exposure
     tilted = scene[12:192, 20:340]
-    profile = footage.row_profile
+    profile = footage_index.row_profile
     same = 1.0 - float(profile(left) @ profile(right))
     moved = 1.0 - float(profile(left) @ profile(tilted))
     assert same < moved / 4, (same, moved)
@@ -239,14 +262,19 @@ def test_the_index_cache_keeps_profiles_per_calibration(video, tmp_path):
 
     path, _ = video
     calibration = StereoCalibration.ideal((320, 180), focal_px=300.0, baseline=30.0)
-    rectified = footage.ViewRectification(calibration, "left")
+    rectified = footage_index.ViewRectification(calibration, "left")
     first = open_stream(path, index_cache_dir=tmp_path, rectification=rectified)
     assert first.index.rectification == rectified.digest
     assert first.index.profiles.shape[0] == first.frame_count
-    cached = footage.index_cache_path(tmp_path, path)
-    assert footage.load_index(cached, path, rectified) is not None
-    assert footage.load_index(cached, path) is None  # raw profiles wanted: stale
-    assert footage.load_index(cached, path, footage.ViewRectification(calibration, "right")) is None
+    cached = footage_index.index_cache_path(tmp_path, path)
+    assert footage_index.load_index(cached, path, rectified) is not None
+    assert footage_index.load_index(cached, path) is None  # raw profiles wanted: stale
+    assert (
+        footage_index.load_index(
+            cached, path, footage_index.ViewRectification(calibration, "right")
+        )
+        is None
+    )
     other = StereoCalibration.ideal((640, 360), focal_px=600.0, baseline=30.0)
-    raw = open_stream(path, rectification=footage.ViewRectification(other, "left"))
+    raw = open_stream(path, rectification=footage_index.ViewRectification(other, "left"))
     assert raw.index.rectification == ""  # a calibration for another frame size is not used

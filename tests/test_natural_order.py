@@ -6,7 +6,7 @@ import random
 
 import numpy as np
 
-from annotations.footage import image_sequence_files
+from annotations.footage_index import image_sequence_files
 from gui.cli.commands.calibrate import expand
 from pipeline.fileio import atomic_write_image, natural_key
 

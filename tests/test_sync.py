@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 from sync_footage import write_test_footage
 
-from annotations.footage import StreamIndex, open_stream, synthetic_timestamps
+from annotations.footage import open_stream
+from annotations.footage_index import StreamIndex, synthetic_timestamps
 from annotations.project import create_project, open_project
 from annotations.sync import SyncState, load_sync, save_sync
 from annotations.sync_export import export_pairs
@@ -154,6 +155,7 @@ def _signal_index(shifts: np.ndarray, timestamps=None, fps: float = 25.0) -> Str
         fingerprints=np.zeros(n, np.uint64),
         motion=energy,
         shifts=np.column_stack([shifts, shifts]).astype(np.float32),
+        responses=np.ones((n, 2), np.float32),
         timestamps_synthetic=synthetic_timestamps(timestamps, fps),
     )
 
@@ -348,7 +350,7 @@ def test_a_pair_near_a_stream_end_is_detrended_over_one_span_of_time():
     own window (the old way) they do not."""
     from types import SimpleNamespace
 
-    from annotations.footage import MOTION_LAGS
+    from annotations.footage_index import MOTION_LAGS
     from annotations.sync_alignment import stream_signal
 
     rng = np.random.default_rng(5)

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from sync_footage import generator_truth
 
-from annotations.footage import ViewRectification, open_stream
+from annotations.footage import open_stream
+from annotations.footage_index import ViewRectification
 from annotations.project import open_project
 from annotations.sample import write_synthetic_project
 from annotations.sync_export import export_pairs

@@ -8,7 +8,8 @@ from pathlib import Path
 
 from PySide6 import QtWidgets
 
-from annotations.footage import FootageStream, TruncatedVideoError, ViewRectification, open_stream
+from annotations.footage import FootageStream, open_stream
+from annotations.footage_index import TruncatedVideoError, ViewRectification
 from annotations.sync_model import SyncModel, fit_sync
 from pipeline import locations
 from pipeline.errors import InputError

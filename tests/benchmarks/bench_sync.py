@@ -247,7 +247,8 @@ def failures(model, l2r: dict) -> str:
 
 def open_footage(folder: Path):
     """Both streams of a generated footage folder, profiles rectified with its own calibration."""
-    from annotations.footage import ViewRectification, open_stream
+    from annotations.footage import open_stream
+    from annotations.footage_index import ViewRectification
     from pipeline.calibration_io import load_calibration
 
     calibration = load_calibration(folder / "calibration.yml")

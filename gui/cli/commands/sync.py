@@ -117,7 +117,8 @@ def _project(out: Path, calibration, calib_path: Path):
 
 def run(args) -> int:
     from annotations.executor import map_ordered
-    from annotations.footage import FootageStream, ViewRectification, index_view_task, open_stream
+    from annotations.footage import FootageStream, index_view_task, open_stream
+    from annotations.footage_index import ViewRectification
     from annotations.sync import SYNC_FILE, SyncState, footage_reference, save_sync
     from annotations.sync_export import export_pairs
     from annotations.sync_model import fit_sync
