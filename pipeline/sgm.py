@@ -269,7 +269,7 @@ def fill_from_background(disparity: np.ndarray, valid: np.ndarray) -> np.ndarray
 
 
 class SgmSolver:
-    """The semi-global matcher on one pair, band by band (:class:`pipeline.depth_tiles.DepthMaps`)."""
+    """The semi-global matcher on one pair, band by band (``depth_tiles.DepthMaps``)."""
 
     def __init__(self, left, right, dmax, p1, p2, median_passes, subpixel):
         if median_passes > MARGIN_ROWS:
