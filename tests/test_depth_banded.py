@@ -1,6 +1,6 @@
 """Depth computed in tiles where it is read equals the dense matcher's map there (issue 15, 3.2.4).
 
-:class:`pipeline.depth.DepthMaps` matches a tile with margins for the
+:class:`pipeline.depth_tiles.DepthMaps` matches a tile with margins for the
 median passes, the largest window and the disparity range; these tests
 compare every tile with the dense map on generated pairs, at the image
 sides and corners and with small tiles (many inner edges).
@@ -11,14 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.depth import (
-    DepthMaps,
-    _SadSolver,
-    _variable_window_sad,
-    estimate_depth,
-    plan_blocks,
-)
+from pipeline.depth import DepthMaps, estimate_depth
+from pipeline.depth_tiles import plan_blocks
 from pipeline.parameters import Parameters
+from pipeline.sad_matcher import SadSolver, variable_window_sad
 from pipeline.synthetic import SceneConfig, generate_pair
 
 
@@ -28,7 +24,7 @@ def generated():
 
 
 def _dense(left, right, dmax, windows, passes, subpixel):
-    return _variable_window_sad(left, right, dmax, windows, passes, None, None, subpixel=subpixel)
+    return variable_window_sad(left, right, dmax, windows, passes, None, None, subpixel=subpixel)
 
 
 @pytest.mark.parametrize(
@@ -45,7 +41,7 @@ def test_every_tile_equals_the_dense_map(generated, subpixel, passes, windows):
     dmax = 23
     dense_d, dense_ok, dense_size, _ = _dense(left, right, dmax, windows, passes, subpixel)
     maps = DepthMaps(
-        left.shape[:2], _SadSolver(left, right, dmax, windows, passes, subpixel), tile=(20, 48)
+        left.shape[:2], SadSolver(left, right, dmax, windows, passes, subpixel), tile=(20, 48)
     )
     ny, nx = maps.done.shape
     assert ny * nx > 60
@@ -70,7 +66,7 @@ def test_tiles_matched_as_joined_blocks_equal_the_dense_map(generated):
     rng = np.random.default_rng(11)
     joined = 0
     for trial in range(6):
-        solver = _SadSolver(left, right, dmax, windows, 5, "equiangular")
+        solver = SadSolver(left, right, dmax, windows, 5, "equiangular")
         maps = DepthMaps(left.shape[:2], solver, tile=(20, 48))
         grid = maps.done.shape
         todo = np.argwhere(rng.random(grid) < 0.08 + 0.05 * trial)
@@ -164,6 +160,43 @@ def test_the_pipeline_reading_tiles_gives_what_it_gives_on_the_dense_map(monkeyp
         ], stage
     assert len(tiled.merging.rejections) == len(dense.merging.rejections)
     assert len(tiled.growing.rejections) == len(dense.growing.rejections)
+    for stage in ("verification_2d", "verification_3d"):
+        tiled_v, dense_v = getattr(tiled, stage), getattr(dense, stage)
+        assert tiled_v.features.size and np.array_equal(tiled_v.features, dense_v.features), stage
+
+
+def test_3d_verification_reads_only_tiles_the_depth_stage_matched(monkeypatch):
+    """The depth stage matches the tiles beside each candidate (disparity_beside) with the
+    candidates' own, so 3D verification matches none (its time no longer grows with the tiles'
+    cost, ~pixels^1.5); the tiles the depth stage matched hold the dense map's values."""
+    import pipeline.run as run_module
+    from pipeline.verification_features import beside_points
+
+    pair = generate_pair(3, SceneConfig(image_size=(640, 360)))
+    seen = {}
+
+    def counted(filtering, depth, verified_2d, params):
+        seen["before"] = depth.maps.done.copy()
+        out = run_module.verify_3d.__wrapped__(filtering, depth, verified_2d, params)
+        seen["after"] = depth.maps.done.copy()
+        return out
+
+    counted.__wrapped__ = run_module.verify_3d  # type: ignore[attr-defined]
+    monkeypatch.setattr(run_module, "verify_3d", counted)
+    result = run_module.run_pipeline(
+        pair.left_rgb, pair.right_rgb, pair.calibration, Parameters(), rectified=True
+    )
+    assert len(result.verification_3d.ids) > 0
+    np.testing.assert_array_equal(seen["after"], seen["before"])
+    maps = result.depth.maps
+    _, left_of, right_of = beside_points(
+        result.verification_2d.kept, result.verification_2d.cues.scale
+    )
+    tiles = maps.tiles_around(np.concatenate([left_of, right_of]))
+    assert seen["before"][tiles[:, 0], tiles[:, 1]].all()
+    dense, _, _ = maps.solver.dense()
+    done = maps.done.repeat(maps.tile[0], 0).repeat(maps.tile[1], 1)[:360, :640]
+    np.testing.assert_array_equal(maps.disparity[done], dense[done])
 
 
 def test_a_pickled_estimate_matches_the_tiles_it_reads_later(generated):
