@@ -11,7 +11,10 @@ extremes,
    validation of 3.2.3.3 (MSE and first derivative), and
 4. the disparity along the centre curve across the gap is the one expected
    from a second-degree fit of both segments' centre-curve disparities, or
-   larger (nearer: an occluder in front of the line).
+   larger (nearer: an occluder in front of the line). The fit is robust
+   (:func:`pipeline.line_disparity.robust_polyfit`, the one growing reads
+   eq. 67 from), in both presets: a few wrong matches on the segments do not
+   move it.
 
 Pairs are tested until no pair merges; every tested pair that failed is
 kept as a :class:`~pipeline.lines.Rejection` with subject ``"pair"``
