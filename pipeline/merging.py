@@ -15,6 +15,17 @@ extremes,
    (:func:`pipeline.line_disparity.robust_polyfit`, the one growing reads
    eq. 67 from), in both presets: a few wrong matches on the segments do not
    move it.
+5. The gap is explained (beyond the dissertation; ``merge_min_gap_evidence``,
+   0 in its preset): at each gap sample both predicted borders lie on a
+   Canny edge (3.2.2's map before the size filter, which drops the short
+   pieces a faint line breaks into: the line is seen there), or the
+   disparity is nearer than expected (an occluder hides it), or the sample
+   lies within M of an end (where eq. 66's end directions predict the line);
+   at least that share of the samples must be. Two wires agreeing in
+   direction and depth across an empty stretch of sky are not one line.
+
+The merged line's pairs follow the joint border fits across the gap, so the
+line is drawn along the fitted curve rather than a chord.
 
 Pairs are tested until no pair merges; every tested pair that failed is
 kept as a :class:`~pipeline.lines.Rejection` with subject ``"pair"``
@@ -134,6 +145,25 @@ def sample_map(image: np.ndarray | LazyMap, xy: np.ndarray) -> np.ndarray:
     return out
 
 
+def on_fit(fit: BorderFit, xy: np.ndarray) -> np.ndarray:
+    """The points of the fitted curve at the ``u`` of the ``(x, y)`` points (in ``fit``'s frame)."""
+    u = fit.to_rotated(xy)[:, 0]
+    return fit.from_rotated(np.stack([u, fit.v(u)], axis=1))
+
+
+def on_edge(edge_map: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Whether an edge pixel lies within 1 px (3 x 3) of each rounded ``(x, y)`` point."""
+    xy = np.rint(np.asarray(xy, dtype=np.float64).reshape(-1, 2)).astype(np.int64)
+    h, w = edge_map.shape[:2]
+    out = np.zeros(len(xy), dtype=bool)
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            col, row = xy[:, 0] + dx, xy[:, 1] + dy
+            inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+            out[inside] |= edge_map[row[inside], col[inside]].astype(bool)
+    return out
+
+
 def angle_difference(a, b):
     """Difference of two undirected directions (eq. 66 gives arctangents of slopes), in [0,
     pi/2]."""
@@ -158,7 +188,8 @@ class MergeRecord:
 
     ``links`` are the two border links ``(x_a, y_a, x_b, y_b)`` (yellow in
     Figure 91); ``gap_points`` the centre curve sampled across the gap, where
-    ``gap_disparity`` was read and ``expected_disparity`` predicted (medians).
+    ``gap_disparity`` was read and ``expected_disparity`` predicted (medians);
+    ``gap_evidence`` the share of the gap explained (NaN without a gap).
     """
 
     new_id: int
@@ -172,6 +203,7 @@ class MergeRecord:
     gap_length_px: float
     gap_disparity: float
     expected_disparity: float
+    gap_evidence: float = float("nan")
     links: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     gap_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
@@ -330,6 +362,7 @@ def _gap_test(
     fits: tuple[BorderFit, BorderFit],
     new_id: int,
     disparity: LazyMap,
+    edge_map: np.ndarray,
     params: Parameters,
 ) -> _Outcome:
     """Figure 90 after the angle tests: joint border validation, gap disparity; the merged line if
@@ -368,7 +401,7 @@ def _gap_test(
         gap_pts = frame.from_rotated(np.stack([gap_u, centre_v(gap_u)], axis=1))
     gap_disp = sample_map(disparity, gap_pts)
     gap_ok = np.isfinite(gap_disp)
-    measured = expected = float("nan")
+    measured = expected = share = float("nan")
     if len(gap_pts):
         cd = sample_map(disparity, centre)
         valid = np.isfinite(cd)
@@ -409,6 +442,27 @@ def _gap_test(
                 pixels=gap_pts,
                 detail=f"gap {measured:.2f} px, expected {expected:.2f} px (farther than the line)",
             )
+        gap_borders = np.concatenate([on_fit(fits[0], gap_pts), on_fit(fits[1], gap_pts)], axis=1)
+        occluded = np.zeros(len(gap_pts), dtype=bool)
+        occluded[gap_ok] = gap_disp[gap_ok] - exp_gap > params.merge_gap_disparity_tol
+        seen = on_edge(edge_map, gap_borders[:, 0:2]) & on_edge(edge_map, gap_borders[:, 2:4])
+        # within M of an end the end directions (eq. 66, read over M px) predict the line
+        reach = np.minimum(gap_u - lo, hi - gap_u) <= params.merge_inner_distance
+        share = float(np.mean(seen | occluded | reach))
+        if share < params.merge_min_gap_evidence:  # never with 0 (off)
+            return fail(
+                "gap evidence",
+                share,
+                params.merge_min_gap_evidence,
+                pixels=gap_pts[~(seen | occluded | reach)],
+                detail="share of the gap where an edge shows the line or an occluder hides it",
+            )
+        # the merged line follows the joint fits across the gap (a's end to b's start)
+        if np.linalg.norm(gap_borders[0, 0:2] - pa[-1, 0:2]) > np.linalg.norm(
+            gap_borders[-1, 0:2] - pa[-1, 0:2]
+        ):
+            gap_borders = gap_borders[::-1]
+        pairs = np.concatenate([pa, gap_borders, pb])
 
     merged = line_from_pairs(
         new_id,
@@ -432,6 +486,7 @@ def _gap_test(
         gap_length_px=gap,
         gap_disparity=measured,
         expected_disparity=expected,
+        gap_evidence=share,
         links=links,
         gap_points=gap_pts,
     )
@@ -519,8 +574,9 @@ def merge_lines(
 ) -> Merging:
     """Join segments of the same energy line until no pair merges (3.2.6, Figure 90).
 
-    Uses ``depth.disparity`` (NaN where invalid); ``features`` and
-    ``preprocessed`` are part of the stage interface but not needed here.
+    Uses ``depth.disparity`` (NaN where invalid) and ``features.edge_map_initial``
+    (Canny's map, the gap evidence); ``preprocessed`` is part of the stage interface but not
+    needed here.
     Each round tests every pair not tested before and merges the passing pair
     with the shortest gap; the merged line replaces both and is tested again.
     """
@@ -567,7 +623,9 @@ def merge_lines(
                 joints, _joint_fits([j for _, j in joints], params.parabola_angle_step), strict=True
             )
         ):
-            outcomes[k] = _gap_test(joint, fits, next_id, disparity, params)
+            outcomes[k] = _gap_test(
+                joint, fits, next_id, disparity, features.edge_map_initial, params
+            )
             if done % 16 == 0:
                 fraction = max(
                     fraction, min(0.95, (n_tested + k) / (expected_tests + len(records) * n))

@@ -537,6 +537,17 @@ class Parameters:
         1000.0,
         stage=MERGE,
     )
+    merge_min_gap_evidence: float = _p(
+        0.5,
+        "-",
+        "-",
+        "3.2.6 (beyond the dissertation)",
+        "Share of the gap where Canny edges lie on both predicted borders or the disparity is "
+        "nearer than expected (an occluder); less and the pair does not merge (0: off)",
+        0.0,
+        1.0,
+        stage=MERGE,
+    )
 
     # 3.2.7 growing
     growth_window: int = _p(

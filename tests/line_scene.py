@@ -70,7 +70,11 @@ class Scene:
 
     @property
     def features(self):
-        return SimpleNamespace(edge_map=self.edge_map, gradient_magnitude=self.magnitude)
+        return SimpleNamespace(
+            edge_map=self.edge_map,
+            edge_map_initial=self.edge_map,
+            gradient_magnitude=self.magnitude,
+        )
 
     @property
     def preprocessed(self):

@@ -87,6 +87,48 @@ def test_merges_when_the_gap_shows_the_expected_disparity():
     assert result.records[0].gap_disparity == pytest.approx(LINE.disparity)
 
 
+def far_wires():
+    """Two far wires (disparity 4.5, sky 4) on one straight path with 180 px of sky between."""
+    path = lambda x: 100 + 0.05 * x  # noqa: E731
+    first = Curve(y=path, x0=-10, x1=150, width=4, disparity=4.5)
+    second = Curve(y=path, x0=330, x1=490, width=4, disparity=4.5)
+    return first, second, render([first, second])
+
+
+def test_does_not_join_two_wires_across_an_unexplained_gap():
+    """Direction and depth agree (the sky's disparity is within tolerance of the wires'), but no
+    edge and no occluder explains the gap (the 2114 case of issue 13). The joint line would be
+    false: 180 of its ~460 px lie on sky. The literal 3.2.6 (``merge_min_gap_evidence`` 0) joins."""
+    first, second, scene = far_wires()
+    a, b = candidate(first, 10, 150, 1), candidate(second, 330, 470, 2)
+    result = run(scene, [a, b])
+    assert [line.id for line in result.lines] == [1, 2]
+    (rejection,) = result.rejections
+    assert rejection.test == "gap evidence"
+    reach = 2 * PARAMS.merge_inner_distance / 180  # samples within M of an end count as predicted
+    assert rejection.measured == pytest.approx(reach, abs=0.03)
+    assert rejection.limit == PARAMS.merge_min_gap_evidence
+    literal = run(scene, [a, b], PARAMS.replace(merge_min_gap_evidence=0.0))
+    (joined,) = literal.lines
+    on_truth = (truth_band(scene, 0) | truth_band(scene, 1))[joined.mask(scene.disparity.shape)]
+    assert on_truth.mean() < 0.7
+
+
+def test_merged_line_follows_the_joint_fit_behind_a_wide_occluder():
+    """A sagging line hidden for 400 px behind a nearer wall: the merged line is drawn along the
+    joint border fits (the line's own curve, 7 px above the chord at mid-gap), not a chord."""
+    deep = Curve(y=lambda x: 100 + 0.00018 * (x - 480) ** 2, x0=-10, x1=970, width=8)
+    wall = np.array([[280, -1], [680, -1], [680, 241], [280, 241]], dtype=np.float64)
+    scene = render([deep], [(wall, 40.0)], size=(960, 240))
+    result = run(scene, [candidate(deep, 20, 276, 1), candidate(deep, 684, 940, 2)])
+    (merged,) = result.lines
+    assert 400 <= result.records[0].gap_length_px <= 415
+    mask = merged.mask(scene.disparity.shape)
+    assert truth_band(render([deep], size=(960, 240)))[mask].mean() > 0.99
+    centre = merged.centre[np.abs(merged.centre[:, 0] - 480) < 1]
+    assert len(centre) and np.all(np.abs(centre[:, 1] - 100) < 1.5)
+
+
 def test_wrong_matches_on_a_segment_do_not_move_the_expected_gap_disparity():
     """A third of one segment, next to the gap, matched 15 px too near (a branch's texture leaking
     into the line's windows): the expected gap disparity is still the line's (robust fit from the
