@@ -22,7 +22,11 @@ images' evidence; a match is *sure* only when its margin exceeds that by
 ``sure_evidence``. The margin is taken on scores bounded to ``+-frame_evidence``
 per frame: the two cameras share errors (on a moving rig each sees the other's
 viewpoint a fraction of a frame apart), so one frame's large score is not that
-much independent evidence, and moving a drop by a few frames costs no prior.
+much independent evidence, and moving a drop by a few frames costs no prior. Those
+scores weigh each pair against the neighbouring moment rather than an unrelated one
+(:func:`annotations.sync_scoring._local_change`): where the rig moves smoothly the
+frames beside the true match look nearly alike, and a stretch one frame off must not
+look clear on evidence that cannot tell them apart.
 """
 
 from __future__ import annotations
@@ -118,9 +122,10 @@ def _shifted(a: np.ndarray, s: int) -> np.ndarray:
 class _Grid:
     """The band, its scorer and the constraints shared by the forward and backward passes.
 
-    Only the plain-step scores are kept whole (float32, for the plots); the scores of
-    steps that skip frames are computed for ``BLOCK`` rows at a time, so the memory of
-    long footage is a few (frames x offsets) arrays, not one per kind of step.
+    The scores of steps that skip frames come from the scorer, which keeps them whole unless
+    the footage is too long (:attr:`_Scorer.CACHE_BYTES`); then they are computed for
+    ``BLOCK`` rows at a time, so the memory of long footage is a few (frames x offsets)
+    arrays, not one per kind of step.
     """
 
     BLOCK = 256
@@ -137,7 +142,7 @@ class _Grid:
         self.scorer, self.offsets, self.settings = scorer, scorer.offsets, settings
         self.bound = bound
         self.normal = self._bounded(scorer.plain)
-        self._block: tuple[int, dict[tuple[int, int], np.ndarray]] = (-1, {})
+        self._block: tuple[int, dict[tuple[int, int], np.ndarray]] = (-self.BLOCK - 1, {})
         n = self.normal.shape[0]
         self.n, self.m = n, n_right
         rows = np.arange(n)[:, None]
@@ -199,7 +204,7 @@ class _Grid:
             block = {}
             self._block = (lo, block)
         if skips not in block:
-            block[skips] = self._bounded(self.scorer.matrix(*skips, lo=lo, hi=lo + self.BLOCK))
+            block[skips] = self._bounded(self.scorer.entered(*skips, lo, lo + self.BLOCK))
         return block[skips][i - lo]
 
     def edge(self, i_to: int, rows_back: int, skip_left: int, skip_right: int) -> np.ndarray:
@@ -364,11 +369,17 @@ def align_streams(
         matched = np.flatnonzero((path >= 0) & sure)
         if attempt == 0 and matched.size >= 20:
             diff = base_l[matched] - base_r[path[matched]]
+            factor = (sl.factor(matched, 1) + sr.factor(path[matched], 1)) / 2
+            diff[:, :3] /= np.sqrt(factor)  # a frame whose halves both peak at 1 (_view_shifts)
             estimate = np.sqrt(np.nanmedian(diff**2, axis=0) / 0.4549)  # median of chi2(1) = 0.4549
             if np.all(np.isfinite(estimate)):
                 noise = np.maximum(estimate, 1e-3 * spread)
+            # the shifts that count, jumping in one stream only, are left out; a view knocked
+            # (whatever its peaks: a knocked camera's halves peak low) keeps its energy out
             jl, jr = _jolted(sl.shifts, sr.shifts, offsets, settings.jolt, noise[:3])
-            sl, sr = stream_signal(left, settings, jl), stream_signal(right, settings, jr)
+            kl, kr = _jolted(sl.measured, sr.measured, offsets, settings.jolt, noise[:3])
+            sl = stream_signal(left, settings, jl, kl)
+            sr = stream_signal(right, settings, jr, kr)
             if distance is not None:
                 e = distance[matched, path[matched] - matched - offsets[0]]
                 e = e[np.isfinite(e)]
@@ -380,10 +391,12 @@ def align_streams(
             break
     assert result is not None  # the first attempt sets it
     scorer, g, path, total = result
-    # the margin shown comes from scores bounded per frame: errors the two cameras share (the
-    # scene seen from nearly the same viewpoint a frame apart, a moving rig's parallax) are
-    # not independent evidence, and one frame must not make a stretch one frame off look clear
-    bounded = _Grid(scorer, right.frame_count, anchors, gaps, settings, settings.frame_evidence)
+    # the margin shown comes from scores bounded per frame and against the neighbouring moment:
+    # errors the two cameras share (the scene seen from nearly the same viewpoint a frame apart,
+    # a moving rig's parallax) are not independent evidence, one frame must not make a stretch
+    # one frame off look clear, and nor must frames that look like their neighbours
+    near = _Scorer(sl, sr, offsets, noise, settings, scorer.image, neighbour=True)
+    bounded = _Grid(near, right.frame_count, anchors, gaps, settings, settings.frame_evidence)
     F, _ = _forward(bounded, cancel, progress, (0.9, 1.0))
     B = _backward(bounded)
     margin = _margin(bounded, F, B, path, _best_end(F, bounded)[2])

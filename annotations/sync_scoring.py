@@ -7,7 +7,10 @@ same time signal in both streams,
 whatever the disparity and the exposure. Left frame ``i`` and right frame ``j``
 are scored by how much likelier their shifts are under "same moment" than under
 "unrelated moments" (a Gaussian log-likelihood ratio, each component clipped), with the log
-motion energy (its deviation from the running median) as a third component.
+motion energy (its deviation from the running median) as a third component. A half's shift
+is as noisy as its phase correlation's peak is low (:func:`_view_shifts`): each pair's
+same-moment spread grows with its frames' noise factors, so a featureless half (sky)
+carries little evidence instead of noise against the true match.
 A frame of either stream unlike every candidate in its band (a near object in one
 view, one camera's jolt) is recalibrated to carry no timing rather than evidence
 against every match (:func:`_row_calibration`, by left frame and then by right frame;
@@ -22,6 +25,7 @@ The path through these scores is :mod:`annotations.sync_alignment`'s.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,7 +59,8 @@ class AlignSettings:
     noise_floor: float = 0.05  # grey levels added before taking logs
     image_clip: float = 3.0  # the row profiles' log-likelihood ratio is clipped to +-image_clip
     jolt: float = 4.0  # a frame's view this many spreads of shifts off its neighbours' is jolted
-    frame_evidence: float = 3.0  # most one frame's score counts for or against a match's margin
+    frame_evidence: float = 4.0  # most one frame's score counts for or against a match's margin
+    min_response: float = 0.25  # a half's phase correlation peaking lower carries no shift
 
     def __post_init__(self) -> None:
         for name in ("max_offset", "max_drop"):
@@ -70,6 +75,7 @@ class AlignSettings:
             "image_clip",
             "jolt",
             "frame_evidence",
+            "min_response",
         ):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} = {getattr(self, name)!r}: must be positive")
@@ -96,10 +102,15 @@ class StreamSignal:
     cumulative: (
         np.ndarray
     )  # (N + 1, 3): cumulative[k + 1] = sum of shifts[0..k] (frame 0's counted as 0)
+    unknown: np.ndarray  # (N + 1, 3): how many of shifts[0..k] are unknown (NaN), likewise
+    variance: (
+        np.ndarray
+    )  # (N + 1, 3): running sum of the shifts' noise factors (:func:`_view_shifts`)
     energy: np.ndarray  # (N, MOTION_LAGS)
     trends: np.ndarray  # (H + 1, N)
     reach: np.ndarray  # (N,) int
     jolted: np.ndarray  # (N,) bool: the frame's view is off its neighbours' (:func:`_jolted`)
+    measured: np.ndarray  # (N, 3): the shifts as measured, whatever the peaks (for the jolts)
 
     @property
     def frame_count(self) -> int:
@@ -114,6 +125,15 @@ class StreamSignal:
         h = self.reach[k] if h is None else h
         return self.energy[k, steps - 1] - self.trends[h, k]
 
+    def factor(self, frames: np.ndarray, steps: int) -> np.ndarray:
+        """``(len(frames), 3)``: the mean noise factor of the shifts from frame k - steps to k
+        (1 where a frame's halves both peak at 1; NaN where unknown)."""
+        k = np.asarray(frames)
+        out = np.full((k.size, 3), np.nan)
+        ok = k - steps >= 0
+        out[ok] = (self.variance[k[ok] + 1] - self.variance[k[ok] + 1 - steps]) / steps
+        return out
+
     def over(self, frames: np.ndarray, steps: int) -> np.ndarray:
         """``(len(frames), 4)``: shifts from frame k - steps to k, and the detrended log energy at
         that lag."""
@@ -121,33 +141,38 @@ class StreamSignal:
         out = np.full((k.size, 4), np.nan)
         ok = k - steps >= 0
         out[ok, :3] = self.cumulative[k[ok] + 1] - self.cumulative[k[ok] + 1 - steps]
+        gaps = self.unknown[k[ok] + 1] - self.unknown[k[ok] + 1 - steps] > 0
+        out[ok, :3] = np.where(gaps, np.nan, out[ok, :3])
         out[ok & (self.jolted[k] | self.jolted[np.maximum(k - steps, 0)]), :3] = np.nan
         out[ok, 3] = self.detrended(k[ok], steps)
         return out
 
 
 def stream_signal(
-    index: StreamIndex, settings: AlignSettings = AlignSettings(), jolted: np.ndarray | None = None
+    index: StreamIndex,
+    settings: AlignSettings = AlignSettings(),
+    jolted: np.ndarray | None = None,
+    knocked: np.ndarray | None = None,
 ) -> StreamSignal:
     """The shifts and detrended log motion energies of an indexed stream; the shifts of
-    ``jolted`` frames (:func:`_jolted`) are left out, their energy is not in the trend, and the
-    energy of those whose whole view moved is left out too."""
-    halves = np.asarray(index.shifts, dtype=np.float64).reshape(-1, 4)
-    shifts = np.column_stack(
-        [
-            (halves[:, 0] + halves[:, 2]) / 2,
-            (halves[:, 1] + halves[:, 3]) / 2,
-            halves[:, 3] - halves[:, 1],
-        ]
-    )
+    ``jolted`` frames (:func:`_jolted` on the shifts that count) are left out and their energy
+    is not in the trend; ``knocked`` frames (jolted by the shifts as measured, whatever their
+    peaks; default ``jolted``) whose whole view moved (both halves alike) are jolted too, and
+    their energy is left out."""
+    shifts, factors = _view_shifts(index, settings.min_response)
+    measured = _view_shifts(index, -np.inf)[0]  # a jolt's phase correlation may peak low too
     energy = np.log(index.motion.astype(np.float64) + settings.noise_floor)
     cumulative = np.vstack([np.zeros((1, 3)), np.cumsum(np.nan_to_num(shifts), axis=0)])
+    unknown = np.vstack([np.zeros((1, 3)), np.cumsum(np.isnan(shifts), axis=0)])
+    variance = np.vstack([np.zeros((1, 3)), np.cumsum(np.nan_to_num(factors), axis=0)])
     if jolted is None:
         jolted = np.zeros(shifts.shape[0], dtype=bool)
     # a knock moves the whole view (both halves alike: little roll), and its image change is
     # not the rig's; a phase correlation that failed in one half leaves the energy true
-    d = np.nan_to_num(np.abs(_deviation(shifts)), nan=0.0)
-    moved = jolted & (d[:, 2] <= 0.5 * np.maximum(d[:, 0], d[:, 1]))
+    d = np.nan_to_num(np.abs(_deviation(measured)), nan=0.0)
+    knocked = jolted if knocked is None else knocked
+    moved = knocked & (d[:, 2] <= 0.5 * np.maximum(d[:, 0], d[:, 1]))
+    jolted = jolted | moved  # a knocked view's shifts are not the rig's either, whatever peaks
     for m in range(1, energy.shape[1] + 1):
         energy[moved, m - 1] = np.nan
         energy[m:, m - 1][moved[:-m]] = np.nan
@@ -161,7 +186,41 @@ def stream_signal(
         trends = np.zeros((half + 1, n))
     k = np.arange(n)
     reach = np.minimum(half, np.minimum(k, n - 1 - k)).astype(np.int64)
-    return StreamSignal(shifts, cumulative, energy, trends, reach, jolted)
+    return StreamSignal(
+        shifts, cumulative, unknown, variance, energy, trends, reach, jolted, measured
+    )
+
+
+def _view_shifts(index: StreamIndex, min_response: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, 3)`` pan, tilt and roll shifts from the frame before (NaN where unknown), and the
+    noise factor of each: its variance relative to a frame whose halves both peak at 1.
+
+    A half's phase correlation peaks lower the less texture it locks on (sky, a blank
+    wall), and its shift is noisier: on the generated seeds the error of a true pair's
+    shift grows as 1 / peak^2 (median 0.13 px at a peak over 0.9, 0.22 at 0.7-0.8, 0.39 at
+    0.5-0.6), so a half's variance factor is 1 / peak^4, and a half peaking under
+    ``min_response`` has no shift. Weak halves then carry little evidence rather than
+    evidence against the true match. Pan is the mean of the halves' horizontal shifts (one
+    half's alone when the other has none); tilt and roll need both halves.
+    """
+    halves = np.asarray(index.shifts, dtype=np.float64).reshape(-1, 4).copy()
+    peaks = np.asarray(index.responses, dtype=np.float64).reshape(-1, 2).copy()
+    with np.errstate(invalid="ignore"):
+        weak = ~(peaks >= min_response)
+    halves[:, 0:2][weak[:, 0]] = np.nan
+    halves[:, 2:4][weak[:, 1]] = np.nan
+    peaks[weak] = np.nan
+    u = 1.0 / peaks**4  # each half's variance factor (NaN: no shift)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # both halves weak: NaN, as meant
+        pan = np.nanmean(halves[:, [0, 2]], axis=1)
+    pan_factor = np.where(np.isnan(u).any(axis=1), np.fmax(u[:, 0], u[:, 1]), u.sum(axis=1) / 2)
+    shifts = np.column_stack([pan, (halves[:, 1] + halves[:, 3]) / 2, halves[:, 3] - halves[:, 1]])
+    # the variance of a mean of two halves is a quarter of their sum, of a difference the
+    # sum: relative to halves peaking at 1, the pan's and tilt's factor is their mean, the
+    # roll's too
+    factors = np.column_stack([pan_factor, u.sum(axis=1) / 2, u.sum(axis=1) / 2])
+    return shifts, factors
 
 
 def _deviation(shifts: np.ndarray) -> np.ndarray:
@@ -240,6 +299,8 @@ class _Scorer:
     drop fits only the step that skips, and is not unlike every candidate.
     """
 
+    CACHE_BYTES = 64 * 1024 * 1024
+
     def __init__(
         self,
         left: StreamSignal,
@@ -248,11 +309,17 @@ class _Scorer:
         noise: np.ndarray,
         settings: AlignSettings,
         image: np.ndarray | None = None,
+        neighbour: bool = False,
     ):
         self.left, self.right, self.offsets, self.settings = left, right, offsets, settings
         self.image = image
         base_l = left.over(np.arange(left.frame_count), 1)
         base_r = right.over(np.arange(right.frame_count), 1)
+        self.change = (
+            (_local_change(base_l).astype(np.float32), _local_change(base_r).astype(np.float32))
+            if neighbour
+            else None
+        )
         spread_r = np.sqrt(_spread(base_l) ** 2 + _spread(base_r) ** 2)
         spread_r = np.where(np.isfinite(spread_r), spread_r, 1.0)
         self.m2 = np.maximum(noise, 1e-6) ** 2
@@ -265,19 +332,31 @@ class _Scorer:
             np.float32
         )
         best = self.plain.copy()
+        # the scores of steps that skip frames are kept whole when they fit in CACHE_BYTES (the
+        # alignment's passes read them again), else computed again by blocks of rows
+        keep = 2 * settings.max_drop * self.plain.nbytes <= self.CACHE_BYTES
+        self.cache: dict[tuple[int, int], np.ndarray] = {}
         for skips in [(a, 0) for a in range(1, settings.max_drop + 1)] + [
             (0, b) for b in range(1, settings.max_drop + 1)
         ]:
             for lo in range(0, left.frame_count, 1024):
                 hi = min(left.frame_count, lo + 1024)
-                best[lo:hi] = np.maximum(best[lo:hi], self.matrix(*skips, lo=lo, hi=hi))
+                scores = self.matrix(*skips, lo=lo, hi=hi)
+                best[lo:hi] = np.maximum(best[lo:hi], scores)
+                if keep:
+                    self.cache.setdefault(skips, np.empty_like(self.plain))[lo:hi] = scores
         self.lift_right = _column_calibration(best, offsets, right.frame_count)
         j = np.clip(
             np.arange(left.frame_count)[:, None] + offsets[None, :], 0, right.frame_count - 1
         )
-        self.plain = np.where(self.plain > NEG / 2, self.plain - self.lift_right[j], NEG).astype(
-            np.float32
-        )
+        for scores in [self.plain, *self.cache.values()]:
+            scores[:] = np.where(scores > NEG / 2, scores - self.lift_right[j], NEG)
+
+    def entered(self, skip_left: int, skip_right: int, lo: int, hi: int) -> np.ndarray:
+        """:meth:`matrix` of a step with these skips, from the cache when it is kept."""
+        if (skip_left, skip_right) in self.cache:
+            return self.cache[(skip_left, skip_right)][lo:hi]
+        return self.matrix(skip_left, skip_right, lo, hi)
 
     def matrix(
         self, skip_left: int = 0, skip_right: int = 0, lo: int = 0, hi: int | None = None
@@ -286,14 +365,15 @@ class _Scorer:
         column, entered by a step with these skips (NEG outside the right stream), float32."""
         n, m = self.left.frame_count, self.right.frame_count
         hi = n if hi is None else min(int(hi), n)
-        b = self.right.over(np.arange(m), 1 + skip_right)
+        b = self.right.over(np.arange(m), 1 + skip_right).astype(np.float32)
+        fb = self.right.factor(np.arange(m), 1 + skip_right).astype(np.float32)
         out = np.full((hi - lo, self.offsets.size), NEG, dtype=np.float32)
         clip = self.settings.clip
-        half_log = 0.5 * np.log(self.r2 / self.m2)
-        weight = 0.5 / self.r2 - 0.5 / self.m2
+        m2_plain = self.m2.astype(np.float32)
+        r2 = self.r2.astype(np.float32)
         for start in range(lo, hi, 1024):  # chunks of rows bound the memory of long footage
             rows = np.arange(start, min(hi, start + 1024))
-            a = self.left.over(rows, 1 + skip_left)
+            a = self.left.over(rows, 1 + skip_left).astype(np.float32)
             j = rows[:, None] + self.offsets[None, :]
             ok = (j >= 0) & (j < m)
             jc = np.clip(j, 0, m - 1)
@@ -301,20 +381,59 @@ class _Scorer:
             # both energies detrended over the same span of time: the window both streams
             # have whole around this pair (a one-sided one near an end is biased)
             h = np.minimum(self.left.reach[rows][:, None], self.right.reach[jc])
-            diff[:, :, 3] = self.left.detrended(
+            energy = self.left.detrended(
                 np.broadcast_to(rows[:, None], h.shape), 1 + skip_left, h
             ) - self.right.detrended(jc, 1 + skip_right, h)
-            diff[:, :, 3] = np.where(
-                np.isnan(a[:, None, 3]) | np.isnan(b[jc, 3]), np.nan, diff[:, :, 3]
-            )
-            llr = np.clip(np.nan_to_num(diff**2 * weight + half_log, nan=0.0), -clip, clip).sum(
-                axis=2
-            )
+            diff[:, :, 3] = np.where(np.isnan(a[:, None, 3]) | np.isnan(b[jc, 3]), np.nan, energy)
+            # each pair's same-moment variance of the shifts: the two frames' noise factors'
+            # mean (:func:`_view_shifts`; 0 or NaN where a shift is unknown, and then the
+            # difference is NaN too), at most the unrelated moments' (no evidence)
+            m2 = np.empty_like(diff)
+            m2[:, :, :3] = self.left.factor(rows, 1 + skip_left).astype(np.float32)[:, None, :]
+            m2[:, :, :3] += fb[jc]
+            m2[:, :, :3] *= 0.5
+            m2[:, :, :3][~(m2[:, :, :3] > 0)] = 1.0
+            m2[:, :, :3] *= m2_plain[:3]
+            np.minimum(m2[:, :, :3], r2[:3] / 1.01, out=m2[:, :, :3])
+            m2[:, :, 3] = m2_plain[3]
+            if self.change is None:
+                alt = np.broadcast_to(r2, diff.shape)
+            else:  # the alternative is the neighbouring moment (:func:`_local_change`)
+                alt = self.change[0][rows][:, None, :] + self.change[1][jc]
+                alt *= 0.5
+                np.nan_to_num(alt, copy=False, nan=np.inf)
+                alt = np.clip(alt, 1.01 * m2, r2)
+            llr = 0.5 * np.log(alt / m2) - 0.5 * diff**2 * (1.0 / m2 - 1.0 / alt)
+            np.nan_to_num(llr, copy=False, nan=0.0)
+            llr = np.clip(llr, -clip, clip).sum(axis=2)
             if self.image is not None:
-                llr = llr + self.image[rows]
-            llr = llr - self.lift[rows][:, None] - self.lift_right[jc]
+                llr += self.image[rows]
+            llr -= self.lift[rows][:, None]
+            llr -= self.lift_right[jc]
             out[rows - lo] = np.where(ok, llr, NEG)
         return out
+
+
+def _local_change(signal: np.ndarray) -> np.ndarray:
+    """``(N, 4)``: each frame's mean squared change of its signal (``over(k, 1)``) to the frames
+    before and after it, averaged over +-2 frames (NaN where unknown).
+
+    Against the neighbouring moment rather than an unrelated one, a pair's difference
+    spreads by the same-moment noise plus this change: where the rig's motion is smooth
+    (a steady pan, an even motion energy) the frames next to the true match look nearly
+    the same, and their evidence against it is small.
+    """
+    step = np.diff(signal, axis=0) ** 2
+    pad = np.full((1, signal.shape[1]), np.nan)
+    both = np.stack([np.vstack([pad, step]), np.vstack([step, pad])])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all NaN: unknown, as meant
+        change = np.nanmean(both, axis=0)
+        padded = np.vstack(
+            [np.full((2, signal.shape[1]), np.nan), change, np.full((2, signal.shape[1]), np.nan)]
+        )
+        windows = np.lib.stride_tricks.sliding_window_view(padded, 5, axis=0)
+        return np.nanmean(windows, axis=2)
 
 
 def _column_calibration(scores: np.ndarray, offsets: np.ndarray, n_right: int) -> np.ndarray:

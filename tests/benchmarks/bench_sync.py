@@ -19,8 +19,10 @@ calibration. Protocol: seeds 1-20 are for development (settings are tuned on the
 the bench reports seeds 101-112 by default (looked at while fixing, so no longer
 independent); 113-120 were the fresh seeds of one session and were then diagnosed in
 the next; 121-132 were rendered and scored once, after the last change of that next
-session: run ``CATENARY_BENCH_SYNC_SEEDS=121-132`` for them, and use fresh seeds (133 on)
-for an independent figure after any change.
+session: run ``CATENARY_BENCH_SYNC_SEEDS=121-132`` for them. Later sessions developed on
+101-112 and 121-168 (all seen now); 169-192 were rendered in session 6 and scored once, after
+its last change (old and new code). Use fresh seeds (193 on) for an independent figure after any
+change.
 Renders are cached in ``$CATENARY_CACHE/bench-sync`` (a seed takes 25-60 s of CPU);
 ``CATENARY_BENCH_SYNC_SEEDS`` (e.g. ``1-5`` or ``101-130``) picks other seeds. The
 built-in sample's footage with anchors 0:7, 60:63, 140:142 is scored too when it exists.
