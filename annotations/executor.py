@@ -83,7 +83,7 @@ def _alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:  # alive, someone else's (the pid was reused)
+    except PermissionError:  # the pid is another user's process now: the client is gone
         return False
     return True
 

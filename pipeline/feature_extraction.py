@@ -472,12 +472,13 @@ def remap_points(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 def _ridge_strength(g: np.ndarray, sigma: float):
-    """Line strength |l1| - |l2| of the Hessian of G smoothed at ``sigma`` (|l1| >= |l2|), l1
-    (l1 < 0: a bright line) and a function giving the unit normal (the eigenvector of l1: across
-    a thin bright or dark line) at some pixels.
+    """Line strength |l1| - |l2| of the Hessian of G smoothed at ``sigma`` (|l1| >= |l2|), the
+    polarity (l1 < 0: a bright line) and a function giving the unit normal (the eigenvector of
+    l1: across a thin bright or dark line) at some pixels.
 
     The normal is only needed where the strength passes the low threshold (a few per cent of
-    the pixels), so it is computed there, from the same second derivatives.
+    the pixels), so it is finished there; the whole-image maps it needs replace the second
+    derivatives in place.
     """
     # in place where it can be (a 1080p image's temporaries are 8 MiB each)
     g = cv2.GaussianBlur(np.asarray(g, np.float32), (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
@@ -502,17 +503,19 @@ def _ridge_strength(g: np.ndarray, sigma: float):
     strength = np.abs(first)
     strength -= np.abs(half, out=half)
     del half
+    ny_map = np.subtract(first, dxx, out=dxx)  # the normal (dxy, l1 - dxx), unless that is 0 ...
+    nx_flat = np.subtract(first, dyy, out=dyy)  # ... then (l1 - dyy, dxy)
+    bright = first < 0
+    del first
 
     def normal_at(at):
         """``(nx, ny)`` at pixels ``at`` (an index tuple)."""
-        xy, l1 = dxy[at], first[at]
-        ny = l1 - dxx[at]  # the normal (dxy, l1 - dxx), unless that is 0
-        flat = np.abs(xy)
+        nx, ny = dxy[at], ny_map[at]
+        flat = np.abs(nx)
         flat += np.abs(ny)
         flat = flat < 1e-12
-        ny[flat] = xy[flat]
-        nx = xy
-        nx[flat] = l1[flat] - dyy[at][flat]
+        ny[flat] = nx[flat]
+        nx[flat] = nx_flat[at][flat]
         # one sign for all (down, or right when horizontal), so the suppression's ">=" side is the
         # same
         norm = np.maximum(np.hypot(nx, ny), 1e-12)
@@ -521,7 +524,7 @@ def _ridge_strength(g: np.ndarray, sigma: float):
         np.divide(ny, norm, out=ny)
         return nx, ny
 
-    return strength, first, normal_at
+    return strength, bright, normal_at
 
 
 def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
@@ -538,7 +541,7 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     shape = np.asarray(enhanced).shape
     if params.ridge_sigma <= 0:
         return np.zeros(shape, np.int32)
-    strength, first, normal_at = _ridge_strength(enhanced, params.ridge_sigma)
+    strength, bright, normal_at = _ridge_strength(enhanced, params.ridge_sigma)
     high, low = p_tile_thresholds(
         np.maximum(strength, 0),
         params.ridge_nonridge_fraction,
@@ -552,8 +555,8 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     at = np.nonzero(strength >= low)
     x, y = at[1].astype(np.float32), at[0].astype(np.float32)
     (ux, uy), value = normal_at(at), strength[at]
-    signed = np.where(first < 0, strength, -strength)  # positive on bright lines
-    del first, normal_at
+    del normal_at  # and the maps it reads
+    signed = np.where(bright, strength, -strength)  # positive on bright lines
     sign = signed[at]
 
     def across(image, d):

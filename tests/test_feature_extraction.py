@@ -233,7 +233,7 @@ def test_ridge_normal_at_a_thin_lines_centre_is_across_it(angle):
     cv2.polylines(
         g, [np.round(centre * 16).astype(np.int32)], False, 230.0, 1, cv2.LINE_AA, shift=4
     )
-    strength, first, normal_at = _ridge_strength(g, P.ridge_sigma)
+    strength, bright, normal_at = _ridge_strength(g, P.ridge_sigma)
     near = (
         np.abs(
             (np.indices(shape)[::-1].reshape(2, -1).T - [160, 100])
@@ -252,7 +252,7 @@ def test_ridge_normal_at_a_thin_lines_centre_is_across_it(angle):
     across = np.round([-math.sin(angle), math.cos(angle)], 12)
     across = across if across[1] > 0 or (across[1] == 0 and across[0] > 0) else -across
     assert np.all(nx * across[0] + ny * across[1] > 0.95)  # within 18 degrees (pixel steps)
-    assert np.all(ny >= 0) and (first[at] < 0).all()
+    assert np.all(ny >= 0) and bright[at].all()
 
 
 def test_ridge_centres_are_off_at_sigma_zero_and_on_flat_images():
