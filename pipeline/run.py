@@ -22,6 +22,7 @@ import numpy as np
 from .calibration import StereoCalibration
 from .depth import DepthEstimate, estimate_depth
 from .detection_2d import Detection2D, detect_2d
+from .duplicates import verify_single_image
 from .feature_extraction import FeatureExtraction, extract_features
 from .filtering_3d import Filtering3D, filter_3d
 from .growing import Growing, grow_lines
@@ -38,6 +39,7 @@ from .preprocessing import (
 )
 from .progress import report
 from .verification import Verification, guard_growth, replace_candidates, verify_2d, verify_3d
+from .verification_features import beside_points
 
 STAGES = (
     "pre-processing",
@@ -224,7 +226,7 @@ def run_pipeline(
     ``rectifier`` reuses the maps of an earlier call with the same calibration.
     Depth runs after 2D verification and matches the tiles of the candidates
     left; later stages compute the tiles they read beyond them, and the whole
-    map is computed only when read (:class:`pipeline.depth.DepthMaps`).
+    map is computed only when read (:class:`pipeline.depth_tiles.DepthMaps`).
     ``timings`` holds each stage's seconds; ``"total"`` is the wall time.
     """
     _return_freed_arrays()
@@ -244,7 +246,20 @@ def run_pipeline(
     verified_2d = stages.run(
         "2D verification", verify_2d, detection.candidates, features, pre.left_rgb, params
     )
-    depth = stages.run("depth", estimate_depth, pre, params, verified_2d.kept, with_progress=True)
+    # the tiles 3D verification reads beside each candidate, planned with the candidates' own
+    beside = (
+        np.concatenate(beside_points(verified_2d.kept, verified_2d.cues.scale)[1:])
+        if verified_2d.cues is not None and verified_2d.kept
+        else None
+    )
+    depth = stages.run(
+        "depth",
+        functools.partial(estimate_depth, around=beside),
+        pre,
+        params,
+        verified_2d.kept,
+        with_progress=True,
+    )
     filtering = stages.run(
         "3D filtering",
         filter_3d,
@@ -285,8 +300,8 @@ def run_mono(rgb: np.ndarray, params: Parameters, progress=None, cancel=None) ->
     pre = stages.run("pre-processing", preprocess_image, rgb, params)
     features = stages.run("feature extraction", extract_features, pre.enhanced, params)
     detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
-    verified = stages.run(
-        "2D verification", verify_2d, detection.candidates, features, pre.rgb, params
+    verified = stages.run(  # a single image's last stage: without duplicates (no merging)
+        "2D verification", verify_single_image, detection.candidates, features, pre.rgb, params
     )
     return MonoResult(
         preprocessing=pre,
