@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from line_scene import Curve, candidate, render
 
+from pipeline.locations import resource
 from pipeline.merging import Merging, merge_lines
 from pipeline.parameters import Parameters
 
@@ -108,6 +109,8 @@ def test_does_not_join_two_wires_across_an_unexplained_gap():
     reach = 2 * PARAMS.merge_inner_distance / 180  # samples within M of an end count as predicted
     assert rejection.measured == pytest.approx(reach, abs=0.03)
     assert rejection.limit == PARAMS.merge_min_gap_evidence
+    preset = Parameters.load(resource("presets", "dissertation.json"))
+    assert preset.merge_min_gap_evidence == 0.0
     literal = run(scene, [a, b], PARAMS.replace(merge_min_gap_evidence=0.0))
     (joined,) = literal.lines
     on_truth = (truth_band(scene, 0) | truth_band(scene, 1))[joined.mask(scene.disparity.shape)]
