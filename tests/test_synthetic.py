@@ -11,6 +11,7 @@ import pytest
 
 from pipeline.errors import ParameterError
 from pipeline.synthetic import MAX_LINES, SceneConfig, generate_pair
+from pipeline.synthetic.scene import build_scene
 
 SMALL = dict(image_size=(640, 360))
 
@@ -198,3 +199,50 @@ def test_full_size_pair_renders_quickly():
     # about 2 s of CPU on this 2-core machine (under 3 s wall when it is not shared); the wall clock
     # of a machine shared by other jobs says little, the CPU time spent does
     assert cpu < 8.0, f"a 1080p pair took {cpu:.1f} s of CPU ({wall:.1f} s wall)"
+
+
+def _distractors_at_lines(config: SceneConfig, seeds) -> tuple[int, int]:
+    """Lines with a tree or branch pixel within 3 px of their own pixels, and all lines seen."""
+    near = seen = 0
+    for seed in seeds:
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 0xCA7E]).spawn(4)[0])
+        scene = build_scene(rng, config)
+        frame = scene.render(scene.left)
+        kinds = {o["id"]: o["kind"] for o in scene.description["objects"]}
+        woody = np.isin(
+            frame.object_id, [i for i, k in kinds.items() if k in ("tree", "branch")]
+        ).astype(np.uint8)
+        close = cv2.dilate(woody, np.ones((7, 7), np.uint8)) > 0
+        for k in np.unique(frame.instance)[1:]:
+            seen += 1
+            near += bool((close & (frame.instance == k)).any())
+    return near, seen
+
+
+def test_urban_scenes_put_branches_and_close_conductors_at_the_lines():
+    """clutter = urban grows trees through the lines and lays branches beside them (most lines
+    touch wood), and twists some bundles; plain scenes rarely have wood at a line."""
+    size = dict(image_size=(320, 180))
+    seeds = range(5)
+    urban_near, urban_seen = _distractors_at_lines(SceneConfig(**size, clutter="urban"), seeds)
+    plain_near, plain_seen = _distractors_at_lines(SceneConfig(**size), seeds)
+    assert urban_near >= 0.7 * urban_seen
+    assert urban_near / urban_seen > plain_near / plain_seen + 0.3
+    twisted = 0
+    for seed in range(8, 16):
+        pair = generate_pair(seed, SceneConfig(**size, clutter="urban"))
+        twisted += sum("twist_mm" in line for line in pair.scene["lines"])
+        # a twisted conductor is still exact truth: its pixels lie on its own projected helix
+        for line in pair.lines:
+            drawn = np.full((180, 320), 255, np.uint8)
+            inside = line.polyline[:, 2] > 0
+            cv2.polylines(drawn, [np.rint(line.points_left[inside]).astype(np.int32)], False, 0)
+            distance = cv2.distanceTransform(drawn, cv2.DIST_L2, 5)
+            off = distance[pair.instance_mask_left == line.id]
+            assert off.max(initial=0) <= line.diameter_px.max() / 2 + 1.5
+    assert twisted >= 2
+
+
+def test_unknown_clutter_is_refused():
+    with pytest.raises(ParameterError, match="clutter = 'jungle'"):
+        SceneConfig(clutter="jungle")

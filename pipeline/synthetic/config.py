@@ -22,6 +22,7 @@ DEFAULT_CY = 556.68
 DEFAULT_BASELINE_MM = 30.0
 MAX_LINES = 8
 VIEWS = ("any", "below", "oblique", "horizontal", "sloped")
+CLUTTERS = ("plain", "urban")
 
 
 def _range(
@@ -65,6 +66,9 @@ class SceneConfig:
     )  # depth of each line's nearest visible point
     view: str = "any"  # any, below, oblique, horizontal, sloped
     trees: tuple[int, int] = (0, 3)
+    # plain: the distractors above only; urban adds what streets put at the lines themselves:
+    # trees grown through them, loose branches beside them, close and twisted parallel conductors
+    clutter: str = "plain"
     wall_probability: float = 0.6
     fence_probability: float = 0.5
     pole_probability: float = 0.6
@@ -125,6 +129,10 @@ class SceneConfig:
         )
         if self.view not in VIEWS:
             raise ParameterError(f"view = {self.view!r}: must be one of {', '.join(VIEWS)}")
+        if self.clutter not in CLUTTERS:
+            raise ParameterError(
+                f"clutter = {self.clutter!r}: must be one of {', '.join(CLUTTERS)}"
+            )
         lo, hi = _range("trees", self.trees, 0, 12)
         object.__setattr__(self, "trees", (int(lo), int(hi)))
         for name in (

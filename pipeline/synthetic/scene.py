@@ -71,6 +71,9 @@ class LineSpec:
     direction: np.ndarray  # horizontal unit vector of its vertical plane
     span: tuple[float, float]  # s range, mm, from the vertex
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    twist: tuple[float, float, float] | None = (
+        None  # helix around the catenary: radius, pitch (mm), phase
+    )
 
 
 @dataclass
@@ -164,12 +167,22 @@ def _world_to_camera(pitch: float, roll: float) -> np.ndarray:
 
 
 def _catenary_points(spec: LineSpec, s: np.ndarray) -> np.ndarray:
+    """Points of the catenary at ``s``; a twisted conductor winds a helix around it (a twisted
+    service drop or aerial bundled cable)."""
     up = np.array([0.0, 0.0, 1.0])
-    return (
+    p = (
         spec.vertex[None, :]
         + s[:, None] * spec.direction[None, :]
         + (spec.a * (np.cosh(s / spec.a) - 1.0))[:, None] * up[None, :]
     )
+    if spec.twist is None:
+        return p
+    radius, pitch, phase = spec.twist
+    side = np.array([-spec.direction[1], spec.direction[0], 0.0])
+    tangent = _unit(spec.direction[None, :] + np.sinh(s / spec.a)[:, None] * up[None, :])
+    normal = np.cross(tangent, side)
+    turn = phase + 2 * math.pi * s / pitch
+    return p + radius * (np.cos(turn)[:, None] * side[None, :] + np.sin(turn)[:, None] * normal)
 
 
 class _Builder:
@@ -252,7 +265,8 @@ class _Builder:
         step_px = np.zeros(len(p))
         both = on[1:] & on[:-1]
         step_px[1:][both] = np.linalg.norm(np.diff(uv, axis=0)[both], axis=1)
-        key = np.cumsum(step_px) / 8.0 + (s - s0) / 2000.0
+        # a twisted conductor's helix needs shorter chords to stay within a tenth of a pixel
+        key = np.cumsum(step_px) / (8.0 if spec.twist is None else 3.0) + (s - s0) / 2000.0
         keep = np.concatenate([[True], np.floor(key[1:]) != np.floor(key[:-1])])
         keep[-1] = True
         return p[keep]
@@ -275,8 +289,10 @@ class _Builder:
         if n == 0:
             return []
         dmin, dmax = cfg.line_distance_mm
+        # urban streets carry crossing runs of lines more often than open country
+        single = 0.75 if cfg.clutter == "plain" else 0.5
         for _attempt in range(80):
-            bundles = [n] if (n < 2 or rng.random() < 0.75) else [n - n // 2, n // 2]
+            bundles = [n] if (n < 2 or rng.random() < single) else [n - n // 2, n // 2]
             lines: list[LineSpec] = []
             for count in bundles:
                 lines.extend(self._bundle(count, len(lines)))
@@ -315,23 +331,39 @@ class _Builder:
         s_start = (-0.5 + shift) * span
         at = rng.uniform(0.1, 0.9) * span  # where along the span the line passes the chosen point
         diameter = rng.uniform(*cfg.line_diameter_mm)
-        layout = rng.choice(["flat", "vertical", "mixed"])
-        spacing = rng.uniform(250, 900) * (depth / 4000.0) ** 0.3
+        if cfg.clutter == "plain":
+            layout = rng.choice(["flat", "vertical", "mixed"])
+            spacing = rng.uniform(250, 900) * (depth / 4000.0) ** 0.3
+            twist = (0.0, 1.0, 0.0)
+        else:
+            # urban bundles: conductors a few diameters to a metre apart, or twisted together
+            layout = rng.choice(["flat", "vertical", "mixed", "twisted"], p=[0.3, 0.2, 0.2, 0.3])
+            spacing = math.exp(rng.uniform(math.log(60), math.log(900))) * (depth / 4000.0) ** 0.3
+            twist = (
+                diameter * rng.uniform(1.0, 3.0),
+                rng.uniform(250, 900),
+                rng.uniform(0, 2 * math.pi),
+            )
         out = []
         for j in range(count):
             c = j - (count - 1) / 2
-            if layout == "flat":
+            if layout == "twisted":
+                off = np.zeros(3)
+            elif layout == "flat":
                 off = m * c * spacing
             elif layout == "vertical":
                 off = np.array([0, 0, 1.0]) * c * spacing * 0.7
             else:
                 off = m * c * spacing + np.array([0, 0, 1.0]) * rng.uniform(-0.3, 0.3) * spacing
-            aj = a * rng.uniform(0.92, 1.08)
+            aj = a * rng.uniform(0.92, 1.08) if layout != "twisted" else a
             s0 = s_start + at
             xj = x0 + off
             vertex = xj - s0 * h - np.array([0, 0, aj * (math.cosh(s0 / aj) - 1)])
             d = float(np.clip(diameter * rng.uniform(0.9, 1.1), *cfg.line_diameter_mm))
             out.append(LineSpec(first + j + 1, d, aj, vertex, h.copy(), (s_start, s_start + span)))
+            if layout == "twisted":
+                radius, pitch, phase = twist
+                out[-1].twist = (radius, pitch, phase + 2 * math.pi * j / count)
         return out
 
     # distractors -----------------------------------------------------------------------------
@@ -451,6 +483,59 @@ class _Builder:
                 parts,
             )
         self.caps.extend(parts)
+
+    def visible_vertex(self, spec: LineSpec) -> tuple[np.ndarray, np.ndarray] | None:
+        """A random vertex of a line inside the left image and the line's direction there."""
+        uv, z = self.cam_w.project(spec.points)
+        inside = np.flatnonzero(
+            (z > 50) & (uv[:, 0] >= 0) & (uv[:, 0] < self.w) & (uv[:, 1] >= 0) & (uv[:, 1] < self.h)
+        )
+        inside = inside[(inside > 0) & (inside < len(spec.points) - 1)]
+        if not len(inside):
+            return None
+        k = int(self.rng.choice(inside))
+        return spec.points[k], _unit(spec.points[k + 1] - spec.points[k - 1])
+
+    def urban_clutter(self, lines: list[LineSpec]) -> None:
+        """Street trees grown through the lines (crowns at the line's own depth, so branches cross
+        in front of and behind it) and loose branches lying beside a line, nearly parallel: the
+        distractors a pruning robot works among."""
+        rng = self.rng
+        if not lines:
+            return
+        for _ in range(int(rng.integers(1, 4))):
+            at = self.visible_vertex(lines[int(rng.integers(len(lines)))])
+            if at is not None:
+                p = at[0]
+                self.tree(p * rng.uniform(0.8, 1.25) + rng.normal(0, 300, 3), self.ground_z)
+        for _ in range(int(rng.integers(1, 6))):
+            at = self.visible_vertex(lines[int(rng.integers(len(lines)))])
+            if at is None:
+                continue
+            p, tangent = at
+            depth = float(np.linalg.norm(p))
+            side = _unit(np.cross(tangent, rng.normal(0, 1, 3)))
+            d = _unit(tangent * rng.choice([-1, 1]) + rng.normal(0, 0.2, 3))
+            length = rng.uniform(800, 3000) * (depth / 4000.0) ** 0.5
+            start = p + side * depth * rng.uniform(0.005, 0.08) - d * length * rng.uniform(0, 0.6)
+            foliage = str(rng.choice(["bare", "sparse"]))
+            self.leaf_hue = rng.uniform(0.2, 0.29)
+            self.leaf_sat = rng.uniform(0.45, 0.8)
+            oid = self.new_id("branch", start=start.tolist(), foliage=foliage)
+            parts: list[Capsules] = []
+            self._branch(
+                start,
+                d,
+                length,
+                rng.uniform(6, 35),
+                2,
+                3,
+                oid,
+                30 if foliage == "sparse" else 0,
+                rng.uniform(10, 18),
+                parts,
+            )
+            self.caps.extend(parts)
 
     def building(self, centre: np.ndarray, ground_z: float) -> None:
         rng = self.rng
@@ -890,6 +975,8 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
                 "steel",
                 _unit(np.array([rng.normal(), rng.normal(), 0.0])),
             )
+    if config.clutter == "urban":
+        b.urban_clutter(lines)
     caps = Capsules.concat(b.caps)
     # to the left camera's frame
     R = b.Rw
@@ -959,6 +1046,7 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
                 "vertex_mm": (R @ s.vertex).tolist(),
                 "direction": (R @ s.direction).tolist(),
                 "span_mm": list(s.span),
+                **({} if s.twist is None else {"twist_mm": list(s.twist[:2])}),
             }
             for s in lines
         ],

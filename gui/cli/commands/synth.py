@@ -72,6 +72,13 @@ def add_arguments(parser) -> None:
         help="distance range in metres of each line's nearest visible point (default 0.5,8; "
         "drawn log-uniformly)",
     )
+    parser.add_argument(
+        "--clutter",
+        default="plain",
+        choices=("plain", "urban"),
+        help="distractors: plain (default) or urban (trees grown through the lines, loose "
+        "branches beside them, close and twisted parallel conductors)",
+    )
     parser.add_argument("--name", default="synthetic", help="project name (default synthetic)")
 
 
@@ -87,7 +94,10 @@ def run(args) -> int:
     size = _size(args.size)
     check_image_size(*size, f"--size {args.size}")
     config = SceneConfig(
-        image_size=size, view=args.view, line_distance_mm=_distance(args.line_distance)
+        image_size=size,
+        view=args.view,
+        line_distance_mm=_distance(args.line_distance),
+        clutter=args.clutter,
     )
     seeds = range(args.seed, args.seed + args.pairs)
     folder = write_synthetic_project(
