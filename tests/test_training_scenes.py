@@ -31,3 +31,17 @@ def test_line_distance_sets_the_nearest_visible_depth_of_every_line(tmp_path):
     for bad, says in (("6,3", "larger than maximum"), ("3", "MIN,MAX"), ("0.01,1", "within")):
         done = _catenary("synth", "--line-distance", bad, "--out", tmp_path / "bad")
         assert done.returncode == 2 and says in done.stderr and len(done.stderr.splitlines()) == 1
+
+
+def test_clutter_urban_draws_branches_beside_the_lines_and_bad_clutter_exits_2(tmp_path):
+    done = _catenary(
+        "synth", "--pairs", 1, "--seed", 41, "--size", "320x180", "--clutter", "urban",
+        "--out", tmp_path / "urban",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    scene = json.loads((tmp_path / "urban" / "synthetic" / "pair_000_scene.json").read_text())
+    assert scene["config"]["clutter"] == "urban"
+    kinds = [o["kind"] for o in scene["objects"]]
+    assert "branch" in kinds and "tree" in kinds
+    done = _catenary("synth", "--clutter", "jungle", "--out", tmp_path / "bad")
+    assert done.returncode == 2 and "jungle" in done.stderr
