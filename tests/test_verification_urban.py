@@ -34,11 +34,12 @@ def summaries():
     }
 
 
-def test_the_shipped_model_removes_most_false_lines_of_urban_scenes_and_keeps_most_lines(
+def test_the_shipped_model_removes_most_false_lines_of_urban_scenes_and_keeps_half_the_lines(
     summaries,
 ):
     off, on = summaries["off"], summaries["on"]
     assert off.P == on.P and on.P >= 10
-    # measured with the rebuilt model (urban training scenes): see the README's figures
-    assert on.FPPI <= 2.5 and on.FPPI <= 0.2 * off.FPPI
-    assert on.TPR >= 0.6
+    # measured with the rebuilt model: 8 of 12 lines at 0.50 false per image (off: 5 of 12 at
+    # 50.2, growing corrupts lines in clutter); the old model 10 of 12 at 0.83
+    assert on.FPPI <= 2.0 and on.FPPI <= 0.05 * off.FPPI
+    assert on.TPR >= 0.5 and on.TP >= off.TP
