@@ -10,7 +10,8 @@ not. Kept candidates are taken by score, best first; one of which at least
 :data:`COVERED_SHARE` of the pixels lie within :data:`COVER_RADIUS_PX` of the
 candidates taken before it is removed as their duplicate. Both limits are in
 pixels of the line's own region (the 5 px chapter-4 band is wider), so the rule
-means the same on any camera.
+means the same on any camera. With verification off (the dissertation's preset)
+nothing is dropped: the literal method stays as published.
 """
 
 from __future__ import annotations

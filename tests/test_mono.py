@@ -406,3 +406,5 @@ def test_single_image_run_reports_each_wire_once(test_data):
         r.measured >= r.limit == 0.5 and "duplicate of candidate" in r.detail for r in dropped
     )
     assert detections_from_lines(kept, truth.shape)
+    literal = run_mono(rgb, Parameters(verification="off"))  # the dissertation's 2D stages
+    assert literal.verification_2d.kept == literal.detection_2d.candidates
