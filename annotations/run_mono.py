@@ -308,12 +308,12 @@ def cross_validated_kept(
     fold's complement (``annotations.training.train``) and scores the fold at
     its single-image threshold: held-out figures (issue 13's PLDM targets).
     With each image's ``candidates`` (the rows of its examples), the kept
-    ones that duplicate better-scored ones are dropped as ``pipeline.run.run_mono``
-    drops them (:func:`pipeline.duplicates.covered_by_better`).
+    ones that duplicate longer ones are dropped as ``pipeline.run.run_mono``
+    drops them (:func:`pipeline.duplicates.covered_by_longer`).
     """
     from sklearn.model_selection import KFold
 
-    from pipeline.duplicates import covered_by_better
+    from pipeline.duplicates import covered_by_longer
 
     from .training import train
 
@@ -329,7 +329,7 @@ def cross_validated_kept(
             if candidates is not None:
                 chosen = np.nonzero(kept[i])[0]
                 lines = [candidates[i][k] for k in chosen.tolist()]
-                duplicate = covered_by_better(lines, scores[chosen], e.size[::-1])[1]
+                duplicate = covered_by_longer(lines, scores[chosen], e.size[::-1])[1]
                 kept[i][chosen[duplicate]] = False
     return kept
 

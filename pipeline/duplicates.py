@@ -5,10 +5,12 @@ line; a single image has no merging, so its output is 2D verification's kept
 candidates, and several candidates often lie on one object: the two borders of
 a wide line give a pair each, a thin-wire ridge lies on a border pair, a dark
 stem gives three overlapping pairs. Each of them counts as a line in review
-and in chapter 4's scores, while only the first says something the others do
-not. Kept candidates are taken by score, best first; one of which at least
-:data:`COVERED_SHARE` of the pixels lie within :data:`COVER_RADIUS_PX` of the
-candidates taken before it is removed as their duplicate. Both limits are in
+and in chapter 4's scores, while only the most complete says something the
+others do not. Kept candidates are taken longest first (then by score: every
+one passed verification, and a piece may score higher than the whole wire); one
+of which at least :data:`COVERED_SHARE` of the pixels lie within
+:data:`COVER_RADIUS_PX` of the candidates taken before it is removed as their
+duplicate. Both limits are in
 pixels of the line's own region (the 5 px chapter-4 band is wider), so the rule
 means the same on any camera. With verification off (the dissertation's preset)
 nothing is dropped: the literal method stays as published.
@@ -33,14 +35,14 @@ if TYPE_CHECKING:
 COVER_RADIUS_PX = 2
 """How near (px, a square neighbourhood) an earlier kept line must be to cover a pixel."""
 COVERED_SHARE = 0.5
-"""Share of a line's pixels covered by better-scored kept lines that makes it their duplicate."""
-TEST_COVERED = f"pixels within {COVER_RADIUS_PX} px of better-scored kept lines (fraction)"
+"""Share of a line's pixels covered by longer kept lines that makes it their duplicate."""
+TEST_COVERED = f"pixels within {COVER_RADIUS_PX} px of longer kept lines (fraction)"
 
 
-def covered_by_better(
+def covered_by_longer(
     candidates: Sequence[LineCandidate], scores: np.ndarray, shape: tuple[int, int]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For each candidate (taken by ``scores``, best first; ties by order): the share of its pixels
+    """For each candidate (taken longest first, then by ``scores``): the share of its pixels
     within :data:`COVER_RADIUS_PX` of the ones taken before it that were not duplicates, whether it
     is a duplicate (share >= :data:`COVERED_SHARE`) and the index of the candidate covering most of
     it (-1: none)."""
@@ -49,7 +51,8 @@ def covered_by_better(
     covering = np.full(n, -1, np.int64)
     owner = np.full(shape[:2], -1, np.int32)  # the first taken line within the radius of a pixel
     grow = np.ones((2 * COVER_RADIUS_PX + 1,) * 2, np.uint8)
-    for k in np.argsort(-np.asarray(scores, np.float64), kind="stable").tolist():
+    lengths = np.array([c.length_px for c in candidates], np.float64)
+    for k in np.lexsort((-np.asarray(scores, np.float64), -lengths)).tolist():
         top, left, region = line_region(candidates[k], shape)
         if not region.any():
             continue
@@ -80,14 +83,14 @@ def _paint_grown(owner, top, left, region, grow, k) -> None:
 
 
 def drop_duplicates(verification: Verification, shape: tuple[int, int]) -> Verification:
-    """2D verification's result without the kept lines that duplicate better-scored ones (module
-    text); each removal is a :class:`~pipeline.lines.Rejection` of the verification stage naming
-    the line that covers it."""
+    """2D verification's result without the kept lines that duplicate longer ones (module text);
+    each removal is a :class:`~pipeline.lines.Rejection` of the verification stage naming the line
+    that covers it."""
     kept = tuple(verification.kept)
     if len(kept) < 2 or not verification.enabled:
         return verification
     scores = np.array([verification.score_of(c.id) for c in kept])
-    share, duplicate, covering = covered_by_better(kept, scores, shape)
+    share, duplicate, covering = covered_by_longer(kept, scores, shape)
     if not duplicate.any():
         return verification
     rejections = [
@@ -99,8 +102,9 @@ def drop_duplicates(verification: Verification, shape: tuple[int, int]) -> Verif
             float(share[k]),
             COVERED_SHARE,
             np.rint(c.centre).astype(np.int32),
-            f"duplicate of candidate {kept[covering[k]].id} (score "
-            f"{scores[covering[k]]:.2f} >= {scores[k]:.2f})",
+            f"duplicate of candidate {kept[covering[k]].id} ({kept[covering[k]].length_px:.0f} "
+            f"px long, score {scores[covering[k]]:.2f}; this one {c.length_px:.0f} px, "
+            f"{scores[k]:.2f})",
         )
         for k, c in enumerate(kept)
         if duplicate[k]

@@ -19,7 +19,7 @@ from scipy.sparse.csgraph import maximum_bipartite_matching
 from annotations.formats import import_bsds_mat
 from annotations.matching import boundary_map, pixel_score, thin_mask
 from annotations.run_mono import WIRE_MAX_HALF_WIDTH, load_mono_truth, wire_regions
-from pipeline.duplicates import covered_by_better
+from pipeline.duplicates import covered_by_longer
 from pipeline.fileio import read_image
 from pipeline.lines import BorderFit, LineCandidate
 from pipeline.locations import resource
@@ -354,28 +354,27 @@ def _horizontal(cid: int, row: int, x0: int, x1: int) -> LineCandidate:
     return LineCandidate(cid, b1, b2, fit, fit, pairs, (b1 + b2) / 2.0, np.full(len(xs), 2.0))
 
 
-def test_a_line_mostly_within_2px_of_a_better_scored_one_is_its_duplicate():
+def test_a_line_mostly_within_2px_of_a_longer_kept_one_is_its_duplicate():
     lines = [
-        _horizontal(1, 20, 10, 100),  # rows 19-21
-        _horizontal(2, 22, 30, 80),  # rows 21-23: all within 2 px of lines 5 and 1
+        _horizontal(1, 20, 10, 100),  # rows 19-21, the longest (with line 3): taken first
+        _horizontal(2, 22, 30, 80),  # rows 21-23: all within 2 px of line 1
         _horizontal(3, 40, 10, 100),  # rows 39-41: far from all
         _horizontal(4, 24, 90, 150),  # rows 23-25: row 23 over x 90..102 near line 1
-        _horizontal(5, 24, 10, 60),  # rows 23-25, the best score: taken first
+        _horizontal(5, 21, 10, 60),  # a piece of line 1 scored higher than it: still its copy
     ]
     scores = np.array([0.9, 0.8, 0.7, 0.6, 0.95])
-    share, duplicate, covering = covered_by_better(lines, scores, (60, 160))
-    # line 1: its row 21 over x 10..62 lies within 2 px of line 5 (53 of 3 x 91 pixels); line 4:
-    # 13 of 3 x 61 near line 1 (line 2, a duplicate, covers nothing)
-    assert np.allclose(share, [53 / 273, 1.0, 0.0, 13 / 183, 0.0])
-    assert duplicate.tolist() == [False, True, False, False, False]
-    assert covering.tolist() == [4, 4, -1, 0, -1]  # line 2: 99 pixels near line 5, 54 near line 1
+    share, duplicate, covering = covered_by_longer(lines, scores, (60, 160))
+    # line 4: 13 of its 3 x 61 pixels lie near line 1 (lines 2 and 5, duplicates, cover nothing)
+    assert np.allclose(share, [0.0, 1.0, 0.0, 13 / 183, 1.0])
+    assert duplicate.tolist() == [False, True, False, False, True]
+    assert covering.tolist() == [-1, 0, -1, 0, 0]
 
 
 def test_single_image_run_reports_each_wire_once(test_data):
     """On a real PLDM photograph (one wire) the shipped model keeps several candidates along the
-    same wire; the single-image output keeps one of them and removes the others as duplicates,
-    and chapter 4's score of the output loses no line."""
-    from annotations.matching import detections_from_lines, score_stage
+    same wire; the single-image output keeps the longest and removes the pieces within 2 px of it
+    as duplicates, and chapter 4's score of the output loses no line."""
+    from annotations.matching import score_stage
     from pipeline.duplicates import TEST_COVERED
     from pipeline.run import run_mono
     from pipeline.verification import verify_2d
@@ -383,28 +382,26 @@ def test_single_image_run_reports_each_wire_once(test_data):
     rgb = read_image(test_data / "pldm" / "images" / "104.jpg")
     truth = load_mono_truth(test_data / "pldm" / "gt" / "104.mat", "bsds")
     result = run_mono(rgb, Parameters())
-    features = result.features
+    same = Parameters(verification_min_score_2d=result.verification_2d.threshold)
     plain = verify_2d(
-        result.detection_2d.candidates, features, result.preprocessing.rgb, Parameters()
+        result.detection_2d.candidates, result.features, result.preprocessing.rgb, same
     )
     kept = result.verification_2d.kept
-    assert {c.id for c in kept} < {c.id for c in plain.kept}
+    assert {c.id for c in kept} < {c.id for c in plain.kept} and len(kept) < len(plain.kept) - 2
     before, after = score_stage(plain.kept, truth), score_stage(kept, truth)
     assert after.TP == before.TP == after.P and after.FP <= before.FP
-    assert len(kept) < len(plain.kept) - 2
-    # no kept line has half its pixels within 2 px of another kept line
+    # no kept line has half its pixels within 2 px of the kept lines longer than it
     grow = np.ones((5, 5), np.uint8)
-    masks = [c.mask(truth.shape) for c in kept]
-    for a, ma in enumerate(masks):
-        for b, mb in enumerate(masks):
-            if a != b:
-                near = cv2.dilate(mb.astype(np.uint8), grow).astype(bool)
-                assert np.mean(near[ma]) < 0.5
+    for line in kept:
+        longer = np.zeros(truth.shape, np.uint8)
+        for other in kept:
+            if other.length_px > line.length_px:
+                longer |= other.mask(truth.shape).astype(np.uint8)
+        assert np.mean(cv2.dilate(longer, grow).astype(bool)[line.mask(truth.shape)]) < 0.5
     dropped = [r for r in result.verification_2d.rejections if r.test == TEST_COVERED]
     assert len(dropped) == len(plain.kept) - len(kept)
     assert all(
         r.measured >= r.limit == 0.5 and "duplicate of candidate" in r.detail for r in dropped
     )
-    assert detections_from_lines(kept, truth.shape)
     literal = run_mono(rgb, Parameters(verification="off"))  # the dissertation's 2D stages
     assert literal.verification_2d.kept == literal.detection_2d.candidates

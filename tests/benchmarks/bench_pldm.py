@@ -16,7 +16,7 @@ Rows:
   (``annotations.run_mono.cross_validated_kept``): a model trained on 40
   images' candidates (``annotations.training.train``) decides on the other 10
   at its single-image threshold (the last stage's budget of false candidates
-  per image), and the kept lines that duplicate better-scored ones are dropped
+  per image), and the kept lines that duplicate longer ones are dropped
   as ``run_mono`` drops them (``pipeline.duplicates``); one row per fold
   shuffle (seeds 0-4: with 50 images one shuffle moves FP by a factor of 2)
   and their mean;
