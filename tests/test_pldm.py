@@ -60,7 +60,7 @@ def test_held_out_verification_beats_lsd_on_tpr_and_pixel_f(shared_data):
     )
     baseline = _summary(names, truths, lsd)
     assert detected.P == 99 and detected.TP >= 98  # all but a 30 px sliver in 46.jpg's corner
-    # measured (shuffle 0): TPR 0.980, 0.62 FP/image, pixel F 0.935; LSD 0.949, 0.62, pixel F
+    # measured (shuffle 0): TPR 0.980, 0.58 FP/image, pixel F 0.937; LSD 0.949, 0.62, pixel F
     # 0.861 (by the 99 % line share and with duplicates: 0.980, 1.00, 0.939; without ridge
     # candidates too: 0.980, 1.84, 0.898)
     assert verified.TPR >= 0.97 and verified.TPR > baseline.TPR
