@@ -133,6 +133,11 @@ class MonoResult:
     def lines(self) -> tuple[LineCandidate, ...]:
         return tuple(self.verification_2d.kept)
 
+    @property
+    def last_stage(self) -> str:
+        """The stage :attr:`lines` come from: 2D verification, or 2D detection when it is off."""
+        return "2D verification" if self.verification_2d.enabled else "2D detection"
+
     def stage_lines(self) -> dict[str, tuple[LineCandidate, ...]]:
         return {"2D detection": tuple(self.detection_2d.candidates), "2D verification": self.lines}
 

@@ -155,6 +155,7 @@ def test_detect_mono_image_and_folder(pair_files, tmp_path):
     assert ids.dtype == np.uint16 and ids.shape == (270, 480) and ids.max() >= 1
     doc = read_lines_json(tmp_path / "one" / "a_lines.json")
     assert not doc["stereo"] and len(doc["lines"]) == ids.max()
+    assert f"{ids.max()} line(s) (2D verification)" in done.stdout  # the stage they come from
     done = catenary(
         "detect", "--mono", "--images", images, "--out", tmp_path / "many", "--workers", "2"
     )

@@ -219,7 +219,7 @@ def write_mono_outputs(result, rgb, out: Path, name: str) -> list[Path]:
         lines,
         rejections=result.detection_2d.rejections,
         distinct=True,
-        title=f"{name}: {len(lines)} line(s) (2D detection)",
+        title=f"{name}: {len(lines)} line(s) ({result.last_stage})",
     )
     return [
         atomic_write_image(out / f"{name}_lines.png", lines_to_instance_mask(lines, (h, w))),
@@ -405,5 +405,7 @@ def _run_mono(args) -> int:
         params.save(args.out / "parameters.json")
     ]
     print(timing_table(result.timings), end="")
-    print(f"{len(result.lines)} line(s) (2D detection); wrote {len(paths)} files to {args.out}")
+    print(
+        f"{len(result.lines)} line(s) ({result.last_stage}); wrote {len(paths)} files to {args.out}"
+    )
     return 0
