@@ -344,6 +344,28 @@ def _budget_threshold(false_scores: np.ndarray, n_images: int, per_image: float)
     return float(np.nextafter(ranked[allowed], np.inf)) if allowed < len(ranked) else 0.0
 
 
+def _scores_by_example(examples: Sequence[ImageExamples], oof: np.ndarray, kind: str) -> dict:
+    """Example index -> its candidates' out-of-fold ``kind`` scores, cut from :func:`_stack`'s
+    order (examples without ``kind`` candidates have none)."""
+    rows = [k for k, e in enumerate(examples) if kind in e.features and len(e.labels[kind])]
+    bounds = np.cumsum([0] + [len(examples[k].labels[kind]) for k in rows])
+    return {k: oof[a:b] for k, a, b in zip(rows, bounds[:-1], bounds[1:], strict=True)}
+
+
+def _kept_lines(
+    examples: Sequence[ImageExamples], ks: Sequence[int], kind: str, keep: dict
+) -> tuple[float, float]:
+    """Over examples ``ks``: the share of their true lines with a ``kind`` candidate in ``keep``
+    (example -> kept mask) and the false candidates kept per image."""
+    lines = kept = false = 0
+    for k in ks:
+        ids, y = examples[k].line_ids[kind], examples[k].labels[kind]
+        lines += len(np.unique(ids[y]))
+        kept += len(np.unique(ids[y & keep[k]]))
+        false += int(np.count_nonzero(keep[k] & ~y))
+    return kept / max(lines, 1), false / len(ks)
+
+
 def size_thresholds(
     examples: Sequence[ImageExamples],
     oof: dict,
@@ -356,12 +378,7 @@ def size_thresholds(
     lines both keep. ``oof``: kind -> out-of-fold scores in :func:`_stack`'s order.
     """
     budget = dict(FALSE_PER_IMAGE if false_per_image is None else false_per_image)
-    scores: dict[str, dict[int, np.ndarray]] = {kind: {} for kind in KINDS}
-    for kind in KINDS:
-        rows = [k for k, e in enumerate(examples) if kind in e.features and len(e.labels[kind])]
-        bounds = np.cumsum([0] + [len(examples[k].labels[kind]) for k in rows])
-        for k, a, b in zip(rows, bounds[:-1], bounds[1:], strict=True):
-            scores[kind][k] = oof[kind][a:b]
+    scores = {kind: _scores_by_example(examples, oof[kind], kind) for kind in KINDS}
     by_size: dict = {}
     for k in scores["3D"]:
         width, height = examples[k].size
@@ -377,14 +394,8 @@ def size_thresholds(
             [scores["3D"][k][passed[k] & ~examples[k].labels["3D"]] for k in ks]
         )
         t3 = _budget_threshold(false_3d, len(ks), budget["3D"])
-        lines = kept = false = 0
-        for k in ks:
-            e = examples[k]
-            keep = passed[k] & (scores["3D"][k] >= t3)
-            ids, y = e.line_ids["3D"], e.labels["3D"]
-            lines += len(np.unique(ids[y]))
-            kept += len(np.unique(ids[y & keep]))
-            false += int(np.count_nonzero(keep & ~y))
+        keep = {k: passed[k] & (scores["3D"][k] >= t3) for k in ks}
+        line_recall, false_per = _kept_lines(examples, ks, "3D", keep)
         width, height = examples[ks[0]].size
         out.append(
             {
@@ -393,8 +404,8 @@ def size_thresholds(
                 "pairs": len(ks),
                 "2D": t2,
                 "3D": t3,
-                "line_recall": kept / max(lines, 1),
-                "false_per_image": false / len(ks),
+                "line_recall": line_recall,
+                "false_per_image": false_per,
             }
         )
     return tuple(out)
@@ -415,11 +426,9 @@ def single_image_thresholds(
     by the false candidates of every image rather than by the one weakest line that the line
     share decides on. ``oof_2d``: out-of-fold 2D scores in :func:`_stack`'s order.
     """
-    rows = [k for k, e in enumerate(examples) if "2D" in e.features and len(e.labels["2D"])]
-    bounds = np.cumsum([0] + [len(examples[k].labels["2D"]) for k in rows])
-    scores = {k: oof_2d[a:b] for k, a, b in zip(rows, bounds[:-1], bounds[1:], strict=True)}
+    scores = _scores_by_example(examples, oof_2d, "2D")
     by_size: dict = {}
-    for k in rows:
+    for k in scores:
         by_size.setdefault(float(np.hypot(*examples[k].size)), []).append(k)
     out = []
     for diagonal, ks in sorted(by_size.items()):
@@ -427,12 +436,8 @@ def single_image_thresholds(
             continue
         false = np.concatenate([scores[k][~examples[k].labels["2D"]] for k in ks])
         t2 = _budget_threshold(false, len(ks), false_per_image)
-        lines = kept = wrong = 0
-        for k in ks:
-            ids, y, keep = examples[k].line_ids["2D"], examples[k].labels["2D"], scores[k] >= t2
-            lines += len(np.unique(ids[y]))
-            kept += len(np.unique(ids[y & keep]))
-            wrong += int(np.count_nonzero(keep & ~y))
+        keep = {k: scores[k] >= t2 for k in ks}
+        line_recall, false_per = _kept_lines(examples, ks, "2D", keep)
         width, height = examples[ks[0]].size
         out.append(
             {
@@ -440,8 +445,8 @@ def single_image_thresholds(
                 "size": f"{width}x{height}",
                 "images": len(ks),
                 "2D": t2,
-                "line_recall": kept / max(lines, 1),
-                "false_per_image": wrong / len(ks),
+                "line_recall": line_recall,
+                "false_per_image": false_per,
             }
         )
     return tuple(out)
