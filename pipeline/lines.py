@@ -119,6 +119,21 @@ class LineCandidate:
         return (rows + top) * int(shape[1]) + (cols + left)
 
 
+def max_in_square(image: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """The maximum of ``image`` (values >= 0) over the 3 x 3 square around each pixel ``(xs, ys)``,
+    reading only those squares; neighbours beyond the image are left out (0 where none is inside).
+
+    For pixels inside the image it is ``cv2.dilate(image, 3x3)[ys, xs]``.
+    """
+    height, width = image.shape[:2]
+    out = np.zeros(len(xs), image.dtype)
+    for dy, dx in np.ndindex(3, 3):
+        col, row = xs + dx - 1, ys + dy - 1
+        inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+        out[inside] = np.maximum(out[inside], image[row[inside], col[inside]])
+    return out
+
+
 def draw_line_region(
     canvas: np.ndarray, line: LineCandidate, value: int, origin: tuple[int, int] = (0, 0)
 ) -> None:

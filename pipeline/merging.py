@@ -42,7 +42,7 @@ import numpy as np
 
 from .curve_fit import fit_groups
 from .line_disparity import robust_polyfit
-from .lines import BorderFit, LineCandidate, Rejection, frozen_array
+from .lines import BorderFit, LineCandidate, Rejection, frozen_array, max_in_square
 from .parameters import Parameters
 from .progress import report
 from .stages import Stage
@@ -154,14 +154,7 @@ def on_fit(fit: BorderFit, xy: np.ndarray) -> np.ndarray:
 def on_edge(edge_map: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """Whether an edge pixel lies within 1 px (3 x 3) of each rounded ``(x, y)`` point."""
     xy = np.rint(np.asarray(xy, dtype=np.float64).reshape(-1, 2)).astype(np.int64)
-    h, w = edge_map.shape[:2]
-    out = np.zeros(len(xy), dtype=bool)
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            col, row = xy[:, 0] + dx, xy[:, 1] + dy
-            inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-            out[inside] |= edge_map[row[inside], col[inside]].astype(bool)
-    return out
+    return max_in_square(np.asarray(edge_map).astype(bool), xy[:, 0], xy[:, 1])
 
 
 def angle_difference(a, b):

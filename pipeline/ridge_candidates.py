@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 
 from .curve_fit import fit_groups
 from .feature_extraction import remap_points
-from .lines import LineCandidate, Rejection, draw_line_region
+from .lines import LineCandidate, Rejection, draw_line_region, max_in_square
 from .parameters import Parameters
 from .stages import Stage
 
@@ -77,7 +77,7 @@ def ridge_candidates(
     canvas = np.zeros((height, width), np.float32)
     for line in found:
         draw_line_region(canvas, line, line.id)
-    owner = _dilated_at(canvas, ys, xs).astype(np.int64)
+    owner = max_in_square(canvas, xs, ys).astype(np.int64)
     on = owner > 0
     key, count = np.unique(comp[on] * (len(found) + 1) + owner[on], return_counts=True)
     covered = np.zeros(n)
@@ -194,20 +194,6 @@ def _linked_pieces(xs: np.ndarray, ys: np.ndarray, piece: np.ndarray, params: Pa
 
 
 _LINK_BATCH = 256
-
-
-def _dilated_at(canvas: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
-    """``cv2.dilate(canvas, 3x3)[ys, xs]`` for a canvas >= 0, reading only the pixels' squares.
-
-    A neighbour beyond the image side is clipped onto one of the pixel's own neighbours, which
-    does not change the maximum.
-    """
-    height, width = canvas.shape
-    out = np.zeros(len(ys), canvas.dtype)
-    for dy, dx in np.ndindex(3, 3):
-        near = canvas[(ys + dy - 1).clip(0, height - 1), (xs + dx - 1).clip(0, width - 1)]
-        np.maximum(out, near, out=out)
-    return out
 
 
 def _distinct(pixels: np.ndarray) -> np.ndarray:

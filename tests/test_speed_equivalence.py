@@ -370,7 +370,7 @@ def test_dilation_read_at_pixels_equals_opencvs_whole_image_dilation():
     """Ridge pixels' owners (which border-pair candidate lies within 1 px) are read from the
     candidates' canvas dilated only at those pixels: what cv2.dilate of the whole canvas gives
     there, the image sides included."""
-    from pipeline.ridge_candidates import _dilated_at
+    from pipeline.lines import max_in_square
 
     rng = np.random.default_rng(5)
     canvas = np.zeros((60, 90), np.float32)
@@ -379,4 +379,4 @@ def test_dilation_read_at_pixels_equals_opencvs_whole_image_dilation():
         canvas[y : y + rng.integers(1, 4), x : x + rng.integers(1, 6)] = value
     ys, xs = np.nonzero(np.ones_like(canvas, bool))  # every pixel, the sides and corners too
     whole = cv2.dilate(canvas, np.ones((3, 3), np.uint8))
-    np.testing.assert_array_equal(_dilated_at(canvas, ys, xs), whole[ys, xs])
+    np.testing.assert_array_equal(max_in_square(canvas, xs, ys), whole[ys, xs])
