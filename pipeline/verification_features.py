@@ -23,7 +23,7 @@ import numpy as np
 
 from .feature_extraction import remap_points
 
-FEATURES_VERSION = 4
+FEATURES_VERSION = 6
 """Changes whenever a feature's definition changes: a model trained on other features is refused."""
 
 FEATURES_2D: tuple[tuple[str, str], ...] = (
@@ -104,12 +104,19 @@ FEATURES_3D: tuple[tuple[str, str], ...] = (
         "median |centre disparity - its quadratic fit along the line| px (a wire's disparity is "
         "smooth in image position)",
     ),
+    (
+        "collinear",
+        "share of points 5s-60s px beyond both ends, along the end tangents, within 2s px of "
+        "another 2D candidate's centre curve running the same way (|sin| < 0.25): the other "
+        "pieces of a wire that a branch cut (stereo pairs only: single images score without it)",
+    ),
 )
 """Stereo features added after 3D filtering, in order."""
 
 NAMES_2D = tuple(name for name, _ in FEATURES_2D)
 NAMES_3D = NAMES_2D + tuple(name for name, _ in FEATURES_3D)
 _CLUTTER_OFFSETS = np.arange(3.0, 11.0, 1.0)
+_COLLINEAR_OFFSETS = np.arange(5.0, 61.0, 5.0)
 _SIDE_GAP = 2.0
 _REFERENCE_DIAGONAL = float(np.hypot(960, 540))
 
@@ -155,9 +162,9 @@ def _mean(values, owner, n):
 
 
 class ImageCues:
-    """The per-image maps the features sample (colour, gradient, edges), the image's contrast and
-    the length of its longest 2D candidate (of ``candidates``; without them, the longest of the
-    lines :func:`features_2d` scores)."""
+    """The per-image maps the features sample (colour, gradient, edges), the image's contrast, and
+    the length of its longest 2D candidate and their centre curves (of ``candidates``; without
+    them, of the lines :func:`features_2d` or :func:`features_3d` scores)."""
 
     def __init__(self, rgb: np.ndarray, features, candidates=()):
         rgb = np.asarray(rgb)
@@ -172,6 +179,28 @@ class ImageCues:
         self.diagonal = float(np.hypot(width, height))
         self.scale = max(1.0, self.diagonal / _REFERENCE_DIAGONAL)  # profile offsets are times this
         self.longest = max((c.length_px for c in candidates), default=None)
+        self.candidates = tuple(candidates)
+        self._curves: tuple | None = None
+
+    def curves(self, lines):
+        """A k-d tree of the centre-curve points of the image's 2D candidates (without them, of
+        ``lines``), each point's unit direction along its curve and its candidate's id; built
+        once per image."""
+        if self._curves is not None and self.candidates:
+            return self._curves
+        from scipy.spatial import cKDTree
+
+        reference = self.candidates or tuple(lines)
+        centres, owner, start, end, *_ = _end_tangents(reference)
+        ahead = np.minimum(np.arange(len(centres)) + 2, end[owner])
+        behind = np.maximum(np.arange(len(centres)) - 2, start[owner])
+        local = centres[ahead] - centres[behind]
+        local /= np.maximum(np.hypot(local[:, 0], local[:, 1]), 1e-9)[:, None]
+        ids = np.array([line.id for line in reference])[owner]
+        curves = (cKDTree(centres), local, ids)
+        if self.candidates:
+            self._curves = curves
+        return curves
 
     def lab(self, xy: np.ndarray) -> np.ndarray:
         """CIE Lab (L 0..100) at ``(x, y)`` points, (N, 3)."""
@@ -285,6 +314,40 @@ def features_2d(lines, cues: ImageCues) -> np.ndarray:
     return np.nan_to_num(out, nan=0.0, posinf=1e3, neginf=-1e3)
 
 
+def _end_tangents(lines):
+    """The centre curves concatenated, their owners, and each line's two ends with the unit
+    tangents pointing out of the line (end minus the centre point a fifth of the way in)."""
+    counts = np.array([len(line.centre) for line in lines])
+    centres = np.concatenate([line.centre for line in lines]).reshape(-1, 2).astype(np.float64)
+    start = np.r_[0, np.cumsum(counts)[:-1]]
+    end = start + counts - 1
+    m = np.minimum(np.maximum(counts // 5, 1), counts - 1)
+    tips = np.concatenate([centres[start], centres[end]])
+    tangent = np.concatenate([centres[start] - centres[start + m], centres[end] - centres[end - m]])
+    norm = np.hypot(tangent[:, 0], tangent[:, 1])
+    owner = np.repeat(np.arange(len(lines)), counts)
+    return centres, owner, start, end, tips, tangent / np.maximum(norm, 1e-9)[:, None], norm > 0
+
+
+def _collinear(lines, cues: ImageCues) -> np.ndarray:
+    """Per line, the share of the points beyond its two ends that lie within 2s px of another 2D
+    candidate's centre curve whose direction there is within |sin| < 0.25 of the end tangent."""
+    n = len(lines)
+    *_, tips, tangent, ok = _end_tangents(lines)
+    tree, local, ids = cues.curves(lines)
+    me = np.repeat(np.tile([line.id for line in lines], 2), len(_COLLINEAR_OFFSETS))
+    k = len(_COLLINEAR_OFFSETS)
+    points = tips[:, None, :] + (cues.scale * _COLLINEAR_OFFSETS)[None, :, None] * tangent[:, None]
+    direction = np.repeat(tangent, k, axis=0)
+    distance, index = tree.query(points.reshape(-1, 2), k=8, distance_upper_bound=2 * cues.scale)
+    found = np.isfinite(distance)
+    index = np.where(found, index, 0)
+    sin = np.abs(local[index, 0] * direction[:, None, 1] - local[index, 1] * direction[:, None, 0])
+    hit = (found & (sin < 0.25) & (ids[index] != me[:, None])).any(1) & np.repeat(ok, k)
+    per_end = hit.reshape(-1, k).mean(1)
+    return (per_end[:n] + per_end[n:]) / 2
+
+
 def _iqr(values, owner, n):
     q = _grouped(np.asarray(values, np.float64), owner, n, (0.25, 0.75))
     return q[:, 1] - q[:, 0]
@@ -376,6 +439,7 @@ def features_3d(
     ) / 2
     e["disparity_beside"] = _median(beside - raw, owner, n) / np.maximum(d_med, 0.5)
     e["disparity_fit"] = _median(np.abs(raw - _quadratic_fit(mid, raw, owner, n)), owner, n)
+    e["collinear"] = _collinear(lines, cues)
     extra = np.stack([e[name] for name, _ in FEATURES_3D], axis=1)
     return np.nan_to_num(np.concatenate([base, extra], axis=1), nan=0.0, posinf=1e3, neginf=-1e3)
 
