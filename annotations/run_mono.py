@@ -323,7 +323,7 @@ def cross_validated_kept(
         model, _ = train([examples[i] for i in rest], min_line_recall=min_line_recall)
         for i in held:
             e = examples[i]
-            scores = model.score("2D", e.features["2D"])
+            scores = model.score(model.single_image_kind, e.features["2D"])
             threshold = model.single_image_threshold(float(np.hypot(*e.size)))
             kept[i] = np.asarray(scores >= threshold, bool)
             if candidates is not None:

@@ -23,6 +23,11 @@ get them interpolated by diagonal (:meth:`VerificationModel.threshold`).
 Single images get, per size of :data:`MIN_SIZE_PAIRS` training images or more
 (stereo or single), the 2D threshold of the last stage's budget
 (:func:`single_image_thresholds`): their 2D verification is their output.
+Trained on stereo pairs and single images together, the stereo pairs' 2D
+classifier learns from the stereo pairs alone (the gate before 3D
+verification on the same rig: real photographs of other cameras in its
+training cost generated scenes' lines) and single images get their own
+classifier (``"mono"``) of every image.
 """
 
 from __future__ import annotations
@@ -378,7 +383,7 @@ def size_thresholds(
     lines both keep. ``oof``: kind -> out-of-fold scores in :func:`_stack`'s order.
     """
     budget = dict(FALSE_PER_IMAGE if false_per_image is None else false_per_image)
-    scores = {kind: _scores_by_example(examples, oof[kind], kind) for kind in KINDS}
+    scores = {kind: _scores_by_example(examples, oof[kind], kind) for kind in ("2D", "3D")}
     by_size: dict = {}
     for k in scores["3D"]:
         width, height = examples[k].size
@@ -468,14 +473,15 @@ def train_stage(
     cancel=None,
 ):
     """Cross-validate, choose the threshold, fit a stage's calibrated classifier; (model, figures,
-    out-of-fold scores in :func:`_stack`'s order).
+    out-of-fold scores in :func:`_stack`'s order). ``"mono"`` (single images) trains on the
+    examples' 2D candidates.
 
     One classifier per image fold gives every candidate an out-of-fold
     decision value; a logistic regression on those (Platt's sigmoid) is the
     calibration, and the same out-of-fold values through it are the scores
     the threshold is chosen on. The classifier kept is fitted on all images.
     """
-    stacked = _stack(examples, kind)
+    stacked = _stack(examples, "3D" if kind == "3D" else "2D")
     if stacked is None:
         raise InputError(f"no {kind} candidates to train on")
     x, y, groups, lines, lengths, n_images = stacked
@@ -507,7 +513,7 @@ def train_stage(
     )
     model = {"classifier": _classifier().fit(x, y), "calibrator": calibrator}
     if min_line_recall is None:
-        min_line_recall = MIN_LINE_RECALL[kind]
+        min_line_recall = MIN_LINE_RECALL["3D" if kind == "3D" else "2D"]
     threshold = choose_threshold(oof, y, groups, lines, lengths, min_line_recall, min_length_recall)
     report(progress, 1.0, f"{kind}: done", cancel)
     return model, _figures(kind, oof, threshold, y, groups, lines, lengths, n_images), oof
@@ -524,7 +530,9 @@ def train(
     min_size_pairs: int = MIN_SIZE_PAIRS,
     false_per_image: dict | None = None,
 ) -> tuple[VerificationModel, list[StageFigures]]:
-    """Both stages' classifiers from labelled ``examples`` (only the 2D one without stereo pairs).
+    """Both stages' classifiers from labelled ``examples`` (only the 2D one without stereo pairs);
+    with stereo pairs and single images both, the 2D classifier learns from the stereo pairs and a
+    ``"mono"`` one, for single images, from every image.
 
     ``min_line_recall``: one share for both stages, or one per stage ({"2D": .., "3D": ..});
     :data:`MIN_LINE_RECALL` when None. Image sizes with ``min_size_pairs`` stereo pairs get their
@@ -538,15 +546,18 @@ def train(
     started = time.perf_counter()
     classifiers, thresholds, figures, oof = {}, {}, [], {}
     stereo = [e for e in examples if "3D" in e.features]
-    kinds = [
-        k for k in KINDS if k == "2D" or stereo
-    ]  # monocular images alone train the 2D classifier only
+    mixed = bool(stereo) and len(stereo) < len(examples)
+    # stereo pairs' 2D verification learns from stereo pairs (its gate before 3D verification on
+    # the same rig); with single images as well, they get their own classifier of every image
+    data = {"2D": stereo if mixed else examples, "3D": stereo, "mono": examples}
+    kinds = ["2D"] + (["3D"] if stereo else []) + (["mono"] if mixed else [])
     if min_line_recall is None:
         recall = dict(MIN_LINE_RECALL)
     elif isinstance(min_line_recall, dict):
         recall = dict(min_line_recall)
     else:
         recall = dict.fromkeys(KINDS, min_line_recall)
+    recall.setdefault("mono", recall["2D"])
     for i, kind in enumerate(kinds):
         if cancel is not None and cancel.cancelled:
             raise Cancelled()
@@ -555,7 +566,7 @@ def train(
         ):  # OpenMP threads spin on a busy machine (10x slower)
             clf, fig, oof[kind] = train_stage(
                 kind,
-                examples,
+                data[kind],
                 folds,
                 recall[kind],
                 min_length_recall,
@@ -565,8 +576,9 @@ def train(
         classifiers[kind], thresholds[kind] = clf, fig.threshold
         figures.append(fig)
     budget = dict(FALSE_PER_IMAGE if false_per_image is None else false_per_image)
-    sizes = size_thresholds(examples, oof, budget, min_size_pairs) if stereo else ()
-    singles = single_image_thresholds(examples, oof["2D"], budget["3D"], min_size_pairs)
+    sizes = size_thresholds(data["2D"], oof, budget, min_size_pairs) if stereo else ()
+    single = "mono" if mixed else "2D"
+    singles = single_image_thresholds(data[single], oof[single], budget["3D"], min_size_pairs)
     shares = ", ".join(f"{k} {100 * recall[k]:g} %" for k in kinds)
     card: dict[str, Any] = {
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -598,6 +610,12 @@ def train(
             f"(2D verification their last stage), per size of {min_size_pairs} images or more: "
             f"the lowest 2D threshold letting through {budget['3D']:g}; between "
             "sizes interpolated in log(diagonal)"
+            + (
+                "; the stereo pairs' 2D classifier learnt from the stereo pairs alone, single "
+                "images' (mono) from every image"
+                if mixed
+                else ""
+            )
         ),
         "cross_validation": {
             f.kind: {k: v for k, v in f.__dict__.items() if k != "kind"} for f in figures

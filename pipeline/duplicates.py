@@ -124,8 +124,8 @@ def verify_single_image(
     rgb: np.ndarray,
     params: Parameters,
 ) -> Verification:
-    """2D verification of a single image's candidates (:func:`pipeline.verification.verify_2d`)
-    at the model's single-image threshold (its last stage's budget,
+    """2D verification of a single image's candidates (:func:`pipeline.verification.verify_2d`,
+    the model's single-image classifier) at its single-image threshold (its last stage's budget,
     :meth:`~pipeline.verification.VerificationModel.single_image_threshold`) unless the
     parameters set one, then :func:`drop_duplicates`: the lines ``pipeline.run.run_mono``
     outputs."""
@@ -133,5 +133,5 @@ def verify_single_image(
         model = load_model(params.verification_model or SHIPPED_MODEL)
         diagonal = float(np.hypot(*features.labels.shape[:2]))
         params = params.replace(verification_min_score_2d=model.single_image_threshold(diagonal))
-    verified = verify_2d(candidates, features, rgb, params)
+    verified = verify_2d(candidates, features, rgb, params, single_image=True)
     return drop_duplicates(verified, features.labels.shape)

@@ -61,7 +61,9 @@ MODEL_FORMAT = "catenary.verification-model"
 MODEL_VERSION = 2
 SHIPPED_MODEL = resource("models", "verification.skops")
 """The default model, trained by the command in the README (section "Verification")."""
-KINDS = ("2D", "3D")
+KINDS = ("2D", "3D", "mono")
+"""The classifiers a model may hold: 2D and 3D verification of stereo pairs, and (optional) 2D
+verification of single images, on the 2D features; without ``"mono"`` single images use ``"2D"``."""
 _TRUSTED_PREFIXES = ("sklearn.", "numpy.", "builtins.", "scipy.")
 _FORBIDDEN = (
     "builtins.eval",
@@ -75,7 +77,8 @@ _FORBIDDEN = (
 
 @dataclass(frozen=True)
 class VerificationModel:
-    """The two classifiers (``"2D"``, ``"3D"``) with their thresholds and model card.
+    """The classifiers (``"2D"``, ``"3D"``, optionally ``"mono"``, :data:`KINDS`) with their
+    thresholds and model card.
 
     Each is ``{"classifier": HistGradientBoostingClassifier, "calibrator": LogisticRegression}``:
     the calibrator maps the classifier's decision value to a probability (Platt scaling).
@@ -116,6 +119,12 @@ class VerificationModel:
             return self.threshold("2D", diagonal)
         log_diagonal = np.log([r["diagonal"] for r in rows])
         return float(np.interp(np.log(diagonal), log_diagonal, [r["2D"] for r in rows]))
+
+    @property
+    def single_image_kind(self) -> str:
+        """The classifier that scores single images: ``"mono"`` when the model has one (trained
+        on every image, single ones too), else ``"2D"``."""
+        return "mono" if "mono" in self.classifiers else "2D"
 
     def score(self, kind: str, features: np.ndarray) -> np.ndarray:
         """Calibrated probability of being an energy line for each row of ``features``."""
@@ -181,15 +190,18 @@ def verify_2d(
     rgb: np.ndarray,
     params: Parameters,
     model: VerificationModel | None = None,
+    single_image: bool = False,
 ) -> Verification:
     """Score 2D detection's candidates from their 2D features and remove those under the
-    threshold."""
+    threshold; a ``single_image`` is scored by the model's single-image classifier
+    (:attr:`VerificationModel.single_image_kind`)."""
     candidates = tuple(candidates)
     if params.verification != "on":
         return _decide(STAGE_2D, "2D", candidates, np.zeros((len(candidates), 0)), params, model)
+    kind = _model(params, model).single_image_kind if single_image else "2D"
     cues = ImageCues(rgb, features, candidates)
     matrix = features_2d(candidates, cues)
-    verified = _decide(STAGE_2D, "2D", candidates, matrix, params, model, cues.diagonal)
+    verified = _decide(STAGE_2D, kind, candidates, matrix, params, model, cues.diagonal)
     return dataclasses.replace(verified, cues=cues)
 
 
@@ -229,9 +241,9 @@ def _model(params, model: VerificationModel | None) -> VerificationModel:
 
 
 def _threshold(model: VerificationModel, params, kind: str, diagonal: float) -> float:
-    """The parameters' minimum score for ``kind`` ("2D" or "3D"), or the model's own for an image
-    of ``diagonal`` px when that is negative."""
-    limit = params.verification_min_score_2d if kind == "2D" else params.verification_min_score_3d
+    """The parameters' minimum score for ``kind`` ("2D", "mono": the 2D one; "3D"), or the model's
+    own for an image of ``diagonal`` px when that is negative."""
+    limit = params.verification_min_score_3d if kind == "3D" else params.verification_min_score_2d
     return model.threshold(kind, diagonal) if limit < 0 else float(limit)
 
 
@@ -495,9 +507,11 @@ def _read_model(path: Path) -> VerificationModel:
         or not all(isinstance(v, (int, float)) and 0.0 <= v <= 1.0 for v in thresholds.values())
     ):
         raise FileFormatError(
-            card_file, "thresholds must give a number in [0, 1] for 2D (and 3D)", "thresholds"
+            card_file, "thresholds must give a number in [0, 1] for 2D (and 3D, mono)", "thresholds"
         )
-    sizes = _size_thresholds(card_file, card.get("size_thresholds", []), set(thresholds))
+    sizes = _size_thresholds(
+        card_file, card.get("size_thresholds", []), set(thresholds) & {"2D", "3D"}
+    )
     singles = _size_thresholds(
         card_file, card.get("single_image_thresholds", []), {"2D"}, "single_image_thresholds"
     )
