@@ -143,26 +143,14 @@ def _centred_moments(moments: np.ndarray):
     return centred, np.stack([mx, my], 1), radius
 
 
-def _power_sums(
-    moments: np.ndarray, table: RotationTable, single: bool = False, at: np.ndarray | None = None
-) -> np.ndarray:
-    """The five power sums (G, 5, A) at every angle of ``table``, or (G, 5) at angle ``at[g]`` of
-    each set."""
-    weights = table.weights32 if single else table.weights
+def _power_sums(moments: np.ndarray, table: RotationTable, at: np.ndarray) -> np.ndarray:
+    """The five power sums (G, 5) at angle ``at[g]`` of each set (double precision)."""
     picked = moments[:, table.monomial]
-    if at is not None:
-        return np.add.reduceat(picked * weights[:, at].T, table.starts, axis=1)
-    out = np.empty((len(moments), len(table.starts), weights.shape[1]), weights.dtype)
-    ends = np.r_[table.starts[1:], len(table.monomial)]
-    for k, (lo, hi) in enumerate(zip(table.starts.tolist(), ends.tolist(), strict=True)):
-        np.multiply(picked[:, lo, None], weights[lo], out=out[:, k])
-        for t in range(lo + 1, hi):
-            out[:, k] += picked[:, t, None] * weights[t]
-    return out
+    return np.add.reduceat(picked * table.weights[:, at].T, table.starts, axis=1)
 
 
 def _solve(moments: np.ndarray, sums, spread: np.ndarray):
-    """Eq. 45 and eq. 40 for centred, unit-radius moments (sum u = sum v = 0).
+    """Eq. 45 and eq. 40 for centred, unit-radius moments (sum u = sum v = 0), at one angle per set.
 
     Solved in the orthogonal basis ``1, u, u^2 - (S3/S2) u - S2/n`` of the
     normal equations (eq. 44): the residual is
@@ -170,13 +158,12 @@ def _solve(moments: np.ndarray, sums, spread: np.ndarray):
     the determinant of the points' scatter matrix, the same at every angle
     (``spread``, computed once in double precision). This form has no
     cancellation for (nearly) straight borders, so the scan over the angles
-    can run in single precision. ``sums`` are (G,) at one angle per set or
-    (G, A) at every angle. Returns the residual and the pieces that
+    (:func:`_scan`, the same steps at every angle) can run in single precision.
+    ``sums`` are (G, 5). Returns the residual and the pieces that
     :func:`_coefficients` turns into ``a0, a1, a2``.
     """
     s2, s3, s4, t1, t2 = (sums[:, k] for k in range(5))
-    n = moments[:, 0] if s2.ndim == 1 else moments[:, 0, None]
-    d = spread if s2.ndim == 1 else spread[:, None]
+    n = moments[:, 0]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         alpha = s3 / s2
         t2p = t2 - alpha * t1
@@ -184,8 +171,8 @@ def _solve(moments: np.ndarray, sums, spread: np.ndarray):
         # rotations across which the set spreads less than a tenth of its radius along u are not
         # fitted (the sums there are mostly cancellation; no border is fitted best that way round)
         ok = (s2 > 1e-2 * n) & (s4p > 1e-2 * s4)
-        residual = np.where(ok, np.maximum(d / s2 - t2p * t2p / s4p, 0.0), np.inf)
-    return residual, (ok, np.broadcast_to(n, s2.shape), s2, t1, alpha, t2p, s4p)
+        residual = np.where(ok, np.maximum(spread / s2 - t2p * t2p / s4p, 0.0), np.inf)
+    return residual, (ok, n, s2, t1, alpha, t2p, s4p)
 
 
 def _coefficients(pieces) -> np.ndarray:
@@ -247,19 +234,50 @@ def point_moments(
 
 
 def _scan(centred: np.ndarray, spread: np.ndarray, table: RotationTable, single: bool):
-    """Best rotation (index) and its residual for each set, scanning every rotation in chunks."""
+    """Best rotation (index) and its residual for each set, scanning every rotation in chunks.
+
+    The power sums and eq. 45/40 (as :func:`_solve`: the same operations in the same order, so the
+    same values) are computed for :data:`_CHUNK_ROWS` sets at every angle at once, into buffers
+    reused across chunks (allocating the temporaries of 19 products and 10 quotients per angle
+    took a third of the scan's time).
+    """
     g = len(centred)
     best = np.zeros(g, np.int64)
     value = np.zeros(g)
+    weights = table.weights32 if single else table.weights
+    ends = [*table.starts[1:].tolist(), len(table.monomial)]
+    terms = list(zip(table.starts.tolist(), ends, strict=True))
+    rows = min(_CHUNK_ROWS, g)
+    sums_buffer = np.empty((len(terms), rows, weights.shape[1]), weights.dtype)
+    buffers = np.empty((3, rows, weights.shape[1]), weights.dtype)
     for start in range(0, g, _CHUNK_ROWS):
-        part = slice(start, min(start + _CHUNK_ROWS, g))
-        res, pieces = _solve(centred[part], _power_sums(centred[part], table, single), spread[part])
+        stop = min(start + _CHUNK_ROWS, g)
+        part = centred[start:stop]
+        picked = part[:, table.monomial]
+        sums = sums_buffer[:, : stop - start]
+        term, other, alpha = buffers[:, : stop - start]
+        for k, (lo, hi) in enumerate(terms):
+            np.multiply(picked[:, lo, None], weights[lo], out=sums[k])
+            for t in range(lo + 1, hi):
+                sums[k] += np.multiply(picked[:, t, None], weights[t], out=term)
+        s2, s3, s4, t1, t2 = sums
+        n = part[:, :1]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            np.divide(s3, s2, out=alpha)
+            t2 -= np.multiply(alpha, t1, out=term)  # t2p
+            s4p = np.subtract(s4, np.multiply(alpha, s3, out=term), out=term)
+            s4p -= np.divide(np.multiply(s2, s2, out=other), n, out=other)
+            ok = (s2 > 1e-2 * n) & (s4p > 1e-2 * s4)
+            fitted = np.divide(np.multiply(t2, t2, out=alpha), s4p, out=alpha)
+            residual = np.divide(spread[start:stop, None], s2, out=other)
+            residual -= fitted
+            res = np.where(ok, np.maximum(residual, 0.0, out=residual), np.inf)
         low = res.min(axis=1, keepdims=True)
         # (near) ties, as for an exactly straight row of pixels, go to the rotation along the points
-        tied = res <= low * (1 + 1e-6) + 1e-9 * centred[part, :1]
-        k = np.argmax(np.where(tied, pieces[2], -np.inf), axis=1)
-        best[part] = k
-        value[part] = res[np.arange(len(k)), k]
+        tied = res <= low * (1 + 1e-6) + 1e-9 * n
+        k = np.argmax(np.where(tied, s2, -np.inf), axis=1)
+        best[start:stop] = k
+        value[start:stop] = res[np.arange(len(k)), k]
     return best, value
 
 
@@ -281,7 +299,7 @@ def fit_moments(moments: np.ndarray, table: RotationTable):
     best, scanned = _scan(centred.astype(np.float32), spread.astype(np.float32), table, True)
 
     def solve_at(rows, k):
-        res, pieces = _solve(centred[rows], _power_sums(centred[rows], table, at=k), spread[rows])
+        res, pieces = _solve(centred[rows], _power_sums(centred[rows], table, k), spread[rows])
         return res, _coefficients(pieces)
 
     everything = np.arange(len(moments))
