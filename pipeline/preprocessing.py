@@ -153,8 +153,12 @@ def _strips(height: int) -> list[slice]:
     return [slice(a, min(a + STRIP_ROWS, height)) for a in range(0, height, STRIP_ROWS)]
 
 
-def _signed_power(x: np.ndarray, exponent: float) -> np.ndarray:
-    return np.sign(x) * np.power(np.abs(x), np.float32(exponent), dtype=np.float32)
+def _signed_power(x: np.ndarray, exponent: float, out: np.ndarray) -> np.ndarray:
+    """``sign(x) |x|^exponent`` into ``out`` (float32; the sign copied, equal to multiplying by
+    ``sign(x)``)."""
+    np.abs(x, out=out)
+    np.power(out, np.float32(exponent), out=out, dtype=np.float32)
+    return np.copysign(out, x, out=out)
 
 
 def enhance(L: np.ndarray, gain_a: float = 35.0, gain_b: float = 12.0) -> np.ndarray:
@@ -172,7 +176,8 @@ def enhance(L: np.ndarray, gain_a: float = 35.0, gain_b: float = 12.0) -> np.nda
     Vectorised: each neighbour pair term is computed once on shifted arrays and
     used for both pixels of the pair (the sharpness term is odd, the brightness
     term symmetric), so 4 power evaluations per pixel per mask, no Python loop
-    over pixels; strips of :data:`STRIP_ROWS` rows keep the temporaries small.
+    over pixels; strips of :data:`STRIP_ROWS` rows keep the temporaries small, and they are
+    computed into buffers reused for every strip.
     Outside the image L is replicated (edge pixels), so border
     pixels see no step at the border.
 
@@ -193,24 +198,36 @@ def enhance(L: np.ndarray, gain_a: float = 35.0, gain_b: float = 12.0) -> np.nda
     h, w = L.shape
     padded = np.pad(L, 2, mode="edge")
     out = np.empty((h, w), np.float32)
+    rows_max = min(STRIP_ROWS, h)
+    # one set of strip buffers for the whole image: a fresh temporary per operation is a fresh
+    # allocation of its pages each time (the strips are over the pipeline's mmap threshold)
+    grid_buffers = np.empty((3, rows_max + 1, w + 2), np.float32)
+    strip_buffers = np.empty((3, rows_max, w), np.float32)
     for rows in _strips(h):
         a, b = rows.start, rows.stop
         # Positions of the (b-a+1, W+2) grid `inner` are image pixels a-1..b-1, -1..W.
         inner = padded[1 + a : b + 2, 1 : w + 3]
-        sharp = np.zeros((b - a, w), np.float32)
-        bright = np.zeros((b - a, w), np.float32)
+        diff, sharp_term, bright_term = grid_buffers[:, : b - a + 1]
+        sharp, bright, part = strip_buffers[:, : b - a]
+        sharp[:] = 0
+        bright[:] = 0
         for di, dj in _NEIGHBOUR_HALF:
             neighbour = padded[1 + a + di : b + 2 + di, 1 + dj : w + 3 + dj]
             # term[r, c] relates pixel (a+r-1, c-1) to its neighbour (a+r-1+di, c-1+dj).
-            sharp_term = _signed_power((inner - neighbour) / np.float32(255.0), 0.6)
-            bright_term = np.power(
-                (inner + neighbour) / np.float32(510.0), np.float32(1.5), dtype=np.float32
-            )
+            np.subtract(inner, neighbour, out=diff)
+            diff /= np.float32(255.0)
+            _signed_power(diff, 0.6, out=sharp_term)
+            np.add(inner, neighbour, out=bright_term)
+            bright_term /= np.float32(510.0)
+            np.power(bright_term, np.float32(1.5), out=bright_term, dtype=np.float32)
             here = (slice(1, b - a + 1), slice(1, w + 1))  # pairs (m,n)-(m+di,n+dj)
             back = (slice(1 - di, b - a + 1 - di), slice(1 - dj, w + 1 - dj))  # (m-di,n-dj)-(m,n)
-            sharp += sharp_term[here] - sharp_term[back]
-            bright += bright_term[here] + bright_term[back]
-        out[rows] = 2.0 * L[rows] - np.float32(gain_a) * bright + np.float32(gain_b) * sharp
+            sharp += np.subtract(sharp_term[here], sharp_term[back], out=part)
+            bright += np.add(bright_term[here], bright_term[back], out=part)
+        G = out[rows]
+        np.multiply(L[rows], 2.0, out=G)
+        G -= np.multiply(bright, np.float32(gain_a), out=part)
+        G += np.multiply(sharp, np.float32(gain_b), out=part)
     return out
 
 
