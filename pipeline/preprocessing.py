@@ -138,13 +138,17 @@ def lab_lightness(rgb: np.ndarray) -> np.ndarray:
     if image.dtype != np.uint8 and not np.issubdtype(image.dtype, np.floating):
         raise InputError(f"lab_lightness needs uint8 or float RGB, got {image.dtype}")
     out = np.empty(image.shape[:2], np.float32)
-    for rows in _strips(image.shape[0]):  # per pixel: strips give the whole image's values
-        part = image[rows]
-        if part.dtype == np.uint8:
-            part = part.astype(np.float32) / np.float32(255.0)
+    # per pixel: strips give the whole image's values; their buffers serve every strip
+    rgb_buffer = np.empty((min(STRIP_ROWS, image.shape[0]),) + image.shape[1:], np.float32)
+    lab_buffer = np.empty_like(rgb_buffer)
+    for rows in _strips(image.shape[0]):
+        part, lab = rgb_buffer[: rows.stop - rows.start], lab_buffer[: rows.stop - rows.start]
+        if image.dtype == np.uint8:
+            np.divide(image[rows], np.float32(255.0), out=part, dtype=np.float32)
         else:
-            part = np.clip(part, 0.0, 1.0).astype(np.float32)
-        out[rows] = cv2.cvtColor(part, cv2.COLOR_RGB2Lab)[:, :, 0] * np.float32(255.0 / 100.0)
+            part[:] = np.clip(image[rows], 0.0, 1.0)
+        cv2.cvtColor(part, cv2.COLOR_RGB2Lab, dst=lab)
+        np.multiply(lab[:, :, 0], np.float32(255.0 / 100.0), out=out[rows])
     return out
 
 
