@@ -135,15 +135,34 @@ class Detection2D:
         return None
 
 
-def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pad, offsets):
+def edge_neighbourhood(edge_flat: np.ndarray, row_length: int) -> np.ndarray:
+    """Each pixel's edge flag and its four neighbours' as bits (uint8; see :data:`_BIT_OF_STEP`)
+    of a padded, flattened edge map, so one read gives the normal search all three pixels it looks
+    at (the outermost row and column on each side read as 0)."""
+    edge = edge_flat.view(np.uint8)
+    code = edge.copy()
+    inner = slice(row_length, len(edge) - row_length)
+    for step, bit in _BIT_OF_STEP.items():
+        if step:
+            shift = (step // 2) * row_length if abs(step) == 2 else step
+            code[inner] |= edge[row_length + shift : len(edge) - row_length + shift] << bit
+    return code
+
+
+# the bit of the neighbour at +1 / -1 pixel (dx) or row (2 / -2) in edge_neighbourhood's codes
+_BIT_OF_STEP = {0: 0, 1: 1, -1: 2, 2: 3, -2: 4}
+
+
+def _normal_search(x, y, own, theta, side, code, label_flat, row_length, pad, offsets):
     """First edge pixel along the normal (eq. 47), with the two diagonal guards (3.2.3.2).
 
-    ``edge_flat`` / ``label_flat`` are E_filtered and the labels padded by
-    ``pad`` and flattened (rows of ``row_length``). At each offset the pixel
-    on the normal, then ``(X - sign(cos), Y)`` and ``(X, Y - sign(sin))``
-    are looked at; edge pixels of B1 itself (label ``own``) do not count.
-    Offsets are tried in blocks; only pixels without a match go on to the
-    next block. Returns the offset index of the match (-1: none) and its pixel.
+    ``code`` is :func:`edge_neighbourhood` of E_filtered and ``label_flat`` the
+    labels, both padded by ``pad`` and flattened (rows of ``row_length``). At
+    each offset the pixel on the normal, then ``(X - sign(cos), Y)`` and
+    ``(X, Y - sign(sin))`` are looked at; edge pixels of B1 itself (label
+    ``own``) do not count. Offsets are tried in blocks; only pixels without a
+    match go on to the next block. Returns the offset index of the match (-1:
+    none) and its pixel.
     """
     m = len(x)
     found = np.full(m, -1, np.int64)
@@ -154,36 +173,46 @@ def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pa
     sx_all = np.sign(dx_all).astype(np.int32)
     sy_all = np.sign(dy_all).astype(np.int32)
     base_all = ((y + pad) * row_length + x + pad).astype(np.int32)
+    # the bits of the two guards, (X - sx, Y) and (X, Y - sy), in each pixel's code
+    bit1_all = np.array([1 << _BIT_OF_STEP[k] for k in (-1, 0, 1)], np.uint8)[1 - sx_all]
+    bit2_all = np.array([1 << _BIT_OF_STEP[2 * k] for k in (-1, 0, 1)], np.uint8)[1 - sy_all]
     row_length = np.int32(row_length)
     remaining = np.arange(m)
+    block_buffer = np.empty(m * _OFFSET_BLOCK)
     for lo in range(0, offsets.shape[1], _OFFSET_BLOCK):
         if not len(remaining):
             break
         block = offsets[:, lo : lo + _OFFSET_BLOCK]
         r = remaining
-        ox = np.floor(dx_all[r, None] * block + 0.5).astype(np.int32)
-        oy = np.floor(dy_all[r, None] * block + 0.5).astype(np.int32)
-        main = base_all[r, None] + oy * row_length + ox
-        guard1 = main - sx_all[r, None]
-        guard2 = main - (sy_all[r] * row_length)[:, None]
-        hits = (edge_flat[main], edge_flat[guard1], edge_flat[guard2])
-        places = (main, guard1, guard2)
+        step = block_buffer[: len(r) * block.shape[1]].reshape(len(r), block.shape[1])
+        ox, oy = (_rounded_product(d[r], block, step) for d in (dx_all, dy_all))
+        main = np.multiply(oy, row_length)
+        main += base_all[r, None]
+        main += ox
+        # the three pixels' bits (main, guard 1, guard 2) of each pixel and offset; a bit is
+        # cleared where the edge met is B1's own
+        bit1, bit2 = bit1_all[r], bit2_all[r]
+        looked = code[main]
+        looked &= (bit1 | bit2 | 1)[:, None]
+        sx, sy_row = sx_all[r], sy_all[r] * row_length
 
-        def first_hit(rows, hits=hits, places=places):
-            h = hits[0][rows] | hits[1][rows] | hits[2][rows]
+        def first_hit(rows, looked=looked, main=main, bit1=bit1, sx=sx, sy_row=sy_row):
+            h = looked[rows] != 0
             f = np.argmax(h, 1)
-            w = np.where(hits[0][rows, f], 0, np.where(hits[1][rows, f], 1, 2))
-            return h.any(1), f, w, np.choose(w, [p[rows, f] for p in places])
+            bits = looked[rows, f]
+            w = np.where(bits & 1, 0, np.where(bits & bit1[rows], 1, 2))
+            at = main[rows, f] - np.where(w == 1, sx[rows], 0) - np.where(w == 2, sy_row[rows], 0)
+            return h.any(1), f, w, at
 
-        rows = np.nonzero((hits[0] | hits[1] | hits[2]).any(1))[0]
+        rows = np.nonzero(looked.any(1))[0]
         _, first, which, where = first_hit(rows)
         valid = np.ones(len(rows), bool)
         mine = np.nonzero(label_flat[where] == own[r[rows]])[0]
         while len(mine):  # the first edge met is B1 itself: drop it and look on in these rows
-            for k in range(3):
-                sel = mine[which[mine] == k]
-                hits[k][rows[sel], first[sel]] = False
-            has, first[mine], which[mine], where[mine] = first_hit(rows[mine])
+            rm = rows[mine]
+            met = np.where(which[mine] == 0, 1, np.where(which[mine] == 1, bit1[rm], bit2[rm]))
+            looked[rm, first[mine]] &= ~met.astype(np.uint8)
+            has, first[mine], which[mine], where[mine] = first_hit(rm)
             valid[mine[~has]] = False
             mine = mine[has & (label_flat[where[mine]] == own[r[rows[mine]]])]
         rows, first, which = rows[valid], first[valid], which[valid]
@@ -195,6 +224,13 @@ def _normal_search(x, y, own, theta, side, edge_flat, label_flat, row_length, pa
         keep[rows] = False
         remaining = r[keep]
     return found, mx, my
+
+
+def _rounded_product(d: np.ndarray, block: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``floor(d[:, None] * block + 0.5)`` as int32, computed in ``out`` (float64, reused)."""
+    np.multiply(d[:, None], block, out=out)
+    out += 0.5
+    return np.floor(out, out=out).astype(np.int32)
 
 
 def _merge_clusters(
@@ -429,6 +465,7 @@ def _search_parallel_borders(
     labels_padded = np.pad(labels, pad)
     label_flat = labels_padded.ravel()
     own = first.component + 1
+    code = edge_neighbourhood(label_flat > 0, labels_padded.shape[1])
     sides = []
     for side_index, side in enumerate((1.0, -1.0)):
         found, mx, my = _normal_search(
@@ -437,7 +474,7 @@ def _search_parallel_borders(
             own,
             theta,
             side,
-            label_flat > 0,
+            code,
             label_flat,
             labels_padded.shape[1],
             pad,
