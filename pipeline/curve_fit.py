@@ -228,8 +228,9 @@ def point_moments(
     yp = [np.ones_like(ys), ys, ys * ys]
     yp += [yp[2] * ys, yp[2] * yp[2]]
     out = np.empty((n_groups, len(MONOMIALS)))
+    term = np.empty_like(xs)  # one buffer for the 15 products (a temporary each was a mapping)
     for n, (i, j) in enumerate(MONOMIALS):
-        out[:, n] = np.bincount(group, xp[i] * yp[j], n_groups)
+        out[:, n] = np.bincount(group, np.multiply(xp[i], yp[j], out=term), n_groups)
     return out
 
 

@@ -213,7 +213,10 @@ def _grow_forest(ys: np.ndarray, xs: np.ndarray, component: np.ndarray, shape) -
     index = np.full((shape[0] + 2) * w, -1, np.int32)
     lin = (ys.astype(np.int64) + 1) * w + xs + 1
     index[lin] = np.arange(n, dtype=np.int32)
-    neighbours = np.stack([index[lin + dy * w + dx] for dy, dx in _NEIGHBOURS], axis=1)
+    neighbours = np.empty((n, len(_NEIGHBOURS)), np.int32)
+    at = np.empty_like(lin)  # one buffer for the eight neighbour positions
+    for k, (dy, dx) in enumerate(_NEIGHBOURS):
+        neighbours[:, k] = index[np.add(lin, dy * w + dx, out=at)]
     present = neighbours >= 0
     degree = np.count_nonzero(present, axis=1)
     # one root per component: its first end pixel (one neighbour) if it has one, else its first
@@ -237,7 +240,6 @@ def _grow_forest(ys: np.ndarray, xs: np.ndarray, component: np.ndarray, shape) -
     up = np.where(parent >= 0, parent, n)
     up[roots] = n
     kids = np.argsort(up, kind="stable")
-    kids = kids[up[kids] <= n]
     tree_ptr = np.concatenate([[0], np.cumsum(np.bincount(up, minlength=n + 1))]).astype(np.int32)
     tree = csr_matrix((np.ones(len(kids)), kids.astype(np.int32), tree_ptr), shape=(n + 1, n + 1))
     preorder = depth_first_order(tree, n, directed=True, return_predecessors=False)
@@ -306,27 +308,31 @@ def _bifurcation_cuts(forest: _Forest, k: int, max_change: float):
     bifurcation = npc >= 2
     if not bifurcation.any():
         return np.zeros(0, np.int64), np.zeros(0)
-    # ancestors 1..k in the pruned tree (the parent of a pruned vertex is pruned)
-    ancestor = np.arange(n)
-    farthest = np.arange(n)
-    branch_child = ancestor  # the vertex k - 1 above (itself for k = 1); set in the loop for k >= 2
+    # ancestors 1..k in the pruned tree (the parent of a pruned vertex is pruned), of the pruned
+    # vertices only; a root's parent, -1, reads the -1 appended at the end, so -1 stays -1
+    up_one = np.append(parent, -1)
+    down = np.nonzero(forest.pruned)[0]
+    ancestor = down
+    branch_child = down  # the vertex k - 1 above (itself for k = 1)
     for step in range(1, k + 1):
-        ancestor = np.where(ancestor >= 0, parent[np.maximum(ancestor, 0)], -1)
-        farthest = np.where(ancestor >= 0, ancestor, farthest)
+        ancestor = up_one[ancestor]
         if step == k - 1:
-            branch_child = ancestor.copy()
+            branch_child = ancestor
     # downward candidates: pruned vertices exactly k below a bifurcation, labelled by the branch's
     # first child
-    down = np.nonzero(forest.pruned & (ancestor >= 0))[0]
-    down = down[bifurcation[ancestor[down]]]
-    source = ancestor[down]
-    branch = branch_child[down]
+    below = np.nonzero(ancestor >= 0)[0]
+    below = below[bifurcation[ancestor[below]]]
+    down, source, branch = down[below], ancestor[below], branch_child[below]
     # upward candidate: the vertex k above (or the root), labelled by the parent
     bif = np.nonzero(bifurcation)[0]
     up = bif[parent[bif] >= 0]
+    farthest, above = up, up
+    for _ in range(k):
+        above = up_one[above]
+        farthest = np.where(above >= 0, above, farthest)
     source = np.concatenate([source, up])
     branch = np.concatenate([branch, parent[up]])
-    target = np.concatenate([down, farthest[up]])
+    target = np.concatenate([down, farthest])
     order = np.lexsort((branch, source))
     source, branch, target = source[order], branch[order], target[order]
     bif_of, first, count = np.unique(source, return_index=True, return_counts=True)

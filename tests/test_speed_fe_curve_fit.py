@@ -108,3 +108,21 @@ def test_fit_groups_unchanged_by_the_buffered_scan(monkeypatch):
     # a straight pixel row is fitted along itself (the tie rule), with zero error
     row = np.nonzero(np.arange(400) % 7 == 1)[0]
     assert np.all(fits.mse[row] < 1e-12)
+
+
+def test_point_moments_with_one_product_buffer_equal_fresh_products():
+    xy, group = _point_sets(9, 120)
+    frame = curve_fit.group_frame(xy, group, 120)
+    xs = (xy[:, 0] - frame.centre[group, 0]) / frame.scale[group]
+    ys = (xy[:, 1] - frame.centre[group, 1]) / frame.scale[group]
+    ref = np.stack(
+        [np.bincount(group, _power(xs, i) * _power(ys, j), 120) for i, j in curve_fit.MONOMIALS],
+        1,
+    )
+    np.testing.assert_array_equal(point_moments(xy, group, 120, frame), ref)
+
+
+def _power(v: np.ndarray, p: int) -> np.ndarray:
+    """v^p as point_moments forms it: v, v*v, (v*v)*v, (v*v)*(v*v)."""
+    square = v * v
+    return [np.ones_like(v), v, square, square * v, square * square][p]
