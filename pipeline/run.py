@@ -9,6 +9,7 @@ one image without rectification.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import functools
@@ -23,6 +24,7 @@ from .calibration import StereoCalibration
 from .depth import DepthEstimate, estimate_depth
 from .detection_2d import Detection2D, detect_2d
 from .duplicates import verify_single_image
+from .errors import CatenaryError
 from .feature_extraction import FeatureExtraction, extract_features
 from .filtering_3d import Filtering3D, filter_3d
 from .growing import Growing, grow_lines
@@ -38,7 +40,15 @@ from .preprocessing import (
     preprocess_pair,
 )
 from .progress import report
-from .verification import Verification, guard_growth, replace_candidates, verify_2d, verify_3d
+from .verification import (
+    SHIPPED_MODEL,
+    Verification,
+    guard_growth,
+    load_model,
+    replace_candidates,
+    verify_2d,
+    verify_3d,
+)
 from .verification_features import beside_points
 
 STAGES = (
@@ -166,6 +176,39 @@ def _return_freed_arrays() -> None:
         return
 
 
+def _load_model_meanwhile(params: Parameters) -> threading.Thread | None:
+    """Read the verification model on a thread while the stages before 2D verification run.
+
+    A process's first run loads it (scikit-learn, skops and the file: ~1 s CPU,
+    most of a one-pair ``catenary detect``'s start-up); the stages before it
+    spend much of their time in OpenCV and numpy, which release the GIL, so on
+    a second core the load costs little wall time. Later runs find it cached
+    (:func:`pipeline.verification.load_model`). A model that cannot be read is
+    left for 2D verification to report.
+    """
+    if params.verification != "on":
+        return None
+
+    def load() -> None:
+        with contextlib.suppress(CatenaryError):
+            load_model(params.verification_model or SHIPPED_MODEL)
+
+    thread = threading.Thread(target=load, name="catenary-model-load", daemon=True)
+    thread.start()
+    return thread
+
+
+def _joined(thread: threading.Thread | None, fn):
+    """``fn`` called once ``thread`` (:func:`_load_model_meanwhile`) has ended."""
+
+    def call(*args):
+        if thread is not None:
+            thread.join()
+        return fn(*args)
+
+    return call
+
+
 class _Stages:
     """Runs stages, timing each and adding its progress, weighted by its share, to one monotone bar.
 
@@ -235,6 +278,7 @@ def run_pipeline(
     ``timings`` holds each stage's seconds; ``"total"`` is the wall time.
     """
     _return_freed_arrays()
+    model_load = _load_model_meanwhile(params)
     stages = _Stages(STAGES + ("outputs",), progress, cancel)
     pre = stages.run(
         "pre-processing",
@@ -249,7 +293,12 @@ def run_pipeline(
     features = stages.run("feature extraction", extract_features, pre.left_enhanced, params)
     detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
     verified_2d = stages.run(
-        "2D verification", verify_2d, detection.candidates, features, pre.left_rgb, params
+        "2D verification",
+        _joined(model_load, verify_2d),
+        detection.candidates,
+        features,
+        pre.left_rgb,
+        params,
     )
     # the tiles 3D verification reads beside each candidate, planned with the candidates' own
     beside = (
@@ -301,12 +350,18 @@ def run_pipeline(
 
 def run_mono(rgb: np.ndarray, params: Parameters, progress=None, cancel=None) -> MonoResult:
     """The 2D part of the method on one image (no rectification, no depth)."""
+    model_load = _load_model_meanwhile(params)
     stages = _Stages(MONO_STAGES, progress, cancel)
     pre = stages.run("pre-processing", preprocess_image, rgb, params)
     features = stages.run("feature extraction", extract_features, pre.enhanced, params)
     detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
     verified = stages.run(  # a single image's last stage: without duplicates (no merging)
-        "2D verification", verify_single_image, detection.candidates, features, pre.rgb, params
+        "2D verification",
+        _joined(model_load, verify_single_image),
+        detection.candidates,
+        features,
+        pre.rgb,
+        params,
     )
     return MonoResult(
         preprocessing=pre,
