@@ -62,6 +62,7 @@ from .growth_tries import (
     _Scene,
     _Tries,
     catheter_offsets,
+    catheter_preference,
 )
 from .line_disparity import LineDisparity, line_disparity
 from .lines import LineCandidate, Rejection, frozen_array
@@ -325,12 +326,14 @@ def _grow_step(scene: _Scene, jobs: list[tuple[_LineGrowth, int]], params: Param
         evaluate(retries)
     offsets = catheter_offsets(params.catheter_max_offset)
     level = np.abs(offsets)
+    preference = catheter_preference(offsets, params.catheter_order)
     decided = []  # (line, try, passed, predictions at its level)
     knn_jobs: list[tuple[_Tries, int, list[int]]] = []
     job_of: dict[int, int] = {}
     for n, candidates in per_line.items():
         batch, b, success = next((c for c in candidates if c[2]), candidates[-1])
-        first = int(np.argmax(batch.ok[b] if success else batch.valid[b]))
+        chosen = (batch.ok[b] if success else batch.valid[b])[preference]
+        first = int(preference[np.argmax(chosen)])
         at_level = [c for c in np.nonzero(level == level[first])[0].tolist() if batch.valid[b, c]]
         needed = len(at_level) == 2 and (
             success or batch.code[b, at_level[0]] != batch.code[b, at_level[1]]

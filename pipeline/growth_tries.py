@@ -102,6 +102,17 @@ def catheter_offsets(max_offset: int) -> np.ndarray:
     return np.concatenate([np.stack([ks, -ks], axis=1).reshape(-1), [0]]).astype(np.int64)
 
 
+def catheter_preference(offsets: np.ndarray, order: str) -> np.ndarray:
+    """Indices of ``offsets`` in the order a step prefers them (3.2.7.1, ``catheter_order``).
+
+    ``"widest"``: as tried, ``+k, -k`` first; ``"straightest"``: ``0`` first,
+    then ``+1, -1`` and so on, so the line bends only as far as a wall makes it.
+    """
+    if order == "widest":
+        return np.arange(len(offsets))
+    return np.argsort(np.abs(offsets), kind="stable")
+
+
 @dataclass(frozen=True)
 class _Tries:
     """Every try of one growth round (3.2.7.1-3.2.7.2); arrays indexed by try ``b``.

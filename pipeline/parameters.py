@@ -29,6 +29,7 @@ EXPOSURE_COMPENSATIONS = ("gain", "none")
 THICKNESS_STEPS = ("pair", "horizontal")
 VERIFICATION_MODES = ("on", "off")
 GROWTH_DISPARITY_REFERENCES = ("line", "window")
+CATHETER_ORDERS = ("straightest", "widest")
 RETIRED_PARAMETERS = {
     "verification_max_widening": "growing refuses widening steps itself: growth_max_widening",
 }
@@ -571,6 +572,18 @@ class Parameters:
         "Largest lateral offset of the predicted centre curve",
         0,
         100,
+        stage=GROW,
+    )
+    catheter_order: str = _p(
+        "straightest",
+        "-",
+        "-",
+        "3.2.7.1 Fig. 93",
+        "Which valid catheter prediction a step takes: 'straightest' = the smallest offset "
+        "that passes (the fan only bends the line where a wall blocks it), 'widest' = the "
+        "largest (+-3 first, as implemented from the text; on an open sky every step then "
+        "bends by the most allowed and the borders, kept to their side, drift with it)",
+        choices=CATHETER_ORDERS,
         stage=GROW,
     )
     growth_disparity_tol: float = _p(

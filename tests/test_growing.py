@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -108,11 +109,7 @@ def test_stops_where_the_disparity_jumps():
     assert "catheter disparity" in stops(result)
 
 
-@pytest.mark.parametrize("bend", [+1, -1])
-def test_knn_picks_the_side_that_stays_on_the_line(bend):
-    """Both +3 and -3 pass the catheter tests (no edges, one disparity); the KNN must follow the
-    bend."""
-
+def bent_line_without_edges(bend):
     def y(x):
         return 120 + bend * 0.1 * np.maximum(x - 200, 0)
 
@@ -120,13 +117,33 @@ def test_knn_picks_the_side_that_stays_on_the_line(bend):
     scene = render([curve])
     scene.edge_map = np.zeros_like(scene.edge_map)
     scene.disparity[:] = 20.0
-    result = run(scene, [candidate(curve, 100, 200, 1)])
+    return scene, curve, y
+
+
+@pytest.mark.parametrize("bend", [+1, -1])
+def test_knn_picks_the_side_that_stays_on_the_line(bend):
+    """Both +3 and -3 pass the catheter tests (no edges, one disparity); with the widest order
+    taking them first, the KNN must follow the bend."""
+    scene, curve, y = bent_line_without_edges(bend)
+    widest = dataclasses.replace(PARAMS, catheter_order="widest")
+    result = run(scene, [candidate(curve, 100, 200, 1)], widest)
     first = next(step for step in result.records[0].steps if step.catheter_path[:, 0].mean() > 200)
     assert abs(first.catheter_offset) == 3 and first.window == 40
     assert first.knn_line_fraction == pytest.approx(1.0)
     end_y = first.catheter_path[-1, 1]
     assert np.sign(end_y - 120) == bend
     # and the line follows the bend
+    grown = result.lines[0]
+    far = grown.centre[grown.centre[:, 0] > 220]
+    assert len(far) > 40 and np.max(np.abs(far[:, 1] - y(far[:, 0]))) < 1.5
+
+
+@pytest.mark.parametrize("bend", [+1, -1])
+def test_the_straightest_prediction_follows_a_bend_by_its_borders(bend):
+    """The default order takes the 0 offset where nothing blocks it; the border extension
+    (3.2.7.2) then finds the bent borders and the next fit turns with them."""
+    scene, curve, y = bent_line_without_edges(bend)
+    result = run(scene, [candidate(curve, 100, 200, 1)])
     grown = result.lines[0]
     far = grown.centre[grown.centre[:, 0] > 220]
     assert len(far) > 40 and np.max(np.abs(far[:, 1] - y(far[:, 0]))) < 1.5
