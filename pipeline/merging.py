@@ -14,7 +14,10 @@ extremes,
    larger (nearer: an occluder in front of the line). The fit is robust
    (:func:`pipeline.line_disparity.robust_polyfit`, the one growing reads
    eq. 67 from), in both presets: a few wrong matches on the segments do not
-   move it.
+   move it. By default (``merge_gap_expectation = "in front"``) the fit must
+   predict a positive disparity all across the gap: two wires at different
+   depths bend it to zero or below over a long gap, where every reading then
+   looks "nearer than expected".
 5. The gap is explained (beyond the dissertation; ``merge_min_gap_evidence``,
    0 in its preset): at each gap sample both predicted borders lie on a
    Canny edge (3.2.2's map before the size filter, which drops the short
@@ -424,6 +427,17 @@ def _gap_test(
                 pixels=centre,
                 detail="too few consistent disparities on the segments to predict the gap",
             )
+        if params.merge_gap_expectation == "in front":
+            lowest = float(np.min(expected_d(gap_u)))
+            if lowest <= 0.0:
+                return fail(
+                    "expected gap disparity",
+                    lowest,
+                    0.0,
+                    pixels=gap_pts,
+                    detail="the segments' disparities predict no point in front of the cameras "
+                    "across the gap: not one line",
+                )
         exp_gap = expected_d(gap_u[gap_ok])
         diff = float(np.median(gap_disp[gap_ok] - exp_gap))
         measured, expected = float(np.median(gap_disp[gap_ok])), float(np.median(exp_gap))

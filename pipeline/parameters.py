@@ -30,6 +30,7 @@ THICKNESS_STEPS = ("pair", "horizontal")
 VERIFICATION_MODES = ("on", "off")
 GROWTH_DISPARITY_REFERENCES = ("line", "window")
 CATHETER_ORDERS = ("straightest", "widest")
+GAP_EXPECTATIONS = ("in front", "any")
 RETIRED_PARAMETERS = {
     "verification_max_widening": "growing refuses widening steps itself: growth_max_widening",
 }
@@ -536,6 +537,17 @@ class Parameters:
         "How much farther (smaller disparity) than expected the gap may be and still merge",
         0.0,
         1000.0,
+        stage=MERGE,
+    )
+    merge_gap_expectation: str = _p(
+        "in front",
+        "-",
+        "-",
+        "3.2.6",
+        "'in front': the second-degree fit of both segments' disparities must predict a "
+        "positive disparity (a point in front of the cameras) all across the gap, else the "
+        "segments are not one line; 'any': every prediction is used (as published)",
+        choices=GAP_EXPECTATIONS,
         stage=MERGE,
     )
     merge_min_gap_evidence: float = _p(
