@@ -1,7 +1,7 @@
 """Merging (3.2.6) and growing (3.2.7) on generated pairs with exact truth: lines they turn from
 correct to false, true lines they lose, and how much of each true line they complete.
 
-Each pair (``pipeline.synthetic.generate_pair``, 960x540, fixed seeds) runs through
+Each pair (``pipeline.synthetic.generate_pair``, 960x540, fixed seeds, plain and urban) runs through
 ``pipeline.run.run_pipeline``; the lines after 3D verification, after merging and after growing
 (the growth guard included) are scored by the chapter-4 rule (5 px band, 90 % on it). Reported per
 set: TP after each stage; lines a stage turned false (a merged line false although one of its
@@ -10,7 +10,7 @@ stage lost; pixel recall (share of each true line's pixels within 5 px of its co
 detections, summed over lines); and, for each correct final line, the growth stops that came
 early (the true line continues 10 px beyond the extreme) by the test that stopped them, and the
 failed merges of two pieces of one true line by test.
-``CATENARY_BENCH_GROWING_PAIRS`` sets how many of :data:`SEEDS` run.
+``CATENARY_BENCH_GROWING_PAIRS`` sets how many of :data:`SEEDS` (and :data:`URBAN_SEEDS`) run.
 """
 
 from __future__ import annotations
@@ -28,13 +28,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 SECTION = "growing and merging: lines turned false, true lines completed"
 SEEDS = tuple(range(2000, 2008))
 """Generated 960x540 validation pairs (fixed so runs compare)."""
+URBAN_SEEDS = tuple(range(4000, 4008))
+"""The same with ``clutter="urban"`` (trees through the lines, close and twisted conductors)."""
 BEYOND_PX = 10.0
 """A growth stop came early when the true line continues this far beyond the extreme."""
 
 
-def seeds() -> tuple[int, ...]:
-    n = int(os.environ.get("CATENARY_BENCH_GROWING_PAIRS", len(SEEDS)))
-    return SEEDS[: max(1, n)]
+def seeds(listed: tuple[int, ...] = SEEDS) -> tuple[int, ...]:
+    n = int(os.environ.get("CATENARY_BENCH_GROWING_PAIRS", len(listed)))
+    return listed[: max(1, n)]
 
 
 def band(mask: np.ndarray, px: int = 5) -> np.ndarray:
@@ -116,14 +118,19 @@ def pair_counts(result, mask: np.ndarray, counts: collections.Counter) -> None:
 
 
 def run() -> list[dict]:
+    return [scene_row("plain", seeds(SEEDS)), scene_row("urban", seeds(URBAN_SEEDS))]
+
+
+def scene_row(clutter: str, listed: tuple[int, ...]) -> dict:
+    """One row: the figures of :func:`pair_counts` over the ``listed`` pairs of one clutter."""
     from pipeline.parameters import Parameters
     from pipeline.run import run_pipeline
     from pipeline.synthetic import SceneConfig, generate_pair
 
     counts: collections.Counter = collections.Counter()
     params = Parameters()
-    for seed in seeds():
-        pair = generate_pair(seed, SceneConfig(image_size=(960, 540)))
+    for seed in listed:
+        pair = generate_pair(seed, SceneConfig(image_size=(960, 540), clutter=clutter))
         result = run_pipeline(
             pair.left_rgb, pair.right_rgb, pair.calibration, params, rectified=True
         )
@@ -131,13 +138,14 @@ def run() -> list[dict]:
     px = max(counts["truth px"], 1)
     row = {
         "section": SECTION,
-        "pairs": len(seeds()),
+        "clutter": clutter,
+        "pairs": len(listed),
         "size": "960x540",
         "P": counts["P"],
         "TP after 3D / merging / growing": (
             f"{counts['TP 3D']} / {counts['TP merging']} / {counts['TP growing']}"
         ),
-        "FP per image after growing": round(counts["FP growing"] / len(seeds()), 2),
+        "FP per image after growing": round(counts["FP growing"] / len(listed), 2),
         "merging turned false": counts["merging turned false"],
         "growing turned false": counts["growing turned false"],
         "true lines lost by merging": counts["true lines lost by merging"],
@@ -151,7 +159,7 @@ def run() -> list[dict]:
         key=lambda kv: -kv[1],
     )
     row.update(dict(causes))
-    return [row]
+    return row
 
 
 if __name__ == "__main__":
