@@ -29,6 +29,8 @@ EXPOSURE_COMPENSATIONS = ("gain", "none")
 THICKNESS_STEPS = ("pair", "horizontal")
 VERIFICATION_MODES = ("on", "off")
 GROWTH_DISPARITY_REFERENCES = ("line", "window")
+CATHETER_ORDERS = ("straightest", "widest")
+GAP_EXPECTATIONS = ("in front", "any")
 RETIRED_PARAMETERS = {
     "verification_max_widening": "growing refuses widening steps itself: growth_max_widening",
 }
@@ -537,6 +539,17 @@ class Parameters:
         1000.0,
         stage=MERGE,
     )
+    merge_gap_expectation: str = _p(
+        "in front",
+        "-",
+        "-",
+        "3.2.6",
+        "'in front': the second-degree fit of both segments' disparities must predict a "
+        "positive disparity (a point in front of the cameras) all across the gap, else the "
+        "segments are not one line; 'any': every prediction is used (as published)",
+        choices=GAP_EXPECTATIONS,
+        stage=MERGE,
+    )
     merge_min_gap_evidence: float = _p(
         0.5,
         "-",
@@ -571,6 +584,18 @@ class Parameters:
         "Largest lateral offset of the predicted centre curve",
         0,
         100,
+        stage=GROW,
+    )
+    catheter_order: str = _p(
+        "straightest",
+        "-",
+        "-",
+        "3.2.7.1 Fig. 93",
+        "Which valid catheter prediction a step takes: 'straightest' = the smallest offset "
+        "that passes (the fan only bends the line where a wall blocks it), 'widest' = the "
+        "largest (+-3 first, as implemented from the text; on an open sky every step then "
+        "bends by the most allowed and the borders, kept to their side, drift with it)",
+        choices=CATHETER_ORDERS,
         stage=GROW,
     )
     growth_disparity_tol: float = _p(
