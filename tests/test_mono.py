@@ -384,7 +384,11 @@ def test_single_image_run_reports_each_wire_once(test_data):
     result = run_mono(rgb, Parameters())
     same = Parameters(verification_min_score_2d=result.verification_2d.threshold)
     plain = verify_2d(
-        result.detection_2d.candidates, result.features, result.preprocessing.rgb, same
+        result.detection_2d.candidates,
+        result.features,
+        result.preprocessing.rgb,
+        same,
+        single_image=True,
     )
     kept = result.verification_2d.kept
     assert {c.id for c in kept} < {c.id for c in plain.kept} and len(kept) < len(plain.kept) - 2
