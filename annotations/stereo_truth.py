@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.line_disparity import robust_spread
 from pipeline.progress import report
 
 from .truth import LineInstance, Stroke
@@ -211,7 +212,7 @@ def _plane_fit(
     for _ in range(passes):
         coef, *_ = np.linalg.lstsq(design[inliers], disparity[inliers], rcond=None)
         residual = np.abs(design @ coef - disparity)
-        spread = 1.4826 * np.median(residual[inliers])
+        spread = robust_spread(residual[inliers])
         inliers = good & (residual <= max(3.0 * spread, 0.3))
         if np.count_nonzero(inliers) < max(10, 0.5 * np.count_nonzero(good)):
             return None

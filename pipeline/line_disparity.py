@@ -6,9 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-MAD_SIGMA = 1.4826
-"""Median absolute deviation to standard deviation of a normal distribution."""
+from scipy.stats import median_abs_deviation
 
 
 @dataclass(frozen=True)
@@ -16,7 +14,7 @@ class RobustFit:
     """``d(u) = polyval(coef, u)`` and the spread of the line's disparities about it."""
 
     coef: np.ndarray  # highest power first (np.polyfit)
-    sigma: float  # 1.4826 median |residual| over the finite disparities, px
+    sigma: float  # robust spread of the finite disparities about the fit (robust_spread), px
 
     def __call__(self, u) -> np.ndarray:
         return np.polyval(self.coef, np.asarray(u, dtype=np.float64))
@@ -40,13 +38,23 @@ def robust_polyfit(
     coef = np.array([float(np.median(d))])
     for _ in range(rounds):
         residual = np.abs(np.polyval(coef, u) - d)
-        spread = max(3.0 * MAD_SIGMA * float(np.median(residual)), floor)
+        spread = max(3.0 * robust_spread(residual), floor)
         keep = residual <= spread
         if np.count_nonzero(keep) < 3:
             return None
         coef = np.polyfit(u[keep], d[keep], degree)
-    sigma = MAD_SIGMA * float(np.median(np.abs(np.polyval(coef, u) - d)))
-    return RobustFit(coef, sigma)
+    return RobustFit(coef, robust_spread(np.polyval(coef, u) - d))
+
+
+def robust_spread(residual: np.ndarray) -> float:
+    """The standard deviation a normal distribution of residuals from a fit would have, from their
+    median absolute deviation about the fit (zero), not about the residuals' own median."""
+    return float(median_abs_deviation(residual, center=_about_fit, scale="normal"))
+
+
+def _about_fit(residual: np.ndarray, /, *, axis: int | None) -> float:
+    """The centre of residuals from a fit: the fit itself."""
+    return 0.0
 
 
 @dataclass(frozen=True)
