@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -217,17 +217,11 @@ class _Builder:
         return lit * np.clip(1.0 - self.cloud_shadow * np.clip(cs, 0, None), 0.25, 1.0)
 
 
-def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
-    """A random scene for ``config``; every random choice comes from ``rng``."""
-    b = _Builder(rng, config)
-    b.choose_view()
-    lines = make_lines(b)
-    # the ground lies a few metres below the lowest visible part of the lines
-    lows = [s.points[:, 2].min() for s in lines if len(s.points)]
-    low = min(lows) if lows else -3000.0
-    b.ground_z = min(low - rng.uniform(3000, 6500), -rng.uniform(1500, 3000))
-    # light: sun, sky, bounce; overcast days have a weak sun and a bright sky
-    cover = float(rng.uniform(*config.cloud_cover))
+def _daylight(b: _Builder) -> None:
+    """The sun, sky and ground bounce, haze and drifting cloud shadows; overcast days have a weak
+    sun and a bright sky."""
+    rng = b.rng
+    cover = float(rng.uniform(*b.config.cloud_cover))
     sun_el, sun_az = math.radians(rng.uniform(18, 70)), rng.uniform(0, 2 * math.pi)
     sun = np.array(
         [math.cos(sun_el) * math.cos(sun_az), math.cos(sun_el) * math.sin(sun_az), math.sin(sun_el)]
@@ -250,7 +244,11 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
         np.array([-math.sin(ca), math.cos(ca), 0.0]),
     )
     b.shadow = None
-    # ground
+
+
+def _ground(b: _Builder) -> int:
+    """The ground plane (grass or asphalt); its object id."""
+    rng = b.rng
     gid = b.new_id("ground", z=b.ground_z)
     gkind = str(rng.choice(["grass", "asphalt"]))
     noise = b.noise
@@ -271,39 +269,45 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
             ground_shader,
         )
     )
-    skyline(b)
-    # poles at the ends of each line bundle's span
-    if lines:
-        groups: dict[tuple, list[LineSpec]] = {}
-        for s in lines:
-            groups.setdefault(tuple(np.round(s.direction, 6)), []).append(s)
-        for group in groups.values():
-            for end in (0, 1):
-                ends = np.array([catenary_points(s, np.array([s.span[end]]))[0] for s in group])
-                c = ends.mean(axis=0)
-                base = (
-                    np.array([c[0], c[1], b.ground_z])
-                    + np.cross([0, 0, 1.0], group[0].direction) * 250
-                )
-                pole(
-                    b,
-                    base,
-                    ends[:, 2].max() + 700,
-                    "wood",
-                    np.cross([0, 0, 1.0], group[0].direction),
-                )
-                for p in ends:
-                    b.caps.append(
-                        tube(
-                            np.array([p, p - np.array([0, 0, 180])]),
-                            40.0,
-                            srgb_to_linear([200, 205, 200]),
-                            b.objects[-1]["id"],
-                            INSULATOR,
-                        )
+    return gid
+
+
+def _line_poles(b: _Builder, lines: list[LineSpec]) -> None:
+    """Wooden poles with insulators at both ends of each line bundle's span."""
+    groups: dict[tuple, list[LineSpec]] = {}
+    for s in lines:
+        groups.setdefault(tuple(np.round(s.direction, 6)), []).append(s)
+    for group in groups.values():
+        for end in (0, 1):
+            ends = np.array([catenary_points(s, np.array([s.span[end]]))[0] for s in group])
+            c = ends.mean(axis=0)
+            base = (
+                np.array([c[0], c[1], b.ground_z]) + np.cross([0, 0, 1.0], group[0].direction) * 250
+            )
+            pole(
+                b,
+                base,
+                ends[:, 2].max() + 700,
+                "wood",
+                np.cross([0, 0, 1.0], group[0].direction),
+            )
+            for p in ends:
+                b.caps.append(
+                    tube(
+                        np.array([p, p - np.array([0, 0, 180])]),
+                        40.0,
+                        srgb_to_linear([200, 205, 200]),
+                        b.objects[-1]["id"],
+                        INSULATOR,
                     )
+                )
+
+
+def _distractors(b: _Builder, lines: list[LineSpec]) -> None:
+    """Trees in front of, between and behind the lines, maybe a building, a fence and a steel pole;
+    urban scenes add their clutter (:func:`pipeline.synthetic.vegetation.urban_clutter`)."""
+    rng, config = b.rng, b.config
     ref_depth = [line_view_stats(b.cam_w, s.points)[0] for s in lines] or [4000.0]
-    # trees in front of, between and behind the lines
     for _ in range(int(rng.integers(config.trees[0], config.trees[1] + 1))):
         d = float(np.median(ref_depth))
         if d > 3500 and rng.random() < 0.5:
@@ -333,6 +337,22 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
             )
     if config.clutter == "urban":
         urban_clutter(b, lines)
+
+
+def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
+    """A random scene for ``config``; every random choice comes from ``rng``."""
+    b = _Builder(rng, config)
+    b.choose_view()
+    lines = make_lines(b)
+    # the ground lies a few metres below the lowest visible part of the lines
+    lows = [s.points[:, 2].min() for s in lines if len(s.points)]
+    low = min(lows) if lows else -3000.0
+    b.ground_z = min(low - rng.uniform(3000, 6500), -rng.uniform(1500, 3000))
+    _daylight(b)
+    gid = _ground(b)
+    skyline(b)
+    _line_poles(b, lines)
+    _distractors(b, lines)
     caps = Capsules.concat(b.caps)
     # to the left camera's frame
     R = b.Rw
@@ -358,13 +378,7 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
     for s in lines:
         s.points = to_cam(s.points)
         wires.append(Wire(s.points, s.diameter / 2.0, s.instance, s.instance))
-    light_c = Light(
-        sun=R @ sun,
-        up=R @ np.array([0, 0, 1.0]),
-        sun_rgb=sun_rgb,
-        sky_rgb=sky_rgb,
-        ground_rgb=ground_rgb,
-    )
+    light_c = replace(b.light, sun=R @ b.light.sun, up=R @ b.light.up)
     b.light = light_c
     b.cloud_axes = (R @ b.cloud_axes[0], R @ b.cloud_axes[1])
     baseline = config.baseline_mm
@@ -393,7 +407,7 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
         },
         "gravity": (R @ np.array([0, 0, -1.0])).tolist(),
         "sun": light_c.sun.tolist(),
-        "cloud_cover": cover,
+        "cloud_cover": b.cloud_cover,
         "lines": [
             {
                 "id": s.instance,
@@ -418,7 +432,7 @@ def build_scene(rng: np.random.Generator, config: SceneConfig) -> Scene:
         shaders,
         wire_shaders,
         b.clouds,
-        cover,
+        b.cloud_cover,
         b.haze,
         b.shadow,
         description,
