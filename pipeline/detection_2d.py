@@ -141,11 +141,13 @@ def edge_neighbourhood(edge_flat: np.ndarray, row_length: int) -> np.ndarray:
     at (the outermost row and column on each side read as 0)."""
     edge = edge_flat.view(np.uint8)
     code = edge.copy()
-    inner = slice(row_length, len(edge) - row_length)
+    inner = code[row_length : len(edge) - row_length]
+    shifted = np.empty_like(inner)
     for step, bit in _BIT_OF_STEP.items():
         if step:
             shift = (step // 2) * row_length if abs(step) == 2 else step
-            code[inner] |= edge[row_length + shift : len(edge) - row_length + shift] << bit
+            neighbour = edge[row_length + shift : len(edge) - row_length + shift]
+            inner |= np.left_shift(neighbour, bit, out=shifted)
     return code
 
 

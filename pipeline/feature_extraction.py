@@ -491,22 +491,21 @@ def _ridge_strength(g: np.ndarray, sigma: float):
     dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
     dyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, borderType=cv2.BORDER_REPLICATE)
     dxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
-    del g
     half: np.ndarray = dxx + dyy
     half /= 2
     root: np.ndarray = dxx - dyy
     root /= 2
     root *= root
-    square = dxy * dxy
-    root += square
-    del square
+    root += np.multiply(dxy, dxy, out=g)  # G smoothed is done with: its array serves twice more
     np.sqrt(root, out=root)
-    first = half - root  # the eigenvalue of larger magnitude: half -+ root
+    # the eigenvalue of larger magnitude: half -+ root
+    first = np.subtract(half, root, out=g)
+    del g
     np.add(half, root, out=first, where=half >= 0)
-    del root
     half *= 2
     half -= first  # the other eigenvalue
-    strength = np.abs(first)
+    strength = np.abs(first, out=root)
+    del root
     strength -= np.abs(half, out=half)
     del half
     ny_map = np.subtract(first, dxx, out=dxx)  # the normal (dxy, l1 - dxx), unless that is 0 ...
@@ -562,7 +561,8 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     x, y = at[1].astype(np.float32), at[0].astype(np.float32)
     (ux, uy), value = normal_at(at), strength[at]
     del normal_at  # and the maps it reads
-    signed = np.where(bright, strength, -strength)  # positive on bright lines
+    signed = np.negative(strength)  # positive on bright lines
+    np.copyto(signed, strength, where=bright)
     sign = signed[at]
 
     def across(image, d):
