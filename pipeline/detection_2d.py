@@ -55,7 +55,6 @@ from .curve_fit import (
     MomentFrame,
     fit_groups,
     fit_moments,
-    group_frame,
     point_moments,
     rotation_table,
 )
@@ -442,7 +441,7 @@ def _fit_first_borders(labels: np.ndarray, n_labels: int, params: Parameters) ->
         fits,
         mse_ok,
         valid,
-        group_frame(xy, comp, n_labels),
+        fits.frame,  # group_frame of these points, as fit_groups took them
         pixels,
         xs[order].astype(np.int64),
         ys[order].astype(np.int64),

@@ -165,11 +165,9 @@ def canny_edges(enhanced: np.ndarray, params: Parameters):
     return magnitude, high, low, edges
 
 
-def size_filtered_components(edge_map: np.ndarray, min_size: int) -> tuple[np.ndarray, np.ndarray]:
-    """8-connected components of ``edge_map`` with at least ``min_size`` pixels, relabelled 1..n.
-
-    Returns the labels and the mask of the pixels in smaller components.
-    """
+def size_filtered_components(edge_map: np.ndarray, min_size: int) -> np.ndarray:
+    """8-connected components of ``edge_map`` with at least ``min_size`` pixels, relabelled 1..n
+    (the pixels of smaller components are ``edge_map & (labels == 0)``)."""
     edge_map = np.asarray(edge_map, bool)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(
         edge_map.view(np.uint8), connectivity=8, ltype=cv2.CV_32S
@@ -178,9 +176,7 @@ def size_filtered_components(edge_map: np.ndarray, min_size: int) -> tuple[np.nd
     big[0] = False
     relabel = np.zeros(n, np.int32)
     relabel[big] = np.arange(1, int(big.sum()) + 1, dtype=np.int32)
-    out = relabel[labels]  # background (label 0) and small components to 0
-    removed = edge_map & (out == 0)
-    return out, removed
+    return relabel[labels]  # background (label 0) and small components to 0
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -434,7 +430,7 @@ def features_from_edge_map(
         raise InputError(f"feature extraction needs a 2D edge map, got shape {edges.shape}")
     if gradient_magnitude is None:
         gradient_magnitude = np.zeros(edges.shape, np.float32)
-    labels_initial, _ = size_filtered_components(edges, params.min_cc_size)
+    labels_initial = size_filtered_components(edges, params.min_cc_size)
     labels, cut_points, cut_changes, cut_at_bifurcation, removed_cut = direction_cut(
         labels_initial, params
     )
@@ -580,7 +576,7 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     n, pieces = cv2.connectedComponents(ridge.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     strong = np.bincount(pieces[strength >= high], minlength=n) > 0
     strong[0] = False
-    labels_initial, _ = size_filtered_components(strong[pieces], params.min_cc_size)
+    labels_initial = size_filtered_components(strong[pieces], params.min_cc_size)
     return direction_cut(labels_initial, params)[0]
 
 

@@ -94,7 +94,8 @@ def test_small_components_are_removed_before_and_after_the_cut():
     edges = np.zeros((100, 200), bool)
     edges[10, 10:25] = True  # 15 px: removed
     edges[50, 10:150] = True  # kept
-    labels, removed = size_filtered_components(edges, 20)
+    labels = size_filtered_components(edges, 20)
+    removed = edges & (labels == 0)
     assert labels.max() == 1 and removed[10, 10:25].all() and not removed[50].any()
     fe = features_from_edge_map(edges, P)
     assert fe.n_components == 1

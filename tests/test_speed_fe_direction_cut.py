@@ -102,7 +102,7 @@ def _edge_labels(seed: int, shape=(180, 240)):
     for _ in range(6):
         centre = tuple(int(v) for v in rng.integers(0, shape[::-1]))
         cv2.circle(canvas, centre, int(rng.integers(5, 60)), 1, 1)
-    labels, _ = size_filtered_components(canvas > 0, 20)
+    labels = size_filtered_components(canvas > 0, 20)
     return labels
 
 
