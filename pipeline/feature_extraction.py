@@ -399,7 +399,13 @@ def direction_cut(labels_initial: np.ndarray, params: Parameters):
     # the pieces: tree edges whose two ends both survive
     child = np.nonzero((forest.parent >= 0) & ~removed)[0]
     child = child[~removed[forest.parent[child]]]
-    graph = csr_matrix((np.ones(len(child)), (child, forest.parent[child])), shape=(n, n))
+    # one entry per child row (rows ascending): the CSR arrays directly, no COO sort
+    indptr = np.zeros(n + 1, np.int32)
+    indptr[child + 1] = 1
+    np.cumsum(indptr, out=indptr)
+    graph = csr_matrix(
+        (np.ones(len(child)), forest.parent[child].astype(np.int32), indptr), shape=(n, n)
+    )
     _, piece = connected_components(graph, directed=False)
     size = np.bincount(piece[~removed], minlength=piece.max() + 1)
     keep = ~removed & (size[piece] >= params.min_cc_size)
