@@ -165,11 +165,9 @@ def canny_edges(enhanced: np.ndarray, params: Parameters):
     return magnitude, high, low, edges
 
 
-def size_filtered_components(edge_map: np.ndarray, min_size: int) -> tuple[np.ndarray, np.ndarray]:
-    """8-connected components of ``edge_map`` with at least ``min_size`` pixels, relabelled 1..n.
-
-    Returns the labels and the mask of the pixels in smaller components.
-    """
+def size_filtered_components(edge_map: np.ndarray, min_size: int) -> np.ndarray:
+    """8-connected components of ``edge_map`` with at least ``min_size`` pixels, relabelled 1..n
+    (the pixels of smaller components are ``edge_map & (labels == 0)``)."""
     edge_map = np.asarray(edge_map, bool)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(
         edge_map.view(np.uint8), connectivity=8, ltype=cv2.CV_32S
@@ -178,9 +176,7 @@ def size_filtered_components(edge_map: np.ndarray, min_size: int) -> tuple[np.nd
     big[0] = False
     relabel = np.zeros(n, np.int32)
     relabel[big] = np.arange(1, int(big.sum()) + 1, dtype=np.int32)
-    out = relabel[labels]  # background (label 0) and small components to 0
-    removed = edge_map & (out == 0)
-    return out, removed
+    return relabel[labels]  # background (label 0) and small components to 0
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -403,7 +399,13 @@ def direction_cut(labels_initial: np.ndarray, params: Parameters):
     # the pieces: tree edges whose two ends both survive
     child = np.nonzero((forest.parent >= 0) & ~removed)[0]
     child = child[~removed[forest.parent[child]]]
-    graph = csr_matrix((np.ones(len(child)), (child, forest.parent[child])), shape=(n, n))
+    # one entry per child row (rows ascending): the CSR arrays directly, no COO sort
+    indptr = np.zeros(n + 1, np.int32)
+    indptr[child + 1] = 1
+    np.cumsum(indptr, out=indptr)
+    graph = csr_matrix(
+        (np.ones(len(child)), forest.parent[child].astype(np.int32), indptr), shape=(n, n)
+    )
     _, piece = connected_components(graph, directed=False)
     size = np.bincount(piece[~removed], minlength=piece.max() + 1)
     keep = ~removed & (size[piece] >= params.min_cc_size)
@@ -434,7 +436,7 @@ def features_from_edge_map(
         raise InputError(f"feature extraction needs a 2D edge map, got shape {edges.shape}")
     if gradient_magnitude is None:
         gradient_magnitude = np.zeros(edges.shape, np.float32)
-    labels_initial, _ = size_filtered_components(edges, params.min_cc_size)
+    labels_initial = size_filtered_components(edges, params.min_cc_size)
     labels, cut_points, cut_changes, cut_at_bifurcation, removed_cut = direction_cut(
         labels_initial, params
     )
@@ -491,22 +493,21 @@ def _ridge_strength(g: np.ndarray, sigma: float):
     dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
     dyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, borderType=cv2.BORDER_REPLICATE)
     dxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
-    del g
     half: np.ndarray = dxx + dyy
     half /= 2
     root: np.ndarray = dxx - dyy
     root /= 2
     root *= root
-    square = dxy * dxy
-    root += square
-    del square
+    root += np.multiply(dxy, dxy, out=g)  # G smoothed is done with: its array serves twice more
     np.sqrt(root, out=root)
-    first = half - root  # the eigenvalue of larger magnitude: half -+ root
+    # the eigenvalue of larger magnitude: half -+ root
+    first = np.subtract(half, root, out=g)
+    del g
     np.add(half, root, out=first, where=half >= 0)
-    del root
     half *= 2
     half -= first  # the other eigenvalue
-    strength = np.abs(first)
+    strength = np.abs(first, out=root)
+    del root
     strength -= np.abs(half, out=half)
     del half
     ny_map = np.subtract(first, dxx, out=dxx)  # the normal (dxy, l1 - dxx), unless that is 0 ...
@@ -562,7 +563,8 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     x, y = at[1].astype(np.float32), at[0].astype(np.float32)
     (ux, uy), value = normal_at(at), strength[at]
     del normal_at  # and the maps it reads
-    signed = np.where(bright, strength, -strength)  # positive on bright lines
+    signed = np.negative(strength)  # positive on bright lines
+    np.copyto(signed, strength, where=bright)
     sign = signed[at]
 
     def across(image, d):
@@ -580,7 +582,7 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     n, pieces = cv2.connectedComponents(ridge.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     strong = np.bincount(pieces[strength >= high], minlength=n) > 0
     strong[0] = False
-    labels_initial, _ = size_filtered_components(strong[pieces], params.min_cc_size)
+    labels_initial = size_filtered_components(strong[pieces], params.min_cc_size)
     return direction_cut(labels_initial, params)[0]
 
 
