@@ -177,14 +177,15 @@ def _return_freed_arrays() -> None:
 
 
 def _load_model_meanwhile(params: Parameters) -> threading.Thread | None:
-    """Read the verification model on a thread while the stages before 2D verification run.
+    """Read the verification model on a thread while 2D detection runs.
 
     A process's first run loads it (scikit-learn, skops and the file: ~1 s CPU,
-    most of a one-pair ``catenary detect``'s start-up); the stages before it
-    spend much of their time in OpenCV and numpy, which release the GIL, so on
-    a second core the load costs little wall time. Later runs find it cached
-    (:func:`pipeline.verification.load_model`). A model that cannot be read is
-    left for 2D verification to report.
+    half of a one-pair ``catenary detect``'s start-up); 2D detection spends
+    much of its time in OpenCV and numpy, which release the GIL, so a second
+    core takes part of the load. It starts after feature extraction, whose
+    temporaries are the run's peak memory (the libraries add ~50 MiB). Later
+    runs find it cached (:func:`pipeline.verification.load_model`). A model
+    that cannot be read is left for 2D verification to report.
     """
     if params.verification != "on":
         return None
@@ -278,7 +279,6 @@ def run_pipeline(
     ``timings`` holds each stage's seconds; ``"total"`` is the wall time.
     """
     _return_freed_arrays()
-    model_load = _load_model_meanwhile(params)
     stages = _Stages(STAGES + ("outputs",), progress, cancel)
     pre = stages.run(
         "pre-processing",
@@ -291,6 +291,7 @@ def run_pipeline(
         rectified,
     )
     features = stages.run("feature extraction", extract_features, pre.left_enhanced, params)
+    model_load = _load_model_meanwhile(params)
     detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
     verified_2d = stages.run(
         "2D verification",
@@ -350,10 +351,10 @@ def run_pipeline(
 
 def run_mono(rgb: np.ndarray, params: Parameters, progress=None, cancel=None) -> MonoResult:
     """The 2D part of the method on one image (no rectification, no depth)."""
-    model_load = _load_model_meanwhile(params)
     stages = _Stages(MONO_STAGES, progress, cancel)
     pre = stages.run("pre-processing", preprocess_image, rgb, params)
     features = stages.run("feature extraction", extract_features, pre.enhanced, params)
+    model_load = _load_model_meanwhile(params)
     detection = stages.run("2D detection", detect_2d, features, params, with_progress=True)
     verified = stages.run(  # a single image's last stage: without duplicates (no merging)
         "2D verification",
