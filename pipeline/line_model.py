@@ -48,14 +48,15 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.stats import median_abs_deviation
 
 from .filtering_3d import reproject
 from .lines import frozen_array
 
 MATCHER_SIGMA_PX = {"variable_window_sad": 0.25, "census_sgm": 0.27, "sgbm": 0.3}
-"""Robust spread (1.4826 MAD) of the disparity error at line centre points by matcher, px (sub-pixel
-on). census_sgm's is the SAD's times its measured ratio at true centre points that passed eq. 52
-(1.01 on 1080p seeds 501-506, 1.11 on 640x360 seeds 501-515)."""
+"""Robust spread (normal-scaled MAD) of the disparity error at line centre points by matcher, px
+(sub-pixel on). census_sgm's is the SAD's times its measured ratio at true centre points that
+passed eq. 52 (1.01 on 1080p seeds 501-506, 1.11 on 640x360 seeds 501-515)."""
 LINE_SIGMA_PX = 0.12
 """Disparity error a whole line shares (px), calibrated so that the 95 % interval covers 95 % of
 lines."""
@@ -431,7 +432,7 @@ def _robust_linear(A: np.ndarray, y: np.ndarray, sigma: float):
     fit = least_squares(residuals, start, loss="soft_l1", f_scale=sigma, method="trf")
     r = As @ fit.x - y
     weights = 1.0 / np.sqrt(1.0 + (r / sigma) ** 2)  # soft-L1's IRLS weight
-    mad = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    mad = float(median_abs_deviation(r, scale="normal"))
     JtWJ = (As * weights[:, None]).T @ As
     cov = np.linalg.pinv(JtWJ) / np.outer(scale, scale)
     return fit.x / scale, mad, cov
@@ -454,5 +455,5 @@ def _plane_curve(xyz: np.ndarray):
 
     fit = least_squares(residuals, start, loss="soft_l1", f_scale=0.01)
     r = fit.x[0] + fit.x[1] * s + fit.x[2] * s * s - h
-    residual = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    residual = float(median_abs_deviation(r, scale="normal"))
     return mean, axis, across, tuple(fit.x), (float(s.min()), float(s.max())), residual
