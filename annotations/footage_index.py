@@ -237,24 +237,20 @@ class _MotionAccumulator:
         if len(self.recent) > MOTION_LAGS:
             self.recent.pop(0)
 
-    def array(self) -> np.ndarray:
-        if not self.rows:
-            return np.zeros((0, MOTION_LAGS), dtype=np.float32)
-        return np.vstack(self.rows).astype(np.float32)
-
-    def shift_array(self) -> np.ndarray:
-        return np.asarray(self.shifts, dtype=np.float32).reshape(-1, 4)
-
-    def response_array(self) -> np.ndarray:
-        return np.asarray(self.responses, dtype=np.float32).reshape(-1, 2)
-
-    def profile_array(self) -> np.ndarray:
+    def stream_index(self, count: int, **fields) -> StreamIndex:
+        """The :class:`StreamIndex` of the first ``count`` frames added, with the other
+        ``fields`` (path, kind, timestamps, ...) as given."""
         width = PROFILE_STRIPS * PROFILE_ROWS
-        return np.asarray(self.profiles, dtype=np.float16).reshape(-1, width)
-
-    @property
-    def digest(self) -> str:
-        return self.rectification.digest if self.rectification is not None else ""
+        motion = np.vstack(self.rows) if self.rows else np.zeros((0, MOTION_LAGS))
+        return StreamIndex(
+            frame_count=count,
+            motion=motion.astype(np.float32)[:count],
+            shifts=np.asarray(self.shifts, dtype=np.float32).reshape(-1, 4)[:count],
+            responses=np.asarray(self.responses, dtype=np.float32).reshape(-1, 2)[:count],
+            profiles=np.asarray(self.profiles, dtype=np.float16).reshape(-1, width)[:count],
+            rectification=self.rectification.digest if self.rectification is not None else "",
+            **fields,
+        )
 
 
 def open_capture(path: Path) -> cv2.VideoCapture:
@@ -358,24 +354,19 @@ def index_video(
         count = max(1, count - 1)
     report(progress, 1.0, f"indexed {path.name}: {count} frames", cancel)
     timestamps = _usable_timestamps(np.asarray(stamps[:count], dtype=np.float64))
-    return StreamIndex(
+    return motion.stream_index(
+        count,
         path=path,
         kind="video",
-        frame_count=count,
         frame_size=size,
         fps=fps,
         timestamps=timestamps,
         fingerprints=np.asarray(prints[:count], dtype=np.uint64),
-        motion=motion.array()[:count],
-        shifts=motion.shift_array()[:count],
-        responses=motion.response_array()[:count],
         declared_frame_count=declared or None,
         truncated=truncated,
         file_size=stat.st_size,
         file_mtime_ns=stat.st_mtime_ns,
         timestamps_synthetic=synthetic_timestamps(timestamps, fps),
-        profiles=motion.profile_array()[:count],
-        rectification=motion.digest,
     )
 
 
@@ -428,21 +419,16 @@ def index_images(
             )
     report(progress, 1.0, f"indexed {folder.name}: {len(files)} images", cancel)
     assert size is not None  # set by the first of the (non-empty) files
-    return StreamIndex(
+    return motion.stream_index(
+        len(files),
         path=folder,
         kind="images",
-        frame_count=len(files),
         frame_size=size,
         fps=float("nan"),
         timestamps=None,
         fingerprints=np.asarray(prints, dtype=np.uint64),
-        motion=motion.array(),
-        shifts=motion.shift_array(),
-        responses=motion.response_array(),
         declared_frame_count=len(files),
         files=files,
-        profiles=motion.profile_array(),
-        rectification=motion.digest,
     )
 
 
