@@ -6,7 +6,11 @@ profiles, calibrated) are :mod:`annotations.sync_scoring`'s.
 The alignment is the monotonic path through the (i, j) grid of the highest total
 score (dynamic programming): consecutive left frames match consecutive right
 frames, and a step may skip up to ``max_drop`` frames of either stream (a drop,
-or a clock drift crossing half a frame), at a cost ``drop_penalty``. The offset
+or a clock drift crossing half a frame), at a cost ``drop_penalty`` less the evidence of a
+drop at that frame in the stream's own motion energy (bounded to ``+-own_drop_evidence``,
+:func:`annotations.sync_scoring._own_drops`): where the rig moves smoothly, frames one apart
+look alike in both streams and their comparison hardly says where a drop lies, but the stream
+that dropped shows a doubled interval there. The offset
 ``j - i`` thus varies slowly. The path may start or end away from the streams'
 first and last frames at a cost. Anchors (matches a person confirmed) are
 frames the path must pass through. Container timestamps that are measured (not
@@ -22,7 +26,9 @@ images' evidence; a match is *sure* only when its margin exceeds that by
 ``sure_evidence``. The margin is taken on scores bounded to ``+-frame_evidence``
 per frame: the two cameras share errors (on a moving rig each sees the other's
 viewpoint a fraction of a frame apart), so one frame's large score is not that
-much independent evidence, and moving a drop by a few frames costs no prior. Those
+much independent evidence, and moving a drop by a few frames costs no prior but what the
+streams' own energy says of a drop at either place (each stream's alone: not an error the
+cameras share). Those
 scores weigh each pair against the neighbouring moment rather than an unrelated one
 (:func:`annotations.sync_scoring._local_change`): where the rig moves smoothly the
 frames beside the true match look nearly alike, and a stretch one frame off must not
@@ -141,6 +147,13 @@ class _Grid:
     ):
         self.scorer, self.offsets, self.settings = scorer, scorer.offsets, settings
         self.bound = bound
+        # a drop's cost at each frame of the stream that dropped: the prior, less that
+        # stream's own evidence of a drop just before the frame (bounded)
+        b = settings.own_drop_evidence
+        self.drop_cost = tuple(
+            settings.drop_penalty - np.clip(signal.drops, -b, b)
+            for signal in (scorer.left, scorer.right)
+        )
         self.normal = self._bounded(scorer.plain)
         self._block: tuple[int, dict[tuple[int, int], np.ndarray]] = (-self.BLOCK - 1, {})
         n = self.normal.shape[0]
@@ -211,10 +224,14 @@ class _Grid:
         """Cost plus score of entering each column of row ``i_to`` by this step (target's
         columns)."""
         i_from = i_to - rows_back
-        penalty = -self.settings.drop_penalty if (skip_left or skip_right) else 0.0
+        penalty: float | np.ndarray = 0.0
+        if skip_right:  # the left stream missed right frames before frame i_to
+            penalty = -self.drop_cost[0][i_to]
+        elif skip_left:  # the right stream missed left frames before each column's frame
+            penalty = -self.drop_cost[1][np.clip(self.j(i_to), 0, self.m - 1)]
         if self.gap_left[0] < 0 and self.gap_right[0] < 0:
             return penalty + self.entered((skip_left, skip_right), i_to)
-        cost = np.full(self.offsets.size, penalty)
+        cost = np.full(self.offsets.size, 0.0) + penalty
         if self.gap_left[0] >= 0 and self.gap_left[i_from] != skip_right:
             cost[:] = NEG  # the left timestamps say how many left frames are missing here
         if self.gap_right[0] >= 0:

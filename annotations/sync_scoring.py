@@ -37,6 +37,7 @@ from .footage_index import StreamIndex
 
 NEG = -1e18
 JOLT_RUN = 3  # consecutive frames off their neighbours' that make a jolt (a drop makes two)
+CLEAR_DROP = 2.0  # log odds of a stream's own drop evidence that move its trends' moments on
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,7 @@ class AlignSettings:
     jolt: float = 4.0  # a frame's view this many spreads of shifts off its neighbours' is jolted
     frame_evidence: float = 4.0  # most one frame's score counts for or against a match's margin
     min_response: float = 0.25  # a half's phase correlation peaking lower carries no shift
+    own_drop_evidence: float = 3.0  # most a stream's own energy counts for or against a drop
 
     def __post_init__(self) -> None:
         for name in ("max_offset", "max_drop"):
@@ -76,6 +78,7 @@ class AlignSettings:
             "jolt",
             "frame_evidence",
             "min_response",
+            "own_drop_evidence",
         ):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} = {getattr(self, name)!r}: must be positive")
@@ -95,7 +98,9 @@ class StreamSignal:
     ``reach[k]`` the largest h whose window lies inside the stream (at most half the
     running-median window). The energy minus a trend cancels the two cameras' exposure and
     noise levels. Shifts over an interval that starts or ends at a ``jolted`` frame are NaN
-    (no evidence).
+    (no evidence). ``drops`` is the stream's own evidence of a drop before each frame
+    (:func:`_own_drops`); the trends are taken over moments, frames moved on by the drops it
+    makes clear.
     """
 
     shifts: np.ndarray  # (N, 3): pan, tilt and roll shift (px) from the frame before
@@ -111,6 +116,7 @@ class StreamSignal:
     reach: np.ndarray  # (N,) int
     jolted: np.ndarray  # (N,) bool: the frame's view is off its neighbours' (:func:`_jolted`)
     measured: np.ndarray  # (N, 3): the shifts as measured, whatever the peaks (for the jolts)
+    drops: np.ndarray  # (N,): log odds of frames missing just before each frame (_own_drops)
 
     @property
     def frame_count(self) -> int:
@@ -158,7 +164,15 @@ def stream_signal(
     ``jolted`` frames (:func:`_jolted` on the shifts that count) are left out and their energy
     is not in the trend; ``knocked`` frames (jolted by the shifts as measured, whatever their
     peaks; default ``jolted``) whose whole view moved (both halves alike) are jolted too, and
-    their energy is left out."""
+    their energy is left out.
+
+    The trends are running medians over moments: each frame's index plus the frames its
+    stream clearly missed before it (its own energy's odds of a drop over ``CLEAR_DROP``),
+    the missing moments interpolated, so that the two streams' windows around a simultaneous
+    pair span the same time; over frames, a window beside a drop reaches further in time,
+    which biases the trend where the energy varies, exactly where the drop must be placed.
+    A drop this misses is one the energy hardly shows, and then it hardly biases the trend
+    either."""
     shifts, factors = _view_shifts(index, settings.min_response)
     measured = _view_shifts(index, -np.inf)[0]  # a jolt's phase correlation may peak low too
     energy = np.log(index.motion.astype(np.float64) + settings.noise_floor)
@@ -179,15 +193,19 @@ def stream_signal(
     n, half = energy.shape[0], max(settings.energy_window // 2, 0)
     lag1 = energy[:, 0]
     valid = np.isfinite(lag1) & ~jolted  # the trend of the rig's motion, not of a jolt
+    drops, sizes = _own_drops(energy, settings.max_drop, settings.energy_window)
+    clear = drops > CLEAR_DROP
+    k = np.arange(n) + np.cumsum(np.where(clear, sizes, 0))  # moments
+    valid &= ~clear  # the energy into a frame after a drop spans more than one frame time
     if valid.sum() >= 3:
-        filled = np.interp(np.arange(n), np.flatnonzero(valid), lag1[valid])
-        trends = np.stack([_running_median(filled, 2 * h + 1) for h in range(half + 1)])
+        # the missing moments filled in between their neighbours, as a whole stream has them
+        filled = np.interp(np.arange(int(k[-1]) + 1), k[valid], lag1[valid])
+        trends = np.stack([_running_median(filled, 2 * h + 1)[k] for h in range(half + 1)])
     else:
         trends = np.zeros((half + 1, n))
-    k = np.arange(n)
-    reach = np.minimum(half, np.minimum(k, n - 1 - k)).astype(np.int64)
+    reach = np.minimum(half, np.minimum(k - k[0], k[-1] - k)).astype(np.int64)
     return StreamSignal(
-        shifts, cumulative, unknown, variance, energy, trends, reach, jolted, measured
+        shifts, cumulative, unknown, variance, energy, trends, reach, jolted, measured, drops
     )
 
 
@@ -548,3 +566,51 @@ def _first_guess(distance: np.ndarray) -> tuple[float, float]:
     best = best[np.isfinite(best)]
     e0 = float(np.median(best)) if best.size else 0.1
     return e0, max(0.2 * e0, 0.005)
+
+
+def _own_drops(energy: np.ndarray, max_drop: int, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(N,)`` log-likelihood ratio, from one stream's own log motion energy ``(N, lags)`` (3.1),
+    that frames are missing between frame k - 1 and k (1..``max_drop`` of them, alike a
+    priori) rather than none (0 where unknown), and ``(N,)`` the likeliest number missing.
+
+    A drop of ``d`` frames makes the time between two consecutive frames ``d + 1`` frame
+    times: the lag-1 energy into frame k is then like the neighbours' lag ``d + 1`` energies
+    (frames k - 2 - d..k - 1 and k..k + 1 + d), not like their lag-1 ones (into k - 1 and
+    k + 1). Each hypothesis is Gaussian in the log energy about the mean of its two
+    references, with the stream's local spread (the running median over ``window`` frames of
+    the lag-1 energy's distance to its neighbours', at least 0.02: 2 % of the energy) plus the
+    references' own disagreement. Where the rig moves
+    smoothly a drop stands out; where the motion is shake the lags differ little or the
+    references disagree: little evidence either way.
+    """
+    e = energy
+    n, lags = e.shape
+    if n < 5 or lags < 2:
+        return np.zeros(n), np.ones(n, dtype=np.int64)
+    e1 = e[:, 0]
+    before, after = np.full(n, np.nan), np.full(n, np.nan)
+    before[1:], after[:-1] = e1[:-1], e1[1:]
+    k = np.arange(n)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all NaN: unknown, as meant
+        pad = np.full(max(window // 2, 0), np.nan)
+        distance = np.concatenate([pad, np.abs(e1 - 0.5 * (before + after)), pad])
+        windows = np.lib.stride_tricks.sliding_window_view(distance, 2 * pad.size + 1)
+        local = np.maximum(1.4826 * np.nanmedian(windows, axis=1), 0.02) ** 2
+
+        def log_density(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            var = local + 0.25 * (a - b) ** 2
+            return -0.5 * (e1 - 0.5 * (a + b)) ** 2 / var - 0.5 * np.log(var)
+
+        none = log_density(before, after)
+        sizes = []
+        for d in range(1, min(max_drop, lags - 1) + 1):
+            a = np.where(k - 2 - d >= 0, e[np.maximum(k - 1, 0), d], np.nan)
+            b = np.full(n, np.nan)
+            b[: n - 1 - d] = e[1 + d :, d]
+            sizes.append(log_density(a, b))
+        stack = np.stack(sizes)
+        top = np.nanmax(stack, axis=0)
+        some = top + np.log(np.nanmean(np.exp(stack - top), axis=0))
+        size = 1 + np.argmax(np.nan_to_num(stack, nan=-np.inf), axis=0)
+    return np.nan_to_num(some - none, nan=0.0), size

@@ -150,9 +150,15 @@ def _signal_index(
     responses: np.ndarray | None = None,
 ) -> StreamIndex:
     """An index with these (pan, tilt) shifts in both halves (or ``halves``: N x 4), motion energy
-    from ``shifts``, and the halves' phase-correlation peaks (default: all 1)."""
+    from ``shifts`` (at lag m, the length of the view's move over the m frames before), and the
+    halves' phase-correlation peaks (default: all 1)."""
     n = shifts.shape[0]
-    energy = np.hypot(shifts[:, 0], shifts[:, 1])[:, None].repeat(6, axis=1).astype(np.float32)
+    view = np.cumsum(shifts, axis=0)
+    energy = np.full((n, 6), np.nan, np.float32)
+    for m in range(1, 7):
+        move = view[m:] - view[:-m] if m < n else np.zeros((0, 2))
+        energy[m:, m - 1] = np.hypot(move[:, 0], move[:, 1])
+    energy[0, 0] = np.hypot(shifts[0, 0], shifts[0, 1])
     return StreamIndex(
         path=Path("x.mp4"),
         kind="video",
