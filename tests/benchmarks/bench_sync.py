@@ -21,8 +21,9 @@ independent); 113-120 were the fresh seeds of one session and were then diagnose
 the next; 121-132 were rendered and scored once, after the last change of that next
 session: run ``CATENARY_BENCH_SYNC_SEEDS=121-132`` for them. Later sessions developed on
 101-112 and 121-168 (all seen now); 169-192 were rendered in session 6 and scored once, after
-its last change (old and new code). Use fresh seeds (193 on) for an independent figure after any
-change.
+its last change (old and new code), then developed on in session 7; 193-216 were rendered in
+session 7 and scored once, after its last change (old and new code). Use fresh seeds (217 on,
+the lead's) for an independent figure after any change.
 Renders are cached in ``$CATENARY_CACHE/bench-sync`` (a seed takes 25-60 s of CPU);
 ``CATENARY_BENCH_SYNC_SEEDS`` (e.g. ``1-5`` or ``101-130``) picks other seeds. The
 built-in sample's footage with anchors 0:7, 60:63, 140:142 is scored too when it exists.
