@@ -208,7 +208,7 @@ def test_the_built_in_sample_footage_with_three_anchors_is_all_right():
     )
     assert share == 1.0 and not wrong_sure
     share, wrong_sure = _scored(fit_sync([], left.index, right.index), l2r)
-    assert share >= 0.84 and not wrong_sure  # measured 84 % without anchors
+    assert share >= 0.84 and not wrong_sure  # measured 90.7 % without anchors (main: 94 %)
 
 
 def test_a_stretch_one_frame_off_beside_a_drop_is_never_sure(tmp_path):
