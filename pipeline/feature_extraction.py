@@ -165,11 +165,9 @@ def canny_edges(enhanced: np.ndarray, params: Parameters):
     return magnitude, high, low, edges
 
 
-def size_filtered_components(edge_map: np.ndarray, min_size: int) -> tuple[np.ndarray, np.ndarray]:
-    """8-connected components of ``edge_map`` with at least ``min_size`` pixels, relabelled 1..n.
-
-    Returns the labels and the mask of the pixels in smaller components.
-    """
+def size_filtered_components(edge_map: np.ndarray, min_size: int) -> np.ndarray:
+    """8-connected components of ``edge_map`` with at least ``min_size`` pixels, relabelled 1..n
+    (the pixels of smaller components are ``edge_map & (labels == 0)``)."""
     edge_map = np.asarray(edge_map, bool)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(
         edge_map.view(np.uint8), connectivity=8, ltype=cv2.CV_32S
@@ -178,9 +176,7 @@ def size_filtered_components(edge_map: np.ndarray, min_size: int) -> tuple[np.nd
     big[0] = False
     relabel = np.zeros(n, np.int32)
     relabel[big] = np.arange(1, int(big.sum()) + 1, dtype=np.int32)
-    out = relabel[labels]  # background (label 0) and small components to 0
-    removed = edge_map & (out == 0)
-    return out, removed
+    return relabel[labels]  # background (label 0) and small components to 0
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -213,7 +209,10 @@ def _grow_forest(ys: np.ndarray, xs: np.ndarray, component: np.ndarray, shape) -
     index = np.full((shape[0] + 2) * w, -1, np.int32)
     lin = (ys.astype(np.int64) + 1) * w + xs + 1
     index[lin] = np.arange(n, dtype=np.int32)
-    neighbours = np.stack([index[lin + dy * w + dx] for dy, dx in _NEIGHBOURS], axis=1)
+    neighbours = np.empty((n, len(_NEIGHBOURS)), np.int32)
+    at = np.empty_like(lin)  # one buffer for the eight neighbour positions
+    for k, (dy, dx) in enumerate(_NEIGHBOURS):
+        neighbours[:, k] = index[np.add(lin, dy * w + dx, out=at)]
     present = neighbours >= 0
     degree = np.count_nonzero(present, axis=1)
     # one root per component: its first end pixel (one neighbour) if it has one, else its first
@@ -237,7 +236,6 @@ def _grow_forest(ys: np.ndarray, xs: np.ndarray, component: np.ndarray, shape) -
     up = np.where(parent >= 0, parent, n)
     up[roots] = n
     kids = np.argsort(up, kind="stable")
-    kids = kids[up[kids] <= n]
     tree_ptr = np.concatenate([[0], np.cumsum(np.bincount(up, minlength=n + 1))]).astype(np.int32)
     tree = csr_matrix((np.ones(len(kids)), kids.astype(np.int32), tree_ptr), shape=(n + 1, n + 1))
     preorder = depth_first_order(tree, n, directed=True, return_predecessors=False)
@@ -306,27 +304,31 @@ def _bifurcation_cuts(forest: _Forest, k: int, max_change: float):
     bifurcation = npc >= 2
     if not bifurcation.any():
         return np.zeros(0, np.int64), np.zeros(0)
-    # ancestors 1..k in the pruned tree (the parent of a pruned vertex is pruned)
-    ancestor = np.arange(n)
-    farthest = np.arange(n)
-    branch_child = ancestor  # the vertex k - 1 above (itself for k = 1); set in the loop for k >= 2
+    # ancestors 1..k in the pruned tree (the parent of a pruned vertex is pruned), of the pruned
+    # vertices only; a root's parent, -1, reads the -1 appended at the end, so -1 stays -1
+    up_one = np.append(parent, -1)
+    down = np.nonzero(forest.pruned)[0]
+    ancestor = down
+    branch_child = down  # the vertex k - 1 above (itself for k = 1)
     for step in range(1, k + 1):
-        ancestor = np.where(ancestor >= 0, parent[np.maximum(ancestor, 0)], -1)
-        farthest = np.where(ancestor >= 0, ancestor, farthest)
+        ancestor = up_one[ancestor]
         if step == k - 1:
-            branch_child = ancestor.copy()
+            branch_child = ancestor
     # downward candidates: pruned vertices exactly k below a bifurcation, labelled by the branch's
     # first child
-    down = np.nonzero(forest.pruned & (ancestor >= 0))[0]
-    down = down[bifurcation[ancestor[down]]]
-    source = ancestor[down]
-    branch = branch_child[down]
+    below = np.nonzero(ancestor >= 0)[0]
+    below = below[bifurcation[ancestor[below]]]
+    down, source, branch = down[below], ancestor[below], branch_child[below]
     # upward candidate: the vertex k above (or the root), labelled by the parent
     bif = np.nonzero(bifurcation)[0]
     up = bif[parent[bif] >= 0]
+    farthest, above = up, up
+    for _ in range(k):
+        above = up_one[above]
+        farthest = np.where(above >= 0, above, farthest)
     source = np.concatenate([source, up])
     branch = np.concatenate([branch, parent[up]])
-    target = np.concatenate([down, farthest[up]])
+    target = np.concatenate([down, farthest])
     order = np.lexsort((branch, source))
     source, branch, target = source[order], branch[order], target[order]
     bif_of, first, count = np.unique(source, return_index=True, return_counts=True)
@@ -397,7 +399,13 @@ def direction_cut(labels_initial: np.ndarray, params: Parameters):
     # the pieces: tree edges whose two ends both survive
     child = np.nonzero((forest.parent >= 0) & ~removed)[0]
     child = child[~removed[forest.parent[child]]]
-    graph = csr_matrix((np.ones(len(child)), (child, forest.parent[child])), shape=(n, n))
+    # one entry per child row (rows ascending): the CSR arrays directly, no COO sort
+    indptr = np.zeros(n + 1, np.int32)
+    indptr[child + 1] = 1
+    np.cumsum(indptr, out=indptr)
+    graph = csr_matrix(
+        (np.ones(len(child)), forest.parent[child].astype(np.int32), indptr), shape=(n, n)
+    )
     _, piece = connected_components(graph, directed=False)
     size = np.bincount(piece[~removed], minlength=piece.max() + 1)
     keep = ~removed & (size[piece] >= params.min_cc_size)
@@ -428,7 +436,7 @@ def features_from_edge_map(
         raise InputError(f"feature extraction needs a 2D edge map, got shape {edges.shape}")
     if gradient_magnitude is None:
         gradient_magnitude = np.zeros(edges.shape, np.float32)
-    labels_initial, _ = size_filtered_components(edges, params.min_cc_size)
+    labels_initial = size_filtered_components(edges, params.min_cc_size)
     labels, cut_points, cut_changes, cut_at_bifurcation, removed_cut = direction_cut(
         labels_initial, params
     )
@@ -485,22 +493,21 @@ def _ridge_strength(g: np.ndarray, sigma: float):
     dxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
     dyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, borderType=cv2.BORDER_REPLICATE)
     dxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
-    del g
     half: np.ndarray = dxx + dyy
     half /= 2
     root: np.ndarray = dxx - dyy
     root /= 2
     root *= root
-    square = dxy * dxy
-    root += square
-    del square
+    root += np.multiply(dxy, dxy, out=g)  # G smoothed is done with: its array serves twice more
     np.sqrt(root, out=root)
-    first = half - root  # the eigenvalue of larger magnitude: half -+ root
+    # the eigenvalue of larger magnitude: half -+ root
+    first = np.subtract(half, root, out=g)
+    del g
     np.add(half, root, out=first, where=half >= 0)
-    del root
     half *= 2
     half -= first  # the other eigenvalue
-    strength = np.abs(first)
+    strength = np.abs(first, out=root)
+    del root
     strength -= np.abs(half, out=half)
     del half
     ny_map = np.subtract(first, dxx, out=dxx)  # the normal (dxy, l1 - dxx), unless that is 0 ...
@@ -556,7 +563,8 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     x, y = at[1].astype(np.float32), at[0].astype(np.float32)
     (ux, uy), value = normal_at(at), strength[at]
     del normal_at  # and the maps it reads
-    signed = np.where(bright, strength, -strength)  # positive on bright lines
+    signed = np.negative(strength)  # positive on bright lines
+    np.copyto(signed, strength, where=bright)
     sign = signed[at]
 
     def across(image, d):
@@ -574,7 +582,7 @@ def ridge_centres(enhanced: np.ndarray, params: Parameters) -> np.ndarray:
     n, pieces = cv2.connectedComponents(ridge.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     strong = np.bincount(pieces[strength >= high], minlength=n) > 0
     strong[0] = False
-    labels_initial, _ = size_filtered_components(strong[pieces], params.min_cc_size)
+    labels_initial = size_filtered_components(strong[pieces], params.min_cc_size)
     return direction_cut(labels_initial, params)[0]
 
 
