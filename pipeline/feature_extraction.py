@@ -146,7 +146,8 @@ def canny_edges(enhanced: np.ndarray, params: Parameters):
         g = cv2.GaussianBlur(g, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
     dx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
     dy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
-    magnitude = cv2.magnitude(dx, dy)
+    # numpy, not cv2.magnitude: its vector path rounds by the buffers' alignment (1 ulp)
+    magnitude = np.sqrt(dx * dx + dy * dy)
     top = max(max(abs(v) for v in cv2.minMaxLoc(d)[:2]) for d in (dx, dy))
     level = max(abs(v) for v in cv2.minMaxLoc(g)[:2])
     if not top > 1e-5 * max(level, 1.0):  # flat: what is left is rounding in the smoothing

@@ -203,8 +203,7 @@ def enhance(L: np.ndarray, gain_a: float = 35.0, gain_b: float = 12.0) -> np.nda
     padded = np.pad(L, 2, mode="edge")
     out = np.empty((h, w), np.float32)
     rows_max = min(STRIP_ROWS, h)
-    # one set of strip buffers for the whole image: a fresh temporary per operation is a fresh
-    # allocation of its pages each time (the strips are over the pipeline's mmap threshold)
+    # one set of strip buffers for the whole image instead of fresh temporaries per operation
     grid_buffers = np.empty((3, rows_max + 1, w + 2), np.float32)
     strip_buffers = np.empty((3, rows_max, w), np.float32)
     for rows in _strips(h):

@@ -152,26 +152,26 @@ class MonoResult:
         return {"2D detection": tuple(self.detection_2d.candidates), "2D verification": self.lines}
 
 
-_M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter (malloc.h)
-_MMAP_THRESHOLD_BYTES = 128 * 1024  # glibc's own default, fixed
+_M_ARENA_MAX = -8  # glibc's mallopt parameter (malloc.h)
 
 
 @functools.cache
-def _return_freed_arrays() -> None:
-    """Keep glibc's mmap threshold at its default, so freed image-sized arrays leave at once.
+def _one_heap_arena() -> None:
+    """Let every thread allocate from one glibc heap arena (``M_ARENA_MAX`` 1).
 
-    glibc raises the threshold each time a large block is freed (up to 32
-    MiB); image-sized temporaries (8 MiB at 1080p) then come from the heap,
-    which returns memory only from its top, so the stages' freed temporaries
-    stayed resident (peak RSS of a 1080p run 323 -> 305 MiB). Once a process,
-    glibc only: elsewhere (or when the C library cannot be loaded) nothing
-    changes.
+    Depth's tile pool and the model-load thread would each get an arena of
+    their own, whose freed image-sized temporaries stay resident (peak RSS of
+    a 1080p run ~330 MiB); with one arena it is ~290 MiB. glibc's own dynamic
+    mmap threshold stays: a fixed 128 KiB one served every temporary over it
+    as a fresh mapping, page-faulted and zeroed by the kernel, ~40 % of the
+    pipeline's CPU. Once a process, glibc only: elsewhere (or when the C
+    library cannot be loaded) nothing changes.
     """
     if platform.libc_ver()[0] != "glibc":
         return
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c"))
-        libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES)
+        libc.mallopt(_M_ARENA_MAX, 1)
     except (OSError, AttributeError):
         return
 
@@ -278,7 +278,7 @@ def run_pipeline(
     map is computed only when read (:class:`pipeline.depth_tiles.DepthMaps`).
     ``timings`` holds each stage's seconds; ``"total"`` is the wall time.
     """
-    _return_freed_arrays()
+    _one_heap_arena()
     stages = _Stages(STAGES + ("outputs",), progress, cancel)
     pre = stages.run(
         "pre-processing",

@@ -10,6 +10,7 @@ import pytest
 
 from pipeline.errors import InputError
 from pipeline.feature_extraction import (
+    canny_edges,
     extract_features,
     features_from_edge_map,
     p_tile_thresholds,
@@ -88,6 +89,22 @@ def test_canny_compares_the_same_magnitude_as_the_histogram():
                 f"step at x={c} (|grad| {peak:.1f} < low {fe.threshold_low:.1f}) detected"
             )
     assert strong >= 2 and weak >= 2
+
+
+def test_gradient_magnitude_does_not_depend_on_where_the_heap_puts_arrays():
+    """The same image gives the same bits whatever memory its temporaries land in.
+
+    glibc hands out arrays at varying alignments once freed blocks are reused;
+    cv2.magnitude's vector path rounded by alignment (22 differing pixels over
+    12 runs on this image), which made a pair's features depend on the run.
+    """
+    rng = np.random.default_rng(0)
+    img = cv2.GaussianBlur(rng.uniform(0, 255, (1080, 1920)).astype(np.float32), (0, 0), 3)
+    reference = np.array(canny_edges(img, P)[0])
+    held = []
+    for _ in range(12):
+        held.append(np.empty(int(rng.integers(1, 400_000)), np.uint8))
+        assert np.array_equal(canny_edges(img, P)[0], reference)
 
 
 def test_small_components_are_removed_before_and_after_the_cut():
