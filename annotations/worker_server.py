@@ -8,6 +8,7 @@ command imports its own modules, instead of after them.
 
 from __future__ import annotations
 
+import os
 from multiprocessing import get_all_start_methods, get_context
 from multiprocessing.context import BaseContext
 
@@ -20,10 +21,14 @@ def context() -> BaseContext:
 
     There is one fork server per client process; it starts with the first pool (or
     :func:`start`) and serves every later one (the app's second Run all starts its workers at
-    once).
+    once). The server is started as ``python -c``, which would put the working directory first
+    on its ``sys.path``: a ``pipeline.py`` or a checkout where the command runs would then be
+    what the workers import. ``PYTHONSAFEPATH`` leaves it out, so the server finds the modules
+    the client has.
     """
     if "forkserver" not in get_all_start_methods():
         return get_context("spawn")
+    os.environ["PYTHONSAFEPATH"] = "1"
     forkserver = get_context("forkserver")
     forkserver.set_forkserver_preload([PRELOAD])
     return forkserver

@@ -173,3 +173,32 @@ def test_workers_exit_when_their_parent_is_killed():
         for pid in workers:
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)
+
+
+def test_workers_import_the_clients_modules_not_the_working_directorys(tmp_path):
+    """A ``pipeline`` package where the command runs does not replace the installed one."""
+    here = tmp_path / "work"
+    (here / "pipeline").mkdir(parents=True)
+    (here / "pipeline" / "__init__.py").write_text("SHADOW = True\n")
+    client = tmp_path / "bin" / "client.py"
+    client.parent.mkdir()
+    client.write_text(
+        "from annotations.executor import worker_pool\n"
+        "import pipeline\n"
+        "if __name__ == '__main__':\n"
+        "    with worker_pool(1) as pool:\n"
+        "        print(pipeline.__file__)\n"
+        "        print(pool.submit(eval, \"__import__('pipeline').__file__\").result())\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONSAFEPATH"}
+    out = subprocess.run(
+        [sys.executable, str(client)],
+        cwd=here,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    ).stdout.split()
+    assert len(out) == 2 and out[0] == out[1], out
+    assert not out[1].startswith(str(here)), out
