@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import shutil
 
+import cv2
 import numpy as np
 import pytest
 
@@ -78,7 +79,14 @@ def test_checked_detections_become_truth_lines_in_one_undo_step(qtbot, pane, ran
     for d in detections:
         union[d.pixels] = True
     accepted = truth.instance_mask().ravel() != 0
-    assert (union & accepted).sum() / (union | accepted).sum() > 0.85
+
+    # the same pixels up to drawing: each side lies within one pixel of the other
+    def within_a_pixel_of(mask):
+        grown = cv2.dilate(mask.reshape(truth.shape).astype(np.uint8), np.ones((3, 3), np.uint8))
+        return grown.ravel() != 0
+
+    assert (accepted & ~within_a_pixel_of(union)).sum() <= 0.01 * accepted.sum()
+    assert (union & ~within_a_pixel_of(accepted)).sum() <= 0.01 * union.sum()
     np.testing.assert_array_equal(pane.layer.instance, truth.instance_mask())
     rows = [pane.detections.list.item(r).text() for r in range(pane.detections.list.count())]
     assert all(row.endswith("on truth") for row in rows)

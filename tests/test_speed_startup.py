@@ -19,8 +19,9 @@ import numpy as np
 from pipeline.verification import SHIPPED_MODEL, _skops_io, load_model
 model = load_model(SHIPPED_MODEL)
 rng = np.random.default_rng(3)
-scores = {{k: model.score(k, rng.normal(size=(50, len(model.card["features"][k])))).tolist()
-          for k in model.classifiers}}
+width = {{k: len(v) for k, v in model.card["features"].items()}}
+width["mono"] = width["2D"]  # single images' classifier scores the 2D features
+scores = {{k: model.score(k, rng.normal(size=(50, width[k]))).tolist() for k in model.classifiers}}
 untrusted = _skops_io().get_untrusted_types(data=SHIPPED_MODEL.read_bytes())
 others = "sklearn.neural_network" in sys.modules
 print(json.dumps({{"scores": scores, "untrusted": untrusted, "others": others}}))
