@@ -157,7 +157,7 @@ def on_fit(fit: BorderFit, xy: np.ndarray) -> np.ndarray:
 def on_edge(edge_map: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """Whether an edge pixel lies within 1 px (3 x 3) of each rounded ``(x, y)`` point."""
     xy = np.rint(np.asarray(xy, dtype=np.float64).reshape(-1, 2)).astype(np.int64)
-    return max_in_square(np.asarray(edge_map).astype(bool), xy[:, 0], xy[:, 1])
+    return max_in_square(np.asarray(edge_map, dtype=bool), xy[:, 0], xy[:, 1])
 
 
 def angle_difference(a, b):
